@@ -10,7 +10,8 @@ import testbench.perf as perf_pkg
 
 
 def available() -> list[str]:
-    return sorted(m.name for m in pkgutil.iter_modules(perf_pkg.__path__) if not m.name.startswith("_"))
+    mods = pkgutil.iter_modules(perf_pkg.__path__)
+    return sorted(m.name for m in mods if not m.name.startswith("_"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,67 @@
+"""The handling limits the bench judges a run against, computed by the bench itself.
+
+Two kinds, per instant:
+
+- **true** limits: those of the tire parameters actually in force in the plant at that instant
+  (the scales the bench feeds to the FMU): rear and front Fiala peak slips, the front peak force
+  magnitude, and the sustainable yaw rate ``mu g / vx`` with the lower of the two axles' friction;
+- **robust** limits: the worst case over the whole uncertainty box W (what a controller that does
+  not know the realization must respect): the minimum peak slips over W, the sustainable yaw rate
+  with the smallest friction in W.
+
+The bench does not take either from the controller, so a controller cannot grade itself.
+Units: rad, rad/s, N. The front-force limits are magnitudes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gcmpc_fmu.tire import fiala_peak
+from gcmpc_fmu.vehicle import VehicleParams
+from testbench.tire_variation import UncertaintyBox
+
+
+@dataclass(frozen=True)
+class Limits:
+    r_max: float  # rad/s
+    alpha_r_peak: float  # rad
+    alpha_f_peak: float  # rad
+    Fyf_peak: float  # N, magnitude of the front peak force
+
+
+def true_limits(vx: float, p: VehicleParams, scales: dict[str, float]) -> Limits:
+    """Limits of the tire in force (``scales`` keyed by plant-interface role, 1 = nominal)."""
+    s = {k: scales.get(k, 1.0) for k in ("Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale",
+                                          "Rmu_f_scale", "Rmu_r_scale")}
+    mu_f, mu_r = p.mu * s["mu_f_scale"], p.mu * s["mu_r_scale"]
+    a_r, _ = fiala_peak(p.Cr * s["Cr_scale"], mu_r, p.Rmu_r * s["Rmu_r_scale"], p.Fz_r)
+    a_f, F_f = fiala_peak(p.Cf * s["Cf_scale"], mu_f, p.Rmu_f * s["Rmu_f_scale"], p.Fz_f)
+    return Limits(
+        r_max=min(mu_f, mu_r) * p.g / max(vx, 1e-3),
+        alpha_r_peak=float(a_r),
+        alpha_f_peak=float(a_f),
+        Fyf_peak=abs(float(F_f)),
+    )
+
+
+def robust_limits(vx: float, p: VehicleParams, box: UncertaintyBox) -> Limits:
+    """Worst case over the box: the peak slip ``atan(q(R) mu Fz / C)`` is smallest at the largest
+    C and the smallest mu and R_mu (q = 1/(1 - 2R/3) grows with R); the peak force magnitude
+    ``mu Fz |F_peak/(mu Fz)|(R)`` is smallest at the smallest mu and the largest R."""
+    mu_lo = p.mu * (1.0 - box.mu)
+    a_r, _ = fiala_peak(p.Cr * (1 + box.C), mu_lo, p.Rmu_r * (1 - box.Rmu), p.Fz_r)
+    a_f, _ = fiala_peak(p.Cf * (1 + box.C), mu_lo, p.Rmu_f * (1 - box.Rmu), p.Fz_f)
+    F_lo = min(abs(float(fiala_peak(p.Cf, mu_lo, p.Rmu_f * (1 + sgn * box.Rmu), p.Fz_f)[1]))
+               for sgn in (-1.0, 1.0))
+    return Limits(
+        r_max=mu_lo * p.g / max(vx, 1e-3),
+        alpha_r_peak=float(a_r),
+        alpha_f_peak=float(a_f),
+        Fyf_peak=F_lo,
+    )
+
+
+def finite_or_nan(x: float) -> float:
+    return x if math.isfinite(x) else math.nan

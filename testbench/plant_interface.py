@@ -1,0 +1,227 @@
+"""Plant interface: which FMU variable plays which role, in which unit and with which sign.
+
+A plant interface is a small TOML file, one per plant model::
+
+    [plant]
+    name = "SingleTrack"
+
+    [inputs]                       # role = variable, or a table with unit / sign
+    steering = { name = "delta_cmd", unit = "rad" }
+    accel = "ax_cmd"
+    Cf_scale = "Cf_scale"          # optional tire-parameter inputs
+
+    [outputs]
+    vx = { name = "vx", unit = "m/s" }
+    r = { name = "r", unit = "rad/s", sign = 1 }
+
+    [parameters]                    # optional: roles the bench sets before initialization
+    vx0 = "vx0"
+
+The bench works in SI units and ISO 8855 signs; an entry's ``unit`` and ``sign`` say how the FMU's
+own value relates to that: ``value_SI = sign * factor(unit) * value_FMU`` (``sign = -1`` for an SAE
+lateral axis, ``unit = "deg"`` for an FMU that speaks degrees, ...).
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+# role -> (SI unit, required?, description)
+INPUT_ROLES: dict[str, tuple[str, bool, str]] = {
+    "steering": ("rad", True, "road-wheel angle command"),
+    "accel": ("m/s2", True, "longitudinal acceleration demand"),
+    "Cf_scale": ("1", False, "front cornering-stiffness multiplier"),
+    "Cr_scale": ("1", False, "rear cornering-stiffness multiplier"),
+    "mu_f_scale": ("1", False, "front friction multiplier"),
+    "mu_r_scale": ("1", False, "rear friction multiplier"),
+    "Rmu_f_scale": ("1", False, "front friction-ratio multiplier"),
+    "Rmu_r_scale": ("1", False, "rear friction-ratio multiplier"),
+}
+OUTPUT_ROLES: dict[str, tuple[str, bool, str]] = {
+    "vx": ("m/s", True, "longitudinal speed"),
+    "vy": ("m/s", True, "lateral speed at the CG"),
+    "r": ("rad/s", True, "yaw rate"),
+    "ay": ("m/s2", False, "lateral acceleration"),
+    "alpha_f": ("rad", False, "front slip angle"),
+    "alpha_r": ("rad", False, "rear slip angle"),
+    "Fyf": ("N", False, "front axle lateral force"),
+    "Fyr": ("N", False, "rear axle lateral force"),
+    "delta": ("rad", False, "actual road-wheel angle"),
+    "X": ("m", False, "global X"),
+    "Y": ("m", False, "global Y"),
+    "psi": ("rad", False, "heading"),
+    "beta": ("rad", False, "sideslip angle"),
+}
+PARAMETER_ROLES: dict[str, tuple[str, bool, str]] = {
+    "vx0": ("m/s", False, "initial longitudinal speed"),
+    "vy0": ("m/s", False, "initial lateral speed"),
+    "r0": ("rad/s", False, "initial yaw rate"),
+}
+TIRE_SCALE_ROLES = tuple(k for k in INPUT_ROLES if k.endswith("_scale"))
+
+# unit -> factor to SI (value_SI = factor * value)
+UNIT_FACTORS: dict[str, float] = {
+    "1": 1.0, "": 1.0,
+    "rad": 1.0, "deg": 0.017453292519943295,
+    "rad/s": 1.0, "deg/s": 0.017453292519943295,
+    "m/s": 1.0, "km/h": 1.0 / 3.6,
+    "m/s2": 1.0, "m/s^2": 1.0, "g": 9.80665,
+    "N": 1.0, "kN": 1000.0,
+    "m": 1.0, "s": 1.0,
+}
+# units that measure the same quantity as the SI unit of a role
+_COMPATIBLE = {
+    "rad": {"rad", "deg"}, "rad/s": {"rad/s", "deg/s"}, "m/s": {"m/s", "km/h"},
+    "m/s2": {"m/s2", "m/s^2", "g"}, "N": {"N", "kN"}, "m": {"m"}, "1": {"1", ""},
+}
+
+
+class InterfaceError(ValueError):
+    """The FMU does not fit the plant interface; the message lists every problem."""
+
+
+@dataclass(frozen=True)
+class Binding:
+    """One role bound to an FMU variable: ``SI = sign * factor * fmu``."""
+
+    role: str
+    name: str
+    unit: str
+    sign: float = 1.0
+
+    @property
+    def gain(self) -> float:
+        return self.sign * UNIT_FACTORS[self.unit]
+
+    def to_si(self, value: float) -> float:
+        return value * self.gain
+
+    def from_si(self, value: float) -> float:
+        return value / self.gain
+
+
+@dataclass(frozen=True)
+class PlantInterface:
+    name: str
+    inputs: dict[str, Binding]
+    outputs: dict[str, Binding]
+    parameters: dict[str, Binding] = field(default_factory=dict)
+    source: str = "<built-in>"
+
+    @classmethod
+    def load(cls, path: str | Path) -> PlantInterface:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise InterfaceError(f"plant interface file not found: {path}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InterfaceError(f"plant interface {path}: not valid TOML: {exc}") from None
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> PlantInterface:
+        problems: list[str] = []
+        sections = {
+            "inputs": INPUT_ROLES, "outputs": OUTPUT_ROLES, "parameters": PARAMETER_ROLES,
+        }
+        bound: dict[str, dict[str, Binding]] = {}
+        for section, roles in sections.items():
+            bound[section] = {}
+            for role, entry in dict(data.get(section, {})).items():
+                if role not in roles:
+                    problems.append(
+                        f"[{section}] unknown role {role!r} (known: {', '.join(roles)})"
+                    )
+                    continue
+                si_unit = roles[role][0]
+                if isinstance(entry, str):
+                    entry = {"name": entry}
+                if not isinstance(entry, dict) or "name" not in entry:
+                    problems.append(f"[{section}] {role}: expected a variable name or a table "
+                                    "with 'name'")
+                    continue
+                unit = str(entry.get("unit", si_unit))
+                sign = float(entry.get("sign", 1.0))
+                if unit not in UNIT_FACTORS or unit not in _COMPATIBLE.get(si_unit, {si_unit}):
+                    problems.append(f"[{section}] {role}: unit {unit!r} cannot express "
+                                    f"{si_unit!r}")
+                    continue
+                if sign not in (1.0, -1.0):
+                    problems.append(f"[{section}] {role}: sign must be 1 or -1, got {sign}")
+                    continue
+                bound[section][role] = Binding(role, str(entry["name"]), unit, sign)
+            for role, (_, required, desc) in roles.items():
+                if required and role not in bound[section]:
+                    problems.append(f"[{section}] required role {role!r} ({desc}) is not bound")
+        if problems:
+            raise InterfaceError(f"plant interface {source} is invalid:\n  - "
+                                 + "\n  - ".join(problems))
+        return cls(
+            name=str(data.get("plant", {}).get("name", "plant")),
+            inputs=bound["inputs"], outputs=bound["outputs"], parameters=bound["parameters"],
+            source=source,
+        )
+
+    def check(self, model_description: Any) -> None:
+        """Check every binding against an fmpy ``ModelDescription``; raise one listed error."""
+        variables = {v.name: v for v in model_description.modelVariables}
+        problems: list[str] = []
+        expected = (
+            [(b, "input", INPUT_ROLES) for b in self.inputs.values()]
+            + [(b, "output", OUTPUT_ROLES) for b in self.outputs.values()]
+            + [(b, "parameter", PARAMETER_ROLES) for b in self.parameters.values()]
+        )
+        for binding, causality, roles in expected:
+            want = f"{causality} Real/Float64 in {binding.unit!r} ({roles[binding.role][2]})"
+            var = variables.get(binding.name)
+            if var is None:
+                close = difflib.get_close_matches(binding.name, list(variables), n=3, cutoff=0.5)
+                hint = f"; closest names in the FMU: {', '.join(close)}" if close else ""
+                problems.append(f"{binding.role}: variable {binding.name!r} missing, expected "
+                                f"{want}{hint}")
+                continue
+            if var.type not in ("Real", "Float64"):
+                problems.append(f"{binding.role}: {binding.name!r} is {var.type}, expected {want}")
+            ok_causality = {"input": {"input"}, "output": {"output"},
+                            "parameter": {"parameter"}}[causality]
+            if var.causality not in ok_causality:
+                problems.append(f"{binding.role}: {binding.name!r} has causality "
+                                f"{var.causality!r}, expected {want}")
+            fmu_unit = _declared_unit(var)
+            if fmu_unit is not None and fmu_unit != binding.unit and not (
+                fmu_unit in ("", "1") and binding.unit in ("", "1")
+            ):
+                problems.append(f"{binding.role}: {binding.name!r} is declared in {fmu_unit!r} "
+                                f"but the interface says {binding.unit!r}")
+        if problems:
+            raise InterfaceError(
+                f"FMU {model_description.modelName!r} does not fit plant interface "
+                f"{self.name!r} ({self.source}): {len(problems)} problem(s):\n  - "
+                + "\n  - ".join(problems)
+            )
+
+
+def _declared_unit(var: Any) -> str | None:
+    unit = getattr(var, "unit", None)
+    if unit is None and getattr(var, "declaredType", None) is not None:
+        unit = getattr(var.declaredType, "unit", None)
+    return unit
+
+
+BUNDLED_INTERFACES = Path(__file__).with_name("interfaces")
+
+
+def bundled_interface(model_name: str) -> PlantInterface:
+    """The interface file shipped for a bundled plant (``testbench/interfaces/<model>.toml``)."""
+    path = BUNDLED_INTERFACES / f"{model_name}.toml"
+    if not path.exists():
+        raise InterfaceError(
+            f"no bundled plant interface for model {model_name!r}; pass --interface PATH.toml "
+            f"(bundled: {', '.join(p.stem for p in BUNDLED_INTERFACES.glob('*.toml'))})"
+        )
+    return PlantInterface.load(path)

@@ -1,0 +1,159 @@
+"""Per-run results on disk: the time series (CSV, streamed) and the summary (JSON).
+
+The CSV is written row by row and flushed every step, so a run that fails part-way leaves the
+time series up to the failure; the summary is written at the end in every case (``completed``,
+``error`` say how the run ended). Column units: SI (s, m/s, rad/s, rad, N); see ``COLUMN_UNITS``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import Counter
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+COLUMN_UNITS = {
+    "t": "s", "vx": "m/s", "vy": "m/s", "r": "rad/s", "ay": "m/s2", "alpha_f": "rad",
+    "alpha_r": "rad", "Fyf": "N", "Fyr": "N", "delta": "rad", "X": "m", "Y": "m", "psi": "rad",
+    "beta": "rad", "handwheel": "rad", "delta_driver": "rad", "delta_cmd": "rad",
+    "delta_applied": "rad", "Fyf_des": "N", "slack": "-", "cost_bound": "-",
+    "r_max_ctrl": "rad/s", "alpha_r_max_ctrl": "rad", "Fyf_max_ctrl": "N",
+    "r_max_true": "rad/s", "alpha_r_peak_true": "rad", "alpha_f_peak_true": "rad",
+    "Fyf_peak_true": "N", "r_max_robust": "rad/s", "alpha_r_peak_robust": "rad",
+    "alpha_f_peak_robust": "rad", "Fyf_peak_robust": "N", "vy_ref": "m/s", "r_ref": "rad/s",
+    "t_ctrl": "s", "t_fmu": "s",
+}
+
+
+class TimeSeriesWriter:
+    """Streams rows (dicts) to ``timeseries.csv``; the columns are fixed by the first row."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._fh: IO[str] | None = path.open("w", newline="")
+        self._writer: csv.DictWriter[str] | None = None
+        self.rows: list[dict[str, Any]] = []
+
+    def write(self, row: dict[str, Any]) -> None:
+        assert self._fh is not None, "writer is closed"
+        if self._writer is None:
+            self._writer = csv.DictWriter(self._fh, fieldnames=list(row), extrasaction="ignore")
+            self._writer.writeheader()
+        self._writer.writerow({k: _fmt(v) for k, v in row.items()})
+        self._fh.flush()
+        self.rows.append(row)
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else "nan"
+    return v
+
+
+def read_timeseries(path: Path) -> dict[str, np.ndarray | list[str]]:
+    """Read a ``timeseries.csv`` back: numeric columns as float arrays, others as str lists."""
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    out: dict[str, np.ndarray | list[str]] = {}
+    if not rows:
+        return out
+    for key in rows[0]:
+        col = [r[key] for r in rows]
+        try:
+            out[key] = np.array([float(c) for c in col])
+        except ValueError:
+            out[key] = col
+    return out
+
+
+def _ratio_max(num: np.ndarray, den: np.ndarray) -> float:
+    ok = np.isfinite(num) & np.isfinite(den) & (den > 0)
+    return float(np.max(np.abs(num[ok]) / den[ok])) if ok.any() else math.nan
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run's figures from its rows (the same numbers the CSV holds)."""
+    if not rows:
+        return {"steps": 0}
+
+    def col(name: str) -> np.ndarray:
+        return np.array([float(r.get(name, math.nan)) for r in rows], dtype=float)
+
+    t_ctrl = col("t_ctrl") * 1e3
+    status = Counter(str(r.get("status", "")) for r in rows)
+    r, ar = col("r"), col("alpha_r")
+    fyf = col("Fyf")
+    alpha_f = col("alpha_f")
+    summary: dict[str, Any] = {
+        "steps": len(rows),
+        "t_end": float(rows[-1]["t"]),
+        "max_abs_r_over_r_max": {
+            "robust": _ratio_max(r, col("r_max_robust")),
+            "true": _ratio_max(r, col("r_max_true")),
+            "controller": _ratio_max(r, col("r_max_ctrl")),
+        },
+        "max_abs_alpha_r_over_peak": {
+            "robust": _ratio_max(ar, col("alpha_r_peak_robust")),
+            "true": _ratio_max(ar, col("alpha_r_peak_true")),
+        },
+        "max_abs_alpha_f_over_peak": {
+            "robust": _ratio_max(alpha_f, col("alpha_f_peak_robust")),
+            "true": _ratio_max(alpha_f, col("alpha_f_peak_true")),
+        },
+        "max_abs_Fyf_over_limit": {
+            "robust": _ratio_max(fyf, col("Fyf_peak_robust")),
+            "true": _ratio_max(fyf, col("Fyf_peak_true")),
+            "controller": _ratio_max(col("Fyf_des"), col("Fyf_max_ctrl")),
+        },
+        "slack": {"max": float(np.nanmax(col("slack"))) if rows else 0.0,
+                  "steps_with_slack": int(np.sum(col("slack") > 1e-6))},
+        "status_counts": dict(status),
+        "controller_time_ms": {
+            "median": float(np.median(t_ctrl)),
+            "p99": float(np.percentile(t_ctrl, 99)),
+            "max": float(np.max(t_ctrl)),
+        },
+        "tracking_rms": {
+            "r_minus_r_ref": float(np.sqrt(np.nanmean((r - col("r_ref")) ** 2))),
+            "vy_minus_vy_ref": float(np.sqrt(np.nanmean((col("vy") - col("vy_ref")) ** 2))),
+            "delta_cmd_minus_driver": float(
+                np.sqrt(np.nanmean((col("delta_cmd") - col("delta_driver")) ** 2))),
+        },
+    }
+    return summary
+
+
+def _clean(o: Any) -> Any:
+    """NaN / Inf become null so the file is strict JSON."""
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_clean(v) for v in o]
+    if isinstance(o, float | np.floating) and not math.isfinite(float(o)):
+        return None
+    return o
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write ``data`` atomically as strict JSON (NaN -> null)."""
+    tmp = path.with_suffix(".json.tmp")
+    text = json.dumps(_clean(data), indent=2, default=_json_default, allow_nan=False)
+    tmp.write_text(text + "\n")
+    tmp.replace(path)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.floating | np.integer):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")

@@ -1,0 +1,126 @@
+"""Scenarios as TOML files: duration, step, initial state, longitudinal demand, driver, tires.
+
+A scenario is named by a bundled file (``testbench/scenarios/<name>.toml``) or given as a path.
+Every field has the unit in its name or comment; see ``scenarios/slalom.toml`` for the layout.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from testbench.driver import Driver, make_driver
+from testbench.tire_variation import TireVariation, UncertaintyBox
+
+SCENARIO_DIR = Path(__file__).with_name("scenarios")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing or malformed; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration: float  # s
+    step: float  # s, communication step and control period
+    vx0: float  # m/s
+    vy0: float = 0.0  # m/s
+    r0: float = 0.0  # rad/s
+    ax: float = 0.0  # m/s^2, constant traction demand
+    driver_spec: dict[str, Any] = field(default_factory=lambda: {"kind": "sine"})
+    tire_variation: str = "uniform"
+    tire_hold: float = 0.5  # s
+    box: UncertaintyBox = field(default_factory=UncertaintyBox)
+    plant_parameters: dict[str, float] = field(default_factory=dict)  # by FMU variable name
+    description: str = ""
+    source: str = "<built-in>"
+
+    @property
+    def n_steps(self) -> int:
+        n = round(self.duration / self.step)
+        return int(n)
+
+    def driver(self) -> Driver:
+        return make_driver(self.driver_spec)
+
+    def tires(self, seed: int) -> TireVariation:
+        return TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed)
+
+    def with_overrides(self, **changes: Any) -> Scenario:
+        return replace(self, **changes)
+
+
+def available_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a bundled scenario by name or a scenario file by path."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = SCENARIO_DIR / f"{name_or_path}.toml"
+    if not path.exists():
+        bundled = ", ".join(available_scenarios())
+        raise ScenarioError(f"scenario {str(name_or_path)!r} not found (bundled: {bundled})")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario {path}: not valid TOML: {exc}") from None
+    return scenario_from_dict(data, source=str(path))
+
+
+def _num(table: dict[str, Any], key: str, where: str, default: float | None = None) -> float:
+    if key not in table:
+        if default is None:
+            raise ScenarioError(f"{where}: missing required field {key!r}")
+        return default
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(f"{where}.{key}: expected a number, got {value!r}")
+    return float(value)
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
+    s = data.get("scenario", {})
+    init = data.get("initial", {})
+    lon = data.get("longitudinal", {})
+    tires = data.get("tires", {})
+    where = f"scenario {source}"
+    duration = _num(s, "duration", f"{where} [scenario]")
+    step = _num(s, "step", f"{where} [scenario]", 0.02)
+    if not (duration > 0 and step > 0 and abs(duration / step - round(duration / step)) < 1e-9):
+        raise ScenarioError(f"{where}: duration {duration} s must be a positive multiple of the "
+                            f"step {step} s")
+    try:
+        box = UncertaintyBox(
+            C=_num(tires, "C", f"{where} [tires]", 0.2),
+            mu=_num(tires, "mu", f"{where} [tires]", 0.1),
+            Rmu=_num(tires, "Rmu", f"{where} [tires]", 0.1),
+        )
+    except ValueError as exc:
+        raise ScenarioError(f"{where} [tires]: {exc}") from None
+    sc = Scenario(
+        name=str(s.get("name", Path(source).stem)),
+        description=str(s.get("description", "")),
+        duration=duration,
+        step=step,
+        vx0=_num(init, "vx", f"{where} [initial]"),
+        vy0=_num(init, "vy", f"{where} [initial]", 0.0),
+        r0=_num(init, "r", f"{where} [initial]", 0.0),
+        ax=_num(lon, "ax", f"{where} [longitudinal]", 0.0),
+        driver_spec=dict(data.get("driver", {"kind": "sine"})),
+        tire_variation=str(tires.get("variation", "uniform")),
+        tire_hold=_num(tires, "hold", f"{where} [tires]", 0.5),
+        box=box,
+        plant_parameters={k: float(v) for k, v in data.get("plant", {}).items()},
+        source=source,
+    )
+    try:  # fail at load time, not mid-run
+        sc.driver()
+        sc.tires(0)
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    return sc

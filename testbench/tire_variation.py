@@ -1,0 +1,84 @@
+"""Time-varying tire parameters inside the uncertainty box, fed to the plant's tire inputs.
+
+The box is the paper's W per axle: cornering stiffness in [1 - s_C, 1 + s_C], friction
+coefficient in [1 - s_mu, 1 + s_mu] and friction ratio in [1 - s_R, 1 + s_R] times nominal. Each
+of the six scales (C, mu, R_mu, front and rear) is drawn independently.
+
+Variations:
+- ``uniform``: a fresh uniform draw inside the box every ``hold`` seconds, linearly interpolated
+  in between (a convex combination, so every value stays inside the box);
+- ``constant``: one uniform draw held for the whole run;
+- ``vertex``: one random vertex of the box held for the whole run;
+- ``nominal``: all scales 1.
+
+Every draw comes from ``numpy.random.default_rng(seed)``, so a run is reproducible from its seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SCALE_ROLES = ("Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale", "Rmu_f_scale", "Rmu_r_scale")
+VARIATIONS = ("uniform", "constant", "vertex", "nominal")
+
+
+@dataclass(frozen=True)
+class UncertaintyBox:
+    """Half-widths of the tire uncertainty box as fractions of nominal (Table II: 0.2, 0.1, 0.1)."""
+
+    C: float = 0.20
+    mu: float = 0.10
+    Rmu: float = 0.10
+
+    def __post_init__(self) -> None:
+        for name in ("C", "mu", "Rmu"):
+            v = getattr(self, name)
+            if not 0.0 <= v < 1.0:
+                raise ValueError(f"uncertainty box {name} = {v}: must be in [0, 1)")
+
+    def half_widths(self) -> np.ndarray:
+        """Half-widths in the order of SCALE_ROLES."""
+        return np.array([self.C, self.C, self.mu, self.mu, self.Rmu, self.Rmu])
+
+
+class TireVariation:
+    """Tire scales as a function of time for one run."""
+
+    def __init__(
+        self,
+        box: UncertaintyBox,
+        duration: float,
+        variation: str = "uniform",
+        hold: float = 0.5,
+        seed: int = 0,
+    ) -> None:
+        if variation not in VARIATIONS:
+            known = ", ".join(VARIATIONS)
+            raise ValueError(f"unknown tire variation {variation!r}; known: {known}")
+        if variation == "uniform" and not hold > 0.0:
+            raise ValueError(f"tire variation hold time must be > 0 s, got {hold}")
+        self.box, self.variation, self.hold = box, variation, hold
+        rng = np.random.default_rng(seed)
+        w = box.half_widths()
+        if variation == "uniform":
+            n = int(np.ceil(duration / hold)) + 2
+            self._knots = 1.0 + w * rng.uniform(-1.0, 1.0, size=(n, len(SCALE_ROLES)))
+        elif variation == "constant":
+            self._knots = 1.0 + w * rng.uniform(-1.0, 1.0, size=(1, len(SCALE_ROLES)))
+        elif variation == "vertex":
+            self._knots = 1.0 + w * rng.choice([-1.0, 1.0], size=(1, len(SCALE_ROLES)))
+        else:
+            self._knots = np.ones((1, len(SCALE_ROLES)))
+
+    def scales(self, t: float) -> dict[str, float]:
+        """The six scales at time ``t`` [s], keyed by plant-interface role."""
+        if len(self._knots) == 1:
+            row = self._knots[0]
+        else:
+            x = max(t, 0.0) / self.hold
+            i = min(int(x), len(self._knots) - 2)
+            f = x - i
+            row = (1.0 - f) * self._knots[i] + f * self._knots[i + 1]
+        return {k: float(v) for k, v in zip(SCALE_ROLES, row, strict=True)}
