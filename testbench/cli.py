@@ -141,6 +141,13 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
+    try:  # the campaign subcommand lives with the campaign runner
+        from testbench.campaign.cli import register as register_campaign
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("testbench.campaign", "testbench.campaign.cli"):
+            raise
+    else:
+        register_campaign(sub)
     lst = sub.add_parser("list", help="list bundled scenarios and controllers")
     lst.set_defaults(func=lambda a: _list())
     args = ap.parse_args(argv)

@@ -1,14 +1,16 @@
-"""Driver models: the handwheel angle the driver holds, as a function of time.
+"""Driver models: the handwheel angle the driver holds.
 
-A driver returns the handwheel angle [rad] (ISO 8855: positive turns left) and its rate [rad/s];
-the road-wheel request is the handwheel angle divided by the steer-by-wire ratio. New driver kinds
-register in ``DRIVERS`` and are chosen by ``[driver] kind`` in a scenario file.
+A driver returns, at time ``t`` and given the plant's current outputs ``y`` (SI, keyed by plant
+interface role: vx, vy, r, X, Y, psi, ...; open-loop drivers ignore it), the handwheel angle [rad]
+(ISO 8855: positive turns left) and its rate [rad/s]; the road-wheel request is the handwheel angle
+divided by the steer-by-wire ratio. New driver kinds register in ``DRIVERS`` (``register_driver``)
+and are chosen by ``[driver] kind`` in a scenario file.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -16,8 +18,8 @@ from typing import Any, Protocol
 class Driver(Protocol):
     steering_ratio: float
 
-    def handwheel(self, t: float) -> tuple[float, float]:
-        """(angle [rad], rate [rad/s]) at time ``t`` [s]."""
+    def handwheel(self, t: float, y: Mapping[str, float]) -> tuple[float, float]:
+        """(angle [rad], rate [rad/s]) at time ``t`` [s] with plant outputs ``y``."""
         ...
 
 
@@ -30,7 +32,7 @@ class SineDriver:
     start: float = 0.0
     steering_ratio: float = 1.0
 
-    def handwheel(self, t: float) -> tuple[float, float]:
+    def handwheel(self, t: float, y: Mapping[str, float] | None = None) -> tuple[float, float]:
         if t < self.start:
             return 0.0, 0.0
         w = 2.0 * math.pi * self.frequency_hz
@@ -39,6 +41,11 @@ class SineDriver:
 
 
 DRIVERS: dict[str, Callable[..., Driver]] = {"sine": SineDriver}
+
+
+def register_driver(kind: str, factory: Callable[..., Driver]) -> None:
+    """Make ``factory(**table)`` available as ``[driver] kind = "<kind>"``."""
+    DRIVERS[kind] = factory
 
 
 def make_driver(spec: dict[str, Any]) -> Driver:

@@ -140,7 +140,7 @@ def run_scenario(
             tic = time.perf_counter()
             y = plant.outputs()
             t_fmu = time.perf_counter() - tic
-            hw, hw_rate = driver.handwheel(t)
+            hw, hw_rate = driver.handwheel(t, y)
             delta_driver = hw / driver.steering_ratio
             meas = VehicleMeasurement(t=t, vx=y["vx"], vy=y["vy"], r=y["r"])
             frame = SensorFrame(meas=meas, ay=y.get("ay", math.nan), delta_driver=delta_driver,
