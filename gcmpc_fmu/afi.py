@@ -1,0 +1,198 @@
+"""Uncertain affine-force-input (AFI) bicycle model and the augmented 6-state discrete system.
+
+Frames and signs: ISO 8855 body axes, SI units; slip and force signs of :mod:`gcmpc_fmu.tire`.
+
+Linear bicycle (driver-intent reference, paper Sec. III-A), x_l = [vy, r], u_l = delta [rad]:
+
+    A_l = [[-(Cf+Cr)/(m vx), -(a Cf - b Cr)/(m vx) - vx],
+           [-(a Cf - b Cr)/(Iz vx), -(a^2 Cf + b^2 Cr)/(Iz vx)]],   B_l = [Cf/m, a Cf/Iz]
+
+AFI model (Sec. III-B), derived from the nonlinear single-track with cos(delta) = 1:
+m dvy/dt = Fyf + Fyr - m vx r,  Iz dr/dt = a Fyf - b Fyr. The rear force is linearized in the
+slip variable z = (vy - b r)/vx about z_hat:
+
+    Fyr ~= Fyr(alpha_hat) - Cz (z - z_hat)
+
+``rear_slip="tan"`` (default): z = tan(alpha_r) exactly, z_hat = tan(alpha_hat),
+Cz = C_hat(alpha_hat) cos^2(alpha_hat) (chain rule of alpha = atan z), so the model is the exact
+first-order expansion of the nonlinear rear axle. ``rear_slip="angle"``: the paper's small-angle
+form, z ~ alpha_r, z_hat = alpha_hat, Cz = C_hat. Either way, with the intermediary values of
+:mod:`gcmpc_fmu.uncertain_tire` (C_bar, F_bar):
+
+    A_afi = [[-Cz/(m vx), b Cz/(m vx) - vx], [+b Cz/(Iz vx), -b^2 Cz/(Iz vx)]]
+    B_afi = [1/m, a/Iz],   c_afi = (Fyr_bar + Cz z_hat) [1/m, -b/Iz]
+
+(the paper prints -b C/(Iz vx) in entry (2,1): the rear force's yaw moment gives +).
+
+Uncertainty: three scalar channels, diagonal Delta = diag(g_c, g_f, g_b), |g| <= 1:
+the rear stiffness error g_c dCz (z_hat - z), the rear force error g_f dF_r(alpha_hat), both
+along h_r = [1/m, -b/Iz], and the front force error g_b e_b u along h_f = [1/m, a/Iz], where
+e_b = sup dF_f/|F_bar_f| over the monotone branch (so every front force reachable through
+F_bar_f^{-1} is covered). With x = [vy_ref, r_ref, delta_ref, vy, r, 1] and u = Fyf / s_F
+(``force_scale`` s_F, default 1000: u in kN):
+
+    A  = [[A_l, B_l, 0_{2x3}], [0_{1x6}], [0_{2x3}, A_afi, c_afi], [0_{1x6}]]
+    B  = s_F [0, 0, 0, 1/m, a/Iz, 0]^T
+    Hc = s_F [[0_{3x3}], [1/m, 1/m, 1/m], [-b/Iz, -b/Iz, a/Iz], [0_{1x3}]]
+    Ex = [dCz [0,0,0,-1/vx, b/vx, z_hat]; dF_r e_6^T; 0] / s_F,    Eu = [0, 0, e_b]^T
+
+so that dx/dt = (A + Hc D Ex) x + (B + Hc D Eu) u. Discretization with D and u held over a step
+(zero-order hold; the paper calls it first order):
+exp(Ts [[A, B, Hc], [0, 0, 0]]) = [[F, G, H], [0, I, 0]]; Ex and Eu are unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import expm
+
+from gcmpc_fmu.uncertain_tire import TireEnvelope
+from gcmpc_fmu.vehicle import VehicleParams
+
+N_STATES = 6
+STATE_NAMES = ("vy_ref", "r_ref", "delta_ref", "vy", "r", "one")
+DEFAULT_TS = 0.02  # s
+DEFAULT_FORCE_SCALE = 1000.0  # N per input unit (kN)
+
+
+def _check_vx(vx: float) -> None:
+    if not (math.isfinite(vx) and vx > 0.0):
+        raise ValueError(f"longitudinal speed vx must be finite and > 0 m/s, got {vx!r}")
+
+
+def linear_bicycle(p: VehicleParams, vx: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(A_l, B_l) of the linear bicycle, x = [vy, r], u = delta [rad], nominal Cf, Cr."""
+    _check_vx(vx)
+    m, Iz, a, b, Cf, Cr = p.m, p.Iz, p.a, p.b, p.Cf, p.Cr
+    A = np.array([[-(Cf + Cr) / (m * vx), -(a * Cf - b * Cr) / (m * vx) - vx],
+                  [-(a * Cf - b * Cr) / (Iz * vx), -(a * a * Cf + b * b * Cr) / (Iz * vx)]])
+    B = np.array([[Cf / m], [a * Cf / Iz]])
+    return A, B
+
+
+@dataclass(frozen=True)
+class RearLinearization:
+    """Rear-axle linearization at alpha_hat [rad]: slip variable z_hat, stiffness in z [N]."""
+
+    alpha_hat: float
+    z_hat: float  # tan(alpha_hat) or alpha_hat
+    Cz_bar: float  # N per unit z
+    dCz: float  # noqa: N815
+    Fr_bar: float  # N
+    dFr: float  # N  # noqa: N815
+
+
+def rear_linearization(rear: TireEnvelope, alpha_hat: float,
+                       rear_slip: str = "tan") -> RearLinearization:
+    """Intermediary rear stiffness / force and their deviations at ``alpha_hat`` [rad]."""
+    if rear_slip not in ("tan", "angle"):
+        raise ValueError(f"rear_slip must be 'tan' or 'angle', got {rear_slip!r}")
+    if not (math.isfinite(alpha_hat) and abs(alpha_hat) < math.pi / 4):
+        raise ValueError(f"alpha_hat must be a finite slip below 45 deg, got {alpha_hat!r}")
+    k = math.cos(alpha_hat) ** 2 if rear_slip == "tan" else 1.0
+    z = math.tan(alpha_hat) if rear_slip == "tan" else alpha_hat
+    return RearLinearization(alpha_hat, z, float(rear.C_bar(alpha_hat)) * k,
+                             float(rear.dC(alpha_hat)) * k, float(rear.F_bar(alpha_hat)),
+                             float(rear.dF(alpha_hat)))
+
+
+@dataclass(frozen=True)
+class AugmentedSystem:
+    """The augmented uncertain system at one operating point (vx, alpha_hat_r).
+
+    Continuous: A (6x6), B (6x1), Hc (6x3), Ex (3x6), Eu (3x1). Discrete (ZOH, Ts): F, G, H.
+    State x = [vy_ref, r_ref, delta_ref, vy, r, 1] (m/s, rad/s, rad, m/s, rad/s, -),
+    input u = Fyf / force_scale. ``e_b`` is the front multiplicative bound used in Eu.
+    """
+
+    vx: float
+    alpha_hat_r: float
+    Ts: float
+    force_scale: float
+    rear_slip: str
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    Hc: NDArray[np.float64]
+    Ex: NDArray[np.float64]
+    Eu: NDArray[np.float64]
+    F: NDArray[np.float64]
+    G: NDArray[np.float64]
+    H: NDArray[np.float64]
+    e_b: float
+    rear: RearLinearization
+
+
+def afi_matrices(p: VehicleParams, vx: float, lin: RearLinearization
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(A_afi 2x2, B_afi 2x1 per N, c_afi 2) of the intermediary AFI model at ``lin``."""
+    _check_vx(vx)
+    m, Iz, b = p.m, p.Iz, p.b
+    Cz = lin.Cz_bar
+    A = np.array([[-Cz / (m * vx), b * Cz / (m * vx) - vx],
+                  [b * Cz / (Iz * vx), -b * b * Cz / (Iz * vx)]])
+    B = np.array([[1.0 / m], [p.a / Iz]])
+    f0 = lin.Fr_bar + Cz * lin.z_hat
+    c = np.array([f0 / m, -b * f0 / Iz])
+    return A, B, c
+
+
+def discretize_zoh(A: NDArray[np.float64], B: NDArray[np.float64], H: NDArray[np.float64],
+                   Ts: float
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(F, G, Hd) from exp(Ts [[A, B, H], [0, 0, 0]]): inputs and uncertainty held over Ts [s]."""
+    if not (math.isfinite(Ts) and Ts > 0.0):
+        raise ValueError(f"sampling time Ts must be > 0 s, got {Ts!r}")
+    n, nb, nh = A.shape[0], B.shape[1], H.shape[1]
+    M = np.zeros((n + nb + nh, n + nb + nh))
+    M[:n, :n], M[:n, n:n + nb], M[:n, n + nb:] = A, B, H
+    E = expm(Ts * M)
+    return E[:n, :n], E[:n, n:n + nb], E[:n, n + nb:]
+
+
+def augmented_system(p: VehicleParams, front: TireEnvelope, rear: TireEnvelope, vx: float,
+                     alpha_hat_r: float, Ts: float = DEFAULT_TS,
+                     force_scale: float = DEFAULT_FORCE_SCALE, rear_slip: str = "tan",
+                     uncertain: bool = True) -> AugmentedSystem:
+    """Build the augmented system of the module docstring at (vx [m/s], alpha_hat_r [rad]).
+
+    ``uncertain=False`` zeroes Ex and Eu (the nominal design: intermediary model, no Delta).
+    """
+    _check_vx(vx)
+    if not (math.isfinite(force_scale) and force_scale > 0.0):
+        raise ValueError(f"force_scale must be > 0 N, got {force_scale!r}")
+    lin = rear_linearization(rear, alpha_hat_r, rear_slip)
+    A_l, B_l = linear_bicycle(p, vx)
+    A_afi, B_afi, c_afi = afi_matrices(p, vx, lin)
+    A = np.zeros((6, 6))
+    A[0:2, 0:2], A[0:2, 2:3] = A_l, B_l
+    A[3:5, 3:5], A[3:5, 5] = A_afi, c_afi
+    B = np.zeros((6, 1))
+    B[3:5] = B_afi * force_scale
+    hr = np.array([1.0 / p.m, -p.b / p.Iz])
+    hf = np.array([1.0 / p.m, p.a / p.Iz])
+    Hc = np.zeros((6, 3))
+    Hc[3:5, 0], Hc[3:5, 1], Hc[3:5, 2] = hr, hr, hf
+    Hc *= force_scale
+    Ex = np.zeros((3, 6))
+    Eu = np.zeros((3, 1))
+    e_b = front.e_b if uncertain else 0.0
+    if uncertain:
+        Ex[0, 3:6] = lin.dCz * np.array([-1.0 / vx, p.b / vx, lin.z_hat]) / force_scale
+        Ex[1, 5] = lin.dFr / force_scale
+        Eu[2, 0] = e_b
+    F, G, H = discretize_zoh(A, B, Hc, Ts)
+    return AugmentedSystem(vx=float(vx), alpha_hat_r=float(alpha_hat_r), Ts=float(Ts),
+                           force_scale=float(force_scale), rear_slip=rear_slip, A=A, B=B, Hc=Hc,
+                           Ex=Ex, Eu=Eu, F=F, G=G, H=H, e_b=float(e_b), rear=lin)
+
+
+def reference_step(p: VehicleParams, vx: float, Ts: float = DEFAULT_TS
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Discrete (ZOH) linear bicycle (Fd 2x2, Gd 2x1): [vy_ref, r_ref]+ = Fd x + Gd delta."""
+    A_l, B_l = linear_bicycle(p, vx)
+    F, G, _ = discretize_zoh(A_l, B_l, np.zeros((2, 0)), Ts)
+    return F, G
