@@ -1,0 +1,151 @@
+"""The steer-by-wire DBC (``can_dbc/sbw.dbc``): loading, safe encoding and checked decoding.
+
+Physical values in the DBC are in its units (deg, deg/s, m/s, rad/s, m/s^2, N, Nm); conversion to
+SI happens in the nodes. :class:`FrameCodec` is the only place a frame is built or read:
+
+* :meth:`FrameCodec.encode` replaces NaN / Inf by a caller-given fallback, clips every signal into
+  its declared ``[minimum, maximum]``, sets the message's ``*_Clamped`` flag when it did either,
+  encodes with cantools (strict) and applies E2E P01 protection, so nothing out of range or
+  non-finite can reach the bus;
+* :meth:`FrameCodec.decode` decodes a received payload and reports the signals outside their
+  declared range (a frame with a correct CRC can still carry such values: a faulty sender).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import cantools
+from cantools.database.can import Database, Message
+
+from gcmpc_fmu.can.e2e import protect
+
+DBC_PATH = Path(__file__).resolve().parents[2] / "can_dbc" / "sbw.dbc"
+
+# Message names (one constant each so a typo is an import error, not a KeyError at run time).
+MSG_CMD = "SBW_RoadWheelCmd"
+MSG_HANDWHEEL = "SBW_Handwheel"
+MSG_MOTION = "SBW_VehicleMotion"
+MSG_FEEDBACK = "SBW_RackFeedback"
+MSG_STATUS = "SBW_EcuStatus"
+MSG_DIAG = "SBW_EcuDiag"
+FRAME_LENGTH = 8
+
+
+@lru_cache(maxsize=4)
+def load_dbc(path: str | Path = DBC_PATH) -> Database:
+    """Load the DBC with cantools in strict mode (overlapping / overflowing signals are errors)."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"DBC file not found: {p}")
+    db = cantools.database.load_file(str(p), strict=True)
+    if not isinstance(db, Database):
+        raise TypeError(f"{p} is not a CAN database")
+    return db
+
+
+def data_id_of(message: Message) -> int:
+    """The E2E data ID of a message (its ``E2EDataID`` attribute)."""
+    try:
+        return int(message.dbc.attributes["E2EDataID"].value)
+    except (AttributeError, KeyError):
+        raise ValueError(f"message {message.name} has no E2EDataID attribute") from None
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """A decoded frame: physical signal values and the names of signals outside their range."""
+
+    name: str
+    signals: dict[str, float]
+    out_of_range: tuple[str, ...]
+
+
+class FrameCodec:
+    """Encode / decode one DBC message with E2E P01, keeping the transmit counter."""
+
+    def __init__(self, name: str, db: Database | None = None) -> None:
+        self.db = db or load_dbc()
+        try:
+            self.message: Message = self.db.get_message_by_name(name)
+        except KeyError:
+            raise ValueError(f"message {name!r} is not in the DBC") from None
+        if self.message.length != FRAME_LENGTH:
+            raise ValueError(f"{name}: only 8-byte classic CAN frames are supported")
+        self.name = name
+        self.frame_id: int = self.message.frame_id
+        self.data_id = data_id_of(self.message)
+        prefix = self.message.signals[0].name.split("_", 1)[0]
+        self._crc = f"{prefix}_CRC"
+        self._counter = f"{prefix}_Counter"
+        self._clamped = f"{prefix}_Clamped"
+        self._has_clamped = any(s.name == self._clamped for s in self.message.signals)
+        self._tx_counter = 0
+        self._limits = {
+            s.name: (float(s.minimum), float(s.maximum)) for s in self.message.signals
+        }
+
+    @property
+    def clamped_signal(self) -> str | None:
+        return self._clamped if self._has_clamped else None
+
+    def sanitize(
+        self, values: dict[str, float], fallback: dict[str, float] | None = None
+    ) -> tuple[dict[str, float], list[str]]:
+        """Complete, de-NaN and clip ``values``; return them and the names that were changed.
+
+        Missing signals take their fallback (or 0 clipped into range); NaN / Inf take the
+        fallback; everything is clipped into the declared range. E2E fields are left to
+        :meth:`encode`.
+        """
+        unknown = set(values) - set(self._limits)
+        if unknown:
+            raise ValueError(f"{self.name}: unknown signal(s) {sorted(unknown)}")
+        fb = fallback or {}
+        out: dict[str, float] = {}
+        changed: list[str] = []
+        for name, (lo, hi) in self._limits.items():
+            if name in (self._crc, self._counter):
+                out[name] = 0
+                continue
+            v = values.get(name, fb.get(name, 0.0))
+            v = float(v)
+            if not math.isfinite(v):
+                v = float(fb.get(name, 0.0))
+                if not math.isfinite(v):
+                    v = 0.0
+                changed.append(name)
+            if v < lo or v > hi:
+                v = min(max(v, lo), hi)
+                if name in values:
+                    changed.append(name)
+            out[name] = v
+        if self._has_clamped and changed:
+            out[self._clamped] = 1
+        return out, changed
+
+    def encode(
+        self, values: dict[str, float], fallback: dict[str, float] | None = None
+    ) -> tuple[bytes, list[str]]:
+        """Sanitize, encode, protect (next counter); return the 8 bytes and the clamped names."""
+        clean, changed = self.sanitize(values, fallback)
+        data = bytearray(self.message.encode(clean, strict=True))
+        protect(data, self.data_id, self._tx_counter)
+        self._tx_counter = (self._tx_counter + 1) % 15
+        return bytes(data), changed
+
+    def decode(self, data: bytes | bytearray) -> Decoded:
+        """Decode 8 bytes (no E2E check here) and list the signals outside their range."""
+        if len(data) != FRAME_LENGTH:
+            raise ValueError(f"{self.name}: expected {FRAME_LENGTH} bytes, got {len(data)}")
+        sig = self.message.decode(bytes(data), decode_choices=False, scaling=True)
+        values = {k: float(v) for k, v in sig.items()}  # type: ignore[arg-type]
+        bad = tuple(
+            k
+            for k, v in values.items()
+            if not (self._limits[k][0] - 1e-9 <= v <= self._limits[k][1] + 1e-9)
+        )
+        return Decoded(self.name, values, bad)

@@ -1,0 +1,133 @@
+"""Receive path shared by every node: classify raw frames, E2E-check them once per cycle.
+
+:class:`Inbox` is fed raw python-can messages (:meth:`Inbox.push`) as they arrive and processed
+once per node cycle (:meth:`Inbox.process_cycle`):
+
+* extended, remote, error and FD frames and identifiers the node neither receives nor sends are
+  counted as ``unknown_id`` and dropped;
+* a received identifier that the node itself transmits is counted as ``second_sender``;
+* a frame of a received message with a data length other than 8 is counted as ``wrong_dlc``;
+* the remaining frames are queued per message. At the cycle, every queued frame goes through the
+  message's :class:`~gcmpc_fmu.can.e2e.E2EReceiver` in arrival order (so the counter sequence is
+  followed), accepted frames are decoded and range-checked (out of range: ``out_of_range``, and
+  the receiver is told to reject), and only the newest valid one is kept; the older valid ones of
+  a burst are counted as ``burst_dropped``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import can
+from cantools.database.can import Database
+
+from gcmpc_fmu.can.dbc import FRAME_LENGTH, Decoded, FrameCodec, load_dbc
+from gcmpc_fmu.can.e2e import E2EConfig, E2EReceiver, RxState
+
+
+@dataclass
+class RxStats:
+    """Node-level receive counters (unbounded; saturated at 255 when put on the bus)."""
+
+    unknown_id: int = 0
+    wrong_dlc: int = 0
+    second_sender: int = 0
+    burst_dropped: int = 0
+    out_of_range: int = 0
+    frames: int = 0
+
+
+@dataclass
+class RxChannel:
+    """One received message: its codec, its E2E receiver, its queue and its last valid data."""
+
+    codec: FrameCodec
+    receiver: E2EReceiver
+    queue: list[bytes] = field(default_factory=list)
+    last: Decoded | None = None  # newest accepted and plausible frame (any cycle)
+    fresh: bool = False  # ``last`` arrived in the cycle just processed
+
+    @property
+    def state(self) -> RxState:
+        return self.receiver.state
+
+    @property
+    def valid(self) -> bool:
+        return self.receiver.valid and self.last is not None
+
+
+class Inbox:
+    """Frame classification and per-message E2E supervision of one node."""
+
+    def __init__(
+        self,
+        receives: Iterable[str],
+        sends: Iterable[str] = (),
+        ignores: Iterable[str] = (),
+        db: Database | None = None,
+        e2e: E2EConfig | None = None,
+    ) -> None:
+        self.db = db or load_dbc()
+        self.channels: dict[int, RxChannel] = {}
+        self.by_name: dict[str, RxChannel] = {}
+        for name in receives:
+            codec = FrameCodec(name, self.db)
+            ch = RxChannel(codec, E2EReceiver(codec.data_id, e2e))
+            self.channels[codec.frame_id] = ch
+            self.by_name[name] = ch
+        self.own_ids = {self.db.get_message_by_name(n).frame_id for n in sends}
+        self.ignored_ids = {self.db.get_message_by_name(n).frame_id for n in ignores}
+        self.stats = RxStats()
+        self.second_sender_seen = False  # set by push, cleared by the owner
+
+    def push(self, msg: can.Message) -> None:
+        """Classify one received frame (cheap; the E2E work is done in :meth:`process_cycle`)."""
+        self.stats.frames += 1
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+            self.stats.unknown_id += 1
+            return
+        fid = msg.arbitration_id
+        if fid in self.own_ids:
+            self.stats.second_sender += 1
+            self.second_sender_seen = True
+            return
+        ch = self.channels.get(fid)
+        if ch is None:
+            if fid not in self.ignored_ids:
+                self.stats.unknown_id += 1
+            return
+        data = bytes(msg.data)
+        if msg.dlc != FRAME_LENGTH or len(data) != FRAME_LENGTH:
+            self.stats.wrong_dlc += 1
+            return
+        ch.queue.append(data)
+
+    def process_cycle(self) -> None:
+        """E2E-check and decode everything queued since the last cycle; advance the timeouts."""
+        for ch in self.channels.values():
+            newest: Decoded | None = None
+            n_ok = 0
+            for data in ch.queue:
+                if not ch.receiver.check(data).accepted:
+                    continue
+                dec = ch.codec.decode(data)
+                if dec.out_of_range:
+                    self.stats.out_of_range += 1
+                    ch.receiver.reject()
+                    continue
+                newest = dec
+                n_ok += 1
+            ch.queue.clear()
+            if n_ok > 1:
+                self.stats.burst_dropped += n_ok - 1
+            ch.fresh = newest is not None
+            if newest is not None:
+                ch.last = newest
+            ch.receiver.end_cycle()
+
+    def get(self, name: str) -> RxChannel:
+        try:
+            return self.by_name[name]
+        except KeyError:
+            raise ValueError(f"this node does not receive {name!r}") from None

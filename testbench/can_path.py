@@ -1,0 +1,269 @@
+"""``CanPath``: the bench's control path over a python-can bus (the ``ControlPath`` seam).
+
+Every exchange really crosses the bus: the rack actuator publishes its feedback (``delta_actual``),
+the sensor unit the vehicle motion, the handwheel unit the driver's handwheel and road-wheel
+request; the ECU (in-process, or an external ``gcmpc-ecu`` process) checks them, runs the
+controller and sends the road-wheel command; the rack actuator node checks that and returns the
+angle it applies (:class:`testbench.can_nodes.RackActuator`, with its fallback rule).
+
+Modes (``CanPathConfig.mode``):
+
+* ``lockstep``: deterministic. In-process ECU: ``exchange`` sends the car-side frames, lets the
+  ECU process them and send, then the rack receives. External ECU (run it with
+  ``gcmpc-ecu --trigger rx``): the bench waits up to ``wait_timeout`` (default 1 s) for the
+  command that follows its handwheel frame.
+* ``realtime``: the bench paces the exchanges to the wall clock (``t`` of the first exchange is
+  the origin), the ECU runs its own 20 ms wall-clock cycle (a thread, or the external process);
+  each exchange waits up to ``wait_timeout`` (default one period) for a command. A step with no
+  command is *missed* (the rack falls back); a command that arrives after its window is *late*
+  (found at the start of the next exchange).
+
+The bus is recorded to ``<log_dir>/sbw.log`` (candump) and ``sbw.blf`` when ``log_dir`` is given.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import can
+
+from gcmpc_fmu.can.buslog import BusRecorder
+from gcmpc_fmu.can.dbc import MSG_CMD, load_dbc
+from gcmpc_fmu.can.ecu import SOLVER_NAMES, CycleStats, EcuConfig, EcuMode, EcuNode
+from gcmpc_fmu.can.transport import BusConfig, make_bus
+from gcmpc_fmu.controller import SteeringCommand, SteeringController
+from testbench.can_nodes import HandwheelUnit, RackActuator, SensorUnit
+from testbench.control_path import PathResult, SensorFrame
+
+MODES = ("lockstep", "realtime")
+ECU_PLACES = ("inprocess", "external")
+
+
+@dataclass(frozen=True)
+class CanPathConfig:
+    """How the CAN path is set up (see the module docstring)."""
+
+    bus: BusConfig = field(default_factory=BusConfig)
+    ecu: str = "inprocess"  # "inprocess" | "external"
+    mode: str = "lockstep"  # "lockstep" | "realtime"
+    ecu_config: EcuConfig = field(default_factory=EcuConfig)
+    rack_hold_cycles: int = 5
+    wait_timeout: float | None = None  # s; None: 1 s (lockstep external) or one period
+    hands_on: bool = True
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"CAN path mode must be one of {MODES}, got {self.mode!r}")
+        if self.ecu not in ECU_PLACES:
+            raise ValueError(f"CAN path ecu must be one of {ECU_PLACES}, got {self.ecu!r}")
+        if self.wait_timeout is not None and not self.wait_timeout > 0:
+            raise ValueError(f"wait_timeout must be positive, got {self.wait_timeout}")
+        if self.ecu == "external" and self.bus.interface == "virtual":
+            raise ValueError("an external ECU needs an inter-process interface, not 'virtual'")
+
+    @classmethod
+    def from_mapping(cls, cfg: Mapping[str, Any]) -> CanPathConfig:
+        """From a plain mapping (e.g. a scenario's ``[can]`` table): ``interface``, ``channel``,
+        ``bus_kwargs``, ``ecu``, ``mode``, ``rack_hold_cycles``, ``wait_timeout``, ``hands_on``,
+        ``period``, ``recover_time``."""
+        known = {"interface", "channel", "bus_kwargs", "period", "recover_time"} | {
+            f.name for f in fields(cls)
+        }
+        unknown = set(cfg) - known
+        if unknown:
+            raise ValueError(f"unknown CAN path setting(s) {sorted(unknown)}")
+        bus = BusConfig(
+            cfg.get("interface", "virtual"), cfg.get("channel"), dict(cfg.get("bus_kwargs", {}))
+        )
+        ecu_cfg = EcuConfig()
+        if "period" in cfg:
+            ecu_cfg = replace(ecu_cfg, period=float(cfg["period"]))
+        if "recover_time" in cfg:
+            ecu_cfg = replace(ecu_cfg, recover_time=float(cfg["recover_time"]))
+        kw = {k: cfg[k] for k in ("ecu", "mode", "rack_hold_cycles", "wait_timeout", "hands_on")}
+        return cls(bus=bus, ecu_config=ecu_cfg, **{k: v for k, v in kw.items() if k in cfg})
+
+
+@dataclass
+class PathStats:
+    """Bench-side bookkeeping."""
+
+    steps: int = 0
+    missed: int = 0  # exchanges without a new valid command
+    late: int = 0  # commands that arrived after their exchange's window
+
+
+class CanPath:
+    """``ControlPath`` over CAN: ``exchange(t, SensorFrame) -> PathResult`` and ``close()``."""
+
+    def __init__(
+        self,
+        controller: SteeringController | None,
+        config: CanPathConfig | Mapping[str, Any] | None = None,
+        log_dir: Path | None = None,
+    ) -> None:
+        if config is None:
+            config = CanPathConfig()
+        elif not isinstance(config, CanPathConfig):
+            config = CanPathConfig.from_mapping(config)
+        if config.ecu == "inprocess" and controller is None:
+            raise ValueError("an in-process ECU needs a controller")
+        self.config = config
+        self.bus_config = config.bus.resolved()
+        self.db = load_dbc()
+        self.period = config.ecu_config.period
+        self.stats = PathStats()
+        self.ecu_stats = CycleStats()
+        self._buses: list[can.BusABC] = []
+        self.recorder = (
+            BusRecorder(log_dir, self.bus_config, threaded=config.mode == "realtime")
+            if log_dir is not None
+            else None
+        )
+        self.handwheel = HandwheelUnit(self._bus(), self.db)
+        self.sensor = SensorUnit(self._bus(), self.db)
+        self.rack = RackActuator(
+            self._bus(),
+            self.db,
+            e2e=config.ecu_config.e2e,
+            period=self.period,
+            hold_cycles=config.rack_hold_cycles,
+        )
+        self.ecu: EcuNode | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        if config.ecu == "inprocess":
+            assert controller is not None
+            self.ecu = EcuNode(self._bus(), controller, config.ecu_config, self.db)
+            if config.mode == "realtime":
+                self._thread = threading.Thread(
+                    target=self.ecu.run,
+                    args=(self._stop, "timer", self.ecu_stats),
+                    name="gcmpc-ecu",
+                    daemon=True,
+                )
+                self._thread.start()
+        if config.wait_timeout is not None:
+            self.wait_timeout = config.wait_timeout
+        elif config.mode == "lockstep" and config.ecu == "external":
+            self.wait_timeout = 1.0
+        else:
+            self.wait_timeout = self.period
+        self._wall0: float | None = None
+        self._t0 = 0.0
+        self._closed = False
+
+    def _bus(self) -> can.BusABC:
+        bus = make_bus(self.bus_config)
+        self._buses.append(bus)
+        return bus
+
+    @property
+    def _waits(self) -> bool:
+        return self.config.mode == "realtime" or self.config.ecu == "external"
+
+    def exchange(self, t: float, frame: SensorFrame) -> PathResult:
+        """Publish the car side at time ``t`` [s], let the command cross the bus, return it."""
+        if self._closed:
+            raise RuntimeError("CanPath.exchange after close()")
+        if self.config.mode == "realtime":
+            self._pace(t)
+            self.rack.poll()
+            if self.rack.inbox.get(MSG_CMD).queue:
+                self.stats.late += 1
+        m = frame.meas
+        self.rack.send_feedback(frame.delta_actual)
+        self.sensor.send(m.vx, m.vy, m.r, frame.ay)
+        self.handwheel.send(
+            frame.handwheel_angle,
+            frame.handwheel_rate,
+            frame.delta_driver,
+            hands_on=self.config.hands_on,
+        )
+        if self.ecu is not None and self.config.mode == "lockstep":
+            self.ecu.poll()
+            self.ecu.step(t)
+        if self._waits:
+            self._wait_command()
+        else:
+            self.rack.poll()
+        delta = self.rack.update()
+        self.stats.steps += 1
+        if self.rack.new_commands == 0:
+            self.stats.missed += 1
+        if self.recorder is not None and self.config.mode == "lockstep":
+            self.recorder.drain(t)
+        return PathResult(delta_applied=delta, command=self._decoded_command(), info=self._info())
+
+    def _pace(self, t: float) -> None:
+        now = time.perf_counter()
+        if self._wall0 is None:
+            self._wall0, self._t0 = now, t
+            return
+        wait = self._wall0 + (t - self._t0) - now
+        if wait > 0:
+            time.sleep(wait)
+
+    def _wait_command(self) -> None:
+        end = time.perf_counter() + self.wait_timeout
+        q = self.rack.inbox.get(MSG_CMD).queue
+        while not q:
+            left = end - time.perf_counter()
+            if left <= 0:
+                return
+            msg = self.rack.bus.recv(timeout=left)
+            if msg is not None:
+                self.rack.inbox.push(msg)
+        self.rack.poll()
+
+    def _decoded_command(self) -> SteeringCommand:
+        sig = self.rack.last_command()
+        st = self.rack.ecu_status()
+        if sig is None:
+            return SteeringCommand(delta=math.nan, status="none")
+        fyf = sig["Cmd_FyfDes"] if sig["Cmd_FyfDesValid"] else math.nan
+        status = SOLVER_NAMES.get(int(st["St_SolverStatus"]), "other") if st else "none"
+        return SteeringCommand(delta=math.radians(sig["Cmd_RoadWheelAngle"]), Fyf_des=fyf,
+                               status=status)
+
+    def _info(self) -> dict[str, float | str]:
+        info: dict[str, float | str] = {
+            "rack_status": self.rack.status.name.lower(),
+            "missed": float(self.stats.missed),
+            "late": float(self.stats.late),
+            "rack_cmd_e2e_errors": float(self.rack.inbox.get(MSG_CMD).receiver.counters.errors),
+        }
+        st = self.rack.ecu_status()
+        if st is not None:
+            info["ecu_mode"] = EcuMode(int(st["St_Mode"])).name.lower()
+            info["intervention"] = float(st["St_Intervention"])
+            info["e2e_err_handwheel"] = st["St_ErrHandwheel"]
+            info["e2e_err_motion"] = st["St_ErrMotion"]
+            info["e2e_err_feedback"] = st["St_ErrFeedback"]
+            info["second_sender"] = st["St_SecondSender"]
+        return info
+
+    def close(self) -> None:
+        """Stop the ECU thread, flush the logs, release every bus (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self.recorder is not None:
+            self.recorder.close()
+        for bus in self._buses:
+            bus.shutdown()
+
+    def __enter__(self) -> CanPath:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
