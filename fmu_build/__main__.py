@@ -1,0 +1,33 @@
+"""``python -m fmu_build``: build, package and validate the plant FMUs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from fmu_build.build import DEFAULT_OUT_DIR, FmuBuildError, build_all
+from fmu_build.targets import MODELS
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the process exit code."""
+    parser = argparse.ArgumentParser(
+        prog="python -m fmu_build",
+        description="Build the FMI 2.0 / 3.0 co-simulation plant FMUs for this platform.")
+    parser.add_argument("--out-dir", default=str(DEFAULT_OUT_DIR),
+                        help="output folder (default: %(default)s)")
+    parser.add_argument("--model", action="append", choices=MODELS, dest="models",
+                        help="model to build (repeatable; default: all)")
+    parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    args = parser.parse_args(argv)
+    try:
+        build_all(out_dir=args.out_dir, models=args.models, force=args.force,
+                  report=lambda r: print(r.describe(), flush=True))
+    except FmuBuildError as exc:
+        print(f"fmu_build: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
