@@ -29,6 +29,11 @@ class BusConfig:
 
     def resolved(self) -> BusConfig:
         """Fill in the default channel; a virtual bus gets a name unique to this process."""
+        if self.interface not in can.interfaces.VALID_INTERFACES:
+            raise ValueError(
+                f"unknown python-can interface {self.interface!r}; "
+                f"available: {', '.join(available_interfaces())}"
+            )
         if self.channel is not None:
             return self
         if self.interface == "virtual":
