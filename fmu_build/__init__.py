@@ -11,6 +11,7 @@ from fmu_build.build import (
     build_all,
     build_target,
     ensure_built,
+    plant_fmus,
 )
 from fmu_build.targets import MODELS, targets
 
@@ -22,5 +23,6 @@ __all__ = [
     "build_all",
     "build_target",
     "ensure_built",
+    "plant_fmus",
     "targets",
 ]

@@ -250,7 +250,20 @@ def build_all(
 
 
 def ensure_built(
+    models: list[str] | tuple[str, ...] | None = None,
+    out_dir: str | os.PathLike[str] | None = None,
+) -> dict[str, Path]:
+    """Build the FMUs of ``models`` (all when None) if missing or stale; a no-op when up to date.
+
+    Returns a flat ``{"<Model>-fmi2": Path, "<Model>-fmi3": Path, ...}`` (keys are the FMU file
+    stems), for callers that only need to find an FMU; see ``plant_fmus`` for one model by version.
+    """
+    nested = build_all(out_dir=out_dir, models=models)
+    return {f"{m}-{k}": p for m, by_version in nested.items() for k, p in by_version.items()}
+
+
+def plant_fmus(
     model: str = "SingleTrack", out_dir: str | os.PathLike[str] | None = None
 ) -> dict[str, Path]:
-    """Paths ``{"fmi2": Path, "fmi3": Path}`` of ``model``'s FMUs, building them if missing or stale."""
+    """``{"fmi2": Path, "fmi3": Path}`` of one model's co-simulation FMUs, built if needed."""
     return build_all(out_dir=out_dir, models=[model])[model]

@@ -15,12 +15,17 @@
 
 void modelLog(ModelInstance *comp, Status status, const char *category, const char *fmt, ...) {
     char message[MESSAGE_LENGTH];
+    char *p;
     va_list args;
     if (!comp || !comp->logAdapter || !comp->logger) return;
     if (status < Warning && !comp->loggingOn) return;
     va_start(args, fmt);
     vsnprintf(message, sizeof(message), fmt, args);
     va_end(args);
+    /* FMI 2 importers treat the message as a printf format: never hand them a '%' */
+    for (p = message; *p; p++) {
+        if (*p == '%') *p = ' ';
+    }
     comp->logAdapter(comp, status, category, message);
 }
 

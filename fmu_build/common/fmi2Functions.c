@@ -14,9 +14,10 @@ static void fmi2LogAdapter(ModelInstance *comp, Status status, const char *categ
                            const char *message) {
     const fmi2CallbackFunctions *cb = (const fmi2CallbackFunctions *)comp->logger;
     if (cb && cb->logger) {
-        /* pass the message as an argument so that '%' in it is never interpreted */
+        /* The message is passed as the format: importers such as fmpy do not read the
+         * variadic arguments. Our messages never contain '%' (see modelLog). */
         cb->logger(cb->componentEnvironment, comp->instanceName, (fmi2Status)status, category,
-                   "%s", message);
+                   message);
     }
 }
 
