@@ -9,7 +9,16 @@ Variations:
   in between (a convex combination, so every value stays inside the box);
 - ``constant``: one uniform draw held for the whole run;
 - ``vertex``: one random vertex of the box held for the whole run;
+- ``switching``: a fresh random vertex every ``hold`` seconds, switched instantaneously (held
+  piecewise constant): the extreme points of W visited with the fastest admissible variation,
+  the worst case of a polytopic time-varying uncertainty (open-loop: the vertex sequence is
+  random, not chosen against the vehicle state);
 - ``nominal``: all scales 1.
+
+Correlation time of ``uniform``: with independent knots every ``hold`` seconds, linearly
+interpolated, the process (random phase) has the autocovariance of the hat kernel with itself,
+whose integral time scale is ``int_0^inf rho(tau) dtau = 3 hold / 4``
+(:func:`hold_for_correlation_time` inverts it: ``hold = 4 T_c / 3``).
 
 Every draw comes from ``numpy.random.default_rng(seed)``, so a run is reproducible from its seed.
 """
@@ -21,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 SCALE_ROLES = ("Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale", "Rmu_f_scale", "Rmu_r_scale")
-VARIATIONS = ("uniform", "constant", "vertex", "nominal")
+VARIATIONS = ("uniform", "constant", "vertex", "switching", "nominal")
 
 
 @dataclass(frozen=True)
@@ -57,7 +66,7 @@ class TireVariation:
         if variation not in VARIATIONS:
             known = ", ".join(VARIATIONS)
             raise ValueError(f"unknown tire variation {variation!r}; known: {known}")
-        if variation == "uniform" and not hold > 0.0:
+        if variation in ("uniform", "switching") and not hold > 0.0:
             raise ValueError(f"tire variation hold time must be > 0 s, got {hold}")
         self.box, self.variation, self.hold = box, variation, hold
         rng = np.random.default_rng(seed)
@@ -69,6 +78,9 @@ class TireVariation:
             self._knots = 1.0 + w * rng.uniform(-1.0, 1.0, size=(1, len(SCALE_ROLES)))
         elif variation == "vertex":
             self._knots = 1.0 + w * rng.choice([-1.0, 1.0], size=(1, len(SCALE_ROLES)))
+        elif variation == "switching":
+            n = int(np.ceil(duration / hold)) + 1
+            self._knots = 1.0 + w * rng.choice([-1.0, 1.0], size=(n, len(SCALE_ROLES)))
         else:
             self._knots = np.ones((1, len(SCALE_ROLES)))
 
@@ -76,9 +88,19 @@ class TireVariation:
         """The six scales at time ``t`` [s], keyed by plant-interface role."""
         if len(self._knots) == 1:
             row = self._knots[0]
+        elif self.variation == "switching":
+            row = self._knots[min(int(max(t, 0.0) / self.hold), len(self._knots) - 1)]
         else:
             x = max(t, 0.0) / self.hold
             i = min(int(x), len(self._knots) - 2)
             f = x - i
             row = (1.0 - f) * self._knots[i] + f * self._knots[i + 1]
         return {k: float(v) for k, v in zip(SCALE_ROLES, row, strict=True)}
+
+
+def hold_for_correlation_time(correlation_time: float) -> float:
+    """Knot spacing [s] of the ``uniform`` variation whose integral time scale is
+    ``correlation_time`` [s] (``hold = 4 T_c / 3``, see the module docstring)."""
+    if not correlation_time > 0.0:
+        raise ValueError(f"correlation time must be > 0 s, got {correlation_time}")
+    return 4.0 * correlation_time / 3.0
