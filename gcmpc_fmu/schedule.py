@@ -1,0 +1,221 @@
+"""Gain schedule of guaranteed-cost designs over (vx, alpha_hat_r), cached on disk.
+
+The augmented system (:mod:`gcmpc_fmu.afi`) depends on the speed vx [m/s] and the rear-slip
+linearization point alpha_hat_r [rad]. One GCMPC design (:func:`gcmpc_fmu.gcmpc.make_design`:
+robust Riccati gains K_k, cost matrices P_k, offset weights, margins) is computed offline per grid
+point, with the envelope rows of :mod:`gcmpc_fmu.envelope` normalized at that grid speed.
+
+Selection per control step: the nearest grid speed and the nearest grid slip to the measured
+rear slip (clamped to the grid). The physical bounds are re-evaluated at the measured speed by
+the controller (``o`` per step), so only the model is quantized.
+
+Cache: ``$GCMPC_FMU_CACHE`` or ``~/.cache/gcmpc-fmu``, one pickle per :class:`DesignSpec`, named
+by a SHA-256 of every parameter that enters the designs (vehicle, box, weights, horizon, Ts,
+scales, grids, forms) and of the source code of the modules that compute them (the GCMPC library
+and this package's model modules), so a change of either rebuilds it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import os
+import pickle
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gcmpc_fmu.afi import AugmentedSystem, augmented_system
+from gcmpc_fmu.envelope import (
+    CostWeights,
+    EnvelopeConstraints,
+    envelope_constraints,
+    tracking_cost,
+)
+from gcmpc_fmu.gcmpc import Design, UncertainSystem, make_design
+from gcmpc_fmu.uncertain_tire import TireEnvelope, UncertaintyBox, axle_envelopes
+from gcmpc_fmu.vehicle import VehicleParams
+
+CACHE_ENV = "GCMPC_FMU_CACHE"
+DEFAULT_VX_GRID = (5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, 40.0)
+DEFAULT_ALPHA_GRID_DEG = (-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0)
+_SOURCE_MODULES = ("uncertain_tire.py", "afi.py", "envelope.py", "schedule.py", "tire.py",
+                   "vehicle.py")
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """Every parameter that enters the offline designs.
+
+    ``box``: the tire uncertainty (zero width and ``uncertain=False`` for the nominal baseline);
+    ``horizon`` N; ``Ts`` [s]; ``force_scale`` [N per input unit]; ``rear_slip`` see
+    :mod:`gcmpc_fmu.afi`; ``r_max_form`` see :mod:`gcmpc_fmu.envelope`; ``vx_grid`` [m/s];
+    ``alpha_grid_deg`` [deg]; ``eps_fraction`` the S-procedure multiplier as a fraction of its
+    upper limit.
+    """
+
+    params: VehicleParams = field(default_factory=VehicleParams)
+    box: UncertaintyBox = field(default_factory=UncertaintyBox)
+    weights: CostWeights = field(default_factory=CostWeights)
+    horizon: int = 15
+    Ts: float = 0.02
+    force_scale: float = 1000.0
+    rear_slip: str = "tan"
+    r_max_form: str = "sustainable"
+    uncertain: bool = True
+    vx_grid: tuple[float, ...] = DEFAULT_VX_GRID
+    alpha_grid_deg: tuple[float, ...] = DEFAULT_ALPHA_GRID_DEG
+    eps_fraction: float = 0.95
+
+    def __post_init__(self) -> None:
+        vg = tuple(float(v) for v in self.vx_grid)
+        ag = tuple(float(a) for a in self.alpha_grid_deg)
+        bad = any(not (math.isfinite(v) and v > 0) for v in vg)
+        if not vg or bad or list(vg) != sorted(set(vg)):
+            raise ValueError(f"vx_grid must be strictly increasing positive speeds, got {vg}")
+        if not ag or list(ag) != sorted(set(ag)) or any(abs(a) >= 20.0 for a in ag):
+            raise ValueError(f"alpha_grid_deg must be strictly increasing, |a| < 20, got {ag}")
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
+        object.__setattr__(self, "vx_grid", vg)
+        object.__setattr__(self, "alpha_grid_deg", ag)
+
+    def key(self) -> str:
+        """Hex SHA-256 of the spec and of the source code computing the designs."""
+        h = hashlib.sha256()
+        h.update(repr(dataclasses.asdict(self)).encode())
+        h.update(_source_fingerprint().encode())
+        return h.hexdigest()
+
+
+def _source_fingerprint() -> str:
+    """Hash of the GCMPC library's and the model modules' source files (a library version)."""
+    import gcmpc_fmu.gcmpc as lib
+
+    h = hashlib.sha256()
+    h.update(str(getattr(lib, "__version__", "")).encode())
+    lib_dir = Path(lib.__file__).parent if getattr(lib, "__file__", None) else None
+    files: list[Path] = sorted(lib_dir.glob("*.py")) if lib_dir else []
+    pkg = Path(__file__).parent
+    files += [pkg / name for name in _SOURCE_MODULES]
+    for f in files:
+        if f.exists():
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def cache_dir() -> Path:
+    """The cache directory: $GCMPC_FMU_CACHE or ~/.cache/gcmpc-fmu."""
+    env = os.environ.get(CACHE_ENV)
+    return Path(env) if env else Path.home() / ".cache" / "gcmpc-fmu"
+
+
+def compute_design(spec: DesignSpec, system: AugmentedSystem,
+                   cons: EnvelopeConstraints) -> Design:
+    """One GCMPC design (a picklable :class:`gcmpc_fmu.gcmpc.Design`) at a grid point."""
+    cost = tracking_cost(spec.weights, spec.force_scale)
+    H = system.H
+    if not (np.any(system.Ex) or np.any(system.Eu)):
+        # Nominal: give H = 0 as well (the library's robust_x treats only H = 0 as nominal;
+        # with H != 0 and Ex = Eu = 0 its recursion fails at eps = inf).
+        H = np.zeros_like(H)
+    usys = UncertainSystem(system.F, system.G, H, system.Ex, system.Eu)
+    return make_design(usys, cost.Q, cost.R, spec.horizon, cons.Mx, cons.Mu, np.ones(6),
+                       eps_fraction=spec.eps_fraction)
+
+
+@dataclass
+class GridPoint:
+    """One scheduled design with the model and constraints it was built from."""
+
+    vx: float
+    alpha_hat_r: float
+    system: AugmentedSystem
+    constraints: EnvelopeConstraints
+    design: Design
+
+
+@dataclass
+class GainSchedule:
+    """The designs on the (vx, alpha_hat_r) grid; ``points[i][j]`` at vx_grid[i], alpha_grid[j]."""
+
+    spec: DesignSpec
+    front: TireEnvelope
+    rear: TireEnvelope
+    points: list[list[GridPoint]]
+    build_time: float  # s, offline design time of the grid (0 when nothing was computed)
+    n_designs: int
+
+    @property
+    def vx_grid(self) -> np.ndarray:
+        return np.asarray(self.spec.vx_grid)
+
+    @property
+    def alpha_grid(self) -> np.ndarray:
+        """Rear-slip grid [rad]."""
+        return np.radians(np.asarray(self.spec.alpha_grid_deg))
+
+    def select(self, vx: float, alpha_r: float) -> GridPoint:
+        """Nearest grid design to speed vx [m/s] and rear slip alpha_r [rad] (both clamped)."""
+        if not (math.isfinite(vx) and math.isfinite(alpha_r)):
+            raise ValueError(f"vx and alpha_r must be finite, got {vx!r}, {alpha_r!r}")
+        i = int(np.argmin(np.abs(self.vx_grid - vx)))
+        j = int(np.argmin(np.abs(self.alpha_grid - alpha_r)))
+        return self.points[i][j]
+
+
+def build_schedule(spec: DesignSpec) -> GainSchedule:
+    """Compute every design of ``spec`` (no cache)."""
+    front, rear = axle_envelopes(spec.params, spec.box)
+    t0 = time.perf_counter()
+    points: list[list[GridPoint]] = []
+    for vx in spec.vx_grid:
+        cons = envelope_constraints(spec.params, front, rear, vx, spec.force_scale,
+                                    spec.r_max_form)
+        row = []
+        for a_deg in spec.alpha_grid_deg:
+            ah = math.radians(a_deg)
+            system = augmented_system(spec.params, front, rear, vx, ah, spec.Ts,
+                                      spec.force_scale, spec.rear_slip, spec.uncertain)
+            row.append(GridPoint(vx, ah, system, cons, compute_design(spec, system, cons)))
+        points.append(row)
+    n = len(spec.vx_grid) * len(spec.alpha_grid_deg)
+    return GainSchedule(spec, front, rear, points, time.perf_counter() - t0, n)
+
+
+def load_schedule(spec: DesignSpec, directory: Path | None = None,
+                  use_cache: bool = True) -> GainSchedule:
+    """The schedule of ``spec`` from the disk cache, computing and storing it when missing.
+
+    A loaded schedule has ``n_designs == 0`` and ``build_time == 0``. An unreadable cache file is
+    recomputed (and overwritten).
+    """
+    if not use_cache:
+        return build_schedule(spec)
+    d = Path(directory) if directory is not None else cache_dir()
+    path = d / f"schedule-{spec.key()[:32]}.pkl"
+    if path.exists():
+        try:
+            with path.open("rb") as fh:
+                sched = pickle.load(fh)
+            if isinstance(sched, GainSchedule) and sched.spec == spec:
+                sched.n_designs, sched.build_time = 0, 0.0
+                return sched
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
+            pass
+    sched = build_schedule(spec)
+    d.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            pickle.dump(sched, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)  # atomic: concurrent writers leave one complete file
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return sched

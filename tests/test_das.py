@@ -1,0 +1,116 @@
+"""DAS controllers on short closed loops with the Python reference plant (RK4, 20 ms steps)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcmpc_fmu.closed_loop import run_closed_loop
+from gcmpc_fmu.controller import (
+    PassThrough,
+    SteeringController,
+    VehicleMeasurement,
+    available_controllers,
+    make_controller,
+)
+from gcmpc_fmu.uncertain_tire import ZERO_BOX
+from gcmpc_fmu.vehicle import TireScales, VehicleParams
+
+# A reduced grid around the test speed keeps the offline designs to a few seconds.
+GRID = dict(vx_grid=(15.0, 20.0, 25.0), alpha_grid_deg=(-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0))
+P = VehicleParams()
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("gcmpc-cache")
+
+
+@pytest.fixture(scope="module")
+def gcmpc(cache):
+    return make_controller("gcmpc", cache_dir=cache, **GRID)
+
+
+def slalom(amp_deg: float, f: float = 0.5):
+    a = math.radians(amp_deg)
+    return lambda t: a * math.sin(2 * math.pi * f * t)
+
+
+def test_registered_and_protocol(gcmpc) -> None:
+    assert {"gcmpc", "nominal", "none"} <= set(available_controllers())
+    assert isinstance(gcmpc, SteeringController)
+    assert gcmpc.name == "gcmpc"
+
+
+def test_zero_box_gcmpc_equals_nominal(cache) -> None:
+    g0 = make_controller("gcmpc", cache_dir=cache, box=ZERO_BOX, **GRID)
+    nom = make_controller("nominal", cache_dir=cache, **GRID)
+    assert nom.name == "nominal"
+    lg = run_closed_loop(g0, slalom(6.0), 2.0, 20.0)
+    ln = run_closed_loop(nom, slalom(6.0), 2.0, 20.0)
+    np.testing.assert_allclose(lg.delta, ln.delta, atol=math.radians(0.05))
+    np.testing.assert_allclose(lg.r, ln.r, atol=2e-3)
+
+
+def test_hard_slalom_keeps_the_envelope(gcmpc) -> None:
+    """20 m/s, 10 deg road-wheel slalom at 0.5 Hz: the pass-through driver spins the car; the
+    GCMPC keeps |r| <= r_max(vx) and |alpha_r| <= the robust peak slip, to 2 % of each bound
+    (the state rows at the current step are not constrained: the bound acts from k = 1 on, and
+    the plant is the nonlinear model, not the AFI). Checked on the nominal plant and on a
+    low-grip corner of W (stiff rear, low friction)."""
+    bound_alpha = gcmpc.schedule.rear.alpha_peak_robust
+    free = run_closed_loop(PassThrough(), slalom(10.0), 4.0, 20.0)
+    r_max_free = P.mu * (1 - 0.1) * P.g / free.x[:, 3]
+    assert (np.abs(free.r) > r_max_free).any() or (np.abs(free.alpha_r) > bound_alpha).any()
+    corner = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
+    for scales in (TireScales(), corner):
+        log = run_closed_loop(gcmpc, slalom(10.0), 4.0, 20.0, scales=scales)
+        r_max = np.array([c.r_max for c in log.commands])
+        assert np.all(np.abs(log.r) <= 1.02 * r_max)
+        assert np.all(np.abs(log.alpha_r) <= 1.02 * bound_alpha)
+        assert all(c.status in ("optimal", "soft") for c in log.commands)
+        # the command deviates from the driver (it intervenes)
+        assert np.max(np.abs(log.delta - log.delta_driver)) > math.radians(2.0)
+
+
+def test_command_fields_and_front_inverse(gcmpc) -> None:
+    gcmpc.reset()
+    meas = VehicleMeasurement(t=0.0, vx=20.0, vy=0.1, r=0.15)
+    cmd = gcmpc.step(meas, math.radians(3.0))
+    for v in (cmd.delta, cmd.Fyf_des, cmd.r_max, cmd.alpha_r_max, cmd.Fyf_max, cmd.cost_bound):
+        assert math.isfinite(v)
+    assert cmd.r_max == pytest.approx(0.9 * P.g / 20.0)
+    assert abs(cmd.Fyf_des) <= cmd.Fyf_max
+    assert cmd.solve_time > 0
+    # the front slip the command produces gives Fyf_des through the intermediary tire
+    alpha_f = math.atan((meas.vy + P.a * meas.r) / meas.vx) - cmd.delta
+    assert float(gcmpc.front.F_bar(alpha_f)) == pytest.approx(cmd.Fyf_des, abs=0.5)
+
+
+def test_reset_restores_initial_behaviour(gcmpc) -> None:
+    meas = VehicleMeasurement(t=0.0, vx=20.0, vy=0.0, r=0.0)
+    gcmpc.reset()
+    first = gcmpc.step(meas, 0.05)
+    for _ in range(5):
+        gcmpc.step(meas, 0.05)
+    later = gcmpc.step(meas, 0.05)
+    gcmpc.reset()
+    again = gcmpc.step(meas, 0.05)
+    assert again.delta == pytest.approx(first.delta, abs=1e-9)
+    assert later.delta != pytest.approx(first.delta, abs=1e-6)  # the reference state moved
+
+
+def test_low_speed_passes_the_driver_through(gcmpc) -> None:
+    cmd = gcmpc.step(VehicleMeasurement(t=0.0, vx=1.0, vy=0.0, r=0.0), 0.2)
+    assert cmd.delta == 0.2 and cmd.status == "passthrough-low-speed"
+
+
+def test_bad_input_and_config(gcmpc) -> None:
+    with pytest.raises(ValueError, match="non-finite"):
+        gcmpc.step(VehicleMeasurement(t=0.0, vx=20.0, vy=float("nan"), r=0.0), 0.0)
+    with pytest.raises(ValueError, match="vx_min"):
+        make_controller("gcmpc", vx_min=-1.0, **GRID)
+    with pytest.raises(ValueError, match="path"):
+        make_controller("gcmpc", path="lp", **GRID)
