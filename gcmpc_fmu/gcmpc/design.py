@@ -140,9 +140,12 @@ def make_design(
     eps_given = eps
     check: dict = {}
     if design == "lmi":
-        from .lmi import lmi_design
+        from .lmi import lmi_design, riccati_fixed_point
 
-        Pinf, eps_l = lmi_design(system, Qm, Rm)
+        P_sdp, eps_l = lmi_design(system, Qm, Rm)
+        Pinf = riccati_fixed_point(system, Qm, Rm, 0.0 if system.is_nominal else 1.0 / eps_l,
+                                   P_sdp)
+        check["lmi_sdp_rel_diff"] = float(np.abs(Pinf - P_sdp).max() / np.abs(Pinf).max())
         if S is not None:
             Sm = as_matrix("S", S, (n, n))
             if np.linalg.eigvalsh(Pinf - Sm).min() < -1e-8 * max(1.0, np.abs(Pinf).max()):

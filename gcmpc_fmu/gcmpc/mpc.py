@@ -22,7 +22,7 @@ import numpy as np
 
 from .condensed import Condensed, condense
 from .design import Design, make_design
-from .paths import PathResult, QpPath, SocpPath
+from .paths import DaqpPath, PathResult, QpPath, SocpPath
 from .system import GCMPCError, UncertainSystem
 
 __all__ = ["GCMPC", "Solution"]
@@ -67,8 +67,9 @@ class GCMPC:
     S-procedure multiplier; ``du_weight`` weight of ||u_0 - u_prev||^2 (added to the cost and to
     the cost bound); ``slack_weights`` (linear, quadratic) penalty in normalized row units;
     ``solver_options`` dict per path name, e.g. {"socp": {"max_iter": 50, "time_limit": 0.01},
-    "qp": {"max_iter": 4000, "time_limit": 0.01}}; ``feas_tol`` normalized tolerance of the
-    a-posteriori feasibility check.
+    "qp": {"iter_limit": 1000}} (OSQP: {"max_iter": .., "time_limit": ..}); ``feas_tol``
+    normalized tolerance of the a-posteriori feasibility check; ``qp_solver`` "daqp" (default
+    when installed), "osqp" or "auto".
     """
 
     def __init__(
@@ -77,7 +78,7 @@ class GCMPC:
         soft: bool = False, S: object | None = None, design: str = "riccati", *,
         path: str = "socp", error_gain: str | float = "auto", eps: float | None = None,
         du_weight: float = 0.0, slack_weights: tuple[float, float] = (1e5, 1e3),
-        solver_options: dict | None = None, feas_tol: float = 1e-6,
+        solver_options: dict | None = None, feas_tol: float = 1e-6, qp_solver: str = "auto",
     ) -> None:
         if not isinstance(system, UncertainSystem):
             raise GCMPCError("system must be an UncertainSystem")
@@ -89,24 +90,35 @@ class GCMPC:
                         error_gain=error_gain, eps=eps)
         self._init_online(d, soft=soft, path=path, du_weight=du_weight,
                           slack_weights=slack_weights, solver_options=solver_options,
-                          feas_tol=feas_tol)
+                          feas_tol=feas_tol, qp_solver=qp_solver)
 
     @classmethod
     def from_design(cls, design: Design, soft: bool = False, *, path: str = "socp",
                     du_weight: float = 0.0, slack_weights: tuple[float, float] = (1e5, 1e3),
-                    solver_options: dict | None = None, feas_tol: float = 1e-6) -> GCMPC:
+                    solver_options: dict | None = None, feas_tol: float = 1e-6,
+                    qp_solver: str = "auto") -> GCMPC:
         """Rebuild the online problem from a stored (e.g. unpickled) design, without redesign."""
         if not isinstance(design, Design):
             raise GCMPCError("from_design needs a gcmpc Design")
         self = cls.__new__(cls)
         self._init_online(design, soft=soft, path=path, du_weight=du_weight,
                           slack_weights=slack_weights, solver_options=solver_options,
-                          feas_tol=feas_tol)
+                          feas_tol=feas_tol, qp_solver=qp_solver)
         return self
 
     def _init_online(self, d: Design, soft: bool, path: str, du_weight: float,
                      slack_weights: tuple[float, float], solver_options: dict | None,
-                     feas_tol: float) -> None:
+                     feas_tol: float, qp_solver: str = "auto") -> None:
+        if qp_solver == "auto":
+            try:
+                import daqp  # noqa: F401
+
+                qp_solver = "daqp"
+            except ImportError:
+                qp_solver = "osqp"
+        if qp_solver not in ("daqp", "osqp"):
+            raise GCMPCError(f"qp_solver must be 'daqp', 'osqp' or 'auto', got {qp_solver!r}")
+        self.qp_solver = qp_solver
         if path not in ("socp", "qp"):
             raise GCMPCError(f"path must be 'socp' or 'qp', got {path!r}")
         if du_weight < 0 or not np.isfinite(du_weight):
@@ -135,7 +147,8 @@ class GCMPC:
 
     def _get_path(self, name: str) -> SocpPath | QpPath:
         if name not in self._paths:
-            cls = {"socp": SocpPath, "qp": QpPath}.get(name)
+            qp_cls = DaqpPath if self.qp_solver == "daqp" else QpPath
+            cls = {"socp": SocpPath, "qp": qp_cls}.get(name)
             if cls is None:
                 raise GCMPCError(f"path must be 'socp' or 'qp', got {name!r}")
             self._paths[name] = cls(self.cd, self.design.K[0], self.soft, self.du_weight,

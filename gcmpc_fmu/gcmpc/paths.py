@@ -151,63 +151,66 @@ class SocpPath(_Base):
 
 
 class QpPath(_Base):
-    """Sound QP path with the 1-norm bound, solved by OSQP (set up once, warm-started)."""
+    """Sound QP path with the 1-norm bound, solved by OSQP (set up once, warm-started).
+
+    ||sy y||_1 <= t is written as sigma' (Yw w + Yx x0) <= t for the 2^q sign vectors sigma
+    (no extra variables, no equality rows).
+    """
 
     name = "qp"
 
     def __init__(self, cd: Condensed, K0: np.ndarray, soft: bool, du_weight: float,
                  slack_lin: float, slack_quad: float, options: dict | None = None) -> None:
+        import itertools
+
         import osqp
 
         super().__init__(cd, K0, soft, du_weight, slack_lin, slack_quad)
         nv, nt, ns, nr = cd.nv, cd.nt, self.ns, cd.nrows
         q = cd.Yw.shape[1] if nt else 0
-        nl = 2 * q * nt
-        self.nl = nl
-        self.nx = nv + nl + ns
-        reg = 1e-8
-        blocks = [sp.csc_matrix(self.Pw), reg * sp.identity(nl, format="csc")]
+        self.nx = nv + nt + ns
+        blocks = [sp.csc_matrix(self.Pw), 1e-8 * sp.identity(nt, format="csc")]
         if ns:
             blocks.append(2.0 * self.slack_quad * sp.identity(ns, format="csc"))
         self.P = sp.triu(sp.block_diag(blocks, format="csc"), format="csc")
-        # t_a = sum lam_a  ->  rows coefficient Ct[:, a] on every lam of block a
-        Sum = sp.kron(sp.identity(nt), np.ones((1, 2 * q))) if nt else sp.csc_matrix((0, 0))
-        rows = [sp.hstack([sp.csc_matrix(cd.Cw), sp.csc_matrix(cd.Ct) @ Sum if nt
-                           else sp.csc_matrix((nr, 0)),
+        sig = np.array(list(itertools.product((1.0, -1.0), repeat=q))) if q else np.zeros((0, 0))
+        nsg = sig.shape[0] if nt else 0
+        rows = [sp.hstack([sp.csc_matrix(cd.Cw), sp.csc_matrix(cd.Ct),
                            -sp.identity(ns) if ns else sp.csc_matrix((nr, 0))])]
-        V = np.hstack([np.eye(q), -np.eye(q)]) if q else np.zeros((0, 0))
         if nt:
-            Yw = sp.csc_matrix(cd.Yw.reshape(nt * q, nv))
-            rows.append(sp.hstack([Yw, -sp.kron(sp.identity(nt), V),
-                                   sp.csc_matrix((nt * q, ns))]))
-        rows.append(sp.hstack([sp.csc_matrix((nl + ns, nv)), sp.identity(nl + ns)]))
+            # sigma' Yw_a w - t_a <= -sigma' Yx_a x0
+            SW = np.concatenate([sig @ cd.Yw[a] for a in range(nt)])
+            ST = sp.kron(sp.identity(nt), -np.ones((nsg, 1)))
+            rows.append(sp.hstack([sp.csc_matrix(SW), ST, sp.csc_matrix((nt * nsg, ns))]))
+            self.SX = np.concatenate([sig @ cd.Yx[a] for a in range(nt)])
+        else:
+            self.SX = np.zeros((0, cd.n))
+        if ns:
+            rows.append(sp.hstack([sp.csc_matrix((ns, nv + nt)), sp.identity(ns)]))
         self.A = sp.vstack(rows, format="csc")
-        self.nr, self.neq = nr, nt * q
-        self.Yx_stack = cd.Yx.reshape(nt * q, cd.n) if nt else np.zeros((0, cd.n))
+        self.nr, self.nsig = nr, nt * nsg
         self.q_base = np.zeros(self.nx)
         if ns:
-            self.q_base[nv + nl:] = self.slack_lin
-        self.l_base = np.concatenate([np.full(nr, -np.inf), np.zeros(self.neq),
-                                      np.zeros(nl + ns)])
-        self.u_base = np.concatenate([np.zeros(nr + self.neq), np.full(nl + ns, np.inf)])
-        settings = dict(verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True,
-                        max_iter=20000, warm_starting=True, scaling=10, adaptive_rho=True)
+            self.q_base[nv + nt:] = self.slack_lin
+        mrows = self.A.shape[0]
+        self.l_base = np.full(mrows, -np.inf)
+        self.l_base[nr + self.nsig:] = 0.0
+        self.u_base = np.full(mrows, np.inf)
+        settings = dict(verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=True,
+                        max_iter=10000, warm_starting=True, scaling=10, adaptive_rho=True)
         settings.update(options or {})
         self.solver = osqp.OSQP()
         self.solver.setup(P=self.P, q=self.q_base.copy(), A=self.A, l=self.l_base.copy(),
                           u=self.u_base.copy(), **settings)
-        self._osqp = osqp
 
     def solve(self, x0: np.ndarray, o: np.ndarray, u_prev: np.ndarray | None) -> PathResult:
         cd = self.cd
         q = self.q_base.copy()
         q[: cd.nv] += self.q_w(x0, u_prev)
-        lo, up = self.l_base.copy(), self.u_base.copy()
+        up = self.u_base.copy()
         up[: self.nr] = self.b_rows(x0, o)
-        e = -self.Yx_stack @ x0
-        lo[self.nr:self.nr + self.neq] = e
-        up[self.nr:self.nr + self.neq] = e
-        self.solver.update(q=q, l=lo, u=up)
+        up[self.nr:self.nr + self.nsig] = -self.SX @ x0
+        self.solver.update(q=q, u=up)
         r = self.solver.solve()
         raw = str(r.info.status)
         res = PathResult(status="failed", raw_status=raw, iterations=int(r.info.iter))
@@ -220,10 +223,80 @@ class QpPath(_Base):
         x = np.asarray(r.x)
         res.status = "solved"
         res.w = x[: cd.nv].copy()
-        qd = cd.Yw.shape[1] if cd.nt else 0
-        lam = x[cd.nv: cd.nv + self.nl].reshape(cd.nt, 2 * qd) if cd.nt else np.zeros((0, 0))
-        res.t = np.maximum(lam, 0.0).sum(axis=1) if cd.nt else np.zeros(0)
-        res.s = np.maximum(x[cd.nv + self.nl:], 0.0) if self.ns else None
+        res.t = x[cd.nv: cd.nv + cd.nt].copy()
+        res.s = np.maximum(x[cd.nv + cd.nt:], 0.0) if self.ns else None
+        return res
+
+
+class DaqpPath(QpPath):
+    """The same sound QP as :class:`QpPath`, solved by DAQP (dense dual active set).
+
+    Matrices are dense and built once; each solve passes only the new bounds and linear cost,
+    warm-started from the previous active set. A tiny weight (1e-6) on t makes the Hessian
+    definite (the constraints are unchanged, so soundness is not affected).
+    """
+
+    name = "qp"
+
+    def __init__(self, cd: Condensed, K0: np.ndarray, soft: bool, du_weight: float,
+                 slack_lin: float, slack_quad: float, options: dict | None = None) -> None:
+        import daqp
+
+        opts = dict(options or {})
+        self._daqp_settings = {k: opts.pop(k) for k in list(opts)
+                               if k in ("iter_limit", "primal_tol", "dual_tol", "eps_prox",
+                                        "cycle_tol", "time_limit")}
+        if opts:
+            raise ValueError(f"unknown DAQP setting(s) {sorted(opts)}")
+        super().__init__(cd, K0, soft, du_weight, slack_lin, slack_quad, options=None)
+        self._daqp = daqp
+        H = self.P.toarray()
+        H = H + np.triu(H, 1).T
+        nv, nt = cd.nv, cd.nt
+        H[nv:nv + nt, nv:nv + nt] += 2e-6 * np.eye(nt)
+        self.H = np.ascontiguousarray(H)
+        nb = self.nx  # simple bounds on every variable first
+        Afull = self.A.toarray()
+        ns = self.ns
+        self.Ad = np.ascontiguousarray(Afull[: Afull.shape[0] - ns])  # s >= 0 as a bound
+        mr = self.Ad.shape[0]
+        self.blo = np.concatenate([np.full(nb, -1e30), np.full(mr, -1e30)])
+        self.bup = np.concatenate([np.full(nb, 1e30), np.zeros(mr)])
+        if ns:
+            self.blo[nv + nt: nb] = 0.0
+        self.sense = np.zeros(nb + mr, dtype=np.int32)
+        self._nb = nb
+        self.model = None
+
+    def solve(self, x0: np.ndarray, o: np.ndarray, u_prev: np.ndarray | None) -> PathResult:
+        cd = self.cd
+        f = self.q_base.copy()
+        f[: cd.nv] += self.q_w(x0, u_prev)
+        bup = self.bup.copy()
+        nb = self._nb
+        bup[nb: nb + self.nr] = self.b_rows(x0, o)
+        bup[nb + self.nr: nb + self.nr + self.nsig] = -self.SX @ x0
+        if self.model is None:
+            self.model = self._daqp.Model()
+            self.model.setup(self.H, f, self.Ad, bup, self.blo, self.sense)
+            st = self.model.settings
+            st.update(self._daqp_settings)
+            self.model.settings = st
+        else:
+            self.model.update(f=f, bupper=bup)
+        x, _fval, flag, info = self.model.solve()
+        it = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+        res = PathResult(status="failed", raw_status=f"daqp exitflag {flag}", iterations=it)
+        if flag == -1:
+            res.status = "infeasible"
+            return res
+        if flag not in (1, 2) or x is None or not np.all(np.isfinite(x)):
+            return res
+        x = np.asarray(x)
+        res.status = "solved"
+        res.w = x[: cd.nv].copy()
+        res.t = x[cd.nv: cd.nv + cd.nt].copy()
+        res.s = np.maximum(x[cd.nv + cd.nt:], 0.0) if self.ns else None
         return res
 
 
