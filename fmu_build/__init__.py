@@ -13,7 +13,7 @@ from fmu_build.build import (
     ensure_built,
     plant_fmus,
 )
-from fmu_build.targets import MODELS, targets
+from fmu_build.table import MODELS, targets
 
 __all__ = [
     "DEFAULT_OUT_DIR",

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from fmu_build.build import DEFAULT_OUT_DIR, FmuBuildError, build_all
-from fmu_build.targets import MODELS
+from fmu_build.table import MODELS
 
 
 def main(argv: list[str] | None = None) -> int:

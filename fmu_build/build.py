@@ -1,6 +1,6 @@
 """Build, package and validate the plant FMUs (co-simulation, FMI 2.0 and 3.0).
 
-For each row of the build table (``fmu_build.targets``) this:
+For each row of the build table (``fmu_build.table``) this:
 
 1. checks that the model's ``config.h`` and its modelDescription agree (value references,
    instantiation token),
@@ -33,7 +33,7 @@ from pathlib import Path
 import fmpy
 from fmpy.validation import validate_fmu
 
-from fmu_build.targets import Target, targets
+from fmu_build.table import Target, targets
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT_DIR = REPO_ROOT / "build" / "fmus"

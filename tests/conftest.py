@@ -8,6 +8,7 @@ freed at the end of the test.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
@@ -98,10 +99,8 @@ class PlantRunner:
         self.t += h
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # an instance in an error state is still freed
             self.slave.terminate()
-        except Exception:  # already in an error state: freeing is still allowed
-            pass
         self.slave.freeInstance()
         shutil.rmtree(self._dir, ignore_errors=True)
 

@@ -1,4 +1,4 @@
-"""SingleTrack FMUs as FMUs: validation, simulation through fmpy, state, errors, low speed, actuator."""
+"""SingleTrack FMUs: validation, fmpy simulation, FMU state, errors, low speed, actuator."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from fmpy.validation import validate_fmu
 
 FMI = ["fmi2", "fmi3"]
 STATES = ("X", "Y", "psi", "vx", "vy", "r", "delta")
-OUTPUTS = STATES + ("ay", "beta", "alpha_f", "alpha_r", "Fyf", "Fyr", "Fzf", "Fzr")
+OUTPUTS = (*STATES, "ay", "beta", "alpha_f", "alpha_r", "Fyf", "Fyr", "Fzf", "Fzr")
 
 
 @pytest.mark.parametrize("fmi", FMI)
@@ -74,12 +74,16 @@ def _restore(plant, state):
 
 def _serialize(plant, state):
     s = plant.slave
-    return s.serializeFMUstate(state) if plant.version.startswith("2") else s.serializeFMUState(state)
+    if plant.version.startswith("2"):
+        return s.serializeFMUstate(state)
+    return s.serializeFMUState(state)
 
 
 def _deserialize(plant, blob):
     s = plant.slave
-    return s.deSerializeFMUstate(blob) if plant.version.startswith("2") else s.deserializeFMUState(blob)
+    if plant.version.startswith("2"):
+        return s.deSerializeFMUstate(blob)
+    return s.deserializeFMUState(blob)
 
 
 @pytest.mark.parametrize("fmi", FMI)

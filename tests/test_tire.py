@@ -1,4 +1,4 @@
-"""Fiala tire reference (gcmpc_fmu.tire): closed forms against independent numerics, Table II oracles."""
+"""Fiala tire reference (gcmpc_fmu.tire): closed forms vs independent numerics, Table II oracles."""
 
 from __future__ import annotations
 
@@ -16,13 +16,13 @@ from gcmpc_fmu.tire import (
 from gcmpc_fmu.vehicle import VehicleParams
 
 P = VehicleParams()
-FZ_F, FZ_R = static_normal_loads(P.m, P.a, P.b, P.g)
+Fz_front, Fz_rear = static_normal_loads(P.m, P.a, P.b, P.g)
 # (C, mu, R_mu, Fz): Table II axles and off-nominal corners of the uncertainty box
 CASES = [
-    (P.Cf, P.mu, P.Rmu_f, FZ_F),
-    (P.Cr, P.mu, P.Rmu_r, FZ_R),
-    (0.8 * P.Cf, 1.1, 0.88, FZ_F),
-    (1.2 * P.Cr, 0.9, 0.72, FZ_R),
+    (P.Cf, P.mu, P.Rmu_f, Fz_front),
+    (P.Cr, P.mu, P.Rmu_r, Fz_rear),
+    (0.8 * P.Cf, 1.1, 0.88, Fz_front),
+    (1.2 * P.Cr, 0.9, 0.72, Fz_rear),
     (60000.0, 0.5, 1.0, 4000.0),
     (150000.0, 1.2, 0.3, 7000.0),
 ]
@@ -66,28 +66,29 @@ def test_local_stiffness_is_minus_the_slope(C, mu, R, Fz):
 
 def test_force_is_odd_and_linear_at_small_slip():
     alpha = np.linspace(-0.3, 0.3, 61)
-    F = fiala_force(alpha, P.Cf, P.mu, P.Rmu_f, FZ_F)
-    np.testing.assert_allclose(F, -fiala_force(-alpha, P.Cf, P.mu, P.Rmu_f, FZ_F), rtol=1e-14)
+    F = fiala_force(alpha, P.Cf, P.mu, P.Rmu_f, Fz_front)
+    np.testing.assert_allclose(F, -fiala_force(-alpha, P.Cf, P.mu, P.Rmu_f, Fz_front), rtol=1e-14)
     small = 1e-7
-    assert float(fiala_force(small, P.Cf, P.mu, P.Rmu_f, FZ_F)) == pytest.approx(-P.Cf * small,
+    assert float(fiala_force(small, P.Cf, P.mu, P.Rmu_f, Fz_front)) == pytest.approx(-P.Cf * small,
                                                                                 rel=1e-5)
 
 
 def test_table_ii_oracles():
-    assert FZ_F == pytest.approx(6845.0, abs=0.5)
-    assert FZ_R == pytest.approx(5231.0, abs=0.5)
-    assert P.Fz_f == pytest.approx(FZ_F, rel=1e-15) and P.Fz_r == pytest.approx(FZ_R, rel=1e-15)
-    a_r, F_r = fiala_peak(P.Cr, P.mu, P.Rmu_r, FZ_R)
-    a_f, _ = fiala_peak(P.Cf, P.mu, P.Rmu_f, FZ_F)
+    assert Fz_front == pytest.approx(6845.0, abs=0.5)
+    assert Fz_rear == pytest.approx(5231.0, abs=0.5)
+    assert P.Fz_f == pytest.approx(Fz_front, rel=1e-15)
+    assert P.Fz_r == pytest.approx(Fz_rear, rel=1e-15)
+    a_r, F_r = fiala_peak(P.Cr, P.mu, P.Rmu_r, Fz_rear)
+    a_f, _ = fiala_peak(P.Cf, P.mu, P.Rmu_f, Fz_front)
     assert np.degrees(a_r) == pytest.approx(4.93, abs=0.005)
     assert np.degrees(a_f) == pytest.approx(8.34, abs=0.005)
-    assert -F_r / (P.mu * FZ_R) == pytest.approx(0.816, abs=0.001)
+    assert -F_r / (P.mu * Fz_rear) == pytest.approx(0.816, abs=0.001)
     # robust peak slip (min over C in [0.8, 1.2], mu and R_mu in [0.9, 1.1] of nominal):
     # atan(q mu Fz / C) is smallest at the largest C, smallest mu and smallest R_mu
-    a_r_rob, _ = fiala_peak(1.2 * P.Cr, 0.9 * P.mu, 0.9 * P.Rmu_r, FZ_R)
-    a_f_rob, _ = fiala_peak(1.2 * P.Cf, 0.9 * P.mu, 0.9 * P.Rmu_f, FZ_F)
+    a_r_rob, _ = fiala_peak(1.2 * P.Cr, 0.9 * P.mu, 0.9 * P.Rmu_r, Fz_rear)
+    a_f_rob, _ = fiala_peak(1.2 * P.Cf, 0.9 * P.mu, 0.9 * P.Rmu_f, Fz_front)
     assert np.degrees(a_r_rob) == pytest.approx(3.32, abs=0.005)
     assert np.degrees(a_f_rob) == pytest.approx(5.64, abs=0.005)
-    grid = [fiala_peak(c * P.Cr, m * P.mu, r * P.Rmu_r, FZ_R)[0]
+    grid = [fiala_peak(c * P.Cr, m * P.mu, r * P.Rmu_r, Fz_rear)[0]
             for c in np.linspace(0.8, 1.2, 9) for m in (0.9, 1.0, 1.1) for r in (0.9, 1.0, 1.1)]
     assert min(grid) == pytest.approx(a_r_rob, rel=1e-12)

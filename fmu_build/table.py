@@ -26,7 +26,7 @@ MODEL_HEADERS: tuple[str, ...] = ("config.h",)
 
 @dataclass(frozen=True)
 class FmiFlavor:
-    """What differs between FMI versions: glue, headers, description file, defines, binary folder."""
+    """What differs between FMI versions: glue, headers, description, defines."""
 
     version: str  # "2" or "3"
     glue: str  # file in common/
@@ -90,7 +90,8 @@ class Target:
         )
 
     def header_files(self) -> list[Path]:
-        return [COMMON_DIR / f for f in COMMON_HEADERS] + [self.model_dir / f for f in MODEL_HEADERS]
+        common = [COMMON_DIR / f for f in COMMON_HEADERS]
+        return common + [self.model_dir / f for f in MODEL_HEADERS]
 
 
 def targets(models: list[str] | tuple[str, ...] | None = None) -> list[Target]:
