@@ -11,7 +11,8 @@ non-Init command in rack cycles:
 * age 0 (a valid command arrived this cycle): apply it (``FollowCommand``);
 * age 1 .. ``hold_cycles``: hold the last valid command (``HoldLast``): real-time jitter;
 * older, or no command ever: follow the driver's road-wheel request from the handwheel frame
-  through the rack's own rate limit ``follow_rate`` (``FollowHandwheel``; ``NoCommand`` before
+  through the rack's own rate limit ``follow_rate``, starting from the last applied (or, at
+  start-up, the last measured) angle (``FollowHandwheel``; ``NoCommand`` before
   the first command);
 * and no valid handwheel either: hold the last applied angle (``Fault``).
 """
@@ -142,6 +143,7 @@ class RackActuator:
         self.command_age: int | None = None  # cycles since the last valid command
         self.cmd_losses = 0
         self.new_commands = 0  # valid commands taken in the last :meth:`update`
+        self.measured: float | None = None  # rad, last angle published as feedback
 
     def poll(self, timeout: float = 0.0) -> int:
         n = 0
@@ -155,6 +157,7 @@ class RackActuator:
     def send_feedback(self, delta_actual: float) -> bytes:
         """Publish the measured road-wheel angle [rad] and the rule currently followed."""
         cmd = self.inbox.get(MSG_CMD).receiver
+        self.measured = delta_actual if math.isfinite(delta_actual) else self.measured
         data, _ = self.tx.encode(
             {
                 "Fb_RoadWheelAngle": math.degrees(delta_actual),
@@ -189,7 +192,9 @@ class RackActuator:
             self.status = RackStatus.HOLD_LAST
         elif hw.valid and hw.last is not None:
             target = math.radians(hw.last.signals["Hw_DriverRwaReq"])
-            prev = self.applied_angle if self.applied_angle is not None else target
+            prev = self.applied_angle if self.applied_angle is not None else self.measured
+            if prev is None:
+                prev = target
             step = self.follow_rate * self.period
             angle = min(max(target, prev - step), prev + step)
             self.status = (

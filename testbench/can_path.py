@@ -86,8 +86,8 @@ class CanPathConfig:
             ecu_cfg = replace(ecu_cfg, period=float(cfg["period"]))
         if "recover_time" in cfg:
             ecu_cfg = replace(ecu_cfg, recover_time=float(cfg["recover_time"]))
-        kw = {k: cfg[k] for k in ("ecu", "mode", "rack_hold_cycles", "wait_timeout", "hands_on")}
-        return cls(bus=bus, ecu_config=ecu_cfg, **{k: v for k, v in kw.items() if k in cfg})
+        names = ("ecu", "mode", "rack_hold_cycles", "wait_timeout", "hands_on")
+        return cls(bus=bus, ecu_config=ecu_cfg, **{k: cfg[k] for k in names if k in cfg})
 
 
 @dataclass

@@ -26,7 +26,7 @@ class BusRecorder:
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.paths = (self.log_dir / f"{stem}.log", self.log_dir / f"{stem}.blf")
-        self.bus = make_bus(bus_config)
+        self.bus = make_bus(bus_config, raw=True)
         self.writers = [can.Logger(str(p)) for p in self.paths]
         self.frames = 0
         self._notifier = (
