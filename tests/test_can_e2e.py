@@ -93,7 +93,12 @@ def test_reject_invalidates() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"max_delta_counter": 0}, {"max_delta_counter": 15}, {"min_ok_init": 0}, {"timeout_cycles": 0}],
+    [
+        {"max_delta_counter": 0},
+        {"max_delta_counter": 15},
+        {"min_ok_init": 0},
+        {"timeout_cycles": 0},
+    ],
 )
 def test_config_validation(kwargs: dict[str, int]) -> None:
     with pytest.raises(ValueError):

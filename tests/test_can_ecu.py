@@ -41,8 +41,11 @@ class Harness:
         self.rx = {n: FrameCodec(n, DB) for n in ECU_TX.values()}
         self.t = 0.0
         self.out: dict[str, dict[str, float]] = {}
+        self.foreign: list[tuple[int, bytes]] = []
 
     def raw(self, frame_id: int, data: bytes, **kw) -> None:
+        if frame_id in ECU_TX:
+            self.foreign.append((frame_id, bytes(data)))  # the spy must not check these
         self.car.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, **kw))
 
     def send(self, name: str, values: dict[str, float]) -> bytes:
@@ -74,7 +77,10 @@ class Harness:
         msg = self.spy.recv(timeout=0.0)
         while msg is not None:
             name = ECU_TX.get(msg.arbitration_id)
-            if name is not None:
+            key = (msg.arbitration_id, bytes(msg.data))
+            if key in self.foreign:
+                self.foreign.remove(key)
+            elif name is not None:
                 codec = self.rx[name]
                 assert msg.dlc == 8 and crc_ok(msg.data, codec.data_id)
                 dec = codec.decode(msg.data)

@@ -97,7 +97,7 @@ def test_closed_loop_matches_direct_path_within_quantization(tmp_path: Path) -> 
 
 def test_log_decodes_with_cantools_cli_and_blf_matches(tmp_path: Path) -> None:
     path = CanPath(PassThrough(), {"interface": "virtual"}, log_dir=tmp_path)
-    closed_loop(path, 20)
+    _, d_can = closed_loop(path, 20)
     log = (tmp_path / "sbw.log").read_text()
     n_lines = len(log.splitlines())
     assert n_lines == 20 * 5 + 4  # 3 car-side + cmd + status per step, diag every 5th
@@ -109,7 +109,9 @@ def test_log_decodes_with_cantools_cli_and_blf_matches(tmp_path: Path) -> None:
     assert len(decoded) == n_lines
     assert "Unknown frame" not in out
     cmd_lines = [ln for ln in decoded if "SBW_RoadWheelCmd(" in ln]
-    assert len(cmd_lines) == 20 and "Cmd_Mode: 'Active'" in cmd_lines[-1]
+    assert len(cmd_lines) == 20 and all("Cmd_Mode: Active" in ln for ln in cmd_lines)
+    cli_deg = [float(ln.split("Cmd_RoadWheelAngle: ")[1].split(" deg")[0]) for ln in cmd_lines]
+    assert np.allclose(cli_deg, np.degrees(d_can), atol=1e-9)  # the rack applied what was sent
     blf = list(can.BLFReader(str(tmp_path / "sbw.blf")))
     assert len(blf) == n_lines
     assert [m.arbitration_id for m in blf][:6] == [0x0D0, 0x0C0, 0x0B0, 0x0A0, 0x100, 0x101]
@@ -217,7 +219,7 @@ N_EXT = 60
 def _run_external(iface: str, channel: str, prefix: list[str]) -> dict:
     script = EXTERNAL_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"), iface=iface,
                                     channel=channel)
-    res = subprocess.run(prefix + [sys.executable, "-c", script], capture_output=True, text=True,
+    res = subprocess.run([*prefix, sys.executable, "-c", script], capture_output=True, text=True,
                          timeout=240, cwd=ROOT)
     assert res.returncode == 0, res.stderr[-3000:]
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
@@ -225,9 +227,10 @@ def _run_external(iface: str, channel: str, prefix: list[str]) -> dict:
     return json.loads(lines[-1])
 
 
-@pytest.mark.skipif(not vcan_available("vcan0"),
-                    reason="no SocketCAN vcan0 here (modprobe vcan; ip link add dev vcan0 type vcan;"
-                           " ip link set up vcan0)")
+VCAN_HOWTO = "modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0"
+
+
+@pytest.mark.skipif(not vcan_available("vcan0"), reason=f"no SocketCAN vcan0 here ({VCAN_HOWTO})")
 def test_two_processes_over_socketcan_vcan0() -> None:
     out = _run_external("socketcan", "vcan0", [])
     assert out["ok"] and out["dmax"] <= 0.5 * Q_RAD + 1e-12
@@ -246,7 +249,7 @@ def _netns_available() -> str | None:
 _NETNS = _netns_available() if os.name == "posix" else "not POSIX"
 
 
-@pytest.mark.skipif(_NETNS is not None, reason=f"udp_multicast test needs a private netns: {_NETNS}")
+@pytest.mark.skipif(_NETNS is not None, reason=f"udp_multicast needs a private netns: {_NETNS}")
 def test_two_processes_over_udp_multicast_in_a_private_netns() -> None:
     # the namespace's only interface is lo; multicast is routed onto it, never onto a host NIC
     prefix = ["unshare", "-n", "sh", "-c",

@@ -1,0 +1,80 @@
+"""Hypothesis fuzzing of the receive paths: random identifiers, lengths and payloads (raw and with
+a correct E2E CRC) never crash a node and never put NaN or out-of-range values on the bus."""
+
+from __future__ import annotations
+
+import math
+
+import can
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_can_ecu import Harness
+
+from gcmpc_fmu.can.dbc import MSG_FEEDBACK, MSG_HANDWHEEL, MSG_MOTION, load_dbc
+from gcmpc_fmu.can.e2e import protect
+from gcmpc_fmu.can.transport import BusConfig, make_bus
+from testbench.can_nodes import RackActuator
+
+DB = load_dbc()
+KNOWN = [m.frame_id for m in DB.messages]
+DATA_IDS = {m.frame_id: int(m.dbc.attributes["E2EDataID"].value) for m in DB.messages}
+
+frame_ids = st.one_of(st.sampled_from(KNOWN), st.integers(0, 0x7FF))
+payloads = st.binary(min_size=0, max_size=8)
+raw_frame = st.tuples(frame_ids, payloads, st.just(False))
+# frames that pass the CRC: random content, correct data ID, random counter
+protected_frame = st.tuples(
+    st.sampled_from(KNOWN), st.binary(min_size=8, max_size=8), st.just(True)
+)
+cycles = st.lists(st.lists(st.one_of(raw_frame, protected_frame), max_size=12), min_size=1,
+                  max_size=6)
+
+
+def _payload(fid: int, data: bytes, protected: bool) -> bytes:
+    if protected:
+        d = bytearray(data)
+        protect(d, DATA_IDS[fid], d[1] % 15)
+        data = bytes(d)
+    return data
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(cycles, st.booleans())
+def test_ecu_survives_random_traffic(traffic, with_good_inputs: bool) -> None:
+    h = Harness()
+    try:
+        for frames in traffic:
+            if with_good_inputs:
+                h.inputs(1.0)
+            for fid, data, prot in frames:
+                h.raw(fid, _payload(fid, data, prot))
+            out = h.cycle()  # asserts CRC, range and finiteness of everything the ECU sends
+            assert abs(math.radians(h.cmd_deg)) <= h.config.monitor.angle_max + 1e-9
+            assert out
+        s = h.ecu.inbox.stats
+        assert s.frames >= sum(len(f) for f in traffic)
+    finally:
+        h.close()
+
+
+@settings(max_examples=80, deadline=None)
+@given(cycles)
+def test_rack_survives_random_traffic(traffic) -> None:
+    cfg = BusConfig().resolved()
+    rack_bus, car = make_bus(cfg), make_bus(cfg)
+    rack = RackActuator(rack_bus, DB)
+    try:
+        for frames in traffic:
+            for fid, data, prot in frames:
+                if fid not in (DB.get_message_by_name(n).frame_id
+                               for n in (MSG_FEEDBACK, MSG_MOTION, MSG_HANDWHEEL)) or prot:
+                    car.send(can.Message(arbitration_id=fid, data=_payload(fid, data, prot),
+                                         is_extended_id=False))
+            rack.poll()
+            angle = rack.update()
+            assert math.isfinite(angle)
+            assert abs(math.degrees(angle)) <= 40.0 + 1e-9  # within the command signal range
+            rack.send_feedback(angle)
+    finally:
+        rack_bus.shutdown()
+        car.shutdown()
