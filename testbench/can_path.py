@@ -15,8 +15,10 @@ Modes (``CanPathConfig.mode``):
 * ``realtime``: the bench paces the exchanges to the wall clock (``t`` of the first exchange is
   the origin), the ECU runs its own 20 ms wall-clock cycle (a thread, or the external process);
   each exchange waits up to ``wait_timeout`` (default one period) for a command. A step with no
-  command is *missed* (the rack falls back); a command that arrives after its window is *late*
-  (found at the start of the next exchange).
+  command is *missed* (the rack holds / falls back); a command found at the start of the next
+  exchange after a missed one is *late*. The ECU and bench cycles are not phase-locked, so a
+  command is computed from the newest car-side frames the ECU had at its tick (up to one
+  period of extra latency against lockstep).
 
 The bus is recorded to ``<log_dir>/sbw.log`` (candump) and ``sbw.blf`` when ``log_dir`` is given.
 """
@@ -158,6 +160,7 @@ class CanPath:
         self._wall0: float | None = None
         self._t0 = 0.0
         self._closed = False
+        self._prev_missed = False
 
     def _bus(self) -> can.BusABC:
         bus = make_bus(self.bus_config)
@@ -175,7 +178,7 @@ class CanPath:
         if self.config.mode == "realtime":
             self._pace(t)
             self.rack.poll()
-            if self.rack.inbox.get(MSG_CMD).queue:
+            if self.rack.inbox.get(MSG_CMD).queue and self._prev_missed:
                 self.stats.late += 1
         m = frame.meas
         self.rack.send_feedback(frame.delta_actual)
@@ -195,8 +198,8 @@ class CanPath:
             self.rack.poll()
         delta = self.rack.update()
         self.stats.steps += 1
-        if self.rack.new_commands == 0:
-            self.stats.missed += 1
+        self._prev_missed = self.rack.new_commands == 0
+        self.stats.missed += int(self._prev_missed)
         if self.recorder is not None and self.config.mode == "lockstep":
             self.recorder.drain(t)
         return PathResult(delta_applied=delta, command=self._decoded_command(), info=self._info())

@@ -150,3 +150,26 @@ def test_protect_rejects_bad_arguments() -> None:
         protect(bytearray(8), 0x10000, 0)
     with pytest.raises(ValueError, match="2 bytes"):
         protect(bytearray(1), 1, 0)
+
+
+@pytest.mark.parametrize("name", [m.name for m in DB.messages])
+def test_compiled_packer_equals_cantools(name: str) -> None:
+    """The fast packer gives the same bytes as cantools' encode and the same values as its
+    decode, for random in-range values and for random payloads."""
+    codec = FrameCodec(name, DB)
+    assert codec._fast
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        values = {
+            s.name: float(rng.uniform(s.minimum, s.maximum)) if s.length > 1
+            else float(rng.integers(0, 2))
+            for s in codec.message.signals
+        }
+        clean, _ = codec.sanitize(values)
+        assert bytes(codec._pack(clean)) == codec.message.encode(clean, strict=True)
+        payload = rng.integers(0, 256, 8, dtype=np.uint8).tobytes()
+        ref = codec.message.decode(payload, decode_choices=False, scaling=True)
+        got = codec._unpack(payload)
+        assert got.keys() == ref.keys()
+        for k in ref:
+            assert got[k] == pytest.approx(float(ref[k]), abs=1e-12)

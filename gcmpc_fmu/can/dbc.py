@@ -9,6 +9,12 @@ SI happens in the nodes. :class:`FrameCodec` is the only place a frame is built 
   non-finite can reach the bus;
 * :meth:`FrameCodec.decode` decodes a received payload and reports the signals outside their
   declared range (a frame with a correct CRC can still carry such values: a faulty sender).
+
+Speed: the bit packing is compiled once per message from cantools' own signal definitions
+(start bit, length, sign, scale, offset; Intel order, integer signals) into shifts and masks on
+one 64-bit integer, with cantools' rounding rule, because the generic cantools encode costs about
+20 us per frame and a 20 ms step moves five frames. Messages the compiled packer cannot handle
+(Motorola order, float signals) use cantools directly; the tests check both give identical bytes.
 """
 
 from __future__ import annotations
@@ -87,6 +93,15 @@ class FrameCodec:
         self._limits = {
             s.name: (float(s.minimum), float(s.maximum)) for s in self.message.signals
         }
+        self._fast = all(
+            s.byte_order == "little_endian" and not s.is_float for s in self.message.signals
+        )
+        # (name, start, length, signed, scale, offset, mask)
+        self._layout = [
+            (s.name, s.start, s.length, s.is_signed, float(s.scale), float(s.offset),
+             (1 << s.length) - 1)
+            for s in self.message.signals
+        ]
 
     @property
     def clamped_signal(self) -> str | None:
@@ -132,7 +147,9 @@ class FrameCodec:
     ) -> tuple[bytes, list[str]]:
         """Sanitize, encode, protect (next counter); return the 8 bytes and the clamped names."""
         clean, changed = self.sanitize(values, fallback)
-        data = bytearray(self.message.encode(clean, strict=True))
+        data = self._pack(clean) if self._fast else bytearray(
+            self.message.encode(clean, strict=True)
+        )
         protect(data, self.data_id, self._tx_counter)
         self._tx_counter = (self._tx_counter + 1) % 15
         return bytes(data), changed
@@ -141,11 +158,34 @@ class FrameCodec:
         """Decode 8 bytes (no E2E check here) and list the signals outside their range."""
         if len(data) != FRAME_LENGTH:
             raise ValueError(f"{self.name}: expected {FRAME_LENGTH} bytes, got {len(data)}")
-        sig = self.message.decode(bytes(data), decode_choices=False, scaling=True)
-        values = {k: float(v) for k, v in sig.items()}  # type: ignore[arg-type]
+        if self._fast:
+            values = self._unpack(bytes(data))
+        else:
+            sig = self.message.decode(bytes(data), decode_choices=False, scaling=True)
+            values = {k: float(v) for k, v in sig.items()}  # type: ignore[arg-type]
         bad = tuple(
             k
             for k, v in values.items()
             if not (self._limits[k][0] - 1e-9 <= v <= self._limits[k][1] + 1e-9)
         )
         return Decoded(self.name, values, bad)
+
+    def _pack(self, values: dict[str, float]) -> bytearray:
+        """Intel-order integer packing with cantools' scaling and rounding (values in range)."""
+        word = 0
+        for name, start, _length, _signed, scale, offset, mask in self._layout:
+            v = values[name] - offset
+            q, r = divmod(v, scale)
+            raw = round(q if r == 0 else v / scale)
+            word |= (raw & mask) << start
+        return bytearray(word.to_bytes(FRAME_LENGTH, "little"))
+
+    def _unpack(self, data: bytes) -> dict[str, float]:
+        word = int.from_bytes(data, "little")
+        out: dict[str, float] = {}
+        for name, start, length, signed, scale, offset, mask in self._layout:
+            raw = (word >> start) & mask
+            if signed and raw >> (length - 1):
+                raw -= 1 << length
+            out[name] = raw * scale + offset
+        return out
