@@ -87,18 +87,23 @@ def verify_step_inequality(
     x'Qx + u'Ru + y'P_next y <= x'P_k x + v'Rbar v.
     """
     n, m, q = sys.n, sys.m, sys.q
+    Hm, Exm, Eum = sys.H, sys.Ex, sys.Eu
+    if eps_inv == 0.0:  # nominal: ||w|| <= ||Ex x + Eu u|| = 0 forces w = 0
+        q = 0
+        Hm, Exm, Eum = np.zeros((n, 0)), np.zeros((0, n)), np.zeros((0, m))
     # maps from (x, v, w) to u, y, z
     Tu = np.hstack([-K, np.eye(m), np.zeros((m, q))])
     Tx = np.hstack([np.eye(n), np.zeros((n, m + q))])
     Tv = np.hstack([np.zeros((m, n)), np.eye(m), np.zeros((m, q))])
     Tw = np.hstack([np.zeros((q, n + m)), np.eye(q)])
-    Ty = sys.F @ Tx + sys.G @ Tu + sys.H @ Tw
-    Tz = sys.Ex @ Tx + sys.Eu @ Tu
+    Ty = sys.F @ Tx + sys.G @ Tu + Hm @ Tw
+    Tz = Exm @ Tx + Eum @ Tu
     M = (Tx.T @ Q @ Tx + Tu.T @ R @ Tu + Ty.T @ P_next @ Ty - Tx.T @ P_k @ Tx - Tv.T @ Rbar @ Tv
          - eps_inv * (Tw.T @ Tw - Tz.T @ Tz))
     M = 0.5 * (M + M.T)
     scale = max(1.0, np.abs(Tx.T @ P_k @ Tx).max(), np.abs(Tv.T @ Rbar @ Tv).max(),
-                np.abs(Ty.T @ P_next @ Ty).max(), eps_inv * np.abs(Tz.T @ Tz).max())
+                np.abs(Ty.T @ P_next @ Ty).max(),
+                eps_inv * np.abs(Tz.T @ Tz).max() if q else 0.0)
     return float(np.linalg.eigvalsh(M).max() / scale)
 
 

@@ -11,7 +11,6 @@ Both minimize ||w||^2 + du_weight ||u_0 - u_prev||^2 + slack_lin sum(s) + slack_
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -211,7 +210,10 @@ class QpPath(_Base):
         up[: self.nr] = self.b_rows(x0, o)
         up[self.nr:self.nr + self.nsig] = -self.SX @ x0
         self.solver.update(q=q, u=up)
-        r = self.solver.solve()
+        try:
+            r = self.solver.solve(raise_error=False)
+        except TypeError:  # OSQP < 1.0 has no raise_error
+            r = self.solver.solve()
         raw = str(r.info.status)
         res = PathResult(status="failed", raw_status=raw, iterations=int(r.info.iter))
         low = raw.lower()
@@ -298,7 +300,3 @@ class DaqpPath(QpPath):
         res.t = x[cd.nv: cd.nv + cd.nt].copy()
         res.s = np.maximum(x[cd.nv + cd.nt:], 0.0) if self.ns else None
         return res
-
-
-def _isfinite(x: float) -> bool:
-    return math.isfinite(x)

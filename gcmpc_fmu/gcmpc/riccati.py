@@ -41,7 +41,7 @@ def robust_x(P: np.ndarray, H: np.ndarray, eps_inv: float) -> np.ndarray | None:
 
     ``eps_inv = 0`` with H = 0 means the nominal case (X = P).
     """
-    if H.shape[1] == 0 or not np.any(H):
+    if H.shape[1] == 0 or not np.any(H) or eps_inv == 0.0:
         return P.copy()
     PH = P @ H
     M = eps_inv * np.eye(H.shape[1]) - H.T @ PH
