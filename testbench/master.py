@@ -135,8 +135,6 @@ def run_scenario(
             steps = tqdm(steps, desc=f"{scenario.name}/{ctrl.name}", unit="step", leave=False)
         for k in steps:
             t = t0 + k * h
-            if step_hook is not None:
-                step_hook(k, plant)
             tic = time.perf_counter()
             y = plant.outputs()
             t_fmu = time.perf_counter() - tic
@@ -172,9 +170,13 @@ def run_scenario(
             if not math.isfinite(res.delta_applied):
                 raise RuntimeError(f"control path returned a non-finite steering angle at t={t}")
             plant.set_input("steering", res.delta_applied)
-            plant.set_input("accel", scenario.ax)
+            ax_cmd = scenario.traction_demand(t, y["vx"])
+            row["ax_cmd"] = ax_cmd
+            plant.set_input("accel", ax_cmd)
             for role, v in scales.items():
                 plant.set_input(role, v)
+            if step_hook is not None:  # tests: inject faults right before the step
+                step_hook(k, plant)
             tic = time.perf_counter()
             plant.step(t, h)
             t_fmu += time.perf_counter() - tic

@@ -25,6 +25,7 @@ COLUMN_UNITS = {
     "r_max_true": "rad/s", "alpha_r_peak_true": "rad", "alpha_f_peak_true": "rad",
     "Fyf_peak_true": "N", "r_max_robust": "rad/s", "alpha_r_peak_robust": "rad",
     "alpha_f_peak_robust": "rad", "Fyf_peak_robust": "N", "vy_ref": "m/s", "r_ref": "rad/s",
+    "ax_cmd": "m/s2",
     "t_ctrl": "s", "t_fmu": "s",
 }
 

@@ -29,7 +29,9 @@ class Scenario:
     vx0: float  # m/s
     vy0: float = 0.0  # m/s
     r0: float = 0.0  # rad/s
-    ax: float = 0.0  # m/s^2, constant traction demand
+    ax: float = 0.0  # m/s^2, acceleration of the speed profile vx0 + ax t
+    speed_gain: float = 0.0  # 1/s, speed-tracking gain (0: open-loop traction demand ax)
+    ax_limit: float = 4.0  # m/s^2, bound on the traction demand when tracking
     driver_spec: dict[str, Any] = field(default_factory=lambda: {"kind": "sine"})
     tire_variation: str = "uniform"
     tire_hold: float = 0.5  # s
@@ -48,6 +50,19 @@ class Scenario:
 
     def tires(self, seed: int) -> TireVariation:
         return TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed)
+
+    def traction_demand(self, t: float, vx: float) -> float:
+        """Traction demand per unit mass [m/s^2] at time ``t`` and speed ``vx``.
+
+        With ``speed_gain`` k > 0 the scenario's driver holds the speed profile
+        ``v_ref(t) = vx0 + ax t`` (what "10 m/s accelerating at 1 m/s^2" means on a test track):
+        ``ax_cmd = ax + k (v_ref - vx)``, clipped to +-ax_limit. With k = 0 it is the constant
+        demand ``ax``, and the speed then also drops with the front tire's scrub drag.
+        """
+        if self.speed_gain <= 0.0:
+            return self.ax
+        demand = self.ax + self.speed_gain * (self.vx0 + self.ax * t - vx)
+        return min(max(demand, -self.ax_limit), self.ax_limit)
 
     def with_overrides(self, **changes: Any) -> Scenario:
         return replace(self, **changes)
@@ -111,6 +126,8 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         vy0=_num(init, "vy", f"{where} [initial]", 0.0),
         r0=_num(init, "r", f"{where} [initial]", 0.0),
         ax=_num(lon, "ax", f"{where} [longitudinal]", 0.0),
+        speed_gain=_num(lon, "speed_gain", f"{where} [longitudinal]", 0.0),
+        ax_limit=_num(lon, "ax_limit", f"{where} [longitudinal]", 4.0),
         driver_spec=dict(data.get("driver", {"kind": "sine"})),
         tire_variation=str(tires.get("variation", "uniform")),
         tire_hold=_num(tires, "hold", f"{where} [tires]", 0.5),
