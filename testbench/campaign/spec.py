@@ -1,0 +1,447 @@
+"""The campaign file (TOML) and the enumeration of its runs.
+
+Layout (every field but the maneuvers optional; units in the names or comments)::
+
+    [campaign]
+    name = "slalom-robustness"
+    seed = 20240601                 # campaign seed: every run's seed derives from it
+    runs_per_cell = 10
+    controllers = ["gcmpc", "nominal", "none"]
+    speeds = [10.0, 15.0]           # m/s initial speeds; omitted: each maneuver's own
+    friction = [1.0, 0.7]           # multiples of the plant's nominal mu
+    friction_to_controller = "auto" # auto: tell the controller if its factory takes ``mu``
+    plant = "path/to/plant.fmu"     # default: the bundled SingleTrack FMU (``fmi`` = "2" | "3")
+
+    [[maneuvers]]
+    scenario = "slalom"             # bundled name or a path (relative to the campaign file)
+    name = "slalom-4s"              # label (default: the scenario name)
+    duration = 4.0                  # s, or: distance = 90.0 (m, duration = distance / speed)
+    plant = "..."                   # this maneuver's plant FMU
+    driver = { amplitude_deg = 8 }  # overrides of the scenario's [driver] table
+
+    [[tires]]                       # tire-uncertainty samplings (default: the scenarios' own)
+    variation = "uniform"           # uniform | constant | vertex | switching | nominal
+    correlation_time = 0.375        # s (uniform; or hold = knot spacing [s])
+    [[tires]]
+    variation = "switching"
+    dwell = 0.5                     # s between vertex switches
+
+    [box]                           # replaces the scenarios' uncertainty box (fractions)
+    C = 0.2
+    mu = 0.1
+    Rmu = 0.1
+
+    [controller_config.gcmpc]       # keywords of make_controller("gcmpc", ...)
+    path = "qp"
+
+Runs are numbered ``0 .. n_runs - 1`` in the order maneuver, tire sampling, speed, friction,
+replicate, controller (innermost), so :meth:`CampaignSpec.run` rebuilds any run from the campaign
+and its index alone. The seed of run ``i`` comes from ``numpy.random.SeedSequence(campaign seed,
+spawn_key=(i // n_controllers,))``: runs that differ only in the controller share their tire
+realization (common random numbers: controllers are compared on the same draws).
+
+A friction level ``k`` sets the plant's ``mu`` parameter to ``k mu_nominal``, the bench's limits
+are computed with that ``mu``, and the controller is told (``controller_config["mu"]``) only if
+its registered factory has an explicit ``mu`` parameter; otherwise the run records that the
+controller used its nominal friction (``friction_told = False``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import testbench.maneuvers  # noqa: F401  (registers the maneuver driver kinds)
+from gcmpc_fmu.vehicle import VehicleParams
+from testbench.scenario import Scenario, ScenarioError, load_scenario
+from testbench.tire_variation import VARIATIONS, UncertaintyBox, hold_for_correlation_time
+
+
+class CampaignError(ValueError):
+    """A campaign file is missing or malformed; the message names the field."""
+
+
+@dataclass(frozen=True)
+class TireSampling:
+    """One tire-uncertainty sampling: a variation kind and its time parameter."""
+
+    variation: str
+    hold: float | None = None  # s: knot spacing (uniform) or dwell (switching); None: scenario's
+    correlation_time: float | None = None  # s, uniform only (as given in the file)
+
+    @property
+    def label(self) -> str:
+        if self.variation == "uniform" and self.correlation_time is not None:
+            return f"uniform(Tc={self.correlation_time:g}s)"
+        if self.variation in ("uniform", "switching") and self.hold is not None:
+            return f"{self.variation}({self.hold:g}s)"
+        return self.variation
+
+
+@dataclass(frozen=True)
+class ManeuverSpec:
+    scenario_path: str
+    label: str
+    duration: float | None = None  # s
+    distance: float | None = None  # m
+    plant: str | None = None
+    driver: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run needs (picklable: it travels to the workers)."""
+
+    index: int
+    sample: int  # index // n_controllers: the tire realization shared across controllers
+    replicate: int
+    seed: int
+    maneuver: str
+    controller: str
+    tire: str
+    speed: float  # m/s initial speed
+    friction: float  # multiple of nominal mu
+    scenario: Scenario
+    controller_config: dict[str, Any]
+    friction_told: bool | None  # None: the controller does not model friction ("none")
+    plant: str | None  # None: the campaign's default plant, resolved by the runner
+    vehicle_mu: float  # mu the bench's limits use
+
+    @property
+    def cell(self) -> tuple[str, str, str, float, float]:
+        return (self.maneuver, self.controller, self.tire, self.speed, self.friction)
+
+    def describe(self) -> dict[str, Any]:
+        """The run's coordinates (JSON-friendly), as stored with its result."""
+        return {"index": self.index, "sample": self.sample, "replicate": self.replicate,
+                "seed": self.seed, "maneuver": self.maneuver, "controller": self.controller,
+                "tire": self.tire, "speed": self.speed, "friction": self.friction,
+                "friction_told": self.friction_told, "controller_config": self.controller_config,
+                "scenario": self.scenario.name, "duration": self.scenario.duration,
+                "plant_override": self.plant}
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    name: str
+    seed: int
+    runs_per_cell: int
+    controllers: tuple[str, ...]
+    maneuvers: tuple[ManeuverSpec, ...]
+    tires: tuple[TireSampling | None, ...]  # None: each scenario's own variation
+    speeds: tuple[float | None, ...]  # None: each scenario's own vx0
+    friction: tuple[float, ...]
+    controller_config: dict[str, dict[str, Any]]
+    box: UncertaintyBox | None = None
+    plant: str | None = None
+    fmi: str = "2"
+    friction_to_controller: str = "auto"
+    source: str = "<dict>"
+    fingerprint: str = ""
+
+    @property
+    def n_cells(self) -> int:
+        return (len(self.maneuvers) * len(self.tires) * len(self.speeds) * len(self.friction)
+                * len(self.controllers))
+
+    @property
+    def n_runs(self) -> int:
+        return self.n_cells * self.runs_per_cell
+
+    def run_seed(self, index: int) -> int:
+        """The seed of run ``index`` (a uint32, usable as ``gcmpc-bench run --seed``)."""
+        sample = index // len(self.controllers)
+        ss = np.random.SeedSequence(self.seed, spawn_key=(sample,))
+        return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+    def run(self, index: int) -> RunSpec:
+        """Rebuild run ``index`` from the campaign alone."""
+        if not 0 <= index < self.n_runs:
+            raise IndexError(f"run index {index} out of range 0..{self.n_runs - 1}")
+        n_c, n_r = len(self.controllers), self.runs_per_cell
+        i = index
+        ci, i = i % n_c, i // n_c
+        rep, i = i % n_r, i // n_r
+        fi, i = i % len(self.friction), i // len(self.friction)
+        si, i = i % len(self.speeds), i // len(self.speeds)
+        ti, mi = i % len(self.tires), i // len(self.tires)
+        man, ctrl, tire = self.maneuvers[mi], self.controllers[ci], self.tires[ti]
+        friction = self.friction[fi]
+        base = _load(man.scenario_path)
+        speed = self.speeds[si] if self.speeds[si] is not None else base.vx0
+        sc = effective_scenario(base, man, tire, speed, friction, self.box)
+        mu = VehicleParams().mu * friction
+        config = dict(self.controller_config.get(ctrl, {}))
+        told = friction_told(ctrl, self.friction_to_controller)
+        if told:
+            config["mu"] = mu
+        return RunSpec(index=index, sample=index // n_c, replicate=rep,
+                       seed=self.run_seed(index), maneuver=man.label, controller=ctrl,
+                       tire=tire.label if tire else sc.tire_variation, speed=float(speed),
+                       friction=float(friction), scenario=sc, controller_config=config,
+                       friction_told=told, plant=man.plant or self.plant, vehicle_mu=mu)
+
+    def runs(self) -> list[RunSpec]:
+        return [self.run(i) for i in range(self.n_runs)]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "seed": self.seed, "runs_per_cell": self.runs_per_cell,
+                "controllers": list(self.controllers), "n_runs": self.n_runs,
+                "n_cells": self.n_cells, "source": self.source,
+                "fingerprint": self.fingerprint}
+
+
+_SCENARIO_CACHE: dict[str, Scenario] = {}
+
+
+def _load(path: str) -> Scenario:
+    if path not in _SCENARIO_CACHE:
+        _SCENARIO_CACHE[path] = load_scenario(path)
+    return _SCENARIO_CACHE[path]
+
+
+def effective_scenario(base: Scenario, man: ManeuverSpec, tire: TireSampling | None,
+                       speed: float, friction: float, box: UncertaintyBox | None) -> Scenario:
+    """The scenario a run executes: ``base`` with the maneuver's and the cell's overrides."""
+    step = base.step
+    if man.distance is not None:
+        duration = math.ceil(man.distance / speed / step - 1e-9) * step
+    elif man.duration is not None:
+        duration = man.duration
+    else:
+        duration = base.duration
+    duration = round(round(duration / step) * step, 9)
+    changes: dict[str, Any] = {"vx0": float(speed), "duration": duration,
+                               "driver_spec": {**base.driver_spec, **man.driver}}
+    if tire is not None:
+        changes["tire_variation"] = tire.variation
+        if tire.hold is not None:
+            changes["tire_hold"] = tire.hold
+    if box is not None:
+        changes["box"] = box
+    if friction != 1.0:
+        changes["plant_parameters"] = {**base.plant_parameters,
+                                       "mu": VehicleParams().mu * friction}
+    return base.with_overrides(**changes)
+
+
+def friction_told(controller: str, mode: str = "auto") -> bool | None:
+    """Whether the controller is told the friction level: its registered factory must take an
+    explicit ``mu`` parameter (``**kwargs`` does not count). None for the pass-through."""
+    if controller == "none":
+        return None
+    if mode == "never":
+        return False
+    from gcmpc_fmu import controller as ctrl_mod
+
+    ctrl_mod.available_controllers()  # loads the built-in registrations
+    factory = getattr(ctrl_mod, "_REGISTRY", {}).get(controller)
+    if factory is None:
+        return False
+    try:
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        return False
+    p = params.get("mu")
+    return p is not None and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+
+
+# ---------------------------------------------------------------------------------------------
+# Parsing
+# ---------------------------------------------------------------------------------------------
+def _number(v: Any, where: str, positive: bool = True) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise CampaignError(f"{where}: expected a number, got {v!r}")
+    if positive and not v > 0:
+        raise CampaignError(f"{where}: must be > 0, got {v!r}")
+    return float(v)
+
+
+def load_campaign(path: str | Path) -> CampaignSpec:
+    path = Path(path)
+    if not path.exists():
+        raise CampaignError(f"campaign file {path} not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"campaign {path}: not valid TOML: {exc}") from None
+    return campaign_from_dict(data, base_dir=path.parent, source=str(path))
+
+
+def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
+                       source: str = "<dict>") -> CampaignSpec:
+    where = f"campaign {source}"
+    known = {"campaign", "maneuvers", "tires", "box", "controller_config"}
+    extra = set(data) - known
+    if extra:
+        raise CampaignError(f"{where}: unknown table(s) {sorted(extra)}; known: {sorted(known)}")
+    c = data.get("campaign", {})
+    known_c = {"name", "seed", "runs_per_cell", "controllers", "speeds", "friction",
+               "friction_to_controller", "plant", "fmi"}
+    extra = set(c) - known_c
+    if extra:
+        raise CampaignError(f"{where} [campaign]: unknown field(s) {sorted(extra)}")
+    seed = c.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise CampaignError(f"{where} [campaign] seed: expected an integer >= 0, got {seed!r}")
+    n = c.get("runs_per_cell", 1)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise CampaignError(f"{where} [campaign] runs_per_cell: expected an integer >= 1, "
+                            f"got {n!r}")
+    controllers = tuple(str(x) for x in c.get("controllers", ["none"]))
+    if not controllers or len(set(controllers)) != len(controllers):
+        raise CampaignError(f"{where} [campaign] controllers: need distinct names, "
+                            f"got {list(controllers)}")
+    speeds: tuple[float | None, ...] = tuple(
+        _number(v, f"{where} [campaign] speeds") for v in c.get("speeds", [])) or (None,)
+    friction = tuple(_number(v, f"{where} [campaign] friction")
+                     for v in c.get("friction", [1.0]))
+    if not friction:
+        raise CampaignError(f"{where} [campaign] friction: empty list")
+    ftc = str(c.get("friction_to_controller", "auto"))
+    if ftc not in ("auto", "never"):
+        raise CampaignError(f"{where} [campaign] friction_to_controller: 'auto' or 'never', "
+                            f"got {ftc!r}")
+    fmi = str(c.get("fmi", "2"))
+    if fmi not in ("2", "3"):
+        raise CampaignError(f"{where} [campaign] fmi: '2' or '3', got {fmi!r}")
+
+    def resolve(p: str) -> str:
+        q = Path(p)
+        if q.suffix and not q.is_absolute():
+            q = base_dir / q
+        return str(q)
+
+    plant = resolve(str(c["plant"])) if "plant" in c else None
+    mans = data.get("maneuvers", [])
+    if not isinstance(mans, list) or not mans:
+        raise CampaignError(f"{where}: needs at least one [[maneuvers]] table")
+    maneuvers: list[ManeuverSpec] = []
+    texts: list[str] = []
+    for k, m in enumerate(mans):
+        w = f"{where} [[maneuvers]] #{k + 1}"
+        if "scenario" not in m:
+            raise CampaignError(f"{w}: missing required field 'scenario'")
+        extra = set(m) - {"scenario", "name", "duration", "distance", "plant", "driver"}
+        if extra:
+            raise CampaignError(f"{w}: unknown field(s) {sorted(extra)}")
+        spath = resolve(str(m["scenario"]))
+        try:
+            sc = _load(spath)
+        except ScenarioError as exc:
+            raise CampaignError(f"{w}: {exc}") from None
+        if "duration" in m and "distance" in m:
+            raise CampaignError(f"{w}: give duration or distance, not both")
+        dur = _number(m["duration"], f"{w} duration") if "duration" in m else None
+        dist = _number(m["distance"], f"{w} distance") if "distance" in m else None
+        drv = dict(m.get("driver", {}))
+        man = ManeuverSpec(scenario_path=spath, label=str(m.get("name", sc.name)),
+                           duration=dur, distance=dist,
+                           plant=resolve(str(m["plant"])) if "plant" in m else None, driver=drv)
+        try:  # the driver overrides must build
+            sc.with_overrides(driver_spec={**sc.driver_spec, **drv}).driver()
+        except ValueError as exc:
+            raise CampaignError(f"{w} driver: {exc}") from None
+        maneuvers.append(man)
+        texts.append(Path(sc.source).read_text() if Path(sc.source).exists() else sc.source)
+    labels = [m.label for m in maneuvers]
+    if len(set(labels)) != len(labels):
+        raise CampaignError(f"{where}: maneuver names must be distinct, got {labels} "
+                            "(set name = ... on repeated scenarios)")
+    tires: list[TireSampling | None] = []
+    for k, t in enumerate(data.get("tires", [])):
+        w = f"{where} [[tires]] #{k + 1}"
+        var = str(t.get("variation", ""))
+        if var not in VARIATIONS:
+            raise CampaignError(f"{w} variation: {var!r} is not one of {', '.join(VARIATIONS)}")
+        extra = set(t) - {"variation", "correlation_time", "hold", "dwell"}
+        if extra:
+            raise CampaignError(f"{w}: unknown field(s) {sorted(extra)}")
+        tc = hold = None
+        if var == "uniform":
+            if "correlation_time" in t and "hold" in t:
+                raise CampaignError(f"{w}: give correlation_time or hold, not both")
+            if "correlation_time" in t:
+                tc = _number(t["correlation_time"], f"{w} correlation_time")
+                hold = hold_for_correlation_time(tc)
+            elif "hold" in t:
+                hold = _number(t["hold"], f"{w} hold")
+        elif var == "switching":
+            hold = _number(t.get("dwell", t.get("hold", 0.5)), f"{w} dwell")
+        tires.append(TireSampling(var, hold=hold, correlation_time=tc))
+    if not tires:
+        tires = [None]
+    tlabels = [t.label if t else "scenario" for t in tires]
+    if len(set(tlabels)) != len(tlabels):
+        raise CampaignError(f"{where}: repeated tire samplings {tlabels}")
+    box = None
+    if "box" in data:
+        b = data["box"]
+        try:
+            box = UncertaintyBox(C=float(b.get("C", 0.2)), mu=float(b.get("mu", 0.1)),
+                                 Rmu=float(b.get("Rmu", 0.1)))
+        except (ValueError, TypeError) as exc:
+            raise CampaignError(f"{where} [box]: {exc}") from None
+    cfg = {str(k): dict(v) for k, v in data.get("controller_config", {}).items()}
+    unknown_cfg = set(cfg) - set(controllers)
+    if unknown_cfg:
+        raise CampaignError(f"{where} [controller_config]: {sorted(unknown_cfg)} not among the "
+                            f"controllers {list(controllers)}")
+    h = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode())
+    for t in texts:
+        h.update(t.encode())
+    return CampaignSpec(
+        name=str(c.get("name", Path(source).stem)), seed=int(seed), runs_per_cell=n,
+        controllers=controllers, maneuvers=tuple(maneuvers), tires=tuple(tires),
+        speeds=speeds, friction=friction, controller_config=cfg, box=box, plant=plant, fmi=fmi,
+        friction_to_controller=ftc, source=source, fingerprint=h.hexdigest()[:16])
+
+
+# ---------------------------------------------------------------------------------------------
+# A run's scenario as a TOML file (for the replay command)
+# ---------------------------------------------------------------------------------------------
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"cannot write {v!r} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to a scenario TOML")
+
+
+def scenario_toml(sc: Scenario) -> str:
+    """A scenario file that :func:`testbench.scenario.load_scenario` reads back to ``sc``
+    (up to ``source``)."""
+    tables: dict[str, dict[str, Any]] = {
+        "scenario": {"name": sc.name, "description": sc.description, "duration": sc.duration,
+                     "step": sc.step},
+        "initial": {"vx": sc.vx0, "vy": sc.vy0, "r": sc.r0},
+        "longitudinal": {"ax": sc.ax, **{k: getattr(sc, k) for k in ("speed_gain", "ax_limit")
+                                         if hasattr(sc, k)}},
+        "driver": dict(sc.driver_spec),
+        "tires": {"variation": sc.tire_variation, "hold": sc.tire_hold, "C": sc.box.C,
+                  "mu": sc.box.mu, "Rmu": sc.box.Rmu},
+        "plant": dict(sc.plant_parameters),
+    }
+    lines = [f"# generated from {sc.source}"]
+    for name, table in tables.items():
+        if not table:
+            continue
+        lines.append(f"\n[{name}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in table.items())
+    return "\n".join(lines) + "\n"
