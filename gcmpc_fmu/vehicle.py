@@ -91,7 +91,9 @@ class TireScales:
 NOMINAL_SCALES = TireScales()
 
 
-def slip_angles(vx: float, vy: float, r: float, delta: float, p: VehicleParams) -> tuple[float, float]:
+def slip_angles(
+    vx: float, vy: float, r: float, delta: float, p: VehicleParams
+) -> tuple[float, float]:
     """Front and rear slip angles [rad] with the low-speed regularization vx_s = max(vx, vx_min)."""
     vxs = max(vx, p.vx_min)
     return float(np.arctan((vy + p.a * r) / vxs) - delta), float(np.arctan((vy - p.b * r) / vxs))

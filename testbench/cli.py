@@ -36,15 +36,20 @@ def default_plant(model: str = "SingleTrack", fmi: str = "2") -> Path:
     raise FileNotFoundError(f"fmu_build did not produce a {model} FMI {fmi} FMU: {built}")
 
 
-def make_path_factory(bus: str, channel: str | None, realtime: bool) -> PathFactory | None:
-    """The control path: ``none`` = controller in-process without CAN; otherwise the CAN bridge."""
+def make_path_factory(bus: str, channel: str | None, realtime: bool,
+                      ecu: str = "inprocess") -> PathFactory | None:
+    """The control path: ``none`` = controller in-process without CAN; otherwise the CAN bridge
+    on python-can interface ``bus`` (lockstep, or the ECU on its own clock with ``realtime``)."""
     if bus == "none":
         return None
-    from testbench.can_path import CanPath, CanPathConfig
+    from testbench.can_path import CanPath
+
+    cfg: dict[str, Any] = {"interface": bus, "mode": "realtime" if realtime else "lockstep",
+                           "ecu": ecu}
+    if channel is not None:
+        cfg["channel"] = channel
 
     def factory(controller: Any, out_dir: Path) -> Any:
-        cfg = CanPathConfig(interface=bus, channel=channel,
-                            mode="realtime" if realtime else "lockstep")
         return CanPath(controller, cfg, log_dir=out_dir)
 
     return factory
@@ -93,7 +98,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from testbench.plant_interface import PlantInterface
 
         interface = PlantInterface.load(args.interface)
-    factory = make_path_factory(args.bus, args.channel, args.realtime)
+    factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu)
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     results = []
     for name in controllers:
@@ -138,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--bus", default="virtual",
                      help="CAN interface for the control path (python-can name), or 'none'")
     run.add_argument("--channel", default=None, help="CAN channel (e.g. vcan0)")
+    run.add_argument("--ecu", default="inprocess", choices=["inprocess", "external"],
+                     help="run the ECU in this process, or expect one on the bus (gcmpc-ecu)")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
