@@ -45,7 +45,8 @@ def figure3(run_dir: Path, out_png: Path, baseline_dir: Path | None = None,
         ax[1].plot(tt, _series(ts, "vy"), color=color, ls=ls, label=label)
         ax[2].plot(tt, _series(ts, "r"), color=color, ls=ls, label=label)
         ax[3].plot(tt, deg(_series(ts, "alpha_r")), color=color, ls=ls, label=label)
-        ax[4].plot(tt, _series(ts, "Fyf_des") / 1e3, color=color, ls=ls, label=f"{label} desired")
+        ax[4].plot(tt, _series(ts, "Fyf_des") / 1e3, color=color, ls=ls,
+                   label=f"{label} desired")
         ax[4].plot(tt, _series(ts, "Fyf") / 1e3, color=color, ls=":", lw=0.8,
                    label=f"{label} actual")
         ax[5].plot(tt, deg(_series(ts, "delta_cmd")), color=color, ls=ls,

@@ -7,7 +7,9 @@ Two kinds, per instant:
   magnitude, and the sustainable yaw rate ``mu g / vx`` with the lower of the two axles' friction;
 - **robust** limits: the worst case over the whole uncertainty box W (what a controller that does
   not know the realization must respect): the minimum peak slips over W, the sustainable yaw rate
-  with the smallest friction in W.
+  with the smallest friction in W, and the front no-saturation force ``|F_bar_f|`` at the robust
+  front peak slip (the intermediary force of Section II-C: a desired force below it maps, through
+  ``F_bar_f^-1``, to a slip at which no tire in W is past its peak).
 
 The bench does not take either from the controller, so a controller cannot grade itself.
 Units: rad, rad/s, N. The front-force limits are magnitudes.
@@ -17,7 +19,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
+from gcmpc_fmu import uncertain_tire
 from gcmpc_fmu.tire import fiala_peak
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.tire_variation import UncertaintyBox
@@ -28,7 +32,7 @@ class Limits:
     r_max: float  # rad/s
     alpha_r_peak: float  # rad
     alpha_f_peak: float  # rad
-    Fyf_peak: float  # N, magnitude of the front peak force
+    Fyf_peak: float  # N, front force magnitude limit (true: peak force; robust: see module)
 
 
 def true_limits(vx: float, p: VehicleParams, scales: dict[str, float]) -> Limits:
@@ -48,19 +52,24 @@ def true_limits(vx: float, p: VehicleParams, scales: dict[str, float]) -> Limits
 
 def robust_limits(vx: float, p: VehicleParams, box: UncertaintyBox) -> Limits:
     """Worst case over the box: the peak slip ``atan(q(R) mu Fz / C)`` is smallest at the largest
-    C and the smallest mu and R_mu (q = 1/(1 - 2R/3) grows with R); the peak force magnitude
-    ``mu Fz |F_peak/(mu Fz)|(R)`` is smallest at the smallest mu and the largest R."""
+    C and the smallest mu and R_mu (q = 1/(1 - 2R/3) grows with R)."""
     mu_lo = p.mu * (1.0 - box.mu)
     a_r, _ = fiala_peak(p.Cr * (1 + box.C), mu_lo, p.Rmu_r * (1 - box.Rmu), p.Fz_r)
     a_f, _ = fiala_peak(p.Cf * (1 + box.C), mu_lo, p.Rmu_f * (1 - box.Rmu), p.Fz_f)
-    F_lo = min(abs(float(fiala_peak(p.Cf, mu_lo, p.Rmu_f * (1 + sgn * box.Rmu), p.Fz_f)[1]))
-               for sgn in (-1.0, 1.0))
     return Limits(
         r_max=mu_lo * p.g / max(vx, 1e-3),
         alpha_r_peak=float(a_r),
         alpha_f_peak=float(a_f),
-        Fyf_peak=F_lo,
+        Fyf_peak=front_force_limit(p, box),
     )
+
+
+@lru_cache(maxsize=32)
+def front_force_limit(p: VehicleParams, box: UncertaintyBox) -> float:
+    """|F_bar_f| [N] at the robust front peak slip (tabulated envelope of gcmpc_fmu)."""
+    design_box = uncertain_tire.UncertaintyBox(C=box.C, R_mu=box.Rmu, mu=box.mu)
+    front, _ = uncertain_tire.axle_envelopes(p, design_box)
+    return float(front.F_bar_max)
 
 
 def finite_or_nan(x: float) -> float:

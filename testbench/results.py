@@ -110,8 +110,10 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "robust": _ratio_max(alpha_f, col("alpha_f_peak_robust")),
             "true": _ratio_max(alpha_f, col("alpha_f_peak_true")),
         },
+        # robust: the desired force against the no-saturation force of the box; true: the
+        # actual force against the peak of the tire in force (how close to saturation)
         "max_abs_Fyf_over_limit": {
-            "robust": _ratio_max(fyf, col("Fyf_peak_robust")),
+            "robust": _ratio_max(col("Fyf_des"), col("Fyf_peak_robust")),
             "true": _ratio_max(fyf, col("Fyf_peak_true")),
             "controller": _ratio_max(col("Fyf_des"), col("Fyf_max_ctrl")),
         },

@@ -98,7 +98,8 @@ def test_robust_limits_never_exceed_the_true_ones(u: list[float], vx: float) -> 
     assert lr.r_max <= lt.r_max + 1e-12
     assert lr.alpha_r_peak <= lt.alpha_r_peak + 1e-12
     assert lr.alpha_f_peak <= lt.alpha_f_peak + 1e-12
-    assert lr.Fyf_peak <= lt.Fyf_peak + 1e-9
+    # (the robust front *force* limit is a mid-envelope force, which a weak tire of the box may
+    # not reach: the GCMPC carries that as the front uncertainty channel, so no order here)
 
 
 def test_robust_limits_match_brute_force_over_the_box() -> None:
@@ -111,13 +112,15 @@ def test_robust_limits_match_brute_force_over_the_box() -> None:
     assert lr.alpha_r_peak == pytest.approx(a_r.min(), rel=1e-12)
     assert math.degrees(lr.alpha_r_peak) == pytest.approx(3.32, abs=0.01)  # notes' oracle
     assert math.degrees(lr.alpha_f_peak) == pytest.approx(5.64, abs=0.01)
-    # peak force magnitude, by maximizing the force curve numerically over the box
-    alpha = np.linspace(0, 0.3, 3001)
-    worst = min(
-        np.abs(fiala_force(alpha, p.Cf * c, p.mu * m, p.Rmu_f * r, p.Fz_f)).max()
-        for c in (0.8, 1.0, 1.2) for m in (0.9, 1.1) for r in (0.9, 1.1)
-    )
-    assert lr.Fyf_peak == pytest.approx(worst, rel=1e-4)
+    # front force limit: the mid-envelope force at the robust front peak slip, by brute force
+    # over a grid of the box (C is unimodal, so it needs a grid, not the vertices)
+    Cg, mug, Rg = np.meshgrid(p.Cf * (1 + box.C * np.linspace(-1, 1, 81)),
+                              p.mu * (1 + box.mu * np.linspace(-1, 1, 9)),
+                              p.Rmu_f * np.array([1 - box.Rmu, 1 + box.Rmu]), indexing="ij")
+    F = fiala_force(lr.alpha_f_peak, Cg, mug, Rg, p.Fz_f)
+    assert lr.Fyf_peak == pytest.approx(abs(F.max() + F.min()) / 2, rel=1e-3)
+    # and every tire of the box can deliver it without passing its peak slip
+    assert np.all(np.abs(fiala_peak(Cg, mug, Rg, p.Fz_f)[0]) >= lr.alpha_f_peak - 1e-12)
 
 
 def test_driver_intent_matches_the_linear_bicycle_ode() -> None:
