@@ -6,22 +6,26 @@ import argparse
 import sys
 
 from fmu_build.build import DEFAULT_OUT_DIR, FmuBuildError, build_all
-from fmu_build.table import MODELS
+from fmu_build.table import INTERFACES, MODELS
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the process exit code."""
     parser = argparse.ArgumentParser(
         prog="python -m fmu_build",
-        description="Build the FMI 2.0 / 3.0 co-simulation plant FMUs for this platform.")
+        description="Build the plant FMUs (FMI 2.0 / 3.0 co-simulation, Model Exchange where the "
+                    "model has an ME description) for this platform.")
     parser.add_argument("--out-dir", default=str(DEFAULT_OUT_DIR),
                         help="output folder (default: %(default)s)")
     parser.add_argument("--model", action="append", choices=MODELS, dest="models",
                         help="model to build (repeatable; default: all)")
+    parser.add_argument("--interface", action="append", choices=INTERFACES, dest="interfaces",
+                        help="cs or me (repeatable; default: both)")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
     args = parser.parse_args(argv)
     try:
-        build_all(out_dir=args.out_dir, models=args.models, force=args.force,
+        build_all(out_dir=args.out_dir, models=args.models or list(MODELS), force=args.force,
+                  interfaces=args.interfaces or list(INTERFACES),
                   report=lambda r: print(r.describe(), flush=True))
     except FmuBuildError as exc:
         print(f"fmu_build: error: {exc}", file=sys.stderr)

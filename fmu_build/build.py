@@ -1,4 +1,4 @@
-"""Build, package and validate the plant FMUs (co-simulation, FMI 2.0 and 3.0).
+"""Build, package and validate the plant FMUs (FMI 2.0 / 3.0 co-simulation, FMI 2.0 Model Exchange).
 
 For each row of the build table (``fmu_build.table``) this:
 
@@ -33,7 +33,7 @@ from pathlib import Path
 import fmpy
 from fmpy.validation import validate_fmu
 
-from fmu_build.table import Target, targets
+from fmu_build.table import DER_VR_BASE, STATE_VR_BASE, Target, targets
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT_DIR = REPO_ROOT / "build" / "fmus"
@@ -92,9 +92,12 @@ def description_value_references(xml_path: Path) -> tuple[dict[str, int], str]:
 def check_consistency(target: Target) -> str:
     """Fail loudly if config.h and the modelDescription disagree; return the token."""
     c_vrs, c_token = config_value_references(target.model_dir / "config.h")
-    xml_path = target.model_dir / target.flavor.model_description
+    xml_path = target.model_dir / target.model_description
     x_vrs, x_token = description_value_references(xml_path)
     problems = []
+    if target.interface == "me":  # der(x_i) and x_i pseudo-variables are the glue's, not config.h's
+        x_vrs, glue_problems = _split_glue_variables(x_vrs)
+        problems += glue_problems
     if c_token != x_token:
         problems.append(f"token {x_token!r} in {xml_path.name} != {c_token!r} in config.h")
     for name, vr in x_vrs.items():
@@ -109,6 +112,24 @@ def check_consistency(target: Target) -> str:
     if problems:
         raise FmuBuildError(f"{target.filename}: inconsistent sources:\n  " + "\n  ".join(problems))
     return c_token
+
+
+_N_STATES_RE = re.compile(r"#define\s+N_STATES\s+(\d+)")
+
+
+def _split_glue_variables(x_vrs: dict[str, int]) -> tuple[dict[str, int], list[str]]:
+    """Drop the ME glue's own variables (``der(...)`` at DER_VR_BASE + i, states at
+    STATE_VR_BASE + i) from a description's variables; report misplaced ones."""
+    model_vrs: dict[str, int] = {}
+    problems: list[str] = []
+    for name, vr in x_vrs.items():
+        glue = DER_VR_BASE <= vr < DER_VR_BASE + 1000 or STATE_VR_BASE <= vr < STATE_VR_BASE + 1000
+        if name.startswith("der(") and not DER_VR_BASE <= vr < DER_VR_BASE + 1000:
+            problems.append(f"derivative {name!r} must have a valueReference in "
+                            f"[{DER_VR_BASE}, {DER_VR_BASE + 1000}), has {vr}")
+        elif not glue:
+            model_vrs[name] = vr
+    return model_vrs, problems
 
 
 # ---- compile ----------------------------------------------------------------------------------
@@ -129,7 +150,7 @@ def compiler_version(cc: str) -> str:
 def compile_command(target: Target, sources_dir: Path, output: Path, cc: str) -> list[str]:
     """The compiler command line building ``output`` from the FMU's own ``sources/``."""
     cmd = [cc, *CFLAGS, "-shared", f"-I{sources_dir}"]
-    cmd += [f"-D{d}" for d in target.flavor.defines]
+    cmd += [f"-D{d}" for d in target.defines]
     cmd += [str(sources_dir / p.name) for p in target.source_files()]
     cmd += ["-o", str(output), "-lm"]
     return cmd
@@ -156,8 +177,8 @@ def fingerprint(target: Target, cc: str) -> str:
     h = hashlib.sha256()
     h.update(f"schema {STAMP_SCHEMA}\n".encode())
     h.update(f"compiler {compiler_version(cc)}\nflags {' '.join(CFLAGS)}\n".encode())
-    h.update(f"defines {target.flavor.defines}\nplatform {binary_dir_name(target)}\n".encode())
-    for f in [*sources_for(target), target.model_dir / target.flavor.model_description]:
+    h.update(f"defines {target.defines}\nplatform {binary_dir_name(target)}\n".encode())
+    for f in [*sources_for(target), target.model_dir / target.model_description]:
         h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
 
@@ -198,7 +219,7 @@ def build_target(target: Target, out_dir: Path, force: bool = False) -> BuildRes
         sources.mkdir(parents=True)
         for f in sources_for(target):
             shutil.copy2(f, sources / f.name)
-        shutil.copy2(target.model_dir / target.flavor.model_description,
+        shutil.copy2(target.model_dir / target.model_description,
                      root / "modelDescription.xml")
         bin_dir = root / "binaries" / binary_dir_name(target)
         bin_dir.mkdir(parents=True)
@@ -231,17 +252,20 @@ def build_all(
     models: list[str] | tuple[str, ...] | None = None,
     force: bool = False,
     report: Callable[[BuildResult], None] | None = None,
+    interfaces: list[str] | tuple[str, ...] | None = None,
 ) -> dict[str, dict[str, Path]]:
-    """Build every FMU of ``models`` (all when None) into ``out_dir`` (default ``build/fmus/``).
+    """Build every FMU of ``models`` and ``interfaces`` into ``out_dir`` (default
+    ``build/fmus/``); None means the default set (``table.DEFAULT_MODELS``, co-simulation).
 
-    Returns ``{model: {"fmi2": Path, "fmi3": Path}}``. Up-to-date FMUs are left alone unless
+    Returns ``{model: {"fmi2": Path, "fmi3": Path, "fmi2-me": Path, ...}}`` (keys:
+    ``Target.key``). Up-to-date FMUs are left alone unless
     ``force``. ``report`` is called with each ``BuildResult``. Raises ``FmuBuildError`` on any
     failure (compiler message or validation problems included).
     """
     out = Path(out_dir) if out_dir is not None else DEFAULT_OUT_DIR
     result: dict[str, dict[str, Path]] = {}
     with _locked(out):
-        for target in targets(models):
+        for target in targets(models, interfaces):
             built = build_target(target, out, force=force)
             if report is not None:
                 report(built)
@@ -252,18 +276,23 @@ def build_all(
 def ensure_built(
     models: list[str] | tuple[str, ...] | None = None,
     out_dir: str | os.PathLike[str] | None = None,
+    interfaces: list[str] | tuple[str, ...] | None = None,
 ) -> dict[str, Path]:
-    """Build the FMUs of ``models`` (all when None) if missing or stale; a no-op when up to date.
+    """Build the FMUs of ``models`` / ``interfaces`` (default set when None) if missing or stale;
+    a no-op when up to date.
 
     Returns a flat ``{"<Model>-fmi2": Path, "<Model>-fmi3": Path, ...}`` (keys are the FMU file
     stems), for callers that only need to find an FMU; see ``plant_fmus`` for one model by version.
     """
-    nested = build_all(out_dir=out_dir, models=models)
+    nested = build_all(out_dir=out_dir, models=models, interfaces=interfaces)
     return {f"{m}-{k}": p for m, by_version in nested.items() for k, p in by_version.items()}
 
 
 def plant_fmus(
-    model: str = "SingleTrack", out_dir: str | os.PathLike[str] | None = None
+    model: str = "SingleTrack", out_dir: str | os.PathLike[str] | None = None,
+    interface: str = "cs",
 ) -> dict[str, Path]:
-    """``{"fmi2": Path, "fmi3": Path}`` of one model's co-simulation FMUs, built if needed."""
-    return build_all(out_dir=out_dir, models=[model])[model]
+    """One model's FMUs of one interface, built if needed: ``{"fmi2": Path, "fmi3": Path}`` for
+    co-simulation, ``{"fmi2": Path}`` for Model Exchange (keys without the interface suffix)."""
+    built = build_all(out_dir=out_dir, models=[model], interfaces=[interface])[model]
+    return {k.split("-")[0]: p for k, p in built.items()}

@@ -1,7 +1,15 @@
 /*
- * fmi2Functions.c - FMI 2.0 co-simulation interface over the generic model interface (model.h).
- * Model Exchange entry points are exported but report that the FMU is co-simulation only.
+ * fmi2Functions.c - FMI 2.0 interface over the generic model interface (model.h).
+ *
+ * Co-simulation always (doStep integrates with the fixed-step RK4 of cosimulation.c). Compiled
+ * with -DMODEL_EXCHANGE the same file also provides Model Exchange: the importer integrates the
+ * continuous states (getDerivatives, set/getContinuousStates), watches the model's event
+ * indicators, and completedIntegratorStep reports a step event when the model's projectStates
+ * would change the state (e.g. a speed that went below zero); the event is applied in
+ * fmi2NewDiscreteStates (valuesOfContinuousStatesChanged). There are no time events. Without
+ * MODEL_EXCHANGE the Model Exchange entry points are exported but report an error.
  */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -9,6 +17,10 @@
 #include "model.h"
 
 #define COMP ((ModelInstance *)c)
+
+/* modes in which the model runs: co-simulation step mode, Model Exchange event / CT mode */
+#define RUN_MODES (StepMode | EventMode | ContinuousTimeMode)
+#define ANY_MODE (Instantiated | InitializationMode | RUN_MODES | Terminated | ErrorState)
 
 static void fmi2LogAdapter(ModelInstance *comp, Status status, const char *category,
                            const char *message) {
@@ -61,12 +73,16 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free(stored);
         return NULL;
     }
+#ifdef MODEL_EXCHANGE
+    comp->isModelExchange = (fmuType == fmi2ModelExchange);
+#else
     if (fmuType != fmi2CoSimulation) {
         logError(comp, "fmi2Instantiate: %s supports co-simulation only", MODEL_NAME);
         freeInstance(comp);
         free(stored);
         return NULL;
     }
+#endif
     if (!fmuGUID || strcmp(fmuGUID, INSTANTIATION_TOKEN) != 0) {
         logError(comp, "fmi2Instantiate: wrong GUID %s, expected %s", fmuGUID ? fmuGUID : "(null)",
                  INSTANTIATION_TOKEN);
@@ -111,12 +127,12 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     }
     applyInitialState(COMP);
     calculateValues(COMP);
-    COMP->state = StepMode;
+    COMP->state = COMP->isModelExchange ? EventMode : StepMode;
     return fmi2OK;
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
-    ENSURE(c, "fmi2Terminate", StepMode | ErrorState);
+    ENSURE(c, "fmi2Terminate", RUN_MODES | ErrorState);
     COMP->state = Terminated;
     return fmi2OK;
 }
@@ -138,10 +154,22 @@ static void refresh(ModelInstance *comp) {
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {
     size_t i;
-    ENSURE(c, "fmi2GetReal", Instantiated | InitializationMode | StepMode | Terminated | ErrorState);
+    ENSURE(c, "fmi2GetReal", ANY_MODE);
     if (nvr > 0 && (!vr || !value)) return fmi2Error;
     refresh(COMP);
     for (i = 0; i < nvr; i++) {
+#ifdef MODEL_EXCHANGE
+        if (vr[i] >= DER_VR_BASE && vr[i] < DER_VR_BASE + N_STATES) {
+            double dx[N_STATES];
+            getDerivatives(COMP, COMP->data.x, dx);
+            value[i] = dx[vr[i] - DER_VR_BASE];
+            continue;
+        }
+        if (vr[i] >= STATE_VR_BASE && vr[i] < STATE_VR_BASE + N_STATES) {
+            value[i] = COMP->data.x[vr[i] - STATE_VR_BASE];
+            continue;
+        }
+#endif
         if (getFloat64(COMP, vr[i], &value[i]) != OK) return fmi2Error;
     }
     return fmi2OK;
@@ -158,7 +186,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[]) {
     size_t i;
-    ENSURE(c, "fmi2GetBoolean", Instantiated | InitializationMode | StepMode | Terminated | ErrorState);
+    ENSURE(c, "fmi2GetBoolean", ANY_MODE);
     if (nvr > 0 && (!vr || !value)) return fmi2Error;
     for (i = 0; i < nvr; i++) {
         bool b;
@@ -181,7 +209,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     ModelData before;
     Status status = OK;
     size_t i;
-    ENSURE(c, "fmi2SetReal", Instantiated | InitializationMode | StepMode);
+    ENSURE(c, "fmi2SetReal", Instantiated | InitializationMode | RUN_MODES);
     if (nvr > 0 && (!vr || !value)) return fmi2Error;
     before = COMP->data;
     for (i = 0; i < nvr && status == OK; i++) status = setFloat64(COMP, vr[i], value[i]);
@@ -201,7 +229,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     ModelData before;
     Status status = OK;
     size_t i;
-    ENSURE(c, "fmi2SetBoolean", Instantiated | InitializationMode | StepMode);
+    ENSURE(c, "fmi2SetBoolean", Instantiated | InitializationMode | RUN_MODES);
     if (nvr > 0 && (!vr || !value)) return fmi2Error;
     before = COMP->data;
     for (i = 0; i < nvr && status == OK; i++) status = setBoolean(COMP, vr[i], value[i] != fmi2False);
@@ -220,7 +248,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     ModelInstance *copy;
-    ENSURE(c, "fmi2GetFMUstate", Instantiated | InitializationMode | StepMode | Terminated | ErrorState);
+    ENSURE(c, "fmi2GetFMUstate", ANY_MODE);
     if (!FMUstate) return fmi2Error;
     copy = (ModelInstance *)(*FMUstate ? *FMUstate : malloc(sizeof(ModelInstance)));
     if (!copy) {
@@ -235,7 +263,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     const ModelInstance *saved = (const ModelInstance *)FMUstate;
-    ENSURE(c, "fmi2SetFMUstate", Instantiated | InitializationMode | StepMode | Terminated | ErrorState);
+    ENSURE(c, "fmi2SetFMUstate", ANY_MODE);
     if (!saved) return fmi2Error;
     COMP->time = saved->time;
     COMP->state = saved->state;
@@ -300,7 +328,139 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     return notSupported(c, "fmi2GetDirectionalDerivative");
 }
 
-/* ---- Model Exchange (not provided) --------------------------------------------------------- */
+/* ---- Model Exchange ---------------------------------------------------------------------- */
+
+#ifdef MODEL_EXCHANGE
+
+#define ME_QUERY_MODES (Instantiated | InitializationMode | EventMode | ContinuousTimeMode | \
+                        Terminated | ErrorState)
+
+static bool sizeIs(ModelInstance *comp, const char *function, size_t n, size_t expected) {
+    if (n == expected) return true;
+    logError(comp, "%s: size %u, the model has %u", function, (unsigned)n, (unsigned)expected);
+    return false;
+}
+
+/* Initial state during initialization, the integrated state afterwards. */
+static void currentStates(ModelInstance *comp) {
+    if (comp->state & (Instantiated | InitializationMode)) applyInitialState(comp);
+}
+
+/* true when projectStates would change x (a step event); x is projected in place */
+static bool projectionChanges(const ModelInstance *comp, double x[]) {
+    double before[N_STATES];
+    size_t i;
+    for (i = 0; i < N_STATES; i++) before[i] = x[i];
+    projectStates(comp, x);
+    for (i = 0; i < N_STATES; i++) {
+        if (x[i] != before[i]) return true;
+    }
+    return false;
+}
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    ENSURE(c, "fmi2EnterEventMode", EventMode | ContinuousTimeMode);
+    COMP->state = EventMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
+    bool changed;
+    ENSURE(c, "fmi2NewDiscreteStates", EventMode);
+    if (!eventInfo) return fmi2Error;
+    changed = projectionChanges(COMP, COMP->data.x);
+    if (changed) COMP->isDirtyValues = true;
+    eventInfo->newDiscreteStatesNeeded = fmi2False;
+    eventInfo->terminateSimulation = fmi2False;
+    eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = changed ? fmi2True : fmi2False;
+    eventInfo->nextEventTimeDefined = fmi2False;  /* the models have no time events */
+    eventInfo->nextEventTime = 0.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    ENSURE(c, "fmi2EnterContinuousTimeMode", EventMode);
+    COMP->state = ContinuousTimeMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    double x[N_STATES];
+    size_t i;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    ENSURE(c, "fmi2CompletedIntegratorStep", ContinuousTimeMode);
+    if (!enterEventMode || !terminateSimulation) return fmi2Error;
+    for (i = 0; i < N_STATES; i++) {
+        if (!isfinite(COMP->data.x[i])) {
+            logError(COMP, "fmi2CompletedIntegratorStep: state %u is non-finite at t = %g s",
+                     (unsigned)i, COMP->time);
+            COMP->state = ErrorState;
+            return fmi2Error;
+        }
+        x[i] = COMP->data.x[i];
+    }
+    *enterEventMode = projectionChanges(COMP, x) ? fmi2True : fmi2False;
+    *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    ENSURE(c, "fmi2SetTime", InitializationMode | EventMode | ContinuousTimeMode);
+    COMP->time = time;
+    COMP->isDirtyValues = true;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    ENSURE(c, "fmi2SetContinuousStates", EventMode | ContinuousTimeMode);
+    if (!sizeIs(COMP, "fmi2SetContinuousStates", nx, N_STATES) || !x) return fmi2Error;
+    setContinuousStates(COMP, x);
+    COMP->isDirtyValues = true;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    ENSURE(c, "fmi2GetDerivatives", ME_QUERY_MODES);
+    if (!sizeIs(COMP, "fmi2GetDerivatives", nx, N_STATES) || !derivatives) return fmi2Error;
+    currentStates(COMP);
+    getDerivatives(COMP, COMP->data.x, derivatives);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    ENSURE(c, "fmi2GetEventIndicators", ME_QUERY_MODES);
+    if (!sizeIs(COMP, "fmi2GetEventIndicators", ni, N_EVENT_INDICATORS)) return fmi2Error;
+#if N_EVENT_INDICATORS > 0
+    if (!eventIndicators) return fmi2Error;
+    currentStates(COMP);
+    getEventIndicators(COMP, eventIndicators);
+#else
+    (void)eventIndicators;
+#endif
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    ENSURE(c, "fmi2GetContinuousStates", ME_QUERY_MODES);
+    if (!sizeIs(COMP, "fmi2GetContinuousStates", nx, N_STATES) || !x) return fmi2Error;
+    currentStates(COMP);
+    getContinuousStates(COMP, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    size_t i;
+    ENSURE(c, "fmi2GetNominalsOfContinuousStates", ME_QUERY_MODES);
+    if (!sizeIs(COMP, "fmi2GetNominalsOfContinuousStates", nx, N_STATES) || !x_nominal) {
+        return fmi2Error;
+    }
+    for (i = 0; i < nx; i++) x_nominal[i] = 1.0;
+    return fmi2OK;
+}
+
+#else /* co-simulation only */
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) { return notSupported(c, "fmi2EnterEventMode"); }
 
@@ -355,6 +515,8 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal
     (void)nx;
     return notSupported(c, "fmi2GetNominalsOfContinuousStates");
 }
+
+#endif /* MODEL_EXCHANGE */
 
 /* ---- Co-Simulation ------------------------------------------------------------------------- */
 

@@ -3,7 +3,8 @@
  * cosimulation.c) and one model (models/<Model>/model.c + config.h).
  *
  * The glue knows nothing about the physics: it owns the instance life cycle, the mode machine,
- * logging, FMU-state copies and the fixed-step RK4 co-simulation loop. A model supplies its data
+ * logging, FMU-state copies, the fixed-step RK4 co-simulation loop and (compiled with
+ * -DMODEL_EXCHANGE) the Model Exchange interface over the same model functions. A model supplies its data
  * (ModelData in config.h), its value references and the functions declared at the end of this
  * file. Plain C99, no globals: every value lives in the ModelInstance.
  */
@@ -28,8 +29,20 @@ typedef enum {
     InitializationMode = 1 << 2,
     StepMode           = 1 << 3,
     Terminated         = 1 << 4,
-    ErrorState         = 1 << 5
+    ErrorState         = 1 << 5,
+    /* Model Exchange only */
+    EventMode          = 1 << 6,
+    ContinuousTimeMode = 1 << 7
 } ModelState;
+
+/* Model Exchange: event indicators a model provides (config.h may define N_EVENT_INDICATORS and
+ * then implements getEventIndicators); the glue answers der(x_i) at DER_VR_BASE + i and x_i at
+ * STATE_VR_BASE + i itself (for states that are no model variable). */
+#ifndef N_EVENT_INDICATORS
+#define N_EVENT_INDICATORS 0
+#endif
+#define DER_VR_BASE 1000u
+#define STATE_VR_BASE 2000u
 
 typedef enum { FMIVersion2 = 2, FMIVersion3 = 3 } FMIVersion;
 
@@ -50,6 +63,7 @@ struct ModelInstance {
     void       *environment;     /* fmi2ComponentEnvironment / fmi3InstanceEnvironment */
     void       *logger;          /* the FMI callback, cast by the adapter */
     LogAdapter  logAdapter;
+    bool        isModelExchange; /* instantiated as Model Exchange (the importer integrates) */
     /* owned by the model (config.h) */
     ModelData   data;
 };
@@ -108,6 +122,12 @@ void   getDerivatives(const ModelInstance *comp, const double x[], double dx[]);
 void   projectStates(const ModelInstance *comp, double x[]);
 /* The internal fixed solver step [s] (> 0, checked by checkParameters). */
 double fixedSolverStep(const ModelInstance *comp);
+
+#if N_EVENT_INDICATORS > 0
+/* Model Exchange: the event indicators z[0 .. N_EVENT_INDICATORS-1] at the stored state; a sign
+ * change of one of them is a state event (a kink or switch of the right-hand side). */
+void   getEventIndicators(const ModelInstance *comp, double z[]);
+#endif
 
 #ifdef __cplusplus
 }
