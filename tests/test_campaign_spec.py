@@ -1,0 +1,129 @@
+"""Campaign files: enumeration, seeds, overrides, friction, errors; the run store."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcmpc_fmu.controller import PassThrough
+from testbench.campaign.spec import CampaignError, campaign_from_dict, friction_told
+from testbench.campaign.store import RunStore
+
+BASE = {
+    "campaign": {"name": "t", "seed": 42, "runs_per_cell": 3, "controllers": ["none", "nominal"],
+                 "speeds": [10.0, 20.0], "friction": [1.0, 0.6]},
+    "maneuvers": [{"scenario": "slalom", "duration": 2.0},
+                  {"scenario": "double_lane_change", "distance": 90.0}],
+    "tires": [{"variation": "uniform", "correlation_time": 0.3},
+              {"variation": "switching", "dwell": 0.25}, {"variation": "vertex"}],
+}
+
+
+def test_enumeration_covers_the_product_once() -> None:
+    spec = campaign_from_dict(BASE)
+    assert spec.n_runs == 2 * 3 * 2 * 2 * 3 * 2
+    runs = spec.runs()
+    seen = {(r.maneuver, r.tire, r.speed, r.friction, r.replicate, r.controller) for r in runs}
+    expected = set(itertools.product(
+        ["slalom", "double_lane_change"],
+        ["uniform(Tc=0.3s)", "switching(0.25s)", "vertex"], [10.0, 20.0], [1.0, 0.6],
+        range(3), ["none", "nominal"]))
+    assert seen == expected and len(runs) == len(expected)
+    with pytest.raises(IndexError):
+        spec.run(spec.n_runs)
+
+
+def test_seeds_from_campaign_seed_and_index() -> None:
+    spec = campaign_from_dict(BASE)
+    again = campaign_from_dict(json.loads(json.dumps(BASE)))
+    for i in (0, 1, 7, spec.n_runs - 1):
+        ss = np.random.SeedSequence(42, spawn_key=(i // 2,))
+        assert spec.run(i).seed == int(ss.generate_state(1, dtype=np.uint32)[0])
+        assert again.run(i) == spec.run(i)  # rebuilt from (campaign, index) alone
+    seeds = [spec.run(i).seed for i in range(0, spec.n_runs, 2)]
+    assert len(set(seeds)) == len(seeds)  # one tire realization per sample
+    assert spec.run(4).seed == spec.run(5).seed  # controllers share it (common random numbers)
+    other = campaign_from_dict({**BASE, "campaign": {**BASE["campaign"], "seed": 43}})
+    assert other.run(0).seed != spec.run(0).seed
+
+
+def test_overrides_reach_the_scenario() -> None:
+    spec = campaign_from_dict(BASE)
+    r = next(r for r in spec.runs() if r.maneuver == "double_lane_change" and r.speed == 20.0
+             and r.friction == 0.6 and r.tire.startswith("uniform"))
+    sc = r.scenario
+    assert sc.vx0 == 20.0
+    assert sc.duration == pytest.approx(4.5)  # 90 m at 20 m/s, on the 20 ms grid
+    assert sc.tire_variation == "uniform" and sc.tire_hold == pytest.approx(0.4)  # 4 Tc / 3
+    assert sc.plant_parameters["mu"] == pytest.approx(0.6) and r.vehicle_mu == pytest.approx(0.6)
+    s = next(r for r in spec.runs() if r.tire.startswith("switching")).scenario
+    assert s.tire_variation == "switching" and s.tire_hold == 0.25
+    one = next(r for r in spec.runs() if r.friction == 1.0)
+    assert "mu" not in one.scenario.plant_parameters
+
+
+def test_friction_told_only_to_factories_taking_mu(monkeypatch: pytest.MonkeyPatch) -> None:
+    from gcmpc_fmu import controller as ctrl_mod
+
+    monkeypatch.setattr(ctrl_mod, "_REGISTRY", dict(ctrl_mod._REGISTRY))  # no leak to others
+
+    def with_mu(mu: float = 1.0) -> PassThrough:
+        return PassThrough()
+
+    def kwargs_only(**config: object) -> PassThrough:
+        return PassThrough()
+
+    ctrl_mod.register_controller("test-with-mu", with_mu)
+    ctrl_mod.register_controller("test-kwargs", kwargs_only)
+    assert friction_told("test-with-mu") is True
+    assert friction_told("test-with-mu", "never") is False
+    assert friction_told("test-kwargs") is False
+    assert friction_told("none") is None
+    data = {**BASE, "campaign": {**BASE["campaign"], "controllers": ["test-with-mu",
+                                                                     "test-kwargs"]}}
+    spec = campaign_from_dict(data)
+    runs = [r for r in spec.runs() if r.friction == 0.6][:2]
+    assert runs[0].controller_config == {"mu": pytest.approx(0.6)} and runs[0].friction_told
+    assert runs[1].controller_config == {} and runs[1].friction_told is False
+
+
+@pytest.mark.parametrize("patch, message", [
+    ({"maneuvers": []}, "at least one"),
+    ({"maneuvers": [{"scenario": "nope"}]}, "not found"),
+    ({"maneuvers": [{"scenario": "slalom", "speed": 3}]}, "unknown field"),
+    ({"maneuvers": [{"scenario": "slalom"}, {"scenario": "slalom"}]}, "distinct"),
+    ({"maneuvers": [{"scenario": "slalom", "driver": {"bogus": 1}}]}, "driver"),
+    ({"tires": [{"variation": "sometimes"}]}, "variation"),
+    ({"tires": [{"variation": "uniform", "correlation_time": -1}]}, "correlation_time"),
+    ({"campaign": {"runs_per_cell": 0}}, "runs_per_cell"),
+    ({"campaign": {"friction": [0.0]}}, "friction"),
+    ({"campaign": {"seed": "x"}}, "seed"),
+    ({"controller_config": {"gcmpc": {}}}, "controller_config"),
+    ({"extra": {}}, "unknown table"),
+])
+def test_bad_campaigns_name_the_problem(patch: dict, message: str) -> None:
+    data = {**BASE, **patch}
+    with pytest.raises(CampaignError, match=message):
+        campaign_from_dict(data)
+
+
+def test_store_torn_lines_last_record_wins_and_folder_checks(tmp_path: Path) -> None:
+    spec = campaign_from_dict(BASE)
+    store = RunStore(tmp_path)
+    assert store.open(spec, resume=False) == {}
+    store.append({"index": 3, "status": "failed"})
+    with store.runs_path.open("a") as fh:
+        fh.write('{"index": 4, "status": "o')  # a writer killed mid-line
+    store.append({"index": 3, "status": "ok", "x": float("nan")})
+    recs = store.load()
+    assert set(recs) == {3} and recs[3]["status"] == "ok" and recs[3]["x"] is None
+    with pytest.raises(CampaignError, match="--resume"):
+        RunStore(tmp_path).open(spec, resume=False)
+    assert set(RunStore(tmp_path).open(spec, resume=True)) == {3}
+    other = campaign_from_dict({**BASE, "campaign": {**BASE["campaign"], "seed": 1}})
+    with pytest.raises(CampaignError, match="fingerprint"):
+        RunStore(tmp_path).open(other, resume=True)
