@@ -18,6 +18,7 @@ Layout (every field but the maneuvers optional; units in the names or comments):
     duration = 4.0                  # s, or: distance = 90.0 (m, duration = distance / speed)
     plant = "..."                   # this maneuver's plant FMU
     driver = { amplitude_deg = 8 }  # overrides of the scenario's [driver] table
+    vx = 14.0                       # m/s, initial speed (used when [campaign] has no speeds)
 
     [[tires]]                       # tire-uncertainty samplings (default: the scenarios' own)
     variation = "uniform"           # uniform | constant | vertex | switching | nominal
@@ -94,6 +95,7 @@ class ManeuverSpec:
     distance: float | None = None  # m
     plant: str | None = None
     driver: dict[str, Any] = field(default_factory=dict)
+    vx: float | None = None  # m/s, this maneuver's initial speed when the campaign has no speeds
 
 
 @dataclass(frozen=True)
@@ -176,7 +178,9 @@ class CampaignSpec:
         man, ctrl, tire = self.maneuvers[mi], self.controllers[ci], self.tires[ti]
         friction = self.friction[fi]
         base = _load(man.scenario_path)
-        speed = self.speeds[si] if self.speeds[si] is not None else base.vx0
+        speed = self.speeds[si]
+        if speed is None:
+            speed = man.vx if man.vx is not None else base.vx0
         sc = effective_scenario(base, man, tire, speed, friction, self.box)
         mu = VehicleParams().mu * friction
         config = dict(self.controller_config.get(ctrl, {}))
@@ -330,7 +334,7 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         w = f"{where} [[maneuvers]] #{k + 1}"
         if "scenario" not in m:
             raise CampaignError(f"{w}: missing required field 'scenario'")
-        extra = set(m) - {"scenario", "name", "duration", "distance", "plant", "driver"}
+        extra = set(m) - {"scenario", "name", "duration", "distance", "plant", "driver", "vx"}
         if extra:
             raise CampaignError(f"{w}: unknown field(s) {sorted(extra)}")
         spath = resolve(str(m["scenario"]))
@@ -345,7 +349,8 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         drv = dict(m.get("driver", {}))
         man = ManeuverSpec(scenario_path=spath, label=str(m.get("name", sc.name)),
                            duration=dur, distance=dist,
-                           plant=resolve(str(m["plant"])) if "plant" in m else None, driver=drv)
+                           plant=resolve(str(m["plant"])) if "plant" in m else None, driver=drv,
+                           vx=_number(m["vx"], f"{w} vx") if "vx" in m else None)
         try:  # the driver overrides must build
             sc.with_overrides(driver_spec={**sc.driver_spec, **drv}).driver()
         except ValueError as exc:

@@ -1,0 +1,68 @@
+"""Campaign throughput: runs per minute of the paper's slalom campaign on this machine.
+
+    python -m testbench.perf campaign [-- --runs N --controller gcmpc|nominal|none
+                                         --duration S --workers W --no-dask]
+
+Runs the same N slalom runs (uniform tires, Table II box, the campaign's seeds) on a process pool
+of 1 worker, on a pool of W workers (default: the CPU count) and on a W-worker Dask
+LocalCluster, each into a fresh folder with the time series dropped (summaries kept), and prints
+runs/min, the speed-up over one worker and the extrapolated wall time of 1000 runs (linear in
+the number of runs: the runs are independent; the pool start-up is included in the measured
+time, so the extrapolation is slightly pessimistic).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from testbench.campaign.runner import run_campaign
+from testbench.campaign.spec import campaign_from_dict
+
+
+def _spec(runs: int, controller: str, duration: float) -> object:
+    return campaign_from_dict({
+        "campaign": {"name": "perf-slalom", "seed": 2024, "runs_per_cell": runs,
+                     "controllers": [controller]},
+        "maneuvers": [{"scenario": "slalom", "duration": duration}],
+        "tires": [{"variation": "uniform", "hold": 0.5}],
+    })
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="python -m testbench.perf campaign")
+    ap.add_argument("--runs", type=int, default=12)
+    ap.add_argument("--controller", default="gcmpc")
+    ap.add_argument("--duration", type=float, default=20.0, help="s of simulated time per run")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--no-dask", action="store_true")
+    args = ap.parse_args(argv)
+    spec = _spec(args.runs, args.controller, args.duration)
+    from testbench.campaign.runner import resolve_plant
+
+    plant = resolve_plant(spec, None)  # type: ignore[arg-type]
+    configs: list[tuple[str, int, str | None]] = [("pool", 1, None),
+                                                  ("pool", args.workers, None)]
+    if not args.no_dask:
+        configs.append(("dask LocalCluster", args.workers, "local"))
+    print(f"slalom campaign: {args.runs} runs of {args.duration:g} s simulated "
+          f"({round(args.duration / 0.02)} steps), controller {args.controller}, "
+          f"{os.cpu_count()} CPUs")
+    base_rate = None
+    for label, workers, dask in configs:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            res = run_campaign(spec, Path(tmp), workers=workers, dask=dask,  # type: ignore[arg-type]
+                               plant=plant, progress=False, keep_timeseries="none")
+            wall = time.perf_counter() - t0
+        rate = res.n_done / wall * 60.0
+        base_rate = base_rate or rate
+        t1000 = 1000 / rate
+        met = "  [target 10 min met]" if t1000 <= 10 else ""
+        print(f"{label:18s} workers={workers}: {res.n_done} runs ({res.n_failed} failed) in "
+              f"{wall:6.1f} s -> {rate:7.1f} runs/min, speed-up x{rate / base_rate:.2f}; "
+              f"1000 runs ~ {t1000:5.1f} min (extrapolated){met}")
+    return 0
