@@ -128,7 +128,7 @@ class CostWeights:
     W_vy: float = 1.0
     W_r: float = 1.0e6
     W_F: float = 1.0e-10
-    W_dF: float = 1.0e-6
+    W_dF: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("W_vy", "W_r", "W_F", "W_dF"):
