@@ -30,7 +30,7 @@ from gcmpc_fmu.controller import SteeringController, VehicleMeasurement, make_co
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.control_path import ControlPath, DirectPath, SensorFrame
 from testbench.limits import robust_limits, true_limits
-from testbench.plant import FmuPlant
+from testbench.plant import FmuPlant, open_plant
 from testbench.plant_interface import PlantInterface
 from testbench.results import TimeSeriesWriter, summarize, write_json
 from testbench.scenario import Scenario
@@ -114,8 +114,10 @@ def run_scenario(
         ctrl = (controller if not isinstance(controller, str)
                 else make_controller(controller, **(controller_config or {})))
         summary["controller"] = ctrl.name
-        plant = FmuPlant(plant_path, interface=interface, parameters=scenario.plant_parameters)
+        plant = open_plant(plant_path, interface=interface, parameters=scenario.plant_parameters)
         summary["plant"] = plant.info.as_dict()
+        if vehicle is None:  # the nominal vehicle the plant's interface declares
+            p = plant.interface.vehicle_params()
         if not plant.has_tire_inputs and scenario.tire_variation != "nominal":
             summary["warnings"] = ["the plant has no tire-parameter inputs: tire variation is not "
                                    "applied, limits are those of the nominal tire"]

@@ -1,4 +1,5 @@
-"""A co-simulation plant FMU (FMI 2.0 or 3.0) driven through its plant interface.
+"""A co-simulation plant FMU (FMI 2.0 or 3.0) driven through its plant interface, and
+:func:`open_plant`, which picks co-simulation or Model Exchange (``testbench.plant_me``).
 
 The FMU is read and validated with fmpy, its variables are checked against the
 :class:`~testbench.plant_interface.PlantInterface` before anything runs, value references are
@@ -35,6 +36,7 @@ class PlantInfo:
     generation_tool: str
     guid: str  # FMI 2 guid or FMI 3 instantiationToken
     interface: str
+    kind: str = "co-simulation"  # or "model exchange" (the bench integrates)
 
     def as_dict(self) -> dict[str, str]:
         return dict(self.__dict__)
@@ -42,6 +44,8 @@ class PlantInfo:
 
 class FmuPlant:
     """One instance of a co-simulation FMU, stepped at fixed communication points."""
+
+    kind = "co-simulation"
 
     def __init__(
         self,
@@ -62,11 +66,7 @@ class FmuPlant:
             problems = validate_fmu(str(self.path))
             if problems:
                 raise PlantError(f"{self.path} is not a valid FMU:\n  - " + "\n  - ".join(problems))
-        if self.md.coSimulation is None:
-            raise PlantError(
-                f"{self.path} has no co-simulation interface (a Model Exchange-only FMU); "
-                "this bench steps co-simulation FMUs"
-            )
+        self._check_kind()
         self.interface = interface or bundled_interface(self.md.modelName)
         self.interface.check(self.md)
         self.fmi_version = self.md.fmiVersion
@@ -89,13 +89,20 @@ class FmuPlant:
         self.instance_name = instance_name
         self.t = 0.0
 
+    def _check_kind(self) -> None:
+        if self.md.coSimulation is None:
+            raise PlantError(
+                f"{self.path} has no co-simulation interface (a Model Exchange-only FMU): "
+                "open it with testbench.plant.open_plant (the bench then integrates it)"
+            )
+
     # -- description -------------------------------------------------------------------------
     @property
     def info(self) -> PlantInfo:
         return PlantInfo(
             path=str(self.path), model_name=self.md.modelName, fmi_version=self.fmi_version,
             generation_tool=self.md.generationTool or "", guid=self.md.guid or "",
-            interface=self.interface.source,
+            interface=self.interface.source, kind=self.kind,
         )
 
     @property
@@ -249,3 +256,46 @@ class FmuPlant:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+PLANT_KINDS = ("auto", "cs", "me")
+
+
+def open_plant(
+    path: str | Path,
+    interface: PlantInterface | None = None,
+    parameters: dict[str, float | bool] | None = None,
+    kind: str = "auto",
+    **options: Any,
+) -> FmuPlant:
+    """The plant for an FMU: co-simulation (:class:`FmuPlant`, the FMU's own solver) or Model
+    Exchange (:class:`testbench.plant_me.MePlant`, integrated by the bench between the
+    communication points).
+
+    ``kind``: ``"auto"`` prefers co-simulation when the FMU has both, ``"cs"`` / ``"me"`` force
+    one. ``options`` go to the plant class (e.g. ``rtol`` for Model Exchange). Raises
+    :class:`PlantError` (unreadable FMU, missing interface kind) or
+    :class:`~testbench.plant_interface.InterfaceError` (variables that do not fit).
+    """
+    if kind not in PLANT_KINDS:
+        raise ValueError(f"plant kind {kind!r}: expected one of {', '.join(PLANT_KINDS)}")
+    p = Path(path)
+    if not p.exists():
+        raise PlantError(f"plant FMU not found: {p}")
+    try:
+        md = read_model_description(str(p), validate=False)
+    except Exception as exc:
+        raise PlantError(f"cannot read {p}: {exc}") from exc
+    has_cs, has_me = md.coSimulation is not None, md.modelExchange is not None
+    if kind == "auto":
+        kind = "cs" if has_cs else "me" if has_me else "none"
+    if kind == "none" or (kind == "cs" and not has_cs) or (kind == "me" and not has_me):
+        offered = [n for n, ok in (("co-simulation", has_cs), ("model exchange", has_me)) if ok]
+        raise PlantError(f"{p} ({md.modelName}, FMI {md.fmiVersion}) has no "
+                         f"{'usable' if kind == 'none' else kind.upper()} interface; it offers: "
+                         f"{', '.join(offered) or 'nothing'}")
+    if kind == "me":
+        from testbench.plant_me import MePlant
+
+        return MePlant(p, interface=interface, parameters=parameters, **options)
+    return FmuPlant(p, interface=interface, parameters=parameters, **options)

@@ -17,6 +17,10 @@ A plant interface is a small TOML file, one per plant model::
     [parameters]                    # optional: roles the bench sets before initialization
     vx0 = "vx0"
 
+    [vehicle]                       # optional: the nominal vehicle the controller and the limits
+    m = 1231.0                      # assume for this plant (SI; defaults: VehicleParams())
+    Cf = 100000.0
+
 The bench works in SI units and ISO 8855 signs; an entry's ``unit`` and ``sign`` say how the FMU's
 own value relates to that: ``value_SI = sign * factor(unit) * value_FMU`` (``sign = -1`` for an SAE
 lateral axis, ``unit = "deg"`` for an FMU that speaks degrees, ...).
@@ -29,6 +33,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from gcmpc_fmu.vehicle import VehicleParams
 
 # role -> (SI unit, required?, description)
 INPUT_ROLES: dict[str, tuple[str, bool, str]] = {
@@ -55,6 +61,8 @@ OUTPUT_ROLES: dict[str, tuple[str, bool, str]] = {
     "Y": ("m", False, "global Y"),
     "psi": ("rad", False, "heading"),
     "beta": ("rad", False, "sideslip angle"),
+    "Fzf": ("N", False, "front axle normal load"),
+    "Fzr": ("N", False, "rear axle normal load"),
 }
 PARAMETER_ROLES: dict[str, tuple[str, bool, str]] = {
     "vx0": ("m/s", False, "initial longitudinal speed"),
@@ -62,6 +70,12 @@ PARAMETER_ROLES: dict[str, tuple[str, bool, str]] = {
     "r0": ("rad/s", False, "initial yaw rate"),
 }
 TIRE_SCALE_ROLES = tuple(k for k in INPUT_ROLES if k.endswith("_scale"))
+# [vehicle]: the nominal parameters a plant declares (name -> (SI unit, valid-range description))
+VEHICLE_FIELDS: dict[str, tuple[str, str]] = {
+    "m": ("kg", "> 0"), "Iz": ("kg m^2", "> 0"), "a": ("m", "> 0"), "b": ("m", "> 0"),
+    "Cf": ("N/rad", "> 0"), "Cr": ("N/rad", "> 0"), "mu": ("-", "> 0"),
+    "Rmu_f": ("-", "in (0, 1]"), "Rmu_r": ("-", "in (0, 1]"),
+}
 
 # unit -> factor to SI (value_SI = factor * value)
 UNIT_FACTORS: dict[str, float] = {
@@ -111,6 +125,12 @@ class PlantInterface:
     outputs: dict[str, Binding]
     parameters: dict[str, Binding] = field(default_factory=dict)
     source: str = "<built-in>"
+    vehicle: dict[str, float] = field(default_factory=dict)  # [vehicle] overrides, SI
+
+    def vehicle_params(self) -> VehicleParams:
+        """The nominal vehicle the controller and the bench's limits assume for this plant:
+        ``VehicleParams()`` (Table II) with the ``[vehicle]`` values of the interface file."""
+        return VehicleParams(**self.vehicle)
 
     @classmethod
     def load(cls, path: str | Path) -> PlantInterface:
@@ -158,13 +178,14 @@ class PlantInterface:
             for role, (_, required, desc) in roles.items():
                 if required and role not in bound[section]:
                     problems.append(f"[{section}] required role {role!r} ({desc}) is not bound")
+        vehicle = _vehicle_table(data.get("vehicle", {}), problems)
         if problems:
             raise InterfaceError(f"plant interface {source} is invalid:\n  - "
                                  + "\n  - ".join(problems))
         return cls(
             name=str(data.get("plant", {}).get("name", "plant")),
             inputs=bound["inputs"], outputs=bound["outputs"], parameters=bound["parameters"],
-            source=source,
+            source=source, vehicle=vehicle,
         )
 
     def check(self, model_description: Any) -> None:
@@ -204,6 +225,31 @@ class PlantInterface:
                 f"{self.name!r} ({self.source}): {len(problems)} problem(s):\n  - "
                 + "\n  - ".join(problems)
             )
+
+
+def _vehicle_table(table: Any, problems: list[str]) -> dict[str, float]:
+    """Validate a ``[vehicle]`` table (appending to ``problems``); return its values in SI."""
+    if not isinstance(table, dict):
+        problems.append("[vehicle] must be a table of nominal vehicle parameters")
+        return {}
+    out: dict[str, float] = {}
+    for key, value in table.items():
+        if key not in VEHICLE_FIELDS:
+            close = difflib.get_close_matches(key, list(VEHICLE_FIELDS), n=2, cutoff=0.5)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            problems.append(f"[vehicle] unknown parameter {key!r}{hint}; known: "
+                            f"{', '.join(VEHICLE_FIELDS)}")
+            continue
+        unit, valid = VEHICLE_FIELDS[key]
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        v = float(value) if ok else float("nan")
+        in_range = ok and v == v and v not in (float("inf"), float("-inf")) and v > 0 and (
+            not key.startswith("Rmu") or v <= 1.0)
+        if not in_range:
+            problems.append(f"[vehicle] {key} = {value!r} [{unit}]: must be a number {valid}")
+            continue
+        out[key] = v
+    return out
 
 
 def _declared_unit(var: Any) -> str | None:
