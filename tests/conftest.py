@@ -2,6 +2,8 @@
 
 ``plant_fmus``: the SingleTrack co-simulation FMUs ``{"fmi2": Path, "fmi3": Path}``, built by
 ``fmu_build`` once per session when missing or stale (a no-op after ``python -m fmu_build``).
+``twotrack_fmus``: the TwoTrack co-simulation FMUs, same shape. ``me_fmus``: the FMI 2.0 Model
+Exchange builds ``{"SingleTrack": Path, "TwoTrack": Path}``.
 ``make_plant``: a factory of initialized FMU2Slave / FMU3Slave runners (``PlantRunner``) that are
 freed at the end of the test.
 """
@@ -27,6 +29,18 @@ import fmu_build
 def plant_fmus() -> dict[str, Path]:
     """Paths of the SingleTrack FMUs, ``{"fmi2": Path, "fmi3": Path}``."""
     return fmu_build.plant_fmus("SingleTrack")
+
+
+@pytest.fixture(scope="session")
+def twotrack_fmus() -> dict[str, Path]:
+    """Paths of the TwoTrack co-simulation FMUs, ``{"fmi2": Path, "fmi3": Path}``."""
+    return fmu_build.plant_fmus("TwoTrack")
+
+
+@pytest.fixture(scope="session")
+def me_fmus() -> dict[str, Path]:
+    """Paths of the FMI 2.0 Model Exchange FMUs, ``{"SingleTrack": Path, "TwoTrack": Path}``."""
+    return {m: fmu_build.plant_fmus(m, interface="me")["fmi2"] for m in ("SingleTrack", "TwoTrack")}
 
 
 class PlantRunner:
