@@ -44,7 +44,7 @@ def _python_wheel_force(p, wheel, alpha, Fz, scales):
 def _cornering(make_plant, fmu, start, steer, seconds, inputs=None):
     plant = make_plant(fmu, start={"vx0": 15.0, **start})
     plant.set(delta_cmd=steer, **(inputs or {}))
-    for _ in range(int(round(seconds / 0.02))):
+    for _ in range(round(seconds / 0.02)):
         plant.step(0.02)
     return plant
 
@@ -58,7 +58,7 @@ def test_load_transfer_sums_and_split(twotrack_fmus, make_plant, fmi):
                        0.04, 2.0, {"ax_cmd": 1.5})
     names = [f"Fz_{w}" for w in WHEELS] + ["ax", "ay", "Fzf", "Fzr"]
     fl, fr, rl, rr, ax, ay, Fzf, Fzr = plant.get(*names)
-    m, g, a, b, L = p["m"], p["g"], p["a"], p["b"], p["a"] + p["b"]
+    m, g, b, L = p["m"], p["g"], p["b"], p["a"] + p["b"]
     assert ay > 3.0 and ax > 0.5  # a real cornering + accelerating state
     assert fl + fr + rl + rr == pytest.approx(m * g, rel=1e-12)
     assert Fzf == pytest.approx(fl + fr, rel=1e-12) and Fzr == pytest.approx(rl + rr, rel=1e-12)
@@ -98,8 +98,8 @@ def test_nominal_magic_formula_is_fitted_to_the_table_ii_fiala_axles(twotrack_fm
     for ax, C_axle, Fz_axle in (("f", v.Cf, v.Fz_f), ("r", v.Cr, v.Fz_r)):
         wheel = "fl" if ax == "f" else "rl"
         da = 1e-7
-        K = -(2 * _python_wheel_force(p, wheel, da, Fz_axle / 2, nominal)) / da
-        assert K == pytest.approx(C_axle, rel=1e-4)
+        stiffness = -(2 * _python_wheel_force(p, wheel, da, Fz_axle / 2, nominal)) / da
+        assert stiffness == pytest.approx(C_axle, rel=1e-4)
         alpha = np.radians(np.linspace(0.01, 15, 15000))
         F = np.array([-2 * _python_wheel_force(p, wheel, a, Fz_axle / 2, nominal) for a in alpha])
         a_peak, F_peak = fiala_peak(C_axle, v.mu, v.Rmu_f if ax == "f" else v.Rmu_r, Fz_axle)
