@@ -10,7 +10,12 @@ driver's road-wheel angle request delta_driver [rad] (ISO 8855, left positive):
    (internal state, zero after :meth:`GCMPCController.reset`, as the paper's x = [0,0,0,0,0,1]);
 3. the design nearest to (vx, alpha_hat_r = atan((vy - b r)/vx)) is picked from the
    :class:`gcmpc_fmu.schedule.GainSchedule`; its constraint bounds are re-evaluated at the
-   measured vx (``o`` per step);
+   measured vx (``o`` per step). Near a cell boundary (within ``blend_vx`` / ``blend_alpha_deg``
+   of it) the neighbouring designs are solved too and their force commands blended with
+   weights continuous in (vx, alpha_r), which removes the command jump at a switch. The blend
+   keeps the input bound (convex) but the state-constraint guarantee holds per design, not
+   for the blend (a deviation from plain gain scheduling); status / slack / cost bound are
+   the worst over the blended solves;
 4. the soft-constrained GCMPC problem is solved (penalizing the change of the force command from
    the previous step); Fyf_des = (-K_0 x0 + v_0) s_F [N]; a failed solve uses the library's
    fallback (saturated -K_0 x0);
@@ -39,6 +44,7 @@ from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedul
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
+_STATUS_RANK = {"optimal": 0, "soft": 1, "infeasible": 2, "fallback": 3}
 
 
 class GCMPCController:
@@ -48,19 +54,27 @@ class GCMPCController:
     ``path``: "socp" (exact 2-norm bounds, Clarabel) or "qp" (1-norm bounds, OSQP);
     ``soft``: soft constraints with per-row, per-step slacks (default True; without a terminal
     set hard constraints are not recursively feasible); ``cache_dir`` / ``use_cache``: the disk
-    cache of the schedule; ``name``: the registered name.
+    cache of the schedule; ``blend_vx`` [m/s] / ``blend_alpha_deg`` [deg]: half-widths of the
+    bands around schedule-cell boundaries where the force commands of the two (or four)
+    neighbouring designs are blended linearly (0: nearest design only); ``name``: the
+    registered name.
     """
 
     def __init__(self, spec: DesignSpec | None = None, *, name: str = "gcmpc",
                  vx_min: float = 3.0, path: str = "socp", soft: bool = True,
                  cache_dir: str | Path | None = None, use_cache: bool = True,
                  slack_weights: tuple[float, float] = (1e5, 1e3),
+                 blend_vx: float = 0.0, blend_alpha_deg: float = 0.0,
                  schedule: GainSchedule | None = None) -> None:
         if not (math.isfinite(vx_min) and vx_min > 0.0):
             raise ValueError(f"vx_min must be > 0 m/s, got {vx_min!r}")
         if path not in ("socp", "qp"):
             raise ValueError(f"path must be 'socp' or 'qp', got {path!r}")
+        if not (blend_vx >= 0.0 and blend_alpha_deg >= 0.0):
+            raise ValueError(f"blend bands must be >= 0, got {blend_vx!r}, {blend_alpha_deg!r}")
         self.name = name
+        self.blend_vx = float(blend_vx)
+        self.blend_alpha = math.radians(blend_alpha_deg)
         self.spec = spec if spec is not None else DesignSpec()
         self.vx_min = float(vx_min)
         self.path = path
@@ -72,8 +86,9 @@ class GCMPCController:
         self.front = self.schedule.front
         p = self.spec.params
         self._p = p
-        self._du_weight = float(tracking_cost(self.spec.weights,
-                                              self.spec.force_scale).du_weight[0, 0])
+        cost = tracking_cost(self.spec.weights, self.spec.force_scale)
+        self._du_weight = float(cost.du_weight[0, 0])
+        self._cost_scale = cost.cost_scale
         self._mpcs: dict[int, GCMPC] = {}
         self._ref_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self.reset()
@@ -127,24 +142,30 @@ class GCMPCController:
                                    solve_time=time.perf_counter() - t0)
         x0 = np.array([self._xref[0], self._xref[1], dd, vy, r, 1.0])
         alpha_r = math.atan((vy - p.b * r) / vx)
-        gp = self.schedule.select(vx, alpha_r)
-        cons = gp.constraints
-        o_now = cons.o_at(vx)
-        bounds = cons.bounds(vx)
-        sol = self._mpc(gp).solve(x0, o=o_now, u_prev=self._u_prev)
-        u = float(sol.u[0])
-        if not math.isfinite(u):  # cannot happen with the library's fallback; stay safe
-            u = 0.0
         s_F = self.spec.force_scale
-        Fyf = float(np.clip(u * s_F, -cons.Fyf_max, cons.Fyf_max))
+        Fyf, status, slack, cb = 0.0, "optimal", 0.0, 0.0
+        cons = None
+        for gp, w in self.schedule.blend(vx, alpha_r, self.blend_vx, self.blend_alpha):
+            cons = gp.constraints
+            sol = self._mpc(gp).solve(x0, o=cons.o_at(vx), u_prev=self._u_prev)
+            u = float(sol.u[0])
+            if not math.isfinite(u):  # cannot happen with the library's fallback; stay safe
+                u, sol.status = 0.0, "fallback"
+            Fyf += w * u * s_F
+            status = max(status, sol.status, key=lambda s: _STATUS_RANK.get(s, 3))
+            slack = max(slack, float(sol.slack))
+            cb = max(cb, float(sol.cost_bound))
+        assert cons is not None
+        bounds = cons.bounds(vx)
+        Fyf = float(np.clip(Fyf, -cons.Fyf_max, cons.Fyf_max))
         alpha_f = float(self.front.inverse_F_bar(Fyf))
         delta = math.atan((vy + p.a * r) / vx) - alpha_f
         self._u_prev = np.array([Fyf / s_F])
         Fd, Gd = self._reference_matrices(vx)
         self._xref = Fd @ self._xref + Gd[:, 0] * dd
-        cb = float(sol.cost_bound) * tracking_cost(self.spec.weights, s_F).cost_scale
-        return SteeringCommand(delta=delta, Fyf_des=Fyf, status=sol.status,
-                               slack=float(sol.slack), r_max=bounds.r_max,
+        cb *= self._cost_scale
+        return SteeringCommand(delta=delta, Fyf_des=Fyf, status=status,
+                               slack=slack, r_max=bounds.r_max,
                                alpha_r_max=bounds.alpha_r_max, Fyf_max=bounds.Fyf_max,
                                cost_bound=cb, solve_time=time.perf_counter() - t0)
 

@@ -168,6 +168,35 @@ class GainSchedule:
         j = int(np.argmin(np.abs(self.alpha_grid - alpha_r)))
         return self.points[i][j]
 
+    def blend(self, vx: float, alpha_r: float, band_vx: float,
+              band_alpha: float) -> list[tuple[GridPoint, float]]:
+        """Grid points and convex weights (summing to 1) around (vx [m/s], alpha_r [rad])."""
+        if not (math.isfinite(vx) and math.isfinite(alpha_r)):
+            raise ValueError(f"vx and alpha_r must be finite, got {vx!r}, {alpha_r!r}")
+        wv = blend_weights_1d(self.vx_grid, vx, band_vx)
+        wa = blend_weights_1d(self.alpha_grid, alpha_r, band_alpha)
+        return [(self.points[i][j], a * b) for i, a in wv for j, b in wa]
+
+
+def blend_weights_1d(grid: np.ndarray, x: float, band: float) -> list[tuple[int, float]]:
+    """Nearest grid index with weight 1, or two neighbours near a cell boundary.
+
+    Within ``band`` of the midpoint between the nearest point i and its neighbour j on the side
+    of x, the weights ramp linearly from (1, 0) at distance ``band`` to (1/2, 1/2) at the
+    midpoint, so the weights are continuous in x. ``band = 0``: nearest only.
+    """
+    i = int(np.argmin(np.abs(grid - x)))
+    if band <= 0.0 or grid.size == 1:
+        return [(i, 1.0)]
+    j = i + 1 if x > grid[i] else i - 1
+    if j < 0 or j >= grid.size:
+        return [(i, 1.0)]
+    dist = abs(x - 0.5 * (grid[i] + grid[j]))
+    if dist >= band:
+        return [(i, 1.0)]
+    wi = 0.5 + 0.5 * dist / band
+    return [(i, wi), (j, 1.0 - wi)]
+
 
 def build_schedule(spec: DesignSpec) -> GainSchedule:
     """Compute every design of ``spec`` (no cache)."""

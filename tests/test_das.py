@@ -114,3 +114,21 @@ def test_bad_input_and_config(gcmpc) -> None:
         make_controller("gcmpc", vx_min=-1.0, **GRID)
     with pytest.raises(ValueError, match="path"):
         make_controller("gcmpc", path="lp", **GRID)
+
+
+def test_blending_is_continuous_across_a_cell_boundary(cache) -> None:
+    """Sweeping the rear slip across the 0/1 deg boundary (0.5 deg) at a fixed state: the nearest
+    controller jumps, the blended one moves by at most a small fraction of that jump per step."""
+    near = make_controller("gcmpc", cache_dir=cache, **GRID)
+    blend = make_controller("gcmpc", cache_dir=cache, blend_alpha_deg=0.25, **GRID)
+    vx, r = 20.0, 0.0
+    out = {"near": [], "blend": []}
+    for a_deg in np.linspace(0.3, 0.7, 61):
+        vy = vx * math.tan(math.radians(a_deg)) + P.b * r
+        for name, c in (("near", near), ("blend", blend)):
+            c.reset()
+            out[name].append(c.step(VehicleMeasurement(0.0, vx, vy, r), 0.0).Fyf_des)
+    jn = np.max(np.abs(np.diff(out["near"])))
+    jb = np.max(np.abs(np.diff(out["blend"])))
+    assert jn > 150.0  # the nearest-design switch is a visible jump [N]
+    assert jb < 0.3 * jn

@@ -95,3 +95,22 @@ def test_bad_spec_rejected() -> None:
         DesignSpec(alpha_grid_deg=(0.0, 0.0))
     with pytest.raises(ValueError, match="horizon"):
         DesignSpec(horizon=0)
+
+
+def test_blend_weights_continuous_and_convex() -> None:
+    grid = np.array([10.0, 20.0, 30.0])
+    xs = np.linspace(5.0, 35.0, 3001)
+
+    def weight_of(x: float, idx: int) -> float:
+        return sum(w for i, w in schedule.blend_weights_1d(grid, x, 2.0) if i == idx)
+
+    for x in xs:
+        ws = schedule.blend_weights_1d(grid, float(x), 2.0)
+        assert sum(w for _, w in ws) == pytest.approx(1.0)
+        assert all(0.0 <= w <= 1.0 for _, w in ws)
+    for idx in range(3):
+        w = np.array([weight_of(float(x), idx) for x in xs])
+        assert np.max(np.abs(np.diff(w))) <= 0.5 / 2.0 * (xs[1] - xs[0]) + 1e-12  # Lipschitz
+    assert schedule.blend_weights_1d(grid, 15.0, 2.0) == [(0, 0.5), (1, 0.5)]
+    assert schedule.blend_weights_1d(grid, 12.9, 2.0) == [(0, 1.0)]
+    assert schedule.blend_weights_1d(grid, 15.0, 0.0) == [(0, 1.0)]
