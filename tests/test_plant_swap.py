@@ -1,0 +1,224 @@
+"""Swapping the plant: both bundled plants (FMI 2.0 / 3.0), a renamed-variable copy with and
+without its interface file, a degree / km/h / SAE-sign variant built by fmu_build, a non-vehicle
+FMU rejected with the listed message, the [vehicle] table, and gcmpc on the four-wheel plant
+(constraint margins reported, not asserted to hold)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import zipfile
+
+import numpy as np
+import pytest
+
+from fmu_build.build import build_target
+from fmu_build.table import FLAVORS, MODELS_DIR, Target
+from testbench.cli import main as bench_main
+from testbench.master import run_scenario
+from testbench.plant_interface import BUNDLED_INTERFACES, InterfaceError, PlantInterface
+from testbench.results import read_timeseries
+from testbench.scenario import load_scenario
+
+RENAMES = {"delta_cmd": "SteerCmd", "ax_cmd": "AccelCmd", "vx": "LongVel", "vy": "LatVel",
+           "r": "YawRate", "alpha_r": "SlipRear", "Fyf": "ForceFront"}
+
+
+@pytest.fixture(scope="module")
+def slalom():
+    return load_scenario("slalom")
+
+
+def _rename_copy(src, dst):
+    """Copy an FMU, renaming variables in its modelDescription (the binary works by VR)."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                text = data.decode()
+                for old, new in RENAMES.items():
+                    text = text.replace(f'name="{old}"', f'name="{new}"')
+                data = text.encode()
+            zout.writestr(item, data)
+    return dst
+
+
+def _renamed_interface(path):
+    text = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text()
+    for old, new in RENAMES.items():
+        text = text.replace(f'name = "{old}"', f'name = "{new}"')
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("model", ["SingleTrack", "TwoTrack"])
+@pytest.mark.parametrize("fmi", ["fmi2", "fmi3"])
+def test_slalom_runs_unchanged_on_both_bundled_plants(plant_fmus, twotrack_fmus, slalom,
+                                                     tmp_path, model, fmi):
+    fmu = (plant_fmus if model == "SingleTrack" else twotrack_fmus)[fmi]
+    res = run_scenario(slalom, tmp_path, fmu, controller="none", seed=1)
+    assert res.ok, res.summary.get("error")
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["plant"]["model_name"] == model and s["plant"]["fmi_version"][0] == fmi[-1]
+    assert s["plant"]["guid"].startswith("{") and s["plant"]["interface"].endswith(
+        f"{model}.toml")
+    assert s["steps"] == 1000 and s["max_abs_r_over_r_max"]["robust"] > 1.0
+    ts = read_timeseries(tmp_path / "timeseries.csv")
+    if model == "TwoTrack":  # the actuator is on: the wheel angle lags the command
+        assert np.max(np.abs(np.asarray(ts["delta"])[1:] - np.asarray(ts["delta_applied"])[:-1])
+                      ) > 1e-3
+        assert np.allclose(np.asarray(ts["Fzf"]) + np.asarray(ts["Fzr"]), 1231 * 9.81)
+
+
+def test_renamed_copy_runs_with_its_interface_and_fails_listed_without(plant_fmus, slalom,
+                                                                       tmp_path):
+    renamed = _rename_copy(plant_fmus["fmi2"], tmp_path / "Renamed.fmu")
+    short = slalom.with_overrides(duration=3.0)
+    bad = run_scenario(short, tmp_path / "bad", renamed, controller="none")
+    err = bad.summary["error"]
+    assert not bad.ok and "InterfaceError" in err and f"{len(RENAMES)} problem(s)" in err
+    for old in RENAMES:  # every missing variable is listed
+        assert f"'{old}' missing" in err
+    # with the FMU's closest names (by spelling: the renamed ones are not close to the old ones)
+    assert "'delta_cmd' missing, expected input Real/Float64 in 'rad' (road-wheel angle command)" \
+        "; closest names in the FMU: delta" in err
+    assert "expected input Real/Float64 in 'rad'" in err
+    good = run_scenario(short, tmp_path / "good", renamed, controller="none",
+                        interface=PlantInterface.load(_renamed_interface(tmp_path / "r.toml")))
+    ref = run_scenario(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
+    assert good.ok and ref.ok
+    tg, tr = (read_timeseries(r.out_dir / "timeseries.csv") for r in (good, ref))
+    for k in ("vx", "vy", "r", "alpha_r", "Fyf"):
+        assert np.array_equal(tg[k], tr[k]), k
+
+
+UNIT_PATCHES = [  # (C text, replacement) in model.c of the copy: the FMU speaks deg, km/h, SAE
+    ("case vr_delta_cmd: d->delta_cmd = value; return OK;",
+     "case vr_delta_cmd: d->delta_cmd = value * 0.017453292519943295; return OK;"),
+    ("case vr_vx: *value = d->x[ix_vx]; return OK;",
+     "case vr_vx: *value = 3.6 * d->x[ix_vx]; return OK;"),
+    ("case vr_vy: *value = d->x[ix_vy]; return OK;",
+     "case vr_vy: *value = -d->x[ix_vy]; return OK;"),
+    ("case vr_r: *value = d->x[ix_r]; return OK;",
+     "case vr_r: *value = -d->x[ix_r] / 0.017453292519943295; return OK;"),
+]
+
+
+def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus, slalom,
+                                                                     tmp_path):
+    root = tmp_path / "models"
+    shutil.copytree(MODELS_DIR / "SingleTrack", root / "SingleTrack")
+    model_c = root / "SingleTrack" / "model.c"
+    text = model_c.read_text()
+    for old, new in UNIT_PATCHES:
+        assert old in text
+        text = text.replace(old, new)
+    model_c.write_text(text)
+    xml = root / "SingleTrack" / "FMI2.xml"
+    text = xml.read_text().replace(
+        '<Unit name="s"><BaseUnit s="1"/></Unit>',
+        '<Unit name="s"><BaseUnit s="1"/></Unit>\n'
+        '    <Unit name="deg"><BaseUnit rad="1" factor="0.017453292519943295"/></Unit>\n'
+        '    <Unit name="km/h"><BaseUnit m="1" s="-1" factor="0.2777777777777778"/></Unit>\n'
+        '    <Unit name="deg/s"><BaseUnit rad="1" s="-1" factor="0.017453292519943295"/></Unit>')
+    for name, old_unit, unit in (("delta_cmd", "rad", "deg"), ("vx", "m/s", "km/h"),
+                                 ("r", "rad/s", "deg/s")):
+        head, tail = text.split(f'name="{name}"', 1)
+        tail = tail.replace(f'unit="{old_unit}"', f'unit="{unit}"', 1)
+        text = head + f'name="{name}"' + tail
+    xml.write_text(text)
+    fmu = build_target(Target("SingleTrack", FLAVORS["fmi2"], root=root), tmp_path / "out").path
+    iface = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text()
+    iface = iface.replace('steering = { name = "delta_cmd", unit = "rad" }',
+                          'steering = { name = "delta_cmd", unit = "deg" }')
+    iface = iface.replace('vx = { name = "vx", unit = "m/s" }',
+                          'vx = { name = "vx", unit = "km/h" }')
+    iface = iface.replace('vy = { name = "vy", unit = "m/s" }',
+                          'vy = { name = "vy", unit = "m/s", sign = -1 }')
+    iface = iface.replace('r = { name = "r", unit = "rad/s" }',
+                          'r = { name = "r", unit = "deg/s", sign = -1 }')
+    (tmp_path / "units.toml").write_text(iface)
+    short = slalom.with_overrides(duration=4.0)
+    # without the converting interface the FMU is refused: its units do not match
+    plain = run_scenario(short, tmp_path / "plain", fmu, controller="none")
+    assert "declared in 'deg' but the interface says 'rad'" in plain.summary["error"]
+    conv = run_scenario(short, tmp_path / "conv", fmu, controller="none",
+                        interface=PlantInterface.load(tmp_path / "units.toml"))
+    ref = run_scenario(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
+    assert conv.ok, conv.summary.get("error")
+    tc, tr = (read_timeseries(r.out_dir / "timeseries.csv") for r in (conv, ref))
+    for k in ("vx", "vy", "r", "alpha_r", "X", "Y"):
+        assert np.allclose(tc[k], tr[k], rtol=1e-9, atol=1e-12), k
+    assert np.max(np.abs(tr["r"])) > 0.3
+
+
+def _ball(tmp_path):
+    from test_model_exchange import BALL_CONFIG, BALL_MODEL, BALL_SPEC  # tests/ is on sys.path
+
+    from fmu_build import describe
+
+    folder = tmp_path / "m" / "BouncingBall"
+    folder.mkdir(parents=True)
+    (folder / "config.h").write_text(BALL_CONFIG)
+    (folder / "model.c").write_text(BALL_MODEL)
+    (folder / "FMI2.xml").write_text(describe.fmi2_cs(BALL_SPEC))
+    return build_target(Target("BouncingBall", FLAVORS["fmi2"], root=tmp_path / "m"),
+                        tmp_path / "out").path
+
+
+def test_non_vehicle_fmu_is_rejected_with_the_listed_message(tmp_path, capsys):
+    ball = _ball(tmp_path)
+    # no interface given: the model has no bundled one
+    rc = bench_main(["run", "slalom", "--controller", "none", "--bus", "none", "--quiet",
+                     "--plant", str(ball), "--out", str(tmp_path / "a")])
+    out = capsys.readouterr()
+    assert rc == 1 and "Traceback" not in out.out + out.err
+    assert "no bundled plant interface for model 'BouncingBall'" in out.out
+    # a vehicle interface: every missing role listed with causality and unit
+    rc = bench_main(["run", "slalom", "--controller", "none", "--bus", "none", "--quiet",
+                     "--plant", str(ball), "--interface",
+                     str(BUNDLED_INTERFACES / "SingleTrack.toml"), "--out", str(tmp_path / "b")])
+    out = capsys.readouterr()
+    assert rc == 1 and "Traceback" not in out.out + out.err
+    s = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert "FMU 'BouncingBall' does not fit plant interface 'SingleTrack'" in s["error"]
+    assert "steering: variable 'delta_cmd' missing, expected input Real/Float64 in 'rad'" \
+        in s["error"]
+    assert "vx: variable 'vx' missing" in s["error"] and "closest names in the FMU: v" in s["error"]
+
+
+def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, tmp_path):
+    iface = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text().replace(
+        "mu = 1.0\n", "mu = 0.8\n")
+    (tmp_path / "mu.toml").write_text(iface)
+    assert PlantInterface.load(tmp_path / "mu.toml").vehicle_params().mu == 0.8
+    res = run_scenario(slalom.with_overrides(duration=0.5), tmp_path / "run", plant_fmus["fmi2"],
+                       controller="none", interface=PlantInterface.load(tmp_path / "mu.toml"))
+    ts = read_timeseries(tmp_path / "run" / "timeseries.csv")
+    # the bench's limits use the declared vehicle: r_max_true = mu min(mu_scale) g / vx
+    mu_in_force = 0.8 * np.minimum(ts["mu_f_scale"], ts["mu_r_scale"])
+    assert np.allclose(ts["r_max_true"], mu_in_force * 9.81 / np.asarray(ts["vx"]), rtol=1e-12)
+    assert res.ok
+    with pytest.raises(InterfaceError, match=r"\[vehicle\] unknown parameter 'mass'"):
+        PlantInterface.from_dict({"inputs": {"steering": "a", "accel": "b"},
+                                  "outputs": {"vx": "vx", "vy": "vy", "r": "r"},
+                                  "vehicle": {"mass": 1.0}})
+
+
+def test_gcmpc_on_the_four_wheel_plant_reports_its_margins(twotrack_fmus, slalom, tmp_path):
+    """Robustness to model mismatch is measured, not assumed: the margins go to a report file
+    (and are printed); only completion and a clear improvement over no assistance are asserted."""
+    res = run_scenario(slalom, tmp_path / "gcmpc", twotrack_fmus["fmi2"], controller="gcmpc")
+    base = run_scenario(slalom, tmp_path / "none", twotrack_fmus["fmi2"], controller="none")
+    assert res.ok, res.summary.get("error")
+    keys = ("max_abs_r_over_r_max", "max_abs_alpha_r_over_peak", "max_abs_alpha_f_over_peak",
+            "max_abs_Fyf_over_limit")
+    margins = {k: {kind: res.summary[k][kind] for kind in ("robust", "true")} for k in keys}
+    missed = {k: {kind: max(0.0, v - 1.0) for kind, v in m.items()} for k, m in margins.items()}
+    report = {"plant": res.summary["plant"]["model_name"], "controller": "gcmpc",
+              "max_ratio": margins, "missed_by": missed,
+              "unassisted_max_ratio": {k: base.summary[k]["robust"] for k in keys}}
+    (tmp_path / "robustness.json").write_text(json.dumps(report, indent=1))
+    print(json.dumps(report, indent=1))
+    assert res.summary["max_abs_alpha_r_over_peak"]["robust"] < \
+        base.summary["max_abs_alpha_r_over_peak"]["robust"]
