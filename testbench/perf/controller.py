@@ -1,7 +1,7 @@
 """Benchmark of the DAS controller: offline grid design time, cache load time, per-step time.
 
 ``python -m testbench.perf controller [-- --path socp|qp] [--amp DEG] [--duration S]
-[--controllers gcmpc,nominal] [--no-offline]``
+[--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG] [--blend-vx M/S]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
 amp sin(2 pi 0.5 t) (default 10 deg), on the Python reference plant (RK4, 20 ms control period),
@@ -43,6 +43,10 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
     ap.add_argument("--controllers", default="gcmpc,nominal")
     ap.add_argument("--no-offline", action="store_true", help="skip the uncached grid design")
+    ap.add_argument("--blend-alpha", type=float, default=0.0,
+                    help="blend band half-width around alpha_hat cell boundaries [deg]")
+    ap.add_argument("--blend-vx", type=float, default=0.0,
+                    help="blend band half-width around vx cell boundaries [m/s]")
     a = ap.parse_args(argv)
     spec = DesignSpec()
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'default')}")
@@ -61,7 +65,8 @@ def main(argv: list[str]) -> int:
         corner = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
         for name in a.controllers.split(","):
             s = spec if name == "gcmpc" else DesignSpec(box=ZERO_BOX, uncertain=False)
-            ctl = GCMPCController(s, name=name, path=a.path, cache_dir=tmp)
+            ctl = GCMPCController(s, name=name, path=a.path, cache_dir=tmp,
+                                  blend_vx=a.blend_vx, blend_alpha_deg=a.blend_alpha)
             ctl.prepare()  # set up every grid point's solver before timing
             gc.collect()
             gc.freeze()  # long-lived setup objects out of the collector's way (real-time use)
