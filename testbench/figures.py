@@ -74,10 +74,25 @@ def figure3(run_dir: Path, out_png: Path, baseline_dir: Path | None = None,
         a.legend(fontsize=7, loc="upper left")
     for a in (ax[2], ax[5]):
         a.set_xlabel("t [s]")
-    if title:
-        fig.suptitle(title)
+    plant = _plant_label(run_dir)  # what the run was against: name, FMI version, kind
+    if title or plant:
+        fig.suptitle(" | ".join(x for x in (title, plant) if x))
     fig.tight_layout()
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=110)
     plt.close(fig)
     return out_png
+
+
+def _plant_label(run_dir: Path) -> str:
+    """``plant <name> FMI <version> <kind>`` from the run's summary.json ("" when absent)."""
+    import json
+
+    try:
+        p = json.loads((run_dir / "summary.json").read_text()).get("plant") or {}
+    except (OSError, ValueError):
+        return ""
+    if not p:
+        return ""
+    return f"plant {p.get('model_name', '?')} FMI {p.get('fmi_version', '?')} " \
+        f"{p.get('kind', 'co-simulation')}"
