@@ -52,6 +52,8 @@ def make_driver(spec: dict[str, Any]) -> Driver:
     """Build a driver from a scenario's ``[driver]`` table."""
     spec = dict(spec)
     kind = spec.pop("kind", "sine")
+    if kind not in DRIVERS:
+        import testbench.maneuvers  # noqa: F401  (registers the standard maneuvers' drivers)
     try:
         factory = DRIVERS[kind]
     except KeyError:

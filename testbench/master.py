@@ -27,6 +27,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from gcmpc_fmu.controller import SteeringController, VehicleMeasurement, make_controller
+from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.control_path import ControlPath, DirectPath, SensorFrame
 from testbench.limits import robust_limits, true_limits
@@ -78,6 +79,7 @@ class DriverIntent:
         return out
 
 
+@single_blas_thread()
 def run_scenario(
     scenario: Scenario,
     out_dir: Path,
@@ -93,7 +95,8 @@ def run_scenario(
     step_hook: Callable[[int, FmuPlant], None] | None = None,
 ) -> RunResult:
     """Run one scenario; results go to ``out_dir`` (created). Never raises for a failure of the
-    plant or the controller mid-run: the summary says what failed (``completed`` false)."""
+    plant or the controller mid-run: the summary says what failed (``completed`` false).
+    Runs with one BLAS thread (see :mod:`gcmpc_fmu.threads`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     p = vehicle or VehicleParams()
     h = scenario.step
@@ -128,6 +131,11 @@ def run_scenario(
         intent = DriverIntent(p, h)
         ctrl.reset()
         t0 = 0.0
+        # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k
+        # use those scales (at k = 0, the ones set before initialization)
+        in_force = tires.scales(t0)
+        for role, v in in_force.items():
+            plant.set_input(role, v)
         plant.start(t0, {"vx0": scenario.vx0, "vy0": scenario.vy0, "r0": scenario.r0})
         wall0 = time.perf_counter()
         steps: Any = range(scenario.n_steps)
@@ -151,7 +159,7 @@ def run_scenario(
             t_ctrl = time.perf_counter() - tic
             cmd = res.command
             scales = tires.scales(t)
-            lt = true_limits(y["vx"], p, scales)
+            lt = true_limits(y["vx"], p, in_force)
             lr = robust_limits(y["vx"], p, scenario.box)
             vy_ref, r_ref = intent.step(y["vx"], delta_driver)
             row: dict[str, Any] = {"t": t, **y, "handwheel": hw, "delta_driver": delta_driver,
@@ -168,7 +176,8 @@ def run_scenario(
                                    "alpha_f_peak_robust": lr.alpha_f_peak,
                                    "Fyf_peak_robust": lr.Fyf_peak,
                                    "vy_ref": vy_ref, "r_ref": r_ref,
-                                   **scales, **{f"path_{k2}": v for k2, v in res.info.items()}}
+                                   **in_force,
+                                   **{f"path_{k2}": v for k2, v in res.info.items()}}
             if not math.isfinite(res.delta_applied):
                 raise RuntimeError(f"control path returned a non-finite steering angle at t={t}")
             plant.set_input("steering", res.delta_applied)
@@ -181,6 +190,7 @@ def run_scenario(
                 step_hook(k, plant)
             tic = time.perf_counter()
             plant.step(t, h)
+            in_force = scales
             t_fmu += time.perf_counter() - tic
             row["t_ctrl"], row["t_fmu"] = t_ctrl, t_fmu
             writer.write(row)

@@ -135,12 +135,12 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return summary
 
 
-def _clean(o: Any) -> Any:
+def clean_json(o: Any) -> Any:
     """NaN / Inf become null so the file is strict JSON."""
     if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
+        return {k: clean_json(v) for k, v in o.items()}
     if isinstance(o, list | tuple):
-        return [_clean(v) for v in o]
+        return [clean_json(v) for v in o]
     if isinstance(o, float | np.floating) and not math.isfinite(float(o)):
         return None
     return o
@@ -149,12 +149,12 @@ def _clean(o: Any) -> Any:
 def write_json(path: Path, data: dict[str, Any]) -> None:
     """Write ``data`` atomically as strict JSON (NaN -> null)."""
     tmp = path.with_suffix(".json.tmp")
-    text = json.dumps(_clean(data), indent=2, default=_json_default, allow_nan=False)
+    text = json.dumps(clean_json(data), indent=2, default=json_default, allow_nan=False)
     tmp.write_text(text + "\n")
     tmp.replace(path)
 
 
-def _json_default(o: Any) -> Any:
+def json_default(o: Any) -> Any:
     if isinstance(o, np.floating | np.integer):
         return o.item()
     if isinstance(o, Path):

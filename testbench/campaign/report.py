@@ -34,7 +34,7 @@ import numpy as np
 
 from testbench.campaign.spec import CampaignSpec
 from testbench.campaign.store import RunStore
-from testbench.results import _clean, _json_default
+from testbench.results import clean_json, json_default
 
 METRICS = {  # label -> summary key
     "yaw_rate": "max_abs_r_over_r_max",
@@ -331,7 +331,7 @@ def write_report(spec: CampaignSpec, out_dir: Path, figures: bool = True,
     fig_dir.mkdir(parents=True, exist_ok=True)
     report = compute_report(spec, out_dir, worst_k)
     (rep_dir / "report.json").write_text(
-        json.dumps(_clean(report), indent=2, default=_json_default, allow_nan=False) + "\n")
+        json.dumps(clean_json(report), indent=2, default=json_default, allow_nan=False) + "\n")
     hist: list[Path] = []
     traces: dict[tuple[str, str], Path] = {}
     if figures:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from testbench.campaign.spec import CampaignError, CampaignSpec
-from testbench.results import _clean, _json_default
+from testbench.results import clean_json, json_default
 
 # summary keys that depend on the machine's timing or paths, not on the run's physics
 VOLATILE_KEYS = ("wall_time_s", "controller_time_ms", "traceback", "plant", "scenario_file")
@@ -69,7 +69,7 @@ class RunStore:
 
     def append(self, record: dict[str, Any]) -> None:
         """Append one record durably (flush + fsync)."""
-        line = json.dumps(_clean(record), default=_json_default, allow_nan=False)
+        line = json.dumps(clean_json(record), default=json_default, allow_nan=False)
         prefix = ""
         if self.runs_path.exists() and self.runs_path.stat().st_size > 0:
             with self.runs_path.open("rb") as fh:
