@@ -18,14 +18,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out-dir", default=str(DEFAULT_OUT_DIR),
                         help="output folder (default: %(default)s)")
     parser.add_argument("--model", action="append", choices=MODELS, dest="models",
-                        help="model to build (repeatable; default: all)")
+                        help="model to build (repeatable; default: SingleTrack)")
     parser.add_argument("--interface", action="append", choices=INTERFACES, dest="interfaces",
-                        help="cs or me (repeatable; default: both)")
+                        help="cs or me (repeatable; default: cs)")
+    parser.add_argument("--all", action="store_true",
+                        help="every model and interface (SingleTrack and TwoTrack, CS and ME)")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
     args = parser.parse_args(argv)
     try:
-        build_all(out_dir=args.out_dir, models=args.models or list(MODELS), force=args.force,
-                  interfaces=args.interfaces or list(INTERFACES),
+        build_all(out_dir=args.out_dir, force=args.force,
+                  models=list(MODELS) if args.all else args.models,
+                  interfaces=list(INTERFACES) if args.all else args.interfaces,
                   report=lambda r: print(r.describe(), flush=True))
     except FmuBuildError as exc:
         print(f"fmu_build: error: {exc}", file=sys.stderr)
