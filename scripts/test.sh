@@ -5,6 +5,6 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 bash scripts/setup.sh
-.venv/bin/python -m fmu_build
+.venv/bin/python -m fmu_build --all
 .venv/bin/ruff check .
 .venv/bin/python -m pytest "$@"

@@ -83,7 +83,7 @@ def test_inconsistent_value_reference_is_caught(tmp_path, monkeypatch):
 
 def test_unknown_model_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown model"):
-        fmu_build.build_all(models=["TwoTrack"])
+        fmu_build.build_all(models=["NoSuchModel"])
 
 
 def test_cli_prints_what_it_built(tmp_path, capsys):
