@@ -107,6 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             REPO_ROOT / "results" / f"{scenario.name}-{name}-s{args.seed}")
         res = run_scenario(scenario, out, plant, controller=name, seed=args.seed,
                            interface=interface, path_factory=factory, realtime=args.realtime,
+                           plant_kind=args.plant_kind,
                            progress=not args.quiet and sys.stderr.isatty())
         results.append(res)
     from testbench.figures import figure3
@@ -140,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--fmi", default="2", choices=["2", "3"],
                      help="FMI version of the bundled plant")
     run.add_argument("--interface", default=None, help="plant interface TOML")
+    run.add_argument("--plant-kind", default="auto", choices=["auto", "cs", "me"],
+                     help="co-simulation or model exchange (auto: CS when the FMU has both)")
     run.add_argument("--bus", default="virtual",
                      help="CAN interface for the control path (python-can name), or 'none'")
     run.add_argument("--channel", default=None, help="CAN channel (e.g. vcan0)")

@@ -93,6 +93,7 @@ def run_scenario(
     progress: bool = False,
     controller_config: dict[str, Any] | None = None,
     step_hook: Callable[[int, FmuPlant], None] | None = None,
+    plant_kind: str = "auto",
 ) -> RunResult:
     """Run one scenario; results go to ``out_dir`` (created). Never raises for a failure of the
     plant or the controller mid-run: the summary says what failed (``completed`` false).
@@ -117,7 +118,8 @@ def run_scenario(
         ctrl = (controller if not isinstance(controller, str)
                 else make_controller(controller, **(controller_config or {})))
         summary["controller"] = ctrl.name
-        plant = open_plant(plant_path, interface=interface, parameters=scenario.plant_parameters)
+        plant = open_plant(plant_path, interface=interface, parameters=scenario.plant_parameters,
+                           kind=plant_kind)
         summary["plant"] = plant.info.as_dict()
         if vehicle is None:  # the nominal vehicle the plant's interface declares
             p = plant.interface.vehicle_params()
