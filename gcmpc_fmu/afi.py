@@ -86,17 +86,49 @@ class RearLinearization:
     dFr: float  # N  # noqa: N815
 
 
-def rear_linearization(rear: TireEnvelope, alpha_hat: float,
-                       rear_slip: str = "tan") -> RearLinearization:
-    """Intermediary rear stiffness / force and their deviations at ``alpha_hat`` [rad]."""
+def slip_window(rear: TireEnvelope, alpha_hat: float, d: float) -> tuple[float, float]:
+    """The rear-slip interval [rad] of the sound extension: [alpha_hat - d, alpha_hat + d]
+    intersected with the robust monotone range |alpha| <= robust peak (which the rear-slip
+    envelope rows keep the predicted slip in anyway)."""
+    if not (math.isfinite(d) and 0.0 < d < math.pi / 4):
+        raise ValueError(f"slip window half-width must be in (0, 45 deg), got {d!r}")
+    pk = rear.alpha_peak_robust
+    lo, hi = max(alpha_hat - d, -pk), min(alpha_hat + d, pk)
+    if not lo < alpha_hat < hi:
+        raise ValueError(f"alpha_hat={alpha_hat:.4f} rad must lie inside the robust slip range "
+                         f"+-{pk:.4f} rad for a slip window")
+    return lo, hi
+
+
+def rear_linearization(rear: TireEnvelope, alpha_hat: float, rear_slip: str = "tan",
+                       window: tuple[float, float] | None = None) -> RearLinearization:
+    """Intermediary rear stiffness / force and their deviations at ``alpha_hat`` [rad].
+
+    ``window`` (a_lo, a_hi) [rad] (the notes' sound extension, see :func:`slip_window`): the
+    stiffness bounds are taken over [a_lo, a_hi] x W instead of at alpha_hat only. By the
+    mean value theorem,
+    Fyr(z) = Fyr(z_hat) - Cz_eff (z - z_hat) with Cz_eff between the min and max of
+    Cz = C_hat cos^2 (or C_hat) over that interval and W, so the uncertain AFI model covers the
+    true rear axle for every slip in the window (the controller constrains the slip to it).
+    """
     if rear_slip not in ("tan", "angle"):
         raise ValueError(f"rear_slip must be 'tan' or 'angle', got {rear_slip!r}")
     if not (math.isfinite(alpha_hat) and abs(alpha_hat) < math.pi / 4):
         raise ValueError(f"alpha_hat must be a finite slip below 45 deg, got {alpha_hat!r}")
-    k = math.cos(alpha_hat) ** 2 if rear_slip == "tan" else 1.0
     z = math.tan(alpha_hat) if rear_slip == "tan" else alpha_hat
-    return RearLinearization(alpha_hat, z, float(rear.C_bar(alpha_hat)) * k,
-                             float(rear.dC(alpha_hat)) * k, float(rear.F_bar(alpha_hat)),
+    if window is None:
+        k = math.cos(alpha_hat) ** 2 if rear_slip == "tan" else 1.0
+        C_bar, dC = float(rear.C_bar(alpha_hat)) * k, float(rear.dC(alpha_hat)) * k
+    else:
+        lo_a, hi_a = window
+        if not lo_a <= alpha_hat <= hi_a:
+            raise ValueError(f"slip window {window!r} must contain alpha_hat={alpha_hat!r}")
+        a = np.concatenate([[lo_a, hi_a], rear.alpha[(rear.alpha >= lo_a) & (rear.alpha <= hi_a)]])
+        k = np.cos(a) ** 2 if rear_slip == "tan" else np.ones_like(a)
+        hi = float(np.max(np.interp(a, rear.alpha, rear.C_sup) * k))
+        lo = float(np.min(np.interp(a, rear.alpha, rear.C_inf) * k))
+        C_bar, dC = 0.5 * (hi + lo), 0.5 * (hi - lo)
+    return RearLinearization(alpha_hat, z, C_bar, dC, float(rear.F_bar(alpha_hat)),
                              float(rear.dF(alpha_hat)))
 
 
@@ -156,15 +188,17 @@ def discretize_zoh(A: NDArray[np.float64], B: NDArray[np.float64], H: NDArray[np
 def augmented_system(p: VehicleParams, front: TireEnvelope, rear: TireEnvelope, vx: float,
                      alpha_hat_r: float, Ts: float = DEFAULT_TS,
                      force_scale: float = DEFAULT_FORCE_SCALE, rear_slip: str = "tan",
-                     uncertain: bool = True) -> AugmentedSystem:
+                     uncertain: bool = True,
+                     window: tuple[float, float] | None = None) -> AugmentedSystem:
     """Build the augmented system of the module docstring at (vx [m/s], alpha_hat_r [rad]).
 
     ``uncertain=False`` zeroes Ex and Eu (the nominal design: intermediary model, no Delta).
+    ``window`` (a_lo, a_hi) [rad]: rear stiffness bounds over that slip interval x W.
     """
     _check_vx(vx)
     if not (math.isfinite(force_scale) and force_scale > 0.0):
         raise ValueError(f"force_scale must be > 0 N, got {force_scale!r}")
-    lin = rear_linearization(rear, alpha_hat_r, rear_slip)
+    lin = rear_linearization(rear, alpha_hat_r, rear_slip, window)
     A_l, B_l = linear_bicycle(p, vx)
     A_afi, B_afi, c_afi = afi_matrices(p, vx, lin)
     A = np.zeros((6, 6))

@@ -103,6 +103,7 @@ class GCMPCController:
         key = id(gp)
         mpc = self._mpcs.get(key)
         if mpc is None:
+            assert gp.design is not None  # the schedule only hands out feasible points
             mpc = GCMPC.from_design(gp.design, soft=self.soft, path=self.path,
                                     du_weight=self._du_weight,
                                     slack_weights=self.slack_weights)
@@ -123,7 +124,8 @@ class GCMPCController:
         """Set up every grid point's online problem now (otherwise lazily on first use)."""
         for row in self.schedule.points:
             for gp in row:
-                self._mpc(gp)
+                if gp.design is not None:
+                    self._mpc(gp)
 
     # ------------------------------------------------------------------------------------
     def step(self, meas: VehicleMeasurement, delta_driver: float) -> SteeringCommand:

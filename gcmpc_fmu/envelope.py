@@ -66,7 +66,9 @@ class EnvelopeBounds:
 
 @dataclass(frozen=True)
 class EnvelopeConstraints:
-    """Normalized constraint rows ``Mx x + Mu u <= o`` (6 rows, order :data:`ROW_NAMES`)."""
+    """Normalized constraint rows ``Mx x + Mu u <= o`` (order :data:`ROW_NAMES`, then the two
+    slip-window rows ``tan(a_lo) <= (vy - b r)/vx <= tan(a_hi)`` when ``window`` = (a_lo, a_hi)
+    [rad] is set)."""
 
     Mx: NDArray[np.float64]
     Mu: NDArray[np.float64]
@@ -77,6 +79,7 @@ class EnvelopeConstraints:
     force_scale: float
     r_max_form: str
     params: VehicleParams
+    window: tuple[float, float] | None = None
 
     def bounds(self, vx: float) -> EnvelopeBounds:
         """Physical bounds at speed vx [m/s]."""
@@ -89,7 +92,11 @@ class EnvelopeConstraints:
         bd = self.bounds(vx)
         s = vx * math.tan(bd.alpha_r_max)
         u = bd.Fyf_max / self.force_scale
-        return np.array([s, s, bd.r_max, bd.r_max, u, u])
+        o = [s, s, bd.r_max, bd.r_max, u, u]
+        if self.window is not None:
+            lo, hi = self.window
+            o += [vx * math.tan(hi), -vx * math.tan(lo)]
+        return np.array(o)
 
     def o_at(self, vx: float) -> NDArray[np.float64]:
         """Normalized bounds at speed vx [m/s] (1 at the design speed)."""
@@ -97,28 +104,39 @@ class EnvelopeConstraints:
 
 
 def envelope_constraints(p: VehicleParams, front: TireEnvelope, rear: TireEnvelope, vx: float,
-                         force_scale: float = 1000.0, r_max_form: str = "sustainable"
-                         ) -> EnvelopeConstraints:
+                         force_scale: float = 1000.0, r_max_form: str = "sustainable",
+                         window: tuple[float, float] | None = None) -> EnvelopeConstraints:
     """Constraint rows at design speed vx [m/s] from the robust peaks of the envelopes.
 
-    The robust friction ``mu_min`` is the low end of the rear box (rear.box.mu).
+    The robust friction ``mu_min`` is the low end of the rear box (rear.box.mu). ``window``
+    (a_lo, a_hi) [rad] adds the slip-window rows of the sound AFI extension (see
+    :func:`gcmpc_fmu.afi.slip_window`). Rows are normalized by
+    ``max(|o|, vx tan((a_hi - a_lo)/2))`` at the design speed (a window bound can be <= 0).
     """
     if r_max_form not in R_MAX_FORMS:
         raise ValueError(f"r_max form must be one of {R_MAX_FORMS}, got {r_max_form!r}")
-    Mx = np.zeros((6, 6))
-    Mu = np.zeros((6, 1))
+    nr = 6 if window is None else 8
+    if window is not None and not (-math.pi / 4 < window[0] < window[1] < math.pi / 4):
+        raise ValueError(f"slip window must be an interval inside +-45 deg, got {window!r}")
+    Mx = np.zeros((nr, 6))
+    Mu = np.zeros((nr, 1))
+    if window is not None:
+        Mx[6, 3], Mx[6, 4] = 1.0, -p.b
+        Mx[7, 3], Mx[7, 4] = -1.0, p.b
     Mx[0, 3], Mx[0, 4] = 1.0, -p.b
     Mx[1, 3], Mx[1, 4] = -1.0, p.b
     Mx[2, 4], Mx[3, 4] = 1.0, -1.0
     Mu[4, 0], Mu[5, 0] = 1.0, -1.0
     Fyf_max = float(abs(front.F_bar(front.alpha_peak_robust)))
     mu_min = p.mu * (1.0 - rear.box.mu)
-    c = EnvelopeConstraints(Mx, Mu, np.ones(6), rear.alpha_peak_robust, mu_min, Fyf_max,
-                            float(force_scale), r_max_form, p)
-    scale = c.raw_o(vx)
+    c = EnvelopeConstraints(Mx, Mu, np.ones(nr), rear.alpha_peak_robust, mu_min, Fyf_max,
+                            float(force_scale), r_max_form, p, window)
+    scale = np.abs(c.raw_o(vx))
+    if window is not None:
+        scale[6:] = np.maximum(scale[6:], vx * math.tan(0.5 * (window[1] - window[0])))
     return EnvelopeConstraints(Mx / scale[:, None], Mu / scale[:, None], scale,
                                rear.alpha_peak_robust, mu_min, Fyf_max, float(force_scale),
-                               r_max_form, p)
+                               r_max_form, p, window)
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,11 @@ robust Riccati gains K_k, cost matrices P_k, offset weights, margins) is compute
 point, with the envelope rows of :mod:`gcmpc_fmu.envelope` normalized at that grid speed.
 
 Selection per control step: the nearest grid speed and the nearest grid slip to the measured
-rear slip (clamped to the grid). The physical bounds are re-evaluated at the measured speed by
-the controller (``o`` per step), so only the model is quantized.
+rear slip (clamped to the grid). A grid point whose design is infeasible (the library raises
+``GCMPCError``; e.g. with the slip window at 5 m/s and |alpha_hat| >= 2 deg) is kept with
+``design=None`` and its error text, and the nearest feasible point is used instead. The
+physical bounds are re-evaluated at the measured speed by the controller (``o`` per step), so
+only the model is quantized.
 
 Cache: ``$GCMPC_FMU_CACHE`` or ``~/.cache/gcmpc-fmu``, one pickle per :class:`DesignSpec`, named
 by a SHA-256 of every parameter that enters the designs (vehicle, box, weights, horizon, Ts,
@@ -29,14 +32,14 @@ from pathlib import Path
 
 import numpy as np
 
-from gcmpc_fmu.afi import AugmentedSystem, augmented_system
+from gcmpc_fmu.afi import AugmentedSystem, augmented_system, slip_window
 from gcmpc_fmu.envelope import (
     CostWeights,
     EnvelopeConstraints,
     envelope_constraints,
     tracking_cost,
 )
-from gcmpc_fmu.gcmpc import Design, UncertainSystem, make_design
+from gcmpc_fmu.gcmpc import Design, GCMPCError, UncertainSystem, make_design
 from gcmpc_fmu.uncertain_tire import TireEnvelope, UncertaintyBox, axle_envelopes
 from gcmpc_fmu.vehicle import VehicleParams
 
@@ -55,7 +58,9 @@ class DesignSpec:
     ``horizon`` N; ``Ts`` [s]; ``force_scale`` [N per input unit]; ``rear_slip`` see
     :mod:`gcmpc_fmu.afi`; ``r_max_form`` see :mod:`gcmpc_fmu.envelope`; ``vx_grid`` [m/s];
     ``alpha_grid_deg`` [deg]; ``eps_fraction`` the S-procedure multiplier as a fraction of its
-    upper limit.
+    upper limit; ``slip_window_deg`` d [deg] (None: off): the notes' sound extension, rear
+    stiffness bounded over [alpha_hat - d, alpha_hat + d] x W and |alpha_r - alpha_hat| <= d
+    constrained along the horizon (d should exceed half the alpha grid spacing).
     """
 
     params: VehicleParams = field(default_factory=VehicleParams)
@@ -70,6 +75,7 @@ class DesignSpec:
     vx_grid: tuple[float, ...] = DEFAULT_VX_GRID
     alpha_grid_deg: tuple[float, ...] = DEFAULT_ALPHA_GRID_DEG
     eps_fraction: float = 0.95
+    slip_window_deg: float | None = None
 
     def __post_init__(self) -> None:
         vg = tuple(float(v) for v in self.vx_grid)
@@ -125,7 +131,8 @@ def compute_design(spec: DesignSpec, system: AugmentedSystem,
         # with H != 0 and Ex = Eu = 0 its recursion fails at eps = inf).
         H = np.zeros_like(H)
     usys = UncertainSystem(system.F, system.G, H, system.Ex, system.Eu)
-    return make_design(usys, cost.Q, cost.R, spec.horizon, cons.Mx, cons.Mu, np.ones(6),
+    return make_design(usys, cost.Q, cost.R, spec.horizon, cons.Mx, cons.Mu,
+                       cons.o_at(system.vx),
                        eps_fraction=spec.eps_fraction)
 
 
@@ -137,7 +144,8 @@ class GridPoint:
     alpha_hat_r: float
     system: AugmentedSystem
     constraints: EnvelopeConstraints
-    design: Design
+    design: Design | None  # None: the design is infeasible at this point (see ``error``)
+    error: str = ""
 
 
 @dataclass
@@ -160,13 +168,26 @@ class GainSchedule:
         """Rear-slip grid [rad]."""
         return np.radians(np.asarray(self.spec.alpha_grid_deg))
 
+    def _nearest(self, i: int, j: int) -> GridPoint:
+        """Point (i, j), or the nearest feasible one: same speed first, then other speeds."""
+        gp = self.points[i][j]
+        if gp.design is not None:
+            return gp
+        order = sorted((abs(ii - i), abs(jj - j), ii, jj) for ii in range(len(self.points))
+                        for jj in range(len(self.points[0]))
+                        if self.points[ii][jj].design is not None)
+        if not order:
+            raise RuntimeError("no feasible design in the schedule")
+        return self.points[order[0][2]][order[0][3]]
+
     def select(self, vx: float, alpha_r: float) -> GridPoint:
-        """Nearest grid design to speed vx [m/s] and rear slip alpha_r [rad] (both clamped)."""
+        """Nearest feasible grid design to speed vx [m/s] and rear slip alpha_r [rad] (both
+        clamped to the grid)."""
         if not (math.isfinite(vx) and math.isfinite(alpha_r)):
             raise ValueError(f"vx and alpha_r must be finite, got {vx!r}, {alpha_r!r}")
         i = int(np.argmin(np.abs(self.vx_grid - vx)))
         j = int(np.argmin(np.abs(self.alpha_grid - alpha_r)))
-        return self.points[i][j]
+        return self._nearest(i, j)
 
     def blend(self, vx: float, alpha_r: float, band_vx: float,
               band_alpha: float) -> list[tuple[GridPoint, float]]:
@@ -175,7 +196,7 @@ class GainSchedule:
             raise ValueError(f"vx and alpha_r must be finite, got {vx!r}, {alpha_r!r}")
         wv = blend_weights_1d(self.vx_grid, vx, band_vx)
         wa = blend_weights_1d(self.alpha_grid, alpha_r, band_alpha)
-        return [(self.points[i][j], a * b) for i, a in wv for j, b in wa]
+        return [(self._nearest(i, j), a * b) for i, a in wv for j, b in wa]
 
 
 def blend_weights_1d(grid: np.ndarray, x: float, band: float) -> list[tuple[int, float]]:
@@ -203,16 +224,23 @@ def build_schedule(spec: DesignSpec) -> GainSchedule:
     front, rear = axle_envelopes(spec.params, spec.box)
     t0 = time.perf_counter()
     points: list[list[GridPoint]] = []
+    d = None if spec.slip_window_deg is None else math.radians(spec.slip_window_deg)
     for vx in spec.vx_grid:
-        cons = envelope_constraints(spec.params, front, rear, vx, spec.force_scale,
-                                    spec.r_max_form)
         row = []
         for a_deg in spec.alpha_grid_deg:
             ah = math.radians(a_deg)
+            win = None if d is None else slip_window(rear, ah, d)
+            cons = envelope_constraints(spec.params, front, rear, vx, spec.force_scale,
+                                        spec.r_max_form, win)
             system = augmented_system(spec.params, front, rear, vx, ah, spec.Ts,
-                                      spec.force_scale, spec.rear_slip, spec.uncertain)
-            row.append(GridPoint(vx, ah, system, cons, compute_design(spec, system, cons)))
+                                      spec.force_scale, spec.rear_slip, spec.uncertain, win)
+            try:
+                row.append(GridPoint(vx, ah, system, cons, compute_design(spec, system, cons)))
+            except GCMPCError as exc:
+                row.append(GridPoint(vx, ah, system, cons, None, str(exc)))
         points.append(row)
+    if all(gp.design is None for r in points for gp in r):
+        raise GCMPCError(f"no feasible design on the grid; first error: {points[0][0].error}")
     n = len(spec.vx_grid) * len(spec.alpha_grid_deg)
     return GainSchedule(spec, front, rear, points, time.perf_counter() - t0, n)
 

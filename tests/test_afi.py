@@ -15,6 +15,7 @@ from gcmpc_fmu.afi import (
     linear_bicycle,
     rear_linearization,
     reference_step,
+    slip_window,
 )
 from gcmpc_fmu.tire import fiala_force, fiala_stiffness
 from gcmpc_fmu.uncertain_tire import ZERO_BOX, axle_envelopes
@@ -146,3 +147,37 @@ def test_bad_inputs() -> None:
         augmented_system(P, FRONT, REAR, 10.0, 0.0, rear_slip="sin")
     with pytest.raises(ValueError, match="Ts"):
         discretize_zoh(np.eye(2), np.ones((2, 1)), np.zeros((2, 0)), -1.0)
+
+
+def test_slip_window_bounds_cover_the_rear_force_over_the_window() -> None:
+    """Sound extension: for p in W and any slip in the window, the true rear force equals
+    F_bar(a_hat) + g_f dF(a_hat) - (Cz_bar + g_c dCz)(z - z_hat) with |g_f|, |g_c| <= 1
+    (z = tan alpha); without the window the point bounds do not cover it."""
+    rng = np.random.default_rng(3)
+    t = REAR.tire
+    worst_point = 0.0
+    for _ in range(300):
+        ah = math.radians(rng.uniform(-2.0, 2.0))
+        win = slip_window(REAR, ah, math.radians(1.0))
+        lin = rear_linearization(REAR, ah, "tan", win)
+        lin0 = rear_linearization(REAR, ah, "tan")
+        C, mu, R = (t.C * rng.uniform(0.8, 1.2), t.mu * rng.uniform(0.9, 1.1),
+                    t.R_mu * rng.uniform(0.9, 1.1))
+        a = rng.uniform(*win)
+        if abs(a - ah) < 1e-4:
+            continue
+        F_hat = float(fiala_force(ah, C, mu, R, t.Fz))
+        g_f = (F_hat - lin.Fr_bar) / lin.dFr
+        assert abs(g_f) <= 1.0 + 1e-3
+        C_eff = -(float(fiala_force(a, C, mu, R, t.Fz)) - F_hat) / (math.tan(a) - lin.z_hat)
+        assert abs(C_eff - lin.Cz_bar) <= lin.dCz * (1 + 1e-6) + 1.0
+        worst_point = max(worst_point, abs(C_eff - lin0.Cz_bar) / lin0.dCz)
+    assert worst_point > 1.0  # the point bounds alone are not sound away from a_hat
+
+
+def test_slip_window_is_clipped_to_the_robust_range() -> None:
+    pk = REAR.alpha_peak_robust
+    lo, hi = slip_window(REAR, math.radians(3.0), math.radians(1.0))
+    assert hi == pytest.approx(pk) and lo == pytest.approx(math.radians(2.0))
+    with pytest.raises(ValueError, match="robust slip range"):
+        slip_window(REAR, math.radians(4.0), math.radians(1.0))

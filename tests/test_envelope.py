@@ -62,3 +62,22 @@ def test_cost_is_the_tracking_error() -> None:
     assert np.linalg.eigvalsh(c.Q).min() >= -1e-12
     with pytest.raises(ValueError, match="W_F"):
         CostWeights(W_F=0.0)
+
+
+def test_slip_window_rows() -> None:
+    vx = 20.0
+    lo, hi = math.radians(-0.5), math.radians(1.5)
+    c = envelope_constraints(P, FRONT, REAR, vx, window=(lo, hi))
+    assert c.Mx.shape == (8, 6)
+    o = c.o_at(vx)
+    # (vy - b r) exactly at vx tan(hi): row 6 active; at vx tan(lo): row 7 active
+    for z, row in ((math.tan(hi), 6), (math.tan(lo), 7)):
+        x = np.array([0, 0, 0, vx * z + P.b * 0.1, 0.1, 1.0])
+        assert (c.Mx @ x)[row] == pytest.approx(o[row])
+    x = np.array([0, 0, 0, vx * math.tan(0.5 * (lo + hi)), 0.0, 1.0])
+    assert np.all((c.Mx @ x)[6:] < o[6:])
+    # a window entirely on the positive side gives a negative (normalized) lower-row bound
+    c2 = envelope_constraints(P, FRONT, REAR, vx, window=(math.radians(1.0), math.radians(3.0)))
+    assert c2.o_at(vx)[7] < 0
+    with pytest.raises(ValueError, match="interval"):
+        envelope_constraints(P, FRONT, REAR, vx, window=(0.02, 0.01))

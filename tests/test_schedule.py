@@ -114,3 +114,14 @@ def test_blend_weights_continuous_and_convex() -> None:
     assert schedule.blend_weights_1d(grid, 15.0, 2.0) == [(0, 0.5), (1, 0.5)]
     assert schedule.blend_weights_1d(grid, 12.9, 2.0) == [(0, 1.0)]
     assert schedule.blend_weights_1d(grid, 15.0, 0.0) == [(0, 1.0)]
+
+
+def test_infeasible_points_fall_back_to_the_nearest_feasible(tmp_path) -> None:
+    # With a 1 deg slip window the design at 5 m/s, |alpha_hat| = 2 deg is infeasible (the
+    # uncertainty loop is too large); the schedule keeps it with its error and selects around it.
+    spec = DesignSpec(horizon=15, vx_grid=(5.0,), alpha_grid_deg=(0.0, 2.0), slip_window_deg=1.0)
+    s = load_schedule(spec, directory=tmp_path)
+    bad = s.points[0][1]
+    assert bad.design is None and "infeasible" in bad.error
+    gp = s.select(5.0, math.radians(2.0))
+    assert gp.design is not None and gp.alpha_hat_r == 0.0
