@@ -127,8 +127,9 @@ def compute_design(spec: DesignSpec, system: AugmentedSystem,
     cost = tracking_cost(spec.weights, spec.force_scale)
     H = system.H
     if not (np.any(system.Ex) or np.any(system.Eu)):
-        # Nominal: give H = 0 as well (the library's robust_x treats only H = 0 as nominal;
-        # with H != 0 and Ex = Eu = 0 its recursion fails at eps = inf).
+        # Nominal: give H = 0 as well (no uncertainty channel at all: nothing to propagate in
+        # the margins; also needed by the library before ef52c8e, whose recursion failed at
+        # eps = inf for H != 0 with Ex = Eu = 0).
         H = np.zeros_like(H)
     usys = UncertainSystem(system.F, system.G, H, system.Ex, system.Eu)
     return make_design(usys, cost.Q, cost.R, spec.horizon, cons.Mx, cons.Mu,
