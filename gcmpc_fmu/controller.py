@@ -54,7 +54,11 @@ class SteeringController(Protocol):
     name: str
 
     def reset(self) -> None:
-        """Forget all internal state (warm starts, previous command)."""
+        """Forget all internal state (warm starts, previous command).
+
+        A controller may also offer ``prepare()``: set up everything it would otherwise set up
+        lazily (online problems of a gain schedule), so that no step pays for it; the bench and
+        the ECU call it before the loop starts."""
 
     def step(self, meas: VehicleMeasurement, delta_driver: float) -> SteeringCommand:
         """One control period: ``delta_driver`` is the driver's road-wheel angle request [rad]."""
@@ -73,12 +77,26 @@ class PassThrough:
         return SteeringCommand(delta=float(delta_driver))
 
 
-_REGISTRY: dict[str, Callable[..., SteeringController]] = {"none": lambda **_: PassThrough()}
+@dataclass(frozen=True)
+class _Registration:
+    factory: Callable[..., SteeringController]
+    takes_vehicle: bool  # the factory models the vehicle: it takes ``vehicle=VehicleParams``
 
 
-def register_controller(name: str, factory: Callable[..., SteeringController]) -> None:
-    """Make ``factory(**config)`` available as ``make_controller(name, **config)``."""
-    _REGISTRY[name] = factory
+_REGISTRY: dict[str, _Registration] = {
+    "none": _Registration(lambda **_: PassThrough(), takes_vehicle=False),
+}
+
+
+def register_controller(
+    name: str, factory: Callable[..., SteeringController], *, takes_vehicle: bool = False
+) -> None:
+    """Make ``factory(**config)`` available as ``make_controller(name, **config)``.
+
+    ``takes_vehicle``: the controller is model-based and accepts ``vehicle=`` (a
+    :class:`gcmpc_fmu.vehicle.VehicleParams`: the nominal vehicle, friction included, it must
+    assume), so that the bench can tell it the plant's vehicle."""
+    _REGISTRY[name] = _Registration(factory, takes_vehicle)
 
 
 def available_controllers() -> list[str]:
@@ -86,16 +104,30 @@ def available_controllers() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def make_controller(name: str, **config: Any) -> SteeringController:
-    """Build a controller by name ("gcmpc", "nominal", "none", or a registered one)."""
+def controller_takes_vehicle(name: str) -> bool:
+    """Whether controller ``name`` is told the vehicle's nominal parameters (friction, ...)."""
+    return _registration(name).takes_vehicle
+
+
+def _registration(name: str) -> _Registration:
     _load_builtin()
     try:
-        factory = _REGISTRY[name]
+        return _REGISTRY[name]
     except KeyError:
         raise ValueError(
             f"unknown controller {name!r}; available: {', '.join(sorted(_REGISTRY))}"
         ) from None
-    return factory(**config)
+
+
+def make_controller(name: str, vehicle: Any = None, **config: Any) -> SteeringController:
+    """Build a controller by name ("gcmpc", "nominal", "none", or a registered one).
+
+    ``vehicle`` (VehicleParams) goes to controllers that model the vehicle and is ignored by the
+    others (the pass-through)."""
+    reg = _registration(name)
+    if vehicle is not None and reg.takes_vehicle:
+        config = {**config, "vehicle": vehicle}
+    return reg.factory(**config)
 
 
 def _load_builtin() -> None:

@@ -42,6 +42,7 @@ from gcmpc_fmu.envelope import tracking_cost
 from gcmpc_fmu.gcmpc import GCMPC
 from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedule
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
+from gcmpc_fmu.vehicle import VehicleParams
 
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
 _STATUS_RANK = {"optimal": 0, "soft": 1, "infeasible": 2, "fallback": 3}
@@ -178,22 +179,26 @@ def _split_config(config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any
     return spec_kw, ctl_kw
 
 
-def make_gcmpc(**config: Any) -> GCMPCController:
+def make_gcmpc(vehicle: VehicleParams | None = None, **config: Any) -> GCMPCController:
     """Factory of "gcmpc": DesignSpec fields (e.g. ``box``, ``weights``, ``horizon``) and
     controller options (``vx_min``, ``path``, ``soft``, ``cache_dir``, ``use_cache``,
-    ``spec``) as keywords."""
+    ``spec``) as keywords; ``vehicle`` is the nominal vehicle (DesignSpec ``params``)."""
     spec_kw, ctl_kw = _split_config(config)
+    if vehicle is not None:
+        spec_kw.setdefault("params", vehicle)
     base = ctl_kw.pop("spec", None) or DesignSpec()
     return GCMPCController(replace(base, **spec_kw), name="gcmpc", **ctl_kw)
 
 
-def make_nominal(**config: Any) -> GCMPCController:
+def make_nominal(vehicle: VehicleParams | None = None, **config: Any) -> GCMPCController:
     """Factory of "nominal": as "gcmpc" with the nominal tire (zero box, no uncertainty)."""
     spec_kw, ctl_kw = _split_config(config)
+    if vehicle is not None:
+        spec_kw.setdefault("params", vehicle)
     spec_kw.update(box=ZERO_BOX, uncertain=False)
     base = ctl_kw.pop("spec", None) or DesignSpec()
     return GCMPCController(replace(base, **spec_kw), name="nominal", **ctl_kw)
 
 
-register_controller("gcmpc", make_gcmpc)
-register_controller("nominal", make_nominal)
+register_controller("gcmpc", make_gcmpc, takes_vehicle=True)
+register_controller("nominal", make_nominal, takes_vehicle=True)

@@ -94,10 +94,14 @@ def run_scenario(
     controller_config: dict[str, Any] | None = None,
     step_hook: Callable[[int, FmuPlant], None] | None = None,
     plant_kind: str = "auto",
+    controller_vehicle: VehicleParams | None = None,
 ) -> RunResult:
     """Run one scenario; results go to ``out_dir`` (created). Never raises for a failure of the
     plant or the controller mid-run: the summary says what failed (``completed`` false).
-    Runs with one BLAS thread (see :mod:`gcmpc_fmu.threads`)."""
+    Runs with one BLAS thread (see :mod:`gcmpc_fmu.threads`).
+
+    ``vehicle``: the nominal vehicle the limits (and, unless ``controller_vehicle`` is given, a
+    model-based controller) assume; default: the plant interface's ``[vehicle]`` table."""
     out_dir.mkdir(parents=True, exist_ok=True)
     p = vehicle or VehicleParams()
     h = scenario.step
@@ -115,14 +119,15 @@ def run_scenario(
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}
     wall0 = time.perf_counter()
     try:
-        ctrl = (controller if not isinstance(controller, str)
-                else make_controller(controller, **(controller_config or {})))
-        summary["controller"] = ctrl.name
         plant = open_plant(plant_path, interface=interface, parameters=scenario.plant_parameters,
                            kind=plant_kind)
         summary["plant"] = plant.info.as_dict()
         if vehicle is None:  # the nominal vehicle the plant's interface declares
             p = plant.interface.vehicle_params()
+        ctrl = (controller if not isinstance(controller, str)
+                else make_controller(controller, vehicle=controller_vehicle or p,
+                                     **(controller_config or {})))
+        summary["controller"] = ctrl.name
         if not plant.has_tire_inputs and scenario.tire_variation != "nominal":
             summary["warnings"] = ["the plant has no tire-parameter inputs: tire variation is not "
                                    "applied, limits are those of the nominal tire"]
@@ -131,6 +136,9 @@ def run_scenario(
         driver = scenario.driver()
         tires = scenario.tires(seed)
         intent = DriverIntent(p, h)
+        prepare = getattr(ctrl, "prepare", None)
+        if callable(prepare):  # set up every online problem before the clock starts
+            prepare()
         ctrl.reset()
         t0 = 0.0
         # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k

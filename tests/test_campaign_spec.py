@@ -66,29 +66,33 @@ def test_overrides_reach_the_scenario() -> None:
     assert "mu" not in one.scenario.plant_parameters
 
 
-def test_friction_told_only_to_factories_taking_mu(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_friction_told_to_model_based_controllers(monkeypatch: pytest.MonkeyPatch) -> None:
     from gcmpc_fmu import controller as ctrl_mod
+    from gcmpc_fmu.vehicle import VehicleParams
 
     monkeypatch.setattr(ctrl_mod, "_REGISTRY", dict(ctrl_mod._REGISTRY))  # no leak to others
+    seen: list[object] = []
 
-    def with_mu(mu: float = 1.0) -> PassThrough:
+    def model_based(vehicle: VehicleParams | None = None, **config: object) -> PassThrough:
+        seen.append(vehicle)
         return PassThrough()
 
-    def kwargs_only(**config: object) -> PassThrough:
-        return PassThrough()
-
-    ctrl_mod.register_controller("test-with-mu", with_mu)
-    ctrl_mod.register_controller("test-kwargs", kwargs_only)
-    assert friction_told("test-with-mu") is True
-    assert friction_told("test-with-mu", "never") is False
-    assert friction_told("test-kwargs") is False
+    ctrl_mod.register_controller("test-model", model_based, takes_vehicle=True)
+    ctrl_mod.register_controller("test-plain", lambda **config: PassThrough())
+    assert friction_told("test-model") is True
+    assert friction_told("test-model", "never") is False
+    assert friction_told("test-plain") is None
     assert friction_told("none") is None
-    data = {**BASE, "campaign": {**BASE["campaign"], "controllers": ["test-with-mu",
-                                                                     "test-kwargs"]}}
+    assert friction_told("gcmpc") is True and friction_told("nominal") is True
+    # the vehicle reaches only the model-based factory
+    ctrl_mod.make_controller("test-model", vehicle=VehicleParams(mu=0.6))
+    ctrl_mod.make_controller("test-plain", vehicle=VehicleParams(mu=0.6))
+    assert len(seen) == 1 and seen[0].mu == pytest.approx(0.6)
+    data = {**BASE, "campaign": {**BASE["campaign"], "controllers": ["test-model", "test-plain"]}}
     spec = campaign_from_dict(data)
     runs = [r for r in spec.runs() if r.friction == 0.6][:2]
-    assert runs[0].controller_config == {"mu": pytest.approx(0.6)} and runs[0].friction_told
-    assert runs[1].controller_config == {} and runs[1].friction_told is False
+    assert runs[0].friction_told and runs[0].vehicle_mu == pytest.approx(0.6)
+    assert runs[1].friction_told is None
 
 
 @pytest.mark.parametrize("patch, message", [

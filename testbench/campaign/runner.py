@@ -58,8 +58,10 @@ def execute_run(run: RunSpec, plant: str, run_dir: str, keep_timeseries: str = "
         out = Path(run_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "scenario.toml").write_text(scenario_toml(run.scenario))
+        vehicle = VehicleParams(mu=run.vehicle_mu)
         res = run_scenario(run.scenario, out, Path(plant), controller=run.controller,
-                           seed=run.seed, vehicle=VehicleParams(mu=run.vehicle_mu),
+                           seed=run.seed, vehicle=vehicle,
+                           controller_vehicle=vehicle if run.friction_told else VehicleParams(),
                            controller_config=run.controller_config)
         summary = res.summary
         ts = out / "timeseries.csv"

@@ -50,7 +50,6 @@ controller used its nominal friction (``friction_told = False``).
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import math
 import tomllib
@@ -185,8 +184,6 @@ class CampaignSpec:
         mu = VehicleParams().mu * friction
         config = dict(self.controller_config.get(ctrl, {}))
         told = friction_told(ctrl, self.friction_to_controller)
-        if told:
-            config["mu"] = mu
         return RunSpec(index=index, sample=index // n_c, replicate=rep,
                        seed=self.run_seed(index), maneuver=man.label, controller=ctrl,
                        tire=tire.label if tire else sc.tire_variation, speed=float(speed),
@@ -238,24 +235,18 @@ def effective_scenario(base: Scenario, man: ManeuverSpec, tire: TireSampling | N
 
 
 def friction_told(controller: str, mode: str = "auto") -> bool | None:
-    """Whether the controller is told the friction level: its registered factory must take an
-    explicit ``mu`` parameter (``**kwargs`` does not count). None for the pass-through."""
-    if controller == "none":
-        return None
-    if mode == "never":
-        return False
-    from gcmpc_fmu import controller as ctrl_mod
+    """Whether the controller is told the friction level: a model-based controller (registered
+    with ``takes_vehicle``) gets the run's vehicle, friction included, unless ``mode`` is
+    "never". None for a controller that models nothing (the pass-through)."""
+    from gcmpc_fmu.controller import controller_takes_vehicle
 
-    ctrl_mod.available_controllers()  # loads the built-in registrations
-    factory = getattr(ctrl_mod, "_REGISTRY", {}).get(controller)
-    if factory is None:
-        return False
     try:
-        params = inspect.signature(factory).parameters
-    except (TypeError, ValueError):
+        models_vehicle = controller_takes_vehicle(controller)
+    except ValueError:
         return False
-    p = params.get("mu")
-    return p is not None and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+    if not models_vehicle:
+        return None
+    return mode != "never"
 
 
 # ---------------------------------------------------------------------------------------------
