@@ -202,7 +202,8 @@ from gcmpc_fmu.can.transport import BusConfig
 from gcmpc_fmu.controller import PassThrough
 import numpy as np
 ecu = subprocess.Popen([sys.executable, "-m", "gcmpc_fmu.can.cli", "--interface", {iface!r},
-                        "--channel", {channel!r}, "--trigger", "rx", "--duration", "60"])
+                        "--channel", {channel!r}, "--trigger", "rx", "--duration", "60",
+                        "--controller", "none"])
 time.sleep(2.0)
 try:
     cfg = CanPathConfig(bus=BusConfig({iface!r}, {channel!r}), ecu="external", wait_timeout=2.0)

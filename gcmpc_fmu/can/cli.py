@@ -21,13 +21,15 @@ from gcmpc_fmu.can.buslog import BusRecorder
 from gcmpc_fmu.can.ecu import EcuConfig, EcuNode
 from gcmpc_fmu.can.transport import BusConfig, make_bus
 from gcmpc_fmu.controller import available_controllers, make_controller
+from gcmpc_fmu.threads import single_blas_thread
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gcmpc-ecu", description=__doc__.splitlines()[0])
     p.add_argument("--interface", default="socketcan", help="python-can interface name")
     p.add_argument("--channel", default=None, help="channel (default: vcan0 for socketcan)")
-    p.add_argument("--controller", default="none", help="controller name (make_controller)")
+    p.add_argument("--controller", default="gcmpc",
+                   help="controller name (make_controller): gcmpc, nominal, none, ...")
     p.add_argument("--trigger", choices=("timer", "rx"), default="timer")
     p.add_argument("--period", type=float, default=0.02, help="cycle period [s]")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
@@ -55,6 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, RuntimeError) as exc:
         print(f"gcmpc-ecu: {exc}", file=sys.stderr)
         return 2
+    prepare = getattr(controller, "prepare", None)
+    if callable(prepare):  # every online problem set up before the first cycle
+        prepare()
     ecu = EcuNode(bus, controller, replace(EcuConfig(), period=args.period))
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
@@ -63,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     if timer is not None:
         timer.start()
     try:
-        stats = ecu.run(stop, trigger=args.trigger)
+        with single_blas_thread():  # see gcmpc_fmu.threads: small matrices, one thread
+            stats = ecu.run(stop, trigger=args.trigger)
     except KeyboardInterrupt:
         stats = None
     finally:
