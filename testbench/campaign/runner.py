@@ -92,7 +92,6 @@ class _PoolExecutor:
     def __init__(self, workers: int) -> None:
         import multiprocessing as mp
 
-        _single_threaded_workers()
         self.workers = workers
         self._ctx = mp.get_context("spawn")  # no fork of a process holding threads / FMUs
         self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=self._ctx)
@@ -125,7 +124,6 @@ class _DaskExecutor:
                                "'gcmpc-fmu[dask]'") from exc
         self.cluster = None
         if address == "local":
-            _single_threaded_workers()
             self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                         processes=True, dashboard_address=None)
             self.client = Client(self.cluster)
@@ -148,18 +146,6 @@ class _DaskExecutor:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
-
-
-# One BLAS thread per worker: the bench's tiny matrix exponentials are ~35x slower when every
-# worker's OpenBLAS spins one thread per core (measured on the 2-core CI machine).
-_SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _single_threaded_workers() -> None:
-    """Make the worker processes (spawned from this one, so inheriting its environment) use one
-    BLAS / OpenMP thread each, unless the user set these variables."""
-    for k in _SINGLE_THREAD_ENV:
-        os.environ.setdefault(k, "1")
 
 
 def _progress(total: int, initial: int, enabled: bool) -> Any:
