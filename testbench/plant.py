@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+from collections.abc import Callable
 from ctypes import byref
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,35 @@ class PlantInfo:
 
     def as_dict(self) -> dict[str, str]:
         return dict(self.__dict__)
+
+
+def fmi2_callbacks(log: Callable[[int, bytes | None, bytes | None], None]) -> Any:
+    """FMI 2 callback functions whose logger hands (status, category, message) to ``log``
+    (printf arguments formatted by fmpy's logger proxy where it is available). Keep the returned
+    object alive as long as the FMU instance."""
+    from fmpy.fmi2 import (  # type: ignore[attr-defined]
+        calloc,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+        free,
+    )
+
+    def logger(env: Any, name: Any, status: int, cat: bytes, msg: bytes) -> None:
+        log(status, cat, msg)
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    try:
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(byref(cb))
+    except Exception:  # the proxy only formats printf arguments
+        pass
+    return cb
 
 
 class FmuPlant:
@@ -131,30 +161,9 @@ class FmuPlant:
                       instanceName=self.instance_name)
         try:
             if self.fmi_version.startswith("2"):
-                from fmpy.fmi2 import (  # type: ignore[attr-defined]
-                    FMU2Slave,
-                    calloc,
-                    fmi2CallbackAllocateMemoryTYPE,
-                    fmi2CallbackFreeMemoryTYPE,
-                    fmi2CallbackFunctions,
-                    fmi2CallbackLoggerTYPE,
-                    free,
-                )
+                from fmpy.fmi2 import FMU2Slave
 
-                def logger(env: Any, name: Any, status: int, cat: bytes, msg: bytes) -> None:
-                    self._log(status, cat, msg)
-
-                cb = fmi2CallbackFunctions()
-                cb.logger = fmi2CallbackLoggerTYPE(logger)
-                cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-                cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-                try:
-                    from fmpy.logging import addLoggerProxy
-
-                    addLoggerProxy(byref(cb))
-                except Exception:  # the proxy only formats printf arguments
-                    pass
-                self._callbacks = cb
+                cb = self._callbacks = fmi2_callbacks(self._log)
                 fmu = FMU2Slave(**kwargs)
                 fmu.instantiate(callbacks=cb, loggingOn=False)
                 self._fmu = fmu

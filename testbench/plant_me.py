@@ -27,13 +27,12 @@ ME build to test it against).
 from __future__ import annotations
 
 import contextlib
-from ctypes import byref
 from pathlib import Path
 from typing import Any
 
 from fmpy.sundials import CVodeSolver
 
-from testbench.plant import FmuPlant, PlantError
+from testbench.plant import FmuPlant, PlantError, fmi2_callbacks
 from testbench.plant_interface import PlantInterface
 
 MAX_EVENT_ITERATIONS = 100
@@ -85,32 +84,10 @@ class MePlant(FmuPlant):
     def start(self, t0: float = 0.0, role_parameters: dict[str, float] | None = None) -> None:
         """Instantiate, set parameters and inputs, initialize, run the initial event iteration
         and set up the integrator at ``t0``."""
-        from fmpy.fmi2 import (  # type: ignore[attr-defined]
-            FMU2Model,
-            calloc,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            free,
-        )
+        from fmpy.fmi2 import FMU2Model
 
         md = self.md
-
-        def logger(env: Any, name: Any, status: int, cat: bytes, msg: bytes) -> None:
-            self._log(status, cat, msg)
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(cb))
-        except Exception:  # the proxy only formats printf arguments
-            pass
-        self._callbacks = cb
+        cb = self._callbacks = fmi2_callbacks(self._log)
         self.t = t0
         try:
             fmu = FMU2Model(guid=md.guid, unzipDirectory=self._unzipdir,
