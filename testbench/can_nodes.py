@@ -146,13 +146,7 @@ class RackActuator:
         self.measured: float | None = None  # rad, last angle published as feedback
 
     def poll(self, timeout: float = 0.0) -> int:
-        n = 0
-        msg = self.bus.recv(timeout=timeout)
-        while msg is not None:
-            self.inbox.push(msg)
-            n += 1
-            msg = self.bus.recv(timeout=0.0)
-        return n
+        return self.inbox.drain(self.bus, timeout)
 
     def send_feedback(self, delta_actual: float) -> bytes:
         """Publish the measured road-wheel angle [rad] and the rule currently followed."""

@@ -151,13 +151,7 @@ class EcuNode:
     # ---------------------------------------------------------------- receive
     def poll(self, timeout: float = 0.0) -> int:
         """Move every frame waiting on the bus into the inbox; return how many."""
-        n = 0
-        msg = self.bus.recv(timeout=timeout)
-        while msg is not None:
-            self.inbox.push(msg)
-            n += 1
-            msg = self.bus.recv(timeout=0.0)
-        return n
+        return self.inbox.drain(self.bus, timeout)
 
     # ---------------------------------------------------------------- one cycle
     def step(self, t: float) -> EcuOutput:

@@ -81,6 +81,17 @@ class Inbox:
         self.stats = RxStats()
         self.second_sender_seen = False  # set by push, cleared by the owner
 
+    def drain(self, bus: can.BusABC, timeout: float = 0.0) -> int:
+        """Move every frame waiting on ``bus`` into the inbox (waiting up to ``timeout`` [s] for
+        the first); return how many."""
+        n = 0
+        msg = bus.recv(timeout=timeout)
+        while msg is not None:
+            self.push(msg)
+            n += 1
+            msg = bus.recv(timeout=0.0)
+        return n
+
     def push(self, msg: can.Message) -> None:
         """Classify one received frame (cheap; the E2E work is done in :meth:`process_cycle`)."""
         self.stats.frames += 1
