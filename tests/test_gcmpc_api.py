@@ -14,8 +14,10 @@ from gcmpc_fmu.gcmpc.lmi import riccati_fixed_point
 from gcmpc_fmu.gcmpc.paths import PathResult
 
 
-def cvxpy_reference(mpc: GCMPC, x0: np.ndarray) -> float:
-    """The exact online problem written directly from the design in cvxpy: min sum v'Rbar v."""
+def cvxpy_reference(mpc: GCMPC, x0: np.ndarray, u_prev: np.ndarray | None = None,
+                    du_max: np.ndarray | None = None, du_weight: float = 0.0) -> float:
+    """The exact online problem written directly from the design in cvxpy: min sum v'Rbar v
+    [+ du_weight ||u_0 - u_prev||^2], with |u_0 - u_prev| <= du_max when given (hard)."""
     d = mpc.design
     s = d.system
     N, m = d.N, s.m
@@ -33,6 +35,12 @@ def cvxpy_reference(mpc: GCMPC, x0: np.ndarray) -> float:
             lhs = (d.Mx[i] - d.Mu[i] @ d.K[k]) @ z[k] + d.Mu[i] @ v[k] + d.margins.coef[k, i] @ phi
             cons.append(lhs <= d.o[i])
     obj = sum(cp.quad_form(v[k], d.Rbar[k]) for k in range(N))
+    if u_prev is not None:
+        u0 = -d.K[0] @ x0 + v[0]
+        if du_max is not None:
+            cons.append(cp.abs(u0 - u_prev) <= du_max)
+        if du_weight > 0:
+            obj = obj + du_weight * cp.sum_squares(u0 - u_prev)
     prob = cp.Problem(cp.Minimize(obj), cons)
     prob.solve(solver=cp.CLARABEL)
     assert prob.status == "optimal"
@@ -270,3 +278,143 @@ def test_vehicle_shaped_system():
             sol = mpc.solve(x0, path=path, u_prev=np.zeros(1))
             assert sol.status in ("optimal", "soft")
             assert abs(sol.u[0]) <= con.o_at(vx)[4] / con.Mu[4, 0] + 1e-6
+
+
+# ---------------------------------------------------------------- first-input rate bound
+def _paths(design, soft=False, **kw):
+    return {"socp": GCMPC.from_design(design, soft=soft, **kw),
+            "daqp": GCMPC.from_design(design, soft=soft, path="qp", qp_solver="daqp", **kw),
+            "osqp": GCMPC.from_design(design, soft=soft, path="qp", qp_solver="osqp", **kw)}
+
+
+@pytest.mark.parametrize(("seed", "n", "m"), [(0, 2, 1), (2, 4, 2), (3, 6, 1), (4, 3, 2)])
+def test_rate_bound_holds_on_random_systems(seed, n, m):
+    """|u_0 - u_prev| <= du_max for every "optimal" answer of every path (hard and soft); a
+    "soft" answer reports its excess; fallbacks stay in the rate box when the input rows allow
+    it. The bound is active in a good share of the cases (the unbounded answer violates it)."""
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(seed, n, m)
+    base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
+    # feas_tol (1e-6) is in normalized row units: the rate row j is divided by ||T0_j||
+    tol = 1.0001e-6 * float(np.max(np.linalg.norm(base.cd.T[:m, :m], axis=1)))
+    active = 0
+    for soft in (False, True):
+        for name, mpc in _paths(base.design, soft=soft, du_weight=0.5).items():
+            for _ in range(8):
+                x0 = 0.6 * rng.uniform(-1, 1, n)
+                u_prev = rng.uniform(-0.8, 0.8, m)
+                du_max = rng.uniform(0.01, 0.3, m)
+                free = mpc.solve(x0, u_prev=u_prev)
+                sol = mpc.solve(x0, u_prev=u_prev, du_max=du_max)
+                exc = np.max(np.abs(sol.u - u_prev) - du_max)
+                assert sol.du_slack == pytest.approx(max(exc, 0.0), abs=1e-9), name
+                if sol.status == "optimal":  # within the a-posteriori check's tolerance
+                    assert exc <= tol, (name, soft, exc)
+                elif sol.status == "soft":
+                    assert sol.slack > 0
+                else:  # fallback: the box and the input rows |u| <= 1 intersect here
+                    assert exc <= 1e-9 and np.all(np.abs(sol.u) <= 1 + 1e-9)
+                if free.status == "optimal" and np.any(np.abs(free.u - u_prev) > du_max + 1e-6):
+                    active += 1
+    assert active >= 8
+
+
+@pytest.mark.parametrize(("seed", "n", "m"), [(0, 2, 1), (2, 4, 2), (3, 6, 1)])
+def test_paths_agree_with_cvxpy_with_rate_bound_active(seed, n, m):
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(seed, n, m)
+    mpc = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=0.5 * o, du_weight=0.3)
+    ps = _paths(mpc.design, du_weight=0.3)
+    checked = 0
+    for _ in range(10):
+        x0 = 0.5 * rng.uniform(-1, 1, n)
+        u_prev = rng.uniform(-0.4, 0.4, m)
+        free = ps["socp"].solve(x0, u_prev=u_prev)
+        if free.status != "optimal":
+            continue
+        # a bound that cuts the unbounded answer: half its change, at least 0.005
+        du_max = np.maximum(0.5 * np.abs(free.u - u_prev), 0.005)
+        if not np.any(np.abs(free.u - u_prev) > du_max + 1e-4):
+            continue
+        se = ps["socp"].solve(x0, u_prev=u_prev, du_max=du_max)
+        if se.status != "optimal":
+            continue
+        ref = cvxpy_reference(mpc, x0, u_prev, du_max, du_weight=0.3)
+        du = se.u - u_prev
+        j_se = offset_cost(mpc, se) + 0.3 * float(du @ du)
+        assert j_se == pytest.approx(ref, rel=1e-5, abs=1e-7)
+        tol = 1.0001e-6 * float(np.max(np.linalg.norm(mpc.cd.T[:m, :m], axis=1)))
+        assert np.max(np.abs(du) - du_max) <= tol
+        assert np.max(np.abs(du) - du_max) >= -1e-5  # the bound is active at the optimum
+        for key in ("daqp", "osqp"):
+            s = ps[key].solve(x0, u_prev=u_prev, du_max=du_max)
+            if s.status == "optimal":
+                dq = s.u - u_prev
+                assert offset_cost(mpc, s) + 0.3 * float(dq @ dq) >= j_se - 1e-6 * (1 + ref)
+                assert np.max(np.abs(dq) - du_max) <= tol
+        checked += 1
+    assert checked >= 2
+
+
+@pytest.mark.parametrize("soft", [False, True])
+def test_infinite_rate_bound_is_the_old_behaviour(soft):
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(2, 4, 2)
+    mpc = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=0.5 * o, du_weight=0.2)
+    for name, mp in _paths(mpc.design, soft=soft, du_weight=0.2).items():
+        # OSQP (ADMM, eps 1e-6 relative to a soft objective ~1e5) answers from a different
+        # warm start only to ~1e-4; the exact and active-set paths agree to round-off
+        atol = 3e-4 if name == "osqp" else 1e-9
+        for _ in range(4):
+            x0 = 0.5 * rng.uniform(-1, 1, 4)
+            u_prev = rng.uniform(-0.4, 0.4, 2)
+            a = mp.solve(x0, u_prev=u_prev)
+            b = mp.solve(x0, u_prev=u_prev, du_max=np.inf)
+            # a finite bound in between switches the rows on; off again gives the same answer
+            mp.solve(x0, u_prev=u_prev, du_max=0.01)
+            c = mp.solve(x0, u_prev=u_prev, du_max=[np.inf, np.inf])
+            d = mp.solve(x0, u_prev=None, du_max=np.inf)
+            e = mp.solve(x0)
+            assert a.status == b.status == c.status
+            np.testing.assert_allclose(b.u, a.u, rtol=0, atol=atol)
+            np.testing.assert_allclose(c.u, a.u, rtol=0, atol=atol)
+            np.testing.assert_allclose(d.u, e.u, rtol=0, atol=atol)
+            assert b.du_slack == 0.0
+    with pytest.raises(GCMPCError, match="du_max needs u_prev"):
+        mpc.solve(np.zeros(4), du_max=0.1)
+    with pytest.raises(GCMPCError, match="du_max must be >= 0"):
+        mpc.solve(np.zeros(4), u_prev=np.zeros(2), du_max=-0.1)
+    with pytest.raises(GCMPCError, match="du_max has 3 entries"):
+        mpc.solve(np.zeros(4), u_prev=np.zeros(2), du_max=[0.1, 0.1, 0.1])
+
+
+@pytest.mark.parametrize("path", ["socp", "qp"])
+def test_rate_bound_fallback_and_soft_conflict(path, monkeypatch):
+    """An input bound u <= -0.5 against u_prev = 0.5 with du_max = 0.1: the hard problem is
+    infeasible; its fallback takes the input-feasible point nearest to the rate box (-0.5). The
+    soft problem answers "soft" with the excess reported. A solver failure inside a compatible
+    box saturates to the intersection of the box and the input rows."""
+    sysm, Q, R, Mx, Mu, o, _rng = random_problem(0, 3, 1)
+    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, path=path)
+    o_neg = o.copy()
+    o_neg[-2] = -0.5  # u <= -0.5 (row Mu = +1)
+    up, dm = np.array([0.5]), np.array([0.1])
+    hard = mpc.solve(np.zeros(3), o=o_neg, u_prev=up, du_max=dm)
+    assert hard.status in ("infeasible", "fallback")
+    np.testing.assert_allclose(hard.u, [-0.5], atol=1e-12)  # the input rows win over the box
+    soft = GCMPC.from_design(mpc.design, soft=True, path=path, du_slack_weights=(1e7, 1e5))
+    s = soft.solve(np.zeros(3), o=o_neg, u_prev=up, du_max=dm)
+    assert s.status == "soft" and s.slack > 0
+    assert s.du_slack == pytest.approx(max(abs(s.u[0] - 0.5) - 0.1, 0.0), abs=1e-9)
+    # solver failure: -K0 x0 clipped to the box [0.1, 0.3] (inside |u| <= 1)
+    x0 = np.array([1.5, -1.0, 0.5])
+    p = mpc._get_path(path)
+    monkeypatch.setattr(p, "solve", lambda *a, **k: PathResult("failed", "MaxIterations"))
+    fb = mpc.solve(x0, u_prev=np.array([0.2]), du_max=0.1)
+    expected = np.clip(np.clip(-mpc.design.K[0] @ x0, 0.1, 0.3), -1.0, 1.0)
+    assert fb.status == "fallback"
+    np.testing.assert_allclose(fb.u, expected, atol=1e-12)
+    # a returned point that breaks the rate bound is not accepted
+    w = np.zeros(mpc.cd.nv)
+    w[0] = 0.9 / mpc.cd.T[0, 0] - 0.0  # v_0 = 0.9
+    bad = PathResult("solved", "Solved", w=w, t=np.full(mpc.cd.nt, 1e3))
+    monkeypatch.setattr(p, "solve", lambda *a, **k: bad)
+    out = mpc.solve(np.zeros(3), u_prev=np.array([0.0]), du_max=0.1)
+    assert out.status == "fallback" and abs(out.u[0]) <= 0.1 + 1e-12
