@@ -9,6 +9,7 @@ Two limits, applied to every command before it is encoded (rad, rad/s, left posi
   dangerous, while the driver's own slaloms stay well inside the table.
 
 A non-finite target is never passed on: the monitor keeps the previous command and reports it.
+The default limits come from :mod:`gcmpc_fmu.steering_limits` (shared with the controller).
 """
 
 from __future__ import annotations
@@ -18,14 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcmpc_fmu import steering_limits
+
 
 @dataclass(frozen=True)
 class MonitorConfig:
     """Limits of the safety monitor (SI)."""
 
-    angle_max: float = math.radians(35.0)  # rad
-    rate_vx: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0, 40.0)  # m/s, ascending
-    rate_max: tuple[float, ...] = tuple(math.radians(d) for d in (90.0, 70.0, 50.0, 40.0, 35.0))
+    angle_max: float = steering_limits.ANGLE_MAX  # rad
+    rate_vx: tuple[float, ...] = steering_limits.RATE_VX  # m/s, ascending
+    rate_max: tuple[float, ...] = steering_limits.RATE_MAX  # rad/s
     intervention_threshold: float = math.radians(0.1)  # rad, |cmd - driver| flagged above
 
     def __post_init__(self) -> None:

@@ -1,0 +1,33 @@
+"""The road-wheel angle and angle-rate limits of the steer-by-wire rack, in one place.
+
+Used by the ECU's safety monitor (:class:`gcmpc_fmu.can.monitor.MonitorConfig` takes its
+defaults from here) and by the DAS controller (:mod:`gcmpc_fmu.das`), which keeps its own
+command under a fraction of the same rate limit so that the monitor is only a safety net.
+
+Rate limit: linear in the table below over ``|vx|`` [m/s], held constant beyond its ends (high
+speed gets the small rate: a fast road-wheel motion at speed is what makes a faulty command
+dangerous). Units: rad, rad/s, m/s; signs ISO 8855 (left positive; the limits are symmetric).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["ANGLE_MAX", "RATE_MAX", "RATE_VX", "rate_limit"]
+
+ANGLE_MAX: float = math.radians(35.0)  # rad, |road-wheel angle command|
+RATE_VX: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0, 40.0)  # m/s, ascending
+RATE_MAX: tuple[float, ...] = tuple(math.radians(d) for d in (90.0, 70.0, 50.0, 40.0, 35.0))
+
+
+def rate_limit(vx: float, rate_vx: tuple[float, ...] = RATE_VX,
+               rate_max: tuple[float, ...] = RATE_MAX) -> float:
+    """Allowed |d delta / dt| [rad/s] at longitudinal speed ``vx`` [m/s] (the table interpolated
+    linearly in |vx|, held beyond its ends); a non-finite speed gets the smallest rate."""
+    if len(rate_vx) != len(rate_max) or not rate_vx:
+        raise ValueError("rate_vx and rate_max must have the same non-zero length")
+    if not math.isfinite(vx):
+        return float(min(rate_max))
+    return float(np.interp(abs(vx), rate_vx, rate_max))
