@@ -22,6 +22,25 @@ driver's road-wheel angle request delta_driver [rad] (ISO 8855, left positive):
 5. delta = atan((vy + a r)/vx) - F_bar_f^{-1}(Fyf_des), the inverse on the monotone branch
    |alpha_f| <= robust front peak slip (force clipped to |F_bar_f| there).
 
+Road-wheel rate (``rate_fraction``, default 0.9, of the rack's limit
+:func:`gcmpc_fmu.steering_limits.rate_limit` at the measured vx, the table the ECU's monitor
+uses): with the previous command delta_p and h = rate Ts, the command must satisfy
+|delta - delta_p| <= h, i.e. the front slip alpha_f = beta_f - delta (beta_f = atan((vy + a r)/vx)
+at the current measurement) must lie in [beta_f - delta_p - h, beta_f - delta_p + h]. F_bar_f is
+strictly decreasing on the monotone branch, so this is exactly a force interval
+[F_lo, F_hi] = [F_bar(alpha_hi), F_bar(alpha_lo)] (a side beyond the branch end is open: the
+inverse never commands a slip beyond it). The MPC gets the largest symmetric bound around the
+previous force inside it, du_max = min(u_prev - F_lo, F_hi - u_prev) / s_F (u_prev first moved
+into the interval if the state drifted out of it), through ``solve(..., u_prev=, du_max=)``;
+the blend of such solutions keeps it (convex). These are secants of F_bar, not the local slope
+(``C_bar_f * h`` in the notes): the slope is not sound near the peak, where F_bar flattens
+(slope -> 0 at the peak, and a linearization overestimates the allowed force change toward it),
+and C_bar_f is the midpoint of the stiffness bounds, not -dF_bar/dalpha. As a last guard the
+angle is clamped to [delta_p - h, delta_p + h] (counted in :attr:`GCMPCController.rate_stats`;
+it acts only when the MPC used its rate slack, fell back, or the previous force was outside the
+interval), so the ECU's monitor (at the full limit) never binds. Design switches no longer jump:
+every design sees the same rate bound.
+
 "nominal" runs the same code with the nominal tire (zero-width box): no uncertainty, no margins,
 nominal peak slips and friction in the bounds.
 """
@@ -36,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from gcmpc_fmu import steering_limits
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement, register_controller
 from gcmpc_fmu.envelope import tracking_cost
@@ -58,21 +78,46 @@ class GCMPCController:
     cache of the schedule; ``blend_vx`` [m/s] / ``blend_alpha_deg`` [deg]: half-widths of the
     bands around schedule-cell boundaries where the force commands of the two (or four)
     neighbouring designs are blended linearly (0: nearest design only); ``name``: the
-    registered name.
+    registered name; ``rate_fraction`` in (0, 1]: the command's road-wheel rate is kept under
+    this fraction of the rack's limit (None: no rate limit, the behaviour before); ``rate_vx``
+    [m/s] / ``rate_max`` [rad/s]: the limit table (default :mod:`gcmpc_fmu.steering_limits`,
+    the ECU monitor's); ``du_slack_weights``: penalty of the MPC's rate slack (default: as the
+    row slacks).
+
+    ``rate_stats`` (since the last :meth:`reset`): ``steps`` rate-limited steps, ``guard``
+    steps where the last-guard clamp moved the angle by more than ``GUARD_TOL`` rad,
+    ``guard_max`` the largest such move [rad], ``du_slack`` steps where the MPC used its rate
+    slack, ``empty`` steps whose allowed force interval was empty (the previous angle is more
+    than h from the branch of the inverse).
     """
+
+    GUARD_TOL = 1e-6  # rad (solver round-off is ~1e-10 rad; the CAN LSB is 1.7e-4 rad)
 
     def __init__(self, spec: DesignSpec | None = None, *, name: str = "gcmpc",
                  vx_min: float = 3.0, path: str = "socp", soft: bool = True,
                  cache_dir: str | Path | None = None, use_cache: bool = True,
                  slack_weights: tuple[float, float] = (1e5, 1e3),
                  blend_vx: float = 0.0, blend_alpha_deg: float = 0.0,
-                 schedule: GainSchedule | None = None) -> None:
+                 schedule: GainSchedule | None = None, rate_fraction: float | None = 0.9,
+                 rate_vx: tuple[float, ...] = steering_limits.RATE_VX,
+                 rate_max: tuple[float, ...] = steering_limits.RATE_MAX,
+                 du_slack_weights: tuple[float, float] | None = None,
+                 rate_horizon: bool = True) -> None:
         if not (math.isfinite(vx_min) and vx_min > 0.0):
             raise ValueError(f"vx_min must be > 0 m/s, got {vx_min!r}")
         if path not in ("socp", "qp"):
             raise ValueError(f"path must be 'socp' or 'qp', got {path!r}")
         if not (blend_vx >= 0.0 and blend_alpha_deg >= 0.0):
             raise ValueError(f"blend bands must be >= 0, got {blend_vx!r}, {blend_alpha_deg!r}")
+        if rate_fraction is not None and not (0.0 < rate_fraction <= 1.0):
+            raise ValueError(f"rate_fraction must be in (0, 1] or None, got {rate_fraction!r}")
+        steering_limits.rate_limit(0.0, tuple(rate_vx), tuple(rate_max))  # validates the table
+        if any(not (r > 0 and math.isfinite(r)) for r in rate_max):
+            raise ValueError(f"rate_max entries must be positive and finite, got {rate_max}")
+        self.rate_fraction = None if rate_fraction is None else float(rate_fraction)
+        self.rate_vx, self.rate_max = tuple(rate_vx), tuple(rate_max)
+        self.du_slack_weights = du_slack_weights
+        self.rate_horizon = bool(rate_horizon)
         self.name = name
         self.blend_vx = float(blend_vx)
         self.blend_alpha = math.radians(blend_alpha_deg)
@@ -96,9 +141,36 @@ class GCMPCController:
 
     # ------------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Zero the reference state and forget the previous command."""
+        """Zero the reference state, forget the previous command, zero ``rate_stats``."""
         self._xref = np.zeros(2)
         self._u_prev: np.ndarray | None = None
+        self._delta_prev: float | None = None
+        self.rate_stats = {"steps": 0, "guard": 0, "guard_max": 0.0, "du_slack": 0, "empty": 0}
+
+    def rate_step(self, vx: float) -> float:
+        """The largest road-wheel change per period [rad] the controller allows at vx [m/s]
+        (inf when the rate limit is off)."""
+        if self.rate_fraction is None:
+            return math.inf
+        lim = steering_limits.rate_limit(vx, self.rate_vx, self.rate_max)
+        return self.rate_fraction * lim * self.spec.Ts
+
+    def _force_bound(self, beta_f: float, h: float, s_F: float,
+                     u_prev: np.ndarray | None) -> tuple[np.ndarray, float]:
+        """(u_ref, du_max) [scaled force] for |delta - delta_prev| <= h (see module doc)."""
+        assert self._delta_prev is not None
+        a0 = beta_f - self._delta_prev  # front slip if the angle were held [rad]
+        a_inv = self.front.alpha_inv_max
+        a_lo, a_hi = a0 - h, a0 + h
+        if u_prev is None:  # e.g. after pass-through: the force of the held angle
+            u_prev = np.array([float(self.front.F_bar(np.clip(a0, -a_inv, a_inv))) / s_F])
+        if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate
+            self.rate_stats["empty"] += 1
+            return u_prev, np.zeros(1)
+        f_lo = float(self.front.F_bar(a_hi)) / s_F if a_hi < a_inv else -math.inf
+        f_hi = float(self.front.F_bar(a_lo)) / s_F if a_lo > -a_inv else math.inf
+        u_ref = np.clip(u_prev, f_lo, f_hi)
+        return u_ref, np.array([max(min(u_ref[0] - f_lo, f_hi - u_ref[0]), 0.0)])
 
     def _mpc(self, gp: GridPoint) -> GCMPC:
         key = id(gp)
@@ -107,7 +179,9 @@ class GCMPCController:
             assert gp.design is not None  # the schedule only hands out feasible points
             mpc = GCMPC.from_design(gp.design, soft=self.soft, path=self.path,
                                     du_weight=self._du_weight,
-                                    slack_weights=self.slack_weights)
+                                    slack_weights=self.slack_weights,
+                                    du_slack_weights=self.du_slack_weights,
+                                    du_horizon=self.rate_horizon and self.rate_fraction is not None)
             self._mpcs[key] = mpc
         return mpc
 
@@ -141,16 +215,25 @@ class GCMPCController:
         if vx < self.vx_min:
             self._xref = np.array([vy, r])
             self._u_prev = None
+            self._delta_prev = dd
             return SteeringCommand(delta=dd, status="passthrough-low-speed",
                                    solve_time=time.perf_counter() - t0)
         x0 = np.array([self._xref[0], self._xref[1], dd, vy, r, 1.0])
         alpha_r = math.atan((vy - p.b * r) / vx)
+        beta_f = math.atan((vy + p.a * r) / vx)
         s_F = self.spec.force_scale
+        h = self.rate_step(vx) if self._delta_prev is not None else math.inf
+        u_ref, du_max = self._u_prev, None
+        if math.isfinite(h):
+            self.rate_stats["steps"] += 1
+            u_ref, du_max = self._force_bound(beta_f, h, s_F, self._u_prev)
         Fyf, status, slack, cb = 0.0, "optimal", 0.0, 0.0
+        du_slack = 0.0
         cons = None
         for gp, w in self.schedule.blend(vx, alpha_r, self.blend_vx, self.blend_alpha):
             cons = gp.constraints
-            sol = self._mpc(gp).solve(x0, o=cons.o_at(vx), u_prev=self._u_prev)
+            sol = self._mpc(gp).solve(x0, o=cons.o_at(vx), u_prev=u_ref, du_max=du_max)
+            du_slack = max(du_slack, float(sol.du_slack))
             u = float(sol.u[0])
             if not math.isfinite(u):  # cannot happen with the library's fallback; stay safe
                 u, sol.status = 0.0, "fallback"
@@ -162,7 +245,22 @@ class GCMPCController:
         bounds = cons.bounds(vx)
         Fyf = float(np.clip(Fyf, -cons.Fyf_max, cons.Fyf_max))
         alpha_f = float(self.front.inverse_F_bar(Fyf))
-        delta = math.atan((vy + p.a * r) / vx) - alpha_f
+        delta = beta_f - alpha_f
+        if math.isfinite(h):  # last guard: the angle rate itself
+            assert self._delta_prev is not None
+            lo, hi = self._delta_prev - h, self._delta_prev + h
+            if du_slack > 0.0:
+                self.rate_stats["du_slack"] += 1
+            if delta < lo or delta > hi:
+                moved = max(lo - delta, delta - hi)
+                delta = min(max(delta, lo), hi)
+                if moved > self.GUARD_TOL:
+                    self.rate_stats["guard"] += 1
+                    self.rate_stats["guard_max"] = max(self.rate_stats["guard_max"], moved)
+                    # the force the intermediary tire gives at the applied slip
+                    Fyf = float(np.clip(self.front.F_bar(beta_f - delta),
+                                        -cons.Fyf_max, cons.Fyf_max))
+        self._delta_prev = delta
         self._u_prev = np.array([Fyf / s_F])
         Fd, Gd = self._reference_matrices(vx)
         self._xref = Fd @ self._xref + Gd[:, 0] * dd
@@ -182,7 +280,8 @@ def _split_config(config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any
 def make_gcmpc(vehicle: VehicleParams | None = None, **config: Any) -> GCMPCController:
     """Factory of "gcmpc": DesignSpec fields (e.g. ``box``, ``weights``, ``horizon``) and
     controller options (``vx_min``, ``path``, ``soft``, ``cache_dir``, ``use_cache``,
-    ``spec``) as keywords; ``vehicle`` is the nominal vehicle (DesignSpec ``params``)."""
+    ``spec``, ``rate_fraction``, ``rate_vx``, ``rate_max``, ``blend_*``) as keywords;
+    ``vehicle`` is the nominal vehicle (DesignSpec ``params``)."""
     spec_kw, ctl_kw = _split_config(config)
     if vehicle is not None:
         spec_kw.setdefault("params", vehicle)

@@ -78,7 +78,9 @@ class GCMPC:
     normalized tolerance of the a-posteriori feasibility check; ``qp_solver`` "daqp" (default
     when installed), "osqp" or "auto"; ``du_slack_weights`` (linear, quadratic) penalty of the
     single slack of the first-input rate rows (``solve(..., du_max=)``) when ``soft``, in the
-    same normalized units (default: ``slack_weights``).
+    same normalized units (default: ``slack_weights``); ``du_horizon`` also bounds the nominal
+    input changes u_k - u_{k-1}, k = 1..N-1, of the plan by the same ``du_max`` (planning rows,
+    no margins: the true future inputs are not bounded by them; see :mod:`.paths`).
     """
 
     def __init__(
@@ -88,7 +90,7 @@ class GCMPC:
         path: str = "socp", error_gain: str | float = "auto", eps: float | None = None,
         du_weight: float = 0.0, slack_weights: tuple[float, float] = (1e5, 1e3),
         solver_options: dict | None = None, feas_tol: float = 1e-6, qp_solver: str = "auto",
-        du_slack_weights: tuple[float, float] | None = None,
+        du_slack_weights: tuple[float, float] | None = None, du_horizon: bool = False,
     ) -> None:
         if not isinstance(system, UncertainSystem):
             raise GCMPCError("system must be an UncertainSystem")
@@ -101,14 +103,15 @@ class GCMPC:
         self._init_online(d, soft=soft, path=path, du_weight=du_weight,
                           slack_weights=slack_weights, solver_options=solver_options,
                           feas_tol=feas_tol, qp_solver=qp_solver,
-                          du_slack_weights=du_slack_weights)
+                          du_slack_weights=du_slack_weights, du_horizon=du_horizon)
 
     @classmethod
     def from_design(cls, design: Design, soft: bool = False, *, path: str = "socp",
                     du_weight: float = 0.0, slack_weights: tuple[float, float] = (1e5, 1e3),
                     solver_options: dict | None = None, feas_tol: float = 1e-6,
                     qp_solver: str = "auto",
-                    du_slack_weights: tuple[float, float] | None = None) -> GCMPC:
+                    du_slack_weights: tuple[float, float] | None = None,
+                    du_horizon: bool = False) -> GCMPC:
         """Rebuild the online problem from a stored (e.g. unpickled) design, without redesign."""
         if not isinstance(design, Design):
             raise GCMPCError("from_design needs a gcmpc Design")
@@ -116,13 +119,14 @@ class GCMPC:
         self._init_online(design, soft=soft, path=path, du_weight=du_weight,
                           slack_weights=slack_weights, solver_options=solver_options,
                           feas_tol=feas_tol, qp_solver=qp_solver,
-                          du_slack_weights=du_slack_weights)
+                          du_slack_weights=du_slack_weights, du_horizon=du_horizon)
         return self
 
     def _init_online(self, d: Design, soft: bool, path: str, du_weight: float,
                      slack_weights: tuple[float, float], solver_options: dict | None,
                      feas_tol: float, qp_solver: str = "auto",
-                     du_slack_weights: tuple[float, float] | None = None) -> None:
+                     du_slack_weights: tuple[float, float] | None = None,
+                     du_horizon: bool = False) -> None:
         if qp_solver == "auto":
             try:
                 import daqp  # noqa: F401
@@ -142,6 +146,7 @@ class GCMPC:
         self.path = path
         self.du_weight = float(du_weight)
         self.slack_weights = (float(slack_weights[0]), float(slack_weights[1]))
+        self.du_horizon = bool(du_horizon)
         dsw = self.slack_weights if du_slack_weights is None else du_slack_weights
         self.du_slack_weights = (float(dsw[0]), float(dsw[1]))
         if not all(np.isfinite(self.du_slack_weights)) or min(self.du_slack_weights) < 0:
@@ -171,7 +176,8 @@ class GCMPC:
                 raise GCMPCError(f"path must be 'socp' or 'qp', got {name!r}")
             self._paths[name] = cls(self.cd, self.design.K[0], self.soft, self.du_weight,
                                     *self.slack_weights, options=self.solver_options.get(name),
-                                    du_slack=self.du_slack_weights)
+                                    du_slack=self.du_slack_weights,
+                                    K=self.design.K if self.du_horizon else None)
         return self._paths[name]
 
     # ------------------------------------------------------------------ helpers
@@ -368,7 +374,7 @@ class GCMPC:
         sd = float(res.sd) if (res.sd is not None and dm is not None) else 0.0
         du_ex = self._du_excess(u, up, dm)
         if dm is not None:  # the rate rows, normalized as in the paths
-            tn = self._paths[pname].tn
+            tn = self._paths[pname].tn[: d.system.m]  # the k = 0 rows (+ side)
             ex = np.abs(u - up) - dm
             fin = np.isfinite(ex)
             nviol = float(np.max(ex[fin] / tn[fin])) - sd if np.any(fin) else 0.0

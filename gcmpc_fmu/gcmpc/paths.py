@@ -17,12 +17,16 @@ component j and normalized by ||T0_j||,
     +T0_j w_0 / ||T0_j|| <= (du_max_j + c_j) / ||T0_j|| [+ s_du]
     -T0_j w_0 / ||T0_j|| <= (du_max_j - c_j) / ||T0_j|| [+ s_du]
 
-(one slack s_du >= 0 for all of them when soft). An infinite bound (or no ``u_prev``) puts the
-right-hand sides at the "no constraint" clip ``O_CLIP`` in the QPs (an active-set method and
-ADMM never touch an inactive row). Clarabel (interior point) is slowed down by such a row (its
-cone slack ~1e9: 17 -> 34 iterations on the vehicle; even 1e3 costs one), so the SOCP switches
-the rows off instead by a partial update of their coefficients in A to zero with b = 1 (the
-sparsity and the equilibration of the setup, done with the real coefficients, are unchanged).
+(one slack s_du >= 0 for all of them when soft). With ``du_horizon`` the same bound is also
+put on the NOMINAL input changes u_k - u_{k-1} = (-K_k z_k + v_k) - (-K_{k-1} z_{k-1} + v_{k-1}),
+k = 1..N-1 (affine in w and x0; no margins: these rows shape the plan, they do not bound the
+true future inputs, which the error feedback changes; only the first input is applied).
+An infinite bound (or no ``u_prev``) puts the right-hand sides at the "no constraint" clip
+``O_CLIP`` in the QPs (an active-set method and ADMM never touch an inactive row). Clarabel
+(interior point) is slowed down by such a row (its cone slack ~1e9: 17 -> 34 iterations on the
+vehicle; even 1e3 costs one), so the SOCP switches the rows off instead by a partial update of
+their coefficients in A to zero with b = 1 (the sparsity and the equilibration of the setup, done
+with the real coefficients, are unchanged).
 """
 
 from __future__ import annotations
@@ -55,7 +59,8 @@ class PathResult:
 class _Base:
     def __init__(self, cd: Condensed, K0: np.ndarray, soft: bool, du_weight: float,
                  slack_lin: float, slack_quad: float,
-                 du_slack: tuple[float, float] | None = None) -> None:
+                 du_slack: tuple[float, float] | None = None,
+                 K: np.ndarray | None = None) -> None:
         self.cd = cd
         self.K0 = K0
         self.soft = bool(soft) and cd.nrows > 0
@@ -72,13 +77,36 @@ class _Base:
         if self.du_weight > 0:
             Pw[:m, :m] += 2.0 * self.du_weight * self.T0.T @ self.T0
         self.Pw = Pw
-        # rate rows: [+T0n; -T0n] w_0 <= b_du (+ s_du)
-        self.tn = np.linalg.norm(self.T0, axis=1)
-        T0n = self.T0 / self.tn[:, None]
-        self.ndu = 2 * m
-        self.Dw = np.zeros((self.ndu, cd.nv))
-        self.Dw[:m, :m] = T0n
-        self.Dw[m:, :m] = -T0n
+        # rate rows: sign (A w + G x0 - P u_prev) <= du_max_j, normalized by ||A||; first the
+        # 2m rows of k = 0 (+, then -), then (with K: du_horizon) 2m per k = 1..N-1
+        nv, n = cd.nv, cd.n
+        A = [np.hstack([self.T0, np.zeros((m, nv - m))])]
+        G = [-K0]
+        Pm = [np.eye(m)]
+        if K is not None:
+            def unom(k):  # nominal u_k = Ux x0 + Uw w
+                sel = np.zeros((m, nv))
+                sel[:, k * m:(k + 1) * m] = np.eye(m)
+                return -K[k] @ cd.Zx[k], (sel - K[k] @ cd.Zv[k]) @ cd.T
+            for k in range(1, cd.N):
+                gx1, aw1 = unom(k)
+                gx0, aw0 = unom(k - 1)
+                A.append(aw1 - aw0)
+                G.append(gx1 - gx0)
+                Pm.append(np.zeros((m, m)))
+        Dw, Dg, Dp, tn = [], [], [], []
+        for a, g, pm in zip(A, G, Pm, strict=True):
+            nrm = np.maximum(np.linalg.norm(a, axis=1), 1e-12)
+            for sgn in (1.0, -1.0):
+                Dw.append(sgn * a / nrm[:, None])
+                Dg.append(sgn * g)
+                Dp.append(sgn * pm)
+                tn.append(nrm)
+        self.Dw, self.Dg, self.Dp = np.vstack(Dw), np.vstack(Dg), np.vstack(Dp)
+        self.tn = np.concatenate(tn)
+        self.Dj = np.tile(np.arange(m), len(Dw))  # input component of each row
+        self.ndu = self.Dw.shape[0]
+        del n
 
     def q_w(self, x0: np.ndarray, u_prev: np.ndarray | None) -> np.ndarray:
         q = np.zeros(self.cd.nv)
@@ -96,10 +124,10 @@ class _Base:
         """Right-hand sides of the 2m rate rows (O_CLIP: no bound)."""
         if u_prev is None or du_max is None:
             return np.full(self.ndu, O_CLIP)
-        c = u_prev + self.K0 @ x0
+        dmr = du_max[self.Dj]
         with np.errstate(invalid="ignore"):
-            b = np.concatenate([(du_max + c) / self.tn, (du_max - c) / self.tn])
-        b = np.where(np.isfinite(np.concatenate([du_max, du_max])), b, O_CLIP)
+            b = (dmr - self.Dg @ x0 + self.Dp @ u_prev) / self.tn
+        b = np.where(np.isfinite(dmr), b, O_CLIP)
         return np.clip(b, -O_CLIP, O_CLIP)
 
     def _slack_cols(self, nrows: int, kind: str) -> sp.csc_matrix:
@@ -147,10 +175,11 @@ class SocpPath(_Base):
 
     def __init__(self, cd: Condensed, K0: np.ndarray, soft: bool, du_weight: float,
                  slack_lin: float, slack_quad: float, options: dict | None = None,
-                 du_slack: tuple[float, float] | None = None) -> None:
+                 du_slack: tuple[float, float] | None = None,
+                 K: np.ndarray | None = None) -> None:
         import clarabel
 
-        super().__init__(cd, K0, soft, du_weight, slack_lin, slack_quad, du_slack)
+        super().__init__(cd, K0, soft, du_weight, slack_lin, slack_quad, du_slack, K)
         self._clarabel = clarabel
         nv, nt, ns, nsd, nr = cd.nv, cd.nt, self.ns, self.nsd, cd.nrows
         q = cd.Yw.shape[1] if nt else 0
@@ -248,12 +277,13 @@ class QpPath(_Base):
 
     def __init__(self, cd: Condensed, K0: np.ndarray, soft: bool, du_weight: float,
                  slack_lin: float, slack_quad: float, options: dict | None = None,
-                 du_slack: tuple[float, float] | None = None) -> None:
+                 du_slack: tuple[float, float] | None = None,
+                 K: np.ndarray | None = None) -> None:
         import itertools
 
         import osqp
 
-        super().__init__(cd, K0, soft, du_weight, slack_lin, slack_quad, du_slack)
+        super().__init__(cd, K0, soft, du_weight, slack_lin, slack_quad, du_slack, K)
         nv, nt, ns, nsd, nr = cd.nv, cd.nt, self.ns, self.nsd, cd.nrows
         q = cd.Yw.shape[1] if nt else 0
         self.nx = nv + nt + ns + nsd
@@ -333,7 +363,8 @@ class DaqpPath(QpPath):
 
     def __init__(self, cd: Condensed, K0: np.ndarray, soft: bool, du_weight: float,
                  slack_lin: float, slack_quad: float, options: dict | None = None,
-                 du_slack: tuple[float, float] | None = None) -> None:
+                 du_slack: tuple[float, float] | None = None,
+                 K: np.ndarray | None = None) -> None:
         import daqp
 
         opts = dict(options or {})
@@ -343,7 +374,7 @@ class DaqpPath(QpPath):
         if opts:
             raise ValueError(f"unknown DAQP setting(s) {sorted(opts)}")
         super().__init__(cd, K0, soft, du_weight, slack_lin, slack_quad, options=None,
-                         du_slack=du_slack)
+                         du_slack=du_slack, K=K)
         self._daqp = daqp
         H = self.P.toarray()
         H = H + np.triu(H, 1).T
