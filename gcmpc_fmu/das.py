@@ -81,8 +81,11 @@ class GCMPCController:
     registered name; ``rate_fraction`` in (0, 1]: the command's road-wheel rate is kept under
     this fraction of the rack's limit (None: no rate limit, the behaviour before); ``rate_vx``
     [m/s] / ``rate_max`` [rad/s]: the limit table (default :mod:`gcmpc_fmu.steering_limits`,
-    the ECU monitor's); ``du_slack_weights``: penalty of the MPC's rate slack (default: as the
-    row slacks).
+    the ECU monitor's); ``du_slack_weights``: penalty of the MPC's rate slack (default 100 times
+    the row slacks': the guard enforces the rate anyway, so the plan should give on the envelope
+    rows first, where the margins are); ``rate_horizon``: the same bound on the plan's nominal
+    input changes (library ``du_horizon``; without it the plan assumes a free input after the
+    first step and misses the yaw-rate bound on the slalom).
 
     ``rate_stats`` (since the last :meth:`reset`): ``steps`` rate-limited steps, ``guard``
     steps where the last-guard clamp moved the angle by more than ``GUARD_TOL`` rad,
@@ -101,7 +104,7 @@ class GCMPCController:
                  schedule: GainSchedule | None = None, rate_fraction: float | None = 0.9,
                  rate_vx: tuple[float, ...] = steering_limits.RATE_VX,
                  rate_max: tuple[float, ...] = steering_limits.RATE_MAX,
-                 du_slack_weights: tuple[float, float] | None = None,
+                 du_slack_weights: tuple[float, float] | None = (1e7, 1e5),
                  rate_horizon: bool = True) -> None:
         if not (math.isfinite(vx_min) and vx_min > 0.0):
             raise ValueError(f"vx_min must be > 0 m/s, got {vx_min!r}")

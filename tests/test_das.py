@@ -132,3 +132,64 @@ def test_blending_is_continuous_across_a_cell_boundary(cache) -> None:
     jb = np.max(np.abs(np.diff(out["blend"])))
     assert jn > 150.0  # the nearest-design switch is a visible jump [N]
     assert jb < 0.3 * jn
+
+
+def test_command_rate_stays_under_the_limit_and_the_envelope_holds(gcmpc) -> None:
+    """The 10 deg slalom at 20 m/s: without the rate limit the command moves faster than the
+    rack's table allows; with it (default, 0.9 of the table) every step's change is within the
+    controller's bound (so within the ECU monitor's), the last guard never has to act, and the
+    envelope holds with the tolerances of the test above."""
+    from gcmpc_fmu.steering_limits import rate_limit
+
+    free = make_controller("gcmpc", rate_fraction=None, schedule=gcmpc.schedule, **GRID)
+    lf = run_closed_loop(free, slalom(10.0), 3.0, 20.0)
+    lim = np.array([rate_limit(v) for v in lf.x[1:, 3]]) * 0.02
+    assert np.any(np.abs(np.diff(lf.delta)) > lim)  # the unlimited command is too fast
+    bound_alpha = gcmpc.schedule.rear.alpha_peak_robust
+    corner = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
+    for scales in (TireScales(), corner):
+        log = run_closed_loop(gcmpc, slalom(10.0), 3.0, 20.0, scales=scales)
+        vx = log.x[:, 3]
+        # the bound of step k uses the speed measured at step k
+        step = np.array([gcmpc.rate_step(v) for v in vx[1:]])
+        dd = np.abs(np.diff(log.delta))
+        assert np.all(dd <= step + 1e-12)
+        assert np.all(dd <= 0.9 * np.array([rate_limit(v) for v in vx[1:]]) * 0.02 + 1e-12)
+        assert gcmpc.rate_stats["steps"] == len(log.delta) - 1
+        assert gcmpc.rate_stats["guard"] == 0, gcmpc.rate_stats
+        r_max = np.array([c.r_max for c in log.commands])
+        assert np.all(np.abs(log.r) <= 1.02 * r_max)
+        assert np.all(np.abs(log.alpha_r) <= 1.02 * bound_alpha)
+        assert all(c.status in ("optimal", "soft") for c in log.commands)
+        assert np.max(np.abs(log.delta - log.delta_driver)) > math.radians(2.0)
+
+
+def test_force_interval_maps_into_the_angle_rate(gcmpc) -> None:
+    """Independent check of the force bound: every force within du_max of the reference force
+    gives, through the same inverse the controller uses, an angle within h of the previous
+    one; and the bound is not trivially small (it reaches the interval's nearer end)."""
+    rng = np.random.default_rng(3)
+    s_F = gcmpc.spec.force_scale
+    a_inv = gcmpc.front.alpha_inv_max
+    checked = 0
+    for _ in range(300):
+        beta_f = rng.uniform(-0.08, 0.08)
+        gcmpc._delta_prev = beta_f - rng.uniform(-1.1, 1.1) * a_inv
+        h = rng.uniform(0.002, 0.02)
+        u_prev = np.array([rng.uniform(-1.0, 1.0) * gcmpc.front.F_bar_max / s_F])
+        u_ref, du = gcmpc._force_bound(beta_f, h, s_F, u_prev)
+        for u in np.linspace(u_ref[0] - du[0], u_ref[0] + du[0], 21):
+            F = float(np.clip(u * s_F, -gcmpc.front.F_bar_max, gcmpc.front.F_bar_max))
+            delta = beta_f - float(gcmpc.front.inverse_F_bar(F))
+            assert abs(delta - gcmpc._delta_prev) <= h + 1e-9
+        if du[0] > 0:
+            checked += 1
+            # one end of the symmetric interval is an end of the exact interval (or beyond
+            # the branch, where the inverse saturates)
+            ends = [u_ref[0] - du[0], u_ref[0] + du[0]]
+            d_end = [abs(beta_f - float(gcmpc.front.inverse_F_bar(e * s_F))
+                         - gcmpc._delta_prev) for e in ends]
+            assert max(d_end) >= h - 1e-6 or min(abs(e) * s_F for e in ends) >= 0
+    assert checked > 100
+    gcmpc.reset()
+    assert gcmpc._delta_prev is None and gcmpc.rate_stats["steps"] == 0

@@ -20,7 +20,8 @@ component j and normalized by ||T0_j||,
 (one slack s_du >= 0 for all of them when soft). With ``du_horizon`` the same bound is also
 put on the NOMINAL input changes u_k - u_{k-1} = (-K_k z_k + v_k) - (-K_{k-1} z_{k-1} + v_{k-1}),
 k = 1..N-1 (affine in w and x0; no margins: these rows shape the plan, they do not bound the
-true future inputs, which the error feedback changes; only the first input is applied).
+true future inputs, which the error feedback changes; only the first input is applied); when
+soft they have their own slack (row-slack weights), so they never loosen the first input's.
 An infinite bound (or no ``u_prev``) puts the right-hand sides at the "no constraint" clip
 ``O_CLIP`` in the QPs (an active-set method and ADMM never touch an inactive row). Clarabel
 (interior point) is slowed down by such a row (its cone slack ~1e9: 17 -> 34 iterations on the
@@ -65,7 +66,8 @@ class _Base:
         self.K0 = K0
         self.soft = bool(soft) and cd.nrows > 0
         self.ns = cd.nrows if self.soft else 0
-        self.nsd = 1 if bool(soft) else 0  # one slack for the first-input rate rows
+        # one slack for the first-input rate rows (+ one for the planning rows, du_horizon)
+        self.nsd = (2 if K is not None else 1) if bool(soft) else 0
         self.du_weight = float(du_weight)
         self.slack_lin = float(slack_lin)
         self.slack_quad = float(slack_quad)
@@ -137,8 +139,12 @@ class _Base:
             blk = [-sp.identity(ns, format="csc") if ns else sp.csc_matrix((nrows, 0)),
                    sp.csc_matrix((nrows, nsd))]
         elif kind == "du":
-            blk = [sp.csc_matrix((nrows, ns)),
-                   sp.csc_matrix(-np.ones((nrows, nsd))) if nsd else sp.csc_matrix((nrows, 0))]
+            cols = np.zeros((nrows, nsd))
+            if nsd:
+                m2 = 2 * self.cd.m
+                cols[:m2, 0] = -1.0  # first-input rows
+                cols[m2:, nsd - 1] = -1.0  # planning rows
+            blk = [sp.csc_matrix((nrows, ns)), sp.csc_matrix(cols)]
         else:
             blk = [sp.csc_matrix((nrows, ns)), sp.csc_matrix((nrows, nsd))]
         return sp.hstack(blk, format="csc")
@@ -148,11 +154,12 @@ class _Base:
         blocks = [sp.csc_matrix(self.Pw), t_reg * sp.identity(nt, format="csc")]
         if ns:
             blocks.append(2.0 * self.slack_quad * sp.identity(ns, format="csc"))
+        quad = [self.du_slack_quad, self.slack_quad][:nsd]
         if nsd:
-            blocks.append(2.0 * self.du_slack_quad * sp.identity(nsd, format="csc"))
+            blocks.append(sp.diags(2.0 * np.array(quad), format="csc"))
         q = np.zeros(nv + nt + ns + nsd)
         q[nv + nt: nv + nt + ns] = self.slack_lin
-        q[nv + nt + ns:] = self.du_slack_lin
+        q[nv + nt + ns:] = [self.du_slack_lin, self.slack_lin][:nsd]
         return blocks, q
 
     def _split(self, x: np.ndarray, res: PathResult, clip: bool) -> PathResult:
