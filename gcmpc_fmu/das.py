@@ -167,9 +167,10 @@ class GCMPCController:
         a_lo, a_hi = a0 - h, a0 + h
         if u_prev is None:  # e.g. after pass-through: the force of the held angle
             u_prev = np.array([float(self.front.F_bar(np.clip(a0, -a_inv, a_inv))) / s_F])
-        if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate
-            self.rate_stats["empty"] += 1
-            return u_prev, np.zeros(1)
+        if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
+            self.rate_stats["empty"] += 1  # end of the branch (the guard clamps the angle)
+            return np.array([float(self.front.F_bar(np.clip(a0, -a_inv, a_inv))) / s_F]), \
+                np.zeros(1)
         f_lo = float(self.front.F_bar(a_hi)) / s_F if a_hi < a_inv else -math.inf
         f_hi = float(self.front.F_bar(a_lo)) / s_F if a_lo > -a_inv else math.inf
         u_ref = np.clip(u_prev, f_lo, f_hi)

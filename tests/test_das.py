@@ -176,20 +176,29 @@ def test_force_interval_maps_into_the_angle_rate(gcmpc) -> None:
         beta_f = rng.uniform(-0.08, 0.08)
         gcmpc._delta_prev = beta_f - rng.uniform(-1.1, 1.1) * a_inv
         h = rng.uniform(0.002, 0.02)
-        u_prev = np.array([rng.uniform(-1.0, 1.0) * gcmpc.front.F_bar_max / s_F])
+        # the previous force: mostly near the force of the held angle (the state drifts a
+        # little per step), sometimes anywhere
+        a0 = beta_f - gcmpc._delta_prev
+        near = float(gcmpc.front.F_bar(np.clip(a0 + rng.uniform(-1.2, 1.2) * h, -a_inv, a_inv)))
+        u_prev = np.array([(near if rng.uniform() < 0.7 else
+                            rng.uniform(-1.0, 1.0) * gcmpc.front.F_bar_max) / s_F])
         u_ref, du = gcmpc._force_bound(beta_f, h, s_F, u_prev)
+        if abs(a0) - h > a_inv:  # no commandable slip within the rate: the nearest branch end
+            assert du[0] == 0.0
+            assert u_ref[0] * s_F == pytest.approx(-math.copysign(gcmpc.front.F_bar_max, a0))
+            continue
         for u in np.linspace(u_ref[0] - du[0], u_ref[0] + du[0], 21):
             F = float(np.clip(u * s_F, -gcmpc.front.F_bar_max, gcmpc.front.F_bar_max))
             delta = beta_f - float(gcmpc.front.inverse_F_bar(F))
             assert abs(delta - gcmpc._delta_prev) <= h + 1e-9
         if du[0] > 0:
             checked += 1
-            # one end of the symmetric interval is an end of the exact interval (or beyond
-            # the branch, where the inverse saturates)
+            # not needlessly small: one end of the symmetric interval is an end of the exact
+            # interval (the angle moves by h there) unless both are past the branch
             ends = [u_ref[0] - du[0], u_ref[0] + du[0]]
             d_end = [abs(beta_f - float(gcmpc.front.inverse_F_bar(e * s_F))
                          - gcmpc._delta_prev) for e in ends]
-            assert max(d_end) >= h - 1e-6 or min(abs(e) * s_F for e in ends) >= 0
+            assert max(d_end) >= h - 1e-6 or math.isinf(du[0])
     assert checked > 100
     gcmpc.reset()
     assert gcmpc._delta_prev is None and gcmpc.rate_stats["steps"] == 0
