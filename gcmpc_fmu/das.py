@@ -84,8 +84,9 @@ class GCMPCController:
     the ECU monitor's); ``du_slack_weights``: penalty of the MPC's rate slack (default 100 times
     the row slacks': the guard enforces the rate anyway, so the plan should give on the envelope
     rows first, where the margins are); ``rate_horizon``: the same bound on the plan's nominal
-    input changes (library ``du_horizon``; without it the plan assumes a free input after the
-    first step and misses the yaw-rate bound on the slalom).
+    input changes of steps 1..5 (library ``du_horizon``; True: the whole horizon, 0: none;
+    without it the plan assumes a free input after the first step and misses the yaw-rate
+    bound on the bench slalom).
 
     ``rate_stats`` (since the last :meth:`reset`): ``steps`` rate-limited steps, ``guard``
     steps where the last-guard clamp moved the angle by more than ``GUARD_TOL`` rad,
@@ -105,7 +106,7 @@ class GCMPCController:
                  rate_vx: tuple[float, ...] = steering_limits.RATE_VX,
                  rate_max: tuple[float, ...] = steering_limits.RATE_MAX,
                  du_slack_weights: tuple[float, float] | None = (1e7, 1e5),
-                 rate_horizon: bool = True) -> None:
+                 rate_horizon: bool | int = 5) -> None:
         if not (math.isfinite(vx_min) and vx_min > 0.0):
             raise ValueError(f"vx_min must be > 0 m/s, got {vx_min!r}")
         if path not in ("socp", "qp"):
@@ -120,7 +121,7 @@ class GCMPCController:
         self.rate_fraction = None if rate_fraction is None else float(rate_fraction)
         self.rate_vx, self.rate_max = tuple(rate_vx), tuple(rate_max)
         self.du_slack_weights = du_slack_weights
-        self.rate_horizon = bool(rate_horizon)
+        self.rate_horizon = rate_horizon
         self.name = name
         self.blend_vx = float(blend_vx)
         self.blend_alpha = math.radians(blend_alpha_deg)
@@ -185,7 +186,8 @@ class GCMPCController:
                                     du_weight=self._du_weight,
                                     slack_weights=self.slack_weights,
                                     du_slack_weights=self.du_slack_weights,
-                                    du_horizon=self.rate_horizon and self.rate_fraction is not None)
+                                    du_horizon=(self.rate_horizon
+                                                if self.rate_fraction is not None else False))
             self._mpcs[key] = mpc
         return mpc
 

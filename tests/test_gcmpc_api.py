@@ -418,3 +418,32 @@ def test_rate_bound_fallback_and_soft_conflict(path, monkeypatch):
     monkeypatch.setattr(p, "solve", lambda *a, **k: bad)
     out = mpc.solve(np.zeros(3), u_prev=np.array([0.0]), du_max=0.1)
     assert out.status == "fallback" and abs(out.u[0]) <= 0.1 + 1e-12
+
+
+def test_planning_rate_rows_bound_the_nominal_plan():
+    """du_horizon = h: the nominal plan's input changes of steps 1..h obey du_max too (hard
+    problem, "optimal"), the later ones are free, and the first input's bound still holds."""
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(3, 6, 1)
+    base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
+    with pytest.raises(GCMPCError, match="du_horizon"):
+        GCMPC.from_design(base.design, du_horizon=-1)
+    plain = GCMPC.from_design(base.design)
+    n_ok = n_cut = 0
+    for name, mp in _paths(base.design, du_horizon=4).items():
+        for _ in range(6):
+            x0 = 0.4 * rng.uniform(-1, 1, 6)
+            u_prev = rng.uniform(-0.3, 0.3, 1)
+            du_max = np.array([0.15])
+            sol = mp.solve(x0, u_prev=u_prev, du_max=du_max)
+            if sol.status != "optimal":
+                continue
+            n_ok += 1
+            d_plan = np.abs(np.diff(sol.u_pred[:, 0]))
+            assert abs(sol.u[0] - u_prev[0]) <= 0.15 + 1e-5, name
+            assert np.all(d_plan[:4] <= 0.15 + 1e-5), (name, d_plan)
+            ref = plain.solve(x0, u_prev=u_prev, du_max=du_max)
+            if ref.status == "optimal":  # fewer rows: no worse
+                assert offset_cost(plain, ref) <= offset_cost(mp, sol) + 1e-6
+                n_cut += int(np.any(np.abs(np.diff(ref.u_pred[:5, 0])) > 0.15 + 1e-4))
+    assert n_ok >= 6
+    assert n_cut >= 1  # without the planning rows the plan moves faster

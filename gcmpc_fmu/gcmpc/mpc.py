@@ -78,9 +78,10 @@ class GCMPC:
     normalized tolerance of the a-posteriori feasibility check; ``qp_solver`` "daqp" (default
     when installed), "osqp" or "auto"; ``du_slack_weights`` (linear, quadratic) penalty of the
     single slack of the first-input rate rows (``solve(..., du_max=)``) when ``soft``, in the
-    same normalized units (default: ``slack_weights``); ``du_horizon`` also bounds the nominal
-    input changes u_k - u_{k-1}, k = 1..N-1, of the plan by the same ``du_max`` (planning rows,
-    no margins: the true future inputs are not bounded by them; see :mod:`.paths`).
+    same normalized units (default: ``slack_weights``); ``du_horizon`` (True: N - 1, or a number
+    of steps h) also bounds the nominal input changes u_k - u_{k-1}, k = 1..h, of the plan by
+    the same ``du_max`` (planning rows, no margins: the true future inputs are not bounded by
+    them; see :mod:`.paths`).
     """
 
     def __init__(
@@ -90,7 +91,7 @@ class GCMPC:
         path: str = "socp", error_gain: str | float = "auto", eps: float | None = None,
         du_weight: float = 0.0, slack_weights: tuple[float, float] = (1e5, 1e3),
         solver_options: dict | None = None, feas_tol: float = 1e-6, qp_solver: str = "auto",
-        du_slack_weights: tuple[float, float] | None = None, du_horizon: bool = False,
+        du_slack_weights: tuple[float, float] | None = None, du_horizon: bool | int = False,
     ) -> None:
         if not isinstance(system, UncertainSystem):
             raise GCMPCError("system must be an UncertainSystem")
@@ -111,7 +112,7 @@ class GCMPC:
                     solver_options: dict | None = None, feas_tol: float = 1e-6,
                     qp_solver: str = "auto",
                     du_slack_weights: tuple[float, float] | None = None,
-                    du_horizon: bool = False) -> GCMPC:
+                    du_horizon: bool | int = False) -> GCMPC:
         """Rebuild the online problem from a stored (e.g. unpickled) design, without redesign."""
         if not isinstance(design, Design):
             raise GCMPCError("from_design needs a gcmpc Design")
@@ -126,7 +127,7 @@ class GCMPC:
                      slack_weights: tuple[float, float], solver_options: dict | None,
                      feas_tol: float, qp_solver: str = "auto",
                      du_slack_weights: tuple[float, float] | None = None,
-                     du_horizon: bool = False) -> None:
+                     du_horizon: bool | int = False) -> None:
         if qp_solver == "auto":
             try:
                 import daqp  # noqa: F401
@@ -146,7 +147,11 @@ class GCMPC:
         self.path = path
         self.du_weight = float(du_weight)
         self.slack_weights = (float(slack_weights[0]), float(slack_weights[1]))
-        self.du_horizon = bool(du_horizon)
+        nh = d.N - 1 if du_horizon is True else int(du_horizon)
+        if nh < 0:
+            raise GCMPCError(f"du_horizon must be a bool or a number of steps >= 0, got "
+                             f"{du_horizon!r}")
+        self.du_horizon = min(nh, d.N - 1)  # planned steps k = 1..du_horizon
         dsw = self.slack_weights if du_slack_weights is None else du_slack_weights
         self.du_slack_weights = (float(dsw[0]), float(dsw[1]))
         if not all(np.isfinite(self.du_slack_weights)) or min(self.du_slack_weights) < 0:
@@ -177,7 +182,8 @@ class GCMPC:
             self._paths[name] = cls(self.cd, self.design.K[0], self.soft, self.du_weight,
                                     *self.slack_weights, options=self.solver_options.get(name),
                                     du_slack=self.du_slack_weights,
-                                    K=self.design.K if self.du_horizon else None)
+                                    K=(self.design.K[: self.du_horizon + 1]
+                                       if self.du_horizon else None))
         return self._paths[name]
 
     # ------------------------------------------------------------------ helpers

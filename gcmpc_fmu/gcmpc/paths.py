@@ -90,7 +90,7 @@ class _Base:
                 sel = np.zeros((m, nv))
                 sel[:, k * m:(k + 1) * m] = np.eye(m)
                 return -K[k] @ cd.Zx[k], (sel - K[k] @ cd.Zv[k]) @ cd.T
-            for k in range(1, cd.N):
+            for k in range(1, min(K.shape[0], cd.N)):  # the K given: the planned steps + 1
                 gx1, aw1 = unom(k)
                 gx0, aw0 = unom(k - 1)
                 A.append(aw1 - aw0)
