@@ -45,7 +45,9 @@ class Solution:
     the dropped state rows at k = 0), ``phi`` (N,) disturbance bounds at the solution,
     ``slacks`` (N, nr) slack per row in user units, ``solve_time`` [s], ``iterations``.
     ``du_slack`` the largest excess of |u_0 - u_prev| over ``du_max`` (user input units, 0 when
-    the rate bound holds or was not given).
+    the rate bound holds or was not given). ``extra["plan_slack"]``: the slack of the planning
+    rate rows (``du_horizon``, soft; normalized; it does not make the status "soft": those rows
+    are no constraint of the guarantee).
     """
 
     u: np.ndarray
@@ -398,4 +400,5 @@ class GCMPC:
         return Solution(u=u, status=status, cost_bound=self.cost_bound_of(x, v, up), slack=smax,
                         v=v, x_pred=z, u_pred=upred, margins=margins, phi=phi, slacks=slacks,
                         solve_time=time.perf_counter() - t0, iterations=res.iterations,
-                        path=pname, info=res.raw_status, du_slack=du_ex)
+                        path=pname, info=res.raw_status, du_slack=du_ex,
+                        extra={} if res.sd_plan is None else {"plan_slack": res.sd_plan})

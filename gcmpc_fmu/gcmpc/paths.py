@@ -55,6 +55,7 @@ class PathResult:
     s: np.ndarray | None = None
     iterations: int = 0
     sd: float | None = None
+    sd_plan: float | None = None  # the planning rows' slack (du_horizon, soft)
 
 
 class _Base:
@@ -172,6 +173,8 @@ class _Base:
             res.s = np.maximum(s, 0.0) if clip else s.copy()
         if self.nsd:
             res.sd = max(float(x[nv + nt + ns]), 0.0)
+        if self.nsd == 2:
+            res.sd_plan = max(float(x[nv + nt + ns + 1]), 0.0)
         return res
 
 
