@@ -72,7 +72,10 @@ class GCMPCController:
     """Scheduled GCMPC steering controller (implements ``SteeringController``).
 
     ``spec``: the offline designs (:class:`DesignSpec`); ``vx_min`` [m/s]: pass-through speed;
-    ``path``: "socp" (exact 2-norm bounds, Clarabel) or "qp" (1-norm bounds, OSQP);
+    ``path``: "qp" (default: the sound 1-norm outer bound of the disturbance norms, DAQP; a
+    step on which DAQP fails, e.g. cycles, is re-solved on the exact path) or "socp" (exact
+    2-norm bounds, Clarabel, about 4 times slower); ``backup_path``: the path that re-solves a
+    failed step ("socp" by default for "qp"; None: straight to the saturated fallback);
     ``soft``: soft constraints with per-row, per-step slacks (default True; without a terminal
     set hard constraints are not recursively feasible); ``cache_dir`` / ``use_cache``: the disk
     cache of the schedule; ``blend_vx`` [m/s] / ``blend_alpha_deg`` [deg]: half-widths of the
@@ -98,7 +101,8 @@ class GCMPCController:
     GUARD_TOL = 1e-6  # rad (solver round-off is ~1e-10 rad; the CAN LSB is 1.7e-4 rad)
 
     def __init__(self, spec: DesignSpec | None = None, *, name: str = "gcmpc",
-                 vx_min: float = 3.0, path: str = "socp", soft: bool = True,
+                 vx_min: float = 3.0, path: str = "qp", soft: bool = True,
+                 backup_path: str | None = "socp",
                  cache_dir: str | Path | None = None, use_cache: bool = True,
                  slack_weights: tuple[float, float] = (1e5, 1e3),
                  blend_vx: float = 0.0, blend_alpha_deg: float = 0.0,
@@ -111,6 +115,9 @@ class GCMPCController:
             raise ValueError(f"vx_min must be > 0 m/s, got {vx_min!r}")
         if path not in ("socp", "qp"):
             raise ValueError(f"path must be 'socp' or 'qp', got {path!r}")
+        if backup_path not in (None, "socp", "qp"):
+            raise ValueError(f"backup_path must be None, 'socp' or 'qp', got {backup_path!r}")
+        self.backup_path = backup_path
         if not (blend_vx >= 0.0 and blend_alpha_deg >= 0.0):
             raise ValueError(f"blend bands must be >= 0, got {blend_vx!r}, {blend_alpha_deg!r}")
         if rate_fraction is not None and not (0.0 < rate_fraction <= 1.0):
@@ -183,6 +190,7 @@ class GCMPCController:
         if mpc is None:
             assert gp.design is not None  # the schedule only hands out feasible points
             mpc = GCMPC.from_design(gp.design, soft=self.soft, path=self.path,
+                                    backup_path=self.backup_path,
                                     du_weight=self._du_weight,
                                     slack_weights=self.slack_weights,
                                     du_slack_weights=self.du_slack_weights,

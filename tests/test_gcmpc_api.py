@@ -195,6 +195,27 @@ def test_solver_failure_gives_saturated_fallback(path, monkeypatch):
     assert mpc.solve(x0).status == "fallback"
 
 
+def test_backup_path_answers_when_the_qp_solver_fails(monkeypatch):
+    sysm, Q, R, Mx, Mu, o, _rng = random_problem(2, 4, 2)
+    x0 = np.array([1.5, -1.0, 0.5, 0.8]) * 0.3
+    ref = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, path="socp").solve(x0)
+    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, path="qp", backup_path="socp")
+    monkeypatch.setattr(mpc._get_path("qp"), "solve",
+                        lambda *a, **k: PathResult("failed", "daqp exitflag -2"))
+    sol = mpc.solve(x0)
+    # the exact path solved the step: its optimum, not the saturated feedback
+    assert sol.status == ref.status and sol.path == "socp"
+    np.testing.assert_allclose(sol.u, ref.u, rtol=1e-6, atol=1e-8)
+    assert "qp failed" in sol.info and "exitflag -2" in sol.info
+    # without a backup the same failure is the saturated fallback
+    plain = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, path="qp")
+    monkeypatch.setattr(plain._get_path("qp"), "solve",
+                        lambda *a, **k: PathResult("failed", "daqp exitflag -2"))
+    assert plain.solve(x0).status == "fallback"
+    with pytest.raises(GCMPCError, match="backup_path"):
+        GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, backup_path="simplex")
+
+
 def test_bad_input_and_infeasibility():
     sysm, Q, R, Mx, Mu, o, _rng = random_problem(0, 3, 1)
     with pytest.raises(GCMPCError, match=r"G has shape"):

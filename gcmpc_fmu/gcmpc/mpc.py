@@ -94,6 +94,7 @@ class GCMPC:
         du_weight: float = 0.0, slack_weights: tuple[float, float] = (1e5, 1e3),
         solver_options: dict | None = None, feas_tol: float = 1e-6, qp_solver: str = "auto",
         du_slack_weights: tuple[float, float] | None = None, du_horizon: bool | int = False,
+        backup_path: str | None = None,
     ) -> None:
         if not isinstance(system, UncertainSystem):
             raise GCMPCError("system must be an UncertainSystem")
@@ -106,7 +107,8 @@ class GCMPC:
         self._init_online(d, soft=soft, path=path, du_weight=du_weight,
                           slack_weights=slack_weights, solver_options=solver_options,
                           feas_tol=feas_tol, qp_solver=qp_solver,
-                          du_slack_weights=du_slack_weights, du_horizon=du_horizon)
+                          du_slack_weights=du_slack_weights, du_horizon=du_horizon,
+                          backup_path=backup_path)
 
     @classmethod
     def from_design(cls, design: Design, soft: bool = False, *, path: str = "socp",
@@ -114,7 +116,7 @@ class GCMPC:
                     solver_options: dict | None = None, feas_tol: float = 1e-6,
                     qp_solver: str = "auto",
                     du_slack_weights: tuple[float, float] | None = None,
-                    du_horizon: bool | int = False) -> GCMPC:
+                    du_horizon: bool | int = False, backup_path: str | None = None) -> GCMPC:
         """Rebuild the online problem from a stored (e.g. unpickled) design, without redesign."""
         if not isinstance(design, Design):
             raise GCMPCError("from_design needs a gcmpc Design")
@@ -122,14 +124,15 @@ class GCMPC:
         self._init_online(design, soft=soft, path=path, du_weight=du_weight,
                           slack_weights=slack_weights, solver_options=solver_options,
                           feas_tol=feas_tol, qp_solver=qp_solver,
-                          du_slack_weights=du_slack_weights, du_horizon=du_horizon)
+                          du_slack_weights=du_slack_weights, du_horizon=du_horizon,
+                          backup_path=backup_path)
         return self
 
     def _init_online(self, d: Design, soft: bool, path: str, du_weight: float,
                      slack_weights: tuple[float, float], solver_options: dict | None,
                      feas_tol: float, qp_solver: str = "auto",
                      du_slack_weights: tuple[float, float] | None = None,
-                     du_horizon: bool | int = False) -> None:
+                     du_horizon: bool | int = False, backup_path: str | None = None) -> None:
         if qp_solver == "auto":
             try:
                 import daqp  # noqa: F401
@@ -142,6 +145,11 @@ class GCMPC:
         self.qp_solver = qp_solver
         if path not in ("socp", "qp"):
             raise GCMPCError(f"path must be 'socp' or 'qp', got {path!r}")
+        if backup_path not in (None, "socp", "qp"):
+            raise GCMPCError(f"backup_path must be None, 'socp' or 'qp', got {backup_path!r}")
+        # the path re-solving a step whose first solve failed (e.g. a QP solver that cycles),
+        # before the saturated feedback is used
+        self.backup_path = backup_path if backup_path != path else None
         if du_weight < 0 or not np.isfinite(du_weight):
             raise GCMPCError(f"du_weight must be a finite nonnegative number, got {du_weight}")
         self.design: Design = d
@@ -164,6 +172,8 @@ class GCMPC:
         self._paths: dict[str, SocpPath | QpPath] = {}
         self._input_rows = np.flatnonzero(~np.any(d.Mx != 0, axis=1) & np.any(d.Mu != 0, axis=1))
         self._get_path(path)
+        if self.backup_path is not None:  # set up now, not on the first failure in the loop
+            self._get_path(self.backup_path)
 
     def __getstate__(self) -> dict:
         st = self.__dict__.copy()
@@ -326,6 +336,21 @@ class GCMPC:
     # ------------------------------------------------------------------ solve
     def solve(self, x0: object, o: object | None = None, u_prev: object | None = None,
               path: str | None = None, du_max: object | None = None) -> Solution:
+        """Solve on ``path`` (default: the object's); if that ends in "fallback" (solver error,
+        cycling, limit, failed check) and a ``backup_path`` is set, solve the same problem on it
+        before settling for the saturated feedback. The returned ``solve_time`` covers both and
+        ``info`` says that the backup answered."""
+        sol = self._solve_on(x0, o, u_prev, path, du_max)
+        backup = getattr(self, "backup_path", None)  # designs pickled before the option
+        if sol.status != "fallback" or backup is None or backup == sol.path:
+            return sol
+        second = self._solve_on(x0, o, u_prev, backup, du_max)
+        second.solve_time += sol.solve_time
+        second.info = f"{sol.path} failed ({sol.info}); {backup}: {second.info}".rstrip(": ")
+        return second
+
+    def _solve_on(self, x0: object, o: object | None = None, u_prev: object | None = None,
+                  path: str | None = None, du_max: object | None = None) -> Solution:
         """Solve from the measured state ``x0``; ``o`` overrides the constraint bounds for this
         solve, ``u_prev`` is the previously applied input (for ``du_weight`` and ``du_max``),
         ``path`` overrides the default path, ``du_max`` (scalar or (m,), >= 0, inf = none)

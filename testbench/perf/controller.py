@@ -1,6 +1,6 @@
 """Benchmark of the DAS controller: offline grid design time, cache load time, per-step time.
 
-``python -m testbench.perf controller [-- --path socp|qp] [--amp DEG] [--duration S]
+``python -m testbench.perf controller [-- --path qp|socp] [--amp DEG] [--duration S]
 [--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG] [--blend-vx M/S]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
@@ -10,15 +10,6 @@ Targets: per-step p99 under 3 ms, offline grid under 2 min.
 """
 
 from __future__ import annotations
-
-import os
-import sys
-
-# One BLAS thread: with OpenBLAS's default thread pool on this 2-core machine the per-step time
-# rose from ~2.5 ms to ~7.4 ms median (thread wake-ups for tiny products). Only effective when
-# numpy is not imported yet; the figure printed below says which setting was used.
-if "numpy" not in sys.modules:
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
 import gc
@@ -32,13 +23,15 @@ import numpy as np
 from gcmpc_fmu.closed_loop import run_closed_loop
 from gcmpc_fmu.das import GCMPCController
 from gcmpc_fmu.schedule import DesignSpec, build_schedule, load_schedule
+from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import TireScales
 
 
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="python -m testbench.perf controller")
-    ap.add_argument("--path", default="socp", choices=("socp", "qp"))
+    ap.add_argument("--path", default="qp", choices=("socp", "qp"),
+                    help="online path (the controller's default: qp with the socp backup)")
     ap.add_argument("--amp", type=float, default=10.0, help="slalom amplitude [deg road wheel]")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
     ap.add_argument("--controllers", default="gcmpc,nominal")
@@ -48,8 +41,13 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--blend-vx", type=float, default=0.0,
                     help="blend band half-width around vx cell boundaries [m/s]")
     a = ap.parse_args(argv)
+    # one BLAS thread, as in the bench and the ECU (see gcmpc_fmu.threads)
+    with single_blas_thread():
+        return _run(a)
+
+
+def _run(a: argparse.Namespace) -> int:
     spec = DesignSpec()
-    print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'default')}")
     with tempfile.TemporaryDirectory() as tmp:
         if not a.no_offline:
             t0 = time.perf_counter()
