@@ -152,7 +152,10 @@ class GCMPCController:
 
     # ------------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Zero the reference state, forget the previous command, zero ``rate_stats``."""
+        """Zero the reference state, forget the previous command and the solvers' warm starts,
+        zero ``rate_stats``: a reset controller behaves as a new one."""
+        for mpc in getattr(self, "_mpcs", {}).values():
+            mpc.reset()
         self._xref = np.zeros(2)
         self._u_prev: np.ndarray | None = None
         self._delta_prev: float | None = None

@@ -202,3 +202,17 @@ def test_force_interval_maps_into_the_angle_rate(gcmpc) -> None:
     assert checked > 100
     gcmpc.reset()
     assert gcmpc._delta_prev is None and gcmpc.rate_stats["steps"] == 0
+
+
+def test_reset_makes_a_used_controller_behave_as_a_new_one(cache):
+    """Warm starts are forgotten on reset: a controller reused across runs (as the campaign
+    workers do) reproduces a fresh controller's run exactly."""
+    for path in ("qp", "socp"):
+        fresh = make_controller("gcmpc", cache_dir=cache, path=path, **GRID)
+        a = run_closed_loop(fresh, slalom(8.0), 2.0, 18.0)
+        used = make_controller("gcmpc", cache_dir=cache, path=path, **GRID)
+        run_closed_loop(used, slalom(10.0, 0.7), 3.0, 22.0)  # some other history first
+        b = run_closed_loop(used, slalom(8.0), 2.0, 18.0)  # run_closed_loop resets it
+        da = np.array([c.delta for c in a.commands])
+        db = np.array([c.delta for c in b.commands])
+        assert np.array_equal(da, db), path

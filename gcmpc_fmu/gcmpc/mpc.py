@@ -171,9 +171,7 @@ class GCMPC:
         self.cd: Condensed = condense(d)
         self._paths: dict[str, SocpPath | QpPath] = {}
         self._input_rows = np.flatnonzero(~np.any(d.Mx != 0, axis=1) & np.any(d.Mu != 0, axis=1))
-        self._get_path(path)
-        if self.backup_path is not None:  # set up now, not on the first failure in the loop
-            self._get_path(self.backup_path)
+        self._get_path(path)  # the backup path is set up on its first use (rare, ~10 ms)
 
     def __getstate__(self) -> dict:
         st = self.__dict__.copy()
@@ -332,6 +330,12 @@ class GCMPC:
         if up is None:
             raise GCMPCError("du_max needs u_prev (the bound is on |u_0 - u_prev|)")
         return dm
+
+    def reset(self) -> None:
+        """Forget the solvers' warm starts: the next solves do not depend on earlier ones (a
+        controller reused across runs stays reproducible run by run)."""
+        for p in self._paths.values():
+            p.reset()
 
     # ------------------------------------------------------------------ solve
     def solve(self, x0: object, o: object | None = None, u_prev: object | None = None,

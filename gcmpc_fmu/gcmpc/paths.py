@@ -59,6 +59,9 @@ class PathResult:
 
 
 class _Base:
+    def reset(self) -> None:
+        """Forget any warm start (no-op for paths that keep none, e.g. Clarabel's)."""
+
     def __init__(self, cd: Condensed, K0: np.ndarray, soft: bool, du_weight: float,
                  slack_lin: float, slack_quad: float,
                  du_slack: tuple[float, float] | None = None,
@@ -291,8 +294,6 @@ class QpPath(_Base):
                  K: np.ndarray | None = None) -> None:
         import itertools
 
-        import osqp
-
         super().__init__(cd, K0, soft, du_weight, slack_lin, slack_quad, du_slack, K)
         nv, nt, ns, nsd, nr = cd.nv, cd.nt, self.ns, self.nsd, cd.nrows
         q = cd.Yw.shape[1] if nt else 0
@@ -326,9 +327,20 @@ class QpPath(_Base):
         settings = dict(verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=True,
                         max_iter=10000, warm_starting=True, scaling=10, adaptive_rho=True)
         settings.update(options or {})
+        self._settings = settings
+        self._setup_solver()
+
+    def _setup_solver(self) -> None:
+        """(Re)create the OSQP solver: a fresh one has no warm start and its initial rho."""
+        import osqp
+
         self.solver = osqp.OSQP()
         self.solver.setup(P=self.P, q=self.q_base.copy(), A=self.A, l=self.l_base.copy(),
-                          u=self.u_base.copy(), **settings)
+                          u=self.u_base.copy(), **self._settings)
+
+    def reset(self) -> None:
+        """Forget the warm start, so that a solve sequence does not depend on earlier ones."""
+        self._setup_solver()
 
     def _upper(self, x0, o, u_prev, du_max, base: np.ndarray, off: int) -> np.ndarray:
         up = base.copy()
@@ -400,6 +412,14 @@ class DaqpPath(QpPath):
         self.blo[nv + nt: nb] = 0.0  # slacks (rows and rate) >= 0
         self.sense = np.zeros(nb + mr, dtype=np.int32)
         self._nb = nb
+        self.model = None
+
+    def _setup_solver(self) -> None:
+        """DAQP sets its model up on the first solve; no OSQP solver here."""
+        self.solver = None
+
+    def reset(self) -> None:
+        """Forget the warm active set (the model is set up again on the next solve)."""
         self.model = None
 
     def solve(self, x0: np.ndarray, o: np.ndarray, u_prev: np.ndarray | None,

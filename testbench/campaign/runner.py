@@ -45,6 +45,20 @@ class CampaignResult:
         return self.n_ok + self.n_failed
 
 
+# Controllers reused across the runs of one worker process: a scheduled GCMPC sets up its 63
+# online problems once (about 0.6 s) instead of once per run; the master resets it per run.
+_CONTROLLERS: dict[str, Any] = {}
+
+
+def _controller(name: str, vehicle: Any, config: dict[str, Any]) -> Any:
+    from gcmpc_fmu.controller import make_controller
+
+    key = repr((name, vehicle, sorted(config.items())))
+    if key not in _CONTROLLERS:
+        _CONTROLLERS[key] = make_controller(name, vehicle=vehicle, **config)
+    return _CONTROLLERS[key]
+
+
 def execute_run(run: RunSpec, plant: str, run_dir: str, keep_timeseries: str = "all"
                 ) -> dict[str, Any]:
     """Run one campaign run (in a worker process); return its summary. Never raises: anything
@@ -59,10 +73,10 @@ def execute_run(run: RunSpec, plant: str, run_dir: str, keep_timeseries: str = "
         out.mkdir(parents=True, exist_ok=True)
         (out / "scenario.toml").write_text(scenario_toml(run.scenario))
         vehicle = VehicleParams(mu=run.vehicle_mu)
-        res = run_scenario(run.scenario, out, Path(plant), controller=run.controller,
-                           seed=run.seed, vehicle=vehicle,
-                           controller_vehicle=vehicle if run.friction_told else VehicleParams(),
-                           controller_config=run.controller_config)
+        told = vehicle if run.friction_told else VehicleParams()
+        ctrl = _controller(run.controller, told, run.controller_config)
+        res = run_scenario(run.scenario, out, Path(plant), controller=ctrl, seed=run.seed,
+                           vehicle=vehicle)
         summary = res.summary
         ts = out / "timeseries.csv"
         if keep_timeseries == "none" or (keep_timeseries == "failed" and res.ok):
