@@ -232,8 +232,18 @@ class CanPath:
             return SteeringCommand(delta=math.nan, status="none")
         fyf = sig["Cmd_FyfDes"] if sig["Cmd_FyfDesValid"] else math.nan
         status = SOLVER_NAMES.get(int(st["St_SolverStatus"]), "other") if st else "none"
-        return SteeringCommand(delta=math.radians(sig["Cmd_RoadWheelAngle"]), Fyf_des=fyf,
-                               status=status)
+        cmd = SteeringCommand(delta=math.radians(sig["Cmd_RoadWheelAngle"]), Fyf_des=fyf,
+                              status=status, slack=math.nan)
+        # The angle, the desired force and the solver status are what crossed the bus. With the
+        # ECU in this process, its controller's internals (slack, bounds used, cost bound, solve
+        # time) are read as a calibration tool would read them from a real ECU; an external
+        # ECU does not publish them, so they stay NaN.
+        inner = self.ecu.last.controller if (self.ecu is not None and self.ecu.last) else None
+        if inner is not None:
+            cmd = replace(cmd, slack=inner.slack, r_max=inner.r_max,
+                          alpha_r_max=inner.alpha_r_max, Fyf_max=inner.Fyf_max,
+                          cost_bound=inner.cost_bound, solve_time=inner.solve_time)
+        return cmd
 
     def _info(self) -> dict[str, float | str]:
         info: dict[str, float | str] = {
@@ -242,6 +252,9 @@ class CanPath:
             "late": float(self.stats.late),
             "rack_cmd_e2e_errors": float(self.rack.inbox.get(MSG_CMD).receiver.counters.errors),
         }
+        if self.ecu is not None and self.ecu.last is not None:
+            info["monitor_rate_limited"] = float(self.ecu.last.rate_limited)
+            info["monitor_angle_limited"] = float(self.ecu.last.angle_limited)
         st = self.rack.ecu_status()
         if st is not None:
             info["ecu_mode"] = EcuMode(int(st["St_Mode"])).name.lower()

@@ -45,6 +45,8 @@ def test_the_bus_changes_the_trajectory_only_by_quantization(runs):
     assert can.summary["control_path"] == "CanPath"
     modes = set(b["path_ecu_mode"]) if "path_ecu_mode" in b else set()
     assert modes == {"active"}, modes  # no E2E error, no timeout, no degraded cycle
+    # the driver's slalom (31 deg/s at most) is inside the monitor's rate limit: never clipped
+    assert not np.any(np.asarray(b["path_monitor_rate_limited"]))
 
 
 def test_the_recorded_log_decodes_with_cantools(runs):
