@@ -59,8 +59,13 @@ def figure3(run_dir: Path, out_png: Path, baseline_dir: Path | None = None,
         (ax[3], "alpha_r_peak_robust", "alpha_r_peak_true", 180 / np.pi),
         (ax[4], "Fyf_peak_robust", "Fyf_peak_true", 1e-3),
     ]
-    for a, robust, true, k in bounds:
+    for (a, robust, true, k), key in zip(bounds, ("r", "alpha_r", "Fyf_des"), strict=True):
         rb, tb = _series(main, robust) * k, _series(main, true) * k
+        # with a baseline, scale to the main run and its limits: a baseline that spins out
+        # would otherwise squash them into a line (its excursion leaves the frame)
+        top = np.nanmax(np.abs(np.concatenate([_series(main, key) * k, tb, rb])))
+        if baseline_dir is not None and np.isfinite(top) and top > 0:
+            a.set_ylim(-1.6 * top, 1.6 * top)
         a.plot(t, rb, "k--", lw=0.9, label="robust limit")
         a.plot(t, -rb, "k--", lw=0.9)
         a.plot(t, tb, "g:", lw=0.9, label="limit in force")
