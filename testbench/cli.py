@@ -81,6 +81,11 @@ def print_summary(results: list[RunResult]) -> None:
         print(f"{label:30}" + "".join(f"{v:>{width // 2 + 4}}" for v in vals))
     for r in results:
         s = r.summary
+        missed = s.get("envelope_missed_by") or {}
+        if missed:
+            worst = ", ".join(f"{k} +{100 * v:.1f} %" for k, v in
+                              sorted(missed.items(), key=lambda kv: -kv[1])[:4])
+            print(f"{s.get('controller')}: envelope missed: {worst}")
         print(f"{s.get('controller')}: status {s.get('status_counts')}, "
               f"{'completed' if s.get('completed') else 'FAILED: ' + str(s.get('error'))}; "
               f"results in {r.out_dir}")

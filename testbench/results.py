@@ -132,7 +132,23 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                 np.sqrt(np.nanmean((col("delta_cmd") - col("delta_driver")) ** 2))),
         },
     }
+    summary["envelope_missed_by"] = envelope_misses(summary)
     return summary
+
+
+ENVELOPE_KEYS = ("max_abs_r_over_r_max", "max_abs_alpha_r_over_peak", "max_abs_alpha_f_over_peak",
+                 "max_abs_Fyf_over_limit")
+
+
+def envelope_misses(summary: dict[str, Any]) -> dict[str, float]:
+    """Every envelope ratio above 1, as the fraction by which its limit was exceeded
+    (``{"max_abs_r_over_r_max/robust": 0.046, ...}``); empty when the envelope held."""
+    out: dict[str, float] = {}
+    for key in ENVELOPE_KEYS:
+        for kind, ratio in summary.get(key, {}).items():
+            if isinstance(ratio, float) and math.isfinite(ratio) and ratio > 1.0:
+                out[f"{key}/{kind}"] = ratio - 1.0
+    return out
 
 
 def clean_json(o: Any) -> Any:

@@ -51,6 +51,9 @@ def test_unassisted_slalom_runs_and_exceeds_the_envelope(plant_fmus, slalom, tmp
         _ratio(ts, "r", "r_max_robust"), rel=1e-12)
     assert s["max_abs_alpha_r_over_peak"]["true"] == pytest.approx(
         _ratio(ts, "alpha_r", "alpha_r_peak_true"), rel=1e-12)
+    # every exceeded limit is named with the fraction by which it was missed
+    assert s["envelope_missed_by"]["max_abs_alpha_r_over_peak/true"] == pytest.approx(
+        _ratio(ts, "alpha_r", "alpha_r_peak_true") - 1.0, rel=1e-12)
     # the scenario is hard: without assistance the car leaves the robust envelope
     worst = max(s["max_abs_r_over_r_max"]["robust"], s["max_abs_alpha_r_over_peak"]["robust"],
                 s["max_abs_alpha_f_over_peak"]["robust"])
