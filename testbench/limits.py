@@ -53,15 +53,18 @@ def true_limits(vx: float, p: VehicleParams, scales: dict[str, float]) -> Limits
 def robust_limits(vx: float, p: VehicleParams, box: UncertaintyBox) -> Limits:
     """Worst case over the box: the peak slip ``atan(q(R) mu Fz / C)`` is smallest at the largest
     C and the smallest mu and R_mu (q = 1/(1 - 2R/3) grows with R)."""
+    mu_lo, a_r, a_f, F_f = _robust_constants(p, box)
+    return Limits(r_max=mu_lo * p.g / max(vx, 1e-3), alpha_r_peak=a_r, alpha_f_peak=a_f,
+                  Fyf_peak=F_f)
+
+
+@lru_cache(maxsize=32)
+def _robust_constants(p: VehicleParams, box: UncertaintyBox) -> tuple[float, float, float, float]:
+    """(mu_min, rear and front robust peak slips, front force limit): once per (vehicle, box)."""
     mu_lo = p.mu * (1.0 - box.mu)
     a_r, _ = fiala_peak(p.Cr * (1 + box.C), mu_lo, p.Rmu_r * (1 - box.Rmu), p.Fz_r)
     a_f, _ = fiala_peak(p.Cf * (1 + box.C), mu_lo, p.Rmu_f * (1 - box.Rmu), p.Fz_f)
-    return Limits(
-        r_max=mu_lo * p.g / max(vx, 1e-3),
-        alpha_r_peak=float(a_r),
-        alpha_f_peak=float(a_f),
-        Fyf_peak=front_force_limit(p, box),
-    )
+    return mu_lo, float(a_r), float(a_f), front_force_limit(p, box)
 
 
 @lru_cache(maxsize=32)
