@@ -23,8 +23,8 @@ from functools import lru_cache
 
 from gcmpc_fmu import uncertain_tire
 from gcmpc_fmu.tire import fiala_peak
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
-from testbench.tire_variation import UncertaintyBox
 
 
 @dataclass(frozen=True)
@@ -62,16 +62,15 @@ def robust_limits(vx: float, p: VehicleParams, box: UncertaintyBox) -> Limits:
 def _robust_constants(p: VehicleParams, box: UncertaintyBox) -> tuple[float, float, float, float]:
     """(mu_min, rear and front robust peak slips, front force limit): once per (vehicle, box)."""
     mu_lo = p.mu * (1.0 - box.mu)
-    a_r, _ = fiala_peak(p.Cr * (1 + box.C), mu_lo, p.Rmu_r * (1 - box.Rmu), p.Fz_r)
-    a_f, _ = fiala_peak(p.Cf * (1 + box.C), mu_lo, p.Rmu_f * (1 - box.Rmu), p.Fz_f)
+    a_r, _ = fiala_peak(p.Cr * (1 + box.C), mu_lo, p.Rmu_r * (1 - box.R_mu), p.Fz_r)
+    a_f, _ = fiala_peak(p.Cf * (1 + box.C), mu_lo, p.Rmu_f * (1 - box.R_mu), p.Fz_f)
     return mu_lo, float(a_r), float(a_f), front_force_limit(p, box)
 
 
 @lru_cache(maxsize=32)
 def front_force_limit(p: VehicleParams, box: UncertaintyBox) -> float:
     """|F_bar_f| [N] at the robust front peak slip (tabulated envelope of gcmpc_fmu)."""
-    design_box = uncertain_tire.UncertaintyBox(C=box.C, R_mu=box.Rmu, mu=box.mu)
-    front, _ = uncertain_tire.axle_envelopes(p, design_box)
+    front, _ = uncertain_tire.axle_envelopes(p, box)
     return float(front.F_bar_max)
 
 

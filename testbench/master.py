@@ -109,7 +109,7 @@ def run_scenario(
         "scenario": scenario.name, "scenario_file": scenario.source, "seed": seed,
         "step_s": h, "duration_s": scenario.duration, "completed": False, "error": None,
         "tire_variation": scenario.tire_variation,
-        "uncertainty_box": {"C": scenario.box.C, "mu": scenario.box.mu, "Rmu": scenario.box.Rmu},
+        "uncertainty_box": {"C": scenario.box.C, "mu": scenario.box.mu, "Rmu": scenario.box.R_mu},
         "r_max_definition": "sustainable: mu g / vx (true: lower axle mu in force; robust: "
                             "smallest mu in the box)",
     }

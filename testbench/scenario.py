@@ -11,8 +11,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from testbench.driver import Driver, make_driver
-from testbench.tire_variation import TireVariation, UncertaintyBox
+from testbench.tire_variation import TireVariation
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 
@@ -113,7 +114,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         box = UncertaintyBox(
             C=_num(tires, "C", f"{where} [tires]", 0.2),
             mu=_num(tires, "mu", f"{where} [tires]", 0.1),
-            Rmu=_num(tires, "Rmu", f"{where} [tires]", 0.1),
+            R_mu=_num(tires, "Rmu", f"{where} [tires]", 0.1),
         )
     except ValueError as exc:
         raise ScenarioError(f"{where} [tires]: {exc}") from None

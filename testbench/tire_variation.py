@@ -25,31 +25,17 @@ Every draw comes from ``numpy.random.default_rng(seed)``, so a run is reproducib
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 
 SCALE_ROLES = ("Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale", "Rmu_f_scale", "Rmu_r_scale")
 VARIATIONS = ("uniform", "constant", "vertex", "switching", "nominal")
 
 
-@dataclass(frozen=True)
-class UncertaintyBox:
-    """Half-widths of the tire uncertainty box as fractions of nominal (Table II: 0.2, 0.1, 0.1)."""
-
-    C: float = 0.20
-    mu: float = 0.10
-    Rmu: float = 0.10
-
-    def __post_init__(self) -> None:
-        for name in ("C", "mu", "Rmu"):
-            v = getattr(self, name)
-            if not 0.0 <= v < 1.0:
-                raise ValueError(f"uncertainty box {name} = {v}: must be in [0, 1)")
-
-    def half_widths(self) -> np.ndarray:
-        """Half-widths in the order of SCALE_ROLES."""
-        return np.array([self.C, self.C, self.mu, self.mu, self.Rmu, self.Rmu])
+def half_widths(box: UncertaintyBox) -> np.ndarray:
+    """The box's half-widths in the order of SCALE_ROLES (C, C, mu, mu, R_mu, R_mu)."""
+    return np.array([box.C, box.C, box.mu, box.mu, box.R_mu, box.R_mu])
 
 
 class TireVariation:
@@ -70,7 +56,7 @@ class TireVariation:
             raise ValueError(f"tire variation hold time must be > 0 s, got {hold}")
         self.box, self.variation, self.hold = box, variation, hold
         rng = np.random.default_rng(seed)
-        w = box.half_widths()
+        w = half_widths(box)
         if variation == "uniform":
             n = int(np.ceil(duration / hold)) + 2
             self._knots = 1.0 + w * rng.uniform(-1.0, 1.0, size=(n, len(SCALE_ROLES)))

@@ -12,13 +12,14 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from gcmpc_fmu.tire import fiala_force, fiala_peak
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.driver import SineDriver, make_driver
 from testbench.limits import robust_limits, true_limits
 from testbench.master import DriverIntent
 from testbench.plant_interface import InterfaceError, PlantInterface, bundled_interface
 from testbench.scenario import ScenarioError, load_scenario, scenario_from_dict
-from testbench.tire_variation import SCALE_ROLES, TireVariation, UncertaintyBox
+from testbench.tire_variation import SCALE_ROLES, TireVariation, half_widths
 
 
 def test_slalom_scenario_is_the_papers() -> None:
@@ -29,7 +30,7 @@ def test_slalom_scenario_is_the_papers() -> None:
     # 10 deg amplitude at 0.5 Hz: peak at t = 0.5 s, zero at t = 1 s
     assert d.handwheel(0.5, {})[0] == pytest.approx(math.radians(10.0))
     assert d.handwheel(1.0, {})[0] == pytest.approx(0.0, abs=1e-12)
-    assert (sc.box.C, sc.box.mu, sc.box.Rmu) == (0.2, 0.1, 0.1)
+    assert (sc.box.C, sc.box.mu, sc.box.R_mu) == (0.2, 0.1, 0.1)
 
 
 def test_scenario_errors_name_the_field(tmp_path) -> None:
@@ -58,10 +59,10 @@ def test_sine_driver_rate_is_the_derivative() -> None:
 
 @pytest.mark.parametrize("variation", ["uniform", "constant", "vertex", "nominal"])
 def test_tire_variation_stays_in_the_box_and_is_seeded(variation: str) -> None:
-    box = UncertaintyBox(C=0.2, mu=0.1, Rmu=0.1)
+    box = UncertaintyBox(C=0.2, mu=0.1, R_mu=0.1)
     a = TireVariation(box, 20.0, variation, hold=0.5, seed=7)
     b = TireVariation(box, 20.0, variation, hold=0.5, seed=7)
-    w = dict(zip(SCALE_ROLES, box.half_widths(), strict=True))
+    w = dict(zip(SCALE_ROLES, half_widths(box), strict=True))
     seen = []
     for t in np.arange(0.0, 20.0, 0.02):
         s = a.scales(float(t))
@@ -71,9 +72,9 @@ def test_tire_variation_stays_in_the_box_and_is_seeded(variation: str) -> None:
         seen.append([s[k] for k in SCALE_ROLES])
     seen_a = np.array(seen)
     if variation == "uniform":  # really time-varying and spread over the box
-        assert np.all(seen_a.std(axis=0) > 0.2 * box.half_widths())
+        assert np.all(seen_a.std(axis=0) > 0.2 * half_widths(box))
     elif variation == "vertex":
-        assert np.allclose(np.abs(seen_a - 1.0), box.half_widths())
+        assert np.allclose(np.abs(seen_a - 1.0), half_widths(box))
     elif variation == "nominal":
         assert np.all(seen_a == 1.0)
     c = TireVariation(box, 20.0, variation, hold=0.5, seed=8)
@@ -84,7 +85,7 @@ def test_tire_variation_stays_in_the_box_and_is_seeded(variation: str) -> None:
 def test_bad_tire_variation_is_rejected() -> None:
     with pytest.raises(ValueError, match="unknown tire variation 'wobbly'"):
         TireVariation(UncertaintyBox(), 1.0, "wobbly")
-    with pytest.raises(ValueError, match="uncertainty box C"):
+    with pytest.raises(ValueError, match=r"UncertaintyBox\.C must be"):
         UncertaintyBox(C=1.5)
 
 
@@ -93,7 +94,7 @@ def test_bad_tire_variation_is_rejected() -> None:
 def test_robust_limits_never_exceed_the_true_ones(u: list[float], vx: float) -> None:
     p = VehicleParams()
     box = UncertaintyBox()
-    scales = {k: 1.0 + w * ui for k, w, ui in zip(SCALE_ROLES, box.half_widths(), u, strict=True)}
+    scales = {k: 1.0 + w * ui for k, w, ui in zip(SCALE_ROLES, half_widths(box), u, strict=True)}
     lt, lr = true_limits(vx, p, scales), robust_limits(vx, p, box)
     assert lr.r_max <= lt.r_max + 1e-12
     assert lr.alpha_r_peak <= lt.alpha_r_peak + 1e-12
@@ -106,7 +107,7 @@ def test_robust_limits_match_brute_force_over_the_box() -> None:
     p, box = VehicleParams(), UncertaintyBox()
     grid = np.linspace(-1, 1, 9)
     C, mu, R = np.meshgrid(p.Cr * (1 + box.C * grid), p.mu * (1 + box.mu * grid),
-                           p.Rmu_r * (1 + box.Rmu * grid), indexing="ij")
+                           p.Rmu_r * (1 + box.R_mu * grid), indexing="ij")
     a_r, _ = fiala_peak(C, mu, R, p.Fz_r)
     lr = robust_limits(20.0, p, box)
     assert lr.alpha_r_peak == pytest.approx(a_r.min(), rel=1e-12)
@@ -116,7 +117,7 @@ def test_robust_limits_match_brute_force_over_the_box() -> None:
     # over a grid of the box (C is unimodal, so it needs a grid, not the vertices)
     Cg, mug, Rg = np.meshgrid(p.Cf * (1 + box.C * np.linspace(-1, 1, 81)),
                               p.mu * (1 + box.mu * np.linspace(-1, 1, 9)),
-                              p.Rmu_f * np.array([1 - box.Rmu, 1 + box.Rmu]), indexing="ij")
+                              p.Rmu_f * np.array([1 - box.R_mu, 1 + box.R_mu]), indexing="ij")
     F = fiala_force(lr.alpha_f_peak, Cg, mug, Rg, p.Fz_f)
     assert lr.Fyf_peak == pytest.approx(abs(F.max() + F.min()) / 2, rel=1e-3)
     # and every tire of the box can deliver it without passing its peak slip

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from testbench.campaign.spec import scenario_toml
 from testbench.maneuvers import (
     DoubleLaneChangeDriver,
@@ -22,11 +23,7 @@ from testbench.maneuvers import (
 from testbench.master import run_scenario
 from testbench.results import read_timeseries
 from testbench.scenario import load_scenario
-from testbench.tire_variation import (
-    TireVariation,
-    UncertaintyBox,
-    hold_for_correlation_time,
-)
+from testbench.tire_variation import TireVariation, half_widths, hold_for_correlation_time
 
 times = np.arange(0.0, 5.0, 0.001)
 
@@ -159,7 +156,7 @@ def test_switching_variation_visits_vertices_with_its_dwell() -> None:
     box = UncertaintyBox()
     tv = TireVariation(box, 4.0, "switching", hold=0.5, seed=3)
     w = dict(zip(["Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale", "Rmu_f_scale",
-                  "Rmu_r_scale"], box.half_widths(), strict=True))
+                  "Rmu_r_scale"], half_widths(box), strict=True))
     rows = [tv.scales(t) for t in np.arange(0.0, 4.0, 0.02)]
     for r in rows:
         for k, v in r.items():

@@ -60,9 +60,10 @@ from typing import Any
 import numpy as np
 
 import testbench.maneuvers  # noqa: F401  (registers the maneuver driver kinds)
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.scenario import Scenario, ScenarioError, load_scenario
-from testbench.tire_variation import VARIATIONS, UncertaintyBox, hold_for_correlation_time
+from testbench.tire_variation import VARIATIONS, hold_for_correlation_time
 
 
 class CampaignError(ValueError):
@@ -383,7 +384,7 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         b = data["box"]
         try:
             box = UncertaintyBox(C=float(b.get("C", 0.2)), mu=float(b.get("mu", 0.1)),
-                                 Rmu=float(b.get("Rmu", 0.1)))
+                                 R_mu=float(b.get("Rmu", 0.1)))
         except (ValueError, TypeError) as exc:
             raise CampaignError(f"{where} [box]: {exc}") from None
     cfg = {str(k): dict(v) for k, v in data.get("controller_config", {}).items()}
@@ -431,7 +432,7 @@ def scenario_toml(sc: Scenario) -> str:
                                          if hasattr(sc, k)}},
         "driver": dict(sc.driver_spec),
         "tires": {"variation": sc.tire_variation, "hold": sc.tire_hold, "C": sc.box.C,
-                  "mu": sc.box.mu, "Rmu": sc.box.Rmu},
+                  "mu": sc.box.mu, "Rmu": sc.box.R_mu},
         "plant": dict(sc.plant_parameters),
     }
     lines = [f"# generated from {sc.source}"]
