@@ -9,7 +9,7 @@ Layout (every field but the maneuvers optional; units in the names or comments):
     controllers = ["gcmpc", "nominal", "none"]
     speeds = [10.0, 15.0]           # m/s initial speeds; omitted: each maneuver's own
     friction = [1.0, 0.7]           # multiples of the plant's nominal mu
-    friction_to_controller = "auto" # auto: tell the controller if its factory takes ``mu``
+    friction_to_controller = "auto" # auto: tell model-based controllers; never: keep nominal
     plant = "path/to/plant.fmu"     # default: the bundled SingleTrack FMU (``fmi`` = "2" | "3")
 
     [[maneuvers]]
@@ -42,9 +42,9 @@ spawn_key=(i // n_controllers,))``: runs that differ only in the controller shar
 realization (common random numbers: controllers are compared on the same draws).
 
 A friction level ``k`` sets the plant's ``mu`` parameter to ``k mu_nominal``, the bench's limits
-are computed with that ``mu``, and the controller is told (``controller_config["mu"]``) only if
-its registered factory has an explicit ``mu`` parameter; otherwise the run records that the
-controller used its nominal friction (``friction_told = False``).
+are computed with that ``mu``, and a model-based controller (registered with
+``takes_vehicle=True``) is given the vehicle with that ``mu`` unless ``friction_to_controller`` is
+"never" (then the run records ``friction_told = False``: it used its nominal friction).
 """
 
 from __future__ import annotations
