@@ -280,7 +280,8 @@ def render_markdown(report: dict[str, Any], hist: list[Path], traces: dict[tuple
                  f"| {_f(ti['median_of_medians'])} / {_f(ti['p95_of_p99'])} / {_f(ti['max'])} "
                  f"| {', '.join(g['friction_told'])} |")
     L += ["", "`friction told`: True = the controller was given the friction level, False = it "
-          "used its nominal friction (its factory takes no `mu`), None = no model (pass-through).",
+          "used its nominal friction (campaign `friction_to_controller = never`), None = no "
+          "model (pass-through).",
           "", "## Worst runs", ""]
     for g in report["groups"]:
         if not g["worst"]:
