@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm
 
+from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringController, VehicleMeasurement, make_controller
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import VehicleParams
@@ -52,8 +52,9 @@ class RunResult:
 class DriverIntent:
     """The driver's intended (vy, r): the linear bicycle (nominal tires) driven by the request.
 
-    Discretized exactly (zero-order hold) at the current speed each step; this is the bench's own
-    reference, independent of any controller's, used for the tracking-error figures.
+    Discretized exactly (zero-order hold, ``gcmpc_fmu.afi.reference_step``) at the current speed
+    each step; the bench keeps its own state of it, independent of any controller's, for the
+    tracking-error figures.
     """
 
     def __init__(self, p: VehicleParams, h: float) -> None:
@@ -63,19 +64,9 @@ class DriverIntent:
     def step(self, vx: float, delta: float) -> tuple[float, float]:
         """Advance one step with request ``delta`` [rad] at speed ``vx``; return (vy_ref, r_ref)
         at the start of the step."""
-        p = self.p
-        v = max(vx, p.vx_min)
-        s1 = p.a * p.Cf - p.b * p.Cr
-        A = np.array([
-            [-(p.Cf + p.Cr) / (p.m * v), -s1 / (p.m * v) - v],
-            [-s1 / (p.Iz * v), -(p.a**2 * p.Cf + p.b**2 * p.Cr) / (p.Iz * v)],
-        ])
-        B = np.array([p.Cf / p.m, p.a * p.Cf / p.Iz])
-        M = np.zeros((3, 3))
-        M[:2, :2], M[:2, 2] = A, B
-        E = expm(M * self.h)
+        F, G = reference_step(self.p, max(vx, self.p.vx_min), self.h)
         out = (float(self.x[0]), float(self.x[1]))
-        self.x = E[:2, :2] @ self.x + E[:2, 2] * delta
+        self.x = F @ self.x + G[:, 0] * delta
         return out
 
 
