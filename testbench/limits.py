@@ -17,7 +17,6 @@ Units: rad, rad/s, N. The front-force limits are magnitudes.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -60,19 +59,8 @@ def robust_limits(vx: float, p: VehicleParams, box: UncertaintyBox) -> Limits:
 
 @lru_cache(maxsize=32)
 def _robust_constants(p: VehicleParams, box: UncertaintyBox) -> tuple[float, float, float, float]:
-    """(mu_min, rear and front robust peak slips, front force limit): once per (vehicle, box)."""
-    mu_lo = p.mu * (1.0 - box.mu)
-    a_r, _ = fiala_peak(p.Cr * (1 + box.C), mu_lo, p.Rmu_r * (1 - box.R_mu), p.Fz_r)
-    a_f, _ = fiala_peak(p.Cf * (1 + box.C), mu_lo, p.Rmu_f * (1 - box.R_mu), p.Fz_f)
-    return mu_lo, float(a_r), float(a_f), front_force_limit(p, box)
-
-
-@lru_cache(maxsize=32)
-def front_force_limit(p: VehicleParams, box: UncertaintyBox) -> float:
-    """|F_bar_f| [N] at the robust front peak slip (tabulated envelope of gcmpc_fmu)."""
-    front, _ = uncertain_tire.axle_envelopes(p, box)
-    return float(front.F_bar_max)
-
-
-def finite_or_nan(x: float) -> float:
-    return x if math.isfinite(x) else math.nan
+    """(mu_min, rear and front robust peak slips [rad], front force limit [N]), once per
+    (vehicle, box), from the tabulated envelopes of ``gcmpc_fmu.uncertain_tire``."""
+    front, rear = uncertain_tire.axle_envelopes(p, box)
+    return (p.mu * (1.0 - box.mu), rear.alpha_peak_robust, front.alpha_peak_robust,
+            float(front.F_bar_max))
