@@ -1,13 +1,16 @@
-"""Build, package and validate the plant FMUs (FMI 2.0 / 3.0 co-simulation, FMI 2.0 Model Exchange).
+"""Build, package and validate the plant FMUs (FMI 2.0 / 3.0, co-simulation and Model Exchange).
 
 For each row of the build table (``fmu_build.table``) this:
 
-1. checks that the model's ``config.h`` and its modelDescription agree (value references,
-   instantiation token),
-2. compiles the shared library with the C compiler (``$CC`` or ``cc``; plain C99, no cmake),
-3. lays out the FMU (``modelDescription.xml``, ``binaries/<platform>/``, ``sources/`` with every
-   file needed to rebuild, ``sources/buildDescription.xml`` for FMI 3) and zips it atomically,
-4. validates it with ``fmpy.validation.validate_fmu``.
+1. checks that the model's generated files (descriptions, ``variables.c``) are current with its
+   ``variables.toml`` (``python -m fmu_build.describe`` writes them),
+2. lays out ``sources/``: every C file and header the FMU compiles, the FMI headers, the
+   generated ``variant.h`` (interface, FMI version, instantiation token of this FMU) and, for
+   FMI 3, ``buildDescription.xml``: a plain ``cc -shared -fPIC sources/*.c -lm`` rebuilds it,
+3. compiles the shared library from that folder with the C compiler (``$CC`` or ``cc``; plain
+   C99, no cmake, ``-fvisibility=hidden``: only the FMI functions are exported, which the
+   sources also say themselves),
+4. zips the FMU atomically and validates it with ``fmpy.validation.validate_fmu``.
 
 A stamp file next to each FMU holds a SHA-256 of the sources, the description, the compiler
 command and the compiler version; when it matches, the build is skipped.
@@ -20,7 +23,6 @@ import fcntl
 import hashlib
 import json
 import os
-import re
 import shutil
 import subprocess
 import tempfile
@@ -33,13 +35,14 @@ from pathlib import Path
 import fmpy
 from fmpy.validation import validate_fmu
 
-from fmu_build.table import DER_VR_BASE, STATE_VR_BASE, Target, targets
+from fmu_build import describe
+from fmu_build.table import VARIANT_HEADER, Target, targets
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT_DIR = REPO_ROOT / "build" / "fmus"
 FMPY_C_CODE = Path(fmpy.__file__).resolve().parent / "c-code"
-STAMP_SCHEMA = 1
-CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra")
+STAMP_SCHEMA = 2
+CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra")
 
 
 class FmuBuildError(RuntimeError):
@@ -62,74 +65,51 @@ class BuildResult:
                 f"{self.target.interface.upper()}  {self.size / 1024:.1f} KiB  token {self.token}")
 
 
-# ---- consistency of config.h and the modelDescription -------------------------------------------
+# ---- generated files and the variant header --------------------------------------------------
 
-_VR_RE = re.compile(r"\bvr_(\w+)\s*=\s*(\d+)")
-_TOKEN_RE = re.compile(r'#define\s+INSTANTIATION_TOKEN\s+"([^"]+)"')
-
-
-def config_value_references(config_h: Path) -> tuple[dict[str, int], str]:
-    """(name -> value reference, instantiation token) declared in a model's config.h."""
-    text = config_h.read_text()
-    vrs = {name: int(vr) for name, vr in _VR_RE.findall(text)}
-    match = _TOKEN_RE.search(text)
-    if not match:
-        raise FmuBuildError(f"{config_h}: no INSTANTIATION_TOKEN definition")
-    return vrs, match.group(1)
-
-
-def description_value_references(xml_path: Path) -> tuple[dict[str, int], str]:
-    """(name -> value reference, GUID / instantiationToken) declared in a modelDescription."""
+def description_token(xml_path: Path) -> str:
+    """The GUID (FMI 2) / instantiationToken (FMI 3) of a modelDescription."""
     root = ET.parse(xml_path).getroot()
-    token = root.get("guid") or root.get("instantiationToken") or ""
-    variables = root.find("ModelVariables")
-    if variables is None:
-        raise FmuBuildError(f"{xml_path}: no ModelVariables")
-    vrs = {v.get("name", ""): int(v.get("valueReference", "-1")) for v in variables}
-    return vrs, token
+    return root.get("guid") or root.get("instantiationToken") or ""
 
 
 def check_consistency(target: Target) -> str:
-    """Fail loudly if config.h and the modelDescription disagree; return the token."""
-    c_vrs, c_token = config_value_references(target.model_dir / "config.h")
-    xml_path = target.model_dir / target.model_description
-    x_vrs, x_token = description_value_references(xml_path)
-    problems = []
-    if target.interface == "me":  # der(x_i) and x_i pseudo-variables are the glue's, not config.h's
-        x_vrs, glue_problems = _split_glue_variables(x_vrs)
-        problems += glue_problems
-    if c_token != x_token:
-        problems.append(f"token {x_token!r} in {xml_path.name} != {c_token!r} in config.h")
-    for name, vr in x_vrs.items():
-        if name not in c_vrs:
-            problems.append(f"variable {name!r} has no vr_{name} in config.h")
-        elif c_vrs[name] != vr:
-            problems.append(f"variable {name!r}: valueReference {vr} in {xml_path.name}, "
-                            f"{c_vrs[name]} in config.h")
-    optional = {"time"}  # the independent variable is declared in FMI 3 only
-    for name in c_vrs.keys() - x_vrs.keys() - optional:
-        problems.append(f"vr_{name} of config.h is missing from {xml_path.name}")
-    if problems:
-        raise FmuBuildError(f"{target.filename}: inconsistent sources:\n  " + "\n  ".join(problems))
-    return c_token
+    """Fail loudly if the model's generated files are not current with its ``variables.toml``;
+    return the target's instantiation token."""
+    folder = target.model_dir
+    try:
+        expected = describe.generate(target.model, models_dir=folder.parent)
+    except (OSError, ValueError, KeyError) as exc:
+        raise FmuBuildError(f"{target.filename}: cannot generate from {folder}/variables.toml: "
+                            f"{exc}") from exc
+    stale = [name for name, text in expected.items()
+             if not (folder / name).is_file() or (folder / name).read_text() != text]
+    if stale:
+        raise FmuBuildError(f"{target.filename}: {', '.join(stale)} in {folder} out of date with "
+                            "variables.toml: run python -m fmu_build.describe " + target.model)
+    if target.model_description not in expected:
+        raise FmuBuildError(f"{target.filename}: the model has no {target.model_description}")
+    return description_token(folder / target.model_description)
 
 
-_N_STATES_RE = re.compile(r"#define\s+N_STATES\s+(\d+)")
+def variant_header(target: Target, token: str) -> str:
+    """``variant.h``: what this FMU's sources build (read by common/model.h)."""
+    me = "#define MODEL_EXCHANGE 1\n" if target.interface == "me" else ""
+    return (f"/* variant.h - generated by fmu_build for {target.filename}: the FMI version, the "
+            "interface and the\n * instantiation token these sources build. */\n"
+            "#ifndef GCMPC_FMU_VARIANT_H\n#define GCMPC_FMU_VARIANT_H\n"
+            f"#define FMI_VERSION {target.flavor.version}\n{me}"
+            f'#define INSTANTIATION_TOKEN "{token}"\n#endif\n')
 
 
-def _split_glue_variables(x_vrs: dict[str, int]) -> tuple[dict[str, int], list[str]]:
-    """Drop the ME glue's own variables (``der(...)`` at DER_VR_BASE + i, states at
-    STATE_VR_BASE + i) from a description's variables; report misplaced ones."""
-    model_vrs: dict[str, int] = {}
-    problems: list[str] = []
-    for name, vr in x_vrs.items():
-        glue = DER_VR_BASE <= vr < DER_VR_BASE + 1000 or STATE_VR_BASE <= vr < STATE_VR_BASE + 1000
-        if name.startswith("der(") and not DER_VR_BASE <= vr < DER_VR_BASE + 1000:
-            problems.append(f"derivative {name!r} must have a valueReference in "
-                            f"[{DER_VR_BASE}, {DER_VR_BASE + 1000}), has {vr}")
-        elif not glue:
-            model_vrs[name] = vr
-    return model_vrs, problems
+def generated_sources(target: Target, token: str) -> dict[str, str]:
+    """Files written into ``sources/`` besides the copied ones: ``variant.h`` and, for FMI 3,
+    ``buildDescription.xml``."""
+    files = {VARIANT_HEADER: variant_header(target, token)}
+    if target.flavor.version == "3":
+        files["buildDescription.xml"] = describe.build_description(
+            describe.load_spec(target.model_dir))
+    return files
 
 
 # ---- compile ----------------------------------------------------------------------------------
@@ -150,7 +130,6 @@ def compiler_version(cc: str) -> str:
 def compile_command(target: Target, sources_dir: Path, output: Path, cc: str) -> list[str]:
     """The compiler command line building ``output`` from the FMU's own ``sources/``."""
     cmd = [cc, *CFLAGS, "-shared", f"-I{sources_dir}"]
-    cmd += [f"-D{d}" for d in target.defines]
     cmd += [str(sources_dir / p.name) for p in target.source_files()]
     cmd += ["-o", str(output), "-lm"]
     return cmd
@@ -165,21 +144,23 @@ def sources_for(target: Target) -> list[Path]:
     """Every file that goes into the FMU's ``sources/`` folder."""
     files = target.source_files() + target.header_files()
     files += [FMPY_C_CODE / h for h in target.flavor.fmi_headers]
-    files += [target.model_dir / f for f in target.flavor.extra_source_files]
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
         raise FmuBuildError(f"{target.filename}: missing source files: {missing}")
     return files
 
 
-def fingerprint(target: Target, cc: str) -> str:
-    """SHA-256 over the inputs of a target: sources, description, flags, compiler version."""
+def fingerprint(target: Target, cc: str, generated: dict[str, str]) -> str:
+    """SHA-256 over the inputs of a target: sources, generated sources, description, flags,
+    compiler version."""
     h = hashlib.sha256()
     h.update(f"schema {STAMP_SCHEMA}\n".encode())
     h.update(f"compiler {compiler_version(cc)}\nflags {' '.join(CFLAGS)}\n".encode())
-    h.update(f"defines {target.defines}\nplatform {binary_dir_name(target)}\n".encode())
+    h.update(f"platform {binary_dir_name(target)}\n".encode())
     for f in [*sources_for(target), target.model_dir / target.model_description]:
         h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    for name, text in sorted(generated.items()):
+        h.update(name.encode() + b"\0" + text.encode() + b"\0")
     return h.hexdigest()
 
 
@@ -204,7 +185,8 @@ def build_target(target: Target, out_dir: Path, force: bool = False) -> BuildRes
     token = check_consistency(target)
     cc = compiler()
     fmu = out_dir / target.filename
-    digest = fingerprint(target, cc)
+    generated = generated_sources(target, token)
+    digest = fingerprint(target, cc, generated)
     stamp = _stamp_path(fmu)
     if not force and fmu.is_file() and stamp.is_file():
         try:
@@ -219,6 +201,8 @@ def build_target(target: Target, out_dir: Path, force: bool = False) -> BuildRes
         sources.mkdir(parents=True)
         for f in sources_for(target):
             shutil.copy2(f, sources / f.name)
+        for name, text in generated.items():
+            (sources / name).write_text(text)
         shutil.copy2(target.model_dir / target.model_description,
                      root / "modelDescription.xml")
         bin_dir = root / "binaries" / binary_dir_name(target)

@@ -1,271 +1,20 @@
-"""A co-simulation plant FMU (FMI 2.0 or 3.0) driven through its plant interface, and
-:func:`open_plant`, which picks co-simulation or Model Exchange (``testbench.plant_me``).
-
-The FMU is read and validated with fmpy, its variables are checked against the
-:class:`~testbench.plant_interface.PlantInterface` before anything runs, value references are
-resolved once, and every exchange is in SI units / ISO 8855 signs (the interface converts).
-The FMU's log messages are kept (``messages``) so that an error names what the FMU said.
-"""
+"""The plant registry: :func:`open_plant` picks co-simulation (:mod:`testbench.plant_cs`) or
+Model Exchange (:mod:`testbench.plant_me`) for an FMU. Both implementations are imported here and
+neither imports this module, so there is no import circle; the names the bench uses
+(``FmuPlant``, ``MePlant``, ``PlantError``, ``PlantInfo``) are re-exported."""
 
 from __future__ import annotations
 
-import contextlib
-import shutil
-from collections.abc import Callable
-from ctypes import byref
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fmpy import extract, read_model_description
-from fmpy.validation import validate_fmu
+from fmpy import read_model_description
 
-from testbench.plant_interface import TIRE_SCALE_ROLES, Binding, PlantInterface, bundled_interface
+from testbench.plant_cs import FmuPlant, PlantError, PlantInfo
+from testbench.plant_interface import PlantInterface
+from testbench.plant_me import MePlant
 
-
-class PlantError(RuntimeError):
-    """The plant FMU failed (load, initialization or a step); the message says where and why."""
-
-
-@dataclass(frozen=True)
-class PlantInfo:
-    """What a result names about the plant it was run against."""
-
-    path: str
-    model_name: str
-    fmi_version: str
-    generation_tool: str
-    guid: str  # FMI 2 guid or FMI 3 instantiationToken
-    interface: str
-    kind: str = "co-simulation"  # or "model exchange" (the bench integrates)
-
-    def as_dict(self) -> dict[str, str]:
-        return dict(self.__dict__)
-
-
-def fmi2_callbacks(log: Callable[[int, bytes | None, bytes | None], None]) -> Any:
-    """FMI 2 callback functions whose logger hands (status, category, message) to ``log``
-    (printf arguments formatted by fmpy's logger proxy where it is available). Keep the returned
-    object alive as long as the FMU instance."""
-    from fmpy.fmi2 import (  # type: ignore[attr-defined]
-        calloc,
-        fmi2CallbackAllocateMemoryTYPE,
-        fmi2CallbackFreeMemoryTYPE,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
-        free,
-    )
-
-    def logger(env: Any, name: Any, status: int, cat: bytes, msg: bytes) -> None:
-        log(status, cat, msg)
-
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    try:
-        from fmpy.logging import addLoggerProxy
-
-        addLoggerProxy(byref(cb))
-    except Exception:  # the proxy only formats printf arguments
-        pass
-    return cb
-
-
-class FmuPlant:
-    """One instance of a co-simulation FMU, stepped at fixed communication points."""
-
-    kind = "co-simulation"
-
-    def __init__(
-        self,
-        path: str | Path,
-        interface: PlantInterface | None = None,
-        parameters: dict[str, float | bool] | None = None,
-        instance_name: str = "plant",
-        validate: bool = True,
-    ) -> None:
-        self.path = Path(path)
-        if not self.path.exists():
-            raise PlantError(f"plant FMU not found: {self.path}")
-        try:
-            self.md = read_model_description(str(self.path), validate=validate)
-        except Exception as exc:  # fmpy raises plain Exceptions for invalid XML
-            raise PlantError(f"cannot read {self.path}: {exc}") from exc
-        if validate:
-            problems = validate_fmu(str(self.path))
-            if problems:
-                raise PlantError(f"{self.path} is not a valid FMU:\n  - " + "\n  - ".join(problems))
-        self._check_kind()
-        self.interface = interface or bundled_interface(self.md.modelName)
-        self.interface.check(self.md)
-        self.fmi_version = self.md.fmiVersion
-        self._vars = {v.name: v for v in self.md.modelVariables}
-        self.messages: list[str] = []
-        self._unzipdir = extract(str(self.path))
-        self._fmu: Any = None
-        self._parameters = dict(parameters or {})
-        for name in self._parameters:
-            if name not in self._vars:
-                raise PlantError(f"parameter {name!r} is not a variable of {self.md.modelName}")
-        self._in = list(self.interface.inputs.values())
-        self._out = list(self.interface.outputs.values())
-        self._in_vr = [self._vars[b.name].valueReference for b in self._in]
-        self._out_vr = [self._vars[b.name].valueReference for b in self._out]
-        self._in_gain = [b.gain for b in self._in]
-        self._out_gain = [b.gain for b in self._out]
-        self._in_index = {b.role: i for i, b in enumerate(self._in)}
-        self._in_values = [self._start_value(b) for b in self._in]
-        self.instance_name = instance_name
-        self.t = 0.0
-
-    def _check_kind(self) -> None:
-        if self.md.coSimulation is None:
-            raise PlantError(
-                f"{self.path} has no co-simulation interface (a Model Exchange-only FMU): "
-                "open it with testbench.plant.open_plant (the bench then integrates it)"
-            )
-
-    # -- description -------------------------------------------------------------------------
-    @property
-    def info(self) -> PlantInfo:
-        return PlantInfo(
-            path=str(self.path), model_name=self.md.modelName, fmi_version=self.fmi_version,
-            generation_tool=self.md.generationTool or "", guid=self.md.guid or "",
-            interface=self.interface.source, kind=self.kind,
-        )
-
-    @property
-    def output_roles(self) -> list[str]:
-        return [b.role for b in self._out]
-
-    @property
-    def has_tire_inputs(self) -> bool:
-        return all(r in self.interface.inputs for r in TIRE_SCALE_ROLES)
-
-    def _start_value(self, b: Binding) -> float:
-        start = self._vars[b.name].start
-        return float(start) if start not in (None, "") else 0.0
-
-    # -- lifecycle ---------------------------------------------------------------------------
-    def _log(self, status: int, category: bytes | None, message: bytes | None) -> None:
-        label = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"][min(int(status), 5)]
-        text = (message or b"").decode("utf-8", "replace")
-        self.messages.append(f"[{label}] {(category or b'').decode('utf-8', 'replace')}: {text}")
-
-    def start(self, t0: float = 0.0, role_parameters: dict[str, float] | None = None) -> None:
-        """Instantiate, set parameters (by FMU name, and by role in SI units), initialize."""
-        md = self.md
-        kwargs = dict(guid=md.guid, unzipDirectory=self._unzipdir,
-                      modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName=self.instance_name)
-        try:
-            if self.fmi_version.startswith("2"):
-                from fmpy.fmi2 import FMU2Slave
-
-                cb = self._callbacks = fmi2_callbacks(self._log)
-                fmu = FMU2Slave(**kwargs)
-                fmu.instantiate(callbacks=cb, loggingOn=False)
-                self._fmu = fmu
-                fmu.setupExperiment(startTime=t0)
-                self._set_parameters(role_parameters)
-                fmu.enterInitializationMode()
-                fmu.setReal(self._in_vr, [v for v in self._in_values])
-                fmu.exitInitializationMode()
-            else:
-                from fmpy.fmi3 import FMU3Slave
-
-                def log3(env: Any, status: int, cat: bytes, msg: bytes) -> None:
-                    self._log(status, cat, msg)
-
-                fmu = FMU3Slave(**kwargs)
-                fmu.instantiate(logMessage=log3, loggingOn=False)
-                self._fmu = fmu
-                self._set_parameters(role_parameters)
-                fmu.enterInitializationMode(startTime=t0)
-                fmu.setFloat64(self._in_vr, [v for v in self._in_values])
-                fmu.exitInitializationMode()
-        except Exception as exc:
-            what = f"initialization of {md.modelName} failed"
-            raise PlantError(self._describe(what, exc)) from exc
-        self.t = t0
-
-    def _set_parameters(self, role_parameters: dict[str, float] | None) -> None:
-        values: dict[str, float | bool] = dict(self._parameters)
-        for role, value in (role_parameters or {}).items():
-            b = self.interface.parameters.get(role)
-            if b is not None:
-                values[b.name] = b.from_si(value)
-        for name, value in values.items():
-            var = self._vars[name]
-            vr = [var.valueReference]
-            if var.type == "Boolean":
-                self._fmu.setBoolean(vr, [bool(value)])
-            elif self.fmi_version.startswith("2"):
-                self._fmu.setReal(vr, [float(value)])
-            else:
-                self._fmu.setFloat64(vr, [float(value)])
-
-    def _describe(self, what: str, exc: BaseException) -> str:
-        tail = "\n  ".join(self.messages[-5:])
-        said = f"\n  the FMU said:\n  {tail}" if tail else ""
-        return f"{what} at t = {self.t:.3f} s: {exc}{said}"
-
-    # -- exchange ----------------------------------------------------------------------------
-    def set_input(self, role: str, value_si: float) -> None:
-        """Queue an input (SI) for the next :meth:`step`; unbound optional roles are ignored."""
-        i = self._in_index.get(role)
-        if i is not None:
-            self._in_values[i] = value_si / self._in_gain[i]
-
-    def outputs(self) -> dict[str, float]:
-        """All bound outputs at the current time, in SI units, keyed by role."""
-        try:
-            raw = (self._fmu.getReal(self._out_vr) if self.fmi_version.startswith("2")
-                   else self._fmu.getFloat64(self._out_vr))
-        except Exception as exc:
-            raise PlantError(self._describe("reading outputs failed", exc)) from exc
-        return {b.role: v * g for b, v, g in zip(self._out, raw, self._out_gain, strict=True)}
-
-    def step(self, t: float, h: float) -> None:
-        """Set the queued inputs and advance from communication point ``t`` to ``t + h``.
-
-        The master passes ``t = t0 + k h`` so that time never accumulates rounding.
-        """
-        self.t = t
-        try:
-            if self.fmi_version.startswith("2"):
-                self._fmu.setReal(self._in_vr, self._in_values)
-                self._fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-            else:
-                self._fmu.setFloat64(self._in_vr, self._in_values)
-                _, terminate, _, _ = self._fmu.doStep(
-                    currentCommunicationPoint=t, communicationStepSize=h
-                )
-                if terminate:
-                    raise PlantError("the FMU asked to terminate the simulation")
-        except PlantError:
-            raise
-        except Exception as exc:
-            raise PlantError(self._describe("doStep failed", exc)) from exc
-        self.t = t + h
-
-    def close(self) -> None:
-        if self._fmu is not None:
-            # closing after an error: the instance may be unusable, so ignore its complaints
-            with contextlib.suppress(Exception):
-                self._fmu.terminate()
-            with contextlib.suppress(Exception):
-                self._fmu.freeInstance()
-            self._fmu = None
-        shutil.rmtree(self._unzipdir, ignore_errors=True)
-
-    def __enter__(self) -> FmuPlant:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
+__all__ = ["PLANT_KINDS", "FmuPlant", "MePlant", "PlantError", "PlantInfo", "open_plant"]
 
 PLANT_KINDS = ("auto", "cs", "me")
 
@@ -278,7 +27,7 @@ def open_plant(
     **options: Any,
 ) -> FmuPlant:
     """The plant for an FMU: co-simulation (:class:`FmuPlant`, the FMU's own solver) or Model
-    Exchange (:class:`testbench.plant_me.MePlant`, integrated by the bench between the
+    Exchange (:class:`MePlant`, FMI 2.0 or 3.0, integrated by the bench between the
     communication points).
 
     ``kind``: ``"auto"`` prefers co-simulation when the FMU has both, ``"cs"`` / ``"me"`` force
@@ -304,7 +53,5 @@ def open_plant(
                          f"{'usable' if kind == 'none' else kind.upper()} interface; it offers: "
                          f"{', '.join(offered) or 'nothing'}")
     if kind == "me":
-        from testbench.plant_me import MePlant
-
         return MePlant(p, interface=interface, parameters=parameters, **options)
     return FmuPlant(p, interface=interface, parameters=parameters, **options)

@@ -1,4 +1,5 @@
-"""A Model Exchange plant FMU (FMI 2.0), integrated by the bench between communication points.
+"""A Model Exchange plant FMU (FMI 2.0 or 3.0), integrated by the bench between communication
+points.
 
 Same interface as :class:`~testbench.plant.FmuPlant` (``start``, ``outputs``, ``set_input``,
 ``step(t, h)``, ``close``, ``info``, ``messages``, ``has_tire_inputs``, ``output_roles``); the
@@ -14,14 +15,16 @@ One ``step(t, h)``:
    indicator (a **state event**);
 3. after each return ``completedIntegratorStep`` may ask for a **step event**; at
    ``t >= nextEventTime`` a **time event** is due;
-4. on any event the FMU goes to event mode, ``newDiscreteStates`` is iterated until it needs no
-   more (``terminateSimulation`` is an error), the continuous states are re-read when the FMU says
-   they changed, and the integrator is restarted from the new state;
+4. on any event the FMU goes to event mode, ``newDiscreteStates`` (FMI 2) /
+   ``updateDiscreteStates`` (FMI 3) is iterated until it needs no more (``terminateSimulation`` is
+   an error), the continuous states are re-read when the FMU says they changed, and the
+   integrator is restarted from the new state;
 5. the loop ends exactly on ``t + h`` (``setTime(t + h)``) and the FMU stays in continuous-time
    mode, where the outputs are read.
 
-FMI 3.0 Model Exchange FMUs are refused with a clear error (not implemented here: no bundled FMI 3
-ME build to test it against).
+The inputs are set and the outputs read through the same preallocated ctypes calls as the
+co-simulation plant (:func:`testbench.plant_cs.fmu_calls`). This module imports the
+co-simulation plant it extends, never the registry :mod:`testbench.plant`.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ from typing import Any
 
 from fmpy.sundials import CVodeSolver
 
-from testbench.plant import FmuPlant, PlantError, fmi2_callbacks
+from testbench.plant_cs import FmuPlant, PlantError, fmi2_callbacks, fmu_calls
 from testbench.plant_interface import PlantInterface
 
 MAX_EVENT_ITERATIONS = 100
@@ -48,7 +51,8 @@ class _HeldInputs:
 
 
 class MePlant(FmuPlant):
-    """One instance of an FMI 2.0 Model Exchange FMU, integrated with CVode by the bench."""
+    """One instance of an FMI 2.0 or 3.0 Model Exchange FMU, integrated with CVode by the
+    bench."""
 
     kind = "model exchange"
 
@@ -67,6 +71,7 @@ class MePlant(FmuPlant):
         self.rtol = rtol
         self.max_step = max_step
         self._solver: Any = None
+        self._discrete_update: Any = None  # newDiscreteStates / updateDiscreteStates
         self._next_time_event: float | None = None
         self.event_counts = {"state": 0, "step": 0, "time": 0}
         super().__init__(path, interface=interface, parameters=parameters,
@@ -75,37 +80,53 @@ class MePlant(FmuPlant):
     def _check_kind(self) -> None:
         if self.md.modelExchange is None:
             raise PlantError(f"{self.path} has no Model Exchange interface")
-        if not self.md.fmiVersion.startswith("2"):
-            raise PlantError(f"{self.path}: FMI {self.md.fmiVersion} Model Exchange is not "
-                             "supported by the bench (FMI 2.0 ME and FMI 2.0 / 3.0 co-simulation "
-                             "are); use its co-simulation interface if it has one")
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self, t0: float = 0.0, role_parameters: dict[str, float] | None = None) -> None:
         """Instantiate, set parameters and inputs, initialize, run the initial event iteration
         and set up the integrator at ``t0``."""
-        from fmpy.fmi2 import FMU2Model
-
         md = self.md
-        cb = self._callbacks = fmi2_callbacks(self._log)
+        fmi3 = not md.fmiVersion.startswith("2")
         self.t = t0
         try:
-            fmu = FMU2Model(guid=md.guid, unzipDirectory=self._unzipdir,
-                            modelIdentifier=md.modelExchange.modelIdentifier,
-                            instanceName=self.instance_name)
-            fmu.instantiate(callbacks=cb, loggingOn=False)
-            self._fmu = fmu
-            fmu.setupExperiment(startTime=t0)
-            self._set_parameters(role_parameters)
-            fmu.enterInitializationMode()
-            fmu.setReal(self._in_vr, list(self._in_values))
+            kwargs = dict(guid=md.guid, unzipDirectory=self._unzipdir,
+                          modelIdentifier=md.modelExchange.modelIdentifier,
+                          instanceName=self.instance_name)
+            if fmi3:
+                from fmpy.fmi3 import FMU3Model
+
+                def log3(env: Any, status: int, cat: bytes, msg: bytes) -> None:
+                    self._log(status, cat, msg)
+
+                fmu: Any = FMU3Model(**kwargs)
+                fmu.instantiate(logMessage=log3, loggingOn=False)
+                self._fmu = fmu
+                self._set_parameters(role_parameters)
+                fmu.enterInitializationMode(startTime=t0)
+                fmu.setFloat64(self._in_vr, list(self._in_values))
+                self._discrete_update = fmu.updateDiscreteStates
+                get_dx = fmu.getContinuousStateDerivatives
+            else:
+                from fmpy.fmi2 import FMU2Model
+
+                cb = self._callbacks = fmi2_callbacks(self._log)
+                fmu = FMU2Model(**kwargs)
+                fmu.instantiate(callbacks=cb, loggingOn=False)
+                self._fmu = fmu
+                fmu.setupExperiment(startTime=t0)
+                self._set_parameters(role_parameters)
+                fmu.enterInitializationMode()
+                fmu.setReal(self._in_vr, list(self._in_values))
+                self._discrete_update = fmu.newDiscreteStates
+                get_dx = fmu.getDerivatives
             fmu.exitInitializationMode()
-            self._event_iteration(t0)  # FMI 2: exitInitializationMode leaves the FMU in event mode
+            self._event_iteration(t0)  # exitInitializationMode leaves the FMU in event mode
             fmu.enterContinuousTimeMode()
+            self._c_calls = fmu_calls(fmu)
             self._solver = CVodeSolver(
                 nx=md.numberOfContinuousStates, nz=md.numberOfEventIndicators,
                 get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
-                get_dx=fmu.getDerivatives, get_z=fmu.getEventIndicators,
+                get_dx=get_dx, get_z=fmu.getEventIndicators,
                 get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
                 input=_HeldInputs(), startTime=t0, maxStep=self.max_step,
                 relativeTolerance=self.rtol, maxNumSteps=100_000)
@@ -116,9 +137,9 @@ class MePlant(FmuPlant):
                 from exc
 
     def _event_iteration(self, t: float) -> None:
-        """Iterate ``newDiscreteStates`` in event mode until the FMU needs no more."""
+        """Iterate the discrete-state update in event mode until the FMU needs no more."""
         for _ in range(MAX_EVENT_ITERATIONS):
-            needed, terminate, _, _, time_defined, time_next = self._fmu.newDiscreteStates()
+            needed, terminate, _, _, time_defined, time_next = self._discrete_update()
             if terminate:
                 raise PlantError(self._describe("the FMU asked to terminate the simulation",
                                                 RuntimeError(f"in an event at t = {t:.6f} s")))
@@ -136,24 +157,19 @@ class MePlant(FmuPlant):
         self._solver.reset(t)  # re-reads the (possibly changed) continuous states
 
     # -- exchange ----------------------------------------------------------------------------
-    def outputs(self) -> dict[str, float]:
-        """All bound outputs at the current time, in SI units, keyed by role."""
-        try:
-            raw = self._fmu.getReal(self._out_vr)
-        except Exception as exc:
-            raise PlantError(self._describe("reading outputs failed", exc)) from exc
-        return {b.role: v * g for b, v, g in zip(self._out, raw, self._out_gain, strict=True)}
-
     def step(self, t: float, h: float) -> None:
         """Set the queued inputs and integrate from ``t`` to ``t + h`` handling every event."""
         if not h > 0.0:
             raise PlantError(f"communication step size {h} s must be > 0")
         t_end = t + h
         self.t = t
-        fmu, solver = self._fmu, self._solver
+        fmu, solver, calls = self._fmu, self._solver, self._c_calls
+        if solver is None or calls is None:
+            raise PlantError("integration failed: the plant is not started")
         try:
             fmu.setTime(t)
-            fmu.setReal(self._in_vr, self._in_values)
+            self._check(calls.set(calls.instance, self._c_in_vr, len(self._c_in), self._c_in),
+                        "setting inputs failed")
             solver.reset(t)  # the inputs jumped: restart the integrator
             time = t
             for _ in range(MAX_EVENTS_PER_STEP):
@@ -187,6 +203,7 @@ class MePlant(FmuPlant):
 
     def close(self) -> None:
         self._solver = None  # frees the CVode memory before the instance goes
+        self._c_calls = None
         if self._fmu is not None:
             with contextlib.suppress(Exception):
                 self._fmu.terminate()

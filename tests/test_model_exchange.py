@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,70 +30,114 @@ BALL_CONFIG = """
 #include <stdbool.h>
 #define MODEL_IDENTIFIER BouncingBall
 #define MODEL_NAME "BouncingBall"
-#define INSTANTIATION_TOKEN "{0b0b0b0b-1111-2222-3333-444455556666}"
 #define N_STATES 2
 #define N_EVENT_INDICATORS 1
-typedef unsigned int ValueReference;
-enum { vr_time = 0, vr_u1 = 1, vr_u2 = 2, vr_h = 3, vr_v = 4, vr_e = 5, vr_g = 6, vr_h0 = 7 };
+#define HAS_PROJECT_STATES
+#define FIXED_SOLVER_STEP(comp) 1e-4
 typedef struct { double u1, u2, e, g, h0, x[N_STATES]; } ModelData;
 #endif
 """
 BALL_MODEL = r"""
 #include "model.h"
-void setStartValues(ModelInstance *c) { ModelData *d = &c->data; d->u1 = d->u2 = 0; d->e = 0.7;
-  d->g = 9.81; d->h0 = 1.0; applyInitialState(c); }
-Status checkParameters(ModelInstance *c) { return c->data.e > 0 && c->data.e <= 1 ? OK : Error; }
 void applyInitialState(ModelInstance *c) { c->data.x[0] = c->data.h0; c->data.x[1] = 0; }
 void calculateValues(ModelInstance *c) { c->isDirtyValues = false; }
-static double *var(ModelInstance *c, ValueReference vr) { ModelData *d = &c->data;
-  switch (vr) { case vr_u1: return &d->u1; case vr_u2: return &d->u2; case vr_h: return &d->x[0];
-  case vr_v: return &d->x[1]; case vr_e: return &d->e; case vr_g: return &d->g;
-  case vr_h0: return &d->h0; default: return 0; } }
-Status getFloat64(ModelInstance *c, ValueReference vr, double *v) {
-  double *p = var(c, vr); if (vr == vr_time) { *v = c->time; return OK; }
-  if (!p) return Error; *v = *p; return OK; }
-Status setFloat64(ModelInstance *c, ValueReference vr, double v) {
-  double *p = var(c, vr); if (!p || vr == vr_h || vr == vr_v) return Error; *p = v; return OK; }
-Status getBoolean(ModelInstance *c, ValueReference vr, bool *v) { (void)c; (void)vr; (void)v;
-  return Error; }
-Status setBoolean(ModelInstance *c, ValueReference vr, bool v) { (void)c; (void)vr; (void)v;
-  return Error; }
-void getContinuousStates(const ModelInstance *c, double x[]) { x[0] = c->data.x[0];
-  x[1] = c->data.x[1]; }
-void setContinuousStates(ModelInstance *c, const double x[]) { c->data.x[0] = x[0];
-  c->data.x[1] = x[1]; }
 void getDerivatives(const ModelInstance *c, const double x[], double dx[]) { dx[0] = x[1];
   dx[1] = -c->data.g; }
 void getEventIndicators(const ModelInstance *c, double z[]) { z[0] = c->data.x[0]; }
 /* the bounce: at the ground and moving down, reverse with restitution e */
 void projectStates(const ModelInstance *c, double x[]) {
   if (x[0] <= 1e-9 && x[1] < 0) { x[1] = -c->data.e * x[1]; if (x[0] < 0) x[0] = 0; } }
-double fixedSolverStep(const ModelInstance *c) { (void)c; return 1e-4; }
 """
-BALL_SPEC = {
-    "model": {"name": "BouncingBall", "token": "{0b0b0b0b-1111-2222-3333-444455556666}",
-              "description": "a bouncing ball (not a vehicle)"},
-    "variable": [
-        {"name": "u1", "vr": 1, "causality": "input", "variability": "continuous",
-         "start": 0.0, "description": "unused input"},
-        {"name": "u2", "vr": 2, "causality": "input", "variability": "continuous",
-         "start": 0.0, "description": "unused input"},
-        {"name": "h", "vr": 3, "causality": "output", "variability": "continuous",
-         "description": "height [m]"},
-        {"name": "v", "vr": 4, "causality": "output", "variability": "continuous",
-         "unit": "m/s", "description": "vertical speed"},
-        {"name": "e", "vr": 5, "causality": "parameter", "variability": "tunable", "unit": "1",
-         "start": 0.7, "description": "restitution"},
-        {"name": "g", "vr": 6, "causality": "parameter", "variability": "tunable",
-         "unit": "m/s2", "start": 9.81, "description": "gravity"},
-        {"name": "h0", "vr": 7, "causality": "parameter", "variability": "fixed", "unit": "m",
-         "start": 1.0, "description": "initial height"},
-    ],
-}
-# the ball's variables in the bench's roles, so that MePlant can drive it (its inputs and h are
-# declared without a unit, so the interface's unit check has nothing to object to)
+# the ball's variables.toml (its inputs and h are declared without a unit, so the bench's
+# interface unit check has nothing to object to)
+BALL_TOML = """
+[model]
+name = "BouncingBall"
+description = "a bouncing ball (not a vehicle)"
+
+[model_exchange]
+states = ["h", "v"]
+event_indicators = [{ name = "z_h", unit = "m", description = "height" }]
+
+[[variable]]
+name = "u1"
+vr = 1
+causality = "input"
+variability = "continuous"
+start = 0.0
+range = "(-inf, inf)"
+description = "unused input"
+
+[[variable]]
+name = "u2"
+vr = 2
+causality = "input"
+variability = "continuous"
+start = 0.0
+range = "(-inf, inf)"
+description = "unused input"
+
+[[variable]]
+name = "h"
+vr = 3
+causality = "output"
+variability = "continuous"
+field = "x[0]"
+description = "height [m]"
+
+[[variable]]
+name = "v"
+vr = 4
+causality = "output"
+variability = "continuous"
+unit = "m/s"
+field = "x[1]"
+description = "vertical speed"
+
+[[variable]]
+name = "e"
+vr = 5
+causality = "parameter"
+variability = "tunable"
+unit = "1"
+start = 0.7
+range = "(0, 1]"
+description = "restitution"
+
+[[variable]]
+name = "g"
+vr = 6
+causality = "parameter"
+variability = "tunable"
+unit = "m/s2"
+start = 9.81
+range = "(0, inf)"
+description = "gravity"
+
+[[variable]]
+name = "h0"
+vr = 7
+causality = "parameter"
+variability = "fixed"
+unit = "m"
+start = 1.0
+range = "[0, inf)"
+description = "initial height"
+"""
+# the ball's variables in the bench's roles, so that MePlant can drive it
 BALL_INTERFACE = {"plant": {"name": "ball"}, "inputs": {"steering": "u1", "accel": "u2"},
                   "outputs": {"vx": "h", "vy": "v", "r": "h"}}
+
+
+def write_ball(folder: Path) -> None:
+    """The bouncing ball's model folder: config.h, model.c, variables.toml and the files
+    ``fmu_build.describe`` generates from it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.h").write_text(BALL_CONFIG)
+    (folder / "model.c").write_text(BALL_MODEL)
+    (folder / "variables.toml").write_text(BALL_TOML)
+    for name, text in describe.generate_spec(tomllib.loads(BALL_TOML)).items():
+        (folder / name).write_text(text)
 
 
 @pytest.fixture(scope="module")
@@ -99,13 +145,7 @@ def ball_fmus(tmp_path_factory):
     """``{"cs": Path, "me": Path}``: the bouncing ball, built by fmu_build from the sources
     above."""
     root = tmp_path_factory.mktemp("ball")
-    folder = root / "BouncingBall"
-    folder.mkdir()
-    (folder / "config.h").write_text(BALL_CONFIG)
-    (folder / "model.c").write_text(BALL_MODEL)
-    cs = describe.fmi2_cs(BALL_SPEC)
-    (folder / "FMI2.xml").write_text(cs)
-    (folder / "FMI2ME.xml").write_text(describe.fmi2_me(cs, ["h", "v"], 1))
+    write_ball(root / "BouncingBall")
     out = root / "out"
     return {i: build_target(Target("BouncingBall", FLAVORS["fmi2"], interface=i, root=root),
                             out).path for i in ("cs", "me")}

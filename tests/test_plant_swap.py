@@ -92,41 +92,55 @@ def test_renamed_copy_runs_with_its_interface_and_fails_listed_without(plant_fmu
         assert np.array_equal(tg[k], tr[k]), k
 
 
-UNIT_PATCHES = [  # (C text, replacement) in model.c of the copy: the FMU speaks deg, km/h, SAE
-    ("case vr_delta_cmd: d->delta_cmd = value; return OK;",
-     "case vr_delta_cmd: d->delta_cmd = value * 0.017453292519943295; return OK;"),
-    ("case vr_vx: *value = d->x[ix_vx]; return OK;",
-     "case vr_vx: *value = 3.6 * d->x[ix_vx]; return OK;"),
-    ("case vr_vy: *value = d->x[ix_vy]; return OK;",
-     "case vr_vy: *value = -d->x[ix_vy]; return OK;"),
-    ("case vr_r: *value = d->x[ix_r]; return OK;",
-     "case vr_r: *value = -d->x[ix_r] / 0.017453292519943295; return OK;"),
-]
+DEG = 0.017453292519943295  # rad per degree
+# (text, replacement) in the copy's files: the FMU speaks deg, km/h and SAE signs
+UNIT_PATCHES = {
+    "config.h": [("Fyf, Fyr, delta, Fzf, Fzr;",
+                  "Fyf, Fyr, delta, Fzf, Fzr, vx_kmh, vy_sae, r_sae;")],
+    # the derivatives and the outputs see delta_cmd in rad; the FMU's field holds degrees
+    "model.c": [
+        ("    const ModelData *d = &comp->data;\n    const double delta = actualDelta(d, x);",
+         f"    ModelData rad = comp->data;\n    const ModelData *d = &rad;\n    double delta;\n"
+         f"    rad.delta_cmd *= {DEG!r};\n    delta = actualDelta(d, x);"),
+        ("    ModelData *d = &comp->data;\n    const double *x = d->x;\n",
+         f"    ModelData *d = &comp->data;\n    const double *x = d->x;\n"
+         f"    const double delta_cmd_deg = d->delta_cmd;\n    d->delta_cmd *= {DEG!r};\n"),
+        ("    comp->isDirtyValues = false;\n}",
+         f"    d->delta_cmd = delta_cmd_deg;\n    d->vx_kmh = 3.6 * x[ix_vx];\n"
+         f"    d->vy_sae = -x[ix_vy];\n    d->r_sae = -x[ix_r] / {DEG!r};\n"
+         "    comp->isDirtyValues = false;\n}"),
+    ],
+    "variables.toml": [
+        ('unit = "rad"\nstart = 0.0\nrange = "(-pi/2, pi/2)"',
+         'unit = "deg"\nstart = 0.0\nrange = "(-90, 90)"'),
+        ('unit = "m/s"\nfield = "x[ix_vx]"', 'unit = "km/h"\nfield = "vx_kmh"'),
+        ('field = "x[ix_vy]"', 'field = "vy_sae"'),
+        ('unit = "rad/s"\nfield = "x[ix_r]"', 'unit = "deg/s"\nfield = "r_sae"'),
+    ],
+}
 
 
 def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus, slalom,
                                                                      tmp_path):
+    from fmu_build import describe
+
     root = tmp_path / "models"
-    shutil.copytree(MODELS_DIR / "SingleTrack", root / "SingleTrack")
-    model_c = root / "SingleTrack" / "model.c"
-    text = model_c.read_text()
-    for old, new in UNIT_PATCHES:
-        assert old in text
-        text = text.replace(old, new)
-    model_c.write_text(text)
-    xml = root / "SingleTrack" / "FMI2.xml"
-    text = xml.read_text().replace(
-        '<Unit name="s"><BaseUnit s="1"/></Unit>',
-        '<Unit name="s"><BaseUnit s="1"/></Unit>\n'
-        '    <Unit name="deg"><BaseUnit rad="1" factor="0.017453292519943295"/></Unit>\n'
-        '    <Unit name="km/h"><BaseUnit m="1" s="-1" factor="0.2777777777777778"/></Unit>\n'
-        '    <Unit name="deg/s"><BaseUnit rad="1" s="-1" factor="0.017453292519943295"/></Unit>')
-    for name, old_unit, unit in (("delta_cmd", "rad", "deg"), ("vx", "m/s", "km/h"),
-                                 ("r", "rad/s", "deg/s")):
-        head, tail = text.split(f'name="{name}"', 1)
-        tail = tail.replace(f'unit="{old_unit}"', f'unit="{unit}"', 1)
-        text = head + f'name="{name}"' + tail
-    xml.write_text(text)
+    folder = root / "SingleTrack"
+    shutil.copytree(MODELS_DIR / "SingleTrack", folder)
+    for name, patches in UNIT_PATCHES.items():
+        text = (folder / name).read_text()
+        for old, new in patches:
+            assert text.count(old) == 1, (name, old)
+            text = text.replace(old, new)
+        (folder / name).write_text(text)
+    # a co-simulation variant only: drop the Model Exchange table (its states are SI)
+    spec = (folder / "variables.toml").read_text()
+    start, end = spec.index("[model_exchange]"), spec.index("[[variable]]")
+    (folder / "variables.toml").write_text(spec[:start] + spec[end:])
+    for name in ("FMI2ME.xml", "FMI3ME.xml"):
+        (folder / name).unlink()
+    for name, text in describe.generate("SingleTrack", models_dir=root).items():
+        (folder / name).write_text(text)
     fmu = build_target(Target("SingleTrack", FLAVORS["fmi2"], root=root), tmp_path / "out").path
     iface = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text()
     iface = iface.replace('steering = { name = "delta_cmd", unit = "rad" }',
@@ -153,15 +167,9 @@ def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus,
 
 
 def _ball(tmp_path):
-    from test_model_exchange import BALL_CONFIG, BALL_MODEL, BALL_SPEC  # tests/ is on sys.path
+    from test_model_exchange import write_ball  # tests/ is on sys.path
 
-    from fmu_build import describe
-
-    folder = tmp_path / "m" / "BouncingBall"
-    folder.mkdir(parents=True)
-    (folder / "config.h").write_text(BALL_CONFIG)
-    (folder / "model.c").write_text(BALL_MODEL)
-    (folder / "FMI2.xml").write_text(describe.fmi2_cs(BALL_SPEC))
+    write_ball(tmp_path / "m" / "BouncingBall")
     return build_target(Target("BouncingBall", FLAVORS["fmi2"], root=tmp_path / "m"),
                         tmp_path / "out").path
 

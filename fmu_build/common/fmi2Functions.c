@@ -1,15 +1,15 @@
 /*
- * fmi2Functions.c - FMI 2.0 interface over the generic model interface (model.h).
+ * fmi2Functions.c - FMI 2.0 interface over the shared core (model.h, core.c).
  *
- * Co-simulation always (doStep integrates with the fixed-step RK4 of cosimulation.c). Compiled
- * with -DMODEL_EXCHANGE the same file also provides Model Exchange: the importer integrates the
- * continuous states (getDerivatives, set/getContinuousStates), watches the model's event
- * indicators, and completedIntegratorStep reports a step event when the model's projectStates
- * would change the state (e.g. a speed that went below zero); the event is applied in
- * fmi2NewDiscreteStates (valuesOfContinuousStatesChanged). There are no time events. Without
- * MODEL_EXCHANGE the Model Exchange entry points are exported but report an error.
+ * Co-simulation always (doStep integrates with the fixed-step RK4 of core.c). With
+ * MODEL_EXCHANGE defined (variant.h of a Model Exchange FMU) the same file also provides Model
+ * Exchange: the importer integrates the continuous states (getDerivatives,
+ * set/getContinuousStates), watches the model's event indicators, and completedIntegratorStep
+ * reports a step event when the model's projectStates would change the state (a speed that
+ * went below zero); the event is applied in fmi2NewDiscreteStates
+ * (valuesOfContinuousStatesChanged). There are no time events. Without MODEL_EXCHANGE the Model
+ * Exchange entry points exist but report an error. Only the FMI functions are exported.
  */
-#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -145,31 +145,14 @@ fmi2Status fmi2Reset(fmi2Component c) {
     return fmi2OK;
 }
 
-/* Outputs are computed lazily; during initialization from the initial-state parameters. */
-static void refresh(ModelInstance *comp) {
-    if (comp->state & (Instantiated | InitializationMode)) applyInitialState(comp);
-    if (comp->isDirtyValues) calculateValues(comp);
-}
-
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {
     size_t i;
     ENSURE(c, "fmi2GetReal", ANY_MODE);
     if (nvr > 0 && (!vr || !value)) return fmi2Error;
-    refresh(COMP);
+    refreshValues(COMP);  /* outputs are computed lazily; during initialization from the
+                           * initial-state parameters */
     for (i = 0; i < nvr; i++) {
-#ifdef MODEL_EXCHANGE
-        if (vr[i] >= DER_VR_BASE && vr[i] < DER_VR_BASE + N_STATES) {
-            double dx[N_STATES];
-            getDerivatives(COMP, COMP->data.x, dx);
-            value[i] = dx[vr[i] - DER_VR_BASE];
-            continue;
-        }
-        if (vr[i] >= STATE_VR_BASE && vr[i] < STATE_VR_BASE + N_STATES) {
-            value[i] = COMP->data.x[vr[i] - STATE_VR_BASE];
-            continue;
-        }
-#endif
         if (getFloat64(COMP, vr[i], &value[i]) != OK) return fmi2Error;
     }
     return fmi2OK;
@@ -250,25 +233,16 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     ModelInstance *copy;
     ENSURE(c, "fmi2GetFMUstate", ANY_MODE);
     if (!FMUstate) return fmi2Error;
-    copy = (ModelInstance *)(*FMUstate ? *FMUstate : malloc(sizeof(ModelInstance)));
-    if (!copy) {
-        logError(COMP, "fmi2GetFMUstate: out of memory");
-        return fmi2Error;
-    }
-    *copy = *COMP;
-    copy->instanceName = NULL;  /* never owned by a state copy */
+    copy = copyState(COMP, (ModelInstance *)*FMUstate);
+    if (!copy) return fmi2Error;
     *FMUstate = copy;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    const ModelInstance *saved = (const ModelInstance *)FMUstate;
     ENSURE(c, "fmi2SetFMUstate", ANY_MODE);
-    if (!saved) return fmi2Error;
-    COMP->time = saved->time;
-    COMP->state = saved->state;
-    COMP->data = saved->data;
-    COMP->isDirtyValues = true;
+    if (!FMUstate) return fmi2Error;
+    restoreState(COMP, (const ModelInstance *)FMUstate);
     return fmi2OK;
 }
 
@@ -303,10 +277,8 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                                    fmi2FMUstate *FMUstate) {
     ModelInstance *target;
     if (!c || !FMUstate) return fmi2Error;
-    target = (ModelInstance *)(*FMUstate ? *FMUstate : malloc(sizeof(ModelInstance)));
+    target = copyState(COMP, (ModelInstance *)*FMUstate);
     if (!target) return fmi2Error;
-    *target = *COMP;
-    target->instanceName = NULL;
     if (deserializeState(COMP, (const unsigned char *)serializedState, size, target) != OK) {
         if (!*FMUstate) free(target);
         return fmi2Error;
@@ -341,23 +313,6 @@ static bool sizeIs(ModelInstance *comp, const char *function, size_t n, size_t e
     return false;
 }
 
-/* Initial state during initialization, the integrated state afterwards. */
-static void currentStates(ModelInstance *comp) {
-    if (comp->state & (Instantiated | InitializationMode)) applyInitialState(comp);
-}
-
-/* true when projectStates would change x (a step event); x is projected in place */
-static bool projectionChanges(const ModelInstance *comp, double x[]) {
-    double before[N_STATES];
-    size_t i;
-    for (i = 0; i < N_STATES; i++) before[i] = x[i];
-    projectStates(comp, x);
-    for (i = 0; i < N_STATES; i++) {
-        if (x[i] != before[i]) return true;
-    }
-    return false;
-}
-
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
     ENSURE(c, "fmi2EnterEventMode", EventMode | ContinuousTimeMode);
     COMP->state = EventMode;
@@ -368,8 +323,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
     bool changed;
     ENSURE(c, "fmi2NewDiscreteStates", EventMode);
     if (!eventInfo) return fmi2Error;
-    changed = projectionChanges(COMP, COMP->data.x);
-    if (changed) COMP->isDirtyValues = true;
+    changed = meApplyProjection(COMP);
     eventInfo->newDiscreteStatesNeeded = fmi2False;
     eventInfo->terminateSimulation = fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
@@ -387,21 +341,14 @@ fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
 
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
-    double x[N_STATES];
-    size_t i;
     (void)noSetFMUStatePriorToCurrentPoint;
     ENSURE(c, "fmi2CompletedIntegratorStep", ContinuousTimeMode);
     if (!enterEventMode || !terminateSimulation) return fmi2Error;
-    for (i = 0; i < N_STATES; i++) {
-        if (!isfinite(COMP->data.x[i])) {
-            logError(COMP, "fmi2CompletedIntegratorStep: state %u is non-finite at t = %g s",
-                     (unsigned)i, COMP->time);
-            COMP->state = ErrorState;
-            return fmi2Error;
-        }
-        x[i] = COMP->data.x[i];
+    if (!statesFinite(COMP, "fmi2CompletedIntegratorStep")) {
+        COMP->state = ErrorState;
+        return fmi2Error;
     }
-    *enterEventMode = projectionChanges(COMP, x) ? fmi2True : fmi2False;
+    *enterEventMode = meStepEventDue(COMP) ? fmi2True : fmi2False;
     *terminateSimulation = fmi2False;
     return fmi2OK;
 }

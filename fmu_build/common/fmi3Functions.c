@@ -1,8 +1,12 @@
 /*
- * fmi3Functions.c - FMI 3.0 co-simulation interface over the generic model interface (model.h).
- * Every FMI 3.0 function is exported (importers resolve them all); the ones outside
- * co-simulation of Float64/Boolean variables report an error naming the function.
- * On Linux and macOS build with -DFMI3_FUNCTION_PREFIX= (empty) for a shared library.
+ * fmi3Functions.c - FMI 3.0 interface over the shared core (model.h, core.c): co-simulation
+ * (doStep with the core's fixed-step RK4) and, with MODEL_EXCHANGE defined (variant.h of a
+ * Model Exchange FMU), Model Exchange: the importer integrates the continuous states, watches
+ * the event indicators, completedIntegratorStep reports a step event when projectStates would
+ * change the state, fmi3UpdateDiscreteStates applies it. Every FMI 3.0 function is defined
+ * (importers resolve them all); the ones outside the FMU's interface and its Float64 / Boolean
+ * variables report an error naming the function. The plain fmi3 names are exported (no
+ * FMI3_FUNCTION_PREFIX), nothing else.
  */
 #include <stdlib.h>
 #include <string.h>
@@ -20,7 +24,7 @@ static void fmi3LogAdapter(ModelInstance *comp, Status status, const char *categ
 }
 
 static fmi3Status notSupported(fmi3Instance instance, const char *function) {
-    if (instance) logError(COMP, "%s is not supported by this co-simulation FMU", function);
+    if (instance) logError(COMP, "%s is not supported by this FMU", function);
     return fmi3Error;
 }
 
@@ -28,7 +32,10 @@ static fmi3Status notSupported(fmi3Instance instance, const char *function) {
     if (!instance) return fmi3Error;                \
     if (!allowedIn(COMP, function, (allowed))) return fmi3Error
 
-#define ANY_MODE (Instantiated | InitializationMode | StepMode | Terminated | ErrorState)
+/* modes in which the model runs: co-simulation step mode, Model Exchange event / CT mode */
+#define RUN_MODES (StepMode | EventMode | ContinuousTimeMode)
+#define ANY_MODE (Instantiated | InitializationMode | RUN_MODES | Terminated | ErrorState)
+#define SET_MODES (Instantiated | InitializationMode | RUN_MODES)
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
@@ -41,11 +48,40 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
     return fmi3OK;
 }
 
+/* A new instance if the token is this FMU's; NULL (and the reason logged) otherwise. */
+static ModelInstance *instantiate(const char *function, fmi3String instanceName,
+                                  fmi3String instantiationToken, fmi3Boolean loggingOn,
+                                  fmi3InstanceEnvironment instanceEnvironment,
+                                  fmi3LogMessageCallback logMessage) {
+    ModelInstance *comp;
+    void *logger = NULL;
+    memcpy(&logger, &logMessage, sizeof(logMessage));
+    comp = createInstance(instanceName, FMIVersion3, instanceEnvironment, logger, fmi3LogAdapter,
+                          loggingOn ? true : false);
+    if (!comp) return NULL;
+    if (!instantiationToken || strcmp(instantiationToken, INSTANTIATION_TOKEN) != 0) {
+        logError(comp, "%s: wrong instantiationToken %s, expected %s", function,
+                 instantiationToken ? instantiationToken : "(null)", INSTANTIATION_TOKEN);
+        freeInstance(comp);
+        return NULL;
+    }
+    return comp;
+}
+
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
                                           fmi3String resourcePath, fmi3Boolean visible,
                                           fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
+#ifdef MODEL_EXCHANGE
+    ModelInstance *comp;
+    (void)resourcePath;
+    (void)visible;
+    comp = instantiate("fmi3InstantiateModelExchange", instanceName, instantiationToken,
+                       loggingOn, instanceEnvironment, logMessage);
+    if (comp) comp->isModelExchange = true;
+    return comp;
+#else
     (void)instanceName;
     (void)instantiationToken;
     (void)resourcePath;
@@ -53,9 +89,10 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
     (void)loggingOn;
     if (logMessage) {
         logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   MODEL_NAME " supports co-simulation only");
+                   MODEL_NAME " (this build) supports co-simulation only");
     }
     return NULL;
+#endif
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(
@@ -65,23 +102,15 @@ fmi3Instance fmi3InstantiateCoSimulation(
     size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
     fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
     ModelInstance *comp;
-    void *logger = NULL;
     (void)resourcePath;
     (void)visible;
     (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables;
     (void)nRequiredIntermediateVariables;
     (void)intermediateUpdate;
-    memcpy(&logger, &logMessage, sizeof(logMessage));
-    comp = createInstance(instanceName, FMIVersion3, instanceEnvironment, logger, fmi3LogAdapter,
-                          loggingOn ? true : false);
+    comp = instantiate("fmi3InstantiateCoSimulation", instanceName, instantiationToken, loggingOn,
+                       instanceEnvironment, logMessage);
     if (!comp) return NULL;
-    if (!instantiationToken || strcmp(instantiationToken, INSTANTIATION_TOKEN) != 0) {
-        logError(comp, "fmi3InstantiateCoSimulation: wrong instantiationToken %s, expected %s",
-                 instantiationToken ? instantiationToken : "(null)", INSTANTIATION_TOKEN);
-        freeInstance(comp);
-        return NULL;
-    }
     if (eventModeUsed) {
         logError(comp, "fmi3InstantiateCoSimulation: event mode is not supported "
                  "(hasEventMode is false)");
@@ -106,7 +135,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(
     (void)unlockPreemption;
     if (logMessage) {
         logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   MODEL_NAME " supports co-simulation only");
+                   MODEL_NAME " does not support scheduled execution");
     }
     return NULL;
 }
@@ -134,16 +163,23 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     }
     applyInitialState(COMP);
     calculateValues(COMP);
-    COMP->state = StepMode;
+    COMP->state = COMP->isModelExchange ? EventMode : StepMode;
     return fmi3OK;
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+#ifdef MODEL_EXCHANGE
+    ENSURE("fmi3EnterEventMode", EventMode | ContinuousTimeMode);
+    if (!COMP->isModelExchange) return notSupported(instance, "fmi3EnterEventMode");
+    COMP->state = EventMode;
+    return fmi3OK;
+#else
     return notSupported(instance, "fmi3EnterEventMode");
+#endif
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
-    ENSURE("fmi3Terminate", StepMode | ErrorState);
+    ENSURE("fmi3Terminate", RUN_MODES | ErrorState);
     COMP->state = Terminated;
     return fmi3OK;
 }
@@ -156,11 +192,6 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
     return fmi3OK;
 }
 
-static void refresh(ModelInstance *comp) {
-    if (comp->state & (Instantiated | InitializationMode)) applyInitialState(comp);
-    if (comp->isDirtyValues) calculateValues(comp);
-}
-
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
     size_t i;
@@ -171,7 +202,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
         return fmi3Error;
     }
     if (nValueReferences > 0 && (!valueReferences || !values)) return fmi3Error;
-    refresh(COMP);
+    refreshValues(COMP);
     for (i = 0; i < nValueReferences; i++) {
         if (getFloat64(COMP, valueReferences[i], &values[i]) != OK) return fmi3Error;
     }
@@ -183,7 +214,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     ModelData before;
     Status status = OK;
     size_t i;
-    ENSURE("fmi3SetFloat64", Instantiated | InitializationMode | StepMode);
+    ENSURE("fmi3SetFloat64", SET_MODES);
     if (nValues != nValueReferences) {
         logError(COMP, "fmi3SetFloat64: nValues (%u) != nValueReferences (%u): all variables "
                  "are scalars", (unsigned)nValues, (unsigned)nValueReferences);
@@ -216,7 +247,7 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
     ModelData before;
     Status status = OK;
     size_t i;
-    ENSURE("fmi3SetBoolean", Instantiated | InitializationMode | StepMode);
+    ENSURE("fmi3SetBoolean", SET_MODES);
     if (nValues != nValueReferences) return fmi3Error;
     if (nValueReferences > 0 && (!valueReferences || !values)) return fmi3Error;
     before = COMP->data;
@@ -334,25 +365,16 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     ModelInstance *copy;
     ENSURE("fmi3GetFMUState", ANY_MODE);
     if (!FMUState) return fmi3Error;
-    copy = (ModelInstance *)(*FMUState ? *FMUState : malloc(sizeof(ModelInstance)));
-    if (!copy) {
-        logError(COMP, "fmi3GetFMUState: out of memory");
-        return fmi3Error;
-    }
-    *copy = *COMP;
-    copy->instanceName = NULL;
+    copy = copyState(COMP, (ModelInstance *)*FMUState);
+    if (!copy) return fmi3Error;
     *FMUState = copy;
     return fmi3OK;
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    const ModelInstance *saved = (const ModelInstance *)FMUState;
     ENSURE("fmi3SetFMUState", ANY_MODE);
-    if (!saved) return fmi3Error;
-    COMP->time = saved->time;
-    COMP->state = saved->state;
-    COMP->data = saved->data;
-    COMP->isDirtyValues = true;
+    if (!FMUState) return fmi3Error;
+    restoreState(COMP, (const ModelInstance *)FMUState);
     return fmi3OK;
 }
 
@@ -387,10 +409,8 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
                                    size_t size, fmi3FMUState *FMUState) {
     ModelInstance *target;
     if (!instance || !FMUState) return fmi3Error;
-    target = (ModelInstance *)(*FMUState ? *FMUState : malloc(sizeof(ModelInstance)));
+    target = copyState(COMP, (ModelInstance *)*FMUState);
     if (!target) return fmi3Error;
-    *target = *COMP;
-    target->instanceName = NULL;
     if (deserializeState(COMP, (const unsigned char *)serializedState, size, target) != OK) {
         if (!*FMUState) free(target);
         return fmi3Error;
@@ -485,6 +505,152 @@ fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
     return notSupported(instance, "fmi3EvaluateDiscreteStates");
 }
 
+/* ---- Model Exchange ---------------------------------------------------------------------- */
+
+#ifdef MODEL_EXCHANGE
+
+#define ME_QUERY_MODES (Instantiated | InitializationMode | EventMode | ContinuousTimeMode | \
+                        Terminated | ErrorState)
+
+/* the instance is a Model Exchange one, in one of the allowed modes */
+#define ENSURE_ME(function, allowed)                                        \
+    ENSURE(function, (allowed));                                            \
+    if (!COMP->isModelExchange) return notSupported(instance, function)
+
+static bool sizeIs(ModelInstance *comp, const char *function, size_t n, size_t expected) {
+    if (n == expected) return true;
+    logError(comp, "%s: size %u, the model has %u", function, (unsigned)n, (unsigned)expected);
+    return false;
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime) {
+    bool changed;
+    ENSURE_ME("fmi3UpdateDiscreteStates", EventMode);
+    changed = meApplyProjection(COMP);
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) {
+        *valuesOfContinuousStatesChanged = changed ? fmi3True : fmi3False;
+    }
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;  /* no time events */
+    if (nextEventTime) *nextEventTime = 0.0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    ENSURE_ME("fmi3EnterContinuousTimeMode", EventMode);
+    COMP->state = ContinuousTimeMode;
+    return fmi3OK;
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
+                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode,
+                                       fmi3Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    ENSURE_ME("fmi3CompletedIntegratorStep", ContinuousTimeMode);
+    if (!enterEventMode || !terminateSimulation) return fmi3Error;
+    if (!statesFinite(COMP, "fmi3CompletedIntegratorStep")) {
+        COMP->state = ErrorState;
+        return fmi3Error;
+    }
+    *enterEventMode = meStepEventDue(COMP) ? fmi3True : fmi3False;
+    *terminateSimulation = fmi3False;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    ENSURE_ME("fmi3SetTime", EventMode | ContinuousTimeMode);
+    COMP->time = time;
+    COMP->isDirtyValues = true;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    ENSURE_ME("fmi3SetContinuousStates", EventMode | ContinuousTimeMode);
+    if (!sizeIs(COMP, "fmi3SetContinuousStates", nContinuousStates, N_STATES) ||
+        !continuousStates) {
+        return fmi3Error;
+    }
+    setContinuousStates(COMP, continuousStates);
+    COMP->isDirtyValues = true;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates) {
+    ENSURE_ME("fmi3GetContinuousStateDerivatives", ME_QUERY_MODES);
+    if (!sizeIs(COMP, "fmi3GetContinuousStateDerivatives", nContinuousStates, N_STATES) ||
+        !derivatives) {
+        return fmi3Error;
+    }
+    currentStates(COMP);
+    getDerivatives(COMP, COMP->data.x, derivatives);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
+                                  size_t nEventIndicators) {
+    ENSURE_ME("fmi3GetEventIndicators", ME_QUERY_MODES);
+    if (!sizeIs(COMP, "fmi3GetEventIndicators", nEventIndicators, N_EVENT_INDICATORS)) {
+        return fmi3Error;
+    }
+#if N_EVENT_INDICATORS > 0
+    if (!eventIndicators) return fmi3Error;
+    currentStates(COMP);
+    getEventIndicators(COMP, eventIndicators);
+#else
+    (void)eventIndicators;
+#endif
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    ENSURE_ME("fmi3GetContinuousStates", ME_QUERY_MODES);
+    if (!sizeIs(COMP, "fmi3GetContinuousStates", nContinuousStates, N_STATES) ||
+        !continuousStates) {
+        return fmi3Error;
+    }
+    currentStates(COMP);
+    getContinuousStates(COMP, continuousStates);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nContinuousStates) {
+    size_t i;
+    ENSURE_ME("fmi3GetNominalsOfContinuousStates", ME_QUERY_MODES);
+    if (!sizeIs(COMP, "fmi3GetNominalsOfContinuousStates", nContinuousStates, N_STATES) ||
+        !nominals) {
+        return fmi3Error;
+    }
+    for (i = 0; i < nContinuousStates; i++) nominals[i] = 1.0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    if (!instance || !nEventIndicators) return fmi3Error;
+    *nEventIndicators = COMP->isModelExchange ? N_EVENT_INDICATORS : 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    if (!instance || !nContinuousStates) return fmi3Error;
+    /* co-simulation: internal to the core's solver, none exposed */
+    *nContinuousStates = COMP->isModelExchange ? N_STATES : 0;
+    return fmi3OK;
+}
+
+#else /* co-simulation only */
+
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
                                     fmi3Boolean *terminateSimulation,
                                     fmi3Boolean *nominalsOfContinuousStatesChanged,
@@ -555,6 +721,8 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
     *nContinuousStates = 0;  /* internal to the co-simulation solver, none exposed */
     return fmi3OK;
 }
+
+#endif /* MODEL_EXCHANGE */
 
 /* ---- Co-Simulation ------------------------------------------------------------------------ */
 
