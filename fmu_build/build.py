@@ -276,7 +276,7 @@ def plant_fmus(
     model: str = "SingleTrack", out_dir: str | os.PathLike[str] | None = None,
     interface: str = "cs",
 ) -> dict[str, Path]:
-    """One model's FMUs of one interface, built if needed: ``{"fmi2": Path, "fmi3": Path}`` for
-    co-simulation, ``{"fmi2": Path}`` for Model Exchange (keys without the interface suffix)."""
+    """One model's FMUs of one interface (``cs`` or ``me``), built if needed:
+    ``{"fmi2": Path, "fmi3": Path}`` (keys without the interface suffix)."""
     built = build_all(out_dir=out_dir, models=[model], interfaces=[interface])[model]
     return {k.split("-")[0]: p for k, p in built.items()}

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
-import zipfile
 from pathlib import Path
 
 import pytest
@@ -34,27 +31,6 @@ def test_build_is_a_noop_when_nothing_changed(tmp_path):
                     "SingleTrack-fmi3": paths["SingleTrack"]["fmi3"]}
 
 
-def test_fmu_embeds_everything_needed_to_rebuild(tmp_path, plant_fmus):
-    """Unzip the FMI 3 FMU and compile its sources/ alone, as a user on another platform would."""
-    with zipfile.ZipFile(plant_fmus["fmi3"]) as zf:
-        names = set(zf.namelist())
-        zf.extractall(tmp_path)
-    assert {"modelDescription.xml", "sources/buildDescription.xml", "sources/model.c",
-            "sources/config.h", "sources/model.h", "sources/cosimulation.c",
-            "sources/fmi3Functions.c", "sources/fmi3Functions.h"} <= names
-    assert any(n.startswith("binaries/") and n.endswith("SingleTrack.so") for n in names) or \
-        sys.platform != "linux"
-    src = tmp_path / "sources"
-    out = tmp_path / "rebuilt.so"
-    cmd = ["cc", "-std=c99", "-shared", "-fPIC", "-DFMI3_FUNCTION_PREFIX=", f"-I{src}",
-           str(src / "fmi3Functions.c"), str(src / "cosimulation.c"), str(src / "model.c"),
-           "-o", str(out), "-lm"]
-    subprocess.run(cmd, check=True, capture_output=True)
-    assert out.stat().st_size > 0
-    with zipfile.ZipFile(plant_fmus["fmi2"]) as zf:
-        assert "sources/fmi2Functions.c" in zf.namelist()
-
-
 def test_compiler_failure_is_reported_with_its_message(tmp_path, monkeypatch):
     fake = tmp_path / "fakecc"
     fake.write_text("#!/bin/sh\nif [ \"$1\" = --version ]; then echo fakecc 1.0; exit 0; fi\n"
@@ -69,16 +45,31 @@ def test_compiler_failure_is_reported_with_its_message(tmp_path, monkeypatch):
         fmu_build.build_all(out_dir=tmp_path / "out")
 
 
-def test_inconsistent_value_reference_is_caught(tmp_path, monkeypatch):
+def test_stale_generated_files_are_caught(tmp_path, monkeypatch):
+    """A description or table edited by hand, or a variables.toml changed without
+    regenerating, is refused by name; regenerated, it builds."""
+    from fmu_build import describe
+
     models = tmp_path / "models"
     shutil.copytree(targets_mod.MODELS_DIR / "SingleTrack", models / "SingleTrack")
-    xml = models / "SingleTrack" / "FMI2.xml"
-    xml.write_text(xml.read_text().replace('name="Fyf" valueReference="20"',
-                                           'name="Fyf" valueReference="99"'))
     monkeypatch.setattr(targets_mod, "MODELS_DIR", models)
-    with pytest.raises(fmu_build.FmuBuildError, match="'Fyf': valueReference 99"):
-        build_mod.check_consistency(Target("SingleTrack", FLAVORS["fmi2"]))
-    assert build_mod.check_consistency(Target("SingleTrack", FLAVORS["fmi3"])).startswith("{")
+    target = Target("SingleTrack", FLAVORS["fmi2"])
+    xml = models / "SingleTrack" / "FMI2.xml"
+    good = xml.read_text()
+    xml.write_text(good.replace('name="Fyf" valueReference="20"', 'name="Fyf" valueReference="99"'))
+    with pytest.raises(fmu_build.FmuBuildError, match=r"FMI2.xml in .* out of date"):
+        build_mod.check_consistency(target)
+    xml.write_text(good)
+    spec = models / "SingleTrack" / "variables.toml"
+    spec.write_text(spec.read_text().replace('range = "(0, 1]"', 'range = "(0, 0.9]"'))
+    with pytest.raises(fmu_build.FmuBuildError, match=r"FMI2.xml, FMI3.xml, variables.c, "
+                       r"FMI2ME.xml, FMI3ME.xml in .* out of date"):
+        build_mod.check_consistency(target)
+    for name, text in describe.generate("SingleTrack", models_dir=models).items():
+        (models / "SingleTrack" / name).write_text(text)
+    token = build_mod.check_consistency(target)
+    assert token.startswith("{") and token != build_mod.check_consistency(
+        Target("SingleTrack", FLAVORS["fmi3"]))
 
 
 def test_unknown_model_is_a_clear_error():

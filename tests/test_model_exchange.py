@@ -1,6 +1,8 @@
-"""Model Exchange: the bench's CVode integration of the ME builds matches the co-simulation
-FMUs, state events are located (a bouncing ball built by fmu_build in the test), the generated
-descriptions are up to date, and the slalom runs on ME plants."""
+"""Model Exchange: the bench's CVode integration of the FMI 2.0 and FMI 3.0 ME builds matches
+the co-simulation FMUs and each other, state events are located (a bouncing ball built by
+fmu_build in the test), a steering ramp causes no events (no solver restart beyond the bench's
+one per step), the generated descriptions are up to date, and the slalom runs on ME plants
+(FMI 3.0 through the CLI's ``--plant-kind me``)."""
 
 from __future__ import annotations
 
@@ -11,9 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fmpy import simulate_fmu
 
 from fmu_build import describe
 from fmu_build.build import build_target
+from fmu_build.build import plant_fmus as plant_fmus_of
 from fmu_build.table import FLAVORS, MODELS, MODELS_DIR, Target
 from testbench.master import run_scenario
 from testbench.plant import PlantError, open_plant
@@ -189,32 +193,70 @@ def test_state_events_of_a_bouncing_ball(ball_fmus):
 def test_open_plant_prefers_cs_and_can_force_me(me_fmus, plant_fmus, ball_fmus):
     assert open_plant(plant_fmus["fmi2"]).kind == "co-simulation"
     assert open_plant(me_fmus["SingleTrack"]).kind == "model exchange"
+    assert open_plant(me3_fmu("SingleTrack")).kind == "model exchange"
     with pytest.raises(PlantError, match="has no ME interface; it offers: co-simulation"):
         open_plant(plant_fmus["fmi2"], kind="me")
     with pytest.raises(PlantError, match="has no CS interface; it offers: model exchange"):
         open_plant(me_fmus["TwoTrack"], kind="cs")
 
 
+def me3_fmu(model: str):
+    """The FMI 3.0 Model Exchange build of ``model``."""
+    return plant_fmus_of(model, interface="me")["fmi3"]
+
+
 @pytest.mark.parametrize("model", ["SingleTrack", "TwoTrack"])
-def test_me_plant_matches_cs_plant(me_fmus, plant_fmus, twotrack_fmus, tmp_path, model):
+def test_me_plants_match_cs_plant_and_each_other(me_fmus, plant_fmus, twotrack_fmus, tmp_path,
+                                                 model):
     short = load_scenario("slalom").with_overrides(duration=4.0)
     cs_fmu = (plant_fmus if model == "SingleTrack" else twotrack_fmus)["fmi2"]
     a = run_scenario(short, tmp_path / "cs", cs_fmu, controller="none", seed=2)
-    b = run_scenario(short, tmp_path / "me", me_fmus[model], controller="none", seed=2)
-    assert a.ok and b.ok, (a.summary.get("error"), b.summary.get("error"))
-    assert b.summary["plant"]["kind"] == "model exchange"
-    ta, tb = (read_timeseries(r.out_dir / "timeseries.csv") for r in (a, b))
+    b = run_scenario(short, tmp_path / "me2", me_fmus[model], controller="none", seed=2)
+    c = run_scenario(short, tmp_path / "me3", me3_fmu(model), controller="none", seed=2,
+                     plant_kind="me")
+    for res in (a, b, c):
+        assert res.ok, res.summary.get("error")
+    assert b.summary["plant"]["kind"] == c.summary["plant"]["kind"] == "model exchange"
+    assert c.summary["plant"]["fmi_version"] == "3.0"
+    ta, tb, tc = (read_timeseries(r.out_dir / "timeseries.csv") for r in (a, b, c))
     assert np.max(np.abs(np.asarray(ta["r"]))) > 0.3  # a real maneuver
     for k, tol in ME_CS_TOL.items():
         err = float(np.max(np.abs(np.asarray(ta[k]) - np.asarray(tb[k]))))
         assert err < tol, (k, err)
+        # the same C model and the same CVode settings: FMI 2 and FMI 3 agree to rounding
+        err3 = float(np.max(np.abs(np.asarray(tc[k]) - np.asarray(tb[k]))))
+        assert err3 < 1e-9, (k, err3)
 
 
-def test_full_slalom_on_the_model_exchange_plant(me_fmus, tmp_path):
-    res = run_scenario(load_scenario("slalom"), tmp_path, me_fmus["SingleTrack"],
-                       controller="none", seed=1)
-    assert res.ok, res.summary.get("error")
+@pytest.mark.parametrize("fmi", ["fmi2", "fmi3"])
+def test_a_steering_ramp_causes_no_events(fmi):
+    """With the actuator off (SingleTrack's default) the actuator state is unused: changing the
+    command is no event, so the bench restarts CVode once per step and never more, and fmpy's
+    own ME simulation of a 2 s ramp has exactly the 101 output rows."""
+    fmu = plant_fmus_of("SingleTrack", interface="me")[fmi]
+    ramp = np.array([(0.0, 0.0), (2.0, 0.1)], dtype=[("time", float), ("delta_cmd", float)])
+    res = simulate_fmu(str(fmu), stop_time=2.0, output_interval=0.02, input=ramp,
+                       start_values={"vx0": 20.0}, output=["r"])
+    assert len(res) == 101
+    plant = open_plant(fmu)
+    plant.start(0.0)
+    for k in range(100):
+        plant.set_input("steering", 0.1 * k / 100)
+        plant.step(k * 0.02, 0.02)
+    assert plant.outputs()["r"] > 0.05
+    assert plant.event_counts == {"state": 0, "step": 0, "time": 0}
+    plant.close()
+
+
+def test_full_slalom_on_the_fmi3_model_exchange_plant_from_the_cli(tmp_path, capsys):
+    from testbench.cli import main as bench_main
+
+    rc = bench_main(["run", "slalom", "--controller", "none", "--bus", "none", "--quiet",
+                     "--seed", "1", "--plant", str(me3_fmu("SingleTrack")), "--plant-kind", "me",
+                     "--out", str(tmp_path)])
+    capsys.readouterr()
+    assert rc == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["plant"]["kind"] == "model exchange" and s["plant"]["model_name"] == "SingleTrack"
-    assert s["plant"]["fmi_version"] == "2.0" and s["steps"] == 1000
+    assert s["plant"]["fmi_version"] == "3.0" and s["steps"] == 1000
     assert s["max_abs_r_over_r_max"]["robust"] > 1.0  # unassisted: leaves the envelope, as CS
