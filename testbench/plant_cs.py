@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import shutil
 from collections.abc import Callable
 from ctypes import byref
@@ -119,16 +120,15 @@ class FmuPlant:
         self._out_gain = [b.gain for b in self._out]
         self._out_roles = [b.role for b in self._out]
         self._in_index = {b.role: i for i, b in enumerate(self._in)}
-        self._in_values = [self._start_value(b) for b in self._in]
         self.instance_name = instance_name
         self.t = 0.0
         # the per-step C calls and their preallocated arguments (set up by start)
         n_in, n_out = len(self._in_vr), len(self._out_vr)
         self._c_in_vr = (ctypes.c_uint32 * n_in)(*self._in_vr)
-        self._c_in = (ctypes.c_double * n_in)(*self._in_values)
+        self._c_in = (ctypes.c_double * n_in)(*[self._start_value(b) for b in self._in])
         self._c_out_vr = (ctypes.c_uint32 * n_out)(*self._out_vr)
         self._c_out = (ctypes.c_double * n_out)()
-        self._c_calls: Any = None
+        self._c_calls: FmuCalls | None = None
 
     def _check_kind(self) -> None:
         if self.md.coSimulation is None:
@@ -181,9 +181,9 @@ class FmuPlant:
                 fmu.setupExperiment(startTime=t0)
                 self._set_parameters(role_parameters)
                 fmu.enterInitializationMode()
-                fmu.setReal(self._in_vr, [v for v in self._in_values])
+                fmu.setReal(self._in_vr, self._c_in[:])
                 fmu.exitInitializationMode()
-                self._c_calls = fmu_calls(fmu)
+                self._bind_calls(fmu)
             else:
                 from fmpy.fmi3 import FMU3Slave
 
@@ -195,13 +195,18 @@ class FmuPlant:
                 self._fmu = fmu
                 self._set_parameters(role_parameters)
                 fmu.enterInitializationMode(startTime=t0)
-                fmu.setFloat64(self._in_vr, [v for v in self._in_values])
+                fmu.setFloat64(self._in_vr, self._c_in[:])
                 fmu.exitInitializationMode()
-                self._c_calls = fmu_calls(fmu)
+                self._bind_calls(fmu)
         except Exception as exc:
             what = f"initialization of {md.modelName} failed"
             raise PlantError(self._describe(what, exc)) from exc
         self.t = t0
+
+    def _bind_calls(self, fmu: Any) -> None:
+        """The per-step C calls of the started instance ``fmu``."""
+        self._c_calls = FmuCalls(fmu, self._c_in_vr, self._c_in, self._c_out_vr, self._c_out)
+        self._out_si = all(g == 1.0 for g in self._out_gain)
 
     def _set_parameters(self, role_parameters: dict[str, float] | None) -> None:
         values: dict[str, float | bool] = dict(self._parameters)
@@ -229,24 +234,25 @@ class FmuPlant:
         """Queue an input (SI) for the next :meth:`step`; unbound optional roles are ignored."""
         i = self._in_index.get(role)
         if i is not None:
-            self._in_values[i] = value_si / self._in_gain[i]
-            self._c_in[i] = self._in_values[i]
+            self._c_in[i] = value_si / self._in_gain[i]
 
-    def _check(self, status: int, what: str) -> None:
-        """Raise a PlantError naming ``what`` when an FMU call returned Error or Fatal."""
-        if status > 1:  # fmi2Error / fmi3Error and above (Discard: > Warning, refused too)
-            raise PlantError(self._describe(what, RuntimeError(
-                f"status {['OK', 'Warning', 'Discard', 'Error', 'Fatal'][min(status, 4)]}")))
+    def _failed(self, what: str, status: int) -> PlantError:
+        """The error of an FMU call that returned Discard, Error or Fatal."""
+        name = ["OK", "Warning", "Discard", "Error", "Fatal"][min(int(status), 4)]
+        return PlantError(self._describe(what, RuntimeError(f"status {name}")))
 
     def outputs(self) -> dict[str, float]:
         """All bound outputs at the current time, in SI units, keyed by role."""
         calls = self._c_calls
         if calls is None:
             raise PlantError("reading outputs failed: the plant is not started")
-        self._check(calls.get(calls.instance, self._c_out_vr, len(self._c_out), self._c_out),
-                    "reading outputs failed")
-        return {r: v * g for r, v, g in zip(self._out_roles, self._c_out, self._out_gain,
-                                             strict=True)}
+        status = calls.get_outputs()
+        if status > 1:
+            raise self._failed("reading outputs failed", status)
+        raw = self._c_out[:]
+        if self._out_si:
+            return dict(zip(self._out_roles, raw, strict=True))
+        return {r: v * g for r, v, g in zip(self._out_roles, raw, self._out_gain, strict=True)}
 
     def step(self, t: float, h: float) -> None:
         """Set the queued inputs and advance from communication point ``t`` to ``t + h``.
@@ -257,9 +263,12 @@ class FmuPlant:
         if calls is None:
             raise PlantError("doStep failed: the plant is not started")
         self.t = t
-        self._check(calls.set(calls.instance, self._c_in_vr, len(self._c_in), self._c_in),
-                    "setting inputs failed")
-        self._check(calls.do_step(t, h), "doStep failed")
+        status = calls.set_inputs()
+        if status > 1:
+            raise self._failed("setting inputs failed", status)
+        status = calls.do_step3(t, h) if calls.fmi3 else calls.do_step(t, h, 1)
+        if status > 1:
+            raise self._failed("doStep failed", status)
         self.t = t + h
 
     def close(self) -> None:
@@ -280,50 +289,50 @@ class FmuPlant:
         self.close()
 
 
-def fmu_calls(fmu: Any) -> _Fmi2Calls | _Fmi3Calls:
-    """The per-step C calls of a started fmpy FMU instance (FMI 2 or 3, CS or ME)."""
-    return _Fmi3Calls(fmu) if fmu.__class__.__name__.startswith("FMU3") else _Fmi2Calls(fmu)
+class FmuCalls:
+    """The per-step C calls of one started FMU instance (FMI 2 or 3, CS or ME), every argument
+    bound once: ``set_inputs()`` writes ``in_values`` at ``in_vr``, ``get_outputs()`` reads
+    ``out_vr`` into ``out_values``, ``do_step(t, h)`` (co-simulation) advances; each returns
+    the FMI status. The functions are fresh ctypes handles of the FMU's library (fmpy's own keep
+    their argument checks and logging for the other calls)."""
 
+    def __init__(self, fmu: Any, in_vr: Any, in_values: Any, out_vr: Any, out_values: Any) -> None:
+        dll = fmu.dll
+        self.fmi3 = fmu.__class__.__name__.startswith("FMU3")
+        inst = ctypes.c_void_p(fmu.component)
+        n_in, n_out = ctypes.c_size_t(len(in_vr)), ctypes.c_size_t(len(out_vr))
 
-class _Fmi2Calls:
-    """The FMI 2 C functions of one started instance, called with preallocated arguments."""
+        def handle(name: str, argtypes: list[Any] | None = None) -> Any:
+            f = dll[name]  # a new function object: its argtypes are ours alone
+            f.restype, f.argtypes = ctypes.c_int, argtypes
+            return f
 
-    def __init__(self, fmu: Any) -> None:
-        f = fmu._functions  # fmpy's ctypes functions of the loaded library (argtypes set)
-        self.instance = fmu.component
-        self._set, self._get = f["fmi2SetReal"], f["fmi2GetReal"]
-        self._do_step = f.get("fmi2DoStep")  # co-simulation only
+        if self.fmi3:
+            self.set_inputs = functools.partial(handle("fmi3SetFloat64"), inst, in_vr, n_in,
+                                                in_values, n_in)
+            self.get_outputs = functools.partial(handle("fmi3GetFloat64"), inst, out_vr, n_out,
+                                                 out_values, n_out)
+            self._flags = [ctypes.c_bool() for _ in range(3)]
+            self._last = ctypes.c_double()
+            refs = [ctypes.addressof(b) for b in (*self._flags, self._last)]
+            if fmu.__class__.__name__ == "FMU3Slave":
+                step = handle("fmi3DoStep", [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                                             ctypes.c_bool] + [ctypes.c_void_p] * 4)
+                self._do_step3 = functools.partial(step, inst)
+                self._refs = refs
+        else:
+            self.set_inputs = functools.partial(handle("fmi2SetReal"), inst, in_vr, n_in,
+                                                in_values)
+            self.get_outputs = functools.partial(handle("fmi2GetReal"), inst, out_vr, n_out,
+                                                 out_values)
+            if fmu.__class__.__name__ == "FMU2Slave":
+                step = handle("fmi2DoStep", [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                                             ctypes.c_int])
+                self.do_step = functools.partial(step, inst)  # (t, h, noSetFMUStatePrior...)
 
-    def set(self, instance: Any, vr: Any, n: int, values: Any) -> int:
-        return self._set(instance, vr, n, values)
-
-    def get(self, instance: Any, vr: Any, n: int, values: Any) -> int:
-        return self._get(instance, vr, n, values)
-
-    def do_step(self, t: float, h: float) -> int:
-        return self._do_step(self.instance, t, h, 1)
-
-
-class _Fmi3Calls:
-    """The FMI 3 C functions of one started instance, called with preallocated arguments."""
-
-    def __init__(self, fmu: Any) -> None:
-        f = fmu._functions
-        self.instance = fmu.component
-        self._set, self._get = f["fmi3SetFloat64"], f["fmi3GetFloat64"]
-        self._do_step = f.get("fmi3DoStep")  # co-simulation only
-        self._flags = [ctypes.c_bool() for _ in range(3)]
-        self._last = ctypes.c_double()
-        self._refs = [byref(b) for b in self._flags] + [byref(self._last)]
-
-    def set(self, instance: Any, vr: Any, n: int, values: Any) -> int:
-        return self._set(instance, vr, n, values, n)
-
-    def get(self, instance: Any, vr: Any, n: int, values: Any) -> int:
-        return self._get(instance, vr, n, values, n)
-
-    def do_step(self, t: float, h: float) -> int:
-        status = self._do_step(self.instance, t, h, True, *self._refs)
+    def do_step3(self, t: float, h: float) -> int:
+        """FMI 3 doStep; a request to terminate is a PlantError."""
+        status = self._do_step3(t, h, True, *self._refs)
         if status <= 1 and self._flags[1].value:
             raise PlantError("the FMU asked to terminate the simulation")
-        return status
+        return int(status)

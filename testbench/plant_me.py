@@ -23,7 +23,7 @@ One ``step(t, h)``:
    mode, where the outputs are read.
 
 The inputs are set and the outputs read through the same preallocated ctypes calls as the
-co-simulation plant (:func:`testbench.plant_cs.fmu_calls`). This module imports the
+co-simulation plant (:class:`testbench.plant_cs.FmuCalls`). This module imports the
 co-simulation plant it extends, never the registry :mod:`testbench.plant`.
 """
 
@@ -35,7 +35,7 @@ from typing import Any
 
 from fmpy.sundials import CVodeSolver
 
-from testbench.plant_cs import FmuPlant, PlantError, fmi2_callbacks, fmu_calls
+from testbench.plant_cs import FmuPlant, PlantError, fmi2_callbacks
 from testbench.plant_interface import PlantInterface
 
 MAX_EVENT_ITERATIONS = 100
@@ -103,7 +103,7 @@ class MePlant(FmuPlant):
                 self._fmu = fmu
                 self._set_parameters(role_parameters)
                 fmu.enterInitializationMode(startTime=t0)
-                fmu.setFloat64(self._in_vr, list(self._in_values))
+                fmu.setFloat64(self._in_vr, self._c_in[:])
                 self._discrete_update = fmu.updateDiscreteStates
                 get_dx = fmu.getContinuousStateDerivatives
             else:
@@ -116,13 +116,13 @@ class MePlant(FmuPlant):
                 fmu.setupExperiment(startTime=t0)
                 self._set_parameters(role_parameters)
                 fmu.enterInitializationMode()
-                fmu.setReal(self._in_vr, list(self._in_values))
+                fmu.setReal(self._in_vr, self._c_in[:])
                 self._discrete_update = fmu.newDiscreteStates
                 get_dx = fmu.getDerivatives
             fmu.exitInitializationMode()
             self._event_iteration(t0)  # exitInitializationMode leaves the FMU in event mode
             fmu.enterContinuousTimeMode()
-            self._c_calls = fmu_calls(fmu)
+            self._bind_calls(fmu)
             self._solver = CVodeSolver(
                 nx=md.numberOfContinuousStates, nz=md.numberOfEventIndicators,
                 get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
@@ -168,8 +168,9 @@ class MePlant(FmuPlant):
             raise PlantError("integration failed: the plant is not started")
         try:
             fmu.setTime(t)
-            self._check(calls.set(calls.instance, self._c_in_vr, len(self._c_in), self._c_in),
-                        "setting inputs failed")
+            status = calls.set_inputs()
+            if status > 1:
+                raise self._failed("setting inputs failed", status)
             solver.reset(t)  # the inputs jumped: restart the integrator
             time = t
             for _ in range(MAX_EVENTS_PER_STEP):

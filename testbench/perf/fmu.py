@@ -1,8 +1,20 @@
-"""Benchmark of the plant FMUs: microseconds per 20 ms co-simulation step through fmpy.
+"""Benchmark of the plant FMUs: microseconds per 20 ms co-simulation step, the bench's path
+against fmpy's default calls, side by side in one run.
 
-One measured step = one ``setReal``/``setFloat64`` of all 8 inputs + one ``doStep(0.02)`` (20 RK4
-substeps at h_int = 1 ms) + one ``getReal``/``getFloat64`` of all 15 outputs, with the value
-references resolved once. Run with ``python -m testbench.perf fmu [-- --steps N]``.
+One measured step sets all 8 inputs, advances ``doStep(0.02)`` (20 RK4 substeps at
+h_int = 1 ms) and reads the outputs, with the value references resolved once, two ways:
+
+- ``fmpy default``: ``setReal``/``setFloat64``, ``doStep``, ``getReal``/``getFloat64`` of
+  fmpy's ``FMU2Slave`` / ``FMU3Slave`` (each call builds its ctypes arrays from lists, checks
+  and can log),
+- ``plant``: :class:`testbench.plant_cs.FmuPlant` as the master drives it
+  (``set_input`` per role, ``step``, ``outputs()`` as a dict of SI values by role): the FMU's C
+  functions called directly with ctypes arrays built once at ``start``,
+- ``C doStep``: the plant's ``doStep`` call alone (the model's 20 RK4 substeps plus one ctypes
+  call): the floor under both.
+
+``python -m testbench.perf fmu [-- --steps N --warmup N]``. Prints median / p99 / max in us
+per step and the real-time factor; the target for the bench's path is a median <= 8 us.
 """
 
 from __future__ import annotations
@@ -12,6 +24,9 @@ import math
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from fmpy import extract, read_model_description
@@ -19,16 +34,24 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
 import fmu_build
+from testbench.plant_cs import FmuPlant
 
 INPUTS = ("delta_cmd", "ax_cmd", "Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale",
           "Rmu_f_scale", "Rmu_r_scale")
 OUTPUTS = ("X", "Y", "psi", "vx", "vy", "r", "ay", "beta", "alpha_f", "alpha_r", "Fyf", "Fyr",
            "delta", "Fzf", "Fzr")
+INPUT_ROLES = ("steering", "accel", "Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale",
+               "Rmu_f_scale", "Rmu_r_scale")
 TS = 0.02  # s, communication step
 
 
-def time_steps(fmu_path: str, steps: int) -> np.ndarray:
-    """Per-step wall times [s] of ``steps`` set-inputs / doStep / get-outputs cycles."""
+def _steering(t: float) -> float:
+    return 0.05 * math.sin(2 * math.pi * 0.5 * t)
+
+
+def time_fmpy_default(fmu_path: str, steps: int) -> np.ndarray:
+    """Per-step wall times [s] of ``steps`` set-inputs / doStep / get-outputs cycles through
+    fmpy's slave classes."""
     md = read_model_description(fmu_path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     in_vr = [vr[n] for n in INPUTS]
@@ -54,13 +77,13 @@ def time_steps(fmu_path: str, steps: int) -> np.ndarray:
         t = 0.0
         inputs = [0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
         for k in range(steps):
-            inputs[0] = 0.05 * math.sin(2 * math.pi * 0.5 * t)
+            inputs[0] = _steering(t)
             t0 = time.perf_counter()
             set_in(in_vr, inputs)
             slave.doStep(currentCommunicationPoint=t, communicationStepSize=TS)
             get_out(out_vr)
             durations[k] = time.perf_counter() - t0
-            t += TS
+            t = (k + 1) * TS
         slave.terminate()
     finally:
         slave.freeInstance()
@@ -68,18 +91,65 @@ def time_steps(fmu_path: str, steps: int) -> np.ndarray:
     return durations
 
 
+def time_plant(fmu_path: str, steps: int, c_only: bool = False) -> np.ndarray:
+    """Per-step wall times [s] of the bench's plant: 8 ``set_input`` calls, ``step``,
+    ``outputs()``; with ``c_only`` the C ``doStep`` call alone (inputs still set, untimed)."""
+    plant = FmuPlant(fmu_path)
+    try:
+        plant.start(0.0, role_parameters={"vx0": 20.0})
+        durations = np.empty(steps)
+        values = [0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+        set_input: Callable[[str, float], None] = plant.set_input
+        calls: Any = plant._c_calls
+        t = 0.0
+        for k in range(steps):
+            values[0] = _steering(t)
+            if c_only:
+                for role, value in zip(INPUT_ROLES, values, strict=True):
+                    set_input(role, value)
+                calls.set_inputs()
+                t0 = time.perf_counter()
+                calls.do_step3(t, TS) if calls.fmi3 else calls.do_step(t, TS, 1)
+                durations[k] = time.perf_counter() - t0
+            else:
+                t0 = time.perf_counter()
+                for role, value in zip(INPUT_ROLES, values, strict=True):
+                    set_input(role, value)
+                plant.step(t, TS)
+                plant.outputs()
+                durations[k] = time.perf_counter() - t0
+            t = (k + 1) * TS
+    finally:
+        plant.close()
+    return durations
+
+
+def _row(label: str, d_us: np.ndarray, steps: int) -> str:
+    rt = d_us.sum() / 1e6 / (steps * TS)
+    return (f"  {label:<13} median {np.median(d_us):6.2f} us  p99 {np.percentile(d_us, 99):6.2f} us"
+            f"  max {d_us.max():7.2f} us  ({rt:.2e} x real time)")
+
+
 def main(argv: list[str]) -> int:
-    """Print median / p99 / mean microseconds per step for the FMI 2 and FMI 3 FMUs."""
+    """Print median / p99 / max microseconds per step, fmpy default and the bench's plant, for
+    the FMI 2 and FMI 3 SingleTrack FMUs."""
     parser = argparse.ArgumentParser(prog="python -m testbench.perf fmu")
-    parser.add_argument("--steps", type=int, default=20000, help="steps per FMU (default 20000)")
+    parser.add_argument("--steps", type=int, default=20000, help="steps per path (default 20000)")
     parser.add_argument("--warmup", type=int, default=500, help="discarded first steps")
     args = parser.parse_args(argv)
     paths = fmu_build.plant_fmus("SingleTrack")
     print(f"SingleTrack plant, {TS * 1e3:.0f} ms step, h_int = 1 ms (20 RK4 substeps), "
-          f"{len(INPUTS)} inputs set + {len(OUTPUTS)} outputs read per step, target < 20 us")
+          f"{len(INPUTS)} inputs set + outputs read per step ({len(OUTPUTS)} through fmpy, the "
+          "interface's through the plant); target: plant median <= 8 us")
+    n = args.steps + args.warmup
     for key in ("fmi2", "fmi3"):
-        d = time_steps(str(paths[key]), args.steps + args.warmup)[args.warmup:] * 1e6
-        rt = d.sum() / 1e6 / (args.steps * TS)
-        print(f"{key}: median {np.median(d):6.2f} us  p99 {np.percentile(d, 99):6.2f} us  "
-              f"mean {d.mean():6.2f} us  ({args.steps} steps, {rt:.2e} x real time)")
+        path = str(Path(paths[key]))
+        default = time_fmpy_default(path, n)[args.warmup:] * 1e6
+        plant = time_plant(path, n)[args.warmup:] * 1e6
+        floor = time_plant(path, n, c_only=True)[args.warmup:] * 1e6
+        print(f"{key} ({args.steps} steps each):")
+        print(_row("fmpy default", default, args.steps))
+        print(_row("plant", plant, args.steps))
+        print(_row("C doStep", floor, args.steps))
+        print(f"  plant / fmpy default: median x{np.median(plant) / np.median(default):.2f}")
     return 0
