@@ -1,7 +1,9 @@
 """Plant FMUs of gcmpc-fmu: C sources (``models/``, ``common/``) and their build.
 
-``python -m fmu_build`` (or ``gcmpc-fmu-build``) builds, packages and validates the FMI 2.0 and
-FMI 3.0 co-simulation FMUs into ``build/fmus/``; ``ensure_built()`` does the same on demand.
+``python -m fmu_build`` (or ``gcmpc-fmu-build``) builds, packages and validates the default set
+(SingleTrack, FMI 2.0 and 3.0 co-simulation) into ``build/fmus/``; ``--all`` builds all 8 FMUs
+(SingleTrack and TwoTrack x FMI 2.0 / 3.0 x co-simulation / Model Exchange);
+``ensure_built()`` does the same on demand.
 """
 
 from fmu_build.build import (

@@ -13,8 +13,8 @@ def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the process exit code."""
     parser = argparse.ArgumentParser(
         prog="python -m fmu_build",
-        description="Build the plant FMUs (FMI 2.0 / 3.0 co-simulation, Model Exchange where the "
-                    "model has an ME description) for this platform.")
+        description="Build the plant FMUs (FMI 2.0 / 3.0, co-simulation and Model Exchange) for "
+                    "this platform.")
     parser.add_argument("--out-dir", default=str(DEFAULT_OUT_DIR),
                         help="output folder (default: %(default)s)")
     parser.add_argument("--model", action="append", choices=MODELS, dest="models",
@@ -22,7 +22,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--interface", action="append", choices=INTERFACES, dest="interfaces",
                         help="cs or me (repeatable; default: cs)")
     parser.add_argument("--all", action="store_true",
-                        help="every model and interface (SingleTrack and TwoTrack, CS and ME)")
+                        help="every model and interface: SingleTrack and TwoTrack x FMI 2.0 / 3.0 x "
+                             "CS / ME (8 FMUs)")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
     args = parser.parse_args(argv)
     try:

@@ -23,6 +23,7 @@ import fcntl
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -35,7 +36,6 @@ from pathlib import Path
 import fmpy
 from fmpy.validation import validate_fmu
 
-from fmu_build import describe
 from fmu_build.table import VARIANT_HEADER, Target, targets
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -76,6 +76,8 @@ def description_token(xml_path: Path) -> str:
 def check_consistency(target: Target) -> str:
     """Fail loudly if the model's generated files are not current with its ``variables.toml``;
     return the target's instantiation token."""
+    from fmu_build import describe  # imported here: `python -m fmu_build.describe` runs it
+
     folder = target.model_dir
     try:
         expected = describe.generate(target.model, models_dir=folder.parent)
@@ -89,7 +91,25 @@ def check_consistency(target: Target) -> str:
                             "variables.toml: run python -m fmu_build.describe " + target.model)
     if target.model_description not in expected:
         raise FmuBuildError(f"{target.filename}: the model has no {target.model_description}")
+    _check_counts(target, describe.load_spec(folder))
     return description_token(folder / target.model_description)
+
+
+_DEFINE_RE = re.compile(r"^\s*#define\s+(N_STATES|N_EVENT_INDICATORS)\s+(\d+)", re.M)
+
+
+def _check_counts(target: Target, spec: dict[str, object]) -> None:
+    """config.h's N_STATES / N_EVENT_INDICATORS agree with ``[model_exchange]``."""
+    me = spec.get("model_exchange")
+    if not isinstance(me, dict):
+        return
+    defines = dict(_DEFINE_RE.findall((target.model_dir / "config.h").read_text()))
+    declared = {"N_STATES": len(me["states"]),
+                "N_EVENT_INDICATORS": len(me.get("event_indicators", []))}
+    wrong = [f"{k} {defines.get(k, '0')} in config.h, {n} in variables.toml"
+             for k, n in declared.items() if int(defines.get(k, "0")) != n]
+    if wrong:
+        raise FmuBuildError(f"{target.filename}: " + "; ".join(wrong))
 
 
 def variant_header(target: Target, token: str) -> str:
@@ -105,6 +125,8 @@ def variant_header(target: Target, token: str) -> str:
 def generated_sources(target: Target, token: str) -> dict[str, str]:
     """Files written into ``sources/`` besides the copied ones: ``variant.h`` and, for FMI 3,
     ``buildDescription.xml``."""
+    from fmu_build import describe
+
     files = {VARIANT_HEADER: variant_header(target, token)}
     if target.flavor.version == "3":
         files["buildDescription.xml"] = describe.build_description(

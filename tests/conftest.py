@@ -3,7 +3,8 @@
 ``plant_fmus``: the SingleTrack co-simulation FMUs ``{"fmi2": Path, "fmi3": Path}``, built by
 ``fmu_build`` once per session when missing or stale (a no-op after ``python -m fmu_build``).
 ``twotrack_fmus``: the TwoTrack co-simulation FMUs, same shape. ``me_fmus``: the FMI 2.0 Model
-Exchange builds ``{"SingleTrack": Path, "TwoTrack": Path}``.
+Exchange builds ``{"SingleTrack": Path, "TwoTrack": Path}`` (the FMI 3.0 ones:
+``fmu_build.plant_fmus(model, interface="me")["fmi3"]``).
 ``make_plant``: a factory of initialized FMU2Slave / FMU3Slave runners (``PlantRunner``) that are
 freed at the end of the test.
 """
