@@ -22,7 +22,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--interface", action="append", choices=INTERFACES, dest="interfaces",
                         help="cs or me (repeatable; default: cs)")
     parser.add_argument("--all", action="store_true",
-                        help="every model and interface: SingleTrack and TwoTrack x FMI 2.0 / 3.0 x "
+                        help="every model and interface: SingleTrack and TwoTrack x "
+                             "FMI 2.0 / 3.0 x "
                              "CS / ME (8 FMUs)")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
     args = parser.parse_args(argv)
