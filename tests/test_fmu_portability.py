@@ -16,6 +16,7 @@ import fmpy
 import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
 
 import fmu_build
 
@@ -51,8 +52,10 @@ def _unzip(fmu: Path, dest: Path) -> tuple[Path, str]:
     return dest / "binaries" / plat / f"{model}{fmpy.sharedLibraryExtension}", md.guid
 
 
-def test_eight_fmus_one_token_each(all_fmus):
+def test_eight_fmus_valid_one_token_each(all_fmus):
     assert len(all_fmus) == 8
+    assert {stem: validate_fmu(str(p)) for stem, p in all_fmus.items()} == \
+        {stem: [] for stem in all_fmus}
     tokens = {read_model_description(str(p)).guid for p in all_fmus.values()}
     assert len(tokens) == 8  # every variant (FMI version x interface x model) its own
 
