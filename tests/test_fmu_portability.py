@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import xml.etree.ElementTree as ET
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import fmpy
@@ -144,11 +145,12 @@ def test_every_fmu_rebuilds_from_its_own_sources(all_fmus, tmp_path):
         rebuilt = folder / "rebuilt.so"
         cmd = [cc, "-shared", "-fPIC", f"-I{folder / 'sources'}",
                *[str(folder / "sources" / f) for f in files], "-o", str(rebuilt), "-lm"]
-        jobs.append((stem, fmu, folder, lib, rebuilt, subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)))
-    for stem, fmu, folder, lib, rebuilt, proc in jobs:
-        _, err = proc.communicate(timeout=120)
-        assert proc.returncode == 0, (stem, err.decode())
+        jobs.append((stem, fmu, folder, lib, rebuilt, cmd))
+    with ThreadPoolExecutor(max_workers=2) as pool:  # the machine's two cores, no more
+        procs = list(pool.map(lambda job: subprocess.run(job[-1], capture_output=True,
+                                                         text=True, timeout=120), jobs))
+    for (stem, fmu, folder, lib, rebuilt, _), proc in zip(jobs, procs, strict=True):
+        assert proc.returncode == 0, (stem, proc.stderr)
         shutil.copy2(rebuilt, lib)
         repacked = tmp_path / f"{stem}-rebuilt.fmu"
         with zipfile.ZipFile(repacked, "w") as zf:
