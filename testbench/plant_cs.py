@@ -229,6 +229,11 @@ class FmuPlant:
         said = f"\n  the FMU said:\n  {tail}" if tail else ""
         return f"{what} at t = {self.t:.3f} s: {exc}{said}"
 
+    @property
+    def calls(self) -> FmuCalls | None:
+        """The bound per-step C calls of the started instance (None before ``start``)."""
+        return self._c_calls
+
     # -- exchange ----------------------------------------------------------------------------
     def set_input(self, role: str, value_si: float) -> None:
         """Queue an input (SI) for the next :meth:`step`; unbound optional roles are ignored."""
@@ -292,9 +297,10 @@ class FmuPlant:
 class FmuCalls:
     """The per-step C calls of one started FMU instance (FMI 2 or 3, CS or ME), every argument
     bound once: ``set_inputs()`` writes ``in_values`` at ``in_vr``, ``get_outputs()`` reads
-    ``out_vr`` into ``out_values``, ``do_step(t, h)`` (co-simulation) advances; each returns
-    the FMI status. The functions are fresh ctypes handles of the FMU's library (fmpy's own keep
-    their argument checks and logging for the other calls)."""
+    ``out_vr`` into ``out_values``, and for co-simulation ``do_step(t, h, 1)`` (FMI 2) /
+    ``do_step3(t, h)`` (FMI 3) advances; each returns the FMI status. The functions are fresh
+    ctypes handles of the FMU's library (fmpy's own keep their argument checks and logging for
+    the other calls)."""
 
     def __init__(self, fmu: Any, in_vr: Any, in_values: Any, out_vr: Any, out_values: Any) -> None:
         dll = fmu.dll

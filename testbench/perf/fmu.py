@@ -100,7 +100,7 @@ def time_plant(fmu_path: str, steps: int, c_only: bool = False) -> np.ndarray:
         durations = np.empty(steps)
         values = [0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
         set_input: Callable[[str, float], None] = plant.set_input
-        calls: Any = plant._c_calls
+        calls: Any = plant.calls
         t = 0.0
         for k in range(steps):
             values[0] = _steering(t)
