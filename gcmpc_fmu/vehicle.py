@@ -30,6 +30,10 @@ Actuator (optional): first-order lag with time constant ``tau`` and rate limit `
 
 Tire-parameter scales (multiplicative, default 1) apply per axle: C_i * C_scale_i,
 mu * mu_scale_i, R_mu_i * Rmu_scale_i.
+
+Steering: ``steering_ratio`` is the handwheel-to-road-wheel ratio of the steer-by-wire gear; the
+driver's road-wheel request is the handwheel angle divided by it. The model itself only sees the
+road-wheel angle.
 """
 
 from __future__ import annotations
@@ -62,6 +66,12 @@ class VehicleParams:
     actuator_enabled: bool = False
     actuator_tau: float = 0.05  # s
     actuator_rate_max: float = 1.0  # rad/s (road wheel)
+    steering_ratio: float = 15.0  # -, handwheel angle / road-wheel angle (steer-by-wire gear)
+
+    def __post_init__(self) -> None:
+        r = self.steering_ratio
+        if isinstance(r, bool) or not isinstance(r, int | float) or not (0.0 < r < float("inf")):
+            raise ValueError(f"steering_ratio must be a finite number > 0, got {r!r}")
 
     @property
     def L(self) -> float:

@@ -7,6 +7,9 @@
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
 missing), the in-process virtual CAN bus, results in ``results/<scenario>-<controller>-s<seed>``.
+Exit status 0 when every run completed, 1 when one failed mid-run (its summary says why), 2 when
+the run could not be set up (bad scenario, a plant FMU that does not fit, a part that cannot run
+at the scenario's step): one ``error:`` message and nothing written.
 """
 
 from __future__ import annotations
@@ -14,45 +17,57 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from testbench.master import PathFactory, RunResult, run_scenario
+from testbench.bundled_plant import default_plant
+from testbench.campaign.cli import register as register_campaign
+from testbench.master import RunResult, run_scenario
+from testbench.plant_interface import InterfaceError, PlantInterface
+from testbench.run_setup import SetupError, build_setup, bus_cycle_mismatches, check_period
 from testbench.scenario import ScenarioError, available_scenarios, load_scenario
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
-def default_plant(model: str = "SingleTrack", fmi: str = "2") -> Path:
-    """The bundled plant FMU, built by ``fmu_build`` if missing or stale."""
-    import fmu_build
+@dataclass(frozen=True)
+class CanPathFactory:
+    """The CAN bridge as a run's control path, on python-can interface ``bus`` (lockstep, or
+    the ECU on its own clock with ``realtime``), with the ECU and the rack node at the run's
+    step. The DBC's cycle times fix the step a CAN path can run at."""
 
-    built = fmu_build.ensure_built(models=[model])
-    key = f"fmi{fmi}"
-    for k, path in built.items():
-        if (k == key or (isinstance(k, tuple) and key in k) or str(path).endswith(f"-{key}.fmu")) \
-                and model in str(path):
-            return Path(path)
-    raise FileNotFoundError(f"fmu_build did not produce a {model} FMI {fmi} FMU: {built}")
+    bus: str
+    channel: str | None = None
+    realtime: bool = False
+    ecu: str = "inprocess"
+
+    def check(self, step: float) -> None:
+        bad = bus_cycle_mismatches(step)
+        if bad:
+            raise SetupError(f"the CAN path cannot run at the {1e3 * step:g} ms step: the DBC "
+                             f"(can_dbc/sbw.dbc) cycle times are {', '.join(bad)}")
+
+    def __call__(self, controller: Any, out_dir: Path, step: float) -> Any:
+        from testbench.can_path import CanPath
+
+        cfg: dict[str, Any] = {"interface": self.bus, "ecu": self.ecu, "period": step,
+                               "mode": "realtime" if self.realtime else "lockstep"}
+        if self.channel is not None:
+            cfg["channel"] = self.channel
+        path = CanPath(controller, cfg, log_dir=out_dir)
+        check_period("the ECU (EcuConfig.period)", path.config.ecu_config.period, step)
+        check_period("the rack actuator node", path.rack.period, step)
+        return path
 
 
 def make_path_factory(bus: str, channel: str | None, realtime: bool,
-                      ecu: str = "inprocess") -> PathFactory | None:
+                      ecu: str = "inprocess") -> CanPathFactory | None:
     """The control path: ``none`` = controller in-process without CAN; otherwise the CAN bridge
-    on python-can interface ``bus`` (lockstep, or the ECU on its own clock with ``realtime``)."""
+    (:class:`CanPathFactory`)."""
     if bus == "none":
         return None
-    from testbench.can_path import CanPath
-
-    cfg: dict[str, Any] = {"interface": bus, "mode": "realtime" if realtime else "lockstep",
-                           "ecu": ecu}
-    if channel is not None:
-        cfg["channel"] = channel
-
-    def factory(controller: Any, out_dir: Path) -> Any:
-        return CanPath(controller, cfg, log_dir=out_dir)
-
-    return factory
+    return CanPathFactory(bus, channel, realtime, ecu)
 
 
 def _fmt(x: Any) -> str:
@@ -92,29 +107,28 @@ def print_summary(results: list[RunResult]) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    controllers = [args.controller] + ([args.compare] if args.compare else [])
     try:
         scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
+        interface = PlantInterface.load(args.interface) if args.interface else None
+        plant = Path(args.plant) if args.plant else default_plant(fmi=args.fmi)
+        setups = [build_setup(scenario, plant, name, seed=args.seed, interface=interface,
+                              plant_kind=args.plant_kind) for name in controllers]
+        factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu)
+        if factory is not None:
+            factory.check(scenario.step)
+        results = []
+        for setup in setups:
+            name = setup.controller
+            out = Path(args.out) if args.out and name == args.controller else (
+                Path(args.out).parent / f"{Path(args.out).name}-{name}" if args.out else
+                REPO_ROOT / "results" / f"{scenario.name}-{name}-s{args.seed}")
+            results.append(run_scenario(setup, out, path_factory=factory,
+                                        realtime=args.realtime,
+                                        progress=not args.quiet and sys.stderr.isatty()))
+    except (ScenarioError, SetupError, InterfaceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    plant = Path(args.plant) if args.plant else default_plant(fmi=args.fmi)
-    interface = None
-    if args.interface:
-        from testbench.plant_interface import PlantInterface
-
-        interface = PlantInterface.load(args.interface)
-    factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu)
-    controllers = [args.controller] + ([args.compare] if args.compare else [])
-    results = []
-    for name in controllers:
-        out = Path(args.out) if args.out and name == args.controller else (
-            Path(args.out).parent / f"{Path(args.out).name}-{name}" if args.out else
-            REPO_ROOT / "results" / f"{scenario.name}-{name}-s{args.seed}")
-        res = run_scenario(scenario, out, plant, controller=name, seed=args.seed,
-                           interface=interface, path_factory=factory, realtime=args.realtime,
-                           plant_kind=args.plant_kind,
-                           progress=not args.quiet and sys.stderr.isatty())
-        results.append(res)
     from testbench.figures import figure3
 
     main = results[0]
@@ -156,13 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
-    try:  # the campaign subcommand lives with the campaign runner
-        from testbench.campaign.cli import register as register_campaign
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("testbench.campaign", "testbench.campaign.cli"):
-            raise
-    else:
-        register_campaign(sub)
+    register_campaign(sub)
     lst = sub.add_parser("list", help="list bundled scenarios and controllers")
     lst.set_defaults(func=lambda a: _list())
     args = ap.parse_args(argv)

@@ -1,18 +1,20 @@
 """Standard handling maneuvers as driver kinds: sine-with-dwell, step, ramp, ISO 3888-2 lane change.
 
 Every driver returns the handwheel angle [rad] and its rate [rad/s] (ISO 8855: positive turns
-left); the road-wheel request is ``handwheel / steering_ratio``. The bench's vehicle has a unit
-steer-by-wire ratio by default (the paper feeds the handwheel angle as the road-wheel reference),
-so the angles below are road-wheel angles unless a scenario sets another ratio. Importing this
-module registers the kinds with :func:`testbench.driver.register_driver`:
+left). The profiles are written in road-wheel angles (the paper feeds its reference as a road-wheel
+angle, and the regulation's reference angle "A" below is computed for the road wheel); the driver
+turns the handwheel ``steering_ratio`` times as far, the vehicle's handwheel / road-wheel ratio,
+so the road-wheel request ``handwheel / steering_ratio`` is the profile. The kinds are chosen by
+name through :mod:`testbench.drivers`:
 
 - ``sine_with_dwell``: FMVSS 126 / UN ECE R140 (ESC) profile: a 0.7 Hz sine of amplitude
   ``amplitude_factor * reference_angle_deg``; at the third quarter (the second peak, at
   ``3 / (4 f)`` after the start of steer) the angle is held for the dwell (500 ms), then the last
-  quarter brings it back to zero. ``reference_angle_deg`` is the regulation's "A": the angle that
-  gives 0.3 g of steady-state lateral acceleration in the slowly increasing steer test at 80 km/h
-  (:func:`sis_reference_angle` computes it for a vehicle; the bundled scenario holds the value
-  for the paper's Table II vehicle, 1.40 deg, see ``scenarios/sine_with_dwell.toml``).
+  quarter brings it back to zero. ``reference_angle_deg`` is the regulation's "A" as a road-wheel
+  angle: the angle that gives 0.3 g of steady-state lateral acceleration in the slowly increasing
+  steer test at 80 km/h (:func:`sis_reference_angle` computes it for a vehicle; the bundled
+  scenario holds the value for the paper's Table II vehicle, 1.40 deg). ``max_deg`` caps the
+  *handwheel* amplitude (the regulation's 270 deg).
 - ``step``: zero, then a constant-rate rise to ``angle_deg`` held (ISO 7401 step input).
 - ``ramp``: zero, then a constant rate (ISO 4138 / the R140 slowly increasing steer),
   optionally saturated at ``max_deg``.
@@ -25,11 +27,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-
-from testbench.driver import register_driver
 
 G = 9.80665  # m/s^2, the regulation's g
 
@@ -48,8 +48,9 @@ class SineWithDwellDriver:
         theta = A sin(w (tau - dwell))    3/(4f) + dwell <= tau < 1/f + dwell
         theta = 0                         otherwise
 
-    ``direction = "left"`` steers left (+) first, ``"right"`` right (-) first. The amplitude is
-    capped at ``max_deg`` (the regulation's 270 deg handwheel limit).
+    ``direction = "left"`` steers left (+) first, ``"right"`` right (-) first. ``A`` and
+    ``theta`` are road-wheel angles; the handwheel turns ``steering_ratio`` times as far, and its
+    amplitude is capped at ``max_deg`` (the regulation's 270 deg handwheel limit).
     """
 
     reference_angle_deg: float = 1.40
@@ -58,8 +59,8 @@ class SineWithDwellDriver:
     dwell_s: float = 0.5
     start: float = 1.0
     direction: str = "left"
-    max_deg: float = 270.0
-    steering_ratio: float = 1.0
+    max_deg: float = 270.0  # handwheel
+    steering_ratio: float = field(kw_only=True)
 
     def __post_init__(self) -> None:
         if self.direction not in ("left", "right"):
@@ -72,8 +73,9 @@ class SineWithDwellDriver:
 
     @property
     def amplitude_deg(self) -> float:
-        """Signed amplitude [deg] (after the cap)."""
-        a = min(self.amplitude_factor * self.reference_angle_deg, self.max_deg)
+        """Signed road-wheel amplitude [deg] (after the handwheel cap)."""
+        a = min(self.amplitude_factor * self.reference_angle_deg,
+                self.max_deg / self.steering_ratio)
         return a if self.direction == "left" else -a
 
     @property
@@ -83,7 +85,7 @@ class SineWithDwellDriver:
 
     def handwheel(self, t: float, y: Mapping[str, float] | None = None) -> tuple[float, float]:
         tau = t - self.start
-        f, A = self.frequency_hz, math.radians(self.amplitude_deg)
+        f, A = self.frequency_hz, self.steering_ratio * math.radians(self.amplitude_deg)
         w = 2.0 * math.pi * f
         t_dwell = 0.75 / f
         if tau < 0.0 or tau >= 1.0 / f + self.dwell_s:
@@ -98,12 +100,13 @@ class SineWithDwellDriver:
 
 @dataclass(frozen=True)
 class StepSteerDriver:
-    """Zero until ``start``, then ``rate_deg_s`` until ``angle_deg`` is reached, then held."""
+    """Zero until ``start``, then ``rate_deg_s`` until ``angle_deg`` is reached, then held
+    (road-wheel angle [deg] and rate [deg/s]; the handwheel turns ``steering_ratio`` times)."""
 
     angle_deg: float = 2.0
     rate_deg_s: float = 40.0
     start: float = 0.5
-    steering_ratio: float = 1.0
+    steering_ratio: float = field(kw_only=True)
 
     def __post_init__(self) -> None:
         if not self.rate_deg_s > 0:
@@ -112,22 +115,24 @@ class StepSteerDriver:
     def handwheel(self, t: float, y: Mapping[str, float] | None = None) -> tuple[float, float]:
         if t < self.start:
             return 0.0, 0.0
+        k = self.steering_ratio
         rise = abs(self.angle_deg) / self.rate_deg_s
         if t - self.start >= rise:
-            return math.radians(self.angle_deg), 0.0
+            return k * math.radians(self.angle_deg), 0.0
         sgn = math.copysign(1.0, self.angle_deg)
-        return (math.radians(sgn * self.rate_deg_s * (t - self.start)),
-                math.radians(sgn * self.rate_deg_s))
+        return (k * math.radians(sgn * self.rate_deg_s * (t - self.start)),
+                k * math.radians(sgn * self.rate_deg_s))
 
 
 @dataclass(frozen=True)
 class RampSteerDriver:
-    """Zero until ``start``, then ``rate_deg_s * (t - start)``, saturated at ``max_deg``."""
+    """Zero until ``start``, then ``rate_deg_s * (t - start)``, saturated at ``max_deg``
+    (road-wheel rate [deg/s] and angle [deg]; the handwheel turns ``steering_ratio`` times)."""
 
     rate_deg_s: float = 1.0
     start: float = 0.5
     max_deg: float = 90.0
-    steering_ratio: float = 1.0
+    steering_ratio: float = field(kw_only=True)
 
     def __post_init__(self) -> None:
         if self.rate_deg_s == 0 or not self.max_deg > 0:
@@ -136,10 +141,11 @@ class RampSteerDriver:
     def handwheel(self, t: float, y: Mapping[str, float] | None = None) -> tuple[float, float]:
         if t < self.start:
             return 0.0, 0.0
+        k = self.steering_ratio
         a = self.rate_deg_s * (t - self.start)
         if abs(a) >= self.max_deg:
-            return math.radians(math.copysign(self.max_deg, a)), 0.0
-        return math.radians(a), math.radians(self.rate_deg_s)
+            return k * math.radians(math.copysign(self.max_deg, a)), 0.0
+        return k * math.radians(a), k * math.radians(self.rate_deg_s)
 
 
 def sis_reference_angle(vx: float = 80.0 / 3.6, ay: float = 0.3 * G,
@@ -175,8 +181,8 @@ def sis_reference_angle(vx: float = 80.0 / 3.6, ay: float = 0.3 * G,
 def measure_reference_angle(handwheel: np.ndarray, ay: np.ndarray, target: float = 0.3 * G,
                             band: tuple[float, float] = (0.25 * G, 0.35 * G)) -> float:
     """A [same unit as ``handwheel``] measured from a slowly increasing steer, as the regulation
-    does: a linear fit of handwheel angle against lateral acceleration over ``band`` [m/s^2],
-    evaluated at ``target``."""
+    does: a linear fit of the steering angle against lateral acceleration over ``band`` [m/s^2],
+    evaluated at ``target`` (pass the road-wheel request for a road-wheel A)."""
     sel = (np.abs(ay) >= band[0]) & (np.abs(ay) <= band[1])
     if sel.sum() < 3:
         raise ValueError("ramp steer did not sweep the lateral-acceleration band "
@@ -263,14 +269,14 @@ class DoubleLaneChangeDriver:
     The look-ahead point is on the centre line at ``X_r + L_d`` ahead of the rear axle
     ``(X_r, Y_r) = (X - b cos psi, Y - b sin psi)`` with ``L_d = max(preview_min, preview_time
     vx)``; with ``eta`` the angle of the look-ahead point from the heading, the road-wheel angle
-    is the pure-pursuit law ``atan(2 L sin(eta) / l_d)`` (``l_d`` the distance to the point), times
-    the steering ratio, limited to ``max_deg``. The rate is the backward difference of successive
-    calls (zero on the first).
+    is the pure-pursuit law ``atan(2 L sin(eta) / l_d)`` (``l_d`` the distance to the point),
+    limited to ``max_deg`` (road wheel); the handwheel is ``steering_ratio`` times it. The rate
+    is the backward difference of successive calls (zero on the first).
     """
 
     def __init__(self, vehicle_width: float = 1.70, course_start: float = 15.0,
                  preview_time: float = 0.6, preview_min: float = 4.0, wheelbase: float = 2.47,
-                 rear_axle: float = 1.40, max_deg: float = 30.0, steering_ratio: float = 1.0
+                 rear_axle: float = 1.40, max_deg: float = 30.0, *, steering_ratio: float
                  ) -> None:
         if not (vehicle_width > 0 and preview_time >= 0 and preview_min > 0 and wheelbase > 0):
             raise ValueError("double_lane_change: vehicle_width, preview_min, wheelbase must be "
@@ -302,9 +308,3 @@ class DoubleLaneChangeDriver:
             rate = (hw - self._last[1]) / (t - self._last[0])
         self._last = (t, hw)
         return hw, rate
-
-
-register_driver("sine_with_dwell", SineWithDwellDriver)
-register_driver("step", StepSteerDriver)
-register_driver("ramp", RampSteerDriver)
-register_driver("double_lane_change", DoubleLaneChangeDriver)

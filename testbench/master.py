@@ -1,9 +1,11 @@
-"""The fixed-step co-simulation master: the controller steps the plant FMU every 20 ms.
+"""The fixed-step co-simulation master: the controller steps the plant FMU every step ``h``
+(the run setup's, :mod:`testbench.run_setup`; 20 ms in the bundled scenarios).
 
 At each communication point ``t_k = t0 + k h`` the master
 
 1. reads the plant's outputs (SI, through the plant interface),
-2. asks the driver for the handwheel angle and the scenario for the traction demand,
+2. asks the driver for the handwheel angle (the road-wheel request is it divided by the
+   vehicle's steering ratio) and the scenario for the traction demand,
 3. hands a :class:`~testbench.control_path.SensorFrame` to the control path (the controller
    in-process, or the ECU over CAN) and gets the road-wheel angle to apply,
 4. sets the steering, traction and tire-scale inputs and calls ``doStep(t_k, h)``,
@@ -21,22 +23,37 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from gcmpc_fmu.afi import reference_step
-from gcmpc_fmu.controller import SteeringController, VehicleMeasurement, make_controller
+from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import VehicleParams
-from testbench.control_path import ControlPath, DirectPath, SensorFrame
+from testbench.control_path import ControlPath, DirectPath, PathResult, SensorFrame
 from testbench.limits import robust_limits, true_limits
-from testbench.plant import FmuPlant, open_plant
-from testbench.plant_interface import PlantInterface
+from testbench.plant import FmuPlant, PlantError, open_plant
 from testbench.results import TimeSeriesWriter, summarize, write_json
+from testbench.run_setup import (
+    RunSetup,
+    SetupError,
+    check_period,
+    controller_period,
+    make_controller_for,
+)
 from testbench.scenario import Scenario
 
-PathFactory = Callable[[SteeringController, Path], ControlPath]
+
+class PathFactory(Protocol):
+    """Builds the control path of a run (e.g. over CAN); ``check`` refuses a step the path
+    cannot run at (with a :class:`~testbench.run_setup.SetupError` naming the part) before
+    anything is written."""
+
+    def check(self, step: float) -> None: ...
+
+    def __call__(self, controller: SteeringController, out_dir: Path, step: float
+                 ) -> ControlPath: ...
 
 
 @dataclass
@@ -72,60 +89,56 @@ class DriverIntent:
 
 @single_blas_thread()
 def run_scenario(
-    scenario: Scenario,
+    setup: RunSetup,
     out_dir: Path,
-    plant_path: Path,
-    controller: str | SteeringController = "gcmpc",
-    seed: int = 0,
-    interface: PlantInterface | None = None,
-    vehicle: VehicleParams | None = None,
+    *,
+    controller: SteeringController | None = None,
     path_factory: PathFactory | None = None,
     realtime: bool = False,
     progress: bool = False,
-    controller_config: dict[str, Any] | None = None,
     step_hook: Callable[[int, FmuPlant], None] | None = None,
-    plant_kind: str = "auto",
-    controller_vehicle: VehicleParams | None = None,
 ) -> RunResult:
-    """Run one scenario; results go to ``out_dir`` (created). Never raises for a failure of the
-    plant or the controller mid-run: the summary says what failed (``completed`` false).
-    Runs with one BLAS thread (see :mod:`gcmpc_fmu.threads`).
+    """Run ``setup`` into ``out_dir`` (created). Runs with one BLAS thread
+    (:mod:`gcmpc_fmu.threads`).
 
-    ``vehicle``: the nominal vehicle the limits (and, unless ``controller_vehicle`` is given, a
-    model-based controller) assume; default: the plant interface's ``[vehicle]`` table."""
+    ``controller``: an already built controller (e.g. reused across the runs of a campaign
+    worker), else the setup's is built. Raises :class:`~testbench.run_setup.SetupError` before
+    anything is written when a part cannot run as set up (the plant FMU cannot be opened, a
+    period differs from the step). Never raises for a failure of the plant or the controller
+    mid-run: the summary says what failed (``completed`` false); the rows written so far stay
+    on disk. ``step_hook(k, plant)`` (tests) runs right before step ``k``."""
+    sc, h, p = setup.scenario, setup.step, setup.vehicle
+    ctrl = controller if controller is not None else make_controller_for(setup)
+    check_period(f"controller {ctrl.name!r}", controller_period(ctrl), h)
+    if path_factory is not None:
+        path_factory.check(h)
+    driver = sc.driver(p.steering_ratio)
+    try:
+        plant = open_plant(setup.plant_path, interface=setup.interface,
+                           parameters=sc.plant_parameters, kind=setup.plant_kind)
+    except (PlantError, ValueError) as exc:
+        raise SetupError(str(exc)) from None
     out_dir.mkdir(parents=True, exist_ok=True)
-    p = vehicle or VehicleParams()
-    h = scenario.step
     summary: dict[str, Any] = {
-        "scenario": scenario.name, "scenario_file": scenario.source, "seed": seed,
-        "step_s": h, "duration_s": scenario.duration, "completed": False, "error": None,
-        "tire_variation": scenario.tire_variation,
-        "uncertainty_box": {"C": scenario.box.C, "mu": scenario.box.mu, "Rmu": scenario.box.R_mu},
+        "scenario": sc.name, "scenario_file": sc.source, "seed": setup.seed,
+        "step_s": h, "duration_s": sc.duration, "completed": False, "error": None,
+        "tire_variation": sc.tire_variation,
+        "uncertainty_box": {"C": sc.box.C, "mu": sc.box.mu, "Rmu": sc.box.R_mu},
         "r_max_definition": "sustainable: mu g / vx (true: lower axle mu in force; robust: "
                             "smallest mu in the box)",
+        "plant": plant.info.as_dict(), "controller": ctrl.name, "setup": setup.as_dict(),
     }
+    if not plant.has_tire_inputs and sc.tire_variation != "nominal":
+        summary["warnings"] = ["the plant has no tire-parameter inputs: tire variation is not "
+                               "applied, limits are those of the nominal tire"]
     writer = TimeSeriesWriter(out_dir / "timeseries.csv")
-    plant: FmuPlant | None = None
     path: ControlPath | None = None
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}
     wall0 = time.perf_counter()
     try:
-        plant = open_plant(plant_path, interface=interface, parameters=scenario.plant_parameters,
-                           kind=plant_kind)
-        summary["plant"] = plant.info.as_dict()
-        if vehicle is None:  # the nominal vehicle the plant's interface declares
-            p = plant.interface.vehicle_params()
-        ctrl = (controller if not isinstance(controller, str)
-                else make_controller(controller, vehicle=controller_vehicle or p,
-                                     **(controller_config or {})))
-        summary["controller"] = ctrl.name
-        if not plant.has_tire_inputs and scenario.tire_variation != "nominal":
-            summary["warnings"] = ["the plant has no tire-parameter inputs: tire variation is not "
-                                   "applied, limits are those of the nominal tire"]
-        path = path_factory(ctrl, out_dir) if path_factory else DirectPath(ctrl)
+        path = path_factory(ctrl, out_dir, h) if path_factory else DirectPath(ctrl)
         summary["control_path"] = type(path).__name__
-        driver = scenario.driver()
-        tires = scenario.tires(seed)
+        tires = sc.tires(setup.seed)
         intent = DriverIntent(p, h)
         prepare = getattr(ctrl, "prepare", None)
         if callable(prepare):  # set up every online problem before the clock starts
@@ -137,20 +150,20 @@ def run_scenario(
         in_force = tires.scales(t0)
         for role, v in in_force.items():
             plant.set_input(role, v)
-        plant.start(t0, {"vx0": scenario.vx0, "vy0": scenario.vy0, "r0": scenario.r0})
+        plant.start(t0, dict(setup.plant_roles))
         wall0 = time.perf_counter()
-        steps: Any = range(scenario.n_steps)
+        steps: Any = range(sc.n_steps)
         if progress:
             from tqdm import tqdm
 
-            steps = tqdm(steps, desc=f"{scenario.name}/{ctrl.name}", unit="step", leave=False)
+            steps = tqdm(steps, desc=f"{sc.name}/{ctrl.name}", unit="step", leave=False)
         for k in steps:
             t = t0 + k * h
             tic = time.perf_counter()
             y = plant.outputs()
             t_fmu = time.perf_counter() - tic
             hw, hw_rate = driver.handwheel(t, y)
-            delta_driver = hw / driver.steering_ratio
+            delta_driver = hw / p.steering_ratio  # the road-wheel request of the handwheel
             meas = VehicleMeasurement(t=t, vx=y["vx"], vy=y["vy"], r=y["r"])
             frame = SensorFrame(meas=meas, ay=y.get("ay", math.nan), delta_driver=delta_driver,
                                 handwheel_angle=hw, handwheel_rate=hw_rate,
@@ -158,36 +171,17 @@ def run_scenario(
             tic = time.perf_counter()
             res = path.exchange(t, frame)
             t_ctrl = time.perf_counter() - tic
-            cmd = res.command
-            scales = tires.scales(t)
-            lt = true_limits(y["vx"], p, in_force)
-            lr = robust_limits(y["vx"], p, scenario.box)
-            vy_ref, r_ref = intent.step(y["vx"], delta_driver)
-            row: dict[str, Any] = {"t": t, **y, "handwheel": hw, "delta_driver": delta_driver,
-                                   "delta_cmd": cmd.delta, "delta_applied": res.delta_applied,
-                                   "Fyf_des": cmd.Fyf_des, "status": cmd.status,
-                                   "slack": cmd.slack, "cost_bound": cmd.cost_bound,
-                                   "r_max_ctrl": cmd.r_max, "alpha_r_max_ctrl": cmd.alpha_r_max,
-                                   "Fyf_max_ctrl": cmd.Fyf_max,
-                                   "r_max_true": lt.r_max, "alpha_r_peak_true": lt.alpha_r_peak,
-                                   "alpha_f_peak_true": lt.alpha_f_peak,
-                                   "Fyf_peak_true": lt.Fyf_peak,
-                                   "r_max_robust": lr.r_max,
-                                   "alpha_r_peak_robust": lr.alpha_r_peak,
-                                   "alpha_f_peak_robust": lr.alpha_f_peak,
-                                   "Fyf_peak_robust": lr.Fyf_peak,
-                                   "vy_ref": vy_ref, "r_ref": r_ref,
-                                   **in_force,
-                                   **{f"path_{k2}": v for k2, v in res.info.items()}}
             if not math.isfinite(res.delta_applied):
                 raise RuntimeError(f"control path returned a non-finite steering angle at t={t}")
+            vy_ref, r_ref = intent.step(y["vx"], delta_driver)
+            row = _row(t, y, hw, delta_driver, res, p, sc, in_force, vy_ref, r_ref)
             plant.set_input("steering", res.delta_applied)
-            ax_cmd = scenario.traction_demand(t, y["vx"])
-            row["ax_cmd"] = ax_cmd
+            row["ax_cmd"] = ax_cmd = sc.traction_demand(t, y["vx"])
             plant.set_input("accel", ax_cmd)
+            scales = tires.scales(t)
             for role, v in scales.items():
                 plant.set_input(role, v)
-            if step_hook is not None:  # tests: inject faults right before the step
+            if step_hook is not None:
                 step_hook(k, plant)
             tic = time.perf_counter()
             plant.step(t, h)
@@ -205,8 +199,7 @@ def run_scenario(
     except Exception as exc:  # record any failure (PlantError included), keep what was written
         summary["error"] = f"{type(exc).__name__}: {exc}"
         summary["traceback"] = traceback.format_exc(limit=6)
-        if plant is not None:
-            summary["plant_messages"] = plant.messages[-20:]
+        summary["plant_messages"] = plant.messages[-20:]
     finally:
         writer.close()
         if path is not None:
@@ -214,11 +207,31 @@ def run_scenario(
                 path.close()
             except Exception as exc:  # a failing close must not hide the run's own error
                 summary.setdefault("warnings", []).append(f"closing the control path: {exc}")
-        if plant is not None:
-            plant.close()
+        plant.close()
         summary.update(summarize(writer.rows))
         timing["total"] = time.perf_counter() - wall0
         timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
         summary["wall_time_s"] = timing
         write_json(out_dir / "summary.json", summary)
     return RunResult(out_dir=out_dir, summary=summary)
+
+
+def _row(t: float, y: dict[str, float], hw: float, delta_driver: float, res: PathResult,
+         p: VehicleParams, sc: Scenario, in_force: dict[str, float], vy_ref: float,
+         r_ref: float) -> dict[str, Any]:
+    """One time-series row: outputs at ``t``, the command, the limits in force."""
+    cmd = res.command
+    lt = true_limits(y["vx"], p, in_force)
+    lr = robust_limits(y["vx"], p, sc.box)
+    return {"t": t, **y, "handwheel": hw, "delta_driver": delta_driver,
+            "delta_cmd": cmd.delta, "delta_applied": res.delta_applied,
+            "Fyf_des": cmd.Fyf_des, "status": cmd.status,
+            "slack": cmd.slack, "cost_bound": cmd.cost_bound,
+            "r_max_ctrl": cmd.r_max, "alpha_r_max_ctrl": cmd.alpha_r_max,
+            "Fyf_max_ctrl": cmd.Fyf_max,
+            "r_max_true": lt.r_max, "alpha_r_peak_true": lt.alpha_r_peak,
+            "alpha_f_peak_true": lt.alpha_f_peak, "Fyf_peak_true": lt.Fyf_peak,
+            "r_max_robust": lr.r_max, "alpha_r_peak_robust": lr.alpha_r_peak,
+            "alpha_f_peak_robust": lr.alpha_f_peak, "Fyf_peak_robust": lr.Fyf_peak,
+            "vy_ref": vy_ref, "r_ref": r_ref, **in_force,
+            **{f"path_{k}": v for k, v in res.info.items()}}

@@ -15,11 +15,13 @@ A plant interface is a small TOML file, one per plant model::
     r = { name = "r", unit = "rad/s", sign = 1 }
 
     [parameters]                    # optional: roles the bench sets before initialization
-    vx0 = "vx0"
+    vx0 = "vx0"                     # initial state: vx0, vy0, r0
+    mu = "mu"                       # friction: a run's friction level reaches the FMU here
 
     [vehicle]                       # optional: the nominal vehicle the controller and the limits
     m = 1231.0                      # assume for this plant (SI; defaults: VehicleParams())
     Cf = 100000.0
+    steering_ratio = 15.0           # handwheel / road-wheel angle
 
 The bench works in SI units and ISO 8855 signs; an entry's ``unit`` and ``sign`` say how the FMU's
 own value relates to that: ``value_SI = sign * factor(unit) * value_FMU`` (``sign = -1`` for an SAE
@@ -68,6 +70,7 @@ PARAMETER_ROLES: dict[str, tuple[str, bool, str]] = {
     "vx0": ("m/s", False, "initial longitudinal speed"),
     "vy0": ("m/s", False, "initial lateral speed"),
     "r0": ("rad/s", False, "initial yaw rate"),
+    "mu": ("1", False, "tire-road friction coefficient (a run's friction level sets it)"),
 }
 TIRE_SCALE_ROLES = tuple(k for k in INPUT_ROLES if k.endswith("_scale"))
 # [vehicle]: the nominal parameters a plant declares (name -> (SI unit, valid-range description))
@@ -75,6 +78,7 @@ VEHICLE_FIELDS: dict[str, tuple[str, str]] = {
     "m": ("kg", "> 0"), "Iz": ("kg m^2", "> 0"), "a": ("m", "> 0"), "b": ("m", "> 0"),
     "Cf": ("N/rad", "> 0"), "Cr": ("N/rad", "> 0"), "mu": ("-", "> 0"),
     "Rmu_f": ("-", "in (0, 1]"), "Rmu_r": ("-", "in (0, 1]"),
+    "steering_ratio": ("-", "> 0"),
 }
 
 # unit -> factor to SI (value_SI = factor * value)

@@ -2,6 +2,10 @@
 
 A scenario is named by a bundled file (``testbench/scenarios/<name>.toml``) or given as a path.
 Every field has the unit in its name or comment; see ``scenarios/slalom.toml`` for the layout.
+The ``[driver]`` angles are road-wheel angles (the vehicle's steering ratio turns them into
+handwheel angles); ``[tires] friction`` is the friction level, a multiple of the plant's nominal
+``mu``; ``[plant]`` sets FMU variables by their own names (the step, the initial state and the
+friction reach the plant through its interface roles instead).
 """
 
 from __future__ import annotations
@@ -12,7 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
-from testbench.driver import Driver, make_driver
+from gcmpc_fmu.vehicle import VehicleParams
+from testbench.driver import Driver
+from testbench.drivers import make_driver
 from testbench.tire_variation import TireVariation
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
@@ -37,6 +43,7 @@ class Scenario:
     tire_variation: str = "uniform"
     tire_hold: float = 0.5  # s
     box: UncertaintyBox = field(default_factory=UncertaintyBox)
+    friction: float = 1.0  # -, multiple of the plant's nominal mu
     plant_parameters: dict[str, float] = field(default_factory=dict)  # by FMU variable name
     description: str = ""
     source: str = "<built-in>"
@@ -46,8 +53,9 @@ class Scenario:
         n = round(self.duration / self.step)
         return int(n)
 
-    def driver(self) -> Driver:
-        return make_driver(self.driver_spec)
+    def driver(self, steering_ratio: float) -> Driver:
+        """The driver, for a vehicle of handwheel / road-wheel ratio ``steering_ratio``."""
+        return make_driver(self.driver_spec, steering_ratio)
 
     def tires(self, seed: int) -> TireVariation:
         return TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed)
@@ -133,11 +141,14 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         tire_variation=str(tires.get("variation", "uniform")),
         tire_hold=_num(tires, "hold", f"{where} [tires]", 0.5),
         box=box,
+        friction=_num(tires, "friction", f"{where} [tires]", 1.0),
         plant_parameters={k: float(v) for k, v in data.get("plant", {}).items()},
         source=source,
     )
+    if not sc.friction > 0:
+        raise ScenarioError(f"{where} [tires] friction: must be > 0, got {sc.friction}")
     try:  # fail at load time, not mid-run
-        sc.driver()
+        sc.driver(VehicleParams().steering_ratio)
         sc.tires(0)
     except ValueError as exc:
         raise ScenarioError(f"{where}: {exc}") from None

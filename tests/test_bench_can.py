@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
 from testbench.cli import make_path_factory
-from testbench.master import run_scenario
 from testbench.results import read_timeseries
 from testbench.scenario import load_scenario
 
@@ -25,8 +25,8 @@ def runs(plant_fmus, tmp_path_factory):
     # trajectory, so the comparison measures the bus and not a spin's sensitivity
     sc = load_scenario("slalom").with_overrides(duration=6.0)
     root = tmp_path_factory.mktemp("bench-can")
-    direct = run_scenario(sc, root / "direct", plant_fmus["fmi2"], controller="none", seed=4)
-    can = run_scenario(sc, root / "can", plant_fmus["fmi2"], controller="none", seed=4,
+    direct = run_bench(sc, root / "direct", plant_fmus["fmi2"], controller="none", seed=4)
+    can = run_bench(sc, root / "can", plant_fmus["fmi2"], controller="none", seed=4,
                        path_factory=make_path_factory("virtual", None, False))
     assert direct.ok and can.ok, (direct.summary.get("error"), can.summary.get("error"))
     return direct, can

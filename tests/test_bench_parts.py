@@ -14,7 +14,8 @@ from scipy.integrate import solve_ivp
 from gcmpc_fmu.tire import fiala_force, fiala_peak
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
-from testbench.driver import SineDriver, make_driver
+from testbench.driver import SineDriver
+from testbench.drivers import make_driver
 from testbench.limits import robust_limits, true_limits
 from testbench.master import DriverIntent
 from testbench.plant_interface import InterfaceError, PlantInterface, bundled_interface
@@ -26,9 +27,10 @@ def test_slalom_scenario_is_the_papers() -> None:
     sc = load_scenario("slalom")
     assert (sc.duration, sc.step, sc.vx0, sc.ax) == (20.0, 0.02, 10.0, 1.0)
     assert sc.n_steps == 1000
-    d = sc.driver()
-    # 10 deg amplitude at 0.5 Hz: peak at t = 0.5 s, zero at t = 1 s
-    assert d.handwheel(0.5, {})[0] == pytest.approx(math.radians(10.0))
+    d = sc.driver(15.0)
+    # 10 deg road-wheel amplitude at 0.5 Hz: peak at t = 0.5 s, zero at t = 1 s; the handwheel
+    # of a 15:1 steering turns 150 deg
+    assert d.handwheel(0.5, {})[0] == pytest.approx(math.radians(150.0))
     assert d.handwheel(1.0, {})[0] == pytest.approx(0.0, abs=1e-12)
     assert (sc.box.C, sc.box.mu, sc.box.R_mu) == (0.2, 0.1, 0.1)
 
@@ -48,7 +50,8 @@ def test_scenario_errors_name_the_field(tmp_path) -> None:
 
 
 def test_sine_driver_rate_is_the_derivative() -> None:
-    d = make_driver({"kind": "sine", "amplitude_deg": 7.0, "frequency_hz": 0.8, "start": 0.3})
+    d = make_driver({"kind": "sine", "amplitude_deg": 7.0, "frequency_hz": 0.8, "start": 0.3},
+                    steering_ratio=12.0)
     assert isinstance(d, SineDriver)
     for t in (0.31, 0.7, 1.234, 3.0):
         h = 1e-6

@@ -7,11 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
 from testbench.cli import main as bench_main
-from testbench.master import run_scenario
 from testbench.plant_interface import PlantInterface, bundled_interface
 from testbench.results import read_timeseries
+from testbench.run_setup import SetupError
 from testbench.scenario import load_scenario
 
 
@@ -27,7 +28,7 @@ def _ratio(ts, num, den):
 
 @pytest.mark.parametrize("fmi", ["fmi2", "fmi3"])
 def test_unassisted_slalom_runs_and_exceeds_the_envelope(plant_fmus, slalom, tmp_path, fmi):
-    res = run_scenario(slalom, tmp_path, plant_fmus[fmi], controller="none", seed=1)
+    res = run_bench(slalom, tmp_path, plant_fmus[fmi], controller="none", seed=1)
     assert res.ok, res.summary.get("error")
     ts = read_timeseries(tmp_path / "timeseries.csv")
     t = np.asarray(ts["t"])
@@ -62,8 +63,8 @@ def test_unassisted_slalom_runs_and_exceeds_the_envelope(plant_fmus, slalom, tmp
 
 def test_fmi2_and_fmi3_give_the_same_trajectory(plant_fmus, slalom, tmp_path):
     short = slalom.with_overrides(duration=4.0)
-    a = run_scenario(short, tmp_path / "a", plant_fmus["fmi2"], controller="none", seed=3)
-    b = run_scenario(short, tmp_path / "b", plant_fmus["fmi3"], controller="none", seed=3)
+    a = run_bench(short, tmp_path / "a", plant_fmus["fmi2"], controller="none", seed=3)
+    b = run_bench(short, tmp_path / "b", plant_fmus["fmi3"], controller="none", seed=3)
     assert a.ok and b.ok
     ta, tb = (read_timeseries(p / "timeseries.csv") for p in (a.out_dir, b.out_dir))
     for k in ("vx", "vy", "r", "X", "Y", "alpha_r", "Fyf"):
@@ -75,7 +76,7 @@ def test_injected_fmu_error_keeps_the_rows_and_names_the_failure(plant_fmus, sla
         if k == 250:
             plant.set_input("Cf_scale", -1.0)  # invalid: the FMU must refuse the step
 
-    res = run_scenario(slalom, tmp_path, plant_fmus["fmi2"], controller="none", step_hook=hook)
+    res = run_bench(slalom, tmp_path, plant_fmus["fmi2"], controller="none", step_hook=hook)
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["completed"] is False
     assert "PlantError" in s["error"] and "Cf_scale" in s["error"]
@@ -92,10 +93,12 @@ def test_interface_mismatch_is_one_listed_error(plant_fmus, slalom, tmp_path):
         "inputs": {"steering": "delta_command", "accel": "ax_cmd"},
         "outputs": {"vx": "vx", "vy": "v_y", "r": "r"},
     }
-    res = run_scenario(slalom, tmp_path, plant_fmus["fmi2"], controller="none",
-                       interface=PlantInterface.from_dict(data))
-    err = res.summary["error"]
-    assert "InterfaceError" in err and "2 problem(s)" in err
+    with pytest.raises(SetupError) as refused:  # refused before the run: nothing written
+        run_bench(slalom, tmp_path / "run", plant_fmus["fmi2"], controller="none",
+                  interface=PlantInterface.from_dict(data))
+    err = str(refused.value)
+    assert not (tmp_path / "run").exists()
+    assert "does not fit plant interface 'renamed'" in err and "2 problem(s)" in err
     assert "'delta_command' missing" in err and "delta_cmd" in err  # closest name offered
     assert "'v_y' missing" in err and "vy" in err
     assert good.inputs["steering"].name == "delta_cmd"
@@ -120,7 +123,7 @@ def test_cli_rejects_unknown_scenario(capsys):
 
 
 def test_summary_is_strict_json(plant_fmus, slalom, tmp_path):
-    res = run_scenario(slalom.with_overrides(duration=1.0), tmp_path, plant_fmus["fmi2"],
+    res = run_bench(slalom.with_overrides(duration=1.0), tmp_path, plant_fmus["fmi2"],
                        controller="none")
     text = (tmp_path / "summary.json").read_text()
     assert "NaN" not in text

@@ -222,10 +222,12 @@ def test_report_counts_match_the_saved_summaries(campaign_file: Path, pool_run: 
     out = Path(cmd[cmd.index("--out") + 1])
     again = json.loads((out / "summary.json").read_text())
     orig = RunStore(pool_run).load()[w["index"]]["summary"]
-    # same motion (tracking errors); the ratios too when the run's friction is nominal
-    # (gcmpc-bench run takes no vehicle friction for the bench's limits)
+    # same motion (tracking errors); the ratios too when the replay is the same setup (the
+    # saved scenario carries the friction level to the plant and to the bench's limits)
     kinds = ("robust", "true") if w["replay"]["bench_is_exact"] else ()
+    assert kinds or w["friction"] != 1.0
     for key in METRICS.values():
         for kind in kinds:
-            assert again[key][kind] == pytest.approx(orig[key][kind], rel=1e-12)
+            want = orig[key][kind]
+            assert again[key][kind] == (None if want is None else pytest.approx(want, rel=1e-12))
     assert again["tracking_rms"] == pytest.approx(orig["tracking_rms"], rel=1e-12)

@@ -59,11 +59,11 @@ def test_overrides_reach_the_scenario() -> None:
     assert sc.vx0 == 20.0
     assert sc.duration == pytest.approx(4.5)  # 90 m at 20 m/s, on the 20 ms grid
     assert sc.tire_variation == "uniform" and sc.tire_hold == pytest.approx(0.4)  # 4 Tc / 3
-    assert sc.plant_parameters["mu"] == pytest.approx(0.6) and r.vehicle_mu == pytest.approx(0.6)
+    assert sc.friction == pytest.approx(0.6) and "mu" not in sc.plant_parameters
     s = next(r for r in spec.runs() if r.tire.startswith("switching")).scenario
     assert s.tire_variation == "switching" and s.tire_hold == 0.25
     one = next(r for r in spec.runs() if r.friction == 1.0)
-    assert "mu" not in one.scenario.plant_parameters
+    assert one.scenario.friction == 1.0
 
 
 def test_friction_told_to_model_based_controllers(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -91,7 +91,7 @@ def test_friction_told_to_model_based_controllers(monkeypatch: pytest.MonkeyPatc
     data = {**BASE, "campaign": {**BASE["campaign"], "controllers": ["test-model", "test-plain"]}}
     spec = campaign_from_dict(data)
     runs = [r for r in spec.runs() if r.friction == 0.6][:2]
-    assert runs[0].friction_told and runs[0].vehicle_mu == pytest.approx(0.6)
+    assert runs[0].friction_told and runs[0].scenario.friction == pytest.approx(0.6)
     assert runs[1].friction_told is None
 
 

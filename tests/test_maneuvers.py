@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from testbench.campaign.spec import scenario_toml
@@ -20,7 +21,6 @@ from testbench.maneuvers import (
     measure_reference_angle,
     sis_reference_angle,
 )
-from testbench.master import run_scenario
 from testbench.results import read_timeseries
 from testbench.scenario import load_scenario
 from testbench.tire_variation import TireVariation, half_widths, hold_for_correlation_time
@@ -28,13 +28,18 @@ from testbench.tire_variation import TireVariation, half_widths, hold_for_correl
 times = np.arange(0.0, 5.0, 0.001)
 
 
+R = 15.0  # handwheel / road-wheel ratio of the drivers below
+
+
 def _profile(driver: object) -> tuple[np.ndarray, np.ndarray]:
+    """The road-wheel request [deg] and its rate [deg/s]: the handwheel over the ratio."""
     out = np.array([driver.handwheel(float(t), {}) for t in times])  # type: ignore[attr-defined]
-    return np.degrees(out[:, 0]), np.degrees(out[:, 1])
+    return np.degrees(out[:, 0]) / R, np.degrees(out[:, 1]) / R
 
 
 def test_sine_with_dwell_timing_and_amplitude() -> None:
-    d = SineWithDwellDriver(reference_angle_deg=1.4, amplitude_factor=6.5, start=1.0)
+    d = SineWithDwellDriver(reference_angle_deg=1.4, amplitude_factor=6.5, start=1.0,
+                            steering_ratio=R)
     a, rate = _profile(d)
     A = 6.5 * 1.4
     f = 0.7
@@ -59,26 +64,31 @@ def test_sine_with_dwell_timing_and_amplitude() -> None:
     smooth = (np.abs(times - 1.0) > 0.01) & (np.abs(times - d.end_of_steer) > 0.01)
     assert np.allclose(rate[smooth], fd[smooth], atol=0.05 * A)
     # mirrored run
-    b, _ = _profile(SineWithDwellDriver(reference_angle_deg=1.4, direction="right"))
+    b, _ = _profile(SineWithDwellDriver(reference_angle_deg=1.4, direction="right",
+                                        steering_ratio=R))
     assert np.allclose(b, -a)
     # the cap
-    assert SineWithDwellDriver(reference_angle_deg=100.0, amplitude_factor=6.5).amplitude_deg \
-        == 270.0
+    # the cap is on the handwheel: 270 deg, i.e. 270 / R deg at the road wheel
+    capped = SineWithDwellDriver(reference_angle_deg=100.0, amplitude_factor=6.5, steering_ratio=R)
+    assert capped.amplitude_deg == pytest.approx(270.0 / R)
+    assert math.degrees(capped.handwheel(capped.start + 0.25 / 0.7)[0]) == pytest.approx(270.0)
     with pytest.raises(ValueError, match="direction"):
-        SineWithDwellDriver(direction="up")
+        SineWithDwellDriver(direction="up", steering_ratio=R)
 
 
 def test_step_and_ramp_rates() -> None:
-    a, rate = _profile(StepSteerDriver(angle_deg=-3.0, rate_deg_s=40.0, start=0.5))
+    a, rate = _profile(StepSteerDriver(angle_deg=-3.0, rate_deg_s=40.0, start=0.5,
+                                       steering_ratio=R))
     rising = (times > 0.5) & (times < 0.5 + 3.0 / 40.0)
     assert np.allclose(np.gradient(a, times)[rising][2:-2], -40.0)
-    assert np.all(rate[rising] == -40.0)
+    assert np.allclose(rate[rising], -40.0, rtol=1e-12, atol=0)
     assert np.allclose(a[times >= 0.5 + 3.0 / 40.0], -3.0, rtol=0, atol=1e-12)
     assert np.all(a[times < 0.5] == 0.0)
-    a, rate = _profile(RampSteerDriver(rate_deg_s=2.0, start=1.0, max_deg=5.0))
+    a, rate = _profile(RampSteerDriver(rate_deg_s=2.0, start=1.0, max_deg=5.0,
+                                       steering_ratio=R))
     ramp = (times > 1.0) & (times < 3.5)
     assert np.allclose(a[ramp], 2.0 * (times[ramp] - 1.0))
-    assert np.all(rate[ramp] == 2.0)
+    assert np.allclose(rate[ramp], 2.0, rtol=1e-12, atol=0)
     assert np.allclose(a[times >= 3.5], 5.0, rtol=0, atol=1e-12)
     assert np.all(rate[times >= 3.5] == 0.0)
 
@@ -105,10 +115,10 @@ def test_reference_angle_measured_on_the_fmu(plant_fmus: dict[str, Path], tmp_pa
     for rate in (0.5, 0.25):
         sc = base.with_overrides(driver_spec={**base.driver_spec, "rate_deg_s": rate},
                                  duration=round(0.5 + 2.5 / rate, 2))
-        res = run_scenario(sc, tmp_path / str(rate), plant_fmus["fmi2"], controller="none")
+        res = run_bench(sc, tmp_path / str(rate), plant_fmus["fmi2"], controller="none")
         assert res.ok, res.summary["error"]
         ts = read_timeseries(tmp_path / str(rate) / "timeseries.csv")
-        meas[rate] = math.degrees(measure_reference_angle(ts["handwheel"], ts["ay"]))
+        meas[rate] = math.degrees(measure_reference_angle(ts["delta_driver"], ts["ay"]))
     A = sis_reference_angle()
     assert meas[0.25] == pytest.approx(A, rel=0.05)
     assert abs(2 * meas[0.25] - meas[0.5] - A) < abs(meas[0.25] - A)
@@ -138,10 +148,10 @@ def test_lane_change_course_dimensions() -> None:
 def test_lane_change_driver_keeps_the_vehicle_in_the_lanes(plant_fmus: dict[str, Path],
                                                            tmp_path: Path) -> None:
     sc = load_scenario("double_lane_change")
-    res = run_scenario(sc, tmp_path, plant_fmus["fmi2"], controller="none")
+    res = run_bench(sc, tmp_path, plant_fmus["fmi2"], controller="none")
     assert res.ok, res.summary["error"]
     ts = read_timeseries(tmp_path / "timeseries.csv")
-    drv = sc.driver()
+    drv = sc.driver(15.0)
     assert isinstance(drv, DoubleLaneChangeDriver)
     course = drv.course
     assert ts["X"][-1] > course.section_bounds()[-1][1]  # drove through the whole course

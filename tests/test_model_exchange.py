@@ -9,11 +9,11 @@ import math
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
 from fmu_build import describe
 from fmu_build.build import build_target
 from fmu_build.table import FLAVORS, MODELS, MODELS_DIR, Target
-from testbench.master import run_scenario
 from testbench.plant import PlantError, open_plant
 from testbench.plant_interface import PlantInterface
 from testbench.results import read_timeseries
@@ -159,8 +159,8 @@ def test_open_plant_prefers_cs_and_can_force_me(me_fmus, plant_fmus, ball_fmus):
 def test_me_plant_matches_cs_plant(me_fmus, plant_fmus, twotrack_fmus, tmp_path, model):
     short = load_scenario("slalom").with_overrides(duration=4.0)
     cs_fmu = (plant_fmus if model == "SingleTrack" else twotrack_fmus)["fmi2"]
-    a = run_scenario(short, tmp_path / "cs", cs_fmu, controller="none", seed=2)
-    b = run_scenario(short, tmp_path / "me", me_fmus[model], controller="none", seed=2)
+    a = run_bench(short, tmp_path / "cs", cs_fmu, controller="none", seed=2)
+    b = run_bench(short, tmp_path / "me", me_fmus[model], controller="none", seed=2)
     assert a.ok and b.ok, (a.summary.get("error"), b.summary.get("error"))
     assert b.summary["plant"]["kind"] == "model exchange"
     ta, tb = (read_timeseries(r.out_dir / "timeseries.csv") for r in (a, b))
@@ -171,7 +171,7 @@ def test_me_plant_matches_cs_plant(me_fmus, plant_fmus, twotrack_fmus, tmp_path,
 
 
 def test_full_slalom_on_the_model_exchange_plant(me_fmus, tmp_path):
-    res = run_scenario(load_scenario("slalom"), tmp_path, me_fmus["SingleTrack"],
+    res = run_bench(load_scenario("slalom"), tmp_path, me_fmus["SingleTrack"],
                        controller="none", seed=1)
     assert res.ok, res.summary.get("error")
     s = json.loads((tmp_path / "summary.json").read_text())

@@ -11,13 +11,14 @@ import zipfile
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
 from fmu_build.build import build_target
 from fmu_build.table import FLAVORS, MODELS_DIR, Target
 from testbench.cli import main as bench_main
-from testbench.master import run_scenario
 from testbench.plant_interface import BUNDLED_INTERFACES, InterfaceError, PlantInterface
 from testbench.results import read_timeseries
+from testbench.run_setup import SetupError
 from testbench.scenario import load_scenario
 
 RENAMES = {"delta_cmd": "SteerCmd", "ax_cmd": "AccelCmd", "vx": "LongVel", "vy": "LatVel",
@@ -56,7 +57,7 @@ def _renamed_interface(path):
 def test_slalom_runs_unchanged_on_both_bundled_plants(plant_fmus, twotrack_fmus, slalom,
                                                      tmp_path, model, fmi):
     fmu = (plant_fmus if model == "SingleTrack" else twotrack_fmus)[fmi]
-    res = run_scenario(slalom, tmp_path, fmu, controller="none", seed=1)
+    res = run_bench(slalom, tmp_path, fmu, controller="none", seed=1)
     assert res.ok, res.summary.get("error")
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["plant"]["model_name"] == model and s["plant"]["fmi_version"][0] == fmi[-1]
@@ -74,18 +75,19 @@ def test_renamed_copy_runs_with_its_interface_and_fails_listed_without(plant_fmu
                                                                        tmp_path):
     renamed = _rename_copy(plant_fmus["fmi2"], tmp_path / "Renamed.fmu")
     short = slalom.with_overrides(duration=3.0)
-    bad = run_scenario(short, tmp_path / "bad", renamed, controller="none")
-    err = bad.summary["error"]
-    assert not bad.ok and "InterfaceError" in err and f"{len(RENAMES)} problem(s)" in err
+    with pytest.raises(SetupError) as refused:
+        run_bench(short, tmp_path / "bad", renamed, controller="none")
+    err = str(refused.value)
+    assert not (tmp_path / "bad").exists() and f"{len(RENAMES)} problem(s)" in err
     for old in RENAMES:  # every missing variable is listed
         assert f"'{old}' missing" in err
     # with the FMU's closest names (by spelling: the renamed ones are not close to the old ones)
     assert "'delta_cmd' missing, expected input Real/Float64 in 'rad' (road-wheel angle command)" \
         "; closest names in the FMU: delta" in err
     assert "expected input Real/Float64 in 'rad'" in err
-    good = run_scenario(short, tmp_path / "good", renamed, controller="none",
+    good = run_bench(short, tmp_path / "good", renamed, controller="none",
                         interface=PlantInterface.load(_renamed_interface(tmp_path / "r.toml")))
-    ref = run_scenario(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
+    ref = run_bench(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
     assert good.ok and ref.ok
     tg, tr = (read_timeseries(r.out_dir / "timeseries.csv") for r in (good, ref))
     for k in ("vx", "vy", "r", "alpha_r", "Fyf"):
@@ -140,11 +142,11 @@ def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus,
     (tmp_path / "units.toml").write_text(iface)
     short = slalom.with_overrides(duration=4.0)
     # without the converting interface the FMU is refused: its units do not match
-    plain = run_scenario(short, tmp_path / "plain", fmu, controller="none")
-    assert "declared in 'deg' but the interface says 'rad'" in plain.summary["error"]
-    conv = run_scenario(short, tmp_path / "conv", fmu, controller="none",
+    with pytest.raises(SetupError, match="declared in 'deg' but the interface says 'rad'"):
+        run_bench(short, tmp_path / "plain", fmu, controller="none")
+    conv = run_bench(short, tmp_path / "conv", fmu, controller="none",
                         interface=PlantInterface.load(tmp_path / "units.toml"))
-    ref = run_scenario(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
+    ref = run_bench(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
     assert conv.ok, conv.summary.get("error")
     tc, tr = (read_timeseries(r.out_dir / "timeseries.csv") for r in (conv, ref))
     for k in ("vx", "vy", "r", "alpha_r", "X", "Y"):
@@ -166,25 +168,32 @@ def _ball(tmp_path):
                         tmp_path / "out").path
 
 
-def test_non_vehicle_fmu_is_rejected_with_the_listed_message(tmp_path, capsys):
+def test_non_vehicle_fmu_is_refused_cleanly(tmp_path, capsys):
+    """A non-vehicle FMU is refused before the run: exit status 2, one ``error:`` message on
+    stderr (the first line says what is wrong; a given interface lists its problems after it),
+    no metrics table, no results folder."""
     ball = _ball(tmp_path)
     # no interface given: the model has no bundled one
     rc = bench_main(["run", "slalom", "--controller", "none", "--bus", "none", "--quiet",
                      "--plant", str(ball), "--out", str(tmp_path / "a")])
     out = capsys.readouterr()
-    assert rc == 1 and "Traceback" not in out.out + out.err
-    assert "no bundled plant interface for model 'BouncingBall'" in out.out
-    # a vehicle interface: every missing role listed with causality and unit
+    assert rc == 2 and out.out == "" and "Traceback" not in out.err
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert "no bundled plant interface for model 'BouncingBall'" in lines[0]
+    assert not (tmp_path / "a").exists()
+    # a vehicle interface: one error naming the misfit, every missing role listed after it
     rc = bench_main(["run", "slalom", "--controller", "none", "--bus", "none", "--quiet",
                      "--plant", str(ball), "--interface",
                      str(BUNDLED_INTERFACES / "SingleTrack.toml"), "--out", str(tmp_path / "b")])
     out = capsys.readouterr()
-    assert rc == 1 and "Traceback" not in out.out + out.err
-    s = json.loads((tmp_path / "b" / "summary.json").read_text())
-    assert "FMU 'BouncingBall' does not fit plant interface 'SingleTrack'" in s["error"]
+    assert rc == 2 and out.out == "" and "Traceback" not in out.err
+    assert out.err.count("error:") == 1 and "None" not in out.err
+    assert "FMU 'BouncingBall' does not fit plant interface 'SingleTrack'" in out.err
     assert "steering: variable 'delta_cmd' missing, expected input Real/Float64 in 'rad'" \
-        in s["error"]
-    assert "vx: variable 'vx' missing" in s["error"] and "closest names in the FMU: v" in s["error"]
+        in out.err
+    assert "vx: variable 'vx' missing" in out.err and "closest names in the FMU: v" in out.err
+    assert not (tmp_path / "b").exists()
 
 
 def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, tmp_path):
@@ -192,7 +201,7 @@ def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, t
         "mu = 1.0\n", "mu = 0.8\n")
     (tmp_path / "mu.toml").write_text(iface)
     assert PlantInterface.load(tmp_path / "mu.toml").vehicle_params().mu == 0.8
-    res = run_scenario(slalom.with_overrides(duration=0.5), tmp_path / "run", plant_fmus["fmi2"],
+    res = run_bench(slalom.with_overrides(duration=0.5), tmp_path / "run", plant_fmus["fmi2"],
                        controller="none", interface=PlantInterface.load(tmp_path / "mu.toml"))
     ts = read_timeseries(tmp_path / "run" / "timeseries.csv")
     # the bench's limits use the declared vehicle: r_max_true = mu min(mu_scale) g / vx
@@ -208,8 +217,8 @@ def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, t
 def test_gcmpc_on_the_four_wheel_plant_reports_its_margins(twotrack_fmus, slalom, tmp_path):
     """Robustness to model mismatch is measured, not assumed: the margins go to a report file
     (and are printed); only completion and a clear improvement over no assistance are asserted."""
-    res = run_scenario(slalom, tmp_path / "gcmpc", twotrack_fmus["fmi2"], controller="gcmpc")
-    base = run_scenario(slalom, tmp_path / "none", twotrack_fmus["fmi2"], controller="none")
+    res = run_bench(slalom, tmp_path / "gcmpc", twotrack_fmus["fmi2"], controller="gcmpc")
+    base = run_bench(slalom, tmp_path / "none", twotrack_fmus["fmi2"], controller="none")
     assert res.ok, res.summary.get("error")
     keys = ("max_abs_r_over_r_max", "max_abs_alpha_r_over_peak", "max_abs_alpha_f_over_peak",
             "max_abs_Fyf_over_limit")

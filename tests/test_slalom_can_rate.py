@@ -17,11 +17,11 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
 from gcmpc_fmu.controller import make_controller
 from gcmpc_fmu.steering_limits import rate_limit
 from testbench.cli import make_path_factory
-from testbench.master import run_scenario
 from testbench.results import read_timeseries
 from testbench.scenario import load_scenario
 
@@ -55,7 +55,7 @@ def can_runs(plant_fmus, tmp_path_factory):
     runs = {}
     for seed in SEEDS:
         ctrl = make_controller("gcmpc")
-        res = run_scenario(sc, root / f"s{seed}", plant_fmus["fmi2"], controller=ctrl,
+        res = run_bench(sc, root / f"s{seed}", plant_fmus["fmi2"], controller=ctrl,
                            seed=seed, path_factory=factory)
         runs[seed] = (res, ctrl)
     return runs

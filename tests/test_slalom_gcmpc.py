@@ -11,9 +11,9 @@ import json
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
-from testbench.master import run_scenario
 from testbench.results import read_timeseries
 from testbench.scenario import load_scenario
 
@@ -28,7 +28,7 @@ def slalom():
 @pytest.fixture(scope="module")
 def gcmpc_runs(plant_fmus, slalom, tmp_path_factory):
     root = tmp_path_factory.mktemp("slalom-gcmpc")
-    return {seed: run_scenario(slalom, root / f"s{seed}", plant_fmus["fmi2"], controller="gcmpc",
+    return {seed: run_bench(slalom, root / f"s{seed}", plant_fmus["fmi2"], controller="gcmpc",
                                seed=seed) for seed in SEEDS}
 
 
@@ -59,7 +59,7 @@ def test_gcmpc_keeps_the_envelope_with_time_varying_tires(gcmpc_runs, seed):
 def test_unassisted_car_leaves_the_envelope_in_the_same_runs(plant_fmus, slalom, tmp_path):
     worst = []
     for seed in SEEDS:
-        res = run_scenario(slalom, tmp_path / f"s{seed}", plant_fmus["fmi2"], controller="none",
+        res = run_bench(slalom, tmp_path / f"s{seed}", plant_fmus["fmi2"], controller="none",
                            seed=seed)
         s = res.summary
         worst.append(max(s["max_abs_r_over_r_max"]["true"],
@@ -69,7 +69,7 @@ def test_unassisted_car_leaves_the_envelope_in_the_same_runs(plant_fmus, slalom,
 
 
 def test_nominal_mpc_figures_are_reported(plant_fmus, slalom, tmp_path, gcmpc_runs):
-    res = run_scenario(slalom, tmp_path, plant_fmus["fmi2"], controller="nominal", seed=0)
+    res = run_bench(slalom, tmp_path, plant_fmus["fmi2"], controller="nominal", seed=0)
     assert res.ok, res.summary.get("error")
     s = res.summary
     g = gcmpc_runs[0].summary
@@ -87,11 +87,10 @@ def test_nominal_mpc_figures_are_reported(plant_fmus, slalom, tmp_path, gcmpc_ru
 
 
 def test_without_uncertainty_gcmpc_equals_the_nominal_mpc(plant_fmus, slalom, tmp_path):
-    nominal_tires = slalom.with_overrides(tire_variation="nominal", duration=8.0)
-    cfg = {"box": ZERO_BOX}
-    a = run_scenario(nominal_tires, tmp_path / "g", plant_fmus["fmi2"], controller="gcmpc",
-                     controller_config=cfg)
-    b = run_scenario(nominal_tires, tmp_path / "n", plant_fmus["fmi2"], controller="nominal")
+    # the scenario's box reaches the controller: gcmpc designs for the zero box
+    nominal_tires = slalom.with_overrides(tire_variation="nominal", duration=8.0, box=ZERO_BOX)
+    a = run_bench(nominal_tires, tmp_path / "g", plant_fmus["fmi2"], controller="gcmpc")
+    b = run_bench(nominal_tires, tmp_path / "n", plant_fmus["fmi2"], controller="nominal")
     assert a.ok and b.ok
     ta, tb = (read_timeseries(r.out_dir / "timeseries.csv") for r in (a, b))
     for key, tol in (("r", 0.01), ("vy", 0.02), ("delta_applied", np.radians(0.2))):
@@ -112,7 +111,7 @@ def test_controller_failure_midway_keeps_the_time_series(plant_fmus, slalom, tmp
         return real_step(meas, delta_driver)
 
     ctrl.step = failing_step  # type: ignore[method-assign]
-    res = run_scenario(slalom, tmp_path, plant_fmus["fmi2"], controller=ctrl)
+    res = run_bench(slalom, tmp_path, plant_fmus["fmi2"], controller=ctrl)
     s = json.loads((tmp_path / "summary.json").read_text())
     assert not res.ok and "injected controller failure" in s["error"]
     assert len(read_timeseries(tmp_path / "timeseries.csv")["t"]) == 119

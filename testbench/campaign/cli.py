@@ -18,8 +18,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import testbench.maneuvers  # noqa: F401  (registers the maneuver driver kinds for every command)
-
 
 def register(subparsers: Any) -> None:
     """Add the ``campaign`` subcommand to ``gcmpc-bench``."""

@@ -113,9 +113,10 @@ def group_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def replay_commands(record: dict[str, Any], spec: CampaignSpec, out_dir: Path) -> dict[str, str]:
-    """``bench``: the single ``gcmpc-bench run`` of the run's saved scenario (same plant motion
-    and controller; with a friction level other than 1 its *true* limits assume nominal mu, as
-    ``gcmpc-bench run`` takes no vehicle friction); ``exact``: the campaign's own replay."""
+    """``bench``: the single ``gcmpc-bench run`` of the run's saved scenario (its friction
+    included: same setup, unless the friction was withheld from the controller or the campaign
+    gave controller settings, which ``gcmpc-bench run`` cannot express); ``exact``: the
+    campaign's own replay."""
     run_dir = Path(record.get("run_dir") or RunStore(out_dir).run_dir(int(record["index"])))
     plant = (record.get("summary", {}).get("plant") or {}).get("path")
     cmd = ["gcmpc-bench", "run", str(run_dir / "scenario.toml"), "--controller",
@@ -123,10 +124,13 @@ def replay_commands(record: dict[str, Any], spec: CampaignSpec, out_dir: Path) -
            "--out", str(out_dir / "replay" / f"{int(record['index']):05d}")]
     if plant:
         cmd += ["--plant", str(plant)]
+    if record.get("interface"):
+        cmd += ["--interface", str(record["interface"])]
     exact = ["gcmpc-bench", "campaign", spec.source, "--out", str(out_dir), "--replay",
              str(record["index"])]
     return {"bench": shlex.join(cmd), "exact": shlex.join(exact),
-            "bench_is_exact": bool(record.get("friction") == 1.0
+            "bench_is_exact": bool((record.get("friction") == 1.0
+                                    or record.get("friction_told") is not False)
                                    and not record.get("controller_config"))}
 
 
@@ -297,8 +301,8 @@ def render_markdown(report: dict[str, Any], hist: list[Path], traces: dict[tuple
         L.append("")
         for w in g["worst"]:
             note = "" if w["replay"]["bench_is_exact"] else (
-                "  # friction / controller config not expressible in `gcmpc-bench run`: "
-                "same motion, true limits at nominal mu; exact:\n    "
+                "  # withheld friction / controller settings not expressible in "
+                "`gcmpc-bench run`: same plant motion, another controller design; exact:\n    "
                 + w["replay"]["exact"])
             L += ["```", f"# run {w['index']}", w["replay"]["bench"] + note, "```"]
         p = traces.get((g["controller"], g["maneuver"]))

@@ -27,8 +27,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from testbench.bundled_plant import default_plant
 from testbench.campaign.spec import CampaignSpec, RunSpec, scenario_toml
 from testbench.campaign.store import RunStore
+from testbench.plant_interface import PlantInterface
+from testbench.run_setup import RunSetup, build_setup, make_controller_for
 
 
 @dataclass
@@ -50,13 +53,22 @@ class CampaignResult:
 _CONTROLLERS: dict[str, Any] = {}
 
 
-def _controller(name: str, vehicle: Any, config: dict[str, Any]) -> Any:
-    from gcmpc_fmu.controller import make_controller
-
-    key = repr((name, vehicle, sorted(config.items())))
+def _controller(setup: RunSetup) -> Any:
+    """The setup's controller, built once per design (name, vehicle, box, step, settings)."""
+    key = repr((setup.controller, setup.design_vehicle, setup.box, setup.step,
+                sorted(setup.controller_settings.items())))
     if key not in _CONTROLLERS:
-        _CONTROLLERS[key] = make_controller(name, vehicle=vehicle, **config)
+        _CONTROLLERS[key] = make_controller_for(setup)
     return _CONTROLLERS[key]
+
+
+def setup_of(run: RunSpec, plant: str) -> RunSetup:
+    """The setup of a campaign run: as ``gcmpc-bench run`` builds it, from the run's scenario,
+    the plant and its interface, and the controller choice."""
+    iface = PlantInterface.load(run.interface) if run.interface else None
+    return build_setup(run.scenario, plant, run.controller, seed=run.seed, interface=iface,
+                       controller_settings=run.controller_config,
+                       tell_friction=run.friction_told is not False)
 
 
 def execute_run(run: RunSpec, plant: str, run_dir: str, keep_timeseries: str = "all"
@@ -65,18 +77,14 @@ def execute_run(run: RunSpec, plant: str, run_dir: str, keep_timeseries: str = "
     that escapes the bench is turned into a failed summary."""
     t0 = time.perf_counter()
     try:
-        import testbench.maneuvers  # noqa: F401  (driver kinds, in a fresh worker)
-        from gcmpc_fmu.vehicle import VehicleParams
         from testbench.master import run_scenario
 
+        setup = setup_of(run, plant)
+        ctrl = _controller(setup)
         out = Path(run_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "scenario.toml").write_text(scenario_toml(run.scenario))
-        vehicle = VehicleParams(mu=run.vehicle_mu)
-        told = vehicle if run.friction_told else VehicleParams()
-        ctrl = _controller(run.controller, told, run.controller_config)
-        res = run_scenario(run.scenario, out, Path(plant), controller=ctrl, seed=run.seed,
-                           vehicle=vehicle)
+        res = run_scenario(setup, out, controller=ctrl)
         summary = res.summary
         ts = out / "timeseries.csv"
         if keep_timeseries == "none" or (keep_timeseries == "failed" and res.ok):
@@ -175,8 +183,6 @@ def resolve_plant(spec: CampaignSpec, plant: str | Path | None) -> str:
         return str(plant)
     if spec.plant is not None:
         return spec.plant
-    from testbench.cli import default_plant
-
     return str(default_plant(fmi=spec.fmi))
 
 
@@ -209,7 +215,7 @@ def run_campaign(
         done = {i: r for i, r in done.items() if r.get("status") == "ok"}
     wanted = range(spec.n_runs) if indices is None else sorted(set(indices))
     todo = [i for i in wanted if i not in done]
-    default_plant = resolve_plant(spec, plant) if todo else ""
+    plant_default = resolve_plant(spec, plant) if todo else ""
     t0 = time.perf_counter()
     n_ok = n_failed = 0
     bar = _progress(len(wanted), len(wanted) - len(todo), progress)
@@ -223,7 +229,7 @@ def run_campaign(
     def submit(i: int) -> Any:
         attempts[i] = attempts.get(i, 0) + 1
         run = runs[i]
-        fut = ex.submit(run, run.plant or default_plant, str(store.run_dir(i)), keep_timeseries)
+        fut = ex.submit(run, run.plant or plant_default, str(store.run_dir(i)), keep_timeseries)
         index_of[fut] = i
         return fut
 

@@ -11,6 +11,7 @@ Layout (every field but the maneuvers optional; units in the names or comments):
     friction = [1.0, 0.7]           # multiples of the plant's nominal mu
     friction_to_controller = "auto" # auto: tell model-based controllers; never: keep nominal
     plant = "path/to/plant.fmu"     # default: the bundled SingleTrack FMU (``fmi`` = "2" | "3")
+    interface = "path/to/plant.toml"  # the plant interface (default: the FMU model's bundled one)
 
     [[maneuvers]]
     scenario = "slalom"             # bundled name or a path (relative to the campaign file)
@@ -41,10 +42,12 @@ and its index alone. The seed of run ``i`` comes from ``numpy.random.SeedSequenc
 spawn_key=(i // n_controllers,))``: runs that differ only in the controller share their tire
 realization (common random numbers: controllers are compared on the same draws).
 
-A friction level ``k`` sets the plant's ``mu`` parameter to ``k mu_nominal``, the bench's limits
-are computed with that ``mu``, and a model-based controller (registered with
-``takes_vehicle=True``) is given the vehicle with that ``mu`` unless ``friction_to_controller`` is
-"never" (then the run records ``friction_told = False``: it used its nominal friction).
+A friction level ``k`` multiplies the scenario's own ``[tires] friction`` (default 1); the run
+setup (:mod:`testbench.run_setup`) applies it to the nominal vehicle of the plant interface's
+``[vehicle]`` table (``mu = k mu_nominal``) and sets the plant's ``mu`` parameter role to that
+value. The bench's limits use that vehicle, and a model-based controller (registered with
+``takes_vehicle=True``) designs for it unless ``friction_to_controller`` is "never" (then the run
+records ``friction_told = False``: it designed for the interface's nominal friction).
 """
 
 from __future__ import annotations
@@ -59,7 +62,6 @@ from typing import Any
 
 import numpy as np
 
-import testbench.maneuvers  # noqa: F401  (registers the maneuver driver kinds)
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.scenario import Scenario, ScenarioError, load_scenario
@@ -110,12 +112,12 @@ class RunSpec:
     controller: str
     tire: str
     speed: float  # m/s initial speed
-    friction: float  # multiple of nominal mu
+    friction: float  # the campaign's friction level (the scenario holds the run's friction)
     scenario: Scenario
     controller_config: dict[str, Any]
     friction_told: bool | None  # None: the controller does not model friction ("none")
     plant: str | None  # None: the campaign's default plant, resolved by the runner
-    vehicle_mu: float  # mu the bench's limits use
+    interface: str | None = None  # plant interface TOML; None: the FMU model's bundled one
 
     @property
     def cell(self) -> tuple[str, str, str, float, float]:
@@ -128,7 +130,7 @@ class RunSpec:
                 "tire": self.tire, "speed": self.speed, "friction": self.friction,
                 "friction_told": self.friction_told, "controller_config": self.controller_config,
                 "scenario": self.scenario.name, "duration": self.scenario.duration,
-                "plant_override": self.plant}
+                "plant_override": self.plant, "interface": self.interface}
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,7 @@ class CampaignSpec:
     controller_config: dict[str, dict[str, Any]]
     box: UncertaintyBox | None = None
     plant: str | None = None
+    interface: str | None = None
     fmi: str = "2"
     friction_to_controller: str = "auto"
     source: str = "<dict>"
@@ -182,14 +185,14 @@ class CampaignSpec:
         if speed is None:
             speed = man.vx if man.vx is not None else base.vx0
         sc = effective_scenario(base, man, tire, speed, friction, self.box)
-        mu = VehicleParams().mu * friction
         config = dict(self.controller_config.get(ctrl, {}))
         told = friction_told(ctrl, self.friction_to_controller)
         return RunSpec(index=index, sample=index // n_c, replicate=rep,
                        seed=self.run_seed(index), maneuver=man.label, controller=ctrl,
                        tire=tire.label if tire else sc.tire_variation, speed=float(speed),
                        friction=float(friction), scenario=sc, controller_config=config,
-                       friction_told=told, plant=man.plant or self.plant, vehicle_mu=mu)
+                       friction_told=told, plant=man.plant or self.plant,
+                       interface=self.interface)
 
     def runs(self) -> list[RunSpec]:
         return [self.run(i) for i in range(self.n_runs)]
@@ -230,8 +233,7 @@ def effective_scenario(base: Scenario, man: ManeuverSpec, tire: TireSampling | N
     if box is not None:
         changes["box"] = box
     if friction != 1.0:
-        changes["plant_parameters"] = {**base.plant_parameters,
-                                       "mu": VehicleParams().mu * friction}
+        changes["friction"] = base.friction * friction
     return base.with_overrides(**changes)
 
 
@@ -281,7 +283,7 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         raise CampaignError(f"{where}: unknown table(s) {sorted(extra)}; known: {sorted(known)}")
     c = data.get("campaign", {})
     known_c = {"name", "seed", "runs_per_cell", "controllers", "speeds", "friction",
-               "friction_to_controller", "plant", "fmi"}
+               "friction_to_controller", "plant", "interface", "fmi"}
     extra = set(c) - known_c
     if extra:
         raise CampaignError(f"{where} [campaign]: unknown field(s) {sorted(extra)}")
@@ -317,6 +319,9 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         return str(q)
 
     plant = resolve(str(c["plant"])) if "plant" in c else None
+    interface = resolve(str(c["interface"])) if "interface" in c else None
+    if interface is not None and not Path(interface).is_file():
+        raise CampaignError(f"{where} [campaign] interface: {interface} not found")
     mans = data.get("maneuvers", [])
     if not isinstance(mans, list) or not mans:
         raise CampaignError(f"{where}: needs at least one [[maneuvers]] table")
@@ -344,7 +349,8 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
                            plant=resolve(str(m["plant"])) if "plant" in m else None, driver=drv,
                            vx=_number(m["vx"], f"{w} vx") if "vx" in m else None)
         try:  # the driver overrides must build
-            sc.with_overrides(driver_spec={**sc.driver_spec, **drv}).driver()
+            sc.with_overrides(driver_spec={**sc.driver_spec, **drv}).driver(
+                VehicleParams().steering_ratio)
         except ValueError as exc:
             raise CampaignError(f"{w} driver: {exc}") from None
         maneuvers.append(man)
@@ -398,7 +404,8 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
     return CampaignSpec(
         name=str(c.get("name", Path(source).stem)), seed=int(seed), runs_per_cell=n,
         controllers=controllers, maneuvers=tuple(maneuvers), tires=tuple(tires),
-        speeds=speeds, friction=friction, controller_config=cfg, box=box, plant=plant, fmi=fmi,
+        speeds=speeds, friction=friction, controller_config=cfg, box=box, plant=plant,
+        interface=interface, fmi=fmi,
         friction_to_controller=ftc, source=source, fingerprint=h.hexdigest()[:16])
 
 
@@ -432,7 +439,7 @@ def scenario_toml(sc: Scenario) -> str:
                                          if hasattr(sc, k)}},
         "driver": dict(sc.driver_spec),
         "tires": {"variation": sc.tire_variation, "hold": sc.tire_hold, "C": sc.box.C,
-                  "mu": sc.box.mu, "Rmu": sc.box.R_mu},
+                  "mu": sc.box.mu, "Rmu": sc.box.R_mu, "friction": sc.friction},
         "plant": dict(sc.plant_parameters),
     }
     lines = [f"# generated from {sc.source}"]

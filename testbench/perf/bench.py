@@ -14,8 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from testbench.cli import default_plant, make_path_factory
+from testbench.bundled_plant import default_plant
+from testbench.cli import make_path_factory
 from testbench.master import run_scenario
+from testbench.run_setup import build_setup
 from testbench.results import read_timeseries
 from testbench.scenario import load_scenario
 
@@ -39,8 +41,8 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.runs):
             out = Path(tmp) / f"run{i}"
-            res = run_scenario(scenario, out, plant, controller=args.controller, seed=i,
-                               path_factory=factory)
+            setup = build_setup(scenario, plant, args.controller, seed=i)
+            res = run_scenario(setup, out, path_factory=factory)
             if not res.ok:
                 print(f"run {i} failed: {res.summary.get('error')}")
                 rc = 1

@@ -1,0 +1,229 @@
+"""One run's shared values, decided once before it starts: :class:`RunSetup`.
+
+:func:`build_setup` takes the scenario, the plant FMU (and its interface: given, or the bundled
+one of the FMU's model) and the controller choice, and fixes
+
+- the step ``h`` [s] (the scenario's): the master's communication step, the controller's design
+  period, the ECU's cycle and the rack node's cycle;
+- the nominal vehicle: the interface's ``[vehicle]`` table (Table II for what it leaves out)
+  with the run's friction level applied to ``mu``; it sets the bench's limits, the driver's
+  intended motion and the handwheel / road-wheel ratio, and the controller designs for it (for
+  a withheld friction level, for the interface's vehicle without it);
+- the uncertainty box (the scenario's): the tire sampling, the bench's robust limits and the
+  controller's design;
+- the plant parameters by interface role (SI): the initial state ``vx0, vy0, r0`` and, for a
+  friction level other than 1, ``mu``;
+- the controller's name and settings.
+
+Every object that has a period of its own is checked against ``h`` (:func:`check_period`); a
+part that cannot run at ``h`` is refused before the run with a :class:`SetupError` naming it.
+:meth:`RunSetup.as_dict` is what the run's summary records.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
+from gcmpc_fmu.vehicle import VehicleParams
+from testbench.plant_interface import InterfaceError, PlantInterface, bundled_interface
+from testbench.scenario import Scenario
+
+# settings a controller may not be given directly: the setup owns them
+OWNED_SETTINGS = ("vehicle", "params", "box", "Ts", "spec")
+
+
+class SetupError(ValueError):
+    """The run cannot be set up as asked; the message names the part and why."""
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    scenario: Scenario
+    seed: int
+    plant_path: Path
+    plant_kind: str  # "auto" | "cs" | "me"
+    interface: PlantInterface
+    vehicle: VehicleParams  # the run's nominal vehicle (friction applied)
+    controller: str
+    controller_settings: Mapping[str, Any] = field(default_factory=dict)
+    controller_vehicle: VehicleParams | None = None  # None: ``vehicle``
+    plant_roles: Mapping[str, float] = field(default_factory=dict)  # interface role -> SI value
+
+    @property
+    def step(self) -> float:
+        """s, the run's step (communication step = control period)."""
+        return self.scenario.step
+
+    @property
+    def box(self) -> UncertaintyBox:
+        return self.scenario.box
+
+    @property
+    def friction(self) -> float:
+        """-, the friction level: a multiple of the interface's nominal mu."""
+        return self.scenario.friction
+
+    @property
+    def design_vehicle(self) -> VehicleParams:
+        """The vehicle the controller designs for."""
+        return self.controller_vehicle if self.controller_vehicle is not None else self.vehicle
+
+    @property
+    def friction_told(self) -> bool:
+        return self.design_vehicle.mu == self.vehicle.mu
+
+    def as_dict(self) -> dict[str, Any]:
+        """What the summary records of the setup (JSON-friendly)."""
+        b = self.box
+        return {
+            "step_s": self.step,
+            "vehicle": asdict(self.vehicle),
+            "controller_vehicle": asdict(self.design_vehicle),
+            "friction": self.friction,
+            "uncertainty_box": {"C": b.C, "mu": b.mu, "Rmu": b.R_mu},
+            "controller": {"name": self.controller,
+                           "settings": {k: _jsonable(v) for k, v in
+                                        self.controller_settings.items()}},
+            "plant": {"kind": self.plant_kind,
+                      "interface": self.interface.source,
+                      "roles": dict(self.plant_roles),
+                      "by_name": dict(self.scenario.plant_parameters)},
+        }
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, bool | int | float | str) or v is None:
+        return v
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    return repr(v)
+
+
+def plant_interface_for(plant_path: Path, interface: PlantInterface | None) -> PlantInterface:
+    """The interface of the plant FMU at ``plant_path`` (``interface``, else the bundled one of
+    its model), checked against its model description."""
+    from fmpy import read_model_description
+
+    if not plant_path.exists():
+        raise SetupError(f"plant FMU not found: {plant_path}")
+    try:
+        md = read_model_description(str(plant_path), validate=False)
+    except Exception as exc:  # fmpy raises plain Exceptions for a file that is not an FMU
+        raise SetupError(f"cannot read the plant FMU {plant_path}: {exc}") from None
+    try:
+        iface = interface or bundled_interface(md.modelName)
+        iface.check(md)
+    except InterfaceError as exc:
+        raise SetupError(f"{plant_path.name} is not a plant the bench can drive: {exc}"
+                         ) from None
+    return iface
+
+
+def build_setup(
+    scenario: Scenario,
+    plant_path: str | Path,
+    controller: str = "gcmpc",
+    *,
+    seed: int = 0,
+    interface: PlantInterface | None = None,
+    plant_kind: str = "auto",
+    controller_settings: Mapping[str, Any] | None = None,
+    tell_friction: bool = True,
+) -> RunSetup:
+    """The setup of one run (see the module docstring). ``tell_friction=False``: the controller
+    designs for the interface's vehicle even when the friction level differs (a campaign's
+    ``friction_to_controller = "never"``). Raises :class:`SetupError`."""
+    path = Path(plant_path)
+    iface = plant_interface_for(path, interface)
+    settings = dict(controller_settings or {})
+    owned = sorted(set(settings) & set(OWNED_SETTINGS))
+    if owned:
+        raise SetupError(f"controller setting(s) {owned} belong to the run setup: the vehicle "
+                         "comes from the plant interface's [vehicle], the box from the "
+                         "scenario's [tires], the period from its step")
+    try:
+        nominal = iface.vehicle_params()
+    except ValueError as exc:
+        raise SetupError(f"plant interface {iface.source} [vehicle]: {exc}") from None
+    vehicle = nominal
+    roles: dict[str, float] = {"vx0": scenario.vx0, "vy0": scenario.vy0, "r0": scenario.r0}
+    if scenario.friction != 1.0:
+        if "mu" not in iface.parameters:
+            raise SetupError(f"friction level {scenario.friction:g}: the plant interface "
+                             f"{iface.source} binds no 'mu' parameter role, so the friction "
+                             "cannot reach the plant")
+        vehicle = replace(nominal, mu=nominal.mu * scenario.friction)
+        roles["mu"] = vehicle.mu
+    for role in ("vx0", "vy0", "r0"):
+        if role not in iface.parameters and roles[role] != 0.0:
+            raise SetupError(f"initial {role} = {roles[role]:g}: the plant interface "
+                             f"{iface.source} binds no {role!r} parameter role")
+    by_name = {iface.parameters[r].name for r in roles if r in iface.parameters}
+    clash = sorted(by_name & set(scenario.plant_parameters))
+    if clash:
+        raise SetupError(f"scenario [plant] sets {clash}, which the run setup sets by role "
+                         "(initial state, friction): remove them from [plant]")
+    return RunSetup(scenario=scenario, seed=int(seed), plant_path=path, plant_kind=plant_kind,
+                    interface=iface, vehicle=vehicle, controller=str(controller),
+                    controller_settings=settings,
+                    controller_vehicle=None if tell_friction else nominal,
+                    plant_roles=roles)
+
+
+def make_controller_for(setup: RunSetup) -> Any:
+    """The setup's controller, designed for its vehicle, box and step."""
+    from gcmpc_fmu.controller import make_controller
+
+    try:
+        ctrl = make_controller(setup.controller, vehicle=setup.design_vehicle, box=setup.box,
+                               Ts=setup.step, **setup.controller_settings)
+    except (ValueError, TypeError) as exc:
+        raise SetupError(f"controller {setup.controller!r}: {exc}") from None
+    check_period(f"controller {setup.controller!r}", controller_period(ctrl), setup.step)
+    return ctrl
+
+
+def controller_period(ctrl: Any) -> float | None:
+    """A controller's own control period [s]: its numeric ``step`` attribute, else its design
+    spec's ``Ts``; None for a controller without one (the pass-through)."""
+    v = getattr(ctrl, "step", None)
+    if isinstance(v, int | float) and not isinstance(v, bool):
+        return float(v)
+    spec = getattr(ctrl, "spec", None)
+    ts = getattr(spec, "Ts", None)
+    return float(ts) if isinstance(ts, int | float) else None
+
+
+def check_period(part: str, period: float | None, step: float) -> None:
+    """Refuse ``part`` when it has a period of its own that is not the run's step."""
+    if period is not None and not math.isclose(period, step, rel_tol=1e-9, abs_tol=1e-12):
+        raise SetupError(f"{part} runs every {1e3 * period:g} ms but the run's step is "
+                         f"{1e3 * step:g} ms")
+
+
+def bus_cycle_mismatches(step: float) -> list[str]:
+    """The periodic frames of the DBC (``can_dbc/sbw.dbc``) exchanged once per control period
+    whose declared cycle time is not ``step``: ``["SBW_Handwheel 20 ms", ...]``."""
+    from gcmpc_fmu.can.dbc import (
+        MSG_CMD,
+        MSG_FEEDBACK,
+        MSG_HANDWHEEL,
+        MSG_MOTION,
+        MSG_STATUS,
+        load_dbc,
+    )
+
+    db = load_dbc()
+    out = []
+    for name in (MSG_HANDWHEEL, MSG_MOTION, MSG_FEEDBACK, MSG_CMD, MSG_STATUS):
+        ms = db.get_message_by_name(name).cycle_time
+        if ms is None or not math.isclose(ms * 1e-3, step, rel_tol=1e-9):
+            out.append(f"{name} {ms} ms")
+    return out
