@@ -28,6 +28,8 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+# the controller registry: the one import of it in testbench/
+from gcmpc_fmu.controller import available_controllers, controller_takes_vehicle, make_controller
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.plant_interface import InterfaceError, PlantInterface, bundled_interface
@@ -35,6 +37,8 @@ from testbench.scenario import Scenario
 
 # settings a controller may not be given directly: the setup owns them
 OWNED_SETTINGS = ("vehicle", "params", "box", "Ts", "spec")
+__all__ = ["RunSetup", "SetupError", "available_controllers", "build_setup", "check_period",
+           "controller_period", "controller_takes_vehicle", "make_controller_for"]
 
 
 class SetupError(ValueError):
@@ -179,8 +183,6 @@ def build_setup(
 
 def make_controller_for(setup: RunSetup) -> Any:
     """The setup's controller, designed for its vehicle, box and step."""
-    from gcmpc_fmu.controller import make_controller
-
     try:
         ctrl = make_controller(setup.controller, vehicle=setup.design_vehicle, box=setup.box,
                                Ts=setup.step, **setup.controller_settings)

@@ -15,10 +15,8 @@ Variations:
   random, not chosen against the vehicle state);
 - ``nominal``: all scales 1.
 
-Correlation time of ``uniform``: with independent knots every ``hold`` seconds, linearly
-interpolated, the process (random phase) has the autocovariance of the hat kernel with itself,
-whose integral time scale is ``int_0^inf rho(tau) dtau = 3 hold / 4``
-(:func:`hold_for_correlation_time` inverts it: ``hold = 4 T_c / 3``).
+The correlation time of ``uniform`` is ``3 hold / 4`` (derived in ``docs/campaigns.md``;
+:func:`hold_for_correlation_time` inverts it).
 
 Every draw comes from ``numpy.random.default_rng(seed)``, so a run is reproducible from its seed.
 """

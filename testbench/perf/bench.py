@@ -3,7 +3,7 @@
     python -m testbench.perf bench [-- --controller gcmpc --bus none --runs 3]
 
 Prints, per run, the total wall time and its split, and the controller time per step (median,
-p99, max). Targets (issue 4): whole run under 5 s, controller p99 under 3 ms.
+p99, max). Targets: whole run under 5 s, controller p99 under 3 ms.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import numpy as np
 from testbench.bundled_plant import default_plant
 from testbench.cli import make_path_factory
 from testbench.master import run_scenario
-from testbench.run_setup import build_setup
 from testbench.results import read_timeseries
+from testbench.run_setup import build_setup
 from testbench.scenario import load_scenario
 
 
