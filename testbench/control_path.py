@@ -1,7 +1,8 @@
 """The seam between the co-simulation master and whatever computes the steering command.
 
-Every 20 ms the master hands the control path what the car's sensors and the driver produce, and
-gets back the road-wheel angle to apply to the plant FMU's steering input. ``DirectPath`` calls the
+Every step (the run setup's, 20 ms in the bundled scenarios) the master hands the control path
+what the car's sensors and the driver produce, and gets back the road-wheel angle to apply to the
+plant FMU's steering input. ``DirectPath`` calls the
 controller in-process; the CAN path (``testbench.can_path``) carries the same exchange over a
 python-can bus (handwheel frame -> ECU -> command frame -> rack actuator), so the master does not
 know which one it drives. Units: SI, ISO 8855 signs.
@@ -22,8 +23,8 @@ class SensorFrame:
     meas: VehicleMeasurement  # motion sensor: vx, vy, r
     ay: float  # m/s^2, lateral acceleration (sensor unit)
     delta_driver: float  # rad, driver's road-wheel angle request (handwheel / steering ratio)
-    handwheel_angle: float  # rad, handwheel angle as the driver holds it
-    handwheel_rate: float  # rad/s
+    handwheel_angle: float  # rad, handwheel angle as the driver holds it (steering ratio x request)
+    handwheel_rate: float  # rad/s, of the handwheel
     delta_actual: float  # rad, actual road-wheel angle (rack actuator feedback)
 
 

@@ -77,10 +77,6 @@ class RunSetup:
         """The vehicle the controller designs for."""
         return self.controller_vehicle if self.controller_vehicle is not None else self.vehicle
 
-    @property
-    def friction_told(self) -> bool:
-        return self.design_vehicle.mu == self.vehicle.mu
-
     def as_dict(self) -> dict[str, Any]:
         """What the summary records of the setup (JSON-friendly)."""
         b = self.box

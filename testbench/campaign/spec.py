@@ -33,7 +33,8 @@ Layout (every field but the maneuvers optional; units in the names or comments):
     mu = 0.1
     Rmu = 0.1
 
-    [controller_config.gcmpc]       # keywords of make_controller("gcmpc", ...)
+    [controller_config.gcmpc]       # settings of make_controller("gcmpc", ...) (the vehicle,
+                                    # the box and the period are the run setup's)
     path = "qp"
 
 Runs are numbered ``0 .. n_runs - 1`` in the order maneuver, tire sampling, speed, friction,
