@@ -32,6 +32,7 @@ from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.control_path import ControlPath, DirectPath, PathResult, SensorFrame
+from testbench.driver import Driver
 from testbench.limits import robust_limits, true_limits
 from testbench.plant import FmuPlant, PlantError, open_plant
 from testbench.results import TimeSeriesWriter, summarize, write_json
@@ -108,29 +109,9 @@ def run_scenario(
     mid-run: the summary says what failed (``completed`` false); the rows written so far stay
     on disk. ``step_hook(k, plant)`` (tests) runs right before step ``k``."""
     sc, h, p = setup.scenario, setup.step, setup.vehicle
-    ctrl = controller if controller is not None else make_controller_for(setup)
-    check_period(f"controller {ctrl.name!r}", controller_period(ctrl), h)
-    if path_factory is not None:
-        path_factory.check(h)
-    driver = sc.driver(p.steering_ratio)
-    try:
-        plant = open_plant(setup.plant_path, interface=setup.interface,
-                           parameters=sc.plant_parameters, kind=setup.plant_kind)
-    except (PlantError, ValueError) as exc:
-        raise SetupError(str(exc)) from None
+    ctrl, driver, plant = _parts(setup, controller, path_factory)
     out_dir.mkdir(parents=True, exist_ok=True)
-    summary: dict[str, Any] = {
-        "scenario": sc.name, "scenario_file": sc.source, "seed": setup.seed,
-        "step_s": h, "duration_s": sc.duration, "completed": False, "error": None,
-        "tire_variation": sc.tire_variation,
-        "uncertainty_box": {"C": sc.box.C, "mu": sc.box.mu, "Rmu": sc.box.R_mu},
-        "r_max_definition": "sustainable: mu g / vx (true: lower axle mu in force; robust: "
-                            "smallest mu in the box)",
-        "plant": plant.info.as_dict(), "controller": ctrl.name, "setup": setup.as_dict(),
-    }
-    if not plant.has_tire_inputs and sc.tire_variation != "nominal":
-        summary["warnings"] = ["the plant has no tire-parameter inputs: tire variation is not "
-                               "applied, limits are those of the nominal tire"]
+    summary = _summary_head(setup, plant, ctrl)
     writer = TimeSeriesWriter(out_dir / "timeseries.csv")
     path: ControlPath | None = None
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}
@@ -214,6 +195,41 @@ def run_scenario(
         summary["wall_time_s"] = timing
         write_json(out_dir / "summary.json", summary)
     return RunResult(out_dir=out_dir, summary=summary)
+
+
+def _parts(setup: RunSetup, controller: SteeringController | None,
+           path_factory: PathFactory | None) -> tuple[SteeringController, Driver, FmuPlant]:
+    """The controller (checked against the step), the driver and the opened plant; refuses
+    with a :class:`SetupError` a part that cannot run as set up."""
+    ctrl = controller if controller is not None else make_controller_for(setup)
+    check_period(f"controller {ctrl.name!r}", controller_period(ctrl), setup.step)
+    if path_factory is not None:
+        path_factory.check(setup.step)
+    try:
+        driver = setup.scenario.driver(setup.vehicle.steering_ratio)
+        plant = open_plant(setup.plant_path, interface=setup.interface,
+                           parameters=setup.scenario.plant_parameters, kind=setup.plant_kind)
+    except (PlantError, ValueError) as exc:
+        raise SetupError(str(exc)) from None
+    return ctrl, driver, plant
+
+
+def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) -> dict[str, Any]:
+    """The summary's entries known before the first step."""
+    sc = setup.scenario
+    head: dict[str, Any] = {
+        "scenario": sc.name, "scenario_file": sc.source, "seed": setup.seed,
+        "step_s": setup.step, "duration_s": sc.duration, "completed": False, "error": None,
+        "tire_variation": sc.tire_variation,
+        "uncertainty_box": {"C": sc.box.C, "mu": sc.box.mu, "Rmu": sc.box.R_mu},
+        "r_max_definition": "sustainable: mu g / vx (true: lower axle mu in force; robust: "
+                            "smallest mu in the box)",
+        "plant": plant.info.as_dict(), "controller": ctrl.name, "setup": setup.as_dict(),
+    }
+    if not plant.has_tire_inputs and sc.tire_variation != "nominal":
+        head["warnings"] = ["the plant has no tire-parameter inputs: tire variation is not "
+                            "applied, limits are those of the nominal tire"]
+    return head
 
 
 def _row(t: float, y: dict[str, float], hw: float, delta_driver: float, res: PathResult,
