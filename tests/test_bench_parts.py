@@ -191,3 +191,24 @@ def test_interface_file_errors_are_listed() -> None:
     assert "required role 'accel'" in msg
     assert "sign must be 1 or -1" in msg
     assert "required role 'r'" in msg
+
+
+def test_steering_ratio_is_the_vehicles() -> None:
+    """The ratio is a validated vehicle parameter, declared by the interfaces' [vehicle]; a
+    scenario's driver cannot set its own."""
+    assert VehicleParams().steering_ratio == 15.0
+    assert bundled_interface("SingleTrack").vehicle_params().steering_ratio == 15.0
+    for bad in (0.0, -15.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="steering_ratio"):
+            VehicleParams(steering_ratio=bad)
+    with pytest.raises(InterfaceError, match=r"\[vehicle\] steering_ratio = 0"):
+        PlantInterface.from_dict({"inputs": {"steering": "a", "accel": "b"},
+                                  "outputs": {"vx": "vx", "vy": "vy", "r": "r"},
+                                  "vehicle": {"steering_ratio": 0}})
+    with pytest.raises(ScenarioError, match="ratio is the vehicle's"):
+        scenario_from_dict({"scenario": {"duration": 1.0}, "initial": {"vx": 1.0},
+                            "driver": {"kind": "sine", "steering_ratio": 1.0}})
+    # the road-wheel request is the profile whatever the ratio: handwheel / ratio
+    for ratio in (1.0, 15.0, 18.5):
+        d = make_driver({"kind": "sine", "amplitude_deg": 10.0}, steering_ratio=ratio)
+        assert d.handwheel(0.5, {})[0] / ratio == pytest.approx(math.radians(10.0), rel=1e-15)

@@ -34,8 +34,10 @@ def test_unassisted_slalom_runs_and_exceeds_the_envelope(plant_fmus, slalom, tmp
     t = np.asarray(ts["t"])
     assert len(t) == 1000
     assert np.array_equal(t, np.arange(1000) * 0.02)  # t_k = t0 + k h, no accumulation
-    # pass-through: the applied angle is the driver's
+    # pass-through: the applied angle is the driver's; the handwheel turns 15 times as far
     assert np.allclose(ts["delta_applied"], ts["delta_driver"])
+    assert np.allclose(ts["handwheel"], 15.0 * np.asarray(ts["delta_driver"]), rtol=1e-14)
+    assert np.max(np.abs(ts["delta_driver"])) == pytest.approx(math.radians(10.0), rel=1e-3)
     # actuator off: the angle read at t_k is the command held over [t_{k-1}, t_k)
     assert np.allclose(ts["delta"][1:], ts["delta_applied"][:-1], atol=1e-12)
     # the speed follows 10 m/s + 1 m/s^2 t (speed-tracking traction demand) while the car is
