@@ -27,7 +27,7 @@ def runs(plant_fmus, tmp_path_factory):
     root = tmp_path_factory.mktemp("bench-can")
     direct = run_bench(sc, root / "direct", plant_fmus["fmi2"], controller="none", seed=4)
     can = run_bench(sc, root / "can", plant_fmus["fmi2"], controller="none", seed=4,
-                       path_factory=make_path_factory("virtual", None, False))
+                    path_factory=make_path_factory("virtual", None, False))
     assert direct.ok and can.ok, (direct.summary.get("error"), can.summary.get("error"))
     return direct, can
 

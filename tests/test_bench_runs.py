@@ -126,7 +126,7 @@ def test_cli_rejects_unknown_scenario(capsys):
 
 def test_summary_is_strict_json(plant_fmus, slalom, tmp_path):
     res = run_bench(slalom.with_overrides(duration=1.0), tmp_path, plant_fmus["fmi2"],
-                       controller="none")
+                    controller="none")
     text = (tmp_path / "summary.json").read_text()
     assert "NaN" not in text
     s = json.loads(text)

@@ -172,7 +172,7 @@ def test_me_plant_matches_cs_plant(me_fmus, plant_fmus, twotrack_fmus, tmp_path,
 
 def test_full_slalom_on_the_model_exchange_plant(me_fmus, tmp_path):
     res = run_bench(load_scenario("slalom"), tmp_path, me_fmus["SingleTrack"],
-                       controller="none", seed=1)
+                    controller="none", seed=1)
     assert res.ok, res.summary.get("error")
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["plant"]["kind"] == "model exchange" and s["plant"]["model_name"] == "SingleTrack"

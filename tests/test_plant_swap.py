@@ -86,7 +86,7 @@ def test_renamed_copy_runs_with_its_interface_and_fails_listed_without(plant_fmu
         "; closest names in the FMU: delta" in err
     assert "expected input Real/Float64 in 'rad'" in err
     good = run_bench(short, tmp_path / "good", renamed, controller="none",
-                        interface=PlantInterface.load(_renamed_interface(tmp_path / "r.toml")))
+                     interface=PlantInterface.load(_renamed_interface(tmp_path / "r.toml")))
     ref = run_bench(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
     assert good.ok and ref.ok
     tg, tr = (read_timeseries(r.out_dir / "timeseries.csv") for r in (good, ref))
@@ -145,7 +145,7 @@ def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus,
     with pytest.raises(SetupError, match="declared in 'deg' but the interface says 'rad'"):
         run_bench(short, tmp_path / "plain", fmu, controller="none")
     conv = run_bench(short, tmp_path / "conv", fmu, controller="none",
-                        interface=PlantInterface.load(tmp_path / "units.toml"))
+                     interface=PlantInterface.load(tmp_path / "units.toml"))
     ref = run_bench(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
     assert conv.ok, conv.summary.get("error")
     tc, tr = (read_timeseries(r.out_dir / "timeseries.csv") for r in (conv, ref))
@@ -202,7 +202,7 @@ def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, t
     (tmp_path / "mu.toml").write_text(iface)
     assert PlantInterface.load(tmp_path / "mu.toml").vehicle_params().mu == 0.8
     res = run_bench(slalom.with_overrides(duration=0.5), tmp_path / "run", plant_fmus["fmi2"],
-                       controller="none", interface=PlantInterface.load(tmp_path / "mu.toml"))
+                    controller="none", interface=PlantInterface.load(tmp_path / "mu.toml"))
     ts = read_timeseries(tmp_path / "run" / "timeseries.csv")
     # the bench's limits use the declared vehicle: r_max_true = mu min(mu_scale) g / vx
     mu_in_force = 0.8 * np.minimum(ts["mu_f_scale"], ts["mu_r_scale"])

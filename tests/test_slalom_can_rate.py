@@ -56,7 +56,7 @@ def can_runs(plant_fmus, tmp_path_factory):
     for seed in SEEDS:
         ctrl = make_controller("gcmpc")
         res = run_bench(sc, root / f"s{seed}", plant_fmus["fmi2"], controller=ctrl,
-                           seed=seed, path_factory=factory)
+                        seed=seed, path_factory=factory)
         runs[seed] = (res, ctrl)
     return runs
 

@@ -29,7 +29,7 @@ def slalom():
 def gcmpc_runs(plant_fmus, slalom, tmp_path_factory):
     root = tmp_path_factory.mktemp("slalom-gcmpc")
     return {seed: run_bench(slalom, root / f"s{seed}", plant_fmus["fmi2"], controller="gcmpc",
-                               seed=seed) for seed in SEEDS}
+                            seed=seed) for seed in SEEDS}
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -60,7 +60,7 @@ def test_unassisted_car_leaves_the_envelope_in_the_same_runs(plant_fmus, slalom,
     worst = []
     for seed in SEEDS:
         res = run_bench(slalom, tmp_path / f"s{seed}", plant_fmus["fmi2"], controller="none",
-                           seed=seed)
+                        seed=seed)
         s = res.summary
         worst.append(max(s["max_abs_r_over_r_max"]["true"],
                          s["max_abs_alpha_r_over_peak"]["true"],
