@@ -22,6 +22,7 @@ from testbench.drivers import make_driver
 from testbench.tire_variation import TireVariation
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
+NOMINAL_BOX = UncertaintyBox()  # Table II: the default of a [tires] table
 
 
 class ScenarioError(ValueError):
@@ -120,9 +121,9 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
                             f"step {step} s")
     try:
         box = UncertaintyBox(
-            C=_num(tires, "C", f"{where} [tires]", 0.2),
-            mu=_num(tires, "mu", f"{where} [tires]", 0.1),
-            R_mu=_num(tires, "Rmu", f"{where} [tires]", 0.1),
+            C=_num(tires, "C", f"{where} [tires]", NOMINAL_BOX.C),
+            mu=_num(tires, "mu", f"{where} [tires]", NOMINAL_BOX.mu),
+            R_mu=_num(tires, "Rmu", f"{where} [tires]", NOMINAL_BOX.R_mu),
         )
     except ValueError as exc:
         raise ScenarioError(f"{where} [tires]: {exc}") from None

@@ -106,6 +106,7 @@ def test_friction_told_to_model_based_controllers(monkeypatch: pytest.MonkeyPatc
     ({"campaign": {"runs_per_cell": 0}}, "runs_per_cell"),
     ({"campaign": {"friction": [0.0]}}, "friction"),
     ({"campaign": {"seed": "x"}}, "seed"),
+    ({"campaign": {"interface": "no-such.toml"}}, r"interface: .*no-such.toml not found"),
     ({"controller_config": {"gcmpc": {}}}, "controller_config"),
     ({"extra": {}}, "unknown table"),
 ])

@@ -65,7 +65,7 @@ import numpy as np
 
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
-from testbench.scenario import Scenario, ScenarioError, load_scenario
+from testbench.scenario import NOMINAL_BOX, Scenario, ScenarioError, load_scenario
 from testbench.tire_variation import VARIATIONS, hold_for_correlation_time
 
 
@@ -390,8 +390,9 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
     if "box" in data:
         b = data["box"]
         try:
-            box = UncertaintyBox(C=float(b.get("C", 0.2)), mu=float(b.get("mu", 0.1)),
-                                 R_mu=float(b.get("Rmu", 0.1)))
+            box = UncertaintyBox(C=float(b.get("C", NOMINAL_BOX.C)),
+                                 mu=float(b.get("mu", NOMINAL_BOX.mu)),
+                                 R_mu=float(b.get("Rmu", NOMINAL_BOX.R_mu)))
         except (ValueError, TypeError) as exc:
             raise CampaignError(f"{where} [box]: {exc}") from None
     cfg = {str(k): dict(v) for k, v in data.get("controller_config", {}).items()}
