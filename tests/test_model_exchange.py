@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 from fmpy import simulate_fmu
 
 from fmu_build import describe
 from fmu_build.build import build_target
 from fmu_build.build import plant_fmus as plant_fmus_of
 from fmu_build.table import FLAVORS, MODELS, MODELS_DIR, Target
-from testbench.master import run_scenario
 from testbench.plant import PlantError, open_plant
 from testbench.plant_interface import PlantInterface
 from testbench.results import read_timeseries
@@ -210,10 +210,10 @@ def test_me_plants_match_cs_plant_and_each_other(me_fmus, plant_fmus, twotrack_f
                                                  model):
     short = load_scenario("slalom").with_overrides(duration=4.0)
     cs_fmu = (plant_fmus if model == "SingleTrack" else twotrack_fmus)["fmi2"]
-    a = run_scenario(short, tmp_path / "cs", cs_fmu, controller="none", seed=2)
-    b = run_scenario(short, tmp_path / "me2", me_fmus[model], controller="none", seed=2)
-    c = run_scenario(short, tmp_path / "me3", me3_fmu(model), controller="none", seed=2,
-                     plant_kind="me")
+    a = run_bench(short, tmp_path / "cs", cs_fmu, controller="none", seed=2)
+    b = run_bench(short, tmp_path / "me2", me_fmus[model], controller="none", seed=2)
+    c = run_bench(short, tmp_path / "me3", me3_fmu(model), controller="none", seed=2,
+                  plant_kind="me")
     for res in (a, b, c):
         assert res.ok, res.summary.get("error")
     assert b.summary["plant"]["kind"] == c.summary["plant"]["kind"] == "model exchange"
