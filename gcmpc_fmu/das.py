@@ -55,17 +55,21 @@ from typing import Any
 
 import numpy as np
 
-from gcmpc_fmu import steering_limits
+from gcmpc_fmu import status, steering_limits
 from gcmpc_fmu.afi import reference_step
-from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement, register_controller
+from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
 from gcmpc_fmu.envelope import tracking_cost
 from gcmpc_fmu.gcmpc import GCMPC
 from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedule
+from gcmpc_fmu.status import severity as status_rank
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import VehicleParams
 
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
-_STATUS_RANK = {"optimal": 0, "soft": 1, "infeasible": 2, "fallback": 3}
+_S = status.SolverStatus
+LOW_SPEED = status.name_of(_S.PASSTHROUGH_LOW_SPEED)
+# every status the DAS puts in a SteeringCommand (names of the DBC's vocabulary)
+STATUSES: tuple[str, ...] = (*(status.name_of(s) for s in status.SEVERITY), LOW_SPEED)
 
 
 class GCMPCController:
@@ -133,6 +137,7 @@ class GCMPCController:
         self.blend_vx = float(blend_vx)
         self.blend_alpha = math.radians(blend_alpha_deg)
         self.spec = spec if spec is not None else DesignSpec()
+        self.period: float = self.spec.Ts  # s, the control period the designs assume
         self.vx_min = float(vx_min)
         self.path = path
         self.soft = bool(soft)
@@ -233,7 +238,7 @@ class GCMPCController:
             self._xref = np.array([vy, r])
             self._u_prev = None
             self._delta_prev = dd
-            return SteeringCommand(delta=dd, status="passthrough-low-speed",
+            return SteeringCommand(delta=dd, status=LOW_SPEED,
                                    solve_time=time.perf_counter() - t0)
         x0 = np.array([self._xref[0], self._xref[1], dd, vy, r, 1.0])
         alpha_r = math.atan((vy - p.b * r) / vx)
@@ -255,7 +260,7 @@ class GCMPCController:
             if not math.isfinite(u):  # cannot happen with the library's fallback; stay safe
                 u, sol.status = 0.0, "fallback"
             Fyf += w * u * s_F
-            status = max(status, sol.status, key=lambda s: _STATUS_RANK.get(s, 3))
+            status = max(status, sol.status, key=status_rank)
             slack = max(slack, float(sol.slack))
             cb = max(cb, float(sol.cost_bound))
         assert cons is not None
@@ -314,7 +319,3 @@ def make_nominal(vehicle: VehicleParams | None = None, **config: Any) -> GCMPCCo
     spec_kw.update(box=ZERO_BOX, uncertain=False)
     base = ctl_kw.pop("spec", None) or DesignSpec()
     return GCMPCController(replace(base, **spec_kw), name="nominal", **ctl_kw)
-
-
-register_controller("gcmpc", make_gcmpc, takes_vehicle=True)
-register_controller("nominal", make_nominal, takes_vehicle=True)

@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _list() -> int:
-    from gcmpc_fmu.controller import available_controllers
+    from gcmpc_fmu.controllers import available_controllers
 
     print("scenarios:", ", ".join(available_scenarios()))
     print("controllers:", ", ".join(available_controllers()))

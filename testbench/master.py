@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from gcmpc_fmu.afi import reference_step
-from gcmpc_fmu.controller import SteeringController, VehicleMeasurement, make_controller
+from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
+from gcmpc_fmu.controllers import make_controller
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.control_path import ControlPath, DirectPath, SensorFrame

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from gcmpc_fmu.controller import available_controllers
+from gcmpc_fmu.controllers import available_controllers
 from testbench.campaign.report import METRICS, compute_report, write_report
 from testbench.campaign.runner import run_campaign
 from testbench.campaign.spec import load_campaign

@@ -67,7 +67,7 @@ def test_overrides_reach_the_scenario() -> None:
 
 
 def test_friction_told_to_model_based_controllers(monkeypatch: pytest.MonkeyPatch) -> None:
-    from gcmpc_fmu import controller as ctrl_mod
+    from gcmpc_fmu import controllers as ctrl_mod
     from gcmpc_fmu.vehicle import VehicleParams
 
     monkeypatch.setattr(ctrl_mod, "_REGISTRY", dict(ctrl_mod._REGISTRY))  # no leak to others

@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 
 from gcmpc_fmu.closed_loop import run_closed_loop
-from gcmpc_fmu.controller import (
-    PassThrough,
-    SteeringController,
-    VehicleMeasurement,
-    available_controllers,
-    make_controller,
-)
+from gcmpc_fmu.controller import PassThrough, SteeringController, VehicleMeasurement
+from gcmpc_fmu.controllers import available_controllers, make_controller
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import TireScales, VehicleParams
 

@@ -18,7 +18,7 @@ import cantools
 import numpy as np
 import pytest
 
-from gcmpc_fmu.controller import make_controller
+from gcmpc_fmu.controllers import make_controller
 from gcmpc_fmu.steering_limits import rate_limit
 from testbench.cli import make_path_factory
 from testbench.master import run_scenario

@@ -99,7 +99,7 @@ def test_without_uncertainty_gcmpc_equals_the_nominal_mpc(plant_fmus, slalom, tm
 
 
 def test_controller_failure_midway_keeps_the_time_series(plant_fmus, slalom, tmp_path):
-    from gcmpc_fmu.controller import make_controller
+    from gcmpc_fmu.controllers import make_controller
 
     ctrl = make_controller("gcmpc")
     real_step = ctrl.step

@@ -20,7 +20,7 @@ from pathlib import Path
 from gcmpc_fmu.can.buslog import BusRecorder
 from gcmpc_fmu.can.ecu import EcuConfig, EcuNode
 from gcmpc_fmu.can.transport import BusConfig, make_bus
-from gcmpc_fmu.controller import available_controllers, make_controller
+from gcmpc_fmu.controllers import available_controllers, make_controller
 from gcmpc_fmu.threads import single_blas_thread
 
 

@@ -41,6 +41,7 @@ from enum import IntEnum
 import can
 from cantools.database.can import Database
 
+from gcmpc_fmu import status
 from gcmpc_fmu.can.dbc import (
     MSG_CMD,
     MSG_DIAG,
@@ -56,15 +57,9 @@ from gcmpc_fmu.can.monitor import AngleRateMonitor, MonitorConfig
 from gcmpc_fmu.can.rx import Inbox
 from gcmpc_fmu.controller import SteeringCommand, SteeringController, VehicleMeasurement
 
-SOLVER_CODES = {
-    "passthrough": 0,
-    "optimal": 1,
-    "soft": 2,
-    "infeasible": 3,
-    "fallback": 4,
-    "none": 5,
-}
-SOLVER_NAMES = {v: k for k, v in SOLVER_CODES.items()} | {6: "other"}
+# the solver-status vocabulary of the DBC (gcmpc_fmu.status): name -> bus code and back
+SOLVER_CODES = {status.name_of(s): int(s) for s in status.SolverStatus}
+SOLVER_NAMES = {code: name for name, code in SOLVER_CODES.items()}
 
 
 class EcuMode(IntEnum):
@@ -268,7 +263,7 @@ class EcuNode:
             "St_Mode": int(self.mode),
             "St_Intervention": int(intervention),
             "St_SecondSender": int(self._second_sender_left > 0),
-            "St_SolverStatus": SOLVER_CODES.get(solver, 6),
+            "St_SolverStatus": status.code_of(solver),
             "St_AngleLimited": int(ang_lim),
             "St_RateLimited": int(rate_lim),
             "St_HwRxState": int(hw.state),

@@ -31,8 +31,6 @@ from .system import GCMPCError, UncertainSystem
 
 __all__ = ["GCMPC", "Solution"]
 
-STATUSES = ("optimal", "soft", "infeasible", "fallback")
-
 
 @dataclass
 class Solution:

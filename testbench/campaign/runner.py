@@ -51,7 +51,7 @@ _CONTROLLERS: dict[str, Any] = {}
 
 
 def _controller(name: str, vehicle: Any, config: dict[str, Any]) -> Any:
-    from gcmpc_fmu.controller import make_controller
+    from gcmpc_fmu.controllers import make_controller
 
     key = repr((name, vehicle, sorted(config.items())))
     if key not in _CONTROLLERS:

@@ -239,7 +239,7 @@ def friction_told(controller: str, mode: str = "auto") -> bool | None:
     """Whether the controller is told the friction level: a model-based controller (registered
     with ``takes_vehicle``) gets the run's vehicle, friction included, unless ``mode`` is
     "never". None for a controller that models nothing (the pass-through)."""
-    from gcmpc_fmu.controller import controller_takes_vehicle
+    from gcmpc_fmu.controllers import controller_takes_vehicle
 
     try:
         models_vehicle = controller_takes_vehicle(controller)

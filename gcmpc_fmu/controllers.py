@@ -1,0 +1,85 @@
+"""The controller registry: build a steering controller by name.
+
+One floor above the interface (:mod:`gcmpc_fmu.controller`) and the implementations
+(:mod:`gcmpc_fmu.das`): this module imports both, neither imports it, so there is no import
+circle. Model-based controllers are told the run's nominal vehicle, uncertainty box and control
+period (``vehicle=``, ``box=``, ``Ts=``); the pass-through ignores them.
+
+    from gcmpc_fmu.controllers import make_controller
+    ctl = make_controller("gcmpc", vehicle=VehicleParams(), box=UncertaintyBox(), Ts=0.02,
+                          deadline=0.005)
+    assert ctl.period == 0.02
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from gcmpc_fmu import das
+from gcmpc_fmu.controller import PassThrough, SteeringController
+
+__all__ = ["available_controllers", "controller_takes_vehicle", "make_controller",
+           "register_controller"]
+
+_RUN_VALUES = ("vehicle", "box", "Ts")  # what a run tells a model-based controller
+
+
+@dataclass(frozen=True)
+class _Registration:
+    factory: Callable[..., SteeringController]
+    takes_vehicle: bool  # model-based: the factory takes ``vehicle=``, ``box=``, ``Ts=``
+
+
+_REGISTRY: dict[str, _Registration] = {
+    "none": _Registration(lambda **_: PassThrough(), takes_vehicle=False),
+    "gcmpc": _Registration(das.make_gcmpc, takes_vehicle=True),
+    "nominal": _Registration(das.make_nominal, takes_vehicle=True),
+}
+
+
+def register_controller(
+    name: str, factory: Callable[..., SteeringController], *, takes_vehicle: bool = False
+) -> None:
+    """Make ``factory(**settings)`` available as ``make_controller(name, **settings)``.
+
+    ``takes_vehicle``: the controller is model-based and accepts ``vehicle=`` (a
+    :class:`gcmpc_fmu.vehicle.VehicleParams`: the nominal vehicle, friction included, it must
+    assume), ``box=`` (the :class:`gcmpc_fmu.uncertain_tire.UncertaintyBox` it must be robust
+    to) and ``Ts=`` (its control period [s])."""
+    _REGISTRY[name] = _Registration(factory, takes_vehicle)
+
+
+def available_controllers() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def controller_takes_vehicle(name: str) -> bool:
+    """Whether controller ``name`` is told the run's vehicle, box and period."""
+    return _registration(name).takes_vehicle
+
+
+def _registration(name: str) -> _Registration:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown controller {name!r}; available: {', '.join(sorted(_REGISTRY))}"
+        ) from None
+
+
+def make_controller(name: str, vehicle: Any = None, box: Any = None, Ts: float | None = None,
+                    **settings: Any) -> SteeringController:
+    """Build a controller by name ("gcmpc", "nominal", "none", or a registered one).
+
+    ``vehicle`` (VehicleParams), ``box`` (UncertaintyBox) and ``Ts`` [s] go to the controllers
+    that model the vehicle (those not given keep the controller's defaults) and are ignored by
+    the others (the pass-through). ``settings``: the controller's own keywords (for "gcmpc":
+    :class:`gcmpc_fmu.das.DasSettings` fields, :class:`gcmpc_fmu.schedule.DesignSpec` fields,
+    ``settings=`` / ``spec=`` objects)."""
+    reg = _registration(name)
+    if reg.takes_vehicle:
+        given = dict(zip(_RUN_VALUES, (vehicle, box, Ts), strict=True))
+        settings = {**settings, **{k: v for k, v in given.items() if v is not None}}
+    return reg.factory(**settings)
