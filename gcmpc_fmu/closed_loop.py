@@ -55,6 +55,9 @@ def run_closed_loop(controller: SteeringController, delta_driver: Callable[[floa
     if duration <= 0 or Ts <= 0 or substeps < 1 or vx0 < 0:
         raise ValueError(f"bad run: duration={duration}, Ts={Ts}, substeps={substeps}, vx0={vx0}")
     p = p or VehicleParams()
+    prepare = getattr(controller, "prepare", None)
+    if callable(prepare):  # set up every online problem before the loop, as the bench does
+        prepare()
     controller.reset()
     n = round(duration / Ts)
     x = np.array([0.0, 0.0, 0.0, vx0, 0.0, 0.0, 0.0])

@@ -41,169 +41,257 @@ it acts only when the MPC used its rate slack, fell back, or the previous force 
 interval), so the ECU's monitor (at the full limit) never binds. Design switches no longer jump:
 every design sees the same rate bound.
 
+Deadline (``DasSettings.deadline``, default 5 ms of the 20 ms cycle): every step answers within
+it whatever the input. Measurements that are NaN, infinite or outside ``DasSettings`` ranges are
+rejected before any solver (status "fallback", reason "invalid-measurement": the driver's request,
+or the previous command, through the rate guard). Each solve has iteration limits (on the wall
+clock also the deadline as the solver's time limit); a solve that fails or hits a limit is
+re-solved on the backup backend only while the budget lasts, and a step whose answer is not in
+by the deadline uses the guaranteed-cost saturated feedback -K_0 x0 (status "fallback", reason
+"deadline"). ``SteeringCommand.reason`` names why a step did not use an in-time solution.
+The budget is measured on ``deadline_clock``: "cpu" (the thread's CPU time: a compute budget,
+independent of the machine's load, so that simulation results are reproducible) or "wall" (for
+a real-time ECU).
+
 "nominal" runs the same code with the nominal tire (zero-width box): no uncertainty, no margins,
 nominal peak slips and friction in the bounds.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from dataclasses import fields, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gcmpc_fmu import status, steering_limits
+from gcmpc_fmu import status as vocabulary
+from gcmpc_fmu import steering_limits
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
 from gcmpc_fmu.envelope import tracking_cost
-from gcmpc_fmu.gcmpc import GCMPC
+from gcmpc_fmu.gcmpc import GCMPC, GCMPCSettings, backend_names
+from gcmpc_fmu.gcmpc import REASONS as SOLVER_REASONS
 from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedule
-from gcmpc_fmu.status import severity as status_rank
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import VehicleParams
 
-_SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
-_S = status.SolverStatus
-LOW_SPEED = status.name_of(_S.PASSTHROUGH_LOW_SPEED)
+__all__ = ["REASONS", "STATUSES", "DasSettings", "GCMPCController", "make_gcmpc", "make_nominal"]
+
+_S = vocabulary.SolverStatus
+LOW_SPEED = vocabulary.name_of(_S.PASSTHROUGH_LOW_SPEED)
+FALLBACK = vocabulary.name_of(_S.FALLBACK)
+OPTIMAL = vocabulary.name_of(_S.OPTIMAL)
 # every status the DAS puts in a SteeringCommand (names of the DBC's vocabulary)
-STATUSES: tuple[str, ...] = (*(status.name_of(s) for s in status.SEVERITY), LOW_SPEED)
+STATUSES: tuple[str, ...] = (*(vocabulary.name_of(s) for s in vocabulary.SEVERITY), LOW_SPEED)
+# every reason a step did not use an in-time solver solution (SteeringCommand.reason)
+DEADLINE, INVALID = "deadline", "invalid-measurement"
+REASONS: tuple[str, ...] = (*SOLVER_REASONS, DEADLINE, INVALID)
+_CLOCKS: dict[str, Callable[[], float]] = {"cpu": time.thread_time, "wall": time.perf_counter}
+_SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
+
+
+def _default_solver_options() -> dict[str, dict[str, Any]]:
+    # iteration limits: the deterministic part of the compute budget (DAQP ~1-3 us per
+    # iteration on the vehicle problem, Clarabel ~30 us)
+    return {"daqp": {"iter_limit": 1000}, "clarabel": {"max_iter": 50},
+            "osqp": {"max_iter": 4000}}
+
+
+@dataclass(frozen=True)
+class DasSettings:
+    """Everything that configures the DAS controller beyond its designs (:class:`DesignSpec`).
+
+    ``vx_min`` [m/s]: pass-through speed. ``backend``: the online solver (a name of
+    :func:`gcmpc_fmu.gcmpc.backend_names`; "daqp": the sound 1-norm QP; "clarabel": the exact
+    SOCP, about 4 times slower); ``backup``: the backend re-solving a failed step (None:
+    straight to the saturated feedback). ``soft``: soft constraints with per-row, per-step
+    slacks (without a terminal set hard constraints are not recursively feasible);
+    ``slack_weights`` / ``du_slack_weights``: their penalties (the rate slack's 100 times the
+    rows': the guard enforces the rate anyway, so the plan gives on the envelope rows first).
+    ``blend_vx`` [m/s] / ``blend_alpha_deg`` [deg]: half-widths of the bands around schedule-cell
+    boundaries where the neighbouring designs' force commands are blended (0: nearest only).
+    ``rate_fraction`` in (0, 1]: the command's road-wheel rate is kept under this fraction of
+    the rack's limit (None: no rate limit); ``rate_vx`` [m/s] / ``rate_max`` [rad/s]: the limit
+    table (default :mod:`gcmpc_fmu.steering_limits`, the ECU monitor's); ``rate_horizon``: the
+    same bound on the plan's nominal input changes of steps 1..5 (library ``du_horizon``).
+    ``deadline`` [s]: the compute budget of one step (None: no deadline), measured on
+    ``deadline_clock`` ("cpu" or "wall"); ``solver_options``: {backend: {option: value}}, the
+    iteration limits by default. ``max_abs_vx`` [m/s], ``max_abs_vy`` [m/s], ``max_abs_r``
+    [rad/s], ``max_abs_delta`` [rad]: measurements and driver requests beyond these (or not
+    finite) are rejected before the solver. ``cache_dir`` / ``use_cache``: the schedule's disk
+    cache.
+    """
+
+    vx_min: float = 3.0
+    backend: str = "daqp"
+    backup: str | None = "clarabel"
+    soft: bool = True
+    slack_weights: tuple[float, float] = (1e5, 1e3)
+    du_slack_weights: tuple[float, float] = (1e7, 1e5)
+    blend_vx: float = 0.0
+    blend_alpha_deg: float = 0.0
+    rate_fraction: float | None = 0.9
+    rate_vx: tuple[float, ...] = steering_limits.RATE_VX
+    rate_max: tuple[float, ...] = steering_limits.RATE_MAX
+    rate_horizon: bool | int = 5
+    deadline: float | None = 0.005
+    deadline_clock: str = "cpu"
+    solver_options: dict[str, dict[str, Any]] = field(default_factory=_default_solver_options)
+    max_abs_vx: float = 100.0
+    max_abs_vy: float = 30.0
+    max_abs_r: float = 5.0
+    max_abs_delta: float = math.pi / 2
+    cache_dir: str | Path | None = None
+    use_cache: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.vx_min) and self.vx_min > 0.0):
+            raise ValueError(f"vx_min must be > 0 m/s, got {self.vx_min!r}")
+        names = backend_names()
+        if self.backend not in names:
+            raise ValueError(f"backend must be one of {names}, got {self.backend!r}")
+        if self.backup is not None and self.backup not in names:
+            raise ValueError(f"backup must be None or one of {names}, got {self.backup!r}")
+        if not (self.blend_vx >= 0.0 and self.blend_alpha_deg >= 0.0):
+            raise ValueError(f"blend bands must be >= 0, got {self.blend_vx!r}, "
+                             f"{self.blend_alpha_deg!r}")
+        rf = self.rate_fraction
+        if rf is not None and not (0.0 < rf <= 1.0):
+            raise ValueError(f"rate_fraction must be in (0, 1] or None, got {rf!r}")
+        object.__setattr__(self, "rate_vx", tuple(float(v) for v in self.rate_vx))
+        object.__setattr__(self, "rate_max", tuple(float(v) for v in self.rate_max))
+        steering_limits.rate_limit(0.0, self.rate_vx, self.rate_max)  # validates the table
+        if any(not (r > 0 and math.isfinite(r)) for r in self.rate_max):
+            raise ValueError(f"rate_max entries must be positive and finite, got {self.rate_max}")
+        dl = self.deadline
+        if dl is not None and not (math.isfinite(dl) and dl > 0):
+            raise ValueError(f"deadline must be None or > 0 s, got {dl!r}")
+        if self.deadline_clock not in _CLOCKS:
+            raise ValueError(f"deadline_clock must be one of {sorted(_CLOCKS)}, got "
+                             f"{self.deadline_clock!r}")
+        for name in ("max_abs_vx", "max_abs_vy", "max_abs_r", "max_abs_delta"):
+            v = getattr(self, name)
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"{name} must be > 0 and finite, got {v!r}")
+        object.__setattr__(self, "solver_options",
+                           {k: dict(v) for k, v in dict(self.solver_options).items()})
+
+    def library_settings(self, du_weight: float) -> GCMPCSettings:
+        """The GCMPC online settings of every grid design (validated there). On the wall clock
+        the solvers also get the deadline as their own time limit; on the CPU clock they get
+        none (they time on the wall clock, which a loaded machine stretches): their iteration
+        limits bound their work and the controller checks the CPU budget itself."""
+        limit = self.deadline if self.deadline_clock == "wall" else None
+        return GCMPCSettings(
+            soft=self.soft, backend=self.backend, backup=self.backup, du_weight=du_weight,
+            slack_weights=self.slack_weights, du_slack_weights=self.du_slack_weights,
+            du_horizon=self.rate_horizon if self.rate_fraction is not None else False,
+            solver_options={k: v for k, v in self.solver_options.items()
+                            if k in (self.backend, self.backup)},
+            time_limit=limit)
+
+
+_DAS_FIELDS = {f.name for f in fields(DasSettings)}
 
 
 class GCMPCController:
     """Scheduled GCMPC steering controller (implements ``SteeringController``).
 
-    ``spec``: the offline designs (:class:`DesignSpec`); ``vx_min`` [m/s]: pass-through speed;
-    ``path``: "qp" (default: the sound 1-norm outer bound of the disturbance norms, DAQP; a
-    step on which DAQP fails, e.g. cycles, is re-solved on the exact path) or "socp" (exact
-    2-norm bounds, Clarabel, about 4 times slower); ``backup_path``: the path that re-solves a
-    failed step ("socp" by default for "qp"; None: straight to the saturated fallback);
-    ``soft``: soft constraints with per-row, per-step slacks (default True; without a terminal
-    set hard constraints are not recursively feasible); ``cache_dir`` / ``use_cache``: the disk
-    cache of the schedule; ``blend_vx`` [m/s] / ``blend_alpha_deg`` [deg]: half-widths of the
-    bands around schedule-cell boundaries where the force commands of the two (or four)
-    neighbouring designs are blended linearly (0: nearest design only); ``name``: the
-    registered name; ``rate_fraction`` in (0, 1]: the command's road-wheel rate is kept under
-    this fraction of the rack's limit (None: no rate limit, the behaviour before); ``rate_vx``
-    [m/s] / ``rate_max`` [rad/s]: the limit table (default :mod:`gcmpc_fmu.steering_limits`,
-    the ECU monitor's); ``du_slack_weights``: penalty of the MPC's rate slack (default 100 times
-    the row slacks': the guard enforces the rate anyway, so the plan should give on the envelope
-    rows first, where the margins are); ``rate_horizon``: the same bound on the plan's nominal
-    input changes of steps 1..5 (library ``du_horizon``; True: the whole horizon, 0: none;
-    without it the plan assumes a free input after the first step and misses the yaw-rate
-    bound on the bench slalom).
+    ``spec``: the offline designs (:class:`DesignSpec`; its ``Ts`` is :attr:`period`);
+    ``settings``: :class:`DasSettings` (fields may also be given as keywords, replacing the
+    settings' ones); ``schedule``: a prebuilt :class:`GainSchedule` of ``spec`` (else loaded
+    from the cache); ``name``: the registered name.
 
     ``rate_stats`` (since the last :meth:`reset`): ``steps`` rate-limited steps, ``guard``
     steps where the last-guard clamp moved the angle by more than ``GUARD_TOL`` rad,
     ``guard_max`` the largest such move [rad], ``du_slack`` steps where the MPC used its rate
     slack, ``empty`` steps whose allowed force interval was empty (the previous angle is more
-    than h from the branch of the inverse).
+    than h from the branch of the inverse). ``reasons``: count of each
+    ``SteeringCommand.reason`` since the last reset.
     """
 
     GUARD_TOL = 1e-6  # rad (solver round-off is ~1e-10 rad; the CAN LSB is 1.7e-4 rad)
 
-    def __init__(self, spec: DesignSpec | None = None, *, name: str = "gcmpc",
-                 vx_min: float = 3.0, path: str = "qp", soft: bool = True,
-                 backup_path: str | None = "socp",
-                 cache_dir: str | Path | None = None, use_cache: bool = True,
-                 slack_weights: tuple[float, float] = (1e5, 1e3),
-                 blend_vx: float = 0.0, blend_alpha_deg: float = 0.0,
-                 schedule: GainSchedule | None = None, rate_fraction: float | None = 0.9,
-                 rate_vx: tuple[float, ...] = steering_limits.RATE_VX,
-                 rate_max: tuple[float, ...] = steering_limits.RATE_MAX,
-                 du_slack_weights: tuple[float, float] | None = (1e7, 1e5),
-                 rate_horizon: bool | int = 5) -> None:
-        if not (math.isfinite(vx_min) and vx_min > 0.0):
-            raise ValueError(f"vx_min must be > 0 m/s, got {vx_min!r}")
-        if path not in ("socp", "qp"):
-            raise ValueError(f"path must be 'socp' or 'qp', got {path!r}")
-        if backup_path not in (None, "socp", "qp"):
-            raise ValueError(f"backup_path must be None, 'socp' or 'qp', got {backup_path!r}")
-        self.backup_path = backup_path
-        if not (blend_vx >= 0.0 and blend_alpha_deg >= 0.0):
-            raise ValueError(f"blend bands must be >= 0, got {blend_vx!r}, {blend_alpha_deg!r}")
-        if rate_fraction is not None and not (0.0 < rate_fraction <= 1.0):
-            raise ValueError(f"rate_fraction must be in (0, 1] or None, got {rate_fraction!r}")
-        steering_limits.rate_limit(0.0, tuple(rate_vx), tuple(rate_max))  # validates the table
-        if any(not (r > 0 and math.isfinite(r)) for r in rate_max):
-            raise ValueError(f"rate_max entries must be positive and finite, got {rate_max}")
-        self.rate_fraction = None if rate_fraction is None else float(rate_fraction)
-        self.rate_vx, self.rate_max = tuple(rate_vx), tuple(rate_max)
-        self.du_slack_weights = du_slack_weights
-        self.rate_horizon = rate_horizon
+    def __init__(self, spec: DesignSpec | None = None, settings: DasSettings | None = None, *,
+                 name: str = "gcmpc", schedule: GainSchedule | None = None,
+                 **overrides: Any) -> None:
+        base = settings if settings is not None else DasSettings()
+        if not isinstance(base, DasSettings):
+            raise TypeError(f"settings must be DasSettings, got {type(base).__name__}")
+        bad = sorted(set(overrides) - _DAS_FIELDS)
+        if bad:
+            raise ValueError(f"unknown DAS setting(s) {bad}; known: {sorted(_DAS_FIELDS)}")
+        self.settings: DasSettings = replace(base, **overrides) if overrides else base
+        st = self.settings
         self.name = name
-        self.blend_vx = float(blend_vx)
-        self.blend_alpha = math.radians(blend_alpha_deg)
         self.spec = spec if spec is not None else DesignSpec()
         self.period: float = self.spec.Ts  # s, the control period the designs assume
-        self.vx_min = float(vx_min)
-        self.path = path
-        self.soft = bool(soft)
-        self.slack_weights = slack_weights
         self.schedule = (schedule if schedule is not None else
-                         load_schedule(self.spec, Path(cache_dir) if cache_dir else None,
-                                       use_cache))
+                         load_schedule(self.spec, Path(st.cache_dir) if st.cache_dir else None,
+                                       st.use_cache))
         self.front = self.schedule.front
-        p = self.spec.params
-        self._p = p
+        self._p = self.spec.params
         cost = tracking_cost(self.spec.weights, self.spec.force_scale)
-        self._du_weight = float(cost.du_weight[0, 0])
+        self._lib = st.library_settings(float(cost.du_weight[0, 0]))
         self._cost_scale = cost.cost_scale
+        self._clock = _CLOCKS[st.deadline_clock]
+        self._blend_alpha = math.radians(st.blend_alpha_deg)
         self._mpcs: dict[int, GCMPC] = {}
         self._ref_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._x0 = np.zeros(6)
+        self._prepared = False
         self.reset()
 
     # ------------------------------------------------------------------------------------
     def reset(self) -> None:
         """Zero the reference state, forget the previous command and the solvers' warm starts,
-        zero ``rate_stats``: a reset controller behaves as a new one."""
-        for mpc in getattr(self, "_mpcs", {}).values():
+        zero ``rate_stats`` and ``reasons``: a reset controller behaves as a new one."""
+        for mpc in self._mpcs.values():
             mpc.reset()
         self._xref = np.zeros(2)
         self._u_prev: np.ndarray | None = None
         self._delta_prev: float | None = None
         self.rate_stats = {"steps": 0, "guard": 0, "guard_max": 0.0, "du_slack": 0, "empty": 0}
+        self.reasons: dict[str, int] = {}
 
     def rate_step(self, vx: float) -> float:
         """The largest road-wheel change per period [rad] the controller allows at vx [m/s]
         (inf when the rate limit is off)."""
-        if self.rate_fraction is None:
+        st = self.settings
+        if st.rate_fraction is None:
             return math.inf
-        lim = steering_limits.rate_limit(vx, self.rate_vx, self.rate_max)
-        return self.rate_fraction * lim * self.spec.Ts
+        lim = steering_limits.rate_limit(vx, st.rate_vx, st.rate_max)
+        return st.rate_fraction * lim * self.spec.Ts
 
     def _force_bound(self, beta_f: float, h: float, s_F: float,
-                     u_prev: np.ndarray | None) -> tuple[np.ndarray, float]:
+                     u_prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(u_ref, du_max) [scaled force] for |delta - delta_prev| <= h (see module doc)."""
         assert self._delta_prev is not None
         a0 = beta_f - self._delta_prev  # front slip if the angle were held [rad]
         a_inv = self.front.alpha_inv_max
         a_lo, a_hi = a0 - h, a0 + h
         if u_prev is None:  # e.g. after pass-through: the force of the held angle
-            u_prev = np.array([float(self.front.F_bar(np.clip(a0, -a_inv, a_inv))) / s_F])
+            u_prev = np.array([float(self.front.F_bar(min(max(a0, -a_inv), a_inv))) / s_F])
         if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
             self.rate_stats["empty"] += 1  # end of the branch (the guard clamps the angle)
-            return np.array([float(self.front.F_bar(np.clip(a0, -a_inv, a_inv))) / s_F]), \
+            return np.array([float(self.front.F_bar(min(max(a0, -a_inv), a_inv))) / s_F]), \
                 np.zeros(1)
         f_lo = float(self.front.F_bar(a_hi)) / s_F if a_hi < a_inv else -math.inf
         f_hi = float(self.front.F_bar(a_lo)) / s_F if a_lo > -a_inv else math.inf
-        u_ref = np.clip(u_prev, f_lo, f_hi)
-        return u_ref, np.array([max(min(u_ref[0] - f_lo, f_hi - u_ref[0]), 0.0)])
+        u_ref = min(max(float(u_prev[0]), f_lo), f_hi)
+        return np.array([u_ref]), np.array([max(min(u_ref - f_lo, f_hi - u_ref), 0.0)])
 
     def _mpc(self, gp: GridPoint) -> GCMPC:
         key = id(gp)
         mpc = self._mpcs.get(key)
         if mpc is None:
             assert gp.design is not None  # the schedule only hands out feasible points
-            mpc = GCMPC.from_design(gp.design, soft=self.soft, path=self.path,
-                                    backup_path=self.backup_path,
-                                    du_weight=self._du_weight,
-                                    slack_weights=self.slack_weights,
-                                    du_slack_weights=self.du_slack_weights,
-                                    du_horizon=(self.rate_horizon
-                                                if self.rate_fraction is not None else False))
+            mpc = GCMPC.from_design(gp.design, self._lib)
             self._mpcs[key] = mpc
         return mpc
 
@@ -212,35 +300,72 @@ class GCMPCController:
         m = self._ref_cache.get(key)
         if m is None:
             m = reference_step(self._p, key, self.spec.Ts)
-            if len(self._ref_cache) > 4096:
+            if len(self._ref_cache) > 8192:  # speeds far off the grid: bounded memory
                 self._ref_cache.clear()
             self._ref_cache[key] = m
         return m
 
     def prepare(self) -> None:
-        """Set up every grid point's online problem now (otherwise lazily on first use)."""
+        """Set up every grid point's online problem (and its backup) and tabulate the driver
+        reference model over the grid's speeds (1 cm/s) now, so that no step pays for it
+        (once: later calls return at once)."""
+        if self._prepared:
+            return
         for row in self.schedule.points:
             for gp in row:
                 if gp.design is not None:
-                    self._mpc(gp)
+                    self._mpc(gp).prepare()
+        lo, hi = self.settings.vx_min, float(self.spec.vx_grid[-1])
+        for k in range(round(lo * 100), round(hi * 100) + 1):
+            self._reference_matrices(k / 100.0)
+        self._prepared = True
+
+    def _count(self, reason: str) -> None:
+        if reason:
+            self.reasons[reason] = self.reasons.get(reason, 0) + 1
+
+    def _invalid(self, vx: float, dd: float, t0: float) -> SteeringCommand:
+        """A rejected measurement: the driver's request (or the previous command when the
+        request itself is unusable) through the rate guard; no solver, no state update."""
+        st = self.settings
+        ok_dd = math.isfinite(dd) and abs(dd) <= st.max_abs_delta
+        prev = self._delta_prev
+        delta = dd if ok_dd else (prev if prev is not None else 0.0)
+        if prev is not None and st.rate_fraction is not None:
+            h = self.rate_step(vx if math.isfinite(vx) else math.inf)  # non-finite: slowest
+            delta = min(max(delta, prev - h), prev + h)
+        delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
+        self._delta_prev = delta
+        self._u_prev = None
+        self._count(INVALID)
+        return SteeringCommand(delta=delta, status=FALLBACK, reason=INVALID,
+                               solve_time=self._clock() - t0)
 
     # ------------------------------------------------------------------------------------
     def step(self, meas: VehicleMeasurement, delta_driver: float) -> SteeringCommand:
-        """One 20 ms control period; see the module docstring."""
-        t0 = time.perf_counter()
-        vx, vy, r = float(meas.vx), float(meas.vy), float(meas.r)
-        dd = float(delta_driver)
-        if not all(math.isfinite(v) for v in (vx, vy, r, dd)):
-            raise ValueError(f"non-finite measurement or driver request: vx={vx}, vy={vy}, "
-                             f"r={r}, delta_driver={dd}")
+        """One control period; see the module docstring. Never raises on a measurement: bad
+        ones are rejected (status "fallback", reason "invalid-measurement")."""
+        clock = self._clock
+        t0 = clock()
+        st = self.settings
+        try:
+            vx, vy, r = float(meas.vx), float(meas.vy), float(meas.r)
+            dd = float(delta_driver)
+        except (AttributeError, TypeError, ValueError):  # not a measurement at all
+            return self._invalid(math.nan, math.nan, t0)
+        if not (abs(vx) <= st.max_abs_vx and abs(vy) <= st.max_abs_vy and abs(r) <= st.max_abs_r
+                and abs(dd) <= st.max_abs_delta):  # also False for NaN
+            return self._invalid(vx, dd, t0)
         p = self._p
-        if vx < self.vx_min:
+        if vx < st.vx_min:  # the driver, inside the rack's range
             self._xref = np.array([vy, r])
             self._u_prev = None
-            self._delta_prev = dd
-            return SteeringCommand(delta=dd, status=LOW_SPEED,
-                                   solve_time=time.perf_counter() - t0)
-        x0 = np.array([self._xref[0], self._xref[1], dd, vy, r, 1.0])
+            delta = min(max(dd, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
+            self._delta_prev = delta
+            return SteeringCommand(delta=delta, status=LOW_SPEED, solve_time=clock() - t0)
+        deadline = math.inf if st.deadline is None else t0 + st.deadline
+        x0 = self._x0
+        x0[0], x0[1], x0[2], x0[3], x0[4], x0[5] = self._xref[0], self._xref[1], dd, vy, r, 1.0
         alpha_r = math.atan((vy - p.b * r) / vx)
         beta_f = math.atan((vy + p.a * r) / vx)
         s_F = self.spec.force_scale
@@ -249,23 +374,33 @@ class GCMPCController:
         if math.isfinite(h):
             self.rate_stats["steps"] += 1
             u_ref, du_max = self._force_bound(beta_f, h, s_F, self._u_prev)
-        Fyf, status, slack, cb = 0.0, "optimal", 0.0, 0.0
-        du_slack = 0.0
+        Fyf, worst, slack, cb, du_slack, reason = 0.0, OPTIMAL, 0.0, 0.0, 0.0, ""
         cons = None
-        for gp, w in self.schedule.blend(vx, alpha_r, self.blend_vx, self.blend_alpha):
+        for gp, w in self.schedule.blend(vx, alpha_r, st.blend_vx, self._blend_alpha):
             cons = gp.constraints
-            sol = self._mpc(gp).solve(x0, o=cons.o_at(vx), u_prev=u_ref, du_max=du_max)
+            mpc = self._mpc(gp)
+            o = cons.o_at(vx)
+            if clock() >= deadline:  # no time left for a solve: the certified fallback
+                sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
+            else:
+                sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max, deadline=deadline,
+                                clock=clock)
+                if clock() > deadline:  # the answer came too late: not used
+                    sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
             du_slack = max(du_slack, float(sol.du_slack))
             u = float(sol.u[0])
+            s_status = sol.status
             if not math.isfinite(u):  # cannot happen with the library's fallback; stay safe
-                u, sol.status = 0.0, "fallback"
+                u, s_status = 0.0, FALLBACK
             Fyf += w * u * s_F
-            status = max(status, sol.status, key=status_rank)
+            if vocabulary.severity(s_status) > vocabulary.severity(worst):
+                worst = s_status
+            reason = reason or sol.reason
             slack = max(slack, float(sol.slack))
             cb = max(cb, float(sol.cost_bound))
         assert cons is not None
         bounds = cons.bounds(vx)
-        Fyf = float(np.clip(Fyf, -cons.Fyf_max, cons.Fyf_max))
+        Fyf = min(max(Fyf, -cons.Fyf_max), cons.Fyf_max)
         alpha_f = float(self.front.inverse_F_bar(Fyf))
         delta = beta_f - alpha_f
         if math.isfinite(h):  # last guard: the angle rate itself
@@ -280,42 +415,66 @@ class GCMPCController:
                     self.rate_stats["guard"] += 1
                     self.rate_stats["guard_max"] = max(self.rate_stats["guard_max"], moved)
                     # the force the intermediary tire gives at the applied slip
-                    Fyf = float(np.clip(self.front.F_bar(beta_f - delta),
-                                        -cons.Fyf_max, cons.Fyf_max))
+                    Fyf = min(max(float(self.front.F_bar(beta_f - delta)), -cons.Fyf_max),
+                              cons.Fyf_max)
+        # the rack's absolute range (only reached from extreme measured states)
+        delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
         self._u_prev = np.array([Fyf / s_F])
         Fd, Gd = self._reference_matrices(vx)
         self._xref = Fd @ self._xref + Gd[:, 0] * dd
-        cb *= self._cost_scale
-        return SteeringCommand(delta=delta, Fyf_des=Fyf, status=status,
+        self._count(reason)
+        return SteeringCommand(delta=delta, Fyf_des=Fyf, status=worst,
                                slack=slack, r_max=bounds.r_max,
                                alpha_r_max=bounds.alpha_r_max, Fyf_max=bounds.Fyf_max,
-                               cost_bound=cb, solve_time=time.perf_counter() - t0)
+                               cost_bound=cb * self._cost_scale, solve_time=clock() - t0,
+                               reason=reason)
 
 
-def _split_config(config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+_OBJECTS = ("spec", "settings", "schedule")  # whole objects a factory also takes
+
+
+def _split_config(config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any],
+                                                   dict[str, Any]]:
     spec_kw = {k: v for k, v in config.items() if k in _SPEC_FIELDS}
-    ctl_kw = {k: v for k, v in config.items() if k not in _SPEC_FIELDS}
-    return spec_kw, ctl_kw
+    das_kw = {k: v for k, v in config.items() if k in _DAS_FIELDS}
+    objects = {k: config[k] for k in _OBJECTS if k in config}
+    bad = sorted(set(config) - _SPEC_FIELDS - _DAS_FIELDS - set(_OBJECTS))
+    if bad:
+        raise ValueError(f"unknown gcmpc setting(s) {bad}; DasSettings fields "
+                         f"{sorted(_DAS_FIELDS)}, DesignSpec fields {sorted(_SPEC_FIELDS)}, "
+                         f"objects {list(_OBJECTS)}")
+    return spec_kw, das_kw, objects
 
 
-def make_gcmpc(vehicle: VehicleParams | None = None, **config: Any) -> GCMPCController:
-    """Factory of "gcmpc": DesignSpec fields (e.g. ``box``, ``weights``, ``horizon``) and
-    controller options (``vx_min``, ``path``, ``soft``, ``cache_dir``, ``use_cache``,
-    ``spec``, ``rate_fraction``, ``rate_vx``, ``rate_max``, ``blend_*``) as keywords;
-    ``vehicle`` is the nominal vehicle (DesignSpec ``params``)."""
-    spec_kw, ctl_kw = _split_config(config)
+def _build(name: str, vehicle: VehicleParams | None, box: Any, Ts: float | None,
+           config: dict[str, Any], nominal: bool) -> GCMPCController:
+    spec_kw, das_kw, objects = _split_config(config)
     if vehicle is not None:
         spec_kw.setdefault("params", vehicle)
-    base = ctl_kw.pop("spec", None) or DesignSpec()
-    return GCMPCController(replace(base, **spec_kw), name="gcmpc", **ctl_kw)
+    if Ts is not None:
+        spec_kw.setdefault("Ts", float(Ts))
+    if nominal:  # the nominal baseline: no uncertainty whatever the run's box
+        spec_kw.update(box=ZERO_BOX, uncertain=False)
+    elif box is not None:
+        spec_kw.setdefault("box", box)
+    base = objects.get("spec") or DesignSpec()
+    return GCMPCController(dataclasses.replace(base, **spec_kw), objects.get("settings"),
+                           name=name, schedule=objects.get("schedule"), **das_kw)
 
 
-def make_nominal(vehicle: VehicleParams | None = None, **config: Any) -> GCMPCController:
-    """Factory of "nominal": as "gcmpc" with the nominal tire (zero box, no uncertainty)."""
-    spec_kw, ctl_kw = _split_config(config)
-    if vehicle is not None:
-        spec_kw.setdefault("params", vehicle)
-    spec_kw.update(box=ZERO_BOX, uncertain=False)
-    base = ctl_kw.pop("spec", None) or DesignSpec()
-    return GCMPCController(replace(base, **spec_kw), name="nominal", **ctl_kw)
+def make_gcmpc(vehicle: VehicleParams | None = None, box: Any = None, Ts: float | None = None,
+               **config: Any) -> GCMPCController:
+    """Factory of "gcmpc": ``vehicle`` / ``box`` / ``Ts`` the run's nominal vehicle,
+    uncertainty box and period (DesignSpec ``params``, ``box``, ``Ts``); further keywords are
+    :class:`DasSettings` fields, :class:`DesignSpec` fields (e.g. ``weights``, ``horizon``,
+    grids), ``spec=``, ``settings=`` and ``schedule=`` objects; anything else is an error
+    naming it."""
+    return _build("gcmpc", vehicle, box, Ts, config, nominal=False)
+
+
+def make_nominal(vehicle: VehicleParams | None = None, box: Any = None, Ts: float | None = None,
+                 **config: Any) -> GCMPCController:
+    """Factory of "nominal": as "gcmpc" with the nominal tire (zero box, no uncertainty; the
+    run's ``box`` is not used: the baseline ignores uncertainty by definition)."""
+    return _build("nominal", vehicle, box, Ts, config, nominal=True)

@@ -12,16 +12,23 @@ rear slip (clamped to the grid). A grid point whose design is infeasible (the li
 physical bounds are re-evaluated at the measured speed by the controller (``o`` per step), so
 only the model is quantized.
 
+Selection is O(1) per step: a bisection on each (short) grid and a table of the nearest
+feasible point per grid cell, computed once.
+
 Cache: ``$GCMPC_FMU_CACHE`` or ``~/.cache/gcmpc-fmu``, one pickle per :class:`DesignSpec`, named
 by a SHA-256 of every parameter that enters the designs (vehicle, box, weights, horizon, Ts,
-scales, grids, forms) and of the source code of the modules that compute them (the GCMPC library
-and this package's model modules), so a change of either rebuilds it.
+scales, grids, forms) and of the source code that computes them: the design modules of the
+GCMPC library (:data:`_LIBRARY_DESIGN_MODULES`), this package's model modules and the design
+functions of this module. The online solver (formulation, backends, ``mpc.py``) and the schedule
+lookup never enter a design, so editing them keeps the cache.
 """
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import hashlib
+import inspect
 import math
 import os
 import pickle
@@ -46,8 +53,9 @@ from gcmpc_fmu.vehicle import VehicleParams
 CACHE_ENV = "GCMPC_FMU_CACHE"
 DEFAULT_VX_GRID = (5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, 40.0)
 DEFAULT_ALPHA_GRID_DEG = (-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0)
-_SOURCE_MODULES = ("uncertain_tire.py", "afi.py", "envelope.py", "schedule.py", "tire.py",
-                   "vehicle.py")
+_SOURCE_MODULES = ("uncertain_tire.py", "afi.py", "envelope.py", "tire.py", "vehicle.py")
+# the library modules that compute a Design (make_design and what it calls)
+_LIBRARY_DESIGN_MODULES = ("design.py", "riccati.py", "margins.py", "lmi.py", "system.py")
 
 
 @dataclass(frozen=True)
@@ -98,20 +106,27 @@ class DesignSpec:
         return h.hexdigest()
 
 
-def _source_fingerprint() -> str:
-    """Hash of the GCMPC library's and the model modules' source files (a library version)."""
+def design_sources() -> list[Path]:
+    """The source files that enter the cache key: the library's design modules and the model
+    modules (the online solver and the lookup are not among them)."""
     import gcmpc_fmu.gcmpc as lib
 
-    h = hashlib.sha256()
-    h.update(str(getattr(lib, "__version__", "")).encode())
-    lib_dir = Path(lib.__file__).parent if getattr(lib, "__file__", None) else None
-    files: list[Path] = sorted(lib_dir.glob("*.py")) if lib_dir else []
+    lib_dir = Path(lib.__file__).parent
     pkg = Path(__file__).parent
-    files += [pkg / name for name in _SOURCE_MODULES]
-    for f in files:
+    return [lib_dir / name for name in _LIBRARY_DESIGN_MODULES] + \
+        [pkg / name for name in _SOURCE_MODULES]
+
+
+def _source_fingerprint() -> str:
+    """Hash of the source that computes a design: :func:`design_sources` and this module's
+    design functions (not the online solver, not the lookup)."""
+    h = hashlib.sha256()
+    for f in design_sources():
         if f.exists():
             h.update(f.name.encode())
             h.update(f.read_bytes())
+    for fn in (compute_design, build_schedule, DesignSpec):
+        h.update(inspect.getsource(fn).encode())
     return h.hexdigest()
 
 
@@ -170,50 +185,87 @@ class GainSchedule:
         return np.radians(np.asarray(self.spec.alpha_grid_deg))
 
     def _nearest(self, i: int, j: int) -> GridPoint:
-        """Point (i, j), or the nearest feasible one: same speed first, then other speeds."""
-        gp = self.points[i][j]
-        if gp.design is not None:
-            return gp
-        order = sorted((abs(ii - i), abs(jj - j), ii, jj) for ii in range(len(self.points))
-                        for jj in range(len(self.points[0]))
-                        if self.points[ii][jj].design is not None)
-        if not order:
+        """Point (i, j), or the nearest feasible one: same speed first, then other speeds
+        (a table built on first use)."""
+        table = self.__dict__.get("_nearest_table")
+        if table is None:
+            table = self._nearest_table = self._build_nearest()
+        return table[i][j]
+
+    def _build_nearest(self) -> list[list[GridPoint]]:
+        ni, nj = len(self.points), len(self.points[0])
+        feas = [(ii, jj) for ii in range(ni) for jj in range(nj)
+                if self.points[ii][jj].design is not None]
+        if not feas:
             raise RuntimeError("no feasible design in the schedule")
-        return self.points[order[0][2]][order[0][3]]
+        out = []
+        for i in range(ni):
+            row = []
+            for j in range(nj):
+                _, _, ii, jj = min((abs(ii - i), abs(jj - j), ii, jj) for ii, jj in feas)
+                row.append(self.points[ii][jj])
+            out.append(row)
+        return out
+
+    def __getstate__(self) -> dict:
+        st = self.__dict__.copy()
+        st.pop("_nearest_table", None)  # derived: rebuilt on first use
+        st.pop("_grids", None)
+        return st
+
+    def _grid_lists(self) -> tuple[list[float], list[float]]:
+        g = self.__dict__.get("_grids")
+        if g is None:
+            g = self._grids = ([float(v) for v in self.spec.vx_grid],
+                               [math.radians(a) for a in self.spec.alpha_grid_deg])
+        return g
 
     def select(self, vx: float, alpha_r: float) -> GridPoint:
         """Nearest feasible grid design to speed vx [m/s] and rear slip alpha_r [rad] (both
         clamped to the grid)."""
         if not (math.isfinite(vx) and math.isfinite(alpha_r)):
             raise ValueError(f"vx and alpha_r must be finite, got {vx!r}, {alpha_r!r}")
-        i = int(np.argmin(np.abs(self.vx_grid - vx)))
-        j = int(np.argmin(np.abs(self.alpha_grid - alpha_r)))
-        return self._nearest(i, j)
+        gv, ga = self._grid_lists()
+        return self._nearest(nearest_index(gv, vx), nearest_index(ga, alpha_r))
 
     def blend(self, vx: float, alpha_r: float, band_vx: float,
               band_alpha: float) -> list[tuple[GridPoint, float]]:
         """Grid points and convex weights (summing to 1) around (vx [m/s], alpha_r [rad])."""
         if not (math.isfinite(vx) and math.isfinite(alpha_r)):
             raise ValueError(f"vx and alpha_r must be finite, got {vx!r}, {alpha_r!r}")
-        wv = blend_weights_1d(self.vx_grid, vx, band_vx)
-        wa = blend_weights_1d(self.alpha_grid, alpha_r, band_alpha)
+        gv, ga = self._grid_lists()
+        wv = blend_weights_1d(gv, vx, band_vx)
+        wa = blend_weights_1d(ga, alpha_r, band_alpha)
         return [(self._nearest(i, j), a * b) for i, a in wv for j, b in wa]
 
 
-def blend_weights_1d(grid: np.ndarray, x: float, band: float) -> list[tuple[int, float]]:
+def nearest_index(grid: list[float], x: float) -> int:
+    """Index of the grid point nearest to x (a sorted list; ties to the lower index, as
+    ``argmin(|grid - x|)``)."""
+    k = bisect.bisect_left(grid, x)
+    if k == 0:
+        return 0
+    if k == len(grid):
+        return k - 1
+    return k if grid[k] - x < x - grid[k - 1] else k - 1
+
+
+def blend_weights_1d(grid: list[float] | np.ndarray, x: float,
+                     band: float) -> list[tuple[int, float]]:
     """Nearest grid index with weight 1, or two neighbours near a cell boundary.
 
     Within ``band`` of the midpoint between the nearest point i and its neighbour j on the side
     of x, the weights ramp linearly from (1, 0) at distance ``band`` to (1/2, 1/2) at the
     midpoint, so the weights are continuous in x. ``band = 0``: nearest only.
     """
-    i = int(np.argmin(np.abs(grid - x)))
-    if band <= 0.0 or grid.size == 1:
+    g = grid if isinstance(grid, list) else [float(v) for v in grid]
+    i = nearest_index(g, x)
+    if band <= 0.0 or len(g) == 1:
         return [(i, 1.0)]
-    j = i + 1 if x > grid[i] else i - 1
-    if j < 0 or j >= grid.size:
+    j = i + 1 if x > g[i] else i - 1
+    if j < 0 or j >= len(g):
         return [(i, 1.0)]
-    dist = abs(x - 0.5 * (grid[i] + grid[j]))
+    dist = abs(x - 0.5 * (g[i] + g[j]))
     if dist >= band:
         return [(i, 1.0)]
     wi = 0.5 + 0.5 * dist / band

@@ -103,12 +103,14 @@ def test_low_speed_passes_the_driver_through(gcmpc) -> None:
 
 
 def test_bad_input_and_config(gcmpc) -> None:
-    with pytest.raises(ValueError, match="non-finite"):
-        gcmpc.step(VehicleMeasurement(t=0.0, vx=20.0, vy=float("nan"), r=0.0), 0.0)
+    cmd = gcmpc.step(VehicleMeasurement(t=0.0, vx=20.0, vy=float("nan"), r=0.0), 0.0)
+    assert cmd.status == "fallback" and cmd.reason == "invalid-measurement"
     with pytest.raises(ValueError, match="vx_min"):
         make_controller("gcmpc", vx_min=-1.0, **GRID)
-    with pytest.raises(ValueError, match="path"):
-        make_controller("gcmpc", path="lp", **GRID)
+    with pytest.raises(ValueError, match="backend"):
+        make_controller("gcmpc", backend="lp", **GRID)
+    with pytest.raises(ValueError, match="unknown gcmpc setting"):
+        make_controller("gcmpc", path="qp", **GRID)
 
 
 def test_blending_is_continuous_across_a_cell_boundary(cache) -> None:
@@ -202,10 +204,11 @@ def test_force_interval_maps_into_the_angle_rate(gcmpc) -> None:
 def test_reset_makes_a_used_controller_behave_as_a_new_one(cache):
     """Warm starts are forgotten on reset: a controller reused across runs (as the campaign
     workers do) reproduces a fresh controller's run exactly."""
-    for path in ("qp", "socp"):
-        fresh = make_controller("gcmpc", cache_dir=cache, path=path, **GRID)
+    # no deadline: a step's answer must not depend on how loaded the machine is here
+    for path in ("daqp", "clarabel"):
+        fresh = make_controller("gcmpc", cache_dir=cache, backend=path, deadline=None, **GRID)
         a = run_closed_loop(fresh, slalom(8.0), 2.0, 18.0)
-        used = make_controller("gcmpc", cache_dir=cache, path=path, **GRID)
+        used = make_controller("gcmpc", cache_dir=cache, backend=path, deadline=None, **GRID)
         run_closed_loop(used, slalom(10.0, 0.7), 3.0, 22.0)  # some other history first
         b = run_closed_loop(used, slalom(8.0), 2.0, 18.0)  # run_closed_loop resets it
         da = np.array([c.delta for c in a.commands])

@@ -10,8 +10,8 @@ import pytest
 from _gcmpc_helpers import random_problem
 
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCError, UncertainSystem
+from gcmpc_fmu.gcmpc.formulation import PathResult
 from gcmpc_fmu.gcmpc.lmi import riccati_fixed_point
-from gcmpc_fmu.gcmpc.paths import PathResult
 
 
 def cvxpy_reference(mpc: GCMPC, x0: np.ndarray, u_prev: np.ndarray | None = None,
@@ -56,8 +56,8 @@ def test_paths_agree_with_cvxpy(seed, n, m):
     sysm, Q, R, Mx, Mu, o, rng = random_problem(seed, n, m)
     o = 0.5 * o  # make constraints active
     mpc = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
-    mq = GCMPC.from_design(mpc.design, path="qp", qp_solver="daqp")
-    mo = GCMPC.from_design(mpc.design, path="qp", qp_solver="osqp")
+    mq = GCMPC.from_design(mpc.design, backend="daqp")
+    mo = GCMPC.from_design(mpc.design, backend="osqp")
     active = 0
     for _ in range(6):
         x0 = 0.5 * rng.uniform(-1, 1, n)
@@ -169,12 +169,12 @@ def test_lmi_design_matches_riccati_fixed_point_and_rejects_uncontrollable():
     assert GCMPC(sb, np.eye(2), np.eye(1), horizon=5).solve([0.1, 1.0]).status == "optimal"
 
 
-@pytest.mark.parametrize("path", ["socp", "qp"])
+@pytest.mark.parametrize("path", ["clarabel", "daqp"])
 def test_solver_failure_gives_saturated_fallback(path, monkeypatch):
     sysm, Q, R, Mx, Mu, o, _rng = random_problem(2, 4, 2)
-    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, path=path)
+    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, backend=path)
     x0 = np.array([1.5, -1.0, 0.5, 0.8]) * 0.3
-    p = mpc._get_path(path)
+    p = mpc.backend_of(path)
 
     def boom(*a, **k):
         raise RuntimeError("injected")
@@ -198,22 +198,22 @@ def test_solver_failure_gives_saturated_fallback(path, monkeypatch):
 def test_backup_path_answers_when_the_qp_solver_fails(monkeypatch):
     sysm, Q, R, Mx, Mu, o, _rng = random_problem(2, 4, 2)
     x0 = np.array([1.5, -1.0, 0.5, 0.8]) * 0.3
-    ref = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, path="socp").solve(x0)
-    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, path="qp", backup_path="socp")
-    monkeypatch.setattr(mpc._get_path("qp"), "solve",
+    ref = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, backend="clarabel").solve(x0)
+    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, backend="daqp", backup="clarabel")
+    monkeypatch.setattr(mpc.backend_of("daqp"), "solve",
                         lambda *a, **k: PathResult("failed", "daqp exitflag -2"))
     sol = mpc.solve(x0)
     # the exact path solved the step: its optimum, not the saturated feedback
-    assert sol.status == ref.status and sol.path == "socp"
+    assert sol.status == ref.status and sol.path == "clarabel"
     np.testing.assert_allclose(sol.u, ref.u, rtol=1e-6, atol=1e-8)
-    assert "qp failed" in sol.info and "exitflag -2" in sol.info
+    assert "daqp failed" in sol.info and "exitflag -2" in sol.info
     # without a backup the same failure is the saturated fallback
-    plain = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, path="qp")
-    monkeypatch.setattr(plain._get_path("qp"), "solve",
+    plain = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, backend="daqp")
+    monkeypatch.setattr(plain.backend_of("daqp"), "solve",
                         lambda *a, **k: PathResult("failed", "daqp exitflag -2"))
     assert plain.solve(x0).status == "fallback"
-    with pytest.raises(GCMPCError, match="backup_path"):
-        GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, backup_path="simplex")
+    with pytest.raises(GCMPCError, match="backup"):
+        GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, backup="simplex")
 
 
 def test_bad_input_and_infeasibility():
@@ -236,8 +236,8 @@ def test_bad_input_and_infeasibility():
     # an impossible bound: u <= -1 and -u <= -1
     o_bad = o.copy()
     o_bad[-2:] = -1.0
-    for path in ("socp", "qp"):
-        s = mpc.solve(np.zeros(3), o=o_bad, path=path)
+    for path in ("clarabel", "daqp"):
+        s = mpc.solve(np.zeros(3), o=o_bad, backend=path)
         assert s.status in ("infeasible", "fallback") and np.all(np.isfinite(s.u))
     soft = GCMPC.from_design(mpc.design, soft=True)
     s = soft.solve(np.zeros(3), o=o_bad)
@@ -295,8 +295,8 @@ def test_vehicle_shaped_system():
             with pytest.raises(GCMPCError, match="uncontrollable"):
                 GCMPC(s, cost.Q, cost.R, horizon=15, design="lmi")
         x0 = np.array([0.5, 0.3, 0.05, 0.4, 0.25, 1.0])
-        for path in ("socp", "qp"):
-            sol = mpc.solve(x0, path=path, u_prev=np.zeros(1))
+        for path in ("clarabel", "daqp"):
+            sol = mpc.solve(x0, backend=path, u_prev=np.zeros(1))
             assert sol.status in ("optimal", "soft")
             assert abs(sol.u[0]) <= con.o_at(vx)[4] / con.Mu[4, 0] + 1e-6
 
@@ -304,8 +304,8 @@ def test_vehicle_shaped_system():
 # ---------------------------------------------------------------- first-input rate bound
 def _paths(design, soft=False, **kw):
     return {"socp": GCMPC.from_design(design, soft=soft, **kw),
-            "daqp": GCMPC.from_design(design, soft=soft, path="qp", qp_solver="daqp", **kw),
-            "osqp": GCMPC.from_design(design, soft=soft, path="qp", qp_solver="osqp", **kw)}
+            "daqp": GCMPC.from_design(design, soft=soft, backend="daqp", **kw),
+            "osqp": GCMPC.from_design(design, soft=soft, backend="osqp", **kw)}
 
 
 @pytest.mark.parametrize(("seed", "n", "m"), [(0, 2, 1), (2, 4, 2), (3, 6, 1), (4, 3, 2)])
@@ -406,27 +406,27 @@ def test_infinite_rate_bound_is_the_old_behaviour(soft):
         mpc.solve(np.zeros(4), u_prev=np.zeros(2), du_max=[0.1, 0.1, 0.1])
 
 
-@pytest.mark.parametrize("path", ["socp", "qp"])
+@pytest.mark.parametrize("path", ["clarabel", "daqp"])
 def test_rate_bound_fallback_and_soft_conflict(path, monkeypatch):
     """An input bound u <= -0.5 against u_prev = 0.5 with du_max = 0.1: the hard problem is
     infeasible; its fallback takes the input-feasible point nearest to the rate box (-0.5). The
     soft problem answers "soft" with the excess reported. A solver failure inside a compatible
     box saturates to the intersection of the box and the input rows."""
     sysm, Q, R, Mx, Mu, o, _rng = random_problem(0, 3, 1)
-    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, path=path)
+    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, backend=path)
     o_neg = o.copy()
     o_neg[-2] = -0.5  # u <= -0.5 (row Mu = +1)
     up, dm = np.array([0.5]), np.array([0.1])
     hard = mpc.solve(np.zeros(3), o=o_neg, u_prev=up, du_max=dm)
     assert hard.status in ("infeasible", "fallback")
     np.testing.assert_allclose(hard.u, [-0.5], atol=1e-12)  # the input rows win over the box
-    soft = GCMPC.from_design(mpc.design, soft=True, path=path, du_slack_weights=(1e7, 1e5))
+    soft = GCMPC.from_design(mpc.design, soft=True, backend=path, du_slack_weights=(1e7, 1e5))
     s = soft.solve(np.zeros(3), o=o_neg, u_prev=up, du_max=dm)
     assert s.status == "soft" and s.slack > 0
     assert s.du_slack == pytest.approx(max(abs(s.u[0] - 0.5) - 0.1, 0.0), abs=1e-9)
     # solver failure: -K0 x0 clipped to the box [0.1, 0.3] (inside |u| <= 1)
     x0 = np.array([1.5, -1.0, 0.5])
-    p = mpc._get_path(path)
+    p = mpc.backend_of(path)
     monkeypatch.setattr(p, "solve", lambda *a, **k: PathResult("failed", "MaxIterations"))
     fb = mpc.solve(x0, u_prev=np.array([0.2]), du_max=0.1)
     expected = np.clip(np.clip(-mpc.design.K[0] @ x0, 0.1, 0.3), -1.0, 1.0)

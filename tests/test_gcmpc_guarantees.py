@@ -23,7 +23,7 @@ def _x0(rng, n, scale=0.6):
 
 
 @pytest.mark.parametrize(("seed", "n", "m"), CASES)
-@pytest.mark.parametrize("path", ["socp", "qp"])
+@pytest.mark.parametrize("path", ["clarabel", "daqp"])
 def test_closed_loop_constraints_and_one_step_bound(seed, n, m, path):
     """Receding horizon on the TRUE state for 3 horizons: every row holds at every step, and the
     one-step guaranteed-cost inequality x'Qx + u'Ru + x1'P_1 x1 <= x'P_0 x + v0'Rbar_0 v0 holds.
@@ -33,7 +33,7 @@ def test_closed_loop_constraints_and_one_step_bound(seed, n, m, path):
     rare from these initial states)."""
     sysm, Q, R, Mx, Mu, o, rng = random_problem(seed, n, m)
     N = 8
-    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, path=path)
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, backend=path)
     d = mpc.design
     solved = total = 0
     for kind in KINDS * 2:

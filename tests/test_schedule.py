@@ -125,3 +125,18 @@ def test_infeasible_points_fall_back_to_the_nearest_feasible(tmp_path) -> None:
     assert bad.design is None and "infeasible" in bad.error
     gp = s.select(5.0, math.radians(2.0))
     assert gp.design is not None and gp.alpha_hat_r == 0.0
+
+
+def test_cache_key_reads_only_what_enters_a_design(monkeypatch) -> None:
+    """Editing the online solver (formulation, backends, the solve) keeps the cached designs:
+    the key hashes the design modules, not those; and a design module's change is seen."""
+    names = {p.name for p in schedule.design_sources()}
+    assert {"design.py", "riccati.py", "margins.py", "afi.py", "envelope.py"} <= names
+    online = {"mpc.py", "formulation.py", "condensed.py", "backends.py", "backend_daqp.py",
+              "backend_osqp.py", "backend_clarabel.py", "settings.py", "das.py"}
+    assert not names & online
+    key = SMALL.key()
+    real = schedule.design_sources
+    # one more design source (any file with other content) changes the key
+    monkeypatch.setattr(schedule, "design_sources", lambda: [*real(), schedule.Path(__file__)])
+    assert SMALL.key() != key

@@ -1,15 +1,22 @@
 """Generic guaranteed-cost robust MPC (GCMPC) for norm-bounded uncertain linear systems.
 
-    from gcmpc_fmu.gcmpc import UncertainSystem, GCMPC
+    from gcmpc_fmu.gcmpc import UncertainSystem, GCMPC, GCMPCSettings
     system = UncertainSystem(F, G, H, Ex, Eu)
-    mpc = GCMPC(system, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, soft=False, S=None, design="riccati")
-    sol = mpc.solve(x0)          # sol.u, sol.status, sol.cost_bound, sol.slack, ...
+    mpc = GCMPC(system, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o,
+                settings=GCMPCSettings(soft=True, backend="daqp", backup="clarabel"))
+    sol = mpc.solve(x0)          # sol.u, sol.status, sol.cost_bound, sol.slack, sol.reason, ...
 
-Equations, guarantees and deviations from the paper: ``docs/gcmpc.md``.
+Backends by name: :func:`available_backends` ("daqp", "osqp": the sound QP; "clarabel": the
+exact SOCP). Equations, guarantees and deviations from the paper: ``docs/gcmpc.md``.
 """
 
+from .backends import available_backends, backend_names, register_backend
+from .condensed import ExtraRows
 from .design import Design, make_design
-from .mpc import GCMPC, Solution
+from .mpc import GCMPC, REASONS, Solution
+from .settings import GCMPCSettings
 from .system import GCMPCError, UncertainSystem
 
-__all__ = ["GCMPC", "Design", "GCMPCError", "Solution", "UncertainSystem", "make_design"]
+__all__ = ["GCMPC", "REASONS", "Design", "ExtraRows", "GCMPCError", "GCMPCSettings", "Solution",
+           "UncertainSystem", "available_backends", "backend_names", "make_design",
+           "register_backend"]

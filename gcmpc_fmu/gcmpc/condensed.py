@@ -8,6 +8,10 @@ Kept rows: every (k, i) for k = 0..N-1, except the pure state rows (Mu_i = 0) at
 involve only the measured state. Each kept row r = (k, i) reads, normalized by rs_r > 0,
 
     rs_r [cw_r w + sum_j (coef[k, i, j] / sy_j) t_j] <= rs_r (o_i - cx_r x0) + s_r.
+
+Extra rows (:class:`ExtraRows`, e.g. a terminal set on z_N) are appended after the design's
+rows: each with its nominal coefficients on x0 and v, its own margin coefficients on phi and its
+bound; ``rows_i`` of an extra row indexes the extended bound vector [o; extra.o].
 """
 
 from __future__ import annotations
@@ -18,9 +22,27 @@ import numpy as np
 
 from .design import Design
 
-__all__ = ["Condensed", "condense"]
+__all__ = ["Condensed", "ExtraRows", "condense"]
 
 O_CLIP = 1e9  # |o_i| larger than this (in normalized row units) is clipped: "no constraint"
+
+
+@dataclass(frozen=True)
+class ExtraRows:
+    """Constraint rows beyond the design's Mx/Mu rows, added to the online problem at setup.
+
+    Row r reads  nom_x[r] @ x0 + nom_v[r] @ v + coef[r] @ phi <= o[r]  (user units), where
+    v = (v_0, ..., v_{N-1}) stacked (N m,), phi the disturbance bounds (N,) and ``coef`` >= 0
+    the row's margin coefficients (its worst-case error term, e.g. from the error propagation
+    to step N for a terminal row on z_N = Zx[N] x0 + Zv[N] v). ``step`` (r,) the step of each
+    row (for reports only). With soft constraints the rows get slacks like the design's rows.
+    """
+
+    nom_x: np.ndarray  # (r, n)
+    nom_v: np.ndarray  # (r, N m)
+    coef: np.ndarray  # (r, N)
+    o: np.ndarray  # (r,)
+    step: np.ndarray  # (r,)
 
 
 @dataclass
@@ -46,6 +68,9 @@ class Condensed:
     Yx_raw: np.ndarray  # (N, q, n)
     nom_x: np.ndarray  # (nrows, n): unnormalized nominal row value = nom_x x0 + nom_v v
     nom_v: np.ndarray  # (nrows, nv)
+    coef_rows: np.ndarray  # (nrows, N): margin of each kept row = coef_rows @ phi (user units)
+    n_design_rows: int  # kept rows from the design's Mx/Mu (the extra rows follow)
+    o_extra: np.ndarray  # (r,) bounds of the extra rows (appended to o: rows_i indexes both)
 
     @property
     def nrows(self) -> int:
@@ -56,8 +81,9 @@ class Condensed:
         return self.t_steps.size
 
 
-def condense(d: Design) -> Condensed:
-    """Build the condensed data of ``d`` (dense; small for N m up to a few hundred)."""
+def condense(d: Design, extra: ExtraRows | None = None) -> Condensed:
+    """Build the condensed data of ``d`` (dense; small for N m up to a few hundred), with the
+    ``extra`` rows appended after the design's rows."""
     sysm = d.system
     F, G, Ex, Eu = sysm.F, sysm.G, sysm.Ex, sysm.Eu
     N, n, m, q = d.N, sysm.n, sysm.m, sysm.q
@@ -84,7 +110,8 @@ def condense(d: Design) -> Condensed:
         Yx_raw[k] = Ak @ Zx[k]
         Yv_raw[k] = Ak @ Zv[k] + Eu @ sel[k]
     coef = d.margins.coef  # (N, nr, N)
-    used = [j for j in range(N) if np.any(coef[:, :, j] > 0)
+    ex_coef = extra.coef if extra is not None else np.zeros((0, N))
+    used = [j for j in range(N) if (np.any(coef[:, :, j] > 0) or np.any(ex_coef[:, j] > 0))
             and (np.any(Yx_raw[j]) or np.any(Yv_raw[j]))] if q else []
     t_steps = np.array(used, dtype=int)
     sy = np.ones(len(used))
@@ -100,31 +127,53 @@ def condense(d: Design) -> Condensed:
         Yx[a] = sy[a] * Yx_raw[j]
     # constraint rows
     Mx, Mu = d.Mx, d.Mu
+    nr = Mx.shape[0]
     pure_state = ~np.any(Mu != 0, axis=1)
     rk, ri = [], []
     for k in range(N):
-        for i in range(Mx.shape[0]):
+        for i in range(nr):
             if k == 0 and pure_state[i]:
                 continue
             if not (np.any(Mx[i]) or np.any(Mu[i])):
                 continue
             rk.append(k)
             ri.append(i)
-    nrows = len(rk)
-    nom_x = np.zeros((nrows, n))
-    nom_v = np.zeros((nrows, nv))
-    Ct_raw = np.zeros((nrows, len(used)))
+    n_design = len(rk)
+    nom_x = np.zeros((n_design, n))
+    nom_v = np.zeros((n_design, nv))
+    coef_rows = np.zeros((n_design, N))
     for r, (k, i) in enumerate(zip(rk, ri, strict=True)):
         a = Mx[i] - Mu[i] @ d.K[k]
         nom_x[r] = a @ Zx[k]
         nom_v[r] = a @ Zv[k] + Mu[i] @ sel[k]
-        Ct_raw[r] = coef[k, i, t_steps] / sy if len(used) else 0.0
+        coef_rows[r] = coef[k, i]
+    phys = np.linalg.norm(np.hstack([Mx, Mu]), axis=1)[np.array(ri, dtype=int)]
+    o_extra = np.zeros(0)
+    if extra is not None:
+        r_ex = extra.o.size
+        shapes = [(extra.nom_x.shape, (r_ex, n)), (extra.nom_v.shape, (r_ex, nv)),
+                  (extra.coef.shape, (r_ex, N)), (np.shape(extra.step), (r_ex,))]
+        if any(a != b for a, b in shapes) or np.any(extra.coef < 0):
+            raise ValueError(f"extra rows: shapes {[a for a, _ in shapes]} expected "
+                             f"{[b for _, b in shapes]}, coef >= 0")
+        nom_x = np.vstack([nom_x, extra.nom_x])
+        nom_v = np.vstack([nom_v, extra.nom_v])
+        coef_rows = np.vstack([coef_rows, extra.coef])
+        rk += [int(k) for k in extra.step]
+        ri += list(range(nr, nr + r_ex))
+        phys = np.concatenate([phys, np.linalg.norm(np.hstack([extra.nom_x, extra.nom_v]),
+                                                    axis=1)])
+        o_extra = np.asarray(extra.o, dtype=float).copy()
+    nrows = len(rk)
+    Ct_raw = coef_rows[:, t_steps] / sy if len(used) else np.zeros((nrows, 0))
     Cw_raw = nom_v @ T
     rs = np.linalg.norm(np.hstack([Cw_raw, Ct_raw]), axis=1)
-    phys = np.linalg.norm(np.hstack([Mx, Mu]), axis=1)[np.array(ri, dtype=int)] if nrows else rs
+    if not nrows:
+        phys = rs
     rs = np.where(rs > 1e-12 * np.maximum(phys, 1e-300), rs, phys)
     rs = 1.0 / rs
     return Condensed(N=N, n=n, m=m, nv=nv, T=T, Zx=Zx, Zv=Zv, rows_k=np.array(rk, dtype=int),
                      rows_i=np.array(ri, dtype=int), rs=rs, Cw=rs[:, None] * Cw_raw,
                      Cx=rs[:, None] * nom_x, Ct=rs[:, None] * Ct_raw, t_steps=t_steps, sy=sy,
-                     Yw=Yw, Yx=Yx, Yv_raw=Yv_raw, Yx_raw=Yx_raw, nom_x=nom_x, nom_v=nom_v)
+                     Yw=Yw, Yx=Yx, Yv_raw=Yv_raw, Yx_raw=Yx_raw, nom_x=nom_x, nom_v=nom_v,
+                     coef_rows=coef_rows, n_design_rows=n_design, o_extra=o_extra)

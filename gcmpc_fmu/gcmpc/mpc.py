@@ -1,4 +1,4 @@
-"""The guaranteed-cost robust MPC: design once, solve every step.
+"""The guaranteed-cost robust MPC: design once, set the online problem up once, solve every step.
 
 Receding-horizon law: u = -K_0 x0 + v_0 with the offsets v from the online problem
 
@@ -15,191 +15,222 @@ Guarantee (hard constraints, status "optimal"): with the horizon policy
 u_k = -K_k z_k + v_k - Kt_k (x_k - z_k) on the true system, every constraint row holds at every
 step k = 0..N-1 for every admissible D sequence, and the realized cost
 sum_{k<N} (x_k'Q x_k + u_k'R u_k) + x_N'S x_N [+ du_weight ||u_0 - u_prev||^2] <= sol.cost_bound.
+The same holds for the saturated fallback's input (status "fallback"), whose cost bound is
+computed for it, but not its constraint rows beyond the input rows.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from .condensed import Condensed, condense
+from .backends import backend_kind, load_backend
+from .condensed import Condensed, ExtraRows, condense
 from .design import Design, make_design
-from .paths import DaqpPath, PathResult, QpPath, SocpPath
+from .formulation import Formulation, PathResult
+from .settings import GCMPCSettings
 from .system import GCMPCError, UncertainSystem
 
-__all__ = ["GCMPC", "Solution"]
+__all__ = ["GCMPC", "REASONS", "Solution"]
+
+# why a solve did not give an in-time solver solution (Solution.reason; "" when it did)
+REASONS = ("infeasible", "iteration-limit", "time-limit", "solver-failed", "check-failed")
+_LIMIT_REASON = {"iteration limit": "iteration-limit", "time limit": "time-limit"}
 
 
-@dataclass
 class Solution:
     """One solve. ``u`` first input (m,); ``status`` one of "optimal", "soft", "infeasible",
     "fallback"; ``cost_bound`` guaranteed upper bound on the worst-case (augmented) cost of the
     horizon policy; ``slack`` the largest slack (normalized row units, 0 for hard problems).
 
-    ``v`` (N, m) offsets, ``x_pred`` (N+1, n) / ``u_pred`` (N, m) nominal predictions,
-    ``margins`` (N, nr) tightening of row i at step k used by the solver (user units, NaN for
-    the dropped state rows at k = 0), ``phi`` (N,) disturbance bounds at the solution,
-    ``slacks`` (N, nr) slack per row in user units, ``solve_time`` [s], ``iterations``.
-    ``du_slack`` the largest excess of |u_0 - u_prev| over ``du_max`` (user input units, 0 when
-    the rate bound holds or was not given). ``extra["plan_slack"]``: the slack of the planning
-    rate rows (``du_horizon``, soft; normalized; it does not make the status "soft": those rows
-    are no constraint of the guarantee).
+    ``v`` (N, m) offsets, ``phi`` (N,) disturbance bounds at the solution; computed on first
+    access: ``x_pred`` (N+1, n) / ``u_pred`` (N, m) nominal predictions, ``margins`` (N, nr)
+    tightening of row i at step k used by the solver (user units, NaN for the dropped state
+    rows at k = 0), ``slacks`` (N, nr) slack per row in user units. ``solve_time`` [s] the
+    library's whole solve, ``solver_time`` [s] the backend solver's own reported time (NaN if
+    it reports none), ``iterations``, ``path`` the backend that answered, ``info`` its words,
+    ``reason`` why the answer is not an in-time solver solution ("" when it is; one of
+    :data:`REASONS`). ``du_slack`` the largest excess of |u_0 - u_prev| over ``du_max`` (user
+    input units, 0 when the rate bound holds or was not given). ``extra["plan_slack"]``: the
+    slack of the planning rate rows (``du_horizon``, soft; normalized; it does not make the
+    status "soft": those rows are no constraint of the guarantee).
     """
 
-    u: np.ndarray
-    status: str
-    cost_bound: float
-    slack: float
-    v: np.ndarray
-    x_pred: np.ndarray
-    u_pred: np.ndarray
-    margins: np.ndarray
-    phi: np.ndarray
-    slacks: np.ndarray
-    solve_time: float = 0.0
-    iterations: int = 0
-    path: str = ""
-    info: str = ""
-    extra: dict = field(default_factory=dict)
-    du_slack: float = 0.0
+    def __init__(self, mpc: GCMPC, x0: np.ndarray, u: np.ndarray, status: str,
+                 cost_bound: float, slack: float, v: np.ndarray, phi: np.ndarray,
+                 s: np.ndarray | None, t_used: np.ndarray | None, *, solve_time: float,
+                 iterations: int, path: str, info: str, du_slack: float, reason: str = "",
+                 solver_time: float = np.nan, extra: dict | None = None) -> None:
+        self.u, self.status, self.cost_bound, self.slack = u, status, cost_bound, slack
+        self.v, self.phi = v, phi
+        self.solve_time, self.solver_time, self.iterations = solve_time, solver_time, iterations
+        self.path, self.info, self.reason, self.du_slack = path, info, reason, du_slack
+        self.extra = {} if extra is None else extra
+        self._mpc, self._x0, self._s, self._t = mpc, x0, s, t_used
+        self._pred: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _predictions(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._pred is None:
+            self._pred = self._mpc._predict(self._x0, self.v)
+        return self._pred
+
+    @property
+    def x_pred(self) -> np.ndarray:
+        return self._predictions()[0]
+
+    @property
+    def u_pred(self) -> np.ndarray:
+        return self._predictions()[1]
+
+    def _per_row(self, vals: np.ndarray | None, fill: float) -> np.ndarray:
+        d, cd = self._mpc.design, self._mpc.cd
+        out = np.full((d.N, d.Mx.shape[0]), fill)
+        nd = cd.n_design_rows
+        if vals is not None:
+            out[cd.rows_k[:nd], cd.rows_i[:nd]] = vals[:nd]
+        return out
+
+    @property
+    def margins(self) -> np.ndarray:
+        if self._t is None:
+            return self._per_row(None, np.nan)
+        cd = self._mpc.cd
+        return self._per_row(cd.coef_rows @ self._t, np.nan)
+
+    @property
+    def slacks(self) -> np.ndarray:
+        cd = self._mpc.cd
+        return self._per_row(None if self._s is None else self._s / cd.rs, 0.0)
+
+    def __repr__(self) -> str:
+        return (f"Solution(status={self.status!r}, u={self.u!r}, cost_bound={self.cost_bound:.6g}, "
+                f"slack={self.slack:.3g}, path={self.path!r}, reason={self.reason!r})")
 
 
 class GCMPC:
     """Guaranteed-cost robust MPC for an :class:`UncertainSystem`.
 
-    Parameters beyond the required API (keyword only): ``path`` "socp" (Clarabel, exact) or
-    "qp" (OSQP, 1-norm bound); ``error_gain`` "auto" or theta in [0, 1]; ``eps`` to force the
-    S-procedure multiplier; ``du_weight`` weight of ||u_0 - u_prev||^2 (added to the cost and to
-    the cost bound); ``slack_weights`` (linear, quadratic) penalty in normalized row units;
-    ``solver_options`` dict per path name, e.g. {"socp": {"max_iter": 50, "time_limit": 0.01},
-    "qp": {"iter_limit": 1000}} (OSQP: {"max_iter": .., "time_limit": ..}); ``feas_tol``
-    normalized tolerance of the a-posteriori feasibility check; ``qp_solver`` "daqp" (default
-    when installed), "osqp" or "auto"; ``du_slack_weights`` (linear, quadratic) penalty of the
-    single slack of the first-input rate rows (``solve(..., du_max=)``) when ``soft``, in the
-    same normalized units (default: ``slack_weights``); ``du_horizon`` (True: N - 1, or a number
-    of steps h) also bounds the nominal input changes u_k - u_{k-1}, k = 1..h, of the plan by
-    the same ``du_max`` (planning rows, no margins: the true future inputs are not bounded by
-    them; see :mod:`.paths`).
+    Design keywords (they enter :func:`make_design`): ``S`` terminal weight, ``design``
+    "riccati" or "lmi", ``error_gain`` "auto" or theta in [0, 1], ``eps`` to force the
+    S-procedure multiplier. Online settings: a :class:`GCMPCSettings` as ``settings=``, and/or
+    its fields as keywords (``soft``, ``backend``, ``backup``, ``du_weight``, ...), validated
+    there. ``extra_rows``: :class:`~gcmpc_fmu.gcmpc.condensed.ExtraRows` appended to the
+    design's constraint rows (e.g. a terminal set).
     """
 
     def __init__(
         self, system: UncertainSystem, Q: object, R: object, horizon: int = 10,
-        Mx: object | None = None, Mu: object | None = None, o: object | None = None,
-        soft: bool = False, S: object | None = None, design: str = "riccati", *,
-        path: str = "socp", error_gain: str | float = "auto", eps: float | None = None,
-        du_weight: float = 0.0, slack_weights: tuple[float, float] = (1e5, 1e3),
-        solver_options: dict | None = None, feas_tol: float = 1e-6, qp_solver: str = "auto",
-        du_slack_weights: tuple[float, float] | None = None, du_horizon: bool | int = False,
-        backup_path: str | None = None,
+        Mx: object | None = None, Mu: object | None = None, o: object | None = None, *,
+        S: object | None = None, design: str = "riccati", error_gain: str | float = "auto",
+        eps: float | None = None, settings: GCMPCSettings | None = None,
+        extra_rows: ExtraRows | None = None, **options: Any,
     ) -> None:
         if not isinstance(system, UncertainSystem):
             raise GCMPCError("system must be an UncertainSystem")
+        st = GCMPCSettings.of(settings, **options)
         if Mx is None and Mu is None:
             Mx, Mu, o = np.zeros((0, system.n)), np.zeros((0, system.m)), np.zeros(0)
         elif Mx is None or Mu is None or o is None:
             raise GCMPCError("give Mx, Mu and o together (or none of them)")
         d = make_design(system, Q, R, horizon, Mx, Mu, o, S=S, design=design,
                         error_gain=error_gain, eps=eps)
-        self._init_online(d, soft=soft, path=path, du_weight=du_weight,
-                          slack_weights=slack_weights, solver_options=solver_options,
-                          feas_tol=feas_tol, qp_solver=qp_solver,
-                          du_slack_weights=du_slack_weights, du_horizon=du_horizon,
-                          backup_path=backup_path)
+        self._init_online(d, st, extra_rows)
 
     @classmethod
-    def from_design(cls, design: Design, soft: bool = False, *, path: str = "socp",
-                    du_weight: float = 0.0, slack_weights: tuple[float, float] = (1e5, 1e3),
-                    solver_options: dict | None = None, feas_tol: float = 1e-6,
-                    qp_solver: str = "auto",
-                    du_slack_weights: tuple[float, float] | None = None,
-                    du_horizon: bool | int = False, backup_path: str | None = None) -> GCMPC:
-        """Rebuild the online problem from a stored (e.g. unpickled) design, without redesign."""
+    def from_design(cls, design: Design, settings: GCMPCSettings | None = None, *,
+                    extra_rows: ExtraRows | None = None, **options: Any) -> GCMPC:
+        """The online problem of a stored (e.g. unpickled) design, without redesign."""
         if not isinstance(design, Design):
             raise GCMPCError("from_design needs a gcmpc Design")
         self = cls.__new__(cls)
-        self._init_online(design, soft=soft, path=path, du_weight=du_weight,
-                          slack_weights=slack_weights, solver_options=solver_options,
-                          feas_tol=feas_tol, qp_solver=qp_solver,
-                          du_slack_weights=du_slack_weights, du_horizon=du_horizon,
-                          backup_path=backup_path)
+        self._init_online(design, GCMPCSettings.of(settings, **options), extra_rows)
         return self
 
-    def _init_online(self, d: Design, soft: bool, path: str, du_weight: float,
-                     slack_weights: tuple[float, float], solver_options: dict | None,
-                     feas_tol: float, qp_solver: str = "auto",
-                     du_slack_weights: tuple[float, float] | None = None,
-                     du_horizon: bool | int = False, backup_path: str | None = None) -> None:
-        if qp_solver == "auto":
-            try:
-                import daqp  # noqa: F401
-
-                qp_solver = "daqp"
-            except ImportError:
-                qp_solver = "osqp"
-        if qp_solver not in ("daqp", "osqp"):
-            raise GCMPCError(f"qp_solver must be 'daqp', 'osqp' or 'auto', got {qp_solver!r}")
-        self.qp_solver = qp_solver
-        if path not in ("socp", "qp"):
-            raise GCMPCError(f"path must be 'socp' or 'qp', got {path!r}")
-        if backup_path not in (None, "socp", "qp"):
-            raise GCMPCError(f"backup_path must be None, 'socp' or 'qp', got {backup_path!r}")
-        # the path re-solving a step whose first solve failed (e.g. a QP solver that cycles),
-        # before the saturated feedback is used
-        self.backup_path = backup_path if backup_path != path else None
-        if du_weight < 0 or not np.isfinite(du_weight):
-            raise GCMPCError(f"du_weight must be a finite nonnegative number, got {du_weight}")
+    def _init_online(self, d: Design, st: GCMPCSettings, extra: ExtraRows | None) -> None:
         self.design: Design = d
-        self.soft = bool(soft)
-        self.path = path
-        self.du_weight = float(du_weight)
-        self.slack_weights = (float(slack_weights[0]), float(slack_weights[1]))
-        nh = d.N - 1 if du_horizon is True else int(du_horizon)
-        if nh < 0:
-            raise GCMPCError(f"du_horizon must be a bool or a number of steps >= 0, got "
-                             f"{du_horizon!r}")
-        self.du_horizon = min(nh, d.N - 1)  # planned steps k = 1..du_horizon
-        dsw = self.slack_weights if du_slack_weights is None else du_slack_weights
-        self.du_slack_weights = (float(dsw[0]), float(dsw[1]))
-        if not all(np.isfinite(self.du_slack_weights)) or min(self.du_slack_weights) < 0:
-            raise GCMPCError(f"du_slack_weights must be finite and >= 0, got {dsw}")
-        self.solver_options = dict(solver_options or {})
-        self.feas_tol = float(feas_tol)
-        self.cd: Condensed = condense(d)
-        self._paths: dict[str, SocpPath | QpPath] = {}
+        self.settings = st
+        self.cd: Condensed = condense(d, extra)
+        cd = self.cd
+        N, n, m = d.N, cd.n, cd.m
+        self._forms: dict[str, Formulation] = {}
+        self._backends: dict[str, Any] = {}
         self._input_rows = np.flatnonzero(~np.any(d.Mx != 0, axis=1) & np.any(d.Mu != 0, axis=1))
-        self._get_path(path)  # the backup path is set up on its first use (rare, ~10 ms)
+        # per-solve data, flattened once
+        q = cd.Yx_raw.shape[1]
+        self._Yx = cd.Yx_raw.reshape(N * q, n)
+        self._Yv = cd.Yv_raw.reshape(N * q, cd.nv)
+        self._q = q
+        self._coef_rs = cd.rs[:, None] * cd.coef_rows  # normalized margin coefficients
+        self._K0 = d.K[0]
+        self._P0 = d.P[0]
+        self._cost_coef = d.margins.cost_coef
+        self._tn0 = None
+        self._t_scale = 1.0 / cd.sy if cd.nt else np.zeros(0)
+        self._has_extra = cd.o_extra.size > 0
+        self._m = m
+        self.backend_of(st.backend)  # the backup is set up on first use, or by prepare()
 
-    def __getstate__(self) -> dict:
-        st = self.__dict__.copy()
-        st["_paths"] = {}
-        return st
+    # ------------------------------------------------------------------ settings views
+    @property
+    def soft(self) -> bool:
+        return self.settings.soft
+
+    @property
+    def du_weight(self) -> float:
+        return self.settings.du_weight
+
+    @property
+    def backend(self) -> str:
+        return self.settings.backend
 
     @property
     def o(self) -> np.ndarray:
         """The default right-hand side of the constraints."""
         return self.design.o
 
-    def _get_path(self, name: str) -> SocpPath | QpPath:
-        if name not in self._paths:
-            qp_cls = DaqpPath if self.qp_solver == "daqp" else QpPath
-            cls = {"socp": SocpPath, "qp": qp_cls}.get(name)
-            if cls is None:
-                raise GCMPCError(f"path must be 'socp' or 'qp', got {name!r}")
-            self._paths[name] = cls(self.cd, self.design.K[0], self.soft, self.du_weight,
-                                    *self.slack_weights, options=self.solver_options.get(name),
-                                    du_slack=self.du_slack_weights,
-                                    K=(self.design.K[: self.du_horizon + 1]
-                                       if self.du_horizon else None))
-        return self._paths[name]
+    def __getstate__(self) -> dict:
+        st = self.__dict__.copy()
+        st["_backends"] = {}  # solver handles are not picklable; rebuilt on first use
+        return st
+
+    def backend_of(self, name: str) -> Any:
+        """The set-up backend ``name`` (built on first use; its formulation kind once)."""
+        b = self._backends.get(name)
+        if b is None:
+            try:
+                kind = backend_kind(name)
+            except ValueError as exc:
+                raise GCMPCError(str(exc)) from None
+            form = self._forms.get(kind)
+            if form is None:
+                form = self._forms[kind] = Formulation(self.cd, self.design.K, self.settings,
+                                                       kind)
+            st = self.settings
+            b = load_backend(name)(form, st.options_of(name), time_limit=st.time_limit,
+                                   iter_limit=st.iter_limit)
+            self._backends[name] = b
+        return b
+
+    def prepare(self) -> None:
+        """Set up the backup backend too (otherwise on its first use, ~10 ms)."""
+        if self.settings.backup is not None:
+            self.backend_of(self.settings.backup)
+
+    def reset(self) -> None:
+        """Forget the solvers' warm starts: the next solves do not depend on earlier ones (a
+        controller reused across runs stays reproducible run by run)."""
+        for b in self._backends.values():
+            b.reset()
 
     # ------------------------------------------------------------------ helpers
     def _check_x0(self, x0: object) -> np.ndarray:
         x = np.asarray(x0, dtype=float).reshape(-1)
         if x.shape != (self.design.system.n,):
             raise GCMPCError(f"x0 has {x.size} entries, expected {self.design.system.n}")
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise GCMPCError("x0 contains NaN or Inf")
         return x
 
@@ -209,7 +240,7 @@ class GCMPC:
         om = np.asarray(o, dtype=float).reshape(-1)
         if om.shape != self.design.o.shape:
             raise GCMPCError(f"o has {om.size} entries, expected {self.design.o.size}")
-        if np.any(np.isnan(om)):
+        if np.isnan(om).any():
             raise GCMPCError("o contains NaN")
         return om
 
@@ -264,43 +295,58 @@ class GCMPC:
         u = np.stack([-d.K[k] @ z[k] + v[k] for k in range(d.N)])
         return z, u
 
-    def _phi(self, x0: np.ndarray, v: np.ndarray) -> np.ndarray:
-        cd = self.cd
-        if cd.Yx_raw.shape[1] == 0:
-            return np.zeros(cd.N)
-        y = np.einsum("kij,j->ki", cd.Yx_raw, x0) + np.einsum("kij,j->ki", cd.Yv_raw, v.reshape(-1))
-        return np.linalg.norm(y, axis=1)
+    def _phi(self, x0: np.ndarray, v_flat: np.ndarray) -> np.ndarray:
+        if self._q == 0:
+            return np.zeros(self.cd.N)
+        y = self._Yx @ x0
+        y += self._Yv @ v_flat
+        y *= y
+        return np.sqrt(y.reshape(self.cd.N, self._q).sum(axis=1))
 
-    def cost_bound_of(self, x0: np.ndarray, v: np.ndarray, u_prev: np.ndarray | None) -> float:
+    def _cost_bound(self, x0: np.ndarray, wn: np.ndarray, phi: np.ndarray,
+                    du: np.ndarray | None) -> float:
         """x0'P0x0 + sum_k (||Lbar_k' v_k|| + cost_coef[k] @ phi)^2 [+ du_weight ||du_0||^2]."""
-        d = self.design
-        phi = self._phi(x0, v)
-        wn = np.array([np.linalg.norm(d.Lbar[k].T @ v[k]) for k in range(d.N)])
-        extra = d.margins.cost_coef @ phi
-        J = float(x0 @ d.P[0] @ x0 + np.sum((wn + extra) ** 2))
-        if self.du_weight > 0 and u_prev is not None:
-            du = -d.K[0] @ x0 + v[0] - u_prev
-            J += self.du_weight * float(du @ du)
+        e = self._cost_coef @ phi
+        e += wn
+        J = float(x0 @ self._P0 @ x0) + float(e @ e)
+        if du is not None and self.settings.du_weight > 0:
+            J += self.settings.du_weight * float(du @ du)
         return J
 
-    def _fallback(self, x0, o, u_prev, status: str, info: str, t0: float, it: int,
-                  pname: str, du_max: np.ndarray | None = None) -> Solution:
+    def cost_bound_of(self, x0: np.ndarray, v: np.ndarray, u_prev: np.ndarray | None) -> float:
+        """The guaranteed cost bound of offsets ``v`` (N, m) from ``x0``."""
         d = self.design
-        N, m, nr = d.N, d.system.m, d.Mx.shape[0]
+        vf = np.asarray(v, dtype=float).reshape(-1)
+        w = np.linalg.solve(self.cd.T, vf).reshape(d.N, self._m)  # w_k = Lbar_k' v_k
+        du = None if u_prev is None else -self._K0 @ x0 + vf[: self._m] - u_prev
+        return self._cost_bound(x0, np.linalg.norm(w, axis=1), self._phi(x0, vf), du)
+
+    def _fallback(self, x0, o, u_prev, status: str, info: str, t0: float, it: int,
+                  pname: str, du_max: np.ndarray | None, reason: str,
+                  solver_time: float = np.nan) -> Solution:
+        d = self.design
+        N, m = d.N, self._m
         box = None
         if du_max is not None and u_prev is not None:
             box = (u_prev - du_max, u_prev + du_max)
-        u = self.saturate(-d.K[0] @ x0, o, box)
+        u = self.saturate(-self._K0 @ x0, o, box)
         if not np.all(np.isfinite(u)):
             u = np.zeros(m) if u_prev is None else u_prev.copy()
         v = np.zeros((N, m))
-        v[0] = u + d.K[0] @ x0
-        z, up = self._predict(x0, v)
-        return Solution(u=u, status=status, cost_bound=self.cost_bound_of(x0, v, u_prev),
-                        slack=0.0, v=v, x_pred=z, u_pred=up, margins=np.full((N, nr), np.nan),
-                        phi=self._phi(x0, v), slacks=np.zeros((N, nr)),
+        v[0] = u + self._K0 @ x0
+        return Solution(self, x0, u, status, self.cost_bound_of(x0, v, u_prev), 0.0, v,
+                        self._phi(x0, v.reshape(-1)), None, None,
                         solve_time=time.perf_counter() - t0, iterations=it, path=pname,
-                        info=info, du_slack=self._du_excess(u, u_prev, du_max))
+                        info=info, du_slack=self._du_excess(u, u_prev, du_max), reason=reason,
+                        solver_time=solver_time)
+
+    def fallback(self, x0: object, o: object | None = None, u_prev: object | None = None,
+                 du_max: object | None = None, reason: str = "") -> Solution:
+        """The saturated feedback -K_0 x0 with its guaranteed cost bound (status "fallback"),
+        without any solver: the answer when there is no time to solve."""
+        t0 = time.perf_counter()
+        x, om, up, dm = self._inputs(x0, o, u_prev, du_max)
+        return self._fallback(x, om, up, "fallback", "no solve", t0, 0, "", dm, reason)
 
     @staticmethod
     def _du_excess(u: np.ndarray, u_prev: np.ndarray | None,
@@ -315,36 +361,45 @@ class GCMPC:
     def _check_du_max(self, du_max: object | None, up: np.ndarray | None) -> np.ndarray | None:
         if du_max is None:
             return None
-        m = self.design.system.m
+        m = self._m
         dm = np.asarray(du_max, dtype=float).reshape(-1)
-        if dm.size == 1:
+        if dm.size == 1 and m > 1:
             dm = np.full(m, dm[0])
         if dm.shape != (m,):
             raise GCMPCError(f"du_max has {dm.size} entries, expected 1 or {m}")
-        if np.any(np.isnan(dm)) or np.any(dm < 0):
+        if np.isnan(dm).any() or (dm < 0).any():
             raise GCMPCError(f"du_max must be >= 0 (inf: no bound), got {dm}")
-        if np.all(np.isinf(dm)):
+        if np.isinf(dm).all():
             return None
         if up is None:
             raise GCMPCError("du_max needs u_prev (the bound is on |u_0 - u_prev|)")
         return dm
 
-    def reset(self) -> None:
-        """Forget the solvers' warm starts: the next solves do not depend on earlier ones (a
-        controller reused across runs stays reproducible run by run)."""
-        for p in self._paths.values():
-            p.reset()
+    def _inputs(self, x0, o, u_prev, du_max):
+        x = self._check_x0(x0)
+        om = self._check_o(o)
+        up = None
+        if u_prev is not None:
+            up = np.asarray(u_prev, dtype=float).reshape(-1)
+            if up.shape != (self._m,) or not np.isfinite(up).all():
+                raise GCMPCError(f"u_prev must be {self._m} finite numbers")
+        return x, om, up, self._check_du_max(du_max, up)
 
     # ------------------------------------------------------------------ solve
     def solve(self, x0: object, o: object | None = None, u_prev: object | None = None,
-              path: str | None = None, du_max: object | None = None) -> Solution:
-        """Solve on ``path`` (default: the object's); if that ends in "fallback" (solver error,
-        cycling, limit, failed check) and a ``backup_path`` is set, solve the same problem on it
-        before settling for the saturated feedback. The returned ``solve_time`` covers both and
-        ``info`` says that the backup answered."""
-        sol = self._solve_on(x0, o, u_prev, path, du_max)
-        backup = getattr(self, "backup_path", None)  # designs pickled before the option
+              backend: str | None = None, du_max: object | None = None,
+              deadline: float | None = None,
+              clock: Callable[[], float] = time.perf_counter) -> Solution:
+        """Solve on ``backend`` (default: the settings'); if that ends in "fallback" (solver
+        error, cycling, limit, failed check) and a ``backup`` is set, solve the same problem on
+        it before settling for the saturated feedback. ``deadline``: an instant of ``clock``
+        (default ``time.perf_counter``); the backup is tried only before it. ``solve_time``
+        covers both solves and ``info`` says that the backup answered."""
+        sol = self._solve_on(x0, o, u_prev, backend, du_max)
+        backup = self.settings.backup
         if sol.status != "fallback" or backup is None or backup == sol.path:
+            return sol
+        if deadline is not None and clock() >= deadline:
             return sol
         second = self._solve_on(x0, o, u_prev, backup, du_max)
         second.solve_time += sol.solve_time
@@ -352,80 +407,80 @@ class GCMPC:
         return second
 
     def _solve_on(self, x0: object, o: object | None = None, u_prev: object | None = None,
-                  path: str | None = None, du_max: object | None = None) -> Solution:
+                  backend: str | None = None, du_max: object | None = None) -> Solution:
         """Solve from the measured state ``x0``; ``o`` overrides the constraint bounds for this
         solve, ``u_prev`` is the previously applied input (for ``du_weight`` and ``du_max``),
-        ``path`` overrides the default path, ``du_max`` (scalar or (m,), >= 0, inf = none)
-        bounds the first input's change: |u_0 - u_prev| <= du_max componentwise (hard, or with
-        one slack when ``soft``; the fallback is saturated to the rate interval too where that
-        is compatible with the input rows). Numerical trouble never raises: it yields status
-        "fallback"."""
+        ``du_max`` (scalar or (m,), >= 0, inf = none) bounds the first input's change:
+        |u_0 - u_prev| <= du_max componentwise (hard, or with one slack when ``soft``; the
+        fallback is saturated to the rate interval too where that is compatible with the input
+        rows). Numerical trouble never raises: it yields status "fallback"."""
         t0 = time.perf_counter()
-        x = self._check_x0(x0)
-        om = self._check_o(o)
-        up = None
-        if u_prev is not None:
-            up = np.asarray(u_prev, dtype=float).reshape(-1)
-            if up.shape != (self.design.system.m,) or not np.all(np.isfinite(up)):
-                raise GCMPCError(f"u_prev must be {self.design.system.m} finite numbers")
-        dm = self._check_du_max(du_max, up)
-        pname = path or self.path
-        p = self._get_path(pname)
+        x, om, up, dm = self._inputs(x0, o, u_prev, du_max)
+        pname = backend or self.settings.backend
+        b = self.backend_of(pname)
+        form = b.form
         try:
-            res: PathResult = p.solve(x, om, up, dm) if dm is not None else p.solve(x, om, up)
+            form.update(x, np.concatenate([om, self.cd.o_extra]) if self._has_extra else om,
+                        up, dm)
+            res: PathResult = b.solve()
         except Exception as exc:  # solver crash: never propagate numerical trouble
             return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,
-                                  dm)
+                                  dm, "solver-failed")
+        st = getattr(b, "solver_time", np.nan)
         if res.status == "infeasible":
             return self._fallback(x, om, up, "infeasible", res.raw_status, t0, res.iterations,
-                                  pname, dm)
-        if res.status != "solved" or res.w is None or not np.all(np.isfinite(res.w)):
+                                  pname, dm, "infeasible", st)
+        if res.status != "solved" or res.w is None or not np.isfinite(res.w).all():
             return self._fallback(x, om, up, "fallback", f"solver: {res.raw_status}", t0,
-                                  res.iterations, pname, dm)
-        return self._finish(x, om, up, res, t0, pname, dm)
+                                  res.iterations, pname, dm,
+                                  _LIMIT_REASON.get(res.limit, "solver-failed"), st)
+        return self._finish(x, om, up, res, t0, pname, dm, form, st)
 
     def _finish(self, x, om, up, res: PathResult, t0: float, pname: str,
-                dm: np.ndarray | None = None) -> Solution:
-        d, cd = self.design, self.cd
-        N, m, nr = d.N, d.system.m, d.Mx.shape[0]
-        v = (cd.T @ res.w).reshape(N, m)
-        z, upred = self._predict(x, v)
-        phi = self._phi(x, v)
-        t_used = np.zeros(N)
-        if cd.nt:
-            t_used[cd.t_steps] = np.maximum(res.t, 0.0) / cd.sy
-        s = np.zeros(cd.nrows) if res.s is None else np.maximum(res.s, 0.0)
-        # a-posteriori check with the TRUE phi (sound whatever bound the path used)
-        nominal = cd.nom_x @ x + cd.nom_v @ v.reshape(-1)
-        coef = d.margins.coef[cd.rows_k, cd.rows_i]  # (nrows, N)
-        lhs = nominal + coef @ phi
-        rhs = np.minimum(om[cd.rows_i], 1e300) + s / cd.rs
-        viol = cd.rs * (lhs - rhs)
-        if cd.nrows and np.max(viol) > self.feas_tol:
-            return self._fallback(x, om, up, "fallback",
-                                  f"solution fails the feasibility check by {np.max(viol):.3g}",
-                                  t0, res.iterations, pname, dm)
-        u = -d.K[0] @ x + v[0]
+                dm: np.ndarray | None, form: Formulation, solver_time: float) -> Solution:
+        cd = self.cd
+        N, m = cd.N, self._m
+        w = res.w
+        vf = cd.T @ w
+        phi = self._phi(x, vf)
+        s = res.s
+        # a-posteriori check with the TRUE phi (sound whatever bound the backend used):
+        # rs (nominal + coef @ phi - o) - s <= feas_tol, i.e. Cw w + (rs coef) phi - b_env - s
+        if cd.nrows:
+            viol = cd.Cw @ w
+            viol += self._coef_rs @ phi
+            viol -= form.b_env
+            if s is not None:
+                viol -= np.maximum(s, 0.0)
+            worst = float(viol.max())
+            if worst > self.settings.feas_tol:
+                return self._fallback(x, om, up, "fallback",
+                                      f"solution fails the feasibility check by {worst:.3g}",
+                                      t0, res.iterations, pname, dm, "check-failed", solver_time)
+        u = vf[:m] - self._K0 @ x
         sd = float(res.sd) if (res.sd is not None and dm is not None) else 0.0
-        du_ex = self._du_excess(u, up, dm)
-        if dm is not None:  # the rate rows, normalized as in the paths
-            tn = self._paths[pname].tn[: d.system.m]  # the k = 0 rows (+ side)
+        du_ex = 0.0
+        if dm is not None:  # the rate rows, normalized as in the formulation
+            du_ex = self._du_excess(u, up, dm)
             ex = np.abs(u - up) - dm
             fin = np.isfinite(ex)
-            nviol = float(np.max(ex[fin] / tn[fin])) - sd if np.any(fin) else 0.0
-            if nviol > self.feas_tol:
+            nviol = float(np.max(ex[fin] / form.tn[:m][fin])) - sd if fin.any() else 0.0
+            if nviol > self.settings.feas_tol:
                 return self._fallback(x, om, up, "fallback",
                                       f"solution fails the rate bound by {du_ex:.3g}", t0,
-                                      res.iterations, pname, dm)
-        margins = np.full((N, nr), np.nan)
-        margins[cd.rows_k, cd.rows_i] = d.margins.coef[cd.rows_k, cd.rows_i] @ t_used
-        slacks = np.zeros((N, nr))
-        slacks[cd.rows_k, cd.rows_i] = s / cd.rs
-        smax = float(np.max(s)) if s.size else 0.0
+                                      res.iterations, pname, dm, "check-failed", solver_time)
+        smax = float(s.max()) if (s is not None and s.size) else 0.0
         smax = max(smax, sd)
-        status = "soft" if smax > self.feas_tol else "optimal"
-        return Solution(u=u, status=status, cost_bound=self.cost_bound_of(x, v, up), slack=smax,
-                        v=v, x_pred=z, u_pred=upred, margins=margins, phi=phi, slacks=slacks,
+        status = "soft" if smax > self.settings.feas_tol else "optimal"
+        wn = np.abs(w) if m == 1 else np.linalg.norm(w.reshape(N, m), axis=1)
+        cb = self._cost_bound(x, wn, phi, None if up is None else u - up)
+        t_used = None
+        if cd.nt:
+            t_used = np.zeros(N)
+            t_used[cd.t_steps] = np.maximum(res.t, 0.0) * self._t_scale
+        return Solution(self, x, u, status, cb, smax, vf.reshape(N, m), phi,
+                        None if s is None else np.maximum(s, 0.0), t_used,
                         solve_time=time.perf_counter() - t0, iterations=res.iterations,
                         path=pname, info=res.raw_status, du_slack=du_ex,
+                        solver_time=solver_time,
                         extra={} if res.sd_plan is None else {"plan_slack": res.sd_plan})

@@ -63,7 +63,7 @@ def _run(a: argparse.Namespace) -> int:
         corner = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
         for name in a.controllers.split(","):
             s = spec if name == "gcmpc" else DesignSpec(box=ZERO_BOX, uncertain=False)
-            ctl = GCMPCController(s, name=name, path=a.path, cache_dir=tmp,
+            ctl = GCMPCController(s, name=name, backend=a.path, cache_dir=tmp,
                                   blend_vx=a.blend_vx, blend_alpha_deg=a.blend_alpha)
             ctl.prepare()  # set up every grid point's solver before timing
             gc.collect()

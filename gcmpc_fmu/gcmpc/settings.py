@@ -1,0 +1,114 @@
+"""Settings of the online problem of a :class:`~gcmpc_fmu.gcmpc.GCMPC`, validated in one place.
+
+The design (gains, margins) is not configured here: it is the :class:`~gcmpc_fmu.gcmpc.Design`
+(``make_design``). These settings shape only the online problem built from a design and how it
+is solved, so one design serves any of them (``GCMPC.from_design(design, settings)``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from .backends import backend_names
+from .system import GCMPCError
+
+__all__ = ["GCMPCSettings"]
+
+
+def _weights(name: str, w: object) -> tuple[float, float]:
+    try:
+        lin, quad = (float(x) for x in w)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise GCMPCError(f"{name} must be a pair (linear, quadratic), got {w!r}") from None
+    if not (math.isfinite(lin) and math.isfinite(quad) and lin >= 0 and quad >= 0):
+        raise GCMPCError(f"{name} must be finite and >= 0, got {w!r}")
+    return lin, quad
+
+
+@dataclass(frozen=True)
+class GCMPCSettings:
+    """How the online problem is posed and solved.
+
+    ``soft``: soft constraint rows (one slack per kept row and step, penalized by
+    ``slack_weights`` = (linear, quadratic) in normalized row units; the first-input rate rows
+    share one slack penalized by ``du_slack_weights``, default ``slack_weights``).
+    ``backend``: the solver, a name of the backend registry (:mod:`.backends`): "clarabel"
+    (the exact SOCP), "daqp" or "osqp" (the sound 1-norm QP). ``backup``: the backend that
+    re-solves a step whose first solve failed (None: straight to the saturated feedback).
+    ``du_weight``: weight of ||u_0 - u_prev||^2 (in the cost and the cost bound).
+    ``du_horizon``: True (N - 1) or a number of steps h: the rate bound ``du_max`` also on the
+    plan's nominal input changes of steps 1..h (planning rows, no margins).
+    ``solver_options``: {backend name: {option: value}} passed to that backend's solver.
+    ``feas_tol``: normalized tolerance of the a-posteriori feasibility check.
+    ``time_limit`` [s] / ``iter_limit``: limits of every solve (None: the backend's defaults);
+    a solve that hits one ends in the saturated fallback (status "fallback").
+    """
+
+    soft: bool = False
+    backend: str = "clarabel"
+    backup: str | None = None
+    du_weight: float = 0.0
+    slack_weights: tuple[float, float] = (1e5, 1e3)
+    du_slack_weights: tuple[float, float] | None = None
+    du_horizon: bool | int = False
+    solver_options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    feas_tol: float = 1e-6
+    time_limit: float | None = None
+    iter_limit: int | None = None
+
+    def __post_init__(self) -> None:
+        known = backend_names()
+        if self.backend not in known:
+            raise GCMPCError(f"backend must be one of {known}, got {self.backend!r}")
+        if self.backup is not None and self.backup not in known:
+            raise GCMPCError(f"backup must be None or one of {known}, got {self.backup!r}")
+        if not (math.isfinite(self.du_weight) and self.du_weight >= 0):
+            raise GCMPCError(f"du_weight must be a finite nonnegative number, got "
+                             f"{self.du_weight}")
+        object.__setattr__(self, "soft", bool(self.soft))
+        object.__setattr__(self, "du_weight", float(self.du_weight))
+        object.__setattr__(self, "slack_weights", _weights("slack_weights", self.slack_weights))
+        dsw = self.slack_weights if self.du_slack_weights is None else self.du_slack_weights
+        object.__setattr__(self, "du_slack_weights", _weights("du_slack_weights", dsw))
+        dh = self.du_horizon
+        if not isinstance(dh, bool) and not (isinstance(dh, int) and dh >= 0):
+            raise GCMPCError(f"du_horizon must be a bool or a number of steps >= 0, got {dh!r}")
+        opts = dict(self.solver_options or {})
+        bad = sorted(set(opts) - set(known))
+        if bad:
+            raise GCMPCError(f"solver_options for unknown backend(s) {bad}; known: {known}")
+        object.__setattr__(self, "solver_options", {k: dict(v) for k, v in opts.items()})
+        if not (math.isfinite(self.feas_tol) and self.feas_tol > 0):
+            raise GCMPCError(f"feas_tol must be > 0, got {self.feas_tol!r}")
+        if self.time_limit is not None and not (self.time_limit > 0
+                                                and math.isfinite(self.time_limit)):
+            raise GCMPCError(f"time_limit must be None or > 0 s, got {self.time_limit!r}")
+        if self.iter_limit is not None and not (isinstance(self.iter_limit, int)
+                                                and self.iter_limit > 0):
+            raise GCMPCError(f"iter_limit must be None or a positive integer, got "
+                             f"{self.iter_limit!r}")
+
+    @classmethod
+    def of(cls, settings: GCMPCSettings | None = None, **overrides: Any) -> GCMPCSettings:
+        """``settings`` (default: the defaults) with the given fields replaced; unknown
+        keywords are an error naming them."""
+        base = settings if settings is not None else cls()
+        if not isinstance(base, GCMPCSettings):
+            raise GCMPCError(f"settings must be GCMPCSettings, got {type(base).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        bad = sorted(set(overrides) - names)
+        if bad:
+            raise GCMPCError(f"unknown GCMPC setting(s) {bad}; known: {sorted(names)}")
+        return dataclasses.replace(base, **overrides) if overrides else base
+
+    def horizon_steps(self, N: int) -> int:
+        """The planned steps 1..h bounded by ``du_max`` (``du_horizon`` for horizon N)."""
+        h = N - 1 if self.du_horizon is True else int(self.du_horizon)
+        return min(h, N - 1)
+
+    def options_of(self, backend: str) -> dict[str, Any]:
+        """The solver options of ``backend``."""
+        return dict(self.solver_options.get(backend, {}))

@@ -1,0 +1,145 @@
+"""The DAS step under any input: a finite, in-range command with its reason, inside the budget.
+
+NaN / inf / out-of-range measurements are rejected before the solver; extreme in-range states
+and jumps between them are solved or fall back to the certified saturated feedback; a step
+whose budget is spent gets the fallback with reason "deadline" (checked with a fake clock: no
+timing assertion here; the timings are in ``python -m testbench.perf controller``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcmpc_fmu import das
+from gcmpc_fmu.controller import VehicleMeasurement
+from gcmpc_fmu.controllers import make_controller
+from gcmpc_fmu.steering_limits import ANGLE_MAX
+
+GRID = dict(vx_grid=(10.0, 25.0), alpha_grid_deg=(-2.0, 0.0, 2.0))
+SEED = 20261215
+
+
+@pytest.fixture(scope="module")
+def ctl(tmp_path_factory):
+    c = make_controller("gcmpc", cache_dir=tmp_path_factory.mktemp("cache"), **GRID)
+    c.prepare()
+    return c
+
+
+def meas(vx: float, vy: float = 0.0, r: float = 0.0) -> VehicleMeasurement:
+    return VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r)
+
+
+def check(cmd, prev: float | None, h: float) -> None:
+    assert math.isfinite(cmd.delta) and abs(cmd.delta) <= ANGLE_MAX + 1e-12
+    assert cmd.status in das.STATUSES
+    assert cmd.reason in ("", *das.REASONS)
+    if cmd.status in ("optimal", "soft", "passthrough-low-speed"):
+        assert cmd.reason == ""
+    else:
+        assert cmd.reason != ""  # every non-solution says why
+    if prev is not None and cmd.status != "passthrough-low-speed":
+        assert abs(cmd.delta - prev) <= h + 1e-9  # the rate guard holds whatever happened
+
+
+BAD = [math.nan, math.inf, -math.inf, 1e6]
+
+
+@pytest.mark.parametrize("field", ["vx", "vy", "r", "delta"])
+def test_bad_measurements_are_rejected_before_the_solver(ctl, field, monkeypatch) -> None:
+    def no_solve(*a, **k):
+        raise AssertionError("the solver must not see a rejected measurement")
+
+    ctl.reset()
+    good = ctl.step(meas(20.0, 0.1, 0.05), 0.02)
+    assert good.status == "optimal" and good.reason == ""
+    for mpc in ctl._mpcs.values():
+        monkeypatch.setattr(mpc, "solve", no_solve)
+    prev = good.delta
+    for bad in BAD:
+        vals = dict(vx=20.0, vy=0.1, r=0.05, delta=0.02)
+        vals[field] = bad
+        cmd = ctl.step(meas(vals["vx"], vals["vy"], vals["r"]), vals["delta"])
+        assert cmd.status == "fallback" and cmd.reason == "invalid-measurement", (field, bad)
+        check(cmd, prev, ctl.rate_step(20.0 if field != "vx" else math.inf))
+        if field != "delta":  # a usable driver request is followed through the rate guard
+            assert abs(cmd.delta - 0.02) <= abs(prev - 0.02) + 1e-12
+        prev = cmd.delta
+    assert ctl.reasons["invalid-measurement"] == len(BAD)
+    cmd = ctl.step(None, 0.0)  # not even a measurement: rejected, no exception
+    assert cmd.reason == "invalid-measurement" and math.isfinite(cmd.delta)
+
+
+def test_extreme_in_range_states_and_jumps_give_safe_commands(ctl) -> None:
+    """Random states over the whole accepted range, jumping every step (seeded)."""
+    print(f"seed {SEED}")
+    rng = np.random.default_rng(SEED)
+    st = ctl.settings
+    ctl.reset()
+    prev, reasons = None, set()
+    for k in range(300):
+        if k % 3 == 0:  # extremes: the corners of the accepted box
+            x = [rng.choice([-1.0, 1.0]) * m for m in (st.max_abs_vx, st.max_abs_vy,
+                                                        st.max_abs_r, st.max_abs_delta)]
+        else:
+            x = [rng.uniform(-m, m) for m in (st.max_abs_vx, st.max_abs_vy, st.max_abs_r,
+                                              st.max_abs_delta)]
+        x[0] = abs(x[0]) if k % 2 else x[0]  # mostly forward, sometimes reverse (pass-through)
+        cmd = ctl.step(meas(x[0], x[1], x[2]), x[3])
+        h = ctl.rate_step(x[0])
+        check(cmd, prev, h)
+        reasons.add(cmd.reason)
+        prev = cmd.delta
+    assert reasons <= {"", *das.REASONS}
+
+
+def test_spent_budget_gives_the_certified_fallback(ctl) -> None:
+    """A clock that jumps 1 ms per reading with a 1.5 ms deadline: the first solve starts in
+    time but its answer comes late, so the step uses the saturated feedback (reason
+    "deadline"); the command is finite, in range and continuous with the previous one."""
+    fake = make_controller("gcmpc", schedule=ctl.schedule, deadline=0.0015, **GRID)
+    now = [0.0]
+
+    def clock() -> float:
+        now[0] += 1e-3
+        return now[0]
+
+    fake._clock = clock
+    fake.prepare()
+    prev = None
+    for k in range(20):
+        cmd = fake.step(meas(20.0, 0.2 * math.sin(k), 0.1 * math.cos(k)), 0.05 * math.sin(k))
+        assert cmd.status == "fallback" and cmd.reason == "deadline", cmd
+        check(cmd, prev, fake.rate_step(20.0))
+        assert cmd.solve_time > 0.0015  # the budget was indeed spent
+        prev = cmd.delta
+    assert fake.reasons == {"deadline": 20}
+    # a budget spent before the solve: no solver is called at all
+    early = make_controller("gcmpc", schedule=ctl.schedule, deadline=0.0005, **GRID)
+    early._clock = clock
+    early.prepare()
+    for mpc in early._mpcs.values():
+        mpc.solve = None  # calling it would raise
+    cmd = early.step(meas(20.0, 0.1, 0.05), 0.02)
+    assert cmd.status == "fallback" and cmd.reason == "deadline"
+    check(cmd, None, 0.0)
+    # the same steps with time to spare are solved
+    ctl.reset()
+    assert ctl.step(meas(20.0, 0.0, 0.1), 0.0).reason == ""
+
+
+def test_iteration_limits_give_the_fallback_with_the_reason(ctl) -> None:
+    tight = make_controller("gcmpc", schedule=ctl.schedule, backup=None,
+                            solver_options={"daqp": {"iter_limit": 1}}, **GRID)
+    tight.prepare()
+    prev = None
+    seen = set()
+    for k in range(40):
+        cmd = tight.step(meas(18.0, 0.5 * math.sin(0.3 * k), 0.3 * math.sin(0.3 * k + 1)),
+                         0.1 * math.sin(0.3 * k))
+        check(cmd, prev, tight.rate_step(18.0))
+        seen.add(cmd.reason)
+        prev = cmd.delta
+    assert "iteration-limit" in seen

@@ -1,0 +1,107 @@
+"""The online problem: settings validated in one place, the backend registry, solver limits and
+their reasons, the solver-free fallback, and extra constraint rows added at setup."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _gcmpc_helpers import random_problem
+
+from gcmpc_fmu.gcmpc import (
+    GCMPC,
+    REASONS,
+    ExtraRows,
+    GCMPCError,
+    GCMPCSettings,
+    available_backends,
+    backend_names,
+)
+from gcmpc_fmu.gcmpc.formulation import PathResult
+
+
+def test_settings_are_validated_once_and_name_the_field() -> None:
+    assert {"daqp", "osqp", "clarabel"} <= set(backend_names())
+    assert {"daqp", "osqp", "clarabel"} <= set(available_backends())
+    for bad, word in [(dict(backend="simplex"), "backend"), (dict(backup="lp"), "backup"),
+                      (dict(du_weight=-1.0), "du_weight"), (dict(slack_weights=(1.0,)), "slack"),
+                      (dict(du_horizon=-2), "du_horizon"), (dict(time_limit=0.0), "time_limit"),
+                      (dict(iter_limit=0), "iter_limit"),
+                      (dict(solver_options={"gurobi": {}}), "solver_options")]:
+        with pytest.raises(GCMPCError, match=word):
+            GCMPCSettings(**bad)
+    with pytest.raises(GCMPCError, match="unknown GCMPC setting"):
+        GCMPCSettings.of(path="qp")
+    s = GCMPCSettings.of(GCMPCSettings(soft=True), backend="daqp")
+    assert s.soft and s.backend == "daqp" and s.du_slack_weights == s.slack_weights
+
+
+def test_one_formulation_per_kind_shared_by_the_qp_backends() -> None:
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(3, 3, 1)
+    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, backend="daqp")
+    d, q = mpc.backend_of("daqp"), mpc.backend_of("osqp")
+    assert d.form is q.form and d.form.kind == "qp"
+    c = mpc.backend_of("clarabel")
+    assert c.form.kind == "socp" and c.form is not d.form
+    x0 = np.array([0.4, -0.3, 0.2])
+    a, b = mpc.solve(x0, backend="daqp"), mpc.solve(x0, backend="osqp")
+    assert a.status == b.status == "optimal"
+    np.testing.assert_allclose(a.u, b.u, atol=1e-4)
+    assert a.reason == "" and np.isfinite(a.solver_time) and a.solver_time <= a.solve_time
+
+
+@pytest.mark.parametrize("backend", ["daqp", "clarabel"])
+def test_a_solver_limit_gives_the_certified_fallback_with_its_reason(backend) -> None:
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(5, 4, 2)
+    x0 = np.array([1.5, -1.0, 0.5, 0.8]) * 0.3
+    ref = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, backend=backend).solve(x0)
+    assert ref.status == "optimal" and ref.iterations > 1
+    limited = GCMPC.from_design(GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o).design,
+                                backend=backend, iter_limit=1)
+    sol = limited.solve(x0)
+    assert sol.status == "fallback" and sol.reason == "iteration-limit", sol.info
+    np.testing.assert_allclose(sol.u, np.clip(-limited.design.K[0] @ x0, -0.2, 0.2))
+    assert np.isfinite(sol.cost_bound) and sol.reason in REASONS
+    free = limited.fallback(x0, reason="deadline")
+    assert free.status == "fallback" and free.reason == "deadline"
+    np.testing.assert_allclose(free.u, sol.u)
+    assert free.cost_bound == pytest.approx(sol.cost_bound)
+
+
+def test_reasons_of_failure_and_infeasibility(monkeypatch) -> None:
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(2, 4, 2)
+    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=0.2 * o, backend="daqp")
+    x0 = np.array([1.5, -1.0, 0.5, 0.8]) * 0.3
+    b = mpc.backend_of("daqp")
+    monkeypatch.setattr(b, "solve", lambda: PathResult("failed", "daqp exitflag -2"))
+    assert mpc.solve(x0).reason == "solver-failed"
+    monkeypatch.setattr(b, "solve", lambda: PathResult("infeasible", "daqp exitflag -1"))
+    sol = mpc.solve(x0)
+    assert sol.status == "infeasible" and sol.reason == "infeasible"
+    bad = PathResult("solved", "ok", w=np.full(mpc.cd.nv, 50.0), t=np.zeros(mpc.cd.nt))
+    monkeypatch.setattr(b, "solve", lambda: bad)
+    assert mpc.solve(x0).reason == "check-failed"
+
+
+@pytest.mark.parametrize("backend", ["daqp", "clarabel"])
+def test_extra_rows_are_enforced_with_their_margins(backend) -> None:
+    """An extra row on z_N (a terminal bound) added at setup: the solution satisfies it with
+    the row's own margin, and without it the bound is violated (so the row is what acts)."""
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(1, 3, 1)
+    base = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, backend=backend)
+    cd, d = base.cd, base.design
+    x0 = np.array([0.3, -0.2, 0.15])
+    free = base.solve(x0)
+    assert free.status == "optimal"
+    zN = free.x_pred[-1]
+    a = np.zeros(3)
+    a[int(np.argmax(np.abs(zN)))] = np.sign(zN[np.argmax(np.abs(zN))])
+    coef = np.full((1, d.N), 0.01)  # a margin of 0.01 per unit of each phi_j
+    bound = 0.5 * float(a @ zN)
+    extra = ExtraRows(nom_x=(a @ cd.Zx[-1])[None], nom_v=(a @ cd.Zv[-1])[None], coef=coef,
+                      o=np.array([bound]), step=np.array([d.N]))
+    mpc = GCMPC.from_design(d, backend=backend, extra_rows=extra)
+    sol = mpc.solve(x0)
+    assert sol.status == "optimal", sol.info
+    lhs = a @ sol.x_pred[-1] + coef[0] @ sol.phi
+    assert lhs <= bound + 1e-6
+    assert a @ zN + coef[0] @ free.phi > bound + 1e-3
