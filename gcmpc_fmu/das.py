@@ -256,6 +256,7 @@ class GCMPCController:
         self._xref = np.zeros(2)
         self._u_prev: np.ndarray | None = None
         self._delta_prev: float | None = None
+        self._last_mpc: GCMPC | None = None  # the design of the previous solve
         self.rate_stats = {"steps": 0, "guard": 0, "guard_max": 0.0, "du_slack": 0, "empty": 0}
         self.reasons: dict[str, int] = {}
 
@@ -379,6 +380,10 @@ class GCMPCController:
         for gp, w in self.schedule.blend(vx, alpha_r, st.blend_vx, self._blend_alpha):
             cons = gp.constraints
             mpc = self._mpc(gp)
+            last = self._last_mpc
+            if last is not None and mpc is not last:  # a schedule switch: start the new
+                mpc.warm_start_from(last)  # design from the last one's working set
+            self._last_mpc = mpc
             o = cons.o_at(vx)
             if clock() >= deadline:  # no time left for a solve: the certified fallback
                 sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)

@@ -105,3 +105,29 @@ def test_extra_rows_are_enforced_with_their_margins(backend) -> None:
     lhs = a @ sol.x_pred[-1] + coef[0] @ sol.phi
     assert lhs <= bound + 1e-6
     assert a @ zN + coef[0] @ free.phi > bound + 1e-3
+
+
+def test_daqp_native_soft_rows_give_the_explicit_slack_problem() -> None:
+    """DAQP's soft constraints with weights (slack_lin, 1 / (2 slack_quad)) solve the same
+    problem as explicit slack variables: same input, same slack, on steps where the envelope
+    rows must give (tight bounds)."""
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(7, 3, 1)
+    design = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o).design
+    kw = dict(soft=True, slack_weights=(10.0, 5.0))
+    native = GCMPC.from_design(design, backend="daqp", **kw)
+    explicit = GCMPC.from_design(design, backend="daqp", **kw,
+                                 solver_options={"daqp": {"native_soft": False}})
+    exact = GCMPC.from_design(design, backend="clarabel", **kw)
+    o_tight = o.copy()
+    o_tight[:6] = 0.05  # state bounds the initial states violate: the rows must give
+    n_soft = 0
+    for _ in range(10):
+        x0 = rng.uniform(-0.6, 0.6, 3)
+        a, b = native.solve(x0, o=o_tight), explicit.solve(x0, o=o_tight)
+        assert a.status == b.status
+        if a.status == "soft":
+            n_soft += 1
+            np.testing.assert_allclose(a.u, b.u, atol=1e-6)
+            assert a.slack == pytest.approx(b.slack, rel=1e-4, abs=1e-7)
+            assert exact.solve(x0, o=o_tight).status == "soft"  # the rows must give there too
+    assert n_soft >= 5

@@ -5,9 +5,15 @@ and upper bounds (``Model.update``), warm-started from the previous active set. 
 rows are DAQP's native soft constraints (sense 8) with per-row weights: DAQP adds a slack
 s_r >= 0 to row r and the cost w_r s_r + s_r^2 / (2 rho_r), so w_r = slack_lin and
 rho_r = 1 / (2 slack_quad) give exactly the problem with explicit slacks (same optimum, same
-bound) without nrows extra variables. The rate slacks stay variables (one shared per group of
+bound) without nrows extra variables (option ``native_soft=False``: explicit slack variables
+instead, for comparison; ``python -m testbench.perf gcmpc`` times both). The rate slacks stay variables (one shared per group of
 rows, a different penalty than per-row slacks). A tiny weight (~1e-6) on t makes the Hessian
 definite (the constraints are unchanged, so soundness is not affected).
+
+Warm starts: across the solves of one design DAQP keeps its working set. Another design of the
+same structure (a gain-schedule switch) can start from this one's final working set
+(:meth:`DaqpBackend.active_set` -> :meth:`DaqpBackend.warm_start`): on the vehicle schedule a
+switch then takes a few iterations instead of ~90 from the stale or empty set.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from .formulation import Formulation, PathResult
 __all__ = ["DaqpBackend"]
 
 _INF = 1e30
-_SOFT = 8  # DAQP sense flag of a soft constraint
+_ACTIVE, _LOWER, _SOFT = 1, 2, 8  # DAQP sense flags: in the working set, at its lower bound, soft
 _SETTINGS = ("iter_limit", "primal_tol", "dual_tol", "eps_prox", "cycle_tol", "time_limit",
              "zero_tol", "pivot_tol", "progress_tol", "refactor_tol")
 # DAQP exit flags that are not "optimal" (1) / "soft optimal" (2)
@@ -37,6 +43,7 @@ class DaqpBackend:
         import daqp
 
         opts = dict(options or {})
+        native = bool(opts.pop("native_soft", True))
         bad = sorted(set(opts) - set(_SETTINGS))
         if bad:
             raise ValueError(f"unknown DAQP setting(s) {bad}")
@@ -47,35 +54,66 @@ class DaqpBackend:
         self._daqp, self._opts, self.form = daqp, opts, form
         cd = form.cd
         nv, nt, nx = cd.nv, cd.nt, form.nx
-        H = form.H.copy()
+        nr = form.nrows
+        ns = 0 if (native or not form.soft) else nr  # explicit row slacks
+        self._nx, self._ns = nx, ns
+        nxs = nx + ns
+        H = np.zeros((nxs, nxs))
+        H[:nx, :nx] = form.H
         H[nv:nv + nt, nv:nv + nt] += 2.01e-6 * np.eye(nt)
+        H[nx:, nx:] = 2.0 * form.row_quad * np.eye(ns)
         self.H = np.ascontiguousarray(H)
-        self.A = np.ascontiguousarray(form.A_qp)
+        A = np.zeros((form.b.size, nxs))
+        A[:, :nx] = form.A_qp
+        A[:nr, nx:] = -np.eye(nr)[:, :ns]
+        self.A = np.ascontiguousarray(A)
+        self.f = np.concatenate([form.f, np.full(ns, form.row_lin)])
         mr = self.A.shape[0]
-        self.bup = np.concatenate([np.full(nx, _INF), np.zeros(mr)])
-        self.blo = np.concatenate([np.full(nx, -_INF), np.full(mr, -_INF)])
-        self.blo[nv + nt: nx] = 0.0  # rate slacks >= 0 (simple bounds)
-        self.sense = np.zeros(nx + mr, dtype=np.int32)
-        self._soft = form.soft
+        self.bup = np.concatenate([np.full(nxs, _INF), np.zeros(mr)])
+        self.blo = np.concatenate([np.full(nxs, -_INF), np.full(mr, -_INF)])
+        self.blo[nv + nt: nxs] = 0.0  # slacks >= 0 (simple bounds)
+        self.sense = np.zeros(nxs + mr, dtype=np.int32)
+        self._soft = form.soft and native
         if self._soft:
-            env = slice(nx, nx + form.nrows)
+            env = slice(nxs, nxs + nr)
             self.sense[env] = _SOFT
-            self._rho = np.full(nx + mr, 1e-6)  # DAQP's default rho_soft (rows not soft)
-            self._w = np.zeros(nx + mr)
+            self._rho = np.full(nxs + mr, 1e-6)  # DAQP's default rho_soft (rows not soft)
+            self._w = np.zeros(nxs + mr)
             q = form.row_quad
             self._rho[env] = 1.0 / (2.0 * q) if q > 0 else 1e12
             self._w[env] = form.row_lin
-        self._b_rows = self.bup[nx:]
+        self._b_rows = self.bup[nxs:]
         self.model = None
         self.solver_time = math.nan
+        self._lam: np.ndarray | None = None  # duals of the last solve (its working set)
+        self._start: np.ndarray | None = None  # a working set to start the next solve from
 
     def reset(self) -> None:
         """Forget the warm active set (the model is set up again on the next solve)."""
         self.model = None
+        self._lam = self._start = None
+
+    def active_set(self) -> np.ndarray | None:
+        """The sense flags of the last solve's working set (None before a successful solve)."""
+        if self._lam is None:
+            return None
+        s = self.sense.copy()
+        s[self._lam > 0] |= _ACTIVE
+        s[self._lam < 0] |= _ACTIVE | _LOWER
+        return s
+
+    def warm_start(self, sense: np.ndarray | None) -> None:
+        """Start the next solve from ``sense`` (another design's :meth:`active_set`; ignored
+        when None or of another size)."""
+        if sense is not None and sense.shape == self.sense.shape:
+            self._start = sense
 
     def _setup(self) -> None:
         m = self._daqp.Model()
-        m.setup(self.H, self.form.f, self.A, self.bup, self.blo, self.sense)
+        start = self._start if self._start is not None else self.sense
+        self._start = None
+        self.f[: self._nx] = self.form.f
+        m.setup(self.H, self.f, self.A, self.bup, self.blo, start)
         if self._soft:
             m.soft_weights(rho_u=self._rho, w_u=self._w)
         if self._opts:
@@ -87,11 +125,19 @@ class DaqpBackend:
     def solve(self) -> PathResult:
         form = self.form
         self._b_rows[:] = form.b
+        f = form.f
+        if self._ns:
+            self.f[: self._nx] = f
+            f = self.f
         if self.model is None:
             self._setup()
+        elif self._start is not None:
+            self.model.update(f=f, bupper=self.bup, sense=self._start)
+            self._start = None
         else:
-            self.model.update(f=form.f, bupper=self.bup)
+            self.model.update(f=f, bupper=self.bup)
         x, _fval, flag, info = self.model.solve()
+        self._lam = info.get("lam") if flag in (1, 2) else None
         self.solver_time = float(info.get("solve_time", math.nan))
         it = int(info.get("iterations", 0))
         if flag not in (1, 2) or x is None or not np.all(np.isfinite(x)):
@@ -104,7 +150,9 @@ class DaqpBackend:
         nv, nt = cd.nv, cd.nt
         res = PathResult(status="solved", raw_status=f"daqp exitflag {flag}", iterations=it,
                          w=x[:nv], t=x[nv:nv + nt])
-        if form.soft:  # the native slacks: the rows' excess at the solution
+        if self._ns:
+            res.s = np.maximum(x[self._nx:], 0.0)
+        elif form.soft:  # the native slacks: the rows' excess at the solution
             s = form.A_env @ x
             s -= form.b_env
             np.maximum(s, 0.0, out=s)

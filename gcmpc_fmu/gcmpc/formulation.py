@@ -120,6 +120,7 @@ class Formulation:
                 tn.append(nrm)
         self.Dw, self.Dg, self.Dp = np.vstack(Dw), np.vstack(Dg), np.vstack(Dp)
         self.tn = np.concatenate(tn)
+        self._inv_tn = 1.0 / self.tn
         self.Dj = np.tile(np.arange(m), len(Dw))  # input component of each rate row
         self.ndu = self.Dw.shape[0]
         # constraint blocks (dense, columns = x)
@@ -151,7 +152,6 @@ class Formulation:
         self.du_on = False  # the rate rows bind this step
         self._o_rows = np.zeros(self.nrows)
         self._tmp_du = np.zeros(self.ndu)
-        self._c = np.zeros(m)
         self.x0 = np.zeros(n)
 
     @property
@@ -169,18 +169,15 @@ class Formulation:
         np.take(o_ext, cd.rows_i, out=self._o_rows)
         np.multiply(self._o_rows, cd.rs, out=b)
         b -= np.dot(cd.Cx, x0)
-        np.minimum(b, O_CLIP, out=b)
-        np.maximum(b, -O_CLIP, out=b)
+        np.minimum(b, O_CLIP, out=b)  # an infinite bound: "no constraint" (o is never NaN)
         if self.nsig:
             np.dot(self._neg_SX, x0, out=self.b_sig)
-        m = cd.m
         f = self.f
-        if u_prev is not None:
-            np.add(u_prev, np.dot(self.K0, x0), out=self._c)  # c = u_prev + K0 x0
-            if self.du_weight > 0:
-                np.dot(self._du_lin_coef, self._c, out=f[:m])
-        else:
+        m = cd.m
+        if u_prev is None:
             f[:m] = 0.0
+        elif self.du_weight > 0:  # -2 du_weight T0' (u_prev + K0 x0)
+            np.dot(self._du_lin_coef, u_prev + np.dot(self.K0, x0), out=f[:m])
         self.du_on = u_prev is not None and du_max is not None
         bd = self.b_du
         if not self.du_on:
@@ -188,8 +185,7 @@ class Formulation:
             return
         # (du_max_j - Dg x0 + Dp u_prev) / ||A||, O_CLIP where du_max_j is infinite
         np.take(du_max, self.Dj, out=self._tmp_du)
-        np.divide(self._tmp_du, self.tn, out=bd)
+        np.multiply(self._tmp_du, self._inv_tn, out=bd)
         bd -= np.dot(self.Dg, x0)
         bd += np.dot(self.Dp, u_prev)
         np.minimum(bd, O_CLIP, out=bd)
-        np.maximum(bd, -O_CLIP, out=bd)

@@ -219,6 +219,16 @@ class GCMPC:
         if self.settings.backup is not None:
             self.backend_of(self.settings.backup)
 
+    def warm_start_from(self, other: GCMPC) -> None:
+        """Start this problem's next solve from the final working set of ``other``'s (a design
+        of the same structure, e.g. the neighbouring point of a gain schedule), on backends
+        that keep one (DAQP); otherwise nothing."""
+        name = self.settings.backend
+        src = other._backends.get(name)
+        if src is None or not hasattr(src, "active_set"):
+            return
+        self.backend_of(name).warm_start(src.active_set())
+
     def reset(self) -> None:
         """Forget the solvers' warm starts: the next solves do not depend on earlier ones (a
         controller reused across runs stays reproducible run by run)."""
@@ -227,7 +237,10 @@ class GCMPC:
 
     # ------------------------------------------------------------------ helpers
     def _check_x0(self, x0: object) -> np.ndarray:
-        x = np.asarray(x0, dtype=float).reshape(-1)
+        if type(x0) is np.ndarray and x0.dtype == np.float64 and x0.ndim == 1:
+            x = x0  # the common case, without a copy
+        else:
+            x = np.asarray(x0, dtype=float).reshape(-1)
         if x.shape != (self.design.system.n,):
             raise GCMPCError(f"x0 has {x.size} entries, expected {self.design.system.n}")
         if not np.isfinite(x).all():
@@ -237,7 +250,8 @@ class GCMPC:
     def _check_o(self, o: object | None) -> np.ndarray:
         if o is None:
             return self.design.o
-        om = np.asarray(o, dtype=float).reshape(-1)
+        om = o if type(o) is np.ndarray and o.dtype == np.float64 else \
+            np.asarray(o, dtype=float).reshape(-1)
         if om.shape != self.design.o.shape:
             raise GCMPCError(f"o has {om.size} entries, expected {self.design.o.size}")
         if np.isnan(om).any():
