@@ -6,9 +6,10 @@ rows are DAQP's native soft constraints (sense 8) with per-row weights: DAQP add
 s_r >= 0 to row r and the cost w_r s_r + s_r^2 / (2 rho_r), so w_r = slack_lin and
 rho_r = 1 / (2 slack_quad) give exactly the problem with explicit slacks (same optimum, same
 bound) without nrows extra variables (option ``native_soft=False``: explicit slack variables
-instead, for comparison; ``python -m testbench.perf gcmpc`` times both). The rate slacks stay variables (one shared per group of
-rows, a different penalty than per-row slacks). A tiny weight (~1e-6) on t makes the Hessian
-definite (the constraints are unchanged, so soundness is not affected).
+instead, for comparison; ``python -m testbench.perf gcmpc`` times both). The rate slacks stay
+variables (one shared per group of rows, a different penalty than per-row slacks). A tiny
+weight (~1e-6) on t makes the Hessian definite (the constraints are unchanged, so soundness is
+not affected).
 
 Warm starts: across the solves of one design DAQP keeps its working set. Another design of the
 same structure (a gain-schedule switch) can start from this one's final working set
