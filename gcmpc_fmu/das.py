@@ -42,16 +42,18 @@ interval), so the ECU's monitor (at the full limit) never binds. Design switches
 every design sees the same rate bound.
 
 Deadline (``DasSettings.deadline``, default 5 ms of the 20 ms cycle): every step answers within
-it whatever the input. Measurements that are NaN, infinite or outside ``DasSettings`` ranges are
-rejected before any solver (status "fallback", reason "invalid-measurement": the driver's request,
-or the previous command, through the rate guard). Each solve has iteration limits (on the wall
-clock also the deadline as the solver's time limit); a solve that fails or hits a limit is
-re-solved on the backup backend only while the budget lasts, and a step whose answer is not in
-by the deadline uses the guaranteed-cost saturated feedback -K_0 x0 (status "fallback", reason
-"deadline"). ``SteeringCommand.reason`` names why a step did not use an in-time solution.
-The budget is measured on ``deadline_clock``: "cpu" (the thread's CPU time: a compute budget,
-independent of the machine's load, so that simulation results are reproducible) or "wall" (for
-a real-time ECU).
+it whatever the input (on the wall clock strictly; on the CPU clock as far as the iteration
+limits bound the solvers' work, see ``docs/controller.md``). Measurements that are NaN,
+infinite or outside the ``DasSettings`` ranges are rejected before any solver (status
+"fallback", reason "invalid-measurement": the driver's request, or the previous command,
+through the rate guard). Each solve has iteration limits and a time limit
+(:meth:`DasSettings.library_settings`); a solve that fails or hits a limit is re-solved on the
+backup backend only while the backup's share of the budget is left, and a step whose answer is
+not in by the deadline uses the guaranteed-cost saturated feedback -K_0 x0 (status "fallback",
+reason "deadline"). ``SteeringCommand.reason`` names why a step did not use an in-time
+solution. The budget is measured on ``deadline_clock``: "cpu" (the thread's CPU time: a compute
+budget, independent of the machine's load, so that simulation results are reproducible) or
+"wall" (for a real-time ECU).
 
 "nominal" runs the same code with the nominal tire (zero-width box): no uncertainty, no margins,
 nominal peak slips and friction in the bounds.
@@ -98,7 +100,7 @@ _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
 def _default_solver_options() -> dict[str, dict[str, Any]]:
     # iteration limits: the deterministic part of the compute budget (DAQP ~1-3 us per
     # iteration on the vehicle problem, Clarabel ~30 us)
-    return {"daqp": {"iter_limit": 1000}, "clarabel": {"max_iter": 50},
+    return {"daqp": {"iter_limit": 400}, "clarabel": {"max_iter": 30},
             "osqp": {"max_iter": 4000}}
 
 
@@ -120,8 +122,10 @@ class DasSettings:
     table (default :mod:`gcmpc_fmu.steering_limits`, the ECU monitor's); ``rate_horizon``: the
     same bound on the plan's nominal input changes of steps 1..5 (library ``du_horizon``).
     ``deadline`` [s]: the compute budget of one step (None: no deadline), measured on
-    ``deadline_clock`` ("cpu" or "wall"); ``solver_options``: {backend: {option: value}}, the
-    iteration limits by default. ``max_abs_vx`` [m/s], ``max_abs_vy`` [m/s], ``max_abs_r``
+    ``deadline_clock`` ("cpu" or "wall"); ``primary_share`` / ``backup_share``: the fractions
+    of it the primary and the backup solver get as their own time limit on the wall clock
+    (:meth:`library_settings`); ``solver_options``: {backend: {option: value}}, the iteration
+    limits by default. ``max_abs_vx`` [m/s], ``max_abs_vy`` [m/s], ``max_abs_r``
     [rad/s], ``max_abs_delta`` [rad]: measurements and driver requests beyond these (or not
     finite) are rejected before the solver. ``cache_dir`` / ``use_cache``: the schedule's disk
     cache.
@@ -141,6 +145,8 @@ class DasSettings:
     rate_horizon: bool | int = 5
     deadline: float | None = 0.005
     deadline_clock: str = "cpu"
+    primary_share: float = 0.5
+    backup_share: float = 0.4
     solver_options: dict[str, dict[str, Any]] = field(default_factory=_default_solver_options)
     max_abs_vx: float = 100.0
     max_abs_vy: float = 30.0
@@ -174,6 +180,10 @@ class DasSettings:
         if self.deadline_clock not in _CLOCKS:
             raise ValueError(f"deadline_clock must be one of {sorted(_CLOCKS)}, got "
                              f"{self.deadline_clock!r}")
+        if not (self.primary_share > 0 and self.backup_share > 0
+                and self.primary_share + self.backup_share < 1):
+            raise ValueError(f"primary_share and backup_share must be > 0 with a sum < 1, got "
+                             f"{self.primary_share!r}, {self.backup_share!r}")
         for name in ("max_abs_vx", "max_abs_vy", "max_abs_r", "max_abs_delta"):
             v = getattr(self, name)
             if not (v > 0 and math.isfinite(v)):
@@ -181,21 +191,33 @@ class DasSettings:
         object.__setattr__(self, "solver_options",
                            {k: dict(v) for k, v in dict(self.solver_options).items()})
 
-    def library_settings(self, du_weight: float) -> GCMPCSettings:
-        """The GCMPC online settings of every grid design (validated there). On the wall clock
-        the solvers also get the deadline as their own time limit; on the CPU clock they get
-        none (they time on the wall clock, which a loaded machine stretches): their iteration
-        limits bound their work and the controller checks the CPU budget itself."""
-        limit = self.deadline if self.deadline_clock == "wall" else None
+    def library_settings(self, du_weight: float, period: float) -> GCMPCSettings:
+        """The GCMPC online settings of every grid design (validated there).
+
+        Solver time limits (wall clock, the solvers' own): on the wall clock the primary solve
+        gets ``primary_share`` of the deadline and the backup ``backup_share`` (started only
+        while that much is left), so both end inside it; on the CPU clock both get the period
+        as a backstop only (a loaded machine stretches wall time, which must not change a
+        reproducible run): there the iteration limits bound the work and the controller checks
+        the CPU budget itself."""
+        opts = {k: dict(v) for k, v in self.solver_options.items()
+                if k in (self.backend, self.backup)}
+        if self.deadline is not None:
+            wall = self.deadline_clock == "wall"
+            for name, share in ((self.backup, self.backup_share),
+                                (self.backend, self.primary_share)):
+                if name is not None:
+                    limit = share * self.deadline if wall else max(period, self.deadline)
+                    opts.setdefault(name, {})[_TIME_OPTION[name]] = limit
         return GCMPCSettings(
             soft=self.soft, backend=self.backend, backup=self.backup, du_weight=du_weight,
             slack_weights=self.slack_weights, du_slack_weights=self.du_slack_weights,
             du_horizon=self.rate_horizon if self.rate_fraction is not None else False,
-            solver_options={k: v for k, v in self.solver_options.items()
-                            if k in (self.backend, self.backup)},
-            time_limit=limit)
+            solver_options=opts)
 
 
+# each backend's name of its time-limit option [s]
+_TIME_OPTION = {"daqp": "time_limit", "osqp": "time_limit", "clarabel": "time_limit"}
 _DAS_FIELDS = {f.name for f in fields(DasSettings)}
 
 
@@ -237,13 +259,16 @@ class GCMPCController:
         self.front = self.schedule.front
         self._p = self.spec.params
         cost = tracking_cost(self.spec.weights, self.spec.force_scale)
-        self._lib = st.library_settings(float(cost.du_weight[0, 0]))
+        self._lib = st.library_settings(float(cost.du_weight[0, 0]), self.spec.Ts)
+        # the backup starts only while its own share of the budget is left
+        self._backup_room = 0.0 if st.deadline is None else st.backup_share * st.deadline
         self._cost_scale = cost.cost_scale
         self._clock = _CLOCKS[st.deadline_clock]
         self._blend_alpha = math.radians(st.blend_alpha_deg)
         self._mpcs: dict[int, GCMPC] = {}
         self._ref_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._x0 = np.zeros(6)
+        self._vx_ref_max = float(self.spec.vx_grid[-1])
         self._prepared = False
         self.reset()
 
@@ -316,7 +341,7 @@ class GCMPCController:
             for gp in row:
                 if gp.design is not None:
                     self._mpc(gp).prepare()
-        lo, hi = self.settings.vx_min, float(self.spec.vx_grid[-1])
+        lo, hi = self.settings.vx_min, self._vx_ref_max
         for k in range(round(lo * 100), round(hi * 100) + 1):
             self._reference_matrices(k / 100.0)
         self._prepared = True
@@ -388,8 +413,8 @@ class GCMPCController:
             if clock() >= deadline:  # no time left for a solve: the certified fallback
                 sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
             else:
-                sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max, deadline=deadline,
-                                clock=clock)
+                sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max,
+                                deadline=deadline - self._backup_room, clock=clock)
                 if clock() > deadline:  # the answer came too late: not used
                     sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
             du_slack = max(du_slack, float(sol.du_slack))
@@ -426,7 +451,9 @@ class GCMPCController:
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
         self._u_prev = np.array([Fyf / s_F])
-        Fd, Gd = self._reference_matrices(vx)
+        # the driver-intent model at the speed clamped to the schedule's range (where the
+        # designs are clamped too), tabulated by prepare(): no model is computed per step
+        Fd, Gd = self._reference_matrices(min(vx, self._vx_ref_max))
         self._xref = Fd @ self._xref + Gd[:, 0] * dd
         self._count(reason)
         return SteeringCommand(delta=delta, Fyf_des=Fyf, status=worst,

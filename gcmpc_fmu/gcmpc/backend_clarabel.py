@@ -125,7 +125,7 @@ class ClarabelBackend:
         res.status = "solved"
         res.w, res.t = x[:nv].copy(), x[nv:nv + nt].copy()
         if self.ns:
-            res.s = x[nx:].copy()
+            res.s = np.maximum(x[nx:], 0.0)
         if form.nsd:
             res.sd = max(float(x[nv + nt]), 0.0)
             if form.nsd == 2:

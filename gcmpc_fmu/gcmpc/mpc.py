@@ -21,6 +21,7 @@ computed for it, but not its constraint rows beyond the input rows.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -61,7 +62,7 @@ class Solution:
 
     def __init__(self, mpc: GCMPC, x0: np.ndarray, u: np.ndarray, status: str,
                  cost_bound: float, slack: float, v: np.ndarray, phi: np.ndarray,
-                 s: np.ndarray | None, t_used: np.ndarray | None, *, solve_time: float,
+                 s: np.ndarray | None, t: np.ndarray | None, *, solve_time: float,
                  iterations: int, path: str, info: str, du_slack: float, reason: str = "",
                  solver_time: float = np.nan, extra: dict | None = None) -> None:
         self.u, self.status, self.cost_bound, self.slack = u, status, cost_bound, slack
@@ -69,7 +70,7 @@ class Solution:
         self.solve_time, self.solver_time, self.iterations = solve_time, solver_time, iterations
         self.path, self.info, self.reason, self.du_slack = path, info, reason, du_slack
         self.extra = {} if extra is None else extra
-        self._mpc, self._x0, self._s, self._t = mpc, x0, s, t_used
+        self._mpc, self._x0, self._s, self._t = mpc, x0, s, t  # t: the scaled epigraphs
         self._pred: tuple[np.ndarray, np.ndarray] | None = None
 
     def _predictions(self) -> tuple[np.ndarray, np.ndarray]:
@@ -98,7 +99,9 @@ class Solution:
         if self._t is None:
             return self._per_row(None, np.nan)
         cd = self._mpc.cd
-        return self._per_row(cd.coef_rows @ self._t, np.nan)
+        t_used = np.zeros(cd.N)  # the bounds the solver used, unscaled: t_a / sy_a
+        t_used[cd.t_steps] = np.maximum(self._t, 0.0) / cd.sy
+        return self._per_row(cd.coef_rows @ t_used, np.nan)
 
     @property
     def slacks(self) -> np.ndarray:
@@ -168,7 +171,6 @@ class GCMPC:
         self._P0 = d.P[0]
         self._cost_coef = d.margins.cost_coef
         self._tn0 = None
-        self._t_scale = 1.0 / cd.sy if cd.nt else np.zeros(0)
         self._has_extra = cd.o_extra.size > 0
         self._m = m
         self.backend_of(st.backend)  # the backup is set up on first use, or by prepare()
@@ -376,14 +378,18 @@ class GCMPC:
         if du_max is None:
             return None
         m = self._m
-        dm = np.asarray(du_max, dtype=float).reshape(-1)
-        if dm.size == 1 and m > 1:
-            dm = np.full(m, dm[0])
+        if type(du_max) is np.ndarray and du_max.dtype == np.float64 and du_max.shape == (m,):
+            dm = du_max
+        else:
+            dm = np.asarray(du_max, dtype=float).reshape(-1)
+            if dm.size == 1 and m > 1:
+                dm = np.full(m, dm[0])
         if dm.shape != (m,):
             raise GCMPCError(f"du_max has {dm.size} entries, expected 1 or {m}")
-        if np.isnan(dm).any() or (dm < 0).any():
+        lo = float(dm.min())
+        if not lo >= 0:  # negative or NaN
             raise GCMPCError(f"du_max must be >= 0 (inf: no bound), got {dm}")
-        if np.isinf(dm).all():
+        if lo == np.inf:
             return None
         if up is None:
             raise GCMPCError("du_max needs u_prev (the bound is on |u_0 - u_prev|)")
@@ -394,7 +400,9 @@ class GCMPC:
         om = self._check_o(o)
         up = None
         if u_prev is not None:
-            up = np.asarray(u_prev, dtype=float).reshape(-1)
+            up = u_prev if (type(u_prev) is np.ndarray and u_prev.dtype == np.float64
+                            and u_prev.ndim == 1) else \
+                np.asarray(u_prev, dtype=float).reshape(-1)
             if up.shape != (self._m,) or not np.isfinite(up).all():
                 raise GCMPCError(f"u_prev must be {self._m} finite numbers")
         return x, om, up, self._check_du_max(du_max, up)
@@ -465,7 +473,7 @@ class GCMPC:
             viol += self._coef_rs @ phi
             viol -= form.b_env
             if s is not None:
-                viol -= np.maximum(s, 0.0)
+                viol -= s
             worst = float(viol.max())
             if worst > self.settings.feas_tol:
                 return self._fallback(x, om, up, "fallback",
@@ -475,10 +483,15 @@ class GCMPC:
         sd = float(res.sd) if (res.sd is not None and dm is not None) else 0.0
         du_ex = 0.0
         if dm is not None:  # the rate rows, normalized as in the formulation
-            du_ex = self._du_excess(u, up, dm)
-            ex = np.abs(u - up) - dm
-            fin = np.isfinite(ex)
-            nviol = float(np.max(ex[fin] / form.tn[:m][fin])) - sd if fin.any() else 0.0
+            if m == 1:
+                ex = abs(float(u[0]) - float(up[0])) - float(dm[0])
+                du_ex = max(ex, 0.0) if ex == ex else 0.0  # NaN (inf - inf): no bound
+                nviol = ex / float(form.tn[0]) - sd if math.isfinite(ex) else 0.0
+            else:
+                du_ex = self._du_excess(u, up, dm)
+                exv = np.abs(u - up) - dm
+                fin = np.isfinite(exv)
+                nviol = float(np.max(exv[fin] / form.tn[:m][fin])) - sd if fin.any() else 0.0
             if nviol > self.settings.feas_tol:
                 return self._fallback(x, om, up, "fallback",
                                       f"solution fails the rate bound by {du_ex:.3g}", t0,
@@ -488,12 +501,7 @@ class GCMPC:
         status = "soft" if smax > self.settings.feas_tol else "optimal"
         wn = np.abs(w) if m == 1 else np.linalg.norm(w.reshape(N, m), axis=1)
         cb = self._cost_bound(x, wn, phi, None if up is None else u - up)
-        t_used = None
-        if cd.nt:
-            t_used = np.zeros(N)
-            t_used[cd.t_steps] = np.maximum(res.t, 0.0) * self._t_scale
-        return Solution(self, x, u, status, cb, smax, vf.reshape(N, m), phi,
-                        None if s is None else np.maximum(s, 0.0), t_used,
+        return Solution(self, x, u, status, cb, smax, vf.reshape(N, m), phi, s, res.t,
                         solve_time=time.perf_counter() - t0, iterations=res.iterations,
                         path=pname, info=res.raw_status, du_slack=du_ex,
                         solver_time=solver_time,

@@ -1,37 +1,59 @@
 """Benchmark of the DAS controller: offline grid design time, cache load time, per-step time.
 
-``python -m testbench.perf controller [-- --path qp|socp] [--amp DEG] [--duration S]
-[--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG] [--blend-vx M/S]]``
+``python -m testbench.perf controller [-- --backend daqp|clarabel|osqp] [--amp DEG]
+[--duration S] [--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG]
+[--blend-vx M/S] [--random N] [--baseline REV]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
 amp sin(2 pi 0.5 t) (default 10 deg), on the Python reference plant (RK4, 20 ms control period),
 tire parameters fixed at a low-grip corner of W (rear C +20 %, mu and R_mu -10 %, front C -20 %).
-Targets: per-step p99 under 3 ms, offline grid under 2 min.
+
+Per controller it prints the DAS step (wall clock around ``step``, and the controller's own
+``solve_time`` on its deadline clock), the library's QP solve and the backend solver's own
+reported time (median / p99 / max, and the ratio of the medians), the envelope figures and the
+statuses and reasons. ``--random N``: N random in-range states, jumping every step (the
+deadline's worst case). ``--baseline REV``: the same slalom with the code of git revision REV
+(e.g. the commit before this work), in a subprocess, side by side.
+Targets (issue #12): step p99 <= 200 us, max <= 1 ms, median <= 80 us; QP solve median within
+3 x of DAQP's own.
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
 import math
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 
 from gcmpc_fmu.closed_loop import run_closed_loop
 from gcmpc_fmu.das import GCMPCController
+from gcmpc_fmu.gcmpc import GCMPC
 from gcmpc_fmu.schedule import DesignSpec, build_schedule, load_schedule
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import TireScales
 
+CORNER = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
+
+
+def _stats(a_s) -> str:
+    a = np.asarray(a_s, dtype=float) * 1e6
+    return f"median {np.median(a):7.1f}  p99 {np.percentile(a, 99):7.1f}  max {a.max():8.1f} us"
+
 
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="python -m testbench.perf controller")
-    ap.add_argument("--path", default="qp", choices=("socp", "qp"),
-                    help="online path (the controller's default: qp with the socp backup)")
+    ap.add_argument("--backend", default="daqp",
+                    help="online backend (the controller's default: daqp, clarabel backup)")
     ap.add_argument("--amp", type=float, default=10.0, help="slalom amplitude [deg road wheel]")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
     ap.add_argument("--controllers", default="gcmpc,nominal")
@@ -40,10 +62,49 @@ def main(argv: list[str]) -> int:
                     help="blend band half-width around alpha_hat cell boundaries [deg]")
     ap.add_argument("--blend-vx", type=float, default=0.0,
                     help="blend band half-width around vx cell boundaries [m/s]")
+    ap.add_argument("--random", type=int, default=0,
+                    help="also N random in-range states with jumps (worst case of the deadline)")
+    ap.add_argument("--baseline", default="",
+                    help="git revision whose controller runs the same slalom (side by side)")
     a = ap.parse_args(argv)
     # one BLAS thread, as in the bench and the ECU (see gcmpc_fmu.threads)
     with single_blas_thread():
         return _run(a)
+
+
+class _Timed:
+    """Wraps a controller's step with a wall-clock timer."""
+
+    def __init__(self, ctl) -> None:
+        self.ctl, self.name, self.wall = ctl, ctl.name, []
+        self.period = getattr(ctl, "period", None)
+
+    def reset(self) -> None:
+        self.ctl.reset()
+
+    def prepare(self) -> None:
+        self.ctl.prepare()
+
+    def step(self, meas, dd):
+        t0 = time.perf_counter()
+        cmd = self.ctl.step(meas, dd)
+        self.wall.append(time.perf_counter() - t0)
+        return cmd
+
+
+def _record_solves() -> list:
+    """Record every library solve (its time and the solver's own) while benchmarking."""
+    rec: list = []
+    real = GCMPC.solve
+
+    def solve(self, *args, **kw):
+        sol = real(self, *args, **kw)
+        rec.append((sol.solve_time, sol.solver_time, sol.path))
+        return sol
+
+    GCMPC.solve = solve  # type: ignore[method-assign]
+    rec.append(real)  # the original, restored by the caller
+    return rec
 
 
 def _run(a: argparse.Namespace) -> int:
@@ -55,34 +116,127 @@ def _run(a: argparse.Namespace) -> int:
             print(f"offline grid design: {sched.n_designs} designs "
                   f"({len(spec.vx_grid)} vx x {len(spec.alpha_grid_deg)} alpha_hat_r), "
                   f"{time.perf_counter() - t0:.1f} s (target < 120 s)")
-        load_schedule(spec, directory=tmp)
-        t0 = time.perf_counter()
-        load_schedule(spec, directory=tmp)
-        print(f"cache load: {1e3 * (time.perf_counter() - t0):.0f} ms (target < 1 s)")
+            load_schedule(spec, directory=tmp)
+            t0 = time.perf_counter()
+            load_schedule(spec, directory=tmp)
+            print(f"cache load: {1e3 * (time.perf_counter() - t0):.0f} ms (target < 1 s)")
         amp = math.radians(a.amp)
-        corner = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
         for name in a.controllers.split(","):
             s = spec if name == "gcmpc" else DesignSpec(box=ZERO_BOX, uncertain=False)
-            ctl = GCMPCController(s, name=name, backend=a.path, cache_dir=tmp,
+            ctl = GCMPCController(s, name=name, backend=a.backend,
+                                  cache_dir=None if a.no_offline else tmp,
                                   blend_vx=a.blend_vx, blend_alpha_deg=a.blend_alpha)
             ctl.prepare()  # set up every grid point's solver before timing
+            timed = _Timed(ctl)
+            rec = _record_solves()
+            real = rec.pop()
             gc.collect()
             gc.freeze()  # long-lived setup objects out of the collector's way (real-time use)
-            log = run_closed_loop(ctl, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
-                                  ax_cmd=lambda t: 1.0, scales=corner)
-            gc.unfreeze()
-            ts = np.array([c.solve_time for c in log.commands]) * 1e3
+            try:
+                log = run_closed_loop(timed, lambda t: amp * math.sin(math.pi * t), a.duration,
+                                      10.0, ax_cmd=lambda t: 1.0, scales=CORNER)
+            finally:
+                gc.unfreeze()
+                GCMPC.solve = real  # type: ignore[method-assign]
+            own = np.array([c.solve_time for c in log.commands])
             r_ratio = np.abs(log.r) / np.array([c.r_max for c in log.commands])
             st = Counter(c.status for c in log.commands)
-            print(f"{name} [{a.path}]: {ts.size} steps, per step median {np.median(ts):.2f} ms, "
-                  f"p99 {np.percentile(ts, 99):.2f} ms, max {ts.max():.2f} ms (target p99 < 3 ms)")
+            rs = Counter(c.reason for c in log.commands if c.reason)
+            print(f"{name} [{a.backend}]: {own.size} steps")
+            print(f"  DAS step, wall        {_stats(timed.wall)}  (target 80 / 200 / 1000)")
+            print(f"  DAS step, {ctl.settings.deadline_clock:4s} clock   {_stats(own)}  "
+                  f"(deadline {ctl.settings.deadline})")
+            lib = np.array([r[0] for r in rec])
+            sv = np.array([r[1] for r in rec])
+            fin = np.isfinite(sv)
+            print(f"  QP solve (library)    {_stats(lib)}")
+            if fin.any():
+                print(f"  solver's own time     {_stats(sv[fin])}  ratio of medians "
+                      f"{np.median(lib[fin]) / np.median(sv[fin]):.1f}x")
             print(f"  max |r|/r_max {r_ratio.max():.3f}, max |alpha_r| "
                   f"{math.degrees(np.abs(log.alpha_r).max()):.2f} deg (robust peak "
                   f"{math.degrees(ctl.schedule.rear.alpha_peak_robust):.2f}), statuses {dict(st)}, "
-                  f"max slack {max(c.slack for c in log.commands):.3g}")
+                  f"reasons {dict(rs)}, max slack {max(c.slack for c in log.commands):.3g}")
             dd, dr = np.diff(log.delta), np.diff(log.delta_driver)
             print(f"  command smoothness: max |d delta| per step "
                   f"{math.degrees(np.abs(dd).max()):.2f} deg, total variation "
                   f"{math.degrees(np.abs(dd).sum()):.0f} deg (driver "
                   f"{math.degrees(np.abs(dr).sum()):.0f} deg)")
+            if a.random:
+                _random_states(ctl, a.random)
+        if a.baseline:
+            _baseline(a)
     return 0
+
+
+def _random_states(ctl: GCMPCController, n: int) -> None:
+    from gcmpc_fmu.controller import VehicleMeasurement
+
+    rng = np.random.default_rng(12)
+    st = ctl.settings
+    ctl.reset()
+    wall, reasons = [], Counter()
+    lim = (st.max_abs_vx, st.max_abs_vy, st.max_abs_r, st.max_abs_delta)
+    for _ in range(n):
+        x = [rng.uniform(-m, m) for m in lim]
+        x[0] = abs(x[0])
+        t0 = time.perf_counter()
+        cmd = ctl.step(VehicleMeasurement(0.0, x[0], x[1], x[2]), x[3])
+        wall.append(time.perf_counter() - t0)
+        reasons[cmd.reason or cmd.status] += 1
+    print(f"  {n} random in-range states with jumps (seed 12): wall {_stats(wall)}; "
+          f"{dict(reasons)}")
+
+
+_BASELINE = r"""
+import json, math, sys, time
+import numpy as np
+from gcmpc_fmu.closed_loop import run_closed_loop
+from gcmpc_fmu.das import GCMPCController
+from gcmpc_fmu.schedule import DesignSpec
+from gcmpc_fmu.threads import single_blas_thread
+from gcmpc_fmu.vehicle import TireScales
+amp, duration = float(sys.argv[1]), float(sys.argv[2])
+ctl = GCMPCController(DesignSpec())
+ctl.prepare()
+wall = []
+step = ctl.step
+def timed(meas, dd):
+    t0 = time.perf_counter()
+    c = step(meas, dd)
+    wall.append(time.perf_counter() - t0)
+    return c
+ctl.step = timed
+corner = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
+with single_blas_thread():
+    log = run_closed_loop(ctl, lambda t: math.radians(amp) * math.sin(math.pi * t), duration,
+                          10.0, ax_cmd=lambda t: 1.0, scales=corner)
+r = np.abs(log.r) / np.array([c.r_max for c in log.commands])
+st = {}
+for c in log.commands:
+    st[c.status] = st.get(c.status, 0) + 1
+print(json.dumps({"wall": wall, "r_ratio": float(r.max()), "statuses": st,
+                  "alpha_r": float(np.degrees(np.abs(log.alpha_r).max()))}))
+"""
+
+
+def _baseline(a: argparse.Namespace) -> None:
+    root = Path(__file__).resolve().parents[2]
+    with tempfile.TemporaryDirectory() as tmp:
+        arch = subprocess.run(["git", "-C", str(root), "archive", a.baseline, "gcmpc_fmu",
+                               "can_dbc"], capture_output=True, check=False)
+        if arch.returncode != 0:
+            print(f"baseline {a.baseline}: {arch.stderr.decode().strip()}")
+            return
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
+        env = dict(os.environ, PYTHONPATH=tmp)
+        out = subprocess.run([sys.executable, "-c", _BASELINE, str(a.amp), str(a.duration)],
+                             cwd=tmp, env=env, capture_output=True, text=True, check=False)
+        if out.returncode != 0:
+            print(f"baseline {a.baseline} failed: {out.stderr.strip()[-400:]}")
+            return
+        res = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"baseline {a.baseline} gcmpc (its defaults):")
+        print(f"  DAS step, wall        {_stats(res['wall'])}")
+        print(f"  max |r|/r_max {res['r_ratio']:.3f}, max |alpha_r| {res['alpha_r']:.2f} deg, "
+              f"statuses {res['statuses']}")
