@@ -100,7 +100,7 @@ _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
 def _default_solver_options() -> dict[str, dict[str, Any]]:
     # iteration limits: the deterministic part of the compute budget (DAQP ~1-3 us per
     # iteration on the vehicle problem, Clarabel ~30 us)
-    return {"daqp": {"iter_limit": 400}, "clarabel": {"max_iter": 30},
+    return {"daqp": {"iter_limit": 200}, "clarabel": {"max_iter": 30},
             "osqp": {"max_iter": 4000}}
 
 
@@ -194,21 +194,22 @@ class DasSettings:
     def library_settings(self, du_weight: float, period: float) -> GCMPCSettings:
         """The GCMPC online settings of every grid design (validated there).
 
-        Solver time limits (wall clock, the solvers' own): on the wall clock the primary solve
-        gets ``primary_share`` of the deadline and the backup ``backup_share`` (started only
-        while that much is left), so both end inside it; on the CPU clock both get the period
-        as a backstop only (a loaded machine stretches wall time, which must not change a
-        reproducible run): there the iteration limits bound the work and the controller checks
-        the CPU budget itself."""
+        Solver time limits (the solvers' own, on the wall clock): the backup always gets
+        ``backup_share`` of the deadline (it is started only while that much is left); the
+        primary solve gets ``primary_share`` of it on the wall clock, and on the CPU clock the
+        period as a backstop only (a loaded machine stretches wall time, which must not change
+        a reproducible run's normal steps): there its iteration limit bounds its work and the
+        controller checks the CPU budget itself."""
         opts = {k: dict(v) for k, v in self.solver_options.items()
                 if k in (self.backend, self.backup)}
         if self.deadline is not None:
             wall = self.deadline_clock == "wall"
-            for name, share in ((self.backup, self.backup_share),
-                                (self.backend, self.primary_share)):
-                if name is not None:
-                    limit = share * self.deadline if wall else max(period, self.deadline)
-                    opts.setdefault(name, {})[_TIME_OPTION[name]] = limit
+            primary = self.primary_share * self.deadline if wall else max(period, self.deadline)
+            limits = [(self.backend, primary)]
+            if self.backup is not None and self.backup != self.backend:
+                limits.append((self.backup, self.backup_share * self.deadline))
+            for name, limit in limits:
+                opts.setdefault(name, {})[_TIME_OPTION[name]] = limit
         return GCMPCSettings(
             soft=self.soft, backend=self.backend, backup=self.backup, du_weight=du_weight,
             slack_weights=self.slack_weights, du_slack_weights=self.du_slack_weights,

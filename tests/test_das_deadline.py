@@ -150,8 +150,9 @@ def test_solver_time_limits_share_the_budget() -> None:
     assert wall.solver_options["daqp"]["time_limit"] == pytest.approx(0.5 * 0.005)
     assert wall.solver_options["clarabel"]["time_limit"] == pytest.approx(0.4 * 0.005)
     assert wall.solver_options["daqp"]["iter_limit"] > 0  # the iteration limits stay
-    cpu = das.DasSettings().library_settings(0.1, 0.02)  # backstop only: the period
+    cpu = das.DasSettings().library_settings(0.1, 0.02)  # primary: the period as a backstop
     assert cpu.solver_options["daqp"]["time_limit"] == pytest.approx(0.02)
+    assert cpu.solver_options["clarabel"]["time_limit"] == pytest.approx(0.4 * 0.005)
     off = das.DasSettings(deadline=None).library_settings(0.1, 0.02)
     assert "time_limit" not in off.solver_options["daqp"]
     with pytest.raises(ValueError, match="share"):

@@ -71,8 +71,9 @@ def test_paths_agree_with_cvxpy(seed, n, m):
                 assert offset_cost(mpc, s) >= offset_cost(mpc, se) - 1e-6 * (1 + abs(ref))
                 # the QP's margins (1-norm bound) dominate the margins of the true phi
                 true = mpc.design.margins.coef @ s.phi
-                ok = ~np.isnan(s.margins)
-                assert np.all(s.margins[ok] >= true[ok] - 1e-9)
+                ok = ~np.isnan(s.solver_margins)
+                assert np.all(s.solver_margins[ok] >= true[ok] - 1e-9)
+                np.testing.assert_allclose(s.margins[ok], true[ok])
         if np.max(np.abs(se.v)) > 1e-6:
             active += 1
     assert active >= 1

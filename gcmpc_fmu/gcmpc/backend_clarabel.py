@@ -1,12 +1,12 @@
 """Backend "clarabel": the exact SOCP (:mod:`.formulation`, kind "socp") by Clarabel.
 
 The disturbance bounds ||sy_a y_a|| <= t_a are second-order cones; the soft envelope rows get
-explicit slack variables. Set up once per design; each solve updates q and b in place
-(``solver.update(q=, b=)``). The rate rows are always present so the structure never changes;
-when they do not bind (no ``u_prev`` or an infinite bound), their coefficients are switched to
-zero with b = 1 by a partial update of A, because an interior-point method is slowed by a row at
-the "no constraint" clip (its cone slack ~1e9: 17 -> 34 iterations on the vehicle). The
-sparsity and the equilibration of the setup, done with the real coefficients, are unchanged.
+explicit slack variables. Set up once per design (at construction); each solve updates q and b
+in place (``solver.update(q=, b=)``). The rate rows are always present so the structure never
+changes; when they do not bind (no ``u_prev`` or an infinite bound), their coefficients are
+switched to zero with b = 1 by a partial update of A, because an interior-point method is slowed
+by a row at the "no constraint" clip (its cone slack ~1e9: 17 -> 34 iterations on the vehicle).
+The sparsity and the equilibration of the setup, done with the real coefficients, are unchanged.
 """
 
 from __future__ import annotations
@@ -69,13 +69,17 @@ class ClarabelBackend:
             st.time_limit = float(time_limit)
         if iter_limit is not None:
             st.max_iter = int(iter_limit)
+        if form.soft:
+            # a soft problem is feasible by construction; with large forced slacks (a state far
+            # outside its rows) the default infeasibility tolerances (1e-8) let Clarabel stop
+            # after 2 iterations with a false "PrimalInfeasible"
+            st.tol_infeas_abs = st.tol_infeas_rel = 1e-12
         for key, val in (options or {}).items():
             if not hasattr(st, key):
                 raise ValueError(f"unknown Clarabel setting {key!r}")
             setattr(st, key, val)
         st.input_sparse_dropzeros = False
         self.settings = st
-        self.solver = None
         # entries of A.data holding the rate rows' w coefficients (switched to 0 when off)
         rows_of = self.A.indices
         cols_of = np.repeat(np.arange(self.nxs), np.diff(self.A.indptr))
@@ -85,6 +89,10 @@ class ClarabelBackend:
         self._du_zero = np.zeros_like(self._du_val)
         self._du_on = True  # the state of the rows in the solver
         self.solver_time = math.nan
+        # set up now (the KKT structure and its symbolic factorization: ~10 ms), not on the
+        # first solve, which may be a backup solve inside a deadline
+        self.solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones,
+                                             self.settings)
 
     def reset(self) -> None:
         """Clarabel keeps no warm start between solves."""
@@ -100,9 +108,6 @@ class ClarabelBackend:
         b[nr: nr + ndu] = form.b_du if on else 1.0
         if self.nn < b.size:
             np.dot(self.Bx, form.x0, out=b[self.nn:])
-        if self.solver is None:
-            self.solver = self._clarabel.DefaultSolver(self.P, self.q, self.A, b, self.cones,
-                                                       self.settings)
         if on != self._du_on:
             self.solver.update(A=(self._du_idx, self._du_val if on else self._du_zero),
                                q=self.q, b=b)
@@ -114,7 +119,8 @@ class ClarabelBackend:
         self.solver_time = float(getattr(r, "solve_time", math.nan))
         res = PathResult(status="failed", raw_status=raw, iterations=int(r.iterations))
         if raw in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
-            res.status = "infeasible"
+            # never for a soft problem (feasible by construction): a numerical failure then
+            res.status = "failed" if form.soft else "infeasible"
             return res
         if raw not in ("Solved", "AlmostSolved"):
             res.limit = ("iteration limit" if raw == "MaxIterations"

@@ -21,10 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .design import Design
+from .system import GCMPCError
 
 __all__ = ["Condensed", "ExtraRows", "condense"]
 
 O_CLIP = 1e9  # |o_i| larger than this (in normalized row units) is clipped: "no constraint"
+ROW_FLOOR = 1e-2  # smallest row normalizer, relative to the row's physical norm ||[Mx_i, Mu_i]||
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,10 @@ def condense(d: Design, extra: ExtraRows | None = None) -> Condensed:
     sysm = d.system
     F, G, Ex, Eu = sysm.F, sysm.G, sysm.Ex, sysm.Eu
     N, n, m, q = d.N, sysm.n, sysm.m, sysm.q
+    pure = ~np.any(d.Mu != 0, axis=1) & np.any(d.Mx != 0, axis=1)
+    if N == 1 and pure.any():
+        raise GCMPCError("horizon=1 constrains no state: the state rows act from k = 1 on (at "
+                         "k = 0 they involve only the measured state); use horizon >= 2")
     nv = N * m
     T = np.zeros((nv, nv))
     for k in range(N):
@@ -170,7 +176,11 @@ def condense(d: Design, extra: ExtraRows | None = None) -> Condensed:
     rs = np.linalg.norm(np.hstack([Cw_raw, Ct_raw]), axis=1)
     if not nrows:
         phys = rs
-    rs = np.where(rs > 1e-12 * np.maximum(phys, 1e-300), rs, phys)
+    # a row that barely depends on (w, t) is normalized by ROW_FLOOR x its physical norm at
+    # least: dividing by its tiny (w, t) norm would blow its bound and slack up (scales of 1e4 and
+    # more made a soft problem, feasible by construction, look infeasible to the SOCP solver)
+    rs = np.maximum(rs, ROW_FLOOR * phys)
+    rs = np.where(rs > 0, rs, 1.0)
     rs = 1.0 / rs
     return Condensed(N=N, n=n, m=m, nv=nv, T=T, Zx=Zx, Zv=Zv, rows_k=np.array(rk, dtype=int),
                      rows_i=np.array(ri, dtype=int), rs=rs, Cw=rs[:, None] * Cw_raw,

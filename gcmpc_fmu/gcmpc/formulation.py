@@ -166,7 +166,7 @@ class Formulation:
         cd = self.cd
         self.x0 = x0
         b = self.b_env
-        np.take(o_ext, cd.rows_i, out=self._o_rows)
+        o_ext.take(cd.rows_i, out=self._o_rows)
         np.multiply(self._o_rows, cd.rs, out=b)
         b -= np.dot(cd.Cx, x0)
         np.minimum(b, O_CLIP, out=b)  # an infinite bound: "no constraint" (o is never NaN)
@@ -184,7 +184,7 @@ class Formulation:
             bd.fill(O_CLIP)
             return
         # (du_max_j - Dg x0 + Dp u_prev) / ||A||, O_CLIP where du_max_j is infinite
-        np.take(du_max, self.Dj, out=self._tmp_du)
+        du_max.take(self.Dj, out=self._tmp_du)
         np.multiply(self._tmp_du, self._inv_tn, out=bd)
         bd -= np.dot(self.Dg, x0)
         bd += np.dot(self.Dp, u_prev)

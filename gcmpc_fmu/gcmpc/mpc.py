@@ -45,12 +45,14 @@ _LIMIT_REASON = {"iteration limit": "iteration-limit", "time limit": "time-limit
 class Solution:
     """One solve. ``u`` first input (m,); ``status`` one of "optimal", "soft", "infeasible",
     "fallback"; ``cost_bound`` guaranteed upper bound on the worst-case (augmented) cost of the
-    horizon policy; ``slack`` the largest slack (normalized row units, 0 for hard problems).
+    horizon policy; ``slack`` the largest slack as a fraction of the bound it loosens (row
+    slack / |o_i|, rate excess / du_max; 0 unless "soft").
 
     ``v`` (N, m) offsets, ``phi`` (N,) disturbance bounds at the solution; computed on first
     access: ``x_pred`` (N+1, n) / ``u_pred`` (N, m) nominal predictions, ``margins`` (N, nr)
-    tightening of row i at step k used by the solver (user units, NaN for the dropped state
-    rows at k = 0), ``slacks`` (N, nr) slack per row in user units. ``solve_time`` [s] the
+    tightening coef @ phi of row i at step k (user units, NaN for the dropped state rows at
+    k = 0; ``solver_margins`` those of the solver's epigraph variables), ``slacks`` (N, nr)
+    slack per row in user units. ``solve_time`` [s] the
     library's whole solve, ``solver_time`` [s] the backend solver's own reported time (NaN if
     it reports none), ``iterations``, ``path`` the backend that answered, ``info`` its words,
     ``reason`` why the answer is not an in-time solver solution ("" when it is; one of
@@ -96,10 +98,19 @@ class Solution:
 
     @property
     def margins(self) -> np.ndarray:
+        """coef @ phi: the tightening of each row by the formula, at the solution's true
+        disturbance bounds (not the solver's epigraph variables, free on inactive rows)."""
+        cd = self._mpc.cd
+        return self._per_row(cd.coef_rows @ self.phi, np.nan)
+
+    @property
+    def solver_margins(self) -> np.ndarray:
+        """The tightening the solver's epigraph variables t imply (>= ``margins`` on the rows
+        that bind; free on the others; NaN without a solver answer)."""
         if self._t is None:
             return self._per_row(None, np.nan)
         cd = self._mpc.cd
-        t_used = np.zeros(cd.N)  # the bounds the solver used, unscaled: t_a / sy_a
+        t_used = np.zeros(cd.N)  # unscaled: t_a / sy_a
         t_used[cd.t_steps] = np.maximum(self._t, 0.0) / cd.sy
         return self._per_row(cd.coef_rows @ t_used, np.nan)
 
@@ -364,6 +375,22 @@ class GCMPC:
         x, om, up, dm = self._inputs(x0, o, u_prev, du_max)
         return self._fallback(x, om, up, "fallback", "no solve", t0, 0, "", dm, reason)
 
+    def _slack_fraction(self, s: np.ndarray | None, form: Formulation, du_ex: float,
+                        dm: np.ndarray | None) -> float:
+        """The largest slack as a fraction of the bound it loosens: row slack (user units)
+        / |o_i|, rate excess / du_max (in user units where that bound is 0)."""
+        out = 0.0
+        if s is not None and s.size:
+            bound = np.abs(form._o_rows)
+            bound[~(bound > 0)] = 1.0  # a zero bound: user units
+            frac = s / self.cd.rs / bound
+            frac[~np.isfinite(bound)] = 0.0
+            out = float(frac.max())
+        if du_ex > 0 and dm is not None:
+            d = float(np.min(dm))
+            out = max(out, du_ex / d if d > 0 else du_ex)
+        return out
+
     @staticmethod
     def _du_excess(u: np.ndarray, u_prev: np.ndarray | None,
                    du_max: np.ndarray | None) -> float:
@@ -413,13 +440,15 @@ class GCMPC:
               deadline: float | None = None,
               clock: Callable[[], float] = time.perf_counter) -> Solution:
         """Solve on ``backend`` (default: the settings'); if that ends in "fallback" (solver
-        error, cycling, limit, failed check) and a ``backup`` is set, solve the same problem on
-        it before settling for the saturated feedback. ``deadline``: an instant of ``clock``
-        (default ``time.perf_counter``); the backup is tried only before it. ``solve_time``
-        covers both solves and ``info`` says that the backup answered."""
+        error, cycling, limit, failed check) or "infeasible" and a ``backup`` is set, solve the
+        same problem on it before settling for the saturated feedback. ``deadline``: an instant
+        of ``clock`` (default ``time.perf_counter``); the backup is tried only before it.
+        ``solve_time`` covers both solves and ``info`` says that the backup answered."""
         sol = self._solve_on(x0, o, u_prev, backend, du_max)
         backup = self.settings.backup
-        if sol.status != "fallback" or backup is None or backup == sol.path:
+        # "infeasible" too: the QP's 1-norm bound is more conservative than the exact SOCP,
+        # which may still be feasible
+        if sol.status not in ("fallback", "infeasible") or backup is None or backup == sol.path:
             return sol
         if deadline is not None and clock() >= deadline:
             return sol
@@ -499,9 +528,12 @@ class GCMPC:
         smax = float(s.max()) if (s is not None and s.size) else 0.0
         smax = max(smax, sd)
         status = "soft" if smax > self.settings.feas_tol else "optimal"
+        slack = 0.0  # reported as a fraction of the bound it loosens
+        if status == "soft":
+            slack = self._slack_fraction(s, form, du_ex, dm)
         wn = np.abs(w) if m == 1 else np.linalg.norm(w.reshape(N, m), axis=1)
         cb = self._cost_bound(x, wn, phi, None if up is None else u - up)
-        return Solution(self, x, u, status, cb, smax, vf.reshape(N, m), phi, s, res.t,
+        return Solution(self, x, u, status, cb, slack, vf.reshape(N, m), phi, s, res.t,
                         solve_time=time.perf_counter() - t0, iterations=res.iterations,
                         path=pname, info=res.raw_status, du_slack=du_ex,
                         solver_time=solver_time,

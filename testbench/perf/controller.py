@@ -2,7 +2,7 @@
 
 ``python -m testbench.perf controller [-- --backend daqp|clarabel|osqp] [--amp DEG]
 [--duration S] [--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG]
-[--blend-vx M/S] [--random N] [--baseline REV]]``
+[--blend-vx M/S] [--random N] [--clock cpu|wall] [--baseline REV]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
 amp sin(2 pi 0.5 t) (default 10 deg), on the Python reference plant (RK4, 20 ms control period),
@@ -64,6 +64,8 @@ def main(argv: list[str]) -> int:
                     help="blend band half-width around vx cell boundaries [m/s]")
     ap.add_argument("--random", type=int, default=0,
                     help="also N random in-range states with jumps (worst case of the deadline)")
+    ap.add_argument("--clock", default="cpu", choices=("cpu", "wall"),
+                    help="the deadline's clock (DasSettings.deadline_clock)")
     ap.add_argument("--baseline", default="",
                     help="git revision whose controller runs the same slalom (side by side)")
     a = ap.parse_args(argv)
@@ -123,7 +125,7 @@ def _run(a: argparse.Namespace) -> int:
         amp = math.radians(a.amp)
         for name in a.controllers.split(","):
             s = spec if name == "gcmpc" else DesignSpec(box=ZERO_BOX, uncertain=False)
-            ctl = GCMPCController(s, name=name, backend=a.backend,
+            ctl = GCMPCController(s, name=name, backend=a.backend, deadline_clock=a.clock,
                                   cache_dir=None if a.no_offline else tmp,
                                   blend_vx=a.blend_vx, blend_alpha_deg=a.blend_alpha)
             ctl.prepare()  # set up every grid point's solver before timing
