@@ -191,25 +191,23 @@ class DasSettings:
         object.__setattr__(self, "solver_options",
                            {k: dict(v) for k, v in dict(self.solver_options).items()})
 
-    def library_settings(self, du_weight: float, period: float) -> GCMPCSettings:
+    def library_settings(self, du_weight: float) -> GCMPCSettings:
         """The GCMPC online settings of every grid design (validated there).
 
-        Solver time limits (the solvers' own, on the wall clock): the backup always gets
-        ``backup_share`` of the deadline (it is started only while that much is left); the
-        primary solve gets ``primary_share`` of it on the wall clock, and on the CPU clock the
-        period as a backstop only (a loaded machine stretches wall time, which must not change
-        a reproducible run's normal steps): there its iteration limit bounds its work and the
-        controller checks the CPU budget itself."""
+        Solver time limits (the solvers' own, on the wall clock) only with ``deadline_clock``
+        "wall": the primary solve gets ``primary_share`` of the deadline and the backup
+        ``backup_share`` (it is started only while that much is left). With "cpu" the solvers
+        get none: a loaded machine stretches wall time (a 20 ms backstop was hit on this
+        2-core machine at load 12), and that must not change a reproducible run; there the
+        iteration limits bound the solvers' work and the controller checks the CPU budget."""
         opts = {k: dict(v) for k, v in self.solver_options.items()
                 if k in (self.backend, self.backup)}
-        if self.deadline is not None:
-            wall = self.deadline_clock == "wall"
-            primary = self.primary_share * self.deadline if wall else max(period, self.deadline)
-            limits = [(self.backend, primary)]
+        if self.deadline is not None and self.deadline_clock == "wall":
+            opts.setdefault(self.backend, {})[_TIME_OPTION[self.backend]] = \
+                self.primary_share * self.deadline
             if self.backup is not None and self.backup != self.backend:
-                limits.append((self.backup, self.backup_share * self.deadline))
-            for name, limit in limits:
-                opts.setdefault(name, {})[_TIME_OPTION[name]] = limit
+                opts.setdefault(self.backup, {})[_TIME_OPTION[self.backup]] = \
+                    self.backup_share * self.deadline
         return GCMPCSettings(
             soft=self.soft, backend=self.backend, backup=self.backup, du_weight=du_weight,
             slack_weights=self.slack_weights, du_slack_weights=self.du_slack_weights,
@@ -260,7 +258,7 @@ class GCMPCController:
         self.front = self.schedule.front
         self._p = self.spec.params
         cost = tracking_cost(self.spec.weights, self.spec.force_scale)
-        self._lib = st.library_settings(float(cost.du_weight[0, 0]), self.spec.Ts)
+        self._lib = st.library_settings(float(cost.du_weight[0, 0]))
         # the backup starts only while its own share of the budget is left
         self._backup_room = 0.0 if st.deadline is None else st.backup_share * st.deadline
         self._cost_scale = cost.cost_scale

@@ -65,7 +65,8 @@ def test_hard_slalom_keeps_the_envelope(gcmpc) -> None:
         r_max = np.array([c.r_max for c in log.commands])
         assert np.all(np.abs(log.r) <= 1.02 * r_max)
         assert np.all(np.abs(log.alpha_r) <= 1.02 * bound_alpha)
-        assert all(c.status in ("optimal", "soft") for c in log.commands)
+        assert all(c.status in ("optimal", "soft") for c in log.commands), \
+            [(c.status, c.reason) for c in log.commands if c.status not in ("optimal", "soft")]
         # the command deviates from the driver (it intervenes)
         assert np.max(np.abs(log.delta - log.delta_driver)) > math.radians(2.0)
 
@@ -157,7 +158,8 @@ def test_command_rate_stays_under_the_limit_and_the_envelope_holds(gcmpc) -> Non
         r_max = np.array([c.r_max for c in log.commands])
         assert np.all(np.abs(log.r) <= 1.02 * r_max)
         assert np.all(np.abs(log.alpha_r) <= 1.02 * bound_alpha)
-        assert all(c.status in ("optimal", "soft") for c in log.commands)
+        assert all(c.status in ("optimal", "soft") for c in log.commands), \
+            [(c.status, c.reason) for c in log.commands if c.status not in ("optimal", "soft")]
         assert np.max(np.abs(log.delta - log.delta_driver)) > math.radians(2.0)
 
 

@@ -146,14 +146,14 @@ def test_iteration_limits_give_the_fallback_with_the_reason(ctl) -> None:
 
 
 def test_solver_time_limits_share_the_budget() -> None:
-    wall = das.DasSettings(deadline_clock="wall").library_settings(0.1, 0.02)
+    wall = das.DasSettings(deadline_clock="wall").library_settings(0.1)
     assert wall.solver_options["daqp"]["time_limit"] == pytest.approx(0.5 * 0.005)
     assert wall.solver_options["clarabel"]["time_limit"] == pytest.approx(0.4 * 0.005)
     assert wall.solver_options["daqp"]["iter_limit"] > 0  # the iteration limits stay
-    cpu = das.DasSettings().library_settings(0.1, 0.02)  # primary: the period as a backstop
-    assert cpu.solver_options["daqp"]["time_limit"] == pytest.approx(0.02)
-    assert cpu.solver_options["clarabel"]["time_limit"] == pytest.approx(0.4 * 0.005)
-    off = das.DasSettings(deadline=None).library_settings(0.1, 0.02)
+    cpu = das.DasSettings().library_settings(0.1)  # iteration limits only (reproducible)
+    assert "time_limit" not in cpu.solver_options["daqp"]
+    assert "time_limit" not in cpu.solver_options["clarabel"]
+    off = das.DasSettings(deadline=None).library_settings(0.1)
     assert "time_limit" not in off.solver_options["daqp"]
     with pytest.raises(ValueError, match="share"):
         das.DasSettings(primary_share=0.7, backup_share=0.4)
