@@ -100,7 +100,7 @@ _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
 def _default_solver_options() -> dict[str, dict[str, Any]]:
     # iteration limits: the deterministic part of the compute budget (DAQP ~1-3 us per
     # iteration on the vehicle problem, Clarabel ~30 us)
-    return {"daqp": {"iter_limit": 200}, "clarabel": {"max_iter": 30},
+    return {"daqp": {"iter_limit": 400}, "clarabel": {"max_iter": 30},
             "osqp": {"max_iter": 4000}}
 
 

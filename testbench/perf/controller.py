@@ -177,7 +177,7 @@ def _random_states(ctl: GCMPCController, n: int) -> None:
     rng = np.random.default_rng(12)
     st = ctl.settings
     ctl.reset()
-    wall, reasons = [], Counter()
+    wall, own, reasons = [], [], Counter()
     lim = (st.max_abs_vx, st.max_abs_vy, st.max_abs_r, st.max_abs_delta)
     for _ in range(n):
         x = [rng.uniform(-m, m) for m in lim]
@@ -185,9 +185,13 @@ def _random_states(ctl: GCMPCController, n: int) -> None:
         t0 = time.perf_counter()
         cmd = ctl.step(VehicleMeasurement(0.0, x[0], x[1], x[2]), x[3])
         wall.append(time.perf_counter() - t0)
+        own.append(cmd.solve_time)
         reasons[cmd.reason or cmd.status] += 1
-    print(f"  {n} random in-range states with jumps (seed 12): wall {_stats(wall)}; "
-          f"{dict(reasons)}")
+    print(f"  {n} random in-range states with jumps (seed 12):")
+    print(f"    wall {_stats(wall)}")
+    print(f"    {st.deadline_clock:4s} {_stats(own)}; over the deadline "
+          f"{sum(t > st.deadline for t in own) if st.deadline else 0}")
+    print(f"    {dict(reasons)}")
 
 
 _BASELINE = r"""
