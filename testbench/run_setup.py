@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 # the controller registry: the one import of it in testbench/
-from gcmpc_fmu.controller import available_controllers, controller_takes_vehicle, make_controller
+from gcmpc_fmu.controllers import available_controllers, controller_takes_vehicle, make_controller
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.plant_interface import InterfaceError, PlantInterface, bundled_interface
@@ -189,14 +189,10 @@ def make_controller_for(setup: RunSetup) -> Any:
 
 
 def controller_period(ctrl: Any) -> float | None:
-    """A controller's own control period [s]: its numeric ``step`` attribute, else its design
-    spec's ``Ts``; None for a controller without one (the pass-through)."""
-    v = getattr(ctrl, "step", None)
-    if isinstance(v, int | float) and not isinstance(v, bool):
-        return float(v)
-    spec = getattr(ctrl, "spec", None)
-    ts = getattr(spec, "Ts", None)
-    return float(ts) if isinstance(ts, int | float) else None
+    """A controller's own control period [s] (its ``period``); None for a controller without
+    one (the pass-through)."""
+    v = ctrl.period
+    return None if v is None else float(v)
 
 
 def check_period(part: str, period: float | None, step: float) -> None:

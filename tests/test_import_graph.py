@@ -9,10 +9,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("gcmpc_fmu", "testbench", "fmu_build")
-# The circle fixed in the "core" branch (controller/das); after its merge this set is empty.
-KNOWN_ELSEWHERE = {
-    frozenset({"gcmpc_fmu.controller", "gcmpc_fmu.das"}),
-}
+KNOWN_ELSEWHERE: set[frozenset[str]] = set()
 
 
 def module_name(path: Path) -> str:

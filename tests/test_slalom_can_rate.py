@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from _bench_helpers import run_bench
 
-from gcmpc_fmu.controller import make_controller
+from gcmpc_fmu.controllers import make_controller
 from gcmpc_fmu.steering_limits import rate_limit
 from testbench.cli import make_path_factory
 from testbench.results import read_timeseries

@@ -35,7 +35,7 @@ Layout (every field but the maneuvers optional; units in the names or comments):
 
     [controller_config.gcmpc]       # settings of make_controller("gcmpc", ...) (the vehicle,
                                     # the box and the period are the run setup's)
-    path = "qp"
+    backend = "daqp"
 
 Runs are numbered ``0 .. n_runs - 1`` in the order maneuver, tire sampling, speed, friction,
 replicate, controller (innermost), so :meth:`CampaignSpec.run` rebuilds any run from the campaign
