@@ -3,28 +3,38 @@
 Each node is a small class on its own python-can bus, transmitting E2E-protected frames through
 :class:`gcmpc_fmu.can.dbc.FrameCodec` (clamped, never NaN) and, for the rack, receiving through
 the same :class:`gcmpc_fmu.can.rx.Inbox` as the ECU. SI units at the Python side, DBC units on
-the bus; ISO 8855 signs.
+the bus; ISO 8855 signs. The handwheel frame carries handwheel degrees (``Hw_Angle``) and the
+driver's road-wheel request (``Hw_DriverRwaReq`` = handwheel / steering ratio).
 
-Rack actuator fallback rule (``RackActuator.applied``), by the age of the last valid,
-non-Init command in rack cycles:
+The rack actuator (:class:`RackActuator`) does not trust the ECU. Its rule, by the age of the
+last usable, non-Init command in rack cycles (:data:`RackStatus`, from the DBC value table):
 
-* age 0 (a valid command arrived this cycle): apply it (``FollowCommand``);
-* age 1 .. ``hold_cycles``: hold the last valid command (``HoldLast``): real-time jitter;
-* older, or no command ever: follow the driver's road-wheel request from the handwheel frame
-  through the rack's own rate limit ``follow_rate``, starting from the last applied (or, at
-  start-up, the last measured) angle (``FollowHandwheel``; ``NoCommand`` before
-  the first command);
-* and no valid handwheel either: hold the last applied angle (``Fault``).
+* ``NO_COMMAND`` (start-up, no usable command yet): hold the measured angle;
+* ``FOLLOW_COMMAND`` (a usable command this cycle): apply it through the rack's own monitor;
+* ``HOLD_LAST`` (age 1 .. ``hold_cycles``): hold the last applied angle (real-time jitter);
+* ``FOLLOW_HANDWHEEL`` (older: the ECU is silent): follow the driver's request clipped to the
+  steady-state envelope angle at the rack's own speed
+  (:func:`gcmpc_fmu.can.safe_state.envelope_angle`) at the table's rate;
+* ``SECOND_SENDER_LATCHED``: someone else sends on the command identifier (the ECU's
+  ``St_SecondSender``, or ``second_sender_events`` command frames with a correct CRC but a
+  repeated / out-of-sequence counter inside the E2E window): every command is ignored until
+  :meth:`RackActuator.reset_latch`; the rack follows the handwheel as when the ECU is silent;
+* ``FAULT`` (no usable handwheel either, when the rule needs it): hold the applied angle.
+
+The rack's monitor bounds every applied angle by the speed-dependent angle and rate limits of
+:mod:`gcmpc_fmu.steering_limits` at the speed of the motion frames the rack receives itself (no
+usable speed for ``speed_fresh_cycles``: the smallest limits of the tables).
 """
 
 from __future__ import annotations
 
 import math
-from enum import IntEnum
+from collections import deque
 
 import can
 from cantools.database.can import Database
 
+from gcmpc_fmu import steering_limits
 from gcmpc_fmu.can.dbc import (
     MSG_CMD,
     MSG_DIAG,
@@ -33,10 +43,14 @@ from gcmpc_fmu.can.dbc import (
     MSG_MOTION,
     MSG_STATUS,
     FrameCodec,
+    choices_enum,
     load_dbc,
 )
-from gcmpc_fmu.can.e2e import E2EConfig
+from gcmpc_fmu.can.e2e import E2EConfig, E2EStatus
 from gcmpc_fmu.can.rx import Inbox
+from gcmpc_fmu.can.safe_state import envelope_angle
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
+from gcmpc_fmu.vehicle import VehicleParams
 
 
 def _send(bus: can.BusABC, frame_id: int, data: bytes) -> None:
@@ -99,18 +113,11 @@ class SensorUnit:
         return data
 
 
-class RackStatus(IntEnum):
-    """Values of ``Fb_Status`` (DBC value table)."""
-
-    FOLLOW_COMMAND = 0
-    HOLD_LAST = 1
-    FOLLOW_HANDWHEEL = 2
-    NO_COMMAND = 3
-    FAULT = 4
+RackStatus = choices_enum("RackStatus", MSG_FEEDBACK, "Fb_Status")
 
 
 class RackActuator:
-    """Receives the command (and the handwheel, for its fallback), publishes the feedback."""
+    """Receives the command, the handwheel and the motion; applies; publishes the feedback."""
 
     def __init__(
         self,
@@ -119,31 +126,46 @@ class RackActuator:
         e2e: E2EConfig | None = None,
         period: float = 0.02,
         hold_cycles: int = 5,
-        follow_rate: float = math.radians(40.0),
+        vehicle: VehicleParams | None = None,
+        box: UncertaintyBox | None = None,
+        speed_fresh_cycles: int = 5,
+        second_sender_events: int = 2,
     ) -> None:
-        if hold_cycles < 0:
-            raise ValueError(f"hold_cycles must be >= 0, got {hold_cycles}")
-        if not (period > 0 and follow_rate > 0):
-            raise ValueError("period and follow_rate must be positive")
+        if hold_cycles < 0 or speed_fresh_cycles < 0 or second_sender_events < 1:
+            raise ValueError("hold_cycles, speed_fresh_cycles >= 0 and second_sender_events >= 1")
+        if not period > 0:
+            raise ValueError("period must be positive")
         self.bus = bus
         self.db = db or load_dbc()
         self.inbox = Inbox(
-            receives=(MSG_CMD, MSG_HANDWHEEL, MSG_STATUS),
+            receives=(MSG_CMD, MSG_HANDWHEEL, MSG_STATUS, MSG_MOTION),
             sends=(MSG_FEEDBACK,),
-            ignores=(MSG_MOTION, MSG_DIAG),
+            ignores=(MSG_DIAG,),
             db=self.db,
             e2e=e2e,
         )
         self.tx = FrameCodec(MSG_FEEDBACK, self.db)
         self.period = period
         self.hold_cycles = hold_cycles
-        self.follow_rate = follow_rate
+        self.vehicle = vehicle or VehicleParams()
+        self.box = box or UncertaintyBox()
+        self.speed_fresh_cycles = speed_fresh_cycles
+        self.second_sender_events = second_sender_events
         self.status = RackStatus.NO_COMMAND
         self.applied_angle: float | None = None
-        self.command_age: int | None = None  # cycles since the last valid command
+        self.command_age: int | None = None  # cycles since the last usable command
         self.cmd_losses = 0
-        self.new_commands = 0  # valid commands taken in the last :meth:`update`
+        self.new_commands = 0  # usable commands taken in the last :meth:`update`
         self.measured: float | None = None  # rad, last angle published as feedback
+        self.latched = False
+        self.latch_count = 0  # times the second-sender latch engaged
+        self.ignored_commands = 0  # usable commands ignored while latched
+        self.second_sender_seen = 0  # evidence events (foreign frames on the command ID)
+        self.monitor_limited = 0  # cycles the rack's monitor changed the angle
+        self._evidence: deque[int] = deque(maxlen=self.inbox.get(MSG_CMD).receiver.config
+                                           .window_size)
+        self._limited = False
+        self._cmd_statuses: list[E2EStatus] = []
 
     def poll(self, timeout: float = 0.0) -> int:
         return self.inbox.drain(self.bus, timeout)
@@ -158,19 +180,56 @@ class RackActuator:
                 "Fb_Status": int(self.status),
                 "Fb_CmdLossCount": min(self.cmd_losses, 255),
                 "Fb_CmdE2eErrors": min(cmd.counters.errors, 255),
-            }
+                "Fb_MonitorLimited": int(self._limited),
+                "Fb_SecondSender": min(self.second_sender_seen, 255),
+            },
+            fallback={"Fb_RoadWheelAngle": math.degrees(self.measured or 0.0)},
         )
         _send(self.bus, self.tx.frame_id, data)
         return data
 
-    def update(self) -> float:
-        """One rack cycle: check what arrived, apply the fallback rule; return the angle [rad]."""
-        self.inbox.process_cycle()
+    def reset_latch(self) -> None:
+        """Service reset of the second-sender latch (e.g. an ignition cycle)."""
+        self.latched = False
+        self._evidence.clear()
+
+    def _speed(self) -> float:
+        mot = self.inbox.get(MSG_MOTION)
+        if mot.last is None or mot.age is None or mot.age > self.speed_fresh_cycles \
+                or not mot.last.signals["Mot_SensorOk"]:
+            return math.inf  # unknown speed: the smallest limits of the tables
+        return float(mot.last.signals["Mot_Vx"])
+
+    def _second_sender_evidence(self) -> int:
+        """Foreign frames on the command ID this cycle: correct CRC, counter repeated or out of
+        sequence (a second sender interleaving its own counter with the ECU's)."""
+        st = self.inbox.get(MSG_STATUS)
+        n = sum(1 for s in self._cmd_statuses
+                if s in (E2EStatus.REPEATED, E2EStatus.WRONGSEQUENCE))
+        if st.fresh and st.last is not None and st.last.signals["St_SecondSender"]:
+            n += 1
+        return n
+
+    def update(self, measured: float | None = None) -> float:
+        """One rack cycle: check what arrived, apply the rule and the monitor; return the angle
+        [rad]. ``measured``: the rack's measured angle now (default: the last one published)."""
+        if measured is not None and math.isfinite(measured):
+            self.measured = measured
         cmd = self.inbox.get(MSG_CMD)
+        n_frames = len(cmd.queue)
+        self.inbox.process_cycle()
+        self._cmd_statuses = list(cmd.receiver.recent_statuses)[-n_frames:] if n_frames else []
+        ev = self._second_sender_evidence()
+        self.second_sender_seen += ev
+        self._evidence.append(ev)
+        if not self.latched and sum(self._evidence) >= self.second_sender_events:
+            self.latched = True
+            self.latch_count += 1
         hw = self.inbox.get(MSG_HANDWHEEL)
-        took = cmd.fresh and cmd.valid and cmd.last is not None
-        if took and cmd.last is not None and int(cmd.last.signals["Cmd_Mode"]) == 0:
-            took = False  # an Init command is no steering request
+        took = cmd.fresh and cmd.last is not None and int(cmd.last.signals["Cmd_Mode"]) != 0
+        if took and self.latched:
+            self.ignored_commands += 1
+            took = False
         self.new_commands = int(took)
         if took:
             self.command_age = 0
@@ -178,26 +237,46 @@ class RackActuator:
             self.command_age += 1
             if self.command_age == self.hold_cycles + 1:
                 self.cmd_losses += 1
+        vx = self._speed()
+        start = self.applied_angle if self.applied_angle is not None else self.measured
         if took and cmd.last is not None:
-            angle = math.radians(cmd.last.signals["Cmd_RoadWheelAngle"])
+            target: float | None = math.radians(cmd.last.signals["Cmd_RoadWheelAngle"])
             self.status = RackStatus.FOLLOW_COMMAND
-        elif self.command_age is not None and self.command_age <= self.hold_cycles:
-            angle = self.applied_angle if self.applied_angle is not None else 0.0
+        elif self.latched or (self.command_age is not None
+                              and self.command_age > self.hold_cycles):
+            if hw.fresh or (hw.valid and hw.age is not None and hw.age <= self.hold_cycles):
+                assert hw.last is not None
+                req = math.radians(hw.last.signals["Hw_DriverRwaReq"])
+                env = envelope_angle(self.vehicle, self.box, vx, steering_limits.ANGLE_MAX)
+                target = min(max(req, -env), env)
+                self.status = (RackStatus.SECOND_SENDER_LATCHED if self.latched
+                               else RackStatus.FOLLOW_HANDWHEEL)
+            else:
+                target = None
+                self.status = RackStatus.FAULT
+        elif self.command_age is not None:
+            target = None
             self.status = RackStatus.HOLD_LAST
-        elif hw.valid and hw.last is not None:
-            target = math.radians(hw.last.signals["Hw_DriverRwaReq"])
-            prev = self.applied_angle if self.applied_angle is not None else self.measured
-            if prev is None:
-                prev = target
-            step = self.follow_rate * self.period
-            angle = min(max(target, prev - step), prev + step)
-            self.status = (
-                RackStatus.NO_COMMAND if self.command_age is None else RackStatus.FOLLOW_HANDWHEEL
-            )
         else:
-            angle = self.applied_angle if self.applied_angle is not None else 0.0
-            self.status = RackStatus.FAULT
+            target = None
+            self.status = RackStatus.NO_COMMAND
+        angle = self._monitor(target, start, vx)
         self.applied_angle = angle
+        return angle
+
+    def _monitor(self, target: float | None, start: float | None, vx: float) -> float:
+        """The rack's own limits: hold (``target`` None), else rate- and angle-limited."""
+        if start is None or not math.isfinite(start):
+            start = 0.0  # nothing known of the rack's angle: centred
+        if target is None or not math.isfinite(target):
+            self._limited = False
+            return start
+        step = steering_limits.rate_limit(vx) * self.period
+        lim = steering_limits.angle_limit(vx)
+        angle = min(max(target, start - step), start + step)
+        angle = min(max(angle, -lim), lim)
+        self._limited = abs(angle - target) > 1e-12
+        self.monitor_limited += int(self._limited)
         return angle
 
     def ecu_status(self) -> dict[str, float] | None:

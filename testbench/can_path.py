@@ -20,6 +20,17 @@ Modes (``CanPathConfig.mode``):
   command is computed from the newest car-side frames the ECU had at its tick (up to one
   period of extra latency against lockstep).
 
+Start-up: the first exchange runs one wake-up cycle before the real one (one period earlier;
+in the log at the same time stamp when that would be negative), as the car-side units transmit before the ECU's first control cycle: the E2E state
+machines need ``MinOkStateInit`` frames before a message is valid, and the rack holds its
+measured angle until a usable command arrives.
+
+Fault injection (``CanPathConfig.faults``, :class:`gcmpc_fmu.can.faults.FaultConfig`): frames
+lost, delayed or lost in bursts per frame, in both directions, deterministic per seed.
+:meth:`CanPath.summary` (recorded by the bench in ``summary.json`` under ``can``) says what was
+injected and counts every E2E status and state entry per message and node, the ECU's modes,
+episodes and safe states, and the rack's rules, monitor and second-sender latch.
+
 The bus is recorded to ``<log_dir>/sbw.log`` (candump) and ``sbw.blf`` when ``log_dir`` is given.
 """
 
@@ -38,6 +49,7 @@ import can
 from gcmpc_fmu.can.buslog import BusRecorder
 from gcmpc_fmu.can.dbc import MSG_CMD, load_dbc
 from gcmpc_fmu.can.ecu import SOLVER_NAMES, CycleStats, EcuConfig, EcuMode, EcuNode
+from gcmpc_fmu.can.faults import FaultConfig, FaultInjector
 from gcmpc_fmu.can.transport import BusConfig, make_bus
 from gcmpc_fmu.controller import SteeringCommand, SteeringController
 from testbench.can_nodes import HandwheelUnit, RackActuator, SensorUnit
@@ -58,6 +70,7 @@ class CanPathConfig:
     rack_hold_cycles: int = 5
     wait_timeout: float | None = None  # s; None: 1 s (lockstep external) or one period
     hands_on: bool = True
+    faults: FaultConfig = field(default_factory=FaultConfig)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -73,9 +86,11 @@ class CanPathConfig:
     def from_mapping(cls, cfg: Mapping[str, Any]) -> CanPathConfig:
         """From a plain mapping (e.g. a scenario's ``[can]`` table): ``interface``, ``channel``,
         ``bus_kwargs``, ``ecu``, ``mode``, ``rack_hold_cycles``, ``wait_timeout``, ``hands_on``,
-        ``period``, ``recover_time``."""
-        known = {"interface", "channel", "bus_kwargs", "period", "recover_time"} | {
-            f.name for f in fields(cls)
+        ``period``, and the fault injection ``loss``, ``delay``, ``burst``, ``burst_period``,
+        ``seed``, ``fault_direction``."""
+        fault_keys = {"loss", "delay", "burst", "burst_period", "seed", "fault_direction"}
+        known = {"interface", "channel", "bus_kwargs", "period"} | fault_keys | {
+            f.name for f in fields(cls) if f.name != "faults"
         }
         unknown = set(cfg) - known
         if unknown:
@@ -86,10 +101,12 @@ class CanPathConfig:
         ecu_cfg = EcuConfig()
         if "period" in cfg:
             ecu_cfg = replace(ecu_cfg, period=float(cfg["period"]))
-        if "recover_time" in cfg:
-            ecu_cfg = replace(ecu_cfg, recover_time=float(cfg["recover_time"]))
+        faults = FaultConfig.from_mapping(
+            {("direction" if k == "fault_direction" else k): cfg[k] for k in fault_keys
+             if k in cfg})
         names = ("ecu", "mode", "rack_hold_cycles", "wait_timeout", "hands_on")
-        return cls(bus=bus, ecu_config=ecu_cfg, **{k: cfg[k] for k in names if k in cfg})
+        return cls(bus=bus, ecu_config=ecu_cfg, faults=faults,
+                   **{k: cfg[k] for k in names if k in cfg})
 
 
 @dataclass
@@ -128,29 +145,37 @@ class CanPath:
             if log_dir is not None
             else None
         )
-        self.handwheel = HandwheelUnit(self._bus(), self.db)
-        self.sensor = SensorUnit(self._bus(), self.db)
-        self.rack = RackActuator(
-            self._bus(),
-            self.db,
-            e2e=config.ecu_config.e2e,
-            period=self.period,
-            hold_cycles=config.rack_hold_cycles,
-        )
+        self.injector = (FaultInjector(config.faults, self.period)
+                         if config.faults.active else None)
         self.ecu: EcuNode | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if config.ecu == "inprocess":
             assert controller is not None
-            self.ecu = EcuNode(self._bus(), controller, config.ecu_config, self.db)
-            if config.mode == "realtime":
-                self._thread = threading.Thread(
-                    target=self.ecu.run,
-                    args=(self._stop, "timer", self.ecu_stats),
-                    name="gcmpc-ecu",
-                    daemon=True,
-                )
-                self._thread.start()
+            self.ecu = EcuNode(self._bus("from_ecu"), controller, config.ecu_config, self.db)
+        vehicle = self.ecu.vehicle if self.ecu is not None else config.ecu_config.vehicle
+        box = self.ecu.box if self.ecu is not None else config.ecu_config.box
+        self.handwheel = HandwheelUnit(self._bus("to_ecu"), self.db)
+        self.sensor = SensorUnit(self._bus("to_ecu"), self.db)
+        self.rack = RackActuator(
+            self._bus("to_ecu"),
+            self.db,
+            e2e=config.ecu_config.e2e,
+            period=self.period,
+            hold_cycles=config.rack_hold_cycles,
+            vehicle=vehicle,
+            box=box,
+        )
+        self.rack_cycles: dict[str, int] = {}
+        self._started = False
+        if self.ecu is not None and config.mode == "realtime":
+            self._thread = threading.Thread(
+                target=self.ecu.run,
+                args=(self._stop, "timer", self.ecu_stats),
+                name="gcmpc-ecu",
+                daemon=True,
+            )
+            self._thread.start()
         if config.wait_timeout is not None:
             self.wait_timeout = config.wait_timeout
         elif config.mode == "lockstep" and config.ecu == "external":
@@ -162,9 +187,11 @@ class CanPath:
         self._closed = False
         self._prev_missed = False
 
-    def _bus(self) -> can.BusABC:
+    def _bus(self, direction: str) -> can.BusABC:
         bus = make_bus(self.bus_config)
         self._buses.append(bus)
+        if self.injector is not None:
+            return self.injector.wrap(bus, direction)  # type: ignore[return-value]
         return bus
 
     @property
@@ -175,6 +202,21 @@ class CanPath:
         """Publish the car side at time ``t`` [s], let the command cross the bus, return it."""
         if self._closed:
             raise RuntimeError("CanPath.exchange after close()")
+        if not self._started:
+            self._started = True
+            if self.config.mode == "lockstep":
+                self._cycle(t - self.period, frame)  # wake-up cycle: see the module docstring
+        delta = self._cycle(t, frame)
+        self.stats.steps += 1
+        self._prev_missed = self.rack.new_commands == 0
+        self.stats.missed += int(self._prev_missed)
+        name = self.rack.status.name
+        self.rack_cycles[name] = self.rack_cycles.get(name, 0) + 1
+        return PathResult(delta_applied=delta, command=self._decoded_command(), info=self._info())
+
+    def _cycle(self, t: float, frame: SensorFrame) -> float:
+        if self.injector is not None:
+            self.injector.tick()
         if self.config.mode == "realtime":
             self._pace(t)
             self.rack.poll()
@@ -196,13 +238,10 @@ class CanPath:
             self._wait_command()
         else:
             self.rack.poll()
-        delta = self.rack.update()
-        self.stats.steps += 1
-        self._prev_missed = self.rack.new_commands == 0
-        self.stats.missed += int(self._prev_missed)
+        delta = self.rack.update(frame.delta_actual)
         if self.recorder is not None and self.config.mode == "lockstep":
-            self.recorder.drain(t)
-        return PathResult(delta_applied=delta, command=self._decoded_command(), info=self._info())
+            self.recorder.drain(max(t, 0.0))  # candump time stamps are not negative
+        return delta
 
     def _pace(self, t: float) -> None:
         now = time.perf_counter()
@@ -264,6 +303,34 @@ class CanPath:
             info["e2e_err_feedback"] = st["St_ErrFeedback"]
             info["second_sender"] = st["St_SecondSender"]
         return info
+
+    def summary(self) -> dict[str, Any]:
+        """What was injected and what every node went through (JSON-ready)."""
+        out: dict[str, Any] = {
+            "faults": self.injector.summary() if self.injector is not None else None,
+            "path": {"steps": self.stats.steps, "missed": self.stats.missed,
+                     "late": self.stats.late},
+            "rack": {
+                "cycles": dict(self.rack_cycles),
+                "cmd_losses": self.rack.cmd_losses,
+                "monitor_limited": self.rack.monitor_limited,
+                "second_sender_evidence": self.rack.second_sender_seen,
+                "latch_count": self.rack.latch_count,
+                "ignored_commands": self.rack.ignored_commands,
+                "rx": self.rack.inbox.stats.__dict__.copy(),
+                "e2e": {ch.codec.name: ch.receiver.counters.as_dict()
+                        for ch in self.rack.inbox.channels.values()},
+            },
+        }
+        if self.ecu is not None:
+            out["ecu"] = {
+                **self.ecu.stats.as_dict(),
+                "controller_errors": self.ecu.controller_errors,
+                "rx": self.ecu.inbox.stats.__dict__.copy(),
+                "e2e": {ch.codec.name: ch.receiver.counters.as_dict()
+                        for ch in self.ecu.inbox.channels.values()},
+            }
+        return out
 
     def close(self) -> None:
         """Stop the ECU thread, flush the logs, release every bus (idempotent)."""

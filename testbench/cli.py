@@ -3,6 +3,7 @@
     gcmpc-bench run [SCENARIO] [--controller gcmpc|nominal|none] [--seed N] [--out DIR]
                     [--plant FMU] [--interface TOML] [--realtime] [--compare BASELINE]
                     [--bus virtual|none|socketcan|...] [--channel CH]
+                    [--can-loss P] [--can-delay P] [--can-burst N] [--can-seed S]
     gcmpc-bench list
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
@@ -37,15 +38,18 @@ def default_plant(model: str = "SingleTrack", fmi: str = "2") -> Path:
 
 
 def make_path_factory(bus: str, channel: str | None, realtime: bool,
-                      ecu: str = "inprocess") -> PathFactory | None:
+                      ecu: str = "inprocess",
+                      can_settings: dict[str, Any] | None = None) -> PathFactory | None:
     """The control path: ``none`` = controller in-process without CAN; otherwise the CAN bridge
-    on python-can interface ``bus`` (lockstep, or the ECU on its own clock with ``realtime``)."""
+    on python-can interface ``bus`` (lockstep, or the ECU on its own clock with ``realtime``);
+    ``can_settings``: more CanPathConfig settings (a scenario's ``[can]`` table, fault
+    injection)."""
     if bus == "none":
         return None
     from testbench.can_path import CanPath
 
-    cfg: dict[str, Any] = {"interface": bus, "mode": "realtime" if realtime else "lockstep",
-                           "ecu": ecu}
+    cfg: dict[str, Any] = {**(can_settings or {}), "interface": bus,
+                           "mode": "realtime" if realtime else "lockstep", "ecu": ecu}
     if channel is not None:
         cfg["channel"] = channel
 
@@ -103,7 +107,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         from testbench.plant_interface import PlantInterface
 
         interface = PlantInterface.load(args.interface)
-    factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu)
+    can_settings = dict(scenario.can) | {k: v for k, v in (
+        ("loss", args.can_loss), ("delay", args.can_delay), ("burst", args.can_burst),
+        ("seed", args.can_seed)) if v is not None}
+    if args.bus == "none" and any(k in can_settings for k in ("loss", "delay", "burst")):
+        print("error: CAN fault injection needs a CAN bus (--bus virtual, socketcan, ...)",
+              file=sys.stderr)
+        return 2
+    try:
+        factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu,
+                                    can_settings)
+        if factory is not None:
+            from testbench.can_path import CanPathConfig
+
+            CanPathConfig.from_mapping({**can_settings, "interface": args.bus})  # check early
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     results = []
     for name in controllers:
@@ -154,6 +174,13 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--ecu", default="inprocess", choices=["inprocess", "external"],
                      help="run the ECU in this process, or expect one on the bus (gcmpc-ecu)")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
+    run.add_argument("--can-loss", type=float, default=None,
+                     help="CAN fault injection: probability a frame is lost (both directions)")
+    run.add_argument("--can-delay", type=float, default=None,
+                     help="CAN fault injection: probability a frame is delayed by one cycle")
+    run.add_argument("--can-burst", type=int, default=None,
+                     help="CAN fault injection: frames lost in a row once every second")
+    run.add_argument("--can-seed", type=int, default=None, help="seed of the CAN fault draws")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
     try:  # the campaign subcommand lives with the campaign runner

@@ -214,6 +214,9 @@ def run_scenario(
                 path.close()
             except Exception as exc:  # a failing close must not hide the run's own error
                 summary.setdefault("warnings", []).append(f"closing the control path: {exc}")
+            path_summary = getattr(path, "summary", None)
+            if callable(path_summary):  # the CAN path: faults injected, E2E and node counts
+                summary["can"] = path_summary()
         if plant is not None:
             plant.close()
         summary.update(summarize(writer.rows))

@@ -38,6 +38,7 @@ class Scenario:
     tire_hold: float = 0.5  # s
     box: UncertaintyBox = field(default_factory=UncertaintyBox)
     plant_parameters: dict[str, float] = field(default_factory=dict)  # by FMU variable name
+    can: dict[str, Any] = field(default_factory=dict)  # [can] table: CanPathConfig.from_mapping
     description: str = ""
     source: str = "<built-in>"
 
@@ -134,6 +135,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         tire_hold=_num(tires, "hold", f"{where} [tires]", 0.5),
         box=box,
         plant_parameters={k: float(v) for k, v in data.get("plant", {}).items()},
+        can=dict(data.get("can", {})),
         source=source,
     )
     try:  # fail at load time, not mid-run

@@ -57,6 +57,9 @@ def test_the_recorded_log_decodes_with_cantools(runs):
                           str(REPO / "can_dbc" / "sbw.dbc")], input=log.read_text(),
                          capture_output=True, text=True, check=True).stdout
     angles = [float(m) for m in re.findall(r"Cmd_RoadWheelAngle: (-?[\d.]+) deg", out)]
+    modes = re.findall(r"Cmd_Mode: (\w+)", out)
     ts = read_timeseries(can.out_dir / "timeseries.csv")
+    assert modes[0] == "Init" and set(modes[1:]) == {"Active"}
+    angles = angles[1:]  # the wake-up cycle's Init command (not applied by the rack)
     assert len(angles) == len(ts["t"])  # one command frame per 20 ms step
     assert np.allclose(np.radians(angles), ts["delta_applied"], atol=LSB_RWA / 2 + 1e-9)

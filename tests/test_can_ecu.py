@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -18,8 +19,9 @@ from gcmpc_fmu.can.dbc import (
     FrameCodec,
     load_dbc,
 )
-from gcmpc_fmu.can.e2e import crc_ok, protect
-from gcmpc_fmu.can.ecu import EcuConfig, EcuMode, EcuNode
+from gcmpc_fmu.can.e2e import RxState, crc_ok, protect
+from gcmpc_fmu.can.ecu import EcuConfig, EcuMode, EcuNode, SafeState
+from gcmpc_fmu.can.safe_state import envelope_angle
 from gcmpc_fmu.can.transport import BusConfig, make_bus
 from gcmpc_fmu.controller import PassThrough, SteeringCommand, VehicleMeasurement
 
@@ -125,11 +127,24 @@ def run_active(h: Harness, n: int = 3, deg: float = 0.0) -> None:
 def test_init_then_active_passes_the_driver_request(h: Harness) -> None:
     h.cycle()  # nothing received yet
     assert h.mode == EcuMode.INIT and h.cmd_deg == 0.0
-    assert h.out[MSG_STATUS]["St_HwRxState"] == 0  # NoData
+    assert h.out[MSG_STATUS]["St_HwRxState"] == RxState.NODATA
+    h.inputs(0.37)
+    h.cycle()  # E2E state machines in Init: MinOkStateInit = 2 frames
+    assert h.mode == EcuMode.INIT and h.out[MSG_STATUS]["St_HwRxState"] == RxState.INIT
     h.inputs(0.37)
     h.cycle()
     assert h.mode == EcuMode.ACTIVE and h.cmd_deg == pytest.approx(0.37)
     assert h.out[MSG_STATUS]["St_SolverStatus"] == 0  # passthrough
+    assert h.out[MSG_STATUS]["St_HwRxState"] == RxState.VALID
+
+
+def test_rate_limiter_starts_from_the_racks_angle(h: Harness) -> None:
+    for _ in range(2):
+        h.inputs(0.0, vx=30.0, actual_deg=20.0)
+        h.cycle()
+    step = math.degrees(h.ecu.monitor.rate_limit(30.0) * PERIOD)
+    assert h.mode == EcuMode.ACTIVE
+    assert h.cmd_deg == pytest.approx(20.0 - step, abs=0.006)  # not a jump from 0 or to 0
 
 
 def test_wrong_dlc_is_rejected_and_counted(h: Harness) -> None:
@@ -139,8 +154,8 @@ def test_wrong_dlc_is_rejected_and_counted(h: Harness) -> None:
     h.raw(h.codecs[MSG_HANDWHEEL].frame_id, good[:7])
     h.cycle()
     assert h.diag("Dg_WrongDlc") == 1
-    assert h.cmd_deg == pytest.approx(2.0)  # the short frame was not used
-    assert h.mode == EcuMode.ACTIVE  # a lost frame within the timeout is not a failure
+    assert h.cmd_deg == pytest.approx(2.0)  # the short frame was not used: request held
+    assert h.mode == EcuMode.DEGRADED  # one lost handwheel frame: the last request held
 
 
 def test_unknown_ids_are_ignored_and_counted(h: Harness) -> None:
@@ -153,75 +168,112 @@ def test_unknown_ids_are_ignored_and_counted(h: Harness) -> None:
     assert h.diag("Dg_UnknownId") == 3 and h.mode == EcuMode.ACTIVE
 
 
-def test_bad_crc_on_the_handwheel_is_a_fault_then_recovers(h: Harness) -> None:
-    run_active(h, deg=3.0)
-    h.inputs(skip=(MSG_HANDWHEEL,), actual_deg=0.0)
-    data = bytearray(h.codecs[MSG_HANDWHEEL].encode({"Hw_DriverRwaReq": 3.0, "Hw_SensorOk": 1})[0])
+def _bad_handwheel(h: Harness, deg: float) -> None:
+    data = bytearray(h.codecs[MSG_HANDWHEEL].encode({"Hw_DriverRwaReq": deg, "Hw_SensorOk": 1})[0])
     data[4] ^= 0x10
     h.raw(h.codecs[MSG_HANDWHEEL].frame_id, bytes(data))
-    h.cycle()
-    assert h.mode == EcuMode.FAULT and h.out[MSG_STATUS]["St_ErrHandwheel"] == 1
-    # fault: ramp from the last command (3 deg) towards the measured angle (0 deg)
-    step = math.degrees(h.ecu.monitor.rate_limit(20.0) * PERIOD)
-    assert h.cmd_deg == pytest.approx(max(3.0 - step, 0.0), abs=0.006)
-    cycles_to_active = 0
+
+
+def test_handwheel_crc_errors_hold_the_request_then_fault_then_recover() -> None:
+    h = Harness(config=replace(EcuConfig(), diag_every=1, handwheel_hold_cycles=5))
+    try:
+        _crc_errors_then_recover(h)
+    finally:
+        h.close()
+
+
+def _crc_errors_then_recover(h: Harness) -> None:
+    run_active(h, deg=3.0)
+    e2e = h.ecu.inbox.get(MSG_HANDWHEEL).receiver.config
+    cfg = h.config
+    for _ in range(e2e.max_error_state_valid + 1):  # errors beyond the window's tolerance
+        h.inputs(skip=(MSG_HANDWHEEL,))
+        _bad_handwheel(h, 30.0)
+        h.cycle()
+        assert h.mode == EcuMode.DEGRADED and h.cmd_deg == pytest.approx(3.0)
+    assert h.out[MSG_STATUS]["St_HwRxState"] == RxState.INVALID
+    assert h.out[MSG_STATUS]["St_ErrHandwheel"] == e2e.max_error_state_valid + 1
+    n = e2e.max_error_state_valid + 1
+    while h.mode != EcuMode.FAULT:  # good frames now, but the message is Invalid
+        h.inputs(30.0)
+        h.cycle()
+        n += 1
+        assert h.cmd_deg == pytest.approx(3.0)  # the 30 deg of an invalid message never used
+    assert n == cfg.handwheel_hold_cycles + 1
+    assert h.out[MSG_STATUS]["St_SafeState"] == SafeState.HOLD_DRIVER_REQUEST
+    cycles = 0
     while h.mode != EcuMode.ACTIVE:
         h.inputs(3.0)
         h.cycle()
-        cycles_to_active += 1
-        assert cycles_to_active < 100
-    # 2 frames to re-validate the handwheel (the 2nd one is already valid), then recover_time
-    assert cycles_to_active == 1 + round(h.config.recover_time / PERIOD)
+        cycles += 1
+        assert cycles < 100
+    assert h.ecu.stats.episodes["FAULT"] == 1
 
 
-def test_repeated_counter_on_motion_degrades(h: Harness) -> None:
+def test_repeated_counter_on_motion_is_counted_and_ignored(h: Harness) -> None:
     run_active(h)
     h.inputs(skip=(MSG_MOTION,))
     codec = h.codecs[MSG_MOTION]
     data = bytearray(codec.encode({"Mot_Vx": 20.0, "Mot_SensorOk": 1})[0])
     h.raw(codec.frame_id, bytes(data))
-    h.raw(codec.frame_id, bytes(data))  # the same frame again: frozen sender
+    h.raw(codec.frame_id, bytes(data))  # the same frame again: REPEATED, not usable
     h.cycle()
-    assert h.mode == EcuMode.DEGRADED and h.out[MSG_STATUS]["St_ErrMotion"] == 1
-    assert h.out[MSG_STATUS]["St_MotRxState"] == 3  # Invalid
-    assert h.out[MSG_CMD]["Cmd_Mode"] == int(EcuMode.DEGRADED)
+    assert h.out[MSG_STATUS]["St_ErrMotion"] == 1
+    assert h.ecu.inbox.get(MSG_MOTION).receiver.counters.repeated == 1
+    assert h.mode == EcuMode.ACTIVE  # the first copy was a good frame
+    assert h.out[MSG_STATUS]["St_MotRxState"] == RxState.VALID
 
 
-def test_counter_jump_on_feedback_degrades(h: Harness) -> None:
+def test_counter_jump_on_feedback_is_counted(h: Harness) -> None:
     run_active(h)
     codec = h.codecs[MSG_FEEDBACK]
     codec._tx_counter = (codec._tx_counter + 6) % 15  # skip 6 counters
     h.inputs()
     h.cycle()
-    assert h.mode == EcuMode.DEGRADED and h.out[MSG_STATUS]["St_ErrFeedback"] == 1
+    assert h.out[MSG_STATUS]["St_ErrFeedback"] == 1
+    assert h.mode == EcuMode.ACTIVE  # the control law does not use the feedback
 
 
-def test_stale_motion_times_out_and_degraded_follows_the_driver_rate_limited(h: Harness) -> None:
+def test_lost_motion_is_predicted_then_the_envelope_clamp(h: Harness) -> None:
     run_active(h)
-    n_timeout = h.config.e2e.timeout_cycles
-    for _ in range(n_timeout):  # data held for timeout_cycles cycles
-        h.inputs(skip=(MSG_MOTION,))
+    for k in range(h.config.motion_fresh_cycles):
+        h.inputs(10.0, skip=(MSG_MOTION,))
         h.cycle()
-        assert h.mode == EcuMode.ACTIVE
-    h.inputs(10.0, skip=(MSG_MOTION,))
-    h.cycle()
-    assert h.mode == EcuMode.DEGRADED and h.diag("Dg_Timeouts") == 1
-    # no trustworthy speed: the slowest rate of the table
-    step = math.degrees(min(h.config.monitor.rate_max) * PERIOD)
-    assert h.cmd_deg == pytest.approx(step, abs=0.006)
-    assert h.out[MSG_CMD]["Cmd_RateLimited"] == 1
+        assert h.mode == EcuMode.DEGRADED and h.out[MSG_STATUS]["St_Predicted"] == 1
+        assert h.ecu.predictor.age == k + 1
+    env = math.degrees(envelope_angle(h.ecu.vehicle, h.ecu.box, 20.0))
+    assert env < 10.0  # the driver asks for more than the steady-state envelope
+    seen = []
     for _ in range(200):
         h.inputs(10.0, skip=(MSG_MOTION,))
         h.cycle()
-    assert h.cmd_deg == pytest.approx(10.0)  # reached the driver's request
-    assert h.mode == EcuMode.DEGRADED
+        assert h.mode == EcuMode.FAULT
+        assert h.out[MSG_STATUS]["St_SafeState"] == SafeState.ENVELOPE_CLAMP
+        # the raw request is never passed through: from what the (pass-through) controller
+        # commanded while predicting, the command goes to the envelope angle and stays there
+        assert not seen or abs(h.cmd_deg) <= max(abs(seen[-1]), env) + 0.006
+        seen.append(h.cmd_deg)
+    assert seen[-1] == pytest.approx(env, abs=0.006)
+    step = math.degrees(min(h.config.monitor.rate_max) * PERIOD)
+    assert max(abs(b - a) for a, b in itertools.pairwise(seen)) <= step + 0.006
+
+
+def test_all_inputs_lost_holds_the_command(h: Harness) -> None:
+    run_active(h, deg=1.0)
+    for _ in range(h.config.handwheel_hold_cycles + 2):
+        h.inputs(skip=(MSG_MOTION, MSG_HANDWHEEL))
+        h.cycle()
+    assert h.mode == EcuMode.FAULT
+    assert h.out[MSG_STATUS]["St_SafeState"] == SafeState.HOLD_COMMAND
+    assert h.cmd_deg == pytest.approx(1.0)
 
 
 def test_out_of_range_signal_is_rejected_and_counted(h: Harness) -> None:
     run_active(h, deg=1.0)
     msg = DB.get_message_by_name(MSG_HANDWHEEL)
     data = bytearray(
-        msg.encode({s.name: 0 for s in msg.signals} | {"Hw_Angle": 1500.0, "Hw_SensorOk": 1},
+        msg.encode({s.name: 0 for s in msg.signals} | {"Hw_Angle": 1500.0, "Hw_SensorOk": 1,
+                                                       "Hw_DriverRwaReq": 20.0},
                    strict=False)
     )
     protect(data, h.codecs[MSG_HANDWHEEL].data_id, h.codecs[MSG_HANDWHEEL]._tx_counter)
@@ -229,7 +281,8 @@ def test_out_of_range_signal_is_rejected_and_counted(h: Harness) -> None:
     h.inputs(skip=(MSG_HANDWHEEL,))
     h.raw(msg.frame_id, bytes(data))
     h.cycle()
-    assert h.diag("Dg_OutOfRange") == 1 and h.mode == EcuMode.FAULT
+    assert h.diag("Dg_OutOfRange") == 1 and h.mode == EcuMode.DEGRADED
+    assert h.cmd_deg == pytest.approx(1.0)  # its request was not used
 
 
 def test_second_sender_of_the_command_is_flagged(h: Harness) -> None:
@@ -292,10 +345,12 @@ def test_broken_controller_never_puts_nan_on_the_bus(failure: str) -> None:
 
     h = Harness(Broken())
     try:
-        for _ in range(3):
+        for _ in range(6):
             h.inputs(2.0)
             h.cycle()  # checks finiteness and ranges of every frame
-        assert h.cmd_deg == pytest.approx(2.0)  # the driver's request through the monitor
+        # the envelope clamp for the cycle: the request (inside the envelope angle at 20 m/s)
+        # reached at the slowest rate
+        assert h.cmd_deg == pytest.approx(2.0)
         assert h.out[MSG_STATUS]["St_SolverStatus"] == 4  # fallback
         assert h.out[MSG_CMD]["Cmd_FyfDesValid"] == 0
     finally:
@@ -307,7 +362,7 @@ def test_sensor_fault_bit_degrades(h: Harness) -> None:
     h.inputs(skip=(MSG_MOTION,))
     h.send(MSG_MOTION, {"Mot_Vx": 20.0, "Mot_SensorOk": 0})
     h.cycle()
-    assert h.mode == EcuMode.DEGRADED
+    assert h.mode == EcuMode.DEGRADED and h.out[MSG_STATUS]["St_Predicted"] == 1
 
 
 def test_bad_config() -> None:

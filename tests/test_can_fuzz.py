@@ -1,5 +1,9 @@
 """Hypothesis fuzzing of the receive paths: random identifiers, lengths and payloads (raw and with
-a correct E2E CRC) never crash a node and never put NaN or out-of-range values on the bus."""
+a correct E2E CRC) never crash a node and never put NaN or out-of-range values on the bus.
+
+Derandomized (the examples are a function of the test, the same on every run: no test passes or
+fails by the draw; Hypothesis prints the failing example). The large run (>= 100,000 frames) is
+``python -m testbench.perf can -- --fuzz-frames N``."""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_can_ecu import Harness
 
+from gcmpc_fmu import steering_limits
 from gcmpc_fmu.can.dbc import MSG_FEEDBACK, MSG_HANDWHEEL, MSG_MOTION, load_dbc
 from gcmpc_fmu.can.e2e import protect
 from gcmpc_fmu.can.transport import BusConfig, make_bus
@@ -38,7 +43,8 @@ def _payload(fid: int, data: bytes, protected: bool) -> bytes:
     return data
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=120, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(cycles, st.booleans())
 def test_ecu_survives_random_traffic(traffic, with_good_inputs: bool) -> None:
     h = Harness()
@@ -57,12 +63,13 @@ def test_ecu_survives_random_traffic(traffic, with_good_inputs: bool) -> None:
         h.close()
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=80, deadline=None, derandomize=True, database=None)
 @given(cycles)
 def test_rack_survives_random_traffic(traffic) -> None:
     cfg = BusConfig().resolved()
     rack_bus, car = make_bus(cfg), make_bus(cfg)
     rack = RackActuator(rack_bus, DB)
+    measured = 0.0
     try:
         for frames in traffic:
             for fid, data, prot in frames:
@@ -71,9 +78,12 @@ def test_rack_survives_random_traffic(traffic) -> None:
                     car.send(can.Message(arbitration_id=fid, data=_payload(fid, data, prot),
                                          is_extended_id=False))
             rack.poll()
-            angle = rack.update()
+            angle = rack.update(measured)
             assert math.isfinite(angle)
-            assert abs(math.degrees(angle)) <= 40.0 + 1e-9  # within the command signal range
+            assert abs(angle) <= steering_limits.ANGLE_MAX + 1e-12  # the rack's own limit
+            step = steering_limits.rate_limit(0.0) * rack.period  # the largest of the table
+            assert abs(angle - measured) <= step + 1e-12  # no jump, whatever arrived
+            measured = angle
             rack.send_feedback(angle)
     finally:
         rack_bus.shutdown()

@@ -15,11 +15,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from gcmpc_fmu.can.dbc import DBC_PATH, MSG_CMD, MSG_HANDWHEEL, FrameCodec, load_dbc
-from gcmpc_fmu.can.transport import BusConfig, make_bus, vcan_available
+from gcmpc_fmu.can.dbc import DBC_PATH
+from gcmpc_fmu.can.transport import vcan_available
 from gcmpc_fmu.controller import PassThrough, VehicleMeasurement
 from gcmpc_fmu.vehicle import VehicleParams
-from testbench.can_nodes import RackActuator, RackStatus
 from testbench.can_path import CanPath, CanPathConfig
 from testbench.control_path import DirectPath, SensorFrame
 
@@ -100,7 +99,8 @@ def test_log_decodes_with_cantools_cli_and_blf_matches(tmp_path: Path) -> None:
     _, d_can = closed_loop(path, 20)
     log = (tmp_path / "sbw.log").read_text()
     n_lines = len(log.splitlines())
-    assert n_lines == 20 * 5 + 4  # 3 car-side + cmd + status per step, diag every 5th
+    # a wake-up cycle and 20 steps: 3 car-side + cmd + status per cycle, diag every 5th
+    assert n_lines == 21 * 5 + 5
     out = subprocess.run(
         [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC_PATH)],
         input=log, capture_output=True, text=True, check=True, timeout=60,
@@ -109,58 +109,14 @@ def test_log_decodes_with_cantools_cli_and_blf_matches(tmp_path: Path) -> None:
     assert len(decoded) == n_lines
     assert "Unknown frame" not in out
     cmd_lines = [ln for ln in decoded if "SBW_RoadWheelCmd(" in ln]
-    assert len(cmd_lines) == 20 and all("Cmd_Mode: Active" in ln for ln in cmd_lines)
+    assert len(cmd_lines) == 21 and "Cmd_Mode: Init" in cmd_lines[0]
+    cmd_lines = cmd_lines[1:]  # the wake-up cycle's Init command is not applied
+    assert all("Cmd_Mode: Active" in ln for ln in cmd_lines)
     cli_deg = [float(ln.split("Cmd_RoadWheelAngle: ")[1].split(" deg")[0]) for ln in cmd_lines]
     assert np.allclose(cli_deg, np.degrees(d_can), atol=1e-9)  # the rack applied what was sent
     blf = list(can.BLFReader(str(tmp_path / "sbw.blf")))
     assert len(blf) == n_lines
     assert [m.arbitration_id for m in blf][:6] == [0x0D0, 0x0C0, 0x0B0, 0x0A0, 0x100, 0x101]
-
-
-def test_rack_fallback_rule() -> None:
-    cfg = BusConfig().resolved()
-    rack_bus, car = make_bus(cfg), make_bus(cfg)
-    db = load_dbc()
-    rack = RackActuator(rack_bus, db, hold_cycles=3, follow_rate=math.radians(20.0))
-    cmd, hw = FrameCodec(MSG_CMD, db), FrameCodec(MSG_HANDWHEEL, db)
-
-    def tx(codec: FrameCodec, values: dict[str, float]) -> None:
-        car.send(can.Message(arbitration_id=codec.frame_id, data=codec.encode(values)[0],
-                             is_extended_id=False))
-
-    def cycle() -> float:
-        rack.poll()
-        return rack.update()
-
-    try:
-        rack.send_feedback(0.0)
-        tx(hw, {"Hw_DriverRwaReq": 1.0, "Hw_SensorOk": 1})
-        assert math.degrees(cycle()) == pytest.approx(0.4)  # no command yet: follow, rate-limited
-        assert rack.status == RackStatus.NO_COMMAND
-        tx(cmd, {"Cmd_RoadWheelAngle": 5.0, "Cmd_Mode": 0})  # Init: not a steering request
-        tx(hw, {"Hw_DriverRwaReq": 1.0, "Hw_SensorOk": 1})
-        assert math.degrees(cycle()) == pytest.approx(0.8)
-        assert rack.status == RackStatus.NO_COMMAND
-        tx(cmd, {"Cmd_RoadWheelAngle": 5.0, "Cmd_Mode": 1})
-        assert math.degrees(cycle()) == pytest.approx(5.0)
-        assert rack.status == RackStatus.FOLLOW_COMMAND
-        for _ in range(3):  # command lost: hold for hold_cycles
-            tx(hw, {"Hw_DriverRwaReq": 1.0, "Hw_SensorOk": 1})
-            assert math.degrees(cycle()) == pytest.approx(5.0)
-            assert rack.status == RackStatus.HOLD_LAST
-        expected = 5.0
-        for _ in range(10):  # then follow the handwheel at follow_rate
-            tx(hw, {"Hw_DriverRwaReq": 1.0, "Hw_SensorOk": 1})
-            expected = max(1.0, expected - 20.0 * 0.02)
-            assert math.degrees(cycle()) == pytest.approx(expected)
-            assert rack.status == RackStatus.FOLLOW_HANDWHEEL
-        assert rack.cmd_losses == 1
-        for _ in range(5):  # handwheel lost as well: hold what is applied
-            assert math.degrees(cycle()) == pytest.approx(1.0)
-        assert rack.status == RackStatus.FAULT
-    finally:
-        rack_bus.shutdown()
-        car.shutdown()
 
 
 def test_realtime_inprocess_runs_and_accounts_every_step(tmp_path: Path) -> None:

@@ -67,7 +67,8 @@ def test_monitor_never_rate_limits_the_gcmpc_over_can(can_runs, seed):
     assert res.ok, res.summary.get("error")
     flags = decode_flags(res.out_dir / "sbw.log")
     assert len(flags["St_Mode"]) >= 1000
-    assert all(m == 1 for m in flags["St_Mode"])  # Active throughout
+    assert flags["St_Mode"][0] == 0  # the wake-up cycle (Init)
+    assert all(m == 1 for m in flags["St_Mode"][1:])  # then Active throughout
     assert sum(flags["St_RateLimited"]) == 0
     assert sum(flags["Cmd_RateLimited"]) == 0
     assert ctrl.rate_stats["guard"] == 0, ctrl.rate_stats  # the MPC's own bound sufficed

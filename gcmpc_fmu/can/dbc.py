@@ -20,7 +20,9 @@ one 64-bit integer, with cantools' rounding rule, because the generic cantools e
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
+from enum import IntEnum
 from functools import lru_cache
 from pathlib import Path
 
@@ -59,6 +61,21 @@ def data_id_of(message: Message) -> int:
         return int(message.dbc.attributes["E2EDataID"].value)
     except (AttributeError, KeyError):
         raise ValueError(f"message {message.name} has no E2EDataID attribute") from None
+
+
+def choices_enum(enum_name: str, message: str, signal: str,
+                 db: Database | None = None) -> type[IntEnum]:
+    """An IntEnum built from a signal's DBC value table (``VAL_``): the DBC is the single source
+    of the vocabulary. Member names are the DBC names in upper snake case
+    (``FollowCommand`` -> ``FOLLOW_COMMAND``)."""
+    sig = (db or load_dbc()).get_message_by_name(message).get_signal_by_name(signal)
+    if not sig.choices:
+        raise ValueError(f"{message}.{signal} has no value table in the DBC")
+    members = {
+        re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", str(name)).upper(): int(value)
+        for value, name in sorted(sig.choices.items())
+    }
+    return IntEnum(enum_name, members)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

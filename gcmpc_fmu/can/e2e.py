@@ -1,4 +1,4 @@
-"""AUTOSAR E2E profile 1 protection and the per-message receive state machine.
+"""AUTOSAR E2E profile 1: protection, the P01 check and the E2E state machine (E2E_SM).
 
 Layout (E2E_P01, data-ID mode BOTH): byte 0 is the CRC, the low nibble of byte 1 the alive counter
 (0..14; 15 is not a valid P01 counter). The CRC is CRC-8 SAE J1850 (polynomial 0x1D) over the data
@@ -6,53 +6,76 @@ ID's low byte, its high byte and bytes 1..7 of the frame, computed by the mainta
 ``autosar-e2e`` package (``e2e.p01``); the data ID itself is never transmitted, so a frame received
 under the wrong identifier (masquerade) fails the CRC.
 
-Receive side, per message, :class:`E2EReceiver`:
+Receive side, per message, three layers as the AUTOSAR E2E library defines them:
 
-* :meth:`E2EReceiver.check` classifies each received frame (:class:`E2EStatus`): wrong CRC (or
-  counter 15), the first frame after no data / a timeout (``INITIAL``), ``OK`` (counter + 1),
-  ``OK_SOME_LOST`` (counter + 2 .. + ``max_delta_counter``), ``REPEATED`` (same counter: a frozen
-  sender) and ``WRONG_SEQUENCE`` (a jump above ``max_delta_counter``; the receiver resynchronizes
-  on that counter).
-* the state (:class:`RxState`) is ``NODATA`` until the first CRC-correct frame, ``INIT`` while the
-  run of consecutive accepted frames is shorter than ``min_ok_init``, ``VALID`` once it is long
-  enough, ``INVALID`` after any error (wrong CRC, repeated, wrong sequence, a plausibility failure
-  reported through :meth:`E2EReceiver.reject`, or a timeout); from ``INVALID`` it needs
-  ``min_ok_recover`` consecutive accepted frames to be ``VALID`` again.
-* :meth:`E2EReceiver.end_cycle` is called once per receiver cycle; after more than
-  ``timeout_cycles`` cycles without an accepted frame the message times out: state ``INVALID``,
-  the counter reference is forgotten (the next frame is ``INITIAL``).
+* :class:`P01Check` is ``E2E_P01Check``: called once per received frame and once for every
+  receive cycle that brought no frame (``NONEWDATA``). At *every* call the tolerated counter jump
+  ``MaxDeltaCounter`` grows by one (up to 14), so each cycle without data widens the tolerance;
+  a correct frame resets it to ``MaxDeltaCounterInit``. Statuses: ``WRONGCRC`` (or counter 15,
+  AUTOSAR's input error), ``INITIAL`` (first correct frame), ``OK`` (+1), ``OKSOMELOST``
+  (+2 .. +MaxDeltaCounter), ``REPEATED`` (+0), ``WRONGSEQUENCE`` (a larger jump; the counter
+  reference is taken over when ``SyncCounterInit`` > 0), ``SYNC`` (a correct frame after more
+  than ``MaxNoNewOrRepeatedData`` cycles without new data, and the ``SyncCounterInit`` frames
+  after such a frame or after a wrong sequence).
+* :func:`map_status` is ``E2E_P01MapStatusToSM`` with the legacy (pre-R4.2) profile behaviour:
+  OK / OKSOMELOST / INITIAL -> ``OK``, WRONGCRC -> ``ERROR``, REPEATED -> ``REPEATED``,
+  NONEWDATA -> ``NONEWDATA``, WRONGSEQUENCE / SYNC -> ``WRONGSEQUENCE``.
+* :class:`StateMachine` is ``E2E_SMCheck``: the last ``WindowSize`` profile statuses; ``OkCount``
+  and ``ErrorCount`` are the numbers of ``OK`` and ``ERROR`` in the window (REPEATED,
+  WRONGSEQUENCE and NONEWDATA count as neither). NODATA -> INIT on the first status that is not
+  ERROR / NONEWDATA; INIT -> VALID when ErrorCount <= MaxErrorStateInit and OkCount >=
+  MinOkStateInit, -> INVALID when ErrorCount > MaxErrorStateInit; VALID stays VALID while
+  ErrorCount <= MaxErrorStateValid and OkCount >= MinOkStateValid, else INVALID; INVALID -> VALID
+  when ErrorCount <= MaxErrorStateInvalid and OkCount >= MinOkStateInvalid.
 
-This is a simplification of AUTOSAR's E2E_P01Check plus E2E_SM (no sliding error window: one
-error invalidates), documented in ``docs/can.md``.
+:class:`E2EReceiver` chains the three for one message and keeps the counters. A frame is *usable*
+by the application when its profile status is ``OK`` and the state machine is ``VALID`` after it.
+A correct frame whose content is implausible (a signal outside its declared range: a faulty
+sender) enters the window as ``ERROR`` (the application's verdict replaces the profile's).
+
+The parameters of each message are DBC attributes (``E2EMaxDeltaCounterInit``, ...,
+``E2EMaxErrorStateInvalid``), read by :meth:`E2EConfig.from_message`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, fields
 from enum import Enum, IntEnum
+from typing import Any
 
 from e2e.p01 import E2E_P01_DATAID_BOTH, e2e_p01_check, e2e_p01_protect
 
 COUNTER_MODULO = 15  # P01 counter runs 0..14
+COUNTER_MAX = 14
 
 
 class E2EStatus(Enum):
-    """Classification of one received frame."""
+    """``E2E_P01CheckStatusType``: the result of one call of the P01 check."""
 
-    INITIAL = "initial"
     OK = "ok"
-    OK_SOME_LOST = "ok_some_lost"
+    NONEWDATA = "no_new_data"
+    WRONGCRC = "wrong_crc"
+    SYNC = "sync"
+    INITIAL = "initial"
     REPEATED = "repeated"
-    WRONG_SEQUENCE = "wrong_sequence"
-    WRONG_CRC = "wrong_crc"
+    OKSOMELOST = "ok_some_lost"
+    WRONGSEQUENCE = "wrong_sequence"
 
-    @property
-    def accepted(self) -> bool:
-        return self in (E2EStatus.INITIAL, E2EStatus.OK, E2EStatus.OK_SOME_LOST)
+
+class ProfileStatus(Enum):
+    """``E2E_PCheckStatusType``: the profile-independent status the state machine counts."""
+
+    OK = "ok"
+    REPEATED = "repeated"
+    WRONGSEQUENCE = "wrong_sequence"
+    ERROR = "error"
+    NONEWDATA = "no_new_data"
 
 
 class RxState(IntEnum):
-    """Receive state of one message (values as in the DBC value table ``RxState``)."""
+    """``E2E_SMStateType`` (values as in the DBC value table ``RxState``)."""
 
     NODATA = 0
     INIT = 1
@@ -83,110 +106,273 @@ def counter_of(data: bytes | bytearray) -> int:
     return data[1] & 0x0F
 
 
+# DBC attribute name of each E2EConfig field
+DBC_ATTRIBUTES = {
+    "max_delta_counter_init": "E2EMaxDeltaCounterInit",
+    "max_no_new_or_repeated_data": "E2EMaxNoNewOrRepeatedData",
+    "sync_counter_init": "E2ESyncCounterInit",
+    "window_size": "E2EWindowSize",
+    "min_ok_state_init": "E2EMinOkStateInit",
+    "max_error_state_init": "E2EMaxErrorStateInit",
+    "min_ok_state_valid": "E2EMinOkStateValid",
+    "max_error_state_valid": "E2EMaxErrorStateValid",
+    "min_ok_state_invalid": "E2EMinOkStateInvalid",
+    "max_error_state_invalid": "E2EMaxErrorStateInvalid",
+}
+
+
 @dataclass(frozen=True)
 class E2EConfig:
-    """Receiver parameters: counter tolerance, state-machine thresholds, timeout in cycles."""
+    """``E2E_P01ConfigType`` counter parameters and ``E2E_SMConfigType`` (AUTOSAR names)."""
 
-    max_delta_counter: int = 2
-    min_ok_init: int = 1
-    min_ok_recover: int = 2
-    timeout_cycles: int = 3
+    max_delta_counter_init: int = 1
+    max_no_new_or_repeated_data: int = 4
+    sync_counter_init: int = 1
+    window_size: int = 10
+    min_ok_state_init: int = 2
+    max_error_state_init: int = 1
+    min_ok_state_valid: int = 2
+    max_error_state_valid: int = 2
+    min_ok_state_invalid: int = 5
+    max_error_state_invalid: int = 0
 
     def __post_init__(self) -> None:
-        if not 1 <= self.max_delta_counter < COUNTER_MODULO:
-            raise ValueError(f"max_delta_counter must be 1..14, got {self.max_delta_counter}")
-        if self.min_ok_init < 1 or self.min_ok_recover < 1:
-            raise ValueError("min_ok_init and min_ok_recover must be >= 1")
-        if self.timeout_cycles < 1:
-            raise ValueError(f"timeout_cycles must be >= 1, got {self.timeout_cycles}")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise ValueError(f"{f.name} must be a non-negative integer, got {v!r}")
+        if not 1 <= self.max_delta_counter_init <= COUNTER_MAX:
+            raise ValueError(
+                f"max_delta_counter_init must be 1..14, got {self.max_delta_counter_init}")
+        if self.max_no_new_or_repeated_data > COUNTER_MAX or self.sync_counter_init > COUNTER_MAX:
+            raise ValueError("max_no_new_or_repeated_data and sync_counter_init must be <= 14")
+        if self.window_size < 1:
+            raise ValueError(f"window_size must be >= 1, got {self.window_size}")
+        for name in ("init", "valid", "invalid"):
+            lo = getattr(self, f"min_ok_state_{name}")
+            hi = getattr(self, f"max_error_state_{name}")
+            if not 1 <= lo <= self.window_size or hi >= self.window_size:
+                raise ValueError(
+                    f"min_ok_state_{name} must be 1..window_size and max_error_state_{name} "
+                    f"< window_size, got {lo}, {hi} (window {self.window_size})")
+
+    @classmethod
+    def from_message(cls, message: Any, db: Any = None) -> E2EConfig:
+        """From a cantools message's DBC attributes; an attribute the message does not set takes
+        the network's ``BA_DEF_DEF_`` default (``db``), else the dataclass default."""
+        attrs = message.dbc.attributes if message.dbc is not None else {}
+        defs = db.dbc.attribute_definitions if db is not None and db.dbc is not None else {}
+        kw: dict[str, int] = {}
+        for field_name, attr in DBC_ATTRIBUTES.items():
+            if attr in attrs:
+                kw[field_name] = int(attrs[attr].value)
+            elif attr in defs and defs[attr].default_value is not None:
+                kw[field_name] = int(defs[attr].default_value)
+        return cls(**kw)
+
+
+class P01Check:
+    """``E2E_P01Check`` state (``E2E_P01CheckStateType``) and the check itself."""
+
+    def __init__(self, config: E2EConfig) -> None:
+        self.config = config
+        self.last_valid_counter = 0
+        self.max_delta_counter = 0
+        self.wait_for_first_data = True
+        self.lost_data = 0
+        self.status = E2EStatus.NONEWDATA
+        self.sync_counter = 0
+        self.no_new_or_repeated = 0
+
+    def check(self, data: bytes | bytearray | None, data_id: int) -> E2EStatus:
+        """One call: ``data`` is the received frame, or None for a cycle without a frame."""
+        cfg = self.config
+        if self.max_delta_counter < COUNTER_MAX:
+            self.max_delta_counter += 1
+        if data is None:
+            if self.no_new_or_repeated < COUNTER_MAX:
+                self.no_new_or_repeated += 1
+            self.status = E2EStatus.NONEWDATA
+            return self.status
+        if not crc_ok(data, data_id):
+            self.status = E2EStatus.WRONGCRC
+            return self.status
+        received = counter_of(data)
+        if self.wait_for_first_data:
+            self.wait_for_first_data = False
+            self.max_delta_counter = cfg.max_delta_counter_init
+            self.last_valid_counter = received
+            self.status = E2EStatus.INITIAL
+            return self.status
+        delta = (received - self.last_valid_counter) % COUNTER_MODULO
+        if delta == 0:
+            if self.no_new_or_repeated < COUNTER_MAX:
+                self.no_new_or_repeated += 1
+            self.status = E2EStatus.REPEATED
+        elif delta <= self.max_delta_counter:
+            self.max_delta_counter = cfg.max_delta_counter_init
+            self.last_valid_counter = received
+            self.lost_data = delta - 1
+            if self.no_new_or_repeated <= cfg.max_no_new_or_repeated_data:
+                self.no_new_or_repeated = 0
+                if self.sync_counter > 0:
+                    self.sync_counter -= 1
+                    self.status = E2EStatus.SYNC
+                else:
+                    self.status = E2EStatus.OK if delta == 1 else E2EStatus.OKSOMELOST
+            else:
+                self.no_new_or_repeated = 0
+                self.sync_counter = cfg.sync_counter_init
+                self.status = E2EStatus.SYNC
+        else:
+            self.no_new_or_repeated = 0
+            self.sync_counter = cfg.sync_counter_init
+            if self.sync_counter > 0:
+                self.max_delta_counter = cfg.max_delta_counter_init
+                self.last_valid_counter = received
+            self.status = E2EStatus.WRONGSEQUENCE
+        return self.status
+
+
+_MAP = {
+    E2EStatus.OK: ProfileStatus.OK,
+    E2EStatus.OKSOMELOST: ProfileStatus.OK,
+    E2EStatus.INITIAL: ProfileStatus.OK,
+    E2EStatus.WRONGCRC: ProfileStatus.ERROR,
+    E2EStatus.REPEATED: ProfileStatus.REPEATED,
+    E2EStatus.NONEWDATA: ProfileStatus.NONEWDATA,
+    E2EStatus.WRONGSEQUENCE: ProfileStatus.WRONGSEQUENCE,
+    E2EStatus.SYNC: ProfileStatus.WRONGSEQUENCE,
+}
+
+
+def map_status(status: E2EStatus) -> ProfileStatus:
+    """``E2E_P01MapStatusToSM`` with the legacy profile behaviour (see the module docstring)."""
+    return _MAP[status]
+
+
+class StateMachine:
+    """``E2E_SMCheck`` over a sliding window of profile statuses."""
+
+    def __init__(self, config: E2EConfig) -> None:
+        self.config = config
+        self.state = RxState.NODATA
+        self.window: deque[ProfileStatus] = deque(maxlen=config.window_size)
+        self.ok_count = 0
+        self.error_count = 0
+
+    def _add(self, status: ProfileStatus) -> None:
+        self.window.append(status)
+        self.ok_count = sum(1 for s in self.window if s is ProfileStatus.OK)
+        self.error_count = sum(1 for s in self.window if s is ProfileStatus.ERROR)
+
+    def check(self, status: ProfileStatus) -> RxState:
+        c = self.config
+        if self.state == RxState.NODATA:
+            if status not in (ProfileStatus.ERROR, ProfileStatus.NONEWDATA):
+                self._add(status)
+                self.state = RxState.INIT
+        elif self.state == RxState.INIT:
+            self._add(status)
+            if self.error_count <= c.max_error_state_init and self.ok_count >= c.min_ok_state_init:
+                self.state = RxState.VALID
+            elif self.error_count > c.max_error_state_init:
+                self.state = RxState.INVALID
+        elif self.state == RxState.VALID:
+            self._add(status)
+            if not (self.error_count <= c.max_error_state_valid
+                    and self.ok_count >= c.min_ok_state_valid):
+                self.state = RxState.INVALID
+        else:
+            self._add(status)
+            if (self.error_count <= c.max_error_state_invalid
+                    and self.ok_count >= c.min_ok_state_invalid):
+                self.state = RxState.VALID
+        return self.state
 
 
 @dataclass
 class RxCounters:
-    """Error counters of one message (unbounded here; saturated when put on the bus)."""
+    """Counters of one message (unbounded here; saturated when put on the bus)."""
 
+    ok: int = 0
+    ok_some_lost: int = 0
+    initial: int = 0
+    sync: int = 0
+    no_new_data: int = 0
     wrong_crc: int = 0
     repeated: int = 0
     wrong_sequence: int = 0
-    rejected: int = 0  # plausibility failures reported by the application
-    timeouts: int = 0
-    lost: int = 0  # frames skipped by counter jumps that were still accepted
+    rejected: int = 0  # correct frames with implausible content (application verdict)
+    timeouts: int = 0  # times more than MaxNoNewOrRepeatedData cycles passed without new data
+    lost: int = 0  # frames skipped by counter jumps that were still accepted (LostData)
+    invalid_entries: int = 0  # transitions into the state INVALID
 
     @property
     def errors(self) -> int:
         return self.wrong_crc + self.repeated + self.wrong_sequence + self.rejected + self.timeouts
 
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+_COUNT_FIELD = {
+    E2EStatus.OK: "ok", E2EStatus.OKSOMELOST: "ok_some_lost", E2EStatus.INITIAL: "initial",
+    E2EStatus.SYNC: "sync", E2EStatus.NONEWDATA: "no_new_data", E2EStatus.WRONGCRC: "wrong_crc",
+    E2EStatus.REPEATED: "repeated", E2EStatus.WRONGSEQUENCE: "wrong_sequence",
+}
+
 
 class E2EReceiver:
-    """E2E P01 check and receive state machine of one message (see the module docstring)."""
+    """P01 check + status mapping + state machine of one message, with its counters."""
 
     def __init__(self, data_id: int, config: E2EConfig | None = None) -> None:
         self.data_id = data_id
         self.config = config or E2EConfig()
-        self.state = RxState.NODATA
+        self.p01 = P01Check(self.config)
+        self.sm = StateMachine(self.config)
         self.counters = RxCounters()
-        self._last_counter: int | None = None
-        self._streak = 0
-        self._had_error = False
-        self._cycles_since_ok = 0
-        self._accepted_this_cycle = False
+        self.last_status = E2EStatus.NONEWDATA
+        self.last_profile_status = ProfileStatus.NONEWDATA
+        self.recent_statuses: deque[E2EStatus] = deque(maxlen=32)  # one per call
 
-    def check(self, data: bytes | bytearray) -> E2EStatus:
-        """Classify one frame and update the state; the caller uses its data only if accepted."""
-        if not crc_ok(data, self.data_id):
-            self.counters.wrong_crc += 1
-            self._error()
-            return E2EStatus.WRONG_CRC
-        c = counter_of(data)
-        if self._last_counter is None:
-            status = E2EStatus.INITIAL
-        else:
-            delta = (c - self._last_counter) % COUNTER_MODULO
-            if delta == 0:
-                self.counters.repeated += 1
-                self._error()
-                return E2EStatus.REPEATED
-            if delta > self.config.max_delta_counter:
-                self.counters.wrong_sequence += 1
-                self._last_counter = c  # resynchronize on the new sequence
-                self._error()
-                return E2EStatus.WRONG_SEQUENCE
-            status = E2EStatus.OK if delta == 1 else E2EStatus.OK_SOME_LOST
-            self.counters.lost += delta - 1
-        self._last_counter = c
-        self._streak += 1
-        self._cycles_since_ok = 0
-        self._accepted_this_cycle = True
-        needed = self.config.min_ok_recover if self._had_error else self.config.min_ok_init
-        if self._streak >= needed:
-            self.state = RxState.VALID
-        elif self.state == RxState.NODATA:
-            self.state = RxState.INIT
-        return status
-
-    def reject(self) -> None:
-        """The application found an accepted frame implausible (e.g. a signal out of range)."""
-        self.counters.rejected += 1
-        self._error()
-
-    def end_cycle(self) -> None:
-        """Advance the timeout supervision by one receiver cycle."""
-        if not self._accepted_this_cycle and self.state != RxState.NODATA:
-            self._cycles_since_ok += 1
-            if self._cycles_since_ok > self.config.timeout_cycles and (
-                self.state != RxState.INVALID or self._last_counter is not None
-            ):
-                self.counters.timeouts += 1
-                self._last_counter = None
-                self._error()
-        self._accepted_this_cycle = False
+    @property
+    def state(self) -> RxState:
+        return self.sm.state
 
     @property
     def valid(self) -> bool:
-        return self.state == RxState.VALID
+        return self.sm.state == RxState.VALID
 
-    def _error(self) -> None:
-        self._streak = 0
-        if self.state != RxState.NODATA:
-            self.state = RxState.INVALID
-            self._had_error = True
+    def check(self, data: bytes | bytearray | None,
+              plausible: Callable[[bytes | bytearray], bool] | None = None) -> bool:
+        """Check one frame (None: a cycle without a frame); return True when the frame is usable.
+
+        ``plausible`` is called on a frame the P01 check accepted (OK / OKSOMELOST / INITIAL);
+        False counts it as rejected and enters ``ERROR`` into the state machine's window.
+        """
+        before = self.p01.no_new_or_repeated
+        st = self.p01.check(data, self.data_id)
+        c = self.counters
+        setattr(c, _COUNT_FIELD[st], getattr(c, _COUNT_FIELD[st]) + 1)
+        if (before <= self.config.max_no_new_or_repeated_data
+                < self.p01.no_new_or_repeated):
+            c.timeouts += 1
+        ps = map_status(st)
+        if st is E2EStatus.OKSOMELOST:
+            c.lost += self.p01.lost_data
+        if ps is ProfileStatus.OK and plausible is not None and data is not None \
+                and not plausible(data):
+            c.rejected += 1
+            ps = ProfileStatus.ERROR
+        was = self.sm.state
+        now = self.sm.check(ps)
+        if now == RxState.INVALID and was != RxState.INVALID:
+            c.invalid_entries += 1
+        self.last_status, self.last_profile_status = st, ps
+        self.recent_statuses.append(st)
+        return ps is ProfileStatus.OK and now == RxState.VALID
+
+    def no_data(self) -> None:
+        """A receive cycle that brought no frame of this message."""
+        self.check(None)

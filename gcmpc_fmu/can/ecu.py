@@ -2,32 +2,40 @@
 
 Every cycle (20 ms) :meth:`EcuNode.step`:
 
-1. E2E-checks everything received since the last cycle (:class:`~gcmpc_fmu.can.rx.Inbox`);
-2. chooses the mode (:class:`EcuMode`) from the receive states of the three inputs (handwheel,
-   vehicle motion, rack feedback):
+1. E2E-checks everything received since the last cycle (:class:`~gcmpc_fmu.can.rx.Inbox`; a
+   frame is *usable* when its E2E profile status is OK, the message's E2E state machine is
+   VALID, its signals are in range and its sensor-ok bit is set);
+2. chooses the mode (:data:`EcuMode`, from the DBC value table) from the age of the newest usable
+   frame of each input (handwheel, vehicle motion, rack feedback):
 
-   * ``INIT``: the handwheel has never been valid. Command = the measured road-wheel angle (or 0
-     without feedback); the rack does not apply Init commands.
-   * ``ACTIVE``: all three inputs valid (entered at once from ``INIT``; from ``DEGRADED`` /
-     ``FAULT`` only after all inputs have been valid for ``recover_time``). Command = the
-     controller's output through the safety monitor.
-   * ``DEGRADED``: the handwheel is valid but the motion or the feedback input is not (timeout,
-     E2E error, implausible value), or the inputs have not yet been valid for ``recover_time``.
-     Command = the driver's road-wheel request through the rate limiter; the controller is not run
-     (its measurements are not trustworthy).
-   * ``FAULT``: the handwheel was valid once and is not any more. Command = ramp from the last
-     command to the measured road-wheel angle at the monitor's rate (hold the last command when
-     the feedback is lost too).
+   * ``INIT``: the handwheel or the motion has never been usable. Command = the rack's measured
+     angle (the rack does not apply Init commands).
+   * ``ACTIVE``: handwheel and motion usable this cycle (after a Fault: for ``recover_cycles``
+     cycles in a row). Command = the controller's output through the safety monitor.
+   * ``DEGRADED``: the controller keeps running, on inputs that are not this cycle's: a lost
+     motion frame is replaced by :class:`~gcmpc_fmu.can.predict.MotionPredictor` (the last usable
+     state propagated by the controller's one-step model with the command sent, the state moved
+     towards the envelope by the prediction's error bound) for up to ``motion_fresh_cycles``;
+     a lost handwheel frame by the last usable driver request for up to ``handwheel_hold_cycles``;
+     a lost feedback changes nothing in the control law (the rate limiter works on the ECU's own
+     last command) and is only reported.
+   * ``FAULT``: an input older than its window; the safe state (:data:`SafeState`) is
+     ``HOLD_DRIVER_REQUEST`` (handwheel lost, motion usable or predicted: the controller keeps
+     the envelope on the last driver request), ``ENVELOPE_CLAMP`` (motion lost: controller off,
+     the driver's request clipped to the steady-state envelope angle of the last usable speed,
+     :func:`~gcmpc_fmu.can.safe_state.envelope_angle`, at the slowest rate of the table) or
+     ``HOLD_COMMAND`` (both lost: the last command clipped to that angle). The driver's raw
+     request is never passed through.
 3. applies :class:`~gcmpc_fmu.can.monitor.AngleRateMonitor` to every command (absolute limit,
-   speed-dependent rate limit, NaN never passed on) and sends ``SBW_RoadWheelCmd`` and
-   ``SBW_EcuStatus`` (and ``SBW_EcuDiag`` every ``diag_every`` cycles) through the clamping codec.
+   speed-dependent rate limit from the last command sent, or at start from the rack's measured
+   angle; NaN never passed on) and sends ``SBW_RoadWheelCmd`` and ``SBW_EcuStatus`` (and
+   ``SBW_EcuDiag`` every ``diag_every`` cycles) through the clamping codec.
 
 A command frame the ECU receives was sent by someone else (python-can and SocketCAN do not loop a
 node's own frames back): it is counted and flagged (``St_SecondSender`` for
-``second_sender_hold`` cycles); the mode is not changed because the ECU cannot silence the other
-sender: protection is the rack's own E2E check, which sees the foreign counter sequence.
-A controller that raises or returns NaN is treated like a degraded cycle (driver request through
-the monitor, solver status "fallback"); the node never stops on bad input.
+``second_sender_hold`` cycles); the rack's own monitor latches such a sender off.
+A controller that raises or returns NaN gives the ``ENVELOPE_CLAMP`` command for that cycle
+(solver status "fallback"); the node never stops on bad input.
 """
 
 from __future__ import annotations
@@ -36,7 +44,6 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
-from enum import IntEnum
 
 import can
 from cantools.database.can import Database
@@ -49,12 +56,17 @@ from gcmpc_fmu.can.dbc import (
     MSG_MOTION,
     MSG_STATUS,
     FrameCodec,
+    choices_enum,
     load_dbc,
 )
 from gcmpc_fmu.can.e2e import E2EConfig
 from gcmpc_fmu.can.monitor import AngleRateMonitor, MonitorConfig
+from gcmpc_fmu.can.predict import MotionPredictor
 from gcmpc_fmu.can.rx import Inbox
+from gcmpc_fmu.can.safe_state import envelope_angle
 from gcmpc_fmu.controller import SteeringCommand, SteeringController, VehicleMeasurement
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
+from gcmpc_fmu.vehicle import VehicleParams
 
 SOLVER_CODES = {
     "passthrough": 0,
@@ -67,33 +79,62 @@ SOLVER_CODES = {
 SOLVER_NAMES = {v: k for k, v in SOLVER_CODES.items()} | {6: "other"}
 
 
-class EcuMode(IntEnum):
-    """ECU mode (values as in the DBC value table ``EcuMode``)."""
-
-    INIT = 0
-    ACTIVE = 1
-    DEGRADED = 2
-    FAULT = 3
+# ECU mode and safe state: the DBC's value tables are the vocabulary
+EcuMode = choices_enum("EcuMode", MSG_STATUS, "St_Mode")
+SafeState = choices_enum("SafeState", MSG_STATUS, "St_SafeState")
 
 
 @dataclass(frozen=True)
 class EcuConfig:
-    """ECU timing, receive and monitor parameters (SI)."""
+    """ECU timing, receive, prediction and monitor parameters (SI; windows in cycles).
+
+    ``e2e`` None: every message's E2E parameters from its DBC attributes. ``vehicle`` / ``box``:
+    the nominal vehicle and the uncertainty box of the prediction and of the envelope angle (the
+    run's; :class:`EcuNode` takes the controller's design values when the controller has them).
+    """
 
     period: float = 0.02  # s
-    e2e: E2EConfig = field(default_factory=E2EConfig)
+    e2e: E2EConfig | None = None
     monitor: MonitorConfig = field(default_factory=MonitorConfig)
-    recover_time: float = 0.5  # s of valid inputs before DEGRADED / FAULT -> ACTIVE
+    motion_fresh_cycles: int = 8  # predicted motion trusted for this many cycles (160 ms)
+    handwheel_hold_cycles: int = 25  # last driver request held this long in Degraded (0.5 s)
+    feedback_fresh_cycles: int = 5  # feedback older than this is reported stale
+    recover_cycles: int = 5  # usable inputs in a row before FAULT -> ACTIVE
     diag_every: int = 5  # cycles between SBW_EcuDiag frames (100 ms)
     second_sender_hold: int = 25  # cycles St_SecondSender stays set after a foreign frame
+    vehicle: VehicleParams | None = None
+    box: UncertaintyBox | None = None
 
     def __post_init__(self) -> None:
         if not self.period > 0:
             raise ValueError(f"period must be positive, got {self.period}")
-        if self.recover_time < 0:
-            raise ValueError(f"recover_time must be >= 0, got {self.recover_time}")
+        for name in ("motion_fresh_cycles", "handwheel_hold_cycles", "feedback_fresh_cycles",
+                     "recover_cycles"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.diag_every < 1:
             raise ValueError(f"diag_every must be >= 1, got {self.diag_every}")
+
+
+@dataclass
+class EcuStats:
+    """What the ECU went through (counts of cycles and of episodes = entries into a mode)."""
+
+    cycles: dict[str, int] = field(default_factory=dict)  # per mode name
+    episodes: dict[str, int] = field(default_factory=dict)  # per mode name
+    safe_states: dict[str, int] = field(default_factory=dict)  # cycles per safe state
+    predicted_cycles: int = 0
+    max_prediction_age: int = 0
+    handwheel_held_cycles: int = 0
+    feedback_stale_cycles: int = 0
+
+    def as_dict(self) -> dict[str, object]:
+        return {"cycles": dict(self.cycles), "episodes": dict(self.episodes),
+                "safe_states": dict(self.safe_states),
+                "predicted_cycles": self.predicted_cycles,
+                "max_prediction_age": self.max_prediction_age,
+                "handwheel_held_cycles": self.handwheel_held_cycles,
+                "feedback_stale_cycles": self.feedback_stale_cycles}
 
 
 @dataclass
@@ -101,13 +142,15 @@ class EcuOutput:
     """What one ECU cycle decided (SI)."""
 
     t: float
-    mode: EcuMode
+    mode: EcuMode  # type: ignore[valid-type]
     delta_cmd: float  # rad, as encoded (before quantization)
     delta_driver: float  # rad, NaN when the handwheel was never valid
     controller: SteeringCommand | None  # None when the controller was not run
     rate_limited: bool = False
     angle_limited: bool = False
     clamped: bool = False
+    safe_state: int = 0  # SafeState value
+    predicted: bool = False
 
 
 def _sat(n: int, hi: int = 255) -> int:
@@ -134,16 +177,27 @@ class EcuNode:
             db=self.db,
             e2e=self.config.e2e,
         )
+        spec = getattr(controller, "spec", None)
+        self.vehicle: VehicleParams = (self.config.vehicle or getattr(spec, "params", None)
+                                       or VehicleParams())
+        self.box: UncertaintyBox = (self.config.box or getattr(spec, "box", None)
+                                    or UncertaintyBox())
         self.monitor = AngleRateMonitor(self.config.monitor)
+        self.predictor = MotionPredictor(self.vehicle, self.box, self.config.period)
         self.tx_cmd = FrameCodec(MSG_CMD, self.db)
         self.tx_status = FrameCodec(MSG_STATUS, self.db)
         self.tx_diag = FrameCodec(MSG_DIAG, self.db)
         self.mode = EcuMode.INIT
+        self.safe_state = SafeState.NONE
         self.cycles = 0
         self.controller_errors = 0
         self.tx_clamped = 0
+        self.stats = EcuStats()
         self._prev_cmd: float | None = None
-        self._valid_time = 0.0
+        self._hw_data: dict[str, float] | None = None  # newest usable handwheel signals
+        self._hw_age = 0  # cycles since they arrived
+        self._usable_run = 0
+        self._controller_on = False
         self._second_sender_left = 0
         self._last_solver = "none"
         self.last: EcuOutput | None = None
@@ -161,69 +215,123 @@ class EcuNode:
         hw = self.inbox.get(MSG_HANDWHEEL)
         mot = self.inbox.get(MSG_MOTION)
         fb = self.inbox.get(MSG_FEEDBACK)
-        hw_ok = hw.valid and bool(hw.last and hw.last.signals["Hw_SensorOk"])
-        mot_ok = mot.valid and bool(mot.last and mot.last.signals["Mot_SensorOk"])
-        fb_ok = fb.valid
-        all_ok = hw_ok and mot_ok and fb_ok
-        self._valid_time = self._valid_time + cfg.period if all_ok else 0.0
+        # a frame that reports its own sensor failed carries no usable value
+        if hw.fresh and hw.last is not None and hw.last.signals["Hw_SensorOk"]:
+            self._hw_data = hw.last.signals
+            self._hw_age = 0
+        elif self._hw_data is not None:
+            self._hw_age += 1
+        mot_fresh = bool(mot.fresh and mot.last is not None and mot.last.signals["Mot_SensorOk"])
+        if mot_fresh:
+            assert mot.last is not None
+            s = mot.last.signals
+            self.predictor.measured(s["Mot_Vx"], s["Mot_Vy"], s["Mot_YawRate"])
+        elif self.predictor.age is not None:
+            self.predictor.predict(self._prev_cmd if self._prev_cmd is not None else 0.0)
         if self.inbox.second_sender_seen:
             self._second_sender_left = cfg.second_sender_hold
             self.inbox.second_sender_seen = False
         elif self._second_sender_left > 0:
             self._second_sender_left -= 1
 
-        self.mode = self._next_mode(hw_ok, all_ok)
-        delta_actual = (
-            math.radians(fb.last.signals["Fb_RoadWheelAngle"]) if fb_ok and fb.last else None
-        )
-        delta_driver = (
-            math.radians(hw.last.signals["Hw_DriverRwaReq"]) if hw.last is not None else math.nan
-        )
-        vx = mot.last.signals["Mot_Vx"] if mot_ok and mot.last else math.inf  # inf: slowest rate
-        if self._prev_cmd is None and delta_actual is not None:
-            self._prev_cmd = delta_actual
+        hw_age = self._hw_age if self._hw_data is not None else None
+        mot_age = self.predictor.age
+        fb_age = fb.age
+        hw_ok = hw_age is not None and hw_age <= cfg.handwheel_hold_cycles
+        mot_ok = mot_age is not None and mot_age <= cfg.motion_fresh_cycles
+        fresh = hw_age == 0 and mot_age == 0
+        self._usable_run = self._usable_run + 1 if fresh else 0
+        fb_stale = fb_age is None or fb_age > cfg.feedback_fresh_cycles
+        self.stats.feedback_stale_cycles += int(fb_stale and self.mode != EcuMode.INIT)
+
+        prev_mode = self.mode
+        if self.mode == EcuMode.INIT and (hw_age is None or mot_age is None):
+            mode, safe = EcuMode.INIT, SafeState.NONE
+        elif hw_ok and mot_ok:
+            if self.mode == EcuMode.FAULT and self._usable_run < cfg.recover_cycles:
+                mode, safe = EcuMode.FAULT, self.safe_state
+            else:
+                mode = EcuMode.ACTIVE if fresh else EcuMode.DEGRADED
+                safe = SafeState.NONE
+        elif mot_ok:
+            mode, safe = EcuMode.FAULT, SafeState.HOLD_DRIVER_REQUEST
+        elif hw_ok:
+            mode, safe = EcuMode.FAULT, SafeState.ENVELOPE_CLAMP
+        else:
+            mode, safe = EcuMode.FAULT, SafeState.HOLD_COMMAND
+        self.mode, self.safe_state = mode, safe
+        st = self.stats
+        st.cycles[mode.name] = st.cycles.get(mode.name, 0) + 1
+        if mode != prev_mode:
+            st.episodes[mode.name] = st.episodes.get(mode.name, 0) + 1
+        if safe != SafeState.NONE:
+            st.safe_states[safe.name] = st.safe_states.get(safe.name, 0) + 1
+
+        delta_driver = (math.radians(self._hw_data["Hw_DriverRwaReq"])
+                        if self._hw_data is not None else math.nan)
+        if self._prev_cmd is None and fb.seen is not None:  # start from the rack's angle
+            self._prev_cmd = math.radians(fb.seen.signals["Fb_RoadWheelAngle"])
+        vx_last = self.predictor.vx if mot_age is not None else math.inf  # inf: slowest rate
+        vx_rate = vx_last if mot_age == 0 else math.inf
+        env = envelope_angle(self.vehicle, self.box, vx_last, cfg.monitor.angle_max)
 
         ctrl: SteeringCommand | None = None
         solver = "none"
-        if self.mode == EcuMode.ACTIVE:
-            assert mot.last is not None
-            s = mot.last.signals
-            meas = VehicleMeasurement(t=t, vx=s["Mot_Vx"], vy=s["Mot_Vy"], r=s["Mot_YawRate"])
+        predicted = False
+        run_controller = mode in (EcuMode.ACTIVE, EcuMode.DEGRADED) or (
+            mode == EcuMode.FAULT and safe == SafeState.HOLD_DRIVER_REQUEST)
+        target: float
+        if run_controller:
+            if not self._controller_on:
+                self.controller.reset()  # its memory is of another episode
+                self._controller_on = True
+            predicted = mot_age is not None and mot_age > 0
+            vx, vy, r = self.predictor.widened()
+            if predicted:
+                st.predicted_cycles += 1
+                st.max_prediction_age = max(st.max_prediction_age, mot_age or 0)
+            if hw_age:
+                st.handwheel_held_cycles += 1
+            meas = VehicleMeasurement(t=t, vx=vx, vy=vy, r=r)
             try:
                 ctrl = self.controller.step(meas, delta_driver)
                 target = float(ctrl.delta)
                 solver = ctrl.status if math.isfinite(target) else "fallback"
-                if not math.isfinite(target):
-                    target = delta_driver
             except Exception:  # a controller bug must not stop the ECU
                 self.controller_errors += 1
-                target, solver = delta_driver, "fallback"
-        elif self.mode == EcuMode.DEGRADED:
-            target = delta_driver
-        elif self.mode == EcuMode.FAULT:
-            target = delta_actual if delta_actual is not None else self._prev_cmd
-        else:  # INIT: command equals the measured angle
-            target = delta_actual if delta_actual is not None else 0.0
-        if target is None:
-            target = 0.0
-        if self.mode == EcuMode.INIT:
+                target, solver = math.nan, "fallback"
+            if not math.isfinite(target):  # the clamp safe state for this cycle
+                target = self._clamp(delta_driver, env)
+                vx_rate = math.inf
+        else:
+            self._controller_on = False
+            if mode == EcuMode.INIT:
+                target = (math.radians(fb.seen.signals["Fb_RoadWheelAngle"])
+                          if fb.seen is not None else (self._prev_cmd or 0.0))
+            elif safe == SafeState.ENVELOPE_CLAMP:
+                target = self._clamp(delta_driver, env)
+                vx_rate = math.inf
+            else:  # HOLD_COMMAND
+                target = self._clamp(self._prev_cmd or 0.0, env)
+                vx_rate = math.inf
+        if mode == EcuMode.INIT:
             res_delta, rate_lim, ang_lim = target, False, False
             if abs(res_delta) > cfg.monitor.angle_max:
                 res_delta, ang_lim = math.copysign(cfg.monitor.angle_max, res_delta), True
         else:
-            res = self.monitor.apply(target, self._prev_cmd, vx, cfg.period)
+            res = self.monitor.apply(target, self._prev_cmd, vx_rate, cfg.period)
             res_delta, rate_lim, ang_lim = res.delta, res.rate_limited, res.angle_limited
         self._prev_cmd = res_delta
         self._last_solver = solver
 
         intervention_angle = res_delta - delta_driver if math.isfinite(delta_driver) else 0.0
         intervention = (
-            self.mode == EcuMode.ACTIVE
+            mode != EcuMode.INIT
             and abs(intervention_angle) > cfg.monitor.intervention_threshold
         )
         fyf = ctrl.Fyf_des if ctrl is not None else math.nan
         cmd_values = {
-            "Cmd_Mode": int(self.mode),
+            "Cmd_Mode": int(mode),
             "Cmd_Intervention": int(intervention),
             "Cmd_RoadWheelAngle": math.degrees(res_delta),
             "Cmd_FyfDes": fyf if math.isfinite(fyf) else 0.0,
@@ -237,29 +345,29 @@ class EcuNode:
         clamped = bool(changed)
         self.tx_clamped += int(clamped)
         self._send(self.tx_cmd.frame_id, data)
-        self._send_status(solver, intervention, rate_lim, ang_lim, intervention_angle)
+        self._send_status(solver, intervention, rate_lim, ang_lim, intervention_angle,
+                          int(safe), predicted)
         if self.cycles % cfg.diag_every == 0:
             self._send_diag()
         self.cycles += 1
-        out = EcuOutput(t, self.mode, res_delta, delta_driver, ctrl, rate_lim, ang_lim, clamped)
+        out = EcuOutput(t, mode, res_delta, delta_driver, ctrl, rate_lim, ang_lim, clamped,
+                        int(safe), predicted)
         self.last = out
         return out
 
-    def _next_mode(self, hw_ok: bool, all_ok: bool) -> EcuMode:
-        if not hw_ok:
-            return EcuMode.INIT if self.mode == EcuMode.INIT else EcuMode.FAULT
-        if all_ok and (
-            self.mode in (EcuMode.INIT, EcuMode.ACTIVE)
-            or self._valid_time >= self.config.recover_time - 1e-9
-        ):
-            return EcuMode.ACTIVE
-        return EcuMode.DEGRADED
+    @staticmethod
+    def _clamp(delta: float, limit: float) -> float:
+        """``delta`` [rad] clipped to +-``limit``; NaN (no request known) gives 0."""
+        if not math.isfinite(delta):
+            return 0.0
+        return min(max(delta, -limit), limit)
 
     def _send(self, frame_id: int, data: bytes) -> None:
         self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
 
     def _send_status(
-        self, solver: str, intervention: bool, rate_lim: bool, ang_lim: bool, angle: float
+        self, solver: str, intervention: bool, rate_lim: bool, ang_lim: bool, angle: float,
+        safe: int = 0, predicted: bool = False,
     ) -> None:
         hw = self.inbox.get(MSG_HANDWHEEL).receiver
         mot = self.inbox.get(MSG_MOTION).receiver
@@ -278,6 +386,8 @@ class EcuNode:
             "St_ErrMotion": _sat(mot.counters.errors),
             "St_ErrFeedback": _sat(fb.counters.errors),
             "St_InterventionAngle": math.degrees(angle),
+            "St_SafeState": safe,
+            "St_Predicted": int(predicted),
         }
         data, _ = self.tx_status.encode(values)
         self._send(self.tx_status.frame_id, data)

@@ -9,9 +9,12 @@ once per node cycle (:meth:`Inbox.process_cycle`):
 * a frame of a received message with a data length other than 8 is counted as ``wrong_dlc``;
 * the remaining frames are queued per message. At the cycle, every queued frame goes through the
   message's :class:`~gcmpc_fmu.can.e2e.E2EReceiver` in arrival order (so the counter sequence is
-  followed), accepted frames are decoded and range-checked (out of range: ``out_of_range``, and
-  the receiver is told to reject), and only the newest valid one is kept; the older valid ones of
-  a burst are counted as ``burst_dropped``.
+  followed; a message with no frame this cycle gets one ``NONEWDATA`` call), a frame the P01
+  check accepts is decoded and range-checked (out of range: ``out_of_range``, and it enters the
+  state machine as an error), and only the newest usable one is kept (OK and the message VALID);
+  the older usable ones of a burst are counted as ``burst_dropped``.
+
+Each message's E2E parameters come from its DBC attributes unless the node overrides them.
 """
 
 from __future__ import annotations
@@ -45,8 +48,10 @@ class RxChannel:
     codec: FrameCodec
     receiver: E2EReceiver
     queue: list[bytes] = field(default_factory=list)
-    last: Decoded | None = None  # newest accepted and plausible frame (any cycle)
+    last: Decoded | None = None  # newest usable frame (any cycle)
     fresh: bool = False  # ``last`` arrived in the cycle just processed
+    age: int | None = None  # cycles since ``last`` arrived (0: this cycle); None: never
+    seen: Decoded | None = None  # newest frame with a correct CRC, usable or not (start-up)
 
     @property
     def state(self) -> RxState:
@@ -73,7 +78,8 @@ class Inbox:
         self.by_name: dict[str, RxChannel] = {}
         for name in receives:
             codec = FrameCodec(name, self.db)
-            ch = RxChannel(codec, E2EReceiver(codec.data_id, e2e))
+            cfg = e2e if e2e is not None else E2EConfig.from_message(codec.message, self.db)
+            ch = RxChannel(codec, E2EReceiver(codec.data_id, cfg))
             self.channels[codec.frame_id] = ch
             self.by_name[name] = ch
         self.own_ids = {self.db.get_message_by_name(n).frame_id for n in sends}
@@ -115,27 +121,38 @@ class Inbox:
         ch.queue.append(data)
 
     def process_cycle(self) -> None:
-        """E2E-check and decode everything queued since the last cycle; advance the timeouts."""
+        """E2E-check and decode everything queued since the last cycle."""
         for ch in self.channels.values():
             newest: Decoded | None = None
             n_ok = 0
+            if not ch.queue:
+                ch.receiver.no_data()
             for data in ch.queue:
-                if not ch.receiver.check(data).accepted:
-                    continue
-                dec = ch.codec.decode(data)
-                if dec.out_of_range:
-                    self.stats.out_of_range += 1
-                    ch.receiver.reject()
-                    continue
-                newest = dec
-                n_ok += 1
+                decoded: list[Decoded] = []
+
+                def plausible(d: bytes | bytearray, ch: RxChannel = ch,
+                              out: list[Decoded] = decoded) -> bool:
+                    dec = ch.codec.decode(d)
+                    out.append(dec)
+                    if dec.out_of_range:
+                        self.stats.out_of_range += 1
+                        return False
+                    return True
+
+                if ch.receiver.check(data, plausible):
+                    newest = decoded[0]
+                    n_ok += 1
+                elif decoded and not decoded[0].out_of_range:
+                    ch.seen = decoded[0]
             ch.queue.clear()
             if n_ok > 1:
                 self.stats.burst_dropped += n_ok - 1
             ch.fresh = newest is not None
             if newest is not None:
-                ch.last = newest
-            ch.receiver.end_cycle()
+                ch.last = ch.seen = newest
+                ch.age = 0
+            elif ch.age is not None:
+                ch.age += 1
 
     def get(self, name: str) -> RxChannel:
         try:
