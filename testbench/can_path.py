@@ -21,9 +21,10 @@ Modes (``CanPathConfig.mode``):
   period of extra latency against lockstep).
 
 Start-up: the first exchange runs one wake-up cycle before the real one (one period earlier;
-in the log at the same time stamp when that would be negative), as the car-side units transmit before the ECU's first control cycle: the E2E state
-machines need ``MinOkStateInit`` frames before a message is valid, and the rack holds its
-measured angle until a usable command arrives.
+in the log at the same time stamp when that would be negative), as the car-side units transmit
+before the ECU's first control cycle: the E2E state machines need ``MinOkStateInit`` frames
+before a message is valid, and the rack holds its measured angle until a usable command
+arrives.
 
 Fault injection (``CanPathConfig.faults``, :class:`gcmpc_fmu.can.faults.FaultConfig`): frames
 lost, delayed or lost in bursts per frame, in both directions, deterministic per seed.

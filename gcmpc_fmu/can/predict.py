@@ -2,8 +2,10 @@
 
 When a ``SBW_VehicleMotion`` frame is lost or unusable, :class:`MotionPredictor` propagates the
 last usable lateral state ``x = [vy, r]`` (m/s, rad/s, ISO 8855) one period with the single-track
-model the controller is designed on (:func:`gcmpc_fmu.vehicle.tire_forces`, Fiala tires), the
-road-wheel angle the ECU commanded over that period and ``vx`` held (RK4, two sub-steps):
+model the controller is designed on (the Fiala tires of :mod:`gcmpc_fmu.tire`, evaluated here
+for all corners at once; ``tests/test_can_predict.py`` checks it against
+:func:`gcmpc_fmu.vehicle.tire_forces`), the road-wheel angle the ECU commanded over that
+period and ``vx`` held (RK4, two sub-steps):
 
     dvy/dt = (Fyf cos(delta) + Fyr) / m - vx r,    dr/dt = (a Fyf cos(delta) - b Fyr) / Iz.
 
@@ -25,7 +27,7 @@ import math
 import numpy as np
 
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
-from gcmpc_fmu.vehicle import TireScales, VehicleParams, tire_forces
+from gcmpc_fmu.vehicle import TireScales, VehicleParams
 
 SUBSTEPS = 2
 
@@ -42,6 +44,13 @@ class MotionPredictor:
             for cf in (1 - box.C, 1 + box.C) for cr in (1 - box.C, 1 + box.C)
             for mu in (1 - box.mu, 1 + box.mu)
         ]
+        p = vehicle
+        self._cf = np.array([p.Cf * s.Cf for s in self.scales])
+        self._cr = np.array([p.Cr * s.Cr for s in self.scales])
+        self._muf = np.array([p.mu * s.mu_f * p.Fz_f for s in self.scales])  # mu Fz [N]
+        self._mur = np.array([p.mu * s.mu_r * p.Fz_r for s in self.scales])
+        self._rf = np.array([p.Rmu_f * s.Rmu_f for s in self.scales])
+        self._rr = np.array([p.Rmu_r * s.Rmu_r for s in self.scales])
         self.states = np.zeros((len(self.scales), 2))  # row 0: nominal
         self.vx = math.nan
         self.age: int | None = None  # steps predicted since the last sample; None: no sample
@@ -60,12 +69,27 @@ class MotionPredictor:
         self.vx = float(vx)
         self.age = 0
 
-    def _f(self, x: np.ndarray, delta: float, s: TireScales) -> np.ndarray:
+    @staticmethod
+    def _fiala(alpha: np.ndarray, c: np.ndarray, mufz: np.ndarray, rmu: np.ndarray) -> np.ndarray:
+        """Fiala lateral force [N] (as :func:`gcmpc_fmu.tire.fiala_force`), element-wise."""
+        f = c * np.tan(np.clip(alpha, -math.pi / 2 + 1e-9, math.pi / 2 - 1e-9))
+        unsat = (-f + (2.0 - rmu) / (3.0 * mufz) * np.abs(f) * f
+                 - (1.0 - 2.0 * rmu / 3.0) / (3.0 * mufz) ** 2 * f ** 3)
+        sat = -np.sign(alpha) * mufz * rmu
+        return np.where(np.abs(alpha) <= np.arctan(3.0 * mufz / c), unsat, sat)
+
+    def derivative(self, states: np.ndarray, delta: float) -> np.ndarray:
+        """d[vy, r]/dt [m/s^2, rad/s^2] of every row of ``states`` (one row per tire corner)."""
         p = self.p
         vx = max(abs(self.vx), p.vx_min)
-        _, _, fyf, fyr = tire_forces(vx, float(x[0]), float(x[1]), delta, p, s)
+        vy, r = states[:, 0], states[:, 1]
+        alpha_f = np.arctan((vy + p.a * r) / vx) - delta
+        alpha_r = np.arctan((vy - p.b * r) / vx)
+        fyf = self._fiala(alpha_f, self._cf, self._muf, self._rf)
+        fyr = self._fiala(alpha_r, self._cr, self._mur, self._rr)
         c = math.cos(delta)
-        return np.array([(fyf * c + fyr) / p.m - vx * x[1], (p.a * fyf * c - p.b * fyr) / p.Iz])
+        return np.stack([(fyf * c + fyr) / p.m - vx * r, (p.a * fyf * c - p.b * fyr) / p.Iz],
+                        axis=1)
 
     def predict(self, delta: float) -> None:
         """One period with the road-wheel angle ``delta`` [rad] applied over it."""
@@ -74,15 +98,14 @@ class MotionPredictor:
         if not math.isfinite(delta):
             delta = 0.0
         h = self.period / SUBSTEPS
-        for i, s in enumerate(self.scales):
-            x = self.states[i].copy()
-            for _ in range(SUBSTEPS):
-                k1 = self._f(x, delta, s)
-                k2 = self._f(x + 0.5 * h * k1, delta, s)
-                k3 = self._f(x + 0.5 * h * k2, delta, s)
-                k4 = self._f(x + h * k3, delta, s)
-                x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-            self.states[i] = x
+        x = self.states
+        for _ in range(SUBSTEPS):
+            k1 = self.derivative(x, delta)
+            k2 = self.derivative(x + 0.5 * h * k1, delta)
+            k3 = self.derivative(x + 0.5 * h * k2, delta)
+            k4 = self.derivative(x + h * k3, delta)
+            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.states = x
         self.age += 1
 
     def widened(self) -> tuple[float, float, float]:
@@ -92,3 +115,4 @@ class MotionPredictor:
         r_w = r + math.copysign(e_r, r)
         slip_sign = math.copysign(1.0, vy - self.p.b * r_w)
         return self.vx, vy + slip_sign * e_vy, r_w
+
