@@ -16,9 +16,11 @@ last usable, non-Init command in rack cycles (:data:`RackStatus`, from the DBC v
   steady-state envelope angle at the rack's own speed
   (:func:`gcmpc_fmu.can.safe_state.envelope_angle`) at the table's rate;
 * ``SECOND_SENDER_LATCHED``: someone else sends on the command identifier (the ECU's
-  ``St_SecondSender``, or ``second_sender_events`` command frames with a correct CRC but a
-  repeated / out-of-sequence counter inside the E2E window): every command is ignored until
-  :meth:`RackActuator.reset_latch`; the rack follows the handwheel as when the ECU is silent;
+  ``St_SecondSender``, or ``second_sender_events`` command frames inside the E2E window with a
+  correct CRC but a repeated / out-of-sequence counter): every command is ignored until
+  :meth:`RackActuator.reset_latch`; the rack follows the handwheel as when the ECU is silent.
+  With authentication only verified frames are evidence (a sender holding the key): frames that
+  fail verification cannot steer, are counted (``auth_refused``) and do not cost the assistance;
 * ``FAULT`` (no usable handwheel either, when the rule needs it): hold the applied angle.
 
 The rack's monitor bounds every applied angle by the speed-dependent angle and rate limits of
@@ -49,20 +51,20 @@ from gcmpc_fmu.can.dbc import (
 from gcmpc_fmu.can.e2e import E2EConfig, E2EStatus
 from gcmpc_fmu.can.rx import Inbox
 from gcmpc_fmu.can.safe_state import envelope_angle
+from gcmpc_fmu.can.secoc import SecOcConfig
+from gcmpc_fmu.can.tx import TxPort
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
-
-
-def _send(bus: can.BusABC, frame_id: int, data: bytes) -> None:
-    bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
 
 
 class HandwheelUnit:
     """Publishes ``SBW_Handwheel``: handwheel angle / rate, driver torque, the driver's request."""
 
-    def __init__(self, bus: can.BusABC, db: Database | None = None) -> None:
+    def __init__(self, bus: can.BusABC, db: Database | None = None,
+                 secoc: SecOcConfig | None = None) -> None:
         self.bus = bus
         self.codec = FrameCodec(MSG_HANDWHEEL, db)
+        self.tx = TxPort(bus, secoc, self.codec.db)
         self.clamped = 0
 
     def send(
@@ -86,16 +88,18 @@ class HandwheelUnit:
             }
         )
         self.clamped += bool(changed)
-        _send(self.bus, self.codec.frame_id, data)
+        self.tx.send(self.codec, data)
         return data
 
 
 class SensorUnit:
     """Publishes ``SBW_VehicleMotion``: vx, vy [m/s], yaw rate [rad/s], ay [m/s^2]."""
 
-    def __init__(self, bus: can.BusABC, db: Database | None = None) -> None:
+    def __init__(self, bus: can.BusABC, db: Database | None = None,
+                 secoc: SecOcConfig | None = None) -> None:
         self.bus = bus
         self.codec = FrameCodec(MSG_MOTION, db)
+        self.tx = TxPort(bus, secoc, self.codec.db)
         self.clamped = 0
 
     def send(self, vx: float, vy: float, r: float, ay: float, sensor_ok: bool = True) -> bytes:
@@ -109,7 +113,7 @@ class SensorUnit:
             }
         )
         self.clamped += bool(changed)
-        _send(self.bus, self.codec.frame_id, data)
+        self.tx.send(self.codec, data)
         return data
 
 
@@ -130,6 +134,7 @@ class RackActuator:
         box: UncertaintyBox | None = None,
         speed_fresh_cycles: int = 5,
         second_sender_events: int = 2,
+        secoc: SecOcConfig | None = None,
     ) -> None:
         if hold_cycles < 0 or speed_fresh_cycles < 0 or second_sender_events < 1:
             raise ValueError("hold_cycles, speed_fresh_cycles >= 0 and second_sender_events >= 1")
@@ -143,8 +148,10 @@ class RackActuator:
             ignores=(MSG_DIAG,),
             db=self.db,
             e2e=e2e,
+            secoc=secoc,
         )
         self.tx = FrameCodec(MSG_FEEDBACK, self.db)
+        self.port = TxPort(bus, secoc, self.db)
         self.period = period
         self.hold_cycles = hold_cycles
         self.vehicle = vehicle or VehicleParams()
@@ -162,6 +169,7 @@ class RackActuator:
         self.ignored_commands = 0  # usable commands ignored while latched
         self.second_sender_seen = 0  # evidence events (foreign frames on the command ID)
         self.monitor_limited = 0  # cycles the rack's monitor changed the angle
+        self.auth_refused = 0  # command frames refused by authentication (forged, replayed)
         self._evidence: deque[int] = deque(maxlen=self.inbox.get(MSG_CMD).receiver.config
                                            .window_size)
         self._limited = False
@@ -185,7 +193,7 @@ class RackActuator:
             },
             fallback={"Fb_RoadWheelAngle": math.degrees(self.measured or 0.0)},
         )
-        _send(self.bus, self.tx.frame_id, data)
+        self.port.send(self.tx, data)
         return data
 
     def reset_latch(self) -> None:
@@ -206,6 +214,11 @@ class RackActuator:
         st = self.inbox.get(MSG_STATUS)
         n = sum(1 for s in self._cmd_statuses
                 if s in (E2EStatus.REPEATED, E2EStatus.WRONGSEQUENCE))
+        if self.inbox.secoc is not None:
+            # authenticated: only frames that verified count (a sender with the key); frames
+            # that fail verification are counted by the inbox and ignored, and cannot steer
+            self.auth_refused += self.inbox.get(MSG_CMD).auth_failures
+            return n
         if st.fresh and st.last is not None and st.last.signals["St_SecondSender"]:
             n += 1
         return n

@@ -51,6 +51,7 @@ from gcmpc_fmu.can.buslog import BusRecorder
 from gcmpc_fmu.can.dbc import MSG_CMD, load_dbc
 from gcmpc_fmu.can.ecu import SOLVER_NAMES, CycleStats, EcuConfig, EcuMode, EcuNode
 from gcmpc_fmu.can.faults import FaultConfig, FaultInjector
+from gcmpc_fmu.can.secoc import SecOcConfig, load_key
 from gcmpc_fmu.can.transport import BusConfig, make_bus
 from gcmpc_fmu.controller import SteeringCommand, SteeringController
 from testbench.can_nodes import HandwheelUnit, RackActuator, SensorUnit
@@ -72,6 +73,7 @@ class CanPathConfig:
     wait_timeout: float | None = None  # s; None: 1 s (lockstep external) or one period
     hands_on: bool = True
     faults: FaultConfig = field(default_factory=FaultConfig)
+    secoc: SecOcConfig | None = None  # authenticated frames (gcmpc_fmu.can.secoc)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -88,11 +90,11 @@ class CanPathConfig:
         """From a plain mapping (e.g. a scenario's ``[can]`` table): ``interface``, ``channel``,
         ``bus_kwargs``, ``ecu``, ``mode``, ``rack_hold_cycles``, ``wait_timeout``, ``hands_on``,
         ``period``, and the fault injection ``loss``, ``delay``, ``burst``, ``burst_period``,
-        ``seed``, ``fault_direction``."""
+        ``seed``, ``fault_direction``, and authentication: ``key_file`` or ``key_env`` (the
+        SecOC key, see :func:`gcmpc_fmu.can.secoc.load_key`)."""
         fault_keys = {"loss", "delay", "burst", "burst_period", "seed", "fault_direction"}
-        known = {"interface", "channel", "bus_kwargs", "period"} | fault_keys | {
-            f.name for f in fields(cls) if f.name != "faults"
-        }
+        known = {"interface", "channel", "bus_kwargs", "period", "key_file", "key_env"} \
+            | fault_keys | {f.name for f in fields(cls) if f.name not in ("faults", "secoc")}
         unknown = set(cfg) - known
         if unknown:
             raise ValueError(f"unknown CAN path setting(s) {sorted(unknown)}")
@@ -105,8 +107,12 @@ class CanPathConfig:
         faults = FaultConfig.from_mapping(
             {("direction" if k == "fault_direction" else k): cfg[k] for k in fault_keys
              if k in cfg})
+        secoc = None
+        if "key_file" in cfg or "key_env" in cfg:
+            secoc = SecOcConfig(load_key(cfg.get("key_file"), cfg.get("key_env")))
+            ecu_cfg = replace(ecu_cfg, secoc=secoc)
         names = ("ecu", "mode", "rack_hold_cycles", "wait_timeout", "hands_on")
-        return cls(bus=bus, ecu_config=ecu_cfg, faults=faults,
+        return cls(bus=bus, ecu_config=ecu_cfg, faults=faults, secoc=secoc,
                    **{k: cfg[k] for k in names if k in cfg})
 
 
@@ -151,13 +157,16 @@ class CanPath:
         self.ecu: EcuNode | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        if config.secoc is not None and config.ecu_config.secoc is None:
+            config = replace(config, ecu_config=replace(config.ecu_config, secoc=config.secoc))
+            self.config = config
         if config.ecu == "inprocess":
             assert controller is not None
             self.ecu = EcuNode(self._bus("from_ecu"), controller, config.ecu_config, self.db)
         vehicle = self.ecu.vehicle if self.ecu is not None else config.ecu_config.vehicle
         box = self.ecu.box if self.ecu is not None else config.ecu_config.box
-        self.handwheel = HandwheelUnit(self._bus("to_ecu"), self.db)
-        self.sensor = SensorUnit(self._bus("to_ecu"), self.db)
+        self.handwheel = HandwheelUnit(self._bus("to_ecu"), self.db, config.secoc)
+        self.sensor = SensorUnit(self._bus("to_ecu"), self.db, config.secoc)
         self.rack = RackActuator(
             self._bus("to_ecu"),
             self.db,
@@ -166,6 +175,7 @@ class CanPath:
             hold_cycles=config.rack_hold_cycles,
             vehicle=vehicle,
             box=box,
+            secoc=config.secoc,
         )
         self.rack_cycles: dict[str, int] = {}
         self._started = False
@@ -309,6 +319,7 @@ class CanPath:
         """What was injected and what every node went through (JSON-ready)."""
         out: dict[str, Any] = {
             "faults": self.injector.summary() if self.injector is not None else None,
+            "authenticated": self.config.secoc is not None,
             "path": {"steps": self.stats.steps, "missed": self.stats.missed,
                      "late": self.stats.late},
             "rack": {
@@ -318,9 +329,11 @@ class CanPath:
                 "second_sender_evidence": self.rack.second_sender_seen,
                 "latch_count": self.rack.latch_count,
                 "ignored_commands": self.rack.ignored_commands,
+                "auth_refused": self.rack.auth_refused,
                 "rx": self.rack.inbox.stats.__dict__.copy(),
                 "e2e": {ch.codec.name: ch.receiver.counters.as_dict()
                         for ch in self.rack.inbox.channels.values()},
+                "secoc": _secoc_counts(self.rack.inbox),
             },
         }
         if self.ecu is not None:
@@ -330,6 +343,7 @@ class CanPath:
                 "rx": self.ecu.inbox.stats.__dict__.copy(),
                 "e2e": {ch.codec.name: ch.receiver.counters.as_dict()
                         for ch in self.ecu.inbox.channels.values()},
+                "secoc": _secoc_counts(self.ecu.inbox),
             }
         return out
 
@@ -351,3 +365,8 @@ class CanPath:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _secoc_counts(inbox: Any) -> dict[str, dict[str, int]]:
+    return {ch.codec.name: dict(ch.secoc.counts.__dict__)
+            for ch in inbox.channels.values() if ch.secoc is not None}

@@ -4,6 +4,7 @@
                     [--plant FMU] [--interface TOML] [--realtime] [--compare BASELINE]
                     [--bus virtual|none|socketcan|...] [--channel CH]
                     [--can-loss P] [--can-delay P] [--can-burst N] [--can-seed S]
+                    [--can-key-env NAME | --can-key-file PATH]
     gcmpc-bench list
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
@@ -109,7 +110,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         interface = PlantInterface.load(args.interface)
     can_settings = dict(scenario.can) | {k: v for k, v in (
         ("loss", args.can_loss), ("delay", args.can_delay), ("burst", args.can_burst),
-        ("seed", args.can_seed)) if v is not None}
+        ("seed", args.can_seed), ("key_env", args.can_key_env),
+        ("key_file", args.can_key_file)) if v is not None}
     if args.bus == "none" and any(k in can_settings for k in ("loss", "delay", "burst")):
         print("error: CAN fault injection needs a CAN bus (--bus virtual, socketcan, ...)",
               file=sys.stderr)
@@ -181,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--can-burst", type=int, default=None,
                      help="CAN fault injection: frames lost in a row once every second")
     run.add_argument("--can-seed", type=int, default=None, help="seed of the CAN fault draws")
+    run.add_argument("--can-key-env", default=None,
+                     help="authenticated CAN frames: environment variable holding the SecOC key")
+    run.add_argument("--can-key-file", default=None,
+                     help="authenticated CAN frames: SecOC key file (16 bytes or 32 hex digits)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
     try:  # the campaign subcommand lives with the campaign runner

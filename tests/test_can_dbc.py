@@ -20,18 +20,39 @@ from gcmpc_fmu.can.dbc import (
     load_dbc,
 )
 from gcmpc_fmu.can.e2e import crc_ok, protect
+from gcmpc_fmu.can.secoc import AUTHENTICATED
 
 DB = load_dbc()
+PLAIN = [m for m in DB.messages if m.length == 8]  # E2E-protected classic frames
+
+
+def test_secured_messages_carry_the_plain_layout() -> None:
+    secured = [m for m in DB.messages if m.name.endswith("Sec")]
+    assert {m.name[:-3] for m in secured} == set(AUTHENTICATED)
+    for m in secured:
+        plain = DB.get_message_by_name(m.name[:-3])
+        assert m.is_fd and m.length == 12 and not plain.is_fd
+        assert m.dbc.attributes["SecOCPlainMessage"].value == plain.name
+        assert data_id_of(m) == data_id_of(plain)
+        lay = {s.name: (s.start, s.length, s.is_signed, s.scale, s.offset) for s in m.signals}
+        for s in plain.signals:
+            assert lay.pop(s.name) == (s.start, s.length, s.is_signed, s.scale, s.offset)
+        prefix = plain.signals[0].name.split("_")[0]
+        assert lay == {f"{prefix}_Fv": (64, 8, False, 1, 0), f"{prefix}_Mac": (72, 24, False, 1, 0)}
+    sync = DB.get_message_by_name("SBW_SecOcSync")
+    assert sync.is_fd and sync.length == 12
 
 
 def test_strict_load_and_structure() -> None:
     db = cantools.database.load_file(str(DBC_PATH), strict=True)
     assert {m.name for m in db.messages} == {m.name for m in DB.messages}
     ids = [m.frame_id for m in db.messages]
-    data_ids = [data_id_of(m) for m in db.messages]
-    assert len(set(ids)) == len(ids) and len(set(data_ids)) == len(data_ids)
-    for m in db.messages:
-        assert m.length == 8 and not m.is_extended_frame
+    assert len(set(ids)) == len(ids)
+    plain = [m for m in db.messages if m.length == 8]
+    data_ids = [data_id_of(m) for m in plain]
+    assert len(set(data_ids)) == len(data_ids)
+    for m in plain:
+        assert not m.is_fd and not m.is_extended_frame
         assert m.cycle_time in (20, 100)
         prefix = m.signals[0].name.split("_")[0]
         crc = m.get_signal_by_name(f"{prefix}_CRC")
@@ -54,7 +75,7 @@ def test_strict_mode_is_really_on(tmp_path) -> None:
         cantools.database.load_file(str(bad), strict=True)
 
 
-@pytest.mark.parametrize("name", [m.name for m in DB.messages])
+@pytest.mark.parametrize("name", [m.name for m in PLAIN])
 def test_every_message_round_trips(name: str) -> None:
     codec = FrameCodec(name, DB)
     rng = np.random.default_rng(7)
@@ -152,7 +173,7 @@ def test_protect_rejects_bad_arguments() -> None:
         protect(bytearray(1), 1, 0)
 
 
-@pytest.mark.parametrize("name", [m.name for m in DB.messages])
+@pytest.mark.parametrize("name", [m.name for m in PLAIN])
 def test_compiled_packer_equals_cantools(name: str) -> None:
     """The fast packer gives the same bytes as cantools' encode and the same values as its
     decode, for random in-range values and for random payloads."""

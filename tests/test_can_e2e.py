@@ -251,6 +251,8 @@ def test_implausible_content_enters_the_window_as_error() -> None:
 def test_every_message_has_its_parameters_in_the_dbc() -> None:
     db = load_dbc()
     for m in db.messages:
+        if m.length != 8:
+            continue  # the secured CAN FD frames carry a plain message's protected payload
         for attr in DBC_ATTRIBUTES.values():
             assert attr in m.dbc.attributes, (m.name, attr)
         cfg = E2EConfig.from_message(m, db)

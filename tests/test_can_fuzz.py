@@ -21,8 +21,9 @@ from gcmpc_fmu.can.transport import BusConfig, make_bus
 from testbench.can_nodes import RackActuator
 
 DB = load_dbc()
-KNOWN = [m.frame_id for m in DB.messages]
-DATA_IDS = {m.frame_id: int(m.dbc.attributes["E2EDataID"].value) for m in DB.messages}
+DATA_IDS = {m.frame_id: int(m.dbc.attributes["E2EDataID"].value) for m in DB.messages
+            if "E2EDataID" in m.dbc.attributes}
+KNOWN = list(DATA_IDS)
 
 frame_ids = st.one_of(st.sampled_from(KNOWN), st.integers(0, 0x7FF))
 payloads = st.binary(min_size=0, max_size=8)

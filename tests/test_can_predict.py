@@ -33,15 +33,14 @@ def test_spread_is_zero_at_a_sample_and_grows_with_the_age() -> None:
     m = MotionPredictor(P, BOX, 0.02)
     m.measured(20.0, 0.2, 0.3)
     assert np.all(m.err == 0)
-    assert m.widened() == (20.0, 0.2, 0.3)
+    assert m.estimate() == (20.0, 0.2, 0.3)
     spreads = []
     for _ in range(8):
         m.predict(0.04)
         spreads.append(m.err.copy())
     assert all(np.all(b >= a - 1e-12) for a, b in itertools.pairwise(spreads))
     assert spreads[-1][1] > 0
-    _, _, r = m.widened()
-    assert abs(r) == pytest.approx(abs(m.x[1]) + m.err[1])  # moved towards the envelope
+    assert m.estimate()[2] == m.x[1]
 
 
 def test_the_nominal_prediction_follows_the_nominal_car() -> None:

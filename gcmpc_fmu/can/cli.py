@@ -2,10 +2,14 @@
 
     gcmpc-ecu --interface socketcan --channel vcan0 [--controller gcmpc] [--trigger timer|rx]
               [--duration S] [--log-dir DIR] [--period 0.02]
+              [--key-file PATH | --key-env NAME]
 
 ``--trigger timer`` (default) runs the 20 ms wall-clock cycle (real-time mode of the bench);
 ``--trigger rx`` runs one cycle per received handwheel frame (lockstep with an external bench).
-Prints a one-line summary (cycles, deadline share, mode, receive counters) at the end.
+``--key-file`` / ``--key-env`` switch on the SecOC-style authentication (the key from a file or
+an environment variable, see :func:`gcmpc_fmu.can.secoc.load_key`); without them the ECU talks
+classic CAN without authentication. Prints a one-line summary (cycles, deadline share, mode,
+receive counters) at the end.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pathlib import Path
 
 from gcmpc_fmu.can.buslog import BusRecorder
 from gcmpc_fmu.can.ecu import EcuConfig, EcuNode
+from gcmpc_fmu.can.secoc import SecOcConfig, load_key
 from gcmpc_fmu.can.transport import BusConfig, make_bus
 from gcmpc_fmu.controller import available_controllers, make_controller
 from gcmpc_fmu.threads import single_blas_thread
@@ -34,6 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--period", type=float, default=0.02, help="cycle period [s]")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--log-dir", type=Path, default=None, help="record sbw-ecu.log / .blf here")
+    key = p.add_mutually_exclusive_group()
+    key.add_argument("--key-file", type=Path, default=None,
+                     help="SecOC key file (16 bytes or 32 hex digits): authenticated frames")
+    key.add_argument("--key-env", default=None,
+                     help="environment variable holding the SecOC key (32 hex digits)")
     return p
 
 
@@ -47,6 +57,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"gcmpc-ecu: {exc} (available: {available_controllers()})", file=sys.stderr)
         return 2
+    secoc = None
+    if args.key_file is not None or args.key_env is not None:
+        try:
+            secoc = SecOcConfig(load_key(args.key_file, args.key_env))
+        except ValueError as exc:
+            print(f"gcmpc-ecu: {exc}", file=sys.stderr)
+            return 2
     cfg = BusConfig(args.interface, args.channel)
     try:
         cfg = cfg.resolved()
@@ -60,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     prepare = getattr(controller, "prepare", None)
     if callable(prepare):  # every online problem set up before the first cycle
         prepare()
-    ecu = EcuNode(bus, controller, replace(EcuConfig(), period=args.period))
+    ecu = EcuNode(bus, controller, replace(EcuConfig(), period=args.period, secoc=secoc))
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -83,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"gcmpc-ecu: cycles={ecu.cycles} deadline_met={share} mode={ecu.mode.name} "
         f"unknown_id={s.unknown_id} wrong_dlc={s.wrong_dlc} second_sender={s.second_sender} "
-        f"burst_dropped={s.burst_dropped} out_of_range={s.out_of_range}"
+        f"burst_dropped={s.burst_dropped} out_of_range={s.out_of_range} "
+        f"auth_failed={s.auth_failed} unauthenticated={s.unauthenticated}"
     )
     return 0
 

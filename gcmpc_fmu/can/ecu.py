@@ -14,8 +14,9 @@ Every cycle (20 ms) :meth:`EcuNode.step`:
      cycles in a row). Command = the controller's output through the safety monitor.
    * ``DEGRADED``: the controller keeps running, on inputs that are not this cycle's: a lost
      motion frame is replaced by :class:`~gcmpc_fmu.can.predict.MotionPredictor` (the last usable
-     state propagated by the controller's one-step model with the command sent, the state moved
-     towards the envelope by the prediction's error bound) for up to ``motion_fresh_cycles``;
+     state propagated by the vehicle model with the command sent) for up to
+     ``motion_fresh_cycles`` while the prediction's uncertainty set (its spread over the tire
+     box, widened with the age) keeps its yaw rate within ``spread_r_fraction`` of r_max;
      a lost handwheel frame by the last usable driver request for up to ``handwheel_hold_cycles``;
      a lost feedback changes nothing in the control law (the rate limiter works on the ECU's own
      last command) and is only reported.
@@ -64,7 +65,10 @@ from gcmpc_fmu.can.monitor import AngleRateMonitor, MonitorConfig
 from gcmpc_fmu.can.predict import MotionPredictor
 from gcmpc_fmu.can.rx import Inbox
 from gcmpc_fmu.can.safe_state import envelope_angle
+from gcmpc_fmu.can.secoc import SecOcConfig
+from gcmpc_fmu.can.tx import TxPort
 from gcmpc_fmu.controller import SteeringCommand, SteeringController, VehicleMeasurement
+from gcmpc_fmu.envelope import yaw_rate_limit
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 
@@ -97,6 +101,7 @@ class EcuConfig:
     e2e: E2EConfig | None = None
     monitor: MonitorConfig = field(default_factory=MonitorConfig)
     motion_fresh_cycles: int = 8  # predicted motion trusted for this many cycles (160 ms)
+    spread_r_fraction: float = 0.2  # ... while its yaw-rate spread <= this x robust r_max
     handwheel_hold_cycles: int = 25  # last driver request held this long in Degraded (0.5 s)
     feedback_fresh_cycles: int = 5  # feedback older than this is reported stale
     recover_cycles: int = 5  # usable inputs in a row before FAULT -> ACTIVE
@@ -104,6 +109,7 @@ class EcuConfig:
     second_sender_hold: int = 25  # cycles St_SecondSender stays set after a foreign frame
     vehicle: VehicleParams | None = None
     box: UncertaintyBox | None = None
+    secoc: SecOcConfig | None = None  # authentication on (see gcmpc_fmu.can.secoc)
 
     def __post_init__(self) -> None:
         if not self.period > 0:
@@ -176,7 +182,9 @@ class EcuNode:
             sends=(MSG_CMD, MSG_STATUS, MSG_DIAG),
             db=self.db,
             e2e=self.config.e2e,
+            secoc=self.config.secoc,
         )
+        self.tx = TxPort(bus, self.config.secoc, self.db)
         spec = getattr(controller, "spec", None)
         self.vehicle: VehicleParams = (self.config.vehicle or getattr(spec, "params", None)
                                        or VehicleParams())
@@ -238,7 +246,10 @@ class EcuNode:
         mot_age = self.predictor.age
         fb_age = fb.age
         hw_ok = hw_age is not None and hw_age <= cfg.handwheel_hold_cycles
-        mot_ok = mot_age is not None and mot_age <= cfg.motion_fresh_cycles
+        mot_ok = mot_age is not None and mot_age <= cfg.motion_fresh_cycles and (
+            mot_age == 0 or self.predictor.err[1] <= cfg.spread_r_fraction * yaw_rate_limit(
+                self.vehicle, max(abs(self.predictor.vx), self.vehicle.vx_min),
+                self.vehicle.mu * (1 - self.box.mu)))
         fresh = hw_age == 0 and mot_age == 0
         self._usable_run = self._usable_run + 1 if fresh else 0
         fb_stale = fb_age is None or fb_age > cfg.feedback_fresh_cycles
@@ -286,7 +297,7 @@ class EcuNode:
                 self.controller.reset()  # its memory is of another episode
                 self._controller_on = True
             predicted = mot_age is not None and mot_age > 0
-            vx, vy, r = self.predictor.widened()
+            vx, vy, r = self.predictor.estimate()
             if predicted:
                 st.predicted_cycles += 1
                 st.max_prediction_age = max(st.max_prediction_age, mot_age or 0)
@@ -344,7 +355,7 @@ class EcuNode:
         )
         clamped = bool(changed)
         self.tx_clamped += int(clamped)
-        self._send(self.tx_cmd.frame_id, data)
+        self.tx.send(self.tx_cmd, data)
         self._send_status(solver, intervention, rate_lim, ang_lim, intervention_angle,
                           int(safe), predicted)
         if self.cycles % cfg.diag_every == 0:
@@ -361,9 +372,6 @@ class EcuNode:
         if not math.isfinite(delta):
             return 0.0
         return min(max(delta, -limit), limit)
-
-    def _send(self, frame_id: int, data: bytes) -> None:
-        self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
 
     def _send_status(
         self, solver: str, intervention: bool, rate_lim: bool, ang_lim: bool, angle: float,
@@ -390,7 +398,7 @@ class EcuNode:
             "St_Predicted": int(predicted),
         }
         data, _ = self.tx_status.encode(values)
-        self._send(self.tx_status.frame_id, data)
+        self.tx.send(self.tx_status, data)
 
     def _send_diag(self) -> None:
         s = self.inbox.stats
@@ -404,7 +412,7 @@ class EcuNode:
             "Dg_Timeouts": _sat(timeouts),
         }
         data, _ = self.tx_diag.encode(values)
-        self._send(self.tx_diag.frame_id, data)
+        self.tx.send(self.tx_diag, data)
 
     # ---------------------------------------------------------------- run loops
     def run(

@@ -12,12 +12,13 @@ period and ``vx`` held (RK4, two sub-steps):
 Besides the nominal tire it propagates the same start state with every corner of the
 controller's uncertainty box (``Cf``, ``Cr`` scaled by ``1 +- C``, both axles' friction by
 ``1 +- mu``: 8 corners); the element-wise spread ``e_k = max_corners |x_corner - x_nominal|``
-is the uncertainty of the prediction at age ``k`` (zero at a fresh sample, growing with each
-predicted step). :meth:`MotionPredictor.widened` hands the controller the nominal prediction
-moved by ``e`` towards its envelope (|r| increased by ``e_r``, the rear slip ``vy - b r`` pushed
-away from zero by ``e_vy``), so it plans against the worst state the spread allows. Not
-covered: a changing speed and tires that change inside the box during the prediction, which is
-why the ECU trusts a prediction for a bounded number of steps only.
+is the uncertainty set of the prediction at age ``k``, widened with every predicted step (zero
+at a fresh sample). The controller gets the nominal prediction (:meth:`estimate`); the ECU
+trusts it only while the set is small against the envelope: ``e_r`` at most a fraction of the
+robust yaw-rate bound and the age within a window (:class:`gcmpc_fmu.can.ecu.EcuConfig`), and
+enters a safe state past that. (Moving the state to the edge of the set instead made the
+controller react to yaw it did not have, and left the envelope more often on the bench.) Not
+covered: a changing speed and tires that change inside the box during the prediction.
 """
 
 from __future__ import annotations
@@ -108,11 +109,6 @@ class MotionPredictor:
         self.states = x
         self.age += 1
 
-    def widened(self) -> tuple[float, float, float]:
-        """(vx, vy, r) for the controller: the prediction moved by its spread to the envelope."""
-        vy, r = float(self.x[0]), float(self.x[1])
-        e_vy, e_r = (float(v) for v in self.err)
-        r_w = r + math.copysign(e_r, r)
-        slip_sign = math.copysign(1.0, vy - self.p.b * r_w)
-        return self.vx, vy + slip_sign * e_vy, r_w
-
+    def estimate(self) -> tuple[float, float, float]:
+        """(vx, vy, r) of the nominal prediction (the sample itself at age 0)."""
+        return self.vx, float(self.x[0]), float(self.x[1])

@@ -4,7 +4,11 @@
 once per node cycle (:meth:`Inbox.process_cycle`):
 
 * extended, remote, error and FD frames and identifiers the node neither receives nor sends are
-  counted as ``unknown_id`` and dropped;
+  counted as ``unknown_id`` and dropped; with authentication (:mod:`gcmpc_fmu.can.secoc`) an
+  authenticated message is taken only from its secured CAN FD frame once it verifies (failures
+  counted as ``auth_failed``, per message ``forged`` / ``replayed``), its plain frames are
+  counted as ``unauthenticated`` and dropped, and ``SBW_SecOcSync`` frames resynchronize the
+  freshness;
 * a received identifier that the node itself transmits is counted as ``second_sender``;
 * a frame of a received message with a data length other than 8 is counted as ``wrong_dlc``;
 * the remaining frames are queued per message. At the cycle, every queued frame goes through the
@@ -27,6 +31,14 @@ from cantools.database.can import Database
 
 from gcmpc_fmu.can.dbc import FRAME_LENGTH, Decoded, FrameCodec, load_dbc
 from gcmpc_fmu.can.e2e import E2EConfig, E2EReceiver, RxState
+from gcmpc_fmu.can.secoc import (
+    MSG_SYNC,
+    SECURED_LENGTH,
+    SECURED_SUFFIX,
+    Authenticator,
+    SecOcConfig,
+    SecOcReceiver,
+)
 
 
 @dataclass
@@ -39,6 +51,8 @@ class RxStats:
     burst_dropped: int = 0
     out_of_range: int = 0
     frames: int = 0
+    auth_failed: int = 0  # secured frames that did not verify (forged, replayed, malformed)
+    unauthenticated: int = 0  # plain frames of an authenticated message
 
 
 @dataclass
@@ -51,6 +65,9 @@ class RxChannel:
     last: Decoded | None = None  # newest usable frame (any cycle)
     fresh: bool = False  # ``last`` arrived in the cycle just processed
     age: int | None = None  # cycles since ``last`` arrived (0: this cycle); None: never
+    secoc: SecOcReceiver | None = None
+    auth_failures_cycle: int = 0  # secured / plain frames refused since the last cycle
+    auth_failures: int = 0  # ... in the cycle just processed
     seen: Decoded | None = None  # newest frame with a correct CRC, usable or not (start-up)
 
     @property
@@ -72,6 +89,7 @@ class Inbox:
         ignores: Iterable[str] = (),
         db: Database | None = None,
         e2e: E2EConfig | None = None,
+        secoc: SecOcConfig | None = None,
     ) -> None:
         self.db = db or load_dbc()
         self.channels: dict[int, RxChannel] = {}
@@ -84,6 +102,25 @@ class Inbox:
             self.by_name[name] = ch
         self.own_ids = {self.db.get_message_by_name(n).frame_id for n in sends}
         self.ignored_ids = {self.db.get_message_by_name(n).frame_id for n in ignores}
+        self.secoc = secoc
+        self.secured: dict[int, RxChannel] = {}  # secured frame ID -> channel
+        self.plain_authenticated: set[int] = set()
+        self.sync_id = self.db.get_message_by_name(MSG_SYNC).frame_id
+        self._by_data_id: dict[int, RxChannel] = {}
+        if secoc is not None:
+            auth = Authenticator(secoc.key)
+            for name in secoc.messages:
+                sec_id = self.db.get_message_by_name(name + SECURED_SUFFIX).frame_id
+                if name in self.by_name:
+                    ch = self.by_name[name]
+                    ch.secoc = SecOcReceiver(auth, ch.codec.data_id)
+                    self.secured[sec_id] = ch
+                    self.plain_authenticated.add(ch.codec.frame_id)
+                    self._by_data_id[ch.codec.data_id] = ch
+                elif name in sends:
+                    self.own_ids.add(sec_id)
+                else:
+                    self.ignored_ids.add(sec_id)
         self.stats = RxStats()
         self.second_sender_seen = False  # set by push, cleared by the owner
 
@@ -101,13 +138,31 @@ class Inbox:
     def push(self, msg: can.Message) -> None:
         """Classify one received frame (cheap; the E2E work is done in :meth:`process_cycle`)."""
         self.stats.frames += 1
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.stats.unknown_id += 1
             return
         fid = msg.arbitration_id
         if fid in self.own_ids:
             self.stats.second_sender += 1
             self.second_sender_seen = True
+            return
+        if msg.is_fd:
+            ch = self.secured.get(fid)
+            if ch is not None and ch.secoc is not None:
+                payload = ch.secoc.verify(bytes(msg.data))
+                if payload is None:
+                    self.stats.auth_failed += 1
+                    ch.auth_failures_cycle += 1
+                else:
+                    ch.queue.append(payload)
+            elif fid == self.sync_id and self.secoc is not None:
+                self._sync(bytes(msg.data))
+            elif fid not in self.ignored_ids and fid != self.sync_id:
+                self.stats.unknown_id += 1
+            return
+        if fid in self.plain_authenticated:
+            self.stats.unauthenticated += 1
+            self.by_channel_id(fid).auth_failures_cycle += 1
             return
         ch = self.channels.get(fid)
         if ch is None:
@@ -119,6 +174,20 @@ class Inbox:
             self.stats.wrong_dlc += 1
             return
         ch.queue.append(data)
+
+    def by_channel_id(self, frame_id: int) -> RxChannel:
+        return self.channels[frame_id]
+
+    def _sync(self, data: bytes) -> None:
+        if len(data) != SECURED_LENGTH:
+            self.stats.auth_failed += 1
+            return
+        ch = self._by_data_id.get(int.from_bytes(data[0:2], "little"))
+        if ch is None or ch.secoc is None:
+            return  # the sync of a message this node does not receive
+        if not ch.secoc.sync(int.from_bytes(data[2:6], "little"), data[9:12]):
+            self.stats.auth_failed += 1
+            ch.auth_failures_cycle += 1
 
     def process_cycle(self) -> None:
         """E2E-check and decode everything queued since the last cycle."""
@@ -147,6 +216,8 @@ class Inbox:
             ch.queue.clear()
             if n_ok > 1:
                 self.stats.burst_dropped += n_ok - 1
+            ch.auth_failures = ch.auth_failures_cycle
+            ch.auth_failures_cycle = 0
             ch.fresh = newest is not None
             if newest is not None:
                 ch.last = ch.seen = newest

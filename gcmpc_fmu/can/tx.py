@@ -1,0 +1,61 @@
+"""Transmit side shared by every node: the python-can frame of an encoded payload.
+
+Without authentication a payload goes out as a classic 8-byte frame on its message's identifier.
+With :class:`~gcmpc_fmu.can.secoc.SecOcConfig` the authenticated messages go out secured
+(:class:`~gcmpc_fmu.can.secoc.SecOcSender`) as 12-byte CAN FD frames on the ``...Sec``
+identifier, with a ``SBW_SecOcSync`` frame every ``SYNC_EVERY`` frames.
+"""
+
+from __future__ import annotations
+
+import can
+from cantools.database.can import Database
+
+from gcmpc_fmu.can.dbc import FrameCodec, load_dbc
+from gcmpc_fmu.can.secoc import (
+    MSG_SYNC,
+    SECURED_SUFFIX,
+    Authenticator,
+    SecOcConfig,
+    SecOcSender,
+)
+
+
+class TxPort:
+    """One node's transmitter on one bus."""
+
+    def __init__(self, bus: can.BusABC, secoc: SecOcConfig | None = None,
+                 db: Database | None = None) -> None:
+        self.bus = bus
+        self.db = db or load_dbc()
+        self.secoc = secoc
+        self._auth = Authenticator(secoc.key) if secoc is not None else None
+        self._senders: dict[int, tuple[int, SecOcSender]] = {}  # plain ID -> (secured ID, tx)
+        self._sync_id = self.db.get_message_by_name(MSG_SYNC).frame_id
+        self.sent = 0
+
+    def _sender(self, codec: FrameCodec) -> tuple[int, SecOcSender] | None:
+        if self.secoc is None or codec.name not in self.secoc.messages:
+            return None
+        s = self._senders.get(codec.frame_id)
+        if s is None:
+            assert self._auth is not None
+            sec = self.db.get_message_by_name(codec.name + SECURED_SUFFIX)
+            s = (sec.frame_id, SecOcSender(self._auth, codec.data_id))
+            self._senders[codec.frame_id] = s
+        return s
+
+    def send(self, codec: FrameCodec, data: bytes) -> None:
+        """Send the 8 encoded bytes of ``codec``'s message, secured when it is authenticated."""
+        s = self._sender(codec)
+        if s is None:
+            self.bus.send(can.Message(arbitration_id=codec.frame_id, data=data,
+                                      is_extended_id=False))
+        else:
+            sec_id, tx = s
+            self.bus.send(can.Message(arbitration_id=sec_id, data=tx.secure(data),
+                                      is_extended_id=False, is_fd=True))
+            if tx.sync_due():
+                self.bus.send(can.Message(arbitration_id=self._sync_id, data=tx.sync(),
+                                          is_extended_id=False, is_fd=True))
+        self.sent += 1
