@@ -52,7 +52,7 @@ from gcmpc_fmu.can.dbc import MSG_CMD, load_dbc
 from gcmpc_fmu.can.ecu import SOLVER_NAMES, CycleStats, EcuConfig, EcuMode, EcuNode
 from gcmpc_fmu.can.faults import FaultConfig, FaultInjector
 from gcmpc_fmu.can.secoc import SecOcConfig, load_key
-from gcmpc_fmu.can.transport import BusConfig, make_bus
+from gcmpc_fmu.can.transport import IN_PROCESS, LOCAL, BusConfig, make_bus
 from gcmpc_fmu.controller import SteeringCommand, SteeringController
 from testbench.can_nodes import HandwheelUnit, RackActuator, SensorUnit
 from testbench.control_path import PathResult, SensorFrame
@@ -82,8 +82,9 @@ class CanPathConfig:
             raise ValueError(f"CAN path ecu must be one of {ECU_PLACES}, got {self.ecu!r}")
         if self.wait_timeout is not None and not self.wait_timeout > 0:
             raise ValueError(f"wait_timeout must be positive, got {self.wait_timeout}")
-        if self.ecu == "external" and self.bus.interface == "virtual":
-            raise ValueError("an external ECU needs an inter-process interface, not 'virtual'")
+        if self.ecu == "external" and self.bus.interface in IN_PROCESS:
+            raise ValueError("an external ECU needs an inter-process interface, not "
+                             f"{self.bus.interface!r}")
 
     @classmethod
     def from_mapping(cls, cfg: Mapping[str, Any]) -> CanPathConfig:
@@ -99,7 +100,7 @@ class CanPathConfig:
         if unknown:
             raise ValueError(f"unknown CAN path setting(s) {sorted(unknown)}")
         bus = BusConfig(
-            cfg.get("interface", "virtual"), cfg.get("channel"), dict(cfg.get("bus_kwargs", {}))
+            cfg.get("interface", LOCAL), cfg.get("channel"), dict(cfg.get("bus_kwargs", {}))
         )
         ecu_cfg = EcuConfig()
         if "period" in cfg:

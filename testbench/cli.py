@@ -2,13 +2,13 @@
 
     gcmpc-bench run [SCENARIO] [--controller gcmpc|nominal|none] [--seed N] [--out DIR]
                     [--plant FMU] [--interface TOML] [--realtime] [--compare BASELINE]
-                    [--bus virtual|none|socketcan|...] [--channel CH]
+                    [--bus local|virtual|none|socketcan|...] [--channel CH]
                     [--can-loss P] [--can-delay P] [--can-burst N] [--can-seed S]
                     [--can-key-env NAME | --can-key-file PATH]
     gcmpc-bench list
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
-missing), the in-process virtual CAN bus, results in ``results/<scenario>-<controller>-s<seed>``.
+missing), the in-process CAN bus (local), results in ``results/<scenario>-<controller>-s<seed>``.
 """
 
 from __future__ import annotations
@@ -170,8 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--interface", default=None, help="plant interface TOML")
     run.add_argument("--plant-kind", default="auto", choices=["auto", "cs", "me"],
                      help="co-simulation or model exchange (auto: CS when the FMU has both)")
-    run.add_argument("--bus", default="virtual",
-                     help="CAN interface for the control path (python-can name), or 'none'")
+    run.add_argument("--bus", default="local",
+                     help="CAN interface for the control path: local (in-process, no copies), "
+                          "a python-can name (virtual, socketcan, ...), or 'none'")
     run.add_argument("--channel", default=None, help="CAN channel (e.g. vcan0)")
     run.add_argument("--ecu", default="inprocess", choices=["inprocess", "external"],
                      help="run the ECU in this process, or expect one on the bus (gcmpc-ecu)")

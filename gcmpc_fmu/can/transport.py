@@ -1,9 +1,11 @@
 """python-can buses chosen by configuration.
 
-``interface`` is any python-can interface name: ``virtual`` (in-process, the default; every Bus
-on the same ``channel`` string sees the others' frames, not its own), ``socketcan`` (Linux; the
-default channel is ``vcan0``), ``udp_multicast``, or any other installed one. Extra keyword
-arguments go to :class:`can.Bus` unchanged.
+``interface`` is ``local`` (:class:`LocalBus`, in-process, the default: every bus on the same
+``channel`` string receives the others' frames, not its own, as the very message object that
+was sent, since frames are never changed after sending on our path) or any python-can interface
+name: ``virtual`` (python-can's in-process bus, which deep-copies each frame per receiver),
+``socketcan`` (Linux; the default channel is ``vcan0``), ``udp_multicast``, or any other
+installed one. Extra keyword arguments go to :class:`can.Bus` unchanged.
 """
 
 from __future__ import annotations
@@ -11,16 +13,20 @@ from __future__ import annotations
 import collections
 import itertools
 import os
+import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import can
+
+LOCAL = "local"
 
 # Interfaces that deliver a bus's own frames back to it; make_bus filters those echoes so that a
 # node never mistakes its own frame for a second sender.
 ECHOING_INTERFACES = frozenset({"udp_multicast"})
 DEFAULT_CHANNELS = {"virtual": "sbw", "socketcan": "vcan0", "udp_multicast": "239.74.163.2"}
+IN_PROCESS = frozenset({LOCAL, "virtual"})
 _unique = itertools.count()
 
 
@@ -28,20 +34,20 @@ _unique = itertools.count()
 class BusConfig:
     """Where the steer-by-wire network lives."""
 
-    interface: str = "virtual"
-    channel: str | None = None  # None: the interface's default (a fresh one for "virtual")
+    interface: str = LOCAL
+    channel: str | None = None  # None: the interface's default (a fresh one in-process)
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     def resolved(self) -> BusConfig:
         """Fill in the default channel; a virtual bus gets a name unique to this process."""
-        if self.interface not in can.interfaces.VALID_INTERFACES:
+        if self.interface != LOCAL and self.interface not in can.interfaces.VALID_INTERFACES:
             raise ValueError(
                 f"unknown python-can interface {self.interface!r}; "
                 f"available: {', '.join(available_interfaces())}"
             )
         if self.channel is not None:
             return self
-        if self.interface == "virtual":
+        if self.interface in IN_PROCESS:
             ch = f"sbw{os.getpid()}x{next(_unique)}"
         else:
             ch = DEFAULT_CHANNELS.get(self.interface)
@@ -51,7 +57,7 @@ class BusConfig:
 
 
 def available_interfaces() -> list[str]:
-    return sorted(can.interfaces.VALID_INTERFACES)
+    return sorted(set(can.interfaces.VALID_INTERFACES) | {LOCAL})
 
 
 def make_bus(config: BusConfig, raw: bool = False) -> can.BusABC:
@@ -59,6 +65,10 @@ def make_bus(config: BusConfig, raw: bool = False) -> can.BusABC:
 
     ``raw=True`` skips the own-echo filter (a pure listener such as the recorder).
     """
+    if config.interface == LOCAL:
+        if config.channel is None:
+            raise ValueError("make_bus needs a resolved BusConfig (call .resolved() first)")
+        return LocalBus(config.channel)
     if not config.interface or config.interface not in can.interfaces.VALID_INTERFACES:
         raise ValueError(
             f"unknown python-can interface {config.interface!r}; "
@@ -125,3 +135,66 @@ def vcan_available(channel: str = "vcan0") -> bool:
         return False
     bus.shutdown()
     return True
+
+
+class LocalBus(can.BusABC):
+    """In-process bus: each bus on a channel hands the sent message object to the others.
+
+    No copy, no thread unless a receiver waits: ``send`` appends the message to every other
+    bus's queue and wakes a waiting ``recv``. Frames are immutable on our path (nodes build a
+    new message per send), which is what makes sharing the object safe.
+    """
+
+    _channels: ClassVar[dict[str, list[LocalBus]]] = {}
+    _lock: ClassVar[threading.Lock] = threading.Lock()
+
+    def __init__(self, channel: str, **kwargs: Any) -> None:
+        super().__init__(channel=channel, **kwargs)
+        self.channel_info = f"local bus {channel!r}"
+        self._channel_name = channel
+        self._queue: collections.deque[can.Message] = collections.deque()
+        self._ready = threading.Condition()
+        self._waiting = False
+        with LocalBus._lock:
+            LocalBus._channels.setdefault(channel, []).append(self)
+            self._peers = LocalBus._channels[channel]
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        msg.timestamp = time.time()
+        for bus in self._peers:
+            if bus is not self:
+                bus._queue.append(msg)
+                if bus._waiting:
+                    with bus._ready:
+                        bus._ready.notify()
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        q = self._queue
+        if q:
+            return q.popleft()
+        if timeout is not None and timeout <= 0:
+            return None
+        end = None if timeout is None else time.monotonic() + timeout
+        with self._ready:
+            self._waiting = True
+            try:
+                while not q:
+                    left = None if end is None else end - time.monotonic()
+                    if left is not None and left <= 0:
+                        return None
+                    self._ready.wait(left)
+                return q.popleft()
+            finally:
+                self._waiting = False
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.recv(timeout), False
+
+    def shutdown(self) -> None:
+        with LocalBus._lock:
+            peers = LocalBus._channels.get(self._channel_name, [])
+            if self in peers:
+                peers.remove(self)
+            if not peers:
+                LocalBus._channels.pop(self._channel_name, None)
+        super().shutdown()
