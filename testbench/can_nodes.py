@@ -286,8 +286,9 @@ class RackActuator:
             return start
         step = steering_limits.rate_limit(vx) * self.period
         lim = steering_limits.angle_limit(vx)
-        angle = min(max(target, start - step), start + step)
-        angle = min(max(angle, -lim), lim)
+        # the angle limit bounds the target; the rate limit then moves there without a jump
+        # (a rack beyond a lower limit, after a speed increase, comes back at the rate limit)
+        angle = min(max(min(max(target, -lim), lim), start - step), start + step)
         self._limited = abs(angle - target) > 1e-12
         self.monitor_limited += int(self._limited)
         return angle

@@ -190,7 +190,7 @@ def test_compiled_packer_equals_cantools(name: str) -> None:
         assert bytes(codec._pack(clean)) == codec.message.encode(clean, strict=True)
         payload = rng.integers(0, 256, 8, dtype=np.uint8).tobytes()
         ref = codec.message.decode(payload, decode_choices=False, scaling=True)
-        got = codec._unpack(payload)
+        got = codec._unpack(payload).signals
         assert got.keys() == ref.keys()
         for k in ref:
             assert got[k] == pytest.approx(float(ref[k]), abs=1e-12)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import can
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_can_ecu import Harness
@@ -17,8 +18,10 @@ from test_can_ecu import Harness
 from gcmpc_fmu import steering_limits
 from gcmpc_fmu.can.dbc import MSG_FEEDBACK, MSG_HANDWHEEL, MSG_MOTION, load_dbc
 from gcmpc_fmu.can.e2e import protect
+from gcmpc_fmu.can.secoc import SecOcConfig
 from gcmpc_fmu.can.transport import BusConfig, make_bus
 from testbench.can_nodes import RackActuator
+from testbench.perf.can import fuzz
 
 DB = load_dbc()
 DATA_IDS = {m.frame_id: int(m.dbc.attributes["E2EDataID"].value) for m in DB.messages
@@ -89,3 +92,17 @@ def test_rack_survives_random_traffic(traffic) -> None:
     finally:
         rack_bus.shutdown()
         car.shutdown()
+
+
+@pytest.mark.parametrize("authenticated", [False, True])
+def test_hostile_traffic_fixed_seed(authenticated: bool) -> None:
+    """The benchmark's fuzz (every frame family: random IDs / DLCs / payloads, bad CRC, counter
+    repeats and jumps, stale cycles, floods, extended / remote / error / FD frames) on a small,
+    fixed-seed draw; its assertions are inside ``fuzz``. The >= 100,000-frame run is
+    ``python -m testbench.perf can -- --fuzz-frames 200000``."""
+    secoc = SecOcConfig(bytes(range(16))) if authenticated else None
+    r = fuzz(2500, seed=11, secoc=secoc)
+    assert r["frames"] >= 2500 and r["ecu_frames_checked"] > 0
+    assert r["ecu_unknown_id"] > 0 and r["ecu_out_of_range"] > 0
+    if authenticated:
+        assert r["ecu_auth_failed"] > 0

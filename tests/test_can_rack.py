@@ -138,3 +138,18 @@ def test_ecu_status_second_sender_flag_latches(car: Car) -> None:
         car.tx(MSG_CMD, {"Cmd_RoadWheelAngle": 3.0, "Cmd_Mode": 1})
         car.cycle()
     assert car.rack.latched
+
+
+def test_a_lower_angle_limit_is_reached_at_the_rate_limit(car: Car) -> None:
+    car.rack.update(0.0)
+    for _ in range(80):  # at 5 m/s up to 30 deg
+        car.tx(MSG_CMD, {"Cmd_RoadWheelAngle": 30.0, "Cmd_Mode": 1})
+        a = math.degrees(car.cycle(vx=5.0))
+    assert a == pytest.approx(30.0)
+    step = math.degrees(steering_limits.rate_limit(40.0) * DT)
+    for _ in range(60):  # the speed (or a spoofed one) jumps to 40 m/s: no jump of the rack
+        car.tx(MSG_CMD, {"Cmd_RoadWheelAngle": 30.0, "Cmd_Mode": 1})
+        b = math.degrees(car.cycle(vx=40.0))
+        assert a - b <= step + 1e-9
+        a = b
+    assert a == pytest.approx(math.degrees(steering_limits.angle_limit(40.0)))

@@ -113,11 +113,21 @@ class FrameCodec:
         self._fast = all(
             s.byte_order == "little_endian" and not s.is_float for s in self.message.signals
         )
+        self._names = frozenset(self._limits)
+        # (name, lo, hi) of the value signals (E2E fields are set by ``encode``)
+        self._value_limits = [(n, lo, hi) for n, (lo, hi) in self._limits.items()
+                              if n not in (self._crc, self._counter)]
         # (name, start, length, signed, scale, offset, mask)
         self._layout = [
             (s.name, s.start, s.length, s.is_signed, float(s.scale), float(s.offset),
              (1 << s.length) - 1)
             for s in self.message.signals
+        ]
+        self._pack_layout = [(n, st, sc == 1.0 and off == 0.0, sc, off, mask)
+                             for n, st, _ln, _sg, sc, off, mask in self._layout]
+        self._unpack_layout = [
+            (*lay, self._limits[lay[0]][0] - 1e-9, self._limits[lay[0]][1] + 1e-9)
+            for lay in self._layout
         ]
 
     @property
@@ -133,26 +143,27 @@ class FrameCodec:
         fallback; everything is clipped into the declared range. E2E fields are left to
         :meth:`encode`.
         """
-        unknown = set(values) - set(self._limits)
-        if unknown:
+        if not values.keys() <= self._names:
+            unknown = set(values) - self._names
             raise ValueError(f"{self.name}: unknown signal(s) {sorted(unknown)}")
         fb = fallback or {}
-        out: dict[str, float] = {}
+        out: dict[str, float] = {self._crc: 0, self._counter: 0}
         changed: list[str] = []
-        for name, (lo, hi) in self._limits.items():
-            if name in (self._crc, self._counter):
-                out[name] = 0
-                continue
-            v = values.get(name, fb.get(name, 0.0))
-            v = float(v)
-            if not math.isfinite(v):
+        isfinite = math.isfinite
+        for name, lo, hi in self._value_limits:
+            v = values.get(name)
+            given = v is not None
+            if not given:
+                v = fb.get(name, 0.0)
+            v = float(v)  # type: ignore[arg-type]
+            if not isfinite(v):
                 v = float(fb.get(name, 0.0))
-                if not math.isfinite(v):
+                if not isfinite(v):
                     v = 0.0
                 changed.append(name)
             if v < lo or v > hi:
-                v = min(max(v, lo), hi)
-                if name in values:
+                v = lo if v < lo else hi
+                if given:
                     changed.append(name)
             out[name] = v
         if self._has_clamped and changed:
@@ -176,10 +187,9 @@ class FrameCodec:
         if len(data) != FRAME_LENGTH:
             raise ValueError(f"{self.name}: expected {FRAME_LENGTH} bytes, got {len(data)}")
         if self._fast:
-            values = self._unpack(bytes(data))
-        else:
-            sig = self.message.decode(bytes(data), decode_choices=False, scaling=True)
-            values = {k: float(v) for k, v in sig.items()}  # type: ignore[arg-type]
+            return self._unpack(bytes(data))
+        sig = self.message.decode(bytes(data), decode_choices=False, scaling=True)
+        values = {k: float(v) for k, v in sig.items()}  # type: ignore[arg-type]
         bad = tuple(
             k
             for k, v in values.items()
@@ -190,19 +200,27 @@ class FrameCodec:
     def _pack(self, values: dict[str, float]) -> bytearray:
         """Intel-order integer packing with cantools' scaling and rounding (values in range)."""
         word = 0
-        for name, start, _length, _signed, scale, offset, mask in self._layout:
-            v = values[name] - offset
-            q, r = divmod(v, scale)
-            raw = round(q if r == 0 else v / scale)
+        for name, start, unit, scale, offset, mask in self._pack_layout:
+            v = values[name]
+            if unit:  # scale 1, offset 0: flags, counters, integer signals
+                raw = round(v)
+            else:
+                v -= offset
+                q, r = divmod(v, scale)
+                raw = round(q if r == 0 else v / scale)
             word |= (raw & mask) << start
         return bytearray(word.to_bytes(FRAME_LENGTH, "little"))
 
-    def _unpack(self, data: bytes) -> dict[str, float]:
+    def _unpack(self, data: bytes) -> Decoded:
         word = int.from_bytes(data, "little")
         out: dict[str, float] = {}
-        for name, start, length, signed, scale, offset, mask in self._layout:
+        bad: list[str] = []
+        for name, start, length, signed, scale, offset, mask, lo, hi in self._unpack_layout:
             raw = (word >> start) & mask
             if signed and raw >> (length - 1):
                 raw -= 1 << length
-            out[name] = raw * scale + offset
-        return out
+            v = raw * scale + offset
+            out[name] = v
+            if v < lo or v > hi:
+                bad.append(name)
+        return Decoded(self.name, out, tuple(bad))

@@ -63,6 +63,8 @@ class E2EStatus(Enum):
     OKSOMELOST = "ok_some_lost"
     WRONGSEQUENCE = "wrong_sequence"
 
+    __hash__ = object.__hash__  # members are singletons: identity hash (Enum's is slow)
+
 
 class ProfileStatus(Enum):
     """``E2E_PCheckStatusType``: the profile-independent status the state machine counts."""
@@ -72,6 +74,8 @@ class ProfileStatus(Enum):
     WRONGSEQUENCE = "wrong_sequence"
     ERROR = "error"
     NONEWDATA = "no_new_data"
+
+    __hash__ = object.__hash__
 
 
 class RxState(IntEnum):
@@ -262,9 +266,14 @@ class StateMachine:
         self.error_count = 0
 
     def _add(self, status: ProfileStatus) -> None:
-        self.window.append(status)
-        self.ok_count = sum(1 for s in self.window if s is ProfileStatus.OK)
-        self.error_count = sum(1 for s in self.window if s is ProfileStatus.ERROR)
+        w = self.window
+        if len(w) == w.maxlen:  # the oldest status leaves the window
+            old = w[0]
+            self.ok_count -= old is ProfileStatus.OK
+            self.error_count -= old is ProfileStatus.ERROR
+        w.append(status)
+        self.ok_count += status is ProfileStatus.OK
+        self.error_count += status is ProfileStatus.ERROR
 
     def check(self, status: ProfileStatus) -> RxState:
         c = self.config
