@@ -159,10 +159,13 @@ from gcmpc_fmu.controller import PassThrough
 import numpy as np
 ecu = subprocess.Popen([sys.executable, "-m", "gcmpc_fmu.can.cli", "--interface", {iface!r},
                         "--channel", {channel!r}, "--trigger", "rx", "--duration", "60",
-                        "--controller", "none"])
+                        "--controller", "none", *{key_args!r}])
 time.sleep(2.0)
 try:
-    cfg = CanPathConfig(bus=BusConfig({iface!r}, {channel!r}), ecu="external", wait_timeout=2.0)
+    from gcmpc_fmu.can.secoc import SecOcConfig, load_key
+    secoc = SecOcConfig(load_key(env="SBW_TEST_KEY")) if {key_args!r} else None
+    cfg = CanPathConfig(bus=BusConfig({iface!r}, {channel!r}), ecu="external", wait_timeout=2.0,
+                        secoc=secoc)
     x_can, d_can = closed_loop(CanPath(None, cfg), N_EXT)
     x_ref, d_ref = closed_loop(DirectPath(PassThrough()), N_EXT)
     ok = bool(np.all(np.abs(x_can - x_ref) <= quantization_bound(N_EXT) + 1e-12))
@@ -173,11 +176,13 @@ finally:
 N_EXT = 60
 
 
-def _run_external(iface: str, channel: str, prefix: list[str]) -> dict:
+def _run_external(iface: str, channel: str, prefix: list[str], auth: bool = False) -> dict:
+    key_args = ["--key-env", "SBW_TEST_KEY"] if auth else []
     script = EXTERNAL_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"), iface=iface,
-                                    channel=channel)
+                                    channel=channel, key_args=key_args)
+    env = dict(os.environ, SBW_TEST_KEY="000102030405060708090a0b0c0d0e0f")  # a test key
     res = subprocess.run([*prefix, sys.executable, "-c", script], capture_output=True, text=True,
-                         timeout=240, cwd=ROOT)
+                         timeout=240, cwd=ROOT, env=env)
     assert res.returncode == 0, res.stderr[-3000:]
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
     assert lines, res.stdout + res.stderr[-3000:]
@@ -207,9 +212,10 @@ _NETNS = _netns_available() if os.name == "posix" else "not POSIX"
 
 
 @pytest.mark.skipif(_NETNS is not None, reason=f"udp_multicast needs a private netns: {_NETNS}")
-def test_two_processes_over_udp_multicast_in_a_private_netns() -> None:
+@pytest.mark.parametrize("auth", [False, True], ids=["classic", "authenticated"])
+def test_two_processes_over_udp_multicast_in_a_private_netns(auth: bool) -> None:
     # the namespace's only interface is lo; multicast is routed onto it, never onto a host NIC
     prefix = ["unshare", "-n", "sh", "-c",
               'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$@"', "sh"]
-    out = _run_external("udp_multicast", "239.74.163.2", prefix)
+    out = _run_external("udp_multicast", "239.74.163.2", prefix, auth)
     assert out["ok"] and out["dmax"] <= 0.5 * Q_RAD + 1e-12

@@ -433,7 +433,8 @@ class EcuNode:
             raise ValueError(f"trigger must be 'timer' or 'rx', got {trigger!r}")
         st = stats or CycleStats()
         period = self.config.period
-        hw_id = self.inbox.get(MSG_HANDWHEEL).codec.frame_id
+        hw = self.inbox.get(MSG_HANDWHEEL)
+        hw_ids = {hw.codec.frame_id} | {fid for fid, ch in self.inbox.secured.items() if ch is hw}
         t0 = time.perf_counter()
         k = 0
         while not stop.is_set() and (max_cycles is None or k < max_cycles):
@@ -459,7 +460,7 @@ class EcuNode:
                 if msg is None:
                     continue
                 self.inbox.push(msg)
-                if msg.arbitration_id == hw_id:
+                if msg.arbitration_id in hw_ids:  # plain or secured handwheel frame
                     self.poll()
                     self.step(k * period)
                     k += 1
