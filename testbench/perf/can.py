@@ -33,7 +33,13 @@ from gcmpc_fmu import steering_limits
 from gcmpc_fmu.can.dbc import MSG_CMD, MSG_DIAG, MSG_HANDWHEEL, MSG_STATUS, FrameCodec, load_dbc
 from gcmpc_fmu.can.e2e import E2EReceiver, crc_ok, protect
 from gcmpc_fmu.can.ecu import EcuConfig, EcuNode
-from gcmpc_fmu.can.secoc import Authenticator, SecOcConfig, SecOcReceiver, SecOcSender
+from gcmpc_fmu.can.secoc import (
+    SECURED_SUFFIX,
+    Authenticator,
+    SecOcConfig,
+    SecOcReceiver,
+    SecOcSender,
+)
 from gcmpc_fmu.can.transport import BusConfig, make_bus
 from gcmpc_fmu.controller import PassThrough, VehicleMeasurement
 from testbench.can_nodes import HandwheelUnit, RackActuator, SensorUnit
@@ -183,6 +189,8 @@ def fuzz(n_frames: int, seed: int = 0, secoc: SecOcConfig | None = None) -> dict
     out_codecs = {db.get_message_by_name(n).frame_id: FrameCodec(n, db)
                   for n in (MSG_CMD, MSG_STATUS, MSG_DIAG)}
     secured_ids = [m.frame_id for m in db.messages if m.is_fd]
+    secured_cmd = db.get_message_by_name(MSG_CMD + SECURED_SUFFIX).frame_id
+    out_codecs[secured_cmd] = out_codecs[db.get_message_by_name(MSG_CMD).frame_id]
     sent = cycles = checked = 0
     measured = 0.0
     try:
@@ -207,9 +215,12 @@ def fuzz(n_frames: int, seed: int = 0, secoc: SecOcConfig | None = None) -> dict
             while msg is not None:  # everything the ECU put on the bus
                 codec = out_codecs.get(msg.arbitration_id)
                 if id(msg) not in foreign and codec is not None:
-                    assert not msg.is_fd and len(msg.data) == 8
-                    assert crc_ok(msg.data, codec.data_id)
-                    dec = codec.decode(msg.data)
+                    data = bytes(msg.data)
+                    if msg.arbitration_id == secured_cmd:  # the ECU's authenticated command
+                        assert secoc is not None and msg.is_fd and len(data) == 12
+                        data = data[:8]
+                    assert len(data) == 8 and crc_ok(data, codec.data_id)
+                    dec = codec.decode(data)
                     assert not dec.out_of_range, (codec.name, dec.out_of_range)
                     assert all(math.isfinite(v) for v in dec.signals.values())
                     checked += 1
