@@ -159,8 +159,10 @@ from gcmpc_fmu.controller import PassThrough
 import numpy as np
 ecu = subprocess.Popen([sys.executable, "-m", "gcmpc_fmu.can.cli", "--interface", {iface!r},
                         "--channel", {channel!r}, "--trigger", "rx", "--duration", "60",
-                        "--controller", "none", *{key_args!r}])
-time.sleep(2.0)
+                        "--controller", "none", *{key_args!r}], stdout=subprocess.PIPE,
+                       text=True)
+while not ecu.stdout.readline().startswith("gcmpc-ecu: ready"):  # listening: start the car
+    assert ecu.poll() is None, "gcmpc-ecu ended before it was ready"
 try:
     from gcmpc_fmu.can.secoc import SecOcConfig, load_key
     secoc = SecOcConfig(load_key(env="SBW_TEST_KEY")) if {key_args!r} else None

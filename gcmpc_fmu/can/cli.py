@@ -8,8 +8,8 @@
 ``--trigger rx`` runs one cycle per received handwheel frame (lockstep with an external bench).
 ``--key-file`` / ``--key-env`` switch on the SecOC-style authentication (the key from a file or
 an environment variable, see :func:`gcmpc_fmu.can.secoc.load_key`); without them the ECU talks
-classic CAN without authentication. Prints a one-line summary (cycles, deadline share, mode,
-receive counters) at the end.
+classic CAN without authentication. Prints ``gcmpc-ecu: ready ...`` once it listens, and a
+one-line summary (cycles, deadline share, mode, receive counters) at the end.
 """
 
 from __future__ import annotations
@@ -86,6 +86,9 @@ def main(argv: list[str] | None = None) -> int:
         timer.start()
     try:
         with single_blas_thread():  # see gcmpc_fmu.threads: small matrices, one thread
+            # a supervisor (or a test) may wait for this line before it starts the car side
+            print(f"gcmpc-ecu: ready on {cfg.interface} {cfg.channel} "
+                  f"({'authenticated' if secoc else 'classic CAN'})", flush=True)
             stats = ecu.run(stop, trigger=args.trigger)
     except KeyboardInterrupt:
         stats = None
