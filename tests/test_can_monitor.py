@@ -61,3 +61,11 @@ def test_bad_config_and_dt() -> None:
         MonitorConfig(rate_vx=(0.0,), rate_max=(1.0, 1.0))
     with pytest.raises(ValueError, match="dt"):
         AngleRateMonitor().apply(0.0, 0.0, 0.0, 0.0)
+
+
+def test_rate_limit_is_numpy_interp_exactly() -> None:
+    cfg = MonitorConfig()
+    m = AngleRateMonitor(cfg)
+    rng = np.random.default_rng(5)
+    for vx in [*rng.uniform(-50.0, 60.0, 2000), *cfg.rate_vx, 0.0]:
+        assert m.rate_limit(float(vx)) == float(np.interp(abs(vx), cfg.rate_vx, cfg.rate_max))

@@ -284,7 +284,9 @@ class EcuNode:
             self._prev_cmd = math.radians(fb.seen.signals["Fb_RoadWheelAngle"])
         vx_last = self.predictor.vx if mot_age is not None else math.inf  # inf: slowest rate
         vx_rate = vx_last if mot_age == 0 else math.inf
-        env = envelope_angle(self.vehicle, self.box, vx_last, cfg.monitor.angle_max)
+
+        def env() -> float:  # the steady-state envelope angle (only the safe states need it)
+            return envelope_angle(self.vehicle, self.box, vx_last, cfg.monitor.angle_max)
 
         ctrl: SteeringCommand | None = None
         solver = "none"
@@ -312,7 +314,7 @@ class EcuNode:
                 self.controller_errors += 1
                 target, solver = math.nan, "fallback"
             if not math.isfinite(target):  # the clamp safe state for this cycle
-                target = self._clamp(delta_driver, env)
+                target = self._clamp(delta_driver, env())
                 vx_rate = math.inf
         else:
             self._controller_on = False
@@ -320,10 +322,10 @@ class EcuNode:
                 target = (math.radians(fb.seen.signals["Fb_RoadWheelAngle"])
                           if fb.seen is not None else (self._prev_cmd or 0.0))
             elif safe == SafeState.ENVELOPE_CLAMP:
-                target = self._clamp(delta_driver, env)
+                target = self._clamp(delta_driver, env())
                 vx_rate = math.inf
             else:  # HOLD_COMMAND
-                target = self._clamp(self._prev_cmd or 0.0, env)
+                target = self._clamp(self._prev_cmd or 0.0, env())
                 vx_rate = math.inf
         if mode == EcuMode.INIT:
             res_delta, rate_lim, ang_lim = target, False, False
