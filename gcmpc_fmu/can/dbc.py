@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 from functools import lru_cache
@@ -129,6 +130,8 @@ class FrameCodec:
             (*lay, self._limits[lay[0]][0] - 1e-9, self._limits[lay[0]][1] + 1e-9)
             for lay in self._layout
         ]
+        if self._fast:
+            self._unpack = self._compile_unpack()  # type: ignore[method-assign]
 
     @property
     def clamped_signal(self) -> str | None:
@@ -210,6 +213,25 @@ class FrameCodec:
                 raw = round(q if r == 0 else v / scale)
             word |= (raw & mask) << start
         return bytearray(word.to_bytes(FRAME_LENGTH, "little"))
+
+    def _compile_unpack(self) -> Callable[[bytes], Decoded]:
+        """The loop of :meth:`_unpack` unrolled for this message into one function (the same
+        arithmetic, literal shifts, masks, scales and limits: a third of the loop's cost)."""
+        lines = ["def unpack(data):", "    w = _from(data, 'little')", "    bad = []"]
+        names = []
+        for i, (name, start, length, signed, scale, offset, mask, lo, hi) in enumerate(
+                self._unpack_layout):
+            lines.append(f"    r = (w >> {start}) & {mask}")
+            if signed:
+                lines.append(f"    if r >> {length - 1}: r -= {1 << length}")
+            lines.append(f"    v{i} = r * {scale!r} + {offset!r}")
+            lines.append(f"    if v{i} < {lo!r} or v{i} > {hi!r}: bad.append({name!r})")
+            names.append(f"{name!r}: v{i}")
+        lines.append(f"    return _Decoded(_name, {{{', '.join(names)}}}, tuple(bad))")
+        scope: dict[str, object] = {"_from": int.from_bytes, "_Decoded": Decoded,
+                                    "_name": self.name}
+        exec("\n".join(lines), scope)  # only numbers and repr()-quoted names of the DBC
+        return scope["unpack"]  # type: ignore[return-value]
 
     def _unpack(self, data: bytes) -> Decoded:
         word = int.from_bytes(data, "little")
