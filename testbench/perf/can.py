@@ -58,18 +58,27 @@ def _frame(t: float, delta_actual: float) -> SensorFrame:
 
 def bench_lockstep(steps: int, log_dir: Path | None, interface: str = "local",
                    secoc: SecOcConfig | None = None) -> np.ndarray:
+    """Wall-clock microseconds per step; :data:`LAST_CPU_US` gets the thread's CPU time per
+    step (the figure a shared, loaded machine does not inflate by preemption)."""
     cfg = CanPathConfig(bus=BusConfig(interface), secoc=secoc)
     path = CanPath(PassThrough(), cfg, log_dir=log_dir)
     times = np.empty(steps)
+    cpu = np.empty(steps)
     delta = 0.0
     for k in range(steps):
         t = k * 0.02
         f = _frame(t, delta)
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         delta = path.exchange(t, f).delta_applied
         times[k] = time.perf_counter() - t0
+        cpu[k] = time.thread_time() - c0
     path.close()
+    LAST_CPU_US[interface, secoc is not None] = cpu * 1e6
     return times * 1e6
+
+
+LAST_CPU_US: dict[tuple[str, bool], np.ndarray] = {}
 
 
 def bench_codec(n: int) -> tuple[float, float, float]:
@@ -296,9 +305,12 @@ def main(argv: list[str]) -> int:
         gen, ver = bench_mac(20000)
         ok = np.median(local) <= TARGET_US
         ratio = float(np.median(auth) / np.median(local))
+        cpu_local = float(np.median(LAST_CPU_US["local", False][5:]))
+        cpu_auth = float(np.median(LAST_CPU_US["local", True][5:]))
         print(f"lockstep CAN step, local bus (5 frames, encode+protect+send+recv+check+decode, "
               f"ECU, rack): {_stats(local)} (target median <= {TARGET_US:.0f} us: "
-              f"{'met' if ok else 'NOT met'})")
+              f"{'met' if ok else 'NOT met'}); CPU time per step: median {cpu_local:.1f} us "
+              f"({cpu_auth:.1f} us authenticated, {cpu_auth / cpu_local:.2f} x)")
         print(f"lockstep CAN step, python-can virtual bus: {_stats(virtual)}")
         print(f"lockstep CAN step, local bus, authenticated (SecOC, CAN FD): {_stats(auth)}; "
               f"{ratio:.2f} x without (target <= {AUTH_RATIO}: "
