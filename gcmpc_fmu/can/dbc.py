@@ -22,10 +22,10 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
 from enum import IntEnum
 from functools import lru_cache
 from pathlib import Path
+from typing import NamedTuple
 
 import cantools
 from cantools.database.can import Database, Message
@@ -79,8 +79,7 @@ def choices_enum(enum_name: str, message: str, signal: str,
     return IntEnum(enum_name, members)  # type: ignore[return-value]
 
 
-@dataclass(frozen=True)
-class Decoded:
+class Decoded(NamedTuple):
     """A decoded frame: physical signal values and the names of signals outside their range."""
 
     name: str
@@ -132,6 +131,7 @@ class FrameCodec:
         ]
         if self._fast:
             self._unpack = self._compile_unpack()  # type: ignore[method-assign]
+            self._pack = self._compile_pack()  # type: ignore[method-assign]
 
     @property
     def clamped_signal(self) -> str | None:
@@ -213,6 +213,23 @@ class FrameCodec:
                 raw = round(q if r == 0 else v / scale)
             word |= (raw & mask) << start
         return bytearray(word.to_bytes(FRAME_LENGTH, "little"))
+
+    def _compile_pack(self) -> Callable[[dict[str, float]], bytearray]:
+        """The loop of :meth:`_pack` unrolled for this message (the same arithmetic)."""
+        lines = ["def pack(values):", "    w = 0"]
+        for name, start, unit, scale, offset, mask in self._pack_layout:
+            lines.append(f"    v = values[{name!r}]")
+            if unit:
+                lines.append(f"    w |= (round(v) & {mask}) << {start}")
+            else:
+                lines.append(f"    v -= {offset!r}")
+                lines.append(f"    q, r = divmod(v, {scale!r})")
+                lines.append(f"    raw = round(q if r == 0 else v / {scale!r})")
+                lines.append(f"    w |= (raw & {mask}) << {start}")
+        lines.append(f"    return bytearray(w.to_bytes({FRAME_LENGTH}, 'little'))")
+        scope: dict[str, object] = {}
+        exec("\n".join(lines), scope)  # only numbers and repr()-quoted names of the DBC
+        return scope["pack"]  # type: ignore[return-value]
 
     def _compile_unpack(self) -> Callable[[bytes], Decoded]:
         """The loop of :meth:`_unpack` unrolled for this message into one function (the same

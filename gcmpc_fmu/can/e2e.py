@@ -175,6 +175,11 @@ class E2EConfig:
         return cls(**kw)
 
 
+# enum members as module constants: an attribute lookup on an Enum class is slow
+(_E_OK, _E_NONEWDATA, _E_WRONGCRC, _E_SYNC, _E_INITIAL, _E_REPEATED, _E_OKSOMELOST,
+ _E_WRONGSEQUENCE) = tuple(E2EStatus)
+
+
 class P01Check:
     """``E2E_P01Check`` state (``E2E_P01CheckStateType``) and the check itself."""
 
@@ -184,7 +189,7 @@ class P01Check:
         self.max_delta_counter = 0
         self.wait_for_first_data = True
         self.lost_data = 0
-        self.status = E2EStatus.NONEWDATA
+        self.status = _E_NONEWDATA
         self.sync_counter = 0
         self.no_new_or_repeated = 0
 
@@ -196,23 +201,23 @@ class P01Check:
         if data is None:
             if self.no_new_or_repeated < COUNTER_MAX:
                 self.no_new_or_repeated += 1
-            self.status = E2EStatus.NONEWDATA
+            self.status = _E_NONEWDATA
             return self.status
         if not crc_ok(data, data_id):
-            self.status = E2EStatus.WRONGCRC
+            self.status = _E_WRONGCRC
             return self.status
         received = counter_of(data)
         if self.wait_for_first_data:
             self.wait_for_first_data = False
             self.max_delta_counter = cfg.max_delta_counter_init
             self.last_valid_counter = received
-            self.status = E2EStatus.INITIAL
+            self.status = _E_INITIAL
             return self.status
         delta = (received - self.last_valid_counter) % COUNTER_MODULO
         if delta == 0:
             if self.no_new_or_repeated < COUNTER_MAX:
                 self.no_new_or_repeated += 1
-            self.status = E2EStatus.REPEATED
+            self.status = _E_REPEATED
         elif delta <= self.max_delta_counter:
             self.max_delta_counter = cfg.max_delta_counter_init
             self.last_valid_counter = received
@@ -221,20 +226,20 @@ class P01Check:
                 self.no_new_or_repeated = 0
                 if self.sync_counter > 0:
                     self.sync_counter -= 1
-                    self.status = E2EStatus.SYNC
+                    self.status = _E_SYNC
                 else:
-                    self.status = E2EStatus.OK if delta == 1 else E2EStatus.OKSOMELOST
+                    self.status = _E_OK if delta == 1 else _E_OKSOMELOST
             else:
                 self.no_new_or_repeated = 0
                 self.sync_counter = cfg.sync_counter_init
-                self.status = E2EStatus.SYNC
+                self.status = _E_SYNC
         else:
             self.no_new_or_repeated = 0
             self.sync_counter = cfg.sync_counter_init
             if self.sync_counter > 0:
                 self.max_delta_counter = cfg.max_delta_counter_init
                 self.last_valid_counter = received
-            self.status = E2EStatus.WRONGSEQUENCE
+            self.status = _E_WRONGSEQUENCE
         return self.status
 
 
@@ -248,6 +253,9 @@ _MAP = {
     E2EStatus.WRONGSEQUENCE: ProfileStatus.WRONGSEQUENCE,
     E2EStatus.SYNC: ProfileStatus.WRONGSEQUENCE,
 }
+
+
+_OKSOMELOST = _E_OKSOMELOST
 
 
 def map_status(status: E2EStatus) -> ProfileStatus:
@@ -265,39 +273,45 @@ class StateMachine:
         self.ok_count = 0
         self.error_count = 0
 
-    def _add(self, status: ProfileStatus) -> None:
+    def _add(self, status: ProfileStatus) -> tuple[int, int]:
         w = self.window
         if len(w) == w.maxlen:  # the oldest status leaves the window
             old = w[0]
-            self.ok_count -= old is ProfileStatus.OK
-            self.error_count -= old is ProfileStatus.ERROR
+            self.ok_count -= old is _P_OK
+            self.error_count -= old is _P_ERROR
         w.append(status)
-        self.ok_count += status is ProfileStatus.OK
-        self.error_count += status is ProfileStatus.ERROR
+        self.ok_count += status is _P_OK
+        self.error_count += status is _P_ERROR
+        return self.ok_count, self.error_count
 
     def check(self, status: ProfileStatus) -> RxState:
         c = self.config
-        if self.state == RxState.NODATA:
-            if status not in (ProfileStatus.ERROR, ProfileStatus.NONEWDATA):
+        state = self.state
+        if state is _S_VALID:
+            ok, err = self._add(status)
+            if not (err <= c.max_error_state_valid and ok >= c.min_ok_state_valid):
+                self.state = _S_INVALID
+        elif state is _S_NODATA:
+            if status is not _P_ERROR and status is not _P_NONEWDATA:
                 self._add(status)
-                self.state = RxState.INIT
-        elif self.state == RxState.INIT:
-            self._add(status)
-            if self.error_count <= c.max_error_state_init and self.ok_count >= c.min_ok_state_init:
-                self.state = RxState.VALID
-            elif self.error_count > c.max_error_state_init:
-                self.state = RxState.INVALID
-        elif self.state == RxState.VALID:
-            self._add(status)
-            if not (self.error_count <= c.max_error_state_valid
-                    and self.ok_count >= c.min_ok_state_valid):
-                self.state = RxState.INVALID
+                self.state = _S_INIT
+        elif state is _S_INIT:
+            ok, err = self._add(status)
+            if err <= c.max_error_state_init and ok >= c.min_ok_state_init:
+                self.state = _S_VALID
+            elif err > c.max_error_state_init:
+                self.state = _S_INVALID
         else:
-            self._add(status)
-            if (self.error_count <= c.max_error_state_invalid
-                    and self.ok_count >= c.min_ok_state_invalid):
-                self.state = RxState.VALID
+            ok, err = self._add(status)
+            if err <= c.max_error_state_invalid and ok >= c.min_ok_state_invalid:
+                self.state = _S_VALID
         return self.state
+
+
+# enum members as module constants: an attribute lookup on an Enum class is slow
+_P_OK, _P_ERROR, _P_NONEWDATA = ProfileStatus.OK, ProfileStatus.ERROR, ProfileStatus.NONEWDATA
+_S_NODATA, _S_INIT, _S_VALID, _S_INVALID = RxState.NODATA, RxState.INIT, RxState.VALID, \
+    RxState.INVALID
 
 
 @dataclass
@@ -360,27 +374,26 @@ class E2EReceiver:
         ``plausible`` is called on a frame the P01 check accepted (OK / OKSOMELOST / INITIAL);
         False counts it as rejected and enters ``ERROR`` into the state machine's window.
         """
-        before = self.p01.no_new_or_repeated
-        st = self.p01.check(data, self.data_id)
+        p01 = self.p01
+        before = p01.no_new_or_repeated
+        st = p01.check(data, self.data_id)
         c = self.counters
-        setattr(c, _COUNT_FIELD[st], getattr(c, _COUNT_FIELD[st]) + 1)
-        if (before <= self.config.max_no_new_or_repeated_data
-                < self.p01.no_new_or_repeated):
+        c.__dict__[_COUNT_FIELD[st]] += 1
+        if before <= self.config.max_no_new_or_repeated_data < p01.no_new_or_repeated:
             c.timeouts += 1
-        ps = map_status(st)
-        if st is E2EStatus.OKSOMELOST:
-            c.lost += self.p01.lost_data
-        if ps is ProfileStatus.OK and plausible is not None and data is not None \
-                and not plausible(data):
+        ps = _MAP[st]
+        if st is _OKSOMELOST:
+            c.lost += p01.lost_data
+        if ps is _P_OK and plausible is not None and data is not None and not plausible(data):
             c.rejected += 1
-            ps = ProfileStatus.ERROR
+            ps = _P_ERROR
         was = self.sm.state
         now = self.sm.check(ps)
-        if now == RxState.INVALID and was != RxState.INVALID:
+        if now is _S_INVALID and was is not _S_INVALID:
             c.invalid_entries += 1
         self.last_status, self.last_profile_status = st, ps
         self.recent_statuses.append(st)
-        return ps is ProfileStatus.OK and now == RxState.VALID
+        return ps is _P_OK and now is _S_VALID
 
     def no_data(self) -> None:
         """A receive cycle that brought no frame of this message."""

@@ -86,6 +86,11 @@ SOLVER_NAMES = {v: k for k, v in SOLVER_CODES.items()} | {6: "other"}
 # ECU mode and safe state: the DBC's value tables are the vocabulary
 EcuMode = choices_enum("EcuMode", MSG_STATUS, "St_Mode")
 SafeState = choices_enum("SafeState", MSG_STATUS, "St_SafeState")
+# their members as module constants (an attribute lookup on an Enum class is slow)
+_M_INIT, _M_ACTIVE, _M_DEGRADED, _M_FAULT = (EcuMode[n] for n in ("INIT", "ACTIVE", "DEGRADED",
+                                                                  "FAULT"))
+_S_NONE, _S_HOLD_DRIVER_REQUEST, _S_ENVELOPE_CLAMP, _S_HOLD_COMMAND = (
+    SafeState[n] for n in ("NONE", "HOLD_DRIVER_REQUEST", "ENVELOPE_CLAMP", "HOLD_COMMAND"))
 
 
 @dataclass(frozen=True)
@@ -253,29 +258,29 @@ class EcuNode:
         fresh = hw_age == 0 and mot_age == 0
         self._usable_run = self._usable_run + 1 if fresh else 0
         fb_stale = fb_age is None or fb_age > cfg.feedback_fresh_cycles
-        self.stats.feedback_stale_cycles += int(fb_stale and self.mode != EcuMode.INIT)
+        self.stats.feedback_stale_cycles += int(fb_stale and self.mode != _M_INIT)
 
         prev_mode = self.mode
-        if self.mode == EcuMode.INIT and (hw_age is None or mot_age is None):
-            mode, safe = EcuMode.INIT, SafeState.NONE
+        if self.mode == _M_INIT and (hw_age is None or mot_age is None):
+            mode, safe = _M_INIT, _S_NONE
         elif hw_ok and mot_ok:
-            if self.mode == EcuMode.FAULT and self._usable_run < cfg.recover_cycles:
-                mode, safe = EcuMode.FAULT, self.safe_state
+            if self.mode == _M_FAULT and self._usable_run < cfg.recover_cycles:
+                mode, safe = _M_FAULT, self.safe_state
             else:
-                mode = EcuMode.ACTIVE if fresh else EcuMode.DEGRADED
-                safe = SafeState.NONE
+                mode = _M_ACTIVE if fresh else _M_DEGRADED
+                safe = _S_NONE
         elif mot_ok:
-            mode, safe = EcuMode.FAULT, SafeState.HOLD_DRIVER_REQUEST
+            mode, safe = _M_FAULT, _S_HOLD_DRIVER_REQUEST
         elif hw_ok:
-            mode, safe = EcuMode.FAULT, SafeState.ENVELOPE_CLAMP
+            mode, safe = _M_FAULT, _S_ENVELOPE_CLAMP
         else:
-            mode, safe = EcuMode.FAULT, SafeState.HOLD_COMMAND
+            mode, safe = _M_FAULT, _S_HOLD_COMMAND
         self.mode, self.safe_state = mode, safe
         st = self.stats
         st.cycles[mode.name] = st.cycles.get(mode.name, 0) + 1
         if mode != prev_mode:
             st.episodes[mode.name] = st.episodes.get(mode.name, 0) + 1
-        if safe != SafeState.NONE:
+        if safe != _S_NONE:
             st.safe_states[safe.name] = st.safe_states.get(safe.name, 0) + 1
 
         delta_driver = (math.radians(self._hw_data["Hw_DriverRwaReq"])
@@ -291,8 +296,8 @@ class EcuNode:
         ctrl: SteeringCommand | None = None
         solver = "none"
         predicted = False
-        run_controller = mode in (EcuMode.ACTIVE, EcuMode.DEGRADED) or (
-            mode == EcuMode.FAULT and safe == SafeState.HOLD_DRIVER_REQUEST)
+        run_controller = mode in (_M_ACTIVE, _M_DEGRADED) or (
+            mode == _M_FAULT and safe == _S_HOLD_DRIVER_REQUEST)
         target: float
         if run_controller:
             if not self._controller_on:
@@ -318,16 +323,16 @@ class EcuNode:
                 vx_rate = math.inf
         else:
             self._controller_on = False
-            if mode == EcuMode.INIT:
+            if mode == _M_INIT:
                 target = (math.radians(fb.seen.signals["Fb_RoadWheelAngle"])
                           if fb.seen is not None else (self._prev_cmd or 0.0))
-            elif safe == SafeState.ENVELOPE_CLAMP:
+            elif safe == _S_ENVELOPE_CLAMP:
                 target = self._clamp(delta_driver, env())
                 vx_rate = math.inf
             else:  # HOLD_COMMAND
                 target = self._clamp(self._prev_cmd or 0.0, env())
                 vx_rate = math.inf
-        if mode == EcuMode.INIT:
+        if mode == _M_INIT:
             res_delta, rate_lim, ang_lim = target, False, False
             if abs(res_delta) > cfg.monitor.angle_max:
                 res_delta, ang_lim = math.copysign(cfg.monitor.angle_max, res_delta), True
@@ -339,7 +344,7 @@ class EcuNode:
 
         intervention_angle = res_delta - delta_driver if math.isfinite(delta_driver) else 0.0
         intervention = (
-            mode != EcuMode.INIT
+            mode != _M_INIT
             and abs(intervention_angle) > cfg.monitor.intervention_threshold
         )
         fyf = ctrl.Fyf_des if ctrl is not None else math.nan
