@@ -2,14 +2,16 @@
 
     gcmpc-bench run [SCENARIO] [--controller gcmpc|nominal|none] [--seed N] [--out DIR]
                     [--plant FMU] [--interface TOML] [--realtime] [--compare BASELINE]
-                    [--bus virtual|none|socketcan|...] [--channel CH]
+                    [--bus local|virtual|none|socketcan|...] [--channel CH]
+                    [--can-loss P] [--can-delay P] [--can-burst N] [--can-seed S]
+                    [--can-key-env NAME | --can-key-file PATH]
     gcmpc-bench list
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
-missing), the in-process virtual CAN bus, results in ``results/<scenario>-<controller>-s<seed>``.
+missing), the in-process CAN bus (local), results in ``results/<scenario>-<controller>-s<seed>``.
 Exit status 0 when every run completed, 1 when one failed mid-run (its summary says why), 2 when
 the run could not be set up (bad scenario, a plant FMU that does not fit, a part that cannot run
-at the scenario's step): one ``error:`` message and nothing written.
+at the scenario's step, bad CAN fault settings): one ``error:`` message and nothing written.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,17 +43,25 @@ class CanPathFactory:
     channel: str | None = None
     realtime: bool = False
     ecu: str = "inprocess"
+    can_settings: dict[str, Any] = field(default_factory=dict)
 
     def check(self, step: float) -> None:
         bad = bus_cycle_mismatches(step)
         if bad:
             raise SetupError(f"the CAN path cannot run at the {1e3 * step:g} ms step: the DBC "
                              f"(can_dbc/sbw.dbc) cycle times are {', '.join(bad)}")
+        from testbench.can_path import CanPathConfig
+
+        try:  # refuse bad fault-injection / key settings before anything is written
+            CanPathConfig.from_mapping({**self.can_settings, "interface": self.bus})
+        except ValueError as exc:
+            raise SetupError(f"CAN settings: {exc}") from None
 
     def __call__(self, controller: Any, out_dir: Path, step: float) -> Any:
         from testbench.can_path import CanPath
 
-        cfg: dict[str, Any] = {"interface": self.bus, "ecu": self.ecu, "period": step,
+        cfg: dict[str, Any] = {**self.can_settings, "interface": self.bus, "ecu": self.ecu,
+                               "period": step,
                                "mode": "realtime" if self.realtime else "lockstep"}
         if self.channel is not None:
             cfg["channel"] = self.channel
@@ -62,12 +72,14 @@ class CanPathFactory:
 
 
 def make_path_factory(bus: str, channel: str | None, realtime: bool,
-                      ecu: str = "inprocess") -> CanPathFactory | None:
+                      ecu: str = "inprocess",
+                      can_settings: dict[str, Any] | None = None) -> CanPathFactory | None:
     """The control path: ``none`` = controller in-process without CAN; otherwise the CAN bridge
-    (:class:`CanPathFactory`)."""
+    (:class:`CanPathFactory`); ``can_settings``: more CanPathConfig settings (a scenario's
+    ``[can]`` table, fault injection, the SecOC key)."""
     if bus == "none":
         return None
-    return CanPathFactory(bus, channel, realtime, ecu)
+    return CanPathFactory(bus, channel, realtime, ecu, dict(can_settings or {}))
 
 
 def _fmt(x: Any) -> str:
@@ -114,7 +126,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         plant = Path(args.plant) if args.plant else default_plant(fmi=args.fmi)
         setups = [build_setup(scenario, plant, name, seed=args.seed, interface=interface,
                               plant_kind=args.plant_kind) for name in controllers]
-        factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu)
+        can_settings = dict(scenario.can) | {k: v for k, v in (
+            ("loss", args.can_loss), ("delay", args.can_delay), ("burst", args.can_burst),
+            ("seed", args.can_seed), ("key_env", args.can_key_env),
+            ("key_file", args.can_key_file)) if v is not None}
+        if args.bus == "none" and any(k in can_settings for k in ("loss", "delay", "burst")):
+            raise SetupError("CAN fault injection needs a CAN bus (--bus local, virtual, "
+                             "socketcan, ...)")
+        factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu,
+                                    can_settings)
         if factory is not None:
             factory.check(scenario.step)
         results = []
@@ -162,12 +182,24 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--interface", default=None, help="plant interface TOML")
     run.add_argument("--plant-kind", default="auto", choices=["auto", "cs", "me"],
                      help="co-simulation or model exchange (auto: CS when the FMU has both)")
-    run.add_argument("--bus", default="virtual",
-                     help="CAN interface for the control path (python-can name), or 'none'")
+    run.add_argument("--bus", default="local",
+                     help="CAN interface for the control path: local (in-process, no copies), "
+                          "a python-can name (virtual, socketcan, ...), or 'none'")
     run.add_argument("--channel", default=None, help="CAN channel (e.g. vcan0)")
     run.add_argument("--ecu", default="inprocess", choices=["inprocess", "external"],
                      help="run the ECU in this process, or expect one on the bus (gcmpc-ecu)")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
+    run.add_argument("--can-loss", type=float, default=None,
+                     help="CAN fault injection: probability a frame is lost (both directions)")
+    run.add_argument("--can-delay", type=float, default=None,
+                     help="CAN fault injection: probability a frame is delayed by one cycle")
+    run.add_argument("--can-burst", type=int, default=None,
+                     help="CAN fault injection: frames lost in a row once every second")
+    run.add_argument("--can-seed", type=int, default=None, help="seed of the CAN fault draws")
+    run.add_argument("--can-key-env", default=None,
+                     help="authenticated CAN frames: environment variable holding the SecOC key")
+    run.add_argument("--can-key-file", default=None,
+                     help="authenticated CAN frames: SecOC key file (16 bytes or 32 hex digits)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
     register_campaign(sub)

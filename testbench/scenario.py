@@ -46,6 +46,7 @@ class Scenario:
     box: UncertaintyBox = field(default_factory=UncertaintyBox)
     friction: float = 1.0  # -, multiple of the plant's nominal mu
     plant_parameters: dict[str, float] = field(default_factory=dict)  # by FMU variable name
+    can: dict[str, Any] = field(default_factory=dict)  # [can] table: CanPathConfig.from_mapping
     description: str = ""
     source: str = "<built-in>"
 
@@ -144,6 +145,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         box=box,
         friction=_num(tires, "friction", f"{where} [tires]", 1.0),
         plant_parameters={k: float(v) for k, v in data.get("plant", {}).items()},
+        can=dict(data.get("can", {})),
         source=source,
     )
     if not sc.friction > 0:

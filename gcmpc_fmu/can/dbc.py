@@ -20,9 +20,12 @@ one 64-bit integer, with cantools' rounding rule, because the generic cantools e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import re
+from collections.abc import Callable
+from enum import IntEnum
 from functools import lru_cache
 from pathlib import Path
+from typing import NamedTuple
 
 import cantools
 from cantools.database.can import Database, Message
@@ -61,8 +64,22 @@ def data_id_of(message: Message) -> int:
         raise ValueError(f"message {message.name} has no E2EDataID attribute") from None
 
 
-@dataclass(frozen=True)
-class Decoded:
+def choices_enum(enum_name: str, message: str, signal: str,
+                 db: Database | None = None) -> type[IntEnum]:
+    """An IntEnum built from a signal's DBC value table (``VAL_``): the DBC is the single source
+    of the vocabulary. Member names are the DBC names in upper snake case
+    (``FollowCommand`` -> ``FOLLOW_COMMAND``)."""
+    sig = (db or load_dbc()).get_message_by_name(message).get_signal_by_name(signal)
+    if not sig.choices:
+        raise ValueError(f"{message}.{signal} has no value table in the DBC")
+    members = {
+        re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", str(name)).upper(): int(value)
+        for value, name in sorted(sig.choices.items())
+    }
+    return IntEnum(enum_name, members)  # type: ignore[return-value]
+
+
+class Decoded(NamedTuple):
     """A decoded frame: physical signal values and the names of signals outside their range."""
 
     name: str
@@ -96,12 +113,25 @@ class FrameCodec:
         self._fast = all(
             s.byte_order == "little_endian" and not s.is_float for s in self.message.signals
         )
+        self._names = frozenset(self._limits)
+        # (name, lo, hi) of the value signals (E2E fields are set by ``encode``)
+        self._value_limits = [(n, lo, hi) for n, (lo, hi) in self._limits.items()
+                              if n not in (self._crc, self._counter)]
         # (name, start, length, signed, scale, offset, mask)
         self._layout = [
             (s.name, s.start, s.length, s.is_signed, float(s.scale), float(s.offset),
              (1 << s.length) - 1)
             for s in self.message.signals
         ]
+        self._pack_layout = [(n, st, sc == 1.0 and off == 0.0, sc, off, mask)
+                             for n, st, _ln, _sg, sc, off, mask in self._layout]
+        self._unpack_layout = [
+            (*lay, self._limits[lay[0]][0] - 1e-9, self._limits[lay[0]][1] + 1e-9)
+            for lay in self._layout
+        ]
+        if self._fast:
+            self._unpack = self._compile_unpack()  # type: ignore[method-assign]
+            self._pack = self._compile_pack()  # type: ignore[method-assign]
 
     @property
     def clamped_signal(self) -> str | None:
@@ -116,26 +146,27 @@ class FrameCodec:
         fallback; everything is clipped into the declared range. E2E fields are left to
         :meth:`encode`.
         """
-        unknown = set(values) - set(self._limits)
-        if unknown:
+        if not values.keys() <= self._names:
+            unknown = set(values) - self._names
             raise ValueError(f"{self.name}: unknown signal(s) {sorted(unknown)}")
         fb = fallback or {}
-        out: dict[str, float] = {}
+        out: dict[str, float] = {self._crc: 0, self._counter: 0}
         changed: list[str] = []
-        for name, (lo, hi) in self._limits.items():
-            if name in (self._crc, self._counter):
-                out[name] = 0
-                continue
-            v = values.get(name, fb.get(name, 0.0))
-            v = float(v)
-            if not math.isfinite(v):
+        isfinite = math.isfinite
+        for name, lo, hi in self._value_limits:
+            v = values.get(name)
+            given = v is not None
+            if not given:
+                v = fb.get(name, 0.0)
+            v = float(v)  # type: ignore[arg-type]
+            if not isfinite(v):
                 v = float(fb.get(name, 0.0))
-                if not math.isfinite(v):
+                if not isfinite(v):
                     v = 0.0
                 changed.append(name)
             if v < lo or v > hi:
-                v = min(max(v, lo), hi)
-                if name in values:
+                v = lo if v < lo else hi
+                if given:
                     changed.append(name)
             out[name] = v
         if self._has_clamped and changed:
@@ -159,10 +190,9 @@ class FrameCodec:
         if len(data) != FRAME_LENGTH:
             raise ValueError(f"{self.name}: expected {FRAME_LENGTH} bytes, got {len(data)}")
         if self._fast:
-            values = self._unpack(bytes(data))
-        else:
-            sig = self.message.decode(bytes(data), decode_choices=False, scaling=True)
-            values = {k: float(v) for k, v in sig.items()}  # type: ignore[arg-type]
+            return self._unpack(bytes(data))
+        sig = self.message.decode(bytes(data), decode_choices=False, scaling=True)
+        values = {k: float(v) for k, v in sig.items()}  # type: ignore[arg-type]
         bad = tuple(
             k
             for k, v in values.items()
@@ -173,19 +203,63 @@ class FrameCodec:
     def _pack(self, values: dict[str, float]) -> bytearray:
         """Intel-order integer packing with cantools' scaling and rounding (values in range)."""
         word = 0
-        for name, start, _length, _signed, scale, offset, mask in self._layout:
-            v = values[name] - offset
-            q, r = divmod(v, scale)
-            raw = round(q if r == 0 else v / scale)
+        for name, start, unit, scale, offset, mask in self._pack_layout:
+            v = values[name]
+            if unit:  # scale 1, offset 0: flags, counters, integer signals
+                raw = round(v)
+            else:
+                v -= offset
+                q, r = divmod(v, scale)
+                raw = round(q if r == 0 else v / scale)
             word |= (raw & mask) << start
         return bytearray(word.to_bytes(FRAME_LENGTH, "little"))
 
-    def _unpack(self, data: bytes) -> dict[str, float]:
+    def _compile_pack(self) -> Callable[[dict[str, float]], bytearray]:
+        """The loop of :meth:`_pack` unrolled for this message (the same arithmetic)."""
+        lines = ["def pack(values):", "    w = 0"]
+        for name, start, unit, scale, offset, mask in self._pack_layout:
+            lines.append(f"    v = values[{name!r}]")
+            if unit:
+                lines.append(f"    w |= (round(v) & {mask}) << {start}")
+            else:
+                lines.append(f"    v -= {offset!r}")
+                lines.append(f"    q, r = divmod(v, {scale!r})")
+                lines.append(f"    raw = round(q if r == 0 else v / {scale!r})")
+                lines.append(f"    w |= (raw & {mask}) << {start}")
+        lines.append(f"    return bytearray(w.to_bytes({FRAME_LENGTH}, 'little'))")
+        scope: dict[str, object] = {}
+        exec("\n".join(lines), scope)  # only numbers and repr()-quoted names of the DBC
+        return scope["pack"]  # type: ignore[return-value]
+
+    def _compile_unpack(self) -> Callable[[bytes], Decoded]:
+        """The loop of :meth:`_unpack` unrolled for this message into one function (the same
+        arithmetic, literal shifts, masks, scales and limits: a third of the loop's cost)."""
+        lines = ["def unpack(data):", "    w = _from(data, 'little')", "    bad = []"]
+        names = []
+        for i, (name, start, length, signed, scale, offset, mask, lo, hi) in enumerate(
+                self._unpack_layout):
+            lines.append(f"    r = (w >> {start}) & {mask}")
+            if signed:
+                lines.append(f"    if r >> {length - 1}: r -= {1 << length}")
+            lines.append(f"    v{i} = r * {scale!r} + {offset!r}")
+            lines.append(f"    if v{i} < {lo!r} or v{i} > {hi!r}: bad.append({name!r})")
+            names.append(f"{name!r}: v{i}")
+        lines.append(f"    return _Decoded(_name, {{{', '.join(names)}}}, tuple(bad))")
+        scope: dict[str, object] = {"_from": int.from_bytes, "_Decoded": Decoded,
+                                    "_name": self.name}
+        exec("\n".join(lines), scope)  # only numbers and repr()-quoted names of the DBC
+        return scope["unpack"]  # type: ignore[return-value]
+
+    def _unpack(self, data: bytes) -> Decoded:
         word = int.from_bytes(data, "little")
         out: dict[str, float] = {}
-        for name, start, length, signed, scale, offset, mask in self._layout:
+        bad: list[str] = []
+        for name, start, length, signed, scale, offset, mask, lo, hi in self._unpack_layout:
             raw = (word >> start) & mask
             if signed and raw >> (length - 1):
                 raw -= 1 << length
-            out[name] = raw * scale + offset
-        return out
+            v = raw * scale + offset
+            out[name] = v
+            if v < lo or v > hi:
+                bad.append(name)
+        return Decoded(self.name, out, tuple(bad))

@@ -4,14 +4,21 @@
 once per node cycle (:meth:`Inbox.process_cycle`):
 
 * extended, remote, error and FD frames and identifiers the node neither receives nor sends are
-  counted as ``unknown_id`` and dropped;
+  counted as ``unknown_id`` and dropped; with authentication (:mod:`gcmpc_fmu.can.secoc`) an
+  authenticated message is taken only from its secured CAN FD frame once it verifies (failures
+  counted as ``auth_failed``, per message ``forged`` / ``replayed``), its plain frames are
+  counted as ``unauthenticated`` and dropped, and ``SBW_SecOcSync`` frames resynchronize the
+  freshness;
 * a received identifier that the node itself transmits is counted as ``second_sender``;
 * a frame of a received message with a data length other than 8 is counted as ``wrong_dlc``;
 * the remaining frames are queued per message. At the cycle, every queued frame goes through the
   message's :class:`~gcmpc_fmu.can.e2e.E2EReceiver` in arrival order (so the counter sequence is
-  followed), accepted frames are decoded and range-checked (out of range: ``out_of_range``, and
-  the receiver is told to reject), and only the newest valid one is kept; the older valid ones of
-  a burst are counted as ``burst_dropped``.
+  followed; a message with no frame this cycle gets one ``NONEWDATA`` call), a frame the P01
+  check accepts is decoded and range-checked (out of range: ``out_of_range``, and it enters the
+  state machine as an error), and only the newest usable one is kept (OK and the message VALID);
+  the older usable ones of a burst are counted as ``burst_dropped``.
+
+Each message's E2E parameters come from its DBC attributes unless the node overrides them.
 """
 
 from __future__ import annotations
@@ -24,6 +31,14 @@ from cantools.database.can import Database
 
 from gcmpc_fmu.can.dbc import FRAME_LENGTH, Decoded, FrameCodec, load_dbc
 from gcmpc_fmu.can.e2e import E2EConfig, E2EReceiver, RxState
+from gcmpc_fmu.can.secoc import (
+    MSG_SYNC,
+    SECURED_LENGTH,
+    SECURED_SUFFIX,
+    Authenticator,
+    SecOcConfig,
+    SecOcReceiver,
+)
 
 
 @dataclass
@@ -36,6 +51,8 @@ class RxStats:
     burst_dropped: int = 0
     out_of_range: int = 0
     frames: int = 0
+    auth_failed: int = 0  # secured frames that did not verify (forged, replayed, malformed)
+    unauthenticated: int = 0  # plain frames of an authenticated message
 
 
 @dataclass
@@ -45,8 +62,13 @@ class RxChannel:
     codec: FrameCodec
     receiver: E2EReceiver
     queue: list[bytes] = field(default_factory=list)
-    last: Decoded | None = None  # newest accepted and plausible frame (any cycle)
+    last: Decoded | None = None  # newest usable frame (any cycle)
     fresh: bool = False  # ``last`` arrived in the cycle just processed
+    age: int | None = None  # cycles since ``last`` arrived (0: this cycle); None: never
+    secoc: SecOcReceiver | None = None
+    auth_failures_cycle: int = 0  # secured / plain frames refused since the last cycle
+    auth_failures: int = 0  # ... in the cycle just processed
+    seen: Decoded | None = None  # newest frame with a correct CRC, usable or not (start-up)
 
     @property
     def state(self) -> RxState:
@@ -67,17 +89,38 @@ class Inbox:
         ignores: Iterable[str] = (),
         db: Database | None = None,
         e2e: E2EConfig | None = None,
+        secoc: SecOcConfig | None = None,
     ) -> None:
         self.db = db or load_dbc()
         self.channels: dict[int, RxChannel] = {}
         self.by_name: dict[str, RxChannel] = {}
         for name in receives:
             codec = FrameCodec(name, self.db)
-            ch = RxChannel(codec, E2EReceiver(codec.data_id, e2e))
+            cfg = e2e if e2e is not None else E2EConfig.from_message(codec.message, self.db)
+            ch = RxChannel(codec, E2EReceiver(codec.data_id, cfg))
             self.channels[codec.frame_id] = ch
             self.by_name[name] = ch
         self.own_ids = {self.db.get_message_by_name(n).frame_id for n in sends}
         self.ignored_ids = {self.db.get_message_by_name(n).frame_id for n in ignores}
+        self.secoc = secoc
+        self.secured: dict[int, RxChannel] = {}  # secured frame ID -> channel
+        self.plain_authenticated: set[int] = set()
+        self.sync_id = self.db.get_message_by_name(MSG_SYNC).frame_id
+        self._by_data_id: dict[int, RxChannel] = {}
+        if secoc is not None:
+            auth = Authenticator(secoc.key)
+            for name in secoc.messages:
+                sec_id = self.db.get_message_by_name(name + SECURED_SUFFIX).frame_id
+                if name in self.by_name:
+                    ch = self.by_name[name]
+                    ch.secoc = SecOcReceiver(auth, ch.codec.data_id)
+                    self.secured[sec_id] = ch
+                    self.plain_authenticated.add(ch.codec.frame_id)
+                    self._by_data_id[ch.codec.data_id] = ch
+                elif name in sends:
+                    self.own_ids.add(sec_id)
+                else:
+                    self.ignored_ids.add(sec_id)
         self.stats = RxStats()
         self.second_sender_seen = False  # set by push, cleared by the owner
 
@@ -95,13 +138,31 @@ class Inbox:
     def push(self, msg: can.Message) -> None:
         """Classify one received frame (cheap; the E2E work is done in :meth:`process_cycle`)."""
         self.stats.frames += 1
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.stats.unknown_id += 1
             return
         fid = msg.arbitration_id
         if fid in self.own_ids:
             self.stats.second_sender += 1
             self.second_sender_seen = True
+            return
+        if msg.is_fd:
+            ch = self.secured.get(fid)
+            if ch is not None and ch.secoc is not None:
+                payload = ch.secoc.verify(bytes(msg.data))
+                if payload is None:
+                    self.stats.auth_failed += 1
+                    ch.auth_failures_cycle += 1
+                else:
+                    ch.queue.append(payload)
+            elif fid == self.sync_id and self.secoc is not None:
+                self._sync(bytes(msg.data))
+            elif fid not in self.ignored_ids and fid != self.sync_id:
+                self.stats.unknown_id += 1
+            return
+        if fid in self.plain_authenticated:
+            self.stats.unauthenticated += 1
+            self.by_channel_id(fid).auth_failures_cycle += 1
             return
         ch = self.channels.get(fid)
         if ch is None:
@@ -114,28 +175,55 @@ class Inbox:
             return
         ch.queue.append(data)
 
+    def by_channel_id(self, frame_id: int) -> RxChannel:
+        return self.channels[frame_id]
+
+    def _sync(self, data: bytes) -> None:
+        if len(data) != SECURED_LENGTH:
+            self.stats.auth_failed += 1
+            return
+        ch = self._by_data_id.get(int.from_bytes(data[0:2], "little"))
+        if ch is None or ch.secoc is None:
+            return  # the sync of a message this node does not receive
+        if not ch.secoc.sync(int.from_bytes(data[2:6], "little"), data[9:12]):
+            self.stats.auth_failed += 1
+            ch.auth_failures_cycle += 1
+
     def process_cycle(self) -> None:
-        """E2E-check and decode everything queued since the last cycle; advance the timeouts."""
+        """E2E-check and decode everything queued since the last cycle."""
         for ch in self.channels.values():
             newest: Decoded | None = None
             n_ok = 0
+            if not ch.queue:
+                ch.receiver.no_data()
             for data in ch.queue:
-                if not ch.receiver.check(data).accepted:
-                    continue
-                dec = ch.codec.decode(data)
-                if dec.out_of_range:
-                    self.stats.out_of_range += 1
-                    ch.receiver.reject()
-                    continue
-                newest = dec
-                n_ok += 1
+                decoded: list[Decoded] = []
+
+                def plausible(d: bytes | bytearray, ch: RxChannel = ch,
+                              out: list[Decoded] = decoded) -> bool:
+                    dec = ch.codec.decode(d)
+                    out.append(dec)
+                    if dec.out_of_range:
+                        self.stats.out_of_range += 1
+                        return False
+                    return True
+
+                if ch.receiver.check(data, plausible):
+                    newest = decoded[0]
+                    n_ok += 1
+                elif decoded and not decoded[0].out_of_range:
+                    ch.seen = decoded[0]
             ch.queue.clear()
             if n_ok > 1:
                 self.stats.burst_dropped += n_ok - 1
+            ch.auth_failures = ch.auth_failures_cycle
+            ch.auth_failures_cycle = 0
             ch.fresh = newest is not None
             if newest is not None:
-                ch.last = newest
-            ch.receiver.end_cycle()
+                ch.last = ch.seen = newest
+                ch.age = 0
+            elif ch.age is not None:
+                ch.age += 1
 
     def get(self, name: str) -> RxChannel:
         try:
