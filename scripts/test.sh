@@ -1,10 +1,20 @@
 #!/usr/bin/env bash
-# The project's test command: set up .venv, build the plant FMUs (a no-op when up to date), lint,
-# and run the whole test suite. Extra arguments go to pytest.
+# The project's test command: set up .venv (and the SocketCAN test tools), build the plant FMUs
+# (a no-op when up to date), lint, run the test suite without the vcan-marked tests, then the
+# vcan-marked tests in a kernel with SocketCAN vcan0 (scripts/vcan-run.sh: the host's vcan0, or a
+# throwaway user-mode Linux kernel). Extra arguments go to both pytest runs.
+# GCMPC_SKIP_VCAN=1 leaves the vcan tests out (they are never skipped silently).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 bash scripts/setup.sh
 .venv/bin/python -m fmu_build --all
 .venv/bin/ruff check .
-.venv/bin/python -m pytest "$@"
+.venv/bin/python -m pytest -m "not vcan" "$@"
+if [ "${GCMPC_SKIP_VCAN:-0}" = 1 ]; then
+  echo "scripts/test.sh: GCMPC_SKIP_VCAN=1: the vcan-marked tests were NOT run"
+  exit 0
+fi
+start=$(date +%s)
+bash scripts/vcan-run.sh .venv/bin/python -m pytest -m vcan -p no:cacheprovider "$@"
+echo "scripts/test.sh: vcan tests through scripts/vcan-run.sh took $(( $(date +%s) - start )) s"

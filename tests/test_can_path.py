@@ -231,8 +231,9 @@ def _run_external(iface: str, channel: str, prefix: list[str]) -> dict:
 VCAN_HOWTO = "modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0"
 
 
-@pytest.mark.skipif(not vcan_available("vcan0"), reason=f"no SocketCAN vcan0 here ({VCAN_HOWTO})")
+@pytest.mark.vcan  # run through scripts/vcan-run.sh (scripts/test.sh does)
 def test_two_processes_over_socketcan_vcan0() -> None:
+    assert vcan_available("vcan0"), f"no SocketCAN vcan0 here ({VCAN_HOWTO})"
     out = _run_external("socketcan", "vcan0", [])
     assert out["ok"] and out["dmax"] <= 0.5 * Q_RAD + 1e-12
 

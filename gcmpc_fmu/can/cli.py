@@ -5,7 +5,8 @@
 
 ``--trigger timer`` (default) runs the 20 ms wall-clock cycle (real-time mode of the bench);
 ``--trigger rx`` runs one cycle per received handwheel frame (lockstep with an external bench).
-Prints a one-line summary (cycles, deadline share, mode, receive counters) at the end.
+Prints one line when it listens on the bus (``gcmpc-ecu: running on ...``) and a one-line summary
+(cycles, deadline share, mode, receive counters) at the end.
 """
 
 from __future__ import annotations
@@ -67,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     timer = threading.Timer(args.duration, stop.set) if args.duration else None
     if timer is not None:
         timer.start()
+    # one line when the ECU listens: a bench or script can start sending after it
+    print(f"gcmpc-ecu: running on {cfg.interface} {cfg.channel} (trigger {args.trigger})",
+          flush=True)
     try:
         with single_blas_thread():  # see gcmpc_fmu.threads: small matrices, one thread
             stats = ecu.run(stop, trigger=args.trigger)
