@@ -15,6 +15,4 @@ if [ "${GCMPC_SKIP_VCAN:-0}" = 1 ]; then
   echo "scripts/test.sh: GCMPC_SKIP_VCAN=1: the vcan-marked tests were NOT run"
   exit 0
 fi
-start=$(date +%s)
 bash scripts/vcan-run.sh .venv/bin/python -m pytest -m vcan -p no:cacheprovider "$@"
-echo "scripts/test.sh: vcan tests through scripts/vcan-run.sh took $(( $(date +%s) - start )) s"

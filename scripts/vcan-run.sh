@@ -56,11 +56,19 @@ if [ ! -f "$shim" ] || [ "$shim" -ot "$here/scripts/vcan/uml_xstate.c" ]; then
 fi
 
 run_dir="$(mktemp -d "${TMPDIR:-/tmp}/vcan-run.XXXXXX")"
-pgid=""
+pgid=""     # process group of timeout (setsid)
+uml_pid=""  # the kernel's main process: it makes its own process group for its host processes
 cleanup() {
-  if [ -n "$pgid" ]; then  # the kernel and every host process it made share this group
-    kill -KILL -- "-$pgid" 2>/dev/null || true
+  if [ -n "$uml_pid" ] && kill -0 "$uml_pid" 2>/dev/null; then
+    kill -TERM "$uml_pid" 2>/dev/null || true  # UML ends its host processes on SIGTERM
+    for _ in 1 2 3 4 5 6 7 8 9 10; do
+      kill -0 "$uml_pid" 2>/dev/null || break
+      sleep 0.5
+    done
   fi
+  for g in "$pgid" "$uml_pid"; do  # whatever is left of either group, by its id
+    if [ -n "$g" ]; then kill -KILL -- "-$g" 2>/dev/null || true; fi
+  done
   rm -rf "$run_dir"
 }
 trap cleanup EXIT
@@ -78,8 +86,15 @@ export -p | grep -v -E '^declare -[a-zA-Z]*r' |
 setsid timeout -k 10 "$timeout_s" env LD_PRELOAD="$shim" "$uml" \
   mem="${VCAN_UML_MEM:-4G}" root=/dev/root rootfstype=hostfs rootflags=/ rw loglevel=1 \
   init="$here/scripts/vcan/uml-init.sh" VCAN_RUN_DIR="$run_dir" VCAN_UML_MODULES="${modules%/}" \
-  con0=null,fd:3 con=null ssl=null </dev/null 3>&1 >"$run_dir/uml.out" 2>&1 &
+  con0=null,fd:4 con=null ssl0=null,fd:3 ssl=null \
+  </dev/null 3>&1 4>"$run_dir/uml.out" >>"$run_dir/uml.out" 2>&1 &
 pgid=$!
+for _ in $(seq 100); do  # timeout's child (env, then exec'd linux.uml) appears at once
+  uml_pid="$(pgrep -P "$pgid" | head -n 1 || true)"
+  [ -n "$uml_pid" ] && break
+  kill -0 "$pgid" 2>/dev/null || break
+  sleep 0.1
+done
 uml_status=0
 wait "$pgid" || uml_status=$?
 if [ -f "$run_dir/rc" ]; then

@@ -37,9 +37,11 @@ def default_plant(model: str = "SingleTrack", fmi: str = "2") -> Path:
 
 
 def make_path_factory(bus: str, channel: str | None, realtime: bool,
-                      ecu: str = "inprocess") -> PathFactory | None:
+                      ecu: str = "inprocess", wait_timeout: float | None = None
+                      ) -> PathFactory | None:
     """The control path: ``none`` = controller in-process without CAN; otherwise the CAN bridge
-    on python-can interface ``bus`` (lockstep, or the ECU on its own clock with ``realtime``)."""
+    on python-can interface ``bus`` (lockstep, or the ECU on its own clock with ``realtime``);
+    ``wait_timeout`` [s]: how long each exchange waits for the command (None: CanPath's default)."""
     if bus == "none":
         return None
     from testbench.can_path import CanPath
@@ -48,6 +50,8 @@ def make_path_factory(bus: str, channel: str | None, realtime: bool,
                            "ecu": ecu}
     if channel is not None:
         cfg["channel"] = channel
+    if wait_timeout is not None:
+        cfg["wait_timeout"] = wait_timeout
 
     def factory(controller: Any, out_dir: Path) -> Any:
         return CanPath(controller, cfg, log_dir=out_dir)
@@ -103,7 +107,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         from testbench.plant_interface import PlantInterface
 
         interface = PlantInterface.load(args.interface)
-    factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu)
+    factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu,
+                                args.wait_timeout)
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     results = []
     for name in controllers:
@@ -153,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--channel", default=None, help="CAN channel (e.g. vcan0)")
     run.add_argument("--ecu", default="inprocess", choices=["inprocess", "external"],
                      help="run the ECU in this process, or expect one on the bus (gcmpc-ecu)")
+    run.add_argument("--wait-timeout", type=float, default=None,
+                     help="s each step waits for the command over CAN (default: 1 s in lockstep "
+                          "with an external ECU, one period in real time)")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)

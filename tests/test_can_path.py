@@ -202,11 +202,13 @@ from gcmpc_fmu.can.transport import BusConfig
 from gcmpc_fmu.controller import PassThrough
 import numpy as np
 ecu = subprocess.Popen([sys.executable, "-m", "gcmpc_fmu.can.cli", "--interface", {iface!r},
-                        "--channel", {channel!r}, "--trigger", "rx", "--duration", "60",
-                        "--controller", "none"])
-time.sleep(2.0)
+                        "--channel", {channel!r}, "--trigger", "rx", "--duration", "120",
+                        "--controller", "none"], stdout=subprocess.PIPE, text=True)
+for line in ecu.stdout:  # the ECU says when it listens (imports take long in a slow kernel)
+    if line.startswith("gcmpc-ecu: running on"):
+        break
 try:
-    cfg = CanPathConfig(bus=BusConfig({iface!r}, {channel!r}), ecu="external", wait_timeout=2.0)
+    cfg = CanPathConfig(bus=BusConfig({iface!r}, {channel!r}), ecu="external", wait_timeout=30.0)
     x_can, d_can = closed_loop(CanPath(None, cfg), N_EXT)
     x_ref, d_ref = closed_loop(DirectPath(PassThrough()), N_EXT)
     ok = bool(np.all(np.abs(x_can - x_ref) <= quantization_bound(N_EXT) + 1e-12))

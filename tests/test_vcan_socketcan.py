@@ -173,8 +173,9 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         ecu.wait_ready()
         dump = Candump(tmp / "candump")
         t0 = time.perf_counter()
+        # lockstep: each step waits for its command; the long wait only matters in a slow kernel
         ext = bench(scenario, tmp / "external", "--bus", "socketcan", "--channel", CHANNEL,
-                    "--ecu", "external")
+                    "--ecu", "external", "--wait-timeout", "30")
         wall = time.perf_counter() - t0
     finally:
         dump_file = dump.stop() if dump is not None else None

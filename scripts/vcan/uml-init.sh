@@ -26,7 +26,6 @@ setup() {
   mount -t sysfs sysfs /sys || return 1
   mkdir -p /dev/shm /dev/pts && mount -t tmpfs -o mode=1777 tmpfs /dev/shm &&
     mount -t devpts devpts /dev/pts || return 1
-  stty -F /dev/console -onlcr 2>/dev/null  # pass the command's bytes through unchanged
   ip link set lo up || return 1
   local m
   for m in drivers/net/can/dev/can-dev drivers/net/can/vcan net/can/can net/can/can-raw \
@@ -38,6 +37,12 @@ setup() {
   done
 }
 
+# Output goes to the serial line ttyS0, which vcan-run.sh connects to its stdout; the kernel's
+# own messages stay on the console (a log file). Bytes pass unchanged (no CR before LF).
+if [ -c /dev/ttyS0 ]; then
+  exec >/dev/ttyS0 2>&1
+  stty -onlcr 2>/dev/null
+fi
 if ! setup; then
   echo "vcan-run: setting up vcan inside the UML kernel failed" >&2
   exit
