@@ -31,9 +31,16 @@ if [ "$(uname -s)" = Linux ] && [ "${GCMPC_NO_APT:-0}" != 1 ] && command -v dpkg
     fi
     if [ "${sudo[0]:-}" != false ]; then
       echo "setup: apt-get install ${missing[*]}"
-      "${sudo[@]}" apt-get update -qq
-      "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
-        "${missing[@]}" >/dev/null
+      apt_log="$(mktemp)"
+      if ! { "${sudo[@]}" apt-get update -qq &&
+             "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+               --no-install-recommends "${missing[@]}"; } >"$apt_log" 2>&1; then
+        cat "$apt_log" >&2
+        rm -f "$apt_log"
+        echo "setup: apt-get install ${missing[*]} failed" >&2
+        exit 1
+      fi
+      rm -f "$apt_log"
     fi
   fi
 fi

@@ -15,4 +15,7 @@ if [ "${GCMPC_SKIP_VCAN:-0}" = 1 ]; then
   echo "scripts/test.sh: GCMPC_SKIP_VCAN=1: the vcan-marked tests were NOT run"
   exit 0
 fi
-bash scripts/vcan-run.sh .venv/bin/python -m pytest -m vcan -p no:cacheprovider "$@"
+# only the files that hold vcan-marked tests: collecting the whole suite is slow in the UML kernel
+mapfile -t vcan_files < <(grep -l -E 'pytest\.mark\.vcan' tests/test_*.py)
+bash scripts/vcan-run.sh .venv/bin/python -m pytest -m vcan -p no:cacheprovider "$@" \
+  "${vcan_files[@]}"
