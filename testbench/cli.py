@@ -2,7 +2,8 @@
 
     gcmpc-bench run [SCENARIO] [--controller gcmpc|nominal|none] [--seed N] [--out DIR]
                     [--plant FMU] [--interface TOML] [--realtime] [--compare BASELINE]
-                    [--bus virtual|none|socketcan|...] [--channel CH]
+                    [--bus virtual|none|socketcan|...] [--channel CH] [--ecu inprocess|external]
+                    [--wait-timeout S]
     gcmpc-bench list
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
