@@ -7,7 +7,8 @@ run, vcan0 must be there: its absence fails, it is never a skip.
 * lockstep: ``gcmpc-ecu --trigger rx`` and ``gcmpc-bench run --ecu external`` on vcan0 give the
   in-process run's trajectory (the in-process run crosses the same quantizing codec on the
   virtual bus), the envelope held; ``candump -l`` records it, ``cantools decode`` decodes every
-  line against the DBC, and the bench's own candump log agrees with it frame for frame;
+  line against the DBC, and the project's own candump logs (the ECU's, the bench's) agree with it
+  frame for frame;
 * a bad-CRC frame and a frame from a second sender, injected with ``cansend``, are counted by the
   ECU, as its status and diagnostic frames (decoded with cantools) show;
 * real time for 10 s: the ECU's deadline share and the bench's missed / late exchanges, printed.
@@ -143,11 +144,13 @@ class Candump:
 
 
 def bench(scenario: Path, out: Path, *extra: str) -> dict:
-    """``gcmpc-bench run``; its summary.json."""
-    cmd = [str(BIN / "gcmpc-bench"), "run", str(scenario), "--controller", "gcmpc", "--seed", "0",
-           "--out", str(out), "--quiet", *extra]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    """``gcmpc-bench run`` (its entry point, called in this process: one interpreter start less
+    per run in a slow kernel; the ECU is always another process); its summary.json."""
+    from testbench.cli import main as gcmpc_bench
+
+    argv = ["run", str(scenario), "--controller", "gcmpc", "--seed", "0", "--out", str(out),
+            "--quiet", *extra]
+    assert gcmpc_bench(argv) == 0, f"gcmpc-bench {' '.join(argv)} failed"
     return json.loads((out / "summary.json").read_text())
 
 
@@ -244,8 +247,14 @@ def test_bench_log_and_candump_agree_frame_for_frame(lockstep_run: dict) -> None
     bench_log = frames(lockstep_run["tmp"] / "external" / "sbw.log")
     ecu_log = frames(lockstep_run["tmp"] / "ecu-log" / "sbw-ecu.log")
     assert len(tool) > 0
-    assert bench_log == tool
+    # the ECU's log (gcmpc-ecu --log-dir, stopped after the run) holds exactly candump's frames
     assert ecu_log == tool
+    # the bench's log too, up to its close: it waits for each step's command, not for the
+    # status / diagnostic frames the ECU sends after the last one, which may come after it
+    assert bench_log == tool[:len(bench_log)]
+    tail = tool[len(bench_log):]
+    ecu_after_cmd = {load_dbc().get_message_by_name(n).frame_id for n in (MSG_STATUS, MSG_DIAG)}
+    assert len(tail) <= 2 and all(fid in ecu_after_cmd for fid, _ in tail), tail
 
 
 def _bad_crc_frame(name: str) -> tuple[int, bytes]:

@@ -13,10 +13,11 @@ status=70  # EX_SOFTWARE: the set-up below failed before the command ran
 finish() {
   echo "$status" >"$run_dir/rc.tmp" && mv "$run_dir/rc.tmp" "$run_dir/rc"
   sync
-  # power off at once (PID 1 must never return): reboot(2) with LINUX_REBOOT_CMD_POWER_OFF,
-  # the magic SysRq key if that fails
-  python3 -c 'import ctypes; ctypes.CDLL(None).reboot(0x4321FEDC)' 2>/dev/null
+  # power off at once (PID 1 must never return): the magic SysRq key, reboot(2) with
+  # LINUX_REBOOT_CMD_POWER_OFF if that fails
   echo o >/proc/sysrq-trigger
+  sleep 2
+  python3 -c 'import ctypes; ctypes.CDLL(None).reboot(0x4321FEDC)' 2>/dev/null
   sleep 10
 }
 trap finish EXIT
