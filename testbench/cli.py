@@ -4,7 +4,8 @@
                     [--plant FMU] [--interface TOML] [--realtime] [--compare BASELINE]
                     [--bus local|virtual|none|socketcan|...] [--channel CH]
                     [--can-loss P] [--can-delay P] [--can-burst N] [--can-seed S]
-                    [--can-key-env NAME | --can-key-file PATH]
+                    [--can-key-env NAME | --can-key-file PATH] [--ecu inprocess|external]
+                    [--wait-timeout S]
     gcmpc-bench list
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
@@ -129,7 +130,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         can_settings = dict(scenario.can) | {k: v for k, v in (
             ("loss", args.can_loss), ("delay", args.can_delay), ("burst", args.can_burst),
             ("seed", args.can_seed), ("key_env", args.can_key_env),
-            ("key_file", args.can_key_file)) if v is not None}
+            ("key_file", args.can_key_file), ("wait_timeout", args.wait_timeout))
+            if v is not None}
         if args.bus == "none" and any(k in can_settings for k in ("loss", "delay", "burst")):
             raise SetupError("CAN fault injection needs a CAN bus (--bus local, virtual, "
                              "socketcan, ...)")
@@ -188,6 +190,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--channel", default=None, help="CAN channel (e.g. vcan0)")
     run.add_argument("--ecu", default="inprocess", choices=["inprocess", "external"],
                      help="run the ECU in this process, or expect one on the bus (gcmpc-ecu)")
+    run.add_argument("--wait-timeout", type=float, default=None,
+                     help="s each step waits for the command over CAN (default: 1 s in lockstep "
+                          "with an external ECU, one period in real time)")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--can-loss", type=float, default=None,
                      help="CAN fault injection: probability a frame is lost (both directions)")

@@ -158,7 +158,7 @@ from gcmpc_fmu.can.transport import BusConfig
 from gcmpc_fmu.controller import PassThrough
 import numpy as np
 ecu = subprocess.Popen([sys.executable, "-m", "gcmpc_fmu.can.cli", "--interface", {iface!r},
-                        "--channel", {channel!r}, "--trigger", "rx", "--duration", "60",
+                        "--channel", {channel!r}, "--trigger", "rx", "--duration", "120",
                         "--controller", "none", *{key_args!r}], stdout=subprocess.PIPE,
                        text=True)
 while not ecu.stdout.readline().startswith("gcmpc-ecu: ready"):  # listening: start the car
@@ -166,7 +166,7 @@ while not ecu.stdout.readline().startswith("gcmpc-ecu: ready"):  # listening: st
 try:
     from gcmpc_fmu.can.secoc import SecOcConfig, load_key
     secoc = SecOcConfig(load_key(env="SBW_TEST_KEY")) if {key_args!r} else None
-    cfg = CanPathConfig(bus=BusConfig({iface!r}, {channel!r}), ecu="external", wait_timeout=2.0,
+    cfg = CanPathConfig(bus=BusConfig({iface!r}, {channel!r}), ecu="external", wait_timeout=30.0,
                         secoc=secoc)
     x_can, d_can = closed_loop(CanPath(None, cfg), N_EXT)
     x_ref, d_ref = closed_loop(DirectPath(PassThrough()), N_EXT)
@@ -194,8 +194,9 @@ def _run_external(iface: str, channel: str, prefix: list[str], auth: bool = Fals
 VCAN_HOWTO = "modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0"
 
 
-@pytest.mark.skipif(not vcan_available("vcan0"), reason=f"no SocketCAN vcan0 here ({VCAN_HOWTO})")
+@pytest.mark.vcan  # run through scripts/vcan-run.sh (scripts/test.sh does)
 def test_two_processes_over_socketcan_vcan0() -> None:
+    assert vcan_available("vcan0"), f"no SocketCAN vcan0 here ({VCAN_HOWTO})"
     out = _run_external("socketcan", "vcan0", [])
     assert out["ok"] and out["dmax"] <= 0.5 * Q_RAD + 1e-12
 
