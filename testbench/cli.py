@@ -104,6 +104,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         interface = PlantInterface.load(args.interface)
     factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu)
+    from gcmpc_fmu.vehicle import VehicleParams
+
+    vehicle = VehicleParams(mu=args.vehicle_mu) if args.vehicle_mu is not None else None
+    told = VehicleParams(mu=args.controller_mu) if args.controller_mu is not None else None
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     results = []
     for name in controllers:
@@ -112,7 +116,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             REPO_ROOT / "results" / f"{scenario.name}-{name}-s{args.seed}")
         res = run_scenario(scenario, out, plant, controller=name, seed=args.seed,
                            interface=interface, path_factory=factory, realtime=args.realtime,
-                           plant_kind=args.plant_kind,
+                           plant_kind=args.plant_kind, vehicle=vehicle, controller_vehicle=told,
                            progress=not args.quiet and sys.stderr.isatty())
         results.append(res)
     from testbench.figures import figure3
@@ -155,6 +159,11 @@ def main(argv: list[str] | None = None) -> int:
                      help="run the ECU in this process, or expect one on the bus (gcmpc-ecu)")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--vehicle-mu", type=float, default=None,
+                     help="friction coefficient the limits and the controller assume (default: "
+                          "the plant interface's vehicle)")
+    run.add_argument("--controller-mu", type=float, default=None,
+                     help="friction coefficient the controller is told (default: --vehicle-mu)")
     run.set_defaults(func=cmd_run)
     try:  # the campaign subcommand lives with the campaign runner
         from testbench.campaign.cli import register as register_campaign
@@ -163,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
     else:
         register_campaign(sub)
+    from testbench.falsify.cli import register as register_falsify
+
+    register_falsify(sub)
     lst = sub.add_parser("list", help="list bundled scenarios and controllers")
     lst.set_defaults(func=lambda a: _list())
     args = ap.parse_args(argv)

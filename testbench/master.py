@@ -34,6 +34,7 @@ from testbench.limits import robust_limits, true_limits
 from testbench.plant import FmuPlant, open_plant
 from testbench.plant_interface import PlantInterface
 from testbench.results import TimeSeriesWriter, summarize, write_json
+from testbench.robustness import robustness
 from testbench.scenario import Scenario
 
 PathFactory = Callable[[SteeringController, Path], ControlPath]
@@ -217,6 +218,7 @@ def run_scenario(
         if plant is not None:
             plant.close()
         summary.update(summarize(writer.rows))
+        summary["robustness"] = robustness(writer.rows, summary.get("regulation"))
         timing["total"] = time.perf_counter() - wall0
         timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
         summary["wall_time_s"] = timing

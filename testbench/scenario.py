@@ -36,6 +36,7 @@ class Scenario:
     driver_spec: dict[str, Any] = field(default_factory=lambda: {"kind": "sine"})
     tire_variation: str = "uniform"
     tire_hold: float = 0.5  # s
+    tire_schedule: dict[str, Any] = field(default_factory=dict)  # "schedule": times, scales
     box: UncertaintyBox = field(default_factory=UncertaintyBox)
     plant_parameters: dict[str, float] = field(default_factory=dict)  # by FMU variable name
     description: str = ""
@@ -50,7 +51,8 @@ class Scenario:
         return make_driver(self.driver_spec)
 
     def tires(self, seed: int) -> TireVariation:
-        return TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed)
+        return TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed,
+                             schedule=self.tire_schedule or None)
 
     def traction_demand(self, t: float, vx: float) -> float:
         """Traction demand per unit mass [m/s^2] at time ``t`` and speed ``vx``.
@@ -132,6 +134,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         driver_spec=dict(data.get("driver", {"kind": "sine"})),
         tire_variation=str(tires.get("variation", "uniform")),
         tire_hold=_num(tires, "hold", f"{where} [tires]", 0.5),
+        tire_schedule={k: tires[k] for k in ("times", "scales") if k in tires},
         box=box,
         plant_parameters={k: float(v) for k, v in data.get("plant", {}).items()},
         source=source,

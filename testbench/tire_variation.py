@@ -13,7 +13,10 @@ Variations:
   piecewise constant): the extreme points of W visited with the fastest admissible variation,
   the worst case of a polytopic time-varying uncertainty (open-loop: the vertex sequence is
   random, not chosen against the vehicle state);
-- ``nominal``: all scales 1.
+- ``nominal``: all scales 1;
+- ``schedule``: a given piecewise-constant trajectory, no draw: ``schedule = {"times": [t_0 = 0,
+  t_1, ...], "scales": [[six scales], ...]}`` holds row ``k`` on ``[t_k, t_{k+1})`` (the
+  falsifier's parameterized tires; every scale must lie inside the box).
 
 Correlation time of ``uniform``: with independent knots every ``hold`` seconds, linearly
 interpolated, the process (random phase) has the autocovariance of the hat kernel with itself,
@@ -25,12 +28,14 @@ Every draw comes from ``numpy.random.default_rng(seed)``, so a run is reproducib
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 
 SCALE_ROLES = ("Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale", "Rmu_f_scale", "Rmu_r_scale")
-VARIATIONS = ("uniform", "constant", "vertex", "switching", "nominal")
+VARIATIONS = ("uniform", "constant", "vertex", "switching", "nominal", "schedule")
 
 
 def half_widths(box: UncertaintyBox) -> np.ndarray:
@@ -48,6 +53,7 @@ class TireVariation:
         variation: str = "uniform",
         hold: float = 0.5,
         seed: int = 0,
+        schedule: dict[str, list[Any]] | None = None,
     ) -> None:
         if variation not in VARIATIONS:
             known = ", ".join(VARIATIONS)
@@ -67,6 +73,8 @@ class TireVariation:
         elif variation == "switching":
             n = int(np.ceil(duration / hold)) + 1
             self._knots = 1.0 + w * rng.choice([-1.0, 1.0], size=(n, len(SCALE_ROLES)))
+        elif variation == "schedule":
+            self._times, self._knots = _checked_schedule(schedule, w)
         else:
             self._knots = np.ones((1, len(SCALE_ROLES)))
 
@@ -76,12 +84,32 @@ class TireVariation:
             row = self._knots[0]
         elif self.variation == "switching":
             row = self._knots[min(int(max(t, 0.0) / self.hold), len(self._knots) - 1)]
+        elif self.variation == "schedule":
+            row = self._knots[max(int(np.searchsorted(self._times, t, side="right")) - 1, 0)]
         else:
             x = max(t, 0.0) / self.hold
             i = min(int(x), len(self._knots) - 2)
             f = x - i
             row = (1.0 - f) * self._knots[i] + f * self._knots[i + 1]
         return {k: float(v) for k, v in zip(SCALE_ROLES, row, strict=True)}
+
+
+def _checked_schedule(schedule: dict[str, list[Any]] | None, w: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The ``schedule`` variation's switching times [s] and scale rows, checked: times start at 0
+    and increase, one row of six scales per time, each inside the box."""
+    if not schedule or "times" not in schedule or "scales" not in schedule:
+        raise ValueError("tire variation 'schedule' needs times = [...] and scales = [[...]]")
+    times = np.asarray(schedule["times"], dtype=float)
+    knots = np.asarray(schedule["scales"], dtype=float)
+    if times.ndim != 1 or times.size < 1 or times[0] != 0.0 or np.any(np.diff(times) < 0.0):
+        raise ValueError(f"tire schedule times must start at 0 and not decrease, got {times}")
+    if knots.shape != (times.size, len(SCALE_ROLES)):
+        raise ValueError(f"tire schedule scales: need {times.size} rows of "
+                         f"{len(SCALE_ROLES)} ({', '.join(SCALE_ROLES)}), got shape {knots.shape}")
+    if not np.all(np.isfinite(knots)) or np.any(np.abs(knots - 1.0) > w + 1e-12):
+        raise ValueError(f"tire schedule scales must lie inside the box 1 +- {w.tolist()}")
+    return times, knots
 
 
 def hold_for_correlation_time(correlation_time: float) -> float:

@@ -48,6 +48,7 @@ class CampaignResult:
 # Controllers reused across the runs of one worker process: a scheduled GCMPC sets up its 63
 # online problems once (about 0.6 s) instead of once per run; the master resets it per run.
 _CONTROLLERS: dict[str, Any] = {}
+_MAX_CONTROLLERS = 16  # oldest dropped first
 
 
 def _controller(name: str, vehicle: Any, config: dict[str, Any]) -> Any:
@@ -55,6 +56,8 @@ def _controller(name: str, vehicle: Any, config: dict[str, Any]) -> Any:
 
     key = repr((name, vehicle, sorted(config.items())))
     if key not in _CONTROLLERS:
+        if len(_CONTROLLERS) >= _MAX_CONTROLLERS:  # bounded: a search over friction levels
+            _CONTROLLERS.pop(next(iter(_CONTROLLERS)))
         _CONTROLLERS[key] = make_controller(name, vehicle=vehicle, **config)
     return _CONTROLLERS[key]
 

@@ -432,7 +432,7 @@ def scenario_toml(sc: Scenario) -> str:
                                          if hasattr(sc, k)}},
         "driver": dict(sc.driver_spec),
         "tires": {"variation": sc.tire_variation, "hold": sc.tire_hold, "C": sc.box.C,
-                  "mu": sc.box.mu, "Rmu": sc.box.R_mu},
+                  "mu": sc.box.mu, "Rmu": sc.box.R_mu, **sc.tire_schedule},
         "plant": dict(sc.plant_parameters),
     }
     lines = [f"# generated from {sc.source}"]

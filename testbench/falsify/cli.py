@@ -1,0 +1,88 @@
+"""``gcmpc-bench falsify``: search for the run that breaks the envelope, and report it.
+
+    gcmpc-bench falsify SPEC.toml [--budget N] [--workers K | --dask local|tcp://host:port]
+                        [--out DIR] [--plant FMU] [--no-random] [--no-report] [--no-figures]
+                        [--keep-timeseries all|failed|none] [--quiet]
+    gcmpc-bench falsify SPEC.toml --out DIR --report-only
+
+A rerun with the same file and --out continues (stored evaluations are not redone; a larger
+--budget extends the searches). Default output: ``results/falsify-<name>``. Exit status 0 when
+done (violations found or not: see the report), 2 for a bad file or folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``falsify`` subcommand to ``gcmpc-bench``."""
+    p = subparsers.add_parser("falsify", help="search for envelope violations (CMA-ES vs random)",
+                              description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("spec", help="falsification TOML file")
+    p.add_argument("--budget", type=int, default=None,
+                   help="evaluations per search (and random runs); default: the file's")
+    p.add_argument("--out", default=None, help="output folder (default results/falsify-NAME)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
+    p.add_argument("--dask", default=None, metavar="local|tcp://host:port",
+                   help="run on a Dask LocalCluster ('local') or the scheduler at this address")
+    p.add_argument("--plant", default=None, help="plant FMU (default: the file's or bundled)")
+    p.add_argument("--no-random", action="store_true", help="skip the random-sampling baseline")
+    p.add_argument("--keep-timeseries", default="none", choices=["all", "failed", "none"],
+                   help="which evaluations keep timeseries.csv (the worst runs are replayed)")
+    p.add_argument("--report-only", action="store_true", help="only (re)write the report")
+    p.add_argument("--no-report", action="store_true", help="do not write the report")
+    p.add_argument("--no-figures", action="store_true", help="report without figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_falsify)
+
+
+def cmd_falsify(args: argparse.Namespace) -> int:
+    from testbench.campaign.spec import CampaignError
+    from testbench.falsify.report import write_report
+    from testbench.falsify.search import run_falsification
+    from testbench.falsify.space import FalsifyError
+    from testbench.falsify.spec import load_falsify
+
+    try:
+        spec = load_falsify(args.spec)
+        if args.budget is not None:
+            from dataclasses import replace
+
+            if args.budget < 1:
+                raise FalsifyError(f"--budget must be >= 1, got {args.budget}")
+            spec = replace(spec, budget=args.budget)
+    except FalsifyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    repo = Path(__file__).resolve().parents[2]
+    out = Path(args.out) if args.out else repo / "results" / f"falsify-{spec.name}"
+    phases = ("search",) if args.no_random else ("search", "random")
+    print(f"falsify {spec.name}: {len(spec.searches)} search(es) x {spec.budget} evaluations "
+          f"x {len(phases)} ({', '.join(phases)}), {spec.space.dim} dimensions, seed "
+          f"{spec.seed} -> {out}")
+    if not args.report_only:
+        try:
+            results = run_falsification(spec, out, workers=args.workers, dask=args.dask,
+                                        plant=args.plant, progress=not args.quiet,
+                                        keep_timeseries=args.keep_timeseries, phases=phases)
+        except (CampaignError, FalsifyError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print(f"\ninterrupted: evaluations so far are in {out}; rerun to continue",
+                  file=sys.stderr)
+            return 130
+        for r in results:
+            figs = ", ".join(f"{p} min {pr.best:.4f} ({pr.evaluated} run now)"
+                             for p, pr in r.phases.items())
+            print(f"{r.search.label}: robustness {figs}")
+    if not args.no_report:
+        md = write_report(spec, out, figures=not args.no_figures, plant=args.plant,
+                          phases=phases)
+        print(f"report: {md}")
+    return 0
