@@ -175,3 +175,16 @@ def test_falsifier_finds_a_violation_of_the_nominal_mpc_resumes_and_replays(
                   .values() if r["index"] == worst["index"])["summary"]
     assert physics_view(replayed) == physics_view(stored)
     assert replayed["robustness"]["min"] == worst["score"]
+
+
+def test_cli_refuses_can_faults_with_a_clear_error(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    from testbench.cli import main
+
+    path = tmp_path / "can.toml"
+    path.write_text('[falsify]\ncontrollers = ["gcmpc"]\n[[maneuvers]]\nscenario = "slalom"\n'
+                    '[search]\ncan = { loss = [0.0, 0.3] }\n')
+    assert main(["falsify", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "can.loss" in err and "CAN" in err
+    assert not (tmp_path / "o").exists()
