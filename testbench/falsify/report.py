@@ -136,6 +136,12 @@ def _progress_figure(report: dict[str, Any], path: Path) -> Path:
     return path
 
 
+def _true_min(rob: dict[str, Any]) -> float | None:
+    """The robustness against the true limits only (the tire in force)."""
+    vals = [v for k, v in rob.items() if k.endswith("/true") and isinstance(v, float)]
+    return min(vals) if vals else None
+
+
 def _f(x: Any, fmt: str = ".4f") -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else (
         format(x, fmt) if isinstance(x, float) else str(x))
@@ -165,12 +171,13 @@ def render_markdown(report: dict[str, Any], figs: dict[str, Path], base: Path) -
     L += ["", "## Worst runs", ""]
     for s in report["searches"]:
         L += [f"### {s['search']}", "",
-              "| rank | phase | evaluation | robustness | argmin | friction | speed [m/s] "
-              "| replay identical |", "|---|---|---|---|---|---|---|---|"]
+              "| rank | phase | evaluation | robustness | argmin | true limits only | friction "
+              "| speed [m/s] | replay identical |", "|---|---|---|---|---|---|---|---|---|"]
         for k, w in enumerate(s["worst"]):
             rob = w.get("robustness") or {}
             L.append(f"| {k} | {w['phase']} | {w['index']} | {_f(w['score'])} "
-                     f"| {rob.get('argmin')} | {w['friction']:.4g} | {w['speed']:.4g} "
+                     f"| {rob.get('argmin')} | {_f(_true_min(rob))} | {w['friction']:.4g} "
+                     f"| {w['speed']:.4g} "
                      f"| {w.get('replay_identical', 'not replayed')} |")
         L.append("")
         for k, w in enumerate(s["worst"]):
