@@ -38,6 +38,7 @@ from testbench.campaign.runner import (
 )
 from testbench.campaign.spec import RunSpec
 from testbench.campaign.store import RunStore
+from testbench.falsify.space import FalsifyError
 from testbench.falsify.spec import FalsifySpec, Search
 
 FAILED_SCORE = 1.0  # score of a run without any robustness figure (the best possible margin)
@@ -136,7 +137,7 @@ def run_falsification(spec: FalsifySpec, out_dir: Path, workers: int | None = No
     from tqdm import tqdm
 
     if spec.space.dim < 2 and "search" in phases:
-        raise ValueError("CMA-ES needs a search space of at least 2 dimensions")
+        raise FalsifyError("CMA-ES needs a search space of at least 2 dimensions")
     out_dir = Path(out_dir)
     default_plant = resolve_plant(spec.campaign, plant)
     ev: Evaluator | None = None
@@ -193,7 +194,7 @@ def _batch_evaluator(spec: FalsifySpec, s: Search, phase: str, store: RunStore,
             rec = done.get(i)
             if rec is not None:
                 if not np.allclose(rec.get("u", []), u, rtol=0.0, atol=1e-12):
-                    raise RuntimeError(
+                    raise FalsifyError(
                         f"{store.out_dir}: stored evaluation {i} is at another point than the "
                         "one asked now (the optimizer's sequence changed: cma version?); use "
                         "another --out")
@@ -219,6 +220,7 @@ def _batch_evaluator(spec: FalsifySpec, s: Search, phase: str, store: RunStore,
             scores[run.index] = score
             pr.evaluated += 1
             bar.update(1)
+            bar.set_postfix_str(f"{phase} min {min(scores.values()):.3f}", refresh=False)
 
         if jobs:
             assert ev is not None
