@@ -220,7 +220,8 @@ def _batch_evaluator(spec: FalsifySpec, s: Search, phase: str, store: RunStore,
             scores[run.index] = score
             pr.evaluated += 1
             bar.update(1)
-            bar.set_postfix_str(f"{phase} min {min(scores.values()):.3f}", refresh=False)
+            best = min([*scores.values(), *(x for x in pr.scores if math.isfinite(x))])
+            bar.set_postfix_str(f"{phase} min {best:.3f}", refresh=False)
 
         if jobs:
             assert ev is not None
