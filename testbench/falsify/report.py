@@ -71,6 +71,7 @@ def write_worst(spec: FalsifySpec, out_dir: Path, s: Search, rank: int, rec: dic
             "friction": rec["friction"], "friction_told": rec.get("friction_told"),
             "vehicle_mu": rec["vehicle_mu"], "speed": rec["speed"], "params": rec["params"],
             "u": rec["u"], "robustness": rec["summary"].get("robustness"),
+            "objective_argmin": objective_argmin(spec, rec["summary"].get("robustness") or {}),
             "command": cmd, "command_is_exact": exact, "plant": fmu}
     if replay:
         summary = execute_run(run, fmu, str(d / "replay"), "all")
@@ -94,8 +95,8 @@ def compute_report(spec: FalsifySpec, out_dir: Path, plant: str | None = None,
             recs = _records(spec, out_dir, s, phase)
             scores = [float(r["score"]) for r in recs]
             neg = [int(r["index"]) for r in recs if r["score"] < 0.0]
-            argmins = [str((r["summary"].get("robustness") or {}).get("argmin"))
-                       for r in recs if r["score"] < 0.0]
+            argmins = [m for r in recs if r["score"] < 0.0
+                       for m in _violated(spec, r["summary"].get("robustness") or {})]
             entry["phases"][phase] = {
                 "evaluations": len(recs), "min": min(scores) if scores else None,
                 "violations": len(neg), "first_violation": neg[0] + 1 if neg else None,
@@ -136,6 +137,22 @@ def _progress_figure(report: dict[str, Any], path: Path) -> Path:
     return path
 
 
+def _objective_margins(spec: FalsifySpec, rob: dict[str, Any]) -> dict[str, float]:
+    """The margins the objective takes (``spec.margins``, default all) that the run has."""
+    names = spec.margins or [k for k in rob if k not in ("min", "argmin")]
+    return {k: float(rob[k]) for k in names
+            if isinstance(rob.get(k), int | float) and math.isfinite(rob[k])}
+
+
+def _violated(spec: FalsifySpec, rob: dict[str, Any]) -> list[str]:
+    return [k for k, v in _objective_margins(spec, rob).items() if v < 0.0]
+
+
+def objective_argmin(spec: FalsifySpec, rob: dict[str, Any]) -> str | None:
+    m = _objective_margins(spec, rob)
+    return min(m, key=lambda k: m[k]) if m else None
+
+
 def _true_min(rob: dict[str, Any]) -> float | None:
     """The robustness against the true limits only (the tire in force)."""
     vals = [v for k, v in rob.items() if k.endswith("/true") and isinstance(v, float)]
@@ -154,11 +171,11 @@ def render_markdown(report: dict[str, Any], figs: dict[str, Path], base: Path) -
          f"File `{f['source']}` (fingerprint `{f['fingerprint']}`), seed {f['seed']}, budget "
          f"{report['budget']} evaluations per search and phase, {len(f['dimensions'])} "
          f"dimensions, CMA-ES popsize {f['popsize'] or 'default'}, sigma0 {f['sigma0']}; "
-         f"objective: robustness min over {objective}.",
+         f"score (objective): robustness min over {objective}.",
          "", "Robustness: the minimum over the run of each envelope margin 1 - |x|/limit (robust "
          "and true limits); negative = a limit exceeded (`testbench/robustness.py`).", "",
          "## Search vs uniform random sampling", "",
-         "| search | phase | evaluations | min robustness | violating runs | first violation at "
+         "| search | phase | evaluations | min score | violating runs | first violation at "
          "| failed | violated margins |", "|---|---|---|---|---|---|---|---|"]
     for s in report["searches"]:
         for phase, p in s["phases"].items():
@@ -171,12 +188,12 @@ def render_markdown(report: dict[str, Any], figs: dict[str, Path], base: Path) -
     L += ["", "## Worst runs", ""]
     for s in report["searches"]:
         L += [f"### {s['search']}", "",
-              "| rank | phase | evaluation | robustness | argmin | true limits only | friction "
+              "| rank | phase | evaluation | score | its margin | true limits only | friction "
               "| speed [m/s] | replay identical |", "|---|---|---|---|---|---|---|---|---|"]
         for k, w in enumerate(s["worst"]):
             rob = w.get("robustness") or {}
             L.append(f"| {k} | {w['phase']} | {w['index']} | {_f(w['score'])} "
-                     f"| {rob.get('argmin')} | {_f(_true_min(rob))} | {w['friction']:.4g} "
+                     f"| {w['objective_argmin']} | {_f(_true_min(rob))} | {w['friction']:.4g} "
                      f"| {w['speed']:.4g} "
                      f"| {w.get('replay_identical', 'not replayed')} |")
         L.append("")
@@ -215,7 +232,7 @@ def write_report(spec: FalsifySpec, out_dir: Path, figures: bool = True,
             w = s["worst"][0]
             d = out_dir / s["search"] / "worst" / "0" / "replay"
             title = (f"worst {s['search']}: {w['phase']} #{w['index']}, robustness "
-                     f"{w['score']:.3f} ({(w.get('robustness') or {}).get('argmin')})")
+                     f"{w['score']:.3f} ({w['objective_argmin']})")
             try:
                 figs[s["search"]] = figure3(d, fig_dir / f"worst-{s['search']}.png", title=title)
             except (ValueError, KeyError, OSError):
