@@ -18,10 +18,8 @@ Variations:
   t_1, ...], "scales": [[six scales], ...]}`` holds row ``k`` on ``[t_k, t_{k+1})`` (the
   falsifier's parameterized tires; every scale must lie inside the box).
 
-Correlation time of ``uniform``: with independent knots every ``hold`` seconds, linearly
-interpolated, the process (random phase) has the autocovariance of the hat kernel with itself,
-whose integral time scale is ``int_0^inf rho(tau) dtau = 3 hold / 4``
-(:func:`hold_for_correlation_time` inverts it: ``hold = 4 T_c / 3``).
+The correlation time of ``uniform`` is ``3 hold / 4`` (derived in ``docs/campaigns.md``;
+:func:`hold_for_correlation_time` inverts it).
 
 Every draw comes from ``numpy.random.default_rng(seed)``, so a run is reproducible from its seed.
 """

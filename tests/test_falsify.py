@@ -96,7 +96,8 @@ def test_decode_is_the_linear_map_and_friction_is_on_its_grid() -> None:
     assert p["friction"] == pytest.approx(0.6) and p["speed"] == pytest.approx(9.0)
     run = spec.run(spec.searches[0], "search", 0, np.array([1.0, 0.5]))
     assert run.friction == pytest.approx(0.8) and run.speed == 10.0
-    assert run.scenario.plant_parameters["mu"] == pytest.approx(run.vehicle_mu)
+    # the friction level goes into the scenario's [tires] friction; the run setup applies it
+    assert run.scenario.friction == pytest.approx(0.8) and "mu" not in run.scenario.plant_parameters
 
 
 FALSIFY_TOML = """

@@ -40,17 +40,17 @@ def best_so_far(scores: list[float]) -> list[float]:
 
 def replay_command(spec: FalsifySpec, rec: dict[str, Any], run_dir: Path,
                    plant: str | None) -> tuple[str, bool]:
-    """The ``gcmpc-bench run`` that replays ``rec`` from its scenario file, and whether it is
-    exact (it is unless the controller has a ``[controller_config]``, which the command lacks)."""
+    """The ``gcmpc-bench run`` that replays ``rec`` from its scenario file (which holds the
+    friction level, ``[tires] friction``), and whether it is exact (it is unless the controller
+    has a ``[controller_config]``, which the command lacks)."""
     cmd = ["gcmpc-bench", "run", str(run_dir / "scenario.toml"), "--controller",
-           str(rec["controller"]), "--seed", str(rec["seed"]), "--bus", "none",
-           "--vehicle-mu", repr(float(rec["vehicle_mu"]))]
+           str(rec["controller"]), "--seed", str(rec["seed"]), "--bus", "none"]
     if rec.get("friction_told") is False:  # a model-based controller kept its nominal friction
-        from gcmpc_fmu.vehicle import VehicleParams
-
-        cmd += ["--controller-mu", repr(VehicleParams().mu)]
+        cmd += ["--friction-to-controller", "never"]
     if plant:
         cmd += ["--plant", str(plant)]
+    if rec.get("interface"):
+        cmd += ["--interface", str(rec["interface"])]
     cmd += ["--out", str(run_dir / "replay-bench")]
     return shlex.join(cmd), not rec.get("controller_config")
 
@@ -69,7 +69,8 @@ def write_worst(spec: FalsifySpec, out_dir: Path, s: Search, rank: int, rec: dic
     info = {"search": s.label, "phase": rec["phase"], "index": int(rec["index"]),
             "score": rec["score"], "seed": int(rec["seed"]), "controller": rec["controller"],
             "friction": rec["friction"], "friction_told": rec.get("friction_told"),
-            "vehicle_mu": rec["vehicle_mu"], "speed": rec["speed"], "params": rec["params"],
+            "vehicle_mu": ((rec["summary"].get("setup") or {}).get("vehicle") or {}).get("mu"),
+            "speed": rec["speed"], "params": rec["params"],
             "u": rec["u"], "robustness": rec["summary"].get("robustness"),
             "objective_argmin": objective_argmin(spec, rec["summary"].get("robustness") or {}),
             "command": cmd, "command_is_exact": exact, "plant": fmu}

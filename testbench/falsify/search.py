@@ -213,8 +213,7 @@ def _batch_evaluator(spec: FalsifySpec, s: Search, phase: str, store: RunStore,
             rec = make_record(run, summary, store.run_dir(run.index), attempts)
             rec.update({"phase": phase, "search": s.label, "u": [float(x) for x in u],
                         "params": spec.space.decode(u), "score": score,
-                        "tire_schedule": run.scenario.tire_schedule,
-                        "vehicle_mu": run.vehicle_mu})
+                        "tire_schedule": run.scenario.tire_schedule})
             store.append(rec)
             done[run.index] = rec
             scores[run.index] = score

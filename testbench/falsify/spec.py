@@ -148,7 +148,7 @@ class FalsifySpec:
                        friction_told=friction_told(search.controller,
                                                    self.campaign.friction_to_controller),
                        plant=man.plant or self.campaign.plant,
-                       vehicle_mu=VehicleParams().mu * draft.friction)
+                       interface=self.campaign.interface)
 
     def store_key(self, search: Search, phase: str) -> _StoreKey:
         return _StoreKey(f"{self.name}/{search.label}/{phase}",
@@ -255,9 +255,10 @@ def falsify_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
             for man in cspec.maneuvers:
                 sc = _load(man.scenario_path)
                 for v in (r.lo, r.hi):
-                    try:
+                    try:  # built as the campaign spec checks its maneuvers' drivers
                         sc.with_overrides(driver_spec={**sc.driver_spec, **man.driver,
-                                                       r.name[7:]: v}).driver()
+                                                       r.name[7:]: v}).driver(
+                            VehicleParams().steering_ratio)
                     except ValueError as exc:
                         raise FalsifyError(f"{where} [search] {r.name} = {v}: {exc}") from None
     h = hashlib.sha256(json.dumps({**data, "falsify": {**f, "budget": None}},
