@@ -6,6 +6,7 @@
                     [--can-loss P] [--can-delay P] [--can-burst N] [--can-seed S]
                     [--can-key-env NAME | --can-key-file PATH] [--ecu inprocess|external]
                     [--wait-timeout S]
+                    [--friction-to-controller auto|never]
     gcmpc-bench list
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
@@ -26,6 +27,7 @@ from typing import Any
 
 from testbench.bundled_plant import default_plant
 from testbench.campaign.cli import register as register_campaign
+from testbench.falsify.cli import register as register_falsify
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import InterfaceError, PlantInterface
 from testbench.run_setup import SetupError, build_setup, bus_cycle_mismatches, check_period
@@ -126,7 +128,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         interface = PlantInterface.load(args.interface) if args.interface else None
         plant = Path(args.plant) if args.plant else default_plant(fmi=args.fmi)
         setups = [build_setup(scenario, plant, name, seed=args.seed, interface=interface,
-                              plant_kind=args.plant_kind) for name in controllers]
+                              plant_kind=args.plant_kind,
+                              tell_friction=args.friction_to_controller != "never")
+                  for name in controllers]
         can_settings = dict(scenario.can) | {k: v for k, v in (
             ("loss", args.can_loss), ("delay", args.can_delay), ("burst", args.can_burst),
             ("seed", args.can_seed), ("key_env", args.can_key_env),
@@ -206,8 +210,12 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--can-key-file", default=None,
                      help="authenticated CAN frames: SecOC key file (16 bytes or 32 hex digits)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--friction-to-controller", default="auto", choices=["auto", "never"],
+                     help="as a campaign's: auto tells a model-based controller the scenario's "
+                          "[tires] friction; never keeps it at the plant interface's nominal")
     run.set_defaults(func=cmd_run)
     register_campaign(sub)
+    register_falsify(sub)
     lst = sub.add_parser("list", help="list bundled scenarios and controllers")
     lst.set_defaults(func=lambda a: _list())
     args = ap.parse_args(argv)

@@ -36,6 +36,7 @@ from testbench.driver import Driver
 from testbench.limits import robust_limits, true_limits
 from testbench.plant import FmuPlant, PlantError, open_plant
 from testbench.results import TimeSeriesWriter, summarize, write_json
+from testbench.robustness import robustness
 from testbench.run_setup import (
     RunSetup,
     SetupError,
@@ -193,6 +194,7 @@ def run_scenario(
                 summary["can"] = path_summary()
         plant.close()
         summary.update(summarize(writer.rows))
+        summary["robustness"] = robustness(writer.rows, summary.get("regulation"))
         timing["total"] = time.perf_counter() - wall0
         timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
         summary["wall_time_s"] = timing

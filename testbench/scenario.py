@@ -43,6 +43,7 @@ class Scenario:
     driver_spec: dict[str, Any] = field(default_factory=lambda: {"kind": "sine"})
     tire_variation: str = "uniform"
     tire_hold: float = 0.5  # s
+    tire_schedule: dict[str, Any] = field(default_factory=dict)  # "schedule": times, scales
     box: UncertaintyBox = field(default_factory=UncertaintyBox)
     friction: float = 1.0  # -, multiple of the plant's nominal mu
     plant_parameters: dict[str, float] = field(default_factory=dict)  # by FMU variable name
@@ -60,7 +61,8 @@ class Scenario:
         return make_driver(self.driver_spec, steering_ratio)
 
     def tires(self, seed: int) -> TireVariation:
-        return TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed)
+        return TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed,
+                             schedule=self.tire_schedule or None)
 
     def traction_demand(self, t: float, vx: float) -> float:
         """Traction demand per unit mass [m/s^2] at time ``t`` and speed ``vx``.
@@ -142,6 +144,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         driver_spec=dict(data.get("driver", {"kind": "sine"})),
         tire_variation=str(tires.get("variation", "uniform")),
         tire_hold=_num(tires, "hold", f"{where} [tires]", 0.5),
+        tire_schedule={k: tires[k] for k in ("times", "scales") if k in tires},
         box=box,
         friction=_num(tires, "friction", f"{where} [tires]", 1.0),
         plant_parameters={k: float(v) for k, v in data.get("plant", {}).items()},

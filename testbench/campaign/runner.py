@@ -51,6 +51,7 @@ class CampaignResult:
 # Controllers reused across the runs of one worker process: a scheduled GCMPC sets up its 63
 # online problems once (about 0.6 s) instead of once per run; the master resets it per run.
 _CONTROLLERS: dict[str, Any] = {}
+_MAX_CONTROLLERS = 16  # oldest dropped first
 
 
 def _controller(setup: RunSetup) -> Any:
@@ -58,6 +59,8 @@ def _controller(setup: RunSetup) -> Any:
     key = repr((setup.controller, setup.design_vehicle, setup.box, setup.step,
                 sorted(setup.controller_settings.items())))
     if key not in _CONTROLLERS:
+        if len(_CONTROLLERS) >= _MAX_CONTROLLERS:  # bounded: a search over friction levels
+            _CONTROLLERS.pop(next(iter(_CONTROLLERS)))
         _CONTROLLERS[key] = make_controller_for(setup)
     return _CONTROLLERS[key]
 
