@@ -62,6 +62,7 @@ class VehicleParams:
     actuator_enabled: bool = False
     actuator_tau: float = 0.05  # s
     actuator_rate_max: float = 1.0  # rad/s (road wheel)
+    steering_ratio: float = 15.0  # -, handwheel angle / road-wheel angle (steer-by-wire gear)
 
     @property
     def L(self) -> float:

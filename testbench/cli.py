@@ -163,6 +163,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
     else:
         register_campaign(sub)
+    from testbench.regulation.cli import register as register_regulation  # issue 17
+
+    register_regulation(sub)
     lst = sub.add_parser("list", help="list bundled scenarios and controllers")
     lst.set_defaults(func=lambda a: _list())
     args = ap.parse_args(argv)

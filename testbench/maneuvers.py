@@ -308,3 +308,7 @@ register_driver("sine_with_dwell", SineWithDwellDriver)
 register_driver("step", StepSteerDriver)
 register_driver("ramp", RampSteerDriver)
 register_driver("double_lane_change", DoubleLaneChangeDriver)
+
+from testbench.regulation.iso3888 import Iso3888Driver  # noqa: E402  (testbench.regulation owns it)
+
+register_driver("iso3888_2", Iso3888Driver)

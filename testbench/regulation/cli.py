@@ -1,0 +1,73 @@
+"""``gcmpc-bench regulation``: the regulatory maneuvers on the bundled plants, judged.
+
+    gcmpc-bench regulation [SUITE.toml] [--out DIR] [--workers N] [--plant NAME|FMU ...]
+                           [--controller NAME ...] [--procedure fmvss126|iso7401|iso3888_2 ...]
+                           [--report-only] [--no-figures] [--quiet]
+
+Default suite: ``campaigns/regulation.toml``; default output ``results/regulation-<name>``.
+Writes ``results.json``, ``report.md`` and ``figures/``; every run keeps its bench folder with
+``summary.json["regulation"]``. Exit status 0 when every job ran (verdicts are results, not
+errors), 1 when a job failed, 2 for a bad suite file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``regulation`` subcommand to ``gcmpc-bench``."""
+    p = subparsers.add_parser("regulation", help="FMVSS 126 / ISO 3888-2 / ISO 7401, judged",
+                              description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("suite", nargs="?", default=str(REPO_ROOT / "campaigns" / "regulation.toml"),
+                   help="regulation suite TOML (default campaigns/regulation.toml)")
+    p.add_argument("--out", default=None, help="output folder")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--plant", action="append", default=None,
+                   help="bundled model name or FMU path (repeatable; default: the suite's)")
+    p.add_argument("--controller", action="append", default=None,
+                   help="controller (repeatable; default: the suite's)")
+    p.add_argument("--procedure", action="append", default=None,
+                   choices=["fmvss126", "iso7401", "iso3888_2"],
+                   help="procedure (repeatable; default: the suite's)")
+    p.add_argument("--report-only", action="store_true", help="only rewrite the report")
+    p.add_argument("--no-figures", action="store_true", help="report without figures")
+    p.add_argument("--quiet", action="store_true", help="no per-job lines")
+    p.set_defaults(func=cmd_regulation)
+
+
+def cmd_regulation(args: argparse.Namespace) -> int:
+    from testbench.regulation.report import write_report
+    from testbench.regulation.suite import SuiteError, load_suite, run_suite
+
+    try:
+        spec = load_suite(args.suite)
+    except SuiteError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    changes: dict[str, Any] = {}
+    if args.plant:
+        changes["plants"] = tuple(args.plant)
+    if args.controller:
+        changes["controllers"] = tuple(args.controller)
+    if args.procedure:
+        changes["procedures"] = tuple(args.procedure)
+    spec = dataclasses.replace(spec, **changes)
+    out = Path(args.out) if args.out else REPO_ROOT / "results" / f"regulation-{spec.name}"
+    rc = 0
+    if not args.report_only:
+        res = run_suite(spec, out, workers=max(1, args.workers),
+                        log=None if args.quiet else print)
+        print(f"{sum(len(v) for k, v in res.items() if k in ('fmvss126',))} FMVSS 126 runs, "
+              f"{len(res['errors'])} job error(s), {res['wall_s']:.1f} s")
+        rc = 1 if res["errors"] else 0
+    md = write_report(out, figures=not args.no_figures)
+    print(f"report: {md}")
+    return rc

@@ -1,0 +1,279 @@
+"""The regulations' procedures on a plant FMU, run on the co-simulation bench.
+
+Every run is an ordinary bench run (:func:`testbench.master.run_scenario`, its own folder with
+``timeseries.csv`` and ``summary.json``); the procedure judges it from the recorded series with
+:mod:`testbench.regulation.criteria` and adds the verdict to the run's ``summary.json`` under
+``"regulation"``. Handwheel angles are handwheel degrees; the road-wheel request is the handwheel
+angle over ``VehicleParams.steering_ratio`` of the plant's nominal vehicle (its interface file).
+
+- :func:`measure_reference_angle`: FMVSS 126 S7.6 slowly increasing steer, left and right, on
+  the plant under test with ``reference_controller`` (default: the unassisted car, so that every
+  controller is then tested with the same steering inputs), A = mean of |A_left|, |A_right|
+  rounded to 0.1 deg (the simulation repeats exactly, so one run per direction stands for the
+  regulation's three).
+- :func:`fmvss126_series`: the sine-with-dwell series (S7.9), left first then right first.
+- :func:`iso7401_step`: the ISO 7401 step input at 80 km/h to 4 m/s^2.
+- :func:`iso3888_speed_search`: ISO 3888-2 at increasing entry speeds, the highest that passes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcmpc_fmu.vehicle import VehicleParams
+from testbench.regulation.criteria import (
+    G,
+    SineWithDwellLimits,
+    amplitude_series,
+    reference_angle_from_sis,
+    sine_with_dwell_metrics,
+    step_response_metrics,
+)
+from testbench.results import read_timeseries, write_json
+from testbench.scenario import Scenario, load_scenario
+
+SIS_SCENARIO = "fmvss126_sis"
+SWD_SCENARIO = "fmvss126_sine_with_dwell"
+STEP_SCENARIO = "iso7401_step_steer"
+DLC_SCENARIO = "iso3888_2"
+ISO7401_AY = 4.0  # m/s^2, ISO 7401 steady-state lateral acceleration of the step
+KMH = 1.0 / 3.6  # m/s per km/h
+FMVSS126_LIMITS = SineWithDwellLimits()
+
+
+@dataclass(frozen=True)
+class PlantUnderTest:
+    """A plant FMU and the nominal vehicle its interface declares."""
+
+    name: str
+    fmu: Path
+    vehicle: VehicleParams
+
+    @classmethod
+    def load(cls, fmu: str | Path) -> PlantUnderTest:
+        from fmpy import read_model_description
+
+        from testbench.plant_interface import bundled_interface
+
+        md = read_model_description(str(fmu), validate=False)
+        return cls(md.modelName, Path(fmu), bundled_interface(md.modelName).vehicle_params())
+
+    @classmethod
+    def bundled(cls, model: str) -> PlantUnderTest:
+        """A bundled plant by model name ("SingleTrack", "TwoTrack"), built if missing."""
+        from testbench.cli import default_plant
+
+        return cls.load(default_plant(model))
+
+
+class Controllers:
+    """Controllers built once per (name, vehicle) and reused across runs (the bench resets them
+    before every run, so a run does not depend on the runs before it)."""
+
+    def __init__(self, config: dict[str, dict[str, Any]] | None = None) -> None:
+        self.config = config or {}
+        self._made: dict[tuple[str, VehicleParams], Any] = {}
+
+    def get(self, name: str, vehicle: VehicleParams) -> Any:
+        from gcmpc_fmu.controller import make_controller
+
+        key = (name, vehicle)
+        if key not in self._made:
+            self._made[key] = make_controller(name, vehicle=vehicle,
+                                              **self.config.get(name, {}))
+        return self._made[key]
+
+
+def _run(sc: Scenario, out: Path, put: PlantUnderTest, controller: Any) -> tuple[
+        dict[str, Any], dict[str, Any]]:
+    from testbench.master import run_scenario
+
+    res = run_scenario(sc, out, put.fmu, controller=controller, vehicle=put.vehicle)
+    ts = read_timeseries(out / "timeseries.csv") if res.summary.get("steps", 0) else {}
+    return res.summary, ts
+
+
+def _record(out: Path, summary: dict[str, Any], block: dict[str, Any]) -> None:
+    summary["regulation"] = block
+    write_json(out / "summary.json", summary)
+
+
+def _driver(sc: Scenario, put: PlantUnderTest, **changes: Any) -> Scenario:
+    spec = {**sc.driver_spec, **changes, "steering_ratio": put.vehicle.steering_ratio}
+    return sc.with_overrides(driver_spec=spec)
+
+
+# ---------------------------------------------------------------------------------------------
+# FMVSS 126
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ReferenceAngle:
+    A_deg: float  # handwheel deg
+    per_direction: dict[str, float]
+    max_ay: dict[str, float]  # m/s^2 reached in each run
+
+
+def measure_reference_angle(put: PlantUnderTest, out_dir: Path, controllers: Controllers,
+                            reference_controller: str = "none") -> ReferenceAngle:
+    """S7.6: A on ``put`` (see the module docstring)."""
+    base = load_scenario(SIS_SCENARIO)
+    per: dict[str, float] = {}
+    max_ay: dict[str, float] = {}
+    ctrl = controllers.get(reference_controller, put.vehicle)
+    for direction, sign in (("left", 1.0), ("right", -1.0)):
+        sc = _driver(base, put, rate_deg_s=sign * abs(base.driver_spec["rate_deg_s"]))
+        out = out_dir / f"sis-{direction}"
+        summary, ts = _run(sc, out, put, ctrl)
+        if not summary.get("completed"):
+            raise RuntimeError(f"slowly increasing steer ({direction}) on {put.name} failed: "
+                               f"{summary.get('error')}")
+        a = reference_angle_from_sis(ts["handwheel"], ts["ay"])
+        per[direction] = a
+        max_ay[direction] = float(np.max(np.abs(ts["ay"])))
+        _record(out, summary, {"standard": "FMVSS126", "procedure": "S7.6 slowly increasing "
+                               "steer", "direction": direction, "A_deg": a,
+                               "max_abs_ay": max_ay[direction]})
+    A = round(float(np.mean([abs(v) for v in per.values()])), 1)
+    return ReferenceAngle(A, per, max_ay)
+
+
+def sine_with_dwell_run(put: PlantUnderTest, controller: Any, A_deg: float, amplitude_deg: float,
+                        direction: str, out: Path,
+                        limits: SineWithDwellLimits = FMVSS126_LIMITS) -> dict[str, Any]:
+    """One sine-with-dwell run, judged; returns the ``summary["regulation"]`` block."""
+    base = load_scenario(SWD_SCENARIO)
+    sc = _driver(base, put, reference_angle_deg=A_deg, amplitude_factor=amplitude_deg / A_deg,
+                 direction=direction)
+    summary, ts = _run(sc, out, put, controller)
+    block: dict[str, Any]
+    try:
+        res = sine_with_dwell_metrics(
+            ts["t"], ts["handwheel"], ts["r"], ts["vx"], ts["vy"], ts["psi"], ts["ay"],
+            direction=direction, amplitude_deg=amplitude_deg, reference_angle_deg=A_deg,
+            gvwr_kg=put.vehicle.m, limits=limits)
+        block = res.as_summary()
+    except (KeyError, IndexError, ValueError) as exc:
+        block = {"standard": "FMVSS126", "direction": direction, "amplitude_deg": amplitude_deg,
+                 "amplitude_factor": amplitude_deg / A_deg, "yaw_ratio_1s": math.nan,
+                 "yaw_ratio_1_75s": math.nan, "lateral_displacement_m": math.nan,
+                 "counts": amplitude_deg / A_deg >= limits.counts_from_factor - 1e-9,
+                 "pass": False, "error": f"{type(exc).__name__}: {exc}"}
+    if not summary.get("completed"):
+        block["pass"] = False
+        block["error"] = summary.get("error")
+    block["A_deg"] = A_deg
+    _record(out, summary, block)
+    return block
+
+
+def fmvss126_series(put: PlantUnderTest, controller_name: str, A_deg: float, out_dir: Path,
+                    controllers: Controllers, directions: Iterable[str] = ("left", "right"),
+                    amplitudes: list[float] | None = None,
+                    progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """S7.9: the amplitude series (default :func:`criteria.amplitude_series` of A) in each
+    direction; one judged block per run, with plant and controller."""
+    ctrl = controllers.get(controller_name, put.vehicle)
+    amps = amplitudes if amplitudes is not None else amplitude_series(A_deg)
+    rows = []
+    for direction in directions:
+        for k, amp in enumerate(amps):
+            out = out_dir / f"{direction}-{k:02d}-{amp:.1f}deg"
+            block = sine_with_dwell_run(put, ctrl, A_deg, amp, direction, out)
+            rows.append({"plant": put.name, "controller": controller_name, "run_dir": str(out),
+                         **block})
+            if progress:
+                progress(f"{put.name}/{controller_name} {direction} {amp:.1f} deg: "
+                         f"{'pass' if block['pass'] else 'FAIL'}")
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# ISO 7401
+# ---------------------------------------------------------------------------------------------
+def iso7401_step(put: PlantUnderTest, controller_name: str, A_deg: float, out: Path,
+                 controllers: Controllers, ay_target: float = ISO7401_AY) -> dict[str, Any]:
+    """ISO 7401 step input to ``ay_target`` (angle from A, linear in ay); metrics of the yaw
+    rate and the lateral acceleration."""
+    base = load_scenario(STEP_SCENARIO)
+    angle = round(A_deg * ay_target / (0.3 * G), 1)
+    sc = _driver(base, put, angle_deg=angle)
+    summary, ts = _run(sc, out, put, controllers.get(controller_name, put.vehicle))
+    block: dict[str, Any] = {"standard": "ISO7401", "handwheel_deg": angle,
+                             "completed": bool(summary.get("completed"))}
+    if summary.get("completed"):
+        yr = step_response_metrics(ts["t"], ts["handwheel"], ts["r"])
+        la = step_response_metrics(ts["t"], ts["handwheel"], ts["ay"])
+        block |= {"yaw_rate": yr.as_dict(), "lateral_acceleration": la.as_dict(),
+                  "yaw_rate_gain_1_s": yr.steady_state / math.radians(angle)}
+    else:
+        block["error"] = summary.get("error")
+    _record(out, summary, block)
+    return {"plant": put.name, "controller": controller_name, "run_dir": str(out), **block}
+
+
+# ---------------------------------------------------------------------------------------------
+# ISO 3888-2
+# ---------------------------------------------------------------------------------------------
+def iso3888_run(put: PlantUnderTest, controller: Any, speed_kmh: float, out: Path
+                ) -> dict[str, Any]:
+    """One ISO 3888-2 run at entry ``speed_kmh``: pass = completed and no cone touched."""
+    from testbench.regulation.iso3888 import Iso3888Course
+
+    base = load_scenario(DLC_SCENARIO)
+    d = base.driver_spec
+    course = Iso3888Course(d["vehicle_width"], d["vehicle_length"], d["course_start"])
+    v = speed_kmh * KMH
+    duration = math.ceil((course.x_end + 15.0) / v / base.step) * base.step
+    sc = _driver(base, put, entry_speed=v).with_overrides(vx0=v, duration=round(duration, 9))
+    summary, ts = _run(sc, out, put, controller)
+    block: dict[str, Any] = {"standard": "ISO3888-2", "entry_speed_kmh": speed_kmh,
+                             "completed": bool(summary.get("completed"))}
+    if ts:
+        clear = course.clearance(ts["X"], ts["Y"], ts["psi"])
+        finished = bool(np.max(ts["X"]) - course.vehicle_length / 2 > course.x_end)
+        block |= {"min_clearance_m": float(np.min(clear)),
+                  "cones_touched": bool(np.min(clear) < 0.0), "course_finished": finished,
+                  "exit_speed_kmh": float(ts["vx"][-1] / KMH),
+                  "max_abs_ay": float(np.max(np.abs(ts["ay"])))}
+        block["pass"] = bool(block["completed"] and finished and not block["cones_touched"])
+    else:
+        block["pass"] = False
+    _record(out, summary, block)
+    return block
+
+
+def iso3888_speed_search(put: PlantUnderTest, controller_name: str, out_dir: Path,
+                         controllers: Controllers, speeds_kmh: Iterable[float],
+                         refine_kmh: float = 1.0) -> dict[str, Any]:
+    """Every speed of ``speeds_kmh`` (ascending), then bisection between the highest passing
+    speed and the next (failing) one down to ``refine_kmh``; the highest passing entry speed."""
+    ctrl = controllers.get(controller_name, put.vehicle)
+    runs: dict[float, dict[str, Any]] = {}
+
+    def run(v: float) -> bool:
+        if v not in runs:
+            runs[v] = iso3888_run(put, ctrl, v, out_dir / f"{v:05.1f}kmh")
+        return bool(runs[v]["pass"])
+
+    grid = sorted(float(v) for v in speeds_kmh)
+    for v in grid:
+        run(v)
+    passing = [v for v in grid if runs[v]["pass"]]
+    if passing and passing[-1] != grid[-1]:
+        lo = passing[-1]
+        hi = grid[grid.index(lo) + 1]
+        while hi - lo > refine_kmh + 1e-9:
+            mid = round((lo + hi) / 2, 2)
+            if run(mid):
+                lo = mid
+            else:
+                hi = mid
+    best = max((v for v, r in runs.items() if r["pass"]), default=None)
+    return {"plant": put.name, "controller": controller_name, "highest_pass_kmh": best,
+            "runs": [runs[v] for v in sorted(runs)]}

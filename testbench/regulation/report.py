@@ -1,0 +1,200 @@
+"""The regulation report from ``results.json``: per plant and controller the FMVSS 126 table
+(verdict, worst yaw-rate ratios, smallest counted displacement, every run), the ISO 3888-2
+highest passing entry speed, the ISO 7401 step metrics; one figure per plant with the yaw-rate
+ratios and the lateral displacement against the amplitude, per controller."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from testbench.regulation.criteria import SineWithDwellLimits
+
+
+def _f(x: Any, fmt: str = ".3f") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if isinstance(x, bool):
+        return "pass" if x else "FAIL"
+    return format(x, fmt) if isinstance(x, float | int) else str(x)
+
+
+def _num(x: Any) -> float:
+    return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else math.nan
+
+
+def fmvss126_verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per (plant, controller): runs, failures, counted runs and their failures, the worst
+    figures and the verdict (every run of both series passes)."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in results.get("fmvss126", []):
+        groups.setdefault((r["plant"], r["controller"]), []).append(r)
+    out = []
+    for (plant, ctrl), rows in groups.items():
+        counted = [r for r in rows if r.get("counts")]
+        y1 = [_num(r.get("yaw_ratio_1s")) for r in rows]
+        y175 = [_num(r.get("yaw_ratio_1_75s")) for r in rows]
+        disp = [_num(r.get("lateral_displacement_m")) for r in counted]
+        out.append({
+            "plant": plant, "controller": ctrl, "runs": len(rows),
+            "failed": sum(1 for r in rows if not r.get("pass")),
+            "counted": len(counted), "counted_failed": sum(1 for r in counted if not r.get("pass")),
+            "directions": sorted({r["direction"] for r in rows}),
+            "max_yaw_ratio_1s": max(y1, key=lambda v: -math.inf if math.isnan(v) else v),
+            "max_yaw_ratio_1_75s": max(y175, key=lambda v: -math.inf if math.isnan(v) else v),
+            "min_counted_displacement_m": min(disp) if disp else math.nan,
+            "first_failure": next((f"{r['direction']} {r['amplitude_deg']:.1f} deg "
+                                   f"({r['amplitude_factor']:.1f} A)" for r in rows
+                                   if not r.get("pass")), None),
+            "pass": all(r.get("pass") for r in rows),
+        })
+    return out
+
+
+def figure_fmvss126(results: dict[str, Any], plant: str, path: Path) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in results.get("fmvss126", []) if r["plant"] == plant]
+    if not rows:
+        return None
+    lim = SineWithDwellLimits()
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.0))
+    panels = (("yaw_ratio_1s", "yaw rate 1.0 s after COS / peak", lim.yaw_ratio_1s),
+              ("yaw_ratio_1_75s", "yaw rate 1.75 s after COS / peak", lim.yaw_ratio_1_75s),
+              ("lateral_displacement_m", "lateral displacement 1.07 s after BOS [m]",
+               lim.displacement_m))
+    colors = dict(zip(ctrls, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False))
+    for ax, (key, title, limit) in zip(axes, panels, strict=True):
+        for c in ctrls:
+            for d, style in (("left", "-o"), ("right", "--s")):
+                sel = sorted((r for r in rows if r["controller"] == c and r["direction"] == d),
+                             key=lambda r: r["amplitude_factor"])
+                if not sel:
+                    continue
+                ax.plot([r["amplitude_factor"] for r in sel], [_num(r.get(key)) for r in sel],
+                        style, ms=3, color=colors[c], label=f"{c} {d} first",
+                        alpha=0.9 if d == "left" else 0.6)
+        ax.axhline(limit, color="k", lw=1)
+        if key == "lateral_displacement_m":
+            ax.axvspan(lim.counts_from_factor, ax.get_xlim()[1], color="0.9", zorder=0,
+                       label="counted (>= 5 A)")
+            ax.text(0.02, 0.02, f"limit {limit} m (>= 5 A)", transform=ax.transAxes, fontsize=8)
+        else:
+            ax.text(0.02, 0.92, f"limit {limit:.0%}", transform=ax.transAxes, fontsize=8)
+        ax.set_xlabel("amplitude / A")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    A = results.get("plants", {}).get(plant, {}).get("A_deg")
+    fig.suptitle(f"FMVSS 126 sine with dwell on {plant} (A = {A} deg handwheel)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Path) -> str:
+    s = results.get("suite", {})
+    L = [f"# Regulation report: {s.get('name', 'regulation')}", "",
+         f"Suite `{s.get('source')}`: plants {', '.join(s.get('plants', []))}; controllers "
+         f"{', '.join(s.get('controllers', []))}; wall time {_f(results.get('wall_s'), '.1f')} s "
+         f"on {results.get('workers')} worker(s). Definitions and deviations: docs/regulation.md.",
+         ""]
+    L += ["## FMVSS 126 / UN R140 sine with dwell", "",
+          "A from the slowly increasing steer (S7.6) on each plant; series 1.5 A + 0.5 A steps to "
+          "the greater of 6.5 A and 270 deg (cap 300 deg), left first and right first. A run "
+          "passes when both yaw-rate ratios are within 35 % / 20 % and, on the counted runs "
+          "(>= 5 A), the displacement is >= 1.83 m.", "",
+          "| plant | A [deg] | controller | runs | failed | counted | counted failed "
+          "| max yaw ratio 1.0 s | max yaw ratio 1.75 s | min displacement (counted) [m] "
+          "| first failure | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for v in fmvss126_verdicts(results):
+        A = results.get("plants", {}).get(v["plant"], {}).get("A_deg")
+        L.append(f"| {v['plant']} | {_f(A, '.1f')} | {v['controller']} | {v['runs']} "
+                 f"| {v['failed']} | {v['counted']} | {v['counted_failed']} "
+                 f"| {_f(v['max_yaw_ratio_1s'])} | {_f(v['max_yaw_ratio_1_75s'])} "
+                 f"| {_f(v['min_counted_displacement_m'], '.2f')} | {v['first_failure'] or '-'} "
+                 f"| {_f(v['pass'])} |")
+    for plant, p in figures.items():
+        L += ["", f"![FMVSS 126 {plant}]({p.relative_to(base)})"]
+    iso7401 = results.get("iso7401", [])
+    if iso7401:
+        L += ["", "## ISO 7401 step steer (80 km/h, 4 m/s^2 target, 400 deg/s)", "",
+              "Times from the instant the handwheel reaches 50 % of its final angle: response "
+              "time to 90 % of the steady state, peak response time to the maximum; overshoot "
+              "(peak - steady) / steady; steady state = mean over the last 1 s.", "",
+              "| plant | controller | handwheel [deg] | r steady [rad/s] | r response [s] "
+              "| r peak [s] | r overshoot | ay steady [m/s^2] | ay response [s] | ay peak [s] "
+              "| ay overshoot |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in iso7401:
+            yr, la = r.get("yaw_rate", {}), r.get("lateral_acceleration", {})
+            L.append(f"| {r['plant']} | {r['controller']} | {_f(r.get('handwheel_deg'), '.1f')} "
+                     f"| {_f(yr.get('steady_state'))} | {_f(yr.get('response_time_s'))} "
+                     f"| {_f(yr.get('peak_response_time_s'))} | {_f(yr.get('overshoot'))} "
+                     f"| {_f(la.get('steady_state'), '.2f')} | {_f(la.get('response_time_s'))} "
+                     f"| {_f(la.get('peak_response_time_s'))} | {_f(la.get('overshoot'))} |")
+    dlc = results.get("iso3888_2", [])
+    if dlc:
+        L += ["", "## ISO 3888-2 obstacle avoidance", "",
+              "Robot driver (least-curvature path through the lanes, preview LQ tracking), "
+              "coasting from the entry speed; pass = the course finished with no point of the "
+              "footprint outside the cone lanes.", "",
+              "| plant | controller | highest passing entry speed [km/h] "
+              "| runs (entry km/h: min clearance m) |", "|---|---|---|---|"]
+        for r in dlc:
+            runs = ", ".join(f"{x['entry_speed_kmh']:g}: {_f(x.get('min_clearance_m'), '.2f')}"
+                             f"{'' if x.get('pass') else ' x'}" for x in r["runs"])
+            L.append(f"| {r['plant']} | {r['controller']} | {_f(r['highest_pass_kmh'], '.1f')} "
+                     f"| {runs} |")
+        L += ["", "(x: cone touched or course not finished.)"]
+    L += ["", "## FMVSS 126 runs", ""]
+    rows = results.get("fmvss126", [])
+    for plant in dict.fromkeys(r["plant"] for r in rows):
+        ctrls = list(dict.fromkeys(r["controller"] for r in rows if r["plant"] == plant))
+        L += [f"### {plant}", "", "Per controller: yaw ratio 1.0 s / 1.75 s / displacement m "
+              "(pass or FAIL).", "",
+              "| direction | amplitude [deg] | x A | counts | " + " | ".join(ctrls) + " |",
+              "|---|---|---|---|" + "---|" * len(ctrls)]
+        keys = sorted({(r["direction"], r["amplitude_deg"]) for r in rows if r["plant"] == plant},
+                      key=lambda k: (k[0], k[1]))
+        for d, amp in keys:
+            cells, fac, counts = [], math.nan, False
+            for c in ctrls:
+                r = next((x for x in rows if x["plant"] == plant and x["controller"] == c
+                          and x["direction"] == d and x["amplitude_deg"] == amp), None)
+                if r is None:
+                    cells.append("-")
+                    continue
+                fac, counts = r["amplitude_factor"], r["counts"]
+                cells.append(f"{_f(r.get('yaw_ratio_1s'))} / {_f(r.get('yaw_ratio_1_75s'))} / "
+                             f"{_f(r.get('lateral_displacement_m'), '.2f')} {_f(r['pass'])}")
+            L.append(f"| {d} | {amp:.1f} | {_f(fac, '.2f')} | {'yes' if counts else 'no'} | "
+                     + " | ".join(cells) + " |")
+        L.append("")
+    if results.get("errors"):
+        L += ["## Errors", ""] + [f"- {e['job']['procedure']} {e['job']['controller']}: "
+                                  f"{e['error']}" for e in results["errors"]]
+    return "\n".join(L) + "\n"
+
+
+def write_report(out_dir: Path, figures: bool = True) -> Path:
+    """``OUT/report.md`` (+ ``OUT/figures/``) from ``OUT/results.json``; returns the .md path."""
+    out_dir = Path(out_dir)
+    results = json.loads((out_dir / "results.json").read_text())
+    figs: dict[str, Path] = {}
+    if figures:
+        fig_dir = out_dir / "figures"
+        fig_dir.mkdir(exist_ok=True)
+        for plant in dict.fromkeys(r["plant"] for r in results.get("fmvss126", [])):
+            p = figure_fmvss126(results, plant, fig_dir / f"fmvss126-{plant}.png")
+            if p is not None:
+                figs[plant] = p
+    md = out_dir / "report.md"
+    md.write_text(render_markdown(results, figs, out_dir))
+    return md

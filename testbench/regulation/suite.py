@@ -1,0 +1,261 @@
+"""A regulation suite: which plants, controllers and procedures (``campaigns/regulation.toml``),
+run in a process pool, results in one JSON file.
+
+File layout (every field optional)::
+
+    [regulation]
+    name = "regulation"
+    plants = ["SingleTrack", "TwoTrack"]   # bundled model names or FMU paths
+    controllers = ["gcmpc", "nominal", "none"]
+    procedures = ["fmvss126", "iso7401", "iso3888_2"]
+    reference_controller = "none"          # the car the slowly increasing steer measures A on
+
+    [iso3888_2]
+    speeds_kmh = [40, 45, 50, 55, 60, 65, 70, 75, 80]  # entry speeds tried, then bisection
+    refine_kmh = 1.0                                   # resolution of the bisection
+
+    [controller_config.gcmpc]                          # make_controller keywords
+    path = "qp"
+
+Order: per plant, A first (two short runs in this process); then one job per (plant,
+controller, procedure) and per direction for FMVSS 126, on ``workers`` spawned processes (each
+builds its controllers once). Output: ``OUT/<plant>/<controller>/<procedure>/<run>/`` (bench run
+folders, ``summary.json["regulation"]`` in each) and ``OUT/results.json`` (every judged run).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import tomllib
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from testbench.results import write_json
+
+PROCEDURES = ("fmvss126", "iso7401", "iso3888_2")
+DEFAULT_SPEEDS_KMH = (40.0, 45.0, 50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0)
+
+
+class SuiteError(ValueError):
+    """A regulation suite file is malformed; the message names the field."""
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    name: str = "regulation"
+    plants: tuple[str, ...] = ("SingleTrack", "TwoTrack")
+    controllers: tuple[str, ...] = ("gcmpc", "nominal", "none")
+    procedures: tuple[str, ...] = PROCEDURES
+    reference_controller: str = "none"
+    speeds_kmh: tuple[float, ...] = DEFAULT_SPEEDS_KMH
+    refine_kmh: float = 1.0
+    controller_config: dict[str, dict[str, Any]] = field(default_factory=dict)
+    source: str = "<built-in>"
+
+
+def load_suite(path: str | Path) -> SuiteSpec:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SuiteError(f"regulation suite {path} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SuiteError(f"regulation suite {path}: not valid TOML: {exc}") from None
+    return suite_from_dict(data, base_dir=path.parent, source=str(path))
+
+
+def suite_from_dict(data: dict[str, Any], base_dir: Path = Path("."), source: str = "<dict>"
+                    ) -> SuiteSpec:
+    where = f"regulation suite {source}"
+    extra = set(data) - {"regulation", "iso3888_2", "controller_config"}
+    if extra:
+        raise SuiteError(f"{where}: unknown table(s) {sorted(extra)}")
+    r = dict(data.get("regulation", {}))
+    extra = set(r) - {"name", "plants", "controllers", "procedures", "reference_controller"}
+    if extra:
+        raise SuiteError(f"{where} [regulation]: unknown field(s) {sorted(extra)}")
+    procs = tuple(str(p) for p in r.get("procedures", PROCEDURES))
+    bad = [p for p in procs if p not in PROCEDURES]
+    if bad:
+        raise SuiteError(f"{where} [regulation] procedures: {bad} not among {list(PROCEDURES)}")
+    plants = []
+    for p in r.get("plants", ["SingleTrack", "TwoTrack"]):
+        q = Path(str(p))
+        plants.append(str(base_dir / q) if q.suffix and not q.is_absolute() else str(p))
+    d = dict(data.get("iso3888_2", {}))
+    extra = set(d) - {"speeds_kmh", "refine_kmh"}
+    if extra:
+        raise SuiteError(f"{where} [iso3888_2]: unknown field(s) {sorted(extra)}")
+    speeds = tuple(float(v) for v in d.get("speeds_kmh", DEFAULT_SPEEDS_KMH))
+    if not speeds or min(speeds) <= 0:
+        raise SuiteError(f"{where} [iso3888_2] speeds_kmh: need positive speeds")
+    refine = float(d.get("refine_kmh", 1.0))
+    if not refine > 0:
+        raise SuiteError(f"{where} [iso3888_2] refine_kmh: must be > 0")
+    controllers = tuple(str(c) for c in r.get("controllers", ["gcmpc", "nominal", "none"]))
+    if not controllers or len(set(controllers)) != len(controllers):
+        raise SuiteError(f"{where} [regulation] controllers: need distinct names")
+    return SuiteSpec(name=str(r.get("name", Path(source).stem)), plants=tuple(plants),
+                     controllers=controllers, procedures=procs,
+                     reference_controller=str(r.get("reference_controller", "none")),
+                     speeds_kmh=speeds, refine_kmh=refine,
+                     controller_config={str(k): dict(v) for k, v in
+                                        data.get("controller_config", {}).items()},
+                     source=source)
+
+
+# ---------------------------------------------------------------------------------------------
+# Jobs (run in the workers)
+# ---------------------------------------------------------------------------------------------
+_WORKER: dict[str, Any] = {}
+
+
+def _controllers(config: dict[str, dict[str, Any]]) -> Any:
+    from testbench.regulation.procedures import Controllers
+
+    key = json.dumps(config, sort_keys=True, default=str)
+    if _WORKER.get("key") != key:
+        _WORKER["key"], _WORKER["controllers"] = key, Controllers(config)
+    return _WORKER["controllers"]
+
+
+@dataclass(frozen=True)
+class Job:
+    procedure: str
+    plant: str  # FMU path
+    controller: str
+    out_dir: str
+    A_deg: float
+    direction: str = ""
+    speeds_kmh: tuple[float, ...] = ()
+    refine_kmh: float = 1.0
+
+
+def run_job(job: Job, config: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """One job; returns {"job": ..., "rows" | "result": ..., "wall_s": ...}. Never raises."""
+    import traceback
+
+    from gcmpc_fmu.threads import single_blas_thread
+    from testbench.regulation import procedures as proc
+
+    t0 = time.perf_counter()
+    try:
+        with single_blas_thread():
+            put = proc.PlantUnderTest.load(job.plant)
+            ctl = _controllers(config)
+            out = Path(job.out_dir)
+            if job.procedure == "fmvss126":
+                res: Any = proc.fmvss126_series(put, job.controller, job.A_deg, out, ctl,
+                                             directions=(job.direction,))
+            elif job.procedure == "iso7401":
+                res = proc.iso7401_step(put, job.controller, job.A_deg, out, ctl)
+            else:
+                res = proc.iso3888_speed_search(put, job.controller, out, ctl, job.speeds_kmh,
+                                             job.refine_kmh)
+        return {"job": job.__dict__, "result": res, "wall_s": time.perf_counter() - t0}
+    except Exception as exc:  # recorded, the suite goes on
+        return {"job": job.__dict__, "error": f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc(limit=6), "wall_s": time.perf_counter() - t0}
+
+
+# ---------------------------------------------------------------------------------------------
+# The suite
+# ---------------------------------------------------------------------------------------------
+def resolve_plant(name: str) -> str:
+    """A bundled model name ("SingleTrack") to its FMU path (built if missing), or the path."""
+    if name.endswith(".fmu"):
+        return name
+    from testbench.cli import default_plant
+
+    return str(default_plant(name))
+
+
+def run_suite(spec: SuiteSpec, out_dir: Path, workers: int = 1,
+              log: Callable[[str], None] | None = print) -> dict[str, Any]:
+    """Run ``spec`` into ``out_dir``; write and return ``results.json``'s content."""
+    from testbench.regulation import procedures as proc
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    say = log or (lambda s: None)
+    plants: dict[str, dict[str, Any]] = {}
+    jobs: list[Job] = []
+    ctl = proc.Controllers(spec.controller_config)
+    for name in spec.plants:
+        put = proc.PlantUnderTest.load(resolve_plant(name))
+        pdir = out_dir / put.name
+        ref = proc.measure_reference_angle(put, pdir / "sis", ctl, spec.reference_controller)
+        say(f"{put.name}: A = {ref.A_deg:.1f} deg handwheel (left {ref.per_direction['left']}, "
+            f"right {ref.per_direction['right']}; steering ratio {put.vehicle.steering_ratio})")
+        plants[put.name] = {"fmu": str(put.fmu), "A_deg": ref.A_deg,
+                            "A_per_direction": ref.per_direction, "sis_max_ay": ref.max_ay,
+                            "steering_ratio": put.vehicle.steering_ratio,
+                            "mass_kg": put.vehicle.m,
+                            "reference_controller": spec.reference_controller}
+        for c in spec.controllers:
+            cdir = pdir / c
+            if "fmvss126" in spec.procedures:
+                jobs += [Job("fmvss126", str(put.fmu), c, str(cdir / "fmvss126"), ref.A_deg, d)
+                         for d in ("left", "right")]
+            if "iso7401" in spec.procedures:
+                jobs.append(Job("iso7401", str(put.fmu), c, str(cdir / "iso7401"), ref.A_deg))
+            if "iso3888_2" in spec.procedures:
+                jobs.append(Job("iso3888_2", str(put.fmu), c, str(cdir / "iso3888_2"),
+                                ref.A_deg, speeds_kmh=spec.speeds_kmh,
+                                refine_kmh=spec.refine_kmh))
+    # the longest jobs first, so that two workers finish together
+    order = {"iso3888_2": 0, "fmvss126": 1, "iso7401": 2}
+    jobs.sort(key=lambda j: (order[j.procedure], j.controller != "gcmpc"))
+    done: list[dict[str, Any]] = []
+    if workers <= 1:
+        for j in jobs:
+            done.append(run_job(j, spec.controller_config))
+            say(_job_line(done[-1]))
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            futs = [ex.submit(run_job, j, spec.controller_config) for j in jobs]
+            for f in futs:
+                done.append(f.result())
+                say(_job_line(done[-1]))
+    results: dict[str, Any] = {"suite": {"name": spec.name, "source": spec.source,
+                                         "plants": list(spec.plants),
+                                         "controllers": list(spec.controllers),
+                                         "procedures": list(spec.procedures)},
+                               "plants": plants, "fmvss126": [], "iso7401": [],
+                               "iso3888_2": [], "errors": []}
+    for d in done:
+        j = d["job"]
+        if "error" in d:
+            results["errors"].append({"job": j, "error": d["error"],
+                                      "traceback": d.get("traceback")})
+        elif j["procedure"] == "fmvss126":
+            results["fmvss126"] += d["result"]
+        else:
+            results[j["procedure"]].append(d["result"])
+    results["wall_s"] = time.perf_counter() - t0
+    results["workers"] = workers
+    write_json(out_dir / "results.json", results)
+    return results
+
+
+def _job_line(d: dict[str, Any]) -> str:
+    j = d["job"]
+    head = f"{j['procedure']} {Path(j['plant']).stem}/{j['controller']} {j['direction']}".strip()
+    if "error" in d:
+        return f"{head}: ERROR {d['error']}"
+    res = d["result"]
+    if j["procedure"] == "fmvss126":
+        fails = [r for r in res if not r["pass"]]
+        txt = f"{len(res)} runs, {len(fails)} failed"
+    elif j["procedure"] == "iso7401":
+        txt = "ok" if res.get("completed") else f"failed: {res.get('error')}"
+    else:
+        txt = f"highest passing entry speed {res['highest_pass_kmh']} km/h"
+    return f"{head}: {txt} ({d['wall_s']:.1f} s)"
