@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 G = 9.80665  # m/s^2, standard gravity (the regulations' g)
+ZERO_TOL_DEG = 1e-6  # deg: a handwheel angle this close to zero is zero (COS)
 
 Array = NDArray[np.float64]
 
@@ -217,7 +218,9 @@ def sine_with_dwell_metrics(
     if math.isfinite(t_rev):
         after_rev = t >= t_rev
         k_min = int(np.nonzero(after_rev)[0][0] + np.argmin(hw[after_rev]))
-        t_cos = first_crossing(t, hw, 0.0, after=float(t[k_min]), rising=True)
+        # "returns to zero": within ZERO_TOL_DEG, so that rounding noise of a profile that ends
+        # at zero does not push COS to the next sample
+        t_cos = first_crossing(t, hw, -ZERO_TOL_DEG, after=float(t[k_min]), rising=True)
     # S7.11.8: the first local yaw-rate peak produced by the reversal (opposite to the first
     # steer)
     t_pk, r_pk = math.nan, math.nan

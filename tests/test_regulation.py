@@ -1,0 +1,238 @@
+"""Regulation criteria against independent computations on synthetic trajectories with known
+answers (tolerances below the change one sample of timing error makes), the FMVSS 126
+amplitude rule, the ISO 3888-2 course, and a few short real runs on the SingleTrack FMU."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.optimize import brentq
+
+from gcmpc_fmu.vehicle import VehicleParams
+from testbench.regulation.criteria import (
+    G,
+    amplitude_series,
+    reference_angle_from_sis,
+    sine_with_dwell_metrics,
+    step_response_metrics,
+)
+from testbench.regulation.iso3888 import Iso3888Course, plan_path
+from testbench.scenario import load_scenario
+
+H = 0.02  # s, the bench's step
+F, DWELL = 0.7, 0.5
+START = 3.0 - 1.0 / F - DWELL  # s: completion of steer falls on the grid point t = 3.0 s
+T_PEAK, PEAK = 2.5, 0.6  # s, rad/s: the yaw-rate peak after the reversal (a grid point)
+TAIL = 0.5  # yaw rate at COS as a fraction of the peak; it decays linearly to 0 in 2.5 s
+KAPPA, VX = 0.5, 20.0  # rad/s^2, m/s: psi = s KAPPA (t - BOS)^2 after BOS, constant speed
+
+
+def _synthetic(direction: str, amplitude: float, offset_deg: float = 2.0
+               ) -> dict[str, np.ndarray | float]:
+    """A sine-with-dwell record with known BOS, COS, peak, ratios and displacement."""
+    s = 1.0 if direction == "left" else -1.0
+    t = np.round(np.arange(0.0, 5.0 + H / 2, H), 10)
+    w = 2 * math.pi * F
+    tau = t - START
+    hw = np.where(tau < 0.75 / F, amplitude * np.sin(w * tau), -amplitude)
+    last = tau >= 0.75 / F + DWELL
+    hw = np.where(last, amplitude * np.sin(w * (tau - DWELL)), hw)
+    hw = s * np.where((tau < 0) | (tau > 1 / F + DWELL + 1e-9), 0.0, hw)
+    bos = START + math.asin(5.0 / amplitude) / w
+    cos_t = START + 1 / F + DWELL
+    # yaw rate: a first lobe towards the first steer, the peak of the reversal at T_PEAK, then
+    # from COS a linear tail TAIL * peak -> 0 over 2.5 s
+    r = s * 0.3 * np.exp(-(((t - (START + 0.4)) / 0.1) ** 2))
+    r -= s * PEAK * np.exp(-(((t - T_PEAK) / 0.15) ** 2))
+    tail = (t >= cos_t) & (t <= cos_t + 2.5)
+    r = np.where(tail, -s * PEAK * TAIL * (1 - (t - cos_t) / 2.5), r)
+    psi = np.where(t > bos, s * KAPPA * (t - bos) ** 2, 0.0)
+    vx = np.full_like(t, VX)
+    vy = np.zeros_like(t)
+    ay = np.where(t > bos, VX * s * 2 * KAPPA * (t - bos), 0.0)  # body ay = vx dpsi/dt (vy = 0)
+    return {"t": t, "hw": np.radians(hw + offset_deg), "r": r, "psi": psi, "vx": vx, "vy": vy,
+            "ay": ay, "bos": bos, "cos": cos_t}
+
+
+@pytest.mark.parametrize("direction", ["left", "right"])
+def test_sine_with_dwell_criteria_match_an_independent_computation(direction: str) -> None:
+    amp, A = 100.0, 20.0
+    d = _synthetic(direction, amp)
+    res = sine_with_dwell_metrics(d["t"], d["hw"], d["r"], d["vx"], d["vy"], d["psi"], d["ay"],
+                                  direction=direction, amplitude_deg=amp, reference_angle_deg=A)
+    s = 1.0 if direction == "left" else -1.0
+    # BOS and COS as defined (5 deg towards the first steer; return to zero), offsets zeroed
+    assert res.bos_s == pytest.approx(d["bos"], abs=1e-4)
+    assert res.cos_s == pytest.approx(d["cos"], abs=1e-6)
+    assert res.peak_yaw_rate_time_s == pytest.approx(T_PEAK, abs=1e-9)
+    assert res.peak_yaw_rate == pytest.approx(-s * PEAK, rel=1e-6)
+    # ratios at COS + 1.0 s and + 1.75 s on the linear tail: exact values
+    exp1, exp175 = TAIL * (1 - 1.0 / 2.5), TAIL * (1 - 1.75 / 2.5)
+    assert res.yaw_ratio_1s == pytest.approx(exp1, abs=1e-6)
+    assert res.yaw_ratio_1_75s == pytest.approx(exp175, abs=1e-6)
+    # one sample of timing error would move the ratio by TAIL / 2.5 * H = 0.004 (> 1e-6)
+    assert abs(TAIL * (1 - (1.0 + H) / 2.5) - exp1) > 1e3 * 1e-6
+    # displacement: integral of vx sin(psi - psi_BOS) over 1.07 s (quadrature), towards the
+    # first steer; one sample of timing error would change it by ~vx sin(psi) H = 0.2 m
+    exact, _ = quad(lambda u: VX * math.sin(KAPPA * u * u), 0.0, 1.07)
+    assert res.lateral_displacement_m == pytest.approx(exact, abs=2e-3)
+    assert abs(VX * math.sin(KAPPA * 1.07**2) * H) > 50 * 2e-3
+    # S5.2.3.1's double integral of ay: vx KAPPA T^3 / 3 for this trajectory
+    assert res.lateral_displacement_ay_m == pytest.approx(VX * KAPPA * 1.07**3 / 3, abs=2e-3)
+    assert res.counts and res.amplitude_factor == pytest.approx(5.0)
+    assert res.stable is True and res.passed is True  # 0.30 <= 0.35, 0.15 <= 0.20, 4.7 m
+    block = res.as_summary()
+    for key in ("standard", "yaw_ratio_1s", "yaw_ratio_1_75s", "lateral_displacement_m",
+                "counts", "pass"):
+        assert key in block
+    assert block["standard"] == "FMVSS126"
+
+
+def test_sine_with_dwell_limits_decide_the_verdict() -> None:
+    A = 20.0
+    d = _synthetic("left", 100.0)
+    # a tail of 0.7 of the peak: 0.42 at 1.0 s > 0.35 -> unstable
+    r = np.array(d["r"])
+    tail = (d["t"] >= d["cos"]) & (d["t"] <= d["cos"] + 2.5)
+    r[tail] *= 0.7 / TAIL
+    res = sine_with_dwell_metrics(d["t"], d["hw"], r, d["vx"], d["vy"], d["psi"], d["ay"],
+                                  direction="left", amplitude_deg=100.0, reference_angle_deg=A)
+    assert res.yaw_ratio_1s == pytest.approx(0.7 * 0.6, abs=1e-6) and not res.passed
+    # a car that does not turn: displacement 0 fails on a counted run, is ignored below 5 A
+    still = np.zeros_like(d["psi"])
+    for amp, counts in ((100.0, True), (80.0, False)):
+        e = _synthetic("left", amp)
+        res = sine_with_dwell_metrics(e["t"], e["hw"], e["r"], e["vx"], e["vy"], still,
+                                      e["ay"], direction="left", amplitude_deg=amp,
+                                      reference_angle_deg=A)
+        assert res.counts is counts and res.stable
+        assert res.lateral_displacement_m == pytest.approx(0.0, abs=1e-12)
+        assert res.passed is (not counts)
+        assert res.responsive is (False if counts else None)
+
+
+def test_amplitude_series_follows_s7_9() -> None:
+    a = amplitude_series(23.1)
+    assert a[0] == pytest.approx(1.5 * 23.1) and a[-1] == 270.0
+    assert np.allclose(np.diff(a[:-1]), 0.5 * 23.1) and a[-2] < 270.0 < a[-2] + 0.5 * 23.1
+    assert amplitude_series(45.0)[-1] == pytest.approx(6.5 * 45.0)  # 292.5: > 270, <= 300
+    capped = amplitude_series(50.0)  # 6.5 A = 325 > 300: final run 300
+    assert capped[-1] == 300.0 and max(capped) == 300.0
+    assert amplitude_series(40.0)[-2:] == [pytest.approx(260.0), 270.0]
+
+
+def test_reference_angle_is_the_regression_at_0_3_g() -> None:
+    ay = np.linspace(0.0, 0.55 * G, 400)
+    hw = np.radians(7.0 * ay + 0.6 * np.maximum(ay - 0.45 * G, 0.0) ** 2)  # nonlinear above band
+    assert reference_angle_from_sis(hw, ay) == pytest.approx(round(7.0 * 0.3 * G, 1))
+    assert reference_angle_from_sis(-hw, -ay) == pytest.approx(round(7.0 * 0.3 * G, 1))
+    with pytest.raises(ValueError, match="did not sweep"):
+        reference_angle_from_sis(hw[:20], ay[:20])
+
+
+def test_step_response_metrics_of_a_second_order_response() -> None:
+    h, t0, rise = 0.001, 0.5, 0.05
+    t = np.arange(0.0, 6.0, h)
+    hw = np.clip((t - t0) / rise, 0.0, 1.0) * 0.5
+    t50 = t0 + rise / 2
+    zeta, wn, gain = 0.5, 8.0, 0.2
+    wd = wn * math.sqrt(1 - zeta**2)
+
+    def x(u: float) -> float:
+        if u <= 0:
+            return 0.0
+        return gain * (1 - math.exp(-zeta * wn * u) * (math.cos(wd * u)
+                                                       + zeta / math.sqrt(1 - zeta**2)
+                                                       * math.sin(wd * u)))
+
+    r = np.array([x(u) for u in t - t50])
+    m = step_response_metrics(t, hw, r)
+    assert m.steady_state == pytest.approx(gain, rel=1e-6)
+    assert m.overshoot == pytest.approx(math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)),
+                                        abs=1e-4)
+    assert m.peak_response_time_s == pytest.approx(math.pi / wd, abs=2 * h)
+    t90 = brentq(lambda u: x(u) - 0.9 * gain, 1e-6, math.pi / wd)
+    assert m.response_time_s == pytest.approx(t90, abs=1e-4)
+    # the mirrored (right) step gives the same times and a negative steady state
+    mm = step_response_metrics(t, -hw, -r)
+    assert mm.steady_state == pytest.approx(-gain) and mm.overshoot == pytest.approx(m.overshoot)
+
+
+def test_iso3888_course_and_cone_check() -> None:
+    c = Iso3888Course(vehicle_width=1.70, vehicle_length=4.2, x0=10.0)
+    (l1, l3, l5) = c.lanes()
+    assert c.length == pytest.approx(61.0)
+    assert l1[3] - l1[2] == pytest.approx(1.1 * 1.7 + 0.25)
+    assert l3[3] - l3[2] == pytest.approx(1.7 + 1.0)
+    assert l5[3] - l5[2] == pytest.approx(3.0)  # 1.3 W + 0.25 = 2.46 < 3 m minimum
+    assert l3[2] - l1[3] == pytest.approx(1.0)  # the lateral offset
+    assert l5[2] == pytest.approx(l1[2])
+    assert (l1[0], l3[0], l5[0]) == pytest.approx((10.0, 35.5, 59.0))
+    # centred in lane 1: clearance (w1 - W) / 2 on both sides; 0.3 m off-centre touches
+    X = np.array([16.0, 16.0, 16.0])
+    clear = c.clearance(X, np.array([0.0, 0.3, -0.3]), np.zeros(3))
+    assert clear[0] == pytest.approx((1.1 * 1.7 + 0.25 - 1.7) / 2)
+    assert clear[1] < 0 and clear[2] < 0
+    # yawed at the centre: the front-left corner is at 2.1 sin(psi) + 0.85 cos(psi)
+    w1 = 1.1 * 1.7 + 0.25
+    for deg in (5.0, 8.0):
+        corner = 2.1 * math.sin(math.radians(deg)) + 0.85 * math.cos(math.radians(deg))
+        got = c.clearance(X[:1], np.zeros(1), np.radians([deg]))[0]
+        assert got == pytest.approx(w1 / 2 - corner, abs=1e-9)
+    assert c.clearance(X[:1], np.zeros(1), np.radians([8.0]))[0] < 0
+    # the planned path keeps the footprint inside the lanes (small-angle plan, exact check)
+    p = plan_path(c, 50 / 3.6)
+    y, psi, _ = p.at(p.x)
+    assert np.min(c.clearance(p.x, y, psi)) > 0.0
+
+
+def test_regulation_scenarios_use_the_vehicle_steering_ratio() -> None:
+    for name in ("fmvss126_sis", "fmvss126_sine_with_dwell", "iso7401_step_steer"):
+        assert load_scenario(name).driver().steering_ratio == VehicleParams().steering_ratio
+    assert load_scenario("iso3888_2").driver().steering_ratio == VehicleParams().steering_ratio
+
+
+# ---------------------------------------------------------------------------------------------
+# Short real runs on the SingleTrack FMU
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def single_track(plant_fmus: dict[str, Path]):  # type: ignore[no-untyped-def]
+    from testbench.regulation.procedures import Controllers, PlantUnderTest
+
+    return PlantUnderTest.load(plant_fmus["fmi2"]), Controllers()
+
+
+def test_reference_angle_on_the_plant(single_track, tmp_path: Path) -> None:  # type: ignore
+    from testbench.maneuvers import sis_reference_angle
+    from testbench.regulation.procedures import measure_reference_angle
+
+    put, ctl = single_track
+    ref = measure_reference_angle(put, tmp_path, ctl)
+    steady = sis_reference_angle(params=put.vehicle) * put.vehicle.steering_ratio
+    # the ramp's lag only adds angle: within 15 % above the steady-state turn, both directions
+    assert steady <= ref.A_deg <= 1.15 * steady
+    assert ref.per_direction["left"] == ref.per_direction["right"]
+    assert ref.max_ay["left"] > 0.5 * G  # the run swept past 0.5 g as S7.6 asks
+    block = json.loads((tmp_path / "sis-left" / "summary.json").read_text())["regulation"]
+    assert block["A_deg"] == ref.per_direction["left"]
+
+
+def test_gcmpc_passes_the_largest_run_and_the_unassisted_car_spins(single_track,  # type: ignore
+                                                                    tmp_path: Path) -> None:
+    from testbench.regulation.procedures import sine_with_dwell_run
+
+    put, ctl = single_track
+    A = 23.1
+    g = sine_with_dwell_run(put, ctl.get("gcmpc", put.vehicle), A, 270.0, "right",
+                            tmp_path / "g")
+    assert g["counts"] and g["pass"], g
+    assert g["lateral_displacement_m"] >= 1.83 and g["yaw_ratio_1s"] <= 0.35
+    n = sine_with_dwell_run(put, ctl.get("none", put.vehicle), A, 6.5 * A, "left", tmp_path / "n")
+    assert n["counts"] and not n["pass"] and n["yaw_ratio_1s"] > 0.35, n
+    on_disk = json.loads((tmp_path / "g" / "summary.json").read_text())["regulation"]
+    assert on_disk["pass"] is True and on_disk["standard"] == "FMVSS126"
