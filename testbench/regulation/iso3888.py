@@ -213,36 +213,37 @@ def plan_path(course: Iso3888Course, speed: float, margin: float = 0.08,
 # ---------------------------------------------------------------------------------------------
 @lru_cache(maxsize=512)
 def _preview_gains(p: VehicleParams, vx: float, hp: float, n: int, q_y: float, q_psi: float,
-                   r_u: float, r_du: float) -> tuple[Array, Array, float]:
-    """First-move gains (K_x [4], K_kappa [n], K_u) of the unconstrained preview LQ at speed vx:
-    delta = K_x x + K_kappa kappa_ahead + K_u delta_prev."""
+                   r_u: float, r_du: float, lag_s: float) -> tuple[Array, Array, float]:
+    """First-move gains (K_x [5], K_kappa [n], K_u) of the unconstrained preview LQ at speed vx:
+    delta = K_x x + K_kappa kappa_ahead + K_u delta_prev, x = [e_y, e_psi, vy, r, delta_wheel]
+    (the road-wheel angle follows the request with the first-order lag ``lag_s``)."""
     A_l, B_l = linear_bicycle(p, vx)
-    A = np.zeros((4, 4))
+    A = np.zeros((5, 5))
     A[0, 1], A[0, 2] = vx, 1.0  # de_y/dt = vy + vx e_psi
     A[1, 3] = 1.0  # de_psi/dt = r - vx kappa
-    A[2:, 2:] = A_l
-    B = np.zeros((4, 1))
-    B[2:, 0] = B_l[:, 0]
-    E = np.zeros((4, 1))
+    A[2:4, 2:4] = A_l
+    A[2:4, 4] = B_l[:, 0]  # the bicycle is driven by the actual road-wheel angle
+    A[4, 4] = -1.0 / lag_s
+    B = np.zeros((5, 1))
+    B[4, 0] = 1.0 / lag_s
+    E = np.zeros((5, 1))
     E[1, 0] = -vx
-    M = np.zeros((6, 6))
-    M[:4, :4], M[:4, 4:5], M[:4, 5:6] = A, B, E
+    M = np.zeros((7, 7))
+    M[:5, :5], M[:5, 5:6], M[:5, 6:7] = A, B, E
     Md = expm(M * hp)
-    Ad, Bd, Ed = Md[:4, :4], Md[:4, 4], Md[:4, 5]
-    Phi = np.zeros((4 * n, 4))
-    Gam = np.zeros((4 * n, n))
-    Lam = np.zeros((4 * n, n))
-    Ak = np.eye(4)
-    powers = [np.eye(4)]
+    Ad, Bd, Ed = Md[:5, :5], Md[:5, 5], Md[:5, 6]
+    Phi = np.zeros((5 * n, 5))
+    Gam = np.zeros((5 * n, n))
+    Lam = np.zeros((5 * n, n))
+    powers = [np.eye(5)]
     for _ in range(n):
         powers.append(powers[-1] @ Ad)
     for k in range(n):  # x_{k+1} = Ad^{k+1} x0 + sum_j Ad^{k-j} (Bd u_j + Ed kappa_j)
-        Ak = powers[k + 1]
-        Phi[4 * k:4 * k + 4] = Ak
+        Phi[5 * k:5 * k + 5] = powers[k + 1]
         for j in range(k + 1):
-            Gam[4 * k:4 * k + 4, j] = powers[k - j] @ Bd
-            Lam[4 * k:4 * k + 4, j] = powers[k - j] @ Ed
-    Q = np.kron(np.eye(n), np.diag([q_y, q_psi, 0.0, 0.0]))
+            Gam[5 * k:5 * k + 5, j] = powers[k - j] @ Bd
+            Lam[5 * k:5 * k + 5, j] = powers[k - j] @ Ed
+    Q = np.kron(np.eye(n), np.diag([q_y, q_psi, 0.0, 0.0, 0.0]))
     D = np.eye(n) - np.eye(n, k=-1)  # u_j - u_{j-1}
     e1 = np.zeros(n)
     e1[0] = 1.0
@@ -261,14 +262,16 @@ class Iso3888Driver:
 
     def __init__(self, vehicle_width: float = 1.70, vehicle_length: float = 4.20,
                  course_start: float = 10.0, entry_speed: float | None = None,
-                 margin: float = 0.08, rise_time_s: float = 0.35, horizon_s: float = 1.2,
+                 margin: float = 0.08, rise_time_s: float = 0.35, horizon_s: float = 1.6,
                  preview_step_s: float = 0.04, q_y: float = 10.0, q_psi: float = 1.0,
-                 r_u: float = 0.1, r_du: float = 20.0, max_deg: float = 30.0,
+                 r_u: float = 0.1, r_du: float = 40.0, lag_s: float = 0.1,
+                 max_deg: float = 30.0,
                  steering_ratio: float | None = None, vehicle: VehicleParams | None = None
                  ) -> None:
-        if not (horizon_s > 0 and preview_step_s > 0 and margin >= 0 and max_deg > 0):
-            raise ValueError("iso3888_2: horizon_s, preview_step_s, max_deg must be > 0 and "
-                             "margin >= 0")
+        if not (horizon_s > 0 and preview_step_s > 0 and margin >= 0 and max_deg > 0
+                and lag_s > 0):
+            raise ValueError("iso3888_2: horizon_s, preview_step_s, max_deg, lag_s must be > 0 "
+                             "and margin >= 0")
         self.vehicle = vehicle or VehicleParams()
         self.steering_ratio = float(steering_ratio if steering_ratio is not None
                                     else self.vehicle.steering_ratio)
@@ -277,10 +280,11 @@ class Iso3888Driver:
         self.margin, self.rise_time_s = margin, rise_time_s
         self.hp = preview_step_s
         self.n = max(1, round(horizon_s / preview_step_s))
-        self.weights = (q_y, q_psi, r_u, r_du)
+        self.weights = (q_y, q_psi, r_u, r_du, lag_s)
         self.max_rad = math.radians(max_deg)
         self.path: Path | None = None
         self._last: tuple[float, float] | None = None
+        self._wheel = 0.0  # the driver's estimate of the road-wheel angle (its lag model)
 
     def _path(self, vx: float) -> Path:
         if self.path is None:
@@ -303,7 +307,11 @@ class Iso3888Driver:
         _, _, kappa = path.at(ahead)
         Kx, Kk, Ku = _preview_gains(self.vehicle, v, self.hp, self.n, *self.weights)
         prev = self._last[1] / self.steering_ratio if self._last is not None else 0.0
-        delta = float(Kx @ np.array([e_y, e_psi, vy, r]) + Kk @ kappa + Ku * prev)
+        if self._last is not None:  # the road wheel followed the last request since then
+            h = max(t - self._last[0], 0.0)
+            self._wheel += (1.0 - math.exp(-h / self.weights[4])) * (prev - self._wheel)
+        delta = float(Kx @ np.array([e_y, e_psi, vy, r, self._wheel]) + Kk @ kappa
+                      + Ku * prev)
         delta = max(-self.max_rad, min(self.max_rad, delta))
         hw = self.steering_ratio * delta
         rate = 0.0
