@@ -25,6 +25,20 @@ def _num(x: Any) -> float:
     return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else math.nan
 
 
+def _order(results: dict[str, Any], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows sorted by plant, then controller, in the suite's order."""
+    s = results.get("suite", {})
+    plants = [Path(p).stem.split("-")[0] for p in s.get("plants", [])]
+    ctrls = list(s.get("controllers", []))
+
+    def key(r: dict[str, Any]) -> tuple[int, int]:
+        pl, c = r.get("plant", ""), r.get("controller", "")
+        return (plants.index(pl) if pl in plants else len(plants),
+                ctrls.index(c) if c in ctrls else len(ctrls))
+
+    return sorted(rows, key=key)
+
+
 def fmvss126_verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
     """Per (plant, controller): runs, failures, counted runs and their failures, the worst
     figures and the verdict (every run of both series passes)."""
@@ -50,7 +64,7 @@ def fmvss126_verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
                                    if not r.get("pass")), None),
             "pass": all(r.get("pass") for r in rows),
         })
-    return out
+    return _order(results, out)
 
 
 def figure_fmvss126(results: dict[str, Any], plant: str, path: Path) -> Path | None:
@@ -123,7 +137,7 @@ def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Pat
                  f"| {_f(v['pass'])} |")
     for plant, p in figures.items():
         L += ["", f"![FMVSS 126 {plant}]({p.relative_to(base)})"]
-    iso7401 = results.get("iso7401", [])
+    iso7401 = _order(results, results.get("iso7401", []))
     if iso7401:
         L += ["", "## ISO 7401 step steer (80 km/h, 4 m/s^2 target, 400 deg/s)", "",
               "Times from the instant the handwheel reaches 50 % of its final angle: response "
@@ -139,7 +153,7 @@ def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Pat
                      f"| {_f(yr.get('peak_response_time_s'))} | {_f(yr.get('overshoot'))} "
                      f"| {_f(la.get('steady_state'), '.2f')} | {_f(la.get('response_time_s'))} "
                      f"| {_f(la.get('peak_response_time_s'))} | {_f(la.get('overshoot'))} |")
-    dlc = results.get("iso3888_2", [])
+    dlc = _order(results, results.get("iso3888_2", []))
     if dlc:
         L += ["", "## ISO 3888-2 obstacle avoidance", "",
               "Robot driver (least-curvature path through the lanes, preview LQ tracking), "
