@@ -22,8 +22,11 @@ lanes' first and last cones, which is stricter than checking only at the cones).
    (the distance the car covers in the yaw-rate rise time ``tau_r``), (c) straight at the start
    and the end.
 2. Tracking: a preview LQ controller on the linear bicycle (nominal tires, ``gcmpc_fmu.afi``) in
-   path coordinates, states ``[e_y, e_psi, vy, r]`` (lateral and heading error to the path, body
-   lateral speed, yaw rate): at every call it minimises, over ``horizon_s`` in steps of
+   path coordinates, states ``[e_y, e_psi, vy, r, delta_wheel]`` (lateral and heading error to
+   the path, body lateral speed, yaw rate, and the road-wheel angle, modelled as following the
+   request with the first-order lag ``lag_s``: the driver's allowance for whatever lies between
+   it and the wheel, a controller or an actuator; the driver integrates that model itself, it does
+   not measure the wheel): at every call it minimises, over ``horizon_s`` in steps of
    ``preview_step_s``, ``sum q_y e_y^2 + q_psi e_psi^2 + r_u delta^2 + r_du (d delta)^2`` with
    the path curvature ahead as a known input, and applies the first road-wheel angle (the
    unconstrained solution is a fixed linear law per speed, cached). The handwheel angle is the
