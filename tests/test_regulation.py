@@ -236,3 +236,36 @@ def test_gcmpc_passes_the_largest_run_and_the_unassisted_car_spins(single_track,
     assert n["counts"] and not n["pass"] and n["yaw_ratio_1s"] > 0.35, n
     on_disk = json.loads((tmp_path / "g" / "summary.json").read_text())["regulation"]
     assert on_disk["pass"] is True and on_disk["standard"] == "FMVSS126"
+
+
+def test_suite_file_and_verdict_table(tmp_path: Path) -> None:
+    from testbench.regulation.report import fmvss126_verdicts, render_markdown
+    from testbench.regulation.suite import SuiteError, load_suite, suite_from_dict
+
+    repo = Path(__file__).resolve().parents[1]
+    spec = load_suite(repo / "campaigns" / "regulation.toml")
+    assert spec.plants == ("SingleTrack", "TwoTrack")
+    assert spec.controllers == ("gcmpc", "nominal", "none")
+    assert spec.speeds_kmh[0] == 40.0 and spec.speeds_kmh[-1] == 80.0
+    with pytest.raises(SuiteError, match="procedures"):
+        suite_from_dict({"regulation": {"procedures": ["fmvss999"]}})
+    with pytest.raises(SuiteError, match="unknown field"):
+        suite_from_dict({"regulation": {"plant": "x"}})
+
+    def row(ctrl: str, amp: float, ok: bool, counts: bool) -> dict[str, object]:
+        return {"plant": "P", "controller": ctrl, "direction": "left", "amplitude_deg": amp,
+                "amplitude_factor": amp / 20.0, "yaw_ratio_1s": 0.1 if ok else 0.9,
+                "yaw_ratio_1_75s": 0.05, "lateral_displacement_m": 2.0, "counts": counts,
+                "pass": ok, "run_dir": str(tmp_path / f"{ctrl}-{amp}")}
+
+    results = {"suite": {"plants": ["P"], "controllers": ["a", "b"]}, "plants": {"P": {}},
+               "fmvss126": [row("b", 30, True, False), row("b", 100, False, True),
+                            row("a", 30, True, False), row("a", 100, True, True)]}
+    v = {x["controller"]: x for x in fmvss126_verdicts(results)}
+    assert [x["controller"] for x in fmvss126_verdicts(results)] == ["a", "b"]
+    assert v["a"]["pass"] and v["a"]["counted"] == 1 and v["a"]["first_failure"] is None
+    assert not v["b"]["pass"] and v["b"]["counted_failed"] == 1
+    assert v["b"]["max_yaw_ratio_1s"] == pytest.approx(0.9)
+    assert "b-100" in v["b"]["first_failure_replay"]
+    md = render_markdown(results, {}, tmp_path)
+    assert "| P | - | b | 2 | 1 | 1 | 1 |" in md

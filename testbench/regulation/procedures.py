@@ -1,7 +1,8 @@
 """The regulations' procedures on a plant FMU, run on the co-simulation bench.
 
 Every run is an ordinary bench run (:func:`testbench.master.run_scenario`, its own folder with
-``timeseries.csv`` and ``summary.json``); the procedure judges it from the recorded series with
+``timeseries.csv``, ``summary.json`` and the ``scenario.toml`` that replays it with
+``gcmpc-bench run``); the procedure judges it from the recorded series with
 :mod:`testbench.regulation.criteria` and adds the verdict to the run's ``summary.json`` under
 ``"regulation"``. Handwheel angles are handwheel degrees; the road-wheel request is the handwheel
 angle over ``VehicleParams.steering_ratio`` of the plant's nominal vehicle (its interface file).
@@ -92,8 +93,12 @@ class Controllers:
 
 def _run(sc: Scenario, out: Path, put: PlantUnderTest, controller: Any) -> tuple[
         dict[str, Any], dict[str, Any]]:
+    from testbench.campaign.spec import scenario_toml
     from testbench.master import run_scenario
 
+    out.mkdir(parents=True, exist_ok=True)
+    # the run's exact scenario, for `gcmpc-bench run OUT/scenario.toml --bus none --plant FMU`
+    (out / "scenario.toml").write_text(scenario_toml(sc))
     res = run_scenario(sc, out, put.fmu, controller=controller, vehicle=put.vehicle)
     ts = read_timeseries(out / "timeseries.csv") if res.summary.get("steps", 0) else {}
     return res.summary, ts

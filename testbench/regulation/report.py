@@ -39,6 +39,18 @@ def _order(results: dict[str, Any], rows: list[dict[str, Any]]) -> list[dict[str
     return sorted(rows, key=key)
 
 
+def replay_command(row: dict[str, Any], results: dict[str, Any]) -> str:
+    """The ``gcmpc-bench run`` that repeats a judged run (its saved scenario, same plant and
+    controller, no CAN bus: the path the procedures use)."""
+    import shlex
+
+    fmu = results.get("plants", {}).get(row["plant"], {}).get("fmu", "")
+    return shlex.join(["gcmpc-bench", "run", str(Path(row["run_dir"]) / "scenario.toml"),
+                       "--controller", row["controller"], "--bus", "none", "--plant", fmu,
+                       "--out", str(Path(row["run_dir"]).with_name(
+                           Path(row["run_dir"]).name + "-replay"))])
+
+
 def fmvss126_verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
     """Per (plant, controller): runs, failures, counted runs and their failures, the worst
     figures and the verdict (every run of both series passes)."""
@@ -63,6 +75,8 @@ def fmvss126_verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
                                    f"({r['amplitude_factor']:.1f} A)" for r in rows
                                    if not r.get("pass")), None),
             "pass": all(r.get("pass") for r in rows),
+            "first_failure_replay": next((replay_command(r, results) for r in rows
+                                          if not r.get("pass")), None),
         })
     return _order(results, out)
 
@@ -135,6 +149,11 @@ def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Pat
                  f"| {_f(v['max_yaw_ratio_1s'])} | {_f(v['max_yaw_ratio_1_75s'])} "
                  f"| {_f(v['min_counted_displacement_m'], '.2f')} | {v['first_failure'] or '-'} "
                  f"| {_f(v['pass'])} |")
+    replays = [v for v in fmvss126_verdicts(results) if v["first_failure_replay"]]
+    if replays:
+        L += ["", "First failing run of each group, replayed by:", ""]
+        L += [f"- {v['plant']} / {v['controller']}: `{v['first_failure_replay']}`"
+              for v in replays]
     for plant, p in figures.items():
         L += ["", f"![FMVSS 126 {plant}]({p.relative_to(base)})"]
     iso7401 = _order(results, results.get("iso7401", []))
