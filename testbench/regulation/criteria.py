@@ -188,14 +188,15 @@ def _zeroed(t: Array, x: Array, t_end: float, span: float) -> Array:
 def sine_with_dwell_metrics(
     t: ArrayLike, handwheel: ArrayLike, r: ArrayLike, vx: ArrayLike, vy: ArrayLike,
     psi: ArrayLike, ay: ArrayLike, *, direction: str, amplitude_deg: float,
-    reference_angle_deg: float, gvwr_kg: float = 1231.0,
+    reference_angle_deg: float, gvwr_kg: float | None = None,
     limits: SineWithDwellLimits = SineWithDwellLimits(), standard: str = "FMVSS126",
 ) -> SineWithDwellResult:
     """Judge one sine-with-dwell run (see the module docstring and docs/regulation.md).
 
     ``handwheel`` [rad], ``r`` [rad/s], ``vx``, ``vy`` [m/s] (body axes at the CG), ``psi``
     [rad], ``ay`` [m/s^2] (body lateral acceleration at the CG), all sampled at ``t`` [s];
-    ``direction`` the first half cycle ("left": counterclockwise, positive in ISO 8855)."""
+    ``direction`` the first half cycle ("left": counterclockwise, positive in ISO 8855);
+    ``gvwr_kg`` picks the displacement limit (default: the nominal vehicle's mass)."""
     if direction not in ("left", "right"):
         raise ValueError(f"direction must be 'left' or 'right', got {direction!r}")
     t, r, vx, vy, psi, ay = (_arr(v) for v in (t, r, vx, vy, psi, ay))
@@ -253,6 +254,10 @@ def sine_with_dwell_metrics(
             disp_ay = s * trapezoid(tt, vlat_ay, bos, t1)
     factor = amplitude_deg / reference_angle_deg
     counts = factor >= limits.counts_from_factor - 1e-9
+    if gvwr_kg is None:
+        from gcmpc_fmu.vehicle import VehicleParams
+
+        gvwr_kg = VehicleParams().m
     required = limits.displacement_required(gvwr_kg)
     stable = bool(ratio1 <= limits.yaw_ratio_1s and ratio175 <= limits.yaw_ratio_1_75s)
     responsive = bool(disp >= required) if counts else None
