@@ -250,7 +250,7 @@ def iso3888_run(put: PlantUnderTest, controller: Any, speed_kmh: float, out: Pat
     else:
         block["pass"] = False
     _record(out, summary, block)
-    return block
+    return {**block, "run_dir": str(out)}
 
 
 def iso3888_speed_search(put: PlantUnderTest, controller_name: str, out_dir: Path,

@@ -127,7 +127,59 @@ def figure_fmvss126(results: dict[str, Any], plant: str, path: Path) -> Path | N
     return path
 
 
+def figure_iso3888(results: dict[str, Any], plant: str, path: Path) -> Path | None:
+    """The ISO 3888-2 lanes and, per controller, the CG path and the footprint's outline at its
+    highest passing entry speed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from testbench.regulation.iso3888 import Iso3888Course
+    from testbench.results import read_timeseries
+    from testbench.scenario import load_scenario
+
+    groups = [g for g in _order(results, results.get("iso3888_2", [])) if g["plant"] == plant]
+    if not groups:
+        return None
+    d = load_scenario("iso3888_2").driver_spec
+    course = Iso3888Course(d["vehicle_width"], d["vehicle_length"], d["course_start"])
+    fig, ax = plt.subplots(figsize=(13, 3.6))
+    for xa, xb, yr, yl in course.lanes():
+        ax.plot([xa, xb], [yr, yr], "k-", lw=1.5)
+        ax.plot([xa, xb], [yl, yl], "k-", lw=1.5)
+    cones = course.cones()
+    ax.plot(cones[:, 0], cones[:, 1], "^", color="orange", ms=5, label="cones")
+    for g in groups:
+        best = g.get("highest_pass_kmh")
+        run = next((r for r in g["runs"] if r["entry_speed_kmh"] == best), None)
+        if run is None or "run_dir" not in run:
+            continue
+        ts_path = Path(run["run_dir"]) / "timeseries.csv"
+        if not ts_path.exists():
+            continue
+        ts = read_timeseries(ts_path)
+        X, Y, psi = (np.asarray(ts[k], dtype=float) for k in ("X", "Y", "psi"))
+        (line,) = ax.plot(X, Y, lw=1.2, label=f"{g['controller']} at {best:g} km/h "
+                          f"(clearance {run['min_clearance_m']:.2f} m)")
+        px, py = course.footprint(X[::10], Y[::10], psi[::10])
+        for k in range(px.shape[0]):
+            ax.plot(px[k], py[k], ",", color=line.get_color(), alpha=0.5)
+    ax.set_xlim(course.x0 - 5, course.x_end + 10)
+    ax.set_aspect("equal")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(f"ISO 3888-2 on {plant}: the highest passing entry speed per controller")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Path) -> str:
+    """The report; ``figures`` by key "fmvss126/<plant>" or "iso3888/<plant>"."""
     s = results.get("suite", {})
     L = [f"# Regulation report: {s.get('name', 'regulation')}", "",
          f"Suite `{s.get('source')}`: plants {', '.join(s.get('plants', []))}; controllers "
@@ -154,8 +206,9 @@ def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Pat
         L += ["", "First failing run of each group, replayed by:", ""]
         L += [f"- {v['plant']} / {v['controller']}: `{v['first_failure_replay']}`"
               for v in replays]
-    for plant, p in figures.items():
-        L += ["", f"![FMVSS 126 {plant}]({p.relative_to(base)})"]
+    for key, p in figures.items():
+        if key.startswith("fmvss126"):
+            L += ["", f"![{key}]({p.relative_to(base)})"]
     iso7401 = _order(results, results.get("iso7401", []))
     if iso7401:
         L += ["", "## ISO 7401 step steer (80 km/h, 4 m/s^2 target, 400 deg/s)", "",
@@ -186,6 +239,8 @@ def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Pat
             L.append(f"| {r['plant']} | {r['controller']} | {_f(r['highest_pass_kmh'], '.1f')} "
                      f"| {runs} |")
         L += ["", "(x: cone touched or course not finished.)"]
+        L += [f"\n![{key}]({f.relative_to(base)})" for key, f in figures.items()
+              if key.startswith("iso3888")]
     L += ["", "## FMVSS 126 runs", ""]
     rows = results.get("fmvss126", [])
     for plant in dict.fromkeys(r["plant"] for r in rows):
@@ -227,7 +282,11 @@ def write_report(out_dir: Path, figures: bool = True) -> Path:
         for plant in dict.fromkeys(r["plant"] for r in results.get("fmvss126", [])):
             p = figure_fmvss126(results, plant, fig_dir / f"fmvss126-{plant}.png")
             if p is not None:
-                figs[plant] = p
+                figs[f"fmvss126/{plant}"] = p
+        for plant in dict.fromkeys(r["plant"] for r in results.get("iso3888_2", [])):
+            p = figure_iso3888(results, plant, fig_dir / f"iso3888-{plant}.png")
+            if p is not None:
+                figs[f"iso3888/{plant}"] = p
     md = out_dir / "report.md"
     md.write_text(render_markdown(results, figs, out_dir))
     return md
