@@ -145,7 +145,7 @@ def figure_iso3888(results: dict[str, Any], plant: str, path: Path) -> Path | No
         return None
     d = load_scenario("iso3888_2").driver_spec
     course = Iso3888Course(d["vehicle_width"], d["vehicle_length"], d["course_start"])
-    fig, ax = plt.subplots(figsize=(13, 3.6))
+    fig, ax = plt.subplots(figsize=(13, 4.2))
     for xa, xb, yr, yl in course.lanes():
         ax.plot([xa, xb], [yr, yr], "k-", lw=1.5)
         ax.plot([xa, xb], [yl, yl], "k-", lw=1.5)
@@ -167,11 +167,12 @@ def figure_iso3888(results: dict[str, Any], plant: str, path: Path) -> Path | No
         for k in range(px.shape[0]):
             ax.plot(px[k], py[k], ",", color=line.get_color(), alpha=0.5)
     ax.set_xlim(course.x0 - 5, course.x_end + 10)
-    ax.set_aspect("equal")
+    ax.set_ylim(-1.6, 5.6)
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
-    ax.legend(fontsize=7, loc="upper right")
-    ax.set_title(f"ISO 3888-2 on {plant}: the highest passing entry speed per controller")
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title(f"ISO 3888-2 on {plant}: the highest passing entry speed per controller "
+                 "(Y scale exaggerated; dots: footprint outline every 0.2 s)")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
