@@ -1,19 +1,25 @@
-"""Model Exchange: the bench's CVode integration of the ME builds matches the co-simulation
-FMUs, state events are located (a bouncing ball built by fmu_build in the test), the generated
-descriptions are up to date, and the slalom runs on ME plants."""
+"""Model Exchange: the bench's CVode integration of the FMI 2.0 and FMI 3.0 ME builds matches
+the co-simulation FMUs and each other, state events are located (a bouncing ball built by
+fmu_build in the test), a steering ramp causes no events (no solver restart beyond the bench's
+one per step), the generated descriptions are up to date, and the slalom runs on ME plants
+(FMI 3.0 through the CLI's ``--plant-kind me``)."""
 
 from __future__ import annotations
 
 import json
 import math
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
+from fmpy import simulate_fmu
 
 from fmu_build import describe
 from fmu_build.build import build_target
+from fmu_build.build import plant_fmus as plant_fmus_of
 from fmu_build.table import FLAVORS, MODELS, MODELS_DIR, Target
-from testbench.master import run_scenario
 from testbench.plant import PlantError, open_plant
 from testbench.plant_interface import PlantInterface
 from testbench.results import read_timeseries
@@ -28,70 +34,114 @@ BALL_CONFIG = """
 #include <stdbool.h>
 #define MODEL_IDENTIFIER BouncingBall
 #define MODEL_NAME "BouncingBall"
-#define INSTANTIATION_TOKEN "{0b0b0b0b-1111-2222-3333-444455556666}"
 #define N_STATES 2
 #define N_EVENT_INDICATORS 1
-typedef unsigned int ValueReference;
-enum { vr_time = 0, vr_u1 = 1, vr_u2 = 2, vr_h = 3, vr_v = 4, vr_e = 5, vr_g = 6, vr_h0 = 7 };
+#define HAS_PROJECT_STATES
+#define FIXED_SOLVER_STEP(comp) 1e-4
 typedef struct { double u1, u2, e, g, h0, x[N_STATES]; } ModelData;
 #endif
 """
 BALL_MODEL = r"""
 #include "model.h"
-void setStartValues(ModelInstance *c) { ModelData *d = &c->data; d->u1 = d->u2 = 0; d->e = 0.7;
-  d->g = 9.81; d->h0 = 1.0; applyInitialState(c); }
-Status checkParameters(ModelInstance *c) { return c->data.e > 0 && c->data.e <= 1 ? OK : Error; }
 void applyInitialState(ModelInstance *c) { c->data.x[0] = c->data.h0; c->data.x[1] = 0; }
 void calculateValues(ModelInstance *c) { c->isDirtyValues = false; }
-static double *var(ModelInstance *c, ValueReference vr) { ModelData *d = &c->data;
-  switch (vr) { case vr_u1: return &d->u1; case vr_u2: return &d->u2; case vr_h: return &d->x[0];
-  case vr_v: return &d->x[1]; case vr_e: return &d->e; case vr_g: return &d->g;
-  case vr_h0: return &d->h0; default: return 0; } }
-Status getFloat64(ModelInstance *c, ValueReference vr, double *v) {
-  double *p = var(c, vr); if (vr == vr_time) { *v = c->time; return OK; }
-  if (!p) return Error; *v = *p; return OK; }
-Status setFloat64(ModelInstance *c, ValueReference vr, double v) {
-  double *p = var(c, vr); if (!p || vr == vr_h || vr == vr_v) return Error; *p = v; return OK; }
-Status getBoolean(ModelInstance *c, ValueReference vr, bool *v) { (void)c; (void)vr; (void)v;
-  return Error; }
-Status setBoolean(ModelInstance *c, ValueReference vr, bool v) { (void)c; (void)vr; (void)v;
-  return Error; }
-void getContinuousStates(const ModelInstance *c, double x[]) { x[0] = c->data.x[0];
-  x[1] = c->data.x[1]; }
-void setContinuousStates(ModelInstance *c, const double x[]) { c->data.x[0] = x[0];
-  c->data.x[1] = x[1]; }
 void getDerivatives(const ModelInstance *c, const double x[], double dx[]) { dx[0] = x[1];
   dx[1] = -c->data.g; }
 void getEventIndicators(const ModelInstance *c, double z[]) { z[0] = c->data.x[0]; }
 /* the bounce: at the ground and moving down, reverse with restitution e */
 void projectStates(const ModelInstance *c, double x[]) {
   if (x[0] <= 1e-9 && x[1] < 0) { x[1] = -c->data.e * x[1]; if (x[0] < 0) x[0] = 0; } }
-double fixedSolverStep(const ModelInstance *c) { (void)c; return 1e-4; }
 """
-BALL_SPEC = {
-    "model": {"name": "BouncingBall", "token": "{0b0b0b0b-1111-2222-3333-444455556666}",
-              "description": "a bouncing ball (not a vehicle)"},
-    "variable": [
-        {"name": "u1", "vr": 1, "causality": "input", "variability": "continuous",
-         "start": 0.0, "description": "unused input"},
-        {"name": "u2", "vr": 2, "causality": "input", "variability": "continuous",
-         "start": 0.0, "description": "unused input"},
-        {"name": "h", "vr": 3, "causality": "output", "variability": "continuous",
-         "description": "height [m]"},
-        {"name": "v", "vr": 4, "causality": "output", "variability": "continuous",
-         "unit": "m/s", "description": "vertical speed"},
-        {"name": "e", "vr": 5, "causality": "parameter", "variability": "tunable", "unit": "1",
-         "start": 0.7, "description": "restitution"},
-        {"name": "g", "vr": 6, "causality": "parameter", "variability": "tunable",
-         "unit": "m/s2", "start": 9.81, "description": "gravity"},
-        {"name": "h0", "vr": 7, "causality": "parameter", "variability": "fixed", "unit": "m",
-         "start": 1.0, "description": "initial height"},
-    ],
-}
-# the ball's variables in the bench's roles, so that MePlant can drive it (its inputs and h are
-# declared without a unit, so the interface's unit check has nothing to object to)
+# the ball's variables.toml (its inputs and h are declared without a unit, so the bench's
+# interface unit check has nothing to object to)
+BALL_TOML = """
+[model]
+name = "BouncingBall"
+description = "a bouncing ball (not a vehicle)"
+
+[model_exchange]
+states = ["h", "v"]
+event_indicators = [{ name = "z_h", unit = "m", description = "height" }]
+
+[[variable]]
+name = "u1"
+vr = 1
+causality = "input"
+variability = "continuous"
+start = 0.0
+range = "(-inf, inf)"
+description = "unused input"
+
+[[variable]]
+name = "u2"
+vr = 2
+causality = "input"
+variability = "continuous"
+start = 0.0
+range = "(-inf, inf)"
+description = "unused input"
+
+[[variable]]
+name = "h"
+vr = 3
+causality = "output"
+variability = "continuous"
+field = "x[0]"
+description = "height [m]"
+
+[[variable]]
+name = "v"
+vr = 4
+causality = "output"
+variability = "continuous"
+unit = "m/s"
+field = "x[1]"
+description = "vertical speed"
+
+[[variable]]
+name = "e"
+vr = 5
+causality = "parameter"
+variability = "tunable"
+unit = "1"
+start = 0.7
+range = "(0, 1]"
+description = "restitution"
+
+[[variable]]
+name = "g"
+vr = 6
+causality = "parameter"
+variability = "tunable"
+unit = "m/s2"
+start = 9.81
+range = "(0, inf)"
+description = "gravity"
+
+[[variable]]
+name = "h0"
+vr = 7
+causality = "parameter"
+variability = "fixed"
+unit = "m"
+start = 1.0
+range = "[0, inf)"
+description = "initial height"
+"""
+# the ball's variables in the bench's roles, so that MePlant can drive it
 BALL_INTERFACE = {"plant": {"name": "ball"}, "inputs": {"steering": "u1", "accel": "u2"},
                   "outputs": {"vx": "h", "vy": "v", "r": "h"}}
+
+
+def write_ball(folder: Path) -> None:
+    """The bouncing ball's model folder: config.h, model.c, variables.toml and the files
+    ``fmu_build.describe`` generates from it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.h").write_text(BALL_CONFIG)
+    (folder / "model.c").write_text(BALL_MODEL)
+    (folder / "variables.toml").write_text(BALL_TOML)
+    for name, text in describe.generate_spec(tomllib.loads(BALL_TOML)).items():
+        (folder / name).write_text(text)
 
 
 @pytest.fixture(scope="module")
@@ -99,13 +149,7 @@ def ball_fmus(tmp_path_factory):
     """``{"cs": Path, "me": Path}``: the bouncing ball, built by fmu_build from the sources
     above."""
     root = tmp_path_factory.mktemp("ball")
-    folder = root / "BouncingBall"
-    folder.mkdir()
-    (folder / "config.h").write_text(BALL_CONFIG)
-    (folder / "model.c").write_text(BALL_MODEL)
-    cs = describe.fmi2_cs(BALL_SPEC)
-    (folder / "FMI2.xml").write_text(cs)
-    (folder / "FMI2ME.xml").write_text(describe.fmi2_me(cs, ["h", "v"], 1))
+    write_ball(root / "BouncingBall")
     out = root / "out"
     return {i: build_target(Target("BouncingBall", FLAVORS["fmi2"], interface=i, root=root),
                             out).path for i in ("cs", "me")}
@@ -149,32 +193,70 @@ def test_state_events_of_a_bouncing_ball(ball_fmus):
 def test_open_plant_prefers_cs_and_can_force_me(me_fmus, plant_fmus, ball_fmus):
     assert open_plant(plant_fmus["fmi2"]).kind == "co-simulation"
     assert open_plant(me_fmus["SingleTrack"]).kind == "model exchange"
+    assert open_plant(me3_fmu("SingleTrack")).kind == "model exchange"
     with pytest.raises(PlantError, match="has no ME interface; it offers: co-simulation"):
         open_plant(plant_fmus["fmi2"], kind="me")
     with pytest.raises(PlantError, match="has no CS interface; it offers: model exchange"):
         open_plant(me_fmus["TwoTrack"], kind="cs")
 
 
+def me3_fmu(model: str):
+    """The FMI 3.0 Model Exchange build of ``model``."""
+    return plant_fmus_of(model, interface="me")["fmi3"]
+
+
 @pytest.mark.parametrize("model", ["SingleTrack", "TwoTrack"])
-def test_me_plant_matches_cs_plant(me_fmus, plant_fmus, twotrack_fmus, tmp_path, model):
+def test_me_plants_match_cs_plant_and_each_other(me_fmus, plant_fmus, twotrack_fmus, tmp_path,
+                                                 model):
     short = load_scenario("slalom").with_overrides(duration=4.0)
     cs_fmu = (plant_fmus if model == "SingleTrack" else twotrack_fmus)["fmi2"]
-    a = run_scenario(short, tmp_path / "cs", cs_fmu, controller="none", seed=2)
-    b = run_scenario(short, tmp_path / "me", me_fmus[model], controller="none", seed=2)
-    assert a.ok and b.ok, (a.summary.get("error"), b.summary.get("error"))
-    assert b.summary["plant"]["kind"] == "model exchange"
-    ta, tb = (read_timeseries(r.out_dir / "timeseries.csv") for r in (a, b))
+    a = run_bench(short, tmp_path / "cs", cs_fmu, controller="none", seed=2)
+    b = run_bench(short, tmp_path / "me2", me_fmus[model], controller="none", seed=2)
+    c = run_bench(short, tmp_path / "me3", me3_fmu(model), controller="none", seed=2,
+                  plant_kind="me")
+    for res in (a, b, c):
+        assert res.ok, res.summary.get("error")
+    assert b.summary["plant"]["kind"] == c.summary["plant"]["kind"] == "model exchange"
+    assert c.summary["plant"]["fmi_version"] == "3.0"
+    ta, tb, tc = (read_timeseries(r.out_dir / "timeseries.csv") for r in (a, b, c))
     assert np.max(np.abs(np.asarray(ta["r"]))) > 0.3  # a real maneuver
     for k, tol in ME_CS_TOL.items():
         err = float(np.max(np.abs(np.asarray(ta[k]) - np.asarray(tb[k]))))
         assert err < tol, (k, err)
+        # the same C model and the same CVode settings: FMI 2 and FMI 3 agree to rounding
+        err3 = float(np.max(np.abs(np.asarray(tc[k]) - np.asarray(tb[k]))))
+        assert err3 < 1e-9, (k, err3)
 
 
-def test_full_slalom_on_the_model_exchange_plant(me_fmus, tmp_path):
-    res = run_scenario(load_scenario("slalom"), tmp_path, me_fmus["SingleTrack"],
-                       controller="none", seed=1)
-    assert res.ok, res.summary.get("error")
+@pytest.mark.parametrize("fmi", ["fmi2", "fmi3"])
+def test_a_steering_ramp_causes_no_events(fmi):
+    """With the actuator off (SingleTrack's default) the actuator state is unused: changing the
+    command is no event, so the bench restarts CVode once per step and never more, and fmpy's
+    own ME simulation of a 2 s ramp has exactly the 101 output rows."""
+    fmu = plant_fmus_of("SingleTrack", interface="me")[fmi]
+    ramp = np.array([(0.0, 0.0), (2.0, 0.1)], dtype=[("time", float), ("delta_cmd", float)])
+    res = simulate_fmu(str(fmu), stop_time=2.0, output_interval=0.02, input=ramp,
+                       start_values={"vx0": 20.0}, output=["r"])
+    assert len(res) == 101
+    plant = open_plant(fmu)
+    plant.start(0.0)
+    for k in range(100):
+        plant.set_input("steering", 0.1 * k / 100)
+        plant.step(k * 0.02, 0.02)
+    assert plant.outputs()["r"] > 0.05
+    assert plant.event_counts == {"state": 0, "step": 0, "time": 0}
+    plant.close()
+
+
+def test_full_slalom_on_the_fmi3_model_exchange_plant_from_the_cli(tmp_path, capsys):
+    from testbench.cli import main as bench_main
+
+    rc = bench_main(["run", "slalom", "--controller", "none", "--bus", "none", "--quiet",
+                     "--seed", "1", "--plant", str(me3_fmu("SingleTrack")), "--plant-kind", "me",
+                     "--out", str(tmp_path)])
+    capsys.readouterr()
+    assert rc == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["plant"]["kind"] == "model exchange" and s["plant"]["model_name"] == "SingleTrack"
-    assert s["plant"]["fmi_version"] == "2.0" and s["steps"] == 1000
+    assert s["plant"]["fmi_version"] == "3.0" and s["steps"] == 1000
     assert s["max_abs_r_over_r_max"]["robust"] > 1.0  # unassisted: leaves the envelope, as CS

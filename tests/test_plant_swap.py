@@ -11,13 +11,14 @@ import zipfile
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
 from fmu_build.build import build_target
 from fmu_build.table import FLAVORS, MODELS_DIR, Target
 from testbench.cli import main as bench_main
-from testbench.master import run_scenario
 from testbench.plant_interface import BUNDLED_INTERFACES, InterfaceError, PlantInterface
 from testbench.results import read_timeseries
+from testbench.run_setup import SetupError
 from testbench.scenario import load_scenario
 
 RENAMES = {"delta_cmd": "SteerCmd", "ax_cmd": "AccelCmd", "vx": "LongVel", "vy": "LatVel",
@@ -56,7 +57,7 @@ def _renamed_interface(path):
 def test_slalom_runs_unchanged_on_both_bundled_plants(plant_fmus, twotrack_fmus, slalom,
                                                      tmp_path, model, fmi):
     fmu = (plant_fmus if model == "SingleTrack" else twotrack_fmus)[fmi]
-    res = run_scenario(slalom, tmp_path, fmu, controller="none", seed=1)
+    res = run_bench(slalom, tmp_path, fmu, controller="none", seed=1)
     assert res.ok, res.summary.get("error")
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["plant"]["model_name"] == model and s["plant"]["fmi_version"][0] == fmi[-1]
@@ -74,59 +75,74 @@ def test_renamed_copy_runs_with_its_interface_and_fails_listed_without(plant_fmu
                                                                        tmp_path):
     renamed = _rename_copy(plant_fmus["fmi2"], tmp_path / "Renamed.fmu")
     short = slalom.with_overrides(duration=3.0)
-    bad = run_scenario(short, tmp_path / "bad", renamed, controller="none")
-    err = bad.summary["error"]
-    assert not bad.ok and "InterfaceError" in err and f"{len(RENAMES)} problem(s)" in err
+    with pytest.raises(SetupError) as refused:
+        run_bench(short, tmp_path / "bad", renamed, controller="none")
+    err = str(refused.value)
+    assert not (tmp_path / "bad").exists() and f"{len(RENAMES)} problem(s)" in err
     for old in RENAMES:  # every missing variable is listed
         assert f"'{old}' missing" in err
     # with the FMU's closest names (by spelling: the renamed ones are not close to the old ones)
     assert "'delta_cmd' missing, expected input Real/Float64 in 'rad' (road-wheel angle command)" \
         "; closest names in the FMU: delta" in err
     assert "expected input Real/Float64 in 'rad'" in err
-    good = run_scenario(short, tmp_path / "good", renamed, controller="none",
-                        interface=PlantInterface.load(_renamed_interface(tmp_path / "r.toml")))
-    ref = run_scenario(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
+    good = run_bench(short, tmp_path / "good", renamed, controller="none",
+                     interface=PlantInterface.load(_renamed_interface(tmp_path / "r.toml")))
+    ref = run_bench(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
     assert good.ok and ref.ok
     tg, tr = (read_timeseries(r.out_dir / "timeseries.csv") for r in (good, ref))
     for k in ("vx", "vy", "r", "alpha_r", "Fyf"):
         assert np.array_equal(tg[k], tr[k]), k
 
 
-UNIT_PATCHES = [  # (C text, replacement) in model.c of the copy: the FMU speaks deg, km/h, SAE
-    ("case vr_delta_cmd: d->delta_cmd = value; return OK;",
-     "case vr_delta_cmd: d->delta_cmd = value * 0.017453292519943295; return OK;"),
-    ("case vr_vx: *value = d->x[ix_vx]; return OK;",
-     "case vr_vx: *value = 3.6 * d->x[ix_vx]; return OK;"),
-    ("case vr_vy: *value = d->x[ix_vy]; return OK;",
-     "case vr_vy: *value = -d->x[ix_vy]; return OK;"),
-    ("case vr_r: *value = d->x[ix_r]; return OK;",
-     "case vr_r: *value = -d->x[ix_r] / 0.017453292519943295; return OK;"),
-]
+DEG = 0.017453292519943295  # rad per degree
+# (text, replacement) in the copy's files: the FMU speaks deg, km/h and SAE signs
+UNIT_PATCHES = {
+    "config.h": [("Fyf, Fyr, delta, Fzf, Fzr;",
+                  "Fyf, Fyr, delta, Fzf, Fzr, vx_kmh, vy_sae, r_sae;")],
+    # the derivatives and the outputs see delta_cmd in rad; the FMU's field holds degrees
+    "model.c": [
+        ("    const ModelData *d = &comp->data;\n    const double delta = actualDelta(d, x);",
+         f"    ModelData rad = comp->data;\n    const ModelData *d = &rad;\n    double delta;\n"
+         f"    rad.delta_cmd *= {DEG!r};\n    delta = actualDelta(d, x);"),
+        ("    ModelData *d = &comp->data;\n    const double *x = d->x;\n",
+         f"    ModelData *d = &comp->data;\n    const double *x = d->x;\n"
+         f"    const double delta_cmd_deg = d->delta_cmd;\n    d->delta_cmd *= {DEG!r};\n"),
+        ("    comp->isDirtyValues = false;\n}",
+         f"    d->delta_cmd = delta_cmd_deg;\n    d->vx_kmh = 3.6 * x[ix_vx];\n"
+         f"    d->vy_sae = -x[ix_vy];\n    d->r_sae = -x[ix_r] / {DEG!r};\n"
+         "    comp->isDirtyValues = false;\n}"),
+    ],
+    "variables.toml": [
+        ('unit = "rad"\nstart = 0.0\nrange = "(-pi/2, pi/2)"',
+         'unit = "deg"\nstart = 0.0\nrange = "(-90, 90)"'),
+        ('unit = "m/s"\nfield = "x[ix_vx]"', 'unit = "km/h"\nfield = "vx_kmh"'),
+        ('field = "x[ix_vy]"', 'field = "vy_sae"'),
+        ('unit = "rad/s"\nfield = "x[ix_r]"', 'unit = "deg/s"\nfield = "r_sae"'),
+    ],
+}
 
 
 def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus, slalom,
                                                                      tmp_path):
+    from fmu_build import describe
+
     root = tmp_path / "models"
-    shutil.copytree(MODELS_DIR / "SingleTrack", root / "SingleTrack")
-    model_c = root / "SingleTrack" / "model.c"
-    text = model_c.read_text()
-    for old, new in UNIT_PATCHES:
-        assert old in text
-        text = text.replace(old, new)
-    model_c.write_text(text)
-    xml = root / "SingleTrack" / "FMI2.xml"
-    text = xml.read_text().replace(
-        '<Unit name="s"><BaseUnit s="1"/></Unit>',
-        '<Unit name="s"><BaseUnit s="1"/></Unit>\n'
-        '    <Unit name="deg"><BaseUnit rad="1" factor="0.017453292519943295"/></Unit>\n'
-        '    <Unit name="km/h"><BaseUnit m="1" s="-1" factor="0.2777777777777778"/></Unit>\n'
-        '    <Unit name="deg/s"><BaseUnit rad="1" s="-1" factor="0.017453292519943295"/></Unit>')
-    for name, old_unit, unit in (("delta_cmd", "rad", "deg"), ("vx", "m/s", "km/h"),
-                                 ("r", "rad/s", "deg/s")):
-        head, tail = text.split(f'name="{name}"', 1)
-        tail = tail.replace(f'unit="{old_unit}"', f'unit="{unit}"', 1)
-        text = head + f'name="{name}"' + tail
-    xml.write_text(text)
+    folder = root / "SingleTrack"
+    shutil.copytree(MODELS_DIR / "SingleTrack", folder)
+    for name, patches in UNIT_PATCHES.items():
+        text = (folder / name).read_text()
+        for old, new in patches:
+            assert text.count(old) == 1, (name, old)
+            text = text.replace(old, new)
+        (folder / name).write_text(text)
+    # a co-simulation variant only: drop the Model Exchange table (its states are SI)
+    spec = (folder / "variables.toml").read_text()
+    start, end = spec.index("[model_exchange]"), spec.index("[[variable]]")
+    (folder / "variables.toml").write_text(spec[:start] + spec[end:])
+    for name in ("FMI2ME.xml", "FMI3ME.xml"):
+        (folder / name).unlink()
+    for name, text in describe.generate("SingleTrack", models_dir=root).items():
+        (folder / name).write_text(text)
     fmu = build_target(Target("SingleTrack", FLAVORS["fmi2"], root=root), tmp_path / "out").path
     iface = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text()
     iface = iface.replace('steering = { name = "delta_cmd", unit = "rad" }',
@@ -140,11 +156,11 @@ def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus,
     (tmp_path / "units.toml").write_text(iface)
     short = slalom.with_overrides(duration=4.0)
     # without the converting interface the FMU is refused: its units do not match
-    plain = run_scenario(short, tmp_path / "plain", fmu, controller="none")
-    assert "declared in 'deg' but the interface says 'rad'" in plain.summary["error"]
-    conv = run_scenario(short, tmp_path / "conv", fmu, controller="none",
-                        interface=PlantInterface.load(tmp_path / "units.toml"))
-    ref = run_scenario(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
+    with pytest.raises(SetupError, match="declared in 'deg' but the interface says 'rad'"):
+        run_bench(short, tmp_path / "plain", fmu, controller="none")
+    conv = run_bench(short, tmp_path / "conv", fmu, controller="none",
+                     interface=PlantInterface.load(tmp_path / "units.toml"))
+    ref = run_bench(short, tmp_path / "ref", plant_fmus["fmi2"], controller="none")
     assert conv.ok, conv.summary.get("error")
     tc, tr = (read_timeseries(r.out_dir / "timeseries.csv") for r in (conv, ref))
     for k in ("vx", "vy", "r", "alpha_r", "X", "Y"):
@@ -153,38 +169,39 @@ def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus,
 
 
 def _ball(tmp_path):
-    from test_model_exchange import BALL_CONFIG, BALL_MODEL, BALL_SPEC  # tests/ is on sys.path
+    from test_model_exchange import write_ball  # tests/ is on sys.path
 
-    from fmu_build import describe
-
-    folder = tmp_path / "m" / "BouncingBall"
-    folder.mkdir(parents=True)
-    (folder / "config.h").write_text(BALL_CONFIG)
-    (folder / "model.c").write_text(BALL_MODEL)
-    (folder / "FMI2.xml").write_text(describe.fmi2_cs(BALL_SPEC))
+    write_ball(tmp_path / "m" / "BouncingBall")
     return build_target(Target("BouncingBall", FLAVORS["fmi2"], root=tmp_path / "m"),
                         tmp_path / "out").path
 
 
-def test_non_vehicle_fmu_is_rejected_with_the_listed_message(tmp_path, capsys):
+def test_non_vehicle_fmu_is_refused_cleanly(tmp_path, capsys):
+    """A non-vehicle FMU is refused before the run: exit status 2, one ``error:`` message on
+    stderr (the first line says what is wrong; a given interface lists its problems after it),
+    no metrics table, no results folder."""
     ball = _ball(tmp_path)
     # no interface given: the model has no bundled one
     rc = bench_main(["run", "slalom", "--controller", "none", "--bus", "none", "--quiet",
                      "--plant", str(ball), "--out", str(tmp_path / "a")])
     out = capsys.readouterr()
-    assert rc == 1 and "Traceback" not in out.out + out.err
-    assert "no bundled plant interface for model 'BouncingBall'" in out.out
-    # a vehicle interface: every missing role listed with causality and unit
+    assert rc == 2 and out.out == "" and "Traceback" not in out.err
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert "no bundled plant interface for model 'BouncingBall'" in lines[0]
+    assert not (tmp_path / "a").exists()
+    # a vehicle interface: one error naming the misfit, every missing role listed after it
     rc = bench_main(["run", "slalom", "--controller", "none", "--bus", "none", "--quiet",
                      "--plant", str(ball), "--interface",
                      str(BUNDLED_INTERFACES / "SingleTrack.toml"), "--out", str(tmp_path / "b")])
     out = capsys.readouterr()
-    assert rc == 1 and "Traceback" not in out.out + out.err
-    s = json.loads((tmp_path / "b" / "summary.json").read_text())
-    assert "FMU 'BouncingBall' does not fit plant interface 'SingleTrack'" in s["error"]
+    assert rc == 2 and out.out == "" and "Traceback" not in out.err
+    assert out.err.count("error:") == 1 and "None" not in out.err
+    assert "FMU 'BouncingBall' does not fit plant interface 'SingleTrack'" in out.err
     assert "steering: variable 'delta_cmd' missing, expected input Real/Float64 in 'rad'" \
-        in s["error"]
-    assert "vx: variable 'vx' missing" in s["error"] and "closest names in the FMU: v" in s["error"]
+        in out.err
+    assert "vx: variable 'vx' missing" in out.err and "closest names in the FMU: v" in out.err
+    assert not (tmp_path / "b").exists()
 
 
 def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, tmp_path):
@@ -192,8 +209,8 @@ def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, t
         "mu = 1.0\n", "mu = 0.8\n")
     (tmp_path / "mu.toml").write_text(iface)
     assert PlantInterface.load(tmp_path / "mu.toml").vehicle_params().mu == 0.8
-    res = run_scenario(slalom.with_overrides(duration=0.5), tmp_path / "run", plant_fmus["fmi2"],
-                       controller="none", interface=PlantInterface.load(tmp_path / "mu.toml"))
+    res = run_bench(slalom.with_overrides(duration=0.5), tmp_path / "run", plant_fmus["fmi2"],
+                    controller="none", interface=PlantInterface.load(tmp_path / "mu.toml"))
     ts = read_timeseries(tmp_path / "run" / "timeseries.csv")
     # the bench's limits use the declared vehicle: r_max_true = mu min(mu_scale) g / vx
     mu_in_force = 0.8 * np.minimum(ts["mu_f_scale"], ts["mu_r_scale"])
@@ -208,8 +225,8 @@ def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, t
 def test_gcmpc_on_the_four_wheel_plant_reports_its_margins(twotrack_fmus, slalom, tmp_path):
     """Robustness to model mismatch is measured, not assumed: the margins go to a report file
     (and are printed); only completion and a clear improvement over no assistance are asserted."""
-    res = run_scenario(slalom, tmp_path / "gcmpc", twotrack_fmus["fmi2"], controller="gcmpc")
-    base = run_scenario(slalom, tmp_path / "none", twotrack_fmus["fmi2"], controller="none")
+    res = run_bench(slalom, tmp_path / "gcmpc", twotrack_fmus["fmi2"], controller="gcmpc")
+    base = run_bench(slalom, tmp_path / "none", twotrack_fmus["fmi2"], controller="none")
     assert res.ok, res.summary.get("error")
     keys = ("max_abs_r_over_r_max", "max_abs_alpha_r_over_peak", "max_abs_alpha_f_over_peak",
             "max_abs_Fyf_over_limit")

@@ -191,10 +191,36 @@ def test_iso3888_course_and_cone_check() -> None:
     assert np.min(c.clearance(p.x, y, psi)) > 0.0
 
 
-def test_regulation_scenarios_use_the_vehicle_steering_ratio() -> None:
-    for name in ("fmvss126_sis", "fmvss126_sine_with_dwell", "iso7401_step_steer"):
-        assert load_scenario(name).driver().steering_ratio == VehicleParams().steering_ratio
-    assert load_scenario("iso3888_2").driver().steering_ratio == VehicleParams().steering_ratio
+@pytest.mark.parametrize("model", ["SingleTrack", "TwoTrack"])
+def test_regulation_scenarios_give_the_regulations_handwheel_inputs(model: str) -> None:
+    """The bundled scenarios' road-wheel [driver] tables, driven at the steering ratio of the
+    bundled plant's vehicle, turn the handwheel as the regulations define it (and as the
+    procedures set it from their handwheel definitions)."""
+    from testbench.plant_interface import bundled_interface
+    from testbench.regulation import procedures as proc
+
+    ratio = bundled_interface(model).vehicle_params().steering_ratio
+    assert ratio == VehicleParams().steering_ratio == 15.0
+    for name in ("fmvss126_sis", "fmvss126_sine_with_dwell", "iso7401_step_steer", "iso3888_2"):
+        sc = load_scenario(name)
+        assert "steering_ratio" not in sc.driver_spec  # the vehicle owns the ratio
+        assert sc.driver(ratio).steering_ratio == ratio
+    sis = load_scenario("fmvss126_sis").driver(ratio)
+    angle, rate = sis.handwheel(2.5, {})
+    assert math.degrees(rate) == pytest.approx(proc.SIS_RATE_HW_DEG_S, rel=1e-12)
+    assert math.degrees(angle) == pytest.approx(proc.SIS_RATE_HW_DEG_S * 2.0, rel=1e-12)
+    assert sis.max_deg * ratio == pytest.approx(proc.SIS_MAX_HW_DEG)
+    swd = load_scenario("fmvss126_sine_with_dwell").driver(ratio)
+    # A = 1.40 deg road wheel = 21.0 deg handwheel, the bench's sine_with_dwell A
+    assert swd.reference_angle_deg * ratio == pytest.approx(21.0)
+    assert swd.reference_angle_deg == load_scenario("sine_with_dwell").driver_spec[
+        "reference_angle_deg"]
+    peak = swd.start + 0.25 / swd.frequency_hz
+    assert math.degrees(swd.handwheel(peak, {})[0]) == pytest.approx(6.5 * 21.0, rel=1e-9)
+    assert swd.max_deg == max(amplitude_series(50.0))  # the S7.9.4 cap, handwheel
+    step = load_scenario("iso7401_step_steer").driver(ratio)
+    assert math.degrees(step.handwheel(step.start + 0.01, {})[1]) == pytest.approx(
+        proc.ISO7401_RATE_HW_DEG_S, rel=1e-9)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -213,13 +239,24 @@ def test_reference_angle_on_the_plant(single_track, tmp_path: Path) -> None:  # 
 
     put, ctl = single_track
     ref = measure_reference_angle(put, tmp_path, ctl)
-    steady = sis_reference_angle(params=put.vehicle) * put.vehicle.steering_ratio
+    steady = sis_reference_angle(params=ref.vehicle) * ref.vehicle.steering_ratio
     # the ramp's lag only adds angle: within 15 % above the steady-state turn, both directions
     assert steady <= ref.A_deg <= 1.15 * steady
     assert ref.per_direction["left"] == ref.per_direction["right"]
     assert ref.max_ay["left"] > 0.5 * G  # the run swept past 0.5 g as S7.6 asks
     block = json.loads((tmp_path / "sis-left" / "summary.json").read_text())["regulation"]
     assert block["A_deg"] == ref.per_direction["left"]
+    # the recorded handwheel turned at the regulation's 13.5 deg/s (handwheel degrees), the
+    # road-wheel request at that over the vehicle's ratio
+    from testbench.regulation.procedures import SIS_RATE_HW_DEG_S
+    from testbench.results import read_timeseries
+
+    ts = read_timeseries(tmp_path / "sis-left" / "timeseries.csv")
+    ramp = (ts["t"] > 1.0) & (ts["t"] < 3.0)
+    assert np.allclose(np.degrees(np.gradient(ts["handwheel"], ts["t"]))[ramp],
+                       SIS_RATE_HW_DEG_S, rtol=1e-6)
+    assert np.allclose(ts["delta_driver"] * ref.vehicle.steering_ratio, ts["handwheel"],
+                       rtol=1e-12, atol=1e-15)
 
 
 def test_gcmpc_passes_the_largest_run_and_the_unassisted_car_spins(single_track,  # type: ignore
@@ -228,12 +265,15 @@ def test_gcmpc_passes_the_largest_run_and_the_unassisted_car_spins(single_track,
 
     put, ctl = single_track
     A = 23.1
-    g = sine_with_dwell_run(put, ctl.get("gcmpc", put.vehicle), A, 270.0, "right",
-                            tmp_path / "g")
+    g = sine_with_dwell_run(put, ctl, "gcmpc", A, 270.0, "right", tmp_path / "g")
     assert g["counts"] and g["pass"], g
     assert g["lateral_displacement_m"] >= 1.83 and g["yaw_ratio_1s"] <= 0.35
-    n = sine_with_dwell_run(put, ctl.get("none", put.vehicle), A, 6.5 * A, "left", tmp_path / "n")
+    n = sine_with_dwell_run(put, ctl, "none", A, 6.5 * A, "left", tmp_path / "n")
     assert n["counts"] and not n["pass"] and n["yaw_ratio_1s"] > 0.35, n
+    from testbench.results import read_timeseries
+
+    hw = read_timeseries(tmp_path / "g" / "timeseries.csv")["handwheel"]
+    assert float(np.max(np.abs(np.degrees(hw)))) == pytest.approx(270.0, rel=1e-9)
     on_disk = json.loads((tmp_path / "g" / "summary.json").read_text())["regulation"]
     assert on_disk["pass"] is True and on_disk["standard"] == "FMVSS126"
 

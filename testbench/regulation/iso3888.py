@@ -6,7 +6,8 @@ Frames: global X along the course, Y to the left (ISO 8855), heading ``psi`` fro
 along X from ``x0``: 1 entry lane 12 m long, 1.1 W + 0.25 m wide; 2 lane change 13.5 m; 3 side
 lane 11 m, W + 1 m wide, shifted to the left with a 1 m lateral offset between lane 1's left-hand
 cone line and lane 3's right-hand line; 4 lane change 12.5 m; 5 exit lane 12 m, 1.3 W + 0.25 m
-wide (at least 3 m), its right-hand line on lane 1's. Y = 0 is lane 1's centre line. The cones
+wide (at least 3 m), its right-hand line on lane 1's. Y = 0 is lane 1's centre line. The lane
+layout is the bench's :class:`testbench.maneuvers.LaneChangeCourse`. The cones
 stand on the lane lines; a run touches no cone when no point of the vehicle's footprint (a
 rectangle of the vehicle's length and width about the CG, turned with the heading) is outside
 the lane it is in (:meth:`Iso3888Course.clearance`; the lines are checked everywhere between the
@@ -46,53 +47,48 @@ from scipy.linalg import expm
 
 from gcmpc_fmu.afi import linear_bicycle
 from gcmpc_fmu.vehicle import VehicleParams
+from testbench.maneuvers import LaneChangeCourse
 
 Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class Iso3888Course:
-    """ISO 3888-2:2011 track for a vehicle ``vehicle_width`` x ``vehicle_length`` [m]."""
+    """ISO 3888-2:2011 track for a vehicle ``vehicle_width`` x ``vehicle_length`` [m]. The lane
+    layout is the bench's :class:`testbench.maneuvers.LaneChangeCourse` (one definition of the
+    course); this adds the vehicle's length, the cones and the footprint check."""
 
     vehicle_width: float = 1.70
     vehicle_length: float = 4.20
     x0: float = 10.0  # m, X of the first cones of section 1
-
-    LENGTHS = (12.0, 13.5, 11.0, 12.5, 12.0)  # m, sections 1..5
-    OFFSET = 1.0  # m, lateral offset of lane 3 (between lane 1's left and lane 3's right line)
 
     def __post_init__(self) -> None:
         if not (self.vehicle_width > 0 and self.vehicle_length > 0):
             raise ValueError("ISO 3888-2: vehicle width and length must be > 0")
 
     @property
+    def layout(self) -> LaneChangeCourse:
+        return LaneChangeCourse(vehicle_width=self.vehicle_width, x0=self.x0)
+
+    @property
     def widths(self) -> tuple[float, float, float]:
         """Lane widths [m] of sections 1, 3, 5."""
-        W = self.vehicle_width
-        return 1.1 * W + 0.25, W + 1.0, max(1.3 * W + 0.25, 3.0)
+        return self.layout.widths
 
     @property
     def length(self) -> float:
-        return float(sum(self.LENGTHS))
+        return float(sum(LaneChangeCourse.LENGTHS))
 
     @property
     def x_end(self) -> float:
         return self.x0 + self.length
 
     def section_bounds(self) -> list[tuple[float, float]]:
-        out, x = [], self.x0
-        for length in self.LENGTHS:
-            out.append((x, x + length))
-            x += length
-        return out
+        return self.layout.section_bounds()
 
     def lanes(self) -> list[tuple[float, float, float, float]]:
         """The three cone lanes as (x_start, x_end, y_right, y_left) [m]."""
-        w1, w3, w5 = self.widths
-        s = self.section_bounds()
-        y1r = -w1 / 2
-        y3r = y1r + w1 + self.OFFSET
-        return [(*s[0], y1r, y1r + w1), (*s[2], y3r, y3r + w3), (*s[4], y1r, y1r + w5)]
+        return self.layout.lanes()
 
     def cones(self, spacing: float = 3.0) -> Array:
         """Cone positions (x, y) [m] along the lane lines (for the figures), ``spacing`` apart,
@@ -261,23 +257,28 @@ def _preview_gains(p: VehicleParams, vx: float, hp: float, n: int, q_y: float, q
 class Iso3888Driver:
     """Robot driver for the ISO 3888-2 course (see the module docstring). Needs the plant
     outputs X, Y, psi, vx, vy, r. ``entry_speed`` [m/s] sets the planned path (default: the speed
-    seen at the first call)."""
+    seen at the first call). ``steering_ratio``: the run's vehicle's handwheel / road-wheel
+    ratio (the driver registry passes it); the handwheel angle returned is that many times the
+    road-wheel angle. ``vehicle``: the car the tracking law is designed for, the robot's own
+    model (default: Table II, ``VehicleParams()``, the bundled plants' nominal vehicle); the
+    registry does not pass it, so a scenario run tracks with Table II gains."""
 
     def __init__(self, vehicle_width: float = 1.70, vehicle_length: float = 4.20,
                  course_start: float = 10.0, entry_speed: float | None = None,
                  margin: float = 0.08, rise_time_s: float = 0.35, horizon_s: float = 1.6,
                  preview_step_s: float = 0.04, q_y: float = 10.0, q_psi: float = 1.0,
                  r_u: float = 0.1, r_du: float = 40.0, lag_s: float = 0.1,
-                 max_deg: float = 30.0,
-                 steering_ratio: float | None = None, vehicle: VehicleParams | None = None
-                 ) -> None:
+                 max_deg: float = 30.0, *, steering_ratio: float,
+                 vehicle: VehicleParams | None = None) -> None:
         if not (horizon_s > 0 and preview_step_s > 0 and margin >= 0 and max_deg > 0
                 and lag_s > 0):
             raise ValueError("iso3888_2: horizon_s, preview_step_s, max_deg, lag_s must be > 0 "
                              "and margin >= 0")
-        self.vehicle = vehicle or VehicleParams()
-        self.steering_ratio = float(steering_ratio if steering_ratio is not None
-                                    else self.vehicle.steering_ratio)
+        if not (isinstance(steering_ratio, int | float) and 0.0 < steering_ratio < math.inf):
+            raise ValueError(f"iso3888_2: steering_ratio must be a finite number > 0, got "
+                             f"{steering_ratio!r}")
+        self.vehicle = vehicle if vehicle is not None else VehicleParams()
+        self.steering_ratio = float(steering_ratio)
         self.course = Iso3888Course(vehicle_width, vehicle_length, course_start)
         self.entry_speed = entry_speed
         self.margin, self.rise_time_s = margin, rise_time_s

@@ -169,7 +169,7 @@ def resolve_plant(name: str) -> str:
     """A bundled model name ("SingleTrack") to its FMU path (built if missing), or the path."""
     if name.endswith(".fmu"):
         return name
-    from testbench.cli import default_plant
+    from testbench.bundled_plant import default_plant
 
     return str(default_plant(name))
 
@@ -191,11 +191,11 @@ def run_suite(spec: SuiteSpec, out_dir: Path, workers: int = 1,
         pdir = out_dir / put.name
         ref = proc.measure_reference_angle(put, pdir / "sis", ctl, spec.reference_controller)
         say(f"{put.name}: A = {ref.A_deg:.1f} deg handwheel (left {ref.per_direction['left']}, "
-            f"right {ref.per_direction['right']}; steering ratio {put.vehicle.steering_ratio})")
+            f"right {ref.per_direction['right']}; steering ratio {ref.vehicle.steering_ratio})")
         plants[put.name] = {"fmu": str(put.fmu), "A_deg": ref.A_deg,
                             "A_per_direction": ref.per_direction, "sis_max_ay": ref.max_ay,
-                            "steering_ratio": put.vehicle.steering_ratio,
-                            "mass_kg": put.vehicle.m,
+                            "steering_ratio": ref.vehicle.steering_ratio,
+                            "mass_kg": ref.vehicle.m,
                             "reference_controller": spec.reference_controller}
         for c in spec.controllers:
             cdir = pdir / c
