@@ -30,6 +30,7 @@ from testbench.campaign.cli import register as register_campaign
 from testbench.falsify.cli import register as register_falsify
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import InterfaceError, PlantInterface
+from testbench.regulation.cli import register as register_regulation
 from testbench.run_setup import SetupError, build_setup, bus_cycle_mismatches, check_period
 from testbench.scenario import ScenarioError, available_scenarios, load_scenario
 
@@ -216,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     run.set_defaults(func=cmd_run)
     register_campaign(sub)
     register_falsify(sub)
+    register_regulation(sub)
     lst = sub.add_parser("list", help="list bundled scenarios and controllers")
     lst.set_defaults(func=lambda a: _list())
     args = ap.parse_args(argv)

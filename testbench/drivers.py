@@ -1,8 +1,8 @@
 """The driver kinds a scenario's ``[driver] kind`` names, and :func:`make_driver`.
 
-This registry imports its implementations (:mod:`testbench.driver`, :mod:`testbench.maneuvers`);
-they do not import it. A kind defined elsewhere is added with :func:`register_driver` before the
-scenario that names it is loaded.
+This registry imports its implementations (:mod:`testbench.driver`, :mod:`testbench.maneuvers`,
+:mod:`testbench.regulation.iso3888`); they do not import it. A kind defined elsewhere is added
+with :func:`register_driver` before the scenario that names it is loaded.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from testbench.maneuvers import (
     SineWithDwellDriver,
     StepSteerDriver,
 )
+from testbench.regulation.iso3888 import Iso3888Driver
 
 DRIVERS: dict[str, Callable[..., Driver]] = {
     "sine": SineDriver,
@@ -24,6 +25,7 @@ DRIVERS: dict[str, Callable[..., Driver]] = {
     "step": StepSteerDriver,
     "ramp": RampSteerDriver,
     "double_lane_change": DoubleLaneChangeDriver,
+    "iso3888_2": Iso3888Driver,
 }
 
 
