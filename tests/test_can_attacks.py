@@ -15,13 +15,12 @@ import random
 
 import can
 import pytest
+from _bench_helpers import run_bench
 
 from gcmpc_fmu.can.dbc import MSG_CMD, MSG_MOTION, FrameCodec, load_dbc
 from gcmpc_fmu.can.secoc import SECURED_SUFFIX
-from gcmpc_fmu.controller import make_controller
 from gcmpc_fmu.steering_limits import rate_limit
 from testbench.can_path import CanPath
-from testbench.master import run_scenario
 from testbench.scenario import load_scenario
 
 KEY_HEX = "000102030405060708090a0b0c0d0e0f"  # test key only
@@ -114,12 +113,17 @@ def attacked(plant_fmus, tmp_path_factory, monkeypatch_module):
     sc = load_scenario("slalom").with_overrides(duration=6.0)
     paths = []
 
-    def factory(controller, out_dir):
-        paths.append(AttackedPath(controller, {"key_env": "SBW_ATTACK_TEST_KEY"}, out_dir))
-        return paths[-1]
+    class Factory:
+        def check(self, step: float) -> None:
+            assert step == 0.02
 
-    res = run_scenario(sc, tmp_path_factory.mktemp("attack"), plant_fmus["fmi2"],
-                       controller=make_controller("gcmpc"), seed=0, path_factory=factory)
+        def __call__(self, controller, out_dir, step):
+            paths.append(AttackedPath(controller, {"key_env": "SBW_ATTACK_TEST_KEY",
+                                                   "period": step}, out_dir))
+            return paths[-1]
+
+    res = run_bench(sc, tmp_path_factory.mktemp("attack"), plant_fmus["fmi2"], "gcmpc", seed=0,
+                    path_factory=Factory())
     assert res.ok, res.summary.get("error")
     return res, paths[0]
 

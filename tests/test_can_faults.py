@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import can
 import pytest
+from _bench_helpers import run_bench
 
 from gcmpc_fmu.can.faults import FaultConfig, FaultInjector
 from gcmpc_fmu.can.transport import BusConfig, make_bus
-from gcmpc_fmu.controller import make_controller
 from testbench.cli import main as bench_main
 from testbench.cli import make_path_factory
-from testbench.master import run_scenario
 from testbench.scenario import load_scenario, scenario_from_dict
 
 
@@ -96,9 +95,8 @@ def lossy_runs(plant_fmus, tmp_path_factory):
     for name, settings, seed in (("loss5", {"loss": 0.05, "seed": 0}, 0),
                                  ("loss20", {"loss": 0.2, "seed": 1}, 1)):
         factory = make_path_factory("virtual", None, False, "inprocess", settings)
-        out[name] = run_scenario(sc, root / name, plant_fmus["fmi2"],
-                                 controller=make_controller("gcmpc"), seed=seed,
-                                 path_factory=factory)
+        out[name] = run_bench(sc, root / name, plant_fmus["fmi2"], "gcmpc", seed=seed,
+                              path_factory=factory)
     return out
 
 

@@ -252,9 +252,10 @@ FAULT_CASES = (("loss 5 %", {"loss": 0.05}), ("loss 20 %", {"loss": 0.2}),
 
 
 def fault_matrix(seeds: tuple[int, ...] = (0, 1, 2)) -> list[dict[str, Any]]:
-    from gcmpc_fmu.controller import make_controller
-    from testbench.cli import default_plant, make_path_factory
+    from testbench.bundled_plant import default_plant
+    from testbench.cli import make_path_factory
     from testbench.master import run_scenario
+    from testbench.run_setup import build_setup
     from testbench.scenario import load_scenario
 
     sc, plant = load_scenario("slalom"), default_plant()
@@ -263,8 +264,8 @@ def fault_matrix(seeds: tuple[int, ...] = (0, 1, 2)) -> list[dict[str, Any]]:
         for seed in seeds:
             for label, fault in (("none", {}), *FAULT_CASES):
                 settings = {**fault, "seed": seed} if fault else {}
-                res = run_scenario(sc, Path(tmp) / f"{seed}-{label}", plant,
-                                   controller=make_controller("gcmpc"), seed=seed,
+                res = run_scenario(build_setup(sc, plant, "gcmpc", seed=seed),
+                                   Path(tmp) / f"{seed}-{label}",
                                    path_factory=make_path_factory("local", None, False,
                                                                   "inprocess", settings))
                 s = res.summary
