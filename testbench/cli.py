@@ -31,7 +31,13 @@ from testbench.falsify.cli import register as register_falsify
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import InterfaceError, PlantInterface
 from testbench.regulation.cli import register as register_regulation
-from testbench.run_setup import SetupError, build_setup, bus_cycle_mismatches, check_period
+from testbench.run_setup import (
+    SetupError,
+    build_setup,
+    bus_cycle_mismatches,
+    check_period,
+    controller_takes_vehicle,
+)
 from testbench.scenario import ScenarioError, available_scenarios, load_scenario
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -122,6 +128,16 @@ def print_summary(results: list[RunResult]) -> None:
               f"results in {r.out_dir}")
 
 
+def _deadline_setting(controller: str, deadline_ms: float | None) -> dict[str, Any] | None:
+    """``--deadline-ms`` as a model-based controller's setting (0: no budget)."""
+    try:
+        if deadline_ms is None or not controller_takes_vehicle(controller):
+            return None
+    except ValueError:  # an unknown name: the run setup refuses it with the list of names
+        return None
+    return {"deadline": deadline_ms / 1e3 if deadline_ms > 0 else None}
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     try:
@@ -130,7 +146,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         plant = Path(args.plant) if args.plant else default_plant(fmi=args.fmi)
         setups = [build_setup(scenario, plant, name, seed=args.seed, interface=interface,
                               plant_kind=args.plant_kind,
-                              tell_friction=args.friction_to_controller != "never")
+                              tell_friction=args.friction_to_controller != "never",
+                              controller_settings=_deadline_setting(name, args.deadline_ms))
                   for name in controllers]
         can_settings = dict(scenario.can) | {k: v for k, v in (
             ("loss", args.can_loss), ("delay", args.can_delay), ("burst", args.can_burst),
@@ -210,6 +227,9 @@ def main(argv: list[str] | None = None) -> int:
                      help="authenticated CAN frames: environment variable holding the SecOC key")
     run.add_argument("--can-key-file", default=None,
                      help="authenticated CAN frames: SecOC key file (16 bytes or 32 hex digits)")
+    run.add_argument("--deadline-ms", type=float, default=None,
+                     help="compute budget of one controller step [ms] (0: none; default: the "
+                          "controller's own, DasSettings.deadline)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--friction-to-controller", default="auto", choices=["auto", "never"],
                      help="as a campaign's: auto tells a model-based controller the scenario's "

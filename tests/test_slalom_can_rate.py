@@ -54,7 +54,7 @@ def can_runs(plant_fmus, tmp_path_factory):
     factory = make_path_factory("virtual", None, False)
     runs = {}
     for seed in SEEDS:
-        ctrl = make_controller("gcmpc")
+        ctrl = make_controller("gcmpc", deadline=None)  # no load-dependent compute budget
         res = run_bench(sc, root / f"s{seed}", plant_fmus["fmi2"], controller=ctrl,
                         seed=seed, path_factory=factory)
         runs[seed] = (res, ctrl)

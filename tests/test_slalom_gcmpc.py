@@ -18,6 +18,9 @@ from testbench.results import read_timeseries
 from testbench.scenario import load_scenario
 
 SEEDS = (0, 1, 2)
+# No compute budget: a deadline (CPU time) would make a step's answer depend on the machine's
+# load; the control law's properties are tested here, the deadline rule in test_das_deadline.py.
+EXACT = {"deadline": None}
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +32,7 @@ def slalom():
 def gcmpc_runs(plant_fmus, slalom, tmp_path_factory):
     root = tmp_path_factory.mktemp("slalom-gcmpc")
     return {seed: run_bench(slalom, root / f"s{seed}", plant_fmus["fmi2"], controller="gcmpc",
-                            seed=seed) for seed in SEEDS}
+                            seed=seed, controller_settings=EXACT) for seed in SEEDS}
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -169,8 +169,11 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
     """The short slalom twice: ECU in-process on the virtual bus, and gcmpc-ecu on vcan0."""
     tmp = tmp_path_factory.mktemp("vcan-lockstep")
     scenario = short_slalom(tmp, LOCKSTEP_SECONDS)
-    ref = bench(scenario, tmp / "inprocess", "--bus", "virtual")
-    ecu = Ecu("--trigger", "rx", "--controller", "gcmpc", log_dir=tmp / "ecu-log")
+    # no compute budget on either side: the two runs must take the same solver path whatever
+    # the load (a CPU-time deadline could fall back on one side only)
+    ref = bench(scenario, tmp / "inprocess", "--bus", "virtual", "--deadline-ms", "0")
+    ecu = Ecu("--trigger", "rx", "--controller", "gcmpc", "--deadline-ms", "0",
+              log_dir=tmp / "ecu-log")
     dump: Candump | None = None
     try:
         ecu.wait_ready()
@@ -178,7 +181,7 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         t0 = time.perf_counter()
         # lockstep: each step waits for its command; the long wait only matters in a slow kernel
         ext = bench(scenario, tmp / "external", "--bus", "socketcan", "--channel", CHANNEL,
-                    "--ecu", "external", "--wait-timeout", "30")
+                    "--ecu", "external", "--wait-timeout", "30", "--deadline-ms", "0")
         wall = time.perf_counter() - t0
     finally:
         dump_file = dump.stop() if dump is not None else None

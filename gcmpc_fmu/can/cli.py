@@ -25,7 +25,11 @@ from gcmpc_fmu.can.buslog import BusRecorder
 from gcmpc_fmu.can.ecu import EcuConfig, EcuNode
 from gcmpc_fmu.can.secoc import SecOcConfig, load_key
 from gcmpc_fmu.can.transport import BusConfig, make_bus
-from gcmpc_fmu.controllers import available_controllers, make_controller
+from gcmpc_fmu.controllers import (
+    available_controllers,
+    controller_takes_vehicle,
+    make_controller,
+)
 from gcmpc_fmu.threads import single_blas_thread
 
 
@@ -37,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="controller name (make_controller): gcmpc, nominal, none, ...")
     p.add_argument("--trigger", choices=("timer", "rx"), default="timer")
     p.add_argument("--period", type=float, default=0.02, help="cycle period [s]")
+    p.add_argument("--deadline-ms", type=float, default=None,
+                   help="compute budget of one controller step [ms] (0: none; default: the "
+                        "controller's own, DasSettings.deadline)")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--log-dir", type=Path, default=None, help="record sbw-ecu.log / .blf here")
     key = p.add_mutually_exclusive_group()
@@ -53,7 +60,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gcmpc-ecu: --period must be positive, got {args.period}", file=sys.stderr)
         return 2
     try:
-        controller = make_controller(args.controller)
+        settings: dict[str, object] = {}
+        if controller_takes_vehicle(args.controller):  # a model-based controller
+            settings["Ts"] = args.period  # designed for the ECU's own cycle
+            if args.deadline_ms is not None:
+                settings["deadline"] = args.deadline_ms / 1e3 if args.deadline_ms > 0 else None
+        controller = make_controller(args.controller, **settings)
     except ValueError as exc:
         print(f"gcmpc-ecu: {exc} (available: {available_controllers()})", file=sys.stderr)
         return 2
