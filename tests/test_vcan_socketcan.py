@@ -44,6 +44,7 @@ from gcmpc_fmu.can.dbc import (
     FrameCodec,
     load_dbc,
 )
+from gcmpc_fmu.can.secoc import MSG_SYNC, SECURED_SUFFIX
 from gcmpc_fmu.can.transport import vcan_available
 from testbench.results import read_timeseries
 
@@ -218,7 +219,9 @@ def test_external_ecu_on_vcan0_gives_the_inprocess_trajectory(lockstep_run: dict
     assert all(ref_status[k] - 1 <= v <= ref_status[k] for k, v in ext_status.items())
     # the external ECU ran one cycle per bench step and saw nothing foreign
     ecu = lockstep_run["ecu"]
-    assert int(ecu["cycles"]) == n
+    # plus the one wake-up cycle of the first exchange (testbench/can_path.py: the car-side
+    # units transmit once before the ECU's first control cycle)
+    assert int(ecu["cycles"]) == n + 1
     assert ecu["mode"] == "ACTIVE"
     for key in ("unknown_id", "wrong_dlc", "second_sender", "out_of_range"):
         assert int(ecu[key]) == 0, (key, ecu)
@@ -227,8 +230,10 @@ def test_external_ecu_on_vcan0_gives_the_inprocess_trajectory(lockstep_run: dict
 def test_candump_records_the_run_and_cantools_decodes_every_line(lockstep_run: dict) -> None:
     dump: Path = lockstep_run["candump"]
     n_lines = len(dump.read_text().splitlines())
-    # per step: 3 car-side frames, command, status; a diagnostic frame every 5th cycle
-    assert n_lines == lockstep_run["steps"] * 5 + math.ceil(lockstep_run["steps"] / 5)
+    # per ECU cycle (the steps and the one wake-up cycle): 3 car-side frames, command, status;
+    # a diagnostic frame every 5th cycle
+    cycles = lockstep_run["steps"] + 1
+    assert n_lines == cycles * 5 + math.ceil(cycles / 5)
     out = subprocess.run(
         [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC_PATH)],
         stdin=dump.open(), capture_output=True, text=True, check=True, timeout=120,
@@ -236,9 +241,12 @@ def test_candump_records_the_run_and_cantools_decodes_every_line(lockstep_run: d
     decoded = [ln for ln in out.splitlines() if ln.strip()]
     assert len(decoded) == n_lines
     assert not [ln for ln in decoded if "Unknown frame" in ln or "::" not in ln]
-    names = {m.name for m in load_dbc().messages}
+    # every message of the classic-CAN network (this run has no SecOC key, so neither the
+    # secured "...Sec" frames nor their synchronization message) was on the bus and decoded
+    names = {m.name for m in load_dbc().messages
+             if not m.name.endswith(SECURED_SUFFIX) and m.name != MSG_SYNC}
     seen = {ln.split("::", 1)[1].split("(", 1)[0].strip() for ln in decoded}
-    assert seen == names  # every message of the network was on the bus and decoded
+    assert seen == names
     # cantools' Python API on the same file, strict decoding of every payload
     db = load_dbc()
     for fid, data in frames(dump):
@@ -329,15 +337,17 @@ def test_cansend_bad_crc_and_second_sender_are_counted_in_the_status_frame() -> 
         assert first["St_ErrHandwheel"] == 0 and first["St_SecondSender"] == 0
         # 1. a handwheel frame whose CRC is wrong: one E2E error on the handwheel input
         cansend(*_bad_crc_frame(MSG_HANDWHEEL))
-        st = watch.wait_for(MSG_STATUS, lambda s: s["St_ErrHandwheel"] >= 1)
-        assert st["St_ErrHandwheel"] == 1
-        assert st["St_ErrMotion"] == 0 and st["St_ErrFeedback"] == 0
+        # St_Err* count E2E, timeout and plausibility errors, and the silent channels time out
+        # in Init alike: the bad frame shows as one error more on the handwheel channel than on
+        # its silent twin, the motion channel
+        st = watch.wait_for(MSG_STATUS, lambda s: s["St_ErrHandwheel"] > s["St_ErrMotion"])
+        assert st["St_ErrHandwheel"] - st["St_ErrMotion"] == 1
+        assert st["St_ErrFeedback"] == st["St_ErrMotion"]
         assert st["St_SecondSender"] == 0
         # 2. a valid command frame from another node: the ECU sends that identifier itself
         cmd_id, cmd, = FrameCodec(MSG_CMD).frame_id, FrameCodec(MSG_CMD).encode({})[0]
         cansend(cmd_id, cmd)
         st = watch.wait_for(MSG_STATUS, lambda s: s["St_SecondSender"] == 1)
-        assert st["St_ErrHandwheel"] == 1  # the earlier count stays, nothing new
         dg = watch.wait_for(MSG_DIAG, lambda s: s["Dg_SecondSender"] >= 1)
         assert dg["Dg_SecondSender"] == 1
         # the flag is a hold, not a latch: it clears once no foreign frame comes
