@@ -3,6 +3,8 @@
     gcmpc-bench run [SCENARIO] [--controller gcmpc|nominal|none] [--seed N] [--out DIR]
                     [--plant FMU] [--interface TOML] [--realtime] [--compare BASELINE]
                     [--bus virtual|none|socketcan|...] [--channel CH]
+                    [--uncertainty FILE.toml|scenario] [--friction-unknown]
+    gcmpc-bench calibrate --plant FMU [--interface TOML] [--out FILE.toml]
     gcmpc-bench list
 
 Defaults: the paper's slalom, the GCMPC, seed 0, the bundled SingleTrack FMI 2.0 plant (built if
@@ -22,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from testbench.bundled_plant import default_plant
+from testbench.calibrate.cli import register as register_calibrate
 from testbench.campaign.cli import register as register_campaign
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import InterfaceError, PlantInterface
@@ -101,6 +104,15 @@ def print_summary(results: list[RunResult]) -> None:
             worst = ", ".join(f"{k} +{100 * v:.1f} %" for k, v in
                               sorted(missed.items(), key=lambda kv: -kv[1])[:4])
             print(f"{s.get('controller')}: envelope missed: {worst}")
+        unc = (s.get("setup") or {}).get("uncertainty_file")
+        if unc:
+            print(f"{s.get('controller')}: designed on the calibrated set {unc}")
+        fe = s.get("friction_estimate")
+        if fe:
+            print(f"{s.get('controller')}: friction estimate: max |error| "
+                  f"{_fmt(fe.get('max_abs_error'))}, true value inside the bound "
+                  f"{_fmt(fe.get('inside_fraction'))} of steps, convergence "
+                  f"{_fmt(fe.get('convergence_time_s'))} s")
         print(f"{s.get('controller')}: status {s.get('status_counts')}, "
               f"{'completed' if s.get('completed') else 'FAILED: ' + str(s.get('error'))}; "
               f"results in {r.out_dir}")
@@ -110,10 +122,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     try:
         scenario = load_scenario(args.scenario)
+        if args.friction_unknown:
+            scenario = scenario.with_overrides(friction_known=False)
         interface = PlantInterface.load(args.interface) if args.interface else None
         plant = Path(args.plant) if args.plant else default_plant(fmi=args.fmi)
         setups = [build_setup(scenario, plant, name, seed=args.seed, interface=interface,
-                              plant_kind=args.plant_kind) for name in controllers]
+                              plant_kind=args.plant_kind, uncertainty=args.uncertainty)
+                  for name in controllers]
         factory = make_path_factory(args.bus, args.channel, args.realtime, args.ecu)
         if factory is not None:
             factory.check(scenario.step)
@@ -169,8 +184,15 @@ def main(argv: list[str] | None = None) -> int:
                      help="run the ECU in this process, or expect one on the bus (gcmpc-ecu)")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--uncertainty", default=None,
+                     help="calibration file whose box the controller designs on, or 'scenario' "
+                          "(default: the scenario's [tires] uncertainty, else the plant's "
+                          "bundled calibration, else the scenario's box)")
+    run.add_argument("--friction-unknown", action="store_true",
+                     help="do not tell the controller the scenario's friction level")
     run.set_defaults(func=cmd_run)
     register_campaign(sub)
+    register_calibrate(sub)
     lst = sub.add_parser("list", help="list bundled scenarios and controllers")
     lst.set_defaults(func=lambda a: _list())
     args = ap.parse_args(argv)

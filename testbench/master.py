@@ -30,6 +30,7 @@ import numpy as np
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
 from gcmpc_fmu.threads import single_blas_thread
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.control_path import ControlPath, DirectPath, PathResult, SensorFrame
 from testbench.driver import Driver
@@ -43,7 +44,6 @@ from testbench.run_setup import (
     controller_period,
     make_controller_for,
 )
-from testbench.scenario import Scenario
 
 
 class PathFactory(Protocol):
@@ -155,7 +155,7 @@ def run_scenario(
             if not math.isfinite(res.delta_applied):
                 raise RuntimeError(f"control path returned a non-finite steering angle at t={t}")
             vy_ref, r_ref = intent.step(y["vx"], delta_driver)
-            row = _row(t, y, hw, delta_driver, res, p, sc, in_force, vy_ref, r_ref)
+            row = _row(t, y, hw, delta_driver, res, p, setup.box, in_force, vy_ref, r_ref)
             plant.set_input("steering", res.delta_applied)
             row["ax_cmd"] = ax_cmd = sc.traction_demand(t, y["vx"])
             plant.set_input("accel", ax_cmd)
@@ -221,7 +221,8 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
         "scenario": sc.name, "scenario_file": sc.source, "seed": setup.seed,
         "step_s": setup.step, "duration_s": sc.duration, "completed": False, "error": None,
         "tire_variation": sc.tire_variation,
-        "uncertainty_box": {"C": sc.box.C, "mu": sc.box.mu, "Rmu": sc.box.R_mu},
+        "uncertainty_box": {"C": setup.box.C, "mu": setup.box.mu, "Rmu": setup.box.R_mu},
+        "uncertainty_file": setup.uncertainty.source if setup.uncertainty is not None else None,
         "r_max_definition": "sustainable: mu g / vx (true: lower axle mu in force; robust: "
                             "smallest mu in the box)",
         "plant": plant.info.as_dict(), "controller": ctrl.name, "setup": setup.as_dict(),
@@ -233,12 +234,12 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
 
 
 def _row(t: float, y: dict[str, float], hw: float, delta_driver: float, res: PathResult,
-         p: VehicleParams, sc: Scenario, in_force: dict[str, float], vy_ref: float,
+         p: VehicleParams, box: UncertaintyBox, in_force: dict[str, float], vy_ref: float,
          r_ref: float) -> dict[str, Any]:
     """One time-series row: outputs at ``t``, the command, the limits in force."""
     cmd = res.command
     lt = true_limits(y["vx"], p, in_force)
-    lr = robust_limits(y["vx"], p, sc.box)
+    lr = robust_limits(y["vx"], p, box)  # the box the controller designs for
     return {"t": t, **y, "handwheel": hw, "delta_driver": delta_driver,
             "delta_cmd": cmd.delta, "delta_applied": res.delta_applied,
             "Fyf_des": cmd.Fyf_des, "status": cmd.status,

@@ -9,8 +9,12 @@ one of the FMU's model) and the controller choice, and fixes
   with the run's friction level applied to ``mu``; it sets the bench's limits, the driver's
   intended motion and the handwheel / road-wheel ratio, and the controller designs for it (for
   a withheld friction level, for the interface's vehicle without it);
-- the uncertainty box (the scenario's): the tire sampling, the bench's robust limits and the
-  controller's design;
+- the uncertainty box: the controller's design and the bench's robust limits use the
+  calibrated box of the uncertainty file when there is one (``--uncertainty FILE``, the
+  scenario's ``[tires] uncertainty``, or the plant's bundled
+  ``testbench/interfaces/<model>.calibration.toml`` when its GUID matches the FMU's;
+  ``docs/calibration.md``), else the scenario's; the tire sampling always uses the scenario's
+  box (the plant's spread);
 - the plant parameters by interface role (SI): the initial state ``vx0, vy0, r0`` and, for a
   friction level other than 1, ``mu``;
 - the controller's name and settings.
@@ -32,7 +36,13 @@ from typing import Any
 from gcmpc_fmu.controller import available_controllers, controller_takes_vehicle, make_controller
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
-from testbench.plant_interface import InterfaceError, PlantInterface, bundled_interface
+from testbench.calibrate.calfile import Calibration, CalibrationError, load_calibration
+from testbench.plant_interface import (
+    BUNDLED_INTERFACES,
+    InterfaceError,
+    PlantInterface,
+    bundled_interface,
+)
 from testbench.scenario import Scenario
 
 # settings a controller may not be given directly: the setup owns them
@@ -57,6 +67,7 @@ class RunSetup:
     controller_settings: Mapping[str, Any] = field(default_factory=dict)
     controller_vehicle: VehicleParams | None = None  # None: ``vehicle``
     plant_roles: Mapping[str, float] = field(default_factory=dict)  # interface role -> SI value
+    uncertainty: Calibration | None = None  # the calibrated set the controller designs on
 
     @property
     def step(self) -> float:
@@ -65,6 +76,13 @@ class RunSetup:
 
     @property
     def box(self) -> UncertaintyBox:
+        """The box the controller designs for and the robust limits use: the calibrated one
+        when the setup has an uncertainty file, else the scenario's."""
+        return self.uncertainty.box if self.uncertainty is not None else self.scenario.box
+
+    @property
+    def tire_box(self) -> UncertaintyBox:
+        """The box the plant's tire parameters are sampled from (the scenario's)."""
         return self.scenario.box
 
     @property
@@ -86,6 +104,13 @@ class RunSetup:
             "controller_vehicle": asdict(self.design_vehicle),
             "friction": self.friction,
             "uncertainty_box": {"C": b.C, "mu": b.mu, "Rmu": b.R_mu},
+            "uncertainty_file": (self.uncertainty.source if self.uncertainty is not None
+                                 else None),
+            "uncertainty_additive_N": (list(self.uncertainty.additive_N)
+                                       if self.uncertainty is not None else None),
+            "tire_box": {"C": self.tire_box.C, "mu": self.tire_box.mu,
+                         "Rmu": self.tire_box.R_mu},
+            "friction_known": self.controller_vehicle is None,
             "controller": {"name": self.controller,
                            "settings": {k: _jsonable(v) for k, v in
                                         self.controller_settings.items()}},
@@ -104,6 +129,38 @@ def _jsonable(v: Any) -> Any:
     if isinstance(v, dict):
         return {str(k): _jsonable(x) for k, x in v.items()}
     return repr(v)
+
+
+def bundled_calibration(iface: PlantInterface, guid: str) -> Calibration | None:
+    """The calibration shipped for the plant (``testbench/interfaces/<model>.calibration.toml``)
+    when it was made for an FMU of this GUID / instantiation token, else None."""
+    path = BUNDLED_INTERFACES / f"{iface.name}.calibration.toml"
+    if not path.exists():
+        return None
+    try:
+        cal = load_calibration(path)
+    except CalibrationError as exc:
+        raise SetupError(str(exc)) from None
+    return cal if cal.plant.get("guid") == guid else None
+
+
+def resolve_uncertainty(scenario: Scenario, iface: PlantInterface, plant_path: Path,
+                        uncertainty: str | Path | None) -> Calibration | None:
+    """The calibrated set of a run: ``uncertainty`` (a file, or ``"scenario"`` for the
+    scenario's box), else the scenario's ``[tires] uncertainty`` file, else the plant's bundled
+    calibration (GUID matched), else None (the scenario's box)."""
+    choice = uncertainty if uncertainty is not None else scenario.uncertainty_file
+    if choice is not None and str(choice) == "scenario":
+        return None
+    if choice is not None:
+        try:
+            return load_calibration(choice)
+        except CalibrationError as exc:
+            raise SetupError(str(exc)) from None
+    from fmpy import read_model_description
+
+    md = read_model_description(str(plant_path), validate=False)
+    return bundled_calibration(iface, md.guid or "")
 
 
 def plant_interface_for(plant_path: Path, interface: PlantInterface | None) -> PlantInterface:
@@ -136,10 +193,12 @@ def build_setup(
     plant_kind: str = "auto",
     controller_settings: Mapping[str, Any] | None = None,
     tell_friction: bool = True,
+    uncertainty: str | Path | None = None,
 ) -> RunSetup:
     """The setup of one run (see the module docstring). ``tell_friction=False``: the controller
     designs for the interface's vehicle even when the friction level differs (a campaign's
-    ``friction_to_controller = "never"``). Raises :class:`SetupError`."""
+    ``friction_to_controller = "never"``; the scenario's ``[tires] friction_known = false``
+    too). ``uncertainty``: see :func:`resolve_uncertainty`. Raises :class:`SetupError`."""
     path = Path(plant_path)
     iface = plant_interface_for(path, interface)
     settings = dict(controller_settings or {})
@@ -170,11 +229,13 @@ def build_setup(
     if clash:
         raise SetupError(f"scenario [plant] sets {clash}, which the run setup sets by role "
                          "(initial state, friction): remove them from [plant]")
+    cal = resolve_uncertainty(scenario, iface, path, uncertainty)
+    tell = tell_friction and scenario.friction_known
     return RunSetup(scenario=scenario, seed=int(seed), plant_path=path, plant_kind=plant_kind,
                     interface=iface, vehicle=vehicle, controller=str(controller),
                     controller_settings=settings,
-                    controller_vehicle=None if tell_friction else nominal,
-                    plant_roles=roles)
+                    controller_vehicle=None if tell else nominal,
+                    plant_roles=roles, uncertainty=cal)
 
 
 def make_controller_for(setup: RunSetup) -> Any:
@@ -183,9 +244,30 @@ def make_controller_for(setup: RunSetup) -> Any:
         ctrl = make_controller(setup.controller, vehicle=setup.design_vehicle, box=setup.box,
                                Ts=setup.step, **setup.controller_settings)
     except (ValueError, TypeError) as exc:
-        raise SetupError(f"controller {setup.controller!r}: {exc}") from None
+        raise SetupError(f"controller {setup.controller!r}: {exc}{_box_context(setup)}"
+                         ) from None
     check_period(f"controller {setup.controller!r}", controller_period(ctrl), setup.step)
     return ctrl
+
+
+def _box_context(setup: RunSetup) -> str:
+    """What the calibrated set asks of each axle, for an error of a design on it."""
+    cal = setup.uncertainty
+    if cal is None:
+        return ""
+    from gcmpc_fmu.uncertain_tire import axle_envelopes
+
+    b, sb = cal.box, setup.scenario.box
+    try:
+        front, rear = axle_envelopes(setup.design_vehicle, b)
+        f0, r0 = axle_envelopes(setup.design_vehicle, sb)
+    except ValueError as exc:
+        return f" (calibrated box of {cal.source}: {exc})"
+    return (f" (on the calibrated box of {cal.source}: C {b.C:g} vs the scenario's {sb.C:g}, "
+            f"mu {b.mu:g} vs {sb.mu:g}, Rmu {b.R_mu:g} vs {sb.R_mu:g}; front channel e_b "
+            f"{front.e_b:.3f} vs {f0.e_b:.3f} ({front.e_b / f0.e_b:.2f} x), rear robust peak "
+            f"slip {math.degrees(rear.alpha_peak_robust):.2f} deg vs "
+            f"{math.degrees(r0.alpha_peak_robust):.2f} deg)")
 
 
 def controller_period(ctrl: Any) -> float | None:

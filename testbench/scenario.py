@@ -5,7 +5,12 @@ Every field has the unit in its name or comment; see ``scenarios/slalom.toml`` f
 The ``[driver]`` angles are road-wheel angles (the vehicle's steering ratio turns them into
 handwheel angles); ``[tires] friction`` is the friction level, a multiple of the plant's nominal
 ``mu``; ``[plant]`` sets FMU variables by their own names (the step, the initial state and the
-friction reach the plant through its interface roles instead).
+friction reach the plant through its interface roles instead). ``[tires] friction_known =
+false`` withholds the friction level from the controller (it designs for the interface's
+nominal vehicle); ``[tires] uncertainty = "FILE.toml"`` names a calibrated uncertainty set the
+controller designs on (``docs/calibration.md``); ``[[tires.friction_patch]]`` tables
+(``start_s``, ``end_s``, ``scale``) multiply the plant's friction scales over a time window
+(a wet patch), told to no controller.
 """
 
 from __future__ import annotations
@@ -45,6 +50,9 @@ class Scenario:
     tire_hold: float = 0.5  # s
     box: UncertaintyBox = field(default_factory=UncertaintyBox)
     friction: float = 1.0  # -, multiple of the plant's nominal mu
+    friction_known: bool = True  # the friction level is told to model-based controllers
+    uncertainty_file: str | None = None  # calibrated uncertainty set (path), or None
+    friction_patches: tuple[tuple[float, float, float], ...] = ()  # (start s, end s, scale)
     plant_parameters: dict[str, float] = field(default_factory=dict)  # by FMU variable name
     description: str = ""
     source: str = "<built-in>"
@@ -59,7 +67,8 @@ class Scenario:
         return make_driver(self.driver_spec, steering_ratio)
 
     def tires(self, seed: int) -> TireVariation:
-        return TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed)
+        tv = TireVariation(self.box, self.duration, self.tire_variation, self.tire_hold, seed)
+        return FrictionPatched(tv, self.friction_patches) if self.friction_patches else tv
 
     def traction_demand(self, t: float, vx: float) -> float:
         """Traction demand per unit mass [m/s^2] at time ``t`` and speed ``vx``.
@@ -76,6 +85,45 @@ class Scenario:
 
     def with_overrides(self, **changes: Any) -> Scenario:
         return replace(self, **changes)
+
+
+class FrictionPatched(TireVariation):
+    """Tire scales with the friction scales multiplied by ``scale`` for t in [start, end)."""
+
+    def __init__(self, base: TireVariation,
+                 patches: tuple[tuple[float, float, float], ...]) -> None:
+        self.__dict__.update(base.__dict__)
+        self._base, self.patches = base, patches
+
+    def scales(self, t: float) -> dict[str, float]:
+        out = dict(self._base.scales(t))
+        for start, end, scale in self.patches:
+            if start <= t < end:
+                for role in ("mu_f_scale", "mu_r_scale"):
+                    out[role] = out.get(role, 1.0) * scale
+        return out
+
+    def friction_scale(self, t: float) -> float:
+        """The patches' friction multiple at ``t`` (1 outside them)."""
+        k = 1.0
+        for start, end, scale in self.patches:
+            if start <= t < end:
+                k *= scale
+        return k
+
+
+def _patches(tires: dict[str, Any], where: str) -> tuple[tuple[float, float, float], ...]:
+    out = []
+    for i, pt in enumerate(tires.get("friction_patch", [])):
+        w = f"{where} [[tires.friction_patch]] #{i + 1}"
+        if not isinstance(pt, dict):
+            raise ScenarioError(f"{w}: expected a table with start_s, end_s, scale")
+        a, b, k = _num(pt, "start_s", w), _num(pt, "end_s", w), _num(pt, "scale", w)
+        if not (0.0 <= a < b and k > 0.0):
+            raise ScenarioError(f"{w}: need 0 <= start_s < end_s and scale > 0, got "
+                                f"{a}, {b}, {k}")
+        out.append((a, b, k))
+    return tuple(out)
 
 
 def available_scenarios() -> list[str]:
@@ -106,6 +154,25 @@ def _num(table: dict[str, Any], key: str, where: str, default: float | None = No
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ScenarioError(f"{where}.{key}: expected a number, got {value!r}")
     return float(value)
+
+
+def _bool(table: dict[str, Any], key: str, where: str, default: bool) -> bool:
+    v = table.get(key, default)
+    if not isinstance(v, bool):
+        raise ScenarioError(f"{where}.{key}: expected true or false, got {v!r}")
+    return v
+
+
+def _uncertainty_path(tires: dict[str, Any], source: str) -> str | None:
+    """``[tires] uncertainty``: a path relative to the scenario file (or "scenario")."""
+    v = tires.get("uncertainty")
+    if v is None:
+        return None
+    if not isinstance(v, str):
+        raise ScenarioError(f"scenario {source} [tires].uncertainty: expected a file path")
+    if v == "scenario" or Path(v).is_absolute() or not Path(source).exists():
+        return v
+    return str(Path(source).parent / v)
 
 
 def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
@@ -143,6 +210,9 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         tire_hold=_num(tires, "hold", f"{where} [tires]", 0.5),
         box=box,
         friction=_num(tires, "friction", f"{where} [tires]", 1.0),
+        friction_known=_bool(tires, "friction_known", f"{where} [tires]", True),
+        uncertainty_file=_uncertainty_path(tires, source),
+        friction_patches=_patches(tires, where),
         plant_parameters={k: float(v) for k, v in data.get("plant", {}).items()},
         source=source,
     )

@@ -1,0 +1,180 @@
+"""Online friction estimation: a recursive set-membership estimator on the axle forces.
+
+Frames and units: ISO 8855 body axes, SI (m/s, rad/s, m/s^2, rad, N); the slip and force signs
+of :mod:`gcmpc_fmu.tire` (``F_y = -C alpha`` at small slip).
+
+Measured axle forces. From the lateral acceleration ay and the yaw acceleration (the backward
+difference of the yaw rate over the step h, ``rdot = (r_k - r_{k-1})/h``) of the single-track
+body (``m ay = Fyf cos(delta) + Fyr``, ``Iz rdot = a Fyf cos(delta) - b Fyr``):
+
+    Fyf cos(delta) = (b m ay + Iz rdot) / L,     Fyr = (a m ay - Iz rdot) / L,   L = a + b
+
+with ay, delta and the slips taken at the middle of the step (means of k-1 and k), the slips of
+the controller's model ``alpha_f = atan((vy + a r)/vx) - delta``, ``alpha_r = atan((vy - b r)/vx)``.
+delta is the road-wheel angle at t_k that produced ay_k: the measured one where the plant
+reports it (the bench passes its ``delta`` output), else the command in force.
+
+Consistent friction. With the controller's tire model (Fiala, :func:`gcmpc_fmu.tire.fiala_force`)
+and its uncertainty box for the other parameters (C, R_mu over their half-widths of
+:class:`gcmpc_fmu.uncertain_tire.UncertaintyBox`), a friction coefficient mu of an axle is
+consistent with a measurement when some (C, R_mu) of the box gives a force within
+``e = e_abs + e_rel |F_meas|`` of the measured one. At a fixed slip |F| does not decrease with mu,
+so the consistent set is an interval; it is evaluated on a grid of mu (``n_grid`` points over
+``[mu_lo_prior, mu_hi_prior]``), the force bounds over C (``n_C`` points) and the two ends of R_mu.
+
+Recursion (per axle). The bound [lo, hi] is widened by ``drift`` [1/s] x h on both sides (the
+friction may change slowly), then intersected with the step's consistent interval. An empty
+intersection means the friction changed faster than ``drift`` (a wet patch): the bound is reset
+to the step's consistent interval (counted in ``resets``). Below ``vx_min`` or with a non-finite
+input the step is skipped. The estimate is the middle of the bound; at small slips only the lower
+bound is informative (every larger mu gives the same force), so ``hi`` stays at the prior until
+the tire is near its peak. The bound holds (the true mu stays inside) when the measured forces
+are within e of a Fiala force of the box at the true mu.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
+from gcmpc_fmu.vehicle import VehicleParams
+
+__all__ = ["FrictionBound", "FrictionEstimator"]
+
+
+@dataclass
+class FrictionBound:
+    """One axle's friction bound [lo, hi] (absolute mu, -)."""
+
+    lo: float
+    hi: float
+    resets: int = 0
+
+    @property
+    def estimate(self) -> float:
+        return 0.5 * (self.lo + self.hi)
+
+    @property
+    def width(self) -> float:
+        return self.hi - self.lo
+
+
+@dataclass
+class FrictionEstimator:
+    """Recursive set-membership friction estimator (module docstring), one bound per axle.
+
+    ``params``: the controller's nominal vehicle; ``box``: its uncertainty box (C and R_mu
+    half-widths used); ``h`` [s]: the step; ``prior`` (lo, hi): multiples of ``params.mu``;
+    ``e_abs`` [N], ``e_rel`` [-]: the force-measurement error bound; ``drift`` [1/s]: the
+    admitted rate of change of mu; ``vx_min`` [m/s]: below it no update."""
+
+    params: VehicleParams
+    box: UncertaintyBox
+    h: float
+    prior: tuple[float, float] = (0.2, 1.3)
+    e_abs: float = 150.0
+    e_rel: float = 0.05
+    drift: float = 0.2
+    vx_min: float = 3.0
+    n_grid: int = 111
+    n_C: int = 5  # noqa: N815
+    front: FrictionBound = field(init=False)
+    rear: FrictionBound = field(init=False)
+
+    def __post_init__(self) -> None:
+        if not (self.h > 0 and 0 < self.prior[0] < self.prior[1]):
+            raise ValueError(f"need h > 0 and 0 < prior lo < hi, got {self.h}, {self.prior}")
+        p, b = self.params, self.box
+        self._mu = p.mu * np.linspace(self.prior[0], self.prior[1], self.n_grid)
+        cs = np.linspace(1.0 - b.C, 1.0 + b.C, self.n_C)
+        rs = np.array([1.0 - b.R_mu, 1.0 + b.R_mu])
+        # both axles in one grid: columns = (C, R_mu) pairs of the front then of the rear,
+        # rows = the grid mu; muFz per (row, column)
+        cols_C, cols_R, cols_Fz = [], [], []
+        for C, R, Fz in ((p.Cf, p.Rmu_f, p.Fz_f), (p.Cr, p.Rmu_r, p.Fz_r)):
+            Cg, Rg = np.meshgrid(C * cs, np.minimum(R * rs, 1.0), indexing="ij")
+            cols_C.append(Cg.ravel())
+            cols_R.append(Rg.ravel())
+            cols_Fz.append(np.full(Cg.size, Fz))
+        self._nc = cols_C[0].size
+        self._C = np.concatenate(cols_C)
+        self._R = np.concatenate(cols_R)
+        self._muFz = self._mu[:, None] * np.concatenate(cols_Fz)[None, :]
+        self._k2 = (2.0 - self._R) / (3.0 * self._muFz)
+        self._k3 = (1.0 - 2.0 * self._R / 3.0) / (3.0 * self._muFz) ** 2
+        self._sat = self._muFz * self._R
+        self.reset()
+
+    def reset(self) -> None:
+        lo, hi = float(self._mu[0]), float(self._mu[-1])
+        self.front, self.rear = FrictionBound(lo, hi), FrictionBound(lo, hi)
+        self._prev: tuple[float, float, float, float, float] | None = None
+
+    def consistent(self, alpha_f: float, F_f: float, alpha_r: float, F_r: float
+                   ) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+        """The intervals of grid mu consistent with the front force ``F_f`` [N] at slip
+        ``alpha_f`` [rad] and the rear force ``F_r`` at ``alpha_r`` (None: no grid mu is)."""
+        n = self._nc
+        tan = np.empty(2 * n)
+        tan[:n], tan[n:] = math.tan(alpha_f), math.tan(alpha_r)
+        sgn = np.empty(2 * n)
+        sgn[:n], sgn[n:] = math.copysign(1.0, alpha_f), math.copysign(1.0, alpha_r)
+        # the Fiala force of gcmpc_fmu.tire.fiala_force, written out for the grid
+        f = self._C * tan
+        unsat = -f + self._k2 * np.abs(f) * f - self._k3 * f ** 3
+        F = np.where(np.abs(f) <= 3.0 * self._muFz, unsat, -sgn * self._sat)
+        out: list[tuple[float, float] | None] = []
+        for sl, Fm in ((slice(0, n), F_f), (slice(n, 2 * n), F_r)):
+            e = self.e_abs + self.e_rel * abs(Fm)
+            Fa = F[:, sl]
+            idx = np.flatnonzero((Fa.min(axis=1) - e <= Fm) & (Fm <= Fa.max(axis=1) + e))
+            out.append(None if idx.size == 0 else (float(self._mu[idx[0]]),
+                                                   float(self._mu[idx[-1]])))
+        return out[0], out[1]
+
+    def update(self, vx: float, vy: float, r: float, ay: float, delta: float) -> None:
+        """One step with the measurement at t_k (m/s, m/s, rad/s, m/s^2) and the road-wheel
+        angle at t_k [rad]."""
+        cur = (vx, vy, r, ay, delta)
+        prev, self._prev = self._prev, cur
+        if prev is None or not all(math.isfinite(v) for v in cur) or min(vx, prev[0]) < \
+                self.vx_min:
+            return
+        p = self.params
+        L = p.a + p.b
+        vxm, vym, rm, aym, d = (0.5 * (c + q) for c, q in zip(cur, prev, strict=True))
+        rdot = (r - prev[2]) / self.h
+        Fyf = (p.b * p.m * aym + p.Iz * rdot) / L / max(math.cos(d), 1e-3)
+        Fyr = (p.a * p.m * aym - p.Iz * rdot) / L
+        a_f = math.atan((vym + p.a * rm) / vxm) - d
+        a_r = math.atan((vym - p.b * rm) / vxm)
+        grow = self.drift * self.h
+        for bound, c in zip((self.front, self.rear), self.consistent(a_f, Fyf, a_r, Fyr),
+                            strict=True):
+            if c is None:  # no friction in the prior explains the force: keep the bound
+                continue
+            lo = max(bound.lo - grow, float(self._mu[0]), c[0])
+            hi = min(bound.hi + grow, float(self._mu[-1]), c[1])
+            if lo > hi:  # the friction changed faster than the drift: restart from this step
+                bound.lo, bound.hi = c
+                bound.resets += 1
+            else:
+                bound.lo, bound.hi = lo, hi
+
+    @property
+    def estimate(self) -> float:
+        """The road's friction estimate: the middle of the tighter of the two axle bounds."""
+        b = min((self.front, self.rear), key=lambda x: x.width)
+        return b.estimate
+
+    @property
+    def bound(self) -> tuple[float, float]:
+        """(lo, hi) of the road friction: the intersection of the axle bounds when they
+        overlap, else their hull."""
+        lo, hi = max(self.front.lo, self.rear.lo), min(self.front.hi, self.rear.hi)
+        if lo > hi:
+            lo, hi = min(self.front.lo, self.rear.lo), max(self.front.hi, self.rear.hi)
+        return lo, hi

@@ -1,0 +1,121 @@
+"""The calibration file: a plant's fitted uncertainty set, as TOML.
+
+Layout (every figure with its unit)::
+
+    [plant]                 # what was calibrated
+    model_name = "TwoTrack"
+    guid = "{...}"          # FMI 2 guid / FMI 3 instantiation token
+    fmi_version = "2.0"
+    interface = "testbench/interfaces/TwoTrack.toml"
+
+    [box]                   # the fitted UncertaintyBox (relative half-widths)
+    C = 0.35
+    mu = 0.10
+    Rmu = 0.10
+
+    [additive]              # residual a box cannot cover [N] (not used by the controller yet)
+    rear_N = 120.0
+    front_N = 900.0
+
+    [coverage]              # the bench's model-validity check on training and held-out data
+    ...
+
+    [calibration]           # how: step, seeds, counts, wall time, command
+    ...
+
+:func:`load_calibration` reads the file back (:class:`Calibration`); a run given the file
+designs on its box (``gcmpc-bench run --uncertainty FILE``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
+
+
+class CalibrationError(ValueError):
+    """A calibration file is missing or malformed; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    box: UncertaintyBox
+    plant: dict[str, str] = field(default_factory=dict)
+    additive_N: tuple[float, float] = (0.0, 0.0)  # noqa: N815  (rear, front) [N]
+    coverage: dict[str, Any] = field(default_factory=dict)
+    calibration: dict[str, Any] = field(default_factory=dict)
+    source: str = "<built-in>"
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ('"inf"' if v > 0 else '"-inf"')
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    s = str(v).replace("\\", "\\\\").replace('"', '\\"')
+    return f'"{s}"'
+
+
+def dumps(cal: Calibration, header: str = "") -> str:
+    """TOML text of ``cal`` (tables: plant, box, additive, coverage.*, calibration)."""
+    lines = [f"# {ln}" if ln else "#" for ln in header.splitlines()]
+    b = cal.box
+
+    def table(name: str, items: dict[str, Any]) -> None:
+        lines.append(f"\n[{name}]")
+        nested = {k: v for k, v in items.items() if isinstance(v, dict)}
+        for k, v in items.items():
+            if not isinstance(v, dict):
+                lines.append(f"{k} = {_value(v)}")
+        for k, v in nested.items():
+            table(f"{name}.{k}", v)
+
+    table("plant", dict(cal.plant))
+    table("box", {"C": b.C, "mu": b.mu, "Rmu": b.R_mu})
+    table("additive", {"rear_N": cal.additive_N[0], "front_N": cal.additive_N[1]})
+    table("coverage", dict(cal.coverage))
+    table("calibration", dict(cal.calibration))
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def write_calibration(cal: Calibration, path: Path, header: str = "") -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(dumps(cal, header))
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """Read a calibration file; raises :class:`CalibrationError` naming what is wrong."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise CalibrationError(f"calibration file not found: {p}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CalibrationError(f"calibration {p}: not valid TOML: {exc}") from None
+    box_t = data.get("box")
+    if not isinstance(box_t, dict):
+        raise CalibrationError(f"calibration {p}: missing [box] table (C, mu, Rmu)")
+    vals = {}
+    for key in ("C", "mu", "Rmu"):
+        v = box_t.get(key)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise CalibrationError(f"calibration {p} [box].{key}: expected a number, got {v!r}")
+        vals[key] = float(v)
+    try:
+        box = UncertaintyBox(C=vals["C"], mu=vals["mu"], R_mu=vals["Rmu"])
+    except ValueError as exc:
+        raise CalibrationError(f"calibration {p} [box]: {exc}") from None
+    add = data.get("additive", {})
+    return Calibration(box=box, plant={k: str(v) for k, v in data.get("plant", {}).items()},
+                       additive_N=(float(add.get("rear_N", 0.0)), float(add.get("front_N", 0.0))),
+                       coverage=dict(data.get("coverage", {})),
+                       calibration=dict(data.get("calibration", {})), source=str(p))

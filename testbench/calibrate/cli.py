@@ -1,0 +1,72 @@
+"""``gcmpc-bench calibrate --plant FMU [--interface TOML] [--out FILE.toml]``.
+
+Excites the plant over the controller's operating range, fits the uncertainty set of its
+model, checks it on a held-out excitation and writes the calibration file
+(``docs/calibration.md``). Exit status 0 on success, 2 when the plant cannot be set up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from testbench.calibrate.calfile import write_calibration
+from testbench.calibrate.excitation import ExcitationSettings
+from testbench.calibrate.run import calibrate
+from testbench.plant_interface import InterfaceError, PlantInterface
+from testbench.run_setup import SetupError, plant_interface_for
+from testbench.scenario import ScenarioError, load_scenario
+
+
+def register(sub: Any) -> None:
+    ap = sub.add_parser("calibrate", help="calibrate the controller's uncertainty to a plant FMU")
+    ap.add_argument("--plant", required=True, help="plant FMU")
+    ap.add_argument("--interface", default=None, help="plant interface TOML")
+    ap.add_argument("--out", default=None,
+                    help="calibration file (default results/<model>.calibration.toml)")
+    ap.add_argument("--scenario", default="slalom",
+                    help="scenario whose step and uncertainty box (the tire spread) are used")
+    ap.add_argument("--segment", type=float, default=ExcitationSettings().duration,
+                    help="seconds of excitation per schedule speed")
+    ap.add_argument("--seeds", type=int, nargs=2, default=(0, 1),
+                    metavar=("TRAIN", "HELD_OUT"), help="excitation seeds")
+    ap.add_argument("--plant-kind", default="auto", choices=["auto", "cs", "me"])
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.set_defaults(func=cmd_calibrate)
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    try:
+        sc = load_scenario(args.scenario)
+        iface = PlantInterface.load(args.interface) if args.interface else None
+        plant = Path(args.plant)
+        iface = plant_interface_for(plant, iface)
+    except (ScenarioError, SetupError, InterfaceError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    settings = ExcitationSettings(duration=args.segment)
+    command = "gcmpc-bench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    cal = calibrate(plant, iface, sc.box, sc.step, seeds=tuple(args.seeds), settings=settings,
+                    kind=args.plant_kind, progress=not args.quiet and sys.stderr.isatty(),
+                    command=command)
+    out = Path(args.out) if args.out else (Path("results") /
+                                           f"{cal.plant['model_name']}.calibration.toml")
+    header = (f"Uncertainty calibration of plant {cal.plant['model_name']} against the "
+              "controller's model\n(docs/calibration.md). Written by: " + command)
+    write_calibration(cal, out, header)
+    b, (wr, wf) = cal.box, cal.additive_N
+    tr, ho = cal.coverage["train"], cal.coverage["held_out"]
+    print(f"plant {cal.plant['model_name']} {cal.plant['guid']}")
+    print(f"box: C {b.C:g}  mu {b.mu:g}  Rmu {b.R_mu:g}   additive (not in the controller): "
+          f"rear {wr:g} N, front {wf:g} N")
+    for tag, c in (("train", tr), ("held-out", ho)):
+        print(f"coverage {tag}: box {c['box_inside']}/{c['transitions']} "
+              f"({100 * c['box_fraction']:.1f} %), box + additive "
+              f"{c['box_and_additive_inside']}/{c['transitions']} "
+              f"({100 * c['box_and_additive_fraction']:.1f} %, max ratio "
+              f"{c['box_and_additive_max_ratio']:.3f})")
+    print(f"wall time {cal.calibration['wall_time_s']:.1f} s; written {out}")
+    return 0
