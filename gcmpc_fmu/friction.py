@@ -178,3 +178,32 @@ class FrictionEstimator:
         if lo > hi:
             lo, hi = min(self.front.lo, self.rear.lo), max(self.front.hi, self.rear.hi)
         return lo, hi
+
+
+def summarize_estimates(t: list[float], estimate: list[float], lo: list[float],
+                        hi: list[float], true_f: list[float], true_r: list[float],
+                        tol: float = 0.1) -> dict[str, float | int | None]:
+    """Figures of a run's friction estimates (per step: time [s], estimate, road bound (lo,
+    hi), the true front and rear mu): ``max_abs_error`` / ``rms_error`` of the estimate
+    against the mean true mu over the steps after convergence (None: never converged),
+    ``inside_fraction`` of the steps whose road bound holds both true values,
+    ``convergence_time_s`` the first time from which the error stays within ``tol`` for the
+    rest of the run (None: never), ``final_bound``."""
+    if not t:
+        return {"steps": 0}
+    truth = 0.5 * (np.asarray(true_f) + np.asarray(true_r))
+    err = np.asarray(estimate) - truth
+    lo_a, hi_a = np.asarray(lo), np.asarray(hi)
+    inside = ((lo_a <= np.minimum(true_f, true_r) + 1e-9)
+              & (np.maximum(true_f, true_r) <= hi_a + 1e-9))
+    bad = np.flatnonzero(np.abs(err) > tol)
+    k0 = 0 if bad.size == 0 else int(bad[-1]) + 1
+    conv = float(t[k0]) if k0 < len(t) else None
+    after = err[k0:]
+    return {"steps": len(t), "tolerance": tol,
+            "max_abs_error": float(np.max(np.abs(after))) if after.size else None,
+            "rms_error": float(np.sqrt(np.mean(after ** 2))) if after.size else None,
+            "max_abs_error_all": float(np.max(np.abs(err))),
+            "inside_fraction": float(np.mean(inside)), "convergence_time_s": conv,
+            "final_bound": [float(lo_a[-1]), float(hi_a[-1])],
+            "final_estimate": float(estimate[-1]), "final_true": float(truth[-1])}

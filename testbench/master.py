@@ -29,9 +29,11 @@ import numpy as np
 
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
+from gcmpc_fmu.friction import FrictionEstimator, summarize_estimates
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
+from testbench.calibrate.design_report import infeasible_cells
 from testbench.control_path import ControlPath, DirectPath, PathResult, SensorFrame
 from testbench.driver import Driver
 from testbench.limits import robust_limits, true_limits
@@ -121,6 +123,11 @@ def run_scenario(
         summary["control_path"] = type(path).__name__
         tires = sc.tires(setup.seed)
         intent = DriverIntent(p, h)
+        # the online friction estimate (gcmpc_fmu.friction) on what the controller measures,
+        # with the controller's tire model and box; judged against the plant's friction
+        fric = FrictionEstimator(setup.design_vehicle, setup.box, h) if "ay" in \
+            plant.output_roles else None
+        fric_log: dict[str, list[float]] = {k: [] for k in ("t", "est", "lo", "hi", "tf", "tr")}
         prepare = getattr(ctrl, "prepare", None)
         if callable(prepare):  # set up every online problem before the clock starts
             prepare()
@@ -133,6 +140,7 @@ def run_scenario(
             plant.set_input(role, v)
         plant.start(t0, dict(setup.plant_roles))
         wall0 = time.perf_counter()
+        prev_delta = 0.0
         steps: Any = range(sc.n_steps)
         if progress:
             from tqdm import tqdm
@@ -155,6 +163,15 @@ def run_scenario(
             if not math.isfinite(res.delta_applied):
                 raise RuntimeError(f"control path returned a non-finite steering angle at t={t}")
             vy_ref, r_ref = intent.step(y["vx"], delta_driver)
+            if fric is not None:
+                fric.update(y["vx"], y["vy"], y["r"], y["ay"],
+                            y.get("delta", prev_delta))
+                lo, hi = fric.bound
+                for key, val in (("t", t), ("est", fric.estimate), ("lo", lo), ("hi", hi),
+                                 ("tf", p.mu * in_force.get("mu_f_scale", 1.0)),
+                                 ("tr", p.mu * in_force.get("mu_r_scale", 1.0))):
+                    fric_log[key].append(val)
+            prev_delta = res.delta_applied
             row = _row(t, y, hw, delta_driver, res, p, setup.box, in_force, vy_ref, r_ref)
             plant.set_input("steering", res.delta_applied)
             row["ax_cmd"] = ax_cmd = sc.traction_demand(t, y["vx"])
@@ -177,6 +194,10 @@ def run_scenario(
                 if lag > 0:
                     time.sleep(lag)
         summary["completed"] = True
+        if fric is not None:
+            summary["friction_estimate"] = summarize_estimates(
+                fric_log["t"], fric_log["est"], fric_log["lo"], fric_log["hi"], fric_log["tf"],
+                fric_log["tr"])
     except Exception as exc:  # record any failure (PlantError included), keep what was written
         summary["error"] = f"{type(exc).__name__}: {exc}"
         summary["traceback"] = traceback.format_exc(limit=6)
@@ -227,9 +248,19 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
                             "smallest mu in the box)",
         "plant": plant.info.as_dict(), "controller": ctrl.name, "setup": setup.as_dict(),
     }
+    design = infeasible_cells(ctrl)
+    if design is not None:
+        head["design"] = design
+        if design["infeasible"]:
+            head.setdefault("warnings", []).append(
+                f"{len(design['infeasible'])} of {design['cells']} schedule cells have no "
+                "feasible design on this uncertainty set (the nearest feasible cell is used): "
+                + ", ".join(f"{c['vx_m_s']:g} m/s / {c['alpha_hat_r_deg']:g} deg"
+                            for c in design["infeasible"]))
     if not plant.has_tire_inputs and sc.tire_variation != "nominal":
-        head["warnings"] = ["the plant has no tire-parameter inputs: tire variation is not "
-                            "applied, limits are those of the nominal tire"]
+        head.setdefault("warnings", []).append(
+            "the plant has no tire-parameter inputs: tire variation is not applied, limits are "
+            "those of the nominal tire")
     return head
 
 

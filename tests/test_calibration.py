@@ -1,0 +1,174 @@
+"""Calibration of the controller's uncertainty against a plant FMU (testbench.calibrate) and
+runs that design on a calibrated set. Short excitations (seconds); the full calibration is the
+command ``gcmpc-bench calibrate`` (docs/calibration.md)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcmpc_fmu.schedule import DesignSpec
+from gcmpc_fmu.threads import single_blas_thread
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
+from testbench.calibrate import fit as calfit
+from testbench.calibrate.calfile import (
+    Calibration,
+    CalibrationError,
+    load_calibration,
+    write_calibration,
+)
+from testbench.calibrate.excitation import ExcitationSettings, make_program
+from testbench.calibrate.model import decompose, one_step_models, ratios
+from testbench.calibrate.record import Transitions, record
+from testbench.calibrate.run import calibrate
+from testbench.plant_interface import bundled_interface
+from testbench.run_setup import SetupError, build_setup
+from testbench.scenario import ScenarioError, load_scenario, scenario_from_dict
+
+SHORT = ExcitationSettings(duration=1.5)
+SPEEDS = (10.0, 20.0)
+
+
+@pytest.fixture(scope="module")
+def single_track_data(plant_fmus) -> tuple[DesignSpec, Transitions]:
+    iface = bundled_interface("SingleTrack")
+    p = iface.vehicle_params()
+    spec = DesignSpec(params=p)
+    with single_blas_thread():
+        tr, info = record(plant_fmus["fmi2"], iface,
+                          make_program(p, SPEEDS, 0.02, UncertaintyBox(), 0, SHORT), 0.02)
+    assert info["model_name"] == "SingleTrack" and info["guid"]
+    return spec, tr.select(calfit.operating_range(spec, tr))
+
+
+def test_closed_form_ratio_is_the_bench_check(single_track_data) -> None:
+    """The search's closed-form ratio equals testbench.model_validity's LP on every transition
+    (and is inf exactly where the LP says no scaling explains the residual)."""
+    spec, tr = single_track_data
+    with single_blas_thread():
+        models = one_step_models(spec, UncertaintyBox(), tr)
+        fast = decompose(models, tr).ratio
+        lp = ratios(models, tr)
+    assert len(tr) > 100
+    fin = np.isfinite(lp)
+    assert np.array_equal(fin, np.isfinite(fast))
+    np.testing.assert_allclose(fast[fin], lp[fin], rtol=1e-7, atol=1e-9)
+    assert np.any(lp[fin] > 1.0) and np.any(lp[fin] < 1.0)  # both sides occur
+
+
+def test_fitted_set_contains_every_training_transition_and_is_minimal(single_track_data):
+    spec, tr = single_track_data
+    floor = UncertaintyBox()
+    with single_blas_thread():
+        best, q_max = calfit.fit(spec, tr, floor)
+        cov = calfit.coverage(spec, best.box, best.additive, tr)
+        for k in calfit.ORDER:  # one resolution step smaller in any coordinate loses coverage
+            v = getattr(best.box, k)
+            if v - calfit.RESOLUTION >= getattr(floor, k) - 1e-9:
+                smaller = replace(best.box, **{k: round(v - calfit.RESOLUTION, 6)})
+                assert calfit.evaluate(spec, smaller, tr).coverage < q_max - 0.005, k
+    assert all(getattr(best.box, k) >= getattr(floor, k) - 1e-12 for k in calfit.ORDER)
+    assert best.coverage >= q_max - 0.005
+    # the box with its additive channels contains all of them, by the bench's check
+    assert cov["box_and_additive_inside"] == cov["transitions"] == len(tr)
+    assert cov["box_and_additive_max_ratio"] <= 1.0 + 1e-6
+
+
+def test_calibrate_writes_a_file_that_a_run_designs_on(plant_fmus, tmp_path) -> None:
+    iface = bundled_interface("SingleTrack")
+    cal = calibrate(plant_fmus["fmi2"], iface, UncertaintyBox(), 0.02, settings=SHORT,
+                    speeds=(15.0,))
+    assert cal.plant["model_name"] == "SingleTrack" and cal.plant["guid"].startswith("{")
+    held = cal.coverage["held_out"]
+    assert held["transitions"] > 0 and 0.0 <= held["box_and_additive_fraction"] <= 1.0
+    path = tmp_path / "st.calibration.toml"
+    write_calibration(cal, path, "test")
+    back = load_calibration(path)
+    assert back.box == cal.box and back.additive_N == cal.additive_N
+    assert back.plant["guid"] == cal.plant["guid"]
+    sc = load_scenario("step_steer")
+    setup = build_setup(sc, plant_fmus["fmi2"], "none", uncertainty=path)
+    assert setup.box == cal.box and setup.tire_box == sc.box
+    assert setup.as_dict()["uncertainty_file"] == str(path)
+    assert build_setup(sc, plant_fmus["fmi2"], "none", uncertainty="scenario").box == sc.box
+
+
+def test_bundled_calibration_is_used_with_its_plant_only(plant_fmus, twotrack_fmus) -> None:
+    sc = load_scenario("slalom")
+    tt = build_setup(sc, twotrack_fmus["fmi2"], "none")
+    shipped = load_calibration(Path("testbench/interfaces/TwoTrack.calibration.toml"))
+    assert tt.uncertainty is not None and tt.box == shipped.box
+    assert build_setup(sc, twotrack_fmus["fmi2"], "none", uncertainty="scenario").uncertainty \
+        is None
+    assert build_setup(sc, plant_fmus["fmi2"], "none").uncertainty is None  # no file for it
+
+
+def test_bad_calibration_files_are_refused(tmp_path, plant_fmus) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[box]\nC = 0.2\nmu = 1.5\nRmu = 0.1\n")
+    with pytest.raises(CalibrationError, match="mu"):
+        load_calibration(bad)
+    with pytest.raises(SetupError, match="not found"):
+        build_setup(load_scenario("slalom"), plant_fmus["fmi2"], "none",
+                    uncertainty=tmp_path / "missing.toml")
+    assert calfit.admissible(DesignSpec(), UncertaintyBox(R_mu=0.3))  # 0.8 x 1.3 > 1, by how much
+    assert "by 0.04" in " ".join(calfit.admissible(DesignSpec(), UncertaintyBox(R_mu=0.3)))
+
+
+def test_gcmpc_on_twotrack_with_its_calibration_keeps_the_robust_yaw_bound(twotrack_fmus,
+                                                                           tmp_path) -> None:
+    """A short slalom (first 6 s) on the four-wheel plant, designed on its shipped calibration:
+    the robust yaw-rate bound holds (with the Table II box it is missed by 5-7 %)."""
+    from tests._bench_helpers import run_bench
+
+    sc = load_scenario("slalom").with_overrides(duration=6.0)
+    res = run_bench(sc, tmp_path / "cal", twotrack_fmus["fmi2"], controller="gcmpc")
+    assert res.ok, res.summary.get("error")
+    assert res.summary["uncertainty_file"].endswith("TwoTrack.calibration.toml")
+    assert res.summary["max_abs_r_over_r_max"]["robust"] <= 1.0
+    fe = res.summary["friction_estimate"]
+    assert fe["steps"] == 300 and 0.0 <= fe["inside_fraction"] <= 1.0
+
+
+def test_scenario_friction_options() -> None:
+    base = {"scenario": {"duration": 2.0}, "initial": {"vx": 10.0}}
+    sc = scenario_from_dict({**base, "tires": {
+        "friction_known": False,
+        "friction_patch": [{"start_s": 0.5, "end_s": 1.0, "scale": 0.6}]}})
+    assert not sc.friction_known
+    tv = sc.tires(0)
+    inside, outside = tv.scales(0.7), tv.scales(1.2)
+    base_tv = scenario_from_dict({**base, "tires": {}}).tires(0)
+    assert math.isclose(inside["mu_f_scale"], 0.6 * base_tv.scales(0.7)["mu_f_scale"])
+    assert outside == base_tv.scales(1.2)
+    with pytest.raises(ScenarioError, match="friction_patch"):
+        scenario_from_dict({**base, "tires": {"friction_patch": [
+            {"start_s": 1.0, "end_s": 0.5, "scale": 0.6}]}})
+    with pytest.raises(ScenarioError, match="friction_known"):
+        scenario_from_dict({**base, "tires": {"friction_known": "no"}})
+    wet = load_scenario("slalom_wet_patch")
+    assert wet.friction_patches == ((8.5, 11.5, 0.6),) and not wet.friction_known
+
+
+def test_friction_unknown_designs_for_the_nominal_vehicle(plant_fmus) -> None:
+    sc = load_scenario("slalom").with_overrides(friction=0.6)
+    told = build_setup(sc, plant_fmus["fmi2"], "none")
+    untold = build_setup(sc.with_overrides(friction_known=False), plant_fmus["fmi2"], "none")
+    assert math.isclose(told.design_vehicle.mu, 0.6 * untold.design_vehicle.mu)
+    assert untold.vehicle.mu == told.vehicle.mu  # the plant gets the friction either way
+    assert not untold.as_dict()["friction_known"]
+
+
+def test_calibration_round_trip_keeps_nested_tables(tmp_path) -> None:
+    cal = Calibration(box=UncertaintyBox(C=0.3), plant={"model_name": "X", "guid": "{g}"},
+                      additive_N=(1.5, 2.5), coverage={"train": {"transitions": 3}},
+                      calibration={"seeds": [0, 1], "ratio": math.inf})
+    p = tmp_path / "c.toml"
+    write_calibration(cal, p)
+    back = load_calibration(p)
+    assert back.coverage["train"]["transitions"] == 3 and back.calibration["seeds"] == [0, 1]
+    assert back.box.C == 0.3 and back.additive_N == (1.5, 2.5)
