@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 # the controller registry: the one import of it in testbench/
+import gcmpc_fmu.adaptive  # noqa: F401  (registers "gcmpc-adaptive")
 from gcmpc_fmu.controller import available_controllers, controller_takes_vehicle, make_controller
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
