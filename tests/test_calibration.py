@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +24,7 @@ from testbench.calibrate.excitation import ExcitationSettings, make_program
 from testbench.calibrate.model import decompose, one_step_models, ratios
 from testbench.calibrate.record import Transitions, record
 from testbench.calibrate.run import calibrate
-from testbench.plant_interface import bundled_interface
+from testbench.plant_interface import BUNDLED_INTERFACES, bundled_interface
 from testbench.run_setup import SetupError, build_setup
 from testbench.scenario import ScenarioError, load_scenario, scenario_from_dict
 
@@ -100,7 +99,7 @@ def test_calibrate_writes_a_file_that_a_run_designs_on(plant_fmus, tmp_path) -> 
 def test_bundled_calibration_is_used_with_its_plant_only(plant_fmus, twotrack_fmus) -> None:
     sc = load_scenario("slalom")
     tt = build_setup(sc, twotrack_fmus["fmi2"], "none")
-    shipped = load_calibration(Path("testbench/interfaces/TwoTrack.calibration.toml"))
+    shipped = load_calibration(BUNDLED_INTERFACES / "TwoTrack.calibration.toml")
     assert tt.uncertainty is not None and tt.box == shipped.box
     assert build_setup(sc, twotrack_fmus["fmi2"], "none", uncertainty="scenario").uncertainty \
         is None
