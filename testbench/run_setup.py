@@ -263,7 +263,11 @@ def _box_context(setup: RunSetup) -> str:
         front, rear = axle_envelopes(setup.design_vehicle, b)
         f0, r0 = axle_envelopes(setup.design_vehicle, sb)
     except ValueError as exc:
-        return f" (calibrated box of {cal.source}: {exc})"
+        from gcmpc_fmu.schedule import DesignSpec
+        from testbench.calibrate.fit import admissible
+
+        why = [w for w in admissible(DesignSpec(params=setup.design_vehicle), b) if "> 1" in w]
+        return f" (calibrated box of {cal.source}: {'; '.join(why) if why else exc})"
     return (f" (on the calibrated box of {cal.source}: C {b.C:g} vs the scenario's {sb.C:g}, "
             f"mu {b.mu:g} vs {sb.mu:g}, Rmu {b.R_mu:g} vs {sb.R_mu:g}; front channel e_b "
             f"{front.e_b:.3f} vs {f0.e_b:.3f} ({front.e_b / f0.e_b:.2f} x), rear robust peak "

@@ -114,8 +114,16 @@ def test_bad_calibration_files_are_refused(tmp_path, plant_fmus) -> None:
     with pytest.raises(SetupError, match="not found"):
         build_setup(load_scenario("slalom"), plant_fmus["fmi2"], "none",
                     uncertainty=tmp_path / "missing.toml")
-    assert calfit.admissible(DesignSpec(), UncertaintyBox(R_mu=0.3))  # 0.8 x 1.3 > 1, by how much
     assert "by 0.04" in " ".join(calfit.admissible(DesignSpec(), UncertaintyBox(R_mu=0.3)))
+    # a run on a set whose envelopes do not exist is refused, saying by how much
+    too_wide = tmp_path / "wide.toml"
+    too_wide.write_text("[box]\nC = 0.2\nmu = 0.1\nRmu = 0.3\n")
+    setup = build_setup(load_scenario("slalom"), plant_fmus["fmi2"], "gcmpc",
+                        uncertainty=too_wide)
+    from testbench.run_setup import make_controller_for
+
+    with pytest.raises(SetupError, match=r"rear R_mu 0.8 x \(1 \+ 0.3\) = 1.04 > 1 \(by 0.04\)"):
+        make_controller_for(setup)
 
 
 def test_gcmpc_on_twotrack_with_its_calibration_keeps_the_robust_yaw_bound(twotrack_fmus,
