@@ -1,0 +1,83 @@
+"""The calibrated set against a bench run's own transitions (closed loop).
+
+    python -m testbench.calibrate.check RUN_DIR [--uncertainty FILE.toml | --scenario-box]
+
+Reads ``RUN_DIR/timeseries.csv`` and ``summary.json`` of a ``gcmpc-bench run``, rebuilds the
+one-step transitions (the measured vx, vy, r at t_k, the applied road-wheel angle over
+[t_k, t_k + h), the measured vy, r at t_k + h) and checks them against the controller's model
+with the set (:mod:`testbench.calibrate.model`: the model at the measured speed, the input of the
+applied angle; the bench's :func:`testbench.model_validity.prediction_ratio`), on the steps in
+the operating range. Default set: the run's own (its summary's uncertainty file, else its box).
+Prints the steps checked, outside (box alone and box with the file's additive channels), the
+largest ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from gcmpc_fmu.schedule import DesignSpec
+from gcmpc_fmu.threads import single_blas_thread
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
+from gcmpc_fmu.vehicle import VehicleParams
+from testbench.calibrate.calfile import load_calibration
+from testbench.calibrate.fit import coverage, operating_range
+from testbench.calibrate.record import Transitions
+
+
+def transitions_from_run(run_dir: Path) -> tuple[Transitions, dict]:
+    summary = json.loads((run_dir / "summary.json").read_text())
+    with (run_dir / "timeseries.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    col = {k: np.array([float(r[k]) for r in rows]) for k in ("vx", "vy", "r", "delta_applied",
+                                                              "ax_cmd")}
+    n = len(rows) - 1
+    tr = Transitions(vx=col["vx"][:n], vy=col["vy"][:n], r=col["r"][:n],
+                     delta=col["delta_applied"][:n], ax_cmd=col["ax_cmd"][:n],
+                     vy_next=col["vy"][1:], r_next=col["r"][1:], segment=np.zeros(n, int))
+    return tr, summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run_dir")
+    ap.add_argument("--uncertainty", default=None, help="calibration file (default: the run's)")
+    ap.add_argument("--scenario-box", action="store_true",
+                    help="check the run's scenario (tire) box instead")
+    args = ap.parse_args(argv)
+    tr, s = transitions_from_run(Path(args.run_dir))
+    setup = s["setup"]
+    vehicle = VehicleParams(**{k: v for k, v in setup["controller_vehicle"].items()})
+    add = (0.0, 0.0)
+    if args.scenario_box:
+        b = setup["tire_box"]
+        box, name = UncertaintyBox(C=b["C"], mu=b["mu"], R_mu=b["Rmu"]), "scenario box"
+    elif args.uncertainty or setup.get("uncertainty_file"):
+        cal = load_calibration(args.uncertainty or setup["uncertainty_file"])
+        box, add, name = cal.box, cal.additive_N, cal.source
+    else:
+        b = setup["uncertainty_box"]
+        box, name = UncertaintyBox(C=b["C"], mu=b["mu"], R_mu=b["Rmu"]), "run box"
+    spec = replace(DesignSpec(params=vehicle, box=box), Ts=float(setup["step_s"]))
+    with single_blas_thread():
+        sel = tr.select(operating_range(replace(spec, box=UncertaintyBox()), tr))
+        cov = coverage(spec, box, add, sel)
+    n = cov["transitions"]
+    print(f"{args.run_dir}: set {name} (C {box.C:g}, mu {box.mu:g}, Rmu {box.R_mu:g}; additive "
+          f"{add[0]:g} / {add[1]:g} N); {len(tr)} steps, {n} in the operating range")
+    print(f"  box alone: {n - cov['box_inside']} outside, max ratio {cov['box_max_ratio']:.3f}, "
+          f"unexplained {cov['box_unexplained']}")
+    print(f"  box + additive: {n - cov['box_and_additive_inside']} outside, max ratio "
+          f"{cov['box_and_additive_max_ratio']:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
