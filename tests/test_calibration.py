@@ -139,6 +139,19 @@ def test_gcmpc_on_twotrack_with_its_calibration_keeps_the_robust_yaw_bound(twotr
     assert res.summary["max_abs_r_over_r_max"]["robust"] <= 1.0
     fe = res.summary["friction_estimate"]
     assert fe["steps"] == 300 and 0.0 <= fe["inside_fraction"] <= 1.0
+    # the run's own transitions: inside the calibrated set once its additive channels are in
+    from testbench.calibrate.check import transitions_from_run
+
+    tr, _ = transitions_from_run(res.out_dir)
+    cal = load_calibration(res.summary["uncertainty_file"])
+    spec = replace(DesignSpec(params=bundled_interface("TwoTrack").vehicle_params()),
+                   box=cal.box)
+    with single_blas_thread():
+        tr = tr.select(calfit.operating_range(replace(spec, box=UncertaintyBox()), tr))
+        cov = calfit.coverage(spec, cal.box, cal.additive_N, tr)
+    assert cov["transitions"] > 250
+    assert cov["box_and_additive_inside"] == cov["transitions"], cov
+    assert cov["box_inside"] < cov["transitions"]  # the box alone does not cover the actuator
 
 
 def test_scenario_friction_options() -> None:
