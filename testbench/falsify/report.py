@@ -46,7 +46,7 @@ def replay_command(spec: FalsifySpec, rec: dict[str, Any], run_dir: Path,
     cmd = ["gcmpc-bench", "run", str(run_dir / "scenario.toml"), "--controller",
            str(rec["controller"]), "--seed", str(rec["seed"]), "--bus", "none"]
     if rec.get("friction_told") is False:  # a model-based controller kept its nominal friction
-        cmd += ["--friction-to-controller", "never"]
+        cmd += ["--friction-unknown"]
     if plant:
         cmd += ["--plant", str(plant)]
     if rec.get("interface"):
