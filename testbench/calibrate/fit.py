@@ -29,14 +29,13 @@ box has a smaller range, so the filter is conservative).
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from gcmpc_fmu.das import GCMPCController
+from gcmpc_fmu.das import DasSettings
 from gcmpc_fmu.schedule import DesignSpec
 from gcmpc_fmu.uncertain_tire import UncertaintyBox, axle_envelopes
 from testbench.calibrate.model import Errors, decompose, one_step_models, ratios
@@ -48,8 +47,8 @@ ORDER = ("mu", "R_mu", "C")
 
 
 def controller_vx_min() -> float:
-    """The GCMPC's pass-through speed [m/s] (its constructor's default)."""
-    return float(inspect.signature(GCMPCController).parameters["vx_min"].default)
+    """The GCMPC's pass-through speed [m/s] (its settings' default)."""
+    return float(DasSettings().vx_min)
 
 
 def operating_range(spec: DesignSpec, tr: Transitions) -> np.ndarray:
