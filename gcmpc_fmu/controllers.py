@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from gcmpc_fmu import das
+from gcmpc_fmu import adaptive, das
 from gcmpc_fmu.controller import PassThrough, SteeringController
 
 __all__ = ["available_controllers", "controller_takes_vehicle", "make_controller",
@@ -36,6 +36,7 @@ _REGISTRY: dict[str, _Registration] = {
     "none": _Registration(lambda **_: PassThrough(), takes_vehicle=False),
     "gcmpc": _Registration(das.make_gcmpc, takes_vehicle=True),
     "nominal": _Registration(das.make_nominal, takes_vehicle=True),
+    "gcmpc-adaptive": _Registration(adaptive.make_adaptive, takes_vehicle=True),
 }
 
 

@@ -29,8 +29,11 @@ import numpy as np
 
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
+from gcmpc_fmu.friction import FrictionEstimator, summarize_estimates
 from gcmpc_fmu.threads import single_blas_thread
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
+from testbench.calibrate.design_report import infeasible_cells
 from testbench.control_path import ControlPath, DirectPath, PathResult, SensorFrame
 from testbench.driver import Driver
 from testbench.limits import robust_limits, true_limits
@@ -44,7 +47,6 @@ from testbench.run_setup import (
     controller_period,
     make_controller_for,
 )
-from testbench.scenario import Scenario
 
 
 class PathFactory(Protocol):
@@ -122,6 +124,11 @@ def run_scenario(
         summary["control_path"] = type(path).__name__
         tires = sc.tires(setup.seed)
         intent = DriverIntent(p, h)
+        # the online friction estimate (gcmpc_fmu.friction) on what the controller measures,
+        # with the controller's tire model and box; judged against the plant's friction
+        fric = FrictionEstimator(setup.design_vehicle, setup.box, h) if "ay" in \
+            plant.output_roles else None
+        fric_log: dict[str, list[float]] = {k: [] for k in ("t", "est", "lo", "hi", "tf", "tr")}
         prepare = getattr(ctrl, "prepare", None)
         if callable(prepare):  # set up every online problem before the clock starts
             prepare()
@@ -134,6 +141,7 @@ def run_scenario(
             plant.set_input(role, v)
         plant.start(t0, dict(setup.plant_roles))
         wall0 = time.perf_counter()
+        prev_delta = 0.0
         steps: Any = range(sc.n_steps)
         if progress:
             from tqdm import tqdm
@@ -156,7 +164,16 @@ def run_scenario(
             if not math.isfinite(res.delta_applied):
                 raise RuntimeError(f"control path returned a non-finite steering angle at t={t}")
             vy_ref, r_ref = intent.step(y["vx"], delta_driver)
-            row = _row(t, y, hw, delta_driver, res, p, sc, in_force, vy_ref, r_ref)
+            if fric is not None:
+                fric.update(y["vx"], y["vy"], y["r"], y["ay"],
+                            y.get("delta", prev_delta))
+                lo, hi = fric.bound
+                for key, val in (("t", t), ("est", fric.estimate), ("lo", lo), ("hi", hi),
+                                 ("tf", p.mu * in_force.get("mu_f_scale", 1.0)),
+                                 ("tr", p.mu * in_force.get("mu_r_scale", 1.0))):
+                    fric_log[key].append(val)
+            prev_delta = res.delta_applied
+            row = _row(t, y, hw, delta_driver, res, p, setup.box, in_force, vy_ref, r_ref)
             plant.set_input("steering", res.delta_applied)
             row["ax_cmd"] = ax_cmd = sc.traction_demand(t, y["vx"])
             plant.set_input("accel", ax_cmd)
@@ -178,6 +195,10 @@ def run_scenario(
                 if lag > 0:
                     time.sleep(lag)
         summary["completed"] = True
+        if fric is not None:
+            summary["friction_estimate"] = summarize_estimates(
+                fric_log["t"], fric_log["est"], fric_log["lo"], fric_log["hi"], fric_log["tf"],
+                fric_log["tr"])
     except Exception as exc:  # record any failure (PlantError included), keep what was written
         summary["error"] = f"{type(exc).__name__}: {exc}"
         summary["traceback"] = traceback.format_exc(limit=6)
@@ -226,24 +247,35 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
         "scenario": sc.name, "scenario_file": sc.source, "seed": setup.seed,
         "step_s": setup.step, "duration_s": sc.duration, "completed": False, "error": None,
         "tire_variation": sc.tire_variation,
-        "uncertainty_box": {"C": sc.box.C, "mu": sc.box.mu, "Rmu": sc.box.R_mu},
+        "uncertainty_box": {"C": setup.box.C, "mu": setup.box.mu, "Rmu": setup.box.R_mu},
+        "uncertainty_file": setup.uncertainty.source if setup.uncertainty is not None else None,
         "r_max_definition": "sustainable: mu g / vx (true: lower axle mu in force; robust: "
                             "smallest mu in the box)",
         "plant": plant.info.as_dict(), "controller": ctrl.name, "setup": setup.as_dict(),
     }
+    design = infeasible_cells(ctrl)
+    if design is not None:
+        head["design"] = design
+        if design["infeasible"]:
+            head.setdefault("warnings", []).append(
+                f"{len(design['infeasible'])} of {design['cells']} schedule cells have no "
+                "feasible design on this uncertainty set (the nearest feasible cell is used): "
+                + ", ".join(f"{c['vx_m_s']:g} m/s / {c['alpha_hat_r_deg']:g} deg"
+                            for c in design["infeasible"]))
     if not plant.has_tire_inputs and sc.tire_variation != "nominal":
-        head["warnings"] = ["the plant has no tire-parameter inputs: tire variation is not "
-                            "applied, limits are those of the nominal tire"]
+        head.setdefault("warnings", []).append(
+            "the plant has no tire-parameter inputs: tire variation is not applied, limits are "
+            "those of the nominal tire")
     return head
 
 
 def _row(t: float, y: dict[str, float], hw: float, delta_driver: float, res: PathResult,
-         p: VehicleParams, sc: Scenario, in_force: dict[str, float], vy_ref: float,
+         p: VehicleParams, box: UncertaintyBox, in_force: dict[str, float], vy_ref: float,
          r_ref: float) -> dict[str, Any]:
     """One time-series row: outputs at ``t``, the command, the limits in force."""
     cmd = res.command
     lt = true_limits(y["vx"], p, in_force)
-    lr = robust_limits(y["vx"], p, sc.box)
+    lr = robust_limits(y["vx"], p, box)  # the box the controller designs for
     return {"t": t, **y, "handwheel": hw, "delta_driver": delta_driver,
             "delta_cmd": cmd.delta, "delta_applied": res.delta_applied,
             "Fyf_des": cmd.Fyf_des, "status": cmd.status,
