@@ -159,6 +159,7 @@ class GCMPCController:
         self._xref = np.zeros(2)
         self._u_prev: np.ndarray | None = None
         self._delta_prev: float | None = None
+        self._last_model: tuple[GridPoint, np.ndarray, np.ndarray] | None = None
         self.rate_stats = {"steps": 0, "guard": 0, "guard_max": 0.0, "du_slack": 0, "empty": 0}
 
     def rate_step(self, vx: float) -> float:
@@ -219,6 +220,21 @@ class GCMPCController:
                 if gp.design is not None:
                     self._mpc(gp)
 
+    def one_step_model(self) -> dict[str, Any] | None:
+        """The model of the last step's prediction (None after a pass-through step or reset):
+        the uncertain system of the design used (the largest blend weight's), F, G, H, Ex, Eu
+        (state SI, input u = Fyf / force_scale), the state x0 and the applied input u, and the
+        measured rows (vy, r): the plant's next state should lie in
+        {F x + G u + H d : |d_i| <= |(Ex x + Eu u)_i|} (checked by the bench,
+        ``testbench.model_validity``). Cheap: references, no copies."""
+        if self._last_model is None:
+            return None
+        gp, x, u = self._last_model
+        assert gp.design is not None
+        s = gp.design.system
+        return {"F": s.F, "G": s.G, "H": s.H, "Ex": s.Ex, "Eu": s.Eu, "x": x, "u": u,
+                "rows": (3, 4), "names": ("vy", "r")}
+
     # ------------------------------------------------------------------------------------
     def step(self, meas: VehicleMeasurement, delta_driver: float) -> SteeringCommand:
         """One 20 ms control period; see the module docstring."""
@@ -233,6 +249,7 @@ class GCMPCController:
             self._xref = np.array([vy, r])
             self._u_prev = None
             self._delta_prev = dd
+            self._last_model = None
             return SteeringCommand(delta=dd, status="passthrough-low-speed",
                                    solve_time=time.perf_counter() - t0)
         x0 = np.array([self._xref[0], self._xref[1], dd, vy, r, 1.0])
@@ -247,8 +264,11 @@ class GCMPCController:
         Fyf, status, slack, cb = 0.0, "optimal", 0.0, 0.0
         du_slack = 0.0
         cons = None
+        gp_main, w_main = None, -1.0
         for gp, w in self.schedule.blend(vx, alpha_r, self.blend_vx, self.blend_alpha):
             cons = gp.constraints
+            if w > w_main:
+                gp_main, w_main = gp, w
             sol = self._mpc(gp).solve(x0, o=cons.o_at(vx), u_prev=u_ref, du_max=du_max)
             du_slack = max(du_slack, float(sol.du_slack))
             u = float(sol.u[0])
@@ -279,6 +299,7 @@ class GCMPCController:
                                         -cons.Fyf_max, cons.Fyf_max))
         self._delta_prev = delta
         self._u_prev = np.array([Fyf / s_F])
+        self._last_model = (gp_main, x0, self._u_prev)
         Fd, Gd = self._reference_matrices(vx)
         self._xref = Fd @ self._xref + Gd[:, 0] * dd
         cb *= self._cost_scale

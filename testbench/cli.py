@@ -86,6 +86,11 @@ def print_summary(results: list[RunResult]) -> None:
             worst = ", ".join(f"{k} +{100 * v:.1f} %" for k, v in
                               sorted(missed.items(), key=lambda kv: -kv[1])[:4])
             print(f"{s.get('controller')}: envelope missed: {worst}")
+        mv = s.get("model_validity")
+        if mv:
+            print(f"{s.get('controller')}: model validity: {mv['steps_outside']} of "
+                  f"{mv['steps']} steps outside the one-step prediction set, max excess "
+                  f"{mv['max_excess']:.3g} (units of the set's bound)")
         print(f"{s.get('controller')}: status {s.get('status_counts')}, "
               f"{'completed' if s.get('completed') else 'FAILED: ' + str(s.get('error'))}; "
               f"results in {r.out_dir}")

@@ -31,6 +31,7 @@ from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.control_path import ControlPath, DirectPath, SensorFrame
 from testbench.limits import robust_limits, true_limits
+from testbench.model_validity import ModelValidity, OneStepModel
 from testbench.plant import FmuPlant, open_plant
 from testbench.plant_interface import PlantInterface
 from testbench.results import TimeSeriesWriter, summarize, write_json
@@ -107,6 +108,7 @@ def run_scenario(
     writer = TimeSeriesWriter(out_dir / "timeseries.csv")
     plant: FmuPlant | None = None
     path: ControlPath | None = None
+    validity: ModelValidity | None = None
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}
     wall0 = time.perf_counter()
     try:
@@ -131,6 +133,11 @@ def run_scenario(
         if callable(prepare):  # set up every online problem before the clock starts
             prepare()
         ctrl.reset()
+        # the one-step prediction set check (testbench.model_validity), for controllers that
+        # expose the model of each step
+        one_step = getattr(ctrl, "one_step_model", None)
+        validity = ModelValidity() if callable(one_step) else None
+        pending: OneStepModel | None = None
         t0 = 0.0
         # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k
         # use those scales (at k = 0, the ones set before initialization)
@@ -149,6 +156,8 @@ def run_scenario(
             tic = time.perf_counter()
             y = plant.outputs()
             t_fmu = time.perf_counter() - tic
+            if validity is not None and pending is not None:
+                validity.check(pending, np.array([y[name] for name in pending.names]))
             hw, hw_rate = driver.handwheel(t, y)
             delta_driver = hw / driver.steering_ratio
             meas = VehicleMeasurement(t=t, vx=y["vx"], vy=y["vy"], r=y["r"])
@@ -159,6 +168,9 @@ def run_scenario(
             res = path.exchange(t, frame)
             t_ctrl = time.perf_counter() - tic
             cmd = res.command
+            if validity is not None:
+                m = one_step()
+                pending = OneStepModel(**m) if m is not None else None
             scales = tires.scales(t)
             lt = true_limits(y["vx"], p, in_force)
             lr = robust_limits(y["vx"], p, scenario.box)
@@ -217,6 +229,8 @@ def run_scenario(
         if plant is not None:
             plant.close()
         summary.update(summarize(writer.rows))
+        if validity is not None:
+            summary["model_validity"] = validity.summary()
         timing["total"] = time.perf_counter() - wall0
         timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
         summary["wall_time_s"] = timing

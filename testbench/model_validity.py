@@ -1,0 +1,138 @@
+"""The bench's check of the one-step guarantee's precondition (issue #11 item 5).
+
+The controller's guarantee for one step assumes that the plant's next state lies in the model's
+one-step prediction set
+
+    X+(x, u) = { F x + G u + H d : |d_i| <= |(Ex x + Eu u)_i| for every channel i }
+
+(the diagonal uncertainty box of :mod:`gcmpc_fmu.afi`: three scalar channels with |delta_i| <= 1,
+so d_i = delta_i (Ex x + Eu u)_i). The bench takes the model the controller used at step k (its
+F, G, H, Ex, Eu, the state x and the input u it planned with: :meth:`one_step_model` of the
+controller), and the plant's measured state at step k + 1, and computes
+
+    r = x+ - F x - G u                     (residual, on the measured rows only)
+    ratio = min { s : H d = r, |d_i| <= s |(Ex x + Eu u)_i| }
+
+by a small LP (scipy's HiGHS): the smallest scaling of the box that explains the residual, in
+units of the set's bound. ratio <= 1 is inside the set. (H has more columns than measured rows
+for the vehicle, 3 channels in the 2 rows vy and r, so H^+ r, the minimum-norm explanation, is
+not the test: another d with H d = r may fit the box; the LP finds the best one.) A residual
+outside range(H) (relative to ||r||, beyond ``RANGE_TOL``) is outside the set for any scaling:
+ratio = inf.
+
+Units: those of the design, i.e. the controller's: state SI (m/s, rad/s; the constant state 1),
+input u = Fyf / force_scale (kN by default). The ratio does not depend on the units.
+
+Summary (``summary.json["model_validity"]``): ``steps`` the checked steps (the controller ran
+its model at step k and the run reached k + 1), ``steps_outside`` those with ratio > 1 + TOL,
+``max_excess`` max(ratio - 1, 0) over the steps with a finite ratio (in units of the set's
+bound), ``steps_unexplained`` the steps whose residual no scaling of the set explains (ratio inf:
+outside range(H), or along a channel whose bound is 0 at that step, e.g. the front channel at
+u = 0; counted in ``steps_outside`` too), ``max_ratio`` the largest finite ratio, ``rows`` the
+state names checked. (All finite: the summary is strict JSON.)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linprog
+
+__all__ = ["TOL", "ModelValidity", "OneStepModel", "prediction_ratio"]
+
+TOL = 1e-6  # ratio tolerance for "outside" (the LP's own accuracy is ~1e-9)
+RANGE_TOL = 1e-9  # relative residual outside range(H) still counted as inside it
+
+
+@dataclass(frozen=True)
+class OneStepModel:
+    """The model a controller used for one step: x+ in {F x + G u + H d : |d_i| <= |y_i|},
+    y = Ex x + Eu u.
+
+    ``rows``: indices of the state entries the plant measures (the others are controller
+    internal, e.g. the reference states); ``names`` their names."""
+
+    F: np.ndarray
+    G: np.ndarray
+    H: np.ndarray
+    Ex: np.ndarray
+    Eu: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    rows: tuple[int, ...]
+    names: tuple[str, ...] = ()
+
+
+def prediction_ratio(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu: np.ndarray,
+                     x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+                     rows: tuple[int, ...] | None = None) -> float:
+    """The smallest s with x_next - F x - G u = H d, |d_i| <= s |(Ex x + Eu u)_i| on ``rows``.
+
+    ``x_next`` has the entries of ``rows`` (all states when None). Returns 0 for an exact
+    nominal prediction, inf when no d explains the residual (outside range(H), or a nonzero
+    residual with a zero bound)."""
+    idx = np.arange(F.shape[0]) if rows is None else np.asarray(rows, dtype=int)
+    r = np.asarray(x_next, dtype=float).reshape(-1) - (F @ x + G @ u)[idx]
+    Hr = H[idx]
+    b = np.abs(Ex @ x + Eu @ u)
+    rn = float(np.linalg.norm(r))
+    if rn == 0.0:
+        return 0.0
+    scale = max(rn, 1e-300)
+    if Hr.shape[1] == 0:
+        return math.inf
+    # residual outside range(H): no d at all
+    d_ls, *_ = np.linalg.lstsq(Hr, r, rcond=None)
+    if np.linalg.norm(Hr @ d_ls - r) > RANGE_TOL * scale:
+        return math.inf
+    q = Hr.shape[1]
+    # variables [d (q), s]; min s s.t. Hr d = r, d_i - s b_i <= 0, -d_i - s b_i <= 0
+    c = np.zeros(q + 1)
+    c[-1] = 1.0
+    A_ub = np.vstack([np.hstack([np.eye(q), -b[:, None]]), np.hstack([-np.eye(q), -b[:, None]])])
+    # equality rows scaled to unit norm (the residuals are ~1e-3 m/s: keep the LP well scaled)
+    rs = np.linalg.norm(Hr, axis=1)
+    rs[rs == 0] = 1.0
+    A_eq = np.hstack([Hr / rs[:, None], np.zeros((len(idx), 1))])
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(2 * q), A_eq=A_eq, b_eq=r / rs,
+                  bounds=[(None, None)] * q + [(0, None)], method="highs")
+    if res.status == 2:  # infeasible: a channel needed with a zero bound
+        return math.inf
+    if res.status != 0:
+        raise RuntimeError(f"model-validity LP failed: {res.message}")
+    return float(res.x[-1])
+
+
+class ModelValidity:
+    """Accumulates the one-step checks of a run; :meth:`summary` gives the figures."""
+
+    def __init__(self) -> None:
+        self.steps = 0
+        self.outside = 0
+        self.max_ratio = 0.0
+        self.unexplained = 0
+        self.names: tuple[str, ...] = ()
+        self.ratios: list[float] = []
+
+    def check(self, model: OneStepModel, x_next_rows: np.ndarray) -> float:
+        """Check one step: ``x_next_rows`` the plant's measured next state on ``model.rows``."""
+        ratio = prediction_ratio(model.F, model.G, model.H, model.Ex, model.Eu, model.x, model.u,
+                                 x_next_rows, model.rows)
+        self.steps += 1
+        self.names = model.names
+        self.ratios.append(ratio)
+        if ratio > 1.0 + TOL:
+            self.outside += 1
+        if math.isfinite(ratio):
+            self.max_ratio = max(self.max_ratio, ratio)
+        else:
+            self.unexplained += 1
+        return ratio
+
+    def summary(self) -> dict[str, object]:
+        return {"steps": self.steps, "steps_outside": self.outside,
+                "max_excess": max(self.max_ratio - 1.0, 0.0), "max_ratio": self.max_ratio,
+                "steps_unexplained": self.unexplained,
+                "rows": list(self.names)}

@@ -1,0 +1,120 @@
+"""The bench's one-step prediction-set check (testbench.model_validity, issue #11 item 5)."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from testbench.master import run_scenario
+from testbench.model_validity import ModelValidity, OneStepModel, prediction_ratio
+from testbench.scenario import load_scenario
+
+SEED = 20261215
+
+
+def _system(rng, n=4, m=1, q=3, measured=(2, 3)):
+    F = np.eye(n) + 0.1 * rng.standard_normal((n, n))
+    G = rng.standard_normal((n, m))
+    H = np.zeros((n, q))
+    H[list(measured)] = rng.standard_normal((len(measured), q))
+    Ex = rng.standard_normal((q, n))
+    Eu = rng.standard_normal((q, m))
+    return F, G, H, Ex, Eu
+
+
+def test_vertex_and_interior_realizations_are_inside_and_scaled_ones_measure_their_scale():
+    """x+ = F x + G u + H diag(delta) (Ex x + Eu u) with |delta_i| <= 1 is inside (ratio <= 1);
+    with delta scaled by s > 1 at a vertex, the ratio is at most s and, for an injective H (as
+    many measured rows as channels), exactly s (= max |(H^+ r)_i| / |y_i|, computed
+    independently)."""
+    print(f"seed={SEED}")
+    rng = np.random.default_rng(SEED)
+    for q, rows in ((3, (2, 3)), (2, (2, 3))):
+        F, G, H, Ex, Eu = _system(rng, q=q)
+        for _ in range(20):
+            x, u = rng.standard_normal(4), rng.standard_normal(1)
+            y = Ex @ x + Eu @ u
+            for delta in itertools.chain([rng.uniform(-1, 1, q)],
+                                         (np.array(v) for v in
+                                          itertools.product((-1.0, 1.0), repeat=q))):
+                xn = F @ x + G @ u + H @ (delta * y)
+                assert prediction_ratio(F, G, H, Ex, Eu, x, u, xn[list(rows)], rows) <= 1 + 1e-7
+            s = rng.uniform(1.2, 3.0)
+            delta = s * rng.choice((-1.0, 1.0), q)
+            xn = (F @ x + G @ u + H @ (delta * y))[list(rows)]
+            ratio = prediction_ratio(F, G, H, Ex, Eu, x, u, xn, rows)
+            assert ratio <= s * (1 + 1e-7)
+            if q == len(rows):
+                d = np.linalg.solve(H[list(rows)], xn - (F @ x + G @ u)[list(rows)])
+                assert ratio == pytest.approx(np.max(np.abs(d) / np.abs(y)), rel=1e-6)
+
+
+def test_non_injective_H_ratio_matches_a_brute_force_over_the_null_space():
+    """3 channels in 2 rows: the LP's smallest box scaling equals a dense 1-D search over the
+    null space of H (d = d0 + t n)."""
+    rng = np.random.default_rng(SEED + 1)
+    F, G, H, Ex, Eu = _system(rng)
+    rows = (2, 3)
+    Hr = H[list(rows)]
+    nvec = np.linalg.svd(Hr)[2][-1]
+    for _ in range(10):
+        x, u = rng.standard_normal(4), rng.standard_normal(1)
+        b = np.abs(Ex @ x + Eu @ u)
+        r = rng.standard_normal(2) * 0.3
+        d0 = np.linalg.lstsq(Hr, r, rcond=None)[0]
+        ts = np.linspace(-20, 20, 400001)
+        brute = np.min(np.max(np.abs(d0[None] + ts[:, None] * nvec[None]) / b[None], axis=1))
+        xn = (F @ x + G @ u)[list(rows)] + r
+        ratio = prediction_ratio(F, G, H, Ex, Eu, x, u, xn, rows)
+        assert ratio == pytest.approx(brute, rel=1e-3)
+
+
+def test_residual_outside_the_range_of_H_or_with_zero_bounds_is_unexplained():
+    rng = np.random.default_rng(SEED + 2)
+    F, G, H, Ex, Eu = _system(rng, q=1, measured=(2, 3))
+    x, u = rng.standard_normal(4), rng.standard_normal(1)
+    perp = np.array([-H[3, 0], H[2, 0]])  # orthogonal to the single column in rows (2, 3)
+    xn = (F @ x + G @ u)[[2, 3]] + 1e-3 * perp
+    assert prediction_ratio(F, G, H, Ex, Eu, x, u, xn, (2, 3)) == np.inf
+    # inside range(H) but the channel's bound is 0 at this (x, u): no scaling explains it
+    Ex0, Eu0 = np.zeros_like(Ex), np.zeros_like(Eu)
+    xn = (F @ x + G @ u)[[2, 3]] + 1e-3 * H[[2, 3], 0]
+    assert prediction_ratio(F, G, H, Ex0, Eu0, x, u, xn, (2, 3)) == np.inf
+    assert prediction_ratio(F, G, H, Ex0, Eu0, x, u, (F @ x + G @ u)[[2, 3]], (2, 3)) == 0.0
+
+
+def test_accumulator_counts_outside_steps_and_keeps_the_summary_finite():
+    rng = np.random.default_rng(SEED + 3)
+    F, G, H, Ex, Eu = _system(rng, q=2)
+    mv = ModelValidity()
+    x, u = rng.standard_normal(4), rng.standard_normal(1)
+    y = Ex @ x + Eu @ u
+    model = OneStepModel(F, G, H, Ex, Eu, x, u, (2, 3), ("a", "b"))
+    nom = F @ x + G @ u
+    mv.check(model, (nom + H @ (0.5 * y))[[2, 3]])
+    mv.check(model, (nom + H @ (2.0 * y))[[2, 3]])
+    mv.check(model, nom[[2, 3]])  # the exact nominal prediction
+    s = mv.summary()
+    assert s["steps"] == 3 and s["steps_outside"] == 1
+    assert s["max_excess"] == pytest.approx(1.0, rel=1e-6)
+    assert s["rows"] == ["a", "b"] and s["steps_unexplained"] == 0
+
+
+def test_bench_reports_model_validity_for_the_gcmpc(plant_fmus, tmp_path):
+    """A short slalom with the GCMPC: every step after the first is checked, the summary is
+    strict JSON with the figures; the pass-through controller has none."""
+    slalom = load_scenario("slalom")
+    res = run_scenario(slalom.with_overrides(duration=1.0), tmp_path / "g", plant_fmus["fmi2"],
+                       controller="gcmpc", seed=3)
+    assert res.ok
+    s = json.loads((tmp_path / "g" / "summary.json").read_text())
+    mv = s["model_validity"]
+    assert mv["steps"] == res.summary["steps"] - 1
+    assert 0 <= mv["steps_outside"] <= mv["steps"] and mv["rows"] == ["vy", "r"]
+    assert mv["max_excess"] >= 0.0
+    res = run_scenario(slalom.with_overrides(duration=0.2), tmp_path / "n", plant_fmus["fmi2"],
+                       controller="none")
+    assert "model_validity" not in res.summary
