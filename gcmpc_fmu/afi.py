@@ -36,8 +36,24 @@ F_bar_f^{-1} is covered). With x = [vy_ref, r_ref, delta_ref, vy, r, 1] and u = 
     Hc = s_F [[0_{3x3}], [1/m, 1/m, 1/m], [-b/Iz, -b/Iz, a/Iz], [0_{1x3}]]
     Ex = [dCz [0,0,0,-1/vx, b/vx, z_hat]; dF_r e_6^T; 0] / s_F,    Eu = [0, 0, e_b]^T
 
-so that dx/dt = (A + Hc D Ex) x + (B + Hc D Eu) u. Discretization with D and u held over a step
-(zero-order hold; the paper calls it first order):
+so that dx/dt = (A + Hc D Ex) x + (B + Hc D Eu) u.
+
+Speed cell (``vx_cell`` = (v_lo, v_hi) around the design speed v_g, optional): the plant runs at
+the measured vx, the model at v_g. A_afi is affine in 1/vx (the rear force's slip z = (vy - b r)
+/ vx) and in vx (the -vx r term), so for every vx in the cell the difference is covered by two
+more channels (|delta| <= 1, so q = 5):
+
+    rear slip at 1/vx:  Cz_true (vy - b r)(1/vx - 1/v_g), along h_r,
+                        Ex row (C_bar + dC) rho_1 [0,0,0,-1,b,0] / s_F,  rho_1 = max |1/vx - 1/v_g|
+    -vx r:              (v_g - vx) r, along e_vy (unit m/s^2),  Ex row rho_2 e_r,
+                        rho_2 = max |vx - v_g|
+
+(the rear channels' own 1/vx is that of v_g: the stiffness error at the true speed differs from
+it by dCz (vy - b r)(1/vx - 1/v_g), inside the first term because |Cz_true| <= C_bar + dC). With
+them, the one-step prediction set at v_g contains the plant's step at any speed of the cell (to
+the same first order in Ts as the other channels: D held over the step).
+
+Discretization with D and u held over a step (zero-order hold; the paper calls it first order):
 exp(Ts [[A, B, Hc], [0, 0, 0]]) = [[F, G, H], [0, I, 0]]; Ex and Eu are unchanged.
 """
 
@@ -136,7 +152,8 @@ def rear_linearization(rear: TireEnvelope, alpha_hat: float, rear_slip: str = "t
 class AugmentedSystem:
     """The augmented uncertain system at one operating point (vx, alpha_hat_r).
 
-    Continuous: A (6x6), B (6x1), Hc (6x3), Ex (3x6), Eu (3x1). Discrete (ZOH, Ts): F, G, H.
+    Continuous: A (6x6), B (6x1), Hc (6xq), Ex (qx6), Eu (qx1), q = 3 (5 with a speed cell).
+    Discrete (ZOH, Ts): F, G, H.
     State x = [vy_ref, r_ref, delta_ref, vy, r, 1] (m/s, rad/s, rad, m/s, rad/s, -),
     input u = Fyf / force_scale. ``e_b`` is the front multiplicative bound used in Eu.
     """
@@ -189,13 +206,20 @@ def augmented_system(p: VehicleParams, front: TireEnvelope, rear: TireEnvelope, 
                      alpha_hat_r: float, Ts: float = DEFAULT_TS,
                      force_scale: float = DEFAULT_FORCE_SCALE, rear_slip: str = "tan",
                      uncertain: bool = True,
-                     window: tuple[float, float] | None = None) -> AugmentedSystem:
+                     window: tuple[float, float] | None = None,
+                     vx_cell: tuple[float, float] | None = None) -> AugmentedSystem:
     """Build the augmented system of the module docstring at (vx [m/s], alpha_hat_r [rad]).
 
     ``uncertain=False`` zeroes Ex and Eu (the nominal design: intermediary model, no Delta).
     ``window`` (a_lo, a_hi) [rad]: rear stiffness bounds over that slip interval x W.
+    ``vx_cell`` (v_lo, v_hi) [m/s] containing vx: two more channels covering every speed of the
+    cell (module docstring; ignored when ``uncertain=False``).
     """
     _check_vx(vx)
+    if vx_cell is not None and not (0.0 < vx_cell[0] <= vx <= vx_cell[1]
+                                    and math.isfinite(vx_cell[1])):
+        raise ValueError(f"vx_cell {vx_cell!r} must be a finite positive interval containing "
+                         f"vx={vx!r}")
     if not (math.isfinite(force_scale) and force_scale > 0.0):
         raise ValueError(f"force_scale must be > 0 N, got {force_scale!r}")
     lin = rear_linearization(rear, alpha_hat_r, rear_slip, window)
@@ -208,16 +232,26 @@ def augmented_system(p: VehicleParams, front: TireEnvelope, rear: TireEnvelope, 
     B[3:5] = B_afi * force_scale
     hr = np.array([1.0 / p.m, -p.b / p.Iz])
     hf = np.array([1.0 / p.m, p.a / p.Iz])
-    Hc = np.zeros((6, 3))
+    q = 3 if vx_cell is None or not uncertain else 5
+    Hc = np.zeros((6, q))
     Hc[3:5, 0], Hc[3:5, 1], Hc[3:5, 2] = hr, hr, hf
-    Hc *= force_scale
-    Ex = np.zeros((3, 6))
-    Eu = np.zeros((3, 1))
+    Hc[:, :3] *= force_scale
+    Ex = np.zeros((q, 6))
+    Eu = np.zeros((q, 1))
     e_b = front.e_b if uncertain else 0.0
     if uncertain:
         Ex[0, 3:6] = lin.dCz * np.array([-1.0 / vx, p.b / vx, lin.z_hat]) / force_scale
         Ex[1, 5] = lin.dFr / force_scale
         Eu[2, 0] = e_b
+    if q == 5:
+        assert vx_cell is not None
+        lo, hi = vx_cell
+        rho1 = max(abs(1.0 / lo - 1.0 / vx), abs(1.0 / hi - 1.0 / vx))
+        rho2 = max(vx - lo, hi - vx)
+        Hc[3:5, 3] = hr * force_scale
+        Ex[3, 3:5] = (lin.Cz_bar + lin.dCz) * rho1 * np.array([-1.0, p.b]) / force_scale
+        Hc[3, 4] = 1.0
+        Ex[4, 4] = rho2
     F, G, H = discretize_zoh(A, B, Hc, Ts)
     return AugmentedSystem(vx=float(vx), alpha_hat_r=float(alpha_hat_r), Ts=float(Ts),
                            force_scale=float(force_scale), rear_slip=rear_slip, A=A, B=B, Hc=Hc,

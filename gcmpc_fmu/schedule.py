@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import math
 import os
 import pickle
@@ -61,6 +62,9 @@ class DesignSpec:
     upper limit; ``slip_window_deg`` d [deg] (None: off): the notes' sound extension, rear
     stiffness bounded over [alpha_hat - d, alpha_hat + d] x W and |alpha_r - alpha_hat| <= d
     constrained along the horizon (d should exceed half the alpha grid spacing).
+    ``vx_cell``: each design covers every speed of its grid cell (:func:`vx_cells`) with two
+    more uncertainty channels (:func:`gcmpc_fmu.afi.augmented_system`), so the one-step
+    prediction set holds at the measured speed, not only at the grid speed.
     """
 
     params: VehicleParams = field(default_factory=VehicleParams)
@@ -76,6 +80,7 @@ class DesignSpec:
     alpha_grid_deg: tuple[float, ...] = DEFAULT_ALPHA_GRID_DEG
     eps_fraction: float = 0.95
     slip_window_deg: float | None = None
+    vx_cell: bool = False
 
     def __post_init__(self) -> None:
         vg = tuple(float(v) for v in self.vx_grid)
@@ -220,13 +225,27 @@ def blend_weights_1d(grid: np.ndarray, x: float, band: float) -> list[tuple[int,
     return [(i, wi), (j, 1.0 - wi)]
 
 
+def vx_cells(grid: tuple[float, ...]) -> list[tuple[float, float]]:
+    """The speed cell [m/s] of each grid speed under nearest-point selection: from the midpoint
+    with the lower neighbour to the midpoint with the upper one; the end cells extend by the
+    same half spacing beyond the end points (a single point: +-25 %)."""
+    g = list(grid)
+    if len(g) == 1:
+        return [(0.75 * g[0], 1.25 * g[0])]
+    mids = [0.5 * (a + b) for a, b in itertools.pairwise(g)]
+    lo = [g[0] - (mids[0] - g[0]), *mids]
+    hi = [*mids, g[-1] + (g[-1] - mids[-1])]
+    return [(max(a, 1e-3), b) for a, b in zip(lo, hi, strict=True)]
+
+
 def build_schedule(spec: DesignSpec) -> GainSchedule:
     """Compute every design of ``spec`` (no cache)."""
     front, rear = axle_envelopes(spec.params, spec.box)
     t0 = time.perf_counter()
     points: list[list[GridPoint]] = []
     d = None if spec.slip_window_deg is None else math.radians(spec.slip_window_deg)
-    for vx in spec.vx_grid:
+    cells = vx_cells(spec.vx_grid)
+    for vx, cell in zip(spec.vx_grid, cells, strict=True):
         row = []
         for a_deg in spec.alpha_grid_deg:
             ah = math.radians(a_deg)
@@ -234,7 +253,8 @@ def build_schedule(spec: DesignSpec) -> GainSchedule:
             cons = envelope_constraints(spec.params, front, rear, vx, spec.force_scale,
                                         spec.r_max_form, win)
             system = augmented_system(spec.params, front, rear, vx, ah, spec.Ts,
-                                      spec.force_scale, spec.rear_slip, spec.uncertain, win)
+                                      spec.force_scale, spec.rear_slip, spec.uncertain, win,
+                                      cell if spec.vx_cell else None)
             try:
                 row.append(GridPoint(vx, ah, system, cons, compute_design(spec, system, cons)))
             except GCMPCError as exc:
