@@ -1,0 +1,307 @@
+"""Robust positively invariant (RPI) terminal polytope and the terminal rows on z_N.
+
+Uncertainty: the diagonal box of the vehicle model, x+ = F x + G u + sum_i H_i delta_i
+(Ex_i x + Eu_i u) with |delta_i| <= 1 independently per step (a subset of the library's
+full-block ||D||_2 <= 1: diag(delta) has norm max |delta_i|). Under a fixed terminal feedback
+u = -Kf x the closed loop x+ = A(delta) x, A(delta) = Acl + sum_i delta_i H_i (Ex_i - Eu_i Kf),
+Acl = F - G Kf, is affine in delta, so it is polytopic with the 2^q vertex matrices A_v
+(delta in {-1, 1}^q). For a convex set O, A(delta) x in O for all delta in the box iff
+A_v x in O for every vertex v. (For a genuinely full-block D the set of A's is not a polytope;
+this module covers the box only: say so where it is used.)
+
+Maximal RPI set inside the constraints X = {x : (Mx - Mu Kf) x <= o} (and an optional
+bounding box): the pre-set iteration
+
+    O_0 = X,   O_{k+1} = O_k  intersected with  {x : A_v x in O_k for every v}
+
+adding only the rows of pre(O_k) that are not redundant in O_k (one LP each: max h'x over O_k
+<= b + tol means redundant), and mapping only the rows added at the previous iteration (older
+rows were mapped already). It stops when an iteration adds no row: then O_k is contained in
+pre(O_k), i.e. robustly positively invariant, and it is the maximal one up to the tolerance.
+Redundant rows are removed at the end. The result is verified a posteriori: for every facet
+h_i' x <= b_i and every vertex matrix A_v, max over O of h_i' A_v x <= b_i (one LP each; the
+maximum of a linear function over a polytope is attained at one of its vertices, so this is the
+vertex condition for every vertex of O), and O inside X. An empty set raises
+:class:`TerminalSetEmpty`, a set not found within ``max_iter`` iterations
+:class:`TerminalSetError`.
+
+Terminal rows for the online problem (:func:`terminal_rows`), in the conventions of
+:mod:`.condensed` / :mod:`.margins`: with the true x_N = z_N + e_N and
+e_N = sum_{j<N} Phi_e(N, j+1) H w_j, ||w_j|| <= phibar_j = (Cphi phi)_j, the row T_i x_N <= t_i
+holds for every admissible D sequence if
+
+    T_i z_N + sum_j ||T_i Phi_e(N, j+1) H||_2 (Cphi phi)_j <= t_i,
+
+i.e. nom_x x0 + nom_v v + coef_N @ phi <= t (z_N = Zx[N] x0 + Zv[N] v). These are the
+envelope rows' form at k = N (coef[k, i, :] of :mod:`.margins` extended by one step).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linprog
+
+from .system import GCMPCError
+
+__all__ = ["TerminalRows", "TerminalSet", "TerminalSetEmpty", "TerminalSetError",
+           "box_vertices", "rpi_polytope", "terminal_rows", "verify_invariance"]
+
+
+class TerminalSetError(GCMPCError):
+    """The robust invariant terminal set could not be computed (the message says why)."""
+
+
+class TerminalSetEmpty(TerminalSetError):  # noqa: N818 (the name says what happened)
+    """The maximal robust positively invariant set inside the constraints is empty."""
+
+
+@dataclass
+class TerminalSet:
+    """O = {x : A x <= b} (rows normalized to unit norm), robustly invariant under u = -Kf x.
+
+    ``iterations`` of the pre-set iteration, ``check`` the a-posteriori figures:
+    ``invariance_max`` = max over facets i and vertices v of (max_O h_i'A_v x - b_i) (<= tol),
+    ``inside_constraints_max`` the same for the constraint rows, ``chebyshev_radius``."""
+
+    A: np.ndarray
+    b: np.ndarray
+    Kf: np.ndarray
+    vertices: list[np.ndarray]
+    iterations: int
+    check: dict = field(default_factory=dict)
+
+    def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        return bool(np.all(self.A @ x <= self.b + tol))
+
+
+def box_vertices(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu: np.ndarray,
+                 Kf: np.ndarray) -> list[np.ndarray]:
+    """The 2^q closed-loop vertex matrices F - G Kf + sum_i s_i H_i (Ex_i - Eu_i Kf)."""
+    Acl = F - G @ Kf
+    E = Ex - Eu @ Kf
+    q = H.shape[1]
+    if q == 0:
+        return [Acl]
+    return [Acl + H @ np.diag(np.array(s)) @ E for s in itertools.product((-1.0, 1.0), repeat=q)]
+
+
+class _LP:
+    """max h'x s.t. A x <= b on one HiGHS model (rows added in place, objectives changed):
+    much cheaper than a fresh LP per objective."""
+
+    def __init__(self, n: int, A: np.ndarray, b: np.ndarray) -> None:
+        import highspy
+
+        self._hp = highspy
+        self.n = n
+        self.h = highspy.Highs()
+        self.h.setOptionValue("output_flag", False)
+        inf = highspy.kHighsInf
+        self.h.addVars(n, np.full(n, -inf), np.full(n, inf))
+        self.h.changeObjectiveSense(highspy.ObjSense.kMaximize)
+        self.idx = np.arange(n, dtype=np.int32)
+        self.nrows = 0
+        self.b: list[float] = []
+        self.add(A, b)
+
+    def add(self, A: np.ndarray, b: np.ndarray) -> None:
+        inf = self._hp.kHighsInf
+        for row, bi in zip(np.atleast_2d(A), np.atleast_1d(b), strict=True):
+            self.h.addRow(-inf, float(bi), self.n, self.idx, row.astype(float))
+            self.b.append(float(bi))
+            self.nrows += 1
+
+    def relax(self, i: int, on: bool) -> None:
+        """Switch row i off (upper bound +inf) or back on."""
+        self.h.changeRowBounds(i, -self._hp.kHighsInf, self._hp.kHighsInf if on else self.b[i])
+
+    def max(self, c: np.ndarray) -> tuple[int, float]:
+        """(status, value): 0 solved, 2 infeasible, 3 unbounded."""
+        self.h.changeColsCost(self.n, self.idx, c.astype(float))
+        self.h.run()
+        st = self.h.getModelStatus()
+        M = self._hp.HighsModelStatus
+        if st == M.kOptimal:
+            return 0, float(self.h.getInfo().objective_function_value)
+        if st == M.kInfeasible:
+            return 2, np.nan
+        if st in (M.kUnbounded, M.kUnboundedOrInfeasible):
+            return 3, np.inf
+        raise TerminalSetError(f"LP failed: {self.h.modelStatusToString(st)}")
+
+
+def _lp_max(h: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[int, float]:
+    """(status, max h'x s.t. A x <= b): status 0 solved, 2 infeasible, 3 unbounded."""
+    res = linprog(-h, A_ub=A, b_ub=b, bounds=[(None, None)] * h.size, method="highs")
+    if res.status == 0:
+        return 0, float(-res.fun)
+    return int(res.status), np.inf if res.status == 3 else np.nan
+
+
+def _normalize(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    nrm = np.linalg.norm(A, axis=1)
+    keep = nrm > 1e-12
+    if np.any(~keep & (b[: len(nrm)] < -1e-12)):
+        raise TerminalSetEmpty("a constraint row 0 x <= b with b < 0: the constraint set is empty")
+    return A[keep] / nrm[keep, None], b[keep] / nrm[keep]
+
+
+def _chebyshev(A: np.ndarray, b: np.ndarray) -> float:
+    """Radius of the largest ball in {A x <= b} (rows unit norm); -inf if empty."""
+    n = A.shape[1]
+    c = np.zeros(n + 1)
+    c[-1] = -1.0
+    Aub = np.hstack([A, np.ones((A.shape[0], 1))])
+    res = linprog(c, A_ub=Aub, b_ub=b, bounds=[(None, None)] * n + [(0, None)], method="highs")
+    if res.status == 2:
+        return -np.inf
+    if res.status == 3:
+        return np.inf
+    return float(res.x[-1]) if res.status == 0 else -np.inf
+
+
+def remove_redundant(A: np.ndarray, b: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Drop the rows implied by the others (one LP per row)."""
+    keep = np.ones(A.shape[0], dtype=bool)
+    lp = _LP(A.shape[1], A, b)
+    for i in range(A.shape[0]):
+        lp.relax(i, True)
+        st, val = lp.max(A[i])
+        if st == 0 and val <= b[i] + tol:
+            keep[i] = False  # implied by the others: leave it off
+        else:
+            lp.relax(i, False)
+    return A[keep], b[keep]
+
+
+def verify_invariance(A: np.ndarray, b: np.ndarray, vertices: list[np.ndarray],
+                      Cx: np.ndarray, c: np.ndarray) -> dict[str, float]:
+    """The a-posteriori figures of a candidate set (see the module docstring)."""
+    worst = -np.inf
+    lp = _LP(A.shape[1], A, b)
+    for i in range(A.shape[0]):
+        for Av in vertices:
+            st, val = lp.max(A[i] @ Av)
+            if st != 0:
+                return {"invariance_max": np.inf, "inside_constraints_max": np.nan,
+                        "chebyshev_radius": _chebyshev(A, b)}
+            worst = max(worst, val - b[i])
+    inside = -np.inf
+    for i in range(Cx.shape[0]):
+        st, val = lp.max(Cx[i])
+        inside = max(inside, (val - c[i]) if st == 0 else np.inf)
+    return {"invariance_max": float(worst), "inside_constraints_max": float(inside),
+            "chebyshev_radius": _chebyshev(A, b)}
+
+
+def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu: np.ndarray,
+                 Kf: np.ndarray, Mx: np.ndarray, Mu: np.ndarray, o: np.ndarray,
+                 extra_A: np.ndarray | None = None, extra_b: np.ndarray | None = None,
+                 max_iter: int = 60, tol: float = 1e-9) -> TerminalSet:
+    """Maximal robust positively invariant polytope of x+ = A(delta) x, u = -Kf x, inside
+    {(Mx - Mu Kf) x <= o} (and ``extra_A x <= extra_b``, e.g. a bounding box or the constant
+    state's x_n = 1 as two rows). Rows of o beyond 1e9 are no constraint."""
+    Kf = np.atleast_2d(np.asarray(Kf, dtype=float))
+    o = np.asarray(o, dtype=float).reshape(-1)
+    fin = o < 1e9
+    Cx = (Mx - Mu @ Kf)[fin]
+    c = o[fin]
+    if extra_A is not None:
+        assert extra_b is not None
+        Cx = np.vstack([Cx, extra_A])
+        c = np.concatenate([c, np.asarray(extra_b, dtype=float).reshape(-1)])
+    Cx, c = _normalize(Cx, c)
+    vertices = box_vertices(F, G, H, Ex, Eu, Kf)
+    if _chebyshev(Cx, c) < 0:
+        raise TerminalSetEmpty("the constraint set under the terminal feedback is empty")
+    A, b = Cx.copy(), c.copy()
+    new_A, new_b = A.copy(), b.copy()
+    lp = _LP(A.shape[1], A, b)
+    for it in range(1, max_iter + 1):
+        add_A, add_b = [], []
+        for h, bh in zip(new_A, new_b, strict=True):
+            for Av in vertices:
+                row = h @ Av
+                nr = np.linalg.norm(row)
+                if nr <= 1e-12:
+                    if bh < -tol:
+                        raise TerminalSetEmpty("a mapped row 0 x <= b with b < 0")
+                    continue
+                row, rb = row / nr, bh / nr
+                st, val = lp.max(row)
+                if st == 2:
+                    raise TerminalSetEmpty(f"the pre-set iteration emptied the set at "
+                                           f"iteration {it}")
+                if st == 0 and val <= rb + tol * max(1.0, abs(rb)):
+                    continue  # redundant
+                add_A.append(row[None])
+                add_b.append(rb)
+                lp.add(row[None], np.array([rb]))  # later candidates are checked against it
+        if not add_A:
+            A, b = remove_redundant(A, b, tol)
+            chk = verify_invariance(A, b, vertices, Cx, c)
+            r = chk["chebyshev_radius"]
+            if not r > 0:
+                raise TerminalSetEmpty(f"the invariant set has no interior (Chebyshev radius "
+                                       f"{r:.3g})")
+            if not (chk["invariance_max"] <= 1e3 * tol * max(1.0, float(np.abs(b).max()))
+                    and chk["inside_constraints_max"] <= 1e3 * tol * max(1.0,
+                                                                         float(np.abs(c).max()))):
+                raise TerminalSetError(f"a-posteriori check failed: {chk}")
+            return TerminalSet(A=A, b=b, Kf=Kf, vertices=vertices, iterations=it, check=chk)
+        new_A = np.vstack(add_A)
+        new_b = np.array(add_b)
+        A = np.vstack([A, new_A])
+        b = np.concatenate([b, new_b])
+        if _chebyshev(A, b) < 0:
+            raise TerminalSetEmpty(f"the pre-set iteration emptied the set at iteration {it}")
+        if A.shape[0] > 400:  # keep the LPs small
+            A, b = remove_redundant(A, b, tol)
+            lp = _LP(A.shape[1], A, b)
+    raise TerminalSetError(f"the pre-set iteration did not converge in {max_iter} iterations "
+                           f"({A.shape[0]} rows): the closed loop under the terminal feedback "
+                           "is not robustly contractive enough for a finitely determined set")
+
+
+@dataclass
+class TerminalRows:
+    """Rows nom_x x0 + nom_v v + coef @ phi <= t of a terminal constraint T x_N <= t.
+
+    nom_x (nT, n), nom_v (nT, N m) (v stacked by step as in :mod:`.condensed`), coef (nT, N)
+    the tightening per disturbance bound phi_j (j = 0..N-1, user units of the rows), t (nT,)."""
+
+    nom_x: np.ndarray
+    nom_v: np.ndarray
+    coef: np.ndarray
+    t: np.ndarray
+
+
+def terminal_rows(design, T: np.ndarray, t: np.ndarray) -> TerminalRows:
+    """The rows of T x_N <= t on the nominal z_N with their margins (module docstring), for a
+    :class:`gcmpc_fmu.gcmpc.Design` (its K, theta, Cphi and system)."""
+    s = design.system
+    F, G, H, Ex, Eu = s.F, s.G, s.H, s.Ex, s.Eu
+    N, n, m = design.N, s.n, s.m
+    K, Kt = design.K, design.Kt
+    # nominal z_N = Zx x0 + Zv v
+    Zx = np.eye(n)
+    Zv = np.zeros((n, N * m))
+    for k in range(N):
+        Acl = F - G @ K[k]
+        Zx = Acl @ Zx
+        Zv = Acl @ Zv
+        Zv[:, k * m:(k + 1) * m] += G
+    # Gamma[i, j] = ||T_i Phi_e(N, j+1) H||_2, Phi_e(N, j+1) = Ae_{N-1} ... Ae_{j+1}
+    T = np.atleast_2d(np.asarray(T, dtype=float))
+    gam = np.zeros((T.shape[0], N))
+    if H.shape[1] and np.any(H) and (np.any(Ex) or np.any(Eu)):
+        for j in range(N):
+            PH = H.copy()
+            for k in range(j + 1, N):
+                PH = (F - G @ Kt[k]) @ PH
+            gam[:, j] = np.linalg.norm(T @ PH, axis=1)
+    coef = gam @ design.margins.Cphi
+    return TerminalRows(nom_x=T @ Zx, nom_v=T @ Zv, coef=coef, t=np.asarray(t, float).copy())
