@@ -33,7 +33,8 @@ def uncertain_problem(seed: int, n: int, m: int, q: int, ratio: float, xmax: flo
                       umax: float = 1.0):
     """A controllable random system whose uncertainty is ``ratio`` of ||F||_2:
     ||H||_2 ||Ex||_2 = ratio ||F||_2 and ||H||_2 ||Eu||_2 = ratio ||G||_2 / 2, with box
-    constraints |x_i| <= xmax, |u_j| <= umax. Returns (system, Q, R, Mx, Mu, o, rng)."""
+    constraints |x_i| <= xmax, |u_j| <= umax and 0.5 (x_1 + u_1) <= xmax.
+    Returns (system, Q, R, Mx, Mu, o, rng)."""
     rng = np.random.default_rng(seed)
     while True:
         F = np.eye(n) + 0.2 * rng.standard_normal((n, n))
@@ -48,9 +49,15 @@ def uncertain_problem(seed: int, n: int, m: int, q: int, ratio: float, xmax: flo
     Eu = rng.standard_normal((q, m))
     Eu *= 0.5 * ratio * np.linalg.norm(G, 2) / np.linalg.norm(Eu, 2)
     sysm = UncertainSystem(F, G, H, Ex, Eu)
-    Mx = np.vstack([np.eye(n), -np.eye(n), np.zeros((2 * m, n))])
-    Mu = np.vstack([np.zeros((2 * n, m)), np.eye(m), -np.eye(m)])
-    o = np.r_[np.full(2 * n, xmax), np.full(2 * m, umax)]
+    # the boxes, plus one mixed row 0.5 (x_1 + u_1) <= xmax (a row with both parts: the error
+    # term (Mx_i - Mu_i Kt_k) e_k is then not that of a pure row)
+    mixed_x = np.zeros((1, n))
+    mixed_x[0, 0] = 0.5
+    mixed_u = np.zeros((1, m))
+    mixed_u[0, 0] = 0.5
+    Mx = np.vstack([np.eye(n), -np.eye(n), np.zeros((2 * m, n)), mixed_x])
+    Mu = np.vstack([np.zeros((2 * n, m)), np.eye(m), -np.eye(m), mixed_u])
+    o = np.r_[np.full(2 * n, xmax), np.full(2 * m, umax), xmax]
     return sysm, np.eye(n), 0.5 * np.eye(m), Mx, Mu, o, rng
 
 
