@@ -20,7 +20,7 @@ from _adversary import Horizon, uncertain_problem, worst_case
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCError
 
 # (seed, n, m, q, uncertainty ratio ||H|| ||Ex|| / ||F||)
-SYSTEMS = [(101, 3, 1, 2, 0.10), (102, 4, 2, 2, 0.25), (103, 3, 1, 2, 0.40)]
+SYSTEMS = [(101, 3, 1, 2, 0.10), (102, 4, 2, 2, 0.25), (103, 3, 1, 2, 0.40), (104, 2, 1, 1, 0.30)]
 TOL = 1e-7
 
 
