@@ -34,6 +34,7 @@ from gcmpc_fmu.vehicle import VehicleParams
 from testbench.control_path import ControlPath, DirectPath, PathResult, SensorFrame
 from testbench.driver import Driver
 from testbench.limits import robust_limits, true_limits
+from testbench.model_validity import ModelValidity, OneStepModel
 from testbench.plant import FmuPlant, PlantError, open_plant
 from testbench.results import TimeSeriesWriter, summarize, write_json
 from testbench.robustness import robustness
@@ -115,6 +116,7 @@ def run_scenario(
     summary = _summary_head(setup, plant, ctrl)
     writer = TimeSeriesWriter(out_dir / "timeseries.csv")
     path: ControlPath | None = None
+    validity: ModelValidity | None = None
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}
     wall0 = time.perf_counter()
     try:
@@ -126,6 +128,11 @@ def run_scenario(
         if callable(prepare):  # set up every online problem before the clock starts
             prepare()
         ctrl.reset()
+        # the one-step prediction set check (testbench.model_validity), for controllers that
+        # expose the model of each step
+        one_step = getattr(ctrl, "one_step_model", None)
+        validity = ModelValidity() if callable(one_step) else None
+        pending: OneStepModel | None = None
         t0 = 0.0
         # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k
         # use those scales (at k = 0, the ones set before initialization)
@@ -144,6 +151,8 @@ def run_scenario(
             tic = time.perf_counter()
             y = plant.outputs()
             t_fmu = time.perf_counter() - tic
+            if validity is not None and pending is not None:
+                validity.check(pending, np.array([y[name] for name in pending.names]))
             hw, hw_rate = driver.handwheel(t, y)
             delta_driver = hw / p.steering_ratio  # the road-wheel request of the handwheel
             meas = VehicleMeasurement(t=t, vx=y["vx"], vy=y["vy"], r=y["r"])
@@ -153,6 +162,9 @@ def run_scenario(
             tic = time.perf_counter()
             res = path.exchange(t, frame)
             t_ctrl = time.perf_counter() - tic
+            if validity is not None:
+                m = one_step()
+                pending = OneStepModel(**m) if m is not None else None
             if not math.isfinite(res.delta_applied):
                 raise RuntimeError(f"control path returned a non-finite steering angle at t={t}")
             vy_ref, r_ref = intent.step(y["vx"], delta_driver)
@@ -195,6 +207,8 @@ def run_scenario(
         plant.close()
         summary.update(summarize(writer.rows))
         summary["robustness"] = robustness(writer.rows, summary.get("regulation"))
+        if validity is not None:
+            summary["model_validity"] = validity.summary()
         timing["total"] = time.perf_counter() - wall0
         timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
         summary["wall_time_s"] = timing
