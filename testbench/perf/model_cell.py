@@ -25,13 +25,13 @@ from gcmpc_fmu.threads import single_blas_thread
 def _rows(argv: list[str]) -> list[dict[str, str]]:
     if argv:
         return list(csv.DictReader(Path(argv[0]).open()))
-    import fmu_build
+    from testbench.bundled_plant import default_plant
     from testbench.master import run_scenario
+    from testbench.run_setup import build_setup
     from testbench.scenario import load_scenario
 
     out = Path(tempfile.mkdtemp(prefix="gcmpc-perf-cell-"))
-    run_scenario(load_scenario("slalom"), out, fmu_build.plant_fmus("SingleTrack")["fmi2"],
-                 controller="gcmpc", seed=0)
+    run_scenario(build_setup(load_scenario("slalom"), default_plant(), "gcmpc", seed=0), out)
     return list(csv.DictReader((out / "timeseries.csv").open()))
 
 
