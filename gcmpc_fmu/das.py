@@ -281,6 +281,7 @@ class GCMPCController:
         self._u_prev: np.ndarray | None = None
         self._delta_prev: float | None = None
         self._last_mpc: GCMPC | None = None  # the design of the previous solve
+        self._last_model: tuple[GridPoint, np.ndarray, np.ndarray] | None = None
         self.rate_stats = {"steps": 0, "guard": 0, "guard_max": 0.0, "du_slack": 0, "empty": 0}
         self.reasons: dict[str, int] = {}
 
@@ -362,9 +363,25 @@ class GCMPCController:
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
         self._u_prev = None
+        self._last_model = None
         self._count(INVALID)
         return SteeringCommand(delta=delta, status=FALLBACK, reason=INVALID,
                                solve_time=self._clock() - t0)
+
+    def one_step_model(self) -> dict[str, Any] | None:
+        """The model of the last step's prediction (None after a pass-through step or reset):
+        the uncertain system of the design used (the largest blend weight's), F, G, H, Ex, Eu
+        (state SI, input u = Fyf / force_scale), the state x0 and the applied input u, and the
+        measured rows (vy, r): the plant's next state should lie in
+        {F x + G u + H d : |d_i| <= |(Ex x + Eu u)_i|} (checked by the bench,
+        ``testbench.model_validity``). Cheap: references, no copies."""
+        if self._last_model is None:
+            return None
+        gp, x, u = self._last_model
+        assert gp.design is not None
+        s = gp.design.system
+        return {"F": s.F, "G": s.G, "H": s.H, "Ex": s.Ex, "Eu": s.Eu, "x": x, "u": u,
+                "rows": (3, 4), "names": ("vy", "r")}
 
     # ------------------------------------------------------------------------------------
     def step(self, meas: VehicleMeasurement, delta_driver: float) -> SteeringCommand:
@@ -387,6 +404,7 @@ class GCMPCController:
             self._u_prev = None
             delta = min(max(dd, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
             self._delta_prev = delta
+            self._last_model = None
             return SteeringCommand(delta=delta, status=LOW_SPEED, solve_time=clock() - t0)
         deadline = math.inf if st.deadline is None else t0 + st.deadline
         x0 = self._x0
@@ -401,8 +419,11 @@ class GCMPCController:
             u_ref, du_max = self._force_bound(beta_f, h, s_F, self._u_prev)
         Fyf, worst, slack, cb, du_slack, reason = 0.0, OPTIMAL, 0.0, 0.0, 0.0, ""
         cons = None
+        gp_main, w_main = None, -1.0
         for gp, w in self.schedule.blend(vx, alpha_r, st.blend_vx, self._blend_alpha):
             cons = gp.constraints
+            if w > w_main:  # the design of the largest blend weight: the step's model
+                gp_main, w_main = gp, w
             mpc = self._mpc(gp)
             last = self._last_mpc
             if last is not None and mpc is not last:  # a schedule switch: start the new
@@ -450,6 +471,7 @@ class GCMPCController:
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
         self._u_prev = np.array([Fyf / s_F])
+        self._last_model = (gp_main, x0.copy(), self._u_prev)
         # the driver-intent model at the speed clamped to the schedule's range (where the
         # designs are clamped too), tabulated by prepare(): no model is computed per step
         Fd, Gd = self._reference_matrices(min(vx, self._vx_ref_max))

@@ -135,6 +135,11 @@ def print_summary(results: list[RunResult]) -> None:
                   f"{_fmt(fe.get('max_abs_error'))}, true value inside the bound "
                   f"{_fmt(fe.get('inside_fraction'))} of steps, convergence "
                   f"{_fmt(fe.get('convergence_time_s'))} s")
+        mv = s.get("model_validity")
+        if mv:
+            print(f"{s.get('controller')}: model validity: {mv['steps_outside']} of "
+                  f"{mv['steps']} steps outside the one-step prediction set, max excess "
+                  f"{mv['max_excess']:.3g} (units of the set's bound)")
         print(f"{s.get('controller')}: status {s.get('status_counts')}, "
               f"{'completed' if s.get('completed') else 'FAILED: ' + str(s.get('error'))}; "
               f"results in {r.out_dir}")
