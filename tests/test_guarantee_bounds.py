@@ -47,6 +47,9 @@ def _problem(seed, n, m, q, ratio, N, theta="auto"):
     sysm, Q, R, Mx, Mu, o, rng = uncertain_problem(seed, n, m, q, ratio)
     ratio_real = np.linalg.norm(sysm.H, 2) * np.linalg.norm(sysm.Ex, 2) / np.linalg.norm(sysm.F, 2)
     assert 0.1 - 1e-9 <= ratio_real <= 0.4 + 1e-9
+    if N == 1:  # one step: only the rows with an input part act (pure state rows are refused)
+        keep = np.any(Mu != 0, axis=1)
+        Mx, Mu, o = Mx[keep], Mu[keep], o[keep]
     mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=theta)
     return mpc, Mx, Mu, o, rng
 
@@ -206,17 +209,11 @@ def test_closed_loop_state_rows_hold_under_a_multi_step_adversary(seed, n, m, q,
     assert worst <= TOL
 
 
-@pytest.mark.xfail(strict=True, reason="#11 item 4: horizon=1 drops state rows")
 @pytest.mark.parametrize(("seed", "n", "m", "q", "ratio"), SYSTEMS[:1])
-def test_closed_loop_state_rows_hold_with_horizon_1(seed, n, m, q, ratio):
-    """As above with N = 1: the only constraint step is k = 0, whose pure state rows the
-    library drops, so no state row constrains the next state. Refusing horizon=1 with a clear
-    error is an accepted fix (the test then passes)."""
-    print(f"seed={seed} n={n} m={m} q={q} ratio={ratio} N=1")
-    try:
-        steps, _infeasible, worst, _ = _closed_loop(seed, n, m, q, ratio, 1)
-    except GCMPCError as exc:
-        assert "horizon" in str(exc)
-        return
-    print(f"steps {steps}, worst state row - o {worst:.3g}")
-    assert worst <= TOL
+def test_horizon_1_with_pure_state_rows_is_refused_by_name(seed, n, m, q, ratio):
+    """With N = 1 the only constraint step is k = 0, whose pure state rows involve only the
+    measured state: no state row would constrain the next state. The library refuses the
+    problem naming the horizon instead of reporting "optimal" for an unconstrained state."""
+    sysm, Q, R, Mx, Mu, o, _ = uncertain_problem(seed, n, m, q, ratio)
+    with pytest.raises(GCMPCError, match="horizon=1"):
+        GCMPC(sysm, Q, R, horizon=1, Mx=Mx, Mu=Mu, o=o)

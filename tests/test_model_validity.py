@@ -7,8 +7,8 @@ import json
 
 import numpy as np
 import pytest
+from _bench_helpers import run_bench
 
-from testbench.master import run_scenario
 from testbench.model_validity import ModelValidity, OneStepModel, prediction_ratio
 from testbench.scenario import load_scenario
 
@@ -107,14 +107,14 @@ def test_bench_reports_model_validity_for_the_gcmpc(plant_fmus, tmp_path):
     """A short slalom with the GCMPC: every step after the first is checked, the summary is
     strict JSON with the figures; the pass-through controller has none."""
     slalom = load_scenario("slalom")
-    res = run_scenario(slalom.with_overrides(duration=1.0), tmp_path / "g", plant_fmus["fmi2"],
-                       controller="gcmpc", seed=3)
+    res = run_bench(slalom.with_overrides(duration=1.0), tmp_path / "g", plant_fmus["fmi2"],
+                    controller="gcmpc", seed=3)
     assert res.ok
     s = json.loads((tmp_path / "g" / "summary.json").read_text())
     mv = s["model_validity"]
     assert mv["steps"] == res.summary["steps"] - 1
     assert 0 <= mv["steps_outside"] <= mv["steps"] and mv["rows"] == ["vy", "r"]
     assert mv["max_excess"] >= 0.0
-    res = run_scenario(slalom.with_overrides(duration=0.2), tmp_path / "n", plant_fmus["fmi2"],
-                       controller="none")
+    res = run_bench(slalom.with_overrides(duration=0.2), tmp_path / "n", plant_fmus["fmi2"],
+                    controller="none")
     assert "model_validity" not in res.summary
