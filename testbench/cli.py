@@ -165,7 +165,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         plant = Path(args.plant) if args.plant else default_plant(fmi=args.fmi)
         setups = [build_setup(scenario, plant, name, seed=args.seed, interface=interface,
                               plant_kind=args.plant_kind,
-                              uncertainty=args.uncertainty,
+                              uncertainty=args.uncertainty, realtime=args.realtime,
                               controller_settings=_deadline_setting(name, args.deadline_ms))
                   for name in controllers]
         can_settings = dict(scenario.can) | {k: v for k, v in (
@@ -247,8 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--can-key-file", default=None,
                      help="authenticated CAN frames: SecOC key file (16 bytes or 32 hex digits)")
     run.add_argument("--deadline-ms", type=float, default=None,
-                     help="compute budget of one controller step [ms] (0: none; default: the "
-                          "controller's own, DasSettings.deadline)")
+                     help="compute budget of one controller step [ms] (0: none; default: none "
+                          "in lockstep, the controller's own, DasSettings.deadline, with "
+                          "--realtime)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--uncertainty", default=None,
                      help="calibration file whose box the controller designs on, or 'scenario' "

@@ -194,14 +194,21 @@ def build_setup(
     controller_settings: Mapping[str, Any] | None = None,
     tell_friction: bool = True,
     uncertainty: str | Path | None = None,
+    realtime: bool = False,
 ) -> RunSetup:
     """The setup of one run (see the module docstring). ``tell_friction=False``: the controller
     designs for the interface's vehicle even when the friction level differs (a campaign's
     ``friction_to_controller = "never"``; the scenario's ``[tires] friction_known = false``
-    too). ``uncertainty``: see :func:`resolve_uncertainty`. Raises :class:`SetupError`."""
+    too). ``uncertainty``: see :func:`resolve_uncertainty`. ``realtime``: the run is paced to
+    the wall clock; otherwise (lockstep) a model-based controller gets no compute budget unless
+    the settings give one (``deadline``): simulated time waits for it, and a CPU-time budget
+    would only make the result depend on the host's load (its iteration limits still bound
+    every step). Raises :class:`SetupError`."""
     path = Path(plant_path)
     iface = plant_interface_for(path, interface)
     settings = dict(controller_settings or {})
+    if not realtime and "deadline" not in settings and _models_vehicle(controller):
+        settings["deadline"] = None
     owned = sorted(set(settings) & set(OWNED_SETTINGS))
     if owned:
         raise SetupError(f"controller setting(s) {owned} belong to the run setup: the vehicle "
@@ -272,6 +279,15 @@ def _box_context(setup: RunSetup) -> str:
             f"{front.e_b:.3f} vs {f0.e_b:.3f} ({front.e_b / f0.e_b:.2f} x), rear robust peak "
             f"slip {math.degrees(rear.alpha_peak_robust):.2f} deg vs "
             f"{math.degrees(r0.alpha_peak_robust):.2f} deg)")
+
+
+def _models_vehicle(controller: str) -> bool:
+    """A registered model-based controller (its settings are the DAS's); False for an unknown
+    name, which :func:`make_controller_for` refuses with the list of names."""
+    try:
+        return controller_takes_vehicle(controller)
+    except ValueError:
+        return False
 
 
 def controller_period(ctrl: Any) -> float | None:

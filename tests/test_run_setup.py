@@ -55,7 +55,8 @@ def test_a_10ms_scenario_runs_every_part_at_10ms(plant_fmus, short_10ms, tmp_pat
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["setup"]["step_s"] == 0.01
     assert s["setup"]["uncertainty_box"] == {"C": 0.15, "mu": 0.05, "Rmu": 0.05}
-    assert s["setup"]["controller"] == {"name": "gcmpc", "settings": SMALL}
+    # lockstep: no compute budget unless asked for (the run setup records it)
+    assert s["setup"]["controller"] == {"name": "gcmpc", "settings": {**SMALL, "deadline": None}}
     assert s["setup"]["vehicle"]["steering_ratio"] == 15.0
     # the CAN path at the run's step: the ECU and the rack node take it from the setup
     path = CanPathFactory("virtual")(PassThrough(), tmp_path / "can", 0.02)
