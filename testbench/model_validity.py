@@ -13,8 +13,12 @@ controller), and the plant's measured state at step k + 1, and computes
     r = x+ - F x - G u                     (residual, on the measured rows only)
     ratio = min { s : H d = r, |d_i| <= s |(Ex x + Eu u)_i| }
 
-by a small LP (scipy's HiGHS): the smallest scaling of the box that explains the residual, in
-units of the set's bound. ratio <= 1 is inside the set. (H has more columns than measured rows
+the smallest scaling of the box that explains the residual, in units of the set's bound. The
+solutions of H d = r are d = d0 + N t (N a basis of the null space of H on the measured rows);
+with one null direction (the vehicle: 3 channels in 2 rows) the ratio is the minimum over t of
+the convex piecewise-linear max_i |d0_i + N_i t| / b_i, attained at one of its breakpoints
+(a term's zero or two terms crossing), evaluated exactly; otherwise a small LP (scipy's HiGHS)
+computes it. ratio <= 1 is inside the set. (H has more columns than measured rows
 for the vehicle, 3 channels in the 2 rows vy and r, so H^+ r, the minimum-norm explanation, is
 not the test: another d with H d = r may fit the box; the LP finds the best one.) A residual
 outside range(H) (relative to ||r||, beyond ``RANGE_TOL``) is outside the set for any scaling:
@@ -88,6 +92,52 @@ def prediction_ratio(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray
     if np.linalg.norm(Hr @ d_ls - r) > RANGE_TOL * scale:
         return math.inf
     q = Hr.shape[1]
+    _, sv, vt = np.linalg.svd(Hr)
+    rank = int(np.sum(sv > sv[0] * 1e-12)) if sv.size else 0
+    if q - rank == 1:
+        return _ratio_on_a_line(d_ls, vt[-1], b)
+    return _ratio_lp(Hr, r, b)
+
+
+def _ratio_on_a_line(d0: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
+    """min over t of max_i |d0_i + n_i t| / b_i, with d_i = 0 required where b_i = 0 (inf when
+    that cannot be met); a bound below ``RANGE_TOL`` of the largest counts as zero (the LP's
+    feasibility tolerance has the same effect)."""
+    scale = float(np.max(np.abs(d0))) + 1.0
+    zero = b <= RANGE_TOL * float(np.max(b))  # a bound that small is a zero bound
+    t_fixed: float | None = None
+    for i in np.flatnonzero(zero):  # a channel with a zero bound: d_i = 0 exactly
+        if abs(n[i]) > 1e-12:
+            ti = -d0[i] / n[i]
+            if t_fixed is not None and abs(ti - t_fixed) > RANGE_TOL * (1.0 + abs(t_fixed)):
+                return math.inf
+            t_fixed = ti
+        elif abs(d0[i]) > RANGE_TOL * scale:
+            return math.inf
+    w = np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, b))
+
+    def g(t: float) -> float:
+        return float(np.max(w * np.abs(d0 + n * t)))
+
+    if t_fixed is not None:
+        return g(t_fixed)
+    live = np.flatnonzero(~zero & (np.abs(n) > 0.0))
+    if live.size == 0:  # the null direction moves no bounded channel
+        return g(0.0)
+    a, c = w[live] * d0[live], w[live] * n[live]  # the terms |a_i + c_i t|
+    cand = [-a[i] / c[i] for i in range(live.size)]
+    for i in range(live.size):
+        for j in range(i + 1, live.size):
+            for sgn in (1.0, -1.0):  # a_i + c_i t = +-(a_j + c_j t)
+                den = c[i] - sgn * c[j]
+                if den != 0.0:
+                    cand.append((sgn * a[j] - a[i]) / den)
+    return min(g(t) for t in cand)
+
+
+def _ratio_lp(Hr: np.ndarray, r: np.ndarray, b: np.ndarray) -> float:
+    """The ratio by the LP min s s.t. Hr d = r, |d_i| <= s b_i (any null-space dimension)."""
+    q = Hr.shape[1]
     # variables [d (q), s]; min s s.t. Hr d = r, d_i - s b_i <= 0, -d_i - s b_i <= 0
     c = np.zeros(q + 1)
     c[-1] = 1.0
@@ -95,7 +145,7 @@ def prediction_ratio(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray
     # equality rows scaled to unit norm (the residuals are ~1e-3 m/s: keep the LP well scaled)
     rs = np.linalg.norm(Hr, axis=1)
     rs[rs == 0] = 1.0
-    A_eq = np.hstack([Hr / rs[:, None], np.zeros((len(idx), 1))])
+    A_eq = np.hstack([Hr / rs[:, None], np.zeros((Hr.shape[0], 1))])
     res = linprog(c, A_ub=A_ub, b_ub=np.zeros(2 * q), A_eq=A_eq, b_eq=r / rs,
                   bounds=[(None, None)] * q + [(0, None)], method="highs")
     if res.status == 2:  # infeasible: a channel needed with a zero bound

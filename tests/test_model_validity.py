@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 
 import numpy as np
 import pytest
@@ -118,3 +119,33 @@ def test_bench_reports_model_validity_for_the_gcmpc(plant_fmus, tmp_path):
     res = run_bench(slalom.with_overrides(duration=0.2), tmp_path / "n", plant_fmus["fmi2"],
                     controller="none")
     assert "model_validity" not in res.summary
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_exact_line_search_equals_the_lp(seed):
+    """The one-null-direction case (3 channels on 2 rows, the vehicle's shape, two of them
+    sharing a direction as the rear channels do) computed on its breakpoints equals the LP,
+    including channels whose bound is zero."""
+    from testbench.model_validity import _ratio_lp
+
+    print(f"seed={seed}")
+    rng = np.random.default_rng(seed)
+    checked = 0
+    for k in range(300):
+        h_rear = rng.standard_normal(2)
+        H = np.column_stack([h_rear, 0.7 * h_rear, rng.standard_normal(2)]) if k % 2 else \
+            rng.standard_normal((2, 3))
+        b = np.abs(rng.standard_normal(3))
+        if k % 5 == 0:
+            b[rng.integers(3)] = 0.0
+        r = H @ (rng.uniform(-2.0, 2.0, 3) * b)
+        F, G, Ex, Eu = np.zeros((2, 2)), np.zeros((2, 1)), np.zeros((3, 2)), np.zeros((3, 1))
+        Eu[:, 0] = b  # |Ex x + Eu u| = b with u = 1
+        fast = prediction_ratio(F, G, H, Ex, Eu, np.zeros(2), np.ones(1), r)
+        ref = _ratio_lp(H, r, b)
+        if math.isinf(ref):
+            assert math.isinf(fast)
+        else:
+            assert fast == pytest.approx(ref, rel=1e-6, abs=1e-9), (k, fast, ref)
+            checked += 1
+    assert checked > 200
