@@ -99,7 +99,6 @@ class ClarabelBackend:
 
     def solve(self) -> PathResult:
         form = self.form
-        cd = form.cd
         nr, ndu = form.nrows, form.ndu
         self.q[: form.nx] = form.f
         b = self.b
@@ -126,14 +125,5 @@ class ClarabelBackend:
             res.limit = ("iteration limit" if raw == "MaxIterations"
                          else "time limit" if raw == "MaxTime" else "")
             return res
-        x = np.asarray(r.x)
-        nv, nt, nx = cd.nv, cd.nt, form.nx
-        res.status = "solved"
-        res.w, res.t = x[:nv].copy(), x[nv:nv + nt].copy()
-        if self.ns:
-            res.s = np.maximum(x[nx:], 0.0)
-        if form.nsd:
-            res.sd = max(float(x[nv + nt]), 0.0)
-            if form.nsd == 2:
-                res.sd_plan = max(float(x[nv + nt + 1]), 0.0)
-        return res
+        # a copy: the solver reuses its solution buffer
+        return form.solved(np.array(r.x, dtype=float), res, form.nx if self.ns else None)

@@ -147,19 +147,11 @@ class DaqpBackend:
                              raw_status=f"daqp exitflag {flag} ({word})", iterations=it)
             res.limit = word if flag in (-4, -7) else ""
             return res
-        cd = form.cd
-        nv, nt = cd.nv, cd.nt
-        res = PathResult(status="solved", raw_status=f"daqp exitflag {flag}", iterations=it,
-                         w=x[:nv], t=x[nv:nv + nt])
-        if self._ns:
-            res.s = np.maximum(x[self._nx:], 0.0)
-        elif form.soft:  # the native slacks: the rows' excess at the solution
+        res = form.solved(x, PathResult(status="solved", raw_status=f"daqp exitflag {flag}",
+                                        iterations=it), self._nx if self._ns else None)
+        if not self._ns and form.soft:  # the native slacks: the rows' excess at the solution
             s = form.A_env @ x
             s -= form.b_env
             np.maximum(s, 0.0, out=s)
             res.s = s
-        if form.nsd:
-            res.sd = max(float(x[nv + nt]), 0.0)
-            if form.nsd == 2:
-                res.sd_plan = max(float(x[nv + nt + 1]), 0.0)
         return res

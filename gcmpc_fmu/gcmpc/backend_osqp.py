@@ -94,15 +94,5 @@ class OsqpBackend:
             res.limit = ("iteration limit" if "iteration" in low
                          else "time limit" if "time" in low else "")
             return res
-        x = np.asarray(r.x)
-        cd = form.cd
-        nv, nt, nx = cd.nv, cd.nt, form.nx
-        res.status = "solved"
-        res.w, res.t = x[:nv].copy(), x[nv:nv + nt].copy()
-        if self.ns:
-            res.s = np.maximum(x[nx:], 0.0)
-        if form.nsd:
-            res.sd = max(float(x[nv + nt]), 0.0)
-            if form.nsd == 2:
-                res.sd_plan = max(float(x[nv + nt + 1]), 0.0)
-        return res
+        # a copy: the solver reuses its solution buffer
+        return form.solved(np.array(r.x, dtype=float), res, form.nx if self.ns else None)

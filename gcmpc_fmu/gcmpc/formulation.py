@@ -159,6 +159,21 @@ class Formulation:
         """All linear rows [A_env; A_sig; A_du] in the order of ``b``."""
         return np.vstack([self.A_env, self.A_sig, self.A_du])
 
+    def solved(self, x: np.ndarray, res: PathResult, slack_from: int | None) -> PathResult:
+        """``res`` filled from a backend's solution ``x = [w, t, rate slacks, row slacks]``
+        (views of ``x``): status "solved", the variables, the rate slacks and, where the backend
+        carries explicit row slacks from index ``slack_from`` on, those."""
+        nv, nt = self.cd.nv, self.cd.nt
+        res.status = "solved"
+        res.w, res.t = x[:nv], x[nv:nv + nt]
+        if slack_from is not None:
+            res.s = np.maximum(x[slack_from:], 0.0)
+        if self.nsd:
+            res.sd = max(float(x[nv + nt]), 0.0)
+            if self.nsd == 2:
+                res.sd_plan = max(float(x[nv + nt + 1]), 0.0)
+        return res
+
     def update(self, x0: np.ndarray, o_ext: np.ndarray, u_prev: np.ndarray | None,
                du_max: np.ndarray | None) -> None:
         """Write f and b for measured state x0, bounds ``o_ext`` (the design's o, then the
