@@ -14,7 +14,10 @@ from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import TireScales, VehicleParams
 
 # A reduced grid around the test speed keeps the offline designs to a few seconds.
-GRID = dict(vx_grid=(15.0, 20.0, 25.0), alpha_grid_deg=(-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0))
+# a small schedule, and no compute budget: these tests check the control law, whose answer must
+# not depend on the machine's load (the deadline rule is tested in test_das_deadline.py)
+GRID = dict(vx_grid=(15.0, 20.0, 25.0), alpha_grid_deg=(-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0),
+            deadline=None)
 P = VehicleParams()
 
 
@@ -208,9 +211,9 @@ def test_reset_makes_a_used_controller_behave_as_a_new_one(cache):
     workers do) reproduces a fresh controller's run exactly."""
     # no deadline: a step's answer must not depend on how loaded the machine is here
     for path in ("daqp", "clarabel"):
-        fresh = make_controller("gcmpc", cache_dir=cache, backend=path, deadline=None, **GRID)
+        fresh = make_controller("gcmpc", cache_dir=cache, backend=path, **GRID)
         a = run_closed_loop(fresh, slalom(8.0), 2.0, 18.0)
-        used = make_controller("gcmpc", cache_dir=cache, backend=path, deadline=None, **GRID)
+        used = make_controller("gcmpc", cache_dir=cache, backend=path, **GRID)
         run_closed_loop(used, slalom(10.0, 0.7), 3.0, 22.0)  # some other history first
         b = run_closed_loop(used, slalom(8.0), 2.0, 18.0)  # run_closed_loop resets it
         da = np.array([c.delta for c in a.commands])
