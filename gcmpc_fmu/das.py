@@ -61,6 +61,7 @@ nominal peak slips and friction in the bounds.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 import time
@@ -95,6 +96,35 @@ DEADLINE, INVALID = "deadline", "invalid-measurement"
 REASONS: tuple[str, ...] = (*SOLVER_REASONS, DEADLINE, INVALID)
 _CLOCKS: dict[str, Callable[[], float]] = {"cpu": time.thread_time, "wall": time.perf_counter}
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
+
+
+class _Table:
+    """Piecewise-linear y(x) on a sorted table, for one float at a time: the value of
+    ``np.interp(x, xp, fp)`` (ends held; same formula, so the same float) without numpy's
+    per-call overhead; the cell is found by bisection, O(log n) in pure Python."""
+
+    __slots__ = ("fp", "xp")
+
+    def __init__(self, xp: Any, fp: Any) -> None:
+        self.xp = [float(v) for v in xp]
+        self.fp = [float(v) for v in fp]
+
+    def __call__(self, x: float) -> float:
+        xp, fp = self.xp, self.fp
+        if not x > xp[0]:
+            return fp[0] if x == x else math.nan
+        if x >= xp[-1]:
+            return fp[-1]
+        j = bisect.bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
+        if xp[j] == x:
+            return fp[j]
+        slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+        y = slope * (x - xp[j]) + fp[j]
+        if y != y:  # as numpy: the other end's form when the first is not finite
+            y = slope * (x - xp[j + 1]) + fp[j + 1]
+            if y != y and fp[j] == fp[j + 1]:
+                y = fp[j]
+        return y
 
 
 def _default_solver_options() -> dict[str, dict[str, Any]]:
@@ -257,6 +287,13 @@ class GCMPCController:
                                        st.use_cache))
         self.front = self.schedule.front
         self._p = self.spec.params
+        # the front tire's intermediary force and its inverse, and the rate table, as scalar
+        # tables (the same values as the envelope's and steering_limits' np.interp, per float)
+        fr = self.front
+        self._F_bar = _Table(fr.alpha, 0.5 * (fr.F_sup + fr.F_inf))
+        self._F_inv = _Table(fr._inv_force, fr._inv_alpha)
+        self._rate = _Table(st.rate_vx, st.rate_max)
+        self._rate_min = float(min(st.rate_max))
         cost = tracking_cost(self.spec.weights, self.spec.force_scale)
         self._lib = st.library_settings(float(cost.du_weight[0, 0]))
         # the backup starts only while its own share of the budget is left
@@ -291,25 +328,25 @@ class GCMPCController:
         st = self.settings
         if st.rate_fraction is None:
             return math.inf
-        lim = steering_limits.rate_limit(vx, st.rate_vx, st.rate_max)
+        lim = self._rate(abs(vx)) if math.isfinite(vx) else self._rate_min
         return st.rate_fraction * lim * self.spec.Ts
 
     def _force_bound(self, beta_f: float, h: float, s_F: float,
                      u_prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(u_ref, du_max) [scaled force] for |delta - delta_prev| <= h (see module doc)."""
         assert self._delta_prev is not None
+        F_bar = self._F_bar
         a0 = beta_f - self._delta_prev  # front slip if the angle were held [rad]
         a_inv = self.front.alpha_inv_max
         a_lo, a_hi = a0 - h, a0 + h
-        if u_prev is None:  # e.g. after pass-through: the force of the held angle
-            u_prev = np.array([float(self.front.F_bar(min(max(a0, -a_inv), a_inv))) / s_F])
         if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
             self.rate_stats["empty"] += 1  # end of the branch (the guard clamps the angle)
-            return np.array([float(self.front.F_bar(min(max(a0, -a_inv), a_inv))) / s_F]), \
-                np.zeros(1)
-        f_lo = float(self.front.F_bar(a_hi)) / s_F if a_hi < a_inv else -math.inf
-        f_hi = float(self.front.F_bar(a_lo)) / s_F if a_lo > -a_inv else math.inf
-        u_ref = min(max(float(u_prev[0]), f_lo), f_hi)
+            return np.array([F_bar(min(max(a0, -a_inv), a_inv)) / s_F]), np.zeros(1)
+        # u_prev None (e.g. after pass-through): the force of the held angle
+        up = F_bar(min(max(a0, -a_inv), a_inv)) / s_F if u_prev is None else float(u_prev[0])
+        f_lo = F_bar(a_hi) / s_F if a_hi < a_inv else -math.inf
+        f_hi = F_bar(a_lo) / s_F if a_lo > -a_inv else math.inf
+        u_ref = min(max(up, f_lo), f_hi)
         return np.array([u_ref]), np.array([max(min(u_ref - f_lo, f_hi - u_ref), 0.0)])
 
     def _mpc(self, gp: GridPoint) -> GCMPC:
@@ -420,7 +457,11 @@ class GCMPCController:
         Fyf, worst, slack, cb, du_slack, reason = 0.0, OPTIMAL, 0.0, 0.0, 0.0, ""
         cons = None
         gp_main, w_main = None, -1.0
-        for gp, w in self.schedule.blend(vx, alpha_r, st.blend_vx, self._blend_alpha):
+        if st.blend_vx > 0.0 or self._blend_alpha > 0.0:
+            picks = self.schedule.blend(vx, alpha_r, st.blend_vx, self._blend_alpha)
+        else:  # the nearest design alone (O(1): bisection on the short grids, a table)
+            picks = ((self.schedule.select(vx, alpha_r), 1.0),)
+        for gp, w in picks:
             cons = gp.constraints
             if w > w_main:  # the design of the largest blend weight: the step's model
                 gp_main, w_main = gp, w
@@ -451,7 +492,9 @@ class GCMPCController:
         assert cons is not None
         bounds = cons.bounds(vx)
         Fyf = min(max(Fyf, -cons.Fyf_max), cons.Fyf_max)
-        alpha_f = float(self.front.inverse_F_bar(Fyf))
+        # the slip of F_bar(alpha_f) = Fyf on the branch (front.inverse_F_bar, per float)
+        mag = self._F_inv(min(abs(Fyf), self.front.F_bar_max))
+        alpha_f = -mag if Fyf > 0 else (mag if Fyf < 0 else 0.0)
         delta = beta_f - alpha_f
         if math.isfinite(h):  # last guard: the angle rate itself
             assert self._delta_prev is not None
@@ -465,8 +508,7 @@ class GCMPCController:
                     self.rate_stats["guard"] += 1
                     self.rate_stats["guard_max"] = max(self.rate_stats["guard_max"], moved)
                     # the force the intermediary tire gives at the applied slip
-                    Fyf = min(max(float(self.front.F_bar(beta_f - delta)), -cons.Fyf_max),
-                              cons.Fyf_max)
+                    Fyf = min(max(self._F_bar(beta_f - delta), -cons.Fyf_max), cons.Fyf_max)
         # the rack's absolute range (only reached from extreme measured states)
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
@@ -475,7 +517,9 @@ class GCMPCController:
         # the driver-intent model at the speed clamped to the schedule's range (where the
         # designs are clamped too), tabulated by prepare(): no model is computed per step
         Fd, Gd = self._reference_matrices(min(vx, self._vx_ref_max))
-        self._xref = Fd @ self._xref + Gd[:, 0] * dd
+        xr0, xr1 = float(self._xref[0]), float(self._xref[1])
+        self._xref = np.array([Fd[0, 0] * xr0 + Fd[0, 1] * xr1 + Gd[0, 0] * dd,
+                               Fd[1, 0] * xr0 + Fd[1, 1] * xr1 + Gd[1, 0] * dd])
         self._count(reason)
         return SteeringCommand(delta=delta, Fyf_des=Fyf, status=worst,
                                slack=slack, r_max=bounds.r_max,

@@ -219,3 +219,25 @@ def test_reset_makes_a_used_controller_behave_as_a_new_one(cache):
         da = np.array([c.delta for c in a.commands])
         db = np.array([c.delta for c in b.commands])
         assert np.array_equal(da, db), path
+
+
+def test_scalar_tables_equal_the_envelope_and_rate_tables(gcmpc) -> None:
+    """The controller's per-float tables give exactly the values of the front envelope's
+    F_bar, its inverse and the rate table (np.interp), inside, at and beyond the ends."""
+    from gcmpc_fmu import steering_limits
+
+    fr = gcmpc.front
+    rng = np.random.default_rng(3)
+    print("seed 3")
+    a = np.concatenate([rng.uniform(-0.4, 0.4, 300), fr.alpha[::400], [0.0, -0.0, 1.0, -1.0]])
+    for x in a:
+        assert gcmpc._F_bar(float(x)) == float(fr.F_bar(x))
+    for F in np.concatenate([rng.uniform(-8000, 8000, 300), [0.0, fr.F_bar_max, 1e9]]):
+        mag = gcmpc._F_inv(min(abs(float(F)), fr.F_bar_max))
+        alpha = -mag if F > 0 else (mag if F < 0 else 0.0)
+        assert alpha == float(fr.inverse_F_bar(F))
+    st = gcmpc.settings
+    for vx in np.concatenate([rng.uniform(-50, 60, 200), [0.0, 10.0, 40.0, math.inf]]):
+        lim = steering_limits.rate_limit(vx, st.rate_vx, st.rate_max)
+        h = st.rate_fraction * lim * gcmpc.spec.Ts
+        assert gcmpc.rate_step(float(vx)) == h

@@ -131,3 +131,38 @@ def test_daqp_native_soft_rows_give_the_explicit_slack_problem() -> None:
             assert a.slack == pytest.approx(b.slack, rel=1e-4, abs=1e-7)
             assert exact.solve(x0, o=o_tight).status == "soft"  # the rows must give there too
     assert n_soft >= 5
+
+
+@pytest.mark.parametrize("soft,m,dw", [(True, 1, 0.3), (False, 2, 0.0), (True, 2, 0.1)])
+def test_fused_step_maps_equal_the_block_by_block_vectors(soft, m, dw) -> None:
+    """The per-step input map (one product Z @ [x0, o, u_prev, du_max]) writes the same f and
+    b as the block-by-block update, with and without a rate bound and an infinite bound (which
+    takes the block path); the output map gives Cw w, A_env x, y and u_0 of the formulas."""
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(7, 3, m)
+    mpc = GCMPC(sysm, Q, R, horizon=5, Mx=Mx, Mu=Mu, o=o, backend="daqp", soft=soft,
+                du_weight=dw, du_horizon=2)
+    form = mpc.backend_of("daqp").form
+    print("seed 7")
+    for trial in range(6):
+        x0 = rng.uniform(-1, 1, 3)
+        om = o * rng.uniform(0.5, 1.5, o.size)
+        up = rng.uniform(-1, 1, m) if trial % 3 else None
+        dm = rng.uniform(0.05, 0.5, m) if (up is not None and trial % 2) else None
+        if trial == 5:
+            om[0] = np.inf
+        form.update(x0, om, up, dm)
+        fused_b, fused_f, on = form.b.copy(), form.f.copy(), form.du_on
+        form.update_blocks(x0, om, up, dm)
+        np.testing.assert_allclose(fused_b, form.b, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fused_f, form.f, rtol=1e-12, atol=1e-12)
+        assert on == form.du_on
+        x = rng.standard_normal(form.nx)
+        form.post(x, x0)
+        cd = form.cd
+        w = x[:cd.nv]
+        np.testing.assert_allclose(form.Cw_w, cd.Cw @ w, atol=1e-12)
+        np.testing.assert_allclose(form.Aenv_x, form.A_env @ x, atol=1e-12)
+        v = cd.T @ w
+        y = np.concatenate([cd.Yx_raw[k] @ x0 + cd.Yv_raw[k] @ v for k in range(cd.N)])
+        np.testing.assert_allclose(form.y, y, atol=1e-12)
+        np.testing.assert_allclose(form.u0, v[:m] - mpc.design.K[0] @ x0, atol=1e-12)

@@ -149,9 +149,6 @@ class DaqpBackend:
             return res
         res = form.solved(x, PathResult(status="solved", raw_status=f"daqp exitflag {flag}",
                                         iterations=it), self._nx if self._ns else None)
-        if not self._ns and form.soft:  # the native slacks: the rows' excess at the solution
-            s = form.A_env @ x
-            s -= form.b_env
-            np.maximum(s, 0.0, out=s)
-            res.s = s
+        # the native slacks are the rows' excess at the solution (the caller computes them)
+        res.native_soft = not self._ns and form.soft
         return res

@@ -36,6 +36,7 @@ coefficients and bounds, and every backend sees them without change.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,8 +53,10 @@ class PathResult:
     solver's own word in ``raw_status``); ``limit`` names the limit that stopped the solver
     ("iteration limit", "time limit"; "" otherwise).
 
-    ``w``, ``t`` the variables; ``s`` the row slacks (normalized, None if hard), ``sd`` the
-    first-input rate slack and ``sd_plan`` the planning rows' slack (normalized, None if hard).
+    ``w``, ``t`` the variables (views of ``x`` = [w, t, rate slacks]); ``s`` the row slacks
+    (normalized, None if hard or ``native_soft``: the solver's own soft rows, whose slacks are
+    the rows' excess at the solution, computed by the caller), ``sd`` the first-input rate
+    slack and ``sd_plan`` the planning rows' slack (normalized, None if hard).
     """
 
     status: str
@@ -65,6 +68,8 @@ class PathResult:
     sd: float | None = None
     sd_plan: float | None = None
     limit: str = ""
+    x: np.ndarray | None = None
+    native_soft: bool = False
 
 
 class Formulation:
@@ -153,6 +158,67 @@ class Formulation:
         self._o_rows = np.zeros(self.nrows)
         self._tmp_du = np.zeros(self.ndu)
         self.x0 = np.zeros(n)
+        self.n_o = -1  # the length of o_ext the input map is built for (at the first update)
+        self._output_map()
+
+    def _input_map(self, no: int) -> None:
+        """The per-step maps as two matrices, so that a step is two matrix-vector products.
+
+        Input map ``Z`` on z = [x0 (n), o_ext (no), u_prev (m), du_max (m)]:
+        ``Z @ z = [b_env; b_sig; b_du; f[:m]]`` (b_du and f[:m] only valid when u_prev / du_max
+        are given; :meth:`update` fills them otherwise). Output map ``Post`` on
+        [x (nx), x0 (n)]: ``Post @ [x; x0] = [Cw w; A_env x; y (N q); u_0 (m)]`` with
+        y_k = (Ex - Eu K_k) z_k + Eu v_k the disturbance-bound arguments (phi_k = ||y_k||) and
+        u_0 = -K_0 x0 + T0 w_0 the first input."""
+        cd = self.cd
+        n, m = cd.n, cd.m
+        self.n_o = no
+        nb = self.b.size
+        nz = n + no + 2 * m
+        Z = np.zeros((nb + m, nz))
+        r0, r1, r2 = self.nrows, self.nrows + self.nsig, nb
+        Z[:r0, :n] = -cd.Cx
+        Z[np.arange(r0), n + cd.rows_i] = cd.rs
+        Z[r0:r1, :n] = self._neg_SX
+        Z[r1:r2, :n] = -self.Dg
+        Z[r1:r2, n + no:n + no + m] = self.Dp
+        Z[r1 + np.arange(self.ndu), n + no + m + self.Dj] = self._inv_tn
+        if self.du_weight > 0:
+            Z[r2:, :n] = self._du_lin_coef @ self.K0
+            Z[r2:, n + no:n + no + m] = self._du_lin_coef
+        self.Z = np.ascontiguousarray(Z)
+        self._z = np.zeros(nz)
+        self._zb = np.zeros(nb + m)
+
+    def _output_map(self) -> None:
+        """See :meth:`_input_map`."""
+        cd = self.cd
+        n, m, nv = cd.n, cd.m, cd.nv
+        r0 = self.nrows
+        q = cd.Yv_raw.shape[1]
+        self.q = q
+        Post = np.zeros((2 * self.nrows + cd.N * q + m, self.nx + n))
+        Post[:r0, :nv] = cd.Cw
+        Post[r0:2 * r0, :self.nx] = self.A_env
+        y0 = 2 * r0
+        Post[y0:y0 + cd.N * q, :nv] = cd.Yv_raw.reshape(cd.N * q, nv) @ cd.T
+        Post[y0:y0 + cd.N * q, self.nx:] = cd.Yx_raw.reshape(cd.N * q, n)
+        Post[y0 + cd.N * q:, :m] = self.T0
+        Post[y0 + cd.N * q:, self.nx:] = -self.K0
+        self.Post = np.ascontiguousarray(Post)
+        self._xz = np.zeros(self.nx + n)
+        self._post = np.zeros(Post.shape[0])
+        self.Cw_w = self._post[:r0]
+        self.Aenv_x = self._post[r0:2 * r0]
+        self.y = self._post[y0:y0 + cd.N * q]
+        self.u0 = self._post[y0 + cd.N * q:]
+
+    def post(self, x: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """``Post @ [x; x0]`` into the views ``Cw_w``, ``Aenv_x``, ``y``, ``u0`` (one product)."""
+        xz = self._xz
+        xz[: self.nx] = x
+        xz[self.nx:] = x0
+        return np.dot(self.Post, xz, out=self._post)
 
     @property
     def A_qp(self) -> np.ndarray:
@@ -165,6 +231,7 @@ class Formulation:
         carries explicit row slacks from index ``slack_from`` on, those."""
         nv, nt = self.cd.nv, self.cd.nt
         res.status = "solved"
+        res.x = x[:self.nx]
         res.w, res.t = x[:nv], x[nv:nv + nt]
         if slack_from is not None:
             res.s = np.maximum(x[slack_from:], 0.0)
@@ -177,7 +244,39 @@ class Formulation:
     def update(self, x0: np.ndarray, o_ext: np.ndarray, u_prev: np.ndarray | None,
                du_max: np.ndarray | None) -> None:
         """Write f and b for measured state x0, bounds ``o_ext`` (the design's o, then the
-        extra rows' bounds), previous input and rate bound (None: no rate bound)."""
+        extra rows' bounds), previous input and rate bound (None: no rate bound).
+
+        One product ``Z @ z`` (:meth:`_input_map`) when every entry is finite; otherwise (an
+        infinite bound: "no constraint") block by block, :meth:`update_blocks` (the same
+        vectors; ``tests/test_gcmpc_online.py`` checks that they agree)."""
+        if o_ext.size != self.n_o:
+            self._input_map(o_ext.size)
+        z = self._z
+        n, no, m = self.cd.n, self.n_o, self.cd.m
+        z[:n] = x0
+        z[n:n + no] = o_ext
+        has_u = u_prev is not None
+        z[n + no:n + no + m] = u_prev if has_u else 0.0
+        z[n + no + m:] = du_max if du_max is not None else 0.0
+        if not math.isfinite(z.sum()) or (du_max is not None and not has_u):
+            self.update_blocks(x0, o_ext, u_prev, du_max)
+            return
+        self.x0 = x0
+        zb = np.dot(self.Z, z, out=self._zb)
+        nb = self.b.size
+        b = self.b
+        np.minimum(zb[:nb], O_CLIP, out=b)  # a huge bound: "no constraint"
+        if not has_u:
+            self.f[:m] = 0.0
+        elif self.du_weight > 0:
+            self.f[:m] = zb[nb:]
+        self.du_on = has_u and du_max is not None
+        if not self.du_on:
+            self.b_du.fill(O_CLIP)
+
+    def update_blocks(self, x0: np.ndarray, o_ext: np.ndarray, u_prev: np.ndarray | None,
+                      du_max: np.ndarray | None) -> None:
+        """:meth:`update` block by block (any bounds, infinite ones included)."""
         cd = self.cd
         self.x0 = x0
         b = self.b_env

@@ -181,6 +181,8 @@ class GCMPC:
         self._K0 = d.K[0]
         self._P0 = d.P[0]
         self._cost_coef = d.margins.cost_coef
+        # one product per solve: [rs coef @ phi (the normalized margins); cost_coef @ phi]
+        self._margin_cost = np.ascontiguousarray(np.vstack([self._coef_rs, self._cost_coef]))
         self._tn0 = None
         self._has_extra = cd.o_extra.size > 0
         self._m = m
@@ -256,7 +258,8 @@ class GCMPC:
             x = np.asarray(x0, dtype=float).reshape(-1)
         if x.shape != (self.design.system.n,):
             raise GCMPCError(f"x0 has {x.size} entries, expected {self.design.system.n}")
-        if not np.isfinite(x).all():
+        # a finite sum means finite entries (the exact test only when it is not, e.g. overflow)
+        if not math.isfinite(x.sum()) and not np.isfinite(x).all():
             raise GCMPCError("x0 contains NaN or Inf")
         return x
 
@@ -267,7 +270,7 @@ class GCMPC:
             np.asarray(o, dtype=float).reshape(-1)
         if om.shape != self.design.o.shape:
             raise GCMPCError(f"o has {om.size} entries, expected {self.design.o.size}")
-        if np.isnan(om).any():
+        if not math.isfinite(om.sum()) and np.isnan(om).any():
             raise GCMPCError("o contains NaN")
         return om
 
@@ -375,13 +378,14 @@ class GCMPC:
         x, om, up, dm = self._inputs(x0, o, u_prev, du_max)
         return self._fallback(x, om, up, "fallback", "no solve", t0, 0, "", dm, reason)
 
-    def _slack_fraction(self, s: np.ndarray | None, form: Formulation, du_ex: float,
+    def _slack_fraction(self, s: np.ndarray | None, om: np.ndarray, du_ex: float,
                         dm: np.ndarray | None) -> float:
         """The largest slack as a fraction of the bound it loosens: row slack (user units)
         / |o_i|, rate excess / du_max (in user units where that bound is 0)."""
         out = 0.0
         if s is not None and s.size:
-            bound = np.abs(form._o_rows)
+            o_all = np.concatenate([om, self.cd.o_extra]) if self._has_extra else om
+            bound = np.abs(o_all[self.cd.rows_i])
             bound[~(bound > 0)] = 1.0  # a zero bound: user units
             frac = s / self.cd.rs / bound
             frac[~np.isfinite(bound)] = 0.0
@@ -413,7 +417,7 @@ class GCMPC:
                 dm = np.full(m, dm[0])
         if dm.shape != (m,):
             raise GCMPCError(f"du_max has {dm.size} entries, expected 1 or {m}")
-        lo = float(dm.min())
+        lo = float(dm[0]) if m == 1 else float(dm.min())
         if not lo >= 0:  # negative or NaN
             raise GCMPCError(f"du_max must be >= 0 (inf: no bound), got {dm}")
         if lo == np.inf:
@@ -430,7 +434,7 @@ class GCMPC:
             up = u_prev if (type(u_prev) is np.ndarray and u_prev.dtype == np.float64
                             and u_prev.ndim == 1) else \
                 np.asarray(u_prev, dtype=float).reshape(-1)
-            if up.shape != (self._m,) or not np.isfinite(up).all():
+            if up.shape != (self._m,) or not (math.isfinite(up.sum()) or np.isfinite(up).all()):
                 raise GCMPCError(f"u_prev must be {self._m} finite numbers")
         return x, om, up, self._check_du_max(du_max, up)
 
@@ -492,23 +496,40 @@ class GCMPC:
         cd = self.cd
         N, m = cd.N, self._m
         w = res.w
-        vf = cd.T @ w
-        phi = self._phi(x, vf)
+        # one product gives Cw w, A_env x, the disturbance arguments y and the first input
+        xs = res.x
+        if xs is None:  # a result built from its parts: x = [w, t, rate slacks]
+            xs = np.zeros(form.nx)
+            xs[:cd.nv], xs[cd.nv:cd.nv + cd.nt] = w, res.t
+            if form.nsd:
+                xs[cd.nv + cd.nt] = res.sd or 0.0
+                if form.nsd == 2:
+                    xs[cd.nv + cd.nt + 1] = res.sd_plan or 0.0
+        form.post(xs, x)
+        if self._q:
+            yy = np.square(form.y)
+            phi = np.sqrt(yy.reshape(N, self._q).sum(axis=1))
+        else:
+            phi = np.zeros(N)
+        me = np.dot(self._margin_cost, phi)  # [rs coef @ phi (nrows); cost_coef @ phi (N)]
         s = res.s
+        if res.native_soft:  # the solver's soft rows: their excess at the solution
+            s = np.subtract(form.Aenv_x, form.b_env)
+            np.maximum(s, 0.0, out=s)
         # a-posteriori check with the TRUE phi (sound whatever bound the backend used):
         # rs (nominal + coef @ phi - o) - s <= feas_tol, i.e. Cw w + (rs coef) phi - b_env - s
-        if cd.nrows:
-            viol = cd.Cw @ w
-            viol += self._coef_rs @ phi
+        nr = cd.nrows
+        if nr:
+            viol = np.add(form.Cw_w, me[:nr])
             viol -= form.b_env
             if s is not None:
                 viol -= s
             worst = float(viol.max())
-            if worst > self.settings.feas_tol:
+            if not worst <= self.settings.feas_tol:  # NaN fails too
                 return self._fallback(x, om, up, "fallback",
                                       f"solution fails the feasibility check by {worst:.3g}",
                                       t0, res.iterations, pname, dm, "check-failed", solver_time)
-        u = vf[:m] - self._K0 @ x
+        u = form.u0.copy()
         sd = float(res.sd) if (res.sd is not None and dm is not None) else 0.0
         du_ex = 0.0
         if dm is not None:  # the rate rows, normalized as in the formulation
@@ -530,9 +551,14 @@ class GCMPC:
         status = "soft" if smax > self.settings.feas_tol else "optimal"
         slack = 0.0  # reported as a fraction of the bound it loosens
         if status == "soft":
-            slack = self._slack_fraction(s, form, du_ex, dm)
-        wn = np.abs(w) if m == 1 else np.linalg.norm(w.reshape(N, m), axis=1)
-        cb = self._cost_bound(x, wn, phi, None if up is None else u - up)
+            slack = self._slack_fraction(s, om, du_ex, dm)
+        e = me[nr:]
+        e += np.abs(w) if m == 1 else np.linalg.norm(w.reshape(N, m), axis=1)
+        cb = float(x @ self._P0 @ x) + float(e @ e)
+        if up is not None and self.settings.du_weight > 0:
+            du = u - up
+            cb += self.settings.du_weight * float(du @ du)
+        vf = np.dot(cd.T, w)
         return Solution(self, x, u, status, cb, slack, vf.reshape(N, m), phi, s, res.t,
                         solve_time=time.perf_counter() - t0, iterations=res.iterations,
                         path=pname, info=res.raw_status, du_slack=du_ex,
