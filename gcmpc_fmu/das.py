@@ -155,10 +155,13 @@ class DasSettings:
     ``deadline_clock`` ("cpu" or "wall"); ``primary_share`` / ``backup_share``: the fractions
     of it the primary and the backup solver get as their own time limit on the wall clock
     (:meth:`library_settings`); ``solver_options``: {backend: {option: value}}, the iteration
-    limits by default. ``max_abs_vx`` [m/s], ``max_abs_vy`` [m/s], ``max_abs_r``
-    [rad/s], ``max_abs_delta`` [rad]: measurements and driver requests beyond these (or not
-    finite) are rejected before the solver. ``cache_dir`` / ``use_cache``: the schedule's disk
-    cache.
+    limits by default. ``screen``: a measured state that violates a constraint row by more
+    than this (normalized units, at zero offsets; the slaloms stay under 4.4) is solved by the
+    backup first (library ``GCMPCSettings.screen``: DAQP's active set needs hundreds of
+    iterations far outside the envelope, Clarabel ~15). ``max_abs_vx`` [m/s], ``max_abs_vy``
+    [m/s], ``max_abs_r`` [rad/s], ``max_abs_delta`` [rad]: measurements and driver requests
+    beyond these (or not finite) are rejected before the solver. ``cache_dir`` /
+    ``use_cache``: the schedule's disk cache.
     """
 
     vx_min: float = 3.0
@@ -175,9 +178,10 @@ class DasSettings:
     rate_horizon: bool | int = 5
     deadline: float | None = 0.005
     deadline_clock: str = "cpu"
-    primary_share: float = 0.5
+    primary_share: float = 0.4
     backup_share: float = 0.4
     solver_options: dict[str, dict[str, Any]] = field(default_factory=_default_solver_options)
+    screen: float | None = 8.0
     max_abs_vx: float = 100.0
     max_abs_vy: float = 30.0
     max_abs_r: float = 5.0
@@ -211,7 +215,7 @@ class DasSettings:
             raise ValueError(f"deadline_clock must be one of {sorted(_CLOCKS)}, got "
                              f"{self.deadline_clock!r}")
         if not (self.primary_share > 0 and self.backup_share > 0
-                and self.primary_share + self.backup_share < 1):
+                and self.primary_share + self.backup_share < 1):  # the rest: a reserve
             raise ValueError(f"primary_share and backup_share must be > 0 with a sum < 1, got "
                              f"{self.primary_share!r}, {self.backup_share!r}")
         for name in ("max_abs_vx", "max_abs_vy", "max_abs_r", "max_abs_delta"):
@@ -221,18 +225,29 @@ class DasSettings:
         object.__setattr__(self, "solver_options",
                            {k: dict(v) for k, v in dict(self.solver_options).items()})
 
+    @property
+    def backup_room(self) -> float:
+        """[s] The budget that must be left to start the backup: its share and half of the
+        reserve (1 - primary_share - backup_share, the rest is for the fallback)."""
+        if self.deadline is None:
+            return 0.0
+        reserve = 1.0 - self.primary_share - self.backup_share
+        return (self.backup_share + 0.5 * reserve) * self.deadline
+
     def library_settings(self, du_weight: float) -> GCMPCSettings:
         """The GCMPC online settings of every grid design (validated there).
 
-        Solver time limits (the solvers' own, on the wall clock) only with ``deadline_clock``
-        "wall": the primary solve gets ``primary_share`` of the deadline and the backup
-        ``backup_share`` (it is started only while that much is left). With "cpu" the solvers
-        get none: a loaded machine stretches wall time (a 20 ms backstop was hit on this
-        2-core machine at load 12), and that must not change a reproducible run; there the
-        iteration limits bound the solvers' work and the controller checks the CPU budget."""
+        With a deadline the solvers get time limits of their own (on the wall clock, which
+        bounds the thread's CPU time too: a thread cannot use more CPU than the wall time that
+        passes): the primary solve ``primary_share`` of the deadline and the backup
+        ``backup_share`` (it is started only while that much and a reserve are left,
+        :attr:`backup_room`), besides the iteration limits. On a loaded machine a solve
+        descheduled for longer than its share stops early and the step falls back (certified,
+        reason "time-limit"): runs that must not depend on the load use ``deadline=None``
+        (the bench's lockstep runs)."""
         opts = {k: dict(v) for k, v in self.solver_options.items()
                 if k in (self.backend, self.backup)}
-        if self.deadline is not None and self.deadline_clock == "wall":
+        if self.deadline is not None:
             opts.setdefault(self.backend, {})[_TIME_OPTION[self.backend]] = \
                 self.primary_share * self.deadline
             if self.backup is not None and self.backup != self.backend:
@@ -242,7 +257,7 @@ class DasSettings:
             soft=self.soft, backend=self.backend, backup=self.backup, du_weight=du_weight,
             slack_weights=self.slack_weights, du_slack_weights=self.du_slack_weights,
             du_horizon=self.rate_horizon if self.rate_fraction is not None else False,
-            solver_options=opts)
+            solver_options=opts, screen=self.screen)
 
 
 # each backend's name of its time-limit option [s]
@@ -297,7 +312,7 @@ class GCMPCController:
         cost = tracking_cost(self.spec.weights, self.spec.force_scale)
         self._lib = st.library_settings(float(cost.du_weight[0, 0]))
         # the backup starts only while its own share of the budget is left
-        self._backup_room = 0.0 if st.deadline is None else st.backup_share * st.deadline
+        self._backup_room = st.backup_room
         self._cost_scale = cost.cost_scale
         self._clock = _CLOCKS[st.deadline_clock]
         self._blend_alpha = math.radians(st.blend_alpha_deg)

@@ -146,15 +146,19 @@ def test_iteration_limits_give_the_fallback_with_the_reason(ctl) -> None:
 
 
 def test_solver_time_limits_share_the_budget() -> None:
-    wall = das.DasSettings(deadline_clock="wall").library_settings(0.1)
-    assert wall.solver_options["daqp"]["time_limit"] == pytest.approx(0.5 * 0.005)
-    assert wall.solver_options["clarabel"]["time_limit"] == pytest.approx(0.4 * 0.005)
-    assert wall.solver_options["daqp"]["iter_limit"] > 0  # the iteration limits stay
-    cpu = das.DasSettings().library_settings(0.1)  # iteration limits only (reproducible)
-    assert "time_limit" not in cpu.solver_options["daqp"]
-    assert "time_limit" not in cpu.solver_options["clarabel"]
-    off = das.DasSettings(deadline=None).library_settings(0.1)
+    # on either clock (the wall time limit bounds the CPU time too)
+    for clock in ("wall", "cpu"):
+        st = das.DasSettings(deadline_clock=clock)
+        lib = st.library_settings(0.1)
+        assert lib.solver_options["daqp"]["time_limit"] == pytest.approx(0.4 * 0.005)
+        assert lib.solver_options["clarabel"]["time_limit"] == pytest.approx(0.4 * 0.005)
+        assert lib.solver_options["daqp"]["iter_limit"] > 0  # the iteration limits stay
+        # the backup starts only with its share and half the reserve left: it ends in time
+        assert st.backup_room == pytest.approx(0.5 * 0.005)
+        assert st.primary_share * 0.005 + st.backup_room < 0.005
+    off = das.DasSettings(deadline=None).library_settings(0.1)  # reproducible runs
     assert "time_limit" not in off.solver_options["daqp"]
+    assert "time_limit" not in off.solver_options["clarabel"]
     with pytest.raises(ValueError, match="share"):
         das.DasSettings(primary_share=0.7, backup_share=0.4)
     with pytest.raises(ValueError, match="deadline_clock"):

@@ -166,3 +166,23 @@ def test_fused_step_maps_equal_the_block_by_block_vectors(soft, m, dw) -> None:
         y = np.concatenate([cd.Yx_raw[k] @ x0 + cd.Yv_raw[k] @ v for k in range(cd.N)])
         np.testing.assert_allclose(form.y, y, atol=1e-12)
         np.testing.assert_allclose(form.u0, v[:m] - mpc.design.K[0] @ x0, atol=1e-12)
+
+
+def test_screen_sends_states_far_outside_the_rows_to_the_backup_first() -> None:
+    """With ``screen``, a state violating a row by more than it (normalized, at zero offsets)
+    is solved by the backup directly; a state inside is solved by the primary; both answers
+    are the problem's (soft: a certified solver solution, no fallback)."""
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(3, 3, 1)
+    mpc = GCMPC(sysm, Q, R, horizon=5, Mx=Mx, Mu=Mu, o=o, backend="daqp", backup="clarabel",
+                soft=True, screen=5.0)
+    near = mpc.solve(np.array([0.2, -0.1, 0.1]))
+    assert near.path == "daqp" and near.status == "optimal"
+    far_x = np.array([40.0, -30.0, 25.0])
+    far = mpc.solve(far_x)
+    form = mpc.backend_of("daqp").form
+    assert -form.b_env.min() > 5.0  # the screen's condition held
+    assert far.path == "clarabel" and far.status in ("soft", "optimal") and far.reason == ""
+    unscreened = GCMPC.from_design(mpc.design, backend="daqp", backup="clarabel", soft=True)
+    assert unscreened.solve(far_x).path == "daqp"
+    with pytest.raises(GCMPCError, match="screen"):
+        GCMPCSettings(screen=0.0)

@@ -448,8 +448,10 @@ class GCMPC:
         same problem on it before settling for the saturated feedback. ``deadline``: an instant
         of ``clock`` (default ``time.perf_counter``); the backup is tried only before it.
         ``solve_time`` covers both solves and ``info`` says that the backup answered."""
-        sol = self._solve_on(x0, o, u_prev, backend, du_max)
         backup = self.settings.backup
+        sol = self._solve_on(x0, o, u_prev, backend, du_max, screen=backup is not None)
+        if sol is None:  # screened: far outside the rows, the backup solves first
+            return self._solve_on(x0, o, u_prev, backup, du_max)
         # "infeasible" too: the QP's 1-norm bound is more conservative than the exact SOCP,
         # which may still be feasible
         if sol.status not in ("fallback", "infeasible") or backup is None or backup == sol.path:
@@ -462,7 +464,8 @@ class GCMPC:
         return second
 
     def _solve_on(self, x0: object, o: object | None = None, u_prev: object | None = None,
-                  backend: str | None = None, du_max: object | None = None) -> Solution:
+                  backend: str | None = None, du_max: object | None = None,
+                  screen: bool = False) -> Solution | None:
         """Solve from the measured state ``x0``; ``o`` overrides the constraint bounds for this
         solve, ``u_prev`` is the previously applied input (for ``du_weight`` and ``du_max``),
         ``du_max`` (scalar or (m,), >= 0, inf = none) bounds the first input's change:
@@ -477,6 +480,9 @@ class GCMPC:
         try:
             form.update(x, np.concatenate([om, self.cd.o_extra]) if self._has_extra else om,
                         up, dm)
+            lim = self.settings.screen
+            if screen and lim is not None and form.nrows and form.b_env.min() < -lim:
+                return None  # (the caller solves on the backup)
             res: PathResult = b.solve()
         except Exception as exc:  # solver crash: never propagate numerical trouble
             return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,

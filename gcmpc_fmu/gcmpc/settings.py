@@ -45,6 +45,10 @@ class GCMPCSettings:
     ``feas_tol``: normalized tolerance of the a-posteriori feasibility check.
     ``time_limit`` [s] / ``iter_limit``: limits of every solve (None: the backend's defaults);
     a solve that hits one ends in the saturated fallback (status "fallback").
+    ``screen`` (normalized row units, None: off): when the measured state violates a kept row
+    by more than this at zero offsets (max of -b_env: far outside the envelope), the
+    ``backup`` solves first (an active-set solver's work grows with the rows it must
+    activate, an interior-point solver's does not).
     """
 
     soft: bool = False
@@ -58,6 +62,7 @@ class GCMPCSettings:
     feas_tol: float = 1e-6
     time_limit: float | None = None
     iter_limit: int | None = None
+    screen: float | None = None
 
     def __post_init__(self) -> None:
         known = backend_names()
@@ -86,6 +91,8 @@ class GCMPCSettings:
         if self.time_limit is not None and not (self.time_limit > 0
                                                 and math.isfinite(self.time_limit)):
             raise GCMPCError(f"time_limit must be None or > 0 s, got {self.time_limit!r}")
+        if self.screen is not None and not (self.screen > 0 and math.isfinite(self.screen)):
+            raise GCMPCError(f"screen must be None or > 0, got {self.screen!r}")
         if self.iter_limit is not None and not (isinstance(self.iter_limit, int)
                                                 and self.iter_limit > 0):
             raise GCMPCError(f"iter_limit must be None or a positive integer, got "
