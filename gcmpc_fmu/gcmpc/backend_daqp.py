@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from .formulation import Formulation, PathResult
+from .formulation import Formulation, PathResult, all_finite
 
 __all__ = ["DaqpBackend"]
 
@@ -141,7 +141,7 @@ class DaqpBackend:
         self._lam = info.get("lam") if flag in (1, 2) else None
         self.solver_time = float(info.get("solve_time", math.nan))
         it = int(info.get("iterations", 0))
-        if flag not in (1, 2) or x is None or not np.all(np.isfinite(x)):
+        if flag not in (1, 2) or x is None or not all_finite(x):
             word = _FLAGS.get(int(flag), "failed")
             res = PathResult(status="infeasible" if flag == -1 else "failed",
                              raw_status=f"daqp exitflag {flag} ({word})", iterations=it)

@@ -44,7 +44,13 @@ import numpy as np
 from .condensed import O_CLIP, Condensed
 from .settings import GCMPCSettings
 
-__all__ = ["Formulation", "PathResult"]
+__all__ = ["Formulation", "PathResult", "all_finite"]
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """Every entry of the float vector ``a`` finite: a'a is finite then (NaN and inf propagate;
+    only entries beyond ~1e154 overflow it, and those get the exact test)."""
+    return math.isfinite(a.dot(a)) or bool(np.isfinite(a).all())
 
 
 @dataclass
@@ -258,7 +264,7 @@ class Formulation:
         has_u = u_prev is not None
         z[n + no:n + no + m] = u_prev if has_u else 0.0
         z[n + no + m:] = du_max if du_max is not None else 0.0
-        if not math.isfinite(z.sum()) or (du_max is not None and not has_u):
+        if not math.isfinite(z.dot(z)) or (du_max is not None and not has_u):
             self.update_blocks(x0, o_ext, u_prev, du_max)
             return
         self.x0 = x0

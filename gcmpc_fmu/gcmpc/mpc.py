@@ -31,7 +31,7 @@ import numpy as np
 from .backends import backend_kind, load_backend
 from .condensed import Condensed, ExtraRows, condense
 from .design import Design, make_design
-from .formulation import Formulation, PathResult
+from .formulation import Formulation, PathResult, all_finite
 from .settings import GCMPCSettings
 from .system import GCMPCError, UncertainSystem
 
@@ -259,7 +259,7 @@ class GCMPC:
         if x.shape != (self.design.system.n,):
             raise GCMPCError(f"x0 has {x.size} entries, expected {self.design.system.n}")
         # a finite sum means finite entries (the exact test only when it is not, e.g. overflow)
-        if not math.isfinite(x.sum()) and not np.isfinite(x).all():
+        if not all_finite(x):
             raise GCMPCError("x0 contains NaN or Inf")
         return x
 
@@ -270,7 +270,7 @@ class GCMPC:
             np.asarray(o, dtype=float).reshape(-1)
         if om.shape != self.design.o.shape:
             raise GCMPCError(f"o has {om.size} entries, expected {self.design.o.size}")
-        if not math.isfinite(om.sum()) and np.isnan(om).any():
+        if not math.isfinite(om.dot(om)) and np.isnan(om).any():
             raise GCMPCError("o contains NaN")
         return om
 
@@ -434,7 +434,7 @@ class GCMPC:
             up = u_prev if (type(u_prev) is np.ndarray and u_prev.dtype == np.float64
                             and u_prev.ndim == 1) else \
                 np.asarray(u_prev, dtype=float).reshape(-1)
-            if up.shape != (self._m,) or not (math.isfinite(up.sum()) or np.isfinite(up).all()):
+            if up.shape != (self._m,) or not all_finite(up):
                 raise GCMPCError(f"u_prev must be {self._m} finite numbers")
         return x, om, up, self._check_du_max(du_max, up)
 
@@ -491,7 +491,7 @@ class GCMPC:
         if res.status == "infeasible":
             return self._fallback(x, om, up, "infeasible", res.raw_status, t0, res.iterations,
                                   pname, dm, "infeasible", st)
-        if res.status != "solved" or res.w is None or not np.isfinite(res.w).all():
+        if res.status != "solved" or res.w is None or not all_finite(res.w):
             return self._fallback(x, om, up, "fallback", f"solver: {res.raw_status}", t0,
                                   res.iterations, pname, dm,
                                   _LIMIT_REASON.get(res.limit, "solver-failed"), st)
@@ -530,7 +530,7 @@ class GCMPC:
             viol -= form.b_env
             if s is not None:
                 viol -= s
-            worst = float(viol.max())
+            worst = float(np.maximum.reduce(viol))
             if not worst <= self.settings.feas_tol:  # NaN fails too
                 return self._fallback(x, om, up, "fallback",
                                       f"solution fails the feasibility check by {worst:.3g}",
@@ -552,7 +552,7 @@ class GCMPC:
                 return self._fallback(x, om, up, "fallback",
                                       f"solution fails the rate bound by {du_ex:.3g}", t0,
                                       res.iterations, pname, dm, "check-failed", solver_time)
-        smax = float(s.max()) if (s is not None and s.size) else 0.0
+        smax = float(np.maximum.reduce(s)) if (s is not None and s.size) else 0.0
         smax = max(smax, sd)
         status = "soft" if smax > self.settings.feas_tol else "optimal"
         slack = 0.0  # reported as a fraction of the bound it loosens

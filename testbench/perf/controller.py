@@ -68,7 +68,16 @@ def main(argv: list[str]) -> int:
                     help="the deadline's clock (DasSettings.deadline_clock)")
     ap.add_argument("--baseline", default="",
                     help="git revision whose controller runs the same slalom (side by side)")
+    ap.add_argument("--compare", default="",
+                    help="git revision to compare with, interleaved runs of one harness "
+                         "(before/after side by side, ratios to DAQP's own time)")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds of --compare")
+    ap.add_argument("--compare-random", type=int, default=0,
+                    help="random in-range states in the first round of each side (--compare)")
     a = ap.parse_args(argv)
+    if a.compare:
+        _compare(a)
+        return 0
     # one BLAS thread, as in the bench and the ECU (see gcmpc_fmu.threads)
     with single_blas_thread():
         return _run(a)
@@ -192,6 +201,143 @@ def _random_states(ctl: GCMPCController, n: int) -> None:
     print(f"    {st.deadline_clock:4s} {_stats(own)}; over the deadline "
           f"{sum(t > st.deadline for t in own) if st.deadline else 0}")
     print(f"    {dict(reasons)}")
+
+
+# One harness for both sides of --compare: the same slalom (and random states), run in a
+# subprocess on the source tree it is given (this checkout or a git revision's archive).
+_HARNESS = r"""
+import gc, json, math, sys, time
+import numpy as np
+from gcmpc_fmu.closed_loop import run_closed_loop
+from gcmpc_fmu.controller import VehicleMeasurement
+from gcmpc_fmu.das import GCMPCController
+from gcmpc_fmu.gcmpc import GCMPC
+from gcmpc_fmu.schedule import DesignSpec
+from gcmpc_fmu.threads import single_blas_thread
+from gcmpc_fmu.vehicle import TireScales
+amp, duration, n_random = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+ctl = GCMPCController(DesignSpec())
+ctl.prepare()
+wall, lib, own = [], [], []
+real = GCMPC.solve
+def solve(self, *a, **k):
+    s = real(self, *a, **k)
+    lib.append(s.solve_time)
+    own.append(getattr(s, "solver_time", math.nan))
+    return s
+GCMPC.solve = solve
+step = ctl.step
+def timed(meas, dd):
+    t0 = time.perf_counter()
+    c = step(meas, dd)
+    wall.append(time.perf_counter() - t0)
+    return c
+ctl.step = timed
+corner = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
+gc.collect()
+gc.freeze()
+with single_blas_thread():
+    log = run_closed_loop(ctl, lambda t: math.radians(amp) * math.sin(math.pi * t), duration,
+                          10.0, ax_cmd=lambda t: 1.0, scales=corner)
+    r = np.abs(log.r) / np.array([c.r_max for c in log.commands])
+    st = {}
+    for c in log.commands:
+        st[c.status] = st.get(c.status, 0) + 1
+    out = {"wall": wall, "cpu": [c.solve_time for c in log.commands], "lib": lib, "own": own,
+           "r_ratio": float(r.max()), "statuses": st,
+           "alpha_r": float(np.degrees(np.abs(log.alpha_r).max()))}
+    ctl.reset()
+    rng = np.random.default_rng(12)
+    s = ctl.settings
+    lim = (s.max_abs_vx, s.max_abs_vy, s.max_abs_r, s.max_abs_delta)
+    rw, rc, reasons = [], [], {}
+    for _ in range(n_random):
+        x = [rng.uniform(-m, m) for m in lim]
+        x[0] = abs(x[0])
+        t0 = time.perf_counter()
+        c = step(VehicleMeasurement(0.0, x[0], x[1], x[2]), x[3])
+        rw.append(time.perf_counter() - t0)
+        rc.append(c.solve_time)
+        k = getattr(c, "reason", "") or c.status
+        reasons[k] = reasons.get(k, 0) + 1
+    out.update(random_wall=rw, random_cpu=rc, random_reasons=reasons,
+               deadline=s.deadline)
+print(json.dumps(out))
+"""
+
+
+def _harness(src: Path, a: argparse.Namespace, n_random: int) -> dict | str:
+    env = dict(os.environ, PYTHONPATH=str(src))
+    out = subprocess.run([sys.executable, "-c", _HARNESS, str(a.amp), str(a.duration),
+                          str(n_random)], cwd=src, env=env, capture_output=True, text=True,
+                         check=False)
+    if out.returncode != 0:
+        return out.stderr.strip()[-400:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _pct(a_s) -> tuple[float, float, float]:
+    a = np.asarray(a_s, dtype=float) * 1e6
+    a = a[np.isfinite(a)]
+    if not a.size:
+        return (math.nan,) * 3
+    return float(np.median(a)), float(np.percentile(a, 99)), float(a.max())
+
+
+def _merge(runs: list[dict]) -> dict:
+    out: dict = {}
+    for k in ("wall", "cpu", "lib", "own", "random_wall", "random_cpu"):
+        out[k] = [v for r in runs for v in r[k]]
+    for k in ("r_ratio", "alpha_r", "statuses", "random_reasons", "deadline"):
+        out[k] = runs[0][k]
+    return out
+
+
+def _compare(a: argparse.Namespace) -> None:
+    """This checkout against revision ``a.compare``, interleaved: ``a.rounds`` alternating runs
+    of the same harness on each tree (a loaded machine affects both alike), figures pooled."""
+    root = Path(__file__).resolve().parents[2]
+    with tempfile.TemporaryDirectory() as tmp:
+        arch = subprocess.run(["git", "-C", str(root), "archive", a.compare, "gcmpc_fmu",
+                               "can_dbc"], capture_output=True, check=False)
+        if arch.returncode != 0:
+            print(f"compare {a.compare}: {arch.stderr.decode().strip()}")
+            return
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
+        sides: dict[str, list[dict]] = {"before": [], "after": []}
+        for k in range(a.rounds):
+            for side, src in (("before", Path(tmp)), ("after", root)):
+                res = _harness(src, a, a.compare_random if k == 0 else 0)
+                if isinstance(res, str):
+                    print(f"{side} failed: {res}")
+                    return
+                sides[side].append(res)
+    b, f = _merge(sides["before"]), _merge(sides["after"])
+    print(f"side by side: before = {a.compare}, after = this checkout; {a.rounds} interleaved "
+          f"rounds of the {a.duration:g} s slalom each (gcmpc, defaults, Python plant)")
+    print(f"  {'path':34s} {'before median / p99 / max':>28s}   {'after median / p99 / max':>28s}"
+          f"   after/before (median)")
+    own_b, own_f = _pct(b["own"])[0], _pct(f["own"])[0]
+    rows = [("DAS step, wall [us]", "wall"), ("DAS step, own clock [us]", "cpu"),
+            ("QP solve (library) [us]", "lib"), ("solver's own (DAQP) [us]", "own")]
+    if b["random_cpu"]:
+        rows += [(f"{len(b['random_cpu'])} random states, wall [us]", "random_wall"),
+                 (f"{len(b['random_cpu'])} random states, own clock [us]", "random_cpu")]
+    for label, key in rows:
+        pb, pf = _pct(b[key]), _pct(f[key])
+        if key.startswith("random") and not f[key]:
+            continue
+        print(f"  {label:34s} {pb[0]:8.1f} / {pb[1]:8.1f} / {pb[2]:8.1f}   "
+              f"{pf[0]:8.1f} / {pf[1]:8.1f} / {pf[2]:8.1f}   {pf[0] / pb[0]:6.2f}x")
+    for label, key in (("DAS step / DAQP's own", "wall"), ("QP solve / DAQP's own", "lib")):
+        print(f"  {label:34s} ratio of medians: before {_pct(b[key])[0] / own_b:5.1f}x, "
+              f"after {_pct(f[key])[0] / own_f:5.1f}x")
+    for side, r in (("before", b), ("after", f)):
+        print(f"  {side}: max |r|/r_max {r['r_ratio']:.3f}, max |alpha_r| {r['alpha_r']:.2f} deg,"
+              f" statuses {r['statuses']}"
+              + (f"; random: {r['random_reasons']}, over the deadline "
+                 f"{sum(t > r['deadline'] for t in r['random_cpu'])} (own clock)"
+                 if r["random_cpu"] and r["deadline"] else ""))
 
 
 _BASELINE = r"""
