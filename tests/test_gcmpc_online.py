@@ -186,3 +186,65 @@ def test_screen_sends_states_far_outside_the_rows_to_the_backup_first() -> None:
     assert unscreened.solve(far_x).path == "daqp"
     with pytest.raises(GCMPCError, match="screen"):
         GCMPCSettings(screen=0.0)
+
+
+def _step_from_data(D: dict, x0, o, u_prev, du_max):
+    """docs/controller.md section 8, steps 3-8, from the exported design data alone (the
+    algorithm the C controller mirrors): u, status, cost bound."""
+    import daqp
+
+    m, N, q = D["m"], D["N"], D["q"]
+    z = np.concatenate([x0, o, u_prev, du_max])
+    zb = D["Z"] @ z
+    nb = zb.size - m
+    b = np.minimum(zb[:nb], D["O_CLIP"])
+    f = D["f0"].copy()
+    if D["du_weight"] > 0:
+        f[:m] = zb[nb:]
+    model = daqp.Model()
+    model.setup(D["H"], f, D["A"], np.concatenate([D["bup_x"], b]), D["blo"], D["sense"])
+    if D["native_soft"]:
+        model.soft_weights(rho_u=D["rho"], w_u=D["w"])
+    if D["settings"]:
+        st = model.settings
+        st.update(D["settings"])
+        model.settings = st
+    x, _, flag, _ = model.solve()
+    assert flag in (1, 2)
+    nx, nr = D["nx"], D["nrows"]
+    p = D["Post"] @ np.concatenate([x[:nx], x0])
+    cw, ax, y, u0 = p[:nr], p[nr:2 * nr], p[2 * nr:2 * nr + N * q], p[2 * nr + N * q:]
+    phi = np.sqrt((y.reshape(N, q) ** 2).sum(axis=1))
+    me = D["margin_cost"] @ phi
+    b_env = b[:nr]
+    s = np.maximum(ax - b_env, 0.0)
+    assert np.max(cw + me[:nr] - b_env - s) <= D["feas_tol"]
+    sd = max(float(x[D["nv"] + D["nt"]]), 0.0) if D["nsd"] else 0.0
+    status = "soft" if max(s.max(), sd) > D["feas_tol"] else "optimal"
+    w = x[:D["nv"]]
+    e = me[nr:] + np.abs(w)
+    cb = x0 @ D["P0"] @ x0 + e @ e + D["du_weight"] * float((u0 - u_prev) @ (u0 - u_prev))
+    return u0, status, cb
+
+
+def test_step_data_reproduces_the_solve() -> None:
+    """The per-step algorithm over ``GCMPC.step_data()`` (what the C controller reads) gives
+    the library's u, status and cost bound: a change of the per-step math in one of them and
+    not in the other fails here."""
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(11, 4, 1)
+    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, backend="daqp", soft=True,
+                du_weight=0.2, du_horizon=3, slack_weights=(1e3, 10.0))
+    D = mpc.step_data()
+    print("seed 11")
+    seen = set()
+    for _ in range(12):
+        x0 = rng.uniform(-2.5, 2.5, 4)
+        om = o * rng.uniform(0.6, 1.2, o.size)
+        up, dm = rng.uniform(-0.5, 0.5, 1), rng.uniform(0.05, 0.6, 1)
+        sol = mpc.solve(x0, o=om, u_prev=up, du_max=dm)
+        u, status, cb = _step_from_data(D, x0, om, up, dm)
+        assert sol.status == status
+        np.testing.assert_allclose(sol.u, u, atol=1e-7)
+        assert sol.cost_bound == pytest.approx(cb, rel=1e-6)
+        seen.add(status)
+    assert seen == {"optimal", "soft"}

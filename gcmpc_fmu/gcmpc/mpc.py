@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from .backends import backend_kind, load_backend
-from .condensed import Condensed, ExtraRows, condense
+from .condensed import O_CLIP, Condensed, ExtraRows, condense
 from .design import Design, make_design
 from .formulation import Formulation, PathResult, all_finite
 from .settings import GCMPCSettings
@@ -243,6 +243,31 @@ class GCMPC:
         if src is None or not hasattr(src, "active_set"):
             return
         self.backend_of(name).warm_start(src.active_set())
+
+    def step_data(self) -> dict[str, Any]:
+        """The data of this design that one DAQP step reads (``docs/controller.md`` section 8):
+        the input map ``Z``, DAQP's problem (``H``, ``f0`` the constant part of the linear
+        cost (the slack penalties; f[:m] is written per step), ``A``, ``bup_x`` / ``blo``
+        variable and row bounds, ``sense``, soft weights ``rho`` / ``w``, its ``settings``),
+        the output map ``Post``, ``margin_cost``, ``K0``, ``P0``, ``T``, ``tn``, ``rows_i``,
+        ``rs`` and the sizes and constants. Arrays are the live ones (read only)."""
+        b = self.backend_of("daqp")
+        form = b.form
+        if form.n_o != self.design.o.size + self.cd.o_extra.size:
+            form._input_map(self.design.o.size + self.cd.o_extra.size)
+        cd, st = self.cd, self.settings
+        return {
+            "n": cd.n, "m": cd.m, "N": cd.N, "q": self._q, "nv": cd.nv, "nt": cd.nt,
+            "nx": form.nx, "nsd": form.nsd, "nrows": cd.nrows, "nsig": form.nsig,
+            "ndu": form.ndu, "n_o": form.n_o, "Z": form.Z, "Post": form.Post,
+            "margin_cost": self._margin_cost, "K0": self._K0, "P0": self._P0, "T": cd.T,
+            "tn": form.tn, "rows_i": cd.rows_i, "rs": cd.rs, "o_extra": cd.o_extra,
+            "H": b.H, "f0": b.f.copy() if b._ns else form.f0.copy(), "A": b.A,
+            "bup_x": b.bup[: b.A.shape[1]].copy(), "blo": b.blo,
+            "sense": b.sense, "rho": getattr(b, "_rho", None), "w": getattr(b, "_w", None),
+            "settings": dict(b._opts), "native_soft": bool(b._soft), "O_CLIP": O_CLIP,
+            "feas_tol": st.feas_tol, "du_weight": st.du_weight, "screen": st.screen,
+        }
 
     def reset(self) -> None:
         """Forget the solvers' warm starts: the next solves do not depend on earlier ones (a

@@ -243,7 +243,8 @@ with single_blas_thread():
     st = {}
     for c in log.commands:
         st[c.status] = st.get(c.status, 0) + 1
-    out = {"wall": wall, "cpu": [c.solve_time for c in log.commands], "lib": lib, "own": own,
+    out = {"wall": wall, "cpu": [c.solve_time for c in log.commands],
+           "lib": lib[:], "own": own[:],
            "r_ratio": float(r.max()), "statuses": st,
            "alpha_r": float(np.degrees(np.abs(log.alpha_r).max()))}
     ctl.reset()
