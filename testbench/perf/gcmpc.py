@@ -4,13 +4,22 @@ next to the backend solver's own reported time (the ratio is the library's overh
 System: the 6-state, 1-input augmented vehicle model (vx = 20 m/s, horizon 15, Ts = 0.02 s,
 envelope constraints, soft, du penalty), from a sequence of states along a sinusoidal manoeuvre.
 Also times cvxpy building and solving the same SOCP each step (the reference, not the loop).
-Options: ``--solves N`` (default 400), ``--cvxpy N`` (default 20, 0 to skip).
+Options: ``--solves N`` (default 400), ``--cvxpy N`` (default 20, 0 to skip), ``--compare REV``
+(the DAQP path of this checkout and of git revision REV through one harness, in interleaved
+subprocesses, ``--rounds`` each: median / p99 / max wall and thread-CPU time per solve and the
+ratio to DAQP's own reported time, before and after side by side).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -86,11 +95,75 @@ def _cvxpy_times(mpc, xs, o) -> list[float]:
     return out
 
 
+# the DAQP path, timed per solve (wall, thread CPU, DAQP's own), on whichever gcmpc_fmu the
+# subprocess imports (PYTHONPATH: this checkout or a revision's archive)
+_HARNESS = r"""
+import json, sys, time
+import numpy as np
+from testbench.perf.gcmpc import _problem, _states
+from gcmpc_fmu.gcmpc import GCMPC
+from gcmpc_fmu.threads import single_blas_thread
+mpc, o, _ = _problem()
+m = GCMPC.from_design(mpc.design, soft=True, du_weight=mpc.du_weight, backend="daqp")
+xs = _states(int(sys.argv[1]))
+m.solve(xs[0], o=o, u_prev=np.zeros(1))
+m.reset()
+wall, cpu, own, u = [], [], [], np.zeros(1)
+with single_blas_thread():
+    for x in xs:
+        c0 = time.thread_time()
+        sol = m.solve(x, o=o, u_prev=u, du_max=0.2)
+        cpu.append(time.thread_time() - c0)
+        wall.append(sol.solve_time)
+        own.append(getattr(sol, "solver_time", float("nan")))
+        u = sol.u
+print(json.dumps({"wall": wall, "cpu": cpu, "own": own}))
+"""
+
+
+def _compare(rev: str, solves: int, rounds: int) -> int:
+    root = Path(__file__).resolve().parents[2]
+    res: dict[str, dict[str, list[float]]] = {"before": {}, "after": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        arch = subprocess.run(["git", "-C", str(root), "archive", rev, "gcmpc_fmu", "can_dbc"],
+                              capture_output=True, check=False)
+        if arch.returncode != 0:
+            print(f"compare {rev}: {arch.stderr.decode().strip()}")
+            return 1
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
+        for _ in range(rounds):
+            for side, src in (("before", tmp), ("after", str(root))):
+                env = dict(os.environ, PYTHONPATH=f"{src}{os.pathsep}{root}")
+                out = subprocess.run([sys.executable, "-c", _HARNESS, str(solves)], cwd=src,
+                                     env=env, capture_output=True, text=True, check=False)
+                if out.returncode != 0:
+                    print(f"{side} failed: {out.stderr.strip()[-400:]}")
+                    return 1
+                for k, v in json.loads(out.stdout.strip().splitlines()[-1]).items():
+                    res[side].setdefault(k, []).extend(v)
+    print(f"DAQP path per solve, before = {rev}, after = this checkout, {rounds} interleaved "
+          f"rounds of {solves} solves each (median / p99 / max us)")
+    for key, label in (("wall", "library solve, wall"), ("cpu", "library solve, thread CPU"),
+                       ("own", "DAQP's own")):
+        b, a = _stats(res["before"][key]), _stats(res["after"][key])
+        print(f"  {label:26s} before {b[0]:7.1f} / {b[1]:8.1f} / {b[2]:8.1f}   after "
+              f"{a[0]:7.1f} / {a[1]:8.1f} / {a[2]:8.1f}   after/before {a[0] / b[0]:5.2f}x")
+    for key in ("wall", "cpu"):
+        rb = _stats(res["before"][key])[0] / _stats(res["before"]["own"])[0]
+        ra = _stats(res["after"][key])[0] / _stats(res["after"]["own"])[0]
+        print(f"  ratio of medians to DAQP's own ({key}): before {rb:5.1f}x, after {ra:5.1f}x")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="python -m testbench.perf gcmpc")
     ap.add_argument("--solves", type=int, default=400)
     ap.add_argument("--cvxpy", type=int, default=20)
+    ap.add_argument("--compare", default="", help="git revision to compare the DAQP path with")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of --compare")
     args = ap.parse_args(argv)
+    if args.compare:
+        return _compare(args.compare, args.solves, args.rounds)
     from gcmpc_fmu.gcmpc import GCMPC, available_backends
     from gcmpc_fmu.threads import single_blas_thread
 
