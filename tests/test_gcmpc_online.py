@@ -142,6 +142,8 @@ def test_fused_step_maps_equal_the_block_by_block_vectors(soft, m, dw) -> None:
     mpc = GCMPC(sysm, Q, R, horizon=5, Mx=Mx, Mu=Mu, o=o, backend="daqp", soft=soft,
                 du_weight=dw, du_horizon=2)
     form = mpc.backend_of("daqp").form
+    form.b0[:] = rng.uniform(-0.1, 0.1, form.b0.size)  # a constant part, on both paths
+    form.n_o = -1  # (the input map is rebuilt at the next update, reading b0)
     print("seed 7")
     for trial in range(6):
         x0 = rng.uniform(-1, 1, 3)
@@ -194,7 +196,7 @@ def _step_from_data(D: dict, x0, o, u_prev, du_max):
     import daqp
 
     m, N, q = D["m"], D["N"], D["q"]
-    z = np.concatenate([x0, o, u_prev, du_max])
+    z = np.concatenate([x0, o, u_prev, du_max, [1.0]])
     zb = D["Z"] @ z
     nb = zb.size - m
     b = np.minimum(zb[:nb], D["O_CLIP"])

@@ -157,6 +157,10 @@ class Formulation:
         # per-step vectors, updated in place
         self.f = f0.copy()
         self.b = np.zeros(self.nrows + self.nsig + self.ndu)
+        # constant part of the right-hand sides (normalized; zero today), set at construction
+        # (the input map reads it at the first update): e.g. a constant margin term of the
+        # envelope rows enters here, the same on both update paths
+        self.b0 = np.zeros(self.b.size)
         self.b_env = self.b[: self.nrows]
         self.b_sig = self.b[self.nrows: self.nrows + self.nsig]
         self.b_du = self.b[self.nrows + self.nsig:]
@@ -170,17 +174,18 @@ class Formulation:
     def _input_map(self, no: int) -> None:
         """The per-step maps as two matrices, so that a step is two matrix-vector products.
 
-        Input map ``Z`` on z = [x0 (n), o_ext (no), u_prev (m), du_max (m)]:
-        ``Z @ z = [b_env; b_sig; b_du; f[:m]]`` (b_du and f[:m] only valid when u_prev / du_max
-        are given; :meth:`update` fills them otherwise). Output map ``Post`` on
-        [x (nx), x0 (n)]: ``Post @ [x; x0] = [Cw w; A_env x; y (N q); u_0 (m)]`` with
-        y_k = (Ex - Eu K_k) z_k + Eu v_k the disturbance-bound arguments (phi_k = ||y_k||) and
-        u_0 = -K_0 x0 + T0 w_0 the first input."""
+        Input map ``Z`` on z = [x0 (n), o_ext (no), u_prev (m), du_max (m), 1]:
+        ``Z @ z = [b_env; b_sig; b_du; f[:m]]`` (the last column is ``b0``; b_du and f[:m]
+        only valid when u_prev / du_max are given: :meth:`update` fills them otherwise).
+        Output map ``Post`` on [x (nx), x0 (n)]:
+        ``Post @ [x; x0] = [Cw w; A_env x; y (N q); u_0 (m)]`` with y_k = (Ex - Eu K_k) z_k +
+        Eu v_k the disturbance-bound arguments (phi_k = ||y_k||) and u_0 = -K_0 x0 + T0 w_0
+        the first input."""
         cd = self.cd
         n, m = cd.n, cd.m
         self.n_o = no
         nb = self.b.size
-        nz = n + no + 2 * m
+        nz = n + no + 2 * m + 1  # z = [x0, o_ext, u_prev, du_max, 1]
         Z = np.zeros((nb + m, nz))
         r0, r1, r2 = self.nrows, self.nrows + self.nsig, nb
         Z[:r0, :n] = -cd.Cx
@@ -192,6 +197,7 @@ class Formulation:
         if self.du_weight > 0:
             Z[r2:, :n] = self._du_lin_coef @ self.K0
             Z[r2:, n + no:n + no + m] = self._du_lin_coef
+        Z[:nb, -1] = self.b0
         self.Z = np.ascontiguousarray(Z)
         self._z = np.zeros(nz)
         self._zb = np.zeros(nb + m)
@@ -263,7 +269,8 @@ class Formulation:
         z[n:n + no] = o_ext
         has_u = u_prev is not None
         z[n + no:n + no + m] = u_prev if has_u else 0.0
-        z[n + no + m:] = du_max if du_max is not None else 0.0
+        z[n + no + m:n + no + 2 * m] = du_max if du_max is not None else 0.0
+        z[-1] = 1.0
         if not math.isfinite(z.dot(z)) or (du_max is not None and not has_u):
             self.update_blocks(x0, o_ext, u_prev, du_max)
             return
@@ -289,9 +296,11 @@ class Formulation:
         o_ext.take(cd.rows_i, out=self._o_rows)
         np.multiply(self._o_rows, cd.rs, out=b)
         b -= np.dot(cd.Cx, x0)
+        b += self.b0[: self.nrows]
         np.minimum(b, O_CLIP, out=b)  # an infinite bound: "no constraint" (o is never NaN)
         if self.nsig:
             np.dot(self._neg_SX, x0, out=self.b_sig)
+            self.b_sig += self.b0[self.nrows:self.nrows + self.nsig]
         f = self.f
         m = cd.m
         if u_prev is None:
@@ -308,4 +317,5 @@ class Formulation:
         np.multiply(self._tmp_du, self._inv_tn, out=bd)
         bd -= np.dot(self.Dg, x0)
         bd += np.dot(self.Dp, u_prev)
+        bd += self.b0[self.nrows + self.nsig:]
         np.minimum(bd, O_CLIP, out=bd)
