@@ -55,6 +55,12 @@ the same first order in Ts as the other channels: D held over the step).
 
 Discretization with D and u held over a step (zero-order hold; the paper calls it first order):
 exp(Ts [[A, B, Hc], [0, 0, 0]]) = [[F, G, H], [0, I, 0]]; Ex and Eu are unchanged.
+
+Additive channel (``additive`` = (b_vy [m/s], b_r [rad/s]) per step, the box's ``add_vy`` /
+``add_r``): the discrete next state may differ from the set above by a on the rows vy, r with
+|a_vy| <= b_vy, |a_r| <= b_r. The library's channel is W d with ||d||_2 <= 1; with p the number
+of nonzero bounds, W = sqrt(p) W_box, W_box the columns b_j e_j (:func:`additive_matrices`):
+the ellipse {W d} contains the box {W_box t : |t_j| <= 1} (sum_j (t_j / sqrt(p))^2 <= 1).
 """
 
 from __future__ import annotations
@@ -173,6 +179,29 @@ class AugmentedSystem:
     H: NDArray[np.float64]
     e_b: float
     rear: RearLinearization
+    W: NDArray[np.float64] | None = None  # (6, p) additive channel, ||d|| <= 1 (None: none)
+    W_box: NDArray[np.float64] | None = None  # (6, p) its box, |t_j| <= 1 (None: none)
+
+
+def additive_matrices(additive: tuple[float, float]
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """(W, W_box) of the additive channel for the per-step bounds (b_vy [m/s], b_r [rad/s]) on
+    the rows vy, r of the augmented state (module docstring), None when both are 0.
+
+    W_box has one column b_j e_j per nonzero bound (the box |t_j| <= 1 is the bounds' box);
+    W = sqrt(p) W_box, whose ball ||d||_2 <= 1 contains that box."""
+    b_vy, b_r = (float(v) for v in additive)
+    for name, v in (("b_vy", b_vy), ("b_r", b_r)):
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ValueError(f"additive bound {name} must be finite and >= 0, got {v!r}")
+    cols = [(3, b_vy), (4, b_r)]
+    cols = [(i, v) for i, v in cols if v > 0.0]
+    if not cols:
+        return None
+    W_box = np.zeros((N_STATES, len(cols)))
+    for j, (i, v) in enumerate(cols):
+        W_box[i, j] = v
+    return math.sqrt(len(cols)) * W_box, W_box
 
 
 def afi_matrices(p: VehicleParams, vx: float, lin: RearLinearization
@@ -207,13 +236,16 @@ def augmented_system(p: VehicleParams, front: TireEnvelope, rear: TireEnvelope, 
                      force_scale: float = DEFAULT_FORCE_SCALE, rear_slip: str = "tan",
                      uncertain: bool = True,
                      window: tuple[float, float] | None = None,
-                     vx_cell: tuple[float, float] | None = None) -> AugmentedSystem:
+                     vx_cell: tuple[float, float] | None = None,
+                     additive: tuple[float, float] = (0.0, 0.0)) -> AugmentedSystem:
     """Build the augmented system of the module docstring at (vx [m/s], alpha_hat_r [rad]).
 
     ``uncertain=False`` zeroes Ex and Eu (the nominal design: intermediary model, no Delta).
     ``window`` (a_lo, a_hi) [rad]: rear stiffness bounds over that slip interval x W.
     ``vx_cell`` (v_lo, v_hi) [m/s] containing vx: two more channels covering every speed of the
     cell (module docstring; ignored when ``uncertain=False``).
+    ``additive`` (b_vy [m/s], b_r [rad/s]): the per-step additive bounds (module docstring;
+    ignored when ``uncertain=False``).
     """
     _check_vx(vx)
     if vx_cell is not None and not (0.0 < vx_cell[0] <= vx <= vx_cell[1]
@@ -253,9 +285,12 @@ def augmented_system(p: VehicleParams, front: TireEnvelope, rear: TireEnvelope, 
         Hc[3, 4] = 1.0
         Ex[4, 4] = rho2
     F, G, H = discretize_zoh(A, B, Hc, Ts)
+    add = additive_matrices(additive) if uncertain else None
+    W, W_box = (None, None) if add is None else add
     return AugmentedSystem(vx=float(vx), alpha_hat_r=float(alpha_hat_r), Ts=float(Ts),
                            force_scale=float(force_scale), rear_slip=rear_slip, A=A, B=B, Hc=Hc,
-                           Ex=Ex, Eu=Eu, F=F, G=G, H=H, e_b=float(e_b), rear=lin)
+                           Ex=Ex, Eu=Eu, F=F, G=G, H=H, e_b=float(e_b), rear=lin, W=W,
+                           W_box=W_box)
 
 
 def reference_step(p: VehicleParams, vx: float, Ts: float = DEFAULT_TS

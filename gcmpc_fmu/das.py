@@ -373,7 +373,8 @@ class GCMPCController:
         the uncertain system of the design used (the largest blend weight's), F, G, H, Ex, Eu
         (state SI, input u = Fyf / force_scale), the state x0 and the applied input u, and the
         measured rows (vy, r): the plant's next state should lie in
-        {F x + G u + H d : |d_i| <= |(Ex x + Eu u)_i|} (checked by the bench,
+        {F x + G u + H d + W_box t : |d_i| <= |(Ex x + Eu u)_i|, |t_j| <= 1} (``W_box``: the
+        additive channel's box, None without one; checked by the bench,
         ``testbench.model_validity``). Cheap: references, no copies."""
         if self._last_model is None:
             return None
@@ -381,7 +382,7 @@ class GCMPCController:
         assert gp.design is not None
         s = gp.design.system
         return {"F": s.F, "G": s.G, "H": s.H, "Ex": s.Ex, "Eu": s.Eu, "x": x, "u": u,
-                "rows": (3, 4), "names": ("vy", "r")}
+                "rows": (3, 4), "names": ("vy", "r"), "W_box": gp.system.W_box}
 
     # ------------------------------------------------------------------------------------
     def step(self, meas: VehicleMeasurement, delta_driver: float) -> SteeringCommand:

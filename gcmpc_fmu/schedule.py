@@ -73,6 +73,8 @@ class DesignSpec:
     ``vx_cell``: each design covers every speed of its grid cell (:func:`vx_cells`) with two
     more uncertainty channels (:func:`gcmpc_fmu.afi.augmented_system`), so the one-step
     prediction set holds at the measured speed, not only at the grid speed.
+    The box's additive bounds (``box.add_vy``, ``box.add_r``) enter every design as the
+    library's additive channel W (:func:`gcmpc_fmu.afi.additive_matrices`).
     """
 
     params: VehicleParams = field(default_factory=VehicleParams)
@@ -106,7 +108,11 @@ class DesignSpec:
     def key(self) -> str:
         """Hex SHA-256 of the spec and of the source code computing the designs."""
         h = hashlib.sha256()
-        h.update(repr(dataclasses.asdict(self)).encode())
+        fields_ = dataclasses.asdict(self)
+        for name in ("add_vy", "add_r"):  # no additive channel: the key of a box without one
+            if fields_["box"][name] == 0.0:
+                del fields_["box"][name]
+        h.update(repr(fields_).encode())
         h.update(_source_fingerprint().encode())
         return h.hexdigest()
 
@@ -151,7 +157,7 @@ def compute_design(spec: DesignSpec, system: AugmentedSystem,
         # the margins; also needed by the library before ef52c8e, whose recursion failed at
         # eps = inf for H != 0 with Ex = Eu = 0).
         H = np.zeros_like(H)
-    usys = UncertainSystem(system.F, system.G, H, system.Ex, system.Eu)
+    usys = UncertainSystem(system.F, system.G, H, system.Ex, system.Eu, system.W)
     return make_design(usys, cost.Q, cost.R, spec.horizon, cons.Mx, cons.Mu,
                        cons.o_at(system.vx),
                        eps_fraction=spec.eps_fraction)
@@ -306,7 +312,7 @@ def build_schedule(spec: DesignSpec) -> GainSchedule:
                                         spec.r_max_form, win)
             system = augmented_system(spec.params, front, rear, vx, ah, spec.Ts,
                                       spec.force_scale, spec.rear_slip, spec.uncertain, win,
-                                      cell if spec.vx_cell else None)
+                                      cell if spec.vx_cell else None, spec.box.additive)
             try:
                 row.append(GridPoint(vx, ah, system, cons, compute_design(spec, system, cons)))
             except GCMPCError as exc:

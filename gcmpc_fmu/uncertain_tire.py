@@ -51,6 +51,15 @@ class UncertaintyBox:
 
     ``C``: cornering stiffness (Table II: 0.2; Section II: 0.3); ``R_mu``: friction ratio;
     ``mu``: friction coefficient. ``n_C`` / ``n_mu``: grid sizes used for the sup / inf over W.
+
+    ``add_vy`` [m/s] / ``add_r`` [rad/s]: the per-step additive bound of the vehicle's model
+    by state row: over one control step (the design's Ts, the bench's 20 ms) the plant's next
+    lateral speed / yaw rate may differ from the model's set by up to this much on top of the
+    tire box (``|a_vy| <= add_vy``, ``|a_r| <= add_r``; what the box cannot describe: a swapped
+    plant's dynamics, the AFI model's structure errors; a calibration file can set them). The
+    controller covers that box by the library's additive channel W d, ||d||_2 <= 1
+    (:func:`gcmpc_fmu.afi.additive_matrices`). Default 0: no additive channel (designs and
+    cache keys as without these fields).
     """
 
     C: float = 0.2
@@ -58,6 +67,8 @@ class UncertaintyBox:
     mu: float = 0.1
     n_C: int = 41  # noqa: N815
     n_mu: int = 9
+    add_vy: float = 0.0
+    add_r: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("C", "R_mu", "mu"):
@@ -65,9 +76,23 @@ class UncertaintyBox:
             if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v < 1.0):
                 raise ValueError(
                     f"UncertaintyBox.{name} must be a finite half-width in [0, 1), got {v!r}")
+        for name in ("add_vy", "add_r"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(
+                    f"UncertaintyBox.{name} must be a finite additive bound >= 0, got {v!r}")
         if self.n_C < 2 or self.n_mu < 2:
             raise ValueError(
                 f"UncertaintyBox grid sizes must be >= 2, got n_C={self.n_C}, n_mu={self.n_mu}")
+
+    @property
+    def additive(self) -> tuple[float, float]:
+        """(add_vy [m/s], add_r [rad/s]) per control step."""
+        return (float(self.add_vy), float(self.add_r))
+
+    @property
+    def has_additive(self) -> bool:
+        return self.add_vy > 0.0 or self.add_r > 0.0
 
     def samples(self, tire: FialaTire
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

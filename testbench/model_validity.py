@@ -24,6 +24,12 @@ not the test: another d with H d = r may fit the box; the LP finds the best one.
 outside range(H) (relative to ||r||, beyond ``RANGE_TOL``) is outside the set for any scaling:
 ratio = inf.
 
+With an additive channel (the box's per-row bounds, ``W_box``: columns w_j with |t_j| <= 1)
+the set is X+(x, u) + {W_box t : |t_j| <= 1} and the ratio scales both parts:
+min { s : H d + W_box t = r, |d_i| <= s |(Ex x + Eu u)_i|, |t_j| <= s }, the same LP with the
+extra columns (the controller's library channel W d, ||d||_2 <= 1, contains this box:
+:func:`gcmpc_fmu.afi.additive_matrices`; inside the box is therefore inside the controller's set).
+
 Units: those of the design, i.e. the controller's: state SI (m/s, rad/s; the constant state 1),
 input u = Fyf / force_scale (kN by default). The ratio does not depend on the units.
 
@@ -67,12 +73,15 @@ class OneStepModel:
     u: np.ndarray
     rows: tuple[int, ...]
     names: tuple[str, ...] = ()
+    W_box: np.ndarray | None = None  # (n, p) additive channel's box, |t_j| <= 1 (None: none)
 
 
 def prediction_ratio(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu: np.ndarray,
                      x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
-                     rows: tuple[int, ...] | None = None) -> float:
-    """The smallest s with x_next - F x - G u = H d, |d_i| <= s |(Ex x + Eu u)_i| on ``rows``.
+                     rows: tuple[int, ...] | None = None,
+                     W_box: np.ndarray | None = None) -> float:
+    """The smallest s with x_next - F x - G u = H d + W_box t, |d_i| <= s |(Ex x + Eu u)_i|,
+    |t_j| <= s on ``rows`` (``W_box`` None: no additive part).
 
     ``x_next`` has the entries of ``rows`` (all states when None). Returns 0 for an exact
     nominal prediction, inf when no d explains the residual (outside range(H), or a nonzero
@@ -81,6 +90,9 @@ def prediction_ratio(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray
     r = np.asarray(x_next, dtype=float).reshape(-1) - (F @ x + G @ u)[idx]
     Hr = H[idx]
     b = np.abs(Ex @ x + Eu @ u)
+    if W_box is not None and W_box.size:  # the additive columns, each with the bound 1
+        Hr = np.hstack([Hr, W_box[idx]])
+        b = np.concatenate([b, np.ones(W_box.shape[1])])
     rn = float(np.linalg.norm(r))
     if rn == 0.0:
         return 0.0
@@ -169,7 +181,7 @@ class ModelValidity:
     def check(self, model: OneStepModel, x_next_rows: np.ndarray) -> float:
         """Check one step: ``x_next_rows`` the plant's measured next state on ``model.rows``."""
         ratio = prediction_ratio(model.F, model.G, model.H, model.Ex, model.Eu, model.x, model.u,
-                                 x_next_rows, model.rows)
+                                 x_next_rows, model.rows, model.W_box)
         self.steps += 1
         self.names = model.names
         self.ratios.append(ratio)

@@ -149,3 +149,51 @@ def test_exact_line_search_equals_the_lp(seed):
             assert fast == pytest.approx(ref, rel=1e-6, abs=1e-9), (k, fast, ref)
             checked += 1
     assert checked > 200
+
+
+def test_additive_box_enters_the_ratio_and_matches_a_brute_force():
+    """With the additive channel's box (W_box t, |t_j| <= 1 scaled by s like the channels):
+    a residual made of an admissible D and t is inside, one made only of t scaled by c > 1
+    along a row no channel reaches measures exactly c, and the LP's ratio equals a dense
+    search over the null space of [H, W_box] (computed here on a grid of its own)."""
+    print(f"seed={SEED + 7}")
+    rng = np.random.default_rng(SEED + 7)
+    F, G, H, Ex, Eu = _system(rng, q=1)
+    rows = (2, 3)
+    Wb = np.zeros((4, 2))
+    Wb[2, 0], Wb[3, 1] = 0.05, 0.02
+    for _ in range(20):
+        x, u = rng.standard_normal(4), rng.standard_normal(1)
+        y = Ex @ x + Eu @ u
+        xn = F @ x + G @ u + H @ (rng.uniform(-1, 1, 1) * y) + Wb @ rng.uniform(-1, 1, 2)
+        assert prediction_ratio(F, G, H, Ex, Eu, x, u, xn[list(rows)], rows, Wb) <= 1 + 1e-9
+        # without the additive box the same step is (almost surely) outside or unexplained
+        assert prediction_ratio(F, G, H, Ex, Eu, x, u, xn[list(rows)], rows) > 1.0
+    # only the additive part, H = 0 on the measured rows: the ratio is max |t_j| exactly
+    Hz = np.zeros_like(H)
+    x, u = rng.standard_normal(4), rng.standard_normal(1)
+    xn = F @ x + G @ u + Wb @ np.array([1.7, -0.4])
+    assert prediction_ratio(F, G, Hz, Ex, Eu, x, u, xn[list(rows)], rows, Wb) == \
+        pytest.approx(1.7, rel=1e-7)
+    # 3 channels + 2 additive columns on 2 rows (null space of dimension 3): LP vs grid search
+    F, G, H, Ex, Eu = _system(rng, q=3)
+    A = np.hstack([H[list(rows)], Wb[list(rows)]])
+    nul = np.linalg.svd(A)[2][2:]  # (3, 5) basis of the null space
+    g = np.linspace(-3.0, 3.0, 41)
+    T = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    for _ in range(3):
+        x, u = rng.standard_normal(4), rng.standard_normal(1)
+        bnd = np.r_[np.abs(Ex @ x + Eu @ u), 1.0, 1.0]
+        r = 0.2 * rng.standard_normal(2)
+        d0 = np.linalg.lstsq(A, r, rcond=None)[0]
+        scale = np.max(np.abs(d0) / bnd) + 1.0
+        best = np.inf
+        center, width = np.zeros(3), scale
+        for _ in range(6):  # grid, then refine around the best point
+            pts = center + width / 3.0 * T
+            vals = np.max(np.abs(d0[None] + pts @ nul) / bnd[None], axis=1)
+            i = int(np.argmin(vals))
+            best, center, width = min(best, float(vals[i])), pts[i], width / 4.0
+        xn = (F @ x + G @ u)[list(rows)] + r
+        ratio = prediction_ratio(F, G, H, Ex, Eu, x, u, xn, rows, Wb)
+        assert ratio <= best + 1e-9 and ratio == pytest.approx(best, rel=1e-3), (ratio, best)

@@ -7,7 +7,10 @@ phi_k = ||y_k||, sy_k a fixed scale), and optionally one slack per kept constrai
 Kept rows: every (k, i) for k = 0..N-1, except the pure state rows (Mu_i = 0) at k = 0, which
 involve only the measured state. Each kept row r = (k, i) reads, normalized by rs_r > 0,
 
-    rs_r [cw_r w + sum_j (coef[k, i, j] / sy_j) t_j] <= rs_r (o_i - cx_r x0) + s_r.
+    rs_r [cw_r w + sum_j (coef[k, i, j] / sy_j) t_j] <= rs_r (o_i - const_r - cx_r x0) + s_r,
+
+const_r = margins.const[k, i] the constant tightening of the additive channel (0 without one),
+subtracted from the bound per solve (:meth:`.formulation.Formulation.update`).
 
 Extra rows (:class:`ExtraRows`, e.g. a terminal set on z_N) are appended after the design's
 rows: each with its nominal coefficients on x0 and v, its own margin coefficients on phi and its
@@ -45,6 +48,7 @@ class ExtraRows:
     coef: np.ndarray  # (r, N)
     o: np.ndarray  # (r,)
     step: np.ndarray  # (r,)
+    const: np.ndarray | None = None  # (r,) constant tightening (additive channel), None: 0
 
 
 @dataclass
@@ -70,7 +74,8 @@ class Condensed:
     Yx_raw: np.ndarray  # (N, q, n)
     nom_x: np.ndarray  # (nrows, n): unnormalized nominal row value = nom_x x0 + nom_v v
     nom_v: np.ndarray  # (nrows, nv)
-    coef_rows: np.ndarray  # (nrows, N): margin of each kept row = coef_rows @ phi (user units)
+    coef_rows: np.ndarray  # (nrows, N): margin of each kept row = coef_rows @ phi + const_rows
+    const_rows: np.ndarray  # (nrows,) constant margin of each kept row (additive channel)
     n_design_rows: int  # kept rows from the design's Mx/Mu (the extra rows follow)
     o_extra: np.ndarray  # (r,) bounds of the extra rows (appended to o: rows_i indexes both)
 
@@ -116,6 +121,7 @@ def condense(d: Design, extra: ExtraRows | None = None) -> Condensed:
         Yx_raw[k] = Ak @ Zx[k]
         Yv_raw[k] = Ak @ Zv[k] + Eu @ sel[k]
     coef = d.margins.coef  # (N, nr, N)
+    const = d.margins.const_or_zero()  # (N, nr)
     ex_coef = extra.coef if extra is not None else np.zeros((0, N))
     used = [j for j in range(N) if (np.any(coef[:, :, j] > 0) or np.any(ex_coef[:, j] > 0))
             and (np.any(Yx_raw[j]) or np.any(Yv_raw[j]))] if q else []
@@ -148,11 +154,13 @@ def condense(d: Design, extra: ExtraRows | None = None) -> Condensed:
     nom_x = np.zeros((n_design, n))
     nom_v = np.zeros((n_design, nv))
     coef_rows = np.zeros((n_design, N))
+    const_rows = np.zeros(n_design)
     for r, (k, i) in enumerate(zip(rk, ri, strict=True)):
         a = Mx[i] - Mu[i] @ d.K[k]
         nom_x[r] = a @ Zx[k]
         nom_v[r] = a @ Zv[k] + Mu[i] @ sel[k]
         coef_rows[r] = coef[k, i]
+        const_rows[r] = const[k, i]
     phys = np.linalg.norm(np.hstack([Mx, Mu]), axis=1)[np.array(ri, dtype=int)]
     o_extra = np.zeros(0)
     if extra is not None:
@@ -165,6 +173,12 @@ def condense(d: Design, extra: ExtraRows | None = None) -> Condensed:
         nom_x = np.vstack([nom_x, extra.nom_x])
         nom_v = np.vstack([nom_v, extra.nom_v])
         coef_rows = np.vstack([coef_rows, extra.coef])
+        ex_const = np.zeros(r_ex) if extra.const is None else \
+            np.asarray(extra.const, dtype=float).reshape(-1)
+        if ex_const.shape != (r_ex,) or np.any(ex_const < 0):
+            raise ValueError(f"extra rows: const has shape {ex_const.shape}, expected "
+                             f"({r_ex},), const >= 0")
+        const_rows = np.concatenate([const_rows, ex_const])
         rk += [int(k) for k in extra.step]
         ri += list(range(nr, nr + r_ex))
         phys = np.concatenate([phys, np.linalg.norm(np.hstack([extra.nom_x, extra.nom_v]),
@@ -186,4 +200,5 @@ def condense(d: Design, extra: ExtraRows | None = None) -> Condensed:
                      rows_i=np.array(ri, dtype=int), rs=rs, Cw=rs[:, None] * Cw_raw,
                      Cx=rs[:, None] * nom_x, Ct=rs[:, None] * Ct_raw, t_steps=t_steps, sy=sy,
                      Yw=Yw, Yx=Yx, Yv_raw=Yv_raw, Yx_raw=Yx_raw, nom_x=nom_x, nom_v=nom_v,
-                     coef_rows=coef_rows, n_design_rows=n_design, o_extra=o_extra)
+                     coef_rows=coef_rows, const_rows=const_rows, n_design_rows=n_design,
+                     o_extra=o_extra)

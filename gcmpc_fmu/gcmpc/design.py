@@ -25,7 +25,10 @@ class Design:
     K (N, m, n) gains (u_k = -K_k x_k + v_k), P (N+1, n, n) cost-to-go matrices with P[N] = S,
     Rbar (N, m, m) offset weights, Lbar their Cholesky factors, eps the S-procedure multiplier
     (inf for a nominal system), eps_how how it was chosen, theta the error-gain fraction
-    (Kt_k = theta K_k), margins the coefficients of :mod:`.margins`, Mx/Mu/o the constraints.
+    (Kt_k = theta K_k), margins the coefficients of :mod:`.margins` (with the system's additive
+    channel W: their constant part ``margins.const``), Mx/Mu/o the constraints. The gains, P and
+    the cost bound are those of the multiplicative part (the guaranteed cost holds for d = 0;
+    ``docs/gcmpc.md``).
     """
 
     system: UncertainSystem
@@ -205,16 +208,19 @@ def make_design(
         Lbar = np.stack([np.linalg.cholesky(Rb[k]) for k in range(N)])
     except np.linalg.LinAlgError as exc:
         raise GCMPCError("Rbar_k is not positive definite") from exc
+    Wm = system.W if system.has_additive else None
     if system.is_nominal:
         md = margin_data(system.F, system.G, np.zeros((n, 0)), np.zeros((0, n)),
-                         np.zeros((0, m)), K, Lbar, Mxm, Mum, 1.0)
+                         np.zeros((0, m)), K, Lbar, Mxm, Mum, 1.0, Wm)
     elif error_gain == "auto":
-        md = choose_theta(system.F, system.G, system.H, system.Ex, system.Eu, K, Lbar, Mxm, Mum)
+        md = choose_theta(system.F, system.G, system.H, system.Ex, system.Eu, K, Lbar, Mxm, Mum,
+                          W=Wm)
     else:
         th = float(error_gain)
         if not 0.0 <= th <= 1.0:
             raise GCMPCError(f"error_gain theta must be in [0, 1], got {th}")
-        md = margin_data(system.F, system.G, system.H, system.Ex, system.Eu, K, Lbar, Mxm, Mum, th)
+        md = margin_data(system.F, system.G, system.H, system.Ex, system.Eu, K, Lbar, Mxm, Mum, th,
+                         Wm)
     return Design(system=system, Q=Qm, R=Rm, S=Sm, N=N, Mx=Mxm, Mu=Mum, o=om, kind=design, K=K,
                   P=P, Rbar=Rb, Lbar=Lbar, eps=float(eps_v), eps_how=how, eps_max=float(eps_max),
                   margins=md, check=check)

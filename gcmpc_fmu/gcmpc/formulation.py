@@ -151,6 +151,8 @@ class Formulation:
         self.b_du = self.b[self.nrows + self.nsig:]
         self.du_on = False  # the rate rows bind this step
         self._o_rows = np.zeros(self.nrows)
+        # the additive channel's constant tightening, normalized (None without one: no work)
+        self._b_const = cd.rs * cd.const_rows if np.any(cd.const_rows) else None
         self._tmp_du = np.zeros(self.ndu)
         self.x0 = np.zeros(n)
 
@@ -183,6 +185,8 @@ class Formulation:
         b = self.b_env
         o_ext.take(cd.rows_i, out=self._o_rows)
         np.multiply(self._o_rows, cd.rs, out=b)
+        if self._b_const is not None:  # rs (o - const): the additive channel's tightening
+            b -= self._b_const
         b -= np.dot(cd.Cx, x0)
         np.minimum(b, O_CLIP, out=b)  # an infinite bound: "no constraint" (o is never NaN)
         if self.nsig:

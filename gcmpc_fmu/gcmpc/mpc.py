@@ -98,10 +98,11 @@ class Solution:
 
     @property
     def margins(self) -> np.ndarray:
-        """coef @ phi: the tightening of each row by the formula, at the solution's true
-        disturbance bounds (not the solver's epigraph variables, free on inactive rows)."""
+        """coef @ phi + const: the tightening of each row by the formula, at the solution's
+        true disturbance bounds (not the solver's epigraph variables, free on inactive rows),
+        with the additive channel's constant part."""
         cd = self._mpc.cd
-        return self._per_row(cd.coef_rows @ self.phi, np.nan)
+        return self._per_row(cd.coef_rows @ self.phi + cd.const_rows, np.nan)
 
     @property
     def solver_margins(self) -> np.ndarray:
@@ -112,7 +113,7 @@ class Solution:
         cd = self._mpc.cd
         t_used = np.zeros(cd.N)  # unscaled: t_a / sy_a
         t_used[cd.t_steps] = np.maximum(self._t, 0.0) / cd.sy
-        return self._per_row(cd.coef_rows @ t_used, np.nan)
+        return self._per_row(cd.coef_rows @ t_used + cd.const_rows, np.nan)
 
     @property
     def slacks(self) -> np.ndarray:
