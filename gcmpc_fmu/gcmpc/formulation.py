@@ -157,17 +157,16 @@ class Formulation:
         # per-step vectors, updated in place
         self.f = f0.copy()
         self.b = np.zeros(self.nrows + self.nsig + self.ndu)
-        # constant part of the right-hand sides (normalized; zero today), set at construction
-        # (the input map reads it at the first update): e.g. a constant margin term of the
-        # envelope rows enters here, the same on both update paths
+        # constant part of the right-hand sides (normalized), set at construction (the input
+        # map reads it at the first update), the same on both update paths
         self.b0 = np.zeros(self.b.size)
+        # rs (o - const): the additive channel's constant tightening of the envelope rows
+        self.b0[: self.nrows] = -cd.rs * cd.const_rows
         self.b_env = self.b[: self.nrows]
         self.b_sig = self.b[self.nrows: self.nrows + self.nsig]
         self.b_du = self.b[self.nrows + self.nsig:]
         self.du_on = False  # the rate rows bind this step
         self._o_rows = np.zeros(self.nrows)
-        # the additive channel's constant tightening, normalized (None without one: no work)
-        self._b_const = cd.rs * cd.const_rows if np.any(cd.const_rows) else None
         self._tmp_du = np.zeros(self.ndu)
         self.x0 = np.zeros(n)
         self.n_o = -1  # the length of o_ext the input map is built for (at the first update)
@@ -297,8 +296,6 @@ class Formulation:
         b = self.b_env
         o_ext.take(cd.rows_i, out=self._o_rows)
         np.multiply(self._o_rows, cd.rs, out=b)
-        if self._b_const is not None:  # rs (o - const): the additive channel's tightening
-            b -= self._b_const
         b -= np.dot(cd.Cx, x0)
         b += self.b0[: self.nrows]
         np.minimum(b, O_CLIP, out=b)  # an infinite bound: "no constraint" (o is never NaN)
