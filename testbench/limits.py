@@ -20,10 +20,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
+
 from gcmpc_fmu import uncertain_tire
-from gcmpc_fmu.tire import fiala_peak
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
+
+_arctan = np.arctan
 
 
 @dataclass(frozen=True)
@@ -36,17 +39,25 @@ class Limits:
 
 def true_limits(vx: float, p: VehicleParams, scales: dict[str, float]) -> Limits:
     """Limits of the tire in force (``scales`` keyed by plant-interface role, 1 = nominal)."""
-    s = {k: scales.get(k, 1.0) for k in ("Cf_scale", "Cr_scale", "mu_f_scale", "mu_r_scale",
-                                          "Rmu_f_scale", "Rmu_r_scale")}
-    mu_f, mu_r = p.mu * s["mu_f_scale"], p.mu * s["mu_r_scale"]
-    a_r, _ = fiala_peak(p.Cr * s["Cr_scale"], mu_r, p.Rmu_r * s["Rmu_r_scale"], p.Fz_r)
-    a_f, F_f = fiala_peak(p.Cf * s["Cf_scale"], mu_f, p.Rmu_f * s["Rmu_f_scale"], p.Fz_f)
+    get = scales.get
+    mu_f, mu_r = p.mu * get("mu_f_scale", 1.0), p.mu * get("mu_r_scale", 1.0)
+    a_r, _ = _peak(p.Cr * get("Cr_scale", 1.0), mu_r, p.Rmu_r * get("Rmu_r_scale", 1.0), p.Fz_r)
+    a_f, F_f = _peak(p.Cf * get("Cf_scale", 1.0), mu_f, p.Rmu_f * get("Rmu_f_scale", 1.0), p.Fz_f)
     return Limits(
         r_max=min(mu_f, mu_r) * p.g / max(vx, 1e-3),
-        alpha_r_peak=float(a_r),
-        alpha_f_peak=float(a_f),
-        Fyf_peak=abs(float(F_f)),
+        alpha_r_peak=a_r,
+        alpha_f_peak=a_f,
+        Fyf_peak=abs(F_f),
     )
+
+
+def _peak(C: float, mu: float, R_mu: float, Fz: float) -> tuple[float, float]:
+    """:func:`gcmpc_fmu.tire.fiala_peak` on floats (peak slip [rad], force there [N]): the same
+    operations in the same order, numpy's arctan, so the same bits at a tenth of the cost (the
+    bench evaluates it every step; ``tests/test_limits.py`` checks the equality)."""
+    q = 1.0 / (1.0 - 2.0 * R_mu / 3.0)
+    F_peak = mu * Fz * (-q + (2.0 - R_mu) / 3.0 * q**2 - (1.0 - 2.0 * R_mu / 3.0) / 9.0 * q**3)
+    return float(_arctan(q * mu * Fz / C)), F_peak
 
 
 def robust_limits(vx: float, p: VehicleParams, box: UncertaintyBox) -> Limits:

@@ -144,8 +144,7 @@ def run_scenario(
         # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k
         # use those scales (at k = 0, the ones set before initialization)
         in_force = tires.scales(t0)
-        for role, v in in_force.items():
-            plant.set_input(role, v)
+        plant.set_inputs(in_force)
         plant.start(t0, dict(setup.plant_roles))
         wall0 = time.perf_counter()
         prev_delta = 0.0
@@ -190,8 +189,7 @@ def run_scenario(
             row["ax_cmd"] = ax_cmd = sc.traction_demand(t, y["vx"])
             plant.set_input("accel", ax_cmd)
             scales = tires.scales(t)
-            for role, v in scales.items():
-                plant.set_input(role, v)
+            plant.set_inputs(scales)
             if step_hook is not None:
                 step_hook(k, plant)
             tic = time.perf_counter()

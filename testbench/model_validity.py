@@ -78,8 +78,33 @@ def prediction_ratio(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray
     nominal prediction, inf when no d explains the residual (outside range(H), or a nonzero
     residual with a zero bound)."""
     idx = np.arange(F.shape[0]) if rows is None else np.asarray(rows, dtype=int)
-    r = np.asarray(x_next, dtype=float).reshape(-1) - (F @ x + G @ u)[idx]
+    return _ratio(_structure(H, idx), F, G, Ex, Eu, x, u, x_next, idx)
+
+
+@dataclass(frozen=True)
+class _HStructure:
+    """What the ratio needs of H on the measured rows, computed once per H: the rows Hr, and
+    its null direction when the null space has dimension one (else None: the LP)."""
+
+    Hr: np.ndarray
+    null: np.ndarray | None
+
+
+def _structure(H: np.ndarray, idx: np.ndarray) -> _HStructure:
     Hr = H[idx]
+    q = Hr.shape[1]
+    if q == 0:
+        return _HStructure(Hr, None)
+    _, sv, vt = np.linalg.svd(Hr)
+    rank = int(np.sum(sv > sv[0] * 1e-12)) if sv.size else 0
+    return _HStructure(Hr, vt[-1] if q - rank == 1 else None)
+
+
+def _ratio(st: _HStructure, F: np.ndarray, G: np.ndarray, Ex: np.ndarray, Eu: np.ndarray,
+           x: np.ndarray, u: np.ndarray, x_next: np.ndarray, idx: np.ndarray) -> float:
+    """:func:`prediction_ratio` with the structure of H given."""
+    r = np.asarray(x_next, dtype=float).reshape(-1) - (F @ x + G @ u)[idx]
+    Hr = st.Hr
     b = np.abs(Ex @ x + Eu @ u)
     rn = float(np.linalg.norm(r))
     if rn == 0.0:
@@ -91,18 +116,61 @@ def prediction_ratio(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray
     d_ls, *_ = np.linalg.lstsq(Hr, r, rcond=None)
     if np.linalg.norm(Hr @ d_ls - r) > RANGE_TOL * scale:
         return math.inf
-    q = Hr.shape[1]
-    _, sv, vt = np.linalg.svd(Hr)
-    rank = int(np.sum(sv > sv[0] * 1e-12)) if sv.size else 0
-    if q - rank == 1:
-        return _ratio_on_a_line(d_ls, vt[-1], b)
+    if st.null is not None:
+        return _ratio_on_a_line(d_ls, st.null, b)
     return _ratio_lp(Hr, r, b)
 
 
 def _ratio_on_a_line(d0: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
     """min over t of max_i |d0_i + n_i t| / b_i, with d_i = 0 required where b_i = 0 (inf when
     that cannot be met); a bound below ``RANGE_TOL`` of the largest counts as zero (the LP's
-    feasibility tolerance has the same effect)."""
+    feasibility tolerance has the same effect).
+
+    On Python floats, the operations of the array form (:func:`_ratio_on_a_line_arrays`, used
+    when an entry is not finite) in the same order: the same result, bit for bit, at a fraction
+    of the cost for three channels (``tests/test_model_validity.py`` checks the equality)."""
+    dl, nl, bl = d0.tolist(), n.tolist(), b.tolist()
+    if not all(-math.inf < v < math.inf for v in (*dl, *nl, *bl)):
+        return _ratio_on_a_line_arrays(d0, n, b)
+    scale = max(abs(v) for v in dl) + 1.0
+    bmax = RANGE_TOL * max(bl)
+    zero = [bi <= bmax for bi in bl]
+    t_fixed: float | None = None
+    for i, zi in enumerate(zero):  # a channel with a zero bound: d_i = 0 exactly
+        if not zi:
+            continue
+        if abs(nl[i]) > 1e-12:
+            ti = -dl[i] / nl[i]
+            if t_fixed is not None and abs(ti - t_fixed) > RANGE_TOL * (1.0 + abs(t_fixed)):
+                return math.inf
+            t_fixed = ti
+        elif abs(dl[i]) > RANGE_TOL * scale:
+            return math.inf
+    w = [0.0 if zi else 1.0 / bi for zi, bi in zip(zero, bl, strict=True)]
+    terms = list(zip(w, dl, nl, strict=True))
+
+    def g(t: float) -> float:
+        return max(wi * abs(di + ni * t) for wi, di, ni in terms)
+
+    if t_fixed is not None:
+        return g(t_fixed)
+    live = [i for i in range(len(bl)) if not zero[i] and abs(nl[i]) > 0.0]
+    if not live:  # the null direction moves no bounded channel
+        return g(0.0)
+    a = [w[i] * dl[i] for i in live]  # the terms |a_i + c_i t|
+    c = [w[i] * nl[i] for i in live]
+    cand = [-a[i] / c[i] for i in range(len(live))]
+    for i in range(len(live)):
+        for j in range(i + 1, len(live)):
+            for sgn in (1.0, -1.0):  # a_i + c_i t = +-(a_j + c_j t)
+                den = c[i] - sgn * c[j]
+                if den != 0.0:
+                    cand.append((sgn * a[j] - a[i]) / den)
+    return min(g(t) for t in cand)
+
+
+def _ratio_on_a_line_arrays(d0: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
+    """:func:`_ratio_on_a_line` on arrays (any entries, NaN included)."""
     scale = float(np.max(np.abs(d0))) + 1.0
     zero = b <= RANGE_TOL * float(np.max(b))  # a bound that small is a zero bound
     t_fixed: float | None = None
@@ -165,11 +233,20 @@ class ModelValidity:
         self.unexplained = 0
         self.names: tuple[str, ...] = ()
         self.ratios: list[float] = []
+        # id(H), rows -> (H, row indices, structure); H kept so that its id stays its own
+        self._structures: dict[tuple[int, tuple[int, ...]], tuple[np.ndarray, np.ndarray,
+                                                                 _HStructure]] = {}
 
     def check(self, model: OneStepModel, x_next_rows: np.ndarray) -> float:
         """Check one step: ``x_next_rows`` the plant's measured next state on ``model.rows``."""
-        ratio = prediction_ratio(model.F, model.G, model.H, model.Ex, model.Eu, model.x, model.u,
-                                 x_next_rows, model.rows)
+        key = (id(model.H), model.rows)
+        hit = self._structures.get(key)
+        if hit is None or hit[0] is not model.H:  # H's structure once per design's H
+            idx = np.asarray(model.rows, dtype=int)
+            hit = (model.H, idx, _structure(model.H, idx))
+            self._structures[key] = hit
+        ratio = _ratio(hit[2], model.F, model.G, model.Ex, model.Eu, model.x, model.u,
+                       x_next_rows, hit[1])
         self.steps += 1
         self.names = model.names
         self.ratios.append(ratio)

@@ -11,11 +11,12 @@ what the FMU said. :func:`testbench.plant.open_plant` picks this or Model Exchan
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import functools
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from ctypes import byref
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,21 +93,13 @@ class FmuPlant:
         self.path = Path(path)
         if not self.path.exists():
             raise PlantError(f"plant FMU not found: {self.path}")
-        try:
-            self.md = read_model_description(str(self.path), validate=validate)
-        except Exception as exc:  # fmpy raises plain Exceptions for invalid XML
-            raise PlantError(f"cannot read {self.path}: {exc}") from exc
-        if validate:
-            problems = validate_fmu(str(self.path))
-            if problems:
-                raise PlantError(f"{self.path} is not a valid FMU:\n  - " + "\n  - ".join(problems))
+        self.md, self._unzipdir = _unpacked(self.path, validate)
         self._check_kind()
         self.interface = interface or bundled_interface(self.md.modelName)
         self.interface.check(self.md)
         self.fmi_version = self.md.fmiVersion
         self._vars = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
-        self._unzipdir = extract(str(self.path))
         self._fmu: Any = None
         self._parameters = dict(parameters or {})
         for name in self._parameters:
@@ -120,6 +113,8 @@ class FmuPlant:
         self._out_gain = [b.gain for b in self._out]
         self._out_roles = [b.role for b in self._out]
         self._in_index = {b.role: i for i, b in enumerate(self._in)}
+        # role -> (index into the input array, gain): one lookup per set_input
+        self._in_slot = {b.role: (i, b.gain) for i, b in enumerate(self._in)}
         self.instance_name = instance_name
         self.t = 0.0
         # the per-step C calls and their preallocated arguments (set up by start)
@@ -128,6 +123,7 @@ class FmuPlant:
         self._c_in = (ctypes.c_double * n_in)(*[self._start_value(b) for b in self._in])
         self._c_out_vr = (ctypes.c_uint32 * n_out)(*self._out_vr)
         self._c_out = (ctypes.c_double * n_out)()
+        self._out_view = memoryview(self._c_out).cast("B").cast("d")  # read as floats at once
         self._c_calls: FmuCalls | None = None
 
     def _check_kind(self) -> None:
@@ -237,9 +233,17 @@ class FmuPlant:
     # -- exchange ----------------------------------------------------------------------------
     def set_input(self, role: str, value_si: float) -> None:
         """Queue an input (SI) for the next :meth:`step`; unbound optional roles are ignored."""
-        i = self._in_index.get(role)
-        if i is not None:
-            self._c_in[i] = value_si / self._in_gain[i]
+        slot = self._in_slot.get(role)
+        if slot is not None:
+            self._c_in[slot[0]] = value_si / slot[1]
+
+    def set_inputs(self, values: Mapping[str, float]) -> None:
+        """:meth:`set_input` for every (role, SI value) of ``values``."""
+        c_in, slots = self._c_in, self._in_slot
+        for role, value_si in values.items():
+            slot = slots.get(role)
+            if slot is not None:
+                c_in[slot[0]] = value_si / slot[1]
 
     def _failed(self, what: str, status: int) -> PlantError:
         """The error of an FMU call that returned Discard, Error or Fatal."""
@@ -254,10 +258,10 @@ class FmuPlant:
         status = calls.get_outputs()
         if status > 1:
             raise self._failed("reading outputs failed", status)
-        raw = self._c_out[:]
+        raw = self._out_view.tolist()  # the C doubles as Python floats, one call
         if self._out_si:
-            return dict(zip(self._out_roles, raw, strict=True))
-        return {r: v * g for r, v, g in zip(self._out_roles, raw, self._out_gain, strict=True)}
+            return dict(zip(self._out_roles, raw, strict=False))  # same lengths: built so
+        return {r: v * g for r, v, g in zip(self._out_roles, raw, self._out_gain, strict=False)}
 
     def step(self, t: float, h: float) -> None:
         """Set the queued inputs and advance from communication point ``t`` to ``t + h``.
@@ -285,13 +289,48 @@ class FmuPlant:
             with contextlib.suppress(Exception):
                 self._fmu.freeInstance()
             self._fmu = None
-        shutil.rmtree(self._unzipdir, ignore_errors=True)
+        # the unpacked FMU stays for the next instance of the same file (removed at exit)
 
     def __enter__(self) -> FmuPlant:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+# (resolved path, size, mtime, validate) -> (model description, unpacked directory): a campaign
+# worker opens the same FMU for every run; reading, validating and unzipping it once saves tens
+# of milliseconds per run. A changed file (size or mtime) is read again.
+_UNPACKED: dict[tuple[str, int, int, bool], tuple[Any, str]] = {}
+
+
+def _unpacked(path: Path, validate: bool) -> tuple[Any, str]:
+    """The FMU's model description (validated with ``validate``) and the directory it is
+    unpacked in, once per file and process; a PlantError names an unreadable or invalid FMU."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, validate)
+    hit = _UNPACKED.get(key)
+    if hit is not None:
+        return hit
+    try:
+        md = read_model_description(str(path), validate=validate)
+    except Exception as exc:  # fmpy raises plain Exceptions for invalid XML
+        raise PlantError(f"cannot read {path}: {exc}") from exc
+    if validate:
+        problems = validate_fmu(str(path))
+        if problems:
+            raise PlantError(f"{path} is not a valid FMU:\n  - " + "\n  - ".join(problems))
+    unzipdir = extract(str(path))
+    if not _UNPACKED:
+        atexit.register(_remove_unpacked)
+    _UNPACKED[key] = (md, unzipdir)
+    return md, unzipdir
+
+
+def _remove_unpacked() -> None:
+    for _, unzipdir in _UNPACKED.values():
+        shutil.rmtree(unzipdir, ignore_errors=True)
+    _UNPACKED.clear()
 
 
 class FmuCalls:

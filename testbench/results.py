@@ -31,22 +31,35 @@ COLUMN_UNITS = {
 
 
 class TimeSeriesWriter:
-    """Streams rows (dicts) to ``timeseries.csv``; the columns are fixed by the first row."""
+    """Streams rows (dicts) to ``timeseries.csv``; the columns are fixed by the first row (a
+    later row's extra keys are not written, a missing key is an empty cell).
 
-    def __init__(self, path: Path) -> None:
+    Rows reach the file every ``flush_every`` rows and at :meth:`close` (which the master calls
+    whatever happened, so a failed run keeps every row up to the failure); formatting is
+    ``repr`` of each float (round-trip exact), ``nan`` for any non-finite float."""
+
+    def __init__(self, path: Path, flush_every: int = 50) -> None:
         self.path = path
         self._fh: IO[str] | None = path.open("w", newline="")
-        self._writer: csv.DictWriter[str] | None = None
+        self._writer: Any = None
+        self._keys: list[str] = []
+        self._flush_every = max(1, int(flush_every))
+        self._pending = 0
         self.rows: list[dict[str, Any]] = []
 
     def write(self, row: dict[str, Any]) -> None:
         assert self._fh is not None, "writer is closed"
         if self._writer is None:
-            self._writer = csv.DictWriter(self._fh, fieldnames=list(row), extrasaction="ignore")
-            self._writer.writeheader()
-        self._writer.writerow({k: _fmt(v) for k, v in row.items()})
-        self._fh.flush()
+            self._keys = list(row)
+            self._writer = csv.writer(self._fh)
+            self._writer.writerow(self._keys)
+        get = row.get
+        self._writer.writerow([_fmt(get(k, "")) for k in self._keys])
         self.rows.append(row)
+        self._pending += 1
+        if self._pending >= self._flush_every:
+            self._fh.flush()
+            self._pending = 0
 
     def close(self) -> None:
         if self._fh is not None:
@@ -54,8 +67,13 @@ class TimeSeriesWriter:
             self._fh = None
 
 
+_INF = math.inf
+
+
 def _fmt(v: Any) -> Any:
-    if isinstance(v, float):
+    if v.__class__ is float:  # the common case: csv writes str(v) == repr(v)
+        return v if -_INF < v < _INF else "nan"
+    if isinstance(v, float):  # other floats (numpy scalars): their repr
         return repr(v) if math.isfinite(v) else "nan"
     return v
 

@@ -149,3 +149,32 @@ def test_exact_line_search_equals_the_lp(seed):
             assert fast == pytest.approx(ref, rel=1e-6, abs=1e-9), (k, fast, ref)
             checked += 1
     assert checked > 200
+
+
+def test_float_line_search_equals_the_array_form_bit_for_bit():
+    """The ratio on a line (one null direction) on Python floats gives the array form's result
+    exactly, on random directions with zero, tiny and ordinary bounds, and ModelValidity's
+    cached structure of H gives prediction_ratio's value."""
+    from testbench.model_validity import _ratio_on_a_line, _ratio_on_a_line_arrays
+
+    print(f"seed={SEED + 7}")
+    rng = np.random.default_rng(SEED + 7)
+    for _ in range(3000):
+        d0, n = rng.standard_normal(3), rng.standard_normal(3)
+        b = np.abs(rng.standard_normal(3))
+        kind = rng.integers(4)
+        if kind == 1:
+            b[rng.integers(3)] = 0.0
+        elif kind == 2:
+            b[rng.integers(3)] = 1e-12 * b.max()
+        elif kind == 3:
+            n[rng.integers(3)] = 0.0
+        fast, ref = _ratio_on_a_line(d0, n, b), _ratio_on_a_line_arrays(d0, n, b)
+        assert fast == ref or (math.isinf(fast) and math.isinf(ref)), (d0, n, b)
+    F, G, H, Ex, Eu = _system(rng)
+    mv = ModelValidity()
+    for _ in range(200):
+        x, u = rng.standard_normal(4), rng.standard_normal(1)
+        xn = rng.standard_normal(2)
+        model = OneStepModel(F, G, H, Ex, Eu, x, u, (2, 3))
+        assert mv.check(model, xn) == prediction_ratio(F, G, H, Ex, Eu, x, u, xn, (2, 3))

@@ -8,8 +8,9 @@ h_int = 1 ms) and reads the outputs, with the value references resolved once, tw
   fmpy's ``FMU2Slave`` / ``FMU3Slave`` (each call builds its ctypes arrays from lists, checks
   and can log),
 - ``plant``: :class:`testbench.plant_cs.FmuPlant` as the master drives it
-  (``set_input`` per role, ``step``, ``outputs()`` as a dict of SI values by role): the FMU's C
-  functions called directly with ctypes arrays built once at ``start``,
+  (``set_input`` for the steering and the traction demand, ``set_inputs`` for the six tire
+  scales, ``step``, ``outputs()`` as a dict of SI values by role): the FMU's C functions called
+  directly with ctypes arrays built once at ``start``,
 - ``C doStep``: the plant's ``doStep`` call alone (the model's 20 RK4 substeps plus one ctypes
   call): the floor under both.
 
@@ -92,29 +93,32 @@ def time_fmpy_default(fmu_path: str, steps: int) -> np.ndarray:
 
 
 def time_plant(fmu_path: str, steps: int, c_only: bool = False) -> np.ndarray:
-    """Per-step wall times [s] of the bench's plant: 8 ``set_input`` calls, ``step``,
-    ``outputs()``; with ``c_only`` the C ``doStep`` call alone (inputs still set, untimed)."""
+    """Per-step wall times [s] of the bench's plant as the master drives it: steering and
+    traction by ``set_input``, the six tire scales by ``set_inputs``, ``step``, ``outputs()``;
+    with ``c_only`` the C ``doStep`` call alone (inputs still set, untimed)."""
     plant = FmuPlant(fmu_path)
     try:
         plant.start(0.0, role_parameters={"vx0": 20.0})
         durations = np.empty(steps)
-        values = [0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+        scales = dict.fromkeys(INPUT_ROLES[2:], 1.0)
         set_input: Callable[[str, float], None] = plant.set_input
         calls: Any = plant.calls
         t = 0.0
         for k in range(steps):
-            values[0] = _steering(t)
+            steering = _steering(t)
             if c_only:
-                for role, value in zip(INPUT_ROLES, values, strict=True):
-                    set_input(role, value)
+                set_input("steering", steering)
+                set_input("accel", 0.0)
+                plant.set_inputs(scales)
                 calls.set_inputs()
                 t0 = time.perf_counter()
                 calls.do_step3(t, TS) if calls.fmi3 else calls.do_step(t, TS, 1)
                 durations[k] = time.perf_counter() - t0
-            else:
+            else:  # as the master: steering and traction one by one, the tire scales at once
                 t0 = time.perf_counter()
-                for role, value in zip(INPUT_ROLES, values, strict=True):
-                    set_input(role, value)
+                set_input("steering", steering)
+                set_input("accel", 0.0)
+                plant.set_inputs(scales)
                 plant.step(t, TS)
                 plant.outputs()
                 durations[k] = time.perf_counter() - t0
