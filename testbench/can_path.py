@@ -48,7 +48,7 @@ from typing import Any
 import can
 
 from gcmpc_fmu.can.buslog import BusRecorder
-from gcmpc_fmu.can.dbc import MSG_CMD, load_dbc
+from gcmpc_fmu.can.dbc import MSG_CMD, MSG_STATUS, load_dbc
 from gcmpc_fmu.can.ecu import SOLVER_NAMES, CycleStats, EcuConfig, EcuMode, EcuNode
 from gcmpc_fmu.can.faults import FaultConfig, FaultInjector
 from gcmpc_fmu.can.secoc import SecOcConfig, load_key
@@ -58,6 +58,7 @@ from testbench.can_nodes import HandwheelUnit, RackActuator, SensorUnit
 from testbench.control_path import PathResult, SensorFrame
 
 MODES = ("lockstep", "realtime")
+_MODE_NAMES = {int(m): m.name.lower() for m in EcuMode}  # St_Mode value -> name
 ECU_PLACES = ("inprocess", "external")
 
 
@@ -224,7 +225,10 @@ class CanPath:
         self.stats.missed += int(self._prev_missed)
         name = self.rack.status.name
         self.rack_cycles[name] = self.rack_cycles.get(name, 0) + 1
-        return PathResult(delta_applied=delta, command=self._decoded_command(), info=self._info())
+        st = self.rack.inbox.get(MSG_STATUS)
+        status = st.last.signals if st.valid and st.last is not None else None
+        return PathResult(delta_applied=delta, command=self._decoded_command(status),
+                          info=self._info(status))
 
     def _cycle(self, t: float, frame: SensorFrame) -> float:
         if self.injector is not None:
@@ -276,39 +280,41 @@ class CanPath:
                 self.rack.inbox.push(msg)
         self.rack.poll()
 
-    def _decoded_command(self) -> SteeringCommand:
-        sig = self.rack.last_command()
-        st = self.rack.ecu_status()
-        if sig is None:
+    def _decoded_command(self, st: Mapping[str, float] | None) -> SteeringCommand:
+        """The command as the rack decoded it; ``st`` the rack's last valid ECU status
+        signals (None before the first)."""
+        cmd = self.rack.inbox.get(MSG_CMD).last
+        if cmd is None:
             return SteeringCommand(delta=math.nan, status="none")
+        sig = cmd.signals
         fyf = sig["Cmd_FyfDes"] if sig["Cmd_FyfDesValid"] else math.nan
         status = SOLVER_NAMES.get(int(st["St_SolverStatus"]), "other") if st else "none"
-        cmd = SteeringCommand(delta=math.radians(sig["Cmd_RoadWheelAngle"]), Fyf_des=fyf,
-                              status=status, slack=math.nan)
+        delta = math.radians(sig["Cmd_RoadWheelAngle"])
         # The angle, the desired force and the solver status are what crossed the bus. With the
         # ECU in this process, its controller's internals (slack, bounds used, cost bound, solve
         # time) are read as a calibration tool would read them from a real ECU; an external
         # ECU does not publish them, so they stay NaN.
         inner = self.ecu.last.controller if (self.ecu is not None and self.ecu.last) else None
-        if inner is not None:
-            cmd = replace(cmd, slack=inner.slack, r_max=inner.r_max,
-                          alpha_r_max=inner.alpha_r_max, Fyf_max=inner.Fyf_max,
-                          cost_bound=inner.cost_bound, solve_time=inner.solve_time)
-        return cmd
+        if inner is None:
+            return SteeringCommand(delta=delta, Fyf_des=fyf, status=status, slack=math.nan)
+        return SteeringCommand(delta=delta, Fyf_des=fyf, status=status, slack=inner.slack,
+                               r_max=inner.r_max, alpha_r_max=inner.alpha_r_max,
+                               Fyf_max=inner.Fyf_max, cost_bound=inner.cost_bound,
+                               solve_time=inner.solve_time)
 
-    def _info(self) -> dict[str, float | str]:
+    def _info(self, st: Mapping[str, float] | None) -> dict[str, float | str]:
         info: dict[str, float | str] = {
             "rack_status": self.rack.status.name.lower(),
             "missed": float(self.stats.missed),
             "late": float(self.stats.late),
             "rack_cmd_e2e_errors": float(self.rack.inbox.get(MSG_CMD).receiver.counters.errors),
         }
-        if self.ecu is not None and self.ecu.last is not None:
-            info["monitor_rate_limited"] = float(self.ecu.last.rate_limited)
-            info["monitor_angle_limited"] = float(self.ecu.last.angle_limited)
-        st = self.rack.ecu_status()
+        last = self.ecu.last if self.ecu is not None else None
+        if last is not None:
+            info["monitor_rate_limited"] = float(last.rate_limited)
+            info["monitor_angle_limited"] = float(last.angle_limited)
         if st is not None:
-            info["ecu_mode"] = EcuMode(int(st["St_Mode"])).name.lower()
+            info["ecu_mode"] = _MODE_NAMES[int(st["St_Mode"])]
             info["intervention"] = float(st["St_Intervention"])
             info["e2e_err_handwheel"] = st["St_ErrHandwheel"]
             info["e2e_err_motion"] = st["St_ErrMotion"]

@@ -174,6 +174,41 @@ def test_protect_rejects_bad_arguments() -> None:
 
 
 @pytest.mark.parametrize("name", [m.name for m in PLAIN])
+def test_compiled_encoder_equals_sanitize_then_pack(name: str) -> None:
+    """The unrolled encoder gives sanitize + pack's bytes and changed names on random values:
+    in range, out of range, NaN / inf, missing, with and without fallbacks (seed printed)."""
+    print("seed=12")
+    codec = FrameCodec(name, DB)
+    rng = np.random.default_rng(12)
+    value_signals = [s for s in codec.message.signals
+                     if s.name not in (codec._crc, codec._counter)]
+    specials = (math.nan, math.inf, -math.inf)
+    for _ in range(600):
+        values: dict[str, float] = {}
+        fallback: dict[str, float] = {}
+        for s in value_signals:
+            span = float(s.maximum) - float(s.minimum)
+            kind = rng.integers(6)
+            if kind == 0:
+                continue  # missing
+            if kind == 1:
+                values[s.name] = float(rng.choice(specials))
+            elif kind == 2:
+                values[s.name] = float(rng.uniform(s.minimum - span, s.maximum + span))
+            else:
+                values[s.name] = float(rng.uniform(s.minimum, s.maximum))
+            if rng.random() < 0.4:
+                fallback[s.name] = float(rng.choice((*specials, 0.5 * float(s.maximum),
+                                                     2.0 * span + float(s.maximum))))
+        fb = fallback if rng.random() < 0.7 else None
+        clean, changed_ref = codec.sanitize(values, fb)
+        assert codec._encode is not None
+        data, changed = codec._encode(values, fb or {})
+        assert bytes(data) == bytes(codec._pack(clean)), (values, fb)
+        assert changed == changed_ref
+
+
+@pytest.mark.parametrize("name", [m.name for m in PLAIN])
 def test_compiled_packer_equals_cantools(name: str) -> None:
     """The fast packer gives the same bytes as cantools' encode and the same values as its
     decode, for random in-range values and for random payloads."""

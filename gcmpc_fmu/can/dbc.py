@@ -42,6 +42,7 @@ MSG_FEEDBACK = "SBW_RackFeedback"
 MSG_STATUS = "SBW_EcuStatus"
 MSG_DIAG = "SBW_EcuDiag"
 FRAME_LENGTH = 8
+_NO_FALLBACK: dict[str, float] = {}
 
 
 @lru_cache(maxsize=4)
@@ -129,9 +130,12 @@ class FrameCodec:
             (*lay, self._limits[lay[0]][0] - 1e-9, self._limits[lay[0]][1] + 1e-9)
             for lay in self._layout
         ]
+        self._encode: Callable[[dict[str, float], dict[str, float]],
+                               tuple[bytearray, list[str]]] | None = None
         if self._fast:
             self._unpack = self._compile_unpack()  # type: ignore[method-assign]
             self._pack = self._compile_pack()  # type: ignore[method-assign]
+            self._encode = self._compile_encode()
 
     @property
     def clamped_signal(self) -> str | None:
@@ -177,10 +181,13 @@ class FrameCodec:
         self, values: dict[str, float], fallback: dict[str, float] | None = None
     ) -> tuple[bytes, list[str]]:
         """Sanitize, encode, protect (next counter); return the 8 bytes and the clamped names."""
-        clean, changed = self.sanitize(values, fallback)
-        data = self._pack(clean) if self._fast else bytearray(
-            self.message.encode(clean, strict=True)
-        )
+        if self._encode is not None:  # sanitize + pack in one compiled function
+            if not values.keys() <= self._names:
+                self.sanitize(values)  # raises: unknown signal(s)
+            data, changed = self._encode(values, fallback or _NO_FALLBACK)
+        else:
+            clean, changed = self.sanitize(values, fallback)
+            data = bytearray(self.message.encode(clean, strict=True))
         protect(data, self.data_id, self._tx_counter)
         self._tx_counter = (self._tx_counter + 1) % 15
         return bytes(data), changed
@@ -230,6 +237,51 @@ class FrameCodec:
         scope: dict[str, object] = {}
         exec("\n".join(lines), scope)  # only numbers and repr()-quoted names of the DBC
         return scope["pack"]  # type: ignore[return-value]
+
+    def _compile_encode(self) -> Callable[[dict[str, float], dict[str, float]],
+                                          tuple[bytearray, list[str]]]:
+        """:meth:`sanitize` followed by :meth:`_pack`, unrolled for this message into one
+        function (the same rules and arithmetic, no intermediate dict): ``(values, fallback)``
+        -> (the 8 bytes before E2E protection, the names changed)."""
+        lines = ["def encode(values, fb):", "    changed = []"]
+        value_names = {n for n, _, _ in self._value_limits}
+        for i, (name, lo, hi) in enumerate(self._value_limits):
+            lines += [
+                f"    v = values.get({name!r})",
+                "    given = v is not None",
+                "    if not given:",
+                f"        v = fb.get({name!r}, 0.0)",
+                "    v = float(v)",
+                "    if not -_INF < v < _INF:  # NaN or +-inf",
+                f"        v = float(fb.get({name!r}, 0.0))",
+                "        if not -_INF < v < _INF:",
+                "            v = 0.0",
+                f"        changed.append({name!r})",
+                f"    if v < {lo!r} or v > {hi!r}:",
+                f"        v = {lo!r} if v < {lo!r} else {hi!r}",
+                "        if given:",
+                f"            changed.append({name!r})",
+                f"    s{i} = v",
+            ]
+        index = {n: i for i, (n, _, _) in enumerate(self._value_limits)}
+        if self._has_clamped:
+            lines += ["    if changed:", f"        s{index[self._clamped]} = 1"]
+        lines.append("    w = 0")
+        for name, start, unit, scale, offset, mask in self._pack_layout:
+            if name not in value_names:  # CRC and counter: 0 here, set by protect
+                continue
+            v = f"s{index[name]}"
+            if unit:
+                lines.append(f"    w |= (round({v}) & {mask}) << {start}")
+            else:
+                lines.append(f"    v = {v} - {offset!r}")
+                lines.append(f"    q, r = divmod(v, {scale!r})")
+                lines.append(f"    raw = round(q if r == 0 else v / {scale!r})")
+                lines.append(f"    w |= (raw & {mask}) << {start}")
+        lines.append(f"    return bytearray(w.to_bytes({FRAME_LENGTH}, 'little')), changed")
+        scope: dict[str, object] = {"_INF": math.inf}
+        exec("\n".join(lines), scope)  # only numbers and repr()-quoted names of the DBC
+        return scope["encode"]  # type: ignore[return-value]
 
     def _compile_unpack(self) -> Callable[[bytes], Decoded]:
         """The loop of :meth:`_unpack` unrolled for this message into one function (the same

@@ -203,10 +203,12 @@ class P01Check:
                 self.no_new_or_repeated += 1
             self.status = _E_NONEWDATA
             return self.status
-        if not crc_ok(data, data_id):
+        # crc_ok and counter_of inline (called for every received frame)
+        if len(data) < 2 or (data[1] & 0x0F) == 0x0F or not e2e_p01_check(
+                bytearray(data), data_id, data_id_mode=E2E_P01_DATAID_BOTH):
             self.status = _E_WRONGCRC
             return self.status
-        received = counter_of(data)
+        received = data[1] & 0x0F
         if self.wait_for_first_data:
             self.wait_for_first_data = False
             self.max_delta_counter = cfg.max_delta_counter_init
@@ -287,8 +289,15 @@ class StateMachine:
     def check(self, status: ProfileStatus) -> RxState:
         c = self.config
         state = self.state
-        if state is _S_VALID:
-            ok, err = self._add(status)
+        if state is _S_VALID:  # the common case, with _add inline
+            w = self.window
+            if len(w) == w.maxlen:  # the oldest status leaves the window
+                old = w[0]
+                self.ok_count -= old is _P_OK
+                self.error_count -= old is _P_ERROR
+            w.append(status)
+            ok = self.ok_count = self.ok_count + (status is _P_OK)
+            err = self.error_count = self.error_count + (status is _P_ERROR)
             if not (err <= c.max_error_state_valid and ok >= c.min_ok_state_valid):
                 self.state = _S_INVALID
         elif state is _S_NODATA:

@@ -86,6 +86,8 @@ _M_INIT, _M_ACTIVE, _M_DEGRADED, _M_FAULT = (EcuMode[n] for n in ("INIT", "ACTIV
                                                                   "FAULT"))
 _S_NONE, _S_HOLD_DRIVER_REQUEST, _S_ENVELOPE_CLAMP, _S_HOLD_COMMAND = (
     SafeState[n] for n in ("NONE", "HOLD_DRIVER_REQUEST", "ENVELOPE_CLAMP", "HOLD_COMMAND"))
+_MODE_NAME = {m: m.name for m in EcuMode}  # member -> name, for the per-cycle counts
+_SAFE_NAME = {m: m.name for m in SafeState}
 
 
 @dataclass(frozen=True)
@@ -272,11 +274,13 @@ class EcuNode:
             mode, safe = _M_FAULT, _S_HOLD_COMMAND
         self.mode, self.safe_state = mode, safe
         st = self.stats
-        st.cycles[mode.name] = st.cycles.get(mode.name, 0) + 1
+        name = _MODE_NAME[mode]  # Enum.name is a slow property
+        st.cycles[name] = st.cycles.get(name, 0) + 1
         if mode != prev_mode:
-            st.episodes[mode.name] = st.episodes.get(mode.name, 0) + 1
+            st.episodes[name] = st.episodes.get(name, 0) + 1
         if safe != _S_NONE:
-            st.safe_states[safe.name] = st.safe_states.get(safe.name, 0) + 1
+            sname = _SAFE_NAME[safe]
+            st.safe_states[sname] = st.safe_states.get(sname, 0) + 1
 
         delta_driver = (math.radians(self._hw_data["Hw_DriverRwaReq"])
                         if self._hw_data is not None else math.nan)

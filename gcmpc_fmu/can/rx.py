@@ -23,7 +23,8 @@ Each message's E2E parameters come from its DBC attributes unless the node overr
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import functools
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import can
@@ -123,6 +124,20 @@ class Inbox:
                     self.ignored_ids.add(sec_id)
         self.stats = RxStats()
         self.second_sender_seen = False  # set by push, cleared by the owner
+        # the E2E receivers' plausibility check per message, built once: decode, keep the
+        # decoded frame in ``_decoded`` (one per check), refuse (and count) out-of-range values
+        self._decoded: list[Decoded] = []
+        self._plausible = {fid: functools.partial(self._check_range, ch.codec.decode)
+                           for fid, ch in self.channels.items()}
+
+    def _check_range(self, decode: Callable[[bytes | bytearray], Decoded],
+                     data: bytes | bytearray) -> bool:
+        dec = decode(data)
+        self._decoded.append(dec)
+        if dec.out_of_range:
+            self.stats.out_of_range += 1
+            return False
+        return True
 
     def drain(self, bus: can.BusABC, timeout: float = 0.0) -> int:
         """Move every frame waiting on ``bus`` into the inbox (waiting up to ``timeout`` [s] for
@@ -191,31 +206,26 @@ class Inbox:
 
     def process_cycle(self) -> None:
         """E2E-check and decode everything queued since the last cycle."""
+        stats = self.stats
+        decoded = self._decoded
         for ch in self.channels.values():
             newest: Decoded | None = None
             n_ok = 0
-            if not ch.queue:
-                ch.receiver.no_data()
-            for data in ch.queue:
-                decoded: list[Decoded] = []
-
-                def plausible(d: bytes | bytearray, ch: RxChannel = ch,
-                              out: list[Decoded] = decoded) -> bool:
-                    dec = ch.codec.decode(d)
-                    out.append(dec)
-                    if dec.out_of_range:
-                        self.stats.out_of_range += 1
-                        return False
-                    return True
-
-                if ch.receiver.check(data, plausible):
-                    newest = decoded[0]
-                    n_ok += 1
-                elif decoded and not decoded[0].out_of_range:
-                    ch.seen = decoded[0]
-            ch.queue.clear()
+            queue, receiver = ch.queue, ch.receiver
+            if not queue:
+                receiver.no_data()
+            else:
+                check_one = self._plausible[ch.codec.frame_id]
+                for data in queue:
+                    decoded.clear()
+                    if receiver.check(data, check_one):
+                        newest = decoded[0]
+                        n_ok += 1
+                    elif decoded and not decoded[0].out_of_range:
+                        ch.seen = decoded[0]
+                queue.clear()
             if n_ok > 1:
-                self.stats.burst_dropped += n_ok - 1
+                stats.burst_dropped += n_ok - 1
             ch.auth_failures = ch.auth_failures_cycle
             ch.auth_failures_cycle = 0
             ch.fresh = newest is not None

@@ -47,7 +47,7 @@ class TxPort:
 
     def send(self, codec: FrameCodec, data: bytes) -> None:
         """Send the 8 encoded bytes of ``codec``'s message, secured when it is authenticated."""
-        s = self._sender(codec)
+        s = self._sender(codec) if self.secoc is not None else None
         if s is None:
             self.bus.send(can.Message(arbitration_id=codec.frame_id, data=data,
                                       is_extended_id=False))
