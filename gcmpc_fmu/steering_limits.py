@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 __all__ = ["ANGLE_LIMIT", "ANGLE_MAX", "ANGLE_VX", "RATE_MAX", "RATE_VX", "angle_limit",
-           "rate_limit"]
+           "interp", "rate_limit"]
 
 ANGLE_MAX: float = math.radians(35.0)  # rad, |road-wheel angle command|
 RATE_VX: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0, 40.0)  # m/s, ascending
@@ -37,7 +35,7 @@ def rate_limit(vx: float, rate_vx: tuple[float, ...] = RATE_VX,
         raise ValueError("rate_vx and rate_max must have the same non-zero length")
     if not math.isfinite(vx):
         return float(min(rate_max))
-    return float(np.interp(abs(vx), rate_vx, rate_max))
+    return interp(abs(vx), rate_vx, rate_max)
 
 
 def angle_limit(vx: float) -> float:
@@ -45,4 +43,24 @@ def angle_limit(vx: float) -> float:
     interpolated linearly in |vx|, held beyond its ends); a non-finite speed gets the smallest."""
     if not math.isfinite(vx):
         return float(min(ANGLE_LIMIT))
-    return float(np.interp(abs(vx), ANGLE_VX, ANGLE_LIMIT))
+    return interp(abs(vx), ANGLE_VX, ANGLE_LIMIT)
+
+
+def interp(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
+    """``numpy.interp(x, xp, fp)`` for one finite ``x`` and a short ascending table, on Python
+    floats with numpy's own formula (``slope * (x - xp[j]) + fp[j]``, the knot's value at a
+    knot, the end values beyond the ends): the same result (``tests/test_can_monitor.py``
+    checks it against numpy) at a tenth of the cost of the array call, which the ECU, the rack
+    and the controller pay every cycle."""
+    if x <= xp[0]:
+        return float(fp[0])
+    n = len(xp)
+    if x >= xp[n - 1]:
+        return float(fp[n - 1])
+    j = 0
+    while xp[j + 1] <= x:
+        j += 1
+    if x == xp[j]:
+        return float(fp[j])
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return float(slope * (x - xp[j]) + fp[j])

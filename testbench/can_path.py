@@ -167,8 +167,9 @@ class CanPath:
             self.ecu = EcuNode(self._bus("from_ecu"), controller, config.ecu_config, self.db)
         vehicle = self.ecu.vehicle if self.ecu is not None else config.ecu_config.vehicle
         box = self.ecu.box if self.ecu is not None else config.ecu_config.box
-        self.handwheel = HandwheelUnit(self._bus("to_ecu"), self.db, config.secoc)
-        self.sensor = SensorUnit(self._bus("to_ecu"), self.db, config.secoc)
+        # the handwheel and sensor units only transmit
+        self.handwheel = HandwheelUnit(self._bus("to_ecu", listen=False), self.db, config.secoc)
+        self.sensor = SensorUnit(self._bus("to_ecu", listen=False), self.db, config.secoc)
         self.rack = RackActuator(
             self._bus("to_ecu"),
             self.db,
@@ -200,8 +201,8 @@ class CanPath:
         self._closed = False
         self._prev_missed = False
 
-    def _bus(self, direction: str) -> can.BusABC:
-        bus = make_bus(self.bus_config)
+    def _bus(self, direction: str, listen: bool = True) -> can.BusABC:
+        bus = make_bus(self.bus_config, listen=listen)
         self._buses.append(bus)
         if self.injector is not None:
             return self.injector.wrap(bus, direction)  # type: ignore[return-value]

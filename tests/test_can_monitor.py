@@ -69,3 +69,18 @@ def test_rate_limit_is_numpy_interp_exactly() -> None:
     rng = np.random.default_rng(5)
     for vx in [*rng.uniform(-50.0, 60.0, 2000), *cfg.rate_vx, 0.0]:
         assert m.rate_limit(float(vx)) == float(np.interp(abs(vx), cfg.rate_vx, cfg.rate_max))
+
+
+def test_table_interpolation_equals_numpy_interp():
+    """steering_limits.interp gives numpy.interp's value bit for bit on both tables: random
+    speeds, the knots, their neighbouring floats, beyond both ends (seed printed)."""
+    from gcmpc_fmu.steering_limits import ANGLE_LIMIT, ANGLE_VX, RATE_MAX, RATE_VX, interp
+
+    print("seed=3")
+    rng = np.random.default_rng(3)
+    knots = np.array(RATE_VX + ANGLE_VX)
+    xs = np.concatenate([rng.uniform(-5.0, 45.0, 20000), knots, np.nextafter(knots, 50.0),
+                         np.nextafter(knots, -50.0), [1e9, -1e9, 0.0]])
+    for x in xs.tolist():
+        for xp, fp in ((RATE_VX, RATE_MAX), (ANGLE_VX, ANGLE_LIMIT)):
+            assert interp(x, xp, fp) == float(np.interp(x, xp, fp)), x

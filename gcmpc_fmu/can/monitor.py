@@ -59,7 +59,7 @@ class AngleRateMonitor:
         c = self.config
         if not math.isfinite(vx):
             return min(c.rate_max)
-        return _interp(abs(vx), c.rate_vx, c.rate_max)
+        return steering_limits.interp(abs(vx), c.rate_vx, c.rate_max)
 
     def apply(self, target: float, previous: float | None, vx: float, dt: float) -> MonitorResult:
         """Limit ``target`` [rad]; ``previous`` is the last command sent (None: no rate limit)."""
@@ -81,14 +81,3 @@ class AngleRateMonitor:
         if angle_limited:
             delta = math.copysign(c.angle_max, delta)
         return MonitorResult(float(delta), angle_limited, rate_limited, invalid)
-
-
-def _interp(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
-    """``numpy.interp`` for one float (the same arithmetic, a tenth of the call's cost)."""
-    if x <= xp[0]:
-        return float(fp[0])
-    for i in range(1, len(xp)):
-        if x < xp[i]:
-            slope = (fp[i] - fp[i - 1]) / (xp[i] - xp[i - 1])
-            return float(slope * (x - xp[i - 1]) + fp[i - 1])
-    return float(fp[-1])

@@ -60,15 +60,17 @@ def available_interfaces() -> list[str]:
     return sorted(set(can.interfaces.VALID_INTERFACES) | {LOCAL})
 
 
-def make_bus(config: BusConfig, raw: bool = False) -> can.BusABC:
+def make_bus(config: BusConfig, raw: bool = False, listen: bool = True) -> can.BusABC:
     """Open one node's bus; a clear error names the interface and channel that failed.
 
     ``raw=True`` skips the own-echo filter (a pure listener such as the recorder).
+    ``listen=False``: the node only transmits; the local bus then queues nothing for it (other
+    interfaces queue as they do; such a node never reads them).
     """
     if config.interface == LOCAL:
         if config.channel is None:
             raise ValueError("make_bus needs a resolved BusConfig (call .resolved() first)")
-        return LocalBus(config.channel)
+        return LocalBus(config.channel, listen=listen)
     if not config.interface or config.interface not in can.interfaces.VALID_INTERFACES:
         raise ValueError(
             f"unknown python-can interface {config.interface!r}; "
@@ -141,23 +143,29 @@ class LocalBus(can.BusABC):
     """In-process bus: each bus on a channel hands the sent message object to the others.
 
     No copy, no thread unless a receiver waits: ``send`` appends the message to every other
-    bus's queue and wakes a waiting ``recv``. Frames are immutable on our path (nodes build a
-    new message per send), which is what makes sharing the object safe.
+    listening bus's queue and wakes a waiting ``recv``. Frames are immutable on our path (nodes
+    build a new message per send), which is what makes sharing the object safe. A bus opened
+    with ``listen=False`` (a node that only transmits, e.g. the sensor unit) receives nothing,
+    so no frame piles up in a queue nobody reads.
     """
 
-    _channels: ClassVar[dict[str, list[LocalBus]]] = {}
+    _channels: ClassVar[dict[str, list[LocalBus]]] = {}  # every open bus, per channel
+    _listeners: ClassVar[dict[str, list[LocalBus]]] = {}  # the receiving ones
     _lock: ClassVar[threading.Lock] = threading.Lock()
 
-    def __init__(self, channel: str, **kwargs: Any) -> None:
+    def __init__(self, channel: str, listen: bool = True, **kwargs: Any) -> None:
         super().__init__(channel=channel, **kwargs)
         self.channel_info = f"local bus {channel!r}"
         self._channel_name = channel
         self._queue: collections.deque[can.Message] = collections.deque()
         self._ready = threading.Condition()
         self._waiting = False
+        self.listen = listen
         with LocalBus._lock:
             LocalBus._channels.setdefault(channel, []).append(self)
-            self._peers = LocalBus._channels[channel]
+            self._peers = LocalBus._listeners.setdefault(channel, [])
+            if listen:
+                self._peers.append(self)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         msg.timestamp = time.time()
@@ -192,9 +200,13 @@ class LocalBus(can.BusABC):
 
     def shutdown(self) -> None:
         with LocalBus._lock:
-            peers = LocalBus._channels.get(self._channel_name, [])
-            if self in peers:
-                peers.remove(self)
-            if not peers:
-                LocalBus._channels.pop(self._channel_name, None)
+            name = self._channel_name
+            buses = LocalBus._channels.get(name, [])
+            if self in buses:
+                buses.remove(self)
+            if self in self._peers:
+                self._peers.remove(self)
+            if not buses:
+                LocalBus._channels.pop(name, None)
+                LocalBus._listeners.pop(name, None)
         super().shutdown()
