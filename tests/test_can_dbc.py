@@ -226,6 +226,10 @@ def test_compiled_packer_equals_cantools(name: str) -> None:
         payload = rng.integers(0, 256, 8, dtype=np.uint8).tobytes()
         ref = codec.message.decode(payload, decode_choices=False, scaling=True)
         got = codec._unpack(payload).signals
+        # the compiled range check (only where a raw value can leave the range) flags what
+        # the loop over every signal flags
+        assert codec._unpack(payload).out_of_range == FrameCodec._unpack(codec, payload) \
+            .out_of_range
         assert got.keys() == ref.keys()
         for k in ref:
             assert got[k] == pytest.approx(float(ref[k]), abs=1e-12)

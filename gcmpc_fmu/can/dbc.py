@@ -294,7 +294,11 @@ class FrameCodec:
             if signed:
                 lines.append(f"    if r >> {length - 1}: r -= {1 << length}")
             lines.append(f"    v{i} = r * {scale!r} + {offset!r}")
-            lines.append(f"    if v{i} < {lo!r} or v{i} > {hi!r}: bad.append({name!r})")
+            raw_lo, raw_hi = (-(1 << (length - 1)), (1 << (length - 1)) - 1) if signed \
+                else (0, mask)
+            ends = (raw_lo * scale + offset, raw_hi * scale + offset)
+            if min(ends) < lo or max(ends) > hi:  # else no raw value can leave the range
+                lines.append(f"    if v{i} < {lo!r} or v{i} > {hi!r}: bad.append({name!r})")
             names.append(f"{name!r}: v{i}")
         lines.append(f"    return _Decoded(_name, {{{', '.join(names)}}}, tuple(bad))")
         scope: dict[str, object] = {"_from": int.from_bytes, "_Decoded": Decoded,
