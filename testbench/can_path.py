@@ -344,6 +344,11 @@ class CanPath:
                 "secoc": _secoc_counts(self.rack.inbox),
             },
         }
+        if self.config.mode == "realtime":
+            out["realtime"] = {**(self.ecu_stats.as_dict() if self.ecu is not None else {}),
+                               "bench_steps": self.stats.steps,
+                               "bench_missed": self.stats.missed,
+                               "bench_late": self.stats.late}
         if self.ecu is not None:
             out["ecu"] = {
                 **self.ecu.stats.as_dict(),

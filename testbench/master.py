@@ -17,6 +17,7 @@ what failed; the rows written so far stay on disk.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 import traceback
@@ -28,6 +29,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcmpc_fmu.afi import reference_step
+from gcmpc_fmu.can.realtime import (
+    BENCH_PRIORITY,
+    collect_in_slack,
+    raise_thread_priority,
+    realtime_process,
+    restore_thread_priority,
+)
 from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
 from gcmpc_fmu.friction import FrictionEstimator, summarize_estimates
 from gcmpc_fmu.threads import single_blas_thread
@@ -121,7 +129,12 @@ def run_scenario(
     validity: ModelValidity | None = None
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}
     wall0 = time.perf_counter()
+    rt_stack = contextlib.ExitStack()
     try:
+        prepare = getattr(ctrl, "prepare", None)
+        if callable(prepare):  # set up every online problem before any clock starts (an ECU
+            prepare()  # thread of the CAN path ticks from its creation on)
+        ctrl.reset()
         path = path_factory(ctrl, out_dir, h) if path_factory else DirectPath(ctrl)
         summary["control_path"] = type(path).__name__
         tires = sc.tires(setup.seed)
@@ -131,10 +144,6 @@ def run_scenario(
         fric = FrictionEstimator(setup.design_vehicle, setup.box, h) if "ay" in \
             plant.output_roles else None
         fric_log: dict[str, list[float]] = {k: [] for k in ("t", "est", "lo", "hi", "tf", "tr")}
-        prepare = getattr(ctrl, "prepare", None)
-        if callable(prepare):  # set up every online problem before the clock starts
-            prepare()
-        ctrl.reset()
         # the one-step prediction set check (testbench.model_validity), for controllers that
         # expose the model of each step
         one_step = getattr(ctrl, "one_step_model", None)
@@ -146,6 +155,11 @@ def run_scenario(
         in_force = tires.scales(t0)
         plant.set_inputs(in_force)
         plant.start(t0, dict(setup.plant_roles))
+        if realtime:  # the wall-clock loop: collector, switch interval, thread priority
+            rt_stack.enter_context(realtime_process())
+            summary["realtime_priority"] = raise_thread_priority(BENCH_PRIORITY)
+            if summary["realtime_priority"].startswith("SCHED_FIFO"):
+                rt_stack.callback(restore_thread_priority)
         wall0 = time.perf_counter()
         prev_delta = 0.0
         steps: Any = range(sc.n_steps)
@@ -201,6 +215,7 @@ def run_scenario(
             timing["fmu"] += t_fmu
             timing["controller"] += t_ctrl
             if realtime:
+                collect_in_slack(k)
                 lag = wall0 + (k + 1) * h - time.perf_counter()
                 if lag > 0:
                     time.sleep(lag)
@@ -214,6 +229,7 @@ def run_scenario(
         summary["traceback"] = traceback.format_exc(limit=6)
         summary["plant_messages"] = plant.messages[-20:]
     finally:
+        rt_stack.close()
         writer.close()
         if path is not None:
             try:

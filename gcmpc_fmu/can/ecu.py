@@ -41,10 +41,14 @@ A controller that raises or returns NaN gives the ``ENVELOPE_CLAMP`` command for
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import can
 from cantools.database.can import Database
@@ -64,6 +68,13 @@ from gcmpc_fmu.can.dbc import (
 from gcmpc_fmu.can.e2e import E2EConfig
 from gcmpc_fmu.can.monitor import AngleRateMonitor, MonitorConfig
 from gcmpc_fmu.can.predict import MotionPredictor
+from gcmpc_fmu.can.realtime import (
+    ECU_PRIORITY,
+    collect_in_slack,
+    raise_thread_priority,
+    realtime_process,
+    restore_thread_priority,
+)
 from gcmpc_fmu.can.rx import Inbox
 from gcmpc_fmu.can.safe_state import envelope_angle
 from gcmpc_fmu.can.secoc import SecOcConfig
@@ -441,37 +452,62 @@ class EcuNode:
         period = self.config.period
         hw = self.inbox.get(MSG_HANDWHEEL)
         hw_ids = {hw.codec.frame_id} | {fid for fid, ch in self.inbox.secured.items() if ch is hw}
-        t0 = time.perf_counter()
-        k = 0
-        while not stop.is_set() and (max_cycles is None or k < max_cycles):
-            if trigger == "timer":
-                deadline = t0 + (k + 1) * period
-                while True:  # receive until this cycle's tick
-                    left = t0 + k * period - time.perf_counter()
-                    if left <= 0:
-                        break
-                    msg = self.bus.recv(timeout=left)
-                    if msg is not None:
-                        self.inbox.push(msg)
-                self.poll()
-                self.step(k * period)
-                st.record(time.perf_counter() <= deadline, time.perf_counter() - t0 - k * period)
-                k += 1
-                if time.perf_counter() > t0 + k * period + period:  # overran a whole cycle
-                    skipped = int((time.perf_counter() - t0) / period) - k
-                    st.skipped += skipped
-                    k += skipped
-            else:
-                msg = self.bus.recv(timeout=0.1)
-                if msg is None:
-                    continue
-                self.inbox.push(msg)
-                if msg.arbitration_id in hw_ids:  # plain or secured handwheel frame
+        timer = trigger == "timer"
+        with realtime_process(timer), _thread_priority(timer, st):
+            t0 = time.perf_counter()
+            k = 0
+            while not stop.is_set() and (max_cycles is None or k < max_cycles):
+                if trigger == "timer":
+                    deadline = t0 + (k + 1) * period
+                    while True:  # receive until this cycle's tick
+                        left = t0 + k * period - time.perf_counter()
+                        if left <= 0:
+                            break
+                        msg = self.bus.recv(timeout=left)
+                        if msg is not None:
+                            self.inbox.push(msg)
+                    gc0 = _gc_passes()
                     self.poll()
                     self.step(k * period)
+                    end = time.perf_counter()
+                    st.record(end <= deadline, end - t0 - k * period, _gc_passes() - gc0)
+                    # the collector's work in this cycle's slack, not at a random allocation
+                    collect_in_slack(k)
                     k += 1
-                    st.record(True, 0.0)
+                    if time.perf_counter() > t0 + k * period + period:  # overran a whole cycle
+                        skipped = int((time.perf_counter() - t0) / period) - k
+                        st.skipped += skipped
+                        k += skipped
+                else:
+                    msg = self.bus.recv(timeout=0.1)
+                    if msg is None:
+                        continue
+                    self.inbox.push(msg)
+                    if msg.arbitration_id in hw_ids:  # plain or secured handwheel frame
+                        self.poll()
+                        self.step(k * period)
+                        k += 1
+                        st.record(True, 0.0)
         return st
+
+
+@contextlib.contextmanager
+def _thread_priority(active: bool, st: CycleStats) -> Iterator[None]:
+    """The cycle thread on the real-time class while the block runs (recorded in ``st``)."""
+    if not active:
+        yield
+        return
+    st.priority = raise_thread_priority(ECU_PRIORITY)
+    try:
+        yield
+    finally:
+        if st.priority.startswith("SCHED_FIFO"):
+            restore_thread_priority()
+
+
+def _gc_passes() -> int:
+    """Collector passes so far (all generations)."""
+    return sum(g["collections"] for g in gc.get_stats())
 
 
 @dataclass
@@ -482,13 +518,32 @@ class CycleStats:
     met: int = 0
     skipped: int = 0  # cycles not run at all because an earlier one overran
     max_latency: float = 0.0  # s, from the tick to the end of the cycle
+    latencies: list[float] = field(default_factory=list, repr=False)  # s, per cycle
+    gc_in_cycles: int = 0  # collector passes that ran inside a cycle (tick to its end)
+    priority: str = "normal"  # the cycle thread's scheduling (raise_thread_priority)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
-    def record(self, met: bool, latency: float) -> None:
+    def record(self, met: bool, latency: float, gc_passes: int = 0) -> None:
         with self._lock:
             self.cycles += 1
             self.met += int(met)
             self.max_latency = max(self.max_latency, latency)
+            self.latencies.append(latency)
+            self.gc_in_cycles += gc_passes
+
+    def as_dict(self) -> dict[str, Any]:
+        """The figures (JSON-ready): cycles, met share, skipped, latency percentiles [ms]."""
+        with self._lock:
+            lat = sorted(self.latencies)
+
+        def q(p: float) -> float:
+            return 1e3 * lat[min(len(lat) - 1, int(p * len(lat)))] if lat else math.nan
+
+        return {"cycles": self.cycles, "met": self.met, "skipped": self.skipped,
+                "share_met": self.share_met, "gc_in_cycles": self.gc_in_cycles,
+                "priority": self.priority,
+                "latency_ms": {"median": q(0.5), "p99": q(0.99), "p99.9": q(0.999),
+                               "max": 1e3 * self.max_latency}}
 
     @property
     def share_met(self) -> float:
