@@ -148,15 +148,11 @@ def _ratio_on_a_line(d0: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
             return math.inf
     w = [0.0 if zi else 1.0 / bi for zi, bi in zip(zero, bl, strict=True)]
     terms = list(zip(w, dl, nl, strict=True))
-
-    def g(t: float) -> float:
-        return max(wi * abs(di + ni * t) for wi, di, ni in terms)
-
     if t_fixed is not None:
-        return g(t_fixed)
+        return _max_term(terms, t_fixed)
     live = [i for i in range(len(bl)) if not zero[i] and abs(nl[i]) > 0.0]
     if not live:  # the null direction moves no bounded channel
-        return g(0.0)
+        return _max_term(terms, 0.0)
     a = [w[i] * dl[i] for i in live]  # the terms |a_i + c_i t|
     c = [w[i] * nl[i] for i in live]
     cand = [-a[i] / c[i] for i in range(len(live))]
@@ -166,7 +162,21 @@ def _ratio_on_a_line(d0: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
                 den = c[i] - sgn * c[j]
                 if den != 0.0:
                     cand.append((sgn * a[j] - a[i]) / den)
-    return min(g(t) for t in cand)
+    best = math.inf
+    for t in cand:  # min over the candidates of max over the terms, loops written out
+        g = 0.0
+        for wi, di, ni in terms:
+            v = wi * abs(di + ni * t)
+            if v > g:
+                g = v
+        if g < best:
+            best = g
+    return best
+
+
+def _max_term(terms: list[tuple[float, float, float]], t: float) -> float:
+    """max_i w_i |d0_i + n_i t| (terms (w_i, d0_i, n_i), all finite)."""
+    return max(wi * abs(di + ni * t) for wi, di, ni in terms)
 
 
 def _ratio_on_a_line_arrays(d0: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
