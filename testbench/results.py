@@ -38,9 +38,10 @@ class TimeSeriesWriter:
     whatever happened, so a failed run keeps every row up to the failure); formatting is
     ``repr`` of each float (round-trip exact), ``nan`` for any non-finite float."""
 
-    def __init__(self, path: Path, flush_every: int = 50) -> None:
-        self.path = path
-        self._fh: IO[str] | None = path.open("w", newline="")
+    def __init__(self, path: Path | None, flush_every: int = 50) -> None:
+        self.path = path  # None: the rows are kept (``rows``), no file is written
+        self._fh: IO[str] | None = path.open("w", newline="") if path is not None else None
+        self._closed = False
         self._writer: Any = None
         self._keys: list[str] = []
         self._flush_every = max(1, int(flush_every))
@@ -48,7 +49,10 @@ class TimeSeriesWriter:
         self.rows: list[dict[str, Any]] = []
 
     def write(self, row: dict[str, Any]) -> None:
-        assert self._fh is not None, "writer is closed"
+        assert not self._closed, "writer is closed"
+        if self._fh is None:
+            self.rows.append(row)
+            return
         if self._writer is None:
             self._keys = list(row)
             self._writer = csv.writer(self._fh)
@@ -62,6 +66,7 @@ class TimeSeriesWriter:
             self._pending = 0
 
     def close(self) -> None:
+        self._closed = True
         if self._fh is not None:
             self._fh.close()
             self._fh = None

@@ -134,3 +134,19 @@ def test_summary_is_strict_json(plant_fmus, slalom, tmp_path):
     assert s["max_abs_r_over_r_max"]["controller"] is None
     assert math.isfinite(s["max_abs_r_over_r_max"]["true"])
     assert res.ok
+
+
+def test_run_without_timeseries_file_has_the_same_summary(plant_fmus, slalom, tmp_path):
+    """timeseries=False (campaigns that keep no time series) writes no CSV and the same
+    summary as a run with it, wall times aside."""
+    a = run_bench(slalom, tmp_path / "a", plant_fmus["fmi2"], controller="none")
+    b = run_bench(slalom, tmp_path / "b", plant_fmus["fmi2"], controller="none",
+                  timeseries=False)
+    assert (tmp_path / "a" / "timeseries.csv").exists()
+    assert not (tmp_path / "b" / "timeseries.csv").exists()
+    assert (tmp_path / "b" / "summary.json").exists()
+
+    def strip(s):
+        return {k: v for k, v in s.items() if k not in ("wall_time_s", "controller_time_ms")}
+
+    assert a.ok and b.ok and strip(a.summary) == strip(b.summary)
