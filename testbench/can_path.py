@@ -54,11 +54,13 @@ from gcmpc_fmu.can.faults import FaultConfig, FaultInjector
 from gcmpc_fmu.can.secoc import SecOcConfig, load_key
 from gcmpc_fmu.can.transport import IN_PROCESS, LOCAL, BusConfig, make_bus
 from gcmpc_fmu.controller import SteeringCommand, SteeringController
-from testbench.can_nodes import HandwheelUnit, RackActuator, SensorUnit
+from testbench.can_nodes import HandwheelUnit, RackActuator, RackStatus, SensorUnit
 from testbench.control_path import PathResult, SensorFrame
 
 MODES = ("lockstep", "realtime")
 _MODE_NAMES = {int(m): m.name.lower() for m in EcuMode}  # St_Mode value -> name
+_RACK_NAMES = {m: m.name for m in RackStatus}
+_RACK_NAMES_LOWER = {m: m.name.lower() for m in RackStatus}
 ECU_PLACES = ("inprocess", "external")
 
 
@@ -224,7 +226,7 @@ class CanPath:
         self.stats.steps += 1
         self._prev_missed = self.rack.new_commands == 0
         self.stats.missed += int(self._prev_missed)
-        name = self.rack.status.name
+        name = _RACK_NAMES[self.rack.status]  # Enum.name is a slow property
         self.rack_cycles[name] = self.rack_cycles.get(name, 0) + 1
         st = self.rack.inbox.get(MSG_STATUS)
         status = st.last.signals if st.valid and st.last is not None else None
@@ -305,7 +307,7 @@ class CanPath:
 
     def _info(self, st: Mapping[str, float] | None) -> dict[str, float | str]:
         info: dict[str, float | str] = {
-            "rack_status": self.rack.status.name.lower(),
+            "rack_status": _RACK_NAMES_LOWER[self.rack.status],
             "missed": float(self.stats.missed),
             "late": float(self.stats.late),
             "rack_cmd_e2e_errors": float(self.rack.inbox.get(MSG_CMD).receiver.counters.errors),

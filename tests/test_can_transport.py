@@ -54,3 +54,22 @@ def test_both_in_process_buses_give_the_same_closed_loop(interface: str) -> None
     ref = closed_loop(CanPath(PassThrough(), CanPathConfig()), 50)
     got = closed_loop(CanPath(PassThrough(), {"interface": interface}), 50)
     assert np.array_equal(ref[1], got[1]) and np.array_equal(ref[0], got[0])
+
+
+def test_fast_frames_equal_python_can_messages():
+    """A node's frame (TxFrame) has every attribute python-can's constructor gives the same
+    arguments, classic and FD; python-can's Message has exactly the attributes TxFrame sets
+    (else the nodes build can.Message itself)."""
+    import can as _can
+
+    from gcmpc_fmu.can.tx import FAST_FRAMES, TxFrame, frame
+
+    assert FAST_FRAMES
+    for fd, data in ((False, bytes(range(8))), (True, bytes(range(12)))):
+        ref = _can.Message(arbitration_id=0x0A8, data=data, is_extended_id=False, is_fd=fd)
+        got = frame(0x0A8, data, is_fd=fd)
+        assert isinstance(got, TxFrame) and isinstance(got, _can.Message)
+        for name in _can.Message.__slots__:
+            if name != "__weakref__":
+                assert getattr(got, name) == getattr(ref, name), name
+        assert got.equals(ref)

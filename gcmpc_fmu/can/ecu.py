@@ -394,9 +394,10 @@ class EcuNode:
         self, solver: str, intervention: bool, rate_lim: bool, ang_lim: bool, angle: float,
         safe: int = 0, predicted: bool = False,
     ) -> None:
-        hw = self.inbox.get(MSG_HANDWHEEL).receiver
-        mot = self.inbox.get(MSG_MOTION).receiver
-        fb = self.inbox.get(MSG_FEEDBACK).receiver
+        by_name = self.inbox.by_name
+        hw = by_name[MSG_HANDWHEEL].receiver
+        mot = by_name[MSG_MOTION].receiver
+        fb = by_name[MSG_FEEDBACK].receiver
         values = {
             "St_Mode": int(self.mode),
             "St_Intervention": int(intervention),
@@ -404,9 +405,9 @@ class EcuNode:
             "St_SolverStatus": status.code_of(solver),
             "St_AngleLimited": int(ang_lim),
             "St_RateLimited": int(rate_lim),
-            "St_HwRxState": int(hw.state),
-            "St_MotRxState": int(mot.state),
-            "St_FbRxState": int(fb.state),
+            "St_HwRxState": int(hw.sm.state),
+            "St_MotRxState": int(mot.sm.state),
+            "St_FbRxState": int(fb.sm.state),
             "St_ErrHandwheel": _sat(hw.counters.errors),
             "St_ErrMotion": _sat(mot.counters.errors),
             "St_ErrFeedback": _sat(fb.counters.errors),

@@ -20,6 +20,47 @@ from gcmpc_fmu.can.secoc import (
     SecOcSender,
 )
 
+# the attributes python-can's Message constructor sets (its __slots__ but __weakref__)
+_MESSAGE_FIELDS = frozenset({"timestamp", "arbitration_id", "is_extended_id", "is_remote_frame",
+                             "is_error_frame", "channel", "is_fd", "is_rx", "bitrate_switch",
+                             "error_state_indicator", "data", "dlc"})
+
+
+class TxFrame(can.Message):
+    """A node's frame (standard identifier, data, classic or FD): a ``can.Message`` with the
+    attribute values python-can's constructor gives it for these arguments, set directly (the
+    constructor's generic argument handling is a third of a frame's send cost). Used only while
+    python-can's Message has exactly these attributes (:data:`FAST_FRAMES`), else ``can.Message``
+    itself is built."""
+
+    __slots__ = ()
+
+    def __init__(self, arbitration_id: int, data: bytes, is_fd: bool = False) -> None:
+        self.timestamp = 0.0
+        self.arbitration_id = arbitration_id
+        self.is_extended_id = False
+        self.is_remote_frame = False
+        self.is_error_frame = False
+        self.channel = None
+        self.is_fd = is_fd
+        self.is_rx = True
+        self.bitrate_switch = False
+        self.error_state_indicator = False
+        self.data = bytearray(data)
+        self.dlc = len(self.data)
+
+
+FAST_FRAMES = frozenset(getattr(can.Message, "__slots__", ())) - {"__weakref__"} \
+    == _MESSAGE_FIELDS
+
+
+def frame(arbitration_id: int, data: bytes, is_fd: bool = False) -> can.Message:
+    """The ``can.Message`` of a node's frame (see :class:`TxFrame`)."""
+    if FAST_FRAMES:
+        return TxFrame(arbitration_id, data, is_fd)
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False,
+                       is_fd=is_fd)
+
 
 class TxPort:
     """One node's transmitter on one bus."""
@@ -49,13 +90,10 @@ class TxPort:
         """Send the 8 encoded bytes of ``codec``'s message, secured when it is authenticated."""
         s = self._sender(codec) if self.secoc is not None else None
         if s is None:
-            self.bus.send(can.Message(arbitration_id=codec.frame_id, data=data,
-                                      is_extended_id=False))
+            self.bus.send(frame(codec.frame_id, data))
         else:
             sec_id, tx = s
-            self.bus.send(can.Message(arbitration_id=sec_id, data=tx.secure(data),
-                                      is_extended_id=False, is_fd=True))
+            self.bus.send(frame(sec_id, tx.secure(data), is_fd=True))
             if tx.sync_due():
-                self.bus.send(can.Message(arbitration_id=self._sync_id, data=tx.sync(),
-                                          is_extended_id=False, is_fd=True))
+                self.bus.send(frame(self._sync_id, tx.sync(), is_fd=True))
         self.sent += 1
