@@ -288,19 +288,26 @@ class FrameCodec:
         arithmetic, literal shifts, masks, scales and limits: a third of the loop's cost)."""
         lines = ["def unpack(data):", "    w = _from(data, 'little')", "    bad = []"]
         names = []
+        checks = 0
         for i, (name, start, length, signed, scale, offset, mask, lo, hi) in enumerate(
                 self._unpack_layout):
-            lines.append(f"    r = (w >> {start}) & {mask}")
             if signed:
+                lines.append(f"    r = (w >> {start}) & {mask}")
                 lines.append(f"    if r >> {length - 1}: r -= {1 << length}")
-            lines.append(f"    v{i} = r * {scale!r} + {offset!r}")
+                lines.append(f"    v{i} = r * {scale!r} + {offset!r}")
+            else:
+                lines.append(f"    v{i} = ((w >> {start}) & {mask}) * {scale!r} + {offset!r}")
             raw_lo, raw_hi = (-(1 << (length - 1)), (1 << (length - 1)) - 1) if signed \
                 else (0, mask)
             ends = (raw_lo * scale + offset, raw_hi * scale + offset)
             if min(ends) < lo or max(ends) > hi:  # else no raw value can leave the range
                 lines.append(f"    if v{i} < {lo!r} or v{i} > {hi!r}: bad.append({name!r})")
+                checks += 1
             names.append(f"{name!r}: v{i}")
-        lines.append(f"    return _Decoded(_name, {{{', '.join(names)}}}, tuple(bad))")
+        bad = "tuple(bad)" if checks else "()"
+        if not checks:
+            lines.remove("    bad = []")
+        lines.append(f"    return _Decoded(_name, {{{', '.join(names)}}}, {bad})")
         scope: dict[str, object] = {"_from": int.from_bytes, "_Decoded": Decoded,
                                     "_name": self.name}
         exec("\n".join(lines), scope)  # only numbers and repr()-quoted names of the DBC
