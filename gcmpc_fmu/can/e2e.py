@@ -400,7 +400,8 @@ class E2EReceiver:
         now = self.sm.check(ps)
         if now is _S_INVALID and was is not _S_INVALID:
             c.invalid_entries += 1
-        self.last_status, self.last_profile_status = st, ps
+        self.last_status = st
+        self.last_profile_status = ps
         self.recent_statuses.append(st)
         return ps is _P_OK and now is _S_VALID
 

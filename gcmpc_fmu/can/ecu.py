@@ -233,9 +233,8 @@ class EcuNode:
         """One 20 ms cycle at time ``t`` [s]: process the inbox, decide, send."""
         cfg = self.config
         self.inbox.process_cycle()
-        hw = self.inbox.get(MSG_HANDWHEEL)
-        mot = self.inbox.get(MSG_MOTION)
-        fb = self.inbox.get(MSG_FEEDBACK)
+        by_name = self.inbox.by_name
+        hw, mot, fb = by_name[MSG_HANDWHEEL], by_name[MSG_MOTION], by_name[MSG_FEEDBACK]
         # a frame that reports its own sensor failed carries no usable value
         if hw.fresh and hw.last is not None and hw.last.signals["Hw_SensorOk"]:
             self._hw_data = hw.last.signals

@@ -127,8 +127,8 @@ class Inbox:
         # the E2E receivers' plausibility check per message, built once: decode, keep the
         # decoded frame in ``_decoded`` (one per check), refuse (and count) out-of-range values
         self._decoded: list[Decoded] = []
-        self._plausible = {fid: functools.partial(self._check_range, ch.codec.decode)
-                           for fid, ch in self.channels.items()}
+        self._cycle = [(ch, functools.partial(self._check_range, ch.codec.decode))
+                       for ch in self.channels.values()]  # the channels, in their order
 
     def _check_range(self, decode: Callable[[bytes | bytearray], Decoded],
                      data: bytes | bytearray) -> bool:
@@ -208,14 +208,13 @@ class Inbox:
         """E2E-check and decode everything queued since the last cycle."""
         stats = self.stats
         decoded = self._decoded
-        for ch in self.channels.values():
+        for ch, check_one in self._cycle:
             newest: Decoded | None = None
             n_ok = 0
             queue, receiver = ch.queue, ch.receiver
             if not queue:
                 receiver.no_data()
             else:
-                check_one = self._plausible[ch.codec.frame_id]
                 for data in queue:
                     decoded.clear()
                     if receiver.check(data, check_one):
