@@ -48,16 +48,19 @@ from typing import Any
 import can
 
 from gcmpc_fmu.can.buslog import BusRecorder
-from gcmpc_fmu.can.dbc import MSG_CMD, load_dbc
+from gcmpc_fmu.can.dbc import MSG_CMD, MSG_STATUS, load_dbc
 from gcmpc_fmu.can.ecu import SOLVER_NAMES, CycleStats, EcuConfig, EcuMode, EcuNode
 from gcmpc_fmu.can.faults import FaultConfig, FaultInjector
 from gcmpc_fmu.can.secoc import SecOcConfig, load_key
 from gcmpc_fmu.can.transport import IN_PROCESS, LOCAL, BusConfig, make_bus
 from gcmpc_fmu.controller import SteeringCommand, SteeringController
-from testbench.can_nodes import HandwheelUnit, RackActuator, SensorUnit
+from testbench.can_nodes import HandwheelUnit, RackActuator, RackStatus, SensorUnit
 from testbench.control_path import PathResult, SensorFrame
 
 MODES = ("lockstep", "realtime")
+_MODE_NAMES = {int(m): m.name.lower() for m in EcuMode}  # St_Mode value -> name
+_RACK_NAMES = {m: m.name for m in RackStatus}
+_RACK_NAMES_LOWER = {m: m.name.lower() for m in RackStatus}
 ECU_PLACES = ("inprocess", "external")
 
 
@@ -166,8 +169,9 @@ class CanPath:
             self.ecu = EcuNode(self._bus("from_ecu"), controller, config.ecu_config, self.db)
         vehicle = self.ecu.vehicle if self.ecu is not None else config.ecu_config.vehicle
         box = self.ecu.box if self.ecu is not None else config.ecu_config.box
-        self.handwheel = HandwheelUnit(self._bus("to_ecu"), self.db, config.secoc)
-        self.sensor = SensorUnit(self._bus("to_ecu"), self.db, config.secoc)
+        # the handwheel and sensor units only transmit
+        self.handwheel = HandwheelUnit(self._bus("to_ecu", listen=False), self.db, config.secoc)
+        self.sensor = SensorUnit(self._bus("to_ecu", listen=False), self.db, config.secoc)
         self.rack = RackActuator(
             self._bus("to_ecu"),
             self.db,
@@ -199,8 +203,8 @@ class CanPath:
         self._closed = False
         self._prev_missed = False
 
-    def _bus(self, direction: str) -> can.BusABC:
-        bus = make_bus(self.bus_config)
+    def _bus(self, direction: str, listen: bool = True) -> can.BusABC:
+        bus = make_bus(self.bus_config, listen=listen)
         self._buses.append(bus)
         if self.injector is not None:
             return self.injector.wrap(bus, direction)  # type: ignore[return-value]
@@ -222,9 +226,12 @@ class CanPath:
         self.stats.steps += 1
         self._prev_missed = self.rack.new_commands == 0
         self.stats.missed += int(self._prev_missed)
-        name = self.rack.status.name
+        name = _RACK_NAMES[self.rack.status]  # Enum.name is a slow property
         self.rack_cycles[name] = self.rack_cycles.get(name, 0) + 1
-        return PathResult(delta_applied=delta, command=self._decoded_command(), info=self._info())
+        st = self.rack.inbox.get(MSG_STATUS)
+        status = st.last.signals if st.valid and st.last is not None else None
+        return PathResult(delta_applied=delta, command=self._decoded_command(status),
+                          info=self._info(status))
 
     def _cycle(self, t: float, frame: SensorFrame) -> float:
         if self.injector is not None:
@@ -276,39 +283,41 @@ class CanPath:
                 self.rack.inbox.push(msg)
         self.rack.poll()
 
-    def _decoded_command(self) -> SteeringCommand:
-        sig = self.rack.last_command()
-        st = self.rack.ecu_status()
-        if sig is None:
+    def _decoded_command(self, st: Mapping[str, float] | None) -> SteeringCommand:
+        """The command as the rack decoded it; ``st`` the rack's last valid ECU status
+        signals (None before the first)."""
+        cmd = self.rack.inbox.get(MSG_CMD).last
+        if cmd is None:
             return SteeringCommand(delta=math.nan, status="none")
+        sig = cmd.signals
         fyf = sig["Cmd_FyfDes"] if sig["Cmd_FyfDesValid"] else math.nan
         status = SOLVER_NAMES.get(int(st["St_SolverStatus"]), "other") if st else "none"
-        cmd = SteeringCommand(delta=math.radians(sig["Cmd_RoadWheelAngle"]), Fyf_des=fyf,
-                              status=status, slack=math.nan)
+        delta = math.radians(sig["Cmd_RoadWheelAngle"])
         # The angle, the desired force and the solver status are what crossed the bus. With the
         # ECU in this process, its controller's internals (slack, bounds used, cost bound, solve
         # time) are read as a calibration tool would read them from a real ECU; an external
         # ECU does not publish them, so they stay NaN.
         inner = self.ecu.last.controller if (self.ecu is not None and self.ecu.last) else None
-        if inner is not None:
-            cmd = replace(cmd, slack=inner.slack, r_max=inner.r_max,
-                          alpha_r_max=inner.alpha_r_max, Fyf_max=inner.Fyf_max,
-                          cost_bound=inner.cost_bound, solve_time=inner.solve_time)
-        return cmd
+        if inner is None:
+            return SteeringCommand(delta=delta, Fyf_des=fyf, status=status, slack=math.nan)
+        return SteeringCommand(delta=delta, Fyf_des=fyf, status=status, slack=inner.slack,
+                               r_max=inner.r_max, alpha_r_max=inner.alpha_r_max,
+                               Fyf_max=inner.Fyf_max, cost_bound=inner.cost_bound,
+                               solve_time=inner.solve_time)
 
-    def _info(self) -> dict[str, float | str]:
+    def _info(self, st: Mapping[str, float] | None) -> dict[str, float | str]:
         info: dict[str, float | str] = {
-            "rack_status": self.rack.status.name.lower(),
+            "rack_status": _RACK_NAMES_LOWER[self.rack.status],
             "missed": float(self.stats.missed),
             "late": float(self.stats.late),
             "rack_cmd_e2e_errors": float(self.rack.inbox.get(MSG_CMD).receiver.counters.errors),
         }
-        if self.ecu is not None and self.ecu.last is not None:
-            info["monitor_rate_limited"] = float(self.ecu.last.rate_limited)
-            info["monitor_angle_limited"] = float(self.ecu.last.angle_limited)
-        st = self.rack.ecu_status()
+        last = self.ecu.last if self.ecu is not None else None
+        if last is not None:
+            info["monitor_rate_limited"] = float(last.rate_limited)
+            info["monitor_angle_limited"] = float(last.angle_limited)
         if st is not None:
-            info["ecu_mode"] = EcuMode(int(st["St_Mode"])).name.lower()
+            info["ecu_mode"] = _MODE_NAMES[int(st["St_Mode"])]
             info["intervention"] = float(st["St_Intervention"])
             info["e2e_err_handwheel"] = st["St_ErrHandwheel"]
             info["e2e_err_motion"] = st["St_ErrMotion"]
@@ -337,6 +346,11 @@ class CanPath:
                 "secoc": _secoc_counts(self.rack.inbox),
             },
         }
+        if self.config.mode == "realtime":
+            out["realtime"] = {**(self.ecu_stats.as_dict() if self.ecu is not None else {}),
+                               "bench_steps": self.stats.steps,
+                               "bench_missed": self.stats.missed,
+                               "bench_late": self.stats.late}
         if self.ecu is not None:
             out["ecu"] = {
                 **self.ecu.stats.as_dict(),

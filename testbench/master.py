@@ -17,6 +17,7 @@ what failed; the rows written so far stay on disk.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 import traceback
@@ -28,6 +29,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcmpc_fmu.afi import reference_step
+from gcmpc_fmu.can.realtime import (
+    BENCH_PRIORITY,
+    collect_in_slack,
+    raise_thread_priority,
+    realtime_process,
+    restore_thread_priority,
+)
 from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
 from gcmpc_fmu.friction import FrictionEstimator, summarize_estimates
 from gcmpc_fmu.threads import single_blas_thread
@@ -102,6 +110,7 @@ def run_scenario(
     realtime: bool = False,
     progress: bool = False,
     step_hook: Callable[[int, FmuPlant], None] | None = None,
+    timeseries: bool = True,
 ) -> RunResult:
     """Run ``setup`` into ``out_dir`` (created). Runs with one BLAS thread
     (:mod:`gcmpc_fmu.threads`).
@@ -111,17 +120,24 @@ def run_scenario(
     anything is written when a part cannot run as set up (the plant FMU cannot be opened, a
     period differs from the step). Never raises for a failure of the plant or the controller
     mid-run: the summary says what failed (``completed`` false); the rows written so far stay
-    on disk. ``step_hook(k, plant)`` (tests) runs right before step ``k``."""
+    on disk. ``step_hook(k, plant)`` (tests) runs right before step ``k``. ``timeseries``
+    False: no ``timeseries.csv`` (a campaign that keeps no time series; the summary is the
+    same)."""
     sc, h, p = setup.scenario, setup.step, setup.vehicle
     ctrl, driver, plant = _parts(setup, controller, path_factory)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = _summary_head(setup, plant, ctrl)
-    writer = TimeSeriesWriter(out_dir / "timeseries.csv")
+    writer = TimeSeriesWriter(out_dir / "timeseries.csv" if timeseries else None)
     path: ControlPath | None = None
     validity: ModelValidity | None = None
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}
     wall0 = time.perf_counter()
+    rt_stack = contextlib.ExitStack()
     try:
+        prepare = getattr(ctrl, "prepare", None)
+        if callable(prepare):  # set up every online problem before any clock starts (an ECU
+            prepare()  # thread of the CAN path ticks from its creation on)
+        ctrl.reset()
         path = path_factory(ctrl, out_dir, h) if path_factory else DirectPath(ctrl)
         summary["control_path"] = type(path).__name__
         tires = sc.tires(setup.seed)
@@ -131,10 +147,6 @@ def run_scenario(
         fric = FrictionEstimator(setup.design_vehicle, setup.box, h) if "ay" in \
             plant.output_roles else None
         fric_log: dict[str, list[float]] = {k: [] for k in ("t", "est", "lo", "hi", "tf", "tr")}
-        prepare = getattr(ctrl, "prepare", None)
-        if callable(prepare):  # set up every online problem before the clock starts
-            prepare()
-        ctrl.reset()
         # the one-step prediction set check (testbench.model_validity), for controllers that
         # expose the model of each step
         one_step = getattr(ctrl, "one_step_model", None)
@@ -144,9 +156,13 @@ def run_scenario(
         # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k
         # use those scales (at k = 0, the ones set before initialization)
         in_force = tires.scales(t0)
-        for role, v in in_force.items():
-            plant.set_input(role, v)
+        plant.set_inputs(in_force)
         plant.start(t0, dict(setup.plant_roles))
+        if realtime:  # the wall-clock loop: collector, switch interval, thread priority
+            rt_stack.enter_context(realtime_process())
+            summary["realtime_priority"] = raise_thread_priority(BENCH_PRIORITY)
+            if summary["realtime_priority"].startswith("SCHED_FIFO"):
+                rt_stack.callback(restore_thread_priority)
         wall0 = time.perf_counter()
         prev_delta = 0.0
         steps: Any = range(sc.n_steps)
@@ -190,8 +206,7 @@ def run_scenario(
             row["ax_cmd"] = ax_cmd = sc.traction_demand(t, y["vx"])
             plant.set_input("accel", ax_cmd)
             scales = tires.scales(t)
-            for role, v in scales.items():
-                plant.set_input(role, v)
+            plant.set_inputs(scales)
             if step_hook is not None:
                 step_hook(k, plant)
             tic = time.perf_counter()
@@ -203,6 +218,7 @@ def run_scenario(
             timing["fmu"] += t_fmu
             timing["controller"] += t_ctrl
             if realtime:
+                collect_in_slack(k)
                 lag = wall0 + (k + 1) * h - time.perf_counter()
                 if lag > 0:
                     time.sleep(lag)
@@ -216,6 +232,7 @@ def run_scenario(
         summary["traceback"] = traceback.format_exc(limit=6)
         summary["plant_messages"] = plant.messages[-20:]
     finally:
+        rt_stack.close()
         writer.close()
         if path is not None:
             try:
