@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from gcmpc_fmu.controllers import available_controllers
-from testbench.campaign.report import METRICS, compute_report, write_report
+from testbench.campaign.report import METRICS, compute_report, replay_commands, write_report
 from testbench.campaign.runner import run_campaign
 from testbench.campaign.spec import load_campaign
 from testbench.campaign.store import RunStore, physics_view
@@ -231,3 +231,17 @@ def test_report_counts_match_the_saved_summaries(campaign_file: Path, pool_run: 
             want = orig[key][kind]
             assert again[key][kind] == (None if want is None else pytest.approx(want, rel=1e-12))
     assert again["tracking_rms"] == pytest.approx(orig["tracking_rms"], rel=1e-12)
+    if "gcmpc" not in CONTROLLERS:
+        return
+    # a GCMPC run on the reduced friction, not told by the campaign's default (#14): its
+    # saved scenario says so, and the printed command replays it exactly
+    rec = next(r for r in RunStore(pool_run).load().values()
+               if r["controller"] == "gcmpc" and r["friction"] != 1.0)
+    assert rec["friction_told"] is False
+    cmd = replay_commands(rec, spec, pool_run)["bench"].split()[1:]
+    assert main(cmd) == 0
+    again = json.loads((Path(cmd[cmd.index("--out") + 1]) / "summary.json").read_text())
+    assert again["setup"]["friction_known"] is False
+    for key in [*METRICS.values(), "tracking_rms", "friction_estimate", "model_validity",
+                "status_counts"]:
+        assert again.get(key) == rec["summary"].get(key), key

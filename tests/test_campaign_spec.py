@@ -88,11 +88,40 @@ def test_friction_told_to_model_based_controllers(monkeypatch: pytest.MonkeyPatc
     ctrl_mod.make_controller("test-model", vehicle=VehicleParams(mu=0.6))
     ctrl_mod.make_controller("test-plain", vehicle=VehicleParams(mu=0.6))
     assert len(seen) == 1 and seen[0].mu == pytest.approx(0.6)
-    data = {**BASE, "campaign": {**BASE["campaign"], "controllers": ["test-model", "test-plain"]}}
+    data = {**BASE, "campaign": {**BASE["campaign"], "controllers": ["test-model", "test-plain"],
+                                 "friction_to_controller": "auto"}}
     spec = campaign_from_dict(data)
     runs = [r for r in spec.runs() if r.friction == 0.6][:2]
     assert runs[0].friction_told and runs[0].scenario.friction == pytest.approx(0.6)
+    assert runs[0].scenario.friction_known
     assert runs[1].friction_told is None
+
+
+def test_campaign_default_friction_unknown_and_saved_in_the_run_scenario(tmp_path: Path) -> None:
+    """#14: a campaign does not tell the friction unless it says "auto"; the run's saved
+    scenario carries that (and a wet patch), so `gcmpc-bench run` of it builds the same setup."""
+    from testbench.campaign.spec import scenario_toml
+    from testbench.run_setup import build_setup
+    from testbench.scenario import load_scenario
+
+    data = {**BASE, "campaign": {**BASE["campaign"], "controllers": ["gcmpc"]},
+            "maneuvers": [{"scenario": "slalom_wet_patch", "duration": 2.0}]}
+    spec = campaign_from_dict(data)
+    assert spec.friction_to_controller == "never"
+    run = next(r for r in spec.runs() if r.friction == 0.6)
+    assert run.friction_told is False and not run.scenario.friction_known
+    path = tmp_path / "scenario.toml"
+    path.write_text(scenario_toml(run.scenario))
+    back = load_scenario(path)
+    assert not back.friction_known and back.friction == pytest.approx(0.6)
+    assert back.friction_patches == run.scenario.friction_patches == ((8.5, 11.5, 0.6),)
+    from testbench.bundled_plant import default_plant
+
+    plant = default_plant()  # the setups only: no run
+    a = build_setup(run.scenario, plant, "gcmpc", tell_friction=False).as_dict()
+    b = build_setup(back, plant, "gcmpc").as_dict()
+    assert a["controller_vehicle"] == b["controller_vehicle"]
+    assert a["controller_vehicle"]["mu"] == pytest.approx(a["vehicle"]["mu"] / 0.6)
 
 
 @pytest.mark.parametrize("patch, message", [

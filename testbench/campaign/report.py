@@ -113,10 +113,10 @@ def group_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def replay_commands(record: dict[str, Any], spec: CampaignSpec, out_dir: Path) -> dict[str, str]:
-    """``bench``: the single ``gcmpc-bench run`` of the run's saved scenario (its friction
-    included: same setup, unless the friction was withheld from the controller or the campaign
-    gave controller settings, which ``gcmpc-bench run`` cannot express); ``exact``: the
-    campaign's own replay."""
+    """``bench``: the single ``gcmpc-bench run`` of the run's saved scenario (its friction and
+    whether it was told to the controller included: same setup, unless the campaign gave
+    controller settings, which ``gcmpc-bench run`` cannot express); ``exact``: the campaign's
+    own replay."""
     run_dir = Path(record.get("run_dir") or RunStore(out_dir).run_dir(int(record["index"])))
     plant = (record.get("summary", {}).get("plant") or {}).get("path")
     cmd = ["gcmpc-bench", "run", str(run_dir / "scenario.toml"), "--controller",
@@ -129,9 +129,7 @@ def replay_commands(record: dict[str, Any], spec: CampaignSpec, out_dir: Path) -
     exact = ["gcmpc-bench", "campaign", spec.source, "--out", str(out_dir), "--replay",
              str(record["index"])]
     return {"bench": shlex.join(cmd), "exact": shlex.join(exact),
-            "bench_is_exact": bool((record.get("friction") == 1.0
-                                    or record.get("friction_told") is not False)
-                                   and not record.get("controller_config"))}
+            "bench_is_exact": not record.get("controller_config")}
 
 
 def compute_report(spec: CampaignSpec, out_dir: Path, worst_k: int = 3) -> dict[str, Any]:

@@ -9,7 +9,8 @@ Layout (every field but the maneuvers optional; units in the names or comments):
     controllers = ["gcmpc", "nominal", "none"]
     speeds = [10.0, 15.0]           # m/s initial speeds; omitted: each maneuver's own
     friction = [1.0, 0.7]           # multiples of the plant's nominal mu
-    friction_to_controller = "auto" # auto: tell model-based controllers; never: keep nominal
+    friction_to_controller = "never" # never (default): the friction level is not told, the
+                                    # controllers design for the nominal mu; auto: tell them
     plant = "path/to/plant.fmu"     # default: the bundled SingleTrack FMU (``fmi`` = "2" | "3")
     interface = "path/to/plant.toml"  # the plant interface (default: the FMU model's bundled one)
 
@@ -46,9 +47,15 @@ realization (common random numbers: controllers are compared on the same draws).
 A friction level ``k`` multiplies the scenario's own ``[tires] friction`` (default 1); the run
 setup (:mod:`testbench.run_setup`) applies it to the nominal vehicle of the plant interface's
 ``[vehicle]`` table (``mu = k mu_nominal``) and sets the plant's ``mu`` parameter role to that
-value. The bench's limits use that vehicle, and a model-based controller (registered with
-``takes_vehicle=True``) designs for it unless ``friction_to_controller`` is "never" (then the run
-records ``friction_told = False``: it designed for the interface's nominal friction).
+value. The bench's limits use that vehicle. The friction is NOT told to the controllers by
+default (``friction_to_controller = "never"``, :data:`DEFAULT_FRICTION_TO_CONTROLLER`: a real
+car's road friction is not known in advance, issue #14): a model-based controller designs for
+the interface's nominal friction and the run records ``friction_told = False``; with "auto" a
+model-based controller (registered with ``takes_vehicle=True``) designs for the run's vehicle,
+friction included (``friction_told = True``), unless the maneuver's scenario itself says
+``[tires] friction_known = false``. The run's scenario carries the outcome as its
+``friction_known`` (written to the run's ``scenario.toml``), so ``gcmpc-bench run`` of that file
+replays the run.
 """
 
 from __future__ import annotations
@@ -67,6 +74,9 @@ from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.scenario import NOMINAL_BOX, Scenario, ScenarioError, load_scenario
 from testbench.tire_variation import VARIATIONS, hold_for_correlation_time
+
+# A campaign's default: the road friction is not told to the controllers (issue #14)
+DEFAULT_FRICTION_TO_CONTROLLER = "never"
 
 
 class CampaignError(ValueError):
@@ -149,7 +159,7 @@ class CampaignSpec:
     plant: str | None = None
     interface: str | None = None
     fmi: str = "2"
-    friction_to_controller: str = "auto"
+    friction_to_controller: str = DEFAULT_FRICTION_TO_CONTROLLER
     source: str = "<dict>"
     fingerprint: str = ""
 
@@ -188,6 +198,10 @@ class CampaignSpec:
         sc = effective_scenario(base, man, tire, speed, friction, self.box)
         config = dict(self.controller_config.get(ctrl, {}))
         told = friction_told(ctrl, self.friction_to_controller)
+        if told and not sc.friction_known:  # the maneuver's scenario withholds it
+            told = False
+        if told is False:
+            sc = sc.with_overrides(friction_known=False)
         return RunSpec(index=index, sample=index // n_c, replicate=rep,
                        seed=self.run_seed(index), maneuver=man.label, controller=ctrl,
                        tire=tire.label if tire else sc.tire_variation, speed=float(speed),
@@ -239,9 +253,10 @@ def effective_scenario(base: Scenario, man: ManeuverSpec, tire: TireSampling | N
 
 
 def friction_told(controller: str, mode: str = "auto") -> bool | None:
-    """Whether the controller is told the friction level: a model-based controller (registered
-    with ``takes_vehicle``) gets the run's vehicle, friction included, unless ``mode`` is
-    "never". None for a controller that models nothing (the pass-through)."""
+    """Whether the controller is told the friction level under ``mode`` ("auto": a model-based
+    controller, registered with ``takes_vehicle``, gets the run's vehicle, friction included;
+    "never": it is not told). None for a controller that models nothing (the pass-through).
+    A campaign's mode defaults to :data:`DEFAULT_FRICTION_TO_CONTROLLER`."""
     from testbench.run_setup import controller_takes_vehicle
 
     try:
@@ -305,7 +320,7 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
                      for v in c.get("friction", [1.0]))
     if not friction:
         raise CampaignError(f"{where} [campaign] friction: empty list")
-    ftc = str(c.get("friction_to_controller", "auto"))
+    ftc = str(c.get("friction_to_controller", DEFAULT_FRICTION_TO_CONTROLLER))
     if ftc not in ("auto", "never"):
         raise CampaignError(f"{where} [campaign] friction_to_controller: 'auto' or 'never', "
                             f"got {ftc!r}")
@@ -442,7 +457,9 @@ def scenario_toml(sc: Scenario) -> str:
         "driver": dict(sc.driver_spec),
         "tires": {"variation": sc.tire_variation, "hold": sc.tire_hold, "C": sc.box.C,
                   "mu": sc.box.mu, "Rmu": sc.box.R_mu, "friction": sc.friction,
-                  **sc.tire_schedule},
+                  "friction_known": sc.friction_known, **sc.tire_schedule,
+                  **({"uncertainty": _uncertainty_ref(sc.uncertainty_file)}
+                     if sc.uncertainty_file else {})},
         "plant": dict(sc.plant_parameters),
     }
     lines = [f"# generated from {sc.source}"]
@@ -451,4 +468,14 @@ def scenario_toml(sc: Scenario) -> str:
             continue
         lines.append(f"\n[{name}]")
         lines.extend(f"{k} = {_toml_value(v)}" for k, v in table.items())
+        if name == "tires":  # array of tables: after the [tires] keys, before the next table
+            for start, end, scale in sc.friction_patches:
+                lines += ["\n[[tires.friction_patch]]", f"start_s = {_toml_value(start)}",
+                          f"end_s = {_toml_value(end)}", f"scale = {_toml_value(scale)}"]
     return "\n".join(lines) + "\n"
+
+
+def _uncertainty_ref(v: str) -> str:
+    """A scenario's uncertainty file as an absolute path ("scenario" kept): the run's
+    scenario.toml lives elsewhere than the scenario it came from."""
+    return v if v == "scenario" else str(Path(v).resolve())
