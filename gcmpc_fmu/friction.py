@@ -92,20 +92,27 @@ class FrictionEstimator:
         cs = np.linspace(1.0 - b.C, 1.0 + b.C, self.n_C)
         rs = np.array([1.0 - b.R_mu, 1.0 + b.R_mu])
         # both axles in one grid: columns = (C, R_mu) pairs of the front then of the rear,
-        # rows = the grid mu; muFz per (row, column)
+        # rows = the grid mu. The Fiala magnitude |F| = g(x) = x (1 - k2 x + k3 x^2) of
+        # x = C |tan alpha| up to x = 3 mu Fz, where g = R_mu mu Fz (the sliding force): so
+        # |F| = g(min(x, 3 mu Fz)) (gcmpc_fmu.tire.fiala_force, written out for the grid)
         cols_C, cols_R, cols_Fz = [], [], []
         for C, R, Fz in ((p.Cf, p.Rmu_f, p.Fz_f), (p.Cr, p.Rmu_r, p.Fz_r)):
             Cg, Rg = np.meshgrid(C * cs, np.minimum(R * rs, 1.0), indexing="ij")
             cols_C.append(Cg.ravel())
             cols_R.append(Rg.ravel())
             cols_Fz.append(np.full(Cg.size, Fz))
-        self._nc = cols_C[0].size
-        self._C = np.concatenate(cols_C)
-        self._R = np.concatenate(cols_R)
-        self._muFz = self._mu[:, None] * np.concatenate(cols_Fz)[None, :]
-        self._k2 = (2.0 - self._R) / (3.0 * self._muFz)
-        self._k3 = (1.0 - 2.0 * self._R / 3.0) / (3.0 * self._muFz) ** 2
-        self._sat = self._muFz * self._R
+        self._nc = n = cols_C[0].size
+        # layout (axle, column, grid mu): the reductions over the columns run along whole rows
+        self._C = np.stack(cols_C)[:, :, None]
+        R_ = np.stack(cols_R)[:, :, None]
+        muFz = np.stack(cols_Fz)[:, :, None] * self._mu[None, None, :]
+        self._k2 = (2.0 - R_) / (3.0 * muFz)
+        self._k3 = (1.0 - 2.0 * R_ / 3.0) / (3.0 * muFz) ** 2
+        self._thr = 3.0 * muFz
+        self._x = np.empty_like(muFz)  # work buffers of the per-step evaluation
+        self._y = np.empty_like(muFz)
+        self._cols = np.empty((2, n, 1))
+        self._tan = np.empty((2, 1, 1))
         self.reset()
 
     def reset(self) -> None:
@@ -117,23 +124,26 @@ class FrictionEstimator:
                    ) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
         """The intervals of grid mu consistent with the front force ``F_f`` [N] at slip
         ``alpha_f`` [rad] and the rear force ``F_r`` at ``alpha_r`` (None: no grid mu is)."""
-        n = self._nc
-        tan = np.empty(2 * n)
-        tan[:n], tan[n:] = math.tan(alpha_f), math.tan(alpha_r)
-        sgn = np.empty(2 * n)
-        sgn[:n], sgn[n:] = math.copysign(1.0, alpha_f), math.copysign(1.0, alpha_r)
-        # the Fiala force of gcmpc_fmu.tire.fiala_force, written out for the grid
-        f = self._C * tan
-        unsat = -f + self._k2 * np.abs(f) * f - self._k3 * f ** 3
-        F = np.where(np.abs(f) <= 3.0 * self._muFz, unsat, -sgn * self._sat)
-        out: list[tuple[float, float] | None] = []
-        for sl, Fm in ((slice(0, n), F_f), (slice(n, 2 * n), F_r)):
-            e = self.e_abs + self.e_rel * abs(Fm)
-            Fa = F[:, sl]
-            idx = np.flatnonzero((Fa.min(axis=1) - e <= Fm) & (Fm <= Fa.max(axis=1) + e))
-            out.append(None if idx.size == 0 else (float(self._mu[idx[0]]),
-                                                   float(self._mu[idx[-1]])))
-        return out[0], out[1]
+        tn = self._tan
+        tn[0], tn[1] = abs(math.tan(alpha_f)), abs(math.tan(alpha_r))
+        x, y = self._x, self._y
+        np.minimum(np.multiply(self._C, tn, out=self._cols), self._thr, out=x)
+        np.multiply(self._k3, x, out=y)  # |F| = x (1 + x (k3 x - k2)) (Horner)
+        y -= self._k2
+        y *= x
+        y += 1.0
+        y *= x
+        hi_F, lo_F = y.max(axis=1), y.min(axis=1)  # (axle, grid): max / min |F| over the box
+        # the measured force in the direction of the model's force -sgn(alpha)
+        Fm = np.array([[-math.copysign(1.0, alpha_f) * F_f], [-math.copysign(1.0, alpha_r) * F_r]])
+        e = self.e_abs + self.e_rel * np.abs(Fm)
+        ok = (lo_F - e <= Fm) & (Fm <= hi_F + e)
+        first = ok.argmax(axis=1)
+        last = self.n_grid - 1 - ok[:, ::-1].argmax(axis=1)
+        mu = self._mu
+        return tuple(  # type: ignore[return-value]
+            (float(mu[first[i]]), float(mu[last[i]])) if ok[i, first[i]] else None
+            for i in (0, 1))
 
     def update(self, vx: float, vy: float, r: float, ay: float, delta: float) -> None:
         """One step with the measurement at t_k (m/s, m/s, rad/s, m/s^2) and the road-wheel
