@@ -31,7 +31,7 @@ from gcmpc_fmu.friction import FrictionEstimator
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 
-DEFAULT_LEVELS = (1.0, 0.75, 0.55)
+DEFAULT_LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4)
 _STATE = ("_xref", "_u_prev", "_delta_prev")
 
 

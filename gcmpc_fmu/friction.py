@@ -9,10 +9,17 @@ body (``m ay = Fyf cos(delta) + Fyr``, ``Iz rdot = a Fyf cos(delta) - b Fyr``):
 
     Fyf cos(delta) = (b m ay + Iz rdot) / L,     Fyr = (a m ay - Iz rdot) / L,   L = a + b
 
-with ay, delta and the slips taken at the middle of the step (means of k-1 and k), the slips of
-the controller's model ``alpha_f = atan((vy + a r)/vx) - delta``, ``alpha_r = atan((vy - b r)/vx)``.
-delta is the road-wheel angle at t_k that produced ay_k: the measured one where the plant
-reports it (the bench passes its ``delta`` output), else the command in force.
+as means over the step [t_{k-1}, t_k]: ``rdot`` is the step's mean yaw acceleration exactly;
+ay is the step's mean ``(vy_k - vy_{k-1})/h + (vx r)_mid`` (``ay_from_vy``, default; exact in
+dvy/dt) or the mean of the ay samples at the step's ends. The samples miss the step's force when
+the command changes at t_{k-1} and no actuator smooths it (the forces jump at t_{k-1}, a sample
+at t_{k-1} still has the old command); the vy difference does not. The slips are those of the
+controller's model at the middle of the step, ``alpha_f = atan((vy + a r)/vx) - delta``,
+``alpha_r = atan((vy - b r)/vx)``, with ``delta`` the road-wheel angle in force over the step:
+the angle passed at t_k when the command is held over the step (``held_delta``; default: the
+vehicle has no actuator, ``VehicleParams.actuator_enabled``), else the mean of the angles at
+t_{k-1} and t_k (a continuous, lagging angle). The bench passes the plant's ``delta`` output,
+the adaptive controller its own previous command.
 
 Consistent friction. With the controller's tire model (Fiala, :func:`gcmpc_fmu.tire.fiala_force`)
 and its uncertainty box for the other parameters (C, R_mu over their half-widths of
@@ -69,7 +76,8 @@ class FrictionEstimator:
     ``params``: the controller's nominal vehicle; ``box``: its uncertainty box (C and R_mu
     half-widths used); ``h`` [s]: the step; ``prior`` (lo, hi): multiples of ``params.mu``;
     ``e_abs`` [N], ``e_rel`` [-]: the force-measurement error bound; ``drift`` [1/s]: the
-    admitted rate of change of mu; ``vx_min`` [m/s]: below it no update."""
+    admitted rate of change of mu; ``vx_min`` [m/s]: below it no update; ``held_delta``,
+    ``ay_from_vy``: the step's angle and mean lateral acceleration (module docstring)."""
 
     params: VehicleParams
     box: UncertaintyBox
@@ -81,12 +89,16 @@ class FrictionEstimator:
     vx_min: float = 3.0
     n_grid: int = 111
     n_C: int = 5  # noqa: N815
+    held_delta: bool | None = None
+    ay_from_vy: bool = True
     front: FrictionBound = field(init=False)
     rear: FrictionBound = field(init=False)
 
     def __post_init__(self) -> None:
         if not (self.h > 0 and 0 < self.prior[0] < self.prior[1]):
             raise ValueError(f"need h > 0 and 0 < prior lo < hi, got {self.h}, {self.prior}")
+        if self.held_delta is None:
+            self.held_delta = not self.params.actuator_enabled
         p, b = self.params, self.box
         self._mu = p.mu * np.linspace(self.prior[0], self.prior[1], self.n_grid)
         cs = np.linspace(1.0 - b.C, 1.0 + b.C, self.n_C)
@@ -147,7 +159,7 @@ class FrictionEstimator:
 
     def update(self, vx: float, vy: float, r: float, ay: float, delta: float) -> None:
         """One step with the measurement at t_k (m/s, m/s, rad/s, m/s^2) and the road-wheel
-        angle at t_k [rad]."""
+        angle at t_k [rad] (with ``held_delta``: the angle held over [t_{k-1}, t_k))."""
         cur = (vx, vy, r, ay, delta)
         prev, self._prev = self._prev, cur
         if prev is None or not all(math.isfinite(v) for v in cur) or min(vx, prev[0]) < \
@@ -156,6 +168,10 @@ class FrictionEstimator:
         p = self.params
         L = p.a + p.b
         vxm, vym, rm, aym, d = (0.5 * (c + q) for c, q in zip(cur, prev, strict=True))
+        if self.held_delta:  # the angle at t_k is the one held over the step (no actuator)
+            d = delta
+        if self.ay_from_vy:  # the step's mean ay: d vy / dt exactly, v r at the midpoint
+            aym = (vy - prev[1]) / self.h + 0.5 * (vx * r + prev[0] * prev[2])
         rdot = (r - prev[2]) / self.h
         Fyf = (p.b * p.m * aym + p.Iz * rdot) / L / max(math.cos(d), 1e-3)
         Fyr = (p.a * p.m * aym - p.Iz * rdot) / L

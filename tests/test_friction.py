@@ -20,24 +20,33 @@ H = 0.02
 E_ABS, E_REL = 100.0, 0.03
 
 
-def _drive(mu_scale, seed: int, T: float = 8.0, vx0: float = 12.0, amp_deg: float = 9.0):
+def _drive(mu_scale, seed: int, T: float = 8.0, vx0: float = 12.0, amp_deg: float = 9.0,
+           actuator: bool = True, vy_noise: float = 0.005, dither_deg: float = 0.0):
     """Synthetic measurements (vx, vy, r, ay, delta) of the single-track model with the given
-    friction scale (a function of t), tires inside the Table II box, bounded sensor noise."""
+    friction scale (a function of t), tires inside the Table II box, bounded sensor noise.
+    ``actuator``: the measured angle lags the command (else the command is held over the
+    step, the angle at t_k the one held over [t_{k-1}, t_k)); ``dither_deg``: a command that
+    alternates by that much every step (a controller moving its command step to step)."""
     print(f"seed {seed}")
     rng = np.random.default_rng(seed)
-    p = replace(VehicleParams(), actuator_enabled=True)  # the measured angle lags the command
+    p = replace(VehicleParams(), actuator_enabled=actuator)
     s0 = dict(Cf=1.0 + 0.2 * rng.uniform(-1, 1), Cr=1.0 + 0.2 * rng.uniform(-1, 1),
               Rmu_f=1.0 + 0.1 * rng.uniform(-1, 1), Rmu_r=1.0 + 0.1 * rng.uniform(-1, 1))
     x = np.array([0, 0, 0, vx0, 0, 0, 0], dtype=float)
     rows = []
+    delta_held = 0.0
     for k in range(round(T / H)):
         t = k * H
         k_mu = mu_scale(t)
         s = TireScales(mu_f=k_mu, mu_r=k_mu, **s0)
         # steering amplitude ramps up to saturation within the first half
         delta = math.radians(amp_deg) * min(1.0, t / (0.5 * T)) * math.sin(2 * math.pi * 0.5 * t)
-        y = outputs(x, delta, 0.0, p, s)  # at t_k, before the new command acts
-        rows.append((t, y["vx"], y["vy"] + rng.uniform(-0.005, 0.005),
+        delta += math.radians(dither_deg) * (-1) ** k
+        # at t_k, before the new command acts (without an actuator, as a plant FMU reports it:
+        # the angle and forces of the command held over [t_{k-1}, t_k))
+        y = outputs(x, delta if actuator else delta_held, 0.0, p, s)
+        delta_held = delta
+        rows.append((t, y["vx"], y["vy"] + rng.uniform(-vy_noise, vy_noise),
                      y["r"] + rng.uniform(-2e-4, 2e-4), y["ay"] + rng.uniform(-0.05, 0.05),
                      y["delta"] + rng.uniform(-1e-4, 1e-4), p.mu * k_mu))
         # hold the speed: the traction demand cancels the front tire's drag
@@ -49,7 +58,9 @@ def _drive(mu_scale, seed: int, T: float = 8.0, vx0: float = 12.0, amp_deg: floa
 @pytest.mark.parametrize("mu", [0.5, 0.8, 1.0])
 def test_true_friction_inside_the_bound_and_converges(mu: float) -> None:
     p, rows = _drive(lambda t: mu, seed=int(10 * mu), amp_deg=6.0 + 8.0 * mu)
-    est = FrictionEstimator(p, UncertaintyBox(), H, e_abs=E_ABS, e_rel=E_REL)
+    # a lagging actuator: the angle and ay are continuous, vy is noisy: the ay samples
+    est = FrictionEstimator(p, UncertaintyBox(), H, e_abs=E_ABS, e_rel=E_REL,
+                            held_delta=False, ay_from_vy=False)
     inside, widths = [], []
     for t, vx, vy, r, ay, delta, mu_true in rows:
         est.update(vx, vy, r, ay, delta)
@@ -68,7 +79,8 @@ def test_friction_step_is_tracked_with_a_reset() -> None:
     miss the new value until the drift has covered the step (0.4 / drift s) or the data
     contradict the bound (a reset); from then on the true value is inside."""
     p, rows = _drive(lambda t: 1.0 if t < 6.0 else 0.6, seed=3, T=12.0)
-    est = FrictionEstimator(p, UncertaintyBox(), H, e_abs=E_ABS, e_rel=E_REL)
+    est = FrictionEstimator(p, UncertaintyBox(), H, e_abs=E_ABS, e_rel=E_REL,
+                            held_delta=False, ay_from_vy=False)
     after = []
     for t, vx, vy, r, ay, delta, mu_true in rows:
         est.update(vx, vy, r, ay, delta)
@@ -89,3 +101,25 @@ def test_no_update_at_low_speed_or_bad_input() -> None:
     assert est.bound == prior
     with pytest.raises(ValueError):
         FrictionEstimator(VehicleParams(), UncertaintyBox(), 0.0)
+
+
+def test_held_steering_defaults() -> None:
+    """A command held over the step (no actuator, the bench's SingleTrack): the force jumps at
+    t_{k-1}, so the ay samples at the step's ends miss the step's mean force; the defaults use
+    the angle at t_k (the one held) and the mean ay from d vy / dt. The true value stays inside
+    on every step; the ay samples with the angles' midpoint do not."""
+    mu = 0.8
+    p, rows = _drive(lambda t: mu, seed=5, amp_deg=12.0, actuator=False, vy_noise=1e-4,
+                     dither_deg=0.5)
+    runs = {"defaults": FrictionEstimator(p, UncertaintyBox(), H),
+            "ay samples": FrictionEstimator(p, UncertaintyBox(), H, held_delta=False,
+                                            ay_from_vy=False)}
+    out = {}
+    for name, est in runs.items():
+        inside = []
+        for _t, vx, vy, r, ay, delta, mu_true in rows:
+            est.update(vx, vy, r, ay, delta)
+            inside += [b.lo - 1e-9 <= mu_true <= b.hi + 1e-9 for b in (est.front, est.rear)]
+        out[name] = inside.count(False)
+    print(out)
+    assert out["defaults"] == 0 and out["ay samples"] > 0
