@@ -146,16 +146,17 @@ class FrictionEstimator:
         y += 1.0
         y *= x
         hi_F, lo_F = y.max(axis=1), y.min(axis=1)  # (axle, grid): max / min |F| over the box
-        # the measured force in the direction of the model's force -sgn(alpha)
-        Fm = np.array([[-math.copysign(1.0, alpha_f) * F_f], [-math.copysign(1.0, alpha_r) * F_r]])
-        e = self.e_abs + self.e_rel * np.abs(Fm)
-        ok = (lo_F - e <= Fm) & (Fm <= hi_F + e)
-        first = ok.argmax(axis=1)
-        last = self.n_grid - 1 - ok[:, ::-1].argmax(axis=1)
-        mu = self._mu
-        return tuple(  # type: ignore[return-value]
-            (float(mu[first[i]]), float(mu[last[i]])) if ok[i, first[i]] else None
-            for i in (0, 1))
+        # |F| of every (C, R_mu) increases strictly with mu, so hi_F and lo_F do: the mu with
+        # hi_F >= Fm - e are a suffix of the grid, those with lo_F <= Fm + e a prefix
+        out = []
+        for i, (alpha, F) in enumerate(((alpha_f, F_f), (alpha_r, F_r))):
+            Fm = -math.copysign(1.0, alpha) * F  # in the direction of the model's -sgn(alpha)
+            e = self.e_abs + self.e_rel * abs(F)
+            first = int(np.searchsorted(hi_F[i], Fm - e))
+            last = int(np.searchsorted(lo_F[i], Fm + e, side="right")) - 1
+            out.append((float(self._mu[first]), float(self._mu[last])) if first <= last
+                       else None)
+        return out[0], out[1]
 
     def update(self, vx: float, vy: float, r: float, ay: float, delta: float) -> None:
         """One step with the measurement at t_k (m/s, m/s, rad/s, m/s^2) and the road-wheel
