@@ -103,7 +103,8 @@ class RunSetup:
             "vehicle": asdict(self.vehicle),
             "controller_vehicle": asdict(self.design_vehicle),
             "friction": self.friction,
-            "uncertainty_box": {"C": b.C, "mu": b.mu, "Rmu": b.R_mu},
+            "uncertainty_box": {"C": b.C, "mu": b.mu, "Rmu": b.R_mu, "add_vy": b.add_vy,
+                                "add_r": b.add_r},
             "uncertainty_file": (self.uncertainty.source if self.uncertainty is not None
                                  else None),
             "uncertainty_additive_N": (list(self.uncertainty.additive_N)
@@ -254,7 +255,32 @@ def make_controller_for(setup: RunSetup) -> Any:
         raise SetupError(f"controller {setup.controller!r}: {exc}{_box_context(setup)}"
                          ) from None
     check_period(f"controller {setup.controller!r}", controller_period(ctrl), setup.step)
+    _check_additive(setup, ctrl)
     return ctrl
+
+
+def _check_additive(setup: RunSetup, ctrl: Any) -> None:
+    """Refuse a design whose additive channel leaves no feasible point in every cell (the
+    controller would run on its slack only, overriding the driver): the error names the row
+    and by how much (:mod:`testbench.calibrate.design_report`)."""
+    if not setup.box.has_additive:
+        return
+    from testbench.calibrate.design_report import additive_message, infeasible_cells
+
+    rep = infeasible_cells(ctrl)
+    add = None if rep is None else rep.get("additive")
+    if add and add["cells_empty"] == add["cells_with_additive"]:
+        cal = setup.uncertainty
+        src, why = "the box", ""
+        if cal is not None:
+            src = cal.source
+            w = cal.additive_fit.get("equivalent_front_N")
+            why = (f"; the calibration's residual beyond the tire box: front axle "
+                   f"{cal.additive_N[1]:g} N, rear axle {cal.additive_N[0]:g} N"
+                   + (f" (the additive bound: {w:g} N of front force)" if w else ""))
+        raise SetupError(f"controller {setup.controller!r}: the uncertainty set of {src} is too "
+                         f"large for a design with a feasible envelope: "
+                         f"{additive_message(add, setup.box.additive)}{why}")
 
 
 def _box_context(setup: RunSetup) -> str:

@@ -64,7 +64,11 @@ def test_fitted_set_contains_every_training_transition_and_is_minimal(single_tra
     floor = UncertaintyBox()
     with single_blas_thread():
         best, q_max = calfit.fit(spec, tr, floor)
-        cov = calfit.coverage(spec, best.box, best.additive, tr)
+        fitted, w, direction = calfit.fit_additive(spec, best.box, tr)
+        cov = calfit.coverage(spec, fitted, tr)
+        # the additive bound is the smallest on its direction: 1 % less leaves a transition out
+        less = replace(fitted, add_vy=0.99 * fitted.add_vy, add_r=0.99 * fitted.add_r)
+        cov_less = calfit.coverage(spec, less, tr)
         for k in calfit.ORDER:  # one resolution step smaller in any coordinate loses coverage
             v = getattr(best.box, k)
             if v - calfit.RESOLUTION >= getattr(floor, k) - 1e-9:
@@ -72,9 +76,11 @@ def test_fitted_set_contains_every_training_transition_and_is_minimal(single_tra
                 assert calfit.evaluate(spec, smaller, tr).coverage < q_max - 0.005, k
     assert all(getattr(best.box, k) >= getattr(floor, k) - 1e-12 for k in calfit.ORDER)
     assert best.coverage >= q_max - 0.005
-    # the box with its additive channels contains all of them, by the bench's check
+    # the box with its additive channel contains all of them, by the bench's check
+    assert w > 0 and fitted.add_vy == pytest.approx(w * direction[0])
     assert cov["box_and_additive_inside"] == cov["transitions"] == len(tr)
     assert cov["box_and_additive_max_ratio"] <= 1.0 + 1e-6
+    assert cov["box_inside"] < len(tr) and cov_less["box_and_additive_inside"] < len(tr)
 
 
 def test_calibrate_writes_a_file_that_a_run_designs_on(plant_fmus, tmp_path) -> None:
@@ -126,29 +132,59 @@ def test_bad_calibration_files_are_refused(tmp_path, plant_fmus) -> None:
         make_controller_for(setup)
 
 
-def test_gcmpc_on_twotrack_with_its_calibration_keeps_the_robust_yaw_bound(twotrack_fmus,
-                                                                           tmp_path) -> None:
-    """A short slalom (first 6 s) on the four-wheel plant, designed on its shipped calibration:
-    the robust yaw-rate bound holds (with the Table II box it is missed by 5-7 %)."""
+def _full_set(shipped: Calibration) -> Calibration:
+    """The shipped calibration with its fitted additive channel in the box."""
+    af = shipped.additive_fit
+    return replace(shipped, box=replace(shipped.box, add_vy=af["vy_m_s"], add_r=af["r_rad_s"]))
+
+
+def test_twotrack_calibration_too_large_is_refused_saying_where(twotrack_fmus) -> None:
+    """The TwoTrack set with its additive channel (the steering actuator's lag as front force
+    beyond the box) leaves no feasible envelope: the run is refused, naming the rows and by how
+    much (two schedule cells here, for speed). A tenth of the bound is feasible."""
+    from testbench.calibrate.design_report import infeasible_cells
+    from testbench.run_setup import make_controller_for
+
+    shipped = load_calibration(BUNDLED_INTERFACES / "TwoTrack.calibration.toml")
+    assert not shipped.box.has_additive and not shipped.additive_fit["in_box"]
+    setup = build_setup(load_scenario("slalom"), twotrack_fmus["fmi2"], "gcmpc",
+                        controller_settings={"vx_grid": (10.0, 20.0),
+                                             "alpha_grid_deg": (0.0,)})
+    full = replace(setup, uncertainty=_full_set(shipped))
+    with pytest.raises(SetupError, match=r"too large .* takes \d+\.\d+ x the (alpha_r|r)[+-] "
+                                         r"bound.*front axle"):
+        make_controller_for(full)
+    b = full.box
+    small = replace(setup, uncertainty=replace(shipped, box=replace(
+        b, add_vy=0.1 * b.add_vy, add_r=0.1 * b.add_r)))
+    rep = infeasible_cells(make_controller_for(small))["additive"]
+    assert rep["cells_empty"] < rep["cells_with_additive"]
+
+
+def test_gcmpc_on_twotrack_with_its_calibrated_box_keeps_the_robust_yaw_bound(twotrack_fmus,
+                                                                              tmp_path) -> None:
+    """A short slalom (first 6 s) on the four-wheel plant, designed on its shipped calibration
+    (the box; the additive channel recorded, not used): the robust yaw-rate bound holds (with
+    the Table II box it is missed by 5-7 %); the run's own transitions are inside the box with
+    the additive channel, not inside the box alone."""
     from tests._bench_helpers import run_bench
 
     sc = load_scenario("slalom").with_overrides(duration=6.0)
     res = run_bench(sc, tmp_path / "cal", twotrack_fmus["fmi2"], controller="gcmpc")
     assert res.ok, res.summary.get("error")
     assert res.summary["uncertainty_file"].endswith("TwoTrack.calibration.toml")
+    shipped = _full_set(load_calibration(res.summary["uncertainty_file"]))
     assert res.summary["max_abs_r_over_r_max"]["robust"] <= 1.0
     fe = res.summary["friction_estimate"]
     assert fe["steps"] == 300 and 0.0 <= fe["inside_fraction"] <= 1.0
-    # the run's own transitions: inside the calibrated set once its additive channels are in
     from testbench.calibrate.check import transitions_from_run
 
     tr, _ = transitions_from_run(res.out_dir)
-    cal = load_calibration(res.summary["uncertainty_file"])
     spec = replace(DesignSpec(params=bundled_interface("TwoTrack").vehicle_params()),
-                   box=cal.box)
+                   box=shipped.box)
     with single_blas_thread():
         tr = tr.select(calfit.operating_range(replace(spec, box=UncertaintyBox()), tr))
-        cov = calfit.coverage(spec, cal.box, cal.additive_N, tr)
+        cov = calfit.coverage(spec, shipped.box, tr)
     assert cov["transitions"] > 250
     assert cov["box_and_additive_inside"] == cov["transitions"], cov
     assert cov["box_inside"] < cov["transitions"]  # the box alone does not cover the actuator

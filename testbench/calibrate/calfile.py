@@ -8,13 +8,17 @@ Layout (every figure with its unit)::
     fmi_version = "2.0"
     interface = "testbench/interfaces/TwoTrack.toml"
 
-    [box]                   # the fitted UncertaintyBox (relative half-widths)
-    C = 0.35
+    [box]                   # the fitted UncertaintyBox: relative half-widths, and the
+    C = 0.35                # per-step additive bounds on the rows vy [m/s], r [rad/s]
     mu = 0.10
     Rmu = 0.10
+    add_vy = 0.05
+    add_r = 0.03
 
-    [additive]              # residual a box cannot cover [N] (not used by the controller yet)
-    rear_N = 120.0
+    [additive]              # how the additive bounds were fitted, and the force excess [N]
+    equivalent_front_N = 3000.0   # add = equivalent_front_N x direction
+    direction = [1.6e-5, 1.0e-5]  # (m/s, rad/s) per N of front force per step
+    rear_N = 120.0          # residual beyond the box per axle channel, as held axle forces
     front_N = 900.0
 
     [coverage]              # the bench's model-validity check on training and held-out data
@@ -24,7 +28,8 @@ Layout (every figure with its unit)::
     ...
 
 :func:`load_calibration` reads the file back (:class:`Calibration`); a run given the file
-designs on its box (``gcmpc-bench run --uncertainty FILE``).
+designs on its box, additive channel included (``gcmpc-bench run --uncertainty FILE``). A file
+without ``add_vy`` / ``add_r`` has no additive channel.
 """
 
 from __future__ import annotations
@@ -46,7 +51,8 @@ class CalibrationError(ValueError):
 class Calibration:
     box: UncertaintyBox
     plant: dict[str, str] = field(default_factory=dict)
-    additive_N: tuple[float, float] = (0.0, 0.0)  # noqa: N815  (rear, front) [N]
+    additive_N: tuple[float, float] = (0.0, 0.0)  # noqa: N815  force excess (rear, front) [N]
+    additive_fit: dict[str, Any] = field(default_factory=dict)  # [additive] beyond the excess
     coverage: dict[str, Any] = field(default_factory=dict)
     calibration: dict[str, Any] = field(default_factory=dict)
     source: str = "<built-in>"
@@ -80,8 +86,9 @@ def dumps(cal: Calibration, header: str = "") -> str:
             table(f"{name}.{k}", v)
 
     table("plant", dict(cal.plant))
-    table("box", {"C": b.C, "mu": b.mu, "Rmu": b.R_mu})
-    table("additive", {"rear_N": cal.additive_N[0], "front_N": cal.additive_N[1]})
+    table("box", {"C": b.C, "mu": b.mu, "Rmu": b.R_mu, "add_vy": b.add_vy, "add_r": b.add_r})
+    table("additive", {**cal.additive_fit, "rear_N": cal.additive_N[0],
+                       "front_N": cal.additive_N[1]})
     table("coverage", dict(cal.coverage))
     table("calibration", dict(cal.calibration))
     return "\n".join(lines).lstrip("\n") + "\n"
@@ -105,17 +112,20 @@ def load_calibration(path: str | Path) -> Calibration:
     if not isinstance(box_t, dict):
         raise CalibrationError(f"calibration {p}: missing [box] table (C, mu, Rmu)")
     vals = {}
-    for key in ("C", "mu", "Rmu"):
-        v = box_t.get(key)
+    for key in ("C", "mu", "Rmu", "add_vy", "add_r"):
+        v = box_t.get(key, 0.0 if key.startswith("add_") else None)
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise CalibrationError(f"calibration {p} [box].{key}: expected a number, got {v!r}")
         vals[key] = float(v)
     try:
-        box = UncertaintyBox(C=vals["C"], mu=vals["mu"], R_mu=vals["Rmu"])
+        box = UncertaintyBox(C=vals["C"], mu=vals["mu"], R_mu=vals["Rmu"],
+                             add_vy=vals["add_vy"], add_r=vals["add_r"])
     except ValueError as exc:
         raise CalibrationError(f"calibration {p} [box]: {exc}") from None
     add = data.get("additive", {})
     return Calibration(box=box, plant={k: str(v) for k, v in data.get("plant", {}).items()},
                        additive_N=(float(add.get("rear_N", 0.0)), float(add.get("front_N", 0.0))),
+                       additive_fit={k: v for k, v in add.items()
+                                     if k not in ("rear_N", "front_N")},
                        coverage=dict(data.get("coverage", {})),
                        calibration=dict(data.get("calibration", {})), source=str(p))

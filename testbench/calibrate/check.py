@@ -8,7 +8,7 @@ one-step transitions (the measured vx, vy, r at t_k, the applied road-wheel angl
 with the set (:mod:`testbench.calibrate.model`: the model at the measured speed, the input of the
 applied angle; the bench's :func:`testbench.model_validity.prediction_ratio`), on the steps in
 the operating range. Default set: the run's own (its summary's uncertainty file, else its box).
-Prints the steps checked, outside (box alone and box with the file's additive channels), the
+Prints the steps checked, outside (box alone and box with its additive channel), the
 largest ratio.
 """
 
@@ -55,23 +55,25 @@ def main(argv: list[str] | None = None) -> int:
     tr, s = transitions_from_run(Path(args.run_dir))
     setup = s["setup"]
     vehicle = VehicleParams(**{k: v for k, v in setup["controller_vehicle"].items()})
-    add = (0.0, 0.0)
     if args.scenario_box:
         b = setup["tire_box"]
         box, name = UncertaintyBox(C=b["C"], mu=b["mu"], R_mu=b["Rmu"]), "scenario box"
     elif args.uncertainty or setup.get("uncertainty_file"):
         cal = load_calibration(args.uncertainty or setup["uncertainty_file"])
-        box, add, name = cal.box, cal.additive_N, cal.source
+        box, name = cal.box, cal.source
     else:
         b = setup["uncertainty_box"]
-        box, name = UncertaintyBox(C=b["C"], mu=b["mu"], R_mu=b["Rmu"]), "run box"
+        box, name = UncertaintyBox(C=b["C"], mu=b["mu"], R_mu=b["Rmu"],
+                                   add_vy=b.get("add_vy", 0.0), add_r=b.get("add_r", 0.0)), \
+            "run box"
     spec = replace(DesignSpec(params=vehicle, box=box), Ts=float(setup["step_s"]))
     with single_blas_thread():
         sel = tr.select(operating_range(replace(spec, box=UncertaintyBox()), tr))
-        cov = coverage(spec, box, add, sel)
+        cov = coverage(spec, box, sel)
     n = cov["transitions"]
     print(f"{args.run_dir}: set {name} (C {box.C:g}, mu {box.mu:g}, Rmu {box.R_mu:g}; additive "
-          f"{add[0]:g} / {add[1]:g} N); {len(tr)} steps, {n} in the operating range")
+          f"vy {box.add_vy:.4g} m/s, r {box.add_r:.4g} rad/s per step); {len(tr)} steps, {n} in "
+          "the operating range")
     print(f"  box alone: {n - cov['box_inside']} outside, max ratio {cov['box_max_ratio']:.3f}, "
           f"unexplained {cov['box_unexplained']}")
     print(f"  box + additive: {n - cov['box_and_additive_inside']} outside, max ratio "

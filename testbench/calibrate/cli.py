@@ -34,6 +34,11 @@ def register(sub: Any) -> None:
     ap.add_argument("--seeds", type=int, nargs=2, default=(0, 1),
                     metavar=("TRAIN", "HELD_OUT"), help="excitation seeds")
     ap.add_argument("--plant-kind", default="auto", choices=["auto", "cs", "me"])
+    ap.add_argument("--figure", default=None,
+                    help="PNG of the residuals beyond the box and the fitted additive bound")
+    ap.add_argument("--no-additive", action="store_true",
+                    help="the controller's box without the fitted additive channel (the bounds "
+                         "are recorded in [additive] only)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.set_defaults(func=cmd_calibrate)
 
@@ -51,7 +56,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     command = "gcmpc-bench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     cal = calibrate(plant, iface, sc.box, sc.step, seeds=tuple(args.seeds), settings=settings,
                     kind=args.plant_kind, progress=not args.quiet and sys.stderr.isatty(),
-                    command=command)
+                    command=command, figure=Path(args.figure) if args.figure else None,
+                    additive=not args.no_additive)
     out = Path(args.out) if args.out else (Path("results") /
                                            f"{cal.plant['model_name']}.calibration.toml")
     header = (f"Uncertainty calibration of plant {cal.plant['model_name']} against the "
@@ -60,7 +66,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     b, (wr, wf) = cal.box, cal.additive_N
     tr, ho = cal.coverage["train"], cal.coverage["held_out"]
     print(f"plant {cal.plant['model_name']} {cal.plant['guid']}")
-    print(f"box: C {b.C:g}  mu {b.mu:g}  Rmu {b.R_mu:g}   additive (not in the controller): "
+    af = cal.additive_fit
+    print(f"box: C {b.C:g}  mu {b.mu:g}  Rmu {b.R_mu:g}; additive per step: vy {af['vy_m_s']:.4g} "
+          f"m/s, r {af['r_rad_s']:.4g} rad/s{'' if af['in_box'] else ' (not in the box)'} "
+          "(equivalent front force "
+          f"{cal.additive_fit['equivalent_front_N']:.0f} N); force excess beyond the box: "
           f"rear {wr:g} N, front {wf:g} N")
     for tag, c in (("train", tr), ("held-out", ho)):
         print(f"coverage {tag}: box {c['box_inside']}/{c['transitions']} "

@@ -2,9 +2,8 @@
 one-step prediction error.
 
 The set is the box B = (C, mu, R_mu) of :class:`gcmpc_fmu.uncertain_tire.UncertaintyBox` (both
-axles, relative half-widths) and, where a box cannot cover the plant, additive axle-force
-channels (w_r, w_f) [N] along the rear and front force directions h_r, h_f of the model (the
-norm-bounded form with a constant bound: channel rows on the constant state 1).
+axles, relative half-widths) and, where a box cannot cover the plant, the box's additive channel
+(per-step bounds add_vy [m/s], add_r [rad/s] on the model's rows vy, r).
 
 1. **Coverage a box can reach.** The admissible boxes are those inside :data:`BOUNDS` (and
    with R_mu (1 + s_R) <= 1, else the envelopes do not exist). Coverage grows with the box, so
@@ -16,10 +15,20 @@ norm-bounded form with a constant bound: channel rows on the constant state 1).
    never below the scenario's box (``floor``): the plant's tire parameters vary over that box
    (the excitation applies it), and the box also sets the robust limits (the lowest mu in it
    gives the robust yaw-rate bound), which one-step errors below the peak slips do not test.
-3. **Additive channels.** For the transitions the box leaves out, the residual beyond it per
-   channel (:meth:`testbench.calibrate.model.Errors.excess`); w_r, w_f are its maxima [N]. The
-   box with them contains every training transition (by construction). The controller has no
-   such channel yet: they say by how much the box alone falls short, and where.
+3. **Force excess** (a diagnostic). For the transitions the box leaves out, the residual beyond
+   it per axle channel (:meth:`testbench.calibrate.model.Errors.excess`) as held axle forces;
+   w_r, w_f [N] are its maxima: where the box falls short, and by how much.
+4. **The additive channel** (:func:`fit_additive`): the box's per-step additive bounds on the
+   rows vy, r (``UncertaintyBox.add_vy`` [m/s], ``add_r`` [rad/s]; the library's channel
+   ``W d``, the bench's check with ``|t_j| <= 1`` per row). A transition is explained when
+   some D of the box and some a with |a_vy| <= add_vy, |a_r| <= add_r give its residual,
+   ``res = D_r h_r + D_f h_f + a``. The bounds lie on a fixed direction
+   ``(add_vy, add_r) = w (|h_f,vy|, |h_f,r|)``, the front-force column of the model (the
+   residual the box leaves is an error of the front force: the TwoTrack's steering actuator
+   lags the command the model takes as applied), w [N] the equivalent front force; the
+   smallest w per transition is an LP (:func:`needed_additive`), the fitted w their maximum
+   over the training transitions (times ``1 + ADD_MARGIN``): the smallest bound on that
+   direction containing every training transition.
 
 Only transitions in the controller's operating range are fitted: vx at or above the
 controller's pass-through speed, rear slip within the robust rear peak and front slip within the
@@ -31,19 +40,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from gcmpc_fmu.das import DasSettings
 from gcmpc_fmu.schedule import DesignSpec
 from gcmpc_fmu.uncertain_tire import UncertaintyBox, axle_envelopes
-from testbench.calibrate.model import Errors, decompose, one_step_models, ratios
+from testbench.calibrate.model import ROWS, Errors, decompose, one_step_models, ratios
 from testbench.calibrate.record import Transitions
 
 RESOLUTION = 0.01  # resolution of the half-widths [-]
 BOUNDS = {"C": (0.0, 0.5), "mu": (0.0, 0.3), "R_mu": (0.0, 0.24)}  # admissible half-widths
 ORDER = ("mu", "R_mu", "C")
+ADD_MARGIN = 1e-6  # relative, on the fitted additive bound (the LP's tolerance)
 
 
 def controller_vx_min() -> float:
@@ -66,11 +76,11 @@ class Evaluation:
     box: UncertaintyBox
     errors: Errors
     coverage: float  # fraction of the transitions inside the box's set
-    w_r: float  # N, additive rear-force bound needed beyond the box
-    w_f: float  # N, additive front-force bound needed beyond the box
+    w_r: float  # N, rear-force excess beyond the box (max over the transitions)
+    w_f: float  # N, front-force excess beyond the box
 
     @property
-    def additive(self) -> tuple[float, float]:
+    def force_excess(self) -> tuple[float, float]:
         return (self.w_r, self.w_f)
 
 
@@ -96,8 +106,8 @@ def admissible(spec: DesignSpec, box: UncertaintyBox) -> list[str]:
 
 def fit(spec: DesignSpec, tr: Transitions, floor: UncertaintyBox, slack: float = 0.005,
         progress: Callable[[], None] | None = None) -> tuple[Evaluation, float]:
-    """Steps 1-3 of the module docstring: (the fitted set, q_max). ``progress()`` after each
-    evaluation of a box."""
+    """Steps 1-3 of the module docstring: (the fitted box, no additive channel yet; q_max).
+    ``progress()`` after each evaluation of a box."""
     cache: dict[tuple[float, float, float], Evaluation] = {}
 
     def ev(c: dict[str, float]) -> Evaluation:
@@ -132,13 +142,59 @@ def fit(spec: DesignSpec, tr: Transitions, floor: UncertaintyBox, slack: float =
     return ev(cur), q_max
 
 
-def coverage(spec: DesignSpec, box: UncertaintyBox, additive: tuple[float, float],
-             tr: Transitions) -> dict[str, float | int]:
+def front_direction(spec: DesignSpec, box: UncertaintyBox, tr: Transitions) -> np.ndarray:
+    """(|h_f,vy|, |h_f,r|) per newton of front force: the median over ``tr`` of the model's
+    front-force column on the rows vy, r (m/s and rad/s per step, per N)."""
+    ms = one_step_models(spec, replace(box, add_vy=0.0, add_r=0.0), tr)
+    h = np.array([np.abs(m.H[list(ROWS), 2]) for m in ms]) / spec.force_scale
+    return np.median(h, axis=0)
+
+
+def needed_additive(spec: DesignSpec, box: UncertaintyBox, tr: Transitions,
+                    direction: np.ndarray) -> np.ndarray:
+    """Per transition the smallest w >= 0 with res = D_r h_r + D_f h_f + a,
+    |D_r| <= b_r, |D_f| <= b_f (the box's channels), |a_i| <= w direction_i (0 where the box
+    alone explains it). An LP in (D_r, D_f, w) per transition outside the box."""
+    from scipy.optimize import linprog
+
+    box0 = replace(box, add_vy=0.0, add_r=0.0)
+    ms = one_step_models(spec, box0, tr)
+    e = decompose(ms, tr)
+    out = np.zeros(len(tr))
+    for i in np.flatnonzero(e.ratio > 1.0 + 1e-9):
+        m = ms[i]
+        res = np.array([tr.vy_next[i], tr.r_next[i]]) - (m.F @ m.x + m.G @ m.u)[list(ROWS)]
+        H2 = m.H[list(ROWS)][:, [0, 2]]
+        # |res - H2 D| <= w dir  as  +-(H2 D) - w dir <= +-res; minimize w
+        A = np.vstack([np.hstack([H2, -direction[:, None]]),
+                       np.hstack([-H2, -direction[:, None]])])
+        b = np.concatenate([res, -res])
+        lp = linprog([0.0, 0.0, 1.0], A_ub=A, b_ub=b,
+                     bounds=[(-e.b_r[i], e.b_r[i]), (-e.b_f[i], e.b_f[i]), (0.0, None)],
+                     method="highs")
+        if lp.status != 0:
+            raise RuntimeError(f"additive-bound LP failed on transition {i}: {lp.message}")
+        out[i] = float(lp.x[2])
+    return out
+
+
+def fit_additive(spec: DesignSpec, box: UncertaintyBox, tr: Transitions
+                 ) -> tuple[UncertaintyBox, float, np.ndarray]:
+    """Step 4 of the module docstring: (``box`` with add_vy, add_r set, w [N], the direction
+    per N)."""
+    direction = front_direction(spec, box, tr)
+    w = float(needed_additive(spec, box, tr, direction).max(initial=0.0)) * (1.0 + ADD_MARGIN)
+    add = w * direction
+    return replace(box, add_vy=float(add[0]), add_r=float(add[1])), w, direction
+
+
+def coverage(spec: DesignSpec, box: UncertaintyBox, tr: Transitions) -> dict[str, float | int]:
     """The bench's check (:func:`testbench.model_validity.prediction_ratio`) of the set on
-    transitions ``tr``: with the box alone and with the additive channels."""
+    transitions ``tr``: with the tire box alone ("box") and with its additive channel
+    ("box_and_additive", the box's add_vy, add_r)."""
     out: dict[str, float | int] = {"transitions": len(tr)}
-    for tag, add in (("box", (0.0, 0.0)), ("box_and_additive", additive)):
-        rat = ratios(one_step_models(spec, box, tr, add), tr)
+    for tag, b in (("box", replace(box, add_vy=0.0, add_r=0.0)), ("box_and_additive", box)):
+        rat = ratios(one_step_models(spec, b, tr), tr)
         inside = rat <= 1.0 + 1e-6
         fin = rat[np.isfinite(rat)]
         out[f"{tag}_inside"] = int(inside.sum())

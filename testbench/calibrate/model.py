@@ -64,13 +64,11 @@ class Errors:
                 np.maximum(np.abs(self.D_f) - self.b_f - w_f, 0.0))
 
 
-def one_step_models(spec: DesignSpec, box: UncertaintyBox, tr: Transitions,
-                    additive: tuple[float, float] = (0.0, 0.0)) -> list[OneStepModel]:
-    """The controller's one-step model of every transition (see the module docstring).
-
-    ``additive`` (w_r, w_f) [N]: additive axle-force channels along h_r and h_f with the
-    constant bound w (on the constant state 1) appended to H / Ex, the form a disturbance
-    channel takes in the norm-bounded model."""
+def one_step_models(spec: DesignSpec, box: UncertaintyBox, tr: Transitions
+                    ) -> list[OneStepModel]:
+    """The controller's one-step model of every transition (see the module docstring), with
+    the box's additive channel (``box.add_vy``, ``box.add_r``: the model's ``W_box``, as the
+    controller's :meth:`one_step_model` gives it) when the box has one."""
     p = spec.params
     front, rear = axle_envelopes(p, box)
     grid = np.radians(np.asarray(spec.alpha_grid_deg))
@@ -82,17 +80,12 @@ def one_step_models(spec: DesignSpec, box: UncertaintyBox, tr: Transitions,
         ah = float(grid[int(np.argmin(np.abs(grid - a_r)))])
         win = None if d is None else slip_window(rear, ah, d)
         sys_ = augmented_system(p, front, rear, float(vx), ah, spec.Ts, s_F, spec.rear_slip,
-                                spec.uncertain, win)
+                                spec.uncertain, win, additive=box.additive)
         beta_f = math.atan((vy + p.a * r) / vx)
         u = np.array([float(front.F_bar(beta_f - delta)) / s_F])
         x = np.array([0.0, 0.0, 0.0, vy, r, 1.0])
-        H, Ex, Eu = sys_.H, sys_.Ex, sys_.Eu
-        if any(additive):
-            H = np.hstack([H, H[:, [0, 2]]])
-            Ex = np.vstack([Ex, np.zeros((2, 6))])
-            Ex[3, 5], Ex[4, 5] = additive[0] / s_F, additive[1] / s_F
-            Eu = np.vstack([Eu, np.zeros((2, 1))])
-        out.append(OneStepModel(sys_.F, sys_.G, H, Ex, Eu, x, u, ROWS, ROW_NAMES))
+        out.append(OneStepModel(sys_.F, sys_.G, sys_.H, sys_.Ex, sys_.Eu, x, u, ROWS,
+                                ROW_NAMES, sys_.W_box))
     return out
 
 
@@ -113,5 +106,5 @@ def decompose(models: list[OneStepModel], tr: Transitions) -> Errors:
 def ratios(models: list[OneStepModel], tr: Transitions) -> np.ndarray:
     """The bench's ratio (:func:`testbench.model_validity.prediction_ratio`) per transition."""
     return np.array([prediction_ratio(m.F, m.G, m.H, m.Ex, m.Eu, m.x, m.u,
-                                      np.array([tr.vy_next[i], tr.r_next[i]]), m.rows)
+                                      np.array([tr.vy_next[i], tr.r_next[i]]), m.rows, m.W_box)
                      for i, m in enumerate(models)])

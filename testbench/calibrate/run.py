@@ -18,7 +18,7 @@ from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from testbench.calibrate.calfile import Calibration
 from testbench.calibrate.excitation import ExcitationSettings, make_program
-from testbench.calibrate.fit import coverage, evaluate, fit, operating_range
+from testbench.calibrate.fit import coverage, evaluate, fit, fit_additive, operating_range
 from testbench.calibrate.record import Transitions, record
 from testbench.plant_interface import PlantInterface
 
@@ -34,11 +34,14 @@ def _rel(p: Path) -> str:
 def calibrate(plant_path: Path, interface: PlantInterface, box: UncertaintyBox, h: float, *,
               seeds: tuple[int, int] = (0, 1), settings: ExcitationSettings | None = None,
               speeds: tuple[float, ...] | None = None, kind: str = "auto",
-              progress: bool = False, command: str = "") -> Calibration:
+              progress: bool = False, command: str = "",
+              figure: Path | None = None, additive: bool = True) -> Calibration:
     """The calibration of the plant at ``plant_path`` (module docstring). ``box``: the
     scenario's uncertainty box (the excitation's tire spread and the fit's floor); ``h`` [s]:
     the run's step; ``seeds``: (training, held-out) excitation seeds; ``speeds``: default the
-    schedule's grid (:class:`gcmpc_fmu.schedule.DesignSpec`)."""
+    schedule's grid (:class:`gcmpc_fmu.schedule.DesignSpec`); ``figure``: a PNG of the
+    residuals (:mod:`testbench.calibrate.residual_figure`); ``additive=False``: the file's box
+    without the fitted additive channel (recorded in ``[additive]`` only)."""
     t0 = time.perf_counter()
     vehicle = interface.vehicle_params()
     spec = replace(DesignSpec(params=vehicle, box=box), Ts=h)
@@ -68,9 +71,14 @@ def calibrate(plant_path: Path, interface: PlantInterface, box: UncertaintyBox, 
         if bar is not None:
             bar.close()
         scen = evaluate(spec, box, train)
-        cov_train = coverage(spec, best.box, best.additive, train)
-        cov_held = coverage(spec, best.box, best.additive, held)
-        cov_scen = coverage(spec, box, (0.0, 0.0), held)
+        fitted, w_eq, direction = fit_additive(spec, best.box, train)
+        cov_train = coverage(spec, fitted, train)
+        cov_held = coverage(spec, fitted, held)
+        cov_scen = coverage(spec, box, held)
+        if figure is not None:
+            from testbench.calibrate.residual_figure import residual_figure
+
+            residual_figure(spec, fitted, w_eq, direction, train, held, figure)
     wall = time.perf_counter() - t0
     plant = {"model_name": info.get("model_name", ""), "guid": info.get("guid", ""),
              "fmi_version": info.get("fmi_version", ""), "path": _rel(plant_path),
@@ -90,6 +98,11 @@ def calibrate(plant_path: Path, interface: PlantInterface, box: UncertaintyBox, 
                                                              "box_max", "box_unex",
                                                              "transitions"))},
                   "scenario_box_additive_N": [round(scen.w_r, 1), round(scen.w_f, 1)]}
-    return Calibration(box=best.box, plant=plant,
+    return Calibration(box=fitted if additive else replace(fitted, add_vy=0.0, add_r=0.0),
+                       plant=plant,
                        additive_N=(round(best.w_r, 1), round(best.w_f, 1)),
+                       additive_fit={"equivalent_front_N": round(w_eq, 2),
+                                     "direction": [float(v) for v in direction],
+                                     "vy_m_s": fitted.add_vy, "r_rad_s": fitted.add_r,
+                                     "in_box": additive},
                        coverage=coverage_t, calibration=cal_info)
