@@ -8,7 +8,8 @@ one-step transitions (the measured vx, vy, r at t_k, the applied road-wheel angl
 with the set (:mod:`testbench.calibrate.model`: the model at the measured speed, the input of the
 applied angle; the bench's :func:`testbench.model_validity.prediction_ratio`), on the steps in
 the operating range. Default set: the run's own (its summary's uncertainty file, else its box).
-Prints the steps checked, outside (box alone and box with its additive channel), the
+Prints the steps checked, outside (box alone and box with its additive channel: the file's
+``[additive]`` fit when its ``[box]`` does not carry it), the
 largest ratio.
 """
 
@@ -61,6 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     elif args.uncertainty or setup.get("uncertainty_file"):
         cal = load_calibration(args.uncertainty or setup["uncertainty_file"])
         box, name = cal.box, cal.source
+        af = cal.additive_fit
+        if not box.has_additive and "vy_m_s" in af:  # the fitted channel, not in the file's box
+            box = replace(box, add_vy=float(af["vy_m_s"]), add_r=float(af["r_rad_s"]))
     else:
         b = setup["uncertainty_box"]
         box, name = UncertaintyBox(C=b["C"], mu=b["mu"], R_mu=b["Rmu"],

@@ -79,8 +79,9 @@ def _fmt(v: Any, f: str = ".3f") -> str:
 def markdown(rows: list[dict[str, Any]], controller: str) -> str:
     head = (f"| case | seed | {controller}, friction not told: max ratio true (r / alpha_r / "
             "alpha_f / Fyf) | estimate: max error after conv. | convergence [s] | truth in "
-            "bound | rms r - r_ref untold / told [rad/s] | ratio | told: max ratio true |")
-    lines = [head, "|" + "---|" * 9]
+            "bound | final bound (true) | rms r - r_ref untold / told [rad/s] | ratio | told: "
+            "max ratio true |")
+    lines = [head, "|" + "---|" * 10]
     for r in rows:
         e, fe = r["envelope_true"], r["friction_estimate"]
         env = " / ".join(f"{e[k]:.3f}" for k in ("r", "alpha_r", "alpha_f", "Fyf"))
@@ -88,6 +89,7 @@ def markdown(rows: list[dict[str, Any]], controller: str) -> str:
         lines.append(
             f"| {r['case']} | {r['seed']} | {env}{mark} | {_fmt(fe['max_abs_error'])} | "
             f"{_fmt(fe['convergence_time_s'], '.2f')} | {_fmt(fe['inside_fraction'], '.3f')} | "
+            f"[{fe['final_bound'][0]:.2f}, {fe['final_bound'][1]:.2f}] ({fe['final_true']:.2f}) | "
             f"{r['rms_r_untold']:.3f} / {r['rms_r_told']:.3f} | {r['tracking_ratio']:.2f} | "
             f"{r['told_max_envelope_true']:.3f} |")
     return "\n".join(lines)
