@@ -103,8 +103,9 @@ class RunSetup:
             "vehicle": asdict(self.vehicle),
             "controller_vehicle": asdict(self.design_vehicle),
             "friction": self.friction,
-            "uncertainty_box": {"C": b.C, "mu": b.mu, "Rmu": b.R_mu, "add_vy": b.add_vy,
-                                "add_r": b.add_r},
+            "uncertainty_box": {"C": b.C, "mu": b.mu, "Rmu": b.R_mu,
+                                **({"add_vy": b.add_vy, "add_r": b.add_r}
+                                   if b.has_additive else {})},
             "uncertainty_file": (self.uncertainty.source if self.uncertainty is not None
                                  else None),
             "uncertainty_additive_N": (list(self.uncertainty.additive_N)

@@ -118,7 +118,8 @@ def test_campaign_uses_the_interface_vehicle_and_the_friction_role(plant_fmus, t
     (tmp_path / "road.toml").write_text(iface)
     data = {"campaign": {"name": "vehicle", "controllers": ["gcmpc", "none"],
                          "friction": [1.0, 0.5], "plant": str(fmu),
-                         "interface": str(tmp_path / "road.toml")},
+                         "interface": str(tmp_path / "road.toml"),
+                         "friction_to_controller": "auto"},  # told (the default is not)
             "maneuvers": [{"scenario": "slalom", "duration": 3.0}],
             "controller_config": {"gcmpc": SMALL}}
     spec = campaign_from_dict(data, base_dir=tmp_path)
