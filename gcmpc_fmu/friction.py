@@ -163,17 +163,21 @@ class FrictionEstimator:
         angle at t_k [rad] (with ``held_delta``: the angle held over [t_{k-1}, t_k))."""
         cur = (vx, vy, r, ay, delta)
         prev, self._prev = self._prev, cur
-        if prev is None or not all(math.isfinite(v) for v in cur) or min(vx, prev[0]) < \
-                self.vx_min:
+        if prev is None or not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(r)
+                                and math.isfinite(ay) and math.isfinite(delta)) \
+                or min(vx, prev[0]) < self.vx_min:
             return
         p = self.params
         L = p.a + p.b
-        vxm, vym, rm, aym, d = (0.5 * (c + q) for c, q in zip(cur, prev, strict=True))
-        if self.held_delta:  # the angle at t_k is the one held over the step (no actuator)
-            d = delta
+        vx0, vy0, r0, ay0, d0 = prev
+        vxm, vym, rm = 0.5 * (vx + vx0), 0.5 * (vy + vy0), 0.5 * (r + r0)
+        # the angle at t_k is the one held over the step (no actuator), else the midpoint
+        d = delta if self.held_delta else 0.5 * (delta + d0)
         if self.ay_from_vy:  # the step's mean ay: d vy / dt exactly, v r at the midpoint
-            aym = (vy - prev[1]) / self.h + 0.5 * (vx * r + prev[0] * prev[2])
-        rdot = (r - prev[2]) / self.h
+            aym = (vy - vy0) / self.h + 0.5 * (vx * r + vx0 * r0)
+        else:
+            aym = 0.5 * (ay + ay0)
+        rdot = (r - r0) / self.h
         Fyf = (p.b * p.m * aym + p.Iz * rdot) / L / max(math.cos(d), 1e-3)
         Fyr = (p.a * p.m * aym - p.Iz * rdot) / L
         a_f = math.atan((vym + p.a * rm) / vxm) - d
