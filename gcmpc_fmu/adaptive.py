@@ -55,6 +55,11 @@ class AdaptiveGCMPC:
         self.vehicle, self.box, self.Ts = vehicle, box, float(Ts)
         self.up_hold = float(up_hold)
         self.estimator = estimator or FrictionEstimator(vehicle, box, Ts)
+        # the levels from the highest down, with their boxes' lowest friction (select_level)
+        mu_n, s_mu = vehicle.mu, box.mu
+        self._by_level = sorted(((lv * mu_n * (1.0 - s_mu), i) for i, lv in
+                                 enumerate(self.levels)), reverse=True)
+        self._lowest = min(range(len(self.levels)), key=lambda i: self.levels[i])
         self.name = "gcmpc-adaptive"
         self.spec = controllers[0].spec  # all designs share the control period
         self.period = controllers[0].period  # s
@@ -89,7 +94,7 @@ class AdaptiveGCMPC:
             ay = (vy - self._prev[0]) / self.Ts + vx * r
             self.estimator.update(vx, vy, r, ay, self._prev[1])
         lo, hi = self.estimator.bound
-        want = select_level(self.levels, self.vehicle.mu, self.box.mu, lo)
+        want = next((i for bottom, i in self._by_level if bottom <= lo + 1e-12), self._lowest)
         if self.levels[want] < self.levels[self.active]:
             self._switch(want)
             self._up_since = None
