@@ -9,10 +9,17 @@ body (``m ay = Fyf cos(delta) + Fyr``, ``Iz rdot = a Fyf cos(delta) - b Fyr``):
 
     Fyf cos(delta) = (b m ay + Iz rdot) / L,     Fyr = (a m ay - Iz rdot) / L,   L = a + b
 
-with ay, delta and the slips taken at the middle of the step (means of k-1 and k), the slips of
-the controller's model ``alpha_f = atan((vy + a r)/vx) - delta``, ``alpha_r = atan((vy - b r)/vx)``.
-delta is the road-wheel angle at t_k that produced ay_k: the measured one where the plant
-reports it (the bench passes its ``delta`` output), else the command in force.
+as means over the step [t_{k-1}, t_k]: ``rdot`` is the step's mean yaw acceleration exactly;
+ay is the step's mean ``(vy_k - vy_{k-1})/h + (vx r)_mid`` (``ay_from_vy``, default; exact in
+dvy/dt) or the mean of the ay samples at the step's ends. The samples miss the step's force when
+the command changes at t_{k-1} and no actuator smooths it (the forces jump at t_{k-1}, a sample
+at t_{k-1} still has the old command); the vy difference does not. The slips are those of the
+controller's model at the middle of the step, ``alpha_f = atan((vy + a r)/vx) - delta``,
+``alpha_r = atan((vy - b r)/vx)``, with ``delta`` the road-wheel angle in force over the step:
+the angle passed at t_k when the command is held over the step (``held_delta``; default: the
+vehicle has no actuator, ``VehicleParams.actuator_enabled``), else the mean of the angles at
+t_{k-1} and t_k (a continuous, lagging angle). The bench passes the plant's ``delta`` output,
+the adaptive controller its own previous command.
 
 Consistent friction. With the controller's tire model (Fiala, :func:`gcmpc_fmu.tire.fiala_force`)
 and its uncertainty box for the other parameters (C, R_mu over their half-widths of
@@ -69,7 +76,8 @@ class FrictionEstimator:
     ``params``: the controller's nominal vehicle; ``box``: its uncertainty box (C and R_mu
     half-widths used); ``h`` [s]: the step; ``prior`` (lo, hi): multiples of ``params.mu``;
     ``e_abs`` [N], ``e_rel`` [-]: the force-measurement error bound; ``drift`` [1/s]: the
-    admitted rate of change of mu; ``vx_min`` [m/s]: below it no update."""
+    admitted rate of change of mu; ``vx_min`` [m/s]: below it no update; ``held_delta``,
+    ``ay_from_vy``: the step's angle and mean lateral acceleration (module docstring)."""
 
     params: VehicleParams
     box: UncertaintyBox
@@ -81,31 +89,42 @@ class FrictionEstimator:
     vx_min: float = 3.0
     n_grid: int = 111
     n_C: int = 5  # noqa: N815
+    held_delta: bool | None = None
+    ay_from_vy: bool = True
     front: FrictionBound = field(init=False)
     rear: FrictionBound = field(init=False)
 
     def __post_init__(self) -> None:
         if not (self.h > 0 and 0 < self.prior[0] < self.prior[1]):
             raise ValueError(f"need h > 0 and 0 < prior lo < hi, got {self.h}, {self.prior}")
+        if self.held_delta is None:
+            self.held_delta = not self.params.actuator_enabled
         p, b = self.params, self.box
         self._mu = p.mu * np.linspace(self.prior[0], self.prior[1], self.n_grid)
         cs = np.linspace(1.0 - b.C, 1.0 + b.C, self.n_C)
         rs = np.array([1.0 - b.R_mu, 1.0 + b.R_mu])
         # both axles in one grid: columns = (C, R_mu) pairs of the front then of the rear,
-        # rows = the grid mu; muFz per (row, column)
+        # rows = the grid mu. The Fiala magnitude |F| = g(x) = x (1 - k2 x + k3 x^2) of
+        # x = C |tan alpha| up to x = 3 mu Fz, where g = R_mu mu Fz (the sliding force): so
+        # |F| = g(min(x, 3 mu Fz)) (gcmpc_fmu.tire.fiala_force, written out for the grid)
         cols_C, cols_R, cols_Fz = [], [], []
         for C, R, Fz in ((p.Cf, p.Rmu_f, p.Fz_f), (p.Cr, p.Rmu_r, p.Fz_r)):
             Cg, Rg = np.meshgrid(C * cs, np.minimum(R * rs, 1.0), indexing="ij")
             cols_C.append(Cg.ravel())
             cols_R.append(Rg.ravel())
             cols_Fz.append(np.full(Cg.size, Fz))
-        self._nc = cols_C[0].size
-        self._C = np.concatenate(cols_C)
-        self._R = np.concatenate(cols_R)
-        self._muFz = self._mu[:, None] * np.concatenate(cols_Fz)[None, :]
-        self._k2 = (2.0 - self._R) / (3.0 * self._muFz)
-        self._k3 = (1.0 - 2.0 * self._R / 3.0) / (3.0 * self._muFz) ** 2
-        self._sat = self._muFz * self._R
+        self._nc = n = cols_C[0].size
+        # layout (axle, column, grid mu): the reductions over the columns run along whole rows
+        self._C = np.stack(cols_C)[:, :, None]
+        R_ = np.stack(cols_R)[:, :, None]
+        muFz = np.stack(cols_Fz)[:, :, None] * self._mu[None, None, :]
+        self._k2 = (2.0 - R_) / (3.0 * muFz)
+        self._k3 = (1.0 - 2.0 * R_ / 3.0) / (3.0 * muFz) ** 2
+        self._thr = 3.0 * muFz
+        self._x = np.empty_like(muFz)  # work buffers of the per-step evaluation
+        self._y = np.empty_like(muFz)
+        self._cols = np.empty((2, n, 1))
+        self._tan = np.empty((2, 1, 1))
         self.reset()
 
     def reset(self) -> None:
@@ -117,36 +136,48 @@ class FrictionEstimator:
                    ) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
         """The intervals of grid mu consistent with the front force ``F_f`` [N] at slip
         ``alpha_f`` [rad] and the rear force ``F_r`` at ``alpha_r`` (None: no grid mu is)."""
-        n = self._nc
-        tan = np.empty(2 * n)
-        tan[:n], tan[n:] = math.tan(alpha_f), math.tan(alpha_r)
-        sgn = np.empty(2 * n)
-        sgn[:n], sgn[n:] = math.copysign(1.0, alpha_f), math.copysign(1.0, alpha_r)
-        # the Fiala force of gcmpc_fmu.tire.fiala_force, written out for the grid
-        f = self._C * tan
-        unsat = -f + self._k2 * np.abs(f) * f - self._k3 * f ** 3
-        F = np.where(np.abs(f) <= 3.0 * self._muFz, unsat, -sgn * self._sat)
-        out: list[tuple[float, float] | None] = []
-        for sl, Fm in ((slice(0, n), F_f), (slice(n, 2 * n), F_r)):
-            e = self.e_abs + self.e_rel * abs(Fm)
-            Fa = F[:, sl]
-            idx = np.flatnonzero((Fa.min(axis=1) - e <= Fm) & (Fm <= Fa.max(axis=1) + e))
-            out.append(None if idx.size == 0 else (float(self._mu[idx[0]]),
-                                                   float(self._mu[idx[-1]])))
+        tn = self._tan
+        tn[0], tn[1] = abs(math.tan(alpha_f)), abs(math.tan(alpha_r))
+        x, y = self._x, self._y
+        np.minimum(np.multiply(self._C, tn, out=self._cols), self._thr, out=x)
+        np.multiply(self._k3, x, out=y)  # |F| = x (1 + x (k3 x - k2)) (Horner)
+        y -= self._k2
+        y *= x
+        y += 1.0
+        y *= x
+        hi_F, lo_F = y.max(axis=1), y.min(axis=1)  # (axle, grid): max / min |F| over the box
+        # |F| of every (C, R_mu) increases strictly with mu, so hi_F and lo_F do: the mu with
+        # hi_F >= Fm - e are a suffix of the grid, those with lo_F <= Fm + e a prefix
+        out = []
+        for i, (alpha, F) in enumerate(((alpha_f, F_f), (alpha_r, F_r))):
+            Fm = -math.copysign(1.0, alpha) * F  # in the direction of the model's -sgn(alpha)
+            e = self.e_abs + self.e_rel * abs(F)
+            first = int(np.searchsorted(hi_F[i], Fm - e))
+            last = int(np.searchsorted(lo_F[i], Fm + e, side="right")) - 1
+            out.append((float(self._mu[first]), float(self._mu[last])) if first <= last
+                       else None)
         return out[0], out[1]
 
     def update(self, vx: float, vy: float, r: float, ay: float, delta: float) -> None:
         """One step with the measurement at t_k (m/s, m/s, rad/s, m/s^2) and the road-wheel
-        angle at t_k [rad]."""
+        angle at t_k [rad] (with ``held_delta``: the angle held over [t_{k-1}, t_k))."""
         cur = (vx, vy, r, ay, delta)
         prev, self._prev = self._prev, cur
-        if prev is None or not all(math.isfinite(v) for v in cur) or min(vx, prev[0]) < \
-                self.vx_min:
+        if prev is None or not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(r)
+                                and math.isfinite(ay) and math.isfinite(delta)) \
+                or min(vx, prev[0]) < self.vx_min:
             return
         p = self.params
         L = p.a + p.b
-        vxm, vym, rm, aym, d = (0.5 * (c + q) for c, q in zip(cur, prev, strict=True))
-        rdot = (r - prev[2]) / self.h
+        vx0, vy0, r0, ay0, d0 = prev
+        vxm, vym, rm = 0.5 * (vx + vx0), 0.5 * (vy + vy0), 0.5 * (r + r0)
+        # the angle at t_k is the one held over the step (no actuator), else the midpoint
+        d = delta if self.held_delta else 0.5 * (delta + d0)
+        if self.ay_from_vy:  # the step's mean ay: d vy / dt exactly, v r at the midpoint
+            aym = (vy - vy0) / self.h + 0.5 * (vx * r + vx0 * r0)
+        else:
+            aym = 0.5 * (ay + ay0)
+        rdot = (r - r0) / self.h
         Fyf = (p.b * p.m * aym + p.Iz * rdot) / L / max(math.cos(d), 1e-3)
         Fyr = (p.a * p.m * aym - p.Iz * rdot) / L
         a_f = math.atan((vym + p.a * rm) / vxm) - d
