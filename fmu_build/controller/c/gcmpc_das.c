@@ -1,0 +1,645 @@
+/*
+ * gcmpc_das.c - the per-step algorithm of the GCMPC DAS (gcmpc_fmu/das.py GCMPCController.step
+ * with its library calls gcmpc_fmu/gcmpc/mpc.py GCMPC.solve / fallback, formulation.py
+ * Formulation.update and backend_daqp.py DaqpBackend.solve), line for line over the exported
+ * data (gcmpc_das_data.h). The Python backup solver (Clarabel) has no C counterpart: a failed
+ * DAQP solve takes the saturated fallback, as the Python controller with backup=None.
+ */
+#if !defined(_POSIX_C_SOURCE)
+#define _POSIX_C_SOURCE 200809L
+#endif
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "api.h"
+#include "utils.h" /* daqp_update_ldp */
+#include "gcmpc_das.h"
+
+#define NX0 6 /* augmented state [vy_ref, r_ref, delta_ref, vy, r, 1] */
+#define SENSE_ACTIVE 1
+#define SENSE_LOWER 2
+
+typedef struct {
+    DAQPWorkspace *work; /* NULL: not set up (the Python backend's model is None) */
+    DAQPProblem qp;
+    double *f, *bup, *x, *lam, *o_rows, *s, *vf, *phi, *tmp;
+    int *base_sense, *start, *setup_sense;
+    int lam_ok;        /* the last solve succeeded: lam is its working set */
+    int start_pending; /* a working set handed over from another design */
+} design_rt;
+
+struct gcmpc_das {
+    const gcmpc_das_data *D;
+    design_rt *rt;
+    double xref[2];
+    int has_u_prev;
+    double u_prev;
+    int has_delta_prev;
+    double delta_prev;
+    int last; /* design of the previous solve (-1: none) */
+    double deadline;
+    int clock;
+};
+
+/* one solve's answer (the Python Solution's fields the controller reads) */
+typedef struct {
+    double u, cost_bound, slack, du_slack;
+    int status, reason, iterations;
+} solution;
+
+/* ---- helpers mirroring numpy / Python ----------------------------------------------------- */
+
+static double now(const gcmpc_das *s) {
+    struct timespec ts;
+    clock_gettime(s->clock == GCMPC_DAS_CLOCK_WALL ? CLOCK_MONOTONIC : CLOCK_THREAD_CPUTIME_ID,
+                  &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* numpy.interp for a scalar x on increasing xp */
+static double interp(double x, const double *xp, const double *fp, int n) {
+    int lo, hi;
+    if (x < xp[0]) return fp[0];
+    if (x > xp[n - 1]) return fp[n - 1];
+    if (x == xp[n - 1]) return fp[n - 1];
+    lo = 0;
+    hi = n - 1; /* xp[lo] <= x < xp[hi] */
+    while (hi - lo > 1) {
+        int mid = lo + (hi - lo) / 2;
+        if (xp[mid] <= x) lo = mid; else hi = mid;
+    }
+    if (xp[lo] == x) return fp[lo];
+    {
+        double slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo]);
+        double r = slope * (x - xp[lo]) + fp[lo];
+        if (isnan(r)) {
+            r = slope * (x - xp[lo + 1]) + fp[lo + 1];
+            if (isnan(r) && fp[lo] == fp[lo + 1]) r = fp[lo];
+        }
+        return r;
+    }
+}
+
+static double clampd(double x, double lo, double hi) { /* Python min(max(x, lo), hi) */
+    double y = (lo > x) ? lo : x;
+    return (hi < y) ? hi : y;
+}
+
+/* gcmpc_fmu.schedule.nearest_index (bisect_left, ties to the lower index) */
+static int nearest_index(const double *g, int n, double x) {
+    int lo = 0, hi = n;
+    while (lo < hi) {
+        int mid = (lo + hi) / 2;
+        if (g[mid] < x) lo = mid + 1; else hi = mid;
+    }
+    if (lo == 0) return 0;
+    if (lo == n) return n - 1;
+    return (g[lo] - x < x - g[lo - 1]) ? lo : lo - 1;
+}
+
+static double dot(const double *a, const double *b, int n) {
+    double acc = 0.0;
+    int i;
+    for (i = 0; i < n; i++) acc += a[i] * b[i];
+    return acc;
+}
+
+static double F_bar(const gcmpc_das_data *D, double alpha) {
+    return interp(alpha, D->tire_alpha, D->tire_F_bar, D->n_tire);
+}
+
+static double inverse_F_bar(const gcmpc_das_data *D, double F) {
+    double a = fabs(F);
+    double mag = interp(a < D->F_bar_max ? a : D->F_bar_max, D->inv_force, D->inv_alpha, D->n_inv);
+    double sg = (F > 0) ? 1.0 : ((F < 0) ? -1.0 : 0.0);
+    return -sg * mag;
+}
+
+static double rate_step(const gcmpc_das *s, double vx) {
+    const gcmpc_das_data *D = s->D;
+    double lim;
+    if (!D->rate_on) return INFINITY;
+    if (!isfinite(vx)) {
+        int i;
+        lim = D->rate_max[0];
+        for (i = 1; i < D->n_rate; i++) if (D->rate_max[i] < lim) lim = D->rate_max[i];
+    } else {
+        lim = interp(fabs(vx), D->rate_vx, D->rate_max, D->n_rate);
+    }
+    return D->rate_fraction * lim * D->Ts;
+}
+
+static double r_max_at(const gcmpc_das_design *g, const gcmpc_das_data *D, double vx) {
+    double base = g->mu_min * D->g / vx;
+    if (g->r_factor != 1.0) base *= g->r_factor;
+    return base;
+}
+
+/* EnvelopeConstraints.o_at: the normalized bounds at speed vx */
+static void o_at(const gcmpc_das_design *g, const gcmpc_das_data *D, double vx, double *o) {
+    double sl = vx * tan(g->alpha_r_max), rm = r_max_at(g, D, vx);
+    double u = g->Fyf_max / D->force_scale;
+    double raw[8];
+    int i;
+    raw[0] = sl; raw[1] = sl; raw[2] = rm; raw[3] = rm; raw[4] = u; raw[5] = u;
+    if (g->window_on) {
+        raw[6] = vx * tan(g->win_hi);
+        raw[7] = -vx * tan(g->win_lo);
+    }
+    for (i = 0; i < g->nr; i++) o[i] = raw[i] / g->row_scale[i];
+}
+
+/* ---- life cycle -------------------------------------------------------------------------- */
+
+static void free_work(design_rt *r) {
+    if (r->work) {
+        free_daqp_workspace(r->work);
+        free_daqp_ldp(r->work);
+        free(r->work);
+        r->work = NULL;
+    }
+}
+
+void gcmpc_das_free(gcmpc_das *s) {
+    int d;
+    if (!s) return;
+    if (s->rt) {
+        for (d = 0; d < s->D->n_designs; d++) {
+            design_rt *r = &s->rt[d];
+            free_work(r);
+            free(r->f); free(r->bup); free(r->x); free(r->lam); free(r->o_rows); free(r->s);
+            free(r->vf); free(r->phi); free(r->tmp);
+            free(r->base_sense); free(r->start); free(r->setup_sense);
+        }
+        free(s->rt);
+    }
+    free(s);
+}
+
+gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
+    gcmpc_das *s = (gcmpc_das *)calloc(1, sizeof(gcmpc_das));
+    int d, i;
+    if (!s) return NULL;
+    s->D = data;
+    s->rt = (design_rt *)calloc((size_t)data->n_designs, sizeof(design_rt));
+    if (!s->rt) { free(s); return NULL; }
+    for (d = 0; d < data->n_designs; d++) {
+        const gcmpc_das_design *g = &data->designs[d];
+        design_rt *r = &s->rt[d];
+        int mt = g->nx + g->mr;
+        r->f = (double *)malloc(sizeof(double) * (size_t)g->nx);
+        r->bup = (double *)malloc(sizeof(double) * (size_t)mt);
+        r->x = (double *)calloc((size_t)g->nx, sizeof(double));
+        r->lam = (double *)calloc((size_t)mt, sizeof(double));
+        r->o_rows = (double *)calloc((size_t)g->nrows + 1, sizeof(double));
+        r->s = (double *)calloc((size_t)g->nrows + 1, sizeof(double));
+        r->vf = (double *)calloc((size_t)g->nv, sizeof(double));
+        r->phi = (double *)calloc((size_t)g->N, sizeof(double));
+        r->tmp = (double *)calloc((size_t)g->nrows + (size_t)g->N + 8, sizeof(double));
+        r->base_sense = (int *)malloc(sizeof(int) * (size_t)mt);
+        r->start = (int *)malloc(sizeof(int) * (size_t)mt);
+        r->setup_sense = (int *)malloc(sizeof(int) * (size_t)mt);
+        if (!r->f || !r->bup || !r->x || !r->lam || !r->o_rows || !r->s || !r->vf || !r->phi
+            || !r->tmp || !r->base_sense || !r->start || !r->setup_sense) {
+            gcmpc_das_free(s);
+            return NULL;
+        }
+        memcpy(r->f, g->f0, sizeof(double) * (size_t)g->nx);
+        for (i = 0; i < g->nx; i++) r->bup[i] = data->daqp_inf;
+        for (i = g->nx; i < mt; i++) r->bup[i] = 0.0;
+        memcpy(r->base_sense, g->sense, sizeof(int) * (size_t)mt);
+    }
+    s->deadline = data->deadline_on ? data->deadline : 0.0;
+    s->clock = GCMPC_DAS_CLOCK_CPU;
+    gcmpc_das_reset(s);
+    return s;
+}
+
+void gcmpc_das_reset(gcmpc_das *s) {
+    int d;
+    for (d = 0; d < s->D->n_designs; d++) {
+        design_rt *r = &s->rt[d];
+        free_work(r);
+        r->lam_ok = 0;
+        r->start_pending = 0;
+    }
+    s->xref[0] = s->xref[1] = 0.0;
+    s->has_u_prev = 0;
+    s->u_prev = 0.0;
+    s->has_delta_prev = 0;
+    s->delta_prev = 0.0;
+    s->last = -1;
+}
+
+void gcmpc_das_set_deadline(gcmpc_das *s, double seconds, int clock) {
+    s->deadline = (isfinite(seconds) && seconds > 0) ? seconds : 0.0;
+    s->clock = clock == GCMPC_DAS_CLOCK_WALL ? GCMPC_DAS_CLOCK_WALL : GCMPC_DAS_CLOCK_CPU;
+}
+
+const char *gcmpc_das_schedule_key(const gcmpc_das *s) { return s->D->schedule_key; }
+const char *gcmpc_das_data_sha256(const gcmpc_das *s) { return s->D->data_sha256; }
+
+/* ---- the library's solve (mpc.py) ------------------------------------------------------ */
+
+/* GCMPC._phi: phi_k = ||Yx_k x0 + Yv_k vf|| */
+static void phi_of(const gcmpc_das_design *g, const double *x0, const double *vf, double *phi) {
+    int k, j;
+    for (k = 0; k < g->N; k++) {
+        double acc = 0.0;
+        if (g->q == 0) { phi[k] = 0.0; continue; }
+        for (j = 0; j < g->q; j++) {
+            int row = k * g->q + j;
+            double y = dot(g->Yx + (size_t)row * g->n, x0, g->n);
+            y += dot(g->Yv + (size_t)row * g->nv, vf, g->nv);
+            y *= y;
+            acc = (j == 0) ? y : acc + y;
+        }
+        phi[k] = sqrt(acc);
+    }
+}
+
+/* GCMPC._cost_bound: x0'P0x0 + ||cost_coef phi + wn||^2 [+ du_weight du^2] */
+static double cost_bound(const gcmpc_das_data *D, const gcmpc_das_design *g, const double *x0,
+                         const double *wn, const double *phi, int has_du, double du) {
+    double J = 0.0, ee = 0.0, tmp[NX0];
+    int i, k;
+    for (i = 0; i < g->n; i++) { /* (x0 @ P0)_i */
+        double acc = 0.0;
+        for (k = 0; k < g->n; k++) acc += x0[k] * g->P0[(size_t)k * g->n + i];
+        tmp[i] = acc;
+    }
+    J = dot(tmp, x0, g->n);
+    for (k = 0; k < g->N; k++) {
+        double e = dot(g->cost_coef + (size_t)k * g->N, phi, g->N) + wn[k];
+        ee += e * e;
+    }
+    J += ee;
+    if (has_du && D->du_weight > 0) J += D->du_weight * (du * du);
+    return J;
+}
+
+/* GCMPC._fallback: the saturated feedback -K0 x0 (projected on the rate box and the input
+ * rows) with its cost bound */
+static void fallback(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r,
+                     const double *x0, const double *o, int has_up, double up, int has_dm,
+                     double dm, int status, int reason, int iters, solution *sol) {
+    const gcmpc_das_data *D = s->D;
+    double kx = dot(g->K0, x0, g->n);
+    double u = -kx;
+    double *v = r->vf, *wn = r->tmp, *phi = r->phi;
+    int k, i;
+    if (has_dm && has_up) u = clampd(u, up - dm, up + dm);
+    if (g->n_in > 0) { /* GCMPC.saturate, one input: the interval of the input rows */
+        double hi = INFINITY, lo = -INFINITY;
+        for (i = 0; i < g->n_in; i++) {
+            double a = g->in_a[i], b = o[g->in_rows[i]];
+            if (a > 0 && b / a < hi) hi = b / a;
+            if (a < 0 && b / a > lo) lo = b / a;
+        }
+        u = (lo > hi) ? 0.5 * (lo + hi) : clampd(u, lo, hi);
+    }
+    if (!isfinite(u)) u = has_up ? up : 0.0;
+    for (k = 0; k < g->nv; k++) v[k] = 0.0;
+    v[0] = u + kx;
+    for (k = 0; k < g->nv; k++) wn[k] = fabs(v[k] / g->T_diag[k]);
+    phi_of(g, x0, v, phi);
+    sol->u = u;
+    sol->status = status;
+    sol->reason = reason;
+    sol->iterations = iters;
+    sol->cost_bound = cost_bound(D, g, x0, wn, phi, has_up, (-kx + v[0]) - up);
+    sol->slack = 0.0;
+    sol->du_slack = 0.0;
+    if (has_up && has_dm) {
+        double ex = fabs(u - up) - dm;
+        if (isfinite(ex)) sol->du_slack = ex > 0.0 ? ex : 0.0;
+    }
+}
+
+/* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag */
+static int daqp_run(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters) {
+    const gcmpc_das_data *D = s->D;
+    DAQPResult res;
+    int flag, mt = g->nx + g->mr;
+    if (!r->work) { /* a new model: set up from the handed-over working set or the base one */
+        memcpy(r->setup_sense, r->start_pending ? r->start : r->base_sense,
+               sizeof(int) * (size_t)mt);
+        r->start_pending = 0;
+        r->work = (DAQPWorkspace *)calloc(1, sizeof(DAQPWorkspace));
+        if (!r->work) return -100;
+        allocate_daqp_settings(r->work);
+        r->qp.n = g->nx;
+        r->qp.m = mt;
+        r->qp.ms = g->nx;
+        r->qp.H = (c_float *)g->H;
+        r->qp.f = r->f;
+        r->qp.A = (c_float *)g->A;
+        r->qp.bupper = r->bup;
+        r->qp.blower = (c_float *)g->blo;
+        r->qp.sense = r->setup_sense;
+        r->qp.break_points = NULL;
+        r->qp.nh = 0;
+        r->qp.problem_type = 0;
+        if (setup_daqp_main(&r->qp, r->work, NULL, 0) < 0) {
+            /* the Python backend raises here; the library turns that into "solver-failed" */
+            free(r->work);
+            r->work = NULL;
+            return -101;
+        }
+        if (g->soft) daqp_set_soft_weights(r->work, NULL, (c_float *)g->rho, NULL,
+                                           (c_float *)g->wsoft);
+        if (D->iter_limit > 0) r->work->settings->iter_limit = D->iter_limit;
+        if (D->time_limit > 0) r->work->settings->time_limit = D->time_limit;
+    } else if (r->start_pending) {
+        memcpy(r->setup_sense, r->start, sizeof(int) * (size_t)mt);
+        r->start_pending = 0;
+        r->qp.sense = r->setup_sense;
+        daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d | DAQP_UPDATE_sense, r->work, &r->qp);
+    } else {
+        daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d, r->work, &r->qp);
+    }
+    memset(&res, 0, sizeof(res));
+    res.x = r->x;
+    res.lam = r->lam;
+    daqp_solve(&res, r->work);
+    flag = res.exitflag;
+    r->lam_ok = (flag == 1 || flag == 2);
+    *iters = res.iter;
+    return flag;
+}
+
+static void solve(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const double *x0,
+                  const double *o, int has_up, double up, int has_dm, double dm, solution *sol) {
+    const gcmpc_das_data *D = s->D;
+    double *b = r->bup + g->nx; /* [b_env; b_sig; b_du] */
+    double *w, *sres = r->s, *vf = r->vf, *phi = r->phi, *wn = r->tmp;
+    int i, k, flag, iters = 0, nrows = g->nrows, nv = g->nv, nt = g->nt;
+    double worst = -INFINITY, u, sd = 0.0, du_ex = 0.0, smax = 0.0;
+    /* Formulation.update */
+    for (i = 0; i < nrows; i++) {
+        int ri = g->rows_i[i];
+        double oi = ri < g->nr ? o[ri] : g->o_extra[ri - g->nr];
+        double bi;
+        r->o_rows[i] = oi;
+        bi = oi * g->rs[i];
+        bi -= dot(g->Cx + (size_t)i * g->n, x0, g->n);
+        b[i] = bi < D->o_clip ? bi : D->o_clip;
+    }
+    for (i = 0; i < g->nsig; i++) b[nrows + i] = dot(g->neg_SX + (size_t)i * g->n, x0, g->n);
+    if (!has_up) r->f[0] = 0.0;
+    else if (D->du_weight > 0) r->f[0] = g->du_lin_coef * (up + dot(g->K0, x0, g->n));
+    {
+        double *bd = b + nrows + g->nsig;
+        int on = has_up && has_dm;
+        for (i = 0; i < g->ndu; i++) {
+            if (!on) { bd[i] = D->o_clip; continue; }
+            bd[i] = dm * g->inv_tn[i];
+            bd[i] -= dot(g->Dg + (size_t)i * g->n, x0, g->n);
+            bd[i] += g->Dp[i] * up;
+            if (!(bd[i] < D->o_clip)) bd[i] = D->o_clip;
+        }
+    }
+    flag = daqp_run(s, g, r, &iters);
+    if (flag == -100 || flag == -101) {
+        fallback(s, g, r, x0, o, has_up, up, has_dm, dm, D->status_fallback,
+                 GCMPC_DAS_REASON_SOLVER_FAILED, 0, sol);
+        return;
+    }
+    if (flag == 1 || flag == 2) {
+        for (i = 0; i < g->nx; i++) if (!isfinite(r->x[i])) { flag = -99; break; }
+    }
+    if (flag == -1) {
+        fallback(s, g, r, x0, o, has_up, up, has_dm, dm, D->status_infeasible,
+                 GCMPC_DAS_REASON_INFEASIBLE, iters, sol);
+        return;
+    }
+    if (!(flag == 1 || flag == 2)) {
+        int reason = flag == -4 ? GCMPC_DAS_REASON_ITERATION_LIMIT
+                   : flag == -7 ? GCMPC_DAS_REASON_TIME_LIMIT : GCMPC_DAS_REASON_SOLVER_FAILED;
+        fallback(s, g, r, x0, o, has_up, up, has_dm, dm, D->status_fallback, reason, iters, sol);
+        return;
+    }
+    /* Formulation.solved + the native slacks */
+    w = r->x;
+    if (g->nsd) sd = r->x[nv + nt] > 0.0 ? r->x[nv + nt] : 0.0;
+    if (g->soft) {
+        for (i = 0; i < nrows; i++) {
+            double v = dot(g->A + (size_t)i * g->nx, r->x, g->nx) - b[i];
+            sres[i] = v > 0.0 ? v : 0.0;
+        }
+    }
+    /* GCMPC._finish */
+    for (k = 0; k < nv; k++) vf[k] = g->T_diag[k] * w[k];
+    phi_of(g, x0, vf, phi);
+    for (i = 0; i < nrows; i++) {
+        double v = dot(g->Cw + (size_t)i * nv, w, nv);
+        v += dot(g->coef_rs + (size_t)i * g->N, phi, g->N);
+        v -= b[i];
+        if (g->soft) v -= sres[i];
+        if (v > worst) worst = v;
+    }
+    if (nrows && worst > D->feas_tol) {
+        fallback(s, g, r, x0, o, has_up, up, has_dm, dm, D->status_fallback,
+                 GCMPC_DAS_REASON_CHECK_FAILED, iters, sol);
+        return;
+    }
+    u = vf[0] - dot(g->K0, x0, g->n);
+    if (!has_dm) sd = 0.0;
+    if (has_dm) {
+        double ex = fabs(u - up) - dm, nviol;
+        du_ex = (ex == ex) ? (ex > 0.0 ? ex : 0.0) : 0.0;
+        nviol = isfinite(ex) ? ex / g->tn0 - sd : 0.0;
+        if (nviol > D->feas_tol) {
+            fallback(s, g, r, x0, o, has_up, up, has_dm, dm, D->status_fallback,
+                     GCMPC_DAS_REASON_CHECK_FAILED, iters, sol);
+            return;
+        }
+    }
+    if (g->soft && nrows) {
+        smax = sres[0];
+        for (i = 1; i < nrows; i++) if (sres[i] > smax) smax = sres[i];
+    }
+    if (sd > smax) smax = sd;
+    sol->status = smax > D->feas_tol ? D->status_soft : D->status_optimal;
+    sol->slack = 0.0;
+    if (sol->status == D->status_soft) { /* GCMPC._slack_fraction */
+        double out = 0.0;
+        if (g->soft && nrows) {
+            for (i = 0; i < nrows; i++) {
+                double bound = fabs(r->o_rows[i]), frac;
+                if (!(bound > 0)) bound = 1.0;
+                frac = sres[i] / g->rs[i] / bound;
+                if (!isfinite(bound)) frac = 0.0;
+                if (i == 0 || frac > out) out = frac;
+            }
+        }
+        if (du_ex > 0 && has_dm) {
+            double q = dm > 0 ? du_ex / dm : du_ex;
+            if (q > out) out = q;
+        }
+        sol->slack = out;
+    }
+    for (k = 0; k < nv; k++) wn[k] = fabs(w[k]);
+    sol->cost_bound = cost_bound(D, g, x0, wn, phi, has_up, u - up);
+    sol->u = u;
+    sol->reason = GCMPC_DAS_REASON_NONE;
+    sol->iterations = iters;
+    sol->du_slack = du_ex;
+}
+
+/* ---- the controller's step (das.py) ----------------------------------------------------- */
+
+static int invalid(gcmpc_das *s, double vx, double dd, double t0, gcmpc_das_output *out) {
+    const gcmpc_das_data *D = s->D;
+    int ok_dd = isfinite(dd) && fabs(dd) <= D->max_abs_delta;
+    double delta = ok_dd ? dd : (s->has_delta_prev ? s->delta_prev : 0.0);
+    if (s->has_delta_prev && D->rate_on) {
+        double h = rate_step(s, isfinite(vx) ? vx : INFINITY);
+        delta = clampd(delta, s->delta_prev - h, s->delta_prev + h);
+    }
+    delta = clampd(delta, -D->angle_max, D->angle_max);
+    s->delta_prev = delta;
+    s->has_delta_prev = 1;
+    s->has_u_prev = 0;
+    out->delta = delta;
+    out->status = D->status_fallback;
+    out->reason = GCMPC_DAS_REASON_INVALID_MEASUREMENT;
+    out->solve_time = now(s) - t0;
+    return out->status;
+}
+
+int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *out) {
+    const gcmpc_das_data *D = s->D;
+    double t0 = now(s);
+    double vx = in->vx, vy = in->vy, r = in->r, dd = in->delta_driver;
+    double x0[NX0], o[8], alpha_r, beta_f, s_F = D->force_scale, h, u_ref = 0.0, du_max = 0.0;
+    double Fyf, alpha_f, delta, deadline;
+    int has_ref, has_dm = 0, di, nj = D->n_alpha;
+    const gcmpc_das_design *g;
+    design_rt *rt;
+    solution sol;
+    out->delta = 0.0;
+    out->Fyf_des = out->r_max = out->alpha_r_max = out->Fyf_max = out->cost_bound = NAN;
+    out->slack = 0.0;
+    out->reason = GCMPC_DAS_REASON_NONE;
+    out->iterations = 0;
+    out->design = -1;
+    if (!(fabs(vx) <= D->max_abs_vx && fabs(vy) <= D->max_abs_vy && fabs(r) <= D->max_abs_r
+          && fabs(dd) <= D->max_abs_delta)) /* also false for NaN */
+        return invalid(s, vx, dd, t0, out);
+    if (vx < D->vx_min) { /* the driver, inside the rack's range */
+        s->xref[0] = vy;
+        s->xref[1] = r;
+        s->has_u_prev = 0;
+        delta = clampd(dd, -D->angle_max, D->angle_max);
+        s->delta_prev = delta;
+        s->has_delta_prev = 1;
+        out->delta = delta;
+        out->status = D->status_passthrough_low_speed;
+        out->solve_time = now(s) - t0;
+        return out->status;
+    }
+    deadline = s->deadline > 0 ? t0 + s->deadline : INFINITY;
+    x0[0] = s->xref[0]; x0[1] = s->xref[1]; x0[2] = dd; x0[3] = vy; x0[4] = r; x0[5] = 1.0;
+    alpha_r = atan((vy - D->b * r) / vx);
+    beta_f = atan((vy + D->a * r) / vx);
+    h = s->has_delta_prev ? rate_step(s, vx) : INFINITY;
+    has_ref = s->has_u_prev;
+    u_ref = s->u_prev;
+    if (isfinite(h)) { /* _force_bound: the rate as a force interval */
+        double a0 = beta_f - s->delta_prev, a_inv = D->alpha_inv_max;
+        double a_lo = a0 - h, a_hi = a0 + h, up = s->u_prev;
+        if (!s->has_u_prev) up = F_bar(D, clampd(a0, -a_inv, a_inv)) / s_F;
+        if (a_lo > a_inv || a_hi < -a_inv) {
+            u_ref = F_bar(D, clampd(a0, -a_inv, a_inv)) / s_F;
+            du_max = 0.0;
+        } else {
+            double f_lo = a_hi < a_inv ? F_bar(D, a_hi) / s_F : -INFINITY;
+            double f_hi = a_lo > -a_inv ? F_bar(D, a_lo) / s_F : INFINITY;
+            double m1, m2;
+            u_ref = clampd(up, f_lo, f_hi);
+            m1 = u_ref - f_lo;
+            m2 = f_hi - u_ref;
+            du_max = (m2 < m1) ? m2 : m1;
+            if (!(du_max > 0.0)) du_max = 0.0;
+        }
+        has_ref = 1;
+        has_dm = !(du_max == INFINITY); /* an infinite bound is no bound */
+    }
+    di = D->nearest[nearest_index(D->vx_grid, D->n_vx, vx) * nj
+                    + nearest_index(D->alpha_grid, nj, alpha_r)];
+    g = &D->designs[di];
+    rt = &s->rt[di];
+    if (s->last >= 0 && s->last != di) { /* a schedule switch: warm start from the last design */
+        design_rt *src = &s->rt[s->last];
+        const gcmpc_das_design *gs = &D->designs[s->last];
+        int mt = g->nx + g->mr, i;
+        if (src->lam_ok && gs->nx + gs->mr == mt) {
+            for (i = 0; i < mt; i++) {
+                int sn = src->base_sense[i];
+                if (src->lam[i] > 0) sn |= SENSE_ACTIVE;
+                if (src->lam[i] < 0) sn |= SENSE_ACTIVE | SENSE_LOWER;
+                rt->start[i] = sn;
+            }
+            rt->start_pending = 1;
+        }
+    }
+    s->last = di;
+    o_at(g, D, vx, o);
+    if (now(s) >= deadline) {
+        fallback(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, D->status_fallback,
+                 GCMPC_DAS_REASON_DEADLINE, 0, &sol);
+    } else {
+        solve(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, &sol);
+        if (now(s) > deadline)
+            fallback(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, D->status_fallback,
+                     GCMPC_DAS_REASON_DEADLINE, sol.iterations, &sol);
+    }
+    if (!isfinite(sol.u)) { sol.u = 0.0; sol.status = D->status_fallback; }
+    Fyf = sol.u * s_F;
+    out->r_max = r_max_at(g, D, vx);
+    out->alpha_r_max = g->alpha_r_max;
+    out->Fyf_max = g->Fyf_max;
+    Fyf = clampd(Fyf, -g->Fyf_max, g->Fyf_max);
+    alpha_f = inverse_F_bar(D, Fyf);
+    delta = beta_f - alpha_f;
+    if (isfinite(h)) { /* last guard: the angle rate itself */
+        double lo = s->delta_prev - h, hi = s->delta_prev + h;
+        if (delta < lo || delta > hi) {
+            double m1 = lo - delta, m2 = delta - hi, moved = m1 > m2 ? m1 : m2;
+            delta = clampd(delta, lo, hi);
+            if (moved > 1e-6) /* GCMPCController.GUARD_TOL */
+                Fyf = clampd(F_bar(D, beta_f - delta), -g->Fyf_max, g->Fyf_max);
+        }
+    }
+    delta = clampd(delta, -D->angle_max, D->angle_max);
+    s->delta_prev = delta;
+    s->has_delta_prev = 1;
+    s->u_prev = Fyf / s_F;
+    s->has_u_prev = 1;
+    { /* the driver-intent model at the speed clamped to the schedule's range, 1 cm/s table */
+        double vr = vx < D->vx_ref_max ? vx : D->vx_ref_max;
+        long k = lround(vr * 100.0) - D->ref_k0;
+        const double *m;
+        double x1, x2;
+        if (k < 0) k = 0;
+        if (k >= D->n_ref) k = D->n_ref - 1;
+        m = D->ref_table + 6 * k;
+        x1 = m[0] * s->xref[0] + m[1] * s->xref[1];
+        x2 = m[2] * s->xref[0] + m[3] * s->xref[1];
+        s->xref[0] = x1 + m[4] * dd;
+        s->xref[1] = x2 + m[5] * dd;
+    }
+    out->delta = delta;
+    out->Fyf_des = Fyf;
+    out->status = sol.status;
+    out->reason = sol.reason;
+    out->slack = sol.slack > 0.0 ? sol.slack : 0.0;
+    out->cost_bound = (sol.cost_bound > 0.0 ? sol.cost_bound : 0.0) * D->cost_scale;
+    out->iterations = sol.iterations;
+    out->design = di;
+    out->solve_time = now(s) - t0;
+    return out->status;
+}

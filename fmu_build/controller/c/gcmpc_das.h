@@ -1,0 +1,72 @@
+/*
+ * gcmpc_das.h - libgcmpc_das: the GCMPC steer-by-wire driver assistance, one control period per
+ * call, in C99 (the per-step algorithm of gcmpc_fmu/das.py over data exported from a designed
+ * schedule by fmu_build.controller; docs/controller_fmu.md).
+ *
+ * Units SI, ISO 8855 (x forward, y left, angles and yaw rate positive to the left):
+ *   input  vx [m/s], vy [m/s], r [rad/s], delta_driver [rad] (the driver's road-wheel request)
+ *   output delta [rad] road-wheel angle command, Fyf_des [N] desired front axle force,
+ *          status (St_SolverStatus code of can_dbc/sbw.dbc), reason (GCMPC_DAS_REASON_*),
+ *          slack (largest slack as a fraction of its bound), envelope bounds r_max [rad/s],
+ *          alpha_r_max [rad], Fyf_max [N] (NaN where the step has none: pass-through, rejected
+ *          input), cost_bound (guaranteed cost bound, NaN likewise), solve_time [s].
+ *
+ * Every state lives in the instance (no globals; the exported data is read-only and may be
+ * shared by any number of instances). gcmpc_das_new allocates the instance; the first solve of
+ * each design after gcmpc_das_new / gcmpc_das_reset sets its DAQP workspace up (allocation),
+ * as the Python controller does. Bad input never crashes and never gives a NaN command: it is
+ * rejected (status fallback, reason GCMPC_DAS_REASON_INVALID_MEASUREMENT).
+ */
+#ifndef GCMPC_DAS_H
+#define GCMPC_DAS_H
+
+#include "gcmpc_das_data.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* why a step did not use an in-time solver solution (0: it did); order of gcmpc_fmu.das.REASONS */
+enum {
+    GCMPC_DAS_REASON_NONE = 0,
+    GCMPC_DAS_REASON_INFEASIBLE = 1,
+    GCMPC_DAS_REASON_ITERATION_LIMIT = 2,
+    GCMPC_DAS_REASON_TIME_LIMIT = 3,
+    GCMPC_DAS_REASON_SOLVER_FAILED = 4,
+    GCMPC_DAS_REASON_CHECK_FAILED = 5,
+    GCMPC_DAS_REASON_DEADLINE = 6,
+    GCMPC_DAS_REASON_INVALID_MEASUREMENT = 7
+};
+
+/* the compute-budget clock: "cpu" (the calling thread's CPU time) or "wall" (monotonic) */
+enum { GCMPC_DAS_CLOCK_CPU = 0, GCMPC_DAS_CLOCK_WALL = 1 };
+
+typedef struct {
+    double vx, vy, r, delta_driver;
+} gcmpc_das_input;
+
+typedef struct {
+    double delta, Fyf_des, slack, r_max, alpha_r_max, Fyf_max, cost_bound, solve_time;
+    int status, reason, iterations, design;
+} gcmpc_das_output;
+
+typedef struct gcmpc_das gcmpc_das;
+
+/* A new instance over `data` (NULL when out of memory). */
+gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data);
+void gcmpc_das_free(gcmpc_das *s);
+/* Zero the reference state, forget the previous command and every solver warm start. */
+void gcmpc_das_reset(gcmpc_das *s);
+/* Compute budget of one step [s] (<= 0 or not finite: none) on `clock` (GCMPC_DAS_CLOCK_*);
+ * the exported default is the designed controller's DasSettings.deadline. */
+void gcmpc_das_set_deadline(gcmpc_das *s, double seconds, int clock);
+/* One control period; returns the status code (also in out->status). */
+int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *out);
+/* The exported data's fingerprints. */
+const char *gcmpc_das_schedule_key(const gcmpc_das *s);
+const char *gcmpc_das_data_sha256(const gcmpc_das *s);
+
+#ifdef __cplusplus
+}
+#endif
+#endif
