@@ -38,8 +38,8 @@ class CController:
         for f in ("gcmpc_das_schedule_key", "gcmpc_das_data_sha256"):
             getattr(lib, f).restype = ctypes.c_char_p
             getattr(lib, f).argtypes = [ctypes.c_void_p]
-        data = ctypes.c_char.in_dll(lib, "GCMPC_DAS_DATA")
-        self._h = lib.gcmpc_das_new(ctypes.addressof(data))
+        lib.gcmpc_das_exported_data.restype = ctypes.c_void_p
+        self._h = lib.gcmpc_das_new(lib.gcmpc_das_exported_data())
         if not self._h:
             raise MemoryError("gcmpc_das_new failed")
         self._in, self._out = CInput(), COutput()

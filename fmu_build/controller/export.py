@@ -31,7 +31,7 @@ from gcmpc_fmu import das, steering_limits
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu.gcmpc.condensed import O_CLIP
 
-__all__ = ["ControllerData", "emit_c", "export_controller"]
+__all__ = ["ControllerData", "emit_c", "export_controller", "token_of"]
 
 DAQP_INF = 1e30  # DAQP's infinity (the backend's _INF)
 
@@ -205,6 +205,12 @@ def _r_factor(cons: Any) -> float:
     return (a * b + max(a, b) ** 2) / (min(a, b) * (a + b))
 
 
+def token_of(data: ControllerData) -> str:
+    """The FMUs' GUID / instantiationToken: the data's SHA-256 in GUID form."""
+    h = data.strings["data_sha256"]
+    return f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
+
+
 # ---- C emission ---------------------------------------------------------------------------
 
 def _num(x: float) -> str:
@@ -271,5 +277,6 @@ def emit_c(data: ControllerData, name: str = "GCMPC_DAS_DATA") -> str:
         top.append(f".{k} = {int(v)}" if isinstance(v, int) else f".{k} = {_num(float(v))}")
     top.append(f".schedule_key = \"{data.strings['schedule_key']}\"")
     top.append(f".data_sha256 = \"{data.strings['data_sha256']}\"")
+    top.append(f".token = \"{token_of(data)}\"")
     parts.append(f"const gcmpc_das_data {name} = {{\n  " + ",\n  ".join(top) + "\n};\n")
     return "".join(parts)

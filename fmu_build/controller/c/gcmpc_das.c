@@ -240,6 +240,7 @@ void gcmpc_das_set_deadline(gcmpc_das *s, double seconds, int clock) {
 
 const char *gcmpc_das_schedule_key(const gcmpc_das *s) { return s->D->schedule_key; }
 const char *gcmpc_das_data_sha256(const gcmpc_das *s) { return s->D->data_sha256; }
+const gcmpc_das_data *gcmpc_das_exported_data(void) { return &GCMPC_DAS_DATA; }
 
 /* ---- the library's solve (mpc.py) ------------------------------------------------------ */
 

@@ -26,6 +26,17 @@
 extern "C" {
 #endif
 
+/* GCMPC_DAS_SHARED: building a shared libgcmpc_das (the API exported); otherwise the symbols
+ * keep the build's visibility (the FMU hides them: it exports the FMI functions only) */
+#if defined(GCMPC_DAS_SHARED) && defined(__GNUC__)
+#define GCMPC_DAS_API __attribute__((visibility("default")))
+#else
+#define GCMPC_DAS_API
+#endif
+
+/* the exported data of this build (fmu_build.controller writes it as gcmpc_das_data.c) */
+extern const gcmpc_das_data GCMPC_DAS_DATA;
+
 /* why a step did not use an in-time solver solution (0: it did); order of gcmpc_fmu.das.REASONS */
 enum {
     GCMPC_DAS_REASON_NONE = 0,
@@ -53,18 +64,20 @@ typedef struct {
 typedef struct gcmpc_das gcmpc_das;
 
 /* A new instance over `data` (NULL when out of memory). */
-gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data);
-void gcmpc_das_free(gcmpc_das *s);
+GCMPC_DAS_API gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data);
+GCMPC_DAS_API void gcmpc_das_free(gcmpc_das *s);
 /* Zero the reference state, forget the previous command and every solver warm start. */
-void gcmpc_das_reset(gcmpc_das *s);
+GCMPC_DAS_API void gcmpc_das_reset(gcmpc_das *s);
 /* Compute budget of one step [s] (<= 0 or not finite: none) on `clock` (GCMPC_DAS_CLOCK_*);
  * the exported default is the designed controller's DasSettings.deadline. */
-void gcmpc_das_set_deadline(gcmpc_das *s, double seconds, int clock);
+GCMPC_DAS_API void gcmpc_das_set_deadline(gcmpc_das *s, double seconds, int clock);
 /* One control period; returns the status code (also in out->status). */
-int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *out);
+GCMPC_DAS_API int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *out);
 /* The exported data's fingerprints. */
-const char *gcmpc_das_schedule_key(const gcmpc_das *s);
-const char *gcmpc_das_data_sha256(const gcmpc_das *s);
+GCMPC_DAS_API const char *gcmpc_das_schedule_key(const gcmpc_das *s);
+GCMPC_DAS_API const char *gcmpc_das_data_sha256(const gcmpc_das *s);
+/* the data this build exports (GCMPC_DAS_DATA), for callers that load the library at run time */
+GCMPC_DAS_API const gcmpc_das_data *gcmpc_das_exported_data(void);
 
 #ifdef __cplusplus
 }

@@ -73,6 +73,7 @@ typedef struct {
     int same_shape;
     const char *schedule_key;  /* DesignSpec.key(): the designs' cache key */
     const char *data_sha256;   /* SHA-256 of every exported number */
+    const char *token;         /* the FMUs' GUID / instantiationToken, from data_sha256 */
 } gcmpc_das_data;
 
 #endif
