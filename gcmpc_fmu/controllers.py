@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from gcmpc_fmu import adaptive, das
+from gcmpc_fmu import adaptive, das, fmu_controller
 from gcmpc_fmu.controller import PassThrough, SteeringController
 
 __all__ = ["available_controllers", "controller_takes_vehicle", "make_controller",
@@ -37,6 +37,8 @@ _REGISTRY: dict[str, _Registration] = {
     "gcmpc": _Registration(das.make_gcmpc, takes_vehicle=True),
     "nominal": _Registration(das.make_nominal, takes_vehicle=True),
     "gcmpc-adaptive": _Registration(adaptive.make_adaptive, takes_vehicle=True),
+    # "fmu:<path>": the controller FMU at <path> (the factory gets target=<path>)
+    "fmu": _Registration(fmu_controller.make_fmu_controller, takes_vehicle=True),
 }
 
 
@@ -63,7 +65,7 @@ def controller_takes_vehicle(name: str) -> bool:
 
 def _registration(name: str) -> _Registration:
     try:
-        return _REGISTRY[name]
+        return _REGISTRY[name.split(":", 1)[0] if ":" in name else name]
     except KeyError:
         raise ValueError(
             f"unknown controller {name!r}; available: {', '.join(sorted(_REGISTRY))}"
@@ -80,6 +82,8 @@ def make_controller(name: str, vehicle: Any = None, box: Any = None, Ts: float |
     :class:`gcmpc_fmu.das.DasSettings` fields, :class:`gcmpc_fmu.schedule.DesignSpec` fields,
     ``settings=`` / ``spec=`` objects)."""
     reg = _registration(name)
+    if ":" in name:  # "<kind>:<target>", e.g. "fmu:build/fmus/GCMPC_DAS-fmi2.fmu"
+        settings = {**settings, "target": name.split(":", 1)[1]}
     if reg.takes_vehicle:
         given = dict(zip(_RUN_VALUES, (vehicle, box, Ts), strict=True))
         settings = {**settings, **{k: v for k, v in given.items() if v is not None}}
