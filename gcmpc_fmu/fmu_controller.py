@@ -16,6 +16,7 @@ as NaN in the :class:`SteeringCommand`, as from the Python controller.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import shutil
@@ -137,10 +138,8 @@ class FmuController:
                 shutil.rmtree(self._dir, ignore_errors=True)
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown
             self.close()
-        except Exception:  # interpreter shutdown
-            pass
 
 
 def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,

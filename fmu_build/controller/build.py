@@ -36,8 +36,14 @@ from xml.sax.saxutils import escape
 import fmpy
 from fmpy.validation import validate_fmu
 
-from fmu_build.build import DEFAULT_OUT_DIR, FMPY_C_CODE, REPO_ROOT, FmuBuildError, compiler, \
-    compiler_version
+from fmu_build.build import (
+    DEFAULT_OUT_DIR,
+    FMPY_C_CODE,
+    REPO_ROOT,
+    FmuBuildError,
+    compiler,
+    compiler_version,
+)
 from fmu_build.controller.daqp_source import DAQP_CFLAGS, daqp_source
 from fmu_build.controller.export import ControllerData, emit_c, export_controller, token_of
 
@@ -101,8 +107,7 @@ _REALS_OUT = (("delta", 10, "rad", "road-wheel angle command"),
               ("Fyf_max", 17, "N", "front force bound used at this step (0: none)"),
               ("cost_bound", 18, "1", "guaranteed cost bound of the step (0: none)"),
               ("solve_time", 19, "s", "the controller's compute time of the step"))
-_INTS_OUT = (("status", 12, "St_SolverStatus code of can_dbc/sbw.dbc (0 optimal, 1 soft, "
-              "2 infeasible, 3 fallback, 7 passthrough-low-speed)"),
+_INTS_OUT = (("status", 12, "St_SolverStatus code of can_dbc/sbw.dbc ({codes})"),
              ("reason", 13, "why the step did not use an in-time solution: 0 none, 1 infeasible, "
               "2 iteration-limit, 3 time-limit, 4 solver-failed, 5 check-failed, 6 deadline, "
               "7 invalid-measurement"),
@@ -117,8 +122,16 @@ def _units(version: str) -> str:
         "  </UnitDefinitions>\n"
 
 
+def _int_outputs(data: ControllerData) -> list[tuple[str, int, str]]:
+    sc = data.scalars
+    codes = ", ".join(f"{sc['status_' + n.replace('-', '_')]} {n}" for n in
+                      ("optimal", "soft", "infeasible", "fallback", "passthrough-low-speed"))
+    return [(n, vr, d.format(codes=codes)) for n, vr, d in _INTS_OUT]
+
+
 def model_description(version: str, data: ControllerData, sources: list[str]) -> str:
     sc = data.scalars
+    ints_out = _int_outputs(data)
     token = token_of(data)
     key, sha = data.strings["schedule_key"], data.strings["data_sha256"]
     desc = (f"GCMPC steer-by-wire driver assistance (Massera, Terra, Wolf): guaranteed-cost "
@@ -158,7 +171,7 @@ def model_description(version: str, data: ControllerData, sources: list[str]) ->
             add(f'    <ScalarVariable name="{n}" valueReference="{vr}" description="{d}" '
                 f'causality="output" variability="discrete" initial="exact"><Real unit="{u}" '
                 'start="0"/></ScalarVariable>\n', True)
-        for n, vr, d in _INTS_OUT:
+        for n, vr, d in ints_out:
             start = sc["status_fallback"] if n == "status" else 0
             add(f'    <ScalarVariable name="{n}" valueReference="{vr}" description="{escape(d)}" '
                 f'causality="output" variability="discrete" initial="exact"><Integer '
@@ -198,7 +211,7 @@ def model_description(version: str, data: ControllerData, sources: list[str]) ->
         rows.append(f'    <Float64 name="{n}" valueReference="{vr}" description="{d}" '
                     f'causality="output" variability="discrete" unit="{u}" initial="exact" '
                     'start="0"/>\n')
-    for n, vr, d in _INTS_OUT:
+    for n, vr, d in ints_out:
         start = sc["status_fallback"] if n == "status" else 0
         rows.append(f'    <Int32 name="{n}" valueReference="{vr}" description="{escape(d)}" '
                     f'causality="output" variability="discrete" initial="exact" '
@@ -233,7 +246,7 @@ def build_description(daqp_files: list[str], own_files: list[str]) -> str:
             'C sources: DAQP (its own flags) and the C99 controller; link libm">\n'
             f'    <SourceFileSet language="C99" compilerOptions="{" ".join(DAQP_CFLAGS)}">\n'
             + files(daqp_files) + '      <IncludeDirectory name="."/>\n    </SourceFileSet>\n'
-            f'    <SourceFileSet language="C99" compilerOptions="-ffp-contract=off">\n'
+            '    <SourceFileSet language="C99" compilerOptions="-ffp-contract=off">\n'
             + files(own_files) + '      <IncludeDirectory name="."/>\n    </SourceFileSet>\n'
             '    <Library name="m"/>\n  </BuildConfiguration>\n</fmiBuildDescription>\n')
 

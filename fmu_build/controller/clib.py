@@ -3,6 +3,7 @@ the benchmark: :class:`CController` steps it with the Python controller's signat
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 from pathlib import Path
 
@@ -73,7 +74,5 @@ class CController:
             self._h = None
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown
             self.close()
-        except Exception:  # interpreter shutdown
-            pass

@@ -34,6 +34,7 @@ from gcmpc_fmu.gcmpc.condensed import O_CLIP
 __all__ = ["ControllerData", "emit_c", "export_controller", "token_of"]
 
 DAQP_INF = 1e30  # DAQP's infinity (the backend's _INF)
+RUNTIME_DEFAULTS = ("deadline", "deadline_on")  # settable at run time, not in the digest
 
 
 @dataclass
@@ -48,9 +49,10 @@ class ControllerData:
     strings: dict[str, str] = field(default_factory=dict)
 
     def digest(self) -> str:
-        """SHA-256 of every exported number (the data's fingerprint)."""
+        """SHA-256 of every exported number (the data's fingerprint) except the compute
+        budget's default (a run-time parameter of the C controller and of the FMU)."""
         h = hashlib.sha256()
-        for k in sorted(self.scalars):
+        for k in sorted(set(self.scalars) - set(RUNTIME_DEFAULTS)):
             h.update(f"{k}={self.scalars[k]!r};".encode())
         for k in sorted(self.arrays):
             h.update(k.encode())

@@ -1,0 +1,236 @@
+"""The C controller (libgcmpc_das, the GCMPC_DAS FMUs) against the Python controller.
+
+Equality: the Python controller runs the bench (its own solver path with ``backup=None``: the C
+controller has no Clarabel backup, a failed DAQP solve takes the saturated fallback in both) and
+every step's inputs are replayed into the C step: the commanded angle must agree within
+``TOL_RAD`` = 1e-9 rad and status and reason must be the same on every step (the same inputs
+give the same outputs, so the replay is the closed loop). The C data come from the exporter at
+build time; a change of the Python per-step math without a change of the data fails here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _bench_helpers import run_bench
+
+from fmu_build.build import FmuBuildError
+from fmu_build.controller.build import build_controller
+from fmu_build.controller.clib import CController
+from fmu_build.controller.export import export_controller
+from gcmpc_fmu import das, steering_limits
+from gcmpc_fmu import status as vocabulary
+from gcmpc_fmu.controller import VehicleMeasurement
+from gcmpc_fmu.controllers import make_controller
+from gcmpc_fmu.fmu_controller import FmuController
+from gcmpc_fmu.threads import single_blas_thread
+from gcmpc_fmu.vehicle import VehicleParams
+from testbench.run_setup import build_setup, make_controller_for
+from testbench.scenario import load_scenario
+
+TOL_RAD = 1e-9
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def cbuild():
+    with single_blas_thread():
+        return build_controller()
+
+
+def _recorded_python_run(name: str, plant: Path, out: Path):
+    """The bench run of the Python controller (backup None) and every step's (inputs, command)."""
+    sc = load_scenario(name)
+    setup = build_setup(sc, plant, "gcmpc", controller_settings={"backup": None})
+    ctrl = make_controller_for(setup)
+    calls = []
+    step = ctrl.step
+
+    def recorder(meas, dd):
+        cmd = step(meas, dd)
+        calls.append((meas.vx, meas.vy, meas.r, dd, cmd))
+        return cmd
+
+    ctrl.step = recorder
+    res = run_bench(sc, out, plant, controller=ctrl)
+    assert res.ok
+    return ctrl, calls, res
+
+
+def _replay(c: CController, calls) -> tuple[float, list[int]]:
+    c.reset()
+    worst, bad = 0.0, []
+    for k, (vx, vy, r, dd, cmd) in enumerate(calls):
+        o = c.step(vx, vy, r, dd)
+        err = abs(o.delta - cmd.delta)
+        worst = max(worst, err)
+        reason = das.REASONS[o.reason - 1] if o.reason else ""
+        if not (err <= TOL_RAD and vocabulary.name_of(o.status) == cmd.status
+                and reason == cmd.reason):
+            bad.append(k)
+    return worst, bad
+
+
+@pytest.fixture(scope="module")
+def runs(plant_fmus, tmp_path_factory):
+    root = tmp_path_factory.mktemp("cfmu")
+    return {n: _recorded_python_run(n, plant_fmus["fmi2"], root / n)
+            for n in ("slalom", "sine_with_dwell")}
+
+
+@pytest.mark.parametrize("name", ["slalom", "sine_with_dwell"])
+def test_c_controller_equals_python_every_step(cbuild, runs, name):
+    ctrl, calls, _ = runs[name]
+    assert export_controller(ctrl).strings["data_sha256"] == cbuild.data_sha256, \
+        "the bench's controller is not the one the FMU was built from"
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(None)
+    worst, bad = _replay(c, calls)
+    statuses = {s: sum(1 for *_, cmd in calls if cmd.status == s) for s in das.STATUSES}
+    print(f"{name}: {len(calls)} steps, max |delta_C - delta_py| = {worst:.3g} rad, "
+          f"statuses {statuses}")
+    assert len(calls) > 200 and not bad, f"steps differing: {bad[:10]}"
+
+
+def test_a_changed_python_step_is_caught(cbuild, runs):
+    """The equality check can fail: the same inputs through a controller whose per-step rule
+    differs (rate fraction 0.8 instead of 0.9) differ from the C step."""
+    _, calls, _ = runs["slalom"]
+    other = make_controller("gcmpc", deadline=None, backup=None, rate_fraction=0.8)
+    changed = [(vx, vy, r, dd, other.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd))
+               for vx, vy, r, dd, _ in calls[:300]]
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(None)
+    worst, bad = _replay(c, changed)
+    assert bad and worst > 1e-4
+
+
+def test_fmu_in_the_bench_loop_reproduces_the_python_run(cbuild, runs, plant_fmus, tmp_path):
+    """gcmpc-bench's master with the controller FMU (FMI 2 and 3): the same command series as
+    the Python controller, hence the same envelope figures and status counts; the README's
+    slalom figures (robust yaw-rate use 0.959, rear / front slip 0.596 / 0.717 of the true
+    peaks, with the Clarabel backup) within 0.002."""
+    *_, py = runs["slalom"]
+    sc = load_scenario("slalom")
+    for v in ("2", "3"):
+        res = run_bench(sc, tmp_path / v, plant_fmus["fmi2"],
+                        controller=f"fmu:{cbuild.fmus[v]}")
+        assert res.ok
+        s, p = res.summary, py.summary
+        for key in ("max_abs_r_over_r_max", "max_abs_alpha_r_over_peak",
+                    "max_abs_alpha_f_over_peak"):
+            for part in ("robust", "true"):
+                assert abs(s[key][part] - p[key][part]) <= 1e-9, (v, key, part)
+        assert s["status_counts"] == p["status_counts"]
+        assert abs(s["max_abs_r_over_r_max"]["robust"] - 0.959) <= 0.002
+        assert abs(s["max_abs_alpha_r_over_peak"]["true"] - 0.596) <= 0.002
+        assert abs(s["max_abs_alpha_f_over_peak"]["true"] - 0.717) <= 0.002
+        print(f"FMI {v}: {s['max_abs_r_over_r_max']}, {s['max_abs_alpha_r_over_peak']}, "
+              f"{s['max_abs_alpha_f_over_peak']}, {s['status_counts']}")
+
+
+BAD = [math.nan, math.inf, -math.inf, 1e6]
+
+
+def test_bad_input_gives_the_saturated_fallback(cbuild):
+    """NaN / inf / 1e6 in each input and out-of-range speeds: status fallback, reason
+    invalid-measurement, a finite command inside the rate guard and the rack's range, the same
+    as the Python controller's; the FMU's outputs are finite too."""
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(None)
+    py = make_controller("gcmpc", deadline=None, backup=None)
+    fmu = FmuController(cbuild.fmus["2"], deadline=None)
+    good = (20.0, 0.1, 0.05, 0.02)
+    seq = []
+    for i in range(4):
+        for b in BAD:
+            x = list(good)
+            x[i] = b
+            seq += [tuple(good), tuple(x)]
+    seq += [tuple(good), (150.0, 0.0, 0.0, 0.0), (-150.0, 0.0, 0.0, 0.0), tuple(good)]
+    h_min = 0.9 * min(steering_limits.RATE_MAX) * 0.02
+    prev = None
+    n_rejected = 0
+    for vx, vy, r, dd in seq:
+        o = c.step(vx, vy, r, dd)
+        q = py.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
+        f = fmu.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
+        st = py.settings
+        rejected = not (abs(vx) <= st.max_abs_vx and abs(vy) <= st.max_abs_vy
+                        and abs(r) <= st.max_abs_r and abs(dd) <= st.max_abs_delta)
+        assert math.isfinite(o.delta) and abs(o.delta) <= steering_limits.ANGLE_MAX
+        assert abs(o.delta - q.delta) <= TOL_RAD and vocabulary.name_of(o.status) == q.status
+        assert abs(f.delta - o.delta) <= TOL_RAD and f.status == q.status
+        if rejected:
+            n_rejected += 1
+            assert q.status == "fallback" and q.reason == das.INVALID
+            assert f.reason == das.INVALID
+            assert prev is not None and abs(o.delta - prev) <= h_min + 1e-12
+        prev = o.delta
+    assert n_rejected == 18
+    fmu.close()
+
+
+def test_the_fmu_refuses_another_vehicle(cbuild):
+    heavy = dataclasses.replace(VehicleParams(), m=VehicleParams().m * 1.1)
+    with pytest.raises(ValueError, match="another vehicle"):
+        make_controller(f"fmu:{cbuild.fmus['2']}", vehicle=heavy)
+    with pytest.raises(ValueError, match="deadline and deadline_clock only"):
+        make_controller(f"fmu:{cbuild.fmus['2']}", horizon=10)
+
+
+def test_fmu_contents_and_exports(cbuild):
+    import zipfile
+
+    from fmpy import read_model_description
+
+    for v, path in cbuild.fmus.items():
+        names = zipfile.ZipFile(path).namelist()
+        assert "documentation/licenses/DAQP-LICENSE.txt" in names
+        assert "sources/gcmpc_das.c" in names and "sources/daqp.c" in names
+        md = read_model_description(str(path))
+        start = {x.name: x.start for x in md.modelVariables}
+        assert start["schedule_key"] == cbuild.schedule_key
+        assert start["data_sha256"] == cbuild.data_sha256
+        lib = next(n for n in names if n.startswith("binaries/") and n.endswith(".so"))
+        so = Path(zipfile.ZipFile(path).extract(lib, path=str(cbuild.static_lib.parent / v)))
+        nm = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True,
+                            text=True)
+        if nm.returncode == 0:
+            syms = [ln.split()[-1] for ln in nm.stdout.splitlines() if ln.strip()]
+            assert syms and all(s.startswith(f"fmi{v}") for s in syms if s[0] != "_"), syms
+
+
+def test_c_example_and_third_party_master(cbuild, plant_fmus):
+    ex = subprocess.run([str(cbuild.example)], capture_output=True, text=True, timeout=60)
+    assert ex.returncode == 0 and cbuild.schedule_key in ex.stdout
+    script = REPO / "docs" / "examples" / "fmpy_closed_loop.py"
+    run = subprocess.run([sys.executable, str(script), str(plant_fmus["fmi2"]),
+                          str(cbuild.fmus["2"])], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    peak = float(run.stdout.split("max |r|/r_max")[1].split()[0])
+    print(run.stdout.strip())
+    assert 0.5 < peak <= 1.0  # follows the driver, inside the yaw-rate bound
+
+
+def test_export_refuses_what_c_does_not_mirror():
+    with pytest.raises(ValueError, match="blend"):
+        export_controller(make_controller("gcmpc", blend_vx=1.0))
+    with pytest.raises(FmuBuildError):
+        build_controller(controller=make_controller("gcmpc", backend="clarabel"))
+
+
+def test_reset_makes_a_new_instance(cbuild, runs):
+    _, calls, _ = runs["sine_with_dwell"]
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(None)
+    first = np.array([c.step(*x[:4]).delta for x in calls])
+    c.reset()
+    again = np.array([c.step(*x[:4]).delta for x in calls])
+    assert np.array_equal(first, again)
