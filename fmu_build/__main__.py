@@ -24,14 +24,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--all", action="store_true",
                         help="every model and interface: SingleTrack and TwoTrack x "
                              "FMI 2.0 / 3.0 x "
-                             "CS / ME (8 FMUs)")
+                             "CS / ME (8 FMUs), and the controller FMUs (--controller)")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    parser.add_argument("--controller", action="store_true",
+                        help="also (with --all: anyway; alone: only) the GCMPC_DAS controller "
+                             "FMUs and libgcmpc_das (python -m fmu_build.controller)")
     args = parser.parse_args(argv)
     try:
-        build_all(out_dir=args.out_dir, force=args.force,
-                  models=list(MODELS) if args.all else args.models,
-                  interfaces=list(INTERFACES) if args.all else args.interfaces,
-                  report=lambda r: print(r.describe(), flush=True))
+        if not args.controller or args.all or args.models or args.interfaces:
+            build_all(out_dir=args.out_dir, force=args.force,
+                      models=list(MODELS) if args.all else args.models,
+                      interfaces=list(INTERFACES) if args.all else args.interfaces,
+                      report=lambda r: print(r.describe(), flush=True))
+        if args.controller or args.all:
+            from fmu_build.controller.build import build_controller
+            from gcmpc_fmu.threads import single_blas_thread
+
+            with single_blas_thread():
+                res = build_controller(out_dir=args.out_dir, force=args.force)
+            print(res.describe(), flush=True)
     except FmuBuildError as exc:
         print(f"fmu_build: error: {exc}", file=sys.stderr)
         return 1
