@@ -234,3 +234,20 @@ def test_reset_makes_a_new_instance(cbuild, runs):
     c.reset()
     again = np.array([c.step(*x[:4]).delta for x in calls])
     assert np.array_equal(first, again)
+
+
+def test_spent_budget_gives_the_deadline_fallback_as_in_python(cbuild, runs):
+    """A budget spent before any solve (1 ns): every optimizing step is the saturated feedback
+    with reason "deadline", in C as in Python (the same rule), finite and rate-guarded."""
+    _, calls, _ = runs["sine_with_dwell"]
+    py = make_controller("gcmpc", deadline=1e-9, backup=None)
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(1e-9)
+    n = 0
+    for vx, vy, r, dd, _ in calls[:150]:
+        q = py.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
+        o = c.step(vx, vy, r, dd)
+        assert q.reason == das.DEADLINE and das.REASONS[o.reason - 1] == das.DEADLINE
+        assert abs(o.delta - q.delta) <= TOL_RAD and math.isfinite(o.delta)
+        n += 1
+    assert n == 150
