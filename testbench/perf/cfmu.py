@@ -107,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
             ("C step (libgcmpc_das, inside C, monotonic)", t_c),
             ("C step, without a design's first solve", t_c_warm),
             ("C step, CPU clock (separate pass)", t_c_cpu),
-            ("C step through ctypes, wall", t_c_call), ("FMU step via fmpy (set/doStep/get)", t_fmu)]
+            ("C step through ctypes, wall", t_c_call),
+            ("FMU step via fmpy (set/doStep/get)", t_fmu)]
     print(f"scenario {args.scenario}: {len(calls)} steps x {args.repeat} = {n} samples each, "
           f"interleaved; max |delta_C - delta_py| = {worst:.3g} rad")
     print(f"{'':46s} {'median':>9s} {'p99':>9s} {'max':>9s}  [us]")
