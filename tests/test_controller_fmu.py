@@ -185,7 +185,7 @@ def test_the_fmu_refuses_another_vehicle(cbuild):
         make_controller(f"fmu:{cbuild.fmus['2']}", horizon=10)
 
 
-def test_fmu_contents_and_exports(cbuild):
+def test_fmu_contents_and_exports(cbuild, tmp_path):
     import zipfile
 
     from fmpy import read_model_description
@@ -199,7 +199,7 @@ def test_fmu_contents_and_exports(cbuild):
         assert start["schedule_key"] == cbuild.schedule_key
         assert start["data_sha256"] == cbuild.data_sha256
         lib = next(n for n in names if n.startswith("binaries/") and n.endswith(".so"))
-        so = Path(zipfile.ZipFile(path).extract(lib, path=str(cbuild.static_lib.parent / v)))
+        so = Path(zipfile.ZipFile(path).extract(lib, path=str(tmp_path / v)))
         nm = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True,
                             text=True)
         if nm.returncode == 0:

@@ -41,6 +41,7 @@ from fmu_build.build import (
     FMPY_C_CODE,
     REPO_ROOT,
     FmuBuildError,
+    _locked,
     compiler,
     compiler_version,
 )
@@ -301,8 +302,7 @@ def build_controller(out_dir: str | os.PathLike[str] | None = None,
                 return ControllerBuild(**{**res.__dict__, "built": False})
         except ValueError:
             pass
-    out.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out, prefix=".cfmu-") as tmp:
+    with _locked(out), tempfile.TemporaryDirectory(dir=out, prefix=".cfmu-") as tmp:
         t = Path(tmp)
         src, obj = t / "src", t / "obj"
         src.mkdir()
