@@ -251,3 +251,21 @@ def test_spent_budget_gives_the_deadline_fallback_as_in_python(cbuild, runs):
         assert abs(o.delta - q.delta) <= TOL_RAD and math.isfinite(o.delta)
         n += 1
     assert n == 150
+
+
+def test_fmpy_simulate_fmu_runs_both_fmus_alike(cbuild):
+    """fmpy's own master (simulate_fmu, its validation on) runs the FMI 2 and FMI 3 FMUs on the
+    same input table: the same finite commands."""
+    import fmpy
+
+    t = np.arange(0.0, 2.0 + 1e-9, 0.02)
+    sig = np.array(list(zip(t, np.full_like(t, 20.0), np.zeros_like(t), np.zeros_like(t),
+                            0.05 * np.sin(2 * np.pi * 0.5 * t), strict=True)),
+                   dtype=[("time", float), ("vx", float), ("vy", float), ("r", float),
+                          ("delta_driver", float)])
+    out = {v: fmpy.simulate_fmu(str(p), stop_time=2.0, step_size=0.02, output_interval=0.02,
+                                input=sig, output=["delta", "status"], validate=True)
+           for v, p in cbuild.fmus.items()}
+    d2, d3 = out["2"]["delta"], out["3"]["delta"]
+    assert len(d2) == len(t) and np.isfinite(d2).all() and np.array_equal(d2, d3)
+    assert np.abs(d2).max() > 0.01  # it steers (follows the driver's 0.05 rad sine)
