@@ -20,6 +20,7 @@ Units as in the Python controller: SI, ISO 8855; the QP in the designs' scaled u
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 from dataclasses import dataclass, field
@@ -128,7 +129,13 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
     if bad:
         _refuse(f"DAQP options {bad} are not exported (iter_limit, time_limit only)")
     out.scalars["iter_limit"] = int(daqp_opts.get("iter_limit", 0))
-    out.scalars["time_limit"] = float(daqp_opts.get("time_limit", 0.0))
+    # DAQP's time limit as a fraction of the deadline on each clock: the Python rule
+    # (DasSettings.library_settings) evaluated at a 1 s deadline; the C controller applies it
+    # to the deadline it is given at run time
+    for clock in ("cpu", "wall"):
+        unit = dataclasses.replace(st, deadline=1.0, deadline_clock=clock)
+        lib = unit.library_settings(float(ctrl._lib.du_weight))
+        out.scalars[f"time_limit_{clock}"] = float(lib.options_of("daqp").get("time_limit", 0.0))
     # ---- driver-reference model, tabulated at 1 cm/s as the controller's cache -------------
     k_lo, k_hi = round(st.vx_min * 100), round(ctrl._vx_ref_max * 100)
     ref = np.zeros((k_hi - k_lo + 1, 6))

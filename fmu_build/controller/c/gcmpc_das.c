@@ -41,6 +41,7 @@ struct gcmpc_das {
     int last; /* design of the previous solve (-1: none) */
     double deadline;
     int clock;
+    double time_limit; /* DAQP's own time limit [s] (0: none), from the deadline and clock */
 };
 
 /* one solve's answer (the Python Solution's fields the controller reads) */
@@ -211,9 +212,8 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
         for (i = g->nx; i < mt; i++) r->bup[i] = 0.0;
         memcpy(r->base_sense, g->sense, sizeof(int) * (size_t)mt);
     }
-    s->deadline = data->deadline_on ? data->deadline : 0.0;
-    s->clock = GCMPC_DAS_CLOCK_CPU;
     gcmpc_das_reset(s);
+    gcmpc_das_set_deadline(s, data->deadline_on ? data->deadline : 0.0, GCMPC_DAS_CLOCK_CPU);
     return s;
 }
 
@@ -234,8 +234,15 @@ void gcmpc_das_reset(gcmpc_das *s) {
 }
 
 void gcmpc_das_set_deadline(gcmpc_das *s, double seconds, int clock) {
+    int d;
     s->deadline = (isfinite(seconds) && seconds > 0) ? seconds : 0.0;
     s->clock = clock == GCMPC_DAS_CLOCK_WALL ? GCMPC_DAS_CLOCK_WALL : GCMPC_DAS_CLOCK_CPU;
+    /* the Python rule (DasSettings.library_settings): DAQP's time limit a fraction of the
+     * deadline, per clock; applied to the workspaces already set up too */
+    s->time_limit = s->deadline * (s->clock == GCMPC_DAS_CLOCK_WALL ? s->D->time_limit_wall
+                                                                   : s->D->time_limit_cpu);
+    for (d = 0; d < s->D->n_designs; d++)
+        if (s->rt[d].work) s->rt[d].work->settings->time_limit = s->time_limit;
 }
 
 const char *gcmpc_das_schedule_key(const gcmpc_das *s) { return s->D->schedule_key; }
@@ -352,7 +359,7 @@ static int daqp_run(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r,
         if (g->soft) daqp_set_soft_weights(r->work, NULL, (c_float *)g->rho, NULL,
                                            (c_float *)g->wsoft);
         if (D->iter_limit > 0) r->work->settings->iter_limit = D->iter_limit;
-        if (D->time_limit > 0) r->work->settings->time_limit = D->time_limit;
+        if (s->time_limit > 0) r->work->settings->time_limit = s->time_limit;
     } else if (r->start_pending) {
         memcpy(r->setup_sense, r->start, sizeof(int) * (size_t)mt);
         r->start_pending = 0;

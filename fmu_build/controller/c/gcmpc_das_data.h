@@ -66,7 +66,7 @@ typedef struct {
     int deadline_on;
     double cost_scale, feas_tol, du_weight;
     int iter_limit;
-    double time_limit;
+    double time_limit_cpu, time_limit_wall; /* DAQP time limit / deadline, by clock (0: none) */
     int ref_k0;
     int status_optimal, status_soft, status_infeasible, status_fallback,
         status_passthrough_low_speed;
