@@ -23,13 +23,14 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from testbench.bundled_plant import default_plant
 from testbench.calibrate.cli import register as register_calibrate
 from testbench.campaign.cli import register as register_campaign
+from testbench.can_path_factory import CanPathFactory as CanPathFactory  # re-exported
+from testbench.can_path_factory import make_path_factory
 from testbench.falsify.cli import register as register_falsify
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import InterfaceError, PlantInterface
@@ -37,62 +38,11 @@ from testbench.regulation.cli import register as register_regulation
 from testbench.run_setup import (
     SetupError,
     build_setup,
-    bus_cycle_mismatches,
-    check_period,
     controller_takes_vehicle,
 )
 from testbench.scenario import ScenarioError, available_scenarios, load_scenario
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-
-
-@dataclass(frozen=True)
-class CanPathFactory:
-    """The CAN bridge as a run's control path, on python-can interface ``bus`` (lockstep, or
-    the ECU on its own clock with ``realtime``), with the ECU and the rack node at the run's
-    step. The DBC's cycle times fix the step a CAN path can run at."""
-
-    bus: str
-    channel: str | None = None
-    realtime: bool = False
-    ecu: str = "inprocess"
-    can_settings: dict[str, Any] = field(default_factory=dict)
-
-    def check(self, step: float) -> None:
-        bad = bus_cycle_mismatches(step)
-        if bad:
-            raise SetupError(f"the CAN path cannot run at the {1e3 * step:g} ms step: the DBC "
-                             f"(can_dbc/sbw.dbc) cycle times are {', '.join(bad)}")
-        from testbench.can_path import CanPathConfig
-
-        try:  # refuse bad fault-injection / key settings before anything is written
-            CanPathConfig.from_mapping({**self.can_settings, "interface": self.bus})
-        except ValueError as exc:
-            raise SetupError(f"CAN settings: {exc}") from None
-
-    def __call__(self, controller: Any, out_dir: Path, step: float) -> Any:
-        from testbench.can_path import CanPath
-
-        cfg: dict[str, Any] = {**self.can_settings, "interface": self.bus, "ecu": self.ecu,
-                               "period": step,
-                               "mode": "realtime" if self.realtime else "lockstep"}
-        if self.channel is not None:
-            cfg["channel"] = self.channel
-        path = CanPath(controller, cfg, log_dir=out_dir)
-        check_period("the ECU (EcuConfig.period)", path.config.ecu_config.period, step)
-        check_period("the rack actuator node", path.rack.period, step)
-        return path
-
-
-def make_path_factory(bus: str, channel: str | None, realtime: bool,
-                      ecu: str = "inprocess",
-                      can_settings: dict[str, Any] | None = None) -> CanPathFactory | None:
-    """The control path: ``none`` = controller in-process without CAN; otherwise the CAN bridge
-    (:class:`CanPathFactory`); ``can_settings``: more CanPathConfig settings (a scenario's
-    ``[can]`` table, fault injection, the SecOC key)."""
-    if bus == "none":
-        return None
-    return CanPathFactory(bus, channel, realtime, ecu, dict(can_settings or {}))
 
 
 def _fmt(x: Any) -> str:

@@ -39,7 +39,7 @@ from testbench.driver import Driver
 from testbench.limits import robust_limits, true_limits
 from testbench.model_validity import ModelValidity, OneStepModel
 from testbench.plant import FmuPlant, PlantError, open_plant
-from testbench.results import TimeSeriesWriter, summarize, write_json
+from testbench.results import RowRecorder, TimeSeriesWriter, summarize, write_json
 from testbench.robustness import robustness
 from testbench.run_setup import (
     RunSetup,
@@ -102,6 +102,7 @@ def run_scenario(
     realtime: bool = False,
     progress: bool = False,
     step_hook: Callable[[int, FmuPlant], None] | None = None,
+    timeseries: bool = True,
 ) -> RunResult:
     """Run ``setup`` into ``out_dir`` (created). Runs with one BLAS thread
     (:mod:`gcmpc_fmu.threads`).
@@ -111,12 +112,14 @@ def run_scenario(
     anything is written when a part cannot run as set up (the plant FMU cannot be opened, a
     period differs from the step). Never raises for a failure of the plant or the controller
     mid-run: the summary says what failed (``completed`` false); the rows written so far stay
-    on disk. ``step_hook(k, plant)`` (tests) runs right before step ``k``."""
+    on disk. ``step_hook(k, plant)`` (tests) runs right before step ``k``. ``timeseries=False``:
+    no ``timeseries.csv`` (the rows stay in memory for the summary: campaign runs whose traces
+    are not kept)."""
     sc, h, p = setup.scenario, setup.step, setup.vehicle
     ctrl, driver, plant = _parts(setup, controller, path_factory)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = _summary_head(setup, plant, ctrl)
-    writer = TimeSeriesWriter(out_dir / "timeseries.csv")
+    writer = TimeSeriesWriter(out_dir / "timeseries.csv") if timeseries else RowRecorder()
     path: ControlPath | None = None
     validity: ModelValidity | None = None
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}

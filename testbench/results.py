@@ -54,6 +54,19 @@ class TimeSeriesWriter:
             self._fh = None
 
 
+class RowRecorder:
+    """A :class:`TimeSeriesWriter` without the file: keeps the rows in memory only."""
+
+    def __init__(self) -> None:
+        self.rows: list[dict[str, Any]] = []
+
+    def write(self, row: dict[str, Any]) -> None:
+        self.rows.append(row)
+
+    def close(self) -> None:
+        return None
+
+
 def _fmt(v: Any) -> Any:
     if isinstance(v, float):
         return repr(v) if math.isfinite(v) else "nan"

@@ -109,11 +109,30 @@ def test_friction_told_to_model_based_controllers(monkeypatch: pytest.MonkeyPatc
     ({"campaign": {"interface": "no-such.toml"}}, r"interface: .*no-such.toml not found"),
     ({"controller_config": {"gcmpc": {}}}, "controller_config"),
     ({"extra": {}}, "unknown table"),
+    ({"can": {"loss": 0.1}}, "need a CAN path"),
+    ({"campaign": {"bus": "socketcan"}}, "in-process CAN interface"),
+    ({"campaign": {"bus": "local"}, "can": {"loss": 2.0}}, "probability"),
+    ({"campaign": {"bus": "local"}, "can": {"jitter": 1}}, "unknown CAN"),
+    ({"campaign": {"bus": "local"}, "can": {"mode": "realtime"}}, "belong to the run setup"),
 ])
 def test_bad_campaigns_name_the_problem(patch: dict, message: str) -> None:
     data = {**BASE, **patch}
     with pytest.raises(CampaignError, match=message):
         campaign_from_dict(data)
+
+
+def test_can_settings_and_the_fault_seed_reach_each_run() -> None:
+    data = {**BASE, "campaign": {**BASE["campaign"], "bus": "local"},
+            "can": {"loss": 0.1, "burst": 2}}
+    runs = campaign_from_dict(data).runs()[:4]
+    for r in runs:
+        assert r.bus == "local"
+        assert r.scenario.can == {"seed": r.seed, "loss": 0.1, "burst": 2}
+        assert r.describe()["can"] == r.scenario.can
+    fixed = campaign_from_dict({**data, "can": {"loss": 0.1, "seed": 7}}).run(3)
+    assert fixed.scenario.can["seed"] == 7
+    plain = campaign_from_dict(BASE).run(0)
+    assert plain.bus == "none" and plain.scenario.can == {}
 
 
 def test_store_torn_lines_last_record_wins_and_folder_checks(tmp_path: Path) -> None:

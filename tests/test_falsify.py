@@ -29,8 +29,15 @@ def _spec_dict(**search: object) -> dict[str, object]:
 
 
 def test_unknown_and_unsupported_dimensions_are_refused() -> None:
-    with pytest.raises(FalsifyError, match="CAN fault"):
-        falsify_from_dict(_spec_dict(can={"loss": [0.0, 0.2]}))
+    with pytest.raises(FalsifyError, match=r"can\.loss, can\.delay"):
+        falsify_from_dict(_spec_dict(can={"seed": [0.0, 9.0]}))
+    with pytest.raises(FalsifyError, match=r"can.loss: the range must lie in \[0, 1\]"):
+        falsify_from_dict(_spec_dict(can={"loss": [0.0, 1.2]}))
+    with pytest.raises(FalsifyError, match="need a CAN path"):
+        falsify_from_dict({**_spec_dict(can={"loss": [0.0, 0.2]}),
+                           "falsify": {"controllers": ["none"], "bus": "none"}})
+    with pytest.raises(FalsifyError, match="give each in one place"):
+        falsify_from_dict({**_spec_dict(can={"loss": [0.0, 0.2]}), "can": {"loss": 0.1}})
     with pytest.raises(FalsifyError, match="unknown search dimension 'wind'"):
         falsify_from_dict(_spec_dict(wind=[0.0, 1.0]))
     with pytest.raises(FalsifyError, match=r"\[lo, hi\]"):
@@ -178,14 +185,89 @@ def test_falsifier_finds_a_violation_of_the_nominal_mpc_resumes_and_replays(
     assert replayed["robustness"]["min"] == worst["score"]
 
 
-def test_cli_refuses_can_faults_with_a_clear_error(tmp_path: Path,
-                                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_refuses_a_bad_can_setting_with_a_clear_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from testbench.cli import main
 
     path = tmp_path / "can.toml"
     path.write_text('[falsify]\ncontrollers = ["gcmpc"]\n[[maneuvers]]\nscenario = "slalom"\n'
-                    '[search]\ncan = { loss = [0.0, 0.3] }\n')
+                    '[search]\ncan = { loss = [0.0, 0.3] }\n[can]\nburst = -2\n')
     assert main(["falsify", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "can.loss" in err and "CAN" in err
+    assert "[can]" in err and "burst" in err
     assert not (tmp_path / "o").exists()
+
+
+CAN_TOML = """
+[falsify]
+name = "ci-can"
+seed = {seed}
+budget = 12
+controllers = ["gcmpc"]
+popsize = 4
+plant = "{plant}"
+margins = ["yaw_rate/robust", "yaw_rate/true", "rear_slip/robust", "rear_slip/true",
+           "front_force/true"]
+worst = 1
+
+[[maneuvers]]
+scenario = "slalom"
+duration = 5.0
+
+[tires]
+mode = "nominal"
+
+[search]
+speed = [10.0, 16.0]
+driver = {{ amplitude_deg = [6.0, 18.0] }}
+can = {{ loss = [0.0, 1.0], burst = [0, 25] }}
+"""
+CAN_SEED = 2
+
+
+@pytest.mark.slow
+def test_falsifier_finds_a_can_fault_violation_of_the_gcmpc_and_replays_it(
+        tmp_path: Path, plant_fmus: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    """GCMPC on a 5 s slalom (nominal tires) with CAN frame loss and loss bursts searched: CMA-ES
+    finds a run that leaves the guaranteed envelope within 12 evaluations (seed 2); the same
+    point without CAN faults keeps every margin (the faults are the cause), and ``gcmpc-bench
+    run --bus local`` replays the worst run, fault seed included, bit for bit."""
+    from dataclasses import replace
+
+    from testbench.campaign.runner import execute_run
+    from testbench.cli import main
+    from testbench.falsify.report import write_report
+    from testbench.falsify.search import run_falsification
+
+    print(f"seed {CAN_SEED}")
+    path = tmp_path / "f.toml"
+    path.write_text(CAN_TOML.format(seed=CAN_SEED, plant=plant_fmus["fmi2"]))
+    spec = load_falsify(path)
+    assert spec.campaign.bus == "local"  # CAN dimensions: the lockstep CAN path by default
+    out = tmp_path / "out"
+    res = run_falsification(spec, out, workers=2, progress=False, phases=("search",))[0]
+    scores = res.phases["search"].scores
+    print("search", scores)
+    assert len(scores) == 12 and min(scores) < 0.0, "CMA-ES found no violation in 12 runs"
+    md = write_report(spec, out, figures=False, phases=("search",))
+    worst = json.loads((md.parent / "report.json").read_text())["searches"][0]["worst"][0]
+    assert worst["score"] == min(scores) and worst["bus"] == "local"
+    recs = RunStore(out / spec.searches[0].label / "search").load()
+    rec = recs[worst["index"]]
+    faults = rec["summary"]["can"]["faults"]
+    assert faults["config"]["seed"] == rec["seed"] == worst["can"]["seed"]
+    assert faults["counts"]["to_ecu"]["lost"] + faults["counts"]["to_ecu"]["burst_lost"] > 0
+    # the same run without CAN faults keeps the envelope
+    run = spec.run(spec.searches[0], "search", worst["index"], np.asarray(rec["u"]))
+    clean = replace(run, scenario=run.scenario.with_overrides(
+        can={**run.scenario.can, "loss": 0.0, "burst": 0}))
+    assert spec.objective(execute_run(clean, str(plant_fmus["fmi2"]),
+                                      str(tmp_path / "clean"), "none")) >= 0.0
+    # gcmpc-bench run replays the worst run from its scenario file ([can] table, fault seed)
+    argv = shlex.split(worst["command"])
+    assert argv[argv.index("--bus") + 1] == "local"
+    assert main([*argv[1:], "--quiet"]) == 0
+    capsys.readouterr()
+    replayed = json.loads((Path(argv[argv.index("--out") + 1]) / "summary.json").read_text())
+    assert physics_view(replayed) == physics_view(rec["summary"])
+    assert spec.objective(replayed) == worst["score"] < 0.0

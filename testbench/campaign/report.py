@@ -120,7 +120,8 @@ def replay_commands(record: dict[str, Any], spec: CampaignSpec, out_dir: Path) -
     run_dir = Path(record.get("run_dir") or RunStore(out_dir).run_dir(int(record["index"])))
     plant = (record.get("summary", {}).get("plant") or {}).get("path")
     cmd = ["gcmpc-bench", "run", str(run_dir / "scenario.toml"), "--controller",
-           str(record["controller"]), "--seed", str(record["seed"]), "--bus", "none",
+           str(record["controller"]), "--seed", str(record["seed"]), "--bus",
+           str(record.get("bus") or "none"),
            "--out", str(out_dir / "replay" / f"{int(record['index']):05d}")]
     if plant:
         cmd += ["--plant", str(plant)]

@@ -30,8 +30,12 @@ from typing import Any
 from testbench.bundled_plant import default_plant
 from testbench.campaign.spec import CampaignSpec, RunSpec, scenario_toml
 from testbench.campaign.store import RunStore
+from testbench.can_path_factory import make_path_factory
 from testbench.plant_interface import PlantInterface
 from testbench.run_setup import RunSetup, build_setup, make_controller_for
+
+# a run's traces, dropped unless keep_timeseries keeps them (the summary is always kept)
+TRACES = ("timeseries.csv", "sbw.log", "sbw.blf")
 
 
 @dataclass
@@ -87,11 +91,17 @@ def execute_run(run: RunSpec, plant: str, run_dir: str, keep_timeseries: str = "
         out = Path(run_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "scenario.toml").write_text(scenario_toml(run.scenario))
-        res = run_scenario(setup, out, controller=ctrl)
+        # the CAN path as gcmpc-bench run --bus <bus> builds it from the scenario's [can] table
+        # (lockstep, the ECU in this process); traces (time series, bus log) are not even
+        # written when none are kept
+        keep = keep_timeseries != "none"
+        factory = make_path_factory(run.bus, None, False, "inprocess", dict(run.scenario.can),
+                                    log=keep)
+        res = run_scenario(setup, out, controller=ctrl, path_factory=factory, timeseries=keep)
         summary = res.summary
-        ts = out / "timeseries.csv"
         if keep_timeseries == "none" or (keep_timeseries == "failed" and res.ok):
-            ts.unlink(missing_ok=True)
+            for name in TRACES:
+                (out / name).unlink(missing_ok=True)
         return summary
     except Exception as exc:  # the bench itself failed outside its own error handling
         return {"completed": False, "error": f"{type(exc).__name__}: {exc}",
@@ -134,6 +144,10 @@ class _PoolExecutor:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             yield from done
 
+    def wait_some(self, futures: set[Any]) -> set[Any]:
+        """Block until at least one of ``futures`` is done; return the done ones."""
+        return set(wait(futures, return_when=FIRST_COMPLETED)[0])
+
     def close(self, cancel: bool = False) -> None:
         self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
 
@@ -166,6 +180,12 @@ class _DaskExecutor:
         from dask.distributed import as_completed
 
         yield from as_completed(list(futures))
+
+    def wait_some(self, futures: set[Any]) -> set[Any]:
+        """Block until at least one of ``futures`` is done; return the done ones."""
+        from dask.distributed import wait as dask_wait
+
+        return set(dask_wait(list(futures), return_when="FIRST_COMPLETED").done)
 
     def close(self, cancel: bool = False) -> None:
         self.client.close()

@@ -12,6 +12,9 @@ Layout (every field but the maneuvers optional; units in the names or comments):
     friction_to_controller = "auto" # auto: tell model-based controllers; never: keep nominal
     plant = "path/to/plant.fmu"     # default: the bundled SingleTrack FMU (``fmi`` = "2" | "3")
     interface = "path/to/plant.toml"  # the plant interface (default: the FMU model's bundled one)
+    bus = "local"                   # control path: "none" (default: the controller in-process)
+                                    # or the lockstep CAN bridge on an in-process bus ("local",
+                                    # "virtual"), as gcmpc-bench run --bus
 
     [[maneuvers]]
     scenario = "slalom"             # bundled name or a path (relative to the campaign file)
@@ -37,11 +40,22 @@ Layout (every field but the maneuvers optional; units in the names or comments):
                                     # the box and the period are the run setup's)
     backend = "daqp"
 
+    [can]                           # CAN path settings of every run (needs a bus), over the
+    loss = 0.05                     # scenario's own [can] table: fault injection (loss, delay
+    burst = 3                       # probabilities per frame, burst frames, burst_period s,
+                                    # fault_direction), rack_hold_cycles, ...; seed: the fault
+                                    # draws' seed (default: the run's seed)
+
 Runs are numbered ``0 .. n_runs - 1`` in the order maneuver, tire sampling, speed, friction,
 replicate, controller (innermost), so :meth:`CampaignSpec.run` rebuilds any run from the campaign
 and its index alone. The seed of run ``i`` comes from ``numpy.random.SeedSequence(campaign seed,
 spawn_key=(i // n_controllers,))``: runs that differ only in the controller share their tire
 realization (common random numbers: controllers are compared on the same draws).
+
+With a ``bus``, each run's scenario gets a ``[can]`` table: the scenario's own, then the
+campaign's ``[can]``, and the fault seed (the campaign's ``[can] seed``, else the run's seed), so
+the run's ``scenario.toml`` replays it with ``gcmpc-bench run --bus <bus>`` (the same CAN path:
+:mod:`testbench.can_path_factory`).
 
 A friction level ``k`` multiplies the scenario's own ``[tires] friction`` (default 1); the run
 setup (:mod:`testbench.run_setup`) applies it to the nominal vehicle of the plant interface's
@@ -119,6 +133,7 @@ class RunSpec:
     friction_told: bool | None  # None: the controller does not model friction ("none")
     plant: str | None  # None: the campaign's default plant, resolved by the runner
     interface: str | None = None  # plant interface TOML; None: the FMU model's bundled one
+    bus: str = "none"  # control path: "none" (in-process) or an in-process CAN interface
 
     @property
     def cell(self) -> tuple[str, str, str, float, float]:
@@ -131,7 +146,8 @@ class RunSpec:
                 "tire": self.tire, "speed": self.speed, "friction": self.friction,
                 "friction_told": self.friction_told, "controller_config": self.controller_config,
                 "scenario": self.scenario.name, "duration": self.scenario.duration,
-                "plant_override": self.plant, "interface": self.interface}
+                "plant_override": self.plant, "interface": self.interface, "bus": self.bus,
+                "can": dict(self.scenario.can) if self.bus != "none" else None}
 
 
 @dataclass(frozen=True)
@@ -150,6 +166,8 @@ class CampaignSpec:
     interface: str | None = None
     fmi: str = "2"
     friction_to_controller: str = "auto"
+    bus: str = "none"  # "none" or an in-process CAN interface (CAN_BUSES)
+    can: dict[str, Any] = field(default_factory=dict)  # the [can] table of every run
     source: str = "<dict>"
     fingerprint: str = ""
 
@@ -186,14 +204,17 @@ class CampaignSpec:
         if speed is None:
             speed = man.vx if man.vx is not None else base.vx0
         sc = effective_scenario(base, man, tire, speed, friction, self.box)
+        seed = self.run_seed(index)
+        if self.bus != "none":
+            sc = sc.with_overrides(can=can_table(sc, self.can, seed))
         config = dict(self.controller_config.get(ctrl, {}))
         told = friction_told(ctrl, self.friction_to_controller)
         return RunSpec(index=index, sample=index // n_c, replicate=rep,
-                       seed=self.run_seed(index), maneuver=man.label, controller=ctrl,
+                       seed=seed, maneuver=man.label, controller=ctrl,
                        tire=tire.label if tire else sc.tire_variation, speed=float(speed),
                        friction=float(friction), scenario=sc, controller_config=config,
                        friction_told=told, plant=man.plant or self.plant,
-                       interface=self.interface)
+                       interface=self.interface, bus=self.bus)
 
     def runs(self) -> list[RunSpec]:
         return [self.run(i) for i in range(self.n_runs)]
@@ -238,6 +259,18 @@ def effective_scenario(base: Scenario, man: ManeuverSpec, tire: TireSampling | N
     return base.with_overrides(**changes)
 
 
+# the CAN interfaces a campaign run may use: in-process buses (each run its own network, so
+# parallel runs do not see each other's frames)
+CAN_BUSES = ("local", "virtual")
+
+
+def can_table(sc: Scenario, extra: dict[str, Any], seed: int) -> dict[str, Any]:
+    """The ``[can]`` table of a run with a CAN path: the scenario's, then ``extra`` (the
+    campaign's ``[can]``, the falsifier's CAN dimensions), the fault ``seed`` unless ``extra``
+    fixes one."""
+    return {**sc.can, "seed": int(seed), **extra}
+
+
 def friction_told(controller: str, mode: str = "auto") -> bool | None:
     """Whether the controller is told the friction level: a model-based controller (registered
     with ``takes_vehicle``) gets the run's vehicle, friction included, unless ``mode`` is
@@ -278,13 +311,13 @@ def load_campaign(path: str | Path) -> CampaignSpec:
 def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
                        source: str = "<dict>") -> CampaignSpec:
     where = f"campaign {source}"
-    known = {"campaign", "maneuvers", "tires", "box", "controller_config"}
+    known = {"campaign", "maneuvers", "tires", "box", "controller_config", "can"}
     extra = set(data) - known
     if extra:
         raise CampaignError(f"{where}: unknown table(s) {sorted(extra)}; known: {sorted(known)}")
     c = data.get("campaign", {})
     known_c = {"name", "seed", "runs_per_cell", "controllers", "speeds", "friction",
-               "friction_to_controller", "plant", "interface", "fmi"}
+               "friction_to_controller", "plant", "interface", "fmi", "bus"}
     extra = set(c) - known_c
     if extra:
         raise CampaignError(f"{where} [campaign]: unknown field(s) {sorted(extra)}")
@@ -309,6 +342,7 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
     if ftc not in ("auto", "never"):
         raise CampaignError(f"{where} [campaign] friction_to_controller: 'auto' or 'never', "
                             f"got {ftc!r}")
+    bus, can = parse_can(c, data.get("can"), where)
     fmi = str(c.get("fmi", "2"))
     if fmi not in ("2", "3"):
         raise CampaignError(f"{where} [campaign] fmi: '2' or '3', got {fmi!r}")
@@ -408,7 +442,36 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         controllers=controllers, maneuvers=tuple(maneuvers), tires=tuple(tires),
         speeds=speeds, friction=friction, controller_config=cfg, box=box, plant=plant,
         interface=interface, fmi=fmi,
-        friction_to_controller=ftc, source=source, fingerprint=h.hexdigest()[:16])
+        friction_to_controller=ftc, bus=bus, can=can, source=source,
+        fingerprint=h.hexdigest()[:16])
+
+
+def parse_can(c: dict[str, Any], table: Any, where: str) -> tuple[str, dict[str, Any]]:
+    """``[campaign] bus`` and the ``[can]`` table, checked as the CAN path checks them."""
+    bus = str(c.get("bus", "none"))
+    if bus != "none" and bus not in CAN_BUSES:
+        raise CampaignError(f"{where} [campaign] bus: 'none' or an in-process CAN interface "
+                            f"({', '.join(CAN_BUSES)}), got {bus!r}")
+    if table is None:
+        return bus, {}
+    if not isinstance(table, dict):
+        raise CampaignError(f"{where} [can]: expected a table, got {table!r}")
+    can = dict(table)
+    if bus == "none":
+        raise CampaignError(f"{where} [can]: CAN settings need a CAN path: set [campaign] bus "
+                            f"= \"local\" (or {', '.join(CAN_BUSES[1:])})")
+    from testbench.can_path import CanPathConfig
+
+    try:
+        CanPathConfig.from_mapping({**can, "interface": bus})
+    except (ValueError, TypeError) as exc:
+        raise CampaignError(f"{where} [can]: {exc}") from None
+    bad = sorted(set(can) & {"interface", "channel", "ecu", "mode", "period"})
+    if bad:
+        raise CampaignError(f"{where} [can]: {bad} belong to the run setup (the bus is "
+                            "[campaign] bus, lockstep, the ECU in the worker, the period the "
+                            "scenario's step)")
+    return bus, can
 
 
 # ---------------------------------------------------------------------------------------------
@@ -427,6 +490,9 @@ def _toml_value(v: Any) -> str:
         return json.dumps(v)
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(x)}"
+                               for k, x in v.items()) + "}"
     raise TypeError(f"cannot write {type(v).__name__} to a scenario TOML")
 
 
@@ -444,6 +510,7 @@ def scenario_toml(sc: Scenario) -> str:
                   "mu": sc.box.mu, "Rmu": sc.box.R_mu, "friction": sc.friction,
                   **sc.tire_schedule},
         "plant": dict(sc.plant_parameters),
+        "can": dict(sc.can),
     }
     lines = [f"# generated from {sc.source}"]
     for name, table in tables.items():

@@ -41,10 +41,12 @@ def best_so_far(scores: list[float]) -> list[float]:
 def replay_command(spec: FalsifySpec, rec: dict[str, Any], run_dir: Path,
                    plant: str | None) -> tuple[str, bool]:
     """The ``gcmpc-bench run`` that replays ``rec`` from its scenario file (which holds the
-    friction level, ``[tires] friction``), and whether it is exact (it is unless the controller
+    friction level, ``[tires] friction``, and on a CAN path the ``[can]`` table with the fault
+    seed: ``--bus`` the run's), and whether it is exact (it is unless the controller
     has a ``[controller_config]``, which the command lacks)."""
     cmd = ["gcmpc-bench", "run", str(run_dir / "scenario.toml"), "--controller",
-           str(rec["controller"]), "--seed", str(rec["seed"]), "--bus", "none"]
+           str(rec["controller"]), "--seed", str(rec["seed"]), "--bus",
+           str(rec.get("bus") or "none")]
     if rec.get("friction_told") is False:  # a model-based controller kept its nominal friction
         cmd += ["--friction-unknown"]
     if plant:
@@ -73,6 +75,7 @@ def write_worst(spec: FalsifySpec, out_dir: Path, s: Search, rank: int, rec: dic
             "speed": rec["speed"], "params": rec["params"],
             "u": rec["u"], "robustness": rec["summary"].get("robustness"),
             "objective_argmin": objective_argmin(spec, rec["summary"].get("robustness") or {}),
+            "bus": run.bus, "can": dict(run.scenario.can) if run.bus != "none" else None,
             "command": cmd, "command_is_exact": exact, "plant": fmu}
     if replay:
         summary = execute_run(run, fmu, str(d / "replay"), "all")

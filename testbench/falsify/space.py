@@ -12,11 +12,18 @@ to physical values. Dimensions come from two places:
   ``r0``                    rad/s, initial yaw rate
   ``driver.<field>``        any numeric field of the scenario's ``[driver]`` table
                             (``amplitude_deg``, ``frequency_hz``, ``amplitude_factor``...)
+  ``can.loss``              probability a CAN frame is lost (per frame, both directions)
+  ``can.delay``             probability a CAN frame is delayed by one cycle
+  ``can.burst``             frames lost in a row once every ``burst_period`` (rounded to an
+                            integer)
+  ``can.burst_period``      s between bursts
   ========================  ==========================================================
 
+  The ``can.*`` values go into the run's scenario ``[can]`` table (fault injection on the
+  lockstep CAN path, :mod:`gcmpc_fmu.can.faults`); a search with them runs on a CAN path.
   New names register with :func:`register_dimension` (a prefix and a function that applies the
   value to the run being built); a name the run setup cannot apply raises
-  :class:`FalsifyError` naming what is missing (``can.*``: see ``UNSUPPORTED``).
+  :class:`FalsifyError` naming what is missing (see ``UNSUPPORTED``).
 
 - the tire trajectory (``[tires]``), inside the uncertainty box W, ``K = segments`` pieces:
   ``tires.switch<k>`` (``k = 1..K-1``): switching times, ``sorted(u) * duration`` [s];
@@ -52,6 +59,7 @@ class RunDraft:
     friction: float = 1.0
     driver: dict[str, Any] = field(default_factory=dict)
     scenario: dict[str, Any] = field(default_factory=dict)  # Scenario.with_overrides keywords
+    can: dict[str, Any] = field(default_factory=dict)  # the run's [can] table entries
 
 
 Applier = Callable[[RunDraft, str, float], None]
@@ -73,14 +81,31 @@ def _driver(d: RunDraft, name: str, v: float) -> None:
     d.driver[name.split(".", 1)[1]] = v
 
 
+def _can_probability(d: RunDraft, name: str, v: float) -> None:
+    d.can[name.split(".", 1)[1]] = min(max(v, 0.0), 1.0)
+
+
+def _can_burst(d: RunDraft, name: str, v: float) -> None:
+    d.can["burst"] = max(round(v), 0)
+
+
+def _can_burst_period(d: RunDraft, name: str, v: float) -> None:
+    d.can["burst_period"] = v
+
+
+# the CAN fault dimensions (gcmpc_fmu.can.faults.FaultConfig fields), lower bounds by name
+CAN_DIMENSIONS: dict[str, tuple[Applier, float, float]] = {
+    "can.loss": (_can_probability, 0.0, 1.0), "can.delay": (_can_probability, 0.0, 1.0),
+    "can.burst": (_can_burst, 0.0, math.inf), "can.burst_period": (_can_burst_period, 0.02,
+                                                                   math.inf)}
 # name (exact) or prefix ending in "." -> how the value enters the run
 DIMENSIONS: dict[str, Applier] = {"speed": _speed, "friction": _friction, "vy0": _initial,
-                                  "r0": _initial, "driver.": _driver}
-# prefixes the run setup cannot apply yet, with the reason
+                                  "r0": _initial, "driver.": _driver,
+                                  **{k: v[0] for k, v in CAN_DIMENSIONS.items()}}
+# prefixes the run setup cannot apply, with the reason
 UNSUPPORTED: dict[str, str] = {
-    "can.": "CAN faults (frame loss, delay) need the CAN control path in the campaign engine's "
-            "runs; testbench.campaign.runner.execute_run runs the controller in-process without "
-            "a bus, so no CAN fault option exists in this run setup",
+    "can.": "the CAN fault dimensions are " + ", ".join(CAN_DIMENSIONS) + " (the seed of the "
+            "fault draws is the run's, or [can] seed; it is not a search dimension)",
 }
 
 
@@ -205,5 +230,10 @@ def parse_ranges(table: dict[str, Any], where: str, steps: dict[str, float] | No
         if not ok:
             raise FalsifyError(f"{where} [search] {name}: expected [lo, hi] with lo < hi, "
                                f"got {v!r}")
+        if name in CAN_DIMENSIONS:
+            _, lo, hi = CAN_DIMENSIONS[name]
+            if v[0] < lo or v[1] > hi:
+                raise FalsifyError(f"{where} [search] {name}: the range must lie in "
+                                   f"[{lo:g}, {hi:g}], got {v!r}")
         out.append(Range(name, float(v[0]), float(v[1]), (steps or {}).get(name)))
     return tuple(out)

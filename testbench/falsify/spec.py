@@ -15,6 +15,9 @@ Layout (units in the comments)::
                                     # per level and worker, ~1-3 s); 0: continuous
     plant = "..."                   # plant FMU; fmi = "2" | "3" (as a campaign's)
     worst = 3                       # worst runs written per search
+    bus = "local"                   # control path (as a campaign's): "none" or the lockstep CAN
+                                    # bridge on an in-process bus; default "local" when the
+                                    # space has CAN dimensions, else "none"
 
     [[maneuvers]]                   # as a campaign's [[maneuvers]] (scenario, name, duration...)
     scenario = "slalom"
@@ -28,7 +31,10 @@ Layout (units in the comments)::
     friction = [0.9, 1.1]
     speed = [8.0, 12.0]
     driver = { amplitude_deg = [6.0, 14.0], frequency_hz = [0.3, 0.8] }
+    can = { loss = [0.0, 0.3], burst = [0, 10] }   # CAN faults (see .space)
 
+    [can]                           # fixed CAN settings of every run (as a campaign's [can]);
+    burst_period = 1.0              # seed = N fixes the fault draws' seed (default: the run's)
     [box]                           # as a campaign's (replaces the scenarios' box)
     [controller_config.gcmpc]       # as a campaign's
 
@@ -57,6 +63,7 @@ from testbench.campaign.spec import (
     TireSampling,
     _load,
     campaign_from_dict,
+    can_table,
     effective_scenario,
     friction_told,
 )
@@ -137,9 +144,11 @@ class FalsifySpec:
         if tires.mode != "nominal":
             changes["tire_schedule"] = tires.schedule(self.space.tire_coordinates(u),
                                                       sc.duration, sc.box)
+        seed = self.run_seed(search, phase, index)
+        if self.campaign.bus != "none":
+            changes["can"] = can_table(sc, {**self.campaign.can, **draft.can}, seed)
         sc = sc.with_overrides(**changes, name=f"{sc.name}-falsify")
-        return RunSpec(index=index, sample=index, replicate=0,
-                       seed=self.run_seed(search, phase, index), maneuver=man.label,
+        return RunSpec(index=index, sample=index, replicate=0, seed=seed, maneuver=man.label,
                        controller=search.controller, tire=f"{tires.mode}({tires.segments})"
                        if tires.mode != "nominal" else "nominal",
                        speed=float(speed), friction=float(draft.friction), scenario=sc,
@@ -148,7 +157,7 @@ class FalsifySpec:
                        friction_told=friction_told(search.controller,
                                                    self.campaign.friction_to_controller),
                        plant=man.plant or self.campaign.plant,
-                       interface=self.campaign.interface)
+                       interface=self.campaign.interface, bus=self.campaign.bus)
 
     def store_key(self, search: Search, phase: str) -> _StoreKey:
         return _StoreKey(f"{self.name}/{search.label}/{phase}",
@@ -194,13 +203,13 @@ def load_falsify(path: str | Path) -> FalsifySpec:
 def falsify_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
                       source: str = "<dict>", budget: int | None = None) -> FalsifySpec:
     where = f"falsification {source}"
-    known = {"falsify", "maneuvers", "tires", "search", "box", "controller_config"}
+    known = {"falsify", "maneuvers", "tires", "search", "box", "controller_config", "can"}
     extra = set(data) - known
     if extra:
         raise FalsifyError(f"{where}: unknown table(s) {sorted(extra)}; known: {sorted(known)}")
     f = dict(data.get("falsify", {}))
     known_f = {"name", "seed", "budget", "controllers", "popsize", "sigma0", "margins",
-               "friction_to_controller", "plant", "fmi", "worst", "friction_step"}
+               "friction_to_controller", "plant", "fmi", "worst", "friction_step", "bus"}
     extra = set(f) - known_f
     if extra:
         raise FalsifyError(f"{where} [falsify]: unknown field(s) {sorted(extra)}")
@@ -223,12 +232,18 @@ def falsify_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
     camp = {"campaign": {"name": str(f.get("name", Path(source).stem)), "seed": seed,
                          "controllers": list(f.get("controllers", ["gcmpc"]))},
             "maneuvers": data.get("maneuvers", [])}
-    for k in ("friction_to_controller", "plant", "fmi"):
+    for k in ("friction_to_controller", "plant", "fmi", "bus"):
         if k in f:
             camp["campaign"][k] = f[k]
-    for k in ("box", "controller_config"):
+    for k in ("box", "controller_config", "can"):
         if k in data:
             camp[k] = data[k]
+    has_can = "can" in dict(data.get("search", {}))
+    if has_can and "bus" not in f:  # CAN dimensions: the lockstep CAN path on the local bus
+        camp["campaign"]["bus"] = "local"
+    if has_can and str(f.get("bus")) == "none":
+        raise FalsifyError(f"{where} [search] can: CAN fault dimensions need a CAN path, "
+                           "but [falsify] bus = \"none\"")
     try:
         cspec = campaign_from_dict(camp, base_dir=base_dir, source=source)
     except CampaignError as exc:
@@ -248,6 +263,12 @@ def falsify_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
     ranges = parse_ranges(dict(data.get("search", {})), where,
                           {"friction": float(fstep)} if fstep > 0 else None)
     space = SearchSpace(ranges, tires)
+    if "seed" in cspec.can and not isinstance(cspec.can["seed"], int):
+        raise FalsifyError(f"{where} [can] seed: expected an integer, got {cspec.can['seed']!r}")
+    clash = sorted({r.name[4:] for r in ranges if r.name.startswith("can.")} & set(cspec.can))
+    if clash:
+        raise FalsifyError(f"{where} [can] {clash}: also search dimensions (can.<name>); "
+                           "give each in one place")
     if space.dim == 0:
         raise FalsifyError(f"{where}: empty search space (no [search] range, tires nominal)")
     for r in ranges:  # every driver range must build at both ends
