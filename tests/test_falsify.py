@@ -271,3 +271,28 @@ def test_falsifier_finds_a_can_fault_violation_of_the_gcmpc_and_replays_it(
     replayed = json.loads((Path(argv[argv.index("--out") + 1]) / "summary.json").read_text())
     assert physics_view(replayed) == physics_view(rec["summary"])
     assert spec.objective(replayed) == worst["score"] < 0.0
+
+
+def test_diagnosis_separates_the_moving_limit_from_the_enforced_bound(tmp_path: Path) -> None:
+    """A yaw rate inside the controller's bound of the previous step but above the bench's limit
+    at the new (higher) speed: the diagnosis shows the negative margin and the positive one
+    against the bound the command was planned with, and the planning step's status / slack."""
+    from testbench.falsify.diagnose import describe, diagnose
+    from testbench.results import TimeSeriesWriter
+
+    w = TimeSeriesWriter(tmp_path / "timeseries.csv")
+    g, mu = 9.81, 1.0
+    for k, (vx, r) in enumerate([(30.0, 0.20), (30.02, 0.30), (30.04, 0.32667)]):
+        w.write({"t": 0.02 * k, "vx": vx, "r": r, "r_max_robust": mu * g / vx,
+                 "r_max_ctrl": mu * g / vx, "status": "optimal", "slack": 0.0})
+    w.close()
+    summary = {"model_validity": {"steps": 2, "steps_outside": 1, "max_ratio": 1.5},
+               "status_counts": {"optimal": 3}, "slack": {"steps_with_slack": 0}}
+    d = diagnose(tmp_path, "yaw_rate/robust", summary)
+    assert d is not None and d["index"] == 2
+    assert d["margin_value"] < 0.0 < d["margin_vs_previous_limit"]
+    assert d["margin_value"] == pytest.approx(1 - 0.32667 * 30.04 / g)
+    assert d["margin_vs_previous_limit"] == pytest.approx(1 - 0.32667 * 30.02 / g)
+    assert d["planned_by"]["status"] == "optimal" and d["planned_by"]["slack"] == 0.0
+    assert "1 of 2 steps outside" in describe(d)
+    assert diagnose(tmp_path, "no-such-margin", summary) is None

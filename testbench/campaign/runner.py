@@ -152,6 +152,11 @@ class _PoolExecutor:
         self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
 
 
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
+                        "distributed.admin.system-monitor.gil.enabled": False,
+                        "distributed.worker.memory.monitor-interval": "1s"}
+
+
 class _DaskExecutor:
     """``dask.distributed`` futures on a LocalCluster (``"local"``) or a scheduler address."""
 
@@ -163,6 +168,12 @@ class _DaskExecutor:
                                "'gcmpc-fmu[dask]'") from exc
         self.cluster = None
         if address == "local":
+            import dask
+
+            # the workers' own samplers cost CPU the runs need on a small machine: the
+            # statistical profiler (every 10 ms), the GIL monitor (every 1 ms), the memory
+            # monitor (every 100 ms); set before the cluster starts, its workers inherit it
+            dask.config.set(LOCAL_CLUSTER_CONFIG)
             self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                         processes=True, dashboard_address=None)
             self.client = Client(self.cluster)

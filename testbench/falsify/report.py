@@ -22,6 +22,7 @@ import numpy as np
 
 from testbench.campaign.spec import scenario_toml
 from testbench.campaign.store import RunStore, physics_view
+from testbench.falsify.diagnose import describe, diagnose
 from testbench.falsify.spec import FalsifySpec, Search
 from testbench.results import clean_json, json_default
 
@@ -81,6 +82,8 @@ def write_worst(spec: FalsifySpec, out_dir: Path, s: Search, rank: int, rec: dic
         summary = execute_run(run, fmu, str(d / "replay"), "all")
         info["replay_identical"] = (clean_json(physics_view(summary))
                                     == clean_json(physics_view(rec["summary"])))
+        if info["objective_argmin"]:
+            info["diagnosis"] = diagnose(d / "replay", info["objective_argmin"], summary)
     (d / "run.json").write_text(json.dumps(clean_json(info), indent=2, default=json_default,
                                            allow_nan=False) + "\n")
     return info
@@ -210,6 +213,8 @@ def render_markdown(report: dict[str, Any], figs: dict[str, Path], base: Path) -
                                if not n.startswith("tires."))
             if params:
                 L += ["", f"Point: {params}; tire schedule in its scenario.toml.", ""]
+            if w.get("diagnosis"):
+                L += ["", f"Diagnosis (replay): {describe(w['diagnosis'])}", ""]
         p = figs.get(s["search"])
         if p is not None:
             L += ["", f"![worst {s['search']}]({p.relative_to(base)})", ""]
