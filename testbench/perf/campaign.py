@@ -8,7 +8,9 @@ of 1 worker, on a pool of W workers (default: the CPU count) and on a W-worker D
 LocalCluster, each into a fresh folder with the time series dropped (summaries kept), and prints
 runs/min, the speed-up over one worker and the extrapolated wall time of 1000 runs (linear in
 the number of runs: the runs are independent; the pool start-up is included in the measured
-time, so the extrapolation is slightly pessimistic).
+time, so the extrapolation is slightly pessimistic), and the CPU seconds per run of every
+process involved (:mod:`testbench.perf.cputime`: the figure to compare on a shared machine) with
+the runs/min that gives on as many idle cores. ``--no-single`` skips the 1-worker pool.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 
 from testbench.campaign.runner import run_campaign
 from testbench.campaign.spec import campaign_from_dict
+from testbench.perf.cputime import cpu_seconds, settle
 
 
 def _spec(runs: int, controller: str, duration: float) -> object:
@@ -39,13 +42,14 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="s of simulated time per run")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--no-single", action="store_true", help="skip the 1-worker pool")
     args = ap.parse_args(argv)
     spec = _spec(args.runs, args.controller, args.duration)
     from testbench.campaign.runner import resolve_plant
 
     plant = resolve_plant(spec, None)  # type: ignore[arg-type]
-    configs: list[tuple[str, int, str | None]] = [("pool", 1, None),
-                                                  ("pool", args.workers, None)]
+    configs: list[tuple[str, int, str | None]] = [("pool", 1, None)] * (not args.no_single)
+    configs.append(("pool", args.workers, None))
     if not args.no_dask:
         configs.append(("dask LocalCluster", args.workers, "local"))
     print(f"slalom campaign: {args.runs} runs of {args.duration:g} s simulated "
@@ -54,15 +58,19 @@ def main(argv: list[str]) -> int:
     base_rate = None
     for label, workers, dask in configs:
         with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), cpu_seconds()
             res = run_campaign(spec, Path(tmp), workers=workers, dask=dask,  # type: ignore[arg-type]
                                plant=plant, progress=False, keep_timeseries="none")
             wall = time.perf_counter() - t0
+            settle()
+            cpu = (cpu_seconds() - c0) / max(res.n_done, 1)
         rate = res.n_done / wall * 60.0
         base_rate = base_rate or rate
         t1000 = 1000 / rate
         met = "  [target 10 min met]" if t1000 <= 10 else ""
         print(f"{label:18s} workers={workers}: {res.n_done} runs ({res.n_failed} failed) in "
               f"{wall:6.1f} s -> {rate:7.1f} runs/min, speed-up x{rate / base_rate:.2f}; "
-              f"1000 runs ~ {t1000:5.1f} min (extrapolated){met}")
+              f"1000 runs ~ {t1000:5.1f} min (extrapolated){met}; CPU {cpu:.3f} s/run "
+              f"(all processes): {workers * 60 / cpu:6.1f} runs/min on {workers} idle "
+              f"core(s), load {os.getloadavg()[0]:.1f}")
     return 0

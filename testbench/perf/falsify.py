@@ -8,8 +8,12 @@ speed, initial state, amplitude and frequency; the random baseline skipped) of N
 W-worker process pool and on a W-worker Dask LocalCluster (default W: the CPU count), each into a
 fresh folder, and prints evaluations/min, Dask's throughput relative to the pool, and the
 extrapolated wall time of 2000 evaluations (the target: under 10 min on 2 workers; Dask within
-15 % of the pool). The measured time includes the executor start-up and the batch barriers of
-CMA-ES (a generation waits for its slowest run), so the extrapolation is slightly pessimistic.
+15 % of the pool), and the CPU seconds per evaluation of every process involved
+(:mod:`testbench.perf.cputime`) with the eval/min that gives on as many idle cores.
+``--with-random`` runs the random baseline too (same budget), whose runs fill the workers the
+CMA-ES generations' barrier leaves idle. The measured time includes the executor start-up and
+the batch barriers of CMA-ES (a generation waits for its slowest run), so the extrapolation is
+slightly pessimistic.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from pathlib import Path
 
 from testbench.falsify.search import run_falsification
 from testbench.falsify.spec import load_falsify
+from testbench.perf.cputime import cpu_seconds, settle
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -34,6 +39,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="s of simulated time per run")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--with-random", action="store_true",
+                    help="also the random baseline (it fills the generations' idle workers)")
     args = ap.parse_args(argv)
     spec = load_falsify(REPO / "campaigns" / "falsify-slalom.toml")
     man = replace(spec.campaign.maneuvers[0], duration=args.duration)
@@ -41,6 +48,7 @@ def main(argv: list[str]) -> int:
                    campaign=replace(spec.campaign, maneuvers=(man,),
                                     controllers=(args.controller,)),
                    fingerprint=f"perf-{args.controller}-{args.duration}")
+    phases = ("search", "random") if args.with_random else ("search",)
     configs: list[tuple[str, str | None]] = [("pool", None)]
     if not args.no_dask:
         configs.append(("dask LocalCluster", "local"))
@@ -50,17 +58,21 @@ def main(argv: list[str]) -> int:
     rates = {}
     for label, dask in configs:
         with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), cpu_seconds()
             res = run_falsification(spec, Path(tmp), workers=args.workers, dask=dask,
-                                    progress=False, phases=("search",))
+                                    progress=False, phases=phases)
             wall = time.perf_counter() - t0
-        n = res[0].phases["search"].evaluated
+            settle()
+        n = sum(p.evaluated for p in res[0].phases.values())
+        cpu = (cpu_seconds() - c0) / max(n, 1)
         rate = n / wall * 60.0
         rates[label] = rate
         t2000 = 2000 / rate
         met = "  [target 10 min met]" if t2000 <= 10 else ""
         print(f"{label:18s}: {n} evaluations in {wall:6.1f} s -> {rate:7.1f} eval/min; "
-              f"2000 evaluations ~ {t2000:5.1f} min (extrapolated){met}")
+              f"2000 evaluations ~ {t2000:5.1f} min (extrapolated){met}; CPU {cpu:.3f} s/eval "
+              f"(all processes): {args.workers * 60 / cpu:6.1f} eval/min on {args.workers} "
+              f"idle cores, load {os.getloadavg()[0]:.1f}")
     if len(rates) == 2:
         rel = rates["dask LocalCluster"] / rates["pool"]
         print(f"Dask / pool throughput: {rel:.2f} "
