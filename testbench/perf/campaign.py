@@ -9,7 +9,7 @@ LocalCluster, each into a fresh folder with the time series dropped (summaries k
 runs/min, the speed-up over one worker and the extrapolated wall time of 1000 runs (linear in
 the number of runs: the runs are independent; the pool start-up is included in the measured
 time, so the extrapolation is slightly pessimistic), and the CPU seconds per run of every
-process involved (:mod:`testbench.perf.cputime`: the figure to compare on a shared machine) with
+process involved (:mod:`testbench.perf._cputime`: the figure to compare on a shared machine) with
 the runs/min that gives on as many idle cores. ``--no-single`` skips the 1-worker pool.
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 
 from testbench.campaign.runner import run_campaign
 from testbench.campaign.spec import campaign_from_dict
-from testbench.perf.cputime import cpu_seconds, settle
+from testbench.perf._cputime import cpu_seconds, settle
 
 
 def _spec(runs: int, controller: str, duration: float) -> object:

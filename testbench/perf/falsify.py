@@ -9,7 +9,7 @@ W-worker process pool and on a W-worker Dask LocalCluster (default W: the CPU co
 fresh folder, and prints evaluations/min, Dask's throughput relative to the pool, and the
 extrapolated wall time of 2000 evaluations (the target: under 10 min on 2 workers; Dask within
 15 % of the pool), and the CPU seconds per evaluation of every process involved
-(:mod:`testbench.perf.cputime`) with the eval/min that gives on as many idle cores.
+(:mod:`testbench.perf._cputime`) with the eval/min that gives on as many idle cores.
 ``--with-random`` runs the random baseline too (same budget), whose runs fill the workers the
 CMA-ES generations' barrier leaves idle. The measured time includes the executor start-up and
 the batch barriers of CMA-ES (a generation waits for its slowest run), so the extrapolation is
@@ -27,7 +27,7 @@ from pathlib import Path
 
 from testbench.falsify.search import run_falsification
 from testbench.falsify.spec import load_falsify
-from testbench.perf.cputime import cpu_seconds, settle
+from testbench.perf._cputime import cpu_seconds, settle
 
 REPO = Path(__file__).resolve().parents[2]
 
