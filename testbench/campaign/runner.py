@@ -9,10 +9,16 @@ the worker, a worker process that dies) is recorded as failed with its error; th
 on. An interrupted campaign (Ctrl-C, kill) resumes with ``resume=True``: finished runs (ok or
 failed) are not redone (``retry_failed`` re-runs the failed ones).
 
-Workers write the run's folder (``timeseries.csv``, ``summary.json``, ``scenario.toml``) at the
-path the client gives; on a remote Dask cluster without a shared filesystem those files stay on
-the workers, the client keeps the summaries (in ``runs.jsonl``) and the report replays the runs
-whose traces it draws.
+A run with a ``bus`` (:attr:`RunSpec.bus`) goes through the lockstep CAN bridge built from its
+scenario's ``[can]`` table by :func:`testbench.can_path_factory.make_path_factory`, as
+``gcmpc-bench run --bus <bus>`` builds it. Each worker process keeps its controller designs
+(:func:`_controller`) for all the runs it does.
+
+Workers write the run's folder (``timeseries.csv``, ``summary.json``, ``scenario.toml``; the bus
+log ``sbw.log`` / ``sbw.blf`` on the CAN path; with ``keep_timeseries="none"`` only the scenario
+and the summary: the traces are not even formatted) at the path the client gives; on a remote
+Dask cluster without a shared filesystem those files stay on the workers, the client keeps the
+summaries (in ``runs.jsonl``) and the report replays the runs whose traces it draws.
 """
 
 from __future__ import annotations
