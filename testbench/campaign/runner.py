@@ -9,10 +9,16 @@ the worker, a worker process that dies) is recorded as failed with its error; th
 on. An interrupted campaign (Ctrl-C, kill) resumes with ``resume=True``: finished runs (ok or
 failed) are not redone (``retry_failed`` re-runs the failed ones).
 
-Workers write the run's folder (``timeseries.csv``, ``summary.json``, ``scenario.toml``) at the
-path the client gives; on a remote Dask cluster without a shared filesystem those files stay on
-the workers, the client keeps the summaries (in ``runs.jsonl``) and the report replays the runs
-whose traces it draws.
+A run with a ``bus`` (:attr:`RunSpec.bus`) goes through the lockstep CAN bridge built from its
+scenario's ``[can]`` table by :func:`testbench.can_path_factory.make_path_factory`, as
+``gcmpc-bench run --bus <bus>`` builds it. Each worker process keeps its controller designs
+(:func:`_controller`) for all the runs it does.
+
+Workers write the run's folder (``timeseries.csv``, ``summary.json``, ``scenario.toml``; the bus
+log ``sbw.log`` / ``sbw.blf`` on the CAN path; with ``keep_timeseries="none"`` only the scenario
+and the summary: the traces are not even formatted) at the path the client gives; on a remote
+Dask cluster without a shared filesystem those files stay on the workers, the client keeps the
+summaries (in ``runs.jsonl``) and the report replays the runs whose traces it draws.
 """
 
 from __future__ import annotations
@@ -30,8 +36,12 @@ from typing import Any
 from testbench.bundled_plant import default_plant
 from testbench.campaign.spec import CampaignSpec, RunSpec, scenario_toml
 from testbench.campaign.store import RunStore
+from testbench.can_path_factory import make_path_factory
 from testbench.plant_interface import PlantInterface
 from testbench.run_setup import RunSetup, build_setup, make_controller_for
+
+# a run's traces, dropped unless keep_timeseries keeps them (the summary is always kept)
+TRACES = ("timeseries.csv", "sbw.log", "sbw.blf")
 
 
 @dataclass
@@ -87,11 +97,17 @@ def execute_run(run: RunSpec, plant: str, run_dir: str, keep_timeseries: str = "
         out = Path(run_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "scenario.toml").write_text(scenario_toml(run.scenario))
-        res = run_scenario(setup, out, controller=ctrl)
+        # the CAN path as gcmpc-bench run --bus <bus> builds it from the scenario's [can] table
+        # (lockstep, the ECU in this process); traces (time series, bus log) are not even
+        # written when none are kept
+        keep = keep_timeseries != "none"
+        factory = make_path_factory(run.bus, None, False, "inprocess", dict(run.scenario.can),
+                                    log=keep)
+        res = run_scenario(setup, out, controller=ctrl, path_factory=factory, timeseries=keep)
         summary = res.summary
-        ts = out / "timeseries.csv"
         if keep_timeseries == "none" or (keep_timeseries == "failed" and res.ok):
-            ts.unlink(missing_ok=True)
+            for name in TRACES:
+                (out / name).unlink(missing_ok=True)
         return summary
     except Exception as exc:  # the bench itself failed outside its own error handling
         return {"completed": False, "error": f"{type(exc).__name__}: {exc}",
@@ -134,8 +150,17 @@ class _PoolExecutor:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             yield from done
 
+    def wait_some(self, futures: set[Any]) -> set[Any]:
+        """Block until at least one of ``futures`` is done; return the done ones."""
+        return set(wait(futures, return_when=FIRST_COMPLETED)[0])
+
     def close(self, cancel: bool = False) -> None:
         self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+
+
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
+                        "distributed.admin.system-monitor.gil.enabled": False,
+                        "distributed.worker.memory.monitor-interval": "1s"}
 
 
 class _DaskExecutor:
@@ -149,6 +174,12 @@ class _DaskExecutor:
                                "'gcmpc-fmu[dask]'") from exc
         self.cluster = None
         if address == "local":
+            import dask
+
+            # the workers' own samplers cost CPU the runs need on a small machine: the
+            # statistical profiler (every 10 ms), the GIL monitor (every 1 ms), the memory
+            # monitor (every 100 ms); set before the cluster starts, its workers inherit it
+            dask.config.set(LOCAL_CLUSTER_CONFIG)
             self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                         processes=True, dashboard_address=None)
             self.client = Client(self.cluster)
@@ -166,6 +197,12 @@ class _DaskExecutor:
         from dask.distributed import as_completed
 
         yield from as_completed(list(futures))
+
+    def wait_some(self, futures: set[Any]) -> set[Any]:
+        """Block until at least one of ``futures`` is done; return the done ones."""
+        from dask.distributed import wait as dask_wait
+
+        return set(dask_wait(list(futures), return_when="FIRST_COMPLETED").done)
 
     def close(self, cancel: bool = False) -> None:
         self.client.close()

@@ -22,6 +22,7 @@ import numpy as np
 
 from testbench.campaign.spec import scenario_toml
 from testbench.campaign.store import RunStore, physics_view
+from testbench.falsify.diagnose import describe, diagnose
 from testbench.falsify.spec import FalsifySpec, Search
 from testbench.results import clean_json, json_default
 
@@ -41,10 +42,12 @@ def best_so_far(scores: list[float]) -> list[float]:
 def replay_command(spec: FalsifySpec, rec: dict[str, Any], run_dir: Path,
                    plant: str | None) -> tuple[str, bool]:
     """The ``gcmpc-bench run`` that replays ``rec`` from its scenario file (which holds the
-    friction level, ``[tires] friction``), and whether it is exact (it is unless the controller
+    friction level, ``[tires] friction``, and on a CAN path the ``[can]`` table with the fault
+    seed: ``--bus`` the run's), and whether it is exact (it is unless the controller
     has a ``[controller_config]``, which the command lacks)."""
     cmd = ["gcmpc-bench", "run", str(run_dir / "scenario.toml"), "--controller",
-           str(rec["controller"]), "--seed", str(rec["seed"]), "--bus", "none"]
+           str(rec["controller"]), "--seed", str(rec["seed"]), "--bus",
+           str(rec.get("bus") or "none")]
     if rec.get("friction_told") is False:  # a model-based controller kept its nominal friction
         cmd += ["--friction-unknown"]
     if plant:
@@ -73,11 +76,14 @@ def write_worst(spec: FalsifySpec, out_dir: Path, s: Search, rank: int, rec: dic
             "speed": rec["speed"], "params": rec["params"],
             "u": rec["u"], "robustness": rec["summary"].get("robustness"),
             "objective_argmin": objective_argmin(spec, rec["summary"].get("robustness") or {}),
+            "bus": run.bus, "can": dict(run.scenario.can) if run.bus != "none" else None,
             "command": cmd, "command_is_exact": exact, "plant": fmu}
     if replay:
         summary = execute_run(run, fmu, str(d / "replay"), "all")
         info["replay_identical"] = (clean_json(physics_view(summary))
                                     == clean_json(physics_view(rec["summary"])))
+        if info["objective_argmin"]:
+            info["diagnosis"] = diagnose(d / "replay", info["objective_argmin"], summary)
     (d / "run.json").write_text(json.dumps(clean_json(info), indent=2, default=json_default,
                                            allow_nan=False) + "\n")
     return info
@@ -207,6 +213,8 @@ def render_markdown(report: dict[str, Any], figs: dict[str, Path], base: Path) -
                                if not n.startswith("tires."))
             if params:
                 L += ["", f"Point: {params}; tire schedule in its scenario.toml.", ""]
+            if w.get("diagnosis"):
+                L += ["", f"Diagnosis (replay): {describe(w['diagnosis'])}", ""]
         p = figs.get(s["search"])
         if p is not None:
             L += ["", f"![worst {s['search']}]({p.relative_to(base)})", ""]
