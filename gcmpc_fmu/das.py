@@ -94,6 +94,8 @@ STATUSES: tuple[str, ...] = (*(vocabulary.name_of(s) for s in vocabulary.SEVERIT
 DEADLINE, INVALID = "deadline", "invalid-measurement"
 REASONS: tuple[str, ...] = (*SOLVER_REASONS, DEADLINE, INVALID)
 _CLOCKS: dict[str, Callable[[], float]] = {"cpu": time.thread_time, "wall": time.perf_counter}
+FRONT_ANGLE = ("mid-step", "start")  # DasSettings.front_angle
+DEFAULT_VX_REFINE = 0.05  # "gcmpc" default DesignSpec.vx_refine on the default speed grid
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
 
 
@@ -128,7 +130,13 @@ class DasSettings:
     limits by default. ``max_abs_vx`` [m/s], ``max_abs_vy`` [m/s], ``max_abs_r``
     [rad/s], ``max_abs_delta`` [rad]: measurements and driver requests beyond these (or not
     finite) are rejected before the solver. ``cache_dir`` / ``use_cache``: the schedule's disk
-    cache.
+    cache. ``front_angle``: how the road-wheel angle realizes the planned front force over the
+    step (the model holds the FORCE u over the step, the plant holds the ANGLE): "mid-step"
+    (default) takes the front slip at the middle of the step, beta_f of the model's nominal
+    prediction at Ts/2, and the force in the body's y axis (the plant's Fyf cos(delta)), so
+    the step's average body force is u to second order in Ts; "start" the slip at the
+    step's start and the tire force (the model's force then drifts with the slip over the
+    step: ``docs/guarantee.md``).
     """
 
     vx_min: float = 3.0
@@ -154,8 +162,12 @@ class DasSettings:
     max_abs_delta: float = math.pi / 2
     cache_dir: str | Path | None = None
     use_cache: bool = True
+    front_angle: str = "mid-step"
 
     def __post_init__(self) -> None:
+        if self.front_angle not in FRONT_ANGLE:
+            raise ValueError(f"front_angle must be one of {FRONT_ANGLE}, got "
+                             f"{self.front_angle!r}")
         if not (math.isfinite(self.vx_min) and self.vx_min > 0.0):
             raise ValueError(f"vx_min must be > 0 m/s, got {self.vx_min!r}")
         names = backend_names()
@@ -294,21 +306,60 @@ class GCMPCController:
         lim = steering_limits.rate_limit(vx, st.rate_vx, st.rate_max)
         return st.rate_fraction * lim * self.spec.Ts
 
-    def _force_bound(self, beta_f: float, h: float, s_F: float,
-                     u_prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(u_ref, du_max) [scaled force] for |delta - delta_prev| <= h (see module doc)."""
+    def _beta_mid(self, gp: GridPoint, x0: np.ndarray, u: float, vx: float,
+                  at: float = 0.5) -> float:
+        """beta_f = atan((vy + a r)/vx) [rad] at the fraction ``at`` of the step (0.5: the
+        middle): (vy, r) that far towards the design model's nominal next state under the
+        force u (s_F units)."""
+        assert gp.design is not None
+        sysm = gp.design.system
+        vy1 = float(sysm.F[3] @ x0) + float(sysm.G[3, 0]) * u
+        r1 = float(sysm.F[4] @ x0) + float(sysm.G[4, 0]) * u
+        p = self._p
+        vy, r = x0[3] + at * (vy1 - x0[3]), x0[4] + at * (r1 - x0[4])
+        return math.atan((vy + p.a * r) / vx)
+
+    def _force_bound(self, beta_of: Callable[[float], float] | float, h: float, s_F: float,
+                     u_prev: np.ndarray | None, mid: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """(u_ref, du_max) [scaled force] for |delta - delta_prev| <= h (see module doc).
+
+        ``beta_of(u)``: the front slip's reference beta_f [rad] under the planned force u (the
+        measured beta_f for ``front_angle="start"``; the mid-step prediction for "mid-step",
+        where the force is the body force F_bar cos(delta)). The command delta(u) = beta_of(u)
+        - alpha(u) increases with u, so the ends of the interval are the forces whose angle is
+        delta_prev -+ h: each the fixed point u = F_bar(beta_of(u) - delta_e) cos(delta_e) / s_F
+        (a contraction: beta moves by under 1e-6 rad per N), 8 iterations. A number for
+        ``beta_of``: that beta_f whatever the force."""
         assert self._delta_prev is not None
-        a0 = beta_f - self._delta_prev  # front slip if the angle were held [rad]
+        if not callable(beta_of):
+            beta_const = float(beta_of)
+
+            def beta_of(u: float) -> float:
+                return beta_const
+
         a_inv = self.front.alpha_inv_max
-        a_lo, a_hi = a0 - h, a0 + h
+        dp = self._delta_prev
+
+        def end(delta_e: float) -> tuple[float, float]:
+            """(force at the angle delta_e [scaled], its slip [rad])."""
+            k = (math.cos(delta_e) if mid else 1.0) / s_F
+            a = beta_of(float(u_prev[0]) if u_prev is not None else 0.0) - delta_e
+            for _ in range(8 if mid else 1):
+                f = float(self.front.F_bar(min(max(a, -a_inv), a_inv))) * k
+                a = beta_of(f) - delta_e
+            return f, a
+
+        f0, _ = end(dp)  # the force if the angle were held
         if u_prev is None:  # e.g. after pass-through: the force of the held angle
-            u_prev = np.array([float(self.front.F_bar(min(max(a0, -a_inv), a_inv))) / s_F])
+            u_prev = np.array([f0])
+        f_hi, a_lo = end(dp + h)
+        f_lo, a_hi = end(dp - h)
         if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
             self.rate_stats["empty"] += 1  # end of the branch (the guard clamps the angle)
-            return np.array([float(self.front.F_bar(min(max(a0, -a_inv), a_inv))) / s_F]), \
-                np.zeros(1)
-        f_lo = float(self.front.F_bar(a_hi)) / s_F if a_hi < a_inv else -math.inf
-        f_hi = float(self.front.F_bar(a_lo)) / s_F if a_lo > -a_inv else math.inf
+            return np.array([f0]), np.zeros(1)
+        f_lo = f_lo if a_hi < a_inv else -math.inf
+        f_hi = f_hi if a_lo > -a_inv else math.inf
         u_ref = min(max(float(u_prev[0]), f_lo), f_hi)
         return np.array([u_ref]), np.array([max(min(u_ref - f_lo, f_hi - u_ref), 0.0)])
 
@@ -414,17 +465,22 @@ class GCMPCController:
         beta_f = math.atan((vy + p.a * r) / vx)
         s_F = self.spec.force_scale
         h = self.rate_step(vx) if self._delta_prev is not None else math.inf
+        blend = self.schedule.blend(vx, alpha_r, st.blend_vx, self._blend_alpha)
+        gp_main = max(blend, key=lambda gw: gw[1])[0]  # the largest blend weight's: the model
+        mid = st.front_angle == "mid-step"
+
+        def beta_of(u: float) -> float:  # the front slip's reference under the force u
+            return self._beta_mid(gp_main, x0, u, vx) if mid else beta_f
+
+        beta_ref = beta_f
         u_ref, du_max = self._u_prev, None
         if math.isfinite(h):
             self.rate_stats["steps"] += 1
-            u_ref, du_max = self._force_bound(beta_f, h, s_F, self._u_prev)
+            u_ref, du_max = self._force_bound(beta_of, h, s_F, self._u_prev, mid)
         Fyf, worst, slack, cb, du_slack, reason = 0.0, OPTIMAL, 0.0, 0.0, 0.0, ""
         cons = None
-        gp_main, w_main = None, -1.0
-        for gp, w in self.schedule.blend(vx, alpha_r, st.blend_vx, self._blend_alpha):
+        for gp, w in blend:
             cons = gp.constraints
-            if w > w_main:  # the design of the largest blend weight: the step's model
-                gp_main, w_main = gp, w
             mpc = self._mpc(gp)
             last = self._last_mpc
             if last is not None and mpc is not last:  # a schedule switch: start the new
@@ -452,8 +508,26 @@ class GCMPCController:
         assert cons is not None
         bounds = cons.bounds(vx)
         Fyf = min(max(Fyf, -cons.Fyf_max), cons.Fyf_max)
-        alpha_f = float(self.front.inverse_F_bar(Fyf))
-        delta = beta_f - alpha_f
+        branch_moved = False
+        if mid:  # the slip at mid-step of the planned force, the body force Fyf = F cos(delta)
+            beta_ref = self._beta_mid(gp_main, x0, Fyf / s_F, vx)
+            delta = beta_ref - float(self.front.inverse_F_bar(Fyf))
+            for _ in range(4):  # the fixed point delta = beta - F_bar^-1(Fyf / cos(delta))
+                alpha_f = float(self.front.inverse_F_bar(Fyf / max(math.cos(delta), 0.5)))
+                delta = beta_ref - alpha_f
+            # the slip at the step's start and end inside the monotone branch too (the mid
+            # slip is the force's; the plant passes through the others)
+            beta_end = self._beta_mid(gp_main, x0, Fyf / s_F, vx, at=1.0)
+            a_inv = self.front.alpha_inv_max
+            lo_b = max(beta_f, beta_end) - a_inv
+            hi_b = min(beta_f, beta_end) + a_inv
+            if lo_b <= hi_b and not lo_b <= delta <= hi_b:
+                delta = min(max(delta, lo_b), hi_b)
+                branch_moved = True
+        else:
+            alpha_f = float(self.front.inverse_F_bar(Fyf))
+            delta = beta_ref - alpha_f
+        Fyf_planned = Fyf
         if math.isfinite(h):  # last guard: the angle rate itself
             assert self._delta_prev is not None
             lo, hi = self._delta_prev - h, self._delta_prev + h
@@ -465,9 +539,13 @@ class GCMPCController:
                 if moved > self.GUARD_TOL:
                     self.rate_stats["guard"] += 1
                     self.rate_stats["guard_max"] = max(self.rate_stats["guard_max"], moved)
-                    # the force the intermediary tire gives at the applied slip
-                    Fyf = min(max(float(self.front.F_bar(beta_f - delta)), -cons.Fyf_max),
-                              cons.Fyf_max)
+                    # the (body) force the intermediary tire gives at the applied slip
+                    cd = math.cos(delta) if mid else 1.0
+                    Fyf = min(max(float(self.front.F_bar(beta_ref - delta)) * cd,
+                                  -cons.Fyf_max), cons.Fyf_max)
+        if branch_moved and Fyf == Fyf_planned:  # the force of the slip kept on the branch
+            Fyf = min(max(float(self.front.F_bar(beta_ref - delta)) * math.cos(delta),
+                          -cons.Fyf_max), cons.Fyf_max)
         # the rack's absolute range (only reached from extreme measured states)
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
@@ -512,6 +590,10 @@ def _build(name: str, vehicle: VehicleParams | None, box: Any, Ts: float | None,
         spec_kw.update(box=ZERO_BOX, uncertain=False)
     elif box is not None:
         spec_kw.setdefault("box", box)
+    if not nominal and "spec" not in objects and "vx_grid" not in spec_kw:
+        # the default speed grid refined (the model within 2.5 % of the measured speed;
+        # docs/guarantee.md); an explicit grid or spec is used as given
+        spec_kw.setdefault("vx_refine", DEFAULT_VX_REFINE)
     base = objects.get("spec") or DesignSpec()
     return GCMPCController(dataclasses.replace(base, **spec_kw), objects.get("settings"),
                            name=name, schedule=objects.get("schedule"), **das_kw)
@@ -523,7 +605,8 @@ def make_gcmpc(vehicle: VehicleParams | None = None, box: Any = None, Ts: float 
     uncertainty box and period (DesignSpec ``params``, ``box``, ``Ts``); further keywords are
     :class:`DasSettings` fields, :class:`DesignSpec` fields (e.g. ``weights``, ``horizon``,
     grids), ``spec=``, ``settings=`` and ``schedule=`` objects; anything else is an error
-    naming it."""
+    naming it. Without ``vx_grid`` or ``spec`` the default speed grid is refined
+    (``vx_refine`` = :data:`DEFAULT_VX_REFINE`: 350 designs instead of 63, cached)."""
     return _build("gcmpc", vehicle, box, Ts, config, nominal=False)
 
 

@@ -72,7 +72,9 @@ class DesignSpec:
     constrained along the horizon (d should exceed half the alpha grid spacing).
     ``vx_cell``: each design covers every speed of its grid cell (:func:`vx_cells`) with two
     more uncertainty channels (:func:`gcmpc_fmu.afi.augmented_system`), so the one-step
-    prediction set holds at the measured speed, not only at the grid speed.
+    prediction set holds at the measured speed, not only at the grid speed. ``vx_refine``
+    (None: off): designs at more speeds between those of ``vx_grid``
+    (:attr:`design_vx_grid`), each spacing at most this fraction of its lower speed.
     The box's additive bounds (``box.add_vy``, ``box.add_r``) enter every design as the
     library's additive channel W (:func:`gcmpc_fmu.afi.additive_matrices`).
     """
@@ -91,8 +93,12 @@ class DesignSpec:
     eps_fraction: float = 0.95
     slip_window_deg: float | None = None
     vx_cell: bool = False
+    vx_refine: float | None = None
 
     def __post_init__(self) -> None:
+        rf = self.vx_refine
+        if rf is not None and not (isinstance(rf, int | float) and 0.0 < rf < 1.0):
+            raise ValueError(f"vx_refine must be None or a relative spacing in (0, 1), got {rf!r}")
         vg = tuple(float(v) for v in self.vx_grid)
         ag = tuple(float(a) for a in self.alpha_grid_deg)
         bad = any(not (math.isfinite(v) and v > 0) for v in vg)
@@ -105,6 +111,20 @@ class DesignSpec:
         object.__setattr__(self, "vx_grid", vg)
         object.__setattr__(self, "alpha_grid_deg", ag)
 
+    @property
+    def design_vx_grid(self) -> tuple[float, ...]:
+        """The speeds [m/s] of the designs: ``vx_grid``, and with ``vx_refine`` = s more speeds
+        in between, evenly spaced in each interval, so that no spacing exceeds s times its
+        lower speed (the model's speed at most s/2 of the measured one off)."""
+        g = self.vx_grid
+        if self.vx_refine is None:
+            return g
+        out = [g[0]]
+        for lo, hi in itertools.pairwise(g):
+            k = max(1, math.ceil((hi - lo) / (self.vx_refine * lo) - 1e-9))
+            out += [lo + (hi - lo) * i / k for i in range(1, k)] + [hi]
+        return tuple(round(v, 6) for v in out)
+
     def key(self) -> str:
         """Hex SHA-256 of the spec and of the source code computing the designs."""
         h = hashlib.sha256()
@@ -112,6 +132,8 @@ class DesignSpec:
         for name in ("add_vy", "add_r"):  # no additive channel: the key of a box without one
             if fields_["box"][name] == 0.0:
                 del fields_["box"][name]
+        if fields_["vx_refine"] is None:  # the key of a spec without the field
+            del fields_["vx_refine"]
         h.update(repr(fields_).encode())
         h.update(_source_fingerprint().encode())
         return h.hexdigest()
@@ -188,7 +210,8 @@ class GainSchedule:
 
     @property
     def vx_grid(self) -> np.ndarray:
-        return np.asarray(self.spec.vx_grid)
+        """The designs' speeds [m/s] (:attr:`DesignSpec.design_vx_grid`)."""
+        return np.asarray(self.spec.design_vx_grid)
 
     @property
     def alpha_grid(self) -> np.ndarray:
@@ -227,7 +250,7 @@ class GainSchedule:
     def _grid_lists(self) -> tuple[list[float], list[float]]:
         g = self.__dict__.get("_grids")
         if g is None:
-            g = self._grids = ([float(v) for v in self.spec.vx_grid],
+            g = self._grids = ([float(v) for v in self.spec.design_vx_grid],
                                [math.radians(a) for a in self.spec.alpha_grid_deg])
         return g
 
@@ -302,8 +325,8 @@ def build_schedule(spec: DesignSpec) -> GainSchedule:
     t0 = time.perf_counter()
     points: list[list[GridPoint]] = []
     d = None if spec.slip_window_deg is None else math.radians(spec.slip_window_deg)
-    cells = vx_cells(spec.vx_grid)
-    for vx, cell in zip(spec.vx_grid, cells, strict=True):
+    cells = vx_cells(spec.design_vx_grid)
+    for vx, cell in zip(spec.design_vx_grid, cells, strict=True):
         row = []
         for a_deg in spec.alpha_grid_deg:
             ah = math.radians(a_deg)
@@ -320,7 +343,7 @@ def build_schedule(spec: DesignSpec) -> GainSchedule:
         points.append(row)
     if all(gp.design is None for r in points for gp in r):
         raise GCMPCError(f"no feasible design on the grid; first error: {points[0][0].error}")
-    n = len(spec.vx_grid) * len(spec.alpha_grid_deg)
+    n = len(spec.design_vx_grid) * len(spec.alpha_grid_deg)
     return GainSchedule(spec, front, rear, points, time.perf_counter() - t0, n)
 
 

@@ -22,7 +22,11 @@ computes it. ratio <= 1 is inside the set. (H has more columns than measured row
 for the vehicle, 3 channels in the 2 rows vy and r, so H^+ r, the minimum-norm explanation, is
 not the test: another d with H d = r may fit the box; the LP finds the best one.) A residual
 outside range(H) (relative to ||r||, beyond ``RANGE_TOL``) is outside the set for any scaling:
-ratio = inf.
+ratio = inf. First of all, with two measured rows whose scaled channels g_i = b_i h_i span the
+plane (the vehicle's usual case, always with an additive channel), the set is a zonotope in the
+plane and the ratio its gauge at r, in closed form: its edges are parallel to the generators,
+so ratio = max_i |n_i' r| / sum_j |n_i' g_j| with n_i perpendicular to g_i (exact; checked
+against the LP in the tests).
 
 With an additive channel (the box's per-row bounds, ``W_box``: columns w_j with |t_j| <= 1)
 the set is X+(x, u) + {W_box t : |t_j| <= 1} and the ratio scales both parts:
@@ -103,12 +107,43 @@ def prediction_ratio(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray
     d_ls, *_ = np.linalg.lstsq(Hr, r, rcond=None)
     if np.linalg.norm(Hr @ d_ls - r) > RANGE_TOL * scale:
         return math.inf
+    if Hr.shape[0] == 2:
+        z = _ratio_2d(Hr, r, b)
+        if z is not None:
+            return z
     q = Hr.shape[1]
     _, sv, vt = np.linalg.svd(Hr)
     rank = int(np.sum(sv > sv[0] * 1e-12)) if sv.size else 0
     if q - rank == 1:
         return _ratio_on_a_line(d_ls, vt[-1], b)
     return _ratio_lp(Hr, r, b)
+
+
+def _ratio_2d(Hr: np.ndarray, r: np.ndarray, b: np.ndarray) -> float | None:
+    """Two measured rows, generators g_i = b_i h_i spanning the plane: the set is the zonotope
+    Z = sum_i [-g_i, g_i] and the ratio its gauge at r. A 2-D zonotope's edges are parallel to
+    its generators, so with n_i perpendicular to g_i (support h_Z(n) = sum_j |n'g_j|)
+
+        ratio = max_i |n_i' r| / sum_j |n_i' g_j|
+
+    (exact; None when the generators do not span the plane: the caller's other paths). A
+    bound below ``RANGE_TOL`` of the largest counts as zero, as there."""
+    bmax = float(np.max(b)) if b.size else 0.0
+    if bmax <= 0.0:
+        return None
+    keep = b > RANGE_TOL * bmax
+    g = Hr[:, keep] * b[keep][None, :]
+    nrm = np.linalg.norm(g, axis=0)
+    g = g[:, nrm > 0.0]
+    if g.shape[1] < 2:
+        return None
+    n = np.vstack([-g[1], g[0]])  # n_i perpendicular to g_i (columns)
+    cross = np.abs(n.T @ g)  # |n_i' g_j| = |g_i x g_j|
+    if float(cross.max()) <= 1e-12 * float(np.max(nrm)) ** 2:
+        return None  # all generators parallel: a segment, not a polygon
+    den = cross.sum(axis=1)
+    live = den > 1e-12 * float(den.max())
+    return float(np.max(np.abs(n.T[live] @ r) / den[live]))
 
 
 def _ratio_on_a_line(d0: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:

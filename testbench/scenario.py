@@ -194,6 +194,8 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
             C=_num(tires, "C", f"{where} [tires]", NOMINAL_BOX.C),
             mu=_num(tires, "mu", f"{where} [tires]", NOMINAL_BOX.mu),
             R_mu=_num(tires, "Rmu", f"{where} [tires]", NOMINAL_BOX.R_mu),
+            add_vy=_num(tires, "add_vy", f"{where} [tires]", NOMINAL_BOX.add_vy),
+            add_r=_num(tires, "add_r", f"{where} [tires]", NOMINAL_BOX.add_r),
         )
     except ValueError as exc:
         raise ScenarioError(f"{where} [tires]: {exc}") from None

@@ -83,9 +83,26 @@ def test_command_fields_and_front_inverse(gcmpc) -> None:
     assert cmd.r_max == pytest.approx(0.9 * P.g / 20.0)
     assert abs(cmd.Fyf_des) <= cmd.Fyf_max
     assert cmd.solve_time > 0
-    # the front slip the command produces gives Fyf_des through the intermediary tire
+    # front_angle="mid-step" (default): the front slip at mid-step of the design model's
+    # nominal prediction gives Fyf_des as the body force F_bar cos(delta)
+    m = gcmpc.one_step_model()
+    x1 = m["F"] @ m["x"] + m["G"] @ m["u"]
+    beta_mid = math.atan((0.5 * (meas.vy + x1[3]) + P.a * 0.5 * (meas.r + x1[4])) / meas.vx)
+    body = float(gcmpc.front.F_bar(beta_mid - cmd.delta)) * math.cos(cmd.delta)
+    # (the prediction here uses the applied force; the controller's that of the plan, which
+    # differs when the branch clamp or the rate guard moved the angle: 0.1 % of the force)
+    assert body == pytest.approx(cmd.Fyf_des, rel=1e-3, abs=0.5)
+    assert m["u"][0] * 1000.0 == pytest.approx(cmd.Fyf_des)
+
+
+def test_front_angle_start_realizes_the_force_at_the_step_start(cache) -> None:
+    ctl = make_controller("gcmpc", cache_dir=cache, front_angle="start", **GRID)
+    meas = VehicleMeasurement(t=0.0, vx=20.0, vy=0.1, r=0.15)
+    cmd = ctl.step(meas, math.radians(3.0))
     alpha_f = math.atan((meas.vy + P.a * meas.r) / meas.vx) - cmd.delta
-    assert float(gcmpc.front.F_bar(alpha_f)) == pytest.approx(cmd.Fyf_des, abs=0.5)
+    assert float(ctl.front.F_bar(alpha_f)) == pytest.approx(cmd.Fyf_des, abs=0.5)
+    with pytest.raises(ValueError, match="front_angle"):
+        make_controller("gcmpc", cache_dir=cache, front_angle="end", **GRID)
 
 
 def test_reset_restores_initial_behaviour(gcmpc) -> None:

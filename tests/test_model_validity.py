@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -197,3 +198,62 @@ def test_additive_box_enters_the_ratio_and_matches_a_brute_force():
         xn = (F @ x + G @ u)[list(rows)] + r
         ratio = prediction_ratio(F, G, H, Ex, Eu, x, u, xn, rows, Wb)
         assert ratio <= best + 1e-9 and ratio == pytest.approx(best, rel=1e-3), (ratio, best)
+
+
+def test_mid_step_front_angle_keeps_the_plant_closer_to_the_model(plant_fmus, tmp_path):
+    """The model holds the front FORCE over the step, the plant the ANGLE: with the slip taken
+    at mid-step (and the body force Fyf cos(delta)) the plant's steps stay inside the
+    prediction set far more often than with the slip at the step's start (the same run, tires
+    nominal so that only the model's structure differs; a fine speed grid so that the speed
+    does not dominate; measured: start 2 steps outside, max ratio 1.09; mid-step 0, 0.66)."""
+    slalom = load_scenario("slalom").with_overrides(duration=2.0)
+    slalom = dataclasses.replace(slalom, tire_variation="nominal")
+    grid = {"vx_grid": tuple(10.0 + 0.25 * i for i in range(12)),
+            "alpha_grid_deg": (-1.0, 0.0, 1.0)}
+    out = {}
+    for mode in ("start", "mid-step"):
+        res = run_bench(slalom, tmp_path / mode, plant_fmus["fmi2"], controller="gcmpc",
+                        controller_settings={**grid, "front_angle": mode})
+        assert res.ok
+        out[mode] = res.summary["model_validity"]
+    print({k: (v["steps_outside"], round(v["max_ratio"], 3)) for k, v in out.items()})
+    assert out["start"]["steps_outside"] >= 1 and out["mid-step"]["steps_outside"] == 0
+    assert out["mid-step"]["max_ratio"] <= 0.75 * out["start"]["max_ratio"]
+
+
+def test_slalom_plant_steps_stay_in_the_prediction_set(plant_fmus, tmp_path):
+    """The README slalom's scenario (its box with the additive channel sized on seeds 10-14 by
+    `python -m testbench.additive_bound`), a seed of the tests (1): every plant step inside the
+    controller's one-step prediction set, the envelope kept."""
+    res = run_bench(load_scenario("slalom"), tmp_path / "s1", plant_fmus["fmi2"],
+                    controller="gcmpc", seed=1, controller_settings={"deadline": None})
+    assert res.ok
+    mv = res.summary["model_validity"]
+    print(mv)
+    assert mv["steps"] == 999 and mv["steps_outside"] == 0 and mv["max_ratio"] <= 1.0
+    assert res.summary["max_abs_r_over_r_max"]["robust"] <= 1.0
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_two_row_zonotope_gauge_equals_the_lp(seed):
+    """Two measured rows (the vehicle's vy, r) with 2-5 generators, some bounds zero: the closed
+    form (the gauge of the zonotope, through its edge normals) equals the LP."""
+    from testbench.model_validity import _ratio_2d, _ratio_lp
+
+    print(f"seed={seed}")
+    rng = np.random.default_rng(seed)
+    checked = 0
+    for k in range(400):
+        q = int(rng.integers(2, 6))
+        H = rng.standard_normal((2, q))
+        b = np.abs(rng.standard_normal(q))
+        if k % 4 == 0:
+            b[rng.integers(q)] = 0.0
+        r = rng.standard_normal(2) * rng.uniform(0.1, 3.0)
+        fast = _ratio_2d(H, r, b)
+        if fast is None:  # the generators do not span the plane
+            assert np.linalg.matrix_rank(H[:, b > 0] * b[b > 0]) < 2
+            continue
+        assert fast == pytest.approx(_ratio_lp(H, r, b), rel=1e-7, abs=1e-12)
+        checked += 1
+    assert checked > 300
