@@ -306,6 +306,16 @@ class GCMPCController:
         lim = steering_limits.rate_limit(vx, st.rate_vx, st.rate_max)
         return st.rate_fraction * lim * self.spec.Ts
 
+    def _mid_coefficients(self, gp: GridPoint, x0: np.ndarray) -> tuple[float, float]:
+        """(c0, c1) with vy + a r at mid-step = c0 + c1 u (u the planned force, s_F units): half
+        way to the design model's nominal next state."""
+        assert gp.design is not None
+        sysm = gp.design.system
+        a = self._p.a
+        c0 = 0.5 * (x0[3] + float(sysm.F[3] @ x0)) + a * 0.5 * (x0[4] + float(sysm.F[4] @ x0))
+        c1 = 0.5 * float(sysm.G[3, 0]) + a * 0.5 * float(sysm.G[4, 0])
+        return c0, c1
+
     def _beta_mid(self, gp: GridPoint, x0: np.ndarray, u: float, vx: float,
                   at: float = 0.5) -> float:
         """beta_f = atan((vy + a r)/vx) [rad] at the fraction ``at`` of the step (0.5: the
@@ -329,7 +339,7 @@ class GCMPCController:
         where the force is the body force F_bar cos(delta)). The command delta(u) = beta_of(u)
         - alpha(u) increases with u, so the ends of the interval are the forces whose angle is
         delta_prev -+ h: each the fixed point u = F_bar(beta_of(u) - delta_e) cos(delta_e) / s_F
-        (a contraction: beta moves by under 1e-6 rad per N), 8 iterations. A number for
+        (a contraction: beta moves by under 1e-6 rad per N), 5 iterations. A number for
         ``beta_of``: that beta_f whatever the force."""
         assert self._delta_prev is not None
         if not callable(beta_of):
@@ -345,19 +355,18 @@ class GCMPCController:
             """(force at the angle delta_e [scaled], its slip [rad])."""
             k = (math.cos(delta_e) if mid else 1.0) / s_F
             a = beta_of(float(u_prev[0]) if u_prev is not None else 0.0) - delta_e
-            for _ in range(8 if mid else 1):
+            for _ in range(5 if mid else 1):
                 f = float(self.front.F_bar(min(max(a, -a_inv), a_inv))) * k
                 a = beta_of(f) - delta_e
             return f, a
 
-        f0, _ = end(dp)  # the force if the angle were held
         if u_prev is None:  # e.g. after pass-through: the force of the held angle
-            u_prev = np.array([f0])
+            u_prev = np.array([end(dp)[0]])
         f_hi, a_lo = end(dp + h)
         f_lo, a_hi = end(dp - h)
         if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
             self.rate_stats["empty"] += 1  # end of the branch (the guard clamps the angle)
-            return np.array([f0]), np.zeros(1)
+            return np.array([end(dp)[0]]), np.zeros(1)
         f_lo = f_lo if a_hi < a_inv else -math.inf
         f_hi = f_hi if a_lo > -a_inv else math.inf
         u_ref = min(max(float(u_prev[0]), f_lo), f_hi)
@@ -469,8 +478,11 @@ class GCMPCController:
         gp_main = max(blend, key=lambda gw: gw[1])[0]  # the largest blend weight's: the model
         mid = st.front_angle == "mid-step"
 
+        if mid:  # beta_f at mid-step = atan((c0 + c1 u) / vx), affine in the planned force
+            c0, c1 = self._mid_coefficients(gp_main, x0)
+
         def beta_of(u: float) -> float:  # the front slip's reference under the force u
-            return self._beta_mid(gp_main, x0, u, vx) if mid else beta_f
+            return math.atan((c0 + c1 * u) / vx) if mid else beta_f
 
         beta_ref = beta_f
         u_ref, du_max = self._u_prev, None
@@ -510,7 +522,7 @@ class GCMPCController:
         Fyf = min(max(Fyf, -cons.Fyf_max), cons.Fyf_max)
         branch_moved = False
         if mid:  # the slip at mid-step of the planned force, the body force Fyf = F cos(delta)
-            beta_ref = self._beta_mid(gp_main, x0, Fyf / s_F, vx)
+            beta_ref = beta_of(Fyf / s_F)
             delta = beta_ref - float(self.front.inverse_F_bar(Fyf))
             for _ in range(4):  # the fixed point delta = beta - F_bar^-1(Fyf / cos(delta))
                 alpha_f = float(self.front.inverse_F_bar(Fyf / max(math.cos(delta), 0.5)))
