@@ -357,7 +357,11 @@ class GCMPCController:
             a = beta_of(float(u_prev[0]) if u_prev is not None else 0.0) - delta_e
             for _ in range(5 if mid else 1):
                 f = float(self.front.F_bar(min(max(a, -a_inv), a_inv))) * k
-                a = beta_of(f) - delta_e
+                a_next = beta_of(f) - delta_e
+                done = abs(a_next - a) < 1e-10  # rad: the fixed point reached
+                a = a_next
+                if done:
+                    break
             return f, a
 
         if u_prev is None:  # e.g. after pass-through: the force of the held angle
@@ -526,7 +530,11 @@ class GCMPCController:
             delta = beta_ref - float(self.front.inverse_F_bar(Fyf))
             for _ in range(4):  # the fixed point delta = beta - F_bar^-1(Fyf / cos(delta))
                 alpha_f = float(self.front.inverse_F_bar(Fyf / max(math.cos(delta), 0.5)))
-                delta = beta_ref - alpha_f
+                d_next = beta_ref - alpha_f
+                done = abs(d_next - delta) < 1e-10  # rad
+                delta = d_next
+                if done:
+                    break
             # the slip at the step's start and end inside the monotone branch too (the mid
             # slip is the force's; the plant passes through the others)
             beta_end = self._beta_mid(gp_main, x0, Fyf / s_F, vx, at=1.0)
@@ -602,9 +610,12 @@ def _build(name: str, vehicle: VehicleParams | None, box: Any, Ts: float | None,
         spec_kw.update(box=ZERO_BOX, uncertain=False)
     elif box is not None:
         spec_kw.setdefault("box", box)
-    if not nominal and "spec" not in objects and "vx_grid" not in spec_kw:
-        # the default speed grid refined (the model within 2.5 % of the measured speed;
-        # docs/guarantee.md); an explicit grid or spec is used as given
+    b = spec_kw.get("box")
+    if (not nominal and "spec" not in objects and "vx_grid" not in spec_kw
+            and getattr(b, "has_additive", False)):
+        # a box with an additive channel (sized for the model within 2.5 % of the measured
+        # speed, docs/guarantee.md): the default speed grid refined; an explicit grid or spec
+        # is used as given, and without an additive channel the default grid (63 designs)
         spec_kw.setdefault("vx_refine", DEFAULT_VX_REFINE)
     base = objects.get("spec") or DesignSpec()
     return GCMPCController(dataclasses.replace(base, **spec_kw), objects.get("settings"),
@@ -617,8 +628,10 @@ def make_gcmpc(vehicle: VehicleParams | None = None, box: Any = None, Ts: float 
     uncertainty box and period (DesignSpec ``params``, ``box``, ``Ts``); further keywords are
     :class:`DasSettings` fields, :class:`DesignSpec` fields (e.g. ``weights``, ``horizon``,
     grids), ``spec=``, ``settings=`` and ``schedule=`` objects; anything else is an error
-    naming it. Without ``vx_grid`` or ``spec`` the default speed grid is refined
-    (``vx_refine`` = :data:`DEFAULT_VX_REFINE`: 350 designs instead of 63, cached)."""
+    naming it. With a box that has an additive channel (``add_vy`` / ``add_r``) and without
+    ``vx_grid`` or ``spec``, the default speed grid is refined (``vx_refine`` =
+    :data:`DEFAULT_VX_REFINE`: 350 designs instead of 63, cached): the additive bound is sized
+    for that model."""
     return _build("gcmpc", vehicle, box, Ts, config, nominal=False)
 
 

@@ -165,11 +165,21 @@ class TireEnvelope:
 
     # --- envelopes -------------------------------------------------------------------------
     def _interp(self, table: NDArray[np.float64], alpha: ArrayLike) -> NDArray[np.float64]:
+        if isinstance(alpha, float):  # the controller's per-step scalar: no array conversion
+            return np.interp(alpha, self.alpha, table)
         return np.interp(np.asarray(alpha, dtype=float), self.alpha, table)
+
+    def _F_bar_table(self) -> NDArray[np.float64]:
+        """(F_sup + F_inf)/2 on the slip table, computed once (an envelope unpickled from an
+        older cache computes it on first use)."""
+        t = self.__dict__.get("_F_bar_tab")
+        if t is None:
+            t = self._F_bar_tab = 0.5 * (self.F_sup + self.F_inf)
+        return t
 
     def F_bar(self, alpha: ArrayLike) -> NDArray[np.float64]:
         """Intermediary force (F_sup + F_inf)/2 [N]."""
-        return self._interp(0.5 * (self.F_sup + self.F_inf), alpha)
+        return self._interp(self._F_bar_table(), alpha)
 
     def dF(self, alpha: ArrayLike) -> NDArray[np.float64]:
         """Force deviation (F_sup - F_inf)/2 [N] (>= 0)."""
@@ -192,6 +202,9 @@ class TireEnvelope:
     # --- inverse ---------------------------------------------------------------------------
     def inverse_F_bar(self, F: ArrayLike) -> NDArray[np.float64]:
         """Slip [rad] with F_bar(alpha) = F on the monotone branch; |F| is clipped to F_bar_max."""
+        if isinstance(F, float):  # the controller's per-step scalar: no array conversion
+            m = float(np.interp(min(abs(F), self.F_bar_max), self._inv_force, self._inv_alpha))
+            return np.float64(-m if F > 0 else (m if F < 0 else 0.0))
         F = np.asarray(F, dtype=float)
         mag = np.interp(np.minimum(np.abs(F), self.F_bar_max), self._inv_force, self._inv_alpha)
         return -np.sign(F) * mag

@@ -3,7 +3,9 @@
     python -m testbench.additive_bound [--scenario slalom] [--seeds 10 11 12 13 14]
                                        [--variations uniform switching] [--plant FMU]
 
-Runs the GCMPC (its defaults, the scenario's box WITHOUT an additive channel) on the bundled
+Runs the GCMPC (its defaults with the refined speed grid of a box with an additive channel,
+``vx_refine`` = :data:`gcmpc_fmu.das.DEFAULT_VX_REFINE`, but the scenario's box WITHOUT the
+additive channel) on the bundled
 plant for each seed and tire variation ("switching": vertices held 0.1 s), records each step's
 one-step model (:meth:`gcmpc_fmu.das.GCMPCController.one_step_model`) and the plant's measured
 (vy, r) at the next step, and computes per step the smallest additive front-axle force t [N]
@@ -32,6 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linprog
 
+from gcmpc_fmu.das import DEFAULT_VX_REFINE
 from gcmpc_fmu.threads import single_blas_thread
 from testbench.bundled_plant import default_plant
 from testbench.master import run_scenario
@@ -79,7 +82,10 @@ def measure(scenario: str, seeds: list[int], variations: list[str], plant: Path,
         sc = base if var == "uniform" else dataclasses.replace(base, tire_variation=var,
                                                                tire_hold=hold)
         for seed in seeds:
-            setup = build_setup(sc, plant, "gcmpc", seed=seed)
+            # the model the additive channel is for: the refined speed grid (the "gcmpc"
+            # default with an additive channel), mid-step front angle
+            setup = build_setup(sc, plant, "gcmpc", seed=seed,
+                                controller_settings={"vx_refine": DEFAULT_VX_REFINE})
             ctrl = make_controller_for(setup)
             p, Ts = ctrl.spec.params, ctrl.spec.Ts
             w1 = np.array([Ts / p.m, Ts * p.a / p.Iz])
