@@ -442,6 +442,8 @@ def scenario_toml(sc: Scenario) -> str:
         "driver": dict(sc.driver_spec),
         "tires": {"variation": sc.tire_variation, "hold": sc.tire_hold, "C": sc.box.C,
                   "mu": sc.box.mu, "Rmu": sc.box.R_mu, "friction": sc.friction,
+                  # the box's additive channel (docs/guarantee.md), only where it has one
+                  **{k: getattr(sc.box, k) for k in ("add_vy", "add_r") if getattr(sc.box, k)},
                   **sc.tire_schedule},
         "plant": dict(sc.plant_parameters),
     }
