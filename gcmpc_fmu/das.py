@@ -171,6 +171,10 @@ class DasSettings:
     the step's average body force is u to second order in Ts; "start" the slip at the
     step's start and the tire force (the model's force then drifts with the slip over the
     step: ``docs/guarantee.md``).
+    ``ax_max`` [m/s^2]: the bound on |dvx/dt| the envelope rows assume over the horizon: the
+    model holds vx, the limits move with it (r_max = mu g / vx falls as the car speeds up, the
+    rear-slip row vx tan(alpha_r_max) falls as it slows), so each step's rows take their
+    smallest value over [vx - dv, vx + dv], dv = ax_max N Ts (0: the measured speed only).
     """
 
     vx_min: float = 3.0
@@ -198,11 +202,15 @@ class DasSettings:
     cache_dir: str | Path | None = None
     use_cache: bool = True
     front_angle: str = "mid-step"
+    ax_max: float = 2.0
 
     def __post_init__(self) -> None:
         if self.front_angle not in FRONT_ANGLE:
             raise ValueError(f"front_angle must be one of {FRONT_ANGLE}, got "
                              f"{self.front_angle!r}")
+        if not (math.isfinite(self.ax_max) and self.ax_max >= 0.0):
+            raise ValueError(f"ax_max must be a finite acceleration >= 0 m/s^2, got "
+                             f"{self.ax_max!r}")
         if not (math.isfinite(self.vx_min) and self.vx_min > 0.0):
             raise ValueError(f"vx_min must be > 0 m/s, got {self.vx_min!r}")
         names = backend_names()
@@ -322,6 +330,8 @@ class GCMPCController:
         self._F_inv = _Table(fr._inv_force, fr._inv_alpha)
         self._rate = _Table(st.rate_vx, st.rate_max)
         self._rate_min = float(min(st.rate_max))
+        # [m/s] the speed change the rows allow for over the horizon (DasSettings.ax_max)
+        self._dv = st.ax_max * self.spec.horizon * self.spec.Ts
         cost = tracking_cost(self.spec.weights, self.spec.force_scale)
         self._lib = st.library_settings(float(cost.du_weight[0, 0]))
         # the backup starts only while its own share of the budget is left
@@ -565,7 +575,7 @@ class GCMPCController:
             if last is not None and mpc is not last:  # a schedule switch: start the new
                 mpc.warm_start_from(last)  # design from the last one's working set
             self._last_mpc = mpc
-            o = cons.o_at(vx)
+            o = cons.o_at(vx, self._dv)
             if clock() >= deadline:  # no time left for a solve: the certified fallback
                 sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
             else:

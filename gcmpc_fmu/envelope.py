@@ -87,20 +87,29 @@ class EnvelopeConstraints:
                                                                self.r_max_form),
                               self.Fyf_max, self.r_max_form)
 
-    def raw_o(self, vx: float) -> NDArray[np.float64]:
-        """Unnormalized bounds (m/s, rad/s, input units) at speed vx [m/s]."""
-        bd = self.bounds(vx)
-        s = vx * math.tan(bd.alpha_r_max)
+    def raw_o(self, vx: float, dv: float = 0.0) -> NDArray[np.float64]:
+        """Unnormalized bounds (m/s, rad/s, input units) valid at every speed of
+        [vx - dv, vx + dv] [m/s] (dv = 0: at vx): each row's bound is its smallest over that
+        interval, the slip rows' (v tan(alpha_r_max)) at the low end, the yaw rows' (mu g / v)
+        at the high end."""
+        if not dv > 0.0:
+            v_lo = v_hi = vx
+        else:
+            v_lo, v_hi = max(vx - dv, 0.5 * vx), vx + dv
+        bd = self.bounds(v_hi)
+        s = v_lo * math.tan(bd.alpha_r_max)
         u = bd.Fyf_max / self.force_scale
         o = [s, s, bd.r_max, bd.r_max, u, u]
         if self.window is not None:
             lo, hi = self.window
-            o += [vx * math.tan(hi), -vx * math.tan(lo)]
+            th, tl = math.tan(hi), -math.tan(lo)
+            o += [(v_lo if th >= 0.0 else v_hi) * th, (v_lo if tl >= 0.0 else v_hi) * tl]
         return np.array(o)
 
-    def o_at(self, vx: float) -> NDArray[np.float64]:
-        """Normalized bounds at speed vx [m/s] (1 at the design speed)."""
-        return self.raw_o(vx) / self.row_scale
+    def o_at(self, vx: float, dv: float = 0.0) -> NDArray[np.float64]:
+        """Normalized bounds valid at every speed of [vx - dv, vx + dv] [m/s] (1 at the design
+        speed for dv = 0)."""
+        return self.raw_o(vx, dv) / self.row_scale
 
 
 def envelope_constraints(p: VehicleParams, front: TireEnvelope, rear: TireEnvelope, vx: float,

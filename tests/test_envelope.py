@@ -81,3 +81,23 @@ def test_slip_window_rows() -> None:
     assert c2.o_at(vx)[7] < 0
     with pytest.raises(ValueError, match="interval"):
         envelope_constraints(P, FRONT, REAR, vx, window=(0.02, 0.01))
+
+
+@pytest.mark.parametrize("window", [None, (-0.02, 0.05), (0.01, 0.06)])
+def test_bounds_over_a_speed_interval_are_the_smallest_inside_it(window) -> None:
+    """o_at(vx, dv) is each row's smallest bound over [vx - dv, vx + dv] (the limits move with
+    the speed while the model holds it): never above the bound at any speed of the interval,
+    equal to it at the interval's end that binds, and o_at(vx) for dv = 0."""
+    p = VehicleParams()
+    front, rear = axle_envelopes(p)
+    con = envelope_constraints(p, front, rear, 20.0, window=window)
+    for vx, dv in ((20.0, 0.6), (30.0, 0.6), (8.0, 1.5)):
+        o = con.o_at(vx, dv)
+        grid = np.linspace(vx - dv, vx + dv, 201)
+        inside = np.array([con.o_at(v) for v in grid])
+        low = inside.min(axis=0)
+        assert np.all(o <= low + 1e-12 * np.abs(low) + 1e-15)
+        np.testing.assert_allclose(o, inside.min(axis=0), rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(con.o_at(vx, 0.0), con.o_at(vx))
+        # the yaw rows bind at the high end, the slip rows at the low end
+        assert o[2] < con.o_at(vx)[2] and o[0] < con.o_at(vx)[0]
