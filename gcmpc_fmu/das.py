@@ -466,15 +466,18 @@ class GCMPCController:
         return m
 
     def prepare(self) -> None:
-        """Set up every grid point's online problem (and its backup) and tabulate the driver
-        reference model over the grid's speeds (1 cm/s) now, so that no step pays for it
-        (once: later calls return at once)."""
+        """Tabulate the driver reference model over the grid's speeds (1 cm/s) and, under a
+        deadline, set up every grid point's online problem and its backup now, so that no
+        step pays for it (once: later calls return at once). Without a deadline (lockstep
+        runs) the online problems are set up on first use: the same problems, so the same
+        commands, without ~10 ms per design of a refined schedule at the start of every run."""
         if self._prepared:
             return
-        for row in self.schedule.points:
-            for gp in row:
-                if gp.design is not None:
-                    self._mpc(gp).prepare()
+        if self.settings.deadline is not None:
+            for row in self.schedule.points:
+                for gp in row:
+                    if gp.design is not None:
+                        self._mpc(gp).prepare()
         lo, hi = self.settings.vx_min, self._vx_ref_max
         for k in range(round(lo * 100), round(hi * 100) + 1):
             self._reference_matrices(k / 100.0)
