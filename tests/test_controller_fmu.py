@@ -1,7 +1,10 @@
 """The C controller (libgcmpc_das, the GCMPC_DAS FMUs) against the Python controller.
 
-Equality: the Python controller runs the bench (its own solver path with ``backup=None``: the C
-controller has no Clarabel backup, a failed DAQP solve takes the saturated fallback in both) and
+Equality: the Python controller built exactly as the FMU (``make_controller("gcmpc",
+**C_SETTINGS)``: the default box, the settings the C step mirrors, its own solver path with
+``backup=None``: the C controller has no Clarabel backup, a failed DAQP solve takes the
+saturated fallback in both) runs the bench on the scenario's maneuver (its driver input,
+plant and tire variation; the controller's designs are the FMU's, not the scenario's box) and
 every step's inputs are replayed into the C step: the commanded angle must agree within
 ``TOL_RAD`` = 1e-9 rad and status and reason must be the same on every step (the same inputs
 give the same outputs, so the replay is the closed loop). The C data come from the exporter at
@@ -23,7 +26,7 @@ from _bench_helpers import run_bench
 from fmu_build.build import FmuBuildError
 from fmu_build.controller.build import build_controller
 from fmu_build.controller.clib import CController
-from fmu_build.controller.export import export_controller
+from fmu_build.controller.export import C_SETTINGS, export_controller
 from gcmpc_fmu import das, steering_limits
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu.controller import VehicleMeasurement
@@ -31,7 +34,7 @@ from gcmpc_fmu.controllers import make_controller
 from gcmpc_fmu.fmu_controller import FmuController
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import VehicleParams
-from testbench.run_setup import build_setup, make_controller_for
+from testbench.run_setup import SetupError, build_setup, make_controller_for
 from testbench.scenario import load_scenario
 
 TOL_RAD = 1e-9
@@ -44,11 +47,17 @@ def cbuild():
         return build_controller()
 
 
+def _python_twin(**extra):
+    """The Python controller the FMU is built from (default box, C_SETTINGS), lockstep
+    (no deadline), no backup."""
+    return make_controller("gcmpc", deadline=None, backup=None, **{**C_SETTINGS, **extra})
+
+
 def _recorded_python_run(name: str, plant: Path, out: Path):
-    """The bench run of the Python controller (backup None) and every step's (inputs, command)."""
+    """The bench run of the FMU's Python twin on the scenario's maneuver and every step's
+    (inputs, command)."""
     sc = load_scenario(name)
-    setup = build_setup(sc, plant, "gcmpc", controller_settings={"backup": None})
-    ctrl = make_controller_for(setup)
+    ctrl = _python_twin()
     calls = []
     step = ctrl.step
 
@@ -102,7 +111,7 @@ def test_a_changed_python_step_is_caught(cbuild, runs):
     """The equality check can fail: the same inputs through a controller whose per-step rule
     differs (rate fraction 0.8 instead of 0.9) differ from the C step."""
     _, calls, _ = runs["slalom"]
-    other = make_controller("gcmpc", deadline=None, backup=None, rate_fraction=0.8)
+    other = _python_twin(rate_fraction=0.8)
     changed = [(vx, vy, r, dd, other.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd))
                for vx, vy, r, dd, _ in calls[:300]]
     c = CController(cbuild.shared_lib)
@@ -112,15 +121,14 @@ def test_a_changed_python_step_is_caught(cbuild, runs):
 
 
 def test_fmu_in_the_bench_loop_reproduces_the_python_run(cbuild, runs, plant_fmus, tmp_path):
-    """gcmpc-bench's master with the controller FMU (FMI 2 and 3): the same command series as
-    the Python controller, hence the same envelope figures and status counts; the README's
-    slalom figures (robust yaw-rate use 0.959, rear / front slip 0.596 / 0.717 of the true
-    peaks, with the Clarabel backup) within 0.002."""
+    """gcmpc-bench's master with the controller FMU (FMI 2 and 3) on the slalom's maneuver: the
+    same envelope figures and status counts as its Python twin in the same loop."""
     *_, py = runs["slalom"]
     sc = load_scenario("slalom")
     for v in ("2", "3"):
-        res = run_bench(sc, tmp_path / v, plant_fmus["fmi2"],
-                        controller=f"fmu:{cbuild.fmus[v]}")
+        fmu = FmuController(cbuild.fmus[v], deadline=None)
+        res = run_bench(sc, tmp_path / v, plant_fmus["fmi2"], controller=fmu)
+        fmu.close()
         assert res.ok
         s, p = res.summary, py.summary
         for key in ("max_abs_r_over_r_max", "max_abs_alpha_r_over_peak",
@@ -128,11 +136,16 @@ def test_fmu_in_the_bench_loop_reproduces_the_python_run(cbuild, runs, plant_fmu
             for part in ("robust", "true"):
                 assert abs(s[key][part] - p[key][part]) <= 1e-9, (v, key, part)
         assert s["status_counts"] == p["status_counts"]
-        assert abs(s["max_abs_r_over_r_max"]["robust"] - 0.959) <= 0.002
-        assert abs(s["max_abs_alpha_r_over_peak"]["true"] - 0.596) <= 0.002
-        assert abs(s["max_abs_alpha_f_over_peak"]["true"] - 0.717) <= 0.002
         print(f"FMI {v}: {s['max_abs_r_over_r_max']}, {s['max_abs_alpha_r_over_peak']}, "
               f"{s['max_abs_alpha_f_over_peak']}, {s['status_counts']}")
+
+
+def test_the_bench_refuses_the_fmu_for_another_box(cbuild, plant_fmus):
+    """`gcmpc-bench run slalom --controller fmu:...`: the slalom's box (additive channel,
+    refined schedule) is not the one the FMU holds: a setup error naming it, not a run."""
+    setup = build_setup(load_scenario("slalom"), plant_fmus["fmi2"], f"fmu:{cbuild.fmus['2']}")
+    with pytest.raises(SetupError, match="rebuild the FMU"):
+        make_controller_for(setup)
 
 
 BAD = [math.nan, math.inf, -math.inf, 1e6]
@@ -144,7 +157,7 @@ def test_bad_input_gives_the_saturated_fallback(cbuild):
     as the Python controller's; the FMU's outputs are finite too."""
     c = CController(cbuild.shared_lib)
     c.set_deadline(None)
-    py = make_controller("gcmpc", deadline=None, backup=None)
+    py = _python_twin()
     fmu = FmuController(cbuild.fmus["2"], deadline=None)
     good = (20.0, 0.1, 0.05, 0.02)
     seq = []
@@ -220,8 +233,19 @@ def test_c_example_and_third_party_master(cbuild, plant_fmus):
 
 
 def test_export_refuses_what_c_does_not_mirror():
+    """Each setting the C step does not implement is refused by name (the Python defaults
+    included), and so is a box with an additive channel."""
+    from gcmpc_fmu.uncertain_tire import UncertaintyBox
+
     with pytest.raises(ValueError, match="blend"):
-        export_controller(make_controller("gcmpc", blend_vx=1.0))
+        export_controller(make_controller("gcmpc", blend_vx=1.0, **C_SETTINGS))
+    with pytest.raises(ValueError, match="front_angle='mid-step' is not mirrored"):
+        export_controller(make_controller("gcmpc"))
+    with pytest.raises(ValueError, match=r"ax_max=2\.0 is not mirrored"):
+        export_controller(make_controller("gcmpc", front_angle="start"))
+    add = UncertaintyBox(add_vy=0.004235, add_r=0.002742)
+    with pytest.raises(ValueError, match="additive channel"):
+        export_controller(make_controller("gcmpc", box=add, vx_grid=(10.0, 20.0), **C_SETTINGS))
     with pytest.raises(FmuBuildError):
         build_controller(controller=make_controller("gcmpc", backend="clarabel"))
 
@@ -240,7 +264,7 @@ def test_spent_budget_gives_the_deadline_fallback_as_in_python(cbuild, runs):
     """A budget spent before any solve (1 ns): every optimizing step is the saturated feedback
     with reason "deadline", in C as in Python (the same rule), finite and rate-guarded."""
     _, calls, _ = runs["sine_with_dwell"]
-    py = make_controller("gcmpc", deadline=1e-9, backup=None)
+    py = make_controller("gcmpc", deadline=1e-9, backup=None, **C_SETTINGS)
     c = CController(cbuild.shared_lib)
     c.set_deadline(1e-9)
     n = 0

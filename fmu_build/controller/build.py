@@ -1,7 +1,8 @@
 """Build libgcmpc_das and the co-simulation FMU ``GCMPC_DAS`` (FMI 2.0 and 3.0).
 
-1. the controller (default: ``make_controller("gcmpc")``, the schedule from the cache or
-   designed) is exported (:func:`.export.export_controller`) into ``gcmpc_das_data.c``;
+1. the controller (default: ``make_controller("gcmpc", **C_SETTINGS)``, the settings the C step
+   mirrors; the schedule from the cache or designed) is exported
+   (:func:`.export.export_controller`) into ``gcmpc_das_data.c``;
 2. DAQP's C sources come from its sdist (:mod:`.daqp_source`), same version as the Python
    package, compiled with the flags of the Python package's own build;
 3. one set of objects, ``-fvisibility=hidden``, gives ``build/libgcmpc_das/lib/libgcmpc_das.a``
@@ -46,7 +47,13 @@ from fmu_build.build import (
     compiler_version,
 )
 from fmu_build.controller.daqp_source import DAQP_CFLAGS, daqp_source
-from fmu_build.controller.export import ControllerData, emit_c, export_controller, token_of
+from fmu_build.controller.export import (
+    C_SETTINGS,
+    ControllerData,
+    emit_c,
+    export_controller,
+    token_of,
+)
 
 __all__ = ["LIB_DIR", "MODEL", "ControllerBuild", "build_controller", "fmu_path"]
 
@@ -274,13 +281,14 @@ def build_controller(out_dir: str | os.PathLike[str] | None = None,
                      lib_dir: str | os.PathLike[str] | None = None, *, force: bool = False,
                      controller: Any = None, daqp_dir: Path | None = None) -> ControllerBuild:
     """Build the FMUs into ``out_dir`` (default build/fmus) and the library into ``lib_dir``
-    (default build/libgcmpc_das) from ``controller`` (default ``make_controller("gcmpc")``)."""
+    (default build/libgcmpc_das) from ``controller`` (default
+    ``make_controller("gcmpc", **C_SETTINGS)``)."""
     out = Path(out_dir) if out_dir is not None else DEFAULT_OUT_DIR
     lib_root = Path(lib_dir) if lib_dir is not None else LIB_DIR
     if controller is None:
         from gcmpc_fmu.controllers import make_controller
 
-        controller = make_controller("gcmpc")
+        controller = make_controller("gcmpc", **C_SETTINGS)
     try:
         data = export_controller(controller)
         daqp = daqp_source(daqp_dir or REPO_ROOT / "build")

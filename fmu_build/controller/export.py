@@ -32,10 +32,13 @@ from gcmpc_fmu import das, steering_limits
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu.gcmpc.condensed import O_CLIP
 
-__all__ = ["ControllerData", "emit_c", "export_controller", "token_of"]
+__all__ = ["C_SETTINGS", "ControllerData", "emit_c", "export_controller", "token_of"]
 
 DAQP_INF = 1e30  # DAQP's infinity (the backend's _INF)
 RUNTIME_DEFAULTS = ("deadline", "deadline_on")  # settable at run time, not in the digest
+# the DasSettings values the C step implements (a controller with another value is refused by
+# name): the front slip at the step's start, the envelope rows at the measured speed only
+C_SETTINGS: dict[str, Any] = {"front_angle": "start", "ax_max": 0.0}
 
 
 @dataclass
@@ -78,8 +81,10 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         _refuse(f"backend {st.backend!r}: the C controller solves with DAQP only")
     if st.blend_vx > 0 or st.blend_alpha_deg > 0:
         _refuse("blend bands are not exported (blend_vx = blend_alpha_deg = 0 only)")
-    if st.deadline is not None and st.deadline_clock == "wall":
-        pass  # the C clock is the caller's; the solver time limit is exported below
+    for k, v in C_SETTINGS.items():
+        if getattr(st, k) != v:
+            _refuse(f"{k}={getattr(st, k)!r} is not mirrored in C (it implements {k}={v!r} "
+                    f"only: make_controller('gcmpc', **C_SETTINGS))")
     ctrl.prepare()
     out = ControllerData()
     # ---- schedule: grids and the nearest-feasible table -----------------------------------
@@ -198,6 +203,9 @@ def _export_design(ctrl: das.GCMPCController, gp: Any) -> dict[str, Any]:
         win_hi=float(win[1]) if win is not None else 0.0,
         o_extra=cd.o_extra.copy(),
     )
+    if np.any(form.b0) or np.any(cd.const_rows):
+        _refuse("constant margins (the box's additive channel, add_vy / add_r) are not "
+                "mirrored in C")
     if form.kind != "qp" or mpc._has_extra != bool(cd.o_extra.size):
         _refuse("unexpected formulation")
     if nrm != (8 if win is not None else 6):
