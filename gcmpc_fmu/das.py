@@ -83,7 +83,8 @@ from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedul
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import VehicleParams
 
-__all__ = ["REASONS", "STATUSES", "DasSettings", "GCMPCController", "make_gcmpc", "make_nominal"]
+__all__ = ["REASONS", "STATUSES", "DasSettings", "GCMPCController", "design_spec", "make_gcmpc",
+           "make_nominal"]
 
 _S = vocabulary.SolverStatus
 LOW_SPEED = vocabulary.name_of(_S.PASSTHROUGH_LOW_SPEED)
@@ -677,8 +678,16 @@ def _split_config(config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any
     return spec_kw, das_kw, objects
 
 
-def _build(name: str, vehicle: VehicleParams | None, box: Any, Ts: float | None,
-           config: dict[str, Any], nominal: bool) -> GCMPCController:
+def design_spec(vehicle: VehicleParams | None = None, box: Any = None, Ts: float | None = None,
+                nominal: bool = False, **config: Any) -> DesignSpec:
+    """The :class:`DesignSpec` the "gcmpc" (``nominal``: "nominal") factory designs for the
+    run's vehicle, box and period and the keywords ``config`` (as :func:`make_gcmpc`)."""
+    return _spec_and_settings(vehicle, box, Ts, config, nominal)[0]
+
+
+def _spec_and_settings(vehicle: VehicleParams | None, box: Any, Ts: float | None,
+                       config: dict[str, Any], nominal: bool
+                       ) -> tuple[DesignSpec, dict[str, Any], dict[str, Any]]:
     spec_kw, das_kw, objects = _split_config(config)
     if vehicle is not None:
         spec_kw.setdefault("params", vehicle)
@@ -696,8 +705,14 @@ def _build(name: str, vehicle: VehicleParams | None, box: Any, Ts: float | None,
         # is used as given, and without an additive channel the default grid (63 designs)
         spec_kw.setdefault("vx_refine", DEFAULT_VX_REFINE)
     base = objects.get("spec") or DesignSpec()
-    return GCMPCController(dataclasses.replace(base, **spec_kw), objects.get("settings"),
-                           name=name, schedule=objects.get("schedule"), **das_kw)
+    return dataclasses.replace(base, **spec_kw), das_kw, objects
+
+
+def _build(name: str, vehicle: VehicleParams | None, box: Any, Ts: float | None,
+           config: dict[str, Any], nominal: bool) -> GCMPCController:
+    spec, das_kw, objects = _spec_and_settings(vehicle, box, Ts, config, nominal)
+    return GCMPCController(spec, objects.get("settings"), name=name,
+                           schedule=objects.get("schedule"), **das_kw)
 
 
 def make_gcmpc(vehicle: VehicleParams | None = None, box: Any = None, Ts: float | None = None,

@@ -17,7 +17,6 @@ as NaN in the :class:`SteeringCommand`, as from the Python controller.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -150,15 +149,8 @@ def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
     if settings:
         raise ValueError(f"the controller FMU takes deadline and deadline_clock only; got "
                          f"{sorted(settings)} (its designs are fixed when it is built)")
-    from gcmpc_fmu.schedule import DesignSpec
-
-    kw: dict[str, Any] = {}
-    if vehicle is not None:
-        kw["params"] = vehicle
-    if box is not None:
-        kw["box"] = box
-    if Ts is not None:
-        kw["Ts"] = float(Ts)
-    key = dataclasses.replace(DesignSpec(), **kw).key()
+    # the designs "gcmpc" makes for this vehicle, box and period (a box with an additive
+    # channel: the refined speed grid)
+    key = das.design_spec(vehicle, box, Ts).key()
     return FmuController(target, expected_key=key, deadline=deadline,
                          deadline_clock=deadline_clock)

@@ -55,7 +55,8 @@ from fmu_build.controller.export import (
     token_of,
 )
 
-__all__ = ["LIB_DIR", "MODEL", "ControllerBuild", "build_controller", "fmu_path"]
+__all__ = ["LIB_DIR", "MODEL", "ControllerBuild", "build_controller", "fmu_path",
+           "scenario_controller"]
 
 MODEL = "GCMPC_DAS"
 LIB_DIR = REPO_ROOT / "build" / "libgcmpc_das"
@@ -275,6 +276,24 @@ def _fingerprint(data: ControllerData, daqp_files: list[Path], cc: str) -> str:
     h.update(Path(__file__).read_bytes())
     h.update((Path(__file__).parent / "export.py").read_bytes())
     return h.hexdigest()
+
+
+def scenario_controller(name: str) -> Any:
+    """The controller ``gcmpc-bench run <name>`` designs (the scenario's box and step, the
+    SingleTrack plant interface's vehicle), with the settings the C step mirrors
+    (:data:`.export.C_SETTINGS`) and the default deadline as the FMU's default."""
+    from fmu_build import plant_fmus
+    from gcmpc_fmu.das import DasSettings
+    from testbench.run_setup import SetupError, build_setup, make_controller_for
+    from testbench.scenario import load_scenario
+
+    try:
+        setup = build_setup(load_scenario(name), plant_fmus("SingleTrack")["fmi2"], "gcmpc",
+                            controller_settings={**C_SETTINGS,
+                                                 "deadline": DasSettings().deadline})
+        return make_controller_for(setup)
+    except (SetupError, ValueError, OSError) as exc:
+        raise FmuBuildError(f"scenario {name!r}: {exc}") from None
 
 
 def build_controller(out_dir: str | os.PathLike[str] | None = None,

@@ -36,9 +36,9 @@ __all__ = ["C_SETTINGS", "ControllerData", "emit_c", "export_controller", "token
 
 DAQP_INF = 1e30  # DAQP's infinity (the backend's _INF)
 RUNTIME_DEFAULTS = ("deadline", "deadline_on")  # settable at run time, not in the digest
-# the DasSettings values the C step implements (a controller with another value is refused by
-# name): the front slip at the step's start, the envelope rows at the measured speed only
-C_SETTINGS: dict[str, Any] = {"front_angle": "start", "ax_max": 0.0}
+# the DasSettings values the C step implements where it does not implement them all (a
+# controller with another value is refused by name): no backup solver
+C_SETTINGS: dict[str, Any] = {"backup": None}
 
 
 @dataclass
@@ -81,6 +81,8 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         _refuse(f"backend {st.backend!r}: the C controller solves with DAQP only")
     if st.blend_vx > 0 or st.blend_alpha_deg > 0:
         _refuse("blend bands are not exported (blend_vx = blend_alpha_deg = 0 only)")
+    if st.front_angle not in ("mid-step", "start"):
+        _refuse(f"front_angle={st.front_angle!r} is not mirrored in C ('mid-step', 'start')")
     for k, v in C_SETTINGS.items():
         if getattr(st, k) != v:
             _refuse(f"{k}={getattr(st, k)!r} is not mirrored in C (it implements {k}={v!r} "
@@ -117,6 +119,8 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         force_scale=float(spec.force_scale), vx_min=float(st.vx_min),
         rate_on=int(st.rate_fraction is not None),
         rate_fraction=float(st.rate_fraction or 0.0),
+        front_mid=int(st.front_angle == "mid-step"),
+        dv=float(ctrl._dv),
         max_abs_vx=float(st.max_abs_vx), max_abs_vy=float(st.max_abs_vy),
         max_abs_r=float(st.max_abs_r), max_abs_delta=float(st.max_abs_delta),
         angle_max=float(steering_limits.ANGLE_MAX), vx_ref_max=float(ctrl._vx_ref_max),
@@ -201,11 +205,13 @@ def _export_design(ctrl: das.GCMPCController, gp: Any) -> dict[str, Any]:
         r_factor=_r_factor(cons), window_on=int(win is not None),
         win_lo=float(win[0]) if win is not None else 0.0,
         win_hi=float(win[1]) if win is not None else 0.0,
-        o_extra=cd.o_extra.copy(),
+        o_extra=cd.o_extra.copy(), b0=form.b0.copy(),
+        F3=np.asarray(d.system.F[3], dtype=float).copy(),
+        F4=np.asarray(d.system.F[4], dtype=float).copy(),
+        G3=float(d.system.G[3, 0]), G4=float(d.system.G[4, 0]),
     )
-    if np.any(form.b0) or np.any(cd.const_rows):
-        _refuse("constant margins (the box's additive channel, add_vy / add_r) are not "
-                "mirrored in C")
+    if form.b0.size != form.nrows + form.nsig + form.ndu:
+        _refuse("unexpected size of the constant right-hand side b0")
     if form.kind != "qp" or mpc._has_extra != bool(cd.o_extra.size):
         _refuse("unexpected formulation")
     if nrm != (8 if win is not None else 6):
@@ -253,7 +259,7 @@ _INT_ARRAYS = {"nearest", "sense", "rows_i", "Dj", "in_rows"}
 _DESIGN_INTS = ("nv", "nt", "nsd", "nx", "nrows", "nsig", "ndu", "mr", "N", "q", "n", "nr",
                 "soft", "window_on", "n_in")
 _DESIGN_SCALARS = ("du_lin_coef", "tn0", "alpha_r_max", "mu_min", "Fyf_max", "r_factor",
-                   "win_lo", "win_hi")
+                   "win_lo", "win_hi", "G3", "G4")
 
 
 def emit_c(data: ControllerData, name: str = "GCMPC_DAS_DATA") -> str:

@@ -138,18 +138,63 @@ static double r_max_at(const gcmpc_das_design *g, const gcmpc_das_data *D, doubl
     return base;
 }
 
-/* EnvelopeConstraints.o_at: the normalized bounds at speed vx */
+/* EnvelopeConstraints.o_at(vx, dv): the normalized bounds valid over [vx - dv, vx + dv]: the
+ * slip rows at the low end (max(vx - dv, vx / 2)), the yaw rows at the high end, the window rows
+ * at the end where their bound is smallest */
 static void o_at(const gcmpc_das_design *g, const gcmpc_das_data *D, double vx, double *o) {
-    double sl = vx * tan(g->alpha_r_max), rm = r_max_at(g, D, vx);
-    double u = g->Fyf_max / D->force_scale;
-    double raw[8];
+    double v_lo = vx, v_hi = vx, sl, rm, u = g->Fyf_max / D->force_scale, raw[8];
     int i;
+    if (D->dv > 0.0) {
+        v_lo = vx - D->dv;
+        if (!(v_lo >= 0.5 * vx)) v_lo = 0.5 * vx;
+        v_hi = vx + D->dv;
+    }
+    sl = v_lo * tan(g->alpha_r_max);
+    rm = r_max_at(g, D, v_hi);
     raw[0] = sl; raw[1] = sl; raw[2] = rm; raw[3] = rm; raw[4] = u; raw[5] = u;
     if (g->window_on) {
-        raw[6] = vx * tan(g->win_hi);
-        raw[7] = -vx * tan(g->win_lo);
+        double th = tan(g->win_hi), tl = -tan(g->win_lo);
+        raw[6] = (th >= 0.0 ? v_lo : v_hi) * th;
+        raw[7] = (tl >= 0.0 ? v_lo : v_hi) * tl;
     }
     for (i = 0; i < g->nr; i++) o[i] = raw[i] / g->row_scale[i];
+}
+
+/* beta_f = atan((vy + a r) / vx) [rad] at the fraction `at` of the step towards the design
+ * model's nominal next state under the force u (GCMPCController._beta_mid) */
+static double beta_at(const gcmpc_das_data *D, const gcmpc_das_design *g, const double *x0,
+                      double u, double vx, double at) {
+    double vy1 = dot(g->F3, x0, g->n) + g->G3 * u, r1 = dot(g->F4, x0, g->n) + g->G4 * u;
+    double vy = x0[3] + at * (vy1 - x0[3]), r = x0[4] + at * (r1 - x0[4]);
+    return atan((vy + D->a * r) / vx);
+}
+
+/* the front slip's reference under the planned force u [scaled]: the measured beta_f ("start")
+ * or atan((c0 + c1 u) / vx), the mid-step prediction (GCMPCController._mid_coefficients) */
+typedef struct { int mid; double beta_f, c0, c1, vx; } beta_ref_fn;
+
+static double beta_of(const beta_ref_fn *b, double u) {
+    return b->mid ? atan((b->c0 + b->c1 * u) / b->vx) : b->beta_f;
+}
+
+/* _force_bound's end: the force [scaled] whose angle is delta_e, the fixed point
+ * u = F_bar(beta(u) - delta_e) cos(delta_e) / s_F ("start": F_bar(beta_f - delta_e) / s_F) */
+static double force_end(const gcmpc_das_data *D, const beta_ref_fn *b, double delta_e,
+                        double u_start, double *slip) {
+    double k = (b->mid ? cos(delta_e) : 1.0) / D->force_scale, a_inv = D->alpha_inv_max;
+    double a = beta_of(b, u_start) - delta_e, f = 0.0;
+    int it, n = b->mid ? 5 : 1;
+    for (it = 0; it < n; it++) {
+        double a_next;
+        int done;
+        f = F_bar(D, clampd(a, -a_inv, a_inv)) * k;
+        a_next = beta_of(b, f) - delta_e;
+        done = fabs(a_next - a) < 1e-10;
+        a = a_next;
+        if (done) break;
+    }
+    *slip = a;
+    return f;
 }
 
 /* ---- life cycle -------------------------------------------------------------------------- */
@@ -393,9 +438,11 @@ static void solve(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, c
         r->o_rows[i] = oi;
         bi = oi * g->rs[i];
         bi -= dot(g->Cx + (size_t)i * g->n, x0, g->n);
+        bi += g->b0[i];
         b[i] = bi < D->o_clip ? bi : D->o_clip;
     }
-    for (i = 0; i < g->nsig; i++) b[nrows + i] = dot(g->neg_SX + (size_t)i * g->n, x0, g->n);
+    for (i = 0; i < g->nsig; i++)
+        b[nrows + i] = dot(g->neg_SX + (size_t)i * g->n, x0, g->n) + g->b0[nrows + i];
     if (!has_up) r->f[0] = 0.0;
     else if (D->du_weight > 0) r->f[0] = g->du_lin_coef * (up + dot(g->K0, x0, g->n));
     {
@@ -406,6 +453,7 @@ static void solve(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, c
             bd[i] = dm * g->inv_tn[i];
             bd[i] -= dot(g->Dg + (size_t)i * g->n, x0, g->n);
             bd[i] += g->Dp[i] * up;
+            bd[i] += g->b0[nrows + g->nsig + i];
             if (!(bd[i] < D->o_clip)) bd[i] = D->o_clip;
         }
     }
@@ -523,8 +571,9 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
     double t0 = now(s);
     double vx = in->vx, vy = in->vy, r = in->r, dd = in->delta_driver;
     double x0[NX0], o[8], alpha_r, beta_f, s_F = D->force_scale, h, u_ref = 0.0, du_max = 0.0;
-    double Fyf, alpha_f, delta, deadline;
-    int has_ref, has_dm = 0, di, nj = D->n_alpha;
+    double Fyf, alpha_f, delta, deadline, beta_ref;
+    int has_ref, has_dm = 0, di, nj = D->n_alpha, branch_moved = 0;
+    beta_ref_fn bf;
     const gcmpc_das_design *g;
     design_rt *rt;
     solution sol;
@@ -554,19 +603,33 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
     alpha_r = atan((vy - D->b * r) / vx);
     beta_f = atan((vy + D->a * r) / vx);
     h = s->has_delta_prev ? rate_step(s, vx) : INFINITY;
+    di = D->nearest[nearest_index(D->vx_grid, D->n_vx, vx) * nj
+                    + nearest_index(D->alpha_grid, nj, alpha_r)];
+    g = &D->designs[di];
+    rt = &s->rt[di];
+    bf.mid = D->front_mid;
+    bf.beta_f = beta_f;
+    bf.vx = vx;
+    bf.c0 = bf.c1 = 0.0;
+    if (bf.mid) { /* vy + a r at mid-step = c0 + c1 u, half way to the nominal next state */
+        double vy1 = dot(g->F3, x0, g->n), r1 = dot(g->F4, x0, g->n);
+        bf.c0 = 0.5 * (x0[3] + vy1) + D->a * 0.5 * (x0[4] + r1);
+        bf.c1 = 0.5 * g->G3 + D->a * 0.5 * g->G4;
+    }
     has_ref = s->has_u_prev;
     u_ref = s->u_prev;
     if (isfinite(h)) { /* _force_bound: the rate as a force interval */
-        double a0 = beta_f - s->delta_prev, a_inv = D->alpha_inv_max;
-        double a_lo = a0 - h, a_hi = a0 + h, up = s->u_prev;
-        if (!s->has_u_prev) up = F_bar(D, clampd(a0, -a_inv, a_inv)) / s_F;
+        double a_inv = D->alpha_inv_max, dp = s->delta_prev, up, f_lo, f_hi, a_lo, a_hi, sl;
+        up = s->has_u_prev ? s->u_prev : force_end(D, &bf, dp, 0.0, &sl);
+        f_hi = force_end(D, &bf, dp + h, up, &a_lo);
+        f_lo = force_end(D, &bf, dp - h, up, &a_hi);
         if (a_lo > a_inv || a_hi < -a_inv) {
-            u_ref = F_bar(D, clampd(a0, -a_inv, a_inv)) / s_F;
+            u_ref = force_end(D, &bf, dp, up, &sl);
             du_max = 0.0;
         } else {
-            double f_lo = a_hi < a_inv ? F_bar(D, a_hi) / s_F : -INFINITY;
-            double f_hi = a_lo > -a_inv ? F_bar(D, a_lo) / s_F : INFINITY;
             double m1, m2;
+            if (!(a_hi < a_inv)) f_lo = -INFINITY;
+            if (!(a_lo > -a_inv)) f_hi = INFINITY;
             u_ref = clampd(up, f_lo, f_hi);
             m1 = u_ref - f_lo;
             m2 = f_hi - u_ref;
@@ -576,10 +639,6 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
         has_ref = 1;
         has_dm = !(du_max == INFINITY); /* an infinite bound is no bound */
     }
-    di = D->nearest[nearest_index(D->vx_grid, D->n_vx, vx) * nj
-                    + nearest_index(D->alpha_grid, nj, alpha_r)];
-    g = &D->designs[di];
-    rt = &s->rt[di];
     if (s->last >= 0 && s->last != di) { /* a schedule switch: warm start from the last design */
         design_rt *src = &s->rt[s->last];
         const gcmpc_das_design *gs = &D->designs[s->last];
@@ -611,16 +670,47 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
     out->alpha_r_max = g->alpha_r_max;
     out->Fyf_max = g->Fyf_max;
     Fyf = clampd(Fyf, -g->Fyf_max, g->Fyf_max);
-    alpha_f = inverse_F_bar(D, Fyf);
-    delta = beta_f - alpha_f;
-    if (isfinite(h)) { /* last guard: the angle rate itself */
-        double lo = s->delta_prev - h, hi = s->delta_prev + h;
-        if (delta < lo || delta > hi) {
-            double m1 = lo - delta, m2 = delta - hi, moved = m1 > m2 ? m1 : m2;
-            delta = clampd(delta, lo, hi);
-            if (moved > 1e-6) /* GCMPCController.GUARD_TOL */
-                Fyf = clampd(F_bar(D, beta_f - delta), -g->Fyf_max, g->Fyf_max);
+    beta_ref = beta_f;
+    if (bf.mid) { /* the slip at mid-step of the planned force, the body force F cos(delta) */
+        double beta_end, lo_b, hi_b, a_inv = D->alpha_inv_max;
+        int it;
+        beta_ref = beta_of(&bf, Fyf / s_F);
+        delta = beta_ref - inverse_F_bar(D, Fyf);
+        for (it = 0; it < 4; it++) { /* delta = beta - F_bar^-1(Fyf / cos(delta)) */
+            double cd = cos(delta), d_next;
+            int done;
+            alpha_f = inverse_F_bar(D, Fyf / (cd > 0.5 ? cd : 0.5));
+            d_next = beta_ref - alpha_f;
+            done = fabs(d_next - delta) < 1e-10;
+            delta = d_next;
+            if (done) break;
         }
+        /* the slips at the step's start and end inside the monotone branch too */
+        beta_end = beta_at(D, g, x0, Fyf / s_F, vx, 1.0);
+        lo_b = (beta_f > beta_end ? beta_f : beta_end) - a_inv;
+        hi_b = (beta_f < beta_end ? beta_f : beta_end) + a_inv;
+        if (lo_b <= hi_b && !(lo_b <= delta && delta <= hi_b)) {
+            delta = clampd(delta, lo_b, hi_b);
+            branch_moved = 1;
+        }
+    } else {
+        alpha_f = inverse_F_bar(D, Fyf);
+        delta = beta_ref - alpha_f;
+    }
+    {
+        double Fyf_planned = Fyf;
+        if (isfinite(h)) { /* last guard: the angle rate itself */
+            double lo = s->delta_prev - h, hi = s->delta_prev + h;
+            if (delta < lo || delta > hi) {
+                double m1 = lo - delta, m2 = delta - hi, moved = m1 > m2 ? m1 : m2;
+                delta = clampd(delta, lo, hi);
+                if (moved > 1e-6) /* GCMPCController.GUARD_TOL: the force at the applied slip */
+                    Fyf = clampd(F_bar(D, beta_ref - delta) * (bf.mid ? cos(delta) : 1.0),
+                                 -g->Fyf_max, g->Fyf_max);
+            }
+        }
+        if (branch_moved && Fyf == Fyf_planned) /* the force of the slip kept on the branch */
+            Fyf = clampd(F_bar(D, beta_ref - delta) * cos(delta), -g->Fyf_max, g->Fyf_max);
     }
     delta = clampd(delta, -D->angle_max, D->angle_max);
     s->delta_prev = delta;

@@ -44,6 +44,10 @@ typedef struct {
     const double *row_scale;/* nr: raw bound of each envelope row at the design speed */
     double alpha_r_max, mu_min, Fyf_max, r_factor, win_lo, win_hi;
     const double *o_extra;  /* extra rows' bounds (ExtraRows), appended to o */
+    const double *b0;       /* nrows + nsig + ndu: constant part of the right-hand sides (the
+                             * additive channel's margins, -rs const_rows; 0 elsewhere) */
+    const double *F3, *F4;  /* n: rows vy, r of the design model's F (nominal prediction) */
+    double G3, G4;          /* rows vy, r of its G (one input) */
 } gcmpc_das_design;
 
 typedef struct {
@@ -61,6 +65,8 @@ typedef struct {
     double a, b, g, Ts, force_scale, vx_min;
     int rate_on;
     double rate_fraction;
+    int front_mid;             /* DasSettings.front_angle: 1 "mid-step", 0 "start" */
+    double dv;                 /* m/s: ax_max N Ts, the speed range of the envelope rows */
     double max_abs_vx, max_abs_vy, max_abs_r, max_abs_delta, angle_max, vx_ref_max;
     double o_clip, daqp_inf, deadline;
     int deadline_on;
