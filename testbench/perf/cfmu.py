@@ -1,10 +1,13 @@
 """Benchmark: the C controller's step (libgcmpc_das, the GCMPC_DAS FMU) side by side with the
 Python controller, in the same process, interleaved step by step on the same inputs.
 
-    python -m testbench.perf cfmu [-- --scenario slalom --repeat 3]
+    python -m testbench.perf cfmu [-- --scenario slalom --repeat 3 --scenario-box]
 
-The inputs are those of a bench run of the Python controller (``backup=None``, the C
-controller's solver path; no compute budget) on the scenario with the SingleTrack FMI 2 plant.
+The inputs are those of a bench run of the Python controller the FMU is built from
+(``make_controller("gcmpc", **C_SETTINGS)``: ``backup=None``, the C controller's solver path;
+no compute budget) on the scenario's maneuver with the SingleTrack FMI 2 plant: the default
+box's controller and FMU (``python -m fmu_build.controller``), or with ``--scenario-box`` the
+scenario's box (its bench controller and ``python -m fmu_build.controller --scenario NAME``).
 Then, ``repeat`` times over that sequence (each controller reset first), each step k is run by:
 the Python controller (wall clock ``perf_counter`` and thread CPU time around ``step``), the C
 library through ctypes (its own step time on the monotonic clock, measured inside C, and the
@@ -23,6 +26,7 @@ import math
 import time
 from pathlib import Path
 from tempfile import TemporaryDirectory
+from typing import Any
 
 import numpy as np
 
@@ -39,21 +43,37 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m testbench.perf cfmu")
     ap.add_argument("--scenario", default="slalom")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--scenario-box", action="store_true",
+                    help="the scenario's box (its bench controller and FMU), not the default")
     args = ap.parse_args(argv or [])
     from fmu_build import plant_fmus
-    from fmu_build.controller.build import build_controller
+    from fmu_build.build import REPO_ROOT
+    from fmu_build.controller.build import build_controller, scenario_controller
     from fmu_build.controller.clib import CController
+    from fmu_build.controller.export import C_SETTINGS
+    from gcmpc_fmu.controllers import make_controller
     from gcmpc_fmu.fmu_controller import FmuController
     from testbench.master import run_scenario
     from testbench.run_setup import build_setup, make_controller_for
     from testbench.scenario import load_scenario
 
     with single_blas_thread():
-        cb = build_controller()
         plant = plant_fmus("SingleTrack")["fmi2"]
         setup = build_setup(load_scenario(args.scenario), plant, "gcmpc",
-                            controller_settings={"backup": None})
-        rec = make_controller_for(setup)
+                            controller_settings=dict(C_SETTINGS))
+        if args.scenario_box:
+            cb = build_controller(REPO_ROOT / "build" / "fmus" / args.scenario,
+                                  REPO_ROOT / "build" / f"libgcmpc_das-{args.scenario}",
+                                  controller=scenario_controller(args.scenario))
+
+            def twin() -> Any:
+                return make_controller_for(setup)
+        else:
+            cb = build_controller()
+
+            def twin() -> Any:
+                return make_controller("gcmpc", deadline=None, **C_SETTINGS)
+        rec = twin()
         calls: list[tuple[float, float, float, float]] = []
         step = rec.step
 
@@ -64,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         rec.step = recorder  # type: ignore[method-assign]
         with TemporaryDirectory() as tmp:
             run_scenario(setup, Path(tmp), controller=rec)
-        py = make_controller_for(setup)
+        py = twin()
         getattr(py, "prepare", lambda: None)()
         c = CController(cb.shared_lib)
         c.set_deadline(None, clock="wall")  # no budget; solve_time on the monotonic clock
