@@ -10,9 +10,11 @@ arrays; a change of the Python per-step math therefore changes either the export
 step, and ``tests/test_controller_fmu.py`` (C against Python, step by step) fails.
 
 Scope (refused with a ``ValueError`` naming it): one input (m = 1), the "daqp" backend with
-DAQP's native soft rows, no blend bands, no backup solver in C (the Python backup re-solves a
-failed DAQP step with Clarabel; the C controller takes the saturated fallback there, as the
-Python controller with ``backup=None``), a rate limit (``rate_fraction`` set) or none.
+DAQP's native soft rows, no blend bands, no backup solver (``backup=None``,
+:data:`C_SETTINGS`: the Python backup re-solves a failed DAQP step with Clarabel; the C
+controller takes the saturated fallback there), ``front_angle`` "mid-step" or "start", any
+``ax_max``, the additive channel's constant margins (``b0``), a rate limit (``rate_fraction``
+set) or none.
 
 Units as in the Python controller: SI, ISO 8855; the QP in the designs' scaled units
 (input u = Fyf / force_scale).
