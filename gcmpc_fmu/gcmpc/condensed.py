@@ -46,6 +46,13 @@ class ExtraRows:
     o: np.ndarray  # (r,)
     step: np.ndarray  # (r,)
 
+    def stack(self, other: ExtraRows | None) -> ExtraRows:
+        """These rows followed by ``other``'s."""
+        if other is None:
+            return self
+        return ExtraRows(*(np.concatenate([getattr(self, f), getattr(other, f)])
+                           for f in ("nom_x", "nom_v", "coef", "o", "step")))
+
 
 @dataclass
 class Condensed:

@@ -34,6 +34,7 @@ from .design import Design, make_design
 from .formulation import Formulation, PathResult
 from .settings import GCMPCSettings
 from .system import GCMPCError, UncertainSystem
+from .terminal import TerminalSet, design_terminal_set, terminal_extra_rows
 
 __all__ = ["GCMPC", "REASONS", "Solution"]
 
@@ -132,7 +133,9 @@ class GCMPC:
     S-procedure multiplier. Online settings: a :class:`GCMPCSettings` as ``settings=``, and/or
     its fields as keywords (``soft``, ``backend``, ``backup``, ``du_weight``, ...), validated
     there. ``extra_rows``: :class:`~gcmpc_fmu.gcmpc.condensed.ExtraRows` appended to the
-    design's constraint rows (e.g. a terminal set).
+    design's constraint rows. ``settings.terminal`` "invariant" / "invariant-box": the
+    terminal constraint x_N in the design's robust invariant polytope (:mod:`.terminal`;
+    ``terminal_set`` the set, computed at setup; ``TerminalSetEmpty`` when there is none).
     """
 
     def __init__(
@@ -155,17 +158,33 @@ class GCMPC:
 
     @classmethod
     def from_design(cls, design: Design, settings: GCMPCSettings | None = None, *,
-                    extra_rows: ExtraRows | None = None, **options: Any) -> GCMPC:
-        """The online problem of a stored (e.g. unpickled) design, without redesign."""
+                    extra_rows: ExtraRows | None = None, terminal_set: TerminalSet | None = None,
+                    **options: Any) -> GCMPC:
+        """The online problem of a stored (e.g. unpickled) design, without redesign.
+        ``terminal_set``: the design's terminal set computed before (e.g. cached with it),
+        used when ``settings.terminal`` asks for one."""
         if not isinstance(design, Design):
             raise GCMPCError("from_design needs a gcmpc Design")
         self = cls.__new__(cls)
-        self._init_online(design, GCMPCSettings.of(settings, **options), extra_rows)
+        self._init_online(design, GCMPCSettings.of(settings, **options), extra_rows,
+                          terminal_set)
         return self
 
-    def _init_online(self, d: Design, st: GCMPCSettings, extra: ExtraRows | None) -> None:
+    def _init_online(self, d: Design, st: GCMPCSettings, extra: ExtraRows | None,
+                     terminal_set: TerminalSet | None = None) -> None:
         self.design: Design = d
         self.settings = st
+        self.terminal_set: TerminalSet | None = None
+        if st.terminal != "none":
+            unc = "block" if st.terminal == "invariant" else "box"
+            ts = terminal_set if terminal_set is not None else design_terminal_set(d, unc)
+            if ts.uncertainty != unc:
+                raise GCMPCError(f"terminal={st.terminal!r} needs a set for the {unc!r} "
+                                 f"uncertainty, got one for {ts.uncertainty!r}")
+            self.terminal_set = ts
+            # the terminal rows after the caller's extra rows
+            extra = terminal_extra_rows(d, ts) if extra is None else \
+                extra.stack(terminal_extra_rows(d, ts))
         self.cd: Condensed = condense(d, extra)
         cd = self.cd
         N, n, m = d.N, cd.n, cd.m

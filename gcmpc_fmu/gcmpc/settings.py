@@ -15,7 +15,9 @@ from typing import Any
 from .backends import backend_names
 from .system import GCMPCError
 
-__all__ = ["GCMPCSettings"]
+__all__ = ["TERMINALS", "GCMPCSettings"]
+
+TERMINALS = ("none", "invariant", "invariant-box")  # the terminal constraint (field terminal)
 
 
 def _weights(name: str, w: object) -> tuple[float, float]:
@@ -45,6 +47,11 @@ class GCMPCSettings:
     ``feas_tol``: normalized tolerance of the a-posteriori feasibility check.
     ``time_limit`` [s] / ``iter_limit``: limits of every solve (None: the backend's defaults);
     a solve that hits one ends in the saturated fallback (status "fallback").
+    ``terminal``: "none" (no terminal constraint), "invariant" (x_N in the maximal robust
+    positively invariant polytope of the design under its last gain, for ||D||_2 <= 1) or
+    "invariant-box" (the same for the diagonal box |delta_i| <= 1, the vehicle's form); the
+    set is computed when the online problem is set up and an empty one raises
+    ``TerminalSetEmpty`` there (:mod:`.terminal`).
     """
 
     soft: bool = False
@@ -58,6 +65,7 @@ class GCMPCSettings:
     feas_tol: float = 1e-6
     time_limit: float | None = None
     iter_limit: int | None = None
+    terminal: str = "none"
 
     def __post_init__(self) -> None:
         known = backend_names()
@@ -83,6 +91,8 @@ class GCMPCSettings:
         object.__setattr__(self, "solver_options", {k: dict(v) for k, v in opts.items()})
         if not (math.isfinite(self.feas_tol) and self.feas_tol > 0):
             raise GCMPCError(f"feas_tol must be > 0, got {self.feas_tol!r}")
+        if self.terminal not in TERMINALS:
+            raise GCMPCError(f"terminal must be one of {TERMINALS}, got {self.terminal!r}")
         if self.time_limit is not None and not (self.time_limit > 0
                                                 and math.isfinite(self.time_limit)):
             raise GCMPCError(f"time_limit must be None or > 0 s, got {self.time_limit!r}")

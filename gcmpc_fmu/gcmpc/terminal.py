@@ -1,16 +1,25 @@
 """Robust positively invariant (RPI) terminal polytope and the terminal rows on z_N.
 
-Uncertainty: the diagonal box of the vehicle model, x+ = F x + G u + sum_i H_i delta_i
+Two uncertainty descriptions (``uncertainty=``):
+
+* "block" (the library's model): x+ = F x + G u + H D (Ex x + Eu u), ||D||_2 <= 1. Under
+  u = -Kf x the step is x+ = Acl x + H w with ||w|| <= ||E x||, E = Ex - Eu Kf, so a row
+  h'x <= b holds at x+ for every admissible D iff h'Acl x + ||H'h||_2 ||E x||_2 <= b. Since
+  ||E x||_2 <= ||E x||_1 = max over the 2^q sign vectors sigma of sigma'E x, the 2^q rows
+  (h'Acl + ||H'h||_2 sigma'E) x <= b are a sound polyhedral inner approximation of that
+  (convex, not polyhedral) pre-set: a set invariant for them is invariant for every D.
+* "box": the diagonal box of the vehicle model, x+ = F x + G u + sum_i H_i delta_i
 (Ex_i x + Eu_i u) with |delta_i| <= 1 independently per step (a subset of the library's
 full-block ||D||_2 <= 1: diag(delta) has norm max |delta_i|). Under a fixed terminal feedback
 u = -Kf x the closed loop x+ = A(delta) x, A(delta) = Acl + sum_i delta_i H_i (Ex_i - Eu_i Kf),
 Acl = F - G Kf, is affine in delta, so it is polytopic with the 2^q vertex matrices A_v
 (delta in {-1, 1}^q). For a convex set O, A(delta) x in O for all delta in the box iff
 A_v x in O for every vertex v. (For a genuinely full-block D the set of A's is not a polytope;
-this module covers the box only: say so where it is used.)
+"box" covers the diagonal box only: say so where it is used.)
 
-Maximal RPI set inside the constraints X = {x : (Mx - Mu Kf) x <= o} (and an optional
-bounding box): the pre-set iteration
+Both give, per row h, a few mapped rows (``mapped_rows``); the iteration and the check below
+are the same for both. Maximal RPI set inside the constraints X = {x : (Mx - Mu Kf) x <= o}
+(and an optional bounding box): the pre-set iteration
 
     O_0 = X,   O_{k+1} = O_k  intersected with  {x : A_v x in O_k for every v}
 
@@ -39,15 +48,20 @@ envelope rows' form at k = N (coef[k, i, :] of :mod:`.margins` extended by one s
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linprog
 
+from .condensed import ExtraRows
 from .system import GCMPCError
 
-__all__ = ["TerminalRows", "TerminalSet", "TerminalSetEmpty", "TerminalSetError",
-           "box_vertices", "rpi_polytope", "terminal_rows", "verify_invariance"]
+__all__ = ["UNCERTAINTIES", "TerminalRows", "TerminalSet", "TerminalSetEmpty",
+           "TerminalSetError", "box_vertices", "design_terminal_set", "mapped_rows",
+           "rpi_polytope", "terminal_extra_rows", "terminal_rows", "verify_invariance"]
+
+UNCERTAINTIES = ("block", "box")
 
 
 class TerminalSetError(GCMPCError):
@@ -64,7 +78,9 @@ class TerminalSet:
 
     ``iterations`` of the pre-set iteration, ``check`` the a-posteriori figures:
     ``invariance_max`` = max over facets i and vertices v of (max_O h_i'A_v x - b_i) (<= tol),
-    ``inside_constraints_max`` the same for the constraint rows, ``chebyshev_radius``."""
+    ``inside_constraints_max`` the same for the constraint rows, ``chebyshev_radius``.
+    ``vertices``: the box's vertex matrices ("box"); ``uncertainty`` "box" or "block";
+    ``fixed`` the parameter states and their values (the set is that slice)."""
 
     A: np.ndarray
     b: np.ndarray
@@ -72,6 +88,8 @@ class TerminalSet:
     vertices: list[np.ndarray]
     iterations: int
     check: dict = field(default_factory=dict)
+    uncertainty: str = "box"
+    fixed: dict = field(default_factory=dict)
 
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
         return bool(np.all(self.A @ x <= self.b + tol))
@@ -88,11 +106,46 @@ def box_vertices(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
     return [Acl + H @ np.diag(np.array(s)) @ E for s in itertools.product((-1.0, 1.0), repeat=q)]
 
 
+def mapped_rows(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu: np.ndarray,
+                Kf: np.ndarray, uncertainty: str = "box"):
+    """The map h -> (2^q, n) rows whose half-spaces (with h's bound) make the pre-set of
+    h'x <= b (module docstring): h A_v ("box") or h'Acl + ||H'h|| sigma'E ("block")."""
+    if uncertainty not in UNCERTAINTIES:
+        raise TerminalSetError(f"uncertainty must be one of {UNCERTAINTIES}, got "
+                               f"{uncertainty!r}")
+    if uncertainty == "box":
+        V = np.stack(box_vertices(F, G, H, Ex, Eu, Kf))  # (2^q, n, n)
+        return lambda h: h @ V
+    Acl = F - G @ Kf
+    E = Ex - Eu @ Kf
+    q = H.shape[1]
+    if q == 0 or not np.any(H) or not np.any(E):
+        return lambda h: (h @ Acl)[None]
+    SE = _norm_bound_rows(q) @ E
+    return lambda h: (h @ Acl)[None] + np.linalg.norm(H.T @ h) * SE
+
+
+BLOCK_DIRECTIONS = 8  # directions of the polygon bounding the 2-norm for two channels
+
+
+def _norm_bound_rows(q: int) -> np.ndarray:
+    """Rows S with ||y||_2 <= max_i S_i y for every y in R^q: the sign vectors (the 1-norm,
+    exact for q = 1) or, for q = 2, BLOCK_DIRECTIONS directions c_i on the circle scaled by
+    1 / cos(pi / BLOCK_DIRECTIONS) (the circumscribed polygon: within 8 % of the norm instead
+    of the 1-norm's 41 %)."""
+    if q == 2:
+        M = BLOCK_DIRECTIONS
+        ang = 2.0 * np.pi * np.arange(M) / M
+        return np.stack([np.cos(ang), np.sin(ang)], axis=1) / np.cos(np.pi / M)
+    return np.array(list(itertools.product((-1.0, 1.0), repeat=q)))
+
+
 class _LP:
     """max h'x s.t. A x <= b on one HiGHS model (rows added in place, objectives changed):
     much cheaper than a fresh LP per objective."""
 
-    def __init__(self, n: int, A: np.ndarray, b: np.ndarray) -> None:
+    def __init__(self, n: int, A: np.ndarray, b: np.ndarray,
+                 fixed: dict[int, float] | None = None) -> None:
         import highspy
 
         self._hp = highspy
@@ -100,7 +153,10 @@ class _LP:
         self.h = highspy.Highs()
         self.h.setOptionValue("output_flag", False)
         inf = highspy.kHighsInf
-        self.h.addVars(n, np.full(n, -inf), np.full(n, inf))
+        lo, hi = np.full(n, -inf), np.full(n, inf)
+        for j, val in (fixed or {}).items():  # parameters held at their value
+            lo[j] = hi[j] = val
+        self.h.addVars(n, lo, hi)
         self.h.changeObjectiveSense(highspy.ObjSense.kMaximize)
         self.idx = np.arange(n, dtype=np.int32)
         self.nrows = 0
@@ -149,12 +205,17 @@ def _normalize(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return A[keep] / nrm[keep, None], b[keep] / nrm[keep]
 
 
-def _chebyshev(A: np.ndarray, b: np.ndarray) -> float:
-    """Radius of the largest ball in {A x <= b} (rows unit norm); -inf if empty."""
+def _chebyshev(A: np.ndarray, b: np.ndarray, fixed: dict[int, float] | None = None) -> float:
+    """Radius of the largest ball in {A x <= b} (in the coordinates not ``fixed``, the fixed
+    ones at their values); -inf if empty."""
+    if fixed:
+        idx = np.array(sorted(fixed))
+        b = b - A[:, idx] @ np.array([fixed[j] for j in idx])
+        A = np.delete(A, idx, axis=1)
     n = A.shape[1]
     c = np.zeros(n + 1)
     c[-1] = -1.0
-    Aub = np.hstack([A, np.ones((A.shape[0], 1))])
+    Aub = np.hstack([A, np.linalg.norm(A, axis=1, keepdims=True)])
     res = linprog(c, A_ub=Aub, b_ub=b, bounds=[(None, None)] * n + [(0, None)], method="highs")
     if res.status == 2:
         return -np.inf
@@ -163,10 +224,11 @@ def _chebyshev(A: np.ndarray, b: np.ndarray) -> float:
     return float(res.x[-1]) if res.status == 0 else -np.inf
 
 
-def remove_redundant(A: np.ndarray, b: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+def remove_redundant(A: np.ndarray, b: np.ndarray, tol: float,
+                     fixed: dict[int, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Drop the rows implied by the others (one LP per row)."""
     keep = np.ones(A.shape[0], dtype=bool)
-    lp = _LP(A.shape[1], A, b)
+    lp = _LP(A.shape[1], A, b, fixed)
     for i in range(A.shape[0]):
         lp.relax(i, True)
         st, val = lp.max(A[i])
@@ -177,33 +239,43 @@ def remove_redundant(A: np.ndarray, b: np.ndarray, tol: float) -> tuple[np.ndarr
     return A[keep], b[keep]
 
 
-def verify_invariance(A: np.ndarray, b: np.ndarray, vertices: list[np.ndarray],
-                      Cx: np.ndarray, c: np.ndarray) -> dict[str, float]:
-    """The a-posteriori figures of a candidate set (see the module docstring)."""
+def verify_invariance(A: np.ndarray, b: np.ndarray, vertices, Cx: np.ndarray,
+                      c: np.ndarray, fixed: dict[int, float] | None = None) -> dict[str, float]:
+    """The a-posteriori figures of a candidate set (see the module docstring). ``vertices``:
+    the vertex matrices, or a :func:`mapped_rows` map; ``fixed`` parameters at their value."""
+    mapped = vertices if callable(vertices) else (lambda h: [h @ Av for Av in vertices])
     worst = -np.inf
-    lp = _LP(A.shape[1], A, b)
+    lp = _LP(A.shape[1], A, b, fixed)
     for i in range(A.shape[0]):
-        for Av in vertices:
-            st, val = lp.max(A[i] @ Av)
+        for row in mapped(A[i]):
+            st, val = lp.max(row)
             if st != 0:
                 return {"invariance_max": np.inf, "inside_constraints_max": np.nan,
-                        "chebyshev_radius": _chebyshev(A, b)}
+                        "chebyshev_radius": _chebyshev(A, b, fixed)}
             worst = max(worst, val - b[i])
     inside = -np.inf
     for i in range(Cx.shape[0]):
         st, val = lp.max(Cx[i])
         inside = max(inside, (val - c[i]) if st == 0 else np.inf)
     return {"invariance_max": float(worst), "inside_constraints_max": float(inside),
-            "chebyshev_radius": _chebyshev(A, b)}
+            "chebyshev_radius": _chebyshev(A, b, fixed)}
 
 
 def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu: np.ndarray,
                  Kf: np.ndarray, Mx: np.ndarray, Mu: np.ndarray, o: np.ndarray,
                  extra_A: np.ndarray | None = None, extra_b: np.ndarray | None = None,
-                 max_iter: int = 60, tol: float = 1e-9) -> TerminalSet:
+                 max_iter: int = 60, tol: float = 1e-9, uncertainty: str = "box",
+                 max_rows: int = 2000, fixed: dict[int, float] | None = None,
+                 time_limit: float = 60.0) -> TerminalSet:
     """Maximal robust positively invariant polytope of x+ = A(delta) x, u = -Kf x, inside
     {(Mx - Mu Kf) x <= o} (and ``extra_A x <= extra_b``, e.g. a bounding box or the constant
-    state's x_n = 1 as two rows). Rows of o beyond 1e9 are no constraint."""
+    state's x_n = 1 as two rows). Rows of o beyond 1e9 are no constraint. ``uncertainty``:
+    "box" (diagonal delta) or "block" (||D||_2 <= 1), see the module docstring. More than
+    ``max_rows`` rows or ``time_limit`` [s] (CPU time) spent: :class:`TerminalSetError` (not
+    finitely determined in practice, or too slowly for a design-time computation).
+    ``fixed`` {state index: value}: states that are parameters (the closed loop keeps them,
+    e.g. a constant state 1): the set is the slice at those values, its LPs hold them there
+    and its interior is that of the slice (a set per parameter value)."""
     Kf = np.atleast_2d(np.asarray(Kf, dtype=float))
     o = np.asarray(o, dtype=float).reshape(-1)
     fin = o < 1e9
@@ -214,17 +286,28 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
         Cx = np.vstack([Cx, extra_A])
         c = np.concatenate([c, np.asarray(extra_b, dtype=float).reshape(-1)])
     Cx, c = _normalize(Cx, c)
-    vertices = box_vertices(F, G, H, Ex, Eu, Kf)
-    if _chebyshev(Cx, c) < 0:
+    vertices = box_vertices(F, G, H, Ex, Eu, Kf) if uncertainty == "box" else []
+    mapped = mapped_rows(F, G, H, Ex, Eu, Kf, uncertainty)
+    fixed = dict(fixed or {})
+    for j in fixed:  # a parameter must be kept by every vertex of the loop
+        ej = np.zeros(F.shape[0])
+        ej[j] = 1.0
+        if any(np.abs(row - ej).max() > 1e-12 for row in mapped(ej)):
+            raise TerminalSetError(f"state {j} is not kept by the closed loop: it cannot be a "
+                                   "fixed parameter")
+    if _chebyshev(Cx, c, fixed) < 0:
         raise TerminalSetEmpty("the constraint set under the terminal feedback is empty")
     A, b = Cx.copy(), c.copy()
     new_A, new_b = A.copy(), b.copy()
-    lp = _LP(A.shape[1], A, b)
+    lp = _LP(A.shape[1], A, b, fixed)
+    t_end = time.process_time() + time_limit
     for it in range(1, max_iter + 1):
         add_A, add_b = [], []
         for h, bh in zip(new_A, new_b, strict=True):
-            for Av in vertices:
-                row = h @ Av
+            if time.process_time() > t_end:
+                raise TerminalSetError(f"the pre-set iteration took more than {time_limit:g} s "
+                                       f"(iteration {it}, {A.shape[0]} rows)")
+            for row in mapped(h):
                 nr = np.linalg.norm(row)
                 if nr <= 1e-12:
                     if bh < -tol:
@@ -241,8 +324,8 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
                 add_b.append(rb)
                 lp.add(row[None], np.array([rb]))  # later candidates are checked against it
         if not add_A:
-            A, b = remove_redundant(A, b, tol)
-            chk = verify_invariance(A, b, vertices, Cx, c)
+            A, b = remove_redundant(A, b, tol, fixed)
+            chk = verify_invariance(A, b, mapped, Cx, c, fixed)
             r = chk["chebyshev_radius"]
             if not r > 0:
                 raise TerminalSetEmpty(f"the invariant set has no interior (Chebyshev radius "
@@ -251,16 +334,20 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
                     and chk["inside_constraints_max"] <= 1e3 * tol * max(1.0,
                                                                          float(np.abs(c).max()))):
                 raise TerminalSetError(f"a-posteriori check failed: {chk}")
-            return TerminalSet(A=A, b=b, Kf=Kf, vertices=vertices, iterations=it, check=chk)
+            return TerminalSet(A=A, b=b, Kf=Kf, vertices=vertices, iterations=it, check=chk,
+                               uncertainty=uncertainty, fixed=fixed)
         new_A = np.vstack(add_A)
         new_b = np.array(add_b)
         A = np.vstack([A, new_A])
         b = np.concatenate([b, new_b])
-        if _chebyshev(A, b) < 0:
+        if _chebyshev(A, b, fixed) < 0:
             raise TerminalSetEmpty(f"the pre-set iteration emptied the set at iteration {it}")
         if A.shape[0] > 400:  # keep the LPs small
-            A, b = remove_redundant(A, b, tol)
-            lp = _LP(A.shape[1], A, b)
+            A, b = remove_redundant(A, b, tol, fixed)
+            lp = _LP(A.shape[1], A, b, fixed)
+        if A.shape[0] > max_rows:
+            raise TerminalSetError(f"the pre-set iteration has {A.shape[0]} rows after {it} "
+                                   f"iterations (more than max_rows={max_rows})")
     raise TerminalSetError(f"the pre-set iteration did not converge in {max_iter} iterations "
                            f"({A.shape[0]} rows): the closed loop under the terminal feedback "
                            "is not robustly contractive enough for a finitely determined set")
@@ -305,3 +392,23 @@ def terminal_rows(design, T: np.ndarray, t: np.ndarray) -> TerminalRows:
             gam[:, j] = np.linalg.norm(T @ PH, axis=1)
     coef = gam @ design.margins.Cphi
     return TerminalRows(nom_x=T @ Zx, nom_v=T @ Zv, coef=coef, t=np.asarray(t, float).copy())
+
+
+def design_terminal_set(design, uncertainty: str = "block", Kf: np.ndarray | None = None,
+                        max_iter: int = 60) -> TerminalSet:
+    """The maximal RPI polytope of a :class:`gcmpc_fmu.gcmpc.Design` inside its constraints
+    (its Mx, Mu, o) under the terminal feedback ``Kf`` (default the design's last gain
+    K_{N-1}: the constant gain of ``design="lmi"``). Raises :class:`TerminalSetEmpty` /
+    :class:`TerminalSetError` naming why there is none."""
+    s = design.system
+    Kf = design.K[-1] if Kf is None else np.atleast_2d(np.asarray(Kf, dtype=float))
+    return rpi_polytope(s.F, s.G, s.H, s.Ex, s.Eu, Kf, design.Mx, design.Mu, design.o,
+                        max_iter=max_iter, uncertainty=uncertainty)
+
+
+def terminal_extra_rows(design, ts: TerminalSet) -> ExtraRows:
+    """The rows of x_N in ``ts`` on the nominal z_N with their margins, as the online
+    problem's :class:`~gcmpc_fmu.gcmpc.condensed.ExtraRows` (step N)."""
+    rows = terminal_rows(design, ts.A, ts.b)
+    return ExtraRows(nom_x=rows.nom_x, nom_v=rows.nom_v, coef=rows.coef, o=rows.t,
+                     step=np.full(rows.t.size, design.N, dtype=int))
