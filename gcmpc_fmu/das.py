@@ -78,7 +78,9 @@ from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
 from gcmpc_fmu.envelope import tracking_cost
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCSettings, backend_names
 from gcmpc_fmu.gcmpc import REASONS as SOLVER_REASONS
+from gcmpc_fmu.gcmpc.settings import TERMINALS
 from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedule
+from gcmpc_fmu.terminal_sets import schedule_terminal_sets
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import VehicleParams
 
@@ -128,7 +130,10 @@ class DasSettings:
     limits by default. ``max_abs_vx`` [m/s], ``max_abs_vy`` [m/s], ``max_abs_r``
     [rad/s], ``max_abs_delta`` [rad]: measurements and driver requests beyond these (or not
     finite) are rejected before the solver. ``cache_dir`` / ``use_cache``: the schedule's disk
-    cache.
+    cache. ``terminal``: the library's terminal constraint ("none", "invariant",
+    "invariant-box") with each grid design's set from :mod:`gcmpc_fmu.terminal_sets`; a
+    design without a set runs without one (``GCMPCController.terminal_missing`` says which
+    and why).
     """
 
     vx_min: float = 3.0
@@ -154,6 +159,7 @@ class DasSettings:
     max_abs_delta: float = math.pi / 2
     cache_dir: str | Path | None = None
     use_cache: bool = True
+    terminal: str = "none"
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.vx_min) and self.vx_min > 0.0):
@@ -190,6 +196,8 @@ class DasSettings:
                 raise ValueError(f"{name} must be > 0 and finite, got {v!r}")
         object.__setattr__(self, "solver_options",
                            {k: dict(v) for k, v in dict(self.solver_options).items()})
+        if self.terminal not in TERMINALS:
+            raise ValueError(f"terminal must be one of {TERMINALS}, got {self.terminal!r}")
 
     def library_settings(self, du_weight: float) -> GCMPCSettings:
         """The GCMPC online settings of every grid design (validated there).
@@ -265,6 +273,19 @@ class GCMPCController:
         self._clock = _CLOCKS[st.deadline_clock]
         self._blend_alpha = math.radians(st.blend_alpha_deg)
         self._mpcs: dict[int, GCMPC] = {}
+        # terminal sets per grid point (i, j); the points without one, by (vx, alpha_hat_r)
+        self._terminal_sets: dict[tuple[int, int], Any] = {}
+        self.terminal_missing: dict[tuple[float, float], str] = {}
+        if st.terminal != "none":
+            self._terminal_sets = schedule_terminal_sets(
+                self.schedule, "block" if st.terminal == "invariant" else "box",
+                Path(st.cache_dir) if st.cache_dir else None, st.use_cache)
+            for (i, j), ts in self._terminal_sets.items():
+                if isinstance(ts, str):
+                    gp = self.schedule.points[i][j]
+                    self.terminal_missing[(gp.vx, gp.alpha_hat_r)] = ts
+        self._point_index = {id(gp): (i, j) for i, row in enumerate(self.schedule.points)
+                             for j, gp in enumerate(row)}
         self._ref_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._x0 = np.zeros(6)
         self._vx_ref_max = float(self.spec.vx_grid[-1])
@@ -317,7 +338,13 @@ class GCMPCController:
         mpc = self._mpcs.get(key)
         if mpc is None:
             assert gp.design is not None  # the schedule only hands out feasible points
-            mpc = GCMPC.from_design(gp.design, self._lib)
+            ts = self._terminal_sets.get(self._point_index.get(key, (-1, -1)))
+            if ts is not None and not isinstance(ts, str):
+                mpc = GCMPC.from_design(gp.design, replace(self._lib,
+                                                           terminal=self.settings.terminal),
+                                        terminal_set=ts)
+            else:
+                mpc = GCMPC.from_design(gp.design, self._lib)
             self._mpcs[key] = mpc
         return mpc
 

@@ -58,7 +58,8 @@ from .condensed import ExtraRows
 from .system import GCMPCError
 
 __all__ = ["UNCERTAINTIES", "TerminalRows", "TerminalSet", "TerminalSetEmpty",
-           "TerminalSetError", "box_vertices", "design_terminal_set", "mapped_rows",
+           "TerminalSetError", "box_vertices", "constrained_states", "design_terminal_set",
+           "mapped_rows",
            "rpi_polytope", "terminal_extra_rows", "terminal_rows", "verify_invariance"]
 
 UNCERTAINTIES = ("block", "box")
@@ -394,16 +395,41 @@ def terminal_rows(design, T: np.ndarray, t: np.ndarray) -> TerminalRows:
     return TerminalRows(nom_x=T @ Zx, nom_v=T @ Zv, coef=coef, t=np.asarray(t, float).copy())
 
 
-def design_terminal_set(design, uncertainty: str = "block", Kf: np.ndarray | None = None,
-                        max_iter: int = 60) -> TerminalSet:
-    """The maximal RPI polytope of a :class:`gcmpc_fmu.gcmpc.Design` inside its constraints
-    (its Mx, Mu, o) under the terminal feedback ``Kf`` (default the design's last gain
-    K_{N-1}: the constant gain of ``design="lmi"``). Raises :class:`TerminalSetEmpty` /
-    :class:`TerminalSetError` naming why there is none."""
+def constrained_states(design) -> np.ndarray:
+    """The states that the constraint rows see, directly or through the open-loop dynamics
+    (F, and the uncertainty H (Ex x)): the smallest set S containing the states of the rows'
+    Mx columns with every state whose F or H Ex column reaches S. The others (e.g. the
+    vehicle's driver-reference states) never move a constrained state."""
     s = design.system
-    Kf = design.K[-1] if Kf is None else np.atleast_2d(np.asarray(Kf, dtype=float))
+    dep = (np.abs(s.F) + np.abs(s.H) @ np.abs(s.Ex)) > 0  # dep[i, j]: x_j moves x_i+
+    inside = np.any(design.Mx != 0, axis=0)
+    while True:
+        grown = inside | np.any(dep[inside], axis=0)
+        if np.array_equal(grown, inside):
+            return np.flatnonzero(inside)
+        inside = grown
+
+
+def design_terminal_set(design, uncertainty: str = "block", Kf: np.ndarray | None = None,
+                        fixed: dict[int, float] | None = None, max_iter: int = 60,
+                        time_limit: float = 60.0) -> TerminalSet:
+    """The maximal RPI polytope of a :class:`gcmpc_fmu.gcmpc.Design` inside its constraints
+    (its Mx, Mu, o) under the terminal feedback ``Kf``. Default: the design's last gain
+    K_{N-1} (the constant gain of ``design="lmi"``) with its columns of the states outside
+    :func:`constrained_states` set to 0, so that the set is a cylinder over those states
+    (whatever their value: e.g. the driver-reference states and the held driver input of the
+    vehicle, which the terminal law then does not track). ``fixed`` {state: value}: parameter
+    states (e.g. a constant state 1), see :func:`rpi_polytope`. Raises
+    :class:`TerminalSetEmpty` / :class:`TerminalSetError` naming why there is none."""
+    s = design.system
+    if Kf is None:
+        Kf = design.K[-1].copy()
+        outside = np.setdiff1d(np.arange(s.n), constrained_states(design))
+        Kf[:, outside] = 0.0
+    Kf = np.atleast_2d(np.asarray(Kf, dtype=float))
     return rpi_polytope(s.F, s.G, s.H, s.Ex, s.Eu, Kf, design.Mx, design.Mu, design.o,
-                        max_iter=max_iter, uncertainty=uncertainty)
+                        max_iter=max_iter, uncertainty=uncertainty, fixed=fixed,
+                        time_limit=time_limit)
 
 
 def terminal_extra_rows(design, ts: TerminalSet) -> ExtraRows:

@@ -1,0 +1,88 @@
+"""Robust invariant terminal sets of the vehicle's scheduled designs (issue #11 item 3).
+
+State x = (vy_ref, r_ref, delta_ref, vy, r, 1) (:mod:`gcmpc_fmu.afi`). The driver-reference
+states and the held driver input delta_ref never move the vehicle states (vy, r) the envelope
+rows constrain, and the constant state is 1: the pre-set iteration in all six states does not
+terminate (delta_ref and the constant are modes at eigenvalue 1). Here each design's set is
+computed on the controllable subsystem (:func:`gcmpc_fmu.gcmpc.terminal.design_terminal_set`):
+the terminal law is the design's last gain without its reference columns (it stabilizes
+(vy, r) and does not track the driver), the constant state is a parameter held at 1, so the
+set is a polytope in (vy, r) (with the constant's affine terms) times every reference value.
+Each set is verified a posteriori (every facet x every vertex matrix, by LP).
+
+A design without a set (empty for its model: e.g. an uncertain affine term of the rear axle
+larger than the envelope leaves room for) is reported by name, with the error, in the result;
+the controller then runs that grid point without a terminal constraint and says so
+(``GCMPCController.terminal_missing``).
+
+Cache: next to the schedule's (``$GCMPC_FMU_CACHE`` or ``~/.cache/gcmpc-fmu``), keyed by the
+schedule's key (everything entering the designs), the uncertainty form and the source of
+this module and of :mod:`gcmpc_fmu.gcmpc.terminal`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import tempfile
+from pathlib import Path
+
+from gcmpc_fmu.gcmpc import terminal as _terminal
+from gcmpc_fmu.gcmpc.terminal import TerminalSet, TerminalSetError, design_terminal_set
+from gcmpc_fmu.schedule import GainSchedule, cache_dir
+
+__all__ = ["CONSTANT_STATE", "schedule_terminal_sets"]
+
+CONSTANT_STATE = 5  # index of the constant state x_6 = 1 of the AFI model
+
+
+def _key(schedule: GainSchedule, uncertainty: str) -> str:
+    h = hashlib.sha256()
+    h.update(schedule.spec.key().encode())
+    h.update(uncertainty.encode())
+    for mod in (_terminal.__file__, __file__):
+        h.update(Path(mod).read_bytes())
+    return h.hexdigest()
+
+
+def _compute(schedule: GainSchedule, uncertainty: str) -> dict[tuple[int, int], object]:
+    out: dict[tuple[int, int], object] = {}
+    for i, row in enumerate(schedule.points):
+        for j, gp in enumerate(row):
+            if gp.design is None:
+                continue
+            try:
+                out[(i, j)] = design_terminal_set(gp.design, uncertainty,
+                                                  fixed={CONSTANT_STATE: 1.0}, time_limit=20.0)
+            except TerminalSetError as exc:
+                out[(i, j)] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def schedule_terminal_sets(schedule: GainSchedule, uncertainty: str = "block",
+                           directory: Path | None = None,
+                           use_cache: bool = True) -> dict[tuple[int, int], TerminalSet | str]:
+    """{(i, j): the terminal set of ``schedule.points[i][j]``, or the named reason why it has
+    none}, from the disk cache or computed (and stored)."""
+    if not use_cache:
+        return _compute(schedule, uncertainty)  # type: ignore[return-value]
+    d = Path(directory) if directory is not None else cache_dir()
+    path = d / f"terminal-{_key(schedule, uncertainty)[:32]}.pkl"
+    if path.exists():
+        try:
+            with path.open("rb") as fh:
+                return pickle.load(fh)
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
+            pass
+    sets = _compute(schedule, uncertainty)
+    d.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            pickle.dump(sets, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)  # atomic: concurrent writers leave one complete file
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return sets  # type: ignore[return-value]

@@ -1,0 +1,61 @@
+"""The vehicle designs' terminal sets (gcmpc_fmu.terminal_sets, issue #11 item 3).
+
+The set of a design is computed on its controllable subsystem: the terminal law does not feed
+back the driver-reference states, the constant state is held at 1. At the straight-ahead grid
+slip the set exists and is invariant (checked here independently of the module's own LP check,
+by stepping sampled points of the set under sampled box vertices and arbitrary reference
+states); at a 3 deg grid slip it is empty and says so by name.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcmpc_fmu.gcmpc.terminal import (
+    TerminalSetEmpty,
+    box_vertices,
+    constrained_states,
+    design_terminal_set,
+)
+from gcmpc_fmu.schedule import DesignSpec, load_schedule
+from gcmpc_fmu.terminal_sets import CONSTANT_STATE
+
+
+@pytest.fixture(scope="module")
+def schedule():
+    return load_schedule(DesignSpec())
+
+
+def test_straight_ahead_design_has_an_invariant_terminal_set(schedule):
+    i = list(schedule.spec.vx_grid).index(20.0)
+    j = list(schedule.spec.alpha_grid_deg).index(0.0)
+    d = schedule.points[i][j].design
+    assert list(constrained_states(d)) == [3, 4]  # vy, r: the references never move them
+    ts = design_terminal_set(d, "box", fixed={CONSTANT_STATE: 1.0})
+    print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, check {ts.check}")
+    assert ts.check["invariance_max"] <= 1e-9 and ts.check["chebyshev_radius"] > 0.01
+    assert np.all(ts.A[:, :3] == 0)  # a cylinder over the references and delta_ref
+    assert np.all(ts.Kf[:, :3] == 0)
+    s = d.system
+    verts = box_vertices(s.F, s.G, s.H, s.Ex, s.Eu, ts.Kf)
+    rng = np.random.default_rng(3)
+    kept = 0
+    for _ in range(400):
+        x = np.r_[rng.uniform(-5, 5, 2), rng.uniform(-0.2, 0.2), rng.uniform(-0.6, 0.6),
+                  rng.uniform(-0.5, 0.5), 1.0]
+        if not ts.contains(x):
+            continue
+        kept += 1
+        for _ in range(5):
+            x = verts[rng.integers(len(verts))] @ x
+            assert ts.contains(x, 1e-9)
+            assert np.all(d.Mx @ x + d.Mu @ (-ts.Kf @ x) <= d.o + 1e-9)
+    assert kept >= 20
+
+
+def test_a_design_without_a_set_says_so_by_name(schedule):
+    i = list(schedule.spec.vx_grid).index(20.0)
+    j = list(schedule.spec.alpha_grid_deg).index(3.0)
+    with pytest.raises(TerminalSetEmpty, match="emptied"):
+        design_terminal_set(schedule.points[i][j].design, "box", fixed={CONSTANT_STATE: 1.0})
