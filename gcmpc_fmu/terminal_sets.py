@@ -5,9 +5,13 @@ states and the held driver input delta_ref never move the vehicle states (vy, r)
 rows constrain, and the constant state is 1: the pre-set iteration in all six states does not
 terminate (delta_ref and the constant are modes at eigenvalue 1). Here each design's set is
 computed on the controllable subsystem (:func:`gcmpc_fmu.gcmpc.terminal.design_terminal_set`):
-the terminal law is the design's last gain without its reference columns (it stabilizes
-(vy, r) and does not track the driver), the constant state is a parameter held at 1, so the
-set is a polytope in (vy, r) (with the constant's affine terms) times every reference value.
+the terminal law is ``GAIN_SCALE`` times the design's last gain on (vy, r), its constant
+column kept and its reference columns 0 (it stabilizes (vy, r) and does not track the driver),
+the constant state is a parameter held at 1, so the set is a polytope in (vy, r) (with the
+constant's affine terms) times every reference value. The full gain makes the set small (the
+input rows bind first: |r| <= 0.12 rad/s at 10 m/s against the envelope's 0.88) and leaves 27
+of the 63 designs with a set; 0.1 of it gives 41 designs with a set and |r| up to 0.6-0.78
+rad/s; 0 (no feedback) 37 designs (``python -m gcmpc_fmu.terminal_sets`` prints them).
 Each set is verified a posteriori (every facet x every vertex matrix, by LP).
 
 A design without a set (empty for its model: e.g. an uncertain affine term of the rear axle
@@ -28,13 +32,26 @@ import pickle
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from gcmpc_fmu.gcmpc import terminal as _terminal
 from gcmpc_fmu.gcmpc.terminal import TerminalSet, TerminalSetError, design_terminal_set
 from gcmpc_fmu.schedule import GainSchedule, cache_dir
 
-__all__ = ["CONSTANT_STATE", "schedule_terminal_sets"]
+__all__ = ["CONSTANT_STATE", "GAIN_SCALE", "schedule_terminal_sets", "terminal_gain"]
 
 CONSTANT_STATE = 5  # index of the constant state x_6 = 1 of the AFI model
+GAIN_SCALE = 0.1  # terminal law: this fraction of K_{N-1} on (vy, r)
+VEHICLE_STATES = (3, 4)  # vy, r
+
+
+def terminal_gain(design) -> np.ndarray:
+    """GAIN_SCALE K_{N-1} on (vy, r), K_{N-1}'s constant column, 0 on the references."""
+    K = design.K[-1]
+    Kf = np.zeros_like(K)
+    Kf[:, list(VEHICLE_STATES)] = GAIN_SCALE * K[:, list(VEHICLE_STATES)]
+    Kf[:, CONSTANT_STATE] = K[:, CONSTANT_STATE]
+    return Kf
 
 
 def _key(schedule: GainSchedule, uncertainty: str) -> str:
@@ -54,7 +71,8 @@ def _compute(schedule: GainSchedule, uncertainty: str) -> dict[tuple[int, int], 
                 continue
             try:
                 out[(i, j)] = design_terminal_set(gp.design, uncertainty,
-                                                  fixed={CONSTANT_STATE: 1.0}, time_limit=20.0)
+                                                  Kf=terminal_gain(gp.design),
+                                                  fixed={CONSTANT_STATE: 1.0}, time_limit=10.0)
             except TerminalSetError as exc:
                 out[(i, j)] = f"{type(exc).__name__}: {exc}"
     return out
@@ -86,3 +104,35 @@ def schedule_terminal_sets(schedule: GainSchedule, uncertainty: str = "block",
         if os.path.exists(tmp):
             os.unlink(tmp)
     return sets  # type: ignore[return-value]
+
+
+def main() -> None:
+    """Print, per grid design, its terminal set (facets, the largest |r| in it) or why none."""
+    from scipy.optimize import linprog
+
+    from gcmpc_fmu.schedule import DesignSpec, load_schedule
+
+    sched = load_schedule(DesignSpec())
+    for unc in ("box", "block"):
+        sets = schedule_terminal_sets(sched, unc)
+        have = [k for k, v in sets.items() if not isinstance(v, str)]
+        print(f"{unc}: {len(have)} of {len(sets)} designs have a set")
+        for (i, j), ts in sorted(sets.items()):
+            gp = sched.points[i][j]
+            where = f"  vx {gp.vx:5.1f} m/s, alpha_hat_r {np.degrees(gp.alpha_hat_r):+.0f} deg:"
+            if isinstance(ts, str):
+                print(where, ts)
+                continue
+            c = np.zeros(ts.A.shape[1])
+            c[VEHICLE_STATES[1]] = -1.0
+            bounds = [(None, None)] * ts.A.shape[1]
+            bounds[CONSTANT_STATE] = (1.0, 1.0)
+            for k in range(3):
+                bounds[k] = (0.0, 0.0)
+            res = linprog(c, A_ub=ts.A, b_ub=ts.b, bounds=bounds, method="highs")
+            print(where, f"{ts.A.shape[0]} facets, max r {-res.fun:.3f} rad/s, invariance "
+                  f"check {ts.check['invariance_max']:.1e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,7 +1,8 @@
 """The vehicle designs' terminal sets (gcmpc_fmu.terminal_sets, issue #11 item 3).
 
 The set of a design is computed on its controllable subsystem: the terminal law does not feed
-back the driver-reference states, the constant state is held at 1. At the straight-ahead grid
+back the driver-reference states (a tenth of the design's gain on vy, r), the constant state is
+held at 1. At the straight-ahead grid
 slip the set exists and is invariant (checked here independently of the module's own LP check,
 by stepping sampled points of the set under sampled box vertices and arbitrary reference
 states); at a 3 deg grid slip it is empty and says so by name.
@@ -19,7 +20,7 @@ from gcmpc_fmu.gcmpc.terminal import (
     design_terminal_set,
 )
 from gcmpc_fmu.schedule import DesignSpec, load_schedule
-from gcmpc_fmu.terminal_sets import CONSTANT_STATE
+from gcmpc_fmu.terminal_sets import CONSTANT_STATE, terminal_gain
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,7 @@ def test_straight_ahead_design_has_an_invariant_terminal_set(schedule):
     j = list(schedule.spec.alpha_grid_deg).index(0.0)
     d = schedule.points[i][j].design
     assert list(constrained_states(d)) == [3, 4]  # vy, r: the references never move them
-    ts = design_terminal_set(d, "box", fixed={CONSTANT_STATE: 1.0})
+    ts = design_terminal_set(d, "box", Kf=terminal_gain(d), fixed={CONSTANT_STATE: 1.0})
     print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, check {ts.check}")
     assert ts.check["invariance_max"] <= 1e-9 and ts.check["chebyshev_radius"] > 0.01
     assert np.all(ts.A[:, :3] == 0)  # a cylinder over the references and delta_ref
@@ -42,8 +43,8 @@ def test_straight_ahead_design_has_an_invariant_terminal_set(schedule):
     rng = np.random.default_rng(3)
     kept = 0
     for _ in range(400):
-        x = np.r_[rng.uniform(-5, 5, 2), rng.uniform(-0.2, 0.2), rng.uniform(-0.6, 0.6),
-                  rng.uniform(-0.5, 0.5), 1.0]
+        x = np.r_[rng.uniform(-5, 5, 2), rng.uniform(-0.2, 0.2), rng.uniform(-2, 2),
+                  rng.uniform(-0.6, 0.6), 1.0]
         if not ts.contains(x):
             continue
         kept += 1
@@ -58,4 +59,5 @@ def test_a_design_without_a_set_says_so_by_name(schedule):
     i = list(schedule.spec.vx_grid).index(20.0)
     j = list(schedule.spec.alpha_grid_deg).index(3.0)
     with pytest.raises(TerminalSetEmpty, match="emptied"):
-        design_terminal_set(schedule.points[i][j].design, "box", fixed={CONSTANT_STATE: 1.0})
+        d = schedule.points[i][j].design
+        design_terminal_set(d, "box", Kf=terminal_gain(d), fixed={CONSTANT_STATE: 1.0})
