@@ -61,3 +61,25 @@ def test_a_design_without_a_set_says_so_by_name(schedule):
     with pytest.raises(TerminalSetEmpty, match="emptied"):
         d = schedule.points[i][j].design
         design_terminal_set(d, "box", Kf=terminal_gain(d), fixed={CONSTANT_STATE: 1.0})
+
+
+def test_controller_wires_the_sets_and_names_the_points_without_one(tmp_path):
+    """DasSettings.terminal: the grid points with a set get its rows in their online problem,
+    the others are listed in ``terminal_missing`` with the named error; the sets are cached
+    (a second controller reads them back)."""
+    from gcmpc_fmu.das import GCMPCController
+
+    spec = DesignSpec(vx_grid=(20.0,), alpha_grid_deg=(0.0, 3.0))
+    ctrl = GCMPCController(spec, cache_dir=tmp_path, terminal="invariant-box", soft=False,
+                           deadline=None)
+    assert list(ctrl.terminal_missing) == [(20.0, np.radians(3.0))]
+    assert ctrl.terminal_missing[(20.0, np.radians(3.0))].startswith("TerminalSetEmpty")
+    with_set, without = ctrl.schedule.points[0]
+    m0, m1 = ctrl._mpc(with_set), ctrl._mpc(without)
+    assert m0.terminal_set is not None and m0.cd.nrows - m0.cd.n_design_rows == \
+        m0.terminal_set.A.shape[0]
+    assert m1.terminal_set is None and m1.cd.nrows == m1.cd.n_design_rows
+    assert any(p.name.startswith("terminal-") for p in tmp_path.iterdir())
+    again = GCMPCController(spec, cache_dir=tmp_path, terminal="invariant-box")
+    np.testing.assert_array_equal(again._mpc(again.schedule.points[0][0]).terminal_set.A,
+                                  m0.terminal_set.A)
