@@ -17,7 +17,7 @@ from gcmpc_fmu.gcmpc import GCMPC, GCMPCError, GCMPCSettings, UncertainSystem
 from gcmpc_fmu.gcmpc.terminal import TerminalSetEmpty, design_terminal_set
 
 
-def _double_integrator(h: float, q: int):
+def _double_integrator(h: float, q: int, w: float = 0.0):
     """x = (position, speed), Ts = 0.5; |p| <= 1, |v| <= 2, |u| <= 0.5; a lazy cost (small Q),
     so that a short horizon without a terminal set steers toward states it cannot brake from.
     q = 1: one channel (the box and the full block coincide); q = 2: a diagonal channel per
@@ -31,12 +31,16 @@ def _double_integrator(h: float, q: int):
     Mx = np.array([[1.0, 0], [-1, 0], [0, 1], [0, -1], [0, 0], [0, 0]])
     Mu = np.array([[0.0], [0], [0], [0], [1], [-1]])
     o = np.array([1.0, 1.0, 2.0, 2.0, 0.5, 0.5])
-    return UncertainSystem(F, G, H, Ex, Eu), np.diag([1e-2, 1e-3]), np.array([[1.0]]), Mx, Mu, o
+    W = w * np.eye(2) if w else None
+    return (UncertainSystem(F, G, H, Ex, Eu, W=W), np.diag([1e-2, 1e-3]), np.array([[1.0]]),
+            Mx, Mu, o)
 
 
 def _problem(name: str):
     if name == "double integrator q=1, 20 %":
         return _double_integrator(0.2, 1)
+    if name == "double integrator q=1, 20 %, additive 0.02":
+        return _double_integrator(0.2, 1, 0.02)
     if name == "double integrator q=2, 5 %":
         return _double_integrator(0.05, 2)
     assert name == "random 101 (3 states, q=2, 10 % of ||F||)"
@@ -97,6 +101,9 @@ def _closed_loop(mpc: GCMPC, mode: str, seed: int, runs: int, steps: int):
             D = _disturbance(mode, mpc, sol, x, Mx, o, rng)
             assert np.linalg.norm(D, 2) <= 1 + 1e-9
             x = (s.F + s.H @ D @ s.Ex) @ x + (s.G + s.H @ D @ s.Eu) @ sol.u
+            if s.W.size:  # the additive channel: d on the unit sphere (its worst size)
+                dd = rng.standard_normal(s.W.shape[1])
+                x = x + s.W @ (dd / np.linalg.norm(dd))
             nsteps += 1
     return started, infeasible, nsteps
 
@@ -105,6 +112,7 @@ CASES = [
     ("double integrator q=1, 20 %", 3, "invariant", ("random", "rank-one", "multi-step")),
     ("random 101 (3 states, q=2, 10 % of ||F||)", 6, "invariant", ("random", "rank-one")),
     ("double integrator q=2, 5 %", 3, "invariant-box", ("diagonal",)),
+    ("double integrator q=1, 20 %, additive 0.02", 3, "invariant", ("rank-one",)),
 ]
 
 

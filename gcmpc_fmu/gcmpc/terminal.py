@@ -141,6 +141,11 @@ def _norm_bound_rows(q: int) -> np.ndarray:
     return np.array(list(itertools.product((-1.0, 1.0), repeat=q)))
 
 
+def _w_shift(W: np.ndarray | None, h: np.ndarray) -> float:
+    """max over ||d||_2 <= 1 of h'W d = ||W'h||_2 (0 without an additive channel)."""
+    return 0.0 if W is None or W.size == 0 else float(np.linalg.norm(W.T @ h))
+
+
 class _LP:
     """max h'x s.t. A x <= b on one HiGHS model (rows added in place, objectives changed):
     much cheaper than a fresh LP per objective."""
@@ -241,7 +246,8 @@ def remove_redundant(A: np.ndarray, b: np.ndarray, tol: float,
 
 
 def verify_invariance(A: np.ndarray, b: np.ndarray, vertices, Cx: np.ndarray,
-                      c: np.ndarray, fixed: dict[int, float] | None = None) -> dict[str, float]:
+                      c: np.ndarray, fixed: dict[int, float] | None = None,
+                      W: np.ndarray | None = None) -> dict[str, float]:
     """The a-posteriori figures of a candidate set (see the module docstring). ``vertices``:
     the vertex matrices, or a :func:`mapped_rows` map; ``fixed`` parameters at their value."""
     mapped = vertices if callable(vertices) else (lambda h: [h @ Av for Av in vertices])
@@ -253,7 +259,7 @@ def verify_invariance(A: np.ndarray, b: np.ndarray, vertices, Cx: np.ndarray,
             if st != 0:
                 return {"invariance_max": np.inf, "inside_constraints_max": np.nan,
                         "chebyshev_radius": _chebyshev(A, b, fixed)}
-            worst = max(worst, val - b[i])
+            worst = max(worst, val - (b[i] - _w_shift(W, A[i])))
     inside = -np.inf
     for i in range(Cx.shape[0]):
         st, val = lp.max(Cx[i])
@@ -267,7 +273,7 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
                  extra_A: np.ndarray | None = None, extra_b: np.ndarray | None = None,
                  max_iter: int = 60, tol: float = 1e-9, uncertainty: str = "box",
                  max_rows: int = 2000, fixed: dict[int, float] | None = None,
-                 time_limit: float = 60.0) -> TerminalSet:
+                 time_limit: float = 60.0, W: np.ndarray | None = None) -> TerminalSet:
     """Maximal robust positively invariant polytope of x+ = A(delta) x, u = -Kf x, inside
     {(Mx - Mu Kf) x <= o} (and ``extra_A x <= extra_b``, e.g. a bounding box or the constant
     state's x_n = 1 as two rows). Rows of o beyond 1e9 are no constraint. ``uncertainty``:
@@ -276,7 +282,9 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
     finitely determined in practice, or too slowly for a design-time computation).
     ``fixed`` {state index: value}: states that are parameters (the closed loop keeps them,
     e.g. a constant state 1): the set is the slice at those values, its LPs hold them there
-    and its interior is that of the slice (a set per parameter value)."""
+    and its interior is that of the slice (a set per parameter value). ``W`` (n, p): the
+    additive channel W d, ||d||_2 <= 1: the pre-set of h'x <= b is that of
+    h'x <= b - ||W'h||_2."""
     Kf = np.atleast_2d(np.asarray(Kf, dtype=float))
     o = np.asarray(o, dtype=float).reshape(-1)
     fin = o < 1e9
@@ -308,13 +316,14 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
             if time.process_time() > t_end:
                 raise TerminalSetError(f"the pre-set iteration took more than {time_limit:g} s "
                                        f"(iteration {it}, {A.shape[0]} rows)")
+            bw = bh - _w_shift(W, h)
             for row in mapped(h):
                 nr = np.linalg.norm(row)
                 if nr <= 1e-12:
-                    if bh < -tol:
+                    if bw < -tol:
                         raise TerminalSetEmpty("a mapped row 0 x <= b with b < 0")
                     continue
-                row, rb = row / nr, bh / nr
+                row, rb = row / nr, bw / nr
                 st, val = lp.max(row)
                 if st == 2:
                     raise TerminalSetEmpty(f"the pre-set iteration emptied the set at "
@@ -326,7 +335,7 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
                 lp.add(row[None], np.array([rb]))  # later candidates are checked against it
         if not add_A:
             A, b = remove_redundant(A, b, tol, fixed)
-            chk = verify_invariance(A, b, mapped, Cx, c, fixed)
+            chk = verify_invariance(A, b, mapped, Cx, c, fixed, W)
             r = chk["chebyshev_radius"]
             if not r > 0:
                 raise TerminalSetEmpty(f"the invariant set has no interior (Chebyshev radius "
@@ -359,12 +368,14 @@ class TerminalRows:
     """Rows nom_x x0 + nom_v v + coef @ phi <= t of a terminal constraint T x_N <= t.
 
     nom_x (nT, n), nom_v (nT, N m) (v stacked by step as in :mod:`.condensed`), coef (nT, N)
-    the tightening per disturbance bound phi_j (j = 0..N-1, user units of the rows), t (nT,)."""
+    the tightening per disturbance bound phi_j (j = 0..N-1, user units of the rows), t (nT,),
+    const (nT,) the additive channel's constant tightening (0 without one)."""
 
     nom_x: np.ndarray
     nom_v: np.ndarray
     coef: np.ndarray
     t: np.ndarray
+    const: np.ndarray | None = None
 
 
 def terminal_rows(design, T: np.ndarray, t: np.ndarray) -> TerminalRows:
@@ -392,7 +403,21 @@ def terminal_rows(design, T: np.ndarray, t: np.ndarray) -> TerminalRows:
                 PH = (F - G @ Kt[k]) @ PH
             gam[:, j] = np.linalg.norm(T @ PH, axis=1)
     coef = gam @ design.margins.Cphi
-    return TerminalRows(nom_x=T @ Zx, nom_v=T @ Zv, coef=coef, t=np.asarray(t, float).copy())
+    # the additive channel (as in margins.py at k = N): its own part of T e_N plus the H
+    # channel's, whose bounds grow by w_const
+    const = np.zeros(T.shape[0])
+    W = _additive(s)
+    if W is not None:
+        for j in range(N):
+            PW = W.copy()
+            for k in range(j + 1, N):
+                PW = (F - G @ Kt[k]) @ PW
+            const += np.linalg.norm(T @ PW, axis=1)
+        wc = getattr(design.margins, "w_const", None)
+        if wc is not None:
+            const += gam @ (design.margins.Cphi @ wc)
+    return TerminalRows(nom_x=T @ Zx, nom_v=T @ Zv, coef=coef, t=np.asarray(t, float).copy(),
+                        const=const)
 
 
 def constrained_states(design) -> np.ndarray:
@@ -429,7 +454,13 @@ def design_terminal_set(design, uncertainty: str = "block", Kf: np.ndarray | Non
     Kf = np.atleast_2d(np.asarray(Kf, dtype=float))
     return rpi_polytope(s.F, s.G, s.H, s.Ex, s.Eu, Kf, design.Mx, design.Mu, design.o,
                         max_iter=max_iter, uncertainty=uncertainty, fixed=fixed,
-                        time_limit=time_limit)
+                        time_limit=time_limit, W=_additive(s))
+
+
+def _additive(s) -> np.ndarray | None:
+    """The system's additive channel W, None when it has none."""
+    W = getattr(s, "W", None)
+    return W if W is not None and W.size and np.any(W) else None
 
 
 def terminal_extra_rows(design, ts: TerminalSet) -> ExtraRows:
@@ -437,4 +468,4 @@ def terminal_extra_rows(design, ts: TerminalSet) -> ExtraRows:
     problem's :class:`~gcmpc_fmu.gcmpc.condensed.ExtraRows` (step N)."""
     rows = terminal_rows(design, ts.A, ts.b)
     return ExtraRows(nom_x=rows.nom_x, nom_v=rows.nom_v, coef=rows.coef, o=rows.t,
-                     step=np.full(rows.t.size, design.N, dtype=int))
+                     step=np.full(rows.t.size, design.N, dtype=int), const=rows.const)
