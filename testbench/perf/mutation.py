@@ -44,7 +44,7 @@ NAMED = {
                    '    coef = 0.0 * np.einsum("kij,jl->kil", Gam, Cphi)\n'),
     "no error growth (Cphi = I)": (MARGINS, "    Cphi = np.linalg.inv(np.eye(N) - rho)\n",
                                    "    Cphi = np.eye(N)\n"),
-    "no theta < 1 cost correction": (MARGINS, "cost_coef=cc @ Cphi)", "cost_coef=0.0 * cc)"),
+    "no theta < 1 cost correction": (MARGINS, "cost_coef=cc @ Cphi", "cost_coef=0.0 * cc"),
 }
 
 # Operators left out: binary operators replaced by bitwise / shift / modulo / floor division /
