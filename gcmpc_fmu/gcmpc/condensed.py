@@ -50,6 +50,18 @@ class ExtraRows:
     step: np.ndarray  # (r,)
     const: np.ndarray | None = None  # (r,) constant tightening (additive channel), None: 0
 
+    def stack(self, other: ExtraRows | None) -> ExtraRows:
+        """These rows followed by ``other``'s."""
+        if other is None:
+            return self
+
+        def cst(e: ExtraRows) -> np.ndarray:
+            return np.zeros(e.o.size) if e.const is None else np.asarray(e.const, float)
+
+        return ExtraRows(*(np.concatenate([getattr(self, f), getattr(other, f)])
+                           for f in ("nom_x", "nom_v", "coef", "o", "step")),
+                         const=np.concatenate([cst(self), cst(other)]))
+
 
 @dataclass
 class Condensed:

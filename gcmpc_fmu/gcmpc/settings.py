@@ -15,7 +15,9 @@ from typing import Any
 from .backends import backend_names
 from .system import GCMPCError
 
-__all__ = ["GCMPCSettings"]
+__all__ = ["TERMINALS", "GCMPCSettings"]
+
+TERMINALS = ("none", "invariant", "invariant-box")  # the terminal constraint (field terminal)
 
 
 def _weights(name: str, w: object) -> tuple[float, float]:
@@ -49,6 +51,11 @@ class GCMPCSettings:
     by more than this at zero offsets (max of -b_env: far outside the envelope), the
     ``backup`` solves first (an active-set solver's work grows with the rows it must
     activate, an interior-point solver's does not).
+    ``terminal``: "none" (no terminal constraint), "invariant" (x_N in the maximal robust
+    positively invariant polytope of the design under its last gain, for ||D||_2 <= 1) or
+    "invariant-box" (the same for the diagonal box |delta_i| <= 1, the vehicle's form); the
+    set is computed when the online problem is set up and an empty one raises
+    ``TerminalSetEmpty`` there (:mod:`.terminal`).
     """
 
     soft: bool = False
@@ -63,6 +70,7 @@ class GCMPCSettings:
     time_limit: float | None = None
     iter_limit: int | None = None
     screen: float | None = None
+    terminal: str = "none"
 
     def __post_init__(self) -> None:
         known = backend_names()
@@ -88,6 +96,8 @@ class GCMPCSettings:
         object.__setattr__(self, "solver_options", {k: dict(v) for k, v in opts.items()})
         if not (math.isfinite(self.feas_tol) and self.feas_tol > 0):
             raise GCMPCError(f"feas_tol must be > 0, got {self.feas_tol!r}")
+        if self.terminal not in TERMINALS:
+            raise GCMPCError(f"terminal must be one of {TERMINALS}, got {self.terminal!r}")
         if self.time_limit is not None and not (self.time_limit > 0
                                                 and math.isfinite(self.time_limit)):
             raise GCMPCError(f"time_limit must be None or > 0 s, got {self.time_limit!r}")
