@@ -169,7 +169,8 @@ class DasSettings:
     ("none", "invariant", "invariant-box") with each grid design's set from
     :mod:`gcmpc_fmu.terminal_sets`; a design without a set runs without one
     (``GCMPCController.terminal_missing`` says which and why). ``front_angle``: how the
-    road-wheel angle realizes the planned front force over the step (the model holds the FORCE u over the step, the plant holds the ANGLE): "mid-step"
+    road-wheel angle realizes the planned front force over the step (the model holds the
+    FORCE u over the step, the plant holds the ANGLE): "mid-step"
     (default) takes the front slip at the middle of the step, beta_f of the model's nominal
     prediction at Ts/2, and the force in the body's y axis (the plant's Fyf cos(delta)), so
     the step's average body force is u to second order in Ts; "start" the slip at the
