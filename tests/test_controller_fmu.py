@@ -250,6 +250,12 @@ def test_export_refuses_what_c_does_not_mirror():
         export_controller(make_controller("gcmpc", blend_vx=1.0, **C_SETTINGS))
     with pytest.raises(ValueError, match="backup='clarabel' is not mirrored"):
         export_controller(make_controller("gcmpc"))
+    # a terminal set (its sets take ~40 s to compute cold): the settings' value is refused
+    # before anything is exported
+    ctrl = make_controller("gcmpc", **C_SETTINGS)
+    ctrl.settings = dataclasses.replace(ctrl.settings, terminal="invariant")
+    with pytest.raises(ValueError, match="terminal='invariant' is not mirrored"):
+        export_controller(ctrl)
     with pytest.raises(FmuBuildError, match="backend 'clarabel'"):
         build_controller(controller=make_controller("gcmpc", backend="clarabel", **C_SETTINGS))
 

@@ -13,8 +13,8 @@ Scope (refused with a ``ValueError`` naming it): one input (m = 1), the "daqp" b
 DAQP's native soft rows, no blend bands, no backup solver (``backup=None``,
 :data:`C_SETTINGS`: the Python backup re-solves a failed DAQP step with Clarabel; the C
 controller takes the saturated fallback there), ``front_angle`` "mid-step" or "start", any
-``ax_max``, the additive channel's constant margins (``b0``), a rate limit (``rate_fraction``
-set) or none.
+``ax_max``, the additive channel's constant margins (``b0``), ``terminal="none"``, a rate
+limit (``rate_fraction`` set) or none.
 
 Units as in the Python controller: SI, ISO 8855; the QP in the designs' scaled units
 (input u = Fyf / force_scale).
@@ -39,8 +39,9 @@ __all__ = ["C_SETTINGS", "ControllerData", "emit_c", "export_controller", "token
 DAQP_INF = 1e30  # DAQP's infinity (the backend's _INF)
 RUNTIME_DEFAULTS = ("deadline", "deadline_on")  # settable at run time, not in the digest
 # the DasSettings values the C step implements where it does not implement them all (a
-# controller with another value is refused by name): no backup solver
-C_SETTINGS: dict[str, Any] = {"backup": None}
+# controller with another value is refused by name): no backup solver, no terminal set (its
+# extra rows are not checked against the C step)
+C_SETTINGS: dict[str, Any] = {"backup": None, "terminal": "none"}
 
 
 @dataclass
