@@ -31,6 +31,7 @@ from gcmpc_fmu.controllers import (
     make_controller,
 )
 from gcmpc_fmu.threads import single_blas_thread
+from gcmpc_fmu.uncertain_tire import UncertaintyBox
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,6 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--deadline-ms", type=float, default=None,
                    help="compute budget of one controller step [ms] (0: none; default: the "
                         "controller's own, DasSettings.deadline)")
+    p.add_argument("--add-vy", type=float, default=0.0, metavar="M_S",
+                   help="the uncertainty box's additive bound on vy per step [m/s] (the run's "
+                        "scenario [tires] add_vy; default 0: the Table II box alone)")
+    p.add_argument("--add-r", type=float, default=0.0, metavar="RAD_S",
+                   help="the box's additive bound on r per step [rad/s] ([tires] add_r)")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--log-dir", type=Path, default=None, help="record sbw-ecu.log / .blf here")
     key = p.add_mutually_exclusive_group()
@@ -63,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         settings: dict[str, object] = {}
         if controller_takes_vehicle(args.controller):  # a model-based controller
             settings["Ts"] = args.period  # designed for the ECU's own cycle
+            if args.add_vy or args.add_r:  # the box the car-side run designs on
+                settings["box"] = UncertaintyBox(add_vy=args.add_vy, add_r=args.add_r)
             if args.deadline_ms is not None:
                 settings["deadline"] = args.deadline_ms / 1e3 if args.deadline_ms > 0 else None
         controller = make_controller(args.controller, **settings)
