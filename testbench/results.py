@@ -75,6 +75,13 @@ class TimeSeriesWriter:
 _INF = math.inf
 
 
+def _finite_max(a: np.ndarray) -> float:
+    """np.nanmax without its warning: the largest entry that is not NaN, NaN when every entry
+    is (an external ECU reports no slack)."""
+    known = a[~np.isnan(a)]
+    return float(known.max()) if known.size else math.nan
+
+
 def _fmt(v: Any) -> Any:
     if v.__class__ is float:  # the common case: csv writes str(v) == repr(v)
         return v if -_INF < v < _INF else "nan"
@@ -140,7 +147,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "true": _ratio_max(fyf, col("Fyf_peak_true")),
             "controller": _ratio_max(col("Fyf_des"), col("Fyf_max_ctrl")),
         },
-        "slack": {"max": float(np.nanmax(col("slack"))) if rows else 0.0,
+        "slack": {"max": _finite_max(col("slack")) if rows else 0.0,
                   "steps_with_slack": int(np.sum(col("slack") > 1e-6))},
         "status_counts": dict(status),
         "controller_time_ms": {
