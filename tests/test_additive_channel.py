@@ -195,13 +195,22 @@ def test_closed_loop_keeps_the_rows_under_adversarial_additive_disturbance(seed,
     F, G, H, Ex, Eu, W, Mx, Mu, o, rng = _problem(seed, 3, 1, 2, 2, 0.1, 0.06)
     sysm = UncertainSystem(F, G, H, Ex, Eu, W)
     mpc = GCMPC(sysm, np.eye(3), 0.5 * np.eye(1), horizon=6, Mx=Mx, Mu=Mu, o=o, backend=backend)
+    d = mpc.design
+    state_rows = ~np.any(d.Mu != 0, axis=1)
+
+    def feasible(x: np.ndarray) -> bool:
+        """A start of the guarantee: the problem solves AND the state keeps its own rows (the
+        pure state rows at k = 0 are not in the online problem: they hold no decision)."""
+        return bool(np.all((d.Mx @ x - d.o)[state_rows] <= 0.0)) and \
+            mpc.solve(x).status == "optimal"
+
     ran = 0
     for trial in range(4):
         direction = rng.standard_normal(3)
         lo, hi = 0.0, 4.0  # bisection: start at the edge of the feasible set (rows active)
         for _ in range(20):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if mpc.solve(mid * direction).status == "optimal" else (lo, mid)
+            lo, hi = (mid, hi) if feasible(mid * direction) else (lo, mid)
         if lo == 0.0:
             continue
         x0 = 0.999 * lo * direction
