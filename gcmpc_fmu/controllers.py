@@ -2,8 +2,13 @@
 
 One floor above the interface (:mod:`gcmpc_fmu.controller`) and the implementations
 (:mod:`gcmpc_fmu.das`): this module imports both, neither imports it, so there is no import
-circle. Model-based controllers are told the run's nominal vehicle, uncertainty box and control
-period (``vehicle=``, ``box=``, ``Ts=``); the pass-through ignores them.
+circle. Controllers of packages built on this library (which it must not import) are plugins:
+the entry points of the group :data:`PLUGIN_GROUP` (``name = "module:factory"`` in their
+``pyproject.toml``), loaded on the first use of their name; a factory with the attribute
+``takes_vehicle = True`` is model-based. This project's plugin is "gcmpc-c"
+(:mod:`fmu_build.controller.engine`: the GCMPC DAS as its exported, compiled C). Model-based
+controllers are told the run's nominal vehicle, uncertainty box and control period
+(``vehicle=``, ``box=``, ``Ts=``); the pass-through ignores them.
 
     from gcmpc_fmu.controllers import make_controller
     ctl = make_controller("gcmpc", vehicle=VehicleParams(), box=UncertaintyBox(), Ts=0.02,
@@ -15,15 +20,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from importlib import metadata
 from typing import Any
 
 from gcmpc_fmu import adaptive, das, fmu_controller
 from gcmpc_fmu.controller import PassThrough, SteeringController
 
-__all__ = ["available_controllers", "controller_takes_vehicle", "make_controller",
+__all__ = ["PLUGIN_GROUP", "available_controllers", "controller_takes_vehicle", "make_controller",
            "register_controller"]
 
 _RUN_VALUES = ("vehicle", "box", "Ts")  # what a run tells a model-based controller
+PLUGIN_GROUP = "gcmpc_fmu.controllers"  # entry-point group of controllers of other packages
 
 
 @dataclass(frozen=True)
@@ -54,8 +61,13 @@ def register_controller(
     _REGISTRY[name] = _Registration(factory, takes_vehicle)
 
 
+def _plugins() -> dict[str, metadata.EntryPoint]:
+    """The installed plugins' entry points by name (not loaded)."""
+    return {ep.name: ep for ep in metadata.entry_points(group=PLUGIN_GROUP)}
+
+
 def available_controllers() -> list[str]:
-    return sorted(_REGISTRY)
+    return sorted(set(_REGISTRY) | set(_plugins()))
 
 
 def controller_takes_vehicle(name: str) -> bool:
@@ -64,17 +76,26 @@ def controller_takes_vehicle(name: str) -> bool:
 
 
 def _registration(name: str) -> _Registration:
-    try:
-        return _REGISTRY[name.split(":", 1)[0] if ":" in name else name]
-    except KeyError:
+    key = name.split(":", 1)[0] if ":" in name else name
+    reg = _REGISTRY.get(key)
+    if reg is not None:
+        return reg
+    ep = _plugins().get(key)
+    if ep is None:
         raise ValueError(
-            f"unknown controller {name!r}; available: {', '.join(sorted(_REGISTRY))}"
-        ) from None
+            f"unknown controller {name!r}; available: {', '.join(available_controllers())}")
+    try:
+        factory = ep.load()
+    except Exception as exc:  # the plugin's own import failed: say which and why
+        raise ValueError(f"controller {key!r} (plugin {ep.value}) cannot be loaded: "
+                         f"{type(exc).__name__}: {exc}") from exc
+    reg = _REGISTRY[key] = _Registration(factory, bool(getattr(factory, "takes_vehicle", False)))
+    return reg
 
 
 def make_controller(name: str, vehicle: Any = None, box: Any = None, Ts: float | None = None,
                     **settings: Any) -> SteeringController:
-    """Build a controller by name ("gcmpc", "nominal", "none", or a registered one).
+    """Build a controller by name ("gcmpc", "nominal", "none", "gcmpc-c", or a registered one).
 
     ``vehicle`` (VehicleParams), ``box`` (UncertaintyBox) and ``Ts`` [s] go to the controllers
     that model the vehicle (those not given keep the controller's defaults) and are ignored by

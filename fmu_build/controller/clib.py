@@ -1,13 +1,31 @@
-"""ctypes access to a built ``libgcmpc_das.so`` (the same C step the FMU runs), for the tests and
-the benchmark: :class:`CController` steps it with the Python controller's signature."""
+"""ctypes access to a built ``libgcmpc_das.so`` (the same C step the FMU runs):
+:class:`CController` steps it with the Python controller's signature (the tests, the
+benchmark, the "gcmpc-c" controller); :func:`cached_library` compiles the shared library of
+exported data into a cache folder keyed by their SHA-256, once per schedule and build."""
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["CController", "CInput", "COutput"]
+from fmu_build.build import REPO_ROOT, FmuBuildError, compiler, compiler_version
+from fmu_build.controller.build import C_DIR, CFLAGS, DATA_CFLAGS, LIB_HEADERS, LIB_SOURCES
+from fmu_build.controller.daqp_source import DAQP_CFLAGS, DaqpSource, daqp_source
+from fmu_build.controller.export import ControllerData, emit_c
+
+__all__ = ["BUILD_COUNT", "CController", "CInput", "COutput", "CachedLibrary", "cached_library"]
+
+LIB_NAME = "libgcmpc_das.so"
+# compiles by cached_library in this process (the tests assert a reuse on it, not on time)
+BUILD_COUNT = {"builds": 0}
 
 
 class CInput(ctypes.Structure):
@@ -76,3 +94,109 @@ class CController:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # interpreter shutdown
             self.close()
+
+
+# ---- the shared library of exported data, compiled into a cache -------------------------------
+
+@dataclass(frozen=True)
+class CachedLibrary:
+    path: Path  # the shared library
+    data_sha256: str  # the exported data's SHA-256 (the folder's key)
+    build_key: str  # SHA-256 of the sources, flags and compiler it was compiled with
+    built: bool  # compiled by this call (False: reused)
+
+
+def _build_key(data_sha: str, daqp_files: list[Path], cc: str) -> str:
+    """What the library depends on besides the data: the C sources and DAQP's, the flags,
+    the compiler, the C emission and this build's code."""
+    h = hashlib.sha256()
+    h.update(f"{data_sha} {compiler_version(cc)} {CFLAGS} {DATA_CFLAGS} {DAQP_CFLAGS}\n".encode())
+    for f in (*(C_DIR / n for n in (*LIB_SOURCES, *LIB_HEADERS)), *daqp_files,
+              Path(__file__), Path(__file__).with_name("export.py")):
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
+def cached_library(data: ControllerData, cache_root: Path,
+                   daqp_dir: Path | None = None) -> CachedLibrary:
+    """``libgcmpc_das.so`` of ``data`` in ``cache_root/<data sha256>/<build key[:16]>/``,
+    compiled there when missing (shared library only: DAQP, the controller, the data; the
+    API exported). Concurrent callers (campaign workers) are safe: each compiles in a folder
+    of its own and renames it into place atomically; a loser of that race uses the winner's.
+    ``daqp_dir``: where DAQP's source distribution is fetched (default ``build/``, shared with
+    ``python -m fmu_build.controller``)."""
+    sha = data.strings["data_sha256"]
+    cc = compiler()
+    try:
+        daqp = daqp_source(daqp_dir or REPO_ROOT / "build")
+    except RuntimeError as exc:
+        raise FmuBuildError(str(exc)) from None
+    key = _build_key(sha, daqp.sources + daqp.headers, cc)
+    final = Path(cache_root) / sha / key[:16]
+    lib = final / LIB_NAME
+    if lib.is_file():
+        return CachedLibrary(lib, sha, key, built=False)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=".build-"))
+    try:
+        _compile(data, daqp, cc, tmp)
+        (tmp / "stamp.json").write_text(json.dumps(
+            {"data_sha256": sha, "build_key": key, "schedule_key": data.strings["schedule_key"],
+             "daqp": daqp.version, "compiler": compiler_version(cc)}, indent=1))
+        BUILD_COUNT["builds"] += 1
+        if not install(tmp, final):
+            return CachedLibrary(lib, sha, key, built=False)  # another process was first
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return CachedLibrary(lib, sha, key, built=True)
+
+
+def install(staged: Path, final: Path) -> bool:
+    """Rename the folder ``staged`` to ``final`` (atomic); False when ``final`` exists already
+    (another process installed the same build first: ``staged`` is left to the caller)."""
+    try:
+        os.rename(staged, final)
+    except OSError:
+        if (final / LIB_NAME).is_file():
+            return False
+        raise
+    return True
+
+
+def _compile(data: ControllerData, daqp: DaqpSource, cc: str, out: Path) -> None:
+    """Compile the shared library into ``out`` (its objects in ``out/obj``, removed)."""
+    src, obj = out / "src", out / "obj"
+    src.mkdir()
+    obj.mkdir()
+    for f in (*daqp.sources, *daqp.headers):
+        shutil.copy2(f, src / f.name)
+    for n in (*LIB_SOURCES, *LIB_HEADERS):
+        shutil.copy2(C_DIR / n, src / n)
+    (src / "gcmpc_das_data.c").write_text(emit_c(data))
+    inc = f"-I{src}"
+    jobs: list[tuple[list[str], str]] = []
+    for f in daqp.sources:
+        o = str(obj / f"daqp_{f.stem}.o")
+        jobs.append(([cc, *DAQP_CFLAGS, "-fPIC", "-fvisibility=hidden", inc, "-c",
+                      str(src / f.name), "-o", o], o))
+    jobs.append(([cc, *DATA_CFLAGS, inc, "-c", str(src / "gcmpc_das_data.c"), "-o",
+                  str(obj / "data.o")], str(obj / "data.o")))
+    jobs.append(([cc, *CFLAGS, "-DGCMPC_DAS_SHARED", inc, "-c", str(src / "gcmpc_das.c"), "-o",
+                  str(obj / "gcmpc_das.o")], str(obj / "gcmpc_das.o")))
+    # the data file (MBs of constants) compiles alongside the small ones
+    procs = [(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True),
+              cmd) for cmd, _ in jobs]
+    failed = []
+    for p, cmd in procs:
+        text, _ = p.communicate()
+        if p.returncode != 0:
+            failed.append(f"$ {' '.join(cmd)}\n{text}")
+    if failed:
+        raise FmuBuildError("libgcmpc_das compile failed:\n" + "\n".join(failed))
+    objs = [o for _, o in jobs]
+    link = subprocess.run([cc, "-shared", "-o", str(out / LIB_NAME), *objs, "-lm"],
+                          capture_output=True, text=True, check=False)
+    if link.returncode != 0:
+        raise FmuBuildError(f"libgcmpc_das link failed:\n{link.stderr}{link.stdout}")
+    shutil.rmtree(obj)
+    shutil.rmtree(src)
