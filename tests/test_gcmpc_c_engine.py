@@ -108,9 +108,9 @@ def test_bench_run_gives_the_python_envelope(engine, python_run, plant_fmus, tmp
     res = run_bench(load_scenario("slalom"), tmp_path, plant_fmus["fmi2"], controller=engine)
     assert res.ok
     s = res.summary
-    for key in FIGURES:
-        for part in ("robust", "true"):
-            assert abs(s[key][part] - py[key][part]) <= ENVELOPE_TOL, (key, part)
+    diff = max(abs(s[key][part] - py[key][part]) for key in FIGURES for part in ("robust", "true"))
+    print(f"largest envelope difference gcmpc-c - gcmpc: {diff:.3g}")
+    assert diff <= ENVELOPE_TOL
     assert s["status_counts"] == py["status_counts"]
     mv, mp = s["model_validity"], py["model_validity"]
     assert mv["steps"] == mp["steps"] > 0

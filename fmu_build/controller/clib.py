@@ -63,6 +63,7 @@ class CController:
             raise MemoryError("gcmpc_das_new failed")
         self._in, self._out = CInput(), COutput()
         self._pin, self._pout = ctypes.byref(self._in), ctypes.byref(self._out)
+        self._step = lib.gcmpc_das_step  # bound once: no attribute lookup per step
 
     @property
     def schedule_key(self) -> str:
@@ -83,7 +84,7 @@ class CController:
         """One period; the returned structure is reused by the next call."""
         i = self._in
         i.vx, i.vy, i.r, i.delta_driver = vx, vy, r, delta_driver
-        self._lib.gcmpc_das_step(self._h, self._pin, self._pout)
+        self._step(self._h, self._pin, self._pout)
         return self._out
 
     def close(self) -> None:
@@ -138,6 +139,7 @@ def cached_library(data: ControllerData, cache_root: Path,
         return CachedLibrary(lib, sha, key, built=False)
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=".build-"))
+    tmp.chmod(0o755)  # a shared cache (mkdtemp makes it private)
     try:
         _compile(data, daqp, cc, tmp)
         (tmp / "stamp.json").write_text(json.dumps(

@@ -2,7 +2,7 @@
 
 ``python -m testbench.perf controller [-- --backend daqp|clarabel|osqp] [--amp DEG]
 [--duration S] [--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG]
-[--blend-vx M/S] [--random N] [--clock cpu|wall] [--baseline REV]]``
+[--blend-vx M/S] [--random N] [--clock cpu|wall] [--baseline REV] [--engine [--repeat R]]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
 amp sin(2 pi 0.5 t) (default 10 deg), on the Python reference plant (RK4, 20 ms control period),
@@ -14,6 +14,15 @@ reported time (median / p99 / max, and the ratio of the medians), the envelope f
 statuses and reasons. ``--random N``: N random in-range states, jumping every step (the
 deadline's worst case). ``--baseline REV``: the same slalom with the code of git revision REV
 (e.g. the commit before this work), in a subprocess, side by side.
+``--engine``: the Python controller and "gcmpc-c" (its exported, compiled C in process,
+``fmu_build.controller.engine``) side by side in one run: the Python controller's slalom
+(``make_controller("gcmpc", **C_SETTINGS)``, the settings gcmpc-c implements, default box,
+deadline and clock) is recorded, then its inputs are replayed ``--repeat`` times into both,
+interleaved step by step (a loaded machine slows both alike); per path the step (wall around
+``step``, and the controller's own time on its deadline clock), the Python QP solve and
+DAQP's own reported time (the Python run's solves: the C step solves the same problems with
+the same DAQP, the same iteration counts), the ratios to DAQP's own median, the largest
+angle difference and the status counts.
 Targets (issue #12): step p99 <= 200 us, max <= 1 ms, median <= 80 us; QP solve median within
 3 x of DAQP's own.
 """
@@ -72,12 +81,18 @@ def main(argv: list[str]) -> int:
                     help="git revision to compare with, interleaved runs of one harness "
                          "(before/after side by side, ratios to DAQP's own time)")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds of --compare")
+    ap.add_argument("--engine", action="store_true",
+                    help="the Python controller and gcmpc-c (compiled C) side by side")
+    ap.add_argument("--repeat", type=int, default=3, help="replays of the slalom (--engine)")
     ap.add_argument("--compare-random", type=int, default=0,
                     help="random in-range states in the first round of each side (--compare)")
     a = ap.parse_args(argv)
     if a.compare:
         _compare(a)
         return 0
+    if a.engine:
+        with single_blas_thread():
+            return _engine(a)
     # one BLAS thread, as in the bench and the ECU (see gcmpc_fmu.threads)
     with single_blas_thread():
         return _run(a)
@@ -177,6 +192,81 @@ def _run(a: argparse.Namespace) -> int:
                 _random_states(ctl, a.random)
         if a.baseline:
             _baseline(a)
+    return 0
+
+
+def _engine(a: argparse.Namespace) -> int:
+    """The Python controller and gcmpc-c interleaved on the recorded slalom (see the module
+    docstring)."""
+    from fmu_build.controller.export import C_SETTINGS
+    from gcmpc_fmu.controller import VehicleMeasurement
+    from gcmpc_fmu.controllers import make_controller
+
+    kw = dict(backend=a.backend, deadline_clock=a.clock)
+    py = make_controller("gcmpc", **kw, **C_SETTINGS)
+    eng = make_controller("gcmpc-c", **kw)
+    calls: list[tuple[float, float, float, float]] = []
+    step = py.step
+
+    def recorder(meas, dd):  # type: ignore[no-untyped-def]
+        calls.append((meas.vx, meas.vy, meas.r, dd))
+        return step(meas, dd)
+
+    py.step = recorder  # type: ignore[method-assign]
+    amp = math.radians(a.amp)
+    run_closed_loop(py, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
+                    ax_cmd=lambda t: 1.0, scales=CORNER)
+    py.step = step  # type: ignore[method-assign]
+    rec = _record_solves()
+    real = rec.pop()
+    w_py, o_py, w_c, o_c = [], [], [], []
+    worst, st_py, st_c = 0.0, Counter(), Counter()
+    gc.collect()
+    gc.freeze()
+    try:
+        for _ in range(a.repeat):
+            py.reset()
+            eng.reset()
+            for vx, vy, r, dd in calls:
+                m = VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r)
+                t0 = time.perf_counter()
+                cp = py.step(m, dd)
+                t1 = time.perf_counter()
+                cc = eng.step(m, dd)
+                t2 = time.perf_counter()
+                w_py.append(t1 - t0)
+                w_c.append(t2 - t1)
+                o_py.append(cp.solve_time)
+                o_c.append(cc.solve_time)
+                worst = max(worst, abs(cc.delta - cp.delta))
+                st_py[cp.reason or cp.status] += 1
+                st_c[cc.reason or cc.status] += 1
+    finally:
+        gc.unfreeze()
+        GCMPC.solve = real  # type: ignore[method-assign]
+    lib = [r[0] for r in rec]
+    own = [r[1] for r in rec if math.isfinite(r[1])]
+    own_med = float(np.median(own)) * 1e6
+    clk = py.settings.deadline_clock
+    print(f"side by side: gcmpc (Python, {C_SETTINGS}) and gcmpc-c (compiled C, "
+          f"{eng.library.path.name} of data {eng.library.data_sha256[:12]}), interleaved step "
+          f"by step: {len(calls)} steps x {a.repeat} replays of the {a.duration:g} s slalom; "
+          f"deadline {py.settings.deadline} s on the {clk} clock")
+    print(f"  {'':44s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]   median / DAQP's own")
+    rows = [("gcmpc step, wall", w_py), (f"gcmpc step, own ({clk} clock)", o_py),
+            ("gcmpc QP solve (library)", lib), ("DAQP's own solve (reported by DAQP)", own),
+            ("gcmpc-c step, wall (ctypes + command)", w_c),
+            (f"gcmpc-c step, inside C ({clk} clock)", o_c)]
+    for label, x in rows:
+        med, p99, mx = _pct(x)
+        print(f"  {label:44s} {med:8.1f} {p99:8.1f} {mx:9.1f}        {med / own_med:6.1f}x")
+    mp, mc = _pct(w_py)[0], _pct(w_c)[0]
+    print(f"  gcmpc / gcmpc-c (wall median): {mp / mc:.1f}x; max |delta_c - delta_py| "
+          f"{worst:.3g} rad")
+    print(f"  statuses / reasons: gcmpc {dict(st_py)}, gcmpc-c {dict(st_c)}")
+    print("  targets (issue #12): step median <= 80, p99 <= 200, max <= 1000 us; QP solve "
+          "median <= 3x DAQP's own (gcmpc-c: its whole step inside C bounds its QP solve)")
+    eng.close()
     return 0
 
 
