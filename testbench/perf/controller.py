@@ -266,8 +266,40 @@ def _engine(a: argparse.Namespace) -> int:
     print(f"  statuses / reasons: gcmpc {dict(st_py)}, gcmpc-c {dict(st_c)}")
     print("  targets (issue #12): step median <= 80, p99 <= 200, max <= 1000 us; QP solve "
           "median <= 3x DAQP's own (gcmpc-c: its whole step inside C bounds its QP solve)")
+    if a.random:
+        _random_side_by_side(py, eng, a.random)
     eng.close()
     return 0
+
+
+def _random_side_by_side(py, eng, n: int) -> None:  # type: ignore[no-untyped-def]
+    """Both controllers on the same random in-range states (jumping every step, seed 12),
+    interleaved: wall and own-clock step times, steps over the deadline, reasons."""
+    from gcmpc_fmu.controller import VehicleMeasurement
+
+    rng = np.random.default_rng(12)
+    st = py.settings
+    lim = (st.max_abs_vx, st.max_abs_vy, st.max_abs_r, st.max_abs_delta)
+    py.reset()
+    eng.reset()
+    out = {"gcmpc": ([], [], Counter()), "gcmpc-c": ([], [], Counter())}
+    for _ in range(n):
+        x = [rng.uniform(-m, m) for m in lim]
+        x[0] = abs(x[0])
+        m = VehicleMeasurement(0.0, x[0], x[1], x[2])
+        for name, ctl in (("gcmpc", py), ("gcmpc-c", eng)):
+            wall, own, reasons = out[name]
+            t0 = time.perf_counter()
+            cmd = ctl.step(m, x[3])
+            wall.append(time.perf_counter() - t0)
+            own.append(cmd.solve_time)
+            reasons[cmd.reason or cmd.status] += 1
+    print(f"  {n} random in-range states with jumps (seed 12), interleaved; deadline "
+          f"{st.deadline} s on the {st.deadline_clock} clock:")
+    for name, (wall, own, reasons) in out.items():
+        over = sum(t > st.deadline for t in own) if st.deadline else 0
+        print(f"    {name:8s} wall {_stats(wall)}; own {_stats(own)}; over the deadline {over}")
+        print(f"    {'':8s} {dict(reasons)}")
 
 
 def _random_states(ctl: GCMPCController, n: int) -> None:
