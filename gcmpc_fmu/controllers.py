@@ -83,7 +83,9 @@ def _registration(name: str) -> _Registration:
     ep = _plugins().get(key)
     if ep is None:
         raise ValueError(
-            f"unknown controller {name!r}; available: {', '.join(available_controllers())}")
+            f"unknown controller {name!r}; available: {', '.join(available_controllers())} "
+            f"(plugins are the installed entry points {PLUGIN_GROUP!r}: after adding one, "
+            "reinstall the project, pip install -e .)")
     try:
         factory = ep.load()
     except Exception as exc:  # the plugin's own import failed: say which and why

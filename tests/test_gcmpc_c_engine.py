@@ -13,6 +13,8 @@ shared design cache on first use (``<cache>/clib/``), so only a cold cache pays 
 from __future__ import annotations
 
 import math
+import re
+from importlib import metadata
 
 import numpy as np
 import pytest
@@ -21,7 +23,7 @@ from _bench_helpers import run_bench
 from fmu_build.controller import clib
 from fmu_build.controller.engine import GcmpcCController
 from fmu_build.controller.export import C_SETTINGS
-from gcmpc_fmu import das, steering_limits
+from gcmpc_fmu import controllers, das, steering_limits
 from gcmpc_fmu.controller import SteeringController, VehicleMeasurement
 from gcmpc_fmu.controllers import available_controllers, controller_takes_vehicle, make_controller
 from gcmpc_fmu.threads import single_blas_thread
@@ -210,3 +212,17 @@ def test_the_bench_setup_treats_it_as_the_das(plant_fmus):
     """A lockstep bench setup of gcmpc-c gets no compute budget, as "gcmpc" does."""
     setup = build_setup(load_scenario("slalom"), plant_fmus["fmi2"], "gcmpc-c")
     assert setup.controller_settings == {"deadline": None}
+
+
+def test_a_plugin_that_cannot_load_is_named(monkeypatch):
+    """An entry point whose module is missing: a ValueError naming the controller and the
+    plugin, not an ImportError from inside the registry; an unknown name lists gcmpc-c."""
+    ep = metadata.EntryPoint(name="broken-c", value="no_such_module_x:make",
+                             group=controllers.PLUGIN_GROUP)
+    real = controllers._plugins
+    monkeypatch.setattr(controllers, "_plugins", lambda: {**real(), "broken-c": ep})
+    with pytest.raises(ValueError, match=re.escape("'broken-c' (plugin no_such_module_x:make) "
+                                                   "cannot be loaded")):
+        make_controller("broken-c")
+    with pytest.raises(ValueError, match=r"unknown controller 'nope'.*gcmpc-c"):
+        make_controller("nope")
