@@ -493,15 +493,16 @@ class GCMPCController:
             self._ref_cache[key] = m
         return m
 
-    def prepare(self) -> None:
-        """Tabulate the driver reference model over the grid's speeds (1 cm/s) and, under a
-        deadline, set up every grid point's online problem and its backup now, so that no
-        step pays for it (once: later calls return at once). Without a deadline (lockstep
-        runs) the online problems are set up on first use: the same problems, so the same
-        commands, without ~10 ms per design of a refined schedule at the start of every run."""
+    def prepare(self, solvers: bool | None = None) -> None:
+        """Tabulate the driver reference model over the grid's speeds (1 cm/s) and, with
+        ``solvers`` (default: under a deadline), set up every grid point's online problem, its
+        solver workspace and its backup now, so that no step pays for it (once: later calls
+        return at once; a reset keeps them). Without a deadline (lockstep runs) the online
+        problems are set up on first use: the same problems, so the same commands, without
+        ~10 ms per design of a refined schedule at the start of every run."""
         if self._prepared:
             return
-        if self.settings.deadline is not None:
+        if self.settings.deadline is not None if solvers is None else solvers:
             for row in self.schedule.points:
                 for gp in row:
                     if gp.design is not None:

@@ -36,6 +36,10 @@ class CController:
         lib.gcmpc_das_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(CInput),
                                        ctypes.POINTER(COutput)]
         lib.gcmpc_das_step.restype = ctypes.c_int
+        lib.gcmpc_das_prepare.argtypes = [ctypes.c_void_p]
+        lib.gcmpc_das_prepare.restype = ctypes.c_int
+        lib.gcmpc_das_workspace_setups.argtypes = [ctypes.c_void_p]
+        lib.gcmpc_das_workspace_setups.restype = ctypes.c_long
         for f in ("gcmpc_das_schedule_key", "gcmpc_das_data_sha256"):
             getattr(lib, f).restype = ctypes.c_char_p
             getattr(lib, f).argtypes = [ctypes.c_void_p]
@@ -59,7 +63,19 @@ class CController:
                                          1 if clock == "wall" else 0)
 
     def reset(self) -> None:
+        """Forget the state and the warm starts (the DAQP workspaces stay set up)."""
         self._lib.gcmpc_das_reset(self._h)
+
+    def prepare(self) -> None:
+        """Set every design's DAQP workspace up now (``gcmpc_das_prepare``), so that no step
+        allocates; the steps are the same as without it. RuntimeError if one failed."""
+        if self._lib.gcmpc_das_prepare(self._h) < 0:
+            raise RuntimeError("gcmpc_das_prepare: a DAQP workspace could not be set up")
+
+    @property
+    def workspace_setups(self) -> int:
+        """DAQP workspaces set up since the instance was made (``gcmpc_das_workspace_setups``)."""
+        return int(self._lib.gcmpc_das_workspace_setups(self._h))
 
     def step(self, vx: float, vy: float, r: float, delta_driver: float) -> COutput:
         """One period; the returned structure is reused by the next call."""

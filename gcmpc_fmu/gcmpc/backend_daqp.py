@@ -85,14 +85,24 @@ class DaqpBackend:
             self._w[env] = form.row_lin
         self._b_rows = self.bup[nxs:]
         self.model = None
+        self._restart = False  # set up, the next solve starts from the base working set
         self.solver_time = math.nan
         self._lam: np.ndarray | None = None  # duals of the last solve (its working set)
         self._start: np.ndarray | None = None  # a working set to start the next solve from
 
     def reset(self) -> None:
-        """Forget the warm active set (the model is set up again on the next solve)."""
-        self.model = None
+        """Forget the warm active set; a set-up model stays (its factorization depends on the
+        design only) and its next solve starts from the base working set, as a new one."""
         self._lam = self._start = None
+        self._restart = self.model is not None
+
+    def prepare(self) -> None:
+        """Set the DAQP model up now (otherwise on the first solve): the same solves follow."""
+        if self.model is None:
+            start, self._start = self._start, None
+            self._setup()
+            self._start = start
+            self._restart = True
 
     def active_set(self) -> np.ndarray | None:
         """The sense flags of the last solve's working set (None before a successful solve)."""
@@ -113,6 +123,7 @@ class DaqpBackend:
         m = self._daqp.Model()
         start = self._start if self._start is not None else self.sense
         self._start = None
+        self._restart = False
         self.f[: self._nx] = self.form.f
         m.setup(self.H, self.f, self.A, self.bup, self.blo, start)
         if self._soft:
@@ -132,9 +143,11 @@ class DaqpBackend:
             f = self.f
         if self.model is None:
             self._setup()
-        elif self._start is not None:
-            self.model.update(f=f, bupper=self.bup, sense=self._start)
+        elif self._start is not None or self._restart:
+            start = self._start if self._start is not None else self.sense
+            self.model.update(f=f, bupper=self.bup, sense=start)
             self._start = None
+            self._restart = False
         else:
             self.model.update(f=f, bupper=self.bup)
         x, _fval, flag, info = self.model.solve()

@@ -250,7 +250,12 @@ class GCMPC:
         return b
 
     def prepare(self) -> None:
-        """Set up the backup backend too (otherwise on its first use, ~10 ms)."""
+        """Set the primary backend's solver up now where it defers that to its first solve
+        (DAQP: the workspace and its factorization) and the backup too (otherwise on its first
+        use, ~10 ms); the solves that follow are the same."""
+        primary = self.backend_of(self.settings.backend)
+        if hasattr(primary, "prepare"):
+            primary.prepare()
         if self.settings.backup is not None:
             self.backend_of(self.settings.backup)
 

@@ -22,6 +22,11 @@ FmuController *fmu_new(const char *name, fmu_log_fn log, void *env) {
     c->data = &GCMPC_DAS_DATA;
     c->das = gcmpc_das_new(c->data);
     if (!c->das) { free(c); return NULL; }
+    /* every design's DAQP workspace now: no doStep allocates; a failure here is not fatal
+     * (that design's first solve tries again, a failure there is the solver-failed fallback) */
+    if (gcmpc_das_prepare(c->das) < 0 && log)
+        log(env, name ? name : "GCMPC_DAS", 1, "logStatusWarning",
+            "a DAQP workspace could not be set up at instantiation");
     c->log = log;
     c->log_env = env;
     snprintf(c->name, sizeof c->name, "%s", name ? name : "GCMPC_DAS");

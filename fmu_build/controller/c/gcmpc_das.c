@@ -20,6 +20,8 @@
 #define NX0 6 /* augmented state [vy_ref, r_ref, delta_ref, vy, r, 1] */
 #define SENSE_ACTIVE 1
 #define SENSE_LOWER 2
+#define SENSE_SOFT 8
+#define SENSE_SLACK_FIXED 32 /* DAQP: a soft row in the working set with its slack at zero */
 
 typedef struct {
     DAQPWorkspace *work; /* NULL: not set up (the Python backend's model is None) */
@@ -28,6 +30,7 @@ typedef struct {
     int *base_sense, *start, *setup_sense;
     int lam_ok;        /* the last solve succeeded: lam is its working set */
     int start_pending; /* a working set handed over from another design */
+    int restart;       /* set up, but the next solve starts from the base working set (reset) */
 } design_rt;
 
 struct gcmpc_das {
@@ -42,6 +45,7 @@ struct gcmpc_das {
     double deadline;
     int clock;
     double time_limit; /* DAQP's own time limit [s] (0: none), from the deadline and clock */
+    long setups;       /* DAQP workspaces set up (allocated, factorized) since gcmpc_das_new */
 };
 
 /* one solve's answer (the Python Solution's fields the controller reads) */
@@ -264,11 +268,11 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
 
 void gcmpc_das_reset(gcmpc_das *s) {
     int d;
-    for (d = 0; d < s->D->n_designs; d++) {
+    for (d = 0; d < s->D->n_designs; d++) { /* the workspaces stay; their working sets go */
         design_rt *r = &s->rt[d];
-        free_work(r);
         r->lam_ok = 0;
         r->start_pending = 0;
+        r->restart = r->work != NULL;
     }
     s->xref[0] = s->xref[1] = 0.0;
     s->has_u_prev = 0;
@@ -371,43 +375,68 @@ static void fallback(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r
     }
 }
 
-/* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag */
-static int daqp_run(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters) {
+/* DaqpBackend._setup: a design's DAQP workspace over its problem, the working set `sense`;
+ * 0, or -100 (out of memory) / -101 (DAQP refused the problem) */
+static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const int *sense) {
     const gcmpc_das_data *D = s->D;
+    int mt = g->nx + g->mr;
+    memcpy(r->setup_sense, sense, sizeof(int) * (size_t)mt);
+    r->work = (DAQPWorkspace *)calloc(1, sizeof(DAQPWorkspace));
+    if (!r->work) return -100;
+    s->setups++;
+    allocate_daqp_settings(r->work);
+    r->qp.n = g->nx;
+    r->qp.m = mt;
+    r->qp.ms = g->nx;
+    r->qp.H = (c_float *)g->H;
+    r->qp.f = r->f;
+    r->qp.A = (c_float *)g->A;
+    r->qp.bupper = r->bup;
+    r->qp.blower = (c_float *)g->blo;
+    r->qp.sense = r->setup_sense;
+    r->qp.break_points = NULL;
+    r->qp.nh = 0;
+    r->qp.problem_type = 0;
+    if (setup_daqp_main(&r->qp, r->work, NULL, 0) < 0) {
+        /* the Python backend raises here; the library turns that into "solver-failed" */
+        free(r->work);
+        r->work = NULL;
+        return -101;
+    }
+    if (g->soft) daqp_set_soft_weights(r->work, NULL, (c_float *)g->rho, NULL,
+                                       (c_float *)g->wsoft);
+    if (D->iter_limit > 0) r->work->settings->iter_limit = D->iter_limit;
+    if (s->time_limit > 0) r->work->settings->time_limit = s->time_limit;
+    return 0;
+}
+
+int gcmpc_das_prepare(gcmpc_das *s) {
+    int d, bad = 0;
+    for (d = 0; d < s->D->n_designs; d++) {
+        design_rt *r = &s->rt[d];
+        if (r->work) continue;
+        if (setup_work(s, &s->D->designs[d], r, s->D->designs[d].sense) < 0) bad++;
+        else r->restart = 1; /* the first solve passes its working set (DaqpBackend.prepare) */
+    }
+    return bad ? -1 : 0;
+}
+
+long gcmpc_das_workspace_setups(const gcmpc_das *s) { return s->setups; }
+
+/* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag */
+static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters) {
     DAQPResult res;
     int flag, mt = g->nx + g->mr;
     if (!r->work) { /* a new model: set up from the handed-over working set or the base one */
+        int e = setup_work(s, g, r, r->start_pending ? r->start : r->base_sense);
+        r->start_pending = 0;
+        r->restart = 0;
+        if (e < 0) return e;
+    } else if (r->start_pending || r->restart) { /* the handed-over or the base working set */
         memcpy(r->setup_sense, r->start_pending ? r->start : r->base_sense,
                sizeof(int) * (size_t)mt);
         r->start_pending = 0;
-        r->work = (DAQPWorkspace *)calloc(1, sizeof(DAQPWorkspace));
-        if (!r->work) return -100;
-        allocate_daqp_settings(r->work);
-        r->qp.n = g->nx;
-        r->qp.m = mt;
-        r->qp.ms = g->nx;
-        r->qp.H = (c_float *)g->H;
-        r->qp.f = r->f;
-        r->qp.A = (c_float *)g->A;
-        r->qp.bupper = r->bup;
-        r->qp.blower = (c_float *)g->blo;
-        r->qp.sense = r->setup_sense;
-        r->qp.break_points = NULL;
-        r->qp.nh = 0;
-        r->qp.problem_type = 0;
-        if (setup_daqp_main(&r->qp, r->work, NULL, 0) < 0) {
-            /* the Python backend raises here; the library turns that into "solver-failed" */
-            free(r->work);
-            r->work = NULL;
-            return -101;
-        }
-        if (g->soft) daqp_set_soft_weights(r->work, NULL, (c_float *)g->rho, NULL,
-                                           (c_float *)g->wsoft);
-        if (D->iter_limit > 0) r->work->settings->iter_limit = D->iter_limit;
-        if (s->time_limit > 0) r->work->settings->time_limit = s->time_limit;
-    } else if (r->start_pending) {
-        memcpy(r->setup_sense, r->start, sizeof(int) * (size_t)mt);
-        r->start_pending = 0;
+        r->restart = 0;
         r->qp.sense = r->setup_sense;
         daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d | DAQP_UPDATE_sense, r->work, &r->qp);
     } else {
@@ -423,7 +452,7 @@ static int daqp_run(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r,
     return flag;
 }
 
-static void solve(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const double *x0,
+static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const double *x0,
                   const double *o, int has_up, double up, int has_dm, double dm, solution *sol) {
     const gcmpc_das_data *D = s->D;
     double *b = r->bup + g->nx; /* [b_env; b_sig; b_du] */

@@ -12,9 +12,11 @@
  *          input), cost_bound (guaranteed cost bound, NaN likewise), solve_time [s].
  *
  * Every state lives in the instance (no globals; the exported data is read-only and may be
- * shared by any number of instances). gcmpc_das_new allocates the instance; the first solve of
- * each design after gcmpc_das_new / gcmpc_das_reset sets its DAQP workspace up (allocation),
- * as the Python controller does. Bad input never crashes and never gives a NaN command: it is
+ * shared by any number of instances). gcmpc_das_new allocates the instance; gcmpc_das_prepare
+ * sets every design's DAQP workspace up (allocation, factorization) at start-up, otherwise the
+ * first solve of each design does, as the Python controller does. A workspace, once set up,
+ * stays until gcmpc_das_free (gcmpc_das_reset keeps it and forgets its working set): after
+ * gcmpc_das_prepare no step allocates (gcmpc_das_workspace_setups counts the set-ups). Bad input never crashes and never gives a NaN command: it is
  * rejected (status fallback, reason GCMPC_DAS_REASON_INVALID_MEASUREMENT).
  */
 #ifndef GCMPC_DAS_H
@@ -66,7 +68,16 @@ typedef struct gcmpc_das gcmpc_das;
 /* A new instance over `data` (NULL when out of memory). */
 GCMPC_DAS_API gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data);
 GCMPC_DAS_API void gcmpc_das_free(gcmpc_das *s);
-/* Zero the reference state, forget the previous command and every solver warm start. */
+/* Set every design's DAQP workspace up now (call once after gcmpc_das_new, before the first
+ * step); the steps are the same as without it (the same working sets, the same commands).
+ * 0, or -1 when a workspace could not be set up (that design's solves then try again, and a
+ * failure gives the fallback, reason solver-failed). */
+GCMPC_DAS_API int gcmpc_das_prepare(gcmpc_das *s);
+/* The number of DAQP workspaces set up since gcmpc_das_new (gcmpc_das_prepare: one per design;
+ * every later set-up would be an allocation inside a step). */
+GCMPC_DAS_API long gcmpc_das_workspace_setups(const gcmpc_das *s);
+/* Zero the reference state, forget the previous command and every solver warm start (the DAQP
+ * workspaces stay set up). */
 GCMPC_DAS_API void gcmpc_das_reset(gcmpc_das *s);
 /* Compute budget of one step [s] (<= 0 or not finite: none) on `clock` (GCMPC_DAS_CLOCK_*);
  * the exported default is the designed controller's DasSettings.deadline. */
