@@ -13,8 +13,17 @@ not affected).
 
 Warm starts: across the solves of one design DAQP keeps its working set. Another design of the
 same structure (a gain-schedule switch) can start from this one's final working set
-(:meth:`DaqpBackend.active_set` -> :meth:`DaqpBackend.warm_start`): on the vehicle schedule a
-switch then takes a few iterations instead of ~90 from the stale or empty set.
+(:meth:`DaqpBackend.active_set` -> :meth:`DaqpBackend.warm_start`): the rows with a nonzero
+multiplier, and for a soft row its slack state (DAQP's penalty 0.5 rho (|lam| - w)_+^2: no slack
+while |lam| <= w), which DAQP otherwise starts as "slack free". On the default box's slalom a
+switch then takes 38 iterations at the median instead of 53 without the slack state and ~80
+from the empty set (``python -m testbench.perf cfmu`` prints the distributions). Shifting the
+working set by one stage (row k from row k + 1 of the previous plan), within a design or at a
+switch, was measured and is worse (within a design: median 17 iterations instead of 3).
+
+:meth:`DaqpBackend.prepare` sets the model up before the first solve; :meth:`DaqpBackend.reset`
+keeps a set-up model and starts its next solve from the base working set (the same solves as a
+new model, bit for bit).
 """
 
 from __future__ import annotations
@@ -28,7 +37,8 @@ from .formulation import Formulation, PathResult, all_finite
 __all__ = ["DaqpBackend"]
 
 _INF = 1e30
-_ACTIVE, _LOWER, _SOFT = 1, 2, 8  # DAQP sense flags: in the working set, at its lower bound, soft
+# DAQP sense flags: in the working set, at its lower bound, soft, a soft row's slack held at 0
+_ACTIVE, _LOWER, _SOFT, _SLACK_FIXED = 1, 2, 8, 32
 _SETTINGS = ("iter_limit", "primal_tol", "dual_tol", "eps_prox", "cycle_tol", "time_limit",
              "zero_tol", "pivot_tol", "progress_tol", "refactor_tol")
 # DAQP exit flags that are not "optimal" (1) / "soft optimal" (2)
@@ -99,18 +109,18 @@ class DaqpBackend:
     def prepare(self) -> None:
         """Set the DAQP model up now (otherwise on the first solve): the same solves follow."""
         if self.model is None:
-            start, self._start = self._start, None
             self._setup()
-            self._start = start
-            self._restart = True
 
     def active_set(self) -> np.ndarray | None:
         """The sense flags of the last solve's working set (None before a successful solve)."""
         if self._lam is None:
             return None
+        lam = self._lam
         s = self.sense.copy()
-        s[self._lam > 0] |= _ACTIVE
-        s[self._lam < 0] |= _ACTIVE | _LOWER
+        s[lam > 0] |= _ACTIVE
+        s[lam < 0] |= _ACTIVE | _LOWER
+        if self._soft:  # a soft row whose |multiplier| is within its weight has no slack
+            s[(self.sense & _SOFT != 0) & (lam != 0) & (np.abs(lam) <= self._w)] |= _SLACK_FIXED
         return s
 
     def warm_start(self, sense: np.ndarray | None) -> None:
@@ -120,12 +130,12 @@ class DaqpBackend:
             self._start = sense
 
     def _setup(self) -> None:
+        """The model from the base working set; the first solve passes its working set (the
+        base one or a handed-over one) once the soft weights are in (DAQP reads them to start
+        a soft row in its slack state), so that solve is the same whenever the set-up ran."""
         m = self._daqp.Model()
-        start = self._start if self._start is not None else self.sense
-        self._start = None
-        self._restart = False
         self.f[: self._nx] = self.form.f
-        m.setup(self.H, self.f, self.A, self.bup, self.blo, start)
+        m.setup(self.H, self.f, self.A, self.bup, self.blo, self.sense)
         if self._soft:
             m.soft_weights(rho_u=self._rho, w_u=self._w)
         if self._opts:
@@ -133,6 +143,7 @@ class DaqpBackend:
             st.update(self._opts)
             m.settings = st
         self.model = m
+        self._restart = True
 
     def solve(self) -> PathResult:
         form = self.form
@@ -143,7 +154,7 @@ class DaqpBackend:
             f = self.f
         if self.model is None:
             self._setup()
-        elif self._start is not None or self._restart:
+        if self._start is not None or self._restart:
             start = self._start if self._start is not None else self.sense
             self.model.update(f=f, bupper=self.bup, sense=start)
             self._start = None

@@ -375,8 +375,11 @@ static void fallback(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r
     }
 }
 
-/* DaqpBackend._setup: a design's DAQP workspace over its problem, the working set `sense`;
- * 0, or -100 (out of memory) / -101 (DAQP refused the problem) */
+/* DaqpBackend._setup: a design's DAQP workspace over its problem from the working set `sense`
+ * (the base one); its first solve passes the working set it starts from once the soft weights
+ * are in (DAQP reads them to start a soft row in its slack state): that solve is then the same
+ * whether the set-up ran in gcmpc_das_prepare or in the step. 0, or -100 (out of memory) /
+ * -101 (DAQP refused the problem) */
 static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const int *sense) {
     const gcmpc_das_data *D = s->D;
     int mt = g->nx + g->mr;
@@ -407,6 +410,7 @@ static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, con
                                        (c_float *)g->wsoft);
     if (D->iter_limit > 0) r->work->settings->iter_limit = D->iter_limit;
     if (s->time_limit > 0) r->work->settings->time_limit = s->time_limit;
+    r->restart = 1; /* the first solve passes its working set, the soft weights in */
     return 0;
 }
 
@@ -415,8 +419,7 @@ int gcmpc_das_prepare(gcmpc_das *s) {
     for (d = 0; d < s->D->n_designs; d++) {
         design_rt *r = &s->rt[d];
         if (r->work) continue;
-        if (setup_work(s, &s->D->designs[d], r, s->D->designs[d].sense) < 0) bad++;
-        else r->restart = 1; /* the first solve passes its working set (DaqpBackend.prepare) */
+        if (setup_work(s, &s->D->designs[d], r, r->base_sense) < 0) bad++;
     }
     return bad ? -1 : 0;
 }
@@ -427,12 +430,14 @@ long gcmpc_das_workspace_setups(const gcmpc_das *s) { return s->setups; }
 static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters) {
     DAQPResult res;
     int flag, mt = g->nx + g->mr;
-    if (!r->work) { /* a new model: set up from the handed-over working set or the base one */
-        int e = setup_work(s, g, r, r->start_pending ? r->start : r->base_sense);
-        r->start_pending = 0;
-        r->restart = 0;
-        if (e < 0) return e;
-    } else if (r->start_pending || r->restart) { /* the handed-over or the base working set */
+    if (!r->work) { /* a new model (DaqpBackend._setup) */
+        int e = setup_work(s, g, r, r->base_sense);
+        if (e < 0) {
+            r->start_pending = 0;
+            return e;
+        }
+    }
+    if (r->start_pending || r->restart) { /* the handed-over or the base working set */
         memcpy(r->setup_sense, r->start_pending ? r->start : r->base_sense,
                sizeof(int) * (size_t)mt);
         r->start_pending = 0;
@@ -673,10 +678,14 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
         const gcmpc_das_design *gs = &D->designs[s->last];
         int mt = g->nx + g->mr, i;
         if (src->lam_ok && gs->nx + gs->mr == mt) {
-            for (i = 0; i < mt; i++) {
+            for (i = 0; i < mt; i++) { /* DaqpBackend.active_set */
                 int sn = src->base_sense[i];
-                if (src->lam[i] > 0) sn |= SENSE_ACTIVE;
-                if (src->lam[i] < 0) sn |= SENSE_ACTIVE | SENSE_LOWER;
+                double l = src->lam[i];
+                if (l > 0) sn |= SENSE_ACTIVE;
+                if (l < 0) sn |= SENSE_ACTIVE | SENSE_LOWER;
+                /* a soft row whose |multiplier| is within its weight has no slack */
+                if (gs->soft && (sn & SENSE_SOFT) && l != 0 && fabs(l) <= gs->wsoft[i])
+                    sn |= SENSE_SLACK_FIXED;
                 rt->start[i] = sn;
             }
             rt->start_pending = 1;
