@@ -99,11 +99,13 @@ class DaqpBackend:
         self.solver_time = math.nan
         self._lam: np.ndarray | None = None  # duals of the last solve (its working set)
         self._start: np.ndarray | None = None  # a working set to start the next solve from
+        self._start_x: np.ndarray | None = None  # the variables it was the optimum of
+        self._x_last: np.ndarray | None = None  # the variables of the last solve
 
     def reset(self) -> None:
         """Forget the warm active set; a set-up model stays (its factorization depends on the
         design only) and its next solve starts from the base working set, as a new one."""
-        self._lam = self._start = None
+        self._lam = self._start = self._start_x = self._x_last = None
         self._restart = self.model is not None
 
     def prepare(self) -> None:
@@ -123,11 +125,38 @@ class DaqpBackend:
             s[(self.sense & _SOFT != 0) & (lam != 0) & (np.abs(lam) <= self._w)] |= _SLACK_FIXED
         return s
 
-    def warm_start(self, sense: np.ndarray | None) -> None:
+    @property
+    def last_x(self) -> np.ndarray | None:
+        """The variables of the last successful solve (None otherwise)."""
+        return self._x_last
+
+    def warm_start(self, sense: np.ndarray | None, x: np.ndarray | None = None) -> None:
         """Start the next solve from ``sense`` (another design's :meth:`active_set`; ignored
-        when None or of another size)."""
+        when None or of another size). With ``x``, that design's :attr:`last_x`: in each
+        1-norm epigraph block with a row in ``sense``, the row of this problem that is largest
+        at ``x`` (this step's right-hand sides) takes the block's place (:meth:`_epigraph_rows`)."""
         if sense is not None and sense.shape == self.sense.shape:
             self._start = sense
+            self._start_x = x if x is not None and x.shape == (self._nx,) else None
+
+    def _epigraph_rows(self, start: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``start`` with each 1-norm epigraph block (the 2^q sign rows sigma' y_a <= t_a of one
+        t_a) that has a row in the working set reduced to the one row with the largest value
+        sigma' (Yw w + Yx x0) - t_a at ``x`` (the first of equal ones): the sign pattern of
+        y_a under this design's data, where the other design's pattern may differ."""
+        form = self.form
+        nt, nsig = form.cd.nt, form.nsig
+        if not (nt and nsig) or self._ns:
+            return start
+        r0, nxs = form.nrows, self.A.shape[1]
+        res = (self.A[r0:r0 + nsig, :] @ x - form.b_sig).reshape(nt, nsig // nt)
+        out = start.copy()
+        blk = out[nxs + r0:nxs + r0 + nsig].reshape(nt, nsig // nt)  # a view into out
+        on = (blk & _ACTIVE).any(axis=1)
+        blk[on] &= ~(_ACTIVE | _LOWER)
+        rows = np.flatnonzero(on)
+        blk[rows, res[rows].argmax(axis=1)] |= _ACTIVE
+        return out
 
     def _setup(self) -> None:
         """The model from the base working set; the first solve passes its working set (the
@@ -156,6 +185,9 @@ class DaqpBackend:
             self._setup()
         if self._start is not None or self._restart:
             start = self._start if self._start is not None else self.sense
+            if self._start is not None and self._start_x is not None:
+                start = self._epigraph_rows(start, self._start_x)
+            self._start_x = None
             self.model.update(f=f, bupper=self.bup, sense=start)
             self._start = None
             self._restart = False
@@ -163,6 +195,7 @@ class DaqpBackend:
             self.model.update(f=f, bupper=self.bup)
         x, _fval, flag, info = self.model.solve()
         self._lam = info.get("lam") if flag in (1, 2) else None
+        self._x_last = x if flag in (1, 2) else None
         self.solver_time = float(info.get("solve_time", math.nan))
         it = int(info.get("iterations", 0))
         if flag not in (1, 2) or x is None or not all_finite(x):

@@ -267,7 +267,7 @@ class GCMPC:
         src = other._backends.get(name)
         if src is None or not hasattr(src, "active_set"):
             return
-        self.backend_of(name).warm_start(src.active_set())
+        self.backend_of(name).warm_start(src.active_set(), getattr(src, "last_x", None))
 
     def step_data(self) -> dict[str, Any]:
         """The data of this design that one DAQP step reads (``docs/controller.md`` section 8):

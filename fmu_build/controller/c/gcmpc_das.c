@@ -27,9 +27,11 @@ typedef struct {
     DAQPWorkspace *work; /* NULL: not set up (the Python backend's model is None) */
     DAQPProblem qp;
     double *f, *bup, *x, *lam, *o_rows, *s, *vf, *phi, *tmp;
+    double *start_x;   /* the variables the handed-over working set was the optimum of */
     int *base_sense, *start, *setup_sense;
     int lam_ok;        /* the last solve succeeded: lam is its working set */
     int start_pending; /* a working set handed over from another design */
+    int start_x_ok;    /* start_x holds them */
     int restart;       /* set up, but the next solve starts from the base working set (reset) */
 } design_rt;
 
@@ -220,7 +222,7 @@ void gcmpc_das_free(gcmpc_das *s) {
             design_rt *r = &s->rt[d];
             free_work(r);
             free(r->f); free(r->bup); free(r->x); free(r->lam); free(r->o_rows); free(r->s);
-            free(r->vf); free(r->phi); free(r->tmp);
+            free(r->vf); free(r->phi); free(r->tmp); free(r->start_x);
             free(r->base_sense); free(r->start); free(r->setup_sense);
         }
         free(s->rt);
@@ -242,6 +244,7 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
         r->f = (double *)malloc(sizeof(double) * (size_t)g->nx);
         r->bup = (double *)malloc(sizeof(double) * (size_t)mt);
         r->x = (double *)calloc((size_t)g->nx, sizeof(double));
+        r->start_x = (double *)calloc((size_t)g->nx, sizeof(double));
         r->lam = (double *)calloc((size_t)mt, sizeof(double));
         r->o_rows = (double *)calloc((size_t)g->nrows + 1, sizeof(double));
         r->s = (double *)calloc((size_t)g->nrows + 1, sizeof(double));
@@ -251,7 +254,7 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
         r->base_sense = (int *)malloc(sizeof(int) * (size_t)mt);
         r->start = (int *)malloc(sizeof(int) * (size_t)mt);
         r->setup_sense = (int *)malloc(sizeof(int) * (size_t)mt);
-        if (!r->f || !r->bup || !r->x || !r->lam || !r->o_rows || !r->s || !r->vf || !r->phi
+        if (!r->f || !r->bup || !r->x || !r->start_x || !r->lam || !r->o_rows || !r->s || !r->vf
             || !r->tmp || !r->base_sense || !r->start || !r->setup_sense) {
             gcmpc_das_free(s);
             return NULL;
@@ -272,6 +275,7 @@ void gcmpc_das_reset(gcmpc_das *s) {
         design_rt *r = &s->rt[d];
         r->lam_ok = 0;
         r->start_pending = 0;
+        r->start_x_ok = 0;
         r->restart = r->work != NULL;
     }
     s->xref[0] = s->xref[1] = 0.0;
@@ -426,6 +430,29 @@ int gcmpc_das_prepare(gcmpc_das *s) {
 
 long gcmpc_das_workspace_setups(const gcmpc_das *s) { return s->setups; }
 
+/* DaqpBackend._epigraph_rows: each 1-norm epigraph block (the nsig / nt sign rows of one t_a)
+ * with a row in the working set `sense` reduced to its row with the largest value A_i x - b_i
+ * at the handed-over x (the first of equal ones) */
+static void epigraph_rows(const gcmpc_das_design *g, const design_rt *r, int *sense) {
+    const double *b = r->bup + g->nx;
+    int a, j, nsg, i0;
+    if (!g->nt || !g->nsig) return;
+    nsg = g->nsig / g->nt;
+    for (a = 0; a < g->nt; a++) {
+        int on = 0, best = 0;
+        double vbest = 0.0;
+        i0 = g->nrows + a * nsg; /* row of A / b */
+        for (j = 0; j < nsg; j++) on |= sense[g->nx + i0 + j] & SENSE_ACTIVE;
+        if (!on) continue;
+        for (j = 0; j < nsg; j++) {
+            double v = dot(g->A + (size_t)(i0 + j) * g->nx, r->start_x, g->nx) - b[i0 + j];
+            sense[g->nx + i0 + j] &= ~(SENSE_ACTIVE | SENSE_LOWER);
+            if (j == 0 || v > vbest) { vbest = v; best = j; }
+        }
+        sense[g->nx + i0 + best] |= SENSE_ACTIVE;
+    }
+}
+
 /* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag */
 static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters) {
     DAQPResult res;
@@ -440,6 +467,8 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
     if (r->start_pending || r->restart) { /* the handed-over or the base working set */
         memcpy(r->setup_sense, r->start_pending ? r->start : r->base_sense,
                sizeof(int) * (size_t)mt);
+        if (r->start_pending && r->start_x_ok) epigraph_rows(g, r, r->setup_sense);
+        r->start_x_ok = 0;
         r->start_pending = 0;
         r->restart = 0;
         r->qp.sense = r->setup_sense;
@@ -689,6 +718,8 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
                 rt->start[i] = sn;
             }
             rt->start_pending = 1;
+            memcpy(rt->start_x, src->x, sizeof(double) * (size_t)g->nx);
+            rt->start_x_ok = 1;
         }
     }
     s->last = di;
