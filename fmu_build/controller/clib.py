@@ -36,10 +36,11 @@ class CController:
         lib.gcmpc_das_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(CInput),
                                        ctypes.POINTER(COutput)]
         lib.gcmpc_das_step.restype = ctypes.c_int
-        lib.gcmpc_das_prepare.argtypes = [ctypes.c_void_p]
-        lib.gcmpc_das_prepare.restype = ctypes.c_int
-        lib.gcmpc_das_workspace_setups.argtypes = [ctypes.c_void_p]
-        lib.gcmpc_das_workspace_setups.restype = ctypes.c_long
+        if hasattr(lib, "gcmpc_das_prepare"):  # not in builds before it (a benchmark baseline)
+            lib.gcmpc_das_prepare.argtypes = [ctypes.c_void_p]
+            lib.gcmpc_das_prepare.restype = ctypes.c_int
+            lib.gcmpc_das_workspace_setups.argtypes = [ctypes.c_void_p]
+            lib.gcmpc_das_workspace_setups.restype = ctypes.c_long
         for f in ("gcmpc_das_schedule_key", "gcmpc_das_data_sha256"):
             getattr(lib, f).restype = ctypes.c_char_p
             getattr(lib, f).argtypes = [ctypes.c_void_p]

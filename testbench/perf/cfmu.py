@@ -12,9 +12,17 @@ Then, ``repeat`` times over that sequence (each controller reset first), each st
 the Python controller (wall clock ``perf_counter`` and thread CPU time around ``step``), the C
 library through ctypes (its own step time on the monotonic clock, measured inside C, and the
 wall time of the ctypes call) and the FMI 2 FMU through fmpy (set inputs, doStep, get outputs).
-Also the C steps without the first solve of each design after a reset (that one sets its DAQP
-workspace up, as the Python backend does on its first solve) and a separate C pass on the
-thread's CPU clock (the machine's load does not stretch it).
+Every controller sets its solver workspaces up before the timed steps (``prepare``: the C
+library's ``gcmpc_das_prepare``, the FMU at instantiation, the Python controller's
+``prepare(solvers=True)``), so no step is timed with a set-up; the count of DAQP set-ups during
+the steps is printed (0). Then a separate C pass on the thread's CPU clock (the machine's load
+does not stretch it; the primary figure on a loaded machine), with the steps sorted by kind:
+the first solve of a design after a reset, a design switch (warm-started from the last design),
+a step on the same design as the previous one; for each kind the C step time and the DAQP
+iteration count (median / p99 / max). With ``--baseline-lib PATH`` (another build's
+``libgcmpc_das.so`` over the same data, e.g. the previous commit's) its steps run interleaved
+with this build's in that pass, step by step, on an instance that is not prepared: the
+before / after of one run.
 Prints median / p99 / max in microseconds and the Python / C ratios, and checks that the
 commands agree (max |delta_C - delta_py|). Target (issue #19): C p99 <= 30 us.
 """
@@ -39,12 +47,53 @@ def _stats(x: list[float]) -> tuple[float, float, float]:
     return float(np.median(a)), float(np.percentile(a, 99)), float(a.max())
 
 
+def _kinds(designs: list[int], reps: int, n: int) -> list[str]:
+    """The kind of each step of ``reps`` runs of ``n`` steps (a reset before each): "first"
+    (the first solve of its design since the reset), "switch" (another design than the
+    previous step's), "same"; "none" for a step without a design (pass-through, rejected)."""
+    out = []
+    for k in range(reps):
+        seen: set[int] = set()
+        last = -1
+        for d in designs[k * n:(k + 1) * n]:
+            out.append("none" if d < 0 else "first" if d not in seen else
+                       "switch" if d != last else "same")
+            if d >= 0:
+                seen.add(d)
+                last = d
+    return out
+
+
+def _by_kind(name: str, t: list[float], its: list[int], kinds: list[str]) -> None:
+    print(f"{name}: by kind of step (share of steps; CPU time [us] and DAQP iterations, "
+          f"median / p99 / max)")
+    ta, ia = np.asarray(t) * 1e6, np.asarray(its)
+    ka = np.asarray(kinds)
+    for k in ("first", "switch", "same", "none"):
+        m = ka == k
+        if not m.any():
+            continue
+        tt, ii = ta[m], ia[m]
+        print(f"  {k:7s} {m.mean() * 100:5.1f} %  time {np.median(tt):7.1f} "
+              f"{np.percentile(tt, 99):7.1f} {tt.max():7.1f}   iterations {np.median(ii):5.0f} "
+              f"{np.percentile(ii, 99):5.0f} {ii.max():5d}")
+    tail = ta >= np.percentile(ta, 99)
+    kinds_tail = {k: int(np.sum(tail & (ka == k))) for k in ("first", "switch", "same", "none")}
+    print(f"  the slowest 1 % ({int(tail.sum())} steps): {kinds_tail}, iterations "
+          f"{int(np.min(ia[tail]))}..{int(np.max(ia[tail]))}")
+    for q in (50, 90, 95, 99):
+        print(f"  iterations p{q}: {np.percentile(ia, q):.0f}", end="")
+    print()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m testbench.perf cfmu")
     ap.add_argument("--scenario", default="slalom")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--scenario-box", action="store_true",
                     help="the scenario's box (its bench controller and FMU), not the default")
+    ap.add_argument("--baseline-lib", type=Path, default=None,
+                    help="another build's libgcmpc_das.so (same data), interleaved, unprepared")
     args = ap.parse_args(argv or [])
     from fmu_build import plant_fmus
     from fmu_build.build import REPO_ROOT
@@ -85,18 +134,18 @@ def main(argv: list[str] | None = None) -> int:
         with TemporaryDirectory() as tmp:
             run_scenario(setup, Path(tmp), controller=rec)
         py = twin()
-        getattr(py, "prepare", lambda: None)()
+        py.prepare(solvers=True)  # every design's DAQP model set up: no step sets one up
         c = CController(cb.shared_lib)
+        c.prepare()
+        setups0 = c.workspace_setups
         c.set_deadline(None, clock="wall")  # no budget; solve_time on the monotonic clock
-        fmu = FmuController(cb.fmus["2"], deadline=None)
+        fmu = FmuController(cb.fmus["2"], deadline=None)  # prepares at instantiation
         t_py, t_py_cpu, t_c, t_c_call, t_fmu = [], [], [], [], []
-        t_c_warm: list[float] = []
         worst = 0.0
         for _ in range(args.repeat):
             py.reset()
             c.reset()
             fmu.reset()
-            seen: set[int] = set()
             for vx, vy, r, dd in calls:
                 m = VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r)
                 w0, c0 = time.perf_counter(), time.thread_time()
@@ -109,23 +158,39 @@ def main(argv: list[str] | None = None) -> int:
                 t_py.append(w1 - w0)
                 t_py_cpu.append(c1 - c0)
                 t_c.append(o.solve_time)
-                if o.design in seen:  # not the first solve of its design since the reset
-                    t_c_warm.append(o.solve_time)
-                seen.add(o.design)
                 t_c_call.append(w2 - w1)
                 t_fmu.append(w3 - w2)
                 worst = max(worst, abs(o.delta - cmd.delta))
         fmu.close()
         c.set_deadline(None, clock="cpu")  # solve_time on the thread's CPU clock
-        t_c_cpu = []
+        base = None
+        if args.baseline_lib is not None:
+            base = CController(args.baseline_lib)
+            if base.data_sha256 != c.data_sha256:
+                raise SystemExit(f"{args.baseline_lib}: other data than {cb.shared_lib}")
+            base.set_deadline(None, clock="cpu")
+        t_c_cpu, its, designs, t_b, its_b, designs_b = [], [], [], [], [], []
+        worst_b = 0.0
         for _ in range(args.repeat):
             c.reset()
+            if base is not None:
+                base.reset()
             for vx, vy, r, dd in calls:
-                t_c_cpu.append(c.step(vx, vy, r, dd).solve_time)
+                o = c.step(vx, vy, r, dd)
+                t_c_cpu.append(o.solve_time)
+                its.append(o.iterations)
+                designs.append(o.design)
+                if base is not None:
+                    delta = o.delta
+                    ob = base.step(vx, vy, r, dd)
+                    t_b.append(ob.solve_time)
+                    its_b.append(ob.iterations)
+                    designs_b.append(ob.design)
+                    worst_b = max(worst_b, abs(ob.delta - delta))
+        setups = c.workspace_setups - setups0
     n = len(t_py)
     rows = [("Python controller step, wall", t_py), ("Python controller step, CPU", t_py_cpu),
             ("C step (libgcmpc_das, inside C, monotonic)", t_c),
-            ("C step, without a design's first solve", t_c_warm),
             ("C step, CPU clock (separate pass)", t_c_cpu),
             ("C step through ctypes, wall", t_c_call),
             ("FMU step via fmpy (set/doStep/get)", t_fmu)]
@@ -136,10 +201,21 @@ def main(argv: list[str] | None = None) -> int:
     for name, x in rows:
         stats[name] = _stats(x)
         print(f"{name:46s} {stats[name][0]:9.1f} {stats[name][1]:9.1f} {stats[name][2]:9.1f}")
+    if base is not None:
+        name = "baseline C step, CPU clock (same pass)"
+        print(f"{name:46s} " + " ".join(f"{v:9.1f}" for v in _stats(t_b)))
+    print(f"DAQP workspaces set up during the timed steps: {setups} (prepared before)")
+    _by_kind("C, CPU clock", t_c_cpu, its, _kinds(designs, args.repeat, len(calls)))
+    if base is not None:
+        print(f"baseline {args.baseline_lib} (not prepared; max |delta - delta_C| = "
+              f"{worst_b:.3g} rad):")
+        _by_kind("baseline C, CPU clock", t_b, its_b, _kinds(designs_b, args.repeat, len(calls)))
     pm, pp, _ = stats[rows[0][0]]
     cm, cp, _ = stats[rows[2][0]]
-    print(f"ratio Python wall / C: median {pm / cm:.1f}x, p99 {pp / cp:.1f}x; "
-          f"C p99 {cp:.1f} us vs target 30 us: {'met' if cp <= 30 else 'not met'}")
+    _, cpu_p99, _ = stats[rows[3][0]]
+    print(f"ratio Python wall / C: median {pm / cm:.1f}x, p99 {pp / cp:.1f}x; C p99 {cp:.1f} us "
+          f"(monotonic), {cpu_p99:.1f} us (CPU clock) vs target 30 us: "
+          f"{'met' if cpu_p99 <= 30 else 'not met'}")
     return 0 if math.isfinite(worst) else 1
 
 
