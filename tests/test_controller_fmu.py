@@ -303,3 +303,139 @@ def test_fmpy_simulate_fmu_runs_both_fmus_alike(cbuild):
     d2, d3 = out["2"]["delta"], out["3"]["delta"]
     assert len(d2) == len(t) and np.isfinite(d2).all() and np.array_equal(d2, d3)
     assert np.abs(d2).max() > 0.01  # it steers (follows the driver's 0.05 rad sine)
+
+
+def _python_iterations(ctrl, calls) -> tuple[list[int], list[float], list[str]]:
+    """Replay ``calls`` through the Python controller ``ctrl``: each step's DAQP iterations
+    (0 without a solve), command [rad] and status."""
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    its: list[int] = []
+    orig = DaqpBackend.solve
+
+    def counted(self):
+        res = orig(self)
+        its.append(res.iterations)
+        return res
+
+    out_it, out_d, out_s = [], [], []
+    DaqpBackend.solve = counted
+    try:
+        for vx, vy, r, dd, _ in calls:
+            its.clear()
+            cmd = ctrl.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
+            out_it.append(sum(its))
+            out_d.append(cmd.delta)
+            out_s.append(cmd.status)
+    finally:
+        DaqpBackend.solve = orig
+    return out_it, out_d, out_s
+
+
+def test_prepared_instance_steps_as_an_unprepared_one(cbuild, runs):
+    """gcmpc_das_prepare sets every design's DAQP workspace up (one set-up per design) and the
+    steps after it are those of an instance that sets them up on first use, bit for bit; no
+    step of a prepared instance sets one up, and a reset keeps them (a second run after it sets
+    none up either, and repeats the first run)."""
+    _, calls, _ = runs["slalom"]
+    lazy, ready = CController(cbuild.shared_lib), CController(cbuild.shared_lib)
+    for c in (lazy, ready):
+        c.set_deadline(None)
+    assert lazy.workspace_setups == 0
+    ready.prepare()
+    n_designs = ready.workspace_setups
+    assert n_designs > 10
+
+    def run(c):  # each step's outputs, read before the next step reuses the structure
+        return [(o.delta, o.Fyf_des, o.status, o.reason, o.iterations, o.design)
+                for o in (c.step(*x[:4]) for x in calls)]
+
+    a, b = run(lazy), run(ready)
+    visited = len({row[5] for row in a if row[5] >= 0})
+    assert a == b, "a prepared instance steps differently"
+    assert ready.workspace_setups == n_designs  # none set up during the steps
+    assert lazy.workspace_setups == visited < n_designs  # one per design on its first solve
+    for c in (lazy, ready):
+        before = c.workspace_setups
+        c.reset()
+        assert run(c) == a and c.workspace_setups == before
+    print(f"{n_designs} designs prepared; the unprepared instance set {visited} up in its run")
+
+
+def test_python_prepare_and_reset_keep_the_steps(runs):
+    """The Python mirror: a controller whose DAQP models are set up before the run
+    (``prepare(solvers=True)``) steps as one that sets them up on first use, bit for bit, sets
+    none up during the steps, and a reset (which keeps the models) repeats the run."""
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    _, calls, _ = runs["slalom"]
+    lazy, ready = _python_twin(), _python_twin()
+    ready.prepare(solvers=True)
+    setups = []
+    orig = DaqpBackend._setup
+
+    def counted(self):
+        setups.append(1)
+        return orig(self)
+
+    DaqpBackend._setup = counted
+    try:
+        _, d_ready, s_ready = _python_iterations(ready, calls)
+        n_ready = len(setups)
+        _, d_lazy, s_lazy = _python_iterations(lazy, calls)
+        n_lazy = len(setups) - n_ready
+        ready.reset()
+        _, d_again, _ = _python_iterations(ready, calls)
+    finally:
+        DaqpBackend._setup = orig
+    assert d_ready == d_lazy and s_ready == s_lazy and d_again == d_ready
+    assert n_ready == 0 and n_lazy > 10 and len(setups) == n_lazy
+    assert d_lazy == [cmd.delta for *_, cmd in calls]  # the recorded bench run
+
+
+def test_c_warm_start_follows_python_iteration_for_iteration(cbuild, runs):
+    """The C step hands the working set over at a design switch as the Python backend does
+    (the soft rows' slack states, each 1-norm epigraph block's sign row at the last solution):
+    the DAQP iteration counts agree on the switch steps too, not only the commands (a C warm
+    start that differed would take other iteration counts on most of the ~6 % switch steps)."""
+    for name in ("slalom", "sine_with_dwell"):
+        _, calls, _ = runs[name]
+        py_it, _, _ = _python_iterations(_python_twin(), calls)
+        c = CController(cbuild.shared_lib)
+        c.set_deadline(None)
+        c_it, designs = [], []
+        for x in calls:
+            o = c.step(*x[:4])
+            c_it.append(o.iterations)
+            designs.append(o.design)
+        switch = [k for k in range(1, len(calls)) if designs[k] != designs[k - 1] >= 0]
+        same = sum(a == b for a, b in zip(py_it, c_it, strict=True))
+        same_sw = sum(py_it[k] == c_it[k] for k in switch)
+        print(f"{name}: iterations equal on {same} of {len(calls)} steps, {same_sw} of "
+              f"{len(switch)} switches; total C {sum(c_it)}, Python {sum(py_it)}")
+        assert switch and same >= 0.98 * len(calls) and same_sw >= 0.9 * len(switch)
+
+
+def test_the_switch_warm_start_keeps_the_answer_and_saves_iterations(runs, monkeypatch):
+    """The handed-over working set with the soft rows' slack states and the epigraph blocks'
+    sign rows against the plain one (multiplier signs only, as before): the same commands
+    (the same QPs, to the solver's tolerance) and statuses, fewer DAQP iterations in total
+    and on the switch steps."""
+    from gcmpc_fmu.gcmpc import backend_daqp
+
+    _, calls, _ = runs["slalom"]
+    new_it, new_d, new_s = _python_iterations(_python_twin(), calls)
+    plain_active = backend_daqp.DaqpBackend.active_set
+
+    def lam_signs_only(self):
+        s = plain_active(self)
+        return None if s is None else s & ~backend_daqp._SLACK_FIXED
+
+    monkeypatch.setattr(backend_daqp.DaqpBackend, "active_set", lam_signs_only)
+    monkeypatch.setattr(backend_daqp.DaqpBackend, "_epigraph_rows", lambda self, s, x: s)
+    old_it, old_d, old_s = _python_iterations(_python_twin(), calls)
+    worst = max(abs(a - b) for a, b in zip(new_d, old_d, strict=True))
+    print(f"slalom: DAQP iterations {sum(new_it)} (handed-over slack states and sign rows) vs "
+          f"{sum(old_it)} (multiplier signs only); max |delta difference| {worst:.3g} rad")
+    assert worst <= TOL_RAD and new_s == old_s
+    assert sum(new_it) < 0.95 * sum(old_it)
