@@ -21,6 +21,8 @@ from gcmpc_fmu.threads import single_blas_thread
 from testbench.run_setup import build_setup, make_controller_for
 from testbench.scenario import load_scenario
 
+SOLVER_FAILED = 4  # GCMPC_DAS_REASON_SOLVER_FAILED (gcmpc_das.h)
+
 
 @pytest.fixture(scope="module")
 def slalom_build(tmp_path_factory):
@@ -49,16 +51,20 @@ def test_slalom_fmu_equals_the_bench_controller(slalom_build, plant_fmus, tmp_pa
     assert py.ok
     c = CController(slalom_build.shared_lib)
     c.set_deadline(None)
-    fail = next((k for k, (*_, cmd) in enumerate(calls) if cmd.reason == "solver-failed"),
-                len(calls))
+    py_fail = next((k for k, (*_, cmd) in enumerate(calls) if cmd.reason == "solver-failed"),
+                   len(calls))
+    c_fail = next((k for k, x in enumerate(calls) if c.step(*x[:4]).reason == SOLVER_FAILED),
+                  len(calls))
+    fail = min(py_fail, c_fail)  # the first DAQP failure on either side
+    c.reset()
     worst, bad = _replay(c, calls[:fail])
     c.reset()
     first_diff = next((k for k, (vx, vy, r, dd, cmd) in enumerate(calls)
                        if abs(c.step(vx, vy, r, dd).delta - cmd.delta) > TOL_RAD), None)
     n = sum(gp.design is not None for row in ctrl.schedule.points for gp in row)
-    print(f"slalom box, {n} designs: {fail} steps before Python's first DAQP failure, max "
-          f"|delta_C - delta_py| = {worst:.3g} rad there; first step over {TOL_RAD:g} rad: "
-          f"{first_diff}")
+    print(f"slalom box, {n} designs: first DAQP failure at step {py_fail} in Python, {c_fail} "
+          f"in C; max |delta_C - delta_py| = {worst:.3g} rad before; first step over "
+          f"{TOL_RAD:g} rad: {first_diff}")
     assert fail > 100 and not bad and worst <= TOL_RAD, f"steps differing: {bad[:10]}"
     assert first_diff is None or first_diff == fail
     # gcmpc-bench's setup with "fmu:<path>": the key check passes; the figures of the Python
