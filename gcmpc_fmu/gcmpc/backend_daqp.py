@@ -15,11 +15,15 @@ Warm starts: across the solves of one design DAQP keeps its working set. Another
 same structure (a gain-schedule switch) can start from this one's final working set
 (:meth:`DaqpBackend.active_set` -> :meth:`DaqpBackend.warm_start`): the rows with a nonzero
 multiplier, and for a soft row its slack state (DAQP's penalty 0.5 rho (|lam| - w)_+^2: no slack
-while |lam| <= w), which DAQP otherwise starts as "slack free". On the default box's slalom a
-switch then takes 38 iterations at the median instead of 53 without the slack state and ~80
-from the empty set (``python -m testbench.perf cfmu`` prints the distributions). Shifting the
-working set by one stage (row k from row k + 1 of the previous plan), within a design or at a
-switch, was measured and is worse (within a design: median 17 iterations instead of 3).
+while |lam| <= w), which DAQP otherwise starts as "slack free"; and each 1-norm epigraph block
+in it starts from this design's sign row that is largest at the other design's solution
+(:meth:`DaqpBackend._epigraph_rows`). On the default box's slalom a switch then takes 30
+iterations at the median instead of 53 from the multiplier signs alone and ~80 from the empty
+set (``python -m testbench.perf cfmu`` prints the distributions). Shifting the working set by
+one stage (row k from row k + 1 of the previous plan), within a design or at a switch, was
+measured and is worse (within a design: median 17 iterations instead of 3);
+``docs/controller_fmu.md`` ("Performance") has the variants measured. The C controller
+(``fmu_build/controller/c/gcmpc_das.c``) does the same, iteration for iteration.
 
 :meth:`DaqpBackend.prepare` sets the model up before the first solve; :meth:`DaqpBackend.reset`
 keeps a set-up model and starts its next solve from the base working set (the same solves as a
