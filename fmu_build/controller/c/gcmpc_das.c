@@ -718,8 +718,8 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
                 rt->start[i] = sn;
             }
             rt->start_pending = 1;
-            memcpy(rt->start_x, src->x, sizeof(double) * (size_t)g->nx);
-            rt->start_x_ok = 1;
+            rt->start_x_ok = gs->nx == g->nx; /* DaqpBackend.warm_start: x of this size only */
+            if (rt->start_x_ok) memcpy(rt->start_x, src->x, sizeof(double) * (size_t)g->nx);
         }
     }
     s->last = di;
