@@ -13,8 +13,21 @@ not affected).
 
 Warm starts: across the solves of one design DAQP keeps its working set. Another design of the
 same structure (a gain-schedule switch) can start from this one's final working set
-(:meth:`DaqpBackend.active_set` -> :meth:`DaqpBackend.warm_start`): on the vehicle schedule a
-switch then takes a few iterations instead of ~90 from the stale or empty set.
+(:meth:`DaqpBackend.active_set` -> :meth:`DaqpBackend.warm_start`): the rows with a nonzero
+multiplier, and for a soft row its slack state (DAQP's penalty 0.5 rho (|lam| - w)_+^2: no slack
+while |lam| <= w), which DAQP otherwise starts as "slack free"; and each 1-norm epigraph block
+in it starts from this design's sign row that is largest at the other design's solution
+(:meth:`DaqpBackend._epigraph_rows`). On the default box's slalom a switch then takes 30
+iterations at the median instead of 53 from the multiplier signs alone and ~80 from the empty
+set (``python -m testbench.perf cfmu`` prints the distributions). Shifting the working set by
+one stage (row k from row k + 1 of the previous plan), within a design or at a switch, was
+measured and is worse (within a design: median 17 iterations instead of 3);
+``docs/controller_fmu.md`` ("Performance") has the variants measured. The C controller
+(``fmu_build/controller/c/gcmpc_das.c``) does the same, iteration for iteration.
+
+:meth:`DaqpBackend.prepare` sets the model up before the first solve; :meth:`DaqpBackend.reset`
+keeps a set-up model and starts its next solve from the base working set (the same solves as a
+new model, bit for bit).
 """
 
 from __future__ import annotations
@@ -28,7 +41,8 @@ from .formulation import Formulation, PathResult, all_finite
 __all__ = ["DaqpBackend"]
 
 _INF = 1e30
-_ACTIVE, _LOWER, _SOFT = 1, 2, 8  # DAQP sense flags: in the working set, at its lower bound, soft
+# DAQP sense flags: in the working set, at its lower bound, soft, a soft row's slack held at 0
+_ACTIVE, _LOWER, _SOFT, _SLACK_FIXED = 1, 2, 8, 32
 _SETTINGS = ("iter_limit", "primal_tol", "dual_tol", "eps_prox", "cycle_tol", "time_limit",
              "zero_tol", "pivot_tol", "progress_tol", "refactor_tol")
 # DAQP exit flags that are not "optimal" (1) / "soft optimal" (2)
@@ -85,36 +99,76 @@ class DaqpBackend:
             self._w[env] = form.row_lin
         self._b_rows = self.bup[nxs:]
         self.model = None
+        self._restart = False  # set up, the next solve starts from the base working set
         self.solver_time = math.nan
         self._lam: np.ndarray | None = None  # duals of the last solve (its working set)
         self._start: np.ndarray | None = None  # a working set to start the next solve from
+        self._start_x: np.ndarray | None = None  # the variables it was the optimum of
+        self._x_last: np.ndarray | None = None  # the variables of the last solve
 
     def reset(self) -> None:
-        """Forget the warm active set (the model is set up again on the next solve)."""
-        self.model = None
-        self._lam = self._start = None
+        """Forget the warm active set; a set-up model stays (its factorization depends on the
+        design only) and its next solve starts from the base working set, as a new one."""
+        self._lam = self._start = self._start_x = self._x_last = None
+        self._restart = self.model is not None
+
+    def prepare(self) -> None:
+        """Set the DAQP model up now (otherwise on the first solve): the same solves follow."""
+        if self.model is None:
+            self._setup()
 
     def active_set(self) -> np.ndarray | None:
         """The sense flags of the last solve's working set (None before a successful solve)."""
         if self._lam is None:
             return None
+        lam = self._lam
         s = self.sense.copy()
-        s[self._lam > 0] |= _ACTIVE
-        s[self._lam < 0] |= _ACTIVE | _LOWER
+        s[lam > 0] |= _ACTIVE
+        s[lam < 0] |= _ACTIVE | _LOWER
+        if self._soft:  # a soft row whose |multiplier| is within its weight has no slack
+            s[(self.sense & _SOFT != 0) & (lam != 0) & (np.abs(lam) <= self._w)] |= _SLACK_FIXED
         return s
 
-    def warm_start(self, sense: np.ndarray | None) -> None:
+    @property
+    def last_x(self) -> np.ndarray | None:
+        """The variables of the last successful solve (None otherwise)."""
+        return self._x_last
+
+    def warm_start(self, sense: np.ndarray | None, x: np.ndarray | None = None) -> None:
         """Start the next solve from ``sense`` (another design's :meth:`active_set`; ignored
-        when None or of another size)."""
+        when None or of another size). With ``x``, that design's :attr:`last_x`: in each
+        1-norm epigraph block with a row in ``sense``, the row of this problem that is largest
+        at ``x`` (this step's right-hand sides) takes the block's place (:meth:`_epigraph_rows`)."""
         if sense is not None and sense.shape == self.sense.shape:
             self._start = sense
+            self._start_x = x if x is not None and x.shape == (self._nx,) else None
+
+    def _epigraph_rows(self, start: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``start`` with each 1-norm epigraph block (the 2^q sign rows sigma' y_a <= t_a of one
+        t_a) that has a row in the working set reduced to the one row with the largest value
+        sigma' (Yw w + Yx x0) - t_a at ``x`` (the first of equal ones): the sign pattern of
+        y_a under this design's data, where the other design's pattern may differ."""
+        form = self.form
+        nt, nsig = form.cd.nt, form.nsig
+        if not (nt and nsig) or self._ns:
+            return start
+        r0, nxs = form.nrows, self.A.shape[1]
+        res = (self.A[r0:r0 + nsig, :] @ x - form.b_sig).reshape(nt, nsig // nt)
+        out = start.copy()
+        blk = out[nxs + r0:nxs + r0 + nsig].reshape(nt, nsig // nt)  # a view into out
+        on = (blk & _ACTIVE).any(axis=1)
+        blk[on] &= ~(_ACTIVE | _LOWER)
+        rows = np.flatnonzero(on)
+        blk[rows, res[rows].argmax(axis=1)] |= _ACTIVE
+        return out
 
     def _setup(self) -> None:
+        """The model from the base working set; the first solve passes its working set (the
+        base one or a handed-over one) once the soft weights are in (DAQP reads them to start
+        a soft row in its slack state), so that solve is the same whenever the set-up ran."""
         m = self._daqp.Model()
-        start = self._start if self._start is not None else self.sense
-        self._start = None
         self.f[: self._nx] = self.form.f
-        m.setup(self.H, self.f, self.A, self.bup, self.blo, start)
+        m.setup(self.H, self.f, self.A, self.bup, self.blo, self.sense)
         if self._soft:
             m.soft_weights(rho_u=self._rho, w_u=self._w)
         if self._opts:
@@ -122,6 +176,7 @@ class DaqpBackend:
             st.update(self._opts)
             m.settings = st
         self.model = m
+        self._restart = True
 
     def solve(self) -> PathResult:
         form = self.form
@@ -132,13 +187,19 @@ class DaqpBackend:
             f = self.f
         if self.model is None:
             self._setup()
-        elif self._start is not None:
-            self.model.update(f=f, bupper=self.bup, sense=self._start)
+        if self._start is not None or self._restart:
+            start = self._start if self._start is not None else self.sense
+            if self._start is not None and self._start_x is not None:
+                start = self._epigraph_rows(start, self._start_x)
+            self._start_x = None
+            self.model.update(f=f, bupper=self.bup, sense=start)
             self._start = None
+            self._restart = False
         else:
             self.model.update(f=f, bupper=self.bup)
         x, _fval, flag, info = self.model.solve()
         self._lam = info.get("lam") if flag in (1, 2) else None
+        self._x_last = x if flag in (1, 2) else None
         self.solver_time = float(info.get("solve_time", math.nan))
         it = int(info.get("iterations", 0))
         if flag not in (1, 2) or x is None or not all_finite(x):

@@ -20,14 +20,19 @@
 #define NX0 6 /* augmented state [vy_ref, r_ref, delta_ref, vy, r, 1] */
 #define SENSE_ACTIVE 1
 #define SENSE_LOWER 2
+#define SENSE_SOFT 8
+#define SENSE_SLACK_FIXED 32 /* DAQP: a soft row in the working set with its slack at zero */
 
 typedef struct {
     DAQPWorkspace *work; /* NULL: not set up (the Python backend's model is None) */
     DAQPProblem qp;
     double *f, *bup, *x, *lam, *o_rows, *s, *vf, *phi, *tmp;
+    double *start_x;   /* the variables the handed-over working set was the optimum of */
     int *base_sense, *start, *setup_sense;
     int lam_ok;        /* the last solve succeeded: lam is its working set */
     int start_pending; /* a working set handed over from another design */
+    int start_x_ok;    /* start_x holds them */
+    int restart;       /* set up, but the next solve starts from the base working set (reset) */
 } design_rt;
 
 struct gcmpc_das {
@@ -42,6 +47,7 @@ struct gcmpc_das {
     double deadline;
     int clock;
     double time_limit; /* DAQP's own time limit [s] (0: none), from the deadline and clock */
+    long setups;       /* DAQP workspaces set up (allocated, factorized) since gcmpc_das_new */
 };
 
 /* one solve's answer (the Python Solution's fields the controller reads) */
@@ -216,7 +222,7 @@ void gcmpc_das_free(gcmpc_das *s) {
             design_rt *r = &s->rt[d];
             free_work(r);
             free(r->f); free(r->bup); free(r->x); free(r->lam); free(r->o_rows); free(r->s);
-            free(r->vf); free(r->phi); free(r->tmp);
+            free(r->vf); free(r->phi); free(r->tmp); free(r->start_x);
             free(r->base_sense); free(r->start); free(r->setup_sense);
         }
         free(s->rt);
@@ -238,6 +244,7 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
         r->f = (double *)malloc(sizeof(double) * (size_t)g->nx);
         r->bup = (double *)malloc(sizeof(double) * (size_t)mt);
         r->x = (double *)calloc((size_t)g->nx, sizeof(double));
+        r->start_x = (double *)calloc((size_t)g->nx, sizeof(double));
         r->lam = (double *)calloc((size_t)mt, sizeof(double));
         r->o_rows = (double *)calloc((size_t)g->nrows + 1, sizeof(double));
         r->s = (double *)calloc((size_t)g->nrows + 1, sizeof(double));
@@ -247,7 +254,7 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
         r->base_sense = (int *)malloc(sizeof(int) * (size_t)mt);
         r->start = (int *)malloc(sizeof(int) * (size_t)mt);
         r->setup_sense = (int *)malloc(sizeof(int) * (size_t)mt);
-        if (!r->f || !r->bup || !r->x || !r->lam || !r->o_rows || !r->s || !r->vf || !r->phi
+        if (!r->f || !r->bup || !r->x || !r->start_x || !r->lam || !r->o_rows || !r->s || !r->vf
             || !r->tmp || !r->base_sense || !r->start || !r->setup_sense) {
             gcmpc_das_free(s);
             return NULL;
@@ -264,11 +271,12 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
 
 void gcmpc_das_reset(gcmpc_das *s) {
     int d;
-    for (d = 0; d < s->D->n_designs; d++) {
+    for (d = 0; d < s->D->n_designs; d++) { /* the workspaces stay; their working sets go */
         design_rt *r = &s->rt[d];
-        free_work(r);
         r->lam_ok = 0;
         r->start_pending = 0;
+        r->start_x_ok = 0;
+        r->restart = r->work != NULL;
     }
     s->xref[0] = s->xref[1] = 0.0;
     s->has_u_prev = 0;
@@ -371,43 +379,98 @@ static void fallback(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r
     }
 }
 
-/* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag */
-static int daqp_run(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters) {
+/* DaqpBackend._setup: a design's DAQP workspace over its problem from the working set `sense`
+ * (the base one); its first solve passes the working set it starts from once the soft weights
+ * are in (DAQP reads them to start a soft row in its slack state): that solve is then the same
+ * whether the set-up ran in gcmpc_das_prepare or in the step. 0, or -100 (out of memory) /
+ * -101 (DAQP refused the problem) */
+static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const int *sense) {
     const gcmpc_das_data *D = s->D;
+    int mt = g->nx + g->mr;
+    memcpy(r->setup_sense, sense, sizeof(int) * (size_t)mt);
+    r->work = (DAQPWorkspace *)calloc(1, sizeof(DAQPWorkspace));
+    if (!r->work) return -100;
+    s->setups++;
+    allocate_daqp_settings(r->work);
+    r->qp.n = g->nx;
+    r->qp.m = mt;
+    r->qp.ms = g->nx;
+    r->qp.H = (c_float *)g->H;
+    r->qp.f = r->f;
+    r->qp.A = (c_float *)g->A;
+    r->qp.bupper = r->bup;
+    r->qp.blower = (c_float *)g->blo;
+    r->qp.sense = r->setup_sense;
+    r->qp.break_points = NULL;
+    r->qp.nh = 0;
+    r->qp.problem_type = 0;
+    if (setup_daqp_main(&r->qp, r->work, NULL, 0) < 0) {
+        /* the Python backend raises here; the library turns that into "solver-failed" */
+        free(r->work);
+        r->work = NULL;
+        return -101;
+    }
+    if (g->soft) daqp_set_soft_weights(r->work, NULL, (c_float *)g->rho, NULL,
+                                       (c_float *)g->wsoft);
+    if (D->iter_limit > 0) r->work->settings->iter_limit = D->iter_limit;
+    if (s->time_limit > 0) r->work->settings->time_limit = s->time_limit;
+    r->restart = 1; /* the first solve passes its working set, the soft weights in */
+    return 0;
+}
+
+int gcmpc_das_prepare(gcmpc_das *s) {
+    int d, bad = 0;
+    for (d = 0; d < s->D->n_designs; d++) {
+        design_rt *r = &s->rt[d];
+        if (r->work) continue;
+        if (setup_work(s, &s->D->designs[d], r, r->base_sense) < 0) bad++;
+    }
+    return bad ? -1 : 0;
+}
+
+long gcmpc_das_workspace_setups(const gcmpc_das *s) { return s->setups; }
+
+/* DaqpBackend._epigraph_rows: each 1-norm epigraph block (the nsig / nt sign rows of one t_a)
+ * with a row in the working set `sense` reduced to its row with the largest value A_i x - b_i
+ * at the handed-over x (the first of equal ones) */
+static void epigraph_rows(const gcmpc_das_design *g, const design_rt *r, int *sense) {
+    const double *b = r->bup + g->nx;
+    int a, j, nsg, i0;
+    if (!g->nt || !g->nsig) return;
+    nsg = g->nsig / g->nt;
+    for (a = 0; a < g->nt; a++) {
+        int on = 0, best = 0;
+        double vbest = 0.0;
+        i0 = g->nrows + a * nsg; /* row of A / b */
+        for (j = 0; j < nsg; j++) on |= sense[g->nx + i0 + j] & SENSE_ACTIVE;
+        if (!on) continue;
+        for (j = 0; j < nsg; j++) {
+            double v = dot(g->A + (size_t)(i0 + j) * g->nx, r->start_x, g->nx) - b[i0 + j];
+            sense[g->nx + i0 + j] &= ~(SENSE_ACTIVE | SENSE_LOWER);
+            if (j == 0 || v > vbest) { vbest = v; best = j; }
+        }
+        sense[g->nx + i0 + best] |= SENSE_ACTIVE;
+    }
+}
+
+/* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag */
+static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters) {
     DAQPResult res;
     int flag, mt = g->nx + g->mr;
-    if (!r->work) { /* a new model: set up from the handed-over working set or the base one */
+    if (!r->work) { /* a new model (DaqpBackend._setup) */
+        int e = setup_work(s, g, r, r->base_sense);
+        if (e < 0) {
+            r->start_pending = 0;
+            return e;
+        }
+    }
+    if (r->start_pending || r->restart) { /* the handed-over or the base working set */
         memcpy(r->setup_sense, r->start_pending ? r->start : r->base_sense,
                sizeof(int) * (size_t)mt);
+        if (r->start_pending && r->start_x_ok) epigraph_rows(g, r, r->setup_sense);
+        r->start_x_ok = 0;
         r->start_pending = 0;
-        r->work = (DAQPWorkspace *)calloc(1, sizeof(DAQPWorkspace));
-        if (!r->work) return -100;
-        allocate_daqp_settings(r->work);
-        r->qp.n = g->nx;
-        r->qp.m = mt;
-        r->qp.ms = g->nx;
-        r->qp.H = (c_float *)g->H;
-        r->qp.f = r->f;
-        r->qp.A = (c_float *)g->A;
-        r->qp.bupper = r->bup;
-        r->qp.blower = (c_float *)g->blo;
-        r->qp.sense = r->setup_sense;
-        r->qp.break_points = NULL;
-        r->qp.nh = 0;
-        r->qp.problem_type = 0;
-        if (setup_daqp_main(&r->qp, r->work, NULL, 0) < 0) {
-            /* the Python backend raises here; the library turns that into "solver-failed" */
-            free(r->work);
-            r->work = NULL;
-            return -101;
-        }
-        if (g->soft) daqp_set_soft_weights(r->work, NULL, (c_float *)g->rho, NULL,
-                                           (c_float *)g->wsoft);
-        if (D->iter_limit > 0) r->work->settings->iter_limit = D->iter_limit;
-        if (s->time_limit > 0) r->work->settings->time_limit = s->time_limit;
-    } else if (r->start_pending) {
-        memcpy(r->setup_sense, r->start, sizeof(int) * (size_t)mt);
-        r->start_pending = 0;
+        r->restart = 0;
         r->qp.sense = r->setup_sense;
         daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d | DAQP_UPDATE_sense, r->work, &r->qp);
     } else {
@@ -423,7 +486,7 @@ static int daqp_run(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r,
     return flag;
 }
 
-static void solve(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const double *x0,
+static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const double *x0,
                   const double *o, int has_up, double up, int has_dm, double dm, solution *sol) {
     const gcmpc_das_data *D = s->D;
     double *b = r->bup + g->nx; /* [b_env; b_sig; b_du] */
@@ -644,13 +707,19 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
         const gcmpc_das_design *gs = &D->designs[s->last];
         int mt = g->nx + g->mr, i;
         if (src->lam_ok && gs->nx + gs->mr == mt) {
-            for (i = 0; i < mt; i++) {
+            for (i = 0; i < mt; i++) { /* DaqpBackend.active_set */
                 int sn = src->base_sense[i];
-                if (src->lam[i] > 0) sn |= SENSE_ACTIVE;
-                if (src->lam[i] < 0) sn |= SENSE_ACTIVE | SENSE_LOWER;
+                double l = src->lam[i];
+                if (l > 0) sn |= SENSE_ACTIVE;
+                if (l < 0) sn |= SENSE_ACTIVE | SENSE_LOWER;
+                /* a soft row whose |multiplier| is within its weight has no slack */
+                if (gs->soft && (sn & SENSE_SOFT) && l != 0 && fabs(l) <= gs->wsoft[i])
+                    sn |= SENSE_SLACK_FIXED;
                 rt->start[i] = sn;
             }
             rt->start_pending = 1;
+            rt->start_x_ok = gs->nx == g->nx; /* DaqpBackend.warm_start: x of this size only */
+            if (rt->start_x_ok) memcpy(rt->start_x, src->x, sizeof(double) * (size_t)g->nx);
         }
     }
     s->last = di;
