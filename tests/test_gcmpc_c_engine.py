@@ -103,6 +103,22 @@ def test_equals_the_python_controller_every_step(engine, python_run):
     assert engine.reasons == {}  # every step solved in time (no reason counted)
 
 
+def test_prepare_sets_every_workspace_up_before_the_steps(engine, python_run):
+    """After ``prepare`` the steps set no DAQP workspace up (none allocated in the loop) and
+    give the same commands as the lazily set-up instance."""
+    calls, _ = python_run
+    engine.reset()
+    engine.prepare()
+    ready = engine._c.workspace_setups
+    assert ready > 0
+    worst = 0.0
+    for vx, vy, r, dd, cmd, _model in calls:
+        out = engine.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
+        worst = max(worst, abs(out.delta - cmd.delta))
+    assert engine._c.workspace_setups == ready
+    assert worst <= TOL_RAD
+
+
 def test_bench_run_gives_the_python_envelope(engine, python_run, plant_fmus, tmp_path):
     """gcmpc-bench's master with gcmpc-c: the envelope figures within ENVELOPE_TOL of the
     Python run's, the same status counts, and the model-validity check computed."""

@@ -84,9 +84,10 @@ class GcmpcCController:
                              "guard's moves (the Python controller 'gcmpc' does)")
 
     def prepare(self) -> None:
-        """Nothing to set up ahead: the data are compiled constants. (The C step sets a
-        design's DAQP workspace up on its first solve after a reset, as the Python backend
-        does without a deadline.)"""
+        """Set every design's DAQP workspace up now (``gcmpc_das_prepare``), so that no step
+        allocates or factorizes; the steps are the same as without it (a design's workspace is
+        otherwise set up on its first solve)."""
+        self._c.prepare()
 
     def reset(self) -> None:
         """A new run: the C instance reset (reference state, previous command, every warm
