@@ -63,13 +63,13 @@ def _peak(C: float, mu: float, R_mu: float, Fz: float) -> tuple[float, float]:
 def robust_limits(vx: float, p: VehicleParams, box: UncertaintyBox) -> Limits:
     """Worst case over the box: the peak slip ``atan(q(R) mu Fz / C)`` is smallest at the largest
     C and the smallest mu and R_mu (q = 1/(1 - 2R/3) grows with R)."""
-    mu_lo, a_r, a_f, F_f = _robust_constants(p, box)
+    mu_lo, a_r, a_f, F_f = robust_constants(p, box)
     return Limits(r_max=mu_lo * p.g / max(vx, 1e-3), alpha_r_peak=a_r, alpha_f_peak=a_f,
                   Fyf_peak=F_f)
 
 
 @lru_cache(maxsize=32)
-def _robust_constants(p: VehicleParams, box: UncertaintyBox) -> tuple[float, float, float, float]:
+def robust_constants(p: VehicleParams, box: UncertaintyBox) -> tuple[float, float, float, float]:
     """(mu_min, rear and front robust peak slips [rad], front force limit [N]), once per
     (vehicle, box), from the tabulated envelopes of ``gcmpc_fmu.uncertain_tire``."""
     front, rear = uncertain_tire.axle_envelopes(p, box)

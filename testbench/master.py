@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+from scipy.linalg import expm
 
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.can.realtime import (
@@ -44,10 +45,10 @@ from gcmpc_fmu.vehicle import VehicleParams
 from testbench.calibrate.design_report import infeasible_cells
 from testbench.control_path import ControlPath, DirectPath, PathResult, SensorFrame
 from testbench.driver import Driver
-from testbench.limits import robust_limits, true_limits
-from testbench.model_validity import ModelValidity, OneStepModel
+from testbench.limits import robust_constants, true_limits
+from testbench.model_validity import ModelValidity
 from testbench.plant import FmuPlant, PlantError, open_plant
-from testbench.results import TimeSeriesWriter, summarize, write_json
+from testbench.results import Columns, TimeSeriesWriter, summarize, write_json
 from testbench.robustness import robustness
 from testbench.run_setup import (
     RunSetup,
@@ -84,7 +85,11 @@ class DriverIntent:
 
     Discretized exactly (zero-order hold, ``gcmpc_fmu.afi.reference_step``) at the current speed
     each step; the bench keeps its own state of it, independent of any controller's, for the
-    tracking-error figures.
+    tracking-error figures. :meth:`step` is one step (the reference); :meth:`steps` advances
+    over a batch of steps with the same operations (the exponentials of the whole batch in one
+    ``expm`` call, which runs the same algorithm on every slice): the same numbers, bit for bit
+    (``tests/test_bench_speed.py``), at a fraction of the cost. Nothing in a step depends on
+    the intent, so the master computes it in batches, before it writes the rows.
     """
 
     def __init__(self, p: VehicleParams, h: float) -> None:
@@ -98,6 +103,67 @@ class DriverIntent:
         out = (float(self.x[0]), float(self.x[1]))
         self.x = F @ self.x + G[:, 0] * delta
         return out
+
+    def check_speed(self, vx: float) -> None:
+        """Raise (as :meth:`step` would) when the speed ``vx`` cannot discretize the bicycle."""
+        v = max(vx, self.p.vx_min)
+        if not (math.isfinite(v) and v > 0.0):
+            reference_step(self.p, v, self.h)  # raises its own ValueError
+
+    def steps(self, vx: list[float], delta: list[float]) -> list[tuple[float, float]]:
+        """:meth:`step` over the batch (``vx[k]``, ``delta[k]``); every speed already passed
+        :meth:`check_speed`."""
+        n = len(vx)
+        if n == 0:
+            return []
+        p = self.p
+        m, Iz, a, b, Cf, Cr = p.m, p.Iz, p.a, p.b, p.Cf, p.Cr
+        M = np.zeros((n, 3, 3))
+        vmin = p.vx_min
+        for k, v in enumerate(vx):  # gcmpc_fmu.afi.linear_bicycle, written out
+            v = max(v, vmin)
+            Mk = M[k]
+            Mk[0, 0] = -(Cf + Cr) / (m * v)
+            Mk[0, 1] = -(a * Cf - b * Cr) / (m * v) - v
+            Mk[1, 0] = -(a * Cf - b * Cr) / (Iz * v)
+            Mk[1, 1] = -(a * a * Cf + b * b * Cr) / (Iz * v)
+        M[:, 0, 2] = Cf / m
+        M[:, 1, 2] = a * Cf / Iz
+        E = expm(self.h * M)  # gcmpc_fmu.afi.discretize_zoh, per slice
+        x = self.x
+        out = []
+        for k in range(n):
+            Ek = E[k]
+            out.append((float(x[0]), float(x[1])))
+            x = Ek[:2, :2] @ x + Ek[:2, 2:3][:, 0] * delta[k]
+        self.x = x
+        return out
+
+
+class _Pending:
+    """The rows of the steps not yet written and what the driver intent of each needs (the
+    speed and the request): :meth:`flush` fills their ``vy_ref`` / ``r_ref`` (a batch of
+    :meth:`DriverIntent.steps`) and writes them, every ``every`` steps and at the end."""
+
+    def __init__(self, intent: DriverIntent, writer: TimeSeriesWriter, every: int = 50) -> None:
+        self.intent, self.writer, self.every = intent, writer, every
+        self.rows: list[dict[str, Any]] = []
+        self.vx: list[float] = []
+        self.delta: list[float] = []
+
+    def add(self, row: dict[str, Any], vx: float, delta: float) -> None:
+        self.rows.append(row)
+        self.vx.append(vx)
+        self.delta.append(delta)
+        if len(self.rows) >= self.every:
+            self.flush()
+
+    def flush(self) -> None:
+        rows, refs = self.rows, self.intent.steps(self.vx, self.delta)
+        self.rows, self.vx, self.delta = [], [], []
+        for row, (vy_ref, r_ref) in zip(rows, refs, strict=True):
+            row["vy_ref"], row["r_ref"] = vy_ref, r_ref
+        self.writer.write_many(rows)
 
 
 @single_blas_thread()
@@ -128,6 +194,7 @@ def run_scenario(
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = _summary_head(setup, plant, ctrl)
     writer = TimeSeriesWriter(out_dir / "timeseries.csv" if timeseries else None)
+    pending: _Pending | None = None
     path: ControlPath | None = None
     validity: ModelValidity | None = None
     timing = {"fmu": 0.0, "controller": 0.0, "total": 0.0}
@@ -142,6 +209,8 @@ def run_scenario(
         summary["control_path"] = type(path).__name__
         tires = sc.tires(setup.seed)
         intent = DriverIntent(p, h)
+        pending = _Pending(intent, writer)
+        limits = _Limits(p, setup.box)
         # the online friction estimate (gcmpc_fmu.friction) on what the controller measures,
         # with the controller's tire model and box; judged against the plant's friction
         fric = FrictionEstimator(setup.design_vehicle, setup.box, h) if "ay" in \
@@ -151,7 +220,7 @@ def run_scenario(
         # expose the model of each step
         one_step = getattr(ctrl, "one_step_model", None)
         validity = ModelValidity() if callable(one_step) else None
-        pending: OneStepModel | None = None
+        model: dict[str, Any] | None = None  # the last step's one-step model
         t0 = 0.0
         # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k
         # use those scales (at k = 0, the ones set before initialization)
@@ -175,8 +244,8 @@ def run_scenario(
             tic = time.perf_counter()
             y = plant.outputs()
             t_fmu = time.perf_counter() - tic
-            if validity is not None and pending is not None:
-                validity.check(pending, np.array([y[name] for name in pending.names]))
+            if model is not None:
+                validity.check_parts(**model, x_next_rows=[y[name] for name in model["names"]])
             hw, hw_rate = driver.handwheel(t, y)
             delta_driver = hw / p.steering_ratio  # the road-wheel request of the handwheel
             meas = VehicleMeasurement(t=t, vx=y["vx"], vy=y["vy"], r=y["r"])
@@ -187,11 +256,10 @@ def run_scenario(
             res = path.exchange(t, frame)
             t_ctrl = time.perf_counter() - tic
             if validity is not None:
-                m = one_step()
-                pending = OneStepModel(**m) if m is not None else None
+                model = one_step()
             if not math.isfinite(res.delta_applied):
                 raise RuntimeError(f"control path returned a non-finite steering angle at t={t}")
-            vy_ref, r_ref = intent.step(y["vx"], delta_driver)
+            intent.check_speed(y["vx"])  # (vy_ref, r_ref): computed in batches (_Pending)
             if fric is not None:
                 fric.update(y["vx"], y["vy"], y["r"], y["ay"],
                             y.get("delta", prev_delta))
@@ -201,7 +269,7 @@ def run_scenario(
                                  ("tr", p.mu * in_force.get("mu_r_scale", 1.0))):
                     fric_log[key].append(val)
             prev_delta = res.delta_applied
-            row = _row(t, y, hw, delta_driver, res, p, setup.box, in_force, vy_ref, r_ref)
+            row = _row(t, y, hw, delta_driver, res, limits, in_force)
             plant.set_input("steering", res.delta_applied)
             row["ax_cmd"] = ax_cmd = sc.traction_demand(t, y["vx"])
             plant.set_input("accel", ax_cmd)
@@ -214,7 +282,7 @@ def run_scenario(
             in_force = scales
             t_fmu += time.perf_counter() - tic
             row["t_ctrl"], row["t_fmu"] = t_ctrl, t_fmu
-            writer.write(row)
+            pending.add(row, y["vx"], delta_driver)
             timing["fmu"] += t_fmu
             timing["controller"] += t_ctrl
             if realtime:
@@ -222,6 +290,7 @@ def run_scenario(
                 lag = wall0 + (k + 1) * h - time.perf_counter()
                 if lag > 0:
                     time.sleep(lag)
+        pending.flush()
         summary["completed"] = True
         if fric is not None:
             summary["friction_estimate"] = summarize_estimates(
@@ -233,6 +302,11 @@ def run_scenario(
         summary["plant_messages"] = plant.messages[-20:]
     finally:
         rt_stack.close()
+        if pending is not None and pending.rows:  # a failed run: the rows before the failure
+            try:
+                pending.flush()
+            except Exception as exc:
+                summary.setdefault("warnings", []).append(f"writing the last rows: {exc}")
         writer.close()
         if path is not None:
             try:
@@ -243,8 +317,9 @@ def run_scenario(
             if callable(path_summary):  # the CAN path: faults injected, E2E and node counts
                 summary["can"] = path_summary()
         plant.close()
-        summary.update(summarize(writer.rows))
-        summary["robustness"] = robustness(writer.rows, summary.get("regulation"))
+        cols = Columns(writer.rows)  # each column extracted once for both
+        summary.update(summarize(writer.rows, cols))
+        summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
         if validity is not None:
             summary["model_validity"] = validity.summary()
         timing["total"] = time.perf_counter() - wall0
@@ -300,22 +375,49 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
     return head
 
 
+class _Limits:
+    """The limits of one row (:mod:`testbench.limits`) with the run's constants bound once: the
+    robust ones depend on the speed alone (the box is the run's), the true ones on the tire in
+    force. The same values as :func:`~testbench.limits.true_limits` /
+    :func:`~testbench.limits.robust_limits`, without building their records per step."""
+
+    def __init__(self, p: VehicleParams, box: UncertaintyBox) -> None:
+        self.p = p
+        mu_lo, a_r, a_f, F_f = robust_constants(p, box)
+        self.mu_lo_g = mu_lo * p.g
+        self.robust = {"alpha_r_peak_robust": a_r, "alpha_f_peak_robust": a_f,
+                       "Fyf_peak_robust": F_f}
+
+    def true(self, vx: float, scales: dict[str, float]) -> tuple[float, float, float, float]:
+        lt = true_limits(vx, self.p, scales)
+        return lt.r_max, lt.alpha_r_peak, lt.alpha_f_peak, lt.Fyf_peak
+
+    def r_max_robust(self, vx: float) -> float:
+        return self.mu_lo_g / max(vx, 1e-3)
+
+
 def _row(t: float, y: dict[str, float], hw: float, delta_driver: float, res: PathResult,
-         p: VehicleParams, box: UncertaintyBox, in_force: dict[str, float], vy_ref: float,
-         r_ref: float) -> dict[str, Any]:
-    """One time-series row: outputs at ``t``, the command, the limits in force."""
+         limits: _Limits, in_force: dict[str, float]) -> dict[str, Any]:
+    """One time-series row: outputs at ``t``, the command, the limits in force (``vy_ref`` /
+    ``r_ref`` placeholders until :class:`_Pending` fills them)."""
     cmd = res.command
-    lt = true_limits(y["vx"], p, in_force)
-    lr = robust_limits(y["vx"], p, box)  # the box the controller designs for
-    return {"t": t, **y, "handwheel": hw, "delta_driver": delta_driver,
-            "delta_cmd": cmd.delta, "delta_applied": res.delta_applied,
-            "Fyf_des": cmd.Fyf_des, "status": cmd.status,
-            "slack": cmd.slack, "cost_bound": cmd.cost_bound,
-            "r_max_ctrl": cmd.r_max, "alpha_r_max_ctrl": cmd.alpha_r_max,
-            "Fyf_max_ctrl": cmd.Fyf_max,
-            "r_max_true": lt.r_max, "alpha_r_peak_true": lt.alpha_r_peak,
-            "alpha_f_peak_true": lt.alpha_f_peak, "Fyf_peak_true": lt.Fyf_peak,
-            "r_max_robust": lr.r_max, "alpha_r_peak_robust": lr.alpha_r_peak,
-            "alpha_f_peak_robust": lr.alpha_f_peak, "Fyf_peak_robust": lr.Fyf_peak,
-            "vy_ref": vy_ref, "r_ref": r_ref, **in_force,
-            **{f"path_{k}": v for k, v in res.info.items()}}
+    vx = y["vx"]
+    r_t, ar_t, af_t, F_t = limits.true(vx, in_force)
+    rob = limits.robust
+    row = {"t": t, **y, "handwheel": hw, "delta_driver": delta_driver,
+           "delta_cmd": cmd.delta, "delta_applied": res.delta_applied,
+           "Fyf_des": cmd.Fyf_des, "status": cmd.status,
+           "slack": cmd.slack, "cost_bound": cmd.cost_bound,
+           "r_max_ctrl": cmd.r_max, "alpha_r_max_ctrl": cmd.alpha_r_max,
+           "Fyf_max_ctrl": cmd.Fyf_max,
+           "r_max_true": r_t, "alpha_r_peak_true": ar_t,
+           "alpha_f_peak_true": af_t, "Fyf_peak_true": F_t,
+           "r_max_robust": limits.r_max_robust(vx),
+           "alpha_r_peak_robust": rob["alpha_r_peak_robust"],
+           "alpha_f_peak_robust": rob["alpha_f_peak_robust"],
+           "Fyf_peak_robust": rob["Fyf_peak_robust"],
+           "vy_ref": math.nan, "r_ref": math.nan, **in_force}
+    if res.info:
+        for k, v in res.info.items():
+            row[f"path_{k}"] = v
+    return row

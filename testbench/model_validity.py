@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linprog
@@ -286,8 +287,71 @@ def _ratio_lp(Hr: np.ndarray, r: np.ndarray, b: np.ndarray) -> float:
     return float(res.x[-1])
 
 
+class _Plane:
+    """The per-design constants of the two-row closed form (:func:`_ratio_2d`): the rows of
+    [H, W_box] as Python floats, which columns are nonzero, and the number of uncertainty
+    channels (the rest are additive, bound 1). Only built when [H, W_box] on the two rows has
+    full row rank with a condition number below 1e5, so that the least-squares range test of
+    :func:`_ratio` always passes (its residual is below 1e-11 ||r||, against ``RANGE_TOL``)."""
+
+    __slots__ = ("h0", "h1", "nz", "ones", "q")
+
+    def __init__(self, Hr: np.ndarray, p: int) -> None:
+        self.h0, self.h1 = Hr[0].tolist(), Hr[1].tolist()
+        self.nz = [a != 0.0 or c != 0.0 for a, c in zip(self.h0, self.h1, strict=True)]
+        self.q = Hr.shape[1] - p
+        self.ones = [1.0] * p
+
+    def ratio(self, r0: float, r1: float, bd: list[float]) -> float | None:
+        """:func:`_ratio_2d` on floats for the residual (r0, r1) and the channel bounds ``bd``
+        (|Ex x + Eu u|): the same formula and thresholds, the products in the same order (the
+        result agrees to rounding, ~1e-15 relative; ``tests/test_model_validity.py`` checks
+        it against :func:`prediction_ratio`). None where :func:`_ratio_2d` gives None."""
+        b = bd + self.ones if self.ones else bd
+        bmax = max(b) if b else 0.0
+        if not bmax > 0.0:
+            return None
+        cut = RANGE_TOL * bmax
+        h0, h1, nz = self.h0, self.h1, self.nz
+        g0: list[float] = []
+        g1: list[float] = []
+        for i, bi in enumerate(b):
+            if bi > cut and nz[i]:
+                g0.append(h0[i] * bi)
+                g1.append(h1[i] * bi)
+        m = len(g0)
+        if m < 2:
+            return None
+        nrm2 = max(a * a + c * c for a, c in zip(g0, g1, strict=True))
+        den = [0.0] * m
+        cmax = 0.0
+        for i in range(m):
+            ni0, ni1 = -g1[i], g0[i]
+            s = 0.0
+            for j in range(m):
+                v = abs(ni0 * g0[j] + ni1 * g1[j])
+                s += v
+                if v > cmax:
+                    cmax = v
+            den[i] = s
+        if cmax <= 1e-12 * nrm2:
+            return None  # all generators parallel
+        dcut = 1e-12 * max(den)
+        best = -math.inf
+        for i in range(m):
+            if den[i] > dcut:
+                v = abs(-g1[i] * r0 + g0[i] * r1) / den[i]
+                if v > best:
+                    best = v
+        return best
+
+
 class ModelValidity:
-    """Accumulates the one-step checks of a run; :meth:`summary` gives the figures."""
+    """Accumulates the one-step checks of a run; :meth:`summary` gives the figures.
+
+    Per design (its F, G, H, Ex, Eu, W_box objects and measured rows) the structure of
+    [H, W_box] is computed once; on two measured rows of full rank (the vehicle) each step is
+    then the two-row closed form on Python floats (:class:`_Plane`), else :func:`_ratio`."""
 
     def __init__(self) -> None:
         self.steps = 0
@@ -296,27 +360,52 @@ class ModelValidity:
         self.unexplained = 0
         self.names: tuple[str, ...] = ()
         self.ratios: list[float] = []
-        # id(H), rows -> (H, row indices, structure); H kept so that its id stays its own
-        self._structures: dict[tuple[int, tuple[int, ...]], tuple[np.ndarray, np.ndarray,
-                                                                 _HStructure]] = {}
+        # ids of (F, G, H, Ex, Eu, W_box), rows -> (those objects, row indices, structure,
+        # plane); the objects kept so that their ids stay their own
+        self._structures: dict[tuple[Any, ...], tuple[tuple[Any, ...], np.ndarray,
+                                                      _HStructure, _Plane | None]] = {}
 
-    def check(self, model: OneStepModel, x_next_rows: np.ndarray) -> float:
+    def check(self, model: OneStepModel, x_next_rows: Any) -> float:
         """Check one step: ``x_next_rows`` the plant's measured next state on ``model.rows``."""
-        key = (id(model.H), id(model.W_box), model.rows)
+        return self.check_parts(model.F, model.G, model.H, model.Ex, model.Eu, model.x,
+                                model.u, model.rows, model.names, model.W_box, x_next_rows)
+
+    def check_parts(self, F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray,
+                    Eu: np.ndarray, x: np.ndarray, u: np.ndarray, rows: tuple[int, ...],
+                    names: tuple[str, ...], W_box: np.ndarray | None, x_next_rows: Any
+                    ) -> float:
+        """:meth:`check` on the fields of a :class:`OneStepModel` (the mapping a controller's
+        ``one_step_model`` returns, without building the dataclass); ``x_next_rows`` a
+        sequence of floats or an array."""
+        objs = (F, G, H, Ex, Eu, W_box)
+        key = (*map(id, objs), rows)
         hit = self._structures.get(key)
-        if hit is None or hit[0] is not model.H or hit[1] is not model.W_box:
-            idx = np.asarray(model.rows, dtype=int)  # the structure once per design's H, W_box
-            hit = (model.H, model.W_box, idx, _structure(model.H, idx, model.W_box))
+        if hit is None or any(a is not b for a, b in zip(hit[0], objs, strict=True)):
+            idx = np.asarray(rows, dtype=int)  # the structure once per design
+            st = _structure(H, idx, W_box)
+            hit = (objs, idx, st, _plane(st))
             self._structures[key] = hit
-        ratio = _ratio(hit[3], model.F, model.G, model.Ex, model.Eu, model.x, model.u,
-                       x_next_rows, hit[2])
+        plane = hit[3]
+        ratio: float | None = None
+        if plane is not None:
+            y = (F @ x + G @ u).tolist()  # the same products as _ratio, so the same bits
+            i0, i1 = rows
+            r0, r1 = float(x_next_rows[0]) - y[i0], float(x_next_rows[1]) - y[i1]
+            if r0 == 0.0 and r1 == 0.0:
+                ratio = 0.0
+            else:
+                ratio = plane.ratio(r0, r1, np.abs(Ex @ x + Eu @ u).tolist())
+        if ratio is None:
+            ratio = _ratio(hit[2], F, G, Ex, Eu, x, u, np.asarray(x_next_rows, dtype=float),
+                           hit[1])
         self.steps += 1
-        self.names = model.names
+        self.names = names
         self.ratios.append(ratio)
         if ratio > 1.0 + TOL:
             self.outside += 1
         if math.isfinite(ratio):
-            self.max_ratio = max(self.max_ratio, ratio)
+            if ratio > self.max_ratio:
+                self.max_ratio = ratio
         else:
             self.unexplained += 1
         return ratio
@@ -326,3 +415,15 @@ class ModelValidity:
                 "max_excess": max(self.max_ratio - 1.0, 0.0), "max_ratio": self.max_ratio,
                 "steps_unexplained": self.unexplained,
                 "rows": list(self.names)}
+
+
+def _plane(st: _HStructure) -> _Plane | None:
+    """The closed form's constants when [H, W_box] has two rows of full, well-conditioned
+    rank (see :class:`_Plane`), else None."""
+    Hr = st.Hr
+    if Hr.shape[0] != 2 or Hr.shape[1] < 2 or not np.all(np.isfinite(Hr)):
+        return None
+    sv = np.linalg.svd(Hr, compute_uv=False)
+    if not (sv[0] > 0.0 and sv[1] > 1e-5 * sv[0]):
+        return None
+    return _Plane(Hr, st.p)

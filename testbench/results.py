@@ -49,18 +49,23 @@ class TimeSeriesWriter:
         self.rows: list[dict[str, Any]] = []
 
     def write(self, row: dict[str, Any]) -> None:
+        self.write_many([row])
+
+    def write_many(self, rows: list[dict[str, Any]]) -> None:
+        """:meth:`write` of each of ``rows`` in turn (one ``writerows`` call)."""
         assert not self._closed, "writer is closed"
+        if not rows:
+            return
+        self.rows.extend(rows)
         if self._fh is None:
-            self.rows.append(row)
             return
         if self._writer is None:
-            self._keys = list(row)
+            self._keys = list(rows[0])
             self._writer = csv.writer(self._fh)
             self._writer.writerow(self._keys)
-        get = row.get
-        self._writer.writerow([_fmt(get(k, "")) for k in self._keys])
-        self.rows.append(row)
-        self._pending += 1
+        keys = self._keys
+        self._writer.writerows([_fmt_row(row, keys) for row in rows])
+        self._pending += len(rows)
         if self._pending >= self._flush_every:
             self._fh.flush()
             self._pending = 0
@@ -80,6 +85,20 @@ def _finite_max(a: np.ndarray) -> float:
     is (an external ECU reports no slack)."""
     known = a[~np.isnan(a)]
     return float(known.max()) if known.size else math.nan
+
+
+def _fmt_row(row: dict[str, Any], keys: list[str]) -> list[Any]:
+    """The CSV cells of ``row`` in the order ``keys`` (:func:`_fmt` of each; a missing key is an
+    empty cell): the common float cells inline."""
+    get = row.get
+    out = []
+    for k in keys:
+        v = get(k, "")
+        if v.__class__ is float:
+            out.append(v if -_INF < v < _INF else "nan")
+        else:
+            out.append(_fmt(v))
+    return out
 
 
 def _fmt(v: Any) -> Any:
@@ -111,13 +130,30 @@ def _ratio_max(num: np.ndarray, den: np.ndarray) -> float:
     return float(np.max(np.abs(num[ok]) / den[ok])) if ok.any() else math.nan
 
 
-def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The run's figures from its rows (the same numbers the CSV holds)."""
+class Columns:
+    """The numeric columns of a run's rows, each extracted once (``cols("r")``: float array,
+    NaN where a row lacks the key); shared by the summary and the robustness figures."""
+
+    def __init__(self, rows: list[dict[str, Any]]) -> None:
+        self.rows = rows
+        self._cache: dict[str, np.ndarray] = {}
+
+    def __call__(self, name: str) -> np.ndarray:
+        a = self._cache.get(name)
+        if a is None:
+            nan = math.nan
+            a = np.fromiter((float(r.get(name, nan)) for r in self.rows), dtype=float,
+                            count=len(self.rows))
+            self._cache[name] = a
+        return a
+
+
+def summarize(rows: list[dict[str, Any]], cols: Columns | None = None) -> dict[str, Any]:
+    """The run's figures from its rows (the same numbers the CSV holds); ``cols``: the rows'
+    :class:`Columns` when the caller has them."""
     if not rows:
         return {"steps": 0}
-
-    def col(name: str) -> np.ndarray:
-        return np.array([float(r.get(name, math.nan)) for r in rows], dtype=float)
+    col = cols if cols is not None and cols.rows is rows else Columns(rows)
 
     t_ctrl = col("t_ctrl") * 1e3
     status = Counter(str(r.get("status", "")) for r in rows)

@@ -28,7 +28,7 @@ a mapping of criterion name to a normalized margin (>= 0: passes), becomes ``reg
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -72,10 +72,15 @@ def regulation_margins(regulation: Any) -> dict[str, float]:
             if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)}
 
 
-def robustness(rows: Sequence[Mapping[str, Any]], regulation: Any = None) -> dict[str, Any]:
-    """The run's robustness entry from its time-series rows (and regulation margins, if any)."""
-    def col(name: str) -> np.ndarray:
+def robustness(rows: Sequence[Mapping[str, Any]], regulation: Any = None,
+               columns: Callable[[str], np.ndarray] | None = None) -> dict[str, Any]:
+    """The run's robustness entry from its time-series rows (and regulation margins, if any);
+    ``columns(name)``: the rows' column as a float array, when the caller has them
+    (:class:`testbench.results.Columns`)."""
+    def own(name: str) -> np.ndarray:
         return np.array([float(r.get(name, math.nan)) for r in rows], dtype=float)
+
+    col = columns if columns is not None else own
 
     out: dict[str, Any] = {}
     if rows:

@@ -89,7 +89,7 @@ class TireVariation:
             i = min(int(x), len(self._knots) - 2)
             f = x - i
             row = (1.0 - f) * self._knots[i] + f * self._knots[i + 1]
-        return {k: float(v) for k, v in zip(SCALE_ROLES, row, strict=True)}
+        return dict(zip(SCALE_ROLES, row.tolist(), strict=True))  # floats, as float(v)
 
 
 def _checked_schedule(schedule: dict[str, list[Any]] | None, w: np.ndarray

@@ -203,7 +203,8 @@ def test_additive_box_enters_the_ratio_and_matches_a_brute_force():
 def test_float_line_search_equals_the_array_form_bit_for_bit():
     """The ratio on a line (one null direction) on Python floats gives the array form's result
     exactly, on random directions with zero, tiny and ordinary bounds, and ModelValidity's
-    cached structure of H gives prediction_ratio's value."""
+    cached structure of H (its two-row closed form on floats) gives prediction_ratio's value
+    to rounding."""
     from testbench.model_validity import _ratio_on_a_line, _ratio_on_a_line_arrays
 
     print(f"seed={SEED + 7}")
@@ -226,7 +227,8 @@ def test_float_line_search_equals_the_array_form_bit_for_bit():
         x, u = rng.standard_normal(4), rng.standard_normal(1)
         xn = rng.standard_normal(2)
         model = OneStepModel(F, G, H, Ex, Eu, x, u, (2, 3))
-        assert mv.check(model, xn) == prediction_ratio(F, G, H, Ex, Eu, x, u, xn, (2, 3))
+        assert mv.check(model, xn) == pytest.approx(
+            prediction_ratio(F, G, H, Ex, Eu, x, u, xn, (2, 3)), rel=1e-12)
 
 
 def test_mid_step_front_angle_keeps_the_plant_closer_to_the_model(plant_fmus, tmp_path):
@@ -286,3 +288,85 @@ def test_two_row_zonotope_gauge_equals_the_lp(seed):
         assert fast == pytest.approx(_ratio_lp(H, r, b), rel=1e-7, abs=1e-12)
         checked += 1
     assert checked > 300
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_accumulator_fast_path_equals_the_reference_ratio(seed):
+    """ModelValidity's per-design closed form on floats (two measured rows, three channels and
+    an additive box, some bounds zero, exact predictions, residuals outside the set) gives the
+    ratio of the reference :func:`prediction_ratio` to 1e-12, and the same counts."""
+    print(f"seed={seed}")
+    rng = np.random.default_rng(seed)
+    mv = ModelValidity()
+    ref: list[float] = []
+    designs = []
+    for _ in range(3):
+        F, G, H, Ex, Eu = _system(rng, n=6, q=3, measured=(3, 4))
+        W_box = np.zeros((6, 2))
+        W_box[3, 0], W_box[4, 1] = rng.uniform(1e-3, 1e-2, 2)
+        designs.append((F, G, H, Ex, Eu, W_box if rng.uniform() < 0.7 else None))
+    for k in range(600):
+        F, G, H, Ex, Eu, W = designs[k % 3]
+        x, u = rng.standard_normal(6), rng.standard_normal(1)
+        if k % 7 == 0:
+            Eu[:] = 0.0 if k % 14 == 0 else rng.standard_normal((3, 1))
+        y = Ex @ x + Eu @ u
+        delta = rng.uniform(-1.5, 1.5, 3) * (0.0 if k % 11 == 0 else 1.0)
+        xn = (F @ x + G @ u + H @ (delta * y))[[3, 4]]
+        if W is not None:
+            xn = xn + (W @ rng.uniform(-1.5, 1.5, 2))[[3, 4]]
+        got = mv.check(OneStepModel(F, G, H, Ex, Eu, x, u, (3, 4), ("vy", "r"), W), xn)
+        want = prediction_ratio(F, G, H, Ex, Eu, x, u, xn, (3, 4), W)
+        ref.append(want)
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-15) or got == want, (k, got, want)
+    s = mv.summary()
+    assert s["steps"] == 600
+    assert s["steps_outside"] == sum(1 for r in ref if r > 1.0 + 1e-6)
+    assert s["max_ratio"] == pytest.approx(max(r for r in ref if math.isfinite(r)), rel=1e-12)
+    assert 0 < s["steps_outside"] < 600
+
+
+class _Recording:
+    """A controller proxy that keeps every one-step model its controller hands out."""
+
+    def __init__(self, ctrl):
+        self._ctrl, self.models = ctrl, []
+
+    def __getattr__(self, name):
+        return getattr(self._ctrl, name)
+
+    def one_step_model(self):
+        m = self._ctrl.one_step_model()
+        self.models.append(None if m is None else {k: np.copy(v) if isinstance(v, np.ndarray)
+                                                   else v for k, v in m.items()})
+        return m
+
+
+def test_bench_run_model_validity_equals_the_reference_on_its_steps(plant_fmus, tmp_path):
+    """The model-validity figures of a slalom run (the bench's fast accumulator) equal those of
+    the reference :func:`prediction_ratio` evaluated on the models the controller used and the
+    plant's next states of the run's time series."""
+    from testbench.results import read_timeseries
+    from testbench.run_setup import build_setup, make_controller_for
+
+    slalom = load_scenario("slalom").with_overrides(duration=3.0)
+    setup = build_setup(slalom, plant_fmus["fmi2"], "gcmpc", seed=2)
+    rec = _Recording(make_controller_for(setup))
+    from testbench.master import run_scenario
+
+    res = run_scenario(setup, tmp_path / "r", controller=rec)
+    assert res.ok
+    ts = read_timeseries(tmp_path / "r" / "timeseries.csv")
+    ratios = []
+    for k, m in enumerate(rec.models[:-1]):
+        if m is None:
+            continue
+        xn = np.array([ts["vy"][k + 1], ts["r"][k + 1]])
+        ratios.append(prediction_ratio(m["F"], m["G"], m["H"], m["Ex"], m["Eu"], m["x"],
+                                       m["u"], xn, m["rows"], m["W_box"]))
+    mv = res.summary["model_validity"]
+    assert mv["steps"] == len(ratios) > 100
+    assert mv["steps_outside"] == sum(1 for r in ratios if r > 1.0 + 1e-6)
+    assert mv["steps_unexplained"] == sum(1 for r in ratios if not math.isfinite(r))
+    assert mv["max_ratio"] == pytest.approx(max(r for r in ratios if math.isfinite(r)),
+                                            rel=1e-12)
