@@ -18,6 +18,7 @@ what failed; the rows written so far stay on disk.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import time
 import traceback
@@ -346,6 +347,26 @@ def _parts(setup: RunSetup, controller: SteeringController | None,
     return ctrl, driver, plant
 
 
+# id(schedule) -> (the schedule, its infeasible_cells report): a campaign worker's controller
+# keeps its schedule for all its runs; the report of ~350 cells is computed once
+_DESIGN_REPORTS: dict[int, tuple[Any, dict[str, Any] | None]] = {}
+
+
+def _design_report(ctrl: SteeringController) -> dict[str, Any] | None:
+    """:func:`~testbench.calibrate.design_report.infeasible_cells` of ``ctrl``, once per schedule
+    object (a fresh copy each call: the summary owns it)."""
+    sched = getattr(ctrl, "schedule", None)
+    if sched is None or getattr(sched, "points", None) is None:
+        return infeasible_cells(ctrl)
+    hit = _DESIGN_REPORTS.get(id(sched))
+    if hit is None or hit[0] is not sched:
+        if len(_DESIGN_REPORTS) >= 16:
+            _DESIGN_REPORTS.pop(next(iter(_DESIGN_REPORTS)))
+        hit = (sched, infeasible_cells(ctrl))
+        _DESIGN_REPORTS[id(sched)] = hit
+    return copy.deepcopy(hit[1])
+
+
 def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) -> dict[str, Any]:
     """The summary's entries known before the first step."""
     sc = setup.scenario
@@ -359,7 +380,7 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
                             "smallest mu in the box)",
         "plant": plant.info.as_dict(), "controller": ctrl.name, "setup": setup.as_dict(),
     }
-    design = infeasible_cells(ctrl)
+    design = _design_report(ctrl)
     if design is not None:
         head["design"] = design
         if design["infeasible"]:

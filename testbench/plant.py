@@ -8,9 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from fmpy import read_model_description
-
-from testbench.plant_cs import FmuPlant, PlantError, PlantInfo
+from testbench.plant_cs import FmuPlant, PlantError, PlantInfo, model_description
 from testbench.plant_interface import PlantInterface
 from testbench.plant_me import MePlant
 
@@ -41,7 +39,7 @@ def open_plant(
     if not p.exists():
         raise PlantError(f"plant FMU not found: {p}")
     try:
-        md = read_model_description(str(p), validate=False)
+        md = model_description(p)
     except Exception as exc:
         raise PlantError(f"cannot read {p}: {exc}") from exc
     has_cs, has_me = md.coSimulation is not None, md.modelExchange is not None

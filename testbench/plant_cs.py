@@ -304,6 +304,27 @@ class FmuPlant:
 _UNPACKED: dict[tuple[str, int, int, bool], tuple[Any, str]] = {}
 
 
+# (resolved path, size, mtime) -> the unvalidated model description: the run setup and the
+# plant registry read the same FMU's description for every run of a campaign worker
+_DESCRIPTIONS: dict[tuple[str, int, int], Any] = {}
+
+
+def model_description(path: str | Path) -> Any:
+    """fmpy's ``read_model_description(path, validate=False)``, once per file and process (a
+    changed file, by size or mtime, is read again); raises what fmpy raises. The object is
+    shared: read it, do not change it."""
+    p = Path(path)
+    st = p.stat()
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    md = _DESCRIPTIONS.get(key)
+    if md is None:
+        md = read_model_description(str(p), validate=False)
+        if len(_DESCRIPTIONS) >= 64:  # bounded: a search over many plant files
+            _DESCRIPTIONS.pop(next(iter(_DESCRIPTIONS)))
+        _DESCRIPTIONS[key] = md
+    return md
+
+
 def _unpacked(path: Path, validate: bool) -> tuple[Any, str]:
     """The FMU's model description (validated with ``validate``) and the directory it is
     unpacked in, once per file and process; a PlantError names an unreadable or invalid FMU."""

@@ -138,14 +138,28 @@ class PlantInterface:
 
     @classmethod
     def load(cls, path: str | Path) -> PlantInterface:
+        """The interface of a TOML file, read once per file and process (a changed file, by
+        size or mtime, is read again: a campaign worker loads the same file for every run)."""
         path = Path(path)
+        try:
+            st = path.stat()
+        except FileNotFoundError:
+            raise InterfaceError(f"plant interface file not found: {path}") from None
+        key = (str(path), str(path.resolve()), st.st_size, st.st_mtime_ns)
+        hit = _LOADED.get(key)
+        if hit is not None:
+            return hit
         try:
             data = tomllib.loads(path.read_text())
         except FileNotFoundError:
             raise InterfaceError(f"plant interface file not found: {path}") from None
         except tomllib.TOMLDecodeError as exc:
             raise InterfaceError(f"plant interface {path}: not valid TOML: {exc}") from None
-        return cls.from_dict(data, source=str(path))
+        iface = cls.from_dict(data, source=str(path))
+        if len(_LOADED) >= 64:
+            _LOADED.pop(next(iter(_LOADED)))
+        _LOADED[key] = iface
+        return iface
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> PlantInterface:
@@ -264,6 +278,8 @@ def _declared_unit(var: Any) -> str | None:
 
 
 BUNDLED_INTERFACES = Path(__file__).with_name("interfaces")
+# (path as given, resolved path, size, mtime) -> the loaded interface (PlantInterface.load)
+_LOADED: dict[tuple[str, str, int, int], PlantInterface] = {}
 
 
 def bundled_interface(model_name: str) -> PlantInterface:

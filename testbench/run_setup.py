@@ -159,21 +159,21 @@ def resolve_uncertainty(scenario: Scenario, iface: PlantInterface, plant_path: P
             return load_calibration(choice)
         except CalibrationError as exc:
             raise SetupError(str(exc)) from None
-    from fmpy import read_model_description
+    from testbench.plant_cs import model_description
 
-    md = read_model_description(str(plant_path), validate=False)
+    md = model_description(plant_path)
     return bundled_calibration(iface, md.guid or "")
 
 
 def plant_interface_for(plant_path: Path, interface: PlantInterface | None) -> PlantInterface:
     """The interface of the plant FMU at ``plant_path`` (``interface``, else the bundled one of
     its model), checked against its model description."""
-    from fmpy import read_model_description
+    from testbench.plant_cs import model_description
 
     if not plant_path.exists():
         raise SetupError(f"plant FMU not found: {plant_path}")
     try:
-        md = read_model_description(str(plant_path), validate=False)
+        md = model_description(plant_path)
     except Exception as exc:  # fmpy raises plain Exceptions for a file that is not an FMU
         raise SetupError(f"cannot read the plant FMU {plant_path}: {exc}") from None
     try:
