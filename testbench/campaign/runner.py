@@ -108,6 +108,9 @@ def execute_run(run: RunSpec, plant: str, run_dir: str, keep_timeseries: str = "
         if keep_timeseries == "none" or (keep_timeseries == "failed" and res.ok):
             for name in TRACES:
                 (out / name).unlink(missing_ok=True)
+        # the worker's whole time for the run, setup included (run_scenario's own "total"
+        # starts at the first step): the campaign benchmark's split
+        summary["wall_time_s"]["worker"] = time.perf_counter() - t0
         return summary
     except Exception as exc:  # the bench itself failed outside its own error handling
         return {"completed": False, "error": f"{type(exc).__name__}: {exc}",

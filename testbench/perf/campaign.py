@@ -6,7 +6,8 @@
 Runs the same N slalom runs (uniform tires, Table II box, the campaign's seeds) on a process pool
 of 1 worker, on a pool of W workers (default: the CPU count) and on a W-worker Dask
 LocalCluster, each into a fresh folder with the time series dropped (summaries kept), and prints
-runs/min, the speed-up over one worker and the extrapolated wall time of 1000 runs (linear in
+runs/min, the speed-up over one worker, the per-run wall time split (setup, FMU, controller,
+bench; :func:`split_line`) and the extrapolated wall time of 1000 runs (linear in
 the number of runs: the runs are independent; the pool start-up is included in the measured
 time, so the extrapolation is slightly pessimistic), and the CPU seconds per run of every
 process involved (:mod:`testbench.perf._cputime`: the figure to compare on a shared machine) with
@@ -17,13 +18,17 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from testbench.campaign.runner import run_campaign
 from testbench.campaign.spec import campaign_from_dict
 from testbench.perf._cputime import cpu_seconds, settle
+
+TARGET_MIN = 2.0  # min for 1000 slalom runs on 2 workers (issue #12)
 
 
 def _spec(runs: int, controller: str, duration: float) -> object:
@@ -64,13 +69,37 @@ def main(argv: list[str]) -> int:
             wall = time.perf_counter() - t0
             settle()
             cpu = (cpu_seconds() - c0) / max(res.n_done, 1)
+            split = split_line(Path(tmp))
         rate = res.n_done / wall * 60.0
         base_rate = base_rate or rate
         t1000 = 1000 / rate
-        met = "  [target 10 min met]" if t1000 <= 10 else ""
+        met = f"  [target {TARGET_MIN:g} min met]" if t1000 <= TARGET_MIN else ""
         print(f"{label:18s} workers={workers}: {res.n_done} runs ({res.n_failed} failed) in "
               f"{wall:6.1f} s -> {rate:7.1f} runs/min, speed-up x{rate / base_rate:.2f}; "
               f"1000 runs ~ {t1000:5.1f} min (extrapolated){met}; CPU {cpu:.3f} s/run "
               f"(all processes): {workers * 60 / cpu:6.1f} runs/min on {workers} idle "
               f"core(s), load {os.getloadavg()[0]:.1f}")
+        print(f"{'':18s} {split}")
     return 0
+
+
+def split_line(out_dir: Path) -> str:
+    """The per-run wall time split of a finished campaign folder (medians over its runs, s):
+    the worker's whole run (``wall_time_s.worker``: setup, plant, run, summary), the setup
+    before the first step (worker - total), and the run's FMU / controller (control path) /
+    bench parts (``testbench.master``)."""
+    from testbench.campaign.store import RunStore
+
+    walls = [r["summary"].get("wall_time_s", {}) for r in RunStore(out_dir).load().values()]
+    walls = [w for w in walls if "worker" in w and "rest" in w]
+    if not walls:
+        return "(no run with a time split)"
+
+    def med(f: Any) -> float:
+        return statistics.median(f(w) for w in walls)
+
+    return (f"per run (median of {len(walls)}): worker {med(lambda w: w['worker']):.3f} s = "
+            f"setup {med(lambda w: w['worker'] - w['total']):.3f} + FMU "
+            f"{med(lambda w: w['fmu']):.3f} + controller "
+            f"{med(lambda w: w['controller']):.3f} + bench "
+            f"{med(lambda w: w['rest']):.3f} s (wall, loaded: read the ratios)")
