@@ -15,6 +15,9 @@ in-process bus, ECU in-process), after one warm-up run that is not counted:
   0.24 s per run);
 - the controller's build from the design cache and its ``prepare`` (paid once per worker).
 
+``--no-timeseries``: the runs write no ``timeseries.csv`` (the summary is the same), as a
+campaign with ``keep_timeseries = "none"`` runs them.
+
 The per-run CPU time (the process's) is printed beside the wall time: on a machine shared with
 other jobs the wall time includes the waits for a core, the CPU time much less so.
 
@@ -137,6 +140,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--fmi", default="2", choices=["2", "3"])
     ap.add_argument("--baseline", type=Path, help="another source tree to compare with")
     ap.add_argument("--pairs", type=int, default=6, help="paired runs per path (--baseline)")
+    ap.add_argument("--no-timeseries", action="store_true",
+                    help="write no timeseries.csv (as a campaign keeping none)")
     args = ap.parse_args(argv)
     if args.baseline is not None:
         print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores) this tree "
@@ -167,7 +172,7 @@ def main(argv: list[str]) -> int:
                 t0, c0 = time.perf_counter(), time.process_time()
                 setup = build_setup(scenario, plant, args.controller, seed=i)
                 res = run_scenario(setup, Path(tmp) / f"{bus}-{i}", controller=ctrl,
-                                   path_factory=factory)
+                                   path_factory=factory, timeseries=not args.no_timeseries)
                 wall = time.perf_counter() - t0
                 cpu_s = time.process_time() - c0
                 if not res.ok:
