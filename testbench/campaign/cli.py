@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from testbench.cli_args import add_report_options, add_run_options
+
 
 def register(subparsers: Any) -> None:
     """Add the ``campaign`` subcommand to ``gcmpc-bench``."""
@@ -25,24 +27,18 @@ def register(subparsers: Any) -> None:
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("campaign", help="campaign TOML file")
-    p.add_argument("--out", default=None, help="output folder (default results/campaign-NAME)")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes (default: CPU count)")
-    p.add_argument("--dask", default=None, metavar="local|tcp://host:port",
-                   help="run on a Dask LocalCluster ('local') or the scheduler at this address")
+    add_run_options(p, out_help="output folder (default results/campaign-NAME)",
+                    workers_help="worker processes (default: CPU count)",
+                    keep_timeseries=("all", "which runs keep timeseries.csv (summaries are "
+                                            "always kept)"))
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted campaign in --out (finished runs are kept)")
     p.add_argument("--retry-failed", action="store_true", help="with --resume: re-run failures")
-    p.add_argument("--keep-timeseries", default="all", choices=["all", "failed", "none"],
-                   help="which runs keep timeseries.csv (summaries are always kept)")
     p.add_argument("--plant", default=None, help="plant FMU (default: the campaign's, or the "
                                                   "bundled SingleTrack)")
     p.add_argument("--replay", type=int, default=None, metavar="INDEX",
                    help="re-run one run in this process into OUT/replay/INDEX and print it")
-    p.add_argument("--report-only", action="store_true", help="only (re)write the report")
-    p.add_argument("--no-report", action="store_true", help="do not write the report")
-    p.add_argument("--no-figures", action="store_true", help="report without figures")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_report_options(p, report_only_help="only (re)write the report")
     p.set_defaults(func=cmd_campaign)
 
 

@@ -214,21 +214,10 @@ class CampaignSpec:
         if speed is None:
             speed = man.vx if man.vx is not None else base.vx0
         sc = effective_scenario(base, man, tire, speed, friction, self.box)
-        seed = self.run_seed(index)
-        if self.bus != "none":
-            sc = sc.with_overrides(can=can_table(sc, self.can, seed))
-        config = dict(self.controller_config.get(ctrl, {}))
-        told = friction_told(ctrl, self.friction_to_controller)
-        if told and not sc.friction_known:  # the maneuver's scenario withholds it
-            told = False
-        if told is False:
-            sc = sc.with_overrides(friction_known=False)
-        return RunSpec(index=index, sample=index // n_c, replicate=rep,
-                       seed=seed, maneuver=man.label, controller=ctrl,
-                       tire=tire.label if tire else sc.tire_variation, speed=float(speed),
-                       friction=float(friction), scenario=sc, controller_config=config,
-                       friction_told=told, plant=man.plant or self.plant,
-                       interface=self.interface, bus=self.bus)
+        return build_run(self, man, sc, ctrl, index=index, sample=index // n_c,
+                         replicate=rep, seed=self.run_seed(index),
+                         tire=tire.label if tire else sc.tire_variation, speed=speed,
+                         friction=friction)
 
     def runs(self) -> list[RunSpec]:
         return [self.run(i) for i in range(self.n_runs)]
@@ -276,6 +265,31 @@ def effective_scenario(base: Scenario, man: ManeuverSpec, tire: TireSampling | N
 # the CAN interfaces a campaign run may use: in-process buses (each run its own network, so
 # parallel runs do not see each other's frames)
 CAN_BUSES = ("local", "virtual")
+
+
+def build_run(campaign: CampaignSpec, man: ManeuverSpec, sc: Scenario, controller: str, *,
+              index: int, sample: int, replicate: int, seed: int, tire: str, speed: float,
+              friction: float, can: dict[str, Any] | None = None) -> RunSpec:
+    """The run of ``controller`` on the scenario ``sc`` (the maneuver's, with the cell's and the
+    run's overrides) under ``campaign``'s settings: its ``[can]`` table with the fault ``seed``
+    when the campaign has a bus (``can``: entries over the campaign's ``[can]``, e.g. the
+    falsifier's CAN dimensions), whether the controller is told the friction (never when the
+    maneuver's scenario withholds it; a withheld friction is written into the run's scenario,
+    so that its ``scenario.toml`` replays it), the controller's settings and the plant. The one
+    builder of campaign and falsification runs."""
+    if campaign.bus != "none":
+        sc = sc.with_overrides(can=can_table(sc, {**campaign.can, **(can or {})}, seed))
+    told = friction_told(controller, campaign.friction_to_controller)
+    if told and not sc.friction_known:  # the maneuver's scenario withholds it
+        told = False
+    if told is False:
+        sc = sc.with_overrides(friction_known=False)
+    return RunSpec(index=index, sample=sample, replicate=replicate, seed=seed,
+                   maneuver=man.label, controller=controller, tire=tire, speed=float(speed),
+                   friction=float(friction), scenario=sc,
+                   controller_config=dict(campaign.controller_config.get(controller, {})),
+                   friction_told=told, plant=man.plant or campaign.plant,
+                   interface=campaign.interface, bus=campaign.bus)
 
 
 def can_table(sc: Scenario, extra: dict[str, Any], seed: int) -> dict[str, Any]:

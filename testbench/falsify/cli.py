@@ -17,6 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from testbench.cli_args import add_report_options, add_run_options
+
 
 def register(subparsers: Any) -> None:
     """Add the ``falsify`` subcommand to ``gcmpc-bench``."""
@@ -26,18 +28,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("spec", help="falsification TOML file")
     p.add_argument("--budget", type=int, default=None,
                    help="evaluations per search (and random runs); default: the file's")
-    p.add_argument("--out", default=None, help="output folder (default results/falsify-NAME)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
-    p.add_argument("--dask", default=None, metavar="local|tcp://host:port",
-                   help="run on a Dask LocalCluster ('local') or the scheduler at this address")
+    add_run_options(p, out_help="output folder (default results/falsify-NAME)",
+                    workers_help="worker processes (default: CPUs)",
+                    keep_timeseries=("none", "which evaluations keep timeseries.csv (the worst "
+                                             "runs are replayed)"))
     p.add_argument("--plant", default=None, help="plant FMU (default: the file's or bundled)")
     p.add_argument("--no-random", action="store_true", help="skip the random-sampling baseline")
-    p.add_argument("--keep-timeseries", default="none", choices=["all", "failed", "none"],
-                   help="which evaluations keep timeseries.csv (the worst runs are replayed)")
-    p.add_argument("--report-only", action="store_true", help="only (re)write the report")
-    p.add_argument("--no-report", action="store_true", help="do not write the report")
-    p.add_argument("--no-figures", action="store_true", help="report without figures")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_report_options(p, report_only_help="only (re)write the report")
     p.set_defaults(func=cmd_falsify)
 
 

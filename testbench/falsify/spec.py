@@ -62,10 +62,9 @@ from testbench.campaign.spec import (
     RunSpec,
     TireSampling,
     _load,
+    build_run,
     campaign_from_dict,
-    can_table,
     effective_scenario,
-    friction_told,
 )
 from testbench.falsify.space import (
     TIRE_MODES,
@@ -144,20 +143,11 @@ class FalsifySpec:
         if tires.mode != "nominal":
             changes["tire_schedule"] = tires.schedule(self.space.tire_coordinates(u),
                                                       sc.duration, sc.box)
-        seed = self.run_seed(search, phase, index)
-        if self.campaign.bus != "none":
-            changes["can"] = can_table(sc, {**self.campaign.can, **draft.can}, seed)
         sc = sc.with_overrides(**changes, name=f"{sc.name}-falsify")
-        return RunSpec(index=index, sample=index, replicate=0, seed=seed, maneuver=man.label,
-                       controller=search.controller, tire=f"{tires.mode}({tires.segments})"
-                       if tires.mode != "nominal" else "nominal",
-                       speed=float(speed), friction=float(draft.friction), scenario=sc,
-                       controller_config=dict(self.campaign.controller_config.get(
-                           search.controller, {})),
-                       friction_told=friction_told(search.controller,
-                                                   self.campaign.friction_to_controller),
-                       plant=man.plant or self.campaign.plant,
-                       interface=self.campaign.interface, bus=self.campaign.bus)
+        return build_run(self.campaign, man, sc, search.controller, index=index, sample=index,
+                         replicate=0, seed=self.run_seed(search, phase, index),
+                         tire=f"{tires.mode}({tires.segments})" if tires.mode != "nominal"
+                         else "nominal", speed=speed, friction=draft.friction, can=draft.can)
 
     def store_key(self, search: Search, phase: str) -> _StoreKey:
         return _StoreKey(f"{self.name}/{search.label}/{phase}",

@@ -247,22 +247,23 @@ with single_blas_thread():
            "lib": lib[:], "own": own[:],
            "r_ratio": float(r.max()), "statuses": st,
            "alpha_r": float(np.degrees(np.abs(log.alpha_r).max()))}
-    ctl.reset()
-    rng = np.random.default_rng(12)
-    s = ctl.settings
-    lim = (s.max_abs_vx, s.max_abs_vy, s.max_abs_r, s.max_abs_delta)
-    rw, rc, reasons = [], [], {}
-    for _ in range(n_random):
-        x = [rng.uniform(-m, m) for m in lim]
-        x[0] = abs(x[0])
-        t0 = time.perf_counter()
-        c = step(VehicleMeasurement(0.0, x[0], x[1], x[2]), x[3])
-        rw.append(time.perf_counter() - t0)
-        rc.append(c.solve_time)
-        k = getattr(c, "reason", "") or c.status
-        reasons[k] = reasons.get(k, 0) + 1
-    out.update(random_wall=rw, random_cpu=rc, random_reasons=reasons,
-               deadline=s.deadline)
+    if n_random:  # (0: the slalom alone, e.g. on a revision without the input limits)
+        ctl.reset()
+        rng = np.random.default_rng(12)
+        s = ctl.settings
+        lim = (s.max_abs_vx, s.max_abs_vy, s.max_abs_r, s.max_abs_delta)
+        rw, rc, reasons = [], [], {}
+        for _ in range(n_random):
+            x = [rng.uniform(-m, m) for m in lim]
+            x[0] = abs(x[0])
+            t0 = time.perf_counter()
+            c = step(VehicleMeasurement(0.0, x[0], x[1], x[2]), x[3])
+            rw.append(time.perf_counter() - t0)
+            rc.append(c.solve_time)
+            k = getattr(c, "reason", "") or c.status
+            reasons[k] = reasons.get(k, 0) + 1
+        out.update(random_wall=rw, random_cpu=rc, random_reasons=reasons,
+                   deadline=s.deadline)
 print(json.dumps(out))
 """
 
@@ -341,38 +342,6 @@ def _compare(a: argparse.Namespace) -> None:
                  if r["random_cpu"] and r["deadline"] else ""))
 
 
-_BASELINE = r"""
-import json, math, sys, time
-import numpy as np
-from gcmpc_fmu.closed_loop import run_closed_loop
-from gcmpc_fmu.das import GCMPCController
-from gcmpc_fmu.schedule import DesignSpec
-from gcmpc_fmu.threads import single_blas_thread
-from gcmpc_fmu.vehicle import TireScales
-amp, duration = float(sys.argv[1]), float(sys.argv[2])
-ctl = GCMPCController(DesignSpec())
-ctl.prepare()
-wall = []
-step = ctl.step
-def timed(meas, dd):
-    t0 = time.perf_counter()
-    c = step(meas, dd)
-    wall.append(time.perf_counter() - t0)
-    return c
-ctl.step = timed
-corner = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
-with single_blas_thread():
-    log = run_closed_loop(ctl, lambda t: math.radians(amp) * math.sin(math.pi * t), duration,
-                          10.0, ax_cmd=lambda t: 1.0, scales=corner)
-r = np.abs(log.r) / np.array([c.r_max for c in log.commands])
-st = {}
-for c in log.commands:
-    st[c.status] = st.get(c.status, 0) + 1
-print(json.dumps({"wall": wall, "r_ratio": float(r.max()), "statuses": st,
-                  "alpha_r": float(np.degrees(np.abs(log.alpha_r).max()))}))
-"""
-
-
 def _baseline(a: argparse.Namespace) -> None:
     root = Path(__file__).resolve().parents[2]
     with tempfile.TemporaryDirectory() as tmp:
@@ -382,13 +351,10 @@ def _baseline(a: argparse.Namespace) -> None:
             print(f"baseline {a.baseline}: {arch.stderr.decode().strip()}")
             return
         subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
-        env = dict(os.environ, PYTHONPATH=tmp)
-        out = subprocess.run([sys.executable, "-c", _BASELINE, str(a.amp), str(a.duration)],
-                             cwd=tmp, env=env, capture_output=True, text=True, check=False)
-        if out.returncode != 0:
-            print(f"baseline {a.baseline} failed: {out.stderr.strip()[-400:]}")
+        res = _harness(Path(tmp), a, 0)  # the slalom of the --compare harness, no random states
+        if isinstance(res, str):
+            print(f"baseline {a.baseline} failed: {res}")
             return
-        res = json.loads(out.stdout.strip().splitlines()[-1])
         print(f"baseline {a.baseline} gcmpc (its defaults):")
         print(f"  DAS step, wall        {_stats(res['wall'])}")
         print(f"  max |r|/r_max {res['r_ratio']:.3f}, max |alpha_r| {res['alpha_r']:.2f} deg, "

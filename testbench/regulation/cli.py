@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from testbench.cli_args import add_report_options, add_run_options
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -28,8 +30,8 @@ def register(subparsers: Any) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("suite", nargs="?", default=str(REPO_ROOT / "campaigns" / "regulation.toml"),
                    help="regulation suite TOML (default campaigns/regulation.toml)")
-    p.add_argument("--out", default=None, help="output folder")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    add_run_options(p, out_help="output folder", workers_help="worker processes (default 2)",
+                    workers_default=2, dask=False)
     p.add_argument("--plant", action="append", default=None,
                    help="bundled model name or FMU path (repeatable; default: the suite's)")
     p.add_argument("--controller", action="append", default=None,
@@ -37,9 +39,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--procedure", action="append", default=None,
                    choices=["fmvss126", "iso7401", "iso3888_2"],
                    help="procedure (repeatable; default: the suite's)")
-    p.add_argument("--report-only", action="store_true", help="only rewrite the report")
-    p.add_argument("--no-figures", action="store_true", help="report without figures")
-    p.add_argument("--quiet", action="store_true", help="no per-job lines")
+    add_report_options(p, report_only_help="only rewrite the report", no_report=False,
+                       quiet_help="no per-job lines")
     p.set_defaults(func=cmd_regulation)
 
 
