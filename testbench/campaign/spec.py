@@ -326,14 +326,20 @@ def _number(v: Any, where: str, positive: bool = True) -> float:
     return float(v)
 
 
+def read_toml(path: Path, what: str, error: type[Exception]) -> dict[str, Any]:
+    """The TOML file ``path`` (a ``what`` file: "campaign", "falsification"); ``error`` names a
+    missing file or invalid TOML."""
+    if not path.exists():
+        raise error(f"{what} file {path} not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{what} {path}: not valid TOML: {exc}") from None
+
+
 def load_campaign(path: str | Path) -> CampaignSpec:
     path = Path(path)
-    if not path.exists():
-        raise CampaignError(f"campaign file {path} not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"campaign {path}: not valid TOML: {exc}") from None
+    data = read_toml(path, "campaign", CampaignError)
     return campaign_from_dict(data, base_dir=path.parent, source=str(path))
 
 

@@ -48,7 +48,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -65,6 +64,7 @@ from testbench.campaign.spec import (
     build_run,
     campaign_from_dict,
     effective_scenario,
+    read_toml,
 )
 from testbench.falsify.space import (
     TIRE_MODES,
@@ -181,12 +181,7 @@ def _int(v: Any, where: str, lo: int) -> int:
 
 def load_falsify(path: str | Path) -> FalsifySpec:
     path = Path(path)
-    if not path.exists():
-        raise FalsifyError(f"falsification file {path} not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise FalsifyError(f"falsification {path}: not valid TOML: {exc}") from None
+    data = read_toml(path, "falsification", FalsifyError)
     return falsify_from_dict(data, base_dir=path.parent, source=str(path))
 
 

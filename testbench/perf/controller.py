@@ -295,17 +295,25 @@ def _merge(runs: list[dict]) -> dict:
     return out
 
 
+def _extract(root: Path, rev: str, dest: Path, label: str) -> bool:
+    """The controller's sources (``gcmpc_fmu``, ``can_dbc``) of git revision ``rev`` of the
+    checkout ``root`` unpacked into ``dest``; False (and why, printed) when git cannot."""
+    arch = subprocess.run(["git", "-C", str(root), "archive", rev, "gcmpc_fmu", "can_dbc"],
+                          capture_output=True, check=False)
+    if arch.returncode != 0:
+        print(f"{label} {rev}: {arch.stderr.decode().strip()}")
+        return False
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=arch.stdout, check=True)
+    return True
+
+
 def _compare(a: argparse.Namespace) -> None:
     """This checkout against revision ``a.compare``, interleaved: ``a.rounds`` alternating runs
     of the same harness on each tree (a loaded machine affects both alike), figures pooled."""
     root = Path(__file__).resolve().parents[2]
     with tempfile.TemporaryDirectory() as tmp:
-        arch = subprocess.run(["git", "-C", str(root), "archive", a.compare, "gcmpc_fmu",
-                               "can_dbc"], capture_output=True, check=False)
-        if arch.returncode != 0:
-            print(f"compare {a.compare}: {arch.stderr.decode().strip()}")
+        if not _extract(root, a.compare, Path(tmp), "compare"):
             return
-        subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
         sides: dict[str, list[dict]] = {"before": [], "after": []}
         for k in range(a.rounds):
             for side, src in (("before", Path(tmp)), ("after", root)):
@@ -345,12 +353,8 @@ def _compare(a: argparse.Namespace) -> None:
 def _baseline(a: argparse.Namespace) -> None:
     root = Path(__file__).resolve().parents[2]
     with tempfile.TemporaryDirectory() as tmp:
-        arch = subprocess.run(["git", "-C", str(root), "archive", a.baseline, "gcmpc_fmu",
-                               "can_dbc"], capture_output=True, check=False)
-        if arch.returncode != 0:
-            print(f"baseline {a.baseline}: {arch.stderr.decode().strip()}")
+        if not _extract(root, a.baseline, Path(tmp), "baseline"):
             return
-        subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
         res = _harness(Path(tmp), a, 0)  # the slalom of the --compare harness, no random states
         if isinstance(res, str):
             print(f"baseline {a.baseline} failed: {res}")
