@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import operator
 from collections import Counter
 from pathlib import Path
 from typing import IO, Any
@@ -130,6 +131,14 @@ def _ratio_max(num: np.ndarray, den: np.ndarray) -> float:
     return float(np.max(np.abs(num[ok]) / den[ok])) if ok.any() else math.nan
 
 
+# the numeric columns the summary reads (and the robustness figures, a subset of them)
+SUMMARY_COLUMNS = ("t_ctrl", "r", "alpha_r", "Fyf", "alpha_f", "r_max_robust", "r_max_true",
+                   "r_max_ctrl", "alpha_r_peak_robust", "alpha_r_peak_true",
+                   "alpha_f_peak_robust", "alpha_f_peak_true", "Fyf_des", "Fyf_peak_robust",
+                   "Fyf_peak_true", "Fyf_max_ctrl", "slack", "r_ref", "vy", "vy_ref",
+                   "delta_cmd", "delta_driver")
+
+
 class Columns:
     """The numeric columns of a run's rows, each extracted once (``cols("r")``: float array,
     NaN where a row lacks the key); shared by the summary and the robustness figures."""
@@ -137,6 +146,22 @@ class Columns:
     def __init__(self, rows: list[dict[str, Any]]) -> None:
         self.rows = rows
         self._cache: dict[str, np.ndarray] = {}
+
+    def prefetch(self, names: tuple[str, ...]) -> None:
+        """Extract ``names`` at once (one C-level item getter per row) when every row has them
+        all; otherwise (or on a value that is not a number) each is extracted on use."""
+        todo = tuple(n for n in dict.fromkeys(names) if n not in self._cache)
+        if len(todo) < 2 or not self.rows:
+            return
+        get = operator.itemgetter(*todo)
+        try:
+            table = np.array([get(r) for r in self.rows], dtype=float)
+        except (KeyError, TypeError, ValueError):
+            return
+        for j, name in enumerate(todo):
+            column = np.ascontiguousarray(table[:, j])
+            if not np.isnan(column).any():  # a NaN may have been a None: float() decides
+                self._cache[name] = column
 
     def __call__(self, name: str) -> np.ndarray:
         a = self._cache.get(name)
@@ -154,6 +179,7 @@ def summarize(rows: list[dict[str, Any]], cols: Columns | None = None) -> dict[s
     if not rows:
         return {"steps": 0}
     col = cols if cols is not None and cols.rows is rows else Columns(rows)
+    col.prefetch(SUMMARY_COLUMNS)
 
     t_ctrl = col("t_ctrl") * 1e3
     status = Counter(str(r.get("status", "")) for r in rows)

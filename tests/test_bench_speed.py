@@ -168,3 +168,29 @@ def test_plant_interface_cache_reads_a_changed_file_again(tmp_path):
     path.write_text(text.replace('name = "SingleTrack"', 'name = "Renamed"', 1))
     b = PlantInterface.load(path)
     assert (a.name, b.name) == ("SingleTrack", "Renamed")
+
+
+def test_columns_prefetch_gives_the_per_column_extraction():
+    """Columns.prefetch (one item getter per row) gives each column as the per-column float()
+    extraction does; a row lacking a key, a None or a NaN leave that column to the latter."""
+    from testbench.results import Columns
+
+    print(f"seed={SEED + 2}")
+    rng = np.random.default_rng(SEED + 2)
+    rows = [{"a": float(v), "b": np.float64(w), "c": 1, "d": float(v)}
+            for v, w in rng.standard_normal((50, 2))]
+    rows[3]["d"] = math.nan
+    fast, ref = Columns(rows), Columns(rows)
+    fast.prefetch(("a", "b", "c", "d"))
+    assert set(fast._cache) == {"a", "b", "c"}
+    for name in "abcd":
+        assert np.array_equal(fast(name), ref(name), equal_nan=True)
+    rows[7]["c"] = None
+    with pytest.raises(TypeError):
+        c = Columns(rows)
+        c.prefetch(("a", "c"))
+        c("c")
+    del rows[9]["b"]
+    c = Columns(rows)
+    c.prefetch(("a", "b"))
+    assert "b" not in c._cache and math.isnan(c("b")[9])
