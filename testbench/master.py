@@ -11,8 +11,9 @@ At each communication point ``t_k = t0 + k h`` the master
 4. sets the steering, traction and tire-scale inputs and calls ``doStep(t_k, h)``,
 
 and records one row (outputs at ``t_k``, the command applied on ``[t_k, t_k + h)``, the limits in
-force) to the streamed CSV. Whatever happens, the summary JSON is written, with ``error`` naming
-what failed; the rows written so far stay on disk.
+force) to the streamed CSV, 50 rows at a time (the driver intent of those rows computed in one
+batch just before, :class:`DriverIntent`). Whatever happens, the summary JSON is written,
+with ``error`` naming what failed; the rows written so far stay on disk.
 """
 
 from __future__ import annotations
