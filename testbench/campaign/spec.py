@@ -214,21 +214,10 @@ class CampaignSpec:
         if speed is None:
             speed = man.vx if man.vx is not None else base.vx0
         sc = effective_scenario(base, man, tire, speed, friction, self.box)
-        seed = self.run_seed(index)
-        if self.bus != "none":
-            sc = sc.with_overrides(can=can_table(sc, self.can, seed))
-        config = dict(self.controller_config.get(ctrl, {}))
-        told = friction_told(ctrl, self.friction_to_controller)
-        if told and not sc.friction_known:  # the maneuver's scenario withholds it
-            told = False
-        if told is False:
-            sc = sc.with_overrides(friction_known=False)
-        return RunSpec(index=index, sample=index // n_c, replicate=rep,
-                       seed=seed, maneuver=man.label, controller=ctrl,
-                       tire=tire.label if tire else sc.tire_variation, speed=float(speed),
-                       friction=float(friction), scenario=sc, controller_config=config,
-                       friction_told=told, plant=man.plant or self.plant,
-                       interface=self.interface, bus=self.bus)
+        return build_run(self, man, sc, ctrl, index=index, sample=index // n_c,
+                         replicate=rep, seed=self.run_seed(index),
+                         tire=tire.label if tire else sc.tire_variation, speed=speed,
+                         friction=friction)
 
     def runs(self) -> list[RunSpec]:
         return [self.run(i) for i in range(self.n_runs)]
@@ -278,6 +267,31 @@ def effective_scenario(base: Scenario, man: ManeuverSpec, tire: TireSampling | N
 CAN_BUSES = ("local", "virtual")
 
 
+def build_run(campaign: CampaignSpec, man: ManeuverSpec, sc: Scenario, controller: str, *,
+              index: int, sample: int, replicate: int, seed: int, tire: str, speed: float,
+              friction: float, can: dict[str, Any] | None = None) -> RunSpec:
+    """The run of ``controller`` on the scenario ``sc`` (the maneuver's, with the cell's and the
+    run's overrides) under ``campaign``'s settings: its ``[can]`` table with the fault ``seed``
+    when the campaign has a bus (``can``: entries over the campaign's ``[can]``, e.g. the
+    falsifier's CAN dimensions), whether the controller is told the friction (never when the
+    maneuver's scenario withholds it; a withheld friction is written into the run's scenario,
+    so that its ``scenario.toml`` replays it), the controller's settings and the plant. The one
+    builder of campaign and falsification runs."""
+    if campaign.bus != "none":
+        sc = sc.with_overrides(can=can_table(sc, {**campaign.can, **(can or {})}, seed))
+    told = friction_told(controller, campaign.friction_to_controller)
+    if told and not sc.friction_known:  # the maneuver's scenario withholds it
+        told = False
+    if told is False:
+        sc = sc.with_overrides(friction_known=False)
+    return RunSpec(index=index, sample=sample, replicate=replicate, seed=seed,
+                   maneuver=man.label, controller=controller, tire=tire, speed=float(speed),
+                   friction=float(friction), scenario=sc,
+                   controller_config=dict(campaign.controller_config.get(controller, {})),
+                   friction_told=told, plant=man.plant or campaign.plant,
+                   interface=campaign.interface, bus=campaign.bus)
+
+
 def can_table(sc: Scenario, extra: dict[str, Any], seed: int) -> dict[str, Any]:
     """The ``[can]`` table of a run with a CAN path: the scenario's, then ``extra`` (the
     campaign's ``[can]``, the falsifier's CAN dimensions), the fault ``seed`` unless ``extra``
@@ -312,14 +326,20 @@ def _number(v: Any, where: str, positive: bool = True) -> float:
     return float(v)
 
 
+def read_toml(path: Path, what: str, error: type[Exception]) -> dict[str, Any]:
+    """The TOML file ``path`` (a ``what`` file: "campaign", "falsification"); ``error`` names a
+    missing file or invalid TOML."""
+    if not path.exists():
+        raise error(f"{what} file {path} not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{what} {path}: not valid TOML: {exc}") from None
+
+
 def load_campaign(path: str | Path) -> CampaignSpec:
     path = Path(path)
-    if not path.exists():
-        raise CampaignError(f"campaign file {path} not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"campaign {path}: not valid TOML: {exc}") from None
+    data = read_toml(path, "campaign", CampaignError)
     return campaign_from_dict(data, base_dir=path.parent, source=str(path))
 
 

@@ -48,7 +48,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -62,10 +61,10 @@ from testbench.campaign.spec import (
     RunSpec,
     TireSampling,
     _load,
+    build_run,
     campaign_from_dict,
-    can_table,
     effective_scenario,
-    friction_told,
+    read_toml,
 )
 from testbench.falsify.space import (
     TIRE_MODES,
@@ -144,20 +143,11 @@ class FalsifySpec:
         if tires.mode != "nominal":
             changes["tire_schedule"] = tires.schedule(self.space.tire_coordinates(u),
                                                       sc.duration, sc.box)
-        seed = self.run_seed(search, phase, index)
-        if self.campaign.bus != "none":
-            changes["can"] = can_table(sc, {**self.campaign.can, **draft.can}, seed)
         sc = sc.with_overrides(**changes, name=f"{sc.name}-falsify")
-        return RunSpec(index=index, sample=index, replicate=0, seed=seed, maneuver=man.label,
-                       controller=search.controller, tire=f"{tires.mode}({tires.segments})"
-                       if tires.mode != "nominal" else "nominal",
-                       speed=float(speed), friction=float(draft.friction), scenario=sc,
-                       controller_config=dict(self.campaign.controller_config.get(
-                           search.controller, {})),
-                       friction_told=friction_told(search.controller,
-                                                   self.campaign.friction_to_controller),
-                       plant=man.plant or self.campaign.plant,
-                       interface=self.campaign.interface, bus=self.campaign.bus)
+        return build_run(self.campaign, man, sc, search.controller, index=index, sample=index,
+                         replicate=0, seed=self.run_seed(search, phase, index),
+                         tire=f"{tires.mode}({tires.segments})" if tires.mode != "nominal"
+                         else "nominal", speed=speed, friction=draft.friction, can=draft.can)
 
     def store_key(self, search: Search, phase: str) -> _StoreKey:
         return _StoreKey(f"{self.name}/{search.label}/{phase}",
@@ -191,12 +181,7 @@ def _int(v: Any, where: str, lo: int) -> int:
 
 def load_falsify(path: str | Path) -> FalsifySpec:
     path = Path(path)
-    if not path.exists():
-        raise FalsifyError(f"falsification file {path} not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise FalsifyError(f"falsification {path}: not valid TOML: {exc}") from None
+    data = read_toml(path, "falsification", FalsifyError)
     return falsify_from_dict(data, base_dir=path.parent, source=str(path))
 
 
