@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from gcmpc_fmu.controllers import available_controllers
 from testbench.bundled_plant import default_plant
 from testbench.calibrate.cli import register as register_calibrate
 from testbench.campaign.cli import register as register_campaign
@@ -165,7 +166,9 @@ def main(argv: list[str] | None = None) -> int:
     run = sub.add_parser("run", help="run one scenario")
     run.add_argument("scenario", nargs="?", default="slalom",
                      help=f"bundled name ({', '.join(available_scenarios())}) or a .toml path")
-    run.add_argument("--controller", default="gcmpc", help="gcmpc | nominal | none")
+    run.add_argument("--controller", default="gcmpc",
+                     help=f"{' | '.join(available_controllers())} (fmu:PATH: a GCMPC_DAS FMU; "
+                          "gcmpc-c: the same DAS as compiled C, in process)")
     run.add_argument("--compare", default=None, help="also run this baseline and overlay it")
     run.add_argument("--seed", type=int, default=0, help="tire-variation seed")
     run.add_argument("--out", default=None, help="results folder")
