@@ -74,6 +74,7 @@ import numpy as np
 
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu import steering_limits
+from gcmpc_fmu.actuator import SteeringActuator
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
 from gcmpc_fmu.envelope import tracking_cost
@@ -181,6 +182,14 @@ class DasSettings:
     model holds vx, the limits move with it (r_max = mu g / vx falls as the car speeds up, the
     rear-slip row vx tan(alpha_r_max) falls as it slows), so each step's rows take their
     smallest value over [vx - dv, vx + dv], dv = ax_max N Ts (0: the measured speed only).
+    ``actuator_tau`` [s] / ``actuator_rate_max`` [rad/s]: the plant's steering actuator
+    (first-order lag with a rate limit, :class:`gcmpc_fmu.actuator.SteeringActuator`) that the
+    command compensates (None, default: the command acts directly on the tire, as on the
+    bundled SingleTrack plant). With it the angle the force inversion gives is the step-average
+    road-wheel angle the tire must see, the command is the one whose step average from the
+    actuator's angle is that (the controller propagates the actuator's angle itself from its
+    own commands: the measurement has no angle), and the rate bound and the guard act on the
+    averages the rate-limited command reaches (:meth:`GCMPCController.angle_interval`).
     """
 
     vx_min: float = 3.0
@@ -210,8 +219,12 @@ class DasSettings:
     terminal: str = "none"
     front_angle: str = "mid-step"
     ax_max: float = 2.0
+    actuator_tau: float | None = None
+    actuator_rate_max: float = math.inf
 
     def __post_init__(self) -> None:
+        if self.actuator_tau is not None:
+            SteeringActuator(self.actuator_tau, self.actuator_rate_max)  # validates both
         if self.front_angle not in FRONT_ANGLE:
             raise ValueError(f"front_angle must be one of {FRONT_ANGLE}, got "
                              f"{self.front_angle!r}")
@@ -348,6 +361,9 @@ class GCMPCController:
         self._cost_scale = cost.cost_scale
         self._clock = _CLOCKS[st.deadline_clock]
         self._blend_alpha = math.radians(st.blend_alpha_deg)
+        # the plant's steering actuator the command compensates (DasSettings.actuator_tau)
+        self._act = (SteeringActuator(st.actuator_tau, st.actuator_rate_max)
+                     if st.actuator_tau is not None else None)
         self._mpcs: dict[int, GCMPC] = {}
         # terminal sets per grid point (i, j); the points without one, by (vx, alpha_hat_r)
         self._terminal_sets: dict[tuple[int, int], Any] = {}
@@ -377,6 +393,7 @@ class GCMPCController:
         self._xref = np.zeros(2)
         self._u_prev: np.ndarray | None = None
         self._delta_prev: float | None = None
+        self._delta_act: float | None = None  # the actuator's angle at the step's start [rad]
         self._last_mpc: GCMPC | None = None  # the design of the previous solve
         self._last_model: tuple[GridPoint, np.ndarray, np.ndarray] | None = None
         self.rate_stats = {"steps": 0, "guard": 0, "guard_max": 0.0, "du_slack": 0, "empty": 0}
@@ -420,8 +437,53 @@ class GCMPCController:
         vy, r = x0[3] + at * (vy1 - x0[3]), x0[4] + at * (r1 - x0[4])
         return math.atan((vy + p.a * r) / vx)
 
+    # ---- the steering actuator (DasSettings.actuator_tau) --------------------------------
+    def _actual_angle(self, dd: float) -> float | None:
+        """The actuator's road-wheel angle [rad] at the step's start (None without an actuator
+        model): propagated from the controller's own commands; before the first command the
+        driver's request (the wheel followed the driver)."""
+        if self._act is None:
+            return None
+        if self._delta_act is None:
+            return min(max(dd, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
+        return self._delta_act
+
+    def _advance_actuator(self, cmd: float, d0: float | None = None) -> None:
+        """Propagate the actuator's angle over the step under the command ``cmd`` [rad] from
+        ``d0`` (default: the propagated angle, or the command itself before the first)."""
+        act = self._act
+        if act is None:
+            return
+        if d0 is None:
+            d0 = self._delta_act if self._delta_act is not None else cmd
+        self._delta_act = act.step(d0, cmd, self.period)[0]
+
+    def angle_interval(self, h: float, d_act: float | None) -> tuple[float, float, float]:
+        """(lo, held, hi) [rad]: the road-wheel angles in force over the step under the
+        commands delta_prev - h, delta_prev, delta_prev + h (the rate-limited command range):
+        the commands themselves without an actuator model, with one the step averages from the
+        actuator's angle ``d_act`` (increasing in the command, so [lo, hi] is every average
+        the rate-limited command reaches)."""
+        dp = self._delta_prev
+        assert dp is not None
+        if d_act is None or self._act is None:
+            return dp - h, dp, dp + h
+        act, T = self._act, self.period
+        return (act.average(d_act, dp - h, T), act.average(d_act, dp, T),
+                act.average(d_act, dp + h, T))
+
+    def _actuator_command(self, d_act: float, average: float, h: float) -> float:
+        """The command [rad] whose step average from ``d_act`` is ``average`` (inside the
+        rate-limited command range, where round-off could leave it)."""
+        assert self._act is not None
+        cmd = self._act.command_for_average(d_act, average, self.period)
+        if math.isfinite(h) and self._delta_prev is not None:
+            cmd = min(max(cmd, self._delta_prev - h), self._delta_prev + h)
+        return cmd
+
     def _force_bound(self, beta_of: Callable[[float], float] | float, h: float, s_F: float,
-                     u_prev: np.ndarray | None, mid: bool = False
+                     u_prev: np.ndarray | None, mid: bool = False,
+                     ends: tuple[float, float, float] | None = None
                      ) -> tuple[np.ndarray, np.ndarray]:
         """(u_ref, du_max) [scaled force] for |delta - delta_prev| <= h (see module doc).
 
@@ -429,7 +491,9 @@ class GCMPCController:
         measured beta_f for ``front_angle="start"``; the mid-step prediction for "mid-step",
         where the force is the body force F_bar cos(delta)). The command delta(u) = beta_of(u)
         - alpha(u) increases with u, so the ends of the interval are the forces whose angle is
-        delta_prev -+ h: each the fixed point u = F_bar(beta_of(u) - delta_e) cos(delta_e) / s_F
+        delta_prev -+ h (``ends``: the angles in force under the commands delta_prev - h,
+        delta_prev, delta_prev + h, :meth:`angle_interval`; default those commands): each the
+        fixed point u = F_bar(beta_of(u) - delta_e) cos(delta_e) / s_F
         (a contraction: beta moves by under 1e-6 rad per N), 5 iterations. A number for
         ``beta_of``: that beta_f whatever the force."""
         assert self._delta_prev is not None
@@ -442,6 +506,7 @@ class GCMPCController:
         F_bar = self._F_bar
         a_inv = self.front.alpha_inv_max
         dp = self._delta_prev
+        d_lo, d_held, d_hi = ends if ends is not None else (dp - h, dp, dp + h)
 
         def end(delta_e: float) -> tuple[float, float]:
             """(force at the angle delta_e [scaled], its slip [rad])."""
@@ -457,12 +522,12 @@ class GCMPCController:
             return f, a
 
         if u_prev is None:  # e.g. after pass-through: the force of the held angle
-            u_prev = np.array([end(dp)[0]])
-        f_hi, a_lo = end(dp + h)
-        f_lo, a_hi = end(dp - h)
+            u_prev = np.array([end(d_held)[0]])
+        f_hi, a_lo = end(d_hi)
+        f_lo, a_hi = end(d_lo)
         if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
             self.rate_stats["empty"] += 1  # end of the branch (the guard clamps the angle)
-            return np.array([end(dp)[0]]), np.zeros(1)
+            return np.array([end(d_held)[0]]), np.zeros(1)
         f_lo = f_lo if a_hi < a_inv else -math.inf
         f_hi = f_hi if a_lo > -a_inv else math.inf
         u_ref = min(max(float(u_prev[0]), f_lo), f_hi)
@@ -527,6 +592,7 @@ class GCMPCController:
             delta = min(max(delta, prev - h), prev + h)
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
+        self._advance_actuator(delta)
         self._u_prev = None
         self._last_model = None
         self._count(INVALID)
@@ -570,6 +636,7 @@ class GCMPCController:
             self._u_prev = None
             delta = min(max(dd, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
             self._delta_prev = delta
+            self._advance_actuator(delta)
             self._last_model = None
             return SteeringCommand(delta=delta, status=LOW_SPEED, solve_time=clock() - t0)
         deadline = math.inf if st.deadline is None else t0 + st.deadline
@@ -594,9 +661,15 @@ class GCMPCController:
 
         beta_ref = beta_f
         u_ref, du_max = self._u_prev, None
-        if math.isfinite(h):
+        d_act = self._actual_angle(dd)  # None without an actuator model
+        ends = self.angle_interval(h, d_act) if math.isfinite(h) else None
+        if ends is not None:
             self.rate_stats["steps"] += 1
-            u_ref, du_max = self._force_bound(beta_of, h, s_F, self._u_prev, mid)
+            # with an actuator the rate range is centred on the held command's average (the
+            # wheel keeps moving towards the previous command), not on the previous force
+            u_ref, du_max = self._force_bound(beta_of, h, s_F,
+                                              self._u_prev if d_act is None else None, mid,
+                                              ends)
         Fyf, worst, slack, cb, du_slack, reason = 0.0, OPTIMAL, 0.0, 0.0, 0.0, ""
         cons = None
         for gp, w in blend:
@@ -652,9 +725,8 @@ class GCMPCController:
             alpha_f = self._inverse(Fyf)
             delta = beta_ref - alpha_f
         Fyf_planned = Fyf
-        if math.isfinite(h):  # last guard: the angle rate itself
-            assert self._delta_prev is not None
-            lo, hi = self._delta_prev - h, self._delta_prev + h
+        if ends is not None:  # last guard: the angle rate itself (the averages it reaches)
+            lo, hi = ends[0], ends[2]
             if du_slack > 0.0:
                 self.rate_stats["du_slack"] += 1
             if delta < lo or delta > hi:
@@ -670,9 +742,12 @@ class GCMPCController:
         if branch_moved and Fyf == Fyf_planned:  # the force of the slip kept on the branch
             Fyf = min(max(self._F_bar(beta_ref - delta) * math.cos(delta),
                           -cons.Fyf_max), cons.Fyf_max)
+        if d_act is not None:  # delta is the step average the force needs: its command
+            delta = self._actuator_command(d_act, delta, h)
         # the rack's absolute range (only reached from extreme measured states)
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
+        self._advance_actuator(delta, d_act)
         self._u_prev = np.array([Fyf / s_F])
         self._last_model = (gp_main, x0.copy(), self._u_prev)
         # the driver-intent model at the speed clamped to the schedule's range (where the

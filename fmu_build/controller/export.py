@@ -86,6 +86,8 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         _refuse("blend bands are not exported (blend_vx = blend_alpha_deg = 0 only)")
     if st.front_angle not in ("mid-step", "start"):
         _refuse(f"front_angle={st.front_angle!r} is not mirrored in C ('mid-step', 'start')")
+    if st.actuator_tau is not None:  # the actuator-aware command (issue #14) is Python-only
+        _refuse(f"actuator_tau={st.actuator_tau!r} is not mirrored in C (None only)")
     for k, v in C_SETTINGS.items():
         if getattr(st, k) != v:
             _refuse(f"{k}={getattr(st, k)!r} is not mirrored in C (it implements {k}={v!r} "
