@@ -27,7 +27,10 @@ and its uncertainty box for the other parameters (C, R_mu over their half-widths
 consistent with a measurement when some (C, R_mu) of the box gives a force within
 ``e = e_abs + e_rel |F_meas|`` of the measured one. At a fixed slip |F| does not decrease with mu,
 so the consistent set is an interval; it is evaluated on a grid of mu (``n_grid`` points over
-``[mu_lo_prior, mu_hi_prior]``), the force bounds over C (``n_C`` points) and the two ends of R_mu.
+``[mu_lo_prior, mu_hi_prior]``), the force bounds over C (``n_C`` points) and the two ends of R_mu:
+by binary searches on the grid in scalar floats (:meth:`FrictionEstimator.consistent`, the
+force bounds at one mu at a time), which give the same intervals as the whole grid evaluated
+as arrays (:meth:`FrictionEstimator.consistent_grid`, the reference).
 
 Recursion (per axle). The bound [lo, hi] is widened by ``drift`` [1/s] x h on both sides (the
 friction may change slowly), then intersected with the step's consistent interval. An empty
@@ -125,7 +128,31 @@ class FrictionEstimator:
         self._y = np.empty_like(muFz)
         self._cols = np.empty((2, n, 1))
         self._tan = np.empty((2, 1, 1))
+        self._scalar_tables(cs, rs)
         self.reset()
+
+    def _scalar_tables(self, cs: np.ndarray, rs: np.ndarray) -> None:
+        """Per axle and grid mu, the Fiala coefficients of the box's two R_mu ends as Python
+        floats (the same float operations as the grid's), for :meth:`consistent`."""
+        p = self.params
+        mu = [float(v) for v in self._mu]
+        self._mu_list = mu
+        self._axles = []
+        for C, R, Fz in ((p.Cf, p.Rmu_f, p.Fz_f), (p.Cr, p.Rmu_r, p.Fz_r)):
+            Cs = [float(v) for v in C * cs]  # ascending
+            ends = []
+            for Rv in (float(min(R * rs[-1], 1.0)), float(min(R * rs[0], 1.0))):  # hi, lo
+                k2, k3, thr, peak = [], [], [], []
+                for m in mu:
+                    muFz = Fz * m
+                    k2.append((2.0 - Rv) / (3.0 * muFz))
+                    k3.append((1.0 - 2.0 * Rv / 3.0) / (3.0 * muFz) ** 2)
+                    thr.append(3.0 * muFz)
+                    # |F| = g(x) increases up to x = 3 mu Fz / (3 - 2 R_mu), then falls to the
+                    # sliding force at x = 3 mu Fz (g' = (1 - s)(1 - (3 - 2 R_mu) s), s = x/thr)
+                    peak.append(3.0 * muFz / (3.0 - 2.0 * Rv))
+                ends.append((k2, k3, thr, peak))
+            self._axles.append((Cs, ends[0], ends[1]))
 
     def reset(self) -> None:
         lo, hi = float(self._mu[0]), float(self._mu[-1])
@@ -135,7 +162,80 @@ class FrictionEstimator:
     def consistent(self, alpha_f: float, F_f: float, alpha_r: float, F_r: float
                    ) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
         """The intervals of grid mu consistent with the front force ``F_f`` [N] at slip
-        ``alpha_f`` [rad] and the rear force ``F_r`` at ``alpha_r`` (None: no grid mu is)."""
+        ``alpha_f`` [rad] and the rear force ``F_r`` at ``alpha_r`` (None: no grid mu is).
+
+        The same intervals as :meth:`consistent_grid` (the whole grid; ``tests/test_friction.py``
+        checks they agree), by binary searches on the grid that evaluate the box's force
+        bounds at one mu at a time, in scalar floats: |F| increases with R_mu at fixed x and mu
+        (dg/dR_mu = x^2 w (1 - 2 x w / 3) > 0, w = 1 / (3 mu Fz), x w <= 1; the sliding force
+        R_mu mu Fz too), so the largest |F| of the box is at the upper R_mu end and the smallest
+        at the lower one; over C, g(min(C |tan alpha|, 3 mu Fz)) rises to its peak and then
+        falls, so its smallest value is at an end of the C grid and, while the largest C is
+        before the peak, both extremes are at the ends (else the largest is searched over the
+        C grid)."""
+        mu = self._mu_list
+        n = len(mu)
+        out: list[tuple[float, float] | None] = []
+        for (Cs, hi_t, lo_t), alpha, F in zip(self._axles, (alpha_f, alpha_r), (F_f, F_r),
+                                              strict=True):
+            t = abs(math.tan(alpha))
+            Fm = -math.copysign(1.0, alpha) * F  # in the direction of the model's -sgn(alpha)
+            e = self.e_abs + self.e_rel * abs(F)
+            # first grid index whose largest |F| reaches Fm - e (hi_F increases with mu)
+            v = Fm - e
+            k2, k3, thr, peak = hi_t
+            c_top = Cs[-1] * t
+            lo, hi = 0, n
+            while lo < hi:
+                i = (lo + hi) // 2
+                th = thr[i]
+                if c_top <= peak[i]:
+                    x = c_top if c_top < th else th
+                    y = x * (1.0 + x * (k3[i] * x - k2[i]))
+                else:
+                    y = -math.inf
+                    for C in Cs:
+                        x = C * t
+                        x = x if x < th else th
+                        yc = k3[i] * x
+                        yc -= k2[i]
+                        yc *= x
+                        yc += 1.0
+                        yc *= x
+                        if yc > y:
+                            y = yc
+                if y < v:
+                    lo = i + 1
+                else:
+                    hi = i
+            first = lo
+            # last grid index whose smallest |F| is at most Fm + e (lo_F increases with mu)
+            v = Fm + e
+            k2, k3, thr, peak = lo_t
+            c_bot = Cs[0] * t
+            lo, hi = 0, n
+            while lo < hi:
+                i = (lo + hi) // 2
+                th = thr[i]
+                x = c_bot if c_bot < th else th
+                y = x * (1.0 + x * (k3[i] * x - k2[i]))
+                if c_top > peak[i]:  # past the peak: the largest C may give the smallest |F|
+                    x = c_top if c_top < th else th
+                    yc = x * (1.0 + x * (k3[i] * x - k2[i]))
+                    if yc < y:
+                        y = yc
+                if y <= v:
+                    lo = i + 1
+                else:
+                    hi = i
+            last = lo - 1
+            out.append((mu[first], mu[last]) if first <= last else None)
+        return out[0], out[1]
+
+    def consistent_grid(self, alpha_f: float, F_f: float, alpha_r: float, F_r: float
+                        ) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+        """:meth:`consistent` on the whole grid (every mu, every (C, R_mu) column of the box,
+        as arrays): the definition, kept as the reference of the faster scalar search."""
         tn = self._tan
         tn[0], tn[1] = abs(math.tan(alpha_f)), abs(math.tan(alpha_r))
         x, y = self._x, self._y

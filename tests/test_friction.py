@@ -123,3 +123,35 @@ def test_held_steering_defaults() -> None:
         out[name] = inside.count(False)
     print(out)
     assert out["defaults"] == 0 and out["ay samples"] > 0
+
+
+@pytest.mark.parametrize("box", [UncertaintyBox(), UncertaintyBox(C=0.5, mu=0.1, R_mu=0.17),
+                                 UncertaintyBox(C=0.0, mu=0.0, R_mu=0.25)])
+def test_scalar_search_equals_the_grid(box: UncertaintyBox) -> None:
+    """The scalar binary searches of ``consistent`` give the same intervals as the whole-grid
+    evaluation ``consistent_grid`` (the definition) on random slips and forces (every scale,
+    both signs, past the peak and sliding), and the estimator's bounds are the same on every
+    step of recorded drives (friction 0.5, 0.8, 1.0 and a wet patch; with and without the
+    actuator): equal floats, not only within 1e-12."""
+    seed = 21
+    print(f"seed {seed}")
+    rng = np.random.default_rng(seed)
+    est = FrictionEstimator(VehicleParams(), box, H)
+    for _ in range(20000):
+        scale = rng.choice([1.0, 0.1, 0.01, 1e-4])
+        a_f, a_r = rng.uniform(-0.35, 0.35, 2) * scale
+        F_f, F_r = rng.uniform(-10000.0, 10000.0, 2) * rng.choice([1.0, 0.1])
+        assert est.consistent(a_f, F_f, a_r, F_r) == est.consistent_grid(a_f, F_f, a_r, F_r)
+    drives = [_drive(lambda t, m=m: m, seed=s, amp_deg=12.0, actuator=act)
+              for s, (m, act) in enumerate(((0.5, True), (0.8, False), (1.0, True)))]
+    drives.append(_drive(lambda t: 0.6 if 3.0 <= t < 5.0 else 1.0, seed=7, amp_deg=12.0))
+    steps = 0
+    for p, rows in drives:
+        new, ref = FrictionEstimator(p, box, H), FrictionEstimator(p, box, H)
+        ref.consistent = ref.consistent_grid  # type: ignore[method-assign]
+        for _t, vx, vy, r, ay, delta, _mu in rows:
+            new.update(vx, vy, r, ay, delta)
+            ref.update(vx, vy, r, ay, delta)
+            assert (new.front, new.rear) == (ref.front, ref.rear)
+            steps += 1
+    assert steps > 1000

@@ -15,7 +15,11 @@ corner of the box), here with the friction-adaptive controller ("gcmpc-adaptive"
 - the estimator update alone (:meth:`gcmpc_fmu.friction.FrictionEstimator.update`).
 
 "added" = whole - GCMPC per step: what the estimate costs the controller step. Printed as
-median / p99 / max in microseconds, with the ratio of the medians.
+median / p99 / max in microseconds, with the ratio of the medians. Then the run's estimator
+inputs are replayed through a fresh estimator of each implementation of the consistent
+intervals, alternating step by step: the scalar search (``consistent``, the one in use) and the
+whole-grid reference (``consistent_grid``, the numpy evaluation of the previous version), their
+update medians side by side and whether their bounds agree on every step.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import numpy as np
 
 from gcmpc_fmu.adaptive import make_adaptive
 from gcmpc_fmu.closed_loop import run_closed_loop
+from gcmpc_fmu.friction import FrictionEstimator
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.perf.controller import CORNER
@@ -38,6 +43,30 @@ from testbench.perf.controller import CORNER
 def _stats(a_s: list[float]) -> str:
     a = np.asarray(a_s, dtype=float) * 1e6
     return f"median {np.median(a):7.1f}  p99 {np.percentile(a, 99):7.1f}  max {a.max():8.1f} us"
+
+
+def _replay(used: FrictionEstimator, inputs: list[tuple[float, ...]]) -> None:
+    """The recorded update inputs through the scalar search and the grid reference,
+    alternating (module docstring)."""
+    new = FrictionEstimator(used.params, used.box, used.h)
+    ref = FrictionEstimator(used.params, used.box, used.h)
+    ref.consistent = ref.consistent_grid  # type: ignore[method-assign]
+    t_new: list[float] = []
+    t_ref: list[float] = []
+    same = True
+    for args in inputs:
+        t0 = time.perf_counter()
+        new.update(*args)
+        t1 = time.perf_counter()
+        ref.update(*args)
+        t2 = time.perf_counter()
+        t_new.append(t1 - t0)
+        t_ref.append(t2 - t1)
+        same = same and (new.front, new.rear) == (ref.front, ref.rear)
+    print(f"  replay of the {len(inputs)} updates, alternating:")
+    print(f"    scalar search (in use)   {_stats(t_new)}")
+    print(f"    whole-grid reference     {_stats(t_ref)}")
+    print(f"    bounds equal on every step: {same}")
 
 
 def main(argv: list[str]) -> int:
@@ -68,10 +97,13 @@ def _run(a: argparse.Namespace) -> int:
         c.step = timed_step
     real_update = ctl.estimator.update
 
+    inputs: list[tuple[float, ...]] = []
+
     def timed_update(*args: float) -> None:
         t0 = time.perf_counter()
         real_update(*args)
         t_est.append(time.perf_counter() - t0)
+        inputs.append(args)
 
     ctl.estimator.update = timed_update  # type: ignore[method-assign]
     real_outer = ctl.step
@@ -109,6 +141,7 @@ def _run(a: argparse.Namespace) -> int:
     print(f"  added by the estimate      {_stats(added)}  (target median < 50 us)")
     print(f"  estimator update alone     {_stats(t_est)}")
     print(f"  ratio of medians whole / GCMPC {np.median(t_all) / np.median(t_inner):.3f}")
+    _replay(ctl.estimator, inputs)
     lv = [x[1] for x in ctl.level_log]
     lo, hi = ctl.estimator.bound
     print(f"  levels used {sorted(set(lv))}, final bound [{lo:.3f}, {hi:.3f}] (true mu "
