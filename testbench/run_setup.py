@@ -239,6 +239,10 @@ def build_setup(
         raise SetupError(f"scenario [plant] sets {clash}, which the run setup sets by role "
                          "(initial state, friction): remove them from [plant]")
     cal = resolve_uncertainty(scenario, iface, path, uncertainty)
+    if cal is not None and cal.actuator is not None and _models_vehicle(controller) \
+            and "actuator_tau" not in settings:  # the calibrated steering actuator
+        settings["actuator_tau"] = cal.actuator.tau
+        settings["actuator_rate_max"] = cal.actuator.rate_max
     tell = tell_friction and scenario.friction_known
     return RunSetup(scenario=scenario, seed=int(seed), plant_path=path, plant_kind=plant_kind,
                     interface=iface, vehicle=vehicle, controller=str(controller),

@@ -132,62 +132,70 @@ def test_bad_calibration_files_are_refused(tmp_path, plant_fmus) -> None:
         make_controller_for(setup)
 
 
-def _full_set(shipped: Calibration) -> Calibration:
-    """The shipped calibration with its fitted additive channel in the box."""
-    af = shipped.additive_fit
-    return replace(shipped, box=replace(shipped.box, add_vy=af["vy_m_s"], add_r=af["r_rad_s"]))
-
-
 def test_twotrack_calibration_too_large_is_refused_saying_where(twotrack_fmus) -> None:
-    """The TwoTrack set with its additive channel (the steering actuator's lag as front force
-    beyond the box) leaves no feasible envelope: the run is refused, naming the rows and by how
-    much (two schedule cells here, for speed). A tenth of the bound is feasible."""
+    """The shipped TwoTrack set (the actuator compensated, its additive channel in the box) has
+    feasible envelopes; the additive channel the actuator's lag needed without the compensation
+    (0.0904 m/s, 0.0669 rad/s per step: 9 x the shipped one) leaves none: the run is refused,
+    naming the rows and by how much (two schedule cells here, for speed)."""
     from testbench.calibrate.design_report import infeasible_cells
     from testbench.run_setup import make_controller_for
 
     shipped = load_calibration(BUNDLED_INTERFACES / "TwoTrack.calibration.toml")
-    assert not shipped.box.has_additive and not shipped.additive_fit["in_box"]
+    assert shipped.box.has_additive and shipped.additive_fit["in_box"]
+    assert shipped.actuator is not None
     setup = build_setup(load_scenario("slalom"), twotrack_fmus["fmi2"], "gcmpc",
                         controller_settings={"vx_grid": (10.0, 20.0),
                                              "alpha_grid_deg": (0.0,)})
-    full = replace(setup, uncertainty=_full_set(shipped))
+    assert setup.uncertainty is not None and setup.uncertainty.source == shipped.source
+    assert setup.controller_settings["actuator_tau"] == shipped.actuator.tau
+    b = setup.box
+    rep = infeasible_cells(make_controller_for(setup))["additive"]
+    assert rep["cells_empty"] < rep["cells_with_additive"]
+    big = replace(setup, uncertainty=replace(shipped, box=replace(
+        b, add_vy=9.0 * b.add_vy, add_r=9.0 * b.add_r)))
     with pytest.raises(SetupError, match=r"too large .* takes \d+\.\d+ x the (alpha_r|r)[+-] "
                                          r"bound.*front axle"):
-        make_controller_for(full)
-    b = full.box
-    small = replace(setup, uncertainty=replace(shipped, box=replace(
-        b, add_vy=0.1 * b.add_vy, add_r=0.1 * b.add_r)))
-    rep = infeasible_cells(make_controller_for(small))["additive"]
-    assert rep["cells_empty"] < rep["cells_with_additive"]
+        make_controller_for(big)
 
 
-def test_gcmpc_on_twotrack_with_its_calibrated_box_keeps_the_robust_yaw_bound(twotrack_fmus,
-                                                                              tmp_path) -> None:
-    """A short slalom (first 6 s) on the four-wheel plant, designed on its shipped calibration
-    (the box; the additive channel recorded, not used): the robust yaw-rate bound holds (with
-    the Table II box it is missed by 5-7 %); the run's own transitions are inside the box with
-    the additive channel, not inside the box alone."""
+def test_gcmpc_on_twotrack_compensating_its_actuator_stays_in_the_prediction_set(
+        twotrack_fmus, tmp_path) -> None:
+    """The four-wheel plant at a held 20 m/s under the slalom's driver (6 s), the GCMPC designed
+    on the shipped calibration (box and additive channel; speeds 19.5-20.5 m/s so that the
+    model's speed is within 2.5 % of the measured one, as the refined schedule): with the
+    calibrated actuator compensated, no step outside the one-step prediction set and the robust
+    yaw-rate bound held; the same set without the compensation has steps outside (the lag).
+    The run's own transitions (the step-average angle from the plant's angle output) are inside
+    the set with the bench's LP."""
+    from testbench.calibrate.check import run_actuator, transitions_from_run
     from tests._bench_helpers import run_bench
 
-    sc = load_scenario("slalom").with_overrides(duration=6.0)
-    res = run_bench(sc, tmp_path / "cal", twotrack_fmus["fmi2"], controller="gcmpc")
-    assert res.ok, res.summary.get("error")
+    sc = load_scenario("slalom").with_overrides(duration=6.0, vx0=20.0, ax=0.0)
+    grid = {"vx_grid": (19.5, 20.0, 20.5), "alpha_grid_deg": (-2.0, -1.0, 0.0, 1.0, 2.0)}
+    res = run_bench(sc, tmp_path / "comp", twotrack_fmus["fmi2"], controller_settings=grid)
+    off = run_bench(sc, tmp_path / "off", twotrack_fmus["fmi2"],
+                    controller_settings={**grid, "actuator_tau": None})
+    assert res.ok and off.ok, (res.summary.get("error"), off.summary.get("error"))
     assert res.summary["uncertainty_file"].endswith("TwoTrack.calibration.toml")
-    shipped = _full_set(load_calibration(res.summary["uncertainty_file"]))
+    mv, mv_off = res.summary["model_validity"], off.summary["model_validity"]
+    print(f"steps outside: compensated {mv['steps_outside']} of {mv['steps']} (max ratio "
+          f"{mv['max_ratio']:.3f}), not compensated {mv_off['steps_outside']} (max ratio "
+          f"{mv_off['max_ratio']:.3f})")
+    assert mv["steps"] == 299 and mv["steps_outside"] == 0
+    assert mv_off["steps_outside"] > 10
     assert res.summary["max_abs_r_over_r_max"]["robust"] <= 1.0
-    fe = res.summary["friction_estimate"]
-    assert fe["steps"] == 300 and 0.0 <= fe["inside_fraction"] <= 1.0
-    from testbench.calibrate.check import transitions_from_run
-
-    tr, _ = transitions_from_run(res.out_dir)
+    shipped = load_calibration(res.summary["uncertainty_file"])
+    tr, summary = transitions_from_run(res.out_dir)
+    act = run_actuator(summary)
+    assert act == shipped.actuator
     spec = replace(DesignSpec(params=bundled_interface("TwoTrack").vehicle_params()),
                    box=shipped.box)
     with single_blas_thread():
+        tr = tr.with_actuator(act, spec.Ts)
         tr = tr.select(calfit.operating_range(replace(spec, box=UncertaintyBox()), tr))
         cov = calfit.coverage(spec, shipped.box, tr)
     assert cov["transitions"] > 250
     assert cov["box_and_additive_inside"] == cov["transitions"], cov
-    assert cov["box_inside"] < cov["transitions"]  # the box alone does not cover the actuator
 
 
 def test_scenario_friction_options() -> None:

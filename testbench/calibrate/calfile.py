@@ -15,6 +15,12 @@ Layout (every figure with its unit)::
     add_vy = 0.05
     add_r = 0.03
 
+    [actuator]              # the identified steering actuator (none: identified = false)
+    identified = true
+    tau_s = 0.05            # first-order lag [s]
+    rate_max_rad_s = 1.0    # road-wheel rate limit [rad/s]
+    ...                     # the fit's end-angle errors [rad], training and held-out
+
     [additive]              # how the additive bounds were fitted, and the force excess [N]
     equivalent_front_N = 3000.0   # add = equivalent_front_N x direction
     direction = [1.6e-5, 1.0e-5]  # (m/s, rad/s) per N of front force per step
@@ -28,8 +34,10 @@ Layout (every figure with its unit)::
     ...
 
 :func:`load_calibration` reads the file back (:class:`Calibration`); a run given the file
-designs on its box, additive channel included (``gcmpc-bench run --uncertainty FILE``). A file
-without ``add_vy`` / ``add_r`` has no additive channel.
+designs on its box, additive channel included (``gcmpc-bench run --uncertainty FILE``), and a
+model-based controller compensates its identified actuator (``DasSettings.actuator_tau`` /
+``actuator_rate_max``). A file without ``add_vy`` / ``add_r`` has no additive channel, one
+without an identified ``[actuator]`` no actuator.
 """
 
 from __future__ import annotations
@@ -40,6 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gcmpc_fmu.actuator import SteeringActuator
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 
 
@@ -56,6 +65,8 @@ class Calibration:
     coverage: dict[str, Any] = field(default_factory=dict)
     calibration: dict[str, Any] = field(default_factory=dict)
     source: str = "<built-in>"
+    actuator: SteeringActuator | None = None  # the identified steering actuator
+    actuator_fit: dict[str, Any] = field(default_factory=dict)  # [actuator] beyond tau, rate
 
 
 def _value(v: Any) -> str:
@@ -87,6 +98,12 @@ def dumps(cal: Calibration, header: str = "") -> str:
 
     table("plant", dict(cal.plant))
     table("box", {"C": b.C, "mu": b.mu, "Rmu": b.R_mu, "add_vy": b.add_vy, "add_r": b.add_r})
+    act = cal.actuator
+    table("actuator", {"identified": act is not None,
+                       **({"tau_s": act.tau, "rate_max_rad_s": act.rate_max}
+                          if act is not None else {}),
+                       **{k: v for k, v in cal.actuator_fit.items()
+                          if k not in ("identified", "tau_s", "rate_max_rad_s")}})
     table("additive", {**cal.additive_fit, "rear_N": cal.additive_N[0],
                        "front_N": cal.additive_N[1]})
     table("coverage", dict(cal.coverage))
@@ -123,7 +140,16 @@ def load_calibration(path: str | Path) -> Calibration:
     except ValueError as exc:
         raise CalibrationError(f"calibration {p} [box]: {exc}") from None
     add = data.get("additive", {})
+    act_t = data.get("actuator", {})
+    act = None
+    if act_t.get("identified", False):
+        try:
+            act = SteeringActuator(float(act_t["tau_s"]), float(act_t["rate_max_rad_s"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CalibrationError(f"calibration {p} [actuator]: identified = true needs tau_s "
+                                   f"and rate_max_rad_s: {exc}") from None
     return Calibration(box=box, plant={k: str(v) for k, v in data.get("plant", {}).items()},
+                       actuator=act, actuator_fit=dict(act_t),
                        additive_N=(float(add.get("rear_N", 0.0)), float(add.get("front_N", 0.0))),
                        additive_fit={k: v for k, v in add.items()
                                      if k not in ("rear_N", "front_N")},

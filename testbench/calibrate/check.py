@@ -4,13 +4,14 @@
 
 Reads ``RUN_DIR/timeseries.csv`` and ``summary.json`` of a ``gcmpc-bench run``, rebuilds the
 one-step transitions (the measured vx, vy, r at t_k, the applied road-wheel angle over
-[t_k, t_k + h), the measured vy, r at t_k + h) and checks them against the controller's model
-with the set (:mod:`testbench.calibrate.model`: the model at the measured speed, the input of the
-applied angle; the bench's :func:`testbench.model_validity.prediction_ratio`), on the steps in
-the operating range. Default set: the run's own (its summary's uncertainty file, else its box).
-Prints the steps checked, outside (box alone and box with its additive channel: the file's
-``[additive]`` fit when its ``[box]`` does not carry it), the
-largest ratio.
+[t_k, t_k + h), the measured vy, r at t_k + h; with a compensated steering actuator, the angle
+is the step average from the plant's angle output at t_k) and checks them against the
+controller's model with the set (:mod:`testbench.calibrate.model`: the model at the measured
+speed, the input of the applied angle; the bench's
+:func:`testbench.model_validity.prediction_ratio`), on the steps in the operating range.
+Default set: the run's own (its summary's uncertainty file, else its box). Prints the steps
+checked, outside (box alone and box with its additive channel: the file's ``[additive]`` fit
+when its ``[box]`` does not carry it), the largest ratio.
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from gcmpc_fmu.actuator import SteeringActuator
 from gcmpc_fmu.schedule import DesignSpec
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
@@ -36,13 +39,23 @@ def transitions_from_run(run_dir: Path) -> tuple[Transitions, dict]:
     summary = json.loads((run_dir / "summary.json").read_text())
     with (run_dir / "timeseries.csv").open() as fh:
         rows = list(csv.DictReader(fh))
-    col = {k: np.array([float(r[k]) for r in rows]) for k in ("vx", "vy", "r", "delta_applied",
-                                                              "ax_cmd")}
+    col = {k: np.array([float(r[k]) if r.get(k, "") != "" else np.nan for r in rows])
+           for k in ("vx", "vy", "r", "delta_applied", "ax_cmd", "delta")}
     n = len(rows) - 1
     tr = Transitions(vx=col["vx"][:n], vy=col["vy"][:n], r=col["r"][:n],
                      delta=col["delta_applied"][:n], ax_cmd=col["ax_cmd"][:n],
-                     vy_next=col["vy"][1:], r_next=col["r"][1:], segment=np.zeros(n, int))
+                     vy_next=col["vy"][1:], r_next=col["r"][1:], segment=np.zeros(n, int),
+                     delta_act=col["delta"][:n], delta_act_next=col["delta"][1:])
     return tr, summary
+
+
+def run_actuator(summary: dict) -> SteeringActuator | None:
+    """The steering actuator the run's controller compensated (its settings'), or None."""
+    st = summary.get("setup", {}).get("controller", {}).get("settings", {})
+    tau = st.get("actuator_tau")
+    if tau is None:
+        return None
+    return SteeringActuator(float(tau), float(st.get("actuator_rate_max", math.inf)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
                                    add_vy=b.get("add_vy", 0.0), add_r=b.get("add_r", 0.0)), \
             "run box"
     spec = replace(DesignSpec(params=vehicle, box=box), Ts=float(setup["step_s"]))
+    act = run_actuator(s)
+    if act is not None:  # the tire's angle: the step average from the plant's angle
+        tr = tr.with_actuator(act, spec.Ts)
     with single_blas_thread():
         sel = tr.select(operating_range(replace(spec, box=UncertaintyBox()), tr))
         cov = coverage(spec, box, sel)

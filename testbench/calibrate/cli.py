@@ -39,6 +39,9 @@ def register(sub: Any) -> None:
     ap.add_argument("--no-additive", action="store_true",
                     help="the controller's box without the fitted additive channel (the bounds "
                          "are recorded in [additive] only)")
+    ap.add_argument("--no-actuator", action="store_true",
+                    help="no steering-actuator identification (the model takes the command as "
+                         "the tire's angle)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.set_defaults(func=cmd_calibrate)
 
@@ -57,7 +60,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     cal = calibrate(plant, iface, sc.box, sc.step, seeds=tuple(args.seeds), settings=settings,
                     kind=args.plant_kind, progress=not args.quiet and sys.stderr.isatty(),
                     command=command, figure=Path(args.figure) if args.figure else None,
-                    additive=not args.no_additive)
+                    additive=not args.no_additive, actuator=not args.no_actuator)
     out = Path(args.out) if args.out else (Path("results") /
                                            f"{cal.plant['model_name']}.calibration.toml")
     header = (f"Uncertainty calibration of plant {cal.plant['model_name']} against the "
@@ -66,6 +69,16 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     b, (wr, wf) = cal.box, cal.additive_N
     tr, ho = cal.coverage["train"], cal.coverage["held_out"]
     print(f"plant {cal.plant['model_name']} {cal.plant['guid']}")
+    fa = cal.actuator_fit
+    if cal.actuator is not None:
+        ho_a = fa.get("held_out", {})
+        print(f"steering actuator: tau {cal.actuator.tau * 1e3:.3f} ms, rate limit "
+              f"{cal.actuator.rate_max:.4g} rad/s ({fa['rate_limited']} of {fa['transitions']} "
+              f"training steps rate-limited); end-angle error rms {fa['rms_end_error_rad']:.2e} "
+              f"rad, max {fa['max_end_error_rad']:.2e} (held-out max "
+              f"{ho_a.get('max_end_error_rad', float('nan')):.2e})")
+    else:
+        print(f"steering actuator: none ({fa.get('reason', '')})")
     af = cal.additive_fit
     print(f"box: C {b.C:g}  mu {b.mu:g}  Rmu {b.R_mu:g}; additive per step: vy {af['vy_m_s']:.4g} "
           f"m/s, r {af['r_rad_s']:.4g} rad/s{'' if af['in_box'] else ' (not in the box)'} "

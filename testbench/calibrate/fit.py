@@ -66,7 +66,7 @@ def operating_range(spec: DesignSpec, tr: Transitions) -> np.ndarray:
     p = spec.params
     front, rear = axle_envelopes(p, spec.box)
     a_r = np.arctan((tr.vy - p.b * tr.r) / tr.vx)
-    a_f = np.arctan((tr.vy + p.a * tr.r) / tr.vx) - tr.delta
+    a_f = np.arctan((tr.vy + p.a * tr.r) / tr.vx) - tr.delta_tire
     return ((tr.vx >= controller_vx_min()) & (np.abs(a_r) <= rear.alpha_peak_robust)
             & (np.abs(a_f) <= front.alpha_inv_max))
 

@@ -10,7 +10,9 @@ GCMPC uses (:func:`gcmpc_fmu.afi.augmented_system` of the design spec, with the 
   :meth:`gcmpc_fmu.schedule.GainSchedule.select`);
 - with the input the controller plans with, ``u = F_bar_f(beta_f - delta) / s_F``,
   ``beta_f = atan((vy + a r)/vx)``: the controller applies delta = beta_f - F_bar_f^-1(u s_F),
-  so this is the u whose command the plant received;
+  so this is the u whose command the plant received; ``delta`` is the transition's
+  ``delta_tire``: the command, or with an identified steering actuator the step average of the
+  road-wheel angle (the angle a controller compensating the actuator plans for);
 - the state x = [0, 0, 0, vy, r, 1] (the reference states do not enter the rows vy, r), checked
   on the measured rows (vy, r).
 
@@ -75,7 +77,7 @@ def one_step_models(spec: DesignSpec, box: UncertaintyBox, tr: Transitions
     d = None if spec.slip_window_deg is None else math.radians(spec.slip_window_deg)
     s_F = spec.force_scale
     out = []
-    for vx, vy, r, delta in zip(tr.vx, tr.vy, tr.r, tr.delta, strict=True):
+    for vx, vy, r, delta in zip(tr.vx, tr.vy, tr.r, tr.delta_tire, strict=True):
         a_r = math.atan((vy - p.b * r) / vx)
         ah = float(grid[int(np.argmin(np.abs(grid - a_r)))])
         win = None if d is None else slip_window(rear, ah, d)

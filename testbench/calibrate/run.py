@@ -16,6 +16,7 @@ from typing import Any
 from gcmpc_fmu.schedule import DesignSpec
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
+from testbench.calibrate.actuator_fit import check_actuator, fit_actuator
 from testbench.calibrate.calfile import Calibration
 from testbench.calibrate.excitation import ExcitationSettings, make_program
 from testbench.calibrate.fit import coverage, evaluate, fit, fit_additive, operating_range
@@ -35,13 +36,15 @@ def calibrate(plant_path: Path, interface: PlantInterface, box: UncertaintyBox, 
               seeds: tuple[int, int] = (0, 1), settings: ExcitationSettings | None = None,
               speeds: tuple[float, ...] | None = None, kind: str = "auto",
               progress: bool = False, command: str = "",
-              figure: Path | None = None, additive: bool = True) -> Calibration:
+              figure: Path | None = None, additive: bool = True,
+              actuator: bool = True) -> Calibration:
     """The calibration of the plant at ``plant_path`` (module docstring). ``box``: the
     scenario's uncertainty box (the excitation's tire spread and the fit's floor); ``h`` [s]:
     the run's step; ``seeds``: (training, held-out) excitation seeds; ``speeds``: default the
     schedule's grid (:class:`gcmpc_fmu.schedule.DesignSpec`); ``figure``: a PNG of the
     residuals (:mod:`testbench.calibrate.residual_figure`); ``additive=False``: the file's box
-    without the fitted additive channel (recorded in ``[additive]`` only)."""
+    without the fitted additive channel (recorded in ``[additive]`` only); ``actuator=False``:
+    no steering-actuator identification (the model takes the command as the tire's angle)."""
     t0 = time.perf_counter()
     vehicle = interface.vehicle_params()
     spec = replace(DesignSpec(params=vehicle, box=box), Ts=h)
@@ -65,6 +68,13 @@ def calibrate(plant_path: Path, interface: PlantInterface, box: UncertaintyBox, 
             bar = tqdm(desc="calibrate: fit", unit="box", leave=False)
         tick: Callable[[], None] | None = (lambda: bar.update(1)) if bar is not None else None
         train_all, held_all = recs
+        # the steering actuator first: the model's input is then the step-average angle the
+        # compensating controller plans for (docs/calibration.md)
+        act, act_fit = fit_actuator(train_all, h) if actuator else (None, {
+            "identified": False, "reason": "not fitted (--no-actuator)"})
+        if act is not None:
+            act_fit["held_out"] = check_actuator(act, held_all, h)
+        train_all, held_all = train_all.with_actuator(act, h), held_all.with_actuator(act, h)
         train = train_all.select(operating_range(spec, train_all))
         held = held_all.select(operating_range(spec, held_all))
         best, q_max = fit(spec, train, box, progress=tick)
@@ -105,4 +115,5 @@ def calibrate(plant_path: Path, interface: PlantInterface, box: UncertaintyBox, 
                                      "direction": [float(v) for v in direction],
                                      "vy_m_s": fitted.add_vy, "r_rad_s": fitted.add_r,
                                      "in_box": additive},
-                       coverage=coverage_t, calibration=cal_info)
+                       coverage=coverage_t, calibration=cal_info, actuator=act,
+                       actuator_fit=act_fit)
