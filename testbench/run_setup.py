@@ -14,7 +14,9 @@ one of the FMU's model) and the controller choice, and fixes
   scenario's ``[tires] uncertainty``, or the plant's bundled
   ``testbench/interfaces/<model>.calibration.toml`` when its GUID matches the FMU's;
   ``docs/calibration.md``), else the scenario's; the tire sampling always uses the scenario's
-  box (the plant's spread);
+  box (the plant's spread); a calibration file's identified steering actuator goes to a
+  model-based controller's settings (``actuator_tau``, ``actuator_rate_max``; unless the
+  settings name ``actuator_tau``);
 - the plant parameters by interface role (SI): the initial state ``vx0, vy0, r0`` and, for a
   friction level other than 1, ``mu``;
 - the controller's name and settings.
