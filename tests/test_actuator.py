@@ -189,3 +189,24 @@ def test_c_export_refuses_the_actuator_by_name(cache) -> None:
     ctrl = make_controller("gcmpc", cache_dir=cache, box=BOX, actuator_tau=0.05, **GRID)
     with pytest.raises(ValueError, match="actuator_tau"):
         export_controller(ctrl)
+
+
+def test_run_setup_turns_the_compensation_on_for_the_calibrated_actuator_only(
+        plant_fmus, twotrack_fmus) -> None:
+    """The default SingleTrack (actuator off, no calibration) runs without the compensation;
+    the TwoTrack with its shipped calibration gets the identified actuator; a setting that
+    names actuator_tau wins; a controller without a model gets none."""
+    from testbench.run_setup import build_setup
+    from testbench.scenario import load_scenario
+
+    sc = load_scenario("slalom")
+    st = build_setup(sc, plant_fmus["fmi2"], "gcmpc")
+    assert st.uncertainty is None and "actuator_tau" not in st.controller_settings
+    tt = build_setup(sc, twotrack_fmus["fmi2"], "gcmpc")
+    assert tt.uncertainty is not None and tt.uncertainty.actuator is not None
+    assert tt.controller_settings["actuator_tau"] == pytest.approx(0.05, rel=1e-5)
+    assert tt.controller_settings["actuator_rate_max"] == pytest.approx(1.0, rel=1e-5)
+    off = build_setup(sc, twotrack_fmus["fmi2"], "gcmpc",
+                      controller_settings={"actuator_tau": None})
+    assert off.controller_settings["actuator_tau"] is None
+    assert "actuator_tau" not in build_setup(sc, twotrack_fmus["fmi2"], "none").controller_settings
