@@ -14,8 +14,9 @@ starts on the lowest level and moves up as the data raise lo. Down-switches act 
 an up-switch needs the condition to hold for ``up_hold`` s (no chattering at a boundary).
 
 On a switch the new design takes over the reference state and the previous command of the old
-one (the attributes ``_xref``, ``_u_prev``, ``_delta_prev`` of
-:class:`gcmpc_fmu.das.GCMPCController`), so the rate limit and the driver-intent reference run on.
+one (the attributes ``_xref``, ``_u_prev``, ``_delta_prev`` and, with a compensated steering
+actuator, its propagated angle ``_delta_act`` of :class:`gcmpc_fmu.das.GCMPCController`), so the
+rate limit, the actuator's state and the driver-intent reference run on.
 The per-design guarantee holds while the true friction is inside the active box; between
 switches the estimate's bound is what says so (``level_log``).
 """
@@ -32,7 +33,7 @@ from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 
 DEFAULT_LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4)
-_STATE = ("_xref", "_u_prev", "_delta_prev")
+_STATE = ("_xref", "_u_prev", "_delta_prev", "_delta_act")
 
 
 def select_level(levels: tuple[float, ...], mu_n: float, s_mu: float, lo: float) -> int:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from gcmpc_fmu.adaptive import make_adaptive, select_level
 from gcmpc_fmu.controller import VehicleMeasurement
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
@@ -51,3 +53,28 @@ def test_adaptive_switches_up_after_the_hold_and_hands_over_state(tmp_path) -> N
     ctrl.step(VehicleMeasurement(t=t, vx=10.0, vy=0.0, r=0.0), 0.01)
     assert ctrl.active == 2
     assert ctrl.level_log[-1][1] == 0.55
+
+
+def test_switch_hands_over_the_actuator_angle(tmp_path) -> None:
+    """With a compensated steering actuator the new design continues from the old design's
+    propagated road-wheel angle (not from the driver's request, its own start guess)."""
+    from gcmpc_fmu.actuator import SteeringActuator
+
+    act = SteeringActuator(0.05, 1.0)
+    ctrl = make_adaptive(vehicle=VehicleParams(), box=UncertaintyBox(), Ts=0.02,
+                         levels=LEVELS, up_hold=0.0, vx_grid=(10.0,), alpha_grid_deg=(0.0,),
+                         horizon=4, cache_dir=tmp_path, actuator_tau=act.tau,
+                         actuator_rate_max=act.rate_max)
+    ctrl.reset()
+    t = 0.0
+    for k in range(5):  # a moving request on the low level: the actuator's angle lags it
+        ctrl.step(VehicleMeasurement(t=t, vx=10.0, vy=0.0, r=0.0), 0.004 * k)
+        t += 0.02
+    old = ctrl.controllers[ctrl.active]
+    before = old._delta_act
+    assert before is not None and ctrl.controllers[0]._delta_act is None
+    ctrl.estimator.front.lo = ctrl.estimator.rear.lo = 0.95  # a dry road: switch up now
+    cmd = ctrl.step(VehicleMeasurement(t=t, vx=10.0, vy=0.0, r=0.0), 0.02)
+    assert ctrl.active == 0
+    assert ctrl.controllers[0]._delta_act == pytest.approx(act.step(before, cmd.delta, 0.02)[0],
+                                                           abs=1e-15)
