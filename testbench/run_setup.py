@@ -14,7 +14,9 @@ one of the FMU's model) and the controller choice, and fixes
   scenario's ``[tires] uncertainty``, or the plant's bundled
   ``testbench/interfaces/<model>.calibration.toml`` when its GUID matches the FMU's;
   ``docs/calibration.md``), else the scenario's; the tire sampling always uses the scenario's
-  box (the plant's spread);
+  box (the plant's spread); a calibration file's identified steering actuator goes to a
+  model-based controller's settings (``actuator_tau``, ``actuator_rate_max``; unless the
+  settings name ``actuator_tau``);
 - the plant parameters by interface role (SI): the initial state ``vx0, vy0, r0`` and, for a
   friction level other than 1, ``mu``;
 - the controller's name and settings.
@@ -239,6 +241,10 @@ def build_setup(
         raise SetupError(f"scenario [plant] sets {clash}, which the run setup sets by role "
                          "(initial state, friction): remove them from [plant]")
     cal = resolve_uncertainty(scenario, iface, path, uncertainty)
+    if cal is not None and cal.actuator is not None and _models_vehicle(controller) \
+            and "actuator_tau" not in settings:  # the calibrated steering actuator
+        settings["actuator_tau"] = cal.actuator.tau
+        settings["actuator_rate_max"] = cal.actuator.rate_max
     tell = tell_friction and scenario.friction_known
     return RunSetup(scenario=scenario, seed=int(seed), plant_path=path, plant_kind=plant_kind,
                     interface=iface, vehicle=vehicle, controller=str(controller),
