@@ -2,7 +2,8 @@
 
     python -m testbench.perf.mutation               # named mutants + cosmic-ray on margins.py
     python -m testbench.perf.mutation --named-only  # the three named mutants only (~1 min)
-    python -m testbench.perf.mutation --module gcmpc_fmu/gcmpc/riccati.py
+    python -m testbench.perf.mutation --skip-named --module gcmpc_fmu/gcmpc/riccati.py \
+        --module gcmpc_fmu/gcmpc/condensed.py    # cosmic-ray on several modules, one by one
 
 Needs the optional extra ``mutation`` (``pip install -e .[mutation]``: cosmic-ray).
 
@@ -14,20 +15,27 @@ never mutated). Two parts:
    "no margins" (every tightening coefficient zero), "no error growth" (Cphi = I: the bound
    ||w_k|| <= phi_k + sum rho ||w_j|| replaced by ||w_k|| <= phi_k), "no theta < 1 cost
    correction" (cost_coef = 0). Each must make the guarantee tests fail ("killed").
-2. **cosmic-ray** (its operators less the trivially killed ones, ``EXCLUDED``) on one module,
-   default ``gcmpc_fmu/gcmpc/margins.py``, with the same test command (``pytest -x``: a mutant
-   is killed at its first failing test);
-   the report gives the number of mutants, the killed / survived / incompetent counts and the
-   score = killed / (killed + survived), and lists the survivors.
+2. **cosmic-ray** (its operators less the trivially killed ones, ``EXCLUDED``) on each
+   ``--module`` (default ``gcmpc_fmu/gcmpc/margins.py``), one worker, each mutant with a
+   timeout (``--timeout``), run against that module's FOCUSED test selection
+   (``MODULE_TESTS``: the tests that exercise the module's property, fast ones first, with
+   ``pytest -x``: a mutant is killed at its first failing test; ``--tests`` overrides it);
+   the report gives per module the number of mutants, the killed / survived / incompetent
+   counts and the score = killed / (killed + survived), and lists the survivors with their
+   source line (``--survivors FILE`` writes them as text, with each mutant's diff).
 
-The test command is the guarantee tests: ``tests/test_guarantee_bounds.py`` and
-``tests/test_gcmpc_guarantees.py``.
+The named mutants' test command is the guarantee tests (``TESTS``):
+``tests/test_guarantee_bounds.py`` and ``tests/test_gcmpc_guarantees.py``. The focused
+selections exist because the whole guarantee suite takes ~3 min per surviving mutant on the
+shared 2-core machine; a selection of ~10-20 s makes a module's run ~30-60 min.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import shlex
 import shutil
 import sqlite3
 import subprocess
@@ -45,6 +53,48 @@ NAMED = {
     "no error growth (Cphi = I)": (MARGINS, "    Cphi = np.linalg.inv(np.eye(N) - rho)\n",
                                    "    Cphi = np.eye(N)\n"),
     "no theta < 1 cost correction": (MARGINS, "cost_coef=cc @ Cphi", "cost_coef=0.0 * cc"),
+}
+
+_GB = "tests/test_guarantee_bounds.py::"
+_GG = "tests/test_gcmpc_guarantees.py::"
+_API = "tests/test_gcmpc_api.py::"
+_ADD = "tests/test_additive_channel.py::"
+_MUT = "tests/test_gcmpc_exact_bounds.py"
+MODULE_TESTS: dict[str, tuple[str, ...]] = {
+    MARGINS: (
+        _MUT, _API + "test_margin_is_tight_upper_bound_on_two_state_case",
+        _GG + "test_cost_bound_is_reasonably_tight_for_the_nominal_system",
+        _ADD + "test_constant_tightening_is_the_exact_worst_case_without_multiplicative_part[0]",
+        _ADD + "test_margins_with_both_channels_bound_an_aligned_adversary[3]",
+        _GG + "test_open_loop_policy_constraints_and_cost_bound[0.3-1-3-1]",
+        _GB + "test_cost_bound_against_a_cost_maximizing_adversary[104-2-1-1-0.3-6-0.3]",
+        _GB + "test_margins_bound_the_multi_step_worst_case[104-2-1-1-0.3-6]",
+    ),
+    "gcmpc_fmu/gcmpc/riccati.py": (
+        _MUT, _GG + "test_cost_bound_is_reasonably_tight_for_the_nominal_system",
+        _API + "test_lmi_design_matches_riccati_fixed_point_and_rejects_uncontrollable",
+        _API + "test_vehicle_shaped_system",
+        _GG + "test_closed_loop_constraints_and_one_step_bound[daqp-1-3-1]",
+        _GB + "test_cost_bound_against_a_cost_maximizing_adversary[104-2-1-1-0.3-6-auto]",
+    ),
+    "gcmpc_fmu/gcmpc/condensed.py": (
+        _MUT, "tests/test_gcmpc_defects.py", _API + "test_paths_agree_with_cvxpy[0-2-1]",
+        "tests/test_gcmpc_online.py::test_extra_rows_are_enforced_with_their_margins",
+        _ADD + "test_online_rows_subtract_the_constant_on_a_scalar_system",
+        _GG + "test_open_loop_policy_constraints_and_cost_bound[auto-2-4-2]",
+        _GB + "test_margins_bound_the_multi_step_worst_case[104-2-1-1-0.3-6]",
+    ),
+    "gcmpc_fmu/gcmpc/formulation.py": (
+        _MUT, "tests/test_gcmpc_online.py", "tests/test_gcmpc_defects.py",
+        _API + "test_paths_agree_with_cvxpy[0-2-1]",
+        _API + "test_rate_bound_holds_on_random_systems[0-2-1]",
+        _API + "test_paths_agree_with_cvxpy_with_rate_bound_active[0-2-1]",
+        _API + "test_planning_rate_rows_bound_the_nominal_plan",
+        _ADD + "test_online_rows_subtract_the_constant_on_a_scalar_system",
+    ),
+    "gcmpc_fmu/gcmpc/terminal.py": (
+        "tests/test_terminal_set.py", "tests/test_terminal_feasibility.py",
+    ),
 }
 
 # Operators left out: binary operators replaced by bitwise / shift / modulo / floor division /
@@ -69,8 +119,8 @@ def _env(tree: Path) -> dict[str, str]:
     return env
 
 
-def _pytest_cmd() -> list[str]:
-    return [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *TESTS]
+def _pytest_cmd(tests: tuple[str, ...] = TESTS) -> list[str]:
+    return [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
 
 
 def run_named(work: Path) -> list[tuple[str, bool, str, float]]:
@@ -96,24 +146,32 @@ def run_named(work: Path) -> list[tuple[str, bool, str, float]]:
     return out
 
 
-def run_cosmic_ray(work: Path, module: str, timeout: float) -> dict[str, object]:
-    """cosmic-ray init + baseline + exec on ``module`` in a copy; the counts of the session."""
-    tree = work / "cosmic-ray"
+def run_cosmic_ray(work: Path, module: str, timeout: float,
+                   tests: tuple[str, ...] | None = None) -> dict[str, object]:
+    """cosmic-ray init + baseline + exec on ``module`` in a copy, against ``tests`` (default:
+    the module's focused selection ``MODULE_TESTS``, else ``TESTS``); the counts of the
+    session, the survivors with their source line and diff."""
+    tree = work / ("cosmic-ray-" + Path(module).stem)
     _copy_tree(tree)
     bindir = Path(sys.executable).parent
     cr = str(bindir / "cosmic-ray")
-    cmd = " ".join(_pytest_cmd()[1:])
+    if tests is None:
+        # a selection's files that do not exist (yet) are left out: the "before" run of a
+        # module whose new tests are not written
+        tests = tuple(t for t in MODULE_TESTS.get(module, TESTS)
+                      if (ROOT / t.split("::")[0]).exists())
+    cmd = " ".join(shlex.quote(a) for a in _pytest_cmd(tests)[1:])
     cfg = tree / "cosmic-ray.toml"
     cfg.write_text(
         "[cosmic-ray]\n"
         f'module-path = "{module}"\n'
         f"timeout = {timeout}\n"
         "excluded-modules = []\n"
-        f'test-command = "{Path(sys.executable).as_posix()} {cmd}"\n\n'
+        f"test-command = {json.dumps(Path(sys.executable).as_posix() + ' ' + cmd)}\n\n"
         "[cosmic-ray.distributor]\n"
         'name = "local"\n\n'
         "[cosmic-ray.filters.operators-filter]\n"
-        f"exclude-operators = {EXCLUDED!r}\n".replace("'", '"'))
+        f"exclude-operators = {json.dumps(EXCLUDED)}\n")
     session = tree / "session.sqlite"
     env = _env(tree)
     subprocess.run([cr, "init", str(cfg), str(session)], cwd=tree, env=env, check=True)
@@ -128,46 +186,69 @@ def run_cosmic_ray(work: Path, module: str, timeout: float) -> dict[str, object]
     subprocess.run([cr, "exec", str(cfg), str(session)], cwd=tree, env=env, check=True)
     dt = time.perf_counter() - t0
     con = sqlite3.connect(session)
-    rows = [(a, b, str(c or "").lower(), str(d or "")) for a, b, c, d in con.execute(
-        "SELECT m.operator_name, m.start_pos_row, r.test_outcome, r.worker_outcome "
-        "FROM mutation_specs m JOIN work_results r ON m.job_id = r.job_id").fetchall()]
+    rows = [(a, b, str(c or "").lower(), str(d or ""), str(e or ""), f)
+            for a, b, c, d, e, f in con.execute(
+                "SELECT m.operator_name, m.start_pos_row, r.test_outcome, r.worker_outcome, "
+                "r.diff, m.occurrence "
+                "FROM mutation_specs m JOIN work_results r ON m.job_id = r.job_id").fetchall()]
     skipped = [r for r in rows if r[3].lower() == "skipped"]
     rows = [r for r in rows if r[3].lower() != "skipped"]
     con.close()
     killed = sum(1 for r in rows if r[2] == "killed")
-    survived = [r for r in rows if r[2] == "survived"]
+    survived = sorted((r for r in rows if r[2] == "survived"), key=lambda r: (r[1], r[0]))
+    src = (ROOT / module).read_text().splitlines()
     incompetent = sum(1 for r in rows if r[2] == "incompetent")
     report = subprocess.run([str(bindir / "cr-report"), str(session)], cwd=tree, env=env,
                             capture_output=True, text=True).stdout
     return {"module": module, "mutants": len(rows), "filtered": len(skipped), "killed": killed,
             "survived": len(survived), "incompetent": incompetent,
             "score": killed / max(killed + len(survived), 1), "seconds": dt,
-            "survivors": [(r[0], r[1]) for r in survived], "report_tail":
+            "tests": tests,
+            "survivors": [(r[0], r[1], src[r[1] - 1].strip() if 0 < r[1] <= len(src) else "",
+                           r[4]) for r in survived], "report_tail":
             "\n".join(report.strip().splitlines()[-4:])}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--module", default=MARGINS, help="module for cosmic-ray (path)")
+    ap.add_argument("--module", action="append", default=None,
+                    help=f"module for cosmic-ray (path; repeatable; default {MARGINS})")
     ap.add_argument("--named-only", action="store_true", help="skip the cosmic-ray part")
+    ap.add_argument("--skip-named", action="store_true", help="skip the named mutants")
+    ap.add_argument("--tests", nargs="+", default=None,
+                    help="test selection for cosmic-ray (default: the module's MODULE_TESTS)")
     ap.add_argument("--timeout", type=float, default=120.0, help="s per mutant (cosmic-ray)")
+    ap.add_argument("--survivors", type=Path, default=None,
+                    help="write the survivors (line, source, diff) to this text file")
     args = ap.parse_args(argv)
+    modules = args.module or [MARGINS]
+    named: list[tuple[str, bool, str, float]] = []
+    out_lines: list[str] = []
     with tempfile.TemporaryDirectory(prefix="gcmpc-mutation-") as tmp:
         work = Path(tmp)
-        print(f"named mutants (tests: {' '.join(TESTS)})")
-        named = run_named(work)
+        if not args.skip_named:
+            print(f"named mutants (tests: {' '.join(TESTS)})")
+            named = run_named(work)
         if not args.named_only:
             if shutil.which("cosmic-ray", path=str(Path(sys.executable).parent)) is None:
                 raise SystemExit("cosmic-ray is not installed: pip install -e .[mutation]")
-            print(f"cosmic-ray on {args.module} ...", flush=True)
-            res = run_cosmic_ray(work, args.module, args.timeout)
-            print(f"cosmic-ray {res['module']}: {res['mutants']} mutants, {res['killed']} killed, "
-                  f"{res['survived']} survived, {res['incompetent']} incompetent "
-                  f"({res['filtered']} filtered out); "
-                  f"score {100 * res['score']:.1f} % ({res['seconds']:.0f} s)")
-            for op, line in res["survivors"]:
-                print(f"  survivor: {op} at line {line}")
-            print(res["report_tail"])
+            for module in modules:
+                tests = tuple(args.tests) if args.tests else None
+                print(f"cosmic-ray on {module} ...", flush=True)
+                res = run_cosmic_ray(work, module, args.timeout, tests)
+                line = (f"cosmic-ray {res['module']}: {res['mutants']} mutants, "
+                        f"{res['killed']} killed, {res['survived']} survived, "
+                        f"{res['incompetent']} incompetent ({res['filtered']} filtered out); "
+                        f"score {100 * res['score']:.1f} % ({res['seconds']:.0f} s)")
+                print(line)
+                print(f"  tests: {' '.join(res['tests'])}")
+                out_lines += [line, f"  tests: {' '.join(res['tests'])}"]
+                for op, row, text, diff in res["survivors"]:
+                    print(f"  survivor: {op} at line {row}: {text}")
+                    out_lines += [f"survivor: {op} at line {row}: {text}", diff, ""]
+                print(res["report_tail"], flush=True)
+                if args.survivors is not None:
+                    args.survivors.write_text("\n".join(out_lines) + "\n")
     return 0 if all(k for _, k, _, _ in named) else 1
 
 

@@ -1,0 +1,250 @@
+"""The design's bounds against the EXACT worst case, where it can be enumerated (issue #11 item 6).
+
+With one uncertainty channel (q = 1) and one additive channel (p = 1), D_k and d_k are scalars
+in [-1, 1]. The true state x_k of the horizon policy is affine in each (D_j, d_j) given the
+others (x_{j+1} = (F + H D_j Ex) x_j + (G + H D_j Eu) u_j + W d_j), so every row value at step k
+is multi-affine in (D_0, d_0, ..., D_{k-1}, d_{k-1}) and its maximum over the box is attained at
+one of the 4^k vertex sequences: enumerating them IS the brute-force worst case, exactly.
+Against it:
+
+* the margins coef[k] @ phi + const[k] bound the worst case at every step (soundness), and at
+  k = 1 (one disturbance, nothing to over-approximate) they equal it (tightness: a larger,
+  still sound margin is a wrong margin too);
+* the bound ||w_1|| <= phi_1 + rho(1, 0) phi_0 of the error growth is attained;
+* the cost bound's theta < 1 correction at step 1 equals the largest offset the true state
+  adds, ||Lbar_1'(1 - theta) K_1 e_1||;
+* systems whose uncertainty enters through the state only (Eu = 0) or the input only (Ex = 0)
+  get their margins (they are uncertain);
+* the automatic error gain is the grid's best and does not depend on a row's units;
+* the design's eps minimizes tr(P_0) and eps_max is the edge of the valid range.
+
+Every case prints its seed; draws come from ``numpy.random.default_rng(seed)`` only.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
+from gcmpc_fmu.gcmpc.riccati import riccati_recursion
+
+N = 5
+
+
+def _system(seed: int, ratio: float, additive: float, zero: str = "") -> tuple:
+    """A controllable 3-state, 1-input system with one uncertainty channel of ``ratio`` x ||F||
+    (``zero`` = "Ex" or "Eu": that part is zero) and an additive channel of ``additive``."""
+    rng = np.random.default_rng(seed)
+    n, m = 3, 1
+    while True:
+        F = np.eye(n) + 0.2 * rng.standard_normal((n, n))
+        G = rng.standard_normal((n, m))
+        C = np.hstack([np.linalg.matrix_power(F, i) @ G for i in range(n)])
+        if np.linalg.matrix_rank(C) == n:
+            break
+    H = rng.standard_normal((n, 1))
+    H /= np.linalg.norm(H)
+    Ex = rng.standard_normal((1, n))
+    Ex *= ratio * np.linalg.norm(F, 2) / np.linalg.norm(Ex)
+    Eu = rng.standard_normal((1, m))
+    Eu *= ratio * np.linalg.norm(G, 2) / np.linalg.norm(Eu)
+    if zero == "Ex":
+        Ex = np.zeros_like(Ex)
+    elif zero == "Eu":
+        Eu = np.zeros_like(Eu)
+    W = additive * rng.standard_normal((n, 1)) if additive else None
+    sysm = UncertainSystem(F, G, H, Ex, Eu, W)
+    Mx = np.vstack([np.eye(n), -np.eye(n), np.zeros((2 * m, n)), 0.5 * np.eye(1, n)])
+    Mu = np.vstack([np.zeros((2 * n, m)), np.eye(m), -np.eye(m), 0.5 * np.ones((1, m))])
+    o = np.r_[np.full(2 * n, 3.0), np.full(2 * m, 3.0), 3.0]
+    return sysm, np.eye(n), 0.5 * np.eye(m), Mx, Mu, o, rng
+
+
+def _run(mpc: GCMPC, sol, x0: np.ndarray, Ds, ds):
+    """The horizon policy of ``sol`` on the true system for the scalar sequences Ds, ds: the
+    row values (k, nr), the offsets the true states see u_k + K_k x_k (k, m) and
+    ||Ex x_k + Eu u_k|| per step."""
+    d = mpc.design
+    s = d.system
+    x, z = x0.copy(), x0.copy()
+    rows, offs, ys = [], [], []
+    for k in range(len(Ds) + 1):
+        u = -d.K[k] @ z + sol.v[k] - d.Kt[k] @ (x - z)
+        rows.append(d.Mx @ x + d.Mu @ u)
+        offs.append(u + d.K[k] @ x)
+        ys.append(float(np.linalg.norm(s.Ex @ x + s.Eu @ u)))
+        if k == len(Ds):
+            break
+        D = np.array([[Ds[k]]])
+        x_next = (s.F + s.H @ D @ s.Ex) @ x + (s.G + s.H @ D @ s.Eu) @ u
+        if s.W.size:
+            x_next = x_next + s.W[:, 0] * ds[k]
+        z = (s.F - s.G @ d.K[k]) @ z + s.G @ sol.v[k]
+        x = x_next
+    return np.array(rows), np.array(offs), np.array(ys)
+
+
+def _worst(mpc: GCMPC, sol, x0: np.ndarray, k: int) -> np.ndarray:
+    """The exact worst case over every admissible (D, d) sequence of each row's error term
+    (true row - nominal row) at step k: the maximum over the vertex sequences."""
+    has_w = mpc.design.system.W.size > 0
+    nominal = _run(mpc, sol, x0, [0.0] * k, [0.0] * k)[0][k]
+    worst = np.full(nominal.size, -np.inf)
+    d_choices = (-1.0, 1.0) if has_w else (0.0,)
+    for Ds in itertools.product((-1.0, 1.0), repeat=k):
+        for ds in itertools.product(d_choices, repeat=k):
+            worst = np.maximum(worst, _run(mpc, sol, x0, Ds, ds)[0][k] - nominal)
+    return worst
+
+
+def _solved(mpc: GCMPC, rng) -> tuple[np.ndarray, object]:
+    for i in range(30):
+        x0 = 0.85 ** i * rng.uniform(-1.0, 1.0, mpc.design.system.n)
+        sol = mpc.solve(x0)
+        if sol.status == "optimal" and np.all(sol.phi[:N - 1] > 1e-6):
+            return x0, sol
+    raise AssertionError("no feasible initial state with nonzero disturbance bounds")
+
+
+CASES = [(201, 0.4, 0.0, 0.3), (202, 0.3, 0.05, "auto"), (203, 0.25, 0.1, 1.0),
+         (204, 0.4, 0.05, 0.6)]
+
+
+@pytest.mark.parametrize(("seed", "ratio", "additive", "theta"), CASES)
+def test_margins_against_the_enumerated_worst_case(seed, ratio, additive, theta):
+    """Every step: margin >= exact worst case of every row; step 1: margin == exact worst case."""
+    print(f"seed={seed} ratio={ratio} additive={additive} theta={theta}")
+    sysm, Q, R, Mx, Mu, o, rng = _system(seed, ratio, additive)
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=theta)
+    x0, sol = _solved(mpc, rng)
+    d = mpc.design
+    tight = []
+    for k in range(1, N):
+        margin = d.margins.tightening(sol.phi)[k]
+        worst = _worst(mpc, sol, x0, k)
+        assert np.all(worst <= margin * (1 + 1e-9) + 1e-12), (k, worst, margin)
+        if k == 1:
+            np.testing.assert_allclose(worst, margin, rtol=1e-9, atol=1e-12)
+        tight.append(float(np.min(worst / margin)))
+    print(f"theta={d.theta:.2f} min worst/margin per step k=1..{N - 1}: "
+          + " ".join(f"{t:.3f}" for t in tight))
+
+
+@pytest.mark.parametrize(("seed", "ratio", "additive", "theta"), CASES)
+def test_error_growth_and_cost_correction_are_attained_at_step_1(seed, ratio, additive, theta):
+    """||w_1|| = |D_1| ||Ex x_1 + Eu u_1|| reaches phi_1 + rho(1, 0) phi_0 (+ the additive
+    channel's c_1) for some D_0 (and d_0), and the offset the true state adds at step 1,
+    ||Lbar_1'(vt_1 - v_1)||, reaches cost_coef[1] @ phi: the bounds are attained, not loose."""
+    print(f"seed={seed} ratio={ratio} additive={additive} theta={theta}")
+    sysm, Q, R, Mx, Mu, o, rng = _system(seed, ratio, additive)
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=theta)
+    x0, sol = _solved(mpc, rng)
+    d = mpc.design
+    md = d.margins
+    wc = md.w_const if md.w_const is not None else np.zeros(N)
+    y_best = off_best = -np.inf
+    d_choices = (-1.0, 1.0) if additive else (0.0,)
+    for D0 in (-1.0, 1.0):
+        for d0 in d_choices:
+            _, offs, ys = _run(mpc, sol, x0, [D0], [d0])
+            y_best = max(y_best, ys[1])
+            off_best = max(off_best, float(np.linalg.norm(d.Lbar[1].T @ (offs[1] - sol.v[1]))))
+    bound_y = sol.phi[1] + md.rho[1, 0] * sol.phi[0] + wc[1]
+    assert md.rho[1, 0] > 0
+    assert y_best == pytest.approx(bound_y, rel=1e-9, abs=1e-12)
+    # the cost correction acts on the H channel's error (its bound is for d = 0)
+    off_h = max(float(np.linalg.norm(d.Lbar[1].T @ (_run(mpc, sol, x0, [D0], [0.0])[1][1]
+                                                    - sol.v[1]))) for D0 in (-1.0, 1.0))
+    assert off_h == pytest.approx(float(md.cost_coef[1] @ sol.phi), rel=1e-9, abs=1e-12)
+    if d.theta < 1.0:
+        assert off_h > 1e-9
+    assert off_best >= off_h - 1e-12
+    # the bound of ||w_k|| at step 2 (error growth through Cphi) bounds the enumeration
+    top = max(_run(mpc, sol, x0, list(Ds), list(ds))[2][2]
+              for Ds in itertools.product((-1.0, 1.0), repeat=2)
+              for ds in itertools.product(d_choices, repeat=2))
+    assert top <= float(md.Cphi[2] @ (sol.phi + wc)) * (1 + 1e-9) + 1e-12
+    print(f"theta={d.theta:.2f} ||y_1|| max {y_best:.4g}, offset max {off_h:.4g}, "
+          f"||y_2|| max {top:.4g} <= {float(md.Cphi[2] @ (sol.phi + wc)):.4g}")
+
+
+@pytest.mark.parametrize("zero", ["Eu", "Ex"])
+def test_uncertainty_through_state_or_input_alone_gets_margins(zero):
+    """D entering through the state only (Eu = 0) or the input only (Ex = 0) is uncertainty:
+    the margins are positive and equal the enumerated worst case at step 1."""
+    seed = 205
+    print(f"seed={seed} zero={zero}")
+    sysm, Q, R, Mx, Mu, o, rng = _system(seed, 0.4, 0.0, zero=zero)
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=0.5)
+    x0, sol = _solved(mpc, rng)
+    margin = mpc.design.margins.tightening(sol.phi)
+    assert np.max(margin[1]) > 1e-6
+    np.testing.assert_allclose(_worst(mpc, sol, x0, 1), margin[1], rtol=1e-9, atol=1e-12)
+    assert np.all(_worst(mpc, sol, x0, 3) <= margin[3] * (1 + 1e-9) + 1e-12)
+
+
+def _score(mpc: GCMPC) -> float:
+    """Sum of the row-normalized tightening coefficients (with the constant part)."""
+    d = mpc.design
+    rown = np.linalg.norm(np.hstack([d.Mx, d.Mu]), axis=1)
+    md = d.margins
+    return float(np.sum(md.coef / rown[None, :, None]) + np.sum(md.const_or_zero()
+                                                               / rown[None, :]))
+
+
+@pytest.mark.parametrize("additive", [0.0, 0.05])
+def test_automatic_error_gain_is_the_best_on_its_grid_and_unit_free(additive):
+    """error_gain="auto" gives total row-normalized margins no larger than any theta of its
+    grid 0.05..1, and the same theta when a row and its bound are rescaled (the choice does not
+    depend on the units of a row)."""
+    seed = 206
+    print(f"seed={seed} additive={additive}")
+    sysm, Q, R, Mx, Mu, o, _ = _system(seed, 0.3, additive)
+    auto = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o)
+    scores = {th: _score(GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=th))
+              for th in np.linspace(0.05, 1.0, 20)}
+    best = min(scores, key=scores.get)
+    print(f"auto theta {auto.design.theta:.2f}, grid best {best:.2f}, "
+          f"score {_score(auto):.4g} vs theta=1 {scores[1.0]:.4g}")
+    assert _score(auto) <= min(scores.values()) * (1 + 1e-9)
+    assert max(scores.values()) > min(scores.values()) * (1 + 1e-6)  # the choice matters
+    scale = np.ones(o.size)
+    scale[0], scale[-1] = 1e3, 1e-2
+    rescaled = GCMPC(sysm, Q, R, horizon=N, Mx=scale[:, None] * Mx, Mu=scale[:, None] * Mu,
+                     o=scale * o)
+    assert rescaled.design.theta == pytest.approx(auto.design.theta, abs=1e-12)
+
+
+def test_eps_minimizes_the_trace_and_eps_max_is_the_edge_of_the_valid_range():
+    """The design's eps minimizes tr(P_0) over a grid of (0, eps_max) (within the refinement
+    tolerance), the recursion is valid just below eps_max and invalid just above it."""
+    seed = 207
+    print(f"seed={seed}")
+    sysm, Q, R, Mx, Mu, o, _ = _system(seed, 0.3, 0.0)
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o)
+    d = mpc.design
+    S = d.S
+    assert 0 < d.eps < d.eps_max
+
+    def trace(eps: float) -> float:
+        res = riccati_recursion(sysm, Q, R, S, N, 1.0 / eps)
+        return np.inf if res is None else float(np.trace(res.P[0]))
+
+    assert np.isfinite(trace(d.eps_max * (1 - 1e-6)))
+    assert not np.isfinite(trace(d.eps_max * (1 + 1e-4)))
+    t_design = float(np.trace(d.P[0]))
+    assert t_design == pytest.approx(trace(d.eps), rel=1e-12)
+    # "fraction of eps_max": the trace decreases up to eps_max, where Rbar blows up; the
+    # design takes 0.95 eps_max (docs/gcmpc.md), the best of the eps up to there
+    top = 0.95 if d.eps_how == "fraction of eps_max" else 1.0 - 1e-9
+    if top == 0.95:
+        assert d.eps == pytest.approx(0.95 * d.eps_max, rel=1e-12)
+        assert trace(0.99 * d.eps_max) < t_design
+    grid = d.eps_max * np.r_[np.logspace(-6, np.log10(top), 200)]
+    t_grid = np.array([trace(e) for e in grid])
+    print(f"eps {d.eps:.4g} ({d.eps_how}), eps_max {d.eps_max:.4g}, tr P0 {t_design:.6g}, "
+          f"grid min {t_grid.min():.6g}")
+    assert t_design <= t_grid.min() * (1 + 1e-6)
