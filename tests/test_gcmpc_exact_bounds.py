@@ -209,6 +209,8 @@ def test_automatic_error_gain_is_the_best_on_its_grid_and_unit_free(additive):
     best = min(scores, key=scores.get)
     print(f"auto theta {auto.design.theta:.2f}, grid best {best:.2f}, "
           f"score {_score(auto):.4g} vs theta=1 {scores[1.0]:.4g}")
+    # the cost bound's correction is (1 - theta) K e (theta <= 1: docs/gcmpc.md section 2)
+    assert 0.0 < auto.design.theta <= 1.0
     assert _score(auto) <= min(scores.values()) * (1 + 1e-9)
     assert max(scores.values()) > min(scores.values()) * (1 + 1e-6)  # the choice matters
     scale = np.ones(o.size)
@@ -248,3 +250,27 @@ def test_eps_minimizes_the_trace_and_eps_max_is_the_edge_of_the_valid_range():
     print(f"eps {d.eps:.4g} ({d.eps_how}), eps_max {d.eps_max:.4g}, tr P0 {t_design:.6g}, "
           f"grid min {t_grid.min():.6g}")
     assert t_design <= t_grid.min() * (1 + 1e-6)
+
+
+def test_a_margin_record_without_the_additive_constant_is_the_zero_constant():
+    """A design pickled before the additive channel has ``margins.const`` = None: its
+    tightening is coef @ phi with shape (N, nr), and the online problem built from it solves
+    exactly as the record with the zero constant."""
+    import dataclasses
+    import pickle
+
+    seed = 208
+    print(f"seed={seed}")
+    sysm, Q, R, Mx, Mu, o, rng = _system(seed, 0.3, 0.0)
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o)
+    x0, sol = _solved(mpc, rng)
+    d = mpc.design
+    old = pickle.loads(pickle.dumps(d))
+    old.margins = dataclasses.replace(old.margins, const=None, w_const=None)
+    tight = old.margins.tightening(sol.phi)
+    assert tight.shape == (N, Mx.shape[0])
+    np.testing.assert_allclose(tight, d.margins.coef @ sol.phi, rtol=0, atol=0)
+    sol_old = GCMPC.from_design(old).solve(x0)
+    assert sol_old.status == sol.status
+    np.testing.assert_allclose(sol_old.u, sol.u, rtol=1e-9, atol=1e-12)
+    assert sol_old.cost_bound == pytest.approx(sol.cost_bound, rel=1e-9)

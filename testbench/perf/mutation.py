@@ -42,6 +42,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -146,11 +147,28 @@ def run_named(work: Path) -> list[tuple[str, bool, str, float]]:
     return out
 
 
+def _outcomes(session: Path) -> Counter:
+    """test outcome -> count of a session's run (filtered-out mutants left out)."""
+    con = sqlite3.connect(session)
+    out = Counter(str(c or "").lower() for c, w in con.execute(
+        "SELECT test_outcome, worker_outcome FROM work_results").fetchall()
+        if str(w or "").lower() != "skipped")
+    con.close()
+    return out
+
+
 def run_cosmic_ray(work: Path, module: str, timeout: float,
-                   tests: tuple[str, ...] | None = None) -> dict[str, object]:
+                   tests: tuple[str, ...] | None = None, sessions: Path | None = None,
+                   rerun_survivors: bool = False) -> dict[str, object]:
     """cosmic-ray init + baseline + exec on ``module`` in a copy, against ``tests`` (default:
     the module's focused selection ``MODULE_TESTS``, else ``TESTS``); the counts of the
-    session, the survivors with their source line and diff."""
+    session, the survivors with their source line and diff.
+
+    ``sessions``: a folder where each module's finished session is kept
+    (``<stem>.sqlite`` with the module's source as ``<stem>.py.orig``). ``rerun_survivors``:
+    start from the kept session instead and re-run only its survivors (tests were added, none
+    removed: a killed mutant stays killed), refused when the module's source has changed
+    since (cosmic-ray's mutation positions would not match)."""
     tree = work / ("cosmic-ray-" + Path(module).stem)
     _copy_tree(tree)
     bindir = Path(sys.executable).parent
@@ -174,9 +192,23 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
         f"exclude-operators = {json.dumps(EXCLUDED)}\n")
     session = tree / "session.sqlite"
     env = _env(tree)
-    subprocess.run([cr, "init", str(cfg), str(session)], cwd=tree, env=env, check=True)
-    subprocess.run([str(bindir / "cr-filter-operators"), str(session), str(cfg)], cwd=tree,
-                   env=env, check=True)
+    stem = Path(module).stem
+    before: Counter | None = None
+    if rerun_survivors:
+        if sessions is None or not (sessions / f"{stem}.sqlite").exists():
+            raise SystemExit(f"--rerun-survivors: no kept session {stem}.sqlite in {sessions}")
+        if (sessions / f"{stem}.py.orig").read_text() != (ROOT / module).read_text():
+            raise SystemExit(f"--rerun-survivors: {module} changed since its kept session")
+        shutil.copy(sessions / f"{stem}.sqlite", session)
+        before = _outcomes(session)
+        con = sqlite3.connect(session)
+        con.execute("DELETE FROM work_results WHERE lower(test_outcome) = 'survived'")
+        con.commit()
+        con.close()
+    else:
+        subprocess.run([cr, "init", str(cfg), str(session)], cwd=tree, env=env, check=True)
+        subprocess.run([str(bindir / "cr-filter-operators"), str(session), str(cfg)],
+                       cwd=tree, env=env, check=True)
     base = subprocess.run([cr, "baseline", str(cfg)], cwd=tree, env=env, capture_output=True,
                           text=True)
     if base.returncode != 0:
@@ -185,6 +217,10 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     t0 = time.perf_counter()
     subprocess.run([cr, "exec", str(cfg), str(session)], cwd=tree, env=env, check=True)
     dt = time.perf_counter() - t0
+    if sessions is not None and not rerun_survivors:
+        sessions.mkdir(parents=True, exist_ok=True)
+        shutil.copy(session, sessions / f"{stem}.sqlite")
+        shutil.copy(ROOT / module, sessions / f"{stem}.py.orig")
     con = sqlite3.connect(session)
     rows = [(a, b, str(c or "").lower(), str(d or ""), str(e or ""), f)
             for a, b, c, d, e, f in con.execute(
@@ -203,7 +239,7 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     return {"module": module, "mutants": len(rows), "filtered": len(skipped), "killed": killed,
             "survived": len(survived), "incompetent": incompetent,
             "score": killed / max(killed + len(survived), 1), "seconds": dt,
-            "tests": tests,
+            "tests": tests, "before": dict(before) if before is not None else None,
             "survivors": [(r[0], r[1], src[r[1] - 1].strip() if 0 < r[1] <= len(src) else "",
                            r[4]) for r in survived], "report_tail":
             "\n".join(report.strip().splitlines()[-4:])}
@@ -220,6 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=120.0, help="s per mutant (cosmic-ray)")
     ap.add_argument("--survivors", type=Path, default=None,
                     help="write the survivors (line, source, diff) to this text file")
+    ap.add_argument("--sessions", type=Path, default=None,
+                    help="keep each module's session in this folder (for --rerun-survivors)")
+    ap.add_argument("--rerun-survivors", action="store_true",
+                    help="re-run only the survivors of the kept sessions (--sessions)")
     args = ap.parse_args(argv)
     modules = args.module or [MARGINS]
     named: list[tuple[str, bool, str, float]] = []
@@ -235,11 +275,17 @@ def main(argv: list[str] | None = None) -> int:
             for module in modules:
                 tests = tuple(args.tests) if args.tests else None
                 print(f"cosmic-ray on {module} ...", flush=True)
-                res = run_cosmic_ray(work, module, args.timeout, tests)
+                res = run_cosmic_ray(work, module, args.timeout, tests, args.sessions,
+                                     args.rerun_survivors)
                 line = (f"cosmic-ray {res['module']}: {res['mutants']} mutants, "
                         f"{res['killed']} killed, {res['survived']} survived, "
                         f"{res['incompetent']} incompetent ({res['filtered']} filtered out); "
                         f"score {100 * res['score']:.1f} % ({res['seconds']:.0f} s)")
+                if res["before"] is not None:
+                    b = res["before"]
+                    kb, sb = b.get("killed", 0), b.get("survived", 0)
+                    line += (f"; before (kept session): {kb} killed, {sb} survived, score "
+                             f"{100 * kb / max(kb + sb, 1):.1f} %")
                 print(line)
                 print(f"  tests: {' '.join(res['tests'])}")
                 out_lines += [line, f"  tests: {' '.join(res['tests'])}"]
