@@ -157,9 +157,32 @@ def _outcomes(session: Path) -> Counter:
     return out
 
 
+SAMPLED_OUT = "sampled out"  # the output text of the mutants a --sample run leaves out
+
+
+def _sample(session: Path, size: int, seed: int) -> int:
+    """Keep ``size`` of the session's pending mutants, drawn with
+    ``numpy.random.default_rng(seed)``; mark the others skipped ("sampled out"). The count
+    of pending mutants before the draw."""
+    import numpy as np
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        pending = sorted(item.job_id for item in db.pending_work_items)
+        if size < len(pending):
+            keep = set(np.random.default_rng(seed).choice(pending, size, replace=False))
+            for job in pending:
+                if job not in keep:
+                    db.set_result(job, WorkResult(worker_outcome=WorkerOutcome.SKIPPED,
+                                                  output=SAMPLED_OUT))
+    return len(pending)
+
+
 def run_cosmic_ray(work: Path, module: str, timeout: float,
                    tests: tuple[str, ...] | None = None, sessions: Path | None = None,
-                   rerun_survivors: bool = False) -> dict[str, object]:
+                   rerun_survivors: bool = False, sample: int | None = None,
+                   seed: int = 0) -> dict[str, object]:
     """cosmic-ray init + baseline + exec on ``module`` in a copy, against ``tests`` (default:
     the module's focused selection ``MODULE_TESTS``, else ``TESTS``); the counts of the
     session, the survivors with their source line and diff.
@@ -168,7 +191,9 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     (``<stem>.sqlite`` with the module's source as ``<stem>.py.orig``). ``rerun_survivors``:
     start from the kept session instead and re-run only its survivors (tests were added, none
     removed: a killed mutant stays killed), refused when the module's source has changed
-    since (cosmic-ray's mutation positions would not match)."""
+    since (cosmic-ray's mutation positions would not match). ``sample``: run only that many
+    of the module's mutants, a uniform random draw with ``seed`` (the score is then an
+    estimate over the sample; the report says so)."""
     tree = work / ("cosmic-ray-" + Path(module).stem)
     _copy_tree(tree)
     bindir = Path(sys.executable).parent
@@ -209,6 +234,9 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
         subprocess.run([cr, "init", str(cfg), str(session)], cwd=tree, env=env, check=True)
         subprocess.run([str(bindir / "cr-filter-operators"), str(session), str(cfg)],
                        cwd=tree, env=env, check=True)
+        if sample is not None:
+            print(f"  sample: {sample} of {_sample(session, sample, seed)} mutants "
+                  f"(seed {seed})", flush=True)
     base = subprocess.run([cr, "baseline", str(cfg)], cwd=tree, env=env, capture_output=True,
                           text=True)
     if base.returncode != 0:
@@ -222,12 +250,13 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
         shutil.copy(session, sessions / f"{stem}.sqlite")
         shutil.copy(ROOT / module, sessions / f"{stem}.py.orig")
     con = sqlite3.connect(session)
-    rows = [(a, b, str(c or "").lower(), str(d or ""), str(e or ""), f)
+    rows = [(a, b, str(c or "").lower(), str(d or ""), str(e or ""), str(f or ""))
             for a, b, c, d, e, f in con.execute(
                 "SELECT m.operator_name, m.start_pos_row, r.test_outcome, r.worker_outcome, "
-                "r.diff, m.occurrence "
+                "r.diff, r.output "
                 "FROM mutation_specs m JOIN work_results r ON m.job_id = r.job_id").fetchall()]
-    skipped = [r for r in rows if r[3].lower() == "skipped"]
+    sampled_out = sum(1 for r in rows if r[3].lower() == "skipped" and r[5] == SAMPLED_OUT)
+    skipped = [r for r in rows if r[3].lower() == "skipped" and r[5] != SAMPLED_OUT]
     rows = [r for r in rows if r[3].lower() != "skipped"]
     con.close()
     killed = sum(1 for r in rows if r[2] == "killed")
@@ -236,7 +265,8 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     incompetent = sum(1 for r in rows if r[2] == "incompetent")
     report = subprocess.run([str(bindir / "cr-report"), str(session)], cwd=tree, env=env,
                             capture_output=True, text=True).stdout
-    return {"module": module, "mutants": len(rows), "filtered": len(skipped), "killed": killed,
+    return {"module": module, "mutants": len(rows), "filtered": len(skipped),
+            "sampled_out": sampled_out, "killed": killed,
             "survived": len(survived), "incompetent": incompetent,
             "score": killed / max(killed + len(survived), 1), "seconds": dt,
             "tests": tests, "before": dict(before) if before is not None else None,
@@ -260,6 +290,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="keep each module's session in this folder (for --rerun-survivors)")
     ap.add_argument("--rerun-survivors", action="store_true",
                     help="re-run only the survivors of the kept sessions (--sessions)")
+    ap.add_argument("--exclude-tests", nargs="+", default=(),
+                    help="test files left out of the selections (e.g. the 'before' run of "
+                         "tests added since)")
+    ap.add_argument("--sample", type=int, default=None,
+                    help="run a random sample of this many mutants per module (an estimate)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of --sample")
     args = ap.parse_args(argv)
     modules = args.module or [MARGINS]
     named: list[tuple[str, bool, str, float]] = []
@@ -274,12 +310,17 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit("cosmic-ray is not installed: pip install -e .[mutation]")
             for module in modules:
                 tests = tuple(args.tests) if args.tests else None
+                if args.exclude_tests:
+                    tests = tuple(t for t in (tests or MODULE_TESTS.get(module, TESTS))
+                                  if t.split("::")[0] not in args.exclude_tests)
                 print(f"cosmic-ray on {module} ...", flush=True)
                 res = run_cosmic_ray(work, module, args.timeout, tests, args.sessions,
-                                     args.rerun_survivors)
+                                     args.rerun_survivors, args.sample, args.seed)
                 line = (f"cosmic-ray {res['module']}: {res['mutants']} mutants, "
                         f"{res['killed']} killed, {res['survived']} survived, "
-                        f"{res['incompetent']} incompetent ({res['filtered']} filtered out); "
+                        f"{res['incompetent']} incompetent ({res['filtered']} filtered out"
+                        + (f", {res['sampled_out']} left out of the random sample"
+                           if res["sampled_out"] else "") + "); "
                         f"score {100 * res['score']:.1f} % ({res['seconds']:.0f} s)")
                 if res["before"] is not None:
                     b = res["before"]
