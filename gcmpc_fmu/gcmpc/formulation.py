@@ -9,7 +9,7 @@ constraints (DAQP); both give the same problem
 
     min  0.5 x'H x + f'x + sum_r (slack_lin s_r + slack_quad s_r^2)
     s.t. A_env x <= b_env + s  (s >= 0; s = 0 when hard)           envelope rows
-         A_sig x <= b_sig                                   (qp)   1-norm epigraphs
+         A_sig x <= b_sig                                   (qp)   polyhedral epigraphs
          ||Yw_a w + Yx_a x0|| <= t_a                        (socp) exact epigraphs
          A_du x <= b_du                                            rate rows (with s_du)
 
@@ -35,13 +35,13 @@ coefficients and bounds, and every backend sees them without change.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .condensed import O_CLIP, Condensed
+from .normbound import norm_bound_rows
 from .settings import GCMPCSettings
 
 __all__ = ["Formulation", "PathResult", "all_finite"]
@@ -142,9 +142,10 @@ class Formulation:
             du_cols[2 * m:, self.nsd - 1] = -1.0  # planning rows
         self.A_du = np.hstack([self.Dw, np.zeros((self.ndu, nt)), du_cols])
         if kind == "qp" and nt:
-            # ||sy y||_1 <= t as sigma' (Yw w + Yx x0) <= t for the 2^q sign vectors sigma
+            # ||sy y||_2 <= t as S_i (Yw w + Yx x0) <= t for the rows S of the norm bound
+            # (settings.qp_norm; "1-norm": the 2^q sign vectors sigma, ||y||_1 = max sigma'y)
             q = cd.Yw.shape[1]
-            sig = np.array(list(itertools.product((1.0, -1.0), repeat=q)))
+            sig = norm_bound_rows(q, settings.qp_norm)
             nsg = sig.shape[0]
             SW = np.concatenate([sig @ cd.Yw[a] for a in range(nt)])
             ST = np.kron(np.eye(nt), -np.ones((nsg, 1)))

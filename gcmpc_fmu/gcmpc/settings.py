@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .backends import backend_names
+from .normbound import QP_NORMS
 from .system import GCMPCError
 
 __all__ = ["TERMINALS", "GCMPCSettings"]
@@ -56,6 +57,10 @@ class GCMPCSettings:
     "invariant-box" (the same for the diagonal box |delta_i| <= 1, the vehicle's form); the
     set is computed when the online problem is set up and an empty one raises
     ``TerminalSetEmpty`` there (:mod:`.terminal`).
+    ``qp_norm``: how the QP backends bound each disturbance cone ||y_k||_2 <= t_k by linear
+    rows (:mod:`.normbound`): "1-norm" (the 2^q sign vectors, up to sqrt(q) x the norm) or
+    "polygon" (for q = 2, 3: 8 / 26 directions, at most 1.082 / 1.128 x the norm); both
+    sound, the SOCP backend is exact either way.
     """
 
     soft: bool = False
@@ -71,6 +76,7 @@ class GCMPCSettings:
     iter_limit: int | None = None
     screen: float | None = None
     terminal: str = "none"
+    qp_norm: str = "1-norm"
 
     def __post_init__(self) -> None:
         known = backend_names()
@@ -96,6 +102,8 @@ class GCMPCSettings:
         object.__setattr__(self, "solver_options", {k: dict(v) for k, v in opts.items()})
         if not (math.isfinite(self.feas_tol) and self.feas_tol > 0):
             raise GCMPCError(f"feas_tol must be > 0, got {self.feas_tol!r}")
+        if self.qp_norm not in QP_NORMS:
+            raise GCMPCError(f"qp_norm must be one of {QP_NORMS}, got {self.qp_norm!r}")
         if self.terminal not in TERMINALS:
             raise GCMPCError(f"terminal must be one of {TERMINALS}, got {self.terminal!r}")
         if self.time_limit is not None and not (self.time_limit > 0
