@@ -181,6 +181,8 @@ class DasSettings:
     model holds vx, the limits move with it (r_max = mu g / vx falls as the car speeds up, the
     rear-slip row vx tan(alpha_r_max) falls as it slows), so each step's rows take their
     smallest value over [vx - dv, vx + dv], dv = ax_max N Ts (0: the measured speed only).
+    ``qp_norm``: the QP backends' polyhedral bound of the disturbance cones (library
+    ``GCMPCSettings.qp_norm``: "1-norm" or the tighter "polygon"; validated there).
     """
 
     vx_min: float = 3.0
@@ -210,6 +212,7 @@ class DasSettings:
     terminal: str = "none"
     front_angle: str = "mid-step"
     ax_max: float = 2.0
+    qp_norm: str = GCMPCSettings.qp_norm  # the library's default (its one owner)
 
     def __post_init__(self) -> None:
         if self.front_angle not in FRONT_ANGLE:
@@ -287,7 +290,7 @@ class DasSettings:
             soft=self.soft, backend=self.backend, backup=self.backup, du_weight=du_weight,
             slack_weights=self.slack_weights, du_slack_weights=self.du_slack_weights,
             du_horizon=self.rate_horizon if self.rate_fraction is not None else False,
-            solver_options=opts, screen=self.screen)
+            solver_options=opts, screen=self.screen, qp_norm=self.qp_norm)
 
 
 # each backend's name of its time-limit option [s]
