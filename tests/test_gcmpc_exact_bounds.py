@@ -274,3 +274,145 @@ def test_a_margin_record_without_the_additive_constant_is_the_zero_constant():
     assert sol_old.status == sol.status
     np.testing.assert_allclose(sol_old.u, sol.u, rtol=1e-9, atol=1e-12)
     assert sol_old.cost_bound == pytest.approx(sol.cost_bound, rel=1e-9)
+
+
+def _full_block(seed: int) -> tuple:
+    """A 3-state, 1-input system with two uncertainty channels (30 % of ||F||) and a two-column
+    additive channel, box rows and one mixed row (with m = q the offsets could cancel the
+    uncertainty's argument y_k, phi = 0: nothing to test)."""
+    rng = np.random.default_rng(seed)
+    n, m, q = 3, 1, 2
+    F = np.eye(n) + 0.2 * rng.standard_normal((n, n))
+    G = rng.standard_normal((n, m))
+    H = rng.standard_normal((n, q))
+    H /= np.linalg.norm(H, 2)
+    Ex = rng.standard_normal((q, n))
+    Ex *= 0.3 * np.linalg.norm(F, 2) / np.linalg.norm(Ex, 2)
+    Eu = rng.standard_normal((q, m))
+    Eu *= 0.3 * np.linalg.norm(G, 2) / np.linalg.norm(Eu, 2)
+    W = 0.05 * rng.standard_normal((n, 2))
+    sysm = UncertainSystem(F, G, H, Ex, Eu, W)
+    Mx = np.vstack([np.eye(n), -np.eye(n), np.zeros((2 * m, n)), 0.5 * np.eye(1, n)])
+    Mu = np.vstack([np.zeros((2 * n, m)), np.eye(m), -np.eye(m), 0.5 * np.eye(1, m)])
+    o = np.r_[np.full(2 * n, 3.0), np.full(2 * m, 3.0), 3.0]
+    return sysm, np.eye(n), 0.5 * np.eye(m), Mx, Mu, o, rng
+
+
+def _step1(mpc: GCMPC, sol, x0: np.ndarray, D0: np.ndarray, d0: np.ndarray):
+    """The true x_1, u_1 of the horizon policy after one step with (D0, d0)."""
+    d, s = mpc.design, mpc.design.system
+    u0 = -d.K[0] @ x0 + sol.v[0]
+    x1 = (s.F + s.H @ D0 @ s.Ex) @ x0 + (s.G + s.H @ D0 @ s.Eu) @ u0 + s.W @ d0
+    z1 = (s.F - s.G @ d.K[0]) @ x0 + s.G @ sol.v[0]
+    u1 = -d.K[1] @ z1 + sol.v[1] - d.Kt[1] @ (x1 - z1)
+    return x1, u1
+
+
+@pytest.mark.parametrize("theta", [0.3, "auto"])
+def test_step_1_gains_are_exact_for_full_blocks(theta):
+    """With q = 2 channels and a two-column W, one step of the horizon policy
+    from x0 realizes, for the maximizing rank-one D_0 (and unit d_0): the margin of every row at
+    k = 1 (coef[1] @ phi, plus const[1] for d), the error-growth gain (the error part of
+    Ex x_1 + Eu u_1 reaches rho(1, 0) phi_0; the additive part c_1), and the offset correction
+    of the cost bound (||Lbar_1'(1 - theta) K_1 e_1|| reaches cost_coef[1] @ phi). No sampled
+    D_0 exceeds them."""
+    seed = 209
+    print(f"seed={seed} theta={theta}")
+    sysm, Q, R, Mx, Mu, o, rng = _full_block(seed)
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=theta)
+    x0, sol = _solved(mpc, rng)
+    d, s, md = mpc.design, sysm, mpc.design.margins
+    u0 = -d.K[0] @ x0 + sol.v[0]
+    y0 = s.Ex @ x0 + s.Eu @ u0
+    phi0 = float(np.linalg.norm(y0))
+    assert phi0 == pytest.approx(sol.phi[0], rel=1e-9)
+    zq, zp = np.zeros((2, 2)), np.zeros(2)  # D_0 = 0, d_0 = 0
+    x1n, u1n = _step1(mpc, sol, x0, zq, zp)
+
+    def top_D(B: np.ndarray) -> np.ndarray:
+        """The rank-one ||D|| = 1 maximizing ||B D y0||: B's top right singular vector times
+        y0' / ||y0||."""
+        _, _, vt = np.linalg.svd(np.atleast_2d(B))
+        return np.outer(vt[0], y0) / phi0
+
+    def top_d(B: np.ndarray) -> np.ndarray:
+        _, _, vt = np.linalg.svd(np.atleast_2d(B))
+        return vt[0]
+
+    # rows at k = 1: the H part and the W part separately, each attained
+    c_rows = Mx - Mu @ d.Kt[1]
+    for i in range(Mx.shape[0]):
+        D = top_D(c_rows[i] @ s.H)
+        x1, u1 = _step1(mpc, sol, x0, D, zp)
+        got = abs(float(Mx[i] @ (x1 - x1n) + Mu[i] @ (u1 - u1n)))
+        assert got == pytest.approx(float(md.coef[1, i] @ sol.phi), rel=1e-9, abs=1e-12)
+        dd = top_d(c_rows[i] @ s.W)
+        x1, u1 = _step1(mpc, sol, x0, zq, dd)
+        got_w = abs(float(Mx[i] @ (x1 - x1n) + Mu[i] @ (u1 - u1n)))
+        # at k = 1 the constant is the W part alone (no earlier w to grow through)
+        assert got_w == pytest.approx(float(md.const[1, i]), rel=1e-9, abs=1e-12)
+    # error growth: the error part of y_1 = Ex x_1 + Eu u_1
+    B = s.Ex - s.Eu @ d.Kt[1]
+    x1, u1 = _step1(mpc, sol, x0, top_D(B @ s.H), zp)
+    err = float(np.linalg.norm(s.Ex @ (x1 - x1n) + s.Eu @ (u1 - u1n)))  # = B e_1
+    assert err == pytest.approx(md.rho[1, 0] * phi0, rel=1e-9, abs=1e-12)
+    x1, u1 = _step1(mpc, sol, x0, zq, top_d(B @ s.W))
+    err_w = float(np.linalg.norm(s.Ex @ (x1 - x1n) + s.Eu @ (u1 - u1n)))
+    assert err_w == pytest.approx(float(md.w_const[1]), rel=1e-9, abs=1e-12)
+    # the cost bound's offset correction
+    Bc = d.Lbar[1].T @ d.K[1] @ s.H
+    x1, u1 = _step1(mpc, sol, x0, top_D(Bc), zp)
+    off = float(np.linalg.norm(d.Lbar[1].T @ ((u1 + d.K[1] @ x1) - sol.v[1])))
+    assert off == pytest.approx(float(md.cost_coef[1] @ sol.phi), rel=1e-9, abs=1e-12)
+    for _ in range(200):  # nothing sampled goes beyond
+        D = rng.standard_normal((2, 2))
+        D /= np.linalg.norm(D, 2)
+        x1, u1 = _step1(mpc, sol, x0, D, zp)
+        y_err = float(np.linalg.norm(s.Ex @ (x1 - x1n) + s.Eu @ (u1 - u1n)))
+        assert y_err <= md.rho[1, 0] * phi0 * (1 + 1e-9)
+        rows = np.abs(Mx @ (x1 - x1n) + Mu @ (u1 - u1n))
+        assert np.all(rows <= md.coef[1] @ sol.phi * (1 + 1e-9) + 1e-12)
+    print(f"theta={d.theta:.2f} rho(1,0) {md.rho[1, 0]:.4g}, c_1 {md.w_const[1]:.4g}, "
+          f"cost_coef[1]@phi {float(md.cost_coef[1] @ sol.phi):.4g}")
+
+
+def test_scalar_system_with_an_additive_channel_gets_its_constant():
+    """n = m = q = p = 1 (W has one entry): the tightening is the enumerated worst case at
+    k = 1 and bounds it at every step."""
+    seed = 210
+    print(f"seed={seed}")
+    sysm = UncertainSystem([[1.05]], [[0.4]], [[1.0]], [[0.2]], [[0.05]], [[0.03]])
+    Mx, Mu = np.array([[1.0], [-1.0], [0.0], [0.0]]), np.array([[0.0], [0.0], [1.0], [-1.0]])
+    o = np.array([2.0, 2.0, 1.0, 1.0])
+    mpc = GCMPC(sysm, np.eye(1), np.eye(1), horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=0.5)
+    x0 = np.array([1.2])
+    sol = mpc.solve(x0)
+    assert sol.status == "optimal"
+    tight = mpc.design.margins.tightening(sol.phi)
+    assert np.all(mpc.design.margins.const[1:] > 0)
+    np.testing.assert_allclose(_worst(mpc, sol, x0, 1), tight[1], rtol=1e-9, atol=1e-12)
+    for k in range(2, N):
+        assert np.all(_worst(mpc, sol, x0, k) <= tight[k] * (1 + 1e-9) + 1e-12)
+
+
+def test_a_zero_row_and_no_multiplicative_uncertainty_change_nothing():
+    """A constraint row 0 x + 0 u <= 1 changes neither the chosen theta nor the other rows'
+    margins; ``margin_data`` of a system whose uncertainty never enters (Ex = Eu = 0, H != 0)
+    gives no tightening at all."""
+    from gcmpc_fmu.gcmpc.margins import margin_data
+
+    seed = 211
+    print(f"seed={seed}")
+    sysm, Q, R, Mx, Mu, o, _ = _system(seed, 0.3, 0.05)
+    base = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o)
+    Mx0 = np.vstack([Mx, np.zeros((1, Mx.shape[1]))])
+    Mu0 = np.vstack([Mu, np.zeros((1, Mu.shape[1]))])
+    zero = GCMPC(sysm, Q, R, horizon=N, Mx=Mx0, Mu=Mu0, o=np.r_[o, 1.0])
+    assert zero.design.theta == base.design.theta
+    np.testing.assert_allclose(zero.design.margins.coef[:, :-1], base.design.margins.coef,
+                               rtol=1e-12, atol=0)
+    assert np.all(zero.design.margins.coef[:, -1] == 0)
+    d = base.design
+    md = margin_data(sysm.F, sysm.G, sysm.H, np.zeros_like(sysm.Ex), np.zeros_like(sysm.Eu),
+                     d.K, d.Lbar, Mx, Mu, 0.5)
+    assert np.all(md.coef == 0) and np.all(md.cost_coef == 0) and np.all(md.rho == 0)
