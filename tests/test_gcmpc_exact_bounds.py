@@ -220,16 +220,19 @@ def test_automatic_error_gain_is_the_best_on_its_grid_and_unit_free(additive):
     assert rescaled.design.theta == pytest.approx(auto.design.theta, abs=1e-12)
 
 
-def test_eps_minimizes_the_trace_and_eps_max_is_the_edge_of_the_valid_range():
+@pytest.mark.parametrize(("seed", "how"), [(207, "fraction of eps_max"),
+                                         (208, "interior minimum")])
+def test_eps_minimizes_the_trace_and_eps_max_is_the_edge_of_the_valid_range(seed, how):
     """The design's eps minimizes tr(P_0) over a grid of (0, eps_max) (within the refinement
-    tolerance), the recursion is valid just below eps_max and invalid just above it."""
-    seed = 207
+    tolerance; an interior minimum is a local minimum too), the recursion is valid just below
+    eps_max and invalid just above it."""
     print(f"seed={seed}")
     sysm, Q, R, Mx, Mu, o, _ = _system(seed, 0.3, 0.0)
     mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o)
     d = mpc.design
     S = d.S
     assert 0 < d.eps < d.eps_max
+    assert d.eps_how == how
 
     def trace(eps: float) -> float:
         res = riccati_recursion(sysm, Q, R, S, N, 1.0 / eps)
@@ -250,6 +253,9 @@ def test_eps_minimizes_the_trace_and_eps_max_is_the_edge_of_the_valid_range():
     print(f"eps {d.eps:.4g} ({d.eps_how}), eps_max {d.eps_max:.4g}, tr P0 {t_design:.6g}, "
           f"grid min {t_grid.min():.6g}")
     assert t_design <= t_grid.min() * (1 + 1e-6)
+    if how == "interior minimum":
+        for f in (1 - 1e-3, 1 + 1e-3, 0.9, 1.1):
+            assert trace(f * d.eps) >= t_design * (1 - 1e-9), f
 
 
 def test_a_margin_record_without_the_additive_constant_is_the_zero_constant():
