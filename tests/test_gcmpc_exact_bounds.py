@@ -221,7 +221,8 @@ def test_automatic_error_gain_is_the_best_on_its_grid_and_unit_free(additive):
 
 
 @pytest.mark.parametrize(("seed", "how"), [(207, "fraction of eps_max"),
-                                         (208, "interior minimum")])
+                                         (208, "interior minimum"), (209, "interior minimum"),
+                                         (212, "interior minimum")])
 def test_eps_minimizes_the_trace_and_eps_max_is_the_edge_of_the_valid_range(seed, how):
     """The design's eps minimizes tr(P_0) over a grid of (0, eps_max) (within the refinement
     tolerance; an interior minimum is a local minimum too), the recursion is valid just below
