@@ -190,6 +190,8 @@ class DasSettings:
     actuator's angle is that (the controller propagates the actuator's angle itself from its
     own commands: the measurement has no angle), and the rate bound and the guard act on the
     averages the rate-limited command reaches (:meth:`GCMPCController.angle_interval`).
+    ``qp_norm``: the QP backends' polyhedral bound of the disturbance cones (library
+    ``GCMPCSettings.qp_norm``: "1-norm" or the tighter "polygon"; validated there).
     """
 
     vx_min: float = 3.0
@@ -221,6 +223,7 @@ class DasSettings:
     ax_max: float = 2.0
     actuator_tau: float | None = None
     actuator_rate_max: float = math.inf
+    qp_norm: str = GCMPCSettings.qp_norm  # the library's default (its one owner)
 
     def __post_init__(self) -> None:
         if self.actuator_tau is not None:
@@ -300,7 +303,7 @@ class DasSettings:
             soft=self.soft, backend=self.backend, backup=self.backup, du_weight=du_weight,
             slack_weights=self.slack_weights, du_slack_weights=self.du_slack_weights,
             du_horizon=self.rate_horizon if self.rate_fraction is not None else False,
-            solver_options=opts, screen=self.screen)
+            solver_options=opts, screen=self.screen, qp_norm=self.qp_norm)
 
 
 # each backend's name of its time-limit option [s]

@@ -218,7 +218,9 @@ def test_install_race_keeps_the_first(tmp_path):
 @pytest.mark.parametrize(("setting", "match"), [({"backup": "clarabel"}, "backup"),
                                                 ({"terminal": "invariant"}, "terminal"),
                                                 ({"blend_vx": 1.0}, "blend"),
-                                                ({"backend": "clarabel"}, "backend")])
+                                                ({"backend": "clarabel"}, "backend"),
+                                                ({"qp_norm": "polygon"}, "qp_norm"),
+                                                ({"actuator_tau": 0.05}, "actuator_tau")])
 def test_refused_settings_are_named(setting, match):
     with pytest.raises(ValueError, match=match):
         make_controller("gcmpc-c", **setting)

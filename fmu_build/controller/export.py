@@ -88,6 +88,8 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         _refuse(f"front_angle={st.front_angle!r} is not mirrored in C ('mid-step', 'start')")
     if st.actuator_tau is not None:  # the actuator-aware command (issue #14) is Python-only
         _refuse(f"actuator_tau={st.actuator_tau!r} is not mirrored in C (None only)")
+    if st.qp_norm != "1-norm":  # the polygon bound's rows are not compared against the C step
+        _refuse(f"qp_norm={st.qp_norm!r} is not mirrored in C ('1-norm' only)")
     for k, v in C_SETTINGS.items():
         if getattr(st, k) != v:
             _refuse(f"{k}={getattr(st, k)!r} is not mirrored in C (it implements {k}={v!r} "
