@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from _gcmpc_helpers import controllable_pair
 
 from gcmpc_fmu.gcmpc import UncertainSystem
 
@@ -36,12 +37,7 @@ def uncertain_problem(seed: int, n: int, m: int, q: int, ratio: float, xmax: flo
     constraints |x_i| <= xmax, |u_j| <= umax and 0.5 (x_1 + u_1) <= xmax.
     Returns (system, Q, R, Mx, Mu, o, rng)."""
     rng = np.random.default_rng(seed)
-    while True:
-        F = np.eye(n) + 0.2 * rng.standard_normal((n, n))
-        G = rng.standard_normal((n, m))
-        C = np.hstack([np.linalg.matrix_power(F, i) @ G for i in range(n)])
-        if np.linalg.matrix_rank(C) == n:
-            break
+    F, G = controllable_pair(rng, n, m, 0.2)
     H = rng.standard_normal((n, q))
     H /= np.linalg.norm(H, 2)
     Ex = rng.standard_normal((q, n))

@@ -7,16 +7,23 @@ import numpy as np
 from gcmpc_fmu.gcmpc import UncertainSystem
 
 
+def controllable_pair(rng: np.random.Generator, n: int, m: int,
+                      spread: float) -> tuple[np.ndarray, np.ndarray]:
+    """F = I + spread N(0, 1) (n x n) and G = N(0, 1) (n x m), drawn from ``rng`` again until
+    (F, G) is controllable (the Kalman matrix has rank n)."""
+    while True:
+        F = np.eye(n) + spread * rng.standard_normal((n, n))
+        G = rng.standard_normal((n, m))
+        C = np.hstack([np.linalg.matrix_power(F, i) @ G for i in range(n)])
+        if np.linalg.matrix_rank(C) == n:
+            return F, G
+
+
 def random_problem(seed: int, n: int, m: int, q: int = 2, h: float = 0.03, xmax: float = 2.0,
                    umax: float = 1.0):
     """A controllable random system with box constraints |x_i| <= xmax, |u_j| <= umax."""
     rng = np.random.default_rng(seed)
-    while True:
-        F = np.eye(n) + 0.15 * rng.standard_normal((n, n))
-        G = rng.standard_normal((n, m))
-        C = np.hstack([np.linalg.matrix_power(F, i) @ G for i in range(n)])
-        if np.linalg.matrix_rank(C) == n:
-            break
+    F, G = controllable_pair(rng, n, m, 0.15)
     H = h * rng.standard_normal((n, q))
     Ex = 0.5 * rng.standard_normal((q, n))
     Eu = 0.2 * rng.standard_normal((q, m))

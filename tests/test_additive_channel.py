@@ -20,18 +20,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from _gcmpc_helpers import controllable_pair
 
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCError, UncertainSystem, make_design
 
 
 def _problem(seed: int, n: int, m: int, q: int, p: int, h: float, wscale: float):
     rng = np.random.default_rng(seed)
-    while True:
-        F = np.eye(n) + 0.2 * rng.standard_normal((n, n))
-        G = rng.standard_normal((n, m))
-        C = np.hstack([np.linalg.matrix_power(F, i) @ G for i in range(n)])
-        if np.linalg.matrix_rank(C) == n:
-            break
+    F, G = controllable_pair(rng, n, m, 0.2)
     H = h * rng.standard_normal((n, q))
     Ex = 0.5 * rng.standard_normal((q, n))
     Eu = 0.2 * rng.standard_normal((q, m))

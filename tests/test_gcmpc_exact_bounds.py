@@ -27,6 +27,7 @@ import itertools
 
 import numpy as np
 import pytest
+from _gcmpc_helpers import controllable_pair
 
 from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
 from gcmpc_fmu.gcmpc.riccati import riccati_recursion
@@ -39,12 +40,7 @@ def _system(seed: int, ratio: float, additive: float, zero: str = "") -> tuple:
     (``zero`` = "Ex" or "Eu": that part is zero) and an additive channel of ``additive``."""
     rng = np.random.default_rng(seed)
     n, m = 3, 1
-    while True:
-        F = np.eye(n) + 0.2 * rng.standard_normal((n, n))
-        G = rng.standard_normal((n, m))
-        C = np.hstack([np.linalg.matrix_power(F, i) @ G for i in range(n)])
-        if np.linalg.matrix_rank(C) == n:
-            break
+    F, G = controllable_pair(rng, n, m, 0.2)
     H = rng.standard_normal((n, 1))
     H /= np.linalg.norm(H)
     Ex = rng.standard_normal((1, n))
