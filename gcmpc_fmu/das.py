@@ -77,7 +77,7 @@ from gcmpc_fmu import steering_limits
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
 from gcmpc_fmu.envelope import tracking_cost
-from gcmpc_fmu.gcmpc import GCMPC, GCMPCSettings, backend_names
+from gcmpc_fmu.gcmpc import GCMPC, GCMPCSettings, Solution, backend_names
 from gcmpc_fmu.gcmpc import REASONS as SOLVER_REASONS
 from gcmpc_fmu.gcmpc.settings import TERMINALS
 from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedule
@@ -308,7 +308,9 @@ class GCMPCController:
     ``guard_max`` the largest such move [rad], ``du_slack`` steps where the MPC used its rate
     slack, ``empty`` steps whose allowed force interval was empty (the previous angle is more
     than h from the branch of the inverse). ``reasons``: count of each
-    ``SteeringCommand.reason`` since the last reset.
+    ``SteeringCommand.reason`` since the last reset. ``cold_restarts``: solves where a
+    warm-started DAQP solve cycled or hit its iteration limit and the library solved the same
+    problem again from DAQP's cold start (``GCMPC.solve``), since the last reset.
     """
 
     GUARD_TOL = 1e-6  # rad (solver round-off is ~1e-10 rad; the CAN LSB is 1.7e-4 rad)
@@ -381,6 +383,7 @@ class GCMPCController:
         self._last_model: tuple[GridPoint, np.ndarray, np.ndarray] | None = None
         self.rate_stats = {"steps": 0, "guard": 0, "guard_max": 0.0, "du_slack": 0, "empty": 0}
         self.reasons: dict[str, int] = {}
+        self.cold_restarts = 0  # failed warm solves solved again from the cold start
 
     def rate_step(self, vx: float) -> float:
         """The largest road-wheel change per period [rad] the controller allows at vx [m/s]
@@ -512,6 +515,12 @@ class GCMPCController:
             self._reference_matrices(k / 100.0)
         self._prepared = True
 
+    def _count_cold_restart(self, sol: Solution) -> None:
+        """Count a failed warm DAQP solve that the library solved again from the cold start
+        (``GCMPC.solve``'s cold restart; C: ``gcmpc_das_cold_restarts``)."""
+        if "cold_restart" in sol.extra:
+            self.cold_restarts += 1
+
     def _count(self, reason: str) -> None:
         if reason:
             self.reasons[reason] = self.reasons.get(reason, 0) + 1
@@ -613,6 +622,7 @@ class GCMPCController:
             else:
                 sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max,
                                 deadline=deadline - self._backup_room, clock=clock)
+                self._count_cold_restart(sol)
                 if clock() > deadline:  # the answer came too late: not used
                     sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
             du_slack = max(du_slack, float(sol.du_slack))

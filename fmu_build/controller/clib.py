@@ -41,6 +41,9 @@ class CController:
             lib.gcmpc_das_prepare.restype = ctypes.c_int
             lib.gcmpc_das_workspace_setups.argtypes = [ctypes.c_void_p]
             lib.gcmpc_das_workspace_setups.restype = ctypes.c_long
+        if hasattr(lib, "gcmpc_das_cold_restarts"):  # not in builds before it
+            lib.gcmpc_das_cold_restarts.argtypes = [ctypes.c_void_p]
+            lib.gcmpc_das_cold_restarts.restype = ctypes.c_long
         for f in ("gcmpc_das_schedule_key", "gcmpc_das_data_sha256"):
             getattr(lib, f).restype = ctypes.c_char_p
             getattr(lib, f).argtypes = [ctypes.c_void_p]
@@ -77,6 +80,13 @@ class CController:
     def workspace_setups(self) -> int:
         """DAQP workspaces set up since the instance was made (``gcmpc_das_workspace_setups``)."""
         return int(self._lib.gcmpc_das_workspace_setups(self._h))
+
+    @property
+    def cold_restarts(self) -> int:
+        """Warm-started DAQP solves that cycled or hit the iteration limit and were solved once
+        more from the base working set, since the instance was made or last reset
+        (``gcmpc_das_cold_restarts``)."""
+        return int(self._lib.gcmpc_das_cold_restarts(self._h))
 
     def step(self, vx: float, vy: float, r: float, delta_driver: float) -> COutput:
         """One period; the returned structure is reused by the next call."""

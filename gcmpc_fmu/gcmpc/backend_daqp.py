@@ -25,6 +25,11 @@ measured and is worse (within a design: median 17 iterations instead of 3);
 ``docs/controller_fmu.md`` ("Performance") has the variants measured. The C controller
 (``fmu_build/controller/c/gcmpc_das.c``) does the same, iteration for iteration.
 
+Cold restart: a warm start can lead DAQP into cycling (exit flag -2) or the iteration limit on
+a nearly degenerate step that it solves from the empty working set. :meth:`DaqpBackend.cold_restart`
+(called by :meth:`GCMPC.solve` after such a failure) makes the next solve of the same problem
+start from the base working set, as after :meth:`reset`; the C controller does the same.
+
 :meth:`DaqpBackend.prepare` sets the model up before the first solve; :meth:`DaqpBackend.reset`
 keeps a set-up model and starts its next solve from the base working set (the same solves as a
 new model, bit for bit).
@@ -105,12 +110,25 @@ class DaqpBackend:
         self._start: np.ndarray | None = None  # a working set to start the next solve from
         self._start_x: np.ndarray | None = None  # the variables it was the optimum of
         self._x_last: np.ndarray | None = None  # the variables of the last solve
+        self._warm = False  # the last solve started from a working set other than the base one
+        self._flag = 0  # DAQP's exit flag of the last solve
 
     def reset(self) -> None:
         """Forget the warm active set; a set-up model stays (its factorization depends on the
         design only) and its next solve starts from the base working set, as a new one."""
         self._lam = self._start = self._start_x = self._x_last = None
         self._restart = self.model is not None
+
+    def cold_restart(self) -> bool:
+        """After a warm-started solve that cycled (exit flag -2) or hit the iteration limit
+        (-4): start the next solve from the base working set, as after :meth:`reset` (the
+        caller solves the same problem again), and return True; otherwise change nothing and
+        return False (a cold solve, an infeasible problem, the time limit, a success)."""
+        if not (self._warm and self._flag in (-2, -4)) or self.model is None:
+            return False
+        self._start = self._start_x = None
+        self._restart = True
+        return True
 
     def prepare(self) -> None:
         """Set the DAQP model up now (otherwise on the first solve): the same solves follow."""
@@ -180,6 +198,7 @@ class DaqpBackend:
 
     def solve(self) -> PathResult:
         form = self.form
+        self._flag = 0
         self._b_rows[:] = form.b
         f = form.f
         if self._ns:
@@ -187,6 +206,7 @@ class DaqpBackend:
             f = self.f
         if self.model is None:
             self._setup()
+        self._warm = self._start is not None or not self._restart
         if self._start is not None or self._restart:
             start = self._start if self._start is not None else self.sense
             if self._start is not None and self._start_x is not None:
@@ -198,6 +218,7 @@ class DaqpBackend:
         else:
             self.model.update(f=f, bupper=self.bup)
         x, _fval, flag, info = self.model.solve()
+        self._flag = int(flag)
         self._lam = info.get("lam") if flag in (1, 2) else None
         self._x_last = x if flag in (1, 2) else None
         self.solver_time = float(info.get("solve_time", math.nan))

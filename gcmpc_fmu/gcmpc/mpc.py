@@ -495,13 +495,19 @@ class GCMPC:
               clock: Callable[[], float] = time.perf_counter) -> Solution:
         """Solve on ``backend`` (default: the settings'); if that ends in "fallback" (solver
         error, cycling, limit, failed check) or "infeasible" and a ``backup`` is set, solve the
-        same problem on it before settling for the saturated feedback. ``deadline``: an instant
-        of ``clock`` (default ``time.perf_counter``); the backup is tried only before it.
-        ``solve_time`` covers both solves and ``info`` says that the backup answered."""
+        same problem on it before settling for the saturated feedback. Before the backup, a
+        backend whose ``cold_restart()`` accepts the failure (DAQP: a warm start that cycled or
+        hit the iteration limit) solves the same problem once more from its cold start
+        (``extra["cold_restart"]``: the first solve's info). ``deadline``: an instant of
+        ``clock`` (default ``time.perf_counter``); the cold restart and the backup are tried
+        only before it. ``solve_time`` and ``iterations`` cover every solve and ``info`` says
+        that the backup answered."""
         backup = self.settings.backup
         sol = self._solve_on(x0, o, u_prev, backend, du_max, screen=backup is not None)
         if sol is None:  # screened: far outside the rows, the backup solves first
             return self._solve_on(x0, o, u_prev, backup, du_max)
+        if sol.status == "fallback" and (deadline is None or clock() < deadline):
+            sol = self._cold_restart(sol, x0, o, u_prev, backend, du_max)
         # "infeasible" too: the QP's 1-norm bound is more conservative than the exact SOCP,
         # which may still be feasible
         if sol.status not in ("fallback", "infeasible") or backup is None or backup == sol.path:
@@ -511,6 +517,20 @@ class GCMPC:
         second = self._solve_on(x0, o, u_prev, backup, du_max)
         second.solve_time += sol.solve_time
         second.info = f"{sol.path} failed ({sol.info}); {backup}: {second.info}".rstrip(": ")
+        return second
+
+    def _cold_restart(self, sol: Solution, x0: object, o: object | None, u_prev: object | None,
+                      backend: str | None, du_max: object | None) -> Solution:
+        """``sol`` solved again from the backend's cold start if its ``cold_restart()`` takes
+        the failure (``sol`` itself otherwise)."""
+        restart = getattr(self.backend_of(backend or self.settings.backend), "cold_restart", None)
+        if restart is None or not restart():
+            return sol
+        second = self._solve_on(x0, o, u_prev, backend, du_max)
+        assert second is not None  # (not screened)
+        second.solve_time += sol.solve_time
+        second.iterations += sol.iterations
+        second.extra["cold_restart"] = sol.info
         return second
 
     def _solve_on(self, x0: object, o: object | None = None, u_prev: object | None = None,

@@ -48,6 +48,7 @@ struct gcmpc_das {
     int clock;
     double time_limit; /* DAQP's own time limit [s] (0: none), from the deadline and clock */
     long setups;       /* DAQP workspaces set up (allocated, factorized) since gcmpc_das_new */
+    long cold_restarts; /* failed warm solves re-solved from the base working set (reset: 0) */
 };
 
 /* one solve's answer (the Python Solution's fields the controller reads) */
@@ -284,6 +285,7 @@ void gcmpc_das_reset(gcmpc_das *s) {
     s->has_delta_prev = 0;
     s->delta_prev = 0.0;
     s->last = -1;
+    s->cold_restarts = 0;
 }
 
 void gcmpc_das_set_deadline(gcmpc_das *s, double seconds, int clock) {
@@ -430,6 +432,8 @@ int gcmpc_das_prepare(gcmpc_das *s) {
 
 long gcmpc_das_workspace_setups(const gcmpc_das *s) { return s->setups; }
 
+long gcmpc_das_cold_restarts(const gcmpc_das *s) { return s->cold_restarts; }
+
 /* DaqpBackend._epigraph_rows: each 1-norm epigraph block (the nsig / nt sign rows of one t_a)
  * with a row in the working set `sense` reduced to its row with the largest value A_i x - b_i
  * at the handed-over x (the first of equal ones) */
@@ -453,8 +457,10 @@ static void epigraph_rows(const gcmpc_das_design *g, const design_rt *r, int *se
     }
 }
 
-/* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag */
-static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters) {
+/* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag; *warm: the solve
+ * started from a working set other than the base one (kept from the last solve or handed over) */
+static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters,
+                    int *warm) {
     DAQPResult res;
     int flag, mt = g->nx + g->mr;
     if (!r->work) { /* a new model (DaqpBackend._setup) */
@@ -464,6 +470,7 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
             return e;
         }
     }
+    *warm = r->start_pending || !r->restart;
     if (r->start_pending || r->restart) { /* the handed-over or the base working set */
         memcpy(r->setup_sense, r->start_pending ? r->start : r->base_sense,
                sizeof(int) * (size_t)mt);
@@ -487,11 +494,12 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
 }
 
 static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const double *x0,
-                  const double *o, int has_up, double up, int has_dm, double dm, solution *sol) {
+                  const double *o, int has_up, double up, int has_dm, double dm,
+                  double deadline, solution *sol) {
     const gcmpc_das_data *D = s->D;
     double *b = r->bup + g->nx; /* [b_env; b_sig; b_du] */
     double *w, *sres = r->s, *vf = r->vf, *phi = r->phi, *wn = r->tmp;
-    int i, k, flag, iters = 0, nrows = g->nrows, nv = g->nv, nt = g->nt;
+    int i, k, flag, iters = 0, warm = 0, nrows = g->nrows, nv = g->nv, nt = g->nt;
     double worst = -INFINITY, u, sd = 0.0, du_ex = 0.0, smax = 0.0;
     /* Formulation.update */
     for (i = 0; i < nrows; i++) {
@@ -520,7 +528,17 @@ static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const d
             if (!(bd[i] < D->o_clip)) bd[i] = D->o_clip;
         }
     }
-    flag = daqp_run(s, g, r, &iters);
+    flag = daqp_run(s, g, r, &iters, &warm);
+    if (warm && (flag == -2 || flag == -4) && now(s) < deadline) {
+        /* GCMPC.solve's cold restart (DaqpBackend.cold_restart): a warm start that cycled or
+         * hit the iteration limit, the same problem once more from the base working set while
+         * the budget lasts (an answer after the deadline is replaced by the step) */
+        int more = 0;
+        s->cold_restarts++;
+        r->restart = 1;
+        flag = daqp_run(s, g, r, &more, &warm);
+        iters += more;
+    }
     if (flag == -100 || flag == -101) {
         fallback(s, g, r, x0, o, has_up, up, has_dm, dm, D->status_fallback,
                  GCMPC_DAS_REASON_SOLVER_FAILED, 0, sol);
@@ -728,7 +746,7 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
         fallback(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, D->status_fallback,
                  GCMPC_DAS_REASON_DEADLINE, 0, &sol);
     } else {
-        solve(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, &sol);
+        solve(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, deadline, &sol);
         if (now(s) > deadline)
             fallback(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, D->status_fallback,
                      GCMPC_DAS_REASON_DEADLINE, sol.iterations, &sol);

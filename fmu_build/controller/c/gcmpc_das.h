@@ -76,6 +76,10 @@ GCMPC_DAS_API int gcmpc_das_prepare(gcmpc_das *s);
 /* The number of DAQP workspaces set up since gcmpc_das_new (gcmpc_das_prepare: one per design;
  * every later set-up would be an allocation inside a step). */
 GCMPC_DAS_API long gcmpc_das_workspace_setups(const gcmpc_das *s);
+/* The number of cold restarts since gcmpc_das_new / the last gcmpc_das_reset: a warm-started
+ * DAQP solve that cycled or hit the iteration limit, solved once more from the base working set
+ * (before the deadline) before the step settles for the fallback. */
+GCMPC_DAS_API long gcmpc_das_cold_restarts(const gcmpc_das *s);
 /* Zero the reference state, forget the previous command and every solver warm start (the DAQP
  * workspaces stay set up). */
 GCMPC_DAS_API void gcmpc_das_reset(gcmpc_das *s);
