@@ -439,3 +439,48 @@ def test_the_switch_warm_start_keeps_the_answer_and_saves_iterations(runs, monke
           f"{sum(old_it)} (multiplier signs only); max |delta difference| {worst:.3g} rad")
     assert worst <= TOL_RAD and new_s == old_s
     assert sum(new_it) < 0.95 * sum(old_it)
+
+
+def test_a_failed_warm_start_is_solved_again_from_the_cold_start(cbuild):
+    """A bad warm start forced through the step inputs: pairs of steps with independent random
+    states (beyond the envelope), so that the second step's design (another vx or slip)
+    starts from the first design's working set at a very different state. Some of these
+    warm starts cycle or hit DAQP's iteration limit; the cold restart solves the same problem
+    from the base working set. Required: steps where both sides' warm start failed and both
+    cold restarts solved it, with the same command (within TOL_RAD) and status; and on every
+    step where both DAQPs solved, the same command and status. On these nearly degenerate
+    problems the two DAQP builds (the Python wheel, ours from the sdist) may still part: one
+    side cycles or stops at the limit where the other solves (printed, not required)."""
+    seed, pairs = 0, 200
+    print(f"seed {seed}")
+    rng = np.random.default_rng(seed)
+    py = _python_twin()
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(None)
+    bad, both, parted, restarts = [], [], [], [0, 0]
+    for i in range(pairs):
+        py.reset()
+        c.reset()
+        for _ in range(2):
+            vx, vy, r = rng.uniform(8.0, 35.0), rng.uniform(-1.5, 1.5), rng.uniform(-0.6, 0.6)
+            dd = rng.uniform(-0.1, 0.1)
+            p0, c0 = py.cold_restarts, c.cold_restarts
+            cmd = py.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
+            o = c.step(vx, vy, r, dd)
+            same = (abs(o.delta - cmd.delta) <= TOL_RAD
+                    and vocabulary.name_of(o.status) == cmd.status)
+            if cmd.reason or o.reason:  # a DAQP failure (after the restart) on a side
+                if not (same and o.reason and das.REASONS[o.reason - 1] == cmd.reason):
+                    parted.append(i)
+                continue
+            if not same:
+                bad.append(i)
+            if py.cold_restarts > p0 and c.cold_restarts > c0:
+                both.append(i)
+        restarts[0] += py.cold_restarts  # (a reset zeroes the counts)
+        restarts[1] += c.cold_restarts
+    print(f"{pairs} pairs of steps: cold restarts Python {restarts[0]}, C {restarts[1]}; "
+          f"solved by the cold restart on both sides: pairs {both}; "
+          f"a DAQP failure on one side only: pairs {parted}")
+    assert not bad, f"pairs differing where both solved: {bad[:10]}"
+    assert both, "no warm start failed and was solved again on both sides"
