@@ -1,12 +1,15 @@
 """The controller FMU built for a scenario's box (``python -m fmu_build.controller --scenario
 slalom``: the slalom's additive channel, the refined schedule, 350 designs) against the
 controller ``gcmpc-bench run slalom`` runs (with ``backup=None``, C_SETTINGS): the same data
-(fingerprint), the C step equal to the Python step on every step up to the first step where
-Python's DAQP fails (exit flag -2, cycling, on this run: step 224, where the C DAQP solves; from
-there the closed loops are no longer the same, the Python one took the saturated fallback),
-that step a Python solver failure; and ``gcmpc-bench run slalom --controller fmu:<that FMU>``
-giving the envelope figures of ``gcmpc-bench run slalom`` (the Python default, whose Clarabel
-backup solves that step) within 0.002. The build (350 designs) takes ~20 s."""
+(fingerprint); the C step equal to the Python step (within TOL_RAD, the same status and reason)
+on every step up to the first step where a DAQP fails after its cold restart (on this run:
+Python's at step 224, cycling from the warm and from the cold start, where the C DAQP's cold
+restart solves; from there the closed loops are no longer the same, the Python one took the
+saturated fallback), including the steps where the C DAQP's warm start failed and its cold
+restart solved (step 123, where Python's warm start solves); and ``gcmpc-bench run slalom
+--controller fmu:<that FMU>`` giving the envelope figures of ``gcmpc-bench run slalom`` (the
+Python default, whose Clarabel backup solves step 224) within 0.002. The build (350 designs)
+takes ~20 s."""
 
 from __future__ import annotations
 
@@ -53,20 +56,30 @@ def test_slalom_fmu_equals_the_bench_controller(slalom_build, plant_fmus, tmp_pa
     c.set_deadline(None)
     py_fail = next((k for k, (*_, cmd) in enumerate(calls) if cmd.reason == "solver-failed"),
                    len(calls))
-    c_fail = next((k for k, x in enumerate(calls) if c.step(*x[:4]).reason == SOLVER_FAILED),
-                  len(calls))
-    fail = min(py_fail, c_fail)  # the first DAQP failure on either side
+    c_fail, c_restarts = len(calls), []
+    for k, x in enumerate(calls):
+        n = c.cold_restarts
+        if c.step(*x[:4]).reason == SOLVER_FAILED:
+            c_fail = min(c_fail, k)
+        if c.cold_restarts > n:
+            c_restarts.append(k)
+    fail = min(py_fail, c_fail)  # the first DAQP failure after the cold restart on either side
     c.reset()
     worst, bad = _replay(c, calls[:fail])
+    restarted = [k for k in c_restarts if k < fail]
     c.reset()
     first_diff = next((k for k, (vx, vy, r, dd, cmd) in enumerate(calls)
                        if abs(c.step(vx, vy, r, dd).delta - cmd.delta) > TOL_RAD), None)
     n = sum(gp.design is not None for row in ctrl.schedule.points for gp in row)
-    print(f"slalom box, {n} designs: first DAQP failure at step {py_fail} in Python, {c_fail} "
-          f"in C; max |delta_C - delta_py| = {worst:.3g} rad before; first step over "
-          f"{TOL_RAD:g} rad: {first_diff}")
+    print(f"slalom box, {n} designs: first DAQP failure after the cold restart at step "
+          f"{py_fail} in Python ({ctrl.cold_restarts} cold restarts), {c_fail} in C (cold "
+          f"restarts at steps {c_restarts}); max |delta_C - delta_py| = {worst:.3g} rad before; "
+          f"first step over {TOL_RAD:g} rad: {first_diff}")
     assert fail > 100 and not bad and worst <= TOL_RAD, f"steps differing: {bad[:10]}"
     assert first_diff is None or first_diff == fail
+    # the C warm start fails (cycling, on this run at step 123) where Python's solves: the
+    # cold restart gives Python's answer there (checked in the replay above)
+    assert restarted, "no C warm start failed before the first failure"
     # gcmpc-bench's setup with "fmu:<path>": the key check passes; the figures of the Python
     # default (`gcmpc-bench run slalom`)
     res = run_bench(sc, tmp_path / "fmu", plant, controller=f"fmu:{slalom_build.fmus['2']}")
