@@ -117,6 +117,7 @@ def test_prepare_sets_every_workspace_up_before_the_steps(engine, python_run):
         worst = max(worst, abs(out.delta - cmd.delta))
     assert engine._c.workspace_setups == ready
     assert worst <= TOL_RAD
+    assert engine.cold_restarts == 0  # no DAQP failure on the default box's slalom
 
 
 def test_bench_run_gives_the_python_envelope(engine, python_run, plant_fmus, tmp_path):

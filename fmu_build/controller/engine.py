@@ -83,6 +83,13 @@ class GcmpcCController:
         raise AttributeError("gcmpc-c has no rate_stats: the C step does not count its rate "
                              "guard's moves (the Python controller 'gcmpc' does)")
 
+    @property
+    def cold_restarts(self) -> int:
+        """Warm-started DAQP solves that failed and were solved again from the cold start since
+        the last :meth:`reset` (``gcmpc_das_cold_restarts``; the Python controller's
+        ``cold_restarts``)."""
+        return self._c.cold_restarts
+
     def prepare(self) -> None:
         """Set every design's DAQP workspace up now (``gcmpc_das_prepare``), so that no step
         allocates or factorizes; the steps are the same as without it (a design's workspace is
