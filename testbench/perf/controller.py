@@ -411,9 +411,9 @@ def _pct(a_s) -> tuple[float, float, float]:
 def _merge(runs: list[dict]) -> dict:
     out: dict = {}
     for k in ("wall", "cpu", "lib", "own", "random_wall", "random_cpu"):
-        out[k] = [v for r in runs for v in r[k]]
+        out[k] = [v for r in runs for v in r.get(k, ())]  # random states: first round only
     for k in ("r_ratio", "alpha_r", "statuses", "random_reasons", "deadline"):
-        out[k] = runs[0][k]
+        out[k] = next((r[k] for r in runs if k in r), None)
     return out
 
 
