@@ -43,6 +43,11 @@ def test_bad_qp_norm_is_refused_by_name():
         GCMPCSettings(qp_norm="2-norm")
 
 
+# absolute slack of the cost comparisons: the solvers stop at ~1e-8 of the cost, so near-zero
+# optima (seed 41, n = 4, q = 3: 2.08e-8 against 1.88e-8) are equal within it
+J_ABS_TOL = 1e-7
+
+
 @pytest.mark.parametrize(("seed", "n", "m", "q", "ratio"), [(101, 3, 1, 2, 0.1),
                                                             (112, 4, 1, 3, 0.15)])
 def test_polygon_qp_is_sound_and_between_the_socp_and_the_1_norm_qp(seed, n, m, q, ratio):
@@ -69,10 +74,10 @@ def test_polygon_qp_is_sound_and_between_the_socp_and_the_1_norm_qp(seed, n, m, 
         rows = sol_rows(poly, b)
         assert np.all(rows <= 1e-6), rows.max()
         J = [float(sum(s.v[k] @ d.Rbar[k] @ s.v[k] for k in range(d.N))) for s in (a, b, c)]
-        assert J[0] <= J[1] * (1 + 1e-6) + 1e-9
+        assert J[0] <= J[1] * (1 + 1e-6) + J_ABS_TOL
         if c.status == "optimal":
             counts["both"] += 1
-            assert J[1] <= J[2] * (1 + 1e-6) + 1e-9
+            assert J[1] <= J[2] * (1 + 1e-6) + J_ABS_TOL
             counts["strictly better"] += int(J[1] < J[2] * (1 - 1e-6))
         else:
             counts["poly only"] += 1
