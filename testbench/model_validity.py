@@ -346,12 +346,21 @@ class _Plane:
         return best
 
 
+# ids of (F, G, H, Ex, Eu, W_box), rows -> (those objects, row indices, structure, plane): the
+# structure of [H, W_box] per design, once per process; the objects are kept so that their ids
+# stay their own (an entry is used only while the very same objects come back)
+_STRUCTURES: dict[tuple[Any, ...], tuple[tuple[Any, ...], np.ndarray, _HStructure,
+                                         _Plane | None]] = {}
+_STRUCTURES_MAX = 4096  # designs; cleared when full
+
+
 class ModelValidity:
     """Accumulates the one-step checks of a run; :meth:`summary` gives the figures.
 
     Per design (its F, G, H, Ex, Eu, W_box objects and measured rows) the structure of
-    [H, W_box] is computed once; on two measured rows of full rank (the vehicle) each step is
-    then the two-row closed form on Python floats (:class:`_Plane`), else :func:`_ratio`."""
+    [H, W_box] is computed once per process (shared by the runs of a campaign worker); on two
+    measured rows of full rank (the vehicle) each step is then the two-row closed form on
+    Python floats (:class:`_Plane`), else :func:`_ratio`."""
 
     def __init__(self) -> None:
         self.steps = 0
@@ -360,10 +369,8 @@ class ModelValidity:
         self.unexplained = 0
         self.names: tuple[str, ...] = ()
         self.ratios: list[float] = []
-        # ids of (F, G, H, Ex, Eu, W_box), rows -> (those objects, row indices, structure,
-        # plane); the objects kept so that their ids stay their own
-        self._structures: dict[tuple[Any, ...], tuple[tuple[Any, ...], np.ndarray,
-                                                      _HStructure, _Plane | None]] = {}
+        # shared by every run of the process (a campaign worker's runs use the same designs)
+        self._structures = _STRUCTURES
 
     def check(self, model: OneStepModel, x_next_rows: Any) -> float:
         """Check one step: ``x_next_rows`` the plant's measured next state on ``model.rows``."""
@@ -384,6 +391,8 @@ class ModelValidity:
             idx = np.asarray(rows, dtype=int)  # the structure once per design
             st = _structure(H, idx, W_box)
             hit = (objs, idx, st, _plane(st))
+            if len(self._structures) >= _STRUCTURES_MAX:  # a bound for long-lived processes
+                self._structures.clear()
             self._structures[key] = hit
         plane = hit[3]
         ratio: float | None = None

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from _bench_helpers import run_bench
 
+from testbench import model_validity
 from testbench.model_validity import ModelValidity, OneStepModel, prediction_ratio
 from testbench.scenario import load_scenario
 
@@ -324,6 +325,36 @@ def test_accumulator_fast_path_equals_the_reference_ratio(seed):
     assert s["steps_outside"] == sum(1 for r in ref if r > 1.0 + 1e-6)
     assert s["max_ratio"] == pytest.approx(max(r for r in ref if math.isfinite(r)), rel=1e-12)
     assert 0 < s["steps_outside"] < 600
+
+
+def test_structure_is_computed_once_per_process_and_only_for_the_same_objects(monkeypatch):
+    """A second run's accumulator (a campaign worker's next run) reuses the structure of
+    [H, W_box] of a design it has seen, with the same ratios; equal copies of the matrices (other
+    objects) get their own structure."""
+    rng = np.random.default_rng(8)
+    print("seed=8")
+    F, G, H, Ex, Eu = _system(rng, n=6, q=3, measured=(3, 4))
+    W_box = np.zeros((6, 2))
+    W_box[3, 0], W_box[4, 1] = 2e-3, 3e-3
+    calls = []
+    real = model_validity._structure
+    monkeypatch.setattr(model_validity, "_structure",
+                        lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(model_validity, "_STRUCTURES", {})
+    steps = [(rng.standard_normal(6), rng.standard_normal(1), rng.standard_normal(2))
+             for _ in range(20)]
+
+    def run(mats):
+        mv = ModelValidity()
+        return [mv.check(OneStepModel(*mats, x, u, (3, 4), ("vy", "r"), W_box), xn)
+                for x, u, xn in steps]
+
+    first = run((F, G, H, Ex, Eu))
+    assert len(calls) == 1
+    second = run((F, G, H, Ex, Eu))
+    assert len(calls) == 1 and second == first
+    copies = run((F.copy(), G.copy(), H.copy(), Ex.copy(), Eu.copy()))
+    assert len(calls) == 2 and copies == first
 
 
 class _Recording:
