@@ -31,7 +31,7 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.linalg import expm
 
-from gcmpc_fmu.afi import reference_step
+from gcmpc_fmu.afi import linear_bicycle, reference_step
 from gcmpc_fmu.can.realtime import (
     BENCH_PRIORITY,
     collect_in_slack,
@@ -119,18 +119,12 @@ class DriverIntent:
         if n == 0:
             return []
         p = self.p
-        m, Iz, a, b, Cf, Cr = p.m, p.Iz, p.a, p.b, p.Cf, p.Cr
         M = np.zeros((n, 3, 3))
         vmin = p.vx_min
-        for k, v in enumerate(vx):  # gcmpc_fmu.afi.linear_bicycle, written out
-            v = max(v, vmin)
-            Mk = M[k]
-            Mk[0, 0] = -(Cf + Cr) / (m * v)
-            Mk[0, 1] = -(a * Cf - b * Cr) / (m * v) - v
-            Mk[1, 0] = -(a * Cf - b * Cr) / (Iz * v)
-            Mk[1, 1] = -(a * a * Cf + b * b * Cr) / (Iz * v)
-        M[:, 0, 2] = Cf / m
-        M[:, 1, 2] = a * Cf / Iz
+        for k, v in enumerate(vx):  # the continuous [A B] of each step, one expm for all
+            A, B = linear_bicycle(p, max(v, vmin))
+            M[k, :2, :2] = A
+            M[k, :2, 2] = B[:, 0]
         E = expm(self.h * M)  # gcmpc_fmu.afi.discretize_zoh, per slice
         x = self.x
         out = []

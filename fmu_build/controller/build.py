@@ -262,6 +262,27 @@ def build_description(daqp_files: list[str], own_files: list[str]) -> str:
 
 # ---- the build ------------------------------------------------------------------------------
 
+def shared_lib_jobs(cc: str, daqp_sources: list[Path], src: Path, obj: Path
+                    ) -> list[tuple[list[str], str]]:
+    """The compile commands (command, object) of ``libgcmpc_das.so``'s objects from the sources
+    copied into ``src``: DAQP's, the exported data ``gcmpc_das_data.c``, the controller with
+    its API exported (``-DGCMPC_DAS_SHARED``); linked by :func:`shared_link_cmd`."""
+    inc = f"-I{src}"
+    jobs = [([cc, *DAQP_CFLAGS, "-fPIC", "-fvisibility=hidden", inc, "-c", str(src / f.name),
+              "-o", str(obj / f"daqp_{f.stem}.o")], str(obj / f"daqp_{f.stem}.o"))
+            for f in daqp_sources]
+    jobs.append(([cc, *DATA_CFLAGS, inc, "-c", str(src / "gcmpc_das_data.c"), "-o",
+                  str(obj / "gcmpc_das_data.o")], str(obj / "gcmpc_das_data.o")))
+    jobs.append(([cc, *CFLAGS, "-DGCMPC_DAS_SHARED", inc, "-c", str(src / "gcmpc_das.c"), "-o",
+                  str(obj / "gcmpc_das_shared.o")], str(obj / "gcmpc_das_shared.o")))
+    return jobs
+
+
+def shared_lib_link_cmd(cc: str, out: Path, objects: list[str]) -> list[str]:
+    """The link command of the shared library ``out`` from :func:`shared_lib_jobs`' objects."""
+    return [cc, "-shared", "-o", str(out), *objects, "-lm"]
+
+
 def _fingerprint(data: ControllerData, daqp_files: list[Path], cc: str) -> str:
     h = hashlib.sha256()
     h.update(f"schema {STAMP_SCHEMA} compiler {compiler_version(cc)} flags {CFLAGS} "
@@ -344,17 +365,12 @@ def build_controller(out_dir: str | os.PathLike[str] | None = None,
                 shutil.copy2(FMPY_C_CODE / h, src / h)
         (src / "gcmpc_das_data.c").write_text(emit_c(data))
         inc = f"-I{src}"
-        daqp_o = []
-        for f in daqp.sources:
-            o = obj / f"daqp_{f.stem}.o"
-            _run([cc, *DAQP_CFLAGS, "-fPIC", "-fvisibility=hidden", inc, "-c", str(src / f.name),
-                  "-o", str(o)])
-            daqp_o.append(str(o))
-        data_o = str(obj / "gcmpc_das_data.o")
-        _run([cc, *DATA_CFLAGS, inc, "-c", str(src / "gcmpc_das_data.c"), "-o", data_o])
-        das_o, das_so = str(obj / "gcmpc_das.o"), str(obj / "gcmpc_das_shared.o")
+        jobs = shared_lib_jobs(cc, daqp.sources, src, obj)
+        for cmd, _ in jobs:
+            _run(cmd)
+        *daqp_o, data_o, das_so = (o for _, o in jobs)
+        das_o = str(obj / "gcmpc_das.o")  # the static library's: the API not exported
         _run([cc, *CFLAGS, inc, "-c", str(src / "gcmpc_das.c"), "-o", das_o])
-        _run([cc, *CFLAGS, "-DGCMPC_DAS_SHARED", inc, "-c", str(src / "gcmpc_das.c"), "-o", das_so])
         # the library
         stage = t / "lib"
         for d in ("include", "lib", "bin", "licenses"):
@@ -365,8 +381,8 @@ def build_controller(out_dir: str | os.PathLike[str] | None = None,
         shutil.copy2(daqp.license, stage / "licenses" / "DAQP-LICENSE.txt")
         ar = os.environ.get("AR", "ar")
         _run([ar, "rcs", str(stage / "lib" / "libgcmpc_das.a"), das_o, data_o, *daqp_o])
-        _run([cc, "-shared", "-o", str(stage / "lib" / "libgcmpc_das.so"), das_so, data_o,
-              *daqp_o, "-lm"])
+        _run(shared_lib_link_cmd(cc, stage / "lib" / "libgcmpc_das.so",
+                                 [das_so, data_o, *daqp_o]))
         _run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", f"-I{stage / 'include'}",
               str(stage / "example.c"), str(stage / "lib" / "libgcmpc_das.a"), "-lm", "-o",
               str(stage / "bin" / "gcmpc_das_example")])

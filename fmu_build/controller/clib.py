@@ -17,7 +17,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fmu_build.build import REPO_ROOT, FmuBuildError, compiler, compiler_version
-from fmu_build.controller.build import C_DIR, CFLAGS, DATA_CFLAGS, LIB_HEADERS, LIB_SOURCES
+from fmu_build.controller.build import (
+    C_DIR,
+    CFLAGS,
+    DATA_CFLAGS,
+    LIB_HEADERS,
+    LIB_SOURCES,
+    shared_lib_jobs,
+    shared_lib_link_cmd,
+)
 from fmu_build.controller.daqp_source import DAQP_CFLAGS, DaqpSource, daqp_source
 from fmu_build.controller.export import ControllerData, emit_c
 
@@ -136,11 +144,12 @@ class CachedLibrary:
 
 def _build_key(data_sha: str, daqp_files: list[Path], cc: str) -> str:
     """What the library depends on besides the data: the C sources and DAQP's, the flags,
-    the compiler, the C emission and this build's code."""
+    the compiler, the C emission, the compile commands and this build's code."""
     h = hashlib.sha256()
     h.update(f"{data_sha} {compiler_version(cc)} {CFLAGS} {DATA_CFLAGS} {DAQP_CFLAGS}\n".encode())
     for f in (*(C_DIR / n for n in (*LIB_SOURCES, *LIB_HEADERS)), *daqp_files,
-              Path(__file__), Path(__file__).with_name("export.py")):
+              Path(__file__), Path(__file__).with_name("export.py"),
+              Path(__file__).with_name("build.py")):  # build.py: the compile commands
         h.update(f.name.encode() + b"\0" + f.read_bytes())
     return h.hexdigest()
 
@@ -202,16 +211,7 @@ def _compile(data: ControllerData, daqp: DaqpSource, cc: str, out: Path) -> None
     for n in (*LIB_SOURCES, *LIB_HEADERS):
         shutil.copy2(C_DIR / n, src / n)
     (src / "gcmpc_das_data.c").write_text(emit_c(data))
-    inc = f"-I{src}"
-    jobs: list[tuple[list[str], str]] = []
-    for f in daqp.sources:
-        o = str(obj / f"daqp_{f.stem}.o")
-        jobs.append(([cc, *DAQP_CFLAGS, "-fPIC", "-fvisibility=hidden", inc, "-c",
-                      str(src / f.name), "-o", o], o))
-    jobs.append(([cc, *DATA_CFLAGS, inc, "-c", str(src / "gcmpc_das_data.c"), "-o",
-                  str(obj / "data.o")], str(obj / "data.o")))
-    jobs.append(([cc, *CFLAGS, "-DGCMPC_DAS_SHARED", inc, "-c", str(src / "gcmpc_das.c"), "-o",
-                  str(obj / "gcmpc_das.o")], str(obj / "gcmpc_das.o")))
+    jobs = shared_lib_jobs(cc, daqp.sources, src, obj)
     # the data file (MBs of constants) compiles alongside the small ones
     procs = [(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True),
               cmd) for cmd, _ in jobs]
@@ -223,7 +223,7 @@ def _compile(data: ControllerData, daqp: DaqpSource, cc: str, out: Path) -> None
     if failed:
         raise FmuBuildError("libgcmpc_das compile failed:\n" + "\n".join(failed))
     objs = [o for _, o in jobs]
-    link = subprocess.run([cc, "-shared", "-o", str(out / LIB_NAME), *objs, "-lm"],
+    link = subprocess.run(shared_lib_link_cmd(cc, out / LIB_NAME, objs),
                           capture_output=True, text=True, check=False)
     if link.returncode != 0:
         raise FmuBuildError(f"libgcmpc_das link failed:\n{link.stderr}{link.stdout}")

@@ -59,17 +59,13 @@ def fit_actuator(tr: Transitions, h: float) -> tuple[SteeringActuator | None, di
     sol = least_squares(resid, [math.log(tau0), math.log(max(rate_obs, 1e-6))],
                         x_scale=[1.0, 1.0], xtol=1e-12, ftol=1e-14, gtol=1e-14)
     act = SteeringActuator(math.exp(float(sol.x[0])), math.exp(float(sol.x[1])))
-    err = end_errors(act, t, h)
     limited = int(np.sum(np.abs(e0) > act.rate_max * act.tau))
     if limited == 0 and act.rate_max > rate_obs:  # not identified: no more than observed
         act = SteeringActuator(act.tau, rate_obs)
-        err = end_errors(act, t, h)
         limited = int(np.sum(np.abs(e0) > act.rate_max * act.tau))
     return act, {"identified": True, "tau_s": act.tau, "rate_max_rad_s": act.rate_max,
-                 "transitions": int(t.vx.size), "rate_limited": limited,
-                 "max_observed_rate_rad_s": rate_obs,
-                 "rms_end_error_rad": float(np.sqrt(np.mean(err ** 2))),
-                 "max_end_error_rad": float(np.max(np.abs(err)))}
+                 "rate_limited": limited, "max_observed_rate_rad_s": rate_obs,
+                 **check_actuator(act, t, h)}  # transitions, end-angle errors on the fit data
 
 
 def check_actuator(act: SteeringActuator | None, tr: Transitions, h: float) -> dict[str, Any]:
