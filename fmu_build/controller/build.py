@@ -283,20 +283,28 @@ def shared_lib_link_cmd(cc: str, out: Path, objects: list[str]) -> list[str]:
     return [cc, "-shared", "-o", str(out), *objects, "-lm"]
 
 
-def _fingerprint(data: ControllerData, daqp_files: list[Path], cc: str) -> str:
+def build_fingerprint(data_sha256: str, files: list[Path], cc: str, extra: str = "") -> str:
+    """SHA-256 of what a compiled controller depends on besides the data's SHA-256 ``data_sha256``:
+    the compiler's version, the flags, ``extra`` (what else the caller's build depends on), and
+    the name and bytes of each of ``files`` in the order given (sources, DAQP's files, the build
+    code). One function for the FMU build's stamp (:func:`build_controller`) and the gcmpc-c
+    cache's build key (:func:`.clib.cached_library`), each with its own file list."""
     h = hashlib.sha256()
-    h.update(f"schema {STAMP_SCHEMA} compiler {compiler_version(cc)} flags {CFLAGS} "
-             f"{DATA_CFLAGS} {DAQP_CFLAGS} platform {fmpy.platform} {fmpy.platform_tuple}\n"
-             .encode())
-    h.update(data.strings["data_sha256"].encode())
-    for f in sorted(C_DIR.iterdir()):
-        if f.is_file():
-            h.update(f.name.encode() + b"\0" + f.read_bytes())
-    for f in daqp_files:
+    h.update(f"{extra} compiler {compiler_version(cc)} flags {CFLAGS} {DATA_CFLAGS} "
+             f"{DAQP_CFLAGS}\n".encode())
+    h.update(data_sha256.encode())
+    for f in files:
         h.update(f.name.encode() + b"\0" + f.read_bytes())
-    h.update(Path(__file__).read_bytes())
-    h.update((Path(__file__).parent / "export.py").read_bytes())
     return h.hexdigest()
+
+
+def _fingerprint(data: ControllerData, daqp_files: list[Path], cc: str) -> str:
+    """The FMU build's stamp: every file of ``c/``, DAQP's, this module and the exporter."""
+    files = [f for f in sorted(C_DIR.iterdir()) if f.is_file()]
+    return build_fingerprint(
+        data.strings["data_sha256"],
+        [*files, *daqp_files, Path(__file__), Path(__file__).parent / "export.py"], cc,
+        f"schema {STAMP_SCHEMA} platform {fmpy.platform} {fmpy.platform_tuple}")
 
 
 def scenario_controller(name: str) -> Any:

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import hashlib
 import json
 import os
 import shutil
@@ -19,14 +18,13 @@ from pathlib import Path
 from fmu_build.build import REPO_ROOT, FmuBuildError, compiler, compiler_version
 from fmu_build.controller.build import (
     C_DIR,
-    CFLAGS,
-    DATA_CFLAGS,
     LIB_HEADERS,
     LIB_SOURCES,
+    build_fingerprint,
     shared_lib_jobs,
     shared_lib_link_cmd,
 )
-from fmu_build.controller.daqp_source import DAQP_CFLAGS, DaqpSource, daqp_source
+from fmu_build.controller.daqp_source import DaqpSource, daqp_source
 from fmu_build.controller.export import ControllerData, emit_c
 
 __all__ = ["BUILD_COUNT", "CController", "CInput", "COutput", "CachedLibrary", "cached_library"]
@@ -143,15 +141,13 @@ class CachedLibrary:
 
 
 def _build_key(data_sha: str, daqp_files: list[Path], cc: str) -> str:
-    """What the library depends on besides the data: the C sources and DAQP's, the flags,
-    the compiler, the C emission, the compile commands and this build's code."""
-    h = hashlib.sha256()
-    h.update(f"{data_sha} {compiler_version(cc)} {CFLAGS} {DATA_CFLAGS} {DAQP_CFLAGS}\n".encode())
-    for f in (*(C_DIR / n for n in (*LIB_SOURCES, *LIB_HEADERS)), *daqp_files,
-              Path(__file__), Path(__file__).with_name("export.py"),
-              Path(__file__).with_name("build.py")):  # build.py: the compile commands
-        h.update(f.name.encode() + b"\0" + f.read_bytes())
-    return h.hexdigest()
+    """What the library depends on besides the data (:func:`.build.build_fingerprint`): the
+    library's C sources and DAQP's, the flags, the compiler, the C emission, the compile
+    commands (build.py) and this module."""
+    here = Path(__file__)
+    return build_fingerprint(
+        data_sha, [*(C_DIR / n for n in (*LIB_SOURCES, *LIB_HEADERS)), *daqp_files, here,
+                   here.with_name("export.py"), here.with_name("build.py")], cc)
 
 
 def cached_library(data: ControllerData, cache_root: Path,

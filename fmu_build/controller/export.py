@@ -32,6 +32,7 @@ import numpy as np
 
 from gcmpc_fmu import das, steering_limits
 from gcmpc_fmu import status as vocabulary
+from gcmpc_fmu.gcmpc.backend_daqp import PIVOT_TOL
 from gcmpc_fmu.gcmpc.condensed import O_CLIP
 
 __all__ = ["C_SETTINGS", "ControllerData", "emit_c", "export_controller", "token_of"]
@@ -141,10 +142,12 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
     out.arrays["rate_vx"] = np.array(st.rate_vx)
     out.arrays["rate_max"] = np.array(st.rate_max)
     daqp_opts = dict(ctrl._lib.options_of("daqp"))
-    bad = sorted(set(daqp_opts) - {"iter_limit", "time_limit"})
+    bad = sorted(set(daqp_opts) - {"iter_limit", "time_limit", "pivot_tol"})
     if bad:
-        _refuse(f"DAQP options {bad} are not exported (iter_limit, time_limit only)")
+        _refuse(f"DAQP options {bad} are not exported (iter_limit, time_limit, pivot_tol only)")
     out.scalars["iter_limit"] = int(daqp_opts.get("iter_limit", 0))
+    # the backend's pivot tolerance (backend_daqp.PIVOT_TOL unless set): bounds an iteration's work
+    out.scalars["pivot_tol"] = float(daqp_opts.get("pivot_tol", PIVOT_TOL))
     # DAQP's time limit as a fraction of the deadline on each clock: the Python rule
     # (DasSettings.library_settings) evaluated at a 1 s deadline; the C controller applies it
     # to the deadline it is given at run time

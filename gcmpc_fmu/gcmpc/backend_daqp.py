@@ -46,6 +46,15 @@ from .formulation import Formulation, PathResult, all_finite
 __all__ = ["DaqpBackend"]
 
 _INF = 1e30
+# DAQP's pivot_tol, this backend's default (an option "pivot_tol" replaces it; the C export
+# mirrors it): 0 turns off DAQP's reordering of the last two rows of the working set when the
+# second last has a pivot D below the tolerance (default 1e-8). That reordering removes and
+# re-adds a row and recurses (daqp_pivot_last <-> daqp_remove_constraint): on extreme in-range
+# states (nearly dependent soft and epigraph rows) it swapped up to ~2500 rows in one solve,
+# 6-20 ms spent inside 12-60 counted iterations and past DAQP's time check (every 32
+# iterations). Without it an iteration is one row added or removed (O(m n)), so iterations
+# bound the work. The slalom never triggers it (0 swaps in 1000 steps): the same solves.
+PIVOT_TOL = 0.0
 # DAQP sense flags: in the working set, at its lower bound, soft, a soft row's slack held at 0
 _ACTIVE, _LOWER, _SOFT, _SLACK_FIXED = 1, 2, 8, 32
 _SETTINGS = ("iter_limit", "primal_tol", "dual_tol", "eps_prox", "cycle_tol", "time_limit",
@@ -71,6 +80,7 @@ class DaqpBackend:
             opts.setdefault("time_limit", float(time_limit))
         if iter_limit is not None:
             opts.setdefault("iter_limit", int(iter_limit))
+        opts.setdefault("pivot_tol", PIVOT_TOL)
         self._daqp, self._opts, self.form = daqp, opts, form
         cd = form.cd
         nv, nt, nx = cd.nv, cd.nt, form.nx

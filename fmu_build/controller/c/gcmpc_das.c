@@ -415,6 +415,9 @@ static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, con
     if (g->soft) daqp_set_soft_weights(r->work, NULL, (c_float *)g->rho, NULL,
                                        (c_float *)g->wsoft);
     if (D->iter_limit > 0) r->work->settings->iter_limit = D->iter_limit;
+    /* the Python backend's pivot tolerance: 0 turns DAQP's recursive reordering of the working
+     * set off, so that an iteration is one row added or removed (backend_daqp.PIVOT_TOL) */
+    r->work->settings->pivot_tol = D->pivot_tol;
     if (s->time_limit > 0) r->work->settings->time_limit = s->time_limit;
     r->restart = 1; /* the first solve passes its working set, the soft weights in */
     return 0;
@@ -529,10 +532,11 @@ static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const d
         }
     }
     flag = daqp_run(s, g, r, &iters, &warm);
-    if (warm && (flag == -2 || flag == -4) && now(s) < deadline) {
+    if (warm && (flag == -2 || flag == -4) && now(s) + s->time_limit < deadline) {
         /* GCMPC.solve's cold restart (DaqpBackend.cold_restart): a warm start that cycled or
-         * hit the iteration limit, the same problem once more from the base working set while
-         * the budget lasts (an answer after the deadline is replaced by the step) */
+         * hit the iteration limit, the same problem once more from the base working set if a
+         * whole DAQP time limit still fits before the deadline (the restart then ends inside
+         * it; an answer after the deadline would be replaced by the step's fallback) */
         int more = 0;
         s->cold_restarts++;
         r->restart = 1;

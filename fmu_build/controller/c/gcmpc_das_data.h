@@ -72,6 +72,7 @@ typedef struct {
     int deadline_on;
     double cost_scale, feas_tol, du_weight;
     int iter_limit;
+    double pivot_tol; /* DAQP's pivot_tol (backend_daqp.PIVOT_TOL: 0, no reordering) */
     double time_limit_cpu, time_limit_wall; /* DAQP time limit / deadline, by clock (0: none) */
     int ref_k0;
     int status_optimal, status_soft, status_infeasible, status_fallback,
