@@ -68,6 +68,9 @@ class CController:
         if hasattr(lib, "gcmpc_das_cold_restarts"):  # not in builds before it
             lib.gcmpc_das_cold_restarts.argtypes = [ctypes.c_void_p]
             lib.gcmpc_das_cold_restarts.restype = ctypes.c_long
+        if hasattr(lib, "gcmpc_das_xref"):  # not in builds before it
+            lib.gcmpc_das_xref.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
+        self._xref = (ctypes.c_double * 2)()
         for f in ("gcmpc_das_schedule_key", "gcmpc_das_data_sha256"):
             getattr(lib, f).restype = ctypes.c_char_p
             getattr(lib, f).argtypes = [ctypes.c_void_p]
@@ -112,6 +115,12 @@ class CController:
         more from the base working set, since the instance was made or last reset
         (``gcmpc_das_cold_restarts``)."""
         return int(self._lib.gcmpc_das_cold_restarts(self._h))
+
+    def xref(self) -> tuple[float, float]:
+        """The driver-reference state (vy_ref [m/s], r_ref [rad/s]) the next step starts from
+        (``gcmpc_das_xref``)."""
+        self._lib.gcmpc_das_xref(self._h, self._xref)
+        return self._xref[0], self._xref[1]
 
     def step(self, vx: float, vy: float, r: float, delta_driver: float) -> COutput:
         """One period; the returned structure is reused by the next call."""

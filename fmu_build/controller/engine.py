@@ -18,7 +18,7 @@ solve time on the deadline clock), ``reasons`` (count per reason since the reset
 rule's and the invalid-measurement rejection's included), ``last_design`` (the C design index
 of the last step and its grid point, :meth:`design_point`) and :meth:`one_step_model` (the
 design model of the last step for ``testbench.model_validity``; the driver-reference state it
-needs is mirrored here from the exported table, as the C step updates it). Not available:
+needs is read from the C instance, ``gcmpc_das_xref``, before each step). Not available:
 ``rate_stats`` (the C step does not count its last guard's moves; asking raises an
 AttributeError naming it) and a Clarabel backup / terminal sets (refused).
 """
@@ -66,9 +66,6 @@ class GcmpcCController:
                                          if gp.design is not None]
         sc = data.scalars
         self._s_F = float(sc["force_scale"])
-        self._vx_ref_max = float(sc["vx_ref_max"])
-        self._ref_k0 = int(sc["ref_k0"])
-        self._ref = [tuple(r) for r in data.arrays["ref_table"].reshape(-1, 6).tolist()]
         self._status = {int(s): vocabulary.name_of(s) for s in vocabulary.SolverStatus}
         self._reason = ("", *das.REASONS)
         self._c = CController(library.path)
@@ -100,7 +97,6 @@ class GcmpcCController:
         """A new run: the C instance reset (reference state, previous command, every warm
         start), ``reasons`` zeroed."""
         self._c.reset()
-        self._xref = (0.0, 0.0)
         self._model: tuple[int, tuple[float, ...], float] | None = None
         self.last_design = -1
         self.reasons: dict[str, int] = {}
@@ -113,25 +109,17 @@ class GcmpcCController:
             vx, vy, r, dd = float(meas.vx), float(meas.vy), float(meas.r), float(delta_driver)
         except (AttributeError, TypeError, ValueError):  # not a measurement: NaN, rejected
             vx = vy = r = dd = math.nan
+        xr0, xr1 = self._c.xref()  # the driver-reference state this step starts from (C's)
         o = self._c.step(vx, vy, r, dd)
         code, why = o.status, o.reason
         reason = self._reason[why]
         if why:
             self.reasons[reason] = self.reasons.get(reason, 0) + 1
         self.last_design = o.design
-        if why == _INVALID:  # no state update in C either
-            self._model = None
-        elif code == _LOW:
-            self._xref = (vy, r)
+        if why == _INVALID or code == _LOW:  # no model step (C: no state update / the driver)
             self._model = None
         else:
-            xr0, xr1 = self._xref
             self._model = (o.design, (xr0, xr1, dd, vy, r, 1.0), o.Fyf_des / self._s_F)
-            # the driver-intent model as C steps it: speed clamped to the schedule's range,
-            # the 1 cm/s table row lround(100 vx), the same sums in the same order
-            k = math.floor(min(vx, self._vx_ref_max) * 100.0 + 0.5) - self._ref_k0
-            m = self._ref[min(max(k, 0), len(self._ref) - 1)]
-            self._xref = (m[0] * xr0 + m[1] * xr1 + m[4] * dd, m[2] * xr0 + m[3] * xr1 + m[5] * dd)
         return SteeringCommand(delta=o.delta, Fyf_des=o.Fyf_des, status=self._status[code],
                                slack=o.slack, r_max=o.r_max, alpha_r_max=o.alpha_r_max,
                                Fyf_max=o.Fyf_max, cost_bound=o.cost_bound,

@@ -104,6 +104,7 @@ class DaqpBackend:
         self.blo[nv + nt: nxs] = 0.0  # slacks >= 0 (simple bounds)
         self.sense = np.zeros(nxs + mr, dtype=np.int32)
         self._soft = form.soft and native
+        self._soft_w: np.ndarray | None = None
         if self._soft:
             env = slice(nxs, nxs + nr)
             self.sense[env] = _SOFT
@@ -112,6 +113,8 @@ class DaqpBackend:
             q = form.row_quad
             self._rho[env] = 1.0 / (2.0 * q) if q > 0 else 1e12
             self._w[env] = form.row_lin
+        # the soft rows with a weight (active_set's slack state), once per design
+        self._soft_w = (self.sense & _SOFT != 0) if self._soft else None
         self._b_rows = self.bup[nxs:]
         self.model = None
         self._restart = False  # set up, the next solve starts from the base working set
@@ -153,8 +156,8 @@ class DaqpBackend:
         s = self.sense.copy()
         s[lam > 0] |= _ACTIVE
         s[lam < 0] |= _ACTIVE | _LOWER
-        if self._soft:  # a soft row whose |multiplier| is within its weight has no slack
-            s[(self.sense & _SOFT != 0) & (lam != 0) & (np.abs(lam) <= self._w)] |= _SLACK_FIXED
+        if self._soft_w is not None:  # a soft row whose |multiplier| is within its weight
+            s[self._soft_w & (lam != 0) & (np.abs(lam) <= self._w)] |= _SLACK_FIXED  # no slack
         return s
 
     @property

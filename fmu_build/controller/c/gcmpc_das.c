@@ -437,6 +437,11 @@ long gcmpc_das_workspace_setups(const gcmpc_das *s) { return s->setups; }
 
 long gcmpc_das_cold_restarts(const gcmpc_das *s) { return s->cold_restarts; }
 
+void gcmpc_das_xref(const gcmpc_das *s, double xref[2]) {
+    xref[0] = s->xref[0];
+    xref[1] = s->xref[1];
+}
+
 /* DaqpBackend._epigraph_rows: each 1-norm epigraph block (the nsig / nt sign rows of one t_a)
  * with a row in the working set `sense` reduced to its row with the largest value A_i x - b_i
  * at the handed-over x (the first of equal ones) */

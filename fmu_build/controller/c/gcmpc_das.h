@@ -80,6 +80,9 @@ GCMPC_DAS_API long gcmpc_das_workspace_setups(const gcmpc_das *s);
  * DAQP solve that cycled or hit the iteration limit, solved once more from the base working set
  * (before the deadline) before the step settles for the fallback. */
 GCMPC_DAS_API long gcmpc_das_cold_restarts(const gcmpc_das *s);
+/* The driver-reference state [vy_ref [m/s], r_ref [rad/s]] the next step starts from (the
+ * state the last step's driver-intent model produced; zero after gcmpc_das_reset). */
+GCMPC_DAS_API void gcmpc_das_xref(const gcmpc_das *s, double xref[2]);
 /* Zero the reference state, forget the previous command and every solver warm start (the DAQP
  * workspaces stay set up). */
 GCMPC_DAS_API void gcmpc_das_reset(gcmpc_das *s);
