@@ -484,3 +484,33 @@ def test_a_failed_warm_start_is_solved_again_from_the_cold_start(cbuild):
           f"a DAQP failure on one side only: pairs {parted}")
     assert not bad, f"pairs differing where both solved: {bad[:10]}"
     assert both, "no warm start failed and was solved again on both sides"
+
+
+@pytest.mark.parametrize("name", ["slalom", "sine_with_dwell"])
+def test_python_on_the_c_daqp_build_equals_c_to_rounding(cbuild, runs, name):
+    """The Python twin with the DaqpBackend option ``library`` (the C controller's DAQP build,
+    ``fmu_build.controller.daqp_c``) replayed on the recorded inputs: every step's angle within
+    1e-11 rad of the C step's (the same DAQP machine code: what is left is numpy's and C's
+    rounding of the vectors; with the PyPI wheel the bound is TOL_RAD), the same status, and
+    the same DAQP iterations."""
+    from fmu_build.controller.daqp_c import daqp_model_library
+
+    so = das._default_solver_options()
+    so["daqp"]["library"] = str(daqp_model_library())
+    _, calls, _ = runs[name]
+    its_py, d_py, s_py = _python_iterations(_python_twin(solver_options=so), calls)
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(None)
+    worst, bad, its_c = 0.0, [], []
+    for k, (vx, vy, r, dd, _cmd) in enumerate(calls):
+        o = c.step(vx, vy, r, dd)
+        its_c.append(o.iterations)
+        err = abs(o.delta - d_py[k])
+        worst = max(worst, err)
+        if not (err <= 1e-11 and vocabulary.name_of(o.status) == s_py[k]):
+            bad.append(k)
+    print(f"{name}, Python on the C DAQP build: max |delta_C - delta_py| = {worst:.3g} rad; "
+          f"iterations equal on {sum(a == b for a, b in zip(its_py, its_c, strict=True))} of "
+          f"{len(calls)}")
+    assert not bad, f"steps differing: {bad[:10]}"
+    assert its_py == its_c

@@ -262,15 +262,23 @@ def build_description(daqp_files: list[str], own_files: list[str]) -> str:
 
 # ---- the build ------------------------------------------------------------------------------
 
+def daqp_jobs(cc: str, daqp_sources: list[Path], src: Path, obj: Path
+              ) -> list[tuple[list[str], str]]:
+    """The compile commands (command, object) of DAQP's objects from its sources copied into
+    ``src``: the flags of the Python package's build, position independent, hidden symbols (one
+    definition for libgcmpc_das and the DAQP model library of :mod:`.daqp_c`: the same code)."""
+    return [([cc, *DAQP_CFLAGS, "-fPIC", "-fvisibility=hidden", f"-I{src}", "-c",
+              str(src / f.name), "-o", o], o)
+            for f, o in ((f, str(obj / f"daqp_{f.stem}.o")) for f in daqp_sources)]
+
+
 def shared_lib_jobs(cc: str, daqp_sources: list[Path], src: Path, obj: Path
                     ) -> list[tuple[list[str], str]]:
     """The compile commands (command, object) of ``libgcmpc_das.so``'s objects from the sources
     copied into ``src``: DAQP's, the exported data ``gcmpc_das_data.c``, the controller with
     its API exported (``-DGCMPC_DAS_SHARED``); linked by :func:`shared_link_cmd`."""
     inc = f"-I{src}"
-    jobs = [([cc, *DAQP_CFLAGS, "-fPIC", "-fvisibility=hidden", inc, "-c", str(src / f.name),
-              "-o", str(obj / f"daqp_{f.stem}.o")], str(obj / f"daqp_{f.stem}.o"))
-            for f in daqp_sources]
+    jobs = daqp_jobs(cc, daqp_sources, src, obj)
     jobs.append(([cc, *DATA_CFLAGS, inc, "-c", str(src / "gcmpc_das_data.c"), "-o",
                   str(obj / "gcmpc_das_data.o")], str(obj / "gcmpc_das_data.o")))
     jobs.append(([cc, *CFLAGS, "-DGCMPC_DAS_SHARED", inc, "-c", str(src / "gcmpc_das.c"), "-o",

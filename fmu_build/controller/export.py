@@ -142,6 +142,7 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
     out.arrays["rate_vx"] = np.array(st.rate_vx)
     out.arrays["rate_max"] = np.array(st.rate_max)
     daqp_opts = dict(ctrl._lib.options_of("daqp"))
+    daqp_opts.pop("library", None)  # the Python side's DAQP build (CDaqpModel): not C data
     bad = sorted(set(daqp_opts) - {"iter_limit", "time_limit", "pivot_tol"})
     if bad:
         _refuse(f"DAQP options {bad} are not exported (iter_limit, time_limit, pivot_tol only)")

@@ -64,6 +64,84 @@ _FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit
           -5: "nonconvex", -6: "overdetermined initial active set", -7: "time limit"}
 
 
+class CDaqpModel:
+    """``daqp.Model``'s calls (setup, soft_weights, settings, update, solve) on a DAQP shared
+    library with the API of ``fmu_build/controller/c/daqp_model.c`` (``libdaqp_model.so``,
+    :func:`fmu_build.controller.daqp_c.daqp_model_library`: DAQP compiled as in the C
+    controller), through ctypes. The DaqpBackend option ``library`` (its path) selects it."""
+
+    def __init__(self, library: str) -> None:
+        import ctypes
+
+        self._ct = ct = ctypes
+        lib = ct.CDLL(str(library))
+        dp, ip = ct.POINTER(ct.c_double), ct.POINTER(ct.c_int)
+        lib.dm_setup.restype = ct.c_void_p
+        lib.dm_setup.argtypes = [ct.c_int, ct.c_int, ct.c_int, dp, dp, dp, dp, dp, ip, ip]
+        lib.dm_free.argtypes = [ct.c_void_p]
+        lib.dm_soft_weights.argtypes = [ct.c_void_p, dp, dp]
+        lib.dm_set.argtypes = [ct.c_void_p, ct.c_char_p, ct.c_double]
+        lib.dm_update.argtypes = [ct.c_void_p, dp, dp, ip]
+        lib.dm_solve.argtypes = [ct.c_void_p, dp, dp, ip, dp, dp]
+        self._lib, self._h, self._settings = lib, None, {}
+        self._iter, self._fval, self._time = ct.c_int(), ct.c_double(), ct.c_double()
+
+    def _p(self, a: np.ndarray, kind: str = "d"):  # type: ignore[no-untyped-def]
+        ct = self._ct
+        return a.ctypes.data_as(ct.POINTER(ct.c_double if kind == "d" else ct.c_int))
+
+    def setup(self, H, f, A, bupper, blower, sense) -> int:  # type: ignore[no-untyped-def]
+        d = [np.ascontiguousarray(x, dtype=float) for x in (H, f, A, bupper, blower)]
+        s = np.ascontiguousarray(sense, dtype=np.int32)
+        n, m = d[1].size, d[3].size
+        flag = self._ct.c_int()
+        self._n, self._m = n, m
+        self._h = self._lib.dm_setup(n, m, m - d[2].shape[0], *(self._p(x) for x in d),
+                                     self._p(s, "i"), self._ct.byref(flag))
+        if not self._h:
+            raise RuntimeError(f"DAQP (C build) refused the problem: flag {flag.value}")
+        self._x, self._lam = np.zeros(n), np.zeros(m)
+        return int(flag.value)
+
+    def soft_weights(self, rho_u: np.ndarray, w_u: np.ndarray) -> None:
+        r = np.ascontiguousarray(rho_u, dtype=float)
+        w = np.ascontiguousarray(w_u, dtype=float)
+        self._lib.dm_soft_weights(self._h, self._p(r), self._p(w))
+
+    @property
+    def settings(self) -> dict:
+        return dict(self._settings)
+
+    @settings.setter
+    def settings(self, st: dict) -> None:
+        for k, v in st.items():
+            if self._lib.dm_set(self._h, k.encode(), float(v)) < 0:
+                raise ValueError(f"DAQP (C build): setting {k!r} not handled")
+        self._settings = dict(st)
+
+    def update(self, f: np.ndarray, bupper: np.ndarray,
+               sense: np.ndarray | None = None) -> None:
+        fa = np.ascontiguousarray(f, dtype=float)
+        ba = np.ascontiguousarray(bupper, dtype=float)
+        sa = None if sense is None else np.ascontiguousarray(sense, dtype=np.int32)
+        self._lib.dm_update(self._h, self._p(fa), self._p(ba),
+                            None if sa is None else self._p(sa, "i"))
+
+    def solve(self):  # type: ignore[no-untyped-def]
+        ct = self._ct
+        flag = self._lib.dm_solve(self._h, self._p(self._x), self._p(self._lam),
+                                  ct.byref(self._iter), ct.byref(self._fval),
+                                  ct.byref(self._time))
+        info = {"lam": self._lam.copy(), "iterations": self._iter.value,
+                "solve_time": self._time.value}
+        return self._x.copy(), self._fval.value, flag, info
+
+    def __del__(self) -> None:
+        if getattr(self, "_h", None):
+            self._lib.dm_free(self._h)
+            self._h = None
+
+
 class DaqpBackend:
     name = "daqp"
 
@@ -73,6 +151,7 @@ class DaqpBackend:
 
         opts = dict(options or {})
         native = bool(opts.pop("native_soft", True))
+        library = opts.pop("library", None)  # a DAQP build of our own (CDaqpModel)
         bad = sorted(set(opts) - set(_SETTINGS))
         if bad:
             raise ValueError(f"unknown DAQP setting(s) {bad}")
@@ -82,6 +161,7 @@ class DaqpBackend:
             opts.setdefault("iter_limit", int(iter_limit))
         opts.setdefault("pivot_tol", PIVOT_TOL)
         self._daqp, self._opts, self.form = daqp, opts, form
+        self._library = library
         cd = form.cd
         nv, nt, nx = cd.nv, cd.nt, form.nx
         nr = form.nrows
@@ -197,7 +277,7 @@ class DaqpBackend:
         """The model from the base working set; the first solve passes its working set (the
         base one or a handed-over one) once the soft weights are in (DAQP reads them to start
         a soft row in its slack state), so that solve is the same whenever the set-up ran."""
-        m = self._daqp.Model()
+        m = CDaqpModel(self._library) if self._library else self._daqp.Model()
         self.f[: self._nx] = self.form.f
         m.setup(self.H, self.f, self.A, self.bup, self.blo, self.sense)
         if self._soft:

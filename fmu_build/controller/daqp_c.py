@@ -1,0 +1,73 @@
+"""DAQP of the C controller's build for the Python controller: ``libdaqp_model.so``, DAQP's
+sources (the sdist, :mod:`.daqp_source`) compiled with the same commands as in libgcmpc_das
+(:func:`.build.daqp_jobs`) plus ``c/daqp_model.c`` (an API shaped like ``daqp.Model``), cached
+under ``<cache>/clib/daqp_model/<build key[:16]>/`` like the gcmpc-c libraries.
+
+``DaqpBackend`` takes it with the option ``library`` (``solver_options={"daqp": {"library":
+str(daqp_model_library())}}``; ``gcmpc_fmu.gcmpc.backend_daqp.CDaqpModel``): the Python
+controller then solves with the same DAQP machine code as the C controller, so that the two
+take the same path at a nearly degenerate step where the PyPI wheel's build and ours part at
+the rounding level (docs/controller_fmu.md "Deviation")."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from fmu_build.build import REPO_ROOT, FmuBuildError, compiler
+from fmu_build.controller.build import C_DIR, CFLAGS, build_fingerprint, daqp_jobs
+from fmu_build.controller.clib import install
+from fmu_build.controller.daqp_source import daqp_source
+from gcmpc_fmu.schedule import cache_dir
+
+__all__ = ["LIB_NAME", "daqp_model_library"]
+
+LIB_NAME = "libdaqp_model.so"
+SHIM = "daqp_model.c"
+
+
+def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = None) -> Path:
+    """The path of ``libdaqp_model.so`` (compiled on first use; concurrent callers safe as in
+    :func:`.clib.cached_library`). ``cache_root``: default ``<schedule cache>/clib``."""
+    root = Path(cache_root) if cache_root else cache_dir() / "clib"
+    cc = compiler()
+    try:
+        daqp = daqp_source(daqp_dir or REPO_ROOT / "build")
+    except RuntimeError as exc:
+        raise FmuBuildError(str(exc)) from None
+    here = Path(__file__)
+    key = build_fingerprint("daqp_model", [C_DIR / SHIM, *daqp.sources, *daqp.headers, here,
+                                           here.with_name("build.py")], cc)
+    final = root / "daqp_model" / key[:16]
+    lib = final / LIB_NAME
+    if lib.is_file():
+        return lib
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=".build-"))
+    tmp.chmod(0o755)
+    try:
+        src, obj = tmp / "src", tmp / "obj"
+        src.mkdir()
+        obj.mkdir()
+        for f in (*daqp.sources, *daqp.headers):
+            shutil.copy2(f, src / f.name)
+        shutil.copy2(C_DIR / SHIM, src / SHIM)
+        jobs = daqp_jobs(cc, daqp.sources, src, obj)
+        jobs.append(([cc, *CFLAGS, f"-I{src}", "-c", str(src / SHIM), "-o", str(obj / "shim.o")],
+                     str(obj / "shim.o")))
+        for cmd, _ in jobs:
+            p = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            if p.returncode != 0:
+                raise FmuBuildError(f"$ {' '.join(cmd)}\n{p.stderr}{p.stdout}")
+        link = subprocess.run([cc, "-shared", "-o", str(tmp / LIB_NAME), *(o for _, o in jobs),
+                               "-lm"], capture_output=True, text=True, check=False)
+        if link.returncode != 0:
+            raise FmuBuildError(f"libdaqp_model link failed:\n{link.stderr}{link.stdout}")
+        shutil.rmtree(obj)
+        shutil.rmtree(src)
+        install(tmp, final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return lib
