@@ -6,7 +6,12 @@
  *      build/libgcmpc_das/lib/libgcmpc_das.a -lm -o /tmp/replay_states
  *   /tmp/replay_states STATES [DEADLINE_S [FIRST LAST]]
  *
- * STATES: lines "vx vy r delta_driver" (SI, ISO 8855). DEADLINE_S: the compute budget on the
+ * STATES: lines "vx vy r delta_driver" (SI, ISO 8855); the seed-12 random in-range states of
+ * testbench/perf/controller.py --random (vx in [0, 100], vy +-30, r +-5, delta +-pi/2):
+ *   python -c "import numpy as np, math; g = np.random.default_rng(12); lim = (100, 30, 5,
+ *   math.pi / 2); [print(abs(x[0]), *x[1:]) for x in ([g.uniform(-m, m) for m in lim]
+ *   for _ in range(10000))]" > states.txt
+ * DEADLINE_S: the compute budget on the
  * thread's CPU clock (default 0.005; 0: none, then no DAQP time limit either: deterministic).
  * Prints "step solve_time_us iterations reason status design delta" for steps FIRST..LAST (all
  * by default). Built with -DCALLGRIND, the instrumentation is on for steps FIRST..LAST only:
