@@ -178,10 +178,17 @@ class GCMPC:
         self.terminal_set: TerminalSet | None = None
         if st.terminal != "none":
             unc = "block" if st.terminal == "invariant" else "box"
-            ts = terminal_set if terminal_set is not None else design_terminal_set(d, unc)
+            du = st.terminal_du_max
+            ts = terminal_set if terminal_set is not None else \
+                design_terminal_set(d, unc, du_max=du)
             if ts.uncertainty != unc:
                 raise GCMPCError(f"terminal={st.terminal!r} needs a set for the {unc!r} "
                                  f"uncertainty, got one for {ts.uncertainty!r}")
+            if (du is None) != (ts.rate is None) or (
+                    du is not None and not np.allclose(np.broadcast_to(du, (d.system.m,)),
+                                                       ts.rate)):
+                raise GCMPCError(f"terminal_du_max={du!r} needs a set with that rate bound, "
+                                 f"got one with {None if ts.rate is None else ts.rate.tolist()}")
             self.terminal_set = ts
             # the terminal rows after the caller's extra rows
             extra = terminal_extra_rows(d, ts) if extra is None else \

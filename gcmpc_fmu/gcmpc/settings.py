@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .backends import backend_names
 from .normbound import QP_NORMS
 from .system import GCMPCError
@@ -57,6 +59,11 @@ class GCMPCSettings:
     "invariant-box" (the same for the diagonal box |delta_i| <= 1, the vehicle's form); the
     set is computed when the online problem is set up and an empty one raises
     ``TerminalSetEmpty`` there (:mod:`.terminal`).
+    ``terminal_du_max`` (scalar or one per input, None: off; with a terminal set): a
+    rate-aware set in (x, u_prev) that also keeps |u - u_prev| <= terminal_du_max under the
+    terminal law, its rows on (x_N, u_{N-1}), and robust rate rows (with margins) on the true
+    inputs of steps 1..N-1: the shifted plan then keeps the next first-input rate bound
+    whenever that solve's ``du_max`` >= terminal_du_max (:mod:`.terminal`, "Rate-aware set").
     ``qp_norm``: how the QP backends bound each disturbance cone ||y_k||_2 <= t_k by linear
     rows (:mod:`.normbound`): "1-norm" (the 2^q sign vectors, up to sqrt(q) x the norm) or
     "polygon" (for q = 2, 3: 8 / 26 directions, at most 1.082 / 1.128 x the norm); both
@@ -76,6 +83,7 @@ class GCMPCSettings:
     iter_limit: int | None = None
     screen: float | None = None
     terminal: str = "none"
+    terminal_du_max: float | tuple[float, ...] | None = None
     qp_norm: str = "1-norm"
 
     def __post_init__(self) -> None:
@@ -106,6 +114,18 @@ class GCMPCSettings:
             raise GCMPCError(f"qp_norm must be one of {QP_NORMS}, got {self.qp_norm!r}")
         if self.terminal not in TERMINALS:
             raise GCMPCError(f"terminal must be one of {TERMINALS}, got {self.terminal!r}")
+        if self.terminal_du_max is not None:
+            try:
+                tdu = tuple(float(x) for x in np.atleast_1d(self.terminal_du_max))
+            except (TypeError, ValueError):
+                raise GCMPCError(f"terminal_du_max must be None or numbers, got "
+                                 f"{self.terminal_du_max!r}") from None
+            if not tdu or not all(math.isfinite(x) and x >= 0 for x in tdu):
+                raise GCMPCError(f"terminal_du_max must be finite and >= 0, got {tdu}")
+            if self.terminal == "none":
+                raise GCMPCError("terminal_du_max needs a terminal set (terminal='invariant' "
+                                 "or 'invariant-box')")
+            object.__setattr__(self, "terminal_du_max", tdu)
         if self.time_limit is not None and not (self.time_limit > 0
                                                 and math.isfinite(self.time_limit)):
             raise GCMPCError(f"time_limit must be None or > 0 s, got {self.time_limit!r}")

@@ -43,6 +43,22 @@ holds for every admissible D sequence if
 
 i.e. nom_x x0 + nom_v v + coef_N @ phi <= t (z_N = Zx[N] x0 + Zv[N] v). These are the
 envelope rows' form at k = N (coef[k, i, :] of :mod:`.margins` extended by one step).
+
+Rate-aware set (``du_max``; ``GCMPCSettings.terminal_du_max``). A set invariant under the law
+says nothing about the first input's hard rate bound |u_0 - u_prev| <= du_max of the next
+solve: the shifted plan's first input is the old plan's u_1, and after the horizon the law's
+-Kf x, which may be anywhere relative to the input before. The state is augmented by the
+previous input p (:func:`rate_augmented`): xi = (x, p), x+ = F x + G u + H D (Ex x + Eu u),
+p+ = u, the rows of X plus -du_max <= u - p <= du_max, the law [Kf, 0]. The same iteration and
+a-posteriori check (every facet x every mapped row, and the rate rows inside, by LP) give
+O_r in (x, p): for xi in O_r the law keeps the rows AND its own rate, for every admissible D,
+forever. Online rows (:func:`affine_rows`, the margin formula for any sum of true states and
+inputs): (x_N, u_{N-1}) in O_r with the true u_{N-1} = -K_{N-1} z_{N-1} + v_{N-1} -
+Kt_{N-1} e_{N-1} (coefficient of phibar_j: ||(A_x Phi_e(N, j+1) - A_p Kt_{N-1}
+Phi_e(N-1, j+1)) H||), and the robust rate rows -du_max <= u_k - u_{k-1} <= du_max of the true
+inputs, k = 1..N-1 (:func:`rate_extra_rows`). With them the shifted candidate's first input
+keeps the next solve's rate bound whenever that bound is >= du_max; its other rows need the
+same margin shift as the state rows (not proven, measured: ``docs/gcmpc.md``).
 """
 
 from __future__ import annotations
@@ -59,7 +75,7 @@ from .system import GCMPCError
 
 __all__ = ["UNCERTAINTIES", "TerminalRows", "TerminalSet", "TerminalSetEmpty",
            "TerminalSetError", "box_vertices", "constrained_states", "design_terminal_set",
-           "mapped_rows",
+           "mapped_rows", "rate_augmented", "rate_extra_rows",
            "rpi_polytope", "terminal_extra_rows", "terminal_rows", "verify_invariance"]
 
 UNCERTAINTIES = ("block", "box")
@@ -91,8 +107,10 @@ class TerminalSet:
     check: dict = field(default_factory=dict)
     uncertainty: str = "box"
     fixed: dict = field(default_factory=dict)
+    rate: np.ndarray | None = None  # (m,) du_max of a rate-aware set (None: a set in x only)
 
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        """x in O; for a rate-aware set x = (state, previous input)."""
         return bool(np.all(self.A @ x <= self.b + tol))
 
 
@@ -435,26 +453,65 @@ def constrained_states(design) -> np.ndarray:
         inside = grown
 
 
+def rate_augmented(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray,
+                   Eu: np.ndarray, Kf: np.ndarray, Mx: np.ndarray, Mu: np.ndarray,
+                   o: np.ndarray, du_max: np.ndarray, W: np.ndarray | None = None):
+    """The system and rows in the state xi = (x, p), p the previous input (module docstring,
+    "Rate-aware set"): x+ = F x + G u + H D (Ex x + Eu u), p+ = u, the rows of (Mx, Mu, o)
+    plus -du_max <= u - p <= du_max, and the terminal law [Kf, 0]. Returns
+    (F, G, H, Ex, Eu, Kf, Mx, Mu, o, W) of the augmented system."""
+    n, m = G.shape
+    du = np.broadcast_to(np.asarray(du_max, dtype=float).reshape(-1), (m,)).copy()
+    if not np.all(du >= 0) or not np.all(np.isfinite(du)):
+        raise TerminalSetError(f"the rate bound of a rate-aware set must be finite and >= 0, "
+                               f"got {du}")
+    Fa = np.block([[F, np.zeros((n, m))], [np.zeros((m, n + m))]])
+    Ga = np.vstack([G, np.eye(m)])
+    Ha = np.vstack([H, np.zeros((m, H.shape[1]))])
+    Exa = np.hstack([Ex, np.zeros((Ex.shape[0], m))])
+    Kfa = np.hstack([np.atleast_2d(Kf), np.zeros((m, m))])
+    Mxa = np.block([[Mx, np.zeros((Mx.shape[0], m))],
+                    [np.zeros((m, n)), -np.eye(m)], [np.zeros((m, n)), np.eye(m)]])
+    Mua = np.vstack([Mu, np.eye(m), -np.eye(m)])
+    oa = np.concatenate([np.asarray(o, dtype=float).reshape(-1), du, du])
+    Wa = None if W is None else np.vstack([W, np.zeros((m, W.shape[1]))])
+    return Fa, Ga, Ha, Exa, Eu, Kfa, Mxa, Mua, oa, Wa
+
+
 def design_terminal_set(design, uncertainty: str = "block", Kf: np.ndarray | None = None,
                         fixed: dict[int, float] | None = None, max_iter: int = 60,
-                        time_limit: float = 60.0) -> TerminalSet:
+                        time_limit: float = 60.0, du_max: object | None = None,
+                        o: np.ndarray | None = None) -> TerminalSet:
     """The maximal RPI polytope of a :class:`gcmpc_fmu.gcmpc.Design` inside its constraints
     (its Mx, Mu, o) under the terminal feedback ``Kf``. Default: the design's last gain
     K_{N-1} (the constant gain of ``design="lmi"``) with its columns of the states outside
     :func:`constrained_states` set to 0, so that the set is a cylinder over those states
     (whatever their value: e.g. the driver-reference states and the held driver input of the
     vehicle, which the terminal law then does not track). ``fixed`` {state: value}: parameter
-    states (e.g. a constant state 1), see :func:`rpi_polytope`. Raises
-    :class:`TerminalSetEmpty` / :class:`TerminalSetError` naming why there is none."""
+    states (e.g. a constant state 1), see :func:`rpi_polytope`. ``du_max`` (scalar or (m,)):
+    a rate-aware set in (x, u_prev) that also keeps |u - u_prev| <= du_max under the law
+    (:func:`rate_augmented`; ``ts.rate`` holds it; ``ts.Kf`` stays the (m, n) law). ``o``:
+    bounds instead of the design's (e.g. the smallest over the speeds a design serves).
+    Raises :class:`TerminalSetEmpty` / :class:`TerminalSetError` naming why there is none."""
     s = design.system
     if Kf is None:
         Kf = design.K[-1].copy()
         outside = np.setdiff1d(np.arange(s.n), constrained_states(design))
         Kf[:, outside] = 0.0
     Kf = np.atleast_2d(np.asarray(Kf, dtype=float))
-    return rpi_polytope(s.F, s.G, s.H, s.Ex, s.Eu, Kf, design.Mx, design.Mu, design.o,
-                        max_iter=max_iter, uncertainty=uncertainty, fixed=fixed,
-                        time_limit=time_limit, W=_additive(s))
+    o = design.o if o is None else np.asarray(o, dtype=float)
+    if du_max is None:
+        return rpi_polytope(s.F, s.G, s.H, s.Ex, s.Eu, Kf, design.Mx, design.Mu, o,
+                            max_iter=max_iter, uncertainty=uncertainty, fixed=fixed,
+                            time_limit=time_limit, W=_additive(s))
+    Fa, Ga, Ha, Exa, Eua, Kfa, Mxa, Mua, oa, Wa = rate_augmented(
+        s.F, s.G, s.H, s.Ex, s.Eu, Kf, design.Mx, design.Mu, o, np.asarray(du_max, float),
+        _additive(s))
+    ts = rpi_polytope(Fa, Ga, Ha, Exa, Eua, Kfa, Mxa, Mua, oa, max_iter=max_iter,
+                      uncertainty=uncertainty, fixed=fixed, time_limit=time_limit, W=Wa)
+    ts.Kf = Kf
+    ts.rate = oa[-s.m:].copy()
+    return ts
 
 
 def _additive(s) -> np.ndarray | None:
@@ -465,7 +522,105 @@ def _additive(s) -> np.ndarray | None:
 
 def terminal_extra_rows(design, ts: TerminalSet) -> ExtraRows:
     """The rows of x_N in ``ts`` on the nominal z_N with their margins, as the online
-    problem's :class:`~gcmpc_fmu.gcmpc.condensed.ExtraRows` (step N)."""
-    rows = terminal_rows(design, ts.A, ts.b)
-    return ExtraRows(nom_x=rows.nom_x, nom_v=rows.nom_v, coef=rows.coef, o=rows.t,
-                     step=np.full(rows.t.size, design.N, dtype=int), const=rows.const)
+    problem's :class:`~gcmpc_fmu.gcmpc.condensed.ExtraRows` (step N). A rate-aware set
+    (``ts.rate``): the rows of (x_N, u_{N-1}) in it (the true u_{N-1} with its error
+    feedback -Kt_{N-1} e_{N-1}), followed by the robust rate rows of :func:`rate_extra_rows`
+    on the plan's steps 1..N-1."""
+    n, N = design.system.n, design.N
+    if ts.rate is None:
+        rows = terminal_rows(design, ts.A, ts.b)
+        return ExtraRows(nom_x=rows.nom_x, nom_v=rows.nom_v, coef=rows.coef, o=rows.t,
+                         step=np.full(rows.t.size, N, dtype=int), const=rows.const)
+    rows = affine_rows(design, [("x", N, ts.A[:, :n]), ("u", N - 1, ts.A[:, n:])], ts.b)
+    term = ExtraRows(nom_x=rows.nom_x, nom_v=rows.nom_v, coef=rows.coef, o=rows.t,
+                     step=np.full(rows.t.size, N, dtype=int), const=rows.const)
+    rate = rate_extra_rows(design, ts.rate)
+    return term if rate is None else term.stack(rate)
+
+
+def rate_extra_rows(design, du_max: object) -> ExtraRows | None:
+    """Robust rate rows -du_max <= u_k - u_{k-1} <= du_max on the TRUE inputs of steps
+    k = 1..N-1 (u_k = -K_k z_k + v_k - Kt_k e_k: nominal part plus the margins of the error
+    feedback), as :class:`ExtraRows` (step k). With them (and a rate-aware terminal set) the
+    shifted plan's first input keeps the next solve's rate bound |u_0 - u_prev| <= du_max
+    (module docstring, "Rate-aware set"). None for N = 1."""
+    N, m = design.N, design.system.m
+    du = np.broadcast_to(np.asarray(du_max, dtype=float).reshape(-1), (m,))
+    parts = []
+    eye = np.eye(m)
+    for k in range(1, N):
+        for sgn in (1.0, -1.0):
+            r = affine_rows(design, [("u", k, sgn * eye), ("u", k - 1, -sgn * eye)], du)
+            parts.append(ExtraRows(nom_x=r.nom_x, nom_v=r.nom_v, coef=r.coef, o=r.t,
+                                   step=np.full(m, k, dtype=int), const=r.const))
+    if not parts:
+        return None
+    out = parts[0]
+    for p in parts[1:]:
+        out = out.stack(p)
+    return out
+
+
+def affine_rows(design, terms, t: np.ndarray) -> TerminalRows:
+    """Rows sum over ``terms`` of M x_k (kind "x", k = 0..N) or M u_k (kind "u",
+    k = 0..N-1) <= t on the TRUE trajectory, as nominal rows plus margins: terms
+    [(kind, k, M (r, n) or (r, m))]. The true x_k = z_k + e_k, u_k = -K_k z_k + v_k - Kt_k e_k,
+    e_k = sum_{j<k} Phi_e(k, j+1) H w_j (+ the additive channel), so the coefficient of the
+    bound phibar_j is ||sum_terms M P_term(j) H||_2 with P = Phi_e(k, j+1) (x) or
+    -Kt_k Phi_e(k, j+1) (u), j < k: the form of :func:`terminal_rows` (which is the single
+    term ("x", N, T))."""
+    s = design.system
+    F, G, H = s.F, s.G, s.H
+    N, n, m = design.N, s.n, s.m
+    K, Kt = design.K, design.Kt
+    Zx = [np.eye(n)]
+    Zv = [np.zeros((n, N * m))]
+    for k in range(N):
+        Acl = F - G @ K[k]
+        zv = Acl @ Zv[k]
+        zv[:, k * m:(k + 1) * m] += G
+        Zx.append(Acl @ Zx[k])
+        Zv.append(zv)
+    t = np.asarray(t, dtype=float).reshape(-1)
+    r = t.size
+    nom_x = np.zeros((r, n))
+    nom_v = np.zeros((r, N * m))
+    for kind, k, M in terms:
+        M = np.atleast_2d(np.asarray(M, dtype=float))
+        if kind == "x":
+            nom_x += M @ Zx[k]
+            nom_v += M @ Zv[k]
+        else:
+            nom_x += -M @ K[k] @ Zx[k]
+            nom_v += -M @ K[k] @ Zv[k]
+            nom_v[:, k * m:(k + 1) * m] += M
+
+    def phi_e(k: int, j: int, B: np.ndarray) -> np.ndarray:
+        P = B.copy()
+        for i in range(j + 1, k):
+            P = (F - G @ Kt[i]) @ P
+        return P
+
+    def through(j: int, B: np.ndarray) -> np.ndarray:
+        acc = np.zeros((r, B.shape[1]))
+        for kind, k, M in terms:
+            if j >= k:
+                continue
+            P = phi_e(k, j, B)
+            acc += np.atleast_2d(M) @ (P if kind == "x" else -Kt[k] @ P)
+        return acc
+
+    gam = np.zeros((r, N))
+    if H.shape[1] and np.any(H) and (np.any(s.Ex) or np.any(s.Eu)):
+        for j in range(N):
+            gam[:, j] = np.linalg.norm(through(j, H), axis=1)
+    coef = gam @ design.margins.Cphi
+    const = np.zeros(r)
+    W = _additive(s)
+    if W is not None:
+        for j in range(N):
+            const += np.linalg.norm(through(j, W), axis=1)
+        wc = getattr(design.margins, "w_const", None)
+        if wc is not None:
+            const += gam @ (design.margins.Cphi @ wc)
+    return TerminalRows(nom_x=nom_x, nom_v=nom_v, coef=coef, t=t.copy(), const=const)
