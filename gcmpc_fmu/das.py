@@ -170,7 +170,11 @@ class DasSettings:
     ``use_cache``: the schedule's disk cache. ``terminal``: the library's terminal constraint
     ("none", "invariant", "invariant-box") with each grid design's set from
     :mod:`gcmpc_fmu.terminal_sets`; a design without a set runs without one
-    (``GCMPCController.terminal_missing`` says which and why). ``front_angle``: how the
+    (``GCMPCController.terminal_missing`` says which and why). ``terminal_du_max`` [scaled
+    force per step, None: off]: rate-aware sets that also keep |u - u_prev| <= it under the
+    terminal law, with robust rate rows over the horizon (``GCMPCSettings.terminal_du_max``);
+    ``terminal_lazy``: each grid point's set computed when the run first uses it (not cached;
+    ``terminal_missing`` then lists the points used so far). ``front_angle``: how the
     road-wheel angle realizes the planned front force over the step (the model holds the
     FORCE u over the step, the plant holds the ANGLE): "mid-step"
     (default) takes the front slip at the middle of the step, beta_f of the model's nominal
@@ -219,6 +223,8 @@ class DasSettings:
     cache_dir: str | Path | None = None
     use_cache: bool = True
     terminal: str = "none"
+    terminal_du_max: float | None = None
+    terminal_lazy: bool = False
     front_angle: str = "mid-step"
     ax_max: float = 2.0
     actuator_tau: float | None = None
@@ -270,6 +276,10 @@ class DasSettings:
                            {k: dict(v) for k, v in dict(self.solver_options).items()})
         if self.terminal not in TERMINALS:
             raise ValueError(f"terminal must be one of {TERMINALS}, got {self.terminal!r}")
+        if self.terminal_du_max is not None and not (self.terminal_du_max >= 0.0
+                                                     and math.isfinite(self.terminal_du_max)):
+            raise ValueError(f"terminal_du_max must be None or finite >= 0, got "
+                             f"{self.terminal_du_max!r}")
 
     @property
     def backup_room(self) -> float:
@@ -376,7 +386,8 @@ class GCMPCController:
         if st.terminal != "none":
             self._terminal_sets = schedule_terminal_sets(
                 self.schedule, "block" if st.terminal == "invariant" else "box",
-                Path(st.cache_dir) if st.cache_dir else None, st.use_cache)
+                Path(st.cache_dir) if st.cache_dir else None, st.use_cache,
+                du_max=st.terminal_du_max, lazy=st.terminal_lazy)
             for (i, j), ts in self._terminal_sets.items():
                 if isinstance(ts, str):
                     gp = self.schedule.points[i][j]
@@ -546,8 +557,10 @@ class GCMPCController:
             assert gp.design is not None  # the schedule only hands out feasible points
             ts = self._terminal_sets.get(self._point_index.get(key, (-1, -1)))
             if ts is not None and not isinstance(ts, str):
+                rate = None if ts.rate is None else tuple(float(x) for x in ts.rate)
                 mpc = GCMPC.from_design(gp.design, replace(self._lib,
-                                                           terminal=self.settings.terminal),
+                                                           terminal=self.settings.terminal,
+                                                           terminal_du_max=rate),
                                         terminal_set=ts)
             else:
                 mpc = GCMPC.from_design(gp.design, self._lib)

@@ -38,7 +38,8 @@ from gcmpc_fmu.gcmpc import terminal as _terminal
 from gcmpc_fmu.gcmpc.terminal import TerminalSet, TerminalSetError, design_terminal_set
 from gcmpc_fmu.schedule import GainSchedule, cache_dir
 
-__all__ = ["CONSTANT_STATE", "GAIN_SCALE", "schedule_terminal_sets", "terminal_gain"]
+__all__ = ["CONSTANT_STATE", "GAIN_SCALE", "LazyTerminalSets", "design_set",
+           "schedule_terminal_sets", "terminal_gain"]
 
 CONSTANT_STATE = 5  # index of the constant state x_6 = 1 of the AFI model
 GAIN_SCALE = 0.1  # terminal law: this fraction of K_{N-1} on (vy, r)
@@ -54,46 +55,79 @@ def terminal_gain(design) -> np.ndarray:
     return Kf
 
 
-def _key(schedule: GainSchedule, uncertainty: str) -> str:
+def _key(schedule: GainSchedule, uncertainty: str, du_max: float | None = None) -> str:
     h = hashlib.sha256()
     h.update(schedule.spec.key().encode())
     h.update(uncertainty.encode())
+    if du_max is not None:
+        h.update(repr(float(du_max)).encode())
     for mod in (_terminal.__file__, __file__):
         h.update(Path(mod).read_bytes())
     return h.hexdigest()
 
 
-def _compute(schedule: GainSchedule, uncertainty: str) -> dict[tuple[int, int], object]:
+def design_set(gp, uncertainty: str, du_max: float | None = None) -> TerminalSet | str:
+    """The terminal set of one grid point's design, or the named reason why it has none.
+    ``du_max`` [scaled force per step]: the rate-aware set in (x, u_prev)
+    (:func:`gcmpc_fmu.gcmpc.terminal.design_terminal_set`)."""
+    try:
+        return design_terminal_set(gp.design, uncertainty, Kf=terminal_gain(gp.design),
+                                   fixed={CONSTANT_STATE: 1.0}, time_limit=10.0, du_max=du_max)
+    except TerminalSetError as exc:
+        return f"{type(exc).__name__}: {exc}"
+
+
+def _compute(schedule: GainSchedule, uncertainty: str,
+             du_max: float | None = None) -> dict[tuple[int, int], object]:
     out: dict[tuple[int, int], object] = {}
     for i, row in enumerate(schedule.points):
         for j, gp in enumerate(row):
             if gp.design is None:
                 continue
-            try:
-                out[(i, j)] = design_terminal_set(gp.design, uncertainty,
-                                                  Kf=terminal_gain(gp.design),
-                                                  fixed={CONSTANT_STATE: 1.0}, time_limit=10.0)
-            except TerminalSetError as exc:
-                out[(i, j)] = f"{type(exc).__name__}: {exc}"
+            out[(i, j)] = design_set(gp, uncertainty, du_max)
     return out
 
 
+class LazyTerminalSets(dict):
+    """{(i, j): set or reason} computed on first ``get`` of a grid point (the designs a run
+    visits, not all of a refined schedule's); ``items()`` lists the points computed so far.
+    In memory only."""
+
+    def __init__(self, schedule: GainSchedule, uncertainty: str,
+                 du_max: float | None = None) -> None:
+        super().__init__()
+        self._schedule, self._unc, self._du = schedule, uncertainty, du_max
+
+    def get(self, key, default=None):  # type: ignore[override]
+        if key not in self:
+            i, j = key
+            pts = self._schedule.points
+            if not (0 <= i < len(pts) and 0 <= j < len(pts[i])) or pts[i][j].design is None:
+                return default
+            self[key] = design_set(pts[i][j], self._unc, self._du)
+        return self[key]
+
+
 def schedule_terminal_sets(schedule: GainSchedule, uncertainty: str = "block",
-                           directory: Path | None = None,
-                           use_cache: bool = True) -> dict[tuple[int, int], TerminalSet | str]:
+                           directory: Path | None = None, use_cache: bool = True,
+                           du_max: float | None = None,
+                           lazy: bool = False) -> dict[tuple[int, int], TerminalSet | str]:
     """{(i, j): the terminal set of ``schedule.points[i][j]``, or the named reason why it has
-    none}, from the disk cache or computed (and stored)."""
+    none}, from the disk cache or computed (and stored). ``du_max``: rate-aware sets
+    (:func:`design_set`); ``lazy``: a :class:`LazyTerminalSets` (no cache)."""
+    if lazy:
+        return LazyTerminalSets(schedule, uncertainty, du_max)
     if not use_cache:
-        return _compute(schedule, uncertainty)  # type: ignore[return-value]
+        return _compute(schedule, uncertainty, du_max)  # type: ignore[return-value]
     d = Path(directory) if directory is not None else cache_dir()
-    path = d / f"terminal-{_key(schedule, uncertainty)[:32]}.pkl"
+    path = d / f"terminal-{_key(schedule, uncertainty, du_max)[:32]}.pkl"
     if path.exists():
         try:
             with path.open("rb") as fh:
                 return pickle.load(fh)
         except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
             pass
-    sets = _compute(schedule, uncertainty)
+    sets = _compute(schedule, uncertainty, du_max)
     d.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
     try:

@@ -83,3 +83,38 @@ def test_controller_wires_the_sets_and_names_the_points_without_one(tmp_path):
     again = GCMPCController(spec, cache_dir=tmp_path, terminal="invariant-box")
     np.testing.assert_array_equal(again._mpc(again.schedule.points[0][0]).terminal_set.A,
                                   m0.terminal_set.A)
+
+
+def test_straight_ahead_design_has_a_rate_aware_set(schedule):
+    """The rate-aware set of the 20 m/s, 0 deg design (du_max 0.25 scaled force per step, the
+    bound testbench.perf.terminal_slalom uses): it exists, passes its own a-posteriori check
+    and, stepped independently under sampled box vertices from sampled points, keeps the rows,
+    the law's rate |-Kf x - p| <= du_max, and itself."""
+    i = list(schedule.spec.vx_grid).index(20.0)
+    j = list(schedule.spec.alpha_grid_deg).index(0.0)
+    d = schedule.points[i][j].design
+    du = 0.25
+    ts = design_terminal_set(d, "box", Kf=terminal_gain(d), fixed={CONSTANT_STATE: 1.0},
+                             du_max=du)
+    print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, check {ts.check}")
+    assert ts.rate is not None and ts.A.shape[1] == 7
+    assert ts.check["invariance_max"] <= 1e-9 and ts.check["inside_constraints_max"] <= 1e-9
+    s = d.system
+    verts = box_vertices(s.F, s.G, s.H, s.Ex, s.Eu, ts.Kf)
+    rng = np.random.default_rng(4)
+    kept = 0
+    for _ in range(2000):
+        x = np.r_[rng.uniform(-5, 5, 2), rng.uniform(-0.2, 0.2), rng.uniform(-1, 1),
+                  rng.uniform(-0.3, 0.3), 1.0]
+        p = -ts.Kf @ x + rng.uniform(-du, du, 1)  # near the law's input: the set is thin
+        if not ts.contains(np.r_[x, p]):
+            continue
+        kept += 1
+        for _ in range(5):
+            u = -ts.Kf @ x
+            assert abs(u[0] - p[0]) <= du + 1e-9
+            assert np.all(d.Mx @ x + d.Mu @ u <= d.o + 1e-9)
+            x, p = verts[rng.integers(len(verts))] @ x, u
+            assert ts.contains(np.r_[x, p], 1e-9)
+    print(f"seed=4: {kept} sampled points inside")
+    assert kept >= 10

@@ -2,6 +2,7 @@
 
     python -m testbench.perf.terminal_slalom            # seed 0, the variants below
     python -m testbench.perf.terminal_slalom --seed 3
+    python -m testbench.perf.terminal_slalom --variant rate-aware
 
 One bench run per variant (bundled SingleTrack FMI 2.0 plant, no CAN bus, no compute deadline
 so that the figures do not depend on the machine's load): status counts (infeasible steps),
@@ -23,16 +24,25 @@ from testbench.results import read_timeseries
 from testbench.run_setup import build_setup
 from testbench.scenario import load_scenario
 
+# [scaled force per step] the rate-aware sets' bound: under the smallest du_max the rate guard
+# gave on the README slalom (0.28, ``python -m testbench.perf.terminal_diagnose``)
+RATE_SET_DU = 0.25
+LAZY = {"terminal_lazy": True}  # the sets of the designs a run visits only
+
 VARIANTS = {
     "soft, no terminal (default)": {"soft": True},
-    "soft, invariant-box": {"soft": True, "terminal": "invariant-box"},
+    "soft, invariant-box": {"soft": True, "terminal": "invariant-box", **LAZY},
     "hard, no terminal": {"soft": False},
-    "hard, invariant-box": {"soft": False, "terminal": "invariant-box"},
+    "hard, invariant-box": {"soft": False, "terminal": "invariant-box", **LAZY},
     "hard, no terminal, no rate limit": {"soft": False, "rate_fraction": None},
-    "hard, invariant, no rate limit": {"soft": False, "terminal": "invariant",
-                                       "rate_fraction": None},
     "hard, invariant-box, no rate limit": {"soft": False, "terminal": "invariant-box",
-                                           "rate_fraction": None},
+                                           "rate_fraction": None, **LAZY},
+    "hard, no terminal, no planning rate rows": {"soft": False, "rate_horizon": False},
+    "hard, invariant-box, no planning rate rows": {"soft": False, "terminal": "invariant-box",
+                                                   "rate_horizon": False, **LAZY},
+    "hard, rate-aware invariant-box, no planning rate rows": {
+        "soft": False, "terminal": "invariant-box", "terminal_du_max": RATE_SET_DU,
+        "rate_horizon": False, **LAZY},
 }
 
 
@@ -40,10 +50,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scenario", default="slalom")
+    ap.add_argument("--variant", action="append", default=[],
+                    help="run only the variants whose name contains this (repeatable)")
     args = ap.parse_args(argv)
     scenario = load_scenario(args.scenario)
     plant = default_plant()
     for name, cs in VARIANTS.items():
+        if args.variant and not any(v in name for v in args.variant):
+            continue
         with tempfile.TemporaryDirectory(prefix="terminal-slalom-") as tmp:
             setup = build_setup(scenario, plant, "gcmpc", seed=args.seed,
                                 controller_settings={**cs, "deadline": None})
