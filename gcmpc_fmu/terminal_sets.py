@@ -19,6 +19,10 @@ larger than the envelope leaves room for) is reported by name, with the error, i
 the controller then runs that grid point without a terminal constraint and says so
 (``GCMPCController.terminal_missing``).
 
+Rate-aware sets (``du_max``, :func:`design_set`): the same law and slice in (x, u_prev), which
+also keep |u - u_prev| <= du_max under the law (:func:`gcmpc_fmu.gcmpc.terminal.rate_augmented`);
+``lazy=True`` computes a grid point's set when it is first asked for (:class:`LazyTerminalSets`).
+
 Cache: next to the schedule's (``$GCMPC_FMU_CACHE`` or ``~/.cache/gcmpc-fmu``), keyed by the
 schedule's key (everything entering the designs), the uncertainty form and the source of
 this module and of :mod:`gcmpc_fmu.gcmpc.terminal`.
