@@ -120,7 +120,9 @@ def phase1(rec: dict[str, Any]) -> None:
         row = "" if ts is None or r >= ts.A.shape[0] else \
             f" (row {np.array2string(ts.A[r], precision=3)} <= {ts.b[r]:.4g})"
         kind = "terminal facet" if ts is not None and r < ts.A.shape[0] else "rate row"
-        print(f"    {kind} {r} (step {int(cd.rows_k[nd + r])}): slack {s[nd + r]:.4g}{row}")
+        margin = float(cd.coef_rows[nd + r] @ sol.phi + cd.const_rows[nd + r])
+        print(f"    {kind} {r} (step {int(cd.rows_k[nd + r])}): slack {s[nd + r]:.4g}, its "
+              f"margin at the solution {margin:.4g}{row}")
     none = dataclasses.replace(base, terminal="none", terminal_du_max=None)
     variants = {"hard, as run": (base, ts, dm),
                 "hard, no rate bound": (base, ts, None),
