@@ -18,12 +18,17 @@ Against it:
 * the automatic error gain is the grid's best and does not depend on a row's units;
 * the design's eps minimizes tr(P_0) and eps_max is the edge of the valid range.
 
-Every case prints its seed; draws come from ``numpy.random.default_rng(seed)`` only.
+Every case prints its seed; draws come from ``numpy.random.default_rng(seed)`` only. A case
+whose system has no feasible initial state with nonzero disturbance bounds (the bounds would
+hold trivially) is not skipped or refused: ``_draw`` takes the next system of the fixed
+sequence seed, (seed, 1), (seed, 2), ... (printed) until one is non-vacuous, so every seed
+tests something.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -35,7 +40,7 @@ from gcmpc_fmu.gcmpc.riccati import riccati_recursion
 N = 5
 
 
-def _system(seed: int, ratio: float, additive: float, zero: str = "") -> tuple:
+def _system(seed: int | tuple[int, int], ratio: float, additive: float, zero: str = "") -> tuple:
     """A controllable 3-state, 1-input system with one uncertainty channel of ``ratio`` x ||F||
     (``zero`` = "Ex" or "Eu": that part is zero) and an additive channel of ``additive``."""
     rng = np.random.default_rng(seed)
@@ -57,6 +62,13 @@ def _system(seed: int, ratio: float, additive: float, zero: str = "") -> tuple:
     Mu = np.vstack([np.zeros((2 * n, m)), np.eye(m), -np.eye(m), 0.5 * np.ones((1, m))])
     o = np.r_[np.full(2 * n, 3.0), np.full(2 * m, 3.0), 3.0]
     return sysm, np.eye(n), 0.5 * np.eye(m), Mx, Mu, o, rng
+
+
+def _with_mpc(case: tuple, **kw) -> tuple:
+    """A ``_system`` / ``_full_block`` tuple (sysm, Q, R, Mx, Mu, o, rng) with its controller
+    inserted before rng: (sysm, Q, R, Mx, Mu, o, mpc, rng)."""
+    sysm, Q, R, Mx, Mu, o, rng = case
+    return sysm, Q, R, Mx, Mu, o, GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, **kw), rng
 
 
 def _run(mpc: GCMPC, sol, x0: np.ndarray, Ds, ds):
@@ -96,13 +108,34 @@ def _worst(mpc: GCMPC, sol, x0: np.ndarray, k: int) -> np.ndarray:
     return worst
 
 
-def _solved(mpc: GCMPC, rng) -> tuple[np.ndarray, object]:
+def _solved(mpc: GCMPC, rng) -> tuple[np.ndarray, object] | None:
+    """A feasible initial state whose disturbance bounds phi_0..phi_{N-2} are all nonzero
+    (else the margins are zero and every bound holds trivially) and its solution, or None."""
     for i in range(30):
         x0 = 0.85 ** i * rng.uniform(-1.0, 1.0, mpc.design.system.n)
         sol = mpc.solve(x0)
         if sol.status == "optimal" and np.all(sol.phi[:N - 1] > 1e-6):
             return x0, sol
-    raise AssertionError("no feasible initial state with nonzero disturbance bounds")
+    return None
+
+
+DRAWS = 20  # systems tried per seed before a case fails as vacuous
+
+
+def _draw(seed: int, make: Callable[[int | tuple[int, int]], tuple]) -> tuple:
+    """The first system of the fixed sequence ``make(seed)``, ``make((seed, 1))``, ... with a
+    non-vacuous solved case; ``make`` returns (..., mpc, rng) (``_system``-style tuple plus the
+    controller). Returns make's tuple, x0, sol. Prints the draw it took."""
+    for i in range(DRAWS):
+        sub = seed if i == 0 else (seed, i)
+        case = make(sub)
+        found = _solved(case[-2], case[-1])
+        if found is not None:
+            print(f"seed={seed} draw={i} (default_rng({sub}))")
+            return (*case, *found)
+        print(f"seed={seed} draw={i} (default_rng({sub})): vacuous, next draw")
+    raise AssertionError(f"seed={seed}: none of {DRAWS} draws has a feasible initial state "
+                         "with nonzero disturbance bounds")
 
 
 CASES = [(201, 0.4, 0.0, 0.3), (202, 0.3, 0.05, "auto"), (203, 0.25, 0.1, 1.0),
@@ -113,9 +146,8 @@ CASES = [(201, 0.4, 0.0, 0.3), (202, 0.3, 0.05, "auto"), (203, 0.25, 0.1, 1.0),
 def test_margins_against_the_enumerated_worst_case(seed, ratio, additive, theta):
     """Every step: margin >= exact worst case of every row; step 1: margin == exact worst case."""
     print(f"seed={seed} ratio={ratio} additive={additive} theta={theta}")
-    sysm, Q, R, Mx, Mu, o, rng = _system(seed, ratio, additive)
-    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=theta)
-    x0, sol = _solved(mpc, rng)
+    *_, mpc, _, x0, sol = _draw(
+        seed, lambda sub: _with_mpc(_system(sub, ratio, additive), error_gain=theta))
     d = mpc.design
     tight = []
     for k in range(1, N):
@@ -129,15 +161,42 @@ def test_margins_against_the_enumerated_worst_case(seed, ratio, additive, theta)
           + " ".join(f"{t:.3f}" for t in tight))
 
 
+# seeds whose FIRST system is vacuous (only phi = 0 solves: the bounds would hold trivially);
+# the case then runs on the next non-vacuous draw of the fixed sequence
+VACUOUS_FIRST = [(301, 0.4, 0.0, 0.3), (303, 0.25, 0.1, 1.0)]
+
+
+@pytest.mark.parametrize(("seed", "ratio", "additive", "theta"), VACUOUS_FIRST)
+def test_a_seed_with_a_vacuous_first_system_still_tests_the_bounds(seed, ratio, additive, theta,
+                                                                   capsys):
+    """The seed's own system has no feasible initial state with nonzero disturbance bounds;
+    ``_draw`` takes the next draw, the same one every time (fixed sequence), with nonzero
+    margins, and the margins-vs-enumerated-worst-case test runs on it and passes."""
+    first = _with_mpc(_system(seed, ratio, additive), error_gain=theta)
+    assert _solved(first[-2], first[-1]) is None  # draw 0 is vacuous
+    picks = []
+    for _ in range(2):
+        *_, mpc, _rng, x0, sol = _draw(
+            seed, lambda sub: _with_mpc(_system(sub, ratio, additive), error_gain=theta))
+        assert np.all(sol.phi[:N - 1] > 1e-6)
+        assert np.max(mpc.design.margins.tightening(sol.phi)[1]) > 1e-6
+        picks.append((mpc.design.system.F.copy(), x0.copy()))
+    np.testing.assert_array_equal(picks[0][0], picks[1][0])
+    np.testing.assert_array_equal(picks[0][1], picks[1][1])
+    test_margins_against_the_enumerated_worst_case(seed, ratio, additive, theta)
+    out = capsys.readouterr().out
+    print(out)
+    assert f"seed={seed} draw=0 (default_rng({seed})): vacuous" in out
+
+
 @pytest.mark.parametrize(("seed", "ratio", "additive", "theta"), CASES)
 def test_error_growth_and_cost_correction_are_attained_at_step_1(seed, ratio, additive, theta):
     """||w_1|| = |D_1| ||Ex x_1 + Eu u_1|| reaches phi_1 + rho(1, 0) phi_0 (+ the additive
     channel's c_1) for some D_0 (and d_0), and the offset the true state adds at step 1,
     ||Lbar_1'(vt_1 - v_1)||, reaches cost_coef[1] @ phi: the bounds are attained, not loose."""
     print(f"seed={seed} ratio={ratio} additive={additive} theta={theta}")
-    sysm, Q, R, Mx, Mu, o, rng = _system(seed, ratio, additive)
-    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=theta)
-    x0, sol = _solved(mpc, rng)
+    *_, mpc, _, x0, sol = _draw(
+        seed, lambda sub: _with_mpc(_system(sub, ratio, additive), error_gain=theta))
     d = mpc.design
     md = d.margins
     wc = md.w_const if md.w_const is not None else np.zeros(N)
@@ -173,9 +232,8 @@ def test_uncertainty_through_state_or_input_alone_gets_margins(zero):
     the margins are positive and equal the enumerated worst case at step 1."""
     seed = 205
     print(f"seed={seed} zero={zero}")
-    sysm, Q, R, Mx, Mu, o, rng = _system(seed, 0.4, 0.0, zero=zero)
-    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=0.5)
-    x0, sol = _solved(mpc, rng)
+    *_, mpc, _, x0, sol = _draw(
+        seed, lambda sub: _with_mpc(_system(sub, 0.4, 0.0, zero=zero), error_gain=0.5))
     margin = mpc.design.margins.tightening(sol.phi)
     assert np.max(margin[1]) > 1e-6
     np.testing.assert_allclose(_worst(mpc, sol, x0, 1), margin[1], rtol=1e-9, atol=1e-12)
@@ -264,9 +322,8 @@ def test_a_margin_record_without_the_additive_constant_is_the_zero_constant():
 
     seed = 208
     print(f"seed={seed}")
-    sysm, Q, R, Mx, Mu, o, rng = _system(seed, 0.3, 0.0)
-    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o)
-    x0, sol = _solved(mpc, rng)
+    _, _, _, Mx, _, _, mpc, _, x0, sol = _draw(
+        seed, lambda sub: _with_mpc(_system(sub, 0.3, 0.0)))
     d = mpc.design
     old = pickle.loads(pickle.dumps(d))
     old.margins = dataclasses.replace(old.margins, const=None, w_const=None)
@@ -279,7 +336,7 @@ def test_a_margin_record_without_the_additive_constant_is_the_zero_constant():
     assert sol_old.cost_bound == pytest.approx(sol.cost_bound, rel=1e-9)
 
 
-def _full_block(seed: int) -> tuple:
+def _full_block(seed: int | tuple[int, int]) -> tuple:
     """A 3-state, 1-input system with two uncertainty channels (30 % of ||F||) and a two-column
     additive channel, box rows and one mixed row (with m = q the offsets could cancel the
     uncertainty's argument y_k, phi = 0: nothing to test)."""
@@ -321,9 +378,8 @@ def test_step_1_gains_are_exact_for_full_blocks(theta):
     D_0 exceeds them."""
     seed = 209
     print(f"seed={seed} theta={theta}")
-    sysm, Q, R, Mx, Mu, o, rng = _full_block(seed)
-    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=theta)
-    x0, sol = _solved(mpc, rng)
+    sysm, _, _, Mx, Mu, _, mpc, rng, x0, sol = _draw(
+        seed, lambda sub: _with_mpc(_full_block(sub), error_gain=theta))
     d, s, md = mpc.design, sysm, mpc.design.margins
     u0 = -d.K[0] @ x0 + sol.v[0]
     y0 = s.Ex @ x0 + s.Eu @ u0
