@@ -1,0 +1,132 @@
+"""Terminal rows and the "block" terminal set against independent computations (issue #11
+item 6, the mutation run of gcmpc/terminal.py).
+
+* ``terminal_rows``: nom_x x0 + nom_v v is T z_N of a simulation; the margin coefficient of
+  phi is gamma @ Cphi with gamma[i, j] = max over ||w_j|| <= 1 of T_i e_N when only w_j acts,
+  measured by SIMULATING the true system's error e_{k+1} = (F - G Kt_k) e_k + H w_k + W d_k
+  (the horizon policy u_k = -K_k z_k + v_k - Kt_k (x_k - z_k)) with unit impulses; the
+  additive channel's constant is the same for W's impulses plus gamma @ Cphi @ w_const; with
+  the uncertainty entering through the input only (Ex = 0) or the state only (Eu = 0) the
+  margins are not zero.
+* ``design_terminal_set(uncertainty="block")`` with an additive channel: at every vertex x of
+  the polytope and for every facet h'x <= b, the exact worst case over ||D||_2 <= 1 and
+  ||d||_2 <= 1 of h'x+ is h'Acl x + ||H'h|| ||E x|| + ||W'h|| (x -> ||E x|| is convex, so the
+  vertices are where the maximum over the polytope is), and it is <= b: the set is robustly
+  invariant for the full block, not only for the box; and the set lies inside the constraints.
+
+Seeds are printed; draws come from ``numpy.random.default_rng(seed)`` only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _gcmpc_helpers import random_problem
+from scipy.optimize import linprog
+from scipy.spatial import HalfspaceIntersection
+
+from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
+from gcmpc_fmu.gcmpc.terminal import design_terminal_set, terminal_rows
+
+
+def _system(seed: int, zero: str, additive: float, n: int = 3, m: int = 1, q: int = 2,
+            h: float = 0.15):
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(seed, n, m, q=q, h=h)
+    Ex, Eu = sysm.Ex.copy(), sysm.Eu.copy()
+    if zero == "Ex":
+        Ex[:] = 0.0
+    elif zero == "Eu":
+        Eu[:] = 0.0
+    W = additive * rng.standard_normal((n, 2)) if additive else None
+    return UncertainSystem(sysm.F, sysm.G, sysm.H, Ex, Eu, W), Q, R, Mx, Mu, o, rng
+
+
+def _error_map(d, j: int, B: np.ndarray) -> np.ndarray:
+    """e_N (n, cols) of the true system when only step j's disturbance acts, through B (H or
+    W), one column per unit input: simulated, x and z stepped separately."""
+    s = d.system
+    n, N = s.n, d.N
+    out = np.zeros((n, B.shape[1]))
+    v = np.zeros((N, s.m))
+    for c in range(B.shape[1]):
+        x = np.zeros(n)
+        z = np.zeros(n)
+        for k in range(N):
+            u = -d.K[k] @ z + v[k] - d.Kt[k] @ (x - z)
+            x = s.F @ x + s.G @ u + (B[:, c] if k == j else 0.0)
+            z = (s.F - s.G @ d.K[k]) @ z + s.G @ v[k]
+        out[:, c] = x - z
+    return out
+
+
+@pytest.mark.parametrize(("seed", "zero", "additive"),
+                         [(601, "", 0.05), (602, "Ex", 0.0), (603, "Eu", 0.03)])
+def test_terminal_rows_equal_the_simulated_error_impulses(seed, zero, additive):
+    print(f"seed={seed} zero={zero} additive={additive}")
+    sysm, Q, R, Mx, Mu, o, rng = _system(seed, zero, additive)
+    N = 4
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=0.5)
+    d = mpc.design
+    n, m = sysm.n, sysm.m
+    T = rng.standard_normal((3, n))
+    t = rng.uniform(0.5, 1.5, 3)
+    rows = terminal_rows(d, T, t)
+    np.testing.assert_array_equal(rows.t, t)
+    # nominal: T z_N of the simulated nominal policy
+    x0 = rng.uniform(-1.0, 1.0, n)
+    v = rng.uniform(-1.0, 1.0, N * m)
+    z = x0.copy()
+    for k in range(N):
+        z = (sysm.F - sysm.G @ d.K[k]) @ z + sysm.G @ v[k * m:(k + 1) * m]
+    np.testing.assert_allclose(rows.nom_x @ x0 + rows.nom_v @ v, T @ z, rtol=1e-10, atol=1e-10)
+    # margins: gamma from simulated impulses of H w_j
+    gam = np.stack([np.linalg.norm(T @ _error_map(d, j, sysm.H), axis=1) for j in range(N)],
+                   axis=1)
+    assert np.all(gam[:, -1] > 0)  # w_{N-1} moves x_N
+    md = d.margins
+    np.testing.assert_allclose(rows.coef, gam @ md.Cphi, rtol=1e-9, atol=1e-12)
+    assert np.all(rows.coef > 0)
+    # the additive constant
+    want = np.zeros(3)
+    if additive:
+        want += sum(np.linalg.norm(T @ _error_map(d, j, sysm.W), axis=1) for j in range(N))
+        if md.w_const is not None:
+            want += gam @ (md.Cphi @ md.w_const)
+        assert np.all(want > 0)
+    np.testing.assert_allclose(rows.const, want, rtol=1e-9, atol=1e-12)
+
+
+def _vertices(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    c = np.zeros(A.shape[1] + 1)
+    c[-1] = -1.0
+    res = linprog(c, A_ub=np.hstack([A, np.linalg.norm(A, axis=1, keepdims=True)]), b_ub=b,
+                  bounds=[(None, None)] * A.shape[1] + [(0, None)], method="highs")
+    assert res.status == 0 and res.x[-1] > 0
+    return HalfspaceIntersection(np.hstack([A, -b[:, None]]), res.x[:-1]).intersections
+
+
+@pytest.mark.parametrize(("seed", "q", "additive"), [(613, 2, 0.02), (612, 1, 0.0)])
+def test_block_terminal_set_is_invariant_for_the_exact_block_worst_case(seed, q, additive):
+    print(f"seed={seed} q={q} additive={additive}")
+    sysm, Q, R, Mx, Mu, o, _ = _system(seed, "", additive, n=2, m=1, q=q, h=0.05)
+    mpc = GCMPC(sysm, Q, R, horizon=3, Mx=Mx, Mu=Mu, o=o, error_gain=0.5)
+    d = mpc.design
+    ts = design_terminal_set(d, uncertainty="block")
+    assert ts.uncertainty == "block"
+    A, b, Kf = ts.A, ts.b, ts.Kf
+    np.testing.assert_allclose(np.linalg.norm(A, axis=1), 1.0, rtol=1e-12)
+    Acl = sysm.F - sysm.G @ Kf
+    E = sysm.Ex - sysm.Eu @ Kf
+    V = _vertices(A, b)
+    worst = -np.inf
+    for x in V:
+        for h, bh in zip(A, b, strict=True):
+            top = (h @ Acl @ x + np.linalg.norm(sysm.H.T @ h) * np.linalg.norm(E @ x)
+                   + (np.linalg.norm(sysm.W.T @ h) if sysm.W.size else 0.0))
+            worst = max(worst, top - bh)
+        # inside the constraints under u = -Kf x
+        assert np.all((Mx - Mu @ Kf) @ x <= o + 1e-7)
+    print(f"{A.shape[0]} facets, {V.shape[0]} vertices, worst h'x+ - b {worst:.3g}")
+    assert worst <= 1e-7
+    # not the trivial set: a ball of positive radius inside
+    assert ts.check["chebyshev_radius"] > 1e-3
