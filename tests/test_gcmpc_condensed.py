@@ -134,6 +134,11 @@ def test_condensed_rows_equal_the_simulated_rows(seed, m, additive, mixed, N):
                  np.linalg.norm(np.hstack([extra.nom_x, extra.nom_v]), axis=1)]
     raw = wt / cd.rs  # the row's (w, t) norm before scaling
     np.testing.assert_allclose(1.0 / cd.rs, np.maximum(raw, ROW_FLOOR * phys), rtol=1e-10)
+    # the floor acts on rows that BARELY depend on (w, t) only: every row whose (w, t) norm is
+    # at least a tenth of its physical norm is scaled to a unit (w, t) part
+    clear = raw >= 0.1 * phys
+    assert clear.any()
+    np.testing.assert_allclose(wt[clear], 1.0, rtol=1e-10)
     print(f"rows {cd.nrows}, epigraphs {cd.nt}, floored rows "
           f"{int(np.sum(raw < ROW_FLOOR * phys))}")
 
@@ -157,3 +162,39 @@ def test_a_row_with_a_tiny_w_part_is_floored_at_its_physical_norm():
     phys = np.linalg.norm(np.r_[Mx[0], Mu[0]])
     assert raw < ROW_FLOOR * phys
     assert 1.0 / cd.rs[r] == pytest.approx(ROW_FLOOR * phys, rel=1e-12)
+
+
+def test_horizon_one_accepts_input_rows_and_a_zero_row():
+    """horizon=1 refuses pure state rows (they act from k = 1 on); input rows and a zero row
+    0 x + 0 u <= 1 (which constrains nothing) are accepted, and the input rows hold."""
+    seed = 405
+    print(f"seed={seed}")
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(seed, 3, 1, q=2, h=0.15)
+    keep = ~np.any(Mu != 0, axis=1)  # the state rows ...
+    Mx1 = np.vstack([Mx[~keep], np.zeros((1, 3))])  # ... left out, a zero row added
+    Mu1 = np.vstack([Mu[~keep], np.zeros((1, 1))])
+    o1 = np.r_[o[~keep], 1.0]
+    mpc = GCMPC(sysm, Q, R, horizon=1, Mx=Mx1, Mu=Mu1, o=o1)
+    assert mpc.cd.nrows == int(np.sum(~keep))  # the zero row is not kept
+    sol = mpc.solve(rng.uniform(-1.0, 1.0, 3))
+    assert sol.status == "optimal"
+    assert np.all(Mu1[:-1] @ sol.u <= o1[:-1] + 1e-7)
+
+
+def test_an_all_zero_extra_row_keeps_the_problem_finite():
+    """An extra row 0 x0 + 0 v + 0 phi <= 1 (e.g. a degenerate terminal facet) has no norm to
+    normalize by: its scale stays finite (1) and the online problem solves as without it."""
+    seed = 406
+    print(f"seed={seed}")
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(seed, 3, 1, q=2, h=0.15)
+    base = GCMPC(sysm, Q, R, horizon=4, Mx=Mx, Mu=Mu, o=o)
+    d = base.design
+    extra = ExtraRows(nom_x=np.zeros((1, 3)), nom_v=np.zeros((1, 4)), coef=np.zeros((1, 4)),
+                      o=np.array([1.0]), step=np.array([4]))
+    cd = condense(d, extra)
+    assert np.all(np.isfinite(cd.rs)) and cd.rs[-1] == 1.0
+    assert np.all(np.isfinite(cd.Cw)) and np.all(np.isfinite(cd.Ct))
+    x0 = 0.3 * rng.uniform(-1.0, 1.0, 3)
+    a, b = base.solve(x0), GCMPC.from_design(d, extra_rows=extra).solve(x0)
+    assert a.status == b.status == "optimal"
+    np.testing.assert_allclose(b.u, a.u, rtol=1e-6, atol=1e-8)
