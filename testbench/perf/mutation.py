@@ -61,6 +61,15 @@ _GG = "tests/test_gcmpc_guarantees.py::"
 _API = "tests/test_gcmpc_api.py::"
 _ADD = "tests/test_additive_channel.py::"
 _MUT = "tests/test_gcmpc_exact_bounds.py"
+# the exact-bound tests that SOLVE (the online problem: condensed rows, formulation); the rest of
+# the file checks design-time quantities only (theta grid, eps, margin_data) and takes ~50 s
+_MUT_SOLVE = tuple(_MUT + "::" + t for t in (
+    "test_scalar_system_with_an_additive_channel_gets_its_constant",
+    "test_margins_against_the_enumerated_worst_case",
+    "test_error_growth_and_cost_correction_are_attained_at_step_1",
+    "test_uncertainty_through_state_or_input_alone_gets_margins",
+    "test_a_margin_record_without_the_additive_constant_is_the_zero_constant",
+    "test_step_1_gains_are_exact_for_full_blocks"))
 MODULE_TESTS: dict[str, tuple[str, ...]] = {
     MARGINS: (
         _MUT, _API + "test_margin_is_tight_upper_bound_on_two_state_case",
@@ -79,14 +88,16 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
         _GB + "test_cost_bound_against_a_cost_maximizing_adversary[104-2-1-1-0.3-6-auto]",
     ),
     "gcmpc_fmu/gcmpc/condensed.py": (
-        _MUT, "tests/test_gcmpc_defects.py", _API + "test_paths_agree_with_cvxpy[0-2-1]",
-        "tests/test_gcmpc_online.py::test_extra_rows_are_enforced_with_their_margins",
+        "tests/test_gcmpc_condensed.py",
         _ADD + "test_online_rows_subtract_the_constant_on_a_scalar_system",
+        "tests/test_gcmpc_online.py::test_extra_rows_are_enforced_with_their_margins",
+        *_MUT_SOLVE, "tests/test_gcmpc_defects.py", _API + "test_paths_agree_with_cvxpy[0-2-1]",
         _GG + "test_open_loop_policy_constraints_and_cost_bound[auto-2-4-2]",
         _GB + "test_margins_bound_the_multi_step_worst_case[104-2-1-1-0.3-6]",
     ),
     "gcmpc_fmu/gcmpc/formulation.py": (
-        _MUT, "tests/test_gcmpc_online.py", "tests/test_gcmpc_defects.py",
+        "tests/test_gcmpc_formulation.py", *_MUT_SOLVE, "tests/test_gcmpc_online.py",
+        "tests/test_gcmpc_defects.py",
         _API + "test_paths_agree_with_cvxpy[0-2-1]",
         _API + "test_rate_bound_holds_on_random_systems[0-2-1]",
         _API + "test_paths_agree_with_cvxpy_with_rate_bound_active[0-2-1]",
@@ -94,7 +105,8 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
         _ADD + "test_online_rows_subtract_the_constant_on_a_scalar_system",
     ),
     "gcmpc_fmu/gcmpc/terminal.py": (
-        "tests/test_terminal_set.py", "tests/test_terminal_feasibility.py",
+        "tests/test_gcmpc_terminal_rows.py", "tests/test_terminal_set.py",
+        "tests/test_terminal_feasibility.py",
     ),
 }
 
