@@ -13,6 +13,9 @@ item 6, the mutation run of gcmpc/terminal.py).
   ||d||_2 <= 1 of h'x+ is h'Acl x + ||H'h|| ||E x|| + ||W'h|| (x -> ||E x|| is convex, so the
   vertices are where the maximum over the polytope is), and it is <= b: the set is robustly
   invariant for the full block, not only for the box; and the set lies inside the constraints.
+* ``rpi_polytope`` where its LPs meet an unbounded constraint set (only some states
+  constrained) or a mapped row that is zero (a state the loop resets): a set is found, and it
+  is invariant for every vertex matrix (checked at the polytope's vertices) and inside.
 
 Seeds are printed; draws come from ``numpy.random.default_rng(seed)`` only.
 """
@@ -26,7 +29,12 @@ from scipy.optimize import linprog
 from scipy.spatial import HalfspaceIntersection
 
 from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
-from gcmpc_fmu.gcmpc.terminal import design_terminal_set, terminal_rows
+from gcmpc_fmu.gcmpc.terminal import (
+    box_vertices,
+    design_terminal_set,
+    rpi_polytope,
+    terminal_rows,
+)
 
 
 def _system(seed: int, zero: str, additive: float, n: int = 3, m: int = 1, q: int = 2,
@@ -129,4 +137,53 @@ def test_block_terminal_set_is_invariant_for_the_exact_block_worst_case(seed, q,
     print(f"{A.shape[0]} facets, {V.shape[0]} vertices, worst h'x+ - b {worst:.3g}")
     assert worst <= 1e-7
     # not the trivial set: a ball of positive radius inside
+    assert ts.check["chebyshev_radius"] > 1e-3
+
+
+def _box_invariant(ts, vertices, Cx, c) -> float:
+    """max over the polytope's vertices x, the vertex matrices A_v and the facets h'x <= b of
+    h'A_v x - b, and of the constraint rows Cx x - c (<= 0: invariant and inside)."""
+    V = _vertices(ts.A, ts.b)
+    worst = -np.inf
+    for x in V:
+        for Av in vertices:
+            worst = max(worst, float(np.max(ts.A @ (Av @ x) - ts.b)))
+        worst = max(worst, float(np.max(Cx @ x - c)))
+    return worst
+
+
+def test_constraints_on_some_states_only_give_an_invariant_set():
+    """Only |x_0| <= 1 is constrained (the constraint set is a slab, unbounded in x_1): the
+    first LPs of the pre-set iteration are unbounded, which is "not redundant", not "empty";
+    the maximal set is bounded (x_1 moves x_0), invariant for every vertex matrix and inside."""
+    F = np.array([[1.0, 0.1], [0.0, 1.0]])
+    G = np.array([[0.005], [0.1]])
+    H = np.array([[0.0], [0.02]])
+    Ex, Eu = np.array([[0.5, 0.0]]), np.zeros((1, 1))
+    Kf = np.array([[6.0, 4.0]])
+    Mx, Mu, o = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.zeros((2, 1)), np.array([1.0, 1.0])
+    ts = rpi_polytope(F, G, H, Ex, Eu, Kf, Mx, Mu, o)
+    assert ts.check["chebyshev_radius"] > 1e-3
+    assert ts.A.shape[0] > 2  # rows beyond the slab: the set is bounded
+    worst = _box_invariant(ts, box_vertices(F, G, H, Ex, Eu, Kf), Mx - Mu @ Kf, o)
+    print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, worst {worst:.3g}")
+    assert worst <= 1e-7
+
+
+def test_a_state_the_loop_resets_gives_zero_mapped_rows_and_a_set():
+    """x_1+ = 0 (a state the closed loop resets every step): the pre-set of |x_1| <= 1 maps
+    to the zero row 0 x <= 1 (always true, skipped); the set is found, invariant and inside."""
+    F = np.array([[0.9, 0.3], [0.0, 0.0]])
+    G = np.array([[0.1], [0.0]])
+    H = np.array([[0.05], [0.0]])
+    Ex, Eu = np.array([[1.0, 0.0]]), np.zeros((1, 1))
+    Kf = np.array([[1.0, 0.0]])
+    Mx = np.vstack([np.eye(2), -np.eye(2)])
+    Mu, o = np.zeros((4, 1)), np.array([1.0, 1.0, 1.0, 1.0])
+    vs = box_vertices(F, G, H, Ex, Eu, Kf)
+    assert all(np.all(Av[1] == 0) for Av in vs)  # the row of x_1 maps to zero
+    ts = rpi_polytope(F, G, H, Ex, Eu, Kf, Mx, Mu, o)
+    worst = _box_invariant(ts, vs, Mx - Mu @ Kf, o)
+    print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, worst {worst:.3g}")
+    assert worst <= 1e-7
     assert ts.check["chebyshev_radius"] > 1e-3
