@@ -15,7 +15,8 @@ item 6, the mutation run of gcmpc/terminal.py).
   invariant for the full block, not only for the box; and the set lies inside the constraints.
 * ``rpi_polytope`` where its LPs meet an unbounded constraint set (only some states
   constrained) or a mapped row that is zero (a state the loop resets): a set is found, and it
-  is invariant for every vertex matrix (checked at the polytope's vertices) and inside.
+  is invariant for every vertex matrix (checked at the polytope's vertices) and inside, and
+  every row of the returned sets is a facet (the redundant ones are removed).
 
 Seeds are printed; draws come from ``numpy.random.default_rng(seed)`` only.
 """
@@ -138,6 +139,19 @@ def test_block_terminal_set_is_invariant_for_the_exact_block_worst_case(seed, q,
     assert worst <= 1e-7
     # not the trivial set: a ball of positive radius inside
     assert ts.check["chebyshev_radius"] > 1e-3
+    assert _irredundant(A, b)
+
+
+def _irredundant(A: np.ndarray, b: np.ndarray) -> bool:
+    """Every row is a facet: without it, its own maximum over the others exceeds its bound
+    (the set's redundant rows are removed; scipy's LP, not the module's)."""
+    for i in range(A.shape[0]):
+        others = np.delete(np.arange(A.shape[0]), i)
+        res = linprog(-A[i], A_ub=A[others], b_ub=b[others], bounds=[(None, None)] * A.shape[1],
+                      method="highs")
+        if res.status == 0 and -res.fun <= b[i] + 1e-9:
+            return False
+    return True
 
 
 def _box_invariant(ts, vertices, Cx, c) -> float:
@@ -165,6 +179,7 @@ def test_constraints_on_some_states_only_give_an_invariant_set():
     ts = rpi_polytope(F, G, H, Ex, Eu, Kf, Mx, Mu, o)
     assert ts.check["chebyshev_radius"] > 1e-3
     assert ts.A.shape[0] > 2  # rows beyond the slab: the set is bounded
+    assert _irredundant(ts.A, ts.b)
     worst = _box_invariant(ts, box_vertices(F, G, H, Ex, Eu, Kf), Mx - Mu @ Kf, o)
     print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, worst {worst:.3g}")
     assert worst <= 1e-7
