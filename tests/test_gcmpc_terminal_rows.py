@@ -202,3 +202,37 @@ def test_a_state_the_loop_resets_gives_zero_mapped_rows_and_a_set():
     print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, worst {worst:.3g}")
     assert worst <= 1e-7
     assert ts.check["chebyshev_radius"] > 1e-3
+
+
+@pytest.mark.parametrize("seed", [621, 623])
+def test_constrained_states_are_those_that_reach_a_constrained_state(seed):
+    """``constrained_states``: the states of the rows' Mx columns and every state that moves
+    one of them through F or H Ex, over any number of steps; computed here from the powers of
+    the nonnegative influence matrix |F| + |H| |Ex| (x_j reaches x_i in k steps iff entry (i, j)
+    of its k-th power is positive)."""
+    from types import SimpleNamespace
+
+    from gcmpc_fmu.gcmpc.terminal import constrained_states
+
+    print(f"seed={seed}")
+    rng = np.random.default_rng(seed)
+    n, q = 6, 2
+    F = rng.standard_normal((n, n)) * (rng.uniform(size=(n, n)) < 0.25)
+    H = rng.standard_normal((n, q)) * (rng.uniform(size=(n, q)) < 0.4)
+    Ex = rng.standard_normal((q, n)) * (rng.uniform(size=(q, n)) < 0.3)
+    Mx = np.zeros((2, n))
+    Mx[0, rng.integers(n)] = 1.0
+    Mx[1, rng.integers(n)] = -1.0
+    design = SimpleNamespace(system=SimpleNamespace(F=F, H=H, Ex=Ex), Mx=Mx)
+    A = ((np.abs(F) + np.abs(H) @ np.abs(Ex)) > 0).astype(float)
+    reach = np.eye(n)
+    acc = np.eye(n)
+    for _ in range(n):
+        acc = (acc @ A > 0).astype(float)
+        reach = reach + acc
+    rows = np.any(Mx != 0, axis=0)
+    want = np.flatnonzero(np.any(reach[rows] > 0, axis=0))
+    got = constrained_states(design)
+    print(f"constrained {rows.nonzero()[0].tolist()} -> states {want.tolist()}")
+    np.testing.assert_array_equal(got, want)
+    assert 0 < want.size < n  # a proper subset: states in and out both matter
