@@ -1,0 +1,238 @@
+"""Terminal rows and the "block" terminal set against independent computations (issue #11
+item 6, the mutation run of gcmpc/terminal.py).
+
+* ``terminal_rows``: nom_x x0 + nom_v v is T z_N of a simulation; the margin coefficient of
+  phi is gamma @ Cphi with gamma[i, j] = max over ||w_j|| <= 1 of T_i e_N when only w_j acts,
+  measured by SIMULATING the true system's error e_{k+1} = (F - G Kt_k) e_k + H w_k + W d_k
+  (the horizon policy u_k = -K_k z_k + v_k - Kt_k (x_k - z_k)) with unit impulses; the
+  additive channel's constant is the same for W's impulses plus gamma @ Cphi @ w_const; with
+  the uncertainty entering through the input only (Ex = 0) or the state only (Eu = 0) the
+  margins are not zero.
+* ``design_terminal_set(uncertainty="block")`` with an additive channel: at every vertex x of
+  the polytope and for every facet h'x <= b, the exact worst case over ||D||_2 <= 1 and
+  ||d||_2 <= 1 of h'x+ is h'Acl x + ||H'h|| ||E x|| + ||W'h|| (x -> ||E x|| is convex, so the
+  vertices are where the maximum over the polytope is), and it is <= b: the set is robustly
+  invariant for the full block, not only for the box; and the set lies inside the constraints.
+* ``rpi_polytope`` where its LPs meet an unbounded constraint set (only some states
+  constrained) or a mapped row that is zero (a state the loop resets): a set is found, and it
+  is invariant for every vertex matrix (checked at the polytope's vertices) and inside, and
+  every row of the returned sets is a facet (the redundant ones are removed).
+
+Seeds are printed; draws come from ``numpy.random.default_rng(seed)`` only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _gcmpc_helpers import random_problem
+from scipy.optimize import linprog
+from scipy.spatial import HalfspaceIntersection
+
+from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
+from gcmpc_fmu.gcmpc.terminal import (
+    box_vertices,
+    design_terminal_set,
+    rpi_polytope,
+    terminal_rows,
+)
+
+
+def _system(seed: int, zero: str, additive: float, n: int = 3, m: int = 1, q: int = 2,
+            h: float = 0.15):
+    sysm, Q, R, Mx, Mu, o, rng = random_problem(seed, n, m, q=q, h=h)
+    Ex, Eu = sysm.Ex.copy(), sysm.Eu.copy()
+    if zero == "Ex":
+        Ex[:] = 0.0
+    elif zero == "Eu":
+        Eu[:] = 0.0
+    W = additive * rng.standard_normal((n, 2)) if additive else None
+    return UncertainSystem(sysm.F, sysm.G, sysm.H, Ex, Eu, W), Q, R, Mx, Mu, o, rng
+
+
+def _error_map(d, j: int, B: np.ndarray) -> np.ndarray:
+    """e_N (n, cols) of the true system when only step j's disturbance acts, through B (H or
+    W), one column per unit input: simulated, x and z stepped separately."""
+    s = d.system
+    n, N = s.n, d.N
+    out = np.zeros((n, B.shape[1]))
+    v = np.zeros((N, s.m))
+    for c in range(B.shape[1]):
+        x = np.zeros(n)
+        z = np.zeros(n)
+        for k in range(N):
+            u = -d.K[k] @ z + v[k] - d.Kt[k] @ (x - z)
+            x = s.F @ x + s.G @ u + (B[:, c] if k == j else 0.0)
+            z = (s.F - s.G @ d.K[k]) @ z + s.G @ v[k]
+        out[:, c] = x - z
+    return out
+
+
+@pytest.mark.parametrize(("seed", "zero", "additive"),
+                         [(601, "", 0.05), (602, "Ex", 0.0), (603, "Eu", 0.03)])
+def test_terminal_rows_equal_the_simulated_error_impulses(seed, zero, additive):
+    print(f"seed={seed} zero={zero} additive={additive}")
+    sysm, Q, R, Mx, Mu, o, rng = _system(seed, zero, additive)
+    N = 4
+    mpc = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o, error_gain=0.5)
+    d = mpc.design
+    n, m = sysm.n, sysm.m
+    T = rng.standard_normal((3, n))
+    t = rng.uniform(0.5, 1.5, 3)
+    rows = terminal_rows(d, T, t)
+    np.testing.assert_array_equal(rows.t, t)
+    # nominal: T z_N of the simulated nominal policy
+    x0 = rng.uniform(-1.0, 1.0, n)
+    v = rng.uniform(-1.0, 1.0, N * m)
+    z = x0.copy()
+    for k in range(N):
+        z = (sysm.F - sysm.G @ d.K[k]) @ z + sysm.G @ v[k * m:(k + 1) * m]
+    np.testing.assert_allclose(rows.nom_x @ x0 + rows.nom_v @ v, T @ z, rtol=1e-10, atol=1e-10)
+    # margins: gamma from simulated impulses of H w_j
+    gam = np.stack([np.linalg.norm(T @ _error_map(d, j, sysm.H), axis=1) for j in range(N)],
+                   axis=1)
+    assert np.all(gam[:, -1] > 0)  # w_{N-1} moves x_N
+    md = d.margins
+    np.testing.assert_allclose(rows.coef, gam @ md.Cphi, rtol=1e-9, atol=1e-12)
+    assert np.all(rows.coef > 0)
+    # the additive constant
+    want = np.zeros(3)
+    if additive:
+        want += sum(np.linalg.norm(T @ _error_map(d, j, sysm.W), axis=1) for j in range(N))
+        if md.w_const is not None:
+            want += gam @ (md.Cphi @ md.w_const)
+        assert np.all(want > 0)
+    np.testing.assert_allclose(rows.const, want, rtol=1e-9, atol=1e-12)
+
+
+def _vertices(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    c = np.zeros(A.shape[1] + 1)
+    c[-1] = -1.0
+    res = linprog(c, A_ub=np.hstack([A, np.linalg.norm(A, axis=1, keepdims=True)]), b_ub=b,
+                  bounds=[(None, None)] * A.shape[1] + [(0, None)], method="highs")
+    assert res.status == 0 and res.x[-1] > 0
+    return HalfspaceIntersection(np.hstack([A, -b[:, None]]), res.x[:-1]).intersections
+
+
+@pytest.mark.parametrize(("seed", "q", "additive"), [(613, 2, 0.02), (612, 1, 0.0)])
+def test_block_terminal_set_is_invariant_for_the_exact_block_worst_case(seed, q, additive):
+    print(f"seed={seed} q={q} additive={additive}")
+    sysm, Q, R, Mx, Mu, o, _ = _system(seed, "", additive, n=2, m=1, q=q, h=0.05)
+    mpc = GCMPC(sysm, Q, R, horizon=3, Mx=Mx, Mu=Mu, o=o, error_gain=0.5)
+    d = mpc.design
+    ts = design_terminal_set(d, uncertainty="block")
+    assert ts.uncertainty == "block"
+    A, b, Kf = ts.A, ts.b, ts.Kf
+    np.testing.assert_allclose(np.linalg.norm(A, axis=1), 1.0, rtol=1e-12)
+    Acl = sysm.F - sysm.G @ Kf
+    E = sysm.Ex - sysm.Eu @ Kf
+    V = _vertices(A, b)
+    worst = -np.inf
+    for x in V:
+        for h, bh in zip(A, b, strict=True):
+            top = (h @ Acl @ x + np.linalg.norm(sysm.H.T @ h) * np.linalg.norm(E @ x)
+                   + (np.linalg.norm(sysm.W.T @ h) if sysm.W.size else 0.0))
+            worst = max(worst, top - bh)
+        # inside the constraints under u = -Kf x
+        assert np.all((Mx - Mu @ Kf) @ x <= o + 1e-7)
+    print(f"{A.shape[0]} facets, {V.shape[0]} vertices, worst h'x+ - b {worst:.3g}")
+    assert worst <= 1e-7
+    # not the trivial set: a ball of positive radius inside
+    assert ts.check["chebyshev_radius"] > 1e-3
+    assert _irredundant(A, b)
+
+
+def _irredundant(A: np.ndarray, b: np.ndarray) -> bool:
+    """Every row is a facet: without it, its own maximum over the others exceeds its bound
+    (the set's redundant rows are removed; scipy's LP, not the module's)."""
+    for i in range(A.shape[0]):
+        others = np.delete(np.arange(A.shape[0]), i)
+        res = linprog(-A[i], A_ub=A[others], b_ub=b[others], bounds=[(None, None)] * A.shape[1],
+                      method="highs")
+        if res.status == 0 and -res.fun <= b[i] + 1e-9:
+            return False
+    return True
+
+
+def _box_invariant(ts, vertices, Cx, c) -> float:
+    """max over the polytope's vertices x, the vertex matrices A_v and the facets h'x <= b of
+    h'A_v x - b, and of the constraint rows Cx x - c (<= 0: invariant and inside)."""
+    V = _vertices(ts.A, ts.b)
+    worst = -np.inf
+    for x in V:
+        for Av in vertices:
+            worst = max(worst, float(np.max(ts.A @ (Av @ x) - ts.b)))
+        worst = max(worst, float(np.max(Cx @ x - c)))
+    return worst
+
+
+def test_constraints_on_some_states_only_give_an_invariant_set():
+    """Only |x_0| <= 1 is constrained (the constraint set is a slab, unbounded in x_1): the
+    first LPs of the pre-set iteration are unbounded, which is "not redundant", not "empty";
+    the maximal set is bounded (x_1 moves x_0), invariant for every vertex matrix and inside."""
+    F = np.array([[1.0, 0.1], [0.0, 1.0]])
+    G = np.array([[0.005], [0.1]])
+    H = np.array([[0.0], [0.02]])
+    Ex, Eu = np.array([[0.5, 0.0]]), np.zeros((1, 1))
+    Kf = np.array([[6.0, 4.0]])
+    Mx, Mu, o = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.zeros((2, 1)), np.array([1.0, 1.0])
+    ts = rpi_polytope(F, G, H, Ex, Eu, Kf, Mx, Mu, o)
+    assert ts.check["chebyshev_radius"] > 1e-3
+    assert ts.A.shape[0] > 2  # rows beyond the slab: the set is bounded
+    assert _irredundant(ts.A, ts.b)
+    worst = _box_invariant(ts, box_vertices(F, G, H, Ex, Eu, Kf), Mx - Mu @ Kf, o)
+    print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, worst {worst:.3g}")
+    assert worst <= 1e-7
+
+
+def test_a_state_the_loop_resets_gives_zero_mapped_rows_and_a_set():
+    """x_1+ = 0 (a state the closed loop resets every step): the pre-set of |x_1| <= 1 maps
+    to the zero row 0 x <= 1 (always true, skipped); the set is found, invariant and inside."""
+    F = np.array([[0.9, 0.3], [0.0, 0.0]])
+    G = np.array([[0.1], [0.0]])
+    H = np.array([[0.05], [0.0]])
+    Ex, Eu = np.array([[1.0, 0.0]]), np.zeros((1, 1))
+    Kf = np.array([[1.0, 0.0]])
+    Mx = np.vstack([np.eye(2), -np.eye(2)])
+    Mu, o = np.zeros((4, 1)), np.array([1.0, 1.0, 1.0, 1.0])
+    vs = box_vertices(F, G, H, Ex, Eu, Kf)
+    assert all(np.all(Av[1] == 0) for Av in vs)  # the row of x_1 maps to zero
+    ts = rpi_polytope(F, G, H, Ex, Eu, Kf, Mx, Mu, o)
+    worst = _box_invariant(ts, vs, Mx - Mu @ Kf, o)
+    print(f"{ts.A.shape[0]} facets, {ts.iterations} iterations, worst {worst:.3g}")
+    assert worst <= 1e-7
+    assert ts.check["chebyshev_radius"] > 1e-3
+
+
+@pytest.mark.parametrize("seed", [621, 623])
+def test_constrained_states_are_those_that_reach_a_constrained_state(seed):
+    """``constrained_states``: the states of the rows' Mx columns and every state that moves
+    one of them through F or H Ex, over any number of steps; computed here from the powers of
+    the nonnegative influence matrix |F| + |H| |Ex| (x_j reaches x_i in k steps iff entry (i, j)
+    of its k-th power is positive)."""
+    from types import SimpleNamespace
+
+    from gcmpc_fmu.gcmpc.terminal import constrained_states
+
+    print(f"seed={seed}")
+    rng = np.random.default_rng(seed)
+    n, q = 6, 2
+    F = rng.standard_normal((n, n)) * (rng.uniform(size=(n, n)) < 0.25)
+    H = rng.standard_normal((n, q)) * (rng.uniform(size=(n, q)) < 0.4)
+    Ex = rng.standard_normal((q, n)) * (rng.uniform(size=(q, n)) < 0.3)
+    Mx = np.zeros((2, n))
+    Mx[0, rng.integers(n)] = 1.0
+    Mx[1, rng.integers(n)] = -1.0
+    design = SimpleNamespace(system=SimpleNamespace(F=F, H=H, Ex=Ex), Mx=Mx)
+    A = ((np.abs(F) + np.abs(H) @ np.abs(Ex)) > 0).astype(float)
+    reach = np.eye(n)
+    acc = np.eye(n)
+    for _ in range(n):
+        acc = (acc @ A > 0).astype(float)
+        reach = reach + acc
+    rows = np.any(Mx != 0, axis=0)
+    want = np.flatnonzero(np.any(reach[rows] > 0, axis=0))
+    got = constrained_states(design)
+    print(f"constrained {rows.nonzero()[0].tolist()} -> states {want.tolist()}")
+    np.testing.assert_array_equal(got, want)
+    assert 0 < want.size < n  # a proper subset: states in and out both matter
