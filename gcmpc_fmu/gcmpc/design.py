@@ -49,6 +49,10 @@ class Design:
     eps_max: float
     margins: MarginData
     check: dict = field(default_factory=dict)
+    # (nr,) ints: row i is constrained at the prediction steps k < row_steps[i] only (a row
+    # horizon chosen at design time, e.g. rows whose tube is wider than their bound at the far
+    # steps); None: every step (a record pickled before the field: None)
+    row_steps: np.ndarray | None = None
 
     @property
     def P0(self) -> np.ndarray:
@@ -61,8 +65,10 @@ class Design:
 
     @property
     def Kt(self) -> np.ndarray:
-        """Error-feedback gains Kt_k = theta K_k, shape (N, m, n)."""
-        return self.margins.theta * self.K
+        """Error-feedback gains Kt_k (theta K_k unless the margins were given others), shape
+        (N, m, n)."""
+        kt = getattr(self.margins, "Kt", None)  # None on a record pickled before the field
+        return self.margins.theta * self.K if kt is None else kt
 
 
 def _psd_check(name: str, A: np.ndarray, strict: bool) -> None:

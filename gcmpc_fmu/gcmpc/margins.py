@@ -1,5 +1,8 @@
 """Robustness margins (constraint tightening) for one consistent error-feedback gain.
 
+The error gain is Kt_k = theta K_k (``theta``), or any given sequence Kt_k (``Kt``); with a
+given Kt the cost correction below uses K_k - Kt_k in place of (1 - theta) K_k.
+
 Split the true state x_k = z_k + e_k into the nominal prediction z and the error e:
 
     z_{k+1} = (F - G K_k) z_k + G v_k,  z_0 = x_0
@@ -56,6 +59,7 @@ class MarginData:
     ||w_k|| <= (Cphi @ (phi + w_const))_k. cost_coef (N, N): ||Lbar_k' (1 - theta) K_k e_k|| <=
     cost_coef[k] @ phi (extra offset; with d = 0: the cost bound is for d = 0, docs/gcmpc.md).
     (``const`` / ``w_const`` None on a record pickled before the additive channel: zero.)
+    ``Kt`` (N, m, n): the error gains when they were given (None: theta K).
     """
 
     theta: float
@@ -65,6 +69,7 @@ class MarginData:
     cost_coef: np.ndarray
     const: np.ndarray | None = None
     w_const: np.ndarray | None = None
+    Kt: np.ndarray | None = None
 
     def const_or_zero(self) -> np.ndarray:
         """The constant tightening (N, nr), zeros when there is none."""
@@ -81,19 +86,24 @@ class MarginData:
 def margin_data(
     F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu: np.ndarray,
     K: np.ndarray, Lbar: np.ndarray, Mx: np.ndarray, Mu: np.ndarray, theta: float,
-    W: np.ndarray | None = None,
+    W: np.ndarray | None = None, Kt: np.ndarray | None = None,
 ) -> MarginData:
     """Margin coefficients; ``Lbar[k]`` is the Cholesky factor of Rbar_k (Rbar = L L');
-    ``W`` (n, p) the additive channel (None: none)."""
+    ``W`` (n, p) the additive channel (None: none); ``Kt`` (N, m, n) the error gains (None:
+    theta K; given, ``theta`` is only recorded)."""
     N = K.shape[0]
     nr = Mx.shape[0]
-    Kt = theta * K
+    given = Kt is not None
+    Kt = np.asarray(Kt, dtype=float) if given else theta * K
+    if Kt.shape != K.shape:
+        raise ValueError(f"Kt has shape {Kt.shape}, expected {K.shape} (that of K)")
     mult = H.shape[1] > 0 and bool(np.any(H)) and bool(np.any(Ex) or np.any(Eu))
     add = W is not None and W.size > 0 and bool(np.any(W))
     z = np.zeros((N, N))
     if not mult and not add:
         return MarginData(theta=float(theta), rho=z, Cphi=np.eye(N), coef=np.zeros((N, nr, N)),
-                          cost_coef=z.copy(), const=np.zeros((N, nr)), w_const=np.zeros(N))
+                          cost_coef=z.copy(), const=np.zeros((N, nr)), w_const=np.zeros(N),
+                          Kt=Kt if given else None)
     rho = np.zeros((N, N))
     Gam = np.zeros((N, nr, N))
     cc = np.zeros((N, N))
@@ -107,7 +117,9 @@ def margin_data(
             if mult:
                 rho[k, j] = np.linalg.norm((Ex - Eu @ Kt[k]) @ PH, 2)
                 Gam[k, :, j] = np.linalg.norm((Mx - Mu @ Kt[k]) @ PH, axis=1)
-                if theta < 1.0:
+                if given:
+                    cc[k, j] = np.linalg.norm(Lbar[k].T @ (K[k] - Kt[k]) @ PH, 2)
+                elif theta < 1.0:
                     cc[k, j] = (1.0 - theta) * np.linalg.norm(Lbar[k].T @ K[k] @ PH, 2)
                 PH = Ae @ PH
             if add:
@@ -120,7 +132,7 @@ def margin_data(
     coef = np.einsum("kij,jl->kil", Gam, Cphi)
     const = np.einsum("kij,j->ki", Gam, Cphi @ c) + GamW
     return MarginData(theta=float(theta), rho=rho, Cphi=Cphi, coef=coef, cost_coef=cc @ Cphi,
-                      const=const, w_const=c)
+                      const=const, w_const=c, Kt=Kt if given else None)
 
 
 def choose_theta(
