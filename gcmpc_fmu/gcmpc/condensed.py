@@ -5,7 +5,9 @@ variable t_k >= ||sy_k y_k|| per disturbance bound that matters (y_k = (Ex - Eu 
 phi_k = ||y_k||, sy_k a fixed scale), and optionally one slack per kept constraint row and step.
 
 Kept rows: every (k, i) for k = 0..N-1, except the pure state rows (Mu_i = 0) at k = 0, which
-involve only the measured state. Each kept row r = (k, i) reads, normalized by rs_r > 0,
+involve only the measured state, and the steps k >= ``design.row_steps[i]`` of a row with a
+row horizon (:class:`.design.Design`: not constrained there). Each kept row r = (k, i) reads,
+normalized by rs_r > 0,
 
     rs_r [cw_r w + sum_j (coef[k, i, j] / sy_j) t_j] <= rs_r (o_i - const_r - cx_r x0) + s_r,
 
@@ -153,10 +155,12 @@ def condense(d: Design, extra: ExtraRows | None = None) -> Condensed:
     Mx, Mu = d.Mx, d.Mu
     nr = Mx.shape[0]
     pure_state = ~np.any(Mu != 0, axis=1)
+    steps = getattr(d, "row_steps", None)
+    steps = np.full(nr, N) if steps is None else np.asarray(steps, dtype=int)
     rk, ri = [], []
     for k in range(N):
         for i in range(nr):
-            if k == 0 and pure_state[i]:
+            if (k == 0 and pure_state[i]) or k >= steps[i]:
                 continue
             if not (np.any(Mx[i]) or np.any(Mu[i])):
                 continue
