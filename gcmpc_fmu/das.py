@@ -101,6 +101,9 @@ REASONS: tuple[str, ...] = (*SOLVER_REASONS, DEADLINE, INVALID)
 _CLOCKS: dict[str, Callable[[], float]] = {"cpu": time.thread_time, "wall": time.perf_counter}
 FRONT_ANGLE = ("mid-step", "start")  # DasSettings.front_angle
 DEFAULT_VX_REFINE = 0.05  # "gcmpc" default DesignSpec.vx_refine on the default speed grid
+# "gcmpc" default DesignSpec.rear_slip_steps with the refined grid: the rear-slip rows at the
+# prediction steps k = 1..10 of N = 15 (docs/guarantee.md, "The rear-slip row horizon")
+DEFAULT_REAR_SLIP_STEPS = 11
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
 
 
@@ -818,8 +821,11 @@ def _spec_and_settings(vehicle: VehicleParams | None, box: Any, Ts: float | None
             and getattr(b, "has_additive", False)):
         # a box with an additive channel (sized for the model within 2.5 % of the measured
         # speed, docs/guarantee.md): the default speed grid refined; an explicit grid or spec
-        # is used as given, and without an additive channel the default grid (63 designs)
+        # is used as given, and without an additive channel the default grid (63 designs);
+        # with it the rear-slip rows' horizon (their tube is as wide as their bound at the far
+        # steps: slack on 1.4-3.3 % of the switching-tire slalom's steps without it)
         spec_kw.setdefault("vx_refine", DEFAULT_VX_REFINE)
+        spec_kw.setdefault("rear_slip_steps", DEFAULT_REAR_SLIP_STEPS)
     base = objects.get("spec") or DesignSpec()
     return dataclasses.replace(base, **spec_kw), das_kw, objects
 
@@ -840,7 +846,8 @@ def make_gcmpc(vehicle: VehicleParams | None = None, box: Any = None, Ts: float 
     naming it. With a box that has an additive channel (``add_vy`` / ``add_r``) and without
     ``vx_grid`` or ``spec``, the default speed grid is refined (``vx_refine`` =
     :data:`DEFAULT_VX_REFINE`: 350 designs instead of 63, cached): the additive bound is sized
-    for that model."""
+    for that model; and the rear-slip rows are constrained at the prediction steps
+    k < :data:`DEFAULT_REAR_SLIP_STEPS` only (``rear_slip_steps``, ``docs/guarantee.md``)."""
     return _build("gcmpc", vehicle, box, Ts, config, nominal=False)
 
 

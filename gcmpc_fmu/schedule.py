@@ -48,6 +48,7 @@ from gcmpc_fmu.envelope import (
     tracking_cost,
 )
 from gcmpc_fmu.gcmpc import Design, GCMPCError, UncertainSystem, make_design
+from gcmpc_fmu.gcmpc.margins import MarginData, margin_data
 from gcmpc_fmu.uncertain_tire import TireEnvelope, UncertaintyBox, axle_envelopes
 from gcmpc_fmu.vehicle import VehicleParams
 
@@ -57,6 +58,11 @@ DEFAULT_ALPHA_GRID_DEG = (-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0)
 _SOURCE_MODULES = ("uncertain_tire.py", "afi.py", "envelope.py", "tire.py", "vehicle.py")
 # the library modules that compute a Design (make_design and what it calls)
 _LIBRARY_DESIGN_MODULES = ("design.py", "riccati.py", "margins.py", "lmi.py", "system.py")
+ERROR_GAINS = ("theta", "tube")  # DesignSpec.error_gain
+# the candidate error gains of error_gain="tube": theta K_k on the library's grid, and the
+# rear-slip LQR gains of these input weights (normalized rear-slip row, input in kN)
+TUBE_THETAS = tuple(float(t) for t in np.linspace(0.05, 1.0, 20))
+TUBE_SLIP_WEIGHTS = (3e-3, 1e-2, 3e-2, 1e-1, 3e-1)
 
 
 @dataclass(frozen=True)
@@ -77,6 +83,13 @@ class DesignSpec:
     (:attr:`design_vx_grid`), each spacing at most this fraction of its lower speed.
     The box's additive bounds (``box.add_vy``, ``box.add_r``) enter every design as the
     library's additive channel W (:func:`gcmpc_fmu.afi.additive_matrices`).
+    ``error_gain``: the error feedback of the margins (the tube), "theta" (the library's
+    theta K_k, theta minimizing the sum of the row-normalized margins) or "tube"
+    (:func:`tube_margins`: the candidate gain whose widest row of the tube is the narrowest).
+    ``rear_slip_steps`` (None: off): the rear-slip rows are constrained at the prediction
+    steps k < rear_slip_steps only (the design's ``row_steps``; the yaw-rate and front-force
+    rows at every step): at the far steps their tube is as wide as the bound itself
+    (``docs/guarantee.md``, "Where the slack is used").
     """
 
     params: VehicleParams = field(default_factory=VehicleParams)
@@ -94,8 +107,16 @@ class DesignSpec:
     slip_window_deg: float | None = None
     vx_cell: bool = False
     vx_refine: float | None = None
+    error_gain: str = "theta"
+    rear_slip_steps: int | None = None
 
     def __post_init__(self) -> None:
+        ks = self.rear_slip_steps
+        if ks is not None and not (isinstance(ks, int) and 2 <= ks <= self.horizon):
+            raise ValueError(f"rear_slip_steps must be None or a step in [2, horizon], got "
+                             f"{ks!r}")
+        if self.error_gain not in ERROR_GAINS:
+            raise ValueError(f"error_gain must be one of {ERROR_GAINS}, got {self.error_gain!r}")
         rf = self.vx_refine
         if rf is not None and not (isinstance(rf, int | float) and 0.0 < rf < 1.0):
             raise ValueError(f"vx_refine must be None or a relative spacing in (0, 1), got {rf!r}")
@@ -134,6 +155,10 @@ class DesignSpec:
                 del fields_["box"][name]
         if fields_["vx_refine"] is None:  # the key of a spec without the field
             del fields_["vx_refine"]
+        if fields_["error_gain"] == "theta":  # the key of a spec without the field
+            del fields_["error_gain"]
+        if fields_["rear_slip_steps"] is None:  # the key of a spec without the field
+            del fields_["rear_slip_steps"]
         h.update(repr(fields_).encode())
         h.update(_source_fingerprint().encode())
         return h.hexdigest()
@@ -158,7 +183,8 @@ def _source_fingerprint() -> str:
         if f.exists():
             h.update(f.name.encode())
             h.update(f.read_bytes())
-    for fn in (compute_design, build_schedule, DesignSpec):
+    for fn in (compute_design, with_row_steps, tube_width, tube_margins, build_schedule,
+               DesignSpec):
         h.update(inspect.getsource(fn).encode())
     return h.hexdigest()
 
@@ -180,9 +206,74 @@ def compute_design(spec: DesignSpec, system: AugmentedSystem,
         # eps = inf for H != 0 with Ex = Eu = 0).
         H = np.zeros_like(H)
     usys = UncertainSystem(system.F, system.G, H, system.Ex, system.Eu, system.W)
-    return make_design(usys, cost.Q, cost.R, spec.horizon, cons.Mx, cons.Mu,
-                       cons.o_at(system.vx),
-                       eps_fraction=spec.eps_fraction)
+    d = make_design(usys, cost.Q, cost.R, spec.horizon, cons.Mx, cons.Mu,
+                    cons.o_at(system.vx),
+                    eps_fraction=spec.eps_fraction)
+    if spec.error_gain == "tube" and not usys.is_nominal:
+        d = dataclasses.replace(d, margins=tube_margins(d))
+    return with_row_steps(spec, d)
+
+
+def with_row_steps(spec: DesignSpec, d: Design) -> Design:
+    """``d`` with the row horizon of ``spec.rear_slip_steps`` on its rear-slip rows (the rows
+    of Mx on vy - b r: ``envelope.ROW_NAMES`` 0, 1), the others at every step."""
+    if spec.rear_slip_steps is None:
+        return d
+    steps = np.full(d.Mx.shape[0], d.N)
+    steps[:2] = spec.rear_slip_steps
+    return dataclasses.replace(d, row_steps=steps)
+
+
+def tube_width(design: Design, md: MarginData) -> float:
+    """The widest row of the tube: max over steps k and rows i of the tightening at the
+    disturbance bound phi_k = 1 per step (1 kN of uncertain force), relative to |o_i|."""
+    t = md.tightening(np.ones(design.N))
+    o = np.abs(design.o)
+    o[o == 0] = 1.0
+    return float(np.max(t / o[None, :]))
+
+
+def tube_margins(design: Design) -> MarginData:
+    """The margins of the error gain with the narrowest tube (:func:`tube_width`) among: the
+    design's own (the library's theta choice), theta K_k for theta in :data:`TUBE_THETAS`, and
+    the constant gains on (vy, r) of the discrete LQR of the error that weights the rear-slip
+    row (Mx_alpha e)^2 against w_u u^2, w_u in :data:`TUBE_SLIP_WEIGHTS` (the front force
+    steers the rear slip only through the yaw rate: a gain aimed at it, not at the tracking).
+
+    The margins are those of :func:`gcmpc_fmu.gcmpc.margins.margin_data` for that gain: sound
+    for any error gain (the error policy u = -K z + v - Kt e, ``docs/gcmpc.md``), with the cost
+    correction of K - Kt. Only the tube changes: the nominal gains K, P and eps are the
+    design's."""
+    import scipy.linalg as sla
+
+    s = design.system
+    W = s.W if s.has_additive else None
+    best, best_w = design.margins, tube_width(design, design.margins)
+
+    def consider(md: MarginData) -> None:
+        nonlocal best, best_w
+        w = tube_width(design, md)
+        if np.isfinite(w) and w < best_w * (1 - 1e-9):
+            best, best_w = md, w
+
+    for th in TUBE_THETAS:
+        consider(margin_data(s.F, s.G, s.H, s.Ex, s.Eu, design.K, design.Lbar, design.Mx,
+                             design.Mu, th, W))
+    rows = np.flatnonzero(design.Mx[:, 3] > 0)[:1]  # the rear-slip row +(vy - b r)
+    if rows.size:
+        m_row = design.Mx[rows[0], 3:5]
+        Fs, Gs = s.F[3:5, 3:5], s.G[3:5]
+        for wu in TUBE_SLIP_WEIGHTS:
+            try:
+                P = sla.solve_discrete_are(Fs, Gs, np.outer(m_row, m_row) + 1e-9 * np.eye(2),
+                                           np.array([[wu]]))
+            except (np.linalg.LinAlgError, ValueError):
+                continue
+            Kt = np.zeros_like(design.K)
+            Kt[:, :, 3:5] = np.linalg.solve(wu + Gs.T @ P @ Gs, Gs.T @ P @ Fs)
+            consider(margin_data(s.F, s.G, s.H, s.Ex, s.Eu, design.K, design.Lbar, design.Mx,
+                                 design.Mu, 1.0, W, Kt=Kt))
+    return best
 
 
 @dataclass

@@ -12,7 +12,8 @@ the bound (>= 1: the tube alone is wider than the envelope at that step, both ro
 cannot hold), and whether the HARD problem of that step is feasible on the same QP
 (the primary backend, no backup) and on the exact SOCP (Clarabel). ``--set key=json`` passes
 controller settings (e.g. ``qp_norm="polygon"``). Prints per run the summary's rms r - r_ref,
-envelope ratios, slack steps and the counts above. A measurement (issue #11), not a test.
+envelope ratios, slack steps, ``model_validity`` (steps, steps outside, largest ratio) and the
+counts above. A measurement (issue #11), not a test.
 """
 
 from __future__ import annotations
@@ -91,6 +92,8 @@ def measure(scenario: str, seed: int, variation: str, plant: Path,
         "alpha_r": summary["max_abs_alpha_r_over_peak"]["robust"],
         "Fyf": summary["max_abs_Fyf_over_limit"]["robust"],
         "slack_steps": summary["slack"]["steps_with_slack"], "slack_max": summary["slack"]["max"],
+        "model_validity": {k: summary["model_validity"].get(k)
+                           for k in ("steps", "steps_outside", "max_ratio")},
         "soft_solves": len(soft),
         "by_step": dict(sorted(Counter(k for k, _, _, _ in rows).items())),
         "by_row": dict(sorted(Counter(n for _, n, _, _ in rows).items())),
