@@ -280,6 +280,18 @@ class DasSettings:
         reserve = 1.0 - self.primary_share - self.backup_share
         return (self.backup_share + 0.5 * reserve) * self.deadline
 
+    @property
+    def solvers_room(self) -> float:
+        """[s] The time after the step's start by which every solve has spent its time limit
+        (``primary_share + backup_share`` of the deadline; inf without one): a cold restart's
+        or the backup's limit is cut to the time left until then (``GCMPC.solve``'s
+        ``solvers_end``). The rest of the deadline is the reserve for what the solvers' limits
+        do not bound: a solver's set-up of each solve (Clarabel's KKT factorization and
+        initial point), the answer's checks, the fallback, the force-to-angle inversion."""
+        if self.deadline is None:
+            return math.inf
+        return (self.primary_share + self.backup_share) * self.deadline
+
     def library_settings(self, du_weight: float) -> GCMPCSettings:
         """The GCMPC online settings of every grid design (validated there).
 
@@ -361,8 +373,10 @@ class GCMPCController:
         self._dv = st.ax_max * self.spec.horizon * self.spec.Ts
         cost = tracking_cost(self.spec.weights, self.spec.force_scale)
         self._lib = st.library_settings(float(cost.du_weight[0, 0]))
-        # the backup starts only while its own share of the budget is left
+        # the backup starts only while its own share of the budget is left, and every solve
+        # has spent its time limit by solvers_room after the step's start
         self._backup_room = st.backup_room
+        self._solvers_room = st.solvers_room
         self._cost_scale = cost.cost_scale
         self._clock = _CLOCKS[st.deadline_clock]
         self._blend_alpha = math.radians(st.blend_alpha_deg)
@@ -589,6 +603,18 @@ class GCMPCController:
         if "cold_restart" in sol.extra:
             self.cold_restarts += 1
 
+    @staticmethod
+    def _late(mpc: GCMPC, sol: Solution, x0: np.ndarray, o: np.ndarray,
+              u_ref: np.ndarray | None, du_max: np.ndarray | None) -> Solution:
+        """The certified answer of a step whose solve ended after the deadline: the saturated
+        feedback, reason "deadline". A solve that ended in it (status "fallback": a limit, a
+        failure) has computed it already for the same inputs: reused, not computed again
+        (the late path costs no second fallback)."""
+        if sol.status == FALLBACK:
+            sol.reason = DEADLINE
+            return sol
+        return mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
+
     def _count(self, reason: str) -> None:
         if reason:
             self.reasons[reason] = self.reasons.get(reason, 0) + 1
@@ -653,6 +679,7 @@ class GCMPCController:
             self._last_model = None
             return SteeringCommand(delta=delta, status=LOW_SPEED, solve_time=clock() - t0)
         deadline = math.inf if st.deadline is None else t0 + st.deadline
+        solvers_end = None if st.deadline is None else t0 + self._solvers_room
         x0 = self._x0
         x0[0], x0[1], x0[2], x0[3], x0[4], x0[5] = self._xref[0], self._xref[1], dd, vy, r, 1.0
         alpha_r = math.atan((vy - p.b * r) / vx)
@@ -697,10 +724,11 @@ class GCMPCController:
                 sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
             else:
                 sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max,
-                                deadline=deadline - self._backup_room, clock=clock)
+                                deadline=deadline - self._backup_room, clock=clock,
+                                solvers_end=solvers_end)
                 self._count_cold_restart(sol)
                 if clock() > deadline:  # the answer came too late: not used
-                    sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
+                    sol = self._late(mpc, sol, x0, o, u_ref, du_max)
             du_slack = max(du_slack, float(sol.du_slack))
             u = float(sol.u[0])
             s_status = sol.status

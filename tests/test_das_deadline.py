@@ -163,3 +163,111 @@ def test_solver_time_limits_share_the_budget() -> None:
         das.DasSettings(primary_share=0.7, backup_share=0.4)
     with pytest.raises(ValueError, match="deadline_clock"):
         das.DasSettings(deadline_clock="tsc")
+
+
+class _FakeTime:
+    """A clock that moves only when a fake solver says so (no timing in the test)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def _failing(ft: _FakeTime, took, seen: list, limit_of, flag: int = 0):  # type: ignore[no-untyped-def]
+    """A backend ``solve`` that records its time limit, advances the clock by ``took(limit)``
+    and fails on its time limit (DAQP's exit flag ``flag`` for the cold-restart rule)."""
+    from gcmpc_fmu.gcmpc.formulation import PathResult
+
+    def solve(self):  # type: ignore[no-untyped-def]
+        lim = limit_of(self)
+        seen.append(lim)
+        ft.now += took(lim)
+        if hasattr(self, "_flag"):
+            self._flag, self._warm = flag, flag != 0
+        res = PathResult(status="failed", raw_status="fake", iterations=1)
+        res.limit = "time limit"
+        return res
+    return solve
+
+
+@pytest.mark.parametrize("setup_ms", [0.7, 1.5])
+def test_a_late_backup_is_cut_to_the_solvers_end(ctl, monkeypatch, setup_ms) -> None:
+    """The case behind the random states' 5.61 ms step: the primary DAQP solve ends on its
+    time limit at 2.4 ms of the 5 ms budget, just inside the backup's start rule (2.5 ms
+    left), and the Clarabel backup then ran its whole 2 ms limit plus its set-up of the
+    solve, which no limit bounds (0.7 ms CPU measured on the loaded machine). Now its limit
+    is cut to the time left until (primary + backup share) x deadline = 4 ms, so the step
+    ends inside the deadline with the reserve covering the set-up; with a set-up longer than
+    the reserve (1.5 ms) the answer is late and the failed solve's saturated feedback is
+    reused (no second fallback computed), reason "deadline". Both limits are restored."""
+    from gcmpc_fmu.gcmpc import GCMPC
+    from gcmpc_fmu.gcmpc.backend_clarabel import ClarabelBackend
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    ft = _FakeTime()
+    c = make_controller("gcmpc", schedule=ctl.schedule, **GRID)
+    c._clock = ft
+    c.prepare()
+    st = c.settings
+    assert st.deadline == 0.005 and st.backup == "clarabel"
+    seen_q: list[float] = []
+    seen_b: list[float] = []
+    monkeypatch.setattr(DaqpBackend, "solve", _failing(ft, lambda lim: 2.4e-3, seen_q,
+                                                       lambda b: b._time_limit))
+    monkeypatch.setattr(ClarabelBackend, "solve",
+                        _failing(ft, lambda lim: lim + setup_ms * 1e-3, seen_b,
+                                 lambda b: b.settings.time_limit))
+    calls = []
+    real_fallback = GCMPC.fallback
+    monkeypatch.setattr(GCMPC, "fallback",
+                        lambda self, *a, **k: calls.append(k) or real_fallback(self, *a, **k))
+    cmd = c.step(meas(20.0, 0.1, 0.05), 0.02)
+    check(cmd, None, 0.0)
+    assert seen_q == [pytest.approx(st.primary_share * st.deadline)]  # the primary: its share
+    left = st.solvers_room - 2.4e-3  # the backup: cut to the solvers' end
+    assert seen_b == [pytest.approx(left)] and left < st.backup_share * st.deadline
+    assert cmd.status == "fallback" and math.isfinite(cmd.cost_bound)
+    if ft.now <= st.deadline:  # the set-up inside the reserve: in time
+        assert setup_ms == 0.7 and cmd.reason == "time-limit"
+        assert cmd.solve_time == pytest.approx(2.4e-3 + left + 0.7e-3)
+        assert cmd.solve_time <= st.deadline
+    else:  # late: the failed backup's saturated feedback, not a second one
+        assert setup_ms == 1.5 and cmd.reason == "deadline"
+    assert calls == []  # never computed again
+    for mpc in c._mpcs.values():  # the configured limits back for the next steps
+        assert mpc.backend_of("clarabel").settings.time_limit == pytest.approx(
+            st.backup_share * st.deadline)
+        assert mpc.backend_of("daqp")._time_limit == pytest.approx(
+            st.primary_share * st.deadline)
+
+
+def test_a_late_cold_restart_is_cut_to_the_solvers_end(ctl, monkeypatch) -> None:
+    """The same rule for DAQP's cold restart (a warm solve that hit its iteration limit at
+    2.4 ms): its limit is cut to the 1.6 ms left until the solvers' end (it would have had the
+    primary's 2 ms) and restored after; no backup starts after it (past its start rule)."""
+    from gcmpc_fmu.gcmpc.backend_clarabel import ClarabelBackend
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    ft = _FakeTime()
+    c = make_controller("gcmpc", schedule=ctl.schedule, **GRID)
+    c._clock = ft
+    c.prepare()
+    st = c.settings
+    seen_q: list[float] = []
+    first = _failing(ft, lambda lim: 2.4e-3, seen_q, lambda b: b._time_limit, flag=-4)
+    again = _failing(ft, lambda lim: lim, seen_q, lambda b: b._time_limit)
+    monkeypatch.setattr(DaqpBackend, "solve",
+                        lambda self: (first if not seen_q else again)(self))
+    monkeypatch.setattr(ClarabelBackend, "solve", None)  # calling it would raise
+    cmd = c.step(meas(20.0, 0.1, 0.05), 0.02)
+    check(cmd, None, 0.0)
+    assert seen_q == [pytest.approx(st.primary_share * st.deadline),
+                      pytest.approx(st.solvers_room - 2.4e-3)]
+    assert c.cold_restarts == 1 and cmd.status == "fallback" and cmd.reason == "time-limit"
+    assert cmd.solve_time == pytest.approx(st.solvers_room)
+    assert cmd.solve_time < st.deadline
+    for mpc in c._mpcs.values():
+        assert mpc.backend_of("daqp")._time_limit == pytest.approx(
+            st.primary_share * st.deadline)

@@ -80,6 +80,7 @@ class ClarabelBackend:
             setattr(st, key, val)
         st.input_sparse_dropzeros = False
         self.settings = st
+        self._time_limit = float(st.time_limit)  # the configured one (inf: none)
         # entries of A.data holding the rate rows' w coefficients (switched to 0 when off)
         rows_of = self.A.indices
         cols_of = np.repeat(np.arange(self.nxs), np.diff(self.A.indptr))
@@ -93,6 +94,16 @@ class ClarabelBackend:
         # first solve, which may be a backup solve inside a deadline
         self.solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones,
                                              self.settings)
+
+    def cut_time_limit(self, seconds: float | None) -> None:
+        """The next solves' time limit [s]: the configured one cut to ``seconds`` (> 0), or
+        the configured one again (None). For a solve that must end before a step's deadline
+        (``GCMPC.solve``'s ``solvers_end``); Clarabel reads its clock once per iteration,
+        after its set-up of the solve (the KKT factorization, the initial point)."""
+        lim = self._time_limit if seconds is None else min(self._time_limit, max(seconds, 1e-6))
+        if lim != self.settings.time_limit:
+            self.settings.time_limit = lim
+            self.solver.update(settings=self.settings)
 
     def reset(self) -> None:
         """Clarabel keeps no warm start between solves."""

@@ -130,6 +130,18 @@ class DaqpBackend:
         self._restart = True
         return True
 
+    def cut_time_limit(self, seconds: float | None) -> None:
+        """The next solves' time limit [s]: the configured one cut to ``seconds`` (> 0), or
+        the configured one again (None). For a solve that must end before a step's deadline
+        (``GCMPC.solve``'s ``solvers_end``); DAQP reads its clock every 32 iterations."""
+        base = self._opts.get("time_limit", 0.0)  # DAQP: 0 is no limit
+        lim = base if seconds is None else min(base or math.inf, max(seconds, 1e-6))
+        if self.model is None:  # the set-up the first solve would do (the same solves follow)
+            self._setup()
+        if lim != self._time_limit:
+            self.model.settings = {"time_limit": lim}
+            self._time_limit = lim
+
     def prepare(self) -> None:
         """Set the DAQP model up now (otherwise on the first solve): the same solves follow."""
         if self.model is None:
@@ -194,6 +206,7 @@ class DaqpBackend:
             st.update(self._opts)
             m.settings = st
         self.model = m
+        self._time_limit = self._opts.get("time_limit", 0.0)  # in the model now
         self._restart = True
 
     def solve(self) -> PathResult:

@@ -492,7 +492,8 @@ class GCMPC:
     def solve(self, x0: object, o: object | None = None, u_prev: object | None = None,
               backend: str | None = None, du_max: object | None = None,
               deadline: float | None = None,
-              clock: Callable[[], float] = time.perf_counter) -> Solution:
+              clock: Callable[[], float] = time.perf_counter,
+              solvers_end: float | None = None) -> Solution:
         """Solve on ``backend`` (default: the settings'); if that ends in "fallback" (solver
         error, cycling, limit, failed check) or "infeasible" and a ``backup`` is set, solve the
         same problem on it before settling for the saturated feedback. Before the backup, a
@@ -500,34 +501,58 @@ class GCMPC:
         hit the iteration limit) solves the same problem once more from its cold start
         (``extra["cold_restart"]``: the first solve's info). ``deadline``: an instant of
         ``clock`` (default ``time.perf_counter``); the cold restart and the backup are tried
-        only before it. ``solve_time`` and ``iterations`` cover every solve and ``info`` says
-        that the backup answered."""
+        only before it. ``solvers_end``: an instant of ``clock`` by which every solve but the
+        first must have spent its time limit: the cold restart's and the backup's limits are
+        cut to the time left until then (backends with ``cut_time_limit``; the limits are wall
+        time, which bounds the thread's CPU time too), so that a late second solve cannot run
+        past the caller's reserve. ``solve_time`` and ``iterations`` cover every solve and
+        ``info`` says that the backup answered."""
         backup = self.settings.backup
         sol = self._solve_on(x0, o, u_prev, backend, du_max, screen=backup is not None)
         if sol is None:  # screened: far outside the rows, the backup solves first
-            return self._solve_on(x0, o, u_prev, backup, du_max)
+            return self._solve_cut(x0, o, u_prev, backup, du_max, solvers_end, clock)
         if sol.status == "fallback" and (deadline is None or clock() < deadline):
-            sol = self._cold_restart(sol, x0, o, u_prev, backend, du_max)
+            sol = self._cold_restart(sol, x0, o, u_prev, backend, du_max, solvers_end, clock)
         # "infeasible" too: the QP's 1-norm bound is more conservative than the exact SOCP,
         # which may still be feasible
         if sol.status not in ("fallback", "infeasible") or backup is None or backup == sol.path:
             return sol
         if deadline is not None and clock() >= deadline:
             return sol
-        second = self._solve_on(x0, o, u_prev, backup, du_max)
+        second = self._solve_cut(x0, o, u_prev, backup, du_max, solvers_end, clock)
+        assert second is not None  # (not screened)
         second.solve_time += sol.solve_time
         second.info = f"{sol.path} failed ({sol.info}); {backup}: {second.info}".rstrip(": ")
         return second
 
+    def _solve_cut(self, x0: object, o: object | None, u_prev: object | None,
+                   backend: str | None, du_max: object | None, solvers_end: float | None,
+                   clock: Callable[[], float]) -> Solution:
+        """:meth:`_solve_on` (not screened) with the backend's time limit cut to the time left
+        until ``solvers_end`` (None: as configured), and restored after."""
+        b = self.backend_of(backend or self.settings.backend)
+        cut = getattr(b, "cut_time_limit", None) if solvers_end is not None else None
+        if cut is not None:
+            assert solvers_end is not None
+            cut(solvers_end - clock())
+        try:
+            sol = self._solve_on(x0, o, u_prev, backend, du_max)
+        finally:
+            if cut is not None:
+                cut(None)
+        assert sol is not None  # (not screened)
+        return sol
+
     def _cold_restart(self, sol: Solution, x0: object, o: object | None, u_prev: object | None,
-                      backend: str | None, du_max: object | None) -> Solution:
+                      backend: str | None, du_max: object | None,
+                      solvers_end: float | None = None,
+                      clock: Callable[[], float] = time.perf_counter) -> Solution:
         """``sol`` solved again from the backend's cold start if its ``cold_restart()`` takes
-        the failure (``sol`` itself otherwise)."""
+        the failure (``sol`` itself otherwise), within ``solvers_end`` (:meth:`solve`)."""
         restart = getattr(self.backend_of(backend or self.settings.backend), "cold_restart", None)
         if restart is None or not restart():
             return sol
-        second = self._solve_on(x0, o, u_prev, backend, du_max)
-        assert second is not None  # (not screened)
+        second = self._solve_cut(x0, o, u_prev, backend, du_max, solvers_end, clock)
         second.solve_time += sol.solve_time
         second.iterations += sol.iterations
         second.extra["cold_restart"] = sol.info
