@@ -26,8 +26,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 __all__ = ["SteeringActuator"]
+
+
+@lru_cache(maxsize=64)
+def _lag(tau: float, T: float) -> tuple[float, float]:
+    """(q, phi) of the linear lag over a held step: q = exp(-T / tau), the start error's
+    weight at T, and phi = (tau / T)(1 - exp(-T / tau)), its weight in the step average;
+    computed once per (tau, T) (the DAS asks for them several times per step)."""
+    x = T / tau
+    return math.exp(-T / tau), -math.expm1(-x) / x
 
 
 @dataclass(frozen=True)
@@ -48,8 +58,7 @@ class SteeringActuator:
     def phi(self, T: float) -> float:
         """(tau / T)(1 - exp(-T / tau)): the weight of the start angle in the step average of
         the linear lag (0 < phi < 1)."""
-        x = T / self.tau
-        return -math.expm1(-x) / x
+        return _lag(self.tau, T)[1]
 
     def step(self, delta0: float, cmd: float, T: float) -> tuple[float, float]:
         """(angle at T, average angle over [0, T]) [rad] from the angle ``delta0`` with the
@@ -58,8 +67,8 @@ class SteeringActuator:
         e0 = cmd - delta0
         E = R * tau
         if abs(e0) <= E:
-            q = math.exp(-T / tau)
-            return cmd - e0 * q, cmd - e0 * self.phi(T)
+            q, phi = _lag(tau, T)
+            return cmd - e0 * q, cmd - e0 * phi
         s = 1.0 if e0 > 0.0 else -1.0
         t1 = (abs(e0) - E) / R
         if t1 >= T:  # the rate limit over the whole step
@@ -75,9 +84,9 @@ class SteeringActuator:
         """The average road-wheel angle [rad] over the step (see :meth:`step`)."""
         return self.step(delta0, cmd, T)[1]
 
-    def reach(self, delta0: float, T: float) -> float:
-        """The largest |average - delta0| [rad] any command reaches in T (inf: no rate
-        limit): the ramp at rate_max, rate_max T / 2."""
+    def reach(self, T: float) -> float:
+        """The largest |average - delta0| [rad] any command reaches in T from any start angle
+        delta0 (inf: no rate limit): the ramp at rate_max, rate_max T / 2."""
         return 0.5 * self.rate_max * T
 
     def command_for_average(self, delta0: float, target: float, T: float) -> float:
@@ -85,14 +94,14 @@ class SteeringActuator:
         nearest reachable average when it is beyond :meth:`reach`: the smallest command of
         the full-step ramp)."""
         tau, R = self.tau, self.rate_max
-        phi = self.phi(T)
+        phi = _lag(tau, T)[1]
         cmd = (target - phi * delta0) / (1.0 - phi)  # the linear lag's closed form
         E = R * tau
         if abs(cmd - delta0) <= E:
             return cmd
         s = 1.0 if cmd > delta0 else -1.0
         e_ramp = E + R * T  # from this error on the rate limit holds over the whole step
-        if s * (target - delta0) >= self.reach(delta0, T):
+        if s * (target - delta0) >= self.reach(T):
             return delta0 + s * e_ramp
         lo, hi = E, e_ramp  # |e0| of the command; the average is increasing in it
         for _ in range(60):

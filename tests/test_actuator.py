@@ -79,7 +79,7 @@ def test_compensated_command_gives_the_requested_average() -> None:
         rate = math.inf if k % 4 == 0 else float(rng.uniform(0.3, 3.0))
         act = SteeringActuator(float(rng.uniform(0.01, 0.2)), rate)
         d0 = float(rng.uniform(-0.3, 0.3))
-        reach = min(act.reach(d0, T), 0.2)
+        reach = min(act.reach(T), 0.2)
         target = d0 + float(rng.uniform(-0.999, 0.999)) * reach
         cmd = act.command_for_average(d0, target, T)
         assert abs(act.average(d0, cmd, T) - target) < 1e-12
