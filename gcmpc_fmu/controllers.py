@@ -18,9 +18,11 @@ controllers are told the run's nominal vehicle, uncertainty box and control peri
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import cache
 from importlib import metadata
+from types import MappingProxyType
 from typing import Any
 
 from gcmpc_fmu import adaptive, das, fmu_controller
@@ -61,9 +63,11 @@ def register_controller(
     _REGISTRY[name] = _Registration(factory, takes_vehicle)
 
 
-def _plugins() -> dict[str, metadata.EntryPoint]:
-    """The installed plugins' entry points by name (not loaded)."""
-    return {ep.name: ep for ep in metadata.entry_points(group=PLUGIN_GROUP)}
+@cache
+def _plugins() -> Mapping[str, metadata.EntryPoint]:
+    """The installed plugins' entry points by name (not loaded), read once per process (a
+    plugin installed later is seen by the next process)."""
+    return MappingProxyType({ep.name: ep for ep in metadata.entry_points(group=PLUGIN_GROUP)})
 
 
 def available_controllers() -> list[str]:
