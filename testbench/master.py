@@ -393,9 +393,9 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
 
 class _Limits:
     """The limits of one row (:mod:`testbench.limits`) with the run's constants bound once: the
-    robust ones depend on the speed alone (the box is the run's), the true ones on the tire in
-    force. The same values as :func:`~testbench.limits.true_limits` /
-    :func:`~testbench.limits.robust_limits`, without building their records per step."""
+    robust ones depend on the speed alone (the box is the run's): the same values as
+    :func:`~testbench.limits.robust_limits` without building its record per step. The true
+    ones (the tire in force) are :func:`~testbench.limits.true_limits` of ``p``."""
 
     def __init__(self, p: VehicleParams, box: UncertaintyBox) -> None:
         self.p = p
@@ -403,10 +403,6 @@ class _Limits:
         self.mu_lo_g = mu_lo * p.g
         self.robust = {"alpha_r_peak_robust": a_r, "alpha_f_peak_robust": a_f,
                        "Fyf_peak_robust": F_f}
-
-    def true(self, vx: float, scales: dict[str, float]) -> tuple[float, float, float, float]:
-        lt = true_limits(vx, self.p, scales)
-        return lt.r_max, lt.alpha_r_peak, lt.alpha_f_peak, lt.Fyf_peak
 
     def r_max_robust(self, vx: float) -> float:
         return self.mu_lo_g / max(vx, 1e-3)
@@ -418,7 +414,7 @@ def _row(t: float, y: dict[str, float], hw: float, delta_driver: float, res: Pat
     ``r_ref`` placeholders until :class:`_Pending` fills them)."""
     cmd = res.command
     vx = y["vx"]
-    r_t, ar_t, af_t, F_t = limits.true(vx, in_force)
+    lt = true_limits(vx, limits.p, in_force)
     rob = limits.robust
     row = {"t": t, **y, "handwheel": hw, "delta_driver": delta_driver,
            "delta_cmd": cmd.delta, "delta_applied": res.delta_applied,
@@ -426,8 +422,8 @@ def _row(t: float, y: dict[str, float], hw: float, delta_driver: float, res: Pat
            "slack": cmd.slack, "cost_bound": cmd.cost_bound,
            "r_max_ctrl": cmd.r_max, "alpha_r_max_ctrl": cmd.alpha_r_max,
            "Fyf_max_ctrl": cmd.Fyf_max,
-           "r_max_true": r_t, "alpha_r_peak_true": ar_t,
-           "alpha_f_peak_true": af_t, "Fyf_peak_true": F_t,
+           "r_max_true": lt.r_max, "alpha_r_peak_true": lt.alpha_r_peak,
+           "alpha_f_peak_true": lt.alpha_f_peak, "Fyf_peak_true": lt.Fyf_peak,
            "r_max_robust": limits.r_max_robust(vx),
            "alpha_r_peak_robust": rob["alpha_r_peak_robust"],
            "alpha_f_peak_robust": rob["alpha_f_peak_robust"],
