@@ -156,23 +156,52 @@ def _ratio_2d(Hr: np.ndarray, r: np.ndarray, b: np.ndarray) -> float | None:
         ratio = max_i |n_i' r| / sum_j |n_i' g_j|
 
     (exact; None when the generators do not span the plane: the caller's other paths). A
-    bound below ``RANGE_TOL`` of the largest counts as zero, as there."""
-    bmax = float(np.max(b)) if b.size else 0.0
-    if bmax <= 0.0:
+    bound below ``RANGE_TOL`` of the largest counts as zero, as there. Computed on Python
+    floats by :func:`_gauge_2d` (the one implementation, also the per-step :class:`_Plane`'s)."""
+    h0, h1 = Hr[0].tolist(), Hr[1].tolist()
+    nz = [a != 0.0 or c != 0.0 for a, c in zip(h0, h1, strict=True)]
+    return _gauge_2d(h0, h1, nz, float(r[0]), float(r[1]), b.tolist())
+
+
+def _gauge_2d(h0: list[float], h1: list[float], nz: list[bool], r0: float, r1: float,
+              b: list[float]) -> float | None:
+    """:func:`_ratio_2d` on floats: the rows (h0, h1) of [H, W_box], which of their columns
+    are nonzero (``nz``), the residual (r0, r1) and every column's bound ``b``."""
+    bmax = max(b) if b else 0.0
+    if not bmax > 0.0 or math.isnan(sum(b)):  # (bounds >= 0: NaN iff one is NaN)
         return None
-    keep = b > RANGE_TOL * bmax
-    g = Hr[:, keep] * b[keep][None, :]
-    nrm = np.linalg.norm(g, axis=0)
-    g = g[:, nrm > 0.0]
-    if g.shape[1] < 2:
+    cut = RANGE_TOL * bmax
+    g0: list[float] = []
+    g1: list[float] = []
+    for i, bi in enumerate(b):
+        if bi > cut and nz[i]:
+            g0.append(h0[i] * bi)
+            g1.append(h1[i] * bi)
+    m = len(g0)
+    if m < 2:
         return None
-    n = np.vstack([-g[1], g[0]])  # n_i perpendicular to g_i (columns)
-    cross = np.abs(n.T @ g)  # |n_i' g_j| = |g_i x g_j|
-    if float(cross.max()) <= 1e-12 * float(np.max(nrm)) ** 2:
+    nrm2 = max(a * a + c * c for a, c in zip(g0, g1, strict=True))
+    den = [0.0] * m
+    cmax = 0.0
+    for i in range(m):
+        ni0, ni1 = -g1[i], g0[i]  # n_i perpendicular to g_i
+        s = 0.0
+        for j in range(m):
+            v = abs(ni0 * g0[j] + ni1 * g1[j])  # |n_i' g_j| = |g_i x g_j|
+            s += v
+            if v > cmax:
+                cmax = v
+        den[i] = s
+    if cmax <= 1e-12 * nrm2:
         return None  # all generators parallel: a segment, not a polygon
-    den = cross.sum(axis=1)
-    live = den > 1e-12 * float(den.max())
-    return float(np.max(np.abs(n.T[live] @ r) / den[live]))
+    dcut = 1e-12 * max(den)
+    best = -math.inf
+    for i in range(m):
+        if den[i] > dcut:
+            v = abs(-g1[i] * r0 + g0[i] * r1) / den[i]
+            if v > best:
+                best = v
+    return best
 
 
 def _ratio_on_a_line(d0: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
@@ -303,47 +332,10 @@ class _Plane:
         self.ones = [1.0] * p
 
     def ratio(self, r0: float, r1: float, bd: list[float]) -> float | None:
-        """:func:`_ratio_2d` on floats for the residual (r0, r1) and the channel bounds ``bd``
-        (|Ex x + Eu u|): the same formula and thresholds, the products in the same order (the
-        result agrees to rounding, ~1e-15 relative; ``tests/test_model_validity.py`` checks
-        it against :func:`prediction_ratio`). None where :func:`_ratio_2d` gives None."""
-        b = bd + self.ones if self.ones else bd
-        bmax = max(b) if b else 0.0
-        if not bmax > 0.0:
-            return None
-        cut = RANGE_TOL * bmax
-        h0, h1, nz = self.h0, self.h1, self.nz
-        g0: list[float] = []
-        g1: list[float] = []
-        for i, bi in enumerate(b):
-            if bi > cut and nz[i]:
-                g0.append(h0[i] * bi)
-                g1.append(h1[i] * bi)
-        m = len(g0)
-        if m < 2:
-            return None
-        nrm2 = max(a * a + c * c for a, c in zip(g0, g1, strict=True))
-        den = [0.0] * m
-        cmax = 0.0
-        for i in range(m):
-            ni0, ni1 = -g1[i], g0[i]
-            s = 0.0
-            for j in range(m):
-                v = abs(ni0 * g0[j] + ni1 * g1[j])
-                s += v
-                if v > cmax:
-                    cmax = v
-            den[i] = s
-        if cmax <= 1e-12 * nrm2:
-            return None  # all generators parallel
-        dcut = 1e-12 * max(den)
-        best = -math.inf
-        for i in range(m):
-            if den[i] > dcut:
-                v = abs(-g1[i] * r0 + g0[i] * r1) / den[i]
-                if v > best:
-                    best = v
-        return best
+        """:func:`_ratio_2d` for the residual (r0, r1) and the uncertainty channels' bounds
+        ``bd`` (|Ex x + Eu u|; the additive ones are 1): :func:`_gauge_2d` on this design's
+        rows. None where :func:`_ratio_2d` gives None."""
+        return _gauge_2d(self.h0, self.h1, self.nz, r0, r1, bd + self.ones if self.ones else bd)
 
 
 # ids of (F, G, H, Ex, Eu, W_box), rows -> (those objects, row indices, structure, plane): the
@@ -371,6 +363,25 @@ class ModelValidity:
         self.ratios: list[float] = []
         # shared by every run of the process (a campaign worker's runs use the same designs)
         self._structures = _STRUCTURES
+        # the last step's design objects and rows, and their entry of the table
+        self._last: tuple[Any, ...] | None = None
+
+    def _design(self, F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray,
+                Eu: np.ndarray, W_box: np.ndarray | None, rows: tuple[int, ...]
+                ) -> tuple[tuple[Any, ...], np.ndarray, _HStructure, _Plane | None]:
+        """(objects, row indices, structure, plane) of a design, from the process's table
+        (computed there once per design)."""
+        objs = (F, G, H, Ex, Eu, W_box)
+        key = (*map(id, objs), rows)
+        hit = self._structures.get(key)
+        if hit is None or any(a is not b for a, b in zip(hit[0], objs, strict=True)):
+            idx = np.asarray(rows, dtype=int)  # the structure once per design
+            st = _structure(H, idx, W_box)
+            hit = (objs, idx, st, _plane(st))
+            if len(self._structures) >= _STRUCTURES_MAX:  # a bound for long-lived processes
+                self._structures.clear()
+            self._structures[key] = hit
+        return hit
 
     def check(self, model: OneStepModel, x_next_rows: Any) -> float:
         """Check one step: ``x_next_rows`` the plant's measured next state on ``model.rows``."""
@@ -384,16 +395,13 @@ class ModelValidity:
         """:meth:`check` on the fields of a :class:`OneStepModel` (the mapping a controller's
         ``one_step_model`` returns, without building the dataclass); ``x_next_rows`` a
         sequence of floats or an array."""
-        objs = (F, G, H, Ex, Eu, W_box)
-        key = (*map(id, objs), rows)
-        hit = self._structures.get(key)
-        if hit is None or any(a is not b for a, b in zip(hit[0], objs, strict=True)):
-            idx = np.asarray(rows, dtype=int)  # the structure once per design
-            st = _structure(H, idx, W_box)
-            hit = (objs, idx, st, _plane(st))
-            if len(self._structures) >= _STRUCTURES_MAX:  # a bound for long-lived processes
-                self._structures.clear()
-            self._structures[key] = hit
+        last = self._last  # the previous step's design: most steps keep it (no hashing)
+        if (last is not None and last[0] is F and last[1] is G and last[2] is H
+                and last[3] is Ex and last[4] is Eu and last[5] is W_box and last[6] == rows):
+            hit = last[7]
+        else:
+            hit = self._design(F, G, H, Ex, Eu, W_box, rows)
+            self._last = (F, G, H, Ex, Eu, W_box, rows, hit)
         plane = hit[3]
         ratio: float | None = None
         if plane is not None:
