@@ -55,6 +55,13 @@ from gcmpc_fmu.vehicle import VehicleParams
 __all__ = ["FrictionBound", "FrictionEstimator"]
 
 
+def _fiala(x: float, k2: float, k3: float) -> float:
+    """The Fiala magnitude |F| = g(x) = x (1 - k2 x + k3 x^2) [N] below sliding, in Horner
+    form x (1 + x (k3 x - k2)): the scalar search's one spelling (the grid's array form,
+    :meth:`FrictionEstimator.consistent_grid`, does the same operations in the same order)."""
+    return x * (1.0 + x * (k3 * x - k2))
+
+
 @dataclass
 class FrictionBound:
     """One axle's friction bound [lo, hi] (absolute mu, -)."""
@@ -191,17 +198,12 @@ class FrictionEstimator:
                 th = thr[i]
                 if c_top <= peak[i]:
                     x = c_top if c_top < th else th
-                    y = x * (1.0 + x * (k3[i] * x - k2[i]))
+                    y = _fiala(x, k2[i], k3[i])
                 else:
                     y = -math.inf
                     for C in Cs:
                         x = C * t
-                        x = x if x < th else th
-                        yc = k3[i] * x
-                        yc -= k2[i]
-                        yc *= x
-                        yc += 1.0
-                        yc *= x
+                        yc = _fiala(x if x < th else th, k2[i], k3[i])
                         if yc > y:
                             y = yc
                 if y < v:
@@ -218,10 +220,10 @@ class FrictionEstimator:
                 i = (lo + hi) // 2
                 th = thr[i]
                 x = c_bot if c_bot < th else th
-                y = x * (1.0 + x * (k3[i] * x - k2[i]))
+                y = _fiala(x, k2[i], k3[i])
                 if c_top > peak[i]:  # past the peak: the largest C may give the smallest |F|
                     x = c_top if c_top < th else th
-                    yc = x * (1.0 + x * (k3[i] * x - k2[i]))
+                    yc = _fiala(x, k2[i], k3[i])
                     if yc < y:
                         y = yc
                 if y <= v:
