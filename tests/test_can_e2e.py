@@ -20,6 +20,7 @@ from gcmpc_fmu.can.e2e import (
     E2EReceiver,
     E2EStatus,
     RxState,
+    crc_ok,
     protect,
 )
 
@@ -274,3 +275,32 @@ def test_every_message_has_its_parameters_in_the_dbc() -> None:
 def test_config_validation(kwargs: dict[str, int]) -> None:
     with pytest.raises(ValueError):
         E2EConfig(**kwargs)
+
+
+def test_protect_and_check_equal_the_library_with_every_keyword_spelled_out() -> None:
+    """protect() / crc_ok() call autosar-e2e without keyword arguments (its defaults: data-ID
+    mode BOTH, the counter incremented before the CRC): the same bytes and verdicts as the
+    calls with the mode and no increment spelled out, for every counter, both nibbles of
+    byte 1 and random payloads (seeded)."""
+    from e2e.p01 import E2E_P01_DATAID_BOTH, e2e_p01_check, e2e_p01_protect
+
+    seed = 20261223
+    print(f"seed {seed}")
+    rng = random.Random(seed)
+    for data_id in (0x0000, 0x00FF, 0x1A0, 0x1234, 0xFF00, 0xFFFF):
+        for counter in range(15):
+            for high in range(16):
+                data = bytearray(rng.randrange(256) for _ in range(8))
+                data[1] = (high << 4) | rng.randrange(16)
+                want = bytearray(data)
+                want[1] = (high << 4) | counter
+                e2e_p01_protect(want, data_id, data_id_mode=E2E_P01_DATAID_BOTH,
+                                increment_counter=False)
+                got = bytearray(data)
+                protect(got, data_id, counter)
+                assert got == want, (data_id, counter, high)
+                assert crc_ok(bytes(got), data_id)
+                bad = bytearray(got)
+                bad[rng.randrange(1, 8)] ^= 1 << rng.randrange(8)
+                assert crc_ok(bytes(bad), data_id) == bool(e2e_p01_check(
+                    bytearray(bad), data_id, data_id_mode=E2E_P01_DATAID_BOTH))

@@ -50,6 +50,20 @@ from e2e.p01 import E2E_P01_DATAID_BOTH, e2e_p01_check, e2e_p01_protect
 COUNTER_MODULO = 15  # P01 counter runs 0..14
 COUNTER_MAX = 14
 
+# The P01 calls per frame without keyword arguments (a keyword triples the call's cost): the
+# library's defaults are data-ID mode BOTH and, for protect, the counter incremented (mod 15)
+# before the CRC. Checked once here: a frame protected with the mode spelled out passes the
+# default check, and the default protect of the predecessor gives the same bytes.
+_check = e2e_p01_check
+_protect = e2e_p01_protect
+_a = bytearray(b"\x00\x07\x11\x22\x33\x44\x55\x66")
+_b = bytearray(b"\x00\x06\x11\x22\x33\x44\x55\x66")
+e2e_p01_protect(_a, 0x1A5C, data_id_mode=E2E_P01_DATAID_BOTH, increment_counter=False)
+_protect(_b, 0x1A5C)
+if not (_a == _b and _check(bytearray(_a), 0x1A5C)):
+    raise ImportError("autosar-e2e's P01 defaults changed (data-ID mode BOTH, counter increment)")
+del _a, _b
+
 
 class E2EStatus(Enum):
     """``E2E_P01CheckStatusType``: the result of one call of the P01 check."""
@@ -95,15 +109,18 @@ def protect(data: bytearray, data_id: int, counter: int) -> None:
         raise ValueError(f"E2E data ID must be a 16-bit unsigned integer, got {data_id}")
     if len(data) < 2:
         raise ValueError(f"E2E P01 needs at least 2 bytes, got {len(data)}")
-    data[1] = (data[1] & 0xF0) | counter
-    e2e_p01_protect(data, data_id, data_id_mode=E2E_P01_DATAID_BOTH, increment_counter=False)
+    # the library's defaults (data-ID mode BOTH, counter incremented mod 15 before the CRC):
+    # the counter's predecessor goes in, ``counter`` comes out; a call without keyword
+    # arguments costs a third of one with them (tests/test_can_e2e.py checks the equality)
+    data[1] = (data[1] & 0xF0) | (counter - 1) % COUNTER_MODULO
+    _protect(data, data_id)
 
 
 def crc_ok(data: bytes | bytearray, data_id: int) -> bool:
     """True when byte 0 is the P01 CRC of the frame under ``data_id`` and the counter is valid."""
     if len(data) < 2 or (data[1] & 0x0F) == 0x0F:
         return False
-    return bool(e2e_p01_check(bytearray(data), data_id, data_id_mode=E2E_P01_DATAID_BOTH))
+    return bool(_check(bytearray(data), data_id))
 
 
 def counter_of(data: bytes | bytearray) -> int:
@@ -204,8 +221,7 @@ class P01Check:
             self.status = _E_NONEWDATA
             return self.status
         # crc_ok and counter_of inline (called for every received frame)
-        if len(data) < 2 or (data[1] & 0x0F) == 0x0F or not e2e_p01_check(
-                bytearray(data), data_id, data_id_mode=E2E_P01_DATAID_BOTH):
+        if len(data) < 2 or (data[1] & 0x0F) == 0x0F or not _check(bytearray(data), data_id):
             self.status = _E_WRONGCRC
             return self.status
         received = data[1] & 0x0F
