@@ -231,7 +231,9 @@ class RackActuator:
         cmd = self.inbox.get(MSG_CMD)
         n_frames = len(cmd.queue)
         self.inbox.process_cycle()
-        self._cmd_statuses = list(cmd.receiver.recent_statuses)[-n_frames:] if n_frames else []
+        rs = cmd.receiver.recent_statuses  # the statuses of this cycle's command frames
+        self._cmd_statuses = ([rs[-1]] if n_frames == 1 else
+                              list(rs)[-n_frames:] if n_frames else [])
         ev = self._second_sender_evidence()
         self.second_sender_seen += ev
         self._evidence.append(ev)

@@ -66,9 +66,13 @@ class MotionPredictor:
 
     def measured(self, vx: float, vy: float, r: float) -> None:
         """A usable sample arrived: restart the prediction from it."""
-        self.states[:] = (float(vy), float(r))
+        st = self.states
+        vy, r = float(vy), float(r)
+        st[:, 0] = vy  # (two scalar fills: a tuple on the right costs an array conversion)
+        st[:, 1] = r
         self.vx = float(vx)
         self.age = 0
+        self._sample = (self.vx, vy, r)
 
     @staticmethod
     def _fiala(alpha: np.ndarray, c: np.ndarray, mufz: np.ndarray, rmu: np.ndarray) -> np.ndarray:
@@ -111,4 +115,6 @@ class MotionPredictor:
 
     def estimate(self) -> tuple[float, float, float]:
         """(vx, vy, r) of the nominal prediction (the sample itself at age 0)."""
+        if self.age == 0:
+            return self._sample
         return self.vx, float(self.x[0]), float(self.x[1])
