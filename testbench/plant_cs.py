@@ -202,7 +202,7 @@ class FmuPlant:
     def _bind_calls(self, fmu: Any) -> None:
         """The per-step C calls of the started instance ``fmu``."""
         self._c_calls = FmuCalls(fmu, self._c_in_vr, self._c_in, self._c_out_vr, self._c_out)
-        self._out_si = all(g == 1.0 for g in self._out_gain)
+        self._out_dict = _dict_builder(self._out_roles, self._out_gain)
 
     def _set_parameters(self, role_parameters: dict[str, float] | None) -> None:
         values: dict[str, float | bool] = dict(self._parameters)
@@ -258,10 +258,7 @@ class FmuPlant:
         status = calls.get_outputs()
         if status > 1:
             raise self._failed("reading outputs failed", status)
-        raw = self._out_view.tolist()  # the C doubles as Python floats, one call
-        if self._out_si:
-            return dict(zip(self._out_roles, raw, strict=False))  # same lengths: built so
-        return {r: v * g for r, v, g in zip(self._out_roles, raw, self._out_gain, strict=False)}
+        return self._out_dict(self._out_view.tolist())  # the C doubles as floats, one call
 
     def step(self, t: float, h: float) -> None:
         """Set the queued inputs and advance from communication point ``t`` to ``t + h``.
@@ -352,6 +349,21 @@ def _remove_unpacked() -> None:
     for _, unzipdir in _UNPACKED.values():
         shutil.rmtree(unzipdir, ignore_errors=True)
     _UNPACKED.clear()
+
+
+def _dict_builder(roles: list[str], gains: list[float]
+                  ) -> Callable[[list[float]], dict[str, float]]:
+    """A function of the raw output values (in ``roles`` order) that returns {role: value *
+    gain} (the multiplication left out where the gain is 1: the same float), written out as
+    one dict display for these roles (a third of ``dict(zip(...))``'s cost per step)."""
+    names = [f"v{i}" for i in range(len(roles))]
+    items = [f"{r!r}: {n}" if g == 1.0 else f"{r!r}: {n} * {float(g)!r}"
+             for r, n, g in zip(roles, names, gains, strict=True)]
+    unpack = f"    {', '.join(names)}, = raw\n" if names else ""
+    src = f"def out(raw):\n{unpack}    return {{{', '.join(items)}}}\n"
+    scope: dict[str, Any] = {}
+    exec(src, scope)  # only repr()-quoted role names and float literals of the interface
+    return scope["out"]  # type: ignore[no-any-return]
 
 
 class FmuCalls:

@@ -226,3 +226,24 @@ def test_actuator_off_delta_follows_command(plant_fmus, make_plant, fmi):
     assert plant.get("delta") == [0.123]
     plant.step(0.02)
     assert plant.get("delta") == [0.123]
+
+
+def test_the_outputs_dict_builder_equals_the_comprehension() -> None:
+    """``FmuPlant.outputs`` builds its dict with a function written out for the interface's
+    roles (:func:`testbench.plant_cs._dict_builder`): the same keys, order and floats as
+    {role: raw * gain}, gains of 1 and others, odd role names (seeded)."""
+    from testbench.plant_cs import _dict_builder
+
+    seed = 20261223
+    print(f"seed {seed}")
+    rng = np.random.default_rng(seed)
+    roles = ["vx", "r", "alpha 'f'", 'q"uote', "delta\\n", "ay"]
+    gains = [1.0, math.pi / 180.0, 1.0, 0.1, 1e-3, 1.0]
+    build = _dict_builder(roles, gains)
+    for _ in range(50):
+        raw = rng.normal(size=len(roles)).tolist()
+        want = {r: v * g for r, v, g in zip(roles, raw, gains, strict=True)}
+        got = build(raw)
+        assert list(got) == roles and got == want
+        assert all(got[r] == want[r] for r in roles)  # bit for bit (== on floats)
+    assert _dict_builder([], [])([]) == {}
