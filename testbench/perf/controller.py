@@ -2,7 +2,8 @@
 
 ``python -m testbench.perf controller [-- --backend daqp|clarabel|osqp] [--amp DEG]
 [--duration S] [--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG]
-[--blend-vx M/S] [--random N] [--clock cpu|wall] [--baseline REV] [--engine [--repeat R]]]``
+[--blend-vx M/S] [--random N [--stages K]] [--clock cpu|wall] [--baseline REV]
+[--engine [--repeat R]]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
 amp sin(2 pi 0.5 t) (default 10 deg), on the Python reference plant (RK4, 20 ms control period),
@@ -12,7 +13,9 @@ Per controller it prints the DAS step (wall clock around ``step``, and the contr
 ``solve_time`` on its deadline clock), the library's QP solve and the backend solver's own
 reported time (median / p99 / max, and the ratio of the medians), the envelope figures and the
 statuses and reasons. ``--random N``: N random in-range states, jumping every step (the
-deadline's worst case). ``--baseline REV``: the same slalom with the code of git revision REV
+deadline's worst case); ``--stages K``: the K slowest of them with their solver stages (each
+solve per backend, the cold restart, a fallback of the deadline rule) and each stage's thread
+CPU time. ``--baseline REV``: the same slalom with the code of git revision REV
 (e.g. the commit before this work), in a subprocess, side by side.
 ``--engine``: the Python controller and "gcmpc-c" (its exported, compiled C in process,
 ``fmu_build.controller.engine``) side by side in one run: the Python controller's slalom
@@ -40,6 +43,7 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -86,6 +90,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="replays of the slalom (--engine)")
     ap.add_argument("--compare-random", type=int, default=0,
                     help="random in-range states in the first round of each side (--compare)")
+    ap.add_argument("--stages", type=int, default=0,
+                    help="with --random: the K slowest steps' solver stages (CPU time each)")
     a = ap.parse_args(argv)
     if a.compare:
         _compare(a)
@@ -189,7 +195,7 @@ def _run(a: argparse.Namespace) -> int:
                   f"{math.degrees(np.abs(dd).sum()):.0f} deg (driver "
                   f"{math.degrees(np.abs(dr).sum()):.0f} deg)")
             if a.random:
-                _random_states(ctl, a.random)
+                _random_states(ctl, a.random, a.stages)
         if a.baseline:
             _baseline(a)
     return 0
@@ -302,7 +308,10 @@ def _random_side_by_side(py, eng, n: int) -> None:  # type: ignore[no-untyped-de
         print(f"    {'':8s} {dict(reasons)}")
 
 
-def _random_states(ctl: GCMPCController, n: int) -> None:
+def _random_states(ctl: GCMPCController, n: int, stages: int = 0) -> None:
+    """``n`` random in-range states (seed 12); with ``stages`` the ``stages`` slowest steps'
+    solver stages (``GCMPC._solve_on`` per backend, the cold restart, a fallback computed by
+    the deadline rule), each with its thread CPU time, and the rest of the step."""
     from gcmpc_fmu.controller import VehicleMeasurement
 
     rng = np.random.default_rng(12)
@@ -310,19 +319,46 @@ def _random_states(ctl: GCMPCController, n: int) -> None:
     ctl.reset()
     wall, own, reasons = [], [], Counter()
     lim = (st.max_abs_vx, st.max_abs_vy, st.max_abs_r, st.max_abs_delta)
-    for _ in range(n):
-        x = [rng.uniform(-m, m) for m in lim]
-        x[0] = abs(x[0])
-        t0 = time.perf_counter()
-        cmd = ctl.step(VehicleMeasurement(0.0, x[0], x[1], x[2]), x[3])
-        wall.append(time.perf_counter() - t0)
-        own.append(cmd.solve_time)
-        reasons[cmd.reason or cmd.status] += 1
+    log: list[tuple[str, float, str]] = []
+    real = {k: getattr(GCMPC, k) for k in ("_solve_on", "_cold_restart", "fallback")}
+    if stages:
+        def timed(name: str, f: Any) -> Any:
+            def g(self: GCMPC, *args: Any, **kw: Any) -> Any:
+                c0 = time.thread_time()
+                r = f(self, *args, **kw)
+                what = ("screened" if r is None else
+                        f"{r.path}:{r.status}/{r.reason}/it{r.iterations}")
+                log.append((name, time.thread_time() - c0, what))
+                return r
+            return g
+        for k, f in real.items():
+            setattr(GCMPC, k, timed(k.strip("_"), f))
+    slow: list[tuple[float, int, list[tuple[str, float, str]]]] = []
+    try:
+        for k in range(n):
+            x = [rng.uniform(-m, m) for m in lim]
+            x[0] = abs(x[0])
+            log.clear()
+            t0 = time.perf_counter()
+            cmd = ctl.step(VehicleMeasurement(0.0, x[0], x[1], x[2]), x[3])
+            wall.append(time.perf_counter() - t0)
+            own.append(cmd.solve_time)
+            reasons[cmd.reason or cmd.status] += 1
+            if stages:
+                slow.append((cmd.solve_time, k, list(log)))
+                slow = sorted(slow, reverse=True)[:stages]
+    finally:
+        for k, f in real.items():
+            setattr(GCMPC, k, f)
     print(f"  {n} random in-range states with jumps (seed 12):")
     print(f"    wall {_stats(wall)}")
     print(f"    {st.deadline_clock:4s} {_stats(own)}; over the deadline "
           f"{sum(t > st.deadline for t in own) if st.deadline else 0}")
     print(f"    {dict(reasons)}")
+    for t, k, lg in slow:  # the cold restart's own solve is inside its stage: not summed
+        inner = sum(c for name, c, _ in lg if name != "cold_restart")
+        parts = ", ".join(f"{name} {1e3 * c:.3f} ms ({w})" for name, c, w in lg)
+        print(f"    step {k}: {1e3 * t:.3f} ms: {parts}; rest {1e3 * (t - inner):.3f} ms")
 
 
 # One harness for both sides of --compare: the same slalom (and random states), run in a
