@@ -64,6 +64,7 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
@@ -279,10 +280,14 @@ class DasSettings:
                            {k: dict(v) for k, v in dict(self.solver_options).items()})
         if self.terminal not in TERMINALS:
             raise ValueError(f"terminal must be one of {TERMINALS}, got {self.terminal!r}")
-        if self.terminal_du_max is not None and not (self.terminal_du_max >= 0.0
-                                                     and math.isfinite(self.terminal_du_max)):
-            raise ValueError(f"terminal_du_max must be None or finite >= 0, got "
-                             f"{self.terminal_du_max!r}")
+        tdu = self.terminal_du_max
+        if tdu is not None:
+            if (not isinstance(tdu, numbers.Real) or isinstance(tdu, bool)
+                    or not (tdu >= 0.0 and math.isfinite(tdu))):
+                raise ValueError(f"terminal_du_max must be None or finite >= 0, got {tdu!r}")
+            if self.terminal == "none":  # as the library (GCMPCSettings): no set, no rate
+                raise ValueError("terminal_du_max needs a terminal set (terminal="
+                                 "'invariant' or 'invariant-box'), got terminal='none'")
 
     @property
     def backup_room(self) -> float:

@@ -258,3 +258,22 @@ def test_scalar_tables_equal_the_envelope_and_rate_tables(gcmpc) -> None:
         lim = steering_limits.rate_limit(vx, st.rate_vx, st.rate_max)
         h = st.rate_fraction * lim * gcmpc.spec.Ts
         assert gcmpc.rate_step(float(vx)) == h
+
+
+def test_terminal_du_max_needs_a_terminal_set_and_a_number() -> None:
+    """DasSettings refuses what the library refuses (GCMPCSettings): a rate-aware set without a
+    terminal set, by name; and a non-numeric, negative or infinite rate, as ValueError."""
+    from gcmpc_fmu.das import DasSettings
+    from gcmpc_fmu.gcmpc import GCMPCError, GCMPCSettings
+
+    with pytest.raises(GCMPCError, match="needs a terminal set"):
+        GCMPCSettings(terminal_du_max=0.25)
+    with pytest.raises(ValueError, match="terminal_du_max needs a terminal set"):
+        DasSettings(terminal="none", terminal_du_max=0.25)
+    for bad in ("0.25", [0.25], -0.1, math.inf, math.nan, True):
+        with pytest.raises(ValueError, match="terminal_du_max must be"):
+            DasSettings(terminal="invariant-box", terminal_du_max=bad)
+    assert DasSettings(terminal="invariant-box", terminal_du_max=0.25).terminal_du_max == 0.25
+    ok = DasSettings(terminal="invariant", terminal_du_max=np.float64(0.0))
+    assert ok.terminal_du_max == 0.0
+    assert DasSettings().terminal_du_max is None
