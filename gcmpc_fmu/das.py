@@ -102,9 +102,23 @@ REASONS: tuple[str, ...] = (*SOLVER_REASONS, DEADLINE, INVALID)
 _CLOCKS: dict[str, Callable[[], float]] = {"cpu": time.thread_time, "wall": time.perf_counter}
 FRONT_ANGLE = ("mid-step", "start")  # DasSettings.front_angle
 DEFAULT_VX_REFINE = 0.05  # "gcmpc" default DesignSpec.vx_refine on the default speed grid
-# "gcmpc" default DesignSpec.rear_slip_steps with the refined grid: the rear-slip rows at the
-# prediction steps k = 1..10 of N = 15 (docs/guarantee.md, "The rear-slip row horizon")
-DEFAULT_REAR_SLIP_STEPS = 11
+# "gcmpc" default DesignSpec.rear_slip_steps with the refined grid: the rear-slip rows free at
+# the last REAR_SLIP_FREE_TAIL prediction steps, i.e. rear_slip_steps = horizon - 4: k = 1..10
+# constrained of N = 15 (docs/guarantee.md, "The rear-slip row horizon"; measured at N = 15 only)
+REAR_SLIP_FREE_TAIL = 4
+
+
+def default_rear_slip_steps(horizon: int) -> int:
+    """The default ``DesignSpec.rear_slip_steps`` of a horizon: horizon - REAR_SLIP_FREE_TAIL
+    (11 for N = 15). A horizon it does not fit (the result below 2) is refused by name."""
+    ks = horizon - REAR_SLIP_FREE_TAIL
+    if ks < 2:
+        raise ValueError(f"the default rear-slip row horizon (horizon - {REAR_SLIP_FREE_TAIL}) "
+                         f"needs horizon >= {REAR_SLIP_FREE_TAIL + 2}, got horizon={horizon}; "
+                         f"give rear_slip_steps (or None)")
+    return ks
+
+
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
 
 
@@ -871,7 +885,9 @@ def _spec_and_settings(vehicle: VehicleParams | None, box: Any, Ts: float | None
         # with it the rear-slip rows' horizon (their tube is as wide as their bound at the far
         # steps: slack on 1.4-3.3 % of the switching-tire slalom's steps without it)
         spec_kw.setdefault("vx_refine", DEFAULT_VX_REFINE)
-        spec_kw.setdefault("rear_slip_steps", DEFAULT_REAR_SLIP_STEPS)
+        if "rear_slip_steps" not in spec_kw:
+            horizon = spec_kw.get("horizon", DesignSpec.horizon)
+            spec_kw["rear_slip_steps"] = default_rear_slip_steps(horizon)
     base = objects.get("spec") or DesignSpec()
     return dataclasses.replace(base, **spec_kw), das_kw, objects
 
@@ -893,7 +909,8 @@ def make_gcmpc(vehicle: VehicleParams | None = None, box: Any = None, Ts: float 
     ``vx_grid`` or ``spec``, the default speed grid is refined (``vx_refine`` =
     :data:`DEFAULT_VX_REFINE`: 350 designs instead of 63, cached): the additive bound is sized
     for that model; and the rear-slip rows are constrained at the prediction steps
-    k < :data:`DEFAULT_REAR_SLIP_STEPS` only (``rear_slip_steps``, ``docs/guarantee.md``)."""
+    k < :func:`default_rear_slip_steps` (horizon - 4) only (``rear_slip_steps``,
+    ``docs/guarantee.md``)."""
     return _build("gcmpc", vehicle, box, Ts, config, nominal=False)
 
 

@@ -240,13 +240,19 @@ def test_row_steps_drop_exactly_the_far_steps_of_their_rows():
 
 def test_the_slalom_design_constrains_the_rear_slip_rows_on_the_first_steps_only():
     """The "gcmpc" factory's design for a box with an additive channel (the slalom's) has the
-    rear-slip row horizon of das.DEFAULT_REAR_SLIP_STEPS (named in its spec), and its designs'
-    online problems have no rear-slip rows beyond it; the yaw-rate and force rows keep every
+    rear-slip row horizon of das.default_rear_slip_steps (11 at N = 15, named in its spec;
+    following the horizon, refused by name where it does not fit), and its designs' online
+    problems have no rear-slip rows beyond it; the yaw-rate and force rows keep every
     step. Without the horizon (rear_slip_steps=None) the rows are back."""
-    from gcmpc_fmu.das import DEFAULT_REAR_SLIP_STEPS, design_spec
+    from gcmpc_fmu.das import default_rear_slip_steps, design_spec
 
     spec = design_spec(box=_BOX)
-    assert spec.rear_slip_steps == DEFAULT_REAR_SLIP_STEPS < spec.horizon
+    DEFAULT_REAR_SLIP_STEPS = default_rear_slip_steps(spec.horizon)
+    assert spec.rear_slip_steps == DEFAULT_REAR_SLIP_STEPS == 11 and spec.horizon == 15
+    assert design_spec(box=_BOX, horizon=10).rear_slip_steps == 6  # follows the horizon
+    assert design_spec(box=_BOX, horizon=5, rear_slip_steps=3).rear_slip_steps == 3
+    with pytest.raises(ValueError, match="default rear-slip row horizon"):
+        design_spec(box=_BOX, horizon=5)
     assert design_spec(box=UncertaintyBox()).rear_slip_steps is None  # other scenarios
     front, rear = axle_envelopes(spec.params, spec.box)
     cons = envelope_constraints(spec.params, front, rear, 15.0, spec.force_scale,
