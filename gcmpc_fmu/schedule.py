@@ -40,8 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gcmpc_fmu.afi import AugmentedSystem, augmented_system, slip_window
+from gcmpc_fmu.afi import STATE_NAMES, AugmentedSystem, augmented_system, slip_window
 from gcmpc_fmu.envelope import (
+    ROW_NAMES,
     CostWeights,
     EnvelopeConstraints,
     envelope_constraints,
@@ -63,6 +64,15 @@ ERROR_GAINS = ("theta", "tube")  # DesignSpec.error_gain
 # rear-slip LQR gains of these input weights (normalized rear-slip row, input in kN)
 TUBE_THETAS = tuple(float(t) for t in np.linspace(0.05, 1.0, 20))
 TUBE_SLIP_WEIGHTS = (3e-3, 1e-2, 3e-2, 1e-1, 3e-1)
+# the rear-slip rows (envelope.ROW_NAMES) and the (vy, r) state columns (afi.STATE_NAMES) that
+# with_row_steps and tube_margins use as the literals [:2] / Mx[:, 3] > 0 and 3:5: their source
+# enters the design cache key (_source_fingerprint), so they are checked here against the names
+# (a reordering fails at import) instead of being rewritten (which would change every key)
+REAR_SLIP_ROWS = (ROW_NAMES.index("alpha_r+"), ROW_NAMES.index("alpha_r-"))
+VY_R_STATES = slice(STATE_NAMES.index("vy"), STATE_NAMES.index("r") + 1)
+if REAR_SLIP_ROWS != (0, 1) or (VY_R_STATES.start, VY_R_STATES.stop) != (3, 5):
+    raise ImportError(f"schedule.with_row_steps / tube_margins assume the rear-slip rows (0, 1) "
+                      f"and the (vy, r) states 3:5, got {REAR_SLIP_ROWS} and {VY_R_STATES}")
 
 
 @dataclass(frozen=True)

@@ -259,6 +259,12 @@ def test_the_slalom_design_constrains_the_rear_slip_rows_on_the_first_steps_only
                                 spec.r_max_form)
     sysm = augmented_system(spec.params, front, rear, 15.0, math.radians(1.0), spec.Ts,
                             spec.force_scale, spec.rear_slip, True, None, None, _BOX.additive)
+    # the row tube_margins finds by Mx[:, 3] > 0 is the named alpha_r+ row, on (vy, r) only
+    from gcmpc_fmu.schedule import REAR_SLIP_ROWS, VY_R_STATES
+    assert np.flatnonzero(cons.Mx[:, 3] > 0)[0] == REAR_SLIP_ROWS[0]
+    rs = cons.Mx[list(REAR_SLIP_ROWS)]
+    assert np.all(rs[:, VY_R_STATES] != 0)
+    assert np.all(np.delete(rs, np.r_[VY_R_STATES], axis=1) == 0)
     d = compute_design(spec, sysm, cons)
     np.testing.assert_array_equal(d.row_steps, [DEFAULT_REAR_SLIP_STEPS] * 2 + [spec.horizon] * 4)
     cd = GCMPC.from_design(d).cd
