@@ -52,7 +52,8 @@ class Solution:
     ``v`` (N, m) offsets, ``phi`` (N,) disturbance bounds at the solution; computed on first
     access: ``x_pred`` (N+1, n) / ``u_pred`` (N, m) nominal predictions, ``margins`` (N, nr)
     tightening coef @ phi of row i at step k (user units, NaN for the dropped state rows at
-    k = 0; ``solver_margins`` those of the solver's epigraph variables), ``slacks`` (N, nr)
+    k = 0 and for row i at k >= ``design.row_steps[i]``, where it is not constrained;
+    ``solver_margins`` those of the solver's epigraph variables), ``slacks`` (N, nr)
     slack per row in user units. ``solve_time`` [s] the
     library's whole solve, ``solver_time`` [s] the backend solver's own reported time (NaN if
     it reports none), ``iterations``, ``path`` the backend that answered, ``info`` its words,

@@ -170,7 +170,8 @@ def main(argv: list[str]) -> int:
     mpc, o, t_design = _problem()
     d = mpc.design
     print(f"system: vehicle 6 states, 1 input, N={d.N}; rows kept {mpc.cd.nrows}, "
-          f"bounds {mpc.cd.nt}; eps={d.eps:.4g} ({d.eps_how}), theta={d.theta:.2f}")
+          f"bounds {mpc.cd.nt}; eps={d.eps:.4g} ({d.eps_how}), "
+          f"{'Kt given' if getattr(d.margins, 'Kt', None) is not None else f'theta={d.theta:.2f}'}")
     print(f"design + online setup: {t_design * 1e3:.1f} ms")
     print("per solve from a sinusoidal state sequence (soft, du penalty, rate bound); "
           "median / p99 / max, and the backend solver's own reported time")
