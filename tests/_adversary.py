@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 from _gcmpc_helpers import controllable_pair
 
 from gcmpc_fmu.gcmpc import UncertainSystem
@@ -188,3 +189,41 @@ def worst_case(hz: Horizon, g: Callable[[np.ndarray], float],
         if cur > best_val:
             best_val, best = cur, dirs
     return float(best_val), best
+
+
+def check_tightest_rows(mpc, sol, Mx: np.ndarray, Mu: np.ndarray, o: np.ndarray,
+                        rng: np.random.Generator, tol: float = 1e-7
+                        ) -> list[tuple[int, int, float, float, float]]:
+    """For the two tightest rows (relative to their bound) of the steps 1, N // 2, N - 1 of one
+    solve: the multi-step worst case of the error term (Mx_i - Mu_i Kt_k) e_k (``worst_case``)
+    is at most the design's margin coef[k, i, :] @ phi at the solution's phi; the TRUE run under
+    that disturbance sequence has ||D_k|| <= 1, realizes nominal + the adversary's error term
+    and keeps the row. Asserts all of it; returns (k, i, adversary, margin, nominal) per row."""
+    d = mpc.design
+    N = d.N
+    hz = Horizon.of(mpc, sol)
+    margin = np.einsum("kij,j->ki", d.margins.coef, sol.phi)  # formula at the true phi
+    nominal = sol.x_pred[:N] @ Mx.T + sol.u_pred @ Mu.T  # (N, nr)
+    out = []
+    for k in sorted({1, N // 2, N - 1}):
+        for i in np.argsort(-(nominal[k] + margin[k] - o))[:2]:
+            c = Mx[i] - Mu[i] @ d.Kt[k]
+
+            def g(e, c=c, k=k):
+                return float(c @ e[k])
+
+            def ge(e, c=c, k=k):
+                out_ = np.zeros_like(e)
+                out_[k] = c
+                return out_
+
+            adv, dirs = worst_case(hz, g, ge, rng, steps=k, vertex_max=64, iters=40)
+            assert adv <= margin[k, i] * (1 + 1e-6) + 1e-9, (k, i, adv, margin[k, i])
+            x, u, nD = hz.true_run(dirs)
+            assert np.all(nD <= 1 + 1e-9)
+            row = Mx[i] @ x[k] + Mu[i] @ u[k]
+            # the true run realizes nominal + the adversary's error term
+            assert row == pytest.approx(nominal[k, i] + adv, abs=1e-8, rel=1e-8)
+            assert row <= o[i] + tol, (k, i, row, o[i])
+            out.append((k, int(i), adv, float(margin[k, i]), float(nominal[k, i])))
+    return out

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _adversary import Horizon, uncertain_problem, worst_case
+from _adversary import Horizon, check_tightest_rows, uncertain_problem, worst_case
 
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCError
 
@@ -67,41 +67,16 @@ def test_margins_bound_the_multi_step_worst_case(seed, n, m, q, ratio, N):
     coef[k, i, :] @ phi, and the TRUE system under that disturbance sequence keeps the row."""
     print(f"seed={seed} n={n} m={m} q={q} ratio={ratio} N={N}")
     mpc, Mx, Mu, o, rng = _problem(seed, n, m, q, ratio, N)
-    d = mpc.design
     checked = active = 0
     tight = np.inf
     for direction in _directions(rng, n, 2):
         _x0, sol = _edge_state(mpc, direction, cap=3.0)
-        hz = Horizon.of(mpc, sol)
-        margin = np.einsum("kij,j->ki", d.margins.coef, sol.phi)  # formula at the true phi
-        nominal = sol.x_pred[:N] @ Mx.T + sol.u_pred @ Mu.T  # (N, nr)
-        for k in sorted({1, N // 2, N - 1}):
-            # the two tightest rows of step k (relative to their bound)
-            order = np.argsort(-(nominal[k] + margin[k] - o))
-            for i in order[:2]:
-                c = Mx[i] - Mu[i] @ d.Kt[k]
-
-                def g(e, c=c, k=k):
-                    return float(c @ e[k])
-
-                def ge(e, c=c, k=k):
-                    out = np.zeros_like(e)
-                    out[k] = c
-                    return out
-
-                adv, dirs = worst_case(hz, g, ge, rng, steps=k, vertex_max=64, iters=40)
-                assert adv <= margin[k, i] * (1 + 1e-6) + 1e-9, (k, i, adv, margin[k, i])
-                x, u, nD = hz.true_run(dirs)
-                assert np.all(nD <= 1 + 1e-9)
-                row = Mx[i] @ x[k] + Mu[i] @ u[k]
-                # the true run realizes nominal + the adversary's error term
-                assert row == pytest.approx(nominal[k, i] + adv, abs=1e-8, rel=1e-8)
-                assert row <= o[i] + TOL, (k, i, row, o[i])
-                checked += 1
-                if margin[k, i] > 1e-6:
-                    tight = min(tight, adv / margin[k, i])
-                    if nominal[k, i] + margin[k, i] >= o[i] - 1e-5:
-                        active += 1
+        for _k, i, adv, marg, nom in check_tightest_rows(mpc, sol, Mx, Mu, o, rng, tol=TOL):
+            checked += 1
+            if marg > 1e-6:
+                tight = min(tight, adv / marg)
+                if nom + marg >= o[i] - 1e-5:
+                    active += 1
     print(f"rows checked {checked}, active with a margin {active}, "
           f"min adversary/margin {tight:.3f}")
     assert active >= 1  # the test exercises rows whose margin decides feasibility

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 import pytest
-from _adversary import Horizon, uncertain_problem, worst_case
+from _adversary import Horizon, check_tightest_rows, uncertain_problem, worst_case
 from test_guarantee_bounds import _cost_objective, _directions, _edge_state
 
 from gcmpc_fmu.afi import augmented_system
@@ -54,31 +54,10 @@ def test_margins_of_a_given_error_gain_bound_the_multi_step_worst_case(seed, n, 
     print(f"seed={seed} n={n} m={m} q={q} ratio={ratio}")
     N = 8
     mpc, Mx, Mu, o, rng = _given_gain_mpc(seed, n, m, q, ratio, N)
-    d = mpc.design
     checked = 0
     for direction in _directions(rng, n, 2):
         _x0, sol = _edge_state(mpc, direction, cap=3.0)
-        hz = Horizon.of(mpc, sol)
-        margin = np.einsum("kij,j->ki", d.margins.coef, sol.phi)
-        nominal = sol.x_pred[:N] @ Mx.T + sol.u_pred @ Mu.T
-        for k in (1, N // 2, N - 1):
-            for i in np.argsort(-(nominal[k] + margin[k] - o))[:2]:
-                c = Mx[i] - Mu[i] @ d.Kt[k]
-
-                def g(e, c=c, k=k):
-                    return float(c @ e[k])
-
-                def ge(e, c=c, k=k):
-                    out = np.zeros_like(e)
-                    out[k] = c
-                    return out
-
-                adv, dirs = worst_case(hz, g, ge, rng, steps=k, vertex_max=64, iters=40)
-                assert adv <= margin[k, i] * (1 + 1e-6) + 1e-9, (k, i, adv, margin[k, i])
-                x, u, nD = hz.true_run(dirs)
-                assert np.all(nD <= 1 + 1e-9)
-                assert Mx[i] @ x[k] + Mu[i] @ u[k] <= o[i] + 1e-7
-                checked += 1
+        checked += len(check_tightest_rows(mpc, sol, Mx, Mu, o, rng))
     assert checked >= 6
 
 
