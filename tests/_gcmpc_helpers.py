@@ -67,3 +67,37 @@ def adversarial_D(sysm, Mx, o, x, u, rng) -> np.ndarray:
 
 def step_true(sysm, x, u, D):
     return (sysm.F + sysm.H @ D @ sysm.Ex) @ x + (sysm.G + sysm.H @ D @ sysm.Eu) @ u
+
+
+def nominal_rollout(d, x0: np.ndarray, v: np.ndarray):
+    """Nominal z_k (N+1, n), u_k (N, m) and y_k = Ex z_k + Eu u_k (N, q) of a design's policy
+    u_k = -K_k z_k + v_k (v stacked, (N m,)), simulated step by step."""
+    s = d.system
+    m = s.m
+    z, u, y = [x0.copy()], [], []
+    for k in range(d.N):
+        uk = -d.K[k] @ z[k] + v[k * m:(k + 1) * m]
+        u.append(uk)
+        y.append(s.Ex @ z[k] + s.Eu @ uk)
+        z.append(s.F @ z[k] + s.G @ uk)
+    return np.array(z), np.array(u), np.array(y)
+
+
+def error_impulses(d, j: int, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(e (N+1, n, cols), u - u_nominal (N, m, cols)) of the true policy
+    u_k = -K_k z_k + v_k - Kt_k (x_k - z_k) when only step j's disturbance acts, through B (H
+    or W), one column per unit input: simulated, x and z stepped separately."""
+    s = d.system
+    n, m, N = s.n, s.m, d.N
+    e = np.zeros((N + 1, n, B.shape[1]))
+    du = np.zeros((N, m, B.shape[1]))
+    v = np.zeros((N, m))
+    for c in range(B.shape[1]):
+        x, z = np.zeros(n), np.zeros(n)
+        for k in range(N):
+            u = -d.K[k] @ z + v[k] - d.Kt[k] @ (x - z)
+            du[k, :, c] = u - (-d.K[k] @ z + v[k])
+            x = s.F @ x + s.G @ u + (B[:, c] if k == j else 0.0)
+            z = (s.F - s.G @ d.K[k]) @ z + s.G @ v[k]
+            e[k + 1, :, c] = x - z
+    return e, du

@@ -23,25 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _gcmpc_helpers import random_problem
+from _gcmpc_helpers import nominal_rollout, random_problem
 
 from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
 from gcmpc_fmu.gcmpc.condensed import ROW_FLOOR, ExtraRows, condense
-
-
-def _simulate(d, x0: np.ndarray, v: np.ndarray):
-    """Nominal z_k (N+1, n), u_k (N, m) and y_k = Ex z_k + Eu u_k (N, q) of the policy
-    u_k = -K_k z_k + v_k."""
-    s = d.system
-    m = s.m
-    z = [x0.copy()]
-    u, y = [], []
-    for k in range(d.N):
-        uk = -d.K[k] @ z[k] + v[k * m:(k + 1) * m]
-        u.append(uk)
-        y.append(s.Ex @ z[k] + s.Eu @ uk)
-        z.append(s.F @ z[k] + s.G @ uk)
-    return np.array(z), np.array(u), np.array(y)
 
 
 def _problem(seed: int, m: int, additive: float, mixed: bool):
@@ -99,7 +84,7 @@ def test_condensed_rows_equal_the_simulated_rows(seed, m, additive, mixed, N):
     for _ in range(3):
         x0 = rng.uniform(-1.0, 1.0, n)
         v = rng.uniform(-1.0, 1.0, N * m)
-        z, u, y = _simulate(d, x0, v)
+        z, u, y = nominal_rollout(d, x0, v)
         for k in range(N + 1):
             np.testing.assert_allclose(cd.Zx[k] @ x0 + cd.Zv[k] @ v, z[k], atol=1e-10)
         vals = cd.nom_x @ x0 + cd.nom_v @ v

@@ -24,24 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _gcmpc_helpers import random_problem
+from _gcmpc_helpers import nominal_rollout, random_problem
 
 from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
 from gcmpc_fmu.gcmpc.condensed import O_CLIP
-
-
-def _simulate(mpc: GCMPC, x0: np.ndarray, v: np.ndarray):
-    d = mpc.design
-    s = d.system
-    m = s.m
-    z, u, y = [x0.copy()], [], []
-    for k in range(d.N):
-        uk = -d.K[k] @ z[k] + v[k * m:(k + 1) * m]
-        u.append(uk)
-        y.append(s.Ex @ z[k] + s.Eu @ uk)
-        z.append(s.F @ z[k] + s.G @ uk)
-    return np.array(z), np.array(u), np.array(y)
-
 
 CASES = [  # seed, m, q, backend, soft, du_weight, du_horizon, additive
     (501, 1, 2, "daqp", True, 0.3, 2, 0.05),
@@ -88,7 +74,7 @@ def test_formulation_rows_and_objective_equal_the_simulated_problem(
         # fused one, then the block one, alternately
         (form.update if trial % 2 == 0 else form.update_blocks)(x0, o_ext, u_prev, du_max)
         v = cd.T @ w
-        z, u, y = _simulate(mpc, x0, v)
+        z, u, y = nominal_rollout(mpc.design, x0, v)
         phi = np.zeros(N)
         phi[cd.t_steps] = t / cd.sy
         # envelope rows: the tightened user rows, times a positive scale

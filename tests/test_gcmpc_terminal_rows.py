@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _gcmpc_helpers import random_problem
+from _gcmpc_helpers import error_impulses, random_problem
 from scipy.optimize import linprog
 from scipy.spatial import HalfspaceIntersection
 
@@ -53,19 +53,7 @@ def _system(seed: int, zero: str, additive: float, n: int = 3, m: int = 1, q: in
 def _error_map(d, j: int, B: np.ndarray) -> np.ndarray:
     """e_N (n, cols) of the true system when only step j's disturbance acts, through B (H or
     W), one column per unit input: simulated, x and z stepped separately."""
-    s = d.system
-    n, N = s.n, d.N
-    out = np.zeros((n, B.shape[1]))
-    v = np.zeros((N, s.m))
-    for c in range(B.shape[1]):
-        x = np.zeros(n)
-        z = np.zeros(n)
-        for k in range(N):
-            u = -d.K[k] @ z + v[k] - d.Kt[k] @ (x - z)
-            x = s.F @ x + s.G @ u + (B[:, c] if k == j else 0.0)
-            z = (s.F - s.G @ d.K[k]) @ z + s.G @ v[k]
-        out[:, c] = x - z
-    return out
+    return error_impulses(d, j, B)[0][d.N]
 
 
 @pytest.mark.parametrize(("seed", "zero", "additive"),

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from _adversary import uncertain_problem
+from _gcmpc_helpers import error_impulses
 from test_gcmpc_terminal_rows import _system
 from test_terminal_feasibility import _disturbance, _problem
 
@@ -150,28 +151,8 @@ def test_rate_rows_are_the_true_trajectory_rows():
     assert np.all(nominal + cd.coef_rows[rate_rows] @ sol.phi <= DU + 1e-6)
 
 
-def _error_impulses(d, j: int, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(e (N+1, n, cols), u - u_nominal (N, m, cols)) of the true policy
-    u_k = -K_k z_k + v_k - Kt_k (x_k - z_k) when only step j's disturbance acts, through B (H
-    or W), one column per unit input: simulated, x and z stepped separately."""
-    s = d.system
-    n, m, N = s.n, s.m, d.N
-    e = np.zeros((N + 1, n, B.shape[1]))
-    du = np.zeros((N, m, B.shape[1]))
-    v = np.zeros((N, m))
-    for c in range(B.shape[1]):
-        x, z = np.zeros(n), np.zeros(n)
-        for k in range(N):
-            u = -d.K[k] @ z + v[k] - d.Kt[k] @ (x - z)
-            du[k, :, c] = u - (-d.K[k] @ z + v[k])
-            x = s.F @ x + s.G @ u + (B[:, c] if k == j else 0.0)
-            z = (s.F - s.G @ d.K[k]) @ z + s.G @ v[k]
-            e[k + 1, :, c] = x - z
-    return e, du
-
-
 @pytest.mark.parametrize(("seed", "zero", "additive"), [(601, "", 0.05), (603, "Eu", 0.03)])
-def test_affine_rows_u_terms_equal_the_simulated_error_impulses(seed, zero, additive):
+def test_affine_rows_u_terms_equal_the_simulatederror_impulses(seed, zero, additive):
     """The margins of rows with input terms: the mixed rows of a rate-aware set on
     (x_N, u_{N-1}) and the rate rows u_k - u_{k-1}, k = 1..N-1 (``rate_extra_rows``): gamma[i, j]
     = || row i of the simulated response to unit H w_j || (the input's error part -Kt_k e_k,
@@ -192,7 +173,7 @@ def test_affine_rows_u_terms_equal_the_simulated_error_impulses(seed, zero, addi
     np.testing.assert_allclose(rate.o, du_max)
     signs = [(k, sg) for k in range(1, N) for sg in (1.0, -1.0)]
     assert rate.coef.shape[0] == len(signs) * m
-    hs = [_error_impulses(d, j, sysm.H) for j in range(N)]
+    hs = [error_impulses(d, j, sysm.H) for j in range(N)]
 
     def mixed_resp(e, du):
         return Tx @ e[N] + Tu @ du[N - 1]
@@ -207,7 +188,7 @@ def test_affine_rows_u_terms_equal_the_simulated_error_impulses(seed, zero, addi
         np.testing.assert_allclose(rows.coef, gam @ md.Cphi, rtol=1e-9, atol=1e-12)
         want = np.zeros(rows.coef.shape[0])
         if additive:
-            want += sum(np.linalg.norm(resp(*_error_impulses(d, j, sysm.W)), axis=1)
+            want += sum(np.linalg.norm(resp(*error_impulses(d, j, sysm.W)), axis=1)
                         for j in range(N))
             if md.w_const is not None:
                 want += gam @ (md.Cphi @ md.w_const)
