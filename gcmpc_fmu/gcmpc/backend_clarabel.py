@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .formulation import Formulation, PathResult
+from .time_limits import cut_limit
 
 __all__ = ["ClarabelBackend"]
 
@@ -100,7 +101,7 @@ class ClarabelBackend:
         the configured one again (None). For a solve that must end before a step's deadline
         (``GCMPC.solve``'s ``solvers_end``); Clarabel reads its clock once per iteration,
         after its set-up of the solve (the KKT factorization, the initial point)."""
-        lim = self._time_limit if seconds is None else min(self._time_limit, max(seconds, 1e-6))
+        lim = cut_limit(self._time_limit, seconds)
         if lim != self.settings.time_limit:
             self.settings.time_limit = lim
             self.solver.update(settings=self.settings)

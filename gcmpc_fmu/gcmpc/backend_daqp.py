@@ -42,6 +42,7 @@ import math
 import numpy as np
 
 from .formulation import Formulation, PathResult, all_finite
+from .time_limits import as_daqp, cut_limit
 
 __all__ = ["DaqpBackend"]
 
@@ -227,8 +228,8 @@ class DaqpBackend:
         """The next solves' time limit [s]: the configured one cut to ``seconds`` (> 0), or
         the configured one again (None). For a solve that must end before a step's deadline
         (``GCMPC.solve``'s ``solvers_end``); DAQP reads its clock every 32 iterations."""
-        base = self._opts.get("time_limit", 0.0)  # DAQP: 0 is no limit
-        lim = base if seconds is None else min(base or math.inf, max(seconds, 1e-6))
+        base = self._opts.get("time_limit", 0.0) or math.inf  # DAQP: 0 is no limit
+        lim = as_daqp(cut_limit(base, seconds))
         if self.model is None:  # the set-up the first solve would do (the same solves follow)
             self._setup()
         if lim != self._time_limit:
