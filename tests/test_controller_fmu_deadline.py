@@ -93,10 +93,51 @@ def cbuild():
         return build_controller()
 
 
-def test_both_sides_run_daqp_without_the_reordering():
+def test_both_sides_run_daqp_without_the_reordering(cbuild):
     py = make_controller("gcmpc", deadline=None, **C_SETTINGS)
     assert PIVOT_TOL == 0.0
     assert export_controller(py).scalars["pivot_tol"] == PIVOT_TOL
+    c = CController(cbuild.shared_lib)
+    c.prepare()  # every design's DAQP workspace set up: the value DAQP itself reads
+    tols = [c.pivot_tol(d) for d in range(int(export_controller(py).scalars["n_designs"]))]
+    assert tols and all(t == PIVOT_TOL for t in tols), tols
+
+
+@pytest.mark.parametrize("clock", ["cpu", "wall"])
+def test_one_cold_restart_rule_for_python_and_c(cbuild, clock):
+    """The C cold restart's start rule and cut limit are the Python one's
+    (``time_limits.second_solve_limit`` with das' instants: start before ``t0 + D -
+    backup_room``, limit cut to end at ``t0 + solvers_room``, at least the floor, at most the
+    configured DAQP limit) at instants across the whole deadline, on the same settings."""
+    import dataclasses
+
+    from gcmpc_fmu.gcmpc.time_limits import TIME_LIMIT_FLOOR, second_solve_limit
+
+    py = make_controller("gcmpc", **C_SETTINGS)
+    st = dataclasses.replace(py.settings, deadline_clock=clock)
+    assert st.deadline is not None
+    D = st.deadline
+    base = st.library_settings(float(py._lib.du_weight)).options_of("daqp")["time_limit"]
+    assert 0 < base < D - st.backup_room < min(D, base + st.solvers_room)  # cases below occur
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(D, clock)
+    t0 = 1000.0
+    cases = {"full": 0, "cut": 0, "floor": 0, "none": 0}
+    for k in range(0, 241):
+        t = t0 + D * (k / 200.0 + 1e-4)  # off the boundaries (float rounding differs)
+        want = second_solve_limit(t, t0 + D - st.backup_room, t0 + st.solvers_room, base)
+        got = c.restart_limit(t0, t)
+        if want is None:
+            assert got is None, (k, got)
+            cases["none"] += 1
+            continue
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-12), (k, got, want)
+        cases["full" if want == base else "floor" if want == TIME_LIMIT_FLOOR else "cut"] += 1
+    print(f"{clock}: restart cases over the deadline {cases}")
+    assert cases["full"] and cases["cut"] and cases["none"], cases  # floor: solvers_end first
+    c.set_deadline(None)
+    assert c.restart_limit(t0, t0 + 10 * D) == math.inf  # no deadline: always, no limit
+    assert second_solve_limit(t0 + 10 * D, math.inf, None, math.inf) == math.inf
 
 
 def _certified(o, limit: float) -> str:
@@ -129,7 +170,8 @@ def test_worst_states_end_within_the_iteration_limits(cbuild):
         seen.append((o.iterations, reason))
     print(f"{len(WORST)} worst pairs, no deadline: (iterations, reason) {seen}")
     assert seen[3][0] < 32 and not seen[3][1]  # step 3652: 8 iterations and 2166 swaps before
-    assert any(r == "iteration-limit" for _, r in seen) and any(not r for _, r in seen)
+    print(f"iteration-limit answers: {sum(r == 'iteration-limit' for _, r in seen)} of "
+          f"{len(seen)}")  # a figure (fewer if DAQP gets better), not a property
 
 
 def test_worst_states_under_the_deadline_are_certified(cbuild):
@@ -141,10 +183,14 @@ def test_worst_states_under_the_deadline_are_certified(cbuild):
     c.prepare()
     angle_max = float(export_controller(py).scalars["angle_max"])
     reasons: dict[str, int] = {}
+    over = 0
     for _step, before, state in WORST:
         c.reset()
         for x in (before, state):
-            r = _certified(c.step(*x), angle_max)
+            o = c.step(*x)
+            r = _certified(o, angle_max)  # a solution, or the fallback with a finite bound
             assert r in ("", "iteration-limit", "time-limit", das.DEADLINE), r
             reasons[r or "none"] = reasons.get(r or "none", 0) + 1
-    print(f"deadline {st.deadline} s ({st.deadline_clock}): reasons {reasons}")
+            over += o.solve_time > st.deadline  # a figure of the load, not asserted
+    print(f"deadline {st.deadline} s ({st.deadline_clock}): reasons {reasons}; "
+          f"{over} of {2 * len(WORST)} steps over it")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -52,6 +53,9 @@ class CController:
 
     def __init__(self, path: str | Path) -> None:
         self._lib = lib = ctypes.CDLL(str(path))
+        if not hasattr(lib, "gcmpc_das_xref"):  # the engine reads it before every step
+            raise RuntimeError(f"{path}: no gcmpc_das_xref, the library is too old for this "
+                               "controller: rebuild it (python -m fmu_build --all)")
         lib.gcmpc_das_new.restype = ctypes.c_void_p
         lib.gcmpc_das_new.argtypes = [ctypes.c_void_p]
         lib.gcmpc_das_free.argtypes = [ctypes.c_void_p]
@@ -68,8 +72,13 @@ class CController:
         if hasattr(lib, "gcmpc_das_cold_restarts"):  # not in builds before it
             lib.gcmpc_das_cold_restarts.argtypes = [ctypes.c_void_p]
             lib.gcmpc_das_cold_restarts.restype = ctypes.c_long
-        if hasattr(lib, "gcmpc_das_xref"):  # not in builds before it
-            lib.gcmpc_das_xref.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
+        lib.gcmpc_das_xref.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
+        if hasattr(lib, "gcmpc_das_restart_limit"):  # not in builds before it (a baseline)
+            lib.gcmpc_das_restart_limit.argtypes = [ctypes.c_void_p, ctypes.c_double,
+                                                    ctypes.c_double]
+            lib.gcmpc_das_restart_limit.restype = ctypes.c_double
+            lib.gcmpc_das_pivot_tol.argtypes = [ctypes.c_void_p, ctypes.c_int]
+            lib.gcmpc_das_pivot_tol.restype = ctypes.c_double
         self._xref = (ctypes.c_double * 2)()
         for f in ("gcmpc_das_schedule_key", "gcmpc_das_data_sha256"):
             getattr(lib, f).restype = ctypes.c_char_p
@@ -115,6 +124,16 @@ class CController:
         more from the base working set, since the instance was made or last reset
         (``gcmpc_das_cold_restarts``)."""
         return int(self._lib.gcmpc_das_cold_restarts(self._h))
+
+    def restart_limit(self, t0: float, t: float) -> float | None:
+        """[s] The DAQP time limit of a cold restart at ``t`` in a step started at ``t0``
+        (inf: none), None if it would not restart (``gcmpc_das_restart_limit``)."""
+        lim = float(self._lib.gcmpc_das_restart_limit(self._h, t0, t))
+        return None if lim < 0 else (lim or math.inf)
+
+    def pivot_tol(self, design: int) -> float:
+        """DAQP's pivot_tol in design ``design``'s workspace (NaN: not set up)."""
+        return float(self._lib.gcmpc_das_pivot_tol(self._h, design))
 
     def xref(self) -> tuple[float, float]:
         """The driver-reference state (vy_ref [m/s], r_ref [rad/s]) the next step starts from

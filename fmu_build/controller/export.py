@@ -34,6 +34,7 @@ from gcmpc_fmu import das, steering_limits
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu.gcmpc.backend_daqp import PIVOT_TOL
 from gcmpc_fmu.gcmpc.condensed import O_CLIP
+from gcmpc_fmu.gcmpc.time_limits import TIME_LIMIT_FLOOR
 
 __all__ = ["C_SETTINGS", "ControllerData", "emit_c", "export_controller", "token_of"]
 
@@ -156,6 +157,14 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         unit = dataclasses.replace(st, deadline=1.0, deadline_clock=clock)
         lib = unit.library_settings(float(ctrl._lib.du_weight))
         out.scalars[f"time_limit_{clock}"] = float(lib.options_of("daqp").get("time_limit", 0.0))
+    # the second solve's deadline rule (time_limits.second_solve_limit with das' instants), as
+    # fractions of the deadline (DasSettings.backup_room / solvers_room at a 1 s deadline): the
+    # cold restart starts only before (1 - restart_room) D after the step's start, its limit
+    # cut to end at solvers_end D after it
+    unit = dataclasses.replace(st, deadline=1.0)
+    out.scalars["restart_room"] = float(unit.backup_room)
+    out.scalars["solvers_end"] = float(unit.solvers_room)
+    out.scalars["time_limit_floor"] = float(TIME_LIMIT_FLOOR)
     # ---- driver-reference model, tabulated at 1 cm/s as the controller's cache -------------
     k_lo, k_hi = round(st.vx_min * 100), round(ctrl._vx_ref_max * 100)
     ref = np.zeros((k_hi - k_lo + 1, 6))

@@ -49,6 +49,7 @@ DM_API dm_model *dm_setup(int n, int m, int ms, const double *H, const double *f
                           const double *A, const double *bup, const double *blo,
                           const int *sense, int *flag) {
     dm_model *p = (dm_model *)calloc(1, sizeof(dm_model));
+    DAQPSettings *settings;
     size_t d = sizeof(double);
     if (!p) { *flag = -100; return NULL; }
     p->H = dup(H, d * (size_t)n * (size_t)n);
@@ -61,12 +62,14 @@ DM_API dm_model *dm_setup(int n, int m, int ms, const double *H, const double *f
         dm_free_arrays(p); free(p); *flag = -100; return NULL;
     }
     allocate_daqp_settings(&p->work);
+    settings = p->work.settings; /* DAQP drops (not frees) a caller's block on a failed set-up */
     p->qp.n = n; p->qp.m = m; p->qp.ms = ms;
     p->qp.H = p->H; p->qp.f = p->f; p->qp.A = p->A;
     p->qp.bupper = p->bup; p->qp.blower = p->blo; p->qp.sense = p->sense;
     p->qp.break_points = NULL; p->qp.nh = 0; p->qp.problem_type = 0;
     *flag = setup_daqp_main(&p->qp, &p->work, NULL, 0);
     if (*flag < 0) {
+        free(settings);
         free_daqp_workspace(&p->work);
         free_daqp_ldp(&p->work);
         dm_free_arrays(p);

@@ -300,6 +300,21 @@ void gcmpc_das_set_deadline(gcmpc_das *s, double seconds, int clock) {
         if (s->rt[d].work) s->rt[d].work->settings->time_limit = s->time_limit;
 }
 
+double gcmpc_das_restart_limit(const gcmpc_das *s, double t0, double t) {
+    double lim;
+    if (!(s->deadline > 0)) return s->time_limit; /* no deadline: always, as configured */
+    if (!(t < t0 + (1.0 - s->D->restart_room) * s->deadline)) return -1.0;
+    lim = t0 + s->D->solvers_end * s->deadline - t;
+    if (!(lim >= s->D->time_limit_floor)) lim = s->D->time_limit_floor;
+    if (s->time_limit > 0 && s->time_limit < lim) lim = s->time_limit;
+    return lim;
+}
+
+double gcmpc_das_pivot_tol(const gcmpc_das *s, int design) {
+    if (design < 0 || design >= s->D->n_designs || !s->rt[design].work) return NAN;
+    return s->rt[design].work->settings->pivot_tol;
+}
+
 const char *gcmpc_das_schedule_key(const gcmpc_das *s) { return s->D->schedule_key; }
 const char *gcmpc_das_data_sha256(const gcmpc_das *s) { return s->D->data_sha256; }
 const gcmpc_das_data *gcmpc_das_exported_data(void) { return &GCMPC_DAS_DATA; }
@@ -389,11 +404,13 @@ static void fallback(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r
 static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const int *sense) {
     const gcmpc_das_data *D = s->D;
     int mt = g->nx + g->mr;
+    DAQPSettings *settings;
     memcpy(r->setup_sense, sense, sizeof(int) * (size_t)mt);
     r->work = (DAQPWorkspace *)calloc(1, sizeof(DAQPWorkspace));
     if (!r->work) return -100;
     s->setups++;
     allocate_daqp_settings(r->work);
+    settings = r->work->settings; /* DAQP drops (not frees) a caller's block on a failed set-up */
     r->qp.n = g->nx;
     r->qp.m = mt;
     r->qp.ms = g->nx;
@@ -408,6 +425,7 @@ static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, con
     r->qp.problem_type = 0;
     if (setup_daqp_main(&r->qp, r->work, NULL, 0) < 0) {
         /* the Python backend raises here; the library turns that into "solver-failed" */
+        free(settings);
         free(r->work);
         r->work = NULL;
         return -101;
@@ -503,12 +521,12 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
 
 static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const double *x0,
                   const double *o, int has_up, double up, int has_dm, double dm,
-                  double deadline, solution *sol) {
+                  double t0, solution *sol) {
     const gcmpc_das_data *D = s->D;
     double *b = r->bup + g->nx; /* [b_env; b_sig; b_du] */
     double *w, *sres = r->s, *vf = r->vf, *phi = r->phi, *wn = r->tmp;
     int i, k, flag, iters = 0, warm = 0, nrows = g->nrows, nv = g->nv, nt = g->nt;
-    double worst = -INFINITY, u, sd = 0.0, du_ex = 0.0, smax = 0.0;
+    double worst = -INFINITY, u, sd = 0.0, du_ex = 0.0, smax = 0.0, lim;
     /* Formulation.update */
     for (i = 0; i < nrows; i++) {
         int ri = g->rows_i[i];
@@ -537,15 +555,18 @@ static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const d
         }
     }
     flag = daqp_run(s, g, r, &iters, &warm);
-    if (warm && (flag == -2 || flag == -4) && now(s) + s->time_limit < deadline) {
+    if (warm && (flag == -2 || flag == -4)
+        && (lim = gcmpc_das_restart_limit(s, t0, now(s))) >= 0.0) {
         /* GCMPC.solve's cold restart (DaqpBackend.cold_restart): a warm start that cycled or
-         * hit the iteration limit, the same problem once more from the base working set if a
-         * whole DAQP time limit still fits before the deadline (the restart then ends inside
-         * it; an answer after the deadline would be replaced by the step's fallback) */
+         * hit the iteration limit, the same problem once more from the base working set, on
+         * the Python rule (time_limits.second_solve_limit): started only before the deadline
+         * less the reserve, its DAQP limit cut to end at the solvers' end */
         int more = 0;
         s->cold_restarts++;
         r->restart = 1;
+        r->work->settings->time_limit = lim;
         flag = daqp_run(s, g, r, &more, &warm);
+        r->work->settings->time_limit = s->time_limit;
         iters += more;
     }
     if (flag == -100 || flag == -101) {
@@ -755,7 +776,7 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
         fallback(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, D->status_fallback,
                  GCMPC_DAS_REASON_DEADLINE, 0, &sol);
     } else {
-        solve(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, deadline, &sol);
+        solve(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, t0, &sol);
         if (now(s) > deadline)
             fallback(s, g, rt, x0, o, has_ref, u_ref, has_dm, du_max, D->status_fallback,
                      GCMPC_DAS_REASON_DEADLINE, sol.iterations, &sol);

@@ -83,6 +83,13 @@ GCMPC_DAS_API long gcmpc_das_cold_restarts(const gcmpc_das *s);
 /* The driver-reference state [vy_ref [m/s], r_ref [rad/s]] the next step starts from (the
  * state the last step's driver-intent model produced; zero after gcmpc_das_reset). */
 GCMPC_DAS_API void gcmpc_das_xref(const gcmpc_das *s, double xref[2]);
+/* The DAQP time limit [s] (0: none) a cold restart gets if the step started at t0 restarts at
+ * t (instants of the instance's clock), or -1 if it does not restart: the Python rule
+ * (gcmpc_fmu/gcmpc/time_limits.second_solve_limit with das' instants): only before the deadline
+ * less DasSettings.backup_room, the limit cut to end solvers_room after t0. */
+GCMPC_DAS_API double gcmpc_das_restart_limit(const gcmpc_das *s, double t0, double t);
+/* The DAQP pivot_tol of design `design`'s workspace (NaN: not set up). */
+GCMPC_DAS_API double gcmpc_das_pivot_tol(const gcmpc_das *s, int design);
 /* Zero the reference state, forget the previous command and every solver warm start (the DAQP
  * workspaces stay set up). */
 GCMPC_DAS_API void gcmpc_das_reset(gcmpc_das *s);

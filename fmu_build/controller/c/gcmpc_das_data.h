@@ -74,6 +74,10 @@ typedef struct {
     int iter_limit;
     double pivot_tol; /* DAQP's pivot_tol (backend_daqp.PIVOT_TOL: 0, no reordering) */
     double time_limit_cpu, time_limit_wall; /* DAQP time limit / deadline, by clock (0: none) */
+    /* the cold restart's deadline rule (time_limits.second_solve_limit), per deadline: started
+     * only before (1 - restart_room) D, its limit cut to end at solvers_end D (from the step's
+     * start; DasSettings.backup_room, solvers_room), at least time_limit_floor [s] */
+    double restart_room, solvers_end, time_limit_floor;
     int ref_k0;
     int status_optimal, status_soft, status_infeasible, status_fallback,
         status_passthrough_low_speed;
