@@ -194,3 +194,47 @@ def test_worst_states_under_the_deadline_are_certified(cbuild):
             over += o.solve_time > st.deadline  # a figure of the load, not asserted
     print(f"deadline {st.deadline} s ({st.deadline_clock}): reasons {reasons}; "
           f"{over} of {2 * len(WORST)} steps over it")
+
+
+def test_the_c_daqp_model_refuses_wrong_shapes_by_name():
+    """CDaqpModel (the Python side's DAQP of our C build) checks the shapes before handing the
+    arrays to C; a right problem sets up, and its settings are read from the workspace."""
+    import numpy as np
+
+    from fmu_build.controller.daqp_c import daqp_model_library
+    from gcmpc_fmu.gcmpc.backend_daqp import CDaqpModel
+
+    lib = str(daqp_model_library())
+    n, m = 2, 3
+    H, f, A = np.eye(n), np.zeros(n), np.ones((1, n))
+    bu, bl, s = np.ones(m), -np.ones(m), np.zeros(m, dtype=np.int32)
+    bad = {"H": (np.eye(3), f, A, bu, bl, s), "A": (H, f, np.ones((1, 3)), bu, bl, s),
+           "bupper": (H, f, A, bu, bl[:2], s), "sense": (H, f, A, bu, bl, s[:2]),
+           "rows": (H, f, np.ones((4, n)), bu, bl, s)}
+    for name, args in bad.items():
+        with pytest.raises(ValueError, match=r"H must|A must|A has|bupper, blower, sense"):
+            CDaqpModel(lib).setup(*args)
+        print(f"refused: {name}")
+    model = CDaqpModel(lib)
+    assert model.setup(H, f, A, bu, bl, s) >= 0
+    model.settings = {"time_limit": 0.25, "pivot_tol": PIVOT_TOL}
+    st = model.settings
+    assert st["time_limit"] == 0.25 and st["pivot_tol"] == PIVOT_TOL
+
+
+def test_pivot_tol_zero_is_tied_to_the_checked_daqp_release():
+    import importlib.metadata
+
+    from gcmpc_fmu.gcmpc.backend_daqp import PIVOT_TOL_DAQP, check_daqp_version
+
+    check_daqp_version(importlib.metadata.version("daqp"))  # the wheel in use: the checked one
+    with pytest.raises(RuntimeError, match=r"daqp_refine_active.*re-check"):
+        check_daqp_version("0.12.0", "the DAQP sdist")
+    assert PIVOT_TOL_DAQP == "0.11.0"
+
+
+def test_an_old_library_without_xref_is_refused_by_name():
+    from fmu_build.controller.daqp_c import daqp_model_library
+
+    with pytest.raises(RuntimeError, match=r"gcmpc_das_xref.*too old.*rebuild"):
+        CController(daqp_model_library())  # a shared library without the symbol

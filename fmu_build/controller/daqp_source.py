@@ -19,6 +19,8 @@ import tarfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from gcmpc_fmu.gcmpc.backend_daqp import check_daqp_version
+
 __all__ = ["DAQP_CFLAGS", "DaqpSource", "daqp_source", "daqp_version"]
 
 DAQP_CFLAGS: tuple[str, ...] = ("-O3", "-DPROFILING", "-fassociative-math", "-fno-signed-zeros",
@@ -56,6 +58,7 @@ def daqp_source(build_dir: Path, version: str | None = None) -> DaqpSource:
     """The unpacked DAQP sdist of ``version`` (default: the installed one) under
     ``build_dir/daqp/``, downloaded with pip if it is not there yet."""
     ver = version or daqp_version()
+    check_daqp_version(ver, "the DAQP sdist")  # PIVOT_TOL's semantics (backend_daqp)
     base = Path(build_dir) / "daqp"
     base.mkdir(parents=True, exist_ok=True)
     root = base / f"daqp-{ver}"

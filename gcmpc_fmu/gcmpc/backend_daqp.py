@@ -37,6 +37,7 @@ new model, bit for bit).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -56,6 +57,28 @@ _INF = 1e30
 # iterations). Without it an iteration is one row added or removed (O(m n)), so iterations
 # bound the work. The slalom never triggers it (0 swaps in 1000 steps): the same solves.
 PIVOT_TOL = 0.0
+# the DAQP release whose pivot_tol semantics PIVOT_TOL relies on: 0.11.0 reads pivot_tol only in
+# daqp_pivot_last; DAQP's later sources also gate daqp_refine_active on it, so another release
+# must be re-checked (the worst random states, tests/test_controller_fmu_deadline.py) first
+PIVOT_TOL_DAQP = "0.11.0"
+
+
+def check_daqp_version(version: str, what: str = "daqp") -> None:
+    """Raise RuntimeError unless ``version`` (of the DAQP wheel or sdist ``what``) is
+    ``PIVOT_TOL_DAQP``, the release whose pivot_tol semantics ``PIVOT_TOL`` = 0 was checked on."""
+    if version != PIVOT_TOL_DAQP:
+        raise RuntimeError(
+            f"{what} is DAQP {version}, PIVOT_TOL = {PIVOT_TOL} was checked on DAQP "
+            f"{PIVOT_TOL_DAQP} only (pivot_tol read only in daqp_pivot_last there; later DAQP "
+            "also gates daqp_refine_active on it): re-check the worst random states "
+            "(tests/test_controller_fmu_deadline.py) and update PIVOT_TOL_DAQP")
+
+
+@functools.cache
+def _wheel_checked() -> None:
+    import importlib.metadata
+
+    check_daqp_version(importlib.metadata.version("daqp"), "the daqp package")
 # DAQP sense flags: in the working set, at its lower bound, soft, a soft row's slack held at 0
 _ACTIVE, _LOWER, _SOFT, _SLACK_FIXED = 1, 2, 8, 32
 _SETTINGS = ("iter_limit", "primal_tol", "dual_tol", "eps_prox", "cycle_tol", "time_limit",
@@ -82,9 +105,11 @@ class CDaqpModel:
         lib.dm_free.argtypes = [ct.c_void_p]
         lib.dm_soft_weights.argtypes = [ct.c_void_p, dp, dp]
         lib.dm_set.argtypes = [ct.c_void_p, ct.c_char_p, ct.c_double]
+        lib.dm_get.argtypes = [ct.c_void_p, ct.c_char_p]
+        lib.dm_get.restype = ct.c_double
         lib.dm_update.argtypes = [ct.c_void_p, dp, dp, ip]
         lib.dm_solve.argtypes = [ct.c_void_p, dp, dp, ip, dp, dp]
-        self._lib, self._h, self._settings = lib, None, {}
+        self._lib, self._h = lib, None
         self._iter, self._fval, self._time = ct.c_int(), ct.c_double(), ct.c_double()
 
     def _p(self, a: np.ndarray, kind: str = "d"):  # type: ignore[no-untyped-def]
@@ -95,6 +120,15 @@ class CDaqpModel:
         d = [np.ascontiguousarray(x, dtype=float) for x in (H, f, A, bupper, blower)]
         s = np.ascontiguousarray(sense, dtype=np.int32)
         n, m = d[1].size, d[3].size
+        if d[0].shape != (n, n):
+            raise ValueError(f"H must be ({n}, {n}) for f of size {n}, got {d[0].shape}")
+        if d[2].ndim != 2 or d[2].shape[1] != n:
+            raise ValueError(f"A must have {n} columns, got shape {d[2].shape}")
+        if not (d[4].size == s.size == m):
+            raise ValueError(f"bupper, blower, sense must have one size, got {m}, "
+                             f"{d[4].size}, {s.size}")
+        if m - d[2].shape[0] < 0:
+            raise ValueError(f"A has {d[2].shape[0]} rows, more than the {m} bounds")
         flag = self._ct.c_int()
         self._n, self._m = n, m
         self._h = self._lib.dm_setup(n, m, m - d[2].shape[0], *(self._p(x) for x in d),
@@ -111,14 +145,18 @@ class CDaqpModel:
 
     @property
     def settings(self) -> dict:
-        return dict(self._settings)
+        """The settings this class handles, read from the DAQP workspace itself."""
+        out = {}
+        for k in _SETTINGS:
+            v = float(self._lib.dm_get(self._h, k.encode()))
+            out[k] = int(v) if k in ("iter_limit", "cycle_tol") else v
+        return out
 
     @settings.setter
     def settings(self, st: dict) -> None:
         for k, v in st.items():
             if self._lib.dm_set(self._h, k.encode(), float(v)) < 0:
                 raise ValueError(f"DAQP (C build): setting {k!r} not handled")
-        self._settings = dict(st)
 
     def update(self, f: np.ndarray, bupper: np.ndarray,
                sense: np.ndarray | None = None) -> None:
@@ -150,6 +188,7 @@ class DaqpBackend:
                  time_limit: float | None = None, iter_limit: int | None = None) -> None:
         import daqp
 
+        _wheel_checked()
         opts = dict(options or {})
         native = bool(opts.pop("native_soft", True))
         library = opts.pop("library", None)  # a DAQP build of our own (CDaqpModel)

@@ -6,6 +6,7 @@
  * those of gcmpc_das.c (setup_daqp_main from the base working set, daqp_set_soft_weights,
  * daqp_update_ldp with v | d [| sense], daqp_solve). The model owns copies of every array.
  */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -81,6 +82,22 @@ DM_API dm_model *dm_setup(int n, int m, int ms, const double *H, const double *f
 
 DM_API void dm_soft_weights(dm_model *p, const double *rho_u, const double *w_u) {
     daqp_set_soft_weights(&p->work, NULL, (c_float *)rho_u, NULL, (c_float *)w_u);
+}
+
+/* one DAQP setting by its Python name, as the workspace holds it (NaN: not handled here) */
+DM_API double dm_get(const dm_model *p, const char *name) {
+    const DAQPSettings *s = p->work.settings;
+    if (!strcmp(name, "iter_limit")) return s->iter_limit;
+    if (!strcmp(name, "time_limit")) return s->time_limit;
+    if (!strcmp(name, "pivot_tol")) return s->pivot_tol;
+    if (!strcmp(name, "cycle_tol")) return s->cycle_tol;
+    if (!strcmp(name, "primal_tol")) return s->primal_tol;
+    if (!strcmp(name, "dual_tol")) return s->dual_tol;
+    if (!strcmp(name, "zero_tol")) return s->zero_tol;
+    if (!strcmp(name, "progress_tol")) return s->progress_tol;
+    if (!strcmp(name, "refactor_tol")) return s->refactor_tol;
+    if (!strcmp(name, "eps_prox")) return s->eps_prox;
+    return NAN;
 }
 
 /* one DAQP setting by its Python name; 0, or -1 for a name not handled here */
