@@ -192,6 +192,12 @@ def _failing(ft: _FakeTime, took, seen: list, limit_of, flag: int = 0):  # type:
     return solve
 
 
+def _daqp_limit(b) -> float:  # type: ignore[no-untyped-def]
+    """The time limit DAQP's model holds (not the backend's mirror of it)."""
+    assert b.model is not None
+    return float(b.model.settings["time_limit"])
+
+
 @pytest.mark.parametrize("setup_ms", [0.7, 1.5])
 def test_a_late_backup_is_cut_to_the_solvers_end(ctl, monkeypatch, setup_ms) -> None:
     """The case behind the random states' 5.61 ms step: the primary DAQP solve ends on its
@@ -215,7 +221,7 @@ def test_a_late_backup_is_cut_to_the_solvers_end(ctl, monkeypatch, setup_ms) -> 
     seen_q: list[float] = []
     seen_b: list[float] = []
     monkeypatch.setattr(DaqpBackend, "solve", _failing(ft, lambda lim: 2.4e-3, seen_q,
-                                                       lambda b: b._time_limit))
+                                                       _daqp_limit))
     monkeypatch.setattr(ClarabelBackend, "solve",
                         _failing(ft, lambda lim: lim + setup_ms * 1e-3, seen_b,
                                  lambda b: b.settings.time_limit))
@@ -239,7 +245,7 @@ def test_a_late_backup_is_cut_to_the_solvers_end(ctl, monkeypatch, setup_ms) -> 
     for mpc in c._mpcs.values():  # the configured limits back for the next steps
         assert mpc.backend_of("clarabel").settings.time_limit == pytest.approx(
             st.backup_share * st.deadline)
-        assert mpc.backend_of("daqp")._time_limit == pytest.approx(
+        assert _daqp_limit(mpc.backend_of("daqp")) == pytest.approx(
             st.primary_share * st.deadline)
 
 
@@ -256,8 +262,8 @@ def test_a_late_cold_restart_is_cut_to_the_solvers_end(ctl, monkeypatch) -> None
     c.prepare()
     st = c.settings
     seen_q: list[float] = []
-    first = _failing(ft, lambda lim: 2.4e-3, seen_q, lambda b: b._time_limit, flag=-4)
-    again = _failing(ft, lambda lim: lim, seen_q, lambda b: b._time_limit)
+    first = _failing(ft, lambda lim: 2.4e-3, seen_q, _daqp_limit, flag=-4)
+    again = _failing(ft, lambda lim: lim, seen_q, _daqp_limit)
     monkeypatch.setattr(DaqpBackend, "solve",
                         lambda self: (first if not seen_q else again)(self))
     monkeypatch.setattr(ClarabelBackend, "solve", None)  # calling it would raise
@@ -269,5 +275,35 @@ def test_a_late_cold_restart_is_cut_to_the_solvers_end(ctl, monkeypatch) -> None
     assert cmd.solve_time == pytest.approx(st.solvers_room)
     assert cmd.solve_time < st.deadline
     for mpc in c._mpcs.values():
-        assert mpc.backend_of("daqp")._time_limit == pytest.approx(
+        assert _daqp_limit(mpc.backend_of("daqp")) == pytest.approx(
+            st.primary_share * st.deadline)
+
+
+def test_a_cut_limit_is_restored_when_the_solve_raises(ctl, monkeypatch) -> None:
+    """The cold restart's cut limit is restored in DAQP's model even when the restarted solve
+    raises between the cut and the restore (``GCMPC._solve_cut``'s finally)."""
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    ft = _FakeTime()
+    c = make_controller("gcmpc", schedule=ctl.schedule, backup=None, **GRID)
+    c._clock = ft
+    c.prepare()
+    st = c.settings
+    seen_q: list[float] = []
+    first = _failing(ft, lambda lim: 2.4e-3, seen_q, _daqp_limit, flag=-4)
+
+    def again(self):  # type: ignore[no-untyped-def]
+        seen_q.append(_daqp_limit(self))
+        raise RuntimeError("solver broke after the cut")
+
+    monkeypatch.setattr(DaqpBackend, "solve",
+                        lambda self: (first if not seen_q else again)(self))
+    try:
+        c.step(meas(20.0, 0.1, 0.05), 0.02)
+    except RuntimeError as e:
+        print(f"the step raised: {e}")
+    assert seen_q == [pytest.approx(st.primary_share * st.deadline),
+                      pytest.approx(st.solvers_room - 2.4e-3)]  # the cut reached the model
+    for mpc in c._mpcs.values():
+        assert _daqp_limit(mpc.backend_of("daqp")) == pytest.approx(
             st.primary_share * st.deadline)
