@@ -213,13 +213,14 @@ def cached_library(data: ControllerData, cache_root: Path,
     return CachedLibrary(lib, sha, key, built=True)
 
 
-def install(staged: Path, final: Path) -> bool:
-    """Rename the folder ``staged`` to ``final`` (atomic); False when ``final`` exists already
-    (another process installed the same build first: ``staged`` is left to the caller)."""
+def install(staged: Path, final: Path, lib_name: str = LIB_NAME) -> bool:
+    """Rename the folder ``staged`` to ``final`` (atomic); False when ``final`` holds
+    ``lib_name`` already (another process installed the same build first: ``staged`` is left
+    to the caller)."""
     try:
         os.rename(staged, final)
     except OSError:
-        if (final / LIB_NAME).is_file():
+        if (final / lib_name).is_file():
             return False
         raise
     return True

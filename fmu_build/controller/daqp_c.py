@@ -67,7 +67,7 @@ def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = N
             raise FmuBuildError(f"libdaqp_model link failed:\n{link.stderr}{link.stdout}")
         shutil.rmtree(obj)
         shutil.rmtree(src)
-        install(tmp, final)
+        install(tmp, final, LIB_NAME)  # (another process may have been first)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return lib
