@@ -20,8 +20,9 @@ limit) every step ends within the iteration limits (warm solve + cold restart) w
 answer: a solution (optimal / soft, reason none) or the saturated fallback with its cost bound
 (reason iteration-limit), a finite command inside the rack's range; pair 3 solved in fewer than
 32 iterations (DAQP's time-check period). With the default deadline (5 ms, CPU clock; DAQP's
-time limit 0.4 of it, the cold restart only while a whole time limit fits before the
-deadline), every step is certified likewise with a reason of the deadline rule's set.
+time limit 0.4 of it, the cold restart on the Python rule, ``time_limits.second_solve_limit``,
+checked against ``gcmpc_das_restart_limit``), every step is certified likewise with a reason of
+the deadline rule's set (the overruns printed, not asserted).
 """
 
 from __future__ import annotations
