@@ -17,6 +17,7 @@
  * by default). Built with -DCALLGRIND, the instrumentation is on for steps FIRST..LAST only:
  *   valgrind --tool=callgrind --instr-atstart=no --dump-after=gcmpc_das_step ./replay ...
  * gives one instruction count per step (callgrind_annotate), independent of the machine's load.
+ * GCMPC_DAS_PIVOT_TOL=1e-8 in the environment replaces the exported pivot_tol (a comparison).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <stdio.h>
@@ -25,6 +26,7 @@
 #include <valgrind/callgrind.h>
 #endif
 #include "gcmpc_das.h"
+#include "gcmpc_das_data.h"
 
 int main(int argc, char **argv) {
     FILE *f;
@@ -33,11 +35,14 @@ int main(int argc, char **argv) {
     gcmpc_das *s;
     gcmpc_das_input in;
     gcmpc_das_output out;
+    gcmpc_das_data data; /* the exported data, DAQP's pivot_tol from the environment if set */
     if (argc < 2 || !(f = fopen(argv[1], "r"))) {
         fprintf(stderr, "usage: %s STATES [DEADLINE_S [FIRST LAST]]\n", argv[0]);
         return 2;
     }
-    s = gcmpc_das_new(gcmpc_das_exported_data());
+    data = *gcmpc_das_exported_data();
+    if (getenv("GCMPC_DAS_PIVOT_TOL")) data.pivot_tol = atof(getenv("GCMPC_DAS_PIVOT_TOL"));
+    s = gcmpc_das_new(&data);
     if (!s) return 1;
     gcmpc_das_set_deadline(s, deadline, GCMPC_DAS_CLOCK_CPU);
     gcmpc_das_prepare(s);
