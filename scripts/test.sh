@@ -3,6 +3,7 @@
 # (a no-op when up to date), lint, run the test suite without the vcan-marked tests, then the
 # vcan-marked tests in a kernel with SocketCAN vcan0 (scripts/vcan-run.sh: the host's vcan0, or a
 # throwaway user-mode Linux kernel). Extra arguments go to both pytest runs.
+# GCMPC_TEST_WORKERS sets the host run's pytest-xdist workers (default: one per core).
 # GCMPC_SKIP_VCAN=1 leaves the vcan tests out (they are never skipped silently).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -10,7 +11,9 @@ cd "$here"
 bash scripts/setup.sh
 .venv/bin/python -m fmu_build --all
 .venv/bin/ruff check .
-.venv/bin/python -m pytest -m "not vcan" "$@"
+# one pytest worker per core (pytest-xdist), whole test files per worker: the design cache is
+# written atomically, so two workers that need the same schedule both end with one complete file
+.venv/bin/python -m pytest -m "not vcan" -n "${GCMPC_TEST_WORKERS:-auto}" --dist loadfile "$@"
 if [ "${GCMPC_SKIP_VCAN:-0}" = 1 ]; then
   echo "scripts/test.sh: GCMPC_SKIP_VCAN=1: the vcan-marked tests were NOT run"
   exit 0
