@@ -26,15 +26,19 @@ lookup never enter a design, so editing them keeps the cache.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import dataclasses
 import hashlib
 import inspect
 import itertools
 import math
+import multiprocessing
 import os
 import pickle
 import tempfile
 import time
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,11 +53,14 @@ from gcmpc_fmu.envelope import (
     tracking_cost,
 )
 from gcmpc_fmu.gcmpc import Design, GCMPCError, UncertainSystem, make_design
-from gcmpc_fmu.gcmpc.margins import MarginData, margin_data
+from gcmpc_fmu.gcmpc.margins import CHANNELS, MarginData, choose_theta, margin_data
+from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import TireEnvelope, UncertaintyBox, axle_envelopes
 from gcmpc_fmu.vehicle import VehicleParams
 
 CACHE_ENV = "GCMPC_FMU_CACHE"
+DESIGN_JOBS_ENV = "GCMPC_DESIGN_JOBS"  # processes per schedule build (design_jobs)
+_POOL_MIN_DESIGNS = 16  # below this a pool's start-up (~2 s per process) outweighs the designs
 DEFAULT_VX_GRID = (5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, 40.0)
 DEFAULT_ALPHA_GRID_DEG = (-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0)
 _SOURCE_MODULES = ("uncertain_tire.py", "afi.py", "envelope.py", "tire.py", "vehicle.py")
@@ -100,6 +107,9 @@ class DesignSpec:
     steps k < rear_slip_steps only (the design's ``row_steps``; the yaw-rate and front-force
     rows at every step): at the far steps their tube is as wide as the bound itself
     (``docs/guarantee.md``, "Where the slack is used").
+    ``tube_channels``: the uncertainty's structure the margins use, "block" (the library's
+    ||D||_2 <= 1 and the additive ball) or "box" (the vehicle's own: each tire channel
+    |delta_i| <= 1 and the additive box ``W_box``, per channel; :func:`box_margins`).
     """
 
     params: VehicleParams = field(default_factory=VehicleParams)
@@ -119,12 +129,16 @@ class DesignSpec:
     vx_refine: float | None = None
     error_gain: str = "theta"
     rear_slip_steps: int | None = None
+    tube_channels: str = "block"
 
     def __post_init__(self) -> None:
         ks = self.rear_slip_steps
         if ks is not None and not (isinstance(ks, int) and 2 <= ks <= self.horizon):
             raise ValueError(f"rear_slip_steps must be None or a step in [2, horizon], got "
                              f"{ks!r}")
+        if self.tube_channels not in CHANNELS:
+            raise ValueError(f"tube_channels must be one of {CHANNELS}, got "
+                             f"{self.tube_channels!r}")
         if self.error_gain not in ERROR_GAINS:
             raise ValueError(f"error_gain must be one of {ERROR_GAINS}, got {self.error_gain!r}")
         rf = self.vx_refine
@@ -169,6 +183,8 @@ class DesignSpec:
             del fields_["error_gain"]
         if fields_["rear_slip_steps"] is None:  # the key of a spec without the field
             del fields_["rear_slip_steps"]
+        if fields_["tube_channels"] == "block":  # the key of a spec without the field
+            del fields_["tube_channels"]
         h.update(repr(fields_).encode())
         h.update(_source_fingerprint().encode())
         return h.hexdigest()
@@ -193,8 +209,8 @@ def _source_fingerprint() -> str:
         if f.exists():
             h.update(f.name.encode())
             h.update(f.read_bytes())
-    for fn in (compute_design, with_row_steps, tube_width, tube_margins, build_schedule,
-               DesignSpec):
+    for fn in (compute_design, finish_design, with_row_steps, tube_width, tube_margins,
+               box_margins, _grid_row, DesignSpec):
         h.update(inspect.getsource(fn).encode())
     return h.hexdigest()
 
@@ -219,9 +235,58 @@ def compute_design(spec: DesignSpec, system: AugmentedSystem,
     d = make_design(usys, cost.Q, cost.R, spec.horizon, cons.Mx, cons.Mu,
                     cons.o_at(system.vx),
                     eps_fraction=spec.eps_fraction)
+    return finish_design(spec, system, d)
+
+
+# the DesignSpec fields that finish_design applies to the library's design (they change the
+# margins and the row horizon only, never K, P, eps): rederive_schedule may swap them
+MARGIN_FIELDS = ("tube_channels", "error_gain", "rear_slip_steps")
+
+
+def finish_design(spec: DesignSpec, system: AugmentedSystem, d: Design) -> Design:
+    """The library's design ``d`` (``make_design``, its theta margins for the full block) with
+    the spec's margin fields (:data:`MARGIN_FIELDS`): the per-channel tube, the tube error
+    gain, the row horizon."""
+    usys = d.system
+    if spec.tube_channels == "box" and not usys.is_nominal:
+        d = dataclasses.replace(d, margins=box_margins(d, system.W_box))
     if spec.error_gain == "tube" and not usys.is_nominal:
-        d = dataclasses.replace(d, margins=tube_margins(d))
+        W_box = system.W_box if spec.tube_channels == "box" else None
+        d = dataclasses.replace(d, margins=tube_margins(d, spec.tube_channels, W_box))
     return with_row_steps(spec, d)
+
+
+def rederive_schedule(base: GainSchedule, spec: DesignSpec) -> GainSchedule:
+    """The schedule of ``spec`` from the designs of ``base``, whose spec may differ from it in
+    :data:`MARGIN_FIELDS` only and has their defaults but ``rear_slip_steps``: each design's
+    nominal part (K, P, eps and the library's theta margins) is that of ``make_design``, so
+    :func:`finish_design` on it gives the design ``build_schedule(spec)`` computes, without
+    the nominal part's cost (a measurement tool: the margins of another structure on a cached
+    schedule)."""
+    b = base.spec
+    nominal_fields = {f.name: getattr(b, f.name) for f in dataclasses.fields(b)
+                      if f.name not in MARGIN_FIELDS}
+    if dataclasses.replace(spec, **nominal_fields) != spec:
+        raise ValueError("rederive_schedule: the specs differ outside MARGIN_FIELDS")
+    if b.tube_channels != "block" or b.error_gain != "theta":
+        raise ValueError("rederive_schedule needs a base with the library's margins "
+                         "(tube_channels='block', error_gain='theta')")
+    points = [[dataclasses.replace(gp, design=None if gp.design is None else finish_design(
+        spec, gp.system, dataclasses.replace(gp.design, row_steps=None))) for gp in row]
+        for row in base.points]
+    return GainSchedule(spec, base.front, base.rear, points, 0.0, 0)
+
+
+def box_margins(design: Design, W_box: np.ndarray | None) -> MarginData:
+    """The per-channel margins (``margin_data(..., channels="box")``) of ``design``: the
+    vehicle's uncertainty is the diagonal box of its tire channels, and ``W_box`` (None: no
+    additive channel) its additive box (:func:`gcmpc_fmu.afi.additive_matrices`, inside the
+    ball of the system's W). theta is chosen on the library's grid by the library's score of
+    these margins (``choose_theta``); the nominal part (K, P, eps) is the design's."""
+    s = design.system
+    W = s.W if s.has_additive else None
+    return choose_theta(s.F, s.G, s.H, s.Ex, s.Eu, design.K, design.Lbar, design.Mx, design.Mu,
+                        W=W, channels="box", W_box=W_box if W is not None else None)
 
 
 def with_row_steps(spec: DesignSpec, d: Design) -> Design:
@@ -243,7 +308,8 @@ def tube_width(design: Design, md: MarginData) -> float:
     return float(np.max(t / o[None, :]))
 
 
-def tube_margins(design: Design) -> MarginData:
+def tube_margins(design: Design, channels: str = "block",
+                 W_box: np.ndarray | None = None) -> MarginData:
     """The margins of the error gain with the narrowest tube (:func:`tube_width`) among: the
     design's own (the library's theta choice), theta K_k for theta in :data:`TUBE_THETAS`, and
     the constant gains on (vy, r) of the discrete LQR of the error that weights the rear-slip
@@ -253,7 +319,8 @@ def tube_margins(design: Design) -> MarginData:
     The margins are those of :func:`gcmpc_fmu.gcmpc.margins.margin_data` for that gain: sound
     for any error gain (the error policy u = -K z + v - Kt e, ``docs/gcmpc.md``), with the cost
     correction of K - Kt. Only the tube changes: the nominal gains K, P and eps are the
-    design's."""
+    design's. ``channels`` / ``W_box``: those of ``margin_data`` (the tube of
+    ``DesignSpec.tube_channels``; the design's own margins must be of the same kind)."""
     import scipy.linalg as sla
 
     s = design.system
@@ -268,7 +335,7 @@ def tube_margins(design: Design) -> MarginData:
 
     for th in TUBE_THETAS:
         consider(margin_data(s.F, s.G, s.H, s.Ex, s.Eu, design.K, design.Lbar, design.Mx,
-                             design.Mu, th, W))
+                             design.Mu, th, W, channels=channels, W_box=W_box))
     rows = np.flatnonzero(design.Mx[:, 3] > 0)[:1]  # the rear-slip row +(vy - b r)
     if rows.size:
         m_row = design.Mx[rows[0], 3:5]
@@ -282,7 +349,7 @@ def tube_margins(design: Design) -> MarginData:
             Kt = np.zeros_like(design.K)
             Kt[:, :, 3:5] = np.linalg.solve(wu + Gs.T @ P @ Gs, Gs.T @ P @ Fs)
             consider(margin_data(s.F, s.G, s.H, s.Ex, s.Eu, design.K, design.Lbar, design.Mx,
-                                 design.Mu, 1.0, W, Kt=Kt))
+                                 design.Mu, 1.0, W, Kt=Kt, channels=channels, W_box=W_box))
     return best
 
 
@@ -420,62 +487,140 @@ def vx_cells(grid: tuple[float, ...]) -> list[tuple[float, float]]:
     return [(max(a, 1e-3), b) for a, b in zip(lo, hi, strict=True)]
 
 
-def build_schedule(spec: DesignSpec) -> GainSchedule:
-    """Compute every design of ``spec`` (no cache)."""
+def _grid_row(spec: DesignSpec, i: int, front: TireEnvelope, rear: TireEnvelope,
+              cell: tuple[float, float]) -> list[GridPoint]:
+    """The grid points of the design speed ``spec.design_vx_grid[i]`` [m/s] (its speed cell
+    ``cell``), one per rear-slip grid value."""
+    vx = spec.design_vx_grid[i]
+    d = None if spec.slip_window_deg is None else math.radians(spec.slip_window_deg)
+    row = []
+    for a_deg in spec.alpha_grid_deg:
+        ah = math.radians(a_deg)
+        win = None if d is None else slip_window(rear, ah, d)
+        cons = envelope_constraints(spec.params, front, rear, vx, spec.force_scale,
+                                    spec.r_max_form, win)
+        system = augmented_system(spec.params, front, rear, vx, ah, spec.Ts,
+                                  spec.force_scale, spec.rear_slip, spec.uncertain, win,
+                                  cell if spec.vx_cell else None, spec.box.additive)
+        try:
+            row.append(GridPoint(vx, ah, system, cons, compute_design(spec, system, cons)))
+        except GCMPCError as exc:
+            row.append(GridPoint(vx, ah, system, cons, None, str(exc)))
+    return row
+
+
+def design_jobs(jobs: int | None = None) -> int:
+    """The number of processes that compute the designs of one schedule: ``jobs``, else
+    ``$GCMPC_DESIGN_JOBS`` (default 1: in process). More than one uses a process pool of the
+    "spawn" start method, so a script that builds a schedule needs the usual
+    ``if __name__ == "__main__":`` guard."""
+    if jobs is None:
+        env = os.environ.get(DESIGN_JOBS_ENV, "1").strip()
+        try:
+            jobs = int(env)
+        except ValueError:
+            raise ValueError(f"${DESIGN_JOBS_ENV} must be a positive integer, "
+                             f"got {env!r}") from None
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"design jobs must be a positive integer, got {jobs!r}")
+    return jobs
+
+
+def _one_blas_thread() -> None:
+    """Pool initializer: the designs' small matrices on one BLAS thread per process (as
+    :func:`gcmpc_fmu.threads.single_blas_thread` in process), so that a design's arithmetic
+    does not depend on the number of jobs."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+
+
+def build_schedule(spec: DesignSpec, jobs: int | None = None) -> GainSchedule:
+    """Compute every design of ``spec`` (no cache), one speed row of the grid per task on
+    :func:`design_jobs` processes. Each design is computed by the same code in either case, so
+    the schedule does not depend on ``jobs`` (``tests/test_schedule.py``)."""
     front, rear = axle_envelopes(spec.params, spec.box)
     t0 = time.perf_counter()
-    points: list[list[GridPoint]] = []
-    d = None if spec.slip_window_deg is None else math.radians(spec.slip_window_deg)
-    cells = vx_cells(spec.design_vx_grid)
-    for vx, cell in zip(spec.design_vx_grid, cells, strict=True):
-        row = []
-        for a_deg in spec.alpha_grid_deg:
-            ah = math.radians(a_deg)
-            win = None if d is None else slip_window(rear, ah, d)
-            cons = envelope_constraints(spec.params, front, rear, vx, spec.force_scale,
-                                        spec.r_max_form, win)
-            system = augmented_system(spec.params, front, rear, vx, ah, spec.Ts,
-                                      spec.force_scale, spec.rear_slip, spec.uncertain, win,
-                                      cell if spec.vx_cell else None, spec.box.additive)
-            try:
-                row.append(GridPoint(vx, ah, system, cons, compute_design(spec, system, cons)))
-            except GCMPCError as exc:
-                row.append(GridPoint(vx, ah, system, cons, None, str(exc)))
-        points.append(row)
+    grid = spec.design_vx_grid
+    cells = vx_cells(grid)
+    jobs = min(design_jobs(jobs), len(grid))
+    rows = range(len(grid))
+    if jobs > 1 and len(grid) * len(spec.alpha_grid_deg) >= _POOL_MIN_DESIGNS:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_one_blas_thread) as ex:
+            points = list(ex.map(_grid_row, itertools.repeat(spec), rows,
+                                 itertools.repeat(front), itertools.repeat(rear), cells))
+    else:  # on one BLAS thread as in the pool's processes
+        with single_blas_thread():
+            points = [_grid_row(spec, i, front, rear, cells[i]) for i in rows]
     if all(gp.design is None for r in points for gp in r):
         raise GCMPCError(f"no feasible design on the grid; first error: {points[0][0].error}")
-    n = len(spec.design_vx_grid) * len(spec.alpha_grid_deg)
+    n = len(grid) * len(spec.alpha_grid_deg)
     return GainSchedule(spec, front, rear, points, time.perf_counter() - t0, n)
 
 
 def load_schedule(spec: DesignSpec, directory: Path | None = None,
-                  use_cache: bool = True) -> GainSchedule:
-    """The schedule of ``spec`` from the disk cache, computing and storing it when missing.
+                  use_cache: bool = True, jobs: int | None = None) -> GainSchedule:
+    """The schedule of ``spec`` from the disk cache, computing and storing it when missing
+    (``jobs``: :func:`design_jobs`).
 
     A loaded schedule has ``n_designs == 0`` and ``build_time == 0``. An unreadable cache file is
-    recomputed (and overwritten).
+    recomputed (and overwritten). Processes that miss the same schedule at once compute it once:
+    the first takes a lock file next to the cache file, the others wait for it and load its
+    result.
     """
     if not use_cache:
-        return build_schedule(spec)
+        return build_schedule(spec, jobs)
     d = Path(directory) if directory is not None else cache_dir()
     path = d / f"schedule-{spec.key()[:32]}.pkl"
-    if path.exists():
-        try:
-            with path.open("rb") as fh:
-                sched = pickle.load(fh)
-            if isinstance(sched, GainSchedule) and sched.spec == spec:
-                sched.n_designs, sched.build_time = 0, 0.0
-                return sched
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
-            pass
-    sched = build_schedule(spec)
+    sched = _read_cached(path, spec)
+    if sched is not None:
+        return sched
     d.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            pickle.dump(sched, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)  # atomic: concurrent writers leave one complete file
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with _exclusive(path.with_suffix(".lock")):
+        sched = _read_cached(path, spec)  # written by the process that held the lock
+        if sched is not None:
+            return sched
+        sched = build_schedule(spec, jobs)
+        fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                pickle.dump(sched, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            os.replace(tmp, path)  # atomic: a reader sees no file or one complete file
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
     return sched
+
+
+def _read_cached(path: Path, spec: DesignSpec) -> GainSchedule | None:
+    """The schedule of ``spec`` in ``path``; None when missing, unreadable or of another spec."""
+    if not path.exists():
+        return None
+    try:
+        with path.open("rb") as fh:
+            sched = pickle.load(fh)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
+        return None
+    if not (isinstance(sched, GainSchedule) and sched.spec == spec):
+        return None
+    sched.n_designs, sched.build_time = 0, 0.0
+    return sched
+
+
+@contextlib.contextmanager
+def _exclusive(lock: Path) -> Iterator[None]:
+    """Hold an exclusive advisory lock on the file ``lock`` (POSIX ``flock``; released when the
+    process ends, so a killed build leaves no stale lock). Without ``fcntl`` (Windows): no
+    lock, and concurrent misses each compute the schedule."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    with lock.open("a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)

@@ -5,4 +5,6 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 bash scripts/setup.sh
+# a first run computes the 350 designs of the slalom's schedule on every core
+export GCMPC_DESIGN_JOBS="${GCMPC_DESIGN_JOBS:-$(nproc)}"
 .venv/bin/gcmpc-bench run slalom "$@"

@@ -11,8 +11,10 @@ cd "$here"
 bash scripts/setup.sh
 .venv/bin/python -m fmu_build --all
 .venv/bin/ruff check .
-# one pytest worker per core (pytest-xdist), whole test files per worker: the design cache is
-# written atomically, so two workers that need the same schedule both end with one complete file
+# a schedule missing from the design cache is computed on every core (its speed rows in a pool)
+export GCMPC_DESIGN_JOBS="${GCMPC_DESIGN_JOBS:-$(nproc)}"
+# one pytest worker per core (pytest-xdist), whole test files per worker: two workers that miss
+# the same schedule compute it once (a lock file in the design cache; docs/controller.md, 4.)
 .venv/bin/python -m pytest -m "not vcan" -n "${GCMPC_TEST_WORKERS:-auto}" --dist loadfile "$@"
 if [ "${GCMPC_SKIP_VCAN:-0}" = 1 ]; then
   echo "scripts/test.sh: GCMPC_SKIP_VCAN=1: the vcan-marked tests were NOT run"

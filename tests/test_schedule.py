@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import threading
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -140,3 +143,100 @@ def test_cache_key_reads_only_what_enters_a_design(monkeypatch) -> None:
     # one more design source (any file with other content) changes the key
     monkeypatch.setattr(schedule, "design_sources", lambda: [*real(), schedule.Path(__file__)])
     assert SMALL.key() != key
+
+
+def test_a_pool_build_equals_the_in_process_build(tmp_path, monkeypatch) -> None:
+    """Two processes (one speed row each) give the schedule the in-process build gives, bit for
+    bit: every design, model and constraint set."""
+    monkeypatch.setattr(schedule, "_POOL_MIN_DESIGNS", 0)
+    pools: list[int] = []
+
+    class CountedPool(schedule.ProcessPoolExecutor):
+        def __init__(self, n: int, **kw) -> None:  # type: ignore[no-untyped-def]
+            pools.append(n)
+            super().__init__(n, **kw)
+
+    monkeypatch.setattr(schedule, "ProcessPoolExecutor", CountedPool)
+    serial = schedule.build_schedule(SMALL, jobs=1)
+    assert pools == []
+    pooled = schedule.build_schedule(SMALL, jobs=2)
+    assert pools == [2]  # the rows were computed in a pool of two processes
+    assert pooled.n_designs == serial.n_designs == 4
+    assert _differences(serial.points, pooled.points) == []
+    # the comparison sees a changed number deep inside a design
+    other = schedule.build_schedule(replace(SMALL, eps_fraction=0.9), jobs=1)
+    assert _differences(serial.points, other.points)
+
+
+def _differences(a: object, b: object, path: str = "points") -> list[str]:
+    """The paths where two trees of dataclasses, sequences, dicts, arrays and scalars differ
+    (arrays and floats bit for bit, NaN equal to NaN)."""
+    if type(a) is not type(b):
+        return [f"{path}: {type(a).__name__} != {type(b).__name__}"]
+    if dataclasses.is_dataclass(a):
+        return [d for f in dataclasses.fields(a)
+                for d in _differences(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")]
+    if isinstance(a, np.ndarray):
+        same = a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+        return [] if same else [path]
+    if isinstance(a, list | tuple):
+        if len(a) != len(b):
+            return [f"{path}: length"]
+        return [d for i, (x, y) in enumerate(zip(a, b, strict=True))
+                for d in _differences(x, y, f"{path}[{i}]")]
+    if isinstance(a, dict):
+        if a.keys() != b.keys():
+            return [f"{path}: keys"]
+        return [d for k in a for d in _differences(a[k], b[k], f"{path}[{k!r}]")]
+    if isinstance(a, float):
+        return [] if np.float64(a).tobytes() == np.float64(b).tobytes() else [path]
+    return [] if a == b else [path]
+
+
+def test_design_jobs_are_checked(monkeypatch) -> None:
+    monkeypatch.setenv(schedule.DESIGN_JOBS_ENV, "two")
+    with pytest.raises(ValueError, match="GCMPC_DESIGN_JOBS"):
+        schedule.design_jobs()
+    monkeypatch.setenv(schedule.DESIGN_JOBS_ENV, "3")
+    assert schedule.design_jobs() == 3 and schedule.design_jobs(1) == 1
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="positive integer"):
+            schedule.design_jobs(bad)
+
+
+def test_concurrent_misses_compute_the_schedule_once(tmp_path, monkeypatch) -> None:
+    """Two threads miss the same schedule together: the first builds it under the lock file,
+    the second waits and loads the first's file (without the lock both would build)."""
+    builds: list[int] = []
+    first_missed, second_missed = threading.Event(), threading.Event()
+    real_build, real_read = schedule.build_schedule, schedule._read_cached
+
+    def build(spec, jobs=None):
+        builds.append(1)
+        if len(builds) == 1:
+            assert second_missed.wait(30.0), "the second thread never looked up the cache"
+            time.sleep(0.2)  # time for the second thread to reach the lock (or the build)
+        return real_build(spec, jobs)
+
+    threads: dict[str, threading.Thread] = {}
+
+    def read(path, spec):
+        out = real_read(path, spec)
+        if out is None:  # a miss: by which thread (a's own second look under the lock too)
+            me = threading.current_thread()
+            (first_missed if me is threads["a"] else second_missed).set()
+        return out
+
+    monkeypatch.setattr(schedule, "build_schedule", build)
+    monkeypatch.setattr(schedule, "_read_cached", read)
+    results: list[schedule.GainSchedule] = []
+    a = threading.Thread(target=lambda: results.append(load_schedule(SMALL, directory=tmp_path)))
+    b = threading.Thread(target=lambda: results.append(load_schedule(SMALL, directory=tmp_path)))
+    threads.update(a=a, b=b)
+    a.start()
+    assert first_missed.wait(30.0)
+    b.start()
+    a.join(60.0)
+    b.join(60.0)
+    assert len(builds) == 1, f"{len(builds)} builds of one schedule"
+    assert sorted(r.n_designs for r in results) == [0, 4]
