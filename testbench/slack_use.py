@@ -14,6 +14,13 @@ cannot hold), and whether the HARD problem of that step is feasible on the same 
 controller settings (e.g. ``qp_norm="polygon"``). Prints per run the summary's rms r - r_ref,
 envelope ratios, slack steps, ``model_validity`` (steps, steps outside, largest ratio) and the
 counts above. A measurement (issue #11), not a test.
+
+``--base-schedule FILE`` (a cached schedule pickle of the run's spec with the library's
+margins, e.g. that of the commit before a change of the design sources): the run's schedule is
+derived from it by :func:`gcmpc_fmu.schedule.rederive_schedule` with the ``--set`` fields of
+:data:`gcmpc_fmu.schedule.MARGIN_FIELDS` (``tube_channels``, ``error_gain``,
+``rear_slip_steps``): the designs ``build_schedule`` would compute, without rebuilding their
+nominal part (minutes instead of the 350 designs' ~25 min).
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import pickle
 import tempfile
 from collections import Counter
 from pathlib import Path
@@ -28,8 +36,10 @@ from typing import Any
 
 import numpy as np
 
+from gcmpc_fmu import das
 from gcmpc_fmu.envelope import ROW_NAMES
 from gcmpc_fmu.gcmpc import mpc as mpc_module
+from gcmpc_fmu.schedule import GainSchedule, rederive_schedule
 from testbench.bundled_plant import default_plant
 from testbench.master import run_scenario
 from testbench.run_setup import build_setup, make_controller_for
@@ -40,8 +50,25 @@ __all__ = ["measure"]
 SWITCH_HOLD = 0.1  # s, the switching variation's vertex hold of the issue's target runs
 
 
+_DERIVED: dict[tuple[str, str], GainSchedule] = {}
+
+
+def _derived_schedule(setup: Any, base_schedule: Path) -> GainSchedule:
+    """The schedule of the setup's spec derived from the cached ``base_schedule`` (once per
+    file and spec)."""
+    spec = das.design_spec(setup.design_vehicle, setup.box, setup.step,
+                           **setup.controller_settings)
+    key = (str(base_schedule), repr(spec))
+    if key not in _DERIVED:
+        with Path(base_schedule).open("rb") as fh:
+            base = pickle.load(fh)
+        _DERIVED[key] = rederive_schedule(base, spec)
+    return _DERIVED[key]
+
+
 def measure(scenario: str, seed: int, variation: str, plant: Path,
-            settings: dict[str, Any] | None = None) -> dict[str, Any]:
+            settings: dict[str, Any] | None = None,
+            base_schedule: Path | None = None) -> dict[str, Any]:
     """One run with the soft solves recorded (module docstring)."""
     sc = load_scenario(scenario)
     if variation != "uniform":
@@ -74,7 +101,12 @@ def measure(scenario: str, seed: int, variation: str, plant: Path,
         return sol
 
     setup = build_setup(sc, plant, "gcmpc", seed=seed, controller_settings=settings)
-    ctrl = make_controller_for(setup)
+    if base_schedule is None:
+        ctrl = make_controller_for(setup)
+    else:
+        sched = _derived_schedule(setup, base_schedule)
+        ctrl = make_controller_for(dataclasses.replace(setup, controller_settings={
+            **setup.controller_settings, "schedule": sched}))
     mpc_module.GCMPC.solve = solve
     try:
         with tempfile.TemporaryDirectory() as out:
@@ -113,11 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plant", type=Path, default=None)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
                     help="controller setting, e.g. qp_norm=\\\"polygon\\\"")
+    ap.add_argument("--base-schedule", type=Path, default=None, metavar="FILE",
+                    help="derive the schedule from this cached one (module docstring)")
     args = ap.parse_args(argv)
     settings = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)} or None
     plant = args.plant or default_plant()
     for seed in args.seeds:
-        r = measure(args.scenario, seed, args.variation, plant, settings)
+        r = measure(args.scenario, seed, args.variation, plant, settings, args.base_schedule)
         print(json.dumps(r))
     return 0
 

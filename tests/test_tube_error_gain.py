@@ -28,18 +28,35 @@ from test_guarantee_bounds import _cost_objective, _directions, _edge_state
 
 from gcmpc_fmu.afi import augmented_system
 from gcmpc_fmu.envelope import envelope_constraints
-from gcmpc_fmu.gcmpc import GCMPC
+from gcmpc_fmu.gcmpc import GCMPC, GCMPCError
 from gcmpc_fmu.gcmpc.margins import margin_data
 from gcmpc_fmu.schedule import DesignSpec, compute_design, tube_margins, tube_width
 from gcmpc_fmu.uncertain_tire import UncertaintyBox, axle_envelopes
 
-SYSTEMS = [(102, 4, 2, 2, 0.25), (103, 3, 1, 2, 0.40), (104, 2, 1, 1, 0.30)]
+# seed 1103: its first system has no guaranteed-cost design at 40 % (refused by name: "design
+# infeasible"); the case runs on the next draw of the fixed sequence
+SYSTEMS = [(102, 4, 2, 2, 0.25), (103, 3, 1, 2, 0.40), (104, 2, 1, 1, 0.30),
+           (1103, 3, 1, 2, 0.40)]
+DRAWS = 10  # systems tried per seed before a case fails for want of a design
 
 
 def _given_gain_mpc(seed, n, m, q, ratio, N):
-    """A random problem whose margins use a given error gain Kt = 0.4 K + a random gain."""
-    sysm, Q, R, Mx, Mu, o, rng = uncertain_problem(seed, n, m, q, ratio)
-    base = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o)
+    """A random problem whose margins use a given error gain Kt = 0.4 K + a random gain: the
+    first system of the fixed sequence seed, (seed, 1), ... (printed) that has a design."""
+    for i in range(DRAWS):
+        sub = seed if i == 0 else (seed, i)
+        sysm, Q, R, Mx, Mu, o, rng = uncertain_problem(sub, n, m, q, ratio)
+        try:
+            base = GCMPC(sysm, Q, R, horizon=N, Mx=Mx, Mu=Mu, o=o)
+        except GCMPCError as err:
+            if "design infeasible" not in str(err):
+                raise
+            print(f"seed={seed} draw={i} (default_rng({sub})): {err}; next draw")
+            continue
+        print(f"seed={seed} draw={i} (default_rng({sub}))")
+        break
+    else:
+        raise AssertionError(f"seed={seed}: none of {DRAWS} draws has a design")
     d = base.design
     Kt = 0.4 * d.K + 0.3 * np.linalg.norm(d.K[0], 2) * rng.standard_normal(d.K.shape)
     md = margin_data(sysm.F, sysm.G, sysm.H, sysm.Ex, sysm.Eu, d.K, d.Lbar, Mx, Mu, 1.0,
@@ -89,7 +106,7 @@ def test_a_given_theta_gain_is_the_theta_margins():
     for f in ("rho", "Cphi", "coef", "cost_coef", "const"):
         np.testing.assert_allclose(getattr(b, f), getattr(a, f), rtol=1e-12, atol=1e-14)
     np.testing.assert_array_equal(d.Kt, 0.35 * d.K)  # no given gain: theta K
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match="Kt has shape"):  # the library's check, not numpy's
         margin_data(sysm.F, sysm.G, sysm.H, sysm.Ex, sysm.Eu, d.K, d.Lbar, Mx, Mu, 1.0,
                     Kt=d.K[:, :, :-1])
 
@@ -180,19 +197,30 @@ def test_tube_margins_bound_the_box_worst_case_of_the_vehicle(vx, alpha_deg, see
     print(f"seed={seed} vx={vx} alpha={alpha_deg}")
     rng = np.random.default_rng(seed)
     sysm, d = _vehicle_design(vx, alpha_deg, "tube")
+    check_vehicle_margins_bound_the_box_worst(sysm, d, rng)
+
+
+# a turning state of the vehicle (afi.STATE_NAMES: vy 0.3 m/s, r 0.15 rad/s, the constant 1)
+TURNING_STATE = (0.0, 0.0, 0.0, 0.3, 0.15, 1.0)
+
+
+def check_vehicle_margins_bound_the_box_worst(sysm, d, rng) -> None:  # type: ignore[no-untyped-def]
+    """From :data:`TURNING_STATE` on the nominal prediction of design ``d``: its margins of the
+    rear-slip (0) and yaw-rate (2) rows at k = 1 and N-1 are at least the worst error term
+    :func:`_box_row_worst` finds over box vertex sequences."""
     s = d.system
-    for x0 in (np.array([0.0, 0.0, 0.0, 0.3, 0.15, 1.0]),):
-        z, phi = x0.copy(), np.zeros(d.N)
-        for k in range(d.N):
-            un = -d.K[k] @ z
-            phi[k] = np.linalg.norm(s.Ex @ z + s.Eu @ un)
-            z = s.F @ z + s.G @ un
-        margin = d.margins.tightening(phi)
-        for k in (1, d.N - 1):
-            for row in (0, 2):
-                worst = _box_row_worst(sysm, d, x0, k, row, rng)
-                assert worst <= margin[k, row] * (1 + 1e-9) + 1e-12, (k, row, worst,
-                                                                     margin[k, row])
+    x0 = np.array(TURNING_STATE)
+    z, phi = x0.copy(), np.zeros(d.N)
+    for k in range(d.N):
+        un = -d.K[k] @ z
+        phi[k] = np.linalg.norm(s.Ex @ z + s.Eu @ un)
+        z = s.F @ z + s.G @ un
+    margin = d.margins.tightening(phi)
+    for k in (1, d.N - 1):
+        for row in (0, 2):
+            worst = _box_row_worst(sysm, d, x0, k, row, rng)
+            print(f"  k={k} row={row}: worst found {worst:.4g} <= margin {margin[k, row]:.4g}")
+            assert worst <= margin[k, row] * (1 + 1e-9) + 1e-12, (k, row, worst, margin[k, row])
 
 
 # ---- the row horizon (Design.row_steps; the vehicle's rear_slip_steps) ----------------------
