@@ -28,23 +28,32 @@ from _gcmpc_helpers import controllable_pair
 
 from gcmpc_fmu.gcmpc import UncertainSystem
 
-__all__ = ["Horizon", "uncertain_problem", "worst_case"]
+__all__ = ["Horizon", "row_objective", "uncertain_problem", "worst_case"]
 
 
-def uncertain_problem(seed: int, n: int, m: int, q: int, ratio: float, xmax: float = 1.0,
-                      umax: float = 1.0):
-    """A controllable random system whose uncertainty is ``ratio`` of ||F||_2:
-    ||H||_2 ||Ex||_2 = ratio ||F||_2 and ||H||_2 ||Eu||_2 = ratio ||G||_2 / 2, with box
-    constraints |x_i| <= xmax, |u_j| <= umax and 0.5 (x_1 + u_1) <= xmax.
-    Returns (system, Q, R, Mx, Mu, o, rng)."""
-    rng = np.random.default_rng(seed)
-    F, G = controllable_pair(rng, n, m, 0.2)
+def scaled_channels(rng: np.random.Generator, F: np.ndarray, G: np.ndarray, q: int,
+                    ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H, Ex, Eu) of q random channels drawn in that order: ||H||_2 = 1,
+    ||Ex||_2 = ratio ||F||_2 and ||Eu||_2 = ratio ||G||_2 / 2."""
+    n, m = G.shape
     H = rng.standard_normal((n, q))
     H /= np.linalg.norm(H, 2)
     Ex = rng.standard_normal((q, n))
     Ex *= ratio * np.linalg.norm(F, 2) / np.linalg.norm(Ex, 2)
     Eu = rng.standard_normal((q, m))
     Eu *= 0.5 * ratio * np.linalg.norm(G, 2) / np.linalg.norm(Eu, 2)
+    return H, Ex, Eu
+
+
+def uncertain_problem(seed: int | tuple[int, int], n: int, m: int, q: int, ratio: float,
+                      xmax: float = 1.0, umax: float = 1.0):
+    """A controllable random system whose uncertainty is ``ratio`` of ||F||_2:
+    ||H||_2 ||Ex||_2 = ratio ||F||_2 and ||H||_2 ||Eu||_2 = ratio ||G||_2 / 2, with box
+    constraints |x_i| <= xmax, |u_j| <= umax and 0.5 (x_1 + u_1) <= xmax.
+    Returns (system, Q, R, Mx, Mu, o, rng)."""
+    rng = np.random.default_rng(seed)
+    F, G = controllable_pair(rng, n, m, 0.2)
+    H, Ex, Eu = scaled_channels(rng, F, G, q, ratio)
     sysm = UncertainSystem(F, G, H, Ex, Eu)
     # the boxes, plus one mixed row 0.5 (x_1 + u_1) <= xmax (a row with both parts: the error
     # term (Mx_i - Mu_i Kt_k) e_k is then not that of a pure row)
@@ -121,6 +130,22 @@ class Horizon:
             nD[k] = np.linalg.norm(D, 2)
             x[k + 1] = (s.F + s.H @ D @ s.Ex) @ x[k] + (s.G + s.H @ D @ s.Eu) @ u[k]
         return x, u, nD
+
+
+def row_objective(c: np.ndarray, k: int) -> tuple[Callable[[np.ndarray], float],
+                                                  Callable[[np.ndarray], np.ndarray]]:
+    """The objective pair (g, ge) of ``worst_case`` for the row c at step k: g(e) = c @ e_k and
+    its gradient in e (N+1, n), c at step k and zero elsewhere."""
+
+    def g(e: np.ndarray) -> float:
+        return float(c @ e[k])
+
+    def ge(e: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(e)
+        out[k] = c
+        return out
+
+    return g, ge
 
 
 def _proj(d: np.ndarray) -> np.ndarray:
@@ -207,16 +232,7 @@ def check_tightest_rows(mpc, sol, Mx: np.ndarray, Mu: np.ndarray, o: np.ndarray,
     out = []
     for k in sorted({1, N // 2, N - 1}):
         for i in np.argsort(-(nominal[k] + margin[k] - o))[:2]:
-            c = Mx[i] - Mu[i] @ d.Kt[k]
-
-            def g(e, c=c, k=k):
-                return float(c @ e[k])
-
-            def ge(e, c=c, k=k):
-                out_ = np.zeros_like(e)
-                out_[k] = c
-                return out_
-
+            g, ge = row_objective(Mx[i] - Mu[i] @ d.Kt[k], k)
             adv, dirs = worst_case(hz, g, ge, rng, steps=k, vertex_max=64, iters=40)
             assert adv <= margin[k, i] * (1 + 1e-6) + 1e-9, (k, i, adv, margin[k, i])
             x, u, nD = hz.true_run(dirs)

@@ -45,7 +45,7 @@ def _problem(seed: int, m: int, additive: float, mixed: bool):
 
 @pytest.mark.parametrize(("seed", "m", "additive", "mixed", "N"),
                          [(401, 1, 0.0, True, 5), (402, 2, 0.05, True, 4),
-                          (403, 1, 0.03, False, 2)])
+                          (403, 1, 0.03, False, 2), (1403, 1, 0.03, False, 2)])
 def test_condensed_rows_equal_the_simulated_rows(seed, m, additive, mixed, N):
     print(f"seed={seed} m={m} additive={additive} mixed={mixed} N={N}")
     sysm, Q, R, Mx, Mu, o, rng = _problem(seed, m, additive, mixed)
@@ -119,11 +119,16 @@ def test_condensed_rows_equal_the_simulated_rows(seed, m, additive, mixed, N):
                  np.linalg.norm(np.hstack([extra.nom_x, extra.nom_v]), axis=1)]
     raw = wt / cd.rs  # the row's (w, t) norm before scaling
     np.testing.assert_allclose(1.0 / cd.rs, np.maximum(raw, ROW_FLOOR * phys), rtol=1e-10)
-    # the floor acts on rows that BARELY depend on (w, t) only: every row whose (w, t) norm is
-    # at least a tenth of its physical norm is scaled to a unit (w, t) part
-    clear = raw >= 0.1 * phys
+    # every row the floor does not act on is scaled to a unit (w, t) part, and there is one
+    clear = raw >= ROW_FLOOR * phys
     assert clear.any()
     np.testing.assert_allclose(wt[clear], 1.0, rtol=1e-10)
+    # the floor acts on rows that BARELY depend on (w, t) only: every row whose (w, t) norm is
+    # at least a tenth of its physical norm is scaled to a unit (w, t) part (seeds 401-403
+    # have such rows; seed 1403 has none: its largest R + G'PG make every (w, t) part < 0.07
+    # of the physical norm, so it checks the rest only)
+    strong = raw >= 0.1 * phys
+    np.testing.assert_allclose(wt[strong], 1.0, rtol=1e-10)
     print(f"rows {cd.nrows}, epigraphs {cd.nt}, floored rows "
           f"{int(np.sum(raw < ROW_FLOOR * phys))}")
 

@@ -15,7 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _adversary import Horizon, check_tightest_rows, uncertain_problem, worst_case
+from _adversary import (
+    Horizon,
+    check_tightest_rows,
+    row_objective,
+    uncertain_problem,
+    worst_case,
+)
 
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCError
 
@@ -153,16 +159,7 @@ def _closed_loop(seed, n, m, q, ratio, N):
             h = min(3, N)
             e_rows = Mx[state]
             i = int(np.argmax(e_rows @ sol.x_pred[h] - o[state]))
-            c = e_rows[i]
-
-            def g(e, c=c, h=h):
-                return float(c @ e[h])
-
-            def ge(e, c=c, h=h):
-                out = np.zeros_like(e)
-                out[h] = c
-                return out
-
+            g, ge = row_objective(e_rows[i], h)
             _, dirs = worst_case(hz, g, ge, rng, steps=h, vertex_max=16, iters=20, starts=2)
             xs, _, _ = hz.true_run(dirs)
             x = xs[1]

@@ -70,6 +70,14 @@ _MUT_SOLVE = tuple(_MUT + "::" + t for t in (
     "test_uncertainty_through_state_or_input_alone_gets_margins",
     "test_a_margin_record_without_the_additive_constant_is_the_zero_constant",
     "test_step_1_gains_are_exact_for_full_blocks"))
+# the rate-aware set's and affine_rows' tests (rate_augmented, affine_rows, rate_extra_rows:
+# without them every mutant of those functions survived); the rate-limited closed loop of the
+# file is left out (minutes per run)
+_RATE = tuple("tests/test_terminal_rate.py::" + t for t in (
+    "test_rate_rows_are_the_true_trajectory_rows",
+    "test_affine_rows_u_terms_equal_the_simulatederror_impulses",
+    "test_rate_aware_errors_by_name",
+    "test_rate_aware_set_check_holds_and_fails_when_perturbed"))
 MODULE_TESTS: dict[str, tuple[str, ...]] = {
     MARGINS: (
         _MUT, _API + "test_margin_is_tight_upper_bound_on_two_state_case",
@@ -79,6 +87,8 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
         _GG + "test_open_loop_policy_constraints_and_cost_bound[0.3-1-3-1]",
         _GB + "test_cost_bound_against_a_cost_maximizing_adversary[104-2-1-1-0.3-6-0.3]",
         _GB + "test_margins_bound_the_multi_step_worst_case[104-2-1-1-0.3-6]",
+        # the given error gain (the Kt branch): its shape check and the theta equivalence
+        "tests/test_tube_error_gain.py::test_a_given_theta_gain_is_the_theta_margins",
     ),
     "gcmpc_fmu/gcmpc/riccati.py": (
         _MUT, _GG + "test_cost_bound_is_reasonably_tight_for_the_nominal_system",
@@ -106,7 +116,7 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     ),
     "gcmpc_fmu/gcmpc/terminal.py": (
         "tests/test_gcmpc_terminal_rows.py", "tests/test_terminal_set.py",
-        "tests/test_terminal_feasibility.py",
+        "tests/test_terminal_feasibility.py", *_RATE,
     ),
 }
 
@@ -208,6 +218,7 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     estimate over the sample; the report says so)."""
     tree = work / ("cosmic-ray-" + Path(module).stem)
     _copy_tree(tree)
+    source = (tree / module).read_text()  # what the session mutates (the work tree may move on)
     bindir = Path(sys.executable).parent
     cr = str(bindir / "cosmic-ray")
     if tests is None:
@@ -260,7 +271,7 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     if sessions is not None and not rerun_survivors:
         sessions.mkdir(parents=True, exist_ok=True)
         shutil.copy(session, sessions / f"{stem}.sqlite")
-        shutil.copy(ROOT / module, sessions / f"{stem}.py.orig")
+        (sessions / f"{stem}.py.orig").write_text(source)
     con = sqlite3.connect(session)
     rows = [(a, b, str(c or "").lower(), str(d or ""), str(e or ""), str(f or ""))
             for a, b, c, d, e, f in con.execute(
@@ -273,7 +284,7 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     con.close()
     killed = sum(1 for r in rows if r[2] == "killed")
     survived = sorted((r for r in rows if r[2] == "survived"), key=lambda r: (r[1], r[0]))
-    src = (ROOT / module).read_text().splitlines()
+    src = source.splitlines()
     incompetent = sum(1 for r in rows if r[2] == "incompetent")
     report = subprocess.run([str(bindir / "cr-report"), str(session)], cwd=tree, env=env,
                             capture_output=True, text=True).stdout
