@@ -31,22 +31,39 @@ this module and of :mod:`gcmpc_fmu.gcmpc.terminal`.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import os
 import pickle
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import linprog
 
 from gcmpc_fmu.gcmpc import terminal as _terminal
-from gcmpc_fmu.gcmpc.terminal import TerminalSet, TerminalSetError, design_terminal_set
+from gcmpc_fmu.gcmpc.terminal import (
+    TerminalSet,
+    TerminalSetEmpty,
+    TerminalSetError,
+    design_terminal_set,
+)
 from gcmpc_fmu.schedule import GainSchedule, cache_dir
 
-__all__ = ["CONSTANT_STATE", "GAIN_SCALE", "LazyTerminalSets", "design_set",
-           "schedule_terminal_sets", "terminal_gain"]
+__all__ = ["CONSTANT_STATE", "DEFAULT_LAW_LPS", "GAIN_SCALE", "SLICE_LAW_LPS",
+           "ControlInvariantSlice", "LazyTerminalSets", "control_invariant_slice",
+           "design_set", "invariant_law", "schedule_terminal_sets", "terminal_gain"]
 
 CONSTANT_STATE = 5  # index of the constant state x_6 = 1 of the AFI model
 GAIN_SCALE = 0.1  # terminal law: this fraction of K_{N-1} on (vy, r)
+# [redundancy LPs] the pre-set iteration under GAIN_SCALE K_{N-1} gets this many before the
+# control invariant slice's law is used instead (the default law's sets at +-2 deg were empty
+# or did not finish): a count, not a clock, so that which law a design gets does not depend on
+# the machine's load. It replaced a 3 s CPU limit and keeps its outcome on the slalom's designs
+# (``python -m testbench.perf.terminal_budget``, docs/guarantee.md)
+DEFAULT_LAW_LPS = 20_000
+# [redundancy LPs] the same under the slice's law (replaced a 10 s CPU limit)
+SLICE_LAW_LPS = 5_000
 VEHICLE_STATES = (3, 4)  # vy, r
 
 
@@ -57,6 +74,187 @@ def terminal_gain(design) -> np.ndarray:
     Kf[:, list(VEHICLE_STATES)] = GAIN_SCALE * K[:, list(VEHICLE_STATES)]
     Kf[:, CONSTANT_STATE] = K[:, CONSTANT_STATE]
     return Kf
+
+
+# ---- the maximal robust CONTROL invariant set of a design's (vy, r) slice -------------------
+# Whatever the terminal law: C_inf = the largest set of (vy, r) (references free, constant 1)
+# from which SOME input sequence keeps the design's rows for every admissible uncertainty
+# sequence forever; with a rate bound du (``du_max``) the set of (vy, r, p), p the previous
+# input, p+ = u, with |u - p| <= du among the rows. The pre-set iteration
+# C_{k+1} = proj_s {(s, u) : rows(s, u), s+ in C_k for every vertex / direction of the
+# uncertainty} on z = (s, u) (3 or 4 dimensions: the polytope's vertices by half-space
+# intersection, the projection as the hull of their state coordinates). Empty C_inf: no
+# terminal law of any form (linear or not, nor any controller using this model forever) keeps
+# the rows, so the design cannot have a terminal set.
+CI_MAX_ITER = 300  # pre-set passes before giving up (the slices converge in 2-40)
+CI_TOL = 1e-9  # [row units] an old vertex this far outside the new set: not converged
+FACET_MERGE_TOL = 1e-6  # hull facets (unit normal, offset) equal on this grid are one facet
+
+
+@dataclass
+class ControlInvariantSlice:
+    """C = {s : P s <= p} with the vertices V, s = (vy, r) or (vy, r, u_prev) (``du``: the
+    rate bound, None without), after ``iterations`` passes; ``converged`` False when
+    ``CI_MAX_ITER`` passes did not reach the fixed point (then C is an outer bound of C_inf
+    only); ``volume`` of C in s (scaled units)."""
+
+    P: np.ndarray
+    p: np.ndarray
+    V: np.ndarray
+    iterations: int
+    converged: bool
+    volume: float
+    du: float | None = None
+
+
+def _slice_system(design, du_max: float | None = None):
+    """(A, a, H, E, e, W, Z_A, Z_b) of the slice: s+ = A z + a + H w, z = (s, u),
+    s = (vy, r) (or (vy, r, p) with ``du_max``: p+ = u), w the uncertainty on E z + e, W the
+    additive channel (or None), rows Z_A z <= Z_b (with the rate rows |u - p| <= du_max)."""
+    sy = design.system
+    idx = list(VEHICLE_STATES)
+    c = CONSTANT_STATE
+    refs = [i for i in range(sy.n) if i not in idx and i != c]
+    if np.any(sy.F[np.ix_(idx, refs)]) or np.any(sy.Ex[:, refs]) or np.any(design.Mx[:, refs]):
+        raise TerminalSetError("the reference states move (vy, r) or the rows: the (vy, r) "
+                               "slice is not the whole problem")
+    if sy.m != 1:
+        raise TerminalSetError(f"the slice is built for one input, got m = {sy.m}")
+    A = np.hstack([sy.F[np.ix_(idx, idx)], sy.G[idx]])
+    a = sy.F[idx, c]
+    H = sy.H[idx]
+    E = np.hstack([sy.Ex[:, idx], sy.Eu])
+    e = sy.Ex[:, c]
+    W = _terminal._additive(sy)
+    W = None if W is None else W[idx]
+    fin = design.o < 1e9
+    Z_A = np.hstack([design.Mx[:, idx], design.Mu])[fin]
+    Z_b = (design.o - design.Mx[:, c])[fin]
+    if du_max is not None:  # s = (vy, r, p): p+ = u, |u - p| <= du
+        A = np.block([[A[:, :2], np.zeros((2, 1)), A[:, 2:]], [np.zeros((1, 3)), np.ones((1, 1))]])
+        a = np.r_[a, 0.0]
+        H = np.vstack([H, np.zeros((1, H.shape[1]))])
+        E = np.hstack([E[:, :2], np.zeros((E.shape[0], 1)), E[:, 2:]])
+        W = None if W is None else np.vstack([W, np.zeros((1, W.shape[1]))])
+        Z_A = np.vstack([np.hstack([Z_A[:, :2], np.zeros((Z_A.shape[0], 1)), Z_A[:, 2:]]),
+                         [[0.0, 0.0, -1.0, 1.0], [0.0, 0.0, 1.0, -1.0]]])
+        Z_b = np.r_[Z_b, du_max, du_max]
+    keep = np.linalg.norm(Z_A, axis=1) > 1e-12
+    return A, a, H, E, e, W, Z_A[keep], Z_b[keep]
+
+
+def _directions(q: int, uncertainty: str, outer: bool) -> list[np.ndarray]:
+    """"box": the 2^q sign vectors of diag(delta) (exact). "block": rows c bounding
+    ||E z + e|| from below (``outer``: unit vectors, a necessary condition) or from above
+    (the library's polyhedral bound ``_norm_bound_rows``: sound)."""
+    if uncertainty == "box":
+        return [np.array(sg) for sg in itertools.product((-1.0, 1.0), repeat=q)]
+    if outer:
+        C = [sg * np.eye(q)[i] for i in range(q) for sg in (1.0, -1.0)]
+        return C + [np.array(sg) / np.sqrt(q) for sg in itertools.product((-1.0, 1.0),
+                                                                           repeat=q)]
+    return list(_terminal._norm_bound_rows(q))
+
+
+def _pre_rows(P: np.ndarray, p: np.ndarray, sysd, uncertainty: str,
+              outer: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Rows R z <= r of {z : s+ in {P s <= p} for every admissible uncertainty}."""
+    A, a, H, E, e, W, _, _ = sysd
+    dirs = _directions(H.shape[1], uncertainty, outer)
+    R, r = [], []
+    for Pi, pi in zip(P, p, strict=True):
+        sh = 0.0 if W is None else float(np.linalg.norm(W.T @ Pi))
+        nh = float(np.linalg.norm(H.T @ Pi))
+        for cc in dirs:
+            if uncertainty == "box":  # P_i (A + H diag(s) E) z + P_i (a + H diag(s) e)
+                R.append(Pi @ A + (Pi @ H * cc) @ E)
+                r.append(pi - Pi @ a - float((Pi @ H * cc) @ e) - sh)
+            else:  # P_i (A z + a) + ||H' P_i|| c'(E z + e)
+                R.append(Pi @ A + nh * cc @ E)
+                r.append(pi - Pi @ a - nh * float(cc @ e) - sh)
+    return np.array(R), np.array(r)
+
+
+def _project(A: np.ndarray, b: np.ndarray):
+    """(P, p, V, radius) of the projection of {z : A z <= b} on all coordinates but the last
+    (the input), or None when the polytope has no interior (Chebyshev radius < 1e-9)."""
+    from scipy.spatial import ConvexHull, HalfspaceIntersection
+
+    nr = np.linalg.norm(A, axis=1)
+    res = linprog(np.r_[np.zeros(A.shape[1]), -1.0], A_ub=np.hstack([A, nr[:, None]]), b_ub=b,
+                  bounds=[(None, None)] * A.shape[1] + [(0.0, 1e3)], method="highs")
+    if res.status != 0 or res.x[-1] < 1e-9:
+        return None
+    hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), res.x[:-1])
+    V = hs.intersections[:, :-1]
+    hull = ConvexHull(V)
+    eq = hull.equations
+    # merge the hull's coplanar facets (triangulated in 3-D: normals equal to round-off)
+    _, first = np.unique(np.round(eq / FACET_MERGE_TOL), axis=0, return_index=True)
+    eq = eq[np.sort(first)]
+    return eq[:, :-1], -eq[:, -1], V[hull.vertices], float(res.x[-1])
+
+
+def control_invariant_slice(design, uncertainty: str = "box", outer: bool = False,
+                            du_max: float | None = None) -> ControlInvariantSlice:
+    """The maximal robust control invariant set of the design's (vy, r) slice, or of
+    (vy, r, u_prev) with the rate bound ``du_max`` (see above). "box": exact pre-sets;
+    "block": ``outer=True`` a superset of C_inf (to prove emptiness), else a subset (sound).
+    Raises :class:`TerminalSetEmpty` naming the pass that emptied it."""
+    from scipy.spatial import ConvexHull
+
+    sysd = _slice_system(design, du_max)
+    Z_A, Z_b = sysd[6], sysd[7]
+    pr = _project(Z_A, Z_b)
+    if pr is None:
+        raise TerminalSetEmpty("the design's rows leave no interior")
+    P, p, V, _ = pr
+    vol = float(ConvexHull(V).volume)
+    for it in range(1, CI_MAX_ITER + 1):
+        R, r = _pre_rows(P, p, sysd, uncertainty, outer)
+        pr = _project(np.vstack([Z_A, R]), np.r_[Z_b, r])
+        if pr is None:
+            what = "(vy, r)" if du_max is None else f"(vy, r, u_prev) at du {du_max:g}"
+            raise TerminalSetEmpty(f"no robust control invariant {what} set for ANY terminal "
+                                   f"law: pass {it} of the pre-set iteration emptied it "
+                                   f"(volume before {vol:.3g})")
+        P2, p2, V2, _ = pr
+        exc = float(np.max(V @ P2.T - p2[None, :]))
+        P, p, V = P2, p2, V2
+        vol = float(ConvexHull(V).volume)
+        if exc <= CI_TOL:
+            return ControlInvariantSlice(P, p, V, it, True, vol, du_max)
+    return ControlInvariantSlice(P, p, V, CI_MAX_ITER, False, vol, du_max)
+
+
+def invariant_law(design, ci: ControlInvariantSlice,
+                  uncertainty: str = "box") -> tuple[np.ndarray, np.ndarray | None]:
+    """(Kf (m, n), Kp (m, m) or None): a terminal law u = -Kf x - Kp u_prev (on (vy, r) and the
+    constant, 0 on the references; Kp only for a rate slice) that maps every vertex of ``ci``
+    robustly into ``ci`` with the largest common margin (one LP in (k, c), u = k s + c): if
+    that margin is >= 0, ``ci`` is invariant under the linear law (the pre-set under a fixed
+    law is convex, so its vertices suffice). The law is a candidate either way; the set is
+    then computed and verified by :func:`gcmpc_fmu.gcmpc.terminal.design_terminal_set`."""
+    sysd = _slice_system(design, ci.du)
+    Z_A, Z_b = sysd[6], sysd[7]
+    R, r = _pre_rows(ci.P, ci.p, sysd, uncertainty, outer=False)
+    RA, rb = np.vstack([Z_A, R]), np.r_[Z_b, r]
+    ns = ci.V.shape[1]
+    nr = np.linalg.norm(RA, axis=1)
+    rows, rhs = [], []
+    for sv in ci.V:  # R_s sv + R_u (k sv + c) + t |R| <= r
+        rows.append(np.column_stack([RA[:, ns:ns + 1] * sv[None, :], RA[:, ns], nr]))
+        rhs.append(rb - RA[:, :ns] @ sv)
+    cost = np.zeros(ns + 2)
+    cost[-1] = -1.0
+    res = linprog(cost, A_ub=np.vstack(rows), b_ub=np.concatenate(rhs),
+                  bounds=[(None, None)] * (ns + 1) + [(None, 1.0)], method="highs")
+    if res.status != 0:
+        raise TerminalSetError(f"the law LP failed: {res.message}")
+    k, c = res.x[:ns], res.x[ns]
+    Kf = np.zeros_like(design.K[-1])
+    Kf[0, VEHICLE_STATES[0]], Kf[0, VEHICLE_STATES[1]], Kf[0, CONSTANT_STATE] = -k[0], -k[1], -c
+    return Kf, (None if ns == 2 else np.array([[-k[2]]]))
 
 
 def _key(schedule: GainSchedule, uncertainty: str, du_max: float | None = None) -> str:
@@ -73,12 +271,34 @@ def _key(schedule: GainSchedule, uncertainty: str, du_max: float | None = None) 
 def design_set(gp, uncertainty: str, du_max: float | None = None) -> TerminalSet | str:
     """The terminal set of one grid point's design, or the named reason why it has none.
     ``du_max`` [scaled force per step]: the rate-aware set in (x, u_prev)
-    (:func:`gcmpc_fmu.gcmpc.terminal.design_terminal_set`)."""
-    try:
-        return design_terminal_set(gp.design, uncertainty, Kf=terminal_gain(gp.design),
-                                   fixed={CONSTANT_STATE: 1.0}, time_limit=10.0, du_max=du_max)
+    (:func:`gcmpc_fmu.gcmpc.terminal.design_terminal_set`).
+
+    First the design's maximal robust control invariant (vy, r) slice
+    (:func:`control_invariant_slice`): where it is empty no law of any form has a set (nor a
+    rate-aware one), and the reason says so. Then the law :func:`terminal_gain`
+    (``DEFAULT_LAW_LPS``); where its set is empty or not found within that budget, the slice's
+    linear law (:func:`invariant_law`, ``SLICE_LAW_LPS``). Budgets are LP counts: the same
+    answer on any machine under any load."""
+    d = gp.design
+    try:  # cheap (about 1 s): an empty slice is a proof, no law is tried. The (vy, r) slice
+        # also for a rate-aware set: the (vy, r, u_prev) slice has ~1000 facets and its law LP
+        # is too large for a design-time step (the slice's law is then a candidate only)
+        ci = control_invariant_slice(d, uncertainty)
     except TerminalSetError as exc:
         return f"{type(exc).__name__}: {exc}"
+    try:
+        return design_terminal_set(d, uncertainty, Kf=terminal_gain(d),
+                                   fixed={CONSTANT_STATE: 1.0}, max_lps=DEFAULT_LAW_LPS,
+                                   du_max=du_max)
+    except TerminalSetError as exc:
+        first = f"{type(exc).__name__}: {exc}"
+    try:
+        Kf, Kp = invariant_law(d, ci, uncertainty)
+        return design_terminal_set(d, uncertainty, Kf=Kf, fixed={CONSTANT_STATE: 1.0},
+                                   max_lps=SLICE_LAW_LPS, du_max=du_max, Kp=Kp)
+    except TerminalSetError as exc:
+        return (f"{type(exc).__name__}: {exc} (under the control invariant slice's law; law "
+                f"{GAIN_SCALE} K_(N-1): {first})")
 
 
 def _compute(schedule: GainSchedule, uncertainty: str,

@@ -22,6 +22,7 @@ from test_terminal_feasibility import _disturbance, _problem
 
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCError, GCMPCSettings
 from gcmpc_fmu.gcmpc.terminal import (
+    TerminalSetBudgetExceeded,
     TerminalSetEmpty,
     affine_rows,
     design_terminal_set,
@@ -88,15 +89,35 @@ def test_rate_aware_set_keeps_the_rate_limited_hard_loop_feasible():
         assert got[1] == 0
 
 
-def test_rate_aware_set_check_holds_and_fails_when_perturbed():
+# [LPs] the pre-set budget of the drawn systems' rate-aware sets: seed 101's takes 448; seeds
+# 1101 and 2101 are not found within it (they went past the former 60 s CPU limit, at 20000
+# LPs they are still growing; so are 3101, 4101, 5101 at 2000) and are refused by name
+RATE_TEST_LPS = 1000
+
+
+@pytest.mark.parametrize("seed", [101, 1101, 2101])
+def test_rate_aware_set_check_holds_and_fails_when_perturbed(seed):
     """The a-posteriori figures of the rate-aware set (every facet x every mapped row, by LP,
     in (x, u_prev)) are at round-off; any facet moved out, or a dropped one, fails them (the
     set is maximal); the
-    set keeps the law's rate (every point: |-Kf x - p| <= du_max)."""
-    seed = 101
+    set keeps the law's rate (every point: |-Kf x - p| <= du_max). A draw whose set is empty
+    or not found within the LP budget is refused by name (TerminalSetEmpty /
+    TerminalSetBudgetExceeded), the same way twice."""
+    print(f"seed={seed}")
     sysm, Q, R, Mx, Mu, o, _ = uncertain_problem(seed, 3, 1, 2, 0.10)
-    mpc = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o, terminal="invariant",
-                terminal_du_max=0.3)
+    base = GCMPC(sysm, Q, R, horizon=6, Mx=Mx, Mu=Mu, o=o)
+    try:
+        ts = design_terminal_set(base.design, "block", du_max=0.3, max_lps=RATE_TEST_LPS)
+    except (TerminalSetEmpty, TerminalSetBudgetExceeded) as err:
+        print(f"seed={seed}: refused: {type(err).__name__}: {err}")
+        with pytest.raises(type(err)) as again:  # deterministic: the same refusal
+            design_terminal_set(base.design, "block", du_max=0.3, max_lps=RATE_TEST_LPS)
+        assert str(again.value) == str(err)
+        if isinstance(err, TerminalSetBudgetExceeded):
+            assert f"max_lps={RATE_TEST_LPS}" in str(err)
+        return
+    mpc = GCMPC.from_design(base.design, terminal="invariant", terminal_du_max=0.3,
+                            terminal_set=ts)
     d, ts = mpc.design, mpc.terminal_set
     s = d.system
     Fa, Ga, Ha, Exa, Eua, Kfa, Mxa, Mua, oa, _ = rate_augmented(

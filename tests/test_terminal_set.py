@@ -21,6 +21,7 @@ from scipy.spatial import HalfspaceIntersection
 
 from gcmpc_fmu.gcmpc import GCMPC, make_design
 from gcmpc_fmu.gcmpc.terminal import (
+    TerminalSetBudgetExceeded,
     TerminalSetEmpty,
     TerminalSetError,
     box_vertices,
@@ -146,3 +147,34 @@ def test_terminal_rows_on_z_N_bound_the_true_x_N(seed, n, m, q, ratio):
             tight = max(tight, adv / margin[i] if margin[i] > 0 else 0.0)
     print(f"max adversary / terminal margin {tight:.3f}")
     assert tight > 0.2  # the margins are not vacuous: the adversary reaches a good part of them
+
+
+@pytest.mark.parametrize(("seed", "n", "m", "q", "ratio"), SYSTEMS)
+def test_the_budget_is_a_count_not_a_clock(seed, n, m, q, ratio, monkeypatch):
+    """A set that takes k redundancy LPs and i iterations is refused by name with max_lps = k - 1
+    or max_iter = i - 1 and found, identical, with exactly k / i, while every Python clock jumps
+    by 1e6 s per reading (a CPU- or wall-time limit would refuse it)."""
+    import time
+
+    print(f"seed={seed}")
+    sysm, _, _, Mx, Mu, o, _, Kf, ts = _setup(seed, n, m, q, ratio)
+    k, it = ts.lps, ts.iterations
+    assert k > 0 and it > 1
+    now = [0.0]
+
+    def jump() -> float:
+        now[0] += 1e6
+        return now[0]
+
+    for clock in ("process_time", "perf_counter", "monotonic", "time"):
+        monkeypatch.setattr(time, clock, jump)
+    args = (sysm.F, sysm.G, sysm.H, sysm.Ex, sysm.Eu, Kf, Mx, Mu, o)
+    with pytest.raises(TerminalSetBudgetExceeded, match=f"max_lps={k - 1}"):
+        rpi_polytope(*args, max_lps=k - 1)
+    with pytest.raises(TerminalSetBudgetExceeded, match=f"did not converge in {it - 1}"):
+        rpi_polytope(*args, max_iter=it - 1)
+    for again in (rpi_polytope(*args, max_lps=k), rpi_polytope(*args, max_iter=it)):
+        assert again.lps == k and again.iterations == it
+        np.testing.assert_array_equal(again.A, ts.A)
+        np.testing.assert_array_equal(again.b, ts.b)
+    assert now[0] == 0.0  # no clock was read

@@ -10,6 +10,8 @@ states); at a 3 deg grid slip it is empty and says so by name.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import pytest
 
@@ -21,6 +23,16 @@ from gcmpc_fmu.gcmpc.terminal import (
 )
 from gcmpc_fmu.schedule import DesignSpec, load_schedule
 from gcmpc_fmu.terminal_sets import CONSTANT_STATE, terminal_gain
+
+
+def _sampled_states(rng: np.random.Generator, count: int, vy_max: float, r_max: float
+                    ) -> Iterator[np.ndarray]:
+    """``count`` uniform states (afi.STATE_NAMES) of a vehicle design: vy_ref, r_ref in [-5, 5],
+    delta_ref in [-0.2, 0.2] rad, vy in [-vy_max, vy_max] m/s, r in [-r_max, r_max] rad/s, the
+    constant state 1. Drawn one at a time, so the loop body's own draws interleave with them."""
+    for _ in range(count):
+        yield np.r_[rng.uniform(-5, 5, 2), rng.uniform(-0.2, 0.2), rng.uniform(-vy_max, vy_max),
+                    rng.uniform(-r_max, r_max), 1.0]
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +54,7 @@ def test_straight_ahead_design_has_an_invariant_terminal_set(schedule):
     verts = box_vertices(s.F, s.G, s.H, s.Ex, s.Eu, ts.Kf)
     rng = np.random.default_rng(3)
     kept = 0
-    for _ in range(400):
-        x = np.r_[rng.uniform(-5, 5, 2), rng.uniform(-0.2, 0.2), rng.uniform(-2, 2),
-                  rng.uniform(-0.6, 0.6), 1.0]
+    for x in _sampled_states(rng, 400, vy_max=2.0, r_max=0.6):
         if not ts.contains(x):
             continue
         kept += 1
@@ -103,9 +113,7 @@ def test_straight_ahead_design_has_a_rate_aware_set(schedule):
     verts = box_vertices(s.F, s.G, s.H, s.Ex, s.Eu, ts.Kf)
     rng = np.random.default_rng(4)
     kept = 0
-    for _ in range(2000):
-        x = np.r_[rng.uniform(-5, 5, 2), rng.uniform(-0.2, 0.2), rng.uniform(-1, 1),
-                  rng.uniform(-0.3, 0.3), 1.0]
+    for x in _sampled_states(rng, 2000, vy_max=1.0, r_max=0.3):
         p = -ts.Kf @ x + rng.uniform(-du, du, 1)  # near the law's input: the set is thin
         if not ts.contains(np.r_[x, p]):
             continue

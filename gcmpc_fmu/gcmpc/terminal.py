@@ -31,8 +31,9 @@ Redundant rows are removed at the end. The result is verified a posteriori: for 
 h_i' x <= b_i and every vertex matrix A_v, max over O of h_i' A_v x <= b_i (one LP each; the
 maximum of a linear function over a polytope is attained at one of its vertices, so this is the
 vertex condition for every vertex of O), and O inside X. An empty set raises
-:class:`TerminalSetEmpty`, a set not found within ``max_iter`` iterations
-:class:`TerminalSetError`.
+:class:`TerminalSetEmpty`; a set not found within the deterministic budget (``max_iter``
+iterations, ``max_rows`` rows, ``max_lps`` redundancy LPs: counts, not a clock, so that the
+answer does not depend on the machine or its load) :class:`TerminalSetBudgetExceeded`.
 
 Terminal rows for the online problem (:func:`terminal_rows`), in the conventions of
 :mod:`.condensed` / :mod:`.margins`: with the true x_N = z_N + e_N and
@@ -64,7 +65,6 @@ same margin shift as the state rows (not proven, measured: ``docs/gcmpc.md``).
 from __future__ import annotations
 
 import itertools
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,12 +73,17 @@ from scipy.optimize import linprog
 from .condensed import ExtraRows
 from .system import GCMPCError
 
-__all__ = ["UNCERTAINTIES", "TerminalRows", "TerminalSet", "TerminalSetEmpty",
-           "TerminalSetError", "box_vertices", "constrained_states", "design_terminal_set",
-           "mapped_rows", "rate_augmented", "rate_extra_rows",
-           "rpi_polytope", "terminal_extra_rows", "terminal_rows", "verify_invariance"]
+__all__ = ["DEFAULT_MAX_LPS", "UNCERTAINTIES", "TerminalRows", "TerminalSet",
+           "TerminalSetBudgetExceeded", "TerminalSetEmpty", "TerminalSetError",
+           "box_vertices", "constrained_states", "design_terminal_set", "mapped_rows",
+           "rate_augmented", "rate_extra_rows", "rpi_polytope", "terminal_extra_rows",
+           "terminal_rows", "verify_invariance"]
 
 UNCERTAINTIES = ("block", "box")
+# the pre-set iteration's budget of redundancy LPs (one per mapped candidate row): a count, so
+# that whether a set is found does not depend on the machine's speed or load (it replaced a
+# 60 s CPU-time limit; the largest count of a set that finished here: docs/guarantee.md)
+DEFAULT_MAX_LPS = 100_000
 
 
 class TerminalSetError(GCMPCError):
@@ -87,6 +92,12 @@ class TerminalSetError(GCMPCError):
 
 class TerminalSetEmpty(TerminalSetError):  # noqa: N818 (the name says what happened)
     """The maximal robust positively invariant set inside the constraints is empty."""
+
+
+class TerminalSetBudgetExceeded(TerminalSetError):  # noqa: N818 (the name says what happened)
+    """The pre-set iteration did not finish within its deterministic budget (``max_iter``
+    iterations, ``max_rows`` rows or ``max_lps`` LPs): no set is claimed (it may not be
+    finitely determined, or only after more work than the budget allows)."""
 
 
 @dataclass
@@ -104,10 +115,12 @@ class TerminalSet:
     Kf: np.ndarray
     vertices: list[np.ndarray]
     iterations: int
+    lps: int = 0  # redundancy LPs the pre-set iteration solved (its deterministic work)
     check: dict = field(default_factory=dict)
     uncertainty: str = "box"
     fixed: dict = field(default_factory=dict)
     rate: np.ndarray | None = None  # (m,) du_max of a rate-aware set (None: a set in x only)
+    Kp: np.ndarray | None = None  # (m, m) a rate-aware law's feedback of u_prev (None: 0)
 
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
         """x in O; for a rate-aware set x = (state, previous input)."""
@@ -204,6 +217,12 @@ class _LP:
         self.h.run()
         st = self.h.getModelStatus()
         M = self._hp.HighsModelStatus
+        if st not in (M.kOptimal, M.kInfeasible, M.kUnbounded, M.kUnboundedOrInfeasible):
+            # the warm-started simplex can stop without a verdict ("Unknown": seen after many
+            # rows were added in place); once more from a cold start before giving up
+            self.h.clearSolver()
+            self.h.run()
+            st = self.h.getModelStatus()
         if st == M.kOptimal:
             return 0, float(self.h.getInfo().objective_function_value)
         if st == M.kInfeasible:
@@ -211,14 +230,6 @@ class _LP:
         if st in (M.kUnbounded, M.kUnboundedOrInfeasible):
             return 3, np.inf
         raise TerminalSetError(f"LP failed: {self.h.modelStatusToString(st)}")
-
-
-def _lp_max(h: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[int, float]:
-    """(status, max h'x s.t. A x <= b): status 0 solved, 2 infeasible, 3 unbounded."""
-    res = linprog(-h, A_ub=A, b_ub=b, bounds=[(None, None)] * h.size, method="highs")
-    if res.status == 0:
-        return 0, float(-res.fun)
-    return int(res.status), np.inf if res.status == 3 else np.nan
 
 
 def _normalize(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -291,13 +302,15 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
                  extra_A: np.ndarray | None = None, extra_b: np.ndarray | None = None,
                  max_iter: int = 60, tol: float = 1e-9, uncertainty: str = "box",
                  max_rows: int = 2000, fixed: dict[int, float] | None = None,
-                 time_limit: float = 60.0, W: np.ndarray | None = None) -> TerminalSet:
+                 max_lps: int = DEFAULT_MAX_LPS, W: np.ndarray | None = None) -> TerminalSet:
     """Maximal robust positively invariant polytope of x+ = A(delta) x, u = -Kf x, inside
     {(Mx - Mu Kf) x <= o} (and ``extra_A x <= extra_b``, e.g. a bounding box or the constant
     state's x_n = 1 as two rows). Rows of o beyond 1e9 are no constraint. ``uncertainty``:
     "box" (diagonal delta) or "block" (||D||_2 <= 1), see the module docstring. More than
-    ``max_rows`` rows or ``time_limit`` [s] (CPU time) spent: :class:`TerminalSetError` (not
-    finitely determined in practice, or too slowly for a design-time computation).
+    ``max_iter`` iterations, ``max_rows`` rows or ``max_lps`` redundancy LPs (one per mapped
+    candidate row): :class:`TerminalSetBudgetExceeded` (not finitely determined in practice,
+    or too slowly for a design-time computation). Counts, not a clock: the same answer on any
+    machine under any load.
     ``fixed`` {state index: value}: states that are parameters (the closed loop keeps them,
     e.g. a constant state 1): the set is the slice at those values, its LPs hold them there
     and its interior is that of the slice (a set per parameter value). ``W`` (n, p): the
@@ -327,13 +340,10 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
     A, b = Cx.copy(), c.copy()
     new_A, new_b = A.copy(), b.copy()
     lp = _LP(A.shape[1], A, b, fixed)
-    t_end = time.process_time() + time_limit
+    lps = 0
     for it in range(1, max_iter + 1):
         add_A, add_b = [], []
         for h, bh in zip(new_A, new_b, strict=True):
-            if time.process_time() > t_end:
-                raise TerminalSetError(f"the pre-set iteration took more than {time_limit:g} s "
-                                       f"(iteration {it}, {A.shape[0]} rows)")
             bw = bh - _w_shift(W, h)
             for row in mapped(h):
                 nr = np.linalg.norm(row)
@@ -342,6 +352,11 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
                         raise TerminalSetEmpty("a mapped row 0 x <= b with b < 0")
                     continue
                 row, rb = row / nr, bw / nr
+                if lps >= max_lps:
+                    raise TerminalSetBudgetExceeded(
+                        f"the pre-set iteration needs more than max_lps={max_lps} LPs "
+                        f"(iteration {it}, {A.shape[0] + len(add_A)} rows)")
+                lps += 1
                 st, val = lp.max(row)
                 if st == 2:
                     raise TerminalSetEmpty(f"the pre-set iteration emptied the set at "
@@ -362,8 +377,8 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
                     and chk["inside_constraints_max"] <= 1e3 * tol * max(1.0,
                                                                          float(np.abs(c).max()))):
                 raise TerminalSetError(f"a-posteriori check failed: {chk}")
-            return TerminalSet(A=A, b=b, Kf=Kf, vertices=vertices, iterations=it, check=chk,
-                               uncertainty=uncertainty, fixed=fixed)
+            return TerminalSet(A=A, b=b, Kf=Kf, vertices=vertices, iterations=it, lps=lps,
+                               check=chk, uncertainty=uncertainty, fixed=fixed)
         new_A = np.vstack(add_A)
         new_b = np.array(add_b)
         A = np.vstack([A, new_A])
@@ -374,11 +389,12 @@ def rpi_polytope(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray, Eu
             A, b = remove_redundant(A, b, tol, fixed)
             lp = _LP(A.shape[1], A, b, fixed)
         if A.shape[0] > max_rows:
-            raise TerminalSetError(f"the pre-set iteration has {A.shape[0]} rows after {it} "
-                                   f"iterations (more than max_rows={max_rows})")
-    raise TerminalSetError(f"the pre-set iteration did not converge in {max_iter} iterations "
-                           f"({A.shape[0]} rows): the closed loop under the terminal feedback "
-                           "is not robustly contractive enough for a finitely determined set")
+            raise TerminalSetBudgetExceeded(f"the pre-set iteration has {A.shape[0]} rows after "
+                                            f"{it} iterations (more than max_rows={max_rows})")
+    raise TerminalSetBudgetExceeded(
+        f"the pre-set iteration did not converge in {max_iter} iterations ({A.shape[0]} rows): "
+        "the closed loop under the terminal feedback is not robustly contractive enough for a "
+        "finitely determined set")
 
 
 @dataclass
@@ -455,10 +471,12 @@ def constrained_states(design) -> np.ndarray:
 
 def rate_augmented(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray,
                    Eu: np.ndarray, Kf: np.ndarray, Mx: np.ndarray, Mu: np.ndarray,
-                   o: np.ndarray, du_max: np.ndarray, W: np.ndarray | None = None):
+                   o: np.ndarray, du_max: np.ndarray, W: np.ndarray | None = None,
+                   Kp: np.ndarray | None = None):
     """The system and rows in the state xi = (x, p), p the previous input (module docstring,
     "Rate-aware set"): x+ = F x + G u + H D (Ex x + Eu u), p+ = u, the rows of (Mx, Mu, o)
-    plus -du_max <= u - p <= du_max, and the terminal law [Kf, 0]. Returns
+    plus -du_max <= u - p <= du_max, and the terminal law [Kf, Kp] (u = -Kf x - Kp p; Kp
+    None: 0, the law does not see the previous input). Returns
     (F, G, H, Ex, Eu, Kf, Mx, Mu, o, W) of the augmented system."""
     n, m = G.shape
     du = np.broadcast_to(np.asarray(du_max, dtype=float).reshape(-1), (m,)).copy()
@@ -469,7 +487,8 @@ def rate_augmented(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray,
     Ga = np.vstack([G, np.eye(m)])
     Ha = np.vstack([H, np.zeros((m, H.shape[1]))])
     Exa = np.hstack([Ex, np.zeros((Ex.shape[0], m))])
-    Kfa = np.hstack([np.atleast_2d(Kf), np.zeros((m, m))])
+    Kfa = np.hstack([np.atleast_2d(Kf), np.zeros((m, m)) if Kp is None
+                     else np.atleast_2d(np.asarray(Kp, dtype=float))])
     Mxa = np.block([[Mx, np.zeros((Mx.shape[0], m))],
                     [np.zeros((m, n)), -np.eye(m)], [np.zeros((m, n)), np.eye(m)]])
     Mua = np.vstack([Mu, np.eye(m), -np.eye(m)])
@@ -480,8 +499,9 @@ def rate_augmented(F: np.ndarray, G: np.ndarray, H: np.ndarray, Ex: np.ndarray,
 
 def design_terminal_set(design, uncertainty: str = "block", Kf: np.ndarray | None = None,
                         fixed: dict[int, float] | None = None, max_iter: int = 60,
-                        time_limit: float = 60.0, du_max: object | None = None,
-                        o: np.ndarray | None = None) -> TerminalSet:
+                        max_lps: int = DEFAULT_MAX_LPS, du_max: object | None = None,
+                        o: np.ndarray | None = None,
+                        Kp: np.ndarray | None = None) -> TerminalSet:
     """The maximal RPI polytope of a :class:`gcmpc_fmu.gcmpc.Design` inside its constraints
     (its Mx, Mu, o) under the terminal feedback ``Kf``. Default: the design's last gain
     K_{N-1} (the constant gain of ``design="lmi"``) with its columns of the states outside
@@ -492,7 +512,11 @@ def design_terminal_set(design, uncertainty: str = "block", Kf: np.ndarray | Non
     a rate-aware set in (x, u_prev) that also keeps |u - u_prev| <= du_max under the law
     (:func:`rate_augmented`; ``ts.rate`` holds it; ``ts.Kf`` stays the (m, n) law). ``o``:
     bounds instead of the design's (e.g. the smallest over the speeds a design serves).
-    Raises :class:`TerminalSetEmpty` / :class:`TerminalSetError` naming why there is none."""
+    ``Kp`` (m, m): with ``du_max``, the law's feedback of the previous input
+    (u = -Kf x - Kp u_prev; ``ts.Kp``).
+    ``max_iter`` / ``max_lps``: the deterministic budget of :func:`rpi_polytope`.
+    Raises :class:`TerminalSetEmpty` / :class:`TerminalSetBudgetExceeded` /
+    :class:`TerminalSetError` naming why there is none."""
     s = design.system
     if Kf is None:
         Kf = design.K[-1].copy()
@@ -503,13 +527,14 @@ def design_terminal_set(design, uncertainty: str = "block", Kf: np.ndarray | Non
     if du_max is None:
         return rpi_polytope(s.F, s.G, s.H, s.Ex, s.Eu, Kf, design.Mx, design.Mu, o,
                             max_iter=max_iter, uncertainty=uncertainty, fixed=fixed,
-                            time_limit=time_limit, W=_additive(s))
+                            max_lps=max_lps, W=_additive(s))
     Fa, Ga, Ha, Exa, Eua, Kfa, Mxa, Mua, oa, Wa = rate_augmented(
         s.F, s.G, s.H, s.Ex, s.Eu, Kf, design.Mx, design.Mu, o, np.asarray(du_max, float),
-        _additive(s))
+        _additive(s), Kp)
     ts = rpi_polytope(Fa, Ga, Ha, Exa, Eua, Kfa, Mxa, Mua, oa, max_iter=max_iter,
-                      uncertainty=uncertainty, fixed=fixed, time_limit=time_limit, W=Wa)
+                      uncertainty=uncertainty, fixed=fixed, max_lps=max_lps, W=Wa)
     ts.Kf = Kf
+    ts.Kp = None if Kp is None else np.atleast_2d(np.asarray(Kp, dtype=float))
     ts.rate = oa[-s.m:].copy()
     return ts
 

@@ -42,9 +42,17 @@ def _row_name(i: int) -> str:
 
 def record_first_infeasible(settings: dict[str, Any], seed: int,
                             scenario: str = "slalom") -> dict[str, Any] | None:
-    """Run the slalom; return the first infeasible solve's problem (or None) and the count."""
-    rec: dict[str, Any] = {"steps": 0, "infeasible": 0, "du_max": []}
+    """Run the slalom; return the problem of the first infeasible solve of the first STEP
+    whose command is infeasible (or None) and the counts. With ``switch_rule="hold"`` a step
+    may solve two designs: the scheduled one and the held one; the record is the last
+    infeasible solve of the step (the held design's when it was tried, ``held``), with the
+    scheduled design's solve kept as ``scheduled``."""
+    from gcmpc_fmu.das import GCMPCController
+
+    rec: dict[str, Any] = {"steps": 0, "infeasible": 0, "du_max": [], "controller_steps": 0}
     orig = GCMPC.solve
+    orig_step = GCMPCController.step
+    pending: list[dict[str, Any]] = []
 
     def solve(self, x0, o=None, u_prev=None, backend=None, du_max=None, **kw):
         sol = orig(self, x0, o=o, u_prev=u_prev, backend=backend, du_max=du_max, **kw)
@@ -54,19 +62,33 @@ def record_first_infeasible(settings: dict[str, Any], seed: int,
             rec["du_max"].append(float(np.min(du_max)))
         if sol.status == "infeasible":
             rec["infeasible"] += 1
-            if "mpc" not in rec:
-                rec.update(mpc=self, x0=np.array(x0, float),
-                           o=None if o is None else np.array(o, float),
-                           u_prev=None if u_prev is None else np.array(u_prev, float),
-                           dm=None if du_max is None else np.array(du_max, float),
-                           index=rec["steps"] - 1,
-                           switched=prev is not None and prev[0] is not self,
-                           prev_status=None if prev is None else prev[1],
-                           prev_had_set=prev is not None and prev[0].terminal_set is not None)
-            raise _Stop
+            pending.append(dict(mpc=self, x0=np.array(x0, float),
+                                o=None if o is None else np.array(o, float),
+                                u_prev=None if u_prev is None else np.array(u_prev, float),
+                                dm=None if du_max is None else np.array(du_max, float),
+                                index=rec["steps"] - 1,
+                                switched=prev is not None and prev[0] is not self,
+                                prev_status=None if prev is None else prev[1],
+                                prev_had_set=prev is not None
+                                and prev[0].terminal_set is not None))
         return sol
 
+    def step(self, meas, delta_driver):
+        pending.clear()
+        cmd = orig_step(self, meas, delta_driver)
+        rec["controller_steps"] += 1
+        if cmd.status == "infeasible" and pending:
+            rec.update(pending[-1])
+            rec["held"] = len(pending) > 1
+            rec["scheduled"] = pending[0]
+            rec["holds"] = getattr(self, "holds", 0)
+            rec["t_step"] = rec["controller_steps"] - 1
+            rec["ctrl"] = self
+            raise _Stop
+        return cmd
+
     GCMPC.solve = solve  # type: ignore[method-assign]
+    GCMPCController.step = step  # type: ignore[method-assign]
     try:
         with tempfile.TemporaryDirectory(prefix="terminal-diag-") as tmp:
             setup = build_setup(load_scenario(scenario), default_plant(), "gcmpc", seed=seed,
@@ -76,7 +98,19 @@ def record_first_infeasible(settings: dict[str, Any], seed: int,
         pass
     finally:
         GCMPC.solve = orig  # type: ignore[method-assign]
+        GCMPCController.step = orig_step  # type: ignore[method-assign]
     return rec
+
+
+def _grid_point(ctrl: Any, mpc: GCMPC) -> str:
+    """"vx .. m/s, alpha_hat_r .. deg" of the controller's grid point whose problem is mpc."""
+    if ctrl is None:
+        return "?"
+    for row in ctrl.schedule.points:
+        for gp in row:
+            if ctrl._mpcs.get(id(gp)) is mpc:
+                return f"vx {gp.vx:.2f} m/s, alpha_hat_r {np.degrees(gp.alpha_hat_r):+.0f} deg"
+    return "?"
 
 
 def phase1(rec: dict[str, Any]) -> None:
@@ -94,6 +128,14 @@ def phase1(rec: dict[str, Any]) -> None:
           f"{0 if ts is None else ts.A.shape[0]}")
     print(f"  design switched since the previous solve: {rec['switched']} (previous status "
           f"{rec['prev_status']}, previous design had a terminal set: {rec['prev_had_set']})")
+    print(f"  controller step {rec.get('t_step')} (t = {rec.get('t_step', 0) * 0.02:.2f} s at "
+          f"Ts = 20 ms); held design also infeasible: {rec.get('held', False)} "
+          f"(steps held before: {rec.get('holds', 0)})")
+    for name, mm in (("this design", mpc), ("scheduled design", rec.get("scheduled", {})
+                                             .get("mpc"))):
+        if mm is not None:
+            print(f"  {name}: {_grid_point(rec.get('ctrl'), mm)}, terminal set "
+                  f"{'yes' if mm.terminal_set is not None else 'no'}")
     if ts is not None:
         xi = x0 if ts.rate is None else np.concatenate([x0, up])  # (x, u_prev)
         viol = ts.A @ xi - ts.b

@@ -3,6 +3,7 @@
     python -m testbench.perf.terminal_slalom            # seed 0, the variants below
     python -m testbench.perf.terminal_slalom --seed 3
     python -m testbench.perf.terminal_slalom --variant rate-aware
+    python -m testbench.perf.terminal_slalom --variant "no planning rate rows, hold"
 
 One bench run per variant (bundled SingleTrack FMI 2.0 plant, no CAN bus, no compute deadline
 so that the figures do not depend on the machine's load): status counts (infeasible steps),
@@ -43,6 +44,30 @@ VARIANTS = {
     "hard, rate-aware invariant-box, no planning rate rows": {
         "soft": False, "terminal": "invariant-box", "terminal_du_max": RATE_SET_DU,
         "rate_horizon": False, **LAZY},
+    "hard, invariant": {"soft": False, "terminal": "invariant", **LAZY},
+    "hard, invariant, no planning rate rows": {"soft": False, "terminal": "invariant",
+                                               "rate_horizon": False, **LAZY},
+    # switch_rule "hold": stay in the previous design while the scheduled one is infeasible
+    "hard, no terminal, hold": {"soft": False, "switch_rule": "hold"},
+    "hard, invariant, hold": {"soft": False, "terminal": "invariant", "switch_rule": "hold",
+                              **LAZY},
+    "hard, no terminal, no planning rate rows, hold": {"soft": False, "rate_horizon": False,
+                                                       "switch_rule": "hold"},
+    "hard, invariant, no planning rate rows, hold": {
+        "soft": False, "terminal": "invariant", "rate_horizon": False, "switch_rule": "hold",
+        **LAZY},
+    "hard, invariant-box, no planning rate rows, hold": {
+        "soft": False, "terminal": "invariant-box", "rate_horizon": False,
+        "switch_rule": "hold", **LAZY},
+    "hard, invariant-box, no rate limit, hold": {
+        "soft": False, "terminal": "invariant-box", "rate_fraction": None,
+        "switch_rule": "hold", **LAZY},
+    "hard, invariant, no rate limit, hold": {
+        "soft": False, "terminal": "invariant", "rate_fraction": None, "switch_rule": "hold",
+        **LAZY},
+    "hard, rate-aware invariant-box, no planning rate rows, hold": {
+        "soft": False, "terminal": "invariant-box", "terminal_du_max": RATE_SET_DU,
+        "rate_horizon": False, "switch_rule": "hold", **LAZY},
 }
 
 
