@@ -514,3 +514,23 @@ def test_python_on_the_c_daqp_build_equals_c_to_rounding(cbuild, runs, name):
           f"{len(calls)}")
     assert not bad, f"steps differing: {bad[:10]}"
     assert its_py == its_c
+
+
+def test_the_build_stamps_follow_the_schedule_key():
+    """Equal exported data from another design source (another schedule key): the FMU's stamp
+    and gcmpc-c's library key change, so neither reuses a build that carries the old key."""
+    import dataclasses
+
+    from fmu_build.controller import build as cbuild_mod
+    from fmu_build.controller import clib
+    from fmu_build.controller.daqp_source import daqp_source
+
+    data = export_controller(_python_twin())
+    other = dataclasses.replace(data, strings={**data.strings, "schedule_key": "0" * 64})
+    daqp = daqp_source(cbuild_mod.REPO_ROOT / "build")
+    files = daqp.sources + daqp.headers
+    cc = cbuild_mod.compiler()
+    assert cbuild_mod._fingerprint(data, files, cc) != cbuild_mod._fingerprint(other, files, cc)
+    sha = data.strings["data_sha256"]
+    assert clib._build_key(sha, files, cc, data.strings["schedule_key"]) != \
+        clib._build_key(sha, files, cc, other.strings["schedule_key"])

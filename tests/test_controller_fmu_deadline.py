@@ -175,6 +175,43 @@ def test_worst_states_end_within_the_iteration_limits(cbuild):
           f"{len(seen)}")  # a figure (fewer if DAQP gets better), not a property
 
 
+def test_python_solves_the_cold_restarted_steps_as_c(cbuild):
+    """``GCMPC.solve``'s cold restart against the C step's on the same solves: the worst pairs
+    without a deadline (deterministic: no time limit), the Python twin on the C build of DAQP
+    (``library``: the same DAQP code, so the same path up to the vectors' rounding): on every
+    pair the same status and reason, the angle within the equality tests' 5e-9 rad, and the
+    same number of cold restarts (a failed warm solve solved again from the base working set);
+    at least one pair restarts. The restart under a deadline (its time limit cut by
+    ``second_solve_limit``) is the same code path with another DAQP limit; its rule is the test
+    above."""
+    from fmu_build.controller.daqp_c import daqp_model_library
+    from gcmpc_fmu.controller import VehicleMeasurement
+
+    so = das._default_solver_options()
+    so["daqp"]["library"] = str(daqp_model_library())
+    py = make_controller("gcmpc", deadline=None, **{**C_SETTINGS, "solver_options": so})
+    c = CController(cbuild.shared_lib)
+    c.set_deadline(None)
+    c.prepare()
+    restarts, worst, rows = 0, 0.0, []
+    for k, (_step, before, state) in enumerate(WORST):
+        py.reset()
+        c.reset()
+        for x in (before, state):
+            cmd = py.step(VehicleMeasurement(t=0.0, vx=x[0], vy=x[1], r=x[2]), x[3])
+            o = c.step(*x)
+        assert vocabulary.name_of(o.status) == cmd.status, (k, o.status, cmd.status)
+        assert REASON.get(o.reason, "") == cmd.reason, (k, o.reason, cmd.reason)
+        assert abs(o.delta - cmd.delta) <= 5e-9, (k, o.delta, cmd.delta)
+        assert c.cold_restarts == py.cold_restarts, (k, c.cold_restarts, py.cold_restarts)
+        worst = max(worst, abs(o.delta - cmd.delta))
+        restarts += c.cold_restarts > 0
+        rows.append((k, c.cold_restarts, cmd.reason or "none"))
+    print(f"{len(WORST)} worst pairs: (pair, cold restarts, reason) {rows}; max |delta_C - "
+          f"delta_py| = {worst:.3g} rad")
+    assert restarts >= 1
+
+
 def test_worst_states_under_the_deadline_are_certified(cbuild):
     py = make_controller("gcmpc", **C_SETTINGS)
     st = py.settings

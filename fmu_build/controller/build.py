@@ -307,12 +307,15 @@ def build_fingerprint(data_sha256: str, files: list[Path], cc: str, extra: str =
 
 
 def _fingerprint(data: ControllerData, daqp_files: list[Path], cc: str) -> str:
-    """The FMU build's stamp: every file of ``c/``, DAQP's, this module and the exporter."""
+    """The FMU build's stamp: every file of ``c/``, DAQP's, this module and the exporter, and
+    the schedule's cache key that the FMU carries (equal designs from another design source
+    have another key: the FMU is rebuilt to carry it)."""
     files = [f for f in sorted(C_DIR.iterdir()) if f.is_file()]
     return build_fingerprint(
         data.strings["data_sha256"],
         [*files, *daqp_files, Path(__file__), Path(__file__).parent / "export.py"], cc,
-        f"schema {STAMP_SCHEMA} platform {fmpy.platform} {fmpy.platform_tuple}")
+        f"schema {STAMP_SCHEMA} platform {fmpy.platform} {fmpy.platform_tuple} "
+        f"schedule {data.strings['schedule_key']}")
 
 
 def scenario_controller(name: str) -> Any:

@@ -168,14 +168,16 @@ class CachedLibrary:
     built: bool  # compiled by this call (False: reused)
 
 
-def _build_key(data_sha: str, daqp_files: list[Path], cc: str) -> str:
+def _build_key(data_sha: str, daqp_files: list[Path], cc: str, schedule_key: str) -> str:
     """What the library depends on besides the data (:func:`.build.build_fingerprint`): the
     library's C sources and DAQP's, the flags, the compiler, the C emission, the compile
-    commands (build.py) and this module."""
+    commands (build.py), this module, and the schedule's cache key that the library reports
+    (equal designs from another design source have another key)."""
     here = Path(__file__)
     return build_fingerprint(
         data_sha, [*(C_DIR / n for n in (*LIB_SOURCES, *LIB_HEADERS)), *daqp_files, here,
-                   here.with_name("export.py"), here.with_name("build.py")], cc)
+                   here.with_name("export.py"), here.with_name("build.py")], cc,
+        f"schedule {schedule_key}")
 
 
 def cached_library(data: ControllerData, cache_root: Path,
@@ -192,7 +194,7 @@ def cached_library(data: ControllerData, cache_root: Path,
         daqp = daqp_source(daqp_dir or REPO_ROOT / "build")
     except RuntimeError as exc:
         raise FmuBuildError(str(exc)) from None
-    key = _build_key(sha, daqp.sources + daqp.headers, cc)
+    key = _build_key(sha, daqp.sources + daqp.headers, cc, data.strings["schedule_key"])
     final = Path(cache_root) / sha / key[:16]
     lib = final / LIB_NAME
     if lib.is_file():

@@ -25,12 +25,24 @@ with this build's in that pass, step by step, on an instance that is not prepare
 before / after of one run.
 Prints median / p99 / max in microseconds and the Python / C ratios, and checks that the
 commands agree (max |delta_C - delta_py|). Target (issue #19): C p99 <= 30 us.
+
+With ``--callgrind`` (valgrind installed) the same inputs are replayed once (from a fresh,
+prepared instance, no deadline: deterministic) through ``fmu_build/controller/tools/
+replay_states.c`` linked to this build's ``libgcmpc_das.so`` (and to ``--baseline-lib``'s)
+under ``valgrind --tool=callgrind --toggle-collect=gcmpc_das_step --dump-after=gcmpc_das_step``:
+one instruction count per step, independent of the machine's load, split into DAQP's update
+(``daqp_update_ldp``: the new bounds and, at a switch, the handed-over working set's
+factorization), DAQP's solve (``daqp_solve``: the iterations) and the rest of the step, by kind
+of step, with a least-squares fit instructions = a + b x iterations.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
+import shutil
+import subprocess
 import time
 from pathlib import Path
 from tempfile import TemporaryDirectory
@@ -86,6 +98,96 @@ def _by_kind(name: str, t: list[float], its: list[int], kinds: list[str]) -> Non
     print()
 
 
+_CG_PARTS = ("daqp_update_ldp", "daqp_solve")
+# DAQP's functions inside those (inclusive; not self-recursive on this path, pivot_tol 0)
+_CG_DAQP = ("daqp_reactivate_constraints", "daqp_add_infeasible", "daqp_compute_Mu",
+            "daqp_add_constraint", "daqp_remove_blocking", "daqp_compute_CSP",
+            "daqp_compute_primal_and_fval", "daqp_remove_constraint")
+
+
+def _callgrind_dump(path: Path) -> dict[str, int]:
+    """One callgrind dump (one step): its total (``total``) and the inclusive instructions of
+    the calls to each of ``_CG_PARTS`` and ``_CG_DAQP`` (but a function's calls to itself)."""
+    names: dict[str, str] = {}
+    out = dict.fromkeys(("total", *_CG_PARTS, *_CG_DAQP), 0)
+    fn, cfn, pending = "", "", False
+    for line in path.read_text().splitlines():
+        if line.startswith(("summary:", "totals:")):
+            out["total"] = int(line.split()[1])
+        elif line.startswith("cfn="):
+            m = re.match(r"\((\d+)\)(?: (.*))?", line[4:].strip())
+            if m and m.group(2):
+                names[m.group(1)] = m.group(2)
+            cfn = names.get(m.group(1), "") if m else line[4:].strip()
+        elif line.startswith("fn="):
+            m = re.match(r"\((\d+)\)(?: (.*))?", line[3:].strip())
+            if m and m.group(2):
+                names[m.group(1)] = m.group(2)
+            fn = names.get(m.group(1), "") if m else line[3:].strip()
+        elif line.startswith("calls="):
+            pending = True
+        elif pending:
+            pending = False
+            if cfn in out and cfn != fn:
+                out[cfn] += int(line.split()[1])
+    return out
+
+
+def _callgrind_steps(lib: Path, calls: list[tuple[float, float, float, float]], tmp: Path,
+                     tag: str) -> tuple[list[dict[str, int]], list[list[str]]]:
+    """Per-step instruction counts of ``lib``'s ``gcmpc_das_step`` over ``calls`` (one pass,
+    prepared, no deadline) and replay_states' line of each step (step, time, iterations,
+    reason, status, design, delta)."""
+    from fmu_build.build import compiler
+    from fmu_build.controller.build import C_DIR, LIB_DIR
+
+    work = tmp / tag
+    work.mkdir()
+    states = work / "states.txt"
+    states.write_text("".join(" ".join(repr(float(v)) for v in c) + "\n" for c in calls))
+    exe = work / "replay"
+    subprocess.run([compiler(), "-O2", f"-I{LIB_DIR / 'include'}",
+                    str(C_DIR.parent / "tools" / "replay_states.c"), str(lib.resolve()),
+                    f"-Wl,-rpath,{lib.resolve().parent}", "-lm", "-o", str(exe)], check=True)
+    run = subprocess.run(["valgrind", "--tool=callgrind", "--toggle-collect=gcmpc_das_step",
+                          "--dump-after=gcmpc_das_step", f"--callgrind-out-file={work / 'cg'}",
+                          str(exe), str(states), "0"], capture_output=True, text=True, check=True)
+    rows = [line.split() for line in run.stdout.splitlines()]
+    dumps = sorted(work.glob("cg.*"), key=lambda p: int(p.suffix[1:]))
+    steps = [_callgrind_dump(p) for p in dumps]
+    if len(steps) != len(calls):
+        raise SystemExit(f"callgrind: {len(steps)} dumps for {len(calls)} steps")
+    return steps, rows
+
+
+def _callgrind_report(name: str, steps: list[dict[str, int]], its: list[int],
+                      designs: list[int]) -> None:
+    tot = np.array([s["total"] for s in steps], dtype=float)
+    upd = np.array([s["daqp_update_ldp"] for s in steps], dtype=float)
+    sol = np.array([s["daqp_solve"] for s in steps], dtype=float)
+    ia = np.asarray(its, dtype=float)
+    kinds = np.asarray(_kinds(designs, 1, len(designs)))
+    fit = np.linalg.lstsq(np.c_[np.ones_like(ia), ia], tot, rcond=None)[0]
+    print(f"{name}: instructions per step (callgrind), {tot.sum() / 1e6:.2f} M in all; "
+          f"fit {fit[0]:.0f} + {fit[1]:.0f} x iterations")
+    print(f"  {'kind':7s} {'share':>6s} {'median':>9s} {'p99':>9s} {'max':>9s}   median of: "
+          f"{'update':>8s} {'solve':>8s} {'rest':>8s}  iterations")
+    for k in ("all", "first", "switch", "same"):
+        m = np.ones(len(tot), bool) if k == "all" else kinds == k
+        if not m.any():
+            continue
+        t = tot[m]
+        print(f"  {k:7s} {m.mean() * 100:5.1f}% {np.median(t):9.0f} {np.percentile(t, 99):9.0f} "
+              f"{t.max():9.0f}   {'':10s} {np.median(upd[m]):8.0f} {np.median(sol[m]):8.0f} "
+              f"{np.median((tot - upd - sol)[m]):8.0f}  {np.median(ia[m]):.0f}")
+    slow = tot >= np.percentile(tot, 90)
+    share = {k: sum(s[k] for s, w in zip(steps, slow, strict=True) if w) / tot[slow].sum()
+             for k in (*_CG_PARTS, *_CG_DAQP)}
+    share["rest"] = 1.0 - share["daqp_update_ldp"] - share["daqp_solve"]
+    print(f"  the slowest 10 % ({int(slow.sum())} steps), share of their instructions: "
+          + ", ".join(f"{k.removeprefix('daqp_')} {v:.3f}" for k, v in share.items()))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m testbench.perf cfmu")
     ap.add_argument("--scenario", default="slalom")
@@ -94,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the scenario's box (its bench controller and FMU), not the default")
     ap.add_argument("--baseline-lib", type=Path, default=None,
                     help="another build's libgcmpc_das.so (same data), interleaved, unprepared")
+    ap.add_argument("--callgrind", action="store_true",
+                    help="per-step instruction counts under callgrind (this build, the baseline)")
     args = ap.parse_args(argv or [])
     from fmu_build import plant_fmus
     from fmu_build.build import REPO_ROOT
@@ -216,6 +320,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ratio Python wall / C: median {pm / cm:.1f}x, p99 {pp / cp:.1f}x; C p99 {cp:.1f} us "
           f"(monotonic), {cpu_p99:.1f} us (CPU clock) vs target 30 us: "
           f"{'met' if cpu_p99 <= 30 else 'not met'}")
+    if args.callgrind:
+        if shutil.which("valgrind") is None:
+            raise SystemExit("--callgrind: valgrind not found")
+        libs = [("this build", cb.shared_lib)]
+        if args.baseline_lib is not None:
+            libs.append((f"baseline {args.baseline_lib}", args.baseline_lib))
+        with TemporaryDirectory() as tmp:
+            res = [(n, *_callgrind_steps(lib, calls, Path(tmp), f"lib{i}"))
+                   for i, (n, lib) in enumerate(libs)]
+        for n, steps, rows in res:
+            _callgrind_report(n, steps, [int(r[2]) for r in rows], [int(r[5]) for r in rows])
+        if len(res) == 2:
+            a, b = ([r[2:] for r in rows] for _, _, rows in res)
+            print(f"iterations, reason, status, design and angle (17 digits) of the two builds "
+                  f"identical on every step: {a == b}")
     return 0 if math.isfinite(worst) else 1
 
 

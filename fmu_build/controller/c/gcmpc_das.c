@@ -29,6 +29,9 @@ typedef struct {
     double *f, *bup, *x, *lam, *o_rows, *s, *vf, *phi, *tmp;
     double *start_x;   /* the variables the handed-over working set was the optimum of */
     int *base_sense, *start, *setup_sense;
+    /* each row's nonzero columns [lo, hi) of A's envelope rows, Cw, coef_rs and Yv (gcmpc_das_new,
+     * from the data; A: all mr rows): their products skip the exact zeros outside (dot_span) */
+    int *span_A, *span_Cw, *span_cr, *span_Yv;
     int lam_ok;        /* the last solve succeeded: lam is its working set */
     int start_pending; /* a working set handed over from another design */
     int start_x_ok;    /* start_x holds them */
@@ -112,6 +115,35 @@ static double dot(const double *a, const double *b, int n) {
     int i;
     for (i = 0; i < n; i++) acc += a[i] * b[i];
     return acc;
+}
+
+/* dot over the columns [sp[0], sp[1]) of a row whose other entries are exact zeros: the same
+ * sum as dot(a, b, n), bit for bit, for finite b (the sequential sum from +0.0 is never -0, so
+ * a +-0 term changes nothing); the callers use dot for a b that may not be finite */
+static double dot_span(const double *a, const double *b, const int *sp) {
+    double acc = 0.0;
+    int i;
+    for (i = sp[0]; i < sp[1]; i++) acc += a[i] * b[i];
+    return acc;
+}
+
+static int all_finite(const double *x, int n) {
+    int i;
+    for (i = 0; i < n; i++) if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+/* the spans of dot_span of the rows x cols matrix M into sp (2 ints per row) */
+static void row_spans(const double *M, int rows, int cols, int *sp) {
+    int i;
+    for (i = 0; i < rows; i++) {
+        const double *m = M + (size_t)i * cols;
+        int lo = 0, hi = cols;
+        while (lo < cols && m[lo] == 0.0) lo++;
+        while (hi > lo && m[hi - 1] == 0.0) hi--;
+        sp[2 * i] = lo;
+        sp[2 * i + 1] = hi;
+    }
 }
 
 static double F_bar(const gcmpc_das_data *D, double alpha) {
@@ -225,6 +257,7 @@ void gcmpc_das_free(gcmpc_das *s) {
             free(r->f); free(r->bup); free(r->x); free(r->lam); free(r->o_rows); free(r->s);
             free(r->vf); free(r->phi); free(r->tmp); free(r->start_x);
             free(r->base_sense); free(r->start); free(r->setup_sense);
+            free(r->span_A); free(r->span_Cw); free(r->span_cr); free(r->span_Yv);
         }
         free(s->rt);
     }
@@ -255,11 +288,20 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
         r->base_sense = (int *)malloc(sizeof(int) * (size_t)mt);
         r->start = (int *)malloc(sizeof(int) * (size_t)mt);
         r->setup_sense = (int *)malloc(sizeof(int) * (size_t)mt);
+        r->span_A = (int *)malloc(sizeof(int) * 2 * ((size_t)g->mr + 1));
+        r->span_Cw = (int *)malloc(sizeof(int) * 2 * ((size_t)g->nrows + 1));
+        r->span_cr = (int *)malloc(sizeof(int) * 2 * ((size_t)g->nrows + 1));
+        r->span_Yv = (int *)malloc(sizeof(int) * 2 * ((size_t)g->N * (size_t)g->q + 1));
         if (!r->f || !r->bup || !r->x || !r->start_x || !r->lam || !r->o_rows || !r->s || !r->vf
-            || !r->tmp || !r->base_sense || !r->start || !r->setup_sense) {
+            || !r->phi || !r->tmp || !r->base_sense || !r->start || !r->setup_sense || !r->span_A
+            || !r->span_Cw || !r->span_cr || !r->span_Yv) {
             gcmpc_das_free(s);
             return NULL;
         }
+        row_spans(g->A, g->mr, g->nx, r->span_A);
+        row_spans(g->Cw, g->nrows, g->nv, r->span_Cw);
+        row_spans(g->coef_rs, g->nrows, g->N, r->span_cr);
+        row_spans(g->Yv, g->N * g->q, g->nv, r->span_Yv);
         memcpy(r->f, g->f0, sizeof(double) * (size_t)g->nx);
         for (i = 0; i < g->nx; i++) r->bup[i] = data->daqp_inf;
         for (i = g->nx; i < mt; i++) r->bup[i] = 0.0;
@@ -322,15 +364,17 @@ const gcmpc_das_data *gcmpc_das_exported_data(void) { return &GCMPC_DAS_DATA; }
 /* ---- the library's solve (mpc.py) ------------------------------------------------------ */
 
 /* GCMPC._phi: phi_k = ||Yx_k x0 + Yv_k vf|| */
-static void phi_of(const gcmpc_das_design *g, const double *x0, const double *vf, double *phi) {
-    int k, j;
+static void phi_of(const gcmpc_das_design *g, const design_rt *r, const double *x0,
+                   const double *vf, double *phi) {
+    int k, j, fin = all_finite(vf, g->nv);
     for (k = 0; k < g->N; k++) {
         double acc = 0.0;
         if (g->q == 0) { phi[k] = 0.0; continue; }
         for (j = 0; j < g->q; j++) {
             int row = k * g->q + j;
             double y = dot(g->Yx + (size_t)row * g->n, x0, g->n);
-            y += dot(g->Yv + (size_t)row * g->nv, vf, g->nv);
+            y += fin ? dot_span(g->Yv + (size_t)row * g->nv, vf, r->span_Yv + 2 * row)
+                     : dot(g->Yv + (size_t)row * g->nv, vf, g->nv);
             y *= y;
             acc = (j == 0) ? y : acc + y;
         }
@@ -382,7 +426,7 @@ static void fallback(const gcmpc_das *s, const gcmpc_das_design *g, design_rt *r
     for (k = 0; k < g->nv; k++) v[k] = 0.0;
     v[0] = u + kx;
     for (k = 0; k < g->nv; k++) wn[k] = fabs(v[k] / g->T_diag[k]);
-    phi_of(g, x0, v, phi);
+    phi_of(g, r, x0, v, phi);
     sol->u = u;
     sol->status = status;
     sol->reason = reason;
@@ -465,7 +509,7 @@ void gcmpc_das_xref(const gcmpc_das *s, double xref[2]) {
  * at the handed-over x (the first of equal ones) */
 static void epigraph_rows(const gcmpc_das_design *g, const design_rt *r, int *sense) {
     const double *b = r->bup + g->nx;
-    int a, j, nsg, i0;
+    int a, j, nsg, i0, fin = all_finite(r->start_x, g->nx);
     if (!g->nt || !g->nsig) return;
     nsg = g->nsig / g->nt;
     for (a = 0; a < g->nt; a++) {
@@ -475,7 +519,9 @@ static void epigraph_rows(const gcmpc_das_design *g, const design_rt *r, int *se
         for (j = 0; j < nsg; j++) on |= sense[g->nx + i0 + j] & SENSE_ACTIVE;
         if (!on) continue;
         for (j = 0; j < nsg; j++) {
-            double v = dot(g->A + (size_t)(i0 + j) * g->nx, r->start_x, g->nx) - b[i0 + j];
+            const double *a_i = g->A + (size_t)(i0 + j) * g->nx;
+            double v = (fin ? dot_span(a_i, r->start_x, r->span_A + 2 * (i0 + j))
+                            : dot(a_i, r->start_x, g->nx)) - b[i0 + j];
             sense[g->nx + i0 + j] &= ~(SENSE_ACTIVE | SENSE_LOWER);
             if (j == 0 || v > vbest) { vbest = v; best = j; }
         }
@@ -525,7 +571,7 @@ static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const d
     const gcmpc_das_data *D = s->D;
     double *b = r->bup + g->nx; /* [b_env; b_sig; b_du] */
     double *w, *sres = r->s, *vf = r->vf, *phi = r->phi, *wn = r->tmp;
-    int i, k, flag, iters = 0, warm = 0, nrows = g->nrows, nv = g->nv, nt = g->nt;
+    int i, k, flag, iters = 0, warm = 0, nrows = g->nrows, nv = g->nv, nt = g->nt, fin;
     double worst = -INFINITY, u, sd = 0.0, du_ex = 0.0, smax = 0.0, lim;
     /* Formulation.update */
     for (i = 0; i < nrows; i++) {
@@ -593,16 +639,18 @@ static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const d
     if (g->nsd) sd = r->x[nv + nt] > 0.0 ? r->x[nv + nt] : 0.0;
     if (g->soft) {
         for (i = 0; i < nrows; i++) {
-            double v = dot(g->A + (size_t)i * g->nx, r->x, g->nx) - b[i];
+            double v = dot_span(g->A + (size_t)i * g->nx, r->x, r->span_A + 2 * i) - b[i];
             sres[i] = v > 0.0 ? v : 0.0;
         }
     }
     /* GCMPC._finish */
     for (k = 0; k < nv; k++) vf[k] = g->T_diag[k] * w[k];
-    phi_of(g, x0, vf, phi);
+    phi_of(g, r, x0, vf, phi);
+    fin = all_finite(phi, g->N); /* w = x: finite (above) */
     for (i = 0; i < nrows; i++) {
-        double v = dot(g->Cw + (size_t)i * nv, w, nv);
-        v += dot(g->coef_rs + (size_t)i * g->N, phi, g->N);
+        double v = dot_span(g->Cw + (size_t)i * nv, w, r->span_Cw + 2 * i);
+        v += fin ? dot_span(g->coef_rs + (size_t)i * g->N, phi, r->span_cr + 2 * i)
+                 : dot(g->coef_rs + (size_t)i * g->N, phi, g->N);
         v -= b[i];
         if (g->soft) v -= sres[i];
         if (v > worst) worst = v;
