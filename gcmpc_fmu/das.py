@@ -62,6 +62,7 @@ nominal peak slips and friction in the bounds.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import dataclasses
 import math
 import numbers
@@ -94,6 +95,10 @@ _S = vocabulary.SolverStatus
 LOW_SPEED = vocabulary.name_of(_S.PASSTHROUGH_LOW_SPEED)
 FALLBACK = vocabulary.name_of(_S.FALLBACK)
 OPTIMAL = vocabulary.name_of(_S.OPTIMAL)
+INFEASIBLE = vocabulary.name_of(_S.INFEASIBLE)
+# DasSettings.switch_rule: "nearest" takes the scheduled design every step; "hold" keeps the
+# previous step's design while the scheduled one's (hard) problem is infeasible
+SWITCH_RULES = ("nearest", "hold")
 # every status the DAS puts in a SteeringCommand (names of the DBC's vocabulary)
 STATUSES: tuple[str, ...] = (*(vocabulary.name_of(s) for s in vocabulary.SEVERITY), LOW_SPEED)
 # every reason a step did not use an in-time solver solution (SteeringCommand.reason)
@@ -214,6 +219,12 @@ class DasSettings:
     averages the rate-limited command reaches (:meth:`GCMPCController.angle_interval`).
     ``qp_norm``: the QP backends' polyhedral bound of the disturbance cones (library
     ``GCMPCSettings.qp_norm``: "1-norm" or the tighter "polygon"; validated there).
+    ``switch_rule`` (:data:`SWITCH_RULES`): "nearest" (default) solves the scheduled design;
+    "hold" (for hard constraints, ``soft=False``): when the scheduled design differs from the
+    previous step's and its problem is infeasible, the previous design's problem is solved and
+    used if it is not (the run stays in a design whose plan was feasible until the new one
+    can be entered; nearest design only, no blend; :meth:`GCMPCController._hold_previous`,
+    counted in ``GCMPCController.holds``).
     """
 
     vx_min: float = 3.0
@@ -248,8 +259,12 @@ class DasSettings:
     actuator_tau: float | None = None
     actuator_rate_max: float = math.inf
     qp_norm: str = GCMPCSettings.qp_norm  # the library's default (its one owner)
+    switch_rule: str = "nearest"
 
     def __post_init__(self) -> None:
+        if self.switch_rule not in SWITCH_RULES:
+            raise ValueError(f"switch_rule must be one of {SWITCH_RULES}, got "
+                             f"{self.switch_rule!r}")
         if self.actuator_tau is not None:
             SteeringActuator(self.actuator_tau, self.actuator_rate_max)  # validates both
         if self.front_angle not in FRONT_ANGLE:
@@ -371,6 +386,10 @@ class GCMPCController:
     ``SteeringCommand.reason`` since the last reset. ``cold_restarts``: solves where a
     warm-started DAQP solve cycled or hit its iteration limit and the library solved the same
     problem again from DAQP's cold start (``GCMPC.solve``), since the last reset.
+    ``setups_in_step``: set-ups done inside a step since the last reset (a design's online
+    problem and primary solver, the driver model at a speed not yet tabulated; 0 after
+    :meth:`prepare` with solvers: no step sets anything up then); ``prepare_time`` [s]: the
+    wall time :meth:`prepare` took.
     """
 
     GUARD_TOL = 1e-6  # rad (solver round-off is ~1e-10 rad; the CAN LSB is 1.7e-4 rad)
@@ -434,6 +453,7 @@ class GCMPCController:
         self._x0 = np.zeros(6)
         self._vx_ref_max = float(self.spec.vx_grid[-1])
         self._prepared = False
+        self.prepare_time = math.nan  # [s] wall time of prepare() (NaN before it)
         self.reset()
 
     # ------------------------------------------------------------------------------------
@@ -447,10 +467,13 @@ class GCMPCController:
         self._delta_prev: float | None = None
         self._delta_act: float | None = None  # the actuator's angle at the step's start [rad]
         self._last_mpc: GCMPC | None = None  # the design of the previous solve
+        self._last_gp: GridPoint | None = None  # its grid point
+        self.holds = 0  # steps solved on the previous design (switch_rule "hold")
         self._last_model: tuple[GridPoint, np.ndarray, np.ndarray] | None = None
         self.rate_stats = {"steps": 0, "guard": 0, "guard_max": 0.0, "du_slack": 0, "empty": 0}
         self.reasons: dict[str, int] = {}
         self.cold_restarts = 0  # failed warm solves solved again from the cold start
+        self.setups_in_step = 0  # set-ups inside a step (_setup_in_step, the driver model)
 
     def rate_step(self, vx: float) -> float:
         """The largest road-wheel change per period [rad] the controller allows at vx [m/s]
@@ -603,10 +626,32 @@ class GCMPCController:
             self._mpcs[key] = mpc
         return mpc
 
-    def _reference_matrices(self, vx: float) -> tuple[np.ndarray, np.ndarray]:
+    def _hold_previous(self, last: GCMPC, vx: float, x0: np.ndarray,
+                       u_ref: np.ndarray | None, du_max: np.ndarray | None,
+                       deadline: float, solvers_end: float | None) -> Solution | None:
+        """``switch_rule="hold"``: the previous step's design's solution at this step (its
+        bounds at the measured vx), or None when it is infeasible too or no time is left."""
+        clock = self._clock
+        gp = self._last_gp
+        assert gp is not None
+        if clock() >= deadline:
+            return None
+        sol = last.solve(x0, o=gp.constraints.o_at(vx, self._dv), u_prev=u_ref, du_max=du_max,
+                         deadline=deadline - self._backup_room, clock=clock,
+                         solvers_end=solvers_end)
+        self._count_cold_restart(sol)
+        if sol.status == INFEASIBLE or clock() > deadline:
+            return None
+        self.holds += 1
+        return sol
+
+    def _reference_matrices(self, vx: float, in_step: bool = False
+                            ) -> tuple[np.ndarray, np.ndarray]:
         key = round(vx, 2)  # 1 cm/s speed quantization of the reference model
         m = self._ref_cache.get(key)
         if m is None:
+            if in_step:  # not tabulated by prepare(): a set-up inside the step (~4 ms CPU)
+                self.setups_in_step += 1
             m = reference_step(self._p, key, self.spec.Ts)
             if len(self._ref_cache) > 8192:  # speeds far off the grid: bounded memory
                 self._ref_cache.clear()
@@ -615,22 +660,52 @@ class GCMPCController:
 
     def prepare(self, solvers: bool | None = None) -> None:
         """Tabulate the driver reference model over the grid's speeds (1 cm/s) and, with
-        ``solvers`` (default: under a deadline), set up every grid point's online problem, its
-        solver workspace and its backup now, so that no step pays for it (once: later calls
-        return at once; a reset keeps them). Without a deadline (lockstep runs) the online
+        ``solvers`` (default: under a deadline), set up every grid point's online problem (its
+        terminal set, lazy ones too), its solver workspace, its per-step input maps and its
+        backup now, and build the schedule's lookup tables, so that no step pays for any of
+        it (once: later calls return at once; a reset keeps them; ``prepare_time`` says what
+        it took). Without a deadline (lockstep runs) the online
         problems are set up on first use: the same problems, so the same commands, without
         ~10 ms per design of a refined schedule at the start of every run."""
         if self._prepared:
             return
+        t0 = time.perf_counter()
         if self.settings.deadline is not None if solvers is None else solvers:
             for row in self.schedule.points:
                 for gp in row:
-                    if gp.design is not None:
+                    if gp.design is not None:  # (terminal sets too, lazy ones included)
                         self._mpc(gp).prepare()
         lo, hi = self.settings.vx_min, self._vx_ref_max
         for k in range(round(lo * 100), round(hi * 100) + 1):
             self._reference_matrices(k / 100.0)
+        self._prepare_lookup()
         self._prepared = True
+        self.prepare_time = time.perf_counter() - t0
+
+    def _prepare_lookup(self) -> None:
+        """Build the schedule's lookup tables (its grids as lists, the nearest-feasible-point
+        table, O(grid points x feasible points) on first use) with one lookup of each kind a
+        step makes."""
+        st = self.settings
+        vx = float(self.spec.vx_grid[0])
+        self.schedule.select(vx, 0.0)
+        if st.blend_vx > 0.0 or self._blend_alpha > 0.0:
+            self.schedule.blend(vx, 0.0, st.blend_vx, self._blend_alpha)
+
+    def _setup_in_step(self, gp: GridPoint) -> GCMPC:
+        """The design of ``gp`` set up inside a step (not prepared): its online problem and its
+        primary solver now, before the step's clock check, so that a set-up that spent the
+        step's budget gives the certified fallback (reason "deadline") instead of starting a
+        solve; counted in ``setups_in_step``. Its time is not bounded by the deadline:
+        :meth:`prepare` before the run leaves none (the bench and the ECU call it). A set-up
+        the solver refuses does not leave the step: the design stays unprepared and its solve
+        fails inside ``GCMPC.solve``, which gives the fallback with reason "solver-failed"
+        (as the C controller does)."""
+        self.setups_in_step += 1
+        mpc = self._mpc(gp)
+        with contextlib.suppress(Exception):  # refused by the solver: its solve reports it
+            mpc.prepare(backup=False)
+        return mpc
 
     def _count_cold_restart(self, sol: Solution) -> None:
         """Count a failed warm DAQP solve that the library solved again from the cold start
@@ -749,7 +824,9 @@ class GCMPCController:
         cons = None
         for gp, w in blend:
             cons = gp.constraints
-            mpc = self._mpc(gp)
+            mpc = self._mpcs.get(id(gp))
+            if mpc is None or not mpc.ready:  # not prepared: set up here, counted
+                mpc = self._setup_in_step(gp)
             last = self._last_mpc
             if last is not None and mpc is not last:  # a schedule switch: start the new
                 mpc.warm_start_from(last)  # design from the last one's working set
@@ -764,6 +841,14 @@ class GCMPCController:
                 self._count_cold_restart(sol)
                 if clock() > deadline:  # the answer came too late: not used
                     sol = self._late(mpc, sol, x0, o, u_ref, du_max)
+            if (sol.status == INFEASIBLE and st.switch_rule == "hold" and len(blend) == 1
+                    and last is not None and mpc is not last and self._last_gp is not None):
+                held = self._hold_previous(last, vx, x0, u_ref, du_max, deadline, solvers_end)
+                if held is not None:
+                    sol, gp, mpc = held, self._last_gp, last
+                    cons, gp_main = gp.constraints, gp
+                    self._last_mpc = last
+            self._last_gp = gp
             du_slack = max(du_slack, float(sol.du_slack))
             u = float(sol.u[0])
             s_status = sol.status
@@ -829,7 +914,7 @@ class GCMPCController:
         self._last_model = (gp_main, x0.copy(), self._u_prev)
         # the driver-intent model at the speed clamped to the schedule's range (where the
         # designs are clamped too), tabulated by prepare(): no model is computed per step
-        Fd, Gd = self._reference_matrices(min(vx, self._vx_ref_max))
+        Fd, Gd = self._reference_matrices(min(vx, self._vx_ref_max), in_step=True)
         xr0, xr1 = float(self._xref[0]), float(self._xref[1])
         self._xref = np.array([Fd[0, 0] * xr0 + Fd[0, 1] * xr1 + Gd[0, 0] * dd,
                                Fd[1, 0] * xr0 + Fd[1, 1] * xr1 + Gd[1, 0] * dd])

@@ -3,11 +3,14 @@
 NaN / inf / out-of-range measurements are rejected before the solver; extreme in-range states
 and jumps between them are solved or fall back to the certified saturated feedback; a step
 whose budget is spent gets the fallback with reason "deadline" (checked with a fake clock: no
-timing assertion here; the timings are in ``python -m testbench.perf controller``)."""
+timing assertion here; the timings are in ``python -m testbench.perf controller``), also when
+the budget went to a design's set-up or to an injected slow solver; after ``prepare()`` no step
+sets anything up (counted)."""
 
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -307,3 +310,185 @@ def test_a_cut_limit_is_restored_when_the_solve_raises(ctl, monkeypatch) -> None
     for mpc in c._mpcs.values():
         assert _daqp_limit(mpc.backend_of("daqp")) == pytest.approx(
             st.primary_share * st.deadline)
+
+
+class _SetUps:
+    """Counts every set-up a step could do lazily: a design's online problem
+    (``GCMPC._init_online``: condensed matrices, terminal rows), a backend (DAQP's or
+    Clarabel's workspace), DAQP's model set-up and factorization, a formulation's per-step
+    input map, a terminal set, the schedule's nearest-point table, the driver model."""
+
+    def __init__(self, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+        from gcmpc_fmu import schedule, terminal_sets
+        from gcmpc_fmu.gcmpc import GCMPC
+        from gcmpc_fmu.gcmpc.backend_clarabel import ClarabelBackend
+        from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+        from gcmpc_fmu.gcmpc.formulation import Formulation
+
+        self.n: dict[str, int] = {}
+        for owner, name in ((GCMPC, "_init_online"), (DaqpBackend, "__init__"),
+                            (DaqpBackend, "_setup"), (ClarabelBackend, "__init__"),
+                            (Formulation, "_input_map"), (schedule.GainSchedule,
+                                                          "_build_nearest")):
+            self._count(monkeypatch, owner, name, f"{owner.__name__}.{name}")
+        self._count(monkeypatch, terminal_sets, "design_set", "design_set")
+        self._count(monkeypatch, das, "reference_step", "reference_step")
+
+    def _count(self, monkeypatch, owner, name: str, key: str) -> None:  # type: ignore[no-untyped-def]
+        real = getattr(owner, name)
+        self.n[key] = 0
+
+        def counted(*a, **k):  # type: ignore[no-untyped-def]
+            self.n[key] += 1
+            return real(*a, **k)
+
+        monkeypatch.setattr(owner, name, counted)
+
+
+def _states(n: int, st, rng) -> list[tuple[float, float, float, float]]:  # type: ignore[no-untyped-def]
+    """Random in-range states and the corners of the accepted box, jumping every step."""
+    lim = (st.max_abs_vx, st.max_abs_vy, st.max_abs_r, st.max_abs_delta)
+    out = []
+    for k in range(n):
+        if k % 4 == 0:
+            x = [rng.choice([-1.0, 1.0]) * m for m in lim]
+        else:
+            x = [rng.uniform(-m, m) for m in lim]
+        x[0] = abs(x[0])
+        out.append(tuple(x))
+    return out
+
+
+def test_no_set_up_inside_a_step_after_prepare(ctl, monkeypatch) -> None:
+    """After prepare() no step sets anything up, whatever the input (random and extreme
+    in-range states, jumping every step, with the backup and its screen in use); the same
+    states on a controller that was not prepared do set up, inside its steps, and it counts
+    them (so the counters see a set-up where there is one)."""
+    from gcmpc_fmu import terminal_sets
+
+    print(f"seed {SEED}")
+    states = _states(120, ctl.settings, np.random.default_rng(SEED))
+    # lazy terminal sets (LazyTerminalSets), each computed on a grid point's first use: a
+    # stand-in for the set computation (seconds per design) that finds no set
+    sets: list[object] = []
+    monkeypatch.setattr(terminal_sets, "design_set",
+                        lambda gp, *a: sets.append(gp) or "no set (test stand-in)")
+    # no deadline: the solvers' wall-clock limits would let the machine's load pick the
+    # paths; what is set up where does not depend on it (prepare(solvers=True) as under one)
+    kw = dict(terminal="invariant-box", terminal_lazy=True, deadline=None, **GRID)
+    # each its own copy of the schedule (a pickled copy drops the nearest-point table that
+    # ctl's prepare built), so that building the table is seen where it happens
+    ready = make_controller("gcmpc", schedule=pickle.loads(pickle.dumps(ctl.schedule)), **kw)
+    lazy = make_controller("gcmpc", schedule=pickle.loads(pickle.dumps(ctl.schedule)), **kw)
+    assert sets == []  # lazy: none computed yet
+    ready.prepare(solvers=True)
+    n_designs = sum(gp.design is not None for row in ready.schedule.points for gp in row)
+    assert all(m.prepared for m in ready._mpcs.values()) and len(ready._mpcs) == n_designs
+    assert len(sets) == n_designs and ready.prepare_time > 0.0
+    counts = _SetUps(monkeypatch)
+    seen = set()
+    for x in states:
+        cmd = ready.step(meas(*x[:3]), x[3])
+        seen.add(cmd.reason or cmd.status)
+    print(f"prepared: {sorted(seen)}; set-ups {counts.n}")
+    assert ready.setups_in_step == 0
+    assert set(counts.n.values()) == {0}, counts.n
+    assert {"optimal", "soft"} & seen and seen - {"optimal", "soft"}  # solved and others
+    for x in states:
+        lazy.step(meas(*x[:3]), x[3])
+    print(f"not prepared: set-ups {counts.n}, setups_in_step {lazy.setups_in_step}")
+    designs = counts.n["GCMPC._init_online"]
+    assert 0 < designs <= n_designs and counts.n["ClarabelBackend.__init__"] > 0  # (backup)
+    assert lazy.setups_in_step == designs + counts.n["reference_step"]
+    assert counts.n["DaqpBackend._setup"] >= designs
+    assert counts.n["design_set"] == designs  # the lazy terminal sets
+    assert counts.n["GainSchedule._build_nearest"] == 1  # lazy's table, on its first step
+    # a reset keeps what is set up: still nothing set up in the steps
+    ready.reset()
+    before = dict(counts.n)
+    for x in states[:20]:
+        ready.step(meas(*x[:3]), x[3])
+    assert counts.n == before and ready.setups_in_step == 0
+
+
+def test_a_set_up_that_spends_the_budget_gives_the_fallback(ctl, monkeypatch) -> None:
+    """A controller that was not prepared sets a design up inside the step, before the
+    step's clock check: a set-up that takes the whole budget (6 ms on a fake clock) starts
+    no solve and gives the certified saturated feedback, reason "deadline", counted; the
+    design is then set up and the next step is solved in time."""
+    from gcmpc_fmu.gcmpc import GCMPC
+
+    ft = _FakeTime()
+    c = make_controller("gcmpc", schedule=ctl.schedule, **GRID)
+    c._clock = ft
+    real_prepare = GCMPC.prepare
+
+    def slow_prepare(self, *a, **k):  # type: ignore[no-untyped-def]
+        ft.now += 6e-3
+        return real_prepare(self, *a, **k)
+
+    solves: list[int] = []
+    real_solve = GCMPC.solve
+    monkeypatch.setattr(GCMPC, "prepare", slow_prepare)
+    monkeypatch.setattr(GCMPC, "solve",
+                        lambda self, *a, **k: solves.append(1) or real_solve(self, *a, **k))
+    m = meas(20.0, 0.1, 0.05)
+    cmd = c.step(m, 0.02)
+    check(cmd, None, 0.0)
+    assert cmd.status == "fallback" and cmd.reason == "deadline"
+    assert math.isfinite(cmd.cost_bound) and cmd.solve_time >= c.settings.deadline
+    # the design and the driver model at 20 m/s (not tabulated either)
+    assert solves == [] and c.setups_in_step == 2 and c.reasons == {"deadline": 1}
+    cmd = c.step(m, 0.02)  # set up now: solved, nothing set up again
+    # (the solver's own wall-clock limit may end this solve on a loaded machine: not the rule's)
+    assert cmd.reason != "deadline" and solves == [1] and c.setups_in_step == 2
+
+
+def test_a_set_up_the_solver_refuses_gives_the_fallback_not_an_exception(ctl, monkeypatch) -> None:
+    """A design whose DAQP set-up raises (as the C DAQP build's model does on a problem it
+    refuses) inside a step of a controller that was not prepared: the step returns the
+    certified fallback with reason "solver-failed", every time, and never raises. (No backup,
+    as in C, and no deadline: the reason is then the refused set-up's whatever the load.)"""
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    c = make_controller("gcmpc", schedule=ctl.schedule, backup=None, deadline=None, **GRID)
+
+    def refuse(self) -> None:  # type: ignore[no-untyped-def]
+        raise RuntimeError("refused the problem")
+
+    monkeypatch.setattr(DaqpBackend, "_setup", refuse)
+    for _ in range(2):
+        cmd = c.step(meas(20.0, 0.1, 0.05), 0.02)
+        check(cmd, None, 0.0)
+        assert cmd.status == "fallback" and cmd.reason == "solver-failed"
+        assert math.isfinite(cmd.cost_bound)
+
+
+def test_a_late_solve_gives_the_certified_fallback(ctl, monkeypatch) -> None:
+    """An injected slow solver: DAQP's real solve, then 6 ms on the fake clock. Its (good)
+    answer is past the 5 ms deadline, so the step uses the saturated feedback -K_0 x0 of the
+    same design (reason "deadline", counted), the same command as the library's fallback."""
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    ft = _FakeTime()
+    c = make_controller("gcmpc", schedule=ctl.schedule, rate_fraction=None, **GRID)
+    c._clock = ft
+    c.prepare()
+    real = DaqpBackend.solve
+
+    def slow(self):  # type: ignore[no-untyped-def]
+        res = real(self)
+        ft.now += 6e-3
+        return res
+
+    monkeypatch.setattr(DaqpBackend, "solve", slow)
+    m = meas(20.0, 0.1, 0.05)
+    cmd = c.step(m, 0.02)
+    assert cmd.status == "fallback" and cmd.reason == "deadline" and c.reasons == {"deadline": 1}
+    mpc = c._last_mpc
+    assert mpc is not None
+    vx = 20.0
+    fb = mpc.fallback(c._last_model[1], o=c.schedule.select(vx, math.atan(
+        (0.1 - c._p.b * 0.05) / vx)).constraints.o_at(vx, c._dv))
+    assert cmd.Fyf_des == pytest.approx(float(fb.u[0]) * c.spec.force_scale, rel=1e-12)
+    assert cmd.cost_bound == pytest.approx(fb.cost_bound * c._cost_scale, rel=1e-12)

@@ -214,6 +214,7 @@ class GCMPC:
         self._tn0 = None
         self._has_extra = cd.o_extra.size > 0
         self._m = m
+        self._ready = self._backup_ready = False  # prepare(): the primary / the backup set up
         self.backend_of(st.backend)  # the backup is set up on first use, or by prepare()
 
     # ------------------------------------------------------------------ settings views
@@ -237,6 +238,7 @@ class GCMPC:
     def __getstate__(self) -> dict:
         st = self.__dict__.copy()
         st["_backends"] = {}  # solver handles are not picklable; rebuilt on first use
+        st["_ready"] = st["_backup_ready"] = False
         return st
 
     def backend_of(self, name: str) -> Any:
@@ -257,15 +259,36 @@ class GCMPC:
             self._backends[name] = b
         return b
 
-    def prepare(self) -> None:
-        """Set the primary backend's solver up now where it defers that to its first solve
-        (DAQP: the workspace and its factorization) and the backup too (otherwise on its first
-        use, ~10 ms); the solves that follow are the same."""
-        primary = self.backend_of(self.settings.backend)
-        if hasattr(primary, "prepare"):
-            primary.prepare()
-        if self.settings.backup is not None:
-            self.backend_of(self.settings.backup)
+    def prepare(self, backup: bool = True) -> None:
+        """Set up now everything a solve would otherwise set up on its first use, so that no
+        solve pays for it: the primary backend's solver where it defers that (DAQP: the
+        workspace and its factorization), its formulation's per-step input map (built for the
+        bounds' length, :meth:`Formulation.update`) and, with ``backup``, the same for the
+        backup backend (otherwise on its first use, ~10 ms for Clarabel). The solves that
+        follow are the same; :attr:`ready` / :attr:`prepared` say what is set up."""
+        st = self.settings
+        names = [st.backend]
+        if backup and st.backup is not None and st.backup != st.backend:
+            names.append(st.backup)
+        no = self.design.o.size + self.cd.o_extra.size
+        for name in names:
+            b = self.backend_of(name)
+            if hasattr(b, "prepare"):
+                b.prepare()
+            if b.form.n_o != no:
+                b.form._input_map(no)
+        self._ready = True
+        self._backup_ready = self._backup_ready or backup or st.backup in (None, st.backend)
+
+    @property
+    def ready(self) -> bool:
+        """The primary backend is set up (:meth:`prepare`): a solve on it sets nothing up."""
+        return self._ready
+
+    @property
+    def prepared(self) -> bool:
+        """The primary and the backup backend are set up (:meth:`prepare` with ``backup``)."""
+        return self._ready and self._backup_ready
 
     def warm_start_from(self, other: GCMPC) -> None:
         """Start this problem's next solve from the final working set of ``other``'s (a design

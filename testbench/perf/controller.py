@@ -2,7 +2,8 @@
 
 ``python -m testbench.perf controller [-- --backend daqp|clarabel|osqp] [--amp DEG]
 [--duration S] [--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG]
-[--blend-vx M/S] [--random N [--stages K]] [--clock cpu|wall] [--baseline REV]
+[--blend-vx M/S] [--random N [--states random|jumps] [--stages K]] [--clock cpu|wall]
+[--baseline REV]
 [--engine [--repeat R]]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
@@ -12,11 +13,13 @@ tire parameters fixed at a low-grip corner of W (rear C +20 %, mu and R_mu -10 %
 Per controller it prints the DAS step (wall clock around ``step``, and the controller's own
 ``solve_time`` on its deadline clock), the library's QP solve and the backend solver's own
 reported time (median / p99 / max, and the ratio of the medians), the envelope figures and the
-statuses and reasons. ``--random N``: N random in-range states, jumping every step (the
-deadline's worst case); ``--stages K``: the K slowest of them with their solver stages (each
-solve per backend, the cold restart, a fallback of the deadline rule) and each stage's thread
-CPU time. ``--baseline REV``: the same slalom with the code of git revision REV
-(e.g. the commit before this work), in a subprocess, side by side.
+statuses and reasons, and ``prepare()``'s time and memory. ``--random N``: N random in-range
+states, jumping every step (the deadline's worst case: the worst step against the deadline, the
+reasons, the designs set up inside a step, DAQP's largest time per iteration); ``--states
+jumps``: every other one a corner of the accepted box; ``--stages K``: the K slowest of them
+with their solver stages (each solve per backend, the cold restart, a fallback of the deadline
+rule) and each stage's thread CPU time. ``--baseline REV``: the same slalom with the code of
+git revision REV (e.g. the commit before this work), in a subprocess, side by side.
 ``--engine``: the Python controller and "gcmpc-c" (its exported, compiled C in process,
 ``fmu_build.controller.engine``) side by side in one run: the Python controller's slalom
 (``make_controller("gcmpc", **C_SETTINGS)``, the settings gcmpc-c implements, default box,
@@ -90,6 +93,12 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="replays of the slalom (--engine)")
     ap.add_argument("--compare-random", type=int, default=0,
                     help="random in-range states in the first round of each side (--compare)")
+    ap.add_argument("--states", default="random", choices=STATE_KINDS,
+                    help="--random's states: 'random' (uniform over the accepted ranges) or "
+                         "'jumps' (every other state a corner of the accepted box)")
+    ap.add_argument("--passes", type=int, default=1,
+                    help="--random's states run P times (each state's least time: the "
+                         "input's own cost, without the load's)")
     ap.add_argument("--stages", type=int, default=0,
                     help="with --random: the K slowest steps' solver stages (CPU time each)")
     a = ap.parse_args(argv)
@@ -122,6 +131,15 @@ class _Timed:
         cmd = self.ctl.step(meas, dd)
         self.wall.append(time.perf_counter() - t0)
         return cmd
+
+
+def _rss() -> int:
+    """[bytes] This process's resident set size (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
 
 
 def _record_solves() -> list:
@@ -158,7 +176,10 @@ def _run(a: argparse.Namespace) -> int:
             ctl = GCMPCController(s, name=name, backend=a.backend, deadline_clock=a.clock,
                                   cache_dir=None if a.no_offline else tmp,
                                   blend_vx=a.blend_vx, blend_alpha_deg=a.blend_alpha)
+            rss0 = _rss()
             ctl.prepare()  # set up every grid point's solver before timing
+            print(f"{name}: prepare() {1e3 * ctl.prepare_time:.0f} ms, resident memory "
+                  f"+{(_rss() - rss0) / 2**20:.1f} MiB, {len(ctl._mpcs)} designs")
             timed = _Timed(ctl)
             rec = _record_solves()
             real = rec.pop()
@@ -195,7 +216,7 @@ def _run(a: argparse.Namespace) -> int:
                   f"{math.degrees(np.abs(dd).sum()):.0f} deg (driver "
                   f"{math.degrees(np.abs(dr).sum()):.0f} deg)")
             if a.random:
-                _random_states(ctl, a.random, a.stages)
+                _random_states(ctl, a.random, a.stages, a.states, a.passes)
         if a.baseline:
             _baseline(a)
     return 0
@@ -211,6 +232,8 @@ def _engine(a: argparse.Namespace) -> int:
     kw = dict(backend=a.backend, deadline_clock=a.clock)
     py = make_controller("gcmpc", **kw, **C_SETTINGS)
     eng = make_controller("gcmpc-c", **kw)
+    py.prepare()  # every design's solvers set up before any timed step (as the bench does)
+    eng.prepare()
     calls: list[tuple[float, float, float, float]] = []
     step = py.step
 
@@ -273,54 +296,119 @@ def _engine(a: argparse.Namespace) -> int:
     print("  targets (issue #12): step median <= 80, p99 <= 200, max <= 1000 us; QP solve "
           "median <= 3x DAQP's own (gcmpc-c: its whole step inside C bounds its QP solve)")
     if a.random:
-        _random_side_by_side(py, eng, a.random)
+        _random_side_by_side(py, eng, a.random, a.states, a.passes)
     eng.close()
     return 0
 
 
-def _random_side_by_side(py, eng, n: int) -> None:  # type: ignore[no-untyped-def]
-    """Both controllers on the same random in-range states (jumping every step, seed 12),
-    interleaved: wall and own-clock step times, steps over the deadline, reasons."""
+STATE_KINDS = ("random", "jumps")  # --states
+
+
+def random_states(n: int, st: Any, kind: str = "random", seed: int = 12
+                  ) -> list[tuple[float, float, float, float]]:
+    """``n`` in-range inputs (vx, vy, r, delta_driver) of the accepted ranges of ``st``
+    (:class:`DasSettings`), a new state every step: "random" uniform over the ranges (vx >= 0;
+    the draws of the earlier ``--random`` runs, seed 12), "jumps" every other one a corner of
+    the accepted box (|vx|, |vy|, |r|, |delta| at their limits, signs random), so that each
+    step jumps between an extreme and a random state."""
+    if kind not in STATE_KINDS:
+        raise ValueError(f"states must be one of {STATE_KINDS}, got {kind!r}")
+    rng = np.random.default_rng(seed)
+    lim = (st.max_abs_vx, st.max_abs_vy, st.max_abs_r, st.max_abs_delta)
+    out = []
+    for k in range(n):
+        if kind == "jumps" and k % 2 == 0:
+            x = [float(rng.choice([-1.0, 1.0])) * m for m in lim]
+        else:
+            x = [rng.uniform(-m, m) for m in lim]
+        x[0] = abs(x[0])
+        out.append((x[0], x[1], x[2], x[3]))
+    return out
+
+
+def _deadline_line(own: list[float], deadline: float | None) -> str:
+    """The worst step against the deadline and the steps over it."""
+    if not deadline:
+        return "no deadline"
+    worst = max(own)
+    over = sum(t > deadline for t in own)
+    return (f"worst {1e3 * worst:.3f} ms of the {1e3 * deadline:g} ms deadline "
+            f"({1e3 * (deadline - worst):+.3f} ms to spare), over the deadline {over}")
+
+
+def _random_side_by_side(py, eng, n: int, kind: str = "random",  # type: ignore[no-untyped-def]
+                         passes: int = 1) -> None:
+    """Both controllers on the same in-range states (:func:`random_states`, seed 12),
+    interleaved: wall and own-clock step times, steps over the deadline, reasons, and the
+    set-ups done inside the steps (Python: ``setups_in_step``; C: DAQP workspaces). With
+    ``passes`` > 1 the states run again from a reset, and each state's least time over the
+    passes is what the input itself costs (the rest is the machine's load)."""
     from gcmpc_fmu.controller import VehicleMeasurement
 
-    rng = np.random.default_rng(12)
     st = py.settings
-    lim = (st.max_abs_vx, st.max_abs_vy, st.max_abs_r, st.max_abs_delta)
+    py.prepare()
+    eng.prepare()
     py.reset()
     eng.reset()
+    c_setups = eng._c.workspace_setups
     out = {"gcmpc": ([], [], Counter()), "gcmpc-c": ([], [], Counter())}
-    for _ in range(n):
-        x = [rng.uniform(-m, m) for m in lim]
-        x[0] = abs(x[0])
-        m = VehicleMeasurement(0.0, x[0], x[1], x[2])
-        for name, ctl in (("gcmpc", py), ("gcmpc-c", eng)):
-            wall, own, reasons = out[name]
-            t0 = time.perf_counter()
-            cmd = ctl.step(m, x[3])
-            wall.append(time.perf_counter() - t0)
-            own.append(cmd.solve_time)
-            reasons[cmd.reason or cmd.status] += 1
-    print(f"  {n} random in-range states with jumps (seed 12), interleaved; deadline "
+    states = random_states(n, st, kind)
+    py_setups = 0  # setups_in_step over every pass (a reset zeroes the controller's count)
+    for _ in range(passes):
+        py_setups += py.setups_in_step
+        py.reset()
+        eng.reset()
+        for x in states:
+            m = VehicleMeasurement(0.0, x[0], x[1], x[2])
+            for name, ctl in (("gcmpc", py), ("gcmpc-c", eng)):
+                wall, own, reasons = out[name]
+                t0 = time.perf_counter()
+                cmd = ctl.step(m, x[3])
+                wall.append(time.perf_counter() - t0)
+                own.append(cmd.solve_time)
+                reasons[cmd.reason or cmd.status] += 1
+    print(f"  {n} in-range states '{kind}' (seed 12) x {passes} passes, interleaved; deadline "
           f"{st.deadline} s on the {st.deadline_clock} clock:")
     for name, (wall, own, reasons) in out.items():
-        over = sum(t > st.deadline for t in own) if st.deadline else 0
-        print(f"    {name:8s} wall {_stats(wall)}; own {_stats(own)}; over the deadline {over}")
+        print(f"    {name:8s} wall {_stats(wall)}; own {_stats(own)}")
+        print(f"    {'':8s} every step: {_deadline_line(own, st.deadline)}")
+        if passes > 1:
+            least = np.min(np.reshape(own, (passes, n)), axis=0).tolist()
+            print(f"    {'':8s} each state's least of {passes}: "
+                  f"{_deadline_line(least, st.deadline)}")
         print(f"    {'':8s} {dict(reasons)}")
+    print(f"    set up inside the steps (all passes): gcmpc {py_setups + py.setups_in_step} "
+          f"designs and driver-model speeds, gcmpc-c "
+          f"{eng._c.workspace_setups - c_setups} DAQP workspaces")
 
 
-def _random_states(ctl: GCMPCController, n: int, stages: int = 0) -> None:
-    """``n`` random in-range states (seed 12); with ``stages`` the ``stages`` slowest steps'
-    solver stages (``GCMPC._solve_on`` per backend, the cold restart, a fallback computed by
-    the deadline rule), each with its thread CPU time, and the rest of the step."""
+def _random_states(ctl: GCMPCController, n: int, stages: int = 0,
+                   kind: str = "random", passes: int = 1) -> None:
+    """``n`` in-range states (:func:`random_states`, seed 12); with ``stages`` the ``stages``
+    slowest steps' solver stages (``GCMPC._solve_on`` per backend, the cold restart, a
+    fallback computed by the deadline rule), each with its thread CPU time, and the rest of
+    the step. Also DAQP's largest CPU time per iteration (its solve call's thread time over
+    its iterations: its clock is read every 32 iterations, so 32 of them are what a solve can
+    run past its time limit). ``passes``: as :func:`_random_side_by_side`."""
     from gcmpc_fmu.controller import VehicleMeasurement
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
 
-    rng = np.random.default_rng(12)
     st = ctl.settings
+    ctl.prepare()
     ctl.reset()
     wall, own, reasons = [], [], Counter()
-    lim = (st.max_abs_vx, st.max_abs_vy, st.max_abs_r, st.max_abs_delta)
     log: list[tuple[str, float, str]] = []
     real = {k: getattr(GCMPC, k) for k in ("_solve_on", "_cold_restart", "fallback")}
+    daqp_solve = DaqpBackend.solve
+    per_it: list[tuple[float, int]] = []
+
+    def daqp_timed(self: DaqpBackend) -> Any:
+        c0 = time.thread_time()
+        res = daqp_solve(self)
+        per_it.append((time.thread_time() - c0, res.iterations))
+        return res
+
+    DaqpBackend.solve = daqp_timed  # type: ignore[method-assign]
     if stages:
         def timed(name: str, f: Any) -> Any:
             def g(self: GCMPC, *args: Any, **kw: Any) -> Any:
@@ -334,10 +422,13 @@ def _random_states(ctl: GCMPCController, n: int, stages: int = 0) -> None:
         for k, f in real.items():
             setattr(GCMPC, k, timed(k.strip("_"), f))
     slow: list[tuple[float, int, list[tuple[str, float, str]]]] = []
+    states = random_states(n, st, kind)
     try:
-        for k in range(n):
-            x = [rng.uniform(-m, m) for m in lim]
-            x[0] = abs(x[0])
+        setups = 0  # setups_in_step over every pass (a reset zeroes the controller's count)
+        for k, x in enumerate(states * passes):
+            if k and k % n == 0:
+                setups += ctl.setups_in_step
+                ctl.reset()
             log.clear()
             t0 = time.perf_counter()
             cmd = ctl.step(VehicleMeasurement(0.0, x[0], x[1], x[2]), x[3])
@@ -345,16 +436,28 @@ def _random_states(ctl: GCMPCController, n: int, stages: int = 0) -> None:
             own.append(cmd.solve_time)
             reasons[cmd.reason or cmd.status] += 1
             if stages:
-                slow.append((cmd.solve_time, k, list(log)))
+                slow.append((cmd.solve_time, k % n, list(log)))
                 slow = sorted(slow, reverse=True)[:stages]
     finally:
         for k, f in real.items():
             setattr(GCMPC, k, f)
-    print(f"  {n} random in-range states with jumps (seed 12):")
+        DaqpBackend.solve = daqp_solve  # type: ignore[method-assign]
+    print(f"  {n} in-range states '{kind}' (seed 12) x {passes} passes, a new one every step:")
     print(f"    wall {_stats(wall)}")
-    print(f"    {st.deadline_clock:4s} {_stats(own)}; over the deadline "
-          f"{sum(t > st.deadline for t in own) if st.deadline else 0}")
-    print(f"    {dict(reasons)}")
+    print(f"    {st.deadline_clock:4s} {_stats(own)}")
+    print(f"    every step: {_deadline_line(own, st.deadline)}")
+    if passes > 1:
+        least = np.min(np.reshape(own, (passes, n)), axis=0).tolist()
+        print(f"    each state's least of {passes}: {_deadline_line(least, st.deadline)}")
+    print(f"    {dict(reasons)}; set up inside the steps (all passes): "
+          f"{setups + ctl.setups_in_step} designs and driver-model speeds")
+    its = [(t / i, t, i) for t, i in per_it if i > 0 and math.isfinite(t)]
+    if its:
+        w, t, i = max(its)
+        print(f"    DAQP: {len(per_it)} solves, at most {max(i for _, _, i in its)} iterations; "
+              f"largest CPU time per iteration {1e6 * w:.2f} us ({i} iterations in "
+              f"{1e6 * t:.0f} us, the call's set-up included): 32 of them (its clock-check "
+              f"interval) {32e3 * w:.3f} ms")
     for t, k, lg in slow:  # the cold restart's own solve is inside its stage: not summed
         inner = sum(c for name, c, _ in lg if name != "cold_restart")
         parts = ", ".join(f"{name} {1e3 * c:.3f} ms ({w})" for name, c, w in lg)
