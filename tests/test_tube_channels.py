@@ -28,18 +28,15 @@ import math
 import numpy as np
 import pytest
 from _adversary import scaled_channels
+from test_tube_error_gain import _BOX, _vehicle_design
 
-from gcmpc_fmu.afi import augmented_system
-from gcmpc_fmu.envelope import envelope_constraints
 from gcmpc_fmu.gcmpc.margins import margin_data
 from gcmpc_fmu.schedule import (
     DesignSpec,
     build_schedule,
-    compute_design,
     finish_design,
     rederive_schedule,
 )
-from gcmpc_fmu.uncertain_tire import UncertaintyBox, axle_envelopes
 
 
 def _random_case(seed: int, n: int, m: int, q: int, p: int, N: int, ratio: float,
@@ -188,19 +185,10 @@ def test_box_margins_are_tighter_than_the_block_at_the_tail(offset):
     assert np.median(r) < (0.85 if offset else 0.9)
 
 
-_BOX = UncertaintyBox(C=0.2, R_mu=0.1, mu=0.1, add_vy=0.004235, add_r=0.002742)
-
-
 @functools.lru_cache(maxsize=4)
 def _library_design(vx: float, alpha_deg: float):
     """The slalom box's system and library design (make_design) at (vx, alpha_hat_r)."""
-    spec = DesignSpec(box=_BOX)
-    front, rear = axle_envelopes(spec.params, spec.box)
-    cons = envelope_constraints(spec.params, front, rear, vx, spec.force_scale,
-                                spec.r_max_form)
-    sysm = augmented_system(spec.params, front, rear, vx, math.radians(alpha_deg), spec.Ts,
-                            spec.force_scale, spec.rear_slip, True, None, None, _BOX.additive)
-    return sysm, compute_design(spec, sysm, cons)
+    return _vehicle_design(vx, alpha_deg, "theta")
 
 
 def _vehicle(vx: float, alpha_deg: float, **fields):

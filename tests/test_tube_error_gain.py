@@ -32,6 +32,7 @@ from gcmpc_fmu.gcmpc import GCMPC, GCMPCError
 from gcmpc_fmu.gcmpc.margins import margin_data
 from gcmpc_fmu.schedule import DesignSpec, compute_design, tube_margins, tube_width
 from gcmpc_fmu.uncertain_tire import UncertaintyBox, axle_envelopes
+from testbench.scenario import load_scenario
 
 # seed 1103: its first system has no guaranteed-cost design at 40 % (refused by name: "design
 # infeasible"); the case runs on the next draw of the fixed sequence
@@ -112,10 +113,12 @@ def test_a_given_theta_gain_is_the_theta_margins():
 
 
 # ---- the vehicle: the slalom's box with its additive channel --------------------------------
-_BOX = UncertaintyBox(C=0.2, R_mu=0.1, mu=0.1, add_vy=0.004235, add_r=0.002742)
+_BOX = load_scenario("slalom").box  # its owner: testbench/scenarios/slalom.toml [tires]
 
 
 def _vehicle_design(vx: float, alpha_deg: float, error_gain: str):
+    """The slalom box's augmented system and design of ``error_gain`` at (vx [m/s],
+    alpha_hat_r [deg])."""
     spec = DesignSpec(box=_BOX, error_gain=error_gain)
     front, rear = axle_envelopes(spec.params, spec.box)
     cons = envelope_constraints(spec.params, front, rear, vx, spec.force_scale,
