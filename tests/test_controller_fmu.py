@@ -450,7 +450,9 @@ def test_a_failed_warm_start_is_solved_again_from_the_cold_start(cbuild):
     cold restarts solved it, with the same command (within TOL_RAD) and status; and on every
     step where both DAQPs solved, the same command and status. On these nearly degenerate
     problems the two DAQP builds (the Python wheel, ours from the sdist) may still part: one
-    side cycles or stops at the limit where the other solves (printed, not required)."""
+    side cycles or stops at the limit where the other solves (printed, not required; the pair
+    ends there, since its next step starts from two different commands). Which pairs part
+    depends on the machine's DAQP builds (seen: pair 142 on one machine, not on another)."""
     seed, pairs = 0, 200
     print(f"seed {seed}")
     rng = np.random.default_rng(seed)
@@ -461,9 +463,9 @@ def test_a_failed_warm_start_is_solved_again_from_the_cold_start(cbuild):
     for i in range(pairs):
         py.reset()
         c.reset()
-        for _ in range(2):
-            vx, vy, r = rng.uniform(8.0, 35.0), rng.uniform(-1.5, 1.5), rng.uniform(-0.6, 0.6)
-            dd = rng.uniform(-0.1, 0.1)
+        steps = [(rng.uniform(8.0, 35.0), rng.uniform(-1.5, 1.5), rng.uniform(-0.6, 0.6),
+                  rng.uniform(-0.1, 0.1)) for _ in range(2)]  # drawn before a pair can end
+        for vx, vy, r, dd in steps:
             p0, c0 = py.cold_restarts, c.cold_restarts
             cmd = py.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
             o = c.step(vx, vy, r, dd)
@@ -472,6 +474,7 @@ def test_a_failed_warm_start_is_solved_again_from_the_cold_start(cbuild):
             if cmd.reason or o.reason:  # a DAQP failure (after the restart) on a side
                 if not (same and o.reason and das.REASONS[o.reason - 1] == cmd.reason):
                     parted.append(i)
+                    break  # the sides' commands differ: the pair's next step has other rate rows
                 continue
             if not same:
                 bad.append(i)
