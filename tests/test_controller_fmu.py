@@ -256,6 +256,9 @@ def test_export_refuses_what_c_does_not_mirror():
     ctrl.settings = dataclasses.replace(ctrl.settings, terminal="invariant")
     with pytest.raises(ValueError, match="terminal='invariant' is not mirrored"):
         export_controller(ctrl)
+    ctrl.settings = dataclasses.replace(ctrl.settings, terminal="none", switch_rule="hold")
+    with pytest.raises(ValueError, match="switch_rule='hold' is not mirrored"):
+        export_controller(ctrl)
     with pytest.raises(FmuBuildError, match="backend 'clarabel'"):
         build_controller(controller=make_controller("gcmpc", backend="clarabel", **C_SETTINGS))
 

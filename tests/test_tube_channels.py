@@ -264,3 +264,19 @@ def test_rederived_schedule_is_the_built_one_and_the_field_keys_the_cache():
         rederive_schedule(built, dataclasses.replace(spec, horizon=5))
     with pytest.raises(ValueError, match="tube_channels"):
         DesignSpec(tube_channels="diagonal")
+
+
+def test_an_additive_box_without_its_ball_is_refused():
+    """W_box without the ball W that contains it is refused: the block pair would then bound
+    no additive channel, and the per-row minimum of the pairs could drop the box's part."""
+    seed = 7
+    print(f"seed={seed}")
+    c = _random_case(seed, 3, 1, 2, 2, 4, 0.2)
+    assert c["W_box"] is not None
+    with pytest.raises(ValueError, match="W_box needs the ball W"):
+        margin_data(c["F"], c["G"], c["H"], c["Ex"], c["Eu"], c["K"], c["Lbar"], c["Mx"],
+                    c["Mu"], 1.0, None, Kt=c["Kt"], channels="box", W_box=c["W_box"])
+    with pytest.raises(ValueError, match="W_box needs the ball W"):
+        margin_data(c["F"], c["G"], c["H"], c["Ex"], c["Eu"], c["K"], c["Lbar"], c["Mx"],
+                    c["Mu"], 1.0, 0.0 * c["W_box"], Kt=c["Kt"], channels="box",
+                    W_box=c["W_box"])

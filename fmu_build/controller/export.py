@@ -92,6 +92,8 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         _refuse(f"actuator_tau={st.actuator_tau!r} is not mirrored in C (None only)")
     if st.qp_norm != "1-norm":  # the polygon bound's rows are not compared against the C step
         _refuse(f"qp_norm={st.qp_norm!r} is not mirrored in C ('1-norm' only)")
+    if st.switch_rule != "nearest":  # the C step has no hold rule: it always takes the nearest
+        _refuse(f"switch_rule={st.switch_rule!r} is not mirrored in C ('nearest' only)")
     for k, v in C_SETTINGS.items():
         if getattr(st, k) != v:
             _refuse(f"{k}={getattr(st, k)!r} is not mirrored in C (it implements {k}={v!r} "

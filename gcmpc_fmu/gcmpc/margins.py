@@ -133,6 +133,10 @@ def margin_data(
         raise ValueError(f"channels must be one of {CHANNELS}, got {channels!r}")
     if W_box is not None and channels != "box":
         raise ValueError('W_box is the additive box of channels="box" only')
+    if W_box is not None and (W is None or not np.any(W)):
+        # the block pair would bound no additive channel while the box pair bounds W_box:
+        # the per-row minimum of the two could drop it
+        raise ValueError("W_box needs the ball W that contains it (W is None or zero)")
     N = K.shape[0]
     nr = Mx.shape[0]
     given = Kt is not None
