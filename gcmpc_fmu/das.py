@@ -95,9 +95,12 @@ _S = vocabulary.SolverStatus
 LOW_SPEED = vocabulary.name_of(_S.PASSTHROUGH_LOW_SPEED)
 FALLBACK = vocabulary.name_of(_S.FALLBACK)
 OPTIMAL = vocabulary.name_of(_S.OPTIMAL)
+SOFT = vocabulary.name_of(_S.SOFT)
 INFEASIBLE = vocabulary.name_of(_S.INFEASIBLE)
+SOLVED = (OPTIMAL, SOFT)  # the statuses of a solver solution (a hold takes only these)
 # DasSettings.switch_rule: "nearest" takes the scheduled design every step; "hold" keeps the
-# previous step's design while the scheduled one's (hard) problem is infeasible
+# previous step's design while the scheduled one's (hard) problem is infeasible and the
+# previous one's is solved (status in SOLVED)
 SWITCH_RULES = ("nearest", "hold")
 # every status the DAS puts in a SteeringCommand (names of the DBC's vocabulary)
 STATUSES: tuple[str, ...] = (*(vocabulary.name_of(s) for s in vocabulary.SEVERITY), LOW_SPEED)
@@ -221,8 +224,11 @@ class DasSettings:
     ``GCMPCSettings.qp_norm``: "1-norm" or the tighter "polygon"; validated there).
     ``switch_rule`` (:data:`SWITCH_RULES`): "nearest" (default) solves the scheduled design;
     "hold" (for hard constraints, ``soft=False``): when the scheduled design differs from the
-    previous step's and its problem is infeasible, the previous design's problem is solved and
-    used if it is not (the run stays in a design whose plan was feasible until the new one
+    previous step's and its problem is infeasible, the previous design's problem is solved
+    (its bounds at the measured vx) and used if that solve ends in a solution, status
+    "optimal" or "soft"; an infeasible held problem, a fallback (failed solve, iteration or
+    time limit, failed check) or an answer after the deadline leaves the scheduled design's
+    infeasible result (the run stays in a design whose plan was feasible until the new one
     can be entered; nearest design only, no blend; :meth:`GCMPCController._hold_previous`,
     counted in ``GCMPCController.holds``).
     """
@@ -630,7 +636,11 @@ class GCMPCController:
                        u_ref: np.ndarray | None, du_max: np.ndarray | None,
                        deadline: float, solvers_end: float | None) -> Solution | None:
         """``switch_rule="hold"``: the previous step's design's solution at this step (its
-        bounds at the measured vx), or None when it is infeasible too or no time is left."""
+        bounds at the measured vx), counted in ``holds``; None when no time is left or the
+        solve did not end in a solution: only "optimal" / "soft" (:data:`SOLVED`) are taken;
+        "infeasible" and every fallback (a failed solve, an iteration or time limit, a failed
+        check) leave the scheduled design's result, and so does an answer after the
+        deadline."""
         clock = self._clock
         gp = self._last_gp
         assert gp is not None
@@ -640,7 +650,7 @@ class GCMPCController:
                          deadline=deadline - self._backup_room, clock=clock,
                          solvers_end=solvers_end)
         self._count_cold_restart(sol)
-        if sol.status == INFEASIBLE or clock() > deadline:
+        if sol.status not in SOLVED or clock() > deadline:
             return None
         self.holds += 1
         return sol

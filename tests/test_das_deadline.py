@@ -5,7 +5,8 @@ and jumps between them are solved or fall back to the certified saturated feedba
 whose budget is spent gets the fallback with reason "deadline" (checked with a fake clock: no
 timing assertion here; the timings are in ``python -m testbench.perf controller``), also when
 the budget went to a design's set-up or to an injected slow solver; after ``prepare()`` no step
-sets anything up (counted)."""
+sets anything up (counted). ``switch_rule="hold"``: a held solve that ends in a fallback is not
+used."""
 
 from __future__ import annotations
 
@@ -492,3 +493,82 @@ def test_a_late_solve_gives_the_certified_fallback(ctl, monkeypatch) -> None:
         (0.1 - c._p.b * 0.05) / vx)).constraints.o_at(vx, c._dv))
     assert cmd.Fyf_des == pytest.approx(float(fb.u[0]) * c.spec.force_scale, rel=1e-12)
     assert cmd.cost_bound == pytest.approx(fb.cost_bound * c._cost_scale, rel=1e-12)
+
+
+# ---- switch_rule="hold" ---------------------------------------------------------------------
+# two designs at 20 m/s, 0 and 3 deg (the 0 deg design's hard problem is feasible at the second
+# step's state, whose alpha_r = 2 deg lies in the 3 deg cell); the 3 deg design's solve is made
+# to report "infeasible" (the real solve, its status and reason replaced), as in
+# tests/test_terminal_control_invariant.py
+HOLD_SPEC = dict(vx_grid=(20.0,), alpha_grid_deg=(0.0, 3.0))
+
+
+@pytest.fixture(scope="module")
+def hold_schedule():
+    from gcmpc_fmu.schedule import DesignSpec, load_schedule
+
+    return load_schedule(DesignSpec(**HOLD_SPEC))
+
+
+def _hard(schedule, **kw):  # type: ignore[no-untyped-def]
+    return das.GCMPCController(schedule.spec, schedule=schedule, soft=False, deadline=None,
+                               **kw)
+
+
+def _report_infeasible(ctrl, gp) -> None:  # type: ignore[no-untyped-def]
+    mpc = ctrl._mpc(gp)
+    orig = mpc.solve
+
+    def infeasible(*a, **k):  # type: ignore[no-untyped-def]
+        sol = orig(*a, **k)
+        sol.status, sol.reason = "infeasible", "infeasible"
+        return sol
+
+    mpc.solve = infeasible
+
+
+def _hold_states(schedule):  # type: ignore[no-untyped-def]
+    """The steps' (measurement, driver request): three at alpha_r = 1.4 deg (the 0 deg cell),
+    then one at 1.6 deg (the 3 deg cell), yaw rate 0.1 rad/s, the driver at 0.01 rad: small
+    moves, so the solutions are inside the rate bound (the angle is not the bound's end)."""
+    b = schedule.spec.params.b
+    r = 0.1  # rad/s
+
+    def at(alpha_deg: float) -> VehicleMeasurement:  # alpha_r = atan((vy - b r)/vx)
+        return meas(20.0, 20.0 * math.tan(math.radians(alpha_deg)) + b * r, r)
+
+    return [(at(1.4), 0.01)] * 3 + [(at(1.6), 0.01)]
+
+
+@pytest.mark.parametrize("reason", ["solver-failed", "time-limit", "iteration-limit"])
+def test_a_held_solve_that_ends_in_a_fallback_is_not_used(hold_schedule, reason) -> None:
+    """The held design's solve ending in a fallback (its solve forced to return the library's
+    fallback with ``reason``) is no solution: the step is not a hold (``holds`` stays 0) and
+    the scheduled design's infeasible result stands, the same command as the "nearest" rule's
+    at the same step."""
+    straight, slipping = hold_schedule.points[0]
+    hold, nearest = _hard(hold_schedule, switch_rule="hold"), _hard(hold_schedule)
+    for c in (hold, nearest):
+        _report_infeasible(c, slipping)
+    *before, (m1, d1) = _hold_states(hold_schedule)
+    for m0, d0 in before:
+        for c in (hold, nearest):
+            assert c.step(m0, d0).status == "optimal"
+    held = hold._mpc(straight)
+    calls: list[str] = []
+
+    def failing(x0, o=None, u_prev=None, du_max=None, **k):  # type: ignore[no-untyped-def]
+        calls.append(reason)
+        return held.fallback(x0, o=o, u_prev=u_prev, du_max=du_max, reason=reason)
+
+    held.solve = failing
+    got, want = hold.step(m1, d1), nearest.step(m1, d1)
+    print(f"hold: {got.status}/{got.reason} delta {got.delta!r}; nearest: {want.status}/"
+          f"{want.reason} delta {want.delta!r}")
+    assert calls == [reason]  # the held solve was tried
+    assert hold.holds == 0
+    assert got.status == want.status == "infeasible" and got.reason == want.reason
+    assert got.delta == pytest.approx(want.delta, rel=0.0, abs=1e-12)
+    assert got.Fyf_des == pytest.approx(want.Fyf_des, rel=1e-12, abs=1e-9)
+    assert hold.one_step_model()["F"] is slipping.design.system.F
+    assert hold.reasons == nearest.reasons == {"infeasible": 1}
