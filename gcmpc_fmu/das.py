@@ -62,7 +62,6 @@ nominal peak slips and friction in the bounds.
 from __future__ import annotations
 
 import bisect
-import contextlib
 import dataclasses
 import math
 import numbers
@@ -98,6 +97,8 @@ OPTIMAL = vocabulary.name_of(_S.OPTIMAL)
 SOFT = vocabulary.name_of(_S.SOFT)
 INFEASIBLE = vocabulary.name_of(_S.INFEASIBLE)
 SOLVED = (OPTIMAL, SOFT)  # the statuses of a solver solution (a hold takes only these)
+SOLVER_FAILED = "solver-failed"  # the library's reason of a solver that failed or refused
+assert SOLVER_FAILED in SOLVER_REASONS
 # DasSettings.switch_rule: "nearest" takes the scheduled design every step; "hold" keeps the
 # previous step's design while the scheduled one's (hard) problem is infeasible and the
 # previous one's is solved (status in SOLVED)
@@ -128,6 +129,25 @@ def default_rear_slip_steps(horizon: int) -> int:
 
 
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
+
+
+def is_setup_refusal(exc: BaseException) -> bool:
+    """True for the exception with which a solver refuses a design's set-up in
+    ``GCMPC.prepare`` (a property of the problem's data), as opposed to a programming error.
+
+    Only DAQP refuses there: its set-up (``setup_daqp``: the factorization of H, the bounds)
+    fails for data such as a row with blower > bupper. The C build's model (``CDaqpModel``,
+    DaqpBackend option ``library``; the C controller's DAQP) raises RuntimeError "DAQP (C build)
+    refused the problem: flag F" then. RuntimeError's subclasses NotImplementedError and
+    RecursionError are programming errors, not refusals. Not refusals either: the daqp wheel
+    (its ``Model.setup`` returns the negative flag and raises nothing; the next solve raises
+    RuntimeError inside ``GCMPC.solve``, which reports "solver-failed"), and Clarabel, whose
+    solver is built with the problem (``GCMPC.from_design``, not ``prepare``) and whose
+    constructor errors (a plain ``Exception``, "Bad input data: ..." or "Invalid settings")
+    are structural (dimensions, triangularity, settings): a programming or configuration
+    error, which propagates."""
+    return isinstance(exc, RuntimeError) and not isinstance(exc, (NotImplementedError,
+                                                                  RecursionError))
 
 
 class _Table:
@@ -395,7 +415,10 @@ class GCMPCController:
     ``setups_in_step``: set-ups done inside a step since the last reset (a design's online
     problem and primary solver, the driver model at a speed not yet tabulated; 0 after
     :meth:`prepare` with solvers: no step sets anything up then); ``prepare_time`` [s]: the
-    wall time :meth:`prepare` took.
+    wall time :meth:`prepare` took. ``setup_refused``: {(vx, alpha_hat_r): the solver's
+    message} of the designs whose set-up inside a step the solver refused (each step on one
+    gives its fallback, reason "solver-failed"; :meth:`_setup_in_step`; kept by
+    :meth:`reset`). ``holds``: steps solved on the previous design (``switch_rule="hold"``).
     """
 
     GUARD_TOL = 1e-6  # rad (solver round-off is ~1e-10 rad; the CAN LSB is 1.7e-4 rad)
@@ -460,6 +483,10 @@ class GCMPCController:
         self._vx_ref_max = float(self.spec.vx_grid[-1])
         self._prepared = False
         self.prepare_time = math.nan  # [s] wall time of prepare() (NaN before it)
+        # designs whose set-up inside a step the solver refused (_setup_in_step), by id(gp),
+        # and their refusals by (vx, alpha_hat_r); kept by reset() as the set-ups are
+        self._refused: set[int] = set()
+        self.setup_refused: dict[tuple[float, float], str] = {}
         self.reset()
 
     # ------------------------------------------------------------------------------------
@@ -707,14 +734,28 @@ class GCMPCController:
         primary solver now, before the step's clock check, so that a set-up that spent the
         step's budget gives the certified fallback (reason "deadline") instead of starting a
         solve; counted in ``setups_in_step``. Its time is not bounded by the deadline:
-        :meth:`prepare` before the run leaves none (the bench and the ECU call it). A set-up
-        the solver refuses does not leave the step: the design stays unprepared and its solve
-        fails inside ``GCMPC.solve``, which gives the fallback with reason "solver-failed"
-        (as the C controller does)."""
+        :meth:`prepare` before the run leaves none (the bench and the ECU call it).
+
+        A set-up the solver refuses (:func:`is_setup_refusal`) does not leave the step: the
+        design is recorded in ``setup_refused`` (once: it is not set up again, the refusal
+        is a property of its problem) and every step on it gives its certified saturated
+        feedback, status "fallback", reason "solver-failed", without a solve (the C
+        controller's answer on a design whose DAQP set-up failed; no backup either, as in C).
+        Any other exception propagates: a programming error must not look like a solver's
+        refusal."""
+        key = id(gp)
+        mpc = self._mpcs.get(key)
+        if mpc is not None and key in self._refused:
+            return mpc  # refused before: not tried again, not counted
         self.setups_in_step += 1
         mpc = self._mpc(gp)
-        with contextlib.suppress(Exception):  # refused by the solver: its solve reports it
+        try:
             mpc.prepare(backup=False)
+        except Exception as exc:
+            if not is_setup_refusal(exc):
+                raise
+            self._refused.add(key)
+            self.setup_refused[(gp.vx, gp.alpha_hat_r)] = f"{type(exc).__name__}: {exc}"
         return mpc
 
     def _count_cold_restart(self, sol: Solution) -> None:
@@ -835,15 +876,18 @@ class GCMPCController:
         for gp, w in blend:
             cons = gp.constraints
             mpc = self._mpcs.get(id(gp))
-            if mpc is None or not mpc.ready:  # not prepared: set up here, counted
+            if mpc is None or not mpc.ready:  # not prepared: set up here, counted (once)
                 mpc = self._setup_in_step(gp)
+            refused = id(gp) in self._refused
             last = self._last_mpc
-            if last is not None and mpc is not last:  # a schedule switch: start the new
-                mpc.warm_start_from(last)  # design from the last one's working set
+            if last is not None and mpc is not last and not refused:  # a schedule switch:
+                mpc.warm_start_from(last)  # start the new design from the last working set
             self._last_mpc = mpc
             o = cons.o_at(vx, self._dv)
             if clock() >= deadline:  # no time left for a solve: the certified fallback
                 sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
+            elif refused:  # its set-up was refused (_setup_in_step): no solve, the fallback
+                sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=SOLVER_FAILED)
             else:
                 sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max,
                                 deadline=deadline - self._backup_room, clock=clock,
@@ -852,7 +896,8 @@ class GCMPCController:
                 if clock() > deadline:  # the answer came too late: not used
                     sol = self._late(mpc, sol, x0, o, u_ref, du_max)
             if (sol.status == INFEASIBLE and st.switch_rule == "hold" and len(blend) == 1
-                    and last is not None and mpc is not last and self._last_gp is not None):
+                    and last is not None and mpc is not last and self._last_gp is not None
+                    and id(self._last_gp) not in self._refused):
                 held = self._hold_previous(last, vx, x0, u_ref, du_max, deadline, solvers_end)
                 if held is not None:
                     sol, gp, mpc = held, self._last_gp, last

@@ -5,8 +5,9 @@ and jumps between them are solved or fall back to the certified saturated feedba
 whose budget is spent gets the fallback with reason "deadline" (checked with a fake clock: no
 timing assertion here; the timings are in ``python -m testbench.perf controller``), also when
 the budget went to a design's set-up or to an injected slow solver; after ``prepare()`` no step
-sets anything up (counted). ``switch_rule="hold"``: a held solve that ends in a fallback is not
-used."""
+sets anything up (counted); a set-up the solver refuses gives "solver-failed" and is tried once,
+any other set-up error propagates. ``switch_rule="hold"``: a held solve that ends in a fallback
+is not used."""
 
 from __future__ import annotations
 
@@ -445,24 +446,101 @@ def test_a_set_up_that_spends_the_budget_gives_the_fallback(ctl, monkeypatch) ->
     assert cmd.reason != "deadline" and solves == [1] and c.setups_in_step == 2
 
 
-def test_a_set_up_the_solver_refuses_gives_the_fallback_not_an_exception(ctl, monkeypatch) -> None:
-    """A design whose DAQP set-up raises (as the C DAQP build's model does on a problem it
-    refuses) inside a step of a controller that was not prepared: the step returns the
-    certified fallback with reason "solver-failed", every time, and never raises. (No backup,
-    as in C, and no deadline: the reason is then the refused set-up's whatever the load.)"""
+def test_a_set_up_the_solver_refuses_gives_the_fallback_once(ctl, monkeypatch) -> None:
+    """A design whose DAQP set-up the solver refuses (as the C DAQP build's model does,
+    ``CDaqpModel.setup``: RuntimeError) inside a step of a controller that was not prepared:
+    the step returns the certified fallback with reason "solver-failed", every time, never
+    raises, and the refusal is recorded once: the set-up is tried once and counted once in
+    ``setups_in_step``, not again in later steps nor after a reset. (No backup, as in C, and
+    no deadline: the reason is then the refused set-up's whatever the load.)"""
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    c = make_controller("gcmpc", schedule=ctl.schedule, backup=None, deadline=None, **GRID)
+    tries: list[int] = []
+    msg = "DAQP (C build) refused the problem: flag -1"
+
+    def refuse(self) -> None:  # type: ignore[no-untyped-def]
+        tries.append(1)
+        raise RuntimeError(msg)
+
+    monkeypatch.setattr(DaqpBackend, "_setup", refuse)
+    m = meas(20.0, 0.1, 0.05)
+    gp = c.schedule.select(20.0, math.atan((0.1 - c._p.b * 0.05) / 20.0))
+    prev: float | None = None
+    first = None
+    for k in range(4):
+        if k == 2:  # the design once and the driver model at 20 m/s (not tabulated either)
+            assert c.setups_in_step == 2 and c.reasons == {"solver-failed": 2}
+            c.reset()  # keeps the record, as it keeps what is set up
+            prev = None
+        cmd = c.step(m, 0.02)
+        check(cmd, prev, c.rate_step(20.0))
+        assert cmd.status == "fallback" and cmd.reason == "solver-failed"
+        assert math.isfinite(cmd.cost_bound)
+        prev = cmd.delta
+        if k == 0:
+            first = (cmd.Fyf_des, c._last_model[1].copy())
+    assert tries == [1], tries  # set up once, refused once
+    assert c.setups_in_step == 0 and c.reasons == {"solver-failed": 2}  # (since the reset)
+    assert c.setup_refused == {(gp.vx, gp.alpha_hat_r): f"RuntimeError: {msg}"}
+    # the first step's answer is the design's saturated feedback, the library's for its x0
+    assert first is not None
+    fb = c._mpcs[id(gp)].fallback(first[1], o=gp.constraints.o_at(20.0, c._dv))
+    assert first[0] == pytest.approx(float(fb.u[0]) * c.spec.force_scale, rel=1e-12)
+
+
+def test_a_broken_backend_set_up_is_not_taken_for_a_refusal(ctl, monkeypatch) -> None:
+    """A set-up that fails with a programming error (a TypeError of a broken backend) is not
+    a solver's refusal: it propagates from the step (it would otherwise show only as a
+    permanent "solver-failed" fallback), and nothing is recorded as refused."""
     from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
 
     c = make_controller("gcmpc", schedule=ctl.schedule, backup=None, deadline=None, **GRID)
 
-    def refuse(self) -> None:  # type: ignore[no-untyped-def]
-        raise RuntimeError("refused the problem")
+    def broken(self) -> None:  # type: ignore[no-untyped-def]
+        raise TypeError("unsupported operand type(s) (a bug)")
 
-    monkeypatch.setattr(DaqpBackend, "_setup", refuse)
-    for _ in range(2):
-        cmd = c.step(meas(20.0, 0.1, 0.05), 0.02)
-        check(cmd, None, 0.0)
-        assert cmd.status == "fallback" and cmd.reason == "solver-failed"
-        assert math.isfinite(cmd.cost_bound)
+    monkeypatch.setattr(DaqpBackend, "_setup", broken)
+    with pytest.raises(TypeError, match="a bug"):
+        c.step(meas(20.0, 0.1, 0.05), 0.02)
+    assert c.setup_refused == {}
+
+
+def test_the_refusal_predicate_on_the_solvers_real_errors() -> None:
+    """``das.is_setup_refusal`` on what the solvers really raise: the C DAQP build's model
+    (``CDaqpModel``, the Python backend's C DAQP) refusing a row with blower > bupper is a
+    refusal; Clarabel's constructor error on inconsistent data (a plain Exception, structural:
+    a programming error in this code) is not, nor are the usual programming errors."""
+    import clarabel
+    import scipy.sparse as sp
+
+    P = sp.csc_matrix(np.eye(2))
+    A = sp.csc_matrix(np.ones((3, 2)))
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    with pytest.raises(Exception) as got:  # 3 rows, a cone of 2
+        clarabel.DefaultSolver(P, np.zeros(2), A, np.zeros(3), [clarabel.NonnegativeConeT(2)],
+                               st)
+    print(f"clarabel: {got.type.__name__}: {got.value}")
+    assert not das.is_setup_refusal(got.value)
+    for bug in (TypeError("x"), ValueError("x"), AttributeError("x"), KeyError("x"),
+                NotImplementedError("x"), RecursionError("x")):
+        assert not das.is_setup_refusal(bug), bug
+    try:
+        from fmu_build.build import FmuBuildError
+        from fmu_build.controller.daqp_c import daqp_model_library
+
+        lib = daqp_model_library()
+    except (FmuBuildError, OSError) as exc:  # no C compiler here: that half not checked
+        pytest.skip(f"no C DAQP build: {exc}")
+    from gcmpc_fmu.gcmpc.backend_daqp import CDaqpModel
+
+    with pytest.raises(RuntimeError) as got:  # 1 <= x_0 + x_1 <= 0: refused
+        CDaqpModel(str(lib)).setup(np.eye(2), np.zeros(2), np.ones((1, 2)),
+                                   np.array([1e30, 1e30, 0.0]), np.array([-1e30, -1e30, 1.0]),
+                                   np.zeros(3, dtype=np.int32))
+    print(f"C DAQP: {got.type.__name__}: {got.value}")
+    assert das.is_setup_refusal(got.value)
 
 
 def test_a_late_solve_gives_the_certified_fallback(ctl, monkeypatch) -> None:
