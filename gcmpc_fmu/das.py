@@ -150,6 +150,21 @@ def is_setup_refusal(exc: BaseException) -> bool:
                                                                   RecursionError))
 
 
+@dataclass(frozen=True)
+class _StepModel:
+    """What one step takes from one grid point's design model
+    (:meth:`GCMPCController._step_model`): ``beta_of(u)``, the front slip's reference beta_f
+    [rad] under the planned force u [scaled] (the measured beta_f for ``front_angle="start"``),
+    and the rate bound's force interval (``u_ref``, ``du_max`` [scaled], None without a rate
+    limit) given to that design's solve; ``empty``: that interval was empty (counted in
+    ``rate_stats["empty"]`` for the model the step uses)."""
+
+    beta_of: Callable[[float], float]
+    u_ref: np.ndarray | None
+    du_max: np.ndarray | None
+    empty: bool
+
+
 class _Table:
     """Piecewise-linear y(x) on a sorted table, for one float at a time: the value of
     ``np.interp(x, xp, fp)`` (ends held; same formula, so the same float) without numpy's
@@ -245,12 +260,14 @@ class DasSettings:
     ``switch_rule`` (:data:`SWITCH_RULES`): "nearest" (default) solves the scheduled design;
     "hold" (for hard constraints, ``soft=False``): when the scheduled design differs from the
     previous step's and its problem is infeasible, the previous design's problem is solved
-    (its bounds at the measured vx) and used if that solve ends in a solution, status
-    "optimal" or "soft"; an infeasible held problem, a fallback (failed solve, iteration or
-    time limit, failed check) or an answer after the deadline leaves the scheduled design's
-    infeasible result (the run stays in a design whose plan was feasible until the new one
-    can be entered; nearest design only, no blend; :meth:`GCMPCController._hold_previous`,
-    counted in ``GCMPCController.holds``).
+    (its bounds at the measured vx, the rate bound's force interval from its own model) and
+    used if that solve ends in a solution, status "optimal" or "soft"; an infeasible held
+    problem, a fallback (failed solve, iteration or time limit, failed check) or an answer
+    after the deadline leaves the scheduled design's infeasible result. A step that holds
+    takes everything after the solve from the held design: the mid-step slip of the angle,
+    the end-slip branch check, the bounds, ``one_step_model`` (the run stays in a design
+    whose plan was feasible until the new one can be entered; nearest design only, no blend;
+    :meth:`GCMPCController._hold_previous`, counted in ``GCMPCController.holds``).
     """
 
     vx_min: float = 3.0
@@ -594,7 +611,19 @@ class GCMPCController:
                      u_prev: np.ndarray | None, mid: bool = False,
                      ends: tuple[float, float, float] | None = None
                      ) -> tuple[np.ndarray, np.ndarray]:
-        """(u_ref, du_max) [scaled force] for |delta - delta_prev| <= h (see module doc).
+        """(u_ref, du_max) of :meth:`_force_interval`, an empty interval counted in
+        ``rate_stats["empty"]``."""
+        u_ref, du_max, empty = self._force_interval(beta_of, h, s_F, u_prev, mid, ends)
+        if empty:
+            self.rate_stats["empty"] += 1
+        return u_ref, du_max
+
+    def _force_interval(self, beta_of: Callable[[float], float] | float, h: float, s_F: float,
+                        u_prev: np.ndarray | None, mid: bool = False,
+                        ends: tuple[float, float, float] | None = None
+                        ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(u_ref, du_max, empty) [scaled force] for |delta - delta_prev| <= h (see module doc;
+        ``empty``: no commandable slip within the rate, not counted here).
 
         ``beta_of(u)``: the front slip's reference beta_f [rad] under the planned force u (the
         measured beta_f for ``front_angle="start"``; the mid-step prediction for "mid-step",
@@ -635,12 +664,41 @@ class GCMPCController:
         f_hi, a_lo = end(d_hi)
         f_lo, a_hi = end(d_lo)
         if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
-            self.rate_stats["empty"] += 1  # end of the branch (the guard clamps the angle)
-            return np.array([end(d_held)[0]]), np.zeros(1)
+            # end of the branch (the guard clamps the angle)
+            return np.array([end(d_held)[0]]), np.zeros(1), True
         f_lo = f_lo if a_hi < a_inv else -math.inf
         f_hi = f_hi if a_lo > -a_inv else math.inf
         u_ref = min(max(float(u_prev[0]), f_lo), f_hi)
-        return np.array([u_ref]), np.array([max(min(u_ref - f_lo, f_hi - u_ref), 0.0)])
+        return (np.array([u_ref]), np.array([max(min(u_ref - f_lo, f_hi - u_ref), 0.0)]),
+                False)
+
+    def _step_model(self, gp: GridPoint, x0: np.ndarray, vx: float, beta_f: float, h: float,
+                    ends: tuple[float, float, float] | None, d_act: float | None,
+                    mid: bool) -> _StepModel:
+        """The quantities of this step that come from the design model of ``gp``: with
+        ``front_angle="mid-step"`` (``mid``) the mid-step slip beta_f = atan((c0 + c1 u)/vx)
+        of its nominal prediction (:meth:`_mid_coefficients`), and the rate bound's force
+        interval (``ends``: :meth:`angle_interval`, None without a rate limit) computed with
+        that slip. One helper for the scheduled design and for a held one
+        (``switch_rule="hold"``), so that a step's solve, its angle and its model all come
+        from one design."""
+        if mid:  # beta_f at mid-step = atan((c0 + c1 u) / vx), affine in the planned force
+            c0, c1 = self._mid_coefficients(gp, x0)
+
+            def beta_of(u: float) -> float:
+                return math.atan((c0 + c1 * u) / vx)
+        else:
+            def beta_of(u: float) -> float:  # the measured slip whatever the force
+                return beta_f
+
+        if ends is None:
+            return _StepModel(beta_of, self._u_prev, None, False)
+        # with an actuator the rate range is centred on the held command's average (the wheel
+        # keeps moving towards the previous command), not on the previous force
+        u_ref, du_max, empty = self._force_interval(
+            beta_of, h, self.spec.force_scale, self._u_prev if d_act is None else None, mid,
+            ends)
+        return _StepModel(beta_of, u_ref, du_max, empty)
 
     def _mpc(self, gp: GridPoint) -> GCMPC:
         key = id(gp)
@@ -663,11 +721,12 @@ class GCMPCController:
                        u_ref: np.ndarray | None, du_max: np.ndarray | None,
                        deadline: float, solvers_end: float | None) -> Solution | None:
         """``switch_rule="hold"``: the previous step's design's solution at this step (its
-        bounds at the measured vx), counted in ``holds``; None when no time is left or the
-        solve did not end in a solution: only "optimal" / "soft" (:data:`SOLVED`) are taken;
-        "infeasible" and every fallback (a failed solve, an iteration or time limit, a failed
-        check) leave the scheduled design's result, and so does an answer after the
-        deadline."""
+        bounds at the measured vx; ``u_ref`` / ``du_max``: the rate bound's force interval of
+        that design's model, :meth:`_step_model`), counted in ``holds``; None when no time is
+        left or the solve did not end in a solution: only "optimal" / "soft" (:data:`SOLVED`)
+        are taken; "infeasible" and every fallback (a failed solve, an iteration or time
+        limit, a failed check) leave the scheduled design's result, and so does an answer
+        after the deadline."""
         clock = self._clock
         gp = self._last_gp
         assert gp is not None
@@ -853,24 +912,14 @@ class GCMPCController:
             blend = ((self.schedule.select(vx, alpha_r), 1.0),)
         gp_main = max(blend, key=lambda gw: gw[1])[0]  # the largest blend weight's: the model
         mid = st.front_angle == "mid-step"
-
-        if mid:  # beta_f at mid-step = atan((c0 + c1 u) / vx), affine in the planned force
-            c0, c1 = self._mid_coefficients(gp_main, x0)
-
-        def beta_of(u: float) -> float:  # the front slip's reference under the force u
-            return math.atan((c0 + c1 * u) / vx) if mid else beta_f
-
-        beta_ref = beta_f
-        u_ref, du_max = self._u_prev, None
         d_act = self._actual_angle(dd)  # None without an actuator model
         ends = self.angle_interval(h, d_act) if math.isfinite(h) else None
         if ends is not None:
             self.rate_stats["steps"] += 1
-            # with an actuator the rate range is centred on the held command's average (the
-            # wheel keeps moving towards the previous command), not on the previous force
-            u_ref, du_max = self._force_bound(beta_of, h, s_F,
-                                              self._u_prev if d_act is None else None, mid,
-                                              ends)
+        # the model's slip and the rate bound's force interval (every blended design gets
+        # gp_main's); a hold replaces both with the held design's (_step_model)
+        model = self._step_model(gp_main, x0, vx, beta_f, h, ends, d_act, mid)
+        u_ref, du_max = model.u_ref, model.du_max
         Fyf, worst, slack, cb, du_slack, reason = 0.0, OPTIMAL, 0.0, 0.0, 0.0, ""
         cons = None
         for gp, w in blend:
@@ -895,13 +944,18 @@ class GCMPCController:
                 self._count_cold_restart(sol)
                 if clock() > deadline:  # the answer came too late: not used
                     sol = self._late(mpc, sol, x0, o, u_ref, du_max)
+            held_gp = self._last_gp
             if (sol.status == INFEASIBLE and st.switch_rule == "hold" and len(blend) == 1
-                    and last is not None and mpc is not last and self._last_gp is not None
-                    and id(self._last_gp) not in self._refused):
-                held = self._hold_previous(last, vx, x0, u_ref, du_max, deadline, solvers_end)
+                    and last is not None and mpc is not last and held_gp is not None
+                    and id(held_gp) not in self._refused):
+                # the held design's own slip and force interval: its solve, the angle and the
+                # step's model all come from it if it is used
+                held_model = self._step_model(held_gp, x0, vx, beta_f, h, ends, d_act, mid)
+                held = self._hold_previous(last, vx, x0, held_model.u_ref, held_model.du_max,
+                                           deadline, solvers_end)
                 if held is not None:
-                    sol, gp, mpc = held, self._last_gp, last
-                    cons, gp_main = gp.constraints, gp
+                    sol, gp, mpc = held, held_gp, last
+                    cons, gp_main, model = gp.constraints, gp, held_model
                     self._last_mpc = last
             self._last_gp = gp
             du_slack = max(du_slack, float(sol.du_slack))
@@ -916,6 +970,10 @@ class GCMPCController:
             slack = max(slack, float(sol.slack))
             cb = max(cb, float(sol.cost_bound))
         assert cons is not None
+        if model.empty:  # the force interval of the model the step used was empty
+            self.rate_stats["empty"] += 1
+        beta_of = model.beta_of  # the slip under a planned force, of the model used
+        beta_ref = beta_f
         bounds = cons.bounds(vx)
         Fyf = min(max(Fyf, -cons.Fyf_max), cons.Fyf_max)
         branch_moved = False

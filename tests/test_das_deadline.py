@@ -6,7 +6,8 @@ whose budget is spent gets the fallback with reason "deadline" (checked with a f
 timing assertion here; the timings are in ``python -m testbench.perf controller``), also when
 the budget went to a design's set-up or to an injected slow solver; after ``prepare()`` no step
 sets anything up (counted); a set-up the solver refuses gives "solver-failed" and is tried once,
-any other set-up error propagates. ``switch_rule="hold"``: a held solve that ends in a fallback
+any other set-up error propagates. ``switch_rule="hold"``: a step that holds takes its force
+interval and its angle from the held design's model, and a held solve that ends in a fallback
 is not used."""
 
 from __future__ import annotations
@@ -588,6 +589,18 @@ def hold_schedule():
     return load_schedule(DesignSpec(**HOLD_SPEC))
 
 
+class _Pinned:
+    """A schedule stand-in that hands out one grid point for every (vx, alpha_r): a
+    controller pinned to that design (``GCMPCController.step`` reads ``select`` only without
+    blend bands)."""
+
+    def __init__(self, gp) -> None:  # type: ignore[no-untyped-def]
+        self.gp = gp
+
+    def select(self, vx: float, alpha_r: float):  # type: ignore[no-untyped-def]
+        return self.gp
+
+
 def _hard(schedule, **kw):  # type: ignore[no-untyped-def]
     return das.GCMPCController(schedule.spec, schedule=schedule, soft=False, deadline=None,
                                **kw)
@@ -616,6 +629,36 @@ def _hold_states(schedule):  # type: ignore[no-untyped-def]
         return meas(20.0, 20.0 * math.tan(math.radians(alpha_deg)) + b * r, r)
 
     return [(at(1.4), 0.01)] * 3 + [(at(1.6), 0.01)]
+
+
+def test_a_hold_step_commands_what_the_held_design_alone_commands(hold_schedule) -> None:
+    """A step that holds (default front_angle "mid-step") takes everything from the held design:
+    the force interval of its solve and the mid-step slip of its angle. Its command equals the
+    one of a controller pinned to the held design through the same steps (the scheduled
+    design's model gives another mid-step slip here: mixing the two moved the angle by
+    2.7e-6 rad and the force by 0.06 N)."""
+    straight, slipping = hold_schedule.points[0]
+    hold = _hard(hold_schedule, switch_rule="hold")
+    _report_infeasible(hold, slipping)
+    pinned = _hard(hold_schedule)
+    pinned.schedule = _Pinned(straight)
+    *before, (m1, d1) = _hold_states(hold_schedule)
+    for m0, d0 in before:
+        for c in (hold, pinned):
+            assert c.step(m0, d0).status == "optimal"
+    got, want = hold.step(m1, d1), pinned.step(m1, d1)
+    print(f"hold: delta {got.delta!r} Fyf {got.Fyf_des!r} {got.status}; "
+          f"pinned: delta {want.delta!r} Fyf {want.Fyf_des!r} {want.status}")
+    assert hold.holds == 1 and got.status == want.status == "optimal"
+    assert hold.one_step_model()["F"] is straight.design.system.F
+    assert got.Fyf_des == pytest.approx(want.Fyf_des, rel=1e-12, abs=1e-9)  # N
+    assert got.delta == pytest.approx(want.delta, rel=0.0, abs=1e-12)  # rad
+    assert got.cost_bound == pytest.approx(want.cost_bound, rel=1e-12)
+    assert hold.rate_stats == pinned.rate_stats
+    x0 = hold._last_model[1]
+    c_held, c_sched = hold._mid_coefficients(straight, x0), hold._mid_coefficients(slipping, x0)
+    print(f"mid-step (c0, c1): held {c_held}, scheduled {c_sched}")
+    assert abs(c_held[0] - c_sched[0]) > 1e-6 or abs(c_held[1] - c_sched[1]) > 1e-6
 
 
 @pytest.mark.parametrize("reason", ["solver-failed", "time-limit", "iteration-limit"])
