@@ -62,7 +62,6 @@ nominal peak slips and friction in the bounds.
 from __future__ import annotations
 
 import bisect
-import contextlib
 import dataclasses
 import math
 import numbers
@@ -95,9 +94,14 @@ _S = vocabulary.SolverStatus
 LOW_SPEED = vocabulary.name_of(_S.PASSTHROUGH_LOW_SPEED)
 FALLBACK = vocabulary.name_of(_S.FALLBACK)
 OPTIMAL = vocabulary.name_of(_S.OPTIMAL)
+SOFT = vocabulary.name_of(_S.SOFT)
 INFEASIBLE = vocabulary.name_of(_S.INFEASIBLE)
+SOLVED = (OPTIMAL, SOFT)  # the statuses of a solver solution (a hold takes only these)
+SOLVER_FAILED = "solver-failed"  # the library's reason of a solver that failed or refused
+assert SOLVER_FAILED in SOLVER_REASONS
 # DasSettings.switch_rule: "nearest" takes the scheduled design every step; "hold" keeps the
-# previous step's design while the scheduled one's (hard) problem is infeasible
+# previous step's design while the scheduled one's (hard) problem is infeasible and the
+# previous one's is solved (status in SOLVED)
 SWITCH_RULES = ("nearest", "hold")
 # every status the DAS puts in a SteeringCommand (names of the DBC's vocabulary)
 STATUSES: tuple[str, ...] = (*(vocabulary.name_of(s) for s in vocabulary.SEVERITY), LOW_SPEED)
@@ -125,6 +129,40 @@ def default_rear_slip_steps(horizon: int) -> int:
 
 
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
+
+
+def is_setup_refusal(exc: BaseException) -> bool:
+    """True for the exception with which a solver refuses a design's set-up in
+    ``GCMPC.prepare`` (a property of the problem's data), as opposed to a programming error.
+
+    Only DAQP refuses there: its set-up (``setup_daqp``: the factorization of H, the bounds)
+    fails for data such as a row with blower > bupper. The C build's model (``CDaqpModel``,
+    DaqpBackend option ``library``; the C controller's DAQP) raises RuntimeError "DAQP (C build)
+    refused the problem: flag F" then. RuntimeError's subclasses NotImplementedError and
+    RecursionError are programming errors, not refusals. Not refusals either: the daqp wheel
+    (its ``Model.setup`` returns the negative flag and raises nothing; the next solve raises
+    RuntimeError inside ``GCMPC.solve``, which reports "solver-failed"), and Clarabel, whose
+    solver is built with the problem (``GCMPC.from_design``, not ``prepare``) and whose
+    constructor errors (a plain ``Exception``, "Bad input data: ..." or "Invalid settings")
+    are structural (dimensions, triangularity, settings): a programming or configuration
+    error, which propagates."""
+    return isinstance(exc, RuntimeError) and not isinstance(exc, (NotImplementedError,
+                                                                  RecursionError))
+
+
+@dataclass(frozen=True)
+class _StepModel:
+    """What one step takes from one grid point's design model
+    (:meth:`GCMPCController._step_model`): ``beta_of(u)``, the front slip's reference beta_f
+    [rad] under the planned force u [scaled] (the measured beta_f for ``front_angle="start"``),
+    and the rate bound's force interval (``u_ref``, ``du_max`` [scaled], None without a rate
+    limit) given to that design's solve; ``empty``: that interval was empty (counted in
+    ``rate_stats["empty"]`` for the model the step uses)."""
+
+    beta_of: Callable[[float], float]
+    u_ref: np.ndarray | None
+    du_max: np.ndarray | None
+    empty: bool
 
 
 class _Table:
@@ -221,10 +259,15 @@ class DasSettings:
     ``GCMPCSettings.qp_norm``: "1-norm" or the tighter "polygon"; validated there).
     ``switch_rule`` (:data:`SWITCH_RULES`): "nearest" (default) solves the scheduled design;
     "hold" (for hard constraints, ``soft=False``): when the scheduled design differs from the
-    previous step's and its problem is infeasible, the previous design's problem is solved and
-    used if it is not (the run stays in a design whose plan was feasible until the new one
-    can be entered; nearest design only, no blend; :meth:`GCMPCController._hold_previous`,
-    counted in ``GCMPCController.holds``).
+    previous step's and its problem is infeasible, the previous design's problem is solved
+    (its bounds at the measured vx, the rate bound's force interval from its own model) and
+    used if that solve ends in a solution, status "optimal" or "soft"; an infeasible held
+    problem, a fallback (failed solve, iteration or time limit, failed check) or an answer
+    after the deadline leaves the scheduled design's infeasible result. A step that holds
+    takes everything after the solve from the held design: the mid-step slip of the angle,
+    the end-slip branch check, the bounds, ``one_step_model`` (the run stays in a design
+    whose plan was feasible until the new one can be entered; nearest design only, no blend;
+    :meth:`GCMPCController._hold_previous`, counted in ``GCMPCController.holds``).
     """
 
     vx_min: float = 3.0
@@ -389,7 +432,10 @@ class GCMPCController:
     ``setups_in_step``: set-ups done inside a step since the last reset (a design's online
     problem and primary solver, the driver model at a speed not yet tabulated; 0 after
     :meth:`prepare` with solvers: no step sets anything up then); ``prepare_time`` [s]: the
-    wall time :meth:`prepare` took.
+    wall time :meth:`prepare` took. ``setup_refused``: {(vx, alpha_hat_r): the solver's
+    message} of the designs whose set-up inside a step the solver refused (each step on one
+    gives its fallback, reason "solver-failed"; :meth:`_setup_in_step`; kept by
+    :meth:`reset`). ``holds``: steps solved on the previous design (``switch_rule="hold"``).
     """
 
     GUARD_TOL = 1e-6  # rad (solver round-off is ~1e-10 rad; the CAN LSB is 1.7e-4 rad)
@@ -454,6 +500,10 @@ class GCMPCController:
         self._vx_ref_max = float(self.spec.vx_grid[-1])
         self._prepared = False
         self.prepare_time = math.nan  # [s] wall time of prepare() (NaN before it)
+        # designs whose set-up inside a step the solver refused (_setup_in_step), by id(gp),
+        # and their refusals by (vx, alpha_hat_r); kept by reset() as the set-ups are
+        self._refused: set[int] = set()
+        self.setup_refused: dict[tuple[float, float], str] = {}
         self.reset()
 
     # ------------------------------------------------------------------------------------
@@ -561,7 +611,19 @@ class GCMPCController:
                      u_prev: np.ndarray | None, mid: bool = False,
                      ends: tuple[float, float, float] | None = None
                      ) -> tuple[np.ndarray, np.ndarray]:
-        """(u_ref, du_max) [scaled force] for |delta - delta_prev| <= h (see module doc).
+        """(u_ref, du_max) of :meth:`_force_interval`, an empty interval counted in
+        ``rate_stats["empty"]``."""
+        u_ref, du_max, empty = self._force_interval(beta_of, h, s_F, u_prev, mid, ends)
+        if empty:
+            self.rate_stats["empty"] += 1
+        return u_ref, du_max
+
+    def _force_interval(self, beta_of: Callable[[float], float] | float, h: float, s_F: float,
+                        u_prev: np.ndarray | None, mid: bool = False,
+                        ends: tuple[float, float, float] | None = None
+                        ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(u_ref, du_max, empty) [scaled force] for |delta - delta_prev| <= h (see module doc;
+        ``empty``: no commandable slip within the rate, not counted here).
 
         ``beta_of(u)``: the front slip's reference beta_f [rad] under the planned force u (the
         measured beta_f for ``front_angle="start"``; the mid-step prediction for "mid-step",
@@ -602,12 +664,41 @@ class GCMPCController:
         f_hi, a_lo = end(d_hi)
         f_lo, a_hi = end(d_lo)
         if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
-            self.rate_stats["empty"] += 1  # end of the branch (the guard clamps the angle)
-            return np.array([end(d_held)[0]]), np.zeros(1)
+            # end of the branch (the guard clamps the angle)
+            return np.array([end(d_held)[0]]), np.zeros(1), True
         f_lo = f_lo if a_hi < a_inv else -math.inf
         f_hi = f_hi if a_lo > -a_inv else math.inf
         u_ref = min(max(float(u_prev[0]), f_lo), f_hi)
-        return np.array([u_ref]), np.array([max(min(u_ref - f_lo, f_hi - u_ref), 0.0)])
+        return (np.array([u_ref]), np.array([max(min(u_ref - f_lo, f_hi - u_ref), 0.0)]),
+                False)
+
+    def _step_model(self, gp: GridPoint, x0: np.ndarray, vx: float, beta_f: float, h: float,
+                    ends: tuple[float, float, float] | None, d_act: float | None,
+                    mid: bool) -> _StepModel:
+        """The quantities of this step that come from the design model of ``gp``: with
+        ``front_angle="mid-step"`` (``mid``) the mid-step slip beta_f = atan((c0 + c1 u)/vx)
+        of its nominal prediction (:meth:`_mid_coefficients`), and the rate bound's force
+        interval (``ends``: :meth:`angle_interval`, None without a rate limit) computed with
+        that slip. One helper for the scheduled design and for a held one
+        (``switch_rule="hold"``), so that a step's solve, its angle and its model all come
+        from one design."""
+        if mid:  # beta_f at mid-step = atan((c0 + c1 u) / vx), affine in the planned force
+            c0, c1 = self._mid_coefficients(gp, x0)
+
+            def beta_of(u: float) -> float:
+                return math.atan((c0 + c1 * u) / vx)
+        else:
+            def beta_of(u: float) -> float:  # the measured slip whatever the force
+                return beta_f
+
+        if ends is None:
+            return _StepModel(beta_of, self._u_prev, None, False)
+        # with an actuator the rate range is centred on the held command's average (the wheel
+        # keeps moving towards the previous command), not on the previous force
+        u_ref, du_max, empty = self._force_interval(
+            beta_of, h, self.spec.force_scale, self._u_prev if d_act is None else None, mid,
+            ends)
+        return _StepModel(beta_of, u_ref, du_max, empty)
 
     def _mpc(self, gp: GridPoint) -> GCMPC:
         key = id(gp)
@@ -630,7 +721,12 @@ class GCMPCController:
                        u_ref: np.ndarray | None, du_max: np.ndarray | None,
                        deadline: float, solvers_end: float | None) -> Solution | None:
         """``switch_rule="hold"``: the previous step's design's solution at this step (its
-        bounds at the measured vx), or None when it is infeasible too or no time is left."""
+        bounds at the measured vx; ``u_ref`` / ``du_max``: the rate bound's force interval of
+        that design's model, :meth:`_step_model`), counted in ``holds``; None when no time is
+        left or the solve did not end in a solution: only "optimal" / "soft" (:data:`SOLVED`)
+        are taken; "infeasible" and every fallback (a failed solve, an iteration or time
+        limit, a failed check) leave the scheduled design's result, and so does an answer
+        after the deadline."""
         clock = self._clock
         gp = self._last_gp
         assert gp is not None
@@ -640,7 +736,7 @@ class GCMPCController:
                          deadline=deadline - self._backup_room, clock=clock,
                          solvers_end=solvers_end)
         self._count_cold_restart(sol)
-        if sol.status == INFEASIBLE or clock() > deadline:
+        if sol.status not in SOLVED or clock() > deadline:
             return None
         self.holds += 1
         return sol
@@ -697,14 +793,28 @@ class GCMPCController:
         primary solver now, before the step's clock check, so that a set-up that spent the
         step's budget gives the certified fallback (reason "deadline") instead of starting a
         solve; counted in ``setups_in_step``. Its time is not bounded by the deadline:
-        :meth:`prepare` before the run leaves none (the bench and the ECU call it). A set-up
-        the solver refuses does not leave the step: the design stays unprepared and its solve
-        fails inside ``GCMPC.solve``, which gives the fallback with reason "solver-failed"
-        (as the C controller does)."""
+        :meth:`prepare` before the run leaves none (the bench and the ECU call it).
+
+        A set-up the solver refuses (:func:`is_setup_refusal`) does not leave the step: the
+        design is recorded in ``setup_refused`` (once: it is not set up again, the refusal
+        is a property of its problem) and every step on it gives its certified saturated
+        feedback, status "fallback", reason "solver-failed", without a solve (the C
+        controller's answer on a design whose DAQP set-up failed; no backup either, as in C).
+        Any other exception propagates: a programming error must not look like a solver's
+        refusal."""
+        key = id(gp)
+        mpc = self._mpcs.get(key)
+        if mpc is not None and key in self._refused:
+            return mpc  # refused before: not tried again, not counted
         self.setups_in_step += 1
         mpc = self._mpc(gp)
-        with contextlib.suppress(Exception):  # refused by the solver: its solve reports it
+        try:
             mpc.prepare(backup=False)
+        except Exception as exc:
+            if not is_setup_refusal(exc):
+                raise
+            self._refused.add(key)
+            self.setup_refused[(gp.vx, gp.alpha_hat_r)] = f"{type(exc).__name__}: {exc}"
         return mpc
 
     def _count_cold_restart(self, sol: Solution) -> None:
@@ -802,38 +912,31 @@ class GCMPCController:
             blend = ((self.schedule.select(vx, alpha_r), 1.0),)
         gp_main = max(blend, key=lambda gw: gw[1])[0]  # the largest blend weight's: the model
         mid = st.front_angle == "mid-step"
-
-        if mid:  # beta_f at mid-step = atan((c0 + c1 u) / vx), affine in the planned force
-            c0, c1 = self._mid_coefficients(gp_main, x0)
-
-        def beta_of(u: float) -> float:  # the front slip's reference under the force u
-            return math.atan((c0 + c1 * u) / vx) if mid else beta_f
-
-        beta_ref = beta_f
-        u_ref, du_max = self._u_prev, None
         d_act = self._actual_angle(dd)  # None without an actuator model
         ends = self.angle_interval(h, d_act) if math.isfinite(h) else None
         if ends is not None:
             self.rate_stats["steps"] += 1
-            # with an actuator the rate range is centred on the held command's average (the
-            # wheel keeps moving towards the previous command), not on the previous force
-            u_ref, du_max = self._force_bound(beta_of, h, s_F,
-                                              self._u_prev if d_act is None else None, mid,
-                                              ends)
+        # the model's slip and the rate bound's force interval (every blended design gets
+        # gp_main's); a hold replaces both with the held design's (_step_model)
+        model = self._step_model(gp_main, x0, vx, beta_f, h, ends, d_act, mid)
+        u_ref, du_max = model.u_ref, model.du_max
         Fyf, worst, slack, cb, du_slack, reason = 0.0, OPTIMAL, 0.0, 0.0, 0.0, ""
         cons = None
         for gp, w in blend:
             cons = gp.constraints
             mpc = self._mpcs.get(id(gp))
-            if mpc is None or not mpc.ready:  # not prepared: set up here, counted
+            if mpc is None or not mpc.ready:  # not prepared: set up here, counted (once)
                 mpc = self._setup_in_step(gp)
+            refused = id(gp) in self._refused
             last = self._last_mpc
-            if last is not None and mpc is not last:  # a schedule switch: start the new
-                mpc.warm_start_from(last)  # design from the last one's working set
+            if last is not None and mpc is not last and not refused:  # a schedule switch:
+                mpc.warm_start_from(last)  # start the new design from the last working set
             self._last_mpc = mpc
             o = cons.o_at(vx, self._dv)
             if clock() >= deadline:  # no time left for a solve: the certified fallback
                 sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=DEADLINE)
+            elif refused:  # its set-up was refused (_setup_in_step): no solve, the fallback
+                sol = mpc.fallback(x0, o=o, u_prev=u_ref, du_max=du_max, reason=SOLVER_FAILED)
             else:
                 sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max,
                                 deadline=deadline - self._backup_room, clock=clock,
@@ -841,12 +944,18 @@ class GCMPCController:
                 self._count_cold_restart(sol)
                 if clock() > deadline:  # the answer came too late: not used
                     sol = self._late(mpc, sol, x0, o, u_ref, du_max)
+            held_gp = self._last_gp
             if (sol.status == INFEASIBLE and st.switch_rule == "hold" and len(blend) == 1
-                    and last is not None and mpc is not last and self._last_gp is not None):
-                held = self._hold_previous(last, vx, x0, u_ref, du_max, deadline, solvers_end)
+                    and last is not None and mpc is not last and held_gp is not None
+                    and id(held_gp) not in self._refused):
+                # the held design's own slip and force interval: its solve, the angle and the
+                # step's model all come from it if it is used
+                held_model = self._step_model(held_gp, x0, vx, beta_f, h, ends, d_act, mid)
+                held = self._hold_previous(last, vx, x0, held_model.u_ref, held_model.du_max,
+                                           deadline, solvers_end)
                 if held is not None:
-                    sol, gp, mpc = held, self._last_gp, last
-                    cons, gp_main = gp.constraints, gp
+                    sol, gp, mpc = held, held_gp, last
+                    cons, gp_main, model = gp.constraints, gp, held_model
                     self._last_mpc = last
             self._last_gp = gp
             du_slack = max(du_slack, float(sol.du_slack))
@@ -861,6 +970,10 @@ class GCMPCController:
             slack = max(slack, float(sol.slack))
             cb = max(cb, float(sol.cost_bound))
         assert cons is not None
+        if model.empty:  # the force interval of the model the step used was empty
+            self.rate_stats["empty"] += 1
+        beta_of = model.beta_of  # the slip under a planned force, of the model used
+        beta_ref = beta_f
         bounds = cons.bounds(vx)
         Fyf = min(max(Fyf, -cons.Fyf_max), cons.Fyf_max)
         branch_moved = False

@@ -5,7 +5,10 @@ and jumps between them are solved or fall back to the certified saturated feedba
 whose budget is spent gets the fallback with reason "deadline" (checked with a fake clock: no
 timing assertion here; the timings are in ``python -m testbench.perf controller``), also when
 the budget went to a design's set-up or to an injected slow solver; after ``prepare()`` no step
-sets anything up (counted)."""
+sets anything up (counted); a set-up the solver refuses gives "solver-failed" and is tried once,
+any other set-up error propagates. ``switch_rule="hold"``: a step that holds takes its force
+interval and its angle from the held design's model, and a held solve that ends in a fallback
+is not used."""
 
 from __future__ import annotations
 
@@ -444,24 +447,101 @@ def test_a_set_up_that_spends_the_budget_gives_the_fallback(ctl, monkeypatch) ->
     assert cmd.reason != "deadline" and solves == [1] and c.setups_in_step == 2
 
 
-def test_a_set_up_the_solver_refuses_gives_the_fallback_not_an_exception(ctl, monkeypatch) -> None:
-    """A design whose DAQP set-up raises (as the C DAQP build's model does on a problem it
-    refuses) inside a step of a controller that was not prepared: the step returns the
-    certified fallback with reason "solver-failed", every time, and never raises. (No backup,
-    as in C, and no deadline: the reason is then the refused set-up's whatever the load.)"""
+def test_a_set_up_the_solver_refuses_gives_the_fallback_once(ctl, monkeypatch) -> None:
+    """A design whose DAQP set-up the solver refuses (as the C DAQP build's model does,
+    ``CDaqpModel.setup``: RuntimeError) inside a step of a controller that was not prepared:
+    the step returns the certified fallback with reason "solver-failed", every time, never
+    raises, and the refusal is recorded once: the set-up is tried once and counted once in
+    ``setups_in_step``, not again in later steps nor after a reset. (No backup, as in C, and
+    no deadline: the reason is then the refused set-up's whatever the load.)"""
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    c = make_controller("gcmpc", schedule=ctl.schedule, backup=None, deadline=None, **GRID)
+    tries: list[int] = []
+    msg = "DAQP (C build) refused the problem: flag -1"
+
+    def refuse(self) -> None:  # type: ignore[no-untyped-def]
+        tries.append(1)
+        raise RuntimeError(msg)
+
+    monkeypatch.setattr(DaqpBackend, "_setup", refuse)
+    m = meas(20.0, 0.1, 0.05)
+    gp = c.schedule.select(20.0, math.atan((0.1 - c._p.b * 0.05) / 20.0))
+    prev: float | None = None
+    first = None
+    for k in range(4):
+        if k == 2:  # the design once and the driver model at 20 m/s (not tabulated either)
+            assert c.setups_in_step == 2 and c.reasons == {"solver-failed": 2}
+            c.reset()  # keeps the record, as it keeps what is set up
+            prev = None
+        cmd = c.step(m, 0.02)
+        check(cmd, prev, c.rate_step(20.0))
+        assert cmd.status == "fallback" and cmd.reason == "solver-failed"
+        assert math.isfinite(cmd.cost_bound)
+        prev = cmd.delta
+        if k == 0:
+            first = (cmd.Fyf_des, c._last_model[1].copy())
+    assert tries == [1], tries  # set up once, refused once
+    assert c.setups_in_step == 0 and c.reasons == {"solver-failed": 2}  # (since the reset)
+    assert c.setup_refused == {(gp.vx, gp.alpha_hat_r): f"RuntimeError: {msg}"}
+    # the first step's answer is the design's saturated feedback, the library's for its x0
+    assert first is not None
+    fb = c._mpcs[id(gp)].fallback(first[1], o=gp.constraints.o_at(20.0, c._dv))
+    assert first[0] == pytest.approx(float(fb.u[0]) * c.spec.force_scale, rel=1e-12)
+
+
+def test_a_broken_backend_set_up_is_not_taken_for_a_refusal(ctl, monkeypatch) -> None:
+    """A set-up that fails with a programming error (a TypeError of a broken backend) is not
+    a solver's refusal: it propagates from the step (it would otherwise show only as a
+    permanent "solver-failed" fallback), and nothing is recorded as refused."""
     from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
 
     c = make_controller("gcmpc", schedule=ctl.schedule, backup=None, deadline=None, **GRID)
 
-    def refuse(self) -> None:  # type: ignore[no-untyped-def]
-        raise RuntimeError("refused the problem")
+    def broken(self) -> None:  # type: ignore[no-untyped-def]
+        raise TypeError("unsupported operand type(s) (a bug)")
 
-    monkeypatch.setattr(DaqpBackend, "_setup", refuse)
-    for _ in range(2):
-        cmd = c.step(meas(20.0, 0.1, 0.05), 0.02)
-        check(cmd, None, 0.0)
-        assert cmd.status == "fallback" and cmd.reason == "solver-failed"
-        assert math.isfinite(cmd.cost_bound)
+    monkeypatch.setattr(DaqpBackend, "_setup", broken)
+    with pytest.raises(TypeError, match="a bug"):
+        c.step(meas(20.0, 0.1, 0.05), 0.02)
+    assert c.setup_refused == {}
+
+
+def test_the_refusal_predicate_on_the_solvers_real_errors() -> None:
+    """``das.is_setup_refusal`` on what the solvers really raise: the C DAQP build's model
+    (``CDaqpModel``, the Python backend's C DAQP) refusing a row with blower > bupper is a
+    refusal; Clarabel's constructor error on inconsistent data (a plain Exception, structural:
+    a programming error in this code) is not, nor are the usual programming errors."""
+    import clarabel
+    import scipy.sparse as sp
+
+    P = sp.csc_matrix(np.eye(2))
+    A = sp.csc_matrix(np.ones((3, 2)))
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    with pytest.raises(Exception) as got:  # 3 rows, a cone of 2
+        clarabel.DefaultSolver(P, np.zeros(2), A, np.zeros(3), [clarabel.NonnegativeConeT(2)],
+                               st)
+    print(f"clarabel: {got.type.__name__}: {got.value}")
+    assert not das.is_setup_refusal(got.value)
+    for bug in (TypeError("x"), ValueError("x"), AttributeError("x"), KeyError("x"),
+                NotImplementedError("x"), RecursionError("x")):
+        assert not das.is_setup_refusal(bug), bug
+    try:
+        from fmu_build.build import FmuBuildError
+        from fmu_build.controller.daqp_c import daqp_model_library
+
+        lib = daqp_model_library()
+    except (FmuBuildError, OSError) as exc:  # no C compiler here: that half not checked
+        pytest.skip(f"no C DAQP build: {exc}")
+    from gcmpc_fmu.gcmpc.backend_daqp import CDaqpModel
+
+    with pytest.raises(RuntimeError) as got:  # 1 <= x_0 + x_1 <= 0: refused
+        CDaqpModel(str(lib)).setup(np.eye(2), np.zeros(2), np.ones((1, 2)),
+                                   np.array([1e30, 1e30, 0.0]), np.array([-1e30, -1e30, 1.0]),
+                                   np.zeros(3, dtype=np.int32))
+    print(f"C DAQP: {got.type.__name__}: {got.value}")
+    assert das.is_setup_refusal(got.value)
 
 
 def test_a_late_solve_gives_the_certified_fallback(ctl, monkeypatch) -> None:
@@ -492,3 +572,124 @@ def test_a_late_solve_gives_the_certified_fallback(ctl, monkeypatch) -> None:
         (0.1 - c._p.b * 0.05) / vx)).constraints.o_at(vx, c._dv))
     assert cmd.Fyf_des == pytest.approx(float(fb.u[0]) * c.spec.force_scale, rel=1e-12)
     assert cmd.cost_bound == pytest.approx(fb.cost_bound * c._cost_scale, rel=1e-12)
+
+
+# ---- switch_rule="hold" ---------------------------------------------------------------------
+# two designs at 20 m/s, 0 and 3 deg (the 0 deg design's hard problem is feasible at the second
+# step's state, whose alpha_r = 2 deg lies in the 3 deg cell); the 3 deg design's solve is made
+# to report "infeasible" (the real solve, its status and reason replaced), as in
+# tests/test_terminal_control_invariant.py
+HOLD_SPEC = dict(vx_grid=(20.0,), alpha_grid_deg=(0.0, 3.0))
+
+
+@pytest.fixture(scope="module")
+def hold_schedule():
+    from gcmpc_fmu.schedule import DesignSpec, load_schedule
+
+    return load_schedule(DesignSpec(**HOLD_SPEC))
+
+
+class _Pinned:
+    """A schedule stand-in that hands out one grid point for every (vx, alpha_r): a
+    controller pinned to that design (``GCMPCController.step`` reads ``select`` only without
+    blend bands)."""
+
+    def __init__(self, gp) -> None:  # type: ignore[no-untyped-def]
+        self.gp = gp
+
+    def select(self, vx: float, alpha_r: float):  # type: ignore[no-untyped-def]
+        return self.gp
+
+
+def _hard(schedule, **kw):  # type: ignore[no-untyped-def]
+    return das.GCMPCController(schedule.spec, schedule=schedule, soft=False, deadline=None,
+                               **kw)
+
+
+def _report_infeasible(ctrl, gp) -> None:  # type: ignore[no-untyped-def]
+    mpc = ctrl._mpc(gp)
+    orig = mpc.solve
+
+    def infeasible(*a, **k):  # type: ignore[no-untyped-def]
+        sol = orig(*a, **k)
+        sol.status, sol.reason = "infeasible", "infeasible"
+        return sol
+
+    mpc.solve = infeasible
+
+
+def _hold_states(schedule):  # type: ignore[no-untyped-def]
+    """The steps' (measurement, driver request): three at alpha_r = 1.4 deg (the 0 deg cell),
+    then one at 1.6 deg (the 3 deg cell), yaw rate 0.1 rad/s, the driver at 0.01 rad: small
+    moves, so the solutions are inside the rate bound (the angle is not the bound's end)."""
+    b = schedule.spec.params.b
+    r = 0.1  # rad/s
+
+    def at(alpha_deg: float) -> VehicleMeasurement:  # alpha_r = atan((vy - b r)/vx)
+        return meas(20.0, 20.0 * math.tan(math.radians(alpha_deg)) + b * r, r)
+
+    return [(at(1.4), 0.01)] * 3 + [(at(1.6), 0.01)]
+
+
+def test_a_hold_step_commands_what_the_held_design_alone_commands(hold_schedule) -> None:
+    """A step that holds (default front_angle "mid-step") takes everything from the held design:
+    the force interval of its solve and the mid-step slip of its angle. Its command equals the
+    one of a controller pinned to the held design through the same steps (the scheduled
+    design's model gives another mid-step slip here: mixing the two moved the angle by
+    2.7e-6 rad and the force by 0.06 N)."""
+    straight, slipping = hold_schedule.points[0]
+    hold = _hard(hold_schedule, switch_rule="hold")
+    _report_infeasible(hold, slipping)
+    pinned = _hard(hold_schedule)
+    pinned.schedule = _Pinned(straight)
+    *before, (m1, d1) = _hold_states(hold_schedule)
+    for m0, d0 in before:
+        for c in (hold, pinned):
+            assert c.step(m0, d0).status == "optimal"
+    got, want = hold.step(m1, d1), pinned.step(m1, d1)
+    print(f"hold: delta {got.delta!r} Fyf {got.Fyf_des!r} {got.status}; "
+          f"pinned: delta {want.delta!r} Fyf {want.Fyf_des!r} {want.status}")
+    assert hold.holds == 1 and got.status == want.status == "optimal"
+    assert hold.one_step_model()["F"] is straight.design.system.F
+    assert got.Fyf_des == pytest.approx(want.Fyf_des, rel=1e-12, abs=1e-9)  # N
+    assert got.delta == pytest.approx(want.delta, rel=0.0, abs=1e-12)  # rad
+    assert got.cost_bound == pytest.approx(want.cost_bound, rel=1e-12)
+    assert hold.rate_stats == pinned.rate_stats
+    x0 = hold._last_model[1]
+    c_held, c_sched = hold._mid_coefficients(straight, x0), hold._mid_coefficients(slipping, x0)
+    print(f"mid-step (c0, c1): held {c_held}, scheduled {c_sched}")
+    assert abs(c_held[0] - c_sched[0]) > 1e-6 or abs(c_held[1] - c_sched[1]) > 1e-6
+
+
+@pytest.mark.parametrize("reason", ["solver-failed", "time-limit", "iteration-limit"])
+def test_a_held_solve_that_ends_in_a_fallback_is_not_used(hold_schedule, reason) -> None:
+    """The held design's solve ending in a fallback (its solve forced to return the library's
+    fallback with ``reason``) is no solution: the step is not a hold (``holds`` stays 0) and
+    the scheduled design's infeasible result stands, the same command as the "nearest" rule's
+    at the same step."""
+    straight, slipping = hold_schedule.points[0]
+    hold, nearest = _hard(hold_schedule, switch_rule="hold"), _hard(hold_schedule)
+    for c in (hold, nearest):
+        _report_infeasible(c, slipping)
+    *before, (m1, d1) = _hold_states(hold_schedule)
+    for m0, d0 in before:
+        for c in (hold, nearest):
+            assert c.step(m0, d0).status == "optimal"
+    held = hold._mpc(straight)
+    calls: list[str] = []
+
+    def failing(x0, o=None, u_prev=None, du_max=None, **k):  # type: ignore[no-untyped-def]
+        calls.append(reason)
+        return held.fallback(x0, o=o, u_prev=u_prev, du_max=du_max, reason=reason)
+
+    held.solve = failing
+    got, want = hold.step(m1, d1), nearest.step(m1, d1)
+    print(f"hold: {got.status}/{got.reason} delta {got.delta!r}; nearest: {want.status}/"
+          f"{want.reason} delta {want.delta!r}")
+    assert calls == [reason]  # the held solve was tried
+    assert hold.holds == 0
+    assert got.status == want.status == "infeasible" and got.reason == want.reason
+    assert got.delta == pytest.approx(want.delta, rel=0.0, abs=1e-12)
+    assert got.Fyf_des == pytest.approx(want.Fyf_des, rel=1e-12, abs=1e-9)
+    assert hold.one_step_model()["F"] is slipping.design.system.F
+    assert hold.reasons == nearest.reasons == {"infeasible": 1}
