@@ -770,7 +770,7 @@ class GCMPCController:
             for row in self.schedule.points:
                 for gp in row:
                     if gp.design is not None:  # (terminal sets too, lazy ones included)
-                        self._mpc(gp).prepare()
+                        self._prepare_point(gp)
         lo, hi = self.settings.vx_min, self._vx_ref_max
         for k in range(round(lo * 100), round(hi * 100) + 1):
             self._reference_matrices(k / 100.0)
@@ -807,13 +807,21 @@ class GCMPCController:
         if mpc is not None and key in self._refused:
             return mpc  # refused before: not tried again, not counted
         self.setups_in_step += 1
+        return self._prepare_point(gp, backup=False)
+
+    def _prepare_point(self, gp: GridPoint, backup: bool = True) -> GCMPC:
+        """The design of ``gp`` with its online problem and solvers set up (``backup``: its
+        backup solver too); a set-up the solver refuses (:func:`is_setup_refusal`) is recorded
+        in ``setup_refused`` and the design's steps give the fallback (reason "solver-failed",
+        as the C controller's ``gcmpc_das_prepare`` reports and carries on); any other
+        exception propagates."""
         mpc = self._mpc(gp)
         try:
-            mpc.prepare(backup=False)
+            mpc.prepare(backup=backup)
         except Exception as exc:
             if not is_setup_refusal(exc):
                 raise
-            self._refused.add(key)
+            self._refused.add(id(gp))
             self.setup_refused[(gp.vx, gp.alpha_hat_r)] = f"{type(exc).__name__}: {exc}"
         return mpc
 

@@ -507,6 +507,33 @@ def test_a_broken_backend_set_up_is_not_taken_for_a_refusal(ctl, monkeypatch) ->
     assert c.setup_refused == {}
 
 
+def test_a_refusal_of_the_daqp_wheel_in_prepare_is_recorded_not_raised(ctl, monkeypatch
+                                                                      ) -> None:
+    """The daqp wheel refuses a set-up by returning a negative flag (``Model.setup`` ->
+    (-1, 0.0)), not by raising: the backend turns it into the refusal (RuntimeError), and
+    ``prepare()`` records every refused design in ``setup_refused`` and carries on, as the C
+    controller's prepare does; a step on a refused design gives the fallback with reason
+    "solver-failed" and sets nothing up."""
+    import daqp
+
+    real = daqp.Model
+
+    class Refusing(real):  # type: ignore[misc, valid-type]
+        def setup(self, *a, **k):  # type: ignore[no-untyped-def]
+            return (-1, 0.0)
+
+    monkeypatch.setattr(daqp, "Model", Refusing)
+    c = make_controller("gcmpc", schedule=ctl.schedule, backup=None, deadline=None, **GRID)
+    c.prepare(solvers=True)
+    n = sum(gp.design is not None for row in c.schedule.points for gp in row)
+    assert len(c.setup_refused) == n > 0
+    assert all(v == "RuntimeError: DAQP refused the problem: flag -1"
+               for v in c.setup_refused.values())
+    cmd = c.step(meas(20.0, 0.1, 0.05), 0.02)
+    assert cmd.status == "fallback" and cmd.reason == "solver-failed"
+    assert math.isfinite(cmd.delta) and c.setups_in_step == 0
+
+
 def test_the_refusal_predicate_on_the_solvers_real_errors() -> None:
     """``das.is_setup_refusal`` on what the solvers really raise: the C DAQP build's model
     (``CDaqpModel``, the Python backend's C DAQP) refusing a row with blower > bupper is a

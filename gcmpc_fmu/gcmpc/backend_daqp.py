@@ -331,7 +331,10 @@ class DaqpBackend:
         a soft row in its slack state), so that solve is the same whenever the set-up ran."""
         m = CDaqpModel(self._library) if self._library else self._daqp.Model()
         self.f[: self._nx] = self.form.f
-        m.setup(self.H, self.f, self.A, self.bup, self.blo, self.sense)
+        res = m.setup(self.H, self.f, self.A, self.bup, self.blo, self.sense)
+        flag = res[0] if isinstance(res, tuple) else res  # the wheel: (flag, time); C: flag
+        if flag is not None and flag < 0:  # the wheel returns a refusal; the C build raises it
+            raise RuntimeError(f"DAQP refused the problem: flag {flag}")
         if self._soft:
             m.soft_weights(rho_u=self._rho, w_u=self._w)
         if self._opts:
