@@ -86,6 +86,11 @@ def terminal_gain(design) -> np.ndarray:
 # intersection, the projection as the hull of their state coordinates). Empty C_inf: no
 # terminal law of any form (linear or not, nor any controller using this model forever) keeps
 # the rows, so the design cannot have a terminal set.
+# The additive channel: the vehicle's is the box W_box t, |t_j| <= 1 (``W_box``, the grid
+# point's ``system.W_box``), whose support in a direction c is ||W_box' c||_1 (attained at the
+# vertex t = sign(W_box' c)); without W_box the library's ball W d, ||d||_2 <= 1, support
+# ||W' c||_2. The ball contains the box (W = sqrt(p) W_box), so a slice computed with the ball
+# is an inner bound of the vehicle's only: neither exact nor an outer bound for it.
 CI_MAX_ITER = 300  # pre-set passes before giving up (the slices converge in 2-40)
 CI_TOL = 1e-9  # [row units] an old vertex this far outside the new set: not converged
 FACET_MERGE_TOL = 1e-6  # hull facets (unit normal, offset) equal on this grid are one facet
@@ -96,7 +101,8 @@ class ControlInvariantSlice:
     """C = {s : P s <= p} with the vertices V, s = (vy, r) or (vy, r, u_prev) (``du``: the
     rate bound, None without), after ``iterations`` passes; ``converged`` False when
     ``CI_MAX_ITER`` passes did not reach the fixed point (then C is an outer bound of C_inf
-    only); ``volume`` of C in s (scaled units)."""
+    only); ``volume`` of C in s (scaled units); ``W_box`` the additive box it was computed
+    with (None: the system's ball W, or no additive channel)."""
 
     P: np.ndarray
     p: np.ndarray
@@ -105,12 +111,15 @@ class ControlInvariantSlice:
     converged: bool
     volume: float
     du: float | None = None
+    W_box: np.ndarray | None = None
 
 
-def _slice_system(design, du_max: float | None = None):
-    """(A, a, H, E, e, W, Z_A, Z_b) of the slice: s+ = A z + a + H w, z = (s, u),
+def _slice_system(design, du_max: float | None = None, W_box: np.ndarray | None = None):
+    """(A, a, H, E, e, W, Z_A, Z_b, w_is_box) of the slice: s+ = A z + a + H w, z = (s, u),
     s = (vy, r) (or (vy, r, p) with ``du_max``: p+ = u), w the uncertainty on E z + e, W the
-    additive channel (or None), rows Z_A z <= Z_b (with the rate rows |u - p| <= du_max)."""
+    additive channel on s (or None): the box ``W_box`` (n, p) t, |t_j| <= 1, when given
+    (``w_is_box`` True), else the system's ball W d, ||d||_2 <= 1; rows Z_A z <= Z_b (with the
+    rate rows |u - p| <= du_max)."""
     sy = design.system
     idx = list(VEHICLE_STATES)
     c = CONSTANT_STATE
@@ -125,7 +134,11 @@ def _slice_system(design, du_max: float | None = None):
     H = sy.H[idx]
     E = np.hstack([sy.Ex[:, idx], sy.Eu])
     e = sy.Ex[:, c]
-    W = _terminal._additive(sy)
+    w_is_box = W_box is not None and bool(np.any(W_box))
+    W = np.asarray(W_box, dtype=float) if w_is_box else _terminal._additive(sy)
+    if W is not None and np.any(np.delete(W, idx, axis=0)):
+        raise TerminalSetError("the additive channel moves states outside (vy, r): the (vy, r) "
+                               "slice is not the whole problem")
     W = None if W is None else W[idx]
     fin = design.o < 1e9
     Z_A = np.hstack([design.Mx[:, idx], design.Mu])[fin]
@@ -140,13 +153,14 @@ def _slice_system(design, du_max: float | None = None):
                          [[0.0, 0.0, -1.0, 1.0], [0.0, 0.0, 1.0, -1.0]]])
         Z_b = np.r_[Z_b, du_max, du_max]
     keep = np.linalg.norm(Z_A, axis=1) > 1e-12
-    return A, a, H, E, e, W, Z_A[keep], Z_b[keep]
+    return A, a, H, E, e, W, Z_A[keep], Z_b[keep], w_is_box
 
 
 def _directions(q: int, uncertainty: str, outer: bool) -> list[np.ndarray]:
-    """"box": the 2^q sign vectors of diag(delta) (exact). "block": rows c bounding
-    ||E z + e|| from below (``outer``: unit vectors, a necessary condition) or from above
-    (the library's polyhedral bound ``_norm_bound_rows``: sound)."""
+    """"box": the 2^q sign vectors of diag(delta) (exact for |delta_i| <= 1 per channel: the
+    step is affine in delta, so its worst case over the box is at a vertex). "block": rows c
+    bounding ||E z + e|| from below (``outer``: unit vectors, a necessary condition) or from
+    above (the library's polyhedral bound ``_norm_bound_rows``: sound)."""
     if uncertainty == "box":
         return [np.array(sg) for sg in itertools.product((-1.0, 1.0), repeat=q)]
     if outer:
@@ -156,14 +170,25 @@ def _directions(q: int, uncertainty: str, outer: bool) -> list[np.ndarray]:
     return list(_terminal._norm_bound_rows(q))
 
 
+def _additive_support(W: np.ndarray | None, c: np.ndarray, w_is_box: bool) -> float:
+    """max of c'w over the additive channel: ||W'c||_1 for the box W t, |t_j| <= 1 (exact,
+    at t_j = sign((W'c)_j)), ||W'c||_2 for the ball W d, ||d||_2 <= 1; 0 without one."""
+    if W is None:
+        return 0.0
+    return float(np.abs(W.T @ c).sum() if w_is_box else np.linalg.norm(W.T @ c))
+
+
 def _pre_rows(P: np.ndarray, p: np.ndarray, sysd, uncertainty: str,
               outer: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Rows R z <= r of {z : s+ in {P s <= p} for every admissible uncertainty}."""
-    A, a, H, E, e, W, _, _ = sysd
+    """Rows R z <= r of {z : s+ in {P s <= p} for every admissible uncertainty}: the tire
+    channels by :func:`_directions`, the additive channel by its support (each row shifted by
+    :func:`_additive_support`; the two are independent, so the worst case of their sum is the
+    sum of their worst cases)."""
+    A, a, H, E, e, W, _, _, w_is_box = sysd
     dirs = _directions(H.shape[1], uncertainty, outer)
     R, r = [], []
     for Pi, pi in zip(P, p, strict=True):
-        sh = 0.0 if W is None else float(np.linalg.norm(W.T @ Pi))
+        sh = _additive_support(W, Pi, w_is_box)
         nh = float(np.linalg.norm(H.T @ Pi))
         for cc in dirs:
             if uncertainty == "box":  # P_i (A + H diag(s) E) z + P_i (a + H diag(s) e)
@@ -196,35 +221,46 @@ def _project(A: np.ndarray, b: np.ndarray):
 
 
 def control_invariant_slice(design, uncertainty: str = "box", outer: bool = False,
-                            du_max: float | None = None) -> ControlInvariantSlice:
+                            du_max: float | None = None,
+                            W_box: np.ndarray | None = None) -> ControlInvariantSlice:
     """The maximal robust control invariant set of the design's (vy, r) slice, or of
     (vy, r, u_prev) with the rate bound ``du_max`` (see above). "box": exact pre-sets;
     "block": ``outer=True`` a superset of C_inf (to prove emptiness), else a subset (sound).
+    ``W_box`` (n, p): the additive channel as the box W_box t, |t_j| <= 1 (the vehicle's:
+    ``gp.system.W_box``); None: the system's ball W (the library's model). "Exact" and
+    "superset" hold for the model given: with the ball for a system whose additive channel is
+    the box, every form is an inner bound of that box model's C_inf only.
     Raises :class:`TerminalSetEmpty` naming the pass that emptied it."""
     from scipy.spatial import ConvexHull
 
-    sysd = _slice_system(design, du_max)
+    sysd = _slice_system(design, du_max, W_box)
     Z_A, Z_b = sysd[6], sysd[7]
+    W_box = np.asarray(W_box, dtype=float) if sysd[8] else None
     pr = _project(Z_A, Z_b)
     if pr is None:
         raise TerminalSetEmpty("the design's rows leave no interior")
     P, p, V, _ = pr
     vol = float(ConvexHull(V).volume)
+    add = ("the additive box" if W_box is not None else
+           "the additive ball" if sysd[5] is not None else "no additive channel")
     for it in range(1, CI_MAX_ITER + 1):
         R, r = _pre_rows(P, p, sysd, uncertainty, outer)
         pr = _project(np.vstack([Z_A, R]), np.r_[Z_b, r])
         if pr is None:
             what = "(vy, r)" if du_max is None else f"(vy, r, u_prev) at du {du_max:g}"
+            form = ("" if uncertainty == "box" or outer else
+                    " under the full block's 1-norm inner bound (the form design_terminal_set "
+                    "uses; no proof for the full block itself)")
             raise TerminalSetEmpty(f"no robust control invariant {what} set for ANY terminal "
-                                   f"law: pass {it} of the pre-set iteration emptied it "
-                                   f"(volume before {vol:.3g})")
+                                   f"law{form}: pass {it} of the pre-set iteration emptied it "
+                                   f"(volume before {vol:.3g}; {add})")
         P2, p2, V2, _ = pr
         exc = float(np.max(V @ P2.T - p2[None, :]))
         P, p, V = P2, p2, V2
         vol = float(ConvexHull(V).volume)
         if exc <= CI_TOL:
-            return ControlInvariantSlice(P, p, V, it, True, vol, du_max)
-    return ControlInvariantSlice(P, p, V, CI_MAX_ITER, False, vol, du_max)
+            return ControlInvariantSlice(P, p, V, it, True, vol, du_max, W_box)
+    return ControlInvariantSlice(P, p, V, CI_MAX_ITER, False, vol, du_max, W_box)
 
 
 def invariant_law(design, ci: ControlInvariantSlice,
@@ -235,7 +271,7 @@ def invariant_law(design, ci: ControlInvariantSlice,
     that margin is >= 0, ``ci`` is invariant under the linear law (the pre-set under a fixed
     law is convex, so its vertices suffice). The law is a candidate either way; the set is
     then computed and verified by :func:`gcmpc_fmu.gcmpc.terminal.design_terminal_set`."""
-    sysd = _slice_system(design, ci.du)
+    sysd = _slice_system(design, ci.du, ci.W_box)
     Z_A, Z_b = sysd[6], sysd[7]
     R, r = _pre_rows(ci.P, ci.p, sysd, uncertainty, outer=False)
     RA, rb = np.vstack([Z_A, R]), np.r_[Z_b, r]
@@ -274,16 +310,18 @@ def design_set(gp, uncertainty: str, du_max: float | None = None) -> TerminalSet
     (:func:`gcmpc_fmu.gcmpc.terminal.design_terminal_set`).
 
     First the design's maximal robust control invariant (vy, r) slice
-    (:func:`control_invariant_slice`): where it is empty no law of any form has a set (nor a
+    (:func:`control_invariant_slice`, with the grid point's additive box ``gp.system.W_box``
+    where it has one): where it is empty no law of any form has a set (nor a
     rate-aware one), and the reason says so. Then the law :func:`terminal_gain`
     (``DEFAULT_LAW_LPS``); where its set is empty or not found within that budget, the slice's
     linear law (:func:`invariant_law`, ``SLICE_LAW_LPS``). Budgets are LP counts: the same
-    answer on any machine under any load."""
+    answer on any machine under any load. The sets themselves (``design_terminal_set``) keep
+    the system's ball W, which contains the box: sound for the vehicle, and inside the slice."""
     d = gp.design
     try:  # cheap (about 1 s): an empty slice is a proof, no law is tried. The (vy, r) slice
         # also for a rate-aware set: the (vy, r, u_prev) slice has ~1000 facets and its law LP
         # is too large for a design-time step (the slice's law is then a candidate only)
-        ci = control_invariant_slice(d, uncertainty)
+        ci = control_invariant_slice(d, uncertainty, W_box=getattr(gp.system, "W_box", None))
     except TerminalSetError as exc:
         return f"{type(exc).__name__}: {exc}"
     try:

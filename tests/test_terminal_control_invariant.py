@@ -80,7 +80,7 @@ def test_the_two_degree_design_gets_a_set_from_the_slice_law(slalom_schedule):
     with pytest.raises(TerminalSetEmpty):  # the default law has none here
         design_terminal_set(d, "box", Kf=terminal_gain(d), fixed={CONSTANT_STATE: 1.0},
                             max_lps=DEFAULT_LAW_LPS)
-    ci = control_invariant_slice(d, "box")
+    ci = control_invariant_slice(d, "box", W_box=gp.system.W_box)  # as design_set does
     Kf, Kp = invariant_law(d, ci, "box")
     assert Kp is None  # a slice without the rate: no previous-input feedback
     assert np.all(Kf[:, :3] == 0)  # no reference feedback
@@ -165,3 +165,78 @@ def test_rate_augmented_law_feeds_back_the_previous_input():
     np.testing.assert_array_equal(fed[5], [[1.0, 2.0, 0.5]])
     for a, b in zip(plain[:5] + plain[6:9], fed[:5] + fed[6:9], strict=True):
         np.testing.assert_array_equal(a, b)  # only the law changes
+
+
+def _slalom_point(schedule, vx: float, alpha_deg: float):
+    row = next(r for r in schedule.points if abs(r[0].vx - vx) < 1e-9)
+    return next(g for g in row if abs(np.degrees(g.alpha_hat_r) - alpha_deg) < 1e-9)
+
+
+@pytest.mark.parametrize(("uncertainty", "outer"), [("box", False), ("block", True),
+                                                    ("block", False)])
+def test_the_slice_rows_are_shifted_by_the_additive_box_support_not_its_ball(
+        slalom_schedule, uncertainty, outer):
+    """The slalom's additive channel is the box W_box t, |t_j| <= 1 (``afi.additive_matrices``;
+    the system's W = sqrt(p) W_box is the ball around it). Each pre-set row P_i s+ <= p_i is
+    shifted by the box's support max_t P_i' W_box t, here by brute force over the box's
+    vertices; the ball's sqrt(p) ||W_box' P_i||_2 is larger on a row with unequal components
+    (P_0 = e_vy: sqrt(2) x), so rows shifted by the ball fail here."""
+    import itertools
+
+    from gcmpc_fmu.terminal_sets import _pre_rows, _slice_system
+
+    gp = _slalom_point(slalom_schedule, 11.5, 2.0)
+    W_box = gp.system.W_box
+    idx = list(VEHICLE_STATES)
+    assert W_box is not None and W_box.shape[1] == 2
+    np.testing.assert_allclose(gp.system.W[idx], np.sqrt(2.0) * W_box[idx])
+    sysd = _slice_system(gp.design, None, W_box)
+    without = (*sysd[:5], None, *sysd[6:])  # the same slice without the additive channel
+    rng = np.random.default_rng(7)
+    print("seed=7")
+    P = np.vstack([[1.0, 0.0], [0.0, 1.0], [1.0, -1.0], rng.normal(size=(5, 2))])
+    P /= np.linalg.norm(P, axis=1, keepdims=True)
+    p = np.ones(len(P))
+    R, r = _pre_rows(P, p, sysd, uncertainty, outer)
+    R0, r0 = _pre_rows(P, p, without, uncertainty, outer)
+    np.testing.assert_array_equal(R, R0)  # the additive channel shifts the rows only
+    shift = (r0 - r).reshape(len(P), -1)  # the rows per P_i, one per tire direction
+    Wv = W_box[idx]
+    brute = np.array([max(float(Pi @ Wv @ np.array(t))
+                          for t in itertools.product((-1.0, 1.0), repeat=Wv.shape[1]))
+                      for Pi in P])
+    ball = np.linalg.norm(P @ gp.system.W[idx], axis=1)
+    print(f"box support {brute[:3]}, ball {ball[:3]}")
+    np.testing.assert_allclose(shift, np.repeat(brute[:, None], shift.shape[1], axis=1),
+                               rtol=1e-12, atol=1e-18)
+    assert np.all(ball >= brute * (1 - 1e-12))
+    assert ball[0] > 1.4 * brute[0]  # the ball's shift would fail the comparison above
+
+
+def test_the_slice_with_the_box_contains_the_slice_with_the_ball(slalom_schedule):
+    """The box is inside the ball, so the box's slice is at least as large (here larger: the
+    ball's was an inner bound of the vehicle's only)."""
+    gp = _slalom_point(slalom_schedule, 11.5, 2.0)
+    box = control_invariant_slice(gp.design, "box", W_box=gp.system.W_box)
+    ball = control_invariant_slice(gp.design, "box")
+    print(f"area with the box {box.volume:.4f}, with the ball {ball.volume:.4f}")
+    assert box.W_box is gp.system.W_box or np.array_equal(box.W_box, gp.system.W_box)
+    assert ball.W_box is None
+    assert np.max(ball.V @ box.P.T - box.p[None, :]) <= 1e-9  # ball's vertices inside box's
+    assert box.volume > ball.volume
+
+
+def test_design_set_computes_the_slice_with_the_grid_points_additive_box(slalom_schedule,
+                                                                         monkeypatch):
+    import gcmpc_fmu.terminal_sets as terminal_sets
+
+    gp = _slalom_point(slalom_schedule, 11.5, 2.0)
+    seen = {}
+
+    def slice_(design, uncertainty="box", outer=False, du_max=None, W_box=None):
+        seen["W_box"] = W_box
+        raise TerminalSetEmpty("stop here")
+
+    monkeypatch.setattr(terminal_sets, "control_invariant_slice", slice_)
+    assert design_set(gp, "box") == "TerminalSetEmpty: stop here"
+    assert seen["W_box"] is gp.system.W_box

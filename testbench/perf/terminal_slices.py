@@ -3,11 +3,15 @@ item 3): the maximal robust control invariant (vy, r) slice per design and form.
 
     python -m testbench.perf.terminal_slices                  # 5, 11.5, 27.5, 40 m/s
     python -m testbench.perf.terminal_slices --speeds all     # the 50 speeds (~10 min)
+    python -m testbench.perf.terminal_slices --ball           # the additive ball (old)
 
 Per grid point (speed, alpha_hat_r): the slice's area (scaled vy x r) or the pass that emptied
-it, in the box form (exact), the full-block form's outer bound (an empty one proves that no
-law has a full-block set) and its sound 1-norm inner bound
-(:func:`gcmpc_fmu.terminal_sets.control_invariant_slice`).
+it, in the box form (exact for the vehicle's model: each tire channel |delta_i| <= 1 and the
+additive box ``W_box``), the full-block form's outer bound (an empty one proves that no law has
+a full-block set, with the additive box or its ball) and its sound 1-norm inner bound
+(:func:`gcmpc_fmu.terminal_sets.control_invariant_slice`). ``--ball``: the additive channel as
+the library's ball W = sqrt(p) W_box instead (the slices before this fix; an inner bound of
+the vehicle's only).
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--speeds", default=",".join(str(v) for v in DEFAULT_SPEEDS),
                     help="comma-separated grid speeds [m/s], or 'all'")
+    ap.add_argument("--ball", action="store_true",
+                    help="the additive ball W instead of the box W_box (the old slices)")
     args = ap.parse_args(argv)
     setup = build_setup(load_scenario("slalom"), default_plant(), "gcmpc", seed=0,
                         controller_settings={"deadline": None})
@@ -45,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
             for unc, outer in FORMS:
                 name = unc + ("-outer" if outer else "")
                 try:
-                    ci = control_invariant_slice(gp.design, unc, outer=outer)
+                    ci = control_invariant_slice(gp.design, unc, outer=outer,
+                                                 W_box=None if args.ball else gp.system.W_box)
                     out.append(f"{name}: area {ci.volume:.3f} ({ci.iterations} passes)")
                 except TerminalSetError as exc:
                     empty[(name, a)] = empty.get((name, a), 0) + 1
