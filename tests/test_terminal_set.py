@@ -178,3 +178,32 @@ def test_the_budget_is_a_count_not_a_clock(seed, n, m, q, ratio, monkeypatch):
         np.testing.assert_array_equal(again.A, ts.A)
         np.testing.assert_array_equal(again.b, ts.b)
     assert now[0] == 0.0  # no clock was read
+
+
+def test_the_budget_tool_counts_what_max_lps_counts(monkeypatch):
+    """``testbench.perf.terminal_budget`` counts the LPs the budget ``max_lps`` counts (the
+    pre-set iteration's mapped rows), not every ``_LP.max`` (``remove_redundant`` and
+    ``verify_invariance`` solve more): its count of a set is ``ts.lps``, and with the budget
+    one below that count the set is refused, so a budget above every counted set keeps it."""
+    from gcmpc_fmu.gcmpc import terminal as _terminal
+    from testbench.perf import terminal_budget
+
+    print("seed=101")
+    monkeypatch.setattr(_terminal._LP, "max", _terminal._LP.max)  # restored after the test
+    sysm, _, _, Mx, Mu, o, _, Kf, ts = _setup(*SYSTEMS[0])
+    args = (sysm.F, sysm.G, sysm.H, sysm.Ex, sysm.Eu, Kf, Mx, Mu, o)
+    calls = [0]
+    plain = _terminal._LP.max
+
+    def every(lp, c):
+        calls[0] += 1
+        return plain(lp, c)
+
+    monkeypatch.setattr(_terminal._LP, "max", every)
+    cnt = terminal_budget._Counter()  # wraps the counting one: sees every call too
+    what, n, found = cnt.run(1e9, lambda: rpi_polytope(*args))
+    print(f"tool {what} {n} LPs, ts.lps {ts.lps}, every _LP.max {calls[0]}")
+    assert what == "set" and n == ts.lps == found.lps
+    assert calls[0] > n  # the redundancy removal and the a-posteriori check: not counted
+    what, n, _ = cnt.run(1e9, lambda: rpi_polytope(*args, max_lps=ts.lps - 1))
+    assert what == "TerminalSetBudgetExceeded" and n == ts.lps - 1

@@ -7,14 +7,18 @@ that the old clock stopped, so that the budgets keep this machine's outcomes.
     python -m testbench.perf.terminal_budget                      # 5, 11.5, 27.5, 40 m/s, box
     python -m testbench.perf.terminal_budget --forms box,block --du 0.25
 
-Per design and law: "set" (LPs it took), a named refusal (empty, ...) or "CPU" (the LPs solved
-when the old CPU limit was reached). The clock here is the old behaviour, measured; the library
-itself has no clock.
+Per design and law: "set" (the LPs it took, ``ts.lps``), a named refusal (empty, ...; the LPs
+solved until then) or "CPU" (the LPs solved when the old CPU limit was reached). The LPs are
+those ``max_lps`` counts: the mapped-row LPs of the pre-set iteration, not those of
+``remove_redundant`` / ``verify_invariance``. The slice and its law use the grid point's
+additive box ``W_box``, as ``design_set`` does. The clock here is the old behaviour, measured;
+the library itself has no clock.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import numpy as np
@@ -42,17 +46,22 @@ class _Stop(Exception):  # noqa: N818
 
 
 class _Counter:
-    """Counts _LP.max calls; raises _Stop past ``limit`` s of CPU (the old rule)."""
+    """Counts the LPs that ``max_lps`` counts: the mapped-row LPs of the pre-set iteration
+    (``_LP.max`` called from ``rpi_polytope`` itself, right after its ``lps += 1``; not the
+    LPs of ``remove_redundant`` / ``verify_invariance``, which the budget does not count).
+    Raises _Stop past ``limit`` s of CPU (the old rule; the clock is read at every _LP.max)."""
 
     def __init__(self) -> None:
         self.n, self.t_end = 0, np.inf
         self._orig = _terminal._LP.max
         counter = self
+        budgeted = _terminal.rpi_polytope.__code__
 
         def counted(lp, c):
             if time.process_time() > counter.t_end:
                 raise _Stop
-            counter.n += 1
+            if sys._getframe(1).f_code is budgeted:
+                counter.n += 1
             return counter._orig(lp, c)
 
         _terminal._LP.max = counted  # type: ignore[method-assign]
@@ -61,7 +70,9 @@ class _Counter:
         self.n, self.t_end = 0, time.process_time() + limit
         try:
             ts = fn()
-            return "set", self.n, ts
+            if ts.lps != self.n:  # the tool's count must be the budget's
+                raise RuntimeError(f"counted {self.n} LPs, the set says ts.lps = {ts.lps}")
+            return "set", ts.lps, ts
         except _Stop:
             return "CPU", self.n, None
         except TerminalSetError as exc:
@@ -99,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                 if args.alphas and a not in [int(v) for v in args.alphas.split(",")]:
                     continue
                 try:
-                    ci = control_invariant_slice(d, unc)
+                    ci = control_invariant_slice(d, unc, W_box=gp.system.W_box)
                 except TerminalSetError as exc:
                     print(f"{unc} vx {gp.vx:6.2f} a {a:+d}: slice {type(exc).__name__}",
                           flush=True)
