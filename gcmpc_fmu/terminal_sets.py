@@ -200,19 +200,43 @@ def _pre_rows(P: np.ndarray, p: np.ndarray, sysd, uncertainty: str,
     return np.array(R), np.array(r)
 
 
+def _hull(V: np.ndarray, what: str):
+    """scipy's ConvexHull of the points V; a Qhull failure (flat or degenerate points) as a
+    :class:`TerminalSetError` that names it (not a proof of emptiness)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return ConvexHull(V)
+    except QhullError as exc:
+        raise TerminalSetError(f"Qhull failed on the hull of {what} ({len(V)} points, flat or "
+                               f"degenerate): {_first_line(exc)}") from exc
+
+
+def _first_line(exc: Exception) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
 def _project(A: np.ndarray, b: np.ndarray):
     """(P, p, V, radius) of the projection of {z : A z <= b} on all coordinates but the last
-    (the input), or None when the polytope has no interior (Chebyshev radius < 1e-9)."""
-    from scipy.spatial import ConvexHull, HalfspaceIntersection
+    (the input), or None when the polytope has no interior (Chebyshev radius < 1e-9). One
+    with a radius above that but too flat for Qhull: :class:`TerminalSetError` naming the
+    Qhull failure (no claim that it is empty)."""
+    from scipy.spatial import HalfspaceIntersection, QhullError
 
     nr = np.linalg.norm(A, axis=1)
     res = linprog(np.r_[np.zeros(A.shape[1]), -1.0], A_ub=np.hstack([A, nr[:, None]]), b_ub=b,
                   bounds=[(None, None)] * A.shape[1] + [(0.0, 1e3)], method="highs")
     if res.status != 0 or res.x[-1] < 1e-9:
         return None
-    hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), res.x[:-1])
+    try:
+        hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), res.x[:-1])
+    except QhullError as exc:
+        raise TerminalSetError(f"Qhull failed on the half-space intersection (Chebyshev radius "
+                               f"{res.x[-1]:.3g}: a nearly flat or badly scaled polytope): "
+                               f"{_first_line(exc)}") from exc
     V = hs.intersections[:, :-1]
-    hull = ConvexHull(V)
+    hull = _hull(V, "the projected vertices")
     eq = hull.equations
     # merge the hull's coplanar facets (triangulated in 3-D: normals equal to round-off)
     _, first = np.unique(np.round(eq / FACET_MERGE_TOL), axis=0, return_index=True)
@@ -230,9 +254,8 @@ def control_invariant_slice(design, uncertainty: str = "box", outer: bool = Fals
     ``gp.system.W_box``); None: the system's ball W (the library's model). "Exact" and
     "superset" hold for the model given: with the ball for a system whose additive channel is
     the box, every form is an inner bound of that box model's C_inf only.
-    Raises :class:`TerminalSetEmpty` naming the pass that emptied it."""
-    from scipy.spatial import ConvexHull
-
+    Raises :class:`TerminalSetEmpty` naming the pass that emptied it, :class:`TerminalSetError`
+    naming a Qhull failure on a nearly flat polytope (no claim that the slice is empty)."""
     sysd = _slice_system(design, du_max, W_box)
     Z_A, Z_b = sysd[6], sysd[7]
     W_box = np.asarray(W_box, dtype=float) if sysd[8] else None
@@ -240,7 +263,7 @@ def control_invariant_slice(design, uncertainty: str = "box", outer: bool = Fals
     if pr is None:
         raise TerminalSetEmpty("the design's rows leave no interior")
     P, p, V, _ = pr
-    vol = float(ConvexHull(V).volume)
+    vol = float(_hull(V, "the slice's vertices").volume)
     add = ("the additive box" if W_box is not None else
            "the additive ball" if sysd[5] is not None else "no additive channel")
     for it in range(1, CI_MAX_ITER + 1):
@@ -257,7 +280,7 @@ def control_invariant_slice(design, uncertainty: str = "box", outer: bool = Fals
         P2, p2, V2, _ = pr
         exc = float(np.max(V @ P2.T - p2[None, :]))
         P, p, V = P2, p2, V2
-        vol = float(ConvexHull(V).volume)
+        vol = float(_hull(V, "the slice's vertices").volume)
         if exc <= CI_TOL:
             return ControlInvariantSlice(P, p, V, it, True, vol, du_max, W_box)
     return ControlInvariantSlice(P, p, V, CI_MAX_ITER, False, vol, du_max, W_box)

@@ -240,3 +240,64 @@ def test_design_set_computes_the_slice_with_the_grid_points_additive_box(slalom_
     monkeypatch.setattr(terminal_sets, "control_invariant_slice", slice_)
     assert design_set(gp, "box") == "TerminalSetEmpty: stop here"
     assert seen["W_box"] is gp.system.W_box
+
+
+def _thin_polytopes(seed: int, count: int):
+    """``count`` polytopes {z in R^3 : A z <= b}: random facets around a random centre, cut by
+    one or two slabs of width 2e-9..1e-7 (scaled units), rows scaled by 1e-3..1e3."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        m = int(rng.integers(8, 80))
+        R = rng.normal(size=(m, 3))
+        R /= np.linalg.norm(R, axis=1, keepdims=True)
+        sc = 10 ** rng.uniform(-1, 3)
+        ctr = rng.normal(size=3) * sc
+        A, b = [R], [R @ ctr + sc * rng.uniform(0.5, 1.5, m)]
+        slabs, t = int(rng.integers(1, 3)), 10 ** rng.uniform(-8.7, -7)
+        for _ in range(slabs):
+            n = rng.normal(size=3)
+            n /= np.linalg.norm(n)
+            A += [n[None], -n[None]]
+            b += [[n @ ctr + t], [-(n @ ctr)]]
+        A, b = np.vstack(A), np.concatenate([np.ravel(x) for x in b])
+        s = 10 ** rng.uniform(-3, 3, len(b))
+        yield A * s[:, None], b * s
+
+
+def test_a_nearly_flat_polytope_is_a_named_terminal_set_error_not_a_qhull_error():
+    """Polytopes with a Chebyshev radius above the 1e-9 'no interior' threshold but too flat
+    for Qhull: the half-space intersection (or the hull) fails, and that is a
+    ``TerminalSetError`` naming Qhull (which ``design_set`` reports), not a
+    ``scipy.spatial.QhullError`` escaping, nor a ``TerminalSetEmpty`` (no proof)."""
+    from gcmpc_fmu.gcmpc.terminal import TerminalSetError
+    from gcmpc_fmu.terminal_sets import _hull, _project
+
+    with pytest.raises(TerminalSetError, match="Qhull failed on the hull") as err:
+        _hull(np.c_[np.linspace(0.0, 1.0, 5), np.zeros(5)], "a segment")
+    assert not isinstance(err.value, TerminalSetEmpty)
+    named = 0
+    print("seed=1")
+    for A, b in _thin_polytopes(1, 600):
+        try:
+            _project(A, b)
+        except TerminalSetError as exc:
+            assert not isinstance(exc, TerminalSetEmpty)
+            assert "Qhull failed" in str(exc)
+            named += 1
+    print(f"{named} of 600 thin polytopes: Qhull failed, named")
+    assert named >= 1
+
+
+def test_design_set_names_a_qhull_failure_of_the_slice(slalom_schedule, monkeypatch):
+    """A Qhull failure inside the slice is the grid point's named reason, not an exception
+    out of ``design_set`` (and so out of ``schedule_terminal_sets``)."""
+    import scipy.spatial
+    from scipy.spatial import QhullError
+
+    def flat(*args, **kwargs):
+        raise QhullError("QH6154 Qhull precision error: Initial simplex is flat")
+
+    monkeypatch.setattr(scipy.spatial, "HalfspaceIntersection", flat)
+    reason = design_set(_slalom_point(slalom_schedule, 11.5, 2.0), "box")
+    print(reason)
+    assert reason.startswith("TerminalSetError: Qhull failed on the half-space intersection")

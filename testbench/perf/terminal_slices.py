@@ -20,7 +20,7 @@ import argparse
 
 import numpy as np
 
-from gcmpc_fmu.gcmpc.terminal import TerminalSetError
+from gcmpc_fmu.gcmpc.terminal import TerminalSetEmpty, TerminalSetError
 from gcmpc_fmu.terminal_sets import control_invariant_slice
 from testbench.bundled_plant import default_plant
 from testbench.run_setup import build_setup, make_controller_for
@@ -54,9 +54,11 @@ def main(argv: list[str] | None = None) -> int:
                     ci = control_invariant_slice(gp.design, unc, outer=outer,
                                                  W_box=None if args.ball else gp.system.W_box)
                     out.append(f"{name}: area {ci.volume:.3f} ({ci.iterations} passes)")
-                except TerminalSetError as exc:
+                except TerminalSetEmpty as exc:
                     empty[(name, a)] = empty.get((name, a), 0) + 1
                     out.append(f"{name}: EMPTY ({str(exc).split(': ', 1)[1][:44]})")
+                except TerminalSetError as exc:  # e.g. a Qhull failure: no claim either way
+                    out.append(f"{name}: FAILED ({str(exc)[:60]})")
             print(f"vx {gp.vx:6.2f} m/s, alpha_hat_r {a:+d} deg: " + "; ".join(out), flush=True)
     print("empty slices (form, alpha_hat_r deg): count:", dict(sorted(empty.items())))
     return 0
