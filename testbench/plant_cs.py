@@ -16,6 +16,7 @@ import contextlib
 import ctypes
 import functools
 import shutil
+import struct
 from collections.abc import Callable, Mapping
 from ctypes import byref
 from dataclasses import dataclass
@@ -115,6 +116,9 @@ class FmuPlant:
         self._in_index = {b.role: i for i, b in enumerate(self._in)}
         # role -> (index into the input array, gain): one lookup per set_input
         self._in_slot = {b.role: (i, b.gain) for i, b in enumerate(self._in)}
+        # the roles of gain exactly 1 (SI = FMU value) -> index: stored without the division
+        # (x / 1.0 is x, bit for bit), which is most of them (radians, m/s2, the scales)
+        self._in_unit = {b.role: i for i, b in enumerate(self._in) if b.gain == 1.0}
         self.instance_name = instance_name
         self.t = 0.0
         # the per-step C calls and their preallocated arguments (set up by start)
@@ -123,7 +127,9 @@ class FmuPlant:
         self._c_in = (ctypes.c_double * n_in)(*[self._start_value(b) for b in self._in])
         self._c_out_vr = (ctypes.c_uint32 * n_out)(*self._out_vr)
         self._c_out = (ctypes.c_double * n_out)()
-        self._out_view = memoryview(self._c_out).cast("B").cast("d")  # read as floats at once
+        # the C doubles as a tuple of floats in one call (a quarter of memoryview.tolist()'s
+        # cost; the same floats)
+        self._out_unpack = struct.Struct(f"{n_out}d").unpack_from
         self._c_calls: FmuCalls | None = None
 
     def _check_kind(self) -> None:
@@ -233,14 +239,22 @@ class FmuPlant:
     # -- exchange ----------------------------------------------------------------------------
     def set_input(self, role: str, value_si: float) -> None:
         """Queue an input (SI) for the next :meth:`step`; unbound optional roles are ignored."""
+        i = self._in_unit.get(role)
+        if i is not None:
+            self._c_in[i] = value_si
+            return
         slot = self._in_slot.get(role)
         if slot is not None:
             self._c_in[slot[0]] = value_si / slot[1]
 
     def set_inputs(self, values: Mapping[str, float]) -> None:
         """:meth:`set_input` for every (role, SI value) of ``values``."""
-        c_in, slots = self._c_in, self._in_slot
+        c_in, unit, slots = self._c_in, self._in_unit, self._in_slot
         for role, value_si in values.items():
+            i = unit.get(role)
+            if i is not None:
+                c_in[i] = value_si
+                continue
             slot = slots.get(role)
             if slot is not None:
                 c_in[slot[0]] = value_si / slot[1]
@@ -258,7 +272,7 @@ class FmuPlant:
         status = calls.get_outputs()
         if status > 1:
             raise self._failed("reading outputs failed", status)
-        return self._out_dict(self._out_view.tolist())  # the C doubles as floats, one call
+        return self._out_dict(self._out_unpack(self._c_out))
 
     def step(self, t: float, h: float) -> None:
         """Set the queued inputs and advance from communication point ``t`` to ``t + h``.
@@ -272,9 +286,14 @@ class FmuPlant:
         status = calls.set_inputs()
         if status > 1:
             raise self._failed("setting inputs failed", status)
-        status = calls.do_step3(t, h) if calls.fmi3 else calls.do_step(t, h, 1)
+        calls.t.value = t  # the doStep's arguments: ctypes doubles bound into the call
+        calls.h.value = h
+        status = calls.do_step()
         if status > 1:
             raise self._failed("doStep failed", status)
+        if calls.fmi3 and calls.terminate.value:
+            raise PlantError(self._describe("the FMU asked to terminate the simulation",
+                                            RuntimeError(f"in doStep from t = {t:.6f} s")))
         self.t = t + h
 
     def close(self) -> None:
@@ -369,20 +388,26 @@ def _dict_builder(roles: list[str], gains: list[float]
 class FmuCalls:
     """The per-step C calls of one started FMU instance (FMI 2 or 3, CS or ME), every argument
     bound once: ``set_inputs()`` writes ``in_values`` at ``in_vr``, ``get_outputs()`` reads
-    ``out_vr`` into ``out_values``, and for co-simulation ``do_step(t, h, 1)`` (FMI 2) /
-    ``do_step3(t, h)`` (FMI 3) advances; each returns the FMI status. The functions are fresh
-    ctypes handles of the FMU's library (fmpy's own keep their argument checks and logging for
-    the other calls)."""
+    ``out_vr`` into ``out_values``, and for co-simulation ``do_step()`` advances from ``t`` by
+    ``h`` (set ``t.value`` and ``h.value`` first, in s; :meth:`advance` does both); each returns
+    the FMI status. After an FMI 3 ``do_step()``, ``terminate.value`` is the FMU's request to
+    terminate. The functions are fresh ctypes handles of the FMU's library (fmpy's own keep
+    their argument checks and logging for the other calls), called without ``argtypes``: every
+    argument is a ctypes object made here, which ctypes passes as it is (declared ``argtypes``
+    convert each Python float again per call: ~170 ns more per doStep)."""
 
     def __init__(self, fmu: Any, in_vr: Any, in_values: Any, out_vr: Any, out_values: Any) -> None:
         dll = fmu.dll
         self.fmi3 = fmu.__class__.__name__.startswith("FMU3")
         inst = ctypes.c_void_p(fmu.component)
         n_in, n_out = ctypes.c_size_t(len(in_vr)), ctypes.c_size_t(len(out_vr))
+        self.t = ctypes.c_double()  # [s] the communication point doStep starts from
+        self.h = ctypes.c_double()  # [s] the communication step size
+        self.terminate = ctypes.c_bool()  # FMI 3: the FMU asked to terminate (after do_step)
 
-        def handle(name: str, argtypes: list[Any] | None = None) -> Any:
-            f = dll[name]  # a new function object: its argtypes are ours alone
-            f.restype, f.argtypes = ctypes.c_int, argtypes
+        def handle(name: str) -> Any:
+            f = dll[name]  # a new function object: its restype / argtypes are ours alone
+            f.restype, f.argtypes = ctypes.c_int, None
             return f
 
         if self.fmi3:
@@ -390,27 +415,27 @@ class FmuCalls:
                                                 in_values, n_in)
             self.get_outputs = functools.partial(handle("fmi3GetFloat64"), inst, out_vr, n_out,
                                                  out_values, n_out)
-            self._flags = [ctypes.c_bool() for _ in range(3)]
-            self._last = ctypes.c_double()
-            refs = [ctypes.addressof(b) for b in (*self._flags, self._last)]
             if fmu.__class__.__name__ == "FMU3Slave":
-                step = handle("fmi3DoStep", [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
-                                             ctypes.c_bool] + [ctypes.c_void_p] * 4)
-                self._do_step3 = functools.partial(step, inst)
-                self._refs = refs
+                # (instance, t, h, noSetFMUStatePriorToCurrentPoint, eventHandlingNeeded,
+                #  terminateSimulation, earlyReturn, lastSuccessfulTime)
+                self._keep = (ctypes.c_bool(True), ctypes.c_bool(), ctypes.c_bool(),
+                              ctypes.c_double())
+                no_prior, event, early, last = self._keep
+                self.do_step = functools.partial(
+                    handle("fmi3DoStep"), inst, self.t, self.h, no_prior, byref(event),
+                    byref(self.terminate), byref(early), byref(last))
         else:
             self.set_inputs = functools.partial(handle("fmi2SetReal"), inst, in_vr, n_in,
                                                 in_values)
             self.get_outputs = functools.partial(handle("fmi2GetReal"), inst, out_vr, n_out,
                                                  out_values)
             if fmu.__class__.__name__ == "FMU2Slave":
-                step = handle("fmi2DoStep", [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
-                                             ctypes.c_int])
-                self.do_step = functools.partial(step, inst)  # (t, h, noSetFMUStatePrior...)
+                # (component, t, h, noSetFMUStatePriorToCurrentCommunicationPoint = true)
+                self.do_step = functools.partial(handle("fmi2DoStep"), inst, self.t, self.h,
+                                                 ctypes.c_int(1))
 
-    def do_step3(self, t: float, h: float) -> int:
-        """FMI 3 doStep; a request to terminate is a PlantError."""
-        status = self._do_step3(t, h, True, *self._refs)
-        if status <= 1 and self._flags[1].value:
-            raise PlantError("the FMU asked to terminate the simulation")
-        return int(status)
+    def advance(self, t: float, h: float) -> int:
+        """doStep from ``t`` by ``h`` [s]; the FMI status (FMI 3: see ``terminate``)."""
+        self.t.value = t
+        self.h.value = h
+        return int(self.do_step())

@@ -14,15 +14,19 @@ h_int = 1 ms) and reads the outputs, with the value references resolved once, tw
 - ``C doStep``: the plant's ``doStep`` call alone (the model's 20 RK4 substeps plus one ctypes
   call): the floor under both.
 
-``python -m testbench.perf fmu [-- --steps N --warmup N]``. Prints median / p99 / max in us
+``python -m testbench.perf fmu [-- --steps N --warmup N --baseline TREE --rounds N]``;
+``--baseline`` times another checkout's ``FmuPlant`` (``git archive main | tar -x -C TREE``)
+alternating with this tree's in the same run. Prints median / p99 / max in us
 per step and the real-time factor; the target for the bench's path is a median <= 8 us.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
 import shutil
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -92,11 +96,13 @@ def time_fmpy_default(fmu_path: str, steps: int) -> np.ndarray:
     return durations
 
 
-def time_plant(fmu_path: str, steps: int, c_only: bool = False) -> np.ndarray:
+def time_plant(fmu_path: str, steps: int, c_only: bool = False,
+               plant_cls: Any = FmuPlant) -> np.ndarray:
     """Per-step wall times [s] of the bench's plant as the master drives it: steering and
     traction by ``set_input``, the six tire scales by ``set_inputs``, ``step``, ``outputs()``;
-    with ``c_only`` the C ``doStep`` call alone (inputs still set, untimed)."""
-    plant = FmuPlant(fmu_path)
+    with ``c_only`` the C ``doStep`` call alone (inputs still set, untimed). ``plant_cls``: the
+    plant class (a baseline tree's ``FmuPlant``; ``c_only`` needs this tree's)."""
+    plant = plant_cls(fmu_path)
     try:
         plant.start(0.0, role_parameters={"vx0": 20.0})
         durations = np.empty(steps)
@@ -111,8 +117,9 @@ def time_plant(fmu_path: str, steps: int, c_only: bool = False) -> np.ndarray:
                 set_input("accel", 0.0)
                 plant.set_inputs(scales)
                 calls.set_inputs()
+                calls.t.value, calls.h.value = t, TS
                 t0 = time.perf_counter()
-                calls.do_step3(t, TS) if calls.fmi3 else calls.do_step(t, TS, 1)
+                calls.do_step()
                 durations[k] = time.perf_counter() - t0
             else:  # as the master: steering and traction one by one, the tire scales at once
                 t0 = time.perf_counter()
@@ -128,6 +135,20 @@ def time_plant(fmu_path: str, steps: int, c_only: bool = False) -> np.ndarray:
     return durations
 
 
+def baseline_plant(tree: str | Path) -> Any:
+    """The ``FmuPlant`` class of another checkout's ``testbench/plant_cs.py`` (a baseline: e.g.
+    ``git archive main | tar -x -C /tmp/base``), loaded as its own module beside this tree's
+    (the rest of ``testbench`` is this tree's)."""
+    path = Path(tree) / "testbench" / "plant_cs.py"
+    spec = importlib.util.spec_from_file_location("baseline_plant_cs", path)
+    if spec is None or spec.loader is None:
+        raise SystemExit(f"no plant module at {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module.FmuPlant
+
+
 def _row(label: str, d_us: np.ndarray, steps: int) -> str:
     rt = d_us.sum() / 1e6 / (steps * TS)
     return (f"  {label:<13} median {np.median(d_us):6.2f} us  p99 {np.percentile(d_us, 99):6.2f} us"
@@ -140,7 +161,13 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m testbench.perf fmu")
     parser.add_argument("--steps", type=int, default=20000, help="steps per path (default 20000)")
     parser.add_argument("--warmup", type=int, default=500, help="discarded first steps")
+    parser.add_argument("--baseline", metavar="TREE",
+                        help="also time TREE's testbench/plant_cs.py FmuPlant, alternating with "
+                             "this tree's (--rounds times each)")
+    parser.add_argument("--rounds", type=int, default=2, help="alternating rounds with "
+                        "--baseline (default 2)")
     args = parser.parse_args(argv)
+    base_cls = baseline_plant(args.baseline) if args.baseline else None
     paths = fmu_build.plant_fmus("SingleTrack")
     print(f"SingleTrack plant, {TS * 1e3:.0f} ms step, h_int = 1 ms (20 RK4 substeps), "
           f"{len(INPUTS)} inputs set + outputs read per step ({len(OUTPUTS)} through fmpy, the "
@@ -156,4 +183,13 @@ def main(argv: list[str]) -> int:
         print(_row("plant", plant, args.steps))
         print(_row("C doStep", floor, args.steps))
         print(f"  plant / fmpy default: median x{np.median(plant) / np.median(default):.2f}")
+        if base_cls is not None:
+            meds: dict[str, list[float]] = {"baseline": [], "plant": []}
+            for _ in range(args.rounds):
+                for label, cls in (("baseline", base_cls), ("plant", FmuPlant)):
+                    d = time_plant(path, n, plant_cls=cls)[args.warmup:] * 1e6
+                    meds[label].append(float(np.median(d)))
+            b, p = (", ".join(f"{m:.2f}" for m in meds[k]) for k in ("baseline", "plant"))
+            ratio = np.median(meds["plant"]) / np.median(meds["baseline"])
+            print(f"  alternating rounds, median us: baseline {b}; plant {p} (x{ratio:.3f})")
     return 0
