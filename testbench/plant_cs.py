@@ -5,7 +5,10 @@ The FMU is read and validated with fmpy, its variables are checked against the
 SI units / ISO 8855 signs (the interface converts). fmpy instantiates and initializes the FMU;
 the per-step calls (set the inputs, ``doStep``, get the outputs) then go straight to the FMU's C
 functions through ctypes arrays of value references and values built once at ``start``, so a step
-allocates no list or array. The FMU's log messages are kept (``messages``) so that an error names
+allocates no list or array: by default all three in one call of the small C helper
+``fmu_build/plant_calls`` (compiled once and cached; ``step_path="c"``), else, without a C
+compiler or with ``step_path="ctypes"``, as three ctypes calls. Both give the same floats. The
+FMU's log messages are kept (``messages``) so that an error names
 what the FMU said. :func:`testbench.plant.open_plant` picks this or Model Exchange.
 """
 
@@ -90,7 +93,11 @@ class FmuPlant:
         parameters: dict[str, float | bool] | None = None,
         instance_name: str = "plant",
         validate: bool = True,
+        step_path: str = "auto",
     ) -> None:
+        if step_path not in STEP_PATHS:
+            raise ValueError(f"step_path {step_path!r}: one of {', '.join(STEP_PATHS)}")
+        self._step_path = step_path
         self.path = Path(path)
         if not self.path.exists():
             raise PlantError(f"plant FMU not found: {self.path}")
@@ -131,6 +138,9 @@ class FmuPlant:
         # cost; the same floats)
         self._out_unpack = struct.Struct(f"{n_out}d").unpack_from
         self._c_calls: FmuCalls | None = None
+        # the outputs in _c_out are the FMU's now: read by the last step's fused call, no
+        # set_input and no error since (only the "c" step path sets it)
+        self._fresh = False
 
     def _check_kind(self) -> None:
         if self.md.coSimulation is None:
@@ -206,9 +216,23 @@ class FmuPlant:
         self.t = t0
 
     def _bind_calls(self, fmu: Any) -> None:
-        """The per-step C calls of the started instance ``fmu``."""
-        self._c_calls = FmuCalls(fmu, self._c_in_vr, self._c_in, self._c_out_vr, self._c_out)
+        """The per-step C calls of the started instance ``fmu`` (with the fused helper for the
+        "c" step path, and for "auto" where it builds)."""
+        self._fresh = False
+        path = self._step_path if self.kind == "co-simulation" else "ctypes"
+        self._c_calls = FmuCalls(fmu, self._c_in_vr, self._c_in, self._c_out_vr, self._c_out,
+                                 fused=path)
         self._out_dict = _dict_builder(self._out_roles, self._out_gain)
+
+    @property
+    def step_path(self) -> str:
+        """How :meth:`step` calls the FMU: "c" (one call of the helper
+        ``fmu_build/plant_calls``: SetReal + DoStep + GetReal) or "ctypes" (three ctypes calls,
+        the outputs read by :meth:`outputs`); before ``start``, the requested one."""
+        calls = self._c_calls
+        if calls is None:
+            return self._step_path
+        return "c" if calls.fused is not None else "ctypes"
 
     def _set_parameters(self, role_parameters: dict[str, float] | None) -> None:
         values: dict[str, float | bool] = dict(self._parameters)
@@ -239,6 +263,7 @@ class FmuPlant:
     # -- exchange ----------------------------------------------------------------------------
     def set_input(self, role: str, value_si: float) -> None:
         """Queue an input (SI) for the next :meth:`step`; unbound optional roles are ignored."""
+        self._fresh = False  # an output may depend on the input directly: read it again
         i = self._in_unit.get(role)
         if i is not None:
             self._c_in[i] = value_si
@@ -249,6 +274,7 @@ class FmuPlant:
 
     def set_inputs(self, values: Mapping[str, float]) -> None:
         """:meth:`set_input` for every (role, SI value) of ``values``."""
+        self._fresh = False
         c_in, unit, slots = self._c_in, self._in_unit, self._in_slot
         for role, value_si in values.items():
             i = unit.get(role)
@@ -265,7 +291,10 @@ class FmuPlant:
         return PlantError(self._describe(what, RuntimeError(f"status {name}")))
 
     def outputs(self) -> dict[str, float]:
-        """All bound outputs at the current time, in SI units, keyed by role."""
+        """All bound outputs at the current time, in SI units, keyed by role (those the last
+        step read, when nothing was set since; else read from the FMU now)."""
+        if self._fresh:
+            return self._out_dict(self._out_unpack(self._c_out))
         calls = self._c_calls
         if calls is None:
             raise PlantError("reading outputs failed: the plant is not started")
@@ -283,21 +312,47 @@ class FmuPlant:
         if calls is None:
             raise PlantError("doStep failed: the plant is not started")
         self.t = t
+        calls.t.value = t  # the doStep's arguments: ctypes doubles bound into the call
+        calls.h.value = h
+        fused = calls.fused
+        if fused is not None:
+            self._fresh = False
+            status = fused()
+            if status:  # not every call OK: a warning, an error, a request to terminate
+                self._fresh = self._fused_status(status, t)
+            else:
+                self._fresh = True
+            self.t = t + h
+            return
         status = calls.set_inputs()
         if status > 1:
             raise self._failed("setting inputs failed", status)
-        calls.t.value = t  # the doStep's arguments: ctypes doubles bound into the call
-        calls.h.value = h
         status = calls.do_step()
         if status > 1:
             raise self._failed("doStep failed", status)
         if calls.fmi3 and calls.terminate.value:
-            raise PlantError(self._describe("the FMU asked to terminate the simulation",
-                                            RuntimeError(f"in doStep from t = {t:.6f} s")))
+            raise self._terminated(t)
         self.t = t + h
+
+    def _terminated(self, t: float) -> PlantError:
+        return PlantError(self._describe("the FMU asked to terminate the simulation",
+                                         RuntimeError(f"in doStep from t = {t:.6f} s")))
+
+    def _fused_status(self, status: int, t: float) -> bool:
+        """Raise the error of the fused call's ``status`` (plant_calls.c: SetReal's FMI status
+        in bits 0-3, DoStep's in 4-7, GetReal's in 8-11, bit 12 a request to terminate) as the
+        three calls would; else whether the outputs it read are good (GetReal <= Warning)."""
+        if status & 15 > 1:
+            raise self._failed("setting inputs failed", status & 15)
+        if status >> 4 & 15 > 1:
+            raise self._failed("doStep failed", status >> 4 & 15)
+        if status >> 12 & 1:
+            raise self._terminated(t)
+        return status >> 8 & 15 <= 1  # else outputs() calls GetReal and raises its error
 
     def close(self) -> None:
         self._c_calls = None
+        self._fresh = False
         if self._fmu is not None:
             # closing after an error: the instance may be unusable, so ignore its complaints
             with contextlib.suppress(Exception):
@@ -385,6 +440,21 @@ def _dict_builder(roles: list[str], gains: list[float]
     return scope["out"]  # type: ignore[no-any-return]
 
 
+STEP_PATHS = ("auto", "c", "ctypes")  # FmuPlant(step_path=...): see FmuPlant.step_path
+
+
+class _FusedArgs(ctypes.Structure):
+    """The arguments of plant_calls.c's step functions (its struct ``plant_calls``)."""
+
+    _fields_ = [("set", ctypes.c_void_p), ("step", ctypes.c_void_p), ("get", ctypes.c_void_p),
+                ("instance", ctypes.c_void_p), ("in_vr", ctypes.c_void_p),
+                ("in_values", ctypes.c_void_p), ("n_in", ctypes.c_size_t),
+                ("out_vr", ctypes.c_void_p), ("out_values", ctypes.c_void_p),
+                ("n_out", ctypes.c_size_t), ("event", ctypes.c_void_p),
+                ("terminate", ctypes.c_void_p), ("early", ctypes.c_void_p),
+                ("last", ctypes.c_void_p)]
+
+
 class FmuCalls:
     """The per-step C calls of one started FMU instance (FMI 2 or 3, CS or ME), every argument
     bound once: ``set_inputs()`` writes ``in_values`` at ``in_vr``, ``get_outputs()`` reads
@@ -396,7 +466,8 @@ class FmuCalls:
     argument is a ctypes object made here, which ctypes passes as it is (declared ``argtypes``
     convert each Python float again per call: ~170 ns more per doStep)."""
 
-    def __init__(self, fmu: Any, in_vr: Any, in_values: Any, out_vr: Any, out_values: Any) -> None:
+    def __init__(self, fmu: Any, in_vr: Any, in_values: Any, out_vr: Any, out_values: Any,
+                 fused: str = "ctypes") -> None:
         dll = fmu.dll
         self.fmi3 = fmu.__class__.__name__.startswith("FMU3")
         inst = ctypes.c_void_p(fmu.component)
@@ -433,6 +504,40 @@ class FmuCalls:
                 # (component, t, h, noSetFMUStatePriorToCurrentCommunicationPoint = true)
                 self.do_step = functools.partial(handle("fmi2DoStep"), inst, self.t, self.h,
                                                  ctypes.c_int(1))
+        self.fused: Any = None  # the one-call step (plant_calls.c), or None
+        if fused != "ctypes" and hasattr(self, "do_step"):
+            self.fused = self._bind_fused(dll, inst, in_vr, in_values, out_vr, out_values,
+                                          required=fused == "c")
+
+    def _bind_fused(self, dll: Any, inst: Any, in_vr: Any, in_values: Any, out_vr: Any,
+                    out_values: Any, required: bool) -> Any:
+        """``plant_calls_step2/3(&args, t, h)`` of the helper on this instance's arguments;
+        None when the helper cannot be built and not ``required`` (FmuBuildError if it is)."""
+        from fmu_build.build import FmuBuildError
+        from fmu_build.plant_calls import library
+
+        try:
+            lib = library()
+        except (FmuBuildError, OSError):
+            if required:
+                raise
+            return None
+        v = "3" if self.fmi3 else "2"
+        names = (("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64") if self.fmi3
+                 else ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
+        fns = [ctypes.cast(dll[n], ctypes.c_void_p).value for n in names]
+        if self.fmi3:
+            _, event, early, last = self._keep
+            outs = [ctypes.addressof(b) for b in (event, self.terminate, early, last)]
+        else:
+            outs = [None] * 4
+        self._fused_args = _FusedArgs(*fns, inst.value, ctypes.addressof(in_vr),
+                                      ctypes.addressof(in_values), len(in_vr),
+                                      ctypes.addressof(out_vr), ctypes.addressof(out_values),
+                                      len(out_vr), *outs)
+        self._fused_keep = (in_vr, in_values, out_vr, out_values)  # the addresses stay valid
+        return functools.partial(getattr(lib, f"plant_calls_step{v}"),
+                                 byref(self._fused_args), self.t, self.h)
 
     def advance(self, t: float, h: float) -> int:
         """doStep from ``t`` by ``h`` [s]; the FMI status (FMI 3: see ``terminate``)."""

@@ -2,7 +2,7 @@
 against fmpy's default calls, side by side in one run.
 
 One measured step sets all 8 inputs, advances ``doStep(0.02)`` (20 RK4 substeps at
-h_int = 1 ms) and reads the outputs, with the value references resolved once, two ways:
+h_int = 1 ms) and reads the outputs, with the value references resolved once, timed as:
 
 - ``fmpy default``: ``setReal``/``setFloat64``, ``doStep``, ``getReal``/``getFloat64`` of
   fmpy's ``FMU2Slave`` / ``FMU3Slave`` (each call builds its ctypes arrays from lists, checks
@@ -11,8 +11,11 @@ h_int = 1 ms) and reads the outputs, with the value references resolved once, tw
   (``set_input`` for the steering and the traction demand, ``set_inputs`` for the six tire
   scales, ``step``, ``outputs()`` as a dict of SI values by role): the FMU's C functions called
   directly with ctypes arrays built once at ``start``,
+- ``plant ctypes``: the same with ``step_path="ctypes"``, the fallback without a C compiler
+  (three ctypes calls: SetReal, DoStep, GetReal; ``plant`` is the default, one call of the
+  helper ``fmu_build/plant_calls`` doing the three),
 - ``C doStep``: the plant's ``doStep`` call alone (the model's 20 RK4 substeps plus one ctypes
-  call): the floor under both.
+  call): the floor under them all.
 
 ``python -m testbench.perf fmu [-- --steps N --warmup N --baseline TREE --rounds N]``;
 ``--baseline`` times another checkout's ``FmuPlant`` (``git archive main | tar -x -C TREE``)
@@ -97,7 +100,7 @@ def time_fmpy_default(fmu_path: str, steps: int) -> np.ndarray:
 
 
 def time_plant(fmu_path: str, steps: int, c_only: bool = False,
-               plant_cls: Any = FmuPlant) -> np.ndarray:
+               plant_cls: Any = FmuPlant, step_path: str | None = None) -> np.ndarray:
     """Per-step wall times [s] of the bench's plant as the master drives it: steering and
     traction by ``set_input``, the six tire scales by ``set_inputs``, ``step``, ``outputs()``;
     with ``c_only`` the C ``doStep`` call alone (inputs still set, untimed). ``plant_cls``: the
@@ -176,11 +179,13 @@ def main(argv: list[str]) -> int:
     for key in ("fmi2", "fmi3"):
         path = str(Path(paths[key]))
         default = time_fmpy_default(path, n)[args.warmup:] * 1e6
-        plant = time_plant(path, n)[args.warmup:] * 1e6
+        plant = time_plant(path, n, step_path="c")[args.warmup:] * 1e6
+        three = time_plant(path, n, step_path="ctypes")[args.warmup:] * 1e6
         floor = time_plant(path, n, c_only=True)[args.warmup:] * 1e6
         print(f"{key} ({args.steps} steps each):")
         print(_row("fmpy default", default, args.steps))
         print(_row("plant", plant, args.steps))
+        print(_row("plant ctypes", three, args.steps))
         print(_row("C doStep", floor, args.steps))
         print(f"  plant / fmpy default: median x{np.median(plant) / np.median(default):.2f}")
         if base_cls is not None:
