@@ -271,3 +271,19 @@ def test_the_helper_is_compiled_once_and_auto_falls_back_without_a_compiler(
         FmuPlant(plant_fmus["fmi2"], step_path="c").start(0.0)
     with pytest.raises(ValueError, match="step_path"):
         FmuPlant(plant_fmus["fmi2"], step_path="fast")
+
+
+def test_perf_times_the_step_path_it_names(plant_fmus):
+    """``time_plant(..., step_path=P)`` makes its plant with ``step_path=P``."""
+    from testbench.perf.fmu import time_plant
+
+    seen: list[str] = []
+
+    class Recording(FmuPlant):
+        def step(self, t: float, h: float) -> None:
+            seen.append(self.step_path)
+            super().step(t, h)
+
+    for path in PATHS:
+        time_plant(str(plant_fmus["fmi2"]), 3, plant_cls=Recording, step_path=path)
+    assert seen == ["c"] * 3 + ["ctypes"] * 3

@@ -104,8 +104,9 @@ def time_plant(fmu_path: str, steps: int, c_only: bool = False,
     """Per-step wall times [s] of the bench's plant as the master drives it: steering and
     traction by ``set_input``, the six tire scales by ``set_inputs``, ``step``, ``outputs()``;
     with ``c_only`` the C ``doStep`` call alone (inputs still set, untimed). ``plant_cls``: the
-    plant class (a baseline tree's ``FmuPlant``; ``c_only`` needs this tree's)."""
-    plant = plant_cls(fmu_path)
+    plant class (a baseline tree's ``FmuPlant``; ``c_only`` needs this tree's); ``step_path``:
+    this tree's ``FmuPlant(step_path=...)`` (None: the class's default)."""
+    plant = plant_cls(fmu_path) if step_path is None else plant_cls(fmu_path, step_path=step_path)
     try:
         plant.start(0.0, role_parameters={"vx0": 20.0})
         durations = np.empty(steps)
