@@ -190,12 +190,15 @@ def main(argv: list[str]) -> int:
         print(_row("C doStep", floor, args.steps))
         print(f"  plant / fmpy default: median x{np.median(plant) / np.median(default):.2f}")
         if base_cls is not None:
-            meds: dict[str, list[float]] = {"baseline": [], "plant": []}
+            meds: dict[str, list[float]] = {"baseline": [], "plant": [], "plant ctypes": []}
             for _ in range(args.rounds):
-                for label, cls in (("baseline", base_cls), ("plant", FmuPlant)):
-                    d = time_plant(path, n, plant_cls=cls)[args.warmup:] * 1e6
+                for label, cls, sp in (("baseline", base_cls, None), ("plant", FmuPlant, "c"),
+                                       ("plant ctypes", FmuPlant, "ctypes")):
+                    d = time_plant(path, n, plant_cls=cls, step_path=sp)[args.warmup:] * 1e6
                     meds[label].append(float(np.median(d)))
-            b, p = (", ".join(f"{m:.2f}" for m in meds[k]) for k in ("baseline", "plant"))
-            ratio = np.median(meds["plant"]) / np.median(meds["baseline"])
-            print(f"  alternating rounds, median us: baseline {b}; plant {p} (x{ratio:.3f})")
+            base = np.median(meds["baseline"])
+            print("  alternating rounds, median us: " + "; ".join(
+                f"{k} {', '.join(f'{m:.2f}' for m in v)}"
+                + ("" if k == "baseline" else f" (x{np.median(v) / base:.3f})")
+                for k, v in meds.items()))
     return 0
