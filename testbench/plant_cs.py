@@ -5,7 +5,10 @@ The FMU is read and validated with fmpy, its variables are checked against the
 SI units / ISO 8855 signs (the interface converts). fmpy instantiates and initializes the FMU;
 the per-step calls (set the inputs, ``doStep``, get the outputs) then go straight to the FMU's C
 functions through ctypes arrays of value references and values built once at ``start``, so a step
-allocates no list or array. The FMU's log messages are kept (``messages``) so that an error names
+allocates no list or array: by default all three in one call of the small C helper
+``fmu_build/plant_calls`` (compiled once and cached; ``step_path="c"``), else, without a C
+compiler or with ``step_path="ctypes"``, as three ctypes calls. Both give the same floats. The
+FMU's log messages are kept (``messages``) so that an error names
 what the FMU said. :func:`testbench.plant.open_plant` picks this or Model Exchange.
 """
 
@@ -16,6 +19,7 @@ import contextlib
 import ctypes
 import functools
 import shutil
+import struct
 from collections.abc import Callable, Mapping
 from ctypes import byref
 from dataclasses import dataclass
@@ -89,7 +93,11 @@ class FmuPlant:
         parameters: dict[str, float | bool] | None = None,
         instance_name: str = "plant",
         validate: bool = True,
+        step_path: str = "auto",
     ) -> None:
+        if step_path not in STEP_PATHS:
+            raise ValueError(f"step_path {step_path!r}: one of {', '.join(STEP_PATHS)}")
+        self._step_path = step_path
         self.path = Path(path)
         if not self.path.exists():
             raise PlantError(f"plant FMU not found: {self.path}")
@@ -115,6 +123,9 @@ class FmuPlant:
         self._in_index = {b.role: i for i, b in enumerate(self._in)}
         # role -> (index into the input array, gain): one lookup per set_input
         self._in_slot = {b.role: (i, b.gain) for i, b in enumerate(self._in)}
+        # the roles of gain exactly 1 (SI = FMU value) -> index: stored without the division
+        # (x / 1.0 is x, bit for bit), which is most of them (radians, m/s2, the scales)
+        self._in_unit = {b.role: i for i, b in enumerate(self._in) if b.gain == 1.0}
         self.instance_name = instance_name
         self.t = 0.0
         # the per-step C calls and their preallocated arguments (set up by start)
@@ -123,8 +134,13 @@ class FmuPlant:
         self._c_in = (ctypes.c_double * n_in)(*[self._start_value(b) for b in self._in])
         self._c_out_vr = (ctypes.c_uint32 * n_out)(*self._out_vr)
         self._c_out = (ctypes.c_double * n_out)()
-        self._out_view = memoryview(self._c_out).cast("B").cast("d")  # read as floats at once
+        # the C doubles as a tuple of floats in one call (a quarter of memoryview.tolist()'s
+        # cost; the same floats)
+        self._out_unpack = struct.Struct(f"{n_out}d").unpack_from
         self._c_calls: FmuCalls | None = None
+        # the outputs in _c_out are the FMU's now: read by the last step's fused call, no
+        # set_input and no error since (only the "c" step path sets it)
+        self._fresh = False
 
     def _check_kind(self) -> None:
         if self.md.coSimulation is None:
@@ -200,9 +216,23 @@ class FmuPlant:
         self.t = t0
 
     def _bind_calls(self, fmu: Any) -> None:
-        """The per-step C calls of the started instance ``fmu``."""
-        self._c_calls = FmuCalls(fmu, self._c_in_vr, self._c_in, self._c_out_vr, self._c_out)
+        """The per-step C calls of the started instance ``fmu`` (with the fused helper for the
+        "c" step path, and for "auto" where it builds)."""
+        self._fresh = False
+        path = self._step_path if self.kind == "co-simulation" else "ctypes"
+        self._c_calls = FmuCalls(fmu, self._c_in_vr, self._c_in, self._c_out_vr, self._c_out,
+                                 fused=path)
         self._out_dict = _dict_builder(self._out_roles, self._out_gain)
+
+    @property
+    def step_path(self) -> str:
+        """How :meth:`step` calls the FMU: "c" (one call of the helper
+        ``fmu_build/plant_calls``: SetReal + DoStep + GetReal) or "ctypes" (three ctypes calls,
+        the outputs read by :meth:`outputs`); before ``start``, the requested one."""
+        calls = self._c_calls
+        if calls is None:
+            return self._step_path
+        return "c" if calls.fused is not None else "ctypes"
 
     def _set_parameters(self, role_parameters: dict[str, float] | None) -> None:
         values: dict[str, float | bool] = dict(self._parameters)
@@ -233,14 +263,24 @@ class FmuPlant:
     # -- exchange ----------------------------------------------------------------------------
     def set_input(self, role: str, value_si: float) -> None:
         """Queue an input (SI) for the next :meth:`step`; unbound optional roles are ignored."""
+        self._fresh = False  # an output may depend on the input directly: read it again
+        i = self._in_unit.get(role)
+        if i is not None:
+            self._c_in[i] = value_si
+            return
         slot = self._in_slot.get(role)
         if slot is not None:
             self._c_in[slot[0]] = value_si / slot[1]
 
     def set_inputs(self, values: Mapping[str, float]) -> None:
         """:meth:`set_input` for every (role, SI value) of ``values``."""
-        c_in, slots = self._c_in, self._in_slot
+        self._fresh = False
+        c_in, unit, slots = self._c_in, self._in_unit, self._in_slot
         for role, value_si in values.items():
+            i = unit.get(role)
+            if i is not None:
+                c_in[i] = value_si
+                continue
             slot = slots.get(role)
             if slot is not None:
                 c_in[slot[0]] = value_si / slot[1]
@@ -251,14 +291,17 @@ class FmuPlant:
         return PlantError(self._describe(what, RuntimeError(f"status {name}")))
 
     def outputs(self) -> dict[str, float]:
-        """All bound outputs at the current time, in SI units, keyed by role."""
+        """All bound outputs at the current time, in SI units, keyed by role (those the last
+        step read, when nothing was set since; else read from the FMU now)."""
+        if self._fresh:
+            return self._out_dict(self._out_unpack(self._c_out))
         calls = self._c_calls
         if calls is None:
             raise PlantError("reading outputs failed: the plant is not started")
         status = calls.get_outputs()
         if status > 1:
             raise self._failed("reading outputs failed", status)
-        return self._out_dict(self._out_view.tolist())  # the C doubles as floats, one call
+        return self._out_dict(self._out_unpack(self._c_out))
 
     def step(self, t: float, h: float) -> None:
         """Set the queued inputs and advance from communication point ``t`` to ``t + h``.
@@ -269,16 +312,47 @@ class FmuPlant:
         if calls is None:
             raise PlantError("doStep failed: the plant is not started")
         self.t = t
+        calls.t.value = t  # the doStep's arguments: ctypes doubles bound into the call
+        calls.h.value = h
+        fused = calls.fused
+        if fused is not None:
+            self._fresh = False
+            status = fused()
+            if status:  # not every call OK: a warning, an error, a request to terminate
+                self._fresh = self._fused_status(status, t)
+            else:
+                self._fresh = True
+            self.t = t + h
+            return
         status = calls.set_inputs()
         if status > 1:
             raise self._failed("setting inputs failed", status)
-        status = calls.do_step3(t, h) if calls.fmi3 else calls.do_step(t, h, 1)
+        status = calls.do_step()
         if status > 1:
             raise self._failed("doStep failed", status)
+        if calls.fmi3 and calls.terminate.value:
+            raise self._terminated(t)
         self.t = t + h
+
+    def _terminated(self, t: float) -> PlantError:
+        return PlantError(self._describe("the FMU asked to terminate the simulation",
+                                         RuntimeError(f"in doStep from t = {t:.6f} s")))
+
+    def _fused_status(self, status: int, t: float) -> bool:
+        """Raise the error of the fused call's ``status`` (plant_calls.c: SetReal's FMI status
+        in bits 0-3, DoStep's in 4-7, GetReal's in 8-11, bit 12 a request to terminate) as the
+        three calls would; else whether the outputs it read are good (GetReal <= Warning)."""
+        if status & 15 > 1:
+            raise self._failed("setting inputs failed", status & 15)
+        if status >> 4 & 15 > 1:
+            raise self._failed("doStep failed", status >> 4 & 15)
+        if status >> 12 & 1:
+            raise self._terminated(t)
+        return status >> 8 & 15 <= 1  # else outputs() calls GetReal and raises its error
 
     def close(self) -> None:
         self._c_calls = None
+        self._fresh = False
         if self._fmu is not None:
             # closing after an error: the instance may be unusable, so ignore its complaints
             with contextlib.suppress(Exception):
@@ -366,23 +440,45 @@ def _dict_builder(roles: list[str], gains: list[float]
     return scope["out"]  # type: ignore[no-any-return]
 
 
+STEP_PATHS = ("auto", "c", "ctypes")  # FmuPlant(step_path=...): see FmuPlant.step_path
+
+
+class _FusedArgs(ctypes.Structure):
+    """The arguments of plant_calls.c's step functions (its struct ``plant_calls``)."""
+
+    _fields_ = [("set", ctypes.c_void_p), ("step", ctypes.c_void_p), ("get", ctypes.c_void_p),
+                ("instance", ctypes.c_void_p), ("in_vr", ctypes.c_void_p),
+                ("in_values", ctypes.c_void_p), ("n_in", ctypes.c_size_t),
+                ("out_vr", ctypes.c_void_p), ("out_values", ctypes.c_void_p),
+                ("n_out", ctypes.c_size_t), ("event", ctypes.c_void_p),
+                ("terminate", ctypes.c_void_p), ("early", ctypes.c_void_p),
+                ("last", ctypes.c_void_p)]
+
+
 class FmuCalls:
     """The per-step C calls of one started FMU instance (FMI 2 or 3, CS or ME), every argument
     bound once: ``set_inputs()`` writes ``in_values`` at ``in_vr``, ``get_outputs()`` reads
-    ``out_vr`` into ``out_values``, and for co-simulation ``do_step(t, h, 1)`` (FMI 2) /
-    ``do_step3(t, h)`` (FMI 3) advances; each returns the FMI status. The functions are fresh
-    ctypes handles of the FMU's library (fmpy's own keep their argument checks and logging for
-    the other calls)."""
+    ``out_vr`` into ``out_values``, and for co-simulation ``do_step()`` advances from ``t`` by
+    ``h`` (set ``t.value`` and ``h.value`` first, in s; :meth:`advance` does both); each returns
+    the FMI status. After an FMI 3 ``do_step()``, ``terminate.value`` is the FMU's request to
+    terminate. The functions are fresh ctypes handles of the FMU's library (fmpy's own keep
+    their argument checks and logging for the other calls), called without ``argtypes``: every
+    argument is a ctypes object made here, which ctypes passes as it is (declared ``argtypes``
+    convert each Python float again per call: ~170 ns more per doStep)."""
 
-    def __init__(self, fmu: Any, in_vr: Any, in_values: Any, out_vr: Any, out_values: Any) -> None:
+    def __init__(self, fmu: Any, in_vr: Any, in_values: Any, out_vr: Any, out_values: Any,
+                 fused: str = "ctypes") -> None:
         dll = fmu.dll
         self.fmi3 = fmu.__class__.__name__.startswith("FMU3")
         inst = ctypes.c_void_p(fmu.component)
         n_in, n_out = ctypes.c_size_t(len(in_vr)), ctypes.c_size_t(len(out_vr))
+        self.t = ctypes.c_double()  # [s] the communication point doStep starts from
+        self.h = ctypes.c_double()  # [s] the communication step size
+        self.terminate = ctypes.c_bool()  # FMI 3: the FMU asked to terminate (after do_step)
 
-        def handle(name: str, argtypes: list[Any] | None = None) -> Any:
-            f = dll[name]  # a new function object: its argtypes are ours alone
-            f.restype, f.argtypes = ctypes.c_int, argtypes
+        def handle(name: str) -> Any:
+            f = dll[name]  # a new function object: its restype / argtypes are ours alone
+            f.restype, f.argtypes = ctypes.c_int, None
             return f
 
         if self.fmi3:
@@ -390,27 +486,61 @@ class FmuCalls:
                                                 in_values, n_in)
             self.get_outputs = functools.partial(handle("fmi3GetFloat64"), inst, out_vr, n_out,
                                                  out_values, n_out)
-            self._flags = [ctypes.c_bool() for _ in range(3)]
-            self._last = ctypes.c_double()
-            refs = [ctypes.addressof(b) for b in (*self._flags, self._last)]
             if fmu.__class__.__name__ == "FMU3Slave":
-                step = handle("fmi3DoStep", [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
-                                             ctypes.c_bool] + [ctypes.c_void_p] * 4)
-                self._do_step3 = functools.partial(step, inst)
-                self._refs = refs
+                # (instance, t, h, noSetFMUStatePriorToCurrentPoint, eventHandlingNeeded,
+                #  terminateSimulation, earlyReturn, lastSuccessfulTime)
+                self._keep = (ctypes.c_bool(True), ctypes.c_bool(), ctypes.c_bool(),
+                              ctypes.c_double())
+                no_prior, event, early, last = self._keep
+                self.do_step = functools.partial(
+                    handle("fmi3DoStep"), inst, self.t, self.h, no_prior, byref(event),
+                    byref(self.terminate), byref(early), byref(last))
         else:
             self.set_inputs = functools.partial(handle("fmi2SetReal"), inst, in_vr, n_in,
                                                 in_values)
             self.get_outputs = functools.partial(handle("fmi2GetReal"), inst, out_vr, n_out,
                                                  out_values)
             if fmu.__class__.__name__ == "FMU2Slave":
-                step = handle("fmi2DoStep", [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
-                                             ctypes.c_int])
-                self.do_step = functools.partial(step, inst)  # (t, h, noSetFMUStatePrior...)
+                # (component, t, h, noSetFMUStatePriorToCurrentCommunicationPoint = true)
+                self.do_step = functools.partial(handle("fmi2DoStep"), inst, self.t, self.h,
+                                                 ctypes.c_int(1))
+        self.fused: Any = None  # the one-call step (plant_calls.c), or None
+        if fused != "ctypes" and hasattr(self, "do_step"):
+            self.fused = self._bind_fused(dll, inst, in_vr, in_values, out_vr, out_values,
+                                          required=fused == "c")
 
-    def do_step3(self, t: float, h: float) -> int:
-        """FMI 3 doStep; a request to terminate is a PlantError."""
-        status = self._do_step3(t, h, True, *self._refs)
-        if status <= 1 and self._flags[1].value:
-            raise PlantError("the FMU asked to terminate the simulation")
-        return int(status)
+    def _bind_fused(self, dll: Any, inst: Any, in_vr: Any, in_values: Any, out_vr: Any,
+                    out_values: Any, required: bool) -> Any:
+        """``plant_calls_step2/3(&args, t, h)`` of the helper on this instance's arguments;
+        None when the helper cannot be built and not ``required`` (FmuBuildError if it is)."""
+        from fmu_build.build import FmuBuildError
+        from fmu_build.plant_calls import library
+
+        try:
+            lib = library()
+        except (FmuBuildError, OSError):
+            if required:
+                raise
+            return None
+        v = "3" if self.fmi3 else "2"
+        names = (("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64") if self.fmi3
+                 else ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
+        fns = [ctypes.cast(dll[n], ctypes.c_void_p).value for n in names]
+        if self.fmi3:
+            _, event, early, last = self._keep
+            outs = [ctypes.addressof(b) for b in (event, self.terminate, early, last)]
+        else:
+            outs = [None] * 4
+        self._fused_args = _FusedArgs(*fns, inst.value, ctypes.addressof(in_vr),
+                                      ctypes.addressof(in_values), len(in_vr),
+                                      ctypes.addressof(out_vr), ctypes.addressof(out_values),
+                                      len(out_vr), *outs)
+        self._fused_keep = (in_vr, in_values, out_vr, out_values)  # the addresses stay valid
+        return functools.partial(getattr(lib, f"plant_calls_step{v}"),
+                                 byref(self._fused_args), self.t, self.h)
+
+    def advance(self, t: float, h: float) -> int:
+        """doStep from ``t`` by ``h`` [s]; the FMI status (FMI 3: see ``terminate``)."""
+        self.t.value = t
+        self.h.value = h
+        return int(self.do_step())
