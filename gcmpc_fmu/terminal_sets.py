@@ -229,12 +229,17 @@ def _project(A: np.ndarray, b: np.ndarray):
                   bounds=[(None, None)] * A.shape[1] + [(0.0, 1e3)], method="highs")
     if res.status != 0 or res.x[-1] < 1e-9:
         return None
+    what = (f"(Chebyshev radius {res.x[-1]:.3g}: a nearly flat or badly scaled polytope)")
     try:
-        hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), res.x[:-1])
+        # a half-space through the interior point divides by its zero distance: not a warning
+        # here, the result is checked below
+        with np.errstate(divide="ignore", invalid="ignore"):
+            hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), res.x[:-1])
     except QhullError as exc:
-        raise TerminalSetError(f"Qhull failed on the half-space intersection (Chebyshev radius "
-                               f"{res.x[-1]:.3g}: a nearly flat or badly scaled polytope): "
+        raise TerminalSetError(f"Qhull failed on the half-space intersection {what}: "
                                f"{_first_line(exc)}") from exc
+    if not np.all(np.isfinite(hs.intersections)):
+        raise TerminalSetError(f"the half-space intersection has non-finite vertices {what}")
     V = hs.intersections[:, :-1]
     hull = _hull(V, "the projected vertices")
     eq = hull.equations

@@ -282,9 +282,9 @@ def test_a_nearly_flat_polytope_is_a_named_terminal_set_error_not_a_qhull_error(
             _project(A, b)
         except TerminalSetError as exc:
             assert not isinstance(exc, TerminalSetEmpty)
-            assert "Qhull failed" in str(exc)
+            assert "Qhull failed" in str(exc) or "non-finite vertices" in str(exc), exc
             named += 1
-    print(f"{named} of 600 thin polytopes: Qhull failed, named")
+    print(f"{named} of 600 thin polytopes: Qhull failed or non-finite vertices, named")
     assert named >= 1
 
 
