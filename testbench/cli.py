@@ -86,6 +86,11 @@ def print_summary(results: list[RunResult]) -> None:
                   f"{_fmt(fe.get('max_abs_error'))}, true value inside the bound "
                   f"{_fmt(fe.get('inside_fraction'))} of steps, convergence "
                   f"{_fmt(fe.get('convergence_time_s'))} s")
+        setups = s.get("controller_setups_in_step")
+        if setups:
+            print(f"{s.get('controller')}: {setups} set-ups inside steps (designs and driver-model "
+                  f"speeds set up on first use, the slowest steps of ctrl time; a deadline "
+                  f"sets them up before the run)")
         mv = s.get("model_validity")
         if mv:
             print(f"{s.get('controller')}: model validity: {mv['steps_outside']} of "

@@ -318,6 +318,9 @@ def run_scenario(
         summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
         if validity is not None:
             summary["model_validity"] = validity.summary()
+        setups = getattr(ctrl, "setups_in_step", None)
+        if isinstance(setups, int):  # set-ups inside the run's steps (lockstep: on first use)
+            summary["controller_setups_in_step"] = setups
         timing["total"] = time.perf_counter() - wall0
         timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
         summary["wall_time_s"] = timing

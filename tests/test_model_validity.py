@@ -123,6 +123,21 @@ def test_bench_reports_model_validity_for_the_gcmpc(plant_fmus, tmp_path):
     assert "model_validity" not in res.summary
 
 
+def test_the_summary_counts_the_set_ups_inside_steps(plant_fmus, tmp_path):
+    """A lockstep run (no deadline) sets each design it visits up on first use, inside a step:
+    the summary counts them (the slow steps of the controller time); under a deadline
+    ``prepare()`` sets everything up before the run, and the count is 0."""
+    slalom = load_scenario("slalom").with_overrides(duration=1.0)
+    res = run_bench(slalom, tmp_path / "lock", plant_fmus["fmi2"], controller="gcmpc",
+                    controller_settings={"deadline": None})
+    s = json.loads((tmp_path / "lock" / "summary.json").read_text())
+    assert res.ok and s["controller_setups_in_step"] >= 1
+    res = run_bench(slalom, tmp_path / "dl", plant_fmus["fmi2"], controller="gcmpc",
+                    controller_settings={"deadline": 0.005})
+    s = json.loads((tmp_path / "dl" / "summary.json").read_text())
+    assert res.ok and s["controller_setups_in_step"] == 0
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_exact_line_search_equals_the_lp(seed):
     """The one-null-direction case (3 channels on 2 rows, the vehicle's shape, two of them
