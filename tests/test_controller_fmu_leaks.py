@@ -73,6 +73,9 @@ def test_a_refused_daqp_setup_frees_its_blocks(setup_failure):
     got = dict(zip(f[0::2], f[1::2], strict=True))
     assert int(got["design"]) >= 0
     assert got["prepare"] == "-1"  # the refused design reported by gcmpc_das_prepare
+    # prepare tries every design once; the refused one is not tried again by the steps on it,
+    # before or after a reset (the Python controller's setup_refused)
+    assert int(got["setups"]) == int(got["designs"]) and got["steps_setups"] == "0"
     assert vocabulary.name_of(int(got["status"])) == "fallback"
     assert das.REASONS[int(got["reason"]) - 1] == "solver-failed"
     assert int(got["dm_flag"]) < 0 and got["dm_model"] == "0"  # dm_setup refused it too

@@ -36,6 +36,8 @@ typedef struct {
     int start_pending; /* a working set handed over from another design */
     int start_x_ok;    /* start_x holds them */
     int restart;       /* set up, but the next solve starts from the base working set (reset) */
+    int refused;       /* DAQP refused its set-up: not tried again (GCMPCController.setup_refused;
+                        * kept by gcmpc_das_reset) */
 } design_rt;
 
 struct gcmpc_das {
@@ -472,6 +474,7 @@ static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, con
         free(settings);
         free(r->work);
         r->work = NULL;
+        r->refused = 1; /* a property of the problem's data: the same refusal every time */
         return -101;
     }
     if (g->soft) daqp_set_soft_weights(r->work, NULL, (c_float *)g->rho, NULL,
@@ -490,7 +493,7 @@ int gcmpc_das_prepare(gcmpc_das *s) {
     for (d = 0; d < s->D->n_designs; d++) {
         design_rt *r = &s->rt[d];
         if (r->work) continue;
-        if (setup_work(s, &s->D->designs[d], r, r->base_sense) < 0) bad++;
+        if (r->refused || setup_work(s, &s->D->designs[d], r, r->base_sense) < 0) bad++;
     }
     return bad ? -1 : 0;
 }
@@ -535,8 +538,8 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
                     int *warm) {
     DAQPResult res;
     int flag, mt = g->nx + g->mr;
-    if (!r->work) { /* a new model (DaqpBackend._setup) */
-        int e = setup_work(s, g, r, r->base_sense);
+    if (!r->work) { /* a new model (DaqpBackend._setup); a refused one is not tried again */
+        int e = r->refused ? -101 : setup_work(s, g, r, r->base_sense);
         if (e < 0) {
             r->start_pending = 0;
             return e;

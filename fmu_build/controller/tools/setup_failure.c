@@ -6,10 +6,12 @@
  * 1. libgcmpc_das: a copy of the exported data whose design DESIGN has a general row with
  *    blower > bupper, so that DAQP refuses its set-up (setup_daqp_main < 0): gcmpc_das_prepare
  *    reports it, a step on that design gives the saturated fallback with reason solver-failed
- *    (the set-up is tried again in the step and fails again), gcmpc_das_free.
+ *    (the refused set-up is not tried again, also after gcmpc_das_reset), gcmpc_das_free.
  * 2. daqp_model.c (the Python backend's C DAQP): dm_setup of the same refused problem returns
  *    NULL with DAQP's flag.
- * Prints "prepare P setups S status T reason R dm_flag F dm_model M"; LeakSanitizer fails the
+ * Prints "design D designs N prepare P setups S status T reason R steps_setups U dm_flag F
+ * dm_model M" (S: the set-ups gcmpc_das_prepare did; U: those of two steps around a reset);
+ * LeakSanitizer fails the
  * process at exit if a block of either path was not freed.
  */
 #include <stdio.h>
@@ -34,7 +36,7 @@ int main(int argc, char **argv) {
     double *blo, *bup;
     int d = -1, i, mt, prep, flag = 0;
     dm_model *dm;
-    long setups;
+    long setups, steps_setups;
     if (argc < 5) {
         fprintf(stderr, "usage: %s VX VY R DELTA (a state whose design is refused)\n", argv[0]);
         return 2;
@@ -65,16 +67,20 @@ int main(int argc, char **argv) {
        is the refused set-up's, not the budget's */
     gcmpc_das_set_deadline(s, 0.0, GCMPC_DAS_CLOCK_CPU);
     prep = gcmpc_das_prepare(s);
-    gcmpc_das_step(s, &in, &out);
     setups = gcmpc_das_workspace_setups(s);
+    gcmpc_das_step(s, &in, &out);
+    gcmpc_das_reset(s); /* keeps the refusal, as it keeps the workspaces */
+    gcmpc_das_step(s, &in, &out);
+    steps_setups = gcmpc_das_workspace_setups(s) - setups; /* set-ups the two steps did */
     gcmpc_das_free(s);
 
     bup = (double *)calloc((size_t)mt, sizeof(double));
     for (i = 0; i < designs[d].nx; i++) bup[i] = src->daqp_inf;
     dm = dm_setup(designs[d].nx, mt, designs[d].nx, designs[d].H, designs[d].f0, designs[d].A,
                   bup, blo, designs[d].sense, &flag);
-    printf("design %d prepare %d setups %ld status %d reason %d dm_flag %d dm_model %d\n", d,
-           prep, setups, out.status, out.reason, flag, dm != NULL);
+    printf("design %d designs %d prepare %d setups %ld status %d reason %d steps_setups %ld "
+           "dm_flag %d dm_model %d\n", d, src->n_designs, prep, setups, out.status, out.reason,
+           steps_setups, flag, dm != NULL);
     if (dm) dm_free(dm);
     free(bup);
     free(blo);
