@@ -4,6 +4,8 @@
     python -m testbench.perf.mutation --named-only  # the three named mutants only (~1 min)
     python -m testbench.perf.mutation --skip-named --module gcmpc_fmu/gcmpc/riccati.py \
         --module gcmpc_fmu/gcmpc/condensed.py    # cosmic-ray on several modules, one by one
+    python -m testbench.perf.mutation --skip-named --module gcmpc_fmu/gcmpc/margins.py \
+        --function _per_channel --lines 186-190  # the per-channel tube's mutants only
 
 Needs the optional extra ``mutation`` (``pip install -e .[mutation]``: cosmic-ray).
 
@@ -23,6 +25,11 @@ never mutated). Two parts:
    the report gives per module the number of mutants, the killed / survived / incompetent
    counts and the score = killed / (killed + survived), and lists the survivors with their
    source line (``--survivors FILE`` writes them as text, with each mutant's diff).
+   ``--function NAME`` / ``--lines A-B`` (repeatable, a union) restrict the run to the mutants
+   whose first line is in those functions / line ranges: the others are marked skipped
+   ("outside the selected lines", like the mutants a ``--sample`` leaves out), counted apart
+   in the report and left out of the score; a function with its own selection
+   (``FUNCTION_TESTS``) runs against that one instead of the module's.
 
 The named mutants' test command is the guarantee tests (``TESTS``):
 ``tests/test_guarantee_bounds.py`` and ``tests/test_gcmpc_guarantees.py``. The focused
@@ -78,8 +85,13 @@ _RATE = tuple("tests/test_terminal_rate.py::" + t for t in (
     "test_affine_rows_u_terms_equal_the_simulatederror_impulses",
     "test_rate_aware_errors_by_name",
     "test_rate_aware_set_check_holds_and_fails_when_perturbed"))
+# the per-channel ("box") tube's tests (margin_data(channels="box"), _per_channel; the whole file
+# takes ~5 s: random systems against their vertex worst case and the block, then the slalom's
+# box designs)
+_BOXT = ("tests/test_tube_channels.py",)
 MODULE_TESTS: dict[str, tuple[str, ...]] = {
     MARGINS: (
+        *_BOXT,
         _MUT, _API + "test_margin_is_tight_upper_bound_on_two_state_case",
         _GG + "test_cost_bound_is_reasonably_tight_for_the_nominal_system",
         _ADD + "test_constant_tightening_is_the_exact_worst_case_without_multiplicative_part[0]",
@@ -118,6 +130,13 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
         "tests/test_gcmpc_terminal_rows.py", "tests/test_terminal_set.py",
         "tests/test_terminal_feasibility.py", *_RATE,
     ),
+}
+
+# a function's own selection, used when a run is restricted (--function) to functions that all
+# have one: the per-channel tube's mutants are reached only by the box tests, so the module's
+# whole selection would run (minutes) for every one of them that survives
+FUNCTION_TESTS: dict[tuple[str, str], tuple[str, ...]] = {
+    (MARGINS, "_per_channel"): _BOXT,
 }
 
 # Operators left out: binary operators replaced by bitwise / shift / modulo / floor division /
@@ -201,10 +220,85 @@ def _sample(session: Path, size: int, seed: int) -> int:
     return len(pending)
 
 
+OUTSIDE = "outside the selected lines"  # the output text of the mutants --function/--lines drop
+
+
+def function_lines(source: str, name: str) -> tuple[int, int]:
+    """The (first, last) line, 1-based and inclusive, of the one function ``name`` defines in
+    ``source`` (its decorators included; ``Class.name`` for a method); SystemExit when there
+    is none or more than one."""
+    import ast
+
+    *outer, leaf = name.split(".")
+    hits = []
+    for node in ast.walk(ast.parse(source)):
+        scope = node.body if isinstance(node, ast.ClassDef) and outer == [node.name] else (
+            node.body if isinstance(node, ast.Module) and not outer else [])
+        for f in scope:
+            if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)) and f.name == leaf:
+                first = min([f.lineno, *(d.lineno for d in f.decorator_list)])
+                hits.append((first, f.end_lineno or f.lineno))
+    if len(hits) != 1:
+        raise SystemExit(f"--function {name}: {len(hits)} definitions of it at module level "
+                         "(or in the class), expected one")
+    return hits[0]
+
+
+def parse_lines(text: str) -> tuple[int, int]:
+    """``A-B`` (or ``A``) as the inclusive 1-based line range (A, B)."""
+    a, _, b = text.partition("-")
+    try:
+        lo, hi = int(a), int(b or a)
+    except ValueError:
+        raise SystemExit(f"--lines {text!r}: expected A-B (1-based, inclusive)") from None
+    if not 0 < lo <= hi:
+        raise SystemExit(f"--lines {text!r}: expected 0 < A <= B")
+    return lo, hi
+
+
+def _restrict(session: Path, ranges: list[tuple[int, int]]) -> tuple[int, int]:
+    """Mark skipped ("outside the selected lines") every pending mutant of the session whose
+    first line is in none of ``ranges``; (kept, pending before)."""
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    con = sqlite3.connect(session)
+    row_of = dict(con.execute("SELECT job_id, start_pos_row FROM mutation_specs").fetchall())
+    con.close()
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        pending = sorted(item.job_id for item in db.pending_work_items)
+        kept = 0
+        for job in pending:
+            if any(lo <= row_of[job] <= hi for lo, hi in ranges):
+                kept += 1
+            else:
+                db.set_result(job, WorkResult(worker_outcome=WorkerOutcome.SKIPPED,
+                                              output=OUTSIDE))
+    return kept, len(pending)
+
+
+def selection_ranges(source: str, functions: list[str], lines: list[str]
+                     ) -> list[tuple[int, int, str]]:
+    """The line ranges (first, last, what) of ``--function`` and ``--lines`` in ``source``."""
+    out = [(*function_lines(source, f), f) for f in functions]
+    out += [(*parse_lines(t), "lines") for t in lines]
+    return out
+
+
+def default_tests(module: str, functions: list[str] | None = None) -> tuple[str, ...]:
+    """The focused selection of a run: the union of the functions' own selections
+    (``FUNCTION_TESTS``) when every function of ``functions`` has one, else the module's
+    (``MODULE_TESTS``, else ``TESTS``)."""
+    if functions and all((module, f) in FUNCTION_TESTS for f in functions):
+        return tuple(dict.fromkeys(t for f in functions for t in FUNCTION_TESTS[module, f]))
+    return MODULE_TESTS.get(module, TESTS)
+
+
 def run_cosmic_ray(work: Path, module: str, timeout: float,
                    tests: tuple[str, ...] | None = None, sessions: Path | None = None,
                    rerun_survivors: bool = False, sample: int | None = None,
-                   seed: int = 0) -> dict[str, object]:
+                   seed: int = 0, functions: list[str] | None = None,
+                   lines: list[str] | None = None) -> dict[str, object]:
     """cosmic-ray init + baseline + exec on ``module`` in a copy, against ``tests`` (default:
     the module's focused selection ``MODULE_TESTS``, else ``TESTS``); the counts of the
     session, the survivors with their source line and diff.
@@ -215,16 +309,20 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     removed: a killed mutant stays killed), refused when the module's source has changed
     since (cosmic-ray's mutation positions would not match). ``sample``: run only that many
     of the module's mutants, a uniform random draw with ``seed`` (the score is then an
-    estimate over the sample; the report says so)."""
+    estimate over the sample; the report says so). ``functions`` / ``lines``: run only the
+    mutants whose first line is in one of those functions / ``A-B`` line ranges (the others
+    marked skipped, "outside the selected lines"; drawn before ``sample``, which then draws
+    among the kept ones)."""
     tree = work / ("cosmic-ray-" + Path(module).stem)
     _copy_tree(tree)
     source = (tree / module).read_text()  # what the session mutates (the work tree may move on)
     bindir = Path(sys.executable).parent
     cr = str(bindir / "cosmic-ray")
+    ranges = selection_ranges(source, functions or [], lines or [])
     if tests is None:
         # a selection's files that do not exist (yet) are left out: the "before" run of a
         # module whose new tests are not written
-        tests = tuple(t for t in MODULE_TESTS.get(module, TESTS)
+        tests = tuple(t for t in default_tests(module, functions)
                       if (ROOT / t.split("::")[0]).exists())
     cmd = " ".join(shlex.quote(a) for a in _pytest_cmd(tests)[1:])
     cfg = tree / "cosmic-ray.toml"
@@ -257,6 +355,10 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
         subprocess.run([cr, "init", str(cfg), str(session)], cwd=tree, env=env, check=True)
         subprocess.run([str(bindir / "cr-filter-operators"), str(session), str(cfg)],
                        cwd=tree, env=env, check=True)
+        if ranges:
+            kept, total = _restrict(session, [(lo, hi) for lo, hi, _ in ranges])
+            print(f"  restricted to {kept} of {total} mutants: lines "
+                  + ", ".join(f"{lo}-{hi} ({what})" for lo, hi, what in ranges), flush=True)
         if sample is not None:
             print(f"  sample: {sample} of {_sample(session, sample, seed)} mutants "
                   f"(seed {seed})", flush=True)
@@ -279,7 +381,9 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
                 "r.diff, r.output "
                 "FROM mutation_specs m JOIN work_results r ON m.job_id = r.job_id").fetchall()]
     sampled_out = sum(1 for r in rows if r[3].lower() == "skipped" and r[5] == SAMPLED_OUT)
-    skipped = [r for r in rows if r[3].lower() == "skipped" and r[5] != SAMPLED_OUT]
+    outside = sum(1 for r in rows if r[3].lower() == "skipped" and r[5] == OUTSIDE)
+    skipped = [r for r in rows if r[3].lower() == "skipped"
+               and r[5] not in (SAMPLED_OUT, OUTSIDE)]
     rows = [r for r in rows if r[3].lower() != "skipped"]
     con.close()
     killed = sum(1 for r in rows if r[2] == "killed")
@@ -289,7 +393,8 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
     report = subprocess.run([str(bindir / "cr-report"), str(session)], cwd=tree, env=env,
                             capture_output=True, text=True).stdout
     return {"module": module, "mutants": len(rows), "filtered": len(skipped),
-            "sampled_out": sampled_out, "killed": killed,
+            "sampled_out": sampled_out, "outside": outside,
+            "ranges": [f"{lo}-{hi} ({what})" for lo, hi, what in ranges], "killed": killed,
             "survived": len(survived), "incompetent": incompetent,
             "score": killed / max(killed + len(survived), 1), "seconds": dt,
             "tests": tests, "before": dict(before) if before is not None else None,
@@ -319,6 +424,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample", type=int, default=None,
                     help="run a random sample of this many mutants per module (an estimate)")
     ap.add_argument("--seed", type=int, default=0, help="seed of --sample")
+    ap.add_argument("--function", action="append", default=None,
+                    help="run only the mutants in this function of the module (repeatable; "
+                         "Class.method for a method); with FUNCTION_TESTS its own selection")
+    ap.add_argument("--lines", action="append", default=None, metavar="A-B",
+                    help="run only the mutants whose first line is in A-B (repeatable; with "
+                         "--function: the union)")
     args = ap.parse_args(argv)
     modules = args.module or [MARGINS]
     named: list[tuple[str, bool, str, float]] = []
@@ -334,14 +445,18 @@ def main(argv: list[str] | None = None) -> int:
             for module in modules:
                 tests = tuple(args.tests) if args.tests else None
                 if args.exclude_tests:
-                    tests = tuple(t for t in (tests or MODULE_TESTS.get(module, TESTS))
+                    tests = tuple(t for t in (tests or default_tests(module, args.function))
                                   if t.split("::")[0] not in args.exclude_tests)
                 print(f"cosmic-ray on {module} ...", flush=True)
                 res = run_cosmic_ray(work, module, args.timeout, tests, args.sessions,
-                                     args.rerun_survivors, args.sample, args.seed)
+                                     args.rerun_survivors, args.sample, args.seed,
+                                     args.function, args.lines)
                 line = (f"cosmic-ray {res['module']}: {res['mutants']} mutants, "
                         f"{res['killed']} killed, {res['survived']} survived, "
                         f"{res['incompetent']} incompetent ({res['filtered']} filtered out"
+                        + (f", {res['outside']} outside the selected lines "
+                           + ("; ".join(res["ranges"]) or "of the kept session")
+                           if res["outside"] or res["ranges"] else "")
                         + (f", {res['sampled_out']} left out of the random sample"
                            if res["sampled_out"] else "") + "); "
                         f"score {100 * res['score']:.1f} % ({res['seconds']:.0f} s)")
