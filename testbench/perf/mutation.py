@@ -85,10 +85,11 @@ _RATE = tuple("tests/test_terminal_rate.py::" + t for t in (
     "test_affine_rows_u_terms_equal_the_simulatederror_impulses",
     "test_rate_aware_errors_by_name",
     "test_rate_aware_set_check_holds_and_fails_when_perturbed"))
-# the per-channel ("box") tube's tests (margin_data(channels="box"), _per_channel; the whole file
-# takes ~5 s: random systems against their vertex worst case and the block, then the slalom's
-# box designs)
-_BOXT = ("tests/test_tube_channels.py",)
+# the per-channel ("box") tube's tests (margin_data(channels="box"), _per_channel; ~5 s with
+# pytest's start): the random systems against their vertex worst case and the block, the
+# slalom's box designs, then the equalities (exact at k = 1, decoupled channels = the scalar
+# subsystems' margins, the ball's rotation, channels by value)
+_BOXT = ("tests/test_tube_channels.py", "tests/test_tube_channels_exact.py")
 MODULE_TESTS: dict[str, tuple[str, ...]] = {
     MARGINS: (
         *_BOXT,
