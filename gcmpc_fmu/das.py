@@ -150,31 +150,63 @@ def is_setup_refusal(exc: BaseException) -> bool:
                                                                   RecursionError))
 
 
-@dataclass(frozen=True)
 class _StepModel:
     """What one step takes from one grid point's design model
-    (:meth:`GCMPCController._step_model`): ``beta_of(u)``, the front slip's reference beta_f
-    [rad] under the planned force u [scaled] (the measured beta_f for ``front_angle="start"``),
-    and the rate bound's force interval (``u_ref``, ``du_max`` [scaled], None without a rate
-    limit) given to that design's solve; ``empty``: that interval was empty (counted in
-    ``rate_stats["empty"]`` for the model the step uses)."""
+    (:meth:`GCMPCController._step_model`): the front slip's reference beta_f [rad] under the
+    planned force u [scaled] (:meth:`beta_of`: the mid-step prediction atan((c0 + c1 u) / vx)
+    for ``front_angle="mid-step"``, the measured ``beta_f`` for "start", ``c1`` None), the
+    design's nominal next (vy, r) without the force (``F3x``, ``F4x``: rows 3 and 4 of F x0)
+    and their force gains (``G3``, ``G4``, mid-step only: :meth:`beta_at` reuses them for the
+    end-of-step slip), and the rate bound's force interval (``u_ref``, ``du_max`` [scaled],
+    None without a rate limit) given to that design's solve; ``empty``: that interval was
+    empty (counted in ``rate_stats["empty"]`` for the model the step uses).
 
-    beta_of: Callable[[float], float]
-    u_ref: np.ndarray | None
-    du_max: np.ndarray | None
-    empty: bool
+    A slotted class, not a closure and a dataclass: it is made on every step, and the rate
+    bound's fixed point reads its coefficients directly (:meth:`GCMPCController._end_force`)."""
+
+    __slots__ = ("F3x", "F4x", "G3", "G4", "beta_f", "c0", "c1", "du_max", "empty", "u_ref",
+                 "vx", "x3", "x4")
+
+    def __init__(self, beta_f: float, vx: float) -> None:
+        self.beta_f, self.vx = beta_f, vx
+        self.c0: float = 0.0
+        self.c1: float | None = None  # None: the measured slip whatever the force ("start")
+        self.F3x = self.F4x = self.G3 = self.G4 = self.x3 = self.x4 = 0.0
+        self.u_ref: np.ndarray | None = None
+        self.du_max: np.ndarray | None = None
+        self.empty = False
+
+    def beta_of(self, u: float) -> float:
+        """beta_f [rad] under the planned force u [scaled]."""
+        c1 = self.c1
+        return self.beta_f if c1 is None else math.atan((self.c0 + c1 * u) / self.vx)
+
+    def beta_at(self, u: float, at: float, a: float) -> float:
+        """beta_f = atan((vy + a r)/vx) [rad] at the fraction ``at`` of the step (mid-step
+        models only; ``a`` [m] the front axle's distance): (vy, r) that far towards the design
+        model's nominal next state under the force u (the formula of
+        :meth:`GCMPCController._beta_mid`, on the same products)."""
+        vy1 = self.F3x + self.G3 * u
+        r1 = self.F4x + self.G4 * u
+        vy, r = self.x3 + at * (vy1 - self.x3), self.x4 + at * (r1 - self.x4)
+        return math.atan((vy + a * r) / self.vx)
 
 
 class _Table:
     """Piecewise-linear y(x) on a sorted table, for one float at a time: the value of
     ``np.interp(x, xp, fp)`` (ends held; same formula, so the same float) without numpy's
-    per-call overhead; the cell is found by bisection, O(log n) in pure Python."""
+    per-call overhead; the cell is found by bisection, O(log n) in pure Python. ``slope[j]``:
+    cell j's slope (fp[j+1] - fp[j]) / (xp[j+1] - xp[j]), computed once (the same float as per
+    call; NaN for an empty cell, which bisection never selects)."""
 
-    __slots__ = ("fp", "xp")
+    __slots__ = ("fp", "slope", "xp")
 
     def __init__(self, xp: Any, fp: Any) -> None:
         self.xp = [float(v) for v in xp]
         self.fp = [float(v) for v in fp]
+        x, f = self.xp, self.fp
+        self.slope = [(f[j + 1] - f[j]) / (x[j + 1] - x[j]) if x[j + 1] != x[j] else math.nan
+                      for j in range(len(x) - 1)]
 
     def __call__(self, x: float) -> float:
         xp, fp = self.xp, self.fp
@@ -185,7 +217,7 @@ class _Table:
         j = bisect.bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
         if xp[j] == x:
             return fp[j]
-        slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+        slope = self.slope[j]
         y = slope * (x - xp[j]) + fp[j]
         if y != y:  # as numpy: the other end's form when the first is not finite
             y = slope * (x - xp[j + 1]) + fp[j + 1]
@@ -540,14 +572,61 @@ class GCMPCController:
         mag = self._F_inv(min(abs(Fyf), self.front.F_bar_max))
         return -mag if Fyf > 0 else (mag if Fyf < 0 else 0.0)
 
+    def _mid_angle(self, Fyf: float, beta_ref: float) -> float:
+        """The road-wheel angle [rad] of the body force Fyf [N] = F_bar(alpha_f) cos(delta) at
+        the mid-step slip beta_ref [rad]: delta = beta_ref - F_bar^-1(Fyf), then the fixed
+        point delta = beta_ref - F_bar^-1(Fyf / max(cos(delta), 0.5)), 4 iterations at most,
+        stopped once delta moves by under 1e-10 rad (the C twin's loop: same count, same test).
+
+        :meth:`_inverse` with the table lookup inlined for a force inside the table
+        (:meth:`_Table.__call__`'s formula on the same floats); every other case goes through
+        :meth:`_inverse` itself."""
+        F_inv = self._F_inv
+        xp, fp, slope = F_inv.xp, F_inv.fp, F_inv.slope
+        x_first, x_last = xp[0], xp[-1]
+        F_max = self.front.F_bar_max
+        cos, bisect_right = math.cos, bisect.bisect_right
+        delta = beta_ref - self._inverse(Fyf)
+        for _ in range(4):
+            F = Fyf / max(cos(delta), 0.5)
+            x = -F if F < 0 else F  # abs(F)
+            x = F_max if F_max < x else x  # min(abs(F), F_max)
+            if F != 0.0 and x_first < x < x_last:  # _inverse, the table's interior case
+                j = bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
+                xj = xp[j]
+                if xj == x:
+                    mag = fp[j]
+                else:
+                    mag = slope[j] * (x - xj) + fp[j]
+                    if mag != mag:  # not finite: the table's own handling
+                        mag = F_inv(x)
+                alpha_f = -mag if F > 0 else mag
+            else:
+                alpha_f = self._inverse(F)
+            d_next = beta_ref - alpha_f
+            done = abs(d_next - delta) < 1e-10  # rad
+            delta = d_next
+            if done:
+                break
+        return delta
+
     def _mid_coefficients(self, gp: GridPoint, x0: np.ndarray) -> tuple[float, float]:
         """(c0, c1) with vy + a r at mid-step = c0 + c1 u (u the planned force, s_F units): half
         way to the design model's nominal next state."""
         assert gp.design is not None
         sysm = gp.design.system
+        m = _StepModel(0.0, 1.0)
+        m.x3, m.x4 = float(x0[3]), float(x0[4])
+        m.F3x, m.F4x = float(sysm.F[3] @ x0), float(sysm.F[4] @ x0)
+        m.G3, m.G4 = float(sysm.G[3, 0]), float(sysm.G[4, 0])
+        return self._mid_terms(m)
+
+    def _mid_terms(self, m: _StepModel) -> tuple[float, float]:
+        """:meth:`_mid_coefficients` from the model's products (x0[3], x0[4], F[3] x0,
+        F[4] x0, G[3], G[4])."""
         a = self._p.a
-        c0 = 0.5 * (x0[3] + float(sysm.F[3] @ x0)) + a * 0.5 * (x0[4] + float(sysm.F[4] @ x0))
-        c1 = 0.5 * float(sysm.G[3, 0]) + a * 0.5 * float(sysm.G[4, 0])
+        c0 = 0.5 * (m.x3 + m.F3x) + a * 0.5 * (m.x4 + m.F4x)
+        c1 = 0.5 * m.G3 + a * 0.5 * m.G4
         return c0, c1
 
     def _beta_mid(self, gp: GridPoint, x0: np.ndarray, u: float, vx: float,
@@ -607,70 +686,96 @@ class GCMPCController:
             cmd = min(max(cmd, self._delta_prev - h), self._delta_prev + h)
         return cmd
 
-    def _force_bound(self, beta_of: Callable[[float], float] | float, h: float, s_F: float,
+    def _force_bound(self, beta: _StepModel | float, h: float, s_F: float,
                      u_prev: np.ndarray | None, mid: bool = False,
                      ends: tuple[float, float, float] | None = None
                      ) -> tuple[np.ndarray, np.ndarray]:
         """(u_ref, du_max) of :meth:`_force_interval`, an empty interval counted in
         ``rate_stats["empty"]``."""
-        u_ref, du_max, empty = self._force_interval(beta_of, h, s_F, u_prev, mid, ends)
+        u_ref, du_max, empty = self._force_interval(beta, h, s_F, u_prev, mid, ends)
         if empty:
             self.rate_stats["empty"] += 1
         return u_ref, du_max
 
-    def _force_interval(self, beta_of: Callable[[float], float] | float, h: float, s_F: float,
+    def _force_interval(self, beta: _StepModel | float, h: float, s_F: float,
                         u_prev: np.ndarray | None, mid: bool = False,
                         ends: tuple[float, float, float] | None = None
                         ) -> tuple[np.ndarray, np.ndarray, bool]:
         """(u_ref, du_max, empty) [scaled force] for |delta - delta_prev| <= h (see module doc;
         ``empty``: no commandable slip within the rate, not counted here).
 
-        ``beta_of(u)``: the front slip's reference beta_f [rad] under the planned force u (the
-        measured beta_f for ``front_angle="start"``; the mid-step prediction for "mid-step",
-        where the force is the body force F_bar cos(delta)). The command delta(u) = beta_of(u)
-        - alpha(u) increases with u, so the ends of the interval are the forces whose angle is
-        delta_prev -+ h (``ends``: the angles in force under the commands delta_prev - h,
-        delta_prev, delta_prev + h, :meth:`angle_interval`; default those commands): each the
-        fixed point u = F_bar(beta_of(u) - delta_e) cos(delta_e) / s_F
-        (a contraction: beta moves by under 1e-6 rad per N), 5 iterations. A number for
-        ``beta_of``: that beta_f whatever the force."""
+        ``beta``: the step's model (:class:`_StepModel`), whose ``beta_of(u)`` is the front
+        slip's reference beta_f [rad] under the planned force u (the measured beta_f for
+        ``front_angle="start"``; the mid-step prediction for "mid-step", where the force is
+        the body force F_bar cos(delta)), or a number: that beta_f whatever the force. The
+        command delta(u) = beta_of(u) - alpha(u) increases with u, so the ends of the interval
+        are the forces whose angle is delta_prev -+ h (``ends``: the angles in force under the
+        commands delta_prev - h, delta_prev, delta_prev + h, :meth:`angle_interval`; default
+        those commands): each the fixed point of :meth:`_end_force`."""
         assert self._delta_prev is not None
-        if not callable(beta_of):
-            beta_const = float(beta_of)
-
-            def beta_of(u: float) -> float:
-                return beta_const
-
-        F_bar = self._F_bar
+        if isinstance(beta, _StepModel):
+            c0, c1, vx, beta_c = beta.c0, beta.c1, beta.vx, beta.beta_f
+        else:
+            c0, c1, vx, beta_c = 0.0, None, 1.0, float(beta)
         a_inv = self.front.alpha_inv_max
         dp = self._delta_prev
         d_lo, d_held, d_hi = ends if ends is not None else (dp - h, dp, dp + h)
-
-        def end(delta_e: float) -> tuple[float, float]:
-            """(force at the angle delta_e [scaled], its slip [rad])."""
-            k = (math.cos(delta_e) if mid else 1.0) / s_F
-            a = beta_of(float(u_prev[0]) if u_prev is not None else 0.0) - delta_e
-            for _ in range(5 if mid else 1):
-                f = F_bar(min(max(a, -a_inv), a_inv)) * k
-                a_next = beta_of(f) - delta_e
-                done = abs(a_next - a) < 1e-10  # rad: the fixed point reached
-                a = a_next
-                if done:
-                    break
-            return f, a
-
+        end = self._end_force
         if u_prev is None:  # e.g. after pass-through: the force of the held angle
-            u_prev = np.array([end(d_held)[0]])
-        f_hi, a_lo = end(d_hi)
-        f_lo, a_hi = end(d_lo)
+            u_prev = np.array([end(c0, c1, vx, beta_c, d_held, 0.0, mid, s_F)[0]])
+        u0 = float(u_prev[0])  # the fixed points' start
+        f_hi, a_lo = end(c0, c1, vx, beta_c, d_hi, u0, mid, s_F)
+        f_lo, a_hi = end(c0, c1, vx, beta_c, d_lo, u0, mid, s_F)
         if a_lo > a_inv or a_hi < -a_inv:  # no commandable slip within the rate: the nearest
             # end of the branch (the guard clamps the angle)
-            return np.array([end(d_held)[0]]), np.zeros(1), True
+            return np.array([end(c0, c1, vx, beta_c, d_held, u0, mid, s_F)[0]]), np.zeros(1), True
         f_lo = f_lo if a_hi < a_inv else -math.inf
         f_hi = f_hi if a_lo > -a_inv else math.inf
-        u_ref = min(max(float(u_prev[0]), f_lo), f_hi)
+        u_ref = min(max(u0, f_lo), f_hi)
         return (np.array([u_ref]), np.array([max(min(u_ref - f_lo, f_hi - u_ref), 0.0)]),
                 False)
+
+    def _end_force(self, c0: float, c1: float | None, vx: float, beta_c: float,
+                   delta_e: float, u0: float, mid: bool, s_F: float) -> tuple[float, float]:
+        """(force [scaled] whose command is the angle delta_e [rad], its slip [rad]): the fixed
+        point u = F_bar(beta(u) - delta_e) cos(delta_e) / s_F from u0 [scaled], with
+        beta(u) = atan((c0 + c1 u) / vx) [rad] (the mid-step slip, :class:`_StepModel`) or
+        ``beta_c`` whatever the force (``c1`` None). A contraction (beta moves by under 1e-6
+        rad per N): 5 iterations with ``mid`` (1 without: beta does not depend on u), stopped
+        once the slip moves by under 1e-10 rad (the C twin's loop: same count, same test).
+
+        The hot loop of a step (~10 lookups): F_bar's table lookup is inlined for x inside the
+        table (:meth:`_Table.__call__`'s formula on the same floats), every other case goes
+        through the table itself; the slip is clamped to the branch |a| <= alpha_inv_max as
+        min(max(a, -a_inv), a_inv) does (a NaN stays NaN)."""
+        F_bar = self._F_bar
+        xp, fp, slope = F_bar.xp, F_bar.fp, F_bar.slope
+        x_first, x_last = xp[0], xp[-1]
+        a_inv = self.front.alpha_inv_max
+        atan, bisect_right = math.atan, bisect.bisect_right
+        k = (math.cos(delta_e) if mid else 1.0) / s_F
+        a = (beta_c if c1 is None else atan((c0 + c1 * u0) / vx)) - delta_e
+        f = 0.0
+        for _ in range(5 if mid else 1):
+            x = -a_inv if a < -a_inv else (a_inv if a > a_inv else a)
+            if x_first < x < x_last:  # inside the table: _Table.__call__'s interior case
+                j = bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
+                xj = xp[j]
+                if xj == x:
+                    y = fp[j]
+                else:
+                    y = slope[j] * (x - xj) + fp[j]
+                    if y != y:  # not finite: the table's own handling
+                        y = F_bar(x)
+            else:
+                y = F_bar(x)
+            f = y * k
+            a_next = (beta_c if c1 is None else atan((c0 + c1 * f) / vx)) - delta_e
+            done = abs(a_next - a) < 1e-10  # rad: the fixed point reached
+            a = a_next
+            if done:
+                break
+        return f, a
 
     def _step_model(self, gp: GridPoint, x0: np.ndarray, vx: float, beta_f: float, h: float,
                     ends: tuple[float, float, float] | None, d_act: float | None,
@@ -682,23 +787,23 @@ class GCMPCController:
         that slip. One helper for the scheduled design and for a held one
         (``switch_rule="hold"``), so that a step's solve, its angle and its model all come
         from one design."""
+        model = _StepModel(beta_f, vx)
         if mid:  # beta_f at mid-step = atan((c0 + c1 u) / vx), affine in the planned force
-            c0, c1 = self._mid_coefficients(gp, x0)
-
-            def beta_of(u: float) -> float:
-                return math.atan((c0 + c1 * u) / vx)
-        else:
-            def beta_of(u: float) -> float:  # the measured slip whatever the force
-                return beta_f
-
+            assert gp.design is not None
+            sysm = gp.design.system
+            model.x3, model.x4 = float(x0[3]), float(x0[4])
+            model.F3x, model.F4x = float(sysm.F[3] @ x0), float(sysm.F[4] @ x0)
+            model.G3, model.G4 = float(sysm.G[3, 0]), float(sysm.G[4, 0])
+            model.c0, model.c1 = self._mid_terms(model)
         if ends is None:
-            return _StepModel(beta_of, self._u_prev, None, False)
+            model.u_ref = self._u_prev
+            return model
         # with an actuator the rate range is centred on the held command's average (the wheel
         # keeps moving towards the previous command), not on the previous force
-        u_ref, du_max, empty = self._force_interval(
-            beta_of, h, self.spec.force_scale, self._u_prev if d_act is None else None, mid,
+        model.u_ref, model.du_max, model.empty = self._force_interval(
+            model, h, self.spec.force_scale, self._u_prev if d_act is None else None, mid,
             ends)
-        return _StepModel(beta_of, u_ref, du_max, empty)
+        return model
 
     def _mpc(self, gp: GridPoint) -> GCMPC:
         key = id(gp)
@@ -918,7 +1023,8 @@ class GCMPCController:
             blend = self.schedule.blend(vx, alpha_r, st.blend_vx, self._blend_alpha)
         else:  # the nearest design alone (O(1): bisection on the short grids, a table)
             blend = ((self.schedule.select(vx, alpha_r), 1.0),)
-        gp_main = max(blend, key=lambda gw: gw[1])[0]  # the largest blend weight's: the model
+        # the largest blend weight's design: the model (the first of equal weights)
+        gp_main = blend[0][0] if len(blend) == 1 else max(blend, key=lambda gw: gw[1])[0]
         mid = st.front_angle == "mid-step"
         d_act = self._actual_angle(dd)  # None without an actuator model
         ends = self.angle_interval(h, d_act) if math.isfinite(h) else None
@@ -987,17 +1093,10 @@ class GCMPCController:
         branch_moved = False
         if mid:  # the slip at mid-step of the planned force, the body force Fyf = F cos(delta)
             beta_ref = beta_of(Fyf / s_F)
-            delta = beta_ref - self._inverse(Fyf)
-            for _ in range(4):  # the fixed point delta = beta - F_bar^-1(Fyf / cos(delta))
-                alpha_f = self._inverse(Fyf / max(math.cos(delta), 0.5))
-                d_next = beta_ref - alpha_f
-                done = abs(d_next - delta) < 1e-10  # rad
-                delta = d_next
-                if done:
-                    break
+            delta = self._mid_angle(Fyf, beta_ref)
             # the slip at the step's start and end inside the monotone branch too (the mid
             # slip is the force's; the plant passes through the others)
-            beta_end = self._beta_mid(gp_main, x0, Fyf / s_F, vx, at=1.0)
+            beta_end = model.beta_at(Fyf / s_F, 1.0, p.a)  # gp_main's model (_beta_mid)
             a_inv = self.front.alpha_inv_max
             lo_b = max(beta_f, beta_end) - a_inv
             hi_b = min(beta_f, beta_end) + a_inv
