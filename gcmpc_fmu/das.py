@@ -528,6 +528,10 @@ class GCMPCController:
         self._point_index = {id(gp): (i, j) for i, row in enumerate(self.schedule.points)
                              for j, gp in enumerate(row)}
         self._ref_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._ref_coef: dict[float, tuple[float, ...]] = {}  # (_reference_coefficients)
+        # per design (id of its grid point): F[3], F[4] (rows, views) and G[3, 0], G[4, 0] of
+        # its system, the mid-step slip's data (_step_model)
+        self._mid_rows: dict[int, tuple[np.ndarray, np.ndarray, float, float]] = {}
         self._x0 = np.zeros(6)
         self._vx_ref_max = float(self.spec.vx_grid[-1])
         self._prepared = False
@@ -789,11 +793,15 @@ class GCMPCController:
         from one design."""
         model = _StepModel(beta_f, vx)
         if mid:  # beta_f at mid-step = atan((c0 + c1 u) / vx), affine in the planned force
-            assert gp.design is not None
-            sysm = gp.design.system
+            rows = self._mid_rows.get(id(gp))
+            if rows is None:  # once per design: its rows, not indexed again every step
+                assert gp.design is not None
+                sysm = gp.design.system
+                rows = (sysm.F[3], sysm.F[4], float(sysm.G[3, 0]), float(sysm.G[4, 0]))
+                self._mid_rows[id(gp)] = rows
+            F3, F4, model.G3, model.G4 = rows
             model.x3, model.x4 = float(x0[3]), float(x0[4])
-            model.F3x, model.F4x = float(sysm.F[3] @ x0), float(sysm.F[4] @ x0)
-            model.G3, model.G4 = float(sysm.G[3, 0]), float(sysm.G[4, 0])
+            model.F3x, model.F4x = float(F3 @ x0), float(F4 @ x0)
             model.c0, model.c1 = self._mid_terms(model)
         if ends is None:
             model.u_ref = self._u_prev
@@ -858,6 +866,22 @@ class GCMPCController:
                 self._ref_cache.clear()
             self._ref_cache[key] = m
         return m
+
+    def _reference_coefficients(self, vx: float) -> tuple[float, float, float, float, float,
+                                                          float]:
+        """(Fd[0,0], Fd[0,1], Gd[0,0], Fd[1,0], Fd[1,1], Gd[1,0]) of
+        :meth:`_reference_matrices` (in a step) as floats, cached by the same 1 cm/s key: the
+        step's driver-model update reads six numbers, not six array items (the same floats)."""
+        key = round(vx, 2)
+        c = self._ref_coef.get(key)
+        if c is None:
+            Fd, Gd = self._reference_matrices(vx, in_step=True)
+            c = (float(Fd[0, 0]), float(Fd[0, 1]), float(Gd[0, 0]),
+                 float(Fd[1, 0]), float(Fd[1, 1]), float(Gd[1, 0]))
+            if len(self._ref_coef) > 8192:  # as _ref_cache: bounded memory
+                self._ref_coef.clear()
+            self._ref_coef[key] = c
+        return c
 
     def prepare(self, solvers: bool | None = None) -> None:
         """Tabulate the driver reference model over the grid's speeds (1 cm/s) and, with
@@ -1134,10 +1158,9 @@ class GCMPCController:
         self._last_model = (gp_main, x0.copy(), self._u_prev)
         # the driver-intent model at the speed clamped to the schedule's range (where the
         # designs are clamped too), tabulated by prepare(): no model is computed per step
-        Fd, Gd = self._reference_matrices(min(vx, self._vx_ref_max), in_step=True)
+        f00, f01, g0, f10, f11, g1 = self._reference_coefficients(min(vx, self._vx_ref_max))
         xr0, xr1 = float(self._xref[0]), float(self._xref[1])
-        self._xref = np.array([Fd[0, 0] * xr0 + Fd[0, 1] * xr1 + Gd[0, 0] * dd,
-                               Fd[1, 0] * xr0 + Fd[1, 1] * xr1 + Gd[1, 0] * dd])
+        self._xref = np.array([f00 * xr0 + f01 * xr1 + g0 * dd, f10 * xr0 + f11 * xr1 + g1 * dd])
         self._count(reason)
         return SteeringCommand(delta=delta, Fyf_des=Fyf, status=worst,
                                slack=slack, r_max=bounds.r_max,
