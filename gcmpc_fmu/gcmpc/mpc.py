@@ -688,8 +688,12 @@ class GCMPC:
         e += np.abs(w) if m == 1 else np.linalg.norm(w.reshape(N, m), axis=1)
         cb = float(x @ self._P0 @ x) + float(e @ e)
         if up is not None and self.settings.du_weight > 0:
-            du = u - up
-            cb += self.settings.du_weight * float(du @ du)
+            if m == 1:  # one input: du'du is the one product du0 * du0 (the same float)
+                du0 = float(u[0]) - float(up[0])
+                cb += self.settings.du_weight * (du0 * du0)
+            else:
+                du = u - up
+                cb += self.settings.du_weight * float(du @ du)
         vf = np.dot(cd.T, w)
         return Solution(self, x, u, status, cb, slack, vf.reshape(N, m), phi, s, res.t,
                         solve_time=time.perf_counter() - t0, iterations=res.iterations,
