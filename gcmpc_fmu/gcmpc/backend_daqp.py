@@ -81,6 +81,7 @@ def _wheel_checked() -> None:
     check_daqp_version(importlib.metadata.version("daqp"), "the daqp package")
 # DAQP sense flags: in the working set, at its lower bound, soft, a soft row's slack held at 0
 _ACTIVE, _LOWER, _SOFT, _SLACK_FIXED = 1, 2, 8, 32
+_CLEAR_ACTIVE = np.int32(~(_ACTIVE | _LOWER))  # a sense without its working-set flags
 _SETTINGS = ("iter_limit", "primal_tol", "dual_tol", "eps_prox", "cycle_tol", "time_limit",
              "zero_tol", "pivot_tol", "progress_tol", "refactor_tol")
 # DAQP exit flags that are not "optimal" (1) / "soft optimal" (2)
@@ -320,9 +321,12 @@ class DaqpBackend:
         out = start.copy()
         blk = out[nxs + r0:nxs + r0 + nsig].reshape(nt, nsig // nt)  # a view into out
         on = (blk & _ACTIVE).any(axis=1)
-        blk[on] &= ~(_ACTIVE | _LOWER)
-        rows = np.flatnonzero(on)
-        blk[rows, res[rows].argmax(axis=1)] |= _ACTIVE
+        # every block's reduced rows at once (its flags cleared, its largest row active), then
+        # written over the blocks with a row in the set only: fewer numpy calls than masking
+        # the blocks first (a design switch's step; the same flags)
+        new = blk & _CLEAR_ACTIVE
+        new[np.arange(nt), res.argmax(axis=1)] |= _ACTIVE
+        np.copyto(blk, new, where=on[:, None])
         return out
 
     def _setup(self) -> None:
