@@ -88,6 +88,9 @@ def main(argv: list[str]) -> int:
                     help="git revision to compare with, interleaved runs of one harness "
                          "(before/after side by side, ratios to DAQP's own time)")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds of --compare")
+    ap.add_argument("--c-settings", action="store_true",
+                    help="--compare both sides with the C twin's settings (C_SETTINGS: no "
+                         "backup, as the Python side of --engine)")
     ap.add_argument("--engine", action="store_true",
                     help="the Python controller and gcmpc-c (compiled C) side by side")
     ap.add_argument("--repeat", type=int, default=3, help="replays of the slalom (--engine)")
@@ -477,7 +480,7 @@ from gcmpc_fmu.schedule import DesignSpec
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.vehicle import TireScales
 amp, duration, n_random = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
-ctl = GCMPCController(DesignSpec())
+ctl = GCMPCController(DesignSpec(), **json.loads(sys.argv[4]))  # DasSettings overrides
 ctl.prepare()
 wall, lib, own = [], [], []
 real = GCMPC.solve
@@ -532,11 +535,21 @@ print(json.dumps(out))
 def _harness(src: Path, a: argparse.Namespace, n_random: int) -> dict | str:
     env = dict(os.environ, PYTHONPATH=str(src))
     out = subprocess.run([sys.executable, "-c", _HARNESS, str(a.amp), str(a.duration),
-                          str(n_random)], cwd=src, env=env, capture_output=True, text=True,
-                         check=False)
+                          str(n_random), json.dumps(_compare_settings(a))], cwd=src, env=env,
+                         capture_output=True, text=True, check=False)
     if out.returncode != 0:
         return out.stderr.strip()[-400:]
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _compare_settings(a: argparse.Namespace) -> dict:
+    """The DasSettings overrides of both sides of --compare: none (the defaults), or with
+    --c-settings the C twin's (``C_SETTINGS``: no backup, no terminal set; the Python
+    controller of ``--engine``)."""
+    if not a.c_settings:
+        return {}
+    from fmu_build.controller.export import C_SETTINGS
+    return dict(C_SETTINGS)
 
 
 def _pct(a_s) -> tuple[float, float, float]:
@@ -585,7 +598,8 @@ def _compare(a: argparse.Namespace) -> None:
                 sides[side].append(res)
     b, f = _merge(sides["before"]), _merge(sides["after"])
     print(f"side by side: before = {a.compare}, after = this checkout; {a.rounds} interleaved "
-          f"rounds of the {a.duration:g} s slalom each (gcmpc, defaults, Python plant)")
+          f"rounds of the {a.duration:g} s slalom each (gcmpc, "
+          f"{_compare_settings(a) or 'defaults'}, Python plant)")
     print(f"  {'path':34s} {'before median / p99 / max':>28s}   {'after median / p99 / max':>28s}"
           f"   after/before (median)")
     own_b, own_f = _pct(b["own"])[0], _pct(f["own"])[0]
