@@ -25,7 +25,10 @@ from testbench.campaign.spec import CampaignError, CampaignSpec
 from testbench.results import clean_json, json_default
 
 # summary keys that depend on the machine's timing or paths, not on the run's physics
-VOLATILE_KEYS = ("wall_time_s", "controller_time_ms", "traceback", "plant", "scenario_file")
+# controller_setups_in_step: a campaign worker reuses its controller, so only its first runs set
+# designs up: what a run counts depends on the worker, not on the run
+VOLATILE_KEYS = ("wall_time_s", "controller_time_ms", "controller_setups_in_step", "traceback",
+                 "plant", "scenario_file")
 
 
 def physics_view(summary: dict[str, Any]) -> dict[str, Any]:
