@@ -62,6 +62,7 @@ nominal peak slips and friction in the bounds.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import dataclasses
 import math
 import numbers
@@ -81,6 +82,7 @@ from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
 from gcmpc_fmu.envelope import tracking_cost
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCSettings, Solution, backend_names
 from gcmpc_fmu.gcmpc import REASONS as SOLVER_REASONS
+from gcmpc_fmu.gcmpc.backends import SetupRefusedError
 from gcmpc_fmu.gcmpc.settings import TERMINALS
 from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedule
 from gcmpc_fmu.terminal_sets import schedule_terminal_sets
@@ -132,22 +134,17 @@ _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
 
 
 def is_setup_refusal(exc: BaseException) -> bool:
-    """True for the exception with which a solver refuses a design's set-up in
-    ``GCMPC.prepare`` (a property of the problem's data), as opposed to a programming error.
+    """True for the exception with which a solver refuses a design's set-up
+    (:class:`gcmpc_fmu.gcmpc.backends.SetupRefusedError`: a property of the problem's data), as
+    opposed to an error of the code or the configuration, which propagates.
 
-    Only DAQP refuses there: its set-up (``setup_daqp``: the factorization of H, the bounds)
-    fails for data such as a row with blower > bupper. The C build's model (``CDaqpModel``,
-    DaqpBackend option ``library``; the C controller's DAQP) raises RuntimeError "DAQP (C build)
-    refused the problem: flag F" then. RuntimeError's subclasses NotImplementedError and
-    RecursionError are programming errors, not refusals. Not refusals either: the daqp wheel
-    (its ``Model.setup`` returns the negative flag and raises nothing; the next solve raises
-    RuntimeError inside ``GCMPC.solve``, which reports "solver-failed"), and Clarabel, whose
-    solver is built with the problem (``GCMPC.from_design``, not ``prepare``) and whose
-    constructor errors (a plain ``Exception``, "Bad input data: ..." or "Invalid settings")
-    are structural (dimensions, triangularity, settings): a programming or configuration
-    error, which propagates."""
-    return isinstance(exc, RuntimeError) and not isinstance(exc, (NotImplementedError,
-                                                                  RecursionError))
+    DAQP refuses there: its set-up (``setup_daqp``: the factorization of H, the bounds) fails
+    for data such as a row with blower > bupper; the C build's model (``CDaqpModel``) and the
+    daqp wheel (whose ``Model.setup`` returns the negative flag) both end in SetupRefusedError.
+    Every other exception is not a refusal: a RuntimeError of the DAQP version check, a
+    TypeError, Clarabel's constructor errors ("Bad input data", "Invalid settings": structural,
+    raised when the design's problem is built)."""
+    return isinstance(exc, SetupRefusedError)
 
 
 class _StepModel:
@@ -943,15 +940,22 @@ class GCMPCController:
         backup solver too); a set-up the solver refuses (:func:`is_setup_refusal`) is recorded
         in ``setup_refused`` and the design's steps give the fallback (reason "solver-failed",
         as the C controller's ``gcmpc_das_prepare`` reports and carries on); any other
-        exception propagates."""
+        exception propagates. The primary is set up first and alone: only its refusal marks the
+        design; a backup the solver refuses stays unprepared (its first use fails inside
+        ``GCMPC.solve``, which gives the fallback, reason "solver-failed"), so that a working
+        primary is solved as in a lockstep run, which sets up the primary only."""
         mpc = self._mpc(gp)
         try:
-            mpc.prepare(backup=backup)
+            mpc.prepare(backup=False)
         except Exception as exc:
             if not is_setup_refusal(exc):
                 raise
             self._refused.add(id(gp))
             self.setup_refused[(gp.vx, gp.alpha_hat_r)] = f"{type(exc).__name__}: {exc}"
+            return mpc
+        if backup:  # the backup now (the primary is set up: a no-op); a refused backup is
+            with contextlib.suppress(SetupRefusedError):  # left unprepared (docstring)
+                mpc.prepare(backup=True)
         return mpc
 
     def _count_cold_restart(self, sol: Solution) -> None:

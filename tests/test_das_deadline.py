@@ -21,6 +21,7 @@ import pytest
 from gcmpc_fmu import das
 from gcmpc_fmu.controller import VehicleMeasurement
 from gcmpc_fmu.controllers import make_controller
+from gcmpc_fmu.gcmpc.backends import SetupRefusedError
 from gcmpc_fmu.steering_limits import ANGLE_MAX
 
 GRID = dict(vx_grid=(10.0, 25.0), alpha_grid_deg=(-2.0, 0.0, 2.0))
@@ -449,7 +450,7 @@ def test_a_set_up_that_spends_the_budget_gives_the_fallback(ctl, monkeypatch) ->
 
 def test_a_set_up_the_solver_refuses_gives_the_fallback_once(ctl, monkeypatch) -> None:
     """A design whose DAQP set-up the solver refuses (as the C DAQP build's model does,
-    ``CDaqpModel.setup``: RuntimeError) inside a step of a controller that was not prepared:
+    ``CDaqpModel.setup``: SetupRefusedError) inside a step of a controller that was not prepared:
     the step returns the certified fallback with reason "solver-failed", every time, never
     raises, and the refusal is recorded once: the set-up is tried once and counted once in
     ``setups_in_step``, not again in later steps nor after a reset. (No backup, as in C, and
@@ -462,7 +463,7 @@ def test_a_set_up_the_solver_refuses_gives_the_fallback_once(ctl, monkeypatch) -
 
     def refuse(self) -> None:  # type: ignore[no-untyped-def]
         tries.append(1)
-        raise RuntimeError(msg)
+        raise SetupRefusedError(msg)
 
     monkeypatch.setattr(DaqpBackend, "_setup", refuse)
     m = meas(20.0, 0.1, 0.05)
@@ -483,7 +484,7 @@ def test_a_set_up_the_solver_refuses_gives_the_fallback_once(ctl, monkeypatch) -
             first = (cmd.Fyf_des, c._last_model[1].copy())
     assert tries == [1], tries  # set up once, refused once
     assert c.setups_in_step == 0 and c.reasons == {"solver-failed": 2}  # (since the reset)
-    assert c.setup_refused == {(gp.vx, gp.alpha_hat_r): f"RuntimeError: {msg}"}
+    assert c.setup_refused == {(gp.vx, gp.alpha_hat_r): f"SetupRefusedError: {msg}"}
     # the first step's answer is the design's saturated feedback, the library's for its x0
     assert first is not None
     fb = c._mpcs[id(gp)].fallback(first[1], o=gp.constraints.o_at(20.0, c._dv))
@@ -510,7 +511,7 @@ def test_a_broken_backend_set_up_is_not_taken_for_a_refusal(ctl, monkeypatch) ->
 def test_a_refusal_of_the_daqp_wheel_in_prepare_is_recorded_not_raised(ctl, monkeypatch
                                                                       ) -> None:
     """The daqp wheel refuses a set-up by returning a negative flag (``Model.setup`` ->
-    (-1, 0.0)), not by raising: the backend turns it into the refusal (RuntimeError), and
+    (-1, 0.0)), not by raising: the backend turns it into the refusal (SetupRefusedError), and
     ``prepare()`` records every refused design in ``setup_refused`` and carries on, as the C
     controller's prepare does; a step on a refused design gives the fallback with reason
     "solver-failed" and sets nothing up."""
@@ -527,11 +528,30 @@ def test_a_refusal_of_the_daqp_wheel_in_prepare_is_recorded_not_raised(ctl, monk
     c.prepare(solvers=True)
     n = sum(gp.design is not None for row in c.schedule.points for gp in row)
     assert len(c.setup_refused) == n > 0
-    assert all(v == "RuntimeError: DAQP refused the problem: flag -1"
+    assert all(v == "SetupRefusedError: DAQP refused the problem: flag -1"
                for v in c.setup_refused.values())
     cmd = c.step(meas(20.0, 0.1, 0.05), 0.02)
     assert cmd.status == "fallback" and cmd.reason == "solver-failed"
     assert math.isfinite(cmd.delta) and c.setups_in_step == 0
+
+
+def test_a_refused_backup_does_not_disable_a_working_primary(ctl, monkeypatch) -> None:
+    """Clarabel primary, DAQP backup that the solver refuses: ``prepare()`` sets the primary up
+    first and alone, so the design is not recorded as refused and its steps are solved by the
+    primary, as in a lockstep run (which sets up the primary only)."""
+    from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend
+
+    def refuse(self) -> None:  # type: ignore[no-untyped-def]
+        raise SetupRefusedError("DAQP refused the problem: flag -1")
+
+    monkeypatch.setattr(DaqpBackend, "_setup", refuse)
+    c = make_controller("gcmpc", schedule=ctl.schedule, backend="clarabel", backup="daqp",
+                        deadline=None, **GRID)
+    c.prepare(solvers=True)
+    assert c.setup_refused == {}
+    cmd = c.step(meas(20.0, 0.1, 0.05), 0.02)
+    assert cmd.status in ("optimal", "soft") and cmd.reason == "", (cmd.status, cmd.reason)
+    assert c.setups_in_step == 0
 
 
 def test_the_refusal_predicate_on_the_solvers_real_errors() -> None:
@@ -552,7 +572,7 @@ def test_the_refusal_predicate_on_the_solvers_real_errors() -> None:
     print(f"clarabel: {got.type.__name__}: {got.value}")
     assert not das.is_setup_refusal(got.value)
     for bug in (TypeError("x"), ValueError("x"), AttributeError("x"), KeyError("x"),
-                NotImplementedError("x"), RecursionError("x")):
+                NotImplementedError("x"), RecursionError("x"), RuntimeError("x")):
         assert not das.is_setup_refusal(bug), bug
     try:
         from fmu_build.build import FmuBuildError

@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -39,9 +40,11 @@ def _compile_cmd(cc: str, out: Path) -> list[str]:
 
 def build_key(cc: str) -> str:
     """SHA-256 of what the library depends on: the source, the compile command, the compiler's
-    version, the Python platform."""
+    version, the Python platform and the machine (two architectures can share a cache folder
+    and a compiler version line)."""
     h = hashlib.sha256(SOURCE.read_bytes())
-    for part in (*_compile_cmd("CC", Path("OUT")), compiler_version(cc), sys.platform):
+    for part in (*_compile_cmd("CC", Path("OUT")), compiler_version(cc), sys.platform,
+                 platform.machine()):
         h.update(b"\0" + part.encode())
     return h.hexdigest()
 

@@ -42,6 +42,7 @@ import math
 
 import numpy as np
 
+from .backends import SetupRefusedError
 from .formulation import Formulation, PathResult, all_finite
 from .time_limits import as_daqp, cut_limit
 
@@ -135,7 +136,7 @@ class CDaqpModel:
         self._h = self._lib.dm_setup(n, m, m - d[2].shape[0], *(self._p(x) for x in d),
                                      self._p(s, "i"), self._ct.byref(flag))
         if not self._h:
-            raise RuntimeError(f"DAQP (C build) refused the problem: flag {flag.value}")
+            raise SetupRefusedError(f"DAQP (C build) refused the problem: flag {flag.value}")
         self._x, self._lam = np.zeros(n), np.zeros(m)
         return int(flag.value)
 
@@ -338,7 +339,7 @@ class DaqpBackend:
         res = m.setup(self.H, self.f, self.A, self.bup, self.blo, self.sense)
         flag = res[0] if isinstance(res, tuple) else res  # the wheel: (flag, time); C: flag
         if flag is not None and flag < 0:  # the wheel returns a refusal; the C build raises it
-            raise RuntimeError(f"DAQP refused the problem: flag {flag}")
+            raise SetupRefusedError(f"DAQP refused the problem: flag {flag}")
         if self._soft:
             m.soft_weights(rho_u=self._rho, w_u=self._w)
         if self._opts:

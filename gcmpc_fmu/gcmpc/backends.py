@@ -17,10 +17,17 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 
-__all__ = ["BackendEntry", "available_backends", "backend_kind", "backend_names",
-           "load_backend", "register_backend"]
+__all__ = ["BackendEntry", "SetupRefusedError", "available_backends", "backend_kind",
+           "backend_names", "load_backend", "register_backend"]
 
 KINDS = ("qp", "socp")
+
+
+class SetupRefusedError(RuntimeError):
+    """A solver refused the set-up of a problem because of the problem's data (DAQP: a row with
+    blower > bupper, a singular H): the same data is refused every time. Raised by a backend's
+    set-up (``prepare`` or a solve's lazy set-up); other exceptions there are errors of the
+    code or the configuration."""
 
 
 @dataclass(frozen=True)

@@ -352,6 +352,10 @@ def run_cosmic_ray(work: Path, module: str, timeout: float,
         con.execute("DELETE FROM work_results WHERE lower(test_outcome) = 'survived'")
         con.commit()
         con.close()
+        if ranges:  # the kept session's other outcomes stay as they were run
+            kept, total = _restrict(session, [(lo, hi) for lo, hi, _ in ranges])
+            print(f"  re-run restricted to {kept} of {total} survivors: lines "
+                  + ", ".join(f"{lo}-{hi} ({what})" for lo, hi, what in ranges), flush=True)
     else:
         subprocess.run([cr, "init", str(cfg), str(session)], cwd=tree, env=env, check=True)
         subprocess.run([str(bindir / "cr-filter-operators"), str(session), str(cfg)],
