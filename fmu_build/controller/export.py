@@ -90,8 +90,8 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         _refuse(f"front_angle={st.front_angle!r} is not mirrored in C ('mid-step', 'start')")
     if st.actuator_tau is not None:  # the actuator-aware command (issue #14) is Python-only
         _refuse(f"actuator_tau={st.actuator_tau!r} is not mirrored in C (None only)")
-    if st.qp_norm != "1-norm":  # the polygon bound's rows are not compared against the C step
-        _refuse(f"qp_norm={st.qp_norm!r} is not mirrored in C ('1-norm' only)")
+    if st.qp_norm not in ("1-norm", "polygon"):  # the C step is generic in the norm rows
+        _refuse(f"qp_norm={st.qp_norm!r} is not mirrored in C ('1-norm', 'polygon')")
     if st.switch_rule != "nearest":  # the C step has no hold rule: it always takes the nearest
         _refuse(f"switch_rule={st.switch_rule!r} is not mirrored in C ('nearest' only)")
     for k, v in C_SETTINGS.items():
