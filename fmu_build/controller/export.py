@@ -14,7 +14,9 @@ DAQP's native soft rows, no blend bands, no backup solver (``backup=None``,
 :data:`C_SETTINGS`: the Python backup re-solves a failed DAQP step with Clarabel; the C
 controller takes the saturated fallback there), ``front_angle`` "mid-step" or "start", any
 ``ax_max``, the additive channel's constant margins (``b0``), ``terminal="none"``, a rate
-limit (``rate_fraction`` set) or none.
+limit (``rate_fraction`` set) or none, either ``qp_norm`` ("1-norm" or "polygon": the C step
+reads the epigraphs' norm-bound rows as data and its switch warm start takes each epigraph
+block as ``nsig / nt`` rows, whatever they are; ``tests/test_controller_fmu_polygon.py``).
 
 Units as in the Python controller: SI, ISO 8855; the QP in the designs' scaled units
 (input u = Fyf / force_scale).
@@ -90,7 +92,7 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
         _refuse(f"front_angle={st.front_angle!r} is not mirrored in C ('mid-step', 'start')")
     if st.actuator_tau is not None:  # the actuator-aware command (issue #14) is Python-only
         _refuse(f"actuator_tau={st.actuator_tau!r} is not mirrored in C (None only)")
-    if st.qp_norm not in ("1-norm", "polygon"):  # the C step is generic in the norm rows
+    if st.qp_norm not in ("1-norm", "polygon"):  # both compared (test_controller_fmu_polygon)
         _refuse(f"qp_norm={st.qp_norm!r} is not mirrored in C ('1-norm', 'polygon')")
     if st.switch_rule != "nearest":  # the C step has no hold rule: it always takes the nearest
         _refuse(f"switch_rule={st.switch_rule!r} is not mirrored in C ('nearest' only)")
