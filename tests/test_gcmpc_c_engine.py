@@ -220,7 +220,7 @@ def test_install_race_keeps_the_first(tmp_path):
                                                 ({"terminal": "invariant"}, "terminal"),
                                                 ({"blend_vx": 1.0}, "blend"),
                                                 ({"backend": "clarabel"}, "backend"),
-                                                ({"qp_norm": "polygon"}, "qp_norm"),
+                                                ({"switch_rule": "hold"}, "switch_rule"),
                                                 ({"actuator_tau": 0.05}, "actuator_tau")])
 def test_refused_settings_are_named(setting, match):
     with pytest.raises(ValueError, match=match):
