@@ -569,6 +569,7 @@ def load_schedule(spec: DesignSpec, directory: Path | None = None,
     the first takes a lock file next to the cache file, the others wait for it and load its
     result.
     """
+    _refuse_in_spawn_bootstrap()
     if not use_cache:
         return build_schedule(spec, jobs)
     d = Path(directory) if directory is not None else cache_dir()
@@ -591,6 +592,20 @@ def load_schedule(spec: DesignSpec, directory: Path | None = None,
             if os.path.exists(tmp):
                 os.unlink(tmp)
     return sched
+
+
+def _refuse_in_spawn_bootstrap() -> None:
+    """Refuse a schedule load while a "spawn" process imports its parent's main module (a
+    script without the ``if __name__ == "__main__":`` guard that builds a schedule on a pool,
+    :func:`design_jobs`): such a child would wait for the lock its parent holds, and the
+    parent for the child, forever. The check is multiprocessing's own
+    (``spawn._check_not_importing_main``); the child's error breaks the parent's pool, which
+    then raises instead of hanging."""
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise RuntimeError("load_schedule was called while a spawned process imports its "
+                           "parent's main module: guard the script's top level with "
+                           "`if __name__ == \"__main__\":` (the schedule is built on a "
+                           f"process pool when ${DESIGN_JOBS_ENV} > 1)")
 
 
 def _read_cached(path: Path, spec: DesignSpec) -> GainSchedule | None:

@@ -240,3 +240,30 @@ def test_concurrent_misses_compute_the_schedule_once(tmp_path, monkeypatch) -> N
     b.join(60.0)
     assert len(builds) == 1, f"{len(builds)} builds of one schedule"
     assert sorted(r.n_designs for r in results) == [0, 4]
+
+
+UNGUARDED = """
+import sys
+import gcmpc_fmu.schedule as schedule
+from gcmpc_fmu.schedule import DesignSpec
+schedule._POOL_MIN_DESIGNS = 0  # the pool for these 4 designs
+schedule.load_schedule(DesignSpec(horizon=5, vx_grid=(10.0, 20.0), alpha_grid_deg=(0.0, 2.0)),
+                       directory=sys.argv[1], jobs=2)
+print("built")
+"""
+
+
+def test_an_unguarded_script_fails_instead_of_hanging(tmp_path) -> None:
+    """A script that builds a schedule on a pool without the ``if __name__ == "__main__":``
+    guard: each spawned child imports the script again and would wait for the cache lock its
+    parent holds (a deadlock, seen). The child refuses by name, the parent's pool breaks, and
+    the script fails with the reason on stderr, within the timeout."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(UNGUARDED)
+    run = subprocess.run([sys.executable, str(script), str(tmp_path / "cache")],
+                         capture_output=True, text=True, timeout=180)
+    assert run.returncode != 0 and "built" not in run.stdout
+    assert "guard the script's top level" in run.stderr, run.stderr[-2000:]
