@@ -42,6 +42,7 @@ from testbench.run_setup import (
     controller_takes_vehicle,
 )
 from testbench.scenario import ScenarioError, available_scenarios, load_scenario
+from testbench.settings_arg import parse_settings
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -101,6 +102,23 @@ def print_summary(results: list[RunResult]) -> None:
               f"results in {r.out_dir}")
 
 
+def _settings(controller: str, pairs: list[str], deadline_ms: float | None
+              ) -> dict[str, Any] | None:
+    """The controller settings of ``--set`` and ``--deadline-ms`` for a model-based
+    controller (None for the others, e.g. the pass-through of ``--compare none``)."""
+    try:
+        if not controller_takes_vehicle(controller):
+            return None
+    except ValueError:  # an unknown name: the run setup refuses it with the list of names
+        return None
+    try:
+        out = parse_settings(pairs)
+    except ValueError as exc:
+        raise SetupError(str(exc)) from None
+    out.update(_deadline_setting(controller, deadline_ms) or {})
+    return out or None
+
+
 def _deadline_setting(controller: str, deadline_ms: float | None) -> dict[str, Any] | None:
     """``--deadline-ms`` as a model-based controller's setting (0: no budget)."""
     try:
@@ -122,7 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         setups = [build_setup(scenario, plant, name, seed=args.seed, interface=interface,
                               plant_kind=args.plant_kind,
                               uncertainty=args.uncertainty, realtime=args.realtime,
-                              controller_settings=_deadline_setting(name, args.deadline_ms))
+                              controller_settings=_settings(name, args.set, args.deadline_ms))
                   for name in controllers]
         can_settings = dict(scenario.can) | {k: v for k, v in (
             ("loss", args.can_loss), ("delay", args.can_delay), ("burst", args.can_burst),
@@ -208,6 +226,9 @@ def main(argv: list[str] | None = None) -> int:
                      help="compute budget of one controller step [ms] (0: none; default: none "
                           "in lockstep, the controller's own, DasSettings.deadline, with "
                           "--realtime)")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="a setting of the model-based controllers, e.g. qp_norm='\"polygon\"' "
+                          "(repeatable; VALUE is JSON or a Python literal)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--uncertainty", default=None,
                      help="calibration file whose box the controller designs on, or 'scenario' "

@@ -44,6 +44,7 @@ from testbench.bundled_plant import default_plant
 from testbench.master import run_scenario
 from testbench.run_setup import build_setup, make_controller_for
 from testbench.scenario import load_scenario
+from testbench.settings_arg import parse_settings
 
 __all__ = ["measure"]
 
@@ -148,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base-schedule", type=Path, default=None, metavar="FILE",
                     help="derive the schedule from this cached one (module docstring)")
     args = ap.parse_args(argv)
-    settings = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)} or None
+    settings = parse_settings(args.set) or None
     plant = args.plant or default_plant()
     for seed in args.seeds:
         r = measure(args.scenario, seed, args.variation, plant, settings, args.base_schedule)

@@ -28,6 +28,7 @@ from testbench.bundled_plant import default_plant
 from testbench.master import run_scenario
 from testbench.run_setup import build_setup
 from testbench.scenario import load_scenario
+from testbench.settings_arg import parse_settings
 
 PHASE1_WEIGHTS = (1e7, 1e5, 1e3)  # linear slack weights >> cost: minimal slack first
 
@@ -187,18 +188,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="slalom")
     ap.add_argument("--no-rate", action="store_true", help="rate_fraction None")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="another controller setting (Python literal)")
+                    help="another controller setting (testbench.settings_arg)")
     args = ap.parse_args(argv)
-    import ast
-
     cs: dict[str, Any] = {"soft": False, "terminal": args.terminal}
     if args.terminal != "none":
         cs["terminal_lazy"] = True  # only the designs the run visits
     if args.no_rate:
         cs["rate_fraction"] = None
-    for kv in args.set:
-        k, v = kv.split("=", 1)
-        cs[k] = ast.literal_eval(v)
+    cs.update(parse_settings(args.set))
     rec = record_first_infeasible(cs, args.seed, args.scenario)
     if rec is None or "mpc" not in rec:
         print(f"no infeasible solve in {0 if rec is None else rec['steps']} solves")
