@@ -6,7 +6,7 @@ import gc
 import sys
 import threading
 
-from gcmpc_fmu.can.ecu import CycleStats, EcuNode
+from gcmpc_fmu.can.ecu import CycleStats, EcuNode, ticks_overrun
 from gcmpc_fmu.can.realtime import (
     SWITCH_INTERVAL,
     raise_thread_priority,
@@ -67,3 +67,16 @@ def test_timer_loop_runs_no_collection_inside_a_cycle():
         assert gc.isenabled()
     finally:
         bus.shutdown()
+
+
+def test_an_overrun_skips_the_ticks_past_but_not_past_the_loops_end():
+    """The timer loop's skip after a cycle that overran (``ticks_overrun``): none within a
+    period of the next tick; every tick already past otherwise; never beyond ``max_cycles``,
+    so cycles run + ticks skipped is the loop's length (seen: 20 + 6 for a 25-cycle loop whose
+    cycle 20 overran under load)."""
+    T = 0.02
+    assert ticks_overrun(0.0 + 20 * T, 0.0, T, 20, 25) == 0  # on time
+    assert ticks_overrun(21 * T, 0.0, T, 20, 25) == 0  # late, within a period: no skip
+    assert ticks_overrun(22.5 * T, 0.0, T, 20, None) == 2  # ticks 20 and 21 are past
+    assert ticks_overrun(40.0 * T, 0.0, T, 20, 25) == 5  # to the end, not 20
+    assert ticks_overrun(40.0 * T, 0.0, T, 25, 25) == 0

@@ -474,10 +474,9 @@ class EcuNode:
                     # the collector's work in this cycle's slack, not at a random allocation
                     collect_in_slack(k)
                     k += 1
-                    if time.perf_counter() > t0 + k * period + period:  # overran a whole cycle
-                        skipped = int((time.perf_counter() - t0) / period) - k
-                        st.skipped += skipped
-                        k += skipped
+                    skipped = ticks_overrun(time.perf_counter(), t0, period, k, max_cycles)
+                    st.skipped += skipped
+                    k += skipped
                 else:
                     msg = self.bus.recv(timeout=0.1)
                     if msg is None:
@@ -489,6 +488,19 @@ class EcuNode:
                         k += 1
                         st.record(True, 0.0)
         return st
+
+
+def ticks_overrun(now: float, t0: float, period: float, k: int, max_cycles: int | None) -> int:
+    """The ticks [0, ...) the timer loop skips at ``now`` [s] before its next cycle ``k`` (ticks
+    at t0 + k period): 0 unless the last cycle overran a whole period past tick k, then every
+    tick already past, but never beyond the loop's ``max_cycles`` (so that cycles run plus
+    ticks skipped is the loop's length)."""
+    if not now > t0 + (k + 1) * period:
+        return 0
+    skipped = int((now - t0) / period) - k
+    if max_cycles is not None:
+        skipped = min(skipped, max_cycles - k)
+    return max(skipped, 0)
 
 
 @contextlib.contextmanager
