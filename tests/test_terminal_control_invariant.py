@@ -264,17 +264,41 @@ def _thin_polytopes(seed: int, count: int):
         yield A * s[:, None], b * s
 
 
-def test_a_nearly_flat_polytope_is_a_named_terminal_set_error_not_a_qhull_error():
+def test_a_nearly_flat_polytope_is_a_named_terminal_set_error_not_a_qhull_error(monkeypatch):
     """Polytopes with a Chebyshev radius above the 1e-9 'no interior' threshold but too flat
     for Qhull: the half-space intersection (or the hull) fails, and that is a
     ``TerminalSetError`` naming Qhull (which ``design_set`` reports), not a
-    ``scipy.spatial.QhullError`` escaping, nor a ``TerminalSetEmpty`` (no proof)."""
+    ``scipy.spatial.QhullError`` escaping, nor a ``TerminalSetEmpty`` (no proof). Each failure
+    path is forced once (a flat hull; Qhull raising in the intersection; an intersection with
+    non-finite vertices); then, on 600 seeded thin, badly scaled polytopes, whatever fails is
+    named (how many fail depends on the draw: printed, not required)."""
+    import scipy.spatial
+    from scipy.spatial import QhullError
+
     from gcmpc_fmu.gcmpc.terminal import TerminalSetError
     from gcmpc_fmu.terminal_sets import _hull, _project
 
     with pytest.raises(TerminalSetError, match="Qhull failed on the hull") as err:
         _hull(np.c_[np.linspace(0.0, 1.0, 5), np.zeros(5)], "a segment")
     assert not isinstance(err.value, TerminalSetEmpty)
+    cube = (np.vstack([np.eye(3), -np.eye(3)]), np.ones(6))  # |z_i| <= 1, projected to 2-D
+
+    class Infinite:  # an intersection that divided by a zero distance
+        def __init__(self, *args, **kwargs):
+            self.intersections = np.array([[np.inf, 0.0, 0.0], [1.0, 1.0, 1.0],
+                                           [-1.0, 1.0, 1.0], [1.0, -1.0, 1.0]])
+
+    def raises(*args, **kwargs):
+        raise QhullError("QH6154 Qhull precision error: Initial simplex is flat")
+
+    for fake, match in ((raises, "Qhull failed on the half-space intersection"),
+                        (Infinite, "non-finite vertices")):
+        with monkeypatch.context() as m:
+            m.setattr(scipy.spatial, "HalfspaceIntersection", fake)
+            with pytest.raises(TerminalSetError, match=match) as err:
+                _project(*cube)
+            assert not isinstance(err.value, TerminalSetEmpty)
+    assert _project(*cube) is not None  # the real intersection of the cube: no error
     named = 0
     print("seed=1")
     for A, b in _thin_polytopes(1, 600):
@@ -285,7 +309,6 @@ def test_a_nearly_flat_polytope_is_a_named_terminal_set_error_not_a_qhull_error(
             assert "Qhull failed" in str(exc) or "non-finite vertices" in str(exc), exc
             named += 1
     print(f"{named} of 600 thin polytopes: Qhull failed or non-finite vertices, named")
-    assert named >= 1
 
 
 def test_design_set_names_a_qhull_failure_of_the_slice(slalom_schedule, monkeypatch):
