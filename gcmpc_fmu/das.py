@@ -524,7 +524,6 @@ class GCMPCController:
                     self.terminal_missing[(gp.vx, gp.alpha_hat_r)] = ts
         self._point_index = {id(gp): (i, j) for i, row in enumerate(self.schedule.points)
                              for j, gp in enumerate(row)}
-        self._ref_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._ref_coef: dict[float, tuple[float, ...]] = {}  # (_reference_coefficients)
         # per design (id of its grid point): F[3], F[4] (rows, views) and G[3, 0], G[4, 0] of
         # its system, the mid-step slip's data (_step_model)
@@ -851,31 +850,22 @@ class GCMPCController:
         self.holds += 1
         return sol
 
-    def _reference_matrices(self, vx: float, in_step: bool = False
-                            ) -> tuple[np.ndarray, np.ndarray]:
+    def _reference_coefficients(self, vx: float, in_step: bool = True
+                                ) -> tuple[float, float, float, float, float, float]:
+        """(Fd[0,0], Fd[0,1], Gd[0,0], Fd[1,0], Fd[1,1], Gd[1,0]) of the driver reference
+        model (``reference_step``) at ``vx`` [m/s] quantized to 1 cm/s, as floats, cached by
+        that key: the step's driver-model update reads six numbers. ``in_step``: a miss is a
+        set-up inside the step (~4 ms CPU, counted in ``setups_in_step``); :meth:`prepare`
+        tabulates the grid's speeds."""
         key = round(vx, 2)  # 1 cm/s speed quantization of the reference model
-        m = self._ref_cache.get(key)
-        if m is None:
-            if in_step:  # not tabulated by prepare(): a set-up inside the step (~4 ms CPU)
-                self.setups_in_step += 1
-            m = reference_step(self._p, key, self.spec.Ts)
-            if len(self._ref_cache) > 8192:  # speeds far off the grid: bounded memory
-                self._ref_cache.clear()
-            self._ref_cache[key] = m
-        return m
-
-    def _reference_coefficients(self, vx: float) -> tuple[float, float, float, float, float,
-                                                          float]:
-        """(Fd[0,0], Fd[0,1], Gd[0,0], Fd[1,0], Fd[1,1], Gd[1,0]) of
-        :meth:`_reference_matrices` (in a step) as floats, cached by the same 1 cm/s key: the
-        step's driver-model update reads six numbers, not six array items (the same floats)."""
-        key = round(vx, 2)
         c = self._ref_coef.get(key)
         if c is None:
-            Fd, Gd = self._reference_matrices(vx, in_step=True)
+            if in_step:  # not tabulated by prepare(): a set-up inside the step
+                self.setups_in_step += 1
+            Fd, Gd = reference_step(self._p, key, self.spec.Ts)
             c = (float(Fd[0, 0]), float(Fd[0, 1]), float(Gd[0, 0]),
                  float(Fd[1, 0]), float(Fd[1, 1]), float(Gd[1, 0]))
-            if len(self._ref_coef) > 8192:  # as _ref_cache: bounded memory
+            if len(self._ref_coef) > 8192:  # speeds far off the grid: bounded memory
                 self._ref_coef.clear()
             self._ref_coef[key] = c
         return c
@@ -899,7 +889,7 @@ class GCMPCController:
                         self._prepare_point(gp)
         lo, hi = self.settings.vx_min, self._vx_ref_max
         for k in range(round(lo * 100), round(hi * 100) + 1):
-            self._reference_matrices(k / 100.0)
+            self._reference_coefficients(k / 100.0, in_step=False)
         self._prepare_lookup()
         self._prepared = True
         self.prepare_time = time.perf_counter() - t0

@@ -120,7 +120,6 @@ class FmuPlant:
         self._in_gain = [b.gain for b in self._in]
         self._out_gain = [b.gain for b in self._out]
         self._out_roles = [b.role for b in self._out]
-        self._in_index = {b.role: i for i, b in enumerate(self._in)}
         # role -> (index into the input array, gain): one lookup per set_input
         self._in_slot = {b.role: (i, b.gain) for i, b in enumerate(self._in)}
         # the roles of gain exactly 1 (SI = FMU value) -> index: stored without the division

@@ -173,8 +173,8 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
     k_lo, k_hi = round(st.vx_min * 100), round(ctrl._vx_ref_max * 100)
     ref = np.zeros((k_hi - k_lo + 1, 6))
     for k in range(k_lo, k_hi + 1):
-        Fd, Gd = ctrl._reference_matrices(k / 100.0)
-        ref[k - k_lo] = [Fd[0, 0], Fd[0, 1], Fd[1, 0], Fd[1, 1], Gd[0, 0], Gd[1, 0]]
+        f00, f01, g0, f10, f11, g1 = ctrl._reference_coefficients(k / 100.0, in_step=False)
+        ref[k - k_lo] = [f00, f01, f10, f11, g0, g1]
     out.scalars["ref_k0"] = int(k_lo)
     out.arrays["ref_table"] = ref.ravel()
     # ---- status and reason codes (the DBC's vocabulary, das.REASONS) ------------------------

@@ -451,6 +451,7 @@ static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, con
     const gcmpc_das_data *D = s->D;
     int mt = g->nx + g->mr;
     DAQPSettings *settings;
+    if (r->refused) return -101; /* refused before: the same data is refused every time */
     memcpy(r->setup_sense, sense, sizeof(int) * (size_t)mt);
     r->work = (DAQPWorkspace *)calloc(1, sizeof(DAQPWorkspace));
     if (!r->work) return -100;
@@ -493,7 +494,7 @@ int gcmpc_das_prepare(gcmpc_das *s) {
     for (d = 0; d < s->D->n_designs; d++) {
         design_rt *r = &s->rt[d];
         if (r->work) continue;
-        if (r->refused || setup_work(s, &s->D->designs[d], r, r->base_sense) < 0) bad++;
+        if (setup_work(s, &s->D->designs[d], r, r->base_sense) < 0) bad++;
     }
     return bad ? -1 : 0;
 }
@@ -539,7 +540,7 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
     DAQPResult res;
     int flag, mt = g->nx + g->mr;
     if (!r->work) { /* a new model (DaqpBackend._setup); a refused one is not tried again */
-        int e = r->refused ? -101 : setup_work(s, g, r, r->base_sense);
+        int e = setup_work(s, g, r, r->base_sense);
         if (e < 0) {
             r->start_pending = 0;
             return e;
