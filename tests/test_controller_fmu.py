@@ -400,10 +400,16 @@ def test_c_warm_start_follows_python_iteration_for_iteration(cbuild, runs):
     """The C step hands the working set over at a design switch as the Python backend does
     (the soft rows' slack states, each 1-norm epigraph block's sign row at the last solution):
     the DAQP iteration counts agree on the switch steps too, not only the commands (a C warm
-    start that differed would take other iteration counts on most of the ~6 % switch steps)."""
+    start that differed would take other iteration counts on most of the ~6 % switch steps).
+    The Python twin on the C DAQP build (option ``library``): the row screening
+    (backend_daqp.SCREEN_KEEP) flags rows in place, which the PyPI wheel cannot."""
+    from fmu_build.controller.daqp_c import daqp_model_library
+
+    so = das._default_solver_options()
+    so["daqp"]["library"] = str(daqp_model_library())
     for name in ("slalom", "sine_with_dwell"):
         _, calls, _ = runs[name]
-        py_it, _, _ = _python_iterations(_python_twin(), calls)
+        py_it, _, _ = _python_iterations(_python_twin(solver_options=so), calls)
         c = CController(cbuild.shared_lib)
         c.set_deadline(None)
         c_it, designs = [], []

@@ -34,7 +34,7 @@ import numpy as np
 
 from gcmpc_fmu import das, steering_limits
 from gcmpc_fmu import status as vocabulary
-from gcmpc_fmu.gcmpc.backend_daqp import PIVOT_TOL
+from gcmpc_fmu.gcmpc.backend_daqp import PIVOT_TOL, screen_settings
 from gcmpc_fmu.gcmpc.condensed import O_CLIP
 from gcmpc_fmu.gcmpc.time_limits import TIME_LIMIT_FLOOR
 
@@ -148,12 +148,18 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
     out.arrays["rate_max"] = np.array(st.rate_max)
     daqp_opts = dict(ctrl._lib.options_of("daqp"))
     daqp_opts.pop("library", None)  # the Python side's DAQP build (CDaqpModel): not C data
-    bad = sorted(set(daqp_opts) - {"iter_limit", "time_limit", "pivot_tol"})
+    bad = sorted(set(daqp_opts) - {"iter_limit", "time_limit", "pivot_tol", "screen_keep",
+                                    "screen_slack"})
     if bad:
-        _refuse(f"DAQP options {bad} are not exported (iter_limit, time_limit, pivot_tol only)")
+        _refuse(f"DAQP options {bad} are not exported (iter_limit, time_limit, pivot_tol, "
+                "screen_keep, screen_slack only)")
     out.scalars["iter_limit"] = int(daqp_opts.get("iter_limit", 0))
     # the backend's pivot tolerance (backend_daqp.PIVOT_TOL unless set): bounds an iteration's work
     out.scalars["pivot_tol"] = float(daqp_opts.get("pivot_tol", PIVOT_TOL))
+    # the backend's row screening (backend_daqp.screen_settings: the one validation)
+    keep, slack = screen_settings(daqp_opts)
+    out.scalars["screen_keep"] = keep
+    out.scalars["screen_slack"] = slack
     # DAQP's time limit as a fraction of the deadline on each clock: the Python rule
     # (DasSettings.library_settings) evaluated at a 1 s deadline; the C controller applies it
     # to the deadline it is given at run time

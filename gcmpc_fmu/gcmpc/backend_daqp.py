@@ -75,6 +75,38 @@ def check_daqp_version(version: str, what: str = "daqp") -> None:
             "(tests/test_controller_fmu_deadline.py) and update PIVOT_TOL_DAQP")
 
 
+# The row screening (exact: the QP is unchanged): before a warm solve DAQP is told to leave out
+# (sense flag DAQP_IMMUTABLE, never added to its working set) the rows that are far from active
+# at a reference point (the handed-over x at a design switch, else the last solution): in each
+# epigraph block (the nsig / nt norm-bound rows of one t_a) all but its SCREEN_KEEP largest,
+# and the envelope rows below -SCREEN_SLACK there (normalized units); never a row in the
+# working set the solve starts from. At DAQP's optimum every left-out row is evaluated, one
+# violated beyond DAQP's primal tolerance is let in and DAQP solves again from its working set,
+# until none is: an optimum of the relaxation that satisfies every row is the full QP's. The
+# scan for the most violated row then forms M_i u for the rows it scans only (DAQP's M u buffer
+# set aside: the same sums). Options "screen_keep" / "screen_slack" replace them (keep 0: off);
+# the C export mirrors them. Only on a DAQP build that can flag rows in place (CDaqpModel, the
+# C controller's): the wheel's Model.update(sense=...) refactors the working set each time.
+# Slalom, callgrind (docs/controller_fmu.md "Performance"): C step p99 1.82 M -> 1.27 M
+# instructions (1-norm), 6.44 M -> 3.5 M (polygon).
+SCREEN_KEEP = 2
+SCREEN_SLACK = 0.01
+
+
+def screen_settings(options: dict) -> tuple[int, float]:
+    """The row screening's (rows kept per epigraph block, the envelope rows' margin) from the
+    DAQP options (``screen_keep`` / ``screen_slack``, else ``SCREEN_KEEP`` / ``SCREEN_SLACK``);
+    ValueError unless an integer >= 0 and a finite number >= 0."""
+    keep = options.get("screen_keep", SCREEN_KEEP)
+    slack = options.get("screen_slack", SCREEN_SLACK)
+    if isinstance(keep, bool) or not isinstance(keep, (int, np.integer)) or keep < 0:
+        raise ValueError(f"DAQP option screen_keep must be an integer >= 0, got {keep!r}")
+    if (isinstance(slack, bool) or not isinstance(slack, (int, float, np.floating))
+            or not math.isfinite(slack) or slack < 0):
+        raise ValueError(f"DAQP option screen_slack must be a finite number >= 0, got {slack!r}")
+    return int(keep), float(slack)
+
+
 @functools.cache
 def _wheel_checked() -> None:
     import importlib.metadata
@@ -111,6 +143,10 @@ class CDaqpModel:
         lib.dm_get.restype = ct.c_double
         lib.dm_update.argtypes = [ct.c_void_p, dp, dp, ip]
         lib.dm_solve.argtypes = [ct.c_void_p, dp, dp, ip, dp, dp]
+        lib.dm_rowwise_mu.argtypes = [ct.c_void_p]
+        lib.dm_screen.argtypes = [ct.c_void_p, ip, ct.c_int]
+        lib.dm_screen.restype = ct.c_int
+        lib.dm_unscreen.argtypes = [ct.c_void_p, ip, ct.c_int]
         self._lib, self._h = lib, None
         self._iter, self._fval, self._time = ct.c_int(), ct.c_double(), ct.c_double()
 
@@ -160,6 +196,24 @@ class CDaqpModel:
             if self._lib.dm_set(self._h, k.encode(), float(v)) < 0:
                 raise ValueError(f"DAQP (C build): setting {k!r} not handled")
 
+    def get(self, name: str) -> float:
+        """One DAQP setting from the workspace."""
+        return float(self._lib.dm_get(self._h, name.encode()))
+
+    def rowwise_mu(self) -> None:
+        """DAQP's scan forms M_i u for the rows it scans only (its M u buffer set aside)."""
+        self._lib.dm_rowwise_mu(self._h)
+
+    def screen(self, rows: np.ndarray) -> np.ndarray:
+        """Mark ``rows`` (int32, constraint indices) DAQP_IMMUTABLE but those in the working
+        set the next solve starts from; the marked ones."""
+        r = np.array(rows, dtype=np.int32)
+        return r[: self._lib.dm_screen(self._h, self._p(r, "i"), int(r.size))]
+
+    def unscreen(self, rows: np.ndarray) -> None:
+        r = np.ascontiguousarray(rows, dtype=np.int32)
+        self._lib.dm_unscreen(self._h, self._p(r, "i"), int(r.size))
+
     def update(self, f: np.ndarray, bupper: np.ndarray,
                sense: np.ndarray | None = None) -> None:
         fa = np.ascontiguousarray(f, dtype=float)
@@ -194,6 +248,9 @@ class DaqpBackend:
         opts = dict(options or {})
         native = bool(opts.pop("native_soft", True))
         library = opts.pop("library", None)  # a DAQP build of our own (CDaqpModel)
+        self._screen_keep, self._screen_slack = screen_settings(opts)  # validated here
+        opts.pop("screen_keep", None)
+        opts.pop("screen_slack", None)
         bad = sorted(set(opts) - set(_SETTINGS))
         if bad:
             raise ValueError(f"unknown DAQP setting(s) {bad}")
@@ -247,6 +304,9 @@ class DaqpBackend:
         self._x_last: np.ndarray | None = None  # the variables of the last solve
         self._warm = False  # the last solve started from a working set other than the base one
         self._flag = 0  # DAQP's exit flag of the last solve
+        self._screens = False  # the model flags rows in place (CDaqpModel) and keep > 0
+        self.screened = 0  # rows left out of the last solve at its end (tests)
+        self.screen_solves = 0  # DAQP solves of the last solve() (1 + re-solves)
 
     def reset(self) -> None:
         """Forget the warm active set; a set-up model stays (its factorization depends on the
@@ -330,6 +390,52 @@ class DaqpBackend:
         np.copyto(blk, new, where=on[:, None])
         return out
 
+    def _screen_rows(self, ref: np.ndarray) -> np.ndarray:
+        """The rows to leave out at the reference point ``ref`` (constraint indices, int32):
+        the envelope rows with A_i ref - b_i < -screen_slack, and in each epigraph block the
+        rows after its screen_keep largest (descending, the first of equal ones first)."""
+        form = self.form
+        nr, nsig, nt, nxs = form.nrows, form.nsig, form.cd.nt, self.A.shape[1]
+        na = nr + nsig
+        v = self.A[:na] @ ref - self._b_rows[:na]
+        out = [np.flatnonzero(v[:nr] < -self._screen_slack)]
+        if nt and nsig and self._screen_keep < nsig // nt:
+            nsg = nsig // nt
+            order = np.argsort(-v[nr:na].reshape(nt, nsg), axis=1, kind="stable")
+            out.append((order[:, self._screen_keep:] + (nr + nsg * np.arange(nt))[:, None])
+                       .ravel())
+        return (np.concatenate(out) + nxs).astype(np.int32)
+
+    def _check_screened(self, scr, x, flag, info):  # type: ignore[no-untyped-def]
+        """The a-posteriori check of a solve with the rows ``scr`` left out (``x, flag, info``
+        its answer): while DAQP is optimal and a left-out row is violated at x beyond DAQP's
+        primal tolerance, let those rows in and solve again from DAQP's working set (what is
+        left of the one iteration limit); clear the remaining marks. The last answer, with the
+        iterations and solve times of all solves."""
+        m = self.model
+        nxs = self.A.shape[1]
+        it, t = int(info.get("iterations", 0)), float(info.get("solve_time", 0.0))
+        limit = None
+        while flag in (1, 2) and all_finite(x):
+            viol = self.A[scr - nxs] @ x - self.bup[scr] > self._primal_tol
+            if not viol.any():
+                break
+            m.unscreen(scr[viol])
+            scr = scr[~viol]
+            if limit is None:
+                limit = int(m.get("iter_limit"))
+            m.settings = {"iter_limit": max(limit - it, 1)}  # DAQP: while iter < iter_limit
+            x, _fval, flag, info = m.solve()
+            it += int(info.get("iterations", 0))
+            t += float(info.get("solve_time", 0.0))
+            self.screen_solves += 1
+        if limit is not None:
+            m.settings = {"iter_limit": limit}
+        m.unscreen(scr)
+        self.screened = int(scr.size)
+        info = dict(info, iterations=it, solve_time=t)
+        return x, flag, info
+
     def _setup(self) -> None:
         """The model from the base working set; the first solve passes its working set (the
         base one or a handed-over one) once the soft weights are in (DAQP reads them to start
@@ -347,6 +453,10 @@ class DaqpBackend:
             st.update(self._opts)
             m.settings = st
         self.model = m
+        self._screens = self._screen_keep > 0 and isinstance(m, CDaqpModel)
+        if self._screens:
+            m.rowwise_mu()
+            self._primal_tol = m.get("primal_tol")
         self._time_limit = self._opts.get("time_limit", 0.0)  # in the model now
         self._restart = True
 
@@ -361,6 +471,13 @@ class DaqpBackend:
         if self.model is None:
             self._setup()
         self._warm = self._start is not None or not self._restart
+        ref = None  # the screening's reference point
+        if self._screens:
+            if self._start is not None:
+                if self._start_x is not None and all_finite(self._start_x):
+                    ref = self._start_x
+            elif not self._restart and self._x_last is not None and all_finite(self._x_last):
+                ref = self._x_last
         if self._start is not None or self._restart:
             start = self._start if self._start is not None else self.sense
             if self._start is not None and self._start_x is not None:
@@ -371,7 +488,11 @@ class DaqpBackend:
             self._restart = False
         else:
             self.model.update(f=f, bupper=self.bup)
+        scr = self.model.screen(self._screen_rows(ref)) if ref is not None else None
         x, _fval, flag, info = self.model.solve()
+        self.screened, self.screen_solves = 0, 1
+        if scr is not None and scr.size:
+            x, flag, info = self._check_screened(scr, x, flag, info)
         self._flag = int(flag)
         self._lam = info.get("lam") if flag in (1, 2) else None
         self._x_last = x if flag in (1, 2) else None

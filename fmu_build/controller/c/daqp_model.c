@@ -24,6 +24,7 @@ typedef struct {
     DAQPProblem qp;
     double *H, *f, *A, *bup, *blo;
     int *sense;
+    double *mu_save; /* DAQP's M u buffer while work.Mu is NULL (dm_rowwise_mu) */
 } dm_model;
 
 static void dm_free_arrays(dm_model *p) {
@@ -32,6 +33,7 @@ static void dm_free_arrays(dm_model *p) {
 
 DM_API void dm_free(dm_model *p) {
     if (!p) return;
+    if (p->mu_save) p->work.Mu = p->mu_save;
     free_daqp_workspace(&p->work);
     free_daqp_ldp(&p->work);
     dm_free_arrays(p);
@@ -143,4 +145,35 @@ DM_API int dm_solve(dm_model *p, double *x, double *lam, int *iter, double *fval
     *fval = res.fval;
     *solve_time = res.solve_time;
     return res.exitflag;
+}
+
+/* the row screening of gcmpc_das.c (DaqpBackend._screen): DAQP's search for the most violated
+ * row forms M_i u for the rows it scans only (work.Mu set aside: the same sums, bit for bit) */
+DM_API void dm_rowwise_mu(dm_model *p) {
+    if (p->work.Mu) {
+        p->mu_save = p->work.Mu;
+        p->work.Mu = NULL;
+    }
+}
+
+/* mark DAQP_IMMUTABLE (4: never added to the working set) the rows `rows` (workspace indices)
+ * that are not in the working set DAQP starts from (nor marked already); rows keeps the marked
+ * ones, in order; their count */
+DM_API int dm_screen(dm_model *p, int *rows, int n) {
+    int i, kept = 0;
+    for (i = 0; i < n; i++) {
+        int id = rows[i];
+        if (id < 0 || id >= p->work.m || (p->work.sense[id] & (DAQP_ACTIVE | DAQP_IMMUTABLE)))
+            continue;
+        p->work.sense[id] |= DAQP_IMMUTABLE;
+        rows[kept++] = id;
+    }
+    return kept;
+}
+
+/* clear the mark of the rows `rows` */
+DM_API void dm_unscreen(dm_model *p, const int *rows, int n) {
+    int i;
+    for (i = 0; i < n; i++)
+        if (rows[i] >= 0 && rows[i] < p->work.m) p->work.sense[rows[i]] &= ~DAQP_IMMUTABLE;
 }

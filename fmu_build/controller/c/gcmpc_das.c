@@ -20,6 +20,7 @@
 #define NX0 6 /* augmented state [vy_ref, r_ref, delta_ref, vy, r, 1] */
 #define SENSE_ACTIVE 1
 #define SENSE_LOWER 2
+#define SENSE_IMMUTABLE 4 /* DAQP: never added to the working set (the row screening) */
 #define SENSE_SOFT 8
 #define SENSE_SLACK_FIXED 32 /* DAQP: a soft row in the working set with its slack at zero */
 
@@ -29,6 +30,13 @@ typedef struct {
     double *f, *bup, *x, *lam, *o_rows, *s, *vf, *phi, *tmp;
     double *start_x;   /* the variables the handed-over working set was the optimum of */
     int *base_sense, *start, *setup_sense;
+    /* the row screening (DaqpBackend._screen): the rows of this solve marked DAQP_IMMUTABLE
+     * (workspace indices), their count; ax: A_i x at the last solution for the envelope and
+     * epigraph rows (the a-posteriori check, the soft residuals, the next solve's reference) */
+    int *scr, nscr;
+    double *ax, *vref;
+    double *mu_save; /* DAQP's M u buffer, set aside (work->Mu = NULL: products of unmarked
+                      * rows only); put back before the workspace is freed */
     /* each row's nonzero columns [lo, hi) of A's envelope rows, Cw, coef_rs and Yv (gcmpc_das_new,
      * from the data; A: all mr rows): their products skip the exact zeros outside (dot_span) */
     int *span_A, *span_Cw, *span_cr, *span_Yv;
@@ -242,6 +250,8 @@ static double force_end(const gcmpc_das_data *D, const beta_ref_fn *b, double de
 
 static void free_work(design_rt *r) {
     if (r->work) {
+        if (r->mu_save) r->work->Mu = r->mu_save;
+        r->mu_save = NULL;
         free_daqp_workspace(r->work);
         free_daqp_ldp(r->work);
         free(r->work);
@@ -259,6 +269,7 @@ void gcmpc_das_free(gcmpc_das *s) {
             free(r->f); free(r->bup); free(r->x); free(r->lam); free(r->o_rows); free(r->s);
             free(r->vf); free(r->phi); free(r->tmp); free(r->start_x);
             free(r->base_sense); free(r->start); free(r->setup_sense);
+            free(r->scr); free(r->ax); free(r->vref);
             free(r->span_A); free(r->span_Cw); free(r->span_cr); free(r->span_Yv);
         }
         free(s->rt);
@@ -267,8 +278,12 @@ void gcmpc_das_free(gcmpc_das *s) {
 }
 
 gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
-    gcmpc_das *s = (gcmpc_das *)calloc(1, sizeof(gcmpc_das));
+    gcmpc_das *s;
     int d, i;
+    /* the screening's settings as DaqpBackend validates them (export: the same check) */
+    if (data->screen_keep < 0 || !(data->screen_slack >= 0.0) || !isfinite(data->screen_slack))
+        return NULL;
+    s = (gcmpc_das *)calloc(1, sizeof(gcmpc_das));
     if (!s) return NULL;
     s->D = data;
     s->rt = (design_rt *)calloc((size_t)data->n_designs, sizeof(design_rt));
@@ -290,13 +305,16 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
         r->base_sense = (int *)malloc(sizeof(int) * (size_t)mt);
         r->start = (int *)malloc(sizeof(int) * (size_t)mt);
         r->setup_sense = (int *)malloc(sizeof(int) * (size_t)mt);
+        r->scr = (int *)malloc(sizeof(int) * ((size_t)mt + 1));
+        r->ax = (double *)calloc((size_t)g->mr + 1, sizeof(double));
+        r->vref = (double *)calloc((size_t)g->mr + 1, sizeof(double));
         r->span_A = (int *)malloc(sizeof(int) * 2 * ((size_t)g->mr + 1));
         r->span_Cw = (int *)malloc(sizeof(int) * 2 * ((size_t)g->nrows + 1));
         r->span_cr = (int *)malloc(sizeof(int) * 2 * ((size_t)g->nrows + 1));
         r->span_Yv = (int *)malloc(sizeof(int) * 2 * ((size_t)g->N * (size_t)g->q + 1));
         if (!r->f || !r->bup || !r->x || !r->start_x || !r->lam || !r->o_rows || !r->s || !r->vf
             || !r->phi || !r->tmp || !r->base_sense || !r->start || !r->setup_sense || !r->span_A
-            || !r->span_Cw || !r->span_cr || !r->span_Yv) {
+            || !r->span_Cw || !r->span_cr || !r->span_Yv || !r->scr || !r->ax || !r->vref) {
             gcmpc_das_free(s);
             return NULL;
         }
@@ -484,6 +502,13 @@ static int setup_work(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, con
     /* the Python backend's pivot tolerance: 0 turns DAQP's recursive reordering of the working
      * set off, so that an iteration is one row added or removed (backend_daqp.PIVOT_TOL) */
     r->work->settings->pivot_tol = D->pivot_tol;
+    /* with the row screening DAQP's search for the most violated row forms M_i u for the
+     * unmarked rows only (daqp_add_infeasible without the Mu buffer: the same sequential sums
+     * as daqp_compute_Mu's, bit for bit), not for all rows before the scan */
+    if (D->screen_keep > 0 && r->work->Mu) {
+        r->mu_save = r->work->Mu;
+        r->work->Mu = NULL;
+    }
     if (s->time_limit > 0) r->work->settings->time_limit = s->time_limit;
     r->restart = 1; /* the first solve passes its working set, the soft weights in */
     return 0;
@@ -533,12 +558,61 @@ static void epigraph_rows(const gcmpc_das_design *g, const design_rt *r, int *se
     }
 }
 
+/* DaqpBackend._screen: mark DAQP_IMMUTABLE (DAQP never adds such a row to its working set)
+ * the rows that are far from active at the reference point, from the values vref_i =
+ * A_i xref - b_i (this step's b): an envelope row with vref_i < -screen_slack, and in each
+ * epigraph block (nsig / nt rows) the rows not among its screen_keep largest (the first of
+ * equal ones first); never a row in the working set DAQP starts from. The marked rows in
+ * r->scr (workspace indices). */
+static void screen_rows(const gcmpc_das_data *D, const gcmpc_das_design *g, design_rt *r) {
+    int *ws = r->work->sense;
+    const double *v = r->vref;
+    int a, j, k, nsg, i0, keep = D->screen_keep;
+    for (j = 0; j < g->nrows; j++) {
+        int id = g->nx + j;
+        if (v[j] < -D->screen_slack && !(ws[id] & (SENSE_ACTIVE | SENSE_IMMUTABLE))) {
+            ws[id] |= SENSE_IMMUTABLE;
+            r->scr[r->nscr++] = id;
+        }
+    }
+    if (!g->nt || !g->nsig) return;
+    nsg = g->nsig / g->nt;
+    if (keep >= nsg) return;
+    for (a = 0; a < g->nt; a++) {
+        i0 = g->nrows + a * nsg;
+        for (j = 0; j < nsg; j++) { /* rank of row j in its block: the rows above it */
+            int above = 0, id = g->nx + i0 + j;
+            for (k = 0; k < nsg && above < keep; k++)
+                if (v[i0 + k] > v[i0 + j] || (v[i0 + k] == v[i0 + j] && k < j)) above++;
+            if (above < keep || (ws[id] & (SENSE_ACTIVE | SENSE_IMMUTABLE))) continue;
+            ws[id] |= SENSE_IMMUTABLE;
+            r->scr[r->nscr++] = id;
+        }
+    }
+}
+
+/* A_i x for the envelope and epigraph rows at the solution r->x (ns rows: the envelope ones
+ * only without the screening) */
+static void rows_at_x(const gcmpc_das_design *g, design_rt *r, int ns) {
+    int i;
+    for (i = 0; i < ns; i++) r->ax[i] = dot_span(g->A + (size_t)i * g->nx, r->x, r->span_A + 2 * i);
+}
+
 /* DaqpBackend.solve after Formulation.update; returns the DAQP exit flag; *warm: the solve
- * started from a working set other than the base one (kept from the last solve or handed over) */
+ * started from a working set other than the base one (kept from the last solve or handed over).
+ * With the row screening (D->screen_keep > 0): the rows far from active at a reference point
+ * (the handed-over x at a switch, else the last solution of a kept working set; none after a
+ * set-up, a reset or for a cold restart) are marked before DAQP's solve (screen_rows); at an
+ * optimum each marked row is evaluated there, and one violated beyond DAQP's primal tolerance
+ * is unmarked and DAQP solves again from its working set, until none is (a relaxation's
+ * optimum that satisfies every row is the full QP's optimum), within the one iteration limit
+ * (each solve gets what is left of it). The marks are cleared before it returns. */
 static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *iters,
                     int *warm) {
+    const gcmpc_das_data *D = s->D;
     DAQPResult res;
-    int flag, mt = g->nx + g->mr;
+    int i, flag, mt = g->nx + g->mr, na = g->nrows + g->nsig, ref = 0;
+    const double *b = r->bup + g->nx;
     if (!r->work) { /* a new model (DaqpBackend._setup); a refused one is not tried again */
         int e = setup_work(s, g, r, r->base_sense);
         if (e < 0) {
@@ -547,6 +621,19 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
         }
     }
     *warm = r->start_pending || !r->restart;
+    if (D->screen_keep > 0) { /* the reference values, before the hand-over is consumed */
+        if (r->start_pending && r->start_x_ok) {
+            if (all_finite(r->start_x, g->nx)) {
+                for (i = 0; i < na; i++)
+                    r->vref[i] = dot_span(g->A + (size_t)i * g->nx, r->start_x,
+                                          r->span_A + 2 * i) - b[i];
+                ref = 1;
+            }
+        } else if (!r->start_pending && !r->restart && r->lam_ok && all_finite(r->x, g->nx)) {
+            for (i = 0; i < na; i++) r->vref[i] = r->ax[i] - b[i];
+            ref = 1;
+        }
+    }
     if (r->start_pending || r->restart) { /* the handed-over or the base working set */
         memcpy(r->setup_sense, r->start_pending ? r->start : r->base_sense,
                sizeof(int) * (size_t)mt);
@@ -559,13 +646,46 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
     } else {
         daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d, r->work, &r->qp);
     }
+    r->nscr = 0;
+    if (ref) screen_rows(D, g, r);
     memset(&res, 0, sizeof(res));
     res.x = r->x;
     res.lam = r->lam;
     daqp_solve(&res, r->work);
     flag = res.exitflag;
-    r->lam_ok = (flag == 1 || flag == 2);
     *iters = res.iter;
+    if (flag == 1 || flag == 2) rows_at_x(g, r, D->screen_keep > 0 ? na : g->nrows);
+    if (r->nscr) {
+        int limit = r->work->settings->iter_limit;
+        while ((flag == 1 || flag == 2) && all_finite(r->x, g->nx)) {
+            int k, kept = 0, viol = 0;
+            double tol = r->work->settings->primal_tol;
+            for (k = 0; k < r->nscr; k++) {
+                int id = r->scr[k];
+                if (r->ax[id - g->nx] - b[id - g->nx] > tol) {
+                    r->work->sense[id] &= ~SENSE_IMMUTABLE;
+                    viol++;
+                } else {
+                    r->scr[kept++] = id;
+                }
+            }
+            r->nscr = kept;
+            if (!viol) break;
+            /* DAQP's loop runs while iter < iter_limit: what is left of the one limit */
+            r->work->settings->iter_limit = limit - *iters > 1 ? limit - *iters : 1;
+            memset(&res, 0, sizeof(res));
+            res.x = r->x;
+            res.lam = r->lam;
+            daqp_solve(&res, r->work);
+            flag = res.exitflag;
+            *iters += res.iter;
+            if (flag == 1 || flag == 2) rows_at_x(g, r, na);
+        }
+        r->work->settings->iter_limit = limit;
+        for (i = 0; i < r->nscr; i++) r->work->sense[r->scr[i]] &= ~SENSE_IMMUTABLE;
+        r->nscr = 0;
+    }
+    r->lam_ok = (flag == 1 || flag == 2);
     return flag;
 }
 
@@ -643,7 +763,7 @@ static void solve(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, const d
     if (g->nsd) sd = r->x[nv + nt] > 0.0 ? r->x[nv + nt] : 0.0;
     if (g->soft) {
         for (i = 0; i < nrows; i++) {
-            double v = dot_span(g->A + (size_t)i * g->nx, r->x, r->span_A + 2 * i) - b[i];
+            double v = r->ax[i] - b[i]; /* A_i x from daqp_run (rows_at_x) */
             sres[i] = v > 0.0 ? v : 0.0;
         }
     }

@@ -73,6 +73,10 @@ typedef struct {
     double cost_scale, feas_tol, du_weight;
     int iter_limit;
     double pivot_tol; /* DAQP's pivot_tol (backend_daqp.PIVOT_TOL: 0, no reordering) */
+    /* the row screening (backend_daqp.SCREEN_KEEP, SCREEN_SLACK; 0 rows kept: off): rows kept
+     * per epigraph block, the envelope rows' margin at the reference point (normalized units) */
+    int screen_keep;
+    double screen_slack;
     double time_limit_cpu, time_limit_wall; /* DAQP time limit / deadline, by clock (0: none) */
     /* the cold restart's deadline rule (time_limits.second_solve_limit), per deadline: started
      * only before (1 - restart_room) D, its limit cut to end at solvers_end D (from the step's
