@@ -2,6 +2,7 @@
 Python controller, in the same process, interleaved step by step on the same inputs.
 
     python -m testbench.perf cfmu [-- --scenario slalom --repeat 3 --scenario-box]
+    python -m testbench.perf cfmu -- --qp-norm polygon [--baseline-lib PATH --callgrind]
 
 The inputs are those of a bench run of the Python controller the FMU is built from
 (``make_controller("gcmpc", **C_SETTINGS)``: ``backup=None``, the C controller's solver path;
@@ -194,6 +195,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--scenario-box", action="store_true",
                     help="the scenario's box (its bench controller and FMU), not the default")
+    ap.add_argument("--qp-norm", choices=("1-norm", "polygon"), default="1-norm",
+                    help="GCMPCSettings.qp_norm of the default box's controller (polygon: its "
+                         "library built into build/libgcmpc_das-polygon)")
     ap.add_argument("--baseline-lib", type=Path, default=None,
                     help="another build's libgcmpc_das.so (same data), interleaved, unprepared")
     ap.add_argument("--callgrind", action="store_true",
@@ -221,6 +225,12 @@ def main(argv: list[str] | None = None) -> int:
 
             def twin() -> Any:
                 return make_controller_for(setup)
+        elif args.qp_norm == "polygon":
+            def twin() -> Any:
+                return make_controller("gcmpc", deadline=None, **C_SETTINGS, qp_norm="polygon")
+
+            cb = build_controller(REPO_ROOT / "build" / "fmus-polygon",
+                                  REPO_ROOT / "build" / "libgcmpc_das-polygon", controller=twin())
         else:
             cb = build_controller()
 

@@ -283,6 +283,10 @@ gcmpc_das *gcmpc_das_new(const gcmpc_das_data *data) {
     /* the screening's settings as DaqpBackend validates them (export: the same check) */
     if (data->screen_keep < 0 || !(data->screen_slack >= 0.0) || !isfinite(data->screen_slack))
         return NULL;
+    for (d = 0; d < data->n_designs; d++) { /* screen_rows keeps a block's rows in 64 bits */
+        const gcmpc_das_design *g = &data->designs[d];
+        if (data->screen_keep > 0 && g->nt && g->nsig / g->nt > 64) return NULL;
+    }
     s = (gcmpc_das *)calloc(1, sizeof(gcmpc_das));
     if (!s) return NULL;
     s->D = data;
@@ -567,7 +571,7 @@ static void epigraph_rows(const gcmpc_das_design *g, const design_rt *r, int *se
 static void screen_rows(const gcmpc_das_data *D, const gcmpc_das_design *g, design_rt *r) {
     int *ws = r->work->sense;
     const double *v = r->vref;
-    int a, j, k, nsg, i0, keep = D->screen_keep;
+    int a, j, k, nsg, keep = D->screen_keep;
     for (j = 0; j < g->nrows; j++) {
         int id = g->nx + j;
         if (v[j] < -D->screen_slack && !(ws[id] & (SENSE_ACTIVE | SENSE_IMMUTABLE))) {
@@ -579,14 +583,19 @@ static void screen_rows(const gcmpc_das_data *D, const gcmpc_das_design *g, desi
     nsg = g->nsig / g->nt;
     if (keep >= nsg) return;
     for (a = 0; a < g->nt; a++) {
-        i0 = g->nrows + a * nsg;
-        for (j = 0; j < nsg; j++) { /* rank of row j in its block: the rows above it */
-            int above = 0, id = g->nx + i0 + j;
-            for (k = 0; k < nsg && above < keep; k++)
-                if (v[i0 + k] > v[i0 + j] || (v[i0 + k] == v[i0 + j] && k < j)) above++;
-            if (above < keep || (ws[id] & (SENSE_ACTIVE | SENSE_IMMUTABLE))) continue;
-            ws[id] |= SENSE_IMMUTABLE;
-            r->scr[r->nscr++] = id;
+        const double *vb = v + g->nrows + a * nsg;
+        int *wb = ws + g->nx + g->nrows + a * nsg;
+        unsigned long long top = 0; /* the block's keep largest (nsg <= 64, checked at new) */
+        for (k = 0; k < keep; k++) { /* the largest not taken yet, the first of equal ones */
+            int best = -1;
+            for (j = 0; j < nsg; j++)
+                if (!(top >> j & 1ULL) && (best < 0 || vb[j] > vb[best])) best = j;
+            top |= 1ULL << best;
+        }
+        for (j = 0; j < nsg; j++) {
+            if ((top >> j & 1ULL) || (wb[j] & (SENSE_ACTIVE | SENSE_IMMUTABLE))) continue;
+            wb[j] |= SENSE_IMMUTABLE;
+            r->scr[r->nscr++] = g->nx + g->nrows + a * nsg + j;
         }
     }
 }

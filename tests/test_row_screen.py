@@ -1,0 +1,211 @@
+"""The row screening of the DAQP solve (``backend_daqp.SCREEN_KEEP`` / ``SCREEN_SLACK``; C:
+``screen_rows`` in ``gcmpc_das.c``) is exact: a screened solve ends at the full QP's optimum.
+
+Before a warm solve the rows far from active at a reference point (the last solution, or the
+handed-over x at a design switch) are flagged DAQP_IMMUTABLE (DAQP never adds them), and after
+DAQP's optimum every flagged row is evaluated; a violated one is let in and DAQP solves again.
+Compared here, on the same recorded inputs, with the unscreened solve (option
+``screen_keep`` 0), both on the C controller's DAQP build (option ``library``: the wheel cannot
+flag rows in place): every step's command within TOL_RAD (the solver's tolerance, as the
+C / Python equality tests), the same status and reason; the C library (screening on, exported)
+against the unscreened Python twin likewise. Without the a-posteriori check the screened
+solutions violate rows that the unscreened optimum has active and the commands part (checked
+by removing it: ``test_without_the_check_the_commands_part``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _bench_helpers import run_bench
+
+from fmu_build.controller.build import build_controller
+from fmu_build.controller.clib import CController
+from fmu_build.controller.export import C_SETTINGS, export_controller
+from gcmpc_fmu import das
+from gcmpc_fmu.controller import VehicleMeasurement
+from gcmpc_fmu.controllers import make_controller
+from gcmpc_fmu.gcmpc import backend_daqp
+from gcmpc_fmu.gcmpc.backend_daqp import SCREEN_KEEP, SCREEN_SLACK, DaqpBackend, screen_settings
+from gcmpc_fmu.threads import single_blas_thread
+from testbench.scenario import load_scenario
+
+TOL_RAD = 5e-9  # rad: the equality tests' tolerance (test_controller_fmu.py)
+SEED, STEPS = 23, 300
+
+
+def _twin(screen_keep: int | None = None, **extra):
+    """The FMU's Python twin on the C DAQP build; ``screen_keep`` 0: no screening."""
+    from fmu_build.controller.daqp_c import daqp_model_library
+
+    so = das._default_solver_options()
+    so["daqp"]["library"] = str(daqp_model_library())
+    if screen_keep is not None:
+        so["daqp"]["screen_keep"] = screen_keep
+    return make_controller("gcmpc", deadline=None, **C_SETTINGS, solver_options=so, **extra)
+
+
+def _replay(ctrl, steps):
+    """Commands of ``ctrl`` on ``steps`` (vx, vy, r, driver) from a reset, and the screening's
+    counts: solves with rows left out, DAQP re-solves after the check, rows left out at the end."""
+    counts = {"screened": 0, "resolves": 0, "left_out": 0}
+    orig = DaqpBackend.solve
+
+    def counted(self):
+        res = orig(self)
+        counts["resolves"] += self.screen_solves - 1
+        counts["screened"] += self.screened > 0 or self.screen_solves > 1
+        counts["left_out"] += self.screened
+        return res
+
+    ctrl.reset()
+    cmds = []
+    DaqpBackend.solve = counted
+    try:
+        for vx, vy, r, dd in steps:
+            cmds.append(ctrl.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd))
+    finally:
+        DaqpBackend.solve = orig
+    return cmds, counts
+
+
+def _compare(a, b) -> tuple[float, list[int]]:
+    """max |delta_a - delta_b| [rad] and the steps over TOL_RAD or of another status/reason."""
+    worst, bad = 0.0, []
+    for k, (x, y) in enumerate(zip(a, b, strict=True)):
+        err = abs(x.delta - y.delta)
+        worst = max(worst, err)
+        if not (err <= TOL_RAD and x.status == y.status and x.reason == y.reason):
+            bad.append(k)
+    return worst, bad
+
+
+@pytest.fixture(scope="module")
+def cbuild_default():
+    with single_blas_thread():
+        return build_controller()
+
+
+@pytest.fixture(scope="module")
+def slalom_steps(plant_fmus, tmp_path_factory):
+    ctrl = make_controller("gcmpc", deadline=None, **C_SETTINGS)
+    steps = []
+    step = ctrl.step
+
+    def recorder(meas, dd):
+        steps.append((meas.vx, meas.vy, meas.r, dd))
+        return step(meas, dd)
+
+    ctrl.step = recorder
+    with single_blas_thread():
+        assert run_bench(load_scenario("slalom"), tmp_path_factory.mktemp("slalom"),
+                         plant_fmus["fmi2"], controller=ctrl).ok
+    return steps
+
+
+def _random_steps(seed: int) -> list[tuple[float, float, float, float]]:
+    """Near the handling envelope, every step a jump (a design switch on most steps)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = (8.0, -1.5, -0.6, -0.1), (35.0, 1.5, 0.6, 0.1)
+    return [tuple(float(v) for v in rng.uniform(lo, hi)) for _ in range(STEPS)]
+
+
+def test_screened_equals_unscreened_on_the_slalom(slalom_steps):
+    with single_blas_thread():
+        scr, n = _replay(_twin(), slalom_steps)
+        full, n0 = _replay(_twin(screen_keep=0), slalom_steps)
+    worst, bad = _compare(scr, full)
+    print(f"slalom: screened vs unscreened max |delta difference| {worst:.3g} rad; solves with "
+          f"rows left out {n['screened']} of {len(slalom_steps)}, re-solves after the check "
+          f"{n['resolves']}, rows left out at the optima {n['left_out']} (unscreened: {n0})")
+    assert not bad, bad[:10]
+    assert n["screened"] > 0.8 * len(slalom_steps) and n["resolves"] > 0
+    assert n0 == {"screened": 0, "resolves": 0, "left_out": 0}
+
+
+@pytest.mark.parametrize("norm", ["1-norm", "polygon"])
+def test_screened_equals_unscreened_on_random_states(norm):
+    """Near the envelope the QPs are nearly degenerate and DAQP fails (cycling, the iteration
+    limit: a saturated fallback) on some steps from one path and not from the other (the
+    screening changes DAQP's path): such a parting is counted, and the commands of the next
+    steps (which start from two different previous commands) are compared again once they
+    agree. Every step where both solved from the same previous command must agree."""
+    steps = _random_steps(SEED)
+    with single_blas_thread():
+        scr, n = _replay(_twin(qp_norm=norm), steps)
+        full, _ = _replay(_twin(screen_keep=0, qp_norm=norm), steps)
+    worst, bad, both, prev_same = 0.0, [], 0, True
+    fail_scr = fail_full = 0
+    for k, (x, y) in enumerate(zip(scr, full, strict=True)):
+        err = abs(x.delta - y.delta)
+        if x.reason or y.reason:  # a DAQP failure (or another fallback) on a side
+            fail_scr += bool(x.reason) and not y.reason
+            fail_full += bool(y.reason) and not x.reason
+        elif prev_same:
+            both += 1
+            worst = max(worst, err)
+            if not (err <= TOL_RAD and x.status == y.status):
+                bad.append(k)
+        prev_same = err <= TOL_RAD
+    print(f"random near-envelope states (seed {SEED}), {norm}: {both} steps solved on both "
+          f"sides from the same previous command, max |delta difference| {worst:.3g} rad, "
+          f"differing {bad[:10]}; a fallback on the screened side only {fail_scr}, on the "
+          f"unscreened side only {fail_full}; screened solves {n['screened']}, re-solves "
+          f"{n['resolves']}")
+    assert all(math.isfinite(c.delta) for c in scr)
+    assert not bad, bad[:10]
+    assert both > 0.25 * len(steps) and n["screened"] > 0.5 * len(steps) and n["resolves"] > 0
+
+
+def test_c_screened_equals_the_unscreened_python_twin(cbuild_default, slalom_steps):
+    """The C library (screening exported, on) against the Python twin without it."""
+    c = CController(cbuild_default.shared_lib)
+    c.set_deadline(None)
+    deltas = [c.step(*x).delta for x in slalom_steps]  # (the step reuses its output struct)
+    with single_blas_thread():
+        full, _ = _replay(_twin(screen_keep=0), slalom_steps)
+    worst = max(abs(a - b.delta) for a, b in zip(deltas, full, strict=True))
+    print(f"slalom: C (screened) vs Python unscreened max |delta difference| {worst:.3g} rad")
+    assert worst <= TOL_RAD
+
+
+def test_without_the_check_the_commands_part(slalom_steps, monkeypatch):
+    """The check is what makes it exact: with it removed (the marks cleared, no re-solve) the
+    relaxation's optimum is taken and the slalom's commands part from the full QP's."""
+
+    def no_check(self, scr, x, flag, info):
+        self.model.unscreen(scr)
+        return x, flag, info
+
+    monkeypatch.setattr(DaqpBackend, "_check_screened", no_check)
+    with single_blas_thread():
+        scr, _ = _replay(_twin(), slalom_steps)
+        full, _ = _replay(_twin(screen_keep=0), slalom_steps)
+    worst, bad = _compare(scr, full)
+    print(f"slalom without the check: max |delta difference| {worst:.3g} rad on {len(bad)} steps")
+    assert bad and worst > 1e3 * TOL_RAD
+
+
+def test_the_settings_are_validated_and_exported():
+    assert screen_settings({}) == (SCREEN_KEEP, SCREEN_SLACK)
+    assert screen_settings({"screen_keep": 0, "screen_slack": 0}) == (0, 0.0)
+    for bad in ({"screen_keep": -1}, {"screen_keep": 1.5}, {"screen_keep": True},
+                {"screen_slack": -0.1}, {"screen_slack": math.inf}, {"screen_slack": "x"}):
+        with pytest.raises(ValueError):
+            screen_settings(bad)
+    so = das._default_solver_options()
+    so["daqp"]["screen_keep"] = -2
+    with pytest.raises(ValueError, match="screen_keep"):
+        make_controller("gcmpc", deadline=None, **C_SETTINGS, solver_options=so).prepare(
+            solvers=True)
+    data = export_controller(make_controller("gcmpc", deadline=None, **C_SETTINGS))
+    assert (data.scalars["screen_keep"], data.scalars["screen_slack"]) == (SCREEN_KEEP,
+                                                                           SCREEN_SLACK)
+    so["daqp"]["screen_keep"] = 3
+    data3 = export_controller(make_controller("gcmpc", deadline=None, **C_SETTINGS,
+                                              solver_options=so))
+    assert data3.scalars["screen_keep"] == 3
+    assert data3.strings["data_sha256"] != data.strings["data_sha256"]
+    assert backend_daqp.SCREEN_KEEP >= 1  # the default: on
