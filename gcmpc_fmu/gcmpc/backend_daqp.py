@@ -413,15 +413,16 @@ class DaqpBackend:
         left of the one iteration limit); clear the remaining marks. The last answer, with the
         iterations and solve times of all solves."""
         m = self.model
-        nxs = self.A.shape[1]
+        na = self.form.nrows + self.form.nsig
+        rows = scr - self.A.shape[1]  # rows of A (the screened rows are envelope / epigraph rows)
         it, t = int(info.get("iterations", 0)), float(info.get("solve_time", 0.0))
         limit = None
         while flag in (1, 2) and all_finite(x):
-            viol = self.A[scr - nxs] @ x - self.bup[scr] > self._primal_tol
+            viol = (self.A[:na] @ x - self._b_rows[:na])[rows] > self._primal_tol
             if not viol.any():
                 break
             m.unscreen(scr[viol])
-            scr = scr[~viol]
+            scr, rows = scr[~viol], rows[~viol]
             if limit is None:
                 limit = int(m.get("iter_limit"))
             m.settings = {"iter_limit": max(limit - it, 1)}  # DAQP: while iter < iter_limit
