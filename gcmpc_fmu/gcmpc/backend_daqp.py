@@ -87,8 +87,8 @@ def check_daqp_version(version: str, what: str = "daqp") -> None:
 # set aside: the same sums). Options "screen_keep" / "screen_slack" replace them (keep 0: off);
 # the C export mirrors them. Only on a DAQP build that can flag rows in place (CDaqpModel, the
 # C controller's): the wheel's Model.update(sense=...) refactors the working set each time.
-# Slalom, callgrind (docs/controller_fmu.md "Performance"): C step p99 1.82 M -> 1.27 M
-# instructions (1-norm), 6.44 M -> 3.5 M (polygon).
+# Slalom, callgrind (docs/controller_fmu.md "Performance"): C step p99 1.82 M -> 1.29 M
+# instructions (1-norm), 6.44 M -> 3.78 M (polygon).
 SCREEN_KEEP = 2
 SCREEN_SLACK = 0.01
 
