@@ -438,6 +438,11 @@ class DasSettings:
 
 
 # each backend's name of its time-limit option [s]
+# SteeringCommand's fields in the order GCMPCController.step passes them
+_COMMAND_FIELDS = ("delta", "Fyf_des", "status", "slack", "r_max", "alpha_r_max", "Fyf_max",
+                   "cost_bound", "solve_time", "reason")
+if tuple(f.name for f in fields(SteeringCommand)) != _COMMAND_FIELDS:  # pragma: no cover
+    raise ImportError("SteeringCommand's fields changed: update GCMPCController.step's call")
 _TIME_OPTION = {"daqp": "time_limit", "osqp": "time_limit", "clarabel": "time_limit"}
 _DAS_FIELDS = {f.name for f in fields(DasSettings)}
 
@@ -796,9 +801,13 @@ class GCMPCController:
                 rows = (sysm.F[3], sysm.F[4], float(sysm.G[3, 0]), float(sysm.G[4, 0]))
                 self._mid_rows[id(gp)] = rows
             F3, F4, model.G3, model.G4 = rows
-            model.x3, model.x4 = float(x0[3]), float(x0[4])
-            model.F3x, model.F4x = float(F3 @ x0), float(F4 @ x0)
-            model.c0, model.c1 = self._mid_terms(model)
+            model.x3, model.x4 = x3, x4 = x0.item(3), x0.item(4)
+            # ndarray.dot is the product @ computes (ddot): the same floats
+            model.F3x, model.F4x = F3x, F4x = float(F3.dot(x0)), float(F4.dot(x0))
+            # _mid_terms, inlined (the same expressions)
+            a = self._p.a
+            model.c0 = 0.5 * (x3 + F3x) + a * 0.5 * (x4 + F4x)
+            model.c1 = 0.5 * model.G3 + a * 0.5 * model.G4
         if ends is None:
             model.u_ref = self._u_prev
             return model
@@ -1044,7 +1053,7 @@ class GCMPCController:
         # the largest blend weight's design: the model (the first of equal weights)
         gp_main = blend[0][0] if len(blend) == 1 else max(blend, key=lambda gw: gw[1])[0]
         mid = st.front_angle == "mid-step"
-        d_act = self._actual_angle(dd)  # None without an actuator model
+        d_act = None if self._act is None else self._actual_angle(dd)  # None: no actuator
         ends = self.angle_interval(h, d_act) if math.isfinite(h) else None
         if ends is not None:
             self.rate_stats["steps"] += 1
@@ -1073,7 +1082,8 @@ class GCMPCController:
                 sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max,
                                 deadline=deadline - self._backup_room, clock=clock,
                                 solvers_end=solvers_end)
-                self._count_cold_restart(sol)
+                if "cold_restart" in sol.extra:  # (_count_cold_restart, inlined)
+                    self.cold_restarts += 1
                 if clock() > deadline:  # the answer came too late: not used
                     sol = self._late(mpc, sol, x0, o, u_ref, du_max)
             held_gp = self._last_gp
@@ -1147,7 +1157,8 @@ class GCMPCController:
         # the rack's absolute range (only reached from extreme measured states)
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
-        self._advance_actuator(delta, d_act)
+        if self._act is not None:
+            self._advance_actuator(delta, d_act)
         self._u_prev = np.array([Fyf / s_F])
         self._last_model = (gp_main, x0.copy(), self._u_prev)
         # the driver-intent model at the speed clamped to the schedule's range (where the
@@ -1155,12 +1166,12 @@ class GCMPCController:
         f00, f01, g0, f10, f11, g1 = self._reference_coefficients(min(vx, self._vx_ref_max))
         xr0, xr1 = float(self._xref[0]), float(self._xref[1])
         self._xref = np.array([f00 * xr0 + f01 * xr1 + g0 * dd, f10 * xr0 + f11 * xr1 + g1 * dd])
-        self._count(reason)
-        return SteeringCommand(delta=delta, Fyf_des=Fyf, status=worst,
-                               slack=slack, r_max=bounds.r_max,
-                               alpha_r_max=bounds.alpha_r_max, Fyf_max=bounds.Fyf_max,
-                               cost_bound=cb * self._cost_scale, solve_time=clock() - t0,
-                               reason=reason)
+        if reason:  # (_count, inlined)
+            self.reasons[reason] = self.reasons.get(reason, 0) + 1
+        # positional: a frozen dataclass's keyword call costs ~1 us more (the field order is
+        # checked at import, _COMMAND_FIELDS)
+        return SteeringCommand(delta, Fyf, worst, slack, bounds.r_max, bounds.alpha_r_max,
+                               bounds.Fyf_max, cb * self._cost_scale, clock() - t0, reason)
 
 
 _OBJECTS = ("spec", "settings", "schedule")  # whole objects a factory also takes

@@ -287,12 +287,20 @@ class DaqpBackend:
         if self._lam is None:
             return None
         lam = self._lam
-        s = self.sense.copy()
-        s[lam > 0] |= _ACTIVE
-        s[lam < 0] |= _ACTIVE | _LOWER
+        # the flags as bytes OR-ed into a copy of the sense (fewer numpy calls than boolean
+        # indexing; the same flags): a positive multiplier ACTIVE, a negative ACTIVE | LOWER,
+        # NaN and +-0 none
+        pos = np.greater(lam, 0.0)
+        neg = np.less(lam, 0.0)
+        f = np.multiply(neg.view(np.uint8), _ACTIVE | _LOWER)
+        f |= pos.view(np.uint8)
         if self._soft_w is not None:  # a soft row whose |multiplier| is within its weight
-            s[self._soft_w & (lam != 0) & (np.abs(lam) <= self._w)] |= _SLACK_FIXED  # no slack
-        return s
+            pos |= neg  # lam != 0 (NaN excluded: |NaN| <= w is False anyway)
+            fixed = np.less_equal(np.abs(lam), self._w, out=neg)
+            fixed &= pos
+            fixed &= self._soft_w
+            f |= np.left_shift(fixed.view(np.uint8), _SLACK_FIXED.bit_length() - 1)  # no slack
+        return np.bitwise_or(self.sense, f)
 
     @property
     def last_x(self) -> np.ndarray | None:

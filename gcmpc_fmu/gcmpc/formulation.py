@@ -131,6 +131,7 @@ class Formulation:
                 tn.append(nrm)
         self.Dw, self.Dg, self.Dp = np.vstack(Dw), np.vstack(Dg), np.vstack(Dp)
         self.tn = np.concatenate(tn)
+        self.tn0 = float(self.tn[0])  # the first rate row's norm, as a float (_finish, m = 1)
         self._inv_tn = 1.0 / self.tn
         self.Dj = np.tile(np.arange(m), len(Dw))  # input component of each rate row
         self.ndu = self.Dw.shape[0]
@@ -202,7 +203,13 @@ class Formulation:
         Z[:nb, -1] = self.b0
         self.Z = np.ascontiguousarray(Z)
         self._z = np.zeros(nz)
+        self._z[-1] = 1.0  # z's constant entry (nothing else writes it)
         self._zb = np.zeros(nb + m)
+        # update()'s views of z and Z z, made once: x0, o_ext, u_prev, du_max; the b and f parts
+        self._z_x, self._z_o = self._z[:n], self._z[n:n + no]
+        self._z_u, self._z_d = self._z[n + no:n + no + m], self._z[n + no + m:n + no + 2 * m]
+        self._zb_b, self._zb_f = self._zb[:nb], self._zb[nb:]
+        self._f_m = self.f[:m]
 
     def _output_map(self) -> None:
         """See :meth:`_input_map`."""
@@ -250,9 +257,9 @@ class Formulation:
         if slack_from is not None:
             res.s = np.maximum(x[slack_from:], 0.0)
         if self.nsd:
-            res.sd = max(float(x[nv + nt]), 0.0)
+            res.sd = max(x.item(nv + nt), 0.0)
             if self.nsd == 2:
-                res.sd_plan = max(float(x[nv + nt + 1]), 0.0)
+                res.sd_plan = max(x.item(nv + nt + 1), 0.0)
         return res
 
     def update(self, x0: np.ndarray, o_ext: np.ndarray, u_prev: np.ndarray | None,
@@ -266,25 +273,21 @@ class Formulation:
         if o_ext.size != self.n_o:
             self._input_map(o_ext.size)
         z = self._z
-        n, no, m = self.cd.n, self.n_o, self.cd.m
-        z[:n] = x0
-        z[n:n + no] = o_ext
+        self._z_x[...] = x0
+        self._z_o[...] = o_ext
         has_u = u_prev is not None
-        z[n + no:n + no + m] = u_prev if has_u else 0.0
-        z[n + no + m:n + no + 2 * m] = du_max if du_max is not None else 0.0
-        z[-1] = 1.0
+        self._z_u[...] = u_prev if has_u else 0.0
+        self._z_d[...] = du_max if du_max is not None else 0.0
         if not math.isfinite(z.dot(z)) or (du_max is not None and not has_u):
             self.update_blocks(x0, o_ext, u_prev, du_max)
             return
         self.x0 = x0
-        zb = np.dot(self.Z, z, out=self._zb)
-        nb = self.b.size
-        b = self.b
-        np.minimum(zb[:nb], O_CLIP, out=b)  # a huge bound: "no constraint"
+        self.Z.dot(z, out=self._zb)
+        np.minimum(self._zb_b, O_CLIP, out=self.b)  # a huge bound: "no constraint"
         if not has_u:
-            self.f[:m] = 0.0
+            self._f_m[...] = 0.0
         elif self.du_weight > 0:
-            self.f[:m] = zb[nb:]
+            self._f_m[...] = self._zb_f
         self.du_on = has_u and du_max is not None
         if not self.du_on:
             self.b_du.fill(O_CLIP)

@@ -68,14 +68,29 @@ class Solution:
                  cost_bound: float, slack: float, v: np.ndarray, phi: np.ndarray,
                  s: np.ndarray | None, t: np.ndarray | None, *, solve_time: float,
                  iterations: int, path: str, info: str, du_slack: float, reason: str = "",
-                 solver_time: float = np.nan, extra: dict | None = None) -> None:
+                 solver_time: float = np.nan, extra: dict | None = None,
+                 w: np.ndarray | None = None) -> None:
         self.u, self.status, self.cost_bound, self.slack = u, status, cost_bound, slack
-        self.v, self.phi = v, phi
+        # v: given, or T w computed on first access from the scaled offsets ``w`` (the
+        # solver's variables; read by no step of the controller)
+        self._v, self._w, self.phi = v, w, phi
         self.solve_time, self.solver_time, self.iterations = solve_time, solver_time, iterations
         self.path, self.info, self.reason, self.du_slack = path, info, reason, du_slack
         self.extra = {} if extra is None else extra
         self._mpc, self._x0, self._s, self._t = mpc, x0, s, t  # t: the scaled epigraphs
         self._pred: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def v(self) -> np.ndarray:
+        """(N, m) offsets: T w (the same product as before it was deferred)."""
+        if self._v is None:
+            cd = self._mpc.cd
+            self._v = np.dot(cd.T, self._w).reshape(cd.N, cd.m)
+        return self._v
+
+    @v.setter
+    def v(self, value: np.ndarray) -> None:
+        self._v = value
 
     def _predictions(self) -> tuple[np.ndarray, np.ndarray]:
         if self._pred is None:
@@ -211,9 +226,20 @@ class GCMPC:
         self._cost_coef = d.margins.cost_coef
         # one product per solve: [rs coef @ phi (the normalized margins); cost_coef @ phi]
         self._margin_cost = np.ascontiguousarray(np.vstack([self._coef_rs, self._cost_coef]))
+        # _finish's buffers (temporaries that do not leave a solve): the squared disturbance
+        # arguments (N q; (N, q) view), the product above (its rows' and its cost part as
+        # views), the check's row values, |w|
+        nr = self._nr = cd.nrows
+        self._yy = np.zeros(N * q)
+        self._yy2 = self._yy.reshape(N, q)
+        self._me = np.zeros(self._margin_cost.shape[0])
+        self._me_rows, self._me_cost = self._me[:nr], self._me[nr:]
+        self._viol = np.zeros(nr)
+        self._absw = np.zeros(cd.nv)
         self._tn0 = None
         self._has_extra = cd.o_extra.size > 0
         self._m = m
+        self._x_shape, self._u_shape = (n,), (m,)  # (the input checks' shapes)
         self._ready = self._backup_ready = False  # prepare(): the primary / the backup set up
         self.backend_of(st.backend)  # the backup is set up on first use, or by prepare()
 
@@ -337,7 +363,7 @@ class GCMPC:
             x = x0  # the common case, without a copy
         else:
             x = np.asarray(x0, dtype=float).reshape(-1)
-        if x.shape != (self.design.system.n,):
+        if x.shape != self._x_shape:
             raise GCMPCError(f"x0 has {x.size} entries, expected {self.design.system.n}")
         # a finite sum means finite entries (the exact test only when it is not, e.g. overflow)
         if not all_finite(x):
@@ -490,7 +516,8 @@ class GCMPC:
         if du_max is None:
             return None
         m = self._m
-        if type(du_max) is np.ndarray and du_max.dtype == np.float64 and du_max.shape == (m,):
+        if type(du_max) is np.ndarray and du_max.dtype == np.float64 and du_max.shape == \
+                self._u_shape:
             dm = du_max
         else:
             dm = np.asarray(du_max, dtype=float).reshape(-1)
@@ -498,7 +525,7 @@ class GCMPC:
                 dm = np.full(m, dm[0])
         if dm.shape != (m,):
             raise GCMPCError(f"du_max has {dm.size} entries, expected 1 or {m}")
-        lo = float(dm[0]) if m == 1 else float(dm.min())
+        lo = dm.item(0) if m == 1 else float(dm.min())
         if not lo >= 0:  # negative or NaN
             raise GCMPCError(f"du_max must be >= 0 (inf: no bound), got {dm}")
         if lo == np.inf:
@@ -515,7 +542,8 @@ class GCMPC:
             up = u_prev if (type(u_prev) is np.ndarray and u_prev.dtype == np.float64
                             and u_prev.ndim == 1) else \
                 np.asarray(u_prev, dtype=float).reshape(-1)
-            if up.shape != (self._m,) or not all_finite(up):
+            if up.shape != self._u_shape or not (math.isfinite(up.item(0)) if self._m == 1
+                                                 else all_finite(up)):
                 raise GCMPCError(f"u_prev must be {self._m} finite numbers")
         return x, om, up, self._check_du_max(du_max, up)
 
@@ -625,6 +653,12 @@ class GCMPC:
 
     def _finish(self, x, om, up, res: PathResult, t0: float, pname: str,
                 dm: np.ndarray | None, form: Formulation, solver_time: float) -> Solution:
+        """The solver's answer checked and turned into a :class:`Solution`. Temporaries that
+        do not leave the call (the squared disturbance arguments, the margins and cost terms
+        ``me``, the check's row values) live in buffers of this problem, made once
+        (:meth:`_init_online`); what the Solution keeps (phi, the soft rows' slacks, u) is new
+        per solve. The same floats as the expressions they replace: ``ndarray.dot`` is the
+        product ``@`` computes (gemv / dot), ``np.add.reduce`` is ``sum``."""
         cd = self.cd
         N, m = cd.N, self._m
         w = res.w
@@ -638,26 +672,29 @@ class GCMPC:
                 if form.nsd == 2:
                     xs[cd.nv + cd.nt + 1] = res.sd_plan or 0.0
         form.post(xs, x)
-        if self._q:
-            yy = np.square(form.y)
-            phi = np.sqrt(yy.reshape(N, self._q).sum(axis=1))
+        if self._q:  # phi_k = ||y_k||: the squares summed per step, in place
+            np.square(form.y, out=self._yy)
+            phi = np.add.reduce(self._yy2, axis=1)
+            np.sqrt(phi, out=phi)
         else:
             phi = np.zeros(N)
-        me = np.dot(self._margin_cost, phi)  # [rs coef @ phi (nrows); cost_coef @ phi (N)]
+        me = self._me  # [rs coef @ phi (nrows); cost_coef @ phi (N)]
+        self._margin_cost.dot(phi, out=me)
         s = res.s
         if res.native_soft:  # the solver's soft rows: their excess at the solution
             s = np.subtract(form.Aenv_x, form.b_env)
             np.maximum(s, 0.0, out=s)
         # a-posteriori check with the TRUE phi (sound whatever bound the backend used):
         # rs (nominal + coef @ phi - o) - s <= feas_tol, i.e. Cw w + (rs coef) phi - b_env - s
-        nr = cd.nrows
+        nr = self._nr
+        feas_tol = self.settings.feas_tol
         if nr:
-            viol = np.add(form.Cw_w, me[:nr])
+            viol = np.add(form.Cw_w, self._me_rows, out=self._viol)
             viol -= form.b_env
             if s is not None:
                 viol -= s
             worst = float(np.maximum.reduce(viol))
-            if not worst <= self.settings.feas_tol:  # NaN fails too
+            if not worst <= feas_tol:  # NaN fails too
                 return self._fallback(x, om, up, "fallback",
                                       f"solution fails the feasibility check by {worst:.3g}",
                                       t0, res.iterations, pname, dm, "check-failed", solver_time)
@@ -666,37 +703,41 @@ class GCMPC:
         du_ex = 0.0
         if dm is not None:  # the rate rows, normalized as in the formulation
             if m == 1:
-                ex = abs(float(u[0]) - float(up[0])) - float(dm[0])
+                u_0 = u.item(0)
+                ex = abs(u_0 - up.item(0)) - dm.item(0)
                 du_ex = max(ex, 0.0) if ex == ex else 0.0  # NaN (inf - inf): no bound
-                nviol = ex / float(form.tn[0]) - sd if math.isfinite(ex) else 0.0
+                nviol = ex / form.tn0 - sd if math.isfinite(ex) else 0.0
             else:
                 du_ex = self._du_excess(u, up, dm)
                 exv = np.abs(u - up) - dm
                 fin = np.isfinite(exv)
                 nviol = float(np.max(exv[fin] / form.tn[:m][fin])) - sd if fin.any() else 0.0
-            if nviol > self.settings.feas_tol:
+            if nviol > feas_tol:
                 return self._fallback(x, om, up, "fallback",
                                       f"solution fails the rate bound by {du_ex:.3g}", t0,
                                       res.iterations, pname, dm, "check-failed", solver_time)
         smax = float(np.maximum.reduce(s)) if (s is not None and s.size) else 0.0
         smax = max(smax, sd)
-        status = "soft" if smax > self.settings.feas_tol else "optimal"
+        status = "soft" if smax > feas_tol else "optimal"
         slack = 0.0  # reported as a fraction of the bound it loosens
         if status == "soft":
             slack = self._slack_fraction(s, om, du_ex, dm)
-        e = me[nr:]
-        e += np.abs(w) if m == 1 else np.linalg.norm(w.reshape(N, m), axis=1)
-        cb = float(x @ self._P0 @ x) + float(e @ e)
-        if up is not None and self.settings.du_weight > 0:
+        e = self._me_cost  # (a view of me)
+        if m == 1:
+            e += np.abs(w, out=self._absw)
+        else:
+            e += np.linalg.norm(w.reshape(N, m), axis=1)
+        cb = float(x.dot(self._P0).dot(x)) + float(e.dot(e))
+        du_weight = self.settings.du_weight
+        if up is not None and du_weight > 0:
             if m == 1:  # one input: du'du is the one product du0 * du0 (the same float)
-                du0 = float(u[0]) - float(up[0])
-                cb += self.settings.du_weight * (du0 * du0)
+                du0 = u.item(0) - up.item(0)
+                cb += du_weight * (du0 * du0)
             else:
                 du = u - up
-                cb += self.settings.du_weight * float(du @ du)
-        vf = np.dot(cd.T, w)
-        return Solution(self, x, u, status, cb, slack, vf.reshape(N, m), phi, s, res.t,
+                cb += du_weight * float(du @ du)
+        return Solution(self, x, u, status, cb, slack, None, phi, s, res.t,
                         solve_time=time.perf_counter() - t0, iterations=res.iterations,
                         path=pname, info=res.raw_status, du_slack=du_ex,
                         solver_time=solver_time,
-                        extra={} if res.sd_plan is None else {"plan_slack": res.sd_plan})
+                        extra={} if res.sd_plan is None else {"plan_slack": res.sd_plan}, w=w)
