@@ -2,8 +2,9 @@
 the code of b5eb176 it replaced, verbatim): the same outputs, bit for bit.
 
 Two controllers of one setting, one of them running the reference copies (installed on its
-instances: the library's input checks, ``_finish``, the formulation's ``update`` / ``solved``,
-DAQP's ``active_set``, the DAS ``_step_model`` and ``step``), are fed the same inputs: the
+instances: the library's ``_solve_on``, its input checks, ``_finish``, the formulation's
+``update`` / ``solved``, DAQP's ``active_set``, the DAS ``_step_model`` and ``step``), are
+fed the same inputs: the
 closed-loop slalom (the benchmark's scenario, the new controller's commands driving the plant)
 and seeded random in-range states, jumps to the accepted box's corners, low speeds and rejected
 measurements (seed printed). Every step's command (angle, force, status, slack, bounds, cost
@@ -42,7 +43,7 @@ from gcmpc_fmu.das import (
 from gcmpc_fmu.gcmpc.backend_daqp import _ACTIVE, _LOWER, _SLACK_FIXED, DaqpBackend
 from gcmpc_fmu.gcmpc.condensed import O_CLIP
 from gcmpc_fmu.gcmpc.formulation import Formulation, PathResult, all_finite
-from gcmpc_fmu.gcmpc.mpc import Solution
+from gcmpc_fmu.gcmpc.mpc import _LIMIT_REASON, Solution
 from gcmpc_fmu.gcmpc.system import GCMPCError
 
 SEED = 20261224
@@ -105,6 +106,42 @@ def _old_inputs(self, x0, o, u_prev, du_max):
         if up.shape != (self._m,) or not all_finite(up):
             raise GCMPCError(f"u_prev must be {self._m} finite numbers")
     return x, om, up, self._check_du_max(du_max, up)
+
+
+# GCMPC._solve_on
+def _old_solve_on(self, x0: object, o: object | None = None, u_prev: object | None = None,
+              backend: str | None = None, du_max: object | None = None,
+              screen: bool = False) -> Solution | None:
+    """Solve from the measured state ``x0``; ``o`` overrides the constraint bounds for this
+    solve, ``u_prev`` is the previously applied input (for ``du_weight`` and ``du_max``),
+    ``du_max`` (scalar or (m,), >= 0, inf = none) bounds the first input's change:
+    |u_0 - u_prev| <= du_max componentwise (hard, or with one slack when ``soft``; the
+    fallback is saturated to the rate interval too where that is compatible with the input
+    rows). Numerical trouble never raises: it yields status "fallback"."""
+    t0 = time.perf_counter()
+    x, om, up, dm = self._inputs(x0, o, u_prev, du_max)
+    pname = backend or self.settings.backend
+    b = self.backend_of(pname)
+    form = b.form
+    try:
+        form.update(x, np.concatenate([om, self.cd.o_extra]) if self._has_extra else om,
+                    up, dm)
+        lim = self.settings.screen
+        if screen and lim is not None and form.nrows and form.b_env.min() < -lim:
+            return None  # (the caller solves on the backup)
+        res: PathResult = b.solve()
+    except Exception as exc:  # solver crash: never propagate numerical trouble
+        return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,
+                              dm, "solver-failed")
+    st = getattr(b, "solver_time", np.nan)
+    if res.status == "infeasible":
+        return self._fallback(x, om, up, "infeasible", res.raw_status, t0, res.iterations,
+                              pname, dm, "infeasible", st)
+    if res.status != "solved" or res.w is None or not all_finite(res.w):
+        return self._fallback(x, om, up, "fallback", f"solver: {res.raw_status}", t0,
+                              res.iterations, pname, dm,
+                              _LIMIT_REASON.get(res.limit, "solver-failed"), st)
+    return self._finish(x, om, up, res, t0, pname, dm, form, st)
 
 
 # GCMPC._finish
@@ -456,6 +493,7 @@ def _old_controller(ctl):
         mpc._check_x0 = types.MethodType(_old_check_x0, mpc)
         mpc._check_du_max = types.MethodType(_old_check_du_max, mpc)
         mpc._inputs = types.MethodType(_old_inputs, mpc)
+        mpc._solve_on = types.MethodType(_old_solve_on, mpc)
         mpc._finish = types.MethodType(_old_finish, mpc)
         for form in mpc._forms.values():
             form.update = types.MethodType(_old_update, form)

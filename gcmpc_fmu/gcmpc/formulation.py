@@ -270,20 +270,32 @@ class Formulation:
         One product ``Z @ z`` (:meth:`_input_map`) when every entry is finite; otherwise (an
         infinite bound: "no constraint") block by block, :meth:`update_blocks` (the same
         vectors; ``tests/test_gcmpc_online.py`` checks that they agree)."""
+        if self.load(x0, o_ext, u_prev, du_max):
+            self.update_loaded(x0, u_prev, du_max)
+        else:
+            self.update_blocks(x0, o_ext, u_prev, du_max)
+
+    def load(self, x0: np.ndarray, o_ext: np.ndarray, u_prev: np.ndarray | None,
+             du_max: np.ndarray | None) -> bool:
+        """Write the input vector z of :meth:`_input_map` (0 for a missing u_prev / du_max);
+        True when every entry is finite (z'z finite; the exact test is the caller's when not),
+        so that :meth:`update_loaded` applies."""
         if o_ext.size != self.n_o:
             self._input_map(o_ext.size)
-        z = self._z
         self._z_x[...] = x0
         self._z_o[...] = o_ext
-        has_u = u_prev is not None
-        self._z_u[...] = u_prev if has_u else 0.0
+        self._z_u[...] = u_prev if u_prev is not None else 0.0
         self._z_d[...] = du_max if du_max is not None else 0.0
-        if not math.isfinite(z.dot(z)) or (du_max is not None and not has_u):
-            self.update_blocks(x0, o_ext, u_prev, du_max)
-            return
+        z = self._z
+        return math.isfinite(z.dot(z)) and (du_max is None or u_prev is not None)
+
+    def update_loaded(self, x0: np.ndarray, u_prev: np.ndarray | None,
+                      du_max: np.ndarray | None) -> None:
+        """:meth:`update` from the input vector :meth:`load` wrote (and found finite)."""
         self.x0 = x0
-        self.Z.dot(z, out=self._zb)
+        self.Z.dot(self._z, out=self._zb)
         np.minimum(self._zb_b, O_CLIP, out=self.b)  # a huge bound: "no constraint"
+        has_u = u_prev is not None
         if not has_u:
             self._f_m[...] = 0.0
         elif self.du_weight > 0:

@@ -358,7 +358,7 @@ class GCMPC:
             b.reset()
 
     # ------------------------------------------------------------------ helpers
-    def _check_x0(self, x0: object) -> np.ndarray:
+    def _check_x0(self, x0: object, finite: bool = True) -> np.ndarray:
         if type(x0) is np.ndarray and x0.dtype == np.float64 and x0.ndim == 1:
             x = x0  # the common case, without a copy
         else:
@@ -366,20 +366,28 @@ class GCMPC:
         if x.shape != self._x_shape:
             raise GCMPCError(f"x0 has {x.size} entries, expected {self.design.system.n}")
         # a finite sum means finite entries (the exact test only when it is not, e.g. overflow)
-        if not all_finite(x):
+        if finite and not all_finite(x):
             raise GCMPCError("x0 contains NaN or Inf")
         return x
 
-    def _check_o(self, o: object | None) -> np.ndarray:
+    def _check_o(self, o: object | None, finite: bool = True) -> np.ndarray:
         if o is None:
             return self.design.o
         om = o if type(o) is np.ndarray and o.dtype == np.float64 else \
             np.asarray(o, dtype=float).reshape(-1)
         if om.shape != self.design.o.shape:
             raise GCMPCError(f"o has {om.size} entries, expected {self.design.o.size}")
-        if not math.isfinite(om.dot(om)) and np.isnan(om).any():
+        if finite and not math.isfinite(om.dot(om)) and np.isnan(om).any():
             raise GCMPCError("o contains NaN")
         return om
+
+    def _check_finite(self, x: np.ndarray, om: np.ndarray, up: np.ndarray | None) -> None:
+        """The finiteness tests of :meth:`_inputs` (``finite=False`` leaves them out), with its
+        errors: x0 finite, o not NaN (inf: no bound), u_prev finite."""
+        self._check_x0(x)
+        self._check_o(om)
+        if up is not None and not all_finite(up):
+            raise GCMPCError(f"u_prev must be {self._m} finite numbers")
 
     def saturate(self, u: np.ndarray, o: np.ndarray,
                  box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
@@ -534,16 +542,18 @@ class GCMPC:
             raise GCMPCError("du_max needs u_prev (the bound is on |u_0 - u_prev|)")
         return dm
 
-    def _inputs(self, x0, o, u_prev, du_max):
-        x = self._check_x0(x0)
-        om = self._check_o(o)
+    def _inputs(self, x0, o, u_prev, du_max, finite: bool = True):
+        """The inputs as float arrays, checked (GCMPCError otherwise); ``finite=False``: without
+        the finiteness tests of x0, o and u_prev (:meth:`_check_finite`; a solve tests them
+        when its one test of all inputs at once, :meth:`Formulation.load`, fails)."""
+        x = self._check_x0(x0, finite)
+        om = self._check_o(o, finite)
         up = None
         if u_prev is not None:
             up = u_prev if (type(u_prev) is np.ndarray and u_prev.dtype == np.float64
                             and u_prev.ndim == 1) else \
                 np.asarray(u_prev, dtype=float).reshape(-1)
-            if up.shape != self._u_shape or not (math.isfinite(up.item(0)) if self._m == 1
-                                                 else all_finite(up)):
+            if up.shape != self._u_shape or (finite and not all_finite(up)):
                 raise GCMPCError(f"u_prev must be {self._m} finite numbers")
         return x, om, up, self._check_du_max(du_max, up)
 
@@ -627,13 +637,21 @@ class GCMPC:
         fallback is saturated to the rate interval too where that is compatible with the input
         rows). Numerical trouble never raises: it yields status "fallback"."""
         t0 = time.perf_counter()
-        x, om, up, dm = self._inputs(x0, o, u_prev, du_max)
+        x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
         pname = backend or self.settings.backend
         b = self.backend_of(pname)
         form = b.form
+        o_ext = np.concatenate([om, self.cd.o_extra]) if self._has_extra else om
+        # the input vector written once; its one finiteness test covers x0, o, u_prev and
+        # du_max (the separate tests, with their errors, only when it fails)
+        finite = form.load(x, o_ext, up, dm)
+        if not finite:
+            self._check_finite(x, om, up)
         try:
-            form.update(x, np.concatenate([om, self.cd.o_extra]) if self._has_extra else om,
-                        up, dm)
+            if finite:
+                form.update_loaded(x, up, dm)
+            else:
+                form.update_blocks(x, o_ext, up, dm)
             lim = self.settings.screen
             if screen and lim is not None and form.nrows and form.b_env.min() < -lim:
                 return None  # (the caller solves on the backup)
