@@ -637,3 +637,66 @@ def test_active_set_flags_are_those_of_the_old_code() -> None:
             b._soft_w = soft_w
     b._lam = None
     assert b.active_set() is None
+
+
+def test_solve_inputs_errors_and_edge_cases_are_those_of_the_old_code() -> None:
+    """The library's solve on bad and edge inputs (NaN / inf state, NaN and infinite bounds,
+    bad u_prev / du_max, wrong sizes, lists, entries whose squares overflow): the same error
+    (type and message) or the same Solution as the reference ``_solve_on`` / ``_inputs``,
+    although the new path tests finiteness once for all inputs and the old one per input."""
+    from gcmpc_fmu.gcmpc import GCMPC
+
+    print(f"seed {SEED}")
+    rng = np.random.default_rng(SEED)
+    ctl = make_controller("gcmpc", deadline=None, **C_SETTINGS)
+    gp = ctl.schedule.select(20.0, 0.0)
+    new = GCMPC.from_design(gp.design, ctl._lib)
+    old = GCMPC.from_design(gp.design, ctl._lib)
+    for name in ("_check_x0", "_check_du_max", "_inputs", "_solve_on", "_finish"):
+        setattr(old, name, types.MethodType(globals()[f"_old_{name.lstrip('_')}"], old))
+    for form in old._forms.values():
+        form.update = types.MethodType(_old_update, form)
+        form.solved = types.MethodType(_old_solved, form)
+    o0 = gp.constraints.o_at(20.0, 0.4)
+    x_ok = np.array([0.1, 0.02, 0.01, 0.2, 0.05, 1.0])
+    cases = []
+    for bad in (math.nan, math.inf, -math.inf, 1e200):
+        for j in (0, 3, 5):
+            x = x_ok.copy()
+            x[j] = bad
+            cases.append(dict(x0=x, o=o0, u_prev=[0.3], du_max=[0.2]))
+    for bad in (math.nan, math.inf, -math.inf, 1e200):
+        o = o0.copy()
+        o[int(rng.integers(o.size))] = bad
+        cases.append(dict(x0=x_ok, o=o, u_prev=[0.3], du_max=[0.2]))
+    for up in ([math.nan], [math.inf], [1e200], [0.3, 0.1], 0.3, None):
+        cases.append(dict(x0=x_ok, o=o0, u_prev=up, du_max=[0.2]))
+        cases.append(dict(x0=x_ok, o=o0, u_prev=up, du_max=None))
+    for dm in ([-0.1], [math.nan], [math.inf], [0.0], 0.2, [0.2, 0.1], [1e200]):
+        cases.append(dict(x0=x_ok, o=o0, u_prev=[0.3], du_max=dm))
+    cases += [dict(x0=list(x_ok), o=list(o0), u_prev=[0.3], du_max=[0.2]),
+              dict(x0=x_ok[:5], o=o0, u_prev=[0.3], du_max=[0.2]),
+              dict(x0=x_ok, o=o0[:-1], u_prev=[0.3], du_max=[0.2]),
+              dict(x0=x_ok, o=None, u_prev=None, du_max=None),
+              dict(x0=x_ok * 1e3, o=o0, u_prev=[50.0], du_max=[0.01])]
+    for k in range(40):  # random in-range states, with and without the rate bound
+        x = x_ok * rng.uniform(-8.0, 8.0, 6)
+        x[5] = 1.0
+        cases.append(dict(x0=x, o=o0, u_prev=[rng.uniform(-3, 3)],
+                          du_max=[rng.uniform(0, 1)] if k % 2 else None))
+    kinds = {"raised": 0, "solved": 0}
+    for k, c in enumerate(cases):
+        out = []
+        for mpc in (new, old):
+            try:
+                with np.errstate(all="ignore"):  # (the overflowing cases warn on both paths)
+                    s = mpc.solve(**c)
+                out.append(tuple(_r(v) for v in (s.status, s.u, s.cost_bound, s.slack,
+                                                 s.du_slack, s.reason, s.info, s.phi, s.v,
+                                                 s.margins, s.slacks, s.iterations)))
+            except Exception as exc:  # compared, not handled
+                out.append((type(exc).__name__, str(exc)))
+        assert out[0] == out[1], (k, c, out)
+        kinds["raised" if len(out[0]) == 2 else "solved"] += 1
+    print(kinds)
+    assert kinds["raised"] >= 10 and kinds["solved"] >= 40
