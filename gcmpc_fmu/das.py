@@ -196,7 +196,7 @@ class _Table:
     cell j's slope (fp[j+1] - fp[j]) / (xp[j+1] - xp[j]), computed once (the same float as per
     call; NaN for an empty cell, which bisection never selects)."""
 
-    __slots__ = ("fp", "slope", "xp")
+    __slots__ = ("fp", "lut", "slope", "xp")
 
     def __init__(self, xp: Any, fp: Any) -> None:
         self.xp = [float(v) for v in xp]
@@ -204,6 +204,8 @@ class _Table:
         x, f = self.xp, self.fp
         self.slope = [(f[j + 1] - f[j]) / (x[j + 1] - x[j]) if x[j + 1] != x[j] else math.nan
                       for j in range(len(x) - 1)]
+        # what the inlined lookups read, in one tuple: (xp, fp, slope, first x, last x)
+        self.lut = (x, f, self.slope, x[0], x[-1])
 
     def __call__(self, x: float) -> float:
         xp, fp = self.xp, self.fp
@@ -587,8 +589,7 @@ class GCMPCController:
         (:meth:`_Table.__call__`'s formula on the same floats); every other case goes through
         :meth:`_inverse` itself."""
         F_inv = self._F_inv
-        xp, fp, slope = F_inv.xp, F_inv.fp, F_inv.slope
-        x_first, x_last = xp[0], xp[-1]
+        xp, fp, slope, x_first, x_last = F_inv.lut
         F_max = self.front.F_bar_max
         cos, bisect_right = math.cos, bisect.bisect_right
         delta = beta_ref - self._inverse(Fyf)
@@ -754,8 +755,7 @@ class GCMPCController:
         through the table itself; the slip is clamped to the branch |a| <= alpha_inv_max as
         min(max(a, -a_inv), a_inv) does (a NaN stays NaN)."""
         F_bar = self._F_bar
-        xp, fp, slope = F_bar.xp, F_bar.fp, F_bar.slope
-        x_first, x_last = xp[0], xp[-1]
+        xp, fp, slope, x_first, x_last = F_bar.lut
         a_inv = self.front.alpha_inv_max
         atan, bisect_right = math.atan, bisect.bisect_right
         k = (math.cos(delta_e) if mid else 1.0) / s_F

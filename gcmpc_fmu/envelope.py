@@ -96,10 +96,11 @@ class EnvelopeConstraints:
             v_lo = v_hi = vx
         else:
             v_lo, v_hi = max(vx - dv, 0.5 * vx), vx + dv
-        bd = self.bounds(v_hi)
-        s = v_lo * math.tan(bd.alpha_r_max)
-        u = bd.Fyf_max / self.force_scale
-        o = [s, s, bd.r_max, bd.r_max, u, u]
+        # the fields of bounds(v_hi), without building its record (a per-step call)
+        r_max = yaw_rate_limit(self.params, v_hi, self.mu_min, self.r_max_form)
+        s = v_lo * math.tan(self.alpha_r_max)
+        u = self.Fyf_max / self.force_scale
+        o = [s, s, r_max, r_max, u, u]
         if self.window is not None:
             lo, hi = self.window
             th, tl = math.tan(hi), -math.tan(lo)

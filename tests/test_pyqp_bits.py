@@ -23,6 +23,7 @@ import types
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from fmu_build.controller.export import C_SETTINGS
 from gcmpc_fmu import status as vocabulary
@@ -484,6 +485,28 @@ def _old_step(self, meas: VehicleMeasurement, delta_driver: float) -> SteeringCo
                            reason=reason)
 
 
+# EnvelopeConstraints.raw_o
+def _old_raw_o(self, vx: float, dv: float = 0.0) -> NDArray[np.float64]:
+    """Unnormalized bounds (m/s, rad/s, input units) valid at every speed of
+    [vx - dv, vx + dv] [m/s] (dv = 0: at vx): each row's bound is its smallest over that
+    interval, the slip rows' (v tan(alpha_r_max)) at the low end, the yaw rows' (mu g / v)
+    at the high end."""
+    if not dv > 0.0:
+        v_lo = v_hi = vx
+    else:
+        v_lo, v_hi = max(vx - dv, 0.5 * vx), vx + dv
+    bd = self.bounds(v_hi)
+    s = v_lo * math.tan(bd.alpha_r_max)
+    u = bd.Fyf_max / self.force_scale
+    o = [s, s, bd.r_max, bd.r_max, u, u]
+    if self.window is not None:
+        lo, hi = self.window
+        th, tl = math.tan(hi), -math.tan(lo)
+        o += [(v_lo if th >= 0.0 else v_hi) * th, (v_lo if tl >= 0.0 else v_hi) * tl]
+    return np.array(o)
+
+
+
 # ---------------------------------------------------------------- the comparison
 def _old_controller(ctl):
     """``ctl`` (prepared) with the reference copies on its instances."""
@@ -700,3 +723,25 @@ def test_solve_inputs_errors_and_edge_cases_are_those_of_the_old_code() -> None:
         kinds["raised" if len(out[0]) == 2 else "solved"] += 1
     print(kinds)
     assert kinds["raised"] >= 10 and kinds["solved"] >= 40
+
+
+def test_envelope_bounds_are_those_of_the_old_code() -> None:
+    """``EnvelopeConstraints.raw_o`` (which no longer builds the bounds record) against the
+    reference copy: every grid design's rows, with and without the slip window, at random
+    speeds and speed ranges (0 and NaN included)."""
+    import dataclasses
+
+    print(f"seed {SEED}")
+    rng = np.random.default_rng(SEED)
+    ctl = make_controller("gcmpc", deadline=None, **C_SETTINGS)
+    conss = [gp.constraints for row in ctl.schedule.points for gp in row]
+    conss += [dataclasses.replace(c, window=(-0.05, 0.04)) for c in conss[:3]]
+    conss += [dataclasses.replace(c, window=(0.01, 0.06)) for c in conss[:3]]
+    for k in range(4000):
+        c = conss[k % len(conss)]
+        vx = float(rng.uniform(0.5, 60.0))
+        dv = float(rng.choice([0.0, math.nan, -1.0, rng.uniform(0.0, 3.0), 2.0 * vx]))
+        got, ref = c.raw_o(vx, dv), _old_raw_o(c, vx, dv)
+        assert got.dtype == ref.dtype and got.tobytes() == ref.tobytes(), (k, vx, dv)
+        if c.window is None:  # (the window copies above keep the design's 6 row scales)
+            assert c.o_at(vx, dv).tobytes() == (ref / c.row_scale).tobytes()
