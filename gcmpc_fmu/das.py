@@ -79,7 +79,7 @@ from gcmpc_fmu import steering_limits
 from gcmpc_fmu.actuator import SteeringActuator
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
-from gcmpc_fmu.envelope import tracking_cost
+from gcmpc_fmu.envelope import tracking_cost, yaw_rate_limit
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCSettings, Solution, backend_names
 from gcmpc_fmu.gcmpc import REASONS as SOLVER_REASONS
 from gcmpc_fmu.gcmpc.backends import SetupRefusedError
@@ -1106,7 +1106,7 @@ class GCMPCController:
             if not math.isfinite(u):  # cannot happen with the library's fallback; stay safe
                 u, s_status = 0.0, FALLBACK
             Fyf += w * u * s_F
-            if vocabulary.severity(s_status) > vocabulary.severity(worst):
+            if s_status != worst and vocabulary.severity(s_status) > vocabulary.severity(worst):
                 worst = s_status
             reason = reason or sol.reason
             slack = max(slack, float(sol.slack))
@@ -1116,7 +1116,8 @@ class GCMPCController:
             self.rate_stats["empty"] += 1
         beta_of = model.beta_of  # the slip under a planned force, of the model used
         beta_ref = beta_f
-        bounds = cons.bounds(vx)
+        # the command's bounds: cons.bounds(vx)'s fields, without building its record
+        r_max_vx = yaw_rate_limit(cons.params, vx, cons.mu_min, cons.r_max_form)
         Fyf = min(max(Fyf, -cons.Fyf_max), cons.Fyf_max)
         branch_moved = False
         if mid:  # the slip at mid-step of the planned force, the body force Fyf = F cos(delta)
@@ -1163,15 +1164,18 @@ class GCMPCController:
         self._last_model = (gp_main, x0.copy(), self._u_prev)
         # the driver-intent model at the speed clamped to the schedule's range (where the
         # designs are clamped too), tabulated by prepare(): no model is computed per step
-        f00, f01, g0, f10, f11, g1 = self._reference_coefficients(min(vx, self._vx_ref_max))
+        v_ref = min(vx, self._vx_ref_max)
+        coef = self._ref_coef.get(round(v_ref, 2))  # (the tabulated case, inlined)
+        f00, f01, g0, f10, f11, g1 = coef if coef is not None else \
+            self._reference_coefficients(v_ref)
         xr0, xr1 = float(self._xref[0]), float(self._xref[1])
         self._xref = np.array([f00 * xr0 + f01 * xr1 + g0 * dd, f10 * xr0 + f11 * xr1 + g1 * dd])
         if reason:  # (_count, inlined)
             self.reasons[reason] = self.reasons.get(reason, 0) + 1
         # positional: a frozen dataclass's keyword call costs ~1 us more (the field order is
         # checked at import, _COMMAND_FIELDS)
-        return SteeringCommand(delta, Fyf, worst, slack, bounds.r_max, bounds.alpha_r_max,
-                               bounds.Fyf_max, cb * self._cost_scale, clock() - t0, reason)
+        return SteeringCommand(delta, Fyf, worst, slack, r_max_vx, cons.alpha_r_max,
+                               cons.Fyf_max, cb * self._cost_scale, clock() - t0, reason)
 
 
 _OBJECTS = ("spec", "settings", "schedule")  # whole objects a factory also takes
