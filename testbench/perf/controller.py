@@ -3,7 +3,7 @@
 ``python -m testbench.perf controller [-- --backend daqp|clarabel|osqp] [--amp DEG]
 [--duration S] [--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG]
 [--blend-vx M/S] [--random N [--states random|jumps] [--stages K]] [--clock cpu|wall]
-[--baseline REV]
+[--baseline REV] [--compare REV [--rounds K] [--c-settings] [--replay]]
 [--engine [--repeat R]]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
@@ -20,6 +20,11 @@ jumps``: every other one a corner of the accepted box; ``--stages K``: the K slo
 with their solver stages (each solve per backend, the cold restart, a fallback of the deadline
 rule) and each stage's thread CPU time. ``--baseline REV``: the same slalom with the code of
 git revision REV (e.g. the commit before this work), in a subprocess, side by side.
+``--compare REV``: this checkout and REV's controller in alternating whole runs of the slalom
+(``--rounds``); with ``--replay`` step by step instead: the slalom's inputs recorded once and
+replayed into one process per side, the two stepping in turn, so that the machine's load falls
+on both alike even for the p99 and the max (and a design's first visit in a fresh process,
+slower by its cold memory, is in both).
 ``--engine``: the Python controller and "gcmpc-c" (its exported, compiled C in process,
 ``fmu_build.controller.engine``) side by side in one run: the Python controller's slalom
 (``make_controller("gcmpc", **C_SETTINGS)``, the settings gcmpc-c implements, default box,
@@ -88,6 +93,9 @@ def main(argv: list[str]) -> int:
                     help="git revision to compare with, interleaved runs of one harness "
                          "(before/after side by side, ratios to DAQP's own time)")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds of --compare")
+    ap.add_argument("--replay", action="store_true",
+                    help="--compare step by step: both sides (one process each) replay the "
+                         "recorded slalom's inputs --rounds times, one step each in turn")
     ap.add_argument("--c-settings", action="store_true",
                     help="--compare both sides with the C twin's settings (C_SETTINGS: no "
                          "backup, as the Python side of --engine)")
@@ -106,7 +114,10 @@ def main(argv: list[str]) -> int:
                     help="with --random: the K slowest steps' solver stages (CPU time each)")
     a = ap.parse_args(argv)
     if a.compare:
-        _compare(a)
+        if a.replay:
+            _compare_replay(a)
+        else:
+            _compare(a)
         return 0
     if a.engine:
         with single_blas_thread():
@@ -623,6 +634,159 @@ def _compare(a: argparse.Namespace) -> None:
               + (f"; random: {r['random_reasons']}, over the deadline "
                  f"{sum(t > r['deadline'] for t in r['random_cpu'])} (own clock)"
                  if r["random_cpu"] and r["deadline"] else ""))
+
+
+# One side of --compare --replay: a controller (DasSettings overrides in argv[1]) that steps on
+# the inputs it reads, one line each ("vx vy r delta_driver", "reset", "end"), and answers each
+# step with its times [s]: the wall clock around step, the controller's own time, the library's
+# QP solves of the step (Solution.solve_time, summed) and the solver's own (summed; NaN if none),
+# and the command's repr (both sides' commands are compared).
+_REPLAY = r"""
+import gc, json, math, sys, time
+from gcmpc_fmu.controller import VehicleMeasurement
+from gcmpc_fmu.das import GCMPCController
+from gcmpc_fmu.gcmpc import GCMPC
+from gcmpc_fmu.schedule import DesignSpec
+from gcmpc_fmu.threads import single_blas_thread
+ctl = GCMPCController(DesignSpec(), **json.loads(sys.argv[1]))
+ctl.prepare()
+acc = [0.0, 0.0]
+real = GCMPC.solve
+def solve(self, *a, **k):
+    s = real(self, *a, **k)
+    acc[0] += s.solve_time
+    acc[1] += getattr(s, "solver_time", math.nan)
+    return s
+GCMPC.solve = solve
+pc, out = time.perf_counter, sys.stdout
+gc.collect()
+gc.freeze()
+with single_blas_thread():
+    print("ready", flush=True)
+    for line in sys.stdin:
+        if line.startswith("end"):
+            break
+        if line.startswith("reset"):
+            ctl.reset()
+            print("ok", flush=True)
+            continue
+        vx, vy, r, dd = map(float, line.split())
+        m = VehicleMeasurement(0.0, vx, vy, r)
+        acc[0] = acc[1] = 0.0
+        t0 = pc()
+        c = ctl.step(m, dd)
+        t1 = pc()
+        key = repr((c.delta, c.Fyf_des, c.status, c.reason, c.slack, c.cost_bound))
+        out.write(f"{t1 - t0!r} {c.solve_time!r} {acc[0]!r} {acc[1]!r} {key}\n")
+        out.flush()
+"""
+
+
+_REPLAY_BLOCK = 50  # --replay: steps a side runs in a row before the other side's turn
+
+
+def _compare_replay(a: argparse.Namespace) -> None:
+    """This checkout against revision ``a.compare``, step by step: the slalom's inputs recorded
+    once (this checkout's controller, the settings of both sides), then replayed ``a.rounds``
+    times into one process per side, the two sides taking turns of ``_REPLAY_BLOCK`` steps
+    (~4 ms; the order alternating every turn), so that a burst of load falls on the steps of
+    both (turns of one step would pair the load too, but every step would start after a
+    wake-up, its caches cold: ~30 % slower than a run's steps); per side median / p99 /
+    max of the step (wall and own clock) and of the QP solve, the solver's own, the ratios,
+    each step's least over the rounds (the input's own cost), and the steps whose commands
+    differ (none unless a time limit or the deadline cut a solve on one side only)."""
+    from gcmpc_fmu.controller import VehicleMeasurement
+
+    settings = _compare_settings(a)
+    root = Path(__file__).resolve().parents[2]
+    ctl = GCMPCController(DesignSpec(), **settings)
+    ctl.prepare()
+    calls: list[tuple[float, float, float, float]] = []
+    step = ctl.step
+
+    def recorder(meas: VehicleMeasurement, dd: float) -> Any:
+        calls.append((float(meas.vx), float(meas.vy), float(meas.r), float(dd)))
+        return step(meas, dd)
+
+    ctl.step = recorder  # type: ignore[method-assign]
+    amp = math.radians(a.amp)
+    with single_blas_thread():
+        run_closed_loop(ctl, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
+                        ax_cmd=lambda t: 1.0, scales=CORNER)
+    with tempfile.TemporaryDirectory() as tmp:
+        if not _extract(root, a.compare, Path(tmp), "compare"):
+            return
+        procs = {}
+        for side, src in (("before", Path(tmp)), ("after", root)):
+            env = dict(os.environ, PYTHONPATH=str(src))
+            procs[side] = subprocess.Popen(
+                [sys.executable, "-c", _REPLAY, json.dumps(settings)], cwd=src, env=env,
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        res: dict[str, list[list[float]]] = {"before": [], "after": []}
+        differ = 0
+        try:
+            for side, pr in procs.items():
+                assert pr.stdout is not None
+                if pr.stdout.readline().strip() != "ready":
+                    print(f"{side} failed to start")
+                    return
+            for k in range(a.rounds):
+                for pr in procs.values():
+                    assert pr.stdin is not None and pr.stdout is not None
+                    pr.stdin.write("reset\n")
+                    pr.stdout.readline()
+                for j in range(0, len(calls), _REPLAY_BLOCK):
+                    block = "".join(f"{c[0]!r} {c[1]!r} {c[2]!r} {c[3]!r}\n"
+                                    for c in calls[j:j + _REPLAY_BLOCK])
+                    nb = min(_REPLAY_BLOCK, len(calls) - j)
+                    even = (j // _REPLAY_BLOCK + k) % 2 == 0
+                    keys: dict[str, list[str]] = {}
+                    for side in ("before", "after") if even else ("after", "before"):
+                        pr = procs[side]
+                        assert pr.stdin is not None and pr.stdout is not None
+                        pr.stdin.write(block)
+                        pr.stdin.flush()
+                        keys[side] = []
+                        for _ in range(nb):
+                            f = pr.stdout.readline().split(" ", 4)
+                            res[side].append([float(x) for x in f[:4]])
+                            keys[side].append(f[4])
+                    differ += sum(x != y for x, y in zip(keys["before"], keys["after"],
+                                                         strict=True))
+        finally:
+            for pr in procs.values():
+                if pr.stdin is not None and pr.poll() is None:
+                    pr.stdin.write("end\n")
+                    pr.stdin.close()
+                pr.wait(timeout=60)
+    n = len(calls)
+    print(f"step by step: before = {a.compare}, after = this checkout; the {a.duration:g} s "
+          f"slalom's {n} inputs (recorded once) replayed {a.rounds} times into one process per "
+          f"side, in turns of {_REPLAY_BLOCK} steps ({settings or 'defaults'}); commands "
+          f"differing in {differ} steps")
+    print(f"  {'path':34s} {'before median / p99 / max':>28s}   {'after median / p99 / max':>28s}"
+          f"   after/before (median, p99)")
+    arr = {s: np.array(v) for s, v in res.items()}
+    rows = [("DAS step, wall [us]", 0), ("DAS step, own clock [us]", 1),
+            ("QP solve (library) [us]", 2), ("solver's own (DAQP) [us]", 3)]
+    for label, col in rows:
+        pb, pf = _pct(arr["before"][:, col]), _pct(arr["after"][:, col])
+        print(f"  {label:34s} {pb[0]:8.1f} / {pb[1]:8.1f} / {pb[2]:8.1f}   "
+              f"{pf[0]:8.1f} / {pf[1]:8.1f} / {pf[2]:8.1f}   "
+              f"{pf[0] / pb[0]:6.3f}x {pf[1] / pb[1]:6.3f}x")
+    for label, col in (("DAS step, wall, least of rounds", 0),
+                       ("DAS step, own, least of rounds", 1)):
+        lb = np.min(arr["before"][:, col].reshape(a.rounds, n), axis=0)
+        lf = np.min(arr["after"][:, col].reshape(a.rounds, n), axis=0)
+        pb, pf = _pct(lb), _pct(lf)
+        print(f"  {label:34s} {pb[0]:8.1f} / {pb[1]:8.1f} / {pb[2]:8.1f}   "
+              f"{pf[0]:8.1f} / {pf[1]:8.1f} / {pf[2]:8.1f}   "
+              f"{pf[0] / pb[0]:6.3f}x {pf[1] / pb[1]:6.3f}x")
+    own_b, own_f = _pct(arr["before"][:, 3])[0], _pct(arr["after"][:, 3])[0]
+    for label, col in (("DAS step / DAQP's own", 0), ("QP solve / DAQP's own", 2)):
+        print(f"  {label:34s} ratio of medians: before "
+              f"{_pct(arr['before'][:, col])[0] / own_b:5.1f}x, after "
+              f"{_pct(arr['after'][:, col])[0] / own_f:5.1f}x")
 
 
 def _baseline(a: argparse.Namespace) -> None:
