@@ -79,7 +79,7 @@ from gcmpc_fmu import steering_limits
 from gcmpc_fmu.actuator import SteeringActuator
 from gcmpc_fmu.afi import reference_step
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
-from gcmpc_fmu.envelope import tracking_cost
+from gcmpc_fmu.envelope import tracking_cost, yaw_rate_limit
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCSettings, Solution, backend_names
 from gcmpc_fmu.gcmpc import REASONS as SOLVER_REASONS
 from gcmpc_fmu.gcmpc.backends import SetupRefusedError
@@ -196,7 +196,7 @@ class _Table:
     cell j's slope (fp[j+1] - fp[j]) / (xp[j+1] - xp[j]), computed once (the same float as per
     call; NaN for an empty cell, which bisection never selects)."""
 
-    __slots__ = ("fp", "slope", "xp")
+    __slots__ = ("fp", "lut", "slope", "xp")
 
     def __init__(self, xp: Any, fp: Any) -> None:
         self.xp = [float(v) for v in xp]
@@ -204,6 +204,8 @@ class _Table:
         x, f = self.xp, self.fp
         self.slope = [(f[j + 1] - f[j]) / (x[j + 1] - x[j]) if x[j + 1] != x[j] else math.nan
                       for j in range(len(x) - 1)]
+        # what the inlined lookups read, in one tuple: (xp, fp, slope, first x, last x)
+        self.lut = (x, f, self.slope, x[0], x[-1])
 
     def __call__(self, x: float) -> float:
         xp, fp = self.xp, self.fp
@@ -438,6 +440,11 @@ class DasSettings:
 
 
 # each backend's name of its time-limit option [s]
+# SteeringCommand's fields in the order GCMPCController.step passes them
+_COMMAND_FIELDS = ("delta", "Fyf_des", "status", "slack", "r_max", "alpha_r_max", "Fyf_max",
+                   "cost_bound", "solve_time", "reason")
+if tuple(f.name for f in fields(SteeringCommand)) != _COMMAND_FIELDS:  # pragma: no cover
+    raise ImportError("SteeringCommand's fields changed: update GCMPCController.step's call")
 _TIME_OPTION = {"daqp": "time_limit", "osqp": "time_limit", "clarabel": "time_limit"}
 _DAS_FIELDS = {f.name for f in fields(DasSettings)}
 
@@ -582,8 +589,7 @@ class GCMPCController:
         (:meth:`_Table.__call__`'s formula on the same floats); every other case goes through
         :meth:`_inverse` itself."""
         F_inv = self._F_inv
-        xp, fp, slope = F_inv.xp, F_inv.fp, F_inv.slope
-        x_first, x_last = xp[0], xp[-1]
+        xp, fp, slope, x_first, x_last = F_inv.lut
         F_max = self.front.F_bar_max
         cos, bisect_right = math.cos, bisect.bisect_right
         delta = beta_ref - self._inverse(Fyf)
@@ -749,8 +755,7 @@ class GCMPCController:
         through the table itself; the slip is clamped to the branch |a| <= alpha_inv_max as
         min(max(a, -a_inv), a_inv) does (a NaN stays NaN)."""
         F_bar = self._F_bar
-        xp, fp, slope = F_bar.xp, F_bar.fp, F_bar.slope
-        x_first, x_last = xp[0], xp[-1]
+        xp, fp, slope, x_first, x_last = F_bar.lut
         a_inv = self.front.alpha_inv_max
         atan, bisect_right = math.atan, bisect.bisect_right
         k = (math.cos(delta_e) if mid else 1.0) / s_F
@@ -796,9 +801,13 @@ class GCMPCController:
                 rows = (sysm.F[3], sysm.F[4], float(sysm.G[3, 0]), float(sysm.G[4, 0]))
                 self._mid_rows[id(gp)] = rows
             F3, F4, model.G3, model.G4 = rows
-            model.x3, model.x4 = float(x0[3]), float(x0[4])
-            model.F3x, model.F4x = float(F3 @ x0), float(F4 @ x0)
-            model.c0, model.c1 = self._mid_terms(model)
+            model.x3, model.x4 = x3, x4 = x0.item(3), x0.item(4)
+            # ndarray.dot is the product @ computes (ddot): the same floats
+            model.F3x, model.F4x = F3x, F4x = float(F3.dot(x0)), float(F4.dot(x0))
+            # _mid_terms, inlined (the same expressions)
+            a = self._p.a
+            model.c0 = 0.5 * (x3 + F3x) + a * 0.5 * (x4 + F4x)
+            model.c1 = 0.5 * model.G3 + a * 0.5 * model.G4
         if ends is None:
             model.u_ref = self._u_prev
             return model
@@ -1044,7 +1053,7 @@ class GCMPCController:
         # the largest blend weight's design: the model (the first of equal weights)
         gp_main = blend[0][0] if len(blend) == 1 else max(blend, key=lambda gw: gw[1])[0]
         mid = st.front_angle == "mid-step"
-        d_act = self._actual_angle(dd)  # None without an actuator model
+        d_act = None if self._act is None else self._actual_angle(dd)  # None: no actuator
         ends = self.angle_interval(h, d_act) if math.isfinite(h) else None
         if ends is not None:
             self.rate_stats["steps"] += 1
@@ -1073,7 +1082,8 @@ class GCMPCController:
                 sol = mpc.solve(x0, o=o, u_prev=u_ref, du_max=du_max,
                                 deadline=deadline - self._backup_room, clock=clock,
                                 solvers_end=solvers_end)
-                self._count_cold_restart(sol)
+                if "cold_restart" in sol.extra:  # (_count_cold_restart, inlined)
+                    self.cold_restarts += 1
                 if clock() > deadline:  # the answer came too late: not used
                     sol = self._late(mpc, sol, x0, o, u_ref, du_max)
             held_gp = self._last_gp
@@ -1096,7 +1106,7 @@ class GCMPCController:
             if not math.isfinite(u):  # cannot happen with the library's fallback; stay safe
                 u, s_status = 0.0, FALLBACK
             Fyf += w * u * s_F
-            if vocabulary.severity(s_status) > vocabulary.severity(worst):
+            if s_status != worst and vocabulary.severity(s_status) > vocabulary.severity(worst):
                 worst = s_status
             reason = reason or sol.reason
             slack = max(slack, float(sol.slack))
@@ -1106,7 +1116,8 @@ class GCMPCController:
             self.rate_stats["empty"] += 1
         beta_of = model.beta_of  # the slip under a planned force, of the model used
         beta_ref = beta_f
-        bounds = cons.bounds(vx)
+        # the command's bounds: cons.bounds(vx)'s fields, without building its record
+        r_max_vx = yaw_rate_limit(cons.params, vx, cons.mu_min, cons.r_max_form)
         Fyf = min(max(Fyf, -cons.Fyf_max), cons.Fyf_max)
         branch_moved = False
         if mid:  # the slip at mid-step of the planned force, the body force Fyf = F cos(delta)
@@ -1147,20 +1158,24 @@ class GCMPCController:
         # the rack's absolute range (only reached from extreme measured states)
         delta = min(max(delta, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
         self._delta_prev = delta
-        self._advance_actuator(delta, d_act)
+        if self._act is not None:
+            self._advance_actuator(delta, d_act)
         self._u_prev = np.array([Fyf / s_F])
         self._last_model = (gp_main, x0.copy(), self._u_prev)
         # the driver-intent model at the speed clamped to the schedule's range (where the
         # designs are clamped too), tabulated by prepare(): no model is computed per step
-        f00, f01, g0, f10, f11, g1 = self._reference_coefficients(min(vx, self._vx_ref_max))
+        v_ref = min(vx, self._vx_ref_max)
+        coef = self._ref_coef.get(round(v_ref, 2))  # (the tabulated case, inlined)
+        f00, f01, g0, f10, f11, g1 = coef if coef is not None else \
+            self._reference_coefficients(v_ref)
         xr0, xr1 = float(self._xref[0]), float(self._xref[1])
         self._xref = np.array([f00 * xr0 + f01 * xr1 + g0 * dd, f10 * xr0 + f11 * xr1 + g1 * dd])
-        self._count(reason)
-        return SteeringCommand(delta=delta, Fyf_des=Fyf, status=worst,
-                               slack=slack, r_max=bounds.r_max,
-                               alpha_r_max=bounds.alpha_r_max, Fyf_max=bounds.Fyf_max,
-                               cost_bound=cb * self._cost_scale, solve_time=clock() - t0,
-                               reason=reason)
+        if reason:  # (_count, inlined)
+            self.reasons[reason] = self.reasons.get(reason, 0) + 1
+        # positional: a frozen dataclass's keyword call costs ~1 us more (the field order is
+        # checked at import, _COMMAND_FIELDS)
+        return SteeringCommand(delta, Fyf, worst, slack, r_max_vx, cons.alpha_r_max,
+                               cons.Fyf_max, cb * self._cost_scale, clock() - t0, reason)
 
 
 _OBJECTS = ("spec", "settings", "schedule")  # whole objects a factory also takes
