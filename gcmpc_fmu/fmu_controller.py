@@ -130,8 +130,10 @@ class FmuController:
     def close(self) -> None:
         if getattr(self, "_fmu", None) is not None:
             try:
-                self._fmu.terminate()
-                self._fmu.freeInstance()
+                try:  # Terminate is refused outside Step Mode (e.g. a failed initialization)
+                    self._fmu.terminate()
+                finally:
+                    self._fmu.freeInstance()
             finally:
                 self._fmu = None
                 shutil.rmtree(self._dir, ignore_errors=True)

@@ -17,8 +17,8 @@ typedef struct {
     const fmi2CallbackFunctions *cb;
 } Env;
 
-static void log2(void *env, const char *name, int status, const char *category,
-                 const char *message) {
+static void log_fmi2(void *env, const char *name, int status, const char *category,
+                     const char *message) {
     const fmi2CallbackFunctions *cb = (const fmi2CallbackFunctions *)env;
     if (cb && cb->logger)
         cb->logger(cb->componentEnvironment, name, (fmi2Status)status, category, message);
@@ -55,7 +55,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
                                          "logStatusError", "GUID does not match this binary");
         return NULL;
     }
-    c = fmu_new(name, log2, (void *)cb);
+    c = fmu_new(name, log_fmi2, (void *)cb);
     return (fmi2Component)c;
 }
 
@@ -64,24 +64,29 @@ void fmi2FreeInstance(fmi2Component c) { fmu_free(C); }
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol,
                                fmi2Real start, fmi2Boolean stopDef, fmi2Real stop) {
     (void)tolDef; (void)tol; (void)stopDef; (void)stop;
-    if (!c) return fmi2Error;
+    if (!c || !fmu_allowed(C, "fmi2SetupExperiment", FMU_INSTANTIATED)) return fmi2Error;
     C->time = start;
     return fmi2OK;
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    if (!c) return fmi2Error;
+    if (!c || !fmu_allowed(C, "fmi2EnterInitializationMode", FMU_INSTANTIATED)) return fmi2Error;
     fmu_enter_init(C);
     return fmi2OK;
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    if (!c) return fmi2Error;
-    C->initialized = 1;
+    if (!c || !fmu_allowed(C, "fmi2ExitInitializationMode", FMU_INITIALIZATION))
+        return fmi2Error;
+    fmu_exit_init(C);
     return fmi2OK;
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) { return c ? fmi2OK : fmi2Error; }
+fmi2Status fmi2Terminate(fmi2Component c) {
+    if (!c || !fmu_allowed(C, "fmi2Terminate", FMU_STEP)) return fmi2Error;
+    C->state = FMU_TERMINATED;
+    return fmi2OK;
+}
 
 fmi2Status fmi2Reset(fmi2Component c) {
     if (!c) return fmi2Error;
@@ -171,7 +176,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
     (void)noSetPrior;
-    if (!c || !C->initialized) return fmi2Error;
+    if (!c || !fmu_allowed(C, "fmi2DoStep", FMU_STEP)) return fmi2Error;
     return fmu_do_step(C, t, h) == 0 ? fmi2OK : fmi2Error;
 }
 

@@ -94,20 +94,26 @@ void fmi3FreeInstance(fmi3Instance instance) {
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolDef, fmi3Float64 tol,
                                        fmi3Float64 start, fmi3Boolean stopDef, fmi3Float64 stop) {
     (void)tolDef; (void)tol; (void)stopDef; (void)stop;
-    if (!instance) return fmi3Error;
+    if (!instance || !fmu_allowed(C, "fmi3EnterInitializationMode", FMU_INSTANTIATED))
+        return fmi3Error;
     C->time = start;
     fmu_enter_init(C);
     return fmi3OK;
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    if (!instance) return fmi3Error;
-    C->initialized = 1;
+    if (!instance || !fmu_allowed(C, "fmi3ExitInitializationMode", FMU_INITIALIZATION))
+        return fmi3Error;
+    fmu_exit_init(C);
     return fmi3OK;
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) { return nope(instance, "EnterEventMode"); }
-fmi3Status fmi3Terminate(fmi3Instance instance) { return instance ? fmi3OK : fmi3Error; }
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    if (!instance || !fmu_allowed(C, "fmi3Terminate", FMU_STEP)) return fmi3Error;
+    C->state = FMU_TERMINATED;
+    return fmi3OK;
+}
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     if (!instance) return fmi3Error;
@@ -303,7 +309,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 t, fmi3Float64 h, fmi3B
                       fmi3Boolean *eventNeeded, fmi3Boolean *terminate, fmi3Boolean *early,
                       fmi3Float64 *last) {
     (void)noSet;
-    if (!instance || !C->initialized) return fmi3Error;
+    if (!instance || !fmu_allowed(C, "fmi3DoStep", FMU_STEP)) return fmi3Error;
     if (eventNeeded) *eventNeeded = fmi3False;
     if (terminate) *terminate = fmi3False;
     if (early) *early = fmi3False;

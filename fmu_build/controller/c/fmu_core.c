@@ -30,8 +30,6 @@ FmuController *fmu_new(const char *name, fmu_log_fn log, void *env) {
     c->log = log;
     c->log_env = env;
     snprintf(c->name, sizeof c->name, "%s", name ? name : "GCMPC_DAS");
-    c->deadline = c->data->deadline_on ? c->data->deadline : 0.0;
-    c->deadline_clock = 0;
     fmu_reset(c);
     return c;
 }
@@ -42,17 +40,50 @@ void fmu_free(FmuController *c) {
     free(c);
 }
 
+/* The state right after instantiation: every variable at its start value (the model
+ * description's: the deadline and its clock too), state Instantiated. */
 void fmu_reset(FmuController *c) {
     gcmpc_das_reset(c->das);
+    c->deadline = c->data->deadline_on ? c->data->deadline : 0.0;
+    c->deadline_clock = 0;
     memset(c->in, 0, sizeof c->in);
     memset(&c->out, 0, sizeof c->out);
     c->out.status = c->data->status_fallback; /* nothing computed yet */
     c->time = 0.0;
-    c->initialized = 0;
+    c->state = FMU_INSTANTIATED;
+}
+
+static const char *state_name(int state) {
+    switch (state) {
+    case FMU_INSTANTIATED: return "Instantiated";
+    case FMU_INITIALIZATION: return "Initialization Mode";
+    case FMU_STEP: return "Step Mode";
+    case FMU_TERMINATED: return "Terminated";
+    default: return "an unknown state";
+    }
+}
+
+int fmu_allowed(FmuController *c, const char *function, int allowed) {
+    char msg[200];
+    if (!c) return 0;
+    if (c->state & allowed) return 1;
+    snprintf(msg, sizeof msg, "%s: illegal call sequence (the FMU is in %s)", function,
+             state_name(c->state));
+    fmu_error(c, msg);
+    return 0;
 }
 
 int fmu_enter_init(FmuController *c) {
+    c->state = FMU_INITIALIZATION;
+    return 0;
+}
+
+/* The deadline and its clock are parameters (variability fixed): settable in Instantiated and
+ * in Initialization Mode, applied here, so a value set in either state is the one the steps
+ * run with. */
+int fmu_exit_init(FmuController *c) {
     gcmpc_das_set_deadline(c->das, c->deadline, c->deadline_clock);
+    c->state = FMU_STEP;
     return 0;
 }
 
@@ -85,7 +116,8 @@ int fmu_set_real(FmuController *c, unsigned vr, double v) {
     case VR_R: c->in[2] = v; return 0;
     case VR_DELTA_DRIVER: c->in[3] = v; return 0;
     case VR_DEADLINE:
-        if (c->initialized || !(v >= 0.0 && v < 1.0)) return -1;
+        if (!(c->state & (FMU_INSTANTIATED | FMU_INITIALIZATION)) || !(v >= 0.0 && v < 1.0))
+            return -1;
         c->deadline = v;
         return 0;
     default: return -1;
@@ -103,7 +135,8 @@ int fmu_get_int(FmuController *c, unsigned vr, int *v) {
 }
 
 int fmu_set_int(FmuController *c, unsigned vr, int v) {
-    if (vr == VR_DEADLINE_CLOCK && !c->initialized && (v == 0 || v == 1)) {
+    if (vr == VR_DEADLINE_CLOCK && (c->state & (FMU_INSTANTIATED | FMU_INITIALIZATION)) &&
+        (v == 0 || v == 1)) {
         c->deadline_clock = v;
         return 0;
     }
@@ -119,6 +152,12 @@ int fmu_get_string(FmuController *c, unsigned vr, const char **v) {
 int fmu_do_step(FmuController *c, double t, double h) {
     gcmpc_das_input in;
     double Ts = c->data->Ts;
+    if (!isfinite(t)) {
+        char msg[120];
+        snprintf(msg, sizeof msg, "DoStep: communication point t = %g s is not finite", t);
+        fmu_error(c, msg);
+        return -1;
+    }
     if (!(fabs(h - Ts) <= 1e-9 * Ts)) {
         char msg[160];
         snprintf(msg, sizeof msg, "communication step %.9g s: this controller runs every "

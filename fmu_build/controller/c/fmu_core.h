@@ -28,6 +28,13 @@ enum {
     VR_SCHEDULE_KEY = 40, VR_DATA_SHA256 = 41
 };
 
+/* The FMI state machine's states this co-simulation FMU has, as bit flags (a call lists the
+ * states it is allowed in; the FMI 2.0 / 3.0 standards' state machines, as the Reference-FMUs
+ * check them). Reset returns to FMU_INSTANTIATED from any state. */
+enum {
+    FMU_INSTANTIATED = 1, FMU_INITIALIZATION = 2, FMU_STEP = 4, FMU_TERMINATED = 8
+};
+
 typedef void (*fmu_log_fn)(void *env, const char *name, int status, const char *category,
                            const char *message);
 
@@ -36,10 +43,10 @@ typedef struct {
     const gcmpc_das_data *data;
     double in[4];          /* vx, vy, r, delta_driver */
     gcmpc_das_output out;  /* the last period's outputs (NaN replaced by 0, see fmu_core.c) */
-    double deadline;       /* s, <= 0: no budget */
-    int deadline_clock;    /* 0 cpu, 1 wall */
-    double time;
-    int initialized;
+    double deadline;       /* s, <= 0: no budget; applied at ExitInitializationMode */
+    int deadline_clock;    /* 0 cpu, 1 wall; applied likewise */
+    double time;           /* s */
+    int state;             /* FMU_* */
     char name[128];
     fmu_log_fn log;
     void *log_env;
@@ -48,12 +55,17 @@ typedef struct {
 FmuController *fmu_new(const char *name, fmu_log_fn log, void *env);
 void fmu_free(FmuController *c);
 void fmu_reset(FmuController *c);
+/* 1 when c is in one of the states `allowed` (FMU_* flags); else logs "<function>: illegal call
+ * sequence ..." and returns 0 */
+int fmu_allowed(FmuController *c, const char *function, int allowed);
 int fmu_enter_init(FmuController *c);
+int fmu_exit_init(FmuController *c);
 int fmu_get_real(FmuController *c, unsigned vr, double *v);
 int fmu_set_real(FmuController *c, unsigned vr, double v);
 int fmu_get_int(FmuController *c, unsigned vr, int *v);
 int fmu_set_int(FmuController *c, unsigned vr, int v);
 int fmu_get_string(FmuController *c, unsigned vr, const char **v);
+/* -1 (and a logged error) unless t is finite and h = Ts */
 int fmu_do_step(FmuController *c, double t, double h);
 void fmu_error(FmuController *c, const char *msg);
 
