@@ -249,6 +249,42 @@ static void rk4Step(const ModelInstance *comp, double x[], double h) {
     projectStates(comp, x);
 }
 
+/* The most fixed RK4 substeps one communication step may take: a step longer than
+ * MAX_SUBSTEPS * h_int (1000 s at the default h_int = 1 ms) is refused. It bounds the time one
+ * doStep can run (docs/plant.md: 0.24 s CPU SingleTrack, 0.70 s TwoTrack at the cap) and keeps
+ * the substep count far inside a long (the cast below is then defined). */
+#define MAX_SUBSTEPS 1e6
+
+bool outputsFinite(ModelInstance *comp, const char *function) {
+    size_t i;
+    bool ok = true;
+    if (comp->isDirtyValues) calculateValues(comp);
+    for (i = 0; i < nModelVariables; i++) {
+        const VariableInfo *v = &modelVariables[i];
+        double value;
+        if (v->kind != OutputVar || v->type != Float64Var) continue;
+        value = *float64Field(&comp->data, v);
+        if (isfinite(value)) continue;
+        logError(comp, "%s: output %s = %g %s is not finite at t = %g s (the parameters or "
+                 "inputs are beyond what the model can evaluate)", function, v->name, value,
+                 v->unit, comp->time);
+        ok = false;
+    }
+    return ok;
+}
+
+bool statesArgFinite(ModelInstance *comp, const char *function, const double x[]) {
+    size_t i;
+    for (i = 0; i < N_STATES; i++) {
+        if (!isfinite(x[i])) {
+            logError(comp, "%s: state %u = %g is not finite: refused (the state is unchanged)",
+                     function, (unsigned)i, x[i]);
+            return false;
+        }
+    }
+    return true;
+}
+
 Status doFixedSteps(ModelInstance *comp, double tEnd) {
     const double h_int = FIXED_SOLVER_STEP(comp);
     const double t0 = comp->time;
@@ -266,7 +302,17 @@ Status doFixedSteps(ModelInstance *comp, double tEnd) {
         logError(comp, "doStep: invalid communication step size %g s", span);
         return Error;
     }
-    if (span == 0.0) return OK;
+    if (span == 0.0) {  /* h > 0 (the glue checks it) rounded away: no step is possible */
+        logError(comp, "doStep: t + h == t = %g s (the step is below the resolution of t): no "
+                 "progress", t0);
+        return Error;
+    }
+    if (!(span <= MAX_SUBSTEPS * h_int)) {
+        logError(comp, "doStep: a communication step of %g s needs %g RK4 substeps of h_int = %g "
+                 "s, more than the maximum %g (at most %g s per step at this h_int)", span,
+                 ceil(span / h_int), h_int, MAX_SUBSTEPS, MAX_SUBSTEPS * h_int);
+        return Error;
+    }
     /* Substeps at t0 + k h_int; a remainder below 1e-9 h_int is merged into the last substep so
      * that rounding never produces a vanishing extra substep. */
     n_full = floor(span / h_int);
@@ -291,7 +337,7 @@ Status doFixedSteps(ModelInstance *comp, double tEnd) {
     setContinuousStates(comp, x);
     comp->time = tEnd;
     comp->isDirtyValues = true;
-    return OK;
+    return outputsFinite(comp, "doStep") ? OK : Error;
 }
 
 /* Layout: magic[8] | uint32 size of payload | double time | int32 state | ModelData */

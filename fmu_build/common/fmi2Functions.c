@@ -127,6 +127,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     }
     applyInitialState(COMP);
     calculateValues(COMP);
+    if (!outputsFinite(COMP, "fmi2ExitInitializationMode")) {
+        COMP->state = ErrorState;
+        return fmi2Error;
+    }
     COMP->state = COMP->isModelExchange ? EventMode : StepMode;
     return fmi2OK;
 }
@@ -363,6 +367,7 @@ fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
     ENSURE(c, "fmi2SetContinuousStates", EventMode | ContinuousTimeMode);
     if (!sizeIs(COMP, "fmi2SetContinuousStates", nx, N_STATES) || !x) return fmi2Error;
+    if (!statesArgFinite(COMP, "fmi2SetContinuousStates", x)) return fmi2Error;
     setContinuousStates(COMP, x);
     COMP->isDirtyValues = true;
     return fmi2OK;

@@ -163,6 +163,10 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     }
     applyInitialState(COMP);
     calculateValues(COMP);
+    if (!outputsFinite(COMP, "fmi3ExitInitializationMode")) {
+        COMP->state = ErrorState;
+        return fmi3Error;
+    }
     COMP->state = COMP->isModelExchange ? EventMode : StepMode;
     return fmi3OK;
 }
@@ -579,6 +583,7 @@ fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 cont
         !continuousStates) {
         return fmi3Error;
     }
+    if (!statesArgFinite(COMP, "fmi3SetContinuousStates", continuousStates)) return fmi3Error;
     setContinuousStates(COMP, continuousStates);
     COMP->isDirtyValues = true;
     return fmi3OK;

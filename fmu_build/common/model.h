@@ -153,7 +153,9 @@ void getContinuousStates(const ModelInstance *comp, double x[]);
 void setContinuousStates(ModelInstance *comp, const double x[]);
 
 /* Integrate from comp->time to tEnd with RK4 at FIXED_SOLVER_STEP; the last substep is
- * shortened so the result lands exactly on tEnd. */
+ * shortened so the result lands exactly on tEnd. Error (logged) when tEnd == comp->time (no
+ * progress), when the step needs more than MAX_SUBSTEPS (core.c: 1e6) substeps, or when a state
+ * or an output is non-finite after it. */
 Status doFixedSteps(ModelInstance *comp, double tEnd);
 
 /* Serialized FMU state: a fixed header followed by time, mode and ModelData. */
@@ -173,6 +175,11 @@ bool meStepEventDue(ModelInstance *comp);
 bool meApplyProjection(ModelInstance *comp);
 /* false and an error when a continuous state is non-finite */
 bool statesFinite(ModelInstance *comp, const char *function);
+/* false and an error naming each one when a Real output (computed now if stale) is non-finite */
+bool outputsFinite(ModelInstance *comp, const char *function);
+/* false and an error when one of x[0 .. N_STATES-1] (states handed in by a master) is
+ * non-finite */
+bool statesArgFinite(ModelInstance *comp, const char *function, const double x[]);
 
 /* ---- provided by the model (models/<Model>/model.c, or a shared source of common/) ---------- */
 
