@@ -1030,10 +1030,13 @@ class GCMPCController:
                 and abs(dd) <= st.max_abs_delta):  # also False for NaN
             return self._invalid(vx, dd, t0)
         p = self._p
-        if vx < st.vx_min:  # the driver, inside the rack's range
+        if vx < st.vx_min:  # the driver, inside the rack's range and the rate guard
             self._xref = np.array([vy, r])
             self._u_prev = None
             delta = min(max(dd, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
+            if self._delta_prev is not None:  # from the last command (both in the range)
+                h = self.rate_step(vx)  # [rad per step], inf without a rate guard
+                delta = min(max(delta, self._delta_prev - h), self._delta_prev + h)
             self._delta_prev = delta
             self._advance_actuator(delta)
             self._last_model = None

@@ -878,11 +878,15 @@ int gcmpc_das_step(gcmpc_das *s, const gcmpc_das_input *in, gcmpc_das_output *ou
     if (!(fabs(vx) <= D->max_abs_vx && fabs(vy) <= D->max_abs_vy && fabs(r) <= D->max_abs_r
           && fabs(dd) <= D->max_abs_delta)) /* also false for NaN */
         return invalid(s, vx, dd, t0, out);
-    if (vx < D->vx_min) { /* the driver, inside the rack's range */
+    if (vx < D->vx_min) { /* the driver, inside the rack's range and the rate guard */
         s->xref[0] = vy;
         s->xref[1] = r;
         s->has_u_prev = 0;
         delta = clampd(dd, -D->angle_max, D->angle_max);
+        if (s->has_delta_prev) { /* from the last command (both inside the range) */
+            h = rate_step(s, vx); /* [rad per step], INFINITY without a rate guard */
+            delta = clampd(delta, s->delta_prev - h, s->delta_prev + h);
+        }
         s->delta_prev = delta;
         s->has_delta_prev = 1;
         out->delta = delta;
