@@ -119,6 +119,7 @@ def test_reset_restores_initial_behaviour(gcmpc) -> None:
 
 
 def test_low_speed_passes_the_driver_through(gcmpc) -> None:
+    gcmpc.reset()  # no previous command: only the rack's range (the rate guard: its own test)
     cmd = gcmpc.step(VehicleMeasurement(t=0.0, vx=1.0, vy=0.0, r=0.0), 0.2)
     assert cmd.delta == 0.2 and cmd.status == "passthrough-low-speed"
 

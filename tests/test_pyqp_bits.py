@@ -343,10 +343,13 @@ def _old_step(self, meas: VehicleMeasurement, delta_driver: float) -> SteeringCo
             and abs(dd) <= st.max_abs_delta):  # also False for NaN
         return self._invalid(vx, dd, t0)
     p = self._p
-    if vx < st.vx_min:  # the driver, inside the rack's range
+    if vx < st.vx_min:  # the driver, inside the rack's range and the rate guard
         self._xref = np.array([vy, r])
         self._u_prev = None
         delta = min(max(dd, -steering_limits.ANGLE_MAX), steering_limits.ANGLE_MAX)
+        if self._delta_prev is not None:  # (9d89d1e: the pass-through's rate guard)
+            h = self.rate_step(vx)
+            delta = min(max(delta, self._delta_prev - h), self._delta_prev + h)
         self._delta_prev = delta
         self._advance_actuator(delta)
         self._last_model = None
