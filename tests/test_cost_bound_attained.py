@@ -1,0 +1,142 @@
+"""The cost bound is ATTAINED, correction term included (review notes section 2, item 6).
+
+``tests/test_guarantee_bounds.py`` checks J <= ``sol.cost_bound`` against a cost-maximizing
+adversary, but on its systems the theta < 1 correction (``margins.cost_coef``) is a small part of
+the bound and the bound is not attained, so a correction 10 % too small still passes. Here is a
+family of systems on which the whole bound is attained in closed form, so any undersizing of the
+bound (of the correction, of the error growth Cphi it carries, or of x0'P0 x0) is exceeded by a
+realizable disturbance sequence.
+
+The family: one state, one input, one uncertainty channel whose argument is a multiple of the
+nominal successor, Ex = c F, Eu = c G (c > 0, H = 1), so that for every (x, u)
+
+    x+ = F x + G u + D (Ex x + Eu u) = (1 + D c) (F x + G u),  |D| <= 1.
+
+Why the bound is attained (docs/gcmpc.md section 2; a_k = F x_k + G u_k, y_k = c a_k):
+
+* Step inequality. With y = c a, the exact worst case of p x+^2 is p (1 + c)^2 a^2 (D = +1), and
+  the S-procedure bound p a^2 lambda / (lambda - p) + lambda c^2 a^2 equals it for the lambda
+  that minimizes it; that lambda does not depend on (x, u). So the robust Riccati recursion at
+  the tuned eps (the design's eps minimizes tr P_0; S is given as the exact worst-case fixed
+  point, so P_k = S for all k and one eps fits every step) is the exact worst-case recursion,
+  and x'Q x + u'R u + p_{k+1} x+^2 = x'P_k x + Rbar_k (u + K_k x)^2 holds with EQUALITY at
+  D = +1 for every (x, u).
+* The offsets. Summed, J(D = +1) = x0'P_0 x0 + sum_k Rbar_k vt_k^2 with vt_k = u_k + K_k x_k =
+  v_k + (1 - theta) K_k e_k. With F, G, x0 > 0 the scalar LQR-type gain has 0 < K_k < F / G,
+  so F - G K_k > 0 and F - G theta K_k > 0: z_k > 0, v_k >= 0 (only the lower input bound can
+  bind), e_k > 0 under D = +1, and every term of the bound's triangle inequalities has the same
+  sign: ||w_k|| = |y_k| reaches phibar_k (rho, Cphi attained) and |vt_k| = |v_k| + (1 - theta)
+  |K_k| |e_k| reaches ||Lbar_k'v_k|| + cost_coef[k] @ phi.
+
+So J(D = +1) = cost_bound up to round-off and the golden-section tolerance of eps, while the
+correction is 20-99 % of the bound. With one channel J is convex in each D_j (x and u are
+affine in it), so its maximum over the box is at one of the 2^N vertex sequences: the test
+enumerates them all (the exact worst case) on the TRUE system and asserts max J <= cost_bound
+(soundness) and max J >= cost_bound (1 - 1e-8) (attained). A correction scaled by s < 1 lowers
+the bound by (1 - s^2) sum_k (cost_coef[k] @ phi)^2 at v = 0, far beyond 1e-8 of it.
+
+The CASES' seeds are fixed; the same settings with seeds 400-439 (320 draws) were run once by
+hand: soundness, equality (gap <= 1e-8) and the D = +1 argmax held on all of them, the
+correction share >= 0.2 on 295 (the others are valid cases of less power). With ``cost_coef``
+scaled by 0.999, 0.95, 0.9 or 0.75, or without Cphi in it, every case fails (x 0.9: max J is
+8-23 % above the bound); scaled by 1.1 every case fails the equality.
+
+Every case prints its seed; the draws come from ``numpy.random.default_rng(seed)`` only.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
+
+ATTAINED_REL = 1e-8  # the gap measured on CASES: <= 6e-11 of the bound (eps tol., round-off)
+
+# seed, horizon N, error gain theta, input bound binding at k = 0 (v != 0) or not (v = 0)
+CASES = [(301, 5, 0.05, False), (302, 5, 0.0, True), (303, 6, 0.3, True),
+         (304, 6, 0.0, False), (305, 7, 0.05, True), (306, 8, 0.3, False),
+         (307, 8, 0.05, True), (308, 4, 0.0, True)]
+
+
+def _case(seed: int, N: int, theta, binding: bool):
+    """One system of the family, its controller, x0 and the solution. Units: none (a scalar
+    test system); x0 > 0, so the input (u = -K x < 0) can only meet its lower bound."""
+    rng = np.random.default_rng(seed)
+    f, g = rng.uniform(1.1, 1.4), rng.uniform(0.3, 1.5)  # open-loop unstable: e grows
+    c = rng.uniform(0.3, 0.5)  # the uncertainty: |x+ - (F x + G u)| <= c |F x + G u|
+    r = 10.0 ** rng.uniform(-1.0, 1.0)
+    x0 = np.array([rng.uniform(0.5, 2.0)])
+    sysm = UncertainSystem([[f]], [[g]], [[1.0]], [[c * f]], [[c * g]])
+    Mx = np.array([[1.0], [-1.0], [0.0], [0.0]])
+    Mu = np.array([[0.0], [0.0], [1.0], [-1.0]])
+    o = np.array([100.0, 100.0, 100.0, 100.0])  # |x| <= 100, |u| <= 100: not binding
+    # S: the exact worst-case fixed point, the DARE of ((1 + c) F, (1 + c) G) (docstring)
+    S = sla.solve_discrete_are(np.array([[(1 + c) * f]]), np.array([[(1 + c) * g]]),
+                               np.eye(1), r * np.eye(1))
+    mpc = GCMPC(sysm, np.eye(1), r * np.eye(1), horizon=N, Mx=Mx, Mu=Mu, o=o, S=S,
+                error_gain=theta)
+    if binding:  # |u| <= 0.8 K_0 x0: the nominal feedback's first input is cut (v_0 > 0)
+        o = o.copy()
+        o[2:] = 0.8 * float(mpc.design.K[0, 0, 0] * x0[0])
+        mpc = GCMPC(sysm, np.eye(1), r * np.eye(1), horizon=N, Mx=Mx, Mu=Mu, o=o, S=S,
+                    error_gain=theta)
+    sol = mpc.solve(x0)
+    print(f"seed={seed} N={N} theta={theta} binding={binding}: f={f:.4g} g={g:.4g} c={c:.4g} "
+          f"r={r:.4g} x0={x0[0]:.4g} (default_rng({seed}))")
+    return mpc, x0, sol
+
+
+def _true_cost(mpc: GCMPC, sol, x0: np.ndarray, Ds) -> float:
+    """J = sum_k x_k'Q x_k + u_k'R u_k + x_N'S x_N of the horizon policy
+    u_k = -K_k z_k + v_k - Kt_k (x_k - z_k) on the TRUE system x+ = (F + H D_k Ex) x
+    + (G + H D_k Eu) u for the scalar sequence Ds."""
+    d = mpc.design
+    s = d.system
+    x, z, J = x0.copy(), x0.copy(), 0.0
+    for k, Dk in enumerate(Ds):
+        u = -d.K[k] @ z + sol.v[k] - d.Kt[k] @ (x - z)
+        J += float(x @ d.Q @ x + u @ d.R @ u)
+        D = np.array([[Dk]])
+        x = (s.F + s.H @ D @ s.Ex) @ x + (s.G + s.H @ D @ s.Eu) @ u
+        z = (s.F - s.G @ d.K[k]) @ z + s.G @ sol.v[k]
+    return J + float(x @ d.S @ x)
+
+
+@pytest.mark.parametrize(("seed", "N", "theta", "binding"), CASES)
+def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding):
+    """The exact worst case of the realized cost (all 2^N vertex sequences) equals
+    ``sol.cost_bound`` within 1e-8 of it, and the theta < 1 correction is at least 20 % of the
+    bound: an undersized correction (or bound) is exceeded, an oversized one is not attained."""
+    mpc, x0, sol = _case(seed, N, theta, binding)
+    d = mpc.design
+    assert sol.status == "optimal" and sol.slack == 0.0, sol
+    assert d.eps_how == "interior minimum", d.eps_how  # the tuned multiplier (docstring)
+    assert 0.0 <= d.theta < 1.0
+    v = sol.v[:, 0]
+    assert np.all(v >= -1e-9), v  # the sign pattern of the docstring
+    if binding:
+        assert v[0] > 1e-3, v
+    else:
+        assert np.max(np.abs(v)) <= 1e-9, v
+    # the bound without its correction (the same v): how much of the bound the correction is
+    bound0 = float(x0 @ d.P[0] @ x0
+                   + sum(float(np.linalg.norm(d.Lbar[k].T @ sol.v[k])) ** 2 for k in range(N)))
+    share = (sol.cost_bound - bound0) / sol.cost_bound
+    costs = {Ds: _true_cost(mpc, sol, x0, Ds) for Ds in itertools.product((-1.0, 1.0), repeat=N)}
+    worst = max(costs, key=costs.get)
+    j_max = costs[worst]
+    print(f"theta={d.theta:.2f} eps {d.eps:.6g} ({d.eps_how}), v_0 {v[0]:.4g}: "
+          f"max J {j_max:.10g} over {len(costs)} vertex sequences, "
+          f"cost_bound {sol.cost_bound:.10g} "
+          f"(gap {(sol.cost_bound - j_max) / sol.cost_bound:.2e} of it), correction "
+          f"{100 * share:.1f} % of the bound")
+    assert share >= 0.2  # the correction is a large part of the bound
+    assert worst == (1.0,) * N  # D = +1 throughout: the sequence of the docstring
+    assert j_max <= sol.cost_bound * (1 + 1e-9)  # sound
+    assert j_max >= sol.cost_bound * (1 - ATTAINED_REL)  # attained
+    # the same through the public bound of given offsets
+    assert mpc.cost_bound_of(x0, sol.v, None) == pytest.approx(sol.cost_bound, rel=1e-12)
