@@ -44,15 +44,23 @@ def test_gcmpc_keeps_the_envelope_with_time_varying_tires(gcmpc_runs, seed):
     # the tires really varied inside the box during the run
     assert np.ptp(ts["Cr_scale"]) > 0.2 and np.ptp(ts["mu_r_scale"]) > 0.1
     r, ar, af = (np.abs(np.asarray(ts[k])) for k in ("r", "alpha_r", "alpha_f"))
+    fyf = np.abs(np.asarray(ts["Fyf_des"]))
+    print(f"seed={seed}: max |r| / r_max_robust {np.max(r / np.asarray(ts['r_max_robust'])):.4f}, "
+          f"|Fyf_des| / Fyf_peak_robust {np.max(fyf / np.asarray(ts['Fyf_peak_robust'])):.4f}, "
+          f"|alpha_r| / true peak {np.max(ar / np.asarray(ts['alpha_r_peak_true'])):.4f}, "
+          f"|alpha_f| / true peak {np.max(af / np.asarray(ts['alpha_f_peak_true'])):.4f}")
+    # No tolerance on any bound (measured at b5eb176, seeds 0-2: r 0.924-0.933 of the robust
+    # bound, Fyf_des 0.986-0.990 of its robust limit, rear / front slip 0.51-0.54 / 0.71-0.74
+    # of the true peak).
     # yaw rate inside the robust sustainable bound mu_min g / vx at every step
-    assert np.all(r <= np.asarray(ts["r_max_robust"]) * (1 + 1e-3))
+    assert np.all(r <= np.asarray(ts["r_max_robust"]))
     # rear slip inside the peak slip of the tire in force at that instant
     assert np.all(ar <= np.asarray(ts["alpha_r_peak_true"]))
     # front: the desired force inside its robust limit, and the front tire never past its peak
-    assert np.all(np.abs(np.asarray(ts["Fyf_des"])) <= np.asarray(ts["Fyf_peak_robust"]) * 1.001)
+    assert np.all(fyf <= np.asarray(ts["Fyf_peak_robust"]))
     assert np.all(af <= np.asarray(ts["alpha_f_peak_true"]))
     s = json.loads((res.out_dir / "summary.json").read_text())
-    assert s["max_abs_r_over_r_max"]["robust"] <= 1.001
+    assert s["max_abs_r_over_r_max"]["robust"] <= 1.0
     assert s["max_abs_alpha_r_over_peak"]["true"] < 1.0
     assert set(s["status_counts"]) <= {"optimal", "soft"}  # no fallback, no infeasible
     # the speed profile of the paper: 10 m/s + 1 m/s^2 t
@@ -71,12 +79,14 @@ def test_unassisted_car_leaves_the_envelope_in_the_same_runs(plant_fmus, slalom,
     assert min(worst) > 1.0  # for every seed: the scenario is hard, not only the controller good
 
 
-def test_nominal_mpc_figures_are_reported(plant_fmus, slalom, tmp_path, gcmpc_runs):
-    res = run_bench(slalom, tmp_path, plant_fmus["fmi2"], controller="nominal", seed=0)
+def test_nominal_mpc_leaves_the_envelope_where_the_gcmpc_keeps_it(plant_fmus, slalom, tmp_path,
+                                                                  gcmpc_runs):
+    seed = 0
+    res = run_bench(slalom, tmp_path, plant_fmus["fmi2"], controller="nominal", seed=seed)
     assert res.ok, res.summary.get("error")
     s = res.summary
-    g = gcmpc_runs[0].summary
-    print("\nslalom seed 0 (max ratio to the robust / true limit):")
+    g = gcmpc_runs[seed].summary
+    print(f"\nslalom seed={seed} (max ratio to the robust / true limit):")
     for key in ("max_abs_r_over_r_max", "max_abs_alpha_r_over_peak", "max_abs_alpha_f_over_peak"):
         print(f"  {key:28s} nominal {s[key]['robust']:.3f} / {s[key]['true']:.3f}   "
               f"gcmpc {g[key]['robust']:.3f} / {g[key]['true']:.3f}")
@@ -87,6 +97,12 @@ def test_nominal_mpc_figures_are_reported(plant_fmus, slalom, tmp_path, gcmpc_ru
     # than the robust one the bench judges against
     ts = read_timeseries(res.out_dir / "timeseries.csv")
     assert np.all(np.asarray(ts["alpha_r_max_ctrl"]) >= np.asarray(ts["alpha_r_peak_robust"]))
+    # ... and so it leaves the envelope on this seed (README: rear slip 1.45 x the true peak),
+    # in the same runs in which the GCMPC keeps it (test above)
+    ar = np.abs(np.asarray(ts["alpha_r"])) / np.asarray(ts["alpha_r_peak_true"])
+    assert s["max_abs_alpha_r_over_peak"]["true"] == pytest.approx(np.max(ar), rel=1e-6)
+    assert np.max(ar) > 1.0
+    assert g["max_abs_alpha_r_over_peak"]["true"] < 1.0
 
 
 def test_without_uncertainty_gcmpc_equals_the_nominal_mpc(plant_fmus, slalom, tmp_path):
