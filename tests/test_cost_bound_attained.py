@@ -46,6 +46,7 @@ Every case prints its seed; the draws come from ``numpy.random.default_rng(seed)
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -53,6 +54,7 @@ import pytest
 import scipy.linalg as sla
 
 from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
+from gcmpc_fmu.gcmpc.margins import margin_data
 
 ATTAINED_REL = 1e-8  # the gap measured on CASES: <= 6e-11 of the bound (eps tol., round-off)
 
@@ -62,9 +64,12 @@ CASES = [(301, 5, 0.05, False), (302, 5, 0.0, True), (303, 6, 0.3, True),
          (307, 8, 0.05, True), (308, 4, 0.0, True)]
 
 
-def _case(seed: int, N: int, theta, binding: bool):
+def _case(seed: int, N: int, theta, binding: bool, channels: str = "block"):
     """One system of the family, its controller, x0 and the solution. Units: none (a scalar
-    test system); x0 > 0, so the input (u = -K x < 0) can only meet its lower bound."""
+    test system); x0 > 0, so the input (u = -K x < 0) can only meet its lower bound.
+    ``channels="box"``: the design's margins replaced by the per-channel tube's
+    (``margin_data(channels="box")``, as the vehicle's schedule does; with one channel the box
+    is the ball, so the bound is the same and must be attained the same way)."""
     rng = np.random.default_rng(seed)
     f, g = rng.uniform(1.1, 1.4), rng.uniform(0.3, 1.5)  # open-loop unstable: e grows
     c = rng.uniform(0.3, 0.5)  # the uncertainty: |x+ - (F x + G u)| <= c |F x + G u|
@@ -84,9 +89,15 @@ def _case(seed: int, N: int, theta, binding: bool):
         o[2:] = 0.8 * float(mpc.design.K[0, 0, 0] * x0[0])
         mpc = GCMPC(sysm, np.eye(1), r * np.eye(1), horizon=N, Mx=Mx, Mu=Mu, o=o, S=S,
                     error_gain=theta)
+    if channels == "box":
+        d = mpc.design
+        md = margin_data(sysm.F, sysm.G, sysm.H, sysm.Ex, sysm.Eu, d.K, d.Lbar, d.Mx, d.Mu,
+                         d.theta, channels="box")
+        assert md.channels == "box"
+        mpc = GCMPC.from_design(dataclasses.replace(d, margins=md))
     sol = mpc.solve(x0)
-    print(f"seed={seed} N={N} theta={theta} binding={binding}: f={f:.4g} g={g:.4g} c={c:.4g} "
-          f"r={r:.4g} x0={x0[0]:.4g} (default_rng({seed}))")
+    print(f"seed={seed} N={N} theta={theta} binding={binding} channels={channels}: "
+          f"f={f:.4g} g={g:.4g} c={c:.4g} r={r:.4g} x0={x0[0]:.4g} (default_rng({seed}))")
     return mpc, x0, sol
 
 
@@ -106,12 +117,13 @@ def _true_cost(mpc: GCMPC, sol, x0: np.ndarray, Ds) -> float:
     return J + float(x @ d.S @ x)
 
 
+@pytest.mark.parametrize("channels", ["block", "box"])
 @pytest.mark.parametrize(("seed", "N", "theta", "binding"), CASES)
-def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding):
+def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, channels):
     """The exact worst case of the realized cost (all 2^N vertex sequences) equals
     ``sol.cost_bound`` within 1e-8 of it, and the theta < 1 correction is at least 20 % of the
     bound: an undersized correction (or bound) is exceeded, an oversized one is not attained."""
-    mpc, x0, sol = _case(seed, N, theta, binding)
+    mpc, x0, sol = _case(seed, N, theta, binding, channels)
     d = mpc.design
     assert sol.status == "optimal" and sol.slack == 0.0, sol
     assert d.eps_how == "interior minimum", d.eps_how  # the tuned multiplier (docstring)
