@@ -35,11 +35,13 @@ enumerates them all (the exact worst case) on the TRUE system and asserts max J 
 (soundness) and max J >= cost_bound (1 - 1e-8) (attained). A correction scaled by s < 1 lowers
 the bound by (1 - s^2) sum_k (cost_coef[k] @ phi)^2 at v = 0, far beyond 1e-8 of it.
 
-The CASES' seeds are fixed; the same settings with seeds 400-439 (320 draws) were run once by
-hand: soundness, equality (gap <= 1e-8) and the D = +1 argmax held on all of them, the
-correction share >= 0.2 on 295 (the others are valid cases of less power). With ``cost_coef``
-scaled by 0.999, 0.95, 0.9 or 0.75, or without Cphi in it, every case fails (x 0.9: max J is
-8-23 % above the bound); scaled by 1.1 every case fails the equality.
+The CASES' seeds are fixed; the same settings with seeds 400-439 (1280 draws with the four
+margin variants) were run once by hand: 8 "given" draws at N = 8 ended soft (the bound is then
+not claimed); on the other 1272 soundness, equality (gap <= 1e-8) and the D = +1 argmax held,
+and the correction share >= 0.2 on 1190 (the rest are valid cases of less power). With
+``cost_coef`` scaled by 0.999, 0.95, 0.9 or 0.75, or without Cphi in it, every case fails (x 0.9:
+max J is 8-23 % above the bound); scaled by 1.1 every block case fails the equality (the box
+variants then take the smaller, correct box bound).
 
 Every case prints its seed; the draws come from ``numpy.random.default_rng(seed)`` only.
 """
@@ -64,12 +66,15 @@ CASES = [(301, 5, 0.05, False), (302, 5, 0.0, True), (303, 6, 0.3, True),
          (307, 8, 0.05, True), (308, 4, 0.0, True)]
 
 
-def _case(seed: int, N: int, theta, binding: bool, channels: str = "block"):
+def _case(seed: int, N: int, theta, binding: bool, margins: str = "theta"):
     """One system of the family, its controller, x0 and the solution. Units: none (a scalar
     test system); x0 > 0, so the input (u = -K x < 0) can only meet its lower bound.
-    ``channels="box"``: the design's margins replaced by the per-channel tube's
+    ``margins``: "theta" the design's (Kt = theta K); "box" replaced by the per-channel tube's
     (``margin_data(channels="box")``, as the vehicle's schedule does; with one channel the box
-    is the ball, so the bound is the same and must be attained the same way)."""
+    is the ball, so the bound is the same and must be attained the same way); "given" /
+    "given-box": those of a GIVEN error gain sequence Kt_k = theta_k K_k, theta_k drawn in
+    [0, 0.1] per step (``margin_data(Kt=...)``, as the vehicle's "tube" gain; the cost
+    correction then uses K_k - Kt_k, and the docstring's sign argument holds as it is)."""
     rng = np.random.default_rng(seed)
     f, g = rng.uniform(1.1, 1.4), rng.uniform(0.3, 1.5)  # open-loop unstable: e grows
     c = rng.uniform(0.3, 0.5)  # the uncertainty: |x+ - (F x + G u)| <= c |F x + G u|
@@ -89,14 +94,18 @@ def _case(seed: int, N: int, theta, binding: bool, channels: str = "block"):
         o[2:] = 0.8 * float(mpc.design.K[0, 0, 0] * x0[0])
         mpc = GCMPC(sysm, np.eye(1), r * np.eye(1), horizon=N, Mx=Mx, Mu=Mu, o=o, S=S,
                     error_gain=theta)
-    if channels == "box":
+    if margins != "theta":
         d = mpc.design
+        Kt = None
+        if margins.startswith("given"):
+            Kt = rng.uniform(0.0, 0.1, size=N)[:, None, None] * d.K
         md = margin_data(sysm.F, sysm.G, sysm.H, sysm.Ex, sysm.Eu, d.K, d.Lbar, d.Mx, d.Mu,
-                         d.theta, channels="box")
-        assert md.channels == "box"
+                         d.theta, Kt=Kt, channels="box" if margins.endswith("box") else "block")
         mpc = GCMPC.from_design(dataclasses.replace(d, margins=md))
+        if Kt is not None:
+            np.testing.assert_array_equal(mpc.design.Kt, Kt)
     sol = mpc.solve(x0)
-    print(f"seed={seed} N={N} theta={theta} binding={binding} channels={channels}: "
+    print(f"seed={seed} N={N} theta={theta} binding={binding} margins={margins}: "
           f"f={f:.4g} g={g:.4g} c={c:.4g} r={r:.4g} x0={x0[0]:.4g} (default_rng({seed}))")
     return mpc, x0, sol
 
@@ -117,13 +126,13 @@ def _true_cost(mpc: GCMPC, sol, x0: np.ndarray, Ds) -> float:
     return J + float(x @ d.S @ x)
 
 
-@pytest.mark.parametrize("channels", ["block", "box"])
+@pytest.mark.parametrize("margins", ["theta", "box", "given", "given-box"])
 @pytest.mark.parametrize(("seed", "N", "theta", "binding"), CASES)
-def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, channels):
+def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, margins):
     """The exact worst case of the realized cost (all 2^N vertex sequences) equals
     ``sol.cost_bound`` within 1e-8 of it, and the theta < 1 correction is at least 20 % of the
     bound: an undersized correction (or bound) is exceeded, an oversized one is not attained."""
-    mpc, x0, sol = _case(seed, N, theta, binding, channels)
+    mpc, x0, sol = _case(seed, N, theta, binding, margins)
     d = mpc.design
     assert sol.status == "optimal" and sol.slack == 0.0, sol
     assert d.eps_how == "interior minimum", d.eps_how  # the tuned multiplier (docstring)
@@ -146,9 +155,9 @@ def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, cha
           f"cost_bound {sol.cost_bound:.10g} "
           f"(gap {(sol.cost_bound - j_max) / sol.cost_bound:.2e} of it), correction "
           f"{100 * share:.1f} % of the bound")
-    assert share >= 0.2  # the correction is a large part of the bound
-    assert worst == (1.0,) * N  # D = +1 throughout: the sequence of the docstring
     assert j_max <= sol.cost_bound * (1 + 1e-9)  # sound
     assert j_max >= sol.cost_bound * (1 - ATTAINED_REL)  # attained
+    assert worst == (1.0,) * N  # D = +1 throughout: the sequence of the docstring
+    assert share >= 0.2  # the correction is a large part of the bound
     # the same through the public bound of given offsets
     assert mpc.cost_bound_of(x0, sol.v, None) == pytest.approx(sol.cost_bound, rel=1e-12)
