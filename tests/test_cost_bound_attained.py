@@ -99,8 +99,10 @@ def _case(seed: int, N: int, theta, binding: bool, margins: str = "theta"):
         Kt = None
         if margins.startswith("given"):
             Kt = rng.uniform(0.0, 0.1, size=N)[:, None, None] * d.K
+        # with a given gain theta is only recorded: 1.0, as the vehicle's tube gain passes it
         md = margin_data(sysm.F, sysm.G, sysm.H, sysm.Ex, sysm.Eu, d.K, d.Lbar, d.Mx, d.Mu,
-                         d.theta, Kt=Kt, channels="box" if margins.endswith("box") else "block")
+                         d.theta if Kt is None else 1.0, Kt=Kt,
+                         channels="box" if margins.endswith("box") else "block")
         mpc = GCMPC.from_design(dataclasses.replace(d, margins=md))
         if Kt is not None:
             np.testing.assert_array_equal(mpc.design.Kt, Kt)
@@ -136,7 +138,10 @@ def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, mar
     d = mpc.design
     assert sol.status == "optimal" and sol.slack == 0.0, sol
     assert d.eps_how == "interior minimum", d.eps_how  # the tuned multiplier (docstring)
-    assert 0.0 <= d.theta < 1.0
+    if margins.startswith("given"):  # theta only recorded (1.0); the gains below K
+        assert np.all(d.Kt[:, 0, 0] <= 0.1 * d.K[:, 0, 0])
+    else:
+        assert 0.0 <= d.theta < 1.0
     v = sol.v[:, 0]
     assert np.all(v >= -1e-9), v  # the sign pattern of the docstring
     if binding:
@@ -150,7 +155,7 @@ def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, mar
     costs = {Ds: _true_cost(mpc, sol, x0, Ds) for Ds in itertools.product((-1.0, 1.0), repeat=N)}
     worst = max(costs, key=costs.get)
     j_max = costs[worst]
-    print(f"theta={d.theta:.2f} eps {d.eps:.6g} ({d.eps_how}), v_0 {v[0]:.4g}: "
+    print(f"theta={d.theta:.2f} (margins {margins}) eps {d.eps:.6g} ({d.eps_how}), v_0 {v[0]:.4g}: "
           f"max J {j_max:.10g} over {len(costs)} vertex sequences, "
           f"cost_bound {sol.cost_bound:.10g} "
           f"(gap {(sol.cost_bound - j_max) / sol.cost_bound:.2e} of it), correction "
