@@ -166,3 +166,87 @@ def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, mar
     assert share >= 0.2  # the correction is a large part of the bound
     # the same through the public bound of given offsets
     assert mpc.cost_bound_of(x0, sol.v, None) == pytest.approx(sol.cost_bound, rel=1e-12)
+
+
+def _true_cost_matrix(mpc: GCMPC, sol, x0: np.ndarray, Ds) -> float:
+    """``_true_cost`` for a sequence of (q, q) matrices D_k."""
+    d = mpc.design
+    s = d.system
+    x, z, J = x0.copy(), x0.copy(), 0.0
+    for k, D in enumerate(Ds):
+        u = -d.K[k] @ z + sol.v[k] - d.Kt[k] @ (x - z)
+        J += float(x @ d.Q @ x + u @ d.R @ u)
+        x = (s.F + s.H @ D @ s.Ex) @ x + (s.G + s.H @ D @ s.Eu) @ u
+        z = (s.F - s.G @ d.K[k]) @ z + s.G @ sol.v[k]
+    return J + float(x @ d.S @ x)
+
+
+@pytest.mark.parametrize("margins", ["theta", "given"])
+@pytest.mark.parametrize(("seed", "N", "theta", "binding"), CASES[:4])
+def test_cost_bound_is_attained_with_two_inputs_in_skewed_units(seed, N, theta, binding,
+                                                                 margins):
+    """Two copies of a scalar system of the family, x0 = x01 (1, 1), a full-block D (q = 2,
+    ||D||_2 <= 1), seen through skewed input units u = U u~ (U random, not orthogonal: the
+    design's K~ = U^-1 K, R~ = U'R U and its Cholesky factor Lbar are then full matrices, so
+    a transposed Lbar or K in the correction changes it; the physical problem, its input box
+    and the bound do not depend on U). Everything stays parallel to (1, 1), so the argument of
+    the module docstring holds as it is, with D = I (||I||_2 = 1) as the worst case: J(I) =
+    cost_bound, and no random diagonal vertex sequence and no sampled D exceeds it."""
+    rng = np.random.default_rng(seed)
+    f, g = rng.uniform(1.1, 1.4), rng.uniform(0.3, 1.5)
+    c = rng.uniform(0.3, 0.5)
+    r = 10.0 ** rng.uniform(-1.0, 1.0)
+    x01 = rng.uniform(0.5, 2.0)
+    a, b = rng.uniform(0.0, np.pi, size=2)
+    rot = [np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]) for t in (a, b)]
+    U = rot[0] @ np.diag([1.0, rng.uniform(2.0, 3.0)]) @ rot[1]  # condition number 2-3
+    print(f"seed={seed} N={N} theta={theta} binding={binding} margins={margins}: f={f:.4g} "
+          f"g={g:.4g} c={c:.4g} r={r:.4g} x01={x01:.4g} U={U.round(3).tolist()} "
+          f"(default_rng({seed}))")
+    I2 = np.eye(2)
+    F, G = f * I2, g * U
+    sysm = UncertainSystem(F, G, I2, c * F, c * G)
+    s_ex = float(sla.solve_discrete_are(np.array([[(1 + c) * f]]), np.array([[(1 + c) * g]]),
+                                        np.eye(1), r * np.eye(1))[0, 0])
+    Mx = np.vstack([I2, -I2, np.zeros((2, 2)), np.zeros((2, 2))])
+    Mu = np.vstack([np.zeros((2, 2)), np.zeros((2, 2)), U, -U])  # the physical inputs' box
+    o = np.full(8, 100.0)
+    x0 = x01 * np.ones(2)
+
+    def build(o):
+        return GCMPC(sysm, I2, r * U.T @ U, horizon=N, Mx=Mx, Mu=Mu, o=o, S=s_ex * I2,
+                     error_gain=theta)
+
+    mpc = build(o)
+    if binding:  # the physical input bound at 0.8 of the nominal feedback's first input
+        o[4:] = 0.8 * float((U @ mpc.design.K[0] @ x0)[0])
+        mpc = build(o)
+    d = mpc.design
+    if margins == "given":
+        Kt = rng.uniform(0.0, 0.1, size=N)[:, None, None] * d.K
+        md = margin_data(sysm.F, sysm.G, sysm.H, sysm.Ex, sysm.Eu, d.K, d.Lbar, d.Mx, d.Mu,
+                         1.0, Kt=Kt)
+        mpc = GCMPC.from_design(dataclasses.replace(d, margins=md))
+        d = mpc.design
+    assert not np.allclose(d.Lbar[0], d.Lbar[0].T)  # a full, non-symmetric factor
+    sol = mpc.solve(x0)
+    assert sol.status == "optimal" and sol.slack == 0.0, sol
+    assert d.eps_how == "interior minimum", d.eps_how
+    bound0 = float(x0 @ d.P[0] @ x0
+                   + sum(float(np.linalg.norm(d.Lbar[k].T @ sol.v[k])) ** 2 for k in range(N)))
+    share = (sol.cost_bound - bound0) / sol.cost_bound
+    j_eye = _true_cost_matrix(mpc, sol, x0, [I2] * N)
+    verts = [_true_cost_matrix(mpc, sol, x0, [np.diag(rng.choice((-1.0, 1.0), size=2))
+                                              for _ in range(N)]) for _ in range(64)]
+    samples = []
+    for _ in range(64):  # random directions on the sphere ||D||_2 = 1
+        Ds = [rng.standard_normal((2, 2)) for _ in range(N)]
+        samples.append(_true_cost_matrix(mpc, sol, x0, [D / np.linalg.norm(D, 2) for D in Ds]))
+    print(f"theta={d.theta:.2f} J(D = I) {j_eye:.10g}, cost_bound {sol.cost_bound:.10g} (gap "
+          f"{(sol.cost_bound - j_eye) / sol.cost_bound:.2e}), max over {len(verts)} random vertex "
+          f"and {len(samples)} random sequences {max(verts + samples):.10g}, correction "
+          f"{100 * share:.1f} % of the bound")
+    assert j_eye <= sol.cost_bound * (1 + 1e-9)
+    assert j_eye >= sol.cost_bound * (1 - ATTAINED_REL)
+    assert max(verts + samples) <= j_eye * (1 + 1e-9)
+    assert share >= 0.2
