@@ -38,7 +38,10 @@ the bound by (1 - s^2) sum_k (cost_coef[k] @ phi)^2 at v = 0, far beyond 1e-8 of
 The CASES' seeds are fixed; the same settings with seeds 400-439 (1280 draws with the four
 margin variants) were run once by hand: 8 "given" draws at N = 8 ended soft (the bound is then
 not claimed); on the other 1272 soundness, equality (gap <= 1e-8) and the D = +1 argmax held,
-and the correction share >= 0.2 on 1190 (the rest are valid cases of less power). With
+and the correction share >= 0.2 on 1190 (the rest are valid cases of less power). The two-input
+test on the same seeds (640 draws): 6 ended soft, 4 had a negative offset (the sign pattern
+fails, so the argument does not apply; the test asserts the pattern), and on the other 630 the
+bound was attained (share >= 0.2 on 589). With
 ``cost_coef`` scaled by 0.999, 0.95, 0.9 or 0.75, or without Cphi in it, every case fails (x 0.9:
 max J is 8-23 % above the bound); scaled by 1.1 every block case fails the equality (the box
 variants then take the smaller, correct box bound).
@@ -232,6 +235,9 @@ def test_cost_bound_is_attained_with_two_inputs_in_skewed_units(seed, N, theta, 
     sol = mpc.solve(x0)
     assert sol.status == "optimal" and sol.slack == 0.0, sol
     assert d.eps_how == "interior minimum", d.eps_how
+    v_phys = sol.v @ U.T  # the physical offsets U v~_k: both equal and >= 0 (the sign pattern)
+    np.testing.assert_allclose(v_phys[:, 0], v_phys[:, 1], rtol=1e-6, atol=1e-9)
+    assert np.all(v_phys >= -1e-9), v_phys
     bound0 = float(x0 @ d.P[0] @ x0
                    + sum(float(np.linalg.norm(d.Lbar[k].T @ sol.v[k])) ** 2 for k in range(N)))
     share = (sol.cost_bound - bound0) / sol.cost_bound
