@@ -23,13 +23,13 @@ Why the bound is attained (docs/gcmpc.md section 2; a_k = F x_k + G u_k, y_k = c
   D = +1 for every (x, u).
 * The offsets. Summed, J(D = +1) = x0'P_0 x0 + sum_k Rbar_k vt_k^2 with vt_k = u_k + K_k x_k =
   v_k + (1 - theta) K_k e_k. With F, G, x0 > 0 the scalar LQR-type gain has 0 < K_k < F / G,
-  so F - G K_k > 0 and F - G theta K_k > 0: z_k > 0, v_k >= 0 (only the lower input bound can
-  bind), e_k > 0 under D = +1, and every term of the bound's triangle inequalities has the same
-  sign: ||w_k|| = |y_k| reaches phibar_k (rho, Cphi attained) and |vt_k| = |v_k| + (1 - theta)
-  |K_k| |e_k| reaches ||Lbar_k'v_k|| + cost_coef[k] @ phi.
+  so F - G K_k > 0 and F - G theta K_k > 0: z_k > 0, v_k >= 0 (asserted: only the lower input
+  bound binds, at k = 0), e_k > 0 under D = +1, and every term of the bound's triangle
+  inequalities has the same sign: ||w_k|| = |y_k| reaches phibar_k (rho, Cphi attained) and
+  |vt_k| = |v_k| + (1 - theta) |K_k| |e_k| reaches ||Lbar_k'v_k|| + cost_coef[k] @ phi.
 
 So J(D = +1) = cost_bound up to round-off and the golden-section tolerance of eps, while the
-correction is 20-99 % of the bound. With one channel J is convex in each D_j (x and u are
+correction is 38-99 % of the bound on CASES. With one channel J is convex in each D_j (x and u are
 affine in it), so its maximum over the box is at one of the 2^N vertex sequences: the test
 enumerates them all (the exact worst case) on the TRUE system and asserts max J <= cost_bound
 (soundness) and max J >= cost_bound (1 - 1e-8) (attained). A correction scaled by s < 1 lowers
@@ -41,10 +41,10 @@ not claimed); on the other 1272 soundness, equality (gap <= 1e-8) and the D = +1
 and the correction share >= 0.2 on 1190 (the rest are valid cases of less power). The two-input
 test on the same seeds (640 draws): 6 ended soft, 4 had a negative offset (the sign pattern
 fails, so the argument does not apply; the test asserts the pattern), and on the other 630 the
-bound was attained (share >= 0.2 on 589). With
-``cost_coef`` scaled by 0.999, 0.95, 0.9 or 0.75, or without Cphi in it, every case fails (x 0.9:
-max J is 8-23 % above the bound); scaled by 1.1 every block case fails the equality (the box
-variants then take the smaller, correct box bound).
+bound was attained (share >= 0.2 on 589). With ``cost_coef`` scaled by 0.999, 0.95, 0.9 or
+0.75, or without Cphi in it, all 40 cases fail (x 0.9: max J is 8-23 % above the bound);
+scaled by 1.1 every block case fails the equality (the box variants then take the smaller,
+correct box bound).
 
 Every case prints its seed; the draws come from ``numpy.random.default_rng(seed)`` only.
 """
