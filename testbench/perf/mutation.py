@@ -102,6 +102,8 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
         _GB + "test_margins_bound_the_multi_step_worst_case[104-2-1-1-0.3-6]",
         # the given error gain (the Kt branch): its shape check and the theta equivalence
         "tests/test_tube_error_gain.py::test_a_given_theta_gain_is_the_theta_margins",
+        # the cost bound attained in closed form (kills any undersized correction)
+        "tests/test_cost_bound_attained.py",
     ),
     "gcmpc_fmu/gcmpc/riccati.py": (
         _MUT, _GG + "test_cost_bound_is_reasonably_tight_for_the_nominal_system",
