@@ -36,14 +36,17 @@ TOL_RAD = 5e-9  # rad: the equality tests' tolerance (test_controller_fmu.py)
 SEED, STEPS = 23, 300
 
 
-def _twin(screen_keep: int | None = None, **extra):
-    """The FMU's Python twin on the C DAQP build; ``screen_keep`` 0: no screening."""
+def _twin(screen_keep: int | None = None, time_limit: float | None = None, **extra):
+    """The FMU's Python twin on the C DAQP build; ``screen_keep`` 0: no screening;
+    ``time_limit`` [s]: DAQP's own."""
     from fmu_build.controller.daqp_c import daqp_model_library
 
     so = das._default_solver_options()
     so["daqp"]["library"] = str(daqp_model_library())
     if screen_keep is not None:
         so["daqp"]["screen_keep"] = screen_keep
+    if time_limit is not None:
+        so["daqp"]["time_limit"] = time_limit
     return make_controller("gcmpc", deadline=None, **C_SETTINGS, solver_options=so, **extra)
 
 
@@ -209,3 +212,54 @@ def test_the_settings_are_validated_and_exported():
     assert data3.scalars["screen_keep"] == 3
     assert data3.strings["data_sha256"] != data.strings["data_sha256"]
     assert backend_daqp.SCREEN_KEEP >= 1  # the default: on
+
+
+def test_the_re_solves_share_one_iteration_and_one_time_limit(slalom_steps, monkeypatch):
+    """A step's re-solves after the check get what is left of the ONE iteration limit and of
+    the ONE time limit of DAQP (at least 1 iteration and TIME_LIMIT_FLOOR), and the limits
+    are put back after: every DAQP call of one backend solve is recorded with the limits it
+    ran under; the calls' iterations and solve times add up within the configured limits.
+    The C step runs the same rule (`daqp_run`; the twin's iterations equal C's,
+    tests/test_controller_fmu.py)."""
+    from gcmpc_fmu.gcmpc.backend_daqp import CDaqpModel
+    from gcmpc_fmu.gcmpc.time_limits import TIME_LIMIT_FLOOR
+
+    calls: list[tuple[int, float, int, float]] = []
+    checked = {"solves": 0, "with_resolves": 0}
+    model_solve, backend_solve = CDaqpModel.solve, DaqpBackend.solve
+
+    def recorded(self):
+        lim, tl = int(self.get("iter_limit")), float(self.get("time_limit"))
+        out = model_solve(self)
+        calls.append((lim, tl, int(out[3]["iterations"]), float(out[3]["solve_time"])))
+        return out
+
+    def checked_solve(self):
+        calls.clear()
+        res = backend_solve(self)
+        if not calls:
+            return res
+        lim0, tl0 = calls[0][0], calls[0][1]
+        it = t = 0.0
+        for k, (lim, tl, n, dt) in enumerate(calls):
+            if k:  # a re-solve: the rest of the one limit
+                assert lim == max(lim0 - it, 1), (k, calls)
+                assert tl == pytest.approx(max(tl0 - t, TIME_LIMIT_FLOOR), rel=1e-12), (k, calls)
+            it, t = it + n, t + dt
+        assert it <= lim0 + len(calls) - 1, calls  # each call ends by iter < its limit
+        assert self.model.get("iter_limit") == lim0  # put back
+        assert self.model.get("time_limit") == tl0
+        checked["solves"] += 1
+        checked["with_resolves"] += len(calls) > 1
+        return res
+
+    monkeypatch.setattr(CDaqpModel, "solve", recorded)
+    monkeypatch.setattr(DaqpBackend, "solve", checked_solve)
+    with single_blas_thread():
+        ctrl = _twin(time_limit=0.5)  # [s]: never reached here, so the steps are unchanged
+        ctrl.reset()
+        for vx, vy, r, dd in slalom_steps:
+            ctrl.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
+    print(f"slalom: {checked['solves']} solves checked, {checked['with_resolves']} with re-solves")
+    assert checked["with_resolves"] > 10
+

@@ -44,7 +44,7 @@ import numpy as np
 
 from .backends import SetupRefusedError
 from .formulation import Formulation, PathResult, all_finite
-from .time_limits import as_daqp, cut_limit
+from .time_limits import TIME_LIMIT_FLOOR, as_daqp, cut_limit
 
 __all__ = ["DaqpBackend"]
 
@@ -424,7 +424,7 @@ class DaqpBackend:
         na = self.form.nrows + self.form.nsig
         rows = scr - self.A.shape[1]  # rows of A (the screened rows are envelope / epigraph rows)
         it, t = int(info.get("iterations", 0)), float(info.get("solve_time", 0.0))
-        limit = None
+        limit = tlim = None
         while flag in (1, 2) and all_finite(x):
             viol = (self.A[:na] @ x - self._b_rows[:na])[rows] > self._primal_tol
             if not viol.any():
@@ -432,14 +432,19 @@ class DaqpBackend:
             m.unscreen(scr[viol])
             scr, rows = scr[~viol], rows[~viol]
             if limit is None:
-                limit = int(m.get("iter_limit"))
-            m.settings = {"iter_limit": max(limit - it, 1)}  # DAQP: while iter < iter_limit
+                limit, tlim = int(m.get("iter_limit")), float(m.get("time_limit"))
+            # what is left of the one iteration limit (DAQP: while iter < iter_limit) and of
+            # the one time limit [s] (0: none; at least TIME_LIMIT_FLOOR, as a cut limit)
+            st = {"iter_limit": max(limit - it, 1)}
+            if tlim > 0.0:
+                st["time_limit"] = max(tlim - t, TIME_LIMIT_FLOOR)
+            m.settings = st
             x, _fval, flag, info = m.solve()
             it += int(info.get("iterations", 0))
             t += float(info.get("solve_time", 0.0))
             self.screen_solves += 1
         if limit is not None:
-            m.settings = {"iter_limit": limit}
+            m.settings = {"iter_limit": limit, "time_limit": tlim}
         m.unscreen(scr)
         self.screened = int(scr.size)
         info = dict(info, iterations=it, solve_time=t)

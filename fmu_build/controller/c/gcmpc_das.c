@@ -666,6 +666,7 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
     if (flag == 1 || flag == 2) rows_at_x(g, r, D->screen_keep > 0 ? na : g->nrows);
     if (r->nscr) {
         int limit = r->work->settings->iter_limit;
+        double tlim = r->work->settings->time_limit, spent = res.solve_time; /* [s], 0: none */
         while ((flag == 1 || flag == 2) && all_finite(r->x, g->nx)) {
             int k, kept = 0, viol = 0;
             double tol = r->work->settings->primal_tol;
@@ -682,15 +683,21 @@ static int daqp_run(gcmpc_das *s, const gcmpc_das_design *g, design_rt *r, int *
             if (!viol) break;
             /* DAQP's loop runs while iter < iter_limit: what is left of the one limit */
             r->work->settings->iter_limit = limit - *iters > 1 ? limit - *iters : 1;
+            /* and of the one time limit, at least the floor of a cut limit (Python alike) */
+            if (tlim > 0)
+                r->work->settings->time_limit = tlim - spent > D->time_limit_floor
+                                                ? tlim - spent : D->time_limit_floor;
             memset(&res, 0, sizeof(res));
             res.x = r->x;
             res.lam = r->lam;
             daqp_solve(&res, r->work);
             flag = res.exitflag;
             *iters += res.iter;
+            spent += res.solve_time;
             if (flag == 1 || flag == 2) rows_at_x(g, r, na);
         }
         r->work->settings->iter_limit = limit;
+        r->work->settings->time_limit = tlim;
         for (i = 0; i < r->nscr; i++) r->work->sense[r->scr[i]] &= ~SENSE_IMMUTABLE;
         r->nscr = 0;
     }
