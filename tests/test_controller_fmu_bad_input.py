@@ -22,6 +22,7 @@ Deterministic: no seeds, no timing (the 1 ns budget is spent before any solve on
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -353,3 +354,137 @@ def test_first_step_and_pass_through_stay_inside_the_rack(cbuild, raw, case, dd)
                 assert abs(d) <= amax and abs(d - o.delta) <= TOL_RAD, (v, after_reset, d)
     finally:
         c.close()
+
+
+# ---- the communication point, the Set rules, EnterStepMode ---------------------------------------
+
+
+def _setup(r: Raw, start: float) -> None:
+    """SetupExperiment (FMI 2) / EnterInitializationMode (FMI 3) at ``start`` [s], then Exit."""
+    if r.v3:
+        assert r._call(r.f.enterInitializationMode, startTime=start) == "ok"
+    else:
+        assert r._call(r.f.setupExperiment, startTime=start) == "ok"
+        assert r.enter() == "ok"
+    assert r.exit() == "ok"
+    r.t = start
+
+
+@pytest.mark.parametrize("start", [0.0, 1.5])
+@pytest.mark.parametrize("v", ["2", "3"])
+def test_do_step_away_from_the_fmus_time_is_an_error_naming_both(raw, v, start):
+    """DoStep(t, Ts) must start at the FMU's time (the start time, then t + Ts of the last step):
+    a repeated or skipped step, or a first step away from the start time, is refused with a
+    message naming both times; the FMU's time is unchanged and the right t steps on. Rounding
+    (1e-15 s) is not a mismatch."""
+    Ts = 0.02
+    r = raw(v)
+    r.set_deadline(0.0, 0)
+    _setup(r, start)
+    if start != 0.0:
+        assert r.do_step(0.0, Ts) == "error"
+        assert "currentCommunicationPoint = 0 s" in r.errors()[-1], r.messages
+        assert "1.5 s" in r.errors()[-1], r.messages
+    r.step(GOOD, Ts)  # at the start time
+    now = r.t
+    for bad in (now - Ts, now + Ts, now + Ts / 2):  # repeated, skipped, half a period off
+        n = len(r.errors())
+        assert r.do_step(bad, Ts) == "error"
+        assert len(r.errors()) == n + 1, r.messages
+        msg = r.errors()[-1]
+        assert "DoStep" in msg and "skipped or repeated" in msg, msg
+        got = [float(x) for x in re.findall(r"(-?[0-9.e+-]+) s\b", msg)]
+        assert got[:2] == [bad, now], msg  # printed with 17 digits: exactly
+    if r.v3:
+        assert r.reals([0]) == [now]
+    r.t = now + 1e-15  # an importer's own rounding: accepted
+    assert math.isfinite(r.step(GOOD, Ts)["delta"])
+    assert math.isfinite(r.step(GOOD, Ts)["delta"])
+
+
+def _set(r: Raw, kind: str, vr: int, value: float) -> str:
+    if kind == "real":
+        fn = r.f.setFloat64 if r.v3 else r.f.setReal
+    else:
+        fn = r.f.setInt32 if r.v3 else r.f.setInteger
+    return r._call(fn, [vr], [float(value) if kind == "real" else int(value)])
+
+
+def _set_error(r: Raw, kind: str, vr: int, value: float, *words: str) -> None:
+    n = len(r.errors())
+    assert _set(r, kind, vr, value) == "error", (kind, vr)
+    assert len(r.errors()) == n + 1, r.messages
+    msg = r.errors()[-1]
+    assert ("fmi3Set" if r.v3 else "fmi2Set") in msg and all(w in msg for w in words), msg
+
+
+@pytest.mark.parametrize("v", ["2", "3"])
+def test_set_follows_the_fmi_rules_of_each_state(raw, v):
+    """Inputs: settable in Instantiated, Initialization Mode and Step Mode; the fixed parameters
+    (deadline, deadline_clock): in Instantiated and Initialization Mode only (no tunable
+    parameter); outputs, the constant Ts and (FMI 3) the independent time: never; nothing in
+    Terminated. Each refusal is an error whose message names the call, the variable and the
+    state; a value out of a parameter's range, a value reference of another type, likewise."""
+    r = raw(v)
+    never = [("real", 10, "delta", "an output"), ("real", 19, "solve_time", "an output"),
+             ("int", 12, "status", "an output"), ("real", 32, "Ts", "a constant")]
+    if r.v3:
+        never.append(("real", 0, "time", "the independent variable"))
+
+    def legal_in_setup() -> None:
+        for vr in VR_IN:
+            assert _set(r, "real", vr, 0.5) == "ok"
+        assert _set(r, "real", VR_DEADLINE, 0.0) == "ok"
+        assert _set(r, "int", VR_CLOCK, 0) == "ok"
+
+    def never_settable(out_of_range: bool = True) -> None:
+        for kind, vr, name, what in never:
+            _set_error(r, kind, vr, 1.0, name, what, "not settable")
+        _set_error(r, "real", VR_CLOCK, 1.0, "value reference 31", "of this type")
+        _set_error(r, "int", VR_DEADLINE, 0, "value reference 30", "of this type")
+        if out_of_range:
+            _set_error(r, "real", VR_DEADLINE, 2.0, "deadline = 2 s", "[0, 1)")
+            _set_error(r, "int", VR_CLOCK, 2, "deadline_clock = 2")
+
+    legal_in_setup()  # Instantiated
+    never_settable()
+    if not r.v3:
+        assert r._call(r.f.setupExperiment, startTime=0.0) == "ok"
+    assert r.enter() == "ok"
+    legal_in_setup()  # Initialization Mode
+    never_settable()
+    assert r.exit() == "ok"
+    for vr in VR_IN:  # Step Mode: the inputs only
+        assert _set(r, "real", vr, 0.5) == "ok"
+    _set_error(r, "real", VR_DEADLINE, 0.0, "deadline", "fixed", "Step Mode")
+    _set_error(r, "int", VR_CLOCK, 0, "deadline_clock", "fixed", "Step Mode")
+    never_settable(out_of_range=False)
+    assert math.isfinite(r.step(GOOD, 0.02)["delta"])
+    assert r._call(r.f.terminate) == "ok"
+    for vr in VR_IN:  # Terminated: nothing
+        _set_error(r, "real", vr, 0.5, "an input", "Terminated")
+    _set_error(r, "real", VR_DEADLINE, 0.0, "deadline", "Terminated")
+    assert r._call(r.f.reset) == "ok"  # and Reset makes all of it settable again
+    legal_in_setup()
+
+
+def test_fmi3_enter_step_mode_is_an_error_in_every_state(raw):
+    """The FMU has no Event Mode (hasEventMode = false), so Step Mode is entered by
+    ExitInitializationMode and fmi3EnterStepMode (the way out of Event Mode) is illegal in every
+    state: an error with a message naming the state, the state unchanged."""
+    r = raw("3")
+
+    def refused(state: str) -> None:
+        n = len(r.errors())
+        assert r._call(r.f.enterStepMode) == "error"
+        assert len(r.errors()) == n + 1, r.messages
+        assert "fmi3EnterStepMode" in r.errors()[-1] and state in r.errors()[-1], r.messages
+
+    refused("Instantiated")
+    assert r.enter() == "ok"
+    refused("Initialization Mode")
+    assert r.exit() == "ok"
+    refused("Step Mode")
+    assert math.isfinite(r.step(GOOD, 0.02)["delta"])  # still in Step Mode
+    assert r._call(r.f.terminate) == "ok"
+    refused("Terminated")

@@ -127,7 +127,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        const fmi2Real v[]) {
     size_t i;
     if (!c) return fmi2Error;
-    for (i = 0; i < n; i++) if (fmu_set_real(C, vr[i], v[i])) return unsupported(c, "SetReal of this value reference (or value)");
+    for (i = 0; i < n; i++) if (fmu_set_real(C, "fmi2SetReal", vr[i], v[i])) return fmi2Error;
     return fmi2OK;
 }
 
@@ -135,7 +135,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
                           const fmi2Integer v[]) {
     size_t i;
     if (!c) return fmi2Error;
-    for (i = 0; i < n; i++) if (fmu_set_int(C, vr[i], v[i])) return unsupported(c, "SetInteger of this value reference (or value)");
+    for (i = 0; i < n; i++) if (fmu_set_int(C, "fmi2SetInteger", vr[i], v[i])) return fmi2Error;
     return fmi2OK;
 }
 

@@ -133,7 +133,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
                           const fmi3Float64 v[], size_t nv) {
     size_t i;
     if (!instance || nv != n) return fmi3Error;
-    for (i = 0; i < n; i++) if (fmu_set_real(C, vr[i], v[i])) return nope(instance, "SetFloat64 of this value reference (or value)");
+    for (i = 0; i < n; i++) if (fmu_set_real(C, "fmi3SetFloat64", vr[i], v[i])) return fmi3Error;
     return fmi3OK;
 }
 
@@ -153,7 +153,7 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], si
                         const fmi3Int32 v[], size_t nv) {
     size_t i;
     if (!instance || nv != n) return fmi3Error;
-    for (i = 0; i < n; i++) if (fmu_set_int(C, vr[i], (int)v[i])) return nope(instance, "SetInt32 of this value reference (or value)");
+    for (i = 0; i < n; i++) if (fmu_set_int(C, "fmi3SetInt32", vr[i], (int)v[i])) return fmi3Error;
     return fmi3OK;
 }
 
@@ -299,7 +299,15 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *n) {
     *n = 0;
     return fmi3OK;
 }
-fmi3Status fmi3EnterStepMode(fmi3Instance instance) { return instance ? fmi3OK : fmi3Error; }
+/* Step Mode is entered from Event Mode only (FMI 3.0, co-simulation with eventModeUsed), and
+ * this FMU has no Event Mode (hasEventMode = false, an instantiation with eventModeUsed is
+ * refused): ExitInitializationMode enters Step Mode itself, so EnterStepMode is an illegal call
+ * in every state. */
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    if (instance) fmu_allowed(C, "fmi3EnterStepMode (no Event Mode: ExitInitializationMode "
+                                 "enters Step Mode)", 0);
+    return fmi3Error;
+}
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[], size_t n,
                                     const fmi3Int32 o[], fmi3Float64 v[], size_t nv) {
     (void)vr; (void)n; (void)o; (void)v; (void)nv;

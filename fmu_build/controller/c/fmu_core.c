@@ -108,19 +108,91 @@ int fmu_get_real(FmuController *c, unsigned vr, double *v) {
     }
 }
 
-int fmu_set_real(FmuController *c, unsigned vr, double v) {
+/* The variables a Set may name, with what the model description says of them (build.py):
+ * inputs (continuous, causality input), the two fixed parameters, and the rest (outputs, the
+ * constant Ts and the FMI 3 independent time), which no Set may change. */
+static const char *var_name(unsigned vr) {
+    switch (vr) {
+    case 0: return "time";
+    case VR_VX: return "vx";
+    case VR_VY: return "vy";
+    case VR_R: return "r";
+    case VR_DELTA_DRIVER: return "delta_driver";
+    case VR_DELTA: return "delta";
+    case VR_FYF_DES: return "Fyf_des";
+    case VR_STATUS: return "status";
+    case VR_REASON: return "reason";
+    case VR_SLACK: return "slack";
+    case VR_R_MAX: return "r_max";
+    case VR_ALPHA_R_MAX: return "alpha_r_max";
+    case VR_FYF_MAX: return "Fyf_max";
+    case VR_COST_BOUND: return "cost_bound";
+    case VR_SOLVE_TIME: return "solve_time";
+    case VR_ITERATIONS: return "iterations";
+    case VR_DEADLINE: return "deadline";
+    case VR_DEADLINE_CLOCK: return "deadline_clock";
+    case VR_TS: return "Ts";
+    case VR_SCHEDULE_KEY: return "schedule_key";
+    case VR_DATA_SHA256: return "data_sha256";
+    default: return NULL;
+    }
+}
+
+/* The FMI 2.0 / 3.0 rules for Set (co-simulation, the states this FMU has):
+ *   inputs: Instantiated (they have start values), Initialization Mode and Step Mode;
+ *   parameters of variability fixed (deadline, deadline_clock): Instantiated and
+ *     Initialization Mode only (this FMU has no tunable parameter, none is settable in Step Mode);
+ *   outputs, constants, the independent variable: never;
+ *   nothing in Terminated.
+ * 1 when vr (of the Set's type, `is_real`) may be set now; else a logged error naming the
+ * call, the variable, its kind and the state, and 0. */
+static int settable(FmuController *c, const char *fn, unsigned vr, int is_real) {
+    char msg[240];
+    const char *name = var_name(vr);
+    int is_input = vr >= VR_VX && vr <= VR_DELTA_DRIVER;
+    int is_param = vr == VR_DEADLINE || vr == VR_DEADLINE_CLOCK;
+    int real_vr = is_input || vr == VR_DEADLINE;
+    int allowed;
+    if (!name || ((is_input || is_param) && real_vr != is_real)) {
+        snprintf(msg, sizeof msg, "%s: value reference %u is no settable variable of this type",
+                 fn, vr);
+        fmu_error(c, msg);
+        return 0;
+    }
+    if (!is_input && !is_param) {
+        snprintf(msg, sizeof msg, "%s: %s (value reference %u) is %s: not settable", fn, name, vr,
+                 vr == 0 ? "the independent variable" : vr == VR_TS ? "a constant" : "an output");
+        fmu_error(c, msg);
+        return 0;
+    }
+    allowed = is_input ? (FMU_INSTANTIATED | FMU_INITIALIZATION | FMU_STEP)
+                       : (FMU_INSTANTIATED | FMU_INITIALIZATION);
+    if (c->state & allowed) return 1;
+    snprintf(msg, sizeof msg, "%s: %s (value reference %u, %s) is not settable in %s%s", fn, name,
+             vr, is_input ? "an input" : "a parameter of variability fixed", state_name(c->state),
+             is_input ? "" : " (only in Instantiated and Initialization Mode)");
+    fmu_error(c, msg);
+    return 0;
+}
+
+int fmu_set_real(FmuController *c, const char *fn, unsigned vr, double v) {
+    char msg[200];
+    if (!settable(c, fn, vr, 1)) return -1;
     /* any value is accepted on an input: the controller rejects bad measurements itself */
     switch (vr) {
     case VR_VX: c->in[0] = v; return 0;
     case VR_VY: c->in[1] = v; return 0;
     case VR_R: c->in[2] = v; return 0;
     case VR_DELTA_DRIVER: c->in[3] = v; return 0;
-    case VR_DEADLINE:
-        if (!(c->state & (FMU_INSTANTIATED | FMU_INITIALIZATION)) || !(v >= 0.0 && v < 1.0))
+    default: /* VR_DEADLINE */
+        if (!(v >= 0.0 && v < 1.0)) {
+            snprintf(msg, sizeof msg, "%s: deadline = %g s: must be in [0, 1) s (0: no budget)",
+                     fn, v);
+            fmu_error(c, msg);
             return -1;
+        }
         c->deadline = v;
         return 0;
-    default: return -1;
     }
 }
 
@@ -134,13 +206,16 @@ int fmu_get_int(FmuController *c, unsigned vr, int *v) {
     }
 }
 
-int fmu_set_int(FmuController *c, unsigned vr, int v) {
-    if (vr == VR_DEADLINE_CLOCK && (c->state & (FMU_INSTANTIATED | FMU_INITIALIZATION)) &&
-        (v == 0 || v == 1)) {
-        c->deadline_clock = v;
-        return 0;
+int fmu_set_int(FmuController *c, const char *fn, unsigned vr, int v) {
+    char msg[200];
+    if (!settable(c, fn, vr, 0)) return -1;
+    if (v != 0 && v != 1) { /* VR_DEADLINE_CLOCK */
+        snprintf(msg, sizeof msg, "%s: deadline_clock = %d: must be 0 (CPU) or 1 (wall)", fn, v);
+        fmu_error(c, msg);
+        return -1;
     }
-    return -1;
+    c->deadline_clock = v;
+    return 0;
 }
 
 int fmu_get_string(FmuController *c, unsigned vr, const char **v) {
@@ -155,6 +230,17 @@ int fmu_do_step(FmuController *c, double t, double h) {
     if (!isfinite(t)) {
         char msg[120];
         snprintf(msg, sizeof msg, "DoStep: communication point t = %g s is not finite", t);
+        fmu_error(c, msg);
+        return -1;
+    }
+    /* the step must start where the last one ended (or at the start time): an importer that
+     * skips or repeats a step is told; the tolerance (20 ps at Ts = 20 ms, plus 1e-12 of |t| for
+     * an importer's own rounding of long runs) is far below a period */
+    if (!(fabs(t - c->time) <= 1e-9 * Ts + 1e-12 * fabs(c->time))) {
+        char msg[200];
+        snprintf(msg, sizeof msg, "DoStep: currentCommunicationPoint = %.17g s, but the FMU's time "
+                 "is %.17g s (the start time plus the steps done): a skipped or repeated step",
+                 t, c->time);
         fmu_error(c, msg);
         return -1;
     }

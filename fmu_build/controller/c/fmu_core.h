@@ -61,11 +61,15 @@ int fmu_allowed(FmuController *c, const char *function, int allowed);
 int fmu_enter_init(FmuController *c);
 int fmu_exit_init(FmuController *c);
 int fmu_get_real(FmuController *c, unsigned vr, double *v);
-int fmu_set_real(FmuController *c, unsigned vr, double v);
+/* Set one variable in call `fn` (its name for the messages): 0, or -1 with a logged error when
+ * the variable is not settable in this state (fmu_core.c: the FMI rules) or the value is out of
+ * its range */
+int fmu_set_real(FmuController *c, const char *fn, unsigned vr, double v);
 int fmu_get_int(FmuController *c, unsigned vr, int *v);
-int fmu_set_int(FmuController *c, unsigned vr, int v);
+int fmu_set_int(FmuController *c, const char *fn, unsigned vr, int v);
 int fmu_get_string(FmuController *c, unsigned vr, const char **v);
-/* -1 (and a logged error) unless t is finite and h = Ts */
+/* -1 (and a logged error) unless t is finite and the FMU's time (within 1e-9 Ts + 1e-12 |t|)
+ * and h = Ts */
 int fmu_do_step(FmuController *c, double t, double h);
 void fmu_error(FmuController *c, const char *msg);
 
