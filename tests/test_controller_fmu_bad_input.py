@@ -394,7 +394,7 @@ def test_do_step_away_from_the_fmus_time_is_an_error_naming_both(raw, v, start):
         msg = r.errors()[-1]
         assert "DoStep" in msg and "skipped or repeated" in msg, msg
         got = [float(x) for x in re.findall(r"(-?[0-9.e+-]+) s\b", msg)]
-        assert got[:2] == [bad, now], msg  # printed with 17 digits: exactly
+        assert got[:2] == pytest.approx([bad, now], rel=1e-15, abs=1e-15), msg  # 16 digits
     if r.v3:
         assert r.reals([0]) == [now]
     r.t = now + 1e-15  # an importer's own rounding: accepted
@@ -488,3 +488,29 @@ def test_fmi3_enter_step_mode_is_an_error_in_every_state(raw):
     assert math.isfinite(r.step(GOOD, 0.02)["delta"])  # still in Step Mode
     assert r._call(r.f.terminate) == "ok"
     refused("Terminated")
+
+
+@pytest.mark.parametrize("v", ["2", "3"])
+def test_a_step_past_the_stop_time_is_an_error(raw, v):
+    """A stop time given at SetupExperiment (FMI 2) / EnterInitializationMode (FMI 3): the steps
+    up to it run (the last one ends on it), the next one is refused with a message naming the
+    stop time (FMI 2.0 / 3.0: "the FMU has to return fmi2Error / fmi3Error"); Reset forgets it."""
+    Ts, stop = 0.02, 0.06
+    r = raw(v)
+    r.set_deadline(0.0, 0)
+    if r.v3:
+        assert r._call(r.f.enterInitializationMode, startTime=0.0, stopTime=stop) == "ok"
+    else:
+        assert r._call(r.f.setupExperiment, startTime=0.0, stopTime=stop) == "ok"
+        assert r.enter() == "ok"
+    assert r.exit() == "ok"
+    for _ in range(3):
+        r.step(GOOD, Ts)
+    n = len(r.errors())
+    assert r.do_step(r.t, Ts) == "error"
+    assert len(r.errors()) == n + 1 and "past the stop time 0.06 s" in r.errors()[-1], r.messages
+    assert r._call(r.f.terminate) == "ok" and r._call(r.f.reset) == "ok"
+    r.set_deadline(0.0, 0)
+    r.init()  # no stop time
+    for _ in range(5):
+        r.step(GOOD, Ts)

@@ -63,9 +63,9 @@ void fmi2FreeInstance(fmi2Component c) { fmu_free(C); }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol,
                                fmi2Real start, fmi2Boolean stopDef, fmi2Real stop) {
-    (void)tolDef; (void)tol; (void)stopDef; (void)stop;
+    (void)tolDef; (void)tol;
     if (!c || !fmu_allowed(C, "fmi2SetupExperiment", FMU_INSTANTIATED)) return fmi2Error;
-    C->time = start;
+    fmu_setup(C, start, stopDef, stop);
     return fmi2OK;
 }
 

@@ -93,10 +93,10 @@ void fmi3FreeInstance(fmi3Instance instance) {
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolDef, fmi3Float64 tol,
                                        fmi3Float64 start, fmi3Boolean stopDef, fmi3Float64 stop) {
-    (void)tolDef; (void)tol; (void)stopDef; (void)stop;
+    (void)tolDef; (void)tol;
     if (!instance || !fmu_allowed(C, "fmi3EnterInitializationMode", FMU_INSTANTIATED))
         return fmi3Error;
-    C->time = start;
+    fmu_setup(C, start, stopDef, stop);
     fmu_enter_init(C);
     return fmi3OK;
 }

@@ -50,7 +50,15 @@ void fmu_reset(FmuController *c) {
     memset(&c->out, 0, sizeof c->out);
     c->out.status = c->data->status_fallback; /* nothing computed yet */
     c->time = 0.0;
+    c->stop_defined = 0;
+    c->stop_time = 0.0;
     c->state = FMU_INSTANTIATED;
+}
+
+void fmu_setup(FmuController *c, double start, int stop_defined, double stop) {
+    c->time = start;
+    c->stop_defined = stop_defined != 0;
+    c->stop_time = stop_defined ? stop : 0.0;
 }
 
 static const char *state_name(int state) {
@@ -238,8 +246,8 @@ int fmu_do_step(FmuController *c, double t, double h) {
      * an importer's own rounding of long runs) is far below a period */
     if (!(fabs(t - c->time) <= 1e-9 * Ts + 1e-12 * fabs(c->time))) {
         char msg[200];
-        snprintf(msg, sizeof msg, "DoStep: currentCommunicationPoint = %.17g s, but the FMU's time "
-                 "is %.17g s (the start time plus the steps done): a skipped or repeated step",
+        snprintf(msg, sizeof msg, "DoStep: currentCommunicationPoint = %.16g s, but the FMU's "
+                 "time is %.16g s (the start time plus the steps done): a skipped or repeated step",
                  t, c->time);
         fmu_error(c, msg);
         return -1;
@@ -248,6 +256,15 @@ int fmu_do_step(FmuController *c, double t, double h) {
         char msg[160];
         snprintf(msg, sizeof msg, "communication step %.9g s: this controller runs every "
                  "Ts = %.9g s (its designs' period); step with h = Ts", h, Ts);
+        fmu_error(c, msg);
+        return -1;
+    }
+    /* FMI 2.0 / 3.0: a step past a defined stop time is an error (the tolerance is fmpy's
+     * rel_tol 1e-9 of the stop time, with which its master takes the last step) */
+    if (c->stop_defined && t + h > c->stop_time + 1e-9 * Ts + 1e-9 * fabs(c->stop_time)) {
+        char msg[200];
+        snprintf(msg, sizeof msg, "DoStep: the step from %.16g s to %.16g s goes past the stop "
+                 "time %.16g s", t, t + h, c->stop_time);
         fmu_error(c, msg);
         return -1;
     }

@@ -45,7 +45,9 @@ typedef struct {
     gcmpc_das_output out;  /* the last period's outputs (NaN replaced by 0, see fmu_core.c) */
     double deadline;       /* s, <= 0: no budget; applied at ExitInitializationMode */
     int deadline_clock;    /* 0 cpu, 1 wall; applied likewise */
-    double time;           /* s */
+    double time;           /* s: the start time, then t + h of the last step */
+    int stop_defined;      /* the importer gave a stop time (SetupExperiment / */
+    double stop_time;      /* EnterInitializationMode), s: no step goes past it */
     int state;             /* FMU_* */
     char name[128];
     fmu_log_fn log;
@@ -58,6 +60,8 @@ void fmu_reset(FmuController *c);
 /* 1 when c is in one of the states `allowed` (FMU_* flags); else logs "<function>: illegal call
  * sequence ..." and returns 0 */
 int fmu_allowed(FmuController *c, const char *function, int allowed);
+/* the experiment: start time [s], stop time [s] when stop_defined */
+void fmu_setup(FmuController *c, double start, int stop_defined, double stop);
 int fmu_enter_init(FmuController *c);
 int fmu_exit_init(FmuController *c);
 int fmu_get_real(FmuController *c, unsigned vr, double *v);
@@ -68,8 +72,8 @@ int fmu_set_real(FmuController *c, const char *fn, unsigned vr, double v);
 int fmu_get_int(FmuController *c, unsigned vr, int *v);
 int fmu_set_int(FmuController *c, const char *fn, unsigned vr, int v);
 int fmu_get_string(FmuController *c, unsigned vr, const char **v);
-/* -1 (and a logged error) unless t is finite and the FMU's time (within 1e-9 Ts + 1e-12 |t|)
- * and h = Ts */
+/* -1 (and a logged error) unless t is finite and the FMU's time (within 1e-9 Ts + 1e-12 |t|),
+ * h = Ts and t + h not past a defined stop time (within 1e-9 Ts + 1e-9 |stop|) */
 int fmu_do_step(FmuController *c, double t, double h);
 void fmu_error(FmuController *c, const char *msg);
 
