@@ -21,6 +21,7 @@ Deterministic: no seeds, no timing (the 1 ns budget is spent before any solve on
 
 from __future__ import annotations
 
+import ctypes
 import math
 import re
 import shutil
@@ -514,3 +515,22 @@ def test_a_step_past_the_stop_time_is_an_error(raw, v):
     r.init()  # no stop time
     for _ in range(5):
         r.step(GOOD, Ts)
+
+
+def test_fmi3_get_set_with_a_wrong_number_of_values_is_an_error_with_a_message(raw):
+    """Every variable is a scalar: nValues != nValueReferences in fmi3Get/SetFloat64 and
+    fmi3Get/SetInt32 is an error whose message names the call and both counts (it was an error
+    without a message); the right counts still work."""
+    r = raw("3")
+    cases = [("GetFloat64", lambda: r.f.getFloat64([10, 11], nValues=3)),
+             ("GetInt32", lambda: r.f.getInt32([12], nValues=2)),
+             ("SetFloat64", lambda: r.f.fmi3SetFloat64(
+                 r.f.component, (ctypes.c_uint32 * 2)(1, 2), 2, (ctypes.c_double * 1)(0.0), 1)),
+             ("SetInt32", lambda: r.f.fmi3SetInt32(
+                 r.f.component, (ctypes.c_uint32 * 1)(31), 1, (ctypes.c_int32 * 2)(0, 0), 2))]
+    for name, call in cases:
+        n = len(r.errors())
+        assert r._call(call) == "error", name
+        assert len(r.errors()) == n + 1, (name, r.messages)
+        assert f"fmi3{name}" in r.errors()[-1] and "nValues" in r.errors()[-1], r.errors()[-1]
+    assert r.ints([12]) == [int(r.start["status"])]

@@ -5,6 +5,7 @@
  * exist and report an error.
  */
 #include <stddef.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -121,10 +122,31 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
     return fmi3OK;
 }
 
+/* The arrays of a Get / Set: every variable of this FMU is a scalar, so nValues must equal
+ * nValueReferences, and neither array may be NULL when there is one. 1 when they fit; else a
+ * logged error and 0. */
+static int arrays_fit(fmi3Instance instance, const char *fn, size_t n, size_t nv,
+                      const void *vr, const void *v) {
+    char msg[200];
+    if (!instance) return 0;
+    if (nv != n) {
+        snprintf(msg, sizeof msg, "%s: nValues = %lu but nValueReferences = %lu (every variable "
+                 "is a scalar)", fn, (unsigned long)nv, (unsigned long)n);
+        fmu_error(C, msg);
+        return 0;
+    }
+    if (n > 0 && (!vr || !v)) {
+        snprintf(msg, sizeof msg, "%s: valueReferences or values is NULL", fn);
+        fmu_error(C, msg);
+        return 0;
+    }
+    return 1;
+}
+
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t n,
                           fmi3Float64 v[], size_t nv) {
     size_t i;
-    if (!instance || nv != n) return fmi3Error;
+    if (!arrays_fit(instance, "fmi3GetFloat64", n, nv, vr, v)) return fmi3Error;
     for (i = 0; i < n; i++) if (fmu_get_real(C, vr[i], &v[i])) return nope(instance, "GetFloat64 of this value reference");
     return fmi3OK;
 }
@@ -132,7 +154,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t n,
                           const fmi3Float64 v[], size_t nv) {
     size_t i;
-    if (!instance || nv != n) return fmi3Error;
+    if (!arrays_fit(instance, "fmi3SetFloat64", n, nv, vr, v)) return fmi3Error;
     for (i = 0; i < n; i++) if (fmu_set_real(C, "fmi3SetFloat64", vr[i], v[i])) return fmi3Error;
     return fmi3OK;
 }
@@ -140,7 +162,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t n,
                         fmi3Int32 v[], size_t nv) {
     size_t i;
-    if (!instance || nv != n) return fmi3Error;
+    if (!arrays_fit(instance, "fmi3GetInt32", n, nv, vr, v)) return fmi3Error;
     for (i = 0; i < n; i++) {
         int x;
         if (fmu_get_int(C, vr[i], &x)) return nope(instance, "GetInt32 of this value reference");
@@ -152,7 +174,7 @@ fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vr[], si
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t n,
                         const fmi3Int32 v[], size_t nv) {
     size_t i;
-    if (!instance || nv != n) return fmi3Error;
+    if (!arrays_fit(instance, "fmi3SetInt32", n, nv, vr, v)) return fmi3Error;
     for (i = 0; i < n; i++) if (fmu_set_int(C, "fmi3SetInt32", vr[i], (int)v[i])) return fmi3Error;
     return fmi3OK;
 }
@@ -160,7 +182,7 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], si
 fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference vr[], size_t n,
                          fmi3String v[], size_t nv) {
     size_t i;
-    if (!instance || nv != n) return fmi3Error;
+    if (!arrays_fit(instance, "fmi3GetString", n, nv, vr, v)) return fmi3Error;
     for (i = 0; i < n; i++) if (fmu_get_string(C, vr[i], &v[i])) return nope(instance, "GetString of this value reference");
     return fmi3OK;
 }
