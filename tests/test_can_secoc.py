@@ -26,11 +26,12 @@ def test_aes_cmac_known_answer_and_layout() -> None:
     c = cmac.CMAC(algorithms.AES(TEST_KEY))
     c.update(bytes.fromhex("6bc1bee22e409f96e93d7e117393172a"))
     assert c.finalize().hex() == "070a16b46b4d4144f79bdd9dd04a287c"
-    # the MAC input: data ID (big endian), payload, FV (big endian), truncated to 24 bits
+    # the MAC input: data ID (big endian), payload, trip counter (3 bytes) and message counter
+    # (4 bytes), big endian, truncated to 24 bits
     payload = bytes(range(8))
     c = cmac.CMAC(algorithms.AES(TEST_KEY))
-    c.update(bytes([0x01, 0xA0]) + payload + (1234).to_bytes(4, "big"))
-    assert Authenticator(TEST_KEY).mac(DID, payload, 1234) == c.finalize()[:3]
+    c.update(bytes([0x01, 0xA0]) + payload + (7).to_bytes(3, "big") + (1234).to_bytes(4, "big"))
+    assert Authenticator(TEST_KEY).mac(DID, payload, 1234, trip=7) == c.finalize()[:3]
 
 
 def test_key_from_file_and_environment(tmp_path, monkeypatch) -> None:

@@ -39,6 +39,7 @@ from gcmpc_fmu.can.secoc import (
     Authenticator,
     SecOcConfig,
     SecOcReceiver,
+    parse_sync,
 )
 
 
@@ -197,10 +198,11 @@ class Inbox:
         if len(data) != SECURED_LENGTH:
             self.stats.auth_failed += 1
             return
-        ch = self._by_data_id.get(int.from_bytes(data[0:2], "little"))
+        data_id, fv, trip, mac = parse_sync(data)
+        ch = self._by_data_id.get(data_id)
         if ch is None or ch.secoc is None:
             return  # the sync of a message this node does not receive
-        if not ch.secoc.sync(int.from_bytes(data[2:6], "little"), data[9:12]):
+        if not ch.secoc.sync(fv, mac, trip):
             self.stats.auth_failed += 1
             ch.auth_failures_cycle += 1
 

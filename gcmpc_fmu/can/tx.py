@@ -73,7 +73,10 @@ class TxPort:
         self._auth = Authenticator(secoc.key) if secoc is not None else None
         self._senders: dict[int, tuple[int, SecOcSender]] = {}  # plain ID -> (secured ID, tx)
         self._sync_id = self.db.get_message_by_name(MSG_SYNC).frame_id
+        # this start's SecOC trip counter (the store persists it): freshness never repeats
+        self._trip = secoc.trip_store.next_trip() if secoc is not None else 0
         self.sent = 0
+        self.exhausted = 0  # secured frames not sent: the sender's freshness is used up
 
     def _sender(self, codec: FrameCodec) -> tuple[int, SecOcSender] | None:
         if self.secoc is None or codec.name not in self.secoc.messages:
@@ -82,7 +85,8 @@ class TxPort:
         if s is None:
             assert self._auth is not None
             sec = self.db.get_message_by_name(codec.name + SECURED_SUFFIX)
-            s = (sec.frame_id, SecOcSender(self._auth, codec.data_id))
+            s = (sec.frame_id, SecOcSender(self._auth, codec.data_id, self._trip,
+                                            self.secoc.trip_store.next_trip))
             self._senders[codec.frame_id] = s
         return s
 
@@ -93,7 +97,11 @@ class TxPort:
             self.bus.send(frame(codec.frame_id, data))
         else:
             sec_id, tx = s
-            self.bus.send(frame(sec_id, tx.secure(data), is_fd=True))
-            if tx.sync_due():
+            if tx.sync_due():  # before the frame: the first frame of a trip is then accepted
                 self.bus.send(frame(self._sync_id, tx.sync(), is_fd=True))
+            secured = tx.secure(data)
+            if secured is None:  # FRESHNESS_EXHAUSTED: nothing goes out
+                self.exhausted += 1
+                return
+            self.bus.send(frame(sec_id, secured, is_fd=True))
         self.sent += 1
