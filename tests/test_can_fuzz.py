@@ -103,6 +103,8 @@ def test_hostile_traffic_fixed_seed(authenticated: bool) -> None:
     secoc = SecOcConfig(bytes(range(16))) if authenticated else None
     r = fuzz(2500, seed=11, secoc=secoc)
     assert r["frames"] >= 2500 and r["ecu_frames_checked"] > 0
-    assert r["ecu_unknown_id"] > 0 and r["ecu_out_of_range"] > 0
+    # with a key every message the ECU receives is authenticated (the rack feedback too), so no
+    # unauthenticated frame reaches the range check: out-of-range values only on classic CAN
+    assert r["ecu_unknown_id"] > 0 and (authenticated or r["ecu_out_of_range"] > 0)
     if authenticated:
         assert r["ecu_auth_failed"] > 0

@@ -1,10 +1,10 @@
 """SecOC-style authentication of the safety-relevant frames: truncated AES-CMAC plus freshness.
 
-Authenticated messages (``AUTHENTICATED``: the road-wheel command, the handwheel and the vehicle
-motion) travel as CAN FD frames of 12 bytes on their own identifier (the DBC's ``...Sec``
-message, ``SecOCPlainMessage`` names the plain one): bytes 0..7 are the E2E-protected payload of
-the plain message, byte 8 the 8 low bits of the freshness value, bytes 9..11 the 24 most
-significant bits of
+Authenticated messages (``AUTHENTICATED``: the road-wheel command, the handwheel, the vehicle
+motion and the rack feedback) travel as CAN FD frames of 12 bytes on their own identifier (the
+DBC's ``...Sec`` message, ``SecOCPlainMessage`` names the plain one): bytes 0..7 are the
+E2E-protected payload of the plain message, byte 8 the 8 low bits of the freshness value,
+bytes 9..11 the 24 most significant bits of
 
     MAC = AES-CMAC(key, data ID (2 bytes) || payload (8 bytes) || trip (3 bytes) || FV (4 bytes))
 
@@ -61,7 +61,9 @@ SYNC_EVERY = 50  # frames between two sync frames of one message (1 s at 20 ms)
 MAC_FAILURE_WINDOW = 50  # secured frames and syncs (of one message) the MAC-failure count looks at
 MAC_FAILURE_LIMIT = 5  # MAC failures in that window that raise ``SecOcReceiver.mac_alarm``
 MSG_SYNC = "SBW_SecOcSync"
-AUTHENTICATED = ("SBW_RoadWheelCmd", "SBW_Handwheel", "SBW_VehicleMotion")
+AUTHENTICATED = (
+    "SBW_RoadWheelCmd", "SBW_Handwheel", "SBW_VehicleMotion", "SBW_RackFeedback",
+)
 SECURED_SUFFIX = "Sec"
 FRESHNESS_EXHAUSTED = "freshness_exhausted"  # named sender state: last trip used up, silent
 
