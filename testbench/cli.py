@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--can-key-env", default=None,
                      help="authenticated CAN frames: environment variable holding the SecOC key")
     run.add_argument("--can-key-file", default=None,
-                     help="authenticated CAN frames: SecOC key file (16 bytes or 32 hex digits)")
+                     help="authenticated CAN frames: SecOC key file (32 hex digits)")
     run.add_argument("--deadline-ms", type=float, default=None,
                      help="compute budget of one controller step [ms] (0: none; default: none "
                           "in lockstep, the controller's own, DasSettings.deadline, with "

@@ -36,14 +36,15 @@ def test_aes_cmac_known_answer_and_layout() -> None:
 
 def test_key_from_file_and_environment(tmp_path, monkeypatch) -> None:
     raw = tmp_path / "k.bin"
-    raw.write_bytes(TEST_KEY)
+    raw.write_bytes(TEST_KEY)  # raw binary key files are refused (tests/test_secoc_key.py)
     hexf = tmp_path / "k.hex"
     hexf.write_text(TEST_KEY.hex().upper() + "\n")
     monkeypatch.setenv("SBW_KEY", TEST_KEY.hex())
-    assert load_key(raw) == load_key(hexf) == load_key(env="SBW_KEY") == TEST_KEY
+    assert load_key(hexf) == load_key(env="SBW_KEY") == TEST_KEY
     bad = tmp_path / "bad"
     bad.write_text("xyz")
-    for kw in ({"path": bad}, {"path": tmp_path / "none"}, {"env": "SBW_NO_SUCH_KEY"}, {}):
+    for kw in ({"path": bad}, {"path": raw}, {"path": tmp_path / "none"},
+               {"env": "SBW_NO_SUCH_KEY"}, {}):
         with pytest.raises(ValueError):
             load_key(**kw)
 

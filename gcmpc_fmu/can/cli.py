@@ -2,14 +2,17 @@
 
     gcmpc-ecu --interface socketcan --channel vcan0 [--controller gcmpc] [--trigger timer|rx]
               [--duration S] [--log-dir DIR] [--period 0.02]
-              [--key-file PATH | --key-env NAME]
+              [--key-file PATH | --key-env NAME] [--trip-file PATH]
 
 ``--trigger timer`` (default) runs the 20 ms wall-clock cycle (real-time mode of the bench);
 ``--trigger rx`` runs one cycle per received handwheel frame (lockstep with an external bench).
 ``--key-file`` / ``--key-env`` switch on the SecOC-style authentication (the key from a file or
 an environment variable, see :func:`gcmpc_fmu.can.secoc.load_key`); without them the ECU talks
-classic CAN without authentication. Prints ``gcmpc-ecu: ready ...`` once it listens, and a
-one-line summary (cycles, deadline share, mode, receive counters) at the end.
+classic CAN without authentication. ``--trip-file`` keeps the ECU's SecOC trip counter between
+starts (see :class:`gcmpc_fmu.can.secoc.FileTripStore`); without it a restarted ECU begins at
+trip 1 again and its commands are refused by a rack that is still running. Prints
+``gcmpc-ecu: ready ...`` once it listens, and a one-line summary (cycles, deadline share, mode,
+receive counters) at the end.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 
 from gcmpc_fmu.can.buslog import BusRecorder
 from gcmpc_fmu.can.ecu import EcuConfig, EcuNode
-from gcmpc_fmu.can.secoc import SecOcConfig, load_key
+from gcmpc_fmu.can.secoc import FileTripStore, SecOcConfig, load_key
 from gcmpc_fmu.can.transport import BusConfig, make_bus
 from gcmpc_fmu.controllers import (
     available_controllers,
@@ -54,9 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", type=Path, default=None, help="record sbw-ecu.log / .blf here")
     key = p.add_mutually_exclusive_group()
     key.add_argument("--key-file", type=Path, default=None,
-                     help="SecOC key file (16 bytes or 32 hex digits): authenticated frames")
+                     help="SecOC key file (32 hex digits): authenticated frames")
     key.add_argument("--key-env", default=None,
                      help="environment variable holding the SecOC key (32 hex digits)")
+    p.add_argument("--trip-file", type=Path, default=None,
+                   help="file keeping the SecOC trip counter across restarts (with a key)")
     return p
 
 
@@ -80,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     secoc = None
     if args.key_file is not None or args.key_env is not None:
         try:
-            secoc = SecOcConfig(load_key(args.key_file, args.key_env))
+            key = load_key(args.key_file, args.key_env)
+            secoc = (SecOcConfig(key, trip_store=FileTripStore(args.trip_file))
+                     if args.trip_file is not None else SecOcConfig(key))
         except ValueError as exc:
             print(f"gcmpc-ecu: {exc}", file=sys.stderr)
             return 2

@@ -30,9 +30,10 @@ reaches 2**32 - 1 the sender takes a new trip; when the trips are used up it goe
 (``FRESHNESS_EXHAUSTED``). A frame that would need an FV past 2**32 - 1 is refused and counted
 (``exhausted``): nothing in the receive path raises.
 
-The 16-byte key comes from a file (16 raw bytes, or 32 hex digits) or an environment variable
-(32 hex digits) named on the command line (:func:`load_key`); tests use a test key. Classic CAN
-without authentication stays selectable (no key: 8-byte frames on the plain identifiers).
+The 16-byte key is 32 hex digits (whitespace ignored; nothing else, raw binary files are
+refused) in a file or an environment variable named on the command line (:func:`load_key`);
+tests use a test key. Classic CAN without authentication stays selectable (no key: 8-byte
+frames on the plain identifiers).
 """
 
 from __future__ import annotations
@@ -69,7 +70,9 @@ FRESHNESS_EXHAUSTED = "freshness_exhausted"  # named sender state: last trip use
 
 
 def load_key(path: str | Path | None = None, env: str | None = None) -> bytes:
-    """The 16-byte AES key from ``path`` (raw or hex) or the environment variable ``env`` (hex)."""
+    """The 16-byte AES key as 32 hex digits (whitespace ignored) in the file ``path`` or the
+    environment variable ``env``. Raw binary key files are refused: a 16-byte file could just as
+    well be a truncated hex key (16 of the 32 digits), and would then silently be a wrong key."""
     if (path is None) == (env is None):
         raise ValueError("give exactly one of a key file or a key environment variable")
     if path is not None:
@@ -77,9 +80,11 @@ def load_key(path: str | Path | None = None, env: str | None = None) -> bytes:
         if not p.is_file():
             raise ValueError(f"SecOC key file not found: {p}")
         raw = p.read_bytes()
-        if len(raw) == KEY_BYTES:
-            return raw
-        text = raw.decode("ascii", errors="replace")
+        try:
+            text = raw.decode("ascii")
+        except UnicodeDecodeError:
+            raise ValueError(f"SecOC key file {p} is not hex text (binary, {len(raw)} bytes): "
+                             f"the key file must hold 32 hex digits") from None
         where = str(p)
     else:
         assert env is not None
@@ -87,8 +92,10 @@ def load_key(path: str | Path | None = None, env: str | None = None) -> bytes:
             raise ValueError(f"SecOC key environment variable {env!r} is not set")
         text, where = os.environ[env], f"${env}"
     hexd = re.sub(r"\s+", "", text)
-    if not re.fullmatch(r"[0-9a-fA-F]{32}", hexd):
-        raise ValueError(f"SecOC key in {where} must be 16 raw bytes or 32 hex digits")
+    if not re.fullmatch(r"[0-9a-fA-F]*", hexd):
+        raise ValueError(f"SecOC key in {where} must be 32 hex digits (found non-hex characters)")
+    if len(hexd) != 2 * KEY_BYTES:
+        raise ValueError(f"SecOC key in {where} must be 32 hex digits, found {len(hexd)}")
     return bytes.fromhex(hexd)
 
 
