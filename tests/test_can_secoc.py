@@ -26,23 +26,25 @@ def test_aes_cmac_known_answer_and_layout() -> None:
     c = cmac.CMAC(algorithms.AES(TEST_KEY))
     c.update(bytes.fromhex("6bc1bee22e409f96e93d7e117393172a"))
     assert c.finalize().hex() == "070a16b46b4d4144f79bdd9dd04a287c"
-    # the MAC input: data ID (big endian), payload, FV (big endian), truncated to 24 bits
+    # the MAC input: data ID (big endian), payload, trip counter (3 bytes) and message counter
+    # (4 bytes), big endian, truncated to 24 bits
     payload = bytes(range(8))
     c = cmac.CMAC(algorithms.AES(TEST_KEY))
-    c.update(bytes([0x01, 0xA0]) + payload + (1234).to_bytes(4, "big"))
-    assert Authenticator(TEST_KEY).mac(DID, payload, 1234) == c.finalize()[:3]
+    c.update(bytes([0x01, 0xA0]) + payload + (7).to_bytes(3, "big") + (1234).to_bytes(4, "big"))
+    assert Authenticator(TEST_KEY).mac(DID, payload, 1234, trip=7) == c.finalize()[:3]
 
 
 def test_key_from_file_and_environment(tmp_path, monkeypatch) -> None:
     raw = tmp_path / "k.bin"
-    raw.write_bytes(TEST_KEY)
+    raw.write_bytes(TEST_KEY)  # raw binary key files are refused (tests/test_secoc_key.py)
     hexf = tmp_path / "k.hex"
     hexf.write_text(TEST_KEY.hex().upper() + "\n")
     monkeypatch.setenv("SBW_KEY", TEST_KEY.hex())
-    assert load_key(raw) == load_key(hexf) == load_key(env="SBW_KEY") == TEST_KEY
+    assert load_key(hexf) == load_key(env="SBW_KEY") == TEST_KEY
     bad = tmp_path / "bad"
     bad.write_text("xyz")
-    for kw in ({"path": bad}, {"path": tmp_path / "none"}, {"env": "SBW_NO_SUCH_KEY"}, {}):
+    for kw in ({"path": bad}, {"path": raw}, {"path": tmp_path / "none"},
+               {"env": "SBW_NO_SUCH_KEY"}, {}):
         with pytest.raises(ValueError):
             load_key(**kw)
 
