@@ -36,7 +36,8 @@ A command frame the ECU receives was sent by someone else (python-can and Socket
 node's own frames back): it is counted and flagged (``St_SecondSender`` for
 ``second_sender_hold`` cycles); the rack's own monitor latches such a sender off.
 A controller that raises or returns NaN gives the ``ENVELOPE_CLAMP`` command for that cycle
-(solver status "fallback"); the node never stops on bad input.
+(solver status "fallback", ``St_SafeState`` EnvelopeClamp for the cycle, counted in
+``stats.safe_states`` and ``stats.fallback_cycles``); the node never stops on bad input.
 """
 
 from __future__ import annotations
@@ -146,6 +147,7 @@ class EcuStats:
     max_prediction_age: int = 0
     handwheel_held_cycles: int = 0
     feedback_stale_cycles: int = 0
+    fallback_cycles: int = 0  # controller raised / returned NaN: EnvelopeClamp for the cycle
 
     def as_dict(self) -> dict[str, object]:
         return {"cycles": dict(self.cycles), "episodes": dict(self.episodes),
@@ -153,7 +155,8 @@ class EcuStats:
                 "predicted_cycles": self.predicted_cycles,
                 "max_prediction_age": self.max_prediction_age,
                 "handwheel_held_cycles": self.handwheel_held_cycles,
-                "feedback_stale_cycles": self.feedback_stale_cycles}
+                "feedback_stale_cycles": self.feedback_stale_cycles,
+                "fallback_cycles": self.fallback_cycles}
 
 
 @dataclass
@@ -288,9 +291,6 @@ class EcuNode:
         st.cycles[name] = st.cycles.get(name, 0) + 1
         if mode != prev_mode:
             st.episodes[name] = st.episodes.get(name, 0) + 1
-        if safe != _S_NONE:
-            sname = _SAFE_NAME[safe]
-            st.safe_states[sname] = st.safe_states.get(sname, 0) + 1
 
         delta_driver = (math.radians(self._hw_data["Hw_DriverRwaReq"])
                         if self._hw_data is not None else math.nan)
@@ -327,9 +327,11 @@ class EcuNode:
             except Exception:  # a controller bug must not stop the ECU
                 self.controller_errors += 1
                 target, solver = math.nan, "fallback"
-            if not math.isfinite(target):  # the clamp safe state for this cycle
+            if not math.isfinite(target):  # the clamp safe state for this cycle, reported
                 target = self._clamp(delta_driver, env())
                 vx_rate = math.inf
+                safe = _S_ENVELOPE_CLAMP
+                st.fallback_cycles += 1
         else:
             self._controller_on = False
             if mode == _M_INIT:
@@ -341,6 +343,9 @@ class EcuNode:
             else:  # HOLD_COMMAND
                 target = self._clamp(self._prev_cmd or 0.0, env())
                 vx_rate = math.inf
+        if safe != _S_NONE:  # the safe state of this cycle (a controller fallback included)
+            sname = _SAFE_NAME[safe]
+            st.safe_states[sname] = st.safe_states.get(sname, 0) + 1
         if mode == _M_INIT:
             res_delta, rate_lim, ang_lim = target, False, False
             if abs(res_delta) > cfg.monitor.angle_max:
