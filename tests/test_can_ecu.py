@@ -241,7 +241,8 @@ def test_lost_motion_is_predicted_then_the_envelope_clamp(h: Harness) -> None:
         h.cycle()
         assert h.mode == EcuMode.DEGRADED and h.out[MSG_STATUS]["St_Predicted"] == 1
         assert h.ecu.predictor.age == k + 1
-    env = math.degrees(envelope_angle(h.ecu.vehicle, h.ecu.box, 20.0))
+    # past the motion window the smallest envelope (speed unknown: the 40 m/s one), as the rack
+    env = math.degrees(envelope_angle(h.ecu.vehicle, h.ecu.box, math.inf))
     assert env < 10.0  # the driver asks for more than the steady-state envelope
     seen = []
     for _ in range(200):

@@ -14,7 +14,7 @@ import math
 import pytest
 from test_can_ecu import PERIOD, Harness
 
-from gcmpc_fmu.can.dbc import MSG_STATUS
+from gcmpc_fmu.can.dbc import MSG_HANDWHEEL, MSG_MOTION, MSG_STATUS
 from gcmpc_fmu.can.ecu import EcuMode, SafeState
 from gcmpc_fmu.can.safe_state import envelope_angle
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
@@ -79,5 +79,63 @@ def test_controller_fallback_clips_at_the_slowest_rate_and_is_reported(failure: 
         assert steps[0] == pytest.approx(step, abs=TOL)  # ... and not slower
         assert h.ecu.stats.safe_states == {"ENVELOPE_CLAMP": n}
         assert h.ecu.stats.fallback_cycles == n
+    finally:
+        h.close()
+
+
+def test_envelope_clamp_after_motion_loss_uses_the_smallest_envelope() -> None:
+    # the review's r7 reproducer: motion lost at 10 m/s, the driver asks 20 deg. The last speed
+    # allows 12.84 deg; past the motion window the ECU uses the smallest envelope (1.13 deg, the
+    # 40 m/s one), as the rack does for the same loss
+    h = Harness()
+    try:
+        for _ in range(3):
+            h.inputs(0.0, vx=10.0)
+            h.cycle()
+        seen = []
+        for _ in range(300):  # 6 s
+            h.inputs(20.0, vx=10.0, skip=(MSG_MOTION,))
+            h.cycle()
+            if h.out[MSG_STATUS]["St_SafeState"] == SafeState.ENVELOPE_CLAMP:
+                seen.append(h.cmd_deg)
+        smallest = _env_deg(h, math.inf)
+        assert smallest == pytest.approx(_env_deg(h, 40.0)) and smallest < _env_deg(h, 10.0)
+        assert seen and h.mode == EcuMode.FAULT
+        assert max(abs(c) for c in seen[40:]) <= smallest + TOL
+        assert seen[-1] == pytest.approx(smallest, abs=TOL)
+        steps = [abs(b - a) for a, b in itertools.pairwise(seen)]
+        assert max(steps) <= _slowest_step_deg(h) + TOL
+    finally:
+        h.close()
+
+
+def test_hold_command_clips_at_the_slowest_rate() -> None:
+    # 10 m/s, the command at 6 deg (inside the 12.84 deg envelope there); the handwheel lost
+    # (HoldDriverRequest keeps 6 deg), then the motion too: HoldCommand clips the held 6 deg to
+    # the smallest envelope (1.13 deg), moving there at the slowest rate (0.7 deg per cycle)
+    h = Harness()
+    try:
+        for _ in range(12):
+            h.inputs(6.0, vx=10.0)
+            h.cycle()
+        assert h.mode == EcuMode.ACTIVE and h.cmd_deg == pytest.approx(6.0)
+        for _ in range(h.config.handwheel_hold_cycles + 2):
+            h.inputs(vx=10.0, skip=(MSG_HANDWHEEL,))
+            h.cycle()
+        assert h.out[MSG_STATUS]["St_SafeState"] == SafeState.HOLD_DRIVER_REQUEST
+        assert h.cmd_deg == pytest.approx(6.0)
+        seen = [h.cmd_deg]
+        for _ in range(h.config.motion_fresh_cycles + 30):
+            h.inputs(skip=(MSG_MOTION, MSG_HANDWHEEL))
+            h.cycle()
+            if h.out[MSG_STATUS]["St_SafeState"] == SafeState.HOLD_COMMAND:
+                seen.append(h.cmd_deg)
+        assert h.out[MSG_STATUS]["St_SafeState"] == SafeState.HOLD_COMMAND
+        step = _slowest_step_deg(h)
+        smallest = _env_deg(h, math.inf)
+        assert seen[-1] == pytest.approx(smallest, abs=TOL)  # clipped
+        steps = [abs(b - a) for a, b in itertools.pairwise(seen)]
+        assert max(steps) <= step + TOL  # at the slowest rate
+        assert max(steps) == pytest.approx(step, abs=TOL)
     finally:
         h.close()

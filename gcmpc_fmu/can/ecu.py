@@ -296,11 +296,15 @@ class EcuNode:
                         if self._hw_data is not None else math.nan)
         if self._prev_cmd is None and fb.seen is not None:  # start from the rack's angle
             self._prev_cmd = math.radians(fb.seen.signals["Fb_RoadWheelAngle"])
-        vx_last = self.predictor.vx if mot_age is not None else math.inf  # inf: slowest rate
-        vx_rate = vx_last if mot_age == 0 else math.inf
+        # the speed of the envelope angle [m/s]: the usable or predicted one while the motion is
+        # inside its window; past it (EnvelopeClamp, HoldCommand) inf, i.e. the smallest
+        # envelope (the 40 m/s one), as the rack does for the same loss: the car may have sped
+        # up since the last frame
+        vx_env = self.predictor.vx if mot_ok else math.inf
+        vx_rate = vx_env if mot_age == 0 else math.inf  # inf: the slowest rate of the table
 
         def env() -> float:  # the steady-state envelope angle (only the safe states need it)
-            return envelope_angle(self.vehicle, self.box, vx_last, cfg.monitor.angle_max)
+            return envelope_angle(self.vehicle, self.box, vx_env, cfg.monitor.angle_max)
 
         ctrl: SteeringCommand | None = None
         solver = "none"
