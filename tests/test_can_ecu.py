@@ -139,10 +139,12 @@ def test_init_then_active_passes_the_driver_request(h: Harness) -> None:
 
 
 def test_rate_limiter_starts_from_the_racks_angle(h: Harness) -> None:
+    # 5 m/s: 20 deg is inside the rack's range and the envelope of the driver's 0 deg, so the
+    # feedback is consistent (tests/test_can_ecu_start.py: when it is not)
     for _ in range(2):
-        h.inputs(0.0, vx=30.0, actual_deg=20.0)
+        h.inputs(0.0, vx=5.0, actual_deg=20.0)
         h.cycle()
-    step = math.degrees(h.ecu.monitor.rate_limit(30.0) * PERIOD)
+    step = math.degrees(h.ecu.monitor.rate_limit(5.0) * PERIOD)
     assert h.mode == EcuMode.ACTIVE
     assert h.cmd_deg == pytest.approx(20.0 - step, abs=0.006)  # not a jump from 0 or to 0
 

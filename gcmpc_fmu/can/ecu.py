@@ -9,7 +9,8 @@ Every cycle (20 ms) :meth:`EcuNode.step`:
    frame of each input (handwheel, vehicle motion, rack feedback):
 
    * ``INIT``: the handwheel or the motion has never been usable. Command = the rack's measured
-     angle (the rack does not apply Init commands).
+     angle from a usable, consistent feedback frame, else the last Init command (the rack does
+     not apply Init commands; the rate limiter never starts from them).
    * ``ACTIVE``: handwheel and motion usable this cycle (after a Fault: for ``recover_cycles``
      cycles in a row). Command = the controller's output through the safety monitor.
    * ``DEGRADED``: the controller keeps running, on inputs that are not this cycle's: a lost
@@ -23,14 +24,21 @@ Every cycle (20 ms) :meth:`EcuNode.step`:
    * ``FAULT``: an input older than its window; the safe state (:data:`SafeState`) is
      ``HOLD_DRIVER_REQUEST`` (handwheel lost, motion usable or predicted: the controller keeps
      the envelope on the last driver request), ``ENVELOPE_CLAMP`` (motion lost: controller off,
-     the driver's request clipped to the steady-state envelope angle of the last usable speed,
-     :func:`~gcmpc_fmu.can.safe_state.envelope_angle`, at the slowest rate of the table) or
+     the driver's request clipped to the smallest steady-state envelope angle,
+     :func:`~gcmpc_fmu.can.safe_state.envelope_angle` of an unknown speed = that of 40 m/s: the
+     car may have sped up since its last motion frame, and the rack does the same; at the
+     slowest rate of the table) or
      ``HOLD_COMMAND`` (both lost: the last command clipped to that angle). The driver's raw
      request is never passed through.
 3. applies :class:`~gcmpc_fmu.can.monitor.AngleRateMonitor` to every command (absolute limit,
-   speed-dependent rate limit from the last command sent, or at start from the rack's measured
-   angle; NaN never passed on) and sends ``SBW_RoadWheelCmd`` and ``SBW_EcuStatus`` (and
-   ``SBW_EcuDiag`` every ``diag_every`` cycles) through the clamping codec.
+   speed-dependent rate limit from the last command sent; NaN never passed on). At the first
+   cycle after Init the limiter starts from the rack's angle only when its feedback frame is
+   usable (E2E valid, at most ``feedback_fresh_cycles`` old, a rack status that measures) and
+   consistent (inside the rack's angle limit at the speed and inside the envelope angle of the
+   driver's request), otherwise from the driver's request clipped to the envelope angle: one
+   CRC-correct frame (``RxChannel.seen``) is not evidence of the rack's angle;
+4. sends ``SBW_RoadWheelCmd`` and ``SBW_EcuStatus`` (and ``SBW_EcuDiag`` every ``diag_every``
+   cycles) through the clamping codec.
 
 A command frame the ECU receives was sent by someone else (python-can and SocketCAN do not loop a
 node's own frames back): it is counted and flagged (``St_SecondSender`` for
@@ -54,7 +62,7 @@ from typing import Any
 import can
 from cantools.database.can import Database
 
-from gcmpc_fmu import status
+from gcmpc_fmu import status, steering_limits
 from gcmpc_fmu.can.dbc import (
     MSG_CMD,
     MSG_DIAG,
@@ -76,7 +84,7 @@ from gcmpc_fmu.can.realtime import (
     realtime_process,
     restore_thread_priority,
 )
-from gcmpc_fmu.can.rx import Inbox
+from gcmpc_fmu.can.rx import Inbox, RxChannel
 from gcmpc_fmu.can.safe_state import envelope_angle
 from gcmpc_fmu.can.secoc import SecOcConfig
 from gcmpc_fmu.can.tx import TxPort
@@ -98,6 +106,10 @@ _M_INIT, _M_ACTIVE, _M_DEGRADED, _M_FAULT = (EcuMode[n] for n in ("INIT", "ACTIV
                                                                   "FAULT"))
 _S_NONE, _S_HOLD_DRIVER_REQUEST, _S_ENVELOPE_CLAMP, _S_HOLD_COMMAND = (
     SafeState[n] for n in ("NONE", "HOLD_DRIVER_REQUEST", "ENVELOPE_CLAMP", "HOLD_COMMAND"))
+# rack rules in which its feedback angle is a measurement the ECU may start from
+_RackStatus = choices_enum("RackStatus", MSG_FEEDBACK, "Fb_Status")
+_FB_STATUS_OK = frozenset(int(_RackStatus[n]) for n in ("FOLLOW_COMMAND", "HOLD_LAST",
+                                                        "FOLLOW_HANDWHEEL", "NO_COMMAND"))
 _MODE_NAME = {m: m.name for m in EcuMode}  # member -> name, for the per-cycle counts
 _SAFE_NAME = {m: m.name for m in SafeState}
 
@@ -223,6 +235,8 @@ class EcuNode:
         self._usable_run = 0
         self._controller_on = False
         self._second_sender_left = 0
+        self._started = False  # the first non-Init cycle has set the rate limiter's reference
+        self.start_source = ""  # where it came from: "feedback" (the rack) or "driver"
         self._last_solver = "none"
         self.last: EcuOutput | None = None
 
@@ -294,14 +308,16 @@ class EcuNode:
 
         delta_driver = (math.radians(self._hw_data["Hw_DriverRwaReq"])
                         if self._hw_data is not None else math.nan)
-        if self._prev_cmd is None and fb.seen is not None:  # start from the rack's angle
-            self._prev_cmd = math.radians(fb.seen.signals["Fb_RoadWheelAngle"])
         # the speed of the envelope angle [m/s]: the usable or predicted one while the motion is
         # inside its window; past it (EnvelopeClamp, HoldCommand) inf, i.e. the smallest
         # envelope (the 40 m/s one), as the rack does for the same loss: the car may have sped
         # up since the last frame
         vx_env = self.predictor.vx if mot_ok else math.inf
         vx_rate = vx_env if mot_age == 0 else math.inf  # inf: the slowest rate of the table
+        if mode != _M_INIT and not self._started:
+            # the rate limiter's first reference: never the Init command (an unchecked frame)
+            self._prev_cmd = self._start_angle(fb, delta_driver, vx_env)
+            self._started = True
 
         def env() -> float:  # the steady-state envelope angle (only the safe states need it)
             return envelope_angle(self.vehicle, self.box, vx_env, cfg.monitor.angle_max)
@@ -338,9 +354,10 @@ class EcuNode:
                 st.fallback_cycles += 1
         else:
             self._controller_on = False
-            if mode == _M_INIT:
-                target = (math.radians(fb.seen.signals["Fb_RoadWheelAngle"])
-                          if fb.seen is not None else (self._prev_cmd or 0.0))
+            if mode == _M_INIT:  # not applied by the rack: its consistent angle, else held
+                fb_angle = self._consistent_feedback(
+                    fb, delta_driver, self.predictor.vx if mot_age is not None else math.inf)
+                target = fb_angle if fb_angle is not None else (self._prev_cmd or 0.0)
             elif safe == _S_ENVELOPE_CLAMP:
                 target = self._clamp(delta_driver, env())
                 vx_rate = math.inf
@@ -390,6 +407,46 @@ class EcuNode:
                         int(safe), predicted)
         self.last = out
         return out
+
+    def _feedback_angle(self, fb: RxChannel) -> float | None:
+        """The rack's measured angle [rad] from a usable feedback frame (E2E valid, at most
+        ``feedback_fresh_cycles`` old, a status in which the rack measures and follows a rule),
+        None otherwise. ``fb.seen`` (CRC-correct, usable or not) is never used."""
+        if not fb.valid or fb.age is None or fb.age > self.config.feedback_fresh_cycles:
+            return None
+        assert fb.last is not None
+        s = fb.last.signals
+        if int(s["Fb_Status"]) not in _FB_STATUS_OK:
+            return None
+        return math.radians(s["Fb_RoadWheelAngle"])
+
+    def _consistent_feedback(self, fb: RxChannel, delta_driver: float,
+                             vx: float) -> float | None:
+        """The usable feedback angle [rad] (:meth:`_feedback_angle`) when it is consistent:
+        within the rack's angle limit at ``vx`` [m/s] (inf: unknown, the smallest limit;
+        :func:`~gcmpc_fmu.steering_limits.angle_limit`) and, when the driver's request [rad]
+        is known, within the steady-state envelope angle at ``vx`` of it. None otherwise."""
+        a = self._feedback_angle(fb)
+        if a is None or abs(a) > steering_limits.angle_limit(vx):
+            return None
+        if math.isfinite(delta_driver) and abs(a - delta_driver) > envelope_angle(
+                self.vehicle, self.box, vx, self.config.monitor.angle_max):
+            return None
+        return a
+
+    def _start_angle(self, fb: RxChannel, delta_driver: float, vx: float) -> float:
+        """The rate limiter's reference [rad] at the first cycle after Init: the rack's angle
+        when its feedback is usable and consistent (:meth:`_consistent_feedback`), otherwise
+        (no feedback, a spoofed or wrong frame) the driver's request clipped to the envelope
+        angle at ``vx`` [m/s], the EnvelopeClamp command; the first command is rate limited
+        from there."""
+        a = self._consistent_feedback(fb, delta_driver, vx)
+        if a is not None:
+            self.start_source = "feedback"
+            return a
+        self.start_source = "driver"
+        return self._clamp(delta_driver, envelope_angle(self.vehicle, self.box, vx,
+                                                        self.config.monitor.angle_max))
 
     @staticmethod
     def _clamp(delta: float, limit: float) -> float:
