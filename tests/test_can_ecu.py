@@ -139,10 +139,12 @@ def test_init_then_active_passes_the_driver_request(h: Harness) -> None:
 
 
 def test_rate_limiter_starts_from_the_racks_angle(h: Harness) -> None:
+    # 5 m/s: 20 deg is inside the rack's range and the envelope of the driver's 0 deg, so the
+    # feedback is consistent (tests/test_can_ecu_start.py: when it is not)
     for _ in range(2):
-        h.inputs(0.0, vx=30.0, actual_deg=20.0)
+        h.inputs(0.0, vx=5.0, actual_deg=20.0)
         h.cycle()
-    step = math.degrees(h.ecu.monitor.rate_limit(30.0) * PERIOD)
+    step = math.degrees(h.ecu.monitor.rate_limit(5.0) * PERIOD)
     assert h.mode == EcuMode.ACTIVE
     assert h.cmd_deg == pytest.approx(20.0 - step, abs=0.006)  # not a jump from 0 or to 0
 
@@ -241,7 +243,8 @@ def test_lost_motion_is_predicted_then_the_envelope_clamp(h: Harness) -> None:
         h.cycle()
         assert h.mode == EcuMode.DEGRADED and h.out[MSG_STATUS]["St_Predicted"] == 1
         assert h.ecu.predictor.age == k + 1
-    env = math.degrees(envelope_angle(h.ecu.vehicle, h.ecu.box, 20.0))
+    # past the motion window the smallest envelope (speed unknown: the 40 m/s one), as the rack
+    env = math.degrees(envelope_angle(h.ecu.vehicle, h.ecu.box, math.inf))
     assert env < 10.0  # the driver asks for more than the steady-state envelope
     seen = []
     for _ in range(200):
