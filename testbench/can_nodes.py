@@ -21,7 +21,10 @@ last usable, non-Init command in rack cycles (:data:`RackStatus`, from the DBC v
   :meth:`RackActuator.reset_latch`; the rack follows the handwheel as when the ECU is silent.
   With authentication only verified frames are evidence (a sender holding the key): frames that
   fail verification cannot steer, are counted (``auth_refused``) and do not cost the assistance;
-* ``FAULT`` (no usable handwheel either, when the rule needs it): hold the applied angle.
+* ``FAULT`` (no usable handwheel either, when the rule needs it: none for ``hold_cycles``,
+  E2E invalid, or the newest frame reports its own sensor failed, ``Hw_SensorOk`` = 0): hold
+  the applied angle, bounded by the envelope angle at the rack's own speed (a rack outside it,
+  because the speed rose, comes back at the rate limit; never toward the failed sensor's value).
 
 The rack's monitor bounds every applied angle by the speed-dependent angle and rate limits of
 :mod:`gcmpc_fmu.steering_limits` at the speed of the motion frames the rack receives itself (no
@@ -259,15 +262,18 @@ class RackActuator:
             self.status = RackStatus.FOLLOW_COMMAND
         elif self.latched or (self.command_age is not None
                               and self.command_age > self.hold_cycles):
-            if hw.fresh or (hw.valid and hw.age is not None and hw.age <= self.hold_cycles):
-                assert hw.last is not None
+            env = envelope_angle(self.vehicle, self.box, vx, steering_limits.ANGLE_MAX)
+            if (hw.fresh or (hw.valid and hw.age is not None and hw.age <= self.hold_cycles)) \
+                    and hw.last is not None and hw.last.signals["Hw_SensorOk"]:
                 req = math.radians(hw.last.signals["Hw_DriverRwaReq"])
-                env = envelope_angle(self.vehicle, self.box, vx, steering_limits.ANGLE_MAX)
                 target = min(max(req, -env), env)
                 self.status = (RackStatus.SECOND_SENDER_LATCHED if self.latched
                                else RackStatus.FOLLOW_HANDWHEEL)
             else:
-                target = None
+                # no usable driver request (lost, invalid, or its own sensor reports a
+                # failure): hold the applied angle, never beyond the envelope angle at the
+                # rack's own speed (reached at the rate limit if the speed rises)
+                target = None if start is None else min(max(start, -env), env)
                 self.status = RackStatus.FAULT
         elif self.command_age is not None:
             target = None

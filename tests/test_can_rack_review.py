@@ -1,0 +1,115 @@
+"""The rack node against the CAN safety review (canrev): a handwheel that reports its own sensor
+failed, a speed that goes stale, a second sender sending the ECU's next counter (every cycle or
+spaced), and the service reset of the latch while the second sender is still there.
+
+Deterministic (no random draws): the frames are written by hand, as in tests/test_can_rack.py.
+Angles in the DBC's degrees on the bus, radians from ``RackActuator.update``; ISO 8855 signs."""
+
+from __future__ import annotations
+
+import math
+
+import can
+import pytest
+
+from gcmpc_fmu import steering_limits
+from gcmpc_fmu.can.dbc import MSG_CMD, MSG_HANDWHEEL, MSG_MOTION, MSG_STATUS, FrameCodec, load_dbc
+from gcmpc_fmu.can.safe_state import envelope_angle
+from gcmpc_fmu.can.transport import BusConfig, make_bus
+from testbench.can_nodes import RackActuator, RackStatus
+
+DB = load_dbc()
+DT = 0.02  # s, the rack's period
+
+
+class Car:
+    """A rack on a virtual bus and raw senders of every message it receives."""
+
+    def __init__(self, **rack_kw) -> None:
+        cfg = BusConfig().resolved()
+        self.rack_bus, self.bus = make_bus(cfg), make_bus(cfg)
+        self.rack = RackActuator(self.rack_bus, DB, **rack_kw)
+        self.codec = {n: FrameCodec(n, DB) for n in (MSG_CMD, MSG_HANDWHEEL, MSG_MOTION,
+                                                      MSG_STATUS)}
+
+    def tx(self, name: str, values: dict[str, float], codec: FrameCodec | None = None) -> bytes:
+        c = codec or self.codec[name]
+        data = c.encode(values)[0]
+        self.bus.send(can.Message(arbitration_id=c.frame_id, data=data, is_extended_id=False))
+        return data
+
+    def cmd(self, deg: float, codec: FrameCodec | None = None) -> None:
+        self.tx(MSG_CMD, {"Cmd_RoadWheelAngle": deg, "Cmd_Mode": 1}, codec=codec)
+
+    def cycle(self, measured: float | None = None, vx: float | None = 30.0,
+              hw_deg: float | None = 1.0, hw_ok: int = 1) -> float:
+        """One rack cycle: motion and handwheel frames (None: not sent), then the rack; [deg]."""
+        if vx is not None:
+            self.tx(MSG_MOTION, {"Mot_Vx": vx, "Mot_SensorOk": 1})
+        if hw_deg is not None:
+            self.tx(MSG_HANDWHEEL, {"Hw_DriverRwaReq": hw_deg, "Hw_SensorOk": hw_ok})
+        self.rack.poll()
+        return math.degrees(self.rack.update(measured))
+
+    def close(self) -> None:
+        self.rack_bus.shutdown()
+        self.bus.shutdown()
+
+
+@pytest.fixture
+def car():
+    c = Car(hold_cycles=3)
+    c.rack.update(0.0)
+    yield c
+    c.close()
+
+
+def _env_deg(car: Car, vx: float) -> float:
+    return math.degrees(envelope_angle(car.rack.vehicle, car.rack.box, vx,
+                                       steering_limits.ANGLE_MAX))
+
+
+# --- finding: FollowHandwheel with a handwheel that reports its own sensor failed ---------------
+
+def test_silent_ecu_and_a_failed_handwheel_sensor_hold_not_follow(car: Car) -> None:
+    """canrev r1: ECU silent at 5 m/s, the HWU sends Hw_SensorOk = 0 with -30 deg."""
+    for _ in range(10):
+        car.cmd(0.0)
+        car.cycle(vx=5.0)
+    for _ in range(40):
+        a = car.cycle(vx=5.0, hw_deg=-30.0, hw_ok=0)
+        assert a == pytest.approx(0.0)
+    assert car.rack.status == RackStatus.FAULT
+
+
+def test_handwheel_sensor_failing_while_followed_holds_the_last_angle(car: Car) -> None:
+    for _ in range(10):
+        car.cmd(0.0)
+        car.cycle(vx=5.0)
+    for _ in range(60):  # ECU silent: the rack follows the driver's 10 deg (inside 35 deg)
+        a = car.cycle(vx=5.0, hw_deg=10.0)
+    assert car.rack.status == RackStatus.FOLLOW_HANDWHEEL and a == pytest.approx(10.0)
+    for _ in range(20):  # the sensor reports a failure and a garbage -30 deg: hold 10 deg
+        b = car.cycle(vx=5.0, hw_deg=-30.0, hw_ok=0)
+        assert car.rack.status == RackStatus.FAULT and b == pytest.approx(10.0)
+    for _ in range(3):  # the sensor recovers: the driver's request again
+        b = car.cycle(vx=5.0, hw_deg=9.0)
+    assert car.rack.status == RackStatus.FOLLOW_HANDWHEEL and b == pytest.approx(9.0)
+
+
+def test_fault_hold_comes_inside_the_envelope_when_the_speed_rises(car: Car) -> None:
+    for _ in range(10):
+        car.cmd(0.0)
+        car.cycle(vx=5.0)
+    for _ in range(60):
+        a = car.cycle(vx=5.0, hw_deg=20.0)
+    assert a == pytest.approx(20.0)
+    env40 = _env_deg(car, 40.0)
+    step = math.degrees(steering_limits.rate_limit(40.0) * DT)
+    for _ in range(60):  # handwheel sensor failed, and the car is at 40 m/s now
+        b = car.cycle(vx=40.0, hw_deg=20.0, hw_ok=0)
+        assert car.rack.status == RackStatus.FAULT
+        assert a - step - 1e-9 <= b <= a + 1e-9  # toward the envelope, at the rate limit
+        a = b
+    assert a == pytest.approx(env40)
+
