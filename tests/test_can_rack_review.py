@@ -113,3 +113,24 @@ def test_fault_hold_comes_inside_the_envelope_when_the_speed_rises(car: Car) -> 
         a = b
     assert a == pytest.approx(env40)
 
+
+# --- finding: the rack's speed never going stale (mutation M5 survived) -------------------------
+
+def test_a_speed_that_stops_arriving_gives_the_smallest_limits(car: Car) -> None:
+    for _ in range(60):  # 30 deg at 5 m/s (angle limit 35 deg there)
+        car.cmd(30.0)
+        a = car.cycle(vx=5.0)
+    assert a == pytest.approx(30.0)
+    small_step = math.degrees(min(steering_limits.RATE_MAX) * DT)
+    small_lim = math.degrees(min(steering_limits.ANGLE_LIMIT))
+    n = car.rack.speed_fresh_cycles
+    for k in range(80):  # the motion frames stop; the command stays 30 deg
+        car.cmd(30.0)
+        b = car.cycle(vx=None)
+        assert car.rack.status == RackStatus.FOLLOW_COMMAND
+        if k < n:  # the last speed is still fresh: the 5 m/s limits
+            assert b == pytest.approx(30.0)
+        else:  # stale: the smallest limits, reached at the smallest rate
+            assert b == pytest.approx(max(a - small_step, small_lim))
+        a = b
+    assert a == pytest.approx(small_lim)
