@@ -16,9 +16,13 @@ last usable, non-Init command in rack cycles (:data:`RackStatus`, from the DBC v
   steady-state envelope angle at the rack's own speed
   (:func:`gcmpc_fmu.can.safe_state.envelope_angle`) at the table's rate;
 * ``SECOND_SENDER_LATCHED``: someone else sends on the command identifier (the ECU's
-  ``St_SecondSender``, or ``second_sender_events`` command frames inside the E2E window with a
-  correct CRC but a repeated / out-of-sequence counter): every command is ignored until
-  :meth:`RackActuator.reset_latch`; the rack follows the handwheel as when the ECU is silent.
+  ``St_SecondSender``, or ``second_sender_events`` command frames inside the last
+  ``second_sender_window`` cycles with a correct CRC but a repeated / out-of-sequence counter):
+  every command is ignored until :meth:`RackActuator.reset_latch`; the rack follows the
+  handwheel as when the ECU is silent. Before the latch: a cycle with more command frames than
+  the ECU can have sent (one per period, plus the previous period's if it is late) follows
+  none of them (``surplus_cycles``; held as on a lost frame), so an impostor sending the ECU's
+  next counter is not followed while the evidence (the ECU's next frame, now repeated) builds.
   With authentication only verified frames are evidence (a sender holding the key): frames that
   fail verification cannot steer, are counted (``auth_refused``) and do not cost the assistance;
 * ``FAULT`` (no usable handwheel either, when the rule needs it: none for ``hold_cycles``,
@@ -138,9 +142,12 @@ class RackActuator:
         speed_fresh_cycles: int = 5,
         second_sender_events: int = 2,
         secoc: SecOcConfig | None = None,
+        second_sender_window: int = 250,
     ) -> None:
         if hold_cycles < 0 or speed_fresh_cycles < 0 or second_sender_events < 1:
             raise ValueError("hold_cycles, speed_fresh_cycles >= 0 and second_sender_events >= 1")
+        if second_sender_window < 1:
+            raise ValueError("second_sender_window >= 1")
         if not period > 0:
             raise ValueError("period must be positive")
         self.bus = bus
@@ -161,6 +168,7 @@ class RackActuator:
         self.box = box or UncertaintyBox()
         self.speed_fresh_cycles = speed_fresh_cycles
         self.second_sender_events = second_sender_events
+        self.second_sender_window = second_sender_window  # rack cycles of evidence memory
         self.status = RackStatus.NO_COMMAND
         self.applied_angle: float | None = None
         self.command_age: int | None = None  # cycles since the last usable command
@@ -173,8 +181,10 @@ class RackActuator:
         self.second_sender_seen = 0  # evidence events (foreign frames on the command ID)
         self.monitor_limited = 0  # cycles the rack's monitor changed the angle
         self.auth_refused = 0  # command frames refused by authentication (forged, replayed)
-        self._evidence: deque[int] = deque(maxlen=self.inbox.get(MSG_CMD).receiver.config
-                                           .window_size)
+        self.surplus_cycles = 0  # cycles with more command frames than periods (not followed)
+        self._evidence: deque[int] = deque()  # evidence per cycle, last second_sender_window
+        self._evidence_sum = 0
+        self._late_possible = False  # the last period's command frame may still arrive
         self._limited = False
         self._cmd_statuses: list[E2EStatus] = []
 
@@ -203,6 +213,7 @@ class RackActuator:
         """Service reset of the second-sender latch (e.g. an ignition cycle)."""
         self.latched = False
         self._evidence.clear()
+        self._evidence_sum = 0
 
     def _speed(self) -> float:
         mot = self.inbox.get(MSG_MOTION)
@@ -210,6 +221,23 @@ class RackActuator:
                 or not mot.last.signals["Mot_SensorOk"]:
             return math.inf  # unknown speed: the smallest limits of the tables
         return float(mot.last.signals["Mot_Vx"])
+
+    def _surplus(self) -> bool:
+        """More command frames (correct CRC) this cycle than the ECU can have sent: one per
+        period, plus the last period's if it did not arrive in its own cycle (a frame is at
+        most one period late). The newest of them may be a second sender's, so none of this
+        cycle's commands is followed (they are held, as on a lost frame)."""
+        sts = [s for s in self._cmd_statuses if s is not E2EStatus.WRONGCRC]
+        n = len(sts)
+        available = 1 + int(self._late_possible)
+        if n == 0:
+            self._late_possible = True
+        elif n >= available:
+            self._late_possible = False
+        else:  # one frame where two could come: the late one (counter +1), so this
+            # period's may follow; anything else (a jump, a first frame): no credit
+            self._late_possible = sts[0] is E2EStatus.OK
+        return n > available
 
     def _second_sender_evidence(self) -> int:
         """Foreign frames on the command ID this cycle: correct CRC, counter repeated or out of
@@ -237,16 +265,23 @@ class RackActuator:
         rs = cmd.receiver.recent_statuses  # the statuses of this cycle's command frames
         self._cmd_statuses = ([rs[-1]] if n_frames == 1 else
                               list(rs)[-n_frames:] if n_frames else [])
+        surplus = self._surplus()
+        self.surplus_cycles += int(surplus)
         ev = self._second_sender_evidence()
         self.second_sender_seen += ev
         self._evidence.append(ev)
-        if not self.latched and sum(self._evidence) >= self.second_sender_events:
+        self._evidence_sum += ev
+        if len(self._evidence) > self.second_sender_window:
+            self._evidence_sum -= self._evidence.popleft()
+        if not self.latched and self._evidence_sum >= self.second_sender_events:
             self.latched = True
             self.latch_count += 1
         hw = self.inbox.get(MSG_HANDWHEEL)
         took = cmd.fresh and cmd.last is not None and int(cmd.last.signals["Cmd_Mode"]) != 0
         if took and self.latched:
             self.ignored_commands += 1
+            took = False
+        elif took and surplus:
             took = False
         self.new_commands = int(took)
         if took:

@@ -134,3 +134,75 @@ def test_a_speed_that_stops_arriving_gives_the_smallest_limits(car: Car) -> None
             assert b == pytest.approx(max(a - small_step, small_lim))
         a = b
     assert a == pytest.approx(small_lim)
+
+
+# --- finding: the rack alone follows a next-counter impostor; spaced attacks never latch it ----
+
+def _next_counter_attack(car: Car, spacing: int, cycles: int, ecu_deg: float = 0.0,
+                         attack_deg: float = 30.0) -> list[tuple[RackStatus, float, float]]:
+    """canrev r5: after each ECU frame, every ``spacing`` cycles, an impostor sends the ECU's
+    next counter (sniffed) with ``attack_deg``. Returns (status, last command [deg], applied
+    [deg]) per cycle."""
+    att = FrameCodec(MSG_CMD, DB)
+    out = []
+    for k in range(cycles):
+        car.cmd(ecu_deg)
+        if k % spacing == 0:
+            att._tx_counter = car.codec[MSG_CMD]._tx_counter
+            car.cmd(attack_deg, codec=att)
+        a = car.cycle(vx=5.0)
+        last = car.rack.last_command()
+        out.append((car.rack.status, last["Cmd_RoadWheelAngle"] if last else math.nan, a))
+    return out
+
+
+@pytest.mark.parametrize("spacing", [1, 3, 10])
+def test_next_counter_impostor_is_never_followed_and_latches(car: Car, spacing: int) -> None:
+    for _ in range(5):
+        car.cmd(0.0)
+        car.cycle(vx=5.0)
+    log = _next_counter_attack(car, spacing, 100)
+    followed = [k for k, (st, cmd, _) in enumerate(log)
+                if st == RackStatus.FOLLOW_COMMAND and cmd > 1.0]
+    assert followed == [], f"spacing {spacing}: followed the impostor in cycles {followed}"
+    assert max(a for *_, a in log) <= 1.0 + 1e-9  # the ECU's 0 deg or the driver's 1 deg
+    assert car.rack.latched and car.rack.latch_count == 1
+    first = next(k for k, (st, *_) in enumerate(log) if st == RackStatus.SECOND_SENDER_LATCHED)
+    assert first <= spacing + 1  # the second attack's evidence at the latest
+
+
+def test_late_ecu_frames_are_followed_and_not_evidence(car: Car) -> None:
+    """A frame at most one period late comes with the next one (0 then 2 frames, also twice in
+    a row): the ECU alone; no surplus, no latch, the newest command followed."""
+    for _ in range(5):
+        car.cmd(0.0)
+        car.cycle(vx=5.0)
+    late = [k % 7 in (0, 1) for k in range(200)]  # frame 0 (mod 7) late, and the next one too
+    for k in range(200):
+        sent = ([0.01 * (k - 1)] if k and late[k - 1] else []) + ([] if late[k] else [0.01 * k])
+        for d in sent:  # the late frame first (order kept)
+            car.cmd(d)
+        a = car.cycle(vx=5.0)
+        if sent:
+            assert car.rack.status == RackStatus.FOLLOW_COMMAND and a == pytest.approx(sent[-1])
+    assert car.rack.surplus_cycles == 0 and car.rack.second_sender_seen == 0
+    assert not car.rack.latched
+
+
+def test_a_duplicated_ecu_frame_is_held_once_and_does_not_latch(car: Car) -> None:
+    """A frame received twice (CAN's double reception) is one evidence event; two of them
+    further apart than the evidence memory do not latch."""
+    for _ in range(5):
+        car.cmd(0.0)
+        car.cycle(vx=5.0)
+    window = car.rack.second_sender_window
+    for k in range(2 * window + 20):
+        data = car.tx(MSG_CMD, {"Cmd_RoadWheelAngle": 2.0, "Cmd_Mode": 1})
+        dup = k in (10, window + 15)
+        if dup:
+            car.bus.send(can.Message(arbitration_id=car.codec[MSG_CMD].frame_id, data=data,
+                                     is_extended_id=False))
+        car.cycle(vx=5.0)
+        assert car.rack.status == (RackStatus.HOLD_LAST if dup else RackStatus.FOLLOW_COMMAND)
+    assert car.rack.second_sender_seen == 2 and car.rack.surplus_cycles == 2
+    assert not car.rack.latched
