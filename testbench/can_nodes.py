@@ -18,11 +18,13 @@ last usable, non-Init command in rack cycles (:data:`RackStatus`, from the DBC v
 * ``SECOND_SENDER_LATCHED``: someone else sends on the command identifier (the ECU's
   ``St_SecondSender``, or ``second_sender_events`` command frames inside the last
   ``second_sender_window`` cycles with a correct CRC but a repeated / out-of-sequence counter):
-  every command is ignored until :meth:`RackActuator.reset_latch`; the rack follows the
-  handwheel as when the ECU is silent. Before the latch: a cycle with more command frames than
-  the ECU can have sent (one per period, plus the previous period's if it is late) follows
-  none of them (``surplus_cycles``; held as on a lost frame), so an impostor sending the ECU's
-  next counter is not followed while the evidence (the ECU's next frame, now repeated) builds.
+  every command is ignored until :meth:`RackActuator.reset_latch` and then ``clean_cycles``
+  cycles in a row (default: the E2E window, 10) without evidence or a surplus frame; the rack
+  follows the handwheel as when the ECU is silent. Before the latch: a cycle with more command
+  frames than the ECU can have sent (one per period, plus the previous period's if it is
+  late) follows none of them (``surplus_cycles``; held as on a lost frame), so an impostor
+  sending the ECU's next counter is not followed while the evidence (the ECU's next frame, now
+  repeated) builds.
   With authentication only verified frames are evidence (a sender holding the key): frames that
   fail verification cannot steer, are counted (``auth_refused``) and do not cost the assistance;
 * ``FAULT`` (no usable handwheel either, when the rule needs it: none for ``hold_cycles``,
@@ -143,11 +145,12 @@ class RackActuator:
         second_sender_events: int = 2,
         secoc: SecOcConfig | None = None,
         second_sender_window: int = 250,
+        clean_cycles: int | None = None,
     ) -> None:
         if hold_cycles < 0 or speed_fresh_cycles < 0 or second_sender_events < 1:
             raise ValueError("hold_cycles, speed_fresh_cycles >= 0 and second_sender_events >= 1")
-        if second_sender_window < 1:
-            raise ValueError("second_sender_window >= 1")
+        if second_sender_window < 1 or (clean_cycles is not None and clean_cycles < 0):
+            raise ValueError("second_sender_window >= 1 and clean_cycles >= 0")
         if not period > 0:
             raise ValueError("period must be positive")
         self.bus = bus
@@ -182,6 +185,10 @@ class RackActuator:
         self.monitor_limited = 0  # cycles the rack's monitor changed the angle
         self.auth_refused = 0  # command frames refused by authentication (forged, replayed)
         self.surplus_cycles = 0  # cycles with more command frames than periods (not followed)
+        # after reset_latch: clean cycles (no evidence, no surplus) needed before commands count
+        self.clean_cycles = (self.inbox.get(MSG_CMD).receiver.config.window_size
+                             if clean_cycles is None else clean_cycles)
+        self._clean_left = 0  # clean cycles still needed (0: no reset pending)
         self._evidence: deque[int] = deque()  # evidence per cycle, last second_sender_window
         self._evidence_sum = 0
         self._late_possible = False  # the last period's command frame may still arrive
@@ -210,10 +217,16 @@ class RackActuator:
         return data
 
     def reset_latch(self) -> None:
-        """Service reset of the second-sender latch (e.g. an ignition cycle)."""
-        self.latched = False
+        """Service reset of the second-sender latch (e.g. an ignition cycle). The evidence is
+        cleared; the latch opens after ``clean_cycles`` cycles in a row without evidence or a
+        surplus command frame (any restarts the count), so a second sender that is still
+        there never steers in between."""
         self._evidence.clear()
         self._evidence_sum = 0
+        if self.latched:
+            self._clean_left = self.clean_cycles
+            if self._clean_left == 0:
+                self.latched = False
 
     def _speed(self) -> float:
         mot = self.inbox.get(MSG_MOTION)
@@ -273,6 +286,15 @@ class RackActuator:
         self._evidence_sum += ev
         if len(self._evidence) > self.second_sender_window:
             self._evidence_sum -= self._evidence.popleft()
+        if self._clean_left:  # after a reset: open only after a clean window
+            if ev or surplus:
+                self._clean_left = self.clean_cycles
+            else:
+                self._clean_left -= 1
+                if self._clean_left == 0:  # open, with a clean memory
+                    self.latched = False
+                    self._evidence.clear()
+                    self._evidence_sum = 0
         if not self.latched and self._evidence_sum >= self.second_sender_events:
             self.latched = True
             self.latch_count += 1

@@ -206,3 +206,54 @@ def test_a_duplicated_ecu_frame_is_held_once_and_does_not_latch(car: Car) -> Non
         assert car.rack.status == (RackStatus.HOLD_LAST if dup else RackStatus.FOLLOW_COMMAND)
     assert car.rack.second_sender_seen == 2 and car.rack.surplus_cycles == 2
     assert not car.rack.latched
+
+
+# --- finding: after reset_latch the rack follows again while the second sender is still there -
+
+def _latch_with_impostor(car: Car, spacing: int = 3) -> None:
+    for _ in range(5):
+        car.cmd(0.0)
+        car.cycle(vx=5.0)
+    _next_counter_attack(car, spacing, 30)
+    assert car.rack.latched
+
+
+@pytest.mark.parametrize("spacing", [1, 3, 10])
+def test_reset_with_the_impostor_still_there_stays_latched(car: Car, spacing: int) -> None:
+    _latch_with_impostor(car, spacing)
+    car.rack.reset_latch()
+    # the last attack in the last cycle of the log
+    log = _next_counter_attack(car, spacing, spacing * max(6, 30 // spacing) + 1, ecu_deg=0.5)
+    statuses = {st for st, *_ in log}
+    assert statuses == {RackStatus.SECOND_SENDER_LATCHED}, statuses
+    assert car.rack.latched and max(a for *_, a in log) <= 1.0 + 1e-9
+    n = car.rack.clean_cycles
+    for k in range(n + 3):  # the impostor gone: the ECU alone, a clean window, then follow
+        car.cmd(0.5)
+        a = car.cycle(vx=5.0)
+        if k == 0:  # the ECU's frame after the last attack repeats the impostor's counter
+            continue
+        if k < n:
+            assert car.rack.status == RackStatus.SECOND_SENDER_LATCHED, k
+        else:
+            assert car.rack.status == RackStatus.FOLLOW_COMMAND, k
+    assert a == pytest.approx(0.5) and car.rack.latch_count == 1
+
+
+def test_reset_while_the_ecu_still_flags_a_second_sender_stays_latched(car: Car) -> None:
+    for _ in range(3):
+        car.tx(MSG_STATUS, {"St_Mode": 1, "St_SecondSender": 1})
+        car.cmd(3.0)
+        car.cycle()
+    assert car.rack.latched
+    car.rack.reset_latch()
+    for _ in range(20):
+        car.tx(MSG_STATUS, {"St_Mode": 1, "St_SecondSender": 1})
+        car.cmd(3.0)
+        car.cycle()
+        assert car.rack.status == RackStatus.SECOND_SENDER_LATCHED
+    for _ in range(car.rack.clean_cycles):
+        car.tx(MSG_STATUS, {"St_Mode": 1, "St_SecondSender": 0})
+        car.cmd(3.0)
+        a = car.cycle()
+    assert car.rack.status == RackStatus.FOLLOW_COMMAND and a > 0.0
