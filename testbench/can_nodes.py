@@ -21,10 +21,10 @@ last usable, non-Init command in rack cycles (:data:`RackStatus`, from the DBC v
   every command is ignored until :meth:`RackActuator.reset_latch` and then ``clean_cycles``
   cycles in a row (default: the E2E window, 10) without evidence or a surplus frame; the rack
   follows the handwheel as when the ECU is silent. Before the latch: a cycle with more command
-  frames than the ECU can have sent (one per period, plus the previous period's if it is
-  late) follows none of them (``surplus_cycles``; held as on a lost frame), so an impostor
-  sending the ECU's next counter is not followed while the evidence (the ECU's next frame, now
-  repeated) builds.
+  frames than the ECU can have sent (one per period, plus one late frame within ``hold_cycles``
+  after a cycle without any) follows none of them (``surplus_cycles``; held as on a lost frame),
+  so an impostor sending the ECU's next counter is not followed while the evidence (the ECU's
+  next frame, now repeated) builds.
   With authentication only verified frames are evidence (a sender holding the key): frames that
   fail verification cannot steer, are counted (``auth_refused``) and do not cost the assistance;
 * ``FAULT`` (no usable handwheel either, when the rule needs it: none for ``hold_cycles``,
@@ -191,7 +191,9 @@ class RackActuator:
         self._clean_left = 0  # clean cycles still needed (0: no reset pending)
         self._evidence: deque[int] = deque()  # evidence per cycle, last second_sender_window
         self._evidence_sum = 0
-        self._late_possible = False  # the last period's command frame may still arrive
+        # cycles in which a late command frame may still arrive with the next one (a run of
+        # frames each one period late after a cycle without any), at most hold_cycles
+        self._late_credit = 0
         self._limited = False
         self._cmd_statuses: list[E2EStatus] = []
 
@@ -237,19 +239,22 @@ class RackActuator:
 
     def _surplus(self) -> bool:
         """More command frames (correct CRC) this cycle than the ECU can have sent: one per
-        period, plus the last period's if it did not arrive in its own cycle (a frame is at
-        most one period late). The newest of them may be a second sender's, so none of this
-        cycle's commands is followed (they are held, as on a lost frame)."""
+        period, plus one late frame if a cycle without any came at most ``hold_cycles``
+        cycles ago and no cycle since brought two (a frame is at most one period late, so a
+        run of late frames arrives one per cycle and catches up with two). The newest of them
+        may be a second sender's, so none of this cycle's commands is followed (they are held,
+        as on a lost frame)."""
         sts = [s for s in self._cmd_statuses if s is not E2EStatus.WRONGCRC]
         n = len(sts)
-        available = 1 + int(self._late_possible)
+        available = 1 + int(self._late_credit > 0)
         if n == 0:
-            self._late_possible = True
+            self._late_credit = self.hold_cycles
         elif n >= available:
-            self._late_possible = False
-        else:  # one frame where two could come: the late one (counter +1), so this
-            # period's may follow; anything else (a jump, a first frame): no credit
-            self._late_possible = sts[0] is E2EStatus.OK
+            self._late_credit = 0
+        elif sts[0] in (E2EStatus.OK, E2EStatus.OKSOMELOST):  # maybe a late one: the run goes on
+            self._late_credit -= 1
+        else:  # a first frame, a repeated or out-of-sequence counter: no credit
+            self._late_credit = 0
         return n > available
 
     def _second_sender_evidence(self) -> int:

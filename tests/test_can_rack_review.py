@@ -257,3 +257,21 @@ def test_reset_while_the_ecu_still_flags_a_second_sender_stays_latched(car: Car)
         car.cmd(3.0)
         a = car.cycle()
     assert car.rack.status == RackStatus.FOLLOW_COMMAND and a > 0.0
+
+
+def test_after_a_lost_ecu_frame_an_impostor_is_followed_at_most_once(car: Car) -> None:
+    """The residual of the surplus rule: for ``hold_cycles`` cycles after a cycle without a
+    command frame, one extra frame may be the late one, so one impostor frame can be taken
+    (within the monitor's limits); its evidence still latches the rack at the next attack."""
+    for _ in range(5):
+        car.cmd(0.0)
+        car.cycle(vx=5.0)
+    car.codec[MSG_CMD].encode({"Cmd_RoadWheelAngle": 0.0, "Cmd_Mode": 1})  # lost on the bus
+    car.cycle(vx=5.0)
+    log = _next_counter_attack(car, 1, 20)
+    followed = [k for k, (st, cmd, _) in enumerate(log)
+                if st == RackStatus.FOLLOW_COMMAND and cmd > 1.0]
+    assert followed == [0]
+    step = math.degrees(steering_limits.rate_limit(5.0) * DT)
+    assert log[0][2] == pytest.approx(step)  # one rate-limit step toward the 30 deg
+    assert car.rack.latched and log[2][0] == RackStatus.SECOND_SENDER_LATCHED
