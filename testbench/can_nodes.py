@@ -16,12 +16,21 @@ last usable, non-Init command in rack cycles (:data:`RackStatus`, from the DBC v
   steady-state envelope angle at the rack's own speed
   (:func:`gcmpc_fmu.can.safe_state.envelope_angle`) at the table's rate;
 * ``SECOND_SENDER_LATCHED``: someone else sends on the command identifier (the ECU's
-  ``St_SecondSender``, or ``second_sender_events`` command frames inside the E2E window with a
-  correct CRC but a repeated / out-of-sequence counter): every command is ignored until
-  :meth:`RackActuator.reset_latch`; the rack follows the handwheel as when the ECU is silent.
+  ``St_SecondSender``, or ``second_sender_events`` command frames inside the last
+  ``second_sender_window`` cycles with a correct CRC but a repeated / out-of-sequence counter):
+  every command is ignored until :meth:`RackActuator.reset_latch` and then ``clean_cycles``
+  cycles in a row (default: the E2E window, 10) without evidence or a surplus frame; the rack
+  follows the handwheel as when the ECU is silent. Before the latch: a cycle with more command
+  frames than the ECU can have sent (one per period, plus one late frame within ``hold_cycles``
+  after a cycle without any) follows none of them (``surplus_cycles``; held as on a lost frame),
+  so an impostor sending the ECU's next counter is not followed while the evidence (the ECU's
+  next frame, now repeated) builds.
   With authentication only verified frames are evidence (a sender holding the key): frames that
   fail verification cannot steer, are counted (``auth_refused``) and do not cost the assistance;
-* ``FAULT`` (no usable handwheel either, when the rule needs it): hold the applied angle.
+* ``FAULT`` (no usable handwheel either, when the rule needs it: none for ``hold_cycles``,
+  E2E invalid, or the newest frame reports its own sensor failed, ``Hw_SensorOk`` = 0): hold
+  the applied angle, bounded by the envelope angle at the rack's own speed (a rack outside it,
+  because the speed rose, comes back at the rate limit; never toward the failed sensor's value).
 
 The rack's monitor bounds every applied angle by the speed-dependent angle and rate limits of
 :mod:`gcmpc_fmu.steering_limits` at the speed of the motion frames the rack receives itself (no
@@ -135,9 +144,13 @@ class RackActuator:
         speed_fresh_cycles: int = 5,
         second_sender_events: int = 2,
         secoc: SecOcConfig | None = None,
+        second_sender_window: int = 250,
+        clean_cycles: int | None = None,
     ) -> None:
         if hold_cycles < 0 or speed_fresh_cycles < 0 or second_sender_events < 1:
             raise ValueError("hold_cycles, speed_fresh_cycles >= 0 and second_sender_events >= 1")
+        if second_sender_window < 1 or (clean_cycles is not None and clean_cycles < 0):
+            raise ValueError("second_sender_window >= 1 and clean_cycles >= 0")
         if not period > 0:
             raise ValueError("period must be positive")
         self.bus = bus
@@ -158,6 +171,7 @@ class RackActuator:
         self.box = box or UncertaintyBox()
         self.speed_fresh_cycles = speed_fresh_cycles
         self.second_sender_events = second_sender_events
+        self.second_sender_window = second_sender_window  # rack cycles of evidence memory
         self.status = RackStatus.NO_COMMAND
         self.applied_angle: float | None = None
         self.command_age: int | None = None  # cycles since the last usable command
@@ -170,8 +184,16 @@ class RackActuator:
         self.second_sender_seen = 0  # evidence events (foreign frames on the command ID)
         self.monitor_limited = 0  # cycles the rack's monitor changed the angle
         self.auth_refused = 0  # command frames refused by authentication (forged, replayed)
-        self._evidence: deque[int] = deque(maxlen=self.inbox.get(MSG_CMD).receiver.config
-                                           .window_size)
+        self.surplus_cycles = 0  # cycles with more command frames than periods (not followed)
+        # after reset_latch: clean cycles (no evidence, no surplus) needed before commands count
+        self.clean_cycles = (self.inbox.get(MSG_CMD).receiver.config.window_size
+                             if clean_cycles is None else clean_cycles)
+        self._clean_left = 0  # clean cycles still needed (0: no reset pending)
+        self._evidence: deque[int] = deque()  # evidence per cycle, last second_sender_window
+        self._evidence_sum = 0
+        # cycles in which a late command frame may still arrive with the next one (a run of
+        # frames each one period late after a cycle without any), at most hold_cycles
+        self._late_credit = 0
         self._limited = False
         self._cmd_statuses: list[E2EStatus] = []
 
@@ -197,9 +219,16 @@ class RackActuator:
         return data
 
     def reset_latch(self) -> None:
-        """Service reset of the second-sender latch (e.g. an ignition cycle)."""
-        self.latched = False
+        """Service reset of the second-sender latch (e.g. an ignition cycle). The evidence is
+        cleared; the latch opens after ``clean_cycles`` cycles in a row without evidence or a
+        surplus command frame (any restarts the count), so a second sender that is still
+        there never steers in between."""
         self._evidence.clear()
+        self._evidence_sum = 0
+        if self.latched:
+            self._clean_left = self.clean_cycles
+            if self._clean_left == 0:
+                self.latched = False
 
     def _speed(self) -> float:
         mot = self.inbox.get(MSG_MOTION)
@@ -207,6 +236,26 @@ class RackActuator:
                 or not mot.last.signals["Mot_SensorOk"]:
             return math.inf  # unknown speed: the smallest limits of the tables
         return float(mot.last.signals["Mot_Vx"])
+
+    def _surplus(self) -> bool:
+        """More command frames (correct CRC) this cycle than the ECU can have sent: one per
+        period, plus one late frame if a cycle without any came at most ``hold_cycles``
+        cycles ago and no cycle since brought two (a frame is at most one period late, so a
+        run of late frames arrives one per cycle and catches up with two). The newest of them
+        may be a second sender's, so none of this cycle's commands is followed (they are held,
+        as on a lost frame)."""
+        sts = [s for s in self._cmd_statuses if s is not E2EStatus.WRONGCRC]
+        n = len(sts)
+        available = 1 + int(self._late_credit > 0)
+        if n == 0:
+            self._late_credit = self.hold_cycles
+        elif n >= available:
+            self._late_credit = 0
+        elif sts[0] in (E2EStatus.OK, E2EStatus.OKSOMELOST):  # maybe a late one: the run goes on
+            self._late_credit -= 1
+        else:  # a first frame, a repeated or out-of-sequence counter: no credit
+            self._late_credit = 0
+        return n > available
 
     def _second_sender_evidence(self) -> int:
         """Foreign frames on the command ID this cycle: correct CRC, counter repeated or out of
@@ -234,16 +283,32 @@ class RackActuator:
         rs = cmd.receiver.recent_statuses  # the statuses of this cycle's command frames
         self._cmd_statuses = ([rs[-1]] if n_frames == 1 else
                               list(rs)[-n_frames:] if n_frames else [])
+        surplus = self._surplus()
+        self.surplus_cycles += int(surplus)
         ev = self._second_sender_evidence()
         self.second_sender_seen += ev
         self._evidence.append(ev)
-        if not self.latched and sum(self._evidence) >= self.second_sender_events:
+        self._evidence_sum += ev
+        if len(self._evidence) > self.second_sender_window:
+            self._evidence_sum -= self._evidence.popleft()
+        if self._clean_left:  # after a reset: open only after a clean window
+            if ev or surplus:
+                self._clean_left = self.clean_cycles
+            else:
+                self._clean_left -= 1
+                if self._clean_left == 0:  # open, with a clean memory
+                    self.latched = False
+                    self._evidence.clear()
+                    self._evidence_sum = 0
+        if not self.latched and self._evidence_sum >= self.second_sender_events:
             self.latched = True
             self.latch_count += 1
         hw = self.inbox.get(MSG_HANDWHEEL)
         took = cmd.fresh and cmd.last is not None and int(cmd.last.signals["Cmd_Mode"]) != 0
         if took and self.latched:
             self.ignored_commands += 1
+            took = False
+        elif took and surplus:
             took = False
         self.new_commands = int(took)
         if took:
@@ -259,15 +324,18 @@ class RackActuator:
             self.status = RackStatus.FOLLOW_COMMAND
         elif self.latched or (self.command_age is not None
                               and self.command_age > self.hold_cycles):
-            if hw.fresh or (hw.valid and hw.age is not None and hw.age <= self.hold_cycles):
-                assert hw.last is not None
+            env = envelope_angle(self.vehicle, self.box, vx, steering_limits.ANGLE_MAX)
+            if (hw.fresh or (hw.valid and hw.age is not None and hw.age <= self.hold_cycles)) \
+                    and hw.last is not None and hw.last.signals["Hw_SensorOk"]:
                 req = math.radians(hw.last.signals["Hw_DriverRwaReq"])
-                env = envelope_angle(self.vehicle, self.box, vx, steering_limits.ANGLE_MAX)
                 target = min(max(req, -env), env)
                 self.status = (RackStatus.SECOND_SENDER_LATCHED if self.latched
                                else RackStatus.FOLLOW_HANDWHEEL)
             else:
-                target = None
+                # no usable driver request (lost, invalid, or its own sensor reports a
+                # failure): hold the applied angle, never beyond the envelope angle at the
+                # rack's own speed (reached at the rate limit if the speed rises)
+                target = None if start is None else min(max(start, -env), env)
                 self.status = RackStatus.FAULT
         elif self.command_age is not None:
             target = None
