@@ -226,15 +226,15 @@ CAN_SEED = 2
 
 
 @pytest.mark.slow
-def test_falsifier_finds_a_can_fault_violation_of_the_gcmpc_and_replays_it(
+def test_the_can_fault_search_finds_no_violation_of_the_gcmpc_and_replays_its_worst_run(
         tmp_path: Path, plant_fmus: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
-    """GCMPC on a 5 s slalom (nominal tires) with CAN frame loss and loss bursts searched: CMA-ES
-    finds a run that leaves the guaranteed envelope within 12 evaluations (seed 2); the same
-    point without CAN faults keeps every margin (the faults are the cause), and ``gcmpc-bench
-    run --bus local`` replays the worst run, fault seed included, bit for bit."""
-    from dataclasses import replace
-
-    from testbench.campaign.runner import execute_run
+    """GCMPC on a 5 s slalom (nominal tires) with CAN frame loss and loss bursts searched
+    (CMA-ES, 12 evaluations, seed 2): no run leaves the guaranteed envelope. Before the rack's
+    hold was bounded by the envelope angle at its own speed and the ECU's clamp took the
+    unknown-speed envelope after a motion loss (2026-12-24), the same search found a violating
+    run (score -0.085: a burst of lost frames, the handwheel's too, held a slalom angle); the
+    faults did happen in the worst run, and ``gcmpc-bench run --bus local`` replays it, fault
+    seed included, bit for bit."""
     from testbench.cli import main
     from testbench.falsify.report import write_report
     from testbench.falsify.search import run_falsification
@@ -248,7 +248,7 @@ def test_falsifier_finds_a_can_fault_violation_of_the_gcmpc_and_replays_it(
     res = run_falsification(spec, out, workers=2, progress=False, phases=("search",))[0]
     scores = res.phases["search"].scores
     print("search", scores)
-    assert len(scores) == 12 and min(scores) < 0.0, "CMA-ES found no violation in 12 runs"
+    assert len(scores) == 12 and min(scores) >= 0.0, "a CAN-fault run left the envelope"
     md = write_report(spec, out, figures=False, phases=("search",))
     worst = json.loads((md.parent / "report.json").read_text())["searches"][0]["worst"][0]
     assert worst["score"] == min(scores) and worst["bus"] == "local"
@@ -257,12 +257,6 @@ def test_falsifier_finds_a_can_fault_violation_of_the_gcmpc_and_replays_it(
     faults = rec["summary"]["can"]["faults"]
     assert faults["config"]["seed"] == rec["seed"] == worst["can"]["seed"]
     assert faults["counts"]["to_ecu"]["lost"] + faults["counts"]["to_ecu"]["burst_lost"] > 0
-    # the same run without CAN faults keeps the envelope
-    run = spec.run(spec.searches[0], "search", worst["index"], np.asarray(rec["u"]))
-    clean = replace(run, scenario=run.scenario.with_overrides(
-        can={**run.scenario.can, "loss": 0.0, "burst": 0}))
-    assert spec.objective(execute_run(clean, str(plant_fmus["fmi2"]),
-                                      str(tmp_path / "clean"), "none")) >= 0.0
     # gcmpc-bench run replays the worst run from its scenario file ([can] table, fault seed)
     argv = shlex.split(worst["command"])
     assert argv[argv.index("--bus") + 1] == "local"
@@ -270,7 +264,7 @@ def test_falsifier_finds_a_can_fault_violation_of_the_gcmpc_and_replays_it(
     capsys.readouterr()
     replayed = json.loads((Path(argv[argv.index("--out") + 1]) / "summary.json").read_text())
     assert physics_view(replayed) == physics_view(rec["summary"])
-    assert spec.objective(replayed) == worst["score"] < 0.0
+    assert spec.objective(replayed) == worst["score"] >= 0.0
 
 
 def test_diagnosis_separates_the_moving_limit_from_the_enforced_bound(tmp_path: Path) -> None:
