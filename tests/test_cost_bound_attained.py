@@ -35,13 +35,12 @@ enumerates them all (the exact worst case) on the TRUE system and asserts max J 
 (soundness) and max J >= cost_bound (1 - 1e-8) (attained). A correction scaled by s < 1 lowers
 the bound by (1 - s^2) sum_k (cost_coef[k] @ phi)^2 at v = 0, far beyond 1e-8 of it.
 
-The CASES' seeds are fixed; the same settings with seeds 400-439 (1280 draws with the four
-margin variants) were run once by hand: 8 "given" draws at N = 8 ended soft (the bound is then
-not claimed); on the other 1272 soundness, equality (gap <= 1e-8) and the D = +1 argmax held,
-and the correction share >= 0.2 on 1190 (the rest are valid cases of less power). The two-input
-test on the same seeds (640 draws): 6 ended soft, 4 had a negative offset (the sign pattern
-fails, so the argument does not apply; the test asserts the pattern), and on the other 630 the
-bound was attained (share >= 0.2 on 589). With ``cost_coef`` scaled by 0.999, 0.95, 0.9 or
+A case is the first draw of its seed's generator that meets the argument's hypotheses (the solve
+optimal without slack, eps the interior minimum, the offsets' sign pattern, the correction at
+least MIN_SHARE of the bound: ``_first_case``); on CASES the first draw is. Before that rule
+the seeds were fixed, and shifted seeds failed on draws outside the hypotheses (a correction of
+0.4-5 % of the bound, a soft solve, a negative offset) although soundness and equality held.
+With ``cost_coef`` scaled by 0.999, 0.95, 0.9 or
 0.75, or without Cphi in it, all 40 cases fail (x 0.9: max J is 8-23 % above the bound);
 scaled by 1.1 every block case fails the equality (the box variants then take the smaller,
 correct box bound).
@@ -61,6 +60,8 @@ import scipy.linalg as sla
 from gcmpc_fmu.gcmpc import GCMPC, UncertainSystem
 from gcmpc_fmu.gcmpc.margins import margin_data
 
+MIN_SHARE = 0.2  # the least part of the bound the correction must be in a case
+MAX_DRAWS = 20  # draws of one seed's generator tried for a case
 ATTAINED_REL = 1e-8  # the gap measured on CASES: <= 6e-11 of the bound (eps tol., round-off)
 
 # seed, horizon N, error gain theta, input bound binding at k = 0 (v != 0) or not (v = 0)
@@ -69,7 +70,7 @@ CASES = [(301, 5, 0.05, False), (302, 5, 0.0, True), (303, 6, 0.3, True),
          (307, 8, 0.05, True), (308, 4, 0.0, True)]
 
 
-def _case(seed: int, N: int, theta, binding: bool, margins: str = "theta"):
+def _draw_case(rng: np.random.Generator, N: int, theta, binding: bool, margins: str):
     """One system of the family, its controller, x0 and the solution. Units: none (a scalar
     test system); x0 > 0, so the input (u = -K x < 0) can only meet its lower bound.
     ``margins``: "theta" the design's (Kt = theta K); "box" replaced by the per-channel tube's
@@ -78,7 +79,6 @@ def _case(seed: int, N: int, theta, binding: bool, margins: str = "theta"):
     "given-box": those of a GIVEN error gain sequence Kt_k = theta_k K_k, theta_k drawn in
     [0, 0.1] per step (``margin_data(Kt=...)``, as the vehicle's "tube" gain; the cost
     correction then uses K_k - Kt_k, and the docstring's sign argument holds as it is)."""
-    rng = np.random.default_rng(seed)
     f, g = rng.uniform(1.1, 1.4), rng.uniform(0.3, 1.5)  # open-loop unstable: e grows
     c = rng.uniform(0.3, 0.5)  # the uncertainty: |x+ - (F x + G u)| <= c |F x + G u|
     r = 10.0 ** rng.uniform(-1.0, 1.0)
@@ -110,8 +110,63 @@ def _case(seed: int, N: int, theta, binding: bool, margins: str = "theta"):
         if Kt is not None:
             np.testing.assert_array_equal(mpc.design.Kt, Kt)
     sol = mpc.solve(x0)
-    print(f"seed={seed} N={N} theta={theta} binding={binding} margins={margins}: "
-          f"f={f:.4g} g={g:.4g} c={c:.4g} r={r:.4g} x0={x0[0]:.4g} (default_rng({seed}))")
+    return mpc, x0, sol, f"f={f:.4g} g={g:.4g} c={c:.4g} r={r:.4g} x0={x0[0]:.4g}"
+
+
+def _share(mpc: GCMPC, sol, x0: np.ndarray) -> float:
+    """The correction's part of the bound: cost_bound less the bound of the same offsets
+    without it (x0'P_0 x0 + sum_k ||Lbar_k'v_k||^2), over cost_bound."""
+    d = mpc.design
+    bound0 = float(x0 @ d.P[0] @ x0 + sum(float(np.linalg.norm(d.Lbar[k].T @ sol.v[k])) ** 2
+                                          for k in range(len(sol.v))))
+    return (sol.cost_bound - bound0) / sol.cost_bound
+
+
+def _hypotheses(mpc: GCMPC, sol, x0: np.ndarray, offsets_ok: bool) -> str:
+    """'' when the draw is a case of the module's argument, else which hypothesis fails: the
+    solve optimal without slack (else no bound is claimed), eps the interior minimum, the
+    offsets' sign pattern (``offsets_ok``, the caller's) and a correction of at least
+    MIN_SHARE of the bound (else the case has little power against an undersized one)."""
+    if not (sol.status == "optimal" and sol.slack == 0.0):
+        return f"status {sol.status}, slack {sol.slack}"
+    if mpc.design.eps_how != "interior minimum":
+        return f"eps {mpc.design.eps_how}"
+    if not offsets_ok:
+        return f"offsets {sol.v.tolist()}"
+    share = _share(mpc, sol, x0)
+    return "" if share >= MIN_SHARE else f"correction {share:.3g} of the bound"
+
+
+def _sign_pattern(v: np.ndarray, binding: bool) -> bool:
+    """One input: v >= 0, v_0 > 0 where the input bound binds, v = 0 where it does not."""
+    return bool(np.all(v >= -1e-9) and (v[0] > 1e-3 if binding else np.max(np.abs(v)) <= 1e-9))
+
+
+def _first_case(seed: int, draw, label: str):
+    """The first draw ``draw(rng)`` -> (mpc, sol, x0, offsets_ok, text, extra) of
+    ``default_rng(seed)`` that is a case of the argument (on CASES the first is), at most
+    MAX_DRAWS: which draws are cases depends on the code under test only through the
+    hypotheses, so no seed decides the verdict. Returns (mpc, sol, x0, extra, rng)."""
+    rng = np.random.default_rng(seed)
+    why = []
+    for k in range(MAX_DRAWS):
+        mpc, sol, x0, offsets_ok, text, extra = draw(rng)
+        miss = _hypotheses(mpc, sol, x0, offsets_ok)
+        if not miss:
+            print(f"seed={seed} draw {k} {label}: {text} (default_rng({seed}))")
+            return mpc, sol, x0, extra, rng
+        why.append(miss)
+    raise AssertionError(f"seed {seed}: no draw of {MAX_DRAWS} is a case of the argument: {why}")
+
+
+def _case(seed: int, N: int, theta, binding: bool, margins: str = "theta"):
+    """The first case of ``seed`` (``_first_case``) of the one-input family."""
+    def draw(rng):
+        mpc, x0, sol, text = _draw_case(rng, N, theta, binding, margins)
+        return mpc, sol, x0, _sign_pattern(sol.v[:, 0], binding), text, None
+
+    mpc, sol, x0, _, _ = _first_case(
+        seed, draw, f"N={N} theta={theta} binding={binding} margins={margins}")
     return mpc, x0, sol
 
 
@@ -151,10 +206,7 @@ def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, mar
         assert v[0] > 1e-3, v
     else:
         assert np.max(np.abs(v)) <= 1e-9, v
-    # the bound without its correction (the same v): how much of the bound the correction is
-    bound0 = float(x0 @ d.P[0] @ x0
-                   + sum(float(np.linalg.norm(d.Lbar[k].T @ sol.v[k])) ** 2 for k in range(N)))
-    share = (sol.cost_bound - bound0) / sol.cost_bound
+    share = _share(mpc, sol, x0)  # how much of the bound the correction is
     costs = {Ds: _true_cost(mpc, sol, x0, Ds) for Ds in itertools.product((-1.0, 1.0), repeat=N)}
     worst = max(costs, key=costs.get)
     j_max = costs[worst]
@@ -166,7 +218,7 @@ def test_cost_bound_is_attained_with_its_correction(seed, N, theta, binding, mar
     assert j_max <= sol.cost_bound * (1 + 1e-9)  # sound
     assert j_max >= sol.cost_bound * (1 - ATTAINED_REL)  # attained
     assert worst == (1.0,) * N  # D = +1 throughout: the sequence of the docstring
-    assert share >= 0.2  # the correction is a large part of the bound
+    assert share >= MIN_SHARE  # the correction is a large part of the bound
     # the same through the public bound of given offsets
     assert mpc.cost_bound_of(x0, sol.v, None) == pytest.approx(sol.cost_bound, rel=1e-12)
 
@@ -184,18 +236,8 @@ def _true_cost_matrix(mpc: GCMPC, sol, x0: np.ndarray, Ds) -> float:
     return J + float(x @ d.S @ x)
 
 
-@pytest.mark.parametrize("margins", ["theta", "given"])
-@pytest.mark.parametrize(("seed", "N", "theta", "binding"), CASES[:4])
-def test_cost_bound_is_attained_with_two_inputs_in_skewed_units(seed, N, theta, binding,
-                                                                 margins):
-    """Two copies of a scalar system of the family, x0 = x01 (1, 1), a full-block D (q = 2,
-    ||D||_2 <= 1), seen through skewed input units u = U u~ (U random, not orthogonal: the
-    design's K~ = U^-1 K, R~ = U'R U and its Cholesky factor Lbar are then full matrices, so
-    a transposed Lbar or K in the correction changes it; the physical problem, its input box
-    and the bound do not depend on U). Everything stays parallel to (1, 1), so the argument of
-    the module docstring holds as it is, with D = I (||I||_2 = 1) as the worst case: J(I) =
-    cost_bound, and no random diagonal vertex sequence and no sampled D exceeds it."""
-    rng = np.random.default_rng(seed)
+def _draw_two(rng: np.random.Generator, N: int, theta, binding: bool, margins: str):
+    """One draw of the two-input family (the test below), solved."""
     f, g = rng.uniform(1.1, 1.4), rng.uniform(0.3, 1.5)
     c = rng.uniform(0.3, 0.5)
     r = 10.0 ** rng.uniform(-1.0, 1.0)
@@ -203,9 +245,8 @@ def test_cost_bound_is_attained_with_two_inputs_in_skewed_units(seed, N, theta, 
     a, b = rng.uniform(0.0, np.pi, size=2)
     rot = [np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]) for t in (a, b)]
     U = rot[0] @ np.diag([1.0, rng.uniform(2.0, 3.0)]) @ rot[1]  # condition number 2-3
-    print(f"seed={seed} N={N} theta={theta} binding={binding} margins={margins}: f={f:.4g} "
-          f"g={g:.4g} c={c:.4g} r={r:.4g} x01={x01:.4g} U={U.round(3).tolist()} "
-          f"(default_rng({seed}))")
+    text = (f"f={f:.4g} g={g:.4g} c={c:.4g} r={r:.4g} x01={x01:.4g} "
+            f"U={U.round(3).tolist()}")
     I2 = np.eye(2)
     F, G = f * I2, g * U
     sysm = UncertainSystem(F, G, I2, c * F, c * G)
@@ -231,16 +272,36 @@ def test_cost_bound_is_attained_with_two_inputs_in_skewed_units(seed, N, theta, 
                          1.0, Kt=Kt)
         mpc = GCMPC.from_design(dataclasses.replace(d, margins=md))
         d = mpc.design
-    assert not np.allclose(d.Lbar[0], d.Lbar[0].T)  # a full, non-symmetric factor
     sol = mpc.solve(x0)
+    v_phys = sol.v @ U.T  # the physical offsets U v~_k: both equal and >= 0 (the sign pattern)
+    ok = bool(np.allclose(v_phys[:, 0], v_phys[:, 1], rtol=1e-6, atol=1e-9)
+              and np.all(v_phys >= -1e-9))
+    return mpc, sol, x0, ok, text, U
+
+
+@pytest.mark.parametrize("margins", ["theta", "given"])
+@pytest.mark.parametrize(("seed", "N", "theta", "binding"), CASES[:4])
+def test_cost_bound_is_attained_with_two_inputs_in_skewed_units(seed, N, theta, binding,
+                                                                 margins):
+    """Two copies of a scalar system of the family, x0 = x01 (1, 1), a full-block D (q = 2,
+    ||D||_2 <= 1), seen through skewed input units u = U u~ (U random, not orthogonal: the
+    design's K~ = U^-1 K, R~ = U'R U and its Cholesky factor Lbar are then full matrices, so
+    a transposed Lbar or K in the correction changes it; the physical problem, its input box
+    and the bound do not depend on U). Everything stays parallel to (1, 1), so the argument of
+    the module docstring holds as it is, with D = I (||I||_2 = 1) as the worst case: J(I) =
+    cost_bound, and no random diagonal vertex sequence and no sampled D exceeds it."""
+    mpc, sol, x0, U, rng = _first_case(
+        seed, lambda rng: _draw_two(rng, N, theta, binding, margins),
+        f"two inputs N={N} theta={theta} binding={binding} margins={margins}")
+    d = mpc.design
+    I2 = np.eye(2)
+    assert not np.allclose(d.Lbar[0], d.Lbar[0].T)  # a full, non-symmetric factor
     assert sol.status == "optimal" and sol.slack == 0.0, sol
     assert d.eps_how == "interior minimum", d.eps_how
     v_phys = sol.v @ U.T  # the physical offsets U v~_k: both equal and >= 0 (the sign pattern)
     np.testing.assert_allclose(v_phys[:, 0], v_phys[:, 1], rtol=1e-6, atol=1e-9)
     assert np.all(v_phys >= -1e-9), v_phys
-    bound0 = float(x0 @ d.P[0] @ x0
-                   + sum(float(np.linalg.norm(d.Lbar[k].T @ sol.v[k])) ** 2 for k in range(N)))
-    share = (sol.cost_bound - bound0) / sol.cost_bound
+    share = _share(mpc, sol, x0)
     j_eye = _true_cost_matrix(mpc, sol, x0, [I2] * N)
     verts = [_true_cost_matrix(mpc, sol, x0, [np.diag(rng.choice((-1.0, 1.0), size=2))
                                               for _ in range(N)]) for _ in range(64)]
@@ -255,4 +316,4 @@ def test_cost_bound_is_attained_with_two_inputs_in_skewed_units(seed, N, theta, 
     assert j_eye <= sol.cost_bound * (1 + 1e-9)
     assert j_eye >= sol.cost_bound * (1 - ATTAINED_REL)
     assert max(verts + samples) <= j_eye * (1 + 1e-9)
-    assert share >= 0.2
+    assert share >= MIN_SHARE

@@ -34,6 +34,7 @@ from testbench.scenario import load_scenario
 
 TOL_RAD = 5e-9  # rad: the equality tests' tolerance (test_controller_fmu.py)
 SEED, STEPS = 23, 300
+MIN_BOTH, MAX_STEPS = 75, 2400  # comparisons the random test needs; the steps it may draw
 
 
 def _twin(screen_keep: int | None = None, time_limit: float | None = None, **extra):
@@ -108,11 +109,12 @@ def slalom_steps(plant_fmus, tmp_path_factory):
     return steps
 
 
-def _random_steps(seed: int) -> list[tuple[float, float, float, float]]:
-    """Near the handling envelope, every step a jump (a design switch on most steps)."""
+def _random_steps(seed: int, n: int = STEPS) -> list[tuple[float, float, float, float]]:
+    """Near the handling envelope, every step a jump (a design switch on most steps); a
+    longer sequence of one seed starts with the shorter one."""
     rng = np.random.default_rng(seed)
     lo, hi = (8.0, -1.5, -0.6, -0.1), (35.0, 1.5, 0.6, 0.1)
-    return [tuple(float(v) for v in rng.uniform(lo, hi)) for _ in range(STEPS)]
+    return [tuple(float(v) for v in rng.uniform(lo, hi)) for _ in range(n)]
 
 
 def test_screened_equals_unscreened_on_the_slalom(slalom_steps):
@@ -128,17 +130,10 @@ def test_screened_equals_unscreened_on_the_slalom(slalom_steps):
     assert n0 == {"screened": 0, "resolves": 0, "left_out": 0}
 
 
-@pytest.mark.parametrize("norm", ["1-norm", "polygon"])
-def test_screened_equals_unscreened_on_random_states(norm):
-    """Near the envelope the QPs are nearly degenerate and DAQP fails (cycling, the iteration
-    limit: a saturated fallback) on some steps from one path and not from the other (the
-    screening changes DAQP's path): such a parting is counted, and the commands of the next
-    steps (which start from two different previous commands) are compared again once they
-    agree. Every step where both solved from the same previous command must agree."""
-    steps = _random_steps(SEED)
-    with single_blas_thread():
-        scr, n = _replay(_twin(qp_norm=norm), steps)
-        full, _ = _replay(_twin(screen_keep=0, qp_norm=norm), steps)
+def _part_counts(scr, full):
+    """Screened vs unscreened commands of one replay: (max |delta difference| [rad] and the
+    differing steps over the steps where both solved from the same previous command, their
+    number, the fallbacks on one side only: screened, unscreened)."""
     worst, bad, both, prev_same = 0.0, [], 0, True
     fail_scr = fail_full = 0
     for k, (x, y) in enumerate(zip(scr, full, strict=True)):
@@ -152,14 +147,34 @@ def test_screened_equals_unscreened_on_random_states(norm):
             if not (err <= TOL_RAD and x.status == y.status):
                 bad.append(k)
         prev_same = err <= TOL_RAD
-    print(f"random near-envelope states (seed {SEED}), {norm}: {both} steps solved on both "
-          f"sides from the same previous command, max |delta difference| {worst:.3g} rad, "
-          f"differing {bad[:10]}; a fallback on the screened side only {fail_scr}, on the "
-          f"unscreened side only {fail_full}; screened solves {n['screened']}, re-solves "
-          f"{n['resolves']}")
+    return worst, bad, both, fail_scr, fail_full
+
+
+@pytest.mark.parametrize("norm", ["1-norm", "polygon"])
+def test_screened_equals_unscreened_on_random_states(norm):
+    """Near the envelope the QPs are nearly degenerate and DAQP fails (cycling, the iteration
+    limit: a saturated fallback) on some steps from one path and not from the other (the
+    screening changes DAQP's path): such a parting is counted, and the commands of the next
+    steps (which start from two different previous commands) are compared again once they
+    agree. Every step where both solved from the same previous command must agree."""
+    n_steps = STEPS
+    while True:  # until MIN_BOTH comparisons: how many a seed gives is the draw's
+        steps = _random_steps(SEED, n_steps)
+        with single_blas_thread():
+            scr, n = _replay(_twin(qp_norm=norm), steps)
+            full, _ = _replay(_twin(screen_keep=0, qp_norm=norm), steps)
+        worst, bad, both, fail_scr, fail_full = _part_counts(scr, full)
+        if both >= MIN_BOTH or n_steps >= MAX_STEPS:
+            break
+        n_steps *= 2
+    print(f"random near-envelope states (seed {SEED}, {n_steps} steps), {norm}: {both} steps "
+          f"solved on both sides from the same previous command, max |delta difference| "
+          f"{worst:.3g} rad, differing {bad[:10]}; a fallback on the screened side only "
+          f"{fail_scr}, on the unscreened side only {fail_full}; screened solves "
+          f"{n['screened']}, re-solves {n['resolves']}")
     assert all(math.isfinite(c.delta) for c in scr)
     assert not bad, bad[:10]
-    assert both > 0.25 * len(steps) and n["screened"] > 0.5 * len(steps) and n["resolves"] > 0
+    assert both >= MIN_BOTH and n["screened"] > 0.5 * len(steps) and n["resolves"] > 0
 
 
 def test_c_screened_equals_the_unscreened_python_twin(cbuild_default, slalom_steps):
