@@ -34,12 +34,16 @@ class Car:
         self.bus.send(can.Message(arbitration_id=c.frame_id, data=data, is_extended_id=False))
         return data
 
+    def cmd(self, deg: float, codec: FrameCodec | None = None) -> None:
+        self.tx(MSG_CMD, {"Cmd_RoadWheelAngle": deg, "Cmd_Mode": 1}, codec=codec)
+
     def cycle(self, measured: float | None = None, vx: float | None = 30.0,
-              hw_deg: float | None = 1.0) -> float:
+              hw_deg: float | None = 1.0, hw_ok: int = 1) -> float:
+        """One rack cycle: motion and handwheel frames (None: not sent), then the rack; [rad]."""
         if vx is not None:
             self.tx(MSG_MOTION, {"Mot_Vx": vx, "Mot_SensorOk": 1})
         if hw_deg is not None:
-            self.tx(MSG_HANDWHEEL, {"Hw_DriverRwaReq": hw_deg, "Hw_SensorOk": 1})
+            self.tx(MSG_HANDWHEEL, {"Hw_DriverRwaReq": hw_deg, "Hw_SensorOk": hw_ok})
         self.rack.poll()
         return self.rack.update(measured)
 

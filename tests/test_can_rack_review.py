@@ -11,49 +11,20 @@ import math
 
 import can
 import pytest
+from test_can_rack import DB, DT  # DT [s]: the rack's period
+from test_can_rack import Car as RackCar
 
 from gcmpc_fmu import steering_limits
-from gcmpc_fmu.can.dbc import MSG_CMD, MSG_HANDWHEEL, MSG_MOTION, MSG_STATUS, FrameCodec, load_dbc
+from gcmpc_fmu.can.dbc import MSG_CMD, MSG_STATUS, FrameCodec
 from gcmpc_fmu.can.safe_state import envelope_angle
-from gcmpc_fmu.can.transport import BusConfig, make_bus
-from testbench.can_nodes import RackActuator, RackStatus
-
-DB = load_dbc()
-DT = 0.02  # s, the rack's period
+from testbench.can_nodes import RackStatus
 
 
-class Car:
-    """A rack on a virtual bus and raw senders of every message it receives."""
+class Car(RackCar):
+    """tests/test_can_rack.py's rack on a virtual bus, its cycle in deg."""
 
-    def __init__(self, **rack_kw) -> None:
-        cfg = BusConfig().resolved()
-        self.rack_bus, self.bus = make_bus(cfg), make_bus(cfg)
-        self.rack = RackActuator(self.rack_bus, DB, **rack_kw)
-        self.codec = {n: FrameCodec(n, DB) for n in (MSG_CMD, MSG_HANDWHEEL, MSG_MOTION,
-                                                      MSG_STATUS)}
-
-    def tx(self, name: str, values: dict[str, float], codec: FrameCodec | None = None) -> bytes:
-        c = codec or self.codec[name]
-        data = c.encode(values)[0]
-        self.bus.send(can.Message(arbitration_id=c.frame_id, data=data, is_extended_id=False))
-        return data
-
-    def cmd(self, deg: float, codec: FrameCodec | None = None) -> None:
-        self.tx(MSG_CMD, {"Cmd_RoadWheelAngle": deg, "Cmd_Mode": 1}, codec=codec)
-
-    def cycle(self, measured: float | None = None, vx: float | None = 30.0,
-              hw_deg: float | None = 1.0, hw_ok: int = 1) -> float:
-        """One rack cycle: motion and handwheel frames (None: not sent), then the rack; [deg]."""
-        if vx is not None:
-            self.tx(MSG_MOTION, {"Mot_Vx": vx, "Mot_SensorOk": 1})
-        if hw_deg is not None:
-            self.tx(MSG_HANDWHEEL, {"Hw_DriverRwaReq": hw_deg, "Hw_SensorOk": hw_ok})
-        self.rack.poll()
-        return math.degrees(self.rack.update(measured))
-
-    def close(self) -> None:
-        self.rack_bus.shutdown()
-        self.bus.shutdown()
+    def cycle(self, *args, **kwargs) -> float:  # type: ignore[override]
+        return math.degrees(super().cycle(*args, **kwargs))
 
 
 @pytest.fixture
