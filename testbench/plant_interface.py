@@ -23,6 +23,17 @@ A plant interface is a small TOML file, one per plant model::
     Cf = 100000.0
     steering_ratio = 15.0           # handwheel / road-wheel angle
 
+    [vehicle_parameters]            # optional: the FMU parameter of a [vehicle] field (default:
+    m = "mass"                      # the FMU's parameter of the same name, when it has one)
+
+    [vehicle_declared_only]         # optional: fields deliberately not the FMU's own values
+    Cf = "the single-track axle fitted to the plant's Magic Formula axle"   # (the reason)
+
+Every ``[vehicle]`` field (``g`` too, the Table II value) that names an FMU parameter is compared
+with that parameter's start value (after a scenario's ``[plant]`` values) before a run
+(:meth:`PlantInterface.check_vehicle`); a field the run sends by a parameter role (``mu``) is
+not compared, the role sets it.
+
 The bench works in SI units and ISO 8855 signs; an entry's ``unit`` and ``sign`` say how the FMU's
 own value relates to that: ``value_SI = sign * factor(unit) * value_FMU`` (``sign = -1`` for an SAE
 lateral axis, ``unit = "deg"`` for an FMU that speaks degrees, ...).
@@ -31,7 +42,9 @@ lateral axis, ``unit = "deg"`` for an FMU that speaks degrees, ...).
 from __future__ import annotations
 
 import difflib
+import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -80,6 +93,12 @@ VEHICLE_FIELDS: dict[str, tuple[str, str]] = {
     "Rmu_f": ("-", "in (0, 1]"), "Rmu_r": ("-", "in (0, 1]"),
     "steering_ratio": ("-", "> 0"),
 }
+# the VehicleParams fields compared with the FMU's parameters: [vehicle]'s and g (the gravity of
+# the bench's limits and the controller's axle loads; not settable in [vehicle])
+COMPARED_FIELDS: tuple[str, ...] = (*VEHICLE_FIELDS, "g")
+VEHICLE_UNIT: dict[str, str] = {**{k: u for k, (u, _) in VEHICLE_FIELDS.items()}, "g": "m/s2"}
+# the parameter role that sends a vehicle field on every run (the field is then not compared)
+SENT_FIELDS: dict[str, str] = {"mu": "mu"}  # role -> VehicleParams field
 
 # unit -> factor to SI (value_SI = factor * value)
 UNIT_FACTORS: dict[str, float] = {
@@ -130,6 +149,10 @@ class PlantInterface:
     parameters: dict[str, Binding] = field(default_factory=dict)
     source: str = "<built-in>"
     vehicle: dict[str, float] = field(default_factory=dict)  # [vehicle] overrides, SI
+    # [vehicle_parameters]: field -> the FMU parameter that holds it (explicit entries only)
+    vehicle_parameters: dict[str, str] = field(default_factory=dict)
+    # [vehicle_declared_only]: field -> why its value deliberately is not the FMU's
+    vehicle_declared_only: dict[str, str] = field(default_factory=dict)
 
     def vehicle_params(self) -> VehicleParams:
         """The nominal vehicle the controller and the bench's limits assume for this plant:
@@ -197,13 +220,18 @@ class PlantInterface:
                 if required and role not in bound[section]:
                     problems.append(f"[{section}] required role {role!r} ({desc}) is not bound")
         vehicle = _vehicle_table(data.get("vehicle", {}), problems)
+        names = _field_table(data.get("vehicle_parameters", {}), "vehicle_parameters",
+                             "the FMU parameter's name", problems)
+        declared = _field_table(data.get("vehicle_declared_only", {}), "vehicle_declared_only",
+                                "the reason", problems)
         if problems:
             raise InterfaceError(f"plant interface {source} is invalid:\n  - "
                                  + "\n  - ".join(problems))
         return cls(
             name=str(data.get("plant", {}).get("name", "plant")),
             inputs=bound["inputs"], outputs=bound["outputs"], parameters=bound["parameters"],
-            source=source, vehicle=vehicle,
+            source=source, vehicle=vehicle, vehicle_parameters=names,
+            vehicle_declared_only=declared,
         )
 
     def check(self, model_description: Any) -> None:
@@ -237,12 +265,109 @@ class PlantInterface:
             ):
                 problems.append(f"{binding.role}: {binding.name!r} is declared in {fmu_unit!r} "
                                 f"but the interface says {binding.unit!r}")
+        for key, name in self.vehicle_parameters.items():
+            var = variables.get(name)
+            if var is None or var.causality != "parameter" or var.type not in ("Real", "Float64"):
+                close = difflib.get_close_matches(name, list(variables), n=3, cutoff=0.5)
+                hint = f"; closest names in the FMU: {', '.join(close)}" if close else ""
+                what = "missing" if var is None else f"is {var.causality} {var.type}"
+                problems.append(f"[vehicle_parameters] {key}: variable {name!r} {what}, expected "
+                                f"a Real/Float64 parameter ({VEHICLE_UNIT.get(key, '')}){hint}")
         if problems:
             raise InterfaceError(
                 f"FMU {model_description.modelName!r} does not fit plant interface "
                 f"{self.name!r} ({self.source}): {len(problems)} problem(s):\n  - "
                 + "\n  - ".join(problems)
             )
+
+
+    def vehicle_bindings(self, model_description: Any) -> dict[str, str]:
+        """[vehicle] field -> the FMU parameter that holds it: the ``[vehicle_parameters]``
+        entry, else the FMU's Real parameter of the field's own name, when there is one (the
+        fields of :data:`COMPARED_FIELDS`)."""
+        params = {v.name for v in model_description.modelVariables
+                  if v.causality == "parameter" and v.type in ("Real", "Float64")}
+        out: dict[str, str] = {}
+        for key in COMPARED_FIELDS:
+            name = self.vehicle_parameters.get(key, key)
+            if name in params:
+                out[key] = name
+        return out
+
+    def check_vehicle(self, model_description: Any, vehicle: VehicleParams,
+                      overrides: Mapping[str, float] | None = None) -> dict[str, Any]:
+        """Compare the nominal ``vehicle`` (this interface's, :meth:`vehicle_params`) with the
+        FMU's own parameter start values, ``overrides`` (a scenario's ``[plant]``, by FMU
+        name) taking their place. A field sent by a bound parameter role on every run
+        (``mu``) and a field of ``[vehicle_declared_only]`` are not compared. Raises one
+        :class:`InterfaceError` listing every mismatch (field, both values, the FMU's unit);
+        returns what was compared: ``{"checked": {field: fmu_name}, "sent": {field:
+        fmu_name}, "declared_only": {field: reason}, "unchecked": [fields the FMU has no
+        parameter for]}``."""
+        variables = {v.name: v for v in model_description.modelVariables}
+        overrides = dict(overrides or {})
+        bindings = self.vehicle_bindings(model_description)
+        sent = {f: self.parameters[r].name for r, f in SENT_FIELDS.items()
+                if r in self.parameters}
+        checked: dict[str, str] = {}
+        problems: list[str] = []
+        for key in COMPARED_FIELDS:
+            name = bindings.get(key)
+            if name is None or key in sent or key in self.vehicle_declared_only:
+                continue
+            mine = float(getattr(vehicle, key))
+            var = variables[name]
+            if name in overrides:
+                theirs = float(overrides[name])
+                where = f"{name!r} = {theirs:g} by the scenario's [plant]"
+            else:
+                try:
+                    theirs = float(var.start)
+                except (TypeError, ValueError):
+                    problems.append(f"{key}: FMU parameter {name!r} has no numeric start value "
+                                    f"({var.start!r}) to compare with [vehicle] {mine:g}")
+                    continue
+                where = f"{name!r} = {theirs:g}"
+            checked[key] = name
+            if not math.isclose(mine, theirs, rel_tol=1e-9, abs_tol=1e-12):
+                unit = _declared_unit(var)
+                problems.append(f"{key}: [vehicle] {mine:g} [{VEHICLE_UNIT.get(key, '')}] but "
+                                f"FMU parameter {where}"
+                                + (f" [{unit}]" if unit not in (None, "") else ""))
+        if problems:
+            raise InterfaceError(
+                f"plant interface {self.name!r} ({self.source}): its [vehicle] is not the car "
+                f"of the FMU {model_description.modelName!r}, so the controller and the bench's "
+                f"limits would assume another vehicle than the plant: {len(problems)} "
+                "mismatch(es):\n  - " + "\n  - ".join(problems)
+                + "\n  (give the FMU's values in [vehicle]; or set the FMU's parameter to the "
+                "[vehicle] value in the scenario's [plant]; or, for a deliberate model "
+                "mismatch, name the field in [vehicle_declared_only] with the reason)")
+        return {"checked": checked, "sent": sent,
+                "declared_only": dict(self.vehicle_declared_only),
+                "unchecked": [k for k in COMPARED_FIELDS
+                              if k not in checked and k not in sent
+                              and k not in self.vehicle_declared_only]}
+
+
+
+def _field_table(table: Any, section: str, what: str, problems: list[str]) -> dict[str, str]:
+    """Validate a table of VehicleParams field -> text (a name, a reason)."""
+    if not isinstance(table, dict):
+        problems.append(f"[{section}] must be a table of vehicle field = {what}")
+        return {}
+    out: dict[str, str] = {}
+    for key, value in table.items():
+        if key not in COMPARED_FIELDS:
+            close = difflib.get_close_matches(key, list(COMPARED_FIELDS), n=2, cutoff=0.5)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            problems.append(f"[{section}] {key}: unknown vehicle field{hint}; known: "
+                            f"{', '.join(COMPARED_FIELDS)}")
+        elif not isinstance(value, str) or not value.strip():
+            problems.append(f"[{section}] {key} = {value!r}: expected {what} (a string)")
+        else:
+            out[key] = value.strip()
+    return out
 
 
 def _vehicle_table(table: Any, problems: list[str]) -> dict[str, float]:

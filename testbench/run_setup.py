@@ -8,17 +8,25 @@ one of the FMU's model) and the controller choice, and fixes
 - the nominal vehicle: the interface's ``[vehicle]`` table (Table II for what it leaves out)
   with the run's friction level applied to ``mu``; it sets the bench's limits, the driver's
   intended motion and the handwheel / road-wheel ratio, and the controller designs for it (for
-  a withheld friction level, for the interface's vehicle without it);
+  a withheld friction level, for the interface's vehicle without it). It must be the plant's
+  car: every field the FMU has as a parameter is compared with the FMU's start value (after the
+  scenario's ``[plant]``; :meth:`PlantInterface.check_vehicle`), and a mismatch is refused
+  unless the interface declares it (``[vehicle_declared_only]``); ``mu`` is sent instead;
 - the uncertainty box: the controller's design and the bench's robust limits use the
   calibrated box of the uncertainty file when there is one (``--uncertainty FILE``, the
   scenario's ``[tires] uncertainty``, or the plant's bundled
   ``testbench/interfaces/<model>.calibration.toml`` when its GUID matches the FMU's;
   ``docs/calibration.md``), else the scenario's; the tire sampling always uses the scenario's
-  box (the plant's spread); a calibration file's identified steering actuator goes to a
-  model-based controller's settings (``actuator_tau``, ``actuator_rate_max``; unless the
-  settings name ``actuator_tau``);
-- the plant parameters by interface role (SI): the initial state ``vx0, vy0, r0`` and, for a
-  friction level other than 1, ``mu``;
+  box (the plant's spread). A file must have been fitted to this plant (its ``[plant]``
+  model name and GUID; ``uncertainty_any_plant=True`` borrows the box of another plant's file,
+  without its actuator, with a warning) at this step (``[calibration] step_s``), and its box may
+  not be narrower than the scenario's on any tire half-width. A calibration file's identified
+  steering actuator goes to a model-based controller's settings (``actuator_tau``,
+  ``actuator_rate_max``; unless the settings name ``actuator_tau``);
+- the plant parameters by interface role (SI): the initial state ``vx0, vy0, r0`` and, on every
+  run whose interface binds it, the friction ``mu`` (the nominal vehicle's ``mu`` times the
+  friction level). A scenario's ``[plant]`` table may not set a role's FMU variable, nor a
+  vehicle parameter to another value than the run's vehicle has;
 - the controller's name and settings.
 
 Every object that has a period of its own is checked against ``h`` (:func:`check_period`); a
@@ -70,6 +78,10 @@ class RunSetup:
     controller_vehicle: VehicleParams | None = None  # None: ``vehicle``
     plant_roles: Mapping[str, float] = field(default_factory=dict)  # interface role -> SI value
     uncertainty: Calibration | None = None  # the calibrated set the controller designs on
+    uncertainty_any_plant: bool = False  # the file's plant was not checked (opted in)
+    # what was compared of the vehicle with the FMU (PlantInterface.check_vehicle)
+    vehicle_check: Mapping[str, Any] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()  # said before the run (the summary's setup.warnings)
 
     @property
     def step(self) -> float:
@@ -112,6 +124,7 @@ class RunSetup:
                                  else None),
             "uncertainty_additive_N": (list(self.uncertainty.additive_N)
                                        if self.uncertainty is not None else None),
+            "uncertainty_any_plant": self.uncertainty_any_plant,
             "tire_box": {"C": self.tire_box.C, "mu": self.tire_box.mu,
                          "Rmu": self.tire_box.R_mu},
             "friction_known": self.controller_vehicle is None,
@@ -121,7 +134,9 @@ class RunSetup:
             "plant": {"kind": self.plant_kind,
                       "interface": self.interface.source,
                       "roles": dict(self.plant_roles),
-                      "by_name": dict(self.scenario.plant_parameters)},
+                      "by_name": dict(self.scenario.plant_parameters),
+                      "vehicle_check": _jsonable(dict(self.vehicle_check))},
+            "warnings": list(self.warnings),
         }
 
 
@@ -149,22 +164,92 @@ def bundled_calibration(iface: PlantInterface, guid: str) -> Calibration | None:
 
 
 def resolve_uncertainty(scenario: Scenario, iface: PlantInterface, plant_path: Path,
-                        uncertainty: str | Path | None) -> Calibration | None:
-    """The calibrated set of a run: ``uncertainty`` (a file, or ``"scenario"`` for the
-    scenario's box), else the scenario's ``[tires] uncertainty`` file, else the plant's bundled
-    calibration (GUID matched), else None (the scenario's box)."""
-    choice = uncertainty if uncertainty is not None else scenario.uncertainty_file
-    if choice is not None and str(choice) == "scenario":
-        return None
-    if choice is not None:
-        try:
-            return load_calibration(choice)
-        except CalibrationError as exc:
-            raise SetupError(str(exc)) from None
+                        uncertainty: str | Path | None, *, any_plant: bool = False
+                        ) -> tuple[Calibration | None, list[str]]:
+    """The calibrated set of a run and what to warn about it: ``uncertainty`` (a file, or
+    ``"scenario"`` for the scenario's box), else the scenario's ``[tires] uncertainty`` file,
+    else the plant's bundled calibration (GUID matched), else None (the scenario's box).
+
+    A given file must name this plant in its ``[plant]`` (``model_name`` and ``guid``: the FMU's
+    model name and GUID / instantiation token; ``any_plant=True`` accepts another plant's file
+    with a warning, and the caller takes no actuator from it); every file, the bundled one too,
+    must have been fitted at the scenario's step (``[calibration] step_s``: the additive bounds
+    are per step) and its box may not be narrower than the scenario's tire box on any half-width
+    (C, mu, Rmu: the plant's tires vary over the scenario's box). Raises :class:`SetupError`
+    naming both values."""
     from testbench.plant_cs import model_description
 
     md = model_description(plant_path)
-    return bundled_calibration(iface, md.guid or "")
+    choice = uncertainty if uncertainty is not None else scenario.uncertainty_file
+    if choice is not None and str(choice) == "scenario":
+        return None, []
+    warnings: list[str] = []
+    if choice is not None:
+        try:
+            cal = load_calibration(choice)
+        except CalibrationError as exc:
+            raise SetupError(str(exc)) from None
+        other = _other_plant(cal, md, plant_path)
+        if other and not any_plant:
+            raise SetupError(f"{other} (a calibrated set holds for the plant it was fitted to: "
+                             f"calibrate this one, `gcmpc-bench calibrate --plant "
+                             f"{plant_path}`; or design on the scenario's box, "
+                             "`--uncertainty scenario`)")
+        if other:
+            warnings.append(f"{other}; used anyway (uncertainty_any_plant): the box only, not "
+                            "its steering actuator")
+    else:
+        cal = bundled_calibration(iface, md.guid or "")
+        if cal is None:
+            return None, []
+    _check_step(cal, scenario.step)
+    _check_not_narrower(cal, scenario)
+    return cal, warnings
+
+
+def _other_plant(cal: Calibration, md: Any, plant_path: Path) -> str:
+    """What says the file ``cal`` was not fitted to the FMU of ``md`` ("" when it was)."""
+    mine = (cal.plant.get("model_name"), cal.plant.get("guid"))
+    theirs = (md.modelName, md.guid)
+    if mine == theirs:
+        return ""
+    if mine == (None, None):
+        return (f"calibration {cal.source} names no plant ([plant] model_name, guid): it cannot "
+                f"be checked against the run's plant {theirs[0]} {theirs[1]} ({plant_path})")
+    what = ("model name and GUID / instantiation token" if mine[0] != theirs[0] else
+            "GUID / instantiation token (another build or FMI variant of the model)")
+    return (f"calibration {cal.source} was fitted to the plant {mine[0]} {mine[1]}, but the "
+            f"run's plant FMU {plant_path} is {theirs[0]} {theirs[1]}: the {what} differ")
+
+
+def _check_step(cal: Calibration, step: float) -> None:
+    """Refuse a file fitted at another step than the run's (or that does not say)."""
+    fitted = cal.calibration.get("step_s")
+    if isinstance(fitted, bool) or not isinstance(fitted, int | float):
+        raise SetupError(f"calibration {cal.source}: no [calibration] step_s (the step the set "
+                         f"was fitted at; its additive bounds are per step), so it cannot be "
+                         f"checked against the scenario's step {step:g} s")
+    if not math.isclose(float(fitted), step, rel_tol=1e-9, abs_tol=1e-12):
+        raise SetupError(f"calibration {cal.source}: fitted at [calibration] step_s = "
+                         f"{float(fitted):g} s, but the scenario's step {step:g} s: the set's "
+                         "one-step residuals and additive bounds hold at its own step only "
+                         "(calibrate at this step, `gcmpc-bench calibrate --scenario ...`, or "
+                         "design on the scenario's box, `--uncertainty scenario`)")
+
+
+def _check_not_narrower(cal: Calibration, scenario: Scenario) -> None:
+    """Refuse a calibrated box narrower than the scenario's tire box on a half-width: the bench
+    samples the plant's tires over the scenario's box, the design would leave them out."""
+    b, t = cal.box, scenario.box
+    narrow = [f"{k} {getattr(b, a):g} < the scenario's tire box {k} {getattr(t, a):g}"
+              for k, a in (("C", "C"), ("mu", "mu"), ("Rmu", "R_mu"))
+              if getattr(b, a) < getattr(t, a) - 1e-12]
+    if narrow:
+        raise SetupError(f"calibration {cal.source}: its box is narrower than the tires the "
+                         f"bench drives ({'; '.join(narrow)}): the plant's tire parameters vary "
+                         "over the scenario's box, so the design would exclude tires the run "
+                         "uses (widen the file's [box], or design on the scenario's box, "
+                         "`--uncertainty scenario`)")
 
 
 def plant_interface_for(plant_path: Path, interface: PlantInterface | None) -> PlantInterface:
@@ -198,12 +283,16 @@ def build_setup(
     controller_settings: Mapping[str, Any] | None = None,
     tell_friction: bool = True,
     uncertainty: str | Path | None = None,
+    uncertainty_any_plant: bool = False,
     realtime: bool = False,
 ) -> RunSetup:
     """The setup of one run (see the module docstring). ``tell_friction=False``: the controller
     designs for the interface's vehicle even when the friction level differs (a campaign's
     ``friction_to_controller = "never"``; the scenario's ``[tires] friction_known = false``
-    too). ``uncertainty``: see :func:`resolve_uncertainty`. ``realtime``: the run is paced to
+    too). ``uncertainty``, ``uncertainty_any_plant``: see :func:`resolve_uncertainty` (an
+    opted-in file of another plant gives its box only: no actuator settings; recorded in the
+    summary's ``setup.uncertainty_any_plant`` and ``setup.warnings``). ``realtime``: the run is
+    paced to
     the wall clock; otherwise (lockstep) a model-based controller gets no compute budget unless
     the settings give one (``deadline``): simulated time waits for it, and a CPU-time budget
     would only make the result depend on the host's load (its iteration limits still bound
@@ -230,19 +319,25 @@ def build_setup(
                              f"{iface.source} binds no 'mu' parameter role, so the friction "
                              "cannot reach the plant")
         vehicle = replace(nominal, mu=nominal.mu * scenario.friction)
+    if "mu" in iface.parameters:  # on every run: the plant's friction is the run's
         roles["mu"] = vehicle.mu
     for role in ("vx0", "vy0", "r0"):
         if role not in iface.parameters and roles[role] != 0.0:
             raise SetupError(f"initial {role} = {roles[role]:g}: the plant interface "
                              f"{iface.source} binds no {role!r} parameter role")
-    by_name = {iface.parameters[r].name for r in roles if r in iface.parameters}
-    clash = sorted(by_name & set(scenario.plant_parameters))
-    if clash:
-        raise SetupError(f"scenario [plant] sets {clash}, which the run setup sets by role "
-                         "(initial state, friction): remove them from [plant]")
-    cal = resolve_uncertainty(scenario, iface, path, uncertainty)
+    from testbench.plant_cs import model_description
+
+    md = model_description(path)
+    _check_plant_table(scenario, iface, md, vehicle)
+    try:
+        vehicle_check = iface.check_vehicle(md, nominal, scenario.plant_parameters)
+    except InterfaceError as exc:
+        raise SetupError(str(exc)) from None
+    cal, warnings = resolve_uncertainty(scenario, iface, path, uncertainty,
+                                        any_plant=uncertainty_any_plant)
+    borrowed = bool(warnings)  # another plant's file, opted in: its box only
     if cal is not None and cal.actuator is not None and _models_vehicle(controller) \
-            and "actuator_tau" not in settings:  # the calibrated steering actuator
+            and "actuator_tau" not in settings and not borrowed:  # the calibrated actuator
         settings["actuator_tau"] = cal.actuator.tau
         settings["actuator_rate_max"] = cal.actuator.rate_max
     tell = tell_friction and scenario.friction_known
@@ -250,7 +345,45 @@ def build_setup(
                     interface=iface, vehicle=vehicle, controller=str(controller),
                     controller_settings=settings,
                     controller_vehicle=None if tell else nominal,
-                    plant_roles=roles, uncertainty=cal)
+                    plant_roles=roles, uncertainty=cal,
+                    uncertainty_any_plant=bool(uncertainty_any_plant and cal is not None),
+                    vehicle_check=vehicle_check, warnings=tuple(warnings))
+
+
+# what to use instead of a [plant] value for a parameter role's FMU variable
+_ROLE_INSTEAD = {"mu": "[tires] friction (a multiple of the interface's [vehicle] mu)",
+                 "vx0": "[initial] vx", "vy0": "[initial] vy", "r0": "[initial] r"}
+
+
+def _check_plant_table(scenario: Scenario, iface: PlantInterface, md: Any,
+                       vehicle: VehicleParams) -> None:
+    """Refuse a scenario ``[plant]`` value that would change the plant behind the run setup:
+    the FMU variable of a parameter role of the interface (whether this run sets it or not),
+    or a vehicle parameter (:meth:`PlantInterface.vehicle_bindings`) at another value than the
+    run's vehicle, which the controller and the bench's limits use."""
+    roles = {b.name: r for r, b in iface.parameters.items()}
+    fields = {name: key for key, name in iface.vehicle_bindings(md).items()}
+    problems = []
+    for name, value in scenario.plant_parameters.items():
+        if name in roles:
+            r = roles[name]
+            problems.append(f"[plant] {name} = {value:g} is the FMU variable of the plant "
+                            f"interface's parameter role {r!r}, which the run setup sets: use "
+                            f"{_ROLE_INSTEAD.get(r, 'the scenario')} instead")
+        elif name in fields:
+            key = fields[name]
+            mine = float(getattr(vehicle, key))
+            if not math.isclose(float(value), mine, rel_tol=1e-9, abs_tol=1e-12):
+                problems.append(
+                    f"[plant] {name} = {value:g} sets the plant's vehicle parameter {key}, which "
+                    f"the controller and the bench's limits take from the plant interface's "
+                    f"[vehicle] ({key} = {mine:g}, {iface.source}): for another car give the "
+                    f"interface's [vehicle] {key} the same value")
+    if problems:
+        raise SetupError(f"scenario {scenario.source}: "
+                         + ("; ".join(problems) if len(problems) == 1 else
+                            f"{len(problems)} [plant] values refused:\n  - "
+                            + "\n  - ".join(problems)))
 
 
 def make_controller_for(setup: RunSetup) -> Any:

@@ -205,17 +205,38 @@ def test_non_vehicle_fmu_is_refused_cleanly(tmp_path, capsys):
 
 
 def test_vehicle_table_sets_the_nominal_vehicle_of_the_run(plant_fmus, slalom, tmp_path):
-    iface = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text().replace(
-        "mu = 1.0\n", "mu = 0.8\n")
-    (tmp_path / "mu.toml").write_text(iface)
-    assert PlantInterface.load(tmp_path / "mu.toml").vehicle_params().mu == 0.8
-    res = run_bench(slalom.with_overrides(duration=0.5), tmp_path / "run", plant_fmus["fmi2"],
-                    controller="none", interface=PlantInterface.load(tmp_path / "mu.toml"))
+    """``[vehicle]`` is the car the controller and the bench's limits assume, and the plant
+    drives as that car: its ``mu`` reaches the FMU through the friction role on every run (the
+    unassisted slalom's front axle, nominal tires, saturates at 0.8 of the Table II car's Fiala
+    peak, not above), and a field the FMU has as a parameter at another value is refused,
+    naming it with both values."""
+    from gcmpc_fmu.tire import fiala_peak
+    from gcmpc_fmu.vehicle import VehicleParams
+
+    text = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text()
+    (tmp_path / "mu.toml").write_text(text.replace("mu = 1.0\n", "mu = 0.8\n"))
+    iface = PlantInterface.load(tmp_path / "mu.toml")
+    assert iface.vehicle_params().mu == 0.8
+    sc = slalom.with_overrides(duration=4.0, tire_variation="nominal")
+    res = run_bench(sc, tmp_path / "run", plant_fmus["fmi2"], controller="none",
+                    interface=iface)
+    assert res.ok, res.summary.get("error")
+    assert res.summary["setup"]["plant"]["roles"]["mu"] == 0.8
     ts = read_timeseries(tmp_path / "run" / "timeseries.csv")
-    # the bench's limits use the declared vehicle: r_max_true = mu min(mu_scale) g / vx
+    p = VehicleParams()
+    peak = abs(fiala_peak(p.Cf, 1.0, p.Rmu_f, p.m * p.g * p.b / p.L)[1])  # N, at mu 1
+    top = float(np.max(np.abs(ts["Fyf"])))
+    assert 0.99 * 0.8 * peak <= top <= 0.8 * peak * (1 + 1e-9), top / peak  # at 0.8
+    # the bench's limits use the same vehicle: r_max_true = mu min(mu_scale) g / vx
     mu_in_force = 0.8 * np.minimum(ts["mu_f_scale"], ts["mu_r_scale"])
     assert np.allclose(ts["r_max_true"], mu_in_force * 9.81 / np.asarray(ts["vx"]), rtol=1e-12)
-    assert res.ok
+    # a vehicle the FMU is not: refused before the run, naming the field and both values
+    (tmp_path / "cf.toml").write_text(text.replace("Cf = 100000.0", "Cf = 120000.0"))
+    with pytest.raises(SetupError, match=r"Cf: \[vehicle\] 120000 \[N/rad\] but FMU parameter "
+                                         r"'Cf' = 100000 \[N/rad\]"):
+        run_bench(sc, tmp_path / "cf", plant_fmus["fmi2"], controller="none",
+                  interface=PlantInterface.load(tmp_path / "cf.toml"))
+    assert not (tmp_path / "cf").exists()
     with pytest.raises(InterfaceError, match=r"\[vehicle\] unknown parameter 'mass'"):
         PlantInterface.from_dict({"inputs": {"steering": "a", "accel": "b"},
                                   "outputs": {"vx": "vx", "vy": "vy", "r": "r"},

@@ -4,9 +4,10 @@
   before the run naming the part that cannot (the DBC's cycle times for a CAN path, a controller
   built for another period);
 - the scenario's box reaches the controller's design; the summary records the setup;
-- a campaign on a plant whose interface ``[vehicle]`` differs from Table II designs the
-  controller for that vehicle, and its friction level reaches the FMU through the interface's
-  ``mu`` role (here bound to a renamed FMU variable, so a raw name could not reach it).
+- a campaign on a plant whose interface ``[vehicle]`` differs from Table II (declared, as the
+  FMU keeps its own mass and stiffness) designs the controller for that vehicle, and its
+  friction reaches the FMU through the interface's ``mu`` role on every run (here bound to a
+  renamed FMU variable, so a raw name could not reach it).
 """
 
 from __future__ import annotations
@@ -115,6 +116,9 @@ def test_campaign_uses_the_interface_vehicle_and_the_friction_role(plant_fmus, t
     iface = iface.replace('mu = { name = "mu", unit = "1" }', 'mu = { name = "mu_road" }')
     iface = iface.replace("m = 1231.0", "m = 1500.0").replace("Cf = 100000.0", "Cf = 80000.0")
     iface = iface.replace("mu = 1.0\n", "mu = 0.9\n")
+    # the FMU keeps its own m and Cf: a deliberate mismatch, declared (else refused)
+    iface += ('\n[vehicle_declared_only]\nm = "the controller designs for a heavier car"\n'
+              'Cf = "and a softer front axle"\n')
     (tmp_path / "road.toml").write_text(iface)
     data = {"campaign": {"name": "vehicle", "controllers": ["gcmpc", "none"],
                          "friction": [1.0, 0.5], "plant": str(fmu),
@@ -137,7 +141,7 @@ def test_campaign_uses_the_interface_vehicle_and_the_friction_role(plant_fmus, t
     for k in (1.0, 0.5):
         s = runner.execute_run(runs[("none", k)], str(fmu), str(tmp_path / f"none-{k}"))
         assert s["completed"], s.get("error")
-        assert s["setup"]["plant"]["roles"].get("mu") == (None if k == 1.0 else 0.45)
+        assert s["setup"]["plant"]["roles"]["mu"] == 0.9 * k  # sent on every run
         assert s["setup"]["vehicle"]["m"] == 1500.0
         ts = read_timeseries(tmp_path / f"none-{k}" / "timeseries.csv")
         peak[k] = float(np.max(np.abs(ts["Fyf"]))) / fz_f
