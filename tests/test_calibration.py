@@ -121,9 +121,20 @@ def test_bad_calibration_files_are_refused(tmp_path, plant_fmus) -> None:
         build_setup(load_scenario("slalom"), plant_fmus["fmi2"], "none",
                     uncertainty=tmp_path / "missing.toml")
     assert "by 0.04" in " ".join(calfit.admissible(DesignSpec(), UncertaintyBox(R_mu=0.3)))
-    # a run on a set whose envelopes do not exist is refused, saying by how much
+    # the force excess is a finite magnitude [N]: NaN, inf and negative values are refused
+    for key, value in (("rear_N", "nan"), ("front_N", "-1.0"), ("rear_N", "inf"),
+                       ("front_N", '"670"')):
+        bad.write_text(f"[box]\nC = 0.2\nmu = 0.1\nRmu = 0.1\n[additive]\n{key} = {value}\n")
+        with pytest.raises(CalibrationError, match=rf"\[additive\]\.{key}: expected a finite"):
+            load_calibration(bad)
+    # a run on a set whose envelopes do not exist is refused, saying by how much (the file is
+    # this plant's, at the scenario's step: a hand-written box)
+    from testbench.plant_cs import model_description
+
+    md = model_description(plant_fmus["fmi2"])
     too_wide = tmp_path / "wide.toml"
-    too_wide.write_text("[box]\nC = 0.2\nmu = 0.1\nRmu = 0.3\n")
+    too_wide.write_text(f'[plant]\nmodel_name = "{md.modelName}"\nguid = "{md.guid}"\n'
+                        "[box]\nC = 0.2\nmu = 0.1\nRmu = 0.3\n[calibration]\nstep_s = 0.02\n")
     setup = build_setup(load_scenario("slalom"), plant_fmus["fmi2"], "gcmpc",
                         uncertainty=too_wide)
     from testbench.run_setup import make_controller_for

@@ -148,9 +148,17 @@ def load_calibration(path: str | Path) -> Calibration:
         except (KeyError, TypeError, ValueError) as exc:
             raise CalibrationError(f"calibration {p} [actuator]: identified = true needs tau_s "
                                    f"and rate_max_rad_s: {exc}") from None
+    excess = []
+    for key in ("rear_N", "front_N"):  # a force excess: a finite magnitude
+        v = add.get(key, 0.0)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
+                or v < 0:
+            raise CalibrationError(f"calibration {p} [additive].{key}: expected a finite force "
+                                   f">= 0 [N] (the residual beyond the box), got {v!r}")
+        excess.append(float(v))
     return Calibration(box=box, plant={k: str(v) for k, v in data.get("plant", {}).items()},
                        actuator=act, actuator_fit=dict(act_t),
-                       additive_N=(float(add.get("rear_N", 0.0)), float(add.get("front_N", 0.0))),
+                       additive_N=(excess[0], excess[1]),
                        additive_fit={k: v for k, v in add.items()
                                      if k not in ("rear_N", "front_N")},
                        coverage=dict(data.get("coverage", {})),
