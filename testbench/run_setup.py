@@ -78,7 +78,7 @@ class RunSetup:
     controller_vehicle: VehicleParams | None = None  # None: ``vehicle``
     plant_roles: Mapping[str, float] = field(default_factory=dict)  # interface role -> SI value
     uncertainty: Calibration | None = None  # the calibrated set the controller designs on
-    uncertainty_any_plant: bool = False  # the file's plant was not checked (opted in)
+    uncertainty_any_plant: bool = False  # opted in: the file may be another plant's
     # what was compared of the vehicle with the FMU (PlantInterface.check_vehicle)
     vehicle_check: Mapping[str, Any] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()  # said before the run (the summary's setup.warnings)
@@ -218,7 +218,9 @@ def _other_plant(cal: Calibration, md: Any, plant_path: Path) -> str:
                 f"be checked against the run's plant {theirs[0]} {theirs[1]} ({plant_path})")
     what = ("model name and GUID / instantiation token" if mine[0] != theirs[0] else
             "GUID / instantiation token (another build or FMI variant of the model)")
-    return (f"calibration {cal.source} was fitted to the plant {mine[0]} {mine[1]}, but the "
+    name, guid = (v if v is not None else f"(no [plant] {k})"
+                  for k, v in zip(("model_name", "guid"), mine, strict=True))
+    return (f"calibration {cal.source} was fitted to the plant {name} {guid}, but the "
             f"run's plant FMU {plant_path} is {theirs[0]} {theirs[1]}: the {what} differ")
 
 
