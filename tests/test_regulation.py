@@ -34,7 +34,12 @@ KAPPA, VX = 0.5, 20.0  # rad/s^2, m/s: psi = s KAPPA (t - BOS)^2 after BOS, cons
 
 def _synthetic(direction: str, amplitude: float, offset_deg: float = 2.0
                ) -> dict[str, np.ndarray | float]:
-    """A sine-with-dwell record with known BOS, COS, peak, ratios and displacement."""
+    """A sine-with-dwell record with known BOS, COS, peak, ratios and displacement.
+
+    The handwheel record is held, as the bench's: the profile sampled every H and applied over
+    the step. BOS is the first sample at which the applied angle has reached 5 deg (the
+    profile's own crossing, ``bos_profile``, lies between two samples), COS the first sample at
+    which it is back at zero (a grid point here); the car responds from BOS."""
     s = 1.0 if direction == "left" else -1.0
     t = np.round(np.arange(0.0, 5.0 + H / 2, H), 10)
     w = 2 * math.pi * F
@@ -43,7 +48,8 @@ def _synthetic(direction: str, amplitude: float, offset_deg: float = 2.0
     last = tau >= 0.75 / F + DWELL
     hw = np.where(last, amplitude * np.sin(w * (tau - DWELL)), hw)
     hw = s * np.where((tau < 0) | (tau > 1 / F + DWELL + 1e-9), 0.0, hw)
-    bos = START + math.asin(5.0 / amplitude) / w
+    bos_profile = START + math.asin(5.0 / amplitude) / w
+    bos = float(t[np.nonzero(t >= bos_profile - 1e-12)[0][0]])  # the held angle is >= 5 deg
     cos_t = START + 1 / F + DWELL
     # yaw rate: a first lobe towards the first steer, the peak of the reversal at T_PEAK, then
     # from COS a linear tail TAIL * peak -> 0 over 2.5 s
@@ -56,7 +62,7 @@ def _synthetic(direction: str, amplitude: float, offset_deg: float = 2.0
     vy = np.zeros_like(t)
     ay = np.where(t > bos, VX * s * 2 * KAPPA * (t - bos), 0.0)  # body ay = vx dpsi/dt (vy = 0)
     return {"t": t, "hw": np.radians(hw + offset_deg), "r": r, "psi": psi, "vx": vx, "vy": vy,
-            "ay": ay, "bos": bos, "cos": cos_t}
+            "ay": ay, "bos": bos, "bos_profile": bos_profile, "cos": cos_t}
 
 
 @pytest.mark.parametrize("direction", ["left", "right"])
@@ -66,9 +72,11 @@ def test_sine_with_dwell_criteria_match_an_independent_computation(direction: st
     res = sine_with_dwell_metrics(d["t"], d["hw"], d["r"], d["vx"], d["vy"], d["psi"], d["ay"],
                                   direction=direction, amplitude_deg=amp, reference_angle_deg=A)
     s = 1.0 if direction == "left" else -1.0
-    # BOS and COS as defined (5 deg towards the first steer; return to zero), offsets zeroed
-    assert res.bos_s == pytest.approx(d["bos"], abs=1e-4)
-    assert res.cos_s == pytest.approx(d["cos"], abs=1e-6)
+    # BOS and COS as defined (5 deg towards the first steer; return to zero), offsets zeroed,
+    # both read on the held record: the first sample at which the applied angle meets them
+    assert res.bos_s == pytest.approx(d["bos"], abs=1e-9)
+    assert res.cos_s == pytest.approx(d["cos"], abs=1e-9)
+    assert res.zeroing_end_s < d["bos"] and res.zeroing_rate_held and res.error is None
     assert res.peak_yaw_rate_time_s == pytest.approx(T_PEAK, abs=1e-9)
     assert res.peak_yaw_rate == pytest.approx(-s * PEAK, rel=1e-6)
     # ratios at COS + 1.0 s and + 1.75 s on the linear tail: exact values
@@ -114,6 +122,89 @@ def test_sine_with_dwell_limits_decide_the_verdict() -> None:
         assert res.lateral_displacement_m == pytest.approx(0.0, abs=1e-12)
         assert res.passed is (not counts)
         assert res.responsive is (False if counts else None)
+
+
+def test_bos_and_cos_read_the_held_record_the_same_way() -> None:
+    """F6: the profile crosses 5 deg between two samples; the applied (held) angle reaches it
+    at the next sample, which is BOS, as COS is the sample at which it is back at zero (the
+    profile's zero, 2.9286 s on the bench's runs, lies before it)."""
+    d = _synthetic("left", 100.0)
+    assert d["bos"] - d["bos_profile"] > 1e-3  # between grid points
+    res = sine_with_dwell_metrics(d["t"], d["hw"], d["r"], d["vx"], d["vy"], d["psi"], d["ay"],
+                                  direction="left", amplitude_deg=100.0, reference_angle_deg=20.0)
+    grid = np.asarray(d["t"])
+    for instant in (res.bos_s, res.cos_s):
+        assert np.min(np.abs(grid - instant)) < 1e-12  # both on a sample of the held record
+    hw = np.degrees(np.asarray(d["hw"])) - 2.0
+    k = int(np.argmin(np.abs(grid - res.bos_s)))
+    assert hw[k] >= 5.0 > hw[k - 1]  # the first sample at 5 deg
+    # on the bench's own profile (steer from 1.00 s, 5 A of A = 23.1 deg): BOS at the sample
+    # where the applied angle steps to 10.1 deg, COS at the sample where it is zero again
+    from testbench.maneuvers import SineWithDwellDriver
+
+    drv = SineWithDwellDriver(reference_angle_deg=23.1 / 15.0, amplitude_factor=5.0,
+                              steering_ratio=15.0)
+    h = np.array([drv.handwheel(x)[0] for x in grid])
+    res = sine_with_dwell_metrics(grid, h, d["r"], d["vx"], d["vy"], d["psi"], d["ay"],
+                                  direction="left", amplitude_deg=5 * 23.1,
+                                  reference_angle_deg=23.1)
+    assert res.bos_s == pytest.approx(1.02, abs=1e-9)
+    assert res.cos_s == pytest.approx(2.94, abs=1e-9)
+
+
+@pytest.mark.parametrize("amplitude", [20.0, 24.0, 26.0, 30.0])
+def test_small_amplitudes_are_judged(amplitude: float) -> None:
+    """F1: below ~31 deg the 0.1 s averaged rate stays above 75 deg/s for less than 200 ms; the
+    zeroing range still ends before the steer (at the onset of the first excursion), not at
+    the reversal, and the stable record passes (24 deg = 1.5 A of A = 16 deg, the 10:1 car)."""
+    d = _synthetic("left", amplitude)
+    res = sine_with_dwell_metrics(d["t"], d["hw"], d["r"], d["vx"], d["vy"], d["psi"], d["ay"],
+                                  direction="left", amplitude_deg=amplitude,
+                                  reference_angle_deg=16.0)
+    assert res.zeroing_end_s <= d["bos"]
+    assert res.bos_s == pytest.approx(d["bos"], abs=1e-9)
+    assert res.cos_s == pytest.approx(3.0, abs=1e-9)
+    assert res.yaw_ratio_1s == pytest.approx(TAIL * (1 - 1.0 / 2.5), abs=1e-6)
+    assert res.error is None and res.stable is True and res.passed is True
+
+
+def test_a_run_that_cannot_be_measured_is_invalid_not_failed() -> None:
+    """F1: no steering above 75 deg/s before the steer has moved 5 deg (a slow steer), or no
+    completion of steer in the record: BOS / COS not found, the run is invalid (``pass`` None,
+    an error saying what was not found, no margins), never a FAIL of S5.2.1 / S5.2.2."""
+    d = _synthetic("left", 100.0)
+    t = np.asarray(d["t"])
+    slow = np.radians(np.clip(t - 1.0, 0.0, None) * 20.0)  # a 20 deg/s ramp: no zeroing end
+    res = sine_with_dwell_metrics(t, slow, d["r"], d["vx"], d["vy"], d["psi"], d["ay"],
+                                  direction="left", amplitude_deg=100.0, reference_angle_deg=20.0)
+    assert res.passed is None and res.stable is None and not res.valid
+    assert "zeroing range" in res.error and res.margins() == {}
+    assert res.as_summary()["pass"] is None and res.as_summary()["error"] == res.error
+    cut = t <= 2.5  # the record ends in the dwell: no COS
+    res = sine_with_dwell_metrics(*(np.asarray(d[k])[cut] for k in ("t", "hw", "r", "vx", "vy",
+                                                                     "psi", "ay")),
+                                  direction="left", amplitude_deg=100.0, reference_angle_deg=20.0)
+    assert res.passed is None and "COS" in res.error
+    # 16 deg at 0.7 Hz: the steering rate peaks at 70 deg/s, never 75
+    e = _synthetic("left", 16.0)
+    res = sine_with_dwell_metrics(e["t"], e["hw"], e["r"], e["vx"], e["vy"], e["psi"], e["ay"],
+                                  direction="left", amplitude_deg=16.0, reference_angle_deg=16.0)
+    assert res.passed is None and "zeroing range" in res.error
+
+
+def test_regulation_margins() -> None:
+    """F4: the margins of the criteria: 1 - ratio / limit, displacement / required - 1 on a
+    counted run (>= 0 exactly when the criterion is met)."""
+    d = _synthetic("left", 100.0)
+    res = sine_with_dwell_metrics(d["t"], d["hw"], d["r"], d["vx"], d["vy"], d["psi"], d["ay"],
+                                  direction="left", amplitude_deg=100.0, reference_angle_deg=20.0)
+    m = res.as_summary()["margins"]
+    assert m["yaw_ratio_1s"] == pytest.approx(1 - res.yaw_ratio_1s / 0.35)
+    assert m["yaw_ratio_1_75s"] == pytest.approx(1 - res.yaw_ratio_1_75s / 0.20)
+    assert m["lateral_displacement"] == pytest.approx(res.lateral_displacement_m / 1.83 - 1)
+    low = sine_with_dwell_metrics(d["t"], d["hw"], d["r"], d["vx"], d["vy"], d["psi"], d["ay"],
+                                  direction="left", amplitude_deg=100.0, reference_angle_deg=25.0)
+    assert not low.counts and "lateral_displacement" not in low.margins()
 
 
 def test_amplitude_series_follows_s7_9() -> None:
@@ -278,6 +369,76 @@ def test_gcmpc_passes_the_largest_run_and_the_unassisted_car_spins(single_track,
     assert on_disk["pass"] is True and on_disk["standard"] == "FMVSS126"
 
 
+def test_a_quick_steering_ratio_series_first_run_is_judged(plant_fmus: dict[str, Path],
+                                                          tmp_path: Path) -> None:
+    """F1 on the plant: the bundled SingleTrack with a 10:1 steer-by-wire ratio (its interface
+    with only ``steering_ratio`` changed): A = 16.0 deg, the series' first run is 24 deg. Its
+    zeroing range ends before the steer and the run is judged (it passes: the car is stable
+    at 1.5 A), instead of an unmeasured FAIL."""
+    from testbench.plant_interface import PlantInterface
+    from testbench.regulation.procedures import (
+        Controllers,
+        PlantUnderTest,
+        measure_reference_angle,
+        sine_with_dwell_run,
+    )
+
+    repo = Path(__file__).resolve().parents[1]
+    src = (repo / "testbench" / "interfaces" / "SingleTrack.toml").read_text()
+    txt = src.replace("steering_ratio = 15.0", "steering_ratio = 10.0", 1)
+    assert txt != src
+    (tmp_path / "SingleTrack-10.toml").write_text(txt)
+    put = PlantUnderTest.load(plant_fmus["fmi2"],
+                              PlantInterface.load(tmp_path / "SingleTrack-10.toml"))
+    ctl = Controllers()
+    ref = measure_reference_angle(put, tmp_path / "sis", ctl)
+    assert ref.vehicle.steering_ratio == 10.0 and ref.A_deg == pytest.approx(16.0, abs=0.5)
+    first = amplitude_series(ref.A_deg)[0]
+    for c in ("none", "gcmpc"):
+        b = sine_with_dwell_run(put, ctl, c, ref.A_deg, first, "left", tmp_path / c)
+        assert b.get("error") is None, b
+        assert b["zeroing_end_s"] <= b["bos_s"] < 1.1 and b["cos_s"] == pytest.approx(2.94)
+        assert b["stable"] is True and b["pass"] is True
+
+
+def test_regulation_runs_score_the_regulation_margins(single_track,  # type: ignore
+                                                      tmp_path: Path) -> None:
+    """F4: a judged run's robustness entry has the regulation criteria as ``regulation/<name>``
+    margins, and its ``min`` takes them in: the unassisted car spinning at 6.5 A fails S5.2.1.
+    The same judging of a campaign run of the ``sine_with_dwell`` scenario (``judge_run``)."""
+    from testbench.regulation.procedures import judge_run, sine_with_dwell_run
+
+    put, ctl = single_track
+    A = 23.1
+    b = sine_with_dwell_run(put, ctl, "none", A, 6.5 * A, "left", tmp_path / "n")
+    summary = json.loads((tmp_path / "n" / "summary.json").read_text())
+    rob = summary["robustness"]
+    assert rob["regulation/yaw_ratio_1s"] == pytest.approx(1 - b["yaw_ratio_1s"] / 0.35)
+    assert rob["regulation/yaw_ratio_1s"] < 0 and rob["regulation/yaw_ratio_1_75s"] < 0
+    assert rob["regulation/lateral_displacement"] > 0  # it does turn (then spins)
+    assert "yaw_rate/robust" in rob and rob["min"] == min(
+        v for k, v in rob.items() if k not in ("min", "argmin") and v is not None)
+    # campaign-style runs (build_setup + run_scenario, as a campaign or a falsification builds
+    # them) of the bundled scenarios: A = 1.40 deg road wheel = 21.0 deg handwheel, 6.5 A
+    from testbench.master import run_scenario
+    from testbench.results import read_timeseries
+    from testbench.run_setup import build_setup
+
+    for name in ("fmvss126_sine_with_dwell", "sine_with_dwell"):
+        setup = build_setup(load_scenario(name), put.fmu, "none", interface=put.interface)
+        run_scenario(setup, tmp_path / name)
+        block = judge_run(setup, read_timeseries(tmp_path / name / "timeseries.csv"))
+        assert block is not None and block["A_deg"] == pytest.approx(21.0)
+        assert block["amplitude_deg"] == pytest.approx(6.5 * 21.0)
+        if name == "fmvss126_sine_with_dwell":  # 4.9 s: judged, the spinning car fails
+            assert block["pass"] is False and block["margins"]["yaw_ratio_1s"] < 0
+        else:  # 4.7 s ends before COS + 1.75 s (4.69 s; last sample 4.68 s): not judged
+            assert block["pass"] is None and block["margins"] == {}
+            assert "COS + 1.75 s" in block["error"]
+    assert judge_run(build_setup(load_scenario("step_steer"), put.fmu, "none",
+                                 interface=put.interface), {}) is None
+
+
 def test_suite_file_and_verdict_table(tmp_path: Path) -> None:
     from testbench.regulation.report import fmvss126_verdicts, render_markdown
     from testbench.regulation.suite import SuiteError, load_suite, suite_from_dict
@@ -292,20 +453,62 @@ def test_suite_file_and_verdict_table(tmp_path: Path) -> None:
     with pytest.raises(SuiteError, match="unknown field"):
         suite_from_dict({"regulation": {"plant": "x"}})
 
-    def row(ctrl: str, amp: float, ok: bool, counts: bool) -> dict[str, object]:
-        return {"plant": "P", "controller": ctrl, "direction": "left", "amplitude_deg": amp,
-                "amplitude_factor": amp / 20.0, "yaw_ratio_1s": 0.1 if ok else 0.9,
-                "yaw_ratio_1_75s": 0.05, "lateral_displacement_m": 2.0, "counts": counts,
-                "pass": ok, "run_dir": str(tmp_path / f"{ctrl}-{amp}")}
+    A = 20.0
+    series = amplitude_series(A)  # 30, 40, ..., 270 deg: 25 runs per direction
 
-    results = {"suite": {"plants": ["P"], "controllers": ["a", "b"]}, "plants": {"P": {}},
-               "fmvss126": [row("b", 30, True, False), row("b", 100, False, True),
-                            row("a", 30, True, False), row("a", 100, True, True)]}
+    def row(ctrl: str, amp: float, ok: bool | None, direction: str = "left"
+            ) -> dict[str, object]:
+        return {"plant": "P", "controller": ctrl, "direction": direction, "amplitude_deg": amp,
+                "amplitude_factor": amp / A, "yaw_ratio_1s": 0.1 if ok is not False else 0.9,
+                "yaw_ratio_1_75s": 0.05, "lateral_displacement_m": 2.0,
+                "counts": amp / A >= 5.0, "pass": ok,
+                "run_dir": str(tmp_path / f"{ctrl}-{direction}-{amp}")}
+
+    def full(ctrl: str, fail_at: float | None = None) -> list[dict[str, object]]:
+        return [row(ctrl, a, a != fail_at, d) for d in ("left", "right") for a in series]
+
+    fmu = str(tmp_path / "P-fmi2-me.fmu")
+    results = {"suite": {"plants": ["P"], "controllers": ["a", "b"]},
+               "plants": {"P": {"A_deg": A, "fmu": fmu}},
+               "fmvss126": full("b", fail_at=100.0) + full("a"), "errors": []}
     v = {x["controller"]: x for x in fmvss126_verdicts(results)}
     assert [x["controller"] for x in fmvss126_verdicts(results)] == ["a", "b"]
-    assert v["a"]["pass"] and v["a"]["counted"] == 1 and v["a"]["first_failure"] is None
-    assert not v["b"]["pass"] and v["b"]["counted_failed"] == 1
+    assert v["a"]["pass"] is True and v["a"]["verdict"] == "pass" and v["a"]["missing"] == []
+    assert v["a"]["counted"] == 2 * 18 and v["a"]["first_failure"] is None
+    assert v["b"]["pass"] is False and v["b"]["verdict"] == "FAIL"
+    assert v["b"]["failed"] == 2 and v["b"]["counted_failed"] == 2
     assert v["b"]["max_yaw_ratio_1s"] == pytest.approx(0.9)
-    assert "b-100" in v["b"]["first_failure_replay"]
+    assert "b-left-100.0" in v["b"]["first_failure_replay"]
     md = render_markdown(results, {}, tmp_path)
-    assert "| P | - | b | 2 | 1 | 1 | 1 |" in md
+    assert "| P | 20.0 | b | 50 | 2 | 0 | 36 | 2 |" in md and "| FAIL |" in md
+
+    # F2: only a complete test passes. One direction's job raised (run_suite then has no rows
+    # of it, and an error entry)
+    def verdict_of(rows: list[dict[str, object]], errors: list[dict[str, object]] | None = None
+                   ) -> dict[str, object]:
+        res = {**results, "fmvss126": rows, "errors": errors or []}
+        return next(x for x in fmvss126_verdicts(res) if x["controller"] == "a")
+
+    left_only = [r for r in full("a") if r["direction"] == "left"]
+    err = {"job": {"procedure": "fmvss126", "plant": fmu, "controller": "a",
+                   "direction": "right"}, "error": "RuntimeError: solver crashed"}
+    x = verdict_of(left_only, [err])
+    assert x["pass"] is None and x["verdict"] == "incomplete"
+    assert "the right-first series" in x["missing"] and any("solver crashed" in m
+                                                             for m in x["missing"])
+    assert verdict_of(left_only)["verdict"] == "incomplete"  # no error entry: still incomplete
+    # an error entry alone makes a group (every job of it raised)
+    assert verdict_of([], [err])["missing"][:2] == ["the left-first series",
+                                                    "the right-first series"]
+    # a truncated series: nothing at >= 5 A judged
+    short = [r for r in full("a") if r["amplitude_factor"] < 3]
+    x = verdict_of(short)
+    assert x["verdict"] == "incomplete" and "a counted run (>= 5 A)" in x["missing"]
+    assert any(m.startswith("left-first runs at 60.0, 70.0") for m in x["missing"])
+    # an invalid run (not judged) leaves the test incomplete, a failure is a FAIL regardless
+    inv = full("a")
+    inv[3] = row("a", series[3], None)
+    assert verdict_of(inv)["verdict"] == "incomplete" and verdict_of(inv)["invalid"] == 1
+    md = render_markdown({**results, "fmvss126": inv}, {}, tmp_path)
+    assert "Invalid runs (not judged" in md and "| incomplete |" in md
+    assert verdict_of([*left_only[:-1], row("a", 270.0, False)])["verdict"] == "FAIL"

@@ -1,12 +1,14 @@
 """The regulations' pass/fail criteria and metrics, computed from a run's recorded time series.
 
 Pure functions of sampled arrays (``t`` [s], handwheel angle [rad], yaw rate [rad/s], speeds
-[m/s], heading [rad], lateral acceleration [m/s^2]); ISO 8855 signs (left positive). Every time
-instant the regulations define (beginning / completion of steer, 1.0 / 1.75 s after completion,
-1.07 s after beginning) is found by linear interpolation between samples, as the regulations
-require ("the value for time ... is interpolated"), so the result does not move by a whole
-sample when the recording rate changes. See docs/regulation.md for the text each function
-implements and where it deviates (no filtering of the noise-free plant outputs).
+[m/s], heading [rad], lateral acceleration [m/s^2]); ISO 8855 signs (left positive). The
+handwheel record is a held one: the bench applies each sample's angle over its step, so the
+beginning and the completion of steer (BOS, COS) are both read on that applied angle, as the
+first sample at which it meets its condition (reaches 5 deg; is back at zero). The responses
+are read at the instants the regulations define from those (1.0 / 1.75 s after COS, 1.07 s
+after BOS) by linear interpolation between samples ("the value for time ... is interpolated").
+See docs/regulation.md for the text each function implements and where it deviates (no
+filtering of the noise-free plant outputs; BOS / COS on the held record).
 
 - :func:`sine_with_dwell_metrics`: FMVSS 126 S5.2 / S7.11 (UN R140 Annex 3 para. 5.2, 5.9):
   yaw-rate ratios 1.0 s and 1.75 s after completion of steer (COS) to the first yaw-rate peak
@@ -70,6 +72,16 @@ def first_crossing(t: Array, x: Array, level: float, after: float = -math.inf,
     return float(tt[k - 1] + (-y0 / (y1 - y0)) * (tt[k] - tt[k - 1]))
 
 
+def first_sample_at(t: Array, x: Array, level: float, after: float = -math.inf,
+                    rising: bool = True) -> float:
+    """The first sample time ``t[k] >= after`` with ``x[k] >= level`` (``<= level`` when not
+    ``rising``): the instant a held (zero-order-hold) record first meets the level; NaN when it
+    never does."""
+    ok = (t >= after) & ((x >= level) if rising else (x <= level))
+    k = np.nonzero(ok)[0]
+    return float(t[k[0]]) if k.size else math.nan
+
+
 def trapezoid(t: Array, x: Array, t0: float, t1: float) -> float:
     """Integral of the piecewise-linear interpolant of x over [t0, t1] (inside the record)."""
     if not (t[0] <= t0 <= t1 <= t[-1]):
@@ -121,9 +133,10 @@ class SineWithDwellResult:
     direction: str  # "left" | "right": the first half cycle
     amplitude_deg: float  # commanded handwheel amplitude
     amplitude_factor: float  # amplitude / A
-    zeroing_end_s: float  # S7.11.5: first instant the steering rate exceeds 75 deg/s for 200 ms
-    bos_s: float  # beginning of steer
-    cos_s: float  # completion of steer
+    zeroing_end_s: float  # S7.11.5: the steering rate exceeds 75 deg/s (before the steer)
+    zeroing_rate_held: bool  # that excursion lasted 200 ms (S7.11.5.1); False: its onset taken
+    bos_s: float  # beginning of steer (held record: the first sample at >= 5 deg)
+    cos_s: float  # completion of steer (held record: the first sample back at zero)
     peak_yaw_rate: float  # rad/s, first peak after the steering changes sign (signed)
     peak_yaw_rate_time_s: float
     yaw_rate_1s: float  # rad/s at COS + 1.0 s
@@ -134,14 +147,37 @@ class SineWithDwellResult:
     lateral_displacement_ay_m: float  # the same from the double integral of ay (S5.2.3.1)
     displacement_required_m: float
     counts: bool  # the run counts for the responsiveness criterion (amplitude >= 5 A)
-    stable: bool  # both yaw-rate criteria met
-    responsive: bool | None  # displacement met (None when the run does not count)
-    passed: bool
+    stable: bool | None  # both yaw-rate criteria met (None: the run could not be judged)
+    responsive: bool | None  # displacement met (None when the run does not count or is invalid)
+    passed: bool | None  # None: invalid (``error`` says which instant was not found)
+    error: str | None = None  # why the run could not be judged (BOS / COS / peak not found)
+
+    @property
+    def valid(self) -> bool:
+        return self.error is None
+
+    def margins(self) -> dict[str, float]:
+        """Normalized margins of the criteria the run is judged by (>= 0: met; the
+        ``regulation/<name>`` robustness margins of :mod:`testbench.robustness`):
+        ``yaw_ratio_1s`` = 1 - ratio / 0.35, ``yaw_ratio_1_75s`` = 1 - ratio / 0.20 and, on a
+        counted run, ``lateral_displacement`` = displacement / required - 1. An invalid run has
+        none: it was not judged, so it neither passes nor fails a criterion (its ``error``
+        says why)."""
+        if not self.valid:
+            return {}
+        lim = SineWithDwellLimits()
+        out = {"yaw_ratio_1s": 1.0 - self.yaw_ratio_1s / lim.yaw_ratio_1s,
+               "yaw_ratio_1_75s": 1.0 - self.yaw_ratio_1_75s / lim.yaw_ratio_1_75s}
+        if self.counts:
+            out["lateral_displacement"] = (self.lateral_displacement_m
+                                           / self.displacement_required_m - 1.0)
+        return out
 
     def as_summary(self) -> dict[str, Any]:
-        """The ``summary.json["regulation"]`` block."""
+        """The ``summary.json["regulation"]`` block (with ``margins``)."""
         d = asdict(self)
         d["pass"] = d.pop("passed")
+        d["margins"] = self.margins()
         return d
 
 
@@ -156,26 +192,38 @@ def steering_rate(t: Array, hw_deg: Array, average_s: float = 0.1) -> Array:
     return rate
 
 
-def zeroing_range_end(t: Array, hw_deg: Array, limits: SineWithDwellLimits = SineWithDwellLimits()
-                      ) -> float:
-    """S7.11.5.1: the first instant the (absolute) steering-wheel rate exceeds 75 deg/s and then
-    stays above it for at least 200 ms. NaN when it never does (steering too slow)."""
+def zeroing_range(t: Array, hw_deg: Array, limits: SineWithDwellLimits = SineWithDwellLimits()
+                  ) -> tuple[float, bool]:
+    """S7.11.5: the end of the zeroing range and whether its 200 ms condition held.
+
+    S7.11.5.1: the first instant the (absolute) steering-wheel rate exceeds 75 deg/s and stays
+    above it for at least 200 ms; if an excursion is shorter, the next one is checked. The zeroing
+    range is the 1 s before the steer (S7.11.5) and BOS follows it (S7.11.6), so only excursions
+    that begin before the angle first leaves its initial value by the BOS threshold (5 deg) are
+    candidates: a later one is already inside the steer (at small amplitudes the excursion around
+    the reversal would be taken). When none of them lasts 200 ms (the sine's rate stays above
+    75 deg/s for less than 200 ms below about 31 deg handwheel at 0.7 Hz) the onset of the first
+    is taken and the flag is False. (NaN, False) when the steer never exceeds 75 deg/s before it
+    has moved 5 deg."""
     rate = np.abs(steering_rate(t, hw_deg, limits.rate_average_s))
     above = rate > limits.zeroing_rate_deg_s
-    k = 0
-    n = len(t)
-    while k < n:
-        idx = np.nonzero(above[k:])[0]
-        if not idx.size:
-            return math.nan
-        k0 = k + int(idx[0])
+    moved = np.nonzero(np.abs(hw_deg - hw_deg[0]) >= limits.bos_threshold_deg)[0]
+    t_moved = float(t[moved[0]]) if moved.size else float(t[-1])
+    onsets = [k for k in np.nonzero(above)[0] if (k == 0 or not above[k - 1]) and t[k] <= t_moved]
+    for k0 in onsets:
         t_end = t[k0] + limits.zeroing_hold_s
         span = (t >= t[k0]) & (t <= t_end)
         if t_end <= t[-1] and bool(np.all(above[span])):
-            return float(t[k0])
-        below = np.nonzero(~above[k0:])[0]
-        k = k0 + (int(below[0]) if below.size else n)
-    return math.nan
+            return float(t[k0]), True
+    if onsets:
+        return float(t[onsets[0]]), False
+    return math.nan, False
+
+
+def zeroing_range_end(t: Array, hw_deg: Array, limits: SineWithDwellLimits = SineWithDwellLimits()
+                      ) -> float:
+    """The end of the zeroing range (:func:`zeroing_range`); NaN when it is not found."""
+    return zeroing_range(t, hw_deg, limits)[0]
 
 
 def _zeroed(t: Array, x: Array, t_end: float, span: float) -> Array:
@@ -202,14 +250,20 @@ def sine_with_dwell_metrics(
     t, r, vx, vy, psi, ay = (_arr(v) for v in (t, r, vx, vy, psi, ay))
     s = 1.0 if direction == "left" else -1.0
     hw_raw = np.degrees(_arr(handwheel))
-    t_zero = zeroing_range_end(t, hw_raw, limits)
+    t_zero, zero_held = zeroing_range(t, hw_raw, limits)
     t_ref = t_zero if math.isfinite(t_zero) else float(t[0])
-    hw = _zeroed(t, hw_raw, t_ref, limits.zeroing_span_s) * s  # > 0 in the first half cycle
-    r_z = _zeroed(t, r, t_ref, limits.zeroing_span_s)
-    ay_z = _zeroed(t, ay, t_ref, limits.zeroing_span_s)
+    # the mean is taken over the 1 s before the zeroing end, but not over samples of the steer
+    # itself: at small amplitudes the averaged rate passes 75 deg/s a sample or two after the
+    # held angle has left its initial value, and those samples would offset the zeroed angle
+    moved = np.nonzero(np.abs(hw_raw - hw_raw[0]) > ZERO_TOL_DEG)[0]
+    t_win = min(t_ref, float(t[moved[0]])) if moved.size else t_ref
+    hw = _zeroed(t, hw_raw, t_win, limits.zeroing_span_s) * s  # > 0 in the first half cycle
+    r_z = _zeroed(t, r, t_win, limits.zeroing_span_s)
+    ay_z = _zeroed(t, ay, t_win, limits.zeroing_span_s)
     # S7.11.6 BOS: the zeroed angle reaches 5 deg towards the first steer, after the zeroing
-    # range
-    bos = first_crossing(t, hw, limits.bos_threshold_deg, after=t_ref, rising=True)
+    # range; read on the held record, as COS (the first sample the applied angle is there)
+    bos = first_sample_at(t, hw, limits.bos_threshold_deg, after=t_ref, rising=True) \
+        if math.isfinite(t_zero) else math.nan
     # the steering reversal: the angle goes back through zero after the first peak
     t_rev = first_crossing(t, hw, 0.0, after=bos, rising=False) if math.isfinite(bos) \
         else math.nan
@@ -219,9 +273,10 @@ def sine_with_dwell_metrics(
     if math.isfinite(t_rev):
         after_rev = t >= t_rev
         k_min = int(np.nonzero(after_rev)[0][0] + np.argmin(hw[after_rev]))
-        # "returns to zero": within ZERO_TOL_DEG, so that rounding noise of a profile that ends
-        # at zero does not push COS to the next sample
-        t_cos = first_crossing(t, hw, -ZERO_TOL_DEG, after=float(t[k_min]), rising=True)
+        # "returns to zero": the first sample of the held record within ZERO_TOL_DEG of zero
+        # (so that rounding noise of a profile that ends at zero does not push COS to the next
+        # sample)
+        t_cos = first_sample_at(t, hw, -ZERO_TOL_DEG, after=float(t[k_min]), rising=True)
     # S7.11.8: the first local yaw-rate peak produced by the reversal (opposite to the first
     # steer)
     t_pk, r_pk = math.nan, math.nan
@@ -259,16 +314,27 @@ def sine_with_dwell_metrics(
 
         gvwr_kg = VehicleParams().m
     required = limits.displacement_required(gvwr_kg)
-    stable = bool(ratio1 <= limits.yaw_ratio_1s and ratio175 <= limits.yaw_ratio_1_75s)
-    responsive = bool(disp >= required) if counts else None
-    passed = stable and (responsive is not False)
+    # a run whose defined instants are not all found cannot be judged: invalid, not a FAIL
+    missing = [name for name, v in (("zeroing range", t_zero), ("BOS", bos), ("COS", t_cos),
+                                    ("yaw-rate peak", r_pk), ("yaw rate at COS + 1.75 s", r175),
+                                    ("displacement at BOS + 1.07 s", disp))
+               if not math.isfinite(v) or (name == "yaw-rate peak" and v == 0.0)]
+    error = f"not found: {', '.join(missing)}" if missing else None
+    stable: bool | None = None
+    responsive: bool | None = None
+    passed: bool | None = None
+    if error is None:
+        stable = bool(ratio1 <= limits.yaw_ratio_1s and ratio175 <= limits.yaw_ratio_1_75s)
+        responsive = bool(disp >= required) if counts else None
+        passed = stable and (responsive is not False)
     return SineWithDwellResult(
         standard=standard, direction=direction, amplitude_deg=float(amplitude_deg),
-        amplitude_factor=float(factor), zeroing_end_s=t_zero, bos_s=bos, cos_s=t_cos,
+        amplitude_factor=float(factor), zeroing_end_s=t_zero, zeroing_rate_held=zero_held,
+        bos_s=bos, cos_s=t_cos,
         peak_yaw_rate=r_pk, peak_yaw_rate_time_s=t_pk, yaw_rate_1s=r1, yaw_rate_1_75s=r175,
         yaw_ratio_1s=ratio1, yaw_ratio_1_75s=ratio175, lateral_displacement_m=disp,
         lateral_displacement_ay_m=disp_ay, displacement_required_m=required, counts=counts,
-        stable=stable, responsive=responsive, passed=passed)
+        stable=stable, responsive=responsive, passed=passed, error=error)
 
 
 # ---------------------------------------------------------------------------------------------

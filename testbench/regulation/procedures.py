@@ -135,7 +135,17 @@ def _run(setup: RunSetup, out: Path, controllers: Controllers) -> tuple[
 
 
 def _record(out: Path, summary: dict[str, Any], block: dict[str, Any]) -> None:
+    """Add the verdict to the run's summary; its ``margins`` (if any) join the run's robustness
+    entry as ``regulation/<name>`` (:mod:`testbench.robustness`), ``min`` taken again."""
+    from testbench.robustness import regulation_margins, with_min
+
     summary["regulation"] = block
+    rob = summary.get("robustness")
+    reg = regulation_margins(block)
+    if isinstance(rob, dict) and reg:
+        envelope = {k: v for k, v in rob.items()
+                    if k not in ("min", "argmin") and not k.startswith("regulation/")}
+        summary["robustness"] = with_min({**envelope, **reg})
     write_json(out / "summary.json", summary)
 
 
@@ -195,17 +205,52 @@ def sine_with_dwell_run(put: PlantUnderTest, controllers: Controllers, controlle
             gvwr_kg=setup.vehicle.m, limits=limits)
         block = res.as_summary()
     except (KeyError, IndexError, ValueError) as exc:
+        # the record cannot be judged (a column missing, too short): invalid, not a FAIL
         block = {"standard": "FMVSS126", "direction": direction, "amplitude_deg": amplitude_deg,
                  "amplitude_factor": amplitude_deg / A_deg, "yaw_ratio_1s": math.nan,
                  "yaw_ratio_1_75s": math.nan, "lateral_displacement_m": math.nan,
                  "counts": amplitude_deg / A_deg >= limits.counts_from_factor - 1e-9,
-                 "pass": False, "error": f"{type(exc).__name__}: {exc}"}
-    if not summary.get("completed"):
+                 "pass": None, "error": f"{type(exc).__name__}: {exc}", "margins": {}}
+    if not summary.get("completed"):  # the run itself failed (plant or controller): a FAIL
         block["pass"] = False
         block["error"] = summary.get("error")
     block["A_deg"] = A_deg
     _record(out, summary, block)
     return block
+
+
+def judge_run(setup: RunSetup, ts: Any) -> dict[str, Any] | None:
+    """The FMVSS 126 block of any bench run whose driver is a sine with dwell (a campaign or
+    falsification run of ``sine_with_dwell``, say), None for other drivers: A and the amplitude
+    in handwheel degrees from the driver (its road-wheel A times the vehicle's ratio, the
+    handwheel cap applied), judged as :func:`sine_with_dwell_run` judges. ``ts``: the run's
+    columns by name (``timeseries.csv`` read, or :class:`testbench.results.Columns`). The
+    block's ``margins`` are the ``regulation/<name>`` robustness margins when it is in
+    ``summary["regulation"]`` as the master computes the score (see docs/falsification.md)."""
+    from testbench.maneuvers import SineWithDwellDriver
+
+    drv = setup.scenario.driver(setup.vehicle.steering_ratio)
+    if not isinstance(drv, SineWithDwellDriver):
+        return None
+    ratio = setup.vehicle.steering_ratio
+    A_deg = drv.reference_angle_deg * ratio
+    amp = abs(drv.amplitude_deg) * ratio
+    try:
+        res = sine_with_dwell_metrics(
+            ts["t"], ts["handwheel"], ts["r"], ts["vx"], ts["vy"], ts["psi"], ts["ay"],
+            direction=drv.direction, amplitude_deg=amp, reference_angle_deg=A_deg,
+            gvwr_kg=setup.vehicle.m)
+    except (KeyError, IndexError, ValueError) as exc:
+        return {"standard": "FMVSS126", "direction": drv.direction, "amplitude_deg": amp,
+                "pass": None, "error": f"{type(exc).__name__}: {exc}", "margins": {},
+                "A_deg": A_deg}
+    return {**res.as_summary(), "A_deg": A_deg}
+
+
+def run_verdict(block: dict[str, Any]) -> str:
+    """"pass", "FAIL" or "invalid" (not judged: ``pass`` None) of one judged run's block."""
+    p = block.get("pass")
+    return "invalid" if p is None else ("pass" if p else "FAIL")
 
 
 def fmvss126_series(put: PlantUnderTest, controller_name: str, A_deg: float, out_dir: Path,
@@ -225,7 +270,7 @@ def fmvss126_series(put: PlantUnderTest, controller_name: str, A_deg: float, out
                          **block})
             if progress:
                 progress(f"{put.name}/{controller_name} {direction} {amp:.1f} deg: "
-                         f"{'pass' if block['pass'] else 'FAIL'}")
+                         f"{run_verdict(block)}")
     return rows
 
 

@@ -51,32 +51,86 @@ def replay_command(row: dict[str, Any], results: dict[str, Any]) -> str:
                            Path(row["run_dir"]).name + "-replay"))])
 
 
+def _job_is(e: dict[str, Any], plant: str, fmu: str, ctrl: str, procedure: str) -> bool:
+    """Whether the ``errors`` entry ``e`` is a job of (plant, controller, procedure)."""
+    j = e.get("job", {})
+    where = str(j.get("plant", ""))
+    return (j.get("controller") == ctrl and j.get("procedure") == procedure
+            and (where == fmu or Path(where).stem.split("-")[0] == plant))
+
+
 def fmvss126_verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per (plant, controller): runs, failures, counted runs and their failures, the worst
-    figures and the verdict (every run of both series passes)."""
+    """Per (plant, controller): runs, failures, invalid runs, counted runs and their failures,
+    the worst figures and the verdict: "FAIL" when a judged run fails; else "pass" only for a
+    complete test (S7.9: both series, left first and right first, each the full
+    :func:`criteria.amplitude_series` of the plant's A; at least one counted run, so that the
+    responsiveness criterion was applied; every run judged; no job error of the group), else
+    "incomplete", with what is missing in ``missing``. ``pass``: True / False / None
+    (incomplete)."""
+    from testbench.regulation.criteria import amplitude_series
+
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in results.get("fmvss126", []):
         groups.setdefault((r["plant"], r["controller"]), []).append(r)
+    # a group whose every job raised has no rows: it is still a test that was asked for
+    for e in results.get("errors", []):
+        j = e.get("job", {})
+        if j.get("procedure") != "fmvss126":
+            continue
+        plant = next((n for n, v in results.get("plants", {}).items()
+                      if _job_is(e, n, str(v.get("fmu", "")), str(j.get("controller")),
+                                 "fmvss126")), Path(str(j.get("plant", ""))).stem.split("-")[0])
+        if plant:
+            groups.setdefault((plant, str(j.get("controller"))), [])
     out = []
     for (plant, ctrl), rows in groups.items():
         counted = [r for r in rows if r.get("counts")]
+        failed = [r for r in rows if r.get("pass") is False]
+        invalid = [r for r in rows if r.get("pass") is None]
         y1 = [_num(r.get("yaw_ratio_1s")) for r in rows]
         y175 = [_num(r.get("yaw_ratio_1_75s")) for r in rows]
         disp = [_num(r.get("lateral_displacement_m")) for r in counted]
+        info = results.get("plants", {}).get(plant, {})
+        missing: list[str] = []
+        A = info.get("A_deg")
+        series = amplitude_series(float(A)) if isinstance(A, int | float) and A > 0 else None
+        if series is None:
+            missing.append("A (no amplitude series to check against)")
+        for d in ("left", "right"):
+            amps = sorted(float(r["amplitude_deg"]) for r in rows if r.get("direction") == d)
+            if not amps:
+                missing.append(f"the {d}-first series")
+            elif series is not None:
+                absent = [a for a in series if not any(abs(a - b) <= 1e-6 for b in amps)]
+                if absent:
+                    missing.append(f"{d}-first runs at {', '.join(f'{a:.1f}' for a in absent)}"
+                                   " deg")
+        if rows and not counted:
+            missing.append("a counted run (>= 5 A)")
+        if invalid:
+            missing.append(f"{len(invalid)} run(s) not judged (invalid)")
+        errs = [e for e in results.get("errors", [])
+                if _job_is(e, plant, str(info.get("fmu", "")), ctrl, "fmvss126")]
+        if errs:
+            missing.append("job error(s): " + "; ".join(
+                f"{e['job'].get('direction') or '-'}: {e['error']}" for e in errs))
+        verdict = "FAIL" if failed else ("incomplete" if missing else "pass")
         out.append({
-            "plant": plant, "controller": ctrl, "runs": len(rows),
-            "failed": sum(1 for r in rows if not r.get("pass")),
-            "counted": len(counted), "counted_failed": sum(1 for r in counted if not r.get("pass")),
+            "plant": plant, "controller": ctrl, "runs": len(rows), "failed": len(failed),
+            "invalid": len(invalid),
+            "counted": len(counted), "counted_failed": sum(1 for r in counted
+                                                           if r.get("pass") is False),
             "directions": sorted({r["direction"] for r in rows}),
-            "max_yaw_ratio_1s": max(y1, key=lambda v: -math.inf if math.isnan(v) else v),
-            "max_yaw_ratio_1_75s": max(y175, key=lambda v: -math.inf if math.isnan(v) else v),
+            "max_yaw_ratio_1s": max(y1, key=lambda v: -math.inf if math.isnan(v) else v,
+                                    default=math.nan),
+            "max_yaw_ratio_1_75s": max(y175, key=lambda v: -math.inf if math.isnan(v) else v,
+                                       default=math.nan),
             "min_counted_displacement_m": min(disp) if disp else math.nan,
             "first_failure": next((f"{r['direction']} {r['amplitude_deg']:.1f} deg "
-                                   f"({r['amplitude_factor']:.1f} A)" for r in rows
-                                   if not r.get("pass")), None),
-            "pass": all(r.get("pass") for r in rows),
-            "first_failure_replay": next((replay_command(r, results) for r in rows
-                                          if not r.get("pass")), None),
+                                   f"({r['amplitude_factor']:.1f} A)" for r in failed), None),
+            "verdict": verdict, "missing": missing,
+            "pass": True if verdict == "pass" else (False if verdict == "FAIL" else None),
+            "first_failure_replay": next((replay_command(r, results) for r in failed), None),
         })
     return _order(results, out)
 
@@ -191,18 +245,36 @@ def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Pat
           "A from the slowly increasing steer (S7.6) on each plant; series 1.5 A + 0.5 A steps to "
           "the greater of 6.5 A and 270 deg (cap 300 deg), left first and right first. A run "
           "passes when both yaw-rate ratios are within 35 % / 20 % and, on the counted runs "
-          "(>= 5 A), the displacement is >= 1.83 m.", "",
-          "| plant | A [deg] | controller | runs | failed | counted | counted failed "
+          "(>= 5 A), the displacement is >= 1.83 m. A run whose zeroing range, BOS, COS or "
+          "yaw-rate peak is not found is invalid (not judged), not a failure. The vehicle "
+          "passes when the test is complete (both series in full, a counted run, every run "
+          "judged, no job error) and no run fails; a test that is not complete and has no "
+          "failure is incomplete.", "",
+          "| plant | A [deg] | controller | runs | failed | invalid | counted | counted failed "
           "| max yaw ratio 1.0 s | max yaw ratio 1.75 s | min displacement (counted) [m] "
-          "| first failure | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for v in fmvss126_verdicts(results):
+          "| first failure | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    verdicts = fmvss126_verdicts(results)
+    for v in verdicts:
         A = results.get("plants", {}).get(v["plant"], {}).get("A_deg")
         L.append(f"| {v['plant']} | {_f(A, '.1f')} | {v['controller']} | {v['runs']} "
-                 f"| {v['failed']} | {v['counted']} | {v['counted_failed']} "
+                 f"| {v['failed']} | {v['invalid']} | {v['counted']} | {v['counted_failed']} "
                  f"| {_f(v['max_yaw_ratio_1s'])} | {_f(v['max_yaw_ratio_1_75s'])} "
                  f"| {_f(v['min_counted_displacement_m'], '.2f')} | {v['first_failure'] or '-'} "
-                 f"| {_f(v['pass'])} |")
-    replays = [v for v in fmvss126_verdicts(results) if v["first_failure_replay"]]
+                 f"| {v['verdict']} |")
+    incomplete = [v for v in verdicts if v["missing"]]
+    if incomplete:
+        L += ["", "Not a complete test (what is missing):", ""]
+        L += [f"- {v['plant']} / {v['controller']}: {'; '.join(v['missing'])}"
+              for v in incomplete]
+    invalid = [r for r in results.get("fmvss126", []) if r.get("pass") is None]
+    if invalid:
+        L += ["", "Invalid runs (not judged; neither pass nor FAIL):", "",
+              "| plant | controller | direction | amplitude [deg] | error | run |",
+              "|---|---|---|---|---|---|"]
+        L += [f"| {r['plant']} | {r['controller']} | {r['direction']} "
+              f"| {_f(r.get('amplitude_deg'), '.1f')} | {r.get('error')} "
+              f"| `{r.get('run_dir', '-')}` |" for r in invalid]
+    replays = [v for v in verdicts if v["first_failure_replay"]]
     if replays:
         L += ["", "First failing run of each group, replayed by:", ""]
         L += [f"- {v['plant']} / {v['controller']}: `{v['first_failure_replay']}`"
@@ -247,7 +319,7 @@ def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Pat
     for plant in dict.fromkeys(r["plant"] for r in rows):
         ctrls = list(dict.fromkeys(r["controller"] for r in rows if r["plant"] == plant))
         L += [f"### {plant}", "", "Per controller: yaw ratio 1.0 s / 1.75 s / displacement m "
-              "(pass or FAIL).", "",
+              "(pass, FAIL or invalid).", "",
               "| direction | amplitude [deg] | x A | counts | " + " | ".join(ctrls) + " |",
               "|---|---|---|---|" + "---|" * len(ctrls)]
         keys = sorted({(r["direction"], r["amplitude_deg"]) for r in rows if r["plant"] == plant},
@@ -261,8 +333,9 @@ def render_markdown(results: dict[str, Any], figures: dict[str, Path], base: Pat
                     cells.append("-")
                     continue
                 fac, counts = r["amplitude_factor"], r["counts"]
+                verdict = "invalid" if r.get("pass") is None else _f(bool(r["pass"]))
                 cells.append(f"{_f(r.get('yaw_ratio_1s'))} / {_f(r.get('yaw_ratio_1_75s'))} / "
-                             f"{_f(r.get('lateral_displacement_m'), '.2f')} {_f(r['pass'])}")
+                             f"{_f(r.get('lateral_displacement_m'), '.2f')} {verdict}")
             L.append(f"| {d} | {amp:.1f} | {_f(fac, '.2f')} | {'yes' if counts else 'no'} | "
                      + " | ".join(cells) + " |")
         L.append("")

@@ -252,8 +252,10 @@ def _job_line(d: dict[str, Any]) -> str:
         return f"{head}: ERROR {d['error']}"
     res = d["result"]
     if j["procedure"] == "fmvss126":
-        fails = [r for r in res if not r["pass"]]
-        txt = f"{len(res)} runs, {len(fails)} failed"
+        fails = [r for r in res if r["pass"] is False]
+        invalid = [r for r in res if r["pass"] is None]
+        txt = f"{len(res)} runs, {len(fails)} failed" + (f", {len(invalid)} invalid"
+                                                         if invalid else "")
     elif j["procedure"] == "iso7401":
         txt = "ok" if res.get("completed") else f"failed: {res.get('error')}"
     else:
