@@ -14,7 +14,8 @@ name through :mod:`testbench.drivers`:
   angle: the angle that gives 0.3 g of steady-state lateral acceleration in the slowly increasing
   steer test at 80 km/h (:func:`sis_reference_angle` computes it for a vehicle; the bundled
   scenario holds the value for the paper's Table II vehicle, 1.40 deg). ``max_deg`` caps the
-  *handwheel* amplitude (the regulation's 270 deg).
+  *handwheel* amplitude (default 300 deg, the regulation's cap; 270 deg is not a cap but the
+  floor of the series' final run, which is the greater of 6.5 A and 270 deg, S7.9).
 - ``step``: zero, then a constant-rate rise to ``angle_deg`` held (ISO 7401 step input).
 - ``ramp``: zero, then a constant rate (ISO 4138 / the R140 slowly increasing steer),
   optionally saturated at ``max_deg``.
@@ -50,7 +51,8 @@ class SineWithDwellDriver:
 
     ``direction = "left"`` steers left (+) first, ``"right"`` right (-) first. ``A`` and
     ``theta`` are road-wheel angles; the handwheel turns ``steering_ratio`` times as far, and its
-    amplitude is capped at ``max_deg`` (the regulation's 270 deg handwheel limit).
+    amplitude is capped at ``max_deg`` (default 300 deg handwheel, the regulation's cap: the
+    S7.9 series ends with the greater of 6.5 A and 270 deg, and no run above 300 deg).
     """
 
     reference_angle_deg: float = 1.40
@@ -59,7 +61,7 @@ class SineWithDwellDriver:
     dwell_s: float = 0.5
     start: float = 1.0
     direction: str = "left"
-    max_deg: float = 270.0  # handwheel
+    max_deg: float = 300.0  # handwheel, the S7.9 cap
     steering_ratio: float = field(kw_only=True)
 
     def __post_init__(self) -> None:

@@ -67,11 +67,10 @@ def test_sine_with_dwell_timing_and_amplitude() -> None:
     b, _ = _profile(SineWithDwellDriver(reference_angle_deg=1.4, direction="right",
                                         steering_ratio=R))
     assert np.allclose(b, -a)
-    # the cap
-    # the cap is on the handwheel: 270 deg, i.e. 270 / R deg at the road wheel
+    # the cap is on the handwheel: 300 deg (the regulation's cap), i.e. 300 / R at the road wheel
     capped = SineWithDwellDriver(reference_angle_deg=100.0, amplitude_factor=6.5, steering_ratio=R)
-    assert capped.amplitude_deg == pytest.approx(270.0 / R)
-    assert math.degrees(capped.handwheel(capped.start + 0.25 / 0.7)[0]) == pytest.approx(270.0)
+    assert capped.amplitude_deg == pytest.approx(300.0 / R)
+    assert math.degrees(capped.handwheel(capped.start + 0.25 / 0.7)[0]) == pytest.approx(300.0)
     with pytest.raises(ValueError, match="direction"):
         SineWithDwellDriver(direction="up", steering_ratio=R)
 

@@ -217,6 +217,29 @@ def test_amplitude_series_follows_s7_9() -> None:
     assert amplitude_series(40.0)[-2:] == [pytest.approx(260.0), 270.0]
 
 
+def test_the_campaign_sine_with_dwell_reaches_the_regulations_series() -> None:
+    """F5: 270 deg is the floor of the final run, 300 deg the cap: the driver's default cap and
+    the campaign scenario's are 300 deg (the final run for A = 45 deg, 292.5 deg, is not cut),
+    and the falsification searches the whole series of the scenario's car (1.5 A to 270 deg)."""
+    import tomllib
+
+    from testbench.maneuvers import SineWithDwellDriver
+
+    cap = max(amplitude_series(50.0))  # 300
+    assert load_scenario("sine_with_dwell").driver_spec["max_deg"] == cap
+    assert SineWithDwellDriver(steering_ratio=15.0).max_deg == cap
+    drv = SineWithDwellDriver(reference_angle_deg=45.0 / 15.0, amplitude_factor=6.5,
+                              steering_ratio=15.0)
+    assert abs(drv.amplitude_deg) * 15.0 == pytest.approx(amplitude_series(45.0)[-1])  # 292.5
+    repo = Path(__file__).resolve().parents[1]
+    f = tomllib.loads((repo / "campaigns" / "falsify-sine-with-dwell.toml").read_text())
+    assert f["maneuvers"][0]["scenario"] == "sine_with_dwell"
+    A = load_scenario("sine_with_dwell").driver_spec["reference_angle_deg"] * 15.0  # 21.0
+    lo, hi = f["search"]["driver"]["amplitude_factor"]
+    series = amplitude_series(A)
+    assert lo * A == pytest.approx(series[0]) and hi * A == pytest.approx(series[-1], abs=1e-6)
+
+
 def test_reference_angle_is_the_regression_at_0_3_g() -> None:
     ay = np.linspace(0.0, 0.55 * G, 400)
     hw = np.radians(7.0 * ay + 0.6 * np.maximum(ay - 0.45 * G, 0.0) ** 2)  # nonlinear above band
