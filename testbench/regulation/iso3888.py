@@ -7,8 +7,10 @@ along X from ``x0``: 1 entry lane 12 m long, 1.1 W + 0.25 m wide; 2 lane change 
 lane 11 m, W + 1 m wide, shifted to the left with a 1 m lateral offset between lane 1's left-hand
 cone line and lane 3's right-hand line; 4 lane change 12.5 m; 5 exit lane 12 m, 1.3 W + 0.25 m
 wide (at least 3 m), its right-hand line on lane 1's. Y = 0 is lane 1's centre line. The lane
-layout is the bench's :class:`testbench.maneuvers.LaneChangeCourse`. The cones
-stand on the lane lines; a run touches no cone when no point of the vehicle's footprint (a
+layout is the bench's :class:`testbench.maneuvers.LaneChangeCourse`. The lane lines are the
+track limits, tangent to the cones' base circles (ISO 3888-2:2011, 4.2): the cones stand just
+outside the lines, by their base radius; a run touches no cone when no point of the vehicle's
+footprint (a
 rectangle of the vehicle's length and width about the CG, turned with the heading) is outside
 the lane it is in (:meth:`Iso3888Course.clearance`; the lines are checked everywhere between the
 lanes' first and last cones, which is stricter than checking only at the cones).
@@ -91,8 +93,10 @@ class Iso3888Course:
         return self.layout.lanes()
 
     def cones(self, spacing: float = 3.0) -> Array:
-        """Cone positions (x, y) [m] along the lane lines (for the figures), ``spacing`` apart,
-        with a cone at both ends of every line."""
+        """The points (x, y) [m] at which the cones' bases touch the lane lines (the track
+        limits are tangent to the base circles; each cone's centre is outside its line by the
+        base radius, which the course does not need), ``spacing`` apart, with one at both ends
+        of every line (for the figures)."""
         pts = []
         for xa, xb, yr, yl in self.lanes():
             n = max(2, math.ceil((xb - xa) / spacing) + 1)

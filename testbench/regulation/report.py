@@ -204,7 +204,8 @@ def figure_iso3888(results: dict[str, Any], plant: str, path: Path) -> Path | No
         ax.plot([xa, xb], [yr, yr], "k-", lw=1.5)
         ax.plot([xa, xb], [yl, yl], "k-", lw=1.5)
     cones = course.cones()
-    ax.plot(cones[:, 0], cones[:, 1], "^", color="orange", ms=5, label="cones")
+    ax.plot(cones[:, 0], cones[:, 1], "|", color="orange", ms=6,
+            label="cone bases touch the lines (cones outside)")
     for g in groups:
         best = g.get("highest_pass_kmh")
         run = next((r for r in g["runs"] if r["entry_speed_kmh"] == best), None)
