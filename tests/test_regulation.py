@@ -444,14 +444,19 @@ def test_regulation_runs_score_the_regulation_margins(single_track,  # type: ign
     # campaign-style runs (build_setup + run_scenario, as a campaign or a falsification builds
     # them) of the bundled scenarios: A = 1.40 deg road wheel = 21.0 deg handwheel, 6.5 A
     from testbench.master import run_scenario
-    from testbench.results import read_timeseries
+    from testbench.results import Columns, read_timeseries
     from testbench.run_setup import build_setup
 
     for name in ("fmvss126_sine_with_dwell", "sine_with_dwell"):
         setup = build_setup(load_scenario(name), put.fmu, "none", interface=put.interface)
         run_scenario(setup, tmp_path / name)
-        block = judge_run(setup, read_timeseries(tmp_path / name / "timeseries.csv"))
+        ts = read_timeseries(tmp_path / name / "timeseries.csv")
+        block = judge_run(setup, ts)
         assert block is not None and block["A_deg"] == pytest.approx(21.0)
+        # the same from the master's column view of the rows (what a hook there would pass)
+        rows = [{k: v[i] for k, v in ts.items()} for i in range(len(ts["t"]))]
+        again = judge_run(setup, Columns(rows))
+        assert again is not None and again["margins"] == block["margins"]
         assert block["amplitude_deg"] == pytest.approx(6.5 * 21.0)
         if name == "fmvss126_sine_with_dwell":  # 4.9 s: judged, the spinning car fails
             assert block["pass"] is False and block["margins"]["yaw_ratio_1s"] < 0

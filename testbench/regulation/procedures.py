@@ -224,9 +224,10 @@ def judge_run(setup: RunSetup, ts: Any) -> dict[str, Any] | None:
     falsification run of ``sine_with_dwell``, say), None for other drivers: A and the amplitude
     in handwheel degrees from the driver (its road-wheel A times the vehicle's ratio, the
     handwheel cap applied), judged as :func:`sine_with_dwell_run` judges. ``ts``: the run's
-    columns by name (``timeseries.csv`` read, or :class:`testbench.results.Columns`). The
-    block's ``margins`` are the ``regulation/<name>`` robustness margins when it is in
-    ``summary["regulation"]`` as the master computes the score (see docs/falsification.md)."""
+    columns, a mapping by name (``timeseries.csv`` read) or a callable
+    (:class:`testbench.results.Columns`). The block's ``margins`` become the
+    ``regulation/<name>`` robustness margins when it is in ``summary["regulation"]`` as the
+    master computes the score (see docs/falsification.md)."""
     from testbench.maneuvers import SineWithDwellDriver
 
     drv = setup.scenario.driver(setup.vehicle.steering_ratio)
@@ -235,9 +236,10 @@ def judge_run(setup: RunSetup, ts: Any) -> dict[str, Any] | None:
     ratio = setup.vehicle.steering_ratio
     A_deg = drv.reference_angle_deg * ratio
     amp = abs(drv.amplitude_deg) * ratio
+    col = ts if callable(ts) else ts.__getitem__
     try:
         res = sine_with_dwell_metrics(
-            ts["t"], ts["handwheel"], ts["r"], ts["vx"], ts["vy"], ts["psi"], ts["ay"],
+            *(col(k) for k in ("t", "handwheel", "r", "vx", "vy", "psi", "ay")),
             direction=drv.direction, amplitude_deg=amp, reference_angle_deg=A_deg,
             gvwr_kg=setup.vehicle.m)
     except (KeyError, IndexError, ValueError) as exc:
