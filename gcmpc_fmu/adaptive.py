@@ -8,10 +8,20 @@ Each level k designs the GCMPC (:func:`gcmpc_fmu.das.make_gcmpc`) for the nomina
 what the controller measures (vx, vy, r; the lateral acceleration from
 ``ay = (vy_k - vy_{k-1})/h + vx r``) and its own previous road-wheel command, and the active
 design is the highest level whose box's lowest friction is at or below lo:
-``mu_k (1 - s_mu) <= lo`` (the worst friction the bound admits is inside the design's box; the
-lowest level when none). At the start the bound is the estimator's prior, so the controller
-starts on the lowest level and moves up as the data raise lo. Down-switches act at once (safety);
-an up-switch needs the condition to hold for ``up_hold`` s (no chattering at a boundary).
+``mu_k (1 - s_mu) <= lo`` (the worst friction the bound admits is inside the design's box). At
+the start the bound is the estimator's prior, so the controller starts on the lowest level and
+moves up as the data raise lo. Down-switches act at once (safety); an up-switch needs the
+condition to hold for ``up_hold`` s (no chattering at a boundary).
+
+Below every design. The default levels end at 0.22: its box's lowest friction, 0.22 x 0.9 = 0.198
+x nominal with the default s_mu = 0.1, is below the estimator's prior lower end (0.2 x nominal),
+so some design covers every bound the estimator can give. With other levels, a narrower
+friction box or a lower prior, the bound can admit a friction below every box. The controller
+then runs the lowest design (the most conservative it has) and says so: the step's
+``SteeringCommand.reason`` is :data:`BELOW_DESIGNS` ("friction-below-designs") unless the
+design's own reason (a deadline, a fallback: :data:`gcmpc_fmu.das.REASONS`) takes the field, and
+``below_designs`` counts every such step (``reasons`` counts the reasons of the commands
+returned, as :class:`gcmpc_fmu.das.GCMPCController` does).
 
 On a switch the new design takes over the reference state and the previous command of the old
 one (the attributes ``_xref``, ``_u_prev``, ``_delta_prev`` and, with a compensated steering
@@ -28,24 +38,36 @@ from dataclasses import replace
 from typing import Any
 
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
+from gcmpc_fmu.das import REASONS as DAS_REASONS
 from gcmpc_fmu.friction import FrictionEstimator
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 
-DEFAULT_LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4)
+# x nominal mu; the lowest box (0.22 x (1 - 0.1) = 0.198) reaches the estimator's prior 0.2
+DEFAULT_LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4, 0.22)
 _STATE = ("_xref", "_u_prev", "_delta_prev", "_delta_act")
+# SteeringCommand.reason of a step whose friction bound admits a friction below every design's box
+BELOW_DESIGNS = "friction-below-designs"
+# every reason the adaptive controller's commands carry (its designs' and its own)
+REASONS: tuple[str, ...] = (*DAS_REASONS, BELOW_DESIGNS)
 
 
-def select_level(levels: tuple[float, ...], mu_n: float, s_mu: float, lo: float) -> int:
-    """Index of the highest level whose box's lowest friction is <= lo (else the lowest)."""
+def select_level(levels: tuple[float, ...], mu_n: float, s_mu: float, lo: float) -> int | None:
+    """Index of the highest level whose box's lowest friction is <= lo; None when there is none
+    (the bound admits a friction below every design's box)."""
     ok = [i for i, lv in enumerate(levels) if lv * mu_n * (1.0 - s_mu) <= lo + 1e-12]
     if not ok:
-        return min(range(len(levels)), key=lambda i: levels[i])
+        return None
     return max(ok, key=lambda i: levels[i])
 
 
 class AdaptiveGCMPC:
-    """See the module docstring. ``controllers[i]`` is designed for ``levels[i]``."""
+    """See the module docstring. ``controllers[i]`` is designed for ``levels[i]``.
+
+    Since the last :meth:`reset`: ``below_designs`` the steps whose bound's lower end was below
+    every design's box (run on the lowest design), ``reasons`` the count of each
+    ``SteeringCommand.reason`` returned (of :data:`REASONS`), ``level_log`` (t, level, lo, hi)
+    per step."""
 
     def __init__(self, controllers: list[Any], levels: tuple[float, ...],
                  vehicle: VehicleParams, box: UncertaintyBox, Ts: float,
@@ -70,8 +92,10 @@ class AdaptiveGCMPC:
         for c in self.controllers:
             c.reset()
         self.estimator.reset()
-        self.active = select_level(self.levels, self.vehicle.mu, self.box.mu,
-                                   self.estimator.bound[0])
+        first = select_level(self.levels, self.vehicle.mu, self.box.mu, self.estimator.bound[0])
+        self.active = self._lowest if first is None else first
+        self.below_designs = 0
+        self.reasons: dict[str, int] = {}
         self._up_since: float | None = None
         self._prev: tuple[float, float] | None = None  # (vy, delta) of the last step
         self.level_log: list[tuple[float, float, float, float]] = []  # t, level, lo, hi
@@ -95,7 +119,11 @@ class AdaptiveGCMPC:
             ay = (vy - self._prev[0]) / self.Ts + vx * r
             self.estimator.update(vx, vy, r, ay, self._prev[1])
         lo, hi = self.estimator.bound
-        want = next((i for bottom, i in self._by_level if bottom <= lo + 1e-12), self._lowest)
+        want = next((i for bottom, i in self._by_level if bottom <= lo + 1e-12), None)
+        below = want is None
+        if below:  # no design covers the worst friction the bound admits: the lowest, flagged
+            want = self._lowest
+            self.below_designs += 1
         if self.levels[want] < self.levels[self.active]:
             self._switch(want)
             self._up_since = None
@@ -107,6 +135,10 @@ class AdaptiveGCMPC:
         else:
             self._up_since = None
         cmd = self.controllers[self.active].step(meas, delta_driver)
+        if below and not cmd.reason:  # the design's own reason (deadline, fallback) goes first
+            cmd = replace(cmd, reason=BELOW_DESIGNS)
+        if cmd.reason:
+            self.reasons[cmd.reason] = self.reasons.get(cmd.reason, 0) + 1
         self._prev = (vy, float(cmd.delta))
         self.level_log.append((float(meas.t), self.levels[self.active], lo, hi))
         return cmd

@@ -7,8 +7,9 @@ import math
 
 import pytest
 
-from gcmpc_fmu.adaptive import make_adaptive, select_level
+from gcmpc_fmu.adaptive import BELOW_DESIGNS, DEFAULT_LEVELS, REASONS, make_adaptive, select_level
 from gcmpc_fmu.controller import VehicleMeasurement
+from gcmpc_fmu.friction import FrictionEstimator
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 
@@ -17,13 +18,55 @@ LEVELS = (1.0, 0.75, 0.55)
 
 def test_select_level_covers_the_lowest_admitted_friction() -> None:
     s = 0.1
-    assert select_level(LEVELS, 1.0, s, 0.2) == 2  # nothing known: the lowest level
     assert select_level(LEVELS, 1.0, s, 0.70) == 1  # 0.75 x 0.9 = 0.675 <= 0.70
     assert select_level(LEVELS, 1.0, s, 0.674) == 2
     assert select_level(LEVELS, 1.0, s, 0.95) == 0
-    for lo in (0.3, 0.5, 0.6, 0.8, 1.0, 1.2):  # the chosen box's lowest mu is below lo
+    for lo in (0.5, 0.6, 0.8, 1.0, 1.2):  # the highest level whose box's lowest mu is <= lo
         i = select_level(LEVELS, 1.0, s, lo)
-        assert LEVELS[i] * (1 - s) <= lo or i == 2
+        assert i is not None and LEVELS[i] * (1 - s) <= lo
+        assert all(lv <= LEVELS[i] or lv * (1 - s) > lo for lv in LEVELS)
+
+
+def test_select_level_says_when_the_bound_is_below_every_design() -> None:
+    """A lower end below the lowest box (0.55 x 0.9 = 0.495): no design covers the worst
+    friction the bound admits; select_level says so (None) instead of naming the lowest."""
+    s = 0.1
+    for lo in (0.2, 0.3, 0.494):  # 0.2: nothing known yet (the estimator's prior)
+        assert select_level(LEVELS, 1.0, s, lo) is None
+    assert select_level(LEVELS, 1.0, s, 0.495) == 2
+
+
+def test_default_levels_reach_the_estimators_prior() -> None:
+    """With the default box, the lowest default level's box reaches the estimator's prior lower
+    end, so every bound the estimator can give has a design that covers it."""
+    s_mu, prior_lo = UncertaintyBox().mu, FrictionEstimator.prior[0]
+    i = select_level(DEFAULT_LEVELS, 1.0, s_mu, prior_lo)
+    assert i is not None and DEFAULT_LEVELS[i] * (1 - s_mu) <= prior_lo
+    assert DEFAULT_LEVELS[i] == min(DEFAULT_LEVELS)
+
+
+def test_below_every_design_is_flagged_on_the_command(tmp_path) -> None:
+    """Levels whose lowest box (0.495) is above the prior's 0.2: from the start the bound admits
+    a friction below every design; the controller runs the lowest design and each such step's
+    command carries the reason "friction-below-designs", counted; once the lower end reaches the
+    lowest box the flag stops (no deadline: a first solve's set-up is not a deadline miss)."""
+    ctrl = make_adaptive(vehicle=VehicleParams(), box=UncertaintyBox(), Ts=0.02,
+                         levels=LEVELS, up_hold=0.5, vx_grid=(10.0,), alpha_grid_deg=(0.0,),
+                         horizon=4, cache_dir=tmp_path, deadline=None)
+    ctrl.reset()
+    assert BELOW_DESIGNS in REASONS and ctrl.estimator.bound[0] < 0.495
+    t = 0.0
+    for _ in range(3):
+        cmd = ctrl.step(VehicleMeasurement(t=t, vx=10.0, vy=0.0, r=0.0), 0.01)
+        t += 0.02
+        assert ctrl.active == 2 and cmd.reason == BELOW_DESIGNS and math.isfinite(cmd.delta)
+    assert ctrl.below_designs == 3 and ctrl.reasons == {BELOW_DESIGNS: 3}
+    ctrl.estimator.front.lo = ctrl.estimator.rear.lo = 0.5  # inside the lowest box now
+    cmd = ctrl.step(VehicleMeasurement(t=t, vx=10.0, vy=0.0, r=0.0), 0.01)
+    assert ctrl.active == 2 and cmd.reason == ""
+    assert ctrl.below_designs == 3 and ctrl.reasons == {BELOW_DESIGNS: 3}
+    ctrl.reset()
+    assert ctrl.below_designs == 0 and ctrl.reasons == {}
 
 
 def test_adaptive_switches_up_after_the_hold_and_hands_over_state(tmp_path) -> None:
