@@ -28,7 +28,13 @@ one (the attributes ``_xref``, ``_u_prev``, ``_delta_prev`` and, with a compensa
 actuator, its propagated angle ``_delta_act`` of :class:`gcmpc_fmu.das.GCMPCController`), so the
 rate limit, the actuator's state and the driver-intent reference run on.
 The per-design guarantee holds while the true friction is inside the active box; between
-switches the estimate's bound is what says so (``level_log``).
+switches the estimate's bound is what says so (``level_log``). The rule deliberately runs a
+design whose box lies entirely below the true friction whenever the bound's lower end is far
+below the truth (the usual case: on the dry slalom it sits 0.2-0.6 below, docs/calibration.md):
+conservative for the envelope rows, which take the box's lowest friction, but outside the
+one-step argument, whose set is built for friction inside the box.
+:meth:`AdaptiveGCMPC.one_step_model` is the active design's, so the bench measures that
+(``summary.json["model_validity"]``).
 """
 
 from __future__ import annotations
@@ -142,6 +148,14 @@ class AdaptiveGCMPC:
         self._prev = (vy, float(cmd.delta))
         self.level_log.append((float(meas.t), self.levels[self.active], lo, hi))
         return cmd
+
+    def one_step_model(self) -> dict[str, Any] | None:
+        """The active design's one-step model of the last step (the design that computed the
+        last command; :meth:`gcmpc_fmu.das.GCMPCController.one_step_model`), None when it has
+        none (a pass-through step, or a design without the method), for the bench's check
+        (``testbench.model_validity``)."""
+        model = getattr(self.controllers[self.active], "one_step_model", None)
+        return model() if callable(model) else None
 
 
 def make_adaptive(vehicle: VehicleParams | None = None, box: UncertaintyBox | None = None,

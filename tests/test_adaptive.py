@@ -69,6 +69,43 @@ def test_below_every_design_is_flagged_on_the_command(tmp_path) -> None:
     assert ctrl.below_designs == 0 and ctrl.reasons == {}
 
 
+def test_one_step_model_is_the_active_designs(tmp_path) -> None:
+    """The bench's model-validity check needs the model of the design that made the command:
+    the active level's, before and after a switch."""
+    ctrl = make_adaptive(vehicle=VehicleParams(), box=UncertaintyBox(), Ts=0.02,
+                         levels=LEVELS, up_hold=0.0, vx_grid=(10.0,), alpha_grid_deg=(0.0,),
+                         horizon=4, cache_dir=tmp_path)
+    ctrl.reset()
+    assert ctrl.one_step_model() is None  # no step yet
+    ctrl.step(VehicleMeasurement(t=0.0, vx=10.0, vy=0.0, r=0.0), 0.01)
+    m = ctrl.one_step_model()
+    assert ctrl.active == 2 and m is not None
+    assert m["F"] is ctrl.controllers[2].one_step_model()["F"]
+    ctrl.estimator.front.lo = ctrl.estimator.rear.lo = 0.95  # a dry road: switch up now
+    ctrl.step(VehicleMeasurement(t=0.02, vx=10.0, vy=0.0, r=0.0), 0.01)
+    m = ctrl.one_step_model()
+    assert ctrl.active == 0 and m["F"] is ctrl.controllers[0].one_step_model()["F"]
+    assert m["F"] is not ctrl.controllers[2].one_step_model()["F"]
+
+
+def test_adaptive_run_reports_model_validity(plant_fmus, tmp_path) -> None:
+    """A bench run of the adaptive controller (2 s of the slalom, friction not told) measures
+    the one-step condition of the active design: summary.json has model_validity."""
+    from testbench.master import run_scenario
+    from testbench.run_setup import build_setup
+    from testbench.scenario import load_scenario
+
+    slalom = load_scenario("slalom").with_overrides(duration=2.0)
+    setup = build_setup(slalom, plant_fmus["fmi2"], "gcmpc-adaptive", seed=0)
+    ctrl = make_adaptive(vehicle=setup.design_vehicle, box=setup.box, Ts=setup.step,
+                         levels=LEVELS, vx_grid=(10.0,), alpha_grid_deg=(0.0,), horizon=4,
+                         cache_dir=tmp_path / "cache")
+    res = run_scenario(setup, tmp_path / "r", controller=ctrl)
+    assert res.ok and res.summary["controller"] == "gcmpc-adaptive"
+    mv = res.summary["model_validity"]
+    assert mv["steps"] == 99 and mv["rows"] == ["vy", "r"]
+
+
 def test_adaptive_switches_up_after_the_hold_and_hands_over_state(tmp_path) -> None:
     ctrl = make_adaptive(vehicle=VehicleParams(), box=UncertaintyBox(), Ts=0.02,
                          levels=LEVELS, up_hold=0.5, vx_grid=(10.0,), alpha_grid_deg=(0.0,),
