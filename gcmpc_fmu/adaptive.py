@@ -49,8 +49,9 @@ from gcmpc_fmu.friction import FrictionEstimator
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
 
-# x nominal mu; the lowest box (0.22 x (1 - 0.1) = 0.198) reaches the estimator's prior 0.2
-DEFAULT_LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4, 0.22)
+# x nominal mu; the lowest box (0.22 x (1 - 0.1) = 0.198) reaches the estimator's prior 0.2, and
+# 0.3 keeps the step down from 0.4 at a ratio like the others' (docs/calibration.md)
+DEFAULT_LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4, 0.3, 0.22)
 _STATE = ("_xref", "_u_prev", "_delta_prev", "_delta_act")
 # SteeringCommand.reason of a step whose friction bound admits a friction below every design's box
 BELOW_DESIGNS = "friction-below-designs"
