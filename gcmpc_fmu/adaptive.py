@@ -8,7 +8,7 @@ Each level k designs the GCMPC (:func:`gcmpc_fmu.das.make_gcmpc`) for the nomina
 what the controller measures (vx, vy, r; the lateral acceleration from
 ``ay = (vy_k - vy_{k-1})/h + vx r``) and its own previous road-wheel command, and the active
 design is the highest level whose box's lowest friction is at or below lo:
-``mu_k (1 - s_mu) <= lo`` (the worst friction the bound admits is inside the design's box). At
+``mu_k (1 - s_mu) <= lo`` (the worst friction the bound admits is in the box or above it). At
 the start the bound is the estimator's prior, so the controller starts on the lowest level and
 moves up as the data raise lo. Down-switches act at once (safety); an up-switch needs the
 condition to hold for ``up_hold`` s (no chattering at a boundary).
@@ -30,7 +30,8 @@ rate limit, the actuator's state and the driver-intent reference run on.
 The per-design guarantee holds while the true friction is inside the active box; between
 switches the estimate's bound is what says so (``level_log``). The rule deliberately runs a
 design whose box lies entirely below the true friction whenever the bound's lower end is far
-below the truth (the usual case: on the dry slalom it sits 0.2-0.6 below, docs/calibration.md):
+below the truth (the usual case: at the end of the dry slalom runs 0.6-0.8 below, see
+docs/calibration.md):
 conservative for the envelope rows, which take the box's lowest friction, but outside the
 one-step argument, whose set is built for friction inside the box.
 :meth:`AdaptiveGCMPC.one_step_model` is the active design's, so the bench measures that
