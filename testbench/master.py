@@ -47,6 +47,7 @@ from gcmpc_fmu.vehicle import VehicleParams
 from testbench.calibrate.design_report import infeasible_cells
 from testbench.control_path import ControlPath, DirectPath, PathResult, SensorFrame
 from testbench.driver import Driver
+from testbench.interface_consistency import watch as watch_interface
 from testbench.limits import robust_constants, true_limits
 from testbench.model_validity import ModelValidity
 from testbench.plant import FmuPlant, PlantError, open_plant
@@ -189,6 +190,7 @@ def run_scenario(
     ctrl, driver, plant = _parts(setup, controller, path_factory)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = _summary_head(setup, plant, ctrl)
+    plant = watch_interface(plant, setup, summary)  # kinematic identities of the outputs
     writer = TimeSeriesWriter(out_dir / "timeseries.csv" if timeseries else None)
     pending: _Pending | None = None
     path: ControlPath | None = None
