@@ -182,12 +182,16 @@ class InterfaceConsistency:
         self.steering = "delta" in self.roles
         names = [*self.algebraic, *self.pose] + (["ay"] if self.ay else []) + (
             ["steering"] if self.steering else [])
-        self.stats: dict[str, dict[str, float]] = {
-            n: {"steps": 0, "max_ratio": 0.0} for n in names}
+        self.stats: dict[str, list[float]] = {n: [0, 0.0] for n in names}  # steps, max ratio
+        self._alg = [(n, *ALGEBRAIC[n], self.stats[n]) for n in self.algebraic]
+        self._pose = [(n, *POSE[n], self.stats[n]) for n in self.pose]
         self._init: dict[str, float] = {}
         self._prev: Mapping[str, float] | None = None
         self._t = 0.0
-        self._window: deque[tuple[Mapping[str, float], float]] = deque()
+        # the ay window: (outputs, step that led to them, its trapezoid of ay - vx r, of
+        # |ay| + |vx r|); the sums over the window's steps (the first entry's step not counted)
+        self._window: deque[tuple[Mapping[str, float], float, float, float]] = deque()
+        self._win_sums = [0.0, 0.0, 0.0]  # duration, rhs, size
         self._ay_failing = 0.0  # s of consecutive failing windows
         self._u: float | None = None  # the steering input (SI) held over the current step
         self._steer = [0.0, 0.0, 0.0]  # sum delta(t+h) u(t) h, sum u^2 h, sum delta^2 h
@@ -212,18 +216,36 @@ class InterfaceConsistency:
             self._t += h
         vx = y["vx"]
         fast = math.isfinite(vx) and vx >= V_CHECK
-        for name in self.algebraic:
-            if fast:
-                need, formula, f = ALGEBRAIC[name]
-                self._judge(name, formula, need, y, f(y, self.a, self.b), SLIP_ABS, SLIP_REL,
-                            lambda z, f=f: f(z, self.a, self.b))
+        if fast:
+            a, b = self.a, self.b
+            for name, need, formula, f, st in self._alg:
+                lhs, rhs, scale = f(y, a, b)
+                err, tol = abs(lhs - rhs), SLIP_ABS + SLIP_REL * scale
+                if err <= tol:
+                    st[0] += 1
+                    if err > st[1] * tol:
+                        st[1] = err / tol
+                elif math.isfinite(err + tol):  # (a non-finite output is the plant's failure,
+                    st[0] += 1  # not the interface's: the bench names it elsewhere)
+                    st[1] = max(st[1], err / tol)
+                    self._fail(name, formula, need, y, (lhs, rhs, scale), SLIP_ABS, SLIP_REL,
+                               lambda z, f=f: f(z, a, b))
         prev = self._prev
         if h is not None and prev is not None:
             if fast and prev["vx"] >= V_CHECK:
-                for name in self.pose:
-                    need, formula, g = POSE[name]
-                    self._judge(name, formula, need, y, g(prev, y, h), POSE_RATE_ABS[name] * h,
-                                POSE_REL, lambda z, zp, g=g: g(zp, z, h), prev=prev)
+                for name, need, formula, g, st in self._pose:
+                    lhs, rhs, scale = g(prev, y, h)
+                    atol = POSE_RATE_ABS[name] * h
+                    err, tol = abs(lhs - rhs), atol + POSE_REL * scale
+                    if err <= tol:
+                        st[0] += 1
+                        if err > st[1] * tol:
+                            st[1] = err / tol
+                    elif math.isfinite(err + tol):
+                        st[0] += 1
+                        st[1] = max(st[1], err / tol)
+                        self._fail(name, formula, need, y, (lhs, rhs, scale), atol, POSE_REL,
+                                   lambda z, zp, g=g: g(zp, z, h), prev=prev)
             if self.ay:
                 self._ay(y, h, fast)
             if self.steering and self._u is not None:
@@ -234,9 +256,10 @@ class InterfaceConsistency:
         """The checks made: per identity the steps judged and the largest residual in units of
         its tolerance (1 = at the tolerance)."""
         out: dict[str, Any] = {
-            "identities": {n: dict(s) for n, s in self.stats.items()},
+            "identities": {n: {"steps": int(st[0]), "max_ratio": st[1]}
+                           for n, st in self.stats.items()},
             "initial_state_checked": self.initial_checked,
-            "not_exercised": [n for n, s in self.stats.items() if s["steps"] == 0],
+            "not_exercised": [n for n, st in self.stats.items() if st[0] == 0],
         }
         if self.steering:
             num, den, _ = self._steer
@@ -263,22 +286,14 @@ class InterfaceConsistency:
                 f"t = {self._t:g} s: " + "; ".join(problems)
                 + ". Check the unit and sign of these [outputs] and [parameters] entries.")
 
-    def _judge(self, name: str, formula: str, need: tuple[str, ...], y: Mapping[str, float],
-               parts: tuple[float, float, float], abs_tol: float, rel_tol: float,
-               again: Callable[..., tuple[float, float, float]],
-               prev: Mapping[str, float] | None = None) -> None:
+    def _fail(self, name: str, formula: str, need: tuple[str, ...], y: Mapping[str, float],
+              parts: tuple[float, float, float], abs_tol: float, rel_tol: float,
+              again: Callable[..., tuple[float, float, float]],
+              prev: Mapping[str, float] | None = None) -> None:
+        """Raise the error of identity ``name`` failing at ``y`` (``parts``: its lhs, rhs and
+        scale; ``again``: the identity at other values, to try each role's sign flip)."""
         lhs, rhs, scale = parts
-        tol = abs_tol + rel_tol * scale
-        err = abs(lhs - rhs)
-        if not math.isfinite(err + tol):  # a non-finite output is the plant's failure, not
-            return  # the interface's (the bench names it elsewhere)
-        st = self.stats[name]
-        st["steps"] += 1
-        ratio = err / tol
-        if ratio > st["max_ratio"]:
-            st["max_ratio"] = ratio
-        if err <= tol:
-            return
+        err, tol = abs(lhs - rhs), abs_tol + rel_tol * scale
         flips = []
         for role in need:
             z = {**y, role: -y[role]}
@@ -326,39 +341,52 @@ class InterfaceConsistency:
                 f"{scale:.3g}); {values}.{cause}")
 
     def _ay(self, y: Mapping[str, float], h: float, fast: bool) -> None:
-        win = self._window
-        if not fast:
+        win, sums = self._window, self._win_sums
+        if not fast or self._prev["vx"] < V_CHECK:
             win.clear()
+            sums[:] = [0.0, 0.0, 0.0]
             self._ay_failing = 0.0
             return
+        y0 = self._prev
+        f0, f1 = y0["ay"] - y0["vx"] * y0["r"], y["ay"] - y["vx"] * y["r"]
+        m0 = abs(y0["ay"]) + abs(y0["vx"] * y0["r"])
+        m1 = abs(y["ay"]) + abs(y["vx"] * y["r"])
         if not win:
-            win.append((self._prev, 0.0))
-        win.append((y, h))
-        while len(win) > 2 and sum(hh for _, hh in list(win)[2:]) >= AY_WINDOW_S - 1e-9:
-            win.popleft()
-        hs = [hh for _, hh in list(win)[1:]]
-        if sum(hs) < AY_WINDOW_S - 1e-9 or win[0][0]["vx"] < V_CHECK:
+            win.append((y0, 0.0, 0.0, 0.0))
+        inc = (y, h, 0.5 * h * (f0 + f1), 0.5 * h * (m0 + m1))
+        win.append(inc)
+        sums[0] += h
+        sums[1] += inc[2]
+        sums[2] += inc[3]
+        while len(win) > 2 and sums[0] - win[1][1] >= AY_WINDOW_S - 1e-9:
+            win.popleft()  # the new first entry's step leaves the window
+            _, h1, r1, m1_ = win[0]
+            sums[0] -= h1
+            sums[1] -= r1
+            sums[2] -= m1_
+        duration, rhs, size = sums
+        if duration < AY_WINDOW_S - 1e-9:
             return
-        ys = [s for s, _ in win]
-        lhs, rhs, scale, level = _ay_window(ys, hs)
+        lhs = y["vy"] - win[0][0]["vy"]
+        scale, level = abs(lhs) + size, size / duration
         if level < AY_FLOOR:
             self._ay_failing = 0.0
             return
-        st = self.stats["ay"]
-        st["steps"] += 1
-        tol = AY_REL * scale
-        err = abs(lhs - rhs)
+        err, tol = abs(lhs - rhs), AY_REL * scale
         if not math.isfinite(err + tol):
             return
-        ratio = err / tol
-        if ratio > st["max_ratio"]:
-            st["max_ratio"] = ratio
+        st = self.stats["ay"]
+        st[0] += 1
+        if err > st[1] * tol:
+            st[1] = err / tol
         if err <= tol:
             self._ay_failing = 0.0
             return
         self._ay_failing += h
         if self._ay_failing < AY_WINDOW_S - 1e-9:
             return
+        ys = [e[0] for e in win]
+        hs = [e[1] for e in list(win)[1:]]
         flips = []
         for role in AY_ROLES:
             lz, rz, sz, _ = _ay_window([{**s, role: -s[role]} for s in ys], hs)
@@ -381,11 +409,11 @@ class InterfaceConsistency:
         if acc[1] < STEER_ENERGY:
             return
         st = self.stats["steering"]
-        st["steps"] += 1
+        st[0] += 1
         if acc[0] >= 0.0:
             return
         gain = acc[0] / acc[1]
-        st["max_ratio"] = max(st["max_ratio"], 1.0 + abs(gain))
+        st[1] = max(st[1], 1.0 + abs(gain))
         raise InterfaceError(
             f"plant outputs are not consistent with the steering input through {self.where} at "
             f"t = {self._t:g} s: the road wheel turns against the command (the actual angle "
@@ -402,6 +430,7 @@ class CheckedPlant:
 
     def __init__(self, plant: Any, check: InterfaceConsistency, summary: dict[str, Any]) -> None:
         self._plant, self._check, self._summary = plant, check, summary
+        self.set_inputs = plant.set_inputs  # (called every step: no __getattr__ detour)
         self._h: float | None = None
         self._fresh = False
 
