@@ -10,7 +10,11 @@ of them are tied to each other by kinematics, whatever the plant's tires, mass o
 module checks those ties at every communication point of a run (a few ``math`` calls per step)
 and stops the run with an :class:`~testbench.plant_interface.InterfaceError` that names the
 identity, the roles, the numbers and, where one exists, the single sign flip that would make the
-identity hold.
+identity hold. A failing slip or pose identity is reported ``GRACE_S`` = 0.2 s after its first
+failure (at the latest at the run's last step): a role is named only if its flip makes the
+identity hold on every step of that time, which tells a sign error from a wrong ``[vehicle]``
+geometry or unit (at a single step a wrong ``b`` can look like a flipped ``alpha_r``). The
+initial state, the ``ay`` window and the steering are reported at once.
 
 The identities (each one only when every role it needs is bound; ``a``, ``b`` are the CG-to-axle
 distances of the run's vehicle, i.e. the interface's ``[vehicle]``):
@@ -55,13 +59,18 @@ Tolerances, and why they hold for the bundled plants (figures: ``docs/plants.md`
   body's lateral acceleration at the CG (``dvy/dt + vx r``, exact in both plants), but an input
   that changes at a communication point makes ``ay`` jump there (the SingleTrack's front force
   follows the steering without lag) and the trapezoid over the step misses half the jump; over a
-  window those errors of opposite signs mostly cancel (measured: at most 0.15 of the scale; a
+  window those errors of opposite signs mostly cancel (measured: at most 0.15 of the scale, i.e.
+  0.3 of the tolerance; a
   sign error in ``ay`` or ``r`` gives up to 1). A single large jump late in one window can still
   reach the tolerance, which is why a failure must last 0.2 s.
 - ``steering``: no tolerance; a lag or a rate limit of the actuator (TwoTrack: 50 ms, 1 rad/s)
   lowers the gain (measured 0.70-0.98) but cannot reverse it. Judged once the command's energy
   ``sum u^2 h`` reached ``(0.01 rad)^2 x 0.5 s``.
 - initial state: 1e-6 + 1e-3 of the value (an FMU starts at the state it is given).
+
+An interface whose ``[vehicle]`` ``a``, ``b`` are not the plant's fails the slip identities by
+``|db| |r| / vx`` (refused when that exceeds the tolerance: about a 20 % error of ``b`` on the
+slalom); the message then says that no sign flip explains it.
 
 A plant whose outputs are correct but follow another convention than these identities (a sensor
 ``ay`` away from the CG, a transient tire whose slip lags the kinematic one by more than the
@@ -85,6 +94,13 @@ POSE_REL = 0.1
 AY_WINDOW_S, AY_REL, AY_FLOOR = 0.2, 0.5, 0.5  # s, -, m/s^2 (mean |ay| + |vx r| of a window)
 STEER_ENERGY = 0.01 ** 2 * 0.5  # rad^2 s: the steering check is judged from here on
 INIT_ABS, INIT_REL = 1e-6, 1e-3
+# the ay window names a role as the likely cause when, with that role's sign flipped, it holds
+# within this fraction of its tolerance (and every slip identity holds): a true flip leaves the
+# bundled plants' own residual (at most 0.3 of the tolerance); the slip and pose identities
+# decide over the GRACE_S after their first failure instead (a single step can mislead: with a
+# wrong [vehicle] b, alpha_r of the opposite sign fits some steps by chance)
+AY_HINT = 0.6
+GRACE_S = 0.2  # s: a failing slip or pose identity is reported this long after it first failed
 
 _UNITS = {"vx": "m/s", "vy": "m/s", "r": "rad/s", "ay": "m/s2", "alpha_f": "rad",
           "alpha_r": "rad", "beta": "rad", "delta": "rad", "psi": "rad", "X": "m", "Y": "m",
@@ -196,6 +212,8 @@ class InterfaceConsistency:
         self._u: float | None = None  # the steering input (SI) held over the current step
         self._steer = [0.0, 0.0, 0.0]  # sum delta(t+h) u(t) h, sum u^2 h, sum delta^2 h
         self.initial_checked = False
+        self.t_last = math.inf  # the time of the run's last outputs (a failure is raised there
+        self._pending: dict[str, Any] | None = None  # at the latest)
 
     # inputs from the run
     def start(self, t0: float, role_parameters: Mapping[str, float]) -> None:
@@ -250,6 +268,8 @@ class InterfaceConsistency:
                 self._ay(y, h, fast)
             if self.steering and self._u is not None:
                 self._steering(y, h)
+        if self._pending is not None:
+            self._follow(y, prev if h is not None else None)
         self._prev = y
 
     def summary(self) -> dict[str, Any]:
@@ -290,25 +310,58 @@ class InterfaceConsistency:
               parts: tuple[float, float, float], abs_tol: float, rel_tol: float,
               again: Callable[..., tuple[float, float, float]],
               prev: Mapping[str, float] | None = None) -> None:
-        """Raise the error of identity ``name`` failing at ``y`` (``parts``: its lhs, rhs and
-        scale; ``again``: the identity at other values, to try each role's sign flip)."""
+        """Identity ``name`` fails at ``y`` (``parts``: its lhs, rhs and scale; ``again``: the
+        identity at other values, to try each role's sign flip). The first failure is kept and
+        the run goes on for ``GRACE_S`` (at most to its last step) to tell the causes apart:
+        a role is named when its flip makes the identity hold on every step of that time."""
+        pend = self._pending
+        if pend is not None:
+            if pend["name"] == name:
+                pend["failing"] += 1
+            else:
+                pend["others"].add(name)
+            return
         lhs, rhs, scale = parts
         err, tol = abs(lhs - rhs), abs_tol + rel_tol * scale
-        flips = []
-        for role in need:
-            z = {**y, role: -y[role]}
-            if prev is None:
-                lz, rz, sz = again(z)
-            else:
-                lz, rz, sz = again(z, {**prev, role: -prev[role]})
-            if abs(lz - rz) <= abs_tol + rel_tol * sz and self._explains(role, y):
-                flips.append(role)
         values = ", ".join(f"{k} = {y[k]:.6g} {_UNITS[k]}" for k in need)
         if prev is not None:
             values += "; a step earlier: " + ", ".join(f"{k} = {prev[k]:.6g}" for k in need)
         geometry = {"alpha_r": f", b = {self.b:g} m", "alpha_f": f", a = {self.a:g} m"}
-        raise InterfaceError(self._message(name, formula, values + geometry.get(name, ""),
-                                           lhs, rhs, err, tol, abs_tol, rel_tol, scale, flips))
+        self._pending = {
+            "name": name, "t": self._t, "failing": 1, "steps": 0, "others": set(),
+            "flips": [r for r in need if r != "vx"], "need": need, "again": again,
+            "pose": prev is not None, "abs_tol": abs_tol, "rel_tol": rel_tol,
+            "text": (name, formula, values + geometry.get(name, ""), lhs, rhs, err, tol,
+                     abs_tol, rel_tol, scale),
+        }
+
+    def _follow(self, y: Mapping[str, float], prev: Mapping[str, float] | None) -> None:
+        """One step of the grace time of a failure: drop the roles whose flip does not make
+        the failing identity hold here; raise when the time is over."""
+        pend = self._pending
+        if y["vx"] >= V_CHECK and (not pend["pose"] or (prev is not None
+                                                        and prev["vx"] >= V_CHECK)):
+            pend["steps"] += 1
+            keep = []
+            for role in pend["flips"]:
+                z = {**y, role: -y[role]}
+                if pend["pose"]:
+                    lz, rz, sz = pend["again"](z, {**prev, role: -prev[role]})
+                else:
+                    lz, rz, sz = pend["again"](z)
+                if abs(lz - rz) <= pend["abs_tol"] + pend["rel_tol"] * sz and \
+                        self._explains(role, y):
+                    keep.append(role)
+            pend["flips"] = keep
+        if self._t < pend["t"] + GRACE_S - 1e-9 and self._t < self.t_last - 1e-9:
+            return
+        name, formula, values, lhs, rhs, err, tol, abs_tol, rel_tol, scale = pend["text"]
+        flips = pend["flips"] if pend["steps"] > 0 else []
+        also = (f" Until t = {self._t:g} s it failed on {pend['failing']} of {pend['steps']} "
+                f"steps" + (f"; also failing: {', '.join(sorted(pend['others']))}"
+                            if pend["others"] else "") + ".")
+        raise InterfaceError(self._message(name, formula, values, lhs, rhs, err, tol, abs_tol,
+                                           rel_tol, scale, flips, t=pend["t"]) + also)
 
     def _explains(self, role: str, y: Mapping[str, float]) -> bool:
         """Whether every slip / sideslip identity holds at ``y`` with ``role`` read with the
@@ -325,9 +378,10 @@ class InterfaceConsistency:
 
     def _message(self, name: str, formula: str, values: str, lhs: float, rhs: float,
                  err: float, tol: float, abs_tol: float, rel_tol: float, scale: float,
-                 flips: list[str]) -> str:
+                 flips: list[str], t: float | None = None) -> str:
         if flips:
-            cause = (f" It holds with {' or '.join(flips)} of the opposite sign: a sign in the "
+            cause = (f" It holds with {' or '.join(flips)} of the opposite sign (here and on "
+                     f"every step of the next {GRACE_S:g} s): a sign in the "
                      f"interface is likely wrong (an SAE axis mapped only in part? ISO 8855: "
                      "y left, z up, yaw rate and steer positive to the left; every lateral "
                      "role of an SAE plant needs sign = -1).")
@@ -336,7 +390,8 @@ class InterfaceConsistency:
                      "roles in the interface and, for the slip angles, that the interface's "
                      "[vehicle] a, b are the plant's.")
         return (f"plant outputs are not kinematically consistent through {self.where} at "
-                f"t = {self._t:g} s: {formula} fails ({name}): {lhs:.6g} vs {rhs:.6g}, "
+                f"t = {self._t if t is None else t:g} s: {formula} fails ({name}): "
+                f"{lhs:.6g} vs {rhs:.6g}, "
                 f"|difference| {err:.3g} > tolerance {tol:.3g} ({abs_tol:g} + {rel_tol:g} x "
                 f"{scale:.3g}); {values}.{cause}")
 
@@ -390,13 +445,13 @@ class InterfaceConsistency:
         flips = []
         for role in AY_ROLES:
             lz, rz, sz, _ = _ay_window([{**s, role: -s[role]} for s in ys], hs)
-            if abs(lz - rz) <= AY_REL * sz and self._explains(role, y):
+            if abs(lz - rz) <= AY_HINT * AY_REL * sz and self._explains(role, y):
                 flips.append(role)
         values = (f"over the {sum(hs):g} s before: vy {ys[0]['vy']:.6g} -> {ys[-1]['vy']:.6g} "
                   f"m/s, mean |ay| + |vx r| {level:.3g} m/s2, now ay = {y['ay']:.6g} m/s2, "
                   f"vx r = {y['vx'] * y['r']:.6g} m/s2; failing for {self._ay_failing:g} s")
         raise InterfaceError(self._message("ay", AY_FORMULA, values, lhs, rhs, err, tol, 0.0,
-                                           AY_REL, scale, flips))
+                                           AY_REL, scale, flips) + self._pending_note())
 
     def _steering(self, y: Mapping[str, float], h: float) -> None:
         u, d = self._u, y["delta"]
@@ -419,7 +474,18 @@ class InterfaceConsistency:
             f"t = {self._t:g} s: the road wheel turns against the command (the actual angle "
             f"'delta' over the steering input 'steering', least squares over the run: gain "
             f"{gain:.3g}; now steering = {u:.6g} rad, delta = {d:.6g} rad). One of the two has "
-            "the wrong sign in the interface (ISO 8855: steer positive to the left).")
+            "the wrong sign in the interface (ISO 8855: steer positive to the left)."
+            + self._pending_note())
+
+    def _pending_note(self) -> str:
+        """A failure still in its grace time, for another identity's message."""
+        pend = self._pending
+        if pend is None:
+            return ""
+        flips = pend["flips"] if pend["steps"] > 0 else []
+        return (f" Also failing since t = {pend['t']:g} s: {pend['text'][1]}"
+                + (f" (it holds with {' or '.join(flips)} of the opposite sign)" if flips
+                   else "") + ".")
 
 
 class CheckedPlant:
@@ -473,4 +539,5 @@ def watch(plant: Any, setup: Any, summary: dict[str, Any]) -> CheckedPlant:
     where = (f"interface {iface.name!r} ({iface.source})" if iface is not None
              else "the plant interface")
     check = InterfaceConsistency(plant.output_roles, setup.vehicle.a, setup.vehicle.b, where)
+    check.t_last = (setup.scenario.n_steps - 1) * setup.step  # the master's last outputs
     return CheckedPlant(plant, check, summary)

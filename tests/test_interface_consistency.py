@@ -57,12 +57,15 @@ def test_half_done_sae_interface_is_refused_with_its_cause(plant_fmus, tmp_path)
                           "through interface 'SingleTrack'")
     assert "sae_r_only.toml" in err
     assert "alpha_r = atan((vy - b r)/vx) fails" in err and "b = 1.4 m" in err
-    assert "It holds with r of the opposite sign" in err
-    # the numbers of the failing step are in the message, and they are the recorded ones
+    assert "It holds with r of the opposite sign (here and on every step of the next 0.2 s)" \
+        in err
+    # first failure within the first steps of the slalom; the run stops 0.2 s later (the time
+    # that tells the causes apart), the rows before that on disk
     t_fail = float(re.search(r"at t = ([0-9.]+) s", err).group(1))
+    t_stop = float(re.search(r"Until t = ([0-9.]+) s it failed on \d+ of \d+ steps", err).group(1))
+    assert 0 < t_fail <= 0.2 and t_stop == pytest.approx(t_fail + 0.2)
     ts = read_timeseries(tmp_path / "run" / "timeseries.csv")
-    assert len(ts["t"]) == s["steps"] == round(t_fail / 0.02) > 0  # the rows before it
-    assert t_fail <= 0.2  # found within the first steps of the slalom
+    assert len(ts["t"]) == s["steps"] == round(t_stop / 0.02)
     ic = s["interface_consistency"]
     assert ic["identities"]["alpha_r"]["max_ratio"] > 1.0
     assert ic["initial_state_checked"] is True
@@ -207,6 +210,7 @@ def test_one_flipped_role_is_named():
     y = _iso(12.0, 0.1, 0.3, 0.03)  # every slip term sizeable (alpha_r -0.027 rad)
     for role in ("vy", "r", "alpha_r", "beta"):
         chk = InterfaceConsistency(list(y), A, B, "interface 'T' (t.toml)")
+        chk.t_last = 0.0  # decide at this step (no grace time left)
         with pytest.raises(InterfaceError, match=rf"It holds with {role} of the opposite sign"):
             chk.check({**y, role: -y[role]}, None)
     chk = InterfaceConsistency(list(y), A, B)
@@ -214,6 +218,23 @@ def test_one_flipped_role_is_named():
     # below V_CHECK nothing is judged (the plants' own low-speed regularization)
     slow = {**_iso(V_CHECK * 0.9, 0.3, 0.2, 0.03), "r": -0.2}
     InterfaceConsistency(list(y), A, B).check(slow, None)
+
+
+def test_a_vehicle_geometry_that_is_not_the_plants_is_refused_without_a_sign_hint(plant_fmus,
+                                                                                tmp_path):
+    """[vehicle] a, b swapped (a front-heavy car where the FMU is rear-heavy, review F2): the
+    slip identities use the interface's b, so the run stops; over the grace time no sign flip
+    fits (at the first failing step alone, alpha_r of the opposite sign happens to)."""
+    text = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text()
+    assert text.count("\na = 1.07\n") == text.count("\nb = 1.40\n") == 1
+    (tmp_path / "ab.toml").write_text(text.replace("\na = 1.07\n", "\na = 1.40\n")
+                                      .replace("\nb = 1.40\n", "\nb = 1.07\n"))
+    res = run_bench(load_scenario("slalom"), tmp_path / "run", plant_fmus["fmi2"],
+                    controller="gcmpc", interface=PlantInterface.load(tmp_path / "ab.toml"))
+    err = res.summary["error"]
+    print(err)
+    assert not res.ok and "alpha_r = atan((vy - b r)/vx) fails" in err and "b = 1.07 m" in err
+    assert "No single sign flip explains it" in err and "[vehicle] a, b" in err
 
 
 def test_initial_state_must_be_the_one_set():
