@@ -69,8 +69,9 @@ Tolerances, and why they hold for the bundled plants (figures: ``docs/plants.md`
 - initial state: 1e-6 + 1e-3 of the value (an FMU starts at the state it is given).
 
 An interface whose ``[vehicle]`` ``a``, ``b`` are not the plant's fails the slip identities by
-``|db| |r| / vx`` (refused when that exceeds the tolerance: about a 20 % error of ``b`` on the
-slalom); the message then says that no sign flip explains it.
+``|db| |r| / vx``: refused from an error of ``b`` of about 20-25 % on the slalom and the sine
+with dwell (a smaller one passes: this is a check of signs and units, not an identification of
+the geometry); the message then says that no sign flip explains it.
 
 A plant whose outputs are correct but follow another convention than these identities (a sensor
 ``ay`` away from the CG, a transient tire whose slip lags the kinematic one by more than the
