@@ -227,8 +227,12 @@ def test_a_vehicle_geometry_that_is_not_the_plants_is_refused_without_a_sign_hin
     fits (at the first failing step alone, alpha_r of the opposite sign happens to)."""
     text = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text()
     assert text.count("\na = 1.07\n") == text.count("\nb = 1.40\n") == 1
+    # declared deliberately different, so that the run setup's comparison with the FMU's own
+    # a, b (which refuses the swap before the run) lets it through to the run's check
     (tmp_path / "ab.toml").write_text(text.replace("\na = 1.07\n", "\na = 1.40\n")
-                                      .replace("\nb = 1.40\n", "\nb = 1.07\n"))
+                                      .replace("\nb = 1.40\n", "\nb = 1.07\n")
+                                      + '\n[vehicle_declared_only]\na = "swapped on purpose"\n'
+                                      'b = "swapped on purpose"\n')
     res = run_bench(load_scenario("slalom"), tmp_path / "run", plant_fmus["fmi2"],
                     controller="gcmpc", interface=PlantInterface.load(tmp_path / "ab.toml"))
     err = res.summary["error"]
