@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,7 @@ from testbench.campaign.cli import register as register_campaign
 from testbench.can_path_factory import CanPathFactory as CanPathFactory  # re-exported
 from testbench.can_path_factory import make_path_factory
 from testbench.falsify.cli import register as register_falsify
-from testbench.master import RunResult, run_scenario
+from testbench.master import RunResult, Stopped, run_scenario, stop_on_signals, stop_reason
 from testbench.plant_interface import InterfaceError, PlantInterface
 from testbench.regulation.cli import register as register_regulation
 from testbench.run_setup import (
@@ -244,7 +245,21 @@ def main(argv: list[str] | None = None) -> int:
     lst = sub.add_parser("list", help="list bundled scenarios and controllers")
     lst.set_defaults(func=lambda a: _list())
     args = ap.parse_args(argv)
-    return int(args.func(args))
+    # SIGINT and SIGTERM (kill, timeout, a CI job's or a scheduler's limit) stop a command the
+    # same way: raised as testbench.master.Stopped, each run writes its summary naming the
+    # signal and closes its files, a campaign's workers are stopped; one line, exit 128 + N
+    with stop_on_signals() as stop:
+        try:
+            rc = int(args.func(args))
+        except KeyboardInterrupt as exc:
+            where = exc.out_dirs if isinstance(exc, Stopped) else []
+            print(f"{stop_reason(exc)}: " + (
+                f"the summary and the rows so far are in {', '.join(map(str, where))}" if where
+                else "stopped"), file=sys.stderr)
+            rc = 128 + (stop.signum or signal.SIGINT)
+        if stop.raised and stop.signum is not None:  # a subcommand that caught it (130)
+            rc = 128 + stop.signum
+    return rc
 
 
 def _list() -> int:

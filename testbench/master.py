@@ -14,6 +14,14 @@ and records one row (outputs at ``t_k``, the command applied on ``[t_k, t_k + h)
 force) to the streamed CSV, 50 rows at a time (the driver intent of those rows computed in one
 batch just before, :class:`DriverIntent`). Whatever happens, the summary JSON is written,
 with ``error`` naming what failed; the rows written so far stay on disk.
+
+A run stopped by SIGINT (Ctrl-C) or SIGTERM (``kill``, ``timeout``, a CI job's or a scheduler's
+time limit) ends the same way once :func:`stop_on_signals` is in force (``gcmpc-bench`` installs
+it; a campaign's worker processes do too, :func:`worker_signals`): the signal is raised as
+:class:`Stopped` in the main thread, the run's ``finally`` closes the time series and the bus
+logs and writes the summary, whose ``error`` names it (``"terminated (SIGTERM)"``,
+``"interrupted (SIGINT)"``), and the exception goes on to the caller (exit status 128 + the
+signal's number). A second signal while the run cleans up is not raised (SIGKILL still kills).
 """
 
 from __future__ import annotations
@@ -21,9 +29,12 @@ from __future__ import annotations
 import contextlib
 import copy
 import math
+import os
+import signal
+import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -59,6 +70,127 @@ from testbench.run_setup import (
     controller_period,
     make_controller_for,
 )
+
+# ---------------------------------------------------------------------------------------------
+# Stop signals: SIGINT and SIGTERM end a run like an exception, with its summary written
+# ---------------------------------------------------------------------------------------------
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_STOP_WORDS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}
+
+
+class Stopped(KeyboardInterrupt):
+    """A stop signal raised in the main thread (a :class:`KeyboardInterrupt`, so every
+    ``except KeyboardInterrupt`` of the CLIs treats SIGTERM as it treats Ctrl-C).
+    ``out_dirs``: the run folders it stopped (their summaries say so)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        self.out_dirs: list[Path] = []
+        super().__init__(stop_reason(self))
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+def stop_reason(exc: BaseException) -> str:
+    """The summary's ``error`` of a run stopped by ``exc`` (a plain KeyboardInterrupt: SIGINT
+    with Python's own handler)."""
+    signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+    try:
+        name = signal.Signals(signum).name
+    except ValueError:
+        name = f"signal {signum}"
+    return f"{_STOP_WORDS.get(signum, 'stopped')} ({name})"
+
+
+class _StopState:
+    """What :func:`stop_on_signals` has received: ``signum`` (the first signal, None if none),
+    whether it was raised, and the one held back while :meth:`held` is in force."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.signum: int | None = None
+        self.raised = False
+        self._hold = 0
+        self._pending: int | None = None
+
+    def handler(self, signum: int, frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+        if self.raised:  # the run is already stopping: let it finish its clean-up
+            return
+        if self._hold:
+            self._pending = signum
+            return
+        self.raised = True
+        raise Stopped(signum)
+
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """Hold a stop signal back while the body runs (a run's clean-up: its files closed, its
+        summary written), then raise it."""
+        self._hold += 1
+        try:
+            yield
+        finally:
+            self._hold -= 1
+            pending, self._pending = self._pending, None
+            if pending is not None and not self._hold and not self.raised:
+                self.raised = True
+                raise Stopped(pending)
+
+
+STOP = _StopState()
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[_StopState]:
+    """SIGINT and SIGTERM raise :class:`Stopped` in the main thread while the body runs (then
+    the previous handlers are back); yields the state (``signum``: the signal received).
+    Outside the main thread (a caller's thread): nothing is installed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield STOP
+        return
+    STOP.reset()
+    before = {s: signal.signal(s, STOP.handler) for s in STOP_SIGNALS}
+    try:
+        yield STOP
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+        STOP.reset()
+
+
+def worker_signals() -> None:
+    """The initializer of a campaign's / a falsification's worker processes: a stop signal
+    during a run stops it as in :func:`stop_on_signals` (:func:`in_worker_run` then ends the
+    process once the run's files are closed); between runs it ends the process at once."""
+    def handler(signum: int, frame: Any) -> None:
+        if not _WORKER_RUN[0]:
+            os._exit(128 + signum)
+        STOP.handler(signum, frame)
+
+    STOP.reset()
+    for s in STOP_SIGNALS:
+        signal.signal(s, handler)
+
+
+_WORKER_RUN = [False]  # a worker process is inside in_worker_run
+
+
+def in_worker_run(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` in a worker process set up by :func:`worker_signals`: a stop signal ends
+    the process (exit status 128 + its number) once ``fn`` has cleaned up after it."""
+    _WORKER_RUN[0] = True
+    try:
+        return fn(*args)
+    except KeyboardInterrupt as exc:
+        os._exit(exc.exit_code if isinstance(exc, Stopped) else 128 + signal.SIGINT)
+    finally:
+        _WORKER_RUN[0] = False
 
 
 class PathFactory(Protocol):
@@ -180,9 +312,11 @@ def run_scenario(
     ``controller``: an already built controller (e.g. reused across the runs of a campaign
     worker), else the setup's is built. Raises :class:`~testbench.run_setup.SetupError` before
     anything is written when a part cannot run as set up (the plant FMU cannot be opened, a
-    period differs from the step). Never raises for a failure of the plant or the controller
-    mid-run: the summary says what failed (``completed`` false); the rows written so far stay
-    on disk. ``step_hook(k, plant)`` (tests) runs right before step ``k``. ``timeseries``
+    period differs from the step). Never raises for a failure of the plant or the
+    controller mid-run: the summary says what failed (``completed`` false); the rows written so
+    far stay on disk. A ``KeyboardInterrupt`` (SIGINT, or SIGTERM as :class:`Stopped`) is
+    passed on after the same clean-up, the summary's ``error`` naming it. ``step_hook(k,
+    plant)`` (tests) runs right before step ``k``. ``timeseries``
     False: no ``timeseries.csv`` (a campaign that keeps no time series; the summary is the
     same)."""
     sc, h, p = setup.scenario, setup.step, setup.vehicle
@@ -296,36 +430,52 @@ def run_scenario(
         summary["error"] = f"{type(exc).__name__}: {exc}"
         summary["traceback"] = traceback.format_exc(limit=6)
         summary["plant_messages"] = plant.messages[-20:]
+    except KeyboardInterrupt as exc:  # SIGINT / SIGTERM (Stopped): named, then passed on
+        summary["error"] = stop_reason(exc)
+        if isinstance(exc, Stopped):
+            exc.out_dirs.append(out_dir)
+        raise
     finally:
-        rt_stack.close()
-        if pending is not None and pending.rows:  # a failed run: the rows before the failure
-            try:
-                pending.flush()
-            except Exception as exc:
-                summary.setdefault("warnings", []).append(f"writing the last rows: {exc}")
-        writer.close()
-        if path is not None:
-            try:
-                path.close()
-            except Exception as exc:  # a failing close must not hide the run's own error
-                summary.setdefault("warnings", []).append(f"closing the control path: {exc}")
-            path_summary = getattr(path, "summary", None)
-            if callable(path_summary):  # the CAN path: faults injected, E2E and node counts
-                summary["can"] = path_summary()
-        plant.close()
-        cols = Columns(writer.rows)  # each column extracted once for both
-        summary.update(summarize(writer.rows, cols))
-        summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
-        if validity is not None:
-            summary["model_validity"] = validity.summary()
-        setups = getattr(ctrl, "setups_in_step", None)
-        if isinstance(setups, int):  # set-ups inside the run's steps (lockstep: on first use)
-            summary["controller_setups_in_step"] = setups
-        timing["total"] = time.perf_counter() - wall0
-        timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
-        summary["wall_time_s"] = timing
-        write_json(out_dir / "summary.json", summary)
+        with STOP.held():  # a stop signal now waits until the files are closed
+            _close_run(summary, out_dir, writer, pending, path, plant, ctrl, validity,
+                       rt_stack, timing, wall0)
     return RunResult(out_dir=out_dir, summary=summary)
+
+
+def _close_run(summary: dict[str, Any], out_dir: Path, writer: TimeSeriesWriter,
+               pending: _Pending | None, path: ControlPath | None, plant: FmuPlant,
+               ctrl: SteeringController, validity: ModelValidity | None,
+               rt_stack: contextlib.ExitStack, timing: dict[str, float], wall0: float) -> None:
+    """The end of every run, whatever ended it: the last rows written, the time series, the
+    control path (its bus logs) and the plant closed, the summary completed and written."""
+    rt_stack.close()
+    if pending is not None and pending.rows:  # a failed run: the rows before the failure
+        try:
+            pending.flush()
+        except Exception as exc:
+            summary.setdefault("warnings", []).append(f"writing the last rows: {exc}")
+    writer.close()
+    if path is not None:
+        try:
+            path.close()
+        except Exception as exc:  # a failing close must not hide the run's own error
+            summary.setdefault("warnings", []).append(f"closing the control path: {exc}")
+        path_summary = getattr(path, "summary", None)
+        if callable(path_summary):  # the CAN path: faults injected, E2E and node counts
+            summary["can"] = path_summary()
+    plant.close()
+    cols = Columns(writer.rows)  # each column extracted once for both
+    summary.update(summarize(writer.rows, cols))
+    summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
+    if validity is not None:
+        summary["model_validity"] = validity.summary()
+    setups = getattr(ctrl, "setups_in_step", None)
+    if isinstance(setups, int):  # set-ups inside the run's steps (lockstep: on first use)
+        summary["controller_setups_in_step"] = setups
+    timing["total"] = time.perf_counter() - wall0
+    timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
+    summary["wall_time_s"] = timing
+    write_json(out_dir / "summary.json", summary)
 
 
 def _parts(setup: RunSetup, controller: SteeringController | None,

@@ -23,6 +23,7 @@ summaries (in ``runs.jsonl``) and the report replays the runs whose traces it dr
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 import traceback
@@ -131,21 +132,37 @@ def make_record(run: RunSpec, summary: dict[str, Any], run_dir: Path, attempts: 
 # ---------------------------------------------------------------------------------------------
 class _PoolExecutor:
     """``concurrent.futures`` process pool; a pool broken by a dying worker is replaced and its
-    unfinished runs resubmitted (a run that kills its worker twice is recorded as failed)."""
+    unfinished runs resubmitted (a run that kills its worker twice is recorded as failed).
+
+    The workers stop on SIGINT / SIGTERM as ``gcmpc-bench run`` does
+    (:func:`testbench.master.worker_signals`: the run in progress writes its summary, saying
+    it was stopped, and closes its files; then the worker exits). ``close(cancel=True)`` (the
+    client interrupted or terminated) sends them SIGTERM and waits up to
+    :attr:`STOP_GRACE_S` for them, then kills the rest: no worker outlives the client."""
+
+    STOP_GRACE_S = 5.0
 
     def __init__(self, workers: int) -> None:
         import multiprocessing as mp
 
         self.workers = workers
         self._ctx = mp.get_context("spawn")  # no fork of a process holding threads / FMUs
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=self._ctx)
+        self.pool = self._new_pool()
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        from testbench.master import worker_signals
+
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=self._ctx,
+                                   initializer=worker_signals)
 
     def submit(self, *args: Any) -> Future[Any]:
-        return self.pool.submit(execute_run, *args)
+        from testbench.master import in_worker_run
+
+        return self.pool.submit(in_worker_run, execute_run, *args)
 
     def renew(self) -> None:
         self.pool.shutdown(wait=False, cancel_futures=True)
-        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=self._ctx)
+        self.pool = self._new_pool()
 
     def completed(self, futures: set[Any]) -> Iterator[Any]:
         pending = set(futures)
@@ -158,7 +175,26 @@ class _PoolExecutor:
         return set(wait(futures, return_when=FIRST_COMPLETED)[0])
 
     def close(self, cancel: bool = False) -> None:
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
         self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        if cancel:  # shutdown(wait=False) leaves a running worker running (for ever, once the
+            end_processes(procs, self.STOP_GRACE_S)  # client is gone): stop them
+
+
+def end_processes(procs: Iterable[Any], grace: float) -> None:
+    """SIGTERM each of ``procs`` (``multiprocessing`` processes) still alive, wait up to
+    ``grace`` s for them all, SIGKILL the ones left."""
+    procs = [p for p in procs if p.is_alive()]
+    for p in procs:
+        with contextlib.suppress(OSError, ValueError):  # gone meanwhile / already closed
+            p.terminate()
+    end = time.monotonic() + grace
+    for p in procs:
+        p.join(max(0.0, end - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
 
 
 LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
