@@ -311,18 +311,29 @@ def run_scenario(
 
     ``controller``: an already built controller (e.g. reused across the runs of a campaign
     worker), else the setup's is built. Raises :class:`~testbench.run_setup.SetupError` before
-    anything is written when a part cannot run as set up (the plant FMU cannot be opened, a
-    period differs from the step). Never raises for a failure of the plant or the
+    anything is written (``out_dir`` is left as it was) when a part cannot run as set up (the
+    plant FMU cannot be opened or refuses the start values, a period differs from the step, a
+    negative seed, an unknown CAN interface). Never raises for a failure of the plant or the
     controller mid-run: the summary says what failed (``completed`` false); the rows written so
     far stay on disk. A ``KeyboardInterrupt`` (SIGINT, or SIGTERM as :class:`Stopped`) is
-    passed on after the same clean-up, the summary's ``error`` naming it. ``step_hook(k,
-    plant)`` (tests) runs right before step ``k``. ``timeseries``
+    passed on after the same clean-up, the summary's ``error`` naming it. Opening ``out_dir``
+    removes an earlier run's files (:data:`RUN_FILES`). ``step_hook(k, plant)`` (tests) runs
+    right before step ``k``. ``timeseries``
     False: no ``timeseries.csv`` (a campaign that keeps no time series; the summary is the
     same)."""
     sc, h, p = setup.scenario, setup.step, setup.vehicle
-    ctrl, driver, plant = _parts(setup, controller, path_factory)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    summary = _summary_head(setup, plant, ctrl)
+    ctrl, driver, plant, tires = _parts(setup, controller, path_factory)
+    t0 = 0.0
+    try:
+        # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row
+        # k use those scales (at k = 0, the ones set before initialization)
+        in_force = tires.scales(t0)
+        _start_plant(plant, setup, in_force, t0)
+        summary = _summary_head(setup, plant, ctrl)
+        _open_out(out_dir)
+    except BaseException:
+        plant.close()
+        raise
     writer = TimeSeriesWriter(out_dir / "timeseries.csv" if timeseries else None)
     pending: _Pending | None = None
     path: ControlPath | None = None
@@ -337,7 +348,6 @@ def run_scenario(
         ctrl.reset()
         path = path_factory(ctrl, out_dir, h) if path_factory else DirectPath(ctrl)
         summary["control_path"] = type(path).__name__
-        tires = sc.tires(setup.seed)
         intent = DriverIntent(p, h)
         pending = _Pending(intent, writer)
         limits = _Limits(p, setup.box)
@@ -351,12 +361,6 @@ def run_scenario(
         one_step = getattr(ctrl, "one_step_model", None)
         validity = ModelValidity() if callable(one_step) else None
         model: dict[str, Any] | None = None  # the last step's one-step model
-        t0 = 0.0
-        # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k
-        # use those scales (at k = 0, the ones set before initialization)
-        in_force = tires.scales(t0)
-        plant.set_inputs(in_force)
-        plant.start(t0, dict(setup.plant_roles))
         if realtime:  # the wall-clock loop: collector, switch interval, thread priority
             rt_stack.enter_context(realtime_process())
             summary["realtime_priority"] = raise_thread_priority(BENCH_PRIORITY)
@@ -479,20 +483,68 @@ def _close_run(summary: dict[str, Any], out_dir: Path, writer: TimeSeriesWriter,
 
 
 def _parts(setup: RunSetup, controller: SteeringController | None,
-           path_factory: PathFactory | None) -> tuple[SteeringController, Driver, FmuPlant]:
-    """The controller (checked against the step), the driver and the opened plant; refuses
-    with a :class:`SetupError` a part that cannot run as set up."""
+           path_factory: PathFactory | None
+           ) -> tuple[SteeringController, Driver, FmuPlant, Any]:
+    """The controller (checked against the step), the driver, the tire variation (of the
+    setup's seed) and the opened plant; refuses with a :class:`SetupError` a part that cannot
+    run as set up, before anything is written (a refused run leaves ``out_dir`` as it was)."""
+    seed = setup.seed
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SetupError(f"the seed must be an integer >= 0, got {seed!r}")
     ctrl = controller if controller is not None else make_controller_for(setup)
     check_period(f"controller {ctrl.name!r}", controller_period(ctrl), setup.step)
     if path_factory is not None:
         path_factory.check(setup.step)
+        _check_bus_name(getattr(path_factory, "bus", None))
     try:
+        tires = setup.scenario.tires(seed)
         driver = setup.scenario.driver(setup.vehicle.steering_ratio)
         plant = open_plant(setup.plant_path, interface=setup.interface,
                            parameters=setup.scenario.plant_parameters, kind=setup.plant_kind)
     except (PlantError, ValueError) as exc:
         raise SetupError(str(exc)) from None
-    return ctrl, driver, plant
+    return ctrl, driver, plant, tires
+
+
+def _start_plant(plant: FmuPlant, setup: RunSetup, in_force: dict[str, float], t0: float
+                 ) -> None:
+    """Initialize the plant (the tire scales of ``t0`` set first) before the run's folder is
+    opened: a plant that refuses the scenario's start values (a NaN speed, ...) is a
+    :class:`SetupError` (with what the FMU said), not a failed run."""
+    try:
+        plant.set_inputs(in_force)
+        plant.start(t0, dict(setup.plant_roles))
+    except PlantError as exc:
+        raise SetupError(str(exc)) from None
+
+
+def _check_bus_name(bus: Any) -> None:
+    """Refuse a CAN path on an interface python-can does not know (as the bus would, once the
+    run's folder is open)."""
+    if not isinstance(bus, str):
+        return
+    import can
+
+    from gcmpc_fmu.can.transport import LOCAL, available_interfaces
+
+    if bus != LOCAL and bus not in can.interfaces.VALID_INTERFACES:
+        raise SetupError(f"unknown python-can interface {bus!r}; available: "
+                         f"{', '.join(available_interfaces())}")
+
+
+# the files a run writes into its folder (the figures: gcmpc-bench run's, from them): an
+# earlier run's are removed when a run opens the folder, so it never mixes two runs
+RUN_FILES = ("summary.json", "timeseries.csv", "sbw.log", "sbw.blf", "figure3.png",
+             "figure3-vs-*.png")
+
+
+def _open_out(out_dir: Path) -> None:
+    """Create the run's folder; remove an earlier run's :data:`RUN_FILES` from it."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for pattern in RUN_FILES:
+        for f in out_dir.glob(pattern):
+            if f.is_file():
+                f.unlink()
 
 
 # id(schedule) -> (the schedule, its infeasible_cells report): a campaign worker's controller

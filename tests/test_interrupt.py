@@ -21,6 +21,7 @@ import can
 import pytest
 from _bench_helpers import run_bench
 
+from testbench import cli
 from testbench.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -174,6 +175,45 @@ variation = "uniform"
     for f in (out / "runs").glob("*/summary.json"):  # a run cut short says so
         s = json.loads(f.read_text())
         assert s["completed"] or s["error"] == "terminated (SIGTERM)", (f, s["error"])
+
+
+def _files(d: Path) -> dict[str, bytes]:
+    return {f.name: f.read_bytes() for f in sorted(d.iterdir()) if f.is_file()}
+
+
+def test_a_refused_run_leaves_an_earlier_run_as_it_was(tmp_path, capsys):
+    sc = tmp_path / "short.toml"
+    sc.write_text(SHORT)
+    out = tmp_path / "run"
+    base = ["run", str(sc), "--controller", "none", "--quiet", "--out", str(out)]
+    assert cli.main([*base, "--bus", "none"]) == 0
+    before = _files(out)
+    assert {"timeseries.csv", "summary.json", "figure3.png"} <= set(before)
+    nan_vx = tmp_path / "nan_vx.toml"
+    nan_vx.write_text(SHORT.replace("vx = 10.0", "vx = nan"))
+    for args in ([*base, "--bus", "none", "--seed", "-1"],
+                 [*base, "--bus", "bogus"],
+                 ["run", str(nan_vx), "--controller", "none", "--quiet", "--out", str(out),
+                  "--bus", "none"]):
+        capsys.readouterr()
+        assert cli.main(args) == 2, args
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and "Traceback" not in err, (args, err)
+        assert _files(out) == before, args
+
+
+def test_a_new_run_replaces_every_file_of_the_earlier_one(tmp_path, capsys):
+    sc = tmp_path / "short.toml"
+    sc.write_text(SHORT)
+    out = tmp_path / "run"
+    base = ["run", str(sc), "--controller", "none", "--quiet", "--out", str(out)]
+    assert cli.main([*base, "--bus", "local"]) == 0
+    assert (out / "sbw.blf").exists()
+    (out / "notes.txt").write_text("mine")
+    assert cli.main([*base, "--bus", "none"]) == 0
+    names = {f.name for f in out.iterdir()}
+    assert "sbw.blf" not in names and "sbw.log" not in names  # not this run's
+    assert (out / "notes.txt").read_text() == "mine"  # not the bench's: kept
 
 
 @pytest.mark.parametrize(("sig", "error"), [(None, "interrupted (SIGINT)"),
