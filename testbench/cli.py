@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
             where = exc.out_dirs if isinstance(exc, Stopped) else []
             print(f"{stop_reason(exc)}: " + (
                 f"the summary and the rows so far are in {', '.join(map(str, where))}" if where
-                else "stopped"), file=sys.stderr)
+                else "stopped before the command finished"), file=sys.stderr)
             rc = 128 + (stop.signum or signal.SIGINT)
         if stop.raised and stop.signum is not None:  # a subcommand that caught it (130)
             rc = 128 + stop.signum
