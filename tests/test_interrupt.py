@@ -136,7 +136,7 @@ def test_a_terminated_campaign_leaves_no_worker(tmp_path, plant_fmus):
 [campaign]
 name = "term"
 seed = 3
-runs_per_cell = 40
+runs_per_cell = 2000  # far more than run before the signal
 controllers = ["none"]
 plant = "{plant_fmus['fmi2']}"
 [[maneuvers]]
@@ -196,9 +196,13 @@ def test_a_refused_run_leaves_an_earlier_run_as_it_was(tmp_path, capsys):
                  ["run", str(nan_vx), "--controller", "none", "--quiet", "--out", str(out),
                   "--bus", "none"]):
         capsys.readouterr()
-        assert cli.main(args) == 2, args
+        try:
+            rc = cli.main(args)
+        except SystemExit as exc:  # refused by the argument parser
+            rc = exc.code
+        assert rc == 2, args
         err = capsys.readouterr().err
-        assert err.startswith("error: ") and "Traceback" not in err, (args, err)
+        assert "error:" in err and "Traceback" not in err, (args, err)
         assert _files(out) == before, args
 
 
