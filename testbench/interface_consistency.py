@@ -525,6 +525,10 @@ class CheckedPlant:
             self._check.check(y, self._h)
         return y
 
+    def report_into(self, summary: dict[str, Any]) -> None:
+        """Write the checks' summary into ``summary`` (at close) instead of the one given."""
+        self._summary = summary
+
     def close(self) -> None:
         self._summary["interface_consistency"] = self._check.summary()
         self._plant.close()

@@ -14,6 +14,14 @@ and records one row (outputs at ``t_k``, the command applied on ``[t_k, t_k + h)
 force) to the streamed CSV, 50 rows at a time (the driver intent of those rows computed in one
 batch just before, :class:`DriverIntent`). Whatever happens, the summary JSON is written,
 with ``error`` naming what failed; the rows written so far stay on disk.
+
+A run stopped by SIGINT (Ctrl-C) or SIGTERM (``kill``, ``timeout``, a CI job's or a scheduler's
+time limit) ends the same way once :func:`stop_on_signals` is in force (``gcmpc-bench`` installs
+it; a campaign's worker processes do too, :func:`worker_signals`): the signal is raised as
+:class:`Stopped` in the main thread, the run's ``finally`` closes the time series and the bus
+logs and writes the summary, whose ``error`` names it (``"terminated (SIGTERM)"``,
+``"interrupted (SIGINT)"``), and the exception goes on to the caller (exit status 128 + the
+signal's number). A second signal while the run cleans up is not raised (SIGKILL still kills).
 """
 
 from __future__ import annotations
@@ -21,9 +29,12 @@ from __future__ import annotations
 import contextlib
 import copy
 import math
+import os
+import signal
+import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -60,6 +71,127 @@ from testbench.run_setup import (
     controller_period,
     make_controller_for,
 )
+
+# ---------------------------------------------------------------------------------------------
+# Stop signals: SIGINT and SIGTERM end a run like an exception, with its summary written
+# ---------------------------------------------------------------------------------------------
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_STOP_WORDS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}
+
+
+class Stopped(KeyboardInterrupt):
+    """A stop signal raised in the main thread (a :class:`KeyboardInterrupt`, so every
+    ``except KeyboardInterrupt`` of the CLIs treats SIGTERM as it treats Ctrl-C).
+    ``out_dirs``: the run folders it stopped (their summaries say so)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        self.out_dirs: list[Path] = []
+        super().__init__(stop_reason(self))
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+def stop_reason(exc: BaseException) -> str:
+    """The summary's ``error`` of a run stopped by ``exc`` (a plain KeyboardInterrupt: SIGINT
+    with Python's own handler)."""
+    signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+    try:
+        name = signal.Signals(signum).name
+    except ValueError:
+        name = f"signal {signum}"
+    return f"{_STOP_WORDS.get(signum, 'stopped')} ({name})"
+
+
+class _StopState:
+    """What :func:`stop_on_signals` has received: ``signum`` (the first signal, None if none),
+    whether it was raised, and the one held back while :meth:`held` is in force."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.signum: int | None = None
+        self.raised = False
+        self._hold = 0
+        self._pending: int | None = None
+
+    def handler(self, signum: int, frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+        if self.raised:  # the run is already stopping: let it finish its clean-up
+            return
+        if self._hold:
+            self._pending = signum
+            return
+        self.raised = True
+        raise Stopped(signum)
+
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """Hold a stop signal back while the body runs (a run's clean-up: its files closed, its
+        summary written), then raise it."""
+        self._hold += 1
+        try:
+            yield
+        finally:
+            self._hold -= 1
+            pending, self._pending = self._pending, None
+            if pending is not None and not self._hold and not self.raised:
+                self.raised = True
+                raise Stopped(pending)
+
+
+STOP = _StopState()
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[_StopState]:
+    """SIGINT and SIGTERM raise :class:`Stopped` in the main thread while the body runs (then
+    the previous handlers are back); yields the state (``signum``: the signal received).
+    Outside the main thread (a caller's thread): nothing is installed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield STOP
+        return
+    STOP.reset()
+    before = {s: signal.signal(s, STOP.handler) for s in STOP_SIGNALS}
+    try:
+        yield STOP
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+        STOP.reset()
+
+
+def worker_signals() -> None:
+    """The initializer of a campaign's / a falsification's worker processes: a stop signal
+    during a run stops it as in :func:`stop_on_signals` (:func:`in_worker_run` then ends the
+    process once the run's files are closed); between runs it ends the process at once."""
+    def handler(signum: int, frame: Any) -> None:
+        if not _WORKER_RUN[0]:
+            os._exit(128 + signum)
+        STOP.handler(signum, frame)
+
+    STOP.reset()
+    for s in STOP_SIGNALS:
+        signal.signal(s, handler)
+
+
+_WORKER_RUN = [False]  # a worker process is inside in_worker_run
+
+
+def in_worker_run(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` in a worker process set up by :func:`worker_signals`: a stop signal ends
+    the process (exit status 128 + its number) once ``fn`` has cleaned up after it."""
+    _WORKER_RUN[0] = True
+    try:
+        return fn(*args)
+    except KeyboardInterrupt as exc:
+        os._exit(exc.exit_code if isinstance(exc, Stopped) else 128 + signal.SIGINT)
+    finally:
+        _WORKER_RUN[0] = False
 
 
 class PathFactory(Protocol):
@@ -180,17 +312,33 @@ def run_scenario(
 
     ``controller``: an already built controller (e.g. reused across the runs of a campaign
     worker), else the setup's is built. Raises :class:`~testbench.run_setup.SetupError` before
-    anything is written when a part cannot run as set up (the plant FMU cannot be opened, a
-    period differs from the step). Never raises for a failure of the plant or the controller
-    mid-run: the summary says what failed (``completed`` false); the rows written so far stay
-    on disk. ``step_hook(k, plant)`` (tests) runs right before step ``k``. ``timeseries``
+    anything is written (``out_dir`` is left as it was) when a part cannot run as set up (the
+    plant FMU cannot be opened or refuses the start values, a period differs from the step, a
+    negative seed, an unknown CAN interface). Never raises for a failure of the plant or the
+    controller mid-run: the summary says what failed (``completed`` false); the rows written so
+    far stay on disk. A ``KeyboardInterrupt`` (SIGINT, or SIGTERM as :class:`Stopped`) is
+    passed on after the same clean-up, the summary's ``error`` naming it. Opening ``out_dir``
+    removes an earlier run's files (:data:`RUN_FILES`). ``step_hook(k, plant)`` (tests) runs
+    right before step ``k``. ``timeseries``
     False: no ``timeseries.csv`` (a campaign that keeps no time series; the summary is the
     same)."""
     sc, h, p = setup.scenario, setup.step, setup.vehicle
-    ctrl, driver, plant = _parts(setup, controller, path_factory)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    summary = _summary_head(setup, plant, ctrl)
-    plant = watch_interface(plant, setup, summary)  # kinematic identities of the outputs
+    ctrl, driver, plant, tires = _parts(setup, controller, path_factory)
+    # kinematic identities of the outputs, checked from the plant's start on; the checks'
+    # summary goes into the run summary once that exists
+    plant = watch_interface(plant, setup, {})
+    t0 = 0.0
+    try:
+        # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row
+        # k use those scales (at k = 0, the ones set before initialization)
+        in_force = tires.scales(t0)
+        _start_plant(plant, setup, in_force, t0)
+        summary = _summary_head(setup, plant, ctrl)
+        plant.report_into(summary)
+        _open_out(out_dir)
+    except BaseException:
+        plant.close()
+        raise
     writer = TimeSeriesWriter(out_dir / "timeseries.csv" if timeseries else None)
     pending: _Pending | None = None
     path: ControlPath | None = None
@@ -205,7 +353,6 @@ def run_scenario(
         ctrl.reset()
         path = path_factory(ctrl, out_dir, h) if path_factory else DirectPath(ctrl)
         summary["control_path"] = type(path).__name__
-        tires = sc.tires(setup.seed)
         intent = DriverIntent(p, h)
         pending = _Pending(intent, writer)
         limits = _Limits(p, setup.box)
@@ -219,12 +366,6 @@ def run_scenario(
         one_step = getattr(ctrl, "one_step_model", None)
         validity = ModelValidity() if callable(one_step) else None
         model: dict[str, Any] | None = None  # the last step's one-step model
-        t0 = 0.0
-        # the outputs at t_k come from the tire in force over [t_{k-1}, t_k): the limits of row k
-        # use those scales (at k = 0, the ones set before initialization)
-        in_force = tires.scales(t0)
-        plant.set_inputs(in_force)
-        plant.start(t0, dict(setup.plant_roles))
         if realtime:  # the wall-clock loop: collector, switch interval, thread priority
             rt_stack.enter_context(realtime_process())
             summary["realtime_priority"] = raise_thread_priority(BENCH_PRIORITY)
@@ -298,53 +439,117 @@ def run_scenario(
         summary["error"] = f"{type(exc).__name__}: {exc}"
         summary["traceback"] = traceback.format_exc(limit=6)
         summary["plant_messages"] = plant.messages[-20:]
+    except KeyboardInterrupt as exc:  # SIGINT / SIGTERM (Stopped): named, then passed on
+        summary["error"] = stop_reason(exc)
+        if isinstance(exc, Stopped):
+            exc.out_dirs.append(out_dir)
+        raise
     finally:
-        rt_stack.close()
-        if pending is not None and pending.rows:  # a failed run: the rows before the failure
-            try:
-                pending.flush()
-            except Exception as exc:
-                summary.setdefault("warnings", []).append(f"writing the last rows: {exc}")
-        writer.close()
-        if path is not None:
-            try:
-                path.close()
-            except Exception as exc:  # a failing close must not hide the run's own error
-                summary.setdefault("warnings", []).append(f"closing the control path: {exc}")
-            path_summary = getattr(path, "summary", None)
-            if callable(path_summary):  # the CAN path: faults injected, E2E and node counts
-                summary["can"] = path_summary()
-        plant.close()
-        cols = Columns(writer.rows)  # each column extracted once for both
-        summary.update(summarize(writer.rows, cols))
-        summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
-        if validity is not None:
-            summary["model_validity"] = validity.summary()
-        setups = getattr(ctrl, "setups_in_step", None)
-        if isinstance(setups, int):  # set-ups inside the run's steps (lockstep: on first use)
-            summary["controller_setups_in_step"] = setups
-        timing["total"] = time.perf_counter() - wall0
-        timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
-        summary["wall_time_s"] = timing
-        write_json(out_dir / "summary.json", summary)
+        with STOP.held():  # a stop signal now waits until the files are closed
+            _close_run(summary, out_dir, writer, pending, path, plant, ctrl, validity,
+                       rt_stack, timing, wall0)
     return RunResult(out_dir=out_dir, summary=summary)
 
 
+def _close_run(summary: dict[str, Any], out_dir: Path, writer: TimeSeriesWriter,
+               pending: _Pending | None, path: ControlPath | None, plant: FmuPlant,
+               ctrl: SteeringController, validity: ModelValidity | None,
+               rt_stack: contextlib.ExitStack, timing: dict[str, float], wall0: float) -> None:
+    """The end of every run, whatever ended it: the last rows written, the time series, the
+    control path (its bus logs) and the plant closed, the summary completed and written."""
+    rt_stack.close()
+    if pending is not None and pending.rows:  # a failed run: the rows before the failure
+        try:
+            pending.flush()
+        except Exception as exc:
+            summary.setdefault("warnings", []).append(f"writing the last rows: {exc}")
+    writer.close()
+    if path is not None:
+        try:
+            path.close()
+        except Exception as exc:  # a failing close must not hide the run's own error
+            summary.setdefault("warnings", []).append(f"closing the control path: {exc}")
+        path_summary = getattr(path, "summary", None)
+        if callable(path_summary):  # the CAN path: faults injected, E2E and node counts
+            summary["can"] = path_summary()
+    plant.close()
+    cols = Columns(writer.rows)  # each column extracted once for both
+    summary.update(summarize(writer.rows, cols))
+    summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
+    if validity is not None:
+        summary["model_validity"] = validity.summary()
+    setups = getattr(ctrl, "setups_in_step", None)
+    if isinstance(setups, int):  # set-ups inside the run's steps (lockstep: on first use)
+        summary["controller_setups_in_step"] = setups
+    timing["total"] = time.perf_counter() - wall0
+    timing["rest"] = timing["total"] - timing["fmu"] - timing["controller"]
+    summary["wall_time_s"] = timing
+    write_json(out_dir / "summary.json", summary)
+
+
 def _parts(setup: RunSetup, controller: SteeringController | None,
-           path_factory: PathFactory | None) -> tuple[SteeringController, Driver, FmuPlant]:
-    """The controller (checked against the step), the driver and the opened plant; refuses
-    with a :class:`SetupError` a part that cannot run as set up."""
+           path_factory: PathFactory | None
+           ) -> tuple[SteeringController, Driver, FmuPlant, Any]:
+    """The controller (checked against the step), the driver, the tire variation (of the
+    setup's seed) and the opened plant; refuses with a :class:`SetupError` a part that cannot
+    run as set up, before anything is written (a refused run leaves ``out_dir`` as it was)."""
+    seed = setup.seed
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SetupError(f"the seed must be an integer >= 0, got {seed!r}")
     ctrl = controller if controller is not None else make_controller_for(setup)
     check_period(f"controller {ctrl.name!r}", controller_period(ctrl), setup.step)
     if path_factory is not None:
         path_factory.check(setup.step)
+        _check_bus_name(getattr(path_factory, "bus", None))
     try:
+        tires = setup.scenario.tires(seed)
         driver = setup.scenario.driver(setup.vehicle.steering_ratio)
         plant = open_plant(setup.plant_path, interface=setup.interface,
                            parameters=setup.scenario.plant_parameters, kind=setup.plant_kind)
     except (PlantError, ValueError) as exc:
         raise SetupError(str(exc)) from None
-    return ctrl, driver, plant
+    return ctrl, driver, plant, tires
+
+
+def _start_plant(plant: FmuPlant, setup: RunSetup, in_force: dict[str, float], t0: float
+                 ) -> None:
+    """Initialize the plant (the tire scales of ``t0`` set first) before the run's folder is
+    opened: a plant that refuses the scenario's start values (a NaN speed, ...) is a
+    :class:`SetupError` (with what the FMU said), not a failed run."""
+    try:
+        plant.set_inputs(in_force)
+        plant.start(t0, dict(setup.plant_roles))
+    except PlantError as exc:
+        raise SetupError(str(exc)) from None
+
+
+def _check_bus_name(bus: Any) -> None:
+    """Refuse a CAN path on an interface python-can does not know (as the bus would, once the
+    run's folder is open)."""
+    if not isinstance(bus, str):
+        return
+    import can
+
+    from gcmpc_fmu.can.transport import LOCAL, available_interfaces
+
+    if bus != LOCAL and bus not in can.interfaces.VALID_INTERFACES:
+        raise SetupError(f"unknown python-can interface {bus!r}; available: "
+                         f"{', '.join(available_interfaces())}")
+
+
+# the files a run writes into its folder (the figures: gcmpc-bench run's, from them): an
+# earlier run's are removed when a run opens the folder, so it never mixes two runs
+RUN_FILES = ("summary.json", "timeseries.csv", "sbw.log", "sbw.blf", "figure3.png",
+             "figure3-vs-*.png")
+
+
+def _open_out(out_dir: Path) -> None:
+    """Create the run's folder; remove an earlier run's :data:`RUN_FILES` from it."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for pattern in RUN_FILES:
+        for f in out_dir.glob(pattern):
+            if f.is_file():
+                f.unlink()
 
 
 # id(schedule) -> (the schedule, its infeasible_cells report): a campaign worker's controller
