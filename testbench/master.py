@@ -62,6 +62,7 @@ from testbench.interface_consistency import watch as watch_interface
 from testbench.limits import robust_constants, true_limits
 from testbench.model_validity import ModelValidity
 from testbench.plant import FmuPlant, PlantError, open_plant
+from testbench.regulation.judge import judge_run
 from testbench.results import Columns, TimeSeriesWriter, summarize, write_json
 from testbench.robustness import robustness
 from testbench.run_setup import (
@@ -446,14 +447,14 @@ def run_scenario(
         raise
     finally:
         with STOP.held():  # a stop signal now waits until the files are closed
-            _close_run(summary, out_dir, writer, pending, path, plant, ctrl, validity,
+            _close_run(setup, summary, out_dir, writer, pending, path, plant, ctrl, validity,
                        rt_stack, timing, wall0)
     return RunResult(out_dir=out_dir, summary=summary)
 
 
-def _close_run(summary: dict[str, Any], out_dir: Path, writer: TimeSeriesWriter,
-               pending: _Pending | None, path: ControlPath | None, plant: FmuPlant,
-               ctrl: SteeringController, validity: ModelValidity | None,
+def _close_run(setup: RunSetup, summary: dict[str, Any], out_dir: Path,
+               writer: TimeSeriesWriter, pending: _Pending | None, path: ControlPath | None,
+               plant: FmuPlant, ctrl: SteeringController, validity: ModelValidity | None,
                rt_stack: contextlib.ExitStack, timing: dict[str, float], wall0: float) -> None:
     """The end of every run, whatever ended it: the last rows written, the time series, the
     control path (its bus logs) and the plant closed, the summary completed and written."""
@@ -475,7 +476,12 @@ def _close_run(summary: dict[str, Any], out_dir: Path, writer: TimeSeriesWriter,
     plant.close()
     cols = Columns(writer.rows)  # each column extracted once for both
     summary.update(summarize(writer.rows, cols))
+    if summary.get("regulation") is None:  # a sine-with-dwell run judged as FMVSS 126 judges
+        summary["regulation"] = judge_run(setup, cols)  # (its margins enter the score)
     summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
+    reasons = getattr(ctrl, "reasons", None)
+    if isinstance(reasons, dict):  # the controller's steps per reason since its reset
+        summary["controller_reasons"] = dict(reasons)
     if validity is not None:
         summary["model_validity"] = validity.summary()
     setups = getattr(ctrl, "setups_in_step", None)
@@ -585,6 +591,8 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
                             "smallest mu in the box)",
         "plant": plant.info.as_dict(), "controller": ctrl.name, "setup": setup.as_dict(),
     }
+    if setup.warnings:  # said at set-up (e.g. another plant's calibration, opted in)
+        head.setdefault("warnings", []).extend(setup.warnings)
     design = _design_report(ctrl)
     if design is not None:
         head["design"] = design

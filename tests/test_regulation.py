@@ -429,7 +429,8 @@ def test_regulation_runs_score_the_regulation_margins(single_track,  # type: ign
     """F4: a judged run's robustness entry has the regulation criteria as ``regulation/<name>``
     margins, and its ``min`` takes them in: the unassisted car spinning at 6.5 A fails S5.2.1.
     The same judging of a campaign run of the ``sine_with_dwell`` scenario (``judge_run``)."""
-    from testbench.regulation.procedures import judge_run, sine_with_dwell_run
+    from testbench.regulation.judge import judge_run
+    from testbench.regulation.procedures import sine_with_dwell_run
 
     put, ctl = single_track
     A = 23.1

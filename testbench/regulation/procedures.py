@@ -219,36 +219,6 @@ def sine_with_dwell_run(put: PlantUnderTest, controllers: Controllers, controlle
     return block
 
 
-def judge_run(setup: RunSetup, ts: Any) -> dict[str, Any] | None:
-    """The FMVSS 126 block of any bench run whose driver is a sine with dwell (a campaign or
-    falsification run of ``sine_with_dwell``, say), None for other drivers: A and the amplitude
-    in handwheel degrees from the driver (its road-wheel A times the vehicle's ratio, the
-    handwheel cap applied), judged as :func:`sine_with_dwell_run` judges. ``ts``: the run's
-    columns, a mapping by name (``timeseries.csv`` read) or a callable
-    (:class:`testbench.results.Columns`). The block's ``margins`` become the
-    ``regulation/<name>`` robustness margins when it is in ``summary["regulation"]`` as the
-    master computes the score (see docs/falsification.md)."""
-    from testbench.maneuvers import SineWithDwellDriver
-
-    drv = setup.scenario.driver(setup.vehicle.steering_ratio)
-    if not isinstance(drv, SineWithDwellDriver):
-        return None
-    ratio = setup.vehicle.steering_ratio
-    A_deg = drv.reference_angle_deg * ratio
-    amp = abs(drv.amplitude_deg) * ratio
-    col = ts if callable(ts) else ts.__getitem__
-    try:
-        res = sine_with_dwell_metrics(
-            *(col(k) for k in ("t", "handwheel", "r", "vx", "vy", "psi", "ay")),
-            direction=drv.direction, amplitude_deg=amp, reference_angle_deg=A_deg,
-            gvwr_kg=setup.vehicle.m)
-    except (KeyError, IndexError, ValueError) as exc:
-        return {"standard": "FMVSS126", "direction": drv.direction, "amplitude_deg": amp,
-                "pass": None, "error": f"{type(exc).__name__}: {exc}", "margins": {},
-                "A_deg": A_deg}
-    return {**res.as_summary(), "A_deg": A_deg}
-
-
 def run_verdict(block: dict[str, Any]) -> str:
     """"pass", "FAIL" or "invalid" (not judged: ``pass`` None) of one judged run's block."""
     p = block.get("pass")
