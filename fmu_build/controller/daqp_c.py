@@ -1,6 +1,7 @@
 """DAQP of the C controller's build for the Python controller: ``libdaqp_model.so``, DAQP's
 sources (the sdist, :mod:`.daqp_source`) compiled with the same commands as in libgcmpc_das
-(:func:`.build.daqp_jobs`) plus ``c/daqp_model.c`` (an API shaped like ``daqp.Model``), cached
+(:func:`.build.daqp_jobs`) plus ``c/daqp_model.c`` (an API shaped like ``daqp.Model``) and
+``c/qp_kernel.c`` (the per-solve kernel of the DaqpBackend option ``kernel``), cached
 under ``<cache>/clib/daqp_model/<build key[:16]>/`` like the gcmpc-c libraries.
 
 ``DaqpBackend`` takes it with the option ``library`` (``solver_options={"daqp": {"library":
@@ -26,6 +27,8 @@ __all__ = ["LIB_NAME", "daqp_model_library"]
 
 LIB_NAME = "libdaqp_model.so"
 SHIM = "daqp_model.c"
+KERNEL = "qp_kernel.c"
+HEADER = "daqp_model.h"
 
 
 def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = None) -> Path:
@@ -38,7 +41,8 @@ def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = N
     except RuntimeError as exc:
         raise FmuBuildError(str(exc)) from None
     here = Path(__file__)
-    key = build_fingerprint("daqp_model", [C_DIR / SHIM, *daqp.sources, *daqp.headers, here,
+    key = build_fingerprint("daqp_model", [C_DIR / SHIM, C_DIR / KERNEL, C_DIR / HEADER,
+                                           *daqp.sources, *daqp.headers, here,
                                            here.with_name("build.py")], cc)
     final = root / "daqp_model" / key[:16]
     lib = final / LIB_NAME
@@ -53,10 +57,12 @@ def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = N
         obj.mkdir()
         for f in (*daqp.sources, *daqp.headers):
             shutil.copy2(f, src / f.name)
-        shutil.copy2(C_DIR / SHIM, src / SHIM)
+        for name in (SHIM, KERNEL, HEADER):
+            shutil.copy2(C_DIR / name, src / name)
         jobs = daqp_jobs(cc, daqp.sources, src, obj)
-        jobs.append(([cc, *CFLAGS, f"-I{src}", "-c", str(src / SHIM), "-o", str(obj / "shim.o")],
-                     str(obj / "shim.o")))
+        for name, o in ((SHIM, "shim.o"), (KERNEL, "qp_kernel.o")):
+            jobs.append(([cc, *CFLAGS, f"-I{src}", "-c", str(src / name), "-o", str(obj / o)],
+                         str(obj / o)))
         for cmd, _ in jobs:
             p = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if p.returncode != 0:

@@ -25,6 +25,16 @@ measured and is worse (within a design: median 17 iterations instead of 3);
 ``docs/controller_fmu.md`` ("Performance") has the variants measured. The C controller
 (``fmu_build/controller/c/gcmpc_das.c``) does the same, iteration for iteration.
 
+The kernel (option ``kernel: True``, with ``library`` only; not the default): on the C build,
+one compiled call per solve (``fmu_build/controller/c/qp_kernel.c``, :class:`QpKernel`) does
+what ``Formulation.update_loaded``, :meth:`DaqpBackend.solve` (the working set to start from,
+the epigraph reduction, the row screening, the solve and its a-posteriori loop) and the numeric
+part of ``GCMPC._finish`` do, over a plan of this design's arrays registered once; Python builds
+the Solution and the fallbacks as before. Its products call the BLAS numpy calls, with numpy's
+arguments, so the floats are the Python path's (``tests/test_qp_kernel.py``). A solve whose
+input vector is not finite, explicit row slacks (``native_soft=False``) and the wheel take the
+Python path.
+
 Cold restart: a warm start can lead DAQP into cycling (exit flag -2) or the iteration limit on
 a nearly degenerate step that it solves from the empty working set. :meth:`DaqpBackend.cold_restart`
 (called by :meth:`GCMPC.solve` after such a failure) makes the next solve of the same problem
@@ -43,10 +53,11 @@ import math
 import numpy as np
 
 from .backends import SetupRefusedError
+from .condensed import O_CLIP
 from .formulation import Formulation, PathResult, all_finite
 from .time_limits import TIME_LIMIT_FLOOR, as_daqp, cut_limit
 
-__all__ = ["DaqpBackend"]
+__all__ = ["DaqpBackend", "QpKernel"]
 
 _INF = 1e30
 # DAQP's pivot_tol, this backend's default (an option "pivot_tol" replaces it; the C export
@@ -147,6 +158,14 @@ class CDaqpModel:
         lib.dm_screen.argtypes = [ct.c_void_p, ip, ct.c_int]
         lib.dm_screen.restype = ct.c_int
         lib.dm_unscreen.argtypes = [ct.c_void_p, ip, ct.c_int]
+        if hasattr(lib, "qk_solve"):  # the kernel (QpKernel), in the same library
+            lib.qk_new.restype = ct.c_void_p
+            lib.qk_new.argtypes = [ct.c_void_p, ip, ct.c_int, dp, ct.c_int,
+                                   ct.POINTER(ct.c_void_p), ct.POINTER(ct.c_int64), ct.c_int,
+                                   ct.c_void_p, ct.c_void_p, ip]
+            lib.qk_free.argtypes = [ct.c_void_p]
+            lib.qk_solve.argtypes = [ct.c_void_p, ct.c_int, ct.c_double]
+            lib.qk_solve.restype = ct.c_int
         self._lib, self._h = lib, None
         self._iter, self._fval, self._time = ct.c_int(), ct.c_double(), ct.c_double()
 
@@ -248,6 +267,13 @@ class DaqpBackend:
         opts = dict(options or {})
         native = bool(opts.pop("native_soft", True))
         library = opts.pop("library", None)  # a DAQP build of our own (CDaqpModel)
+        kernel = opts.pop("kernel", False)  # one compiled call per solve (QpKernel)
+        if not isinstance(kernel, (bool, np.bool_)):
+            raise ValueError(f"DAQP option kernel must be True or False, got {kernel!r}")
+        if kernel and not library:
+            raise ValueError("DAQP option kernel needs the option library (the C build of "
+                             "DAQP: fmu_build.controller.daqp_c.daqp_model_library()); the "
+                             "kernel runs on that build only")
         self._screen_keep, self._screen_slack = screen_settings(opts)  # validated here
         opts.pop("screen_keep", None)
         opts.pop("screen_slack", None)
@@ -307,6 +333,9 @@ class DaqpBackend:
         self._screens = False  # the model flags rows in place (CDaqpModel) and keep > 0
         self.screened = 0  # rows left out of the last solve at its end (tests)
         self.screen_solves = 0  # DAQP solves of the last solve() (1 + re-solves)
+        # the kernel (GCMPC._solve_on uses it once the model is set up); explicit row slacks:
+        # the Python path
+        self.kernel: QpKernel | None = QpKernel() if kernel and not ns else None
 
     def reset(self) -> None:
         """Forget the warm active set; a set-up model stays (its factorization depends on the
@@ -523,3 +552,185 @@ class DaqpBackend:
         # the native slacks are the rows' excess at the solution (the caller computes them)
         res.native_soft = not self._ns and form.soft
         return res
+
+    # ------------------------------------------------------------------ the kernel
+    def kernel_solve(self, x0: np.ndarray, om: np.ndarray, up: np.ndarray | None,
+                     dm: np.ndarray | None, lim: float | None) -> int:
+        """:meth:`Formulation.update_loaded` and :meth:`solve` (and ``GCMPC._finish``'s numbers)
+        in one call of the kernel (registered: :meth:`QpKernel.register`; the model set up):
+        the input vector written, the working set to start from (the handed-over one, with
+        its epigraph rows at the handed-over x, or the base one after a set-up, reset or cold
+        restart, else DAQP's own), the screening's reference point (the handed-over x, else
+        the last solution) chosen as :meth:`solve` does; ``lim``: return QK_SCREENED when the
+        smallest envelope bound is below -lim (``GCMPC.settings.screen``). Its code; unless
+        QK_NOT_FINITE / QK_SCREENED this backend's state is that of :meth:`solve` after the
+        same solve, and the kernel's ``x`` (a new array), ``io`` and ``sc`` hold the answer."""
+        k = self.kernel
+        assert k is not None
+        k.z_x[...] = x0
+        k.z_om[...] = om
+        flags = 0
+        if up is None:
+            k.z_u[...] = 0.0
+        else:
+            k.z_u[...] = up
+            flags = QK_HAS_U
+        if dm is None:
+            k.z_d[...] = 0.0
+        else:
+            k.z_d[...] = dm
+            flags |= QK_HAS_DM
+        if lim is not None:
+            flags |= QK_SCREEN_CHECK
+        start, restart, sx = self._start, self._restart, self._start_x
+        if self._screens:
+            if start is not None:
+                if sx is not None:
+                    flags |= QK_REF | QK_REF_STARTX  # (the kernel tests it finite)
+            elif not restart and self._x_last is not None:
+                k.ref[...] = self._x_last
+                flags |= QK_REF
+        if start is not None or restart:
+            k.start[...] = start if start is not None else self.sense
+            flags |= QK_SENSE
+            if sx is not None:
+                k.start_x[...] = sx
+                if start is not None:
+                    flags |= QK_EPIGRAPH
+        code = k.solve(k.plan, flags, 0.0 if lim is None else lim)
+        if code in (QK_NOT_FINITE, QK_SCREENED):
+            return code
+        self._warm = start is not None or not restart
+        if start is not None or restart:
+            self._start = self._start_x = None
+            self._restart = False
+        io = k.io
+        flag = io.item(0)
+        self._flag = flag
+        if flag == 1 or flag == 2:
+            x = k.x.copy()
+            self._lam, self._x_last = k.lam, x
+        else:
+            x = None
+            self._lam = self._x_last = None
+        k.x_out = x
+        self.solver_time = k.sc.item(4)
+        self.screened, self.screen_solves = io.item(2), io.item(3)
+        return code
+
+    def kernel_failure(self) -> PathResult:
+        """The PathResult :meth:`solve` returns after the kernel's QK_FAILED solve."""
+        flag, it = self._flag, self.kernel.io.item(1)
+        word = _FLAGS.get(flag, "failed")
+        res = PathResult(status="infeasible" if flag == -1 else "failed",
+                         raw_status=f"daqp exitflag {flag} ({word})", iterations=it)
+        res.limit = word if flag in (-4, -7) else ""
+        return res
+
+
+# qp_kernel.c's codes and flags
+QK_OK, QK_NOT_FINITE, QK_SCREENED, QK_FAILED, QK_CHECK_ROWS, QK_CHECK_RATE = range(6)
+QK_HAS_U, QK_HAS_DM, QK_SENSE, QK_EPIGRAPH, QK_REF, QK_REF_STARTX, QK_SCREEN_CHECK = (
+    1, 2, 4, 8, 16, 32, 64)
+# the plan's arrays in qp_kernel.c's order (P_*)
+_PLAN = ("Z", "z", "zb", "b", "f", "Post", "xz", "post", "margin_cost", "P0", "A", "bup",
+         "rows_i", "rs", "tn", "x", "lam", "phi", "s", "u", "start", "start_x", "ref", "sc",
+         "io")
+
+
+@functools.cache
+def numpy_blas() -> tuple[int | None, int | None]:
+    """The addresses of the cblas_dgemv / cblas_ddot that numpy's products call (its bundled
+    scipy-openblas, 64-bit integers), or (None, None) where they are not found (the kernel then
+    forms its products in plain loops: the same values up to the last bits)."""
+    import ctypes
+    import glob
+    import os
+
+    here = os.path.dirname(np.__file__)
+    for path in sorted(glob.glob(os.path.join(here, os.pardir, "numpy.libs",
+                                              "libscipy_openblas64_*.so"))):
+        try:
+            lib = ctypes.CDLL(path)
+            gemv, dot = lib.scipy_cblas_dgemv64_, lib.scipy_cblas_ddot64_
+        except (OSError, AttributeError):
+            continue
+        return (ctypes.cast(gemv, ctypes.c_void_p).value,
+                ctypes.cast(dot, ctypes.c_void_p).value)
+    return None, None
+
+
+class QpKernel:
+    """The plan of ``qp_kernel.c`` for one design (:meth:`DaqpBackend.kernel_solve`): the
+    pointers to its arrays (kept alive here), the output buffers, the views of the input
+    vector."""
+
+    def __init__(self) -> None:
+        self.plan = None
+        self.Z = None  # the input map the plan was registered for (a new one: register again)
+        self.x_out: np.ndarray | None = None  # the last solve's variables (a new array)
+        self._keep: list = []
+
+    def register(self, mpc, b: DaqpBackend) -> None:  # type: ignore[no-untyped-def]
+        """Register ``b``'s design (of the GCMPC ``mpc``; its model set up, its input map
+        built); ValueError if the C library refuses a size."""
+        import ctypes as ct
+
+        form, cd, model = b.form, mpc.cd, b.model
+        assert isinstance(model, CDaqpModel) and model._h
+        n, m, no = cd.n, cd.m, form.n_o
+        nx, mt = b.A.shape[1], b.sense.size
+        nod = mpc.design.o.size
+        self.x, self.lam = np.zeros(nx), np.zeros(mt)
+        self.phi, self.s, self.u = np.zeros(cd.N), np.zeros(form.nrows), np.zeros(m)
+        self.start, self.start_x, self.ref = (np.zeros(mt, dtype=np.int32), np.zeros(nx),
+                                              np.zeros(nx))
+        self.sc, self.io = np.zeros(8), np.zeros(8, dtype=np.int32)
+        z = form._z
+        self.z_x, self.z_om = z[:n], z[n:n + nod]
+        self.z_u, self.z_d = z[n + no:n + no + m], z[n + no + m:n + no + 2 * m]
+        z[n + nod:n + no] = cd.o_extra  # (constant; what load writes there)
+        arrays = {
+            "Z": form.Z, "z": z, "zb": form._zb, "b": form.b, "f": form.f, "Post": form.Post,
+            "xz": form._xz, "post": form._post, "margin_cost": mpc._margin_cost,
+            "P0": np.ascontiguousarray(mpc._P0, dtype=float), "A": b.A, "bup": b.bup,
+            "rows_i": np.ascontiguousarray(cd.rows_i, dtype=np.int32), "rs": cd.rs,
+            "tn": form.tn, "x": self.x, "lam": self.lam, "phi": self.phi, "s": self.s,
+            "u": self.u, "start": self.start, "start_x": self.start_x, "ref": self.ref,
+            "sc": self.sc, "io": self.io}
+        for name, a in arrays.items():
+            want = np.int32 if name in ("rows_i", "start", "io") else np.float64
+            if a.dtype != want or not a.flags.c_contiguous:
+                raise ValueError(f"kernel plan: {name} must be C-contiguous {want.__name__}")
+        keep = [arrays[k] for k in _PLAN]
+        iv = np.array([n, m, cd.N, form.q, cd.nv, cd.nt, form.nx, form.nsd, form.nrows,
+                       form.nsig, form.ndu, no, int(form.soft), int(b._screens),
+                       b._screen_keep], dtype=np.int32)
+        dv = np.array([mpc.settings.feas_tol, form.du_weight, O_CLIP, b._screen_slack,
+                       getattr(b, "_primal_tol", 0.0), TIME_LIMIT_FLOOR, form.tn0])
+        pv = (ct.c_void_p * len(keep))(*(a.ctypes.data for a in keep))
+        psz = (ct.c_int64 * len(keep))(*(a.size for a in keep))
+        gemv, dot = numpy_blas()
+        lib, err = model._lib, ct.c_int()
+        h = lib.qk_new(model._h, iv.ctypes.data_as(ct.POINTER(ct.c_int)), iv.size,
+                       dv.ctypes.data_as(ct.POINTER(ct.c_double)), dv.size, pv, psz, len(keep),
+                       gemv, dot, ct.byref(err))
+        if not h:
+            e = -err.value - 1
+            what = _PLAN[e] if 0 <= e < len(_PLAN) else f"code {err.value}"
+            raise ValueError(f"kernel plan refused by the C library: {what}")
+        self.close()
+        self._lib, self.plan, self.Z = lib, h, form.Z
+        self.solve = lib.qk_solve
+        self._keep = [keep, iv, dv, model]  # alive as long as the plan
+        self.blas = gemv is not None
+
+    def close(self) -> None:
+        if self.plan:
+            self._lib.qk_free(self.plan)
+        self.plan = None
+        self.Z = None
+
+    def __del__(self) -> None:
+        if getattr(self, "plan", None):
+            self.close()

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .backend_daqp import QK_CHECK_RATE, QK_CHECK_ROWS, QK_FAILED, QK_NOT_FINITE, QK_SCREENED
 from .backends import backend_kind, load_backend
 from .condensed import O_CLIP, Condensed, ExtraRows, condense
 from .design import Design, make_design
@@ -41,6 +42,7 @@ __all__ = ["GCMPC", "REASONS", "Solution"]
 # why a solve did not give an in-time solver solution (Solution.reason; "" when it did)
 REASONS = ("infeasible", "iteration-limit", "time-limit", "solver-failed", "check-failed")
 _LIMIT_REASON = {"iteration limit": "iteration-limit", "time limit": "time-limit"}
+_PYTHON_PATH = object()  # _solve_kernel: the solve takes the Python path
 
 
 class Solution:
@@ -641,6 +643,11 @@ class GCMPC:
         pname = backend or self.settings.backend
         b = self.backend_of(pname)
         form = b.form
+        kern = getattr(b, "kernel", None)  # DAQP's compiled path (option "kernel")
+        if kern is not None and b.model is not None:
+            sol = self._solve_kernel(b, x, om, up, dm, screen, t0, pname)
+            if sol is not _PYTHON_PATH:
+                return sol
         o_ext = np.concatenate([om, self.cd.o_extra]) if self._has_extra else om
         # the input vector written once; its one finiteness test covers x0, o, u_prev and
         # du_max (the separate tests, with their errors, only when it fails)
@@ -668,6 +675,59 @@ class GCMPC:
                                   res.iterations, pname, dm,
                                   _LIMIT_REASON.get(res.limit, "solver-failed"), st)
         return self._finish(x, om, up, res, t0, pname, dm, form, st)
+
+    def _solve_kernel(self, b: Any, x: np.ndarray, om: np.ndarray, up: np.ndarray | None,
+                      dm: np.ndarray | None, screen: bool, t0: float, pname: str) -> Any:
+        """:meth:`_solve_on`'s update, solve and :meth:`_finish` by the DAQP backend's kernel
+        (one compiled call: ``DaqpBackend.kernel_solve``), with the same statuses, reasons,
+        info strings and Solution fields; ``_PYTHON_PATH`` when the input vector is not finite
+        (or the input map is not built yet): the caller's path then solves."""
+        form, k = b.form, b.kernel
+        if k.Z is not form.Z:  # the plan of this design's arrays, registered once
+            if form.n_o != self.design.o.size + self.cd.o_extra.size:
+                return _PYTHON_PATH  # (the first update builds the input map)
+            k.register(self, b)
+        lim = self.settings.screen if screen else None
+        try:
+            code = b.kernel_solve(x, om, up, dm, lim)
+        except Exception as exc:  # never propagate numerical trouble (as _solve_on)
+            return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,
+                                  dm, "solver-failed")
+        if code == QK_NOT_FINITE:
+            return _PYTHON_PATH
+        form.x0 = x  # (update_loaded's state)
+        form.du_on = up is not None and dm is not None
+        if code == QK_SCREENED:
+            return None
+        st = b.solver_time
+        if code == QK_FAILED:
+            res = b.kernel_failure()
+            if res.status == "infeasible":
+                return self._fallback(x, om, up, "infeasible", res.raw_status, t0,
+                                      res.iterations, pname, dm, "infeasible", st)
+            return self._fallback(x, om, up, "fallback", f"solver: {res.raw_status}", t0,
+                                  res.iterations, pname, dm,
+                                  _LIMIT_REASON.get(res.limit, "solver-failed"), st)
+        it = k.io.item(1)
+        sc = k.sc.tolist()
+        if code == QK_CHECK_ROWS:
+            return self._fallback(x, om, up, "fallback",
+                                  f"solution fails the feasibility check by {sc[0]:.3g}",
+                                  t0, it, pname, dm, "check-failed", st)
+        if code == QK_CHECK_RATE:
+            return self._fallback(x, om, up, "fallback",
+                                  f"solution fails the rate bound by {sc[1]:.3g}", t0,
+                                  it, pname, dm, "check-failed", st)
+        cd = self.cd
+        xs = k.x_out
+        soft = k.io.item(4)
+        return Solution(self, x, k.u.copy(), "soft" if soft else "optimal", sc[3],
+                        sc[2] if soft else 0.0, None, k.phi.copy(),
+                        k.s.copy() if form.soft else None, xs[cd.nv:cd.nv + cd.nt],
+                        solve_time=time.perf_counter() - t0, iterations=it, path=pname,
+                        info=f"daqp exitflag {b._flag}", du_slack=sc[1] if dm is not None else
+                        0.0, solver_time=st,
+                        extra={} if form.nsd != 2 else {"plan_slack": sc[5]}, w=xs[:cd.nv])
 
     def _finish(self, x, om, up, res: PathResult, t0: float, pname: str,
                 dm: np.ndarray | None, form: Formulation, solver_time: float) -> Solution:

@@ -10,22 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "api.h"
-#include "utils.h"
-
-#if defined(__GNUC__)
-#define DM_API __attribute__((visibility("default")))
-#else
-#define DM_API
-#endif
-
-typedef struct {
-    DAQPWorkspace work;
-    DAQPProblem qp;
-    double *H, *f, *A, *bup, *blo;
-    int *sense;
-    double *mu_save; /* DAQP's M u buffer while work.Mu is NULL (dm_rowwise_mu) */
-} dm_model;
+#include "daqp_model.h"
 
 static void dm_free_arrays(dm_model *p) {
     free(p->H); free(p->f); free(p->A); free(p->bup); free(p->blo); free(p->sense);
