@@ -566,12 +566,11 @@ class DaqpBackend:
         QK_NOT_FINITE / QK_SCREENED this backend's state is that of :meth:`solve` after the
         same solve, and the kernel's ``x`` (a new array), ``io`` and ``sc`` hold the answer."""
         k = self.kernel
-        assert k is not None
         k.z_x[...] = x0
         k.z_om[...] = om
-        flags = 0
         if up is None:
             k.z_u[...] = 0.0
+            flags = 0
         else:
             k.z_u[...] = up
             flags = QK_HAS_U
@@ -582,45 +581,43 @@ class DaqpBackend:
             flags |= QK_HAS_DM
         if lim is not None:
             flags |= QK_SCREEN_CHECK
-        start, restart, sx = self._start, self._restart, self._start_x
-        if self._screens:
-            if start is not None:
-                if sx is not None:
-                    flags |= QK_REF | QK_REF_STARTX  # (the kernel tests it finite)
-            elif not restart and self._x_last is not None:
+        start, restart = self._start, self._restart
+        if start is not None or restart:
+            sx = self._start_x
+            k.start[...] = self.sense if start is None else start
+            flags |= QK_SENSE
+            if sx is not None:  # (only with a start)
+                k.start_x[...] = sx
+                flags |= QK_EPIGRAPH
+                if self._screens:
+                    flags |= QK_REF | QK_REF_STARTX
+        elif self._screens and self._x_last is not None:
+            if self._x_last is k.x_out:  # the kernel's last x: its product is kept
+                flags |= QK_REF_LAST
+            else:
                 k.ref[...] = self._x_last
                 flags |= QK_REF
-        if start is not None or restart:
-            k.start[...] = start if start is not None else self.sense
-            flags |= QK_SENSE
-            if sx is not None:
-                k.start_x[...] = sx
-                if start is not None:
-                    flags |= QK_EPIGRAPH
         code = k.solve(k.plan, flags, 0.0 if lim is None else lim)
         if code in (QK_NOT_FINITE, QK_SCREENED):
             return code
         self._warm = start is not None or not restart
-        if start is not None or restart:
+        if flags & QK_SENSE:
             self._start = self._start_x = None
             self._restart = False
-        io = k.io
-        flag = io.item(0)
-        self._flag = flag
+        io = k.io_out = k.io.tolist()
+        flag = self._flag = io[0]
         if flag == 1 or flag == 2:
-            x = k.x.copy()
+            x = k.x_out = k.x.copy()
             self._lam, self._x_last = k.lam, x
         else:
-            x = None
-            self._lam = self._x_last = None
-        k.x_out = x
+            k.x_out = self._lam = self._x_last = None
         self.solver_time = k.sc.item(4)
-        self.screened, self.screen_solves = io.item(2), io.item(3)
+        self.screened, self.screen_solves = io[2], io[3]
         return code
 
     def kernel_failure(self) -> PathResult:
         """The PathResult :meth:`solve` returns after the kernel's QK_FAILED solve."""
-        flag, it = self._flag, self.kernel.io.item(1)
+        flag, it = self._flag, self.kernel.io_out[1]
         word = _FLAGS.get(flag, "failed")
         res = PathResult(status="infeasible" if flag == -1 else "failed",
                          raw_status=f"daqp exitflag {flag} ({word})", iterations=it)
@@ -630,8 +627,8 @@ class DaqpBackend:
 
 # qp_kernel.c's codes and flags
 QK_OK, QK_NOT_FINITE, QK_SCREENED, QK_FAILED, QK_CHECK_ROWS, QK_CHECK_RATE = range(6)
-QK_HAS_U, QK_HAS_DM, QK_SENSE, QK_EPIGRAPH, QK_REF, QK_REF_STARTX, QK_SCREEN_CHECK = (
-    1, 2, 4, 8, 16, 32, 64)
+QK_HAS_U, QK_HAS_DM, QK_SENSE, QK_EPIGRAPH, QK_REF, QK_REF_STARTX, QK_SCREEN_CHECK, \
+    QK_REF_LAST = 1, 2, 4, 8, 16, 32, 64, 128
 # the plan's arrays in qp_kernel.c's order (P_*)
 _PLAN = ("Z", "z", "zb", "b", "f", "Post", "xz", "post", "margin_cost", "P0", "A", "bup",
          "rows_i", "rs", "tn", "x", "lam", "phi", "s", "u", "start", "start_x", "ref", "sc",
@@ -669,6 +666,7 @@ class QpKernel:
         self.plan = None
         self.Z = None  # the input map the plan was registered for (a new one: register again)
         self.x_out: np.ndarray | None = None  # the last solve's variables (a new array)
+        self.io_out: list[int] = []  # the last solve's io, as Python ints
         self._keep: list = []
 
     def register(self, mpc, b: DaqpBackend) -> None:  # type: ignore[no-untyped-def]
@@ -721,6 +719,8 @@ class QpKernel:
             raise ValueError(f"kernel plan refused by the C library: {what}")
         self.close()
         self._lib, self.plan, self.Z = lib, h, form.Z
+        self.nv, self.nvt = cd.nv, cd.nv + cd.nt  # (the Solution's views of x)
+        self.soft, self.plan_slack = bool(form.soft), form.nsd == 2
         self.solve = lib.qk_solve
         self._keep = [keep, iv, dv, model]  # alive as long as the plan
         self.blas = gemv is not None

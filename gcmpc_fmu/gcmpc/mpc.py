@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .backend_daqp import QK_CHECK_RATE, QK_CHECK_ROWS, QK_FAILED, QK_NOT_FINITE, QK_SCREENED
+from .backend_daqp import QK_CHECK_RATE, QK_CHECK_ROWS, QK_FAILED, QK_NOT_FINITE, QK_OK, QK_SCREENED
 from .backends import backend_kind, load_backend
 from .condensed import O_CLIP, Condensed, ExtraRows, condense
 from .design import Design, make_design
@@ -43,6 +43,8 @@ __all__ = ["GCMPC", "REASONS", "Solution"]
 REASONS = ("infeasible", "iteration-limit", "time-limit", "solver-failed", "check-failed")
 _LIMIT_REASON = {"iteration limit": "iteration-limit", "time limit": "time-limit"}
 _PYTHON_PATH = object()  # _solve_kernel: the solve takes the Python path
+_DAQP_INFO = {1: "daqp exitflag 1", 2: "daqp exitflag 2"}  # (the kernel's Solution.info)
+_F64 = np.dtype(np.float64)
 
 
 class Solution:
@@ -639,15 +641,39 @@ class GCMPC:
         fallback is saturated to the rate interval too where that is compatible with the input
         rows). Numerical trouble never raises: it yields status "fallback"."""
         t0 = time.perf_counter()
-        x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
         pname = backend or self.settings.backend
-        b = self.backend_of(pname)
-        form = b.form
+        b = self._backends.get(pname)
         kern = getattr(b, "kernel", None)  # DAQP's compiled path (option "kernel")
         if kern is not None and b.model is not None:
+            # the inputs as _inputs(finite=False) takes them, for float arrays of the right
+            # shapes (anything else: _inputs, with its conversions and errors)
+            if (type(x0) is np.ndarray and x0.dtype == _F64 and x0.shape == self._x_shape
+                    and (o is None or (type(o) is np.ndarray and o.dtype == _F64
+                                       and o.shape == self.design.o.shape))
+                    and (u_prev is None or (type(u_prev) is np.ndarray
+                                            and u_prev.dtype == _F64
+                                            and u_prev.shape == self._u_shape))):
+                x, up = x0, u_prev
+                om = self.design.o if o is None else o
+                if du_max is None:
+                    dm = None
+                elif (type(du_max) is np.ndarray and du_max.dtype == _F64
+                      and du_max.shape == self._u_shape):
+                    lo = du_max.item(0) if self._m == 1 else float(du_max.min())
+                    dm = du_max if lo < math.inf else None  # (inf: no bound)
+                    if not lo >= 0 or (dm is not None and up is None):
+                        x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+                else:
+                    x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+            else:
+                x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
             sol = self._solve_kernel(b, x, om, up, dm, screen, t0, pname)
             if sol is not _PYTHON_PATH:
                 return sol
+        else:
+            x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+        b = self.backend_of(pname)
+        form = b.form
         o_ext = np.concatenate([om, self.cd.o_extra]) if self._has_extra else om
         # the input vector written once; its one finiteness test covers x0, o, u_prev and
         # du_max (the separate tests, with their errors, only when it fails)
@@ -687,9 +713,8 @@ class GCMPC:
             if form.n_o != self.design.o.size + self.cd.o_extra.size:
                 return _PYTHON_PATH  # (the first update builds the input map)
             k.register(self, b)
-        lim = self.settings.screen if screen else None
         try:
-            code = b.kernel_solve(x, om, up, dm, lim)
+            code = b.kernel_solve(x, om, up, dm, self.settings.screen if screen else None)
         except Exception as exc:  # never propagate numerical trouble (as _solve_on)
             return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,
                                   dm, "solver-failed")
@@ -697,6 +722,18 @@ class GCMPC:
             return _PYTHON_PATH
         form.x0 = x  # (update_loaded's state)
         form.du_on = up is not None and dm is not None
+        if code == QK_OK:  # _finish's Solution from the kernel's numbers
+            io, sc, xs = k.io_out, k.sc.tolist(), k.x_out
+            soft = io[4]
+            return Solution(self, x, k.u.copy(), "soft" if soft else "optimal", sc[3],
+                            sc[2] if soft else 0.0, None, k.phi.copy(),
+                            k.s.copy() if k.soft else None, xs[k.nv:k.nvt],
+                            solve_time=time.perf_counter() - t0, iterations=io[1], path=pname,
+                            info=_DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
+                            du_slack=sc[1] if dm is not None else 0.0,
+                            solver_time=b.solver_time,
+                            extra={"plan_slack": sc[5]} if k.plan_slack else None,
+                            w=xs[:k.nv])
         if code == QK_SCREENED:
             return None
         st = b.solver_time
@@ -708,26 +745,16 @@ class GCMPC:
             return self._fallback(x, om, up, "fallback", f"solver: {res.raw_status}", t0,
                                   res.iterations, pname, dm,
                                   _LIMIT_REASON.get(res.limit, "solver-failed"), st)
-        it = k.io.item(1)
+        it = k.io_out[1]
         sc = k.sc.tolist()
         if code == QK_CHECK_ROWS:
             return self._fallback(x, om, up, "fallback",
                                   f"solution fails the feasibility check by {sc[0]:.3g}",
                                   t0, it, pname, dm, "check-failed", st)
-        if code == QK_CHECK_RATE:
-            return self._fallback(x, om, up, "fallback",
-                                  f"solution fails the rate bound by {sc[1]:.3g}", t0,
-                                  it, pname, dm, "check-failed", st)
-        cd = self.cd
-        xs = k.x_out
-        soft = k.io.item(4)
-        return Solution(self, x, k.u.copy(), "soft" if soft else "optimal", sc[3],
-                        sc[2] if soft else 0.0, None, k.phi.copy(),
-                        k.s.copy() if form.soft else None, xs[cd.nv:cd.nv + cd.nt],
-                        solve_time=time.perf_counter() - t0, iterations=it, path=pname,
-                        info=f"daqp exitflag {b._flag}", du_slack=sc[1] if dm is not None else
-                        0.0, solver_time=st,
-                        extra={} if form.nsd != 2 else {"plan_slack": sc[5]}, w=xs[:cd.nv])
+        assert code == QK_CHECK_RATE
+        return self._fallback(x, om, up, "fallback",
+                              f"solution fails the rate bound by {sc[1]:.3g}", t0,
+                              it, pname, dm, "check-failed", st)
 
     def _finish(self, x, om, up, res: PathResult, t0: float, pname: str,
                 dm: np.ndarray | None, form: Formulation, solver_time: float) -> Solution:

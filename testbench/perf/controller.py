@@ -4,7 +4,7 @@
 [--duration S] [--controllers gcmpc,nominal] [--no-offline] [--blend-alpha DEG]
 [--blend-vx M/S] [--random N [--states random|jumps] [--stages K]] [--clock cpu|wall]
 [--baseline REV] [--compare REV [--rounds K] [--c-settings] [--replay]]
-[--engine [--repeat R]]]``
+[--engine [--repeat R]] [--kernel [--repeat R]]]``
 
 Scenario (paper Sec. V): start at 10 m/s, accelerate at 1 m/s^2, road-wheel slalom
 amp sin(2 pi 0.5 t) (default 10 deg), on the Python reference plant (RK4, 20 ms control period),
@@ -34,6 +34,9 @@ interleaved step by step (a loaded machine slows both alike); per path the step 
 DAQP's own reported time (the Python run's solves: the C step solves the same problems with
 the same DAQP, the same iteration counts), the ratios to DAQP's own median, the largest
 angle difference and the status counts.
+``--kernel``: the Python controller's QP solve with the DAQP option ``kernel`` (one compiled
+call per solve, ``fmu_build/controller/c/qp_kernel.c``) beside the same C build of DAQP without
+it and the wheel, interleaved step by step on the recorded slalom (the ``--engine`` settings).
 Targets (issue #12): step p99 <= 200 us, max <= 1 ms, median <= 80 us; QP solve median within
 3 x of DAQP's own.
 """
@@ -101,7 +104,12 @@ def main(argv: list[str]) -> int:
                          "backup, as the Python side of --engine)")
     ap.add_argument("--engine", action="store_true",
                     help="the Python controller and gcmpc-c (compiled C) side by side")
-    ap.add_argument("--repeat", type=int, default=3, help="replays of the slalom (--engine)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="replays of the slalom (--engine, --kernel)")
+    ap.add_argument("--kernel", action="store_true",
+                    help="the Python controller's QP solve with the DAQP option kernel (one "
+                         "compiled call per solve, on the C build of DAQP) beside the same "
+                         "build without it and the default (the daqp wheel), interleaved")
     ap.add_argument("--compare-random", type=int, default=0,
                     help="random in-range states in the first round of each side (--compare)")
     ap.add_argument("--states", default="random", choices=STATE_KINDS,
@@ -119,6 +127,9 @@ def main(argv: list[str]) -> int:
         else:
             _compare(a)
         return 0
+    if a.kernel:
+        with single_blas_thread():
+            return _kernel(a)
     if a.engine:
         with single_blas_thread():
             return _engine(a)
@@ -312,6 +323,101 @@ def _engine(a: argparse.Namespace) -> int:
     if a.random:
         _random_side_by_side(py, eng, a.random, a.states, a.passes)
     eng.close()
+    return 0
+
+
+def _kernel(a: argparse.Namespace) -> int:
+    """``--kernel``: the Python controller (the C twin's settings, as ``--engine``) with three
+    QP paths, interleaved step by step on the recorded slalom (``--repeat`` replays, each from
+    a reset): DAQP from the wheel (the default), DAQP of our C build (option ``library``),
+    and that build with the option ``kernel``. Per path the step, the QP solve and DAQP's own
+    reported time (median / p99 / max) and the QP solve's median over that path's DAQP's own;
+    the largest command difference and the statuses."""
+    from fmu_build.controller.daqp_c import daqp_model_library
+    from fmu_build.controller.export import C_SETTINGS
+    from gcmpc_fmu.controller import VehicleMeasurement
+    from gcmpc_fmu.controllers import make_controller
+    from gcmpc_fmu.das import _default_solver_options
+
+    kw = dict(backend=a.backend, deadline_clock=a.clock, **C_SETTINGS)
+    lib = str(daqp_model_library())
+    so_lib = _default_solver_options()
+    so_lib["daqp"]["library"] = lib
+    so_kern = _default_solver_options()
+    so_kern["daqp"].update(library=lib, kernel=True)
+    paths = {"wheel": make_controller("gcmpc", **kw),
+             "C build": make_controller("gcmpc", **kw, solver_options=so_lib),
+             "C build + kernel": make_controller("gcmpc", **kw, solver_options=so_kern)}
+    for c in paths.values():
+        c.prepare()
+    rec_ctl = paths["wheel"]
+    calls: list[tuple[float, float, float, float]] = []
+    step = rec_ctl.step
+
+    def recorder(meas, dd):  # type: ignore[no-untyped-def]
+        calls.append((meas.vx, meas.vy, meas.r, dd))
+        return step(meas, dd)
+
+    rec_ctl.step = recorder  # type: ignore[method-assign]
+    amp = math.radians(a.amp)
+    run_closed_loop(rec_ctl, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
+                    ax_cmd=lambda t: 1.0, scales=CORNER)
+    rec_ctl.step = step  # type: ignore[method-assign]
+    cur = ["wheel"]
+    solves: dict[str, list[tuple[float, float]]] = {k: [] for k in paths}
+    real = GCMPC.solve
+
+    def solve(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        sol = real(self, *args, **kwargs)
+        solves[cur[0]].append((sol.solve_time, sol.solver_time))
+        return sol
+
+    walls: dict[str, list[float]] = {k: [] for k in paths}
+    owns: dict[str, list[float]] = {k: [] for k in paths}
+    status: dict[str, Counter] = {k: Counter() for k in paths}
+    worst = 0.0
+    GCMPC.solve = solve  # type: ignore[method-assign]
+    gc.collect()
+    gc.freeze()
+    try:
+        for _ in range(a.repeat):
+            for c in paths.values():
+                c.reset()
+            for vx, vy, r, dd in calls:
+                m = VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r)
+                cmds = {}
+                for name, c in paths.items():
+                    cur[0] = name
+                    t0 = time.perf_counter()
+                    cmds[name] = c.step(m, dd)
+                    walls[name].append(time.perf_counter() - t0)
+                    owns[name].append(cmds[name].solve_time)
+                    status[name][cmds[name].reason or cmds[name].status] += 1
+                worst = max(worst, abs(cmds["C build + kernel"].delta - cmds["C build"].delta))
+    finally:
+        gc.unfreeze()
+        GCMPC.solve = real  # type: ignore[method-assign]
+    clk = rec_ctl.settings.deadline_clock
+    print(f"QP paths of the Python controller ({C_SETTINGS}), interleaved step by step: "
+          f"{len(calls)} steps x {a.repeat} replays of the {a.duration:g} s slalom; deadline "
+          f"{rec_ctl.settings.deadline} s on the {clk} clock; C build {Path(lib).name} "
+          f"({Path(lib).parent.name})")
+    print(f"  {'':40s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]")
+    for name in paths:
+        qp = [s[0] for s in solves[name]]
+        own = [s[1] for s in solves[name] if math.isfinite(s[1])]
+        own_med = _pct(own)[0]
+        for label, x in ((f"{name}: step, wall", walls[name]),
+                         (f"{name}: step, own ({clk} clock)", owns[name]),
+                         (f"{name}: QP solve (library)", qp),
+                         (f"{name}: DAQP's own solve", own)):
+            med, p99, mx = _pct(x)
+            print(f"  {label:40s} {med:8.1f} {p99:8.1f} {mx:9.1f}")
+        print(f"  {name}: QP solve median / its DAQP's own median: "
+              f"{_pct(qp)[0] / own_med:.2f}x ({len(qp)} solves)")
+    print(f"  max |delta(kernel) - delta(C build)| {worst:.3g} rad; statuses / reasons: "
+          + "; ".join(f"{k} {dict(v)}" for k, v in status.items()))
+    print("  target (issue #12): QP solve median <= 3x DAQP's own")
     return 0
 
 

@@ -23,6 +23,16 @@
 
 #include "daqp_model.h"
 
+#ifdef QK_PROFILE
+#include <time.h>
+static double qk_prof_t[8];
+static double qk_now(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
+#define PROF(k) do { double t_ = qk_now(); qk_prof_t[k] += t_ - prof_t0; prof_t0 = t_; } while (0)
+DM_API void qk_prof(double *out) { int i; for (i = 0; i < 8; i++) { out[i] = qk_prof_t[i]; } }
+#else
+#define PROF(k) do { } while (0)
+#endif
+
 #define QK_ACTIVE 1
 #define QK_LOWER 2
 #define QK_IMMUTABLE 4
@@ -43,6 +53,7 @@
 #define QK_REF 16         /* screen the rows at ref[] (when finite) */
 #define QK_REF_STARTX 32  /* ... the reference point is start_x[] */
 #define QK_SCREEN_CHECK 64 /* QK_SCREENED when the smallest b_env < -lim */
+#define QK_REF_LAST 128   /* screen at the last solve's x (the plan's x[], when finite) */
 
 /* numpy's BLAS (scipy-openblas, 64-bit integers): cblas_dgemv, cblas_ddot */
 typedef void (*qk_gemv_fn)(int, int, int64_t, int64_t, double, const double *, int64_t,
@@ -72,6 +83,8 @@ typedef struct {
     int *io;
     /* own temporaries */
     double *me, *yy, *e, *tmp, *ax;
+    double *axr;    /* A[:na] x at the plan's x[] (the check's product), when axr_valid */
+    int axr_valid;
     int *scr;
     unsigned char *taken;
 } qk_plan;
@@ -166,7 +179,8 @@ static int before(double a, double b) { return a > b || (b != b && a == a); }
 
 DM_API void qk_free(qk_plan *P) {
     if (!P) return;
-    free(P->me); free(P->yy); free(P->e); free(P->tmp); free(P->ax); free(P->scr);
+    free(P->me); free(P->yy); free(P->e); free(P->tmp); free(P->ax); free(P->axr);
+    free(P->scr);
     free(P->taken);
     free(P);
 }
@@ -246,9 +260,10 @@ DM_API qk_plan *qk_new(dm_model *dm, const int *iv, int niv, const double *dv, i
     P->e = (double *)malloc(sizeof(double) * (size_t)(P->N + P->m));
     P->tmp = (double *)malloc(sizeof(double) * (size_t)(P->n + P->m));
     P->ax = (double *)malloc(sizeof(double) * (size_t)(P->na + 1));
+    P->axr = (double *)malloc(sizeof(double) * (size_t)(P->na + 1));
     P->scr = (int *)malloc(sizeof(int) * (size_t)(P->mt + 1));
     P->taken = (unsigned char *)malloc((size_t)nsg + 1);
-    if (!P->me || !P->yy || !P->e || !P->tmp || !P->ax || !P->scr || !P->taken) {
+    if (!P->me || !P->yy || !P->e || !P->tmp || !P->ax || !P->axr || !P->scr || !P->taken) {
         qk_free(P); *err = -100; return NULL;
     }
     return P;
@@ -283,13 +298,13 @@ static void epigraph_rows(qk_plan *P, int *sense) {
 
 /* _screen_rows + model.screen: mark DAQP_IMMUTABLE the envelope rows with A_i ref - b_i <
  * -screen_slack and in each epigraph block the rows after its keep largest, but those in the
- * working set DAQP starts from (or marked already); their workspace indices in P->scr */
-static int screen_rows(qk_plan *P, const double *ref) {
+ * working set DAQP starts from (or marked already); their workspace indices in P->scr. ar:
+ * A[:na] ref (the product numpy forms, computed by the caller or kept from the last check) */
+static int screen_rows(qk_plan *P, const double *ar) {
     int *ws = P->dm->work.sense;
     double *v = P->ax;
     int i, a, j, k, ns = 0, nx = P->nx, nr = P->nrows, nsg;
-    mv(P, P->A, P->na, nx, ref, v);
-    for (i = 0; i < P->na; i++) v[i] -= P->b[i];
+    for (i = 0; i < P->na; i++) v[i] = ar[i] - P->b[i];
     for (i = 0; i < nr; i++) {
         int id = nx + i;
         if (v[i] < -P->screen_slack && !(ws[id] & (QK_ACTIVE | QK_IMMUTABLE))) {
@@ -348,6 +363,10 @@ DM_API int qk_solve(qk_plan *P, int flags, double lim) {
     const double *z = P->z, *x0 = P->z, *up = P->z + n + P->n_o, *dmx = up + m;
     double sd = 0.0, du_ex = 0.0, smax, worst;
 
+#ifdef QK_PROFILE
+    double prof_t0 = qk_now();
+    memset(qk_prof_t, 0, sizeof(qk_prof_t));
+#endif
     /* Formulation.load's test and update_loaded */
     if (!isfinite(vdot(P, z, z, P->nz))) return QK_NOT_FINITE;
     mv(P, P->Zm, nb + m, P->nz, z, P->zb);
@@ -373,23 +392,37 @@ DM_API int qk_solve(qk_plan *P, int flags, double lim) {
         mask |= DAQP_UPDATE_sense;
     }
     dm->qp.sense = dm->sense;
+    PROF(0);
     daqp_update_ldp(mask, &dm->work, &dm->qp);
-    if (flags & QK_REF) {
+    PROF(1);
+    if (flags & QK_REF_LAST) { /* the last solution: its product kept from the check */
+        if (P->axr_valid) {
+            nscr = screen_rows(P, P->axr);
+        } else if (all_finite(x, nx)) {
+            mv(P, P->A, P->na, nx, x, P->axr);
+            nscr = screen_rows(P, P->axr);
+        }
+    } else if (flags & QK_REF) {
         const double *ref = (flags & QK_REF_STARTX) ? P->start_x : P->ref;
-        if (all_finite(ref, nx)) nscr = screen_rows(P, ref);
+        if (all_finite(ref, nx)) {
+            mv(P, P->A, P->na, nx, ref, P->axr);
+            nscr = screen_rows(P, P->axr);
+        }
     }
+    PROF(2);
+    P->axr_valid = 0; /* (x[] changes) */
     flag = daqp_once(P, &it, &t);
+    PROF(3);
     P->io[2] = 0;
     if (nscr) { /* _check_screened */
         int limit = 0, limit_set = 0;
         double tlim = 0.0;
         while ((flag == 1 || flag == 2) && all_finite(x, nx)) {
             int kept = 0, viol = 0;
-            mv(P, P->A, P->na, nx, x, P->ax);
-            for (i = 0; i < P->na; i++) P->ax[i] -= b[i];
+            mv(P, P->A, P->na, nx, x, P->axr);
             for (k = 0; k < nscr; k++) {
                 int id = P->scr[k];
-                if (P->ax[id - nx] > P->primal_tol) {
+                if (P->axr[id - nx] - b[id - nx] > P->primal_tol) {
                     dm->work.sense[id] &= ~QK_IMMUTABLE;
                     viol++;
                 } else {
@@ -397,7 +430,10 @@ DM_API int qk_solve(qk_plan *P, int flags, double lim) {
                 }
             }
             nscr = kept;
-            if (!viol) break;
+            if (!viol) {
+                P->axr_valid = 1; /* the product at the final x: the next screening's */
+                break;
+            }
             if (!limit_set) {
                 limit = st->iter_limit;
                 tlim = st->time_limit;
@@ -408,6 +444,7 @@ DM_API int qk_solve(qk_plan *P, int flags, double lim) {
                 double left = tlim - t;
                 st->time_limit = P->time_floor > left ? P->time_floor : left;
             }
+            P->axr_valid = 0;
             flag = daqp_once(P, &it1, &t1);
             it += it1;
             t += t1;
@@ -426,6 +463,7 @@ DM_API int qk_solve(qk_plan *P, int flags, double lim) {
     P->io[4] = 0;
     P->sc[4] = t;
     P->sc[5] = NAN;
+    PROF(4);
     if (!(flag == 1 || flag == 2) || !all_finite(x, nx)) return QK_FAILED;
 
     /* GCMPC._finish: Post [x; x0] = [Cw w; A_env x; y; u0] */
@@ -536,5 +574,6 @@ DM_API int qk_solve(qk_plan *P, int flags, double lim) {
             P->sc[5] = (0.0 > v) ? 0.0 : v;
         }
     }
+    PROF(5);
     return QK_OK;
 }
