@@ -611,7 +611,8 @@ class DaqpBackend:
             self._lam, self._x_last = k.lam, x
         else:
             k.x_out = self._lam = self._x_last = None
-        self.solver_time = k.sc.item(4)
+        sc = k.sc_out = k.sc.tolist()
+        self.solver_time = sc[4]
         self.screened, self.screen_solves = io[2], io[3]
         return code
 
@@ -667,6 +668,7 @@ class QpKernel:
         self.Z = None  # the input map the plan was registered for (a new one: register again)
         self.x_out: np.ndarray | None = None  # the last solve's variables (a new array)
         self.io_out: list[int] = []  # the last solve's io, as Python ints
+        self.sc_out: list[float] = []  # and its sc, as Python floats
         self._keep: list = []
 
     def register(self, mpc, b: DaqpBackend) -> None:  # type: ignore[no-untyped-def]

@@ -723,7 +723,7 @@ class GCMPC:
         form.x0 = x  # (update_loaded's state)
         form.du_on = up is not None and dm is not None
         if code == QK_OK:  # _finish's Solution from the kernel's numbers
-            io, sc, xs = k.io_out, k.sc.tolist(), k.x_out
+            io, sc, xs = k.io_out, k.sc_out, k.x_out
             soft = io[4]
             return Solution(self, x, k.u.copy(), "soft" if soft else "optimal", sc[3],
                             sc[2] if soft else 0.0, None, k.phi.copy(),
@@ -745,8 +745,7 @@ class GCMPC:
             return self._fallback(x, om, up, "fallback", f"solver: {res.raw_status}", t0,
                                   res.iterations, pname, dm,
                                   _LIMIT_REASON.get(res.limit, "solver-failed"), st)
-        it = k.io_out[1]
-        sc = k.sc.tolist()
+        it, sc = k.io_out[1], k.sc_out
         if code == QK_CHECK_ROWS:
             return self._fallback(x, om, up, "fallback",
                                   f"solution fails the feasibility check by {sc[0]:.3g}",

@@ -36,7 +36,8 @@ the same DAQP, the same iteration counts), the ratios to DAQP's own median, the 
 angle difference and the status counts.
 ``--kernel``: the Python controller's QP solve with the DAQP option ``kernel`` (one compiled
 call per solve, ``fmu_build/controller/c/qp_kernel.c``) beside the same C build of DAQP without
-it and the wheel, interleaved step by step on the recorded slalom (the ``--engine`` settings).
+it and the wheel, on the recorded slalom (the ``--engine`` settings) in turns of one whole
+replay per path, ``--repeat`` rounds.
 Targets (issue #12): step p99 <= 200 us, max <= 1 ms, median <= 80 us; QP solve median within
 3 x of DAQP's own.
 """
@@ -109,7 +110,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--kernel", action="store_true",
                     help="the Python controller's QP solve with the DAQP option kernel (one "
                          "compiled call per solve, on the C build of DAQP) beside the same "
-                         "build without it and the default (the daqp wheel), interleaved")
+                         "build without it and the default (the daqp wheel), in turns of "
+                         "one replay each")
     ap.add_argument("--compare-random", type=int, default=0,
                     help="random in-range states in the first round of each side (--compare)")
     ap.add_argument("--states", default="random", choices=STATE_KINDS,
@@ -328,9 +330,11 @@ def _engine(a: argparse.Namespace) -> int:
 
 def _kernel(a: argparse.Namespace) -> int:
     """``--kernel``: the Python controller (the C twin's settings, as ``--engine``) with three
-    QP paths, interleaved step by step on the recorded slalom (``--repeat`` replays, each from
-    a reset): DAQP from the wheel (the default), DAQP of our C build (option ``library``),
-    and that build with the option ``kernel``. Per path the step, the QP solve and DAQP's own
+    QP paths on the recorded slalom, in turns of one whole replay each (``--repeat`` rounds,
+    each replay from a reset; a path's steps follow each other as in a run, so each runs in
+    its own cache state, and the rounds spread the machine's load over the three): DAQP from
+    the wheel (the default), DAQP of our C build (option ``library``), and that build with
+    the option ``kernel``. Per path the step, the QP solve and DAQP's own
     reported time (median / p99 / max) and the QP solve's median over that path's DAQP's own;
     the largest command difference and the statuses."""
     from fmu_build.controller.daqp_c import daqp_model_library
@@ -379,27 +383,30 @@ def _kernel(a: argparse.Namespace) -> int:
     GCMPC.solve = solve  # type: ignore[method-assign]
     gc.collect()
     gc.freeze()
+    meas = [VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r) for vx, vy, r, _ in calls]
     try:
         for _ in range(a.repeat):
-            for c in paths.values():
+            deltas = {}
+            for name, c in paths.items():  # one whole replay per path, in turn
+                cur[0] = name
                 c.reset()
-            for vx, vy, r, dd in calls:
-                m = VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r)
-                cmds = {}
-                for name, c in paths.items():
-                    cur[0] = name
+                wall, own, cnt, d = walls[name], owns[name], status[name], []
+                for m, (_, _, _, dd) in zip(meas, calls, strict=True):
                     t0 = time.perf_counter()
-                    cmds[name] = c.step(m, dd)
-                    walls[name].append(time.perf_counter() - t0)
-                    owns[name].append(cmds[name].solve_time)
-                    status[name][cmds[name].reason or cmds[name].status] += 1
-                worst = max(worst, abs(cmds["C build + kernel"].delta - cmds["C build"].delta))
+                    cmd = c.step(m, dd)
+                    wall.append(time.perf_counter() - t0)
+                    own.append(cmd.solve_time)
+                    cnt[cmd.reason or cmd.status] += 1
+                    d.append(cmd.delta)
+                deltas[name] = np.array(d)
+            worst = max(worst, float(np.max(np.abs(deltas["C build + kernel"]
+                                                   - deltas["C build"]))))
     finally:
         gc.unfreeze()
         GCMPC.solve = real  # type: ignore[method-assign]
     clk = rec_ctl.settings.deadline_clock
-    print(f"QP paths of the Python controller ({C_SETTINGS}), interleaved step by step: "
-          f"{len(calls)} steps x {a.repeat} replays of the {a.duration:g} s slalom; deadline "
+    print(f"QP paths of the Python controller ({C_SETTINGS}), in turns of one replay each: "
+          f"{len(calls)} steps x {a.repeat} rounds of the {a.duration:g} s slalom; deadline "
           f"{rec_ctl.settings.deadline} s on the {clk} clock; C build {Path(lib).name} "
           f"({Path(lib).parent.name})")
     print(f"  {'':40s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]")

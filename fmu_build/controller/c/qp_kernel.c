@@ -16,6 +16,9 @@
  * same IEEE operation in the same order (NaN handling as numpy's / Python's). Python keeps
  * what is not numeric (the statuses, the reasons, the Solution, the fallbacks).
  */
+#if defined(QK_PROFILE) && !defined(_POSIX_C_SOURCE)
+#define _POSIX_C_SOURCE 200809L /* clock_gettime */
+#endif
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -23,7 +26,7 @@
 
 #include "daqp_model.h"
 
-#ifdef QK_PROFILE
+#ifdef QK_PROFILE /* per-section wall times of the last qk_solve (qk_prof): measurements only */
 #include <time.h>
 static double qk_prof_t[8];
 static double qk_now(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
