@@ -173,6 +173,42 @@ def test_kernel_equals_python_path_on_the_slalom(lib, slalom_steps, settings):
     assert out["outcomes"].get("optimal", 0) > 1500
 
 
+def test_kernel_with_a_deadline_that_never_binds(lib):
+    """A 10 s deadline: every solve runs under DAQP time limits derived from it, and the cold
+    restarts' limits are cut to the solvers' end (``cut_time_limit``) and restored after; none
+    of them binds, so both paths solve the same, and the workspaces keep the configured limit."""
+    seed = SEED + 4
+    print(f"seed {seed}")
+    steps = _near_envelope(seed, 200)
+
+    def twin(kernel: bool):
+        return make_controller("gcmpc", deadline=10.0, **C_SETTINGS,
+                               solver_options=_so(lib, kernel, iter_limit=45))
+
+    cut = []
+    real_cut = DaqpBackend.cut_time_limit
+
+    def counted(self, seconds):
+        cut.append(seconds)
+        return real_cut(self, seconds)
+
+    DaqpBackend.cut_time_limit = counted
+    try:
+        with single_blas_thread():
+            py = _solves(lambda: _replay(twin(False), steps))
+            n_py = len(cut)
+            kc = twin(True)
+            kn = _solves(lambda: _replay(kc, steps))
+    finally:
+        DaqpBackend.cut_time_limit = real_cut
+    out = _compare(py, kn)
+    print(f"10 s deadline: {out}; time limits cut {n_py} / {len(cut) - n_py} times")
+    assert n_py > 0 and len(cut) == 2 * n_py
+    limits = {mpc.backend_of("daqp").model.get("time_limit") for mpc in kc._mpcs.values()
+              if mpc.backend_of("daqp").model is not None}
+    assert len(limits) == 1 and limits.pop() > 1.0  # the configured one, not a cut one
+
+
 @pytest.mark.parametrize("settings", ["c-settings", "defaults"])
 def test_kernel_equals_python_path_near_the_envelope(lib, settings):
     """Seeded random states near the envelope, a jump every step: design switches with the
