@@ -586,7 +586,7 @@ class DaqpBackend:
             sx = self._start_x
             k.start[...] = self.sense if start is None else start
             flags |= QK_SENSE
-            if sx is not None:  # (only with a start)
+            if sx is not None and start is not None:  # (a hand-over with its x)
                 k.start_x[...] = sx
                 flags |= QK_EPIGRAPH
                 if self._screens:
