@@ -431,6 +431,32 @@ def test_the_rate_check_through_the_kernel(lib):
     assert all("rate bound" in x["info"] for x in kn if x["reason"] == "check-failed")
 
 
+@pytest.mark.parametrize(("seed", "n", "m"), [(0, 2, 1), (2, 4, 2)])
+def test_a_soft_rate_bound_through_the_kernel(lib, seed, n, m):
+    """A soft rate bound far too tight for the state, its slack cheap: the answers exceed it
+    by their rate slack, which the rate check must measure in the rows' normalized units (the
+    excess over ``||T0_j||``, then less the slack): status "soft" with the rate excess on both
+    paths (a check in user units would fail these solves: rows of norm > 1)."""
+    sysm, Q, R, *_ = random_problem(seed, n, m)
+    # no rows (the rate check is the only one), small weights: rate rows of norm > 1
+    base = GCMPC(sysm, 0.01 * Q, 0.01 * R, horizon=8)
+    a, b = _pair(lib, base.design, soft=True, du_slack_weights=(1e-3, 1e-3))  # a cheap slack
+    tn = a.backend_of("daqp").form.tn[:m]
+    assert np.all(tn > 2.0), tn
+
+    def run(mpc):
+        r = np.random.default_rng(SEED + 5)
+        for _ in range(60):
+            mpc.solve(3.0 * r.uniform(-1, 1, n), u_prev=r.uniform(-0.8, 0.8, m),
+                      du_max=np.full(m, 1e-3))
+
+    py, kn = _solves(lambda: run(a)), _solves(lambda: run(b))
+    out = _compare(py, kn)
+    over = [x["du_slack"] for x in kn if x["status"] == "soft" and x["du_slack"] > 1e-3]
+    print(f"tn {tn}: {out}; soft with a rate excess > 1e-3: {len(over)}")
+    assert len(over) > 10
+
+
 # ------------------------------------------------------------------ the option
 def test_the_option(lib):
     sysm, Q, R, Mx, Mu, o, _ = random_problem(0, 2, 1)
