@@ -681,23 +681,17 @@ class QpKernel:
         n, m, no = cd.n, cd.m, form.n_o
         nx, mt = b.A.shape[1], b.sense.size
         nod = mpc.design.o.size
-        self.x, self.lam = np.zeros(nx), np.zeros(mt)
-        self.phi, self.s, self.u = np.zeros(cd.N), np.zeros(form.nrows), np.zeros(m)
-        self.start, self.start_x, self.ref = (np.zeros(mt, dtype=np.int32), np.zeros(nx),
-                                              np.zeros(nx))
-        self.sc, self.io = np.zeros(8), np.zeros(8, dtype=np.int32)
+        out = {"x": np.zeros(nx), "lam": np.zeros(mt), "phi": np.zeros(cd.N),
+               "s": np.zeros(form.nrows), "u": np.zeros(m),
+               "start": np.zeros(mt, dtype=np.int32), "start_x": np.zeros(nx),
+               "ref": np.zeros(nx), "sc": np.zeros(8), "io": np.zeros(8, dtype=np.int32)}
         z = form._z
-        self.z_x, self.z_om = z[:n], z[n:n + nod]
-        self.z_u, self.z_d = z[n + no:n + no + m], z[n + no + m:n + no + 2 * m]
-        z[n + nod:n + no] = cd.o_extra  # (constant; what load writes there)
         arrays = {
             "Z": form.Z, "z": z, "zb": form._zb, "b": form.b, "f": form.f, "Post": form.Post,
             "xz": form._xz, "post": form._post, "margin_cost": mpc._margin_cost,
             "P0": np.ascontiguousarray(mpc._P0, dtype=float), "A": b.A, "bup": b.bup,
             "rows_i": np.ascontiguousarray(cd.rows_i, dtype=np.int32), "rs": cd.rs,
-            "tn": form.tn, "x": self.x, "lam": self.lam, "phi": self.phi, "s": self.s,
-            "u": self.u, "start": self.start, "start_x": self.start_x, "ref": self.ref,
-            "sc": self.sc, "io": self.io}
+            "tn": form.tn, **out}
         for name, a in arrays.items():
             want = np.int32 if name in ("rows_i", "start", "io") else np.float64
             if a.dtype != want or not a.flags.c_contiguous:
@@ -721,6 +715,12 @@ class QpKernel:
             raise ValueError(f"kernel plan refused by the C library: {what}")
         self.close()
         self._lib, self.plan, self.Z = lib, h, form.Z
+        for name, a in out.items():  # the plan's output and input buffers
+            setattr(self, name, a)
+        self.x_out = None  # (the new plan has no last solution)
+        self.z_x, self.z_om = z[:n], z[n:n + nod]  # the input vector's parts, as load's
+        self.z_u, self.z_d = z[n + no:n + no + m], z[n + no + m:n + no + 2 * m]
+        z[n + nod:n + no] = cd.o_extra  # (constant; what load writes there)
         self.nv, self.nvt = cd.nv, cd.nv + cd.nt  # (the Solution's views of x)
         self.soft, self.plan_slack = bool(form.soft), form.nsd == 2
         self.solve = lib.qk_solve
