@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .backend_daqp import QK_CHECK_RATE, QK_CHECK_ROWS, QK_FAILED, QK_NOT_FINITE, QK_OK, QK_SCREENED
 from .backends import backend_kind, load_backend
 from .condensed import O_CLIP, Condensed, ExtraRows, condense
 from .design import Design, make_design
@@ -41,6 +42,9 @@ __all__ = ["GCMPC", "REASONS", "Solution"]
 # why a solve did not give an in-time solver solution (Solution.reason; "" when it did)
 REASONS = ("infeasible", "iteration-limit", "time-limit", "solver-failed", "check-failed")
 _LIMIT_REASON = {"iteration limit": "iteration-limit", "time limit": "time-limit"}
+_PYTHON_PATH = object()  # _solve_kernel: the solve takes the Python path
+_DAQP_INFO = {1: "daqp exitflag 1", 2: "daqp exitflag 2"}  # (the kernel's Solution.info)
+_F64 = np.dtype(np.float64)
 
 
 class Solution:
@@ -637,8 +641,37 @@ class GCMPC:
         fallback is saturated to the rate interval too where that is compatible with the input
         rows). Numerical trouble never raises: it yields status "fallback"."""
         t0 = time.perf_counter()
-        x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
         pname = backend or self.settings.backend
+        b = self._backends.get(pname)
+        kern = getattr(b, "kernel", None)  # DAQP's compiled path (option "kernel")
+        if kern is not None and b.model is not None:
+            # the inputs as _inputs(finite=False) takes them, for float arrays of the right
+            # shapes (anything else: _inputs, with its conversions and errors)
+            if (type(x0) is np.ndarray and x0.dtype == _F64 and x0.shape == self._x_shape
+                    and (o is None or (type(o) is np.ndarray and o.dtype == _F64
+                                       and o.shape == self.design.o.shape))
+                    and (u_prev is None or (type(u_prev) is np.ndarray
+                                            and u_prev.dtype == _F64
+                                            and u_prev.shape == self._u_shape))):
+                x, up = x0, u_prev
+                om = self.design.o if o is None else o
+                if du_max is None:
+                    dm = None
+                elif (type(du_max) is np.ndarray and du_max.dtype == _F64
+                      and du_max.shape == self._u_shape):
+                    lo = du_max.item(0) if self._m == 1 else float(du_max.min())
+                    dm = du_max if lo < math.inf else None  # (inf: no bound)
+                    if not lo >= 0 or (dm is not None and up is None):
+                        x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+                else:
+                    x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+            else:
+                x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+            sol = self._solve_kernel(b, x, om, up, dm, screen, t0, pname)
+            if sol is not _PYTHON_PATH:
+                return sol
+        else:
+            x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
         b = self.backend_of(pname)
         form = b.form
         o_ext = np.concatenate([om, self.cd.o_extra]) if self._has_extra else om
@@ -668,6 +701,59 @@ class GCMPC:
                                   res.iterations, pname, dm,
                                   _LIMIT_REASON.get(res.limit, "solver-failed"), st)
         return self._finish(x, om, up, res, t0, pname, dm, form, st)
+
+    def _solve_kernel(self, b: Any, x: np.ndarray, om: np.ndarray, up: np.ndarray | None,
+                      dm: np.ndarray | None, screen: bool, t0: float, pname: str) -> Any:
+        """:meth:`_solve_on`'s update, solve and :meth:`_finish` by the DAQP backend's kernel
+        (one compiled call: ``DaqpBackend.kernel_solve``), with the same statuses, reasons,
+        info strings and Solution fields; ``_PYTHON_PATH`` when the input vector is not finite
+        (or the input map is not built yet): the caller's path then solves."""
+        form, k = b.form, b.kernel
+        if k.Z is not form.Z:  # the plan of this design's arrays, registered once
+            if form.n_o != self.design.o.size + self.cd.o_extra.size:
+                return _PYTHON_PATH  # (the first update builds the input map)
+            k.register(self, b)
+        try:
+            code = b.kernel_solve(x, om, up, dm, self.settings.screen if screen else None)
+        except Exception as exc:  # never propagate numerical trouble (as _solve_on)
+            return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,
+                                  dm, "solver-failed")
+        if code == QK_NOT_FINITE:
+            return _PYTHON_PATH
+        form.x0 = x  # (update_loaded's state)
+        form.du_on = up is not None and dm is not None
+        if code == QK_OK:  # _finish's Solution from the kernel's numbers
+            io, sc, xs = k.io_out, k.sc_out, k.x_out
+            soft = io[4]
+            return Solution(self, x, k.u.copy(), "soft" if soft else "optimal", sc[3],
+                            sc[2] if soft else 0.0, None, k.phi.copy(),
+                            k.s.copy() if k.soft else None, xs[k.nv:k.nvt],
+                            solve_time=time.perf_counter() - t0, iterations=io[1], path=pname,
+                            info=_DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
+                            du_slack=sc[1] if dm is not None else 0.0,
+                            solver_time=b.solver_time,
+                            extra={"plan_slack": sc[5]} if k.plan_slack else None,
+                            w=xs[:k.nv])
+        if code == QK_SCREENED:
+            return None
+        st = b.solver_time
+        if code == QK_FAILED:
+            res = b.kernel_failure()
+            if res.status == "infeasible":
+                return self._fallback(x, om, up, "infeasible", res.raw_status, t0,
+                                      res.iterations, pname, dm, "infeasible", st)
+            return self._fallback(x, om, up, "fallback", f"solver: {res.raw_status}", t0,
+                                  res.iterations, pname, dm,
+                                  _LIMIT_REASON.get(res.limit, "solver-failed"), st)
+        it, sc = k.io_out[1], k.sc_out
+        if code == QK_CHECK_ROWS:
+            return self._fallback(x, om, up, "fallback",
+                                  f"solution fails the feasibility check by {sc[0]:.3g}",
+                                  t0, it, pname, dm, "check-failed", st)
+        assert code == QK_CHECK_RATE
+        return self._fallback(x, om, up, "fallback",
+                              f"solution fails the rate bound by {sc[1]:.3g}", t0,
+                              it, pname, dm, "check-failed", st)
 
     def _finish(self, x, om, up, res: PathResult, t0: float, pname: str,
                 dm: np.ndarray | None, form: Formulation, solver_time: float) -> Solution:
