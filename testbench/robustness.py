@@ -20,9 +20,9 @@ the robust limits (worst case over the uncertainty box) and the true limits (the
 
 Regulation criteria enter when the caller passes the run's regulation block:
 ``regulation["margins"]``, a mapping of criterion name to a normalized margin (>= 0: passes),
-becomes ``regulation/<name>``. The FMVSS 126 judging (``testbench.regulation``) produces the block;
-``gcmpc-bench regulation``'s runs carry the margins, the master's own score of a campaign or
-falsification run does not (no block exists when it scores; docs/falsification.md).
+becomes ``regulation/<name>``. The FMVSS 126 judging (``testbench.regulation.judge``) produces
+the block; the master judges every sine-with-dwell run before it scores it, so campaign and
+falsification runs carry the margins too (docs/falsification.md).
 
 ``summary["robustness"]`` = ``{"yaw_rate/robust": rho, ..., "min": rho_min, "argmin": name}``
 (``min``/``argmin`` over the margins the run has; ``None`` when it has none, e.g. no rows).
