@@ -37,8 +37,8 @@ class SteeringCommand:
     controller used at this step (NaN where it has none). ``solve_time`` [s] is the
     controller's own compute time for this step. ``reason`` says why a step did not use an
     in-time solver solution ("" when it did, or when the controller does not optimize): one of
-    :data:`gcmpc_fmu.status.REASONS` (e.g. "deadline", "invalid-measurement"), so that a bench
-    can count them.
+    :data:`gcmpc_fmu.das.REASONS` (e.g. "deadline", "invalid-measurement"; the friction-adaptive
+    controller adds :data:`gcmpc_fmu.adaptive.BELOW_DESIGNS`), so that a bench can count them.
     """
 
     delta: float

@@ -63,7 +63,7 @@ from testbench.limits import robust_constants, true_limits
 from testbench.model_validity import ModelValidity
 from testbench.plant import FmuPlant, PlantError, open_plant
 from testbench.regulation.judge import judge_run
-from testbench.results import Columns, TimeSeriesWriter, summarize, write_json
+from testbench.results import Columns, TimeSeriesWriter, clean_json, summarize, write_json
 from testbench.robustness import robustness
 from testbench.run_setup import (
     RunSetup,
@@ -477,7 +477,9 @@ def _close_run(setup: RunSetup, summary: dict[str, Any], out_dir: Path,
     cols = Columns(writer.rows)  # each column extracted once for both
     summary.update(summarize(writer.rows, cols))
     if summary.get("regulation") is None:  # a sine-with-dwell run judged as FMVSS 126 judges
-        summary["regulation"] = judge_run(setup, cols)  # (its margins enter the score)
+        # (its margins enter the score); as the file will hold it (an invalid run's NaN
+        # figures null), so that the returned summary equals the one on disk
+        summary["regulation"] = clean_json(judge_run(setup, cols))
     summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
     reasons = getattr(ctrl, "reasons", None)
     if isinstance(reasons, dict):  # the controller's steps per reason since its reset
