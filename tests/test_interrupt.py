@@ -177,6 +177,49 @@ variation = "uniform"
         assert s["completed"] or s["error"] == "terminated (SIGTERM)", (f, s["error"])
 
 
+def test_a_terminated_regulation_suite_leaves_no_worker_and_its_results_so_far(tmp_path,
+                                                                               plant_fmus):
+    suite = tmp_path / "reg.toml"
+    suite.write_text(f"""
+[regulation]
+name = "term"
+plants = ["{plant_fmus['fmi2']}"]
+controllers = ["none", "nominal"]
+procedures = ["fmvss126", "iso3888_2"]
+""")
+    out = tmp_path / "reg"
+    proc = _start(["regulation", str(suite), "--workers", "2", "--out", str(out), "--quiet",
+                   "--no-figures"])
+    kids: list[int] = []
+    try:  # A is measured in the client; then a job's first run (OUT/plant/ctrl/proc/run/)
+        _wait_for(lambda: any(out.glob("*/*/*/*/timeseries.csv")), "a job's run", proc)
+        kids = _children(proc.pid)
+        assert len(kids) >= 2  # the two workers (and multiprocessing's resource tracker)
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)
+        time.sleep(2.0)
+        alive = [k for k in kids if _alive(k)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for k in kids:  # a failing test must not leave them behind either
+            if _alive(k):
+                os.kill(k, signal.SIGKILL)
+    err = proc.stderr.read().decode()
+    assert alive == [], f"worker processes still alive after the client ended: {alive}"
+    assert rc == 143, err
+    assert "Traceback" not in err, err
+    res = json.loads((out / "results.json").read_text())  # the jobs finished before it
+    assert res["completed"] is False and res["stopped"] == "terminated (SIGTERM)"
+    assert res["jobs"]["total"] == 6 and res["jobs"]["done"] < 6 and res["errors"] == []
+    series = {(r["controller"], r["direction"]) for r in res["fmvss126"]}  # one a job
+    assert len(series) + len(res["iso3888_2"]) == res["jobs"]["done"]
+    for f in out.glob("*/*/*/*/summary.json"):  # a run cut short says so
+        s = json.loads(f.read_text())
+        assert s["completed"] or s["error"] == "terminated (SIGTERM)", (f, s["error"])
+
+
 def _files(d: Path) -> dict[str, bytes]:
     return {f.name: f.read_bytes() for f in sorted(d.iterdir()) if f.is_file()}
 

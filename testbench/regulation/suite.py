@@ -20,7 +20,8 @@ File layout (every field optional)::
 Order: per plant, A first (two short runs in this process); then one job per (plant,
 controller, procedure) and per direction for FMVSS 126, on ``workers`` spawned processes (each
 builds its controllers once). Output: ``OUT/<plant>/<controller>/<procedure>/<run>/`` (bench run
-folders, ``summary.json["regulation"]`` in each) and ``OUT/results.json`` (every judged run).
+folders, ``summary.json["regulation"]`` in each) and ``OUT/results.json`` (every judged run;
+rewritten after every job, ``completed`` true once all have run, see :func:`run_suite`).
 """
 
 from __future__ import annotations
@@ -29,11 +30,11 @@ import json
 import time
 import tomllib
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from testbench.campaign.runner import _PoolExecutor
 from testbench.results import write_json
 
 PROCEDURES = ("fmvss126", "iso7401", "iso3888_2")
@@ -176,7 +177,17 @@ def resolve_plant(name: str) -> str:
 
 def run_suite(spec: SuiteSpec, out_dir: Path, workers: int = 1,
               log: Callable[[str], None] | None = print) -> dict[str, Any]:
-    """Run ``spec`` into ``out_dir``; write and return ``results.json``'s content."""
+    """Run ``spec`` into ``out_dir``; write and return ``results.json``'s content.
+
+    ``results.json`` is written as the suite goes (after each plant's A and each job; jobs in
+    suite order, ``completed`` false and ``jobs`` counting them until the end), so a suite
+    stopped part-way leaves the jobs it finished readable. A stop signal (SIGINT / SIGTERM,
+    :class:`testbench.master.Stopped`) or any other exception ends it as a campaign ends: the
+    workers (set up by :func:`testbench.master.worker_signals`) finish the run in progress with
+    its summary naming the signal and exit, the rest are terminated
+    (:meth:`testbench.campaign.runner._PoolExecutor.close`), ``results.json`` gets
+    ``stopped`` (the reason) and the exception goes on (``gcmpc-bench``: exit 128 + N)."""
+    from testbench.master import Stopped, stop_reason
     from testbench.regulation import procedures as proc
 
     out_dir = Path(out_dir)
@@ -185,45 +196,75 @@ def run_suite(spec: SuiteSpec, out_dir: Path, workers: int = 1,
     say = log or (lambda s: None)
     plants: dict[str, dict[str, Any]] = {}
     jobs: list[Job] = []
-    ctl = proc.Controllers(spec.controller_config)
-    for name in spec.plants:
-        put = proc.PlantUnderTest.load(resolve_plant(name))
-        pdir = out_dir / put.name
-        ref = proc.measure_reference_angle(put, pdir / "sis", ctl, spec.reference_controller)
-        say(f"{put.name}: A = {ref.A_deg:.1f} deg handwheel (left {ref.per_direction['left']}, "
-            f"right {ref.per_direction['right']}; steering ratio {ref.vehicle.steering_ratio})")
-        plants[put.name] = {"fmu": str(put.fmu), "A_deg": ref.A_deg,
-                            "A_per_direction": ref.per_direction, "sis_max_ay": ref.max_ay,
-                            "steering_ratio": ref.vehicle.steering_ratio,
-                            "mass_kg": ref.vehicle.m,
-                            "reference_controller": spec.reference_controller}
-        for c in spec.controllers:
-            cdir = pdir / c
-            if "fmvss126" in spec.procedures:
-                jobs += [Job("fmvss126", str(put.fmu), c, str(cdir / "fmvss126"), ref.A_deg, d)
-                         for d in ("left", "right")]
-            if "iso7401" in spec.procedures:
-                jobs.append(Job("iso7401", str(put.fmu), c, str(cdir / "iso7401"), ref.A_deg))
-            if "iso3888_2" in spec.procedures:
-                jobs.append(Job("iso3888_2", str(put.fmu), c, str(cdir / "iso3888_2"),
-                                ref.A_deg, speeds_kmh=spec.speeds_kmh,
-                                refine_kmh=spec.refine_kmh))
-    # the longest jobs first, so that two workers finish together
-    order = {"iso3888_2": 0, "fmvss126": 1, "iso7401": 2}
-    jobs.sort(key=lambda j: (order[j.procedure], j.controller != "gcmpc"))
-    done: list[dict[str, Any]] = []
-    if workers <= 1:
-        for j in jobs:
-            done.append(run_job(j, spec.controller_config))
-            say(_job_line(done[-1]))
-    else:
-        import multiprocessing as mp
+    done: dict[int, dict[str, Any]] = {}  # index in jobs -> run_job's answer
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            futs = [ex.submit(run_job, j, spec.controller_config) for j in jobs]
-            for f in futs:
-                done.append(f.result())
-                say(_job_line(done[-1]))
+    def write(stopped: str | None = None, final: bool = False) -> dict[str, Any]:
+        res = _results(spec, plants, [done[i] for i in sorted(done)], len(jobs),
+                       time.perf_counter() - t0, workers, final and stopped is None, stopped)
+        write_json(out_dir / "results.json", res)
+        return res
+
+    pool = None
+    try:
+        write()  # an earlier suite's results.json in this folder is no longer this one's
+        ctl = proc.Controllers(spec.controller_config)
+        for name in spec.plants:
+            put = proc.PlantUnderTest.load(resolve_plant(name))
+            pdir = out_dir / put.name
+            ref = proc.measure_reference_angle(put, pdir / "sis", ctl, spec.reference_controller)
+            say(f"{put.name}: A = {ref.A_deg:.1f} deg handwheel (left "
+                f"{ref.per_direction['left']}, right {ref.per_direction['right']}; steering "
+                f"ratio {ref.vehicle.steering_ratio})")
+            plants[put.name] = {"fmu": str(put.fmu), "A_deg": ref.A_deg,
+                                "A_per_direction": ref.per_direction, "sis_max_ay": ref.max_ay,
+                                "steering_ratio": ref.vehicle.steering_ratio,
+                                "mass_kg": ref.vehicle.m,
+                                "reference_controller": spec.reference_controller}
+            write()
+            for c in spec.controllers:
+                cdir = pdir / c
+                if "fmvss126" in spec.procedures:
+                    jobs += [Job("fmvss126", str(put.fmu), c, str(cdir / "fmvss126"),
+                                 ref.A_deg, d) for d in ("left", "right")]
+                if "iso7401" in spec.procedures:
+                    jobs.append(Job("iso7401", str(put.fmu), c, str(cdir / "iso7401"),
+                                    ref.A_deg))
+                if "iso3888_2" in spec.procedures:
+                    jobs.append(Job("iso3888_2", str(put.fmu), c, str(cdir / "iso3888_2"),
+                                    ref.A_deg, speeds_kmh=spec.speeds_kmh,
+                                    refine_kmh=spec.refine_kmh))
+        # the longest jobs first, so that two workers finish together
+        order = {"iso3888_2": 0, "fmvss126": 1, "iso7401": 2}
+        jobs.sort(key=lambda j: (order[j.procedure], j.controller != "gcmpc"))
+        if workers <= 1:
+            for i, j in enumerate(jobs):
+                done[i] = run_job(j, spec.controller_config)
+                say(_job_line(done[i]))
+                write()
+        else:
+            pool = _JobPool(workers)
+            futs = {pool.submit(j, spec.controller_config): i for i, j in enumerate(jobs)}
+            for f in pool.completed(set(futs)):
+                done[futs[f]] = f.result()
+                say(_job_line(done[futs[f]]))
+                write()
+    except BaseException as exc:
+        if pool is not None:
+            pool.close(cancel=True)  # SIGTERM the workers, SIGKILL them after a grace
+        write(stop_reason(exc) if isinstance(exc, KeyboardInterrupt)
+              else f"{type(exc).__name__}: {exc}")
+        if isinstance(exc, Stopped) and not exc.out_dirs:  # a job's runs: in the workers
+            exc.out_dirs.append(out_dir)
+        raise
+    if pool is not None:
+        pool.close()
+    return write(final=True)
+
+
+def _results(spec: SuiteSpec, plants: dict[str, dict[str, Any]], done: list[dict[str, Any]],
+             n_jobs: int, wall_s: float, workers: int, completed: bool, stopped: str | None
+             ) -> dict[str, Any]:
+    """``results.json``'s content from the jobs ``done`` so far (in suite order)."""
     results: dict[str, Any] = {"suite": {"name": spec.name, "source": spec.source,
                                          "plants": list(spec.plants),
                                          "controllers": list(spec.controllers),
@@ -239,10 +280,22 @@ def run_suite(spec: SuiteSpec, out_dir: Path, workers: int = 1,
             results["fmvss126"] += d["result"]
         else:
             results[j["procedure"]].append(d["result"])
-    results["wall_s"] = time.perf_counter() - t0
+    results["completed"] = completed
+    results["stopped"] = stopped
+    results["jobs"] = {"done": len(done), "total": n_jobs}
+    results["wall_s"] = wall_s
     results["workers"] = workers
-    write_json(out_dir / "results.json", results)
     return results
+
+
+class _JobPool(_PoolExecutor):
+    """The campaign's process pool (spawned workers stopping on SIGINT / SIGTERM as
+    ``gcmpc-bench run`` does; ``close(cancel=True)`` terminates them) running :func:`run_job`."""
+
+    def submit(self, job: Job, config: dict[str, dict[str, Any]]) -> Any:  # type: ignore[override]
+        from testbench.master import in_worker_run
+
+        return self.pool.submit(in_worker_run, run_job, job, config)
 
 
 def _job_line(d: dict[str, Any]) -> str:
