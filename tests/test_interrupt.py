@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -100,6 +101,31 @@ def _alive(pid: int) -> bool:
         return False
     return state != "Z"
 
+def _terminate_pool_client(proc: subprocess.Popen, ready: Callable[[], bool], what: str) -> None:
+    """SIGTERM a pool client once ``ready()``; assert it exits 143 without a traceback and
+    leaves none of its worker processes alive 2 s later (killed here if it did)."""
+    kids: list[int] = []
+    try:
+        _wait_for(ready, what, proc)
+        kids = _children(proc.pid)
+        assert len(kids) >= 2  # the two workers (and multiprocessing's resource tracker)
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)
+        time.sleep(2.0)
+        alive = [k for k in kids if _alive(k)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for k in kids:  # a failing test must not leave them behind either
+            if _alive(k):
+                os.kill(k, signal.SIGKILL)
+    err = proc.stderr.read().decode()
+    assert alive == [], f"worker processes still alive after the client ended: {alive}"
+    assert rc == 143, err
+    assert "Traceback" not in err, err
+
+
 
 @pytest.mark.parametrize(("sig", "word"), [(signal.SIGTERM, "terminated"),
                                            (signal.SIGINT, "interrupted")])
@@ -148,28 +174,9 @@ variation = "uniform"
     out = tmp_path / "camp"
     proc = _start(["campaign", str(spec), "--workers", "2", "--out", str(out), "--quiet",
                    "--no-report"])
-    kids: list[int] = []
-    try:
-        runs = out / "runs.jsonl"
-        _wait_for(lambda: runs.exists() and len(runs.read_text().splitlines()) >= 2,
-                  "two finished runs", proc)
-        kids = _children(proc.pid)
-        assert len(kids) >= 2  # the two workers (and multiprocessing's resource tracker)
-        proc.send_signal(signal.SIGTERM)
-        rc = proc.wait(timeout=60)
-        time.sleep(2.0)
-        alive = [k for k in kids if _alive(k)]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for k in kids:  # a failing test must not leave them behind either
-            if _alive(k):
-                os.kill(k, signal.SIGKILL)
-    err = proc.stderr.read().decode()
-    assert alive == [], f"worker processes still alive after the client ended: {alive}"
-    assert rc == 143, err
-    assert "Traceback" not in err, err
+    runs = out / "runs.jsonl"
+    _terminate_pool_client(proc, lambda: runs.exists()
+                           and len(runs.read_text().splitlines()) >= 2, "two finished runs")
     for line in (out / "runs.jsonl").read_text().splitlines():  # every record whole
         json.loads(line)
     for f in (out / "runs").glob("*/summary.json"):  # a run cut short says so
@@ -190,26 +197,8 @@ procedures = ["fmvss126", "iso3888_2"]
     out = tmp_path / "reg"
     proc = _start(["regulation", str(suite), "--workers", "2", "--out", str(out), "--quiet",
                    "--no-figures"])
-    kids: list[int] = []
-    try:  # A is measured in the client; then a job's first run (OUT/plant/ctrl/proc/run/)
-        _wait_for(lambda: any(out.glob("*/*/*/*/timeseries.csv")), "a job's run", proc)
-        kids = _children(proc.pid)
-        assert len(kids) >= 2  # the two workers (and multiprocessing's resource tracker)
-        proc.send_signal(signal.SIGTERM)
-        rc = proc.wait(timeout=60)
-        time.sleep(2.0)
-        alive = [k for k in kids if _alive(k)]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for k in kids:  # a failing test must not leave them behind either
-            if _alive(k):
-                os.kill(k, signal.SIGKILL)
-    err = proc.stderr.read().decode()
-    assert alive == [], f"worker processes still alive after the client ended: {alive}"
-    assert rc == 143, err
-    assert "Traceback" not in err, err
+    # A is measured in the client; then a job's first run (OUT/plant/ctrl/proc/run/)
+    _terminate_pool_client(proc, lambda: any(out.glob("*/*/*/*/timeseries.csv")), "a job's run")
     res = json.loads((out / "results.json").read_text())  # the jobs finished before it
     assert res["completed"] is False and res["stopped"] == "terminated (SIGTERM)"
     assert res["jobs"]["total"] == 6 and res["jobs"]["done"] < 6 and res["errors"] == []
