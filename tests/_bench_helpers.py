@@ -1,11 +1,14 @@
-"""Test helper: one bench run from a scenario, a plant FMU and a controller (name or object),
-through the run setup as ``gcmpc-bench run`` builds it."""
+"""Test helpers: one bench run from a scenario, a plant FMU and a controller (name or object),
+through the run setup as ``gcmpc-bench run`` builds it; a bundled plant model's sources copied
+and patched (a variant FMU for a test)."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
+from fmu_build.table import MODELS_DIR
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import PlantInterface
 from testbench.run_setup import build_setup
@@ -20,3 +23,18 @@ def run_bench(scenario: Scenario, out_dir: Path, plant: Path, controller: Any = 
                         plant_kind=plant_kind, controller_settings=controller_settings)
     return run_scenario(setup, out_dir, controller=None if isinstance(controller, str)
                         else controller, **options)
+
+
+def patched_model(root: Path, patches: dict[str, list[tuple[str, str]]],
+                  model: str = "SingleTrack") -> Path:
+    """``MODELS_DIR / model`` copied to ``root / model`` with each file's ``(old, new)``
+    replacements made (each ``old`` must occur exactly once); the copy's folder."""
+    folder = root / model
+    shutil.copytree(MODELS_DIR / model, folder)
+    for name, pairs in patches.items():
+        text = (folder / name).read_text()
+        for old, new in pairs:
+            assert text.count(old) == 1, (name, old)
+            text = text.replace(old, new)
+        (folder / name).write_text(text)
+    return folder

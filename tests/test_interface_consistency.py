@@ -18,15 +18,14 @@ from __future__ import annotations
 import json
 import math
 import re
-import shutil
 
 import numpy as np
 import pytest
-from _bench_helpers import run_bench
+from _bench_helpers import patched_model, run_bench
 
 import fmu_build
 from fmu_build.build import build_target
-from fmu_build.table import FLAVORS, MODELS_DIR, Target
+from fmu_build.table import FLAVORS, Target
 from testbench.interface_consistency import SLIP_ABS, SLIP_REL, V_CHECK, InterfaceConsistency
 from testbench.plant_interface import BUNDLED_INTERFACES, InterfaceError, PlantInterface
 from testbench.results import read_timeseries
@@ -136,14 +135,7 @@ def _sae_fmu(tmp_path):
     from fmu_build import describe
 
     root = tmp_path / "models"
-    folder = root / "SingleTrack"
-    shutil.copytree(MODELS_DIR / "SingleTrack", folder)
-    for name, patches in SAE_PATCHES.items():
-        text = (folder / name).read_text()
-        for old, new in patches:
-            assert text.count(old) == 1, (name, old)
-            text = text.replace(old, new)
-        (folder / name).write_text(text)
+    folder = patched_model(root, SAE_PATCHES)
     spec = (folder / "variables.toml").read_text()
     for n in SAE_OUT:  # each output reads its SAE field
         if n in _STATE:

@@ -6,15 +6,14 @@ FMU rejected with the listed message, the [vehicle] table, and gcmpc on the four
 from __future__ import annotations
 
 import json
-import shutil
 import zipfile
 
 import numpy as np
 import pytest
-from _bench_helpers import run_bench
+from _bench_helpers import patched_model, run_bench
 
 from fmu_build.build import build_target
-from fmu_build.table import FLAVORS, MODELS_DIR, Target
+from fmu_build.table import FLAVORS, Target
 from testbench.cli import main as bench_main
 from testbench.plant_interface import BUNDLED_INTERFACES, InterfaceError, PlantInterface
 from testbench.results import read_timeseries
@@ -127,14 +126,7 @@ def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus,
     from fmu_build import describe
 
     root = tmp_path / "models"
-    folder = root / "SingleTrack"
-    shutil.copytree(MODELS_DIR / "SingleTrack", folder)
-    for name, patches in UNIT_PATCHES.items():
-        text = (folder / name).read_text()
-        for old, new in patches:
-            assert text.count(old) == 1, (name, old)
-            text = text.replace(old, new)
-        (folder / name).write_text(text)
+    folder = patched_model(root, UNIT_PATCHES)
     # a co-simulation variant only: drop the Model Exchange table (its states are SI)
     spec = (folder / "variables.toml").read_text()
     start, end = spec.index("[model_exchange]"), spec.index("[[variable]]")
