@@ -67,7 +67,7 @@ import dataclasses
 import math
 import numbers
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -336,6 +336,48 @@ class DasSettings:
     switch_rule: str = "nearest"
 
     def __post_init__(self) -> None:
+        # types first, each field by name: a command line or a campaign file gives strings
+        # and numbers as typed, and bool("false") is True (soft="false" would run soft rows)
+        def real(v: Any) -> bool:
+            return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
+
+        def bad_type(name: str, expected: str) -> ValueError:
+            return ValueError(f"{name} must be {expected}, got {getattr(self, name)!r}")
+
+        for name in ("soft", "use_cache", "terminal_lazy"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise bad_type(name, "true or false")
+            object.__setattr__(self, name, bool(getattr(self, name)))
+        rh = self.rate_horizon
+        if not (isinstance(rh, bool | np.bool_) or (isinstance(rh, numbers.Integral)
+                                                    and rh >= 0)):
+            raise bad_type("rate_horizon", "true, false or an integer >= 0")
+        for name in ("vx_min", "blend_vx", "blend_alpha_deg", "primary_share", "backup_share",
+                     "max_abs_vx", "max_abs_vy", "max_abs_r", "max_abs_delta", "ax_max",
+                     "actuator_rate_max"):
+            if not real(getattr(self, name)):
+                raise bad_type(name, "a number")
+        for name in ("rate_fraction", "deadline", "screen", "terminal_du_max", "actuator_tau"):
+            v = getattr(self, name)
+            if v is not None and not real(v):
+                raise bad_type(name, "a number or None")
+        for name in ("backend", "deadline_clock", "terminal", "front_angle", "qp_norm",
+                     "switch_rule"):
+            if not isinstance(getattr(self, name), str):
+                raise bad_type(name, "a string")
+        if self.backup is not None and not isinstance(self.backup, str):
+            raise bad_type("backup", "a string or None")
+        for name in ("slack_weights", "du_slack_weights", "rate_vx", "rate_max"):
+            v = getattr(self, name)
+            if isinstance(v, str | bytes) or not (isinstance(v, tuple | list | np.ndarray)
+                                                  and all(real(x) for x in v)):
+                raise bad_type(name, "a list of numbers")
+        if self.cache_dir is not None and not isinstance(self.cache_dir, str | Path):
+            raise bad_type("cache_dir", "a folder path or None")
+        so = self.solver_options
+        if not (isinstance(so, Mapping) and all(isinstance(k, str) and isinstance(v, Mapping)
+                                                for k, v in so.items())):
+            raise bad_type("solver_options", "a table of tables (backend -> options)")
         if self.switch_rule not in SWITCH_RULES:
             raise ValueError(f"switch_rule must be one of {SWITCH_RULES}, got "
                              f"{self.switch_rule!r}")
