@@ -119,8 +119,17 @@ def _settings(controller: str, pairs: list[str], deadline_ms: float | None
     return out or None
 
 
+def _check_deadline_ms(deadline_ms: float | None) -> None:
+    if deadline_ms is not None and not (math.isfinite(deadline_ms) and deadline_ms >= 0.0):
+        raise SetupError(f"--deadline-ms {deadline_ms}: expected a compute budget > 0 ms, or 0 "
+                         "for none")
+
+
 def _deadline_setting(controller: str, deadline_ms: float | None) -> dict[str, Any] | None:
-    """``--deadline-ms`` as a model-based controller's setting (0: no budget)."""
+    """``--deadline-ms`` as a model-based controller's setting: exactly 0 is "no budget", a
+    finite value > 0 the budget; anything else (negative, NaN, inf) is refused, so that a typo
+    never removes the bound of a real-time run."""
+    _check_deadline_ms(deadline_ms)
     try:
         if deadline_ms is None or not controller_takes_vehicle(controller):
             return None
@@ -132,6 +141,7 @@ def _deadline_setting(controller: str, deadline_ms: float | None) -> dict[str, A
 def cmd_run(args: argparse.Namespace) -> int:
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     try:
+        _check_deadline_ms(args.deadline_ms)
         scenario = load_scenario(args.scenario)
         if args.friction_unknown:
             scenario = scenario.with_overrides(friction_known=False)
@@ -223,9 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--can-key-file", default=None,
                      help="authenticated CAN frames: SecOC key file (32 hex digits)")
     run.add_argument("--deadline-ms", type=float, default=None,
-                     help="compute budget of one controller step [ms] (0: none; default: none "
-                          "in lockstep, the controller's own, DasSettings.deadline, with "
-                          "--realtime)")
+                     help="compute budget of one controller step [ms], finite >= 0 (0: no "
+                          "budget; default: none in lockstep, the controller's own, "
+                          "DasSettings.deadline, with --realtime)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="a setting of the model-based controllers, e.g. qp_norm='\"polygon\"' "
                           "(repeatable; VALUE is JSON or a Python literal)")

@@ -74,3 +74,22 @@ def test_run_refuses_a_string_for_soft(short, tmp_path, capsys):
                     "--out", str(out)], capsys)
     assert "soft" in line
     assert not out.exists()
+
+
+# --- F3: --deadline-ms ---------------------------------------------------------------------
+@pytest.mark.parametrize("value", ["-5", "nan", "inf", "-inf"])
+@pytest.mark.parametrize("extra", [[], ["--realtime", "--controller", "nominal"],
+                                   ["--controller", "none"]])
+def test_run_refuses_a_deadline_that_is_not_a_budget(short, tmp_path, capsys, value, extra):
+    out = tmp_path / "out"
+    line = refused(["run", str(short), "--bus", "none", "--quiet", "--deadline-ms", value,
+                    "--out", str(out), *extra], capsys)
+    assert "--deadline-ms" in line
+    assert not out.exists()
+
+
+def test_deadline_zero_means_no_budget():
+    from testbench.cli import _deadline_setting
+
+    assert _deadline_setting("gcmpc", 0.0) == {"deadline": None}
+    assert _deadline_setting("gcmpc", 2.5) == {"deadline": 0.0025}
