@@ -15,6 +15,7 @@ controller designs on (``docs/calibration.md``); ``[[tires.friction_patch]]`` ta
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -28,6 +29,11 @@ from testbench.tire_variation import TireVariation
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 NOMINAL_BOX = UncertaintyBox()  # Table II: the default of a [tires] table
+# the longest run a scenario may ask for, in steps (and in tire-variation knots): 10^7 steps
+# are 55 h at 20 ms; a longer one would exhaust the memory of the time series and the tire
+# draws before its first step
+MAX_STEPS = 10**7
+TABLES = ("scenario", "initial", "longitudinal", "driver", "tires", "plant", "can")
 
 
 class ScenarioError(ValueError):
@@ -65,7 +71,10 @@ class Scenario:
         return int(n)
 
     def driver(self, steering_ratio: float) -> Driver:
-        """The driver, for a vehicle of handwheel / road-wheel ratio ``steering_ratio``."""
+        """The driver, for a vehicle of handwheel / road-wheel ratio ``steering_ratio``; a
+        ValueError naming the key for a parameter that is a NaN or infinite number (a NaN
+        amplitude would make every handwheel angle NaN)."""
+        check_finite(self.driver_spec, "[driver]")
         return make_driver(self.driver_spec, steering_ratio)
 
     def tires(self, seed: int) -> TireVariation:
@@ -148,7 +157,23 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return scenario_from_dict(data, source=str(path))
 
 
-def _num(table: dict[str, Any], key: str, where: str, default: float | None = None) -> float:
+def check_finite(value: Any, where: str) -> None:
+    """A ValueError naming the key of the first NaN or infinite number in ``value`` (nested
+    tables and lists are walked)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            check_finite(v, f"{where}.{k}")
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            check_finite(v, f"{where}[{i}]")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{where}: expected a finite number, got {value!r}")
+
+
+def _num(table: dict[str, Any], key: str, where: str, default: float | None = None, *,
+         lo: float | None = None, positive: bool = False) -> float:
+    """``table[key]`` as a finite number (``default`` when absent; None: required), at least
+    ``lo`` and (``positive``) > 0; a ScenarioError naming the key otherwise."""
     if key not in table:
         if default is None:
             raise ScenarioError(f"{where}: missing required field {key!r}")
@@ -156,6 +181,12 @@ def _num(table: dict[str, Any], key: str, where: str, default: float | None = No
     value = table[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ScenarioError(f"{where}.{key}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ScenarioError(f"{where}.{key}: expected a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise ScenarioError(f"{where}.{key}: must be > 0, got {value!r}")
+    if lo is not None and not value >= lo:
+        raise ScenarioError(f"{where}.{key}: must be >= {lo:g}, got {value!r}")
     return float(value)
 
 
@@ -178,25 +209,45 @@ def _uncertainty_path(tires: dict[str, Any], source: str) -> str | None:
     return str(Path(source).parent / v)
 
 
+def check_length(duration: float, step: float, hold: float | None, where: str) -> None:
+    """Refuse a run longer than :data:`MAX_STEPS` steps, or with more tire-variation knots
+    (``duration / hold``), before anything is allocated for it."""
+    if duration / step > MAX_STEPS:
+        raise ScenarioError(f"{where}: duration {duration:g} s is {duration / step:.3g} steps of "
+                            f"{step:g} s; at most {MAX_STEPS:.0e} steps")
+    if hold is not None and duration / hold > MAX_STEPS:
+        raise ScenarioError(f"{where}: duration {duration:g} s is {duration / hold:.3g} tire "
+                            f"draws of hold {hold:g} s; at most {MAX_STEPS:.0e}")
+
+
 def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
+    where = f"scenario {source}"
+    for name in TABLES:
+        if name in data and not isinstance(data[name], dict):
+            raise ScenarioError(f"{where} [{name}]: expected a table, got {data[name]!r}")
     s = data.get("scenario", {})
     init = data.get("initial", {})
     lon = data.get("longitudinal", {})
     tires = data.get("tires", {})
-    where = f"scenario {source}"
-    duration = _num(s, "duration", f"{where} [scenario]")
-    step = _num(s, "step", f"{where} [scenario]", 0.02)
-    if not (duration > 0 and step > 0 and abs(duration / step - round(duration / step)) < 1e-9):
+    duration = _num(s, "duration", f"{where} [scenario]", positive=True)
+    step = _num(s, "step", f"{where} [scenario]", 0.02, positive=True)
+    if not abs(duration / step - round(duration / step)) < 1e-9:
         raise ScenarioError(f"{where}: duration {duration} s must be a positive multiple of the "
                             f"step {step} s")
+    variation = str(tires.get("variation", "uniform"))
+    hold = _num(tires, "hold", f"{where} [tires]", 0.5, positive=True)
+    check_length(duration, step, hold if variation in ("uniform", "switching") else None, where)
     try:
-        box = UncertaintyBox(
-            C=_num(tires, "C", f"{where} [tires]", NOMINAL_BOX.C),
-            mu=_num(tires, "mu", f"{where} [tires]", NOMINAL_BOX.mu),
-            R_mu=_num(tires, "Rmu", f"{where} [tires]", NOMINAL_BOX.R_mu),
-            add_vy=_num(tires, "add_vy", f"{where} [tires]", NOMINAL_BOX.add_vy),
-            add_r=_num(tires, "add_r", f"{where} [tires]", NOMINAL_BOX.add_r),
-        )
+        check_finite(data.get("driver", {}), f"{where} [driver]")
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    plant = {k: _num(data.get("plant", {}), k, f"{where} [plant]")
+             for k in data.get("plant", {})}
+    half = {k: _num(tires, key, f"{where} [tires]", getattr(NOMINAL_BOX, k))
+            for k, key in (("C", "C"), ("mu", "mu"), ("R_mu", "Rmu"), ("add_vy", "add_vy"),
+                           ("add_r", "add_r"))}
+    try:
+        box = UncertaintyBox(**half)
     except ValueError as exc:
         raise ScenarioError(f"{where} [tires]: {exc}") from None
     sc = Scenario(
@@ -204,22 +255,22 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         description=str(s.get("description", "")),
         duration=duration,
         step=step,
-        vx0=_num(init, "vx", f"{where} [initial]"),
+        vx0=_num(init, "vx", f"{where} [initial]", positive=True),
         vy0=_num(init, "vy", f"{where} [initial]", 0.0),
         r0=_num(init, "r", f"{where} [initial]", 0.0),
         ax=_num(lon, "ax", f"{where} [longitudinal]", 0.0),
-        speed_gain=_num(lon, "speed_gain", f"{where} [longitudinal]", 0.0),
-        ax_limit=_num(lon, "ax_limit", f"{where} [longitudinal]", 4.0),
+        speed_gain=_num(lon, "speed_gain", f"{where} [longitudinal]", 0.0, lo=0.0),
+        ax_limit=_num(lon, "ax_limit", f"{where} [longitudinal]", 4.0, lo=0.0),
         driver_spec=dict(data.get("driver", {"kind": "sine"})),
-        tire_variation=str(tires.get("variation", "uniform")),
-        tire_hold=_num(tires, "hold", f"{where} [tires]", 0.5),
+        tire_variation=variation,
+        tire_hold=hold,
         tire_schedule={k: tires[k] for k in ("times", "scales") if k in tires},
         box=box,
-        friction=_num(tires, "friction", f"{where} [tires]", 1.0),
+        friction=_num(tires, "friction", f"{where} [tires]", 1.0, positive=True),
         friction_known=_bool(tires, "friction_known", f"{where} [tires]", True),
         uncertainty_file=_uncertainty_path(tires, source),
         friction_patches=_patches(tires, where),
-        plant_parameters={k: float(v) for k, v in data.get("plant", {}).items()},
+        plant_parameters=plant,
         can=dict(data.get("can", {})),
         source=source,
     )

@@ -93,3 +93,49 @@ def test_deadline_zero_means_no_budget():
 
     assert _deadline_setting("gcmpc", 0.0) == {"deadline": None}
     assert _deadline_setting("gcmpc", 2.5) == {"deadline": 0.0025}
+
+
+# --- F4 / F5 / F9: scenario numbers and tables, checked at load ----------------------------
+def _edit(text: str, old: str, new: str) -> str:
+    assert old in text
+    return text.replace(old, new)
+
+
+SCENARIO_CASES = {  # name: (the file's text, what the error line names)
+    "duration_inf": (_edit(SHORT, "duration = 1.0", "duration = inf"), "duration"),
+    "duration_1e12": (_edit(SHORT, "duration = 1.0", "duration = 1e12"), "steps"),
+    "hold_tiny": (SHORT + "[tires]\nhold = 1e-9\n", "tire draws"),
+    "step_negative": (_edit(SHORT, "step = 0.02", "step = -0.02"), "step"),
+    "plant_string": (SHORT + "[plant]\nCf = \"abc\"\n", "[plant].Cf"),
+    "plant_nan": (SHORT + "[plant]\nm = nan\n", "[plant].m"),
+    "plant_not_a_table": ("plant = 3\n" + SHORT, "[plant]"),
+    "scenario_not_a_table": ("scenario = 3\n", "[scenario]"),
+    "vx_nan": (_edit(SHORT, "vx = 10.0", "vx = nan"), "[initial].vx"),
+    "vx_inf": (_edit(SHORT, "vx = 10.0", "vx = inf"), "[initial].vx"),
+    "vx_negative": (_edit(SHORT, "vx = 10.0", "vx = -10.0"), "[initial].vx"),
+    "vx_zero": (_edit(SHORT, "vx = 10.0", "vx = 0.0"), "[initial].vx"),
+    "ax_nan": (_edit(SHORT, "[driver]", "[longitudinal]\nax = nan\n[driver]"),
+               "[longitudinal].ax"),
+    "speed_gain_inf": (_edit(SHORT, "[driver]", "[longitudinal]\nspeed_gain = inf\n[driver]"),
+                       "speed_gain"),
+    "ax_limit_negative": (_edit(SHORT, "[driver]", "[longitudinal]\nax_limit = -1.0\n[driver]"),
+                          "ax_limit"),
+    "amplitude_nan": (_edit(SHORT, "amplitude_deg = 5.0", "amplitude_deg = nan"),
+                      "amplitude_deg"),
+    "frequency_inf": (_edit(SHORT, "frequency_hz = 0.5", "frequency_hz = inf"),
+                      "frequency_hz"),
+    "hold_zero": (SHORT + "[tires]\nhold = 0.0\n", "hold"),
+    "friction_inf": (SHORT + "[tires]\nfriction = inf\n", "friction"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(SCENARIO_CASES))
+def test_run_refuses_a_bad_scenario_number_naming_the_key(tmp_path, capsys, case):
+    text, key = SCENARIO_CASES[case]
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    out = tmp_path / "out"
+    line = refused(["run", str(p), "--bus", "none", "--quiet", "--controller", "none",
+                    "--out", str(out)], capsys)
+    assert key in line
+    assert not out.exists()
