@@ -21,7 +21,9 @@ at the scenario's step, bad CAN fault settings): one ``error:`` message and noth
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,7 @@ from testbench.calibrate.cli import register as register_calibrate
 from testbench.campaign.cli import register as register_campaign
 from testbench.can_path_factory import CanPathFactory as CanPathFactory  # re-exported
 from testbench.can_path_factory import make_path_factory
+from testbench.cli_args import out_folder
 from testbench.falsify.cli import register as register_falsify
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import InterfaceError, PlantInterface
@@ -138,10 +141,52 @@ def _deadline_setting(controller: str, deadline_ms: float | None) -> dict[str, A
     return {"deadline": deadline_ms / 1e3 if deadline_ms > 0 else None}
 
 
+def _folder_name(name: str) -> str:
+    """``name`` (a controller, e.g. ``fmu:build/fmus/X.fmu``) as one folder / file name part."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+
+
+def _out_dirs(args: argparse.Namespace, scenario_name: str) -> list[Path]:
+    """The results folder of the run and (``--compare``) of the baseline. Each is made once
+    and the folders made are removed again (the run makes them when it starts: a run refused
+    before it starts writes nothing), so that an OSError (a file in the way, no permission) is
+    a SetupError naming --out before any run."""
+    outs = []
+    for i, name in enumerate([args.controller] + ([args.compare] if args.compare else [])):
+        if args.out:
+            base = Path(args.out)
+            out = base if i == 0 else base.parent / f"{base.name}-{_folder_name(name)}"
+        else:
+            out = REPO_ROOT / "results" / f"{scenario_name}-{_folder_name(name)}-s{args.seed}"
+        outs.append(out)
+    for out in outs:
+        made = []
+        q = out.absolute()
+        while not q.exists():
+            made.append(q)
+            q = q.parent
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SetupError(f"--out {out}: cannot make the results folder: "
+                             f"{exc.strerror or exc}") from None
+        finally:
+            for d in made:  # deepest first
+                with contextlib.suppress(OSError):
+                    d.rmdir()
+    return outs
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     try:
         _check_deadline_ms(args.deadline_ms)
+        if args.compare is not None and args.compare == args.controller:
+            raise SetupError(f"--compare {args.compare}: the baseline is the run's own "
+                             "controller; compare with another one")
+        if args.uncertainty not in (None, "scenario") and Path(args.uncertainty).is_dir():
+            raise SetupError(f"--uncertainty {args.uncertainty}: a folder, not a calibration "
+                             "file")
         scenario = load_scenario(args.scenario)
         if args.friction_unknown:
             scenario = scenario.with_overrides(friction_known=False)
@@ -164,12 +209,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                                     can_settings)
         if factory is not None:
             factory.check(scenario.step)
+        outs = _out_dirs(args, scenario.name)
         results = []
-        for setup in setups:
-            name = setup.controller
-            out = Path(args.out) if args.out and name == args.controller else (
-                Path(args.out).parent / f"{Path(args.out).name}-{name}" if args.out else
-                REPO_ROOT / "results" / f"{scenario.name}-{name}-s{args.seed}")
+        for setup, out in zip(setups, outs, strict=True):
             results.append(run_scenario(setup, out, path_factory=factory,
                                         realtime=args.realtime,
                                         progress=not args.quiet and sys.stderr.isatty()))
@@ -184,7 +226,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         png = figure3(main.out_dir, main.out_dir / "figure3.png", title=title)
         print(f"figure: {png}")
         if len(results) > 1 and results[1].summary.get("steps", 0) > 0:
-            png2 = figure3(main.out_dir, main.out_dir / f"figure3-vs-{args.compare}.png",
+            png2 = figure3(main.out_dir,
+                           main.out_dir / f"figure3-vs-{_folder_name(args.compare)}.png",
                            baseline_dir=results[1].out_dir,
                            labels=(args.controller, args.compare), title=title)
             print(f"figure: {png2}")
@@ -204,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
                           "gcmpc-c: the same DAS as compiled C, in process)")
     run.add_argument("--compare", default=None, help="also run this baseline and overlay it")
     run.add_argument("--seed", type=int, default=0, help="tire-variation seed")
-    run.add_argument("--out", default=None, help="results folder")
+    run.add_argument("--out", type=out_folder, default=None, help="results folder")
     run.add_argument("--plant", default=None, help="plant FMU (default: bundled SingleTrack)")
     run.add_argument("--fmi", default="2", choices=["2", "3"],
                      help="FMI version of the bundled plant")

@@ -139,3 +139,74 @@ def test_run_refuses_a_bad_scenario_number_naming_the_key(tmp_path, capsys, case
                     "--out", str(out)], capsys)
     assert key in line
     assert not out.exists()
+
+
+# --- F4 / F13: output folders, workers, --uncertainty, --compare ----------------------------
+@pytest.fixture
+def a_file(tmp_path: Path) -> Path:
+    p = tmp_path / "afile"
+    p.write_text("x")
+    return p
+
+
+def test_run_refuses_an_out_that_is_a_file(short, a_file, capsys):
+    line = refused(["run", str(short), "--bus", "none", "--quiet", "--out", str(a_file)], capsys)
+    assert "--out" in line and "not a folder" in line
+    assert a_file.read_text() == "x"
+
+
+def test_run_refuses_an_out_that_cannot_be_made(short, a_file, capsys):
+    line = refused(["run", str(short), "--bus", "none", "--quiet", "--controller", "none",
+                    "--out", str(a_file / "sub")], capsys)
+    assert "--out" in line
+
+
+def test_run_refuses_an_out_it_cannot_make(short, capsys):
+    # /proc takes no new folder, also for root (whom os.access lets through)
+    line = refused(["run", str(short), "--bus", "none", "--quiet", "--controller", "none",
+                    "--out", "/proc/gcmpc-bench-test/out"], capsys)
+    assert "--out" in line
+    assert not Path("/proc/gcmpc-bench-test").exists()
+
+
+def test_run_refuses_an_empty_out(short, capsys):
+    assert "--out" in refused(["run", str(short), "--bus", "none", "--out", ""], capsys)
+
+
+def test_run_refuses_a_folder_as_uncertainty(short, tmp_path, capsys):
+    line = refused(["run", str(short), "--bus", "none", "--quiet", "--uncertainty",
+                    str(tmp_path), "--out", str(tmp_path / "o")], capsys)
+    assert "--uncertainty" in line
+
+
+def test_run_refuses_a_baseline_that_is_the_controller(short, tmp_path, capsys):
+    out = tmp_path / "o"
+    line = refused(["run", str(short), "--bus", "none", "--quiet", "--controller", "none",
+                    "--compare", "none", "--out", str(out)], capsys)
+    assert "--compare" in line
+    assert not out.exists()
+
+
+def test_a_baseline_folder_is_one_folder_whatever_its_name(tmp_path):
+    import argparse
+
+    from testbench.cli import _out_dirs
+
+    args = argparse.Namespace(controller="none", compare="fmu:/a/b/C.fmu", seed=0,
+                              out=str(tmp_path / "new" / "d"))
+    outs = _out_dirs(args, "s")
+    assert [p.name for p in outs] == ["d", "d-fmu__a_b_C.fmu"]
+    assert outs[1].parent == outs[0].parent == tmp_path / "new"
+    assert not (tmp_path / "new").exists()  # checked, not made: the run makes them
+
+
+@pytest.mark.parametrize("cmd", ["campaign", "falsify", "regulation"])
+@pytest.mark.parametrize("opt,value,says", [("--workers", "-1", "--workers"),
+                                            ("--workers", "0", "--workers"),
+                                            ("--out", None, "--out")])
+def test_many_run_commands_refuse_bad_workers_and_out(tmp_path, a_file, capsys, cmd, opt,
+                                                      value, says):
+    spec = tmp_path / "spec.toml"
+    spec.write_text("")  # never read: the command line is refused first
+    line = refused([cmd, str(spec), opt, value if value is not None else str(a_file)], capsys)
+    assert says in line
