@@ -21,7 +21,6 @@ at the scenario's step, bad CAN fault settings): one ``error:`` message and noth
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import re
 import sys
@@ -34,7 +33,7 @@ from testbench.calibrate.cli import register as register_calibrate
 from testbench.campaign.cli import register as register_campaign
 from testbench.can_path_factory import CanPathFactory as CanPathFactory  # re-exported
 from testbench.can_path_factory import make_path_factory
-from testbench.cli_args import out_folder
+from testbench.cli_args import check_can_make, out_folder
 from testbench.falsify.cli import register as register_falsify
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import InterfaceError, PlantInterface
@@ -147,10 +146,9 @@ def _folder_name(name: str) -> str:
 
 
 def _out_dirs(args: argparse.Namespace, scenario_name: str) -> list[Path]:
-    """The results folder of the run and (``--compare``) of the baseline. Each is made once
-    and the folders made are removed again (the run makes them when it starts: a run refused
-    before it starts writes nothing), so that an OSError (a file in the way, no permission) is
-    a SetupError naming --out before any run."""
+    """The results folder of the run and (``--compare``) of the baseline, checked
+    (:func:`testbench.cli_args.check_can_make`: the run makes them when it starts, a run refused
+    before it starts writes nothing): one that cannot be made is a SetupError naming --out."""
     outs = []
     for i, name in enumerate([args.controller] + ([args.compare] if args.compare else [])):
         if args.out:
@@ -160,20 +158,11 @@ def _out_dirs(args: argparse.Namespace, scenario_name: str) -> list[Path]:
             out = REPO_ROOT / "results" / f"{scenario_name}-{_folder_name(name)}-s{args.seed}"
         outs.append(out)
     for out in outs:
-        made = []
-        q = out.absolute()
-        while not q.exists():
-            made.append(q)
-            q = q.parent
         try:
-            out.mkdir(parents=True, exist_ok=True)
+            check_can_make(out)
         except OSError as exc:
             raise SetupError(f"--out {out}: cannot make the results folder: "
                              f"{exc.strerror or exc}") from None
-        finally:
-            for d in made:  # deepest first
-                with contextlib.suppress(OSError):
-                    d.rmdir()
     return outs
 
 

@@ -5,6 +5,7 @@ Each subcommand says which it has and its own defaults; the rest of its options 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 from pathlib import Path
 
@@ -30,6 +31,23 @@ def _writable_ancestor(path: Path, text: str) -> None:
         raise argparse.ArgumentTypeError(f"{text}: {q} is a file, not a folder")
     if not os.access(q, os.W_OK | os.X_OK):
         raise argparse.ArgumentTypeError(f"{text}: the folder {q} is not writable")
+
+
+def check_can_make(folder: Path) -> None:
+    """Make ``folder`` (with its parents) and remove again what was made: an OSError (a file in
+    the way, no permission, a read-only file system) says it cannot be made, before any work;
+    nothing is left behind (a command refused later has written nothing)."""
+    made = []
+    q = folder.absolute()
+    while not q.exists():
+        made.append(q)
+        q = q.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    finally:
+        for d in made:  # deepest first
+            with contextlib.suppress(OSError):
+                d.rmdir()
 
 
 def out_folder(text: str) -> str:

@@ -210,3 +210,55 @@ def test_many_run_commands_refuse_bad_workers_and_out(tmp_path, a_file, capsys, 
     spec.write_text("")  # never read: the command line is refused first
     line = refused([cmd, str(spec), opt, value if value is not None else str(a_file)], capsys)
     assert says in line
+
+
+# --- F4: the regulation suite's plants and controllers, before any job -------------------
+REG_SUITE = """\
+[regulation]
+name = "r"
+plants = [{plants}]
+controllers = [{controllers}]
+procedures = ["iso7401"]
+reference_controller = "none"
+"""
+
+
+@pytest.mark.parametrize("plants,controllers,extra,says", [
+    ('"Bogus"', '"none"', [], "Bogus"),
+    ('"SingleTrack"', '"none"', ["--plant", "/nonexist.fmu"], "/nonexist.fmu"),
+    ('"NOT_AN_FMU"', '"none"', [], "cannot read the plant FMU"),
+    ('"SingleTrack"', '"bogus"', [], "bogus"),
+])
+def test_regulation_refuses_a_plant_or_controller_before_any_job(tmp_path, capsys, plants,
+                                                                 controllers, extra, says):
+    fake = tmp_path / "fake.fmu"
+    fake.write_text("not a zip")
+    suite = tmp_path / "suite.toml"
+    suite.write_text(REG_SUITE.format(plants=plants.replace("NOT_AN_FMU", str(fake)),
+                                      controllers=controllers))
+    out = tmp_path / "out"
+    line = refused(["regulation", str(suite), "--workers", "1", "--quiet", "--no-figures",
+                    "--out", str(out), *extra], capsys)
+    assert says in line
+    assert not out.exists()
+
+
+# --- F4: the calibration's arguments, before the calibration's minutes -------------------
+@pytest.mark.parametrize("args,says", [
+    (["--segment", "0"], "--segment"), (["--segment", "-5"], "--segment"),
+    (["--segment", "nan"], "--segment"), (["--segment", "inf"], "--segment"),
+    (["--segment", "1e12"], "--segment"), (["--seeds", "-1", "-2"], "--seeds"),
+    (["--out", "/proc/gcmpc-bench-test/k.toml"], "/proc/gcmpc-bench-test"),
+    (["--out", "AFILE/k.toml"], "--out"), (["--figure", "AFILE/f.png"], "--figure"),
+])
+def test_calibrate_refuses_bad_arguments_before_calibrating(plant_fmus, a_file, capsys,
+                                                            monkeypatch, args, says):
+    import testbench.calibrate.cli as calcli
+
+    def never(*a, **k):
+        raise AssertionError("calibrated although the arguments are bad")
+
+    monkeypatch.setattr(calcli, "calibrate", never)
+    args = [a.replace("AFILE", str(a_file)) for a in args]
+    line = refused(["calibrate", "--plant", str(plant_fmus["fmi2"]), "--quiet", *args], capsys)
+    assert says in line

@@ -44,6 +44,28 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_regulation)
 
 
+def _check_parts(spec: Any) -> str | None:
+    """What is wrong with the suite's plants and controllers (a name that is no bundled model,
+    a missing FMU or one that is not a plant, an unknown controller), checked before any job
+    runs; None when they all resolve."""
+    from gcmpc_fmu.controllers import controller_takes_vehicle
+    from testbench.regulation.procedures import PlantUnderTest
+    from testbench.regulation.suite import resolve_plant
+    from testbench.run_setup import SetupError
+
+    for name in spec.plants:
+        try:
+            PlantUnderTest.load(resolve_plant(name))
+        except (SetupError, ValueError) as exc:
+            return f"plant {name!r}: {exc}"
+    for name in spec.controllers:
+        try:
+            controller_takes_vehicle(name)
+        except ValueError as exc:
+            return str(exc)
+    return None
+
+
 def cmd_regulation(args: argparse.Namespace) -> int:
     from testbench.regulation.report import write_report
     from testbench.regulation.suite import SuiteError, load_suite, run_suite
@@ -61,6 +83,11 @@ def cmd_regulation(args: argparse.Namespace) -> int:
     if args.procedure:
         changes["procedures"] = tuple(args.procedure)
     spec = dataclasses.replace(spec, **changes)
+    if not args.report_only:
+        problem = _check_parts(spec)
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
     out = Path(args.out) if args.out else REPO_ROOT / "results" / f"regulation-{spec.name}"
     rc = 0
     if not args.report_only:
