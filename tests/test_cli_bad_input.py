@@ -262,3 +262,122 @@ def test_calibrate_refuses_bad_arguments_before_calibrating(plant_fmus, a_file, 
     args = [a.replace("AFILE", str(a_file)) for a in args]
     line = refused(["calibrate", "--plant", str(plant_fmus["fmi2"]), "--quiet", *args], capsys)
     assert says in line
+
+
+# --- F7 / F9 / F12: campaign and falsification files refused at load, not run by run -------
+CAMPAIGN = """\
+[campaign]
+name = "c"
+seed = 7
+runs_per_cell = {rpc}
+controllers = {controllers}
+{extra}
+[[maneuvers]]
+scenario = "slalom"
+duration = {duration}
+{tables}
+"""
+
+
+def _campaign(tmp_path: Path, rpc: str = "1", controllers: str = '["none"]', extra: str = "",
+              duration: str = "1.0", tables: str = "") -> Path:
+    p = tmp_path / "camp.toml"
+    p.write_text(CAMPAIGN.format(rpc=rpc, controllers=controllers, extra=extra,
+                                 duration=duration, tables=tables))
+    return p
+
+
+CAMPAIGN_CASES = {  # name: (keywords of _campaign, what the error line names)
+    "unknown_controller": (dict(controllers='["bogus"]'), "unknown controller 'bogus'"),
+    "controllers_a_string": (dict(controllers='"none"'), "expected a list"),
+    "missing_plant": (dict(extra='plant = "/nonexist.fmu"'), "/nonexist.fmu"),
+    "plant_not_an_fmu": (dict(extra='plant = "NOT_AN_FMU"'), "cannot read the plant FMU"),
+    "settings_for_none": (dict(tables="[controller_config.none]\nfoo = 1"), "takes no settings"),
+    "soft_a_string": (dict(controllers='["gcmpc"]',
+                           tables='[controller_config.gcmpc]\nsoft = "false"'), "soft"),
+    "unknown_gcmpc_setting": (dict(controllers='["gcmpc"]',
+                                   tables="[controller_config.gcmpc]\nsofty = true"), "softy"),
+    "runs_1e12": (dict(rpc="1000000000000"), "at most 100000"),
+    "duration_1e12": (dict(duration="1e12"), "steps"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CAMPAIGN_CASES))
+def test_campaign_refuses_a_bad_file_at_load(tmp_path, capsys, case):
+    kw, says = CAMPAIGN_CASES[case]
+    fake = tmp_path / "fake.fmu"
+    fake.write_text("not a zip")
+    kw = {k: v.replace("NOT_AN_FMU", str(fake)) for k, v in kw.items()}
+    out = tmp_path / "out"
+    line = refused(["campaign", str(_campaign(tmp_path, **kw)), "--workers", "1", "--quiet",
+                    "--no-figures", "--out", str(out)], capsys)
+    assert says in line
+    assert not out.exists()
+
+
+FALSIFY = """\
+[falsify]
+name = "f"
+seed = 18
+budget = {budget}
+controllers = {controllers}
+worst = 1
+[[maneuvers]]
+scenario = "slalom"
+duration = 1.0
+[tires]
+mode = "piecewise"
+segments = 3
+[search]
+speed = {speed}
+driver = {{ amplitude_deg = [2.0, 10.0], frequency_hz = [0.3, 0.7] }}
+"""
+
+
+def _falsify(tmp_path: Path, budget: str = "4", controllers: str = '["none"]',
+             speed: str = "[8.0, 12.0]") -> Path:
+    p = tmp_path / "fals.toml"
+    p.write_text(FALSIFY.format(budget=budget, controllers=controllers, speed=speed))
+    return p
+
+
+@pytest.mark.parametrize("kw,says", [
+    (dict(controllers='["bogus"]'), "unknown controller 'bogus'"),
+    (dict(speed="[-8.0, 12.0]"), "speed: must be > 0"),
+    (dict(speed="[0.0, 12.0]"), "speed: must be > 0"),
+    (dict(budget="100000000"), "at most 100000"),
+])
+def test_falsify_refuses_a_bad_file_at_load(tmp_path, capsys, kw, says):
+    out = tmp_path / "out"
+    line = refused(["falsify", str(_falsify(tmp_path, **kw)), "--workers", "1", "--quiet",
+                    "--no-figures", "--no-report", "--out", str(out)], capsys)
+    assert says in line
+    assert not out.exists()
+
+
+def test_falsify_reports_no_margin_when_every_run_failed(tmp_path, capsys, monkeypatch):
+    import json
+
+    import testbench.falsify.search as search
+    from testbench.falsify.search import FAILED_SCORE, PhaseResult, SearchResult
+
+    def all_failed(spec, out, **kw):
+        results = []
+        for s in spec.searches:
+            folder = out / s.label / "search"
+            folder.mkdir(parents=True)
+            (folder / "runs.jsonl").write_text("".join(
+                json.dumps({"index": i, "status": "failed", "score": FAILED_SCORE,
+                            "error": "PlantError: initialization failed"}) + "\n"
+                for i in range(spec.budget)))
+            results.append(SearchResult(s, {"search": PhaseResult(
+                [FAILED_SCORE] * spec.budget, spec.budget)}))
+        return results
+
+    monkeypatch.setattr(search, "run_falsification", all_failed)
+    rc = bench_main(["falsify", str(_falsify(tmp_path)), "--workers", "1", "--quiet",
+                     "--no-random", "--no-report", "--out", str(tmp_path / "out")])
+    text = capsys.readouterr().out
+    assert rc == 1
+    assert "all 4 runs FAILED, no margin" in text and "PlantError" in text
+    assert "min 1.0000" not in text

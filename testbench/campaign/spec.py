@@ -86,11 +86,24 @@ import numpy as np
 
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 from gcmpc_fmu.vehicle import VehicleParams
-from testbench.scenario import NOMINAL_BOX, Scenario, ScenarioError, load_scenario
+from testbench.scenario import (
+    NOMINAL_BOX,
+    Scenario,
+    ScenarioError,
+    check_length,
+    load_scenario,
+)
 from testbench.tire_variation import VARIATIONS, hold_for_correlation_time
 
 # A campaign's default: the road friction is not told to the controllers (issue #14)
 DEFAULT_FRICTION_TO_CONTROLLER = "never"
+
+
+# the most runs one campaign (or one falsification) may enumerate: each run's spec is built in
+# the client (~1.5 kB and 0.1 ms each), so 10^5 runs take ~150 MB before the first one starts
+# (and ~2.5 h on two workers at 0.09 s per run); split a larger study into campaigns of their
+# own seeds
+MAX_RUNS = 10**5
 
 
 class CampaignError(ValueError):
@@ -363,6 +376,9 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise CampaignError(f"{where} [campaign] runs_per_cell: expected an integer >= 1, "
                             f"got {n!r}")
+    if not isinstance(c.get("controllers", []), list):
+        raise CampaignError(f"{where} [campaign] controllers: expected a list of names, got "
+                            f"{c['controllers']!r}")
     controllers = tuple(str(x) for x in c.get("controllers", ["none"]))
     if not controllers or len(set(controllers)) != len(controllers):
         raise CampaignError(f"{where} [campaign] controllers: need distinct names, "
@@ -396,6 +412,7 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
     if not isinstance(mans, list) or not mans:
         raise CampaignError(f"{where}: needs at least one [[maneuvers]] table")
     maneuvers: list[ManeuverSpec] = []
+    scenarios: list[Scenario] = []
     texts: list[str] = []
     for k, m in enumerate(mans):
         w = f"{where} [[maneuvers]] #{k + 1}"
@@ -424,6 +441,7 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         except ValueError as exc:
             raise CampaignError(f"{w} driver: {exc}") from None
         maneuvers.append(man)
+        scenarios.append(sc)
         texts.append(Path(sc.source).read_text() if Path(sc.source).exists() else sc.source)
     labels = [m.label for m in maneuvers]
     if len(set(labels)) != len(labels):
@@ -464,11 +482,39 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
                                  R_mu=float(b.get("Rmu", NOMINAL_BOX.R_mu)))
         except (ValueError, TypeError) as exc:
             raise CampaignError(f"{where} [box]: {exc}") from None
-    cfg = {str(k): dict(v) for k, v in data.get("controller_config", {}).items()}
+    raw_cfg = data.get("controller_config", {})
+    if not isinstance(raw_cfg, dict) or not all(isinstance(v, dict) for v in raw_cfg.values()):
+        raise CampaignError(f"{where} [controller_config]: expected tables "
+                            "[controller_config.<controller>]")
+    cfg = {str(k): dict(v) for k, v in raw_cfg.items()}
     unknown_cfg = set(cfg) - set(controllers)
     if unknown_cfg:
         raise CampaignError(f"{where} [controller_config]: {sorted(unknown_cfg)} not among the "
                             f"controllers {list(controllers)}")
+    for name in controllers:
+        check_controller(name, cfg.get(name, {}), where)
+    for p, w in [(plant, f"{where} [campaign] plant")] + [
+            (m.plant, f"{where} [[maneuvers]] #{k + 1} plant") for k, m in enumerate(maneuvers)]:
+        if p is not None:
+            check_plant(p, interface, w)
+    n_cells = (len(maneuvers) * len(tires) * len(speeds) * len(friction) * len(controllers))
+    if n_cells * n > MAX_RUNS:
+        raise CampaignError(f"{where}: {n_cells} cells x {n} runs_per_cell = {n_cells * n} "
+                            f"runs; at most {MAX_RUNS} in one campaign (split it: campaigns "
+                            "of their own seeds)")
+    for k, (m, sc) in enumerate(zip(maneuvers, scenarios, strict=True)):
+        w = f"{where} [[maneuvers]] #{k + 1}"
+        holds = [t.hold for t in tires if t is not None and t.hold is not None]
+        hold = min(holds + ([sc.tire_hold] if sc.tire_variation in ("uniform", "switching")
+                            else []), default=None)
+        for v in speeds:
+            speed = v if v is not None else (m.vx if m.vx is not None else sc.vx0)
+            dur = (m.distance / speed if m.distance is not None else
+                   m.duration if m.duration is not None else sc.duration)
+            try:
+                check_length(dur, sc.step, hold, w)
+            except ScenarioError as exc:
+                raise CampaignError(str(exc)) from None
     h = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode())
     for t in texts:
         h.update(t.encode())
@@ -479,6 +525,52 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         interface=interface, fmi=fmi,
         friction_to_controller=ftc, bus=bus, can=can, source=source,
         fingerprint=h.hexdigest()[:16])
+
+
+def check_controller(name: str, config: dict[str, Any], where: str) -> None:
+    """Refuse, at load, a controller name the registry does not know, settings for a controller
+    that takes none (the pass-through: they would be ignored), and settings of the DAS
+    controllers ("gcmpc", "nominal") that are not its fields or not of their type
+    (:class:`gcmpc_fmu.das.DasSettings`), so that a file is refused, not N runs failed."""
+    from gcmpc_fmu.controllers import controller_takes_vehicle
+
+    try:
+        model_based = controller_takes_vehicle(name)
+    except ValueError as exc:
+        raise CampaignError(f"{where} [campaign] controllers: {exc}") from None
+    if not model_based and config:
+        raise CampaignError(f"{where} [controller_config.{name}]: {name!r} takes no settings, "
+                            f"got {sorted(config)}")
+    if name in ("gcmpc", "nominal") and config:
+        import dataclasses
+
+        from gcmpc_fmu.das import DasSettings
+        from gcmpc_fmu.schedule import DesignSpec
+
+        das = {f.name for f in dataclasses.fields(DasSettings)}
+        spec = {f.name for f in dataclasses.fields(DesignSpec)}
+        bad = sorted(set(config) - das - spec)
+        if bad:
+            raise CampaignError(f"{where} [controller_config.{name}] {bad}: not settings of "
+                                f"{name!r} "
+                                f"(DasSettings fields {sorted(das)}, DesignSpec fields "
+                                f"{sorted(spec)})")
+        try:
+            DasSettings(**{k: v for k, v in config.items() if k in das})
+        except (ValueError, TypeError) as exc:
+            raise CampaignError(f"{where} [controller_config.{name}]: {exc}") from None
+
+
+def check_plant(path: str, interface: str | None, where: str) -> None:
+    """Refuse, at load, a plant FMU that is missing or that the bench cannot drive."""
+    from testbench.plant_interface import InterfaceError, PlantInterface
+    from testbench.run_setup import SetupError, plant_interface_for
+
+    try:
+        plant_interface_for(Path(path),
+                            PlantInterface.load(interface) if interface is not None else None)
+    except (SetupError, InterfaceError) as exc:
+        raise CampaignError(f"{where}: {exc}") from None
 
 
 def parse_can(c: dict[str, Any], table: Any, where: str) -> tuple[str, dict[str, Any]]:

@@ -7,7 +7,8 @@
 
 A rerun with the same file and --out continues (stored evaluations are not redone; a larger
 --budget extends the searches). Default output: ``results/falsify-<name>``. Exit status 0 when
-done (violations found or not: see the report), 2 for a bad file or folder.
+done (violations found or not: see the report), 1 when every run of a search phase failed (no
+margin to report), 2 for a bad file or folder.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     repo = Path(__file__).resolve().parents[2]
     out = Path(args.out) if args.out else repo / "results" / f"falsify-{spec.name}"
     phases = ("search",) if args.no_random else ("search", "random")
+    rc = 0
     print(f"falsify {spec.name}: {len(spec.searches)} search(es) x {spec.budget} evaluations "
           f"x {len(phases)} ({', '.join(phases)}), {spec.space.dim} dimensions, seed "
           f"{spec.seed} -> {out}")
@@ -74,12 +76,23 @@ def cmd_falsify(args: argparse.Namespace) -> int:
             print(f"\ninterrupted: evaluations so far are in {out}; rerun to continue",
                   file=sys.stderr)
             return 130
+        from testbench.campaign.store import RunStore
+
         for r in results:
-            figs = ", ".join(f"{p} min {pr.best:.4f} ({pr.evaluated} run now)"
-                             for p, pr in r.phases.items())
-            print(f"{r.search.label}: robustness {figs}")
+            figs = []
+            for p, pr in r.phases.items():
+                recs = list(RunStore(out / r.search.label / p).load().values())
+                failed = [x for x in recs if x.get("status") != "ok"]
+                if recs and len(failed) == len(recs):  # no run ran: no margin to report
+                    figs.append(f"{p}: all {len(recs)} runs FAILED, no margin (first: "
+                                f"{failed[0].get('error')})")
+                    rc = 1
+                else:
+                    figs.append(f"{p} min {pr.best:.4f} ({pr.evaluated} run now"
+                                + (f", {len(failed)} failed" if failed else "") + ")")
+            print(f"{r.search.label}: robustness {', '.join(figs)}")
     if not args.no_report:
         md = write_report(spec, out, figures=not args.no_figures, plant=args.plant,
                           phases=phases)
         print(f"report: {md}")
-    return 0
+    return rc

@@ -56,6 +56,7 @@ import numpy as np
 
 from gcmpc_fmu.vehicle import VehicleParams
 from testbench.campaign.spec import (
+    MAX_RUNS,
     CampaignError,
     CampaignSpec,
     RunSpec,
@@ -75,6 +76,7 @@ from testbench.falsify.space import (
     parse_ranges,
 )
 from testbench.robustness import MARGINS
+from testbench.scenario import ScenarioError, check_length
 
 PHASES = ("search", "random")
 
@@ -247,7 +249,24 @@ def falsify_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
                            f"got {fstep!r}")
     ranges = parse_ranges(dict(data.get("search", {})), where,
                           {"friction": float(fstep)} if fstep > 0 else None)
+    for r in ranges:  # the physical side of an interval: a car that moves, a road with grip
+        if r.name in ("speed", "friction") and not r.lo > 0.0:
+            raise FalsifyError(f"{where} [search] {r.name}: must be > 0 over the whole range, "
+                               f"got [{r.lo:g}, {r.hi:g}]")
+        if r.name == "speed":
+            for k, man in enumerate(cspec.maneuvers):
+                if man.distance is not None:  # the slowest run is the longest
+                    sc = _load(man.scenario_path)
+                    try:
+                        check_length(man.distance / r.lo, sc.step, None,
+                                     f"{where} [[maneuvers]] #{k + 1} at speed {r.lo:g} m/s")
+                    except ScenarioError as exc:
+                        raise FalsifyError(str(exc)) from None
     space = SearchSpace(ranges, tires)
+    n_searches = len(cspec.maneuvers) * len(cspec.controllers)
+    if n * n_searches * len(PHASES) > MAX_RUNS:
+        raise FalsifyError(f"{where}: budget {n} x {n_searches} search(es) x {len(PHASES)} "
+                           f"phases = {n * n_searches * len(PHASES)} runs; at most {MAX_RUNS}")
     if "seed" in cspec.can and not isinstance(cspec.can["seed"], int):
         raise FalsifyError(f"{where} [can] seed: expected an integer, got {cspec.can['seed']!r}")
     clash = sorted({r.name[4:] for r in ranges if r.name.startswith("can.")} & set(cspec.can))
