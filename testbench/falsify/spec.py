@@ -233,8 +233,9 @@ def falsify_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
                            "but [falsify] bus = \"none\"")
     try:
         cspec = campaign_from_dict(camp, base_dir=base_dir, source=source)
-    except CampaignError as exc:
-        raise FalsifyError(str(exc)) from None
+    except CampaignError as exc:  # named as this file names it ([falsify], not [campaign])
+        raise FalsifyError(str(exc).replace(f"campaign {source} [campaign]",
+                                            f"{where} [falsify]")) from None
     t = dict(data.get("tires", {}))
     extra = set(t) - {"mode", "segments"}
     if extra:
