@@ -100,7 +100,8 @@ DEFAULT_FRICTION_TO_CONTROLLER = "never"
 
 
 # the most runs one campaign (or one falsification) may enumerate: each run's spec is built in
-# the client (~1.5 kB and 0.1 ms each), so 10^5 runs take ~150 MB before the first one starts
+# the client (~1.5 kB and 0.1 ms each: tracemalloc over the 20,000 specs of a one-maneuver
+# campaign), so 10^5 runs take ~150 MB before the first one starts
 # (and ~2.5 h on two workers at 0.09 s per run); split a larger study into campaigns of their
 # own seeds
 MAX_RUNS = 10**5
