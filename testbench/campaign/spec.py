@@ -494,10 +494,8 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
                             f"controllers {list(controllers)}")
     for name in controllers:
         check_controller(name, cfg.get(name, {}), where)
-    for p, w in [(plant, f"{where} [campaign] plant")] + [
-            (m.plant, f"{where} [[maneuvers]] #{k + 1} plant") for k, m in enumerate(maneuvers)]:
-        if p is not None:
-            check_plant(p, interface, w)
+    if plant is not None:  # (a maneuver's own plant is checked by its runs: a failed run each)
+        check_plant(plant, interface, f"{where} [campaign] plant")
     n_cells = (len(maneuvers) * len(tires) * len(speeds) * len(friction) * len(controllers))
     if n_cells * n > MAX_RUNS:
         raise CampaignError(f"{where}: {n_cells} cells x {n} runs_per_cell = {n_cells * n} "
