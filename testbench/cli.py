@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import signal
 import sys
 from pathlib import Path
@@ -33,6 +34,7 @@ from testbench.calibrate.cli import register as register_calibrate
 from testbench.campaign.cli import register as register_campaign
 from testbench.can_path_factory import CanPathFactory as CanPathFactory  # re-exported
 from testbench.can_path_factory import make_path_factory
+from testbench.cli_args import check_can_make, out_folder
 from testbench.falsify.cli import register as register_falsify
 from testbench.master import RunResult, Stopped, run_scenario, stop_on_signals, stop_reason
 from testbench.plant_interface import InterfaceError, PlantInterface
@@ -120,8 +122,17 @@ def _settings(controller: str, pairs: list[str], deadline_ms: float | None
     return out or None
 
 
+def _check_deadline_ms(deadline_ms: float | None) -> None:
+    if deadline_ms is not None and not (math.isfinite(deadline_ms) and deadline_ms >= 0.0):
+        raise SetupError(f"--deadline-ms {deadline_ms}: expected a compute budget > 0 ms, or 0 "
+                         "for none")
+
+
 def _deadline_setting(controller: str, deadline_ms: float | None) -> dict[str, Any] | None:
-    """``--deadline-ms`` as a model-based controller's setting (0: no budget)."""
+    """``--deadline-ms`` as a model-based controller's setting: exactly 0 is "no budget", a
+    finite value > 0 the budget; anything else (negative, NaN, inf) is refused, so that a typo
+    never removes the bound of a real-time run."""
+    _check_deadline_ms(deadline_ms)
     try:
         if deadline_ms is None or not controller_takes_vehicle(controller):
             return None
@@ -130,9 +141,42 @@ def _deadline_setting(controller: str, deadline_ms: float | None) -> dict[str, A
     return {"deadline": deadline_ms / 1e3 if deadline_ms > 0 else None}
 
 
+def _folder_name(name: str) -> str:
+    """``name`` (a controller, e.g. ``fmu:build/fmus/X.fmu``) as one folder / file name part."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+
+
+def _out_dirs(args: argparse.Namespace, scenario_name: str) -> list[Path]:
+    """The results folder of the run and (``--compare``) of the baseline, checked
+    (:func:`testbench.cli_args.check_can_make`: the run makes them when it starts, a run refused
+    before it starts writes nothing): one that cannot be made is a SetupError naming --out."""
+    outs = []
+    for i, name in enumerate([args.controller] + ([args.compare] if args.compare else [])):
+        if args.out:
+            base = Path(args.out)
+            out = base if i == 0 else base.parent / f"{base.name}-{_folder_name(name)}"
+        else:
+            out = REPO_ROOT / "results" / f"{scenario_name}-{_folder_name(name)}-s{args.seed}"
+        outs.append(out)
+    for out in outs:
+        try:
+            check_can_make(out)
+        except OSError as exc:
+            raise SetupError(f"--out {out}: cannot make the results folder: "
+                             f"{exc.strerror or exc}") from None
+    return outs
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     controllers = [args.controller] + ([args.compare] if args.compare else [])
     try:
+        _check_deadline_ms(args.deadline_ms)
+        if args.compare is not None and args.compare == args.controller:
+            raise SetupError(f"--compare {args.compare}: the baseline is the run's own "
+                             "controller; compare with another one")
+        if args.uncertainty not in (None, "scenario") and Path(args.uncertainty).is_dir():
+            raise SetupError(f"--uncertainty {args.uncertainty}: a folder, not a calibration "
+                             "file")
         scenario = load_scenario(args.scenario)
         if args.friction_unknown:
             scenario = scenario.with_overrides(friction_known=False)
@@ -155,12 +199,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                                     can_settings)
         if factory is not None:
             factory.check(scenario.step)
+        outs = _out_dirs(args, scenario.name)
         results = []
-        for setup in setups:
-            name = setup.controller
-            out = Path(args.out) if args.out and name == args.controller else (
-                Path(args.out).parent / f"{Path(args.out).name}-{name}" if args.out else
-                REPO_ROOT / "results" / f"{scenario.name}-{name}-s{args.seed}")
+        for setup, out in zip(setups, outs, strict=True):
             results.append(run_scenario(setup, out, path_factory=factory,
                                         realtime=args.realtime,
                                         progress=not args.quiet and sys.stderr.isatty()))
@@ -175,7 +216,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         png = figure3(main.out_dir, main.out_dir / "figure3.png", title=title)
         print(f"figure: {png}")
         if len(results) > 1 and results[1].summary.get("steps", 0) > 0:
-            png2 = figure3(main.out_dir, main.out_dir / f"figure3-vs-{args.compare}.png",
+            png2 = figure3(main.out_dir,
+                           main.out_dir / f"figure3-vs-{_folder_name(args.compare)}.png",
                            baseline_dir=results[1].out_dir,
                            labels=(args.controller, args.compare), title=title)
             print(f"figure: {png2}")
@@ -195,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
                           "gcmpc-c: the same DAS as compiled C, in process)")
     run.add_argument("--compare", default=None, help="also run this baseline and overlay it")
     run.add_argument("--seed", type=int, default=0, help="tire-variation seed")
-    run.add_argument("--out", default=None, help="results folder")
+    run.add_argument("--out", type=out_folder, default=None, help="results folder")
     run.add_argument("--plant", default=None, help="plant FMU (default: bundled SingleTrack)")
     run.add_argument("--fmi", default="2", choices=["2", "3"],
                      help="FMI version of the bundled plant")
@@ -224,9 +266,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--can-key-file", default=None,
                      help="authenticated CAN frames: SecOC key file (32 hex digits)")
     run.add_argument("--deadline-ms", type=float, default=None,
-                     help="compute budget of one controller step [ms] (0: none; default: none "
-                          "in lockstep, the controller's own, DasSettings.deadline, with "
-                          "--realtime)")
+                     help="compute budget of one controller step [ms], finite >= 0 (0: no "
+                          "budget; default: none in lockstep, the controller's own, "
+                          "DasSettings.deadline, with --realtime)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="a setting of the model-based controllers, e.g. qp_norm='\"polygon\"' "
                           "(repeatable; VALUE is JSON or a Python literal)")
