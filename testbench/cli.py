@@ -81,6 +81,8 @@ def print_summary(results: list[RunResult]) -> None:
             worst = ", ".join(f"{k} +{100 * v:.1f} %" for k, v in
                               sorted(missed.items(), key=lambda kv: -kv[1])[:4])
             print(f"{s.get('controller')}: envelope missed: {worst}")
+        for w in s.get("warnings") or []:  # said at set-up or during the run
+            print(f"{s.get('controller')}: warning: {w}")
         unc = (s.get("setup") or {}).get("uncertainty_file")
         if unc:
             print(f"{s.get('controller')}: designed on the calibrated set {unc}")

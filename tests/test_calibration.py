@@ -127,6 +127,16 @@ def test_bad_calibration_files_are_refused(tmp_path, plant_fmus) -> None:
         bad.write_text(f"[box]\nC = 0.2\nmu = 0.1\nRmu = 0.1\n[additive]\n{key} = {value}\n")
         with pytest.raises(CalibrationError, match=rf"\[additive\]\.{key}: expected a finite"):
             load_calibration(bad)
+    # a section that is not a table, a file that cannot be read: errors, not tracebacks
+    for name in ("additive", "actuator", "plant"):
+        bad.write_text(f"{name} = 3\n[box]\nC = 0.2\nmu = 0.1\nRmu = 0.1\n")
+        with pytest.raises(CalibrationError, match=rf"\[{name}\] must be a table, got 3"):
+            load_calibration(bad)
+    with pytest.raises(CalibrationError, match="cannot be read"):
+        load_calibration(tmp_path)  # a folder
+    bad.write_bytes(b"\xff\xfe[box]\n")
+    with pytest.raises(CalibrationError, match="cannot be read|not valid TOML"):
+        load_calibration(bad)
     # a run on a set whose envelopes do not exist is refused, saying by how much (the file is
     # this plant's, at the scenario's step: a hand-written box)
     from testbench.plant_cs import model_description

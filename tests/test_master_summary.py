@@ -59,3 +59,13 @@ def test_the_setups_warnings_are_the_runs_warnings(plant_fmus, tmp_path):
     s = run_scenario(setup, tmp_path / "w").summary
     for w in setup.warnings:
         assert w in s["warnings"]
+
+
+def test_the_cli_prints_the_runs_warnings(plant_fmus, tmp_path, capsys):
+    from testbench.cli import print_summary
+
+    setup = build_setup(load_scenario("slalom").with_overrides(duration=0.2), plant_fmus["fmi2"],
+                        "none", uncertainty=TT_CAL, uncertainty_any_plant=True)
+    print_summary([run_scenario(setup, tmp_path / "w")])
+    out = capsys.readouterr().out
+    assert all(f"none: warning: {w}" in out for w in setup.warnings), out

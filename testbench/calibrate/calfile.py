@@ -125,9 +125,15 @@ def load_calibration(path: str | Path) -> Calibration:
         raise CalibrationError(f"calibration file not found: {p}") from None
     except tomllib.TOMLDecodeError as exc:
         raise CalibrationError(f"calibration {p}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:  # a folder, no permission, not text
+        raise CalibrationError(f"calibration {p}: cannot be read: {exc}") from None
     box_t = data.get("box")
     if not isinstance(box_t, dict):
         raise CalibrationError(f"calibration {p}: missing [box] table (C, mu, Rmu)")
+    for name in ("additive", "actuator", "plant", "coverage", "calibration"):
+        if not isinstance(data.get(name, {}), dict):
+            raise CalibrationError(f"calibration {p}: [{name}] must be a table, got "
+                                   f"{data[name]!r}")
     vals = {}
     for key in ("C", "mu", "Rmu", "add_vy", "add_r"):
         v = box_t.get(key, 0.0 if key.startswith("add_") else None)
