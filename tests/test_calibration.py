@@ -135,7 +135,7 @@ def test_bad_calibration_files_are_refused(tmp_path, plant_fmus) -> None:
     with pytest.raises(CalibrationError, match="cannot be read"):
         load_calibration(tmp_path)  # a folder
     bad.write_bytes(b"\xff\xfe[box]\n")
-    with pytest.raises(CalibrationError, match="cannot be read|not valid TOML"):
+    with pytest.raises(CalibrationError, match=r"cannot be read|not valid TOML"):
         load_calibration(bad)
     # a run on a set whose envelopes do not exist is refused, saying by how much (the file is
     # this plant's, at the scenario's step: a hand-written box)
