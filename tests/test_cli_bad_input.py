@@ -381,3 +381,96 @@ def test_falsify_reports_no_margin_when_every_run_failed(tmp_path, capsys, monke
     assert rc == 1
     assert "all 4 runs FAILED, no margin" in text and "PlantError" in text
     assert "min 1.0000" not in text
+
+
+# --- the regulation suite file: every key of its type, finite and in range, at load ---------
+SUITE_TABLES = """\
+[regulation]
+name = "r"
+plants = {plants}
+controllers = ["none"]
+procedures = ["iso3888_2"]
+reference_controller = {ref}
+[iso3888_2]
+speeds_kmh = {speeds}
+refine_kmh = {refine}
+{extra}
+"""
+
+SUITE_CASES = {  # name: (fields of SUITE_TABLES, what the error line names)
+    "plants_a_string": (dict(plants='"SingleTrack"'), "plants: expected a list of strings"),
+    "plants_empty": (dict(plants="[]"), "plants: expected a non-empty list"),
+    "plants_a_number": (dict(plants="[1]"), "plants: expected a list of strings"),
+    "speeds_nan": (dict(speeds="[40.0, nan]"), "speeds_kmh[1]"),
+    "speeds_inf": (dict(speeds="[inf]"), "speeds_kmh[0]"),
+    "speeds_negative": (dict(speeds="[-40.0]"), "speeds_kmh[0]"),
+    "speeds_zero": (dict(speeds="[0.0, 50.0]"), "speeds_kmh[0]"),
+    "speeds_strings": (dict(speeds='["40"]'), "speeds_kmh[0]"),
+    "speeds_a_bool": (dict(speeds="[true]"), "speeds_kmh[0]"),
+    "speeds_a_number": (dict(speeds="40.0"), "speeds_kmh: expected a non-empty list"),
+    "refine_nan": (dict(refine="nan"), "refine_kmh"),
+    "refine_inf": (dict(refine="inf"), "refine_kmh"),
+    "refine_a_string": (dict(refine='"1"'), "refine_kmh"),
+    "refine_below_the_rounding": (dict(refine="0.001"), "refine_kmh"),
+    "reference_a_number": (dict(ref="3"), "reference_controller"),
+    "reference_unknown": (dict(ref='"bogus"'), "reference_controller: unknown controller"),
+    "settings_for_none": (dict(extra="[controller_config.none]\nsoft = true"), "takes no settings"),
+    "config_not_a_table": (dict(extra="[controller_config]\nnone = 3"), "[controller_config]"),
+    "config_of_another": (dict(extra="[controller_config.gcmpc]\nsoft = true"),
+                          "['gcmpc'] not among the controllers"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(SUITE_CASES))
+def test_regulation_refuses_a_bad_suite_key_at_load(tmp_path, capsys, monkeypatch, case):
+    from testbench.regulation import cli as regcli
+
+    def never(*a, **k):
+        raise AssertionError("ran a suite whose file is bad")
+
+    monkeypatch.setattr(regcli, "_check_parts", never)  # refused at load, before the plants
+    kw, says = SUITE_CASES[case]
+    fields = dict(plants='["SingleTrack"]', ref='"none"', speeds="[40.0, 50.0]", refine="1.0",
+                  extra="") | kw
+    suite = tmp_path / "suite.toml"
+    suite.write_text(SUITE_TABLES.format(**fields))
+    out = tmp_path / "out"
+    line = refused(["regulation", str(suite), "--workers", "1", "--quiet", "--no-figures",
+                    "--out", str(out)], capsys)
+    assert says in line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("data,says", [
+    ({"regulation": 3}, "[regulation]: expected a table"),
+    ({"iso3888_2": 3}, "[iso3888_2]: expected a table"),
+    ({"controller_config": 3}, "[controller_config]: expected a table"),
+    ({"regulation": {"name": 3}}, "name: expected a non-empty string"),
+    ({"regulation": {"controllers": "none"}}, "controllers: expected a list of strings"),
+    ({"regulation": {"procedures": "iso7401"}}, "procedures: expected a list of strings"),
+    ({"regulation": {"controllers": ["none", "none"]}}, "distinct"),
+    ({"regulation": {"controllers": ["gcmpc"]}, "controller_config": {"gcmpc": {"soft": "no"}}},
+     "soft"),
+])
+def test_suite_tables_of_the_wrong_type_name_the_key(data, says):
+    from testbench.regulation.suite import SuiteError, suite_from_dict
+
+    with pytest.raises(SuiteError) as exc:
+        suite_from_dict(data)
+    assert says in str(exc.value)
+
+
+def test_a_good_suite_keeps_its_values(tmp_path):
+    from testbench.regulation.suite import suite_from_dict
+
+    spec = suite_from_dict({"regulation": {"plants": ["SingleTrack", "p/x.fmu"],
+                                           "controllers": ["none"], "reference_controller":
+                                           "nominal"},
+                            "iso3888_2": {"speeds_kmh": [40, 52.5], "refine_kmh": 0.01},
+                            "controller_config": {"nominal": {"soft": True}}},
+                           base_dir=tmp_path, source="s.toml")
+    assert spec.plants == ("SingleTrack", str(tmp_path / "p" / "x.fmu"))
+    assert spec.speeds_kmh == (40.0, 52.5) and all(type(v) is float for v in spec.speeds_kmh)
+    assert spec.refine_kmh == 0.01 and spec.reference_controller == "nominal"
+    assert spec.controller_config == {"nominal": {"soft": True}} and spec.name == "s"
+

@@ -27,6 +27,7 @@ rewritten after every job, ``completed`` true once all have run, see :func:`run_
 from __future__ import annotations
 
 import json
+import math
 import time
 import tomllib
 from collections.abc import Callable
@@ -71,42 +72,116 @@ def load_suite(path: str | Path) -> SuiteSpec:
 
 def suite_from_dict(data: dict[str, Any], base_dir: Path = Path("."), source: str = "<dict>"
                     ) -> SuiteSpec:
+    """The suite of ``data`` (a parsed suite file), every key checked here: a table is a table,
+    a list a list of strings or of finite numbers (a string is no list: ``plants =
+    "SingleTrack"`` would be read letter by letter), a speed > 0, ``refine_kmh`` >= 0.01
+    (the bisection's speeds are rounded to 0.01 km/h: a finer one never ends), the controller
+    names known and their settings typed (:func:`testbench.campaign.spec.check_controller`);
+    the error names the key. The plants are resolved later, before any job
+    (``gcmpc-bench regulation``)."""
     where = f"regulation suite {source}"
     extra = set(data) - {"regulation", "iso3888_2", "controller_config"}
     if extra:
         raise SuiteError(f"{where}: unknown table(s) {sorted(extra)}")
-    r = dict(data.get("regulation", {}))
+    r = _table(data, "regulation", where)
     extra = set(r) - {"name", "plants", "controllers", "procedures", "reference_controller"}
     if extra:
         raise SuiteError(f"{where} [regulation]: unknown field(s) {sorted(extra)}")
-    procs = tuple(str(p) for p in r.get("procedures", PROCEDURES))
+    procs = _names(r, "procedures", PROCEDURES, f"{where} [regulation]")
     bad = [p for p in procs if p not in PROCEDURES]
     if bad:
         raise SuiteError(f"{where} [regulation] procedures: {bad} not among {list(PROCEDURES)}")
     plants = []
-    for p in r.get("plants", ["SingleTrack", "TwoTrack"]):
-        q = Path(str(p))
-        plants.append(str(base_dir / q) if q.suffix and not q.is_absolute() else str(p))
-    d = dict(data.get("iso3888_2", {}))
+    for p in _names(r, "plants", ("SingleTrack", "TwoTrack"), f"{where} [regulation]"):
+        q = Path(p)
+        plants.append(str(base_dir / q) if q.suffix and not q.is_absolute() else p)
+    d = _table(data, "iso3888_2", where)
     extra = set(d) - {"speeds_kmh", "refine_kmh"}
     if extra:
         raise SuiteError(f"{where} [iso3888_2]: unknown field(s) {sorted(extra)}")
-    speeds = tuple(float(v) for v in d.get("speeds_kmh", DEFAULT_SPEEDS_KMH))
-    if not speeds or min(speeds) <= 0:
-        raise SuiteError(f"{where} [iso3888_2] speeds_kmh: need positive speeds")
-    refine = float(d.get("refine_kmh", 1.0))
-    if not refine > 0:
-        raise SuiteError(f"{where} [iso3888_2] refine_kmh: must be > 0")
-    controllers = tuple(str(c) for c in r.get("controllers", ["gcmpc", "nominal", "none"]))
-    if not controllers or len(set(controllers)) != len(controllers):
-        raise SuiteError(f"{where} [regulation] controllers: need distinct names")
-    return SuiteSpec(name=str(r.get("name", Path(source).stem)), plants=tuple(plants),
-                     controllers=controllers, procedures=procs,
-                     reference_controller=str(r.get("reference_controller", "none")),
-                     speeds_kmh=speeds, refine_kmh=refine,
-                     controller_config={str(k): dict(v) for k, v in
-                                        data.get("controller_config", {}).items()},
-                     source=source)
+    speeds = d.get("speeds_kmh", DEFAULT_SPEEDS_KMH)
+    w = f"{where} [iso3888_2] speeds_kmh"
+    if not isinstance(speeds, list | tuple) or not speeds:
+        raise SuiteError(f"{w}: expected a non-empty list of speeds [km/h], got {speeds!r}")
+    speeds = tuple(_number(v, f"{w}[{i}]", "a speed > 0 km/h", lambda x: x > 0)
+                   for i, v in enumerate(speeds))
+    refine = _number(d.get("refine_kmh", 1.0), f"{where} [iso3888_2] refine_kmh",
+                     f"a resolution >= {MIN_REFINE_KMH} km/h (the bisection's speeds are "
+                     f"rounded to {MIN_REFINE_KMH} km/h)", lambda x: x >= MIN_REFINE_KMH)
+    controllers = _names(r, "controllers", ("gcmpc", "nominal", "none"), f"{where} [regulation]")
+    if len(set(controllers)) != len(controllers):
+        raise SuiteError(f"{where} [regulation] controllers: need distinct names, got "
+                         f"{list(controllers)}")
+    ref = r.get("reference_controller", "none")
+    if not isinstance(ref, str) or not ref:
+        raise SuiteError(f"{where} [regulation] reference_controller: expected a controller "
+                         f"name (a string), got {ref!r}")
+    name = r.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise SuiteError(f"{where} [regulation] name: expected a non-empty string, got {name!r}")
+    raw_cfg = _table(data, "controller_config", where)
+    if not all(isinstance(v, dict) for v in raw_cfg.values()):
+        raise SuiteError(f"{where} [controller_config]: expected tables "
+                         "[controller_config.<controller>]")
+    cfg = {str(k): dict(v) for k, v in raw_cfg.items()}
+    used = {*controllers, ref}
+    unknown = sorted(set(cfg) - used)
+    if unknown:
+        raise SuiteError(f"{where} [controller_config]: {unknown} not among the controllers "
+                         f"{sorted(used)} (controllers and reference_controller)")
+    _check_controllers(controllers, ref, cfg, where)
+    return SuiteSpec(name=name, plants=tuple(plants), controllers=controllers,
+                     procedures=procs, reference_controller=ref, speeds_kmh=speeds,
+                     refine_kmh=refine, controller_config=cfg, source=source)
+
+
+MIN_REFINE_KMH = 0.01  # iso3888_speed_search rounds its bisection speeds to 0.01 km/h
+
+
+def _table(data: dict[str, Any], key: str, where: str) -> dict[str, Any]:
+    t = data.get(key, {})
+    if not isinstance(t, dict):
+        raise SuiteError(f"{where} [{key}]: expected a table, got {t!r}")
+    return dict(t)
+
+
+def _names(table: dict[str, Any], key: str, default: tuple[str, ...], where: str
+           ) -> tuple[str, ...]:
+    """``table[key]``: a non-empty list of non-empty strings (a string is refused, not read
+    letter by letter)."""
+    v = table.get(key, list(default))
+    if not isinstance(v, list | tuple):
+        raise SuiteError(f"{where} {key}: expected a list of strings, got {v!r}"
+                         + (f" (write [{v!r}])" if isinstance(v, str) else ""))
+    if not v:
+        raise SuiteError(f"{where} {key}: expected a non-empty list of strings, got []")
+    bad = [x for x in v if not isinstance(x, str) or not x]
+    if bad:
+        raise SuiteError(f"{where} {key}: expected a list of strings, got {bad[0]!r} in {v!r}")
+    return tuple(v)
+
+
+def _number(v: Any, where: str, expected: str, ok: Callable[[float], bool]) -> float:
+    """``v`` as a float: a real number (not a bool, not a string), finite and ``ok``."""
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
+            or not ok(float(v)):
+        raise SuiteError(f"{where}: expected {expected}, got {v!r}")
+    return float(v)
+
+
+def _check_controllers(controllers: tuple[str, ...], ref: str,
+                       cfg: dict[str, dict[str, Any]], where: str) -> None:
+    """Every controller name known, its settings those of its controller and typed (as a
+    campaign file's: :func:`testbench.campaign.spec.check_controller`)."""
+    from testbench.campaign.spec import CampaignError, check_controller
+
+    for name in (*controllers, *([ref] if ref not in controllers else [])):
+        try:
+            check_controller(name, cfg.get(name, {}), where)
+        except CampaignError as exc:
+            key = "controllers" if name in controllers else "reference_controller"
+            raise SuiteError(str(exc).replace(f"{where} [campaign] controllers",
+                                              f"{where} [regulation] {key}")) from None
 
 
 # ---------------------------------------------------------------------------------------------
