@@ -474,3 +474,28 @@ def test_a_good_suite_keeps_its_values(tmp_path):
     assert spec.refine_kmh == 0.01 and spec.reference_controller == "nominal"
     assert spec.controller_config == {"nominal": {"soft": True}} and spec.name == "s"
 
+
+# --- falsify --budget: the file's run-count limit applies to the flag ---------------------
+def test_falsify_refuses_a_budget_flag_over_the_run_limit(tmp_path, capsys, monkeypatch):
+    import testbench.falsify.search as search
+
+    def never(*a, **k):
+        raise AssertionError("ran a falsification over the run limit")
+
+    monkeypatch.setattr(search, "run_falsification", never)
+    out = tmp_path / "out"
+    line = refused(["falsify", str(_falsify(tmp_path)), "--budget", "100000000", "--workers",
+                    "1", "--quiet", "--no-report", "--out", str(out)], capsys)
+    assert "--budget" in line and "at most 100000" in line
+    assert not out.exists()
+
+
+def test_falsify_takes_a_budget_flag_within_the_limit(tmp_path, capsys, monkeypatch):
+    import testbench.falsify.search as search
+
+    seen = []
+    monkeypatch.setattr(search, "run_falsification",
+                        lambda spec, out, **kw: seen.append(spec.budget) or [])
+    rc = bench_main(["falsify", str(_falsify(tmp_path)), "--budget", "50000", "--workers", "1",
+                     "--quiet", "--no-report", "--out", str(tmp_path / "out")])
+    assert rc == 0 and seen == [50000]  # 50000 x 1 search x 2 phases = MAX_RUNS

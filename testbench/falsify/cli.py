@@ -44,7 +44,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     from testbench.falsify.report import write_report
     from testbench.falsify.search import run_falsification
     from testbench.falsify.space import FalsifyError
-    from testbench.falsify.spec import load_falsify
+    from testbench.falsify.spec import MAX_RUNS, PHASES, load_falsify
 
     try:
         spec = load_falsify(args.spec)
@@ -53,6 +53,12 @@ def cmd_falsify(args: argparse.Namespace) -> int:
 
             if args.budget < 1:
                 raise FalsifyError(f"--budget must be >= 1, got {args.budget}")
+            # the file's own limit (falsify_from_dict), for the budget that replaces its own
+            n_runs = args.budget * len(spec.searches) * len(PHASES)
+            if n_runs > MAX_RUNS:
+                raise FalsifyError(f"--budget {args.budget} x {len(spec.searches)} search(es) "
+                                   f"x {len(PHASES)} phases = {n_runs} runs; at most "
+                                   f"{MAX_RUNS}")
             spec = replace(spec, budget=args.budget)
     except FalsifyError as exc:
         print(f"error: {exc}", file=sys.stderr)
