@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,11 +25,17 @@ __all__ = ["TERMINALS", "GCMPCSettings"]
 TERMINALS = ("none", "invariant", "invariant-box")  # the terminal constraint (field terminal)
 
 
+def _real(v: object) -> bool:
+    """A real number: not a bool (True is no weight), not a string (float("1e5") would be)."""
+    return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
+
+
 def _weights(name: str, w: object) -> tuple[float, float]:
-    try:
-        lin, quad = (float(x) for x in w)  # type: ignore[union-attr]
-    except (TypeError, ValueError):
-        raise GCMPCError(f"{name} must be a pair (linear, quadratic), got {w!r}") from None
+    # a string is no pair: "12" would be read letter by letter as (1.0, 2.0)
+    pair = isinstance(w, tuple | list | np.ndarray) and len(w) == 2
+    if not (pair and all(_real(x) for x in w)):  # type: ignore[union-attr]
+        raise GCMPCError(f"{name} must be a pair of numbers (linear, quadratic), got {w!r}")
+    lin, quad = (float(x) for x in w)  # type: ignore[union-attr]
     if not (math.isfinite(lin) and math.isfinite(quad) and lin >= 0 and quad >= 0):
         raise GCMPCError(f"{name} must be finite and >= 0, got {w!r}")
     return lin, quad
@@ -87,6 +95,7 @@ class GCMPCSettings:
     qp_norm: str = "1-norm"
 
     def __post_init__(self) -> None:
+        self._check_types()
         known = backend_names()
         if self.backend not in known:
             raise GCMPCError(f"backend must be one of {known}, got {self.backend!r}")
@@ -95,13 +104,16 @@ class GCMPCSettings:
         if not (math.isfinite(self.du_weight) and self.du_weight >= 0):
             raise GCMPCError(f"du_weight must be a finite nonnegative number, got "
                              f"{self.du_weight}")
-        object.__setattr__(self, "soft", bool(self.soft))
         object.__setattr__(self, "du_weight", float(self.du_weight))
         object.__setattr__(self, "slack_weights", _weights("slack_weights", self.slack_weights))
         dsw = self.slack_weights if self.du_slack_weights is None else self.du_slack_weights
         object.__setattr__(self, "du_slack_weights", _weights("du_slack_weights", dsw))
         dh = self.du_horizon
-        if not isinstance(dh, bool) and not (isinstance(dh, int) and dh >= 0):
+        if isinstance(dh, bool | np.bool_):
+            object.__setattr__(self, "du_horizon", bool(dh))
+        elif isinstance(dh, numbers.Integral) and dh >= 0:
+            object.__setattr__(self, "du_horizon", int(dh))
+        else:
             raise GCMPCError(f"du_horizon must be a bool or a number of steps >= 0, got {dh!r}")
         opts = dict(self.solver_options or {})
         bad = sorted(set(opts) - set(known))
@@ -115,11 +127,12 @@ class GCMPCSettings:
         if self.terminal not in TERMINALS:
             raise GCMPCError(f"terminal must be one of {TERMINALS}, got {self.terminal!r}")
         if self.terminal_du_max is not None:
-            try:
-                tdu = tuple(float(x) for x in np.atleast_1d(self.terminal_du_max))
-            except (TypeError, ValueError):
-                raise GCMPCError(f"terminal_du_max must be None or numbers, got "
-                                 f"{self.terminal_du_max!r}") from None
+            v = self.terminal_du_max
+            vals = list(v) if isinstance(v, tuple | list | np.ndarray) else [v]
+            if not all(_real(x) for x in vals):  # "0.1" or True is no rate
+                raise GCMPCError(f"terminal_du_max must be None, a number or numbers, got "
+                                 f"{v!r}")
+            tdu = tuple(float(x) for x in vals)
             if not tdu or not all(math.isfinite(x) and x >= 0 for x in tdu):
                 raise GCMPCError(f"terminal_du_max must be finite and >= 0, got {tdu}")
             if self.terminal == "none":
@@ -131,10 +144,41 @@ class GCMPCSettings:
             raise GCMPCError(f"time_limit must be None or > 0 s, got {self.time_limit!r}")
         if self.screen is not None and not (self.screen > 0 and math.isfinite(self.screen)):
             raise GCMPCError(f"screen must be None or > 0, got {self.screen!r}")
-        if self.iter_limit is not None and not (isinstance(self.iter_limit, int)
-                                                and self.iter_limit > 0):
+        il = self.iter_limit
+        if il is not None and not (isinstance(il, numbers.Integral)
+                                   and not isinstance(il, bool | np.bool_) and il > 0):
             raise GCMPCError(f"iter_limit must be None or a positive integer, got "
                              f"{self.iter_limit!r}")
+        if il is not None:
+            object.__setattr__(self, "iter_limit", int(il))
+
+    def _check_types(self) -> None:
+        """Each field of the right type, by name (:class:`GCMPCError`): a settings file or a
+        command line gives strings and numbers as typed, and ``bool("false")`` is True, so
+        ``soft`` is a real bool and every number a real number (a bool is not one: True would be
+        a 1 s time limit or one iteration); the ranges are checked in ``__post_init__``."""
+        def bad(name: str, expected: str) -> GCMPCError:
+            return GCMPCError(f"{name} must be {expected}, got {getattr(self, name)!r}")
+
+        if not isinstance(self.soft, bool | np.bool_):
+            raise bad("soft", "true or false")
+        object.__setattr__(self, "soft", bool(self.soft))
+        for name in ("backend", "terminal", "qp_norm"):
+            if not isinstance(getattr(self, name), str):
+                raise bad(name, "a string")
+        if self.backup is not None and not isinstance(self.backup, str):
+            raise bad("backup", "a string or None")
+        for name in ("du_weight", "feas_tol"):
+            if not _real(getattr(self, name)):
+                raise bad(name, "a number")
+        for name in ("time_limit", "screen"):
+            v = getattr(self, name)
+            if v is not None and not _real(v):
+                raise bad(name, "a number or None")
+        so = self.solver_options
+        if so is not None and not (isinstance(so, Mapping) and all(
+                isinstance(k, str) and isinstance(v, Mapping) for k, v in so.items())):
+            raise bad("solver_options", "a table of tables (backend -> options)")
 
     @classmethod
     def of(cls, settings: GCMPCSettings | None = None, **overrides: Any) -> GCMPCSettings:
