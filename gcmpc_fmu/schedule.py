@@ -33,6 +33,7 @@ import inspect
 import itertools
 import math
 import multiprocessing
+import numbers
 import os
 import pickle
 import tempfile
@@ -46,6 +47,7 @@ import numpy as np
 
 from gcmpc_fmu.afi import STATE_NAMES, AugmentedSystem, augmented_system, slip_window
 from gcmpc_fmu.envelope import (
+    R_MAX_FORMS,
     ROW_NAMES,
     CostWeights,
     EnvelopeConstraints,
@@ -67,6 +69,7 @@ _SOURCE_MODULES = ("uncertain_tire.py", "afi.py", "envelope.py", "tire.py", "veh
 # the library modules that compute a Design (make_design and what it calls)
 _LIBRARY_DESIGN_MODULES = ("design.py", "riccati.py", "margins.py", "lmi.py", "system.py")
 ERROR_GAINS = ("theta", "tube")  # DesignSpec.error_gain
+REAR_SLIP_FORMS = ("tan", "angle")  # DesignSpec.rear_slip (gcmpc_fmu.afi)
 # the candidate error gains of error_gain="tube": theta K_k on the library's grid, and the
 # rear-slip LQR gains of these input weights (normalized rear-slip row, input in kN)
 TUBE_THETAS = tuple(float(t) for t in np.linspace(0.05, 1.0, 20))
@@ -188,6 +191,65 @@ class DesignSpec:
         h.update(repr(fields_).encode())
         h.update(_source_fingerprint().encode())
         return h.hexdigest()
+
+
+def _check_spec_types(spec: DesignSpec) -> None:
+    """Each field of ``spec`` of its type, by name (``ValueError``, as the class's own checks;
+    not ``GCMPCError``, which the build reads as an infeasible grid point): a campaign's
+    ``[controller_config.gcmpc]`` gives values as typed, and ``uncertain = "false"`` is truthy,
+    ``horizon = true`` one step, ``vx_grid = ["5"]`` was read as 5.0 m/s. So the flags are
+    real bools, the numbers real finite numbers (a bool is not one), the forms known names;
+    the ranges of the grids and steps stay with :meth:`DesignSpec.__post_init__`."""
+    def real(v: object) -> bool:
+        return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
+
+    def bad(name: str, expected: str) -> ValueError:
+        return ValueError(f"{name} must be {expected}, got {getattr(spec, name)!r}")
+
+    for name, cls in (("params", VehicleParams), ("box", UncertaintyBox),
+                      ("weights", CostWeights)):
+        if not isinstance(getattr(spec, name), cls):
+            raise bad(name, f"of type {cls.__name__}")
+    if isinstance(spec.horizon, bool | np.bool_):
+        raise bad("horizon", "a positive integer")
+    for name in ("Ts", "force_scale"):
+        v = getattr(spec, name)
+        if not (real(v) and math.isfinite(v) and v > 0):
+            raise bad(name, "a finite number > 0")
+    if not (real(spec.eps_fraction) and 0.0 < spec.eps_fraction < 1.0):
+        raise bad("eps_fraction", "a number in (0, 1) (a fraction of the multiplier's limit)")
+    sw = spec.slip_window_deg
+    if sw is not None and not (real(sw) and math.isfinite(sw) and sw > 0):
+        raise bad("slip_window_deg", "None or a finite number of degrees > 0")
+    if spec.vx_refine is not None and not real(spec.vx_refine):
+        raise bad("vx_refine", "None or a number")
+    for name in ("uncertain", "vx_cell"):
+        if not isinstance(getattr(spec, name), bool | np.bool_):
+            raise bad(name, "true or false")
+    forms = {"rear_slip": REAR_SLIP_FORMS, "r_max_form": R_MAX_FORMS}
+    for name, known in forms.items():
+        if not (isinstance(getattr(spec, name), str) and getattr(spec, name) in known):
+            raise bad(name, f"one of {known}")
+    for name in ("vx_grid", "alpha_grid_deg"):
+        v = getattr(spec, name)
+        if not (isinstance(v, tuple | list | np.ndarray)
+                and all(real(x) and math.isfinite(x) for x in v)):
+            raise bad(name, "a list of finite numbers")
+
+
+# The type checks run before the class's own __post_init__. They are hooked here, outside the
+# class body, on purpose: the class's source enters every design's cache key
+# (_source_fingerprint), and a check that only refuses a spec changes no design (nor any value
+# of a spec it accepts), so it must not invalidate the cached schedules (and the exported FMUs).
+_range_checks = DesignSpec.__post_init__
+
+
+def _checked_post_init(self: DesignSpec) -> None:
+    _check_spec_types(self)
+    _range_checks(self)
+
+
+DesignSpec.__post_init__ = _checked_post_init  # type: ignore[method-assign]
 
 
 def design_sources() -> list[Path]:

@@ -1,7 +1,7 @@
-"""The GCMPC library's settings (``GCMPCSettings``) check the type of every field at the door
-and name it: a settings file or a command line gives values as typed, ``bool("false")`` is True
-and ``float("1e5")`` a number, so a string, a bool where a number is meant or a string read
-letter by letter as a pair is refused, not reinterpreted."""
+"""The GCMPC library's settings (``GCMPCSettings``) and the schedule's ``DesignSpec`` check the
+type of every field at the door and name it: a settings file or a command line gives values as
+typed, ``bool("false")`` is True and ``float("1e5")`` a number, so a string, a bool where a
+number is meant or a string read letter by letter as a pair is refused, not reinterpreted."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gcmpc_fmu.gcmpc import GCMPCError, GCMPCSettings
+from gcmpc_fmu.schedule import DesignSpec
 
 
 @pytest.mark.parametrize("field,value", [
@@ -43,3 +44,32 @@ def test_gcmpc_settings_keep_the_right_types():
     assert GCMPCSettings(du_horizon=True).du_horizon is True
     assert GCMPCSettings().soft is False
 
+
+@pytest.mark.parametrize("field,value", [
+    ("uncertain", "false"), ("uncertain", 0), ("vx_cell", "true"), ("horizon", True),
+    ("Ts", "0.02"), ("Ts", True), ("Ts", float("nan")), ("Ts", -0.02), ("force_scale", 0.0),
+    ("force_scale", "1000"), ("eps_fraction", 1.5), ("eps_fraction", float("nan")),
+    ("eps_fraction", True), ("slip_window_deg", -1.0), ("slip_window_deg", "2"),
+    ("slip_window_deg", float("inf")), ("rear_slip", "tangent"), ("r_max_form", "other"),
+    ("vx_grid", ["5", "10"]), ("vx_grid", [True, 5.0]), ("vx_grid", "59"),
+    ("alpha_grid_deg", ["0"]), ("alpha_grid_deg", [float("nan")]), ("alpha_grid_deg", "12"),
+    ("vx_refine", True), ("box", "default"), ("params", None), ("weights", {}),
+])
+def test_design_spec_refuses_a_value_of_the_wrong_type(field, value):
+    with pytest.raises(ValueError, match=field):
+        DesignSpec(**{field: value})
+
+
+def test_design_spec_keeps_its_values_and_its_cache_key():
+    """The type checks only refuse: an accepted spec keeps its values, and the checks are not
+    in the source that the cache key hashes (they change no design)."""
+    import inspect
+
+    from gcmpc_fmu import schedule
+
+    s = DesignSpec(vx_grid=[5, 10.0], alpha_grid_deg=np.array([-1.0, 1.0]), uncertain=False,
+                   slip_window_deg=1, horizon=12, Ts=0.05)
+    assert s.vx_grid == (5.0, 10.0) and s.alpha_grid_deg == (-1.0, 1.0)
+    assert s.uncertain is False and s.horizon == 12
+    assert "_check_spec_types" not in inspect.getsource(DesignSpec)
+    assert DesignSpec().key() == DesignSpec(vx_grid=list(schedule.DEFAULT_VX_GRID)).key()
