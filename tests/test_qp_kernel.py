@@ -473,3 +473,47 @@ def test_the_option(lib):
         "daqp": {"library": lib, "kernel": True, "native_soft": False}})
     assert ex.backend_of("daqp").kernel is None
     assert ex.solve(np.array([0.5, -0.3])).status in ("optimal", "soft")
+
+
+# ------------------------------------------------------------------ prepare
+def _kernels(ctrl) -> list:
+    return [m.backend_of("daqp").kernel for m in ctrl._mpcs.values()]
+
+
+def test_prepare_registers_every_plan_before_the_run(lib, slalom_steps):
+    """``prepare(solvers=True)`` registers each design's kernel plan (``GCMPC.prepare``): no
+    solve of the slalom (twice, from resets) registers one, and the solves are those of a
+    controller that registers each plan inside its design's first kernel solve."""
+    with single_blas_thread():
+        ready = _twin(lib, True, **C_SETTINGS)
+        ready.prepare(solvers=True)
+        before = [k.registrations for k in _kernels(ready)]
+        kn_ready = _solves(lambda: _replay(ready, slalom_steps, 2))
+        after = [k.registrations for k in _kernels(ready)]
+        lazy = _twin(lib, True, **C_SETTINGS)
+        kn_lazy = _solves(lambda: _replay(lazy, slalom_steps, 2))
+    in_solves = sum(k.registrations for k in _kernels(lazy))
+    print(f"{len(before)} plans registered by prepare; the lazy controller registered "
+          f"{in_solves} inside its solves")
+    assert len(before) > 10 and set(before) == {1} and after == before
+    assert in_solves > 0  # (the counter sees a registration inside a solve)
+    _compare(kn_lazy, kn_ready)
+
+
+def test_gcmpc_prepare_registers_the_plan(lib):
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 9, 3, 1)
+    d = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o).design
+    so = {"daqp": {"library": lib, "kernel": True}}
+    ready = GCMPC.from_design(d, backend="daqp", solver_options=so)
+    lazy = GCMPC.from_design(d, backend="daqp", solver_options=so)
+    k, kl = ready.backend_of("daqp").kernel, lazy.backend_of("daqp").kernel
+    ready.prepare()
+    assert k.registrations == 1 and k.plan and kl.registrations == 0
+    rng = np.random.default_rng(SEED + 9)
+    for _ in range(5):
+        x0 = rng.uniform(-0.2, 0.2, 3)
+        a, b = ready.solve(x0), lazy.solve(x0)
+        assert a.u.tobytes() == b.u.tobytes() and a.status == b.status
+    assert k.registrations == 1 and kl.registrations == 1  # lazy: inside a solve
+    ready.prepare()  # again: nothing new
+    assert k.registrations == 1

@@ -670,6 +670,7 @@ class QpKernel:
         self.io_out: list[int] = []  # the last solve's io, as Python ints
         self.sc_out: list[float] = []  # and its sc, as Python floats
         self._keep: list = []
+        self.registrations = 0  # plans registered (GCMPC.prepare registers one before a run)
 
     def register(self, mpc, b: DaqpBackend) -> None:  # type: ignore[no-untyped-def]
         """Register ``b``'s design (of the GCMPC ``mpc``; its model set up, its input map
@@ -726,6 +727,7 @@ class QpKernel:
         self.solve = lib.qk_solve
         self._keep = [keep, iv, dv, model]  # alive as long as the plan
         self.blas = gemv is not None
+        self.registrations += 1
 
     def close(self) -> None:
         if self.plan:

@@ -292,7 +292,9 @@ class GCMPC:
     def prepare(self, backup: bool = True) -> None:
         """Set up now everything a solve would otherwise set up on its first use, so that no
         solve pays for it: the primary backend's solver where it defers that (DAQP: the
-        workspace and its factorization), its formulation's per-step input map (built for the
+        workspace and its factorization; with the option ``kernel``, the kernel's plan of this
+        design's arrays, :meth:`.backend_daqp.QpKernel.register`, ~55 us, otherwise registered
+        inside the first kernel solve), its formulation's per-step input map (built for the
         bounds' length, :meth:`Formulation.update`) and, with ``backup``, the same for the
         backup backend (otherwise on its first use, ~10 ms for Clarabel). The solves that
         follow are the same; :attr:`ready` / :attr:`prepared` say what is set up."""
@@ -307,6 +309,9 @@ class GCMPC:
                 b.prepare()
             if b.form.n_o != no:
                 b.form._input_map(no)
+            k = getattr(b, "kernel", None)  # DAQP's compiled path: its plan registered now
+            if k is not None and b.model is not None and k.Z is not b.form.Z:
+                k.register(self, b)
         self._ready = True
         self._backup_ready = self._backup_ready or backup or st.backup in (None, st.backend)
 
