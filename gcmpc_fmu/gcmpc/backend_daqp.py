@@ -573,47 +573,64 @@ class DaqpBackend:
             flags = 0
         else:
             k.z_u[...] = up
-            flags = QK_HAS_U
+            flags = 1  # QK_HAS_U
         if dm is None:
             k.z_d[...] = 0.0
         else:
             k.z_d[...] = dm
-            flags |= QK_HAS_DM
-        if lim is not None:
-            flags |= QK_SCREEN_CHECK
-        start, restart = self._start, self._restart
-        if start is not None or restart:
-            sx = self._start_x
-            k.start[...] = self.sense if start is None else start
-            flags |= QK_SENSE
-            if sx is not None and start is not None:  # (a hand-over with its x)
-                k.start_x[...] = sx
-                flags |= QK_EPIGRAPH
-                if self._screens:
-                    flags |= QK_REF | QK_REF_STARTX
-        elif self._screens and self._x_last is not None:
+            flags |= 2  # QK_HAS_DM
+        start = self._start
+        if start is not None or self._restart:
+            return self._kernel_from_start(k, flags, lim)
+        if self._x_last is not None and self._screens:
             if self._x_last is k.x_out:  # the kernel's last x: its product is kept
-                flags |= QK_REF_LAST
+                flags |= 128  # QK_REF_LAST
             else:
                 k.ref[...] = self._x_last
-                flags |= QK_REF
-        code = k.solve(k.plan, flags, 0.0 if lim is None else lim)
+                flags |= 16  # QK_REF
+        if lim is None:
+            code = k.call(k.cplan, flags, k.c_zero)
+        else:
+            code = k.call(k.cplan, flags | 64, k.c_lim(lim))  # QK_SCREEN_CHECK
+        if code == 1 or code == 2:  # QK_NOT_FINITE, QK_SCREENED: nothing else changed
+            return code
+        self._warm = True  # (from DAQP's own working set)
+        return self._kernel_result(k, code)
+
+    def _kernel_from_start(self, k: QpKernel, flags: int, lim: float | None) -> int:
+        """:meth:`kernel_solve` from a working set (the handed-over one, with its epigraph rows
+        at the handed-over x, or the base one after a set-up, reset or cold restart)."""
+        start, sx = self._start, self._start_x
+        k.start[...] = self.sense if start is None else start
+        flags |= QK_SENSE
+        if sx is not None and start is not None:  # (a hand-over with its x)
+            k.start_x[...] = sx
+            flags |= QK_EPIGRAPH
+            if self._screens:
+                flags |= QK_REF | QK_REF_STARTX
+        if lim is not None:
+            flags |= QK_SCREEN_CHECK
+        code = k.call(k.cplan, flags, k.c_zero if lim is None else k.c_lim(lim))
         if code in (QK_NOT_FINITE, QK_SCREENED):
             return code
-        self._warm = start is not None or not restart
-        if flags & QK_SENSE:
-            self._start = self._start_x = None
-            self._restart = False
+        self._warm = start is not None
+        self._start = self._start_x = None
+        self._restart = False
+        return self._kernel_result(k, code)
+
+    def _kernel_result(self, k: QpKernel, code: int) -> int:
+        """The backend's state after the kernel's solve (that of :meth:`solve`)."""
         io = k.io_out = k.io.tolist()
         flag = self._flag = io[0]
         if flag == 1 or flag == 2:
-            x = k.x_out = k.x.copy()
-            self._lam, self._x_last = k.lam, x
+            self._x_last = k.x_out = k.x.copy()
+            self._lam = k.lam
         else:
             k.x_out = self._lam = self._x_last = None
         sc = k.sc_out = k.sc.tolist()
         self.solver_time = sc[4]
-        self.screened, self.screen_solves = io[2], io[3]
+        self.screened = io[2]
+        self.screen_solves = io[3]
         return code
 
     def kernel_failure(self) -> PathResult:
@@ -725,9 +742,24 @@ class QpKernel:
         self.nv, self.nvt = cd.nv, cd.nv + cd.nt  # (the Solution's views of x)
         self.soft, self.plan_slack = bool(form.soft), form.nsd == 2
         self.solve = lib.qk_solve
+        # the per-solve call: qk_solve without argtypes (their conversions cost ~0.15 us a
+        # call), its plan a c_void_p and its double a c_double made once (the same call)
+        call = lib["qk_solve"]  # (a function object of its own: no argtypes)
+        call.restype = ct.c_int
+        self.call, self.cplan, self.c_zero = call, ct.c_void_p(h), ct.c_double(0.0)
+        self._c_lims: dict[float, object] = {}
         self._keep = [keep, iv, dv, model]  # alive as long as the plan
         self.blas = gemv is not None
         self.registrations += 1
+
+    def c_lim(self, lim: float):  # type: ignore[no-untyped-def]
+        """``lim`` as a c_double (made once per value: GCMPCSettings.screen)."""
+        c = self._c_lims.get(lim)
+        if c is None:
+            import ctypes as ct
+
+            c = self._c_lims[lim] = ct.c_double(lim)
+        return c
 
     def close(self) -> None:
         if self.plan:

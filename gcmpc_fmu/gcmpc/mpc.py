@@ -45,6 +45,7 @@ _LIMIT_REASON = {"iteration limit": "iteration-limit", "time limit": "time-limit
 _PYTHON_PATH = object()  # _solve_kernel: the solve takes the Python path
 _DAQP_INFO = {1: "daqp exitflag 1", 2: "daqp exitflag 2"}  # (the kernel's Solution.info)
 _F64 = np.dtype(np.float64)
+_ND, _INF = np.ndarray, math.inf
 
 
 class Solution:
@@ -244,6 +245,8 @@ class GCMPC:
         self._has_extra = cd.o_extra.size > 0
         self._m = m
         self._x_shape, self._u_shape = (n,), (m,)  # (the input checks' shapes)
+        self._o_shape, self._m1 = d.o.shape, m == 1
+        self._kfast: tuple[Any, str] | None = None  # (primary backend, its name): its kernel
         self._ready = self._backup_ready = False  # prepare(): the primary / the backup set up
         self.backend_of(st.backend)  # the backup is set up on first use, or by prepare()
 
@@ -269,6 +272,7 @@ class GCMPC:
         st = self.__dict__.copy()
         st["_backends"] = {}  # solver handles are not picklable; rebuilt on first use
         st["_ready"] = st["_backup_ready"] = False
+        st["_kfast"] = None
         return st
 
     def backend_of(self, name: str) -> Any:
@@ -312,8 +316,16 @@ class GCMPC:
             k = getattr(b, "kernel", None)  # DAQP's compiled path: its plan registered now
             if k is not None and b.model is not None and k.Z is not b.form.Z:
                 k.register(self, b)
+                self._kernel_registered(b)
         self._ready = True
         self._backup_ready = self._backup_ready or backup or st.backup in (None, st.backend)
+
+    def _kernel_registered(self, b: Any) -> None:
+        """After ``b``'s kernel plan is registered: if ``b`` is the primary backend,
+        :meth:`_solve_on` finds it without looking it up (``_kfast``)."""
+        name = self.settings.backend
+        if self._backends.get(name) is b:
+            self._kfast = (b, name)
 
     @property
     def ready(self) -> bool:
@@ -646,27 +658,35 @@ class GCMPC:
         fallback is saturated to the rate interval too where that is compatible with the input
         rows). Numerical trouble never raises: it yields status "fallback"."""
         t0 = time.perf_counter()
-        pname = backend or self.settings.backend
-        b = self._backends.get(pname)
-        kern = getattr(b, "kernel", None)  # DAQP's compiled path (option "kernel")
-        if kern is not None and b.model is not None:
+        kf = self._kfast
+        if kf is not None and backend is None:  # the primary's kernel, its plan registered
+            b, pname = kf
+            kern = True
+        else:
+            pname = backend or self.settings.backend
+            b = self._backends.get(pname)
+            kern = getattr(b, "kernel", None) is not None and b.model is not None
+        if kern:
             # the inputs as _inputs(finite=False) takes them, for float arrays of the right
-            # shapes (anything else: _inputs, with its conversions and errors)
-            if (type(x0) is np.ndarray and x0.dtype == _F64 and x0.shape == self._x_shape
-                    and (o is None or (type(o) is np.ndarray and o.dtype == _F64
-                                       and o.shape == self.design.o.shape))
-                    and (u_prev is None or (type(u_prev) is np.ndarray
-                                            and u_prev.dtype == _F64
+            # shapes (anything else, a float64 of another dtype object included: _inputs, with
+            # its conversions and errors)
+            if (type(x0) is _ND and x0.dtype is _F64 and x0.shape == self._x_shape
+                    and (o is None or (type(o) is _ND and o.dtype is _F64
+                                       and o.shape == self._o_shape))
+                    and (u_prev is None or (type(u_prev) is _ND and u_prev.dtype is _F64
                                             and u_prev.shape == self._u_shape))):
                 x, up = x0, u_prev
                 om = self.design.o if o is None else o
                 if du_max is None:
                     dm = None
-                elif (type(du_max) is np.ndarray and du_max.dtype == _F64
+                elif (type(du_max) is _ND and du_max.dtype is _F64
                       and du_max.shape == self._u_shape):
-                    lo = du_max.item(0) if self._m == 1 else float(du_max.min())
-                    dm = du_max if lo < math.inf else None  # (inf: no bound)
-                    if not lo >= 0 or (dm is not None and up is None):
+                    lo = du_max.item(0) if self._m1 else float(du_max.min())
+                    if 0.0 <= lo < _INF and up is not None:
+                        dm = du_max
+                    elif lo == _INF:
+                        dm = None  # (inf: no bound)
+                    else:  # NaN, negative, a bound without u_prev: _inputs' errors
                         x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
                 else:
                     x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
@@ -714,20 +734,19 @@ class GCMPC:
         info strings and Solution fields; ``_PYTHON_PATH`` when the input vector is not finite
         (or the input map is not built yet): the caller's path then solves."""
         form, k = b.form, b.kernel
-        if k.Z is not form.Z:  # the plan of this design's arrays, registered once
+        if k.Z is not form.Z:  # the plan of this design's arrays (prepare registers it)
             if form.n_o != self.design.o.size + self.cd.o_extra.size:
                 return _PYTHON_PATH  # (the first update builds the input map)
             k.register(self, b)
+            self._kernel_registered(b)
         try:
             code = b.kernel_solve(x, om, up, dm, self.settings.screen if screen else None)
         except Exception as exc:  # never propagate numerical trouble (as _solve_on)
             return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,
                                   dm, "solver-failed")
-        if code == QK_NOT_FINITE:
-            return _PYTHON_PATH
-        form.x0 = x  # (update_loaded's state)
-        form.du_on = up is not None and dm is not None
         if code == QK_OK:  # _finish's Solution from the kernel's numbers
+            form.x0 = x  # (update_loaded's state)
+            form.du_on = up is not None and dm is not None
             io, sc, xs = k.io_out, k.sc_out, k.x_out
             soft = io[4]
             return Solution(self, x, k.u.copy(), "soft" if soft else "optimal", sc[3],
@@ -735,10 +754,13 @@ class GCMPC:
                             k.s.copy() if k.soft else None, xs[k.nv:k.nvt],
                             solve_time=time.perf_counter() - t0, iterations=io[1], path=pname,
                             info=_DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
-                            du_slack=sc[1] if dm is not None else 0.0,
-                            solver_time=b.solver_time,
+                            du_slack=sc[1] if dm is not None else 0.0, solver_time=sc[4],
                             extra={"plan_slack": sc[5]} if k.plan_slack else None,
                             w=xs[:k.nv])
+        if code == QK_NOT_FINITE:
+            return _PYTHON_PATH
+        form.x0 = x  # (update_loaded's state)
+        form.du_on = up is not None and dm is not None
         if code == QK_SCREENED:
             return None
         st = b.solver_time
