@@ -595,7 +595,19 @@ class DaqpBackend:
         if code == 1 or code == 2:  # QK_NOT_FINITE, QK_SCREENED: nothing else changed
             return code
         self._warm = True  # (from DAQP's own working set)
-        return self._kernel_result(k, code)
+        # (_kernel_result, inlined)
+        io = k.io_out = k.io.tolist()
+        flag = self._flag = io[0]
+        if flag == 1 or flag == 2:
+            self._x_last = k.x_out = k.x.copy()
+            self._lam = k.lam
+        else:
+            k.x_out = self._lam = self._x_last = None
+        sc = k.sc_out = k.sc.tolist()
+        self.solver_time = sc[4]
+        self.screened = io[2]
+        self.screen_solves = io[3]
+        return code
 
     def _kernel_from_start(self, k: QpKernel, flags: int, lim: float | None) -> int:
         """:meth:`kernel_solve` from a working set (the handed-over one, with its epigraph rows
@@ -699,8 +711,10 @@ class QpKernel:
         n, m, no = cd.n, cd.m, form.n_o
         nx, mt = b.A.shape[1], b.sense.size
         nod = mpc.design.o.size
-        out = {"x": np.zeros(nx), "lam": np.zeros(mt), "phi": np.zeros(cd.N),
-               "s": np.zeros(form.nrows), "u": np.zeros(m),
+        # u, phi and the slacks in one block (one copy per solve: _KernelSolution's views)
+        ups = np.zeros(m + cd.N + form.nrows)
+        out = {"x": np.zeros(nx), "lam": np.zeros(mt), "phi": ups[m:m + cd.N],
+               "s": ups[m + cd.N:], "u": ups[:m],
                "start": np.zeros(mt, dtype=np.int32), "start_x": np.zeros(nx),
                "ref": np.zeros(nx), "sc": np.zeros(8), "io": np.zeros(8, dtype=np.int32)}
         z = form._z
@@ -740,6 +754,7 @@ class QpKernel:
         self.z_u, self.z_d = z[n + no:n + no + m], z[n + no + m:n + no + 2 * m]
         z[n + nod:n + no] = cd.o_extra  # (constant; what load writes there)
         self.nv, self.nvt = cd.nv, cd.nv + cd.nt  # (the Solution's views of x)
+        self.ups, self.m, self.mN = ups, m, m + cd.N  # (and of the block's copy)
         self.soft, self.plan_slack = bool(form.soft), form.nsd == 2
         self.solve = lib.qk_solve
         # the per-solve call: qk_solve without argtypes (their conversions cost ~0.15 us a

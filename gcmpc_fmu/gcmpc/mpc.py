@@ -147,6 +147,68 @@ class Solution:
                 f"slack={self.slack:.3g}, path={self.path!r}, reason={self.reason!r})")
 
 
+class _KernelSolution(Solution):
+    """A :class:`Solution` of the DAQP kernel (:meth:`GCMPC._solve_kernel`): ``u`` a view of
+    one copy of the kernel's [u; phi; s] (``ups``), ``phi`` and the soft rows' slacks views of
+    that copy and t / w views of the solver's variables ``xs``, made on first access (the
+    Python path's values; no step of the controller reads them)."""
+
+    def __init__(self, mpc: GCMPC, x0: np.ndarray, u: np.ndarray, status: str,
+                 cost_bound: float, slack: float, solve_time: float, iterations: int, path: str,
+                 info: str, du_slack: float, solver_time: float, extra: dict,
+                 ups: np.ndarray, xs: np.ndarray, k: Any) -> None:
+        self.u, self.status, self.cost_bound, self.slack = u, status, cost_bound, slack
+        self.solve_time, self.solver_time, self.iterations = solve_time, solver_time, iterations
+        self.path, self.info, self.reason, self.du_slack = path, info, "", du_slack
+        self.extra, self._v = extra, None
+        self._mpc, self._x0, self._pred = mpc, x0, None
+        self._ups, self._xs, self._k = ups, xs, k
+
+    def _view(self, name: str) -> np.ndarray | None:
+        d = self.__dict__
+        if name not in d:  # (made once: the same object on every access)
+            k, ups, xs = self._k, self._ups, self._xs
+            if name == "_phi":
+                d[name] = ups[k.m:k.mN]
+            elif name == "_s_":
+                d[name] = ups[k.mN:] if k.soft else None
+            else:
+                d[name] = xs[k.nv:k.nvt] if name == "_t_" else xs[:k.nv]
+        return d[name]
+
+    @property  # type: ignore[override]
+    def phi(self) -> np.ndarray:
+        return self._view("_phi")
+
+    @phi.setter
+    def phi(self, value: np.ndarray) -> None:
+        self.__dict__["_phi"] = value
+
+    @property  # type: ignore[override]
+    def _s(self) -> np.ndarray | None:
+        return self._view("_s_")
+
+    @_s.setter
+    def _s(self, value: np.ndarray | None) -> None:
+        self.__dict__["_s_"] = value
+
+    @property  # type: ignore[override]
+    def _t(self) -> np.ndarray | None:
+        return self._view("_t_")
+
+    @_t.setter
+    def _t(self, value: np.ndarray | None) -> None:
+        self.__dict__["_t_"] = value
+
+    @property  # type: ignore[override]
+    def _w(self) -> np.ndarray | None:
+        return self._view("_w_")
+
+    @_w.setter
+    def _w(self, value: np.ndarray | None) -> None:
+        self.__dict__["_w_"] = value
+
+
 class GCMPC:
     """Guaranteed-cost robust MPC for an :class:`UncertainSystem`.
 
@@ -246,6 +308,7 @@ class GCMPC:
         self._m = m
         self._x_shape, self._u_shape = (n,), (m,)  # (the input checks' shapes)
         self._o_shape, self._m1 = d.o.shape, m == 1
+        self._shapes = ((n,), d.o.shape, (m,), (m,))  # (x0, o, u_prev, du_max)
         self._kfast: tuple[Any, str] | None = None  # (primary backend, its name): its kernel
         self._ready = self._backup_ready = False  # prepare(): the primary / the backup set up
         self.backend_of(st.backend)  # the backup is set up on first use, or by prepare()
@@ -667,31 +730,13 @@ class GCMPC:
             b = self._backends.get(pname)
             kern = getattr(b, "kernel", None) is not None and b.model is not None
         if kern:
-            # the inputs as _inputs(finite=False) takes them, for float arrays of the right
-            # shapes (anything else, a float64 of another dtype object included: _inputs, with
-            # its conversions and errors)
-            if (type(x0) is _ND and x0.dtype is _F64 and x0.shape == self._x_shape
-                    and (o is None or (type(o) is _ND and o.dtype is _F64
-                                       and o.shape == self._o_shape))
-                    and (u_prev is None or (type(u_prev) is _ND and u_prev.dtype is _F64
-                                            and u_prev.shape == self._u_shape))):
-                x, up = x0, u_prev
-                om = self.design.o if o is None else o
-                if du_max is None:
-                    dm = None
-                elif (type(du_max) is _ND and du_max.dtype is _F64
-                      and du_max.shape == self._u_shape):
-                    lo = du_max.item(0) if self._m1 else float(du_max.min())
-                    if 0.0 <= lo < _INF and up is not None:
-                        dm = du_max
-                    elif lo == _INF:
-                        dm = None  # (inf: no bound)
-                    else:  # NaN, negative, a bound without u_prev: _inputs' errors
-                        x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
-                else:
-                    x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+            if (type(x0) is type(o) is type(u_prev) is type(du_max) is _ND
+                    and x0.dtype is o.dtype is u_prev.dtype is du_max.dtype is _F64
+                    and (x0.shape, o.shape, u_prev.shape, du_max.shape) == self._shapes
+                    and 0.0 <= (du_max.item(0) if self._m1 else float(du_max.min())) < _INF):
+                x, om, up, dm = x0, o, u_prev, du_max  # (the DAS step's call: all given)
             else:
-                x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+                x, om, up, dm = self._kernel_inputs(x0, o, u_prev, du_max)
             sol = self._solve_kernel(b, x, om, up, dm, screen, t0, pname)
             if sol is not _PYTHON_PATH:
                 return sol
@@ -727,6 +772,29 @@ class GCMPC:
                                   _LIMIT_REASON.get(res.limit, "solver-failed"), st)
         return self._finish(x, om, up, res, t0, pname, dm, form, st)
 
+    def _kernel_inputs(self, x0: object, o: object | None, u_prev: object | None,
+                       du_max: object | None) -> tuple:
+        """The inputs as ``_inputs(finite=False)`` takes them: float arrays of the right shapes
+        as they are, anything else (a float64 of another dtype object included) by ``_inputs``,
+        with its conversions and errors."""
+        if (type(x0) is _ND and x0.dtype is _F64 and x0.shape == self._x_shape
+                and (o is None or (type(o) is _ND and o.dtype is _F64
+                                   and o.shape == self._o_shape))
+                and (u_prev is None or (type(u_prev) is _ND and u_prev.dtype is _F64
+                                        and u_prev.shape == self._u_shape))):
+            om = self.design.o if o is None else o
+            if du_max is None:
+                return x0, om, u_prev, None
+            if (type(du_max) is _ND and du_max.dtype is _F64
+                    and du_max.shape == self._u_shape):
+                lo = du_max.item(0) if self._m1 else float(du_max.min())
+                if 0.0 <= lo < _INF and u_prev is not None:
+                    return x0, om, u_prev, du_max
+                if lo == _INF:
+                    return x0, om, u_prev, None  # (inf: no bound)
+                # NaN, negative, a bound without u_prev: _inputs' errors
+        return self._inputs(x0, o, u_prev, du_max, finite=False)
+
     def _solve_kernel(self, b: Any, x: np.ndarray, om: np.ndarray, up: np.ndarray | None,
                       dm: np.ndarray | None, screen: bool, t0: float, pname: str) -> Any:
         """:meth:`_solve_on`'s update, solve and :meth:`_finish` by the DAQP backend's kernel
@@ -749,14 +817,12 @@ class GCMPC:
             form.du_on = up is not None and dm is not None
             io, sc, xs = k.io_out, k.sc_out, k.x_out
             soft = io[4]
-            return Solution(self, x, k.u.copy(), "soft" if soft else "optimal", sc[3],
-                            sc[2] if soft else 0.0, None, k.phi.copy(),
-                            k.s.copy() if k.soft else None, xs[k.nv:k.nvt],
-                            solve_time=time.perf_counter() - t0, iterations=io[1], path=pname,
-                            info=_DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
-                            du_slack=sc[1] if dm is not None else 0.0, solver_time=sc[4],
-                            extra={"plan_slack": sc[5]} if k.plan_slack else None,
-                            w=xs[:k.nv])
+            ups = k.ups.copy()  # [u; phi; s]: u a view now, phi, s, t, w on first access
+            return _KernelSolution(self, x, ups[:k.m], "soft" if soft else "optimal", sc[3],
+                                   sc[2] if soft else 0.0, time.perf_counter() - t0, io[1],
+                                   pname, _DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
+                                   sc[1] if dm is not None else 0.0, sc[4],
+                                   {"plan_slack": sc[5]} if k.plan_slack else {}, ups, xs, k)
         if code == QK_NOT_FINITE:
             return _PYTHON_PATH
         form.x0 = x  # (update_loaded's state)
