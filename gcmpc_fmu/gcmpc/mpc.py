@@ -721,27 +721,39 @@ class GCMPC:
         fallback is saturated to the rate interval too where that is compatible with the input
         rows). Numerical trouble never raises: it yields status "fallback"."""
         t0 = time.perf_counter()
-        kf = self._kfast
-        if kf is not None and backend is None:  # the primary's kernel, its plan registered
+        kf = self._kfast  # (the primary backend with its kernel's plan registered)
+        if (kf is not None and backend is None
+                and type(x0) is type(o) is type(u_prev) is type(du_max) is _ND
+                and x0.dtype is o.dtype is u_prev.dtype is du_max.dtype is _F64
+                and (x0.shape, o.shape, u_prev.shape, du_max.shape) == self._shapes
+                and 0.0 <= (du_max.item(0) if self._m1 else float(du_max.min())) < _INF):
+            # the DAS step's call on the primary's kernel: every input given, a float array of
+            # its shape, a finite rate bound >= 0 (_solve_kernel without its look-ups)
             b, pname = kf
-            kern = True
-        else:
-            pname = backend or self.settings.backend
-            b = self._backends.get(pname)
-            kern = getattr(b, "kernel", None) is not None and b.model is not None
-        if kern:
-            if (type(x0) is type(o) is type(u_prev) is type(du_max) is _ND
-                    and x0.dtype is o.dtype is u_prev.dtype is du_max.dtype is _F64
-                    and (x0.shape, o.shape, u_prev.shape, du_max.shape) == self._shapes
-                    and 0.0 <= (du_max.item(0) if self._m1 else float(du_max.min())) < _INF):
-                x, om, up, dm = x0, o, u_prev, du_max  # (the DAS step's call: all given)
-            else:
-                x, om, up, dm = self._kernel_inputs(x0, o, u_prev, du_max)
-            sol = self._solve_kernel(b, x, om, up, dm, screen, t0, pname)
+            x, om, up, dm = x0, o, u_prev, du_max
+            try:
+                code = b.kernel_solve(x, om, up, dm, self.settings.screen if screen else None)
+            except Exception as exc:  # never propagate numerical trouble (as below)
+                return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0,
+                                      pname, dm, "solver-failed")
+            if code == QK_OK:
+                form = b.form
+                form.x0 = x  # (update_loaded's state)
+                form.du_on = True
+                return self._kernel_solution(b.kernel, x, True, t0, pname)
+            sol = self._kernel_answer(b, code, x, om, up, dm, t0, pname)
             if sol is not _PYTHON_PATH:
                 return sol
         else:
-            x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+            pname = backend or self.settings.backend
+            b = self._backends.get(pname)
+            if getattr(b, "kernel", None) is not None and b.model is not None:
+                x, om, up, dm = self._kernel_inputs(x0, o, u_prev, du_max)
+                sol = self._solve_kernel(b, x, om, up, dm, screen, t0, pname)
+                if sol is not _PYTHON_PATH:
+                    return sol
+            else:
+                x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
         b = self.backend_of(pname)
         form = b.form
         o_ext = np.concatenate([om, self.cd.o_extra]) if self._has_extra else om
@@ -812,19 +824,32 @@ class GCMPC:
         except Exception as exc:  # never propagate numerical trouble (as _solve_on)
             return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,
                                   dm, "solver-failed")
-        if code == QK_OK:  # _finish's Solution from the kernel's numbers
+        if code == QK_OK:
             form.x0 = x  # (update_loaded's state)
             form.du_on = up is not None and dm is not None
-            io, sc, xs = k.io_out, k.sc_out, k.x_out
-            soft = io[4]
-            ups = k.ups.copy()  # [u; phi; s]: u a view now, phi, s, t, w on first access
-            return _KernelSolution(self, x, ups[:k.m], "soft" if soft else "optimal", sc[3],
-                                   sc[2] if soft else 0.0, time.perf_counter() - t0, io[1],
-                                   pname, _DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
-                                   sc[1] if dm is not None else 0.0, sc[4],
-                                   {"plan_slack": sc[5]} if k.plan_slack else {}, ups, xs, k)
+            return self._kernel_solution(k, x, dm is not None, t0, pname)
+        return self._kernel_answer(b, code, x, om, up, dm, t0, pname)
+
+    def _kernel_solution(self, k: Any, x: np.ndarray, rate: bool, t0: float,
+                         pname: str) -> Solution:
+        """_finish's Solution from the kernel's numbers (QK_OK; ``rate``: du_max given)."""
+        io, sc = k.io_out, k.sc_out
+        soft = io[4]
+        ups = k.ups.copy()  # [u; phi; s]: u a view now, phi, s, t, w on first access
+        return _KernelSolution(self, x, ups[:k.m], "soft" if soft else "optimal", sc[3],
+                               sc[2] if soft else 0.0, time.perf_counter() - t0, io[1], pname,
+                               _DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
+                               sc[1] if rate else 0.0, sc[4],
+                               {"plan_slack": sc[5]} if k.plan_slack else {}, ups, k.x_out, k)
+
+    def _kernel_answer(self, b: Any, code: int, x: np.ndarray, om: np.ndarray,
+                       up: np.ndarray | None, dm: np.ndarray | None, t0: float,
+                       pname: str) -> Any:
+        """The answer of the kernel's solve whose code is not QK_OK: ``_PYTHON_PATH`` (not
+        finite), None (screened), or the fallback with _finish's reasons."""
         if code == QK_NOT_FINITE:
             return _PYTHON_PATH
+        form, k = b.form, b.kernel
         form.x0 = x  # (update_loaded's state)
         form.du_on = up is not None and dm is not None
         if code == QK_SCREENED:
