@@ -517,3 +517,47 @@ def test_gcmpc_prepare_registers_the_plan(lib):
     assert k.registrations == 1 and kl.registrations == 1  # lazy: inside a solve
     ready.prepare()  # again: nothing new
     assert k.registrations == 1
+
+
+def test_the_kernels_input_checks_after_prepare(lib):
+    """On a prepared kernel (its plan registered: the step's short path): every kind of input
+    the short path does not take (other shapes, dtypes, lists, a missing o, an infinite,
+    negative or NaN rate bound, a bound without u_prev) gives the Python path's error, or its
+    solve, bit for bit."""
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 11, 3, 1)
+    base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
+    a, b = _pair(lib, base.design, soft=True)
+    a.prepare()
+    b.prepare()
+    assert b._kfast is not None
+    x0, up = np.array([0.1, -0.2, 0.05]), np.array([0.1])
+    good = [dict(x0=x0, o=o, u_prev=up, du_max=np.array([0.3])),
+            dict(x0=list(x0), o=list(o), u_prev=[0.1], du_max=0.3),
+            dict(x0=x0.astype(np.float32), o=o, u_prev=up, du_max=np.array([0.3])),
+            dict(x0=x0.reshape(1, 3), o=o, u_prev=up, du_max=np.array([0.3])),
+            dict(x0=x0), dict(x0=x0, u_prev=up), dict(x0=x0, o=o, u_prev=up),
+            dict(x0=x0, o=o, u_prev=up, du_max=np.array([np.inf])),
+            dict(x0=x0, o=o, du_max=np.array([np.inf]))]
+
+    def run(mpc):
+        for kw in good:
+            mpc.solve(**kw)
+
+    _compare(_solves(lambda: run(a)), _solves(lambda: run(b)))
+    bad = [dict(x0=np.zeros(2)), dict(x0=np.zeros(4), o=o, u_prev=up, du_max=np.array([0.3])),
+           dict(x0=x0, o=o[:-1], u_prev=up, du_max=np.array([0.3])),
+           dict(x0=x0, o=o, u_prev=np.zeros(2), du_max=np.array([0.3])),
+           dict(x0=x0, o=o, u_prev=up, du_max=np.zeros(2)),
+           dict(x0=x0, o=o, u_prev=up, du_max=np.array([-0.1])),
+           dict(x0=x0, o=o, u_prev=up, du_max=np.array([np.nan])),
+           dict(x0=x0, o=o, du_max=np.array([0.3])),
+           dict(x0=np.array([np.nan, 0.0, 0.0]), o=o, u_prev=up, du_max=np.array([0.3])),
+           dict(x0=x0, o=o, u_prev=np.array([np.inf]), du_max=np.array([0.3])),
+           dict(x0=x0, o=np.full(o.size, np.nan), u_prev=up, du_max=np.array([0.3]))]
+    for kw in bad:
+        msgs = []
+        for mpc in (a, b):
+            with pytest.raises(GCMPCError) as exc:
+                mpc.solve(**kw)
+            msgs.append(str(exc.value))
+        assert msgs[0] == msgs[1], (kw, msgs)
