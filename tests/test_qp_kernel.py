@@ -561,3 +561,29 @@ def test_the_kernels_input_checks_after_prepare(lib):
                 mpc.solve(**kw)
             msgs.append(str(exc.value))
         assert msgs[0] == msgs[1], (kw, msgs)
+
+
+def test_a_kernel_solution_pickles_and_its_views(lib):
+    """The kernel's Solution (phi, the slacks, t and w made on first access): pickled and
+    loaded, the same fields as the Python path's Solution of the same solve."""
+    import pickle
+
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 12, 3, 1)
+    base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
+    a, b = _pair(lib, base.design, soft=True)
+    b.prepare()
+    x0, up = np.array([0.2, -0.1, 0.05]), np.array([0.1])
+    for _ in range(3):
+        sa = a.solve(x0, o=o, u_prev=up, du_max=np.array([0.2]))
+        sb = b.solve(x0, o=o, u_prev=up, du_max=np.array([0.2]))
+    assert type(sb).__name__ == "_KernelSolution"
+    sc = pickle.loads(pickle.dumps(sb))
+    for s in (sb, sc):
+        for f in ("phi", "_s", "_t", "v", "u", "margins", "slacks", "solver_margins"):
+            x, y = getattr(sa, f), getattr(s, f)
+            assert (x is None and y is None) or (
+                x.tobytes() == y.tobytes() if EXACT else np.allclose(x, y, rtol=1e-9,
+                                                                     atol=1e-12)), f
+        assert (s.status, s.info, s.iterations) == (sa.status, sa.info, sa.iterations)
+        assert s.cost_bound == sa.cost_bound or not EXACT
+    assert sb.phi is sb.phi  # (one view, kept)

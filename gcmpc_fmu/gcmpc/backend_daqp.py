@@ -754,7 +754,8 @@ class QpKernel:
         self.z_u, self.z_d = z[n + no:n + no + m], z[n + no + m:n + no + 2 * m]
         z[n + nod:n + no] = cd.o_extra  # (constant; what load writes there)
         self.nv, self.nvt = cd.nv, cd.nv + cd.nt  # (the Solution's views of x)
-        self.ups, self.m, self.mN = ups, m, m + cd.N  # (and of the block's copy)
+        self.ups, self.m = ups, m  # (and of the block's copy: _KernelSolution's offsets)
+        self.at = (m, m + cd.N, bool(form.soft), cd.nv, cd.nv + cd.nt)
         self.soft, self.plan_slack = bool(form.soft), form.nsd == 2
         self.solve = lib.qk_solve
         # the per-solve call: qk_solve without argtypes (their conversions cost ~0.15 us a

@@ -151,29 +151,30 @@ class _KernelSolution(Solution):
     """A :class:`Solution` of the DAQP kernel (:meth:`GCMPC._solve_kernel`): ``u`` a view of
     one copy of the kernel's [u; phi; s] (``ups``), ``phi`` and the soft rows' slacks views of
     that copy and t / w views of the solver's variables ``xs``, made on first access (the
-    Python path's values; no step of the controller reads them)."""
+    Python path's values; no step of the controller reads them); ``at``: the kernel's
+    offsets (``QpKernel.at``: m, m + N, soft, nv, nv + nt)."""
 
     def __init__(self, mpc: GCMPC, x0: np.ndarray, u: np.ndarray, status: str,
                  cost_bound: float, slack: float, solve_time: float, iterations: int, path: str,
                  info: str, du_slack: float, solver_time: float, extra: dict,
-                 ups: np.ndarray, xs: np.ndarray, k: Any) -> None:
+                 ups: np.ndarray, xs: np.ndarray, at: tuple) -> None:
         self.u, self.status, self.cost_bound, self.slack = u, status, cost_bound, slack
         self.solve_time, self.solver_time, self.iterations = solve_time, solver_time, iterations
         self.path, self.info, self.reason, self.du_slack = path, info, "", du_slack
         self.extra, self._v = extra, None
         self._mpc, self._x0, self._pred = mpc, x0, None
-        self._ups, self._xs, self._k = ups, xs, k
+        self._ups, self._xs, self._at = ups, xs, at
 
     def _view(self, name: str) -> np.ndarray | None:
         d = self.__dict__
         if name not in d:  # (made once: the same object on every access)
-            k, ups, xs = self._k, self._ups, self._xs
+            (m, mN, soft, nv, nvt), ups, xs = self._at, self._ups, self._xs
             if name == "_phi":
-                d[name] = ups[k.m:k.mN]
+                d[name] = ups[m:mN]
             elif name == "_s_":
-                d[name] = ups[k.mN:] if k.soft else None
+                d[name] = ups[mN:] if soft else None
             else:
-                d[name] = xs[k.nv:k.nvt] if name == "_t_" else xs[:k.nv]
+                d[name] = xs[nv:nvt] if name == "_t_" else xs[:nv]
         return d[name]
 
     @property  # type: ignore[override]
@@ -840,7 +841,8 @@ class GCMPC:
                                sc[2] if soft else 0.0, time.perf_counter() - t0, io[1], pname,
                                _DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
                                sc[1] if rate else 0.0, sc[4],
-                               {"plan_slack": sc[5]} if k.plan_slack else {}, ups, k.x_out, k)
+                               {"plan_slack": sc[5]} if k.plan_slack else {}, ups, k.x_out,
+                               k.at)
 
     def _kernel_answer(self, b: Any, code: int, x: np.ndarray, om: np.ndarray,
                        up: np.ndarray | None, dm: np.ndarray | None, t0: float,
