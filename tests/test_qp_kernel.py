@@ -587,3 +587,36 @@ def test_a_kernel_solution_pickles_and_its_views(lib):
         assert (s.status, s.info, s.iterations) == (sa.status, sa.info, sa.iterations)
         assert s.cost_bound == sa.cost_bound or not EXACT
     assert sb.phi is sb.phi  # (one view, kept)
+
+
+def test_the_ctypes_call_where_the_module_is_not_there(lib, monkeypatch):
+    """Where qp_kernel.c was compiled without Python's headers (no module ``_qp_kernel`` in
+    the library) the kernel writes the input vector itself and calls through ctypes: the
+    same solves (random systems with warm starts, resets, rate bounds, an infinite bound)."""
+    from gcmpc_fmu.gcmpc import backend_daqp
+
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 13, 3, 1)
+    base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
+    a, b = _pair(lib, base.design, soft=True)
+    b.prepare()
+    assert b.backend_of("daqp").kernel.py is not None  # (this build has the module)
+    monkeypatch.setattr(backend_daqp, "_kernel_module", lambda path: None)
+    _, c = _pair(lib, base.design, soft=True)
+    c.prepare()
+    assert c.backend_of("daqp").kernel.py is None
+    o_inf = o.copy()
+    o_inf[0] = np.inf
+
+    def run(mpc):
+        rng = np.random.default_rng(SEED + 13)
+        for i in range(60):
+            if i % 20 == 0:
+                mpc.reset()
+            up = np.array([rng.uniform(-0.3, 0.3)])
+            mpc.solve(rng.uniform(-1.0, 1.0, 3), o=o_inf if i % 7 == 0 else o,
+                      u_prev=up if i % 5 else None,
+                      du_max=np.array([0.2]) if i % 5 and i % 3 else None)
+
+    py, kc = _solves(lambda: run(a)), _solves(lambda: run(c))
+    print(_compare(py, kc))
+    _compare(py, _solves(lambda: run(b)))

@@ -31,6 +31,20 @@ KERNEL = "qp_kernel.c"
 HEADER = "daqp_model.h"
 
 
+def _python_include() -> Path | None:
+    """This interpreter's C headers (``Python.h``), where installed: qp_kernel.c is then
+    compiled with its per-solve call as a Python function too (module ``_qp_kernel``, in the
+    same library: :class:`gcmpc_fmu.gcmpc.backend_daqp.QpKernel`; without them, ctypes'
+    call). The library is then for this interpreter's version (its ``pyconfig.h`` is in the
+    build key)."""
+    import sysconfig
+
+    inc = sysconfig.get_paths().get("include")
+    if inc and (Path(inc) / "Python.h").is_file() and (Path(inc) / "pyconfig.h").is_file():
+        return Path(inc)
+    return None
+
+
 def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = None) -> Path:
     """The path of ``libdaqp_model.so`` (compiled on first use; concurrent callers safe as in
     :func:`.clib.cached_library`). ``cache_root``: default ``<schedule cache>/clib``."""
@@ -41,9 +55,12 @@ def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = N
     except RuntimeError as exc:
         raise FmuBuildError(str(exc)) from None
     here = Path(__file__)
+    py_inc = _python_include()
     key = build_fingerprint("daqp_model", [C_DIR / SHIM, C_DIR / KERNEL, C_DIR / HEADER,
                                            *daqp.sources, *daqp.headers, here,
-                                           here.with_name("build.py")], cc)
+                                           here.with_name("build.py"),
+                                           *([py_inc / "pyconfig.h"] if py_inc else [])], cc,
+                            extra=f"python {py_inc}")
     final = root / "daqp_model" / key[:16]
     lib = final / LIB_NAME
     if lib.is_file():
@@ -61,8 +78,9 @@ def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = N
             shutil.copy2(C_DIR / name, src / name)
         jobs = daqp_jobs(cc, daqp.sources, src, obj)
         for name, o in ((SHIM, "shim.o"), (KERNEL, "qp_kernel.o")):
-            jobs.append(([cc, *CFLAGS, f"-I{src}", "-c", str(src / name), "-o", str(obj / o)],
-                         str(obj / o)))
+            py = ["-DQK_PYTHON", f"-I{py_inc}"] if (name == KERNEL and py_inc) else []
+            jobs.append(([cc, *CFLAGS, *py, f"-I{src}", "-c", str(src / name), "-o",
+                          str(obj / o)], str(obj / o)))
         for cmd, _ in jobs:
             p = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if p.returncode != 0:

@@ -166,6 +166,8 @@ class CDaqpModel:
             lib.qk_free.argtypes = [ct.c_void_p]
             lib.qk_solve.argtypes = [ct.c_void_p, ct.c_int, ct.c_double]
             lib.qk_solve.restype = ct.c_int
+            lib.qk_set_nod.argtypes = [ct.c_void_p, ct.c_int]
+            lib.qk_set_nod.restype = ct.c_int
         self._lib, self._h = lib, None
         self._iter, self._fval, self._time = ct.c_int(), ct.c_double(), ct.c_double()
 
@@ -566,32 +568,26 @@ class DaqpBackend:
         QK_NOT_FINITE / QK_SCREENED this backend's state is that of :meth:`solve` after the
         same solve, and the kernel's ``x`` (a new array), ``io`` and ``sc`` hold the answer."""
         k = self.kernel
-        k.z_x[...] = x0
-        k.z_om[...] = om
-        if up is None:
-            k.z_u[...] = 0.0
-            flags = 0
-        else:
-            k.z_u[...] = up
-            flags = 1  # QK_HAS_U
-        if dm is None:
-            k.z_d[...] = 0.0
-        else:
-            k.z_d[...] = dm
-            flags |= 2  # QK_HAS_DM
-        start = self._start
-        if start is not None or self._restart:
-            return self._kernel_from_start(k, flags, lim)
+        py = k.py
+        if py is None:  # ctypes' call: the input vector's parts written here
+            k.z_x[...] = x0
+            k.z_om[...] = om
+            k.z_u[...] = 0.0 if up is None else up
+            k.z_d[...] = 0.0 if dm is None else dm
+        flags = 0  # (QK_HAS_U / QK_HAS_DM: set by the call from up / dm)
+        if self._start is not None or self._restart:
+            return self._kernel_from_start(k, flags, x0, om, up, dm, lim)
         if self._x_last is not None and self._screens:
             if self._x_last is k.x_out:  # the kernel's last x: its product is kept
-                flags |= 128  # QK_REF_LAST
+                flags = 128  # QK_REF_LAST
             else:
                 k.ref[...] = self._x_last
-                flags |= 16  # QK_REF
-        if lim is None:
-            code = k.call(k.cplan, flags, k.c_zero)
+                flags = 16  # QK_REF
+        if py is not None:
+            code = py(k.iplan, flags, 0.0, x0, om, up, dm) if lim is None else \
+                py(k.iplan, flags | 64, lim, x0, om, up, dm)  # QK_SCREEN_CHECK
         else:
-            code = k.call(k.cplan, flags | 64, k.c_lim(lim))  # QK_SCREEN_CHECK
+            code = self._kernel_call(k, flags, up, dm, lim)
         if code == 1 or code == 2:  # QK_NOT_FINITE, QK_SCREENED: nothing else changed
             return code
         self._warm = True  # (from DAQP's own working set)
@@ -609,7 +605,21 @@ class DaqpBackend:
         self.screen_solves = io[3]
         return code
 
-    def _kernel_from_start(self, k: QpKernel, flags: int, lim: float | None) -> int:
+    @staticmethod
+    def _kernel_call(k: QpKernel, flags: int, up: np.ndarray | None, dm: np.ndarray | None,
+                     lim: float | None) -> int:
+        """qk_solve through ctypes (the input vector written)."""
+        if up is not None:
+            flags |= QK_HAS_U
+        if dm is not None:
+            flags |= QK_HAS_DM
+        if lim is None:
+            return k.call(k.cplan, flags, k.c_zero)
+        return k.call(k.cplan, flags | QK_SCREEN_CHECK, k.c_lim(lim))
+
+    def _kernel_from_start(self, k: QpKernel, flags: int, x0: np.ndarray, om: np.ndarray,
+                           up: np.ndarray | None, dm: np.ndarray | None,
+                           lim: float | None) -> int:
         """:meth:`kernel_solve` from a working set (the handed-over one, with its epigraph rows
         at the handed-over x, or the base one after a set-up, reset or cold restart)."""
         start, sx = self._start, self._start_x
@@ -620,9 +630,11 @@ class DaqpBackend:
             flags |= QK_EPIGRAPH
             if self._screens:
                 flags |= QK_REF | QK_REF_STARTX
-        if lim is not None:
-            flags |= QK_SCREEN_CHECK
-        code = k.call(k.cplan, flags, k.c_zero if lim is None else k.c_lim(lim))
+        if k.py is not None:
+            code = k.py(k.iplan, flags if lim is None else flags | QK_SCREEN_CHECK,
+                        0.0 if lim is None else lim, x0, om, up, dm)
+        else:
+            code = self._kernel_call(k, flags, up, dm, lim)
         if code in (QK_NOT_FINITE, QK_SCREENED):
             return code
         self._warm = start is not None
@@ -685,6 +697,24 @@ def numpy_blas() -> tuple[int | None, int | None]:
         return (ctypes.cast(gemv, ctypes.c_void_p).value,
                 ctypes.cast(dot, ctypes.c_void_p).value)
     return None, None
+
+
+@functools.cache
+def _kernel_module(path: str):  # type: ignore[no-untyped-def]
+    """``solve`` of the module ``_qp_kernel`` in the library ``path`` (qp_kernel.c compiled
+    with QK_PYTHON: ``fmu_build.controller.daqp_c``), or None where it is not there."""
+    import importlib.machinery
+    import importlib.util
+
+    try:
+        loader = importlib.machinery.ExtensionFileLoader("_qp_kernel", path)
+        spec = importlib.util.spec_from_file_location("_qp_kernel", path, loader=loader)
+        assert spec is not None
+        mod = importlib.util.module_from_spec(spec)
+        loader.exec_module(mod)
+    except (ImportError, OSError, AssertionError):
+        return None
+    return mod.solve
 
 
 class QpKernel:
@@ -764,6 +794,12 @@ class QpKernel:
         call.restype = ct.c_int
         self.call, self.cplan, self.c_zero = call, ct.c_void_p(h), ct.c_double(0.0)
         self._c_lims: dict[float, object] = {}
+        # the call with the input vector's writes, as a Python function of the same library
+        # (where it was compiled with Python's headers), else ctypes' call after four writes
+        if lib.qk_set_nod(h, nod) != 0:
+            raise ValueError("kernel plan refused by the C library: o's size")
+        self.py = _kernel_module(lib._name)
+        self.iplan = int(h)
         self._keep = [keep, iv, dv, model]  # alive as long as the plan
         self.blas = gemv is not None
         self.registrations += 1

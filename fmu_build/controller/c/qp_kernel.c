@@ -16,6 +16,10 @@
  * same IEEE operation in the same order (NaN handling as numpy's / Python's). Python keeps
  * what is not numeric (the statuses, the reasons, the Solution, the fallbacks).
  */
+#ifdef QK_PYTHON /* (Python's header first, as it asks: the module at the end) */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#endif
 #if defined(QK_PROFILE) && !defined(_POSIX_C_SOURCE)
 #define _POSIX_C_SOURCE 200809L /* clock_gettime */
 #endif
@@ -78,6 +82,7 @@ typedef struct {
     qk_gemv_fn gemv;
     qk_dot_fn dot;
     int n, m, N, q, nv, nt, nx, nsd, nrows, nsig, ndu, n_o, soft, screens, keep;
+    int n_od; /* o's part of the input vector (the design's rows; qk_set_nod), <= n_o */
     int nb, nz, npost, mt, na;
     double feas_tol, du_weight, o_clip, screen_slack, primal_tol, time_floor, tn0;
     const double *Zm, *Post, *mc, *P0, *A, *rs, *tn;
@@ -207,6 +212,7 @@ DM_API qk_plan *qk_new(dm_model *dm, const int *iv, int niv, const double *dv, i
     P->nt = iv[IV_NT]; P->nx = iv[IV_NX]; P->nsd = iv[IV_NSD]; P->nrows = iv[IV_NROWS];
     P->nsig = iv[IV_NSIG]; P->ndu = iv[IV_NDU]; P->n_o = iv[IV_NO]; P->soft = iv[IV_SOFT];
     P->screens = iv[IV_SCREENS]; P->keep = iv[IV_KEEP];
+    P->n_od = P->n_o;
     P->feas_tol = dv[DV_FEAS_TOL]; P->du_weight = dv[DV_DU_WEIGHT]; P->o_clip = dv[DV_O_CLIP];
     P->screen_slack = dv[DV_SCREEN_SLACK]; P->primal_tol = dv[DV_PRIMAL_TOL];
     P->time_floor = dv[DV_TIME_FLOOR]; P->tn0 = dv[DV_TN0];
@@ -270,6 +276,14 @@ DM_API qk_plan *qk_new(dm_model *dm, const int *iv, int niv, const double *dv, i
         qk_free(P); *err = -100; return NULL;
     }
     return P;
+}
+
+/* o's part of the input vector (the design's rows; the extra rows' bounds after it are
+ * constant): the size _qp_kernel.solve checks o against; 0, or -1 if out of range */
+DM_API int qk_set_nod(qk_plan *P, int n_od) {
+    if (n_od < 0 || n_od > P->n_o) return -1;
+    P->n_od = n_od;
+    return 0;
 }
 
 /* ---- DaqpBackend.solve's parts -------------------------------------------------------- */
@@ -580,3 +594,73 @@ DM_API int qk_solve(qk_plan *P, int flags, double lim) {
     PROF(5);
     return QK_OK;
 }
+
+#ifdef QK_PYTHON
+/* ---- the per-solve call as a Python function (module _qp_kernel) ------------------------
+ * solve(plan, flags, lim, x0, o, u_prev, du_max): the input vector's parts written from the
+ * four arrays (1-D float64, as Python checked them; u_prev / du_max None: zeros, and
+ * QK_HAS_U / QK_HAS_DM not set), then qk_solve (the GIL released, as ctypes does); its code.
+ * What ctypes' call and Python's four slice writes did (daqp_c.py compiles this part where
+ * Python's headers are found; DaqpBackend falls back to them otherwise). */
+/* src (1-D, float64) into dst[0:n] (n: the part's size) */
+static int qk_py_put(PyObject *src, double *dst, Py_ssize_t n) {
+    Py_buffer b;
+    Py_ssize_t i, len, st;
+    if (PyObject_GetBuffer(src, &b, PyBUF_STRIDES | PyBUF_FORMAT) < 0) return -1;
+    len = b.ndim == 1 ? b.shape[0] : -1;
+    if (b.ndim != 1 || b.itemsize != 8 || !b.format || strcmp(b.format, "d") != 0
+        || len != n) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "qp_kernel: an input of another size or type");
+        return -1;
+    }
+    st = b.strides[0];
+    if (st == 8) memcpy(dst, b.buf, sizeof(double) * (size_t)len);
+    else for (i = 0; i < len; i++) dst[i] = *(const double *)((const char *)b.buf + i * st);
+    PyBuffer_Release(&b);
+    return 0;
+}
+
+static PyObject *qk_py_solve(PyObject *self, PyObject *const *a, Py_ssize_t na) {
+    qk_plan *P;
+    int flags, code, i;
+    double lim, *up;
+    (void)self;
+    if (na != 7) {
+        PyErr_SetString(PyExc_TypeError, "solve(plan, flags, lim, x0, o, u_prev, du_max)");
+        return NULL;
+    }
+    P = (qk_plan *)PyLong_AsVoidPtr(a[0]);
+    flags = (int)PyLong_AsLong(a[1]);
+    lim = PyFloat_AsDouble(a[2]);
+    if (PyErr_Occurred() || !P) return NULL;
+    up = P->z + P->n + P->n_o;
+    if (qk_py_put(a[3], P->z, P->n) || qk_py_put(a[4], P->z + P->n, P->n_od)) return NULL;
+    if (a[5] == Py_None) {
+        for (i = 0; i < P->m; i++) up[i] = 0.0;
+    } else {
+        if (qk_py_put(a[5], up, P->m)) return NULL;
+        flags |= QK_HAS_U;
+    }
+    if (a[6] == Py_None) {
+        for (i = 0; i < P->m; i++) up[P->m + i] = 0.0;
+    } else {
+        if (qk_py_put(a[6], up + P->m, P->m)) return NULL;
+        flags |= QK_HAS_DM;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    code = qk_solve(P, flags, lim);
+    Py_END_ALLOW_THREADS
+    return PyLong_FromLong(code);
+}
+
+static PyMethodDef qk_py_methods[] = {
+    {"solve", (PyCFunction)(void (*)(void))qk_py_solve, METH_FASTCALL,
+     "solve(plan, flags, lim, x0, o, u_prev, du_max) -> qk_solve's code"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef qk_py_module = {PyModuleDef_HEAD_INIT, "_qp_kernel", NULL, -1,
+                                          qk_py_methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__qp_kernel(void) { return PyModule_Create(&qk_py_module); }
+#endif
