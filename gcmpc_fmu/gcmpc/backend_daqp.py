@@ -29,8 +29,11 @@ The kernel (option ``kernel: True``, with ``library`` only; not the default): on
 one compiled call per solve (``fmu_build/controller/c/qp_kernel.c``, :class:`QpKernel`) does
 what ``Formulation.update_loaded``, :meth:`DaqpBackend.solve` (the working set to start from,
 the epigraph reduction, the row screening, the solve and its a-posteriori loop) and the numeric
-part of ``GCMPC._finish`` do, over a plan of this design's arrays registered once; Python builds
-the Solution and the fallbacks as before. Its products call the BLAS numpy calls, with numpy's
+part of ``GCMPC._finish`` do, over a plan of this design's arrays registered once (by
+``GCMPC.prepare``, else in the first kernel solve; :attr:`QpKernel.registrations`); Python
+builds the Solution and the fallbacks as before. The call is the library's Python function
+``_qp_kernel.solve`` (which also writes the input vector) where ``qp_kernel.c`` was compiled
+with Python's headers, else ctypes' call after the writes in Python. Its products call the BLAS numpy calls, with numpy's
 arguments, so the floats are the Python path's (``tests/test_qp_kernel.py``). A solve whose
 input vector is not finite, explicit row slacks (``native_soft=False``) and the wheel take the
 Python path.
