@@ -33,10 +33,10 @@ part of ``GCMPC._finish`` do, over a plan of this design's arrays registered onc
 ``GCMPC.prepare``, else in the first kernel solve; :attr:`QpKernel.registrations`); Python
 builds the Solution and the fallbacks as before. The call is the library's Python function
 ``_qp_kernel.solve`` (which also writes the input vector) where ``qp_kernel.c`` was compiled
-with Python's headers, else ctypes' call after the writes in Python. Its products call the BLAS numpy calls, with numpy's
-arguments, so the floats are the Python path's (``tests/test_qp_kernel.py``). A solve whose
-input vector is not finite, explicit row slacks (``native_soft=False``) and the wheel take the
-Python path.
+with Python's headers, else ctypes' call after the writes in Python. Its products call the
+BLAS numpy calls, with numpy's arguments, so the floats are the Python path's
+(``tests/test_qp_kernel.py``). A solve whose input vector is not finite, explicit row slacks
+(``native_soft=False``) and the wheel take the Python path.
 
 Cold restart: a warm start can lead DAQP into cycling (exit flag -2) or the iteration limit on
 a nearly degenerate step that it solves from the empty working set. :meth:`DaqpBackend.cold_restart`
