@@ -473,3 +473,150 @@ def test_the_option(lib):
         "daqp": {"library": lib, "kernel": True, "native_soft": False}})
     assert ex.backend_of("daqp").kernel is None
     assert ex.solve(np.array([0.5, -0.3])).status in ("optimal", "soft")
+
+
+# ------------------------------------------------------------------ prepare
+def _kernels(ctrl) -> list:
+    return [m.backend_of("daqp").kernel for m in ctrl._mpcs.values()]
+
+
+def test_prepare_registers_every_plan_before_the_run(lib, slalom_steps):
+    """``prepare(solvers=True)`` registers each design's kernel plan (``GCMPC.prepare``): no
+    solve of the slalom (twice, from resets) registers one, and the solves are those of a
+    controller that registers each plan inside its design's first kernel solve."""
+    with single_blas_thread():
+        ready = _twin(lib, True, **C_SETTINGS)
+        ready.prepare(solvers=True)
+        before = [k.registrations for k in _kernels(ready)]
+        kn_ready = _solves(lambda: _replay(ready, slalom_steps, 2))
+        after = [k.registrations for k in _kernels(ready)]
+        lazy = _twin(lib, True, **C_SETTINGS)
+        kn_lazy = _solves(lambda: _replay(lazy, slalom_steps, 2))
+    in_solves = sum(k.registrations for k in _kernels(lazy))
+    print(f"{len(before)} plans registered by prepare; the lazy controller registered "
+          f"{in_solves} inside its solves")
+    assert len(before) > 10 and set(before) == {1} and after == before
+    assert in_solves > 0  # (the counter sees a registration inside a solve)
+    _compare(kn_lazy, kn_ready)
+
+
+def test_gcmpc_prepare_registers_the_plan(lib):
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 9, 3, 1)
+    d = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o).design
+    so = {"daqp": {"library": lib, "kernel": True}}
+    ready = GCMPC.from_design(d, backend="daqp", solver_options=so)
+    lazy = GCMPC.from_design(d, backend="daqp", solver_options=so)
+    k, kl = ready.backend_of("daqp").kernel, lazy.backend_of("daqp").kernel
+    ready.prepare()
+    assert k.registrations == 1 and k.plan and kl.registrations == 0
+    rng = np.random.default_rng(SEED + 9)
+    for _ in range(5):
+        x0 = rng.uniform(-0.2, 0.2, 3)
+        a, b = ready.solve(x0), lazy.solve(x0)
+        assert a.u.tobytes() == b.u.tobytes() and a.status == b.status
+    assert k.registrations == 1 and kl.registrations == 1  # lazy: inside a solve
+    ready.prepare()  # again: nothing new
+    assert k.registrations == 1
+
+
+def test_the_kernels_input_checks_after_prepare(lib):
+    """On a prepared kernel (its plan registered: the step's short path): every kind of input
+    the short path does not take (other shapes, dtypes, lists, a missing o, an infinite,
+    negative or NaN rate bound, a bound without u_prev) gives the Python path's error, or its
+    solve, bit for bit."""
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 11, 3, 1)
+    base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
+    a, b = _pair(lib, base.design, soft=True)
+    a.prepare()
+    b.prepare()
+    assert b._kfast is not None
+    x0, up = np.array([0.1, -0.2, 0.05]), np.array([0.1])
+    good = [dict(x0=x0, o=o, u_prev=up, du_max=np.array([0.3])),
+            dict(x0=list(x0), o=list(o), u_prev=[0.1], du_max=0.3),
+            dict(x0=x0.astype(np.float32), o=o, u_prev=up, du_max=np.array([0.3])),
+            dict(x0=x0.reshape(1, 3), o=o, u_prev=up, du_max=np.array([0.3])),
+            dict(x0=x0), dict(x0=x0, u_prev=up), dict(x0=x0, o=o, u_prev=up),
+            dict(x0=x0, o=o, u_prev=up, du_max=np.array([np.inf])),
+            dict(x0=x0, o=o, du_max=np.array([np.inf]))]
+
+    def run(mpc):
+        for kw in good:
+            mpc.solve(**kw)
+
+    _compare(_solves(lambda: run(a)), _solves(lambda: run(b)))
+    bad = [dict(x0=np.zeros(2)), dict(x0=np.zeros(4), o=o, u_prev=up, du_max=np.array([0.3])),
+           dict(x0=x0, o=o[:-1], u_prev=up, du_max=np.array([0.3])),
+           dict(x0=x0, o=o, u_prev=np.zeros(2), du_max=np.array([0.3])),
+           dict(x0=x0, o=o, u_prev=up, du_max=np.zeros(2)),
+           dict(x0=x0, o=o, u_prev=up, du_max=np.array([-0.1])),
+           dict(x0=x0, o=o, u_prev=up, du_max=np.array([np.nan])),
+           dict(x0=x0, o=o, du_max=np.array([0.3])),
+           dict(x0=np.array([np.nan, 0.0, 0.0]), o=o, u_prev=up, du_max=np.array([0.3])),
+           dict(x0=x0, o=o, u_prev=np.array([np.inf]), du_max=np.array([0.3])),
+           dict(x0=x0, o=np.full(o.size, np.nan), u_prev=up, du_max=np.array([0.3]))]
+    for kw in bad:
+        msgs = []
+        for mpc in (a, b):
+            with pytest.raises(GCMPCError) as exc:
+                mpc.solve(**kw)
+            msgs.append(str(exc.value))
+        assert msgs[0] == msgs[1], (kw, msgs)
+
+
+def test_a_kernel_solution_pickles_and_its_views(lib):
+    """The kernel's Solution (phi, the slacks, t and w made on first access): pickled and
+    loaded, the same fields as the Python path's Solution of the same solve."""
+    import pickle
+
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 12, 3, 1)
+    base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
+    a, b = _pair(lib, base.design, soft=True)
+    b.prepare()
+    x0, up = np.array([0.2, -0.1, 0.05]), np.array([0.1])
+    for _ in range(3):
+        sa = a.solve(x0, o=o, u_prev=up, du_max=np.array([0.2]))
+        sb = b.solve(x0, o=o, u_prev=up, du_max=np.array([0.2]))
+    assert type(sb).__name__ == "_KernelSolution"
+    sc = pickle.loads(pickle.dumps(sb))
+    for s in (sb, sc):
+        for f in ("phi", "_s", "_t", "v", "u", "margins", "slacks", "solver_margins"):
+            x, y = getattr(sa, f), getattr(s, f)
+            assert (x is None and y is None) or (
+                x.tobytes() == y.tobytes() if EXACT else np.allclose(x, y, rtol=1e-9,
+                                                                     atol=1e-12)), f
+        assert (s.status, s.info, s.iterations) == (sa.status, sa.info, sa.iterations)
+        assert s.cost_bound == sa.cost_bound or not EXACT
+    assert sb.phi is sb.phi  # (one view, kept)
+
+
+def test_the_ctypes_call_where_the_module_is_not_there(lib, monkeypatch):
+    """Where qp_kernel.c was compiled without Python's headers (no module ``_qp_kernel`` in
+    the library) the kernel writes the input vector itself and calls through ctypes: the
+    same solves (random systems with warm starts, resets, rate bounds, an infinite bound)."""
+    from gcmpc_fmu.gcmpc import backend_daqp
+
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 13, 3, 1)
+    base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
+    a, b = _pair(lib, base.design, soft=True)
+    b.prepare()
+    assert b.backend_of("daqp").kernel.py is not None  # (this build has the module)
+    monkeypatch.setattr(backend_daqp, "_kernel_module", lambda path: None)
+    _, c = _pair(lib, base.design, soft=True)
+    c.prepare()
+    assert c.backend_of("daqp").kernel.py is None
+    o_inf = o.copy()
+    o_inf[0] = np.inf
+
+    def run(mpc):
+        rng = np.random.default_rng(SEED + 13)
+        for i in range(60):
+            if i % 20 == 0:
+                mpc.reset()
+            up = np.array([rng.uniform(-0.3, 0.3)])
+            mpc.solve(rng.uniform(-1.0, 1.0, 3), o=o_inf if i % 7 == 0 else o,
+                      u_prev=up if i % 5 else None,
+                      du_max=np.array([0.2]) if i % 5 and i % 3 else None)
+
+    py, kc = _solves(lambda: run(a)), _solves(lambda: run(c))
+    print(_compare(py, kc))
+    _compare(py, _solves(lambda: run(b)))

@@ -29,11 +29,14 @@ The kernel (option ``kernel: True``, with ``library`` only; not the default): on
 one compiled call per solve (``fmu_build/controller/c/qp_kernel.c``, :class:`QpKernel`) does
 what ``Formulation.update_loaded``, :meth:`DaqpBackend.solve` (the working set to start from,
 the epigraph reduction, the row screening, the solve and its a-posteriori loop) and the numeric
-part of ``GCMPC._finish`` do, over a plan of this design's arrays registered once; Python builds
-the Solution and the fallbacks as before. Its products call the BLAS numpy calls, with numpy's
-arguments, so the floats are the Python path's (``tests/test_qp_kernel.py``). A solve whose
-input vector is not finite, explicit row slacks (``native_soft=False``) and the wheel take the
-Python path.
+part of ``GCMPC._finish`` do, over a plan of this design's arrays registered once (by
+``GCMPC.prepare``, else in the first kernel solve; :attr:`QpKernel.registrations`); Python
+builds the Solution and the fallbacks as before. The call is the library's Python function
+``_qp_kernel.solve`` (which also writes the input vector) where ``qp_kernel.c`` was compiled
+with Python's headers, else ctypes' call after the writes in Python. Its products call the
+BLAS numpy calls, with numpy's arguments, so the floats are the Python path's
+(``tests/test_qp_kernel.py``). A solve whose input vector is not finite, explicit row slacks
+(``native_soft=False``) and the wheel take the Python path.
 
 Cold restart: a warm start can lead DAQP into cycling (exit flag -2) or the iteration limit on
 a nearly degenerate step that it solves from the empty working set. :meth:`DaqpBackend.cold_restart`
@@ -166,6 +169,8 @@ class CDaqpModel:
             lib.qk_free.argtypes = [ct.c_void_p]
             lib.qk_solve.argtypes = [ct.c_void_p, ct.c_int, ct.c_double]
             lib.qk_solve.restype = ct.c_int
+            lib.qk_set_nod.argtypes = [ct.c_void_p, ct.c_int]
+            lib.qk_set_nod.restype = ct.c_int
         self._lib, self._h = lib, None
         self._iter, self._fval, self._time = ct.c_int(), ct.c_double(), ct.c_double()
 
@@ -566,54 +571,93 @@ class DaqpBackend:
         QK_NOT_FINITE / QK_SCREENED this backend's state is that of :meth:`solve` after the
         same solve, and the kernel's ``x`` (a new array), ``io`` and ``sc`` hold the answer."""
         k = self.kernel
-        k.z_x[...] = x0
-        k.z_om[...] = om
-        if up is None:
-            k.z_u[...] = 0.0
-            flags = 0
-        else:
-            k.z_u[...] = up
-            flags = QK_HAS_U
-        if dm is None:
-            k.z_d[...] = 0.0
-        else:
-            k.z_d[...] = dm
-            flags |= QK_HAS_DM
-        if lim is not None:
-            flags |= QK_SCREEN_CHECK
-        start, restart = self._start, self._restart
-        if start is not None or restart:
-            sx = self._start_x
-            k.start[...] = self.sense if start is None else start
-            flags |= QK_SENSE
-            if sx is not None and start is not None:  # (a hand-over with its x)
-                k.start_x[...] = sx
-                flags |= QK_EPIGRAPH
-                if self._screens:
-                    flags |= QK_REF | QK_REF_STARTX
-        elif self._screens and self._x_last is not None:
+        py = k.py
+        if py is None:  # ctypes' call: the input vector's parts written here
+            k.z_x[...] = x0
+            k.z_om[...] = om
+            k.z_u[...] = 0.0 if up is None else up
+            k.z_d[...] = 0.0 if dm is None else dm
+        flags = 0  # (QK_HAS_U / QK_HAS_DM: set by the call from up / dm)
+        if self._start is not None or self._restart:
+            return self._kernel_from_start(k, flags, x0, om, up, dm, lim)
+        if self._x_last is not None and self._screens:
             if self._x_last is k.x_out:  # the kernel's last x: its product is kept
-                flags |= QK_REF_LAST
+                flags = 128  # QK_REF_LAST
             else:
                 k.ref[...] = self._x_last
-                flags |= QK_REF
-        code = k.solve(k.plan, flags, 0.0 if lim is None else lim)
-        if code in (QK_NOT_FINITE, QK_SCREENED):
+                flags = 16  # QK_REF
+        if py is not None:
+            code = py(k.iplan, flags, 0.0, x0, om, up, dm) if lim is None else \
+                py(k.iplan, flags | 64, lim, x0, om, up, dm)  # QK_SCREEN_CHECK
+        else:
+            code = self._kernel_call(k, flags, up, dm, lim)
+        if code == 1 or code == 2:  # QK_NOT_FINITE, QK_SCREENED: nothing else changed
             return code
-        self._warm = start is not None or not restart
-        if flags & QK_SENSE:
-            self._start = self._start_x = None
-            self._restart = False
+        self._warm = True  # (from DAQP's own working set)
+        # (_kernel_result, inlined)
         io = k.io_out = k.io.tolist()
         flag = self._flag = io[0]
         if flag == 1 or flag == 2:
-            x = k.x_out = k.x.copy()
-            self._lam, self._x_last = k.lam, x
+            self._x_last = k.x_out = k.x.copy()
+            self._lam = k.lam
         else:
             k.x_out = self._lam = self._x_last = None
         sc = k.sc_out = k.sc.tolist()
         self.solver_time = sc[4]
-        self.screened, self.screen_solves = io[2], io[3]
+        self.screened = io[2]
+        self.screen_solves = io[3]
+        return code
+
+    @staticmethod
+    def _kernel_call(k: QpKernel, flags: int, up: np.ndarray | None, dm: np.ndarray | None,
+                     lim: float | None) -> int:
+        """qk_solve through ctypes (the input vector written)."""
+        if up is not None:
+            flags |= QK_HAS_U
+        if dm is not None:
+            flags |= QK_HAS_DM
+        if lim is None:
+            return k.call(k.cplan, flags, k.c_zero)
+        return k.call(k.cplan, flags | QK_SCREEN_CHECK, k.c_lim(lim))
+
+    def _kernel_from_start(self, k: QpKernel, flags: int, x0: np.ndarray, om: np.ndarray,
+                           up: np.ndarray | None, dm: np.ndarray | None,
+                           lim: float | None) -> int:
+        """:meth:`kernel_solve` from a working set (the handed-over one, with its epigraph rows
+        at the handed-over x, or the base one after a set-up, reset or cold restart)."""
+        start, sx = self._start, self._start_x
+        k.start[...] = self.sense if start is None else start
+        flags |= QK_SENSE
+        if sx is not None and start is not None:  # (a hand-over with its x)
+            k.start_x[...] = sx
+            flags |= QK_EPIGRAPH
+            if self._screens:
+                flags |= QK_REF | QK_REF_STARTX
+        if k.py is not None:
+            code = k.py(k.iplan, flags if lim is None else flags | QK_SCREEN_CHECK,
+                        0.0 if lim is None else lim, x0, om, up, dm)
+        else:
+            code = self._kernel_call(k, flags, up, dm, lim)
+        if code in (QK_NOT_FINITE, QK_SCREENED):
+            return code
+        self._warm = start is not None
+        self._start = self._start_x = None
+        self._restart = False
+        return self._kernel_result(k, code)
+
+    def _kernel_result(self, k: QpKernel, code: int) -> int:
+        """The backend's state after the kernel's solve (that of :meth:`solve`)."""
+        io = k.io_out = k.io.tolist()
+        flag = self._flag = io[0]
+        if flag == 1 or flag == 2:
+            self._x_last = k.x_out = k.x.copy()
+            self._lam = k.lam
+        else:
+            k.x_out = self._lam = self._x_last = None
+        sc = k.sc_out = k.sc.tolist()
+        self.solver_time = sc[4]
+        self.screened = io[2]
+        self.screen_solves = io[3]
         return code
 
     def kernel_failure(self) -> PathResult:
@@ -658,6 +702,24 @@ def numpy_blas() -> tuple[int | None, int | None]:
     return None, None
 
 
+@functools.cache
+def _kernel_module(path: str):  # type: ignore[no-untyped-def]
+    """``solve`` of the module ``_qp_kernel`` in the library ``path`` (qp_kernel.c compiled
+    with QK_PYTHON: ``fmu_build.controller.daqp_c``), or None where it is not there."""
+    import importlib.machinery
+    import importlib.util
+
+    try:
+        loader = importlib.machinery.ExtensionFileLoader("_qp_kernel", path)
+        spec = importlib.util.spec_from_file_location("_qp_kernel", path, loader=loader)
+        assert spec is not None
+        mod = importlib.util.module_from_spec(spec)
+        loader.exec_module(mod)
+    except (ImportError, OSError, AssertionError):
+        return None
+    return mod.solve
+
+
 class QpKernel:
     """The plan of ``qp_kernel.c`` for one design (:meth:`DaqpBackend.kernel_solve`): the
     pointers to its arrays (kept alive here), the output buffers, the views of the input
@@ -670,6 +732,7 @@ class QpKernel:
         self.io_out: list[int] = []  # the last solve's io, as Python ints
         self.sc_out: list[float] = []  # and its sc, as Python floats
         self._keep: list = []
+        self.registrations = 0  # plans registered (GCMPC.prepare registers one before a run)
 
     def register(self, mpc, b: DaqpBackend) -> None:  # type: ignore[no-untyped-def]
         """Register ``b``'s design (of the GCMPC ``mpc``; its model set up, its input map
@@ -681,8 +744,10 @@ class QpKernel:
         n, m, no = cd.n, cd.m, form.n_o
         nx, mt = b.A.shape[1], b.sense.size
         nod = mpc.design.o.size
-        out = {"x": np.zeros(nx), "lam": np.zeros(mt), "phi": np.zeros(cd.N),
-               "s": np.zeros(form.nrows), "u": np.zeros(m),
+        # u, phi and the slacks in one block (one copy per solve: _KernelSolution's views)
+        ups = np.zeros(m + cd.N + form.nrows)
+        out = {"x": np.zeros(nx), "lam": np.zeros(mt), "phi": ups[m:m + cd.N],
+               "s": ups[m + cd.N:], "u": ups[:m],
                "start": np.zeros(mt, dtype=np.int32), "start_x": np.zeros(nx),
                "ref": np.zeros(nx), "sc": np.zeros(8), "io": np.zeros(8, dtype=np.int32)}
         z = form._z
@@ -722,10 +787,34 @@ class QpKernel:
         self.z_u, self.z_d = z[n + no:n + no + m], z[n + no + m:n + no + 2 * m]
         z[n + nod:n + no] = cd.o_extra  # (constant; what load writes there)
         self.nv, self.nvt = cd.nv, cd.nv + cd.nt  # (the Solution's views of x)
+        self.ups, self.m = ups, m  # (and of the block's copy: _KernelSolution's offsets)
+        self.at = (m, m + cd.N, bool(form.soft), cd.nv, cd.nv + cd.nt)
         self.soft, self.plan_slack = bool(form.soft), form.nsd == 2
         self.solve = lib.qk_solve
+        # the per-solve call: qk_solve without argtypes (their conversions cost ~0.15 us a
+        # call), its plan a c_void_p and its double a c_double made once (the same call)
+        call = lib["qk_solve"]  # (a function object of its own: no argtypes)
+        call.restype = ct.c_int
+        self.call, self.cplan, self.c_zero = call, ct.c_void_p(h), ct.c_double(0.0)
+        self._c_lims: dict[float, object] = {}
+        # the call with the input vector's writes, as a Python function of the same library
+        # (where it was compiled with Python's headers), else ctypes' call after four writes
+        if lib.qk_set_nod(h, nod) != 0:
+            raise ValueError("kernel plan refused by the C library: o's size")
+        self.py = _kernel_module(lib._name)
+        self.iplan = int(h)
         self._keep = [keep, iv, dv, model]  # alive as long as the plan
         self.blas = gemv is not None
+        self.registrations += 1
+
+    def c_lim(self, lim: float):  # type: ignore[no-untyped-def]
+        """``lim`` as a c_double (made once per value: GCMPCSettings.screen)."""
+        c = self._c_lims.get(lim)
+        if c is None:
+            import ctypes as ct
+
+            c = self._c_lims[lim] = ct.c_double(lim)
+        return c
 
     def close(self) -> None:
         if self.plan:

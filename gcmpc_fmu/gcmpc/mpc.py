@@ -45,6 +45,7 @@ _LIMIT_REASON = {"iteration limit": "iteration-limit", "time limit": "time-limit
 _PYTHON_PATH = object()  # _solve_kernel: the solve takes the Python path
 _DAQP_INFO = {1: "daqp exitflag 1", 2: "daqp exitflag 2"}  # (the kernel's Solution.info)
 _F64 = np.dtype(np.float64)
+_ND, _INF = np.ndarray, math.inf
 
 
 class Solution:
@@ -146,6 +147,69 @@ class Solution:
                 f"slack={self.slack:.3g}, path={self.path!r}, reason={self.reason!r})")
 
 
+class _KernelSolution(Solution):
+    """A :class:`Solution` of the DAQP kernel (:meth:`GCMPC._solve_kernel`): ``u`` a view of
+    one copy of the kernel's [u; phi; s] (``ups``), ``phi`` and the soft rows' slacks views of
+    that copy and t / w views of the solver's variables ``xs``, made on first access (the
+    Python path's values; no step of the controller reads them); ``at``: the kernel's
+    offsets (``QpKernel.at``: m, m + N, soft, nv, nv + nt)."""
+
+    def __init__(self, mpc: GCMPC, x0: np.ndarray, u: np.ndarray, status: str,
+                 cost_bound: float, slack: float, solve_time: float, iterations: int, path: str,
+                 info: str, du_slack: float, solver_time: float, extra: dict,
+                 ups: np.ndarray, xs: np.ndarray, at: tuple) -> None:
+        self.u, self.status, self.cost_bound, self.slack = u, status, cost_bound, slack
+        self.solve_time, self.solver_time, self.iterations = solve_time, solver_time, iterations
+        self.path, self.info, self.reason, self.du_slack = path, info, "", du_slack
+        self.extra, self._v = extra, None
+        self._mpc, self._x0, self._pred = mpc, x0, None
+        self._ups, self._xs, self._at = ups, xs, at
+
+    def _view(self, name: str) -> np.ndarray | None:
+        d = self.__dict__
+        if name not in d:  # (made once: the same object on every access)
+            (m, mN, soft, nv, nvt), ups, xs = self._at, self._ups, self._xs
+            if name == "_phi":
+                d[name] = ups[m:mN]
+            elif name == "_s_":
+                d[name] = ups[mN:] if soft else None
+            else:
+                d[name] = xs[nv:nvt] if name == "_t_" else xs[:nv]
+        return d[name]
+
+    @property  # type: ignore[override]
+    def phi(self) -> np.ndarray:
+        return self._view("_phi")
+
+    @phi.setter
+    def phi(self, value: np.ndarray) -> None:
+        self.__dict__["_phi"] = value
+
+    @property  # type: ignore[override]
+    def _s(self) -> np.ndarray | None:
+        return self._view("_s_")
+
+    @_s.setter
+    def _s(self, value: np.ndarray | None) -> None:
+        self.__dict__["_s_"] = value
+
+    @property  # type: ignore[override]
+    def _t(self) -> np.ndarray | None:
+        return self._view("_t_")
+
+    @_t.setter
+    def _t(self, value: np.ndarray | None) -> None:
+        self.__dict__["_t_"] = value
+
+    @property  # type: ignore[override]
+    def _w(self) -> np.ndarray | None:
+        return self._view("_w_")
+
+    @_w.setter
+    def _w(self, value: np.ndarray | None) -> None:
+        self.__dict__["_w_"] = value
+
+
 class GCMPC:
     """Guaranteed-cost robust MPC for an :class:`UncertainSystem`.
 
@@ -244,6 +308,9 @@ class GCMPC:
         self._has_extra = cd.o_extra.size > 0
         self._m = m
         self._x_shape, self._u_shape = (n,), (m,)  # (the input checks' shapes)
+        self._o_shape, self._m1 = d.o.shape, m == 1
+        self._shapes = ((n,), d.o.shape, (m,), (m,))  # (x0, o, u_prev, du_max)
+        self._kfast: tuple[Any, str] | None = None  # (primary backend, its name): its kernel
         self._ready = self._backup_ready = False  # prepare(): the primary / the backup set up
         self.backend_of(st.backend)  # the backup is set up on first use, or by prepare()
 
@@ -269,6 +336,7 @@ class GCMPC:
         st = self.__dict__.copy()
         st["_backends"] = {}  # solver handles are not picklable; rebuilt on first use
         st["_ready"] = st["_backup_ready"] = False
+        st["_kfast"] = None
         return st
 
     def backend_of(self, name: str) -> Any:
@@ -292,7 +360,9 @@ class GCMPC:
     def prepare(self, backup: bool = True) -> None:
         """Set up now everything a solve would otherwise set up on its first use, so that no
         solve pays for it: the primary backend's solver where it defers that (DAQP: the
-        workspace and its factorization), its formulation's per-step input map (built for the
+        workspace and its factorization; with the option ``kernel``, the kernel's plan of this
+        design's arrays, :meth:`.backend_daqp.QpKernel.register`, ~55 us, otherwise registered
+        inside the first kernel solve), its formulation's per-step input map (built for the
         bounds' length, :meth:`Formulation.update`) and, with ``backup``, the same for the
         backup backend (otherwise on its first use, ~10 ms for Clarabel). The solves that
         follow are the same; :attr:`ready` / :attr:`prepared` say what is set up."""
@@ -307,8 +377,19 @@ class GCMPC:
                 b.prepare()
             if b.form.n_o != no:
                 b.form._input_map(no)
+            k = getattr(b, "kernel", None)  # DAQP's compiled path: its plan registered now
+            if k is not None and b.model is not None and k.Z is not b.form.Z:
+                k.register(self, b)
+                self._kernel_registered(b)
         self._ready = True
         self._backup_ready = self._backup_ready or backup or st.backup in (None, st.backend)
+
+    def _kernel_registered(self, b: Any) -> None:
+        """After ``b``'s kernel plan is registered: if ``b`` is the primary backend,
+        :meth:`_solve_on` finds it without looking it up (``_kfast``)."""
+        name = self.settings.backend
+        if self._backends.get(name) is b:
+            self._kfast = (b, name)
 
     @property
     def ready(self) -> bool:
@@ -641,37 +722,39 @@ class GCMPC:
         fallback is saturated to the rate interval too where that is compatible with the input
         rows). Numerical trouble never raises: it yields status "fallback"."""
         t0 = time.perf_counter()
-        pname = backend or self.settings.backend
-        b = self._backends.get(pname)
-        kern = getattr(b, "kernel", None)  # DAQP's compiled path (option "kernel")
-        if kern is not None and b.model is not None:
-            # the inputs as _inputs(finite=False) takes them, for float arrays of the right
-            # shapes (anything else: _inputs, with its conversions and errors)
-            if (type(x0) is np.ndarray and x0.dtype == _F64 and x0.shape == self._x_shape
-                    and (o is None or (type(o) is np.ndarray and o.dtype == _F64
-                                       and o.shape == self.design.o.shape))
-                    and (u_prev is None or (type(u_prev) is np.ndarray
-                                            and u_prev.dtype == _F64
-                                            and u_prev.shape == self._u_shape))):
-                x, up = x0, u_prev
-                om = self.design.o if o is None else o
-                if du_max is None:
-                    dm = None
-                elif (type(du_max) is np.ndarray and du_max.dtype == _F64
-                      and du_max.shape == self._u_shape):
-                    lo = du_max.item(0) if self._m == 1 else float(du_max.min())
-                    dm = du_max if lo < math.inf else None  # (inf: no bound)
-                    if not lo >= 0 or (dm is not None and up is None):
-                        x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
-                else:
-                    x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
-            else:
-                x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
-            sol = self._solve_kernel(b, x, om, up, dm, screen, t0, pname)
+        kf = self._kfast  # (the primary backend with its kernel's plan registered)
+        if (kf is not None and backend is None
+                and type(x0) is type(o) is type(u_prev) is type(du_max) is _ND
+                and x0.dtype is o.dtype is u_prev.dtype is du_max.dtype is _F64
+                and (x0.shape, o.shape, u_prev.shape, du_max.shape) == self._shapes
+                and 0.0 <= (du_max.item(0) if self._m1 else float(du_max.min())) < _INF):
+            # the DAS step's call on the primary's kernel: every input given, a float array of
+            # its shape, a finite rate bound >= 0 (_solve_kernel without its look-ups)
+            b, pname = kf
+            x, om, up, dm = x0, o, u_prev, du_max
+            try:
+                code = b.kernel_solve(x, om, up, dm, self.settings.screen if screen else None)
+            except Exception as exc:  # never propagate numerical trouble (as below)
+                return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0,
+                                      pname, dm, "solver-failed")
+            if code == QK_OK:
+                form = b.form
+                form.x0 = x  # (update_loaded's state)
+                form.du_on = True
+                return self._kernel_solution(b.kernel, x, True, t0, pname)
+            sol = self._kernel_answer(b, code, x, om, up, dm, t0, pname)
             if sol is not _PYTHON_PATH:
                 return sol
         else:
-            x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
+            pname = backend or self.settings.backend
+            b = self._backends.get(pname)
+            if getattr(b, "kernel", None) is not None and b.model is not None:
+                x, om, up, dm = self._kernel_inputs(x0, o, u_prev, du_max)
+                sol = self._solve_kernel(b, x, om, up, dm, screen, t0, pname)
+                if sol is not _PYTHON_PATH:
+                    return sol
+            else:
+                x, om, up, dm = self._inputs(x0, o, u_prev, du_max, finite=False)
         b = self.backend_of(pname)
         form = b.form
         o_ext = np.concatenate([om, self.cd.o_extra]) if self._has_extra else om
@@ -702,6 +785,29 @@ class GCMPC:
                                   _LIMIT_REASON.get(res.limit, "solver-failed"), st)
         return self._finish(x, om, up, res, t0, pname, dm, form, st)
 
+    def _kernel_inputs(self, x0: object, o: object | None, u_prev: object | None,
+                       du_max: object | None) -> tuple:
+        """The inputs as ``_inputs(finite=False)`` takes them: float arrays of the right shapes
+        as they are, anything else (a float64 of another dtype object included) by ``_inputs``,
+        with its conversions and errors."""
+        if (type(x0) is _ND and x0.dtype is _F64 and x0.shape == self._x_shape
+                and (o is None or (type(o) is _ND and o.dtype is _F64
+                                   and o.shape == self._o_shape))
+                and (u_prev is None or (type(u_prev) is _ND and u_prev.dtype is _F64
+                                        and u_prev.shape == self._u_shape))):
+            om = self.design.o if o is None else o
+            if du_max is None:
+                return x0, om, u_prev, None
+            if (type(du_max) is _ND and du_max.dtype is _F64
+                    and du_max.shape == self._u_shape):
+                lo = du_max.item(0) if self._m1 else float(du_max.min())
+                if 0.0 <= lo < _INF and u_prev is not None:
+                    return x0, om, u_prev, du_max
+                if lo == _INF:
+                    return x0, om, u_prev, None  # (inf: no bound)
+                # NaN, negative, a bound without u_prev: _inputs' errors
+        return self._inputs(x0, o, u_prev, du_max, finite=False)
+
     def _solve_kernel(self, b: Any, x: np.ndarray, om: np.ndarray, up: np.ndarray | None,
                       dm: np.ndarray | None, screen: bool, t0: float, pname: str) -> Any:
         """:meth:`_solve_on`'s update, solve and :meth:`_finish` by the DAQP backend's kernel
@@ -709,31 +815,45 @@ class GCMPC:
         info strings and Solution fields; ``_PYTHON_PATH`` when the input vector is not finite
         (or the input map is not built yet): the caller's path then solves."""
         form, k = b.form, b.kernel
-        if k.Z is not form.Z:  # the plan of this design's arrays, registered once
+        if k.Z is not form.Z:  # the plan of this design's arrays (prepare registers it)
             if form.n_o != self.design.o.size + self.cd.o_extra.size:
                 return _PYTHON_PATH  # (the first update builds the input map)
             k.register(self, b)
+            self._kernel_registered(b)
         try:
             code = b.kernel_solve(x, om, up, dm, self.settings.screen if screen else None)
         except Exception as exc:  # never propagate numerical trouble (as _solve_on)
             return self._fallback(x, om, up, "fallback", f"solver error: {exc!r}", t0, 0, pname,
                                   dm, "solver-failed")
+        if code == QK_OK:
+            form.x0 = x  # (update_loaded's state)
+            form.du_on = up is not None and dm is not None
+            return self._kernel_solution(k, x, dm is not None, t0, pname)
+        return self._kernel_answer(b, code, x, om, up, dm, t0, pname)
+
+    def _kernel_solution(self, k: Any, x: np.ndarray, rate: bool, t0: float,
+                         pname: str) -> Solution:
+        """_finish's Solution from the kernel's numbers (QK_OK; ``rate``: du_max given)."""
+        io, sc = k.io_out, k.sc_out
+        soft = io[4]
+        ups = k.ups.copy()  # [u; phi; s]: u a view now, phi, s, t, w on first access
+        return _KernelSolution(self, x, ups[:k.m], "soft" if soft else "optimal", sc[3],
+                               sc[2] if soft else 0.0, time.perf_counter() - t0, io[1], pname,
+                               _DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
+                               sc[1] if rate else 0.0, sc[4],
+                               {"plan_slack": sc[5]} if k.plan_slack else {}, ups, k.x_out,
+                               k.at)
+
+    def _kernel_answer(self, b: Any, code: int, x: np.ndarray, om: np.ndarray,
+                       up: np.ndarray | None, dm: np.ndarray | None, t0: float,
+                       pname: str) -> Any:
+        """The answer of the kernel's solve whose code is not QK_OK: ``_PYTHON_PATH`` (not
+        finite), None (screened), or the fallback with _finish's reasons."""
         if code == QK_NOT_FINITE:
             return _PYTHON_PATH
+        form, k = b.form, b.kernel
         form.x0 = x  # (update_loaded's state)
         form.du_on = up is not None and dm is not None
-        if code == QK_OK:  # _finish's Solution from the kernel's numbers
-            io, sc, xs = k.io_out, k.sc_out, k.x_out
-            soft = io[4]
-            return Solution(self, x, k.u.copy(), "soft" if soft else "optimal", sc[3],
-                            sc[2] if soft else 0.0, None, k.phi.copy(),
-                            k.s.copy() if k.soft else None, xs[k.nv:k.nvt],
-                            solve_time=time.perf_counter() - t0, iterations=io[1], path=pname,
-                            info=_DAQP_INFO.get(io[0]) or f"daqp exitflag {io[0]}",
-                            du_slack=sc[1] if dm is not None else 0.0,
-                            solver_time=b.solver_time,
-                            extra={"plan_slack": sc[5]} if k.plan_slack else None,
-                            w=xs[:k.nv])
         if code == QK_SCREENED:
             return None
         st = b.solver_time
