@@ -289,11 +289,14 @@ class _Pending:
             self.flush()
 
     def flush(self) -> None:
-        rows, refs = self.rows, self.intent.steps(self.vx, self.delta)
-        self.rows, self.vx, self.delta = [], [], []
-        for row, (vy_ref, r_ref) in zip(rows, refs, strict=True):
-            row["vy_ref"], row["r_ref"] = vy_ref, r_ref
-        self.writer.write_many(rows)
+        # a stop signal waits until the batch is in the file: the summary is computed from the
+        # writer's rows, which must be the rows timeseries.csv holds
+        with STOP.held():
+            rows, refs = self.rows, self.intent.steps(self.vx, self.delta)
+            self.rows, self.vx, self.delta = [], [], []
+            for row, (vy_ref, r_ref) in zip(rows, refs, strict=True):
+                row["vy_ref"], row["r_ref"] = vy_ref, r_ref
+            self.writer.write_many(rows)
 
 
 @single_blas_thread()
@@ -479,7 +482,8 @@ def _close_run(setup: RunSetup, summary: dict[str, Any], out_dir: Path,
     if summary.get("regulation") is None:  # a sine-with-dwell run judged as FMVSS 126 judges
         # (its margins enter the score); as the file will hold it (an invalid run's NaN
         # figures null), so that the returned summary equals the one on disk
-        summary["regulation"] = clean_json(judge_run(setup, cols))
+        summary["regulation"] = clean_json(judge_run(setup, cols, bool(summary["completed"]),
+                                                     summary.get("error")))
     summary["robustness"] = robustness(writer.rows, summary.get("regulation"), cols)
     reasons = getattr(ctrl, "reasons", None)
     if isinstance(reasons, dict):  # the controller's steps per reason since its reset

@@ -4,6 +4,10 @@ can search by the regulation), the controller's reasons, and the run setup's war
 
 from __future__ import annotations
 
+import json
+import signal
+
+import pytest
 from _bench_helpers import run_bench
 
 from gcmpc_fmu.das import REASONS
@@ -69,3 +73,74 @@ def test_the_cli_prints_the_runs_warnings(plant_fmus, tmp_path, capsys):
     print_summary([run_scenario(setup, tmp_path / "w")])
     out = capsys.readouterr().out
     assert all(f"none: warning: {w}" in out for w in setup.warnings), out
+
+
+def test_a_sine_with_dwell_run_that_did_not_complete_fails_without_margins(plant_fmus, tmp_path):
+    """A run ended by an error after COS + 1.75 s: its rows would pass the criteria, but a run
+    the bench could not complete is a FAIL with the bench's error (as the regulation procedures
+    judge it), and its score has no regulation/ margins."""
+    def hook(k, plant):
+        if k == 242:  # t = 4.84 s, after COS + 1.75 s of the 4.9 s scenario
+            raise RuntimeError("plant failure injected")
+
+    sc = load_scenario("fmvss126_sine_with_dwell")
+    sc = sc.with_overrides(driver_spec={**sc.driver_spec, "amplitude_factor": 1.5})
+    s = run_bench(sc, tmp_path / "f", plant_fmus["fmi2"], controller="none",
+                  step_hook=hook).summary
+    block = s["regulation"]
+    print(s["error"], {k: block.get(k) for k in ("pass", "error", "margins")})
+    assert s["completed"] is False and "plant failure injected" in s["error"]
+    assert block["pass"] is False and "plant failure injected" in block["error"]
+    assert block["margins"] == {}
+    assert not any(k.startswith("regulation/") for k in s["robustness"])
+
+
+def test_the_margins_use_the_limits_the_run_was_judged_with(plant_fmus, tmp_path):
+    """The same record judged with the regulation's limits and with looser ones: each verdict
+    agrees with the sign of its own margins."""
+    from testbench.regulation.criteria import SineWithDwellLimits, sine_with_dwell_metrics
+    from testbench.results import read_timeseries
+
+    sc = load_scenario("fmvss126_sine_with_dwell")
+    res = run_bench(sc, tmp_path / "m", plant_fmus["fmi2"], controller="none")
+    ts = read_timeseries(res.out_dir / "timeseries.csv")
+    A = res.summary["regulation"]["A_deg"]
+    amp = res.summary["regulation"]["amplitude_deg"]
+    for lim in (SineWithDwellLimits(), SineWithDwellLimits(yaw_ratio_1s=0.99,
+                                                           yaw_ratio_1_75s=0.99)):
+        r = sine_with_dwell_metrics(*(ts[k] for k in ("t", "handwheel", "r", "vx", "vy", "psi",
+                                                      "ay")),
+                                    direction="left", amplitude_deg=amp, reference_angle_deg=A,
+                                    gvwr_kg=1231.0, limits=lim)
+        m = r.margins()
+        print(lim.yaw_ratio_1s, r.yaw_ratio_1s, r.stable, m)
+        assert (m["yaw_ratio_1s"] >= 0) == (r.yaw_ratio_1s <= lim.yaw_ratio_1s)
+        assert (m["yaw_ratio_1_75s"] >= 0) == (r.yaw_ratio_1_75s <= lim.yaw_ratio_1_75s)
+        assert r.stable == (m["yaw_ratio_1s"] >= 0 and m["yaw_ratio_1_75s"] >= 0)
+
+
+def test_a_stop_signal_during_a_batch_write_keeps_the_file_and_the_summary_equal(plant_fmus,
+                                                                               tmp_path,
+                                                                               monkeypatch):
+    """The stop handler called (as a signal would) inside the 5th batch's row formatting: the
+    batch is written before the stop is raised, so summary.json counts the rows the file
+    holds."""
+    import testbench.results as results
+    from testbench.master import STOP, Stopped, stop_on_signals
+
+    orig, calls = results._fmt_row, [0]
+
+    def fmt(row, keys):
+        calls[0] += 1
+        if calls[0] == 4 * 50 + 10:
+            STOP.handler(signal.SIGTERM, None)
+        return orig(row, keys)
+
+    monkeypatch.setattr(results, "_fmt_row", fmt)
+    out = tmp_path / "s"
+    with pytest.raises(Stopped), stop_on_signals():
+        run_bench(load_scenario("slalom"), out, plant_fmus["fmi2"], controller="none")
+    s = json.loads((out / "summary.json").read_text())
+    rows = len((out / "timeseries.csv").read_text().splitlines()) - 1
+    print(s["error"], s["steps"], rows)
+    assert s["error"] == "terminated (SIGTERM)" and s["steps"] == rows >= 250

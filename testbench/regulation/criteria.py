@@ -146,6 +146,8 @@ class SineWithDwellResult:
     lateral_displacement_m: float  # CG, 1.07 s after BOS, towards the first steer
     lateral_displacement_ay_m: float  # the same from the double integral of ay (S5.2.3.1)
     displacement_required_m: float
+    yaw_ratio_1s_limit: float  # the limits the run was judged with (S5.2.1: 0.35)
+    yaw_ratio_1_75s_limit: float  # (S5.2.2: 0.20)
     counts: bool  # the run counts for the responsiveness criterion (amplitude >= 5 A)
     stable: bool | None  # both yaw-rate criteria met (None: the run could not be judged)
     responsive: bool | None  # displacement met (None when the run does not count or is invalid)
@@ -159,15 +161,14 @@ class SineWithDwellResult:
     def margins(self) -> dict[str, float]:
         """Normalized margins of the criteria the run is judged by (>= 0: met; the
         ``regulation/<name>`` robustness margins of :mod:`testbench.robustness`):
-        ``yaw_ratio_1s`` = 1 - ratio / 0.35, ``yaw_ratio_1_75s`` = 1 - ratio / 0.20 and, on a
-        counted run, ``lateral_displacement`` = displacement / required - 1. An invalid run has
-        none: it was not judged, so it neither passes nor fails a criterion (its ``error``
-        says why)."""
+        ``yaw_ratio_1s`` = 1 - ratio / limit (0.35), ``yaw_ratio_1_75s`` = 1 - ratio / limit
+        (0.20), with the limits the run was judged with, and, on a counted run,
+        ``lateral_displacement`` = displacement / required - 1. An invalid run has none: it was
+        not judged, so it neither passes nor fails a criterion (its ``error`` says why)."""
         if not self.valid:
             return {}
-        lim = SineWithDwellLimits()
-        out = {"yaw_ratio_1s": 1.0 - self.yaw_ratio_1s / lim.yaw_ratio_1s,
-               "yaw_ratio_1_75s": 1.0 - self.yaw_ratio_1_75s / lim.yaw_ratio_1_75s}
+        out = {"yaw_ratio_1s": 1.0 - self.yaw_ratio_1s / self.yaw_ratio_1s_limit,
+               "yaw_ratio_1_75s": 1.0 - self.yaw_ratio_1_75s / self.yaw_ratio_1_75s_limit}
         if self.counts:
             out["lateral_displacement"] = (self.lateral_displacement_m
                                            / self.displacement_required_m - 1.0)
@@ -333,7 +334,9 @@ def sine_with_dwell_metrics(
         bos_s=bos, cos_s=t_cos,
         peak_yaw_rate=r_pk, peak_yaw_rate_time_s=t_pk, yaw_rate_1s=r1, yaw_rate_1_75s=r175,
         yaw_ratio_1s=ratio1, yaw_ratio_1_75s=ratio175, lateral_displacement_m=disp,
-        lateral_displacement_ay_m=disp_ay, displacement_required_m=required, counts=counts,
+        lateral_displacement_ay_m=disp_ay, displacement_required_m=required,
+        yaw_ratio_1s_limit=limits.yaw_ratio_1s, yaw_ratio_1_75s_limit=limits.yaw_ratio_1_75s,
+        counts=counts,
         stable=stable, responsive=responsive, passed=passed, error=error)
 
 

@@ -44,6 +44,7 @@ from testbench.regulation.criteria import (
     sine_with_dwell_metrics,
     step_response_metrics,
 )
+from testbench.regulation.judge import mark_failed_run
 from testbench.results import read_timeseries, write_json
 from testbench.run_setup import RunSetup, build_setup, make_controller_for, plant_interface_for
 from testbench.scenario import Scenario, load_scenario
@@ -212,8 +213,7 @@ def sine_with_dwell_run(put: PlantUnderTest, controllers: Controllers, controlle
                  "counts": amplitude_deg / A_deg >= limits.counts_from_factor - 1e-9,
                  "pass": None, "error": f"{type(exc).__name__}: {exc}", "margins": {}}
     if not summary.get("completed"):  # the run itself failed (plant or controller): a FAIL
-        block["pass"] = False
-        block["error"] = summary.get("error")
+        mark_failed_run(block, summary.get("error"))
     block["A_deg"] = A_deg
     _record(out, summary, block)
     return block
