@@ -109,11 +109,29 @@ UNIT_FACTORS: dict[str, float] = {
     "m/s2": 1.0, "m/s^2": 1.0, "g": 9.80665,
     "N": 1.0, "kN": 1000.0,
     "m": 1.0, "s": 1.0,
+    # the [vehicle] quantities (VEHICLE_UNIT): cornering stiffness, mass, yaw inertia, length
+    "N/rad": 1.0, "N/deg": 180.0 / math.pi, "kN/rad": 1000.0, "kN/deg": 180000.0 / math.pi,
+    "kg": 1.0, "kg m^2": 1.0, "kg.m2": 1.0, "kg.m^2": 1.0, "kg*m^2": 1.0, "kg m2": 1.0,
+    "mm": 0.001, "cm": 0.01, "-": 1.0,
 }
 # units that measure the same quantity as the SI unit of a role
 _COMPATIBLE = {
     "rad": {"rad", "deg"}, "rad/s": {"rad/s", "deg/s"}, "m/s": {"m/s", "km/h"},
     "m/s2": {"m/s2", "m/s^2", "g"}, "N": {"N", "kN"}, "m": {"m"}, "1": {"1", ""},
+}
+# units of UNIT_FACTORS that measure the same quantity as the SI unit of a [vehicle] field
+_VEHICLE_COMPATIBLE = {
+    "N/rad": {"N/rad", "N/deg", "kN/rad", "kN/deg"}, "kg": {"kg"},
+    "kg m^2": {"kg m^2", "kg.m2", "kg.m^2", "kg*m^2", "kg m2"}, "m": {"m", "mm", "cm"},
+    "m/s2": _COMPATIBLE["m/s2"], "-": {"-", "1", ""},
+}
+# the SI base-unit exponents (kg, m, s, A, K, mol, cd, rad) of a [vehicle] field's unit, to read
+# a model description's own <Unit><BaseUnit> definitions
+_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+_VEHICLE_EXPONENTS: dict[str, tuple[int, ...]] = {
+    "N/rad": (1, 1, -2, 0, 0, 0, 0, -1), "kg": (1, 0, 0, 0, 0, 0, 0, 0),
+    "kg m^2": (1, 2, 0, 0, 0, 0, 0, 0), "m": (0, 1, 0, 0, 0, 0, 0, 0),
+    "m/s2": (0, 1, -2, 0, 0, 0, 0, 0), "-": (0, 0, 0, 0, 0, 0, 0, 0),
 }
 
 
@@ -300,7 +318,10 @@ class PlantInterface:
         FMU's own parameter start values, ``overrides`` (a scenario's ``[plant]``, by FMU
         name) taking their place. A field sent by a bound parameter role on every run
         (``mu``) and a field of ``[vehicle_declared_only]`` are not compared. Raises one
-        :class:`InterfaceError` listing every mismatch (field, both values, the FMU's unit);
+        :class:`InterfaceError` listing every mismatch (field, both values, the FMU's unit and
+        its value in SI): the FMU's values are converted from their declared unit
+        (:func:`vehicle_unit`) and compared in SI, a unit that cannot be converted to the
+        field's is refused by name;
         returns what was compared: ``{"checked": {field: fmu_name}, "sent": {field:
         fmu_name}, "declared_only": {field: reason}, "unchecked": [fields the FMU has no
         parameter for]}``."""
@@ -311,15 +332,23 @@ class PlantInterface:
                 if r in self.parameters}
         checked: dict[str, str] = {}
         problems: list[str] = []
+        as_si: list[str] = []  # the FMU's car in [vehicle]'s SI units
+        as_fmu: list[str] = []  # the [vehicle] car in the FMU's units, for [plant]
+        units_refused = False
         for key in COMPARED_FIELDS:
             name = bindings.get(key)
             if name is None or key in sent or key in self.vehicle_declared_only:
                 continue
             mine = float(getattr(vehicle, key))
             var = variables[name]
+            conv = vehicle_unit(model_description, key, name)
+            if conv.problem is not None:
+                problems.append(f"{key}: {conv.problem}")
+                units_refused = True
+                continue
             if name in overrides:
                 theirs = float(overrides[name])
-                where = f"{name!r} = {theirs:g} by the scenario's [plant]"
+                where = f"{name!r} = {conv.show(theirs)} by the scenario's [plant]"
             else:
                 try:
                     theirs = float(var.start)
@@ -327,28 +356,127 @@ class PlantInterface:
                     problems.append(f"{key}: FMU parameter {name!r} has no numeric start value "
                                     f"({var.start!r}) to compare with [vehicle] {mine:g}")
                     continue
-                where = f"{name!r} = {theirs:g}"
+                where = f"{name!r} = {conv.show(theirs)}"
             checked[key] = name
-            if not math.isclose(mine, theirs, rel_tol=1e-9, abs_tol=1e-12):
-                unit = _declared_unit(var)
-                problems.append(f"{key}: [vehicle] {mine:g} [{VEHICLE_UNIT.get(key, '')}] but "
-                                f"FMU parameter {where}"
-                                + (f" [{unit}]" if unit not in (None, "") else ""))
+            if not math.isclose(mine, conv.to_si(theirs), rel_tol=1e-9, abs_tol=1e-12):
+                problems.append(f"{key}: [vehicle] {mine:g} [{conv.si}] but FMU parameter "
+                                f"{where}" + (" (no unit declared: read as SI)"
+                                              if conv.unit is None and conv.si != "-" else ""))
+                as_si.append(f"{key} = {conv.to_si(theirs)!r}")
+                as_fmu.append(f"{name} = {conv.from_si(mine)!r}"
+                              + (f" [{conv.unit}]" if conv.unit not in (None, "") else ""))
         if problems:
+            remedy = []
+            if as_si:
+                remedy.append("for the FMU's car, give [vehicle] its values in SI: "
+                              f"{', '.join(as_si)}; or, for the [vehicle] car, set the FMU's "
+                              "parameters in the scenario's [plant], in the FMU's units: "
+                              f"{', '.join(as_fmu)}")
+            if units_refused:
+                remedy.append("for a unit the bench cannot convert, declare the FMU parameter "
+                              "in a unit of the field's SI unit (or define the unit by a "
+                              "<BaseUnit> in the model description)")
+            remedy.append("for a deliberate model mismatch, name the field in "
+                          "[vehicle_declared_only] with the reason")
             raise InterfaceError(
                 f"plant interface {self.name!r} ({self.source}): its [vehicle] is not the car "
                 f"of the FMU {model_description.modelName!r}, so the controller and the bench's "
                 f"limits would assume another vehicle than the plant: {len(problems)} "
                 "mismatch(es):\n  - " + "\n  - ".join(problems)
-                + "\n  (give the FMU's values in [vehicle]; or set the FMU's parameter to the "
-                "[vehicle] value in the scenario's [plant]; or, for a deliberate model "
-                "mismatch, name the field in [vehicle_declared_only] with the reason)")
+                + "\n  (" + "; or, ".join(remedy) + ")")
         return {"checked": checked, "sent": sent,
                 "declared_only": dict(self.vehicle_declared_only),
                 "unchecked": [k for k in COMPARED_FIELDS
                               if k not in checked and k not in sent
                               and k not in self.vehicle_declared_only]}
 
+
+
+@dataclass(frozen=True)
+class VehicleUnit:
+    """How the values of the FMU parameter of a ``[vehicle]`` field convert to the field's SI
+    unit: ``SI = factor * value + offset``; ``problem`` says why they cannot (then the factor
+    is nan)."""
+
+    key: str
+    name: str
+    unit: str | None  # as the FMU declares it (None: no unit declared, read as SI)
+    factor: float = 1.0
+    offset: float = 0.0
+    problem: str | None = None
+
+    @property
+    def si(self) -> str:
+        return VEHICLE_UNIT[self.key]
+
+    @property
+    def converts(self) -> bool:
+        return self.factor != 1.0 or self.offset != 0.0
+
+    def to_si(self, value: float) -> float:
+        return self.factor * value + self.offset
+
+    def from_si(self, value: float) -> float:
+        return (value - self.offset) / self.factor
+
+    def show(self, value: float) -> str:
+        """``value`` as the FMU gives it, its unit and, when it differs, its SI value."""
+        text = f"{value:g}" + (f" [{self.unit}]" if self.unit not in (None, "") else "")
+        return text + (f" = {self.to_si(value):g} [{self.si}]" if self.converts else "")
+
+
+def vehicle_unit(model_description: Any, key: str, name: str) -> VehicleUnit:
+    """The conversion of FMU parameter ``name`` (the FMU's unit of the ``[vehicle]`` field
+    ``key``) to the field's SI unit (:data:`VEHICLE_UNIT`). The declared unit (the variable's,
+    else its type's) is read, in this order, as: a ``<Unit>`` of the model description with a
+    ``<BaseUnit>`` (its factor and offset; its exponents must be the field's, an angle's ``rad``
+    may be left out), a ``<DisplayUnit>`` of such a unit, else a unit of :data:`UNIT_FACTORS`
+    that measures the field's quantity. No unit declared: the value is taken as SI. A
+    variable's ``displayUnit`` does not matter (FMI: start values are in ``unit``)."""
+    var = {v.name: v for v in model_description.modelVariables}[name]
+    unit = _declared_unit(var)
+    si = VEHICLE_UNIT[key]
+    if unit is None:
+        return VehicleUnit(key, name, unit)
+
+    def refuse(why: str) -> VehicleUnit:
+        return VehicleUnit(key, name, unit, math.nan, math.nan,
+                           f"unit {unit!r} of FMU parameter {name!r} cannot be compared with "
+                           f"[vehicle] {key} [{si}]: {why}")
+
+    want = _VEHICLE_EXPONENTS[si]
+    defined = {u.name: u for u in getattr(model_description, "unitDefinitions", None) or []}
+    display = None
+    if unit not in defined or defined[unit].baseUnit is None:
+        display = next(((u, d) for u in defined.values() if u.baseUnit is not None
+                        for d in u.displayUnits if d.name == unit), None)
+    base = defined[unit].baseUnit if unit in defined else None
+    if display is not None:
+        base = display[0].baseUnit
+    if base is not None:
+        exps = tuple(int(getattr(base, b, 0) or 0) for b in _BASE)
+        if exps[:7] != want[:7] or exps[7] not in {want[7], 0}:
+            dims = " ".join(f"{b}^{e}" if e != 1 else b
+                            for b, e in zip(_BASE, exps, strict=True) if e) or "1"
+            what = (f"a display unit of {display[0].name!r}, " if display else "")
+            return refuse(f"the model description defines {unit!r} as {what}{dims} (x "
+                          f"{float(base.factor):g}), not a unit of {si}")
+        factor, offset = float(base.factor), float(base.offset)
+        if display is not None:  # display = d.factor * value_unit + d.offset
+            d = display[1]
+            factor, offset = (factor / float(d.factor) if float(d.factor) else math.nan,
+                              offset - factor * float(d.offset) / float(d.factor or 1.0))
+        if not (math.isfinite(factor) and factor > 0 and math.isfinite(offset)):
+            return refuse(f"the model description gives {unit!r} the factor {factor:g} and "
+                          f"offset {offset:g} to SI")
+        return VehicleUnit(key, name, unit, factor, offset)
+    if unit in _VEHICLE_COMPATIBLE[si]:
+        return VehicleUnit(key, name, unit, UNIT_FACTORS[unit])
+    if unit in UNIT_FACTORS:
+        return refuse(f"{unit!r} is not a unit of {si}")
+    return refuse(f"the bench knows no unit {unit!r} and the model description defines it "
+                  f"by no <BaseUnit> (units of {si} it knows: "
+                  f"{', '.join(repr(u) for u in sorted(_VEHICLE_COMPATIBLE[si]) if u)})")
 
 
 def _field_table(table: Any, section: str, what: str, problems: list[str]) -> dict[str, str]:

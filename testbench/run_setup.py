@@ -52,6 +52,7 @@ from testbench.plant_interface import (
     InterfaceError,
     PlantInterface,
     bundled_interface,
+    vehicle_unit,
 )
 from testbench.scenario import Scenario
 
@@ -362,7 +363,8 @@ def _check_plant_table(scenario: Scenario, iface: PlantInterface, md: Any,
     """Refuse a scenario ``[plant]`` value that would change the plant behind the run setup:
     the FMU variable of a parameter role of the interface (whether this run sets it or not),
     or a vehicle parameter (:meth:`PlantInterface.vehicle_bindings`) at another value than the
-    run's vehicle, which the controller and the bench's limits use."""
+    run's vehicle, which the controller and the bench's limits use (the value is in the FMU's
+    unit: compared in SI, :func:`~testbench.plant_interface.vehicle_unit`)."""
     roles = {b.name: r for r, b in iface.parameters.items()}
     fields = {name: key for key, name in iface.vehicle_bindings(md).items()}
     problems = []
@@ -375,12 +377,16 @@ def _check_plant_table(scenario: Scenario, iface: PlantInterface, md: Any,
         elif name in fields:
             key = fields[name]
             mine = float(getattr(vehicle, key))
-            if not math.isclose(float(value), mine, rel_tol=1e-9, abs_tol=1e-12):
+            conv = vehicle_unit(md, key, name)  # the [plant] value is in the FMU's unit
+            if conv.problem is not None:
+                problems.append(f"[plant] {name} = {value:g}: {conv.problem}")
+            elif not math.isclose(conv.to_si(float(value)), mine, rel_tol=1e-9, abs_tol=1e-12):
                 problems.append(
-                    f"[plant] {name} = {value:g} sets the plant's vehicle parameter {key}, which "
-                    f"the controller and the bench's limits take from the plant interface's "
-                    f"[vehicle] ({key} = {mine:g}, {iface.source}): for another car give the "
-                    f"interface's [vehicle] {key} the same value")
+                    f"[plant] {name} = {conv.show(float(value))} sets the plant's vehicle "
+                    f"parameter {key}, which the controller and the bench's limits take from the "
+                    f"plant interface's [vehicle] ({key} = {mine:g} [{conv.si}], {iface.source}):"
+                    f" for another car give the interface's [vehicle] the same car in SI, {key} "
+                    f"= {conv.to_si(float(value))!r}")
     if problems:
         raise SetupError(f"scenario {scenario.source}: "
                          + ("; ".join(problems) if len(problems) == 1 else

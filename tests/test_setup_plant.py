@@ -13,11 +13,16 @@
 
 from __future__ import annotations
 
+import copy
+import math
 import re
 
 import pytest
+from fmpy.model_description import BaseUnit, DisplayUnit, Unit
 
+from testbench import plant_cs
 from testbench.calibrate.calfile import load_calibration
+from testbench.plant_cs import model_description
 from testbench.plant_interface import BUNDLED_INTERFACES, InterfaceError, PlantInterface
 from testbench.run_setup import SetupError, build_setup
 from testbench.scenario import load_scenario
@@ -119,8 +124,8 @@ def test_vehicle_name_map(plant_fmus, slalom, tmp_path):
     text = _single_track_text() + '\n[vehicle_parameters]\nm = "mass"\n'
     with pytest.raises(SetupError, match=r"\[vehicle_parameters\] m: .*'mass' missing"):
         build_setup(slalom, plant_fmus["fmi2"], "none", interface=_iface(tmp_path, text))
-    text = _single_track_text() + '\n[vehicle_parameters]\nIz = "m"\n'
-    with pytest.raises(SetupError, match=r"Iz: \[vehicle\] 2034.5 .* FMU parameter 'm' = 1231"):
+    text = _single_track_text() + '\n[vehicle_parameters]\na = "b"\n'
+    with pytest.raises(SetupError, match=r"a: \[vehicle\] 1.07 .* FMU parameter 'b' = 1.4"):
         build_setup(slalom, plant_fmus["fmi2"], "none", interface=_iface(tmp_path, text, "b"))
     with pytest.raises(InterfaceError, match=r"\[vehicle_declared_only\] mass: unknown"):
         PlantInterface.from_dict({"inputs": {"steering": "a", "accel": "b"},
@@ -202,3 +207,105 @@ def test_calibrated_box_narrower_than_the_tire_box_is_refused(twotrack_fmus, sla
         build_setup(wide, twotrack_fmus["fmi2"], "none")
     assert build_setup(wide, twotrack_fmus["fmi2"], "none", uncertainty="scenario").box \
         == wide.box
+
+
+# --- diffrev F3: [vehicle] (SI) against start values in the FMU's own units ---------------
+
+DEG = math.pi / 180.0  # rad per degree: a stiffness in N/deg is the N/rad value times DEG
+
+
+def _st_description(plant_fmus, **units):
+    """A copy of the bundled SingleTrack model description with parameters re-declared:
+    ``name=(unit, start)``; ``start`` None keeps the start value (the number, not the car)."""
+    md = copy.deepcopy(model_description(plant_fmus["fmi2"]))
+    for var in md.modelVariables:
+        if var.name in units:
+            unit, start = units[var.name]
+            var.unit = unit
+            if start is not None:
+                var.start = repr(float(start))
+    return md
+
+
+def _unit(name, factor=1.0, display=(), **exponents):
+    return Unit(name=name, baseUnit=BaseUnit(factor=factor, **exponents),
+                displayUnits=[DisplayUnit(name=n, factor=f) for n, f in display])
+
+
+def _st():
+    return PlantInterface.load(BUNDLED_INTERFACES / "SingleTrack.toml")
+
+
+def test_vehicle_check_converts_the_fmu_unit(plant_fmus):
+    """The same car with Cf in N/deg (the reviewer's description, a unit the model description
+    does not define: the bench's table), a in the model description's own unit "dm" (not in
+    the table: its BaseUnit), b in "in" (a DisplayUnit of a model-description unit) and Cr in
+    kN/deg: accepted."""
+    iface = _st()
+    md = _st_description(plant_fmus, Cf=("N/deg", 100000.0 * DEG), a=("dm", 10.7),
+                         b=("in", 1.4 / 0.0254), Cr=("kN/deg", 130.0 * DEG))
+    md.unitDefinitions.append(_unit("dm", factor=0.1, m=1))
+    md.unitDefinitions.append(_unit("m.", display=[("in", 1 / 0.0254)], m=1))
+    check = iface.check_vehicle(md, iface.vehicle_params())
+    assert {"Cf", "Cr", "a", "b", "Iz", "m", "g"} <= set(check["checked"])
+
+
+def test_vehicle_check_compares_in_si_and_names_the_conversion(plant_fmus):
+    """Cf's start left at 100000 but declared in N/deg: a car 57 x stiffer than [vehicle]. The
+    refusal shows the conversion and remedies in SI, never the FMU's number for [vehicle]."""
+    iface = _st()
+    md = _st_description(plant_fmus, Cf=("N/deg", None))
+    with pytest.raises(InterfaceError) as err:
+        iface.check_vehicle(md, iface.vehicle_params())
+    msg = str(err.value)
+    si = 100000.0 / DEG
+    assert (f"Cf: [vehicle] 100000 [N/rad] but FMU parameter 'Cf' = 100000 [N/deg] "
+            f"= {si:g} [N/rad]") in msg, msg
+    fmu_car = re.search(r"give \[vehicle\] its values in SI: Cf = ([-+.\de]+)", msg)
+    assert fmu_car and float(fmu_car[1]) == pytest.approx(si, rel=1e-12), msg
+    vehicle_car = re.search(r"\[plant\], in the FMU's units: Cf = ([-+.\de]+) \[N/deg\]", msg)
+    assert vehicle_car and float(vehicle_car[1]) == pytest.approx(100000.0 * DEG, rel=1e-12), msg
+    assert "give the FMU's values in [vehicle]" not in msg
+    # the same through the run setup's [plant]: 1745.33 N/deg is the [vehicle] car
+    assert "Cf" in iface.check_vehicle(md, iface.vehicle_params(),
+                                       {"Cf": 100000.0 * DEG})["checked"]
+
+
+@pytest.mark.parametrize("var, unit, defined, why", [
+    ("Cf", "lbf/in", None, r"the bench knows no unit 'lbf/in'"),
+    ("Iz", "kg", None, r"model description defines 'kg' as kg \(x 1\), not a unit of kg m\^2"),
+    ("a", "deg", None, r"'deg' is not a unit of m\b"),
+    ("Cf", "N/deg", dict(factor=1 / DEG, kg=1), r"model description defines 'N/deg' as .*kg"),
+])
+def test_vehicle_check_refuses_a_unit_it_cannot_convert(plant_fmus, var, unit, defined, why):
+    iface = _st()
+    md = _st_description(plant_fmus, **{var: (unit, None)})
+    if defined is not None:
+        md.unitDefinitions.append(_unit(unit, **defined))
+    with pytest.raises(InterfaceError) as err:
+        iface.check_vehicle(md, iface.vehicle_params())
+    msg = str(err.value)
+    si = {"Cf": "N/rad", "Iz": "kg m^2", "a": "m"}[var]
+    assert f"{var}: unit {unit!r} of FMU parameter {var!r} cannot be compared with [vehicle] " \
+           f"{var} [{si}]" in msg, msg
+    assert re.search(why, msg), msg
+    assert "in SI:" not in msg and "give the FMU's values" not in msg, msg
+
+
+def test_plant_table_value_is_in_the_fmu_unit(plant_fmus, slalom, monkeypatch):
+    """A scenario's [plant] value goes to the FMU in the FMU's unit: compared in SI."""
+    md = _st_description(plant_fmus, Cf=("N/deg", 100000.0 * DEG))
+    monkeypatch.setattr(plant_cs, "model_description", lambda path: md)
+    same = slalom.with_overrides(plant_parameters={"Cf": 100000.0 * DEG})
+    assert build_setup(same, plant_fmus["fmi2"], "none").vehicle.Cf == 100000.0
+    with pytest.raises(SetupError) as err:  # the SI number given in [plant]
+        build_setup(slalom.with_overrides(plant_parameters={"Cf": 100000.0}),
+                    plant_fmus["fmi2"], "none")
+    msg = str(err.value)
+    assert (f"[plant] Cf = 100000 [N/deg] = {100000.0 / DEG:g} [N/rad] sets the plant's "
+            "vehicle parameter Cf") in msg, msg
+    md = _st_description(plant_fmus, Cf=("lbf/in", None))
+    with pytest.raises(SetupError, match=r"\[plant\] Cf = 100000: unit 'lbf/in' of FMU "
+                                         r"parameter 'Cf' cannot be compared"):
+        build_setup(slalom.with_overrides(plant_parameters={"Cf": 100000.0}),
+                    plant_fmus["fmi2"], "none")
