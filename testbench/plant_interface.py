@@ -31,8 +31,9 @@ A plant interface is a small TOML file, one per plant model::
 
 Every ``[vehicle]`` field (``g`` too, the Table II value) that names an FMU parameter is compared
 with that parameter's start value (after a scenario's ``[plant]`` values) before a run
-(:meth:`PlantInterface.check_vehicle`); a field the run sends by a parameter role (``mu``) is
-not compared, the role sets it.
+(:meth:`PlantInterface.check_vehicle`), in SI: the FMU's value is converted from the unit it
+declares (:func:`vehicle_unit`); a field the run sends by a parameter role (``mu``) is not
+compared, the role sets it.
 
 The bench works in SI units and ISO 8855 signs; an entry's ``unit`` and ``sign`` say how the FMU's
 own value relates to that: ``value_SI = sign * factor(unit) * value_FMU`` (``sign = -1`` for an SAE
