@@ -18,6 +18,17 @@ from gcmpc_fmu.das import GCMPCController
 NAME = "gcmpc-kernel"
 
 
+def kernel_solver_options(given: dict[str, dict[str, Any]] | None = None
+                          ) -> dict[str, dict[str, Any]]:
+    """The DAS's default solver options, updated by ``given`` ({backend: {option: value}}),
+    with DAQP's ``library`` (the C build, compiled on first use) and ``kernel`` set."""
+    so = {k: dict(v) for k, v in das._default_solver_options().items()}
+    for backend, opts in dict(given or {}).items():
+        so.setdefault(backend, {}).update(dict(opts))
+    so["daqp"].update(library=str(daqp_model_library()), kernel=True)
+    return so
+
+
 def make_gcmpc_kernel(vehicle: Any = None, box: Any = None, Ts: float | None = None,
                       **config: Any) -> GCMPCController:
     """Factory of "gcmpc-kernel": the keywords of "gcmpc" (:func:`gcmpc_fmu.das.make_gcmpc`);
@@ -26,11 +37,7 @@ def make_gcmpc_kernel(vehicle: Any = None, box: Any = None, Ts: float | None = N
     if "settings" in config:
         raise ValueError(f"{NAME}: pass DasSettings fields as keywords, not settings= (the "
                          "controller sets its DAQP options itself)")
-    given = config.pop("solver_options", None) or {}
-    so = {k: dict(v) for k, v in das._default_solver_options().items()}
-    for backend, opts in dict(given).items():
-        so.setdefault(backend, {}).update(dict(opts))
-    so["daqp"].update(library=str(daqp_model_library()), kernel=True)
+    so = kernel_solver_options(config.pop("solver_options", None))
     ctl = das.make_gcmpc(vehicle, box, Ts, solver_options=so, **config)
     ctl.name = NAME
     return ctl

@@ -59,6 +59,7 @@ from typing import Any
 
 import numpy as np
 
+from fmu_build.controller.kernel import kernel_solver_options
 from gcmpc_fmu.closed_loop import run_closed_loop
 from gcmpc_fmu.das import GCMPCController
 from gcmpc_fmu.gcmpc import GCMPC
@@ -81,7 +82,8 @@ def main(argv: list[str]) -> int:
                     help="online backend (the controller's default: daqp, clarabel backup)")
     ap.add_argument("--amp", type=float, default=10.0, help="slalom amplitude [deg road wheel]")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
-    ap.add_argument("--controllers", default="gcmpc,nominal")
+    ap.add_argument("--controllers", default="gcmpc,nominal",
+                    help="comma-separated, of " + ", ".join(CONTROLLERS))
     ap.add_argument("--no-offline", action="store_true", help="skip the uncached grid design")
     ap.add_argument("--blend-alpha", type=float, default=0.0,
                     help="blend band half-width around alpha_hat cell boundaries [deg]")
@@ -184,6 +186,11 @@ def _record_solves() -> list:
     return rec
 
 
+# --controllers: the robust DAS, its QP through the compiled kernel (the "gcmpc-kernel"
+# controller's DAQP options), the nominal MPC
+CONTROLLERS = ("gcmpc", "gcmpc-kernel", "nominal")
+
+
 def _run(a: argparse.Namespace) -> int:
     spec = DesignSpec()
     with tempfile.TemporaryDirectory() as tmp:
@@ -199,10 +206,14 @@ def _run(a: argparse.Namespace) -> int:
             print(f"cache load: {1e3 * (time.perf_counter() - t0):.0f} ms (target < 1 s)")
         amp = math.radians(a.amp)
         for name in a.controllers.split(","):
-            s = spec if name == "gcmpc" else DesignSpec(box=ZERO_BOX, uncertain=False)
+            if name not in CONTROLLERS:
+                raise SystemExit(f"--controllers: {name!r} is not one of {', '.join(CONTROLLERS)}")
+            s = DesignSpec(box=ZERO_BOX, uncertain=False) if name == "nominal" else spec
+            extra = ({"solver_options": kernel_solver_options()} if name == "gcmpc-kernel"
+                     else {})
             ctl = GCMPCController(s, name=name, backend=a.backend, deadline_clock=a.clock,
                                   cache_dir=None if a.no_offline else tmp,
-                                  blend_vx=a.blend_vx, blend_alpha_deg=a.blend_alpha)
+                                  blend_vx=a.blend_vx, blend_alpha_deg=a.blend_alpha, **extra)
             rss0 = _rss()
             ctl.prepare()  # set up every grid point's solver before timing
             print(f"{name}: prepare() {1e3 * ctl.prepare_time:.0f} ms, resident memory "
@@ -347,8 +358,7 @@ def _kernel(a: argparse.Namespace) -> int:
     lib = str(daqp_model_library())
     so_lib = _default_solver_options()
     so_lib["daqp"]["library"] = lib
-    so_kern = _default_solver_options()
-    so_kern["daqp"].update(library=lib, kernel=True)
+    so_kern = kernel_solver_options()
     paths = {"wheel": make_controller("gcmpc", **kw),
              "C build": make_controller("gcmpc", **kw, solver_options=so_lib),
              "C build + kernel": make_controller("gcmpc", **kw, solver_options=so_kern)}
