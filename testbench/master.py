@@ -133,16 +133,17 @@ class _StopState:
     @contextlib.contextmanager
     def held(self) -> Iterator[None]:
         """Hold a stop signal back while the body runs (a run's clean-up: its files closed, its
-        summary written), then raise it."""
+        summary written), then raise it; nested, the outermost raises it."""
         self._hold += 1
         try:
             yield
         finally:
             self._hold -= 1
-            pending, self._pending = self._pending, None
-            if pending is not None and not self._hold and not self.raised:
-                self.raised = True
-                raise Stopped(pending)
+            if not self._hold:
+                pending, self._pending = self._pending, None
+                if pending is not None and not self.raised:
+                    self.raised = True
+                    raise Stopped(pending)
 
 
 STOP = _StopState()

@@ -40,3 +40,16 @@ def test_its_solves_go_through_the_kernel_and_keep_the_envelope(plant_fmus, tmp_
 def test_a_settings_object_is_refused():
     with pytest.raises(ValueError, match="not settings="):
         make_controller("gcmpc-kernel", settings=das.DasSettings())
+
+
+@pytest.mark.parametrize("name", ["gcmpc", "gcmpc-c", "gcmpc-kernel"])
+def test_a_campaign_file_checks_its_settings_at_load(name):
+    """[controller_config.<name>] of a controller built from the DAS settings: a misspelt key
+    and a string for a bool are refused when the file loads, not as N failed runs."""
+    from testbench.campaign.spec import CampaignError, check_controller
+
+    with pytest.raises(CampaignError, match=r"\['horizn'\]: not settings of"):
+        check_controller(name, {"horizn": 10}, "c.toml")
+    with pytest.raises(CampaignError, match="soft must be true or false"):
+        check_controller(name, {"soft": "false"}, "c.toml")
+    check_controller(name, {"horizon": 10, "soft": False}, "c.toml")

@@ -144,3 +144,42 @@ def test_a_stop_signal_during_a_batch_write_keeps_the_file_and_the_summary_equal
     rows = len((out / "timeseries.csv").read_text().splitlines()) - 1
     print(s["error"], s["steps"], rows)
     assert s["error"] == "terminated (SIGTERM)" and s["steps"] == rows >= 250
+
+
+def test_a_stop_held_by_nested_clean_ups_is_raised_by_the_outermost():
+    """A signal that arrives inside a nested hold (a failed run's last rows flushed inside the
+    run's clean-up) is not lost: the outermost hold raises it, once."""
+    from testbench.master import STOP, Stopped, stop_on_signals
+
+    with stop_on_signals(), pytest.raises(Stopped) as err, STOP.held():
+        with STOP.held():
+            STOP.handler(signal.SIGTERM, None)
+        assert not STOP.raised  # still held by the outer clean-up
+    assert err.value.signum == signal.SIGTERM
+
+
+def test_a_stop_during_a_failed_runs_last_flush_ends_the_run(plant_fmus, tmp_path, monkeypatch):
+    """The run fails at step 10 (its rows flushed by the clean-up); a SIGTERM during that flush
+    is raised after the clean-up, with the summary written naming the failure."""
+    from testbench import master
+    from testbench.master import STOP, Stopped, stop_on_signals
+
+    real = master.DriverIntent.steps
+
+    def steps(self, vx, delta):
+        STOP.handler(signal.SIGTERM, None)  # as the signal would, inside the flush
+        return real(self, vx, delta)
+
+    monkeypatch.setattr(master.DriverIntent, "steps", steps)
+
+    def hook(k, plant):
+        if k == 10:
+            raise RuntimeError("plant failure at step 10")
+
+    out = tmp_path / "r"
+    with pytest.raises(Stopped), stop_on_signals():
+        run_bench(load_scenario("slalom").with_overrides(duration=1.0), out,
+                  plant_fmus["fmi2"], controller="none", step_hook=hook)
+    s = json.loads((out / "summary.json").read_text())
+    assert not s["completed"] and "plant failure at step 10" in s["error"]
+    assert len((out / "timeseries.csv").read_text().splitlines()) - 1 == s["steps"] == 10

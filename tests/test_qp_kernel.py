@@ -599,7 +599,10 @@ def test_the_ctypes_call_where_the_module_is_not_there(lib, monkeypatch):
     base = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o)
     a, b = _pair(lib, base.design, soft=True)
     b.prepare()
-    assert b.backend_of("daqp").kernel.py is not None  # (this build has the module)
+    from fmu_build.controller.daqp_c import _python_include
+
+    if _python_include() is not None:  # this build has the module
+        assert b.backend_of("daqp").kernel.py is not None
     monkeypatch.setattr(backend_daqp, "_kernel_module", lambda path: None)
     _, c = _pair(lib, base.design, soft=True)
     c.prepare()
@@ -620,3 +623,29 @@ def test_the_ctypes_call_where_the_module_is_not_there(lib, monkeypatch):
     py, kc = _solves(lambda: run(a)), _solves(lambda: run(c))
     print(_compare(py, kc))
     _compare(py, _solves(lambda: run(b)))
+
+
+def test_unusable_python_headers_build_the_library_without_the_module(tmp_path, monkeypatch):
+    """Python's headers found but not compilable (headers of another build): the library is
+    built all the same, without the module (the kernel then calls through ctypes)."""
+    from fmu_build.controller import daqp_c
+    from gcmpc_fmu.gcmpc.backend_daqp import _kernel_module
+
+    inc = tmp_path / "include"
+    inc.mkdir()
+    (inc / "Python.h").write_text("#error these headers do not fit this interpreter\n")
+    (inc / "pyconfig.h").write_text("/* */\n")
+    monkeypatch.setattr(daqp_c, "_python_include", lambda: inc)
+    path = daqp_c.daqp_model_library(cache_root=tmp_path / "cache")
+    assert path.is_file() and _kernel_module(str(path)) is None
+
+
+def test_the_module_refuses_a_null_plan(lib):
+    from gcmpc_fmu.gcmpc.backend_daqp import _kernel_module
+
+    solve = _kernel_module(lib)
+    if solve is None:  # a build without Python's headers: no module to call
+        return
+    with pytest.raises(ValueError, match="no plan"):
+        solve(0, 0, 0.0, np.zeros(3), np.zeros(3), None, None)
+

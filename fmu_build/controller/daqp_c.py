@@ -83,6 +83,11 @@ def daqp_model_library(cache_root: Path | None = None, daqp_dir: Path | None = N
                           str(obj / o)], str(obj / o)))
         for cmd, _ in jobs:
             p = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            if p.returncode != 0 and "-DQK_PYTHON" in cmd:
+                # Python's headers there but unusable: the kernel without its module (the
+                # ctypes call, which needs no header; the library's behaviour is the same)
+                cmd = [c for c in cmd if c != "-DQK_PYTHON" and c != f"-I{py_inc}"]
+                p = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if p.returncode != 0:
                 raise FmuBuildError(f"$ {' '.join(cmd)}\n{p.stderr}{p.stdout}")
         link = subprocess.run([cc, "-shared", "-o", str(tmp / LIB_NAME), *(o for _, o in jobs),

@@ -526,10 +526,16 @@ def campaign_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
         fingerprint=h.hexdigest()[:16])
 
 
+# the controllers whose settings are DasSettings / DesignSpec fields ("gcmpc-c" and
+# "gcmpc-kernel" build the "gcmpc" DAS from them; "gcmpc-adaptive" has settings of its own)
+DAS_CONTROLLERS = ("gcmpc", "nominal", "gcmpc-c", "gcmpc-kernel")
+
+
 def check_controller(name: str, config: dict[str, Any], where: str) -> None:
     """Refuse, at load, a controller name the registry does not know, settings for a controller
     that takes none (the pass-through: they would be ignored), and settings of the DAS
-    controllers ("gcmpc", "nominal") that are not its fields or not of their type
+    controllers (:data:`DAS_CONTROLLERS`: the factories that take the keywords of
+    :func:`gcmpc_fmu.das.make_gcmpc`) that are not its fields or not of their type
     (:class:`gcmpc_fmu.das.DasSettings`), so that a file is refused, not N runs failed."""
     from gcmpc_fmu.controllers import controller_takes_vehicle
 
@@ -540,7 +546,7 @@ def check_controller(name: str, config: dict[str, Any], where: str) -> None:
     if not model_based and config:
         raise CampaignError(f"{where} [controller_config.{name}]: {name!r} takes no settings, "
                             f"got {sorted(config)}")
-    if name in ("gcmpc", "nominal") and config:
+    if name in DAS_CONTROLLERS and config:
         import dataclasses
 
         from gcmpc_fmu.das import DasSettings

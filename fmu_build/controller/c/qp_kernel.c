@@ -633,7 +633,11 @@ static PyObject *qk_py_solve(PyObject *self, PyObject *const *a, Py_ssize_t na) 
     P = (qk_plan *)PyLong_AsVoidPtr(a[0]);
     flags = (int)PyLong_AsLong(a[1]);
     lim = PyFloat_AsDouble(a[2]);
-    if (PyErr_Occurred() || !P) return NULL;
+    if (PyErr_Occurred()) return NULL;
+    if (!P) {
+        PyErr_SetString(PyExc_ValueError, "qp_kernel.solve: no plan (NULL)");
+        return NULL;
+    }
     up = P->z + P->n + P->n_o;
     if (qk_py_put(a[3], P->z, P->n) || qk_py_put(a[4], P->z + P->n, P->n_od)) return NULL;
     if (a[5] == Py_None) {
