@@ -38,6 +38,12 @@ from testbench.scenario import load_scenario
 
 SEED = 20261224
 EXACT = numpy_blas()[0] is not None  # the kernel calls numpy's own BLAS: the same floats
+U_TOL, REL_TOL = 1e-9, 1e-5  # otherwise: the first input [scaled units], cost bound and slack
+
+
+def _same(x: np.ndarray, y: np.ndarray) -> bool:
+    """Bit for bit where the kernel calls numpy's BLAS, else within U_TOL."""
+    return x.tobytes() == y.tobytes() if EXACT else bool(np.allclose(x, y, rtol=0, atol=U_TOL))
 
 
 @pytest.fixture(scope="module")
@@ -112,10 +118,12 @@ def _compare(a: list, b: list) -> dict:
                 assert x[f] == y[f] or (isinstance(x[f], float) and math.isnan(x[f])
                                         and math.isnan(y[f])), (k, f, x[f], y[f])
             assert x["u"].tobytes() == y["u"].tobytes(), (k, x["u"], y["u"])
-        else:
-            assert np.allclose(x["u"], y["u"], rtol=0, atol=1e-12), (k, x["u"], y["u"])
+        else:  # the kernel's own loops: other roundings, so DAQP may end elsewhere within its
+            # tolerance (measured with numpy_blas() -> (None, None): u 3.5e-10 apart, the cost
+            # bound 9.5e-7 relative over the whole plan, the slack 9e-9 relative)
+            assert np.allclose(x["u"], y["u"], rtol=0, atol=U_TOL), (k, x["u"], y["u"])
             for f in ("cost_bound", "slack"):
-                assert abs(x[f] - y[f]) <= 1e-9 * abs(x[f]), (k, f, x[f], y[f])
+                assert abs(x[f] - y[f]) <= REL_TOL * max(abs(x[f]), 1.0), (k, f, x[f], y[f])
     return {"solves": len(a), "max diff": worst, "outcomes": kinds}
 
 
@@ -425,10 +433,11 @@ def test_the_rate_check_through_the_kernel(lib):
                       du_max=r.uniform(0.0, 0.05, 1))
 
     py, kn = _solves(lambda: run(a)), _solves(lambda: run(b))
-    out = _compare(py, kn)
-    print(out, [x["info"] for x in kn if x["reason"] == "check-failed"][:2])
-    assert out["outcomes"].get("check-failed", 0) > 0
-    assert all("rate bound" in x["info"] for x in kn if x["reason"] == "check-failed")
+    failed = [x["info"] for x in kn if x["reason"] == "check-failed"]
+    print(len(failed), failed[:2])
+    if EXACT:  # (the outcomes are decided by rounding: the same only where it is the same)
+        _compare(py, kn)
+    assert failed and all("rate bound" in info for info in failed)
 
 
 @pytest.mark.parametrize(("seed", "n", "m"), [(0, 2, 1), (2, 4, 2)])
@@ -513,7 +522,7 @@ def test_gcmpc_prepare_registers_the_plan(lib):
     for _ in range(5):
         x0 = rng.uniform(-0.2, 0.2, 3)
         a, b = ready.solve(x0), lazy.solve(x0)
-        assert a.u.tobytes() == b.u.tobytes() and a.status == b.status
+        assert _same(a.u, b.u) and a.status == b.status
     assert k.registrations == 1 and kl.registrations == 1  # lazy: inside a solve
     ready.prepare()  # again: nothing new
     assert k.registrations == 1
@@ -583,7 +592,8 @@ def test_a_kernel_solution_pickles_and_its_views(lib):
             x, y = getattr(sa, f), getattr(s, f)
             assert (x is None and y is None) or (
                 x.tobytes() == y.tobytes() if EXACT else np.allclose(x, y, rtol=1e-9,
-                                                                     atol=1e-12)), f
+                                                                     atol=U_TOL,
+                                                                     equal_nan=True)), f
         assert (s.status, s.info, s.iterations) == (sa.status, sa.info, sa.iterations)
         assert s.cost_bound == sa.cost_bound or not EXACT
     assert sb.phi is sb.phi  # (one view, kept)
@@ -649,3 +659,34 @@ def test_the_module_refuses_a_null_plan(lib):
     with pytest.raises(ValueError, match="no plan"):
         solve(0, 0, 0.0, np.zeros(3), np.zeros(3), None, None)
 
+
+
+def test_a_refused_registration_keeps_the_registered_plan(lib):
+    """A new plan the C library refuses at its last step (o's size) is freed and the error
+    raised before the registered plan is let go: the kernel keeps solving on that plan (the
+    same solves as a kernel that never saw the refusal), no handle to freed memory left."""
+    sysm, Q, R, Mx, Mu, o, _ = random_problem(SEED + 11, 3, 1)
+    d = GCMPC(sysm, Q, R, horizon=8, Mx=Mx, Mu=Mu, o=o).design
+    so = {"daqp": {"library": lib, "kernel": True}}
+    a = GCMPC.from_design(d, backend="daqp", solver_options=so)
+    b = GCMPC.from_design(d, backend="daqp", solver_options=so)
+    a.prepare()
+    b.prepare()
+    ba = a.backend_of("daqp")
+    k = ba.kernel
+    plan, iplan = k.plan, k.iplan
+    real = k._lib.qk_set_nod
+    k._lib.qk_set_nod = lambda h, nod: 1  # (the CDLL's attribute: this library object only)
+    try:
+        with pytest.raises(ValueError, match="o's size"):
+            k.register(a, ba)
+    finally:
+        k._lib.qk_set_nod = real
+    assert k.plan == plan and k.iplan == iplan and k.registrations == 1
+    rng = np.random.default_rng(SEED + 11)
+    for _ in range(5):
+        x0 = rng.uniform(-0.2, 0.2, 3)
+        sa, sb = a.solve(x0), b.solve(x0)
+        assert _same(sa.u, sb.u) and sa.status == sb.status
+    k.close()
+    assert k.iplan == 0 and k.cplan is None and k.plan is None

@@ -778,6 +778,9 @@ class QpKernel:
             e = -err.value - 1
             what = _PLAN[e] if 0 <= e < len(_PLAN) else f"code {err.value}"
             raise ValueError(f"kernel plan refused by the C library: {what}")
+        if lib.qk_set_nod(h, nod) != 0:  # (before the old plan is let go: it stays whole)
+            lib.qk_free(h)
+            raise ValueError("kernel plan refused by the C library: o's size")
         self.close()
         self._lib, self.plan, self.Z = lib, h, form.Z
         for name, a in out.items():  # the plan's output and input buffers
@@ -799,8 +802,6 @@ class QpKernel:
         self._c_lims: dict[float, object] = {}
         # the call with the input vector's writes, as a Python function of the same library
         # (where it was compiled with Python's headers), else ctypes' call after four writes
-        if lib.qk_set_nod(h, nod) != 0:
-            raise ValueError("kernel plan refused by the C library: o's size")
         self.py = _kernel_module(lib._name)
         self.iplan = int(h)
         self._keep = [keep, iv, dv, model]  # alive as long as the plan
@@ -821,6 +822,7 @@ class QpKernel:
             self._lib.qk_free(self.plan)
         self.plan = None
         self.Z = None
+        self.iplan, self.cplan = 0, None  # (no handle to the freed plan is left)
 
     def __del__(self) -> None:
         if getattr(self, "plan", None):
