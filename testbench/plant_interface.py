@@ -480,6 +480,13 @@ def vehicle_unit(model_description: Any, key: str, name: str) -> VehicleUnit:
                   f"{', '.join(repr(u) for u in sorted(_VEHICLE_COMPATIBLE[si]) if u)})")
 
 
+def _unknown(key: str, known: Any) -> str:
+    """The tail of an unknown key's message: the close names, if any, and the known ones."""
+    close = difflib.get_close_matches(key, list(known), n=2, cutoff=0.5)
+    hint = f" (did you mean {', '.join(close)}?)" if close else ""
+    return f"{hint}; known: {', '.join(known)}"
+
+
 def _field_table(table: Any, section: str, what: str, problems: list[str]) -> dict[str, str]:
     """Validate a table of VehicleParams field -> text (a name, a reason)."""
     if not isinstance(table, dict):
@@ -488,10 +495,8 @@ def _field_table(table: Any, section: str, what: str, problems: list[str]) -> di
     out: dict[str, str] = {}
     for key, value in table.items():
         if key not in COMPARED_FIELDS:
-            close = difflib.get_close_matches(key, list(COMPARED_FIELDS), n=2, cutoff=0.5)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            problems.append(f"[{section}] {key}: unknown vehicle field{hint}; known: "
-                            f"{', '.join(COMPARED_FIELDS)}")
+            problems.append(f"[{section}] {key}: unknown vehicle field"
+                            f"{_unknown(key, COMPARED_FIELDS)}")
         elif not isinstance(value, str) or not value.strip():
             problems.append(f"[{section}] {key} = {value!r}: expected {what} (a string)")
         else:
@@ -507,10 +512,7 @@ def _vehicle_table(table: Any, problems: list[str]) -> dict[str, float]:
     out: dict[str, float] = {}
     for key, value in table.items():
         if key not in VEHICLE_FIELDS:
-            close = difflib.get_close_matches(key, list(VEHICLE_FIELDS), n=2, cutoff=0.5)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            problems.append(f"[vehicle] unknown parameter {key!r}{hint}; known: "
-                            f"{', '.join(VEHICLE_FIELDS)}")
+            problems.append(f"[vehicle] unknown parameter {key!r}{_unknown(key, VEHICLE_FIELDS)}")
             continue
         unit, valid = VEHICLE_FIELDS[key]
         ok = isinstance(value, int | float) and not isinstance(value, bool)

@@ -38,3 +38,21 @@ def patched_model(root: Path, patches: dict[str, list[tuple[str, str]]],
             text = text.replace(old, new)
         (folder / name).write_text(text)
     return folder
+
+
+def recorded_inputs(controller: Any, scenario: Scenario, out_dir: Path, plant: Path
+                    ) -> list[tuple[float, float, float, float]]:
+    """The inputs ``controller`` is stepped with in a run of ``scenario`` (its measured vx, vy,
+    r and the driver's road-wheel request per step), for replaying them into other
+    controllers; the run must complete."""
+    steps: list[tuple[float, float, float, float]] = []
+    step = controller.step
+
+    def recorder(meas: Any, dd: float) -> Any:
+        steps.append((meas.vx, meas.vy, meas.r, dd))
+        return step(meas, dd)
+
+    controller.step = recorder
+    assert run_bench(scenario, out_dir, plant, controller=controller).ok
+    return steps
+

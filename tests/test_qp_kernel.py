@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 import pytest
-from _bench_helpers import run_bench
+from _bench_helpers import recorded_inputs
 from _gcmpc_helpers import random_problem
 
 from fmu_build.controller.export import C_SETTINGS
@@ -142,19 +142,10 @@ def _replay(ctrl, steps, times: int = 1) -> None:
 
 @pytest.fixture(scope="module")
 def slalom_steps(plant_fmus, tmp_path_factory):
-    ctrl = make_controller("gcmpc", deadline=None, **C_SETTINGS)
-    steps = []
-    step = ctrl.step
-
-    def recorder(meas, dd):
-        steps.append((meas.vx, meas.vy, meas.r, dd))
-        return step(meas, dd)
-
-    ctrl.step = recorder
     with single_blas_thread():
-        assert run_bench(load_scenario("slalom"), tmp_path_factory.mktemp("slalom"),
-                         plant_fmus["fmi2"], controller=ctrl).ok
-    return steps
+        return recorded_inputs(make_controller("gcmpc", deadline=None, **C_SETTINGS),
+                               load_scenario("slalom"), tmp_path_factory.mktemp("slalom"),
+                               plant_fmus["fmi2"])
 
 
 def _near_envelope(seed: int, n: int) -> list[tuple[float, float, float, float]]:

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 import pytest
-from _bench_helpers import run_bench
+from _bench_helpers import recorded_inputs
 
 from fmu_build.controller.build import build_controller
 from fmu_build.controller.clib import CController
@@ -94,19 +94,10 @@ def cbuild_default():
 
 @pytest.fixture(scope="module")
 def slalom_steps(plant_fmus, tmp_path_factory):
-    ctrl = make_controller("gcmpc", deadline=None, **C_SETTINGS)
-    steps = []
-    step = ctrl.step
-
-    def recorder(meas, dd):
-        steps.append((meas.vx, meas.vy, meas.r, dd))
-        return step(meas, dd)
-
-    ctrl.step = recorder
     with single_blas_thread():
-        assert run_bench(load_scenario("slalom"), tmp_path_factory.mktemp("slalom"),
-                         plant_fmus["fmi2"], controller=ctrl).ok
-    return steps
+        return recorded_inputs(make_controller("gcmpc", deadline=None, **C_SETTINGS),
+                               load_scenario("slalom"), tmp_path_factory.mktemp("slalom"),
+                               plant_fmus["fmi2"])
 
 
 def _random_steps(seed: int, n: int = STEPS) -> list[tuple[float, float, float, float]]:

@@ -582,19 +582,20 @@ class DaqpBackend:
             return self._kernel_from_start(k, flags, x0, om, up, dm, lim)
         if self._x_last is not None and self._screens:
             if self._x_last is k.x_out:  # the kernel's last x: its product is kept
-                flags = 128  # QK_REF_LAST
+                flags = QK_REF_LAST
             else:
                 k.ref[...] = self._x_last
-                flags = 16  # QK_REF
+                flags = QK_REF
         if py is not None:
             code = py(k.iplan, flags, 0.0, x0, om, up, dm) if lim is None else \
-                py(k.iplan, flags | 64, lim, x0, om, up, dm)  # QK_SCREEN_CHECK
+                py(k.iplan, flags | QK_SCREEN_CHECK, lim, x0, om, up, dm)
         else:
             code = self._kernel_call(k, flags, up, dm, lim)
-        if code == 1 or code == 2:  # QK_NOT_FINITE, QK_SCREENED: nothing else changed
+        if code in (QK_NOT_FINITE, QK_SCREENED):  # nothing else changed
             return code
         self._warm = True  # (from DAQP's own working set)
-        # (_kernel_result, inlined)
+        # _kernel_result's body, inlined on this path (the step's usual solve): the call cost
+        # 2.85-2.86 -> 2.89-2.91 x of DAQP's own time (perf controller -- --kernel, paired)
         io = k.io_out = k.io.tolist()
         flag = self._flag = io[0]
         if flag == 1 or flag == 2:

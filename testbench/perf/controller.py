@@ -272,18 +272,7 @@ def _engine(a: argparse.Namespace) -> int:
     eng = make_controller("gcmpc-c", **kw)
     py.prepare()  # every design's solvers set up before any timed step (as the bench does)
     eng.prepare()
-    calls: list[tuple[float, float, float, float]] = []
-    step = py.step
-
-    def recorder(meas, dd):  # type: ignore[no-untyped-def]
-        calls.append((meas.vx, meas.vy, meas.r, dd))
-        return step(meas, dd)
-
-    py.step = recorder  # type: ignore[method-assign]
-    amp = math.radians(a.amp)
-    run_closed_loop(py, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
-                    ax_cmd=lambda t: 1.0, scales=CORNER)
-    py.step = step  # type: ignore[method-assign]
+    calls = _record_sine(py, a)
     rec = _record_solves()
     real = rec.pop()
     w_py, o_py, w_c, o_c = [], [], [], []
@@ -339,6 +328,26 @@ def _engine(a: argparse.Namespace) -> int:
     return 0
 
 
+def _record_sine(ctl: Any, a: argparse.Namespace) -> list[tuple[float, float, float, float]]:
+    """The inputs (vx, vy, r, road-wheel request) of ``ctl``'s closed loop on the ``--amp``
+    sine over ``--duration``, the tire at its corner scales: the steps the replays feed."""
+    calls: list[tuple[float, float, float, float]] = []
+    step = ctl.step
+
+    def recorder(meas, dd):  # type: ignore[no-untyped-def]
+        calls.append((meas.vx, meas.vy, meas.r, dd))
+        return step(meas, dd)
+
+    ctl.step = recorder
+    amp = math.radians(a.amp)
+    try:
+        run_closed_loop(ctl, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
+                        ax_cmd=lambda t: 1.0, scales=CORNER)
+    finally:
+        ctl.step = step
+    return calls
+
+
 def _kernel(a: argparse.Namespace) -> int:
     """``--kernel``: the Python controller (the C twin's settings, as ``--engine``) with three
     QP paths on the recorded slalom, in turns of one whole replay each (``--repeat`` rounds,
@@ -365,18 +374,7 @@ def _kernel(a: argparse.Namespace) -> int:
     for c in paths.values():
         c.prepare()
     rec_ctl = paths["wheel"]
-    calls: list[tuple[float, float, float, float]] = []
-    step = rec_ctl.step
-
-    def recorder(meas, dd):  # type: ignore[no-untyped-def]
-        calls.append((meas.vx, meas.vy, meas.r, dd))
-        return step(meas, dd)
-
-    rec_ctl.step = recorder  # type: ignore[method-assign]
-    amp = math.radians(a.amp)
-    run_closed_loop(rec_ctl, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
-                    ax_cmd=lambda t: 1.0, scales=CORNER)
-    rec_ctl.step = step  # type: ignore[method-assign]
+    calls = _record_sine(rec_ctl, a)
     cur = ["wheel"]
     solves: dict[str, list[tuple[float, float]]] = {k: [] for k in paths}
     real = GCMPC.solve
