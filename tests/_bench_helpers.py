@@ -56,3 +56,21 @@ def recorded_inputs(controller: Any, scenario: Scenario, out_dir: Path, plant: P
     assert run_bench(scenario, out_dir, plant, controller=controller).ok
     return steps
 
+
+def build_cs_variant(folder: Path, spec: str, out_dir: Path) -> Path:
+    """The FMI 2 co-simulation FMU of a patched model copy (:func:`patched_model`) whose
+    ``variables.toml`` text is ``spec``: the Model Exchange table dropped (a co-simulation
+    variant only), its descriptions generated again, built into ``out_dir``."""
+    from fmu_build import describe
+    from fmu_build.build import build_target
+    from fmu_build.table import FLAVORS, Target
+
+    start, end = spec.index("[model_exchange]"), spec.index("[[variable]]")
+    (folder / "variables.toml").write_text(spec[:start] + spec[end:])
+    for name in ("FMI2ME.xml", "FMI3ME.xml"):
+        (folder / name).unlink()
+    model, root = folder.name, folder.parent
+    for name, text in describe.generate(model, models_dir=root).items():
+        (folder / name).write_text(text)
+    return build_target(Target(model, FLAVORS["fmi2"], root=root), out_dir).path
+

@@ -21,11 +21,9 @@ import re
 
 import numpy as np
 import pytest
-from _bench_helpers import patched_model, run_bench
+from _bench_helpers import build_cs_variant, patched_model, run_bench
 
 import fmu_build
-from fmu_build.build import build_target
-from fmu_build.table import FLAVORS, Target
 from testbench.interface_consistency import SLIP_ABS, SLIP_REL, V_CHECK, InterfaceConsistency
 from testbench.plant_interface import BUNDLED_INTERFACES, InterfaceError, PlantInterface
 from testbench.results import read_timeseries
@@ -132,7 +130,6 @@ SAE_PATCHES = {
 
 
 def _sae_fmu(tmp_path):
-    from fmu_build import describe
 
     root = tmp_path / "models"
     folder = patched_model(root, SAE_PATCHES)
@@ -146,14 +143,7 @@ def _sae_fmu(tmp_path):
             pat = re.compile(rf'^(name = "{n}"\nvr = \d+\n)', re.M)
             spec, k = pat.subn(rf'\1field = "{n}_sae"\n', spec)
             assert k == 1, n
-    # a co-simulation variant only: drop the Model Exchange table (its states are ISO)
-    start, end = spec.index("[model_exchange]"), spec.index("[[variable]]")
-    (folder / "variables.toml").write_text(spec[:start] + spec[end:])
-    for name in ("FMI2ME.xml", "FMI3ME.xml"):
-        (folder / name).unlink()
-    for name, text in describe.generate("SingleTrack", models_dir=root).items():
-        (folder / name).write_text(text)
-    return build_target(Target("SingleTrack", FLAVORS["fmi2"], root=root), tmp_path / "out").path
+    return build_cs_variant(folder, spec, tmp_path / "out")  # (its ME states are ISO)
 
 
 def _sae_interface(path, flip):

@@ -10,7 +10,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from _bench_helpers import patched_model, run_bench
+from _bench_helpers import build_cs_variant, patched_model, run_bench
 
 from fmu_build.build import build_target
 from fmu_build.table import FLAVORS, Target
@@ -123,19 +123,11 @@ UNIT_PATCHES = {
 
 def test_unit_and_sign_converted_interface_gives_the_same_trajectory(plant_fmus, slalom,
                                                                      tmp_path):
-    from fmu_build import describe
 
     root = tmp_path / "models"
     folder = patched_model(root, UNIT_PATCHES)
-    # a co-simulation variant only: drop the Model Exchange table (its states are SI)
-    spec = (folder / "variables.toml").read_text()
-    start, end = spec.index("[model_exchange]"), spec.index("[[variable]]")
-    (folder / "variables.toml").write_text(spec[:start] + spec[end:])
-    for name in ("FMI2ME.xml", "FMI3ME.xml"):
-        (folder / name).unlink()
-    for name, text in describe.generate("SingleTrack", models_dir=root).items():
-        (folder / name).write_text(text)
-    fmu = build_target(Target("SingleTrack", FLAVORS["fmi2"], root=root), tmp_path / "out").path
+    # (its Model Exchange states are SI)
+    fmu = build_cs_variant(folder, (folder / "variables.toml").read_text(), tmp_path / "out")
     iface = (BUNDLED_INTERFACES / "SingleTrack.toml").read_text()
     iface = iface.replace('steering = { name = "delta_cmd", unit = "rad" }',
                           'steering = { name = "delta_cmd", unit = "deg" }')
