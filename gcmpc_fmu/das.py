@@ -113,21 +113,19 @@ REASONS: tuple[str, ...] = (*SOLVER_REASONS, DEADLINE, INVALID)
 _CLOCKS: dict[str, Callable[[], float]] = {"cpu": time.thread_time, "wall": time.perf_counter}
 FRONT_ANGLE = ("mid-step", "start")  # DasSettings.front_angle
 DEFAULT_VX_REFINE = 0.05  # "gcmpc" default DesignSpec.vx_refine on the default speed grid
-# "gcmpc" default DesignSpec.rear_slip_steps with the refined grid: the rear-slip rows free at
-# the last REAR_SLIP_FREE_TAIL prediction steps, i.e. rear_slip_steps = horizon - 4: k = 1..10
-# constrained of N = 15 (docs/guarantee.md, "The rear-slip row horizon"; measured at N = 15 only)
-REAR_SLIP_FREE_TAIL = 4
+# "gcmpc" default DesignSpec.rear_slip_steps with the refined grid: the rear-slip rows
+# constrained at the prediction steps k < REAR_SLIP_STEPS = 11 (k = 1..10), free from k = 11 on,
+# where their tube is as wide as the bound itself (measured at N = 15, docs/guarantee.md, "The
+# rear-slip row horizon"); a horizon that ends before k = 11 keeps every rear-slip row (measured
+# at N = 7: the margins 0.35-0.43 of the bound where slack is used, docs/controller_fmu.md,
+# "The prediction horizon")
+REAR_SLIP_STEPS = 11
 
 
-def default_rear_slip_steps(horizon: int) -> int:
-    """The default ``DesignSpec.rear_slip_steps`` of a horizon: horizon - REAR_SLIP_FREE_TAIL
-    (11 for N = 15). A horizon it does not fit (the result below 2) is refused by name."""
-    ks = horizon - REAR_SLIP_FREE_TAIL
-    if ks < 2:
-        raise ValueError(f"the default rear-slip row horizon (horizon - {REAR_SLIP_FREE_TAIL}) "
-                         f"needs horizon >= {REAR_SLIP_FREE_TAIL + 2}, got horizon={horizon}; "
-                         f"give rear_slip_steps (or None)")
-    return ks
+def default_rear_slip_steps(horizon: int) -> int | None:
+    """The default ``DesignSpec.rear_slip_steps`` of a horizon: REAR_SLIP_STEPS (11: the
+    rear-slip rows at k = 1..10) when the horizon reaches past it, else None (every step)."""
+    return REAR_SLIP_STEPS if horizon > REAR_SLIP_STEPS else None
 
 
 _SPEC_FIELDS = {f.name for f in fields(DesignSpec)}
@@ -1291,8 +1289,8 @@ def make_gcmpc(vehicle: VehicleParams | None = None, box: Any = None, Ts: float 
     ``vx_grid`` or ``spec``, the default speed grid is refined (``vx_refine`` =
     :data:`DEFAULT_VX_REFINE`: 350 designs instead of 63, cached): the additive bound is sized
     for that model; and the rear-slip rows are constrained at the prediction steps
-    k < :func:`default_rear_slip_steps` (horizon - 4) only (``rear_slip_steps``,
-    ``docs/guarantee.md``)."""
+    k < :func:`default_rear_slip_steps` (11: k = 1..10; a horizon of at most 11 steps keeps
+    every step) only (``rear_slip_steps``, ``docs/guarantee.md``)."""
     return _build("gcmpc", vehicle, box, Ts, config, nominal=False)
 
 

@@ -250,8 +250,8 @@ def test_row_steps_drop_exactly_the_far_steps_of_their_rows():
 
 def test_the_slalom_design_constrains_the_rear_slip_rows_on_the_first_steps_only():
     """The "gcmpc" factory's design for a box with an additive channel (the slalom's) has the
-    rear-slip row horizon of das.default_rear_slip_steps (11 at N = 15, named in its spec;
-    following the horizon, refused by name where it does not fit), and its designs' online
+    rear-slip row horizon of das.default_rear_slip_steps (11 at N = 15, named in its spec; a
+    horizon that ends before step 11 keeps every rear-slip row), and its designs' online
     problems have no rear-slip rows beyond it; the yaw-rate and force rows keep every
     step. Without the horizon (rear_slip_steps=None) the rows are back."""
     from gcmpc_fmu.das import default_rear_slip_steps, design_spec
@@ -259,10 +259,12 @@ def test_the_slalom_design_constrains_the_rear_slip_rows_on_the_first_steps_only
     spec = design_spec(box=_BOX)
     DEFAULT_REAR_SLIP_STEPS = default_rear_slip_steps(spec.horizon)
     assert spec.rear_slip_steps == DEFAULT_REAR_SLIP_STEPS == 11 and spec.horizon == 15
-    assert design_spec(box=_BOX, horizon=10).rear_slip_steps == 6  # follows the horizon
+    # the free tail starts at k = 11 whatever the horizon: a horizon ending before keeps all
+    assert design_spec(box=_BOX, horizon=20).rear_slip_steps == 11
+    assert design_spec(box=_BOX, horizon=12).rear_slip_steps == 11
+    for n in (11, 10, 7, 2):
+        assert design_spec(box=_BOX, horizon=n).rear_slip_steps is None, n
     assert design_spec(box=_BOX, horizon=5, rear_slip_steps=3).rear_slip_steps == 3
-    with pytest.raises(ValueError, match="default rear-slip row horizon"):
-        design_spec(box=_BOX, horizon=5)
     assert design_spec(box=UncertaintyBox()).rear_slip_steps is None  # other scenarios
     front, rear = axle_envelopes(spec.params, spec.box)
     cons = envelope_constraints(spec.params, front, rear, 15.0, spec.force_scale,
