@@ -477,6 +477,9 @@ def test_suite_file_and_verdict_table(tmp_path: Path) -> None:
     assert spec.plants == ("SingleTrack", "TwoTrack")
     assert spec.controllers == ("gcmpc", "nominal", "none")
     assert spec.speeds_kmh[0] == 40.0 and spec.speeds_kmh[-1] == 80.0
+    short = load_suite(repo / "campaigns" / "regulation-horizon7.toml")  # docs/controller_fmu.md
+    assert short.procedures == ("fmvss126",) and short.controller_config == {
+        "gcmpc": {"horizon": 7}}
     with pytest.raises(SuiteError, match="procedures"):
         suite_from_dict({"regulation": {"procedures": ["fmvss999"]}})
     with pytest.raises(SuiteError, match="unknown field"):
