@@ -55,8 +55,8 @@ from fmu_build.controller.export import (
     token_of,
 )
 
-__all__ = ["LIB_DIR", "MODEL", "ControllerBuild", "build_controller", "fmu_path",
-           "scenario_controller"]
+__all__ = ["LIB_DIR", "MODEL", "ControllerBuild", "build_controller", "c_settings",
+           "default_controller", "fmu_path", "scenario_controller"]
 
 MODEL = "GCMPC_DAS"
 LIB_DIR = REPO_ROOT / "build" / "libgcmpc_das"
@@ -318,21 +318,50 @@ def _fingerprint(data: ControllerData, daqp_files: list[Path], cc: str) -> str:
         f"schedule {data.strings['schedule_key']}")
 
 
-def scenario_controller(name: str) -> Any:
+def c_settings(settings: dict[str, Any] | None = None) -> dict[str, Any]:
+    """:data:`.export.C_SETTINGS` with ``settings`` (e.g. ``{"horizon": 8}``, the build's
+    ``--set``) merged in; an FmuBuildError naming the key where ``settings`` gives a key of
+    C_SETTINGS another value (the C step implements that value only)."""
+    settings = dict(settings or {})
+    for k, v in C_SETTINGS.items():
+        if k in settings and settings[k] != v:
+            raise FmuBuildError(f"--set {k}={settings[k]!r}: the C controller implements {k}={v!r} "
+                                "only (export.C_SETTINGS)")
+    return {**C_SETTINGS, **settings}
+
+
+def default_controller(settings: dict[str, Any] | None = None) -> Any:
+    """``make_controller("gcmpc", **C_SETTINGS, **settings)``: the controller the build exports
+    without a scenario; a setting it refuses (unknown key, bad value) is an FmuBuildError."""
+    from gcmpc_fmu.controllers import make_controller
+
+    merged = c_settings(settings)
+    try:
+        return make_controller("gcmpc", **merged)
+    except (ValueError, TypeError) as exc:
+        raise FmuBuildError(f"controller 'gcmpc' with {_shown(settings)}: {exc}") from None
+
+
+def _shown(settings: dict[str, Any] | None) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in sorted((settings or {}).items())) or "C_SETTINGS"
+
+
+def scenario_controller(name: str, settings: dict[str, Any] | None = None) -> Any:
     """The controller ``gcmpc-bench run <name>`` designs (the scenario's box and step, the
     SingleTrack plant interface's vehicle), with the settings the C step mirrors
-    (:data:`.export.C_SETTINGS`) and the default deadline as the FMU's default."""
+    (:data:`.export.C_SETTINGS`), the default deadline as the FMU's default, and ``settings``
+    (e.g. ``{"horizon": 8}``: ``gcmpc-bench run <name> --set horizon=8``) over those."""
     from fmu_build import plant_fmus
     from gcmpc_fmu.das import DasSettings
     from testbench.run_setup import SetupError, build_setup, make_controller_for
     from testbench.scenario import load_scenario
 
+    merged = {"deadline": DasSettings().deadline, **c_settings(settings)}
     try:
         setup = build_setup(load_scenario(name), plant_fmus("SingleTrack")["fmi2"], "gcmpc",
-                            controller_settings={**C_SETTINGS,
-                                                 "deadline": DasSettings().deadline})
+                            controller_settings=merged)
         return make_controller_for(setup)
-    except (SetupError, ValueError, OSError) as exc:
+    except (SetupError, ValueError, TypeError, OSError) as exc:
         raise FmuBuildError(f"scenario {name!r}: {exc}") from None
 
 
@@ -345,9 +374,7 @@ def build_controller(out_dir: str | os.PathLike[str] | None = None,
     out = Path(out_dir) if out_dir is not None else DEFAULT_OUT_DIR
     lib_root = Path(lib_dir) if lib_dir is not None else LIB_DIR
     if controller is None:
-        from gcmpc_fmu.controllers import make_controller
-
-        controller = make_controller("gcmpc", **C_SETTINGS)
+        controller = default_controller()
     try:
         data = export_controller(controller)
         daqp = daqp_source(daqp_dir or REPO_ROOT / "build")

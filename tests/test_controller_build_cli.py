@@ -1,0 +1,200 @@
+"""``python -m fmu_build.controller --set KEY=VALUE``: the controller settings of the build.
+
+The settings are read by the parser of ``gcmpc-bench run --set`` (testbench.settings_arg) and
+applied to the controller the build exports (the default one, or ``--scenario``'s); without
+``--out-dir`` / ``--lib-dir`` they name the folders (``build/fmus/horizon8/``,
+``build/libgcmpc_das-slalom-horizon8/``), one folder per settings. A key of C_SETTINGS with
+another value, an unknown key, a bad value or a setting the exporter refuses: one error line,
+exit status 1 (2 for an argparse usage error), no traceback. One real build with
+``--set horizon=8`` (~6 s) into a tmp folder: its FMUs valid (fmpy), carrying the horizon-8
+data's fingerprint (not the default build's), the FMI 2 one stepping as "gcmpc-c" at N = 8.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import subprocess
+import sys
+
+import pytest
+
+import fmu_build.controller.__main__ as cli
+from fmu_build.build import REPO_ROOT
+from fmu_build.controller.export import C_SETTINGS, export_controller
+from gcmpc_fmu.controller import VehicleMeasurement
+from gcmpc_fmu.controllers import make_controller
+from gcmpc_fmu.das import DasSettings
+from gcmpc_fmu.schedule import DesignSpec
+from gcmpc_fmu.threads import single_blas_thread
+
+TOL_RAD = 5e-9  # rad: the solver's tolerance in the angle (tests/test_controller_fmu.py)
+
+
+class _Stub:
+    def describe(self) -> str:
+        return "stub build"
+
+
+@pytest.fixture
+def builds(monkeypatch):
+    """``build_controller`` of the command replaced by a recorder: [(out_dir, lib_dir, ctrl)]."""
+    seen = []
+
+    def fake(out_dir, lib_dir, *, force=False, controller=None):
+        seen.append((out_dir, lib_dir, controller))
+        return _Stub()
+
+    monkeypatch.setattr(cli, "build_controller", fake)
+    return seen
+
+
+# ---- parsing and applying -----------------------------------------------------------------
+
+def test_settings_reach_the_exported_controller(builds, capsys):
+    """``--set`` (JSON or a Python literal, repeatable, the last of a key wins) on top of
+    C_SETTINGS; a C_SETTINGS key with its own value is accepted."""
+    assert cli.main(["--set", "horizon=10", "--set", "qp_norm='polygon'", "--set", "horizon=8",
+                     "--set", "backup=null", "--out-dir", "o", "--lib-dir", "l"]) == 0
+    ((out, lib, ctrl),) = builds
+    assert (out, lib) == ("o", "l")
+    assert ctrl.spec.horizon == 8 and ctrl.settings.qp_norm == "polygon"
+    assert ctrl.settings.backup is None and ctrl.settings.terminal == "none"
+    assert ctrl.settings.deadline == DasSettings().deadline  # the FMU's default budget
+    assert capsys.readouterr().out.strip() == "stub build"
+
+
+def test_default_folders_name_the_settings(builds):
+    assert cli.main(["--set", "horizon=8"]) == 0
+    assert cli.main(["--set", "horizon=8", "--out-dir", "mine"]) == 0
+    assert cli.main(["--scenario", "slalom", "--set", "horizon=8"]) == 0
+    assert cli.main(["--scenario", "slalom", "--lib-dir", "lib"]) == 0
+    build = REPO_ROOT / "build"
+    assert [(o, li) for o, li, _ in builds] == [
+        (str(build / "fmus" / "horizon8"), str(build / "libgcmpc_das-horizon8")),
+        ("mine", str(build / "libgcmpc_das-horizon8")),
+        (str(build / "fmus" / "slalom-horizon8"), str(build / "libgcmpc_das-slalom-horizon8")),
+        (str(build / "fmus" / "slalom"), "lib")]
+    ctrl = builds[2][2]  # the scenario's controller (its refined box) at N = 8
+    assert ctrl.spec.horizon == 8 and ctrl.settings.backup is None
+    assert ctrl.spec.box == builds[3][2].spec.box != builds[0][2].spec.box
+    assert cli.default_dirs(None, {}) is None
+
+
+def test_folder_names_are_one_per_settings():
+    """Different settings never share a folder: the names of many (keys in any order, values
+    of every type, texts that look like other values, characters to escape) all differ, and
+    are folder names ([A-Za-z0-9._-])."""
+    values = [8, 8.0, "8", -8, 0.5, 1e-5, None, "None", True, "True", False, math.inf, "inf",
+              -math.inf, "polygon", "1-norm", "1_norm", "1.norm", "1 norm", "mid-step",
+              "mid_step", "a/b", "..", "", "é", [1, 2], (1, 2), [1, 2.0], {"a": 1}, "_5F",
+              "x_2D", [math.inf], "[inf]"]
+    keys = ["horizon", "qp_norm", "deadline", "deadline_clock", "terminal", "terminal_lazy"]
+    many = [{k: v} for k in keys for v in values]
+    many += [{"deadline": v, "deadline_clock": w} for v in values[:6] for w in values[:6]]
+    many += [{"horizon": 8, "qp_norm": "polygon"}, {"horizon": 8, "qp_norm": "polygon",
+                                                    "rate_fraction": None}]
+    names = [cli.settings_suffix(s) for s in many]
+    assert len(set(names)) == len(many)
+    assert all(re.fullmatch(r"[A-Za-z0-9._-]+", n) and n not in (".", "..") for n in names)
+    assert cli.settings_suffix({"qp_norm": "polygon", "horizon": 10}) == \
+        cli.settings_suffix({"horizon": 10, "qp_norm": "polygon"}) == "horizon10-qp_normpolygon"
+    assert cli.settings_suffix({"horizon": 8}) == "horizon8"
+
+
+def test_setting_keys_keep_names_apart():
+    """:func:`settings_suffix` writes ``KEYvalue``: a key that starts with another key must
+    continue it by ``_`` and a lower-case letter (an escape is ``_`` and an upper-case hex
+    digit), so that the two never give one name."""
+    keys = {f.name for c in (DasSettings, DesignSpec) for f in dataclasses.fields(c)}
+    pairs = [(a, b) for a in keys for b in keys if a != b and b.startswith(a)]
+    assert pairs  # e.g. deadline / deadline_clock
+    assert all(re.match(r"_[a-z]", b[len(a):]) for a, b in pairs), pairs
+
+
+# ---- refusals -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("args", "named"), [
+    (["--set", "backup='clarabel'"], "backup"),
+    (["--set", "terminal='invariant'"], "terminal"),
+    (["--set", "nope=1"], "nope"),
+    (["--set", "horizon=0"], "horizon"),
+    (["--set", "horizon=abc"], "horizon"),
+    (["--set", "horizon"], "KEY=VALUE"),
+    (["--set", "qp_norm='x'"], "qp_norm"),
+    (["--set", "schedule=1"], "schedule"),
+    (["--set", "backend='clarabel'"], "backend"),  # refused by the exporter
+    (["--set", "switch_rule='hold'"], "switch_rule"),  # refused by the exporter
+    (["--scenario", "slalom", "--set", "nope=1"], "nope"),
+    (["--scenario", "slalom", "--set", "Ts=0.01"], "Ts"),
+])
+def test_refusals_are_one_line(args, named, tmp_path, capsys):
+    rc = cli.main([*args, "--out-dir", str(tmp_path / "o"), "--lib-dir", str(tmp_path / "l")])
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert rc == 1 and out == ""
+    assert len(lines) == 1 and lines[0].startswith("fmu_build.controller: error: "), err
+    assert named in lines[0]
+    assert not (tmp_path / "o").exists() and not (tmp_path / "l").exists()
+
+
+def test_usage_error_exits_2(capsys):
+    with pytest.raises(SystemExit) as ei:
+        cli.main(["--set"])
+    assert ei.value.code == 2
+    assert "argument --set: expected one argument" in capsys.readouterr().err
+
+
+def test_the_command_refuses_without_a_traceback():
+    proc = subprocess.run([sys.executable, "-m", "fmu_build.controller", "--set", "nope=1"],
+                          capture_output=True, text=True, cwd=REPO_ROOT, timeout=120)
+    assert proc.returncode == 1 and proc.stdout == ""
+    assert proc.stderr.startswith("fmu_build.controller: error: ") and "nope" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+# ---- one real build ----------------------------------------------------------------------------
+
+def test_horizon_8_build(tmp_path, capsys):
+    """``--set horizon=8``: the FMUs pass fmpy's validator, carry the horizon-8 data's
+    fingerprint (another one than the default build's), and the FMI 2 FMU steps as "gcmpc-c"
+    at N = 8 does; a second build is up to date."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    from gcmpc_fmu.fmu_controller import FmuController
+
+    out, lib = tmp_path / "fmus", tmp_path / "lib"
+    args = ["--set", "horizon=8", "--out-dir", str(out), "--lib-dir", str(lib)]
+    assert cli.main(args) == 0
+    assert "built" in capsys.readouterr().out
+    with single_blas_thread():
+        h8 = export_controller(make_controller("gcmpc", horizon=8, **C_SETTINGS))
+        default = export_controller(make_controller("gcmpc", **C_SETTINGS))
+    assert {d["N"] for d in h8.designs} == {8} and {d["N"] for d in default.designs} == {15}
+    for v in ("2", "3"):
+        fmu = out / f"GCMPC_DAS-fmi{v}.fmu"
+        assert validate_fmu(str(fmu)) == []
+        start = {x.name: x.start for x in read_model_description(str(fmu)).modelVariables}
+        assert start["data_sha256"] == h8.strings["data_sha256"]
+        assert start["data_sha256"] != default.strings["data_sha256"]
+        assert start["schedule_key"] == h8.strings["schedule_key"]
+    assert (lib / "lib" / "libgcmpc_das.so").is_file()
+    fmu = FmuController(out / "GCMPC_DAS-fmi2.fmu", deadline=None)
+    with single_blas_thread():
+        engine = make_controller("gcmpc-c", deadline=None, horizon=8)
+    try:
+        n_opt = 0
+        for k in range(150):
+            meas = VehicleMeasurement(t=0.02 * k, vx=22.0, vy=0.0, r=0.0)
+            dd = 0.04 * math.sin(0.1 * k)
+            a, b = fmu.step(meas, dd), engine.step(meas, dd)
+            assert abs(a.delta - b.delta) <= TOL_RAD and a.status == b.status, k
+            n_opt += a.status == "optimal"
+        assert n_opt > 100
+    finally:
+        fmu.close()
+        engine.close()
+    assert cli.main(args) == 0
+    assert "up to date" in capsys.readouterr().out
