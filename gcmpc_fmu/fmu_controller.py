@@ -2,11 +2,13 @@
 built by ``python -m fmu_build.controller``), stepped through fmpy like the plant FMU.
 
 ``make_controller("fmu:build/fmus/GCMPC_DAS-fmi2.fmu", vehicle=, box=, Ts=, deadline=,
-deadline_clock=)``: the FMU's schedule key (a string variable of its model description) must be
-the key of the designs the run asks for (``DesignSpec`` with the run's vehicle, box and period):
-an FMU built for another vehicle is refused by name, not run. ``deadline`` [s] (None: no
-budget) and ``deadline_clock`` ("cpu" / "wall") set its parameters; nothing else is accepted
-(the FMU's designs and settings are fixed when it is built).
+deadline_clock=, **design_fields)``: the FMU's schedule key (a string variable of its model
+description) must be the key of the designs the run asks for (``DesignSpec`` with the run's
+vehicle, box and period and the design fields given, e.g. ``horizon=7`` for an FMU built with
+``python -m fmu_build.controller --set horizon=7``): an FMU built for another vehicle or
+horizon is refused by name, not run. ``deadline`` [s] (None: no budget) and ``deadline_clock``
+("cpu" / "wall") set its parameters; nothing else is accepted (the FMU's online settings are
+fixed when it is built).
 
 Each :meth:`FmuController.step` sets the inputs (vx, vy, r, delta_driver) at t, calls
 doStep(t, Ts) and reads the command for [t, t + Ts] (the order of the Python bench). The FMU's
@@ -17,6 +19,7 @@ as NaN in the :class:`SteeringCommand`, as from the Python controller.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -25,6 +28,7 @@ from typing import Any
 from gcmpc_fmu import das
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
+from gcmpc_fmu.schedule import DesignSpec
 
 __all__ = ["FmuController", "make_fmu_controller"]
 
@@ -36,6 +40,10 @@ _OUT_REAL = [_VR[k] for k in ("delta", "Fyf_des", "slack", "r_max", "alpha_r_max
                               "cost_bound", "solve_time")]
 _OUT_INT = [_VR["status"], _VR["reason"]]
 _LOW = vocabulary.code_of(das.LOW_SPEED)
+# DesignSpec fields a run may name for an FMU (its schedule key covers them); the run's own
+# vehicle, box and period come from the run
+_RUN_OWNED = frozenset({"params", "box", "Ts"})
+_SPEC_FIELDS = frozenset(f.name for f in dataclasses.fields(DesignSpec)) - _RUN_OWNED
 
 
 class FmuController:
@@ -57,8 +65,9 @@ class FmuController:
         self.data_sha256 = str(start.get("data_sha256", ""))
         if expected_key is not None and self.schedule_key != expected_key:
             raise ValueError(f"{self.path} holds the schedule {self.schedule_key[:16]}..., the run "
-                             f"asks for {expected_key[:16]}... (another vehicle, box or period): "
-                             "rebuild the FMU for it")
+                             f"asks for {expected_key[:16]}... (another vehicle, box, period or "
+                             "design field such as horizon): rebuild the FMU for it, or give "
+                             "the run the design fields it was built with (--set horizon=7)")
         if deadline_clock not in ("cpu", "wall"):
             raise ValueError(f"deadline_clock must be 'cpu' or 'wall', got {deadline_clock!r}")
         if deadline is not None and not (math.isfinite(deadline) and 0 < deadline < 1):
@@ -147,12 +156,25 @@ def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
                         Ts: float | None = None, deadline: float | None = 0.005,
                         deadline_clock: str = "cpu", **settings: Any) -> FmuController:
     """Factory of "fmu:<path>": the FMU at ``target``, checked against the designs the run's
-    ``vehicle`` / ``box`` / ``Ts`` give (the defaults' where not given)."""
-    if settings:
-        raise ValueError(f"the controller FMU takes deadline and deadline_clock only; got "
-                         f"{sorted(settings)} (its designs are fixed when it is built)")
-    # the designs "gcmpc" makes for this vehicle, box and period (a box with an additive
-    # channel: the refined speed grid)
-    key = das.design_spec(vehicle, box, Ts).key()
-    return FmuController(target, expected_key=key, deadline=deadline,
-                         deadline_clock=deadline_clock)
+    ``vehicle`` / ``box`` / ``Ts`` and the ``DesignSpec`` fields in ``settings`` give (the
+    defaults' where not given; e.g. ``horizon=7`` for an FMU built with ``--set horizon=7``).
+    Other settings are refused by name: the FMU's online settings are fixed when it is built
+    and not in its schedule key, so they could not be checked."""
+    owned = sorted(set(settings) & _RUN_OWNED)
+    if owned:
+        raise ValueError(f"the controller FMU: {owned} come from the run, not from settings")
+    other = sorted(set(settings) - _SPEC_FIELDS)
+    if other:
+        raise ValueError(f"the controller FMU takes deadline, deadline_clock and the design "
+                         f"fields it was built with (DesignSpec, e.g. horizon) only; got {other} "
+                         "(its online settings are fixed when it is built)")
+    # the designs "gcmpc" makes for this vehicle, box, period and design fields (a box with an
+    # additive channel: the refined speed grid)
+    key = das.design_spec(vehicle, box, Ts, **settings).key()
+    try:
+        return FmuController(target, expected_key=key, deadline=deadline,
+                             deadline_clock=deadline_clock)
+    except ValueError as exc:
+        if settings and "asks for" in str(exc):
+            raise ValueError(f"{exc} (the run's design fields: {settings})") from None
+        raise

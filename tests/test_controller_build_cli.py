@@ -198,3 +198,18 @@ def test_horizon_8_build(tmp_path, capsys):
         engine.close()
     assert cli.main(args) == 0
     assert "up to date" in capsys.readouterr().out
+    # the bench's "fmu:" controller takes the design fields the FMU was built with, checked
+    # against its schedule key, and refuses what its key does not cover
+    from gcmpc_fmu.fmu_controller import make_fmu_controller
+
+    path = str(out / "GCMPC_DAS-fmi2.fmu")
+    ok = make_fmu_controller(path, deadline=None, horizon=8)
+    ok.close()
+    with pytest.raises(ValueError, match="design field such as horizon"):
+        make_fmu_controller(path, deadline=None)
+    with pytest.raises(ValueError, match=r"\(the run's design fields: \{'horizon': 9\}\)"):
+        make_fmu_controller(path, deadline=None, horizon=9)
+    with pytest.raises(ValueError, match=r"only; got \['qp_norm'\]"):
+        make_fmu_controller(path, deadline=None, horizon=8, qp_norm="polygon")
+    with pytest.raises(ValueError, match=r"\['params'\] come from the run"):
+        make_fmu_controller(path, deadline=None, horizon=8, params=None)
