@@ -1,5 +1,6 @@
 """The exported C controller at other prediction horizons than the paper's N = 15 (issue #19:
-N = 8 is the configuration whose C step meets the 30 us target; docs/controller_fmu.md).
+N = 7 is the configuration whose C step meets the 30 us target; docs/controller_fmu.md, "The
+prediction horizon").
 
 For each N of ``HORIZONS`` the "gcmpc-c" controller ``make_controller("gcmpc-c", deadline=None,
 horizon=N)`` (default box, 63 designs; its library compiled into the design cache's ``clib/``
@@ -25,7 +26,7 @@ from gcmpc_fmu.threads import single_blas_thread
 from testbench.scenario import load_scenario
 
 TOL_RAD = 5e-9  # rad: the solver's tolerance in the angle (tests/test_controller_fmu.py)
-HORIZONS = (8, 10)
+HORIZONS = (7, 10)
 SCENARIOS = ("slalom", "sine_with_dwell")
 ENVELOPE = ("max_abs_r_over_r_max", "max_abs_alpha_r_over_peak", "max_abs_Fyf_over_limit")
 
