@@ -205,8 +205,10 @@ def test_the_fmu_refuses_another_vehicle(cbuild):
     heavy = dataclasses.replace(VehicleParams(), m=VehicleParams().m * 1.1)
     with pytest.raises(ValueError, match="another vehicle"):
         make_controller(f"fmu:{cbuild.fmus['2']}", vehicle=heavy)
-    with pytest.raises(ValueError, match="deadline and deadline_clock only"):
+    with pytest.raises(ValueError, match="design field such as horizon"):  # built at N = 15
         make_controller(f"fmu:{cbuild.fmus['2']}", horizon=10)
+    with pytest.raises(ValueError, match=r"only; got \['qp_norm'\]"):  # not in its key
+        make_controller(f"fmu:{cbuild.fmus['2']}", qp_norm="polygon")
 
 
 def test_fmu_contents_and_exports(cbuild, tmp_path):
