@@ -2,13 +2,14 @@
 built by ``python -m fmu_build.controller``), stepped through fmpy like the plant FMU.
 
 ``make_controller("fmu:build/fmus/GCMPC_DAS-fmi2.fmu", vehicle=, box=, Ts=, deadline=,
-deadline_clock=, **design_fields)``: the FMU's schedule key (a string variable of its model
-description) must be the key of the designs the run asks for (``DesignSpec`` with the run's
-vehicle, box and period and the design fields given, e.g. ``horizon=7`` for an FMU built with
-``python -m fmu_build.controller --set horizon=7``): an FMU built for another vehicle or
-horizon is refused by name, not run. ``deadline`` [s] (None: no budget) and ``deadline_clock``
-("cpu" / "wall") set its parameters; nothing else is accepted (the FMU's online settings are
-fixed when it is built).
+deadline_clock=, **settings)``: ``settings`` are those the FMU was built with (``python -m
+fmu_build.controller --set horizon=7`` -> ``horizon=7``). Its schedule key (a string variable
+of its model description) must be the key of the designs the run asks for (``DesignSpec`` with
+the run's vehicle, box and period and those settings): an FMU built for another vehicle or
+horizon is refused by name, not run; the bench also compares its data fingerprint with the
+export of the run's own controller, which covers the online settings the key does not
+(``testbench.run_setup``). ``deadline`` [s] (None: no budget) and ``deadline_clock`` ("cpu" /
+"wall") set its parameters.
 
 Each :meth:`FmuController.step` sets the inputs (vx, vy, r, delta_driver) at t, calls
 doStep(t, Ts) and reads the command for [t, t + Ts] (the order of the Python bench). The FMU's
@@ -19,7 +20,6 @@ as NaN in the :class:`SteeringCommand`, as from the Python controller.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -28,7 +28,6 @@ from typing import Any
 from gcmpc_fmu import das
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
-from gcmpc_fmu.schedule import DesignSpec
 
 __all__ = ["FmuController", "make_fmu_controller"]
 
@@ -43,7 +42,7 @@ _LOW = vocabulary.code_of(das.LOW_SPEED)
 # DesignSpec fields a run may name for an FMU (its schedule key covers them); the run's own
 # vehicle, box and period come from the run
 _RUN_OWNED = frozenset({"params", "box", "Ts"})
-_SPEC_FIELDS = frozenset(f.name for f in dataclasses.fields(DesignSpec)) - _RUN_OWNED
+_OBJECTS = frozenset({"spec", "settings", "schedule"})
 
 
 class FmuController:
@@ -63,11 +62,16 @@ class FmuController:
         start = {v.name: v.start for v in md.modelVariables}
         self.schedule_key = str(start.get("schedule_key", ""))
         self.data_sha256 = str(start.get("data_sha256", ""))
+        # the compute budget it was built with (its parameters' start values; 0: none)
+        built = float(start.get("deadline") or 0.0)
+        self.built_deadline: float | None = built if built > 0 else None
+        self.built_deadline_clock = "wall" if int(start.get("deadline_clock") or 0) else "cpu"
+        self.built_with: dict[str, Any] = {}  # the settings it was built with, as the run says
         if expected_key is not None and self.schedule_key != expected_key:
             raise ValueError(f"{self.path} holds the schedule {self.schedule_key[:16]}..., the run "
                              f"asks for {expected_key[:16]}... (another vehicle, box, period or "
                              "design field such as horizon): rebuild the FMU for it, or give "
-                             "the run the design fields it was built with (--set horizon=7)")
+                             "the run the settings it was built with (--set horizon=7)")
         if deadline_clock not in ("cpu", "wall"):
             raise ValueError(f"deadline_clock must be 'cpu' or 'wall', got {deadline_clock!r}")
         if deadline is not None and not (math.isfinite(deadline) and 0 < deadline < 1):
@@ -155,26 +159,30 @@ class FmuController:
 def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
                         Ts: float | None = None, deadline: float | None = 0.005,
                         deadline_clock: str = "cpu", **settings: Any) -> FmuController:
-    """Factory of "fmu:<path>": the FMU at ``target``, checked against the designs the run's
-    ``vehicle`` / ``box`` / ``Ts`` and the ``DesignSpec`` fields in ``settings`` give (the
-    defaults' where not given; e.g. ``horizon=7`` for an FMU built with ``--set horizon=7``).
-    Other settings are refused by name: the FMU's online settings are fixed when it is built
-    and not in its schedule key, so they could not be checked."""
+    """Factory of "fmu:<path>": the FMU at ``target``. ``settings``: the "gcmpc" settings it
+    was built with (``python -m fmu_build.controller --set``: ``DesignSpec`` fields such as
+    ``horizon``, ``DasSettings`` fields such as ``ax_max``; none for the default build). Its
+    schedule key must be the key of the designs the run's ``vehicle`` / ``box`` / ``Ts`` and
+    those settings give (checked here); its data fingerprint, which covers the online settings
+    too, is checked against the export of the run's own controller by the bench
+    (:func:`testbench.run_setup.make_controller_for`). The settings are kept as
+    :attr:`FmuController.built_with`."""
     owned = sorted(set(settings) & _RUN_OWNED)
     if owned:
         raise ValueError(f"the controller FMU: {owned} come from the run, not from settings")
-    other = sorted(set(settings) - _SPEC_FIELDS)
-    if other:
-        raise ValueError(f"the controller FMU takes deadline, deadline_clock and the design "
-                         f"fields it was built with (DesignSpec, e.g. horizon) only; got {other} "
-                         "(its online settings are fixed when it is built)")
+    objects = sorted(set(settings) & _OBJECTS)
+    if objects:
+        raise ValueError(f"the controller FMU: {objects} are objects; give the settings it was "
+                         "built with as KEY=VALUE")
     # the designs "gcmpc" makes for this vehicle, box, period and design fields (a box with an
-    # additive channel: the refined speed grid)
+    # additive channel: the refined speed grid); an unknown setting is refused by name here
     key = das.design_spec(vehicle, box, Ts, **settings).key()
     try:
-        return FmuController(target, expected_key=key, deadline=deadline,
+        ctrl = FmuController(target, expected_key=key, deadline=deadline,
                              deadline_clock=deadline_clock)
     except ValueError as exc:
         if settings and "asks for" in str(exc):
-            raise ValueError(f"{exc} (the run's design fields: {settings})") from None
+            raise ValueError(f"{exc} (the run's settings: {settings})") from None
         raise
+    ctrl.built_with = dict(settings)
+    return ctrl

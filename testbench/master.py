@@ -600,6 +600,9 @@ def _summary_head(setup: RunSetup, plant: FmuPlant, ctrl: SteeringController) ->
     }
     if setup.warnings:  # said at set-up (e.g. another plant's calibration, opted in)
         head.setdefault("warnings", []).extend(setup.warnings)
+    if getattr(ctrl, "data_sha256", None):  # a controller FMU: which data it steered with
+        head["controller_data"] = {"schedule_key": ctrl.schedule_key,
+                                   "data_sha256": ctrl.data_sha256}
     design = _design_report(ctrl)
     if design is not None:
         head["design"] = design

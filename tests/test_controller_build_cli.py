@@ -207,9 +207,27 @@ def test_horizon_8_build(tmp_path, capsys):
     ok.close()
     with pytest.raises(ValueError, match="design field such as horizon"):
         make_fmu_controller(path, deadline=None)
-    with pytest.raises(ValueError, match=r"\(the run's design fields: \{'horizon': 9\}\)"):
+    with pytest.raises(ValueError, match=r"\(the run's settings: \{'horizon': 9\}\)"):
         make_fmu_controller(path, deadline=None, horizon=9)
-    with pytest.raises(ValueError, match=r"only; got \['qp_norm'\]"):
-        make_fmu_controller(path, deadline=None, horizon=8, qp_norm="polygon")
     with pytest.raises(ValueError, match=r"\['params'\] come from the run"):
         make_fmu_controller(path, deadline=None, horizon=8, params=None)
+    with pytest.raises(ValueError, match="unknown gcmpc setting"):
+        make_fmu_controller(path, deadline=None, horizon=8, horizn=8)
+    # the bench compares its data with the export of the run's own controller: an online
+    # setting the key does not cover (ax_max) must be the one it was built with
+    from types import SimpleNamespace
+
+    from testbench.run_setup import SetupError, _check_fmu_data
+
+    run = SimpleNamespace(controller="fmu:h8", design_vehicle=None, box=None, step=None)
+    for settings, ok in (({"horizon": 8}, True), ({"horizon": 8, "ax_max": 0.0}, False),
+                         ({"horizon": 8, "qp_norm": "polygon"}, False)):
+        ctrl = make_fmu_controller(path, deadline=None, **settings)
+        try:
+            if ok:
+                _check_fmu_data(run, ctrl)
+            else:
+                with pytest.raises(SetupError, match="are not those of the run's controller"):
+                    _check_fmu_data(run, ctrl)
+        finally:
+            ctrl.close()

@@ -147,6 +147,9 @@ def test_fmu_in_the_bench_loop_reproduces_the_python_run(cbuild, runs, plant_fmu
             for part in ("robust", "true"):
                 assert abs(s[key][part] - p[key][part]) <= 1e-9, (v, key, part)
         assert s["status_counts"] == p["status_counts"]
+        assert s["controller_data"] == {"schedule_key": cbuild.schedule_key,
+                                        "data_sha256": cbuild.data_sha256}  # what it ran
+        assert "controller_data" not in p
         print(f"FMI {v}: {s['max_abs_r_over_r_max']}, {s['max_abs_alpha_r_over_peak']}, "
               f"{s['max_abs_alpha_f_over_peak']}, {s['status_counts']}")
 
@@ -207,8 +210,8 @@ def test_the_fmu_refuses_another_vehicle(cbuild):
         make_controller(f"fmu:{cbuild.fmus['2']}", vehicle=heavy)
     with pytest.raises(ValueError, match="design field such as horizon"):  # built at N = 15
         make_controller(f"fmu:{cbuild.fmus['2']}", horizon=10)
-    with pytest.raises(ValueError, match=r"only; got \['qp_norm'\]"):  # not in its key
-        make_controller(f"fmu:{cbuild.fmus['2']}", qp_norm="polygon")
+    with pytest.raises(ValueError, match=r"\['spec'\] are objects"):
+        make_controller(f"fmu:{cbuild.fmus['2']}", spec=None)
 
 
 def test_fmu_contents_and_exports(cbuild, tmp_path):

@@ -97,3 +97,47 @@ def test_c_data_hold_the_horizon_asked(c_runs):
     assert engine.spec.horizon == n
     assert data.designs and {d["N"] for d in data.designs} == {n}
     assert engine._c.data_sha256 == data.strings["data_sha256"]
+
+
+def test_the_slalom_box_at_n7_equals_its_python_twin(plant_fmus, tmp_path):
+    """The documented 30 us configuration itself: the bench's "gcmpc-c" on the slalom's box
+    (additive channel, 350 refined designs, every rear-slip row at N = 7:
+    das.default_rear_slip_steps) against its Python twin on the same set-up, every step of
+    the slalom (angle within TOL_RAD, same status and reason), and its envelope below 1."""
+    from testbench.run_setup import build_setup, make_controller_for
+
+    sc = load_scenario("slalom")
+    settings = {"horizon": 7, "deadline": None}
+    with single_blas_thread():
+        engine = make_controller_for(build_setup(sc, plant_fmus["fmi2"], "gcmpc-c",
+                                                 controller_settings=settings))
+        twin = make_controller_for(build_setup(sc, plant_fmus["fmi2"], "gcmpc",
+                                               controller_settings={**settings, **C_SETTINGS}))
+    assert engine.spec.rear_slip_steps is None and engine.spec.box.has_additive
+    calls = []
+    step = engine.step
+
+    def recorder(meas, dd):
+        cmd = step(meas, dd)
+        calls.append((meas, dd, cmd))
+        return cmd
+
+    engine.step = recorder
+    try:
+        res = run_bench(sc, tmp_path, plant_fmus["fmi2"], controller=engine)
+    finally:
+        engine.close()
+    assert res.ok and len(calls) == res.summary["steps"] > 900
+    worst, bad = 0.0, []
+    for k, (meas, dd, c) in enumerate(calls):
+        p = twin.step(meas, dd)
+        err = abs(p.delta - c.delta)
+        worst = max(worst, err)
+        if not (err <= TOL_RAD and p.status == c.status and p.reason == c.reason):
+            bad.append((k, err, p.status, c.status))
+    s = res.summary
+    figures = {k: {p: s[k][p] for p in ("robust", "true")} for k in ENVELOPE}
+    print(f"slalom box, N = 7: max |delta_c - delta_py| = {worst:.3g} rad, {figures}, "
+          f"status {s['status_counts']}")
+    assert not bad, f"steps differing (k, err, py, c): {bad[:5]}"
+    assert all(0.0 < v < 1.0 for f in figures.values() for v in f.values()), figures
