@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu_build.table import MODELS_DIR
+from testbench import input_recorder
 from testbench.master import RunResult, run_scenario
 from testbench.plant_interface import PlantInterface
 from testbench.run_setup import build_setup
@@ -45,15 +46,8 @@ def recorded_inputs(controller: Any, scenario: Scenario, out_dir: Path, plant: P
     """The inputs ``controller`` is stepped with in a run of ``scenario`` (its measured vx, vy,
     r and the driver's road-wheel request per step), for replaying them into other
     controllers; the run must complete."""
-    steps: list[tuple[float, float, float, float]] = []
-    step = controller.step
-
-    def recorder(meas: Any, dd: float) -> Any:
-        steps.append((meas.vx, meas.vy, meas.r, dd))
-        return step(meas, dd)
-
-    controller.step = recorder
-    assert run_bench(scenario, out_dir, plant, controller=controller).ok
+    with input_recorder.recorded_inputs(controller) as steps:
+        assert run_bench(scenario, out_dir, plant, controller=controller).ok
     return steps
 
 

@@ -53,6 +53,7 @@ import numpy as np
 
 from gcmpc_fmu.controller import VehicleMeasurement
 from gcmpc_fmu.threads import single_blas_thread
+from testbench.input_recorder import recorded_inputs
 
 
 def _stats(x: list[float]) -> tuple[float, float, float]:
@@ -237,15 +238,7 @@ def main(argv: list[str] | None = None) -> int:
             def twin() -> Any:
                 return make_controller("gcmpc", deadline=None, **C_SETTINGS)
         rec = twin()
-        calls: list[tuple[float, float, float, float]] = []
-        step = rec.step
-
-        def recorder(meas: VehicleMeasurement, dd: float):  # type: ignore[no-untyped-def]
-            calls.append((meas.vx, meas.vy, meas.r, dd))
-            return step(meas, dd)
-
-        rec.step = recorder  # type: ignore[method-assign]
-        with TemporaryDirectory() as tmp:
+        with TemporaryDirectory() as tmp, recorded_inputs(rec) as calls:
             run_scenario(setup, Path(tmp), controller=rec)
         py = twin()
         py.prepare(solvers=True)  # every design's DAQP model set up: no step sets one up

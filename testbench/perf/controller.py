@@ -67,6 +67,7 @@ from gcmpc_fmu.schedule import DesignSpec, build_schedule, load_schedule
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import ZERO_BOX
 from gcmpc_fmu.vehicle import TireScales
+from testbench.input_recorder import recorded_inputs
 
 CORNER = TireScales(Cr=1.2, mu_r=0.9, Rmu_r=0.9, Cf=0.8, mu_f=0.9, Rmu_f=0.9)
 
@@ -331,20 +332,10 @@ def _engine(a: argparse.Namespace) -> int:
 def _record_sine(ctl: Any, a: argparse.Namespace) -> list[tuple[float, float, float, float]]:
     """The inputs (vx, vy, r, road-wheel request) of ``ctl``'s closed loop on the ``--amp``
     sine over ``--duration``, the tire at its corner scales: the steps the replays feed."""
-    calls: list[tuple[float, float, float, float]] = []
-    step = ctl.step
-
-    def recorder(meas, dd):  # type: ignore[no-untyped-def]
-        calls.append((meas.vx, meas.vy, meas.r, dd))
-        return step(meas, dd)
-
-    ctl.step = recorder
     amp = math.radians(a.amp)
-    try:
+    with recorded_inputs(ctl) as calls:
         run_closed_loop(ctl, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
                         ax_cmd=lambda t: 1.0, scales=CORNER)
-    finally:
-        ctl.step = step
     return calls
 
 
@@ -816,22 +807,13 @@ def _compare_replay(a: argparse.Namespace) -> None:
     max of the step (wall and own clock) and of the QP solve, the solver's own, the ratios,
     each step's least over the rounds (the input's own cost), and the steps whose commands
     differ (none unless a time limit or the deadline cut a solve on one side only)."""
-    from gcmpc_fmu.controller import VehicleMeasurement
 
     settings = _compare_settings(a)
     root = Path(__file__).resolve().parents[2]
     ctl = GCMPCController(DesignSpec(), **settings)
     ctl.prepare()
-    calls: list[tuple[float, float, float, float]] = []
-    step = ctl.step
-
-    def recorder(meas: VehicleMeasurement, dd: float) -> Any:
-        calls.append((float(meas.vx), float(meas.vy), float(meas.r), float(dd)))
-        return step(meas, dd)
-
-    ctl.step = recorder  # type: ignore[method-assign]
     amp = math.radians(a.amp)
-    with single_blas_thread():
+    with single_blas_thread(), recorded_inputs(ctl) as calls:
         run_closed_loop(ctl, lambda t: amp * math.sin(math.pi * t), a.duration, 10.0,
                         ax_cmd=lambda t: 1.0, scales=CORNER)
     with tempfile.TemporaryDirectory() as tmp:

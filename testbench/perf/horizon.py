@@ -41,6 +41,7 @@ import numpy as np
 
 from gcmpc_fmu.controller import VehicleMeasurement
 from gcmpc_fmu.threads import single_blas_thread
+from testbench.input_recorder import recorded_inputs
 
 TARGET_P99_US = 30.0  # issue #19: the C step's p99 on this machine
 
@@ -94,18 +95,9 @@ def _case(scenario: str, item: tuple[int, dict[str, Any]], default_box: bool) ->
     horizon, extra = item
     settings = {**extra, "horizon": horizon}
     c = _controller(scenario, "gcmpc-c", settings, default_box)
-    calls: list[tuple[float, float, float, float]] = []
-    step = c.step
-
-    def recorder(meas: VehicleMeasurement, dd: float) -> Any:
-        calls.append((meas.vx, meas.vy, meas.r, dd))
-        return step(meas, dd)
-
-    c.step = recorder
     setup = _setup(scenario, "gcmpc-c", settings)
-    with TemporaryDirectory() as tmp:
+    with TemporaryDirectory() as tmp, recorded_inputs(c) as calls:
         res = run_scenario(setup, Path(tmp), controller=c)
-    c.step = step
     if not res.ok:
         raise SystemExit(f"{scenario}, horizon {horizon}: the run did not complete "
                          f"({res.summary.get('error')})")
