@@ -89,18 +89,24 @@ def test_folder_names_are_one_per_settings():
     values = [8, 8.0, "8", -8, 0.5, 1e-5, None, "None", True, "True", False, math.inf, "inf",
               -math.inf, "polygon", "1-norm", "1_norm", "1.norm", "1 norm", "mid-step",
               "mid_step", "a/b", "..", "", "é", [1, 2], (1, 2), [1, 2.0], {"a": 1}, "_5F",
-              "x_2D", [math.inf], "[inf]"]
+              "x_2D", "x-", "_", [math.inf], "[inf]", "a-horizon8", "a-b", "a_2Db"]
     keys = ["horizon", "qp_norm", "deadline", "deadline_clock", "terminal", "terminal_lazy"]
     many = [{k: v} for k in keys for v in values]
     many += [{"deadline": v, "deadline_clock": w} for v in values[:6] for w in values[:6]]
     many += [{"horizon": 8, "qp_norm": "polygon"}, {"horizon": 8, "qp_norm": "polygon",
-                                                    "rate_fraction": None}]
+                                                    "rate_fraction": None},
+             {"deadline": "a", "horizon": 8}]  # against {"deadline": "a-horizon8"}
     names = [cli.settings_suffix(s) for s in many]
     assert len(set(names)) == len(many)
     assert all(re.fullmatch(r"[A-Za-z0-9._-]+", n) and n not in (".", "..") for n in names)
     assert cli.settings_suffix({"qp_norm": "polygon", "horizon": 10}) == \
         cli.settings_suffix({"horizon": 10, "qp_norm": "polygon"}) == "horizon10-qp_normpolygon"
     assert cli.settings_suffix({"horizon": 8}) == "horizon8"
+    # the rule itself: ``_`` and ``-`` escaped, upper-case hex, ``.`` kept
+    assert [cli.settings_suffix({"qp_norm": v}) for v in ("x-", "x_2D", "_", "a.b", "é")] == [
+        "qp_normx_2D", "qp_normx_5F2D", "qp_norm_27_5F_27", "qp_norma.b", "qp_norm_27_C3_A9_27"]
+    assert cli.settings_suffix({"deadline": "a", "horizon": 8}) == "deadlinea-horizon8"
+    assert cli.settings_suffix({"deadline": "a-horizon8"}) == "deadlinea_2Dhorizon8"
 
 
 def test_setting_keys_keep_names_apart():
