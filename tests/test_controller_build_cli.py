@@ -3,9 +3,11 @@
 The settings are read by the parser of ``gcmpc-bench run --set`` (testbench.settings_arg) and
 applied to the controller the build exports (the default one, or ``--scenario``'s); without
 ``--out-dir`` / ``--lib-dir`` they name the folders (``build/fmus/horizon8/``,
-``build/libgcmpc_das-slalom-horizon8/``), one folder per settings. A key of C_SETTINGS with
-another value, an unknown key, a bad value or a setting the exporter refuses: one error line,
-exit status 1 (2 for an argparse usage error), no traceback. One real build with
+``build/libgcmpc_das-slalom-horizon8/``), one folder per settings (a long name cut and
+hashed). A key of C_SETTINGS with another value,
+an unknown key, a bad value, a setting the exporter refuses, a solver option DAQP refuses, a
+folder that cannot be made: one error line, exit status 1 (2 for an argparse usage error), no
+traceback. One real build with
 ``--set horizon=8`` (~6 s) into a tmp folder: its FMUs valid (fmpy), carrying the horizon-8
 data's fingerprint (not the default build's), the FMI 2 one stepping as "gcmpc-c" at N = 8.
 """
@@ -109,6 +111,34 @@ def test_folder_names_are_one_per_settings():
     assert cli.settings_suffix({"deadline": "a-horizon8"}) == "deadlinea_2Dhorizon8"
 
 
+def test_long_folder_names_are_cut_and_hashed():
+    """A folder name past NAME_MAX characters (long grids: every ``,`` / `` `` / ``-`` costs 3)
+    is cut and given the sha256 of its full text: both folders' names stay below the 255-byte
+    limit, the same settings give the same name, settings that differ only past the cut (or
+    give an uncut name of the cut one's beginning) get other names."""
+    grid = [-3.0, -2.5, -2.0, -1.0, 0.0, 1.0, 2.0, 2.5, 3.0]
+    base = {"vx_grid": [5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, 40.0],
+            "alpha_grid_deg": grid, "horizon": 7, "qp_norm": "polygon", "deadline_clock": "wall"}
+    many = [base, {**base, "deadline_clock": "cpu"}, {**base, "vx_grid": [5.0] * 40},
+            {**base, "vx_grid": [5.0] * 41}, {"alpha_grid_deg": grid},
+            {"alpha_grid_deg": grid * 20}]
+    names = []
+    for scenario in (None, "slalom"):
+        for s in many:
+            out, lib = cli.default_dirs(scenario, s)
+            assert len(lib.name.encode()) <= 255 and len(out.name.encode()) <= 255, lib.name
+            assert (out, lib) == cli.default_dirs(scenario, dict(s))
+            assert re.fullmatch(r"[A-Za-z0-9._-]+", out.name)
+            names.append(out.name)
+    assert len(set(names)) == 12
+    full = cli.settings_suffix(base)
+    assert len(full) > cli.NAME_MAX and cli.default_dirs(None, base)[0].name.startswith(
+        full[:cli.NAME_MAX] + "-")
+    assert cli.folder_name(full[:cli.NAME_MAX]) == full[:cli.NAME_MAX]  # short: as it is
+    assert len(cli.folder_name(full)) > cli.NAME_MAX  # so a cut name is never an uncut one
+    assert cli.folder_name(full) != cli.folder_name(full[:cli.NAME_MAX + 17])
+
+
 def test_setting_keys_keep_names_apart():
     """:func:`settings_suffix` writes ``KEYvalue``: a key that starts with another key must
     continue it by ``_`` and a lower-case letter (an escape is ``_`` and an upper-case hex
@@ -143,6 +173,47 @@ def test_refusals_are_one_line(args, named, tmp_path, capsys):
     assert len(lines) == 1 and lines[0].startswith("fmu_build.controller: error: "), err
     assert named in lines[0]
     assert not (tmp_path / "o").exists() and not (tmp_path / "l").exists()
+
+
+def _one_error_line(capsys, named: str) -> None:
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert out == "" and len(lines) == 1, err
+    assert lines[0].startswith("fmu_build.controller: error: ") and named in lines[0], err
+
+
+def test_a_solver_option_daqp_refuses_is_one_line(tmp_path, capsys):
+    """A solver option of the wrong type reaches DAQP in the export (its set-up): one line
+    naming solver_options, nothing written. The same TypeError without solver_options is a bug
+    of ours and keeps its traceback."""
+    for opt in ("{'daqp': {'iter_limit': 'x'}}", "{'daqp': {'iter_limit': 1e30}}"):
+        rc = cli.main(["--set", f"solver_options={opt}", "--out-dir", str(tmp_path / "o"),
+                       "--lib-dir", str(tmp_path / "l")])
+        assert rc == 1
+        _one_error_line(capsys, "--set solver_options=")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "l").exists()
+
+
+def test_a_type_error_of_ours_keeps_its_traceback(monkeypatch):
+    def bug(*args, **kwargs):
+        raise TypeError("a bug")
+
+    monkeypatch.setattr(cli, "build_controller", bug)
+    with pytest.raises(TypeError, match="a bug"):
+        cli.main(["--set", "horizon=8", "--out-dir", "o", "--lib-dir", "l"])
+
+
+def test_folders_that_cannot_be_made_are_one_line(tmp_path, capsys):
+    """A cache_dir, an --out-dir or a --lib-dir under a file (OSError): one line, exit 1."""
+    (tmp_path / "file").write_text("")
+    bad = tmp_path / "file" / "sub"
+    ok = ["--out-dir", str(tmp_path / "o"), "--lib-dir", str(tmp_path / "l")]
+    assert cli.main(["--set", f"cache_dir={str(bad)!r}", *ok]) == 1
+    _one_error_line(capsys, "cache_dir=")
+    assert cli.main(["--out-dir", str(bad), "--lib-dir", str(tmp_path / "l")]) == 1
+    _one_error_line(capsys, str(tmp_path / "file"))
+    assert cli.main(["--out-dir", str(tmp_path / "o"), "--lib-dir", str(bad)]) == 1
+    _one_error_line(capsys, str(tmp_path / "file"))
 
 
 def test_usage_error_exits_2(capsys):

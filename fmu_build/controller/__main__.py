@@ -2,14 +2,16 @@
 libgcmpc_das from the default controller's schedule (see :mod:`fmu_build.controller.build`);
 ``--scenario NAME``: from the controller ``gcmpc-bench run NAME`` designs (the scenario's box
 and step, the plant interface's vehicle) into ``build/fmus/NAME/`` and
-``build/libgcmpc_das-NAME/``; ``--set KEY=VALUE`` (repeatable, the parser of ``gcmpc-bench run
---set``): a controller setting over :data:`~fmu_build.controller.export.C_SETTINGS`, e.g.
-``--set horizon=8`` into ``build/fmus/horizon8/`` and ``build/libgcmpc_das-horizon8/`` (with
-``--scenario slalom``: ``slalom-horizon8``; :func:`settings_suffix`)."""
+``build/libgcmpc_das-NAME/``;
+``--set KEY=VALUE`` (repeatable, the parser of ``gcmpc-bench run --set``): a controller setting
+over :data:`~fmu_build.controller.export.C_SETTINGS`, e.g. ``--set horizon=8`` into
+``build/fmus/horizon8/`` and ``build/libgcmpc_das-horizon8/`` (with ``--scenario slalom``:
+``slalom-horizon8``; :func:`settings_suffix`, :func:`default_dirs`)."""
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import re
 import sys
 from pathlib import Path
@@ -46,9 +48,10 @@ def _value_text(value: Any) -> str:
     return repr(value)
 
 
-def _escape(text: str) -> str:
-    """Every byte of ``text`` (UTF-8) outside [A-Za-z0-9.] as ``_XX`` (upper-case hex)."""
-    return "".join(chr(b) if re.fullmatch(rb"[A-Za-z0-9.]", bytes([b])) else f"_{b:02X}"
+def _escape(text: str, keep: bytes = rb"[A-Za-z0-9.]") -> str:
+    """Every byte of ``text`` (UTF-8) outside ``keep`` (default [A-Za-z0-9.]) as ``_XX``
+    (upper-case hex)."""
+    return "".join(chr(b) if re.fullmatch(keep, bytes([b])) else f"_{b:02X}"
                    for b in text.encode())
 
 
@@ -63,10 +66,31 @@ def settings_suffix(settings: dict[str, Any]) -> str:
     return "-".join(f"{k}{_escape(_value_text(settings[k]))}" for k in sorted(settings))
 
 
+# a folder name past NAME_MAX characters is cut to its first NAME_MAX and "-" + HASH_HEX hex
+# digits of its full text's sha256: 13 + NAME_MAX + 17 = 150 bytes with "libgcmpc_das-", below
+# the 255-byte name limit of the usual file systems
+NAME_MAX = 120
+HASH_HEX = 16
+
+
+def folder_name(name: str) -> str:
+    """``name`` itself up to :data:`NAME_MAX` characters; a longer one as its first NAME_MAX
+    characters, ``-`` and the first :data:`HASH_HEX` hex digits of its sha256 (so the cut name
+    is longer than any uncut one, and two cut names share a folder only if their sha256 do)."""
+    if len(name) <= NAME_MAX:
+        return name
+    return f"{name[:NAME_MAX]}-{hashlib.sha256(name.encode()).hexdigest()[:HASH_HEX]}"
+
+
 def default_dirs(scenario: str | None, settings: dict[str, Any]) -> tuple[Path, Path] | None:
     """The default (FMU folder, library folder) of a build of ``scenario`` (None: the default
-    controller) with ``settings``; None for the plain build (build/fmus, build/libgcmpc_das)."""
-    name = "-".join(p for p in (scenario, settings_suffix(settings) if settings else None) if p)
+    controller) with ``settings``: ``build/fmus/NAME`` and ``build/libgcmpc_das-NAME``, NAME
+    the scenario and the settings' (:func:`settings_suffix`) joined by ``-``, shortened past
+    :data:`NAME_MAX` characters (:func:`folder_name`); None for the plain build (build/fmus,
+    build/libgcmpc_das)."""
+    parts = (scenario,
+             settings_suffix(settings) if settings else None)
+    name = folder_name("-".join(p for p in parts if p))
     if not name:
         return None
     return REPO_ROOT / "build" / "fmus" / name, REPO_ROOT / "build" / f"libgcmpc_das-{name}"
@@ -120,6 +144,17 @@ def main(argv: list[str] | None = None) -> int:
             res = build_controller(out_dir, lib_dir, force=args.force, controller=ctrl)
         except FmuBuildError as exc:
             print(f"{PROG}: error: {exc}", file=sys.stderr)
+            return 1
+        except (TypeError, OverflowError) as exc:
+            # the solver options reach DAQP unchecked: its refusal of one of them (a text for
+            # an integer) is one line; the same error without them is a bug, with its traceback
+            if "solver_options" not in settings:
+                raise
+            print(f"{PROG}: error: --set solver_options={settings['solver_options']!r}: the "
+                  f"solver refused an option: {_one_line(exc)}", file=sys.stderr)
+            return 1
+        except OSError as exc:  # a folder that cannot be made or written (--out-dir, --lib-dir)
+            print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
             return 1
     print(res.describe(), flush=True)
     return 0

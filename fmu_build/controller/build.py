@@ -338,7 +338,7 @@ def default_controller(settings: dict[str, Any] | None = None) -> Any:
     merged = c_settings(settings)
     try:
         return make_controller("gcmpc", **merged)
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, OSError) as exc:  # OSError: a cache_dir it cannot make
         raise FmuBuildError(f"controller 'gcmpc' with {_shown(settings)}: {exc}") from None
 
 
