@@ -3,8 +3,8 @@
 The settings are read by the parser of ``gcmpc-bench run --set`` (testbench.settings_arg) and
 applied to the controller the build exports (the default one, or ``--scenario``'s); without
 ``--out-dir`` / ``--lib-dir`` they name the folders (``build/fmus/horizon8/``,
-``build/libgcmpc_das-slalom-horizon8/``), one folder per settings (a long name cut and
-hashed). A key of C_SETTINGS with another value,
+``build/libgcmpc_das-slalom-horizon8/``), one folder per settings, always under build/ (a
+scenario file by its stem, a long name cut and hashed). A key of C_SETTINGS with another value,
 an unknown key, a bad value, a setting the exporter refuses, a solver option DAQP refuses, a
 folder that cannot be made: one error line, exit status 1 (2 for an argparse usage error), no
 traceback. One real build with
@@ -84,6 +84,26 @@ def test_default_folders_name_the_settings(builds):
     assert cli.default_dirs(None, {}) is None
 
 
+def test_a_scenario_file_names_the_folders_by_its_stem(builds, tmp_path):
+    """``--scenario PATH.toml``: the default folders are build/fmus/STEM-... and
+    build/libgcmpc_das-STEM-... (the stem escaped: no ``-``, no ``..``), never next to the file."""
+    scen = tmp_path / "sub dir" / "my-slalom.toml"
+    scen.parent.mkdir()
+    scen.write_text((REPO_ROOT / "testbench" / "scenarios" / "slalom.toml").read_text())
+    assert cli.main(["--scenario", str(scen), "--set", "horizon=8"]) == 0
+    build = REPO_ROOT / "build"
+    assert [(o, li) for o, li, _ in builds] == [
+        (str(build / "fmus" / "my_2Dslalom-horizon8"),
+         str(build / "libgcmpc_das-my_2Dslalom-horizon8"))]
+    assert builds[0][2].spec.horizon == 8
+    for scenario, name in [("slalom", "slalom"), ("scen/slalom_wet_patch.toml", "slalom_wet_patch"),
+                           ("/a/b/x.y.toml", "x.y"), ("../..", "_2E."), ("/t/.h.toml", "_2Eh"),
+                           ("é", "_C3_A9")]:
+        out, lib = cli.default_dirs(scenario, {})
+        assert (out.parent, lib.parent) == (build / "fmus", build), scenario
+        assert out.name == name and lib.name == f"libgcmpc_das-{name}", scenario
+
+
 def test_folder_names_are_one_per_settings():
     """Different settings never share a folder: the names of many (keys in any order, values
     of every type, texts that look like other values, characters to escape) all differ, and
@@ -123,14 +143,14 @@ def test_long_folder_names_are_cut_and_hashed():
             {**base, "vx_grid": [5.0] * 41}, {"alpha_grid_deg": grid},
             {"alpha_grid_deg": grid * 20}]
     names = []
-    for scenario in (None, "slalom"):
+    for scenario in (None, "slalom", "/x/y/slalom.toml"):
         for s in many:
             out, lib = cli.default_dirs(scenario, s)
             assert len(lib.name.encode()) <= 255 and len(out.name.encode()) <= 255, lib.name
             assert (out, lib) == cli.default_dirs(scenario, dict(s))
             assert re.fullmatch(r"[A-Za-z0-9._-]+", out.name)
             names.append(out.name)
-    assert len(set(names)) == 12
+    assert len(set(names)) == 12  # the two scenarios' names are one (one stem): 2 x 6 names
     full = cli.settings_suffix(base)
     assert len(full) > cli.NAME_MAX and cli.default_dirs(None, base)[0].name.startswith(
         full[:cli.NAME_MAX] + "-")

@@ -2,7 +2,7 @@
 libgcmpc_das from the default controller's schedule (see :mod:`fmu_build.controller.build`);
 ``--scenario NAME``: from the controller ``gcmpc-bench run NAME`` designs (the scenario's box
 and step, the plant interface's vehicle) into ``build/fmus/NAME/`` and
-``build/libgcmpc_das-NAME/``;
+``build/libgcmpc_das-NAME/`` (a scenario file: its stem; :func:`scenario_part`);
 ``--set KEY=VALUE`` (repeatable, the parser of ``gcmpc-bench run --set``): a controller setting
 over :data:`~fmu_build.controller.export.C_SETTINGS`, e.g. ``--set horizon=8`` into
 ``build/fmus/horizon8/`` and ``build/libgcmpc_das-horizon8/`` (with ``--scenario slalom``:
@@ -73,6 +73,15 @@ NAME_MAX = 120
 HASH_HEX = 16
 
 
+def scenario_part(scenario: str) -> str:
+    """The folder-name part of ``--scenario``: a bundled name (``slalom``) or a file's stem
+    (``path/to/myslalom.toml`` -> ``myslalom``), every character outside [A-Za-z0-9._] and a
+    leading ``.`` as ``_XX``, so that it holds no ``-`` (the first ``-`` of a folder name ends
+    it) and no folder separator, and is never ``.`` or ``..``."""
+    text = _escape(Path(scenario).stem, rb"[A-Za-z0-9._]")
+    return "_2E" + text[1:] if text.startswith(".") else text
+
+
 def folder_name(name: str) -> str:
     """``name`` itself up to :data:`NAME_MAX` characters; a longer one as its first NAME_MAX
     characters, ``-`` and the first :data:`HASH_HEX` hex digits of its sha256 (so the cut name
@@ -84,11 +93,11 @@ def folder_name(name: str) -> str:
 
 def default_dirs(scenario: str | None, settings: dict[str, Any]) -> tuple[Path, Path] | None:
     """The default (FMU folder, library folder) of a build of ``scenario`` (None: the default
-    controller) with ``settings``: ``build/fmus/NAME`` and ``build/libgcmpc_das-NAME``, NAME
-    the scenario and the settings' (:func:`settings_suffix`) joined by ``-``, shortened past
-    :data:`NAME_MAX` characters (:func:`folder_name`); None for the plain build (build/fmus,
-    build/libgcmpc_das)."""
-    parts = (scenario,
+    controller) with ``settings``, always under build/: ``build/fmus/NAME`` and
+    ``build/libgcmpc_das-NAME``, NAME the scenario's part (:func:`scenario_part`) and the
+    settings' (:func:`settings_suffix`) joined by ``-``, shortened past :data:`NAME_MAX`
+    characters (:func:`folder_name`); None for the plain build (build/fmus, build/libgcmpc_das)."""
+    parts = (scenario_part(scenario) if scenario is not None else None,
              settings_suffix(settings) if settings else None)
     name = folder_name("-".join(p for p in parts if p))
     if not name:
