@@ -3,9 +3,11 @@
 The settings are read by the parser of ``gcmpc-bench run --set`` (testbench.settings_arg) and
 applied to the controller the build exports (the default one, or ``--scenario``'s); without
 ``--out-dir`` / ``--lib-dir`` they name the folders (``build/fmus/horizon8/``,
-``build/libgcmpc_das-slalom-horizon8/``), one folder per settings. A key of C_SETTINGS with
-another value, an unknown key, a bad value or a setting the exporter refuses: one error line,
-exit status 1 (2 for an argparse usage error), no traceback. One real build with
+``build/libgcmpc_das-slalom-horizon8/``), one folder per settings, always under build/ (a
+scenario file by its stem, a long name cut and hashed). A key of C_SETTINGS with another value,
+an unknown key, a bad value, a setting the exporter refuses, a solver option DAQP refuses, a
+folder that cannot be made: one error line, exit status 1 (2 for an argparse usage error), no
+traceback. One real build with
 ``--set horizon=8`` (~6 s) into a tmp folder: its FMUs valid (fmpy), carrying the horizon-8
 data's fingerprint (not the default build's), the FMI 2 one stepping as "gcmpc-c" at N = 8.
 """
@@ -82,6 +84,26 @@ def test_default_folders_name_the_settings(builds):
     assert cli.default_dirs(None, {}) is None
 
 
+def test_a_scenario_file_names_the_folders_by_its_stem(builds, tmp_path):
+    """``--scenario PATH.toml``: the default folders are build/fmus/STEM-... and
+    build/libgcmpc_das-STEM-... (the stem escaped: no ``-``, no ``..``), never next to the file."""
+    scen = tmp_path / "sub dir" / "my-slalom.toml"
+    scen.parent.mkdir()
+    scen.write_text((REPO_ROOT / "testbench" / "scenarios" / "slalom.toml").read_text())
+    assert cli.main(["--scenario", str(scen), "--set", "horizon=8"]) == 0
+    build = REPO_ROOT / "build"
+    assert [(o, li) for o, li, _ in builds] == [
+        (str(build / "fmus" / "my_2Dslalom-horizon8"),
+         str(build / "libgcmpc_das-my_2Dslalom-horizon8"))]
+    assert builds[0][2].spec.horizon == 8
+    for scenario, name in [("slalom", "slalom"), ("scen/slalom_wet_patch.toml", "slalom_wet_patch"),
+                           ("/a/b/x.y.toml", "x.y"), ("../..", "_2E."), ("/t/.h.toml", "_2Eh"),
+                           ("é", "_C3_A9")]:
+        out, lib = cli.default_dirs(scenario, {})
+        assert (out.parent, lib.parent) == (build / "fmus", build), scenario
+        assert out.name == name and lib.name == f"libgcmpc_das-{name}", scenario
+
+
 def test_folder_names_are_one_per_settings():
     """Different settings never share a folder: the names of many (keys in any order, values
     of every type, texts that look like other values, characters to escape) all differ, and
@@ -89,18 +111,52 @@ def test_folder_names_are_one_per_settings():
     values = [8, 8.0, "8", -8, 0.5, 1e-5, None, "None", True, "True", False, math.inf, "inf",
               -math.inf, "polygon", "1-norm", "1_norm", "1.norm", "1 norm", "mid-step",
               "mid_step", "a/b", "..", "", "é", [1, 2], (1, 2), [1, 2.0], {"a": 1}, "_5F",
-              "x_2D", [math.inf], "[inf]"]
+              "x_2D", "x-", "_", [math.inf], "[inf]", "a-horizon8", "a-b", "a_2Db"]
     keys = ["horizon", "qp_norm", "deadline", "deadline_clock", "terminal", "terminal_lazy"]
     many = [{k: v} for k in keys for v in values]
     many += [{"deadline": v, "deadline_clock": w} for v in values[:6] for w in values[:6]]
     many += [{"horizon": 8, "qp_norm": "polygon"}, {"horizon": 8, "qp_norm": "polygon",
-                                                    "rate_fraction": None}]
+                                                    "rate_fraction": None},
+             {"deadline": "a", "horizon": 8}]  # against {"deadline": "a-horizon8"}
     names = [cli.settings_suffix(s) for s in many]
     assert len(set(names)) == len(many)
     assert all(re.fullmatch(r"[A-Za-z0-9._-]+", n) and n not in (".", "..") for n in names)
     assert cli.settings_suffix({"qp_norm": "polygon", "horizon": 10}) == \
         cli.settings_suffix({"horizon": 10, "qp_norm": "polygon"}) == "horizon10-qp_normpolygon"
     assert cli.settings_suffix({"horizon": 8}) == "horizon8"
+    # the rule itself: ``_`` and ``-`` escaped, upper-case hex, ``.`` kept
+    assert [cli.settings_suffix({"qp_norm": v}) for v in ("x-", "x_2D", "_", "a.b", "é")] == [
+        "qp_normx_2D", "qp_normx_5F2D", "qp_norm_27_5F_27", "qp_norma.b", "qp_norm_27_C3_A9_27"]
+    assert cli.settings_suffix({"deadline": "a", "horizon": 8}) == "deadlinea-horizon8"
+    assert cli.settings_suffix({"deadline": "a-horizon8"}) == "deadlinea_2Dhorizon8"
+
+
+def test_long_folder_names_are_cut_and_hashed():
+    """A folder name past NAME_MAX characters (long grids: every ``,`` / `` `` / ``-`` costs 3)
+    is cut and given the sha256 of its full text: both folders' names stay below the 255-byte
+    limit, the same settings give the same name, settings that differ only past the cut (or
+    give an uncut name of the cut one's beginning) get other names."""
+    grid = [-3.0, -2.5, -2.0, -1.0, 0.0, 1.0, 2.0, 2.5, 3.0]
+    base = {"vx_grid": [5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, 40.0],
+            "alpha_grid_deg": grid, "horizon": 7, "qp_norm": "polygon", "deadline_clock": "wall"}
+    many = [base, {**base, "deadline_clock": "cpu"}, {**base, "vx_grid": [5.0] * 40},
+            {**base, "vx_grid": [5.0] * 41}, {"alpha_grid_deg": grid},
+            {"alpha_grid_deg": grid * 20}]
+    names = []
+    for scenario in (None, "slalom", "/x/y/slalom.toml"):
+        for s in many:
+            out, lib = cli.default_dirs(scenario, s)
+            assert len(lib.name.encode()) <= 255 and len(out.name.encode()) <= 255, lib.name
+            assert (out, lib) == cli.default_dirs(scenario, dict(s))
+            assert re.fullmatch(r"[A-Za-z0-9._-]+", out.name)
+            names.append(out.name)
+    assert len(set(names)) == 12  # the two scenarios' names are one (one stem): 2 x 6 names
+    full = cli.settings_suffix(base)
+    assert len(full) > cli.NAME_MAX and cli.default_dirs(None, base)[0].name.startswith(
+        full[:cli.NAME_MAX] + "-")
+    assert cli.folder_name(full[:cli.NAME_MAX]) == full[:cli.NAME_MAX]  # short: as it is
+    assert len(cli.folder_name(full)) > cli.NAME_MAX  # so a cut name is never an uncut one
+    assert cli.folder_name(full) != cli.folder_name(full[:cli.NAME_MAX + 17])
 
 
 def test_setting_keys_keep_names_apart():
@@ -137,6 +193,47 @@ def test_refusals_are_one_line(args, named, tmp_path, capsys):
     assert len(lines) == 1 and lines[0].startswith("fmu_build.controller: error: "), err
     assert named in lines[0]
     assert not (tmp_path / "o").exists() and not (tmp_path / "l").exists()
+
+
+def _one_error_line(capsys, named: str) -> None:
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert out == "" and len(lines) == 1, err
+    assert lines[0].startswith("fmu_build.controller: error: ") and named in lines[0], err
+
+
+def test_a_solver_option_daqp_refuses_is_one_line(tmp_path, capsys):
+    """A solver option of the wrong type reaches DAQP in the export (its set-up): one line
+    naming solver_options, nothing written. The same TypeError without solver_options is a bug
+    of ours and keeps its traceback."""
+    for opt in ("{'daqp': {'iter_limit': 'x'}}", "{'daqp': {'iter_limit': 1e30}}"):
+        rc = cli.main(["--set", f"solver_options={opt}", "--out-dir", str(tmp_path / "o"),
+                       "--lib-dir", str(tmp_path / "l")])
+        assert rc == 1
+        _one_error_line(capsys, "--set solver_options=")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "l").exists()
+
+
+def test_a_type_error_of_ours_keeps_its_traceback(monkeypatch):
+    def bug(*args, **kwargs):
+        raise TypeError("a bug")
+
+    monkeypatch.setattr(cli, "build_controller", bug)
+    with pytest.raises(TypeError, match="a bug"):
+        cli.main(["--set", "horizon=8", "--out-dir", "o", "--lib-dir", "l"])
+
+
+def test_folders_that_cannot_be_made_are_one_line(tmp_path, capsys):
+    """A cache_dir, an --out-dir or a --lib-dir under a file (OSError): one line, exit 1."""
+    (tmp_path / "file").write_text("")
+    bad = tmp_path / "file" / "sub"
+    ok = ["--out-dir", str(tmp_path / "o"), "--lib-dir", str(tmp_path / "l")]
+    assert cli.main(["--set", f"cache_dir={str(bad)!r}", *ok]) == 1
+    _one_error_line(capsys, "cache_dir=")
+    assert cli.main(["--out-dir", str(bad), "--lib-dir", str(tmp_path / "l")]) == 1
+    _one_error_line(capsys, str(tmp_path / "file"))
+    assert cli.main(["--out-dir", str(tmp_path / "o"), "--lib-dir", str(bad)]) == 1
+    _one_error_line(capsys, str(tmp_path / "file"))
 
 
 def test_usage_error_exits_2(capsys):
