@@ -82,6 +82,7 @@ from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
 from gcmpc_fmu.envelope import tracking_cost, yaw_rate_limit
 from gcmpc_fmu.gcmpc import GCMPC, GCMPCSettings, Solution, backend_names
 from gcmpc_fmu.gcmpc import REASONS as SOLVER_REASONS
+from gcmpc_fmu.gcmpc.backend_daqp import check_options as check_daqp_options
 from gcmpc_fmu.gcmpc.backends import SetupRefusedError
 from gcmpc_fmu.gcmpc.settings import TERMINALS
 from gcmpc_fmu.schedule import DesignSpec, GainSchedule, GridPoint, load_schedule
@@ -376,6 +377,8 @@ class DasSettings:
         if not (isinstance(so, Mapping) and all(isinstance(k, str) and isinstance(v, Mapping)
                                                 for k, v in so.items())):
             raise bad_type("solver_options", "a table of tables (backend -> options)")
+        if "daqp" in so:  # its values checked here, not at the first solve
+            check_daqp_options(so["daqp"])
         if self.switch_rule not in SWITCH_RULES:
             raise ValueError(f"switch_rule must be one of {SWITCH_RULES}, got "
                              f"{self.switch_rule!r}")

@@ -203,14 +203,15 @@ def _one_error_line(capsys, named: str) -> None:
 
 
 def test_a_solver_option_daqp_refuses_is_one_line(tmp_path, capsys):
-    """A solver option of the wrong type reaches DAQP in the export (its set-up): one line
-    naming solver_options, nothing written. The same TypeError without solver_options is a bug
-    of ours and keeps its traceback."""
-    for opt in ("{'daqp': {'iter_limit': 'x'}}", "{'daqp': {'iter_limit': 1e30}}"):
+    """A solver option DAQP cannot take (refused by the settings, or by DAQP in the export's
+    set-up): one line naming solver_options, nothing written. The same TypeError without
+    solver_options is a bug of ours and keeps its traceback."""
+    for opt in ("{'daqp': {'iter_limit': 'x'}}", "{'daqp': {'iter_limit': 1e30}}",
+                "{'daqp': {'time_limit': 'x'}}", "{'daqp': {'iter_limit': -5}}"):
         rc = cli.main(["--set", f"solver_options={opt}", "--out-dir", str(tmp_path / "o"),
                        "--lib-dir", str(tmp_path / "l")])
         assert rc == 1
-        _one_error_line(capsys, "--set solver_options=")
+        _one_error_line(capsys, "solver_options=")
     assert not (tmp_path / "o").exists() and not (tmp_path / "l").exists()
 
 

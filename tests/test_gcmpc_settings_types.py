@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gcmpc_fmu.das import DasSettings
 from gcmpc_fmu.gcmpc import GCMPCError, GCMPCSettings
 from gcmpc_fmu.schedule import DesignSpec
 
@@ -73,3 +74,33 @@ def test_design_spec_keeps_its_values_and_its_cache_key():
     assert s.uncertain is False and s.horizon == 12
     assert "_check_spec_types" not in inspect.getsource(DesignSpec)
     assert DesignSpec().key() == DesignSpec(vx_grid=list(schedule.DEFAULT_VX_GRID)).key()
+
+
+@pytest.mark.parametrize("opts,named", [
+    ({"time_limit": "x"}, "time_limit must be a finite number"),
+    ({"iter_limit": -5}, "iter_limit must be a finite number"),
+    ({"iter_limit": 2.5}, r"iter_limit must be an integer in \[1, "),
+    ({"iter_limit": 0}, r"iter_limit must be an integer in \[1, "),
+    ({"iter_limit": 1e30}, r"iter_limit must be an integer in \[1, 2147483647\]"),
+    ({"iter_limit": True}, "iter_limit must be a finite number"),
+    ({"cycle_tol": 1.5}, r"cycle_tol must be an integer in \[0, "),
+    ({"primal_tol": float("nan")}, "primal_tol must be a finite number"),
+    ({"dual_tol": float("inf")}, "dual_tol must be a finite number"),
+    ({"kernel": "yes"}, "kernel must be True or False"),
+    ({"native_soft": 1}, "native_soft must be True or False"),
+    ({"library": 3}, "library must be a path"),
+    ({"screen_keep": -1}, "screen_keep must be an integer"),
+    ({"foo": 1}, r"unknown DAQP setting\(s\) \['foo'\]"),
+])
+def test_das_settings_refuse_a_daqp_option_daqp_cannot_take(opts, named):
+    """A bad value of the "daqp" solver options is refused when the settings are made, by
+    name (before: a mistyped time_limit or a negative iter_limit reached DAQP, which raised a
+    TypeError in its binding at the first solve or ran with a nonsense limit)."""
+    with pytest.raises(ValueError, match=named):
+        DasSettings(solver_options={"daqp": opts})
+
+
+def test_das_settings_keep_good_daqp_options():
+    good = {"iter_limit": 400, "time_limit": 0.0, "cycle_tol": 10, "primal_tol": 1e-6,
+            "native_soft": False, "screen_keep": 0, "screen_slack": 0.02}
+    assert DasSettings(solver_options={"daqp": good}).solver_options["daqp"] == good

@@ -52,6 +52,9 @@ from __future__ import annotations
 
 import functools
 import math
+import os
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -119,6 +122,44 @@ def screen_settings(options: dict) -> tuple[int, float]:
             or not math.isfinite(slack) or slack < 0):
         raise ValueError(f"DAQP option screen_slack must be a finite number >= 0, got {slack!r}")
     return int(keep), float(slack)
+
+
+# the DAQP settings that are counts (DAQP reads them as integers), and the least of each
+_COUNTS = {"iter_limit": 1, "cycle_tol": 0}
+_INT_MAX = 2**31 - 1  # DAQP's int
+# this backend's own options beside DAQP's settings (_SETTINGS)
+_OWN = ("native_soft", "library", "kernel", "screen_keep", "screen_slack")
+
+
+def check_options(options: Mapping[str, Any]) -> None:
+    """ValueError naming the first DAQP option of ``options`` (the "daqp" table of
+    ``solver_options``) that this backend cannot take: an unknown name; one of DAQP's settings
+    (``_SETTINGS``) that is not a finite real number >= 0 (``iter_limit`` an integer >= 1,
+    ``cycle_tol`` an integer >= 0, both within DAQP's int; ``time_limit`` [s], 0: none);
+    ``native_soft`` / ``kernel`` not True or False; ``library`` not a path; the screening's
+    (:func:`screen_settings`)."""
+    bad = sorted(set(options) - set(_SETTINGS) - set(_OWN))
+    if bad:
+        raise ValueError(f"unknown DAQP setting(s) {bad}; DAQP's: {list(_SETTINGS)}, this "
+                         f"backend's: {list(_OWN)}")
+    for k in _SETTINGS:
+        if k not in options:
+            continue
+        v = options[k]
+        real = (not isinstance(v, bool | np.bool_) and isinstance(v, int | float | np.number)
+                and math.isfinite(float(v)))
+        if not real or v < 0:
+            raise ValueError(f"DAQP option {k} must be a finite number >= 0, got {v!r}")
+        if k in _COUNTS and (float(v) != int(v) or not _COUNTS[k] <= v <= _INT_MAX):
+            raise ValueError(f"DAQP option {k} must be an integer in [{_COUNTS[k]}, "
+                             f"{_INT_MAX}], got {v!r}")
+    for k in ("native_soft", "kernel"):
+        if k in options and not isinstance(options[k], bool | np.bool_):
+            raise ValueError(f"DAQP option {k} must be True or False, got {options[k]!r}")
+    lib = options.get("library")
+    if lib is not None and not isinstance(lib, str | os.PathLike):
+        raise ValueError(f"DAQP option library must be a path to the C build, got {lib!r}")
+    screen_settings(options)
 
 
 @functools.cache
@@ -270,21 +311,17 @@ class DaqpBackend:
 
         _wheel_checked()
         opts = dict(options or {})
+        check_options(opts)
         native = bool(opts.pop("native_soft", True))
         library = opts.pop("library", None)  # a DAQP build of our own (CDaqpModel)
         kernel = opts.pop("kernel", False)  # one compiled call per solve (QpKernel)
-        if not isinstance(kernel, (bool, np.bool_)):
-            raise ValueError(f"DAQP option kernel must be True or False, got {kernel!r}")
         if kernel and not library:
             raise ValueError("DAQP option kernel needs the option library (the C build of "
                              "DAQP: fmu_build.controller.daqp_c.daqp_model_library()); the "
                              "kernel runs on that build only")
-        self._screen_keep, self._screen_slack = screen_settings(opts)  # validated here
+        self._screen_keep, self._screen_slack = screen_settings(opts)
         opts.pop("screen_keep", None)
         opts.pop("screen_slack", None)
-        bad = sorted(set(opts) - set(_SETTINGS))
-        if bad:
-            raise ValueError(f"unknown DAQP setting(s) {bad}")
         if time_limit is not None:
             opts.setdefault("time_limit", float(time_limit))
         if iter_limit is not None:
