@@ -4,6 +4,10 @@
                                          --repeat 3 --default-box]
     python -m testbench.perf horizon -- --horizons 15 7 7,rear_slip_steps=null
 
+``--random K [--states jumps]`` then steps K in-range states (a new one every step, every
+other one a corner of the accepted box with ``jumps``) through each N's C library: the worst
+steps against the 5 ms deadline.
+
 A horizon item is N, optionally followed by ``,KEY=VALUE`` settings of that case's controllers
 (VALUE as ``gcmpc-bench run --set``'s, without commas), e.g. ``7,rear_slip_steps=null``: every
 rear-slip row over the whole horizon.
@@ -199,6 +203,34 @@ def _report(cases: list[_Case]) -> None:
         print(f"{scen}: C step p99 <= {TARGET_P99_US:.0f} us at N in {met or 'none'}")
 
 
+def _random_states(cases: list[_Case], n: int, kind: str) -> None:
+    """``n`` in-range states (``perf.controller.random_states``, seed 12), a new one every
+    step, through each case's C library in turn (its own CPU clock, no budget): the step time
+    against the deadline the controller runs with by default (``DasSettings().deadline``)."""
+    from gcmpc_fmu.das import DasSettings
+    from testbench.perf.controller import random_states
+
+    deadline = DasSettings().deadline
+    first: dict[str, _Case] = {}  # one C library per horizon item (its first scenario's)
+    for cs in cases:
+        first.setdefault(_label(cs), cs)
+    states = random_states(n, cases[0].py.settings, kind)
+    times: dict[str, list[float]] = {k: [] for k in first}
+    for cs in first.values():
+        cs.c.reset()
+    for vx, vy, r, dd in states:
+        for k, cs in first.items():
+            times[k].append(cs.c._c.step(vx, vy, r, dd).solve_time)
+    print(f"{n} {kind} in-range states (a new one every step; the first scenario's "
+          f"controller of each N), C step [us, CPU clock] median / p99 / max, steps over the "
+          f"{deadline * 1e3:g} ms deadline:")
+    for k, cs in first.items():
+        t = np.asarray(times[k]) * 1e6
+        print(f"  N {k} ({cs.scenario}): {np.median(t):.1f} / "
+              f"{np.percentile(t, 99):.1f} / {t.max():.1f}, over: "
+              f"{int(np.sum(t > deadline * 1e6))}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m testbench.perf horizon")
     ap.add_argument("--horizons", nargs="+", default=["15", "10", "8"],
@@ -208,17 +240,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--default-box", action="store_true",
                     help="the default box's controller (python -m fmu_build.controller's), "
                          "not the scenario's")
+    ap.add_argument("--random", type=int, default=0, metavar="K",
+                    help="then K random in-range states through each N's C library")
+    ap.add_argument("--states", default="random", choices=("random", "jumps"),
+                    help="the kind of --random states (jumps: every other one a corner)")
     args = ap.parse_args(argv or [])
     try:
         items = [_item(h) for h in args.horizons]
     except ValueError as exc:
         ap.error(str(exc))
-    if args.repeat < 1:
-        ap.error("--repeat >= 1")
+    if args.repeat < 1 or args.random < 0:
+        ap.error("--repeat >= 1 and --random >= 0")
     with single_blas_thread():
         cases = [_case(s, it, args.default_box) for s in args.scenarios for it in items]
         _timed_passes(cases, args.repeat)
-    _report(cases)
+        _report(cases)
+        if args.random:
+            _random_states(cases, args.random, args.states)
     for cs in cases:
         cs.c.close()
     return 0
