@@ -25,7 +25,7 @@ from importlib import metadata
 from types import MappingProxyType
 from typing import Any
 
-from gcmpc_fmu import adaptive, das, fmu_controller
+from gcmpc_fmu import adaptive, das
 from gcmpc_fmu.controller import PassThrough, SteeringController
 
 __all__ = ["PLUGIN_GROUP", "available_controllers", "controller_takes_vehicle", "make_controller",
@@ -46,8 +46,6 @@ _REGISTRY: dict[str, _Registration] = {
     "gcmpc": _Registration(das.make_gcmpc, takes_vehicle=True),
     "nominal": _Registration(das.make_nominal, takes_vehicle=True),
     "gcmpc-adaptive": _Registration(adaptive.make_adaptive, takes_vehicle=True),
-    # "fmu:<path>": the controller FMU at <path> (the factory gets target=<path>)
-    "fmu": _Registration(fmu_controller.make_fmu_controller, takes_vehicle=True),
 }
 
 

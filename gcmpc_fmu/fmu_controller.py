@@ -1,15 +1,12 @@
-"""The "fmu:" controller: the GCMPC DAS as a co-simulation FMU (``GCMPC_DAS``, FMI 2.0 or 3.0,
-built by ``python -m fmu_build.controller``), stepped through fmpy like the plant FMU.
+"""A GCMPC_DAS controller FMU (``GCMPC_DAS``, FMI 2.0 or 3.0, built by ``python -m
+fmu_build.controller``) as a steering controller, stepped through fmpy like the plant FMU.
 
-``make_controller("fmu:build/fmus/GCMPC_DAS-fmi2.fmu", vehicle=, box=, Ts=, deadline=,
-deadline_clock=, **settings)``: ``settings`` are those the FMU was built with (``python -m
-fmu_build.controller --set horizon=7`` -> ``horizon=7``). Its schedule key (a string variable
-of its model description) must be the key of the designs the run asks for (``DesignSpec`` with
-the run's vehicle, box and period and those settings): an FMU built for another vehicle or
-horizon is refused by name, not run; the bench also compares its data fingerprint with the
-export of the run's own controller, which covers the online settings the key does not
-(``testbench.run_setup``). ``deadline`` [s] (None: no budget) and ``deadline_clock`` ("cpu" /
-"wall") set its parameters.
+``FmuController(path, expected_key=, deadline=, deadline_clock=)``: the FMU at ``path``, its
+schedule key (a string variable of its model description) compared with ``expected_key``
+when given; ``deadline`` [s] (None: no budget) and ``deadline_clock`` ("cpu" / "wall") set its
+parameters. By name, ``make_controller("fmu:<path>", vehicle=, box=, Ts=, **settings)`` builds
+one through :mod:`fmu_build.controller.fmu_plugin`, which also checks its data against the
+controller those settings give.
 
 Each :meth:`FmuController.step` sets the inputs (vx, vy, r, delta_driver) at t, calls
 doStep(t, Ts) and reads the command for [t, t + Ts] (the order of the Python bench). The FMU's
@@ -29,7 +26,7 @@ from gcmpc_fmu import das
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
 
-__all__ = ["FmuController", "make_fmu_controller"]
+__all__ = ["FmuController"]
 
 _VR = {"vx": 1, "vy": 2, "r": 3, "delta_driver": 4, "delta": 10, "Fyf_des": 11, "status": 12,
        "reason": 13, "slack": 14, "r_max": 15, "alpha_r_max": 16, "Fyf_max": 17,
@@ -39,10 +36,6 @@ _OUT_REAL = [_VR[k] for k in ("delta", "Fyf_des", "slack", "r_max", "alpha_r_max
                               "cost_bound", "solve_time")]
 _OUT_INT = [_VR["status"], _VR["reason"]]
 _LOW = vocabulary.code_of(das.LOW_SPEED)
-# DesignSpec fields a run may name for an FMU (its schedule key covers them); the run's own
-# vehicle, box and period come from the run
-_RUN_OWNED = frozenset({"params", "box", "Ts"})
-_OBJECTS = frozenset({"spec", "settings", "schedule"})
 
 
 class FmuController:
@@ -154,35 +147,3 @@ class FmuController:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # interpreter shutdown
             self.close()
-
-
-def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
-                        Ts: float | None = None, deadline: float | None = 0.005,
-                        deadline_clock: str = "cpu", **settings: Any) -> FmuController:
-    """Factory of "fmu:<path>": the FMU at ``target``. ``settings``: the "gcmpc" settings it
-    was built with (``python -m fmu_build.controller --set``: ``DesignSpec`` fields such as
-    ``horizon``, ``DasSettings`` fields such as ``ax_max``; none for the default build). Its
-    schedule key must be the key of the designs the run's ``vehicle`` / ``box`` / ``Ts`` and
-    those settings give (checked here); its data fingerprint, which covers the online settings
-    too, is checked against the export of the run's own controller by the bench
-    (:func:`testbench.run_setup.make_controller_for`). The settings are kept as
-    :attr:`FmuController.built_with`."""
-    owned = sorted(set(settings) & _RUN_OWNED)
-    if owned:
-        raise ValueError(f"the controller FMU: {owned} come from the run, not from settings")
-    objects = sorted(set(settings) & _OBJECTS)
-    if objects:
-        raise ValueError(f"the controller FMU: {objects} are objects; give the settings it was "
-                         "built with as KEY=VALUE")
-    # the designs "gcmpc" makes for this vehicle, box, period and design fields (a box with an
-    # additive channel: the refined speed grid); an unknown setting is refused by name here
-    key = das.design_spec(vehicle, box, Ts, **settings).key()
-    try:
-        ctrl = FmuController(target, expected_key=key, deadline=deadline,
-                             deadline_clock=deadline_clock)
-    except ValueError as exc:
-        if settings and "asks for" in str(exc):
-            raise ValueError(f"{exc} (the run's settings: {settings})") from None
-        raise
-    ctrl.built_with = dict(settings)
-    return ctrl

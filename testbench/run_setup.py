@@ -404,50 +404,7 @@ def make_controller_for(setup: RunSetup) -> Any:
                          ) from None
     check_period(f"controller {setup.controller!r}", controller_period(ctrl), setup.step)
     _check_additive(setup, ctrl)
-    _check_fmu_data(setup, ctrl)
     return ctrl
-
-
-# expected data fingerprint of a controller FMU, by (its schedule key, the settings the run
-# names, its built-in budget): one export per distinct question in a process
-_FMU_DATA: dict[tuple[str, str, Any, str], str] = {}
-
-
-def _check_fmu_data(setup: RunSetup, ctrl: Any) -> None:
-    """A controller FMU's data must be the export of the run's own controller ("gcmpc" with
-    the C step's settings, the run's vehicle, box and step, the settings the run names and the
-    FMU's own default budget): its schedule key covers the designs only, so an FMU built with
-    other online settings (``--set ax_max=0``) would otherwise run under the default's name."""
-    from gcmpc_fmu.fmu_controller import FmuController
-
-    if not isinstance(ctrl, FmuController):
-        return
-    from fmu_build.controller.export import C_SETTINGS, export_controller
-    from gcmpc_fmu.das import make_gcmpc
-
-    asked = dict(ctrl.built_with)
-    q = (ctrl.schedule_key, repr(sorted(asked.items())), ctrl.built_deadline,
-         ctrl.built_deadline_clock)
-    if q not in _FMU_DATA:
-        clash = sorted(k for k, v in C_SETTINGS.items() if k in asked and asked[k] != v)
-        if clash:
-            raise SetupError(f"controller {setup.controller!r}: {clash} are not available in "
-                             f"a controller FMU (it implements {C_SETTINGS})")
-        try:
-            twin = make_gcmpc(setup.design_vehicle, setup.box, setup.step,
-                              **{**asked, **C_SETTINGS, "deadline": ctrl.built_deadline,
-                                 "deadline_clock": ctrl.built_deadline_clock})
-            _FMU_DATA[q] = export_controller(twin).strings["data_sha256"]
-        except (ValueError, TypeError) as exc:
-            raise SetupError(f"controller {setup.controller!r}: {exc}") from None
-    want = _FMU_DATA[q]
-    if ctrl.data_sha256 != want:
-        named = f"the settings {asked}" if asked else "no settings: the default build's"
-        raise SetupError(
-            f"controller {setup.controller!r}: the FMU's data {ctrl.data_sha256[:16]}... are not "
-            f"those of the run's controller {want[:16]}... ({named}): it was built with other "
-            "settings (e.g. --set ax_max=...); give the run the settings it was built with "
-            "(--set KEY=VALUE), or rebuild it")
 
 
 def _check_additive(setup: RunSetup, ctrl: Any) -> None:

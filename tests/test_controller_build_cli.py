@@ -184,6 +184,11 @@ def test_setting_keys_keep_names_apart():
     (["--set", "switch_rule='hold'"], "switch_rule"),  # refused by the exporter
     (["--scenario", "slalom", "--set", "nope=1"], "nope"),
     (["--scenario", "slalom", "--set", "Ts=0.01"], "Ts"),
+    (["--set", "deadline=2"], "deadline=2"),  # the FMU's parameter takes (0, 1) s
+    (["--set", "deadline=0"], "deadline=0"),
+    (["--set", "deadline_clock='wall'"], "deadline_clock"),  # a run-time parameter
+    (["--set", "vx_min=60"], "vx_min = 60 m/s is above the schedule's top speed"),
+    (["--set", "solver_options={'daqp':{'screen_keep':2**31}}"], "screen_keep"),
 ])
 def test_refusals_are_one_line(args, named, tmp_path, capsys):
     rc = cli.main([*args, "--out-dir", str(tmp_path / "o"), "--lib-dir", str(tmp_path / "l")])
@@ -296,36 +301,24 @@ def test_horizon_8_build(tmp_path, capsys):
         engine.close()
     assert cli.main(args) == 0
     assert "up to date" in capsys.readouterr().out
-    # the bench's "fmu:" controller takes the design fields the FMU was built with, checked
-    # against its schedule key, and refuses what its key does not cover
-    from gcmpc_fmu.fmu_controller import make_fmu_controller
-
-    path = str(out / "GCMPC_DAS-fmi2.fmu")
-    ok = make_fmu_controller(path, deadline=None, horizon=8)
+    # "fmu:" (fmu_build.controller.fmu_plugin) takes the settings the FMU was built with:
+    # its schedule key checked, and its data against the export of the controller they give,
+    # so an online setting the key does not cover (ax_max) must be the one it was built with;
+    # every caller goes through it (the bench, gcmpc-ecu, make_controller)
+    name = f"fmu:{out / 'GCMPC_DAS-fmi2.fmu'}"
+    ok = make_controller(name, deadline=None, horizon=8)
+    assert ok.built_with == {"horizon": 8}
     ok.close()
     with pytest.raises(ValueError, match="design field such as horizon"):
-        make_fmu_controller(path, deadline=None)
-    with pytest.raises(ValueError, match=r"\(the run's settings: \{'horizon': 9\}\)"):
-        make_fmu_controller(path, deadline=None, horizon=9)
+        make_controller(name, deadline=None)
+    with pytest.raises(ValueError, match=r"\(the settings given: \{'horizon': 9\}\)"):
+        make_controller(name, deadline=None, horizon=9)
     with pytest.raises(ValueError, match=r"\['params'\] come from the run"):
-        make_fmu_controller(path, deadline=None, horizon=8, params=None)
+        make_controller(name, deadline=None, horizon=8, params=None)
+    with pytest.raises(ValueError, match=r"\['backup'\] are not available"):
+        make_controller(name, deadline=None, horizon=8, backup="clarabel")
     with pytest.raises(ValueError, match="unknown gcmpc setting"):
-        make_fmu_controller(path, deadline=None, horizon=8, horizn=8)
-    # the bench compares its data with the export of the run's own controller: an online
-    # setting the key does not cover (ax_max) must be the one it was built with
-    from types import SimpleNamespace
-
-    from testbench.run_setup import SetupError, _check_fmu_data
-
-    run = SimpleNamespace(controller="fmu:h8", design_vehicle=None, box=None, step=None)
-    for settings, ok in (({"horizon": 8}, True), ({"horizon": 8, "ax_max": 0.0}, False),
-                         ({"horizon": 8, "qp_norm": "polygon"}, False)):
-        ctrl = make_fmu_controller(path, deadline=None, **settings)
-        try:
-            if ok:
-                _check_fmu_data(run, ctrl)
-            else:
-                with pytest.raises(SetupError, match="are not those of the run's controller"):
-                    _check_fmu_data(run, ctrl)
-        finally:
-            ctrl.close()
+        make_controller(name, deadline=None, horizon=8, horizn=8)
+    for extra in ({"ax_max": 0.0}, {"qp_norm": "polygon"}, {"rate_horizon": 0}):
+        with pytest.raises(ValueError, match="are not those of the controller asked for"):
+            make_controller(name, deadline=None, horizon=8, **extra)

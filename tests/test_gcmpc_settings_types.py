@@ -90,6 +90,7 @@ def test_design_spec_keeps_its_values_and_its_cache_key():
     ({"native_soft": 1}, "native_soft must be True or False"),
     ({"library": 3}, "library must be a path"),
     ({"screen_keep": -1}, "screen_keep must be an integer"),
+    ({"screen_keep": 2**31}, "screen_keep must be an integer"),
     ({"foo": 1}, r"unknown DAQP setting\(s\) \['foo'\]"),
 ])
 def test_das_settings_refuse_a_daqp_option_daqp_cannot_take(opts, named):

@@ -105,6 +105,21 @@ def default_dirs(scenario: str | None, settings: dict[str, Any]) -> tuple[Path, 
     return REPO_ROOT / "build" / "fmus" / name, REPO_ROOT / "build" / f"libgcmpc_das-{name}"
 
 
+def _check_budget(settings: dict[str, Any]) -> None:
+    """The FMU's compute budget: ``deadline`` [s] becomes its parameter's start value, which
+    the FMU accepts in [0, 1) s (0: none); ``deadline_clock`` is a run-time parameter only
+    (the FMU starts on the thread's CPU clock; its importer sets it)."""
+    if "deadline_clock" in settings:
+        raise ValueError("--set deadline_clock: the FMU's clock is a run-time parameter "
+                         "(deadline_clock, 0: CPU, 1: wall), set by its importer; the build's "
+                         "start value is the CPU clock")
+    dl = settings.get("deadline")
+    if dl is not None and (isinstance(dl, bool) or not isinstance(dl, int | float)
+                           or not 0.0 < dl < 1.0):
+        raise ValueError(f"--set deadline={dl!r}: the FMU's deadline parameter takes None "
+                         "(no budget) or a number of seconds in (0, 1)")
+
+
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
@@ -134,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--set {objects[0]}: {', '.join(OBJECT_KEYS)} are objects, not "
                              "settings (give their fields, e.g. --set horizon=8)")
         c_settings(settings)  # a C_SETTINGS key with another value: refused before any design
+        _check_budget(settings)
     except (ValueError, FmuBuildError) as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
@@ -152,11 +168,13 @@ def main(argv: list[str] | None = None) -> int:
         try:  # the export (a setting the exporter refuses: one line) and the build
             res = build_controller(out_dir, lib_dir, force=args.force, controller=ctrl)
         except FmuBuildError as exc:
-            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            shown = f" (--set {', '.join(args.set)})" if args.set else ""
+            print(f"{PROG}: error: {exc}{shown}", file=sys.stderr)
             return 1
         except (TypeError, OverflowError) as exc:
-            # the solver options reach DAQP unchecked: its refusal of one of them (a text for
-            # an integer) is one line; the same error without them is a bug, with its traceback
+            # DAQP's own refusal of a solver option the settings' check let through (it checks
+            # names, types and ranges): one line; the same error without them is a bug, with
+            # its traceback
             if "solver_options" not in settings:
                 raise
             print(f"{PROG}: error: --set solver_options={settings['solver_options']!r}: the "

@@ -177,6 +177,9 @@ def export_controller(ctrl: das.GCMPCController) -> ControllerData:
     out.scalars["time_limit_floor"] = float(TIME_LIMIT_FLOOR)
     # ---- driver-reference model, tabulated at 1 cm/s as the controller's cache -------------
     k_lo, k_hi = round(st.vx_min * 100), round(ctrl._vx_ref_max * 100)
+    if k_lo > k_hi:
+        raise ValueError(f"vx_min = {st.vx_min:g} m/s is above the schedule's top speed "
+                         f"{ctrl._vx_ref_max:g} m/s: the controller would never assist")
     ref = np.zeros((k_hi - k_lo + 1, 6))
     for k in range(k_lo, k_hi + 1):
         f00, f01, g0, f10, f11, g1 = ctrl._reference_coefficients(k / 100.0, in_step=False)

@@ -116,8 +116,10 @@ def screen_settings(options: dict) -> tuple[int, float]:
     ValueError unless an integer >= 0 and a finite number >= 0."""
     keep = options.get("screen_keep", SCREEN_KEEP)
     slack = options.get("screen_slack", SCREEN_SLACK)
-    if isinstance(keep, bool) or not isinstance(keep, (int, np.integer)) or keep < 0:
-        raise ValueError(f"DAQP option screen_keep must be an integer >= 0, got {keep!r}")
+    if (isinstance(keep, bool) or not isinstance(keep, (int, np.integer))
+            or not 0 <= keep <= 2**31 - 1):  # the C controller's int
+        raise ValueError(f"DAQP option screen_keep must be an integer in [0, 2**31 - 1], got "
+                         f"{keep!r}")
     if (isinstance(slack, bool) or not isinstance(slack, (int, float, np.floating))
             or not math.isfinite(slack) or slack < 0):
         raise ValueError(f"DAQP option screen_slack must be a finite number >= 0, got {slack!r}")

@@ -536,7 +536,8 @@ def check_controller(name: str, config: dict[str, Any], where: str) -> None:
     that takes none (the pass-through: they would be ignored), and settings of the DAS
     controllers (:data:`DAS_CONTROLLERS`: the factories that take the keywords of
     :func:`gcmpc_fmu.das.make_gcmpc`) that are not its fields or not of their type
-    (:class:`gcmpc_fmu.das.DasSettings`), so that a file is refused, not N runs failed."""
+    (:class:`gcmpc_fmu.das.DasSettings`; an ``fmu:`` controller's settings are those its FMU
+    was built with, the same fields), so that a file is refused, not N runs failed."""
     from gcmpc_fmu.controllers import controller_takes_vehicle
 
     try:
@@ -546,7 +547,7 @@ def check_controller(name: str, config: dict[str, Any], where: str) -> None:
     if not model_based and config:
         raise CampaignError(f"{where} [controller_config.{name}]: {name!r} takes no settings, "
                             f"got {sorted(config)}")
-    if name in DAS_CONTROLLERS and config:
+    if (name in DAS_CONTROLLERS or name.startswith("fmu:")) and config:
         import dataclasses
 
         from gcmpc_fmu.das import DasSettings
