@@ -42,10 +42,12 @@ def test_a_settings_object_is_refused():
         make_controller("gcmpc-kernel", settings=das.DasSettings())
 
 
-@pytest.mark.parametrize("name", ["gcmpc", "gcmpc-c", "gcmpc-kernel"])
+@pytest.mark.parametrize("name", ["gcmpc", "gcmpc-c", "gcmpc-kernel",
+                                  "fmu:build/fmus/slalom-horizon7/GCMPC_DAS-fmi2.fmu"])
 def test_a_campaign_file_checks_its_settings_at_load(name):
-    """[controller_config.<name>] of a controller built from the DAS settings: a misspelt key
-    and a string for a bool are refused when the file loads, not as N failed runs."""
+    """[controller_config.<name>] of a controller built from the DAS settings (an "fmu:"
+    controller's: those its FMU was built with): a misspelt key and a string for a bool are
+    refused when the file loads, not as N failed runs."""
     from testbench.campaign.spec import CampaignError, check_controller
 
     with pytest.raises(CampaignError, match=r"\['horizn'\]: not settings of"):
