@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from gcmpc_fmu.controllers import available_controllers
+from gcmpc_fmu.settings_arg import parse_settings
 from testbench.bundled_plant import default_plant
 from testbench.calibrate.cli import register as register_calibrate
 from testbench.campaign.cli import register as register_campaign
@@ -45,7 +46,6 @@ from testbench.run_setup import (
     controller_takes_vehicle,
 )
 from testbench.scenario import ScenarioError, available_scenarios, load_scenario
-from testbench.settings_arg import parse_settings
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

@@ -40,11 +40,11 @@ from gcmpc_fmu import das
 from gcmpc_fmu.envelope import ROW_NAMES
 from gcmpc_fmu.gcmpc import mpc as mpc_module
 from gcmpc_fmu.schedule import GainSchedule, rederive_schedule
+from gcmpc_fmu.settings_arg import parse_settings
 from testbench.bundled_plant import default_plant
 from testbench.master import run_scenario
 from testbench.run_setup import build_setup, make_controller_for
 from testbench.scenario import load_scenario
-from testbench.settings_arg import parse_settings
 
 __all__ = ["measure"]
 

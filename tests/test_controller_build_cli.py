@@ -1,6 +1,6 @@
 """``python -m fmu_build.controller --set KEY=VALUE``: the controller settings of the build.
 
-The settings are read by the parser of ``gcmpc-bench run --set`` (testbench.settings_arg) and
+The settings are read by the parser of ``gcmpc-bench run --set`` (gcmpc_fmu.settings_arg) and
 applied to the controller the build exports (the default one, or ``--scenario``'s); without
 ``--out-dir`` / ``--lib-dir`` they name the folders (``build/fmus/horizon8/``,
 ``build/libgcmpc_das-slalom-horizon8/``), one folder per settings, always under build/ (a

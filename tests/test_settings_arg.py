@@ -1,5 +1,5 @@
 """``--set KEY=VALUE``: one parser for the command lines' controller settings
-(``testbench.settings_arg``), and ``gcmpc-bench run --set`` reaching the controller."""
+(``gcmpc_fmu.settings_arg``), and ``gcmpc-bench run --set`` reaching the controller."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 
 import pytest
 
+from gcmpc_fmu.settings_arg import parse_settings
 from testbench.cli import main as bench_main
-from testbench.settings_arg import parse_settings
 
 
 def test_values_are_json_or_python_literals():

@@ -24,8 +24,8 @@ from fmu_build.controller.build import (
     default_controller,
     scenario_controller,
 )
+from gcmpc_fmu.settings_arg import parse_settings
 from gcmpc_fmu.threads import single_blas_thread
-from testbench.settings_arg import parse_settings
 
 PROG = "fmu_build.controller"
 # make_controller's object keywords: no VALUE of --set is one

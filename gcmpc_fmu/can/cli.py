@@ -33,6 +33,7 @@ from gcmpc_fmu.controllers import (
     controller_takes_vehicle,
     make_controller,
 )
+from gcmpc_fmu.settings_arg import parse_settings
 from gcmpc_fmu.threads import single_blas_thread
 from gcmpc_fmu.uncertain_tire import UncertaintyBox
 
@@ -53,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "scenario [tires] add_vy; default 0: the Table II box alone)")
     p.add_argument("--add-r", type=float, default=0.0, metavar="RAD_S",
                    help="the box's additive bound on r per step [rad/s] ([tires] add_r)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting of a model-based controller, repeatable (VALUE JSON or a "
+                        "Python literal, as gcmpc-bench run --set), e.g. --set horizon=7; for "
+                        "fmu:PATH the settings the FMU was built with")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--log-dir", type=Path, default=None, help="record sbw-ecu.log / .blf here")
     key = p.add_mutually_exclusive_group()
@@ -71,7 +76,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gcmpc-ecu: --period must be positive, got {args.period}", file=sys.stderr)
         return 2
     try:
-        settings: dict[str, object] = {}
+        settings: dict[str, object] = parse_settings(args.set)
+        owned = sorted(set(settings) & {"Ts", "box", "deadline", "vehicle", "params"})
+        if owned:
+            raise ValueError(f"--set {owned}: given by the ECU's own options (--period, "
+                             "--add-vy / --add-r, --deadline-ms), not as settings")
+        if settings and not controller_takes_vehicle(args.controller):
+            raise ValueError(f"--set: controller {args.controller!r} takes no settings")
         if controller_takes_vehicle(args.controller):  # a model-based controller
             settings["Ts"] = args.period  # designed for the ECU's own cycle
             if args.add_vy or args.add_r:  # the box the car-side run designs on

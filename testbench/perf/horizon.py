@@ -113,7 +113,7 @@ def _case(scenario: str, item: tuple[int, dict[str, Any]], default_box: bool) ->
 
 def _item(text: str) -> tuple[int, dict[str, Any]]:
     """``N[,KEY=VALUE...]`` as (N, settings); a ValueError naming the item."""
-    from testbench.settings_arg import parse_settings
+    from gcmpc_fmu.settings_arg import parse_settings
 
     head, *pairs = text.split(",")
     try:

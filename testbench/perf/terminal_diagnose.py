@@ -24,11 +24,11 @@ import numpy as np
 
 from gcmpc_fmu.envelope import ROW_NAMES
 from gcmpc_fmu.gcmpc import GCMPC
+from gcmpc_fmu.settings_arg import parse_settings
 from testbench.bundled_plant import default_plant
 from testbench.master import run_scenario
 from testbench.run_setup import build_setup
 from testbench.scenario import load_scenario
-from testbench.settings_arg import parse_settings
 
 PHASE1_WEIGHTS = (1e7, 1e5, 1e3)  # linear slack weights >> cost: minimal slack first
 
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="slalom")
     ap.add_argument("--no-rate", action="store_true", help="rate_fraction None")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="another controller setting (testbench.settings_arg)")
+                    help="another controller setting (gcmpc_fmu.settings_arg)")
     args = ap.parse_args(argv)
     cs: dict[str, Any] = {"soft": False, "terminal": args.terminal}
     if args.terminal != "none":

@@ -1,6 +1,7 @@
-"""One parser for the ``--set KEY=VALUE`` controller settings of the bench's command lines.
+"""One parser for the ``--set KEY=VALUE`` controller settings of every command line.
 
-``gcmpc-bench run --set``, ``python -m testbench.slack_use --set`` and
+``gcmpc-bench run --set``, ``gcmpc-ecu --set``, ``python -m fmu_build.controller --set``,
+``python -m testbench.slack_use --set``, ``python -m testbench.perf horizon``'s items and
 ``python -m testbench.perf.terminal_diagnose --set`` read their settings here: VALUE is JSON
 (``qp_norm='"polygon"'``, ``rate_fraction=null``, ``soft=false``) or a Python literal
 (``switch_rule="hold"``, ``rate_horizon=False``, ``rate_fraction=None``). The keys are those of
