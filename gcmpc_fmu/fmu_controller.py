@@ -64,7 +64,7 @@ class FmuController:
             raise ValueError(f"{self.path} holds the schedule {self.schedule_key[:16]}..., the run "
                              f"asks for {expected_key[:16]}... (another vehicle, box, period or "
                              "design field such as horizon): rebuild the FMU for it, or give "
-                             "it the settings it was built with (gcmpc-bench: --set horizon=7)")
+                             "it the settings it was built with (e.g. --set horizon=7)")
         if deadline_clock not in ("cpu", "wall"):
             raise ValueError(f"deadline_clock must be 'cpu' or 'wall', got {deadline_clock!r}")
         if deadline is not None and not (math.isfinite(deadline) and 0 < deadline < 1):
