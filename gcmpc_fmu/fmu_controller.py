@@ -55,10 +55,6 @@ class FmuController:
         start = {v.name: v.start for v in md.modelVariables}
         self.schedule_key = str(start.get("schedule_key", ""))
         self.data_sha256 = str(start.get("data_sha256", ""))
-        # the compute budget it was built with (its parameters' start values; 0: none)
-        built = float(start.get("deadline") or 0.0)
-        self.built_deadline: float | None = built if built > 0 else None
-        self.built_deadline_clock = "wall" if int(start.get("deadline_clock") or 0) else "cpu"
         self.built_with: dict[str, Any] = {}  # the settings it was built with, as the run says
         if expected_key is not None and self.schedule_key != expected_key:
             raise ValueError(f"{self.path} holds the schedule {self.schedule_key[:16]}..., the run "

@@ -8,10 +8,11 @@ settings the FMU was built with (``python -m fmu_build.controller --set horizon=
 the default build). Two checks, both by name, in every caller (the bench, ``gcmpc-ecu``, a
 script): the FMU's schedule key must be the key of the designs the vehicle, box, period and
 those settings give, and its data fingerprint that of the export of the same controller
-(``make_gcmpc`` with :data:`.export.C_SETTINGS`, those settings and the FMU's own default
-budget): the key covers the designs only, the fingerprint also the online settings, so an
-FMU built with ``--set ax_max=0`` is refused where the caller does not say so. One export per
-distinct question in a process (~0.6 s for the slalom's 350 designs).
+(``make_gcmpc`` with :data:`.export.C_SETTINGS` and those settings; the default budget is a
+run-time parameter, outside the fingerprint: ``export.RUNTIME_DEFAULTS``): the key covers the
+designs only, the fingerprint also the online settings, so an FMU built with ``--set ax_max=0``
+is refused where the caller does not say so. One export per distinct question in a process
+(~0.6 s for the slalom's 350 designs).
 """
 
 from __future__ import annotations
@@ -27,17 +28,17 @@ __all__ = ["make_fmu_controller"]
 # the caller's own vehicle, box and period come as vehicle / box / Ts, not as settings
 _RUN_OWNED = frozenset({"params", "box", "Ts"})
 _OBJECTS = frozenset({"spec", "settings", "schedule"})
-# expected data fingerprint by (schedule key, the settings named, the FMU's built-in budget)
-_DATA: dict[tuple[str, str, float | None, str], str] = {}
+# expected data fingerprint by (schedule key, the settings named)
+_DATA: dict[tuple[str, str], str] = {}
 
 
 def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
                         Ts: float | None = None, deadline: float | None = 0.005,
                         deadline_clock: str = "cpu", **settings: Any) -> FmuController:
-    """The FMU at ``target`` if it holds the designs and the data of ``make_gcmpc(vehicle,
-    box, Ts, **settings, **C_SETTINGS)`` (its default budget its own); a ValueError naming what
-    differs otherwise. ``deadline`` [s] (None: no budget) and ``deadline_clock`` ("cpu" /
-    "wall") set its parameters. The settings are kept as :attr:`FmuController.built_with`."""
+    """The FMU at ``target`` if it holds the designs and the data of ``make_gcmpc(vehicle, box, Ts,
+    **settings, **C_SETTINGS)``; a ValueError naming what differs otherwise. ``deadline`` [s]
+    (None: no budget) and ``deadline_clock`` ("cpu" / "wall") set its parameters. The settings
+    are kept as :attr:`FmuController.built_with`."""
     owned = sorted(set(settings) & _RUN_OWNED)
     if owned:
         raise ValueError(f"the controller FMU: {owned} come from the run, not from settings")
@@ -70,12 +71,9 @@ def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
 
 def _check_data(ctrl: FmuController, vehicle: Any, box: Any, Ts: float | None,
                 settings: dict[str, Any]) -> None:
-    q = (ctrl.schedule_key, repr(sorted(settings.items())), ctrl.built_deadline,
-         ctrl.built_deadline_clock)
+    q = (ctrl.schedule_key, repr(sorted(settings.items())))
     if q not in _DATA:
-        twin = das.make_gcmpc(vehicle, box, Ts,
-                              **{**settings, **C_SETTINGS, "deadline": ctrl.built_deadline,
-                                 "deadline_clock": ctrl.built_deadline_clock})
+        twin = das.make_gcmpc(vehicle, box, Ts, **{**settings, **C_SETTINGS})
         _DATA[q] = export_controller(twin).strings["data_sha256"]
     want = _DATA[q]
     if ctrl.data_sha256 != want:
