@@ -106,18 +106,12 @@ def default_dirs(scenario: str | None, settings: dict[str, Any]) -> tuple[Path, 
 
 
 def _check_budget(settings: dict[str, Any]) -> None:
-    """The FMU's compute budget: ``deadline`` [s] becomes its parameter's start value, which
-    the FMU accepts in [0, 1) s (0: none); ``deadline_clock`` is a run-time parameter only
-    (the FMU starts on the thread's CPU clock; its importer sets it)."""
+    """``deadline_clock`` is the FMU's run-time parameter only (it starts on the thread's CPU
+    clock; its importer sets it); ``deadline`` [s], its start value, is checked by the build."""
     if "deadline_clock" in settings:
         raise ValueError("--set deadline_clock: the FMU's clock is a run-time parameter "
                          "(deadline_clock, 0: CPU, 1: wall), set by its importer; the build's "
                          "start value is the CPU clock")
-    dl = settings.get("deadline")
-    if dl is not None and (isinstance(dl, bool) or not isinstance(dl, int | float)
-                           or not 0.0 < dl < 1.0):
-        raise ValueError(f"--set deadline={dl!r}: the FMU's deadline parameter takes None "
-                         "(no budget) or a number of seconds in (0, 1)")
 
 
 def _one_line(exc: BaseException) -> str:

@@ -380,6 +380,10 @@ def build_controller(out_dir: str | os.PathLike[str] | None = None,
         daqp = daqp_source(daqp_dir or REPO_ROOT / "build")
     except (ValueError, RuntimeError) as exc:
         raise FmuBuildError(str(exc)) from None
+    sc = data.scalars
+    if sc["deadline_on"] and not 0.0 < sc["deadline"] < 1.0:  # the FMU parameter's range
+        raise FmuBuildError(f"deadline = {sc['deadline']!r} s: the FMU's deadline parameter "
+                            "takes (0, 1) s or none, and it would refuse its own start value")
     cc = compiler()
     daqp_files = daqp.sources + daqp.headers
     digest = _fingerprint(data, daqp_files, cc)
