@@ -147,6 +147,18 @@ class Solution:
                 f"slack={self.slack:.3g}, path={self.path!r}, reason={self.reason!r})")
 
 
+def _lazy_view(key: str) -> property:
+    """A field of :class:`_KernelSolution` made by its ``_view(key)`` on first read; a write
+    replaces it (``__dict__[key]``)."""
+    def get(self: _KernelSolution) -> np.ndarray | None:
+        return self._view(key)
+
+    def put(self: _KernelSolution, value: np.ndarray | None) -> None:
+        self.__dict__[key] = value
+
+    return property(get, put)
+
+
 class _KernelSolution(Solution):
     """A :class:`Solution` of the DAQP kernel (:meth:`GCMPC._solve_kernel`): ``u`` a view of
     one copy of the kernel's [u; phi; s] (``ups``), ``phi`` and the soft rows' slacks views of
@@ -177,37 +189,11 @@ class _KernelSolution(Solution):
                 d[name] = xs[nv:nvt] if name == "_t_" else xs[:nv]
         return d[name]
 
-    @property  # type: ignore[override]
-    def phi(self) -> np.ndarray:
-        return self._view("_phi")
-
-    @phi.setter
-    def phi(self, value: np.ndarray) -> None:
-        self.__dict__["_phi"] = value
-
-    @property  # type: ignore[override]
-    def _s(self) -> np.ndarray | None:
-        return self._view("_s_")
-
-    @_s.setter
-    def _s(self, value: np.ndarray | None) -> None:
-        self.__dict__["_s_"] = value
-
-    @property  # type: ignore[override]
-    def _t(self) -> np.ndarray | None:
-        return self._view("_t_")
-
-    @_t.setter
-    def _t(self, value: np.ndarray | None) -> None:
-        self.__dict__["_t_"] = value
-
-    @property  # type: ignore[override]
-    def _w(self) -> np.ndarray | None:
-        return self._view("_w_")
-
-    @_w.setter
-    def _w(self, value: np.ndarray | None) -> None:
-        self.__dict__["_w_"] = value
+    # Solution's fields, read from the kernel's buffers on first access and settable as there
+    phi = _lazy_view("_phi")  # type: ignore[assignment]
+    _s = _lazy_view("_s_")  # type: ignore[assignment]
+    _t = _lazy_view("_t_")  # type: ignore[assignment]
+    _w = _lazy_view("_w_")  # type: ignore[assignment]
 
 
 class GCMPC:
