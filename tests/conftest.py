@@ -5,6 +5,9 @@
 ``twotrack_fmus``: the TwoTrack co-simulation FMUs, same shape. ``me_fmus``: the FMI 2.0 Model
 Exchange builds ``{"SingleTrack": Path, "TwoTrack": Path}`` (the FMI 3.0 ones:
 ``fmu_build.plant_fmus(model, interface="me")["fmi3"]``).
+``slalom_steps``: the inputs (vx, vy, r, road-wheel request) of a bench run of the slalom with
+the Python controller the C export mirrors (``make_controller("gcmpc", deadline=None,
+**C_SETTINGS)``), for replaying them into other controllers.
 ``make_plant``: a factory of initialized FMU2Slave / FMU3Slave runners (``PlantRunner``) that are
 freed at the end of the test.
 """
@@ -30,6 +33,22 @@ import fmu_build
 def plant_fmus() -> dict[str, Path]:
     """Paths of the SingleTrack FMUs, ``{"fmi2": Path, "fmi3": Path}``."""
     return fmu_build.plant_fmus("SingleTrack")
+
+
+@pytest.fixture(scope="session")
+def slalom_steps(plant_fmus, tmp_path_factory) -> list[tuple[float, float, float, float]]:
+    """The slalom's step inputs under the C export's Python twin (recorded once a session)."""
+    from _bench_helpers import recorded_inputs
+
+    from fmu_build.controller.export import C_SETTINGS
+    from gcmpc_fmu.controllers import make_controller
+    from gcmpc_fmu.threads import single_blas_thread
+    from testbench.scenario import load_scenario
+
+    with single_blas_thread():
+        return recorded_inputs(make_controller("gcmpc", deadline=None, **C_SETTINGS),
+                               load_scenario("slalom"), tmp_path_factory.mktemp("slalom"),
+                               plant_fmus["fmi2"])
 
 
 @pytest.fixture(scope="session")

@@ -22,7 +22,6 @@ import math
 
 import numpy as np
 import pytest
-from _bench_helpers import recorded_inputs
 from _gcmpc_helpers import random_problem
 
 from fmu_build.controller.export import C_SETTINGS
@@ -34,7 +33,6 @@ from gcmpc_fmu.gcmpc.backend_daqp import DaqpBackend, numpy_blas
 from gcmpc_fmu.gcmpc.condensed import ExtraRows
 from gcmpc_fmu.gcmpc.system import GCMPCError
 from gcmpc_fmu.threads import single_blas_thread
-from testbench.scenario import load_scenario
 
 SEED = 20261224
 EXACT = numpy_blas()[0] is not None  # the kernel calls numpy's own BLAS: the same floats
@@ -138,14 +136,6 @@ def _replay(ctrl, steps, times: int = 1) -> None:
         ctrl.reset()
         for vx, vy, r, dd in steps:
             ctrl.step(VehicleMeasurement(t=0.0, vx=vx, vy=vy, r=r), dd)
-
-
-@pytest.fixture(scope="module")
-def slalom_steps(plant_fmus, tmp_path_factory):
-    with single_blas_thread():
-        return recorded_inputs(make_controller("gcmpc", deadline=None, **C_SETTINGS),
-                               load_scenario("slalom"), tmp_path_factory.mktemp("slalom"),
-                               plant_fmus["fmi2"])
 
 
 def _near_envelope(seed: int, n: int) -> list[tuple[float, float, float, float]]:

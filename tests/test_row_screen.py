@@ -19,7 +19,6 @@ import math
 
 import numpy as np
 import pytest
-from _bench_helpers import recorded_inputs
 
 from fmu_build.controller.build import build_controller
 from fmu_build.controller.clib import CController
@@ -30,7 +29,6 @@ from gcmpc_fmu.controllers import make_controller
 from gcmpc_fmu.gcmpc import backend_daqp
 from gcmpc_fmu.gcmpc.backend_daqp import SCREEN_KEEP, SCREEN_SLACK, DaqpBackend, screen_settings
 from gcmpc_fmu.threads import single_blas_thread
-from testbench.scenario import load_scenario
 
 TOL_RAD = 5e-9  # rad: the equality tests' tolerance (test_controller_fmu.py)
 SEED, STEPS = 23, 300
@@ -90,14 +88,6 @@ def _compare(a, b) -> tuple[float, list[int]]:
 def cbuild_default():
     with single_blas_thread():
         return build_controller()
-
-
-@pytest.fixture(scope="module")
-def slalom_steps(plant_fmus, tmp_path_factory):
-    with single_blas_thread():
-        return recorded_inputs(make_controller("gcmpc", deadline=None, **C_SETTINGS),
-                               load_scenario("slalom"), tmp_path_factory.mktemp("slalom"),
-                               plant_fmus["fmi2"])
 
 
 def _random_steps(seed: int, n: int = STEPS) -> list[tuple[float, float, float, float]]:
