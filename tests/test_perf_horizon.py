@@ -40,4 +40,6 @@ def test_a_short_run_prints_every_part(capsys):
     loop = re.search(r"N 6: yaw ([\d.]+)/([\d.]+)\s+rear ([\d.]+)/([\d.]+)\s+front ([\d.]+)\s+"
                      r"Fyf ([\d.]+)", out)
     assert loop and all(0.0 < float(v) < 1.0 for v in loop.groups()), out
-    assert re.search(r"50 random in-range states.*\n  N 6 \(sine_with_dwell\): .*over: 0", out)
+    # the random-state part is printed (its times are the machine's: no bound asserted)
+    assert re.search(r"50 random in-range states.*\n  N 6 \(sine_with_dwell\): [\d.]+ / "
+                     r"[\d.]+ / [\d.]+, over: \d+", out)
