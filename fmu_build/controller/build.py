@@ -48,10 +48,10 @@ from fmu_build.build import (
 )
 from fmu_build.controller.daqp_source import DAQP_CFLAGS, daqp_source
 from fmu_build.controller.export import (
-    C_SETTINGS,
     ControllerData,
     emit_c,
     export_controller,
+    over_c_settings,
     token_of,
 )
 
@@ -322,12 +322,10 @@ def c_settings(settings: dict[str, Any] | None = None) -> dict[str, Any]:
     """:data:`.export.C_SETTINGS` with ``settings`` (e.g. ``{"horizon": 8}``, the build's
     ``--set``) merged in; an FmuBuildError naming the key where ``settings`` gives a key of
     C_SETTINGS another value (the C step implements that value only)."""
-    settings = dict(settings or {})
-    for k, v in C_SETTINGS.items():
-        if k in settings and settings[k] != v:
-            raise FmuBuildError(f"--set {k}={settings[k]!r}: the C controller implements {k}={v!r} "
-                                "only (export.C_SETTINGS)")
-    return {**C_SETTINGS, **settings}
+    try:
+        return over_c_settings(settings)
+    except ValueError as exc:
+        raise FmuBuildError(f"--set: {exc}") from None
 
 
 def default_controller(settings: dict[str, Any] | None = None) -> Any:

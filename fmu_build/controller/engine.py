@@ -34,7 +34,7 @@ import numpy as np
 
 from fmu_build.build import FmuBuildError
 from fmu_build.controller.clib import CachedLibrary, CController, cached_library
-from fmu_build.controller.export import C_SETTINGS, ControllerData, export_controller
+from fmu_build.controller.export import ControllerData, export_controller, over_c_settings
 from gcmpc_fmu import das
 from gcmpc_fmu import status as vocabulary
 from gcmpc_fmu.controller import SteeringCommand, VehicleMeasurement
@@ -158,11 +158,11 @@ def make_gcmpc_c(vehicle: Any = None, box: Any = None, Ts: float | None = None,
     setting the exporter refuses, is a ``ValueError`` naming it); ``deadline`` /
     ``deadline_clock`` are the C step's compute budget. Compiles its library into
     ``<cache>/clib/`` on first use (``DasSettings.cache_dir``, else the schedule cache)."""
-    for k, v in C_SETTINGS.items():
-        if k in config and config[k] != v:
-            raise ValueError(f"gcmpc-c: {k}={config[k]!r} is not available in the C engine (it "
-                             f"implements {k}={v!r} only; the Python controller 'gcmpc' has it)")
-    twin = das.make_gcmpc(vehicle, box, Ts, **{**config, **C_SETTINGS})
+    try:
+        merged = over_c_settings(config)
+    except ValueError as exc:
+        raise ValueError(f"gcmpc-c: {exc}") from None
+    twin = das.make_gcmpc(vehicle, box, Ts, **merged)
     try:
         data = export_controller(twin)
     except ValueError as exc:

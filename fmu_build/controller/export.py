@@ -38,7 +38,8 @@ from gcmpc_fmu.gcmpc.backend_daqp import PIVOT_TOL, screen_settings
 from gcmpc_fmu.gcmpc.condensed import O_CLIP
 from gcmpc_fmu.gcmpc.time_limits import TIME_LIMIT_FLOOR
 
-__all__ = ["C_SETTINGS", "ControllerData", "emit_c", "export_controller", "token_of"]
+__all__ = ["C_SETTINGS", "ControllerData", "emit_c", "export_controller", "over_c_settings",
+           "token_of"]
 
 DAQP_INF = 1e30  # DAQP's infinity (the backend's _INF)
 RUNTIME_DEFAULTS = ("deadline", "deadline_on")  # settable at run time, not in the digest
@@ -46,6 +47,20 @@ RUNTIME_DEFAULTS = ("deadline", "deadline_on")  # settable at run time, not in t
 # controller with another value is refused by name): no backup solver, no terminal set (its
 # extra rows are not checked against the C step)
 C_SETTINGS: dict[str, Any] = {"backup": None, "terminal": "none"}
+
+
+def over_c_settings(settings: dict[str, Any] | None = None) -> dict[str, Any]:
+    """:data:`C_SETTINGS` with ``settings`` merged in (e.g. ``{"horizon": 7}``); a ValueError
+    naming the keys of C_SETTINGS that ``settings`` gives another value (the C step implements
+    those values only), before any design is computed (:func:`export_controller` would refuse
+    the controller too, after)."""
+    settings = dict(settings or {})
+    clash = sorted(k for k, v in C_SETTINGS.items() if k in settings and settings[k] != v)
+    if clash:
+        raise ValueError(f"{clash} are not available in the C controller: it implements "
+                         f"{ {k: C_SETTINGS[k] for k in clash} } only (the Python controller "
+                         "'gcmpc' has them)")
+    return {**settings, **C_SETTINGS}
 
 
 @dataclass

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fmu_build.controller.export import C_SETTINGS, export_controller
+from fmu_build.controller.export import export_controller, over_c_settings
 from gcmpc_fmu import das
 from gcmpc_fmu.fmu_controller import FmuController
 
@@ -46,10 +46,7 @@ def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
     if objects:
         raise ValueError(f"the controller FMU: {objects} are objects; give the settings it was "
                          "built with as KEY=VALUE")
-    clash = sorted(k for k, v in C_SETTINGS.items() if k in settings and settings[k] != v)
-    if clash:
-        raise ValueError(f"the controller FMU: {clash} are not available in it (it implements "
-                         f"{C_SETTINGS})")
+    merged = over_c_settings(settings)  # a C_SETTINGS key with another value: refused
     # the designs "gcmpc" makes for this vehicle, box, period and settings (a box with an
     # additive channel: the refined speed grid); an unknown setting is refused by name here
     key = das.design_spec(vehicle, box, Ts, **settings).key()
@@ -61,7 +58,7 @@ def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
             raise ValueError(f"{exc} (the settings given: {settings})") from None
         raise
     try:
-        _check_data(ctrl, vehicle, box, Ts, settings)
+        _check_data(ctrl, vehicle, box, Ts, settings, merged)
     except BaseException:
         ctrl.close()
         raise
@@ -70,10 +67,10 @@ def make_fmu_controller(target: str, vehicle: Any = None, box: Any = None,
 
 
 def _check_data(ctrl: FmuController, vehicle: Any, box: Any, Ts: float | None,
-                settings: dict[str, Any]) -> None:
+                settings: dict[str, Any], merged: dict[str, Any]) -> None:
     q = (ctrl.schedule_key, repr(sorted(settings.items())))
     if q not in _DATA:
-        twin = das.make_gcmpc(vehicle, box, Ts, **{**settings, **C_SETTINGS})
+        twin = das.make_gcmpc(vehicle, box, Ts, **merged)
         _DATA[q] = export_controller(twin).strings["data_sha256"]
     want = _DATA[q]
     if ctrl.data_sha256 != want:
