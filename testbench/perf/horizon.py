@@ -80,32 +80,33 @@ def _setup(scenario: str, name: str, settings: dict[str, Any]) -> Any:
                        controller_settings={"deadline": None, **settings})
 
 
-def _controller(scenario: str, name: str, settings: dict[str, Any], default_box: bool) -> Any:
-    """Controller ``name`` for the scenario's set-up, or the default box's."""
+def _controller(setup: Any, name: str, settings: dict[str, Any], default_box: bool) -> Any:
+    """Controller ``name`` for ``setup`` (the scenario's box and step), or the default box's."""
     from gcmpc_fmu.controllers import make_controller
     from testbench.run_setup import make_controller_for
 
     if default_box:
         return make_controller(name, deadline=None, **settings)
-    return make_controller_for(_setup(scenario, name, settings))
+    return make_controller_for(setup)
 
 
 def _case(scenario: str, item: tuple[int, dict[str, Any]], default_box: bool) -> _Case:
     """Run ``scenario`` with the "gcmpc-c" controller at ``item``'s horizon and settings
     (recording its inputs) and build the Python twin; both prepared for timed steps."""
-    from fmu_build.controller.export import C_SETTINGS
+    from fmu_build.controller.export import over_c_settings
     from testbench.master import run_scenario
 
     horizon, extra = item
     settings = {**extra, "horizon": horizon}
-    c = _controller(scenario, "gcmpc-c", settings, default_box)
     setup = _setup(scenario, "gcmpc-c", settings)
+    c = _controller(setup, "gcmpc-c", settings, default_box)
     with TemporaryDirectory() as tmp, recorded_inputs(c) as calls:
         res = run_scenario(setup, Path(tmp), controller=c)
     if not res.ok:
         raise SystemExit(f"{scenario}, horizon {horizon}: the run did not complete "
                          f"({res.summary.get('error')})")
-    py = _controller(scenario, "gcmpc", {**settings, **C_SETTINGS}, default_box)
+    twin = over_c_settings(settings)
+    py = _controller(_setup(scenario, "gcmpc", twin), "gcmpc", twin, default_box)
     py.prepare(solvers=True)
     c.prepare()
     return _Case(scenario, horizon, extra, c, py, calls, res.summary)
